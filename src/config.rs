@@ -1,0 +1,1261 @@
+//! Typed configuration: one TOML file is the one place a user tunes the robot.
+//!
+//! Every struct denies unknown fields so a typo fails at start-up instead of silently using a
+//! default, and [`Config::validate`] checks ranges and consistency, naming the key path and the
+//! reason for every problem it finds (all of them, not just the first).
+//!
+//! Defaults are the X-RHex-like values of `config/xrhex.toml`; a file may omit any section.
+
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+use std::fmt;
+use std::path::Path;
+
+/// Number of legs (and hip motors). RHex-class robots have exactly six.
+pub const LEG_COUNT: usize = 6;
+
+/// One problem with the configuration: where it is and why it is wrong.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ConfigIssue {
+    /// Key path, e.g. `legs[3].node_id`.
+    pub path: String,
+    /// Human-readable reason, e.g. `duplicate of legs[1]`.
+    pub reason: String,
+}
+
+impl fmt::Display for ConfigIssue {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}: {}", self.path, self.reason)
+    }
+}
+
+/// Errors of the config layer.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot read {path}: {source}")]
+    Io {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+    /// The TOML did not parse or did not match the schema (unknown key, wrong type).
+    #[error("{path}: {reason}")]
+    Parse { path: String, reason: String },
+    /// The file parsed but some values are out of range or inconsistent.
+    #[error("invalid configuration:\n{}", .0.iter().map(|i| format!("  {i}")).collect::<Vec<_>>().join("\n"))]
+    Invalid(Vec<ConfigIssue>),
+}
+
+impl ConfigError {
+    /// All issues as `path: reason` lines (one for a parse error).
+    pub fn issues(&self) -> Vec<ConfigIssue> {
+        match self {
+            ConfigError::Io { path, source } => vec![ConfigIssue {
+                path: path.clone(),
+                reason: source.to_string(),
+            }],
+            ConfigError::Parse { path, reason } => vec![ConfigIssue {
+                path: path.clone(),
+                reason: reason.clone(),
+            }],
+            ConfigError::Invalid(v) => v.clone(),
+        }
+    }
+}
+
+/// The whole configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    pub robot: RobotConfig,
+    /// Exactly six legs in the order of DESIGN.md §3 (0 left-front … 5 right-rear).
+    pub legs: Vec<LegConfig>,
+    pub motor: MotorConfig,
+    pub can: CanConfig,
+    pub drive: DriveConfig,
+    pub control: ControlConfig,
+    pub sit: SitConfig,
+    pub stand: StandConfig,
+    pub reactive_stand: ReactiveStandConfig,
+    pub walk: WalkConfig,
+    pub reactive_walk: ReactiveWalkConfig,
+    pub safety: SafetyConfig,
+    pub http: HttpConfig,
+    pub mavlink: MavlinkConfig,
+    pub sim: SimConfig,
+}
+
+/// Rigid-body and leg geometry (X-RHex-like defaults).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RobotConfig {
+    /// Display name.
+    pub name: String,
+    /// Total mass, kg.
+    pub mass_kg: f64,
+    /// Body box length along x, m.
+    pub body_length_m: f64,
+    /// Body box width along y, m.
+    pub body_width_m: f64,
+    /// Body box height along z, m. Hips sit at the box centre; the belly is half of this below.
+    pub body_height_m: f64,
+    /// Hip-to-toe length of the unloaded (virtual) leg, m.
+    pub leg_length_m: f64,
+    /// Radial spring stiffness of one leg, N/m.
+    pub leg_stiffness_n_per_m: f64,
+    /// Radial damping of one leg, N·s/m.
+    pub leg_damping_n_s_per_m: f64,
+    /// Bending (tangential) stiffness of one leg at the toe, N/m: compliant legs bend a little.
+    pub leg_bending_stiffness_n_per_m: f64,
+    /// Leg mass moment of inertia about the hip, kg·m² (adds to the reflected rotor inertia).
+    pub leg_inertia_kg_m2: f64,
+    /// Standing joint range U = [−limit, +limit], rad (paper: 30°). At most 30°.
+    pub joint_limit_rad: f64,
+    /// Gravitational acceleration, m/s².
+    pub gravity_m_s2: f64,
+}
+
+impl Default for RobotConfig {
+    fn default() -> Self {
+        Self {
+            name: "X-RHex".into(),
+            mass_kg: 9.0,
+            body_length_m: 0.57,
+            body_width_m: 0.39,
+            body_height_m: 0.075,
+            leg_length_m: 0.17,
+            leg_stiffness_n_per_m: 1400.0,
+            leg_damping_n_s_per_m: 30.0,
+            leg_bending_stiffness_n_per_m: 4000.0,
+            leg_inertia_kg_m2: 0.0005,
+            joint_limit_rad: 30f64.to_radians(),
+            gravity_m_s2: 9.81,
+        }
+    }
+}
+
+/// One leg: where its hip is, which CAN node drives it and which way the motor turns.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LegConfig {
+    /// Name used in telemetry, e.g. `left_front`.
+    pub name: String,
+    /// Hip position along body x (forward), m.
+    pub hip_x_m: f64,
+    /// Hip position along body y (left), m.
+    pub hip_y_m: f64,
+    /// ODrive CANSimple node id, 0..=62, unique.
+    pub node_id: u8,
+    /// +1 if positive motor turns swing the toe forward, −1 if backward (mirror-mounted motors).
+    pub direction: i8,
+}
+
+/// The X-RHex leg layout: hips at x = +0.20/0/−0.20 m, y = ±0.22 m, node ids 0..5 in leg order;
+/// right-side motors are mirror-mounted, hence direction −1.
+pub fn default_legs() -> Vec<LegConfig> {
+    const NAMES: [&str; LEG_COUNT] = [
+        "left_front",
+        "left_middle",
+        "left_rear",
+        "right_front",
+        "right_middle",
+        "right_rear",
+    ];
+    const XS: [f64; 3] = [0.20, 0.0, -0.20];
+    (0..LEG_COUNT)
+        .map(|i| LegConfig {
+            name: NAMES[i].into(),
+            hip_x_m: XS[i % 3],
+            hip_y_m: if i < 3 { 0.22 } else { -0.22 },
+            node_id: i as u8,
+            direction: if i < 3 { 1 } else { -1 },
+        })
+        .collect()
+}
+
+/// Hip motor and gearbox, like a Maxon EC-45 flat with a 28:1 gearbox.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MotorConfig {
+    /// Motor torque constant Kt, N·m/A (at the motor shaft).
+    pub torque_constant_nm_per_a: f64,
+    /// Phase resistance R, Ω. Static cost: copper_loss_w = Iq²·R.
+    pub phase_resistance_ohm: f64,
+    /// Gear ratio N (motor turns per leg turn).
+    pub gear_ratio: f64,
+    /// Rotor inertia at the motor shaft, kg·m² (reflected to the leg by N²).
+    pub rotor_inertia_kg_m2: f64,
+    /// Viscous friction at the leg (output side), N·m·s/rad.
+    pub viscous_damping_nm_s_per_rad: f64,
+    /// Thermal resistance winding → housing, K/W.
+    pub winding_to_housing_k_per_w: f64,
+    /// Thermal time constant of the winding, s.
+    pub winding_time_constant_s: f64,
+    /// Thermal resistance housing → ambient, K/W.
+    pub housing_to_ambient_k_per_w: f64,
+    /// Thermal time constant of the housing, s.
+    pub housing_time_constant_s: f64,
+    /// Maximum permissible winding temperature, °C.
+    pub max_temp_c: f64,
+    /// Ambient temperature, °C (thermal-model start and sink).
+    pub ambient_temp_c: f64,
+    /// Nominal battery bus voltage, V.
+    pub bus_voltage_v: f64,
+}
+
+impl Default for MotorConfig {
+    fn default() -> Self {
+        Self {
+            torque_constant_nm_per_a: 0.0475,
+            phase_resistance_ohm: 3.38,
+            gear_ratio: 28.0,
+            rotor_inertia_kg_m2: 1.81e-5,
+            viscous_damping_nm_s_per_rad: 0.02,
+            winding_to_housing_k_per_w: 4.5,
+            winding_time_constant_s: 16.6,
+            housing_to_ambient_k_per_w: 4.25,
+            housing_time_constant_s: 212.0,
+            max_temp_c: 125.0,
+            ambient_temp_c: 25.0,
+            bus_voltage_v: 24.0,
+        }
+    }
+}
+
+/// The CAN bus to the drives.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CanConfig {
+    /// `"sim"`, `"socketcan:can0"` or `"socketcand://HOST:PORT/can0"`.
+    pub interface: String,
+    /// Bus bitrate, bit/s (for the bus-load budget; the interface itself is set up by the OS).
+    pub bitrate: u32,
+    /// An axis whose heartbeat is older than this is offline, ms.
+    pub drive_timeout_ms: u64,
+    /// Rate of the drives' cyclic encoder/Iq/torque messages, Hz; 0 = the control rate.
+    pub feedback_rate_hz: f64,
+    /// Rate of the drives' heartbeat, temperature and bus voltage messages, Hz.
+    pub slow_feedback_rate_hz: f64,
+    /// socketcand: first reconnect delay, ms (doubles up to `reconnect_max_ms`).
+    pub reconnect_min_ms: u64,
+    /// socketcand: longest reconnect delay, ms.
+    pub reconnect_max_ms: u64,
+}
+
+impl Default for CanConfig {
+    fn default() -> Self {
+        Self {
+            interface: "sim".into(),
+            bitrate: 1_000_000,
+            drive_timeout_ms: 250,
+            feedback_rate_hz: 0.0,
+            slow_feedback_rate_hz: 10.0,
+            reconnect_min_ms: 100,
+            reconnect_max_ms: 2000,
+        }
+    }
+}
+
+impl CanConfig {
+    /// The cyclic feedback rate actually used (0 means "the control rate").
+    pub fn effective_feedback_rate_hz(&self, control_rate_hz: f64) -> f64 {
+        if self.feedback_rate_hz > 0.0 {
+            self.feedback_rate_hz
+        } else {
+            control_rate_hz
+        }
+    }
+}
+
+/// Drive (ODrive axis) settings that hexd writes at set-up, as on a real robot.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DriveConfig {
+    /// Position gain, (turn/s)/turn.
+    pub pos_gain: f64,
+    /// Velocity gain, N·m/(turn/s) at the motor.
+    pub vel_gain: f64,
+    /// Velocity integrator gain, N·m/turn at the motor.
+    pub vel_integrator_gain: f64,
+    /// Velocity limit, motor turns/s. The firmware default (2 turns/s) is far too slow to stand.
+    pub vel_limit_turns_s: f64,
+    /// Current limit, A.
+    pub current_limit_a: f64,
+}
+
+impl Default for DriveConfig {
+    fn default() -> Self {
+        Self {
+            pos_gain: 20.0,
+            vel_gain: 0.02,
+            vel_integrator_gain: 0.1,
+            vel_limit_turns_s: 120.0,
+            current_limit_a: 10.0,
+        }
+    }
+}
+
+/// The control loop.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControlConfig {
+    /// Loop rate, Hz.
+    pub rate_hz: f64,
+    /// Capacity of the operator command queue.
+    pub command_queue: usize,
+}
+
+impl Default for ControlConfig {
+    fn default() -> Self {
+        Self {
+            rate_hz: 200.0,
+            command_queue: 64,
+        }
+    }
+}
+
+/// Sit: body on the ground, legs folded.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SitConfig {
+    /// Folded leg angle, rad (toes up off the ground, belly down).
+    pub angle_rad: f64,
+    /// Time to fold the legs from wherever they are, s.
+    pub duration_s: f64,
+}
+
+impl Default for SitConfig {
+    fn default() -> Self {
+        Self {
+            angle_rad: 1.6,
+            duration_s: 1.5,
+        }
+    }
+}
+
+/// Open-loop stand (the paper's "normal" baseline).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StandConfig {
+    /// Target leg angle for every leg, rad.
+    pub angle_rad: f64,
+    /// Time to reach it from the current pose, s.
+    pub duration_s: f64,
+}
+
+impl Default for StandConfig {
+    fn default() -> Self {
+        Self {
+            angle_rad: 0.0,
+            duration_s: 1.5,
+        }
+    }
+}
+
+/// Reactive stand (paper eqs. 32–34).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ReactiveStandConfig {
+    /// κ_m: mean-torque gain, (rad/s)/(N·m).
+    pub k_mean: f64,
+    /// κ_d: difference-torque gain, (rad/s)/(N·m).
+    pub k_diff: f64,
+    /// κ_σ: per-leg rate limit, rad/s.
+    pub rate_max_rad_s: f64,
+    /// Time constant of the low-pass filter on the measured torques, s.
+    pub filter_tau_s: f64,
+    /// Converged when every filtered |τ_k| is below this, N·m (at the leg) …
+    pub converge_torque_nm: f64,
+    /// … for this long, s.
+    pub converge_hold_s: f64,
+    /// After convergence, re-engage when any filtered |τ_k| exceeds this, N·m.
+    pub reengage_torque_nm: f64,
+    /// Dead band on the commanded rate: below this the legs hold still, rad/s (prevents dither).
+    pub deadband_rad_s: f64,
+}
+
+impl Default for ReactiveStandConfig {
+    fn default() -> Self {
+        Self {
+            k_mean: 0.5,
+            k_diff: 0.5,
+            rate_max_rad_s: 0.35,
+            filter_tau_s: 0.05,
+            converge_torque_nm: 0.15,
+            converge_hold_s: 0.5,
+            reengage_torque_nm: 0.4,
+            deadband_rad_s: 0.0,
+        }
+    }
+}
+
+/// Buehler-clock walk.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WalkConfig {
+    /// t_c: stride period at full speed, s.
+    pub period_s: f64,
+    /// d: fraction of the period a leg is in stance.
+    pub duty: f64,
+    /// φ_s: stance sweep angle, rad.
+    pub sweep_rad: f64,
+    /// φ_0: stance centre (offset), rad.
+    pub offset_rad: f64,
+    /// Longest period used at low speed, s (speed scales the clock between this and `period_s`).
+    pub max_period_s: f64,
+    /// Sweep change per unit turn command, as a fraction of φ_s (left/right differential).
+    pub turn_gain: f64,
+    /// Ramp time of speed and turn (smooth start and stop), s.
+    pub ramp_s: f64,
+}
+
+impl Default for WalkConfig {
+    fn default() -> Self {
+        Self {
+            period_s: 1.0,
+            duty: 0.55,
+            sweep_rad: 0.7,
+            offset_rad: 0.0,
+            max_period_s: 3.0,
+            turn_gain: 0.5,
+            ramp_s: 1.0,
+        }
+    }
+}
+
+/// Reactive walk (paper eq. 35).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ReactiveWalkConfig {
+    /// κ_d: phase-offset adaptation gain, (rad/s)/(N·m).
+    pub k_phase: f64,
+    /// Bound on each leg's phase-offset adaptation, rad.
+    pub max_offset_rad: f64,
+    /// A stance leg counts as in contact when its |τ| exceeds this, N·m.
+    pub contact_torque_nm: f64,
+    /// Time constant of the torque low-pass filter, s.
+    pub filter_tau_s: f64,
+}
+
+impl Default for ReactiveWalkConfig {
+    fn default() -> Self {
+        Self {
+            k_phase: 0.2,
+            max_offset_rad: 0.3,
+            contact_torque_nm: 0.2,
+            filter_tau_s: 0.05,
+        }
+    }
+}
+
+/// Safety stage and failsafes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SafetyConfig {
+    /// Warn (and start derating) at this fraction of `motor.max_temp_c`.
+    pub temp_warn_fraction: f64,
+    /// Fastest commanded leg motion, rad/s (rate limit on targets).
+    pub max_leg_rate_rad_s: f64,
+    /// Encoder feedback older than this many control cycles makes an axis stale.
+    pub stale_cycles: u32,
+    /// Current limit multiplier at T_max when derating (linear from 1 at the warning level).
+    pub derate_min_fraction: f64,
+}
+
+impl Default for SafetyConfig {
+    fn default() -> Self {
+        Self {
+            temp_warn_fraction: 0.8,
+            max_leg_rate_rad_s: 25.0,
+            stale_cycles: 3,
+            derate_min_fraction: 0.3,
+        }
+    }
+}
+
+/// HTTP/JSON API.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct HttpConfig {
+    /// Listen address; loopback by default.
+    pub listen: String,
+    /// Optional bearer token; when set every route but `/healthz` requires it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub token: Option<String>,
+    /// Largest accepted request body, bytes.
+    pub max_body_bytes: usize,
+    /// Request timeout, ms (not applied to the SSE stream).
+    pub request_timeout_ms: u64,
+}
+
+impl Default for HttpConfig {
+    fn default() -> Self {
+        Self {
+            listen: "127.0.0.1:8080".into(),
+            token: None,
+            max_body_bytes: 16 * 1024,
+            request_timeout_ms: 5000,
+        }
+    }
+}
+
+/// MAVLink endpoint.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MavlinkConfig {
+    /// UDP listen address.
+    pub listen: String,
+    /// Static UDP outputs that always receive telemetry, `HOST:PORT`.
+    pub peers: Vec<String>,
+    /// Own MAVLink system id, 1..=255.
+    pub system_id: u8,
+    /// Own component id.
+    pub component_id: u8,
+    /// HEARTBEAT `type` (MAV_TYPE name), e.g. `GROUND_ROVER`.
+    pub vehicle_type: String,
+    /// Optional signing key, 64 hex characters (32 bytes).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub signing_key: Option<String>,
+    /// FS_GCS_TIMEOUT: ground-station heartbeat loss while walking → pause-and-stand, s.
+    pub gcs_timeout_s: f64,
+    /// A station not heard from for this long no longer receives telemetry, s.
+    pub station_expiry_s: f64,
+}
+
+impl Default for MavlinkConfig {
+    fn default() -> Self {
+        Self {
+            listen: "0.0.0.0:14550".into(),
+            peers: Vec::new(),
+            system_id: 1,
+            component_id: 1,
+            vehicle_type: "GROUND_ROVER".into(),
+            signing_key: None,
+            gcs_timeout_s: 5.0,
+            station_expiry_s: 10.0,
+        }
+    }
+}
+
+/// Built-in simulator.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimConfig {
+    /// `"flat"`, `"slope:PITCH_DEG:ROLL_DEG"`, `"rocks:SEED"`, `"step:HEIGHT_M"`, `"rubble:SEED"`.
+    pub terrain: String,
+    /// Seed of every random draw in the simulator (noise, homing errors).
+    pub seed: u64,
+    /// Plant (body equilibrium) rate, Hz.
+    pub plant_rate_hz: f64,
+    /// Drive cascade sub-steps per plant step.
+    pub drive_substeps: u32,
+    /// Coulomb friction coefficient toe/ground.
+    pub friction_mu: f64,
+    /// Standard deviation of the per-leg encoder zero (homing) error hidden from hexd, degrees.
+    pub homing_error_deg: f64,
+    /// Standard deviation of the Iq measurement noise, A.
+    pub iq_noise_a: f64,
+    /// Standard deviation of the encoder position noise, motor turns.
+    pub encoder_noise_turns: f64,
+    /// Drive watchdog: an armed axis without new input for this long goes IDLE, s (0 = off).
+    pub watchdog_timeout_s: f64,
+    /// Height of rocks for `rocks:`/`rubble:` terrains, m (each rock 0..this).
+    pub rock_height_m: f64,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        Self {
+            terrain: "flat".into(),
+            seed: 1,
+            plant_rate_hz: 1000.0,
+            drive_substeps: 4,
+            friction_mu: 0.8,
+            homing_error_deg: 1.5,
+            iq_noise_a: 0.01,
+            encoder_noise_turns: 0.0005,
+            watchdog_timeout_s: 0.5,
+            rock_height_m: 0.04,
+        }
+    }
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Self {
+            robot: RobotConfig::default(),
+            legs: default_legs(),
+            motor: MotorConfig::default(),
+            can: CanConfig::default(),
+            drive: DriveConfig::default(),
+            control: ControlConfig::default(),
+            sit: SitConfig::default(),
+            stand: StandConfig::default(),
+            reactive_stand: ReactiveStandConfig::default(),
+            walk: WalkConfig::default(),
+            reactive_walk: ReactiveWalkConfig::default(),
+            safety: SafetyConfig::default(),
+            http: HttpConfig::default(),
+            mavlink: MavlinkConfig::default(),
+            sim: SimConfig::default(),
+        }
+    }
+}
+
+impl Config {
+    /// Parse TOML text (schema errors name the key path) and validate it.
+    pub fn from_toml_str(text: &str) -> Result<Config, ConfigError> {
+        let de = toml::Deserializer::parse(text).map_err(|e| ConfigError::Parse {
+            path: "<file>".into(),
+            reason: e.to_string().trim().to_string(),
+        })?;
+        let cfg: Config = serde_path_to_error::deserialize(de).map_err(|e| {
+            let path = e.path().to_string();
+            ConfigError::Parse {
+                path: if path == "." { "<file>".into() } else { path },
+                reason: first_line(&e.into_inner().to_string()),
+            }
+        })?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Read, parse and validate a file.
+    pub fn load(path: &Path) -> Result<Config, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Self::from_toml_str(&text)
+    }
+
+    /// The resolved configuration as TOML (what `check-config` prints).
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(self).unwrap_or_else(|e| format!("# cannot render: {e}\n"))
+    }
+
+    /// Control period, s.
+    pub fn control_dt_s(&self) -> f64 {
+        1.0 / self.control.rate_hz
+    }
+
+    /// Check ranges and consistency; every problem is reported with its key path.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let mut v = Validator::default();
+        let r = &self.robot;
+        v.positive("robot.mass_kg", r.mass_kg);
+        v.positive("robot.body_length_m", r.body_length_m);
+        v.positive("robot.body_width_m", r.body_width_m);
+        v.positive("robot.body_height_m", r.body_height_m);
+        v.positive("robot.leg_length_m", r.leg_length_m);
+        v.positive("robot.leg_stiffness_n_per_m", r.leg_stiffness_n_per_m);
+        v.non_negative("robot.leg_damping_n_s_per_m", r.leg_damping_n_s_per_m);
+        v.positive(
+            "robot.leg_bending_stiffness_n_per_m",
+            r.leg_bending_stiffness_n_per_m,
+        );
+        v.non_negative("robot.leg_inertia_kg_m2", r.leg_inertia_kg_m2);
+        v.range(
+            "robot.joint_limit_rad",
+            r.joint_limit_rad,
+            1e-3,
+            30f64.to_radians() + 1e-9,
+            "must be in (0, 30°] (0.5236 rad)",
+        );
+        v.positive("robot.gravity_m_s2", r.gravity_m_s2);
+        if r.body_height_m / 2.0 >= r.leg_length_m {
+            v.issue(
+                "robot.leg_length_m",
+                "must exceed half the body height or the robot cannot stand",
+            );
+        }
+
+        if self.legs.len() != LEG_COUNT {
+            v.issue(
+                "legs",
+                format!("exactly {LEG_COUNT} legs required, found {}", self.legs.len()),
+            );
+        }
+        let mut seen_ids: HashMap<u8, usize> = HashMap::new();
+        let mut seen_names: HashMap<&str, usize> = HashMap::new();
+        for (i, leg) in self.legs.iter().enumerate() {
+            if leg.node_id > 62 {
+                v.issue(
+                    format!("legs[{i}].node_id"),
+                    format!("{} is outside 0..=62 (63 is the broadcast id)", leg.node_id),
+                );
+            }
+            if let Some(j) = seen_ids.insert(leg.node_id, i) {
+                v.issue(format!("legs[{i}].node_id"), format!("duplicate of legs[{j}]"));
+                seen_ids.insert(leg.node_id, j);
+            }
+            if leg.name.is_empty() {
+                v.issue(format!("legs[{i}].name"), "must not be empty");
+            } else if let Some(j) = seen_names.insert(leg.name.as_str(), i) {
+                v.issue(format!("legs[{i}].name"), format!("duplicate of legs[{j}]"));
+                seen_names.insert(leg.name.as_str(), j);
+            }
+            if leg.direction != 1 && leg.direction != -1 {
+                v.issue(
+                    format!("legs[{i}].direction"),
+                    format!("must be 1 or -1, found {}", leg.direction),
+                );
+            }
+            v.finite(&format!("legs[{i}].hip_x_m"), leg.hip_x_m);
+            v.finite(&format!("legs[{i}].hip_y_m"), leg.hip_y_m);
+            if leg.hip_x_m.abs() > r.body_length_m / 2.0 {
+                v.issue(
+                    format!("legs[{i}].hip_x_m"),
+                    "hip lies outside the body length",
+                );
+            }
+            let expect_left = i < 3;
+            if self.legs.len() == LEG_COUNT && (leg.hip_y_m > 0.0) != expect_left {
+                v.issue(
+                    format!("legs[{i}].hip_y_m"),
+                    format!(
+                        "leg {i} must be on the {} side (y {} 0) per the leg order",
+                        if expect_left { "left" } else { "right" },
+                        if expect_left { ">" } else { "<" }
+                    ),
+                );
+            }
+        }
+
+        let m = &self.motor;
+        v.positive("motor.torque_constant_nm_per_a", m.torque_constant_nm_per_a);
+        v.positive("motor.phase_resistance_ohm", m.phase_resistance_ohm);
+        v.positive("motor.gear_ratio", m.gear_ratio);
+        v.positive("motor.rotor_inertia_kg_m2", m.rotor_inertia_kg_m2);
+        v.non_negative(
+            "motor.viscous_damping_nm_s_per_rad",
+            m.viscous_damping_nm_s_per_rad,
+        );
+        v.positive(
+            "motor.winding_to_housing_k_per_w",
+            m.winding_to_housing_k_per_w,
+        );
+        v.positive("motor.winding_time_constant_s", m.winding_time_constant_s);
+        v.positive(
+            "motor.housing_to_ambient_k_per_w",
+            m.housing_to_ambient_k_per_w,
+        );
+        v.positive("motor.housing_time_constant_s", m.housing_time_constant_s);
+        v.range(
+            "motor.ambient_temp_c",
+            m.ambient_temp_c,
+            -60.0,
+            80.0,
+            "must be in [-60, 80] °C",
+        );
+        if m.max_temp_c <= m.ambient_temp_c {
+            v.issue("motor.max_temp_c", "must be above motor.ambient_temp_c");
+        }
+        v.positive("motor.bus_voltage_v", m.bus_voltage_v);
+
+        let c = &self.can;
+        if let Err(reason) = CanInterface::parse(&c.interface) {
+            v.issue("can.interface", reason);
+        }
+        if !(10_000..=1_000_000).contains(&c.bitrate) {
+            v.issue(
+                "can.bitrate",
+                format!("{} is outside 10000..=1000000 bit/s", c.bitrate),
+            );
+        }
+        if c.drive_timeout_ms == 0 {
+            v.issue("can.drive_timeout_ms", "must be > 0");
+        }
+        v.non_negative("can.feedback_rate_hz", c.feedback_rate_hz);
+        v.positive("can.slow_feedback_rate_hz", c.slow_feedback_rate_hz);
+        if c.slow_feedback_rate_hz > 0.0 && c.drive_timeout_ms as f64 <= 1000.0 / c.slow_feedback_rate_hz
+        {
+            v.issue(
+                "can.drive_timeout_ms",
+                "must be longer than one heartbeat period (1000 / can.slow_feedback_rate_hz)",
+            );
+        }
+        if c.reconnect_min_ms == 0 || c.reconnect_min_ms > c.reconnect_max_ms {
+            v.issue(
+                "can.reconnect_min_ms",
+                "must be > 0 and ≤ can.reconnect_max_ms",
+            );
+        }
+
+        let d = &self.drive;
+        v.positive("drive.pos_gain", d.pos_gain);
+        v.positive("drive.vel_gain", d.vel_gain);
+        v.non_negative("drive.vel_integrator_gain", d.vel_integrator_gain);
+        v.positive("drive.vel_limit_turns_s", d.vel_limit_turns_s);
+        v.range(
+            "drive.current_limit_a",
+            d.current_limit_a,
+            0.1,
+            60.0,
+            "must be in [0.1, 60] A",
+        );
+
+        v.range(
+            "control.rate_hz",
+            self.control.rate_hz,
+            1.0,
+            2000.0,
+            "must be in [1, 2000] Hz",
+        );
+        if self.control.command_queue == 0 {
+            v.issue("control.command_queue", "must be > 0");
+        }
+
+        v.finite("sit.angle_rad", self.sit.angle_rad);
+        v.positive("sit.duration_s", self.sit.duration_s);
+        if self.stand.angle_rad.abs() > r.joint_limit_rad {
+            v.issue("stand.angle_rad", "must lie within ±robot.joint_limit_rad");
+        }
+        v.positive("stand.duration_s", self.stand.duration_s);
+
+        let rs = &self.reactive_stand;
+        v.non_negative("reactive_stand.k_mean", rs.k_mean);
+        v.non_negative("reactive_stand.k_diff", rs.k_diff);
+        v.positive("reactive_stand.rate_max_rad_s", rs.rate_max_rad_s);
+        v.positive("reactive_stand.filter_tau_s", rs.filter_tau_s);
+        v.positive("reactive_stand.converge_torque_nm", rs.converge_torque_nm);
+        v.non_negative("reactive_stand.converge_hold_s", rs.converge_hold_s);
+        if rs.reengage_torque_nm <= rs.converge_torque_nm {
+            v.issue(
+                "reactive_stand.reengage_torque_nm",
+                "must exceed reactive_stand.converge_torque_nm (hysteresis)",
+            );
+        }
+        v.non_negative("reactive_stand.deadband_rad_s", rs.deadband_rad_s);
+
+        let w = &self.walk;
+        v.positive("walk.period_s", w.period_s);
+        if w.max_period_s < w.period_s {
+            v.issue("walk.max_period_s", "must be ≥ walk.period_s");
+        }
+        v.range("walk.duty", w.duty, 0.05, 0.95, "must be in [0.05, 0.95]");
+        v.range(
+            "walk.sweep_rad",
+            w.sweep_rad,
+            0.0,
+            std::f64::consts::PI,
+            "must be in [0, π] rad",
+        );
+        if w.offset_rad.abs() > r.joint_limit_rad {
+            v.issue("walk.offset_rad", "must lie within ±robot.joint_limit_rad");
+        }
+        v.range("walk.turn_gain", w.turn_gain, 0.0, 1.0, "must be in [0, 1]");
+        v.positive("walk.ramp_s", w.ramp_s);
+
+        let rw = &self.reactive_walk;
+        v.non_negative("reactive_walk.k_phase", rw.k_phase);
+        v.range(
+            "reactive_walk.max_offset_rad",
+            rw.max_offset_rad,
+            0.0,
+            1.0,
+            "must be in [0, 1] rad",
+        );
+        v.non_negative("reactive_walk.contact_torque_nm", rw.contact_torque_nm);
+        v.positive("reactive_walk.filter_tau_s", rw.filter_tau_s);
+
+        let s = &self.safety;
+        v.range(
+            "safety.temp_warn_fraction",
+            s.temp_warn_fraction,
+            0.1,
+            0.99,
+            "must be in [0.1, 0.99]",
+        );
+        v.positive("safety.max_leg_rate_rad_s", s.max_leg_rate_rad_s);
+        if s.stale_cycles == 0 {
+            v.issue("safety.stale_cycles", "must be ≥ 1");
+        }
+        v.range(
+            "safety.derate_min_fraction",
+            s.derate_min_fraction,
+            0.0,
+            1.0,
+            "must be in [0, 1]",
+        );
+
+        if self.http.listen.parse::<std::net::SocketAddr>().is_err() {
+            v.issue("http.listen", "must be an IP:PORT socket address");
+        }
+        if let Some(t) = &self.http.token
+            && t.len() < 8
+        {
+            v.issue("http.token", "must be at least 8 characters");
+        }
+        if self.http.max_body_bytes == 0 {
+            v.issue("http.max_body_bytes", "must be > 0");
+        }
+        if self.http.request_timeout_ms == 0 {
+            v.issue("http.request_timeout_ms", "must be > 0");
+        }
+
+        let mv = &self.mavlink;
+        if mv.listen.parse::<std::net::SocketAddr>().is_err() {
+            v.issue("mavlink.listen", "must be an IP:PORT socket address");
+        }
+        for (i, p) in mv.peers.iter().enumerate() {
+            if p.parse::<std::net::SocketAddr>().is_err() {
+                v.issue(format!("mavlink.peers[{i}]"), "must be an IP:PORT socket address");
+            }
+        }
+        if mv.system_id == 0 {
+            v.issue("mavlink.system_id", "must be 1..=255 (0 is the broadcast id)");
+        }
+        if mv.component_id == 0 {
+            v.issue("mavlink.component_id", "must be 1..=255");
+        }
+        if !MAV_TYPES.contains(&mv.vehicle_type.as_str()) {
+            v.issue(
+                "mavlink.vehicle_type",
+                format!("unknown MAV_TYPE, use one of {}", MAV_TYPES.join(", ")),
+            );
+        }
+        if let Some(k) = &mv.signing_key
+            && (k.len() != 64 || !k.chars().all(|c| c.is_ascii_hexdigit()))
+        {
+            v.issue("mavlink.signing_key", "must be 64 hex characters (32 bytes)");
+        }
+        v.range(
+            "mavlink.gcs_timeout_s",
+            mv.gcs_timeout_s,
+            0.5,
+            600.0,
+            "must be in [0.5, 600] s",
+        );
+        v.positive("mavlink.station_expiry_s", mv.station_expiry_s);
+
+        let sm = &self.sim;
+        if let Err(reason) = TerrainSpec::parse(&sm.terrain) {
+            v.issue("sim.terrain", reason);
+        }
+        v.range(
+            "sim.plant_rate_hz",
+            sm.plant_rate_hz,
+            self.control.rate_hz,
+            20_000.0,
+            "must be ≥ control.rate_hz and ≤ 20000 Hz",
+        );
+        if sm.drive_substeps == 0 {
+            v.issue("sim.drive_substeps", "must be ≥ 1");
+        }
+        v.positive("sim.friction_mu", sm.friction_mu);
+        v.range(
+            "sim.homing_error_deg",
+            sm.homing_error_deg,
+            0.0,
+            10.0,
+            "must be in [0, 10] degrees",
+        );
+        v.non_negative("sim.iq_noise_a", sm.iq_noise_a);
+        v.non_negative("sim.encoder_noise_turns", sm.encoder_noise_turns);
+        v.non_negative("sim.watchdog_timeout_s", sm.watchdog_timeout_s);
+        v.range(
+            "sim.rock_height_m",
+            sm.rock_height_m,
+            0.0,
+            0.15,
+            "must be in [0, 0.15] m",
+        );
+
+        v.finish()
+    }
+}
+
+/// MAV_TYPE names accepted for `mavlink.vehicle_type`.
+pub const MAV_TYPES: [&str; 4] = ["GROUND_ROVER", "GENERIC", "SURFACE_BOAT", "QUADROTOR"];
+
+fn first_line(s: &str) -> String {
+    s.lines().next().unwrap_or("").trim().to_string()
+}
+
+#[derive(Default)]
+struct Validator {
+    issues: Vec<ConfigIssue>,
+}
+
+impl Validator {
+    fn issue(&mut self, path: impl Into<String>, reason: impl Into<String>) {
+        self.issues.push(ConfigIssue {
+            path: path.into(),
+            reason: reason.into(),
+        });
+    }
+    fn finite(&mut self, path: &str, x: f64) -> bool {
+        if x.is_finite() {
+            true
+        } else {
+            self.issue(path, "must be a finite number");
+            false
+        }
+    }
+    fn positive(&mut self, path: &str, x: f64) {
+        if self.finite(path, x) && x <= 0.0 {
+            self.issue(path, format!("must be > 0, found {x}"));
+        }
+    }
+    fn non_negative(&mut self, path: &str, x: f64) {
+        if self.finite(path, x) && x < 0.0 {
+            self.issue(path, format!("must be ≥ 0, found {x}"));
+        }
+    }
+    fn range(&mut self, path: &str, x: f64, lo: f64, hi: f64, why: &str) {
+        if self.finite(path, x) && !(lo..=hi).contains(&x) {
+            self.issue(path, format!("{why}, found {x}"));
+        }
+    }
+    fn finish(self) -> Result<(), ConfigError> {
+        if self.issues.is_empty() {
+            Ok(())
+        } else {
+            Err(ConfigError::Invalid(self.issues))
+        }
+    }
+}
+
+/// `can.interface`, parsed.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum CanInterface {
+    /// The built-in simulator's in-process bus.
+    Sim,
+    /// A Linux SocketCAN interface, e.g. `can0`.
+    SocketCan(String),
+    /// A socketcand server: host, port and channel.
+    Socketcand {
+        host: String,
+        port: u16,
+        channel: String,
+    },
+}
+
+impl CanInterface {
+    /// Parse `sim`, `socketcan:IFACE` or `socketcand://HOST:PORT/CHANNEL`.
+    pub fn parse(s: &str) -> Result<CanInterface, String> {
+        if s == "sim" {
+            return Ok(CanInterface::Sim);
+        }
+        if let Some(iface) = s.strip_prefix("socketcan:") {
+            if iface.is_empty() || iface.len() > 15 || iface.contains('/') {
+                return Err(format!("bad SocketCAN interface name {iface:?}"));
+            }
+            return Ok(CanInterface::SocketCan(iface.into()));
+        }
+        if let Some(rest) = s.strip_prefix("socketcand://") {
+            let (hostport, channel) = rest
+                .split_once('/')
+                .ok_or("socketcand:// needs HOST:PORT/CHANNEL")?;
+            let (host, port) = hostport
+                .rsplit_once(':')
+                .ok_or("socketcand:// needs HOST:PORT/CHANNEL")?;
+            let port: u16 = port
+                .parse()
+                .map_err(|_| format!("bad socketcand port {port:?}"))?;
+            if host.is_empty() || channel.is_empty() {
+                return Err("socketcand:// needs HOST:PORT/CHANNEL".into());
+            }
+            return Ok(CanInterface::Socketcand {
+                host: host.into(),
+                port,
+                channel: channel.into(),
+            });
+        }
+        Err(format!(
+            "{s:?} is not \"sim\", \"socketcan:IFACE\" or \"socketcand://HOST:PORT/CHANNEL\""
+        ))
+    }
+}
+
+/// `sim.terrain`, parsed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum TerrainSpec {
+    Flat,
+    /// A plane; pitch positive = nose up when the robot faces +x, roll positive = left side up.
+    Slope { pitch_deg: f64, roll_deg: f64 },
+    /// Random rocks a few cm high where the toes land.
+    Rocks { seed: u64 },
+    /// A block of this height under the left legs' path (the paper's 9.2 cm cinder block).
+    Step { height_m: f64 },
+    /// Rocks plus a slope.
+    Rubble { seed: u64 },
+}
+
+impl TerrainSpec {
+    pub fn parse(s: &str) -> Result<TerrainSpec, String> {
+        let parts: Vec<&str> = s.split(':').collect();
+        let num = |p: &str, what: &str| -> Result<f64, String> {
+            p.parse::<f64>()
+                .ok()
+                .filter(|x| x.is_finite())
+                .ok_or_else(|| format!("bad {what} {p:?} in terrain {s:?}"))
+        };
+        let seed = |p: &str| -> Result<u64, String> {
+            p.parse::<u64>()
+                .map_err(|_| format!("bad seed {p:?} in terrain {s:?}"))
+        };
+        match parts.as_slice() {
+            ["flat"] => Ok(TerrainSpec::Flat),
+            ["slope", p, r] => {
+                let pitch_deg = num(p, "pitch")?;
+                let roll_deg = num(r, "roll")?;
+                if pitch_deg.abs() > 35.0 || roll_deg.abs() > 35.0 {
+                    return Err(format!("slope {s:?}: pitch and roll must be within ±35°"));
+                }
+                Ok(TerrainSpec::Slope {
+                    pitch_deg,
+                    roll_deg,
+                })
+            }
+            ["rocks", n] => Ok(TerrainSpec::Rocks { seed: seed(n)? }),
+            ["rubble", n] => Ok(TerrainSpec::Rubble { seed: seed(n)? }),
+            ["step", h] => {
+                let height_m = num(h, "height")?;
+                if !(0.0..=0.15).contains(&height_m) {
+                    return Err(format!("step {s:?}: height must be in [0, 0.15] m"));
+                }
+                Ok(TerrainSpec::Step { height_m })
+            }
+            _ => Err(format!(
+                "unknown terrain {s:?}: use flat, slope:PITCH_DEG:ROLL_DEG, rocks:SEED, step:HEIGHT_M or rubble:SEED"
+            )),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn issues_of(text: &str) -> Vec<String> {
+        match Config::from_toml_str(text) {
+            Ok(_) => vec![],
+            Err(e) => e.issues().iter().map(|i| i.to_string()).collect(),
+        }
+    }
+
+    #[test]
+    fn default_is_valid_and_round_trips() {
+        let cfg = Config::default();
+        cfg.validate().unwrap();
+        let again = Config::from_toml_str(&cfg.to_toml()).unwrap();
+        assert_eq!(cfg, again);
+    }
+
+    #[test]
+    fn shipped_file_is_valid_and_equals_defaults() {
+        let text = include_str!("../config/xrhex.toml");
+        let cfg = Config::from_toml_str(text).unwrap();
+        assert_eq!(cfg, Config::default());
+    }
+
+    #[test]
+    fn unknown_key_is_named() {
+        let got = issues_of("[robot]\nmass_kgs = 3.0\n");
+        assert_eq!(got.len(), 1, "{got:?}");
+        assert!(got[0].starts_with("robot"), "{got:?}");
+        assert!(got[0].contains("mass_kgs"), "{got:?}");
+    }
+
+    #[test]
+    fn wrong_type_is_named() {
+        let got = issues_of("[control]\nrate_hz = \"fast\"\n");
+        assert!(got[0].starts_with("control.rate_hz"), "{got:?}");
+    }
+
+    #[test]
+    fn negative_mass_is_named() {
+        let got = issues_of("[robot]\nmass_kg = -9.0\n");
+        assert_eq!(got, vec!["robot.mass_kg: must be > 0, found -9".to_string()]);
+    }
+
+    #[test]
+    fn duplicate_node_id_is_named() {
+        let mut cfg = Config::default();
+        cfg.legs[3].node_id = 1;
+        let text = cfg.to_toml();
+        let got = issues_of(&text);
+        assert!(
+            got.contains(&"legs[3].node_id: duplicate of legs[1]".to_string()),
+            "{got:?}"
+        );
+    }
+
+    #[test]
+    fn many_problems_all_reported() {
+        let mut cfg = Config::default();
+        cfg.legs[0].direction = 0;
+        cfg.legs[5].node_id = 63;
+        cfg.robot.joint_limit_rad = 1.0;
+        cfg.control.rate_hz = 0.0;
+        cfg.can.interface = "vcan0".into();
+        cfg.sim.terrain = "lava".into();
+        cfg.mavlink.signing_key = Some("abc".into());
+        let paths: Vec<String> = match cfg.validate() {
+            Err(ConfigError::Invalid(v)) => v.into_iter().map(|i| i.path).collect(),
+            other => panic!("{other:?}"),
+        };
+        for p in [
+            "legs[0].direction",
+            "legs[5].node_id",
+            "robot.joint_limit_rad",
+            "control.rate_hz",
+            "can.interface",
+            "sim.terrain",
+            "mavlink.signing_key",
+        ] {
+            assert!(paths.iter().any(|x| x == p), "{p} missing from {paths:?}");
+        }
+    }
+
+    #[test]
+    fn wrong_leg_count() {
+        let mut cfg = Config::default();
+        cfg.legs.pop();
+        assert!(matches!(cfg.validate(), Err(ConfigError::Invalid(v)) if v[0].path == "legs"));
+    }
+
+    #[test]
+    fn interfaces_parse() {
+        assert_eq!(CanInterface::parse("sim"), Ok(CanInterface::Sim));
+        assert_eq!(
+            CanInterface::parse("socketcan:can0"),
+            Ok(CanInterface::SocketCan("can0".into()))
+        );
+        assert_eq!(
+            CanInterface::parse("socketcand://127.0.0.1:29536/can0"),
+            Ok(CanInterface::Socketcand {
+                host: "127.0.0.1".into(),
+                port: 29536,
+                channel: "can0".into()
+            })
+        );
+        assert!(CanInterface::parse("socketcand://host/can0").is_err());
+        assert!(CanInterface::parse("can0").is_err());
+    }
+
+    #[test]
+    fn terrains_parse() {
+        assert_eq!(TerrainSpec::parse("flat"), Ok(TerrainSpec::Flat));
+        assert_eq!(
+            TerrainSpec::parse("slope:-14:11"),
+            Ok(TerrainSpec::Slope {
+                pitch_deg: -14.0,
+                roll_deg: 11.0
+            })
+        );
+        assert_eq!(
+            TerrainSpec::parse("rocks:2"),
+            Ok(TerrainSpec::Rocks { seed: 2 })
+        );
+        assert_eq!(
+            TerrainSpec::parse("step:0.092"),
+            Ok(TerrainSpec::Step { height_m: 0.092 })
+        );
+        assert!(TerrainSpec::parse("slope:1").is_err());
+        assert!(TerrainSpec::parse("rocks:x").is_err());
+        assert!(TerrainSpec::parse("step:1").is_err());
+    }
+}

@@ -1,0 +1,413 @@
+//! What crosses between the control loop and the operator links (HTTP, MAVLink).
+//!
+//! Commands go in on a bounded channel and each gets exactly one answer; the latest state comes
+//! out as a [`Snapshot`] on a `watch` channel. Nothing else is shared (DESIGN.md §2).
+
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+use std::time::Duration;
+use tokio::sync::{mpsc, oneshot, watch};
+
+/// The five behaviors. `custom_mode` numbers are the MAVLink contract (DESIGN.md §4).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum BehaviorKind {
+    Sit,
+    Stand,
+    ReactiveStand,
+    Walk,
+    ReactiveWalk,
+}
+
+impl BehaviorKind {
+    pub const ALL: [BehaviorKind; 5] = [
+        BehaviorKind::Sit,
+        BehaviorKind::Stand,
+        BehaviorKind::ReactiveStand,
+        BehaviorKind::Walk,
+        BehaviorKind::ReactiveWalk,
+    ];
+
+    /// MAVLink HEARTBEAT `custom_mode`.
+    pub fn custom_mode(self) -> u32 {
+        match self {
+            BehaviorKind::Sit => 0,
+            BehaviorKind::Stand => 1,
+            BehaviorKind::ReactiveStand => 2,
+            BehaviorKind::Walk => 3,
+            BehaviorKind::ReactiveWalk => 4,
+        }
+    }
+
+    pub fn from_custom_mode(mode: u32) -> Option<BehaviorKind> {
+        BehaviorKind::ALL.into_iter().find(|b| b.custom_mode() == mode)
+    }
+
+    /// The wire name (`reactive_stand`, …).
+    pub fn name(self) -> &'static str {
+        match self {
+            BehaviorKind::Sit => "sit",
+            BehaviorKind::Stand => "stand",
+            BehaviorKind::ReactiveStand => "reactive_stand",
+            BehaviorKind::Walk => "walk",
+            BehaviorKind::ReactiveWalk => "reactive_walk",
+        }
+    }
+
+    pub fn from_name(name: &str) -> Option<BehaviorKind> {
+        BehaviorKind::ALL.into_iter().find(|b| b.name() == name)
+    }
+
+    /// Walking behaviors (the ones pause applies to).
+    pub fn is_walk(self) -> bool {
+        matches!(self, BehaviorKind::Walk | BehaviorKind::ReactiveWalk)
+    }
+
+    /// Standing behaviors (the ones a walk may start from).
+    pub fn is_stand(self) -> bool {
+        matches!(self, BehaviorKind::Stand | BehaviorKind::ReactiveStand)
+    }
+}
+
+/// Supervisor top-level state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum SystemState {
+    /// Drives being configured; no command accepted yet.
+    Starting,
+    /// Disarmed: axes idle.
+    Standby,
+    /// Armed: axes in closed loop, behaviors run.
+    Active,
+    /// A failsafe tripped; see `faults`. Clears by disarming once the cause is gone.
+    Fault,
+}
+
+/// Who sent a command (for events and per-link bookkeeping).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum CommandSource {
+    Http,
+    Mavlink,
+    Internal,
+}
+
+/// Ground-station link state as the MAVLink endpoint sees it.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct GcsLinkState {
+    /// A station has been heard within `mavlink.station_expiry_s`.
+    pub connected: bool,
+    /// Stations currently in the table.
+    pub stations: u32,
+    /// Age of the newest ground-station heartbeat, s; `None` if none was ever seen.
+    pub last_heartbeat_age_s: Option<f64>,
+    /// The failsafe fired and has not been cleared by a new heartbeat.
+    pub failsafe_active: bool,
+}
+
+/// Operator commands. Every one is answered with [`CommandOutcome`].
+#[derive(Debug, Clone, PartialEq)]
+pub enum Command {
+    /// Switch behavior (through the supervisor's transition table).
+    SetBehavior(BehaviorKind),
+    /// Arm (axes to closed loop) or disarm (axes idle).
+    Arm(bool),
+    /// Walking speed and turn, each in −1..=1 (negative speed walks backward).
+    Walk { speed: f64, turn: f64 },
+    /// Pause-and-stand: while walking, reactive stand in place.
+    Pause,
+    /// Back to the walk behavior that was paused.
+    Resume,
+    /// Set parameters by name (see `crate::params`); all or nothing.
+    SetParams(Vec<(String, f64)>),
+    /// The ground-station link changed (informational; always accepted).
+    GcsLink(GcsLinkState),
+    /// Ground-station heartbeat lost for FS_GCS_TIMEOUT: pause if walking.
+    GcsLost,
+    /// Emergency stop: all axes idle now, enter fault.
+    Estop,
+}
+
+/// Why a command was refused. Maps to HTTP 409/422/503 and MAVLink DENIED/TEMPORARILY_REJECTED/
+/// FAILED.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum RefusalKind {
+    /// Not allowed in the current state (HTTP 409, MAV_RESULT_DENIED).
+    Denied,
+    /// Not now, try again later, e.g. still starting or mid-transition (HTTP 409,
+    /// MAV_RESULT_TEMPORARILY_REJECTED).
+    TemporarilyRejected,
+    /// A well-formed but invalid value (HTTP 422, MAV_RESULT_DENIED).
+    InvalidValue,
+    /// The control loop did not answer in time (HTTP 503, MAV_RESULT_FAILED).
+    Unavailable,
+}
+
+/// A refusal with the supervisor's reason.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct Refusal {
+    pub kind: RefusalKind,
+    pub reason: String,
+}
+
+impl Refusal {
+    pub fn denied(reason: impl Into<String>) -> Refusal {
+        Refusal {
+            kind: RefusalKind::Denied,
+            reason: reason.into(),
+        }
+    }
+    pub fn temporarily(reason: impl Into<String>) -> Refusal {
+        Refusal {
+            kind: RefusalKind::TemporarilyRejected,
+            reason: reason.into(),
+        }
+    }
+    pub fn invalid(reason: impl Into<String>) -> Refusal {
+        Refusal {
+            kind: RefusalKind::InvalidValue,
+            reason: reason.into(),
+        }
+    }
+}
+
+impl std::fmt::Display for Refusal {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.reason)
+    }
+}
+
+/// The answer to a command: accepted, or refused with a reason.
+pub type CommandOutcome = Result<(), Refusal>;
+
+/// A command in flight with its reply channel.
+#[derive(Debug)]
+pub struct CommandRequest {
+    pub command: Command,
+    pub source: CommandSource,
+    pub reply: Option<oneshot::Sender<CommandOutcome>>,
+}
+
+/// The operator links' handle to the loop: send a command and wait (bounded) for the answer.
+#[derive(Debug, Clone)]
+pub struct CommandSender {
+    tx: mpsc::Sender<CommandRequest>,
+    timeout: Duration,
+}
+
+impl CommandSender {
+    pub fn new(tx: mpsc::Sender<CommandRequest>, timeout: Duration) -> CommandSender {
+        CommandSender { tx, timeout }
+    }
+
+    /// Send and await the supervisor's answer; a full queue or a silent loop is `Unavailable`.
+    pub async fn request(&self, command: Command, source: CommandSource) -> CommandOutcome {
+        let (reply, rx) = oneshot::channel();
+        let req = CommandRequest {
+            command,
+            source,
+            reply: Some(reply),
+        };
+        let unavailable = |why: &str| Refusal {
+            kind: RefusalKind::Unavailable,
+            reason: why.to_string(),
+        };
+        match tokio::time::timeout(self.timeout, self.tx.send(req)).await {
+            Ok(Ok(())) => {}
+            Ok(Err(_)) => return Err(unavailable("control loop has stopped")),
+            Err(_) => return Err(unavailable("control loop command queue is full")),
+        }
+        match tokio::time::timeout(self.timeout, rx).await {
+            Ok(Ok(outcome)) => outcome,
+            Ok(Err(_)) => Err(unavailable("control loop dropped the command")),
+            Err(_) => Err(unavailable("control loop did not answer in time")),
+        }
+    }
+
+    /// Fire and forget (informational commands such as [`Command::GcsLink`]); false if full.
+    pub fn try_notify(&self, command: Command, source: CommandSource) -> bool {
+        self.tx
+            .try_send(CommandRequest {
+                command,
+                source,
+                reply: None,
+            })
+            .is_ok()
+    }
+}
+
+/// Body attitude relative to gravity, rad, in the aviation sense MAVLink's ATTITUDE uses:
+/// `pitch_rad` positive nose up, `roll_rad` positive right side down, `yaw_rad` heading.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct Attitude {
+    pub roll_rad: f64,
+    pub pitch_rad: f64,
+    pub yaw_rad: f64,
+}
+
+/// Whole-robot power and energy.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct PowerSnapshot {
+    /// Σ Iq²·R over the six motors now, W (the paper's static cost; no three-phase factor).
+    pub copper_loss_w: f64,
+    /// The same, averaged over the last 1 s, W.
+    pub copper_loss_w_avg: f64,
+    /// Electrical power from the drives' bus readings, Σ V·I, W.
+    pub electrical_w: f64,
+    /// Mean bus voltage reported by the online drives, V.
+    pub bus_voltage_v: f64,
+    /// Σ bus current of the drives, A.
+    pub bus_current_a: f64,
+    /// Electrical energy since start, J.
+    pub energy_j: f64,
+    /// Copper-loss energy since start, J.
+    pub copper_energy_j: f64,
+    /// Charge drawn since start, C.
+    pub charge_c: f64,
+}
+
+/// One leg.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct LegSnapshot {
+    pub index: usize,
+    pub name: String,
+    /// Measured leg angle, rad (0 straight down, + toe forward).
+    pub angle_rad: f64,
+    /// Commanded leg angle, rad.
+    pub target_angle_rad: f64,
+    pub velocity_rad_s: f64,
+    /// Motor torque on the leg in the +θ direction, N·m (Iq·Kt·N·direction, filtered).
+    pub torque_nm: f64,
+    /// Measured Iq, A.
+    pub current_a: f64,
+    pub copper_loss_w: f64,
+    pub copper_energy_j: f64,
+    pub winding_temp_c: f64,
+    /// `"drive"` when the drive reports a motor temperature, `"model"` for the thermal estimate.
+    pub temp_source: String,
+    pub online: bool,
+    /// ODrive axis state name, e.g. `CLOSED_LOOP_CONTROL`.
+    pub axis_state: String,
+    /// Active axis error names.
+    pub axis_errors: Vec<String>,
+}
+
+/// Control-loop timing.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct LoopStats {
+    pub rate_hz: f64,
+    pub cycles: u64,
+    pub overruns: u64,
+    /// Compute time of the last cycle, µs.
+    pub cycle_time_us: f64,
+    /// Median and p99 compute time over the last few seconds, µs.
+    pub cycle_time_us_p50: f64,
+    pub cycle_time_us_p99: f64,
+}
+
+/// CAN counters.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct CanStats {
+    pub interface: String,
+    pub frames_sent: u64,
+    pub frames_received: u64,
+    pub malformed: u64,
+    pub unknown_ids: u64,
+    pub timeouts: u64,
+    pub send_errors: u64,
+    /// Worst-case bus load of the configured traffic, fraction of the bitrate.
+    pub bus_load: f64,
+    /// Transport connected (always true for sim and socketcan once open).
+    pub connected: bool,
+}
+
+/// Reactive-stand progress.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct ReactiveStatus {
+    pub converged: bool,
+    /// Time from (re-)engagement to convergence, s.
+    pub converge_time_s: Option<f64>,
+    /// Number of automatic re-engagements after a disturbance.
+    pub reengagements: u32,
+}
+
+/// A supervisor event (transition, fault, failsafe, convergence…). Ids increase by one.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct Event {
+    pub id: u64,
+    pub time_s: f64,
+    /// `info`, `warning`, `critical` or `emergency`.
+    pub severity: Severity,
+    pub text: String,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum Severity {
+    Info,
+    Warning,
+    Critical,
+    Emergency,
+}
+
+/// One tunable parameter's current value (see `crate::params`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct ParamValue {
+    /// MAVLink-compatible name, ≤ 16 characters, e.g. `RS_K_MEAN`.
+    pub name: String,
+    pub value: f64,
+    pub min: f64,
+    pub max: f64,
+    pub unit: String,
+    pub description: String,
+}
+
+/// Everything the links report, published once per control cycle.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct Snapshot {
+    /// Loop time, s (simulated time in lockstep).
+    pub time_s: f64,
+    pub state: SystemState,
+    pub behavior: BehaviorKind,
+    pub armed: bool,
+    pub paused: bool,
+    /// The walk behavior a pause will resume.
+    pub paused_behavior: Option<BehaviorKind>,
+    /// Active faults, human readable.
+    pub faults: Vec<String>,
+    /// Active warnings (e.g. over-temperature at 80 % of T_max).
+    pub warnings: Vec<String>,
+    /// A motor is above the warning temperature.
+    pub over_temp_warning: bool,
+    /// Current walk command (after ramping).
+    pub walk_speed: f64,
+    pub walk_turn: f64,
+    pub reactive: ReactiveStatus,
+    pub power: PowerSnapshot,
+    pub legs: Vec<LegSnapshot>,
+    /// Body attitude when known (the simulator knows it; a robot without an IMU does not).
+    pub attitude: Option<Attitude>,
+    pub gcs: GcsLinkState,
+    #[serde(rename = "loop")]
+    pub loop_stats: LoopStats,
+    pub can: CanStats,
+    /// Current parameter values (shared, cheap to clone).
+    #[serde(skip)]
+    #[schema(ignore)]
+    pub params: Arc<Vec<ParamValue>>,
+    /// Recent events, oldest first (shared, cheap to clone).
+    #[serde(skip)]
+    #[schema(ignore)]
+    pub events: Arc<Vec<Event>>,
+}
+
+/// Receiving side of the snapshot stream.
+pub type SnapshotReceiver = watch::Receiver<Arc<Snapshot>>;
+
+/// What the app hands to each operator link.
+#[derive(Debug, Clone)]
+pub struct LinkHandle {
+    pub commands: CommandSender,
+    pub snapshots: SnapshotReceiver,
+}
