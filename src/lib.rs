@@ -7,3 +7,4 @@ pub mod drive;
 pub mod model;
 pub mod params;
 pub mod sim;
+pub mod telemetry;

@@ -411,3 +411,57 @@ pub struct LinkHandle {
     pub commands: CommandSender,
     pub snapshots: SnapshotReceiver,
 }
+
+impl Snapshot {
+    /// The snapshot before the first control cycle: starting, sitting, disarmed, legs offline.
+    pub fn initial(cfg: &crate::config::Config) -> Snapshot {
+        Snapshot {
+            time_s: 0.0,
+            state: SystemState::Starting,
+            behavior: BehaviorKind::Sit,
+            armed: false,
+            paused: false,
+            paused_behavior: None,
+            faults: Vec::new(),
+            warnings: Vec::new(),
+            over_temp_warning: false,
+            walk_speed: 0.0,
+            walk_turn: 0.0,
+            reactive: ReactiveStatus::default(),
+            power: PowerSnapshot::default(),
+            legs: cfg
+                .legs
+                .iter()
+                .enumerate()
+                .map(|(index, leg)| LegSnapshot {
+                    index,
+                    name: leg.name.clone(),
+                    angle_rad: 0.0,
+                    target_angle_rad: 0.0,
+                    velocity_rad_s: 0.0,
+                    torque_nm: 0.0,
+                    current_a: 0.0,
+                    copper_loss_w: 0.0,
+                    copper_energy_j: 0.0,
+                    winding_temp_c: cfg.motor.ambient_temp_c,
+                    temp_source: "model".into(),
+                    online: false,
+                    axis_state: "UNDEFINED".into(),
+                    axis_errors: Vec::new(),
+                })
+                .collect(),
+            attitude: None,
+            gcs: GcsLinkState::default(),
+            loop_stats: LoopStats {
+                rate_hz: cfg.control.rate_hz,
+                ..LoopStats::default()
+            },
+            can: CanStats {
+                interface: cfg.can.interface.clone(),
+                ..CanStats::default()
+            },
+            params: Arc::new(crate::params::values(cfg)),
+            events: Arc::new(Vec::new()),
+        }
+    }
+}

@@ -3,6 +3,8 @@
 
 use std::f64::consts::TAU;
 
+pub mod kinematics;
+
 pub use crate::config::LEG_COUNT;
 
 /// Tripods of the alternating gait (DESIGN.md §3).

@@ -1,0 +1,32 @@
+# hexd: multi-stage build. Build in the official Rust image, run on slim Debian as a non-root user.
+#   docker build -f docker/Dockerfile -t hexd .
+#   docker run --rm -p 8080:8080 -p 14550:14550/udp hexd            # simulator
+# The config is read from /etc/hexd/hexd.toml; mount your own there to run a real robot.
+
+FROM rust:1.95-bookworm AS build
+WORKDIR /src
+# Cache dependencies: build against the manifest first, then the real sources.
+COPY Cargo.toml Cargo.lock ./
+RUN mkdir src && echo 'fn main() {}' > src/main.rs && touch src/lib.rs \
+    && cargo build --release --locked \
+    && rm -rf src
+COPY src ./src
+COPY api ./api
+COPY config ./config
+RUN touch src/main.rs src/lib.rs && cargo build --release --locked
+
+FROM debian:bookworm-slim AS run
+RUN apt-get update \
+    && apt-get install -y --no-install-recommends ca-certificates tini \
+    && rm -rf /var/lib/apt/lists/* \
+    && groupadd --system hexd \
+    && useradd --system --gid hexd --home-dir /var/lib/hexd --shell /usr/sbin/nologin hexd \
+    && mkdir -p /etc/hexd /var/lib/hexd && chown hexd:hexd /var/lib/hexd
+COPY --from=build /src/target/release/hexd /usr/local/bin/hexd
+# Default config: the X-RHex file with both links listening on all interfaces inside the container.
+COPY config/xrhex.toml /etc/hexd/hexd.toml
+USER hexd
+WORKDIR /var/lib/hexd
+EXPOSE 8080/tcp 14550/udp
+ENTRYPOINT ["/usr/bin/tini", "--", "/usr/local/bin/hexd"]
+CMD ["serve", "--sim", "--config", "/etc/hexd/hexd.toml", "--http-listen", "0.0.0.0:8080", "--mavlink-listen", "0.0.0.0:14550"]
