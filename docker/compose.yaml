@@ -26,8 +26,3 @@ services:
     restart: unless-stopped
     stop_signal: SIGTERM
     stop_grace_period: 10s
-    healthcheck:
-      test: ["CMD", "/usr/local/bin/hexd", "--version"]
-      interval: 30s
-      timeout: 5s
-      retries: 3

@@ -28,6 +28,12 @@ enum Cmd {
         /// Use the built-in simulator regardless of `can.interface`.
         #[arg(long)]
         sim: bool,
+        /// Override `http.listen` (IP:PORT).
+        #[arg(long, value_name = "ADDR")]
+        http_listen: Option<String>,
+        /// Override `mavlink.listen` (IP:PORT, UDP).
+        #[arg(long, value_name = "ADDR")]
+        mavlink_listen: Option<String>,
     },
     /// Serve the simulated drives and robot over the socketcand protocol (TCP).
     ///
@@ -59,6 +65,9 @@ enum Cmd {
         json: Option<PathBuf>,
     },
     /// Validate a configuration file: print the resolved config, or every error (exit 2).
+    ///
+    /// Unknown keys, wrong types, out-of-range values and inconsistencies (e.g. duplicate node
+    /// ids) are all reported with their key path, such as `legs[3].node_id: duplicate of legs[1]`.
     CheckConfig {
         /// Configuration file (TOML).
         file: PathBuf,
@@ -97,7 +106,12 @@ fn main() -> ExitCode {
             }
             Err(code) => code,
         },
-        Cmd::Serve { config, sim } => {
+        Cmd::Serve {
+            config,
+            sim,
+            http_listen,
+            mavlink_listen,
+        } => {
             init_tracing();
             let mut cfg = match load(&config) {
                 Ok(c) => c,
@@ -105,6 +119,19 @@ fn main() -> ExitCode {
             };
             if sim {
                 cfg.can.interface = "sim".into();
+            }
+            if let Some(a) = http_listen {
+                cfg.http.listen = a;
+            }
+            if let Some(a) = mavlink_listen {
+                cfg.mavlink.listen = a;
+            }
+            if let Err(e) = cfg.validate() {
+                eprintln!("{}: configuration error", config.display());
+                for issue in e.issues() {
+                    eprintln!("  {issue}");
+                }
+                return ExitCode::from(2);
             }
             report(serve(cfg))
         }

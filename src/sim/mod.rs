@@ -2,3 +2,5 @@
 //! axes on an in-process CAN bus, and the socketcand server of `hexd sim-drive`.
 
 pub mod bus;
+pub mod motor;
+pub mod axis;

@@ -48,14 +48,11 @@ fi
 # ---- hexd serve --sim for MAVLink and HTTP peers ----
 http_port=$(free_port)
 mav_port=$(free_udp_port)
-sed -e "s#^listen = \"127.0.0.1:8080\"#listen = \"127.0.0.1:$http_port\"#" \
-    -e "s#^listen = \"0.0.0.0:14550\"#listen = \"127.0.0.1:$mav_port\"#" \
-    config/xrhex.toml >"$tmp/serve.toml"
-grep -q "127.0.0.1:$http_port" "$tmp/serve.toml" || { echo "could not set http.listen"; exit 1; }
-grep -q "127.0.0.1:$mav_port" "$tmp/serve.toml" || { echo "could not set mavlink.listen"; exit 1; }
+cp config/xrhex.toml "$tmp/serve.toml"
 
 start_serve() {
-  "$HEXD" serve --sim --config "$tmp/serve.toml" >>"$tmp/serve.log" 2>&1 &
+  "$HEXD" serve --sim --config "$tmp/serve.toml" \
+    --http-listen "127.0.0.1:$http_port" --mavlink-listen "127.0.0.1:$mav_port" >>"$tmp/serve.log" 2>&1 &
   serve_pid=$!
   pids+=($serve_pid)
   wait_tcp 127.0.0.1 "$http_port" 30

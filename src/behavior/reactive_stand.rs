@@ -1,0 +1,463 @@
+//! Reactive stand (paper §III-D, eqs. 32–34): servo the leg targets on the measured hip torques so
+//! the robot "leans up" against the mean load and relaxes the legs that fight each other, until
+//! the static cost Σ Iq²·R is (nearly) gone. No terrain model: the torques are the sensor.
+//!
+//! # The law
+//! With τ_k the low-pass-filtered motor torque on leg k (see signs below), n the number of online
+//! legs:
+//!
+//! ```text
+//! ω_m   =  κ_m · (1/n) Σ_j τ_j                        (eq. 32, "fight the mean")
+//! ω_d,k = −κ_d · (τ_k − (1/(n−1)) Σ_{j≠k} τ_j)        (eq. 33, "cancel the difference")
+//! ω_k   =  σ(ω_m + ω_d,k),  |σ(·)| ≤ κ_σ              (eq. 34 with the saturation of eq. 28)
+//! θ*_k  ←  θ*_k + ω_k·dt,   |θ*_k| ≤ robot.joint_limit_rad
+//! ```
+//!
+//! # Signs, from the physics (DESIGN.md §3 conventions)
+//! θ > 0 swings the toe forward; τ is the torque the *motor* puts on the leg in the +θ direction
+//! (τ = direction·Kt·N·Iq), which at quasi-static equilibrium balances the load the ground puts on
+//! the leg.
+//!
+//! * **Mean term, +κ_m.** Toe at r = L(sin θ, −cos θ) below the hip, vertical ground reaction
+//!   F_z > 0: the load torque on the leg is F_z·L·sin θ (the weight pushes a forward-splayed toe
+//!   further forward), so the motor holds τ = −F_z·L·sin θ. Static cost ∝ τ² is least where the
+//!   legs are plumb under the centre of mass (θ → 0 on flat ground), i.e. θ must move *with* the
+//!   sign of τ: θ̇ = +κ_m·τ. On a nose-up slope the downhill pull on the body makes the toes
+//!   splay forward relative to the hips, the motors push the toes back (τ < 0) and the law swings
+//!   them back/downhill until the legs are plumb with gravity — the body rises ("leans up",
+//!   climbs toward the local maximum of the height function, paper eq. 31). A negative κ_m would
+//!   lower the body step by step until a joint limit: the lockstep test
+//!   `tests/behaviors_lockstep.rs` and the bench check this sign on a 19° slope.
+//! * **Difference term, −κ_d.** In the "locked" difference direction (eq. 27) the leg cannot move,
+//!   so the servo torque is its stiffness times (θ*_k − θ_k): a leg with more +θ torque than the
+//!   others has its target ahead (+θ) of where the leg actually is. Moving the target by −κ_d·τ_d
+//!   moves it toward the real leg and relaxes the internal squeeze (paper eq. 29: δ = τ_d² decays).
+//!   A positive gain here would wind the squeeze up without bound.
+//! * **The paper's sign.** The paper writes τ = J_hᵀ f_c with f_c the forces the toes ("fingers")
+//!   exert on the body ("object") — the grasp convention — i.e. the torque the joints apply, the
+//!   same quantity as our motor torque, and its gradient argument (eqs. 27, 29–31: commanding
+//!   +ξ_d raises τ_d, θ̇_m = κ_m τ_m raises η) is written for that quantity. So eqs. 32–33 apply
+//!   with their printed signs to our τ. Had τ been taken as the *load* torque the ground applies
+//!   (the reaction, −J_hᵀ f_c, what a force sensor in the leg would read), both signs would flip.
+//!
+//! # Beyond the paper
+//! The paper runs for a fixed time; hexd runs until told otherwise and reports:
+//! * `converged` once every filtered |τ_k| < `converge_torque_nm` (or every leg has stopped moving,
+//!   e.g. stalled on its joint limit) for `converge_hold_s`, with the time it took since the last
+//!   (re-)engagement. While converged the targets are held still (no dither from noise).
+//! * automatic re-engagement when a filtered |τ_k| rises above `reengage_torque_nm` (above its
+//!   torque at convergence, for a leg that converged stalled) — a slip, a push, a payload — and a
+//!   count of re-engagements.
+//!
+//! # Tuning (simulator, `hexd bench stand`)
+//! See the `ReactiveStandConfig` defaults in `crate::config` for the values and how they were
+//! picked.
+
+use super::filter::{LowPass6, nearest_equivalent};
+use super::{Behavior, BehaviorKind, BehaviorStatus, LegTargets, Observation};
+use crate::config::{Config, LEG_COUNT, ReactiveStandConfig};
+
+/// A leg whose commanded rate is below this counts as "not moving" for convergence, rad/s.
+const STALL_RATE_RAD_S: f64 = 0.005;
+
+/// The reactive stand behavior.
+#[derive(Debug, Clone)]
+pub struct ReactiveStand {
+    cfg: ReactiveStandConfig,
+    joint_limit_rad: f64,
+    /// Centre of each leg's allowed range: the copy of 0 rad (mod 2π) nearest to where the leg
+    /// started, so a pause after walking (unwrapped angles) keeps counting turns correctly.
+    centre_rad: [f64; LEG_COUNT],
+    target_rad: [f64; LEG_COUNT],
+    rate_rad_s: [f64; LEG_COUNT],
+    filter: LowPass6,
+    elapsed_s: f64,
+    engaged_at_s: f64,
+    quiet_s: f64,
+    converged: bool,
+    converge_time_s: Option<f64>,
+    reengagements: u32,
+    torque_at_converge_nm: [f64; LEG_COUNT],
+}
+
+impl ReactiveStand {
+    /// Start from the measured angles (nothing jumps: the targets begin where the legs are).
+    pub fn new(cfg: &Config, start: &Observation) -> ReactiveStand {
+        let centre_rad = std::array::from_fn(|k| nearest_equivalent(0.0, start.angle_rad[k]));
+        let mut filter = LowPass6::new(cfg.reactive_stand.filter_tau_s);
+        // Seed the filter with the first torque reading: no start-up transient from zero.
+        filter.update(&start.torque_nm, 0.0);
+        ReactiveStand {
+            cfg: cfg.reactive_stand.clone(),
+            joint_limit_rad: cfg.robot.joint_limit_rad,
+            centre_rad,
+            target_rad: start.angle_rad,
+            rate_rad_s: [0.0; LEG_COUNT],
+            filter,
+            elapsed_s: 0.0,
+            engaged_at_s: 0.0,
+            quiet_s: 0.0,
+            converged: false,
+            converge_time_s: None,
+            reengagements: 0,
+            torque_at_converge_nm: [0.0; LEG_COUNT],
+        }
+    }
+
+    /// Current position targets, rad.
+    pub fn targets(&self) -> [f64; LEG_COUNT] {
+        self.target_rad
+    }
+
+    /// Filtered torques the law acts on, N·m.
+    pub fn filtered_torque_nm(&self) -> [f64; LEG_COUNT] {
+        self.filter.value()
+    }
+
+    /// Commanded rates of the last cycle (after saturation and the joint limit), rad/s.
+    pub fn rates_rad_s(&self) -> [f64; LEG_COUNT] {
+        self.rate_rad_s
+    }
+
+    /// Eqs. 32–34 on filtered torques: the saturated rate of each leg (0 for offline legs).
+    ///
+    /// Pure function of its inputs so the sign logic is testable on synthetic torques.
+    pub fn law(
+        cfg: &ReactiveStandConfig,
+        tau_nm: &[f64; LEG_COUNT],
+        online: &[bool; LEG_COUNT],
+    ) -> [f64; LEG_COUNT] {
+        let n = online.iter().filter(|o| **o).count();
+        let mut out = [0.0; LEG_COUNT];
+        if n == 0 {
+            return out;
+        }
+        let sum: f64 = (0..LEG_COUNT).filter(|k| online[*k]).map(|k| tau_nm[k]).sum();
+        let omega_m = cfg.k_mean * sum / n as f64;
+        for k in 0..LEG_COUNT {
+            if !online[k] {
+                continue;
+            }
+            let omega_d = if n > 1 {
+                let others = (sum - tau_nm[k]) / (n - 1) as f64;
+                -cfg.k_diff * (tau_nm[k] - others)
+            } else {
+                0.0
+            };
+            let w = (omega_m + omega_d).clamp(-cfg.rate_max_rad_s, cfg.rate_max_rad_s);
+            out[k] = if w.abs() < cfg.deadband_rad_s { 0.0 } else { w };
+        }
+        out
+    }
+
+    fn integrate(&mut self, omega: &[f64; LEG_COUNT], online: &[bool; LEG_COUNT], dt_s: f64) {
+        for k in 0..LEG_COUNT {
+            let before = self.target_rad[k];
+            if online[k] {
+                let lo = self.centre_rad[k] - self.joint_limit_rad;
+                let hi = self.centre_rad[k] + self.joint_limit_rad;
+                let mut t = before + omega[k] * dt_s;
+                // A leg that starts outside the range is brought in at the rate limit, never
+                // snapped (the limit is a constraint on where we steer, not a jump).
+                let step = self.cfg.rate_max_rad_s * dt_s;
+                if t > hi {
+                    t = (before - step).max(hi).min(t.max(hi));
+                    t = t.min(before.max(hi));
+                } else if t < lo {
+                    t = (before + step).min(lo).max(t.min(lo));
+                    t = t.max(before.min(lo));
+                }
+                self.target_rad[k] = t;
+            }
+            self.rate_rad_s[k] = if dt_s > 0.0 {
+                (self.target_rad[k] - before) / dt_s
+            } else {
+                0.0
+            };
+        }
+    }
+}
+
+impl Behavior for ReactiveStand {
+    fn kind(&self) -> BehaviorKind {
+        BehaviorKind::ReactiveStand
+    }
+
+    fn step(&mut self, obs: &Observation, dt_s: f64) -> LegTargets {
+        let dt_s = dt_s.max(0.0);
+        self.elapsed_s += dt_s;
+        let tau = self.filter.update(&obs.torque_nm, dt_s);
+        let online = obs.online;
+
+        if self.converged {
+            // Hold still; watch for a disturbance.
+            self.rate_rad_s = [0.0; LEG_COUNT];
+            let extra = self.cfg.reengage_torque_nm - self.cfg.converge_torque_nm;
+            let disturbed = (0..LEG_COUNT).any(|k| {
+                online[k]
+                    && tau[k].abs()
+                        > self
+                            .cfg
+                            .reengage_torque_nm
+                            .max(self.torque_at_converge_nm[k].abs() + extra)
+            });
+            if disturbed {
+                self.converged = false;
+                self.reengagements += 1;
+                self.engaged_at_s = self.elapsed_s;
+                self.quiet_s = 0.0;
+            }
+        }
+
+        if !self.converged {
+            let omega = Self::law(&self.cfg, &tau, &online);
+            self.integrate(&omega, &online, dt_s);
+            let low_torque = (0..LEG_COUNT)
+                .filter(|k| online[*k])
+                .all(|k| tau[k].abs() < self.cfg.converge_torque_nm);
+            let stalled = self.rate_rad_s.iter().all(|w| w.abs() < STALL_RATE_RAD_S);
+            if low_torque || stalled {
+                self.quiet_s += dt_s;
+            } else {
+                self.quiet_s = 0.0;
+            }
+            if self.quiet_s >= self.cfg.converge_hold_s && self.elapsed_s > 0.0 {
+                self.converged = true;
+                self.converge_time_s = Some(self.elapsed_s - self.engaged_at_s);
+                self.torque_at_converge_nm = tau;
+                self.rate_rad_s = [0.0; LEG_COUNT];
+            }
+        }
+
+        LegTargets {
+            angle_rad: self.target_rad,
+            velocity_rad_s: self.rate_rad_s,
+        }
+    }
+
+    fn status(&self) -> BehaviorStatus {
+        BehaviorStatus {
+            converged: self.converged,
+            converge_time_s: self.converge_time_s,
+            reengagements: self.reengagements,
+            ..BehaviorStatus::default()
+        }
+    }
+
+    fn set_config(&mut self, cfg: &Config) {
+        self.cfg = cfg.reactive_stand.clone();
+        self.joint_limit_rad = cfg.robot.joint_limit_rad;
+        self.filter.set_tau(cfg.reactive_stand.filter_tau_s);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::behavior::stand::tests::obs_at;
+
+    fn cfg() -> Config {
+        let mut c = Config::default();
+        c.reactive_stand.k_mean = 1.0;
+        c.reactive_stand.k_diff = 1.0;
+        c.reactive_stand.rate_max_rad_s = 0.35;
+        c.reactive_stand.deadband_rad_s = 0.0;
+        c
+    }
+
+    #[test]
+    fn mean_term_moves_with_the_motor_torque() {
+        let c = cfg();
+        // All legs push −θ equally (nose-up slope: motors push the toes back/downhill).
+        let w = ReactiveStand::law(&c.reactive_stand, &[-0.2; 6], &[true; 6]);
+        for x in w {
+            assert!((x - (-0.2)).abs() < 1e-12, "{w:?}");
+        }
+        let w = ReactiveStand::law(&c.reactive_stand, &[0.1; 6], &[true; 6]);
+        assert!(w.iter().all(|x| (x - 0.1).abs() < 1e-12));
+    }
+
+    #[test]
+    fn difference_term_relaxes_the_leg_that_fights() {
+        let c = cfg();
+        // Zero mean; leg 2 pushes +θ harder than the rest, leg 5 pushes −θ.
+        let tau = [0.0, 0.0, 0.3, 0.0, 0.0, -0.3];
+        let w = ReactiveStand::law(&c.reactive_stand, &tau, &[true; 6]);
+        // τ_2 − mean(others) = 0.3 − (−0.3/5) = 0.36 → ω = −0.36 → saturated −0.35.
+        assert!((w[2] - (-0.35)).abs() < 1e-12, "{w:?}");
+        assert!((w[5] - 0.35).abs() < 1e-12, "{w:?}");
+        // Others: τ_k − mean(others) = 0 − 0/5 = 0.
+        for k in [0, 1, 3, 4] {
+            assert!(w[k].abs() < 1e-12, "{w:?}");
+        }
+        // Unsaturated value: κ_d·(τ_k − mean of the other five).
+        let tau = [0.1, 0.0, 0.0, 0.0, 0.0, 0.0];
+        let w = ReactiveStand::law(&c.reactive_stand, &tau, &[true; 6]);
+        let expect0 = 1.0 * 0.1 / 6.0 - 1.0 * 0.1;
+        let expect1 = 1.0 * 0.1 / 6.0 + 1.0 * 0.1 / 5.0;
+        assert!((w[0] - expect0).abs() < 1e-12 && (w[1] - expect1).abs() < 1e-12);
+    }
+
+    #[test]
+    fn saturation_and_offline_legs() {
+        let c = cfg();
+        let w = ReactiveStand::law(&c.reactive_stand, &[5.0; 6], &[true; 6]);
+        assert!(w.iter().all(|x| (*x - 0.35).abs() < 1e-12));
+        let w = ReactiveStand::law(&c.reactive_stand, &[-5.0; 6], &[true; 6]);
+        assert!(w.iter().all(|x| (*x + 0.35).abs() < 1e-12));
+        // An offline leg neither moves nor counts in the means.
+        let mut online = [true; 6];
+        online[3] = false;
+        let tau = [0.1, 0.1, 0.1, 9.0, 0.1, 0.1];
+        let w = ReactiveStand::law(&c.reactive_stand, &tau, &online);
+        assert_eq!(w[3], 0.0);
+        for k in [0, 1, 2, 4, 5] {
+            assert!((w[k] - 0.1).abs() < 1e-12, "{w:?}");
+        }
+    }
+
+    #[test]
+    fn deadband_holds_small_rates() {
+        let mut c = cfg();
+        c.reactive_stand.deadband_rad_s = 0.05;
+        let w = ReactiveStand::law(&c.reactive_stand, &[0.02; 6], &[true; 6]);
+        assert_eq!(w, [0.0; 6]);
+    }
+
+    /// A toy plant: leg torque = stiffness·(θ_eq − θ*), a constant load pulling each leg toward
+    /// its own equilibrium angle. The law must drive θ* to θ_eq (torque → 0), monotonically.
+    fn toy_run(c: &Config, eq: [f64; 6], secs: f64) -> (ReactiveStand, Vec<f64>) {
+        let k_nm_per_rad = 3.0;
+        let torque = |t: &[f64; 6]| -> [f64; 6] { std::array::from_fn(|k| k_nm_per_rad * (eq[k] - t[k])) };
+        let mut obs = obs_at([0.0; 6]);
+        obs.torque_nm = torque(&[0.0; 6]);
+        let mut b = ReactiveStand::new(c, &obs);
+        let dt = 0.005;
+        let mut cost = Vec::new();
+        for i in 0..(secs / dt) as usize {
+            obs.time_s = i as f64 * dt;
+            obs.torque_nm = torque(&b.targets());
+            obs.angle_rad = b.targets();
+            b.step(&obs, dt);
+            cost.push(obs.torque_nm.iter().map(|t| t * t).sum());
+        }
+        (b, cost)
+    }
+
+    #[test]
+    fn converges_on_a_toy_plant_and_reports_it() {
+        let c = cfg();
+        let eq = [0.2, 0.25, 0.15, 0.3, 0.2, 0.22];
+        let (b, cost) = toy_run(&c, eq, 6.0);
+        for k in 0..6 {
+            assert!((b.targets()[k] - eq[k]).abs() < 0.06, "{:?}", b.targets());
+        }
+        assert!(cost.last().copied().unwrap_or(1.0) < 0.01 * cost[0]);
+        let s = b.status();
+        assert!(s.converged, "{s:?}");
+        let t = s.converge_time_s.unwrap_or(f64::INFINITY);
+        assert!(t > c.reactive_stand.converge_hold_s && t < 5.0, "{t}");
+        assert_eq!(s.reengagements, 0);
+        // Held still once converged.
+        assert!(b.rates_rad_s().iter().all(|w| *w == 0.0));
+    }
+
+    #[test]
+    fn joint_limit_is_respected() {
+        let c = cfg();
+        let lim = c.robot.joint_limit_rad;
+        // Equilibria far outside the range: legs stop at the limit and it converges as stalled.
+        let (b, _) = toy_run(&c, [1.2, 1.0, 1.1, -1.2, -1.0, 0.9], 8.0);
+        for (k, t) in b.targets().iter().enumerate() {
+            assert!(t.abs() <= lim + 1e-12, "{k} {t}");
+        }
+        assert!((b.targets()[0] - lim).abs() < 1e-9);
+        assert!((b.targets()[3] + lim).abs() < 1e-9);
+        assert!(b.status().converged, "stalled at the limit counts as converged");
+    }
+
+    #[test]
+    fn start_outside_the_range_is_brought_in_at_the_rate_limit() {
+        let c = cfg();
+        let mut obs = obs_at([0.9; 6]);
+        obs.torque_nm = [0.0; 6];
+        let mut b = ReactiveStand::new(&c, &obs);
+        let out = b.step(&obs, 0.005);
+        let step = c.reactive_stand.rate_max_rad_s * 0.005;
+        for a in out.angle_rad {
+            assert!((a - (0.9 - step)).abs() < 1e-12, "{out:?}");
+        }
+        for _ in 0..2000 {
+            b.step(&obs, 0.005);
+        }
+        for a in b.targets() {
+            assert!((a - c.robot.joint_limit_rad).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn range_is_centred_on_the_nearest_turn_after_walking() {
+        let c = cfg();
+        let tau = std::f64::consts::TAU;
+        let mut obs = obs_at([-2.0 * tau + 0.1; 6]);
+        obs.torque_nm = [-5.0; 6];
+        let mut b = ReactiveStand::new(&c, &obs);
+        for _ in 0..1000 {
+            b.step(&obs, 0.005);
+        }
+        for a in b.targets() {
+            assert!((a - (-2.0 * tau - c.robot.joint_limit_rad)).abs() < 1e-9, "{a}");
+        }
+    }
+
+    #[test]
+    fn reengages_after_a_disturbance() {
+        let c = cfg();
+        let dt = 0.005;
+        let mut obs = obs_at([0.0; 6]);
+        obs.torque_nm = [0.01; 6];
+        let mut b = ReactiveStand::new(&c, &obs);
+        for _ in 0..400 {
+            b.step(&obs, dt);
+        }
+        assert!(b.status().converged);
+        let held = b.targets();
+        // Small noise below the re-engage threshold: nothing moves.
+        for i in 0..400 {
+            obs.torque_nm = [if i % 2 == 0 { 0.1 } else { -0.1 }; 6];
+            let out = b.step(&obs, dt);
+            assert_eq!(out.angle_rad, held);
+        }
+        assert!(b.status().converged);
+        // A push: leg 1 now carries 1 N·m.
+        obs.torque_nm = [0.0, 1.0, 0.0, 0.0, 0.0, 0.0];
+        for _ in 0..40 {
+            b.step(&obs, dt);
+        }
+        let s = b.status();
+        assert!(!s.converged && s.reengagements == 1, "{s:?}");
+        assert!(b.targets()[1] != held[1]);
+        // Disturbance gone → converges again.
+        obs.torque_nm = [0.0; 6];
+        for _ in 0..400 {
+            b.step(&obs, dt);
+        }
+        let s = b.status();
+        assert!(s.converged && s.reengagements == 1, "{s:?}");
+    }
+
+    #[test]
+    fn live_retune_takes_effect() {
+        let mut c = cfg();
+        let mut obs = obs_at([0.0; 6]);
+        obs.torque_nm = [-0.1; 6];
+        let mut b = ReactiveStand::new(&c, &obs);
+        b.step(&obs, 0.005);
+        let r1 = b.rates_rad_s()[0];
+        c.reactive_stand.k_mean = 2.0;
+        b.set_config(&c);
+        b.step(&obs, 0.005);
+        let r2 = b.rates_rad_s()[0];
+        assert!((r1 + 0.1).abs() < 1e-9 && (r2 + 0.2).abs() < 1e-9, "{r1} {r2}");
+    }
+}

@@ -1,0 +1,198 @@
+//! Open-loop stand: the paper's "normal" stand and the baseline every result is compared against.
+//!
+//! Every leg goes from where it is to `stand.angle_rad` along a minimum-jerk ramp lasting
+//! `stand.duration_s`, then holds that angle forever. Nothing is measured: whatever the terrain
+//! does to the leg torques, the position servos fight it — which is exactly the cost the reactive
+//! stand removes.
+
+use super::filter::{Ramp6, nearest_equivalent};
+use super::{Behavior, BehaviorKind, BehaviorStatus, LegTargets, Observation};
+use crate::config::{Config, LEG_COUNT};
+
+/// A minimum-jerk move of all legs to one common pose, then a hold (shared by sit and stand).
+#[derive(Debug, Clone)]
+pub struct PoseRamp {
+    pose_rad: f64,
+    duration_s: f64,
+    ramp: Ramp6,
+}
+
+impl PoseRamp {
+    /// Start from the measured angles. Each leg goes to the copy of `pose_rad` (mod 2π) nearest
+    /// to it, so a stand after walking (unwrapped angles, many turns) does not unwind the turns.
+    pub fn new(pose_rad: f64, duration_s: f64, start: &[f64; LEG_COUNT]) -> PoseRamp {
+        let end = std::array::from_fn(|k| nearest_equivalent(pose_rad, start[k]));
+        PoseRamp {
+            pose_rad,
+            duration_s,
+            ramp: Ramp6::new(*start, end, duration_s),
+        }
+    }
+
+    /// Change pose or duration live: a changed pose starts a new ramp from the current target
+    /// (so a PARAM_SET never makes a leg jump).
+    pub fn retarget(&mut self, pose_rad: f64, duration_s: f64) {
+        if pose_rad == self.pose_rad && duration_s == self.duration_s {
+            return;
+        }
+        let (now, _) = self.ramp.sample();
+        let end = std::array::from_fn(|k| nearest_equivalent(pose_rad, now[k]));
+        self.pose_rad = pose_rad;
+        self.duration_s = duration_s;
+        self.ramp = Ramp6::new(now, end, duration_s);
+    }
+
+    /// The final pose of each leg.
+    pub fn end(&self) -> [f64; LEG_COUNT] {
+        self.ramp.end
+    }
+
+    /// The ramp has reached its end.
+    pub fn done(&self) -> bool {
+        self.ramp.done()
+    }
+
+    /// Advance by one cycle and return the targets.
+    pub fn advance(&mut self, dt_s: f64) -> LegTargets {
+        let (angle_rad, velocity_rad_s) = self.ramp.advance(dt_s);
+        LegTargets {
+            angle_rad,
+            velocity_rad_s,
+        }
+    }
+}
+
+/// The open-loop stand behavior.
+#[derive(Debug, Clone)]
+pub struct Stand {
+    ramp: PoseRamp,
+}
+
+impl Stand {
+    pub fn new(cfg: &Config, start: &Observation) -> Stand {
+        Stand {
+            ramp: PoseRamp::new(cfg.stand.angle_rad, cfg.stand.duration_s, &start.angle_rad),
+        }
+    }
+
+    /// The standing pose each leg ends in.
+    pub fn pose(&self) -> [f64; LEG_COUNT] {
+        self.ramp.end()
+    }
+}
+
+impl Behavior for Stand {
+    fn kind(&self) -> BehaviorKind {
+        BehaviorKind::Stand
+    }
+
+    fn step(&mut self, _obs: &Observation, dt_s: f64) -> LegTargets {
+        self.ramp.advance(dt_s)
+    }
+
+    fn status(&self) -> BehaviorStatus {
+        BehaviorStatus {
+            converged: self.ramp.done(),
+            ..BehaviorStatus::default()
+        }
+    }
+
+    fn set_config(&mut self, cfg: &Config) {
+        self.ramp.retarget(cfg.stand.angle_rad, cfg.stand.duration_s);
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use std::f64::consts::TAU;
+
+    pub(crate) fn obs_at(angle_rad: [f64; LEG_COUNT]) -> Observation {
+        Observation {
+            time_s: 0.0,
+            angle_rad,
+            velocity_rad_s: [0.0; LEG_COUNT],
+            torque_nm: [0.0; LEG_COUNT],
+            online: [true; LEG_COUNT],
+        }
+    }
+
+    #[test]
+    fn stand_ramps_to_the_pose_at_the_duration_and_holds() {
+        let mut cfg = Config::default();
+        cfg.stand.angle_rad = 0.1;
+        cfg.stand.duration_s = 1.5;
+        let start = [1.6, 1.5, 1.7, 1.6, 1.6, 1.4];
+        let obs = obs_at(start);
+        let mut b = Stand::new(&cfg, &obs);
+        let dt = 0.005;
+        let mut prev = start;
+        let mut t = 0.0;
+        while t < 1.5 - 1e-9 {
+            let out = b.step(&obs, dt);
+            t += dt;
+            for k in 0..LEG_COUNT {
+                // Monotone toward the pose, never past it.
+                assert!(out.angle_rad[k] <= prev[k] + 1e-12);
+                assert!(out.angle_rad[k] >= 0.1 - 1e-12);
+                assert!(out.velocity_rad_s[k] <= 1e-12);
+            }
+            prev = out.angle_rad;
+        }
+        for a in prev {
+            assert!((a - 0.1).abs() < 1e-9, "{prev:?}");
+        }
+        assert!(b.status().converged);
+        for _ in 0..1000 {
+            let out = b.step(&obs, dt);
+            assert_eq!(out.angle_rad, [0.1; 6]);
+            assert_eq!(out.velocity_rad_s, [0.0; 6]);
+        }
+    }
+
+    #[test]
+    fn stand_is_smooth_no_jump_at_start() {
+        let cfg = Config::default();
+        let start = [1.6; 6];
+        let mut b = Stand::new(&cfg, &obs_at(start));
+        let out = b.step(&obs_at(start), 0.005);
+        for k in 0..LEG_COUNT {
+            assert!((out.angle_rad[k] - start[k]).abs() < 1e-4);
+            assert!(out.velocity_rad_s[k].abs() < 0.05);
+        }
+    }
+
+    #[test]
+    fn stand_after_walking_goes_to_the_nearest_copy() {
+        let cfg = Config::default();
+        let start = [-12.3, -12.6, -9.5, -12.4, -9.3, -12.0];
+        let mut b = Stand::new(&cfg, &obs_at(start));
+        let mut out = b.step(&obs_at(start), 0.005);
+        for _ in 0..400 {
+            out = b.step(&obs_at(start), 0.005);
+        }
+        for k in 0..LEG_COUNT {
+            let r = out.angle_rad[k] / TAU;
+            assert!((r - r.round()).abs() < 1e-9, "{out:?}");
+            assert!((out.angle_rad[k] - start[k]).abs() <= TAU / 2.0 + 1e-9);
+        }
+    }
+
+    #[test]
+    fn retuning_the_pose_moves_smoothly() {
+        let mut cfg = Config::default();
+        let obs = obs_at([0.0; 6]);
+        let mut b = Stand::new(&cfg, &obs);
+        for _ in 0..400 {
+            b.step(&obs, 0.005);
+        }
+        cfg.stand.angle_rad = 0.2;
+        b.set_config(&cfg);
+        let first = b.step(&obs, 0.005);
+        assert!(first.angle_rad[0] < 0.01);
+        for _ in 0..400 {
+            b.step(&obs, 0.005);
+        }
+        assert!((b.step(&obs, 0.005).angle_rad[0] - 0.2).abs() < 1e-9);
+    }
+}

@@ -1,0 +1,265 @@
+//! Safety stage, pure: every behavior's output passes through here before it reaches the drives
+//! (ros2_control's "limits as their own stage").
+//!
+//! In order:
+//! 1. non-finite targets are replaced by the previous target (a behavior bug must not reach a
+//!    motor);
+//! 2. joint limits: standing behaviors keep |θ| ≤ `robot.joint_limit_rad` (paper: the standing
+//!    range U). Walking recirculates the legs, so its angle is unbounded; sit folds the legs
+//!    beyond the standing range by design;
+//! 3. rate limit: a target may move at most `safety.max_leg_rate_rad_s · derate · dt` per cycle
+//!    and the velocity feed-forward is clamped to the same speed — a behavior cannot ask for a
+//!    jump, and a hot motor moves more slowly (less acceleration current);
+//! 4. stale feedback → hold: a leg without fresh feedback keeps its previous target with zero
+//!    feed-forward, because moving an axis whose position we cannot see is blind.
+//!
+//! The torque/current limit is enforced by the drives themselves (`drive.current_limit_a`); this
+//! stage computes the derated current limit to send them ([`SafetyOutput::current_limit_a`]).
+
+use crate::behavior::{BehaviorKind, LegTargets};
+use crate::config::{Config, LEG_COUNT};
+
+/// What the safety stage changed this cycle (for telemetry and tests).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct SafetyReport {
+    /// Legs whose target was clamped to the joint limit.
+    pub joint_limited: [bool; LEG_COUNT],
+    /// Legs whose target change was rate-limited.
+    pub rate_limited: [bool; LEG_COUNT],
+    /// Legs held because their feedback is stale.
+    pub held: [bool; LEG_COUNT],
+    /// Legs whose target was not a finite number.
+    pub non_finite: [bool; LEG_COUNT],
+}
+
+/// Result of one pass.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SafetyOutput {
+    pub targets: LegTargets,
+    /// Current limit the drives should use now, A (`drive.current_limit_a · derate`).
+    pub current_limit_a: f64,
+    pub report: SafetyReport,
+}
+
+/// Limits taken from the config.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SafetyLimits {
+    pub joint_limit_rad: f64,
+    pub max_rate_rad_s: f64,
+    pub current_limit_a: f64,
+    pub derate_min_fraction: f64,
+}
+
+impl SafetyLimits {
+    pub fn from_config(cfg: &Config) -> SafetyLimits {
+        SafetyLimits {
+            joint_limit_rad: cfg.robot.joint_limit_rad,
+            max_rate_rad_s: cfg.safety.max_leg_rate_rad_s,
+            current_limit_a: cfg.drive.current_limit_a,
+            derate_min_fraction: cfg.safety.derate_min_fraction,
+        }
+    }
+}
+
+/// The stage's state: the last targets it let through.
+#[derive(Debug, Clone)]
+pub struct SafetyStage {
+    limits: SafetyLimits,
+    last: Option<[f64; LEG_COUNT]>,
+}
+
+/// Does this behavior live inside the standing joint range?
+pub fn joint_limited(kind: BehaviorKind) -> bool {
+    kind.is_stand()
+}
+
+impl SafetyStage {
+    pub fn new(cfg: &Config) -> SafetyStage {
+        SafetyStage {
+            limits: SafetyLimits::from_config(cfg),
+            last: None,
+        }
+    }
+
+    pub fn set_config(&mut self, cfg: &Config) {
+        self.limits = SafetyLimits::from_config(cfg);
+    }
+
+    pub fn limits(&self) -> &SafetyLimits {
+        &self.limits
+    }
+
+    /// Forget the previous targets: the next pass starts from the measured angles (after arming,
+    /// a fault hold or any time the drives were not following our targets).
+    pub fn reset(&mut self) {
+        self.last = None;
+    }
+
+    /// The targets last let through, if any.
+    pub fn last_targets(&self) -> Option<&[f64; LEG_COUNT]> {
+        self.last.as_ref()
+    }
+
+    /// Filter one cycle's targets.
+    ///
+    /// `measured_rad` seeds the rate limiter after a reset; `fresh[k]` is false for a leg whose
+    /// feedback is stale; `derate` ∈ (0, 1] scales speed and current limit.
+    pub fn apply(
+        &mut self,
+        kind: BehaviorKind,
+        wanted: &LegTargets,
+        measured_rad: &[f64; LEG_COUNT],
+        fresh: &[bool; LEG_COUNT],
+        derate: f64,
+        dt_s: f64,
+    ) -> SafetyOutput {
+        let derate = if derate.is_finite() {
+            derate.clamp(self.limits.derate_min_fraction.max(1e-3), 1.0)
+        } else {
+            self.limits.derate_min_fraction.max(1e-3)
+        };
+        let prev = *self.last.get_or_insert(*measured_rad);
+        let max_rate = self.limits.max_rate_rad_s * derate;
+        let max_step = max_rate * dt_s.max(0.0);
+        let lim = self.limits.joint_limit_rad;
+        let mut report = SafetyReport::default();
+        let mut out = LegTargets::hold(prev);
+        for k in 0..LEG_COUNT {
+            if !fresh[k] {
+                report.held[k] = true;
+                out.angle_rad[k] = prev[k];
+                out.velocity_rad_s[k] = 0.0;
+                continue;
+            }
+            let mut th = wanted.angle_rad[k];
+            let mut vff = wanted.velocity_rad_s[k];
+            if !th.is_finite() {
+                report.non_finite[k] = true;
+                th = prev[k];
+            }
+            if !vff.is_finite() {
+                report.non_finite[k] = true;
+                vff = 0.0;
+            }
+            if joint_limited(kind) && th.abs() > lim {
+                report.joint_limited[k] = true;
+                th = th.clamp(-lim, lim);
+            }
+            let step = th - prev[k];
+            if step.abs() > max_step {
+                report.rate_limited[k] = true;
+                th = prev[k] + max_step.copysign(step);
+            }
+            out.angle_rad[k] = th;
+            out.velocity_rad_s[k] = vff.clamp(-max_rate, max_rate);
+        }
+        self.last = Some(out.angle_rad);
+        SafetyOutput {
+            targets: out,
+            current_limit_a: self.limits.current_limit_a * derate,
+            report,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const DT: f64 = 0.005;
+
+    fn stage() -> SafetyStage {
+        SafetyStage::new(&Config::default())
+    }
+
+    #[test]
+    fn joint_limit_applies_to_standing_only() {
+        let mut s = stage();
+        let lim = 30f64.to_radians();
+        let zero = [0.0; LEG_COUNT];
+        // Start at the limit so the rate limiter is not what clamps.
+        let start = [lim; LEG_COUNT];
+        let wanted = LegTargets::hold([0.9; LEG_COUNT]);
+        let o = s.apply(BehaviorKind::ReactiveStand, &wanted, &start, &[true; 6], 1.0, DT);
+        assert!(o.targets.angle_rad.iter().all(|&a| (a - lim).abs() < 1e-12));
+        assert!(o.report.joint_limited.iter().all(|&b| b));
+        // Walking may go past the standing range (rate-limited only).
+        let mut s = stage();
+        let o = s.apply(BehaviorKind::Walk, &LegTargets::hold([0.01; 6]), &zero, &[true; 6], 1.0, DT);
+        assert_eq!(o.targets.angle_rad, [0.01; 6]);
+        let mut s = stage();
+        let o = s.apply(BehaviorKind::Walk, &wanted, &start, &[true; 6], 1.0, DT);
+        assert!(o.targets.angle_rad.iter().all(|&a| a > lim));
+        assert!(!o.report.joint_limited[0]);
+    }
+
+    #[test]
+    fn rate_limit_bounds_each_step_and_feed_forward() {
+        let mut s = stage(); // 25 rad/s · 5 ms = 0.125 rad per cycle
+        let zero = [0.0; LEG_COUNT];
+        let mut wanted = LegTargets::hold([2.0; LEG_COUNT]);
+        wanted.velocity_rad_s = [100.0; LEG_COUNT];
+        let o = s.apply(BehaviorKind::Walk, &wanted, &zero, &[true; 6], 1.0, DT);
+        assert!((o.targets.angle_rad[0] - 0.125).abs() < 1e-12);
+        assert_eq!(o.targets.velocity_rad_s[0], 25.0);
+        assert!(o.report.rate_limited[0]);
+        // The limiter integrates from its own last output, not from the measurement.
+        let o = s.apply(BehaviorKind::Walk, &wanted, &zero, &[true; 6], 1.0, DT);
+        assert!((o.targets.angle_rad[0] - 0.25).abs() < 1e-12);
+        // Derated to 0.5: half the step.
+        let o = s.apply(BehaviorKind::Walk, &wanted, &zero, &[true; 6], 0.5, DT);
+        assert!((o.targets.angle_rad[0] - 0.3125).abs() < 1e-12);
+        assert!((o.current_limit_a - 5.0).abs() < 1e-12);
+        // Backwards too.
+        let o = s.apply(BehaviorKind::Walk, &LegTargets::hold([-5.0; 6]), &zero, &[true; 6], 1.0, DT);
+        assert!((o.targets.angle_rad[0] - 0.1875).abs() < 1e-12);
+    }
+
+    #[test]
+    fn derate_is_floored() {
+        let mut s = stage();
+        let o = s.apply(BehaviorKind::Stand, &LegTargets::hold([0.0; 6]), &[0.0; 6], &[true; 6], 0.0, DT);
+        assert!((o.current_limit_a - 3.0).abs() < 1e-12, "floor 0.3 · 10 A");
+        let o = s.apply(BehaviorKind::Stand, &LegTargets::hold([0.0; 6]), &[0.0; 6], &[true; 6], f64::NAN, DT);
+        assert!((o.current_limit_a - 3.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn stale_leg_is_held() {
+        let mut s = stage();
+        let start = [0.1; LEG_COUNT];
+        s.apply(BehaviorKind::Stand, &LegTargets::hold(start), &start, &[true; 6], 1.0, DT);
+        let mut fresh = [true; LEG_COUNT];
+        fresh[2] = false;
+        let mut wanted = LegTargets::hold([0.15; LEG_COUNT]);
+        wanted.velocity_rad_s = [1.0; LEG_COUNT];
+        let o = s.apply(BehaviorKind::Stand, &wanted, &start, &fresh, 1.0, DT);
+        assert_eq!(o.targets.angle_rad[2], 0.1);
+        assert_eq!(o.targets.velocity_rad_s[2], 0.0);
+        assert!(o.report.held[2]);
+        assert_eq!(o.targets.angle_rad[1], 0.15);
+        assert_eq!(o.targets.velocity_rad_s[1], 1.0);
+    }
+
+    #[test]
+    fn non_finite_targets_never_pass() {
+        let mut s = stage();
+        let start = [0.2; LEG_COUNT];
+        let mut wanted = LegTargets::hold(start);
+        wanted.angle_rad[0] = f64::NAN;
+        wanted.velocity_rad_s[1] = f64::INFINITY;
+        let o = s.apply(BehaviorKind::Walk, &wanted, &start, &[true; 6], 1.0, DT);
+        assert_eq!(o.targets.angle_rad[0], 0.2);
+        assert_eq!(o.targets.velocity_rad_s[1], 0.0);
+        assert!(o.report.non_finite[0] && o.report.non_finite[1]);
+    }
+
+    #[test]
+    fn reset_reseeds_from_measurement() {
+        let mut s = stage();
+        s.apply(BehaviorKind::Stand, &LegTargets::hold([0.0; 6]), &[0.0; 6], &[true; 6], 1.0, DT);
+        s.reset();
+        let o = s.apply(BehaviorKind::Stand, &LegTargets::hold([0.45; 6]), &[0.4; 6], &[true; 6], 1.0, DT);
+        assert_eq!(o.targets.angle_rad, [0.45; 6]);
+    }
+}

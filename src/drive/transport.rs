@@ -1,0 +1,301 @@
+//! CAN transports behind one non-blocking trait, chosen by `can.interface` alone:
+//! `sim` (the simulator's in-process bus), `socketcan:IFACE` (Linux SocketCAN) and
+//! `socketcand://HOST:PORT/CHANNEL` (TCP, see [`super::socketcand`]).
+//!
+//! Every call returns at once: the control loop polls `recv` until it yields `None` and never
+//! waits on a socket.
+
+use super::error::DriveError;
+use super::frame::CanFrame;
+use super::socketcand::{SocketcandConfig, SocketcandTransport};
+use crate::config::{CanConfig, CanInterface};
+use crate::sim::bus::{SimBus, SimPort};
+use std::time::Duration;
+
+/// Health of a transport's link, for status and the outage tests.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct LinkStatus {
+    pub connected: bool,
+    /// Successful re-connections after a lost link.
+    pub reconnects: u64,
+    /// Established links that were lost.
+    pub outages: u64,
+    /// Received frames dropped because the receive queue was full.
+    pub rx_dropped: u64,
+    /// Received data the transport could not turn into a frame (counted, dropped).
+    pub malformed: u64,
+    /// The most recent problem, in words (kept after recovery, for the log and status).
+    pub last_error: Option<String>,
+}
+
+/// A CAN link. All methods are non-blocking.
+pub trait CanTransport: Send {
+    /// Queue a frame for the bus. An error means it was not sent (the caller counts it).
+    fn send(&mut self, f: &CanFrame) -> Result<(), DriveError>;
+    /// The next received frame, `Ok(None)` when nothing is waiting.
+    fn recv(&mut self) -> Result<Option<CanFrame>, DriveError>;
+    /// Whether frames can currently flow.
+    fn is_connected(&self) -> bool;
+    /// A name for logs and status, e.g. `socketcan:can0`.
+    fn name(&self) -> String;
+    /// Link health; transports without reconnects report just the connected flag.
+    fn link_status(&self) -> LinkStatus {
+        LinkStatus {
+            connected: self.is_connected(),
+            ..LinkStatus::default()
+        }
+    }
+}
+
+/// How long [`open`] waits for a socketcand server's handshake before giving up.
+pub const SOCKETCAND_OPEN_TIMEOUT: Duration = Duration::from_secs(3);
+
+/// Open the transport `iface` names. `sim` needs the simulator's bus.
+///
+/// A socketcand server must answer the first handshake within [`SOCKETCAND_OPEN_TIMEOUT`]
+/// (a clear start-up error beats a robot that silently never arms); after that, outages are
+/// survived by reconnecting.
+pub fn open(
+    iface: &CanInterface,
+    cfg: &CanConfig,
+    sim_bus: Option<&SimBus>,
+) -> Result<Box<dyn CanTransport>, DriveError> {
+    match iface {
+        CanInterface::Sim => {
+            let bus = sim_bus.ok_or(DriveError::NoSimBus)?;
+            Ok(Box::new(SimTransport::new(bus.attach())))
+        }
+        CanInterface::SocketCan(name) => Ok(Box::new(socketcan_transport::SocketCanTransport::open(
+            name,
+        )?)),
+        CanInterface::Socketcand {
+            host,
+            port,
+            channel,
+        } => {
+            let t = SocketcandTransport::start(SocketcandConfig::new(host, *port, channel, cfg))?;
+            t.wait_connected(SOCKETCAND_OPEN_TIMEOUT)?;
+            Ok(Box::new(t))
+        }
+    }
+}
+
+// ───────────────────────────── sim ─────────────────────────────
+
+/// The simulator's in-process bus.
+pub struct SimTransport {
+    port: SimPort,
+}
+
+impl SimTransport {
+    pub fn new(port: SimPort) -> SimTransport {
+        SimTransport { port }
+    }
+}
+
+impl CanTransport for SimTransport {
+    fn send(&mut self, f: &CanFrame) -> Result<(), DriveError> {
+        self.port.send(*f);
+        Ok(())
+    }
+
+    fn recv(&mut self) -> Result<Option<CanFrame>, DriveError> {
+        Ok(self.port.try_recv())
+    }
+
+    fn is_connected(&self) -> bool {
+        true
+    }
+
+    fn name(&self) -> String {
+        "sim".into()
+    }
+
+    fn link_status(&self) -> LinkStatus {
+        LinkStatus {
+            connected: true,
+            rx_dropped: self.port.overflow_drops(),
+            ..LinkStatus::default()
+        }
+    }
+}
+
+// ───────────────────────────── socketcan ─────────────────────────────
+
+pub use socketcan_transport::{SocketCanTransport, from_socketcan, to_socketcan};
+
+mod socketcan_transport {
+    use super::*;
+    use socketcan::{CanSocket, EmbeddedFrame, Frame as _, Socket};
+    use std::io::ErrorKind;
+
+    /// Our frame → the socketcan crate's standard-id data frame (`None` cannot happen for a
+    /// valid `CanFrame`: 11-bit id, ≤ 8 bytes).
+    pub fn to_socketcan(f: &CanFrame) -> Option<socketcan::CanFrame> {
+        let id = socketcan::StandardId::new(f.raw_id())?;
+        socketcan::CanFrame::new(id, f.payload())
+    }
+
+    /// The socketcan crate's frame → ours. Remote, error and extended-id frames are not
+    /// CANSimple traffic: `None` (the caller counts and drops them).
+    pub fn from_socketcan(f: &socketcan::CanFrame) -> Option<CanFrame> {
+        match f {
+            socketcan::CanFrame::Data(d) => match d.id() {
+                socketcan::Id::Standard(s) => CanFrame::from_raw(s.as_raw(), d.data()),
+                socketcan::Id::Extended(_) => None,
+            },
+            socketcan::CanFrame::Remote(_) | socketcan::CanFrame::Error(_) => None,
+        }
+    }
+
+    /// A Linux SocketCAN raw socket in non-blocking mode. The bitrate is set by the OS
+    /// (`ip link set can0 type can bitrate 1000000`), not here.
+    pub struct SocketCanTransport {
+        iface: String,
+        socket: CanSocket,
+        malformed: u64,
+        last_error: Option<String>,
+    }
+
+    impl SocketCanTransport {
+        pub fn open(iface: &str) -> Result<SocketCanTransport, DriveError> {
+            let err = |e: std::io::Error| DriveError::SocketCan {
+                iface: iface.to_string(),
+                reason: e.to_string(),
+            };
+            let socket = CanSocket::open(iface).map_err(err)?;
+            socket.set_nonblocking(true).map_err(err)?;
+            Ok(SocketCanTransport {
+                iface: iface.to_string(),
+                socket,
+                malformed: 0,
+                last_error: None,
+            })
+        }
+    }
+
+    impl CanTransport for SocketCanTransport {
+        fn send(&mut self, f: &CanFrame) -> Result<(), DriveError> {
+            let Some(frame) = to_socketcan(f) else {
+                return Err(DriveError::Send {
+                    name: self.name(),
+                    reason: format!("cannot convert {f:?}"),
+                });
+            };
+            self.socket.write_frame(&frame).map_err(|e| {
+                self.last_error = Some(e.to_string());
+                DriveError::Send {
+                    name: self.name(),
+                    reason: e.to_string(),
+                }
+            })
+        }
+
+        fn recv(&mut self) -> Result<Option<CanFrame>, DriveError> {
+            // Skip (and count) frames that are not CANSimple data frames.
+            for _ in 0..1024 {
+                match self.socket.read_frame() {
+                    Ok(f) => match from_socketcan(&f) {
+                        Some(ours) => return Ok(Some(ours)),
+                        None => self.malformed += 1,
+                    },
+                    Err(e) if e.kind() == ErrorKind::WouldBlock => return Ok(None),
+                    Err(e) if e.kind() == ErrorKind::Interrupted => {}
+                    Err(e) => {
+                        self.last_error = Some(e.to_string());
+                        return Err(DriveError::Recv {
+                            name: self.name(),
+                            reason: e.to_string(),
+                        });
+                    }
+                }
+            }
+            Ok(None)
+        }
+
+        fn is_connected(&self) -> bool {
+            true
+        }
+
+        fn name(&self) -> String {
+            format!("socketcan:{}", self.iface)
+        }
+
+        fn link_status(&self) -> LinkStatus {
+            LinkStatus {
+                connected: true,
+                malformed: self.malformed,
+                last_error: self.last_error.clone(),
+                ..LinkStatus::default()
+            }
+        }
+    }
+
+    #[cfg(test)]
+    mod tests {
+        use super::*;
+        use socketcan::{CanDataFrame, CanRemoteFrame, ExtendedId, StandardId};
+
+        #[test]
+        fn data_frames_convert_both_ways() {
+            for (id, data) in [
+                (0u16, &[][..]),
+                (0x7FF, &[1, 2, 3, 4, 5, 6, 7, 8][..]),
+                (0x2C, &[0xDE, 0xAD][..]),
+            ] {
+                let ours = CanFrame::from_raw(id, data).unwrap();
+                let theirs = to_socketcan(&ours).unwrap();
+                assert!(matches!(theirs, socketcan::CanFrame::Data(_)));
+                assert_eq!(theirs.raw_id(), id as u32);
+                assert_eq!(theirs.data(), data);
+                assert!(!theirs.is_extended());
+                assert_eq!(from_socketcan(&theirs), Some(ours));
+            }
+        }
+
+        #[test]
+        fn non_cansimple_frames_are_refused() {
+            let ext = CanDataFrame::new(ExtendedId::new(0x123).unwrap(), &[1]).unwrap();
+            assert_eq!(from_socketcan(&socketcan::CanFrame::Data(ext)), None);
+            let rtr = CanRemoteFrame::new_remote(StandardId::new(0x21).unwrap(), 8).unwrap();
+            assert_eq!(from_socketcan(&socketcan::CanFrame::Remote(rtr)), None);
+        }
+
+        #[test]
+        fn opening_a_missing_interface_is_an_error_not_a_panic() {
+            match SocketCanTransport::open("nocan7") {
+                Err(DriveError::SocketCan { iface, .. }) => assert_eq!(iface, "nocan7"),
+                Err(e) => panic!("unexpected error {e}"),
+                Ok(_) => panic!("nocan7 exists?"),
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sim_transport_moves_frames_between_ports() {
+        let bus = SimBus::new();
+        let mut a = open(&CanInterface::Sim, &CanConfig::default(), Some(&bus)).unwrap();
+        let other = bus.attach();
+        let f = CanFrame::from_raw(0x21, &[1, 2]).unwrap();
+        a.send(&f).unwrap();
+        assert_eq!(other.try_recv(), Some(f));
+        assert_eq!(a.recv().unwrap(), None, "a port does not hear itself");
+        other.send(f);
+        assert_eq!(a.recv().unwrap(), Some(f));
+        assert!(a.is_connected());
+        assert_eq!(a.name(), "sim");
+    }
+
+    #[test]
+    fn sim_without_a_bus_is_a_clear_error() {
+        assert!(matches!(
+            open(&CanInterface::Sim, &CanConfig::default(), None),
+            Err(DriveError::NoSimBus)
+        ));
+    }
+}
