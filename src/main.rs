@@ -227,13 +227,27 @@ fn serve(cfg: Config) -> anyhow::Result<()> {
 }
 
 fn sim_drive(cfg: Config, listen: String) -> anyhow::Result<()> {
-    anyhow::bail!(
-        "sim-drive is not available in this build (terrain {}, listen {listen})",
-        cfg.sim.terrain
-    )
+    let rt = runtime()?;
+    rt.block_on(async move {
+        let listener = tokio::net::TcpListener::bind(&listen)
+            .await
+            .map_err(|e| anyhow::anyhow!("cannot listen on {listen}: {e}"))?;
+        hexd::sim::socketcand_server::serve(cfg, listener, shutdown_signal()).await?;
+        Ok(())
+    })
 }
 
 fn bench(which: BenchKind, cfg: &Config, json: Option<PathBuf>) -> anyhow::Result<()> {
-    let _ = (which, cfg, json);
-    anyhow::bail!("bench analysis is not available in this build")
+    let (markdown, value) = match which {
+        BenchKind::Analysis => {
+            let r = hexd::model::grasp::analysis_report(cfg, 121)?;
+            (r.to_markdown(), serde_json::to_value(&r)?)
+        }
+    };
+    println!("{markdown}");
+    if let Some(path) = json {
+        std::fs::write(&path, serde_json::to_string_pretty(&value)? + "\n")
+            .with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    Ok(())
 }

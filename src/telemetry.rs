@@ -164,7 +164,11 @@ impl Telemetry {
 
     /// Advance one control cycle of length `dt_s`.
     pub fn update(&mut self, inputs: &[LegInput; LEG_COUNT], dt_s: f64) {
-        let dt = if dt_s.is_finite() && dt_s > 0.0 { dt_s } else { 0.0 };
+        let dt = if dt_s.is_finite() && dt_s > 0.0 {
+            dt_s
+        } else {
+            0.0
+        };
         let alpha = if self.filter_tau_s > 0.0 {
             1.0 - (-dt / self.filter_tau_s).exp()
         } else {
@@ -175,8 +179,7 @@ impl Telemetry {
         let mut v_sum = 0.0;
         let mut v_n = 0usize;
         let mut i_sum = 0.0;
-        for k in 0..LEG_COUNT {
-            let inp = &inputs[k];
+        for (k, inp) in inputs.iter().enumerate() {
             // An offline axis is unpowered (or at least unknown): count no current for it.
             let iq = if inp.online && inp.iq_a.is_finite() {
                 inp.iq_a
@@ -184,8 +187,12 @@ impl Telemetry {
                 0.0
             };
             let loss = iq * iq * self.resistance_ohm;
-            let tau =
-                model::iq_to_leg_torque_nm(iq, self.directions[k], self.kt_nm_per_a, self.gear_ratio);
+            let tau = model::iq_to_leg_torque_nm(
+                iq,
+                self.directions[k],
+                self.kt_nm_per_a,
+                self.gear_ratio,
+            );
             let leg = &mut self.legs[k];
             leg.torque_nm += alpha * (tau - leg.torque_nm);
             leg.current_a = iq;
@@ -289,7 +296,10 @@ mod tests {
         let legs = t.legs();
         assert!((legs[0].copper_loss_w - 13.52).abs() < 1e-9);
         assert!((legs[3].copper_loss_w - 3.38).abs() < 1e-9);
-        assert!((legs[0].copper_energy_j - 13.52).abs() < 1e-6, "1 s at 13.52 W");
+        assert!(
+            (legs[0].copper_energy_j - 13.52).abs() < 1e-6,
+            "1 s at 13.52 W"
+        );
         let tot = t.totals();
         assert!((tot.copper_loss_w - 16.9).abs() < 1e-9);
         assert!((tot.copper_loss_w_avg - 16.9).abs() < 1e-9);

@@ -385,7 +385,11 @@ fn check_message(node: u8, m: &Message) {
     // Codec → DBC.
     let frame = encode(node, m);
     assert_eq!(frame.raw_id() as u32, lay.id, "{name}: encoded id");
-    assert_eq!(frame.payload().len() as u64, lay.size, "{name}: encoded length");
+    assert_eq!(
+        frame.payload().len() as u64,
+        lay.size,
+        "{name}: encoded length"
+    );
     for (sig, want, _) in &fs {
         let s = &lay.signals[*sig];
         let got = extract(frame.payload(), s);
@@ -447,7 +451,10 @@ fn the_dbc_really_is_what_we_think() {
         },
     );
     let ff = &pos.signals["Vel_FF"];
-    assert_eq!((ff.start_bit, ff.size, ff.signed, ff.factor), (32, 16, true, 0.001));
+    assert_eq!(
+        (ff.start_bit, ff.size, ff.signed, ff.factor),
+        (32, 16, true, 0.001)
+    );
 }
 
 /// Value descriptions of a signal of the axis-0 message with this command id.

@@ -105,12 +105,15 @@ impl Ramp6 {
 
     /// Angles and velocities at the current elapsed time.
     pub fn sample(&self) -> ([f64; LEG_COUNT], [f64; LEG_COUNT]) {
-        let (s, ds) = if self.duration_s <= 0.0 {
+        if self.done() {
+            return (self.end, [0.0; LEG_COUNT]);
+        }
+        let (s, ds) = if self.duration_s <= 0.0 || self.done() {
             (1.0, 0.0)
         } else {
             min_jerk(self.elapsed_s / self.duration_s)
         };
-        let rate = if self.duration_s > 0.0 && self.elapsed_s < self.duration_s {
+        let rate = if self.duration_s > 0.0 && !self.done() {
             ds / self.duration_s
         } else {
             0.0
@@ -126,7 +129,7 @@ impl Ramp6 {
     }
 
     pub fn done(&self) -> bool {
-        self.elapsed_s >= self.duration_s
+        self.elapsed_s >= self.duration_s - 1e-9
     }
 }
 

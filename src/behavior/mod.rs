@@ -8,8 +8,20 @@
 //!   N·m at the leg: τ = direction · Kt · N · Iq. Positive Iq produces positive torque in motor
 //!   turns. At quasi-static equilibrium it balances the load torque the ground puts on the leg.
 
-use crate::config::LEG_COUNT;
+use crate::config::{Config, LEG_COUNT};
 pub use crate::control::api::BehaviorKind;
+
+pub mod filter;
+pub mod reactive_stand;
+pub mod reactive_walk;
+pub mod sit;
+pub mod stand;
+pub mod walk;
+
+pub use reactive_stand::{PauseStand, ReactiveStand};
+pub use sit::Sit;
+pub use stand::Stand;
+pub use walk::{Walk, WalkResume};
 
 /// What a behavior sees each cycle (already converted to leg units).
 #[derive(Debug, Clone, PartialEq)]
@@ -60,4 +72,48 @@ pub trait Behavior: Send {
     fn status(&self) -> BehaviorStatus {
         BehaviorStatus::default()
     }
+    /// Live retuning (PARAM_SET / PATCH /params): take the new gains without restarting.
+    fn set_config(&mut self, _cfg: &Config) {}
+    /// Operator walk command, speed and turn each in −1..=1 (walks only; others ignore it).
+    /// Negative speed walks backward; positive turn turns left (counter-clockwise from above).
+    fn set_walk_command(&mut self, _speed: f64, _turn: f64) {}
+    /// For walks (and a paused walk): what resume needs to continue it.
+    fn walk_resume(&self) -> Option<WalkResume> {
+        None
+    }
+    /// Standing still on all legs (a walk after its stop sequence; always true for the others).
+    fn is_settled(&self) -> bool {
+        true
+    }
+    /// Ramped walk state for telemetry: (speed as a fraction of the full clock rate, turn).
+    fn walk_state(&self) -> (f64, f64) {
+        (0.0, 0.0)
+    }
+}
+
+/// Create a behavior starting from the measured state `start` (nothing jumps: every behavior
+/// begins where the legs are). `resume` continues a paused walk (ignored by the others).
+pub fn make(
+    kind: BehaviorKind,
+    cfg: &Config,
+    start: &Observation,
+    resume: Option<&WalkResume>,
+) -> Box<dyn Behavior> {
+    match kind {
+        BehaviorKind::Sit => Box::new(Sit::new(cfg, start)),
+        BehaviorKind::Stand => Box::new(Stand::new(cfg, start)),
+        BehaviorKind::ReactiveStand => Box::new(ReactiveStand::new(cfg, start)),
+        BehaviorKind::Walk => Box::new(Walk::new(cfg, start, resume)),
+        BehaviorKind::ReactiveWalk => Box::new(reactive_walk::reactive_walk(cfg, start, resume)),
+    }
+}
+
+/// Pause-and-stand: stop the walk in place (the clock brakes and every leg ends in stance, as on a
+/// speed-0 command) and then run the reactive stand from there. The returned behavior reports
+/// the walk's kind while the walk is still stopping (the legs are recirculating: walking limits
+/// apply), then `ReactiveStand`; it keeps the walk's [`WalkResume`] for resume:
+/// `make(r.kind, cfg, obs, Some(&r))` with `r = paused.walk_resume()`.
+/// A behavior that is not a walk is replaced by a reactive stand from `obs` directly.
+pub fn pause(walk: Box<dyn Behavior>, cfg: &Config, obs: &Observation) -> Box<dyn Behavior> {
+    Box::new(PauseStand::new(walk, cfg, obs))
 }

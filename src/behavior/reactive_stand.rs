@@ -54,7 +54,7 @@
 //! picked.
 
 use super::filter::{LowPass6, nearest_equivalent};
-use super::{Behavior, BehaviorKind, BehaviorStatus, LegTargets, Observation};
+use super::{Behavior, BehaviorKind, BehaviorStatus, LegTargets, Observation, WalkResume};
 use crate::config::{Config, LEG_COUNT, ReactiveStandConfig};
 
 /// A leg whose commanded rate is below this counts as "not moving" for convergence, rad/s.
@@ -161,11 +161,9 @@ impl ReactiveStand {
                 // snapped (the limit is a constraint on where we steer, not a jump).
                 let step = self.cfg.rate_max_rad_s * dt_s;
                 if t > hi {
-                    t = (before - step).max(hi).min(t.max(hi));
-                    t = t.min(before.max(hi));
+                    t = if before > hi { (before - step).max(hi) } else { hi };
                 } else if t < lo {
-                    t = (before + step).min(lo).max(t.min(lo));
-                    t = t.max(before.min(lo));
+                    t = if before < lo { (before + step).min(lo) } else { lo };
                 }
                 self.target_rad[k] = t;
             }
@@ -216,7 +214,10 @@ impl Behavior for ReactiveStand {
                 .filter(|k| online[*k])
                 .all(|k| tau[k].abs() < self.cfg.converge_torque_nm);
             let stalled = self.rate_rad_s.iter().all(|w| w.abs() < STALL_RATE_RAD_S);
-            if low_torque || stalled {
+            let inside = (0..LEG_COUNT).all(|k| {
+                (self.target_rad[k] - self.centre_rad[k]).abs() <= self.joint_limit_rad + 1e-9
+            });
+            if inside && (low_torque || stalled) {
                 self.quiet_s += dt_s;
             } else {
                 self.quiet_s = 0.0;
@@ -248,6 +249,109 @@ impl Behavior for ReactiveStand {
         self.cfg = cfg.reactive_stand.clone();
         self.joint_limit_rad = cfg.robot.joint_limit_rad;
         self.filter.set_tau(cfg.reactive_stand.filter_tau_s);
+    }
+}
+
+/// Pause-and-stand (see [`crate::behavior::pause`]): first let the paused walk finish its stop
+/// sequence (legs in stance, standing), then run the reactive stand from that pose.
+///
+/// Why not start the reactive stand mid-stride: one tripod would be in the air, half a turn away
+/// from the ground; the stand's rate limit would take seconds to bring it down and the robot would
+/// stand on three legs meanwhile. The walk's own stop is smooth and takes about two `walk.ramp_s`.
+pub struct PauseStand {
+    walk: Option<Box<dyn Behavior>>,
+    stand: Option<ReactiveStand>,
+    resume: Option<WalkResume>,
+    cfg: Config,
+}
+
+impl PauseStand {
+    pub fn new(mut walk: Box<dyn Behavior>, cfg: &Config, obs: &Observation) -> PauseStand {
+        let resume = walk.walk_resume();
+        if resume.is_some() && !walk.is_settled() {
+            walk.set_walk_command(0.0, 0.0);
+            PauseStand {
+                walk: Some(walk),
+                stand: None,
+                resume,
+                cfg: cfg.clone(),
+            }
+        } else {
+            PauseStand {
+                walk: None,
+                stand: Some(ReactiveStand::new(cfg, obs)),
+                resume,
+                cfg: cfg.clone(),
+            }
+        }
+    }
+
+    /// The reactive stand has started (the walk has stopped).
+    pub fn standing(&self) -> bool {
+        self.stand.is_some()
+    }
+}
+
+impl Behavior for PauseStand {
+    /// While the walk is still stopping this reports the walk's kind, so the safety stage treats
+    /// the recirculating legs as walking (rate limits only, no standing joint range) and the
+    /// telemetry shows the walk ramping down; afterwards `ReactiveStand`.
+    fn kind(&self) -> BehaviorKind {
+        match &self.walk {
+            Some(w) => w.kind(),
+            None => BehaviorKind::ReactiveStand,
+        }
+    }
+
+    fn walk_state(&self) -> (f64, f64) {
+        match &self.walk {
+            Some(w) => w.walk_state(),
+            None => (0.0, 0.0),
+        }
+    }
+
+    fn step(&mut self, obs: &Observation, dt_s: f64) -> LegTargets {
+        if let Some(w) = &mut self.walk {
+            let t = w.step(obs, dt_s);
+            if w.is_settled() {
+                // Start the stand from the walk's final targets, not the measured angles, so the
+                // targets continue without a step.
+                let mut start = obs.clone();
+                start.angle_rad = t.angle_rad;
+                self.stand = Some(ReactiveStand::new(&self.cfg, &start));
+                self.walk = None;
+            }
+            return t;
+        }
+        match &mut self.stand {
+            Some(s) => s.step(obs, dt_s),
+            None => LegTargets::hold(obs.angle_rad),
+        }
+    }
+
+    fn status(&self) -> BehaviorStatus {
+        self.stand
+            .as_ref()
+            .map(|s| s.status())
+            .unwrap_or_default()
+    }
+
+    fn set_config(&mut self, cfg: &Config) {
+        self.cfg = cfg.clone();
+        if let Some(w) = &mut self.walk {
+            w.set_config(cfg);
+        }
+        if let Some(s) = &mut self.stand {
+            s.set_config(cfg);
+        }
+    }
+
+    fn walk_resume(&self) -> Option<WalkResume> {
+        self.resume.clone()
+    }
+
+    fn is_settled(&self) -> bool {
+        self.stand.is_some()
     }
 }
 
@@ -324,19 +428,25 @@ mod tests {
         assert_eq!(w, [0.0; 6]);
     }
 
-    /// A toy plant: leg torque = stiffness·(θ_eq − θ*), a constant load pulling each leg toward
-    /// its own equilibrium angle. The law must drive θ* to θ_eq (torque → 0), monotonically.
-    fn toy_run(c: &Config, eq: [f64; 6], secs: f64) -> (ReactiveStand, Vec<f64>) {
-        let k_nm_per_rad = 3.0;
-        let torque = |t: &[f64; 6]| -> [f64; 6] { std::array::from_fn(|k| k_nm_per_rad * (eq[k] - t[k])) };
-        let mut obs = obs_at([0.0; 6]);
-        obs.torque_nm = torque(&[0.0; 6]);
+    /// A toy quasi-static plant with the paper's structure: the mean of the targets moves freely
+    /// against a gravity-like load (torque G·(eq − mean), which the mean term must climb), the
+    /// differences are locked (a leg commanded ahead of the others pushes harder:
+    /// K_d·(θ*_k − mean), eq. 27). The law must bring every torque to 0, monotonically.
+    fn toy_torque(t: &[f64; 6], eq: f64) -> [f64; 6] {
+        let (g, kd) = (3.0, 40.0);
+        let mean = t.iter().sum::<f64>() / 6.0;
+        std::array::from_fn(|k| g * (eq - mean) + kd * (t[k] - mean))
+    }
+
+    fn toy_run(c: &Config, start: [f64; 6], eq: f64, secs: f64) -> (ReactiveStand, Vec<f64>) {
+        let mut obs = obs_at(start);
+        obs.torque_nm = toy_torque(&start, eq);
         let mut b = ReactiveStand::new(c, &obs);
         let dt = 0.005;
         let mut cost = Vec::new();
         for i in 0..(secs / dt) as usize {
             obs.time_s = i as f64 * dt;
-            obs.torque_nm = torque(&b.targets());
+            obs.torque_nm = toy_torque(&b.targets(), eq);
             obs.angle_rad = b.targets();
             b.step(&obs, dt);
             cost.push(obs.torque_nm.iter().map(|t| t * t).sum());
@@ -347,33 +457,49 @@ mod tests {
     #[test]
     fn converges_on_a_toy_plant_and_reports_it() {
         let c = cfg();
-        let eq = [0.2, 0.25, 0.15, 0.3, 0.2, 0.22];
-        let (b, cost) = toy_run(&c, eq, 6.0);
+        let start = [0.0, 0.02, -0.03, 0.01, 0.0, 0.04];
+        let (b, cost) = toy_run(&c, start, 0.3, 6.0);
+        let t = b.targets();
         for k in 0..6 {
-            assert!((b.targets()[k] - eq[k]).abs() < 0.06, "{:?}", b.targets());
+            assert!((t[k] - 0.3).abs() < 0.05, "{t:?}");
         }
-        assert!(cost.last().copied().unwrap_or(1.0) < 0.01 * cost[0]);
+        assert!(cost.last().copied().unwrap_or(1.0) < 0.01 * cost[0], "{:?}", cost.last());
         let s = b.status();
         assert!(s.converged, "{s:?}");
-        let t = s.converge_time_s.unwrap_or(f64::INFINITY);
-        assert!(t > c.reactive_stand.converge_hold_s && t < 5.0, "{t}");
+        let ct = s.converge_time_s.unwrap_or(f64::INFINITY);
+        assert!(ct > c.reactive_stand.converge_hold_s && ct < 5.0, "{ct}");
         assert_eq!(s.reengagements, 0);
         // Held still once converged.
         assert!(b.rates_rad_s().iter().all(|w| *w == 0.0));
     }
 
     #[test]
+    fn wrong_signs_diverge_on_the_toy_plant() {
+        // The toy plant is only a useful check if it rejects the flipped signs.
+        let start = [0.0, 0.02, -0.03, 0.01, 0.0, 0.04];
+        let mut c = cfg();
+        c.reactive_stand.k_mean = -1.0;
+        let (b, _) = toy_run(&c, start, 0.3, 6.0);
+        assert!(b.targets().iter().sum::<f64>() / 6.0 < 0.0);
+        let mut c = cfg();
+        c.reactive_stand.k_diff = -1.0;
+        let (_, cost) = toy_run(&c, start, 0.3, 6.0);
+        assert!(cost.last().copied().unwrap_or(0.0) > 0.5 * cost[0]);
+    }
+
+    #[test]
     fn joint_limit_is_respected() {
         let c = cfg();
         let lim = c.robot.joint_limit_rad;
-        // Equilibria far outside the range: legs stop at the limit and it converges as stalled.
-        let (b, _) = toy_run(&c, [1.2, 1.0, 1.1, -1.2, -1.0, 0.9], 8.0);
-        for (k, t) in b.targets().iter().enumerate() {
-            assert!(t.abs() <= lim + 1e-12, "{k} {t}");
+        for eq in [1.2, -1.2] {
+            // Equilibrium beyond the range: legs stop at the limit, converged as stalled.
+            let (b, _) = toy_run(&c, [0.0; 6], eq, 8.0);
+            for t in b.targets() {
+                assert!(t.abs() <= lim + 1e-12, "{t}");
+                assert!((t - lim * eq.signum()).abs() < 1e-6, "{t}");
+            }
+            assert!(b.status().converged, "stalled at the limit counts as converged");
         }
-        assert!((b.targets()[0] - lim).abs() < 1e-9);
-        assert!((b.targets()[3] + lim).abs() < 1e-9);
-        assert!(b.status().converged, "stalled at the limit counts as converged");
     }
 
     #[test]

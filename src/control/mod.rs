@@ -1,3 +1,9 @@
 //! The control loop and its pure parts (supervisor, safety stage).
 
 pub mod api;
+pub mod clock;
+pub mod controller;
+pub mod lockstep;
+pub mod runner;
+pub mod safety;
+pub mod supervisor;

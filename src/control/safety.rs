@@ -4,9 +4,10 @@
 //! In order:
 //! 1. non-finite targets are replaced by the previous target (a behavior bug must not reach a
 //!    motor);
-//! 2. joint limits: standing behaviors keep |θ| ≤ `robot.joint_limit_rad` (paper: the standing
-//!    range U). Walking recirculates the legs, so its angle is unbounded; sit folds the legs
-//!    beyond the standing range by design;
+//! 2. joint limits: standing behaviors keep |θ − 2πn| ≤ `robot.joint_limit_rad` (paper: the
+//!    standing range U, about the nearest whole leg turn n since walking recirculates the legs).
+//!    A target already outside the range (standing up from sit) may move in but not further
+//!    out. Walking's angle is unbounded; sit folds the legs beyond the standing range by design;
 //! 3. rate limit: a target may move at most `safety.max_leg_rate_rad_s · derate · dt` per cycle
 //!    and the velocity feed-forward is clamped to the same speed — a behavior cannot ask for a
 //!    jump, and a hot motor moves more slowly (less acceleration current);
@@ -18,6 +19,7 @@
 
 use crate::behavior::{BehaviorKind, LegTargets};
 use crate::config::{Config, LEG_COUNT};
+use std::f64::consts::TAU;
 
 /// What the safety stage changed this cycle (for telemetry and tests).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -141,9 +143,17 @@ impl SafetyStage {
                 report.non_finite[k] = true;
                 vff = 0.0;
             }
-            if joint_limited(kind) && th.abs() > lim {
-                report.joint_limited[k] = true;
-                th = th.clamp(-lim, lim);
+            if joint_limited(kind) {
+                // Relative to the nearest whole leg turn (after walking a leg may stand at
+                // θ ≈ 2π·n), and never tighter than where the previous target already was:
+                // a leg outside the range (sit → stand) may come in but not go further out.
+                let centre = TAU * (prev[k] / TAU).round();
+                let bound = lim.max((prev[k] - centre).abs());
+                let rel = th - centre;
+                if rel.abs() > bound {
+                    report.joint_limited[k] = true;
+                    th = centre + rel.clamp(-bound, bound);
+                }
             }
             let step = th - prev[k];
             if step.abs() > max_step {
@@ -180,12 +190,26 @@ mod tests {
         // Start at the limit so the rate limiter is not what clamps.
         let start = [lim; LEG_COUNT];
         let wanted = LegTargets::hold([0.9; LEG_COUNT]);
-        let o = s.apply(BehaviorKind::ReactiveStand, &wanted, &start, &[true; 6], 1.0, DT);
+        let o = s.apply(
+            BehaviorKind::ReactiveStand,
+            &wanted,
+            &start,
+            &[true; 6],
+            1.0,
+            DT,
+        );
         assert!(o.targets.angle_rad.iter().all(|&a| (a - lim).abs() < 1e-12));
         assert!(o.report.joint_limited.iter().all(|&b| b));
         // Walking may go past the standing range (rate-limited only).
         let mut s = stage();
-        let o = s.apply(BehaviorKind::Walk, &LegTargets::hold([0.01; 6]), &zero, &[true; 6], 1.0, DT);
+        let o = s.apply(
+            BehaviorKind::Walk,
+            &LegTargets::hold([0.01; 6]),
+            &zero,
+            &[true; 6],
+            1.0,
+            DT,
+        );
         assert_eq!(o.targets.angle_rad, [0.01; 6]);
         let mut s = stage();
         let o = s.apply(BehaviorKind::Walk, &wanted, &start, &[true; 6], 1.0, DT);
@@ -211,24 +235,102 @@ mod tests {
         assert!((o.targets.angle_rad[0] - 0.3125).abs() < 1e-12);
         assert!((o.current_limit_a - 5.0).abs() < 1e-12);
         // Backwards too.
-        let o = s.apply(BehaviorKind::Walk, &LegTargets::hold([-5.0; 6]), &zero, &[true; 6], 1.0, DT);
+        let o = s.apply(
+            BehaviorKind::Walk,
+            &LegTargets::hold([-5.0; 6]),
+            &zero,
+            &[true; 6],
+            1.0,
+            DT,
+        );
         assert!((o.targets.angle_rad[0] - 0.1875).abs() < 1e-12);
     }
 
     #[test]
     fn derate_is_floored() {
         let mut s = stage();
-        let o = s.apply(BehaviorKind::Stand, &LegTargets::hold([0.0; 6]), &[0.0; 6], &[true; 6], 0.0, DT);
+        let o = s.apply(
+            BehaviorKind::Stand,
+            &LegTargets::hold([0.0; 6]),
+            &[0.0; 6],
+            &[true; 6],
+            0.0,
+            DT,
+        );
         assert!((o.current_limit_a - 3.0).abs() < 1e-12, "floor 0.3 · 10 A");
-        let o = s.apply(BehaviorKind::Stand, &LegTargets::hold([0.0; 6]), &[0.0; 6], &[true; 6], f64::NAN, DT);
+        let o = s.apply(
+            BehaviorKind::Stand,
+            &LegTargets::hold([0.0; 6]),
+            &[0.0; 6],
+            &[true; 6],
+            f64::NAN,
+            DT,
+        );
         assert!((o.current_limit_a - 3.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn joint_limit_lets_a_leg_come_in_and_wraps_whole_turns() {
+        let lim = 30f64.to_radians();
+        // Standing up from sit (1.6 rad): coming in is fine, going further out is not.
+        let mut s = stage();
+        let sit = [1.6; LEG_COUNT];
+        let o = s.apply(
+            BehaviorKind::Stand,
+            &LegTargets::hold([1.55; 6]),
+            &sit,
+            &[true; 6],
+            1.0,
+            DT,
+        );
+        assert_eq!(o.targets.angle_rad, [1.55; 6]);
+        assert!(!o.report.joint_limited[0]);
+        let o = s.apply(
+            BehaviorKind::Stand,
+            &LegTargets::hold([1.7; 6]),
+            &sit,
+            &[true; 6],
+            1.0,
+            DT,
+        );
+        assert!((o.targets.angle_rad[0] - 1.55).abs() < 1e-12);
+        assert!(o.report.joint_limited[0]);
+        // After walking two turns the range is centred on 4π.
+        let mut s = stage();
+        let c = 2.0 * TAU;
+        let start = [c + 0.4; LEG_COUNT];
+        let o = s.apply(
+            BehaviorKind::ReactiveStand,
+            &LegTargets::hold([c + 0.6; 6]),
+            &start,
+            &[true; 6],
+            1.0,
+            DT,
+        );
+        assert!((o.targets.angle_rad[0] - (c + lim)).abs() < 1e-12);
+        let o = s.apply(
+            BehaviorKind::ReactiveStand,
+            &LegTargets::hold([c + 0.45; 6]),
+            &start,
+            &[true; 6],
+            1.0,
+            DT,
+        );
+        assert!((o.targets.angle_rad[0] - (c + 0.45)).abs() < 1e-12);
     }
 
     #[test]
     fn stale_leg_is_held() {
         let mut s = stage();
         let start = [0.1; LEG_COUNT];
-        s.apply(BehaviorKind::Stand, &LegTargets::hold(start), &start, &[true; 6], 1.0, DT);
+        s.apply(
+            BehaviorKind::Stand,
+            &LegTargets::hold(start),
+            &start,
+            &[true; 6],
+            1.0,
+            DT,
+        );
         let mut fresh = [true; LEG_COUNT];
         fresh[2] = false;
         let mut wanted = LegTargets::hold([0.15; LEG_COUNT]);
@@ -257,9 +359,23 @@ mod tests {
     #[test]
     fn reset_reseeds_from_measurement() {
         let mut s = stage();
-        s.apply(BehaviorKind::Stand, &LegTargets::hold([0.0; 6]), &[0.0; 6], &[true; 6], 1.0, DT);
+        s.apply(
+            BehaviorKind::Stand,
+            &LegTargets::hold([0.0; 6]),
+            &[0.0; 6],
+            &[true; 6],
+            1.0,
+            DT,
+        );
         s.reset();
-        let o = s.apply(BehaviorKind::Stand, &LegTargets::hold([0.45; 6]), &[0.4; 6], &[true; 6], 1.0, DT);
+        let o = s.apply(
+            BehaviorKind::Stand,
+            &LegTargets::hold([0.45; 6]),
+            &[0.4; 6],
+            &[true; 6],
+            1.0,
+            DT,
+        );
         assert_eq!(o.targets.angle_rad, [0.45; 6]);
     }
 }

@@ -98,7 +98,7 @@ pub fn max_control_rate_hz(cfg: &Config) -> f64 {
 /// [`bus_budget`], refused above 80 % (with the figure in the error), warned above 60 %.
 pub fn check_budget(cfg: &Config) -> Result<BusBudget, DriveError> {
     let b = bus_budget(cfg);
-    if !(b.load <= LOAD_LIMIT) {
+    if b.load.is_nan() || b.load > LOAD_LIMIT {
         return Err(DriveError::BusOverload {
             load_pct: b.load * 100.0,
             limit_pct: LOAD_LIMIT * 100.0,

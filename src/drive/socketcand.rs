@@ -222,7 +222,7 @@ pub fn parse_server(elem: &str) -> Result<ServerMsg, ProtocolError> {
                 .ok_or_else(|| ProtocolError::BadFrame(elem.into(), "bad timestamp"))?;
             // Data: contiguous hex (socketcand); tolerate it split into several tokens.
             let hex: String = toks.collect();
-            if hex.len() % 2 != 0 || hex.len() > 16 {
+            if !hex.len().is_multiple_of(2) || hex.len() > 16 {
                 return Err(ProtocolError::BadFrame(elem.into(), "bad data length"));
             }
             let mut data = [0u8; 8];
@@ -271,23 +271,27 @@ pub fn parse_client(elem: &str) -> Result<ClientMsg, ProtocolError> {
             let mut n = 0;
             for tok in toks {
                 if n >= len {
-                    return Err(ProtocolError::BadFrame(elem.into(), "more bytes than length"));
+                    return Err(ProtocolError::BadFrame(
+                        elem.into(),
+                        "more bytes than length",
+                    ));
                 }
                 data[n] = hex_byte(tok)
                     .ok_or_else(|| ProtocolError::BadFrame(elem.into(), "data is not hex"))?;
                 n += 1;
             }
             if n != len {
-                return Err(ProtocolError::BadFrame(elem.into(), "fewer bytes than length"));
+                return Err(ProtocolError::BadFrame(
+                    elem.into(),
+                    "fewer bytes than length",
+                ));
             }
             let frame = CanFrame::from_raw(id, &data[..len])
                 .ok_or_else(|| ProtocolError::BadFrame(elem.into(), "bad frame"))?;
             Ok(ClientMsg::Send(frame))
         }
         "bcmmode" | "controlmode" | "isotpmode" | "add" | "update" | "delete" | "filter"
-        | "subscribe" | "unsubscribe" | "statistics" => {
-            Ok(ClientMsg::Unsupported(cmd.to_string()))
-        }
+        | "subscribe" | "unsubscribe" | "statistics" => Ok(ClientMsg::Unsupported(cmd.to_string())),
         _ => Err(ProtocolError::Unknown(elem.chars().take(64).collect())),
     }
 }
@@ -767,8 +771,7 @@ fn reader_loop(
                 }
             }
         }
-        if shared.stop.load(Ordering::SeqCst) || dead.lock().map(|g| g.is_some()).unwrap_or(true)
-        {
+        if shared.stop.load(Ordering::SeqCst) || dead.lock().map(|g| g.is_some()).unwrap_or(true) {
             return;
         }
         match stream.read(&mut buf) {
@@ -885,7 +888,10 @@ mod tests {
 
     #[test]
     fn parses_client_elements() {
-        assert_eq!(parse_client("open can0"), Ok(ClientMsg::Open("can0".into())));
+        assert_eq!(
+            parse_client("open can0"),
+            Ok(ClientMsg::Open("can0".into()))
+        );
         assert_eq!(parse_client("rawmode"), Ok(ClientMsg::RawMode));
         assert_eq!(parse_client("echo"), Ok(ClientMsg::Echo));
         // python-can writes unpadded lower-case bytes and a hex length.
@@ -943,6 +949,104 @@ mod tests {
             format_frame(&empty, Duration::ZERO),
             "< frame 7FF 0.000000  >"
         );
+    }
+
+    /// Read from a fake server's socket until `want` has been seen (bounded).
+    fn read_until(s: &mut TcpStream, want: &str) {
+        let deadline = Instant::now() + Duration::from_secs(3);
+        let mut got = String::new();
+        let mut buf = [0u8; 256];
+        while !got.contains(want) {
+            assert!(Instant::now() < deadline, "never got {want:?}, got {got:?}");
+            match s.read(&mut buf) {
+                Ok(0) => panic!("client closed while waiting for {want:?}"),
+                Ok(n) => got.push_str(&String::from_utf8_lossy(&buf[..n])),
+                Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => {}
+                Err(e) => panic!("{e}"),
+            }
+        }
+    }
+
+    /// A hand-written server: handshake, then garbage, a malformed frame, an `< error >`, one
+    /// good frame — and then silence (no echo answers), which the client must treat as a dead
+    /// link and reconnect.
+    #[test]
+    fn client_survives_garbage_and_detects_a_silent_server() {
+        let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+        let port = listener.local_addr().unwrap().port();
+        let cfg = SocketcandConfig {
+            host: "127.0.0.1".into(),
+            port,
+            channel: "can0".into(),
+            reconnect_min: Duration::from_millis(10),
+            reconnect_max: Duration::from_millis(50),
+            echo_interval: Duration::from_millis(50),
+            silence_timeout: Duration::from_millis(300),
+            connect_timeout: Duration::from_secs(2),
+        };
+        let mut t = SocketcandTransport::start(cfg).unwrap();
+        let (mut s, _) = listener.accept().unwrap();
+        s.set_read_timeout(Some(Duration::from_millis(50))).unwrap();
+        s.write_all(b"< hi >").unwrap();
+        read_until(&mut s, "< open can0 >");
+        s.write_all(b"< ok >").unwrap();
+        read_until(&mut s, "< rawmode >");
+        s.write_all(b"< ok >").unwrap();
+        t.wait_connected(Duration::from_secs(3)).unwrap();
+        let good = CanFrame::from_raw(0x21, &[1, 2, 3]).unwrap();
+        s.write_all(b"junk< frame 021 1.0 0 >< frame 1FFFFFFF 1.0 00 >< error bus off >")
+            .unwrap();
+        s.write_all(format_frame(&good, Duration::from_secs(5)).as_bytes())
+            .unwrap();
+        // The client keeps echoing meanwhile.
+        read_until(&mut s, "< echo >");
+        let deadline = Instant::now() + Duration::from_secs(3);
+        let mut got = Vec::new();
+        while got.is_empty() && Instant::now() < deadline {
+            while let Some(f) = t.recv().unwrap() {
+                got.push(f);
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        assert_eq!(got, vec![good]);
+        let st = t.link_status();
+        assert!(st.connected);
+        assert_eq!(st.malformed, 3, "{st:?}");
+        assert!(
+            st.last_error
+                .as_deref()
+                .is_some_and(|e| e.contains("bus off")),
+            "{st:?}"
+        );
+        // Sending works and arrives in socketcand's format.
+        t.send(&good).unwrap();
+        read_until(&mut s, "< send 021 3 01 02 03 >");
+
+        // Silence: the client gives up on this link and connects again.
+        let (mut s2, _) = listener.accept().unwrap();
+        let st = t.link_status();
+        assert!(!st.connected);
+        assert_eq!(st.outages, 1, "{st:?}");
+        assert!(
+            st.last_error
+                .as_deref()
+                .is_some_and(|e| e.contains("silent")),
+            "{st:?}"
+        );
+        s2.set_read_timeout(Some(Duration::from_millis(50)))
+            .unwrap();
+        s2.write_all(b"< hi >").unwrap();
+        read_until(&mut s2, "< open can0 >");
+        s2.write_all(b"< ok >").unwrap();
+        read_until(&mut s2, "< rawmode >");
+        s2.write_all(b"< ok >").unwrap();
+        let deadline = Instant::now() + Duration::from_secs(3);
+        while !t.is_connected() {
+            assert!(Instant::now() < deadline, "no reconnect");
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        assert_eq!(t.link_status().reconnects, 1);
+        drop(s);
     }
 
     proptest! {

@@ -65,9 +65,9 @@ pub fn open(
             let bus = sim_bus.ok_or(DriveError::NoSimBus)?;
             Ok(Box::new(SimTransport::new(bus.attach())))
         }
-        CanInterface::SocketCan(name) => Ok(Box::new(socketcan_transport::SocketCanTransport::open(
-            name,
-        )?)),
+        CanInterface::SocketCan(name) => Ok(Box::new(
+            socketcan_transport::SocketCanTransport::open(name)?,
+        )),
         CanInterface::Socketcand {
             host,
             port,
@@ -126,7 +126,7 @@ pub use socketcan_transport::{SocketCanTransport, from_socketcan, to_socketcan};
 
 mod socketcan_transport {
     use super::*;
-    use socketcan::{CanSocket, EmbeddedFrame, Frame as _, Socket};
+    use socketcan::{CanSocket, EmbeddedFrame, Socket};
     use std::io::ErrorKind;
 
     /// Our frame → the socketcan crate's standard-id data frame (`None` cannot happen for a
@@ -234,7 +234,7 @@ mod socketcan_transport {
     #[cfg(test)]
     mod tests {
         use super::*;
-        use socketcan::{CanDataFrame, CanRemoteFrame, ExtendedId, StandardId};
+        use socketcan::{CanDataFrame, CanRemoteFrame, ExtendedId, Frame as _, StandardId};
 
         #[test]
         fn data_frames_convert_both_ways() {

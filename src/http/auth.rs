@@ -45,7 +45,9 @@ pub async fn require_token(State(state): State<HttpState>, req: Request, next: N
     match bearer_token(req.headers()) {
         Some(given) if token_matches(given, expected.as_bytes()) => next.run(req).await,
         Some(_) => ApiError::unauthorized("invalid bearer token").into_response(),
-        None => ApiError::unauthorized("missing Authorization: Bearer <token> header").into_response(),
+        None => {
+            ApiError::unauthorized("missing Authorization: Bearer <token> header").into_response()
+        }
     }
 }
 

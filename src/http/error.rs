@@ -99,7 +99,13 @@ impl ApiError {
 
 impl std::fmt::Display for ApiError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "{} {}: {}", self.status.as_u16(), self.code, self.message)
+        write!(
+            f,
+            "{} {}: {}",
+            self.status.as_u16(),
+            self.code,
+            self.message
+        )
     }
 }
 
@@ -153,26 +159,26 @@ fn is_json_content_type(value: Option<&HeaderValue>) -> bool {
     mime == "application/json" || (mime.starts_with("application/") && mime.ends_with("+json"))
 }
 
-/// Parse a JSON document strictly (no trailing data), telling syntax errors (400) from
-/// data errors (422) and naming the offending field path.
+/// Parse a JSON request body strictly: syntax errors and trailing data are 400; anything but a
+/// JSON object (every body of this API is one; serde would otherwise accept `[true]` for a
+/// struct) and values that do not fit are 422, naming the offending field path.
 pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
-    let mut de = serde_json::Deserializer::from_slice(bytes);
-    let value: T = serde_path_to_error::deserialize(&mut de).map_err(|e| {
+    let value: serde_json::Value = serde_json::from_slice(bytes)
+        .map_err(|e| ApiError::bad_request(format!("malformed JSON: {e}")))?;
+    if !value.is_object() {
+        return Err(ApiError::invalid_value(
+            "the request body must be a JSON object",
+        ));
+    }
+    serde_path_to_error::deserialize(value).map_err(|e| {
         let path = e.path().to_string();
         let inner = e.into_inner();
-        let message = if path.is_empty() || path == "." {
-            inner.to_string()
+        if path.is_empty() || path == "." {
+            ApiError::invalid_value(inner.to_string())
         } else {
-            format!("{path}: {inner}")
-        };
-        match inner.classify() {
-            serde_json::error::Category::Data => ApiError::invalid_value(message),
-            _ => ApiError::bad_request(format!("malformed JSON: {message}")),
+            ApiError::invalid_value(format!("{path}: {inner}"))
         }
-    })?;
-    de.end()
-        .map_err(|e| ApiError::bad_request(format!("malformed JSON: {e}")))?;
-    Ok(value)
+    })
 }
 
 impl<S, T> FromRequest<S> for ApiJson<T>
@@ -248,8 +254,14 @@ mod tests {
             StatusCode::BAD_REQUEST
         );
         assert_eq!(
-            parse_json::<Arm>(b"{\"armed\": true} x").unwrap_err().status,
+            parse_json::<Arm>(b"{\"armed\": true} x")
+                .unwrap_err()
+                .status,
             StatusCode::BAD_REQUEST
+        );
+        assert_eq!(
+            parse_json::<Arm>(b"[true]").unwrap_err().status,
+            StatusCode::UNPROCESSABLE_ENTITY
         );
         let e = parse_json::<Arm>(b"{\"armed\": 3}").unwrap_err();
         assert_eq!(e.status, StatusCode::UNPROCESSABLE_ENTITY);

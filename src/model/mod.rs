@@ -3,6 +3,7 @@
 
 use std::f64::consts::TAU;
 
+pub mod grasp;
 pub mod kinematics;
 
 pub use crate::config::LEG_COUNT;

@@ -40,7 +40,9 @@ use std::f64::consts::TAU;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use super::motor::{DRIVE_OVERHEAD_W, HipDynamics, LoadLinearisation, MotorElectrical, ThermalModel};
+use super::motor::{
+    DRIVE_OVERHEAD_W, HipDynamics, LoadLinearisation, MotorElectrical, ThermalModel,
+};
 use crate::config::Config;
 use crate::drive::codec::{AxisState, ControlMode, InputMode, Message, axis_error};
 
@@ -520,7 +522,7 @@ impl SimAxis {
             Message::Reboot { action } => match action {
                 // 0 reboot; 1 save configuration (the 0.6 firmware reboots after saving);
                 // 2 erase configuration (back to firmware defaults, then reboot).
-                0 | 1 | 2 => {
+                0..=2 => {
                     if action == 1 {
                         self.saved = self.settings;
                     } else if action == 2 {
@@ -541,7 +543,8 @@ impl SimAxis {
     /// Effective current limit with the thermistor derating, A.
     fn effective_current_limit_a(&self) -> f64 {
         let lower = self.max_temp_c - THERMAL_DERATE_SPAN_K;
-        let frac = ((self.max_temp_c - self.thermal.winding_c) / THERMAL_DERATE_SPAN_K).clamp(0.0, 1.0);
+        let frac =
+            ((self.max_temp_c - self.thermal.winding_c) / THERMAL_DERATE_SPAN_K).clamp(0.0, 1.0);
         if self.thermal.winding_c <= lower {
             self.settings.current_limit_a
         } else {
@@ -799,7 +802,12 @@ mod tests {
                     t,
                 );
             }
-            assert_eq!(ax.state(), AxisState::ClosedLoopControl, "{:?}", ax.active_errors());
+            assert_eq!(
+                ax.state(),
+                AxisState::ClosedLoopControl,
+                "{:?}",
+                ax.active_errors()
+            );
             t
         };
         let slow = time_to_settle(None);
@@ -818,7 +826,7 @@ mod tests {
         // A constant 2 N·m load on the leg (e.g. gravity through a leg), no stiffness.
         let load = LoadLinearisation {
             torque_nm: 2.0,
-            stiffness_nm_per_rad: 0.0,
+            slope_nm_per_rad: 0.0,
             angle_rad: 0.0,
         };
         for _ in 0..30 {
@@ -833,7 +841,11 @@ mod tests {
             run(&mut ax, &mut t, 0.1, &load);
         }
         // The motor cancels the load: τ_leg = −2 N·m, Iq = τ/(Kt·N), position error → 0.
-        assert!((ax.leg_torque_nm() + 2.0).abs() < 1e-3, "{}", ax.leg_torque_nm());
+        assert!(
+            (ax.leg_torque_nm() + 2.0).abs() < 1e-3,
+            "{}",
+            ax.leg_torque_nm()
+        );
         let iq = 2.0 / (0.0475 * 28.0);
         assert!((ax.iq_a().abs() - iq).abs() < 1e-3);
         assert!((ax.encoder_pos_turns() - target).abs() < 1e-3);

@@ -10,8 +10,9 @@ use crate::config::{MotorConfig, RobotConfig};
 /// J = rotor_inertia·N² + leg_inertia (the rotor spins N times faster, so its inertia is seen
 /// N² larger at the leg: with a 28:1 gearbox the rotor dominates). The load torque comes from the
 /// quasi-static plant, which is solved only once per plant step; between plant steps it is
-/// linearised as τ_load(θ) ≈ τ₀ − k·(θ − θ₀) with the plant's hip stiffness k. The stiff terms
-/// (viscous damping and load stiffness) are integrated implicitly, so a leg pressed into the
+/// linearised as τ_load(θ) ≈ τ₀ + s·(θ − θ₀) with the plant's slope s = dτ_load/dθ (negative,
+/// −k, for a leg pinned to the ground). The stiff terms (viscous damping and the restoring part of
+/// the load slope) are integrated implicitly, so a leg pressed into the
 /// ground (k of a few hundred N·m/rad) stays stable at any sub-step; the motor torque is explicit
 /// because the firmware's controller is itself a discrete-time loop.
 #[derive(Debug, Clone, PartialEq)]
@@ -31,9 +32,10 @@ pub struct HipDynamics {
 pub struct LoadLinearisation {
     /// Ground → leg torque at `angle_rad`, +θ direction, N·m.
     pub torque_nm: f64,
-    /// Restoring stiffness: τ_load(θ) ≈ torque_nm − stiffness·(θ − angle_rad), N·m/rad. Negative
-    /// values (a destabilising load) are treated explicitly.
-    pub stiffness_nm_per_rad: f64,
+    /// Slope dτ_load/dθ at `angle_rad` holding the body fixed, N·m/rad (the plant's
+    /// `hip_load_stiffness_nm_per_rad`): τ_load(θ) ≈ torque_nm + slope·(θ − angle_rad). Negative
+    /// (restoring) slopes are integrated implicitly, positive (destabilising) ones explicitly.
+    pub slope_nm_per_rad: f64,
     /// Angle the plant was solved at, rad.
     pub angle_rad: f64,
 }
@@ -52,9 +54,9 @@ impl HipDynamics {
     /// Advance by `h_s` with the motor torque at the leg held constant (semi-implicit Euler:
     /// damping and load stiffness implicit, position from the new velocity).
     pub fn substep(&mut self, motor_torque_nm: f64, load: &LoadLinearisation, h_s: f64) {
-        let k_impl = load.stiffness_nm_per_rad.max(0.0);
-        let k_expl = load.stiffness_nm_per_rad.min(0.0);
-        let load_now = load.torque_nm - (k_impl + k_expl) * (self.angle_rad - load.angle_rad);
+        // Restoring stiffness k = −slope ≥ 0 goes implicit.
+        let k_impl = (-load.slope_nm_per_rad).max(0.0);
+        let load_now = load.torque_nm + load.slope_nm_per_rad * (self.angle_rad - load.angle_rad);
         let j = self.inertia_kg_m2;
         let num = self.velocity_rad_s + h_s / j * (motor_torque_nm + load_now);
         let den = 1.0 + h_s * self.damping_nm_s_per_rad / j + h_s * h_s * k_impl / j;
@@ -103,7 +105,12 @@ impl MotorElectrical {
     /// mechanical power τ·ω (negative when the load drives the motor: regeneration). The gearbox
     /// is lossless here, so τ·ω is the same at the motor and at the leg. Excludes
     /// [`DRIVE_OVERHEAD_W`].
-    pub fn electrical_power_w(&self, iq_a: f64, leg_torque_nm: f64, leg_velocity_rad_s: f64) -> f64 {
+    pub fn electrical_power_w(
+        &self,
+        iq_a: f64,
+        leg_torque_nm: f64,
+        leg_velocity_rad_s: f64,
+    ) -> f64 {
         self.copper_loss_w(iq_a) + leg_torque_nm * leg_velocity_rad_s
     }
 }
@@ -144,7 +151,10 @@ impl ThermalModel {
     fn derivative(&self, tw: f64, th: f64, power_w: f64) -> (f64, f64) {
         let q_wh = (tw - th) / self.r_wh_k_per_w;
         let q_ha = (th - self.ambient_c) / self.r_ha_k_per_w;
-        ((power_w - q_wh) / self.c_w_j_per_k, (q_wh - q_ha) / self.c_h_j_per_k)
+        (
+            (power_w - q_wh) / self.c_w_j_per_k,
+            (q_wh - q_ha) / self.c_h_j_per_k,
+        )
     }
 
     /// Advance by `dt_s` with winding heat input `power_w` (the copper loss) held constant.
@@ -235,14 +245,18 @@ mod tests {
         // A very stiff load (5000 N·m/rad, far stiffer than a leg) at a coarse sub-step.
         let load = LoadLinearisation {
             torque_nm: 10.0,
-            stiffness_nm_per_rad: 5000.0,
+            slope_nm_per_rad: -5000.0,
             angle_rad: 0.0,
         };
         for _ in 0..20_000 {
             h.substep(0.0, &load, 1e-3);
         }
         // Settles at τ₀/k.
-        assert!((h.angle_rad - 10.0 / 5000.0).abs() < 1e-6, "{}", h.angle_rad);
+        assert!(
+            (h.angle_rad - 10.0 / 5000.0).abs() < 1e-6,
+            "{}",
+            h.angle_rad
+        );
         assert!(h.velocity_rad_s.abs() < 1e-6);
     }
 

@@ -1,0 +1,1076 @@
+openapi: 3.1.0
+info:
+  title: hexd
+  description: 'Behavior server for a RHex-class hexapod: status, commands, live telemetry, parameters and metrics. Every error is `{"error": "<code>", "message": "<text>"}`; unknown routes answer 404 and wrong methods 405 in the same shape.'
+  license:
+    name: ''
+  version: 0.1.0
+paths:
+  /api/v1/status:
+    get:
+      tags:
+      - status
+      summary: 'Current status: behavior, state, power, legs, attitude, links, loop and CAN counters.'
+      operationId: status
+      responses:
+        '200':
+          description: The latest snapshot
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Snapshot'
+        '401':
+          description: Missing or wrong bearer token
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '503':
+          description: Request timed out
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+  /api/v1/behavior:
+    put:
+      tags:
+      - commands
+      summary: Switch behavior through the supervisor's transition table.
+      operationId: set_behavior
+      requestBody:
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/BehaviorRequest'
+        required: true
+      responses:
+        '200':
+          description: Accepted; the snapshot after the change
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Snapshot'
+        '400':
+          description: Malformed JSON or wrong content type
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '401':
+          description: Missing or wrong bearer token
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '409':
+          description: Refused by the supervisor in the current state
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '413':
+          description: Body larger than http.max_body_bytes
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '422':
+          description: Unknown behavior name or invalid body
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '503':
+          description: Control loop unavailable or request timed out
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+  /api/v1/arm:
+    put:
+      tags:
+      - commands
+      summary: Arm (axes to closed loop) or disarm (axes idle).
+      operationId: set_arm
+      requestBody:
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/ArmRequest'
+        required: true
+      responses:
+        '200':
+          description: Accepted; the snapshot after the change
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Snapshot'
+        '400':
+          description: Malformed JSON or wrong content type
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '401':
+          description: Missing or wrong bearer token
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '409':
+          description: Refused by the supervisor in the current state
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '413':
+          description: Body larger than http.max_body_bytes
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '422':
+          description: Invalid body
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '503':
+          description: Control loop unavailable or request timed out
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+  /api/v1/walk:
+    put:
+      tags:
+      - commands
+      summary: Set walking speed and turn (each −1..1) while a walk behavior runs.
+      operationId: set_walk
+      requestBody:
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/WalkRequest'
+        required: true
+      responses:
+        '200':
+          description: Accepted; the snapshot after the change
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Snapshot'
+        '400':
+          description: Malformed JSON or wrong content type
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '401':
+          description: Missing or wrong bearer token
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '409':
+          description: Refused by the supervisor in the current state
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '413':
+          description: Body larger than http.max_body_bytes
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '422':
+          description: Speed or turn outside −1..1, or invalid body
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '503':
+          description: Control loop unavailable or request timed out
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+  /api/v1/pause:
+    post:
+      tags:
+      - commands
+      summary: 'Pause-and-stand: while walking, reactive stand in place.'
+      operationId: pause
+      responses:
+        '200':
+          description: Accepted; the snapshot after the change
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Snapshot'
+        '401':
+          description: Missing or wrong bearer token
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '409':
+          description: Refused by the supervisor in the current state
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '503':
+          description: Control loop unavailable or request timed out
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+  /api/v1/resume:
+    post:
+      tags:
+      - commands
+      summary: Resume the walk behavior that was paused.
+      operationId: resume
+      responses:
+        '200':
+          description: Accepted; the snapshot after the change
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Snapshot'
+        '401':
+          description: Missing or wrong bearer token
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '409':
+          description: Refused by the supervisor in the current state
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '503':
+          description: Control loop unavailable or request timed out
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+  /api/v1/telemetry:
+    get:
+      tags:
+      - status
+      summary: |-
+        Live telemetry as server-sent events: each `snapshot` event's data is one compact JSON
+        `Snapshot`, its id the loop cycle.
+      operationId: telemetry
+      parameters:
+      - name: rate_hz
+        in: query
+        description: Events per second, 1–50 (default 10).
+        required: false
+        schema:
+          type: integer
+          format: int32
+          default: 10
+          maximum: 50
+          minimum: 1
+      responses:
+        '200':
+          description: text/event-stream; every `data:` line is a JSON Snapshot
+          content:
+            text/event-stream:
+              schema:
+                type: string
+        '401':
+          description: Missing or wrong bearer token
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '422':
+          description: rate_hz outside 1..50 or not an integer
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '503':
+          description: Request timed out
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+  /api/v1/params:
+    get:
+      tags:
+      - params
+      summary: The tunable parameters with their current values and ranges.
+      operationId: get_params
+      responses:
+        '200':
+          description: All parameters
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ParamsResponse'
+        '401':
+          description: Missing or wrong bearer token
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '503':
+          description: Request timed out
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+    patch:
+      tags:
+      - params
+      summary: Change parameters (validated; all or nothing), the same values as MAVLink PARAM_SET.
+      operationId: patch_params
+      requestBody:
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/ParamChanges'
+        required: true
+      responses:
+        '200':
+          description: Applied; all parameters after the change
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ParamsResponse'
+        '400':
+          description: Malformed JSON or wrong content type
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '401':
+          description: Missing or wrong bearer token
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '409':
+          description: Each value is valid but the set conflicts with the current configuration (e.g. RS_REENG_TQ must exceed RS_CONV_TQ), or the supervisor refused it in the current state
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '413':
+          description: Body larger than http.max_body_bytes
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '422':
+          description: Unknown name, value out of range or not a number
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '503':
+          description: Control loop unavailable or request timed out
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+  /api/v1/events:
+    get:
+      tags:
+      - status
+      summary: Recent supervisor events (transitions, faults, failsafes), newest last.
+      operationId: events
+      parameters:
+      - name: since
+        in: query
+        description: |-
+          Only events with an id greater than this. (Signed so the accepted range is exactly
+          the spec's int64 with minimum 0; negative values are refused with 422.)
+        required: false
+        schema:
+          type: integer
+          format: int64
+          minimum: 0
+      responses:
+        '200':
+          description: Events with id > since, oldest first
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/EventsResponse'
+        '401':
+          description: Missing or wrong bearer token
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '422':
+          description: since is not a non-negative integer
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '503':
+          description: Request timed out
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+  /healthz:
+    get:
+      tags:
+      - ops
+      summary: Liveness probe; never requires the token.
+      operationId: healthz
+      responses:
+        '200':
+          description: The control loop is publishing
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/HealthResponse'
+        '503':
+          description: The control loop has stopped
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+      security:
+      - {}
+  /metrics:
+    get:
+      tags:
+      - ops
+      summary: |-
+        Prometheus text exposition: loop timing, power, per-leg temperature/current/online, CAN
+        counters and HTTP requests.
+      operationId: metrics
+      responses:
+        '200':
+          description: Prometheus text format 0.0.4
+          content:
+            text/plain:
+              schema:
+                type: string
+        '401':
+          description: Missing or wrong bearer token
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '503':
+          description: Request timed out
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+components:
+  schemas:
+    ArmRequest:
+      type: object
+      description: '`PUT /arm` body.'
+      required:
+      - armed
+      properties:
+        armed:
+          type: boolean
+          description: '`true` puts the axes in closed loop, `false` idles them.'
+      additionalProperties: false
+    Attitude:
+      type: object
+      description: |-
+        Body attitude relative to gravity, rad, in the aviation sense MAVLink's ATTITUDE uses:
+        `pitch_rad` positive nose up, `roll_rad` positive right side down, `yaw_rad` heading.
+      required:
+      - roll_rad
+      - pitch_rad
+      - yaw_rad
+      properties:
+        roll_rad:
+          type: number
+          format: double
+        pitch_rad:
+          type: number
+          format: double
+        yaw_rad:
+          type: number
+          format: double
+    BehaviorKind:
+      type: string
+      description: The five behaviors. `custom_mode` numbers are the MAVLink contract (DESIGN.md §4).
+      enum:
+      - sit
+      - stand
+      - reactive_stand
+      - walk
+      - reactive_walk
+    BehaviorRequest:
+      type: object
+      description: '`PUT /behavior` body.'
+      required:
+      - behavior
+      properties:
+        behavior:
+          $ref: '#/components/schemas/BehaviorKind'
+      additionalProperties: false
+    CanStats:
+      type: object
+      description: CAN counters.
+      required:
+      - interface
+      - frames_sent
+      - frames_received
+      - malformed
+      - unknown_ids
+      - timeouts
+      - send_errors
+      - bus_load
+      - connected
+      properties:
+        interface:
+          type: string
+        frames_sent:
+          type: integer
+          format: int64
+          minimum: 0
+        frames_received:
+          type: integer
+          format: int64
+          minimum: 0
+        malformed:
+          type: integer
+          format: int64
+          minimum: 0
+        unknown_ids:
+          type: integer
+          format: int64
+          minimum: 0
+        timeouts:
+          type: integer
+          format: int64
+          minimum: 0
+        send_errors:
+          type: integer
+          format: int64
+          minimum: 0
+        bus_load:
+          type: number
+          format: double
+          description: Worst-case bus load of the configured traffic, fraction of the bitrate.
+        connected:
+          type: boolean
+          description: Transport connected (always true for sim and socketcan once open).
+    ErrorBody:
+      type: object
+      description: The body of every error response.
+      required:
+      - error
+      - message
+      properties:
+        error:
+          type: string
+          description: Machine-readable code, e.g. `denied`, `invalid_value`, `unauthorized`.
+          example: denied
+        message:
+          type: string
+          description: 'Human-readable reason (for refusals: the supervisor''s reason).'
+          example: 'arm first: the robot is disarmed'
+    Event:
+      type: object
+      description: A supervisor event (transition, fault, failsafe, convergence…). Ids increase by one.
+      required:
+      - id
+      - time_s
+      - severity
+      - text
+      properties:
+        id:
+          type: integer
+          format: int64
+          minimum: 0
+        time_s:
+          type: number
+          format: double
+        severity:
+          $ref: '#/components/schemas/Severity'
+          description: '`info`, `warning`, `critical` or `emergency`.'
+        text:
+          type: string
+    EventsResponse:
+      type: object
+      description: '`GET /events` response.'
+      required:
+      - events
+      properties:
+        events:
+          type: array
+          items:
+            $ref: '#/components/schemas/Event'
+          description: Recent supervisor events, oldest first (newest last).
+    GcsLinkState:
+      type: object
+      description: Ground-station link state as the MAVLink endpoint sees it.
+      required:
+      - connected
+      - stations
+      - failsafe_active
+      properties:
+        connected:
+          type: boolean
+          description: A station has been heard within `mavlink.station_expiry_s`.
+        stations:
+          type: integer
+          format: int32
+          description: Stations currently in the table.
+          minimum: 0
+        last_heartbeat_age_s:
+          type:
+          - number
+          - 'null'
+          format: double
+          description: Age of the newest ground-station heartbeat, s; `None` if none was ever seen.
+        failsafe_active:
+          type: boolean
+          description: The failsafe fired and has not been cleared by a new heartbeat.
+    HealthResponse:
+      type: object
+      description: '`GET /healthz` response.'
+      required:
+      - status
+      - state
+      properties:
+        status:
+          type: string
+          description: '`ok` while the control loop is publishing.'
+        state:
+          $ref: '#/components/schemas/SystemState'
+    LegSnapshot:
+      type: object
+      description: One leg.
+      required:
+      - index
+      - name
+      - angle_rad
+      - target_angle_rad
+      - velocity_rad_s
+      - torque_nm
+      - current_a
+      - copper_loss_w
+      - copper_energy_j
+      - winding_temp_c
+      - temp_source
+      - online
+      - axis_state
+      - axis_errors
+      properties:
+        index:
+          type: integer
+          minimum: 0
+        name:
+          type: string
+        angle_rad:
+          type: number
+          format: double
+          description: Measured leg angle, rad (0 straight down, + toe forward).
+        target_angle_rad:
+          type: number
+          format: double
+          description: Commanded leg angle, rad.
+        velocity_rad_s:
+          type: number
+          format: double
+        torque_nm:
+          type: number
+          format: double
+          description: Motor torque on the leg in the +θ direction, N·m (Iq·Kt·N·direction, filtered).
+        current_a:
+          type: number
+          format: double
+          description: Measured Iq, A.
+        copper_loss_w:
+          type: number
+          format: double
+        copper_energy_j:
+          type: number
+          format: double
+        winding_temp_c:
+          type: number
+          format: double
+        temp_source:
+          type: string
+          description: '`"drive"` when the drive reports a motor temperature, `"model"` for the thermal estimate.'
+        online:
+          type: boolean
+        axis_state:
+          type: string
+          description: ODrive axis state name, e.g. `CLOSED_LOOP_CONTROL`.
+        axis_errors:
+          type: array
+          items:
+            type: string
+          description: Active axis error names.
+    LoopStats:
+      type: object
+      description: Control-loop timing.
+      required:
+      - rate_hz
+      - cycles
+      - overruns
+      - cycle_time_us
+      - cycle_time_us_p50
+      - cycle_time_us_p99
+      properties:
+        rate_hz:
+          type: number
+          format: double
+        cycles:
+          type: integer
+          format: int64
+          minimum: 0
+        overruns:
+          type: integer
+          format: int64
+          minimum: 0
+        cycle_time_us:
+          type: number
+          format: double
+          description: Compute time of the last cycle, µs.
+        cycle_time_us_p50:
+          type: number
+          format: double
+          description: Median and p99 compute time over the last few seconds, µs.
+        cycle_time_us_p99:
+          type: number
+          format: double
+    ParamChanges:
+      type: object
+      description: 'Parameter name → new value (same names and values as the MAVLink PARAM protocol). All or nothing: one invalid entry refuses the whole change.'
+      properties:
+        RS_K_MEAN:
+          type: number
+          description: Reactive stand mean-torque gain (kappa_m) [rad/s/Nm]
+          maximum: 10
+          minimum: 0
+        RS_K_DIFF:
+          type: number
+          description: Reactive stand difference-torque gain (kappa_d) [rad/s/Nm]
+          maximum: 10
+          minimum: 0
+        RS_RATE_MAX:
+          type: number
+          description: Reactive stand per-leg rate limit (kappa_sigma) [rad/s]
+          maximum: 2
+          minimum: 0.01
+        RS_FILT_TAU:
+          type: number
+          description: Reactive stand torque filter time constant [s]
+          maximum: 1
+          minimum: 0.001
+        RS_CONV_TQ:
+          type: number
+          description: Reactive stand convergence torque threshold [Nm]
+          maximum: 5
+          minimum: 0.01
+        RS_REENG_TQ:
+          type: number
+          description: Reactive stand re-engagement torque threshold [Nm]
+          maximum: 10
+          minimum: 0.02
+        RW_K_PHASE:
+          type: number
+          description: Reactive walk phase-offset gain (kappa_d, eq. 35) [rad/s/Nm]
+          maximum: 5
+          minimum: 0
+        RW_MAX_OFS:
+          type: number
+          description: Reactive walk phase-offset bound [rad]
+          maximum: 1
+          minimum: 0
+        WALK_PERIOD:
+          type: number
+          description: Buehler clock stride period at full speed (t_c) [s]
+          maximum: 5
+          minimum: 0.3
+        WALK_DUTY:
+          type: number
+          description: Stance duty factor (d)
+          maximum: 0.9
+          minimum: 0.3
+        WALK_SWEEP:
+          type: number
+          description: Stance sweep angle (phi_s) [rad]
+          maximum: 1.5
+          minimum: 0.1
+        WALK_OFFSET:
+          type: number
+          description: Stance centre offset (phi_0) [rad]
+          maximum: 0.5
+          minimum: -0.5
+        WALK_TURN_GAIN:
+          type: number
+          description: Sweep change per unit turn command
+          maximum: 1
+          minimum: 0
+        STAND_ANGLE:
+          type: number
+          description: Open-loop stand leg angle [rad]
+          maximum: 0.5
+          minimum: -0.5
+        STAND_TIME:
+          type: number
+          description: Open-loop stand duration [s]
+          maximum: 10
+          minimum: 0.2
+        FS_GCS_TIMEOUT:
+          type: number
+          description: Ground-station heartbeat loss timeout while walking [s]
+          maximum: 600
+          minimum: 0.5
+        TEMP_WARN_FRAC:
+          type: number
+          description: Over-temperature warning as a fraction of T_max
+          maximum: 0.99
+          minimum: 0.1
+        LEG_RATE_MAX:
+          type: number
+          description: Safety-stage limit on commanded leg speed [rad/s]
+          maximum: 60
+          minimum: 0.5
+      additionalProperties: false
+    ParamValue:
+      type: object
+      description: One tunable parameter's current value (see `crate::params`).
+      required:
+      - name
+      - value
+      - min
+      - max
+      - unit
+      - description
+      properties:
+        name:
+          type: string
+          description: MAVLink-compatible name, ≤ 16 characters, e.g. `RS_K_MEAN`.
+        value:
+          type: number
+          format: double
+        min:
+          type: number
+          format: double
+        max:
+          type: number
+          format: double
+        unit:
+          type: string
+        description:
+          type: string
+    ParamsResponse:
+      type: object
+      description: '`GET|PATCH /params` response.'
+      required:
+      - params
+      properties:
+        params:
+          type: array
+          items:
+            $ref: '#/components/schemas/ParamValue'
+    PowerSnapshot:
+      type: object
+      description: Whole-robot power and energy.
+      required:
+      - copper_loss_w
+      - copper_loss_w_avg
+      - electrical_w
+      - bus_voltage_v
+      - bus_current_a
+      - energy_j
+      - copper_energy_j
+      - charge_c
+      properties:
+        copper_loss_w:
+          type: number
+          format: double
+          description: Σ Iq²·R over the six motors now, W (the paper's static cost; no three-phase factor).
+        copper_loss_w_avg:
+          type: number
+          format: double
+          description: The same, averaged over the last 1 s, W.
+        electrical_w:
+          type: number
+          format: double
+          description: Electrical power from the drives' bus readings, Σ V·I, W.
+        bus_voltage_v:
+          type: number
+          format: double
+          description: Mean bus voltage reported by the online drives, V.
+        bus_current_a:
+          type: number
+          format: double
+          description: Σ bus current of the drives, A.
+        energy_j:
+          type: number
+          format: double
+          description: Electrical energy since start, J.
+        copper_energy_j:
+          type: number
+          format: double
+          description: Copper-loss energy since start, J.
+        charge_c:
+          type: number
+          format: double
+          description: Charge drawn since start, C.
+    ReactiveStatus:
+      type: object
+      description: Reactive-stand progress.
+      required:
+      - converged
+      - reengagements
+      properties:
+        converged:
+          type: boolean
+        converge_time_s:
+          type:
+          - number
+          - 'null'
+          format: double
+          description: Time from (re-)engagement to convergence, s.
+        reengagements:
+          type: integer
+          format: int32
+          description: Number of automatic re-engagements after a disturbance.
+          minimum: 0
+    Severity:
+      type: string
+      enum:
+      - info
+      - warning
+      - critical
+      - emergency
+    Snapshot:
+      type: object
+      description: Everything the links report, published once per control cycle.
+      required:
+      - time_s
+      - state
+      - behavior
+      - armed
+      - paused
+      - faults
+      - warnings
+      - over_temp_warning
+      - walk_speed
+      - walk_turn
+      - reactive
+      - power
+      - legs
+      - gcs
+      - loop
+      - can
+      properties:
+        time_s:
+          type: number
+          format: double
+          description: Loop time, s (simulated time in lockstep).
+        state:
+          $ref: '#/components/schemas/SystemState'
+        behavior:
+          $ref: '#/components/schemas/BehaviorKind'
+        armed:
+          type: boolean
+        paused:
+          type: boolean
+        paused_behavior:
+          oneOf:
+          - $ref: '#/components/schemas/BehaviorKind'
+            description: The walk behavior a pause will resume.
+          - type: 'null'
+        faults:
+          type: array
+          items:
+            type: string
+          description: Active faults, human readable.
+        warnings:
+          type: array
+          items:
+            type: string
+          description: Active warnings (e.g. over-temperature at 80 % of T_max).
+        over_temp_warning:
+          type: boolean
+          description: A motor is above the warning temperature.
+        walk_speed:
+          type: number
+          format: double
+          description: Current walk command (after ramping).
+        walk_turn:
+          type: number
+          format: double
+        reactive:
+          $ref: '#/components/schemas/ReactiveStatus'
+        power:
+          $ref: '#/components/schemas/PowerSnapshot'
+        legs:
+          type: array
+          items:
+            $ref: '#/components/schemas/LegSnapshot'
+        attitude:
+          oneOf:
+          - $ref: '#/components/schemas/Attitude'
+            description: Body attitude when known (the simulator knows it; a robot without an IMU does not).
+          - type: 'null'
+        gcs:
+          $ref: '#/components/schemas/GcsLinkState'
+        loop:
+          $ref: '#/components/schemas/LoopStats'
+        can:
+          $ref: '#/components/schemas/CanStats'
+    SystemState:
+      type: string
+      description: Supervisor top-level state.
+      enum:
+      - starting
+      - standby
+      - active
+      - fault
+    WalkRequest:
+      type: object
+      description: '`PUT /walk` body.'
+      required:
+      - speed
+      - turn
+      properties:
+        speed:
+          type: number
+          format: double
+          description: Forward speed as a fraction of full speed; negative walks backward.
+          maximum: 1
+          minimum: -1
+        turn:
+          type: number
+          format: double
+          description: Turn rate as a fraction of the maximum; positive turns left.
+          maximum: 1
+          minimum: -1
+      additionalProperties: false
+  securitySchemes:
+    bearer_token:
+      type: http
+      scheme: bearer
+      description: 'Required on every route but /healthz when `http.token` is set (`Authorization: Bearer <token>`).'
+security:
+- bearer_token: []
+tags:
+- name: status
+  description: Robot state and live telemetry
+- name: commands
+  description: Operator commands, checked by the supervisor
+- name: params
+  description: Tunable parameters (shared with MAVLink)
+- name: ops
+  description: Liveness and Prometheus metrics

@@ -1,0 +1,255 @@
+//! The app: wiring and lifecycle of a running hexd (DESIGN.md §1–2).
+//!
+//! [`App::start`] validates the config, checks the CAN bus budget, opens the configured
+//! transport (or, with `sim`, starts the built-in simulator in real time on its own in-process
+//! bus), builds the controller and starts the control thread. The operator links get a
+//! [`LinkHandle`] each ([`App::link`]); nothing else is shared with them. [`App::shutdown`] is
+//! graceful: an armed robot sits down, the axes go idle, the threads are joined.
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use tokio::sync::{mpsc, watch};
+
+use crate::config::{CanInterface, Config, ConfigError};
+use crate::control::api::{CommandSender, LinkHandle, Snapshot};
+use crate::control::clock::RealClock;
+use crate::control::controller::{ControlError, Controller, attitude_from_plant_rpy};
+use crate::control::runner::Runner;
+use crate::drive::DriveError;
+use crate::drive::budget::{self, BusBudget};
+use crate::drive::motor_bus::MotorBus;
+use crate::drive::transport;
+use crate::sim::bus::SimBus;
+use crate::sim::realtime::RealtimeSim;
+use crate::sim::robot::{SimError, SimRobot};
+
+/// How long a link waits for the control loop to take and answer a command. The loop answers
+/// within one cycle (5 ms at 200 Hz); a second means it is stuck or gone.
+pub const COMMAND_TIMEOUT: Duration = Duration::from_secs(1);
+
+/// How long [`App::shutdown`] waits for the control thread (sitting down takes
+/// `sit.duration_s`; the runner gives up on grace after a further 2 s).
+pub const SHUTDOWN_TIMEOUT: Duration = Duration::from_secs(15);
+
+/// Errors starting the app.
+#[derive(Debug, thiserror::Error)]
+pub enum AppError {
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    #[error("can.interface: {0}")]
+    Interface(String),
+    #[error(transparent)]
+    Drive(#[from] DriveError),
+    #[error("simulator: {0}")]
+    Sim(#[from] SimError),
+    #[error(transparent)]
+    Control(#[from] ControlError),
+}
+
+/// A running hexd: control thread, drives (real or simulated), and the links' handle.
+pub struct App {
+    cfg: Config,
+    link: LinkHandle,
+    budget: BusBudget,
+    runner: Option<Runner>,
+    sim: Option<Arc<RealtimeSim>>,
+}
+
+impl App {
+    /// Start everything. `sim` forces `can.interface = "sim"` (`serve --sim`).
+    pub fn start(mut cfg: Config, sim: bool) -> Result<App, AppError> {
+        if sim {
+            cfg.can.interface = "sim".into();
+        }
+        cfg.validate()?;
+        let budget = budget::check_budget(&cfg)?;
+        if budget.load > budget::LOAD_WARN {
+            tracing::warn!(
+                "CAN bus worst-case load {:.1} % of {} bit/s",
+                budget.load * 100.0,
+                budget.bitrate
+            );
+        }
+        let iface = CanInterface::parse(&cfg.can.interface).map_err(AppError::Interface)?;
+
+        let (sim_bus, realtime) = if iface == CanInterface::Sim {
+            let bus = SimBus::new();
+            let robot = SimRobot::new(&cfg, &bus)?;
+            (Some(bus), Some(Arc::new(RealtimeSim::spawn(robot))))
+        } else {
+            (None, None)
+        };
+        let t = transport::open(&iface, &cfg.can, sim_bus.as_ref())?;
+        tracing::info!("CAN transport {} open", t.name());
+        let motors = MotorBus::new(&cfg, t)?;
+        let mut controller = Controller::new(&cfg, motors)?;
+        if let Some(rt) = &realtime {
+            // Ground truth attitude: only the simulator knows it (no IMU on the robot).
+            let rt = Arc::clone(rt);
+            controller.set_attitude_source(Some(Box::new(move || {
+                Some(rt.with_robot(|r| attitude_from_plant_rpy(r.plant().state().body_rpy_rad)))
+            })));
+        }
+
+        let (cmd_tx, cmd_rx) = mpsc::channel(cfg.control.command_queue.max(1));
+        let (snap_tx, snap_rx) = watch::channel(Arc::new(Snapshot::initial(&cfg)));
+        let runner = Runner::spawn(controller, cmd_rx, snap_tx, Box::new(RealClock::new()))?;
+        tracing::info!(
+            "control loop running at {} Hz on {}",
+            cfg.control.rate_hz,
+            cfg.can.interface
+        );
+        Ok(App {
+            link: LinkHandle {
+                commands: CommandSender::new(cmd_tx, COMMAND_TIMEOUT),
+                snapshots: snap_rx,
+            },
+            cfg,
+            budget,
+            runner: Some(runner),
+            sim: realtime,
+        })
+    }
+
+    /// A handle for one operator link (HTTP, MAVLink): commands in, snapshots out.
+    pub fn link(&self) -> LinkHandle {
+        self.link.clone()
+    }
+
+    /// The configuration the app runs with (after `--sim`).
+    pub fn config(&self) -> &Config {
+        &self.cfg
+    }
+
+    /// The CAN bus budget computed at start.
+    pub fn bus_budget(&self) -> &BusBudget {
+        &self.budget
+    }
+
+    /// The latest snapshot.
+    pub fn snapshot(&self) -> Arc<Snapshot> {
+        Arc::clone(&self.link.snapshots.borrow())
+    }
+
+    /// The real-time simulator when running with `sim` (ground truth, fault injection).
+    pub fn sim(&self) -> Option<&RealtimeSim> {
+        self.sim.as_deref()
+    }
+
+    /// True while the control thread runs.
+    pub fn is_running(&self) -> bool {
+        self.runner.as_ref().is_some_and(Runner::is_running)
+    }
+
+    /// Graceful shutdown: sit if armed, axes idle, threads joined. Blocks up to
+    /// [`SHUTDOWN_TIMEOUT`]; call it from a blocking context (e.g. `spawn_blocking`) when inside
+    /// an async runtime. Returns false if the control thread did not finish in time.
+    pub fn shutdown(mut self) -> bool {
+        self.stop()
+    }
+
+    fn stop(&mut self) -> bool {
+        let ok = match self.runner.take() {
+            Some(mut r) => r.stop(SHUTDOWN_TIMEOUT),
+            None => true,
+        };
+        // The control thread held the other reference (the attitude source); dropping ours
+        // stops the simulator thread.
+        self.sim = None;
+        ok
+    }
+}
+
+impl Drop for App {
+    fn drop(&mut self) {
+        self.stop();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::behavior::BehaviorKind;
+    use crate::control::api::{Command, CommandSource, SystemState};
+    use std::time::Instant;
+
+    /// Wait (bounded, real time) until the snapshot satisfies `pred`.
+    fn wait_for(app: &App, what: &str, timeout: Duration, pred: impl Fn(&Snapshot) -> bool) {
+        let t0 = Instant::now();
+        while t0.elapsed() < timeout {
+            if pred(&app.snapshot()) {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        panic!("timed out waiting for {what}: {:?}", app.snapshot().state);
+    }
+
+    #[test]
+    fn serve_sim_runs_in_real_time_and_shuts_down_gracefully() {
+        let app = App::start(Config::default(), true).unwrap();
+        assert!(app.is_running());
+        wait_for(&app, "standby", Duration::from_secs(5), |s| {
+            s.state == SystemState::Standby
+        });
+        let link = app.link();
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_time()
+            .build()
+            .unwrap();
+        rt.block_on(async {
+            link.commands
+                .request(Command::Arm(true), CommandSource::Http)
+                .await
+                .unwrap();
+            link.commands
+                .request(
+                    Command::SetBehavior(BehaviorKind::Stand),
+                    CommandSource::Http,
+                )
+                .await
+                .unwrap();
+            // Refused with a reason, not dropped.
+            let e = link
+                .commands
+                .request(Command::Resume, CommandSource::Http)
+                .await
+                .unwrap_err();
+            assert!(e.reason.contains("not paused"));
+        });
+        wait_for(&app, "standing", Duration::from_secs(5), |s| {
+            s.behavior == BehaviorKind::Stand && s.legs.iter().all(|l| l.angle_rad.abs() < 0.2)
+        });
+        let s = app.snapshot();
+        assert!(s.armed && s.attitude.is_some());
+        assert!(s.loop_stats.cycles > 100, "{:?}", s.loop_stats);
+        let sim_time = app.sim().unwrap().with_robot(|r| r.time_s());
+        assert!(sim_time > 0.5);
+        let snapshots = app.link().snapshots;
+        assert!(app.shutdown());
+        let last = snapshots.borrow().clone();
+        assert!(!last.armed);
+        assert_eq!(last.state, SystemState::Standby);
+        assert!(
+            last.legs.iter().all(|l| (l.angle_rad - 1.6).abs() < 0.3),
+            "sat down before idling: {:?}",
+            last.legs.iter().map(|l| l.angle_rad).collect::<Vec<_>>()
+        );
+        // The loop is gone: commands are unavailable.
+        let e = rt
+            .block_on(
+                link.commands
+                    .request(Command::Arm(true), CommandSource::Http),
+            )
+            .unwrap_err();
+        assert_eq!(e.kind, crate::control::api::RefusalKind::Unavailable);
+    }
+
+    #[test]
+    fn bad_interface_is_an_error() {
+        let mut cfg = Config::default();
+        cfg.can.interface = "socketcand://127.0.0.1:1/can0".into();
+        assert!(App::start(cfg, false).is_err());
+    }
+}

@@ -1,0 +1,736 @@
+//! Walk: the RHex alternating-tripod Buehler clock (Saranli, Buehler, Koditschek 2001).
+//!
+//! # The clock
+//! One clock phase P (unwrapped, in cycles) runs at ν cycles/s. Leg k has phase P_k = P + Δ_k with
+//! Δ = 0 for tripod {0, 2, 4} and ½ for tripod {1, 3, 5}: the tripods are half a period apart.
+//! With f = P_k − ⌊P_k⌋, duty d, sweep φ_s and offset φ_0:
+//!
+//! ```text
+//! stance, f ∈ [0, d):   θ = φ_0 + φ_s/2 − φ_s·f/d                          (toe moves backward)
+//! flight, f ∈ [d, 1):   θ = φ_0 − φ_s/2 − (2π − φ_s)·(f − d)/(1 − d)      (fast recirculation)
+//! θ_k = that − 2π·⌊P_k⌋ + (a multiple of 2π fixed at start)
+//! ```
+//!
+//! Stance is centred on φ_0 (f = d/2), the leg sweeps φ_s slowly (θ decreasing: the toe pushes
+//! backward, the robot goes forward) and recirculates the remaining 2π − φ_s quickly in the same
+//! rotational direction — θ is monotone and continuous, the angle keeps counting turns (the motor
+//! encoders do too). Running the clock backward (ν < 0) walks backward.
+//!
+//! # Operator command
+//! `speed` ∈ [−1, 1] sets the clock frequency: |speed| → period from `walk.max_period_s` (slowest)
+//! to `walk.period_s` (full speed), sign = direction; 0 = stand still in the clock's standing pose
+//! (all six legs in stance at φ_0). `turn` ∈ [−1, 1], positive turns left (counter-clockwise seen
+//! from above, +z of the body frame): the right legs' sweep grows and the left legs' shrinks by
+//! `turn_gain·turn·φ_s`.
+//!
+//! # Smooth start and stop
+//! * The clock frequency changes at most at (1/period_s)/ramp_s per second, from 0 at start.
+//! * From standing, tripod {1, 3, 5} first swings (minimum-jerk, `ramp_s`, in the recirculation
+//!   direction) to its mid-flight clock position while {0, 2, 4} stays in mid-stance; then the clock
+//!   runs from 0 Hz.
+//! * On speed 0 the clock brakes (at the same acceleration bound) to the next phase where one
+//!   tripod is exactly in mid-stance; then the other tripod completes its recirculation
+//!   (minimum-jerk, `ramp_s`) to mid-stance: the robot ends standing on six legs at φ_0.
+//!
+//! A walk created with a [`WalkResume`] (after pause-and-stand) starts from wherever the legs are,
+//! gathers them into the standing pose, and walks on with the paused command (and, for the
+//! reactive walk, the paused phase offsets).
+
+use super::filter::{Ramp6, nearest_equivalent};
+use super::reactive_walk::PhaseAdapter;
+use super::{Behavior, BehaviorKind, BehaviorStatus, LegTargets, Observation};
+use crate::config::{Config, LEG_COUNT, WalkConfig};
+use crate::model::{TRIPODS, is_left};
+use serde::{Deserialize, Serialize};
+use std::f64::consts::TAU;
+
+/// What a pause remembers so that resume continues the paused walk.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct WalkResume {
+    /// `Walk` or `ReactiveWalk`.
+    pub kind: BehaviorKind,
+    /// The operator's speed and turn command at the pause.
+    pub speed: f64,
+    pub turn: f64,
+    /// Reactive walk: the adapted per-leg offsets φ_0,k, rad (zeros for the plain walk).
+    pub phase_offsets_rad: [f64; LEG_COUNT],
+}
+
+/// Clock phase offset of leg k, cycles.
+pub fn tripod_phase(leg: usize) -> f64 {
+    if TRIPODS[0].contains(&leg) { 0.0 } else { 0.5 }
+}
+
+/// The Buehler clock: leg angle at unwrapped phase `p` (cycles), with ∂θ/∂p and ∂θ/∂φ_s.
+pub fn clock_angle(p: f64, duty: f64, sweep_rad: f64, offset_rad: f64) -> (f64, f64, f64) {
+    let n = p.floor();
+    let f = p - n;
+    let (theta, d_dp, d_dsweep) = if f < duty {
+        (
+            offset_rad + sweep_rad / 2.0 - sweep_rad * f / duty,
+            -sweep_rad / duty,
+            0.5 - f / duty,
+        )
+    } else {
+        let g = (f - duty) / (1.0 - duty);
+        (
+            offset_rad - sweep_rad / 2.0 - (TAU - sweep_rad) * g,
+            -(TAU - sweep_rad) / (1.0 - duty),
+            -0.5 + g,
+        )
+    };
+    (theta - TAU * n, d_dp, d_dsweep)
+}
+
+/// True when the fractional phase is in stance.
+pub fn in_stance(p: f64, duty: f64) -> bool {
+    p - p.floor() < duty
+}
+
+/// Clock frequency for an operator speed, cycles/s (signed; 0 for 0).
+pub fn speed_to_frequency_hz(cfg: &WalkConfig, speed: f64) -> f64 {
+    let s = speed.clamp(-1.0, 1.0);
+    if s == 0.0 {
+        return 0.0;
+    }
+    let period = cfg.max_period_s + (cfg.period_s - cfg.max_period_s) * s.abs();
+    s.signum() / period
+}
+
+#[derive(Debug, Clone)]
+enum Mode {
+    /// Gathering the legs into the standing pose (after creation).
+    Gather(Ramp6),
+    /// All legs in stance at φ_0, still.
+    Standing,
+    /// Tripod B swings to its clock position before the clock starts.
+    Starting(Ramp6),
+    /// The clock runs.
+    Running,
+    /// The clock brakes toward this phase.
+    Stopping(f64),
+    /// The clock has stopped; the flying tripod completes its recirculation.
+    Finishing(Ramp6),
+}
+
+/// The walk behavior (and, with a [`PhaseAdapter`], the reactive walk of eq. 35).
+#[derive(Debug, Clone)]
+pub struct Walk {
+    cfg: WalkConfig,
+    mode: Mode,
+    /// Clock phase, cycles (unwrapped).
+    clock: f64,
+    /// Clock rate, cycles/s.
+    nu_hz: f64,
+    /// Per-leg multiple of 2π added to the clock angle (fixed at each start).
+    wrap_rad: [f64; LEG_COUNT],
+    /// Standing pose (valid in `Standing`).
+    pose_rad: [f64; LEG_COUNT],
+    cmd_speed: f64,
+    cmd_turn: f64,
+    turn: f64,
+    /// Rate of the ramped turn, 1/s (for the sweep-change feed-forward).
+    turn_rate: f64,
+    /// Direction of the last motion of the clock (±1), for a stop or finish from rest.
+    dir: f64,
+    adapter: Option<PhaseAdapter>,
+    last: LegTargets,
+}
+
+impl Walk {
+    /// Plain walk, from the measured angles.
+    pub fn new(cfg: &Config, start: &Observation, resume: Option<&WalkResume>) -> Walk {
+        Walk::build(cfg, start, resume, None)
+    }
+
+    pub(crate) fn build(
+        cfg: &Config,
+        start: &Observation,
+        resume: Option<&WalkResume>,
+        adapter: Option<PhaseAdapter>,
+    ) -> Walk {
+        let w = cfg.walk.clone();
+        let offsets = adapter.as_ref().map(|a| a.offsets()).unwrap_or_default();
+        let pose: [f64; LEG_COUNT] = std::array::from_fn(|k| {
+            nearest_equivalent(w.offset_rad + offsets[k], start.angle_rad[k])
+        });
+        let gather = Ramp6::new(start.angle_rad, pose, w.ramp_s);
+        let (cmd_speed, cmd_turn) = resume
+            .map(|r| (r.speed.clamp(-1.0, 1.0), r.turn.clamp(-1.0, 1.0)))
+            .unwrap_or((0.0, 0.0));
+        Walk {
+            cfg: w,
+            mode: Mode::Gather(gather),
+            clock: 0.0,
+            nu_hz: 0.0,
+            wrap_rad: [0.0; LEG_COUNT],
+            pose_rad: pose,
+            cmd_speed,
+            cmd_turn,
+            turn: 0.0,
+            turn_rate: 0.0,
+            dir: 1.0,
+            adapter,
+            last: LegTargets::hold(start.angle_rad),
+        }
+    }
+
+    /// Clock acceleration bound, cycles/s².
+    fn accel(&self) -> f64 {
+        (1.0 / self.cfg.period_s) / self.cfg.ramp_s
+    }
+
+    fn sweep_of(&self, leg: usize) -> f64 {
+        let g = self.cfg.turn_gain * self.turn;
+        let s = if is_left(leg) { 1.0 - g } else { 1.0 + g };
+        (self.cfg.sweep_rad * s).clamp(0.0, std::f64::consts::PI)
+    }
+
+    fn offsets(&self) -> [f64; LEG_COUNT] {
+        self.adapter.as_ref().map(|a| a.offsets()).unwrap_or_default()
+    }
+
+    /// Leg angles on the clock at phase `clock` (with the current sweep/offsets) and their
+    /// velocities for clock rate `nu_hz`.
+    fn clock_targets(&self, clock: f64, nu_hz: f64, offset_rate: &[f64; LEG_COUNT]) -> LegTargets {
+        let offs = self.offsets();
+        let turn_rate = self.cfg.sweep_rad * self.cfg.turn_gain * self.turn_rate;
+        let mut out = LegTargets::hold([0.0; LEG_COUNT]);
+        for k in 0..LEG_COUNT {
+            let (a, d_dp, d_ds) = clock_angle(
+                clock + tripod_phase(k),
+                self.cfg.duty,
+                self.sweep_of(k),
+                self.cfg.offset_rad + offs[k],
+            );
+            out.angle_rad[k] = a + self.wrap_rad[k];
+            let side = if is_left(k) { -1.0 } else { 1.0 };
+            out.velocity_rad_s[k] = d_dp * nu_hz + d_ds * side * turn_rate + offset_rate[k];
+        }
+        out
+    }
+
+    /// The clock phase at which the walk starts: tripod {0,2,4} in mid-stance.
+    fn start_phase(&self) -> f64 {
+        self.cfg.duty / 2.0
+    }
+
+    fn begin_start(&mut self, dir: f64) {
+        self.dir = dir;
+        self.clock = self.start_phase();
+        self.nu_hz = 0.0;
+        self.wrap_rad = [0.0; LEG_COUNT];
+        let raw = self.clock_targets(self.clock, 0.0, &[0.0; LEG_COUNT]);
+        // Pick each leg's copy of its clock angle in the recirculation direction (a leg already
+        // there moves at most a margin backward, never a full turn).
+        let margin = 0.5;
+        let mut end = [0.0; LEG_COUNT];
+        for k in 0..LEG_COUNT {
+            let from = self.pose_rad[k];
+            let a = raw.angle_rad[k];
+            let m = if dir > 0.0 {
+                // a + 2πm ∈ (from − 2π + margin, from + margin]
+                ((from + margin - a) / TAU).floor()
+            } else {
+                // a + 2πm ∈ [from − margin, from + 2π − margin)
+                ((from - margin - a) / TAU).ceil()
+            };
+            self.wrap_rad[k] = TAU * m;
+            end[k] = a + TAU * m;
+        }
+        self.mode = Mode::Starting(Ramp6::new(self.pose_rad, end, self.cfg.ramp_s));
+    }
+
+    /// Next phase ≥ `from` (dir > 0) or ≤ `from` (dir < 0) where one tripod is in mid-stance.
+    fn stop_point(&self, from: f64, dir: f64) -> f64 {
+        let base = self.cfg.duty / 2.0;
+        let x = (from - base) / 0.5;
+        let n = if dir >= 0.0 {
+            (x - 1e-9).ceil()
+        } else {
+            (x + 1e-9).floor()
+        };
+        base + 0.5 * n
+    }
+
+    fn begin_finish(&mut self) {
+        let dir = self.dir;
+        self.nu_hz = 0.0;
+        let now = self.clock_targets(self.clock, 0.0, &[0.0; LEG_COUNT]);
+        let offs = self.offsets();
+        let mut end = now.angle_rad;
+        for (k, e) in end.iter_mut().enumerate() {
+            let pk = self.clock + tripod_phase(k);
+            if !in_stance(pk, self.cfg.duty) {
+                // Continue along the clock to this leg's next mid-stance.
+                let target_p = pk + 0.5 * dir;
+                let (a, _, _) = clock_angle(
+                    target_p,
+                    self.cfg.duty,
+                    self.sweep_of(k),
+                    self.cfg.offset_rad + offs[k],
+                );
+                *e = a + self.wrap_rad[k];
+            }
+        }
+        self.mode = Mode::Finishing(Ramp6::new(now.angle_rad, end, self.cfg.ramp_s));
+    }
+
+    /// Per-leg stance flags for the current clock (false when not running).
+    fn stance_flags(&self) -> [bool; LEG_COUNT] {
+        match self.mode {
+            Mode::Running | Mode::Stopping(_) => {
+                std::array::from_fn(|k| in_stance(self.clock + tripod_phase(k), self.cfg.duty))
+            }
+            _ => [false; LEG_COUNT],
+        }
+    }
+
+    /// The walk is standing still on six legs (after a stop, or before a start).
+    pub fn is_standing(&self) -> bool {
+        matches!(self.mode, Mode::Standing)
+    }
+
+    /// Clock phase, cycles, and rate, cycles/s.
+    pub fn clock(&self) -> (f64, f64) {
+        (self.clock, self.nu_hz)
+    }
+
+    /// Current reactive phase offsets φ_0,k (zeros for the plain walk), rad.
+    pub fn phase_offsets_rad(&self) -> [f64; LEG_COUNT] {
+        self.offsets()
+    }
+
+    fn ramp_turn(&mut self, dt_s: f64) {
+        let step = dt_s / self.cfg.ramp_s;
+        let d = (self.cmd_turn - self.turn).clamp(-step, step);
+        self.turn += d;
+        self.turn_rate = if dt_s > 0.0 { d / dt_s } else { 0.0 };
+    }
+}
+
+impl Behavior for Walk {
+    fn kind(&self) -> BehaviorKind {
+        if self.adapter.is_some() {
+            BehaviorKind::ReactiveWalk
+        } else {
+            BehaviorKind::Walk
+        }
+    }
+
+    fn step(&mut self, obs: &Observation, dt_s: f64) -> LegTargets {
+        let dt_s = dt_s.max(0.0);
+        // Mode transitions driven by the command.
+        match &mut self.mode {
+            Mode::Gather(r) => {
+                let (a, v) = r.advance(dt_s);
+                let done = r.done();
+                self.last = LegTargets {
+                    angle_rad: a,
+                    velocity_rad_s: v,
+                };
+                if done {
+                    self.pose_rad = a;
+                    self.mode = Mode::Standing;
+                }
+                return self.last;
+            }
+            Mode::Standing => {
+                if self.cmd_speed != 0.0 {
+                    self.begin_start(self.cmd_speed.signum());
+                } else {
+                    self.last = LegTargets::hold(self.pose_rad);
+                    return self.last;
+                }
+            }
+            Mode::Finishing(r) => {
+                let (a, v) = r.advance(dt_s);
+                let done = r.done();
+                self.last = LegTargets {
+                    angle_rad: a,
+                    velocity_rad_s: v,
+                };
+                if done {
+                    self.pose_rad = a;
+                    self.mode = Mode::Standing;
+                }
+                return self.last;
+            }
+            _ => {}
+        }
+        if let Mode::Starting(r) = &mut self.mode {
+            let (a, v) = r.advance(dt_s);
+            let done = r.done();
+            self.last = LegTargets {
+                angle_rad: a,
+                velocity_rad_s: v,
+            };
+            if done {
+                self.mode = Mode::Running;
+                self.nu_hz = 0.0;
+            }
+            return self.last;
+        }
+
+        self.ramp_turn(dt_s);
+        let a = self.accel();
+        let target_nu = speed_to_frequency_hz(&self.cfg, self.cmd_speed);
+        match self.mode {
+            Mode::Running => {
+                if self.cmd_speed == 0.0 {
+                    let dir = self.dir;
+                    let brake = self.nu_hz * self.nu_hz / (2.0 * a);
+                    let stop = self.stop_point(self.clock + dir * brake, dir);
+                    self.mode = Mode::Stopping(stop);
+                } else {
+                    let dv = (target_nu - self.nu_hz).clamp(-a * dt_s, a * dt_s);
+                    self.nu_hz += dv;
+                    self.clock += self.nu_hz * dt_s;
+                    if self.nu_hz != 0.0 {
+                        self.dir = self.nu_hz.signum();
+                    }
+                }
+            }
+            Mode::Stopping(_) if self.cmd_speed != 0.0 => {
+                self.mode = Mode::Running;
+                let dv = (target_nu - self.nu_hz).clamp(-a * dt_s, a * dt_s);
+                self.nu_hz += dv;
+                self.clock += self.nu_hz * dt_s;
+                if self.nu_hz != 0.0 {
+                    self.dir = self.nu_hz.signum();
+                }
+            }
+            _ => {}
+        }
+        if let Mode::Stopping(stop) = self.mode {
+            let rem = stop - self.clock;
+            let dir = if rem < 0.0 { -1.0 } else { 1.0 };
+            let allowed = (2.0 * a * rem.abs()).sqrt();
+            // Never faster than now while braking (from rest: creep at the acceleration bound).
+            let speed = self.nu_hz.abs().max(a * dt_s).min(allowed);
+            self.nu_hz = dir * speed;
+            let step = self.nu_hz * dt_s;
+            if step.abs() >= rem.abs() || rem.abs() < 1e-9 {
+                self.clock = stop;
+                self.begin_finish();
+                let (ang, vel) = match &self.mode {
+                    Mode::Finishing(r) => r.sample(),
+                    _ => (self.last.angle_rad, [0.0; LEG_COUNT]),
+                };
+                self.last = LegTargets {
+                    angle_rad: ang,
+                    velocity_rad_s: vel,
+                };
+                return self.last;
+            }
+            self.clock += step;
+        }
+
+        // Reactive adaptation of the per-leg offsets (stance legs only).
+        let stance = self.stance_flags();
+        let offset_rate = match &mut self.adapter {
+            Some(ad) => ad.update(obs, &stance, dt_s),
+            None => [0.0; LEG_COUNT],
+        };
+        self.last = self.clock_targets(self.clock, self.nu_hz, &offset_rate);
+        self.last
+    }
+
+    fn status(&self) -> BehaviorStatus {
+        BehaviorStatus {
+            converged: self.is_standing(),
+            ..BehaviorStatus::default()
+        }
+    }
+
+    fn set_config(&mut self, cfg: &Config) {
+        // Geometry changes (sweep, duty, offset) would move the legs discontinuously mid-stride;
+        // they apply at the next start from standing. Rates and gains apply now.
+        let mut w = cfg.walk.clone();
+        if !self.is_standing() {
+            w.duty = self.cfg.duty;
+            w.sweep_rad = self.cfg.sweep_rad;
+            w.offset_rad = self.cfg.offset_rad;
+        }
+        self.cfg = w;
+        if let Some(ad) = &mut self.adapter {
+            ad.set_config(&cfg.reactive_walk);
+        }
+    }
+
+    fn set_walk_command(&mut self, speed: f64, turn: f64) {
+        self.cmd_speed = if speed.is_finite() {
+            speed.clamp(-1.0, 1.0)
+        } else {
+            0.0
+        };
+        self.cmd_turn = if turn.is_finite() {
+            turn.clamp(-1.0, 1.0)
+        } else {
+            0.0
+        };
+    }
+
+    fn walk_resume(&self) -> Option<WalkResume> {
+        Some(WalkResume {
+            kind: self.kind(),
+            speed: self.cmd_speed,
+            turn: self.cmd_turn,
+            phase_offsets_rad: self.offsets(),
+        })
+    }
+
+    fn is_settled(&self) -> bool {
+        self.is_standing()
+    }
+
+    fn walk_state(&self) -> (f64, f64) {
+        (self.nu_hz * self.cfg.period_s, self.turn)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::behavior::stand::tests::obs_at;
+
+    const DT: f64 = 0.005;
+
+    fn run(w: &mut Walk, obs: &Observation, secs: f64) -> Vec<LegTargets> {
+        (0..(secs / DT).round() as usize).map(|_| w.step(obs, DT)).collect()
+    }
+
+    #[test]
+    fn clock_duty_centre_and_continuity() {
+        let (d, s, o) = (0.55, 0.7, 0.1);
+        let n = 10_000;
+        let mut stance = 0;
+        let mut prev = clock_angle(0.0, d, s, o).0;
+        for i in 1..=n {
+            let p = i as f64 / n as f64;
+            if in_stance(p - 0.5 / n as f64, d) {
+                stance += 1;
+            }
+            let (a, _, _) = clock_angle(p, d, s, o);
+            // Monotone decreasing, continuous (no jump bigger than the flight slope allows).
+            assert!(a < prev, "{p}");
+            assert!(prev - a < 2.0 * TAU / ((1.0 - d) * n as f64), "{p}");
+            prev = a;
+        }
+        assert!((stance as f64 / n as f64 - d).abs() < 1e-3);
+        // Stance centred on φ_0, spans φ_0 ± φ_s/2; one cycle is one turn.
+        assert!((clock_angle(d / 2.0, d, s, o).0 - o).abs() < 1e-12);
+        assert!((clock_angle(0.0, d, s, o).0 - (o + s / 2.0)).abs() < 1e-12);
+        assert!((clock_angle(d - 1e-12, d, s, o).0 - (o - s / 2.0)).abs() < 1e-9);
+        assert!((clock_angle(1.0, d, s, o).0 - (o + s / 2.0 - TAU)).abs() < 1e-12);
+        // Analytic slope matches a finite difference.
+        for p in [0.1, 0.3, 0.7, 0.9, 2.45] {
+            let h = 1e-7;
+            let fd = (clock_angle(p + h, d, s, o).0 - clock_angle(p - h, d, s, o).0) / (2.0 * h);
+            assert!((fd - clock_angle(p, d, s, o).1).abs() < 1e-5);
+        }
+    }
+
+    #[test]
+    fn speed_zero_stands_in_the_clock_pose() {
+        let cfg = Config::default();
+        let obs = obs_at([0.1, -0.05, 0.0, 0.02, 0.3, -0.2]);
+        let mut w = Walk::new(&cfg, &obs, None);
+        let out = run(&mut w, &obs, 3.0);
+        assert!(w.is_standing() && w.is_settled());
+        let last = out.last().copied().unwrap_or(LegTargets::hold([9.0; 6]));
+        for a in last.angle_rad {
+            assert!((a - cfg.walk.offset_rad).abs() < 1e-9, "{last:?}");
+        }
+        assert_eq!(w.clock().1, 0.0);
+    }
+
+    /// Walk forward at full speed; returns the targets after the start.
+    fn walk_forward(cfg: &Config, speed: f64, secs: f64) -> (Walk, Vec<LegTargets>) {
+        let obs = obs_at([cfg.walk.offset_rad; 6]);
+        let mut w = Walk::new(cfg, &obs, None);
+        run(&mut w, &obs, cfg.walk.ramp_s + 0.1);
+        assert!(w.is_standing());
+        w.set_walk_command(speed, 0.0);
+        let out = run(&mut w, &obs, secs);
+        (w, out)
+    }
+
+    #[test]
+    fn forward_walk_recirculates_one_way_with_tripods_half_a_period_apart() {
+        let cfg = Config::default();
+        let (w, out) = walk_forward(&cfg, 1.0, 8.0);
+        // Constant recirculation direction: θ never increases.
+        for pair in out.windows(2) {
+            for k in 0..LEG_COUNT {
+                assert!(pair[1].angle_rad[k] <= pair[0].angle_rad[k] + 1e-9, "leg {k}");
+                assert!(pair[1].velocity_rad_s[k] <= 1e-9);
+            }
+        }
+        // Full speed reached: period_s.
+        let (_, nu) = w.clock();
+        assert!((nu - 1.0 / cfg.walk.period_s).abs() < 1e-9, "{nu}");
+        // Tripods: legs in one tripod move together, the tripods are half a turn apart in phase
+        // (with φ_s < π and d > ½, one is in stance whenever the other is in flight's middle).
+        let last = out[out.len() - 1];
+        for k in [2, 4] {
+            assert!((last.angle_rad[k] - last.angle_rad[0]).abs() < 1e-9);
+        }
+        for k in [3, 5] {
+            assert!((last.angle_rad[k] - last.angle_rad[1]).abs() < 1e-9);
+        }
+        let (p, _) = w.clock();
+        let a0 = clock_angle(p, cfg.walk.duty, cfg.walk.sweep_rad, 0.0).0;
+        let a1 = clock_angle(p + 0.5, cfg.walk.duty, cfg.walk.sweep_rad, 0.0).0;
+        assert!(((last.angle_rad[0] - last.angle_rad[1]) - (a0 - a1)).abs() % TAU < 1e-6);
+        // Several turns done.
+        assert!(last.angle_rad[0] < -3.0 * TAU);
+    }
+
+    #[test]
+    fn feed_forward_matches_the_motion() {
+        let cfg = Config::default();
+        let (_, out) = walk_forward(&cfg, 0.7, 6.0);
+        let mut worst: f64 = 0.0;
+        for pair in out.windows(2) {
+            for k in 0..LEG_COUNT {
+                let fd = (pair[1].angle_rad[k] - pair[0].angle_rad[k]) / DT;
+                // Compare away from the stance/flight corners where the slope switches.
+                let v = pair[1].velocity_rad_s[k];
+                if (fd - v).abs() > 0.5 * v.abs().max(1.0) {
+                    continue;
+                }
+                worst = worst.max((fd - v).abs());
+            }
+        }
+        assert!(worst < 0.2, "{worst}");
+    }
+
+    #[test]
+    fn negative_speed_runs_the_clock_in_reverse() {
+        let cfg = Config::default();
+        let (w, out) = walk_forward(&cfg, -1.0, 6.0);
+        for pair in out.windows(2) {
+            for k in 0..LEG_COUNT {
+                assert!(pair[1].angle_rad[k] >= pair[0].angle_rad[k] - 1e-9);
+            }
+        }
+        assert!(w.clock().1 < 0.0);
+        assert!(out[out.len() - 1].angle_rad[0] > 2.0 * TAU);
+    }
+
+    #[test]
+    fn speed_maps_to_the_period_range() {
+        let w = WalkConfig::default();
+        assert_eq!(speed_to_frequency_hz(&w, 0.0), 0.0);
+        assert!((speed_to_frequency_hz(&w, 1.0) - 1.0 / w.period_s).abs() < 1e-12);
+        assert!((speed_to_frequency_hz(&w, -1.0) + 1.0 / w.period_s).abs() < 1e-12);
+        assert!((speed_to_frequency_hz(&w, 1e-6) - 1.0 / w.max_period_s).abs() < 1e-6);
+        assert!((speed_to_frequency_hz(&w, 7.0) - 1.0 / w.period_s).abs() < 1e-12);
+    }
+
+    #[test]
+    fn start_is_smooth() {
+        let cfg = Config::default();
+        let (_, out) = walk_forward(&cfg, 1.0, 4.0);
+        // No target jump bigger than what 6 rad/s allows, and the first cycle barely moves.
+        assert!((out[0].angle_rad[1] - cfg.walk.offset_rad).abs() < 1e-3);
+        let n = (cfg.walk.ramp_s / DT).round() as usize;
+        for (i, pair) in out.windows(2).enumerate() {
+            // The start swing is a minimum-jerk half turn (peak 1.875·π/ramp_s); afterwards the
+            // flight speed grows with the clock to (2π − φ_s)/((1 − d)·t_c).
+            let bound = if i < n { 6.0 } else { 13.0 };
+            for k in 0..LEG_COUNT {
+                assert!((pair[1].angle_rad[k] - pair[0].angle_rad[k]).abs() < bound * DT);
+            }
+        }
+        // Tripod {0,2,4} holds mid-stance while {1,3,5} swings to mid-flight (π back).
+        let at = out[n - 1];
+        assert!((at.angle_rad[0] - cfg.walk.offset_rad).abs() < 1e-9);
+        assert!((at.angle_rad[1] - (cfg.walk.offset_rad - std::f64::consts::PI)).abs() < 1e-9);
+    }
+
+    #[test]
+    fn stop_ends_standing_at_the_offset_same_direction() {
+        let cfg = Config::default();
+        let (mut w, _) = walk_forward(&cfg, 1.0, 5.3);
+        let obs = obs_at([0.0; 6]);
+        w.set_walk_command(0.0, 0.0);
+        let out = run(&mut w, &obs, 5.0);
+        assert!(w.is_standing());
+        for pair in out.windows(2) {
+            for k in 0..LEG_COUNT {
+                assert!(pair[1].angle_rad[k] <= pair[0].angle_rad[k] + 1e-9, "leg {k}");
+                let d = (pair[1].angle_rad[k] - pair[0].angle_rad[k]).abs();
+                assert!(d < 13.0 * DT, "{d} leg {k} {:?} {:?}", pair[0], pair[1]);
+            }
+        }
+        let last = out[out.len() - 1];
+        for a in last.angle_rad {
+            let r = (a - cfg.walk.offset_rad) / TAU;
+            assert!((r - r.round()).abs() < 1e-9, "{last:?}");
+        }
+        assert_eq!(last.velocity_rad_s, [0.0; 6]);
+        // And it starts again from there.
+        w.set_walk_command(0.5, 0.0);
+        run(&mut w, &obs, 3.0);
+        assert!(!w.is_standing() && w.clock().1 > 0.0);
+    }
+
+    #[test]
+    fn turn_changes_the_sweeps_differentially() {
+        let cfg = Config::default();
+        let obs = obs_at([0.0; 6]);
+        let mut w = Walk::new(&cfg, &obs, None);
+        run(&mut w, &obs, 1.2);
+        w.set_walk_command(1.0, 1.0);
+        run(&mut w, &obs, 3.0);
+        let g = cfg.walk.turn_gain;
+        assert!((w.sweep_of(0) - cfg.walk.sweep_rad * (1.0 - g)).abs() < 1e-9);
+        assert!((w.sweep_of(4) - cfg.walk.sweep_rad * (1.0 + g)).abs() < 1e-9);
+        assert_eq!(w.walk_state().1, 1.0);
+    }
+
+    #[test]
+    fn resume_keeps_the_command() {
+        let cfg = Config::default();
+        let (w, _) = walk_forward(&cfg, 0.6, 3.0);
+        let r = w.walk_resume().unwrap_or_else(|| panic!("walk has a resume"));
+        assert_eq!((r.kind, r.speed, r.turn), (BehaviorKind::Walk, 0.6, 0.0));
+        let obs = obs_at([0.2; 6]);
+        let mut w2 = Walk::new(&cfg, &obs, Some(&r));
+        run(&mut w2, &obs, 4.0);
+        assert!(w2.clock().1 > 0.0);
+    }
+
+    #[test]
+    fn pause_stops_then_stands_reactively_and_resumes() {
+        let cfg = Config::default();
+        let (w, _) = walk_forward(&cfg, 1.0, 4.2);
+        let obs = obs_at([0.0; 6]);
+        let mut p = crate::behavior::pause(Box::new(w), &cfg, &obs);
+        // Still walking (stopping) at first, then the reactive stand.
+        assert_eq!(p.kind(), BehaviorKind::Walk);
+        assert!(!p.is_settled());
+        let mut prev: Option<LegTargets> = None;
+        for _ in 0..(5.0 / DT) as usize {
+            let t = p.step(&obs, DT);
+            if let Some(q) = prev {
+                for k in 0..LEG_COUNT {
+                    assert!((t.angle_rad[k] - q.angle_rad[k]).abs() < 13.0 * DT);
+                }
+            }
+            prev = Some(t);
+        }
+        assert!(p.is_settled());
+        assert_eq!(p.kind(), BehaviorKind::ReactiveStand);
+        let r = p.walk_resume().unwrap_or_else(|| panic!("pause keeps the resume"));
+        assert_eq!(r.speed, 1.0);
+        let mut again = crate::behavior::make(r.kind, &cfg, &obs, Some(&r));
+        assert_eq!(again.kind(), BehaviorKind::Walk);
+        for _ in 0..(4.0 / DT) as usize {
+            again.step(&obs, DT);
+        }
+        assert!(again.walk_state().0 > 0.5);
+    }
+}

@@ -1,0 +1,220 @@
+//! `hexd bench loop`: control-loop compute time per cycle and CAN bus load, in lockstep.
+//!
+//! The controller measures its own compute time each cycle (poll → supervisor → behavior →
+//! safety → send → telemetry → snapshot; everything but the simulator), so these are the
+//! numbers the real-time loop would see on this machine, minus scheduler noise. Three phases,
+//! each measured after a settling period: open-loop standing, reactive standing and walking.
+//! Lockstep overruns are cycles whose compute exceeded the control period (target: 0).
+//!
+//! The bus load is the drive layer's worst-case budget of the configured traffic and the frame
+//! rate actually counted on the simulated bus while walking.
+
+use serde::Serialize;
+
+use crate::behavior::BehaviorKind;
+use crate::config::Config;
+use crate::control::api::{Command, SystemState};
+use crate::control::controller::{ControlError, percentile};
+use crate::control::lockstep::LockstepRig;
+use crate::drive::CanFrame;
+use crate::drive::budget;
+
+/// Seconds measured per phase (after its settling time).
+pub const PHASE_S: f64 = 5.0;
+
+/// Timing of one phase.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LoopPhase {
+    pub phase: String,
+    pub cycles: usize,
+    pub p50_us: f64,
+    pub p99_us: f64,
+    pub max_us: f64,
+    pub mean_us: f64,
+    /// Median of one whole lockstep step (simulator + controller), µs — for scale only.
+    pub lockstep_step_p50_us: f64,
+}
+
+/// The `bench loop` result.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LoopBench {
+    pub rate_hz: f64,
+    pub period_us: f64,
+    pub phases: Vec<LoopPhase>,
+    /// Cycles over all phases.
+    pub cycles: u64,
+    /// Cycles whose compute exceeded the period (lockstep; must be 0).
+    pub overruns: u64,
+    /// Worst-case CAN bus load of the configured traffic, fraction of the bitrate.
+    pub can_bus_load: f64,
+    pub can_bits_per_s: f64,
+    pub can_bitrate: u32,
+    /// Frames per second counted on the simulated bus while walking (both directions).
+    pub measured_frames_per_s: f64,
+    /// The same as a worst-case bus load (every frame at its maximum stuffed length).
+    pub measured_bus_load: f64,
+    /// p99 target, µs.
+    pub target_p99_us: f64,
+    pub p99_target_met: bool,
+}
+
+fn must(rig: &mut LockstepRig, what: &str, cmd: Command) -> Result<(), ControlError> {
+    rig.command(cmd)
+        .map_err(|r| ControlError::Config(format!("bench loop: {what} refused: {}", r.reason)))
+}
+
+fn measure(rig: &mut LockstepRig, phase: &str, seconds: f64) -> LoopPhase {
+    let n = (seconds / rig.dt_s()).round() as usize;
+    let mut us = Vec::with_capacity(n);
+    let mut step_us = Vec::with_capacity(n);
+    for _ in 0..n {
+        let t0 = std::time::Instant::now();
+        let s = rig.step();
+        step_us.push(t0.elapsed().as_secs_f64() * 1e6);
+        us.push(s.loop_stats.cycle_time_us);
+    }
+    let mean = us.iter().sum::<f64>() / us.len().max(1) as f64;
+    let max = us.iter().copied().fold(0.0, f64::max);
+    LoopPhase {
+        phase: phase.into(),
+        cycles: n,
+        p50_us: percentile(&mut us, 0.5),
+        p99_us: percentile(&mut us, 0.99),
+        max_us: max,
+        mean_us: mean,
+        lockstep_step_p50_us: percentile(&mut step_us, 0.5),
+    }
+}
+
+/// Run the benchmark on `cfg` (terrain as configured).
+pub fn run(cfg: &Config) -> Result<LoopBench, ControlError> {
+    let mut rig = LockstepRig::standby(cfg)?;
+    must(&mut rig, "arm", Command::Arm(true))?;
+    must(&mut rig, "stand", Command::SetBehavior(BehaviorKind::Stand))?;
+    rig.run_for(cfg.stand.duration_s + 1.0);
+    let overruns0 = rig.snapshot().loop_stats.overruns;
+    let cycles0 = rig.cycles();
+    let mut phases = vec![measure(&mut rig, "standing", PHASE_S)];
+
+    must(
+        &mut rig,
+        "reactive stand",
+        Command::SetBehavior(BehaviorKind::ReactiveStand),
+    )?;
+    rig.run_for(1.0);
+    phases.push(measure(&mut rig, "reactive standing", PHASE_S));
+
+    must(&mut rig, "walk", Command::SetBehavior(BehaviorKind::Walk))?;
+    must(
+        &mut rig,
+        "walk speed",
+        Command::Walk {
+            speed: 1.0,
+            turn: 0.0,
+        },
+    )?;
+    rig.run_for(2.0 * cfg.walk.ramp_s + 1.0);
+    let frames0 = rig.can_bus().frames_sent();
+    let t0 = rig.time_s();
+    phases.push(measure(&mut rig, "walking", PHASE_S));
+    let frames_per_s = (rig.can_bus().frames_sent() - frames0) as f64 / (rig.time_s() - t0);
+
+    let s = rig.snapshot();
+    if s.state != SystemState::Active {
+        return Err(ControlError::Config(format!(
+            "bench loop: robot left active during the run: {:?}",
+            s.faults
+        )));
+    }
+    let b = budget::bus_budget(cfg);
+    let target = 100.0;
+    let worst_p99 = phases.iter().map(|p| p.p99_us).fold(0.0, f64::max);
+    Ok(LoopBench {
+        rate_hz: cfg.control.rate_hz,
+        period_us: 1e6 / cfg.control.rate_hz,
+        cycles: rig.cycles() - cycles0,
+        overruns: s.loop_stats.overruns - overruns0,
+        phases,
+        can_bus_load: b.load,
+        can_bits_per_s: b.bits_per_s,
+        can_bitrate: b.bitrate,
+        measured_frames_per_s: frames_per_s,
+        measured_bus_load: frames_per_s * CanFrame::worst_case_bits(8) as f64 / b.bitrate as f64,
+        target_p99_us: target,
+        p99_target_met: worst_p99 < target,
+    })
+}
+
+impl LoopBench {
+    pub fn to_markdown(&self) -> String {
+        let mut s = format!(
+            "### Control loop, {:.0} Hz (period {:.0} µs), lockstep\n\n\
+             | phase | cycles | p50 µs | p99 µs | max µs | mean µs | lockstep step p50 µs |\n\
+             |---|---:|---:|---:|---:|---:|---:|\n",
+            self.rate_hz, self.period_us
+        );
+        for p in &self.phases {
+            s += &format!(
+                "| {} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} |\n",
+                p.phase, p.cycles, p.p50_us, p.p99_us, p.max_us, p.mean_us, p.lockstep_step_p50_us
+            );
+        }
+        s += &format!(
+            "\nOverruns: {} of {} cycles. p99 target < {:.0} µs: {}.\n\n\
+             CAN bus load (worst case, configured traffic): {:.1} % of {} bit/s ({:.0} bit/s); \
+             measured on the simulated bus while walking: {:.0} frames/s = {:.1} %.\n",
+            self.overruns,
+            self.cycles,
+            self.target_p99_us,
+            if self.p99_target_met {
+                "met"
+            } else {
+                "NOT met"
+            },
+            self.can_bus_load * 100.0,
+            self.can_bitrate,
+            self.can_bits_per_s,
+            self.measured_frames_per_s,
+            self.measured_bus_load * 100.0
+        );
+        s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn markdown_has_every_phase_and_the_load() {
+        let b = LoopBench {
+            rate_hz: 200.0,
+            period_us: 5000.0,
+            phases: vec![LoopPhase {
+                phase: "standing".into(),
+                cycles: 10,
+                p50_us: 12.5,
+                p99_us: 30.24,
+                max_us: 40.0,
+                mean_us: 13.0,
+                lockstep_step_p50_us: 300.0,
+            }],
+            cycles: 10,
+            overruns: 0,
+            can_bus_load: 0.5,
+            can_bits_per_s: 500_000.0,
+            can_bitrate: 1_000_000,
+            measured_frames_per_s: 3000.0,
+            measured_bus_load: 0.41,
+            target_p99_us: 100.0,
+            p99_target_met: true,
+        };
+        let md = b.to_markdown();
+        assert!(
+            md.contains("| standing | 10 | 12.5 | 30.2 | 40.0 |"),
+            "{md}"
+        );
+        assert!(md.contains("50.0 %"), "{md}");
+        assert!(md.contains("Overruns: 0 of 10"), "{md}");
+    }
+}

@@ -1,0 +1,688 @@
+//! The paper's experiments in the lockstep simulator: Table II (`bench stand`), Table III
+//! (`bench pause`) and Table IV (`bench walk`).
+//!
+//! Each run builds a fresh simulated robot (sitting, disarmed) from the config with the row's
+//! terrain (and seed), drives it through the real controller with operator commands, and measures
+//! ground truth from the simulator: copper loss Σ Iq²·R (the paper's static "thermal" cost),
+//! electrical energy, true leg angles, and whether the belly stayed off the ground.
+//!
+//! Targets (issue 5; reported, not asserted): reactive stand copper loss ≥ 90 % below the
+//! open-loop stand or ≤ 0.2 W where the open loop is already nearly free, 90 % of the way to the
+//! final value within 2 s, |θ| ≤ 30°, body up, no oscillation; reactive walk peak per-leg copper
+//! energy ≥ 30 % below normal with total energy ≤ +6 %.
+
+use super::{BenchError, Rig, Sample};
+use crate::behavior::BehaviorKind;
+use crate::config::{Config, LEG_COUNT};
+use crate::control::api::{Command, Snapshot};
+use serde::Serialize;
+use std::f64::consts::TAU;
+
+/// Table II terrains.
+pub const STAND_TERRAINS: [&str; 6] = [
+    "flat",
+    "rocks:1",
+    "rocks:2",
+    "slope:-14:11",
+    "slope:1.2:5.5",
+    "slope:19:0",
+];
+
+/// Table III terrains.
+pub const PAUSE_TERRAINS: [&str; 3] = ["flat", "slope:10.6:0", "rubble:1"];
+
+/// Table IV terrain.
+pub const WALK_TERRAIN: &str = "step:0.092";
+
+/// Open-loop hold after the stand ramp, s (mean over the last [`MEAN_WINDOW_S`]).
+pub const STAND_HOLD_S: f64 = 5.0;
+/// Reactive stand duration, s.
+pub const REACTIVE_S: f64 = 10.0;
+/// Averaging window at the end of each phase, s.
+pub const MEAN_WINDOW_S: f64 = 2.0;
+/// Walk before the pause (Table III), s.
+pub const PAUSE_WALK_S: f64 = 5.0;
+/// Table IV trial distance, m: the left rear toe starts ≈ 0.2 m behind the body centre and the
+/// block spans x = 0.6 … 1.0 m, so 1.3 m takes every left leg over it and down again.
+pub const WALK_DISTANCE_M: f64 = 1.3;
+/// Give up a walk trial after this long, s.
+pub const WALK_TIMEOUT_S: f64 = 60.0;
+/// Table IV seeds.
+pub const WALK_SEEDS: u64 = 10;
+
+/// One Table II/III row.
+#[derive(Debug, Clone, Serialize)]
+pub struct StandRow {
+    pub terrain: String,
+    /// Open-loop stand copper loss (mean of the last 2 s of the hold), W.
+    pub stand_w: f64,
+    /// Reactive stand copper loss (mean of the last 2 s), W.
+    pub reactive_w: f64,
+    /// (reactive − stand) / stand, % (negative = saving).
+    pub change_pct: f64,
+    /// Time from the start of the reactive stand until the copper loss (0.1 s mean) stays within
+    /// 10 % of the way from its start to its final value, s.
+    pub t90_s: f64,
+    /// The behavior's own convergence report, s since (re-)engagement.
+    pub converge_time_s: Option<f64>,
+    pub reengagements: u32,
+    /// Largest |θ| of any leg during the reactive stand (true angle, about the nearest turn), deg.
+    pub max_angle_deg: f64,
+    /// No belly contact during the whole reactive stand.
+    pub body_up: bool,
+    /// Copper-loss standard deviation over the last 2 s, W.
+    pub loss_std_w: f64,
+    /// Largest peak-to-peak target motion of any leg over the last 2 s, deg.
+    pub target_p2p_deg: f64,
+    /// Most direction reversals of any leg's target over the last 2 s.
+    pub target_reversals: u32,
+    /// Oscillation verdict (see [`oscillating`]).
+    pub oscillating: bool,
+    /// The row meets the issue's targets.
+    pub meets_targets: bool,
+}
+
+/// Table II or III.
+#[derive(Debug, Clone, Serialize)]
+pub struct StandTable {
+    pub title: String,
+    pub rows: Vec<StandRow>,
+}
+
+/// One Table IV trial.
+#[derive(Debug, Clone, Serialize)]
+pub struct WalkTrial {
+    pub seed: u64,
+    pub reactive: bool,
+    /// Time to cover the distance from the walk command, s (NaN if it timed out).
+    pub time_s: f64,
+    pub reached: bool,
+    /// Electrical energy of the six motors (copper + mechanical) over the trial, J.
+    pub energy_j: f64,
+    /// Copper energy over the trial, J.
+    pub copper_j: f64,
+    /// Largest per-leg copper energy over the trial, J, and which leg.
+    pub peak_leg_copper_j: f64,
+    pub peak_leg: usize,
+    pub body_up: bool,
+}
+
+/// Averages of one method.
+#[derive(Debug, Clone, Serialize)]
+pub struct WalkMean {
+    pub method: String,
+    pub time_s: f64,
+    pub energy_j: f64,
+    pub copper_j: f64,
+    pub peak_leg_copper_j: f64,
+    pub reached: usize,
+    pub trials: usize,
+}
+
+/// Table IV.
+#[derive(Debug, Clone, Serialize)]
+pub struct WalkTable {
+    pub terrain: String,
+    pub distance_m: f64,
+    pub trials: Vec<WalkTrial>,
+    pub normal: WalkMean,
+    pub reactive: WalkMean,
+    /// Improvement, % (positive = reactive better): time, energy, copper, peak leg copper.
+    pub improvement_pct: [f64; 4],
+    pub meets_targets: bool,
+}
+
+/// Oscillation verdict over the last window: the targets keep reversing with a visible
+/// amplitude, or the copper loss keeps swinging. A limit cycle fails however low its mean.
+pub fn oscillating(loss_std_w: f64, mean_w: f64, target_p2p_deg: f64, reversals: u32) -> bool {
+    (target_p2p_deg > 0.25 && reversals >= 3) || loss_std_w > 0.05 + 0.1 * mean_w
+}
+
+fn mean(v: &[f64]) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.iter().sum::<f64>() / v.len() as f64
+}
+
+fn std_dev(v: &[f64]) -> f64 {
+    let m = mean(v);
+    (v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / v.len().max(1) as f64).sqrt()
+}
+
+fn wrap_about_turn(a: f64) -> f64 {
+    a - TAU * (a / TAU).round()
+}
+
+/// Mean copper loss of the last `window_s` of `samples`.
+fn tail_mean(samples: &[Sample], dt: f64, window_s: f64) -> f64 {
+    let n = ((window_s / dt).round() as usize).min(samples.len());
+    let v: Vec<f64> = samples[samples.len() - n..]
+        .iter()
+        .map(|s| s.copper_loss_w)
+        .collect();
+    mean(&v)
+}
+
+fn rig_for(cfg: &Config, terrain: &str, seed: Option<u64>) -> Result<Rig, BenchError> {
+    let mut c = cfg.clone();
+    c.sim.terrain = terrain.to_string();
+    if let Some(s) = seed {
+        c.sim.seed = s;
+    }
+    c.can.interface = "sim".into();
+    Rig::new(&c)
+}
+
+/// Arm and stand up open loop, then hold; returns the hold's samples.
+fn open_loop_stand(rig: &mut Rig, cfg: &Config, hold_s: f64) -> Result<Vec<Sample>, BenchError> {
+    if std::env::var("HEXD_TRACE").is_ok() {
+        let p = rig.plant();
+        eprintln!("at start t={:.2}: rpy={:?} pos={:?}", rig.time_s(), p.body_rpy_rad.map(|a| a.to_degrees()), p.body_position_m);
+    }
+    rig.must("arm", Command::Arm(true))?;
+    rig.run_for(1.0, |_, _| {});
+    rig.must("stand", Command::SetBehavior(BehaviorKind::Stand))?;
+    let mut v = Vec::new();
+    rig.run_for(cfg.stand.duration_s + hold_s, |_, s| v.push(*s));
+    Ok(v)
+}
+
+/// Run the reactive phase and reduce it to a row.
+fn reactive_row(
+    rig: &mut Rig,
+    terrain: &str,
+    stand_w: f64,
+    dt: f64,
+    start: impl FnOnce(&mut Rig) -> Result<(), BenchError>,
+) -> Result<StandRow, BenchError> {
+    start(rig)?;
+    let mut samples: Vec<Sample> = Vec::new();
+    let mut last: Option<Snapshot> = None;
+    let trace = std::env::var("HEXD_TRACE").is_ok();
+    let mut i = 0usize;
+    rig.run_for(REACTIVE_S, |snap, s| {
+        if trace && i % 10 == 0 {
+            let tq: Vec<String> = snap.legs.iter().map(|l| format!("{:+.3}", l.torque_nm)).collect();
+            let th: Vec<String> = s.target_rad.iter().map(|a| format!("{:+.3}", a)).collect();
+            let ang: Vec<String> = s.angle_rad.iter().map(|a| format!("{:+.3}", a)).collect();
+            eprintln!(
+                "t={:.2} P={:.3} conv={} tq=[{}] tgt=[{}] true=[{}]",
+                i as f64 * dt,
+                s.copper_loss_w,
+                snap.reactive.converged,
+                tq.join(" "),
+                th.join(" "),
+                ang.join(" ")
+            );
+        }
+        i += 1;
+        samples.push(*s);
+        last = Some(snap.clone());
+    });
+    Ok(summarise(terrain, stand_w, &samples, dt, last.as_ref()))
+}
+
+fn summarise(
+    terrain: &str,
+    stand_w: f64,
+    samples: &[Sample],
+    dt: f64,
+    last: Option<&Snapshot>,
+) -> StandRow {
+    let reactive_w = tail_mean(samples, dt, MEAN_WINDOW_S);
+    // 0.1 s moving mean of the copper loss.
+    let w = ((0.1 / dt).round() as usize).max(1);
+    let smooth: Vec<f64> = (0..samples.len())
+        .map(|i| {
+            let lo = (i + 1).saturating_sub(w);
+            mean(
+                &samples[lo..=i]
+                    .iter()
+                    .map(|s| s.copper_loss_w)
+                    .collect::<Vec<_>>(),
+            )
+        })
+        .collect();
+    let p0 = stand_w;
+    let thr = reactive_w + 0.1 * (p0 - reactive_w).abs();
+    let last_above = smooth.iter().rposition(|p| *p > thr);
+    let t90_s = match last_above {
+        None => 0.0,
+        Some(i) => (i + 1) as f64 * dt,
+    };
+    let max_angle_deg = samples
+        .iter()
+        .flat_map(|s| s.angle_rad.iter().map(|a| wrap_about_turn(*a).abs()))
+        .fold(0.0, f64::max)
+        .to_degrees();
+    let body_up = samples.iter().all(|s| s.body_up);
+    let n = ((MEAN_WINDOW_S / dt).round() as usize).min(samples.len());
+    let tail = &samples[samples.len() - n..];
+    let loss_std_w = std_dev(&tail.iter().map(|s| s.copper_loss_w).collect::<Vec<_>>());
+    let mut p2p: f64 = 0.0;
+    let mut reversals = 0u32;
+    for k in 0..LEG_COUNT {
+        let t: Vec<f64> = tail.iter().map(|s| s.target_rad[k]).collect();
+        let hi = t.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+        let lo = t.iter().cloned().fold(f64::INFINITY, f64::min);
+        p2p = p2p.max(hi - lo);
+        let mut rev = 0u32;
+        let mut dir = 0.0;
+        for pair in t.windows(2) {
+            let d = pair[1] - pair[0];
+            if d.abs() < 1e-7 {
+                continue;
+            }
+            if dir != 0.0 && d.signum() != dir {
+                rev += 1;
+            }
+            dir = d.signum();
+        }
+        reversals = reversals.max(rev);
+    }
+    let target_p2p_deg = p2p.to_degrees();
+    let osc = oscillating(loss_std_w, reactive_w, target_p2p_deg, reversals);
+    let change_pct = 100.0 * (reactive_w - stand_w) / stand_w;
+    let saving_ok = reactive_w <= 0.1 * stand_w || reactive_w <= 0.2;
+    let meets_targets = saving_ok && t90_s <= 2.0 && max_angle_deg <= 30.0 + 1e-6 && body_up && !osc;
+    let (converge_time_s, reengagements) = last
+        .map(|s| (s.reactive.converge_time_s, s.reactive.reengagements))
+        .unwrap_or((None, 0));
+    StandRow {
+        terrain: terrain.to_string(),
+        stand_w,
+        reactive_w,
+        change_pct,
+        t90_s,
+        converge_time_s,
+        reengagements,
+        max_angle_deg,
+        body_up,
+        loss_std_w,
+        target_p2p_deg,
+        target_reversals: reversals,
+        oscillating: osc,
+        meets_targets,
+    }
+}
+
+/// One Table II row: sit → arm → open-loop stand (hold) → reactive stand.
+pub fn stand_row(cfg: &Config, terrain: &str) -> Result<StandRow, BenchError> {
+    let mut rig = rig_for(cfg, terrain, None)?;
+    let dt = cfg.control_dt_s();
+    let hold = open_loop_stand(&mut rig, cfg, STAND_HOLD_S)?;
+    let stand_w = tail_mean(&hold, dt, MEAN_WINDOW_S);
+    if std::env::var("HEXD_TRACE").is_ok() {
+        let p = rig.plant();
+        eprintln!(
+            "after stand: rpy={:?} load={:?} contact={:?} pos={:?}",
+            p.body_rpy_rad.map(|a| a.to_degrees()),
+            p.hip_load_torque_nm,
+            p.contact,
+            p.body_position_m
+        );
+    }
+    reactive_row(&mut rig, terrain, stand_w, dt, |r| {
+        r.must("reactive stand", Command::SetBehavior(BehaviorKind::ReactiveStand))
+    })
+}
+
+/// Table II.
+pub fn bench_stand(cfg: &Config) -> Result<StandTable, BenchError> {
+    let rows = STAND_TERRAINS
+        .iter()
+        .map(|t| stand_row(cfg, t))
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok(StandTable {
+        title: "Table II: reactive stand from sitting".into(),
+        rows,
+    })
+}
+
+/// Walk `PAUSE_WALK_S` at full speed, then command speed 0 and wait until the walk stands.
+fn walk_then_stop(rig: &mut Rig, cfg: &Config) -> Result<(), BenchError> {
+    open_loop_stand(rig, cfg, 1.0)?;
+    rig.must("walk", Command::SetBehavior(BehaviorKind::Walk))?;
+    rig.must(
+        "walk command",
+        Command::Walk {
+            speed: 1.0,
+            turn: 0.0,
+        },
+    )?;
+    rig.run_for(PAUSE_WALK_S, |_, _| {});
+    Ok(())
+}
+
+/// One Table III row: walk, then (a) stop and hold open loop vs (b) pause-and-stand, two
+/// identical runs up to the split.
+pub fn pause_row(cfg: &Config, terrain: &str) -> Result<StandRow, BenchError> {
+    let dt = cfg.control_dt_s();
+    // (a) open loop: stop the walk (it ends standing on six legs at φ_0), then the stand behavior.
+    let mut a = rig_for(cfg, terrain, None)?;
+    walk_then_stop(&mut a, cfg)?;
+    a.must(
+        "stop",
+        Command::Walk {
+            speed: 0.0,
+            turn: 0.0,
+        },
+    )?;
+    a.run_for(3.0 * cfg.walk.ramp_s + 1.0, |_, _| {});
+    a.must("stand", Command::SetBehavior(BehaviorKind::Stand))?;
+    let mut hold = Vec::new();
+    a.run_for(cfg.stand.duration_s + STAND_HOLD_S, |_, s| hold.push(*s));
+    let stand_w = tail_mean(&hold, dt, MEAN_WINDOW_S);
+    // (b) pause-and-stand from the same walk and the same stop.
+    let mut b = rig_for(cfg, terrain, None)?;
+    walk_then_stop(&mut b, cfg)?;
+    b.must(
+        "stop",
+        Command::Walk {
+            speed: 0.0,
+            turn: 0.0,
+        },
+    )?;
+    b.run_for(3.0 * cfg.walk.ramp_s + 1.0, |_, _| {});
+    reactive_row(&mut b, terrain, stand_w, dt, |r| r.must("pause", Command::Pause))
+}
+
+/// Table III.
+pub fn bench_pause(cfg: &Config) -> Result<StandTable, BenchError> {
+    let rows = PAUSE_TERRAINS
+        .iter()
+        .map(|t| pause_row(cfg, t))
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok(StandTable {
+        title: "Table III: pause-and-stand after walking".into(),
+        rows,
+    })
+}
+
+/// One Table IV trial.
+pub fn walk_trial(cfg: &Config, seed: u64, reactive: bool) -> Result<WalkTrial, BenchError> {
+    let mut rig = rig_for(cfg, WALK_TERRAIN, Some(seed))?;
+    open_loop_stand(&mut rig, cfg, 1.0)?;
+    let kind = if reactive {
+        BehaviorKind::ReactiveWalk
+    } else {
+        BehaviorKind::Walk
+    };
+    rig.must("walk", Command::SetBehavior(kind))?;
+    let e0: Vec<(f64, f64)> = rig
+        .robot()
+        .axes()
+        .iter()
+        .map(|a| (a.electrical_energy_j(), a.copper_energy_j()))
+        .collect();
+    let x0 = rig.plant().distance_travelled_m;
+    rig.must(
+        "walk command",
+        Command::Walk {
+            speed: 1.0,
+            turn: 0.0,
+        },
+    )?;
+    let t0 = rig.time_s();
+    let mut body_up = true;
+    let mut reached = false;
+    while rig.time_s() - t0 < WALK_TIMEOUT_S {
+        rig.run_for(0.05, |_, s| body_up &= s.body_up);
+        if rig.plant().distance_travelled_m - x0 >= WALK_DISTANCE_M {
+            reached = true;
+            break;
+        }
+    }
+    let time_s = rig.time_s() - t0;
+    let axes = rig.robot().axes();
+    let per_leg: Vec<(f64, f64)> = axes
+        .iter()
+        .zip(&e0)
+        .map(|(a, (e, c))| (a.electrical_energy_j() - e, a.copper_energy_j() - c))
+        .collect();
+    let (peak_leg, peak) = per_leg
+        .iter()
+        .enumerate()
+        .map(|(k, (_, c))| (k, *c))
+        .fold((0, f64::NEG_INFINITY), |acc, x| if x.1 > acc.1 { x } else { acc });
+    Ok(WalkTrial {
+        seed,
+        reactive,
+        time_s: if reached { time_s } else { f64::NAN },
+        reached,
+        energy_j: per_leg.iter().map(|p| p.0).sum(),
+        copper_j: per_leg.iter().map(|p| p.1).sum(),
+        peak_leg_copper_j: peak,
+        peak_leg,
+        body_up,
+    })
+}
+
+fn walk_mean(method: &str, trials: &[&WalkTrial]) -> WalkMean {
+    let ok: Vec<&&WalkTrial> = trials.iter().filter(|t| t.reached).collect();
+    let m = |f: &dyn Fn(&WalkTrial) -> f64| mean(&ok.iter().map(|t| f(t)).collect::<Vec<_>>());
+    WalkMean {
+        method: method.into(),
+        time_s: m(&|t| t.time_s),
+        energy_j: m(&|t| t.energy_j),
+        copper_j: m(&|t| t.copper_j),
+        peak_leg_copper_j: m(&|t| t.peak_leg_copper_j),
+        reached: ok.len(),
+        trials: trials.len(),
+    }
+}
+
+/// Table IV with `seeds` seeds (1..=seeds) per method.
+pub fn bench_walk_seeds(cfg: &Config, seeds: u64) -> Result<WalkTable, BenchError> {
+    let mut trials = Vec::new();
+    for seed in 1..=seeds {
+        for reactive in [false, true] {
+            trials.push(walk_trial(cfg, seed, reactive)?);
+        }
+    }
+    let normal = walk_mean(
+        "normal",
+        &trials.iter().filter(|t| !t.reactive).collect::<Vec<_>>(),
+    );
+    let reactive = walk_mean(
+        "reactive",
+        &trials.iter().filter(|t| t.reactive).collect::<Vec<_>>(),
+    );
+    let imp = |n: f64, r: f64| 100.0 * (n - r) / n;
+    let improvement_pct = [
+        imp(normal.time_s, reactive.time_s),
+        imp(normal.energy_j, reactive.energy_j),
+        imp(normal.copper_j, reactive.copper_j),
+        imp(normal.peak_leg_copper_j, reactive.peak_leg_copper_j),
+    ];
+    let meets_targets = improvement_pct[3] >= 30.0
+        && improvement_pct[1] >= -6.0
+        && reactive.reached == reactive.trials
+        && normal.reached == normal.trials;
+    Ok(WalkTable {
+        terrain: WALK_TERRAIN.into(),
+        distance_m: WALK_DISTANCE_M,
+        trials,
+        normal,
+        reactive,
+        improvement_pct,
+        meets_targets,
+    })
+}
+
+/// Table IV (10 seeds).
+pub fn bench_walk(cfg: &Config) -> Result<WalkTable, BenchError> {
+    bench_walk_seeds(cfg, WALK_SEEDS)
+}
+
+fn opt(x: Option<f64>) -> String {
+    x.map(|v| format!("{v:.2}")).unwrap_or_else(|| "–".into())
+}
+
+fn yes(b: bool) -> &'static str {
+    if b { "yes" } else { "**no**" }
+}
+
+impl StandTable {
+    /// Markdown.
+    pub fn markdown(&self) -> String {
+        let mut s = format!("### {}\n\n", self.title);
+        s.push_str(
+            "| terrain | stand W | reactive W | change | t90 s | converged s | max \\|θ\\| ° | body up | loss std W | target p-p ° | reversals | oscillation | targets met |\n",
+        );
+        s.push_str("|---|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|---|---|\n");
+        for r in &self.rows {
+            s.push_str(&format!(
+                "| {} | {:.3} | {:.3} | {:+.1} % | {:.2} | {} | {:.1} | {} | {:.4} | {:.2} | {} | {} | {} |\n",
+                r.terrain,
+                r.stand_w,
+                r.reactive_w,
+                r.change_pct,
+                r.t90_s,
+                opt(r.converge_time_s),
+                r.max_angle_deg,
+                yes(r.body_up),
+                r.loss_std_w,
+                r.target_p2p_deg,
+                r.target_reversals,
+                if r.oscillating { "**yes**" } else { "no" },
+                yes(r.meets_targets),
+            ));
+        }
+        s
+    }
+}
+
+impl WalkTable {
+    /// Markdown.
+    pub fn markdown(&self) -> String {
+        let mut s = format!(
+            "### Table IV: walk {:.1} m over `{}` (left legs), {} seeds per method\n\n",
+            self.distance_m, self.terrain, self.normal.trials
+        );
+        s.push_str("| method | trial time s | total energy J | copper energy J | peak leg copper J | reached |\n");
+        s.push_str("|---|---:|---:|---:|---:|---:|\n");
+        for m in [&self.normal, &self.reactive] {
+            s.push_str(&format!(
+                "| {} | {:.2} | {:.2} | {:.2} | {:.2} | {}/{} |\n",
+                m.method, m.time_s, m.energy_j, m.copper_j, m.peak_leg_copper_j, m.reached, m.trials
+            ));
+        }
+        let i = self.improvement_pct;
+        s.push_str(&format!(
+            "| improvement | {:+.1} % | {:+.1} % | {:+.1} % | {:+.1} % | |\n",
+            i[0], i[1], i[2], i[3]
+        ));
+        s.push_str(&format!("\nTargets met (peak leg ≥ 30 % better, energy ≤ +6 %): {}\n", yes(self.meets_targets)));
+        s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn oscillation_verdict() {
+        assert!(!oscillating(0.001, 0.05, 0.0, 0));
+        assert!(oscillating(0.001, 0.05, 1.0, 6));
+        assert!(oscillating(0.3, 0.5, 0.0, 0));
+        assert!(!oscillating(0.01, 0.5, 0.1, 10));
+    }
+
+    #[test]
+    fn summary_of_a_synthetic_decay() {
+        let dt = 0.005;
+        let samples: Vec<Sample> = (0..2000)
+            .map(|i| {
+                let t = i as f64 * dt;
+                Sample {
+                    time_s: t,
+                    copper_loss_w: 0.1 + 5.0 * (-t / 0.5).exp(),
+                    electrical_w: 0.0,
+                    leg_copper_w: [0.0; 6],
+                    angle_rad: [0.1; 6],
+                    target_rad: [0.1; 6],
+                    body_up: true,
+                    distance_m: 0.0,
+                }
+            })
+            .collect();
+        let r = summarise("x", 5.1, &samples, dt, None);
+        // 10 % of the way: 5·e^{−t/0.5} = 0.5 → t = 0.5·ln 10 ≈ 1.15 s (+ the 0.1 s mean).
+        assert!((r.t90_s - 1.2).abs() < 0.1, "{}", r.t90_s);
+        assert!((r.reactive_w - 0.1).abs() < 1e-3);
+        assert!(r.meets_targets && !r.oscillating);
+        assert!((r.max_angle_deg - 0.1f64.to_degrees()).abs() < 1e-9);
+    }
+
+    /// Tuning probe (not a test): `HEXD_PROBE=stand|pause|walk HEXD_TERRAIN=… HEXD_SET="RS_K_MEAN=1,…"
+    /// cargo test --release --lib bench::paper::tests::probe -- --ignored --nocapture`.
+    #[test]
+    #[ignore]
+    fn probe() {
+        let mut cfg = Config::default();
+        if let Ok(set) = std::env::var("HEXD_SET") {
+            let changes: Vec<(String, f64)> = set
+                .split(',')
+                .filter(|x| !x.is_empty())
+                .filter_map(|kv| {
+                    let (k, v) = kv.split_once('=')?;
+                    Some((k.to_string(), v.parse().ok()?))
+                })
+                .collect();
+            for (k, v) in &changes {
+                match k.as_str() {
+                    "filter" => cfg.reactive_stand.filter_tau_s = *v,
+                    "rate" => cfg.reactive_stand.rate_max_rad_s = *v,
+                    "km" => cfg.reactive_stand.k_mean = *v,
+                    "kd" => cfg.reactive_stand.k_diff = *v,
+                    "dead" => cfg.reactive_stand.deadband_rad_s = *v,
+                    "conv" => cfg.reactive_stand.converge_torque_nm = *v,
+                    "reeng" => cfg.reactive_stand.reengage_torque_nm = *v,
+                    "kphase" => cfg.reactive_walk.k_phase = *v,
+                    "maxofs" => cfg.reactive_walk.max_offset_rad = *v,
+                    "contact" => cfg.reactive_walk.contact_torque_nm = *v,
+                    "rwfilter" => cfg.reactive_walk.filter_tau_s = *v,
+                    _ => panic!("unknown {k}"),
+                }
+            }
+        }
+        let which = std::env::var("HEXD_PROBE").unwrap_or_else(|_| "stand".into());
+        let terrains: Vec<String> = std::env::var("HEXD_TERRAIN")
+            .map(|t| t.split(',').map(String::from).collect())
+            .unwrap_or_else(|_| vec!["slope:19:0".into()]);
+        match which.as_str() {
+            "stand" | "pause" => {
+                let rows = terrains
+                    .iter()
+                    .map(|t| {
+                        if which == "stand" {
+                            stand_row(&cfg, t)
+                        } else {
+                            pause_row(&cfg, t)
+                        }
+                    })
+                    .collect::<Result<Vec<_>, _>>()
+                    .unwrap_or_else(|e| panic!("{e}"));
+                let t = StandTable {
+                    title: which.clone(),
+                    rows,
+                };
+                println!("{}", t.markdown());
+            }
+            _ => {
+                let seeds = std::env::var("HEXD_SEEDS")
+                    .ok()
+                    .and_then(|s| s.parse().ok())
+                    .unwrap_or(2);
+                let t = bench_walk_seeds(&cfg, seeds).unwrap_or_else(|e| panic!("{e}"));
+                for tr in &t.trials {
+                    println!("{tr:?}");
+                }
+                println!("{}", t.markdown());
+            }
+        }
+    }
+}

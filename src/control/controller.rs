@@ -1,0 +1,788 @@
+//! The controller: one control cycle, read → supervise → behave → limit → write → publish.
+//!
+//! It owns the [`MotorBus`], the [`Supervisor`], the running behavior, the safety stage and the
+//! telemetry. It has no clock of its own: [`Controller::cycle`] takes the loop time, so the same
+//! code runs on the real clock ([`super::runner`]) and in lockstep with the simulator
+//! ([`super::lockstep`]).
+//!
+//! One cycle:
+//! 1. `bus.poll(now)`: drain the drives' feedback;
+//! 2. build the [`Observation`] (leg angles from motor turns with direction and gear ratio,
+//!    torques from Iq) and update telemetry (so failsafes see this cycle's temperatures);
+//! 3. start-up bookkeeping (all heartbeats in → standby);
+//! 4. queued operator commands through the supervisor, each answered at once;
+//! 5. failsafes (`Supervisor::check`);
+//! 6. behavior step → safety stage → `send_positions` (motor turns, velocity feed-forward);
+//! 7. publish a [`Snapshot`].
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use crate::behavior::{self, Behavior, BehaviorKind, LegTargets, Observation};
+use crate::config::{Config, LEG_COUNT};
+use crate::control::api::{
+    Attitude, CanStats, CommandOutcome, CommandRequest, CommandSource, LegSnapshot, LoopStats,
+    ParamValue, PowerSnapshot, ReactiveStatus, Refusal, RefusalKind, Severity, Snapshot,
+    SystemState,
+};
+use crate::control::safety::SafetyStage;
+use crate::control::supervisor::{Health, Supervisor, Switch, SwitchHow};
+use crate::drive::DriveError;
+use crate::drive::codec::{self, AxisState, Message};
+use crate::drive::motor_bus::MotorBus;
+use crate::model;
+use crate::telemetry::{LegInput, Telemetry};
+
+/// Errors of the control layer.
+#[derive(Debug, thiserror::Error)]
+pub enum ControlError {
+    #[error("drive layer: {0}")]
+    Drive(#[from] DriveError),
+    #[error("simulator: {0}")]
+    Sim(#[from] crate::sim::robot::SimError),
+    #[error("configuration: {0}")]
+    Config(String),
+    #[error("cannot start the control thread: {0}")]
+    Thread(String),
+}
+
+/// Where the snapshot's body attitude comes from. A real robot without an IMU has none; in
+/// simulation the app passes the plant's ground truth.
+pub type AttitudeSource = Box<dyn FnMut() -> Option<Attitude> + Send>;
+
+/// If not every axis has answered after this long, go to standby anyway: the warnings then name
+/// the missing legs and arming is refused, which tells an operator more than "starting" forever.
+pub const STARTUP_TIMEOUT_S: f64 = 3.0;
+
+/// Re-send the drive set-up this often while starting, s (a drive may boot after hexd).
+pub const SETUP_RETRY_S: f64 = 1.0;
+
+/// Timing statistics window, s.
+pub const TIMING_WINDOW_S: f64 = 2.0;
+
+/// Compute-time statistics of the control cycle.
+#[derive(Debug, Clone)]
+pub struct CycleTimer {
+    samples_us: Vec<f64>,
+    pos: usize,
+    len: usize,
+    scratch: Vec<f64>,
+    since_stats: usize,
+    pub last_us: f64,
+    pub p50_us: f64,
+    pub p99_us: f64,
+    pub cycles: u64,
+    pub overruns: u64,
+}
+
+impl CycleTimer {
+    pub fn new(window: usize) -> CycleTimer {
+        let window = window.max(1);
+        CycleTimer {
+            samples_us: vec![0.0; window],
+            pos: 0,
+            len: 0,
+            scratch: Vec::with_capacity(window),
+            since_stats: 0,
+            last_us: 0.0,
+            p50_us: 0.0,
+            p99_us: 0.0,
+            cycles: 0,
+            overruns: 0,
+        }
+    }
+
+    pub fn record(&mut self, us: f64) {
+        self.last_us = us;
+        self.cycles += 1;
+        let n = self.samples_us.len();
+        self.samples_us[self.pos] = us;
+        self.pos = (self.pos + 1) % n;
+        self.len = (self.len + 1).min(n);
+        self.since_stats += 1;
+        // Percentiles every 10 cycles (and on the first ones): O(window) with select_nth.
+        if self.since_stats >= 10 || self.cycles <= 10 {
+            self.since_stats = 0;
+            self.refresh();
+        }
+    }
+
+    /// Recompute the percentiles now.
+    pub fn refresh(&mut self) {
+        if self.len == 0 {
+            return;
+        }
+        self.scratch.clear();
+        self.scratch.extend_from_slice(&self.samples_us[..self.len]);
+        self.p50_us = percentile(&mut self.scratch, 0.50);
+        self.p99_us = percentile(&mut self.scratch, 0.99);
+    }
+}
+
+/// The q-quantile (nearest rank) of `v`, reordering it.
+pub fn percentile(v: &mut [f64], q: f64) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    let idx = ((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1;
+    let (_, x, _) = v.select_nth_unstable_by(idx, |a, b| a.total_cmp(b));
+    *x
+}
+
+/// ODrive axis-state name as in the DBC (`CLOSED_LOOP_CONTROL`).
+pub fn axis_state_name(s: Option<AxisState>) -> &'static str {
+    use AxisState::*;
+    match s {
+        None | Some(Undefined) => "UNDEFINED",
+        Some(Idle) => "IDLE",
+        Some(StartupSequence) => "STARTUP_SEQUENCE",
+        Some(FullCalibrationSequence) => "FULL_CALIBRATION_SEQUENCE",
+        Some(MotorCalibration) => "MOTOR_CALIBRATION",
+        Some(SensorlessControl) => "SENSORLESS_CONTROL",
+        Some(EncoderIndexSearch) => "ENCODER_INDEX_SEARCH",
+        Some(EncoderOffsetCalibration) => "ENCODER_OFFSET_CALIBRATION",
+        Some(ClosedLoopControl) => "CLOSED_LOOP_CONTROL",
+        Some(LockinSpin) => "LOCKIN_SPIN",
+        Some(EncoderDirFind) => "ENCODER_DIR_FIND",
+        Some(Homing) => "HOMING",
+        Some(EncoderHallPolarityCalibration) => "ENCODER_HALL_POLARITY_CALIBRATION",
+        Some(EncoderHallPhaseCalibration) => "ENCODER_HALL_PHASE_CALIBRATION",
+        Some(AnticoggingCalibration) => "ANTICOGGING_CALIBRATION",
+    }
+}
+
+/// Shutdown progress.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Shutdown {
+    Running,
+    /// Sitting down; disarm at this time.
+    Sitting {
+        disarm_at_s: f64,
+    },
+    Done,
+}
+
+/// The control loop's state and one-cycle logic.
+pub struct Controller {
+    cfg: Config,
+    directions: [i8; LEG_COUNT],
+    period_s: f64,
+    bus: MotorBus,
+    sup: Supervisor,
+    behavior: Box<dyn Behavior>,
+    safety: SafetyStage,
+    telemetry: Telemetry,
+    attitude_source: Option<AttitudeSource>,
+    attitude: Option<Attitude>,
+    timer: CycleTimer,
+    obs: Observation,
+    health: Health,
+    targets: LegTargets,
+    hold: Option<[f64; LEG_COUNT]>,
+    applied_walk: Option<(f64, f64)>,
+    sent_current_limit_a: f64,
+    last_time_s: Option<f64>,
+    start_time_s: Option<f64>,
+    last_setup_s: f64,
+    setup_ok: bool,
+    drive_error_latched: bool,
+    shutdown: Shutdown,
+    params: Arc<Vec<ParamValue>>,
+    max_commands_per_cycle: usize,
+    snapshot: Arc<Snapshot>,
+}
+
+impl Controller {
+    /// A controller for `cfg` on `bus`. Sends the drive set-up at once (and again every
+    /// [`SETUP_RETRY_S`] while starting).
+    pub fn new(cfg: &Config, bus: MotorBus) -> Result<Controller, ControlError> {
+        if cfg.legs.len() != LEG_COUNT {
+            return Err(ControlError::Config(format!(
+                "{} legs configured, need {LEG_COUNT}",
+                cfg.legs.len()
+            )));
+        }
+        if !(cfg.control.rate_hz.is_finite() && cfg.control.rate_hz > 0.0) {
+            return Err(ControlError::Config(format!(
+                "control.rate_hz must be positive, got {}",
+                cfg.control.rate_hz
+            )));
+        }
+        let mut directions = [1i8; LEG_COUNT];
+        for (d, l) in directions.iter_mut().zip(&cfg.legs) {
+            *d = l.direction;
+        }
+        let sit = cfg.sit.angle_rad;
+        let obs = Observation {
+            time_s: 0.0,
+            angle_rad: [sit; LEG_COUNT],
+            velocity_rad_s: [0.0; LEG_COUNT],
+            torque_nm: [0.0; LEG_COUNT],
+            online: [false; LEG_COUNT],
+        };
+        let behavior = behavior::make(BehaviorKind::Sit, cfg, &obs, None);
+        let window = (TIMING_WINDOW_S * cfg.control.rate_hz).ceil() as usize;
+        let mut health = Health::nominal(cfg.motor.ambient_temp_c);
+        health.online = [false; LEG_COUNT];
+        let mut c = Controller {
+            cfg: cfg.clone(),
+            directions,
+            period_s: 1.0 / cfg.control.rate_hz,
+            bus,
+            sup: Supervisor::new(cfg),
+            behavior,
+            safety: SafetyStage::new(cfg),
+            telemetry: Telemetry::new(cfg),
+            attitude_source: None,
+            attitude: None,
+            timer: CycleTimer::new(window),
+            targets: LegTargets::hold(obs.angle_rad),
+            obs,
+            health,
+            hold: None,
+            applied_walk: None,
+            sent_current_limit_a: cfg.drive.current_limit_a,
+            last_time_s: None,
+            start_time_s: None,
+            last_setup_s: 0.0,
+            setup_ok: false,
+            drive_error_latched: false,
+            shutdown: Shutdown::Running,
+            params: Arc::new(crate::params::values(cfg)),
+            max_commands_per_cycle: cfg.control.command_queue.max(1),
+            snapshot: Arc::new(Snapshot::initial(cfg)),
+        };
+        c.setup_ok = c.bus.setup().is_ok();
+        Ok(c)
+    }
+
+    /// Give the snapshot a body attitude (simulator ground truth); `None` on hardware.
+    pub fn set_attitude_source(&mut self, source: Option<AttitudeSource>) {
+        self.attitude_source = source;
+    }
+
+    /// Set this cycle's attitude directly (lockstep: the rig reads the plant itself).
+    pub fn set_attitude(&mut self, attitude: Option<Attitude>) {
+        self.attitude = attitude;
+    }
+
+    pub fn supervisor(&self) -> &Supervisor {
+        &self.sup
+    }
+    pub fn motor_bus(&self) -> &MotorBus {
+        &self.bus
+    }
+    pub fn observation(&self) -> &Observation {
+        &self.obs
+    }
+    pub fn telemetry(&self) -> &Telemetry {
+        &self.telemetry
+    }
+    pub fn timer(&self) -> &CycleTimer {
+        &self.timer
+    }
+    /// The targets sent last cycle (leg angles, rad).
+    pub fn targets(&self) -> &LegTargets {
+        &self.targets
+    }
+    pub fn config(&self) -> &Config {
+        &self.cfg
+    }
+    pub fn period_s(&self) -> f64 {
+        self.period_s
+    }
+    /// The latest snapshot.
+    pub fn snapshot(&self) -> Arc<Snapshot> {
+        Arc::clone(&self.snapshot)
+    }
+    /// A running-behavior status report (reactive stand convergence …).
+    pub fn behavior_status(&self) -> crate::behavior::BehaviorStatus {
+        self.behavior.status()
+    }
+
+    /// Count a missed deadline (the runner knows; lockstep counts compute > period itself).
+    pub fn note_overrun(&mut self) {
+        self.timer.overruns += 1;
+    }
+
+    /// Start a graceful shutdown: an armed, active robot sits down over `sit.duration_s`, then
+    /// every axis goes idle. Keep calling [`Controller::cycle`] until
+    /// [`Controller::shutdown_done`].
+    pub fn request_shutdown(&mut self, now_s: f64) {
+        if self.shutdown != Shutdown::Running {
+            return;
+        }
+        if self.sup.state() == SystemState::Active && self.sup.armed() {
+            self.sup
+                .force_sit(now_s, "shutting down: sitting before the axes go idle");
+            self.behavior = behavior::make(BehaviorKind::Sit, &self.cfg, &self.obs, None);
+            self.applied_walk = None;
+            self.shutdown = Shutdown::Sitting {
+                disarm_at_s: now_s + self.cfg.sit.duration_s + 0.25,
+            };
+        } else {
+            self.finish_shutdown(now_s);
+        }
+    }
+
+    /// Idle every axis now and end the shutdown (a graceful one that took too long).
+    pub fn force_idle(&mut self, now_s: f64) {
+        self.finish_shutdown(now_s);
+    }
+
+    fn finish_shutdown(&mut self, now_s: f64) {
+        let _ = self.sup.handle(
+            now_s,
+            &crate::control::api::Command::Arm(false),
+            CommandSource::Internal,
+        );
+        self.apply_actions();
+        // Idle even if the supervisor thought the axes were already idle.
+        let _ = self.bus.disarm();
+        self.sup.note(now_s, Severity::Info, "shut down: axes idle");
+        self.shutdown = Shutdown::Done;
+    }
+
+    pub fn shutdown_done(&self) -> bool {
+        self.shutdown == Shutdown::Done
+    }
+
+    /// One control cycle at loop time `now_s`. `next_command` yields queued operator commands
+    /// (at most `control.command_queue` are taken per cycle so a flood cannot stall the loop).
+    pub fn cycle(
+        &mut self,
+        now_s: f64,
+        next_command: &mut dyn FnMut() -> Option<CommandRequest>,
+    ) -> Arc<Snapshot> {
+        let t0 = Instant::now();
+        let dt = match self.last_time_s {
+            Some(t) if now_s > t => now_s - t,
+            _ => self.period_s,
+        };
+        self.last_time_s = Some(now_s);
+        self.start_time_s.get_or_insert(now_s);
+
+        self.bus.poll(now_s);
+        self.observe(now_s, dt);
+        self.startup(now_s);
+
+        for _ in 0..self.max_commands_per_cycle {
+            let Some(req) = next_command() else { break };
+            self.handle_request(now_s, req);
+        }
+
+        self.sup.check(now_s, &self.health);
+        self.apply_actions();
+        if let Shutdown::Sitting { disarm_at_s } = self.shutdown
+            && (now_s >= disarm_at_s || self.sup.state() != SystemState::Active)
+        {
+            self.finish_shutdown(now_s);
+        }
+
+        self.act(now_s, dt);
+        let status = self.behavior.status();
+        self.sup.note_behavior_status(now_s, &status);
+
+        let mut snap = self.build_snapshot(now_s, &status);
+        let us = t0.elapsed().as_secs_f64() * 1e6;
+        self.timer.record(us);
+        snap.loop_stats = LoopStats {
+            rate_hz: self.cfg.control.rate_hz,
+            cycles: self.timer.cycles,
+            overruns: self.timer.overruns,
+            cycle_time_us: us,
+            cycle_time_us_p50: self.timer.p50_us,
+            cycle_time_us_p99: self.timer.p99_us,
+        };
+        self.snapshot = Arc::new(snap);
+        Arc::clone(&self.snapshot)
+    }
+
+    fn handle_request(&mut self, now_s: f64, req: CommandRequest) {
+        let outcome: CommandOutcome = if self.shutdown != Shutdown::Running {
+            Err(Refusal {
+                kind: RefusalKind::Unavailable,
+                reason: "hexd is shutting down".into(),
+            })
+        } else {
+            let r = self.sup.handle(now_s, &req.command, req.source);
+            self.apply_actions();
+            r
+        };
+        if let Some(reply) = req.reply {
+            // The requester may have given up waiting; that is its business.
+            let _ = reply.send(outcome);
+        }
+    }
+
+    fn observe(&mut self, now_s: f64, dt: f64) {
+        let n = self.cfg.motor.gear_ratio;
+        let kt = self.cfg.motor.torque_constant_nm_per_a;
+        let online = self.bus.online();
+        let mut inputs = [LegInput::default(); LEG_COUNT];
+        for (k, input) in inputs.iter_mut().enumerate() {
+            let fb = self.bus.feedback(k);
+            let d = self.directions[k];
+            if fb.encoder_time_s.is_some() {
+                self.obs.angle_rad[k] = model::motor_turns_to_leg_rad(fb.pos_turns, d, n);
+                self.obs.velocity_rad_s[k] = model::motor_turns_to_leg_rad(fb.vel_turns_s, d, n);
+            }
+            self.obs.torque_nm[k] = if fb.iq_time_s.is_some() && fb.iq_measured_a.is_finite() {
+                model::iq_to_leg_torque_nm(fb.iq_measured_a, d, kt, n)
+            } else {
+                0.0
+            };
+            let closed = fb.is_armed();
+            self.obs.online[k] = online[k] && closed && fb.axis_error == 0;
+            self.health.online[k] = online[k];
+            self.health.axis_errors[k] = fb.axis_error | fb.active_errors;
+            self.health.closed_loop[k] = closed;
+            *input = LegInput {
+                iq_a: if fb.iq_time_s.is_some() {
+                    fb.iq_measured_a
+                } else {
+                    0.0
+                },
+                // A drive without a thermistor reports NaN (ODrive) or nothing at all.
+                motor_temp_c: fb
+                    .temperature_time_s
+                    .map(|_| fb.motor_temp_c)
+                    .filter(|t| t.is_finite() && *t > -60.0),
+                bus_voltage_v: fb.bus_time_s.map(|_| fb.bus_voltage_v),
+                bus_current_a: fb.bus_time_s.map(|_| fb.bus_current_a),
+                online: online[k],
+            };
+        }
+        self.obs.time_s = now_s;
+        self.telemetry.update(&inputs, dt);
+        for (t, leg) in self
+            .health
+            .winding_temp_c
+            .iter_mut()
+            .zip(self.telemetry.legs())
+        {
+            *t = leg.winding_temp_c;
+        }
+    }
+
+    fn startup(&mut self, now_s: f64) {
+        if self.sup.state() != SystemState::Starting {
+            return;
+        }
+        let started = self.start_time_s.unwrap_or(now_s);
+        let all = self.health.online.iter().all(|&o| o);
+        if all || now_s - started >= STARTUP_TIMEOUT_S {
+            if !all {
+                let missing: Vec<String> = (0..LEG_COUNT)
+                    .filter(|&k| !self.health.online[k])
+                    .map(|k| format!("leg {k} ({})", self.cfg.legs[k].name))
+                    .collect();
+                self.sup.note(
+                    now_s,
+                    Severity::Critical,
+                    format!(
+                        "start-up: no feedback from {} after {STARTUP_TIMEOUT_S} s",
+                        missing.join(", ")
+                    ),
+                );
+            }
+            self.sup.drives_ready(now_s);
+        } else if now_s - self.last_setup_s >= SETUP_RETRY_S {
+            self.last_setup_s = now_s;
+            self.setup_ok = self.bus.setup().is_ok();
+        }
+    }
+
+    /// Carry out what the supervisor decided.
+    fn apply_actions(&mut self) {
+        let a = self.sup.take_actions();
+        if a.is_empty() {
+            return;
+        }
+        let now_s = self.obs.time_s;
+        if a.estop {
+            let r = self.bus.estop();
+            self.drive_result(now_s, "estop", r);
+            self.hold = None;
+            self.behavior = behavior::make(BehaviorKind::Sit, &self.cfg, &self.obs, None);
+        }
+        if a.disarm {
+            let r = self.bus.disarm();
+            self.drive_result(now_s, "disarm", r);
+            // Latched errors (ESTOP_REQUESTED, a watchdog disarm reason) would otherwise block
+            // the next arm; a real fault raises its error again.
+            for k in 0..LEG_COUNT {
+                let _ = self.bus.clear_errors(k);
+            }
+            self.hold = None;
+            self.behavior = behavior::make(BehaviorKind::Sit, &self.cfg, &self.obs, None);
+        }
+        if let Some(cfg) = a.config {
+            self.set_config(*cfg);
+        }
+        if a.arm {
+            let r = self.bus.arm();
+            self.drive_result(now_s, "arm", r);
+            self.safety.reset();
+            self.hold = None;
+        }
+        if let Some(sw) = a.switch {
+            self.switch(sw);
+        }
+        if a.fault_hold {
+            self.hold = Some(self.obs.angle_rad);
+        }
+        if a.walk.is_some() {
+            // Applied (with derating) in `act`.
+            self.applied_walk = None;
+        }
+    }
+
+    fn set_config(&mut self, cfg: Config) {
+        self.behavior.set_config(&cfg);
+        self.safety.set_config(&cfg);
+        self.params = Arc::new(crate::params::values(&cfg));
+        self.cfg = cfg;
+        self.applied_walk = None;
+    }
+
+    fn switch(&mut self, sw: Switch) {
+        let cfg = &self.cfg;
+        self.behavior = match sw.how {
+            SwitchHow::Start => behavior::make(sw.kind, cfg, &self.obs, None),
+            SwitchHow::Pause => {
+                let sit = behavior::make(BehaviorKind::Sit, cfg, &self.obs, None);
+                let walk = std::mem::replace(&mut self.behavior, sit);
+                behavior::pause(walk, cfg, &self.obs)
+            }
+            SwitchHow::Resume => {
+                let resume = self.behavior.walk_resume();
+                behavior::make(sw.kind, cfg, &self.obs, resume.as_ref())
+            }
+        };
+        self.applied_walk = None;
+    }
+
+    fn drive_result(&mut self, now_s: f64, what: &str, r: Result<(), DriveError>) {
+        match r {
+            Ok(()) => self.drive_error_latched = false,
+            Err(e) => {
+                if !self.drive_error_latched {
+                    self.sup.note(
+                        now_s,
+                        Severity::Warning,
+                        format!("drive {what} failed: {e}"),
+                    );
+                }
+                self.drive_error_latched = true;
+            }
+        }
+    }
+
+    fn act(&mut self, now_s: f64, dt: f64) {
+        let fresh = self.health.online;
+        let derate = self.sup.derate();
+        let out = match (self.sup.state(), self.sup.armed()) {
+            (SystemState::Active, true) => {
+                let (speed, turn) = self.sup.walk_command();
+                let want = (speed * derate, turn);
+                if self.applied_walk != Some(want) {
+                    self.behavior.set_walk_command(want.0, want.1);
+                    self.applied_walk = Some(want);
+                }
+                let kind = self.behavior.kind();
+                let wanted = self.behavior.step(&self.obs, dt);
+                Some(
+                    self.safety
+                        .apply(kind, &wanted, &self.obs.angle_rad, &fresh, derate, dt),
+                )
+            }
+            (SystemState::Fault, true) => {
+                let hold = self.hold.unwrap_or(self.obs.angle_rad);
+                // Sit: no joint-limit clamp, hold exactly where the legs are.
+                Some(self.safety.apply(
+                    BehaviorKind::Sit,
+                    &LegTargets::hold(hold),
+                    &self.obs.angle_rad,
+                    &fresh,
+                    derate,
+                    dt,
+                ))
+            }
+            _ => None,
+        };
+        let Some(out) = out else {
+            self.targets = LegTargets::hold(self.obs.angle_rad);
+            self.safety.reset();
+            return;
+        };
+        self.targets = out.targets;
+        let n = self.cfg.motor.gear_ratio;
+        let mut pos = [0.0; LEG_COUNT];
+        let mut vel = [0.0; LEG_COUNT];
+        for k in 0..LEG_COUNT {
+            let d = self.directions[k];
+            pos[k] = model::leg_rad_to_motor_turns(out.targets.angle_rad[k], d, n);
+            vel[k] = model::leg_rad_to_motor_turns(out.targets.velocity_rad_s[k], d, n);
+        }
+        let r = self.bus.send_positions(&pos, &vel);
+        self.drive_result(now_s, "position targets", r);
+        // Derated current limit: re-send only on a real change (rare frames, not per cycle).
+        if (out.current_limit_a - self.sent_current_limit_a).abs()
+            > 0.05 * self.cfg.drive.current_limit_a
+        {
+            let msg = Message::SetLimits {
+                velocity_limit_turns_s: self.cfg.drive.vel_limit_turns_s as f32,
+                current_limit_a: out.current_limit_a as f32,
+            };
+            let mut ok = true;
+            for node in self.bus.nodes() {
+                ok &= self.bus.send_raw(&codec::encode(node, &msg)).is_ok();
+            }
+            if ok {
+                self.sent_current_limit_a = out.current_limit_a;
+                self.sup.note(
+                    now_s,
+                    Severity::Info,
+                    format!("drive current limit set to {:.1} A", out.current_limit_a),
+                );
+            }
+        }
+    }
+
+    fn build_snapshot(&mut self, now_s: f64, status: &crate::behavior::BehaviorStatus) -> Snapshot {
+        if let Some(src) = &mut self.attitude_source {
+            self.attitude = src();
+        }
+        let tel = self.telemetry.legs();
+        let legs = (0..LEG_COUNT)
+            .map(|k| {
+                let fb = self.bus.feedback(k);
+                let t = &tel[k];
+                LegSnapshot {
+                    index: k,
+                    name: self.cfg.legs[k].name.clone(),
+                    angle_rad: self.obs.angle_rad[k],
+                    target_angle_rad: self.targets.angle_rad[k],
+                    velocity_rad_s: self.obs.velocity_rad_s[k],
+                    torque_nm: t.torque_nm,
+                    current_a: t.current_a,
+                    copper_loss_w: t.copper_loss_w,
+                    copper_energy_j: t.copper_energy_j,
+                    winding_temp_c: t.winding_temp_c,
+                    temp_source: t.temp_source.name().to_string(),
+                    online: self.health.online[k],
+                    axis_state: axis_state_name(fb.axis_state).to_string(),
+                    axis_errors: if fb.axis_error | fb.active_errors == 0 {
+                        Vec::new()
+                    } else {
+                        fb.error_names()
+                    },
+                }
+            })
+            .collect();
+        let p = self.telemetry.totals();
+        let c = self.bus.counters();
+        let (walk_speed, walk_turn) = if self.behavior.kind().is_walk() {
+            self.behavior.walk_state()
+        } else {
+            (0.0, 0.0)
+        };
+        Snapshot {
+            time_s: now_s,
+            state: self.sup.state(),
+            behavior: self.sup.behavior(),
+            armed: self.sup.armed(),
+            paused: self.sup.paused(),
+            paused_behavior: self.sup.paused_behavior(),
+            faults: self.sup.faults().to_vec(),
+            warnings: self.sup.warnings().to_vec(),
+            over_temp_warning: self.sup.over_temp_warning(),
+            walk_speed,
+            walk_turn,
+            reactive: ReactiveStatus {
+                converged: status.converged,
+                converge_time_s: status.converge_time_s,
+                reengagements: status.reengagements,
+            },
+            power: PowerSnapshot {
+                copper_loss_w: p.copper_loss_w,
+                copper_loss_w_avg: p.copper_loss_w_avg,
+                electrical_w: p.electrical_w,
+                bus_voltage_v: p.bus_voltage_v,
+                bus_current_a: p.bus_current_a,
+                energy_j: p.energy_j,
+                copper_energy_j: p.copper_energy_j,
+                charge_c: p.charge_c,
+            },
+            legs,
+            attitude: self.attitude,
+            gcs: self.sup.gcs().clone(),
+            loop_stats: LoopStats::default(),
+            can: CanStats {
+                interface: c.interface,
+                frames_sent: c.frames_sent,
+                frames_received: c.frames_received,
+                malformed: c.malformed,
+                unknown_ids: c.unknown_ids,
+                timeouts: c.timeouts,
+                send_errors: c.send_errors,
+                bus_load: c.bus_load,
+                connected: c.connected,
+            },
+            params: Arc::clone(&self.params),
+            events: self.sup.events(),
+        }
+    }
+}
+
+/// Convert the plant's roll/pitch/yaw (z up, pitch > 0 nose down, yaw counter-clockwise) to the
+/// aviation attitude of the snapshot (pitch > 0 nose up, roll > 0 right side down, yaw
+/// clockwise).
+pub fn attitude_from_plant_rpy(rpy_rad: [f64; 3]) -> Attitude {
+    Attitude {
+        roll_rad: rpy_rad[0],
+        pitch_rad: -rpy_rad[1],
+        yaw_rad: -rpy_rad[2],
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn percentiles_nearest_rank() {
+        let mut v: Vec<f64> = (1..=100).map(|x| x as f64).collect();
+        assert_eq!(percentile(&mut v, 0.5), 50.0);
+        assert_eq!(percentile(&mut v, 0.99), 99.0);
+        assert_eq!(percentile(&mut [7.0], 0.99), 7.0);
+        assert_eq!(percentile(&mut [], 0.5), 0.0);
+    }
+
+    #[test]
+    fn cycle_timer_window() {
+        let mut t = CycleTimer::new(100);
+        for i in 0..1000 {
+            t.record(if i % 100 == 0 { 1000.0 } else { 10.0 });
+        }
+        t.refresh();
+        assert_eq!(t.cycles, 1000);
+        assert_eq!(t.p50_us, 10.0);
+        // One slow cycle per 100 in the window: p99 is the 99th smallest, still 10.
+        assert_eq!(t.p99_us, 10.0);
+        // Two in the window: now the 99th smallest is slow.
+        t.record(1000.0);
+        t.record(1000.0);
+        t.refresh();
+        assert_eq!(t.p99_us, 1000.0);
+    }
+
+    #[test]
+    fn attitude_signs() {
+        let a = attitude_from_plant_rpy([0.1, 0.2, 0.3]);
+        assert_eq!(a.roll_rad, 0.1);
+        assert_eq!(a.pitch_rad, -0.2);
+        assert_eq!(a.yaw_rad, -0.3);
+    }
+}

@@ -1,0 +1,243 @@
+//! Lockstep rig: the real controller, drive layer and codec against the simulated drives and
+//! plant, advanced in simulated time. Tests and `hexd bench` use it: 30 s of robot time runs in
+//! well under a second and gives the same numbers every run (the only non-deterministic values
+//! are the measured compute times in `Snapshot::loop_stats`).
+//!
+//! One [`LockstepRig::step`] is one control period: the simulator advances by `dt`
+//! (drives answer the previous targets, the plant moves, feedback frames go on the bus), then the
+//! controller runs one cycle at the new time (poll → supervise → behave → limit → send).
+
+use std::collections::VecDeque;
+use std::sync::Arc;
+
+use tokio::sync::oneshot;
+
+use super::api::{
+    Command, CommandOutcome, CommandRequest, CommandSource, Refusal, RefusalKind, Snapshot,
+    SystemState,
+};
+use super::controller::{ControlError, Controller, attitude_from_plant_rpy};
+use crate::config::{CanInterface, Config};
+use crate::drive::motor_bus::MotorBus;
+use crate::drive::transport;
+use crate::sim::bus::SimBus;
+use crate::sim::robot::SimRobot;
+
+/// The simulated robot and the controller in lockstep.
+pub struct LockstepRig {
+    bus: SimBus,
+    robot: SimRobot,
+    controller: Controller,
+    queue: VecDeque<CommandRequest>,
+    dt_s: f64,
+    k: u64,
+    snapshot: Arc<Snapshot>,
+}
+
+impl LockstepRig {
+    /// Build the rig for `cfg` (the simulator is always used, whatever `can.interface` says).
+    pub fn new(cfg: &Config) -> Result<LockstepRig, ControlError> {
+        cfg.validate()
+            .map_err(|e| ControlError::Config(e.to_string()))?;
+        let bus = SimBus::new();
+        let robot = SimRobot::new(cfg, &bus)?;
+        let t = transport::open(&CanInterface::Sim, &cfg.can, Some(&bus))?;
+        let motors = MotorBus::new(cfg, t)?;
+        let controller = Controller::new(cfg, motors)?;
+        let snapshot = controller.snapshot();
+        Ok(LockstepRig {
+            bus,
+            robot,
+            dt_s: controller.period_s(),
+            controller,
+            queue: VecDeque::new(),
+            k: 0,
+            snapshot,
+        })
+    }
+
+    /// A rig already in standby (all drives answered), or an error if they did not within 5 s.
+    pub fn standby(cfg: &Config) -> Result<LockstepRig, ControlError> {
+        let mut rig = LockstepRig::new(cfg)?;
+        if !rig.run_until(|r| r.snapshot().state != SystemState::Starting, 5.0)
+            || rig.snapshot().state != SystemState::Standby
+        {
+            return Err(ControlError::Config(format!(
+                "simulated drives did not reach standby: {:?} {:?}",
+                rig.snapshot().state,
+                rig.snapshot().faults
+            )));
+        }
+        Ok(rig)
+    }
+
+    /// One control period.
+    pub fn step(&mut self) -> Arc<Snapshot> {
+        self.robot.step(self.dt_s);
+        self.k += 1;
+        let now = self.k as f64 * self.dt_s;
+        let att = attitude_from_plant_rpy(self.robot.plant().state().body_rpy_rad);
+        self.controller.set_attitude(Some(att));
+        let queue = &mut self.queue;
+        let snap = self.controller.cycle(now, &mut || queue.pop_front());
+        if snap.loop_stats.cycle_time_us > self.dt_s * 1e6 {
+            self.controller.note_overrun();
+        }
+        self.snapshot = snap;
+        Arc::clone(&self.snapshot)
+    }
+
+    /// Run for `seconds` of simulated time (whole periods, at least one).
+    pub fn run_for(&mut self, seconds: f64) -> Arc<Snapshot> {
+        let n = ((seconds / self.dt_s).round() as u64).max(1);
+        for _ in 0..n {
+            self.step();
+        }
+        Arc::clone(&self.snapshot)
+    }
+
+    /// Step until `pred` holds (checked after every step) or `max_s` passed; true if it held.
+    pub fn run_until(&mut self, mut pred: impl FnMut(&LockstepRig) -> bool, max_s: f64) -> bool {
+        let n = (max_s / self.dt_s).ceil() as u64;
+        for _ in 0..n {
+            self.step();
+            if pred(self) {
+                return true;
+            }
+        }
+        false
+    }
+
+    /// Send a command (source `Internal`); it is processed at the next cycle, which this runs.
+    pub fn command(&mut self, command: Command) -> CommandOutcome {
+        self.command_from(command, CommandSource::Internal)
+    }
+
+    /// As [`LockstepRig::command`] with a given source.
+    pub fn command_from(&mut self, command: Command, source: CommandSource) -> CommandOutcome {
+        let (tx, mut rx) = oneshot::channel();
+        self.queue.push_back(CommandRequest {
+            command,
+            source,
+            reply: Some(tx),
+        });
+        self.step();
+        rx.try_recv().unwrap_or_else(|_| {
+            Err(Refusal {
+                kind: RefusalKind::Unavailable,
+                reason: "the command was not answered in its cycle".into(),
+            })
+        })
+    }
+
+    /// Queue a command without waiting for its answer (e.g. `GcsLink`).
+    pub fn queue(&mut self, command: Command, source: CommandSource) {
+        self.queue.push_back(CommandRequest {
+            command,
+            source,
+            reply: None,
+        });
+    }
+
+    /// The snapshot of the last cycle.
+    pub fn snapshot(&self) -> &Snapshot {
+        &self.snapshot
+    }
+
+    /// The same, shared.
+    pub fn snapshot_arc(&self) -> Arc<Snapshot> {
+        Arc::clone(&self.snapshot)
+    }
+
+    /// Ground truth.
+    pub fn sim(&self) -> &SimRobot {
+        &self.robot
+    }
+
+    /// Ground truth and fault injection.
+    pub fn sim_mut(&mut self) -> &mut SimRobot {
+        &mut self.robot
+    }
+
+    pub fn controller(&self) -> &Controller {
+        &self.controller
+    }
+
+    /// The simulated CAN bus (to attach a sniffer, for example).
+    pub fn can_bus(&self) -> &SimBus {
+        &self.bus
+    }
+
+    /// Loop time of the last cycle, s.
+    pub fn time_s(&self) -> f64 {
+        self.k as f64 * self.dt_s
+    }
+
+    /// Control period, s.
+    pub fn dt_s(&self) -> f64 {
+        self.dt_s
+    }
+
+    /// Cycles run.
+    pub fn cycles(&self) -> u64 {
+        self.k
+    }
+
+    /// Graceful shutdown in simulated time: sit if armed, then idle. True once done.
+    pub fn shutdown(&mut self, max_s: f64) -> bool {
+        let now = self.time_s();
+        self.controller.request_shutdown(now);
+        if self.controller.shutdown_done() {
+            self.step();
+            return true;
+        }
+        self.run_until(|r| r.controller.shutdown_done(), max_s)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::behavior::BehaviorKind;
+
+    #[test]
+    fn reaches_standby_arms_and_stands() {
+        let cfg = Config::default();
+        let mut rig = LockstepRig::standby(&cfg).unwrap();
+        assert!(rig.time_s() < 1.0, "standby after {} s", rig.time_s());
+        rig.command(Command::Arm(true)).unwrap();
+        rig.command(Command::SetBehavior(BehaviorKind::Stand))
+            .unwrap();
+        rig.run_for(3.0);
+        let s = rig.snapshot();
+        assert_eq!(s.state, SystemState::Active, "{:?}", s.faults);
+        assert!(s.attitude.is_some());
+        for leg in &s.legs {
+            assert!(
+                leg.angle_rad.abs() < 0.1,
+                "{} at {}",
+                leg.name,
+                leg.angle_rad
+            );
+        }
+        assert!(rig.sim().plant().state().body_up);
+    }
+
+    #[test]
+    fn deterministic() {
+        let cfg = Config::default();
+        let run = || {
+            let mut rig = LockstepRig::standby(&cfg).unwrap();
+            rig.command(Command::Arm(true)).unwrap();
+            rig.command(Command::SetBehavior(BehaviorKind::Stand))
+                .unwrap();
+            rig.run_for(1.0);
+            let s = rig.snapshot();
+            (
+                s.legs.iter().map(|l| l.angle_rad).collect::<Vec<_>>(),
+                s.power.copper_energy_j,
+            )
+        };
+        assert_eq!(run(), run());
+    }
+}

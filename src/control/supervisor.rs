@@ -1,0 +1,1526 @@
+//! Supervisor, pure: the system state machine, the behavior transition table, arming,
+//! pause/resume, failsafes and the event log.
+//!
+//! It decides; the controller acts. Every call that changes something leaves [`Actions`] for
+//! the controller to carry out (arm the drives, switch behavior, hold for a fault …), so this
+//! module has no I/O and is tested exhaustively without drives.
+//!
+//! # System states
+//! `starting` (drives being set up; only informational commands, walk presets, params and estop
+//! are accepted) → `standby` (disarmed, axes idle, behavior is always `sit`) → `active` (armed,
+//! behaviors run) → `fault` (a failsafe tripped or estop; the axes that still answer hold where
+//! they are). A fault clears by disarming once its cause is gone (estop is cleared by the disarm
+//! itself, an axis fault when that axis is online and error-free again).
+//!
+//! # Behavior transitions (when active) — see [`transition_rule`]
+//! | from \ to        | sit | stand | reactive_stand | walk | reactive_walk |
+//! |------------------|-----|-------|----------------|------|---------------|
+//! | sit              | =   | yes   | no (stand first) | no (stand first) | no (stand first) |
+//! | stand            | yes | =     | yes            | yes  | yes           |
+//! | reactive_stand   | yes | yes   | =              | yes  | yes           |
+//! | walk             | no (stop first) | yes | yes  | =    | yes           |
+//! | reactive_walk    | no (stop first) | yes | yes  | yes  | =             |
+//!
+//! `=` is accepted and changes nothing (idempotent). Disarmed, only `sit` is accepted
+//! ("sit → stand needs arming"). While any motor is at T_max only `sit` and `reactive_stand`
+//! are accepted (and resume is refused).
+//!
+//! # Disarm while standing
+//! Disarm is always accepted (it is the operator's way to make the robot limp, and refusing a
+//! safety action is worse than a drop of a few centimetres onto the belly), but when the robot
+//! is not sitting a warning event says the body drops.
+//!
+//! # Failsafes ([`Supervisor::check`], every cycle)
+//! - an axis offline (stale feedback) or reporting an axis error, or dropping out of closed loop
+//!   while armed → `fault` at once, naming the leg and the error; the controller holds the other
+//!   axes at their current positions;
+//! - winding temperature ≥ `safety.temp_warn_fraction`·T_max → warning, event and a derating
+//!   factor (1 at the warning level, linearly down to `safety.derate_min_fraction` at the
+//!   critical level); at the critical level, T_max − [`TEMP_CRITICAL_MARGIN_K`] (the drives trip
+//!   at T_max itself), a standing or walking robot switches to reactive stand (the stance with
+//!   the least copper loss) and only sit / reactive stand are accepted until it cools;
+//! - GCS lost while walking → pause-and-stand.
+
+use crate::behavior::{BehaviorKind, BehaviorStatus};
+use crate::config::{Config, LEG_COUNT};
+use crate::control::api::{
+    Command, CommandOutcome, CommandSource, Event, GcsLinkState, Refusal, Severity, SystemState,
+};
+use crate::drive::codec::axis_error;
+use std::sync::Arc;
+
+/// At most this many events are kept (oldest dropped first).
+pub const MAX_EVENTS: usize = 200;
+
+/// After arming, an axis has this long to reach closed loop before "not in closed loop" is a
+/// fault, s (the drives need a few heartbeats to switch state).
+pub const ARM_GRACE_S: f64 = 0.5;
+
+/// The over-temperature failsafe acts this far below T_max, K. The drives themselves disarm at
+/// T_max (ODrive MOTOR_OVER_TEMP) and derate their current on the way there, so hexd must reach
+/// its safe behavior while the axes still hold: at T_max itself it would race the drive's trip
+/// and lose the robot into a fault.
+pub const TEMP_CRITICAL_MARGIN_K: f64 = 5.0;
+
+/// A temperature warning clears this far below its threshold, K (hysteresis).
+pub const TEMP_HYSTERESIS_K: f64 = 2.0;
+
+/// Is `from → to` allowed while armed? `Err` carries the reason. This is THE transition table
+/// (see the module docs for it as a matrix).
+pub const fn transition_rule(from: BehaviorKind, to: BehaviorKind) -> Result<(), &'static str> {
+    use BehaviorKind::*;
+    match (from, to) {
+        // Idempotent.
+        (Sit, Sit) | (Stand, Stand) | (ReactiveStand, ReactiveStand) => Ok(()),
+        (Walk, Walk) | (ReactiveWalk, ReactiveWalk) => Ok(()),
+        // Out of sit only into the open-loop stand: it lifts the body from the belly.
+        (Sit, Stand) => Ok(()),
+        (Sit, ReactiveStand) => Err("reactive_stand starts from a standing robot: stand first"),
+        (Sit, Walk) | (Sit, ReactiveWalk) => {
+            Err("walking starts from a standing robot: stand first")
+        }
+        // Between the standing behaviors, and down to sit.
+        (Stand, Sit) | (ReactiveStand, Sit) => Ok(()),
+        (Stand, ReactiveStand) | (ReactiveStand, Stand) => Ok(()),
+        // Walks start from a standing behavior …
+        (Stand, Walk) | (Stand, ReactiveWalk) => Ok(()),
+        (ReactiveStand, Walk) | (ReactiveStand, ReactiveWalk) => Ok(()),
+        // … switch between each other, and stop into a standing behavior.
+        (Walk, ReactiveWalk) | (ReactiveWalk, Walk) => Ok(()),
+        (Walk, Stand) | (Walk, ReactiveStand) => Ok(()),
+        (ReactiveWalk, Stand) | (ReactiveWalk, ReactiveStand) => Ok(()),
+        // Sitting down mid-stride drops the body on legs at arbitrary angles.
+        (Walk, Sit) | (ReactiveWalk, Sit) => Err("stop walking first (stand or pause), then sit"),
+    }
+}
+
+/// Axis health for one cycle, from the drive layer.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Health {
+    /// Fresh feedback (heartbeat and encoder within their timeouts).
+    pub online: [bool; LEG_COUNT],
+    /// Active axis error bits (0 = none).
+    pub axis_errors: [u32; LEG_COUNT],
+    /// Axis reports CLOSED_LOOP_CONTROL.
+    pub closed_loop: [bool; LEG_COUNT],
+    /// Winding temperature, °C.
+    pub winding_temp_c: [f64; LEG_COUNT],
+}
+
+impl Health {
+    /// Everything fine at the given temperature (tests, and the state before the first poll).
+    pub fn nominal(temp_c: f64) -> Health {
+        Health {
+            online: [true; LEG_COUNT],
+            axis_errors: [0; LEG_COUNT],
+            closed_loop: [false; LEG_COUNT],
+            winding_temp_c: [temp_c; LEG_COUNT],
+        }
+    }
+}
+
+/// A behavior switch for the controller to carry out.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Switch {
+    pub kind: BehaviorKind,
+    pub how: SwitchHow,
+}
+
+/// How the controller builds the next behavior.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SwitchHow {
+    /// A fresh behavior from the measured pose.
+    Start,
+    /// Stop the current walk in place, then reactive stand (`behavior::pause`).
+    Pause,
+    /// Continue the paused walk (`behavior::make` with the pause's `WalkResume`).
+    Resume,
+}
+
+/// What the controller must do after a supervisor call. Cleared by [`Supervisor::take_actions`].
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Actions {
+    /// Put the axes into closed loop.
+    pub arm: bool,
+    /// Put the axes into idle.
+    pub disarm: bool,
+    /// Emergency stop the axes.
+    pub estop: bool,
+    /// Start this behavior.
+    pub switch: Option<Switch>,
+    /// New operator walk command (speed, turn).
+    pub walk: Option<(f64, f64)>,
+    /// New live configuration (after SetParams).
+    pub config: Option<Box<Config>>,
+    /// A fault was entered: hold the axes that still answer at their current positions.
+    pub fault_hold: bool,
+}
+
+impl Actions {
+    pub fn is_empty(&self) -> bool {
+        *self == Actions::default()
+    }
+}
+
+/// Why the system is in fault (latched until a disarm finds the cause gone).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum FaultCause {
+    Estop,
+    Offline(usize),
+    AxisError(usize, u32),
+    NotClosedLoop(usize),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Default)]
+enum TempLevel {
+    #[default]
+    Normal,
+    Warn,
+    Critical,
+}
+
+/// The supervisor.
+#[derive(Debug, Clone)]
+pub struct Supervisor {
+    cfg: Config,
+    now_s: f64,
+    state: SystemState,
+    behavior: BehaviorKind,
+    armed: bool,
+    armed_since_s: f64,
+    paused_behavior: Option<BehaviorKind>,
+    causes: Vec<FaultCause>,
+    faults: Vec<String>,
+    warnings: Vec<String>,
+    warn_key: Option<WarnKey>,
+    temp: [TempLevel; LEG_COUNT],
+    derate: f64,
+    gcs: GcsLinkState,
+    walk: (f64, f64),
+    health: Option<Health>,
+    events: Vec<Event>,
+    events_arc: Arc<Vec<Event>>,
+    events_dirty: bool,
+    next_event_id: u64,
+    reactive: BehaviorStatus,
+    actions: Actions,
+}
+
+/// What the warning texts depend on; they are rebuilt only when this changes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct WarnKey {
+    offline: [bool; LEG_COUNT],
+    errors: [u32; LEG_COUNT],
+    temp: [TempLevel; LEG_COUNT],
+    standby: bool,
+}
+
+impl Supervisor {
+    pub fn new(cfg: &Config) -> Supervisor {
+        Supervisor {
+            cfg: cfg.clone(),
+            now_s: 0.0,
+            state: SystemState::Starting,
+            behavior: BehaviorKind::Sit,
+            armed: false,
+            armed_since_s: 0.0,
+            paused_behavior: None,
+            causes: Vec::new(),
+            faults: Vec::new(),
+            warnings: Vec::new(),
+            warn_key: None,
+            temp: [TempLevel::Normal; LEG_COUNT],
+            derate: 1.0,
+            gcs: GcsLinkState::default(),
+            walk: (0.0, 0.0),
+            health: None,
+            events: Vec::new(),
+            events_arc: Arc::new(Vec::new()),
+            events_dirty: false,
+            next_event_id: 1,
+            reactive: BehaviorStatus::default(),
+            actions: Actions::default(),
+        }
+    }
+
+    // ---- read side -------------------------------------------------------------------------
+
+    pub fn state(&self) -> SystemState {
+        self.state
+    }
+    pub fn behavior(&self) -> BehaviorKind {
+        self.behavior
+    }
+    pub fn armed(&self) -> bool {
+        self.armed
+    }
+    pub fn paused(&self) -> bool {
+        self.paused_behavior.is_some()
+    }
+    pub fn paused_behavior(&self) -> Option<BehaviorKind> {
+        self.paused_behavior
+    }
+    pub fn faults(&self) -> &[String] {
+        &self.faults
+    }
+    pub fn warnings(&self) -> &[String] {
+        &self.warnings
+    }
+    /// A motor is at or above the warning temperature.
+    pub fn over_temp_warning(&self) -> bool {
+        self.temp.iter().any(|&t| t >= TempLevel::Warn)
+    }
+    /// A motor is at or above T_max.
+    pub fn over_temp_critical(&self) -> bool {
+        self.temp.contains(&TempLevel::Critical)
+    }
+    /// Speed/current derating factor in (0, 1].
+    pub fn derate(&self) -> f64 {
+        self.derate
+    }
+    pub fn gcs(&self) -> &GcsLinkState {
+        &self.gcs
+    }
+    /// The operator's walk command (speed, turn).
+    pub fn walk_command(&self) -> (f64, f64) {
+        self.walk
+    }
+    pub fn config(&self) -> &Config {
+        &self.cfg
+    }
+    /// The event log as a shared vector; a new `Arc` only when an event was added.
+    pub fn events(&mut self) -> Arc<Vec<Event>> {
+        if self.events_dirty {
+            self.events_arc = Arc::new(self.events.clone());
+            self.events_dirty = false;
+        }
+        Arc::clone(&self.events_arc)
+    }
+    /// Newest event, if any.
+    pub fn last_event(&self) -> Option<&Event> {
+        self.events.last()
+    }
+
+    /// Take the actions accumulated since the last call.
+    pub fn take_actions(&mut self) -> Actions {
+        std::mem::take(&mut self.actions)
+    }
+
+    // ---- events ----------------------------------------------------------------------------
+
+    fn event(&mut self, severity: Severity, text: impl Into<String>) {
+        let text = text.into();
+        match severity {
+            Severity::Info => tracing::info!(target: "hexd::supervisor", "{text}"),
+            Severity::Warning => tracing::warn!(target: "hexd::supervisor", "{text}"),
+            _ => tracing::error!(target: "hexd::supervisor", "{text}"),
+        }
+        if self.events.len() >= MAX_EVENTS {
+            self.events.remove(0);
+        }
+        self.events.push(Event {
+            id: self.next_event_id,
+            time_s: self.now_s,
+            severity,
+            text,
+        });
+        self.next_event_id += 1;
+        self.events_dirty = true;
+    }
+
+    fn leg_name(&self, k: usize) -> String {
+        match self.cfg.legs.get(k) {
+            Some(l) => format!("leg {k} ({})", l.name),
+            None => format!("leg {k}"),
+        }
+    }
+
+    // ---- lifecycle -------------------------------------------------------------------------
+
+    /// The drives are set up and every axis has sent a heartbeat: starting → standby.
+    pub fn drives_ready(&mut self, now_s: f64) {
+        self.now_s = now_s;
+        if self.state == SystemState::Starting {
+            self.state = SystemState::Standby;
+            self.event(Severity::Info, "drives online: standby (disarmed)");
+        }
+    }
+
+    /// Log an event from the controller (drive errors, start-up problems, shutdown).
+    pub fn note(&mut self, now_s: f64, severity: Severity, text: impl Into<String>) {
+        self.now_s = now_s;
+        self.event(severity, text);
+    }
+
+    /// Shutdown: sit down regardless of the transition table (the controller then disarms).
+    pub fn force_sit(&mut self, now_s: f64, why: &str) {
+        self.now_s = now_s;
+        self.paused_behavior = None;
+        self.actions.switch = None;
+        if self.state == SystemState::Active {
+            self.behavior = BehaviorKind::Sit;
+        }
+        self.event(Severity::Info, why.to_string());
+    }
+
+    /// Record a reactive-stand status report; emits convergence / re-engagement events.
+    pub fn note_behavior_status(&mut self, now_s: f64, status: &BehaviorStatus) {
+        self.now_s = now_s;
+        if self.behavior == BehaviorKind::ReactiveStand {
+            if status.converged && !self.reactive.converged {
+                let t = status
+                    .converge_time_s
+                    .map(|t| format!(" in {t:.2} s"))
+                    .unwrap_or_default();
+                self.event(Severity::Info, format!("reactive stand converged{t}"));
+            }
+            if status.reengagements > self.reactive.reengagements {
+                self.event(
+                    Severity::Info,
+                    format!(
+                        "reactive stand re-engaged after a disturbance ({} so far)",
+                        status.reengagements
+                    ),
+                );
+            }
+        }
+        self.reactive = status.clone();
+    }
+
+    // ---- commands --------------------------------------------------------------------------
+
+    /// Handle one operator command. Every command gets exactly one answer.
+    pub fn handle(
+        &mut self,
+        now_s: f64,
+        command: &Command,
+        source: CommandSource,
+    ) -> CommandOutcome {
+        self.now_s = now_s;
+        let src = match source {
+            CommandSource::Http => "http",
+            CommandSource::Mavlink => "mavlink",
+            CommandSource::Internal => "internal",
+        };
+        match command {
+            Command::Estop => {
+                self.estop(src);
+                Ok(())
+            }
+            Command::GcsLink(link) => {
+                self.gcs = link.clone();
+                Ok(())
+            }
+            Command::GcsLost => {
+                self.gcs_lost();
+                Ok(())
+            }
+            Command::Walk { speed, turn } => self.set_walk(*speed, *turn),
+            Command::SetParams(changes) => self.set_params(changes, src),
+            Command::Arm(true) => self.arm(src),
+            Command::Arm(false) => self.disarm(src),
+            Command::SetBehavior(kind) => self.set_behavior(*kind, src),
+            Command::Pause => self.pause(src),
+            Command::Resume => self.resume(src),
+        }
+    }
+
+    fn starting_refusal() -> Refusal {
+        Refusal::temporarily("the drives are still starting; try again shortly")
+    }
+
+    fn fault_text(&self) -> String {
+        if self.faults.is_empty() {
+            "fault".into()
+        } else {
+            self.faults.join("; ")
+        }
+    }
+
+    fn estop(&mut self, src: &str) {
+        self.actions.estop = true;
+        self.actions.switch = None;
+        self.armed = false;
+        self.behavior = BehaviorKind::Sit;
+        self.paused_behavior = None;
+        self.state = SystemState::Fault;
+        if !self.causes.contains(&FaultCause::Estop) {
+            self.causes.push(FaultCause::Estop);
+        }
+        self.rebuild_faults();
+        self.event(
+            Severity::Emergency,
+            format!("emergency stop ({src}): all axes idle; disarm to clear"),
+        );
+    }
+
+    fn gcs_lost(&mut self) {
+        self.gcs.failsafe_active = true;
+        self.gcs.connected = false;
+        if self.state == SystemState::Active && self.behavior.is_walk() && !self.paused() {
+            let walk = self.behavior;
+            self.enter_pause(walk);
+            self.event(Severity::Warning, "GCS failsafe: pause-and-stand");
+        } else {
+            self.event(
+                Severity::Warning,
+                "ground station lost (not walking: nothing to pause)",
+            );
+        }
+    }
+
+    fn set_walk(&mut self, speed: f64, turn: f64) -> CommandOutcome {
+        for (name, v) in [("speed", speed), ("turn", turn)] {
+            if !v.is_finite() || v.abs() > 1.0 {
+                return Err(Refusal::invalid(format!(
+                    "walk {name} must be a finite number in -1..=1, got {v}"
+                )));
+            }
+        }
+        self.walk = (speed, turn);
+        self.actions.walk = Some((speed, turn));
+        Ok(())
+    }
+
+    fn set_params(&mut self, changes: &[(String, f64)], src: &str) -> CommandOutcome {
+        if changes.is_empty() {
+            return Err(Refusal::invalid("no parameters given"));
+        }
+        let next = crate::params::apply(&self.cfg, changes)
+            .map_err(|e| Refusal::invalid(e.to_string()))?;
+        self.cfg = next;
+        self.actions.config = Some(Box::new(self.cfg.clone()));
+        let list = changes
+            .iter()
+            .map(|(n, v)| format!("{n}={v}"))
+            .collect::<Vec<_>>()
+            .join(", ");
+        self.event(Severity::Info, format!("parameters set ({src}): {list}"));
+        Ok(())
+    }
+
+    fn arm(&mut self, src: &str) -> CommandOutcome {
+        match self.state {
+            SystemState::Starting => Err(Self::starting_refusal()),
+            SystemState::Active => Ok(()),
+            SystemState::Fault => Err(Refusal::denied(format!(
+                "cannot arm in fault ({}): disarm to clear it first",
+                self.fault_text()
+            ))),
+            SystemState::Standby => {
+                let Some(h) = self.health else {
+                    return Err(Refusal::temporarily("no axis feedback yet"));
+                };
+                let mut why = Vec::new();
+                for k in 0..LEG_COUNT {
+                    if !h.online[k] {
+                        why.push(format!("{} offline", self.leg_name(k)));
+                    } else if h.axis_errors[k] != 0 {
+                        why.push(format!(
+                            "{} axis error {}",
+                            self.leg_name(k),
+                            axis_error::names(h.axis_errors[k]).join("|")
+                        ));
+                    }
+                }
+                if self.over_temp_critical() {
+                    why.push("a motor is at its maximum temperature".into());
+                }
+                if !why.is_empty() {
+                    return Err(Refusal::denied(format!("cannot arm: {}", why.join("; "))));
+                }
+                self.armed = true;
+                self.armed_since_s = self.now_s;
+                self.state = SystemState::Active;
+                self.behavior = BehaviorKind::Sit;
+                self.actions.arm = true;
+                self.actions.switch = Some(Switch {
+                    kind: BehaviorKind::Sit,
+                    how: SwitchHow::Start,
+                });
+                self.event(Severity::Info, format!("armed ({src})"));
+                Ok(())
+            }
+        }
+    }
+
+    fn disarm(&mut self, src: &str) -> CommandOutcome {
+        match self.state {
+            SystemState::Starting | SystemState::Standby => Ok(()),
+            SystemState::Active => {
+                let was = self.behavior;
+                self.armed = false;
+                self.state = SystemState::Standby;
+                self.behavior = BehaviorKind::Sit;
+                self.paused_behavior = None;
+                self.actions.disarm = true;
+                self.actions.switch = None;
+                if was == BehaviorKind::Sit {
+                    self.event(Severity::Info, format!("disarmed ({src})"));
+                } else {
+                    self.event(
+                        Severity::Warning,
+                        format!(
+                            "disarmed ({src}) while in {}: legs go limp and the body drops onto its belly",
+                            was.name()
+                        ),
+                    );
+                }
+                Ok(())
+            }
+            SystemState::Fault => {
+                self.armed = false;
+                self.behavior = BehaviorKind::Sit;
+                self.paused_behavior = None;
+                self.actions.disarm = true;
+                self.actions.switch = None;
+                let health = self.health;
+                self.causes.retain(|c| match (*c, health) {
+                    (FaultCause::Estop, _) => false,
+                    (_, None) => true,
+                    (FaultCause::Offline(k), Some(h)) => !h.online[k],
+                    (FaultCause::AxisError(k, _), Some(h)) => h.axis_errors[k] != 0 || !h.online[k],
+                    // Out of closed loop is expected once disarmed.
+                    (FaultCause::NotClosedLoop(k), Some(h)) => !h.online[k],
+                });
+                self.rebuild_faults();
+                if self.causes.is_empty() {
+                    self.state = SystemState::Standby;
+                    self.event(
+                        Severity::Info,
+                        format!("disarmed ({src}): fault cleared, standby"),
+                    );
+                } else {
+                    let text = self.fault_text();
+                    self.event(
+                        Severity::Warning,
+                        format!("disarmed ({src}); the fault remains: {text}"),
+                    );
+                }
+                Ok(())
+            }
+        }
+    }
+
+    fn hot_refusal(&self, to: BehaviorKind) -> Option<Refusal> {
+        if self.over_temp_critical()
+            && !matches!(to, BehaviorKind::Sit | BehaviorKind::ReactiveStand)
+        {
+            let legs = (0..LEG_COUNT)
+                .filter(|&k| self.temp[k] == TempLevel::Critical)
+                .map(|k| self.leg_name(k))
+                .collect::<Vec<_>>()
+                .join(", ");
+            Some(Refusal::denied(format!(
+                "{legs} at maximum winding temperature: only sit or reactive_stand until it cools"
+            )))
+        } else {
+            None
+        }
+    }
+
+    fn set_behavior(&mut self, to: BehaviorKind, src: &str) -> CommandOutcome {
+        match self.state {
+            SystemState::Starting => Err(Self::starting_refusal()),
+            SystemState::Fault => Err(Refusal::denied(format!(
+                "in fault ({}): disarm to clear it first",
+                self.fault_text()
+            ))),
+            SystemState::Standby => {
+                if to == BehaviorKind::Sit {
+                    Ok(())
+                } else {
+                    Err(Refusal::denied(format!(
+                        "disarmed: arm before {}",
+                        to.name()
+                    )))
+                }
+            }
+            SystemState::Active => {
+                let from = self.behavior;
+                if to == from {
+                    if let Some(walk) = self.paused_behavior.take() {
+                        self.event(
+                            Severity::Info,
+                            format!(
+                                "pause of {} cancelled ({src}): staying in {}",
+                                walk.name(),
+                                to.name()
+                            ),
+                        );
+                    }
+                    return Ok(());
+                }
+                transition_rule(from, to).map_err(|why| {
+                    Refusal::denied(format!("{} → {}: {why}", from.name(), to.name()))
+                })?;
+                if let Some(r) = self.hot_refusal(to) {
+                    return Err(r);
+                }
+                self.paused_behavior = None;
+                self.behavior = to;
+                self.actions.switch = Some(Switch {
+                    kind: to,
+                    how: if from.is_walk() && to == BehaviorKind::ReactiveStand {
+                        SwitchHow::Pause
+                    } else {
+                        SwitchHow::Start
+                    },
+                });
+                self.event(
+                    Severity::Info,
+                    format!("behavior {} → {} ({src})", from.name(), to.name()),
+                );
+                Ok(())
+            }
+        }
+    }
+
+    fn enter_pause(&mut self, walk: BehaviorKind) {
+        self.paused_behavior = Some(walk);
+        self.behavior = BehaviorKind::ReactiveStand;
+        self.actions.switch = Some(Switch {
+            kind: BehaviorKind::ReactiveStand,
+            how: SwitchHow::Pause,
+        });
+    }
+
+    fn pause(&mut self, src: &str) -> CommandOutcome {
+        match self.state {
+            SystemState::Starting => Err(Self::starting_refusal()),
+            SystemState::Standby | SystemState::Fault => Err(Refusal::denied(
+                "pause applies only while walking (the robot is not armed)",
+            )),
+            SystemState::Active => {
+                if self.paused() {
+                    return Ok(());
+                }
+                if !self.behavior.is_walk() {
+                    return Err(Refusal::denied(format!(
+                        "pause applies only while walking (now {})",
+                        self.behavior.name()
+                    )));
+                }
+                let walk = self.behavior;
+                self.enter_pause(walk);
+                self.event(
+                    Severity::Info,
+                    format!("paused {} ({src}): reactive stand in place", walk.name()),
+                );
+                Ok(())
+            }
+        }
+    }
+
+    fn resume(&mut self, src: &str) -> CommandOutcome {
+        if self.state == SystemState::Starting {
+            return Err(Self::starting_refusal());
+        }
+        let Some(walk) = self
+            .paused_behavior
+            .filter(|_| self.state == SystemState::Active)
+        else {
+            return Err(Refusal::denied("not paused: nothing to resume"));
+        };
+        if let Some(r) = self.hot_refusal(walk) {
+            return Err(r);
+        }
+        self.paused_behavior = None;
+        self.behavior = walk;
+        self.actions.switch = Some(Switch {
+            kind: walk,
+            how: SwitchHow::Resume,
+        });
+        if self.gcs.failsafe_active && self.gcs.connected {
+            self.gcs.failsafe_active = false;
+        }
+        self.event(Severity::Info, format!("resumed {} ({src})", walk.name()));
+        Ok(())
+    }
+
+    // ---- failsafes -------------------------------------------------------------------------
+
+    /// Check axis health and temperatures; call once per cycle after polling the drives.
+    pub fn check(&mut self, now_s: f64, health: &Health) {
+        self.now_s = now_s;
+        self.health = Some(*health);
+        self.check_temperatures(health);
+        if matches!(self.state, SystemState::Active | SystemState::Fault) && self.armed {
+            let grace_over = now_s - self.armed_since_s >= ARM_GRACE_S;
+            let mut new = Vec::new();
+            for k in 0..LEG_COUNT {
+                let cause = if !health.online[k] {
+                    Some(FaultCause::Offline(k))
+                } else if health.axis_errors[k] != 0 {
+                    Some(FaultCause::AxisError(k, health.axis_errors[k]))
+                } else if grace_over && !health.closed_loop[k] {
+                    Some(FaultCause::NotClosedLoop(k))
+                } else {
+                    None
+                };
+                if let Some(c) = cause {
+                    let known = self.causes.iter().any(|x| same_leg_cause(x, &c));
+                    if !known {
+                        new.push(c);
+                    }
+                }
+            }
+            if !new.is_empty() {
+                let entering = self.state != SystemState::Fault;
+                self.causes.extend(new.iter().copied());
+                self.rebuild_faults();
+                if entering {
+                    self.state = SystemState::Fault;
+                    self.paused_behavior = None;
+                    self.actions.switch = None;
+                    self.actions.fault_hold = true;
+                }
+                for c in new {
+                    let text = self.cause_text(&c);
+                    self.event(
+                        Severity::Critical,
+                        format!("fault: {text}; holding the other axes"),
+                    );
+                }
+            }
+        }
+        self.rebuild_warnings(health);
+    }
+
+    fn check_temperatures(&mut self, health: &Health) {
+        let t_max = self.cfg.motor.max_temp_c;
+        let t_warn = self.cfg.safety.temp_warn_fraction * t_max;
+        let t_crit = (t_max - TEMP_CRITICAL_MARGIN_K).max(t_warn);
+        let dmin = self.cfg.safety.derate_min_fraction;
+        let mut derate: f64 = 1.0;
+        let mut went_critical = None;
+        for k in 0..LEG_COUNT {
+            let t = health.winding_temp_c[k];
+            if !t.is_finite() {
+                continue;
+            }
+            let old = self.temp[k];
+            let level = if t >= t_crit
+                || (old == TempLevel::Critical && t > t_crit - TEMP_HYSTERESIS_K)
+            {
+                TempLevel::Critical
+            } else if t >= t_warn || (old >= TempLevel::Warn && t > t_warn - TEMP_HYSTERESIS_K) {
+                TempLevel::Warn
+            } else {
+                TempLevel::Normal
+            };
+            if level >= TempLevel::Warn {
+                let f = 1.0 - (t - t_warn).max(0.0) / (t_crit - t_warn).max(1e-9) * (1.0 - dmin);
+                derate = derate.min(f.clamp(dmin, 1.0));
+            }
+            if level != old {
+                self.temp[k] = level;
+                let leg = self.leg_name(k);
+                match (old, level) {
+                    (_, TempLevel::Critical) => {
+                        self.event(
+                            Severity::Critical,
+                            format!(
+                                "{leg} winding {t:.1} °C ≥ {t_crit:.0} °C (T_max {t_max:.0} °C − {TEMP_CRITICAL_MARGIN_K:.0} K)"
+                            ),
+                        );
+                        went_critical = Some(k);
+                    }
+                    (TempLevel::Normal, TempLevel::Warn) => self.event(
+                        Severity::Warning,
+                        format!(
+                            "{leg} winding {t:.1} °C ≥ {t_warn:.0} °C ({:.0} % of T_max): derating",
+                            self.cfg.safety.temp_warn_fraction * 100.0
+                        ),
+                    ),
+                    (TempLevel::Critical, TempLevel::Warn) => self.event(
+                        Severity::Info,
+                        format!("{leg} winding {t:.1} °C back below T_max (still derating)"),
+                    ),
+                    (_, TempLevel::Normal) => self.event(
+                        Severity::Info,
+                        format!("{leg} winding {t:.1} °C: temperature normal again"),
+                    ),
+                    _ => {}
+                }
+            }
+        }
+        self.derate = derate;
+        if went_critical.is_some()
+            && self.state == SystemState::Active
+            && matches!(
+                self.behavior,
+                BehaviorKind::Stand | BehaviorKind::Walk | BehaviorKind::ReactiveWalk
+            )
+        {
+            let from = self.behavior;
+            self.paused_behavior = None;
+            self.behavior = BehaviorKind::ReactiveStand;
+            self.actions.switch = Some(Switch {
+                kind: BehaviorKind::ReactiveStand,
+                how: if from.is_walk() {
+                    SwitchHow::Pause
+                } else {
+                    SwitchHow::Start
+                },
+            });
+            self.event(
+                Severity::Critical,
+                format!(
+                    "over-temperature failsafe: {} → reactive_stand (the stance with the least copper loss)",
+                    from.name()
+                ),
+            );
+        }
+    }
+
+    fn cause_text(&self, c: &FaultCause) -> String {
+        match *c {
+            FaultCause::Estop => "emergency stop".into(),
+            FaultCause::Offline(k) => format!(
+                "{} offline (no fresh feedback within {} ms)",
+                self.leg_name(k),
+                self.cfg.can.drive_timeout_ms
+            ),
+            FaultCause::AxisError(k, bits) => format!(
+                "{} axis error {}",
+                self.leg_name(k),
+                axis_error::names(bits).join("|")
+            ),
+            FaultCause::NotClosedLoop(k) => {
+                format!("{} dropped out of closed-loop control", self.leg_name(k))
+            }
+        }
+    }
+
+    fn rebuild_faults(&mut self) {
+        self.faults = self.causes.iter().map(|c| self.cause_text(c)).collect();
+    }
+
+    fn rebuild_warnings(&mut self, h: &Health) {
+        let standby = matches!(self.state, SystemState::Standby | SystemState::Starting);
+        let key = WarnKey {
+            offline: std::array::from_fn(|k| !h.online[k]),
+            errors: h.axis_errors,
+            temp: self.temp,
+            standby,
+        };
+        if self.warn_key == Some(key) {
+            return;
+        }
+        self.warn_key = Some(key);
+        let mut w = Vec::new();
+        for k in 0..LEG_COUNT {
+            if standby && !h.online[k] {
+                w.push(format!("{} offline", self.leg_name(k)));
+            } else if standby && h.axis_errors[k] != 0 {
+                w.push(format!(
+                    "{} axis error {}",
+                    self.leg_name(k),
+                    axis_error::names(h.axis_errors[k]).join("|")
+                ));
+            }
+            match self.temp[k] {
+                TempLevel::Warn => w.push(format!(
+                    "{} over-temperature warning: derating",
+                    self.leg_name(k)
+                )),
+                TempLevel::Critical => w.push(format!(
+                    "{} at maximum winding temperature",
+                    self.leg_name(k)
+                )),
+                TempLevel::Normal => {}
+            }
+        }
+        self.warnings = w;
+    }
+}
+
+fn same_leg_cause(a: &FaultCause, b: &FaultCause) -> bool {
+    use FaultCause::*;
+    match (a, b) {
+        (Offline(x), Offline(y)) => x == y,
+        (AxisError(x, _), AxisError(y, _)) => x == y,
+        (NotClosedLoop(x), NotClosedLoop(y)) => x == y,
+        _ => false,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::control::api::RefusalKind;
+    use BehaviorKind::*;
+
+    const SRC: CommandSource = CommandSource::Http;
+
+    fn healthy() -> Health {
+        let mut h = Health::nominal(25.0);
+        h.closed_loop = [true; LEG_COUNT];
+        h
+    }
+
+    fn standby() -> Supervisor {
+        let mut s = Supervisor::new(&Config::default());
+        s.drives_ready(0.0);
+        s.check(0.0, &healthy());
+        s.take_actions();
+        s
+    }
+
+    fn armed() -> Supervisor {
+        let mut s = standby();
+        s.handle(0.0, &Command::Arm(true), SRC).unwrap();
+        s.take_actions();
+        s
+    }
+
+    /// An armed supervisor in `kind`, reached through allowed transitions.
+    fn in_behavior(kind: BehaviorKind) -> Supervisor {
+        let mut s = armed();
+        let path: &[BehaviorKind] = match kind {
+            Sit => &[],
+            Stand => &[Stand],
+            ReactiveStand => &[Stand, ReactiveStand],
+            Walk => &[Stand, Walk],
+            ReactiveWalk => &[Stand, ReactiveWalk],
+        };
+        for &b in path {
+            s.handle(1.0, &Command::SetBehavior(b), SRC).unwrap();
+        }
+        s.take_actions();
+        assert_eq!(s.behavior(), kind);
+        s
+    }
+
+    fn kind(r: CommandOutcome) -> Option<RefusalKind> {
+        r.err().map(|e| {
+            assert!(!e.reason.is_empty());
+            e.kind
+        })
+    }
+
+    #[test]
+    fn starting_to_standby_and_commands_while_starting() {
+        let mut s = Supervisor::new(&Config::default());
+        assert_eq!(s.state(), SystemState::Starting);
+        for c in [
+            Command::Arm(true),
+            Command::SetBehavior(Stand),
+            Command::SetBehavior(Sit),
+            Command::Pause,
+            Command::Resume,
+        ] {
+            assert_eq!(
+                kind(s.handle(0.0, &c, SRC)),
+                Some(RefusalKind::TemporarilyRejected),
+                "{c:?}"
+            );
+        }
+        // Informational and presets are fine.
+        assert!(
+            s.handle(
+                0.0,
+                &Command::Walk {
+                    speed: 0.5,
+                    turn: 0.0
+                },
+                SRC
+            )
+            .is_ok()
+        );
+        assert!(
+            s.handle(0.0, &Command::GcsLink(GcsLinkState::default()), SRC)
+                .is_ok()
+        );
+        assert!(s.handle(0.0, &Command::Arm(false), SRC).is_ok());
+        s.drives_ready(0.1);
+        assert_eq!(s.state(), SystemState::Standby);
+        assert!(s.last_event().unwrap().text.contains("standby"));
+    }
+
+    #[test]
+    fn arm_needs_feedback_all_online_and_no_errors() {
+        let mut s = Supervisor::new(&Config::default());
+        s.drives_ready(0.0);
+        assert_eq!(
+            kind(s.handle(0.0, &Command::Arm(true), SRC)),
+            Some(RefusalKind::TemporarilyRejected)
+        );
+        let mut h = healthy();
+        h.online[4] = false;
+        h.axis_errors[1] = axis_error::DRV_FAULT;
+        s.check(0.0, &h);
+        let e = s.handle(0.0, &Command::Arm(true), SRC).unwrap_err();
+        assert_eq!(e.kind, RefusalKind::Denied);
+        assert!(
+            e.reason.contains("leg 4 (right_middle) offline"),
+            "{}",
+            e.reason
+        );
+        assert!(e.reason.contains("DRV_FAULT"), "{}", e.reason);
+        assert_eq!(s.warnings().len(), 2, "{:?}", s.warnings());
+        assert!(!s.armed());
+        s.check(0.1, &healthy());
+        assert!(s.warnings().is_empty());
+        assert!(s.handle(0.1, &Command::Arm(true), SRC).is_ok());
+        assert_eq!(s.state(), SystemState::Active);
+        let a = s.take_actions();
+        assert!(a.arm);
+        assert_eq!(a.switch.map(|x| x.kind), Some(Sit));
+        // Arm again: idempotent, no action.
+        assert!(s.handle(0.2, &Command::Arm(true), SRC).is_ok());
+        assert!(s.take_actions().is_empty());
+    }
+
+    /// Every cell of the transition table, allowed and refused, while armed.
+    #[test]
+    fn every_transition_in_the_table() {
+        let allowed: [(BehaviorKind, [bool; 5]); 5] = [
+            //             sit    stand  rstand walk   rwalk
+            (Sit, [true, true, false, false, false]),
+            (Stand, [true, true, true, true, true]),
+            (ReactiveStand, [true, true, true, true, true]),
+            (Walk, [false, true, true, true, true]),
+            (ReactiveWalk, [false, true, true, true, true]),
+        ];
+        for (from, row) in allowed {
+            for (to, ok) in BehaviorKind::ALL.into_iter().zip(row) {
+                assert_eq!(transition_rule(from, to).is_ok(), ok, "{from:?} → {to:?}");
+                let mut s = in_behavior(from);
+                let before = s.last_event().map(|e| e.id);
+                let r = s.handle(2.0, &Command::SetBehavior(to), SRC);
+                let a = s.take_actions();
+                if ok {
+                    assert!(r.is_ok(), "{from:?} → {to:?}: {r:?}");
+                    assert_eq!(s.behavior(), to);
+                    if from == to {
+                        assert!(a.switch.is_none(), "idempotent {from:?}");
+                        assert_eq!(s.last_event().map(|e| e.id), before);
+                    } else {
+                        assert_eq!(
+                            a.switch,
+                            Some(Switch {
+                                kind: to,
+                                how: if from.is_walk() && to == ReactiveStand {
+                                    SwitchHow::Pause
+                                } else {
+                                    SwitchHow::Start
+                                }
+                            })
+                        );
+                        let ev = s.last_event().unwrap();
+                        assert!(ev.text.contains(from.name()) && ev.text.contains(to.name()));
+                        assert!(Some(ev.id) > before);
+                    }
+                } else {
+                    let e = r.unwrap_err();
+                    assert_eq!(e.kind, RefusalKind::Denied, "{from:?} → {to:?}");
+                    assert!(e.reason.contains("first"), "{}", e.reason);
+                    assert_eq!(s.behavior(), from);
+                    assert!(a.is_empty());
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn disarmed_only_sit() {
+        let mut s = standby();
+        assert!(s.handle(0.0, &Command::SetBehavior(Sit), SRC).is_ok());
+        for to in [Stand, ReactiveStand, Walk, ReactiveWalk] {
+            let e = s.handle(0.0, &Command::SetBehavior(to), SRC).unwrap_err();
+            assert_eq!(e.kind, RefusalKind::Denied);
+            assert!(e.reason.contains("arm"), "{}", e.reason);
+        }
+        assert!(s.take_actions().is_empty());
+    }
+
+    #[test]
+    fn disarm_from_sit_and_while_standing_warns() {
+        let mut s = in_behavior(Sit);
+        assert!(s.handle(1.0, &Command::Arm(false), SRC).is_ok());
+        assert_eq!(s.last_event().unwrap().severity, Severity::Info);
+        assert!(s.take_actions().disarm);
+        assert_eq!(s.state(), SystemState::Standby);
+        // Disarm in standby: idempotent.
+        assert!(s.handle(1.0, &Command::Arm(false), SRC).is_ok());
+        assert!(s.take_actions().is_empty());
+
+        let mut s = in_behavior(ReactiveStand);
+        assert!(s.handle(1.0, &Command::Arm(false), SRC).is_ok());
+        let ev = s.last_event().unwrap();
+        assert_eq!(ev.severity, Severity::Warning);
+        assert!(ev.text.contains("drops"), "{}", ev.text);
+        assert_eq!(s.behavior(), Sit);
+        assert!(!s.armed());
+    }
+
+    #[test]
+    fn pause_and_resume() {
+        for walk in [Walk, ReactiveWalk] {
+            let mut s = in_behavior(walk);
+            assert!(s.handle(3.0, &Command::Pause, SRC).is_ok());
+            assert_eq!(s.behavior(), ReactiveStand);
+            assert_eq!(s.paused_behavior(), Some(walk));
+            assert_eq!(
+                s.take_actions().switch,
+                Some(Switch {
+                    kind: ReactiveStand,
+                    how: SwitchHow::Pause
+                })
+            );
+            // Pause again: idempotent.
+            assert!(s.handle(3.1, &Command::Pause, SRC).is_ok());
+            assert!(s.take_actions().is_empty());
+            assert!(s.handle(4.0, &Command::Resume, SRC).is_ok());
+            assert_eq!(s.behavior(), walk);
+            assert!(!s.paused());
+            assert_eq!(
+                s.take_actions().switch,
+                Some(Switch {
+                    kind: walk,
+                    how: SwitchHow::Resume
+                })
+            );
+            // Resume when not paused.
+            let e = s.handle(4.1, &Command::Resume, SRC).unwrap_err();
+            assert_eq!(e.kind, RefusalKind::Denied);
+            assert!(e.reason.contains("not paused"));
+        }
+    }
+
+    #[test]
+    fn pause_refused_unless_walking() {
+        for b in [Sit, Stand, ReactiveStand] {
+            let mut s = in_behavior(b);
+            let e = s.handle(1.0, &Command::Pause, SRC).unwrap_err();
+            assert_eq!(e.kind, RefusalKind::Denied, "{b:?}");
+        }
+        let mut s = standby();
+        assert_eq!(
+            kind(s.handle(1.0, &Command::Pause, SRC)),
+            Some(RefusalKind::Denied)
+        );
+        assert_eq!(
+            kind(s.handle(1.0, &Command::Resume, SRC)),
+            Some(RefusalKind::Denied)
+        );
+    }
+
+    #[test]
+    fn behavior_change_while_paused_cancels_pause() {
+        let mut s = in_behavior(Walk);
+        s.handle(1.0, &Command::Pause, SRC).unwrap();
+        s.handle(1.0, &Command::SetBehavior(Stand), SRC).unwrap();
+        assert!(!s.paused());
+        assert_eq!(
+            kind(s.handle(1.0, &Command::Resume, SRC)),
+            Some(RefusalKind::Denied)
+        );
+        let mut s = in_behavior(Walk);
+        s.handle(1.0, &Command::Pause, SRC).unwrap();
+        s.take_actions();
+        s.handle(1.0, &Command::SetBehavior(ReactiveStand), SRC)
+            .unwrap();
+        assert!(!s.paused());
+        assert!(
+            s.take_actions().switch.is_none(),
+            "already in reactive stand"
+        );
+    }
+
+    #[test]
+    fn walk_command_validation() {
+        let mut s = in_behavior(Walk);
+        assert!(
+            s.handle(
+                1.0,
+                &Command::Walk {
+                    speed: -1.0,
+                    turn: 0.3
+                },
+                SRC
+            )
+            .is_ok()
+        );
+        assert_eq!(s.take_actions().walk, Some((-1.0, 0.3)));
+        for (sp, tu) in [
+            (1.5, 0.0),
+            (0.0, -1.01),
+            (f64::NAN, 0.0),
+            (0.0, f64::INFINITY),
+        ] {
+            let e = s
+                .handle(
+                    1.0,
+                    &Command::Walk {
+                        speed: sp,
+                        turn: tu,
+                    },
+                    SRC,
+                )
+                .unwrap_err();
+            assert_eq!(e.kind, RefusalKind::InvalidValue, "{sp} {tu}");
+        }
+        assert_eq!(s.walk_command(), (-1.0, 0.3));
+    }
+
+    #[test]
+    fn set_params_through_the_table() {
+        let mut s = armed();
+        assert!(
+            s.handle(
+                1.0,
+                &Command::SetParams(vec![("RS_K_MEAN".into(), 1.5)]),
+                SRC
+            )
+            .is_ok()
+        );
+        let a = s.take_actions();
+        assert_eq!(a.config.unwrap().reactive_stand.k_mean, 1.5);
+        assert_eq!(s.config().reactive_stand.k_mean, 1.5);
+        let e = s
+            .handle(
+                1.0,
+                &Command::SetParams(vec![("RS_K_MEAN".into(), 99.0)]),
+                SRC,
+            )
+            .unwrap_err();
+        assert_eq!(e.kind, RefusalKind::InvalidValue);
+        assert!(e.reason.contains("RS_K_MEAN"), "{}", e.reason);
+        let e = s
+            .handle(1.0, &Command::SetParams(vec![("NOPE".into(), 1.0)]), SRC)
+            .unwrap_err();
+        assert!(e.reason.contains("unknown parameter NOPE"));
+        assert_eq!(
+            kind(s.handle(1.0, &Command::SetParams(vec![]), SRC)),
+            Some(RefusalKind::InvalidValue)
+        );
+        assert_eq!(s.config().reactive_stand.k_mean, 1.5, "all or nothing");
+    }
+
+    #[test]
+    fn offline_axis_faults_names_leg_and_clears_on_disarm() {
+        let mut s = in_behavior(Stand);
+        let mut h = healthy();
+        h.online[2] = false;
+        s.check(2.0, &h);
+        assert_eq!(s.state(), SystemState::Fault);
+        let a = s.take_actions();
+        assert!(a.fault_hold);
+        assert!(
+            s.faults()[0].contains("leg 2 (left_rear) offline"),
+            "{:?}",
+            s.faults()
+        );
+        assert_eq!(s.last_event().unwrap().severity, Severity::Critical);
+        // Same cause again: no duplicate.
+        let n = s.last_event().unwrap().id;
+        s.check(2.005, &h);
+        assert_eq!(s.last_event().unwrap().id, n);
+        // Refusals in fault.
+        for c in [
+            Command::SetBehavior(Sit),
+            Command::Arm(true),
+            Command::Pause,
+        ] {
+            let e = s.handle(2.1, &c, SRC).unwrap_err();
+            assert_eq!(e.kind, RefusalKind::Denied, "{c:?}");
+        }
+        // Disarm while the leg is still offline: axes idle, fault stays.
+        assert!(s.handle(2.2, &Command::Arm(false), SRC).is_ok());
+        assert!(s.take_actions().disarm);
+        assert_eq!(s.state(), SystemState::Fault);
+        // Leg back: disarm clears.
+        let mut back = healthy();
+        back.closed_loop = [false; LEG_COUNT];
+        s.check(3.0, &back);
+        s.handle(3.0, &Command::Arm(false), SRC).unwrap();
+        assert_eq!(s.state(), SystemState::Standby);
+        assert!(s.faults().is_empty());
+        assert!(s.handle(3.1, &Command::Arm(true), SRC).is_ok());
+    }
+
+    #[test]
+    fn axis_error_and_closed_loop_loss_fault() {
+        let mut s = in_behavior(Walk);
+        let mut h = healthy();
+        h.axis_errors[5] = axis_error::MOTOR_OVER_TEMP;
+        s.check(2.0, &h);
+        assert_eq!(s.state(), SystemState::Fault);
+        assert!(s.faults()[0].contains("leg 5 (right_rear) axis error MOTOR_OVER_TEMP"));
+
+        let mut s = armed();
+        let mut h = healthy();
+        h.closed_loop[0] = false;
+        s.check(0.1, &h); // within the arming grace period
+        assert_eq!(s.state(), SystemState::Active);
+        s.check(0.6, &h);
+        assert_eq!(s.state(), SystemState::Fault);
+        assert!(s.faults()[0].contains("closed-loop"));
+    }
+
+    #[test]
+    fn estop_always_faults_and_disarm_clears() {
+        for b in [Sit, Stand, Walk] {
+            let mut s = in_behavior(b);
+            assert!(s.handle(1.0, &Command::Estop, SRC).is_ok());
+            let a = s.take_actions();
+            assert!(a.estop);
+            assert_eq!(s.state(), SystemState::Fault);
+            assert!(!s.armed());
+            assert_eq!(s.last_event().unwrap().severity, Severity::Emergency);
+            assert_eq!(
+                kind(s.handle(1.0, &Command::Arm(true), SRC)),
+                Some(RefusalKind::Denied)
+            );
+            s.handle(1.1, &Command::Arm(false), SRC).unwrap();
+            assert_eq!(s.state(), SystemState::Standby);
+        }
+        let mut s = standby();
+        s.handle(0.0, &Command::Estop, SRC).unwrap();
+        assert_eq!(s.state(), SystemState::Fault);
+    }
+
+    #[test]
+    fn over_temperature_warns_derates_then_reactive_stand() {
+        let mut s = in_behavior(Walk);
+        let mut h = healthy();
+        // Warning at 80 % of 125 °C = 100 °C, critical at 125 − 5 = 120 °C.
+        h.winding_temp_c[1] = 99.0;
+        s.check(1.0, &h);
+        assert!(!s.over_temp_warning());
+        assert_eq!(s.derate(), 1.0);
+        h.winding_temp_c[1] = 110.0; // halfway: 1 − 0.5·0.7 = 0.65
+        s.check(1.1, &h);
+        assert!(s.over_temp_warning());
+        assert!((s.derate() - 0.65).abs() < 1e-9, "{}", s.derate());
+        assert_eq!(s.last_event().unwrap().severity, Severity::Warning);
+        assert!(s.warnings()[0].contains("leg 1"));
+        assert_eq!(s.behavior(), Walk);
+        h.winding_temp_c[1] = 119.9;
+        s.check(1.15, &h);
+        assert_eq!(s.behavior(), Walk, "below the critical level");
+        h.winding_temp_c[1] = 120.0;
+        s.check(1.2, &h);
+        assert!((s.derate() - 0.3).abs() < 1e-9);
+        assert_eq!(s.behavior(), ReactiveStand);
+        assert_eq!(s.take_actions().switch.map(|x| x.kind), Some(ReactiveStand));
+        assert_eq!(s.state(), SystemState::Active);
+        // While hot: walking and stand refused, sit allowed.
+        let e = s.handle(1.3, &Command::SetBehavior(Walk), SRC).unwrap_err();
+        assert!(
+            e.reason.contains("maximum winding temperature"),
+            "{}",
+            e.reason
+        );
+        assert_eq!(
+            kind(s.handle(1.3, &Command::SetBehavior(Stand), SRC)),
+            Some(RefusalKind::Denied)
+        );
+        // Hysteresis: 119 °C is still critical, 117 °C is not.
+        h.winding_temp_c[1] = 119.0;
+        s.check(1.4, &h);
+        assert!(s.over_temp_critical());
+        h.winding_temp_c[1] = 117.0;
+        s.check(1.5, &h);
+        assert!(!s.over_temp_critical() && s.over_temp_warning());
+        assert!(s.handle(1.6, &Command::SetBehavior(Walk), SRC).is_ok());
+        h.winding_temp_c[1] = 60.0;
+        s.check(1.7, &h);
+        assert!(!s.over_temp_warning());
+        assert_eq!(s.derate(), 1.0);
+    }
+
+    #[test]
+    fn over_temperature_while_sitting_stays_sitting() {
+        let mut s = in_behavior(Sit);
+        let mut h = healthy();
+        h.winding_temp_c[0] = 130.0;
+        s.check(1.0, &h);
+        assert_eq!(s.behavior(), Sit);
+        assert!(s.take_actions().switch.is_none());
+    }
+
+    #[test]
+    fn gcs_lost_pauses_walk_only() {
+        let mut s = in_behavior(ReactiveWalk);
+        s.handle(1.0, &Command::GcsLost, CommandSource::Mavlink)
+            .unwrap();
+        assert!(s.paused());
+        assert_eq!(s.paused_behavior(), Some(ReactiveWalk));
+        assert_eq!(
+            s.last_event().unwrap().text,
+            "GCS failsafe: pause-and-stand"
+        );
+        assert!(s.gcs().failsafe_active);
+        let mut s = in_behavior(Stand);
+        s.handle(1.0, &Command::GcsLost, CommandSource::Mavlink)
+            .unwrap();
+        assert!(!s.paused());
+        assert_eq!(s.behavior(), Stand);
+        // GcsLink is stored.
+        let link = GcsLinkState {
+            connected: true,
+            stations: 2,
+            last_heartbeat_age_s: Some(0.3),
+            failsafe_active: false,
+        };
+        s.handle(1.0, &Command::GcsLink(link.clone()), CommandSource::Mavlink)
+            .unwrap();
+        assert_eq!(s.gcs(), &link);
+    }
+
+    #[test]
+    fn event_ids_increase_and_arc_changes_only_with_events() {
+        let mut s = standby();
+        let a = s.events();
+        let b = s.events();
+        assert!(Arc::ptr_eq(&a, &b));
+        s.handle(0.0, &Command::Arm(true), SRC).unwrap();
+        s.handle(0.0, &Command::SetBehavior(Stand), SRC).unwrap();
+        let c = s.events();
+        assert!(!Arc::ptr_eq(&a, &c));
+        let ids: Vec<u64> = c.iter().map(|e| e.id).collect();
+        assert!(ids.windows(2).all(|w| w[1] == w[0] + 1), "{ids:?}");
+        for i in 0..(MAX_EVENTS + 10) {
+            s.handle(
+                i as f64,
+                &Command::SetBehavior(if i % 2 == 0 { Sit } else { Stand }),
+                SRC,
+            )
+            .unwrap();
+        }
+        assert_eq!(s.events().len(), MAX_EVENTS);
+    }
+
+    #[test]
+    fn reactive_convergence_events() {
+        let mut s = in_behavior(ReactiveStand);
+        let n = s.last_event().unwrap().id;
+        s.note_behavior_status(2.0, &BehaviorStatus::default());
+        assert_eq!(s.last_event().unwrap().id, n);
+        s.note_behavior_status(
+            3.0,
+            &BehaviorStatus {
+                converged: true,
+                converge_time_s: Some(1.25),
+                reengagements: 0,
+            },
+        );
+        assert_eq!(
+            s.last_event().unwrap().text,
+            "reactive stand converged in 1.25 s"
+        );
+        s.note_behavior_status(
+            4.0,
+            &BehaviorStatus {
+                converged: false,
+                converge_time_s: None,
+                reengagements: 1,
+            },
+        );
+        assert!(s.last_event().unwrap().text.contains("re-engaged"));
+    }
+}

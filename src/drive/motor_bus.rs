@@ -1,0 +1,710 @@
+//! The axis manager: six ODrive axes on one CAN transport.
+//!
+//! `MotorBus` owns the transport and speaks CANSimple through the codec. It configures the
+//! axes as on a real robot (the firmware's defaults, e.g. a 2 turns/s velocity limit, cannot
+//! stand the robot), arms and disarms them, sends position targets, and keeps the latest
+//! feedback of every axis with the time it arrived, so the control loop can tell fresh data
+//! from stale.
+//!
+//! Bus input is never trusted: undecodable frames are counted and dropped, frames from nodes
+//! that are not in the config are counted and ignored, and commands from other hosts on the
+//! same bus are ignored. Nothing here panics on a frame.
+
+use super::budget;
+use super::codec::{self, AxisState, ControlMode, InputMode, Message, axis_error};
+use super::error::DriveError;
+use super::frame::CanFrame;
+use super::transport::{CanTransport, LinkStatus};
+use crate::config::{Config, DriveConfig, LEG_COUNT};
+
+/// The latest feedback of one axis. Times are the caller's clock (`poll(now_s)`), `None`
+/// until the first such message arrived. Values are motor-side, as the drive reports them.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct AxisFeedback {
+    pub node_id: u8,
+    // Get_Encoder_Estimates
+    pub pos_turns: f64,
+    pub vel_turns_s: f64,
+    pub encoder_time_s: Option<f64>,
+    // Get_Iq
+    pub iq_setpoint_a: f64,
+    pub iq_measured_a: f64,
+    pub iq_time_s: Option<f64>,
+    // Get_Torques
+    pub torque_target_nm: f64,
+    pub torque_estimate_nm: f64,
+    pub torque_time_s: Option<f64>,
+    // Get_Temperature
+    pub motor_temp_c: f64,
+    pub fet_temp_c: f64,
+    pub temperature_time_s: Option<f64>,
+    // Get_Bus_Voltage_Current
+    pub bus_voltage_v: f64,
+    pub bus_current_a: f64,
+    pub bus_time_s: Option<f64>,
+    // Heartbeat
+    /// The axis state; `None` before the first heartbeat or for a value outside the DBC.
+    pub axis_state: Option<AxisState>,
+    /// The raw state byte as received.
+    pub axis_state_raw: u8,
+    /// Heartbeat `Axis_Error` (active errors | disarm reason).
+    pub axis_error: u32,
+    pub procedure_result: u8,
+    pub trajectory_done: bool,
+    pub heartbeat_time_s: Option<f64>,
+    // Get_Error
+    pub active_errors: u32,
+    pub disarm_reason: u32,
+    pub error_time_s: Option<f64>,
+}
+
+impl AxisFeedback {
+    /// Names of every error bit the axis reports (heartbeat and Get_Error), DBC spelling.
+    pub fn error_names(&self) -> Vec<String> {
+        axis_error::names(self.axis_error | self.active_errors)
+    }
+
+    /// Names of the bits of the last disarm reason.
+    pub fn disarm_reason_names(&self) -> Vec<String> {
+        axis_error::names(self.disarm_reason)
+    }
+
+    /// Whether the last heartbeat said CLOSED_LOOP_CONTROL.
+    pub fn is_armed(&self) -> bool {
+        self.axis_state == Some(AxisState::ClosedLoopControl)
+    }
+}
+
+/// Counters of the drive layer (the numbers of `control::api::CanStats`).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct DriveCounters {
+    pub interface: String,
+    pub frames_sent: u64,
+    pub frames_received: u64,
+    /// Frames that did not decode (unknown command, wrong length), plus what the transport
+    /// itself could not parse.
+    pub malformed: u64,
+    /// Frames from node ids that are not in the config (ignored).
+    pub unknown_ids: u64,
+    /// Host commands from another host on the bus (ignored).
+    pub foreign_commands: u64,
+    /// Online → offline transitions of any axis.
+    pub timeouts: u64,
+    pub send_errors: u64,
+    /// Worst-case bus load of the configured traffic, fraction of the bitrate.
+    pub bus_load: f64,
+    pub connected: bool,
+    pub reconnects: u64,
+    pub outages: u64,
+    pub last_error: Option<String>,
+}
+
+/// Most frames handled in one `poll`: a flooding bus cannot stall the control loop.
+pub const MAX_FRAMES_PER_POLL: usize = 4096;
+
+/// Six ODrive axes on one transport.
+pub struct MotorBus {
+    transport: Box<dyn CanTransport>,
+    nodes: [u8; LEG_COUNT],
+    /// node id → leg index.
+    leg_of_node: [Option<usize>; 64],
+    feedback: [AxisFeedback; LEG_COUNT],
+    online: [bool; LEG_COUNT],
+    drive: DriveConfig,
+    drive_timeout_s: f64,
+    stale_s: f64,
+    counters: DriveCounters,
+}
+
+impl MotorBus {
+    /// An axis manager for the six legs of `cfg` (leg `i` is node `cfg.legs[i].node_id`).
+    pub fn new(cfg: &Config, transport: Box<dyn CanTransport>) -> Result<MotorBus, DriveError> {
+        if cfg.legs.len() != LEG_COUNT {
+            return Err(DriveError::Config(format!(
+                "{} legs configured, need {LEG_COUNT}",
+                cfg.legs.len()
+            )));
+        }
+        let mut nodes = [0u8; LEG_COUNT];
+        let mut leg_of_node = [None; 64];
+        for (i, leg) in cfg.legs.iter().enumerate() {
+            if leg.node_id > codec::MAX_NODE_ID {
+                return Err(DriveError::Config(format!(
+                    "legs[{i}].node_id {} > {}",
+                    leg.node_id,
+                    codec::MAX_NODE_ID
+                )));
+            }
+            if leg_of_node[leg.node_id as usize].is_some() {
+                return Err(DriveError::Config(format!(
+                    "legs[{i}].node_id {} is used twice",
+                    leg.node_id
+                )));
+            }
+            nodes[i] = leg.node_id;
+            leg_of_node[leg.node_id as usize] = Some(i);
+        }
+        let mut feedback: [AxisFeedback; LEG_COUNT] = Default::default();
+        for (f, n) in feedback.iter_mut().zip(nodes) {
+            f.node_id = n;
+        }
+        let control_period_s = 1.0 / cfg.control.rate_hz.max(1e-9);
+        let feedback_period_s = 1.0
+            / cfg
+                .can
+                .effective_feedback_rate_hz(cfg.control.rate_hz)
+                .max(1e-9);
+        let counters = DriveCounters {
+            interface: transport.name(),
+            bus_load: budget::bus_budget(cfg).load,
+            connected: transport.is_connected(),
+            ..DriveCounters::default()
+        };
+        Ok(MotorBus {
+            transport,
+            nodes,
+            leg_of_node,
+            feedback,
+            online: [false; LEG_COUNT],
+            drive: cfg.drive.clone(),
+            drive_timeout_s: cfg.can.drive_timeout_ms as f64 / 1000.0,
+            // "Three control cycles" — but never shorter than three feedback periods, or a
+            // slower configured feedback rate would make every axis permanently stale.
+            stale_s: cfg.safety.stale_cycles.max(1) as f64
+                * control_period_s.max(feedback_period_s),
+            counters,
+        })
+    }
+
+    fn send_to(&mut self, leg: usize, msg: &Message) -> Result<(), DriveError> {
+        let node = *self.nodes.get(leg).ok_or(DriveError::NoSuchLeg(leg))?;
+        let frame = codec::encode(node, msg);
+        self.send_frame(&frame)
+    }
+
+    fn send_frame(&mut self, frame: &CanFrame) -> Result<(), DriveError> {
+        match self.transport.send(frame) {
+            Ok(()) => {
+                self.counters.frames_sent += 1;
+                Ok(())
+            }
+            Err(e) => {
+                self.counters.send_errors += 1;
+                Err(e)
+            }
+        }
+    }
+
+    /// Send `msg` to every axis; every axis is tried, the first error is returned.
+    fn send_all(&mut self, msg: &Message) -> Result<(), DriveError> {
+        let mut first = Ok(());
+        for leg in 0..LEG_COUNT {
+            let r = self.send_to(leg, msg);
+            if first.is_ok() {
+                first = r;
+            }
+        }
+        first
+    }
+
+    /// Configure every axis as the robot needs it: clear errors, POSITION control with
+    /// PASSTHROUGH input, position and velocity gains, velocity and current limits.
+    pub fn setup(&mut self) -> Result<(), DriveError> {
+        let d = self.drive.clone();
+        let msgs = [
+            Message::ClearErrors { identify: 0 },
+            Message::SetControllerMode {
+                control_mode: ControlMode::Position as u32,
+                input_mode: InputMode::Passthrough as u32,
+            },
+            Message::SetPosGain {
+                pos_gain: d.pos_gain as f32,
+            },
+            Message::SetVelGains {
+                vel_gain: d.vel_gain as f32,
+                vel_integrator_gain: d.vel_integrator_gain as f32,
+            },
+            Message::SetLimits {
+                velocity_limit_turns_s: d.vel_limit_turns_s as f32,
+                current_limit_a: d.current_limit_a as f32,
+            },
+        ];
+        let mut first = Ok(());
+        for leg in 0..LEG_COUNT {
+            for m in &msgs {
+                let r = self.send_to(leg, m);
+                if first.is_ok() {
+                    first = r;
+                }
+            }
+        }
+        first
+    }
+
+    /// CLOSED_LOOP_CONTROL on every axis. Each axis first gets its own measured position as
+    /// the target (when known), so arming never makes a leg jump to a stale target.
+    pub fn arm(&mut self) -> Result<(), DriveError> {
+        let mut first = Ok(());
+        for leg in 0..LEG_COUNT {
+            if self.feedback[leg].encoder_time_s.is_some() {
+                let p = self.feedback[leg].pos_turns;
+                let r = self.set_position(leg, p, 0.0);
+                if first.is_ok() {
+                    first = r;
+                }
+            }
+            let r = self.set_axis_state(leg, AxisState::ClosedLoopControl);
+            if first.is_ok() {
+                first = r;
+            }
+        }
+        first
+    }
+
+    /// IDLE on every axis (motors unpowered).
+    pub fn disarm(&mut self) -> Result<(), DriveError> {
+        self.send_all(&Message::SetAxisState {
+            requested_state: AxisState::Idle.as_u32(),
+        })
+    }
+
+    /// Estop every axis (the drives latch ESTOP_REQUESTED until errors are cleared).
+    pub fn estop(&mut self) -> Result<(), DriveError> {
+        self.send_all(&Message::Estop)
+    }
+
+    /// Request an axis state on one leg.
+    pub fn set_axis_state(&mut self, leg: usize, state: AxisState) -> Result<(), DriveError> {
+        self.send_to(
+            leg,
+            &Message::SetAxisState {
+                requested_state: state.as_u32(),
+            },
+        )
+    }
+
+    /// Clear the errors of one leg's axis.
+    pub fn clear_errors(&mut self, leg: usize) -> Result<(), DriveError> {
+        self.send_to(leg, &Message::ClearErrors { identify: 0 })
+    }
+
+    /// Send a raw frame (tests, tools).
+    pub fn send_raw(&mut self, frame: &CanFrame) -> Result<(), DriveError> {
+        self.send_frame(frame)
+    }
+
+    /// Position target of one leg's motor, turns, with a velocity feed-forward, turns/s.
+    /// Non-finite values are refused, never sent.
+    pub fn set_position(
+        &mut self,
+        leg: usize,
+        pos_turns: f64,
+        vel_ff_turns_s: f64,
+    ) -> Result<(), DriveError> {
+        if leg >= LEG_COUNT {
+            return Err(DriveError::NoSuchLeg(leg));
+        }
+        if !pos_turns.is_finite() {
+            return Err(DriveError::NonFinite {
+                leg,
+                what: "position",
+            });
+        }
+        if !vel_ff_turns_s.is_finite() {
+            return Err(DriveError::NonFinite {
+                leg,
+                what: "velocity feed-forward",
+            });
+        }
+        self.send_to(
+            leg,
+            &Message::SetInputPos {
+                input_pos_turns: pos_turns as f32,
+                vel_ff_turns_s: vel_ff_turns_s as f32,
+                torque_ff_nm: 0.0,
+            },
+        )
+    }
+
+    /// Position targets of all six legs (motor turns) with velocity feed-forwards (turns/s).
+    /// Every leg is tried; the first error is returned.
+    pub fn send_positions(
+        &mut self,
+        pos_turns: &[f64; LEG_COUNT],
+        vel_ff_turns_s: &[f64; LEG_COUNT],
+    ) -> Result<(), DriveError> {
+        let mut first = Ok(());
+        for leg in 0..LEG_COUNT {
+            let r = self.set_position(leg, pos_turns[leg], vel_ff_turns_s[leg]);
+            if first.is_ok() {
+                first = r;
+            }
+        }
+        first
+    }
+
+    /// Drain every received frame into the per-axis feedback, stamped `now_s`, and update the
+    /// online flags (counting online → offline transitions).
+    pub fn poll(&mut self, now_s: f64) {
+        for _ in 0..MAX_FRAMES_PER_POLL {
+            match self.transport.recv() {
+                Ok(Some(f)) => self.handle_frame(&f, now_s),
+                Ok(None) => break,
+                Err(e) => {
+                    self.counters.last_error = Some(e.to_string());
+                    break;
+                }
+            }
+        }
+        for leg in 0..LEG_COUNT {
+            let on = self.is_online(leg, now_s);
+            if self.online[leg] && !on {
+                self.counters.timeouts += 1;
+                tracing::warn!(
+                    "axis {leg} (node {}) offline: no heartbeat for {:.0} ms or no encoder \
+                     feedback for {:.1} ms",
+                    self.nodes[leg],
+                    self.drive_timeout_s * 1000.0,
+                    self.stale_s * 1000.0
+                );
+            }
+            self.online[leg] = on;
+        }
+    }
+
+    /// Take one received frame (public for tests and tools that inject frames).
+    pub fn handle_frame(&mut self, f: &CanFrame, now_s: f64) {
+        self.counters.frames_received += 1;
+        let (node, _) = codec::split_id(f.raw_id());
+        let Some(leg) = self.leg_of_node.get(node as usize).copied().flatten() else {
+            self.counters.unknown_ids += 1;
+            return;
+        };
+        let msg = match codec::decode(f) {
+            Ok((_, m)) => m,
+            Err(e) => {
+                self.counters.malformed += 1;
+                tracing::trace!("dropped frame {:#05x}: {e}", f.raw_id());
+                return;
+            }
+        };
+        if !msg.is_feedback() {
+            self.counters.foreign_commands += 1;
+            return;
+        }
+        let fb = &mut self.feedback[leg];
+        let t = Some(now_s);
+        match msg {
+            Message::Heartbeat {
+                axis_error,
+                axis_state,
+                procedure_result,
+                trajectory_done,
+            } => {
+                fb.axis_error = axis_error;
+                fb.axis_state_raw = axis_state;
+                fb.axis_state = AxisState::from_u32(axis_state as u32);
+                fb.procedure_result = procedure_result;
+                fb.trajectory_done = trajectory_done;
+                fb.heartbeat_time_s = t;
+            }
+            Message::GetError {
+                active_errors,
+                disarm_reason,
+            } => {
+                fb.active_errors = active_errors;
+                fb.disarm_reason = disarm_reason;
+                fb.error_time_s = t;
+            }
+            Message::EncoderEstimates {
+                pos_turns,
+                vel_turns_s,
+            } => {
+                fb.pos_turns = pos_turns as f64;
+                fb.vel_turns_s = vel_turns_s as f64;
+                fb.encoder_time_s = t;
+            }
+            Message::Iq {
+                setpoint_a,
+                measured_a,
+            } => {
+                fb.iq_setpoint_a = setpoint_a as f64;
+                fb.iq_measured_a = measured_a as f64;
+                fb.iq_time_s = t;
+            }
+            Message::Temperature { fet_c, motor_c } => {
+                fb.fet_temp_c = fet_c as f64;
+                fb.motor_temp_c = motor_c as f64;
+                fb.temperature_time_s = t;
+            }
+            Message::BusVoltageCurrent {
+                voltage_v,
+                current_a,
+            } => {
+                fb.bus_voltage_v = voltage_v as f64;
+                fb.bus_current_a = current_a as f64;
+                fb.bus_time_s = t;
+            }
+            Message::Torques {
+                target_nm,
+                estimate_nm,
+            } => {
+                fb.torque_target_nm = target_nm as f64;
+                fb.torque_estimate_nm = estimate_nm as f64;
+                fb.torque_time_s = t;
+            }
+            // Host commands were filtered out above.
+            _ => {}
+        }
+    }
+
+    /// Online: a heartbeat younger than `can.drive_timeout_ms` and encoder feedback younger
+    /// than `safety.stale_cycles` control cycles (at least that many feedback periods).
+    pub fn is_online(&self, leg: usize, now_s: f64) -> bool {
+        let Some(fb) = self.feedback.get(leg) else {
+            return false;
+        };
+        let fresh = |t: Option<f64>, max_age: f64| t.is_some_and(|t| now_s - t <= max_age);
+        fresh(fb.heartbeat_time_s, self.drive_timeout_s) && fresh(fb.encoder_time_s, self.stale_s)
+    }
+
+    /// The online flags as of the last `poll`.
+    pub fn online(&self) -> [bool; LEG_COUNT] {
+        self.online
+    }
+
+    /// The latest feedback of one leg's axis. Panics only on a leg index ≥ 6 (a programming
+    /// error, not bus input).
+    pub fn feedback(&self, leg: usize) -> &AxisFeedback {
+        &self.feedback[leg]
+    }
+
+    /// All six.
+    pub fn all_feedback(&self) -> &[AxisFeedback; LEG_COUNT] {
+        &self.feedback
+    }
+
+    /// Node id of each leg.
+    pub fn nodes(&self) -> [u8; LEG_COUNT] {
+        self.nodes
+    }
+
+    /// Encoder feedback older than this is stale, s.
+    pub fn stale_after_s(&self) -> f64 {
+        self.stale_s
+    }
+
+    /// The counters, with the transport's link health merged in.
+    pub fn counters(&self) -> DriveCounters {
+        let link: LinkStatus = self.transport.link_status();
+        let mut c = self.counters.clone();
+        c.connected = link.connected;
+        c.reconnects = link.reconnects;
+        c.outages = link.outages;
+        c.malformed += link.malformed;
+        if link.last_error.is_some() {
+            c.last_error = link.last_error;
+        }
+        c
+    }
+
+    /// Link health of the transport.
+    pub fn link_status(&self) -> LinkStatus {
+        self.transport.link_status()
+    }
+
+    /// The transport (e.g. to inspect it in tests).
+    pub fn transport(&self) -> &dyn CanTransport {
+        self.transport.as_ref()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::drive::transport::SimTransport;
+    use crate::sim::bus::{SimBus, SimPort};
+
+    fn rig() -> (MotorBus, SimPort) {
+        let bus = SimBus::new();
+        let drives = bus.attach();
+        let mb = MotorBus::new(
+            &Config::default(),
+            Box::new(SimTransport::new(bus.attach())),
+        )
+        .unwrap();
+        (mb, drives)
+    }
+
+    fn drain(p: &SimPort) -> Vec<(u8, Message)> {
+        let mut v = Vec::new();
+        p.drain_into(&mut v);
+        v.iter().map(|f| codec::decode(f).unwrap()).collect()
+    }
+
+    #[test]
+    fn setup_sends_the_configuration_to_every_axis() {
+        let (mut mb, drives) = rig();
+        mb.setup().unwrap();
+        let got = drain(&drives);
+        assert_eq!(got.len(), 6 * 5);
+        let d = DriveConfig::default();
+        for node in 0..6u8 {
+            let mine: Vec<Message> = got
+                .iter()
+                .filter(|(n, _)| *n == node)
+                .map(|(_, m)| *m)
+                .collect();
+            assert_eq!(
+                mine,
+                vec![
+                    Message::ClearErrors { identify: 0 },
+                    Message::SetControllerMode {
+                        control_mode: 3,
+                        input_mode: 1
+                    },
+                    Message::SetPosGain {
+                        pos_gain: d.pos_gain as f32
+                    },
+                    Message::SetVelGains {
+                        vel_gain: d.vel_gain as f32,
+                        vel_integrator_gain: d.vel_integrator_gain as f32
+                    },
+                    Message::SetLimits {
+                        velocity_limit_turns_s: d.vel_limit_turns_s as f32,
+                        current_limit_a: d.current_limit_a as f32
+                    },
+                ]
+            );
+        }
+        assert_eq!(mb.counters().frames_sent, 30);
+    }
+
+    #[test]
+    fn feedback_is_decoded_with_its_time_and_errors_named() {
+        let (mut mb, drives) = rig();
+        drives.send(codec::encode(
+            4,
+            &Message::Heartbeat {
+                axis_error: axis_error::MOTOR_OVER_TEMP,
+                axis_state: 8,
+                procedure_result: 0,
+                trajectory_done: false,
+            },
+        ));
+        drives.send(codec::encode(
+            4,
+            &Message::EncoderEstimates {
+                pos_turns: 1.5,
+                vel_turns_s: -2.0,
+            },
+        ));
+        drives.send(codec::encode(
+            4,
+            &Message::GetError {
+                active_errors: axis_error::DRV_FAULT,
+                disarm_reason: axis_error::WATCHDOG_TIMER_EXPIRED,
+            },
+        ));
+        mb.poll(10.0);
+        let fb = mb.feedback(4);
+        assert_eq!(fb.axis_state, Some(AxisState::ClosedLoopControl));
+        assert!(fb.is_armed());
+        assert_eq!(fb.pos_turns, 1.5);
+        assert_eq!(fb.vel_turns_s, -2.0);
+        assert_eq!(fb.heartbeat_time_s, Some(10.0));
+        assert_eq!(
+            fb.error_names(),
+            vec!["DRV_FAULT".to_string(), "MOTOR_OVER_TEMP".to_string()]
+        );
+        assert_eq!(fb.disarm_reason_names(), vec!["WATCHDOG_TIMER_EXPIRED"]);
+        assert!(mb.is_online(4, 10.0));
+        assert!(!mb.is_online(3, 10.0));
+        // Encoder stale after 3 control cycles (15 ms), heartbeat after 250 ms.
+        assert!(mb.is_online(4, 10.014));
+        assert!(!mb.is_online(4, 10.016));
+        mb.poll(10.0);
+        mb.poll(10.1);
+        assert_eq!(mb.counters().timeouts, 1);
+        assert!(!mb.online()[4]);
+    }
+
+    #[test]
+    fn bad_unknown_and_foreign_frames_are_counted_and_dropped() {
+        let (mut mb, drives) = rig();
+        // Node 9 is not a leg.
+        drives.send(codec::encode(
+            9,
+            &Message::EncoderEstimates {
+                pos_turns: 1.0,
+                vel_turns_s: 0.0,
+            },
+        ));
+        // Wrong length and unknown command from a known node.
+        drives.send(CanFrame::from_raw(codec::can_id(1, codec::cmd::HEARTBEAT), &[1, 2]).unwrap());
+        drives.send(CanFrame::from_raw(codec::can_id(1, 0x1F), &[]).unwrap());
+        // Another host commanding node 2.
+        drives.send(codec::encode(
+            2,
+            &Message::SetAxisState { requested_state: 8 },
+        ));
+        mb.poll(1.0);
+        let c = mb.counters();
+        assert_eq!(c.frames_received, 4);
+        assert_eq!(c.unknown_ids, 1);
+        assert_eq!(c.malformed, 2);
+        assert_eq!(c.foreign_commands, 1);
+        assert_eq!(mb.feedback(1).heartbeat_time_s, None);
+        assert_eq!(mb.feedback(2).axis_state, None);
+    }
+
+    #[test]
+    fn arm_holds_the_measured_position_and_refuses_nan() {
+        let (mut mb, drives) = rig();
+        drives.send(codec::encode(
+            0,
+            &Message::EncoderEstimates {
+                pos_turns: 3.25,
+                vel_turns_s: 0.0,
+            },
+        ));
+        mb.poll(0.0);
+        mb.arm().unwrap();
+        let got = drain(&drives);
+        assert_eq!(
+            got[0],
+            (
+                0,
+                Message::SetInputPos {
+                    input_pos_turns: 3.25,
+                    vel_ff_turns_s: 0.0,
+                    torque_ff_nm: 0.0
+                }
+            )
+        );
+        assert_eq!(got[1], (0, Message::SetAxisState { requested_state: 8 }));
+        assert_eq!(got.len(), 1 + 6);
+        assert!(matches!(
+            mb.set_position(2, f64::NAN, 0.0),
+            Err(DriveError::NonFinite { leg: 2, .. })
+        ));
+        assert!(matches!(
+            mb.set_position(6, 0.0, 0.0),
+            Err(DriveError::NoSuchLeg(6))
+        ));
+        assert!(drain(&drives).is_empty());
+    }
+
+    #[test]
+    fn config_errors_are_errors() {
+        let bus = SimBus::new();
+        let mut cfg = Config::default();
+        cfg.legs[1].node_id = 0;
+        assert!(matches!(
+            MotorBus::new(&cfg, Box::new(SimTransport::new(bus.attach()))),
+            Err(DriveError::Config(_))
+        ));
+        cfg.legs.pop();
+        assert!(MotorBus::new(&cfg, Box::new(SimTransport::new(bus.attach()))).is_err());
+    }
+}

@@ -1,0 +1,493 @@
+//! The handlers, each annotated with its OpenAPI description (collected in
+//! [`super::openapi::ApiDoc`]), so the spec is generated from the code that serves it.
+
+use std::collections::BTreeMap;
+use std::sync::Arc;
+use std::time::Duration;
+
+use axum::extract::State;
+use axum::http::{StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use serde::{Deserialize, Serialize};
+
+use super::HttpState;
+use super::error::{ApiError, ApiJson, ApiQuery, ErrorBody};
+use super::sse::TelemetryQuery;
+use crate::control::api::{
+    BehaviorKind, Command, CommandSource, Event, ParamValue, Snapshot, SystemState,
+};
+
+/// How long a command response waits for the first snapshot after the supervisor accepted it
+/// (the loop publishes every cycle, so normally one cycle; bounded in case it stalls).
+const SNAPSHOT_WAIT: Duration = Duration::from_millis(250);
+
+/// Serialize to a JSON response without cloning the (shared) snapshot.
+pub fn json_response<T: Serialize + ?Sized>(status: StatusCode, value: &T) -> Response {
+    match serde_json::to_vec(value) {
+        Ok(body) => (status, [(header::CONTENT_TYPE, "application/json")], body).into_response(),
+        Err(e) => ApiError::new(
+            StatusCode::INTERNAL_SERVER_ERROR,
+            "internal",
+            format!("cannot serialize response: {e}"),
+        )
+        .into_response(),
+    }
+}
+
+/// Send a command through the supervisor; on acceptance, answer with the first snapshot
+/// published after the answer (the state the command produced), on refusal with its reason.
+async fn run_command(state: &HttpState, command: Command) -> Result<Arc<Snapshot>, ApiError> {
+    let mut snapshots = state.link().snapshots.clone();
+    state
+        .link()
+        .commands
+        .request(command, CommandSource::Http)
+        .await
+        .map_err(ApiError::from)?;
+    snapshots.mark_unchanged();
+    // A timeout or a stopped loop still leaves the latest snapshot to report.
+    let _ = tokio::time::timeout(SNAPSHOT_WAIT, snapshots.changed()).await;
+    let snap = snapshots.borrow().clone();
+    Ok(snap)
+}
+
+/// `PUT /behavior` body.
+#[derive(Debug, Clone, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct BehaviorRequest {
+    pub behavior: BehaviorKind,
+}
+
+/// `PUT /arm` body.
+#[derive(Debug, Clone, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ArmRequest {
+    /// `true` puts the axes in closed loop, `false` idles them.
+    pub armed: bool,
+}
+
+/// `PUT /walk` body.
+#[derive(Debug, Clone, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct WalkRequest {
+    /// Forward speed as a fraction of full speed; negative walks backward.
+    #[schema(minimum = -1.0, maximum = 1.0)]
+    pub speed: f64,
+    /// Turn rate as a fraction of the maximum; positive turns left.
+    #[schema(minimum = -1.0, maximum = 1.0)]
+    pub turn: f64,
+}
+
+/// `GET|PATCH /params` response.
+#[derive(Debug, Clone, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct ParamsResponse {
+    pub params: Vec<ParamValue>,
+}
+
+/// `PATCH /params` body: parameter name → new value. All are applied or none.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(transparent)]
+pub struct ParamChanges(pub BTreeMap<String, f64>);
+
+impl utoipa::PartialSchema for ParamChanges {
+    /// One property per entry of the parameter table, with its range, so the spec carries the
+    /// same limits `crate::params::apply` enforces (cross-parameter consistency, e.g.
+    /// `RS_REENG_TQ > RS_CONV_TQ`, is checked only at run time and answered with 409).
+    fn schema() -> utoipa::openapi::RefOr<utoipa::openapi::schema::Schema> {
+        use utoipa::openapi::schema::{AdditionalProperties, ObjectBuilder, Type};
+        let mut obj = ObjectBuilder::new()
+            .schema_type(Type::Object)
+            .description(Some(
+                "Parameter name → new value (same names and values as the MAVLink PARAM \
+                 protocol). All or nothing: one invalid entry refuses the whole change.",
+            ))
+            .additional_properties(Some(
+                AdditionalProperties::<utoipa::openapi::schema::Schema>::FreeForm(false),
+            ));
+        for p in crate::params::PARAMS {
+            let mut desc = p.description.to_string();
+            if !p.unit.is_empty() {
+                desc.push_str(&format!(" [{}]", p.unit));
+            }
+            obj = obj.property(
+                p.name,
+                ObjectBuilder::new()
+                    .schema_type(Type::Number)
+                    .minimum(Some(p.min))
+                    .maximum(Some(p.max))
+                    .description(Some(desc))
+                    .build(),
+            );
+        }
+        utoipa::openapi::RefOr::T(obj.build().into())
+    }
+}
+
+impl utoipa::ToSchema for ParamChanges {}
+
+/// `GET /events` query.
+#[derive(Debug, Clone, Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct EventsQuery {
+    /// Only events with an id greater than this. (Signed so the accepted range is exactly
+    /// the spec's int64 with minimum 0; negative values are refused with 422.)
+    #[param(minimum = 0)]
+    pub since: Option<i64>,
+}
+
+/// `GET /events` response.
+#[derive(Debug, Clone, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct EventsResponse {
+    /// Recent supervisor events, oldest first (newest last).
+    pub events: Vec<Event>,
+}
+
+/// `GET /healthz` response.
+#[derive(Debug, Clone, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct HealthResponse {
+    /// `ok` while the control loop is publishing.
+    pub status: String,
+    pub state: SystemState,
+}
+
+/// Current status: behavior, state, power, legs, attitude, links, loop and CAN counters.
+#[utoipa::path(
+    get,
+    path = "/api/v1/status",
+    tag = "status",
+    responses(
+        (status = 200, description = "The latest snapshot", body = Snapshot),
+        (status = 401, description = "Missing or wrong bearer token", body = ErrorBody),
+        (status = 503, description = "Request timed out", body = ErrorBody),
+    )
+)]
+pub async fn status(State(state): State<HttpState>) -> Response {
+    json_response(StatusCode::OK, &*state.snapshot())
+}
+
+/// Switch behavior through the supervisor's transition table.
+#[utoipa::path(
+    put,
+    path = "/api/v1/behavior",
+    tag = "commands",
+    request_body = BehaviorRequest,
+    responses(
+        (status = 200, description = "Accepted; the snapshot after the change", body = Snapshot),
+        (status = 400, description = "Malformed JSON or wrong content type", body = ErrorBody),
+        (status = 401, description = "Missing or wrong bearer token", body = ErrorBody),
+        (status = 409, description = "Refused by the supervisor in the current state", body = ErrorBody),
+        (status = 413, description = "Body larger than http.max_body_bytes", body = ErrorBody),
+        (status = 422, description = "Unknown behavior name or invalid body", body = ErrorBody),
+        (status = 503, description = "Control loop unavailable or request timed out", body = ErrorBody),
+    )
+)]
+pub async fn set_behavior(
+    State(state): State<HttpState>,
+    ApiJson(req): ApiJson<BehaviorRequest>,
+) -> Result<Response, ApiError> {
+    let snap = run_command(&state, Command::SetBehavior(req.behavior)).await?;
+    Ok(json_response(StatusCode::OK, &*snap))
+}
+
+/// Arm (axes to closed loop) or disarm (axes idle).
+#[utoipa::path(
+    put,
+    path = "/api/v1/arm",
+    tag = "commands",
+    request_body = ArmRequest,
+    responses(
+        (status = 200, description = "Accepted; the snapshot after the change", body = Snapshot),
+        (status = 400, description = "Malformed JSON or wrong content type", body = ErrorBody),
+        (status = 401, description = "Missing or wrong bearer token", body = ErrorBody),
+        (status = 409, description = "Refused by the supervisor in the current state", body = ErrorBody),
+        (status = 413, description = "Body larger than http.max_body_bytes", body = ErrorBody),
+        (status = 422, description = "Invalid body", body = ErrorBody),
+        (status = 503, description = "Control loop unavailable or request timed out", body = ErrorBody),
+    )
+)]
+pub async fn set_arm(
+    State(state): State<HttpState>,
+    ApiJson(req): ApiJson<ArmRequest>,
+) -> Result<Response, ApiError> {
+    let snap = run_command(&state, Command::Arm(req.armed)).await?;
+    Ok(json_response(StatusCode::OK, &*snap))
+}
+
+/// Set walking speed and turn (each −1..1) while a walk behavior runs.
+#[utoipa::path(
+    put,
+    path = "/api/v1/walk",
+    tag = "commands",
+    request_body = WalkRequest,
+    responses(
+        (status = 200, description = "Accepted; the snapshot after the change", body = Snapshot),
+        (status = 400, description = "Malformed JSON or wrong content type", body = ErrorBody),
+        (status = 401, description = "Missing or wrong bearer token", body = ErrorBody),
+        (status = 409, description = "Refused by the supervisor in the current state", body = ErrorBody),
+        (status = 413, description = "Body larger than http.max_body_bytes", body = ErrorBody),
+        (status = 422, description = "Speed or turn outside −1..1, or invalid body", body = ErrorBody),
+        (status = 503, description = "Control loop unavailable or request timed out", body = ErrorBody),
+    )
+)]
+pub async fn set_walk(
+    State(state): State<HttpState>,
+    ApiJson(req): ApiJson<WalkRequest>,
+) -> Result<Response, ApiError> {
+    for (name, v) in [("speed", req.speed), ("turn", req.turn)] {
+        if !(-1.0..=1.0).contains(&v) {
+            return Err(ApiError::invalid_value(format!(
+                "{name} must be in -1..=1, got {v}"
+            )));
+        }
+    }
+    let snap = run_command(
+        &state,
+        Command::Walk {
+            speed: req.speed,
+            turn: req.turn,
+        },
+    )
+    .await?;
+    Ok(json_response(StatusCode::OK, &*snap))
+}
+
+/// Pause-and-stand: while walking, reactive stand in place.
+#[utoipa::path(
+    post,
+    path = "/api/v1/pause",
+    tag = "commands",
+    responses(
+        (status = 200, description = "Accepted; the snapshot after the change", body = Snapshot),
+        (status = 401, description = "Missing or wrong bearer token", body = ErrorBody),
+        (status = 409, description = "Refused by the supervisor in the current state", body = ErrorBody),
+        (status = 503, description = "Control loop unavailable or request timed out", body = ErrorBody),
+    )
+)]
+pub async fn pause(State(state): State<HttpState>) -> Result<Response, ApiError> {
+    let snap = run_command(&state, Command::Pause).await?;
+    Ok(json_response(StatusCode::OK, &*snap))
+}
+
+/// Resume the walk behavior that was paused.
+#[utoipa::path(
+    post,
+    path = "/api/v1/resume",
+    tag = "commands",
+    responses(
+        (status = 200, description = "Accepted; the snapshot after the change", body = Snapshot),
+        (status = 401, description = "Missing or wrong bearer token", body = ErrorBody),
+        (status = 409, description = "Refused by the supervisor in the current state", body = ErrorBody),
+        (status = 503, description = "Control loop unavailable or request timed out", body = ErrorBody),
+    )
+)]
+pub async fn resume(State(state): State<HttpState>) -> Result<Response, ApiError> {
+    let snap = run_command(&state, Command::Resume).await?;
+    Ok(json_response(StatusCode::OK, &*snap))
+}
+
+/// Live telemetry as server-sent events: each `snapshot` event's data is one compact JSON
+/// `Snapshot`, its id the loop cycle.
+#[utoipa::path(
+    get,
+    path = "/api/v1/telemetry",
+    tag = "status",
+    params(TelemetryQuery),
+    responses(
+        (status = 200, description = "text/event-stream; every `data:` line is a JSON Snapshot",
+            content_type = "text/event-stream", body = String),
+        (status = 401, description = "Missing or wrong bearer token", body = ErrorBody),
+        (status = 422, description = "rate_hz outside 1..50 or not an integer", body = ErrorBody),
+        (status = 503, description = "Request timed out", body = ErrorBody),
+    )
+)]
+pub async fn telemetry(
+    State(state): State<HttpState>,
+    ApiQuery(query): ApiQuery<TelemetryQuery>,
+) -> Result<Response, ApiError> {
+    let rate = query.rate()?;
+    Ok(super::sse::telemetry_response(&state, rate).into_response())
+}
+
+/// The tunable parameters with their current values and ranges.
+#[utoipa::path(
+    get,
+    path = "/api/v1/params",
+    tag = "params",
+    responses(
+        (status = 200, description = "All parameters", body = ParamsResponse),
+        (status = 401, description = "Missing or wrong bearer token", body = ErrorBody),
+        (status = 503, description = "Request timed out", body = ErrorBody),
+    )
+)]
+pub async fn get_params(State(state): State<HttpState>) -> Response {
+    let snap = state.snapshot();
+    json_response(
+        StatusCode::OK,
+        &ParamsRef {
+            params: &snap.params,
+        },
+    )
+}
+
+#[derive(Serialize)]
+struct ParamsRef<'a> {
+    params: &'a [ParamValue],
+}
+
+/// Change parameters (validated; all or nothing), the same values as MAVLink PARAM_SET.
+#[utoipa::path(
+    patch,
+    path = "/api/v1/params",
+    tag = "params",
+    request_body = ParamChanges,
+    responses(
+        (status = 200, description = "Applied; all parameters after the change", body = ParamsResponse),
+        (status = 400, description = "Malformed JSON or wrong content type", body = ErrorBody),
+        (status = 401, description = "Missing or wrong bearer token", body = ErrorBody),
+        (status = 409, description = "Each value is valid but the set conflicts with the current configuration (e.g. RS_REENG_TQ must exceed RS_CONV_TQ), or the supervisor refused it in the current state", body = ErrorBody),
+        (status = 413, description = "Body larger than http.max_body_bytes", body = ErrorBody),
+        (status = 422, description = "Unknown name, value out of range or not a number", body = ErrorBody),
+        (status = 503, description = "Control loop unavailable or request timed out", body = ErrorBody),
+    )
+)]
+pub async fn patch_params(
+    State(state): State<HttpState>,
+    ApiJson(changes): ApiJson<ParamChanges>,
+) -> Result<Response, ApiError> {
+    // Check names and ranges here too, so the answer names every bad entry at once; the loop
+    // re-validates (including cross-parameter consistency) against its live config.
+    let problems: Vec<String> = changes
+        .0
+        .iter()
+        .filter_map(|(name, value)| match crate::params::find(name) {
+            None => Some(format!("unknown parameter {name}")),
+            Some(p) if !value.is_finite() || *value < p.min || *value > p.max => Some(format!(
+                "{name} = {value} is outside [{}, {}]",
+                p.min, p.max
+            )),
+            Some(_) => None,
+        })
+        .collect();
+    if !problems.is_empty() {
+        return Err(ApiError::invalid_value(problems.join("; ")));
+    }
+    // Every value is valid on its own, so a refusal now is a conflict with the current
+    // configuration (e.g. RS_REENG_TQ must stay above RS_CONV_TQ): 409, like any other
+    // "not in this state" answer, rather than 422.
+    let snap = run_command(&state, Command::SetParams(changes.0.into_iter().collect()))
+        .await
+        .map_err(|e| {
+            if e.status == StatusCode::UNPROCESSABLE_ENTITY {
+                ApiError::new(StatusCode::CONFLICT, "conflict", e.message)
+            } else {
+                e
+            }
+        })?;
+    Ok(json_response(
+        StatusCode::OK,
+        &ParamsRef {
+            params: &snap.params,
+        },
+    ))
+}
+
+/// Recent supervisor events (transitions, faults, failsafes), newest last.
+#[utoipa::path(
+    get,
+    path = "/api/v1/events",
+    tag = "status",
+    params(EventsQuery),
+    responses(
+        (status = 200, description = "Events with id > since, oldest first", body = EventsResponse),
+        (status = 401, description = "Missing or wrong bearer token", body = ErrorBody),
+        (status = 422, description = "since is not a non-negative integer", body = ErrorBody),
+        (status = 503, description = "Request timed out", body = ErrorBody),
+    )
+)]
+pub async fn events(
+    State(state): State<HttpState>,
+    ApiQuery(query): ApiQuery<EventsQuery>,
+) -> Response {
+    #[derive(Serialize)]
+    struct EventsRef<'a> {
+        events: &'a [Event],
+    }
+    let since = match query.since.map(u64::try_from) {
+        None => None,
+        Some(Ok(s)) => Some(s),
+        Some(Err(_)) => {
+            return ApiError::new(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                "invalid_query",
+                "since must be a non-negative integer",
+            )
+            .into_response();
+        }
+    };
+    let snap = state.snapshot();
+    let start = snap
+        .events
+        .iter()
+        .position(|e| since.is_none_or(|s| e.id > s))
+        .unwrap_or(snap.events.len());
+    json_response(
+        StatusCode::OK,
+        &EventsRef {
+            events: &snap.events[start..],
+        },
+    )
+}
+
+/// Liveness probe; never requires the token.
+#[utoipa::path(
+    get,
+    path = "/healthz",
+    tag = "ops",
+    security(()),
+    responses(
+        (status = 200, description = "The control loop is publishing", body = HealthResponse),
+        (status = 503, description = "The control loop has stopped", body = ErrorBody),
+    )
+)]
+pub async fn healthz(State(state): State<HttpState>) -> Response {
+    if state.link().snapshots.has_changed().is_err() {
+        return ApiError::unavailable("the control loop has stopped").into_response();
+    }
+    let snap = state.snapshot();
+    json_response(
+        StatusCode::OK,
+        &HealthResponse {
+            status: "ok".into(),
+            state: snap.state,
+        },
+    )
+}
+
+/// Prometheus text exposition: loop timing, power, per-leg temperature/current/online, CAN
+/// counters and HTTP requests.
+#[utoipa::path(
+    get,
+    path = "/metrics",
+    tag = "ops",
+    responses(
+        (status = 200, description = "Prometheus text format 0.0.4",
+            content_type = "text/plain", body = String),
+        (status = 401, description = "Missing or wrong bearer token", body = ErrorBody),
+        (status = 503, description = "Request timed out", body = ErrorBody),
+    )
+)]
+pub async fn metrics(State(state): State<HttpState>) -> Response {
+    let snap = state.snapshot();
+    let text = super::metrics::render(&snap, state.metrics());
+    (
+        StatusCode::OK,
+        [(header::CONTENT_TYPE, super::metrics::CONTENT_TYPE)],
+        text,
+    )
+        .into_response()
+}
+
+/// Unknown route: JSON 404.
+pub async fn not_found(uri: axum::http::Uri) -> ApiError {
+    ApiError::not_found(format!("no route for {}", uri.path()))
+}

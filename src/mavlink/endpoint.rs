@@ -1,0 +1,834 @@
+//! The MAVLink endpoint: owns the UDP socket, keeps the station table, streams telemetry, turns
+//! commands into `Command`s for the supervisor and answers each one.
+//!
+//! One task owns the socket and all state. Supervisor requests run one at a time, in arrival
+//! order, on a worker task so that a slow answer (bounded by `CommandSender`'s timeout) never
+//! stops heartbeats, telemetry or the failsafe; their answers come back to the owner, which
+//! sends the COMMAND_ACK / PARAM_VALUE.
+
+use super::MavlinkError;
+use super::mapping::{self, Action, CommandAck, CommandFrame, EscContext};
+use super::params as wire_params;
+use super::stations::Stations;
+use super::telemetry::Streams;
+use crate::config::Config;
+use crate::control::api::{
+    BehaviorKind, Command, CommandOutcome, CommandSource, LinkHandle, Snapshot,
+};
+use ::mavlink::dialects::ardupilotmega::{
+    ATTITUDE_DATA, AUTOPILOT_VERSION_DATA, AVAILABLE_MODES_DATA, BATTERY_STATUS_DATA,
+    CURRENT_MODE_DATA, ESC_INFO_DATA, ESC_STATUS_DATA, ESC_TELEMETRY_1_TO_4_DATA,
+    ESC_TELEMETRY_5_TO_8_DATA, HEARTBEAT_DATA, MESSAGE_INTERVAL_DATA, MavMessage,
+    MavProtocolCapability, MavResult, MavSeverity, MavType, NAMED_VALUE_FLOAT_DATA,
+    SYS_STATUS_DATA,
+};
+use ::mavlink::error::ParserError;
+use ::mavlink::{
+    MAVLinkMessageRaw, MavHeader, MavlinkReader, MavlinkVersion, Message, MessageData,
+    SigningConfig, SigningData,
+};
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use tokio::net::UdpSocket;
+use tokio::sync::mpsc;
+
+/// Counters of what the endpoint dropped (also reported in SYS_STATUS `errors_comm` /
+/// `errors_count1..3`).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct EndpointStats {
+    pub datagrams: u64,
+    pub frames: u64,
+    /// Datagrams without one valid frame (garbage, bad CRC) plus frames that failed to parse.
+    pub malformed: u64,
+    /// Unsigned or badly signed frames while signing is on.
+    pub rejected_unsigned: u64,
+    /// Messages addressed to another system or component.
+    pub ignored_other_target: u64,
+    pub recv_errors: u64,
+    pub send_errors: u64,
+}
+
+/// Where an answer goes once the supervisor replied.
+#[derive(Debug)]
+enum Reply {
+    Ack {
+        to: SocketAddr,
+        command: u16,
+        target_system: u8,
+        target_component: u8,
+        what: &'static str,
+    },
+    Param {
+        to: SocketAddr,
+        index: usize,
+        value: f64,
+    },
+    Silent,
+}
+
+#[derive(Debug)]
+struct Job {
+    command: Command,
+    reply: Reply,
+}
+
+#[derive(Debug)]
+struct Done {
+    reply: Reply,
+    outcome: CommandOutcome,
+}
+
+/// Fixed interval of the housekeeping tick (failsafe, events, manual-control timeout).
+const TICK: Duration = Duration::from_millis(10);
+/// MANUAL_CONTROL older than this → speed and turn back to zero.
+const MANUAL_TIMEOUT: Duration = Duration::from_secs(1);
+
+struct Endpoint {
+    cfg: Config,
+    system_id: u8,
+    component_id: u8,
+    mavtype: MavType,
+    peers: Vec<SocketAddr>,
+    link: LinkHandle,
+    signing: Option<SigningData>,
+    stations: Stations,
+    streams: Streams,
+    stats: EndpointStats,
+    sequence: u8,
+    started: Instant,
+    last_event_id: Option<u64>,
+    last_snapshot_time_s: Option<f64>,
+    phase_charge_mah: Vec<f64>,
+    esc_counter: u16,
+    last_manual: Option<Instant>,
+    /// (custom_mode, armed, system_status) of the last HEARTBEAT sent.
+    last_heartbeat: Option<(u32, bool, u8)>,
+    jobs: mpsc::Sender<Job>,
+    out: Vec<(SocketAddr, Vec<u8>)>,
+}
+
+/// Parse the 64-hex-character key (validated by `Config::validate`, checked again here).
+fn signing_key(hex: &str) -> Result<[u8; 32], MavlinkError> {
+    let bad = || MavlinkError::Config {
+        field: "mavlink.signing_key".into(),
+        reason: "must be 64 hex characters".into(),
+    };
+    if hex.len() != 64 || !hex.is_ascii() {
+        return Err(bad());
+    }
+    let mut key = [0u8; 32];
+    for (i, k) in key.iter_mut().enumerate() {
+        *k = u8::from_str_radix(&hex[2 * i..2 * i + 2], 16).map_err(|_| bad())?;
+    }
+    Ok(key)
+}
+
+/// Run the endpoint on `socket` until `shutdown` completes.
+pub async fn run(
+    cfg: Config,
+    socket: UdpSocket,
+    link: LinkHandle,
+    shutdown: impl std::future::Future<Output = ()> + Send,
+) -> Result<(), MavlinkError> {
+    let peers = cfg
+        .mavlink
+        .peers
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            p.parse::<SocketAddr>().map_err(|e| MavlinkError::Config {
+                field: format!("mavlink.peers[{i}]"),
+                reason: e.to_string(),
+            })
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let signing = match &cfg.mavlink.signing_key {
+        Some(k) => Some(SigningData::from_config(SigningConfig::new(
+            signing_key(k)?,
+            0,
+            true,
+            false,
+        ))),
+        None => None,
+    };
+    let (jobs_tx, mut jobs_rx) = mpsc::channel::<Job>(64);
+    let (done_tx, mut done_rx) = mpsc::channel::<Done>(64);
+    let commands = link.commands.clone();
+    let worker = tokio::spawn(async move {
+        while let Some(job) = jobs_rx.recv().await {
+            let outcome = commands.request(job.command, CommandSource::Mavlink).await;
+            let done = Done {
+                reply: job.reply,
+                outcome,
+            };
+            if done_tx.send(done).await.is_err() {
+                break;
+            }
+        }
+    });
+
+    let now = Instant::now();
+    let initial = link.snapshots.borrow().clone();
+    let mut ep = Endpoint {
+        system_id: cfg.mavlink.system_id,
+        component_id: cfg.mavlink.component_id,
+        mavtype: mapping::mav_type(&cfg.mavlink.vehicle_type),
+        peers,
+        signing,
+        stations: Stations::new(Duration::from_secs_f64(cfg.mavlink.station_expiry_s)),
+        streams: Streams::new(now),
+        stats: EndpointStats::default(),
+        sequence: 0,
+        started: now,
+        last_event_id: initial.events.last().map(|e| e.id),
+        last_snapshot_time_s: None,
+        phase_charge_mah: vec![0.0; initial.legs.len()],
+        esc_counter: 0,
+        last_manual: None,
+        last_heartbeat: None,
+        jobs: jobs_tx,
+        out: Vec::new(),
+        link,
+        cfg,
+    };
+    tracing::info!(
+        addr = ?socket.local_addr().ok(),
+        system_id = ep.system_id,
+        signing = ep.signing.is_some(),
+        "mavlink endpoint running"
+    );
+
+    enum Ev {
+        Shutdown,
+        Datagram(usize, SocketAddr),
+        RecvError(std::io::Error),
+        Done(Done),
+        Tick,
+    }
+    let mut buf = vec![0u8; 65_536];
+    let mut tick = tokio::time::interval(TICK);
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut shutdown = std::pin::pin!(shutdown);
+    loop {
+        let ev = tokio::select! {
+            _ = &mut shutdown => Ev::Shutdown,
+            r = socket.recv_from(&mut buf) => match r {
+                Ok((n, addr)) => Ev::Datagram(n, addr),
+                Err(e) => Ev::RecvError(e),
+            },
+            Some(done) = done_rx.recv() => Ev::Done(done),
+            _ = tick.tick() => Ev::Tick,
+        };
+        let now = Instant::now();
+        match ev {
+            Ev::Shutdown => break,
+            Ev::Datagram(n, addr) => ep.on_datagram(&buf[..n], addr, now),
+            // On Linux an ICMP "port unreachable" for an earlier send shows up here; the socket
+            // is still fine, so count it and go on.
+            Ev::RecvError(e) => {
+                ep.stats.recv_errors += 1;
+                tracing::debug!(error = %e, "mavlink recv error");
+            }
+            Ev::Done(done) => ep.on_done(done, now),
+            Ev::Tick => ep.on_tick(now),
+        }
+        for (to, bytes) in ep.out.drain(..) {
+            if let Err(e) = socket.send_to(&bytes, to).await {
+                ep.stats.send_errors += 1;
+                tracing::debug!(%to, error = %e, "mavlink send error");
+            }
+        }
+    }
+    worker.abort();
+    tracing::info!(stats = ?ep.stats, "mavlink endpoint stopped");
+    Ok(())
+}
+
+impl Endpoint {
+    fn snapshot(&self) -> Arc<Snapshot> {
+        self.link.snapshots.borrow().clone()
+    }
+
+    fn param(&self, snap: &Snapshot, name: &str) -> Option<f64> {
+        snap.params.iter().find(|p| p.name == name).map(|p| p.value)
+    }
+
+    fn time_boot_ms(&self, now: Instant) -> u32 {
+        now.saturating_duration_since(self.started).as_millis() as u32
+    }
+
+    // ---------------------------------------------------------------- output
+
+    fn header(&mut self) -> MavHeader {
+        let h = MavHeader {
+            system_id: self.system_id as u32,
+            component_id: self.component_id,
+            sequence: self.sequence,
+        };
+        self.sequence = self.sequence.wrapping_add(1);
+        h
+    }
+
+    fn encode(&mut self, msg: &MavMessage) -> Option<Vec<u8>> {
+        let header = self.header();
+        let mut bytes = Vec::with_capacity(64);
+        match ::mavlink::write_versioned_msg_signed(
+            &mut bytes,
+            MavlinkVersion::V2,
+            header,
+            msg,
+            self.signing.as_ref(),
+        ) {
+            Ok(_) => Some(bytes),
+            Err(e) => {
+                tracing::warn!(error = %e, msg = msg.message_name(), "cannot encode");
+                None
+            }
+        }
+    }
+
+    /// Every live station plus the static peers, without duplicates.
+    fn targets(&self, now: Instant) -> Vec<SocketAddr> {
+        let mut t: Vec<SocketAddr> = self.stations.live(now).map(|s| s.addr).collect();
+        for p in &self.peers {
+            if !t.contains(p) {
+                t.push(*p);
+            }
+        }
+        t
+    }
+
+    fn send_to(&mut self, to: SocketAddr, msg: &MavMessage) {
+        if let Some(b) = self.encode(msg) {
+            self.out.push((to, b));
+        }
+    }
+
+    fn broadcast(&mut self, msg: &MavMessage, now: Instant) {
+        let targets = self.targets(now);
+        if targets.is_empty() {
+            return;
+        }
+        if let Some(b) = self.encode(msg) {
+            for t in targets {
+                self.out.push((t, b.clone()));
+            }
+        }
+    }
+
+    fn text_to(&mut self, to: SocketAddr, severity: MavSeverity, text: &str) {
+        for m in mapping::statustext(severity, text, 0) {
+            self.send_to(to, &m);
+        }
+    }
+
+    fn ack(
+        &mut self,
+        to: SocketAddr,
+        command: u16,
+        result: MavResult,
+        target_system: u8,
+        target_component: u8,
+    ) {
+        let ack = CommandAck {
+            command,
+            result,
+            target_system,
+            target_component,
+        };
+        let header = self.header();
+        let mut bytes = Vec::with_capacity(32);
+        match ::mavlink::write_versioned_msg_with_dialect_signed(
+            &mut bytes,
+            MavlinkVersion::V2,
+            header,
+            &mapping::AckDialect,
+            &ack,
+            self.signing.as_ref(),
+        ) {
+            Ok(_) => self.out.push((to, bytes)),
+            Err(e) => tracing::warn!(error = %e, "cannot encode COMMAND_ACK"),
+        }
+    }
+
+    // ---------------------------------------------------------------- input
+
+    fn on_datagram(&mut self, data: &[u8], from: SocketAddr, now: Instant) {
+        self.stats.datagrams += 1;
+        let mut reader = MavlinkReader::new(data);
+        let mut frames = 0u32;
+        // The reader skips bytes that are not a CRC-valid frame and ends with EOF.
+        while let Ok(raw) = reader.read_any_raw_message::<MavMessage>() {
+            frames += 1;
+            self.on_frame(&raw, from, now);
+        }
+        if frames == 0 {
+            self.stats.malformed += 1;
+        }
+    }
+
+    fn on_frame(&mut self, raw: &MAVLinkMessageRaw, from: SocketAddr, now: Instant) {
+        self.stats.frames += 1;
+        if let Some(signing) = &self.signing {
+            let ok = match raw {
+                MAVLinkMessageRaw::V1(_) => false,
+                MAVLinkMessageRaw::V2(m) => signing.verify_signature(m),
+            };
+            if !ok {
+                self.stats.rejected_unsigned += 1;
+                return;
+            }
+        }
+        let Ok(sender_sys) = u8::try_from(raw.system_id()) else {
+            self.stats.ignored_other_target += 1;
+            return;
+        };
+        let sender_comp = raw.component_id();
+        if sender_sys == self.system_id {
+            // Our own frames looped back, or a misconfigured peer with our id.
+            return;
+        }
+        let parsed = MavMessage::parse(raw.version(), raw.message_id(), raw.payload());
+        let heartbeat = matches!(parsed, Ok(MavMessage::HEARTBEAT(_)));
+        self.stations
+            .seen(from, sender_sys, sender_comp, heartbeat, now);
+        match parsed {
+            Ok(msg) => {
+                let for_other_system = msg
+                    .target_system_id()
+                    .is_some_and(|t| t != 0 && t != self.system_id);
+                let for_other_component = msg
+                    .target_component_id()
+                    .is_some_and(|t| t != 0 && t != self.component_id);
+                if for_other_system || for_other_component {
+                    self.stats.ignored_other_target += 1;
+                    return;
+                }
+                self.on_message(msg, from, sender_sys, sender_comp, now);
+            }
+            // A command id (or frame) the compiled dialect does not know: read it by hand so the
+            // sender still gets its COMMAND_ACK.
+            Err(ParserError::InvalidEnum { .. }) if matches!(raw.message_id(), 75 | 76) => {
+                match CommandFrame::from_raw(raw.message_id(), raw.payload()) {
+                    Some(f) => self.on_command(f, from, sender_sys, sender_comp, now),
+                    None => self.stats.malformed += 1,
+                }
+            }
+            Err(e) => {
+                self.stats.malformed += 1;
+                tracing::debug!(error = %e, id = raw.message_id(), "unparsable mavlink frame");
+            }
+        }
+    }
+
+    fn on_message(&mut self, msg: MavMessage, from: SocketAddr, sys: u8, comp: u8, now: Instant) {
+        match msg {
+            MavMessage::COMMAND_LONG(d) => {
+                self.on_command(CommandFrame::from_long(&d), from, sys, comp, now)
+            }
+            MavMessage::COMMAND_INT(d) => {
+                self.on_command(CommandFrame::from_int(&d), from, sys, comp, now)
+            }
+            // Deprecated in favour of DO_SET_MODE, but older ground stations still send it.
+            #[allow(deprecated)]
+            MavMessage::SET_MODE(d) => {
+                let action = mapping::set_mode_action(d.custom_mode);
+                self.execute(action, mapping::CMD_DO_SET_MODE, from, sys, comp, now);
+            }
+            MavMessage::PARAM_REQUEST_LIST(_) => {
+                let snap = self.snapshot();
+                for i in 0..snap.params.len() {
+                    if let Some(m) = wire_params::param_value(&snap.params, i) {
+                        self.send_to(from, &m);
+                    }
+                }
+            }
+            MavMessage::PARAM_REQUEST_READ(d) => {
+                let snap = self.snapshot();
+                let name = wire_params::name_from_wire(&d.param_id).unwrap_or_default();
+                match wire_params::lookup(&snap.params, d.param_index, &name)
+                    .and_then(|i| wire_params::param_value(&snap.params, i))
+                {
+                    Some(m) => self.send_to(from, &m),
+                    None => self.text_to(
+                        from,
+                        MavSeverity::MAV_SEVERITY_WARNING,
+                        &format!("unknown parameter {name} (index {})", d.param_index),
+                    ),
+                }
+            }
+            MavMessage::PARAM_SET(d) => {
+                let snap = self.snapshot();
+                let name = wire_params::name_from_wire(&d.param_id).unwrap_or_default();
+                let Some(index) = wire_params::index_of(&snap.params, &name) else {
+                    self.text_to(
+                        from,
+                        MavSeverity::MAV_SEVERITY_WARNING,
+                        &format!("unknown parameter {name}"),
+                    );
+                    return;
+                };
+                let value = wire_params::value_from_wire(d.param_value);
+                let job = Job {
+                    command: Command::SetParams(vec![(name, value)]),
+                    reply: Reply::Param {
+                        to: from,
+                        index,
+                        value,
+                    },
+                };
+                if self.jobs.try_send(job).is_err() {
+                    // Busy: answer with the unchanged value, as for any refused set.
+                    if let Some(m) = wire_params::param_value(&snap.params, index) {
+                        self.send_to(from, &m);
+                    }
+                }
+            }
+            MavMessage::MANUAL_CONTROL(d) => {
+                self.last_manual = Some(now);
+                let walk = mapping::manual_control_walk(&d);
+                self.link.commands.try_notify(walk, CommandSource::Mavlink);
+            }
+            // HEARTBEAT (already in the station table) and everything else: nothing to do.
+            _ => {}
+        }
+    }
+
+    fn on_command(&mut self, f: CommandFrame, from: SocketAddr, sys: u8, comp: u8, now: Instant) {
+        if (f.target_system != 0 && f.target_system != self.system_id)
+            || (f.target_component != 0 && f.target_component != self.component_id)
+        {
+            self.stats.ignored_other_target += 1;
+            return;
+        }
+        let action = mapping::decode_command(&f);
+        self.execute(action, f.command, from, sys, comp, now);
+    }
+
+    fn execute(
+        &mut self,
+        action: Action,
+        command: u16,
+        from: SocketAddr,
+        sys: u8,
+        comp: u8,
+        now: Instant,
+    ) {
+        use MavResult::{
+            MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_TEMPORARILY_REJECTED,
+            MAV_RESULT_UNSUPPORTED,
+        };
+        let warn = MavSeverity::MAV_SEVERITY_WARNING;
+        match action {
+            Action::Supervisor { command: c, what } => {
+                let job = Job {
+                    command: c,
+                    reply: Reply::Ack {
+                        to: from,
+                        command,
+                        target_system: sys,
+                        target_component: comp,
+                        what,
+                    },
+                };
+                if self.jobs.try_send(job).is_err() {
+                    self.ack(from, command, MAV_RESULT_TEMPORARILY_REJECTED, sys, comp);
+                    self.text_to(from, warn, &format!("{what} refused: endpoint busy"));
+                }
+            }
+            Action::RequestMessage { msg_id, param2 } => {
+                let snap = self.snapshot();
+                let msgs = if msg_id == AVAILABLE_MODES_DATA::ID {
+                    match param2 {
+                        0.0 => (1..=BehaviorKind::ALL.len() as u8)
+                            .filter_map(mapping::available_mode)
+                            .collect(),
+                        i if i.fract() == 0.0 && (1.0..=255.0).contains(&i) => {
+                            mapping::available_mode(i as u8).into_iter().collect()
+                        }
+                        _ => Vec::new(),
+                    }
+                } else {
+                    self.build(msg_id, &snap, now)
+                };
+                if msgs.is_empty() {
+                    self.ack(from, command, MAV_RESULT_DENIED, sys, comp);
+                    self.text_to(from, warn, &format!("message {msg_id} not available"));
+                } else {
+                    self.ack(from, command, MAV_RESULT_ACCEPTED, sys, comp);
+                    for m in &msgs {
+                        self.send_to(from, m);
+                    }
+                }
+            }
+            Action::SetInterval {
+                msg_id,
+                interval_us,
+            } => match self.streams.set_interval(msg_id, interval_us, now) {
+                Ok(()) => self.ack(from, command, MAV_RESULT_ACCEPTED, sys, comp),
+                Err(e) => {
+                    self.ack(from, command, MAV_RESULT_DENIED, sys, comp);
+                    self.text_to(from, warn, &format!("set interval refused: {e}"));
+                }
+            },
+            Action::GetInterval(msg_id) => {
+                let m = MavMessage::MESSAGE_INTERVAL(MESSAGE_INTERVAL_DATA {
+                    interval_us: self.streams.interval_us(msg_id),
+                    message_id: msg_id.min(u16::MAX as u32) as u16,
+                });
+                self.ack(from, command, MAV_RESULT_ACCEPTED, sys, comp);
+                self.send_to(from, &m);
+            }
+            Action::Invalid(reason) => {
+                self.ack(from, command, MAV_RESULT_DENIED, sys, comp);
+                self.text_to(from, warn, &reason);
+            }
+            Action::Unsupported => self.ack(from, command, MAV_RESULT_UNSUPPORTED, sys, comp),
+        }
+    }
+
+    fn on_done(&mut self, done: Done, now: Instant) {
+        match done.reply {
+            Reply::Ack {
+                to,
+                command,
+                target_system,
+                target_component,
+                what,
+            } => {
+                let result = mapping::ack_result(&done.outcome);
+                self.ack(to, command, result, target_system, target_component);
+                if let Err(r) = &done.outcome {
+                    self.text_to(
+                        to,
+                        MavSeverity::MAV_SEVERITY_WARNING,
+                        &mapping::refusal_text(what, r),
+                    );
+                }
+            }
+            Reply::Param { to, index, value } => {
+                let snap = self.snapshot();
+                match &done.outcome {
+                    // Every station learns the new value, as ArduPilot does.
+                    Ok(()) => {
+                        if let Some(m) = wire_params::param_value_with(&snap.params, index, value) {
+                            self.broadcast(&m, now);
+                            if !self.targets(now).contains(&to) {
+                                self.send_to(to, &m);
+                            }
+                        }
+                    }
+                    Err(r) => {
+                        if let Some(m) = wire_params::param_value(&snap.params, index) {
+                            self.send_to(to, &m);
+                        }
+                        self.text_to(
+                            to,
+                            MavSeverity::MAV_SEVERITY_WARNING,
+                            &mapping::refusal_text("param set", r),
+                        );
+                    }
+                }
+            }
+            Reply::Silent => {
+                if let Err(r) = &done.outcome {
+                    tracing::warn!(reason = %r, "mavlink notification refused");
+                }
+            }
+        }
+    }
+
+    // ---------------------------------------------------------------- periodic
+
+    fn on_tick(&mut self, now: Instant) {
+        let snap = self.snapshot();
+        self.integrate_phase_charge(&snap);
+
+        // Supervisor events → STATUSTEXT, oldest first.
+        let new_events: Vec<_> = snap
+            .events
+            .iter()
+            .filter(|e| self.last_event_id.is_none_or(|last| e.id > last))
+            .cloned()
+            .collect();
+        for e in new_events {
+            self.last_event_id = Some(e.id);
+            for m in mapping::statustext(mapping::event_severity(e.severity), &e.text, e.id as u16)
+            {
+                self.broadcast(&m, now);
+            }
+        }
+
+        // Manual control went quiet: stop.
+        if let Some(t) = self.last_manual
+            && now.saturating_duration_since(t) >= MANUAL_TIMEOUT
+        {
+            self.last_manual = None;
+            self.link.commands.try_notify(
+                Command::Walk {
+                    speed: 0.0,
+                    turn: 0.0,
+                },
+                CommandSource::Mavlink,
+            );
+        }
+
+        // Ground-station failsafe and link state.
+        self.stations.expire(now);
+        let timeout_s = self
+            .param(&snap, "FS_GCS_TIMEOUT")
+            .unwrap_or(self.cfg.mavlink.gcs_timeout_s)
+            .max(0.1);
+        if self
+            .stations
+            .check_failsafe(now, Duration::from_secs_f64(timeout_s))
+        {
+            tracing::warn!(timeout_s, "ground-station heartbeat lost");
+            let job = Job {
+                command: Command::GcsLost,
+                reply: Reply::Silent,
+            };
+            if self.jobs.try_send(job).is_err() {
+                // Never lose the failsafe: fall back to the loop's queue directly.
+                self.link
+                    .commands
+                    .try_notify(Command::GcsLost, CommandSource::Mavlink);
+            }
+        }
+        if let Some(state) = self.stations.link_changed(now)
+            && !self
+                .link
+                .commands
+                .try_notify(Command::GcsLink(state), CommandSource::Mavlink)
+        {
+            self.stations.forget_reported();
+        }
+
+        // A mode, arming or status change is announced at once rather than at the next 1 Hz
+        // beat, so a ground station sees e.g. the failsafe's pause-and-stand without delay.
+        let beat = (
+            snap.behavior.custom_mode(),
+            snap.armed,
+            mapping::system_status(&snap) as u8,
+        );
+        if self.last_heartbeat.is_some_and(|b| b != beat)
+            && self.streams.is_enabled(HEARTBEAT_DATA::ID)
+        {
+            self.streams.reset(HEARTBEAT_DATA::ID, now);
+        }
+
+        // Streams.
+        for id in self.streams.due(now) {
+            if id == HEARTBEAT_DATA::ID {
+                self.last_heartbeat = Some(beat);
+            }
+            if id == ESC_TELEMETRY_1_TO_4_DATA::ID || id == ESC_INFO_DATA::ID {
+                self.esc_counter = self.esc_counter.wrapping_add(1);
+            }
+            for m in self.build(id, &snap, now) {
+                self.broadcast(&m, now);
+            }
+        }
+    }
+
+    /// Per-motor phase charge (|Iq| dt) over snapshot time; see [`EscContext`].
+    fn integrate_phase_charge(&mut self, snap: &Snapshot) {
+        if let Some(t0) = self.last_snapshot_time_s {
+            let dt = snap.time_s - t0;
+            if dt > 0.0 && dt < 1.0 {
+                for (q, leg) in self.phase_charge_mah.iter_mut().zip(&snap.legs) {
+                    if leg.online && leg.current_a.is_finite() {
+                        *q += leg.current_a.abs() * dt / 3.6;
+                    }
+                }
+            }
+        }
+        self.last_snapshot_time_s = Some(snap.time_s);
+    }
+
+    fn esc_context(&self, snap: &Snapshot, now: Instant) -> EscContext {
+        let frac = self.param(snap, "TEMP_WARN_FRAC").unwrap_or(0.8);
+        EscContext {
+            gear_ratio: self.cfg.motor.gear_ratio,
+            temp_warn_c: frac * self.cfg.motor.max_temp_c,
+            phase_charge_mah: self.phase_charge_mah.clone(),
+            time_usec: now.saturating_duration_since(self.started).as_micros() as u64,
+            counter: self.esc_counter,
+        }
+    }
+
+    /// The message(s) for a message id (streams and REQUEST_MESSAGE); empty if not available.
+    fn build(&self, id: u32, snap: &Snapshot, now: Instant) -> Vec<MavMessage> {
+        let ms = self.time_boot_ms(now);
+        let six = snap.legs.len() > 4;
+        match id {
+            HEARTBEAT_DATA::ID => vec![mapping::heartbeat(snap, self.mavtype)],
+            SYS_STATUS_DATA::ID => vec![mapping::sys_status(snap, self.stats.malformed)],
+            BATTERY_STATUS_DATA::ID => vec![mapping::battery_status(snap)],
+            ESC_TELEMETRY_1_TO_4_DATA::ID => {
+                vec![mapping::esc_telemetry(
+                    snap,
+                    &self.esc_context(snap, now),
+                    0,
+                )]
+            }
+            ESC_TELEMETRY_5_TO_8_DATA::ID if six => {
+                vec![mapping::esc_telemetry(
+                    snap,
+                    &self.esc_context(snap, now),
+                    4,
+                )]
+            }
+            ESC_STATUS_DATA::ID => {
+                let ctx = self.esc_context(snap, now);
+                let mut v = vec![mapping::esc_status(snap, &ctx, 0)];
+                if six {
+                    v.push(mapping::esc_status(snap, &ctx, 4));
+                }
+                v
+            }
+            ESC_INFO_DATA::ID => {
+                let ctx = self.esc_context(snap, now);
+                let mut v = vec![mapping::esc_info(snap, &ctx, 0)];
+                if six {
+                    v.push(mapping::esc_info(snap, &ctx, 4));
+                }
+                v
+            }
+            ATTITUDE_DATA::ID => mapping::attitude(snap, ms).into_iter().collect(),
+            NAMED_VALUE_FLOAT_DATA::ID => vec![mapping::cu_loss(snap, ms)],
+            AUTOPILOT_VERSION_DATA::ID => vec![self.autopilot_version()],
+            CURRENT_MODE_DATA::ID => vec![mapping::current_mode(snap)],
+            _ => Vec::new(),
+        }
+    }
+
+    fn autopilot_version(&self) -> MavMessage {
+        let v = |s: &str| s.parse::<u32>().unwrap_or(0).min(255);
+        let version = (v(env!("CARGO_PKG_VERSION_MAJOR")) << 24)
+            | (v(env!("CARGO_PKG_VERSION_MINOR")) << 16)
+            | (v(env!("CARGO_PKG_VERSION_PATCH")) << 8);
+        MavMessage::AUTOPILOT_VERSION(AUTOPILOT_VERSION_DATA {
+            capabilities: MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MAVLINK2
+                | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
+                | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_COMMAND_INT,
+            flight_sw_version: version,
+            ..AUTOPILOT_VERSION_DATA::DEFAULT
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn signing_key_parses_hex() {
+        let k = signing_key(&"0f".repeat(32)).unwrap();
+        assert_eq!(k, [0x0f; 32]);
+        assert!(signing_key("00").is_err());
+        assert!(signing_key(&"zz".repeat(32)).is_err());
+        assert!(signing_key(&"é".repeat(32)).is_err());
+    }
+}

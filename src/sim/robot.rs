@@ -1,0 +1,1034 @@
+//! The simulated robot: six simulated ODrive axes on a [`SimBus`] driving the quasi-static
+//! [`Plant`] on its terrain. Lockstep: the caller advances simulated time with [`SimRobot::step`];
+//! [`super::realtime::RealtimeSim`] runs it against the wall clock.
+//!
+//! One plant step (at `sim.plant_rate_hz`) is, in this order:
+//! 1. apply pending injected faults;
+//! 2. read every frame waiting on the robot's port and hand it to the addressed axis (frames sent
+//!    before `step` is called act in its first plant step: the order of calls is the timestamp);
+//! 3. `sim.drive_substeps` cascade sub-steps of every axis against the hip loads of the previous
+//!    plant solution, linearised with the plant's hip stiffness;
+//! 4. the plant solves the body's equilibrium for the new true leg angles → new hip loads;
+//! 5. per axis: powers, thermal model, over-temperature, watchdog;
+//! 6. the cyclic feedback frames that are due, then Get_Error for axes whose errors changed.
+//!
+//! Everything is a function of the config, the seed and the frames received, processed in a fixed
+//! order, so two robots fed the same frames produce the same frames bit for bit.
+
+use std::time::Instant;
+
+use super::axis::{Handled, SimAxis};
+use super::bus::{SimBus, SimPort};
+use super::faults::{FaultInjector, PendingFault};
+use super::motor::LoadLinearisation;
+use super::plant::Plant;
+use super::terrain::Terrain;
+use crate::config::{Config, LEG_COUNT, TerrainSpec};
+use crate::drive::CanFrame;
+use crate::drive::codec::{self, Message};
+use crate::model::leg_rad_to_motor_turns;
+
+/// Errors building a simulated robot.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SimError {
+    #[error("the simulator needs exactly {LEG_COUNT} legs, the config has {0}")]
+    LegCount(usize),
+    #[error("sim.terrain: {0}")]
+    Terrain(String),
+    #[error("{key} must be positive and finite, got {value}")]
+    BadRate { key: &'static str, value: f64 },
+    #[error("sim.drive_substeps must be at least 1")]
+    NoSubsteps,
+    #[error("node id {0} is used by two legs or exceeds 62")]
+    BadNodeId(u8),
+}
+
+/// Counters of what the simulated drives received and sent.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct SimStats {
+    /// Frames read from the bus.
+    pub rx_frames: u64,
+    /// Commands obeyed.
+    pub rx_handled: u64,
+    /// Well-formed frames not acted on (feedback ids, unsupported requests, axis rebooting).
+    pub rx_ignored: u64,
+    /// Well-formed commands with bad values (NaN, negative limits, bad enum values).
+    pub rx_rejected: u64,
+    /// Frames the codec could not decode (unknown command id, wrong length).
+    pub rx_malformed: u64,
+    /// Frames for node ids no axis has.
+    pub rx_other_node: u64,
+    /// Frames lost by the frame-drop fault before reaching an axis.
+    pub rx_dropped: u64,
+    /// Frames addressed to an offline axis.
+    pub rx_offline: u64,
+    /// Frames put on the bus.
+    pub tx_frames: u64,
+    /// Frames lost by the frame-drop fault instead of being sent.
+    pub tx_dropped: u64,
+    /// Plant steps run.
+    pub plant_steps: u64,
+    /// Plant steps whose equilibrium solve did not converge (the plant reports it; the loads of
+    /// such a step are still used, they are the solver's best estimate).
+    pub plant_not_converged: u64,
+}
+
+/// Due times of one axis's cyclic messages, s.
+#[derive(Debug, Clone, Copy)]
+struct Schedule {
+    next_fast_s: f64,
+    next_slow_s: f64,
+    reported_errors: (u32, u32),
+}
+
+/// The simulated robot. See the module doc for one step's order.
+pub struct SimRobot {
+    axes: Vec<SimAxis>,
+    plant: Plant,
+    port: SimPort,
+    faults: FaultInjector,
+    stats: SimStats,
+    schedule: [Schedule; LEG_COUNT],
+    node_to_leg: [Option<u8>; 64],
+    loads: [LoadLinearisation; LEG_COUNT],
+    plant_dt_s: f64,
+    plant_rate_hz: f64,
+    substeps: u32,
+    fast_period_s: f64,
+    slow_period_s: f64,
+    ticks: u64,
+    target_s: f64,
+    rx_buf: Vec<CanFrame>,
+    tx_buf: Vec<CanFrame>,
+}
+
+fn period_of(rate_hz: f64) -> f64 {
+    if rate_hz > 0.0 && rate_hz.is_finite() {
+        1.0 / rate_hz
+    } else {
+        f64::INFINITY
+    }
+}
+
+impl SimRobot {
+    /// Build the robot sitting at `sit.angle_rad` on `sim.terrain`, all axes IDLE with firmware
+    /// defaults, attached to `bus`.
+    pub fn new(cfg: &Config, bus: &SimBus) -> Result<SimRobot, SimError> {
+        if cfg.legs.len() != LEG_COUNT {
+            return Err(SimError::LegCount(cfg.legs.len()));
+        }
+        let rate = cfg.sim.plant_rate_hz;
+        if !(rate > 0.0 && rate.is_finite()) {
+            return Err(SimError::BadRate {
+                key: "sim.plant_rate_hz",
+                value: rate,
+            });
+        }
+        if cfg.sim.drive_substeps == 0 {
+            return Err(SimError::NoSubsteps);
+        }
+        let mut node_to_leg = [None; 64];
+        for (i, l) in cfg.legs.iter().enumerate() {
+            let slot = node_to_leg
+                .get_mut(l.node_id as usize)
+                .filter(|_| l.node_id <= codec::MAX_NODE_ID)
+                .ok_or(SimError::BadNodeId(l.node_id))?;
+            if slot.is_some() {
+                return Err(SimError::BadNodeId(l.node_id));
+            }
+            *slot = Some(i as u8);
+        }
+        let spec = TerrainSpec::parse(&cfg.sim.terrain).map_err(SimError::Terrain)?;
+        let terrain = Terrain::new(&spec, &cfg.sim);
+        let plant = Plant::new(cfg, terrain);
+        let start = cfg.sit.angle_rad;
+        let axes: Vec<SimAxis> = (0..LEG_COUNT)
+            .map(|i| SimAxis::new(cfg, i, start))
+            .collect();
+        let fast_period_s = period_of(cfg.can.effective_feedback_rate_hz(cfg.control.rate_hz));
+        let slow_period_s = period_of(cfg.can.slow_feedback_rate_hz);
+        // Stagger the nodes evenly over one period so their frames do not all land at once.
+        let schedule = std::array::from_fn(|i| {
+            let frac = i as f64 / LEG_COUNT as f64;
+            Schedule {
+                next_fast_s: if fast_period_s.is_finite() {
+                    frac * fast_period_s
+                } else {
+                    f64::INFINITY
+                },
+                next_slow_s: if slow_period_s.is_finite() {
+                    frac * slow_period_s
+                } else {
+                    f64::INFINITY
+                },
+                reported_errors: (0, 0),
+            }
+        });
+        let loads = std::array::from_fn(|_| LoadLinearisation {
+            torque_nm: 0.0,
+            slope_nm_per_rad: 0.0,
+            angle_rad: start,
+        });
+        Ok(SimRobot {
+            axes,
+            plant,
+            port: bus.attach(),
+            faults: FaultInjector::new(cfg.sim.seed),
+            stats: SimStats::default(),
+            schedule,
+            node_to_leg,
+            loads,
+            plant_dt_s: 1.0 / rate,
+            plant_rate_hz: rate,
+            substeps: cfg.sim.drive_substeps,
+            fast_period_s,
+            slow_period_s,
+            ticks: 0,
+            target_s: 0.0,
+            rx_buf: Vec::with_capacity(64),
+            tx_buf: Vec::with_capacity(64),
+        })
+    }
+
+    /// Advance simulated time by `dt_s`: as many whole plant steps as fit (a remainder carries
+    /// over to the next call, so any sequence of calls adds up to the right time).
+    pub fn step(&mut self, dt_s: f64) {
+        if !(dt_s > 0.0 && dt_s.is_finite()) {
+            return;
+        }
+        self.target_s += dt_s;
+        let target_ticks = (self.target_s * self.plant_rate_hz + 1e-6).floor() as u64;
+        while self.ticks < target_ticks {
+            self.plant_step();
+        }
+    }
+
+    /// Simulated time, s (whole plant steps).
+    pub fn time_s(&self) -> f64 {
+        self.ticks as f64 * self.plant_dt_s
+    }
+
+    /// Plant step, s.
+    pub fn plant_dt_s(&self) -> f64 {
+        self.plant_dt_s
+    }
+
+    pub fn plant(&self) -> &Plant {
+        &self.plant
+    }
+
+    pub fn plant_mut(&mut self) -> &mut Plant {
+        &mut self.plant
+    }
+
+    /// Ground truth of one leg's axis. Panics if `leg` ≥ 6 (a programming error in a test).
+    pub fn axis(&self, leg: usize) -> &SimAxis {
+        &self.axes[leg]
+    }
+
+    /// All six axes, leg order.
+    pub fn axes(&self) -> &[SimAxis] {
+        &self.axes
+    }
+
+    pub fn faults(&mut self) -> &mut FaultInjector {
+        &mut self.faults
+    }
+
+    pub fn stats(&self) -> &SimStats {
+        &self.stats
+    }
+
+    /// Hip loads of the last plant solution (ground → leg torque, its slope dτ/dθ, angle).
+    pub fn hip_loads(&self) -> &[LoadLinearisation; LEG_COUNT] {
+        &self.loads
+    }
+
+    /// Total copper loss of the last plant step, W (Σ Iq²R, ground truth).
+    pub fn copper_loss_w(&self) -> f64 {
+        self.axes.iter().map(SimAxis::copper_loss_w).sum()
+    }
+
+    /// Total bus current of all drives, A (Σ electrical power incl. drive overhead / V).
+    pub fn bus_current_a(&self) -> f64 {
+        self.axes.iter().map(SimAxis::bus_current_a).sum()
+    }
+
+    fn apply_faults(&mut self) {
+        let now = self.time_s();
+        for f in self.faults.take_pending() {
+            match f {
+                PendingFault::RaiseError { leg, bits } => {
+                    if let Some(a) = self.axes.get_mut(leg) {
+                        a.raise_error(bits);
+                    }
+                }
+                PendingFault::Heat { leg, delta_k } => {
+                    if let Some(a) = self.axes.get_mut(leg) {
+                        a.heat_winding(delta_k);
+                    }
+                }
+                PendingFault::IqSpike {
+                    leg,
+                    amplitude_a,
+                    duration_s,
+                } => {
+                    if let Some(a) = self.axes.get_mut(leg)
+                        && amplitude_a.is_finite()
+                        && duration_s.is_finite()
+                    {
+                        a.iq_disturbance.spike_a = amplitude_a;
+                        a.iq_disturbance.spike_until_s = now + duration_s;
+                    }
+                }
+                PendingFault::Push {
+                    force_world_n,
+                    duration_s,
+                } => self.plant.push_body(force_world_n, duration_s),
+                PendingFault::Friction { mu } => self.plant.set_friction(mu),
+            }
+        }
+        for (i, a) in self.axes.iter_mut().enumerate() {
+            a.iq_disturbance.bias_a = self.faults.iq_bias_a(i);
+        }
+    }
+
+    fn receive(&mut self) {
+        let now = self.time_s();
+        self.rx_buf.clear();
+        self.port.drain_into(&mut self.rx_buf);
+        for f in &self.rx_buf {
+            self.stats.rx_frames += 1;
+            let (node, _) = codec::split_id(f.raw_id());
+            let Some(leg) = self.node_to_leg[node as usize & 63] else {
+                self.stats.rx_other_node += 1;
+                continue;
+            };
+            let leg = leg as usize;
+            if self.faults.is_offline(leg) {
+                self.stats.rx_offline += 1;
+                continue;
+            }
+            if self.faults.drop_frame() {
+                self.stats.rx_dropped += 1;
+                continue;
+            }
+            let msg = match codec::decode(f) {
+                Ok((_, m)) => m,
+                Err(_) => {
+                    self.stats.rx_malformed += 1;
+                    continue;
+                }
+            };
+            match self.axes[leg].handle(&msg, now) {
+                Handled::Ok => self.stats.rx_handled += 1,
+                Handled::Ignored => self.stats.rx_ignored += 1,
+                Handled::Rejected => self.stats.rx_rejected += 1,
+            }
+        }
+    }
+
+    fn plant_step(&mut self) {
+        self.apply_faults();
+        self.receive();
+        let h = self.plant_dt_s / self.substeps as f64;
+        for _ in 0..self.substeps {
+            for (a, load) in self.axes.iter_mut().zip(self.loads.iter()) {
+                a.substep(load, h);
+            }
+        }
+        let angles: [f64; LEG_COUNT] = std::array::from_fn(|i| self.axes[i].true_angle_rad());
+        let st = self.plant.step(&angles, self.plant_dt_s);
+        if !st.converged {
+            self.stats.plant_not_converged += 1;
+        }
+        for (i, load) in self.loads.iter_mut().enumerate() {
+            *load = LoadLinearisation {
+                torque_nm: st.hip_load_torque_nm[i],
+                slope_nm_per_rad: st.hip_load_stiffness_nm_per_rad[i],
+                angle_rad: angles[i],
+            };
+        }
+        self.ticks += 1;
+        self.stats.plant_steps += 1;
+        let now = self.time_s();
+        for a in &mut self.axes {
+            a.end_plant_step(now);
+        }
+        self.emit(now);
+    }
+
+    fn emit(&mut self, now: f64) {
+        // Frames due during the step just finished, [now − dt, now), go out now; half a step of
+        // slack keeps float round-off from moving a frame by a whole step.
+        let due = now - 0.5 * self.plant_dt_s;
+        self.tx_buf.clear();
+        for i in 0..LEG_COUNT {
+            let offline = self.faults.is_offline(i);
+            let silent = offline || self.axes[i].is_rebooting();
+            let s = &mut self.schedule[i];
+            let fast = s.next_fast_s <= due;
+            if fast {
+                s.next_fast_s += self.fast_period_s;
+                if s.next_fast_s <= due {
+                    s.next_fast_s = now + self.fast_period_s;
+                }
+            }
+            let slow = s.next_slow_s <= due;
+            if slow {
+                s.next_slow_s += self.slow_period_s;
+                if s.next_slow_s <= due {
+                    s.next_slow_s = now + self.slow_period_s;
+                }
+            }
+            let errors = (self.axes[i].active_errors(), self.axes[i].disarm_reason());
+            let error_changed = errors != s.reported_errors;
+            s.reported_errors = errors;
+            if silent {
+                continue;
+            }
+            let node = self.axes[i].node_id();
+            let a = &mut self.axes[i];
+            if slow {
+                self.tx_buf.push(codec::encode(node, &a.heartbeat()));
+            }
+            if fast {
+                let enc = a.encoder_estimates();
+                let (iq, tq) = a.iq_and_torques(now);
+                self.tx_buf.push(codec::encode(node, &enc));
+                self.tx_buf.push(codec::encode(node, &iq));
+                self.tx_buf.push(codec::encode(node, &tq));
+            }
+            if slow {
+                self.tx_buf.push(codec::encode(node, &a.temperature()));
+                self.tx_buf
+                    .push(codec::encode(node, &a.bus_voltage_current()));
+            }
+            if error_changed {
+                self.tx_buf.push(codec::encode(node, &a.error_message()));
+            }
+        }
+        if self.faults.drop_fraction() > 0.0 {
+            let faults = &mut self.faults;
+            let before = self.tx_buf.len();
+            self.tx_buf.retain(|_| !faults.drop_frame());
+            self.stats.tx_dropped += (before - self.tx_buf.len()) as u64;
+        }
+        self.stats.tx_frames += self.tx_buf.len() as u64;
+        self.port.send_all(&self.tx_buf);
+    }
+}
+
+/// Lockstep speed of the whole robot as a multiple of real time: the robot starts sitting, a
+/// trivial in-process host configures the six axes as `drive` says (limits, gains), arms them and
+/// sends Set_Input_Pos at 200 Hz, ramping the legs to `stand.angle_rad` over `stand.duration_s`
+/// and then holding (reading and discarding the feedback), for `sim_seconds` of simulated time.
+/// Returns simulated seconds per wall-clock second, or 0 if the robot cannot be built.
+pub fn bench_sim(cfg: &Config, sim_seconds: f64) -> f64 {
+    let bus = SimBus::new();
+    let Ok(mut robot) = SimRobot::new(cfg, &bus) else {
+        return 0.0;
+    };
+    let host = bus.attach();
+    let d = &cfg.drive;
+    for l in &cfg.legs {
+        for m in [
+            Message::SetLimits {
+                velocity_limit_turns_s: d.vel_limit_turns_s as f32,
+                current_limit_a: d.current_limit_a as f32,
+            },
+            Message::SetPosGain {
+                pos_gain: d.pos_gain as f32,
+            },
+            Message::SetVelGains {
+                vel_gain: d.vel_gain as f32,
+                vel_integrator_gain: d.vel_integrator_gain as f32,
+            },
+            Message::SetAxisState { requested_state: 8 },
+        ] {
+            host.send(codec::encode(l.node_id, &m));
+        }
+    }
+    let host_dt = 1.0 / 200.0;
+    let cycles = (sim_seconds / host_dt).ceil() as u64;
+    let mut feedback = Vec::with_capacity(256);
+    let started = Instant::now();
+    for k in 0..cycles {
+        let t = k as f64 * host_dt;
+        let s = if cfg.stand.duration_s > 0.0 {
+            (t / cfg.stand.duration_s).min(1.0)
+        } else {
+            1.0
+        };
+        let angle = cfg.sit.angle_rad + s * (cfg.stand.angle_rad - cfg.sit.angle_rad);
+        let vel = if s < 1.0 {
+            (cfg.stand.angle_rad - cfg.sit.angle_rad) / cfg.stand.duration_s
+        } else {
+            0.0
+        };
+        for l in &cfg.legs {
+            let m = Message::SetInputPos {
+                input_pos_turns: leg_rad_to_motor_turns(angle, l.direction, cfg.motor.gear_ratio)
+                    as f32,
+                vel_ff_turns_s: leg_rad_to_motor_turns(vel, l.direction, cfg.motor.gear_ratio)
+                    as f32,
+                torque_ff_nm: 0.0,
+            };
+            host.send(codec::encode(l.node_id, &m));
+        }
+        robot.step(host_dt);
+        feedback.clear();
+        host.drain_into(&mut feedback);
+        std::hint::black_box(&feedback);
+    }
+    let wall = started.elapsed().as_secs_f64();
+    if wall > 0.0 {
+        robot.time_s() / wall
+    } else {
+        f64::INFINITY
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::drive::codec::{AxisState, axis_error, cmd};
+
+    /// A minimal host on the bus: sends commands, collects decoded feedback.
+    struct Host {
+        port: SimPort,
+        log: Vec<(u8, Message)>,
+    }
+
+    impl Host {
+        fn new(bus: &SimBus) -> Host {
+            Host {
+                port: bus.attach(),
+                log: Vec::new(),
+            }
+        }
+        fn send(&self, node: u8, m: Message) {
+            self.port.send(codec::encode(node, &m));
+        }
+        fn collect(&mut self) {
+            let mut v = Vec::new();
+            self.port.drain_into(&mut v);
+            for f in v {
+                if let Ok(x) = codec::decode(&f) {
+                    self.log.push(x);
+                }
+            }
+        }
+        fn last_heartbeat(&self, node: u8) -> Option<(u32, u8)> {
+            self.log.iter().rev().find_map(|(n, m)| match m {
+                Message::Heartbeat {
+                    axis_error,
+                    axis_state,
+                    ..
+                } if *n == node => Some((*axis_error, *axis_state)),
+                _ => None,
+            })
+        }
+        fn count(&self, node: u8, cmd_id: u8) -> usize {
+            self.log
+                .iter()
+                .filter(|(n, m)| *n == node && m.cmd_id() == cmd_id)
+                .count()
+        }
+        fn hold(&self, robot: &SimRobot) {
+            for a in robot.axes() {
+                self.send(
+                    a.node_id(),
+                    Message::SetInputPos {
+                        input_pos_turns: a.encoder_pos_turns() as f32,
+                        vel_ff_turns_s: 0.0,
+                        torque_ff_nm: 0.0,
+                    },
+                );
+            }
+        }
+    }
+
+    fn setup(cfg: &Config) -> (SimBus, SimRobot, Host) {
+        let bus = SimBus::new();
+        let robot = SimRobot::new(cfg, &bus).unwrap();
+        let host = Host::new(&bus);
+        (bus, robot, host)
+    }
+
+    #[test]
+    fn rejects_bad_configs() {
+        let bus = SimBus::new();
+        let mut c = Config::default();
+        c.legs.pop();
+        assert_eq!(SimRobot::new(&c, &bus).err(), Some(SimError::LegCount(5)));
+        let mut c = Config::default();
+        c.sim.terrain = "moon".into();
+        assert!(matches!(SimRobot::new(&c, &bus), Err(SimError::Terrain(_))));
+        let mut c = Config::default();
+        c.legs[1].node_id = 0;
+        assert_eq!(SimRobot::new(&c, &bus).err(), Some(SimError::BadNodeId(0)));
+    }
+
+    #[test]
+    fn cyclic_feedback_rates_and_arming() {
+        let cfg = Config::default();
+        let (_bus, mut robot, mut host) = setup(&cfg);
+        robot.step(1.0);
+        host.collect();
+        for n in 0..6u8 {
+            // 10 Hz slow messages, 200 Hz fast ones, over one second.
+            assert_eq!(host.count(n, cmd::HEARTBEAT), 10, "node {n}");
+            assert_eq!(host.count(n, cmd::GET_TEMPERATURE), 10);
+            assert_eq!(host.count(n, cmd::GET_BUS_VOLTAGE_CURRENT), 10);
+            assert_eq!(host.count(n, cmd::GET_ENCODER_ESTIMATES), 200);
+            assert_eq!(host.count(n, cmd::GET_IQ), 200);
+            assert_eq!(host.count(n, cmd::GET_TORQUES), 200);
+            assert_eq!(host.count(n, cmd::GET_ERROR), 0);
+            assert_eq!(host.last_heartbeat(n), Some((0, 1)), "starts IDLE");
+        }
+        host.send(2, Message::SetAxisState { requested_state: 8 });
+        host.hold(&robot);
+        robot.step(0.2);
+        host.collect();
+        assert_eq!(host.last_heartbeat(2), Some((0, 8)));
+        assert_eq!(host.last_heartbeat(1), Some((0, 1)));
+        assert_eq!(robot.axis(2).state(), AxisState::ClosedLoopControl);
+        // Staggered: in the first 10 ms the nodes' first heartbeats are spread out, not all in
+        // one plant step.
+        let bus = SimBus::new();
+        let mut r = SimRobot::new(&cfg, &bus).unwrap();
+        let mut h = Host::new(&bus);
+        let mut first = Vec::new();
+        for k in 0..100 {
+            r.step(1e-3);
+            h.collect();
+            for n in 0..6u8 {
+                if h.count(n, cmd::HEARTBEAT) == 1 && !first.iter().any(|(m, _)| *m == n) {
+                    first.push((n, k));
+                }
+            }
+        }
+        let steps: std::collections::BTreeSet<_> = first.iter().map(|(_, k)| *k).collect();
+        assert_eq!(first.len(), 6);
+        assert_eq!(steps.len(), 6, "{first:?}");
+    }
+
+    #[test]
+    fn watchdog_estop_and_clear_errors_on_the_wire() {
+        let cfg = Config::default();
+        let (_bus, mut robot, mut host) = setup(&cfg);
+        host.send(0, Message::SetAxisState { requested_state: 8 });
+        host.send(1, Message::SetAxisState { requested_state: 8 });
+        robot.step(0.3);
+        // Only axis 1 gets inputs from now on.
+        for _ in 0..50 {
+            host.send(
+                1,
+                Message::SetInputPos {
+                    input_pos_turns: robot.axis(1).encoder_pos_turns() as f32,
+                    vel_ff_turns_s: 0.0,
+                    torque_ff_nm: 0.0,
+                },
+            );
+            robot.step(0.01);
+        }
+        host.collect();
+        assert_eq!(robot.axis(0).state(), AxisState::Idle);
+        assert_eq!(robot.axis(1).state(), AxisState::ClosedLoopControl);
+        let wd = axis_error::WATCHDOG_TIMER_EXPIRED;
+        assert_eq!(host.last_heartbeat(0), Some((wd, 1)));
+        assert!(host.log.iter().any(|(n, m)| *n == 0
+            && *m
+                == Message::GetError {
+                    active_errors: wd,
+                    disarm_reason: wd
+                }));
+        assert_eq!(host.count(0, cmd::GET_ERROR), 1, "reported once, on change");
+        host.send(1, Message::Estop);
+        robot.step(0.2);
+        host.collect();
+        assert_eq!(
+            host.last_heartbeat(1),
+            Some((axis_error::ESTOP_REQUESTED, 1))
+        );
+        host.send(0, Message::ClearErrors { identify: 0 });
+        host.send(1, Message::ClearErrors { identify: 0 });
+        robot.step(0.2);
+        host.collect();
+        assert_eq!(host.last_heartbeat(0), Some((0, 1)));
+        assert_eq!(host.last_heartbeat(1), Some((0, 1)));
+        assert_eq!(robot.axis(1).active_errors(), 0);
+    }
+
+    #[test]
+    fn offline_axis_is_silent_and_deaf() {
+        let cfg = Config::default();
+        let (_bus, mut robot, mut host) = setup(&cfg);
+        robot.faults().set_offline(4, true);
+        host.send(4, Message::SetAxisState { requested_state: 8 });
+        robot.step(1.0);
+        host.collect();
+        assert_eq!(host.log.iter().filter(|(n, _)| *n == 4).count(), 0);
+        assert_eq!(host.count(3, cmd::HEARTBEAT), 10);
+        assert_eq!(robot.axis(4).state(), AxisState::Idle);
+        assert_eq!(robot.stats().rx_offline, 1);
+        robot.faults().set_offline(4, false);
+        robot.step(0.5);
+        host.collect();
+        assert_eq!(host.count(4, cmd::HEARTBEAT), 5);
+    }
+
+    #[test]
+    fn frame_drop_fraction_is_close_to_requested() {
+        let cfg = Config::default();
+        let (_bus, mut robot, mut host) = setup(&cfg);
+        robot.faults().set_drop_fraction(0.25);
+        for _ in 0..40 {
+            robot.step(0.1);
+            host.collect();
+        }
+        assert_eq!(host.port.overflow_drops(), 0);
+        let s = robot.stats();
+        let offered = s.tx_frames + s.tx_dropped;
+        // 6 nodes × (3·200 + 3·10) frames/s × 4 s.
+        assert_eq!(offered, 6 * 630 * 4);
+        let frac = s.tx_dropped as f64 / offered as f64;
+        // σ = sqrt(0.25·0.75/15120) ≈ 0.0035; allow ~5σ.
+        assert!((frac - 0.25).abs() < 0.018, "{frac}");
+        assert_eq!(host.log.len() as u64, s.tx_frames);
+        // Incoming frames are dropped too.
+        for _ in 0..1000 {
+            host.send(
+                0,
+                Message::SetInputTorque {
+                    input_torque_nm: 0.0,
+                },
+            );
+        }
+        robot.step(0.001);
+        let s = robot.stats();
+        let f = s.rx_dropped as f64 / 1000.0;
+        assert!((f - 0.25).abs() < 0.07, "{f}");
+    }
+
+    #[test]
+    fn malformed_and_foreign_frames_are_counted_not_fatal() {
+        let cfg = Config::default();
+        let (_bus, mut robot, host) = setup(&cfg);
+        let bad_len = CanFrame::from_raw(codec::can_id(0, cmd::SET_INPUT_POS), &[1, 2]).unwrap();
+        let unknown = CanFrame::from_raw(codec::can_id(0, 0x1F), &[]).unwrap();
+        let other = codec::encode(40, &Message::Estop);
+        let nan = codec::encode(
+            1,
+            &Message::SetLimits {
+                velocity_limit_turns_s: f32::NAN,
+                current_limit_a: 1.0,
+            },
+        );
+        for f in [bad_len, unknown, other, nan] {
+            host.port.send(f);
+        }
+        robot.step(0.01);
+        let s = robot.stats();
+        assert_eq!(s.rx_frames, 4);
+        assert_eq!(s.rx_malformed, 2);
+        assert_eq!(s.rx_other_node, 1);
+        assert_eq!(s.rx_rejected, 1);
+        assert_eq!(robot.axis(1).settings().vel_limit_turns_s, 2.0);
+    }
+
+    #[test]
+    fn reboot_is_silent_then_back_to_defaults() {
+        let cfg = Config::default();
+        let (_bus, mut robot, mut host) = setup(&cfg);
+        host.send(
+            5,
+            Message::SetLimits {
+                velocity_limit_turns_s: 50.0,
+                current_limit_a: 8.0,
+            },
+        );
+        host.send(5, Message::Reboot { action: 0 });
+        robot.step(0.4);
+        host.collect();
+        assert_eq!(host.log.iter().filter(|(n, _)| *n == 5).count(), 0);
+        robot.step(0.6);
+        host.collect();
+        assert!(host.count(5, cmd::HEARTBEAT) >= 4);
+        assert_eq!(robot.axis(5).settings().vel_limit_turns_s, 2.0);
+    }
+
+    #[test]
+    fn iq_bias_and_spike_show_in_feedback() {
+        let mut cfg = Config::default();
+        cfg.sim.iq_noise_a = 0.0;
+        let (_bus, mut robot, mut host) = setup(&cfg);
+        robot.faults().set_iq_bias(0, 0.5);
+        robot.faults().spike_iq(1, 3.0, 0.05);
+        robot.step(0.02);
+        host.collect();
+        let iq_of = |h: &Host, node: u8| {
+            h.log.iter().rev().find_map(|(n, m)| match m {
+                Message::Iq { measured_a, .. } if *n == node => Some(*measured_a),
+                _ => None,
+            })
+        };
+        assert_eq!(iq_of(&host, 0), Some(0.5));
+        assert_eq!(iq_of(&host, 1), Some(3.0));
+        assert_eq!(
+            robot.axis(1).iq_a(),
+            0.0,
+            "a measurement fault, not a real current"
+        );
+        robot.step(0.1);
+        host.log.clear();
+        host.collect();
+        assert_eq!(iq_of(&host, 1), Some(0.0));
+    }
+
+    /// Stand up like a host would (configure, arm, ramp, hold) and return the robot.
+    fn stand(cfg: &Config, robot: &mut SimRobot, host: &mut Host, seconds: f64) {
+        let d = &cfg.drive;
+        for l in &cfg.legs {
+            host.send(
+                l.node_id,
+                Message::SetLimits {
+                    velocity_limit_turns_s: d.vel_limit_turns_s as f32,
+                    current_limit_a: d.current_limit_a as f32,
+                },
+            );
+            host.send(
+                l.node_id,
+                Message::SetVelGains {
+                    vel_gain: d.vel_gain as f32,
+                    vel_integrator_gain: d.vel_integrator_gain as f32,
+                },
+            );
+            host.send(l.node_id, Message::SetAxisState { requested_state: 8 });
+        }
+        let n = (seconds * 200.0) as usize;
+        for k in 0..n {
+            let s = (k as f64 / 200.0 / cfg.stand.duration_s).min(1.0);
+            let angle = cfg.sit.angle_rad + s * (cfg.stand.angle_rad - cfg.sit.angle_rad);
+            for l in &cfg.legs {
+                host.send(
+                    l.node_id,
+                    Message::SetInputPos {
+                        input_pos_turns: leg_rad_to_motor_turns(
+                            angle,
+                            l.direction,
+                            cfg.motor.gear_ratio,
+                        ) as f32,
+                        vel_ff_turns_s: 0.0,
+                        torque_ff_nm: 0.0,
+                    },
+                );
+            }
+            robot.step(0.005);
+            host.collect();
+        }
+    }
+
+    #[test]
+    fn stands_up_and_copper_loss_is_sum_iq_squared_r() {
+        // The default plant rate and the cheaper one the benchmark also reports.
+        for (rate, sub) in [(1000.0, 4), (500.0, 8)] {
+            let mut cfg = Config::default();
+            cfg.sim.plant_rate_hz = rate;
+            cfg.sim.drive_substeps = sub;
+            stand_and_check_copper_loss(&cfg);
+        }
+    }
+
+    fn stand_and_check_copper_loss(cfg: &Config) {
+        let cfg = cfg.clone();
+        let (_bus, mut robot, mut host) = setup(&cfg);
+        stand(&cfg, &mut robot, &mut host, cfg.stand.duration_s + 2.0);
+        for a in robot.axes() {
+            assert_eq!(a.state(), AxisState::ClosedLoopControl, "leg {}", a.leg());
+            // The leg sits where the encoder's wrong zero puts it: θ = target − homing error.
+            let expect = cfg.stand.angle_rad - a.homing_error_rad();
+            assert!(
+                (a.true_angle_rad() - expect).abs() < 0.01,
+                "leg {}: {} vs {}",
+                a.leg(),
+                a.true_angle_rad(),
+                expect
+            );
+        }
+        let st = robot.plant().state();
+        assert!(st.body_up && st.converged, "{st:?}");
+        // The motors carry the legs' loads: Σ|τ| clearly non-zero, and the motor torque
+        // balances the ground's.
+        for (a, l) in robot.axes().iter().zip(robot.hip_loads()) {
+            assert!((a.leg_torque_nm() + l.torque_nm).abs() < 0.05 + 0.02 * l.torque_nm.abs());
+        }
+        // Copper loss: one more plant step at steady state, then compare with Σ Iq²R.
+        robot.step(robot.plant_dt_s());
+        let sum: f64 = robot.axes().iter().map(|a| a.iq_a().powi(2) * 3.38).sum();
+        let cl = robot.copper_loss_w();
+        assert!(sum > 0.01, "{sum}");
+        assert!((cl - sum).abs() < 1e-3 * sum, "{cl} vs {sum}");
+        // Bus current: electrical power (copper + mechanical ≈ 0 at rest) + overhead, over V.
+        let i_bus = robot.bus_current_a();
+        let expect = (cl + 6.0 * super::super::motor::DRIVE_OVERHEAD_W) / 24.0;
+        assert!(
+            (i_bus - expect).abs() < 0.01 * expect,
+            "{i_bus} vs {expect}"
+        );
+    }
+
+    #[test]
+    fn injected_errors_heat_and_pushes_take_effect() {
+        let cfg = Config::default();
+        let (_bus, mut robot, mut host) = setup(&cfg);
+        stand(&cfg, &mut robot, &mut host, cfg.stand.duration_s + 1.0);
+        let before = robot.plant().state().body_position_m;
+        robot.faults().raise_axis_error(0, axis_error::DRV_FAULT);
+        robot.faults().heat_motor(1, 150.0);
+        // 120 N sideways for 0.3 s: more than μ·m·g = 0.8·9·9.81 ≈ 71 N, so the toes slide.
+        robot
+            .faults()
+            .push_body(nalgebra::Vector3::new(0.0, 120.0, 0.0), 0.3);
+        stand(&cfg, &mut robot, &mut host, 0.5);
+        assert_eq!(robot.axis(0).state(), AxisState::Idle);
+        assert_eq!(host.last_heartbeat(0), Some((axis_error::DRV_FAULT, 1)));
+        assert_eq!(robot.axis(1).state(), AxisState::Idle);
+        assert_ne!(
+            robot.axis(1).active_errors() & axis_error::MOTOR_OVER_TEMP,
+            0
+        );
+        let after = robot.plant().state().body_position_m;
+        assert!(
+            (after.y - before.y).abs() > 0.005,
+            "pushed body moved {} m",
+            after.y - before.y
+        );
+        // Friction reaches the plant too: nearly frictionless ground lets a small push slide.
+        robot.faults().set_friction(0.05);
+        let before = robot.plant().state().body_position_m;
+        robot
+            .faults()
+            .push_body(nalgebra::Vector3::new(30.0, 0.0, 0.0), 0.3);
+        stand(&cfg, &mut robot, &mut host, 0.5);
+        let after = robot.plant().state().body_position_m;
+        assert!((after.x - before.x).abs() > 0.005, "{}", after.x - before.x);
+    }
+
+    #[test]
+    fn same_seed_same_frames_same_states() {
+        let cfg = Config::default();
+        let run = || {
+            let (_bus, mut robot, mut host) = setup(&cfg);
+            stand(&cfg, &mut robot, &mut host, 2.0);
+            robot.faults().set_drop_fraction(0.1);
+            robot.faults().spike_iq(2, 1.0, 0.1);
+            stand(&cfg, &mut robot, &mut host, 0.5);
+            let frames: Vec<(u8, Message)> = host.log.clone();
+            let states: Vec<(u64, u64, u64)> = robot
+                .axes()
+                .iter()
+                .map(|a| {
+                    (
+                        a.true_angle_rad().to_bits(),
+                        a.iq_a().to_bits(),
+                        a.winding_temp_c().to_bits(),
+                    )
+                })
+                .collect();
+            (frames, states, robot.stats().clone())
+        };
+        let (f1, s1, st1) = run();
+        let (f2, s2, st2) = run();
+        assert!(f1.len() > 5_000, "{}", f1.len());
+        assert_eq!(f1.len(), f2.len());
+        // Bitwise: compare the re-encoded frames, not f32 PartialEq.
+        for (a, b) in f1.iter().zip(&f2) {
+            assert_eq!(codec::encode(a.0, &a.1), codec::encode(b.0, &b.1));
+        }
+        assert_eq!(s1, s2);
+        assert_eq!(st1, st2);
+        // A different seed gives a different trace (the seed is really used).
+        let mut other = cfg.clone();
+        other.sim.seed = 2;
+        let (_bus, mut robot, mut host) = setup(&other);
+        stand(&other, &mut robot, &mut host, 2.0);
+        assert_ne!(robot.axis(0).true_angle_rad().to_bits(), s1[0].0);
+    }
+
+    /// Where the lockstep time goes: the whole robot (drives, bus, codec, plant) standing up and
+    /// holding, vs the plant alone replaying the same leg-angle trajectory on a fresh plant.
+    #[test]
+    #[ignore = "benchmark: run with --release -- --ignored --nocapture"]
+    fn bench_sim_breakdown() {
+        let cfg = Config::default();
+        let (_bus, mut robot, mut host) = setup(&cfg);
+        let dt = robot.plant_dt_s();
+        let per_host = (0.005 / dt).round() as usize;
+        let cycles = 1000; // 5 s
+        let mut trajectory = Vec::with_capacity(cycles * per_host);
+        let mut whole = std::time::Duration::ZERO;
+        stand(&cfg, &mut robot, &mut host, 0.005); // configure + arm
+        for k in 0..cycles {
+            let s = (k as f64 * 0.005 / cfg.stand.duration_s).min(1.0);
+            let angle = cfg.sit.angle_rad + s * (cfg.stand.angle_rad - cfg.sit.angle_rad);
+            for l in &cfg.legs {
+                host.send(
+                    l.node_id,
+                    Message::SetInputPos {
+                        input_pos_turns: leg_rad_to_motor_turns(
+                            angle,
+                            l.direction,
+                            cfg.motor.gear_ratio,
+                        ) as f32,
+                        vel_ff_turns_s: 0.0,
+                        torque_ff_nm: 0.0,
+                    },
+                );
+            }
+            for _ in 0..per_host {
+                let t = Instant::now();
+                robot.step(dt);
+                whole += t.elapsed();
+                trajectory.push(std::array::from_fn::<f64, LEG_COUNT, _>(|i| {
+                    robot.axis(i).true_angle_rad()
+                }));
+            }
+            host.port.drain_into(&mut Vec::new());
+        }
+        let spec = TerrainSpec::parse(&cfg.sim.terrain).unwrap();
+        let mut plant = Plant::new(&cfg, Terrain::new(&spec, &cfg.sim));
+        let t = Instant::now();
+        for a in &trajectory {
+            std::hint::black_box(plant.step(a, dt));
+        }
+        let plant_us = t.elapsed().as_secs_f64() / trajectory.len() as f64 * 1e6;
+        let whole_us = whole.as_secs_f64() / trajectory.len() as f64 * 1e6;
+        eprintln!(
+            "per plant step: whole robot {whole_us:.2} µs, plant alone {plant_us:.2} µs, \
+             drives+bus+codec {:.2} µs; {:.0}× real time at {} Hz",
+            whole_us - plant_us,
+            1e6 / whole_us * dt,
+            cfg.sim.plant_rate_hz
+        );
+    }
+
+    #[test]
+    #[ignore = "benchmark: run with --release -- --ignored --nocapture"]
+    fn bench_sim_speed() {
+        for (rate, sub) in [(1000.0, 4), (500.0, 8)] {
+            let mut cfg = Config::default();
+            cfg.sim.plant_rate_hz = rate;
+            cfg.sim.drive_substeps = sub;
+            let mut xs: Vec<f64> = (0..5).map(|_| bench_sim(&cfg, 10.0)).collect();
+            xs.sort_by(f64::total_cmp);
+            eprintln!(
+                "bench_sim plant {rate} Hz × {sub} drive sub-steps: median {:.0}× real time \
+                 (min {:.0}×, max {:.0}×)",
+                xs[2], xs[0], xs[4]
+            );
+            assert!(xs[2] > 0.0);
+        }
+    }
+}

@@ -1,0 +1,337 @@
+//! `hexd sim-drive`: the simulated robot's CAN bus served over the socketcand protocol.
+//!
+//! Any socketcand client — a second hexd with `can.interface = "socketcand://HOST:PORT/can0"`,
+//! python-can's `socketcand` interface, … — reaches the simulated drives as if they were on a
+//! real bus behind a real socketcand: every frame the drives send goes to every client in raw
+//! mode, and every frame a client sends goes onto the simulated bus *and* to the other clients
+//! (a real bus shows each node's frames to all others, but not back to the sender).
+//!
+//! One owner per socket: each client connection is one task; the simulated bus is read by one
+//! thread that fans frames out through a broadcast channel (a slow client loses frames — counted
+//! and logged — instead of slowing the bus or the other clients).
+//!
+//! Protocol subset (see `drive::socketcand`): `< hi >` greeting; `< open can0 >` → `< ok >`
+//! (other channel names → `< error … >`); `< rawmode >` → `< ok >`; `< send … >`; `< echo >` →
+//! `< echo >`. Other socketcand commands (BCM, control and ISO-TP modes) get `< error … >`.
+
+use crate::config::Config;
+use crate::drive::CanFrame;
+use crate::drive::error::DriveError;
+use crate::drive::socketcand::{ClientMsg, ElementSplitter, format_frame, parse_client};
+use crate::sim::bus::{SimBus, SimPort};
+use crate::sim::realtime::RealtimeSim;
+use crate::sim::robot::SimRobot;
+use std::future::Future;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::net::{TcpListener, TcpStream};
+use tokio::sync::{broadcast, watch};
+use tokio::task::JoinSet;
+
+/// The one CAN channel the simulated robot has.
+pub const CHANNEL: &str = "can0";
+/// Clients served at once; more are told so and closed.
+pub const MAX_CLIENTS: usize = 32;
+/// Frames buffered per client before the oldest are dropped (≈ 1 s of the default traffic).
+const FANOUT_CAPACITY: usize = 8192;
+/// Pause after the raw-mode `< ok >` before frames flow. python-can reads the `< ok >` with a
+/// single `recv` and compares it exactly, so a frame must not share its TCP segment.
+const RAWMODE_SETTLE: Duration = Duration::from_millis(50);
+/// How long shutdown waits for client tasks to close their sockets.
+const CLOSE_TIMEOUT: Duration = Duration::from_secs(2);
+
+/// A frame on the bus and who put it there (0 = the simulated drives, else a client id).
+#[derive(Debug, Clone, Copy)]
+struct BusFrame {
+    origin: u64,
+    frame: CanFrame,
+    since_epoch: Duration,
+}
+
+fn now_since_epoch() -> Duration {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .unwrap_or_default()
+}
+
+/// Counters of a running server (for logs and tests).
+#[derive(Debug, Default)]
+pub struct ServerStats {
+    pub clients_accepted: AtomicU64,
+    pub frames_to_clients: AtomicU64,
+    pub frames_from_clients: AtomicU64,
+    /// Malformed or unsupported client elements.
+    pub client_errors: AtomicU64,
+    /// Frames a slow client missed.
+    pub lagged_frames: AtomicU64,
+}
+
+/// Run the simulated robot of `cfg` in real time and serve its bus on `listener` until
+/// `shutdown` completes; then close every client and stop the simulation.
+pub async fn serve(
+    cfg: Config,
+    listener: TcpListener,
+    shutdown: impl Future<Output = ()>,
+) -> Result<(), DriveError> {
+    let bus = SimBus::new();
+    let robot = SimRobot::new(&cfg, &bus).map_err(|e| DriveError::Sim(e.to_string()))?;
+    let sim = RealtimeSim::spawn(robot);
+    if !sim.is_running() {
+        return Err(DriveError::Sim("cannot start the simulation thread".into()));
+    }
+    tracing::info!(
+        "sim-drive: {} on terrain {}, socketcand on {}",
+        cfg.robot.name,
+        cfg.sim.terrain,
+        listener
+            .local_addr()
+            .map(|a| a.to_string())
+            .unwrap_or_default()
+    );
+    let result = serve_bus(&bus, listener, shutdown, Arc::new(ServerStats::default())).await;
+    // Joining the simulation thread takes at most one simulated step.
+    let _ = tokio::task::spawn_blocking(move || sim.stop()).await;
+    result
+}
+
+/// Serve an existing simulated bus (whoever runs the robot on it) until `shutdown`.
+pub async fn serve_bus(
+    bus: &SimBus,
+    listener: TcpListener,
+    shutdown: impl Future<Output = ()>,
+    stats: Arc<ServerStats>,
+) -> Result<(), DriveError> {
+    let port = Arc::new(bus.attach());
+    let (fanout, _) = broadcast::channel::<BusFrame>(FANOUT_CAPACITY);
+    let stop_pump = Arc::new(AtomicBool::new(false));
+    let pump = {
+        let (port, fanout, stop) = (port.clone(), fanout.clone(), stop_pump.clone());
+        std::thread::Builder::new()
+            .name("sim-drive-pump".into())
+            .spawn(move || pump_bus(&port, &fanout, &stop))
+            .map_err(|e| DriveError::Io(format!("cannot start the bus pump: {e}")))?
+    };
+    let (stop_tx, stop_rx) = watch::channel(false);
+    let mut clients = JoinSet::new();
+    let mut next_id = 1u64;
+    tokio::pin!(shutdown);
+    let result = loop {
+        tokio::select! {
+            _ = &mut shutdown => break Ok(()),
+            accepted = listener.accept() => match accepted {
+                Ok((stream, peer)) => {
+                    // Reap finished client tasks so the count is current.
+                    while clients.try_join_next().is_some() {}
+                    let id = next_id;
+                    next_id += 1;
+                    stats.clients_accepted.fetch_add(1, Ordering::Relaxed);
+                    if clients.len() >= MAX_CLIENTS {
+                        tracing::warn!("sim-drive: refusing {peer}: {MAX_CLIENTS} clients already");
+                        clients.spawn(refuse(stream));
+                        continue;
+                    }
+                    tracing::info!("sim-drive: client {id} connected from {peer}");
+                    clients.spawn(client(
+                        stream,
+                        id,
+                        port.clone(),
+                        fanout.clone(),
+                        stop_rx.clone(),
+                        stats.clone(),
+                    ));
+                }
+                Err(e) => {
+                    // EMFILE and friends: log, breathe, keep serving the connected clients.
+                    tracing::warn!("sim-drive: accept failed: {e}");
+                    tokio::time::sleep(Duration::from_millis(50)).await;
+                }
+            },
+        }
+    };
+    let _ = stop_tx.send(true);
+    drop(listener);
+    let _ = tokio::time::timeout(CLOSE_TIMEOUT, async {
+        while clients.join_next().await.is_some() {}
+    })
+    .await;
+    clients.abort_all();
+    stop_pump.store(true, Ordering::SeqCst);
+    let _ = tokio::task::spawn_blocking(move || pump.join()).await;
+    result
+}
+
+/// Move every frame the simulated drives put on the bus into the fan-out, stamped with the
+/// wall clock. A blocking thread: `SimPort` waits on a condvar, not on an async waker.
+fn pump_bus(port: &SimPort, fanout: &broadcast::Sender<BusFrame>, stop: &AtomicBool) {
+    let mut batch = Vec::with_capacity(64);
+    while !stop.load(Ordering::SeqCst) {
+        let Some(first) = port.recv_timeout(Duration::from_millis(20)) else {
+            continue;
+        };
+        batch.clear();
+        batch.push(first);
+        port.drain_into(&mut batch);
+        let t = now_since_epoch();
+        for &frame in &batch {
+            // No receiver (no client in raw mode) is fine: the frame is just not watched.
+            let _ = fanout.send(BusFrame {
+                origin: 0,
+                frame,
+                since_epoch: t,
+            });
+        }
+    }
+}
+
+async fn refuse(mut stream: TcpStream) {
+    let _ = stream.write_all(b"< error too many clients >").await;
+    let _ = stream.shutdown().await;
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Mode {
+    /// Connected, no bus opened yet.
+    NoBus,
+    /// `open` done.
+    Bus,
+    /// `rawmode` done: frames flow to the client.
+    Raw,
+}
+
+/// One client connection, until it closes, fails, or the server shuts down.
+async fn client(
+    stream: TcpStream,
+    id: u64,
+    port: Arc<SimPort>,
+    fanout: broadcast::Sender<BusFrame>,
+    mut stop: watch::Receiver<bool>,
+    stats: Arc<ServerStats>,
+) {
+    let _ = stream.set_nodelay(true);
+    let (mut rd, mut wr) = stream.into_split();
+    if wr.write_all(b"< hi >").await.is_err() {
+        return;
+    }
+    let mut mode = Mode::NoBus;
+    let mut splitter = ElementSplitter::new();
+    let mut frames: Option<broadcast::Receiver<BusFrame>> = None;
+    let mut buf = [0u8; 4096];
+    let mut out = String::with_capacity(4096);
+    let reason: String = loop {
+        tokio::select! {
+            _ = stop.changed() => break "server shutting down".into(),
+            n = rd.read(&mut buf) => {
+                let n = match n {
+                    Ok(0) => break "client closed".into(),
+                    Ok(n) => n,
+                    Err(e) => break format!("read failed: {e}"),
+                };
+                splitter.push(&buf[..n]);
+                out.clear();
+                let mut enter_raw = false;
+                while let Some(el) = splitter.next_element() {
+                    let msg = el.and_then(|e| parse_client(&e));
+                    match (msg, mode) {
+                        (Ok(ClientMsg::Echo), _) => out.push_str("< echo >"),
+                        (Ok(ClientMsg::Open(ch)), Mode::NoBus) if ch == CHANNEL => {
+                            mode = Mode::Bus;
+                            out.push_str("< ok >");
+                        }
+                        (Ok(ClientMsg::Open(ch)), Mode::NoBus) => {
+                            stats.client_errors.fetch_add(1, Ordering::Relaxed);
+                            out.push_str(&format!(
+                                "< error no such CAN interface {ch}: this server has {CHANNEL} >"
+                            ));
+                        }
+                        (Ok(ClientMsg::Open(_)), _) => {
+                            stats.client_errors.fetch_add(1, Ordering::Relaxed);
+                            out.push_str("< error a bus is already open >");
+                        }
+                        (Ok(ClientMsg::RawMode), Mode::Bus) => {
+                            mode = Mode::Raw;
+                            enter_raw = true;
+                            out.push_str("< ok >");
+                        }
+                        (Ok(ClientMsg::RawMode), Mode::Raw) => out.push_str("< ok >"),
+                        (Ok(ClientMsg::Send(frame)), Mode::Bus | Mode::Raw) => {
+                            stats.frames_from_clients.fetch_add(1, Ordering::Relaxed);
+                            port.send(frame);
+                            let _ = fanout.send(BusFrame {
+                                origin: id,
+                                frame,
+                                since_epoch: now_since_epoch(),
+                            });
+                        }
+                        (Ok(ClientMsg::RawMode | ClientMsg::Send(_)), Mode::NoBus) => {
+                            stats.client_errors.fetch_add(1, Ordering::Relaxed);
+                            out.push_str("< error open a bus first >");
+                        }
+                        (Ok(ClientMsg::Unsupported(cmd)), _) => {
+                            stats.client_errors.fetch_add(1, Ordering::Relaxed);
+                            out.push_str(&format!("< error {cmd} is not supported by hexd sim-drive >"));
+                        }
+                        (Err(e), _) => {
+                            stats.client_errors.fetch_add(1, Ordering::Relaxed);
+                            tracing::debug!("sim-drive: client {id}: {e}");
+                            out.push_str("< error could not parse command >");
+                        }
+                    }
+                }
+                if !out.is_empty() && wr.write_all(out.as_bytes()).await.is_err() {
+                    break "write failed".into();
+                }
+                if enter_raw {
+                    tokio::time::sleep(RAWMODE_SETTLE).await;
+                    frames = Some(fanout.subscribe());
+                }
+            }
+            got = recv_frame(&mut frames), if frames.is_some() => {
+                out.clear();
+                let mut pending = Some(got);
+                while let Some(got) = pending.take() {
+                    match got {
+                        Ok(bf) => {
+                            if bf.origin != id {
+                                out.push_str(&format_frame(&bf.frame, bf.since_epoch));
+                                stats.frames_to_clients.fetch_add(1, Ordering::Relaxed);
+                            }
+                        }
+                        Err(broadcast::error::RecvError::Lagged(n)) => {
+                            stats.lagged_frames.fetch_add(n, Ordering::Relaxed);
+                            tracing::warn!("sim-drive: client {id} too slow, {n} frames dropped");
+                        }
+                        Err(broadcast::error::RecvError::Closed) => break,
+                    }
+                    // Batch whatever else is already waiting into the same write.
+                    if out.len() < 16 * 1024
+                        && let Some(rx) = frames.as_mut()
+                    {
+                        match rx.try_recv() {
+                            Ok(bf) => pending = Some(Ok(bf)),
+                            Err(broadcast::error::TryRecvError::Lagged(n)) => {
+                                pending = Some(Err(broadcast::error::RecvError::Lagged(n)))
+                            }
+                            Err(_) => {}
+                        }
+                    }
+                }
+                if !out.is_empty() && wr.write_all(out.as_bytes()).await.is_err() {
+                    break "write failed".into();
+                }
+            }
+        }
+    };
+    let _ = wr.shutdown().await;
+    tracing::info!("sim-drive: client {id} gone ({reason})");
+}
+
+async fn recv_frame(
+    rx: &mut Option<broadcast::Receiver<BusFrame>>,
+) -> Result<BusFrame, broadcast::error::RecvError> {
+    match rx {
+        Some(rx) => rx.recv().await,
+        None => std::future::pending().await,
+    }
+}

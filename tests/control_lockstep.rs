@@ -1,0 +1,371 @@
+//! Control loop in lockstep with the simulated drives and plant, through the real MotorBus and
+//! CANSimple codec: supervisor states, transitions, pause/resume and the failsafes.
+//! Every wait is bounded in simulated time.
+
+use hexd::behavior::BehaviorKind::{self, *};
+use hexd::config::Config;
+use hexd::control::api::{Command, CommandSource, RefusalKind, Severity, SystemState};
+use hexd::control::lockstep::LockstepRig;
+use hexd::drive::codec::AxisState;
+
+fn standing(cfg: &Config) -> LockstepRig {
+    let mut rig = LockstepRig::standby(cfg).expect("standby");
+    rig.command(Command::Arm(true)).expect("arm");
+    rig.command(Command::SetBehavior(Stand)).expect("stand");
+    rig.run_for(cfg.stand.duration_s + 1.0);
+    assert_eq!(
+        rig.snapshot().state,
+        SystemState::Active,
+        "{:?}",
+        rig.snapshot().faults
+    );
+    assert!(rig.sim().plant().state().body_up, "body up after the stand");
+    rig
+}
+
+fn walking(cfg: &Config, kind: BehaviorKind) -> LockstepRig {
+    let mut rig = standing(cfg);
+    rig.command(Command::SetBehavior(kind)).expect("walk");
+    rig.command(Command::Walk {
+        speed: 1.0,
+        turn: 0.0,
+    })
+    .expect("speed");
+    rig.run_for(4.0);
+    rig
+}
+
+fn has_event(rig: &LockstepRig, needle: &str) -> bool {
+    rig.snapshot()
+        .events
+        .iter()
+        .any(|e| e.text.contains(needle))
+}
+
+fn mean_copper_w(rig: &mut LockstepRig, seconds: f64) -> f64 {
+    let e0 = rig.snapshot().power.copper_energy_j;
+    rig.run_for(seconds);
+    (rig.snapshot().power.copper_energy_j - e0) / seconds
+}
+
+#[test]
+fn start_standby_arm_sit_stand_reactive_stand() {
+    let cfg = Config::default();
+    let mut rig = LockstepRig::new(&cfg).unwrap();
+    rig.step();
+    assert_eq!(rig.snapshot().state, SystemState::Starting);
+    // Too early: temporarily rejected with a reason.
+    let e = rig.command(Command::Arm(true)).unwrap_err();
+    assert_eq!(e.kind, RefusalKind::TemporarilyRejected, "{e:?}");
+    assert!(rig.run_until(|r| r.snapshot().state == SystemState::Standby, 2.0));
+    let s = rig.snapshot();
+    assert!(
+        s.legs.iter().all(|l| l.online),
+        "all axes online in standby"
+    );
+    assert!(!s.armed);
+
+    // Disarmed: sit → stand needs arming.
+    let e = rig.command(Command::SetBehavior(Stand)).unwrap_err();
+    assert_eq!(e.kind, RefusalKind::Denied);
+    assert!(e.reason.contains("arm"), "{}", e.reason);
+
+    rig.command(Command::Arm(true)).unwrap();
+    rig.run_for(0.2);
+    assert!(
+        (0..6).all(|k| rig.sim().axis(k).state() == AxisState::ClosedLoopControl),
+        "armed axes in closed loop"
+    );
+    // Sit → walk is refused, with the reason.
+    let e = rig.command(Command::SetBehavior(Walk)).unwrap_err();
+    assert_eq!(e.kind, RefusalKind::Denied);
+    assert!(e.reason.contains("stand first"), "{}", e.reason);
+    assert!(
+        rig.sim().plant().state().belly_force_n > 0.0,
+        "still sitting"
+    );
+
+    rig.command(Command::SetBehavior(Stand)).unwrap();
+    rig.run_for(cfg.stand.duration_s + 2.0);
+    assert!(rig.sim().plant().state().body_up);
+    let stand_w = mean_copper_w(&mut rig, 1.0);
+
+    rig.command(Command::SetBehavior(ReactiveStand)).unwrap();
+    rig.run_for(8.0);
+    let reactive_w = mean_copper_w(&mut rig, 1.0);
+    let s = rig.snapshot();
+    assert_eq!(s.behavior, ReactiveStand);
+    assert!(rig.sim().plant().state().body_up);
+    let limit = cfg.robot.joint_limit_rad + 1e-6;
+    assert!(s.legs.iter().all(|l| l.target_angle_rad.abs() <= limit));
+    println!("flat: stand {stand_w:.3} W, reactive stand {reactive_w:.3} W");
+    assert!(
+        reactive_w <= stand_w.max(0.2),
+        "reactive {reactive_w} W vs stand {stand_w} W"
+    );
+    // Idempotent: the same behavior again is accepted and changes nothing.
+    let n = s.events.last().map(|e| e.id);
+    rig.command(Command::SetBehavior(ReactiveStand)).unwrap();
+    assert_eq!(rig.snapshot().events.last().map(|e| e.id), n);
+    // Back down.
+    rig.command(Command::SetBehavior(Sit)).unwrap();
+    rig.run_for(cfg.sit.duration_s + 1.0);
+    assert!(rig.sim().plant().state().belly_force_n > 0.0, "sat down");
+    rig.command(Command::Arm(false)).unwrap();
+    rig.run_for(0.2);
+    assert_eq!(rig.snapshot().state, SystemState::Standby);
+    assert!((0..6).all(|k| rig.sim().axis(k).state() == AxisState::Idle));
+}
+
+#[test]
+fn reactive_stand_on_a_steep_slope_cuts_copper_loss() {
+    let mut cfg = Config::default();
+    cfg.sim.terrain = "slope:19:0".into();
+    let mut rig = standing(&cfg);
+    rig.run_for(2.0);
+    let stand_w = mean_copper_w(&mut rig, 2.0);
+    rig.command(Command::SetBehavior(ReactiveStand)).unwrap();
+    rig.run_for(8.0);
+    let reactive_w = mean_copper_w(&mut rig, 2.0);
+    let cut = 1.0 - reactive_w / stand_w;
+    println!(
+        "slope:19:0: stand {stand_w:.2} W, reactive {reactive_w:.3} W, cut {:.1} %",
+        cut * 100.0
+    );
+    assert!(rig.sim().plant().state().body_up);
+    assert!(cut >= 0.9, "stand {stand_w} W → reactive {reactive_w} W");
+}
+
+#[test]
+fn pause_while_walking_then_resume() {
+    let cfg = Config::default();
+    for kind in [Walk, ReactiveWalk] {
+        let mut rig = walking(&cfg, kind);
+        let x0 = rig.sim().plant().state().distance_travelled_m;
+        rig.run_for(2.0);
+        let x1 = rig.sim().plant().state().distance_travelled_m;
+        assert!(x1 - x0 > 0.05, "{kind:?} walks: {x0} → {x1}");
+        assert!(
+            rig.snapshot().walk_speed > 0.5,
+            "{}",
+            rig.snapshot().walk_speed
+        );
+
+        rig.command(Command::Pause).unwrap();
+        let s = rig.snapshot();
+        assert_eq!(s.behavior, ReactiveStand);
+        assert!(s.paused);
+        assert_eq!(s.paused_behavior, Some(kind));
+        rig.run_for(5.0);
+        let x2 = rig.sim().plant().state().distance_travelled_m;
+        rig.run_for(1.0);
+        let x3 = rig.sim().plant().state().distance_travelled_m;
+        assert!(
+            (x3 - x2).abs() < 0.01,
+            "{kind:?} paused stands still: {x2} → {x3}"
+        );
+        assert!(rig.sim().plant().state().body_up);
+        let vmax = rig
+            .snapshot()
+            .legs
+            .iter()
+            .map(|l| l.velocity_rad_s.abs())
+            .fold(0.0, f64::max);
+        assert!(vmax < 0.5, "legs still while paused: {vmax}");
+
+        rig.command(Command::Resume).unwrap();
+        let s = rig.snapshot();
+        assert_eq!(s.behavior, kind);
+        assert!(!s.paused);
+        rig.run_for(4.0);
+        let x4 = rig.sim().plant().state().distance_travelled_m;
+        assert!(x4 - x3 > 0.05, "{kind:?} walks again: {x3} → {x4}");
+        let e = rig.command(Command::Resume).unwrap_err();
+        assert_eq!(e.kind, RefusalKind::Denied);
+    }
+}
+
+#[test]
+fn gcs_lost_while_walking_pauses() {
+    let cfg = Config::default();
+    let mut rig = walking(&cfg, Walk);
+    rig.command_from(Command::GcsLost, CommandSource::Mavlink)
+        .unwrap();
+    let s = rig.snapshot();
+    assert!(s.paused && s.behavior == ReactiveStand);
+    assert!(s.gcs.failsafe_active);
+    assert!(has_event(&rig, "GCS failsafe: pause-and-stand"));
+}
+
+#[test]
+fn axis_offline_faults_within_two_cycles_and_holds_the_others() {
+    let cfg = Config::default();
+    let mut rig = standing(&cfg);
+    let before: Vec<f64> = rig.snapshot().legs.iter().map(|l| l.angle_rad).collect();
+    rig.sim_mut().faults().set_offline(2, true);
+    let mut declared = None;
+    let mut faulted = None;
+    for cycle in 0..200u32 {
+        rig.step();
+        if declared.is_none() && !rig.controller().motor_bus().online()[2] {
+            declared = Some(cycle);
+        }
+        if faulted.is_none() && rig.snapshot().state == SystemState::Fault {
+            faulted = Some(cycle);
+        }
+        if declared.is_some() && faulted.is_some() {
+            break;
+        }
+    }
+    let (d, f) = (declared.expect("declared offline"), faulted.expect("fault"));
+    assert!(f >= d && f - d <= 2, "offline at cycle {d}, fault at {f}");
+    let s = rig.snapshot();
+    assert!(
+        s.faults
+            .iter()
+            .any(|t| t.contains("leg 2 (left_rear) offline")),
+        "{:?}",
+        s.faults
+    );
+    assert!(
+        s.events
+            .iter()
+            .any(|e| e.severity == Severity::Critical && e.text.contains("leg 2"))
+    );
+    // The others hold where they were.
+    rig.run_for(1.5);
+    for k in [0, 1, 3, 4, 5] {
+        assert_eq!(
+            rig.sim().axis(k).state(),
+            AxisState::ClosedLoopControl,
+            "leg {k}"
+        );
+        let now = rig.snapshot().legs[k].angle_rad;
+        assert!(
+            (now - before[k]).abs() < 0.05,
+            "leg {k} held: {} → {now}",
+            before[k]
+        );
+    }
+    // Refusals name the fault; disarm idles but the fault stays while the leg is gone.
+    let e = rig.command(Command::SetBehavior(Sit)).unwrap_err();
+    assert!(e.reason.contains("leg 2"), "{}", e.reason);
+    rig.command(Command::Arm(false)).unwrap();
+    rig.run_for(0.3);
+    assert_eq!(rig.snapshot().state, SystemState::Fault);
+    assert!(!rig.snapshot().armed);
+    // Leg back: disarm clears the fault, arming works again.
+    rig.sim_mut().faults().set_offline(2, false);
+    rig.run_for(0.5);
+    rig.command(Command::Arm(false)).unwrap();
+    assert_eq!(
+        rig.snapshot().state,
+        SystemState::Standby,
+        "{:?}",
+        rig.snapshot().faults
+    );
+    rig.run_for(0.3);
+    rig.command(Command::Arm(true)).unwrap();
+}
+
+#[test]
+fn overheating_motor_warns_derates_then_reactive_stand() {
+    let cfg = Config::default();
+    let mut rig = walking(&cfg, Walk);
+    let t0 = rig.snapshot().legs[1].winding_temp_c;
+    assert_eq!(rig.snapshot().legs[1].temp_source, "drive");
+    // Warning band: 100..120 °C.
+    rig.sim_mut().faults().heat_motor(1, 108.0 - t0);
+    assert!(rig.run_until(|r| r.snapshot().over_temp_warning, 1.0));
+    let s = rig.snapshot();
+    assert!(
+        s.warnings.iter().any(|w| w.contains("leg 1")),
+        "{:?}",
+        s.warnings
+    );
+    assert!(has_event(&rig, "derating"));
+    assert_eq!(s.behavior, Walk, "still walking, derated");
+    assert_eq!(s.state, SystemState::Active);
+    rig.run_for(0.5);
+    assert!(
+        has_event(&rig, "current limit set to"),
+        "derated current limit sent"
+    );
+    let walking_speed = rig.snapshot().walk_speed;
+    assert!(walking_speed < 1.0, "walk slowed: {walking_speed}");
+
+    // Critical: the lowest-power stance, not a fault.
+    let t1 = rig.snapshot().legs[1].winding_temp_c;
+    rig.sim_mut().faults().heat_motor(1, 121.5 - t1);
+    assert!(rig.run_until(|r| r.snapshot().behavior == ReactiveStand, 1.0));
+    assert!(has_event(&rig, "over-temperature failsafe"));
+    let e = rig.command(Command::SetBehavior(Walk)).unwrap_err();
+    assert!(e.reason.contains("temperature"), "{}", e.reason);
+    rig.run_for(5.0);
+    let s = rig.snapshot();
+    assert_eq!(s.state, SystemState::Active, "{:?}", s.faults);
+    assert!(rig.sim().plant().state().body_up);
+}
+
+#[test]
+fn estop_idles_every_axis_and_latches_until_disarm() {
+    let cfg = Config::default();
+    let mut rig = walking(&cfg, ReactiveWalk);
+    rig.command(Command::Estop).unwrap();
+    let s = rig.snapshot();
+    assert_eq!(s.state, SystemState::Fault);
+    assert!(!s.armed);
+    assert!(s.events.iter().any(|e| e.severity == Severity::Emergency));
+    rig.run_for(0.1);
+    assert!((0..6).all(|k| rig.sim().axis(k).state() == AxisState::Idle));
+    let e = rig.command(Command::Arm(true)).unwrap_err();
+    assert_eq!(e.kind, RefusalKind::Denied);
+    rig.command(Command::Arm(false)).unwrap();
+    assert_eq!(rig.snapshot().state, SystemState::Standby);
+    rig.run_for(0.5);
+    rig.command(Command::Arm(true))
+        .expect("re-arm after the estop was cleared");
+}
+
+#[test]
+fn invalid_values_and_params() {
+    let cfg = Config::default();
+    let mut rig = standing(&cfg);
+    let e = rig
+        .command(Command::Walk {
+            speed: 2.0,
+            turn: 0.0,
+        })
+        .unwrap_err();
+    assert_eq!(e.kind, RefusalKind::InvalidValue);
+    let e = rig
+        .command(Command::SetParams(vec![("RS_K_MEAN".into(), -1.0)]))
+        .unwrap_err();
+    assert_eq!(e.kind, RefusalKind::InvalidValue);
+    let p0 = rig.snapshot_arc().params.clone();
+    rig.command(Command::SetParams(vec![("RS_K_MEAN".into(), 1.0)]))
+        .unwrap();
+    let p1 = rig.snapshot_arc().params.clone();
+    assert!(!std::sync::Arc::ptr_eq(&p0, &p1));
+    assert!(p1.iter().any(|p| p.name == "RS_K_MEAN" && p.value == 1.0));
+    rig.step();
+    assert!(
+        std::sync::Arc::ptr_eq(&p1, &rig.snapshot_arc().params),
+        "params Arc reused"
+    );
+    // Disarm while standing: allowed, with a warning that the body drops.
+    rig.command(Command::Arm(false)).unwrap();
+    assert!(has_event(&rig, "drops"));
+}
+
+#[test]
+fn graceful_shutdown_sits_then_idles() {
+    let cfg = Config::default();
+    let mut rig = standing(&cfg);
+    assert!(rig.shutdown(cfg.sit.duration_s + 3.0));
+    let s = rig.snapshot();
+    assert!(!s.armed);
+    assert!(rig.sim().plant().state().belly_force_n > 0.0, "sat down");
+    rig.run_for(0.1);
+    assert!((0..6).all(|k| rig.sim().axis(k).state() == AxisState::Idle));
+}

@@ -1,0 +1,371 @@
+#!/usr/bin/env python3
+"""pymavlink as a ground station against a running `hexd serve --sim` (issue 6).
+
+Usage:
+    mavlink_interop.py --mavlink-port PORT [--host 127.0.0.1]      # the interop test
+    mavlink_interop.py --mavlink-port PORT --bench 200              # command -> ACK latency
+
+The test: wait for the heartbeat; arm; stand -> reactive stand via DO_SET_MODE (ACK ACCEPTED,
+heartbeat custom_mode following); ESC_TELEMETRY_1_TO_4/5_TO_8 carry six motor temperatures and
+SYS_STATUS a voltage; walk, DO_PAUSE_CONTINUE(0) -> reactive stand, (1) -> walking again; refused
+commands get DENIED; an unknown command id gets UNSUPPORTED; parameter list, set and a refused
+set; heartbeats stop while walking -> pause-and-stand within FS_GCS_TIMEOUT + 1 s; random garbage
+datagrams -> the server keeps answering. Every wait is bounded; any failure exits 1 with a
+message saying what was expected.
+"""
+
+import argparse
+import json
+import os
+import random
+import statistics
+import sys
+import time
+
+# MAVLink 2 parsing (hexd sends MAVLink 2 only; ESC_TELEMETRY ids are > 255).
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402
+
+mavlink = mavutil.mavlink
+HERE = os.path.dirname(os.path.abspath(__file__))
+MODE_MAP_FILE = os.path.join(HERE, "..", "..", "api", "custom_mode_map.json")
+
+SIT, STAND, REACTIVE_STAND, WALK, REACTIVE_WALK = 0, 1, 2, 3, 4
+RESULT_NAMES = {
+    v: k
+    for k, v in vars(mavlink).items()
+    if k.startswith("MAV_RESULT_") and isinstance(v, int)
+}
+
+
+class Failure(Exception):
+    pass
+
+
+def result_name(r):
+    return RESULT_NAMES.get(r, str(r))
+
+
+class Gcs:
+    def __init__(self, host, port):
+        self.m = mavutil.mavlink_connection(
+            f"udpout:{host}:{port}",
+            source_system=255,
+            source_component=190,
+            dialect="ardupilotmega",
+        )
+        self.target_system = 1
+        self.target_component = 1
+        self.heartbeats_on = True
+        self.last_hb_sent = 0.0
+        self.last_heartbeat = None  # the robot's last HEARTBEAT
+        self.texts = []
+
+    # -- plumbing
+
+    def send_heartbeat(self):
+        self.m.mav.heartbeat_send(
+            mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE
+        )
+        self.last_hb_sent = time.monotonic()
+
+    def pump(self, timeout=0.05):
+        """Receive one message (or None), keeping our 1 Hz heartbeat going."""
+        if self.heartbeats_on and time.monotonic() - self.last_hb_sent >= 1.0:
+            self.send_heartbeat()
+        msg = self.m.recv_match(blocking=True, timeout=timeout)
+        if msg is None or msg.get_srcSystem() != self.target_system:
+            return None
+        t = msg.get_type()
+        if t == "HEARTBEAT":
+            self.last_heartbeat = msg
+        elif t == "STATUSTEXT":
+            self.texts.append(msg.text)
+            print(f"   statustext: {msg.text}")
+        return msg
+
+    def wait(self, pred, within, what):
+        deadline = time.monotonic() + within
+        while time.monotonic() < deadline:
+            msg = self.pump()
+            if msg is not None:
+                r = pred(msg)
+                if r is not None and r is not False:
+                    return msg if r is True else r
+        raise Failure(f"timed out after {within:.1f} s waiting for {what}")
+
+    def command(self, cmd, p1=0, p2=0, p3=0, p4=0, p5=0, p6=0, p7=0, within=3.0):
+        """COMMAND_LONG; returns the COMMAND_ACK result for this command id."""
+        self.m.mav.command_long_send(
+            self.target_system, self.target_component, cmd, 0, p1, p2, p3, p4, p5, p6, p7
+        )
+        ack = self.wait(
+            lambda m: m.get_type() == "COMMAND_ACK" and m.command == cmd,
+            within,
+            f"COMMAND_ACK for command {cmd}",
+        )
+        return ack.result
+
+    def command_until(self, cmd, *params, within=20.0, what=""):
+        """Retry while TEMPORARILY_REJECTED (drives starting, a stand still rising)."""
+        deadline = time.monotonic() + within
+        while True:
+            r = self.command(cmd, *params)
+            if r != mavlink.MAV_RESULT_TEMPORARILY_REJECTED or time.monotonic() > deadline:
+                return r
+            time.sleep(0.3)
+
+    def expect(self, result, wanted, what):
+        if result != wanted:
+            recent = "; ".join(self.texts[-3:])
+            raise Failure(
+                f"{what}: expected {result_name(wanted)}, got {result_name(result)}"
+                + (f" (statustext: {recent})" if recent else "")
+            )
+        print(f"ok {what}: {result_name(result)}")
+
+    def set_mode(self, mode, what):
+        r = self.command_until(
+            mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode
+        )
+        self.expect(r, mavlink.MAV_RESULT_ACCEPTED, what)
+        self.wait_mode(mode, 3.0)
+
+    def wait_mode(self, mode, within):
+        self.wait(
+            lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == mode,
+            within,
+            f"HEARTBEAT with custom_mode {mode}",
+        )
+        print(f"ok heartbeat custom_mode {mode} ({self.m.flightmode})")
+
+    # -- parameters
+
+    def param_set(self, name, value, within=3.0):
+        self.m.mav.param_set_send(
+            self.target_system,
+            self.target_component,
+            name.encode(),
+            value,
+            mavlink.MAV_PARAM_TYPE_REAL32,
+        )
+        msg = self.wait(
+            lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == name,
+            within,
+            f"PARAM_VALUE {name}",
+        )
+        return msg.param_value
+
+    def param_list(self, within=5.0):
+        self.m.mav.param_request_list_send(self.target_system, self.target_component)
+        params, count = {}, None
+        deadline = time.monotonic() + within
+        while time.monotonic() < deadline and (count is None or len(params) < count):
+            msg = self.pump()
+            if msg is not None and msg.get_type() == "PARAM_VALUE":
+                if msg.param_type != mavlink.MAV_PARAM_TYPE_REAL32:
+                    raise Failure(f"{msg.param_id} is not REAL32")
+                count = msg.param_count
+                params[msg.param_index] = (msg.param_id, msg.param_value)
+        if count is None or len(params) != count:
+            raise Failure(f"param list incomplete: {len(params)} of {count}")
+        return {name: value for name, value in params.values()}
+
+
+def install_mode_map(gcs_type):
+    """What api/mavlink.md tells pymavlink users to do: custom_mode numbers -> names."""
+    with open(MODE_MAP_FILE) as f:
+        mode_map = {int(k): v for k, v in json.load(f).items()}
+    mavutil.AP_MAV_TYPE_MODE_MAP[gcs_type] = mode_map
+    return mode_map
+
+
+def garbage(gcs, n=60):
+    rng = random.Random(6)
+    for _ in range(n):
+        gcs.m.write(bytes(rng.randrange(256) for _ in range(rng.randrange(1, 280))))
+    # A real frame with a broken CRC, a truncated one and frame starts with nothing after.
+    frame = bytearray(
+        gcs.m.mav.param_request_list_encode(gcs.target_system, gcs.target_component).pack(gcs.m.mav)
+    )
+    bad = bytearray(frame)
+    bad[-1] ^= 0xFF
+    gcs.m.write(bytes(bad))
+    gcs.m.write(bytes(frame[: len(frame) - 4]))
+    gcs.m.write(b"\xfd")
+    gcs.m.write(b"\xfe\x09")
+
+
+def run_test(gcs):
+    t_start = time.monotonic()
+    gcs.send_heartbeat()
+    hb = gcs.wait(lambda m: m.get_type() == "HEARTBEAT", 20.0, "the first HEARTBEAT")
+    if hb.autopilot != mavlink.MAV_AUTOPILOT_GENERIC:
+        raise Failure(f"autopilot {hb.autopilot}, expected GENERIC")
+    if not hb.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+        raise Failure("base_mode lacks CUSTOM_MODE_ENABLED")
+    mode_map = install_mode_map(hb.type)
+    name = mode_map.get(hb.custom_mode, "?")
+    print(f"ok heartbeat: type {hb.type}, custom_mode {hb.custom_mode} ({name})")
+    if gcs.m.mode_mapping() is None or gcs.m.mode_mapping().get("REACTIVE_STAND") != REACTIVE_STAND:
+        raise Failure(f"custom mode map not usable by pymavlink: {gcs.m.mode_mapping()}")
+
+    # Arm (retry while the drives are still starting).
+    r = gcs.command_until(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    gcs.expect(r, mavlink.MAV_RESULT_ACCEPTED, "arm")
+    gcs.wait(
+        lambda m: m.get_type() == "HEARTBEAT" and m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED,
+        3.0,
+        "HEARTBEAT with SAFETY_ARMED",
+    )
+
+    # A refused transition: sit -> walk is not in the supervisor's table.
+    r = gcs.command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, WALK)
+    gcs.expect(r, mavlink.MAV_RESULT_DENIED, "walk while sitting (refused by the supervisor)")
+    r = gcs.command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 9)
+    gcs.expect(r, mavlink.MAV_RESULT_DENIED, "unknown custom mode 9")
+
+    gcs.set_mode(STAND, "DO_SET_MODE stand")
+    gcs.set_mode(REACTIVE_STAND, "DO_SET_MODE reactive stand")
+    if gcs.m.flightmode != mode_map[REACTIVE_STAND]:
+        raise Failure(f"pymavlink shows mode {gcs.m.flightmode!r}, expected REACTIVE_STAND")
+
+    # Telemetry: six motor temperatures and a battery voltage.
+    seen = {}
+
+    def telemetry(m):
+        t = m.get_type()
+        if t in ("ESC_TELEMETRY_1_TO_4", "ESC_TELEMETRY_5_TO_8"):
+            seen[t] = list(m.temperature)
+        elif t == "SYS_STATUS" and m.voltage_battery not in (0, 65535):
+            seen[t] = m.voltage_battery
+        return len(seen) == 3
+
+    gcs.wait(telemetry, 5.0, "ESC_TELEMETRY_1_TO_4, ESC_TELEMETRY_5_TO_8 and SYS_STATUS voltage")
+    temps = seen["ESC_TELEMETRY_1_TO_4"] + seen["ESC_TELEMETRY_5_TO_8"][:2]
+    if not all(0 < t < 200 for t in temps):
+        raise Failure(f"implausible motor temperatures {temps}")
+    volts = seen["SYS_STATUS"] / 1000.0
+    if not 5.0 < volts < 60.0:
+        raise Failure(f"implausible battery voltage {volts} V")
+    print(f"ok telemetry: motor temperatures {temps} degC, battery {volts:.2f} V")
+
+    # Walk, pause-and-stand, continue.
+    gcs.set_mode(WALK, "DO_SET_MODE walk")
+    r = gcs.command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, SIT)
+    gcs.expect(r, mavlink.MAV_RESULT_DENIED, "sit while walking (refused by the supervisor)")
+    r = gcs.command(mavlink.MAV_CMD_DO_PAUSE_CONTINUE, 0)
+    gcs.expect(r, mavlink.MAV_RESULT_ACCEPTED, "DO_PAUSE_CONTINUE(0)")
+    gcs.wait_mode(REACTIVE_STAND, 3.0)
+    r = gcs.command_until(mavlink.MAV_CMD_DO_PAUSE_CONTINUE, 1)
+    gcs.expect(r, mavlink.MAV_RESULT_ACCEPTED, "DO_PAUSE_CONTINUE(1)")
+    gcs.wait_mode(WALK, 3.0)
+
+    # Unknown and unsupported commands.
+    r = gcs.command(31999)
+    gcs.expect(r, mavlink.MAV_RESULT_UNSUPPORTED, "unknown command id 31999")
+    r = gcs.command(mavlink.MAV_CMD_NAV_TAKEOFF)
+    gcs.expect(r, mavlink.MAV_RESULT_UNSUPPORTED, "NAV_TAKEOFF")
+
+    # Parameters.
+    params = gcs.param_list()
+    print(f"ok param list: {len(params)} parameters")
+    for name in ("RS_K_MEAN", "RS_K_DIFF", "RS_RATE_MAX", "RW_K_PHASE", "WALK_PERIOD", "FS_GCS_TIMEOUT"):
+        if name not in params:
+            raise Failure(f"parameter {name} missing from the list")
+    k_mean = params["RS_K_MEAN"]
+    new = round(k_mean + 0.25, 3)
+    got = gcs.param_set("RS_K_MEAN", new)
+    if abs(got - new) > 1e-6:
+        raise Failure(f"PARAM_SET RS_K_MEAN {new}: answered {got}")
+    print(f"ok param set RS_K_MEAN {k_mean} -> {got}")
+    got = gcs.param_set("RS_K_MEAN", 1e6)
+    if abs(got - new) > 1e-6:
+        raise Failure(f"out-of-range PARAM_SET answered {got}, expected the unchanged {new}")
+    print(f"ok refused param set: RS_K_MEAN stays {got}")
+    gcs.param_set("RS_K_MEAN", k_mean)
+
+    # Ground-station failsafe while walking.
+    fs = 2.0
+    got = gcs.param_set("FS_GCS_TIMEOUT", fs)
+    if abs(got - fs) > 1e-6:
+        raise Failure(f"FS_GCS_TIMEOUT set answered {got}")
+    gcs.send_heartbeat()
+    gcs.heartbeats_on = False
+    silent_since = gcs.last_hb_sent
+    gcs.wait_mode(REACTIVE_STAND, fs + 1.0 + 0.5)
+    took = time.monotonic() - silent_since
+    if took > fs + 1.0:
+        raise Failure(f"pause-and-stand {took:.2f} s after the last heartbeat (limit {fs + 1.0} s)")
+    if took < fs - 0.2:
+        raise Failure(f"failsafe fired after {took:.2f} s, before FS_GCS_TIMEOUT {fs} s")
+    print(f"ok GCS failsafe: pause-and-stand {took:.2f} s after the last heartbeat")
+    gcs.heartbeats_on = True
+    gcs.send_heartbeat()
+    gcs.param_set("FS_GCS_TIMEOUT", params["FS_GCS_TIMEOUT"])
+
+    # Garbage: still answering afterwards.
+    garbage(gcs)
+    r = gcs.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+    gcs.expect(r, mavlink.MAV_RESULT_ACCEPTED, "REQUEST_MESSAGE after garbage")
+    gcs.wait(lambda m: m.get_type() == "AUTOPILOT_VERSION", 2.0, "AUTOPILOT_VERSION")
+    gcs.wait(lambda m: m.get_type() == "HEARTBEAT", 2.0, "HEARTBEAT after garbage")
+    print("ok server keeps answering after garbage datagrams")
+
+    # Leave the robot as we found it.
+    r = gcs.command_until(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, STAND)
+    r = gcs.command_until(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, SIT)
+    gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+    print(f"PASS mavlink interop in {time.monotonic() - t_start:.1f} s")
+
+
+def percentile(xs, q):
+    xs = sorted(xs)
+    return xs[min(len(xs) - 1, int(round(q * (len(xs) - 1))))]
+
+
+def run_bench(gcs, n):
+    gcs.send_heartbeat()
+    hb = gcs.wait(lambda m: m.get_type() == "HEARTBEAT", 20.0, "the first HEARTBEAT")
+    rows = []
+    # Through the supervisor: DO_SET_MODE to the current mode (idempotent, answered by the loop).
+    # Endpoint only: SET_MESSAGE_INTERVAL(HEARTBEAT, default), answered without the loop.
+    for label, cmd, p1, p2 in (
+        ("DO_SET_MODE (supervisor round trip)", mavlink.MAV_CMD_DO_SET_MODE,
+         mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, hb.custom_mode),
+        ("SET_MESSAGE_INTERVAL (endpoint only)", mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 0),
+    ):
+        lat, results = [], {}
+        rng = random.Random(1)
+        for _ in range(n):
+            # An untimed random pause, so commands hit the 200 Hz loop at uniformly spread
+            # phases instead of phase-locking to the cycle that answered the previous one.
+            time.sleep(rng.uniform(0.0, 0.01))
+            t0 = time.perf_counter()
+            r = gcs.command(cmd, p1, p2)
+            lat.append((time.perf_counter() - t0) * 1000.0)
+            results[result_name(r)] = results.get(result_name(r), 0) + 1
+        rows.append((label, statistics.median(lat), percentile(lat, 0.99), max(lat), results))
+    for label, med, p99, mx, results in rows:
+        print(f"{label}: n={n} median {med:.3f} ms, p99 {p99:.3f} ms, max {mx:.3f} ms, results {results}")
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--mavlink-port", type=int, required=True)
+    ap.add_argument("--host", default="127.0.0.1")
+    ap.add_argument("--bench", type=int, metavar="N", help="measure command -> ACK latency N times")
+    args = ap.parse_args()
+    gcs = Gcs(args.host, args.mavlink_port)
+    try:
+        if args.bench:
+            run_bench(gcs, args.bench)
+        else:
+            run_test(gcs)
+    except Failure as e:
+        print(f"FAIL mavlink interop: {e}", file=sys.stderr)
+        sys.exit(1)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,860 @@
+//! The MAVLink endpoint on 127.0.0.1:0 against a fake control loop, driven by a Rust-side
+//! MAVLink client socket. Every wait is bounded.
+
+use hexd::config::Config;
+use hexd::control::api::{
+    BehaviorKind, Command, CommandRequest, CommandSender, Event, LinkHandle, Refusal, Severity,
+    Snapshot, SystemState,
+};
+use mavlink::dialects::ardupilotmega::{
+    COMMAND_INT_DATA, COMMAND_LONG_DATA, HEARTBEAT_DATA, MANUAL_CONTROL_DATA, MavAutopilot, MavCmd,
+    MavMessage, MavModeFlag, MavParamType, MavState, MavType, PARAM_REQUEST_LIST_DATA,
+    PARAM_REQUEST_READ_DATA, PARAM_SET_DATA,
+};
+use mavlink::{MavHeader, MavlinkReader, MavlinkVersion, Message, SigningConfig, SigningData};
+use std::net::SocketAddr;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+use tokio::net::UdpSocket;
+use tokio::sync::{mpsc, oneshot, watch};
+use tokio::time::{Instant, timeout};
+
+// ------------------------------------------------------------------ fake control loop
+
+/// A tiny supervisor: arm/disarm always; modes only when armed; a walk only from a stand;
+/// pause/resume; parameters through `hexd::params::apply`; GcsLost pauses a walk.
+struct FakeLoop {
+    cfg: Config,
+    snap: Snapshot,
+    commands: Arc<Mutex<Vec<Command>>>,
+    next_event: u64,
+}
+
+impl FakeLoop {
+    fn event(&mut self, severity: Severity, text: &str) {
+        let mut events = (*self.snap.events).clone();
+        events.push(Event {
+            id: self.next_event,
+            time_s: self.snap.time_s,
+            severity,
+            text: text.into(),
+        });
+        self.next_event += 1;
+        self.snap.events = Arc::new(events);
+    }
+
+    fn pause(&mut self) -> Result<(), Refusal> {
+        if !self.snap.behavior.is_walk() {
+            return Err(Refusal::denied("not walking"));
+        }
+        self.snap.paused = true;
+        self.snap.paused_behavior = Some(self.snap.behavior);
+        self.snap.behavior = BehaviorKind::ReactiveStand;
+        Ok(())
+    }
+
+    fn handle(&mut self, c: &Command) -> Result<(), Refusal> {
+        match c {
+            Command::Arm(a) => {
+                self.snap.armed = *a;
+                self.snap.state = if *a {
+                    SystemState::Active
+                } else {
+                    SystemState::Standby
+                };
+                Ok(())
+            }
+            Command::SetBehavior(b) => {
+                if !self.snap.armed {
+                    return Err(Refusal::denied("not armed"));
+                }
+                if b.is_walk() && !self.snap.behavior.is_stand() {
+                    return Err(Refusal::temporarily("walk starts from a stand"));
+                }
+                self.snap.behavior = *b;
+                self.snap.paused = false;
+                self.event(Severity::Info, &format!("behavior {}", b.name()));
+                Ok(())
+            }
+            Command::Pause => self.pause(),
+            Command::Resume => match self.snap.paused_behavior.take() {
+                Some(b) if self.snap.paused => {
+                    self.snap.behavior = b;
+                    self.snap.paused = false;
+                    Ok(())
+                }
+                _ => Err(Refusal::denied("not paused")),
+            },
+            Command::SetParams(changes) => match hexd::params::apply(&self.cfg, changes) {
+                Ok(next) => {
+                    self.cfg = next;
+                    self.snap.params = Arc::new(hexd::params::values(&self.cfg));
+                    Ok(())
+                }
+                Err(e) => Err(Refusal::invalid(e.to_string())),
+            },
+            Command::GcsLost => {
+                if self.pause().is_ok() {
+                    self.event(Severity::Warning, "GCS heartbeat lost: pause-and-stand");
+                }
+                Ok(())
+            }
+            Command::GcsLink(state) => {
+                self.snap.gcs = state.clone();
+                Ok(())
+            }
+            Command::Walk { speed, turn } => {
+                self.snap.walk_speed = *speed;
+                self.snap.walk_turn = *turn;
+                Ok(())
+            }
+            Command::Estop => Ok(()),
+        }
+    }
+}
+
+struct Harness {
+    server: SocketAddr,
+    commands: Arc<Mutex<Vec<Command>>>,
+    stop: Option<oneshot::Sender<()>>,
+    task: tokio::task::JoinHandle<()>,
+}
+
+impl Drop for Harness {
+    fn drop(&mut self) {
+        if let Some(s) = self.stop.take() {
+            let _ = s.send(());
+        }
+        self.task.abort();
+    }
+}
+
+fn test_config() -> Config {
+    let mut cfg = Config::default();
+    cfg.mavlink.listen = "127.0.0.1:0".into();
+    cfg
+}
+
+async fn start(cfg: Config) -> Harness {
+    let mut snap = Snapshot::initial(&cfg);
+    snap.state = SystemState::Standby;
+    snap.power.bus_voltage_v = 24.0;
+    snap.power.bus_current_a = 1.25;
+    for (i, l) in snap.legs.iter_mut().enumerate() {
+        l.online = true;
+        l.winding_temp_c = 40.0 + i as f64;
+    }
+    let (snap_tx, snap_rx) = watch::channel(Arc::new(snap.clone()));
+    let (cmd_tx, mut cmd_rx) = mpsc::channel::<CommandRequest>(32);
+    let commands = Arc::new(Mutex::new(Vec::new()));
+    let mut fake = FakeLoop {
+        cfg: cfg.clone(),
+        snap,
+        commands: commands.clone(),
+        next_event: 1,
+    };
+    let loop_task = tokio::spawn(async move {
+        let mut tick = tokio::time::interval(Duration::from_millis(20));
+        loop {
+            tokio::select! {
+                req = cmd_rx.recv() => {
+                    let Some(req) = req else { break };
+                    fake.commands.lock().unwrap().push(req.command.clone());
+                    let outcome = fake.handle(&req.command);
+                    if let Some(r) = req.reply {
+                        let _ = r.send(outcome);
+                    }
+                }
+                _ = tick.tick() => fake.snap.time_s += 0.02,
+            }
+            let _ = snap_tx.send(Arc::new(fake.snap.clone()));
+        }
+    });
+    let link = LinkHandle {
+        commands: CommandSender::new(cmd_tx, Duration::from_millis(500)),
+        snapshots: snap_rx,
+    };
+    let socket = hexd::mavlink::bind(&cfg.mavlink).await.unwrap();
+    let server = socket.local_addr().unwrap();
+    let (stop_tx, stop_rx) = oneshot::channel::<()>();
+    let task = tokio::spawn(async move {
+        let r = hexd::mavlink::run(cfg, socket, link, async {
+            let _ = stop_rx.await;
+        })
+        .await;
+        assert!(r.is_ok(), "{r:?}");
+        loop_task.abort();
+    });
+    Harness {
+        server,
+        commands,
+        stop: Some(stop_tx),
+        task,
+    }
+}
+
+// ------------------------------------------------------------------ client
+
+/// One received frame: id, raw payload (for ids the dialect cannot hold) and the parse.
+#[derive(Debug)]
+struct Rx {
+    id: u32,
+    payload: Vec<u8>,
+    signed: bool,
+    msg: Option<MavMessage>,
+}
+
+impl Rx {
+    /// COMMAND_ACK (command, result) read from the raw payload (zero-extended).
+    fn ack(&self) -> Option<(u16, u8)> {
+        if self.id != 77 {
+            return None;
+        }
+        let mut p = [0u8; 10];
+        let n = self.payload.len().min(10);
+        p[..n].copy_from_slice(&self.payload[..n]);
+        Some((u16::from_le_bytes([p[0], p[1]]), p[2]))
+    }
+}
+
+struct Client {
+    sock: UdpSocket,
+    server: SocketAddr,
+    seq: u8,
+    signing: Option<SigningData>,
+}
+
+const ACCEPTED: u8 = 0;
+const TEMPORARILY_REJECTED: u8 = 1;
+const DENIED: u8 = 2;
+const UNSUPPORTED: u8 = 3;
+
+impl Client {
+    async fn new(server: SocketAddr) -> Client {
+        Client {
+            sock: UdpSocket::bind("127.0.0.1:0").await.unwrap(),
+            server,
+            seq: 0,
+            signing: None,
+        }
+    }
+
+    async fn send(&mut self, msg: &MavMessage) {
+        self.send_version(msg, MavlinkVersion::V2).await
+    }
+
+    async fn send_version(&mut self, msg: &MavMessage, version: MavlinkVersion) {
+        let header = MavHeader {
+            system_id: 255,
+            component_id: 190,
+            sequence: self.seq,
+        };
+        self.seq = self.seq.wrapping_add(1);
+        let mut buf = Vec::new();
+        mavlink::write_versioned_msg_signed(&mut buf, version, header, msg, self.signing.as_ref())
+            .unwrap();
+        self.sock.send_to(&buf, self.server).await.unwrap();
+    }
+
+    async fn send_raw(&self, bytes: &[u8]) {
+        self.sock.send_to(bytes, self.server).await.unwrap();
+    }
+
+    async fn heartbeat(&mut self) {
+        self.send(&MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode: 0,
+            mavtype: MavType::MAV_TYPE_GCS,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+            base_mode: MavModeFlag::empty(),
+            system_status: MavState::MAV_STATE_ACTIVE,
+            mavlink_version: 3,
+        }))
+        .await
+    }
+
+    async fn command(&mut self, command: MavCmd, p1: f32, p2: f32) {
+        self.send(&MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            param1: p1,
+            param2: p2,
+            command,
+            target_system: 1,
+            target_component: 1,
+            ..COMMAND_LONG_DATA::DEFAULT
+        }))
+        .await
+    }
+
+    /// Receive until `pred` matches or `within` passes.
+    async fn wait<T>(&self, within: Duration, mut pred: impl FnMut(&Rx) -> Option<T>) -> Option<T> {
+        let deadline = Instant::now() + within;
+        let mut buf = vec![0u8; 65536];
+        loop {
+            let left = deadline.checked_duration_since(Instant::now())?;
+            let Ok(Ok((n, _))) = timeout(left, self.sock.recv_from(&mut buf)).await else {
+                return None;
+            };
+            let mut r = MavlinkReader::new(&buf[..n]);
+            while let Ok(raw) = r.read_any_raw_message::<MavMessage>() {
+                let signed = match &raw {
+                    mavlink::MAVLinkMessageRaw::V2(m) => m.incompatibility_flags() & 1 != 0,
+                    _ => false,
+                };
+                let rx = Rx {
+                    id: raw.message_id(),
+                    payload: raw.payload().to_vec(),
+                    signed,
+                    msg: MavMessage::parse(raw.version(), raw.message_id(), raw.payload()).ok(),
+                };
+                if let Some(t) = pred(&rx) {
+                    return Some(t);
+                }
+            }
+        }
+    }
+
+    async fn ack_for(&self, command: u16) -> Option<u8> {
+        self.wait(Duration::from_secs(2), |rx| {
+            rx.ack().filter(|(c, _)| *c == command).map(|(_, r)| r)
+        })
+        .await
+    }
+
+    async fn custom_mode(&self) -> Option<u32> {
+        self.wait(Duration::from_secs(3), |rx| match &rx.msg {
+            Some(MavMessage::HEARTBEAT(h)) => Some(h.custom_mode),
+            _ => None,
+        })
+        .await
+    }
+
+    async fn statustext(&self, contains: &str) -> Option<String> {
+        self.wait(Duration::from_secs(2), |rx| match &rx.msg {
+            Some(MavMessage::STATUSTEXT(t)) => {
+                let s = t.text.to_str().unwrap_or("").to_string();
+                s.contains(contains).then_some(s)
+            }
+            _ => None,
+        })
+        .await
+    }
+}
+
+const SET_MODE: u16 = MavCmd::MAV_CMD_DO_SET_MODE as u16;
+const ARM: u16 = MavCmd::MAV_CMD_COMPONENT_ARM_DISARM as u16;
+const PAUSE: u16 = MavCmd::MAV_CMD_DO_PAUSE_CONTINUE as u16;
+
+// ------------------------------------------------------------------ tests
+
+#[tokio::test]
+async fn heartbeat_modes_and_ack_results() {
+    let h = start(test_config()).await;
+    let mut c = Client::new(h.server).await;
+    // pymavlink starts with MAVLink 1: accept it.
+    c.send_version(
+        &MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            mavtype: MavType::MAV_TYPE_GCS,
+            ..HEARTBEAT_DATA::DEFAULT
+        }),
+        MavlinkVersion::V1,
+    )
+    .await;
+    let hb = c
+        .wait(Duration::from_secs(3), |rx| match &rx.msg {
+            Some(MavMessage::HEARTBEAT(h)) => Some(h.clone()),
+            _ => None,
+        })
+        .await
+        .expect("heartbeat");
+    assert_eq!(hb.custom_mode, 0);
+    assert_eq!(hb.autopilot, MavAutopilot::MAV_AUTOPILOT_GENERIC);
+    assert_eq!(hb.mavtype, MavType::MAV_TYPE_GROUND_ROVER);
+    assert_eq!(hb.system_status, MavState::MAV_STATE_STANDBY);
+    assert!(
+        !hb.base_mode
+            .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED)
+    );
+
+    // Denied by the supervisor (not armed) → DENIED plus the reason.
+    c.command(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 1.0).await;
+    assert_eq!(c.ack_for(SET_MODE).await, Some(DENIED));
+    assert!(c.statustext("not armed").await.is_some());
+
+    c.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0)
+        .await;
+    assert_eq!(c.ack_for(ARM).await, Some(ACCEPTED));
+    // Temporarily rejected by the supervisor (walk from sit).
+    c.command(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 3.0).await;
+    assert_eq!(c.ack_for(SET_MODE).await, Some(TEMPORARILY_REJECTED));
+    c.command(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 2.0).await;
+    assert_eq!(c.ack_for(SET_MODE).await, Some(ACCEPTED));
+    // The supervisor's event arrives as a STATUSTEXT (right after the ACK).
+    assert!(c.statustext("behavior reactive_stand").await.is_some());
+    let hb = c
+        .wait(Duration::from_secs(3), |rx| match &rx.msg {
+            Some(MavMessage::HEARTBEAT(h)) if h.custom_mode == 2 => Some(h.clone()),
+            _ => None,
+        })
+        .await
+        .expect("heartbeat follows the mode");
+    assert!(
+        hb.base_mode
+            .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED)
+    );
+    assert_eq!(hb.system_status, MavState::MAV_STATE_ACTIVE);
+    // Invalid parameter → DENIED without reaching the loop.
+    c.command(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 9.0).await;
+    assert_eq!(c.ack_for(SET_MODE).await, Some(DENIED));
+    // Walk, pause (→ reactive stand), continue (→ walk again).
+    c.command(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 3.0).await;
+    assert_eq!(c.ack_for(SET_MODE).await, Some(ACCEPTED));
+    c.command(MavCmd::MAV_CMD_DO_PAUSE_CONTINUE, 0.0, 0.0).await;
+    assert_eq!(c.ack_for(PAUSE).await, Some(ACCEPTED));
+    assert_eq!(c.custom_mode().await, Some(2));
+    c.command(MavCmd::MAV_CMD_DO_PAUSE_CONTINUE, 1.0, 0.0).await;
+    assert_eq!(c.ack_for(PAUSE).await, Some(ACCEPTED));
+    assert_eq!(c.custom_mode().await, Some(3));
+    // COMMAND_INT works the same.
+    c.send(&MavMessage::COMMAND_INT(COMMAND_INT_DATA {
+        param2: 1.0,
+        command: MavCmd::MAV_CMD_DO_SET_MODE,
+        target_system: 1,
+        target_component: 1,
+        ..COMMAND_INT_DATA::DEFAULT
+    }))
+    .await;
+    assert_eq!(c.ack_for(SET_MODE).await, Some(ACCEPTED));
+    let cmds = h.commands.lock().unwrap().clone();
+    assert!(cmds.contains(&Command::Pause) && cmds.contains(&Command::Resume));
+    assert!(
+        !cmds.contains(&Command::SetBehavior(BehaviorKind::Sit)),
+        "custom mode 9 must not reach the loop as anything"
+    );
+}
+
+#[tokio::test]
+async fn unknown_and_unsupported_commands() {
+    let h = start(test_config()).await;
+    let mut c = Client::new(h.server).await;
+    c.heartbeat().await;
+    // A command the dialect knows but hexd does not implement.
+    c.command(MavCmd::MAV_CMD_NAV_WAYPOINT, 0.0, 0.0).await;
+    assert_eq!(
+        c.ack_for(MavCmd::MAV_CMD_NAV_WAYPOINT as u16).await,
+        Some(UNSUPPORTED)
+    );
+    // A command id the dialect does not know: build the frame by hand (COMMAND_LONG, id 76).
+    for msg_id in [76u8, 75u8] {
+        let mut payload = vec![0u8; if msg_id == 76 { 33 } else { 35 }];
+        payload[28..30].copy_from_slice(&31999u16.to_le_bytes());
+        payload[30] = 1;
+        payload[31] = 1;
+        let len = mavlink::utils::remove_trailing_zeroes(&payload);
+        let mut frame = vec![0xFD, len as u8, 0, 0, 7, 255, 190, msg_id, 0, 0];
+        frame.extend_from_slice(&payload[..len]);
+        let crc = mavlink::calculate_crc(&frame[1..], MavMessage::extra_crc(msg_id as u32));
+        frame.extend_from_slice(&crc.to_le_bytes());
+        c.send_raw(&frame).await;
+        assert_eq!(c.ack_for(31999).await, Some(UNSUPPORTED), "msg {msg_id}");
+    }
+    // REQUEST_MESSAGE: one AUTOPILOT_VERSION; SET_MESSAGE_INTERVAL on a non-stream: DENIED.
+    c.command(MavCmd::MAV_CMD_REQUEST_MESSAGE, 148.0, 0.0).await;
+    assert_eq!(
+        c.ack_for(MavCmd::MAV_CMD_REQUEST_MESSAGE as u16).await,
+        Some(ACCEPTED)
+    );
+    // The standard-modes protocol: all five mode names.
+    c.command(MavCmd::MAV_CMD_REQUEST_MESSAGE, 435.0, 0.0).await;
+    let mut names = std::collections::BTreeMap::new();
+    c.wait(Duration::from_secs(2), |rx| {
+        if let Some(MavMessage::AVAILABLE_MODES(m)) = &rx.msg {
+            names.insert(m.custom_mode, m.mode_name.to_str().unwrap().to_string());
+        }
+        (names.len() == 5).then_some(())
+    })
+    .await
+    .expect("AVAILABLE_MODES");
+    assert_eq!(names[&2], "REACTIVE_STAND");
+    c.command(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, 148.0, 1000.0)
+        .await;
+    assert_eq!(
+        c.ack_for(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL as u16).await,
+        Some(DENIED)
+    );
+}
+
+#[tokio::test]
+async fn message_interval_changes_stream_rate() {
+    let h = start(test_config()).await;
+    let mut c = Client::new(h.server).await;
+    c.heartbeat().await;
+    c.command(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, 1.0, 50_000.0)
+        .await;
+    assert_eq!(
+        c.ack_for(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL as u16).await,
+        Some(ACCEPTED)
+    );
+    let mut n = 0;
+    c.wait(Duration::from_millis(1000), |rx| {
+        if matches!(rx.msg, Some(MavMessage::SYS_STATUS(_))) {
+            n += 1;
+        }
+        None::<()>
+    })
+    .await;
+    assert!(n >= 12, "SYS_STATUS at 20 Hz, got {n} in 1 s");
+    c.command(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, 1.0, -1.0)
+        .await;
+    assert_eq!(
+        c.ack_for(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL as u16).await,
+        Some(ACCEPTED)
+    );
+    c.heartbeat().await;
+    let got = c
+        .wait(Duration::from_millis(1500), |rx| {
+            matches!(rx.msg, Some(MavMessage::SYS_STATUS(_))).then_some(())
+        })
+        .await;
+    assert!(got.is_none(), "SYS_STATUS disabled");
+}
+
+#[tokio::test]
+async fn telemetry_carries_six_motors_and_power() {
+    let h = start(test_config()).await;
+    let mut c = Client::new(h.server).await;
+    c.heartbeat().await;
+    let (mut t14, mut t58, mut volt) = (None, None, None);
+    c.wait(Duration::from_secs(3), |rx| {
+        match &rx.msg {
+            Some(MavMessage::ESC_TELEMETRY_1_TO_4(d)) => t14 = Some(d.temperature),
+            Some(MavMessage::ESC_TELEMETRY_5_TO_8(d)) => t58 = Some(d.temperature),
+            Some(MavMessage::SYS_STATUS(d)) => volt = Some(d.voltage_battery),
+            _ => {}
+        }
+        (t14.is_some() && t58.is_some() && volt.is_some()).then_some(())
+    })
+    .await
+    .expect("telemetry");
+    assert_eq!(t14, Some([40, 41, 42, 43]));
+    assert_eq!(t58, Some([44, 45, 0, 0]));
+    assert_eq!(volt, Some(24_000));
+}
+
+#[tokio::test]
+async fn garbage_is_dropped_and_the_endpoint_keeps_answering() {
+    let h = start(test_config()).await;
+    let mut c = Client::new(h.server).await;
+    c.heartbeat().await;
+    // Random bytes, a frame with a bad CRC, a truncated frame, an empty datagram.
+    let mut rng = 0x1234_5678_u32;
+    for _ in 0..20 {
+        let len = (rng % 300) as usize + 1;
+        let bytes: Vec<u8> = (0..len)
+            .map(|_| {
+                rng ^= rng << 13;
+                rng ^= rng >> 17;
+                rng ^= rng << 5;
+                rng as u8
+            })
+            .collect();
+        c.send_raw(&bytes).await;
+    }
+    let mut good = Vec::new();
+    mavlink::write_v2_msg(
+        &mut good,
+        MavHeader {
+            system_id: 255,
+            component_id: 190,
+            sequence: 0,
+        },
+        &MavMessage::PARAM_REQUEST_LIST(PARAM_REQUEST_LIST_DATA {
+            target_system: 1,
+            target_component: 1,
+        }),
+    )
+    .unwrap();
+    let mut bad_crc = good.clone();
+    let last = bad_crc.len() - 1;
+    bad_crc[last] ^= 0xFF;
+    c.send_raw(&bad_crc).await;
+    c.send_raw(&good[..good.len() - 3]).await;
+    c.send_raw(&[]).await;
+    c.send_raw(&[0xFD]).await;
+    // Still answers.
+    c.send(&MavMessage::PARAM_REQUEST_READ(PARAM_REQUEST_READ_DATA {
+        param_index: 0,
+        target_system: 1,
+        target_component: 1,
+        param_id: "".into(),
+    }))
+    .await;
+    let v = c
+        .wait(Duration::from_secs(2), |rx| match &rx.msg {
+            Some(MavMessage::PARAM_VALUE(v)) => Some(v.clone()),
+            _ => None,
+        })
+        .await
+        .expect("answers after garbage");
+    assert_eq!(v.param_index, 0);
+    // The drops are counted (SYS_STATUS errors_comm).
+    let errors = c
+        .wait(Duration::from_secs(3), |rx| match &rx.msg {
+            Some(MavMessage::SYS_STATUS(s)) if s.errors_comm > 0 => Some(s.errors_comm),
+            _ => None,
+        })
+        .await
+        .expect("SYS_STATUS");
+    assert!(errors >= 23, "errors_comm {errors}");
+}
+
+#[tokio::test]
+async fn parameters_list_set_and_refused_set() {
+    let h = start(test_config()).await;
+    let mut c = Client::new(h.server).await;
+    c.send(&MavMessage::PARAM_REQUEST_LIST(PARAM_REQUEST_LIST_DATA {
+        target_system: 1,
+        target_component: 1,
+    }))
+    .await;
+    let n = hexd::params::PARAMS.len();
+    let mut seen = std::collections::BTreeMap::new();
+    c.wait(Duration::from_secs(2), |rx| {
+        if let Some(MavMessage::PARAM_VALUE(v)) = &rx.msg {
+            assert_eq!(v.param_count as usize, n);
+            assert_eq!(v.param_type, MavParamType::MAV_PARAM_TYPE_REAL32);
+            seen.insert(v.param_index, v.param_id.to_str().unwrap().to_string());
+        }
+        (seen.len() == n).then_some(())
+    })
+    .await
+    .expect("all parameters");
+    assert_eq!(seen[&0], hexd::params::PARAMS[0].name);
+
+    let set = |name: &str, value: f32| {
+        MavMessage::PARAM_SET(PARAM_SET_DATA {
+            param_value: value,
+            target_system: 1,
+            target_component: 1,
+            param_id: name.into(),
+            param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
+        })
+    };
+    let value_of = |name: &'static str| {
+        move |rx: &Rx| match &rx.msg {
+            Some(MavMessage::PARAM_VALUE(v)) if v.param_id.to_str().unwrap() == name => {
+                Some(v.param_value)
+            }
+            _ => None,
+        }
+    };
+    c.send(&set("RS_K_MEAN", 1.5)).await;
+    assert_eq!(
+        c.wait(Duration::from_secs(2), value_of("RS_K_MEAN")).await,
+        Some(1.5)
+    );
+    // An edge of the range that f32 cannot hold exactly is still settable.
+    c.send(&set("WALK_DUTY", 0.9)).await;
+    assert_eq!(
+        c.wait(Duration::from_secs(2), value_of("WALK_DUTY")).await,
+        Some(0.9)
+    );
+    // Out of range: refused, answered with the unchanged value and the reason.
+    c.send(&set("RS_K_MEAN", 11.0)).await;
+    assert_eq!(
+        c.wait(Duration::from_secs(2), value_of("RS_K_MEAN")).await,
+        Some(1.5)
+    );
+    assert!(c.statustext("param set refused").await.is_some());
+    // Read back by name.
+    c.send(&MavMessage::PARAM_REQUEST_READ(PARAM_REQUEST_READ_DATA {
+        param_index: -1,
+        target_system: 1,
+        target_component: 1,
+        param_id: "RS_K_MEAN".into(),
+    }))
+    .await;
+    assert_eq!(
+        c.wait(Duration::from_secs(2), value_of("RS_K_MEAN")).await,
+        Some(1.5)
+    );
+}
+
+#[tokio::test]
+async fn messages_for_other_systems_are_ignored() {
+    let h = start(test_config()).await;
+    let mut c = Client::new(h.server).await;
+    c.heartbeat().await;
+    c.send(&MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        param1: 1.0,
+        command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        target_system: 7,
+        target_component: 1,
+        ..COMMAND_LONG_DATA::DEFAULT
+    }))
+    .await;
+    let got = c.wait(Duration::from_millis(600), |rx| rx.ack()).await;
+    assert!(got.is_none(), "no ACK for system 7: {got:?}");
+    assert!(!h.commands.lock().unwrap().contains(&Command::Arm(true)));
+    // Broadcast target (0) is for us.
+    c.send(&MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        param1: 1.0,
+        command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        target_system: 0,
+        target_component: 0,
+        ..COMMAND_LONG_DATA::DEFAULT
+    }))
+    .await;
+    assert_eq!(c.ack_for(ARM).await, Some(ACCEPTED));
+}
+
+#[tokio::test]
+async fn gcs_failsafe_sends_gcs_lost_after_the_timeout() {
+    let mut cfg = test_config();
+    cfg.mavlink.gcs_timeout_s = 0.5;
+    let h = start(cfg).await;
+    let mut c = Client::new(h.server).await;
+    c.heartbeat().await;
+    c.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0)
+        .await;
+    assert_eq!(c.ack_for(ARM).await, Some(ACCEPTED));
+    c.command(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 1.0).await;
+    assert_eq!(c.ack_for(SET_MODE).await, Some(ACCEPTED));
+    c.command(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 4.0).await;
+    assert_eq!(c.ack_for(SET_MODE).await, Some(ACCEPTED));
+    // Keep the link alive for a while: no failsafe.
+    for _ in 0..4 {
+        c.heartbeat().await;
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    assert!(!h.commands.lock().unwrap().contains(&Command::GcsLost));
+    c.heartbeat().await;
+    let last_heartbeat = Instant::now();
+    // Silence: GcsLost no earlier than the timeout and well within timeout + 1 s.
+    let lost_after = loop {
+        if h.commands.lock().unwrap().contains(&Command::GcsLost) {
+            break last_heartbeat.elapsed();
+        }
+        assert!(
+            last_heartbeat.elapsed() < Duration::from_millis(1500),
+            "no GcsLost"
+        );
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    };
+    assert!(lost_after >= Duration::from_millis(450), "{lost_after:?}");
+    // The robot pauses; the heartbeat shows it and the event comes as a STATUSTEXT.
+    let (mut paused, mut text) = (false, false);
+    c.wait(Duration::from_millis(1500), |rx| {
+        match &rx.msg {
+            Some(MavMessage::HEARTBEAT(hb)) if hb.custom_mode == 2 => paused = true,
+            Some(MavMessage::STATUSTEXT(t)) => {
+                text |= t.text.to_str().unwrap_or("").contains("GCS heartbeat lost")
+            }
+            _ => {}
+        }
+        (paused && text).then_some(())
+    })
+    .await;
+    assert!(paused, "pause-and-stand after heartbeat loss");
+    assert!(text, "STATUSTEXT for the failsafe event");
+    let cmds = h.commands.lock().unwrap().clone();
+    assert_eq!(
+        cmds.iter().filter(|c| **c == Command::GcsLost).count(),
+        1,
+        "once"
+    );
+    assert!(
+        cmds.iter()
+            .any(|c| matches!(c, Command::GcsLink(s) if s.failsafe_active))
+    );
+    assert!(
+        cmds.iter()
+            .any(|c| matches!(c, Command::GcsLink(s) if s.connected))
+    );
+}
+
+#[tokio::test]
+async fn manual_control_walks_and_times_out() {
+    let h = start(test_config()).await;
+    let mut c = Client::new(h.server).await;
+    c.send(&MavMessage::MANUAL_CONTROL(MANUAL_CONTROL_DATA {
+        x: 500,
+        r: -250,
+        target: 1,
+        ..MANUAL_CONTROL_DATA::DEFAULT
+    }))
+    .await;
+    let deadline = Instant::now() + Duration::from_secs(3);
+    let zero = Command::Walk {
+        speed: 0.0,
+        turn: 0.0,
+    };
+    loop {
+        let cmds = h.commands.lock().unwrap().clone();
+        let walk = cmds.iter().position(|c| {
+            *c == Command::Walk {
+                speed: 0.5,
+                turn: 0.25,
+            }
+        });
+        let stop = cmds.iter().rposition(|c| *c == zero);
+        if let (Some(w), Some(s)) = (walk, stop) {
+            assert!(s > w);
+            break;
+        }
+        assert!(Instant::now() < deadline, "walk then zero: {cmds:?}");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+#[tokio::test]
+async fn signing_rejects_unsigned_and_signs_output() {
+    let key = [0x42u8; 32];
+    let mut cfg = test_config();
+    cfg.mavlink.signing_key = Some(key.iter().map(|b| format!("{b:02x}")).collect());
+    let h = start(cfg).await;
+    let mut c = Client::new(h.server).await;
+    c.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0)
+        .await;
+    assert!(
+        c.wait(Duration::from_millis(600), |rx| rx.ack())
+            .await
+            .is_none(),
+        "unsigned command rejected"
+    );
+    // Badly signed: wrong key.
+    c.signing = Some(SigningData::from_config(SigningConfig::new(
+        [0x43; 32], 0, true, false,
+    )));
+    c.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0)
+        .await;
+    assert!(
+        c.wait(Duration::from_millis(600), |rx| rx.ack())
+            .await
+            .is_none(),
+        "badly signed command rejected"
+    );
+    assert!(!h.commands.lock().unwrap().contains(&Command::Arm(true)));
+    c.signing = Some(SigningData::from_config(SigningConfig::new(
+        key, 0, true, false,
+    )));
+    c.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0)
+        .await;
+    let signed = c
+        .wait(Duration::from_secs(2), |rx| {
+            rx.ack().filter(|(c, _)| *c == ARM).map(|_| rx.signed)
+        })
+        .await;
+    assert_eq!(signed, Some(true), "signed ACK");
+    // And the output verifies with the key.
+    let verifier = SigningData::from_config(SigningConfig::new(key, 0, false, false));
+    let mut buf = vec![0u8; 65536];
+    let (n, _) = timeout(Duration::from_secs(3), c.sock.recv_from(&mut buf))
+        .await
+        .unwrap()
+        .unwrap();
+    let mut r = MavlinkReader::new(&buf[..n]);
+    let raw = r.read_any_raw_message::<MavMessage>().unwrap();
+    let mavlink::MAVLinkMessageRaw::V2(raw) = raw else {
+        panic!("v2")
+    };
+    assert!(verifier.verify_signature(&raw));
+}
