@@ -297,7 +297,7 @@ paths:
               schema:
                 $ref: '#/components/schemas/ErrorBody'
         '503':
-          description: Request timed out
+          description: The control loop has stopped, or the request timed out
           content:
             application/json:
               schema:

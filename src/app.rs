@@ -183,7 +183,8 @@ mod tests {
             }
             std::thread::sleep(Duration::from_millis(10));
         }
-        panic!("timed out waiting for {what}: {:?}", app.snapshot().state);
+        let s = app.snapshot();
+        panic!("timed out waiting for {what}: {:?} {:?}", s.state, s.faults);
     }
 
     #[test]
@@ -230,7 +231,13 @@ mod tests {
         assert!(app.shutdown());
         let last = snapshots.borrow().clone();
         assert!(!last.armed);
-        assert_eq!(last.state, SystemState::Standby);
+        assert_eq!(
+            last.state,
+            SystemState::Standby,
+            "{:?} {:?}",
+            last.faults,
+            last.events.iter().map(|e| &e.text).collect::<Vec<_>>()
+        );
         assert!(
             last.legs.iter().all(|l| (l.angle_rad - 1.6).abs() < 0.3),
             "sat down before idling: {:?}",

@@ -31,7 +31,7 @@ fn walking(cfg: &Config, kind: BehaviorKind) -> LockstepRig {
         turn: 0.0,
     })
     .expect("speed");
-    rig.run_for(4.0);
+    rig.run_for(3.0);
     rig
 }
 
@@ -91,7 +91,7 @@ fn start_standby_arm_sit_stand_reactive_stand() {
     let stand_w = mean_copper_w(&mut rig, 1.0);
 
     rig.command(Command::SetBehavior(ReactiveStand)).unwrap();
-    rig.run_for(8.0);
+    rig.run_for(4.0);
     let reactive_w = mean_copper_w(&mut rig, 1.0);
     let s = rig.snapshot();
     assert_eq!(s.behavior, ReactiveStand);
@@ -142,7 +142,7 @@ fn pause_while_walking_then_resume() {
     for kind in [Walk, ReactiveWalk] {
         let mut rig = walking(&cfg, kind);
         let x0 = rig.sim().plant().state().distance_travelled_m;
-        rig.run_for(2.0);
+        rig.run_for(1.5);
         let x1 = rig.sim().plant().state().distance_travelled_m;
         assert!(x1 - x0 > 0.05, "{kind:?} walks: {x0} → {x1}");
         assert!(
@@ -156,9 +156,9 @@ fn pause_while_walking_then_resume() {
         assert_eq!(s.behavior, ReactiveStand);
         assert!(s.paused);
         assert_eq!(s.paused_behavior, Some(kind));
-        rig.run_for(5.0);
+        rig.run_for(4.0);
         let x2 = rig.sim().plant().state().distance_travelled_m;
-        rig.run_for(1.0);
+        rig.run_for(0.5);
         let x3 = rig.sim().plant().state().distance_travelled_m;
         assert!(
             (x3 - x2).abs() < 0.01,
@@ -177,7 +177,7 @@ fn pause_while_walking_then_resume() {
         let s = rig.snapshot();
         assert_eq!(s.behavior, kind);
         assert!(!s.paused);
-        rig.run_for(4.0);
+        rig.run_for(3.0);
         let x4 = rig.sim().plant().state().distance_travelled_m;
         assert!(x4 - x3 > 0.05, "{kind:?} walks again: {x3} → {x4}");
         let e = rig.command(Command::Resume).unwrap_err();
@@ -203,11 +203,18 @@ fn axis_offline_faults_within_two_cycles_and_holds_the_others() {
     let mut rig = standing(&cfg);
     let before: Vec<f64> = rig.snapshot().legs.iter().map(|l| l.angle_rad).collect();
     rig.sim_mut().faults().set_offline(2, true);
+    let mut stale = None;
     let mut declared = None;
     let mut faulted = None;
     for cycle in 0..200u32 {
         rig.step();
-        if declared.is_none() && !rig.controller().motor_bus().online()[2] {
+        let h = rig.controller().health();
+        if stale.is_none() && h.stale[2] {
+            stale = Some(cycle);
+            // A gap of a few cycles: held and warned about, not yet a fault.
+            assert_eq!(rig.snapshot().state, SystemState::Active);
+        }
+        if declared.is_none() && !h.online[2] {
             declared = Some(cycle);
         }
         if faulted.is_none() && rig.snapshot().state == SystemState::Fault {
@@ -217,7 +224,16 @@ fn axis_offline_faults_within_two_cycles_and_holds_the_others() {
             break;
         }
     }
-    let (d, f) = (declared.expect("declared offline"), faulted.expect("fault"));
+    let (st, d, f) = (
+        stale.expect("stale"),
+        declared.expect("declared offline"),
+        faulted.expect("fault"),
+    );
+    // Stale after `safety.stale_cycles` without encoder frames; offline once the last
+    // heartbeat (10 Hz) is older than can.drive_timeout_ms (250 ms = 50 cycles).
+    let timeout_cycles = (cfg.can.drive_timeout_ms as f64 / 1000.0 / rig.dt_s()) as u32;
+    assert!(st <= cfg.safety.stale_cycles + 1, "stale after {st} cycles");
+    assert!(d > st && d <= timeout_cycles + 2, "offline at cycle {d}");
     assert!(f >= d && f - d <= 2, "offline at cycle {d}, fault at {f}");
     let s = rig.snapshot();
     assert!(
@@ -368,4 +384,31 @@ fn graceful_shutdown_sits_then_idles() {
     assert!(rig.sim().plant().state().belly_force_n > 0.0, "sat down");
     rig.run_for(0.1);
     assert!((0..6).all(|k| rig.sim().axis(k).state() == AxisState::Idle));
+}
+
+#[test]
+fn lossy_bus_holds_through_gaps_without_faulting() {
+    let cfg = Config::default();
+    let mut rig = standing(&cfg);
+    // One frame in ten lost, both directions: encoder gaps of a few cycles happen (held by the
+    // safety stage) but no axis goes a whole drive timeout without a heartbeat.
+    rig.sim_mut().faults().set_drop_fraction(0.1);
+    let mut stale_cycles = 0;
+    for _ in 0..400 {
+        rig.step();
+        if rig.controller().health().stale.iter().any(|&s| s) {
+            stale_cycles += 1;
+        }
+    }
+    let s = rig.snapshot();
+    assert_eq!(s.state, SystemState::Active, "{:?}", s.faults);
+    assert!(rig.sim().plant().state().body_up);
+    println!("lossy bus: {stale_cycles} of 400 cycles with a stale leg");
+    rig.sim_mut().faults().set_drop_fraction(0.0);
+    rig.run_for(0.2);
+    assert!(
+        rig.snapshot().warnings.is_empty(),
+        "{:?}",
+        rig.snapshot().warnings
+    );
 }

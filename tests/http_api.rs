@@ -611,6 +611,9 @@ async fn unavailable_loop_is_503() {
     send(&app, get("/healthz"))
         .await
         .assert_error(503, "unavailable");
+    send(&app, get("/api/v1/telemetry"))
+        .await
+        .assert_error(503, "unavailable");
     assert_eq!(
         send(&app, get("/api/v1/status")).await.status,
         StatusCode::OK

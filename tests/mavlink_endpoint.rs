@@ -136,6 +136,11 @@ fn test_config() -> Config {
 }
 
 async fn start(cfg: Config) -> Harness {
+    start_with(cfg, false).await
+}
+
+/// `drop_replies`: the loop takes every command and never answers (a stuck loop).
+async fn start_with(cfg: Config, drop_replies: bool) -> Harness {
     let mut snap = Snapshot::initial(&cfg);
     snap.state = SystemState::Standby;
     snap.power.bus_voltage_v = 24.0;
@@ -161,7 +166,9 @@ async fn start(cfg: Config) -> Harness {
                     let Some(req) = req else { break };
                     fake.commands.lock().unwrap().push(req.command.clone());
                     let outcome = fake.handle(&req.command);
-                    if let Some(r) = req.reply {
+                    if let Some(r) = req.reply
+                        && !drop_replies
+                    {
                         let _ = r.send(outcome);
                     }
                 }
@@ -228,6 +235,7 @@ const ACCEPTED: u8 = 0;
 const TEMPORARILY_REJECTED: u8 = 1;
 const DENIED: u8 = 2;
 const UNSUPPORTED: u8 = 3;
+const FAILED: u8 = 4;
 
 impl Client {
     async fn new(server: SocketAddr) -> Client {
@@ -429,6 +437,18 @@ async fn heartbeat_modes_and_ack_results() {
         !cmds.contains(&Command::SetBehavior(BehaviorKind::Sit)),
         "custom mode 9 must not reach the loop as anything"
     );
+}
+
+#[tokio::test]
+async fn a_loop_that_does_not_answer_gives_failed() {
+    let h = start_with(test_config(), true).await;
+    let mut c = Client::new(h.server).await;
+    c.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0)
+        .await;
+    assert_eq!(c.ack_for(ARM).await, Some(FAILED));
+    assert!(c.statustext("arm refused").await.is_some());
+    // Heartbeats kept flowing meanwhile.
+    assert!(c.custom_mode().await.is_some());
 }
 
 #[tokio::test]
@@ -844,6 +864,14 @@ async fn signing_rejects_unsigned_and_signs_output() {
         })
         .await;
     assert_eq!(signed, Some(true), "signed ACK");
+    // The two rejected frames are counted (SYS_STATUS errors_count1).
+    let rejected = c
+        .wait(Duration::from_secs(3), |rx| match &rx.msg {
+            Some(MavMessage::SYS_STATUS(s)) => Some(s.errors_count1),
+            _ => None,
+        })
+        .await;
+    assert_eq!(rejected, Some(2));
     // And the output verifies with the key.
     let verifier = SigningData::from_config(SigningConfig::new(key, 0, false, false));
     let mut buf = vec![0u8; 65536];

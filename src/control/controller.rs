@@ -224,6 +224,7 @@ impl Controller {
         let window = (TIMING_WINDOW_S * cfg.control.rate_hz).ceil() as usize;
         let mut health = Health::nominal(cfg.motor.ambient_temp_c);
         health.online = [false; LEG_COUNT];
+        health.stale = [true; LEG_COUNT];
         let mut c = Controller {
             cfg: cfg.clone(),
             directions,
@@ -281,6 +282,12 @@ impl Controller {
     pub fn timer(&self) -> &CycleTimer {
         &self.timer
     }
+    /// Axis health as the failsafes saw it this cycle (online = answering within
+    /// `can.drive_timeout_ms`; stale = encoder gap of more than `safety.stale_cycles` cycles).
+    pub fn health(&self) -> &Health {
+        &self.health
+    }
+
     /// The targets sent last cycle (leg angles, rad).
     pub fn targets(&self) -> &LegTargets {
         &self.targets
@@ -323,6 +330,12 @@ impl Controller {
         } else {
             self.finish_shutdown(now_s);
         }
+    }
+
+    /// Last resort after a panic inside a cycle: idle every axis, touch nothing else.
+    pub fn emergency_idle(&mut self) {
+        let _ = self.bus.disarm();
+        self.shutdown = Shutdown::Done;
     }
 
     /// Idle every axis now and end the shutdown (a graceful one that took too long).
@@ -418,7 +431,11 @@ impl Controller {
     fn observe(&mut self, now_s: f64, dt: f64) {
         let n = self.cfg.motor.gear_ratio;
         let kt = self.cfg.motor.torque_constant_nm_per_a;
-        let online = self.bus.online();
+        // Strict freshness (a few cycles): hold a leg whose feedback has a gap.
+        let fresh = self.bus.online();
+        // Lenient (drive timeout): the axis still answers; losing it is a fault.
+        let timeout_s = self.cfg.can.drive_timeout_ms as f64 / 1000.0;
+        let recent = |t: Option<f64>| t.is_some_and(|t| now_s - t <= timeout_s);
         let mut inputs = [LegInput::default(); LEG_COUNT];
         for (k, input) in inputs.iter_mut().enumerate() {
             let fb = self.bus.feedback(k);
@@ -433,8 +450,10 @@ impl Controller {
                 0.0
             };
             let closed = fb.is_armed();
-            self.obs.online[k] = online[k] && closed && fb.axis_error == 0;
-            self.health.online[k] = online[k];
+            let online = recent(fb.heartbeat_time_s) && recent(fb.encoder_time_s);
+            self.obs.online[k] = fresh[k] && closed && fb.axis_error == 0;
+            self.health.online[k] = online;
+            self.health.stale[k] = !fresh[k];
             self.health.axis_errors[k] = fb.axis_error | fb.active_errors;
             self.health.closed_loop[k] = closed;
             *input = LegInput {
@@ -450,7 +469,7 @@ impl Controller {
                     .filter(|t| t.is_finite() && *t > -60.0),
                 bus_voltage_v: fb.bus_time_s.map(|_| fb.bus_voltage_v),
                 bus_current_a: fb.bus_time_s.map(|_| fb.bus_current_a),
-                online: online[k],
+                online,
             };
         }
         self.obs.time_s = now_s;
@@ -580,7 +599,7 @@ impl Controller {
     }
 
     fn act(&mut self, now_s: f64, dt: f64) {
-        let fresh = self.health.online;
+        let fresh: [bool; LEG_COUNT] = std::array::from_fn(|k| !self.health.stale[k]);
         let derate = self.sup.derate();
         let out = match (self.sup.state(), self.sup.armed()) {
             (SystemState::Active, true) => {

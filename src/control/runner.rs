@@ -120,7 +120,18 @@ fn run(
             controller.request_shutdown(now);
         }
 
-        let snap = controller.cycle(now, &mut || commands.try_recv().ok());
+        // A bug in a behavior must not leave the motors holding its last targets: idle them.
+        let cycle = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            controller.cycle(now, &mut || commands.try_recv().ok())
+        }));
+        let snap = match cycle {
+            Ok(snap) => snap,
+            Err(_) => {
+                tracing::error!("control cycle panicked: idling every axis and stopping the loop");
+                controller.emergency_idle();
+                break;
+            }
+        };
         if snap.loop_stats.cycle_time_us > period * 1e6 {
             controller.note_overrun();
         }

@@ -31,9 +31,11 @@
 //! is not sitting a warning event says the body drops.
 //!
 //! # Failsafes ([`Supervisor::check`], every cycle)
-//! - an axis offline (stale feedback) or reporting an axis error, or dropping out of closed loop
-//!   while armed → `fault` at once, naming the leg and the error; the controller holds the other
-//!   axes at their current positions;
+//! - stale feedback (no encoder frame for `safety.stale_cycles` cycles) → the safety stage holds
+//!   that leg and a warning names it: a few lost frames are not a fault;
+//! - an axis offline (nothing for `can.drive_timeout_ms`), reporting an axis error, or dropping
+//!   out of closed loop while armed → `fault` in that same cycle, naming the leg and the error;
+//!   the controller holds the other axes at their current positions;
 //! - winding temperature ≥ `safety.temp_warn_fraction`·T_max → warning, event and a derating
 //!   factor (1 at the warning level, linearly down to `safety.derate_min_fraction` at the
 //!   critical level); at the critical level, T_max − [`TEMP_CRITICAL_MARGIN_K`] (the drives trip
@@ -97,8 +99,12 @@ pub const fn transition_rule(from: BehaviorKind, to: BehaviorKind) -> Result<(),
 /// Axis health for one cycle, from the drive layer.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Health {
-    /// Fresh feedback (heartbeat and encoder within their timeouts).
+    /// The axis answers: heartbeat and encoder feedback younger than `can.drive_timeout_ms`.
+    /// An axis that is not online is a fault while armed.
     pub online: [bool; LEG_COUNT],
+    /// Encoder feedback older than `safety.stale_cycles` cycles: the safety stage holds the leg
+    /// (a short gap, e.g. lost frames, is not yet a fault; it becomes one at `drive_timeout_ms`).
+    pub stale: [bool; LEG_COUNT],
     /// Active axis error bits (0 = none).
     pub axis_errors: [u32; LEG_COUNT],
     /// Axis reports CLOSED_LOOP_CONTROL.
@@ -112,6 +118,7 @@ impl Health {
     pub fn nominal(temp_c: f64) -> Health {
         Health {
             online: [true; LEG_COUNT],
+            stale: [false; LEG_COUNT],
             axis_errors: [0; LEG_COUNT],
             closed_loop: [false; LEG_COUNT],
             winding_temp_c: [temp_c; LEG_COUNT],
@@ -210,6 +217,7 @@ pub struct Supervisor {
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct WarnKey {
     offline: [bool; LEG_COUNT],
+    stale: [bool; LEG_COUNT],
     errors: [u32; LEG_COUNT],
     temp: [TempLevel; LEG_COUNT],
     standby: bool,
@@ -461,6 +469,8 @@ impl Supervisor {
             let walk = self.behavior;
             self.enter_pause(walk);
             self.event(Severity::Warning, "GCS failsafe: pause-and-stand");
+        } else if self.paused() {
+            self.event(Severity::Warning, "ground station lost (already paused)");
         } else {
             self.event(
                 Severity::Warning,
@@ -878,7 +888,7 @@ impl Supervisor {
         match *c {
             FaultCause::Estop => "emergency stop".into(),
             FaultCause::Offline(k) => format!(
-                "{} offline (no fresh feedback within {} ms)",
+                "{} offline (no heartbeat or encoder feedback for {} ms)",
                 self.leg_name(k),
                 self.cfg.can.drive_timeout_ms
             ),
@@ -901,6 +911,7 @@ impl Supervisor {
         let standby = matches!(self.state, SystemState::Standby | SystemState::Starting);
         let key = WarnKey {
             offline: std::array::from_fn(|k| !h.online[k]),
+            stale: h.stale,
             errors: h.axis_errors,
             temp: self.temp,
             standby,
@@ -913,6 +924,8 @@ impl Supervisor {
         for k in 0..LEG_COUNT {
             if standby && !h.online[k] {
                 w.push(format!("{} offline", self.leg_name(k)));
+            } else if h.online[k] && h.stale[k] {
+                w.push(format!("{} feedback stale: holding", self.leg_name(k)));
             } else if standby && h.axis_errors[k] != 0 {
                 w.push(format!(
                     "{} axis error {}",

@@ -468,6 +468,28 @@ impl MotorBus {
         fresh(fb.heartbeat_time_s, self.drive_timeout_s) && fresh(fb.encoder_time_s, self.stale_s)
     }
 
+    /// Age of the last heartbeat of one leg's axis at `now_s`, s (`None`: never heard).
+    pub fn heartbeat_age_s(&self, leg: usize, now_s: f64) -> Option<f64> {
+        self.feedback
+            .get(leg)
+            .and_then(|f| f.heartbeat_time_s)
+            .map(|t| now_s - t)
+    }
+
+    /// Age of the last encoder estimate of one leg's axis at `now_s`, s (`None`: never heard).
+    /// Lets a supervisor tell "stale for a few cycles" (hold) from "gone" (fault).
+    pub fn encoder_age_s(&self, leg: usize, now_s: f64) -> Option<f64> {
+        self.feedback
+            .get(leg)
+            .and_then(|f| f.encoder_time_s)
+            .map(|t| now_s - t)
+    }
+
+    /// Heartbeats older than this make an axis offline, s (`can.drive_timeout_ms`).
+    pub fn drive_timeout_s(&self) -> f64 {
+        self.drive_timeout_s
+    }
+
     /// The online flags as of the last `poll`.
     pub fn online(&self) -> [bool; LEG_COUNT] {
         self.online
@@ -620,6 +642,9 @@ mod tests {
         assert_eq!(fb.disarm_reason_names(), vec!["WATCHDOG_TIMER_EXPIRED"]);
         assert!(mb.is_online(4, 10.0));
         assert!(!mb.is_online(3, 10.0));
+        assert_eq!(mb.encoder_age_s(4, 10.5), Some(0.5));
+        assert_eq!(mb.heartbeat_age_s(3, 10.5), None);
+        assert_eq!(mb.drive_timeout_s(), 0.25);
         // Encoder stale after 3 control cycles (15 ms), heartbeat after 250 ms.
         assert!(mb.is_online(4, 10.014));
         assert!(!mb.is_online(4, 10.016));

@@ -199,6 +199,12 @@ fn panic_response(_err: Box<dyn Any + Send + 'static>) -> Response {
     .into_response()
 }
 
+/// True when the API is reachable from beyond this host with no token: anyone on the network
+/// could command the robot, which deserves a warning at start.
+pub fn exposed_without_token(addr: &std::net::SocketAddr, token: Option<&str>) -> bool {
+    token.is_none() && !addr.ip().is_loopback()
+}
+
 /// Serve the API on `listener` until `shutdown` resolves; then end SSE streams and finish
 /// in-flight requests (graceful shutdown).
 pub async fn serve(
@@ -209,7 +215,7 @@ pub async fn serve(
 ) -> Result<(), HttpError> {
     let addr = listener.local_addr()?;
     let state = HttpState::new(&cfg.http, link);
-    if state.token().is_none() && !addr.ip().is_loopback() {
+    if exposed_without_token(&addr, state.token()) {
         tracing::warn!(
             %addr,
             "HTTP API listening beyond loopback without http.token: anyone who can reach it can command the robot"
@@ -226,4 +232,20 @@ pub async fn serve(
         })
         .await?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn warns_only_when_exposed_without_token() {
+        let lo: std::net::SocketAddr = "127.0.0.1:8080".parse().unwrap();
+        let lo6: std::net::SocketAddr = "[::1]:8080".parse().unwrap();
+        let any: std::net::SocketAddr = "0.0.0.0:8080".parse().unwrap();
+        assert!(!exposed_without_token(&lo, None));
+        assert!(!exposed_without_token(&lo6, None));
+        assert!(exposed_without_token(&any, None));
+        assert!(!exposed_without_token(&any, Some("a-long-token")));
+    }
 }

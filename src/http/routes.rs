@@ -297,7 +297,7 @@ pub async fn resume(State(state): State<HttpState>) -> Result<Response, ApiError
             content_type = "text/event-stream", body = String),
         (status = 401, description = "Missing or wrong bearer token", body = ErrorBody),
         (status = 422, description = "rate_hz outside 1..50 or not an integer", body = ErrorBody),
-        (status = 503, description = "Request timed out", body = ErrorBody),
+        (status = 503, description = "The control loop has stopped, or the request timed out", body = ErrorBody),
     )
 )]
 pub async fn telemetry(
@@ -305,6 +305,9 @@ pub async fn telemetry(
     ApiQuery(query): ApiQuery<TelemetryQuery>,
 ) -> Result<Response, ApiError> {
     let rate = query.rate()?;
+    if state.link().snapshots.has_changed().is_err() {
+        return Err(ApiError::unavailable("the control loop has stopped"));
+    }
     Ok(super::sse::telemetry_response(&state, rate).into_response())
 }
 

@@ -33,8 +33,8 @@ use std::time::{Duration, Instant};
 use tokio::net::UdpSocket;
 use tokio::sync::mpsc;
 
-/// Counters of what the endpoint dropped (also reported in SYS_STATUS `errors_comm` /
-/// `errors_count1..3`).
+/// Counters of what the endpoint dropped (`malformed` is SYS_STATUS `errors_comm`,
+/// `rejected_unsigned` is `errors_count1`; all are logged when the endpoint stops).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct EndpointStats {
     pub datagrams: u64,
@@ -64,7 +64,6 @@ enum Reply {
         index: usize,
         value: f64,
     },
-    Silent,
 }
 
 #[derive(Debug)]
@@ -104,6 +103,8 @@ struct Endpoint {
     last_manual: Option<Instant>,
     /// (custom_mode, armed, system_status) of the last HEARTBEAT sent.
     last_heartbeat: Option<(u32, bool, u8)>,
+    /// The failsafe fired and `Command::GcsLost` is not in the loop's queue yet.
+    gcs_lost_pending: bool,
     jobs: mpsc::Sender<Job>,
     out: Vec<(SocketAddr, Vec<u8>)>,
 }
@@ -187,6 +188,7 @@ pub async fn run(
         esc_counter: 0,
         last_manual: None,
         last_heartbeat: None,
+        gcs_lost_pending: false,
         jobs: jobs_tx,
         out: Vec::new(),
         link,
@@ -229,6 +231,8 @@ pub async fn run(
             Ev::RecvError(e) => {
                 ep.stats.recv_errors += 1;
                 tracing::debug!(error = %e, "mavlink recv error");
+                // Never spin on a socket that keeps failing.
+                tokio::time::sleep(Duration::from_millis(1)).await;
             }
             Ev::Done(done) => ep.on_done(done, now),
             Ev::Tick => ep.on_tick(now),
@@ -631,11 +635,6 @@ impl Endpoint {
                     }
                 }
             }
-            Reply::Silent => {
-                if let Err(r) = &done.outcome {
-                    tracing::warn!(reason = %r, "mavlink notification refused");
-                }
-            }
         }
     }
 
@@ -685,16 +684,17 @@ impl Endpoint {
             .check_failsafe(now, Duration::from_secs_f64(timeout_s))
         {
             tracing::warn!(timeout_s, "ground-station heartbeat lost");
-            let job = Job {
-                command: Command::GcsLost,
-                reply: Reply::Silent,
-            };
-            if self.jobs.try_send(job).is_err() {
-                // Never lose the failsafe: fall back to the loop's queue directly.
-                self.link
-                    .commands
-                    .try_notify(Command::GcsLost, CommandSource::Mavlink);
-            }
+            self.gcs_lost_pending = true;
+        }
+        // Straight into the loop's queue, not behind a supervisor request in flight; if the
+        // queue is full, again on the next tick.
+        if self.gcs_lost_pending
+            && self
+                .link
+                .commands
+                .try_notify(Command::GcsLost, CommandSource::Mavlink)
+        {
+            self.gcs_lost_pending = false;
         }
         if let Some(state) = self.stations.link_changed(now)
             && !self
@@ -764,7 +764,11 @@ impl Endpoint {
         let six = snap.legs.len() > 4;
         match id {
             HEARTBEAT_DATA::ID => vec![mapping::heartbeat(snap, self.mavtype)],
-            SYS_STATUS_DATA::ID => vec![mapping::sys_status(snap, self.stats.malformed)],
+            SYS_STATUS_DATA::ID => vec![mapping::sys_status(
+                snap,
+                self.stats.malformed,
+                self.stats.rejected_unsigned,
+            )],
             BATTERY_STATUS_DATA::ID => vec![mapping::battery_status(snap)],
             ESC_TELEMETRY_1_TO_4_DATA::ID => {
                 vec![mapping::esc_telemetry(

@@ -334,8 +334,9 @@ fn any_leg_online(s: &Snapshot) -> bool {
 
 /// SYS_STATUS: battery from the drives' bus readings (mV, cA; "unknown" values while no drive
 /// reports), motor-output bits (present with legs, enabled when armed, healthy when every leg is
-/// online and there is no fault), control-loop load in per mille, comm errors = malformed frames.
-pub fn sys_status(s: &Snapshot, comm_errors: u64) -> MavMessage {
+/// online and there is no fault), control-loop load in per mille, `errors_comm` = malformed
+/// datagrams/frames, `errors_count1` = frames rejected by signing.
+pub fn sys_status(s: &Snapshot, comm_errors: u64, rejected_unsigned: u64) -> MavMessage {
     let motors = MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS;
     let battery = MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_BATTERY;
     let online = any_leg_online(s);
@@ -376,6 +377,7 @@ pub fn sys_status(s: &Snapshot, comm_errors: u64) -> MavMessage {
         },
         battery_remaining: -1,
         errors_comm: comm_errors.min(u16::MAX as u64) as u16,
+        errors_count1: rejected_unsigned.min(u16::MAX as u64) as u16,
         ..SYS_STATUS_DATA::DEFAULT
     })
 }
@@ -1032,9 +1034,10 @@ mod tests {
     #[test]
     fn power_messages_carry_units() {
         let (mut s, _) = powered();
-        let MavMessage::SYS_STATUS(d) = sys_status(&s, 3) else {
+        let MavMessage::SYS_STATUS(d) = sys_status(&s, 3, 70_000) else {
             panic!()
         };
+        assert_eq!(d.errors_count1, u16::MAX, "saturates");
         assert_eq!(d.voltage_battery, 24_500);
         assert_eq!(d.current_battery, 321);
         assert_eq!(d.errors_comm, 3);
@@ -1043,7 +1046,7 @@ mod tests {
         assert!(d.onboard_control_sensors_enabled.contains(m));
         assert!(d.onboard_control_sensors_health.contains(m));
         s.legs[3].online = false;
-        let MavMessage::SYS_STATUS(d) = sys_status(&s, 0) else {
+        let MavMessage::SYS_STATUS(d) = sys_status(&s, 0, 0) else {
             panic!()
         };
         assert!(!d.onboard_control_sensors_health.contains(m));
@@ -1056,7 +1059,7 @@ mod tests {
         assert_eq!(b.voltages[1], u16::MAX);
         // Nothing online: unknown markers.
         let s0 = snap();
-        let MavMessage::SYS_STATUS(d) = sys_status(&s0, 0) else {
+        let MavMessage::SYS_STATUS(d) = sys_status(&s0, 0, 0) else {
             panic!()
         };
         assert_eq!((d.voltage_battery, d.current_battery), (u16::MAX, -1));

@@ -48,6 +48,10 @@ use nalgebra::{Matrix3, Matrix6, UnitQuaternion, Vector3, Vector6};
 use std::f64::consts::{PI, TAU};
 
 const BELLY_POINTS: usize = 5;
+/// A slipping contact is re-pinned where its tangential force is this fraction of μ·F_n (at the
+/// leg's stiffness with the body held). The body then gives a little, so the force after the
+/// re-solve lands between this and the limit, and one slip pass per step normally suffices.
+const SLIP_TARGET: f64 = 0.99;
 /// Width of the smoothed onset of the unilateral contact springs, m.
 const SMOOTH_M: f64 = 5e-4;
 /// A pinned leg whose commanded angle is this far from its actual toe angle has rotated away.
@@ -178,6 +182,8 @@ pub struct Plant {
     evals: u64,
     jacobians: u64,
     passes: u64,
+    /// Contact events: touch-down, lift-off, toe slip, zero-load slide, belly change.
+    events: [u64; 5],
     start_x_m: f64,
     state: PlantState,
 }
@@ -199,7 +205,21 @@ impl Plant {
             let w = r * b;
             z = z.max(p.terrain.height_m(w.x, w.y) - w.z);
         }
-        p.pos = Vector3::new(0.0, 0.0, z);
+        // 1 mm into the ground, and every belly point that touches anchored (with friction) from
+        // the start: otherwise the first solve would let the body slide down a slope on
+        // frictionless fresh contacts.
+        p.pos = Vector3::new(0.0, 0.0, z - 1e-3);
+        for j in 0..BELLY_POINTS {
+            let w = p.pos + r * p.belly_b[j];
+            let (h, n) = p.terrain.height_and_normal(w.x, w.y);
+            if (h - w.z) * n.z > 0.0 {
+                p.belly[j] = Contact {
+                    active: true,
+                    anchor: w,
+                    normal: n,
+                };
+            }
+        }
         p.settle(&sit);
         p
     }
@@ -282,6 +302,7 @@ impl Plant {
             evals: 0,
             jacobians: 0,
             passes: 0,
+            events: [0; 5],
             start_x_m: 0.0,
             state: PlantState::empty(),
         }
@@ -437,14 +458,12 @@ impl Plant {
             return None;
         }
         let dir = r * leg_dir_b(theta);
-        if dir.z >= 0.0 {
-            return None;
-        }
         let arm = r * self.hips_b[k] + dir * self.leg_length_m;
         let w = pos + arm;
         let (h, n) = self.terrain.height_and_normal(w.x, w.y);
         let pen = (h - w.z) * n.z;
-        if pen <= 0.0 {
+        // Only a leg pointing into the ground touches it (RHex legs recirculate over the top).
+        if pen <= 0.0 || dir.dot(&n) >= 0.0 {
             return None;
         }
         let (et, ft) = unilateral(self.k_radial, pen);
@@ -599,18 +618,20 @@ impl Plant {
                 // bending spring lifts the toe as the leg rotates away in swing), or the leg has
                 // rotated absurdly far from its toe.
                 let rotated_away = (t.tau_nm / self.kappa).abs() > MAX_BEND_RAD;
-                if fn_ <= 0.0 && !rotated_away && t.rho_m <= self.leg_length_m && dir_w.z < 0.0 && rest.z < h_rest {
+                if fn_ <= 0.0 && !rotated_away && t.rho_m <= self.leg_length_m && dir_w.dot(&n_rest) < 0.0 && rest.z < h_rest {
                     // The bending spring lifts the toe but its rest point is still in the ground:
                     // the unloaded toe slides to where the leg puts it (slip at zero normal force).
                     self.toes[k].anchor = Vector3::new(rest.x, rest.y, h_rest);
                     self.toes[k].normal = n_rest;
                     slipping[k] = true;
                     changed = true;
+                    self.events[3] += 1;
                     continue;
                 }
                 if t.rho_m > self.leg_length_m || rotated_away || fn_ <= 0.0 {
                     self.toes[k].active = false;
                     self.released[k] = true;
+                    self.events[1] += 1;
                     self.jac_valid = false;
                     changed = true;
                     continue;
@@ -621,15 +642,16 @@ impl Plant {
                 if ftn > limit * (1.0 + 1e-9) + 1e-9 {
                     let tdir = ft / ftn;
                     let k_eff = self.leg_directional_stiffness(&r.tr_mul(&tdir), &r_b, t.rho_m);
-                    let dist = (ftn - limit) / k_eff;
+                    let dist = (ftn - SLIP_TARGET * limit) / k_eff;
                     let a = c.anchor - tdir * dist;
                     let (h, n) = self.terrain.height_and_normal(a.x, a.y);
                     self.toes[k].anchor = Vector3::new(a.x, a.y, h);
                     self.toes[k].normal = n;
                     slipping[k] = true;
                     changed = true;
+                    self.events[2] += 1;
                 }
-            } else if !self.released[k] && dir_w.z < 0.0 && rest.z <= h_rest {
+            } else if !self.released[k] && dir_w.dot(&n_rest) < 0.0 && rest.z <= h_rest {
                 self.toes[k] = Contact {
                     active: true,
                     anchor: Vector3::new(rest.x, rest.y, h_rest),
@@ -637,6 +659,7 @@ impl Plant {
                 };
                 self.jac_valid = false;
                 changed = true;
+                self.events[0] += 1;
             }
         }
         for j in 0..BELLY_POINTS {
@@ -656,8 +679,8 @@ impl Plant {
                 let ftn = self.k_belly * ut.norm();
                 let limit = self.mu * unilateral(self.k_belly, pen).1;
                 if ftn > limit * (1.0 + 1e-9) + 1e-9 {
-                    // Slide the anchor toward the point until |F_t| = μ·F_n.
-                    self.belly[j].anchor += ut * (1.0 - limit / ftn);
+                    // Slide the anchor toward the point until |F_t| = μ·F_n (a hair below).
+                    self.belly[j].anchor += ut * (1.0 - SLIP_TARGET * limit / ftn);
                     changed = true;
                 }
             } else if pen > 0.0 {
@@ -668,6 +691,7 @@ impl Plant {
                 };
                 self.jac_valid = false;
                 changed = true;
+                self.events[4] += 1;
             }
         }
         changed
@@ -821,6 +845,8 @@ pub struct PlantBench {
     pub mean_jacobians: f64,
     /// Mean contact/slip passes (equilibrium solves) per step.
     pub mean_passes: f64,
+    /// Contact events per step: touch-down, lift-off, toe slip, zero-load slide, belly.
+    pub events_per_step: [f64; 5],
     /// Non-converged steps during the run.
     pub failures: u64,
     pub distance_travelled_m: f64,
@@ -840,6 +866,7 @@ pub fn bench_plant(steps: usize) -> Vec<PlantBench> {
         plant.evals = 0;
         plant.jacobians = 0;
         plant.passes = 0;
+        plant.events = [0; 5];
         let dt = 1e-3;
         let mut batches = Vec::new();
         let mut iters = 0u64;
@@ -865,6 +892,7 @@ pub fn bench_plant(steps: usize) -> Vec<PlantBench> {
             mean_evals: plant.evals as f64 / steps.max(1) as f64,
             mean_jacobians: plant.jacobians as f64 / steps.max(1) as f64,
             mean_passes: plant.passes as f64 / steps.max(1) as f64,
+            events_per_step: plant.events.map(|e| e as f64 / steps.max(1) as f64),
             failures: plant.state().failures,
             distance_travelled_m: plant.state().distance_travelled_m,
         });
@@ -1223,5 +1251,36 @@ mod debug_tests2 {
                     s.hip_load_torque_nm.map(|t| (t * 100.0).round() / 100.0));
             }
         }
+    }
+}
+#[cfg(test)]
+mod debug_tests3 {
+    use super::*;
+    use crate::config::TerrainSpec;
+    #[test]
+    #[ignore]
+    fn debug_slip_stats() {
+        let cfg = Config::default();
+        let t = Terrain::new(&TerrainSpec::Flat, &cfg.sim);
+        let mut p = Plant::new(&cfg, t);
+        let sit = cfg.sit.angle_rad;
+        let mut hist = [[0u32; 20]; 6];
+        let mut stand_slips = 0;
+        for i in 0..8500 {
+            let tt = i as f64 * 1e-3;
+            let a = bench_angles(tt, sit);
+            let s = p.step(&a, 1e-3).clone();
+            if i < 2500 { stand_slips += s.slipping.iter().filter(|&&x| x).count(); continue; }
+            let ph = ((tt - 2.5) / 1.0).fract();
+            for k in 0..6 {
+                if s.slipping[k] {
+                    let shift = if crate::model::TRIPODS[0].contains(&k) { 0.0 } else { 0.5 };
+                    let pk = (ph + shift).fract();
+                    hist[k][(pk * 20.0) as usize] += 1;
+                }
+            }
+        }
+        println!("stand slips {stand_slips}");
+        for k in 0..6 { println!("leg {k}: {:?}", hist[k]); }
     }
 }

@@ -4,6 +4,7 @@
 Usage:
     mavlink_interop.py --mavlink-port PORT [--host 127.0.0.1]      # the interop test
     mavlink_interop.py --mavlink-port PORT --bench 200              # command -> ACK latency
+    mavlink_interop.py --mavlink-port PORT --signing-key HEX        # server has that signing_key
 
 The test: wait for the heartbeat; arm; stand -> reactive stand via DO_SET_MODE (ACK ACCEPTED,
 heartbeat custom_mode following); ESC_TELEMETRY_1_TO_4/5_TO_8 carry six motor temperatures and
@@ -84,7 +85,8 @@ class Gcs:
             print(f"   statustext: {msg.text}")
         return msg
 
-    def wait(self, pred, within, what):
+    def poll(self, pred, within):
+        """The first message for which pred is truthy (or pred's value), None after `within`."""
         deadline = time.monotonic() + within
         while time.monotonic() < deadline:
             msg = self.pump()
@@ -92,7 +94,13 @@ class Gcs:
                 r = pred(msg)
                 if r is not None and r is not False:
                     return msg if r is True else r
-        raise Failure(f"timed out after {within:.1f} s waiting for {what}")
+        return None
+
+    def wait(self, pred, within, what):
+        r = self.poll(pred, within)
+        if r is None:
+            raise Failure(f"timed out after {within:.1f} s waiting for {what}")
+        return r
 
     def command(self, cmd, p1=0, p2=0, p3=0, p4=0, p5=0, p6=0, p7=0, within=3.0):
         """COMMAND_LONG; returns the COMMAND_ACK result for this command id."""
@@ -319,6 +327,36 @@ def run_test(gcs):
     print(f"PASS mavlink interop in {time.monotonic() - t_start:.1f} s")
 
 
+def run_signing(host, port, key_hex):
+    """Against a server started with `mavlink.signing_key = key_hex`: pymavlink's signing and
+    hexd's interoperate; unsigned and wrongly signed commands get no answer."""
+    key = bytes.fromhex(key_hex)
+    # Unsigned: no COMMAND_ACK, no telemetry (the frame is dropped before the station table).
+    plain = Gcs(host, port)
+    plain.send_heartbeat()
+    plain.m.mav.command_long_send(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+    if plain.poll(lambda m: m.get_type() == "COMMAND_ACK", 1.5) is not None:
+        raise Failure("an unsigned command was answered")
+    print("ok unsigned command ignored")
+    wrong = Gcs(host, port)
+    wrong.m.setup_signing(bytes(32), sign_outgoing=True, allow_unsigned_callback=lambda *_: True)
+    wrong.send_heartbeat()
+    wrong.m.mav.command_long_send(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+    if wrong.poll(lambda m: m.get_type() == "COMMAND_ACK", 1.5) is not None:
+        raise Failure("a command signed with the wrong key was answered")
+    print("ok wrongly signed command ignored")
+    gcs = Gcs(host, port)
+    # Reject anything unsigned or badly signed coming back, so every message we see is verified.
+    gcs.m.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=lambda *_: False)
+    gcs.send_heartbeat()
+    hb = gcs.wait(lambda m: m.get_type() == "HEARTBEAT", 10.0, "a signed HEARTBEAT")
+    if not getattr(hb, "_signed", False):
+        raise Failure("HEARTBEAT is not signed")
+    r = gcs.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+    gcs.expect(r, mavlink.MAV_RESULT_ACCEPTED, "signed REQUEST_MESSAGE")
+    print("PASS mavlink signing interop")
+
+
 def percentile(xs, q):
     xs = sorted(xs)
     return xs[min(len(xs) - 1, int(round(q * (len(xs) - 1))))]
@@ -355,10 +393,17 @@ def main():
     ap.add_argument("--mavlink-port", type=int, required=True)
     ap.add_argument("--host", default="127.0.0.1")
     ap.add_argument("--bench", type=int, metavar="N", help="measure command -> ACK latency N times")
+    ap.add_argument(
+        "--signing-key",
+        metavar="HEX",
+        help="only test signing against a server configured with this mavlink.signing_key",
+    )
     args = ap.parse_args()
     gcs = Gcs(args.host, args.mavlink_port)
     try:
-        if args.bench:
+        if args.signing_key:
+            run_signing(args.host, args.mavlink_port, args.signing_key)
+        elif args.bench:
             run_bench(gcs, args.bench)
         else:
             run_test(gcs)
