@@ -189,7 +189,13 @@ mod tests {
 
     #[test]
     fn serve_sim_runs_in_real_time_and_shuts_down_gracefully() {
-        let app = App::start(Config::default(), true).unwrap();
+        // The cheapest plant that still runs the whole stack: this test checks the wiring and the
+        // lifecycle in real time, and a debug-build plant at 1 kHz on a loaded 2-core machine
+        // can fall behind real time (its drives then look offline, correctly, to the loop).
+        let mut cfg = Config::default();
+        cfg.sim.plant_rate_hz = cfg.control.rate_hz;
+        cfg.sim.drive_substeps = 2;
+        let app = App::start(cfg, true).unwrap();
         assert!(app.is_running());
         wait_for(&app, "standby", Duration::from_secs(5), |s| {
             s.state == SystemState::Standby

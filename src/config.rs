@@ -407,6 +407,10 @@ pub struct WalkConfig {
     pub turn_gain: f64,
     /// Ramp time of speed and turn (smooth start and stop), s.
     pub ramp_s: f64,
+    /// Fraction of the period over which the leg speed blends linearly between the stance and
+    /// flight rates at each lift-off and touch-down (0 = the original piecewise-linear clock,
+    /// whose speed steps make the servo saturate its current at every corner).
+    pub corner_fraction: f64,
 }
 
 impl Default for WalkConfig {
@@ -419,6 +423,7 @@ impl Default for WalkConfig {
             max_period_s: 3.0,
             turn_gain: 0.5,
             ramp_s: 1.0,
+            corner_fraction: 0.1,
         }
     }
 }
@@ -846,6 +851,13 @@ impl Config {
         }
         v.range("walk.turn_gain", w.turn_gain, 0.0, 1.0, "must be in [0, 1]");
         v.positive("walk.ramp_s", w.ramp_s);
+        v.range(
+            "walk.corner_fraction",
+            w.corner_fraction,
+            0.0,
+            w.duty.min(1.0 - w.duty),
+            "must be in [0, min(walk.duty, 1 − walk.duty)]",
+        );
 
         let rw = &self.reactive_walk;
         v.non_negative("reactive_walk.k_phase", rw.k_phase);

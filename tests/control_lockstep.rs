@@ -304,7 +304,7 @@ fn overheating_motor_warns_derates_then_reactive_stand() {
     assert_eq!(s.state, SystemState::Active);
     rig.run_for(0.5);
     assert!(
-        has_event(&rig, "current limit set to"),
+        has_event(&rig, "current limit derated to"),
         "derated current limit sent"
     );
     let walking_speed = rig.snapshot().walk_speed;
@@ -321,6 +321,15 @@ fn overheating_motor_warns_derates_then_reactive_stand() {
     let s = rig.snapshot();
     assert_eq!(s.state, SystemState::Active, "{:?}", s.faults);
     assert!(rig.sim().plant().state().body_up);
+    // Cooling down: the limit comes back (one event, not one per step).
+    assert!(rig.run_until(|r| has_event(r, "current limit restored"), 20.0));
+    let derates = rig
+        .snapshot()
+        .events
+        .iter()
+        .filter(|e| e.text.contains("current limit"))
+        .count();
+    assert_eq!(derates, 2, "one derate event and one restore event");
 }
 
 #[test]

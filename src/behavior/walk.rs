@@ -63,22 +63,52 @@ pub fn tripod_phase(leg: usize) -> f64 {
 
 /// The Buehler clock: leg angle at unwrapped phase `p` (cycles), with ∂θ/∂p and ∂θ/∂φ_s.
 pub fn clock_angle(p: f64, duty: f64, sweep_rad: f64, offset_rad: f64) -> (f64, f64, f64) {
+    clock_angle_smooth(p, duty, sweep_rad, offset_rad, 0.0)
+}
+
+/// The Buehler clock with smoothed corners: around each stance ↔ flight transition the phase
+/// rate of the angle blends linearly from one slope to the other over `corner` cycles, centred on
+/// the transition. Because the blend is symmetric about the corner, the angle outside the blend
+/// zones is exactly the piecewise-linear clock (stance still centred on φ_0 and sweeping φ_s
+/// between the corner midpoints); inside, it deviates by at most |Δslope|·corner/8.
+///
+/// Why: the piecewise-linear clock steps the leg speed by ~10 rad/s at every lift-off and
+/// touch-down; the position servo answers with a current-limited torque spike, and those spikes
+/// dominate the walking copper loss. Spreading the step over ~0.1 period cuts that cost without
+/// changing the gait's timing.
+pub fn clock_angle_smooth(
+    p: f64,
+    duty: f64,
+    sweep_rad: f64,
+    offset_rad: f64,
+    corner: f64,
+) -> (f64, f64, f64) {
     let n = p.floor();
     let f = p - n;
-    let (theta, d_dp, d_dsweep) = if f < duty {
-        (
-            offset_rad + sweep_rad / 2.0 - sweep_rad * f / duty,
-            -sweep_rad / duty,
-            0.5 - f / duty,
-        )
+    let v_st = -sweep_rad / duty;
+    let v_fl = -(TAU - sweep_rad) / (1.0 - duty);
+    let (mut theta, mut d_dp, d_dsweep) = if f < duty {
+        (offset_rad + sweep_rad / 2.0 - sweep_rad * f / duty, v_st, 0.5 - f / duty)
     } else {
         let g = (f - duty) / (1.0 - duty);
-        (
-            offset_rad - sweep_rad / 2.0 - (TAU - sweep_rad) * g,
-            -(TAU - sweep_rad) / (1.0 - duty),
-            -0.5 + g,
-        )
+        (offset_rad - sweep_rad / 2.0 - (TAU - sweep_rad) * g, v_fl, -0.5 + g)
     };
+    let w = corner.clamp(0.0, duty.min(1.0 - duty));
+    if w > 0.0 {
+        // Corners at f = 0 (flight → stance, touch-down) and f = d (stance → flight, lift-off).
+        for (c, dv) in [(0.0, v_st - v_fl), (1.0, v_st - v_fl), (duty, v_fl - v_st)] {
+            let u = f - (c - w / 2.0);
+            if (0.0..=w).contains(&u) {
+                let (s, ds) = if u < w / 2.0 {
+                    (u * u / (2.0 * w), u / w)
+                } else {
+                    ((w - u) * (w - u) / (2.0 * w), -(w - u) / w)
+                };
+                theta += dv * s;
+                d_dp += dv * ds;
+            }
+        }
+    }
     (theta - TAU * n, d_dp, d_dsweep)
 }
 
@@ -197,11 +227,12 @@ impl Walk {
         let turn_rate = self.cfg.sweep_rad * self.cfg.turn_gain * self.turn_rate;
         let mut out = LegTargets::hold([0.0; LEG_COUNT]);
         for k in 0..LEG_COUNT {
-            let (a, d_dp, d_ds) = clock_angle(
+            let (a, d_dp, d_ds) = clock_angle_smooth(
                 clock + tripod_phase(k),
                 self.cfg.duty,
                 self.sweep_of(k),
                 self.cfg.offset_rad + offs[k],
+                self.cfg.corner_fraction,
             );
             out.angle_rad[k] = a + self.wrap_rad[k];
             let side = if is_left(k) { -1.0 } else { 1.0 };
@@ -264,11 +295,12 @@ impl Walk {
             if !in_stance(pk, self.cfg.duty) {
                 // Continue along the clock to this leg's next mid-stance.
                 let target_p = pk + 0.5 * dir;
-                let (a, _, _) = clock_angle(
+                let (a, _, _) = clock_angle_smooth(
                     target_p,
                     self.cfg.duty,
                     self.sweep_of(k),
                     self.cfg.offset_rad + offs[k],
+                    self.cfg.corner_fraction,
                 );
                 *e = a + self.wrap_rad[k];
             }
@@ -529,6 +561,42 @@ mod tests {
             let fd = (clock_angle(p + h, d, s, o).0 - clock_angle(p - h, d, s, o).0) / (2.0 * h);
             assert!((fd - clock_angle(p, d, s, o).1).abs() < 1e-5);
         }
+    }
+
+    #[test]
+    fn smoothed_corners_keep_the_clock_and_remove_the_speed_steps() {
+        let (d, s, o, w) = (0.55, 0.7, 0.0, 0.1);
+        let n = 20_000;
+        let mut prev_rate = clock_angle_smooth(0.0, d, s, o, w).1;
+        let mut max_rate_step: f64 = 0.0;
+        for i in 0..=2 * n {
+            let p = i as f64 / n as f64;
+            let (a, r, _) = clock_angle_smooth(p, d, s, o, w);
+            let (a0, _, _) = clock_angle(p, d, s, o);
+            let f = p - p.floor();
+            let near = f.min(1.0 - f) <= w / 2.0 || (f - d).abs() <= w / 2.0;
+            if !near {
+                assert!((a - a0).abs() < 1e-12, "{p}");
+            } else {
+                // Within a blend zone: close to the original, never beyond |Δslope|·w/8.
+                assert!((a - a0).abs() <= (TAU / (1.0 - d) - s / d + s / d) * w / 8.0 + 1e-9);
+            }
+            assert!(r < 0.0, "still one rotational direction");
+            max_rate_step = max_rate_step.max((r - prev_rate).abs());
+            prev_rate = r;
+        }
+        // The slope changes by at most Δslope/(w·n) per sample: no step.
+        let dv = TAU / (1.0 - d);
+        assert!(max_rate_step < 1.1 * dv / (w * n as f64), "{max_rate_step}");
+        // Finite-difference slope agrees inside the zones too.
+        for p in [0.01, 0.54, 0.57, 0.98] {
+            let h = 1e-7;
+            let fd = (clock_angle_smooth(p + h, d, s, o, w).0
+                - clock_angle_smooth(p - h, d, s, o, w).0)
+                / (2.0 * h);
+            assert!((fd - clock_angle_smooth(p, d, s, o, w).1).abs() < 1e-4, "{p}");
+        }
+        assert!((clock_angle_smooth(d / 2.0, d, s, o, w).0 - o).abs() < 1e-12);
     }
 
     #[test]

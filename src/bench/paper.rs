@@ -104,6 +104,8 @@ pub struct WalkTrial {
     /// Largest per-leg copper energy over the trial, J, and which leg.
     pub peak_leg_copper_j: f64,
     pub peak_leg: usize,
+    /// Copper energy of each leg over the trial, J.
+    pub leg_copper_j: [f64; LEG_COUNT],
     pub body_up: bool,
 }
 
@@ -455,6 +457,7 @@ pub fn walk_trial(cfg: &Config, seed: u64, reactive: bool) -> Result<WalkTrial, 
         copper_j: per_leg.iter().map(|p| p.1).sum(),
         peak_leg_copper_j: peak,
         peak_leg,
+        leg_copper_j: std::array::from_fn(|k| per_leg[k].1),
         body_up,
     })
 }

@@ -647,9 +647,10 @@ impl Controller {
         let r = self.bus.send_positions(&pos, &vel);
         self.drive_result(now_s, "position targets", r);
         // Derated current limit: re-send only on a real change (rare frames, not per cycle).
-        if (out.current_limit_a - self.sent_current_limit_a).abs()
-            > 0.05 * self.cfg.drive.current_limit_a
-        {
+        let full = self.cfg.drive.current_limit_a;
+        let restoring =
+            out.current_limit_a >= full - 1e-9 && self.sent_current_limit_a < full - 1e-9;
+        if restoring || (out.current_limit_a - self.sent_current_limit_a).abs() > 0.05 * full {
             let msg = Message::SetLimits {
                 velocity_limit_turns_s: self.cfg.drive.vel_limit_turns_s as f32,
                 current_limit_a: out.current_limit_a as f32,
@@ -659,12 +660,28 @@ impl Controller {
                 ok &= self.bus.send_raw(&codec::encode(node, &msg)).is_ok();
             }
             if ok {
+                // An event when derating starts and when it ends; the steps between only log.
+                let was_full = self.sent_current_limit_a >= full - 1e-9;
+                let now_full = out.current_limit_a >= full - 1e-9;
+                if was_full && !now_full {
+                    self.sup.note(
+                        now_s,
+                        Severity::Warning,
+                        format!(
+                            "drive current limit derated to {:.1} A",
+                            out.current_limit_a
+                        ),
+                    );
+                } else if now_full && !was_full {
+                    self.sup.note(
+                        now_s,
+                        Severity::Info,
+                        format!("drive current limit restored to {full:.1} A"),
+                    );
+                } else {
+                    tracing::debug!("drive current limit {:.1} A", out.current_limit_a);
+                }
                 self.sent_current_limit_a = out.current_limit_a;
-                self.sup.note(
-                    now_s,
-                    Severity::Info,
-                    format!("drive current limit set to {:.1} A", out.current_limit_a),
-                );
             }
         }
     }

@@ -1,10 +1,10 @@
 //! The real-time runner: the [`Controller`] on its own std thread at `control.rate_hz`.
 //!
 //! Deadline-scheduled: cycle k starts at `start + k·period` (absolute deadlines, so sleep
-//! jitter never accumulates into drift). A cycle that starts more than half a period late, or
-//! whose compute takes longer than a period, counts as an overrun; when the loop falls a whole
-//! period behind it skips the missed slots instead of running a burst of cycles back to back
-//! (a burst would send stale-timed targets in quick succession).
+//! jitter never accumulates into drift). A cycle that finishes after the next cycle's deadline
+//! (it started late, computed too long, or both) counts as an overrun; when the loop falls a
+//! whole period behind it skips the missed slots instead of running a burst of cycles back to
+//! back (a burst would send stale-timed targets in quick succession).
 //!
 //! Commands come in on a bounded tokio mpsc (read with `try_recv`: the loop never awaits);
 //! snapshots leave on a tokio `watch`. Stopping is graceful: the controller sits an armed robot
@@ -106,14 +106,13 @@ fn run(
             clock.sleep_until(deadline);
             now = clock.now_s();
         }
-        let late = now - deadline;
-        if late > 0.5 * period {
+        if now - deadline >= period {
+            // Slots were missed (a stall before this cycle): one overrun, and skip them,
+            // resuming on the grid at the current slot.
             controller.note_overrun();
-        }
-        if late >= period {
-            // Skip the slots already missed: resume on the grid at the current slot.
             k = ((now - start) / period).floor() as u64;
         }
+        let slot_deadline = start + k as f64 * period;
 
         if stop.load(Ordering::SeqCst) && shutdown_started.is_none() {
             shutdown_started = Some(now);
@@ -132,7 +131,8 @@ fn run(
                 break;
             }
         };
-        if snap.loop_stats.cycle_time_us > period * 1e6 {
+        // Overrun: this cycle finished after the next cycle's deadline.
+        if clock.now_s() > slot_deadline + period {
             controller.note_overrun();
         }
         snapshots.send_replace(snap);

@@ -845,7 +845,9 @@ impl Supervisor {
                     ),
                     (TempLevel::Critical, TempLevel::Warn) => self.event(
                         Severity::Info,
-                        format!("{leg} winding {t:.1} °C back below T_max (still derating)"),
+                        format!(
+                            "{leg} winding {t:.1} °C back below {t_crit:.0} °C (still derating)"
+                        ),
                     ),
                     (_, TempLevel::Normal) => self.event(
                         Severity::Info,

@@ -19,6 +19,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use axum::Router;
+use axum::body::Bytes;
 use axum::extract::{DefaultBodyLimit, Request, State};
 use axum::http::{HeaderValue, StatusCode, header};
 use axum::middleware::{self, Next};
@@ -48,6 +49,10 @@ struct Inner {
     max_body_bytes: usize,
     request_timeout: Duration,
     shutdown: watch::Sender<bool>,
+    /// The latest snapshot's JSON, serialized once per published snapshot no matter how many
+    /// clients poll /status or stream /telemetry: serialization is most of a request's cost,
+    /// and the CPU it takes competes with the control loop on a small machine.
+    json_cache: std::sync::Mutex<Option<(Arc<Snapshot>, Bytes)>>,
 }
 
 impl std::fmt::Debug for HttpState {
@@ -71,6 +76,7 @@ impl HttpState {
                 max_body_bytes: cfg.max_body_bytes,
                 request_timeout: Duration::from_millis(cfg.request_timeout_ms),
                 shutdown,
+                json_cache: std::sync::Mutex::new(None),
             }),
         }
     }
@@ -90,6 +96,30 @@ impl HttpState {
     /// The latest snapshot (shared; no copy).
     pub fn snapshot(&self) -> Arc<Snapshot> {
         self.inner.link.snapshots.borrow().clone()
+    }
+
+    /// The latest snapshot as compact JSON (cached per snapshot).
+    pub fn snapshot_json(&self) -> Result<Bytes, serde_json::Error> {
+        self.snapshot_json_of(self.snapshot())
+    }
+
+    /// `snap` as compact JSON, from the cache when it is the cached snapshot.
+    pub fn snapshot_json_of(&self, snap: Arc<Snapshot>) -> Result<Bytes, serde_json::Error> {
+        // A poisoned lock only means a panic while swapping the cache entry; the entry is
+        // either old or new, both usable.
+        let mut cache = self
+            .inner
+            .json_cache
+            .lock()
+            .unwrap_or_else(|e| e.into_inner());
+        if let Some((cached, json)) = cache.as_ref()
+            && Arc::ptr_eq(cached, &snap)
+        {
+            return Ok(json.clone());
+        }
+        let json = Bytes::from(serde_json::to_vec(&*snap)?);
+        *cache = Some((snap, json.clone()));
+        Ok(json)
     }
 
     /// Tell open SSE streams to end (graceful shutdown waits for them).

@@ -162,7 +162,20 @@ pub struct HealthResponse {
     )
 )]
 pub async fn status(State(state): State<HttpState>) -> Response {
-    json_response(StatusCode::OK, &*state.snapshot())
+    match state.snapshot_json() {
+        Ok(body) => (
+            StatusCode::OK,
+            [(header::CONTENT_TYPE, "application/json")],
+            body,
+        )
+            .into_response(),
+        Err(e) => ApiError::new(
+            StatusCode::INTERNAL_SERVER_ERROR,
+            "internal",
+            format!("cannot serialize the snapshot: {e}"),
+        )
+        .into_response(),
+    }
 }
 
 /// Switch behavior through the supervisor's transition table.

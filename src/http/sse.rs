@@ -47,6 +47,7 @@ impl TelemetryQuery {
 }
 
 struct StreamState {
+    http: HttpState,
     snapshots: SnapshotReceiver,
     shutdown: tokio::sync::watch::Receiver<bool>,
     tick: tokio::time::Interval,
@@ -60,6 +61,7 @@ pub fn telemetry_stream(
     let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / f64::from(rate_hz)));
     tick.set_missed_tick_behavior(MissedTickBehavior::Skip);
     let st = StreamState {
+        http: state.clone(),
         snapshots: state.link().snapshots.clone(),
         shutdown: state.shutdown_receiver(),
         tick,
@@ -75,11 +77,17 @@ pub fn telemetry_stream(
             return None;
         }
         let snap = st.snapshots.borrow_and_update().clone();
-        let event = match serde_json::to_string(&*snap) {
-            Ok(json) => Event::default()
+        let cycles = snap.loop_stats.cycles;
+        // Shared with /status: one serialization per snapshot for all clients.
+        let json = st.http.snapshot_json_of(snap);
+        let event = match json.as_ref().map(|b| std::str::from_utf8(b)) {
+            Ok(Ok(json)) => Event::default()
                 .event("snapshot")
-                .id(snap.loop_stats.cycles.to_string())
+                .id(cycles.to_string())
                 .data(json),
+            Ok(Err(e)) => Event::default()
+                .event("error")
+                .data(format!("snapshot JSON is not UTF-8: {e}")),
             // Not expected (plain data types); say so in-band instead of killing the stream.
             Err(e) => Event::default()
                 .event("error")

@@ -517,6 +517,10 @@ impl Plant {
         self.evals += 1;
         let mut res = self.residual(&w);
         let mut iters = 0;
+        // Trust radius (fraction of the step clamp): shrinks when successive steps reverse, which
+        // is Newton bouncing between the two sides of a contact switch or over a ridge.
+        let mut trust = 1.0;
+        let mut d_prev = Vector6::<f64>::zeros();
         while res > self.tol_n {
             if iters >= MAX_ITERS {
                 return (false, iters, res);
@@ -544,7 +548,7 @@ impl Plant {
                     // curvature is followed downhill instead of uphill.
                     let eig = h.symmetric_eigen();
                     let big = eig.eigenvalues.amax();
-                    let floor = 1e-6 * big + 1.0;
+                    let floor = 1e-3 * big + 1.0;
                     let mut x = eig.eigenvectors.tr_mul(&w);
                     for i in 0..6 {
                         x[i] /= eig.eigenvalues[i].abs().max(floor);
@@ -554,10 +558,15 @@ impl Plant {
             };
             let tn = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
             let rn = (d[3] * d[3] + d[4] * d[4] + d[5] * d[5]).sqrt();
-            let scale = (MAX_STEP_M / tn.max(1e-300))
-                .min(MAX_STEP_RAD / rn.max(1e-300))
+            let scale = (trust * MAX_STEP_M / tn.max(1e-300))
+                .min(trust * MAX_STEP_RAD / rn.max(1e-300))
                 .min(1.0);
             d *= scale;
+            if d.dot(&d_prev) < -0.5 * d.norm() * d_prev.norm() {
+                trust *= 0.3;
+                d *= 0.3;
+            }
+            d_prev = d;
             let slope = w.dot(&d); // −dE/ds at s = 0 (> 0 for a descent direction)
             let mut s = 1.0;
             let mut accepted = false;
@@ -1240,8 +1249,8 @@ mod debug_tests2 {
         let mut last_f = 0;
         for i in 0..12000 {
             let a = bench_angles(i as f64 * 1e-3, sit);
-            if i == 3412 { unsafe { std::env::set_var("PLANT_DEBUG", "1"); } }
-            if i == 3413 { unsafe { std::env::remove_var("PLANT_DEBUG"); } }
+            if i == 258 { unsafe { std::env::set_var("PLANT_DEBUG", "1"); } }
+            if i == 259 { unsafe { std::env::remove_var("PLANT_DEBUG"); } }
             let s = p.step(&a, 1e-3).clone();
             if s.failures != last_f || (i >= 2500 && i % 100 == 0) {
                 last_f = s.failures;

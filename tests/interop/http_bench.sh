@@ -10,6 +10,7 @@ set -euo pipefail
 BASE_URL=${1:?usage: $0 BASE_URL [SECONDS] [CONNECTIONS]}
 SECS=${2:-10}
 CONNS=${3:-8}
+THREADS=$(( CONNS < 2 ? CONNS : 2 ))  # wrk needs connections >= threads
 auth=()
 [ -n "${HEXD_TOKEN:-}" ] && auth=(-H "Authorization: Bearer $HEXD_TOKEN")
 
@@ -30,8 +31,8 @@ window() { # label command... : run, report overruns and cycles during it
 
 echo "== idle ${SECS}s"
 window idle sleep "$SECS"
-echo "== wrk: ${CONNS} connections, 2 threads, ${SECS}s, GET /api/v1/status"
+echo "== wrk: ${CONNS} connections, ${THREADS} threads, ${SECS}s, GET /api/v1/status"
 wrk_out=$(mktemp)
-window load sh -c "wrk -t2 -c$CONNS -d${SECS}s --latency ${HEXD_TOKEN:+-H 'Authorization: Bearer $HEXD_TOKEN'} '$BASE_URL/api/v1/status' > '$wrk_out'"
+window load sh -c "wrk -t$THREADS -c$CONNS -d${SECS}s --latency ${HEXD_TOKEN:+-H 'Authorization: Bearer $HEXD_TOKEN'} '$BASE_URL/api/v1/status' > '$wrk_out'"
 cat "$wrk_out"
 rm -f "$wrk_out"
