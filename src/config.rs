@@ -409,7 +409,8 @@ pub struct WalkConfig {
     pub ramp_s: f64,
     /// Fraction of the period over which the leg speed blends linearly between the stance and
     /// flight rates at each lift-off and touch-down (0 = the original piecewise-linear clock,
-    /// whose speed steps make the servo saturate its current at every corner).
+    /// whose speed steps make the servo saturate its current at every corner). Clamped at run
+    /// time to min(duty, 1 − duty).
     pub corner_fraction: f64,
 }
 
@@ -678,7 +679,10 @@ impl Config {
         if self.legs.len() != LEG_COUNT {
             v.issue(
                 "legs",
-                format!("exactly {LEG_COUNT} legs required, found {}", self.legs.len()),
+                format!(
+                    "exactly {LEG_COUNT} legs required, found {}",
+                    self.legs.len()
+                ),
             );
         }
         let mut seen_ids: HashMap<u8, usize> = HashMap::new();
@@ -691,7 +695,10 @@ impl Config {
                 );
             }
             if let Some(j) = seen_ids.insert(leg.node_id, i) {
-                v.issue(format!("legs[{i}].node_id"), format!("duplicate of legs[{j}]"));
+                v.issue(
+                    format!("legs[{i}].node_id"),
+                    format!("duplicate of legs[{j}]"),
+                );
                 seen_ids.insert(leg.node_id, j);
             }
             if leg.name.is_empty() {
@@ -773,7 +780,8 @@ impl Config {
         }
         v.non_negative("can.feedback_rate_hz", c.feedback_rate_hz);
         v.positive("can.slow_feedback_rate_hz", c.slow_feedback_rate_hz);
-        if c.slow_feedback_rate_hz > 0.0 && c.drive_timeout_ms as f64 <= 1000.0 / c.slow_feedback_rate_hz
+        if c.slow_feedback_rate_hz > 0.0
+            && c.drive_timeout_ms as f64 <= 1000.0 / c.slow_feedback_rate_hz
         {
             v.issue(
                 "can.drive_timeout_ms",
@@ -851,12 +859,14 @@ impl Config {
         }
         v.range("walk.turn_gain", w.turn_gain, 0.0, 1.0, "must be in [0, 1]");
         v.positive("walk.ramp_s", w.ramp_s);
+        // The clock clamps the blend to min(duty, 1 − duty) itself, so a duty set near its
+        // edges at run time (PARAM_SET, PATCH /params) does not collide with this key.
         v.range(
             "walk.corner_fraction",
             w.corner_fraction,
             0.0,
-            w.duty.min(1.0 - w.duty),
-            "must be in [0, min(walk.duty, 1 − walk.duty)]",
+            0.5,
+            "must be in [0, 0.5]",
         );
 
         let rw = &self.reactive_walk;
@@ -912,11 +922,17 @@ impl Config {
         }
         for (i, p) in mv.peers.iter().enumerate() {
             if p.parse::<std::net::SocketAddr>().is_err() {
-                v.issue(format!("mavlink.peers[{i}]"), "must be an IP:PORT socket address");
+                v.issue(
+                    format!("mavlink.peers[{i}]"),
+                    "must be an IP:PORT socket address",
+                );
             }
         }
         if mv.system_id == 0 {
-            v.issue("mavlink.system_id", "must be 1..=255 (0 is the broadcast id)");
+            v.issue(
+                "mavlink.system_id",
+                "must be 1..=255 (0 is the broadcast id)",
+            );
         }
         if mv.component_id == 0 {
             v.issue("mavlink.component_id", "must be 1..=255");
@@ -930,7 +946,10 @@ impl Config {
         if let Some(k) = &mv.signing_key
             && (k.len() != 64 || !k.chars().all(|c| c.is_ascii_hexdigit()))
         {
-            v.issue("mavlink.signing_key", "must be 64 hex characters (32 bytes)");
+            v.issue(
+                "mavlink.signing_key",
+                "must be 64 hex characters (32 bytes)",
+            );
         }
         v.range(
             "mavlink.gcs_timeout_s",
@@ -1086,13 +1105,22 @@ impl CanInterface {
 pub enum TerrainSpec {
     Flat,
     /// A plane; pitch positive = nose up when the robot faces +x, roll positive = left side up.
-    Slope { pitch_deg: f64, roll_deg: f64 },
+    Slope {
+        pitch_deg: f64,
+        roll_deg: f64,
+    },
     /// Random rocks a few cm high where the toes land.
-    Rocks { seed: u64 },
+    Rocks {
+        seed: u64,
+    },
     /// A block of this height under the left legs' path (the paper's 9.2 cm cinder block).
-    Step { height_m: f64 },
+    Step {
+        height_m: f64,
+    },
     /// Rocks plus a slope.
-    Rubble { seed: u64 },
+    Rubble {
+        seed: u64,
+    },
 }
 
 impl TerrainSpec {
@@ -1180,7 +1208,10 @@ mod tests {
     #[test]
     fn negative_mass_is_named() {
         let got = issues_of("[robot]\nmass_kg = -9.0\n");
-        assert_eq!(got, vec!["robot.mass_kg: must be > 0, found -9".to_string()]);
+        assert_eq!(
+            got,
+            vec!["robot.mass_kg: must be > 0, found -9".to_string()]
+        );
     }
 
     #[test]

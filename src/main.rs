@@ -64,6 +64,8 @@ enum Cmd {
         #[arg(long)]
         json: Option<PathBuf>,
     },
+    /// Print the OpenAPI 3.1 spec of the HTTP API (YAML), as committed in `api/openapi.yaml`.
+    Openapi,
     /// Validate a configuration file: print the resolved config, or every error (exit 2).
     ///
     /// Unknown keys, wrong types, out-of-range values and inconsistencies (e.g. duplicate node
@@ -78,6 +80,16 @@ enum Cmd {
 enum BenchKind {
     /// The paper's planar grasp analysis: γ₁/γ₂ bounds and decomposition errors over U².
     Analysis,
+    /// Table II: open-loop stand vs. reactive stand on six terrains.
+    Stand,
+    /// Table III: walk, then open-loop stand vs. pause-and-stand on three terrains.
+    Pause,
+    /// Table IV: normal vs. reactive walk over a 9.2 cm step, 10 seeds each.
+    Walk,
+    /// Control-loop cycle time (median, p99) at `control.rate_hz` and the CAN bus load.
+    Loop,
+    /// Lockstep simulator speed: simulated seconds per wall-clock second.
+    Sim,
 }
 
 fn load(path: &PathBuf) -> Result<Config, ExitCode> {
@@ -99,6 +111,10 @@ fn init_tracing() {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
+        Cmd::Openapi => {
+            print!("{}", hexd::http::openapi_yaml());
+            ExitCode::SUCCESS
+        }
         Cmd::CheckConfig { file } => match load(&file) {
             Ok(cfg) => {
                 print!("{}", cfg.to_toml());
@@ -212,18 +228,67 @@ async fn shutdown_signal() {
 }
 
 fn serve(cfg: Config) -> anyhow::Result<()> {
+    // Bind both sockets before starting the loop so a taken port fails fast with the address.
     let rt = runtime()?;
-    rt.block_on(async move {
-        tracing::info!(
-            interface = %cfg.can.interface,
-            http = %cfg.http.listen,
-            mavlink = %cfg.mavlink.listen,
-            rate_hz = cfg.control.rate_hz,
-            "hexd would start the control loop, HTTP API and MAVLink endpoint (not wired yet)"
-        );
-        shutdown_signal().await;
-        Ok(())
-    })
+    let (http_listener, mav_socket) = rt.block_on(async {
+        let http = tokio::net::TcpListener::bind(&cfg.http.listen)
+            .await
+            .with_context(|| format!("http.listen: cannot listen on {}", cfg.http.listen))?;
+        let mav = hexd::mavlink::bind(&cfg.mavlink)
+            .await
+            .with_context(|| format!("mavlink.listen: cannot bind {}", cfg.mavlink.listen))?;
+        anyhow::Ok((http, mav))
+    })?;
+    let http_addr = http_listener.local_addr()?;
+    let mav_addr = mav_socket.local_addr()?;
+    let app = hexd::app::App::start(cfg.clone(), false).context("cannot start hexd")?;
+    tracing::info!(http = %http_addr, mavlink = %mav_addr, "hexd serving");
+
+    let result = rt.block_on(async {
+        let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
+        let stopped = |mut rx: tokio::sync::watch::Receiver<bool>| async move {
+            let _ = rx.wait_for(|s| *s).await;
+        };
+        let http = tokio::spawn(hexd::http::serve(
+            cfg.clone(),
+            http_listener,
+            app.link(),
+            stopped(stop_rx.clone()),
+        ));
+        let mav = tokio::spawn(hexd::mavlink::run(
+            cfg.clone(),
+            mav_socket,
+            app.link(),
+            stopped(stop_rx.clone()),
+        ));
+        let mut http = std::pin::pin!(http);
+        let mut mav = std::pin::pin!(mav);
+        // Run until a signal, or until a link ends on its own (an error).
+        let early: anyhow::Result<()> = tokio::select! {
+            _ = shutdown_signal() => Ok(()),
+            r = &mut http => Err(link_end("HTTP API", r.map(|r| r.map_err(anyhow::Error::from)))),
+            r = &mut mav => Err(link_end("MAVLink endpoint", r.map(|r| r.map_err(anyhow::Error::from)))),
+        };
+        let _ = stop_tx.send(true);
+        let bound = std::time::Duration::from_secs(5);
+        let _ = tokio::time::timeout(bound, &mut http).await;
+        let _ = tokio::time::timeout(bound, &mut mav).await;
+        early
+    });
+    // Sit down, idle the axes and join the control thread (blocking, outside the runtime).
+    if !app.shutdown() {
+        tracing::warn!("control thread did not stop in time");
+    }
+    drop(rt);
+    result
+}
+
+fn link_end(what: &str, r: Result<anyhow::Result<()>, tokio::task::JoinError>) -> anyhow::Error {
+    match r {
+        Ok(Ok(())) => anyhow::anyhow!("{what} stopped unexpectedly"),
+        Ok(Err(e)) => e.context(format!("{what} failed")),
+        Err(e) => anyhow::anyhow!("{what} task failed: {e}"),
+    }
 }
 
 fn sim_drive(cfg: Config, listen: String) -> anyhow::Result<()> {
@@ -238,11 +303,29 @@ fn sim_drive(cfg: Config, listen: String) -> anyhow::Result<()> {
 }
 
 fn bench(which: BenchKind, cfg: &Config, json: Option<PathBuf>) -> anyhow::Result<()> {
+    use hexd::bench::{loop_bench, paper};
     let (markdown, value) = match which {
         BenchKind::Analysis => {
             let r = hexd::model::grasp::analysis_report(cfg, 121)?;
             (r.to_markdown(), serde_json::to_value(&r)?)
         }
+        BenchKind::Stand => {
+            let t = paper::bench_stand(cfg)?;
+            (t.markdown(), serde_json::to_value(&t)?)
+        }
+        BenchKind::Pause => {
+            let t = paper::bench_pause(cfg)?;
+            (t.markdown(), serde_json::to_value(&t)?)
+        }
+        BenchKind::Walk => {
+            let t = paper::bench_walk(cfg)?;
+            (t.markdown(), serde_json::to_value(&t)?)
+        }
+        BenchKind::Loop => {
+            let r = loop_bench::run(cfg)?;
+            (r.to_markdown(), serde_json::to_value(&r)?)
+        }
+        BenchKind::Sim => sim_speed(cfg),
     };
     println!("{markdown}");
     if let Some(path) = json {
@@ -250,4 +333,34 @@ fn bench(which: BenchKind, cfg: &Config, json: Option<PathBuf>) -> anyhow::Resul
             .with_context(|| format!("cannot write {}", path.display()))?;
     }
     Ok(())
+}
+
+/// Lockstep simulator speed, five runs of 10 simulated seconds; the median is reported because
+/// this machine is shared and noisy.
+fn sim_speed(cfg: &Config) -> (String, serde_json::Value) {
+    const SIM_S: f64 = 10.0;
+    let mut runs: Vec<f64> = (0..5)
+        .map(|_| hexd::sim::robot::bench_sim(cfg, SIM_S))
+        .collect();
+    runs.sort_by(f64::total_cmp);
+    let median = runs[runs.len() / 2];
+    let md = format!(
+        "| plant rate | drive substeps | runs | median speed (× real time) | min | max |\n\
+         |---|---|---|---|---|---|\n\
+         | {} Hz | {} | {} | {:.0}× | {:.0}× | {:.0}× |\n",
+        cfg.sim.plant_rate_hz,
+        cfg.sim.drive_substeps,
+        runs.len(),
+        median,
+        runs[0],
+        runs[runs.len() - 1]
+    );
+    let v = serde_json::json!({
+        "plant_rate_hz": cfg.sim.plant_rate_hz,
+        "drive_substeps": cfg.sim.drive_substeps,
+        "sim_seconds_per_run": SIM_S,
+        "speed_runs": runs,
+        "speed_median": median,
+    });
+    (md, v)
 }

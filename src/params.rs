@@ -34,24 +34,150 @@ macro_rules! param {
 
 /// The parameter table, in the order PARAM_REQUEST_LIST sends it.
 pub static PARAMS: &[ParamSpec] = &[
-    param!("RS_K_MEAN", "rad/s/Nm", 0.0, 10.0, "Reactive stand mean-torque gain (kappa_m)", reactive_stand.k_mean),
-    param!("RS_K_DIFF", "rad/s/Nm", 0.0, 10.0, "Reactive stand difference-torque gain (kappa_d)", reactive_stand.k_diff),
-    param!("RS_RATE_MAX", "rad/s", 0.01, 2.0, "Reactive stand per-leg rate limit (kappa_sigma)", reactive_stand.rate_max_rad_s),
-    param!("RS_FILT_TAU", "s", 0.001, 1.0, "Reactive stand torque filter time constant", reactive_stand.filter_tau_s),
-    param!("RS_CONV_TQ", "Nm", 0.01, 5.0, "Reactive stand convergence torque threshold", reactive_stand.converge_torque_nm),
-    param!("RS_REENG_TQ", "Nm", 0.02, 10.0, "Reactive stand re-engagement torque threshold", reactive_stand.reengage_torque_nm),
-    param!("RW_K_PHASE", "rad/s/Nm", 0.0, 5.0, "Reactive walk phase-offset gain (kappa_d, eq. 35)", reactive_walk.k_phase),
-    param!("RW_MAX_OFS", "rad", 0.0, 1.0, "Reactive walk phase-offset bound", reactive_walk.max_offset_rad),
-    param!("WALK_PERIOD", "s", 0.3, 5.0, "Buehler clock stride period at full speed (t_c)", walk.period_s),
-    param!("WALK_DUTY", "", 0.3, 0.9, "Stance duty factor (d)", walk.duty),
-    param!("WALK_SWEEP", "rad", 0.1, 1.5, "Stance sweep angle (phi_s)", walk.sweep_rad),
-    param!("WALK_OFFSET", "rad", -0.5, 0.5, "Stance centre offset (phi_0)", walk.offset_rad),
-    param!("WALK_TURN_GAIN", "", 0.0, 1.0, "Sweep change per unit turn command", walk.turn_gain),
-    param!("STAND_ANGLE", "rad", -0.5, 0.5, "Open-loop stand leg angle", stand.angle_rad),
-    param!("STAND_TIME", "s", 0.2, 10.0, "Open-loop stand duration", stand.duration_s),
-    param!("FS_GCS_TIMEOUT", "s", 0.5, 600.0, "Ground-station heartbeat loss timeout while walking", mavlink.gcs_timeout_s),
-    param!("TEMP_WARN_FRAC", "", 0.1, 0.99, "Over-temperature warning as a fraction of T_max", safety.temp_warn_fraction),
-    param!("LEG_RATE_MAX", "rad/s", 0.5, 60.0, "Safety-stage limit on commanded leg speed", safety.max_leg_rate_rad_s),
+    param!(
+        "RS_K_MEAN",
+        "rad/s/Nm",
+        0.0,
+        10.0,
+        "Reactive stand mean-torque gain (kappa_m)",
+        reactive_stand.k_mean
+    ),
+    param!(
+        "RS_K_DIFF",
+        "rad/s/Nm",
+        0.0,
+        10.0,
+        "Reactive stand difference-torque gain (kappa_d)",
+        reactive_stand.k_diff
+    ),
+    param!(
+        "RS_RATE_MAX",
+        "rad/s",
+        0.01,
+        2.0,
+        "Reactive stand per-leg rate limit (kappa_sigma)",
+        reactive_stand.rate_max_rad_s
+    ),
+    param!(
+        "RS_FILT_TAU",
+        "s",
+        0.001,
+        1.0,
+        "Reactive stand torque filter time constant",
+        reactive_stand.filter_tau_s
+    ),
+    param!(
+        "RS_CONV_TQ",
+        "Nm",
+        0.01,
+        5.0,
+        "Reactive stand convergence torque threshold",
+        reactive_stand.converge_torque_nm
+    ),
+    param!(
+        "RS_REENG_TQ",
+        "Nm",
+        0.02,
+        10.0,
+        "Reactive stand re-engagement torque threshold",
+        reactive_stand.reengage_torque_nm
+    ),
+    param!(
+        "RW_K_PHASE",
+        "rad/s/Nm",
+        0.0,
+        5.0,
+        "Reactive walk phase-offset gain (kappa_d, eq. 35)",
+        reactive_walk.k_phase
+    ),
+    param!(
+        "RW_MAX_OFS",
+        "rad",
+        0.0,
+        1.0,
+        "Reactive walk phase-offset bound",
+        reactive_walk.max_offset_rad
+    ),
+    param!(
+        "WALK_PERIOD",
+        "s",
+        0.3,
+        5.0,
+        "Buehler clock stride period at full speed (t_c)",
+        walk.period_s
+    ),
+    param!(
+        "WALK_DUTY",
+        "",
+        0.3,
+        0.9,
+        "Stance duty factor (d)",
+        walk.duty
+    ),
+    param!(
+        "WALK_SWEEP",
+        "rad",
+        0.1,
+        1.5,
+        "Stance sweep angle (phi_s)",
+        walk.sweep_rad
+    ),
+    param!(
+        "WALK_OFFSET",
+        "rad",
+        -0.5,
+        0.5,
+        "Stance centre offset (phi_0)",
+        walk.offset_rad
+    ),
+    param!(
+        "WALK_TURN_GAIN",
+        "",
+        0.0,
+        1.0,
+        "Sweep change per unit turn command",
+        walk.turn_gain
+    ),
+    param!(
+        "STAND_ANGLE",
+        "rad",
+        -0.5,
+        0.5,
+        "Open-loop stand leg angle",
+        stand.angle_rad
+    ),
+    param!(
+        "STAND_TIME",
+        "s",
+        0.2,
+        10.0,
+        "Open-loop stand duration",
+        stand.duration_s
+    ),
+    param!(
+        "FS_GCS_TIMEOUT",
+        "s",
+        0.5,
+        600.0,
+        "Ground-station heartbeat loss timeout while walking",
+        mavlink.gcs_timeout_s
+    ),
+    param!(
+        "TEMP_WARN_FRAC",
+        "",
+        0.1,
+        0.99,
+        "Over-temperature warning as a fraction of T_max",
+        safety.temp_warn_fraction
+    ),
+    param!(
+        "LEG_RATE_MAX",
+        "rad/s",
+        0.5,
+        60.0,
+        "Safety-stage limit on commanded leg speed",
+        safety.max_leg_rate_rad_s
+    ),
 ];
 
 /// Look a parameter up by name (exact, case-sensitive as MAVLink is).
@@ -136,7 +262,12 @@ mod tests {
     fn defaults_are_in_range() {
         let cfg = Config::default();
         for v in values(&cfg) {
-            assert!(v.value >= v.min && v.value <= v.max, "{} = {}", v.name, v.value);
+            assert!(
+                v.value >= v.min && v.value <= v.max,
+                "{} = {}",
+                v.name,
+                v.value
+            );
         }
     }
 

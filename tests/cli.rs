@@ -23,10 +23,17 @@ fn shipped() -> String {
 #[test]
 fn check_config_accepts_the_shipped_file() {
     let out = hexd()
-        .args(["check-config", concat!(env!("CARGO_MANIFEST_DIR"), "/config/xrhex.toml")])
+        .args([
+            "check-config",
+            concat!(env!("CARGO_MANIFEST_DIR"), "/config/xrhex.toml"),
+        ])
         .output()
         .expect("run hexd");
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let text = String::from_utf8_lossy(&out.stdout);
     // The resolved config is printed as TOML and parses back.
     let back = hexd::config::Config::from_toml_str(&text).expect("printed config parses");
@@ -67,7 +74,11 @@ fn check_config_rejects_a_duplicate_node_id() {
 #[test]
 fn check_config_rejects_a_negative_mass() {
     let text = shipped().replace("mass_kg = 9.0", "mass_kg = -9.0");
-    assert_ne!(text, shipped(), "the shipped file must contain `mass_kg = 9.0`");
+    assert_ne!(
+        text,
+        shipped(),
+        "the shipped file must contain `mass_kg = 9.0`"
+    );
     check_bad("neg.toml", &text, &["robot.mass_kg", "must be > 0"]);
 }
 

@@ -132,7 +132,10 @@ impl ReactiveStand {
         if n == 0 {
             return out;
         }
-        let sum: f64 = (0..LEG_COUNT).filter(|k| online[*k]).map(|k| tau_nm[k]).sum();
+        let sum: f64 = (0..LEG_COUNT)
+            .filter(|k| online[*k])
+            .map(|k| tau_nm[k])
+            .sum();
         let omega_m = cfg.k_mean * sum / n as f64;
         for k in 0..LEG_COUNT {
             if !online[k] {
@@ -161,9 +164,17 @@ impl ReactiveStand {
                 // snapped (the limit is a constraint on where we steer, not a jump).
                 let step = self.cfg.rate_max_rad_s * dt_s;
                 if t > hi {
-                    t = if before > hi { (before - step).max(hi) } else { hi };
+                    t = if before > hi {
+                        (before - step).max(hi)
+                    } else {
+                        hi
+                    };
                 } else if t < lo {
-                    t = if before < lo { (before + step).min(lo) } else { lo };
+                    t = if before < lo {
+                        (before + step).min(lo)
+                    } else {
+                        lo
+                    };
                 }
                 self.target_rad[k] = t;
             }
@@ -330,10 +341,7 @@ impl Behavior for PauseStand {
     }
 
     fn status(&self) -> BehaviorStatus {
-        self.stand
-            .as_ref()
-            .map(|s| s.status())
-            .unwrap_or_default()
+        self.stand.as_ref().map(|s| s.status()).unwrap_or_default()
     }
 
     fn set_config(&mut self, cfg: &Config) {
@@ -463,7 +471,11 @@ mod tests {
         for k in 0..6 {
             assert!((t[k] - 0.3).abs() < 0.05, "{t:?}");
         }
-        assert!(cost.last().copied().unwrap_or(1.0) < 0.01 * cost[0], "{:?}", cost.last());
+        assert!(
+            cost.last().copied().unwrap_or(1.0) < 0.01 * cost[0],
+            "{:?}",
+            cost.last()
+        );
         let s = b.status();
         assert!(s.converged, "{s:?}");
         let ct = s.converge_time_s.unwrap_or(f64::INFINITY);
@@ -498,7 +510,10 @@ mod tests {
                 assert!(t.abs() <= lim + 1e-12, "{t}");
                 assert!((t - lim * eq.signum()).abs() < 1e-6, "{t}");
             }
-            assert!(b.status().converged, "stalled at the limit counts as converged");
+            assert!(
+                b.status().converged,
+                "stalled at the limit counts as converged"
+            );
         }
     }
 
@@ -532,7 +547,10 @@ mod tests {
             b.step(&obs, 0.005);
         }
         for a in b.targets() {
-            assert!((a - (-2.0 * tau - c.robot.joint_limit_rad)).abs() < 1e-9, "{a}");
+            assert!(
+                (a - (-2.0 * tau - c.robot.joint_limit_rad)).abs() < 1e-9,
+                "{a}"
+            );
         }
     }
 
@@ -584,6 +602,9 @@ mod tests {
         b.set_config(&c);
         b.step(&obs, 0.005);
         let r2 = b.rates_rad_s()[0];
-        assert!((r1 + 0.1).abs() < 1e-9 && (r2 + 0.2).abs() < 1e-9, "{r1} {r2}");
+        assert!(
+            (r1 + 0.1).abs() < 1e-9 && (r2 + 0.2).abs() < 1e-9,
+            "{r1} {r2}"
+        );
     }
 }

@@ -25,9 +25,9 @@
 //! # Tuning (simulator, `hexd bench walk`)
 //! See the `ReactiveWalkConfig` defaults in `crate::config`.
 
+use super::Observation;
 use super::filter::LowPass6;
 use super::walk::{Walk, WalkResume};
-use super::Observation;
 use crate::config::{Config, LEG_COUNT, ReactiveWalkConfig};
 use crate::model::is_left;
 
@@ -68,7 +68,10 @@ impl PhaseAdapter {
         tau_nm: &[f64; LEG_COUNT],
         contact: &[bool; LEG_COUNT],
     ) -> [f64; LEG_COUNT] {
-        let sum: f64 = (0..LEG_COUNT).filter(|k| contact[*k]).map(|k| tau_nm[k]).sum();
+        let sum: f64 = (0..LEG_COUNT)
+            .filter(|k| contact[*k])
+            .map(|k| tau_nm[k])
+            .sum();
         std::array::from_fn(|k| {
             if !contact[k] {
                 return 0.0;
@@ -146,7 +149,10 @@ mod tests {
         let r = PhaseAdapter::law(&rw(), &tau, &contact);
         let sum = -1.9;
         assert!((r[0] - -(-1.0 - sum / 4.0)).abs() < 1e-12);
-        assert!(r[0] > 0.0, "leg 0 pushes more than its share: its offset moves forward");
+        assert!(
+            r[0] > 0.0,
+            "leg 0 pushes more than its share: its offset moves forward"
+        );
         assert!(r[2] < 0.0 && r[4] < 0.0, "{r:?}");
         assert!((r[4] - -(-0.6 - sum / 2.0)).abs() < 1e-12);
         // Flight legs do not adapt and are not in the sum.

@@ -75,13 +75,19 @@ mod tests {
             }
         }
         for k in 0..LEG_COUNT {
-            assert!((out.angle_rad[k] - cfg.sit.angle_rad).abs() < 1e-9, "{out:?}");
+            assert!(
+                (out.angle_rad[k] - cfg.sit.angle_rad).abs() < 1e-9,
+                "{out:?}"
+            );
             assert!(out.velocity_rad_s[k].abs() < 1e-9);
         }
         assert!(b.status().converged);
         // Minimum jerk peaks at 1.875 × the mean rate.
         let mean_rate = (cfg.sit.angle_rad - start[0]) / cfg.sit.duration_s;
-        assert!((peak_v - 1.875 * mean_rate).abs() < 0.01 * mean_rate, "{peak_v}");
+        assert!(
+            (peak_v - 1.875 * mean_rate).abs() < 0.01 * mean_rate,
+            "{peak_v}"
+        );
         assert_eq!(b.pose(), [cfg.sit.angle_rad; 6]);
         // Holds.
         let held = b.step(&obs, dt);

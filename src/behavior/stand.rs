@@ -98,7 +98,8 @@ impl Behavior for Stand {
     }
 
     fn set_config(&mut self, cfg: &Config) {
-        self.ramp.retarget(cfg.stand.angle_rad, cfg.stand.duration_s);
+        self.ramp
+            .retarget(cfg.stand.angle_rad, cfg.stand.duration_s);
     }
 }
 

@@ -88,10 +88,18 @@ pub fn clock_angle_smooth(
     let v_st = -sweep_rad / duty;
     let v_fl = -(TAU - sweep_rad) / (1.0 - duty);
     let (mut theta, mut d_dp, d_dsweep) = if f < duty {
-        (offset_rad + sweep_rad / 2.0 - sweep_rad * f / duty, v_st, 0.5 - f / duty)
+        (
+            offset_rad + sweep_rad / 2.0 - sweep_rad * f / duty,
+            v_st,
+            0.5 - f / duty,
+        )
     } else {
         let g = (f - duty) / (1.0 - duty);
-        (offset_rad - sweep_rad / 2.0 - (TAU - sweep_rad) * g, v_fl, -0.5 + g)
+        (
+            offset_rad - sweep_rad / 2.0 - (TAU - sweep_rad) * g,
+            v_fl,
+            -0.5 + g,
+        )
     };
     let w = corner.clamp(0.0, duty.min(1.0 - duty));
     if w > 0.0 {
@@ -217,7 +225,10 @@ impl Walk {
     }
 
     fn offsets(&self) -> [f64; LEG_COUNT] {
-        self.adapter.as_ref().map(|a| a.offsets()).unwrap_or_default()
+        self.adapter
+            .as_ref()
+            .map(|a| a.offsets())
+            .unwrap_or_default()
     }
 
     /// Leg angles on the clock at phase `clock` (with the current sweep/offsets) and their
@@ -529,7 +540,9 @@ mod tests {
     const DT: f64 = 0.005;
 
     fn run(w: &mut Walk, obs: &Observation, secs: f64) -> Vec<LegTargets> {
-        (0..(secs / DT).round() as usize).map(|_| w.step(obs, DT)).collect()
+        (0..(secs / DT).round() as usize)
+            .map(|_| w.step(obs, DT))
+            .collect()
     }
 
     #[test]
@@ -594,7 +607,10 @@ mod tests {
             let fd = (clock_angle_smooth(p + h, d, s, o, w).0
                 - clock_angle_smooth(p - h, d, s, o, w).0)
                 / (2.0 * h);
-            assert!((fd - clock_angle_smooth(p, d, s, o, w).1).abs() < 1e-4, "{p}");
+            assert!(
+                (fd - clock_angle_smooth(p, d, s, o, w).1).abs() < 1e-4,
+                "{p}"
+            );
         }
         assert!((clock_angle_smooth(d / 2.0, d, s, o, w).0 - o).abs() < 1e-12);
     }
@@ -631,7 +647,10 @@ mod tests {
         // Constant recirculation direction: θ never increases.
         for pair in out.windows(2) {
             for k in 0..LEG_COUNT {
-                assert!(pair[1].angle_rad[k] <= pair[0].angle_rad[k] + 1e-9, "leg {k}");
+                assert!(
+                    pair[1].angle_rad[k] <= pair[0].angle_rad[k] + 1e-9,
+                    "leg {k}"
+                );
                 assert!(pair[1].velocity_rad_s[k] <= 1e-9);
             }
         }
@@ -728,7 +747,10 @@ mod tests {
         assert!(w.is_standing());
         for pair in out.windows(2) {
             for k in 0..LEG_COUNT {
-                assert!(pair[1].angle_rad[k] <= pair[0].angle_rad[k] + 1e-9, "leg {k}");
+                assert!(
+                    pair[1].angle_rad[k] <= pair[0].angle_rad[k] + 1e-9,
+                    "leg {k}"
+                );
                 let d = (pair[1].angle_rad[k] - pair[0].angle_rad[k]).abs();
                 assert!(d < 13.0 * DT, "{d} leg {k} {:?} {:?}", pair[0], pair[1]);
             }
@@ -763,7 +785,9 @@ mod tests {
     fn resume_keeps_the_command() {
         let cfg = Config::default();
         let (w, _) = walk_forward(&cfg, 0.6, 3.0);
-        let r = w.walk_resume().unwrap_or_else(|| panic!("walk has a resume"));
+        let r = w
+            .walk_resume()
+            .unwrap_or_else(|| panic!("walk has a resume"));
         assert_eq!((r.kind, r.speed, r.turn), (BehaviorKind::Walk, 0.6, 0.0));
         let obs = obs_at([0.2; 6]);
         let mut w2 = Walk::new(&cfg, &obs, Some(&r));
@@ -792,7 +816,9 @@ mod tests {
         }
         assert!(p.is_settled());
         assert_eq!(p.kind(), BehaviorKind::ReactiveStand);
-        let r = p.walk_resume().unwrap_or_else(|| panic!("pause keeps the resume"));
+        let r = p
+            .walk_resume()
+            .unwrap_or_else(|| panic!("pause keeps the resume"));
         assert_eq!(r.speed, 1.0);
         let mut again = crate::behavior::make(r.kind, &cfg, &obs, Some(&r));
         assert_eq!(again.kind(), BehaviorKind::Walk);

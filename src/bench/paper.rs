@@ -180,7 +180,12 @@ fn rig_for(cfg: &Config, terrain: &str, seed: Option<u64>) -> Result<Rig, BenchE
 fn open_loop_stand(rig: &mut Rig, cfg: &Config, hold_s: f64) -> Result<Vec<Sample>, BenchError> {
     if std::env::var("HEXD_TRACE").is_ok() {
         let p = rig.plant();
-        eprintln!("at start t={:.2}: rpy={:?} pos={:?}", rig.time_s(), p.body_rpy_rad.map(|a| a.to_degrees()), p.body_position_m);
+        eprintln!(
+            "at start t={:.2}: rpy={:?} pos={:?}",
+            rig.time_s(),
+            p.body_rpy_rad.map(|a| a.to_degrees()),
+            p.body_position_m
+        );
     }
     rig.must("arm", Command::Arm(true))?;
     rig.run_for(1.0, |_, _| {});
@@ -205,7 +210,11 @@ fn reactive_row(
     let mut i = 0usize;
     rig.run_for(REACTIVE_S, |snap, s| {
         if trace && i % 10 == 0 {
-            let tq: Vec<String> = snap.legs.iter().map(|l| format!("{:+.3}", l.torque_nm)).collect();
+            let tq: Vec<String> = snap
+                .legs
+                .iter()
+                .map(|l| format!("{:+.3}", l.torque_nm))
+                .collect();
             let th: Vec<String> = s.target_rad.iter().map(|a| format!("{:+.3}", a)).collect();
             let ang: Vec<String> = s.angle_rad.iter().map(|a| format!("{:+.3}", a)).collect();
             eprintln!(
@@ -287,7 +296,8 @@ fn summarise(
     let osc = oscillating(loss_std_w, reactive_w, target_p2p_deg, reversals);
     let change_pct = 100.0 * (reactive_w - stand_w) / stand_w;
     let saving_ok = reactive_w <= 0.1 * stand_w || reactive_w <= 0.2;
-    let meets_targets = saving_ok && t90_s <= 2.0 && max_angle_deg <= 30.0 + 1e-6 && body_up && !osc;
+    let meets_targets =
+        saving_ok && t90_s <= 2.0 && max_angle_deg <= 30.0 + 1e-6 && body_up && !osc;
     let (converge_time_s, reengagements) = last
         .map(|s| (s.reactive.converge_time_s, s.reactive.reengagements))
         .unwrap_or((None, 0));
@@ -326,7 +336,10 @@ pub fn stand_row(cfg: &Config, terrain: &str) -> Result<StandRow, BenchError> {
         );
     }
     reactive_row(&mut rig, terrain, stand_w, dt, |r| {
-        r.must("reactive stand", Command::SetBehavior(BehaviorKind::ReactiveStand))
+        r.must(
+            "reactive stand",
+            Command::SetBehavior(BehaviorKind::ReactiveStand),
+        )
     })
 }
 
@@ -387,7 +400,9 @@ pub fn pause_row(cfg: &Config, terrain: &str) -> Result<StandRow, BenchError> {
         },
     )?;
     b.run_for(3.0 * cfg.walk.ramp_s + 1.0, |_, _| {});
-    reactive_row(&mut b, terrain, stand_w, dt, |r| r.must("pause", Command::Pause))
+    reactive_row(&mut b, terrain, stand_w, dt, |r| {
+        r.must("pause", Command::Pause)
+    })
 }
 
 /// Table III.
@@ -443,11 +458,10 @@ pub fn walk_trial(cfg: &Config, seed: u64, reactive: bool) -> Result<WalkTrial, 
         .zip(&e0)
         .map(|(a, (e, c))| (a.electrical_energy_j() - e, a.copper_energy_j() - c))
         .collect();
-    let (peak_leg, peak) = per_leg
-        .iter()
-        .enumerate()
-        .map(|(k, (_, c))| (k, *c))
-        .fold((0, f64::NEG_INFINITY), |acc, x| if x.1 > acc.1 { x } else { acc });
+    let (peak_leg, peak) = per_leg.iter().enumerate().map(|(k, (_, c))| (k, *c)).fold(
+        (0, f64::NEG_INFINITY),
+        |acc, x| if x.1 > acc.1 { x } else { acc },
+    );
     Ok(WalkTrial {
         seed,
         reactive,
@@ -569,7 +583,13 @@ impl WalkTable {
         for m in [&self.normal, &self.reactive] {
             s.push_str(&format!(
                 "| {} | {:.2} | {:.2} | {:.2} | {:.2} | {}/{} |\n",
-                m.method, m.time_s, m.energy_j, m.copper_j, m.peak_leg_copper_j, m.reached, m.trials
+                m.method,
+                m.time_s,
+                m.energy_j,
+                m.copper_j,
+                m.peak_leg_copper_j,
+                m.reached,
+                m.trials
             ));
         }
         let i = self.improvement_pct;
@@ -577,7 +597,10 @@ impl WalkTable {
             "| improvement | {:+.1} % | {:+.1} % | {:+.1} % | {:+.1} % | |\n",
             i[0], i[1], i[2], i[3]
         ));
-        s.push_str(&format!("\nTargets met (peak leg ≥ 30 % better, energy ≤ +6 %): {}\n", yes(self.meets_targets)));
+        s.push_str(&format!(
+            "\nTargets met (peak leg ≥ 30 % better, energy ≤ +6 %): {}\n",
+            yes(self.meets_targets)
+        ));
         s
     }
 }

@@ -40,7 +40,9 @@ impl BehaviorKind {
     }
 
     pub fn from_custom_mode(mode: u32) -> Option<BehaviorKind> {
-        BehaviorKind::ALL.into_iter().find(|b| b.custom_mode() == mode)
+        BehaviorKind::ALL
+            .into_iter()
+            .find(|b| b.custom_mode() == mode)
     }
 
     /// The wire name (`reactive_stand`, …).

@@ -300,7 +300,11 @@ pub enum CodecError {
     #[error("unknown command id {cmd_id:#04x} from node {node_id}")]
     UnknownCommand { node_id: u8, cmd_id: u8 },
     #[error("command {cmd_id:#04x}: expected {expected} data bytes, got {got}")]
-    BadLength { cmd_id: u8, expected: usize, got: usize },
+    BadLength {
+        cmd_id: u8,
+        expected: usize,
+        got: usize,
+    },
 }
 
 impl Message {
@@ -687,7 +691,10 @@ mod tests {
     fn error_names() {
         assert_eq!(
             axis_error::names(axis_error::WATCHDOG_TIMER_EXPIRED | 1 << 7),
-            vec!["WATCHDOG_TIMER_EXPIRED".to_string(), "UNKNOWN_0x80".to_string()]
+            vec![
+                "WATCHDOG_TIMER_EXPIRED".to_string(),
+                "UNKNOWN_0x80".to_string()
+            ]
         );
     }
 }

@@ -480,7 +480,10 @@ impl Plant {
 
     fn residual(&self, w: &Vector6<f64>) -> f64 {
         let l = self.leg_length_m;
-        (w[0] * w[0] + w[1] * w[1] + w[2] * w[2] + (w[3] * w[3] + w[4] * w[4] + w[5] * w[5]) / (l * l))
+        (w[0] * w[0]
+            + w[1] * w[1]
+            + w[2] * w[2]
+            + (w[3] * w[3] + w[4] * w[4] + w[5] * w[5]) / (l * l))
             .sqrt()
     }
 
@@ -502,7 +505,9 @@ impl Plant {
         for i in 0..3 {
             let mut om = Vector3::zeros();
             om[i] = FD_EPS;
-            let r = (UnitQuaternion::new(om) * rot).to_rotation_matrix().into_inner();
+            let r = (UnitQuaternion::new(om) * rot)
+                .to_rotation_matrix()
+                .into_inner();
             let (w, _) = self.eval(pos, &r, pushing);
             j.set_column(3 + i, &((w - w0) / FD_EPS));
         }
@@ -595,7 +600,10 @@ impl Plant {
                 s *= 0.5;
             }
             if std::env::var("PLANT_DEBUG").is_ok() {
-                eprintln!("it {iters} fresh {fresh} acc {accepted} s {s:e} res {res:.3e} scale {scale:.3e} d {:?}", d.as_slice());
+                eprintln!(
+                    "it {iters} fresh {fresh} acc {accepted} s {s:e} res {res:.3e} scale {scale:.3e} d {:?}",
+                    d.as_slice()
+                );
             }
             if !accepted {
                 if fresh {
@@ -627,7 +635,12 @@ impl Plant {
                 // bending spring lifts the toe as the leg rotates away in swing), or the leg has
                 // rotated absurdly far from its toe.
                 let rotated_away = (t.tau_nm / self.kappa).abs() > MAX_BEND_RAD;
-                if fn_ <= 0.0 && !rotated_away && t.rho_m <= self.leg_length_m && dir_w.dot(&n_rest) < 0.0 && rest.z < h_rest {
+                if fn_ <= 0.0
+                    && !rotated_away
+                    && t.rho_m <= self.leg_length_m
+                    && dir_w.dot(&n_rest) < 0.0
+                    && rest.z < h_rest
+                {
                     // The bending spring lifts the toe but its rest point is still in the ground:
                     // the unloaded toe slides to where the leg puts it (slip at zero normal force).
                     self.toes[k].anchor = Vector3::new(rest.x, rest.y, h_rest);
@@ -740,8 +753,12 @@ impl Plant {
                     .free_toe_contact(k, &self.pos, &r, self.theta[k])
                     .unwrap_or((Vector3::zeros(), Vector3::zeros(), 0.0));
                 let e = 1e-6;
-                let tp = self.free_toe_torque(k, &r, self.theta[k] + e).unwrap_or(tau);
-                let tm = self.free_toe_torque(k, &r, self.theta[k] - e).unwrap_or(tau);
+                let tp = self
+                    .free_toe_torque(k, &r, self.theta[k] + e)
+                    .unwrap_or(tau);
+                let tm = self
+                    .free_toe_torque(k, &r, self.theta[k] - e)
+                    .unwrap_or(tau);
                 (fw, tau, (tp - tm) / (2.0 * e))
             } else {
                 (Vector3::zeros(), 0.0, 0.0)
@@ -793,7 +810,10 @@ fn unilateral(k: f64, c: f64) -> (f64, f64) {
     if c <= 0.0 {
         (0.0, 0.0)
     } else if c < SMOOTH_M {
-        (k * c * c * c / (6.0 * SMOOTH_M), k * c * c / (2.0 * SMOOTH_M))
+        (
+            k * c * c * c / (6.0 * SMOOTH_M),
+            k * c * c / (2.0 * SMOOTH_M),
+        )
     } else {
         let e0 = k * SMOOTH_M * SMOOTH_M / 6.0;
         let d = c - SMOOTH_M;
@@ -964,7 +984,11 @@ mod tests {
         let s = p.state();
         assert!(s.converged, "{s:?}");
         assert!(s.contact.iter().all(|c| !c), "no toe contact when sitting");
-        assert!((s.belly_force_n - mg()).abs() < 1e-3 * mg(), "{}", s.belly_force_n);
+        assert!(
+            (s.belly_force_n - mg()).abs() < 1e-3 * mg(),
+            "{}",
+            s.belly_force_n
+        );
         assert!(!s.body_up);
         assert_eq!(s.failures, 0);
     }
@@ -975,16 +999,27 @@ mod tests {
         let t = Terrain::new(&TerrainSpec::Flat, &cfg.sim);
         let p = Plant::new_standing(&cfg, t, &[0.0; LEG_COUNT]);
         let s = p.state();
-        assert!(s.converged && s.body_up && s.contact.iter().all(|&c| c), "{s:?}");
+        assert!(
+            s.converged && s.body_up && s.contact.iter().all(|&c| c),
+            "{s:?}"
+        );
         let fz: f64 = s.toe_force_world_n.iter().map(|f| f.z).sum();
-        assert!((fz - mg()).abs() < 0.01 * mg(), "Σ Fz = {fz}, m g = {}", mg());
+        assert!(
+            (fz - mg()).abs() < 0.01 * mg(),
+            "Σ Fz = {fz}, m g = {}",
+            mg()
+        );
         for (k, t) in s.hip_load_torque_nm.iter().enumerate() {
             assert!(t.abs() < 1e-3, "leg {k}: τ = {t} N·m");
         }
         // Hip height = L − compression under m g / 6 per leg (smoothed onset: +0.25 mm).
         let r = &cfg.robot;
         let h = r.leg_length_m - mg() / 6.0 / r.leg_stiffness_n_per_m - SMOOTH_M / 2.0;
-        assert!((s.body_position_m.z - h).abs() < 1e-5, "{} vs {h}", s.body_position_m.z);
+        assert!(
+            (s.body_position_m.z - h).abs() < 1e-5,
+            "{} vs {h}",
+            s.body_position_m.z
+        );
         assert_eq!(s.failures, 0);
     }
 
@@ -1001,7 +1036,11 @@ mod tests {
         assert!(s.contact.iter().all(|&c| c));
         assert_eq!(s.belly_force_n, 0.0);
         let fz: f64 = s.toe_force_world_n.iter().map(|f| f.z).sum();
-        assert!((fz - mg()).abs() < 0.01 * mg(), "Σ Fz = {fz}, m g = {}", mg());
+        assert!(
+            (fz - mg()).abs() < 0.01 * mg(),
+            "Σ Fz = {fz}, m g = {}",
+            mg()
+        );
         let mu = Config::default().sim.friction_mu;
         for k in 0..LEG_COUNT {
             let f = s.toe_force_world_n[k];
@@ -1011,7 +1050,10 @@ mod tests {
             let d = s.hip_load_torque_nm[k] - s.hip_load_torque_nm[(k + 3) % 6];
             assert!(d.abs() < 1e-6, "leg {k}: {:?}", s.hip_load_torque_nm);
         }
-        assert!(s.distance_travelled_m > 0.1, "standing up rolls the body forward");
+        assert!(
+            s.distance_travelled_m > 0.1,
+            "standing up rolls the body forward"
+        );
         assert_eq!(s.failures, 0);
     }
 
@@ -1076,7 +1118,10 @@ mod tests {
         let c = 1.0 / (6.0 * kappa) + 1.0 / (r.leg_stiffness_n_per_m * sx2);
         let m_pred = w * hbar * a.sin() / (1.0 - w * a.cos() * hbar * c);
         let m_sim: f64 = s.hip_load_torque_nm.iter().sum();
-        println!("slope 19: Σ τ sim {m_sim:.4} hand {m_pred:.4} N·m, rpy {:?}", s.body_rpy_rad);
+        println!(
+            "slope 19: Σ τ sim {m_sim:.4} hand {m_pred:.4} N·m, rpy {:?}",
+            s.body_rpy_rad
+        );
         assert!(
             (m_sim - m_pred).abs() < 0.05 * m_pred,
             "Σ τ sim {m_sim:.4} vs hand {m_pred:.4} N·m (naive {:.4})",
@@ -1087,7 +1132,11 @@ mod tests {
         assert!(s.hip_load_torque_nm.iter().all(|&t| t > 0.0));
         // Body pitched nose-up (pitch < 0 in our convention) by about the slope plus β.
         let beta = m_pred / (r.leg_stiffness_n_per_m * sx2);
-        assert!((s.body_rpy_rad[1] + a + beta).abs() < 0.2 * beta, "{:?}", s.body_rpy_rad);
+        assert!(
+            (s.body_rpy_rad[1] + a + beta).abs() < 0.2 * beta,
+            "{:?}",
+            s.body_rpy_rad
+        );
     }
 
     #[test]
@@ -1100,8 +1149,16 @@ mod tests {
             assert!(s.converged, "{name}: {s:?}");
             let n_contact = s.contact.iter().filter(|&&c| c).count();
             assert!(n_contact >= 3, "{name}: {:?}", s.contact);
-            let max = s.hip_load_torque_nm.iter().cloned().fold(f64::MIN, f64::max);
-            let min = s.hip_load_torque_nm.iter().cloned().fold(f64::MAX, f64::min);
+            let max = s
+                .hip_load_torque_nm
+                .iter()
+                .cloned()
+                .fold(f64::MIN, f64::max);
+            let min = s
+                .hip_load_torque_nm
+                .iter()
+                .cloned()
+                .fold(f64::MAX, f64::min);
             assert!(
                 max > 0.05 && min < -0.05,
                 "{name}: legs fight: τ = {:?}",
@@ -1223,13 +1280,25 @@ mod debug_tests {
         let mut p = Plant::new(&cfg, t);
         let sit = cfg.sit.angle_rad;
         for i in 0..2000 {
-            let a = if i < 1500 { sit * (1.0 - (i as f64 + 1.0) / 1500.0) } else { 0.0 };
+            let a = if i < 1500 {
+                sit * (1.0 - (i as f64 + 1.0) / 1500.0)
+            } else {
+                0.0
+            };
             let s = p.step(&[a; LEG_COUNT], 1e-3).clone();
             if i % 50 == 0 || (i > 1200 && i < 1300) {
-                println!("{i} a={a:.3} z={:.4} x={:.4} pitch={:.4} belly={:.2} c={:?} sl={:?} it={} conv={} tau={:?}",
-                    s.body_position_m.z, s.body_position_m.x, s.body_rpy_rad[1], s.belly_force_n,
-                    s.contact.map(|c| c as u8), s.slipping.map(|c| c as u8), s.iterations, s.converged,
-                    s.hip_load_torque_nm.map(|t| (t * 100.0).round() / 100.0));
+                println!(
+                    "{i} a={a:.3} z={:.4} x={:.4} pitch={:.4} belly={:.2} c={:?} sl={:?} it={} conv={} tau={:?}",
+                    s.body_position_m.z,
+                    s.body_position_m.x,
+                    s.body_rpy_rad[1],
+                    s.belly_force_n,
+                    s.contact.map(|c| c as u8),
+                    s.slipping.map(|c| c as u8),
+                    s.iterations,
+                    s.converged,
+                    s.hip_load_torque_nm.map(|t| (t * 100.0).round() / 100.0)
+                );
             }
         }
     }
@@ -1249,15 +1318,33 @@ mod debug_tests2 {
         let mut last_f = 0;
         for i in 0..12000 {
             let a = bench_angles(i as f64 * 1e-3, sit);
-            if i == 258 { unsafe { std::env::set_var("PLANT_DEBUG", "1"); } }
-            if i == 259 { unsafe { std::env::remove_var("PLANT_DEBUG"); } }
+            if i == 258 {
+                unsafe {
+                    std::env::set_var("PLANT_DEBUG", "1");
+                }
+            }
+            if i == 259 {
+                unsafe {
+                    std::env::remove_var("PLANT_DEBUG");
+                }
+            }
             let s = p.step(&a, 1e-3).clone();
             if s.failures != last_f || (i >= 2500 && i % 100 == 0) {
                 last_f = s.failures;
-                println!("{i} f={} z={:.4} x={:.4} y={:.4} rpy={:.3?} c={:?} sl={:?} it={} conv={} res={:.2e} tau={:?}",
-                    s.failures, s.body_position_m.z, s.body_position_m.x, s.body_position_m.y, s.body_rpy_rad, 
-                    s.contact.map(|c| c as u8), s.slipping.map(|c| c as u8), s.iterations, s.converged, s.residual,
-                    s.hip_load_torque_nm.map(|t| (t * 100.0).round() / 100.0));
+                println!(
+                    "{i} f={} z={:.4} x={:.4} y={:.4} rpy={:.3?} c={:?} sl={:?} it={} conv={} res={:.2e} tau={:?}",
+                    s.failures,
+                    s.body_position_m.z,
+                    s.body_position_m.x,
+                    s.body_position_m.y,
+                    s.body_rpy_rad,
+                    s.contact.map(|c| c as u8),
+                    s.slipping.map(|c| c as u8),
+                    s.iterations,
+                    s.converged,
+                    s.residual,
+                    s.hip_load_torque_nm.map(|t| (t * 100.0).round() / 100.0)
+                );
             }
         }
     }
@@ -1279,17 +1366,26 @@ mod debug_tests3 {
             let tt = i as f64 * 1e-3;
             let a = bench_angles(tt, sit);
             let s = p.step(&a, 1e-3).clone();
-            if i < 2500 { stand_slips += s.slipping.iter().filter(|&&x| x).count(); continue; }
+            if i < 2500 {
+                stand_slips += s.slipping.iter().filter(|&&x| x).count();
+                continue;
+            }
             let ph = ((tt - 2.5) / 1.0).fract();
             for k in 0..6 {
                 if s.slipping[k] {
-                    let shift = if crate::model::TRIPODS[0].contains(&k) { 0.0 } else { 0.5 };
+                    let shift = if crate::model::TRIPODS[0].contains(&k) {
+                        0.0
+                    } else {
+                        0.5
+                    };
                     let pk = (ph + shift).fract();
                     hist[k][(pk * 20.0) as usize] += 1;
                 }
             }
         }
         println!("stand slips {stand_slips}");
-        for k in 0..6 { println!("leg {k}: {:?}", hist[k]); }
+        for k in 0..6 {
+            println!("leg {k}: {:?}", hist[k]);
+        }
     }
 }

@@ -234,8 +234,12 @@ fn in_grid(x: f64, y: f64) -> bool {
 }
 
 fn cell_of(x: f64, y: f64) -> (usize, usize) {
-    let gx = ((x - GRID_X0_M) / CELL_M).floor().clamp(0.0, (GRID_NX - 1) as f64);
-    let gy = ((y - GRID_Y0_M) / CELL_M).floor().clamp(0.0, (GRID_NY - 1) as f64);
+    let gx = ((x - GRID_X0_M) / CELL_M)
+        .floor()
+        .clamp(0.0, (GRID_NX - 1) as f64);
+    let gy = ((y - GRID_Y0_M) / CELL_M)
+        .floor()
+        .clamp(0.0, (GRID_NY - 1) as f64);
     (gx as usize, gy as usize)
 }
 
@@ -301,7 +305,10 @@ mod tests {
         assert!(differ, "different seeds give different rocks");
         let lo = heights.iter().cloned().fold(f64::MAX, f64::min);
         let hi = heights.iter().cloned().fold(f64::MIN, f64::max);
-        assert!(hi - lo > 0.005, "toe prints at different heights: {heights:?}");
+        assert!(
+            hi - lo > 0.005,
+            "toe prints at different heights: {heights:?}"
+        );
         // Gradient matches a finite difference of the height.
         for &(x, y) in TOE_PRINTS.iter() {
             let (_, hx, hy) = a.height_and_gradient(x + 0.011, y - 0.007);
@@ -331,6 +338,9 @@ mod tests {
         let far = t.height_m(6.4, 1.4); // outside the rock field: the plane only
         assert!(far.abs() <= 6.4 * 5f64.to_radians().tan() + 1.4 * 5f64.to_radians().tan());
         let u = terrain("rubble:3");
-        assert_eq!(t.height_m(0.2, 0.22).to_bits(), u.height_m(0.2, 0.22).to_bits());
+        assert_eq!(
+            t.height_m(0.2, 0.22).to_bits(),
+            u.height_m(0.2, 0.22).to_bits()
+        );
     }
 }
