@@ -3,7 +3,7 @@
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 use hexd::config::Config;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 /// Behavior server for a RHex-class hexapod: drives six hip motors over CAN (ODrive CANSimple),
@@ -92,7 +92,7 @@ enum BenchKind {
     Sim,
 }
 
-fn load(path: &PathBuf) -> Result<Config, ExitCode> {
+fn load(path: &Path) -> Result<Config, ExitCode> {
     Config::load(path).map_err(|e| {
         eprintln!("{}: configuration error", path.display());
         for issue in e.issues() {

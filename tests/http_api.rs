@@ -1268,25 +1268,3 @@ async fn real_robot_stand_then_reactive_stand_lowers_copper_loss() {
         .expect("join");
     assert!(clean, "app shut down in time");
 }
-
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[ignore]
-async fn tmp_serve_fake() {
-    let addr = std::env::var("FAKE_ADDR").unwrap_or("127.0.0.1:18080".into());
-    let listener = tokio::net::TcpListener::bind(&addr).await.expect("bind");
-    let mut cfg = Config::default();
-    let app = std::env::var_os("FAKE_REAL")
-        .map(|_| hexd::app::App::start(cfg.clone(), true).expect("app"));
-    let link = app
-        .as_ref()
-        .map(|a| a.link())
-        .unwrap_or_else(|| fake_loop(FakeMode::Normal, Duration::from_secs(2)));
-    cfg.http.token = std::env::var("FAKE_TOKEN").ok();
-    let _ = hexd::http::serve(
-        cfg,
-        listener,
-        link,
-        tokio::time::sleep(Duration::from_secs(600)),
-    )
-    .await;
-}

@@ -35,7 +35,7 @@ impl LowPass6 {
         } else {
             1.0 - (-dt_s.max(0.0) / self.tau_s).exp()
         };
-        let y = match &mut self.state {
+        match &mut self.state {
             None => {
                 self.state = Some(*x);
                 *x
@@ -48,8 +48,7 @@ impl LowPass6 {
                 }
                 *s
             }
-        };
-        y
+        }
     }
 
     /// Last output (zeros before the first sample).

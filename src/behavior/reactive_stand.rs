@@ -252,7 +252,6 @@ impl Behavior for ReactiveStand {
             converged: self.converged,
             converge_time_s: self.converge_time_s,
             reengagements: self.reengagements,
-            ..BehaviorStatus::default()
         }
     }
 

@@ -130,7 +130,7 @@ pub type ReactiveWalk = Walk;
 mod tests {
     use super::*;
     use crate::behavior::stand::tests::obs_at;
-    use crate::behavior::{Behavior, BehaviorKind, make};
+    use crate::behavior::{BehaviorKind, make};
 
     fn rw() -> ReactiveWalkConfig {
         ReactiveWalkConfig {

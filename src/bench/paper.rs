@@ -209,7 +209,7 @@ fn reactive_row(
     let trace = std::env::var("HEXD_TRACE").is_ok();
     let mut i = 0usize;
     rig.run_for(REACTIVE_S, |snap, s| {
-        if trace && i % 10 == 0 {
+        if trace && i.is_multiple_of(10) {
             let tq: Vec<String> = snap
                 .legs
                 .iter()

@@ -13,7 +13,7 @@
 //!   toe forward (+x) — a rotation about −y (behavior/mod.rs conventions). A free toe sits at its
 //!   rest position hip + L·d(θ). When that point is at or below the ground (and the leg points
 //!   down) the toe is PINNED at the ground there. A pinned leg stores
-//!     E = ½·k_r·max(0, L − ρ)²  +  ½·κ·(φ − θ)²  +  ½·k_y·r_y²
+//!   `E = ½·k_r·max(0, L − ρ)²  +  ½·κ·(φ − θ)²  +  ½·k_y·r_y²`
 //!   where r = toe − hip in the body frame, ρ = |(r_x, r_z)| (in-plane length, radial spring,
 //!   compression only), φ = atan2(r_x, −r_z) (actual in-plane leg angle), κ = k_b·L² (the bending
 //!   stiffness k_b at the toe, as a torsion spring about the hip) and k_y a stiff out-of-plane spring.
@@ -1265,127 +1265,6 @@ mod tests {
     fn bench() {
         for r in bench_plant(20_000) {
             println!("{r:?}");
-        }
-    }
-}
-#[cfg(test)]
-mod debug_tests {
-    use super::*;
-    use crate::config::TerrainSpec;
-    #[test]
-    #[ignore]
-    fn debug_standup() {
-        let cfg = Config::default();
-        let t = Terrain::new(&TerrainSpec::Flat, &cfg.sim);
-        let mut p = Plant::new(&cfg, t);
-        let sit = cfg.sit.angle_rad;
-        for i in 0..2000 {
-            let a = if i < 1500 {
-                sit * (1.0 - (i as f64 + 1.0) / 1500.0)
-            } else {
-                0.0
-            };
-            let s = p.step(&[a; LEG_COUNT], 1e-3).clone();
-            if i % 50 == 0 || (i > 1200 && i < 1300) {
-                println!(
-                    "{i} a={a:.3} z={:.4} x={:.4} pitch={:.4} belly={:.2} c={:?} sl={:?} it={} conv={} tau={:?}",
-                    s.body_position_m.z,
-                    s.body_position_m.x,
-                    s.body_rpy_rad[1],
-                    s.belly_force_n,
-                    s.contact.map(|c| c as u8),
-                    s.slipping.map(|c| c as u8),
-                    s.iterations,
-                    s.converged,
-                    s.hip_load_torque_nm.map(|t| (t * 100.0).round() / 100.0)
-                );
-            }
-        }
-    }
-}
-#[cfg(test)]
-mod debug_tests2 {
-    use super::*;
-    use crate::config::TerrainSpec;
-    #[test]
-    #[ignore]
-    fn debug_walk() {
-        let cfg = Config::default();
-        let spec = std::env::var("PLANT_TERRAIN").unwrap_or("flat".into());
-        let t = Terrain::new(&TerrainSpec::parse(&spec).unwrap(), &cfg.sim);
-        let mut p = Plant::new(&cfg, t);
-        let sit = cfg.sit.angle_rad;
-        let mut last_f = 0;
-        for i in 0..12000 {
-            let a = bench_angles(i as f64 * 1e-3, sit);
-            if i == 258 {
-                unsafe {
-                    std::env::set_var("PLANT_DEBUG", "1");
-                }
-            }
-            if i == 259 {
-                unsafe {
-                    std::env::remove_var("PLANT_DEBUG");
-                }
-            }
-            let s = p.step(&a, 1e-3).clone();
-            if s.failures != last_f || (i >= 2500 && i % 100 == 0) {
-                last_f = s.failures;
-                println!(
-                    "{i} f={} z={:.4} x={:.4} y={:.4} rpy={:.3?} c={:?} sl={:?} it={} conv={} res={:.2e} tau={:?}",
-                    s.failures,
-                    s.body_position_m.z,
-                    s.body_position_m.x,
-                    s.body_position_m.y,
-                    s.body_rpy_rad,
-                    s.contact.map(|c| c as u8),
-                    s.slipping.map(|c| c as u8),
-                    s.iterations,
-                    s.converged,
-                    s.residual,
-                    s.hip_load_torque_nm.map(|t| (t * 100.0).round() / 100.0)
-                );
-            }
-        }
-    }
-}
-#[cfg(test)]
-mod debug_tests3 {
-    use super::*;
-    use crate::config::TerrainSpec;
-    #[test]
-    #[ignore]
-    fn debug_slip_stats() {
-        let cfg = Config::default();
-        let t = Terrain::new(&TerrainSpec::Flat, &cfg.sim);
-        let mut p = Plant::new(&cfg, t);
-        let sit = cfg.sit.angle_rad;
-        let mut hist = [[0u32; 20]; 6];
-        let mut stand_slips = 0;
-        for i in 0..8500 {
-            let tt = i as f64 * 1e-3;
-            let a = bench_angles(tt, sit);
-            let s = p.step(&a, 1e-3).clone();
-            if i < 2500 {
-                stand_slips += s.slipping.iter().filter(|&&x| x).count();
-                continue;
-            }
-            let ph = ((tt - 2.5) / 1.0).fract();
-            for k in 0..6 {
-                if s.slipping[k] {
-                    let shift = if crate::model::TRIPODS[0].contains(&k) {
-                        0.0
-                    } else {
-                        0.5
-                    };
-                    let pk = (ph + shift).fract();
-                    hist[k][(pk * 20.0) as usize] += 1;
-                }
-            }
-        }
-        println!("stand slips {stand_slips}");
-        for k in 0..6 {
-            println!("leg {k}: {:?}", hist[k]);
         }
     }
 }
