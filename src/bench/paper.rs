@@ -444,8 +444,38 @@ pub fn walk_trial(cfg: &Config, seed: u64, reactive: bool) -> Result<WalkTrial, 
     let t0 = rig.time_s();
     let mut body_up = true;
     let mut reached = false;
+    let trace = std::env::var("HEXD_TRACE").is_ok();
+    let mut leg_j = [0.0f64; 6];
     while rig.time_s() - t0 < WALK_TIMEOUT_S {
-        rig.run_for(0.05, |_, s| body_up &= s.body_up);
+        rig.run_for(0.05, |snap, s| {
+            body_up &= s.body_up;
+            for k in 0..6 {
+                leg_j[k] += s.leg_copper_w[k] * 0.005;
+            }
+            if trace && ((s.time_s * 200.0).round() as i64) % 4 == 0 {
+                let tq: Vec<String> = snap
+                    .legs
+                    .iter()
+                    .map(|l| format!("{:+.2}", l.torque_nm))
+                    .collect();
+                let er: Vec<String> = (0..6)
+                    .map(|k| format!("{:+.2}", (s.target_rad[k] - s.angle_rad[k])))
+                    .collect();
+                let th: Vec<String> = (0..6)
+                    .map(|k| format!("{:+.2}", s.angle_rad[k].rem_euclid(std::f64::consts::TAU)))
+                    .collect();
+                let lj: Vec<String> = leg_j.iter().map(|j| format!("{j:.1}")).collect();
+                eprintln!(
+                    "t={:.2} x={:.2} tq=[{}] err=[{}] th=[{}] J=[{}]",
+                    s.time_s,
+                    s.distance_m,
+                    tq.join(" "),
+                    er.join(" "),
+                    th.join(" "),
+                    lj.join(" ")
+                );
+            }
+        });
         if rig.plant().distance_travelled_m - x0 >= WALK_DISTANCE_M {
             reached = true;
             break;

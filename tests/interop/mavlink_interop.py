@@ -307,23 +307,36 @@ def run_test(gcs):
         raise Failure(f"pause-and-stand {took:.2f} s after the last heartbeat (limit {fs + 1.0} s)")
     if took < fs - 0.2:
         raise Failure(f"failsafe fired after {took:.2f} s, before FS_GCS_TIMEOUT {fs} s")
+    if not any("GCS failsafe" in t for t in gcs.texts):
+        raise Failure(f"no 'GCS failsafe' STATUSTEXT; got {gcs.texts[-5:]}")
     print(f"ok GCS failsafe: pause-and-stand {took:.2f} s after the last heartbeat")
     gcs.heartbeats_on = True
     gcs.send_heartbeat()
     gcs.param_set("FS_GCS_TIMEOUT", params["FS_GCS_TIMEOUT"])
+    # It was a pause (the walk is remembered), not a plain switch to reactive stand.
+    r = gcs.command_until(mavlink.MAV_CMD_DO_PAUSE_CONTINUE, 1)
+    gcs.expect(r, mavlink.MAV_RESULT_ACCEPTED, "DO_PAUSE_CONTINUE(1) after the failsafe")
+    gcs.wait_mode(WALK, 3.0)
 
-    # Garbage: still answering afterwards.
+    # Garbage: still answering afterwards, and counted in SYS_STATUS errors_comm.
+    comm0 = gcs.wait(lambda m: m.get_type() == "SYS_STATUS", 3.0, "SYS_STATUS").errors_comm
     garbage(gcs)
     r = gcs.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
     gcs.expect(r, mavlink.MAV_RESULT_ACCEPTED, "REQUEST_MESSAGE after garbage")
     gcs.wait(lambda m: m.get_type() == "AUTOPILOT_VERSION", 2.0, "AUTOPILOT_VERSION")
     gcs.wait(lambda m: m.get_type() == "HEARTBEAT", 2.0, "HEARTBEAT after garbage")
-    print("ok server keeps answering after garbage datagrams")
+    comm1 = gcs.wait(lambda m: m.get_type() == "SYS_STATUS", 3.0, "SYS_STATUS").errors_comm
+    if comm1 < comm0 + 60:
+        raise Failure(f"SYS_STATUS errors_comm {comm0} -> {comm1} after 60+ garbage datagrams")
+    print(f"ok server keeps answering after garbage datagrams (errors_comm {comm0} -> {comm1})")
 
     # Leave the robot as we found it.
-    r = gcs.command_until(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, STAND)
-    r = gcs.command_until(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, SIT)
-    gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+    r = gcs.command_until(mavlink.MAV_CMD_DO_PAUSE_CONTINUE, 0)
+    gcs.expect(r, mavlink.MAV_RESULT_ACCEPTED, "DO_PAUSE_CONTINUE(0)")
+    gcs.set_mode(STAND, "DO_SET_MODE stand")
+    gcs.set_mode(SIT, "DO_SET_MODE sit")
+    r = gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+    gcs.expect(r, mavlink.MAV_RESULT_ACCEPTED, "disarm")
     print(f"PASS mavlink interop in {time.monotonic() - t_start:.1f} s")
 
 
