@@ -340,33 +340,97 @@ def run_test(gcs):
     print(f"PASS mavlink interop in {time.monotonic() - t_start:.1f} s")
 
 
+def encoder(key=None):
+    """A pymavlink encoder not tied to a socket (GCS ids 255/190), signing with `key` if given."""
+    mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    if key is not None:
+        mav.signing.secret_key = key
+        mav.signing.sign_outgoing = True
+        mav.signing.link_id = 0
+        # pymavlink's setup_signing default: 10 us units since 2015-01-01.
+        mav.signing.timestamp = int((time.time() - 1420070400) * 100 * 1000)
+    return mav
+
+
+def arm_frame(mav, force_mavlink1=False):
+    msg = mav.command_long_encode(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+    return bytes(msg.pack(mav, force_mavlink1=force_mavlink1))
+
+
+def sys_status_errors(gcs):
+    m = gcs.wait(lambda m: m.get_type() == "SYS_STATUS", 3.0, "a signed SYS_STATUS")
+    return m.errors_count1
+
+
 def run_signing(host, port, key_hex):
     """Against a server started with `mavlink.signing_key = key_hex`: pymavlink's signing and
-    hexd's interoperate; unsigned and wrongly signed commands get no answer."""
+    hexd's interoperate; MAVLink 1, unsigned, wrongly signed and replayed frames get no answer
+    and are counted in SYS_STATUS errors_count1."""
     key = bytes.fromhex(key_hex)
-    # Unsigned: no COMMAND_ACK, no telemetry (the frame is dropped before the station table).
+    if len(key) != 32:
+        raise Failure("--signing-key must be 64 hex characters")
+
+    # An observer without a key: pymavlink then accepts signed and unsigned frames alike, so it
+    # would see any answer, signed or not. Everything it sends is dropped by hexd before the
+    # station table, so it must receive nothing at all: no ACK, no HEARTBEAT, no STATUSTEXT.
     plain = Gcs(host, port)
+    plain.heartbeats_on = False
+    rejected = []
     plain.send_heartbeat()
-    plain.m.mav.command_long_send(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
-    if plain.poll(lambda m: m.get_type() == "COMMAND_ACK", 1.5) is not None:
-        raise Failure("an unsigned command was answered")
-    print("ok unsigned command ignored")
-    wrong = Gcs(host, port)
-    wrong.m.setup_signing(bytes(32), sign_outgoing=True, allow_unsigned_callback=lambda *_: True)
-    wrong.send_heartbeat()
-    wrong.m.mav.command_long_send(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
-    if wrong.poll(lambda m: m.get_type() == "COMMAND_ACK", 1.5) is not None:
-        raise Failure("a command signed with the wrong key was answered")
-    print("ok wrongly signed command ignored")
+    plain.m.write(arm_frame(plain.m.mav))
+    rejected.append("unsigned HEARTBEAT and COMMAND_LONG")
+    plain.m.write(arm_frame(encoder(bytes(32))))
+    rejected.append("COMMAND_LONG signed with a wrong key")
+    plain.m.write(arm_frame(encoder(key), force_mavlink1=True))
+    rejected.append("MAVLink 1 COMMAND_LONG")
+    got = plain.poll(lambda m: True, 2.0)
+    if got is not None:
+        raise Failure(f"a station without the key received {got.get_type()}: {got}")
+    print("ok unsigned, wrongly signed and MAVLink 1 frames: no answer, no telemetry")
+
     gcs = Gcs(host, port)
     # Reject anything unsigned or badly signed coming back, so every message we see is verified.
     gcs.m.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=lambda *_: False)
     gcs.send_heartbeat()
     hb = gcs.wait(lambda m: m.get_type() == "HEARTBEAT", 10.0, "a signed HEARTBEAT")
-    if not getattr(hb, "_signed", False):
+    if not hb.get_signed():
         raise Failure("HEARTBEAT is not signed")
+    errors0 = sys_status_errors(gcs)
+    if errors0 < 4:
+        raise Failure(f"SYS_STATUS errors_count1 {errors0}, expected >= 4 rejected frames")
+    print(f"ok signed HEARTBEAT and SYS_STATUS (errors_count1 {errors0})")
     r = gcs.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
     gcs.expect(r, mavlink.MAV_RESULT_ACCEPTED, "signed REQUEST_MESSAGE")
+    gcs.wait(lambda m: m.get_type() == "AUTOPILOT_VERSION", 2.0, "AUTOPILOT_VERSION")
+
+    # Signed commands reach the supervisor.
+    r = gcs.command_until(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    gcs.expect(r, mavlink.MAV_RESULT_ACCEPTED, "signed arm")
+    gcs.wait(
+        lambda m: m.get_type() == "HEARTBEAT" and m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED,
+        3.0,
+        "HEARTBEAT with SAFETY_ARMED",
+    )
+    r = gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+    gcs.expect(r, mavlink.MAV_RESULT_ACCEPTED, "signed disarm")
+
+    # Replay: the same signed frame twice; the second has an old timestamp for its stream.
+    frame = bytes(
+        gcs.m.mav.command_long_encode(
+            1, 1, mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, 0, mavlink.MAVLINK_MSG_ID_HEARTBEAT,
+            0, 0, 0, 0, 0, 0,
+        ).pack(gcs.m.mav)
+    )
+    is_ack = lambda m: m.get_type() == "COMMAND_ACK" and m.command == mavlink.MAV_CMD_GET_MESSAGE_INTERVAL  # noqa: E731
+    gcs.m.write(frame)
+    gcs.wait(is_ack, 3.0, "COMMAND_ACK for the original signed frame")
+    gcs.m.write(frame)
+    if gcs.poll(is_ack, 1.5) is not None:
+        raise Failure("a replayed signed frame was answered")
+    errors1 = sys_status_errors(gcs)
+    if errors1 < errors0 + 1:
+        raise Failure(f"SYS_STATUS errors_count1 {errors0} -> {errors1} after a replayed frame")
+    print(f"ok replayed frame ignored (errors_count1 {errors0} -> {errors1})")
     print("PASS mavlink signing interop")
 
 
