@@ -100,8 +100,8 @@ pub fn make(
     resume: Option<&WalkResume>,
 ) -> Box<dyn Behavior> {
     match kind {
-        BehaviorKind::Sit => Box::new(Sit::new(cfg, start)),
-        BehaviorKind::Stand => Box::new(Stand::new(cfg, start)),
+        BehaviorKind::Sit => Box::new(Sit::sit(cfg, start)),
+        BehaviorKind::Stand => Box::new(Stand::stand(cfg, start)),
         BehaviorKind::ReactiveStand => Box::new(ReactiveStand::new(cfg, start)),
         BehaviorKind::Walk => Box::new(Walk::new(cfg, start, resume)),
         BehaviorKind::ReactiveWalk => Box::new(reactive_walk::reactive_walk(cfg, start, resume)),

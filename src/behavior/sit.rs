@@ -4,61 +4,25 @@
 //! zero velocity and acceleration, so the body is set down instead of dropped, and the slow start
 //! keeps the toes from skidding while they still carry the weight.
 
-use super::stand::PoseRamp;
-use super::{Behavior, BehaviorKind, BehaviorStatus, LegTargets, Observation};
-use crate::config::{Config, LEG_COUNT};
+use super::stand::PoseBehavior;
 
-/// The sit behavior.
-#[derive(Debug, Clone)]
-pub struct Sit {
-    ramp: PoseRamp,
-}
-
-impl Sit {
-    pub fn new(cfg: &Config, start: &Observation) -> Sit {
-        Sit {
-            ramp: PoseRamp::new(cfg.sit.angle_rad, cfg.sit.duration_s, &start.angle_rad),
-        }
-    }
-
-    /// The folded pose each leg ends in (the copy of `sit.angle_rad` nearest its start).
-    pub fn pose(&self) -> [f64; LEG_COUNT] {
-        self.ramp.end()
-    }
-}
-
-impl Behavior for Sit {
-    fn kind(&self) -> BehaviorKind {
-        BehaviorKind::Sit
-    }
-
-    fn step(&mut self, _obs: &Observation, dt_s: f64) -> LegTargets {
-        self.ramp.advance(dt_s)
-    }
-
-    fn status(&self) -> BehaviorStatus {
-        BehaviorStatus {
-            converged: self.ramp.done(),
-            ..BehaviorStatus::default()
-        }
-    }
-
-    fn set_config(&mut self, cfg: &Config) {
-        self.ramp.retarget(cfg.sit.angle_rad, cfg.sit.duration_s);
-    }
-}
+/// The sit behavior: a [`PoseBehavior`] on the `sit.*` pose (build it with
+/// [`PoseBehavior::sit`]).
+pub type Sit = PoseBehavior;
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::behavior::Behavior;
     use crate::behavior::stand::tests::obs_at;
+    use crate::config::{Config, LEG_COUNT};
 
     #[test]
     fn sit_ramps_from_stand_to_folded_at_the_duration() {
         let cfg = Config::default();
         let start = [0.05, -0.02, 0.0, 0.01, 0.03, -0.04];
         let obs = obs_at(start);
-        let mut b = Sit::new(&cfg, &obs);
+        let mut b = Sit::sit(&cfg, &obs);
         let dt = 0.005;
         let n = (cfg.sit.duration_s / dt).round() as usize;
         let mut out = b.step(&obs, dt);

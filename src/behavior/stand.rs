@@ -62,28 +62,52 @@ impl PoseRamp {
     }
 }
 
-/// The open-loop stand behavior.
+/// A behavior that ramps every leg to one configured pose and holds it: the open-loop stand
+/// (`stand.*`) and the sit (`sit.*`) differ only in which pose and duration they read.
 #[derive(Debug, Clone)]
-pub struct Stand {
+pub struct PoseBehavior {
+    kind: BehaviorKind,
     ramp: PoseRamp,
 }
 
-impl Stand {
-    pub fn new(cfg: &Config, start: &Observation) -> Stand {
-        Stand {
-            ramp: PoseRamp::new(cfg.stand.angle_rad, cfg.stand.duration_s, &start.angle_rad),
+/// The open-loop stand: every leg to `stand.angle_rad` over `stand.duration_s`, then hold.
+pub type Stand = PoseBehavior;
+
+impl PoseBehavior {
+    /// The open-loop stand from the legs' current angles.
+    pub fn stand(cfg: &Config, start: &Observation) -> PoseBehavior {
+        PoseBehavior::new(BehaviorKind::Stand, cfg, start)
+    }
+
+    /// The sit from the legs' current angles.
+    pub fn sit(cfg: &Config, start: &Observation) -> PoseBehavior {
+        PoseBehavior::new(BehaviorKind::Sit, cfg, start)
+    }
+
+    fn new(kind: BehaviorKind, cfg: &Config, start: &Observation) -> PoseBehavior {
+        let (angle_rad, duration_s) = Self::pose_of(kind, cfg);
+        PoseBehavior {
+            kind,
+            ramp: PoseRamp::new(angle_rad, duration_s, &start.angle_rad),
         }
     }
 
-    /// The standing pose each leg ends in.
+    fn pose_of(kind: BehaviorKind, cfg: &Config) -> (f64, f64) {
+        match kind {
+            BehaviorKind::Sit => (cfg.sit.angle_rad, cfg.sit.duration_s),
+            _ => (cfg.stand.angle_rad, cfg.stand.duration_s),
+        }
+    }
+
+    /// The pose each leg ends in (the copy of the configured angle nearest its start).
     pub fn pose(&self) -> [f64; LEG_COUNT] {
         self.ramp.end()
     }
 }
 
-impl Behavior for Stand {
+impl Behavior for PoseBehavior {
     fn kind(&self) -> BehaviorKind {
-        BehaviorKind::Stand
+        self.kind
     }
 
     fn step(&mut self, _obs: &Observation, dt_s: f64) -> LegTargets {
@@ -98,8 +122,8 @@ impl Behavior for Stand {
     }
 
     fn set_config(&mut self, cfg: &Config) {
-        self.ramp
-            .retarget(cfg.stand.angle_rad, cfg.stand.duration_s);
+        let (angle_rad, duration_s) = Self::pose_of(self.kind, cfg);
+        self.ramp.retarget(angle_rad, duration_s);
     }
 }
 
@@ -125,7 +149,7 @@ pub(crate) mod tests {
         cfg.stand.duration_s = 1.5;
         let start = [1.6, 1.5, 1.7, 1.6, 1.6, 1.4];
         let obs = obs_at(start);
-        let mut b = Stand::new(&cfg, &obs);
+        let mut b = Stand::stand(&cfg, &obs);
         let dt = 0.005;
         let mut prev = start;
         let mut t = 0.0;
@@ -155,7 +179,7 @@ pub(crate) mod tests {
     fn stand_is_smooth_no_jump_at_start() {
         let cfg = Config::default();
         let start = [1.6; 6];
-        let mut b = Stand::new(&cfg, &obs_at(start));
+        let mut b = Stand::stand(&cfg, &obs_at(start));
         let out = b.step(&obs_at(start), 0.005);
         for k in 0..LEG_COUNT {
             assert!((out.angle_rad[k] - start[k]).abs() < 1e-4);
@@ -167,7 +191,7 @@ pub(crate) mod tests {
     fn stand_after_walking_goes_to_the_nearest_copy() {
         let cfg = Config::default();
         let start = [-12.3, -12.6, -9.5, -12.4, -9.3, -12.0];
-        let mut b = Stand::new(&cfg, &obs_at(start));
+        let mut b = Stand::stand(&cfg, &obs_at(start));
         let mut out = b.step(&obs_at(start), 0.005);
         for _ in 0..400 {
             out = b.step(&obs_at(start), 0.005);
@@ -183,7 +207,7 @@ pub(crate) mod tests {
     fn retuning_the_pose_moves_smoothly() {
         let mut cfg = Config::default();
         let obs = obs_at([0.0; 6]);
-        let mut b = Stand::new(&cfg, &obs);
+        let mut b = Stand::stand(&cfg, &obs);
         for _ in 0..400 {
             b.step(&obs, 0.005);
         }

@@ -1,17 +1,40 @@
 #!/usr/bin/env bash
 # Interop tests: real peers against a real hexd on 127.0.0.1 with free ports.
+#   1. CAN: python-can (socketcand) + cantools with the vendor DBC against `hexd sim-drive`
+#   2. MAVLink: pymavlink as a ground station against `hexd serve --sim`
+#   3. MAVLink signing: the same script's --signing-key mode against a serve with
+#      `mavlink.signing_key` set
+#   4. HTTP: schemathesis against a serve with `http.token` set (api/openapi.yaml)
 # Needs target/release/hexd (built by `cargo test --release` or `cargo build --release`) and the
-# venv from .ci/run. Every server is killed on exit; every wait is bounded.
+# venv from .ci/run. Every server is stopped on exit (TERM, then KILL after a bounded wait); every
+# step and every wait is bounded.
+#   env ST_MAX_EXAMPLES   schemathesis examples per operation (default here 200)
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 PY=.venv/bin/python
 HEXD=target/release/hexd
+[ -x "$PY" ] || { echo "no $PY: create the venv from tests/interop/requirements.txt" >&2; exit 1; }
 [ -x "$HEXD" ] || cargo build --release
 tmp=$(mktemp -d)
 pids=()
+t_all=$SECONDS
+
+stop_pid() { # pid: TERM, wait up to 20 s for the graceful shutdown (legs sit), then KILL
+  local p=$1 i q rest=()
+  for q in "${pids[@]:-}"; do [ "$q" = "$p" ] || rest+=("$q"); done
+  pids=("${rest[@]:-}")
+  kill "$p" 2>/dev/null || return 0
+  for ((i = 0; i < 200; i++)); do
+    kill -0 "$p" 2>/dev/null || { wait "$p" 2>/dev/null || true; return 0; }
+    sleep 0.1
+  done
+  echo "pid $p did not stop within 20 s; killing it" >&2
+  kill -9 "$p" 2>/dev/null || true
+  wait "$p" 2>/dev/null || true
+}
 cleanup() {
-  for p in "${pids[@]:-}"; do [ -n "$p" ] && kill "$p" 2>/dev/null || true; done
-  wait 2>/dev/null || true
+  local p
+  for p in "${pids[@]:-}"; do [ -n "$p" ] && stop_pid "$p"; done
   rm -rf "$tmp"
 }
 trap cleanup EXIT
@@ -19,12 +42,20 @@ trap cleanup EXIT
 free_port() { "$PY" -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])'; }
 free_udp_port() { "$PY" -c 'import socket; s=socket.socket(socket.AF_INET, socket.SOCK_DGRAM); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])'; }
 
-wait_tcp() { # host port seconds
-  "$PY" - "$1" "$2" "$3" <<'PYEOF'
-import socket, sys, time
-host, port, limit = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
-deadline = time.time() + limit
-while time.time() < deadline:
+wait_tcp() { # pid host port seconds: until something listens, or the process is gone
+  "$PY" - "$1" "$2" "$3" "$4" <<'PYEOF'
+import os, socket, sys, time
+pid, host, port, limit = int(sys.argv[1]), sys.argv[2], int(sys.argv[3]), float(sys.argv[4])
+def alive():
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+deadline = time.monotonic() + limit
+while time.monotonic() < deadline:
+    if not alive():
+        sys.exit(f"process {pid} exited before listening on {host}:{port}")
     try:
         socket.create_connection((host, port), timeout=0.5).close(); sys.exit(0)
     except OSError:
@@ -33,45 +64,101 @@ sys.exit(f"nothing listening on {host}:{port} after {limit}s")
 PYEOF
 }
 
+step() { echo; echo "== $1"; t_step=$SECONDS; }
+step_done() { echo "-- $1 passed in $((SECONDS - t_step)) s"; }
 
-# ---- CAN: python-can socketcand + cantools against hexd sim-drive ----
-if [ -f tests/interop/can_interop.py ]; then
-  port=$(free_port)
-  "$HEXD" sim-drive --config config/xrhex.toml --listen "127.0.0.1:$port" >"$tmp/sim-drive.log" 2>&1 &
-  pids+=($!)
-  wait_tcp 127.0.0.1 "$port" 20
-  echo "-- can_interop.py (python-can socketcand + cantools)"
-  timeout 60 "$PY" tests/interop/can_interop.py --port "$port" --dbc tests/data/odrive-cansimple-0.6.10.dbc \
-    || { cat "$tmp/sim-drive.log"; exit 1; }
-fi
-
-# ---- hexd serve --sim for MAVLink and HTTP peers ----
-http_port=$(free_port)
-mav_port=$(free_udp_port)
-cp config/xrhex.toml "$tmp/serve.toml"
-
-start_serve() {
-  "$HEXD" serve --sim --config "$tmp/serve.toml" \
-    --http-listen "127.0.0.1:$http_port" --mavlink-listen "127.0.0.1:$mav_port" >>"$tmp/serve.log" 2>&1 &
-  serve_pid=$!
-  pids+=($serve_pid)
-  wait_tcp 127.0.0.1 "$http_port" 30
+# A copy of config/xrhex.toml with the commented `# KEY = ...` line of a section replaced by
+# `KEY = VALUE`; fails if the line is not there (so a changed default config cannot silently
+# turn a test into one without signing or without auth).
+config_with() { # out section key value
+  "$PY" - config/xrhex.toml "$@" <<'PYEOF'
+import re, sys
+src, out, section, key, value = sys.argv[1:]
+lines, cur, done = open(src).read().split("\n"), None, False
+for i, line in enumerate(lines):
+    m = re.match(r"\s*\[+\s*([^\]]+?)\s*\]", line)
+    if m:
+        cur = m.group(1)
+    elif cur == section and not done and re.match(rf"\s*#\s*{re.escape(key)}\s*=", line):
+        lines[i] = f"{key} = {value}"
+        done = True
+if not done:
+    sys.exit(f"{src}: no commented `# {key} = ...` line in [{section}]")
+open(out, "w").write("\n".join(lines))
+PYEOF
+  "$HEXD" check-config "$1" >/dev/null || { echo "generated config $1 is invalid" >&2; exit 1; }
 }
-stop_serve() { kill "$serve_pid" 2>/dev/null || true; wait "$serve_pid" 2>/dev/null || true; }
 
-if [ -f tests/interop/mavlink_interop.py ]; then
-  start_serve
-  echo "-- mavlink_interop.py (pymavlink ground station)"
-  timeout 120 "$PY" tests/interop/mavlink_interop.py --mavlink-port "$mav_port" \
-    || { tail -50 "$tmp/serve.log"; exit 1; }
-  stop_serve
-fi
+# Log of the server for a failure message, and a check that it did not panic.
+check_log() { # log
+  if grep -q "panicked" "$1"; then
+    echo "server panicked:" >&2; grep -A5 "panicked" "$1" >&2; exit 1
+  fi
+}
+fail_with_log() { # log
+  echo "---- last 60 lines of $1" >&2; tail -60 "$1" >&2; exit 1
+}
 
-if [ -f tests/interop/schemathesis.sh ]; then
-  start_serve
-  echo "-- schemathesis against api/openapi.yaml"
-  timeout 600 tests/interop/schemathesis.sh "http://127.0.0.1:$http_port" \
-    || { tail -50 "$tmp/serve.log"; exit 1; }
-  stop_serve
-fi
-echo "interop: all passed"
+# serve CONFIG NAME: start `hexd serve --sim` on fresh ports; sets serve_pid, http_port, mav_port
+serve() {
+  http_port=$(free_port)
+  mav_port=$(free_udp_port)
+  serve_log="$tmp/$2.log"
+  "$HEXD" serve --sim --config "$1" \
+    --http-listen "127.0.0.1:$http_port" --mavlink-listen "127.0.0.1:$mav_port" >"$serve_log" 2>&1 &
+  serve_pid=$!
+  pids+=("$serve_pid")
+  wait_tcp "$serve_pid" 127.0.0.1 "$http_port" 30 || fail_with_log "$serve_log"
+}
+serve_done() { # the server must still be alive after its peer finished
+  kill -0 "$serve_pid" 2>/dev/null || { echo "hexd serve died during the test" >&2; fail_with_log "$serve_log"; }
+  stop_pid "$serve_pid"
+  check_log "$serve_log"
+}
+
+# ---- 1. CAN: python-can socketcand + cantools against hexd sim-drive ----
+step "CAN: can_interop.py (python-can socketcand + cantools) against hexd sim-drive"
+port=$(free_port)
+"$HEXD" sim-drive --config config/xrhex.toml --listen "127.0.0.1:$port" >"$tmp/sim-drive.log" 2>&1 &
+sim_pid=$!
+pids+=("$sim_pid")
+wait_tcp "$sim_pid" 127.0.0.1 "$port" 20 || fail_with_log "$tmp/sim-drive.log"
+timeout 60 "$PY" tests/interop/can_interop.py --port "$port" --dbc tests/data/odrive-cansimple-0.6.10.dbc \
+  || fail_with_log "$tmp/sim-drive.log"
+kill -0 "$sim_pid" 2>/dev/null || fail_with_log "$tmp/sim-drive.log"
+stop_pid "$sim_pid"
+check_log "$tmp/sim-drive.log"
+step_done CAN
+
+# ---- 2. MAVLink: pymavlink ground station against hexd serve --sim ----
+step "MAVLink: mavlink_interop.py (pymavlink ground station) against hexd serve --sim"
+cp config/xrhex.toml "$tmp/serve.toml"
+serve "$tmp/serve.toml" mavlink
+timeout 120 "$PY" tests/interop/mavlink_interop.py --mavlink-port "$mav_port" || fail_with_log "$serve_log"
+serve_done
+step_done MAVLink
+
+# ---- 3. MAVLink signing: a serve with mavlink.signing_key ----
+step "MAVLink signing: mavlink_interop.py --signing-key against a serve with mavlink.signing_key"
+key=$("$PY" -c 'import secrets; print(secrets.token_hex(32))')
+config_with "$tmp/signing.toml" mavlink signing_key "\"$key\""
+serve "$tmp/signing.toml" signing
+timeout 60 "$PY" tests/interop/mavlink_interop.py --mavlink-port "$mav_port" --signing-key "$key" \
+  || fail_with_log "$serve_log"
+serve_done
+step_done "MAVLink signing"
+
+# ---- 4. HTTP: schemathesis against api/openapi.yaml, bearer token set ----
+step "HTTP: schemathesis against api/openapi.yaml (serve with http.token)"
+token=$("$PY" -c 'import secrets; print(secrets.token_hex(16))')
+config_with "$tmp/token.toml" http token "\"$token\""
+serve "$tmp/token.toml" http
+code=$(curl -s -o /dev/null -w '%{http_code}' "http://127.0.0.1:$http_port/api/v1/status" || true)
+[ "$code" = 401 ] || { echo "GET /api/v1/status without the token answered $code, expected 401" >&2; fail_with_log "$serve_log"; }
+HEXD_TOKEN=$token ST_MAX_EXAMPLES=${ST_MAX_EXAMPLES:-200} \
+  timeout 300 tests/interop/schemathesis.sh "http://127.0.0.1:$http_port" || fail_with_log "$serve_log"
+serve_done
+step_done schemathesis
+
+echo
+echo "interop: all passed in $((SECONDS - t_all)) s"

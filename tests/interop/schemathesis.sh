@@ -7,7 +7,7 @@
 #   env HEXD_TOKEN        the server's http.token (required: the spec declares bearer auth, and
 #                         schemathesis checks that requests without/with a wrong token get 401)
 #   env ST_MAX_EXAMPLES   examples per operation (default 30)
-#   env ST_SEED           hypothesis seed (default 1, reproducible)
+#   env ST_SEED           hypothesis seed (default 1, reproducible: no example database either)
 # Needs: schemathesis in .venv (tests/interop/requirements.txt) and a running
 # `hexd serve --sim` at BASE_URL.
 #
@@ -27,6 +27,7 @@ args=(
   --seed "${ST_SEED:-1}"
   --exclude-path /api/v1/telemetry
   --request-timeout 10
+  --generation-database none
   --workers 1
   --no-color
 )
