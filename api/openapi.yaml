@@ -370,7 +370,7 @@ paths:
               schema:
                 $ref: '#/components/schemas/ErrorBody'
         '422':
-          description: Unknown name, value out of range or not a number
+          description: No parameter given, unknown name, value out of range or not a number
           content:
             application/json:
               schema:
@@ -844,6 +844,7 @@ components:
           maximum: 60
           minimum: 0.5
       additionalProperties: false
+      minProperties: 1
     ParamValue:
       type: object
       description: One tunable parameter's current value (see `crate::params`).

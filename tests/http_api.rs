@@ -706,6 +706,10 @@ async fn params_get_and_patch_all_or_nothing() {
     )
     .await;
     r.assert_error(422, "invalid_value");
+    // No parameter at all: a malformed request (spec: minProperties 1), not a conflict.
+    let r = send(&app, json_req(Method::PATCH, "/api/v1/params", json!({}))).await;
+    let msg = r.assert_error(422, "invalid_value");
+    assert!(msg.contains("no parameters"), "{msg}");
     let r = send(&app, get("/api/v1/params")).await;
     assert!(
         (value_of(&r.json(), "RS_K_MEAN") - 0.6).abs() < 1e-9,

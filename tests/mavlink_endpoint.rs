@@ -136,11 +136,13 @@ fn test_config() -> Config {
 }
 
 async fn start(cfg: Config) -> Harness {
-    start_with(cfg, false).await
+    start_with(cfg, false, false).await
 }
 
 /// `drop_replies`: the loop takes every command and never answers (a stuck loop).
-async fn start_with(cfg: Config, drop_replies: bool) -> Harness {
+/// `publish_per_tick`: snapshots go out only on the 20 ms tick, after the replies of that
+/// "cycle", as the real loop does (otherwise after every command).
+async fn start_with(cfg: Config, drop_replies: bool, publish_per_tick: bool) -> Harness {
     let mut snap = Snapshot::initial(&cfg);
     snap.state = SystemState::Standby;
     snap.power.bus_voltage_v = 24.0;
@@ -170,6 +172,9 @@ async fn start_with(cfg: Config, drop_replies: bool) -> Harness {
                         && !drop_replies
                     {
                         let _ = r.send(outcome);
+                    }
+                    if publish_per_tick {
+                        continue;
                     }
                 }
                 _ = tick.tick() => fake.snap.time_s += 0.02,
@@ -441,7 +446,7 @@ async fn heartbeat_modes_and_ack_results() {
 
 #[tokio::test]
 async fn a_loop_that_does_not_answer_gives_failed() {
-    let h = start_with(test_config(), true).await;
+    let h = start_with(test_config(), true, false).await;
     let mut c = Client::new(h.server).await;
     c.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0)
         .await;
@@ -696,6 +701,41 @@ async fn parameters_list_set_and_refused_set() {
         c.wait(Duration::from_secs(2), value_of("RS_K_MEAN")).await,
         Some(1.5)
     );
+}
+
+/// The loop answers a PARAM_SET during a cycle and publishes the new values only after it: a
+/// refused set right after an accepted one must still be answered with the accepted value, not
+/// with the snapshot of the cycle before.
+#[tokio::test]
+async fn refused_param_set_right_after_an_accepted_one_answers_the_new_value() {
+    let h = start_with(test_config(), false, true).await;
+    let mut c = Client::new(h.server).await;
+    let set = |value: f32| {
+        MavMessage::PARAM_SET(PARAM_SET_DATA {
+            param_value: value,
+            target_system: 1,
+            target_component: 1,
+            param_id: "RS_K_MEAN".into(),
+            param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
+        })
+    };
+    let value = |rx: &Rx| match &rx.msg {
+        Some(MavMessage::PARAM_VALUE(v)) if v.param_id.to_str().unwrap() == "RS_K_MEAN" => {
+            Some(v.param_value)
+        }
+        _ => None,
+    };
+    for (i, good) in [1.5f32, 2.5, 0.75, 3.0, 1.25].into_iter().enumerate() {
+        c.send(&set(good)).await;
+        assert_eq!(c.wait(Duration::from_secs(2), value).await, Some(good));
+        c.send(&set(11.0)).await;
+        assert_eq!(
+            c.wait(Duration::from_secs(2), value).await,
+            Some(good),
+            "refused set #{i} answered with a stale value"
+        );
+    }
+    drop(h);
 }
 
 #[tokio::test]

@@ -103,7 +103,9 @@ impl utoipa::PartialSchema for ParamChanges {
             ))
             .additional_properties(Some(
                 AdditionalProperties::<utoipa::openapi::schema::Schema>::FreeForm(false),
-            ));
+            ))
+            // An empty change is a malformed request (422), not a no-op.
+            .min_properties(Some(1));
         for p in crate::params::PARAMS {
             let mut desc = p.description.to_string();
             if !p.unit.is_empty() {
@@ -362,7 +364,7 @@ struct ParamsRef<'a> {
         (status = 401, description = "Missing or wrong bearer token", body = ErrorBody),
         (status = 409, description = "Each value is valid but the set conflicts with the current configuration (e.g. RS_REENG_TQ must exceed RS_CONV_TQ), or the supervisor refused it in the current state", body = ErrorBody),
         (status = 413, description = "Body larger than http.max_body_bytes", body = ErrorBody),
-        (status = 422, description = "Unknown name, value out of range or not a number", body = ErrorBody),
+        (status = 422, description = "No parameter given, unknown name, value out of range or not a number", body = ErrorBody),
         (status = 503, description = "Control loop unavailable or request timed out", body = ErrorBody),
     )
 )]
@@ -370,6 +372,11 @@ pub async fn patch_params(
     State(state): State<HttpState>,
     ApiJson(changes): ApiJson<ParamChanges>,
 ) -> Result<Response, ApiError> {
+    // An empty object is not a change the supervisor could be in conflict with: 422 here (the
+    // spec says minProperties 1), not the loop's refusal mapped to 409 below.
+    if changes.0.is_empty() {
+        return Err(ApiError::invalid_value("no parameters given"));
+    }
     // Check names and ranges here too, so the answer names every bad entry at once; the loop
     // re-validates (including cross-parameter consistency) against its live config.
     let problems: Vec<String> = changes

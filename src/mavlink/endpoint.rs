@@ -76,12 +76,18 @@ struct Job {
 struct Done {
     reply: Reply,
     outcome: CommandOutcome,
+    /// For PARAM_SET: the first snapshot published after the loop answered, so that a refused
+    /// set is answered with the value the loop really holds (the snapshot at the time of the
+    /// answer can still predate an earlier, accepted set handled in the same cycle).
+    snapshot: Option<Arc<Snapshot>>,
 }
 
 /// Fixed interval of the housekeeping tick (failsafe, events, manual-control timeout).
 const TICK: Duration = Duration::from_millis(10);
 /// MANUAL_CONTROL older than this → speed and turn back to zero.
 const MANUAL_TIMEOUT: Duration = Duration::from_secs(1);
+/// Longest wait for the snapshot that follows a PARAM_SET answer (many control cycles).
+const SNAPSHOT_WAIT: Duration = Duration::from_millis(250);
 
 struct Endpoint {
     cfg: Config,
@@ -156,12 +162,23 @@ pub async fn run(
     let (jobs_tx, mut jobs_rx) = mpsc::channel::<Job>(64);
     let (done_tx, mut done_rx) = mpsc::channel::<Done>(64);
     let commands = link.commands.clone();
+    let mut snapshots = link.snapshots.clone();
     let worker = tokio::spawn(async move {
         while let Some(job) = jobs_rx.recv().await {
             let outcome = commands.request(job.command, CommandSource::Mavlink).await;
+            // The loop answers during a cycle and publishes that cycle's snapshot after it:
+            // the next snapshot from now on shows the parameters after this request.
+            let snapshot = if matches!(job.reply, Reply::Param { .. }) {
+                snapshots.mark_unchanged();
+                let _ = tokio::time::timeout(SNAPSHOT_WAIT, snapshots.changed()).await;
+                Some(snapshots.borrow().clone())
+            } else {
+                None
+            };
             let done = Done {
                 reply: job.reply,
                 outcome,
+                snapshot,
             };
             if done_tx.send(done).await.is_err() {
                 break;
@@ -612,7 +629,7 @@ impl Endpoint {
                 }
             }
             Reply::Param { to, index, value } => {
-                let snap = self.snapshot();
+                let snap = done.snapshot.unwrap_or_else(|| self.snapshot());
                 match &done.outcome {
                     // Every station learns the new value, as ArduPilot does.
                     Ok(()) => {

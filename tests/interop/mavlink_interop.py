@@ -2,17 +2,25 @@
 """pymavlink as a ground station against a running `hexd serve --sim` (issue 6).
 
 Usage:
-    mavlink_interop.py --mavlink-port PORT [--host 127.0.0.1]      # the interop test
-    mavlink_interop.py --mavlink-port PORT --bench 200              # command -> ACK latency
+    mavlink_interop.py --mavlink-port PORT [--host 127.0.0.1] [--http-port P]  # the interop test
+    mavlink_interop.py --mavlink-port PORT --bench 500              # command -> ACK latency
     mavlink_interop.py --mavlink-port PORT --signing-key HEX        # server has that signing_key
 
 The test: wait for the heartbeat; arm; stand -> reactive stand via DO_SET_MODE (ACK ACCEPTED,
 heartbeat custom_mode following); ESC_TELEMETRY_1_TO_4/5_TO_8 carry six motor temperatures and
-SYS_STATUS a voltage; walk, DO_PAUSE_CONTINUE(0) -> reactive stand, (1) -> walking again; refused
-commands get DENIED; an unknown command id gets UNSUPPORTED; parameter list, set and a refused
-set; heartbeats stop while walking -> pause-and-stand within FS_GCS_TIMEOUT + 1 s; random garbage
-datagrams -> the server keeps answering. Every wait is bounded; any failure exits 1 with a
-message saying what was expected.
+SYS_STATUS a voltage (with --http-port: equal to HTTP /status); walk, DO_PAUSE_CONTINUE(0) ->
+reactive stand, (1) -> walking again; (with --http-port) MANUAL_CONTROL steers the walk and its
+silence stops it; refused commands get DENIED; an unknown command id gets UNSUPPORTED; parameter
+list, set and a refused set (unchanged value + STATUSTEXT); heartbeats stop while walking (other
+messages keep coming) -> pause-and-stand within FS_GCS_TIMEOUT + 1 s, and DO_PAUSE_CONTINUE(1)
+resumes the walk; random garbage datagrams -> the server keeps answering and counts them in
+SYS_STATUS errors_comm; mavutil set_mode() and the SET_MODE message bring it back to sit.
+
+--signing-key: MAVLink 1, unsigned, wrongly signed and replayed frames get no answer at all (and
+count in SYS_STATUS errors_count1); signed frames are answered, and everything hexd sends is
+signed with the key.
+
+Every wait is bounded; any failure exits 1 with a message saying what was expected.
 """
 
 import argparse
@@ -22,6 +30,7 @@ import random
 import statistics
 import sys
 import time
+import urllib.request
 
 # MAVLink 2 parsing (hexd sends MAVLink 2 only; ESC_TELEMETRY ids are > 255).
 os.environ.setdefault("MAVLINK20", "1")
@@ -60,6 +69,8 @@ class Gcs:
         self.heartbeats_on = True
         self.last_hb_sent = 0.0
         self.last_heartbeat = None  # the robot's last HEARTBEAT
+        self.manual = None  # (x, r): MANUAL_CONTROL sent at 10 Hz by pump() while set
+        self.last_manual_sent = 0.0
         self.texts = []
 
     # -- plumbing
@@ -74,6 +85,10 @@ class Gcs:
         """Receive one message (or None), keeping our 1 Hz heartbeat going."""
         if self.heartbeats_on and time.monotonic() - self.last_hb_sent >= 1.0:
             self.send_heartbeat()
+        if self.manual is not None and time.monotonic() - self.last_manual_sent >= 0.1:
+            x, r = self.manual
+            self.m.mav.manual_control_send(self.target_system, x, 0, 500, r, 0)
+            self.last_manual_sent = time.monotonic()
         msg = self.m.recv_match(blocking=True, timeout=timeout)
         if msg is None or msg.get_srcSystem() != self.target_system:
             return None
@@ -84,6 +99,13 @@ class Gcs:
             self.texts.append(msg.text)
             print(f"   statustext: {msg.text}")
         return msg
+
+    def saw_text(self, needle, within, since=0):
+        """A STATUSTEXT containing `needle` among those received from index `since` on, or
+        arriving within `within`."""
+        if any(needle in t for t in self.texts[since:]):
+            return True
+        return self.poll(lambda m: m.get_type() == "STATUSTEXT" and needle in m.text, within) is not None
 
     def poll(self, pred, within):
         """The first message for which pred is truthy (or pred's value), None after `within`."""
@@ -121,6 +143,21 @@ class Gcs:
             r = self.command(cmd, *params)
             if r != mavlink.MAV_RESULT_TEMPORARILY_REJECTED or time.monotonic() > deadline:
                 return r
+            time.sleep(0.3)
+
+    def send_until(self, send, cmd, within=20.0):
+        """send() something answered by a COMMAND_ACK for `cmd`; retry while
+        TEMPORARILY_REJECTED. Returns the result."""
+        deadline = time.monotonic() + within
+        while True:
+            send()
+            ack = self.wait(
+                lambda m: m.get_type() == "COMMAND_ACK" and m.command == cmd,
+                3.0,
+                f"COMMAND_ACK for command {cmd}",
+            )
+            if ack.result != mavlink.MAV_RESULT_TEMPORARILY_REJECTED or time.monotonic() > deadline:
+                return ack.result
             time.sleep(0.3)
 
     def expect(self, result, wanted, what):
@@ -180,6 +217,11 @@ class Gcs:
         return {name: value for name, value in params.values()}
 
 
+def http_status(base):
+    with urllib.request.urlopen(f"{base}/api/v1/status", timeout=5) as r:
+        return json.load(r)
+
+
 def install_mode_map(gcs_type):
     """What api/mavlink.md tells pymavlink users to do: custom_mode numbers -> names."""
     with open(MODE_MAP_FILE) as f:
@@ -204,7 +246,42 @@ def garbage(gcs, n=60):
     gcs.m.write(b"\xfe\x09")
 
 
-def run_test(gcs):
+def manual_control(gcs, http):
+    """MANUAL_CONTROL x -> walk speed, r -> turn (r + = clockwise, turn + = left), seen in HTTP
+    /status (the walk ramps, so wait for it); silence for 1 s -> speed and turn back to 0."""
+    deadline = time.monotonic() + 10.0
+    st = None
+    while time.monotonic() < deadline:
+        gcs.m.mav.manual_control_send(gcs.target_system, 600, 0, 500, -300, 0)
+        gcs.poll(lambda m: False, 0.1)
+        st = http_status(http)
+        if st["walk_speed"] > 0.1 and st["walk_turn"] > 0.05:
+            break
+    else:
+        raise Failure(
+            "MANUAL_CONTROL x=600 r=-300 while walking: /status walk_speed/turn "
+            f"{st['walk_speed']:.3f}/{st['walk_turn']:.3f}, expected > 0 (forward, left)"
+        )
+    if st["walk_speed"] > 0.6 + 1e-6 or st["walk_turn"] > 0.3 + 1e-6:
+        raise Failure(f"walk command beyond x/1000, -r/1000: {st['walk_speed']}, {st['walk_turn']}")
+    print(f"ok MANUAL_CONTROL steers the walk (speed {st['walk_speed']:.2f}, turn {st['walk_turn']:.2f})")
+    deadline = time.monotonic() + 8.0
+    while time.monotonic() < deadline:
+        gcs.poll(lambda m: False, 0.2)
+        st = http_status(http)
+        if abs(st["walk_speed"]) < 0.02 and abs(st["walk_turn"]) < 0.02:
+            break
+    else:
+        raise Failure(
+            f"MANUAL_CONTROL stopped, but after 8 s walk_speed/turn are "
+            f"{st['walk_speed']:.3f}/{st['walk_turn']:.3f}, expected back to 0"
+        )
+    if st["behavior"] != "walk":
+        raise Failure(f"behavior {st['behavior']} after MANUAL_CONTROL, expected walk")
+    print("ok MANUAL_CONTROL silence: speed and turn back to 0")
+
+
+def run_test(gcs, http=None):
     t_start = time.monotonic()
     gcs.send_heartbeat()
     hb = gcs.wait(lambda m: m.get_type() == "HEARTBEAT", 20.0, "the first HEARTBEAT")
@@ -253,9 +330,21 @@ def run_test(gcs):
     temps = seen["ESC_TELEMETRY_1_TO_4"] + seen["ESC_TELEMETRY_5_TO_8"][:2]
     if not all(0 < t < 200 for t in temps):
         raise Failure(f"implausible motor temperatures {temps}")
+    if any(seen["ESC_TELEMETRY_5_TO_8"][2:]):
+        raise Failure(f"ESC_TELEMETRY_5_TO_8 slots 2-3 not zero: {seen['ESC_TELEMETRY_5_TO_8']}")
     volts = seen["SYS_STATUS"] / 1000.0
     if not 5.0 < volts < 60.0:
         raise Failure(f"implausible battery voltage {volts} V")
+    if http is not None:
+        # The same robot over HTTP: the winding temperatures and bus voltage must agree.
+        st = http_status(http)
+        http_temps = [leg["winding_temp_c"] for leg in st["legs"]]
+        http_volts = st["power"]["bus_voltage_v"]
+        if len(http_temps) != 6 or any(b is None or abs(a - b) > 1.5 for a, b in zip(temps, http_temps)):
+            raise Failure(f"ESC_TELEMETRY temperatures {temps} disagree with /status {http_temps}")
+        if http_volts is None or abs(volts - http_volts) > 0.2:
+            raise Failure(f"SYS_STATUS voltage {volts} V disagrees with /status {http_volts} V")
+        print(f"ok telemetry agrees with HTTP /status ({http_temps[0]:.1f} degC, {http_volts:.2f} V)")
     print(f"ok telemetry: motor temperatures {temps} degC, battery {volts:.2f} V")
 
     # Walk, pause-and-stand, continue.
@@ -268,6 +357,9 @@ def run_test(gcs):
     r = gcs.command_until(mavlink.MAV_CMD_DO_PAUSE_CONTINUE, 1)
     gcs.expect(r, mavlink.MAV_RESULT_ACCEPTED, "DO_PAUSE_CONTINUE(1)")
     gcs.wait_mode(WALK, 3.0)
+
+    if http is not None:
+        manual_control(gcs, http)
 
     # Unknown and unsupported commands.
     r = gcs.command(31999)
@@ -287,13 +379,16 @@ def run_test(gcs):
     if abs(got - new) > 1e-6:
         raise Failure(f"PARAM_SET RS_K_MEAN {new}: answered {got}")
     print(f"ok param set RS_K_MEAN {k_mean} -> {got}")
+    texts_before = len(gcs.texts)
     got = gcs.param_set("RS_K_MEAN", 1e6)
     if abs(got - new) > 1e-6:
         raise Failure(f"out-of-range PARAM_SET answered {got}, expected the unchanged {new}")
-    print(f"ok refused param set: RS_K_MEAN stays {got}")
+    if not gcs.saw_text("param set refused", 2.0, since=texts_before):
+        raise Failure(f"no 'param set refused' STATUSTEXT for the refused set; got {gcs.texts[-3:]}")
+    print(f"ok refused param set: RS_K_MEAN stays {got}, STATUSTEXT with the reason")
     gcs.param_set("RS_K_MEAN", k_mean)
 
-    # Ground-station failsafe while walking.
+    # Ground-station failsafe while walking (and steering with MANUAL_CONTROL).
     fs = 2.0
     got = gcs.param_set("FS_GCS_TIMEOUT", fs)
     if abs(got - fs) > 1e-6:
@@ -301,14 +396,24 @@ def run_test(gcs):
     gcs.send_heartbeat()
     gcs.heartbeats_on = False
     silent_since = gcs.last_hb_sent
+    # Keep steering the walk meanwhile: only HEARTBEATs count for the failsafe.
+    gcs.manual = (300, 0)
     gcs.wait_mode(REACTIVE_STAND, fs + 1.0 + 0.5)
     took = time.monotonic() - silent_since
+    gcs.manual = None
     if took > fs + 1.0:
         raise Failure(f"pause-and-stand {took:.2f} s after the last heartbeat (limit {fs + 1.0} s)")
     if took < fs - 0.2:
         raise Failure(f"failsafe fired after {took:.2f} s, before FS_GCS_TIMEOUT {fs} s")
     if not any("GCS failsafe" in t for t in gcs.texts):
         raise Failure(f"no 'GCS failsafe' STATUSTEXT; got {gcs.texts[-5:]}")
+    if http is not None:
+        st = http_status(http)
+        if not (st["paused"] and st["paused_behavior"] == "walk" and st["gcs"]["failsafe_active"]):
+            raise Failure(
+                f"/status after the failsafe: paused {st['paused']}, paused_behavior "
+                f"{st['paused_behavior']}, gcs {st['gcs']}; expected a paused walk, failsafe active"
+            )
     print(f"ok GCS failsafe: pause-and-stand {took:.2f} s after the last heartbeat")
     gcs.heartbeats_on = True
     gcs.send_heartbeat()
@@ -333,8 +438,19 @@ def run_test(gcs):
     # Leave the robot as we found it.
     r = gcs.command_until(mavlink.MAV_CMD_DO_PAUSE_CONTINUE, 0)
     gcs.expect(r, mavlink.MAV_RESULT_ACCEPTED, "DO_PAUSE_CONTINUE(0)")
-    gcs.set_mode(STAND, "DO_SET_MODE stand")
-    gcs.set_mode(SIT, "DO_SET_MODE sit")
+    # The pymavlink way api/mavlink.md documents (mode names from the installed map), and the
+    # older SET_MODE message, answered by a COMMAND_ACK for DO_SET_MODE.
+    r = gcs.send_until(lambda: gcs.m.set_mode("STAND"), mavlink.MAV_CMD_DO_SET_MODE)
+    gcs.expect(r, mavlink.MAV_RESULT_ACCEPTED, "mavutil set_mode('STAND')")
+    gcs.wait_mode(STAND, 3.0)
+    r = gcs.send_until(
+        lambda: gcs.m.mav.set_mode_send(
+            gcs.target_system, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, SIT
+        ),
+        mavlink.MAV_CMD_DO_SET_MODE,
+    )
+    gcs.expect(r, mavlink.MAV_RESULT_ACCEPTED, "SET_MODE message sit")
+    gcs.wait_mode(SIT, 3.0)
     r = gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
     gcs.expect(r, mavlink.MAV_RESULT_ACCEPTED, "disarm")
     print(f"PASS mavlink interop in {time.monotonic() - t_start:.1f} s")
@@ -469,6 +585,11 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--mavlink-port", type=int, required=True)
     ap.add_argument("--host", default="127.0.0.1")
+    ap.add_argument(
+        "--http-port",
+        type=int,
+        help="the same server's HTTP port (no token): cross-check telemetry against /status",
+    )
     ap.add_argument("--bench", type=int, metavar="N", help="measure command -> ACK latency N times")
     ap.add_argument(
         "--signing-key",
@@ -483,7 +604,8 @@ def main():
         elif args.bench:
             run_bench(gcs, args.bench)
         else:
-            run_test(gcs)
+            http = f"http://{args.host}:{args.http_port}" if args.http_port else None
+            run_test(gcs, http)
     except Failure as e:
         print(f"FAIL mavlink interop: {e}", file=sys.stderr)
         sys.exit(1)

@@ -38,6 +38,7 @@ cleanup() {
   rm -rf "$tmp"
 }
 trap cleanup EXIT
+trap 'exit 130' INT TERM  # so that the EXIT trap stops the servers on a signal too
 
 free_port() { "$PY" -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])'; }
 free_udp_port() { "$PY" -c 'import socket; s=socket.socket(socket.AF_INET, socket.SOCK_DGRAM); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])'; }
@@ -134,7 +135,7 @@ step_done CAN
 step "MAVLink: mavlink_interop.py (pymavlink ground station) against hexd serve --sim"
 cp config/xrhex.toml "$tmp/serve.toml"
 serve "$tmp/serve.toml" mavlink
-timeout 120 "$PY" tests/interop/mavlink_interop.py --mavlink-port "$mav_port" || fail_with_log "$serve_log"
+timeout 120 "$PY" tests/interop/mavlink_interop.py --mavlink-port "$mav_port" --http-port "$http_port" || fail_with_log "$serve_log"
 serve_done
 step_done MAVLink
 
@@ -153,7 +154,14 @@ step "HTTP: schemathesis against api/openapi.yaml (serve with http.token)"
 token=$("$PY" -c 'import secrets; print(secrets.token_hex(16))')
 config_with "$tmp/token.toml" http token "\"$token\""
 serve "$tmp/token.toml" http
-code=$(curl -s -o /dev/null -w '%{http_code}' "http://127.0.0.1:$http_port/api/v1/status" || true)
+code=$("$PY" - "http://127.0.0.1:$http_port/api/v1/status" <<'PYEOF'
+import sys, urllib.error, urllib.request
+try:
+    print(urllib.request.urlopen(sys.argv[1], timeout=5).status)
+except urllib.error.HTTPError as e:
+    print(e.code)
+PYEOF
+)
 [ "$code" = 401 ] || { echo "GET /api/v1/status without the token answered $code, expected 401" >&2; fail_with_log "$serve_log"; }
 HEXD_TOKEN=$token ST_MAX_EXAMPLES=${ST_MAX_EXAMPLES:-200} \
   timeout 300 tests/interop/schemathesis.sh "http://127.0.0.1:$http_port" || fail_with_log "$serve_log"
