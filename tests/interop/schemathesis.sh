@@ -3,7 +3,7 @@
 # committed api/openapi.yaml and checks every response against it (status codes, content types,
 # response schemas, no 5xx, invalid data rejected, wrong methods give 405 with Allow, ...).
 #
-# Usage: tests/interop/schemathesis.sh BASE_URL        e.g. http://127.0.0.1:8080
+# Usage: tests/interop/schemathesis.sh BASE_URL        e.g. http://127.0.0.1:PORT
 #   env HEXD_TOKEN        the server's http.token (required: the spec declares bearer auth, and
 #                         schemathesis checks that requests without/with a wrong token get 401)
 #   env ST_MAX_EXAMPLES   examples per operation (default 30)
