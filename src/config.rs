@@ -303,6 +303,10 @@ pub struct ControlConfig {
     pub rate_hz: f64,
     /// Capacity of the operator command queue.
     pub command_queue: usize,
+    /// SCHED_FIFO priority of the control thread (1–99), or 0 for the normal scheduler. On the
+    /// robot a real-time priority keeps other processes from delaying a cycle; it needs
+    /// CAP_SYS_NICE or an `rtprio` limit, and without them hexd warns and runs normally.
+    pub realtime_priority: u8,
 }
 
 impl Default for ControlConfig {
@@ -310,6 +314,7 @@ impl Default for ControlConfig {
         Self {
             rate_hz: 200.0,
             command_queue: 64,
+            realtime_priority: 0,
         }
     }
 }
@@ -822,6 +827,12 @@ impl Config {
             2000.0,
             "must be in [1, 2000] Hz",
         );
+        if self.control.realtime_priority > 99 {
+            v.issue(
+                "control.realtime_priority",
+                "must be 0 (normal scheduler) or a SCHED_FIFO priority 1..=99",
+            );
+        }
         if self.control.command_queue == 0 {
             v.issue("control.command_queue", "must be > 0");
         }
@@ -1196,6 +1207,14 @@ mod tests {
         let text = include_str!("../config/xrhex.toml");
         let cfg = Config::from_toml_str(text).unwrap();
         assert_eq!(cfg, Config::default());
+    }
+
+    #[test]
+    fn realtime_priority_is_a_sched_fifo_priority() {
+        let got = issues_of("[control]\nrealtime_priority = 100\n");
+        assert_eq!(got.len(), 1, "{got:?}");
+        assert!(got[0].starts_with("control.realtime_priority"), "{got:?}");
+        assert!(issues_of("[control]\nrealtime_priority = 99\n").is_empty());
     }
 
     #[test]

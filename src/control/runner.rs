@@ -41,9 +41,15 @@ impl Runner {
     ) -> Result<Runner, ControlError> {
         let stop = Arc::new(AtomicBool::new(false));
         let flag = Arc::clone(&stop);
+        let priority = controller.config().control.realtime_priority;
         let thread = std::thread::Builder::new()
             .name("hexd-control".into())
-            .spawn(move || run(controller, commands, snapshots, clock, &flag))
+            .spawn(move || {
+                if priority > 0 {
+                    set_realtime_priority(priority);
+                }
+                run(controller, commands, snapshots, clock, &flag)
+            })
             .map_err(|e| ControlError::Thread(e.to_string()))?;
         Ok(Runner {
             stop,
@@ -86,6 +92,35 @@ impl Drop for Runner {
     fn drop(&mut self) {
         self.stop(Duration::from_secs(10));
     }
+}
+
+/// Put the calling thread on SCHED_FIFO at `priority`; a refusal (no CAP_SYS_NICE, no `rtprio`
+/// limit) is a warning, not an error: the loop still runs, only with less protection from
+/// other processes.
+#[cfg(target_os = "linux")]
+fn set_realtime_priority(priority: u8) {
+    let param = libc::sched_param {
+        sched_priority: i32::from(priority),
+    };
+    // SAFETY: pid 0 is the calling thread; `param` is a valid sched_param for the call.
+    let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
+    if rc == 0 {
+        tracing::info!(priority, "control thread on SCHED_FIFO");
+    } else {
+        tracing::warn!(
+            priority,
+            error = %std::io::Error::last_os_error(),
+            "control.realtime_priority: cannot switch the control thread to SCHED_FIFO; running on the normal scheduler"
+        );
+    }
+}
+
+#[cfg(not(target_os = "linux"))]
+fn set_realtime_priority(priority: u8) {
+    tracing::warn!(
+        priority,
+        "control.realtime_priority is only supported on Linux"
+    );
 }
 
 fn run(
