@@ -80,6 +80,15 @@ pub struct StandRow {
     pub oscillating: bool,
     /// The row meets the targets.
     pub meets_targets: bool,
+    /// Table II only: how far the body's centre moved over the ground (horizontally) from
+    /// sitting to the end of the open-loop hold, m. Standing up on flat ground moves it ~0.17 m
+    /// forward (the legs roll the body over the toes); much more, or a yaw change, means the
+    /// plant's belly → toes hand-over failed to solve and the body jumped (see the README).
+    pub stand_travel_m: Option<f64>,
+    /// Table II only: body yaw change over the same interval, deg.
+    pub stand_yaw_deg: Option<f64>,
+    /// Quasi-static solves that did not converge during the row (plant steps).
+    pub plant_failures: u64,
 }
 
 /// Table II or III.
@@ -316,15 +325,26 @@ fn summarise(
         target_reversals: reversals,
         oscillating: osc,
         meets_targets,
+        stand_travel_m: None,
+        stand_yaw_deg: None,
+        plant_failures: 0,
     }
+}
+
+/// Body position, yaw and the plant's failed-solve count.
+fn pose_and_failures(rig: &Rig) -> (nalgebra::Vector3<f64>, f64, u64) {
+    let p = rig.plant();
+    (p.body_position_m, p.body_rpy_rad[2], p.failures)
 }
 
 /// One Table II row: sit → arm → open-loop stand (hold) → reactive stand.
 pub fn stand_row(cfg: &Config, terrain: &str) -> Result<StandRow, BenchError> {
     let mut rig = rig_for(cfg, terrain, None)?;
     let dt = cfg.control_dt_s();
+    let (p0, yaw0, f0) = pose_and_failures(&rig);
     let hold = open_loop_stand(&mut rig, cfg, STAND_HOLD_S)?;
     let stand_w = tail_mean(&hold, dt, MEAN_WINDOW_S);
+    let (p1, yaw1, _) = pose_and_failures(&rig);
     if std::env::var("HEXD_TRACE").is_ok() {
         let p = rig.plant();
         eprintln!(
@@ -335,12 +355,17 @@ pub fn stand_row(cfg: &Config, terrain: &str) -> Result<StandRow, BenchError> {
             p.body_position_m
         );
     }
-    reactive_row(&mut rig, terrain, stand_w, dt, |r| {
+    let mut row = reactive_row(&mut rig, terrain, stand_w, dt, |r| {
         r.must(
             "reactive stand",
             Command::SetBehavior(BehaviorKind::ReactiveStand),
         )
-    })
+    })?;
+    let d = p1 - p0;
+    row.stand_travel_m = Some(d.x.hypot(d.y));
+    row.stand_yaw_deg = Some(wrap_about_turn(yaw1 - yaw0).to_degrees());
+    row.plant_failures = pose_and_failures(&rig).2 - f0;
+    Ok(row)
 }
 
 /// Table II.
@@ -400,9 +425,11 @@ pub fn pause_row(cfg: &Config, terrain: &str) -> Result<StandRow, BenchError> {
         },
     )?;
     b.run_for(3.0 * cfg.walk.ramp_s + 1.0, |_, _| {});
-    reactive_row(&mut b, terrain, stand_w, dt, |r| {
+    let mut row = reactive_row(&mut b, terrain, stand_w, dt, |r| {
         r.must("pause", Command::Pause)
-    })
+    })?;
+    row.plant_failures = a.plant().failures + b.plant().failures;
+    Ok(row)
 }
 
 /// Table III.
@@ -576,12 +603,14 @@ impl StandTable {
     pub fn markdown(&self) -> String {
         let mut s = format!("### {}\n\n", self.title);
         s.push_str(
-            "| terrain | stand W | reactive W | change | t90 s | converged s | max \\|θ\\| ° | body up | loss std W | target p-p ° | reversals | oscillation | targets met |\n",
+            "| terrain | stand W | reactive W | change | t90 s | converged s | max \\|θ\\| ° | body up | loss std W | target p-p ° | reversals | oscillation | targets met | stand-up travel m | stand-up yaw ° | failed solves |\n",
         );
-        s.push_str("|---|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|---|---|\n");
+        s.push_str(
+            "|---|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|---|---|---:|---:|---:|\n",
+        );
         for r in &self.rows {
             s.push_str(&format!(
-                "| {} | {:.3} | {:.3} | {:+.1} % | {:.2} | {} | {:.1} | {} | {:.4} | {:.2} | {} | {} | {} |\n",
+                "| {} | {:.3} | {:.3} | {:+.1} % | {:.2} | {} | {:.1} | {} | {:.4} | {:.2} | {} | {} | {} | {} | {} | {} |\n",
                 r.terrain,
                 r.stand_w,
                 r.reactive_w,
@@ -595,6 +624,9 @@ impl StandTable {
                 r.target_reversals,
                 if r.oscillating { "**yes**" } else { "no" },
                 yes(r.meets_targets),
+                r.stand_travel_m.map_or("–".into(), |v| format!("{v:.2}")),
+                r.stand_yaw_deg.map_or("–".into(), |v| format!("{v:+.1}")),
+                r.plant_failures,
             ));
         }
         s

@@ -599,12 +599,6 @@ impl Plant {
                 }
                 s *= 0.5;
             }
-            if std::env::var("PLANT_DEBUG").is_ok() {
-                eprintln!(
-                    "it {iters} fresh {fresh} acc {accepted} s {s:e} res {res:.3e} scale {scale:.3e} d {:?}",
-                    d.as_slice()
-                );
-            }
             if !accepted {
                 if fresh {
                     return (false, iters, res);
