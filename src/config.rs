@@ -437,11 +437,11 @@ impl Default for WalkConfig {
 /// Reactive walk (paper eq. 35).
 ///
 /// Tuned in the simulator with `hexd bench walk`'s trial (1.3 m over `step:0.092`), sweeping
-/// κ_d ∈ {0.02 … 0.4} × bound ∈ {0.05 … 0.3} rad over seeds 1–30 (the `bench::paper` probe):
-/// κ_d = 0.05 with a 0.1 rad bound gave the lowest peak-leg copper energy (−8.5 % over 30
-/// seeds). Larger gains or bounds shift footfalls enough that a recirculating toe catches the
-/// block more often, and those catches (current-limited, tens of watts for a few hundred ms)
-/// dominate the peak leg's thermal cost.
+/// κ_d ∈ {0.03 … 0.8} × bound ∈ {0.03 … 0.3} rad over seeds 1–30 (the `bench::paper` probe):
+/// κ_d = 0.4 with a 0.05 rad bound gave the lowest peak-leg copper energy (−17.8 % over 30
+/// seeds; 0.2 / 0.05 gave −17.4 %). Bounds of 0.15 rad and more shift footfalls enough that a
+/// recirculating toe catches the block more often, and those catches (current-limited, tens of
+/// watts for a few hundred ms) dominate the peak leg's thermal cost.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ReactiveWalkConfig {
@@ -458,8 +458,8 @@ pub struct ReactiveWalkConfig {
 impl Default for ReactiveWalkConfig {
     fn default() -> Self {
         Self {
-            k_phase: 0.05,
-            max_offset_rad: 0.1,
+            k_phase: 0.4,
+            max_offset_rad: 0.05,
             contact_torque_nm: 0.2,
             filter_tau_s: 0.05,
         }

@@ -194,6 +194,7 @@ mod tests {
     fn reactive_walk_adapts_while_walking_and_resumes_its_offsets() {
         let mut cfg = Config::default();
         cfg.reactive_walk.k_phase = 0.5;
+        cfg.reactive_walk.max_offset_rad = 0.3;
         let mut obs = obs_at([0.0; 6]);
         let mut w = make(BehaviorKind::ReactiveWalk, &cfg, &obs, None);
         assert_eq!(w.kind(), BehaviorKind::ReactiveWalk);

@@ -12,10 +12,16 @@
 //!   d(θ) = (sin θ, 0, −cos θ) in the body frame, so θ = 0 is straight down and θ > 0 swings the
 //!   toe forward (+x) — a rotation about −y (behavior/mod.rs conventions). A free toe sits at its
 //!   rest position hip + L·d(θ). When that point is at or below the ground (and the leg points
-//!   down) the toe is PINNED at the ground there. A pinned leg stores
-//!   `E = ½·k_r·max(0, L − ρ)²  +  ½·κ·(φ − θ)²  +  ½·k_y·r_y²`
-//!   where r = toe − hip in the body frame, ρ = |(r_x, r_z)| (in-plane length, radial spring,
-//!   compression only), φ = atan2(r_x, −r_z) (actual in-plane leg angle), κ = k_b·L² (the bending
+//!   into it, d·n < 0) the toe is PINNED at the nearest ground point: the rest point moved out
+//!   along the terrain normal n (not straight up). Along n the leg only gets shorter (radial change
+//!   pen·(d·n) < 0); lifting the point vertically instead changes the length by pen·(d·ẑ)/n_z, which
+//!   is a STRETCH when the slope is steeper than the leg's angle to the normal — on a 15°+ slope a
+//!   near-horizontal leg touching down was pinned in tension and let go at once. A pinned leg stores
+//!   `E = ½·k_r·(L − ρ)²  +  ½·κ·(φ − θ)²  +  ½·k_y·r_y²`
+//!   where r = toe − hip in the body frame, ρ = |(r_x, r_z)| (in-plane length; the radial spring
+//!   is bilateral — the leg is a rod and resists stretching as well as compression; whether the
+//!   toe stays on the ground is decided by the contact force, below), φ = atan2(r_x, −r_z)
+//!   (actual in-plane leg angle), κ = k_b·L² (the bending
 //!   stiffness k_b at the toe, as a torsion spring about the hip) and k_y a stiff out-of-plane spring.
 //!   The ground force on the toe is F = ∂E/∂r (the leg pushes the toe with −∂E/∂r). Because the
 //!   leg is massless the body feels F applied at the toe, and the load torque on leg k about its
@@ -25,9 +31,18 @@
 //!   springs against the terrain (always active, so the body can never fall through) and, once in
 //!   contact, tangential springs to an anchor (friction).
 //! - Contact and friction (outer loop, up to `MAX_PASSES` passes per step, each followed by a fresh
-//!   equilibrium solve): a pinned toe lifts off when its leg is in tension (ρ > L) or when its
-//!   commanded rest position is above the ground (the leg rotated away, swing), or when the ground
-//!   would have to pull; a free toe whose rest position reaches the ground touches down. Coulomb
+//!   equilibrium solve): a pinned toe lifts off when the ground would have to pull on it (normal
+//!   force F·n ≤ 0: a leg pulled up in tension, or the bending spring lifting the toe as the leg
+//!   rotates away in swing), or when the leg has rotated absurdly far from its toe
+//!   (`MAX_BEND_RAD`); a free toe whose rest position reaches the ground touches down. Leg tension
+//!   alone is NOT a lift-off: a near-horizontal leg (on a slope, or touching down while the robot
+//!   sits) whose radial spring goes slack is still pressed into the ground by its bending spring
+//!   (tens of N), and tension along such a leg is nearly tangential to the ground, i.e. friction's
+//!   business (Signorini: contact persists while the normal force is compressive). Releasing such
+//!   toes on ρ > L dropped their load every pass, rocked the body between front and rear belly
+//!   edges (fresh, friction-less belly anchors each time) and let it slide down a 15°–19° slope
+//!   although μ = 0.8 > tan 19°; and a compression-only leg kept pinned would let the hip move
+//!   away from its toe without limit. Coulomb
 //!   friction with the terrain normal: if |F_t| > μ·F_n the toe slips — the pin is moved against
 //!   F_t by the distance that brings |F_t| back to μ·F_n at the leg's directional stiffness (body
 //!   held), re-projected onto the ground, and `slipping[k]` is set. Belly anchors slip likewise.
@@ -376,7 +391,10 @@ impl Plant {
         let rho = rho2.sqrt();
         let phi = rx.atan2(-rz);
         let dphi = wrap(phi - theta);
-        let (e_r, f_r) = unilateral(self.k_radial, self.leg_length_m - rho);
+        // Radial spring, bilateral (the leg is a rod: it resists stretching as well as
+        // compression); lift-off is decided by the toe's normal force, not by tension.
+        let c = self.leg_length_m - rho;
+        let (e_r, f_r) = (0.5 * self.k_radial * c * c, self.k_radial * c);
         let tau = self.kappa * dphi;
         // ∂E/∂r: radial −f_r·∂ρ/∂r + κΔ·∂φ/∂r + lateral.
         let fr = -f_r / rho;
@@ -637,14 +655,15 @@ impl Plant {
                 {
                     // The bending spring lifts the toe but its rest point is still in the ground:
                     // the unloaded toe slides to where the leg puts it (slip at zero normal force).
-                    self.toes[k].anchor = Vector3::new(rest.x, rest.y, h_rest);
-                    self.toes[k].normal = n_rest;
+                    let (anchor, normal) = self.ground_along_normal(&rest, h_rest, &n_rest);
+                    self.toes[k].anchor = anchor;
+                    self.toes[k].normal = normal;
                     slipping[k] = true;
                     changed = true;
                     self.events[3] += 1;
                     continue;
                 }
-                if t.rho_m > self.leg_length_m || rotated_away || fn_ <= 0.0 {
+                if rotated_away || fn_ <= 0.0 {
                     self.toes[k].active = false;
                     self.released[k] = true;
                     self.events[1] += 1;
@@ -668,10 +687,11 @@ impl Plant {
                     self.events[2] += 1;
                 }
             } else if !self.released[k] && dir_w.dot(&n_rest) < 0.0 && rest.z <= h_rest {
+                let (anchor, normal) = self.ground_along_normal(&rest, h_rest, &n_rest);
                 self.toes[k] = Contact {
                     active: true,
-                    anchor: Vector3::new(rest.x, rest.y, h_rest),
-                    normal: n_rest,
+                    anchor,
+                    normal,
                 };
                 self.jac_valid = false;
                 changed = true;
@@ -713,15 +733,29 @@ impl Plant {
         changed
     }
 
+    /// The ground point nearest to `p` (a point at or below the ground, terrain height `h` and
+    /// normal `n` under it): `p` moved out along the normal by its normal penetration, then onto
+    /// the surface (exact on a plane). A toe whose rest point has sunk into the ground is pinned
+    /// here, not straight above it: for a leg pointing into the ground (d·n < 0) this only
+    /// shortens the leg (radial change pen·(d·n) < 0), whereas the vertical lift has the radial
+    /// component pen·(d·ẑ)/n_z, which on a slope steeper than the leg's angle to the normal is
+    /// positive — the freshly pinned leg would be in tension and lift off at once.
+    fn ground_along_normal(
+        &self,
+        p: &Vector3<f64>,
+        h: f64,
+        n: &Vector3<f64>,
+    ) -> (Vector3<f64>, Vector3<f64>) {
+        let a = p + n * ((h - p.z) * n.z);
+        let (h2, n2) = self.terrain.height_and_normal(a.x, a.y);
+        (Vector3::new(a.x, a.y, h2), n2)
+    }
+
     /// Stiffness of a pinned leg against a toe displacement along unit `t_b` (body frame).
     fn leg_directional_stiffness(&self, t_b: &Vector3<f64>, r_b: &Vector3<f64>, rho: f64) -> f64 {
         let er = Vector3::new(r_b.x / rho, 0.0, r_b.z / rho);
         let ep = Vector3::new(-r_b.z / rho, 0.0, r_b.x / rho);
-        let kr = if rho < self.leg_length_m {
-            self.k_radial
-        } else {
-            0.0
-        };
+        let kr = self.k_radial;
         let a = t_b.dot(&er);
         let b = t_b.dot(&ep);
         (kr * a * a + self.kappa / (rho * rho) * b * b + self.k_lateral * t_b.y * t_b.y).max(1.0)
@@ -1006,9 +1040,9 @@ mod tests {
         for (k, t) in s.hip_load_torque_nm.iter().enumerate() {
             assert!(t.abs() < 1e-3, "leg {k}: τ = {t} N·m");
         }
-        // Hip height = L − compression under m g / 6 per leg (smoothed onset: +0.25 mm).
+        // Hip height = L − compression under m g / 6 per leg (linear radial spring).
         let r = &cfg.robot;
-        let h = r.leg_length_m - mg() / 6.0 / r.leg_stiffness_n_per_m - SMOOTH_M / 2.0;
+        let h = r.leg_length_m - mg() / 6.0 / r.leg_stiffness_n_per_m;
         assert!(
             (s.body_position_m.z - h).abs() < 1e-5,
             "{} vs {h}",
@@ -1049,6 +1083,27 @@ mod tests {
             "standing up rolls the body forward"
         );
         assert_eq!(s.failures, 0);
+    }
+
+    /// Standing up from sitting on a slope that friction holds (tan 19° = 0.34 < μ = 0.8): the
+    /// robot stays where it sat — it rolls forward over its toes as on flat ground, but does not
+    /// slide down-slope or yaw.
+    #[test]
+    fn standing_up_on_a_steep_slope_stays_where_it_sat() {
+        for terrain in ["slope:15:0", "slope:19:0"] {
+            let mut p = plant(terrain);
+            let p0 = p.state().body_position_m;
+            let yaw0 = p.state().body_rpy_rad[2];
+            stand_up(&mut p, 0.0);
+            let s = p.state();
+            let d = s.body_position_m - p0;
+            let yaw = (s.body_rpy_rad[2] - yaw0).to_degrees();
+            assert!(s.converged && s.body_up, "{terrain}: {s:?}");
+            assert!(yaw.abs() < 2.0, "{terrain}: yaw {yaw}°");
+            assert!(d.y.abs() < 0.02, "{terrain}: Δy {}", d.y);
+            assert!(d.x.abs() < 0.25, "{terrain}: Δx {}", d.x);
+            assert_eq!(s.failures, 0, "{terrain}");
+        }
     }
 
     #[test]
