@@ -53,6 +53,10 @@ pub struct LoopBench {
     pub measured_frames_per_s: f64,
     /// The same as a worst-case bus load (every frame at its maximum stuffed length).
     pub measured_bus_load: f64,
+    /// Highest control rate whose worst-case load stays within the drive layer's limit, Hz.
+    pub max_control_rate_hz: f64,
+    /// That limit, fraction of the bitrate.
+    pub can_load_limit: f64,
     /// p99 target, µs.
     pub target_p99_us: f64,
     pub p99_target_met: bool,
@@ -140,6 +144,8 @@ pub fn run(cfg: &Config) -> Result<LoopBench, ControlError> {
         can_bitrate: b.bitrate,
         measured_frames_per_s: frames_per_s,
         measured_bus_load: frames_per_s * CanFrame::worst_case_bits(8) as f64 / b.bitrate as f64,
+        max_control_rate_hz: budget::max_control_rate_hz(cfg),
+        can_load_limit: budget::LOAD_LIMIT,
         target_p99_us: target,
         p99_target_met: worst_p99 < target,
     })
@@ -162,7 +168,8 @@ impl LoopBench {
         s += &format!(
             "\nOverruns: {} of {} cycles. p99 target < {:.0} µs: {}.\n\n\
              CAN bus load (worst case, configured traffic): {:.1} % of {} bit/s ({:.0} bit/s); \
-             measured on the simulated bus while walking: {:.0} frames/s = {:.1} %.\n",
+             measured on the simulated bus while walking: {:.0} frames/s = {:.1} %. \
+             Highest control rate within {:.0} % load: {:.1} Hz.\n",
             self.overruns,
             self.cycles,
             self.target_p99_us,
@@ -175,7 +182,9 @@ impl LoopBench {
             self.can_bitrate,
             self.can_bits_per_s,
             self.measured_frames_per_s,
-            self.measured_bus_load * 100.0
+            self.measured_bus_load * 100.0,
+            self.can_load_limit * 100.0,
+            self.max_control_rate_hz
         );
         s
     }
@@ -206,6 +215,8 @@ mod tests {
             can_bitrate: 1_000_000,
             measured_frames_per_s: 3000.0,
             measured_bus_load: 0.41,
+            max_control_rate_hz: 234.0,
+            can_load_limit: 0.8,
             target_p99_us: 100.0,
             p99_target_met: true,
         };
