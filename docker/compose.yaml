@@ -1,6 +1,7 @@
 # hexd on the built-in simulator, HTTP API on :8080 and MAVLink on :14550/udp.
 #   docker compose -f docker/compose.yaml up --build
-# Set HEXD_TOKEN to require a bearer token on the HTTP API (recommended beyond localhost).
+# Published beyond localhost: set `http.token` in the mounted config to require a bearer token
+# on the HTTP API (hexd warns at start when it listens beyond loopback without one).
 services:
   hexd:
     build:
