@@ -93,13 +93,23 @@ enum BenchKind {
 }
 
 fn load(path: &Path) -> Result<Config, ExitCode> {
-    Config::load(path).map_err(|e| {
+    load_with(path, |_| {})
+}
+
+/// Load `path`, apply command-line overrides, and validate the result; every error is printed
+/// with its key path (exit code 2).
+fn load_with(path: &Path, overrides: impl FnOnce(&mut Config)) -> Result<Config, ExitCode> {
+    let config_error = |e: hexd::config::ConfigError| {
         eprintln!("{}: configuration error", path.display());
         for issue in e.issues() {
             eprintln!("  {issue}");
         }
         ExitCode::from(2)
-    })
+    };
+    let mut cfg = Config::load(path).map_err(config_error)?;
+    overrides(&mut cfg);
+    cfg.validate().map_err(config_error)?;
+    Ok(cfg)
 }
 
 fn init_tracing() {
@@ -129,26 +139,20 @@ fn main() -> ExitCode {
             mavlink_listen,
         } => {
             init_tracing();
-            let mut cfg = match load(&config) {
+            let cfg = match load_with(&config, |cfg| {
+                if sim {
+                    cfg.can.interface = "sim".into();
+                }
+                if let Some(a) = http_listen {
+                    cfg.http.listen = a;
+                }
+                if let Some(a) = mavlink_listen {
+                    cfg.mavlink.listen = a;
+                }
+            }) {
                 Ok(c) => c,
                 Err(code) => return code,
             };
-            if sim {
-                cfg.can.interface = "sim".into();
-            }
-            if let Some(a) = http_listen {
-                cfg.http.listen = a;
-            }
-            if let Some(a) = mavlink_listen {
-                cfg.mavlink.listen = a;
-            }
-            if let Err(e) = cfg.validate() {
-                eprintln!("{}: configuration error", config.display());
-                for issue in e.issues() {
-                    eprintln!("  {issue}");
-                }
-                return ExitCode::from(2);
-            }
             report(serve(cfg))
         }
         Cmd::SimDrive {
@@ -157,19 +161,14 @@ fn main() -> ExitCode {
             terrain,
         } => {
             init_tracing();
-            let mut cfg = match load(&config) {
+            let cfg = match load_with(&config, |cfg| {
+                if let Some(t) = terrain {
+                    cfg.sim.terrain = t;
+                }
+            }) {
                 Ok(c) => c,
                 Err(code) => return code,
             };
-            if let Some(t) = terrain {
-                cfg.sim.terrain = t;
-                if let Err(e) = cfg.validate() {
-                    for issue in e.issues() {
-                        eprintln!("  {issue}");
-                    }
-                    return ExitCode::from(2);
-                }
-            }
             report(sim_drive(cfg, listen))
         }
         Cmd::Bench {
@@ -304,26 +303,30 @@ fn sim_drive(cfg: Config, listen: String) -> anyhow::Result<()> {
 
 fn bench(which: BenchKind, cfg: &Config, json: Option<PathBuf>) -> anyhow::Result<()> {
     use hexd::bench::{loop_bench, paper};
+    // The same numbers twice: markdown for people, JSON for scripts.
+    fn both<T: serde::Serialize>(t: &T, md: String) -> anyhow::Result<(String, serde_json::Value)> {
+        Ok((md, serde_json::to_value(t)?))
+    }
     let (markdown, value) = match which {
         BenchKind::Analysis => {
             let r = hexd::model::grasp::analysis_report(cfg, 121)?;
-            (r.to_markdown(), serde_json::to_value(&r)?)
+            both(&r, r.to_markdown())?
         }
         BenchKind::Stand => {
             let t = paper::bench_stand(cfg)?;
-            (t.markdown(), serde_json::to_value(&t)?)
+            both(&t, t.markdown())?
         }
         BenchKind::Pause => {
             let t = paper::bench_pause(cfg)?;
-            (t.markdown(), serde_json::to_value(&t)?)
+            both(&t, t.markdown())?
         }
         BenchKind::Walk => {
             let t = paper::bench_walk(cfg)?;
-            (t.markdown(), serde_json::to_value(&t)?)
+            both(&t, t.markdown())?
         }
         BenchKind::Loop => {
             let r = loop_bench::run(cfg)?;
-            (r.to_markdown(), serde_json::to_value(&r)?)
+            both(&r, r.to_markdown())?
         }
         BenchKind::Sim => sim_speed(cfg),
     };

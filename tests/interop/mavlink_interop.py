@@ -169,6 +169,16 @@ class Gcs:
             )
         print(f"ok {what}: {result_name(result)}")
 
+    def arm(self, what):
+        """Arm (retrying while the drives start) and wait for the armed HEARTBEAT."""
+        r = self.command_until(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        self.expect(r, mavlink.MAV_RESULT_ACCEPTED, what)
+        self.wait(
+            lambda m: m.get_type() == "HEARTBEAT" and m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED,
+            3.0,
+            "HEARTBEAT with SAFETY_ARMED",
+        )
+
     def set_mode(self, mode, what):
         r = self.command_until(
             mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode
@@ -296,13 +306,7 @@ def run_test(gcs, http=None):
         raise Failure(f"custom mode map not usable by pymavlink: {gcs.m.mode_mapping()}")
 
     # Arm (retry while the drives are still starting).
-    r = gcs.command_until(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-    gcs.expect(r, mavlink.MAV_RESULT_ACCEPTED, "arm")
-    gcs.wait(
-        lambda m: m.get_type() == "HEARTBEAT" and m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED,
-        3.0,
-        "HEARTBEAT with SAFETY_ARMED",
-    )
+    gcs.arm("arm")
 
     # A refused transition: sit -> walk is not in the supervisor's table.
     r = gcs.command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, WALK)
@@ -520,13 +524,7 @@ def run_signing(host, port, key_hex):
     gcs.wait(lambda m: m.get_type() == "AUTOPILOT_VERSION", 2.0, "AUTOPILOT_VERSION")
 
     # Signed commands reach the supervisor.
-    r = gcs.command_until(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-    gcs.expect(r, mavlink.MAV_RESULT_ACCEPTED, "signed arm")
-    gcs.wait(
-        lambda m: m.get_type() == "HEARTBEAT" and m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED,
-        3.0,
-        "HEARTBEAT with SAFETY_ARMED",
-    )
+    gcs.arm("signed arm")
     r = gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
     gcs.expect(r, mavlink.MAV_RESULT_ACCEPTED, "signed disarm")
 
