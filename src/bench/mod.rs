@@ -63,6 +63,7 @@ impl Rig {
                 copper_loss_w: sim.copper_loss_w(),
                 electrical_w: axes.iter().map(|a| a.electrical_w()).sum(),
                 leg_copper_w: std::array::from_fn(|k| axes[k].copper_loss_w()),
+                leg_copper_energy_j: std::array::from_fn(|k| axes[k].copper_energy_j()),
                 angle_rad: std::array::from_fn(|k| axes[k].true_angle_rad()),
                 target_rad: self.inner.controller().targets().angle_rad,
                 body_up: plant.body_up,
@@ -114,6 +115,9 @@ pub struct Sample {
     /// Bus power drawn by the simulated drives, W.
     pub electrical_w: f64,
     pub leg_copper_w: [f64; crate::config::LEG_COUNT],
+    /// Copper energy of each simulated motor since the rig started, J (integrated on the drive
+    /// substeps, so differences between cycles are exact, not a sampled loss × dt).
+    pub leg_copper_energy_j: [f64; crate::config::LEG_COUNT],
     /// True leg angles (simulator), rad.
     pub angle_rad: [f64; crate::config::LEG_COUNT],
     /// Targets the controller sent this cycle (after the safety stage), rad.

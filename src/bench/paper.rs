@@ -16,7 +16,7 @@ use crate::behavior::BehaviorKind;
 use crate::config::{Config, LEG_COUNT};
 use crate::control::api::{Command, Snapshot};
 use serde::Serialize;
-use std::f64::consts::TAU;
+use std::f64::consts::{PI, TAU};
 
 /// Table II terrains.
 pub const STAND_TERRAINS: [&str; 6] = [
@@ -115,7 +115,19 @@ pub struct WalkTrial {
     pub peak_leg: usize,
     /// Copper energy of each leg over the trial, J.
     pub leg_copper_j: [f64; LEG_COUNT],
+    /// The part of `leg_copper_j` spent while the leg was out of its stance arc (see
+    /// [`out_of_stance`]), J: recirculation, and a recirculating toe that meets the block early.
+    pub leg_flight_copper_j: [f64; LEG_COUNT],
     pub body_up: bool,
+}
+
+/// True when the leg angle is outside the walk's stance arc φ_0 ± (φ_s/2 + the reactive walk's
+/// offset bound), i.e. the leg is recirculating. Eq. 35 adapts offsets in stance only, so copper
+/// energy spent out of that arc is energy the reactive walk cannot share out.
+pub fn out_of_stance(cfg: &Config, angle_rad: f64) -> bool {
+    let half_arc = cfg.walk.sweep_rad / 2.0 + cfg.reactive_walk.max_offset_rad;
+    let from_offset = (angle_rad - cfg.walk.offset_rad + PI).rem_euclid(TAU) - PI;
+    from_offset.abs() > half_arc
 }
 
 /// Averages of one method.
@@ -126,6 +138,10 @@ pub struct WalkMean {
     pub energy_j: f64,
     pub copper_j: f64,
     pub peak_leg_copper_j: f64,
+    /// Mean share of the peak leg's copper energy spent out of stance, %.
+    pub peak_leg_out_of_stance_pct: f64,
+    /// How often each leg was the peak leg.
+    pub peak_leg_counts: [usize; LEG_COUNT],
     pub reached: usize,
     pub trials: usize,
 }
@@ -134,6 +150,8 @@ pub struct WalkMean {
 #[derive(Debug, Clone, Serialize)]
 pub struct WalkTable {
     pub terrain: String,
+    /// Leg names in leg order (for the peak-leg column).
+    pub leg_names: Vec<String>,
     pub distance_m: f64,
     pub trials: Vec<WalkTrial>,
     pub normal: WalkMean,
@@ -472,12 +490,19 @@ pub fn walk_trial(cfg: &Config, seed: u64, reactive: bool) -> Result<WalkTrial, 
     let mut body_up = true;
     let mut reached = false;
     let trace = std::env::var("HEXD_TRACE").is_ok();
-    let mut leg_j = [0.0f64; 6];
+    let mut last_j: [f64; LEG_COUNT] = std::array::from_fn(|k| e0[k].1);
+    let mut leg_j = [0.0f64; LEG_COUNT];
+    let mut flight_j = [0.0f64; LEG_COUNT];
     while rig.time_s() - t0 < WALK_TIMEOUT_S {
         rig.run_for(0.05, |snap, s| {
             body_up &= s.body_up;
-            for k in 0..6 {
-                leg_j[k] += s.leg_copper_w[k] * 0.005;
+            for k in 0..LEG_COUNT {
+                let d = s.leg_copper_energy_j[k] - last_j[k];
+                last_j[k] = s.leg_copper_energy_j[k];
+                leg_j[k] += d;
+                if out_of_stance(cfg, s.angle_rad[k]) {
+                    flight_j[k] += d;
+                }
             }
             if trace && ((s.time_s * 200.0).round() as i64) % 4 == 0 {
                 let tq: Vec<String> = snap
@@ -489,7 +514,7 @@ pub fn walk_trial(cfg: &Config, seed: u64, reactive: bool) -> Result<WalkTrial, 
                     .map(|k| format!("{:+.2}", (s.target_rad[k] - s.angle_rad[k])))
                     .collect();
                 let th: Vec<String> = (0..6)
-                    .map(|k| format!("{:+.2}", s.angle_rad[k].rem_euclid(std::f64::consts::TAU)))
+                    .map(|k| format!("{:+.2}", s.angle_rad[k].rem_euclid(TAU)))
                     .collect();
                 let lj: Vec<String> = leg_j.iter().map(|j| format!("{j:.1}")).collect();
                 eprintln!(
@@ -529,6 +554,7 @@ pub fn walk_trial(cfg: &Config, seed: u64, reactive: bool) -> Result<WalkTrial, 
         peak_leg_copper_j: peak,
         peak_leg,
         leg_copper_j: std::array::from_fn(|k| per_leg[k].1),
+        leg_flight_copper_j: flight_j,
         body_up,
     })
 }
@@ -542,6 +568,10 @@ fn walk_mean(method: &str, trials: &[&WalkTrial]) -> WalkMean {
         energy_j: m(&|t| t.energy_j),
         copper_j: m(&|t| t.copper_j),
         peak_leg_copper_j: m(&|t| t.peak_leg_copper_j),
+        peak_leg_out_of_stance_pct: m(&|t| {
+            100.0 * t.leg_flight_copper_j[t.peak_leg] / t.peak_leg_copper_j.max(f64::MIN_POSITIVE)
+        }),
+        peak_leg_counts: std::array::from_fn(|k| ok.iter().filter(|t| t.peak_leg == k).count()),
         reached: ok.len(),
         trials: trials.len(),
     }
@@ -576,6 +606,7 @@ pub fn bench_walk_seeds(cfg: &Config, seeds: u64) -> Result<WalkTable, BenchErro
         && normal.reached == normal.trials;
     Ok(WalkTable {
         terrain: WALK_TERRAIN.into(),
+        leg_names: cfg.legs.iter().map(|l| l.name.clone()).collect(),
         distance_m: WALK_DISTANCE_M,
         trials,
         normal,
@@ -634,29 +665,50 @@ impl StandTable {
 }
 
 impl WalkTable {
+    /// "left_front 9, left_middle 1": which legs were the peak leg, most often first.
+    fn peak_legs(&self, m: &WalkMean) -> String {
+        let mut legs: Vec<(usize, usize)> = m
+            .peak_leg_counts
+            .iter()
+            .copied()
+            .enumerate()
+            .filter(|(_, n)| *n > 0)
+            .collect();
+        legs.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
+        legs.iter()
+            .map(|(k, n)| {
+                let name = self.leg_names.get(*k).map_or("?", String::as_str);
+                format!("{name} {n}")
+            })
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+
     /// Markdown.
     pub fn markdown(&self) -> String {
         let mut s = format!(
             "### Table IV: walk {:.1} m over `{}` (left legs), {} seeds per method\n\n",
             self.distance_m, self.terrain, self.normal.trials
         );
-        s.push_str("| method | trial time s | total energy J | copper energy J | peak leg copper J | reached |\n");
-        s.push_str("|---|---:|---:|---:|---:|---:|\n");
+        s.push_str("| method | trial time s | total energy J | copper energy J | peak leg copper J | reached | peak leg out of stance | peak leg (trials) |\n");
+        s.push_str("|---|---:|---:|---:|---:|---:|---:|---|\n");
         for m in [&self.normal, &self.reactive] {
             s.push_str(&format!(
-                "| {} | {:.2} | {:.2} | {:.2} | {:.2} | {}/{} |\n",
+                "| {} | {:.2} | {:.2} | {:.2} | {:.2} | {}/{} | {:.0} % | {} |\n",
                 m.method,
                 m.time_s,
                 m.energy_j,
                 m.copper_j,
                 m.peak_leg_copper_j,
                 m.reached,
-                m.trials
+                m.trials,
+                m.peak_leg_out_of_stance_pct,
+                self.peak_legs(m),
             ));
         }
         let i = self.improvement_pct;
         s.push_str(&format!(
-            "| improvement | {:+.1} % | {:+.1} % | {:+.1} % | {:+.1} % | |\n",
+            "| improvement | {:+.1} % | {:+.1} % | {:+.1} % | {:+.1} % | | | |\n",
             i[0], i[1], i[2], i[3]
         ));
         s.push_str(&format!(
@@ -690,6 +742,7 @@ mod tests {
                     copper_loss_w: 0.1 + 5.0 * (-t / 0.5).exp(),
                     electrical_w: 0.0,
                     leg_copper_w: [0.0; 6],
+                    leg_copper_energy_j: [0.0; 6],
                     angle_rad: [0.1; 6],
                     target_rad: [0.1; 6],
                     body_up: true,
@@ -703,6 +756,24 @@ mod tests {
         assert!((r.reactive_w - 0.1).abs() < 1e-3);
         assert!(r.meets_targets && !r.oscillating);
         assert!((r.max_angle_deg - 0.1f64.to_degrees()).abs() < 1e-9);
+    }
+
+    #[test]
+    fn the_stance_arc_is_centred_on_the_offset_and_wraps() {
+        let mut cfg = Config::default();
+        cfg.walk.sweep_rad = 0.7;
+        cfg.walk.offset_rad = 0.1;
+        cfg.reactive_walk.max_offset_rad = 0.05;
+        // Arc: 0.1 ± 0.4 rad, in any turn of the leg.
+        for turns in [-2.0, 0.0, 3.0] {
+            let a = |x: f64| x + turns * TAU;
+            assert!(!out_of_stance(&cfg, a(0.1)));
+            assert!(!out_of_stance(&cfg, a(0.49)));
+            assert!(!out_of_stance(&cfg, a(-0.29)));
+            assert!(out_of_stance(&cfg, a(0.51)));
+            assert!(out_of_stance(&cfg, a(-0.31)));
+            assert!(out_of_stance(&cfg, a(PI)));
+        }
     }
 
     /// Tuning probe (not a test): `HEXD_PROBE=stand|pause|walk HEXD_TERRAIN=… HEXD_SET="RS_K_MEAN=1,…"
@@ -733,6 +804,10 @@ mod tests {
                     "maxofs" => cfg.reactive_walk.max_offset_rad = *v,
                     "contact" => cfg.reactive_walk.contact_torque_nm = *v,
                     "rwfilter" => cfg.reactive_walk.filter_tau_s = *v,
+                    "sweep" => cfg.walk.sweep_rad = *v,
+                    "duty" => cfg.walk.duty = *v,
+                    "wofs" => cfg.walk.offset_rad = *v,
+                    "corner" => cfg.walk.corner_fraction = *v,
                     _ => panic!("unknown {k}"),
                 }
             }
