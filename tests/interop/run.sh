@@ -1,10 +1,12 @@
 #!/usr/bin/env bash
 # Interop tests: real peers against a real hexd on 127.0.0.1 with free ports.
 #   1. CAN: python-can (socketcand) + cantools with the vendor DBC against `hexd sim-drive`
-#   2. MAVLink: pymavlink as a ground station against `hexd serve --sim`
-#   3. MAVLink signing: the same script's --signing-key mode against a serve with
+#   2. Remote bus: `hexd serve` with `can.interface = "socketcand://…"` driving `hexd sim-drive`
+#      (reactive stand on a 19° slope through two TCP hops), python-can + cantools monitoring
+#   3. MAVLink: pymavlink as a ground station against `hexd serve --sim`
+#   4. MAVLink signing: the same script's --signing-key mode against a serve with
 #      `mavlink.signing_key` set
-#   4. HTTP: schemathesis against a serve with `http.token` set (api/openapi.yaml)
+#   5. HTTP: schemathesis against a serve with `http.token` set (api/openapi.yaml)
 # Needs target/release/hexd (built by `cargo test --release` or `cargo build --release`) and the
 # venv from .ci/run. Every server is stopped on exit (TERM, then KILL after a bounded wait); every
 # step and every wait is bounded.
@@ -131,7 +133,36 @@ stop_pid "$sim_pid"
 check_log "$tmp/sim-drive.log"
 step_done CAN
 
-# ---- 2. MAVLink: pymavlink ground station against hexd serve --sim ----
+# ---- 2. Remote bus: hexd serve -> socketcand -> hexd sim-drive, python-can watching ----
+step "Remote bus: remote_bus.py (hexd serve over socketcand to hexd sim-drive, python-can monitor)"
+can_port=$(free_port)
+"$HEXD" sim-drive --config config/xrhex.toml --listen "127.0.0.1:$can_port" --terrain slope:19:0 \
+  >"$tmp/sim-drive-remote.log" 2>&1 &
+sim_pid=$!
+pids+=("$sim_pid")
+wait_tcp "$sim_pid" 127.0.0.1 "$can_port" 20 || fail_with_log "$tmp/sim-drive-remote.log"
+sed "s#^interface = \"sim\"#interface = \"socketcand://127.0.0.1:$can_port/can0\"#" \
+  config/xrhex.toml >"$tmp/remote.toml"
+grep -q "^interface = \"socketcand://" "$tmp/remote.toml" \
+  || { echo "could not set can.interface in $tmp/remote.toml" >&2; exit 1; }
+"$HEXD" check-config "$tmp/remote.toml" >/dev/null || { echo "$tmp/remote.toml is invalid" >&2; exit 1; }
+http_port=$(free_port)
+mav_port=$(free_udp_port)
+serve_log="$tmp/remote-serve.log"
+"$HEXD" serve --config "$tmp/remote.toml" \
+  --http-listen "127.0.0.1:$http_port" --mavlink-listen "127.0.0.1:$mav_port" >"$serve_log" 2>&1 &
+serve_pid=$!
+pids+=("$serve_pid")
+wait_tcp "$serve_pid" 127.0.0.1 "$http_port" 30 || fail_with_log "$serve_log"
+timeout 90 "$PY" tests/interop/remote_bus.py --can-port "$can_port" --http-port "$http_port" \
+  --dbc tests/data/odrive-cansimple-0.6.10.dbc || fail_with_log "$serve_log"
+serve_done
+kill -0 "$sim_pid" 2>/dev/null || fail_with_log "$tmp/sim-drive-remote.log"
+stop_pid "$sim_pid"
+check_log "$tmp/sim-drive-remote.log"
+step_done "Remote bus"
+
+# ---- 3. MAVLink: pymavlink ground station against hexd serve --sim ----
 step "MAVLink: mavlink_interop.py (pymavlink ground station) against hexd serve --sim"
 cp config/xrhex.toml "$tmp/serve.toml"
 serve "$tmp/serve.toml" mavlink
@@ -139,7 +170,7 @@ timeout 120 "$PY" tests/interop/mavlink_interop.py --mavlink-port "$mav_port" --
 serve_done
 step_done MAVLink
 
-# ---- 3. MAVLink signing: a serve with mavlink.signing_key ----
+# ---- 4. MAVLink signing: a serve with mavlink.signing_key ----
 step "MAVLink signing: mavlink_interop.py --signing-key against a serve with mavlink.signing_key"
 key=$("$PY" -c 'import secrets; print(secrets.token_hex(32))')
 config_with "$tmp/signing.toml" mavlink signing_key "\"$key\""
@@ -149,7 +180,7 @@ timeout 60 "$PY" tests/interop/mavlink_interop.py --mavlink-port "$mav_port" --s
 serve_done
 step_done "MAVLink signing"
 
-# ---- 4. HTTP: schemathesis against api/openapi.yaml, bearer token set ----
+# ---- 5. HTTP: schemathesis against api/openapi.yaml, bearer token set ----
 step "HTTP: schemathesis against api/openapi.yaml (serve with http.token)"
 token=$("$PY" -c 'import secrets; print(secrets.token_hex(16))')
 config_with "$tmp/token.toml" http token "\"$token\""

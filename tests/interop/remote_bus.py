@@ -1,0 +1,234 @@
+#!/usr/bin/env python3
+"""Remote bus, end to end: `hexd serve` drives `hexd sim-drive` over socketcand, python-can listens.
+
+The deployment DESIGN.md describes for a robot whose CAN bus is reached over the network: one
+process owns the (simulated) drives and serves them over socketcand, a second process — the
+behavior server, `can.interface = "socketcand://HOST:PORT/can0"` — runs the control loop against
+them. A third peer, python-can's socketcand interface with cantools and the vendor DBC, watches
+the same bus as an independent bus monitor.
+
+Prerequisites (tests/interop/run.sh starts them): `hexd sim-drive --listen 127.0.0.1:CAN_PORT
+--terrain slope:19:0` and `hexd serve` with that socketcand interface on HTTP_PORT.
+
+Steps (all bounded by --timeout, default 60 s):
+1. the server reaches standby over the remote bus (every leg online in GET /status);
+2. arm; the monitor sees all six heartbeats go to CLOSED_LOOP_CONTROL (8);
+3. stand (open loop) 4 s on the 19° slope, then reactive stand 6 s: the copper loss of
+   /status (1 s average) must fall by ≥ 90 % (or end ≤ 0.2 W), the same target as the lockstep
+   bench, now through two TCP hops in real time;
+4. while active, the monitor decodes the server's Set_Input_Pos frames for all six nodes with
+   cantools; by the sim-drive's own frame timestamps they arrive at the control rate
+   (≥ 0.9 × control.rate_hz per node) with finite positions;
+5. disarm; all six heartbeats go back to IDLE (1).
+
+Exit status 0 on success; non-zero with a message on stderr on any failure.
+"""
+
+import argparse
+import json
+import logging
+import math
+import os
+import sys
+import threading
+import time
+import urllib.error
+import urllib.request
+
+import can
+import cantools
+
+HEARTBEAT = 0x01
+SET_INPUT_POS = 0x0C
+IDLE = 1
+CLOSED_LOOP_CONTROL = 8
+AXES = range(6)
+
+
+def fail(msg: str) -> "NoReturn":  # noqa: F821
+    print(f"remote_bus: FAIL: {msg}", file=sys.stderr)
+    sys.exit(1)
+
+
+class Monitor(threading.Thread):
+    """Reads the bus on its own thread; keeps heartbeat states and Set_Input_Pos timestamps."""
+
+    def __init__(self, bus: can.BusABC, db):
+        super().__init__(daemon=True)
+        self.bus, self.db = bus, db
+        self.lock = threading.Lock()
+        self.state = {}  # node -> Axis_State
+        self.input_pos = {n: [] for n in AXES}  # node -> [(server timestamp s, Input_Pos)]
+        self.frames = 0
+        self.error = None
+        self.stop = threading.Event()
+
+    def run(self) -> None:
+        try:
+            while not self.stop.is_set():
+                msg = self.bus.recv(timeout=0.1)
+                if msg is None or msg.is_extended_id or msg.is_error_frame:
+                    continue
+                node, cmd = msg.arbitration_id >> 5, msg.arbitration_id & 0x1F
+                with self.lock:
+                    self.frames += 1
+                if node not in AXES or cmd not in (HEARTBEAT, SET_INPUT_POS):
+                    continue
+                sig = self.db.decode_message(
+                    msg.arbitration_id, bytes(msg.data), decode_choices=False
+                )
+                with self.lock:
+                    if cmd == HEARTBEAT:
+                        self.state[node] = int(sig["Axis_State"])
+                    else:
+                        self.input_pos[node].append((msg.timestamp, float(sig["Input_Pos"])))
+        except Exception as e:  # reported by the main thread
+            self.error = f"bus monitor: {e!r}"
+
+    def states(self) -> dict:
+        with self.lock:
+            return dict(self.state)
+
+    def clear_input_pos(self) -> None:
+        with self.lock:
+            for n in AXES:
+                self.input_pos[n] = []
+
+    def input_pos_copy(self) -> dict:
+        with self.lock:
+            return {n: list(v) for n, v in self.input_pos.items()}
+
+
+class Api:
+    def __init__(self, port: int, deadline: float):
+        self.base = f"http://127.0.0.1:{port}/api/v1"
+        self.deadline = deadline
+
+    def call(self, method: str, path: str, body=None) -> dict:
+        data = None if body is None else json.dumps(body).encode()
+        req = urllib.request.Request(
+            self.base + path, data=data, method=method,
+            headers={"content-type": "application/json"},
+        )
+        try:
+            with urllib.request.urlopen(req, timeout=5) as r:
+                return json.loads(r.read())
+        except urllib.error.HTTPError as e:
+            fail(f"{method} {path} {body} answered {e.code}: {e.read().decode(errors='replace')}")
+        except OSError as e:
+            fail(f"{method} {path}: {e}")
+
+    def until(self, what: str, cond, monitor: Monitor):
+        while True:
+            if monitor.error:
+                fail(monitor.error)
+            status = self.call("GET", "/status")
+            if cond(status):
+                return status
+            if time.monotonic() > self.deadline:
+                fail(f"timed out waiting for {what}; last status state={status.get('state')} "
+                     f"faults={status.get('faults')}; heartbeats {monitor.states()}")
+            time.sleep(0.1)
+
+
+def wait_states(what: str, monitor: Monitor, want: int, deadline: float) -> None:
+    while True:
+        if monitor.error:
+            fail(monitor.error)
+        s = monitor.states()
+        if all(s.get(n) == want for n in AXES):
+            return
+        if time.monotonic() > deadline:
+            fail(f"timed out waiting for {what}; heartbeats {s}")
+        time.sleep(0.05)
+
+
+def main() -> None:
+    here = os.path.dirname(os.path.abspath(__file__))
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--can-port", type=int, required=True)
+    ap.add_argument("--http-port", type=int, required=True)
+    ap.add_argument("--rate-hz", type=float, default=200.0, help="the server's control.rate_hz")
+    ap.add_argument(
+        "--dbc", default=os.path.join(here, "..", "data", "odrive-cansimple-0.6.10.dbc")
+    )
+    ap.add_argument("--timeout", type=float, default=60.0, help="overall bound, s")
+    args = ap.parse_args()
+    logging.getLogger("can.interfaces.socketcand").setLevel(logging.ERROR)
+    deadline = time.monotonic() + args.timeout
+    db = cantools.database.load_file(args.dbc)
+    try:
+        bus = can.Bus(interface="socketcand", host="127.0.0.1", port=args.can_port,
+                      channel="can0")
+    except Exception as e:
+        fail(f"python-can could not connect to socketcand on port {args.can_port}: {e}")
+    monitor = Monitor(bus, db)
+    monitor.start()
+    api = Api(args.http_port, deadline)
+    try:
+        # 1. Standby over the remote bus, every leg online.
+        api.until("standby with six legs online",
+                  lambda s: s["state"] == "standby" and all(l["online"] for l in s["legs"]),
+                  monitor)
+        print("remote_bus: hexd serve reached standby over socketcand, six legs online")
+
+        # 2. Arm: all six heartbeats CLOSED_LOOP_CONTROL on the monitor.
+        api.call("PUT", "/arm", {"armed": True})
+        wait_states("six heartbeats CLOSED_LOOP_CONTROL (8)", monitor, CLOSED_LOOP_CONTROL,
+                    deadline)
+        print("remote_bus: armed; the monitor sees all six axes in CLOSED_LOOP_CONTROL")
+
+        # 3. Stand, then reactive stand: copper loss falls.
+        monitor.clear_input_pos()
+        window_start = time.monotonic()
+        api.call("PUT", "/behavior", {"behavior": "stand"})
+        time.sleep(4.0)
+        stand = api.call("GET", "/status")
+        stand_w = stand["power"]["copper_loss_w_avg"]
+        api.call("PUT", "/behavior", {"behavior": "reactive_stand"})
+        time.sleep(6.0)
+        window_s = time.monotonic() - window_start
+        react = api.call("GET", "/status")
+        react_w = react["power"]["copper_loss_w_avg"]
+        for s, name in ((stand, "stand"), (react, "reactive_stand")):
+            if s["state"] != "active" or s["behavior"] != name or s["faults"]:
+                fail(f"expected active {name} without faults, got state={s['state']} "
+                     f"behavior={s['behavior']} faults={s['faults']}")
+        cut = 100.0 * (stand_w - react_w) / stand_w if stand_w > 0 else 0.0
+        print(f"remote_bus: slope:19:0 stand {stand_w:.2f} W -> reactive stand {react_w:.3f} W "
+              f"copper loss ({cut:.1f} % less)")
+        if not (react_w <= 0.1 * stand_w or react_w <= 0.2):
+            fail(f"reactive stand over the remote bus cut copper loss only {cut:.1f} % "
+                 f"({stand_w:.2f} -> {react_w:.3f} W)")
+
+        # 4. The server's position targets on the wire, at the control rate.
+        pos = monitor.input_pos_copy()
+        for n in AXES:
+            frames = pos[n]
+            if len(frames) < 2:
+                fail(f"node {n}: {len(frames)} Set_Input_Pos frames in {window_s:.1f} s")
+            span = frames[-1][0] - frames[0][0]
+            rate = (len(frames) - 1) / span if span > 0 else 0.0
+            if rate < 0.9 * args.rate_hz:
+                fail(f"node {n}: Set_Input_Pos at {rate:.1f} Hz by the bus timestamps, "
+                     f"expected ≥ {0.9 * args.rate_hz:.0f} Hz")
+            if not all(math.isfinite(p) for _, p in frames):
+                fail(f"node {n}: a non-finite Input_Pos")
+        rates = [
+            (len(pos[n]) - 1) / (pos[n][-1][0] - pos[n][0][0]) for n in AXES
+        ]
+        print(f"remote_bus: Set_Input_Pos decoded by cantools for nodes 0..5 at "
+              f"{min(rates):.1f}–{max(rates):.1f} Hz ({sum(len(v) for v in pos.values())} frames)")
+
+        # 5. Disarm: all six back to IDLE.
+        api.call("PUT", "/arm", {"armed": False})
+        wait_states("six heartbeats IDLE (1)", monitor, IDLE, deadline)
+        print(f"remote_bus: disarmed; all six axes IDLE; OK ({monitor.frames} frames seen)")
+    finally:
+        monitor.stop.set()
+        monitor.join(timeout=2)
+        bus.shutdown()
+
+
+if __name__ == "__main__":
+    main()
