@@ -63,14 +63,8 @@ impl App {
             cfg.can.interface = "sim".into();
         }
         cfg.validate()?;
+        // Refuses above 80 %, logs the figure (a warning above 60 %).
         let budget = budget::check_budget(&cfg)?;
-        if budget.load > budget::LOAD_WARN {
-            tracing::warn!(
-                "CAN bus worst-case load {:.1} % of {} bit/s",
-                budget.load * 100.0,
-                budget.bitrate
-            );
-        }
         let iface = CanInterface::parse(&cfg.can.interface).map_err(AppError::Interface)?;
 
         let (sim_bus, realtime) = if iface == CanInterface::Sim {
