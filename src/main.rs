@@ -63,6 +63,14 @@ enum Cmd {
         /// Also write the numbers as JSON to this file.
         #[arg(long)]
         json: Option<PathBuf>,
+        /// `stand`, `pause`, `walk`: run on this terrain instead of the paper's (repeat for
+        /// several rows; `walk` takes one). Same syntax as `sim.terrain`: flat, slope:P:R,
+        /// rocks:SEED, step:H, rubble:SEED.
+        #[arg(long)]
+        terrain: Vec<String>,
+        /// `walk`: number of seeds per method (seeds 1..=N; default 10, as the paper's Table IV).
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..=1000))]
+        seeds: Option<u64>,
     },
     /// Print the OpenAPI 3.1 spec of the HTTP API (YAML), as committed in `api/openapi.yaml`.
     Openapi,
@@ -175,12 +183,21 @@ fn main() -> ExitCode {
             which,
             config,
             json,
+            terrain,
+            seeds,
         } => {
             let cfg = match load(&config) {
                 Ok(c) => c,
                 Err(code) => return code,
             };
-            report(bench(which, &cfg, json))
+            let choice = match BenchChoice::new(which, terrain, seeds) {
+                Ok(c) => c,
+                Err(e) => {
+                    eprintln!("hexd bench: {e}");
+                    return ExitCode::from(2);
+                }
+            };
+            report(bench(which, &cfg, &choice, json))
         }
     }
 }
@@ -301,7 +318,40 @@ fn sim_drive(cfg: Config, listen: String) -> anyhow::Result<()> {
     })
 }
 
-fn bench(which: BenchKind, cfg: &Config, json: Option<PathBuf>) -> anyhow::Result<()> {
+/// The experiment's terrains and seeds, checked before anything runs.
+struct BenchChoice {
+    terrains: Vec<String>,
+    seeds: u64,
+}
+
+impl BenchChoice {
+    fn new(which: BenchKind, terrains: Vec<String>, seeds: Option<u64>) -> Result<Self, String> {
+        let takes_terrain = matches!(which, BenchKind::Stand | BenchKind::Pause | BenchKind::Walk);
+        if !terrains.is_empty() && !takes_terrain {
+            return Err("--terrain applies to `bench stand`, `pause` and `walk` only".into());
+        }
+        if matches!(which, BenchKind::Walk) && terrains.len() > 1 {
+            return Err("`bench walk` takes one --terrain".into());
+        }
+        if seeds.is_some() && !matches!(which, BenchKind::Walk) {
+            return Err("--seeds applies to `bench walk` only".into());
+        }
+        for t in &terrains {
+            hexd::config::TerrainSpec::parse(t).map_err(|e| format!("--terrain {t:?}: {e}"))?;
+        }
+        Ok(BenchChoice {
+            terrains,
+            seeds: seeds.unwrap_or(hexd::bench::paper::WALK_SEEDS),
+        })
+    }
+}
+
+fn bench(
+    which: BenchKind,
+    cfg: &Config,
+    choice: &BenchChoice,
+    json: Option<PathBuf>,
+) -> anyhow::Result<()> {
     use hexd::bench::{loop_bench, paper};
     // The same numbers twice: markdown for people, JSON for scripts.
     fn both<T: serde::Serialize>(t: &T, md: String) -> anyhow::Result<(String, serde_json::Value)> {
@@ -313,15 +363,27 @@ fn bench(which: BenchKind, cfg: &Config, json: Option<PathBuf>) -> anyhow::Resul
             both(&r, r.to_markdown())?
         }
         BenchKind::Stand => {
-            let t = paper::bench_stand(cfg)?;
+            let t = if choice.terrains.is_empty() {
+                paper::bench_stand(cfg)?
+            } else {
+                paper::bench_stand_on(cfg, &choice.terrains)?
+            };
             both(&t, t.markdown())?
         }
         BenchKind::Pause => {
-            let t = paper::bench_pause(cfg)?;
+            let t = if choice.terrains.is_empty() {
+                paper::bench_pause(cfg)?
+            } else {
+                paper::bench_pause_on(cfg, &choice.terrains)?
+            };
             both(&t, t.markdown())?
         }
         BenchKind::Walk => {
-            let t = paper::bench_walk(cfg)?;
+            let terrain = choice
+                .terrains
+                .first()
+                .map_or(paper::WALK_TERRAIN, String::as_str);
+            let t = paper::bench_walk_on(cfg, terrain, choice.seeds)?;
             both(&t, t.markdown())?
         }
         BenchKind::Loop => {

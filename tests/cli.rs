@@ -102,3 +102,70 @@ fn every_subcommand_explains_itself() {
         assert!(text.contains("--config") || sub == "check-config", "{sub}");
     }
 }
+
+#[test]
+fn bench_rejects_bad_terrain_and_seed_choices_before_running() {
+    let cfg = concat!(env!("CARGO_MANIFEST_DIR"), "/config/xrhex.toml");
+    for (args, must) in [
+        (&["stand", "--terrain", "lava"][..], "--terrain \"lava\""),
+        (&["loop", "--terrain", "flat"][..], "--terrain applies to"),
+        (
+            &["stand", "--seeds", "3"][..],
+            "--seeds applies to `bench walk` only",
+        ),
+        (
+            &["walk", "--terrain", "flat", "--terrain", "rocks:1"][..],
+            "takes one --terrain",
+        ),
+    ] {
+        let out = hexd()
+            .args(["bench", "--config", cfg])
+            .args(args)
+            .output()
+            .expect("run hexd");
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(must), "{args:?}: {err}");
+    }
+}
+
+#[test]
+fn bench_walk_runs_on_a_chosen_terrain_and_seed_count() {
+    let json = std::env::temp_dir().join(format!("hexd-cli-walk-{}.json", std::process::id()));
+    let out = hexd()
+        .args([
+            "bench",
+            "walk",
+            "--config",
+            concat!(env!("CARGO_MANIFEST_DIR"), "/config/xrhex.toml"),
+            "--terrain",
+            "flat",
+            "--seeds",
+            "1",
+            "--json",
+        ])
+        .arg(&json)
+        .output()
+        .expect("run hexd");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).contains("over `flat`, 1 seeds per method"));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).expect("json written")).expect("json");
+    let _ = std::fs::remove_file(&json);
+    assert_eq!(v["terrain"], "flat");
+    let trials = v["trials"].as_array().expect("trials");
+    assert_eq!(trials.len(), 2, "one normal and one reactive trial");
+    for t in trials {
+        assert_eq!(t["reached"], true, "{t}");
+        let legs = t["leg_copper_j"].as_array().expect("per leg");
+        let flight = t["leg_flight_copper_j"].as_array().expect("per leg");
+        for (all, out_of_stance) in legs.iter().zip(flight) {
+            let (a, f) = (all.as_f64().expect("J"), out_of_stance.as_f64().expect("J"));
+            assert!(a > 0.0 && (0.0..=a).contains(&f), "{a} {f}");
+        }
+    }
+}

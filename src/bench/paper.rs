@@ -388,9 +388,17 @@ pub fn stand_row(cfg: &Config, terrain: &str) -> Result<StandRow, BenchError> {
 
 /// Table II.
 pub fn bench_stand(cfg: &Config) -> Result<StandTable, BenchError> {
-    let rows = STAND_TERRAINS
+    bench_stand_on(cfg, &STAND_TERRAINS)
+}
+
+/// Table II's experiment on other terrains (`hexd bench stand --terrain …`).
+pub fn bench_stand_on<T: AsRef<str>>(
+    cfg: &Config,
+    terrains: &[T],
+) -> Result<StandTable, BenchError> {
+    let rows = terrains
         .iter()
-        .map(|t| stand_row(cfg, t))
+        .map(|t| stand_row(cfg, t.as_ref()))
         .collect::<Result<Vec<_>, _>>()?;
     Ok(StandTable {
         title: "Table II: reactive stand from sitting".into(),
@@ -452,9 +460,17 @@ pub fn pause_row(cfg: &Config, terrain: &str) -> Result<StandRow, BenchError> {
 
 /// Table III.
 pub fn bench_pause(cfg: &Config) -> Result<StandTable, BenchError> {
-    let rows = PAUSE_TERRAINS
+    bench_pause_on(cfg, &PAUSE_TERRAINS)
+}
+
+/// Table III's experiment on other terrains (`hexd bench pause --terrain …`).
+pub fn bench_pause_on<T: AsRef<str>>(
+    cfg: &Config,
+    terrains: &[T],
+) -> Result<StandTable, BenchError> {
+    let rows = terrains
         .iter()
-        .map(|t| pause_row(cfg, t))
+        .map(|t| pause_row(cfg, t.as_ref()))
         .collect::<Result<Vec<_>, _>>()?;
     Ok(StandTable {
         title: "Table III: pause-and-stand after walking".into(),
@@ -462,9 +478,14 @@ pub fn bench_pause(cfg: &Config) -> Result<StandTable, BenchError> {
     })
 }
 
-/// One Table IV trial.
-pub fn walk_trial(cfg: &Config, seed: u64, reactive: bool) -> Result<WalkTrial, BenchError> {
-    let mut rig = rig_for(cfg, WALK_TERRAIN, Some(seed))?;
+/// One Table IV trial on `terrain` with simulator seed `seed`.
+pub fn walk_trial(
+    cfg: &Config,
+    terrain: &str,
+    seed: u64,
+    reactive: bool,
+) -> Result<WalkTrial, BenchError> {
+    let mut rig = rig_for(cfg, terrain, Some(seed))?;
     open_loop_stand(&mut rig, cfg, 1.0)?;
     let kind = if reactive {
         BehaviorKind::ReactiveWalk
@@ -579,10 +600,16 @@ fn walk_mean(method: &str, trials: &[&WalkTrial]) -> WalkMean {
 
 /// Table IV with `seeds` seeds (1..=seeds) per method.
 pub fn bench_walk_seeds(cfg: &Config, seeds: u64) -> Result<WalkTable, BenchError> {
+    bench_walk_on(cfg, WALK_TERRAIN, seeds)
+}
+
+/// Table IV's experiment on another terrain and number of seeds (`hexd bench walk --terrain …
+/// --seeds …`): the same 1.3 m walk, normal vs. reactive, seeds 1..=`seeds`.
+pub fn bench_walk_on(cfg: &Config, terrain: &str, seeds: u64) -> Result<WalkTable, BenchError> {
     let mut trials = Vec::new();
     for seed in 1..=seeds {
         for reactive in [false, true] {
-            trials.push(walk_trial(cfg, seed, reactive)?);
+            trials.push(walk_trial(cfg, terrain, seed, reactive)?);
         }
     }
     let normal = walk_mean(
@@ -605,7 +632,7 @@ pub fn bench_walk_seeds(cfg: &Config, seeds: u64) -> Result<WalkTable, BenchErro
         && reactive.reached == reactive.trials
         && normal.reached == normal.trials;
     Ok(WalkTable {
-        terrain: WALK_TERRAIN.into(),
+        terrain: terrain.into(),
         leg_names: cfg.legs.iter().map(|l| l.name.clone()).collect(),
         distance_m: WALK_DISTANCE_M,
         trials,
@@ -686,8 +713,13 @@ impl WalkTable {
 
     /// Markdown.
     pub fn markdown(&self) -> String {
+        let side = if self.terrain.starts_with("step:") {
+            " (left legs)"
+        } else {
+            ""
+        };
         let mut s = format!(
-            "### Table IV: walk {:.1} m over `{}` (left legs), {} seeds per method\n\n",
+            "### Table IV: walk {:.1} m over `{}`{side}, {} seeds per method\n\n",
             self.distance_m, self.terrain, self.normal.trials
         );
         s.push_str("| method | trial time s | total energy J | copper energy J | peak leg copper J | reached | peak leg out of stance | peak leg (trials) |\n");
