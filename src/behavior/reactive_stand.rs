@@ -27,7 +27,8 @@
 //!   them back/downhill until the legs are plumb with gravity — the body rises ("leans up",
 //!   climbs toward the local maximum of the height function, paper eq. 31). A negative κ_m would
 //!   lower the body step by step until a joint limit: the lockstep test
-//!   `reactive_stand_on_a_steep_slope_cuts_copper_loss` in `tests/control_lockstep.rs` and the bench check this sign on a 19° slope.
+//!   `reactive_stand_on_a_steep_slope_cuts_copper_loss` (`tests/control_lockstep.rs`) and the
+//!   bench check this sign on a 19° slope.
 //! * **Difference term, −κ_d.** In the "locked" difference direction (eq. 27) the leg cannot move,
 //!   so the servo torque is its stiffness times (θ*_k − θ_k): a leg with more +θ torque than the
 //!   others has its target ahead (+θ) of where the leg actually is. Moving the target by −κ_d·τ_d
