@@ -396,12 +396,23 @@ pub fn bench_stand_on<T: AsRef<str>>(
     cfg: &Config,
     terrains: &[T],
 ) -> Result<StandTable, BenchError> {
+    stand_table("Table II: reactive stand from sitting", terrains, |t| {
+        stand_row(cfg, t)
+    })
+}
+
+/// One row per terrain.
+fn stand_table<T: AsRef<str>>(
+    title: &str,
+    terrains: &[T],
+    row: impl Fn(&str) -> Result<StandRow, BenchError>,
+) -> Result<StandTable, BenchError> {
     let rows = terrains
         .iter()
-        .map(|t| stand_row(cfg, t.as_ref()))
+        .map(|t| row(t.as_ref()))
         .collect::<Result<Vec<_>, _>>()?;
     Ok(StandTable {
-        title: "Table II: reactive stand from sitting".into(),
+        title: title.into(),
         rows,
     })
 }
@@ -468,13 +479,8 @@ pub fn bench_pause_on<T: AsRef<str>>(
     cfg: &Config,
     terrains: &[T],
 ) -> Result<StandTable, BenchError> {
-    let rows = terrains
-        .iter()
-        .map(|t| pause_row(cfg, t.as_ref()))
-        .collect::<Result<Vec<_>, _>>()?;
-    Ok(StandTable {
-        title: "Table III: pause-and-stand after walking".into(),
-        rows,
+    stand_table("Table III: pause-and-stand after walking", terrains, |t| {
+        pause_row(cfg, t)
     })
 }
 
