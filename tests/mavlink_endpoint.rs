@@ -564,6 +564,44 @@ async fn telemetry_carries_six_motors_and_power() {
     assert_eq!(volt, Some(24_000));
 }
 
+/// The common-dialect per-motor messages QGroundControl reads: ESC_STATUS (10 Hz) and ESC_INFO
+/// (1 Hz), each for index 0 (motors 0–3) and 4 (motors 4–5), temperatures in cdegC.
+#[tokio::test]
+async fn esc_status_and_esc_info_cover_six_motors_in_two_messages() {
+    let h = start(test_config()).await;
+    let mut c = Client::new(h.server).await;
+    c.heartbeat().await;
+    let (mut status, mut info) = ([None, None], [None, None]);
+    c.wait(Duration::from_secs(4), |rx| {
+        match &rx.msg {
+            Some(MavMessage::ESC_STATUS(d)) if d.index == 0 || d.index == 4 => {
+                status[d.index as usize / 4] = Some(d.clone())
+            }
+            Some(MavMessage::ESC_INFO(d)) if d.index == 0 || d.index == 4 => {
+                info[d.index as usize / 4] = Some(d.clone())
+            }
+            _ => {}
+        }
+        (status.iter().all(Option::is_some) && info.iter().all(Option::is_some)).then_some(())
+    })
+    .await
+    .expect("ESC_STATUS and ESC_INFO for index 0 and 4");
+    let [Some(i0), Some(i4)] = info else {
+        unreachable!()
+    };
+    assert_eq!(i0.temperature, [4000, 4100, 4200, 4300], "cdegC");
+    assert_eq!(i4.temperature, [4400, 4500, 0, 0]);
+    assert_eq!((i0.count, i4.count), (6, 6));
+    assert_eq!(i0.info, 0b1111, "motors 0-3 online");
+    assert_eq!(i4.info, 0b0011, "motors 4-5 online, slots 6-7 unused");
+    assert_eq!(i0.failure_flags, [0; 4]);
+    let [Some(s0), Some(s4)] = status else {
+        unreachable!()
+    };
+    assert_eq!(s0.voltage, [24.0; 4]);
+    assert_eq!(s4.voltage, [24.0, 24.0, 0.0, 0.0]);
+}
+
 #[tokio::test]
 async fn garbage_is_dropped_and_the_endpoint_keeps_answering() {
     let h = start(test_config()).await;
