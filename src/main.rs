@@ -28,6 +28,10 @@ enum Cmd {
         /// Use the built-in simulator regardless of `can.interface`.
         #[arg(long)]
         sim: bool,
+        /// Override `can.interface`: `sim`, `socketcan:can0` or `socketcand://HOST:PORT/can0`
+        /// (e.g. a `hexd sim-drive` or a CAN gateway on the network).
+        #[arg(long, value_name = "IFACE", conflicts_with = "sim")]
+        can_interface: Option<String>,
         /// Override `http.listen` (IP:PORT).
         #[arg(long, value_name = "ADDR")]
         http_listen: Option<String>,
@@ -143,6 +147,7 @@ fn main() -> ExitCode {
         Cmd::Serve {
             config,
             sim,
+            can_interface,
             http_listen,
             mavlink_listen,
         } => {
@@ -150,6 +155,9 @@ fn main() -> ExitCode {
             let cfg = match load_with(&config, |cfg| {
                 if sim {
                     cfg.can.interface = "sim".into();
+                }
+                if let Some(i) = can_interface {
+                    cfg.can.interface = i;
                 }
                 if let Some(a) = http_listen {
                     cfg.http.listen = a;

@@ -169,3 +169,23 @@ fn bench_walk_runs_on_a_chosen_terrain_and_seed_count() {
         }
     }
 }
+
+#[test]
+fn serve_rejects_a_bad_can_interface_override_naming_the_key() {
+    let out = hexd()
+        .args([
+            "serve",
+            "--config",
+            concat!(env!("CARGO_MANIFEST_DIR"), "/config/xrhex.toml"),
+            "--can-interface",
+            "vcan0",
+        ])
+        .output()
+        .expect("run hexd");
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("can.interface") && err.contains("vcan0"),
+        "{err}"
+    );
+}

@@ -141,15 +141,10 @@ can_port=$(free_port)
 sim_pid=$!
 pids+=("$sim_pid")
 wait_tcp "$sim_pid" 127.0.0.1 "$can_port" 20 || fail_with_log "$tmp/sim-drive-remote.log"
-sed "s#^interface = \"sim\"#interface = \"socketcand://127.0.0.1:$can_port/can0\"#" \
-  config/xrhex.toml >"$tmp/remote.toml"
-grep -q "^interface = \"socketcand://" "$tmp/remote.toml" \
-  || { echo "could not set can.interface in $tmp/remote.toml" >&2; exit 1; }
-"$HEXD" check-config "$tmp/remote.toml" >/dev/null || { echo "$tmp/remote.toml is invalid" >&2; exit 1; }
 http_port=$(free_port)
 mav_port=$(free_udp_port)
 serve_log="$tmp/remote-serve.log"
-"$HEXD" serve --config "$tmp/remote.toml" \
+"$HEXD" serve --config config/xrhex.toml --can-interface "socketcand://127.0.0.1:$can_port/can0" \
   --http-listen "127.0.0.1:$http_port" --mavlink-listen "127.0.0.1:$mav_port" >"$serve_log" 2>&1 &
 serve_pid=$!
 pids+=("$serve_pid")
