@@ -15,26 +15,27 @@ fn temp_file(name: &str, text: &str) -> PathBuf {
     p
 }
 
+/// The shipped X-RHex config.
+const SHIPPED: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/config/xrhex.toml");
+
 fn shipped() -> String {
-    std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/config/xrhex.toml"))
-        .expect("config/xrhex.toml")
+    std::fs::read_to_string(SHIPPED).expect("config/xrhex.toml")
 }
 
-#[test]
-fn check_config_accepts_the_shipped_file() {
-    let out = hexd()
-        .args([
-            "check-config",
-            concat!(env!("CARGO_MANIFEST_DIR"), "/config/xrhex.toml"),
-        ])
-        .output()
-        .expect("run hexd");
+/// Run `cmd`, which must succeed; its stdout.
+fn stdout_of(cmd: &mut Command) -> String {
+    let out = cmd.output().expect("run hexd");
     assert!(
         out.status.success(),
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let text = String::from_utf8_lossy(&out.stdout);
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+#[test]
+fn check_config_accepts_the_shipped_file() {
+    let text = stdout_of(hexd().args(["check-config", SHIPPED]));
     // The resolved config is printed as TOML and parses back.
     let back = hexd::config::Config::from_toml_str(&text).expect("printed config parses");
     assert_eq!(back, hexd::config::Config::default());
@@ -105,7 +106,7 @@ fn every_subcommand_explains_itself() {
 
 #[test]
 fn bench_rejects_bad_terrain_and_seed_choices_before_running() {
-    let cfg = concat!(env!("CARGO_MANIFEST_DIR"), "/config/xrhex.toml");
+    let cfg = SHIPPED;
     for (args, must) in [
         (&["stand", "--terrain", "lava"][..], "--terrain \"lava\""),
         (&["loop", "--terrain", "flat"][..], "--terrain applies to"),
@@ -132,27 +133,22 @@ fn bench_rejects_bad_terrain_and_seed_choices_before_running() {
 #[test]
 fn bench_walk_runs_on_a_chosen_terrain_and_seed_count() {
     let json = std::env::temp_dir().join(format!("hexd-cli-walk-{}.json", std::process::id()));
-    let out = hexd()
-        .args([
-            "bench",
-            "walk",
-            "--config",
-            concat!(env!("CARGO_MANIFEST_DIR"), "/config/xrhex.toml"),
-            "--terrain",
-            "flat",
-            "--seeds",
-            "1",
-            "--json",
-        ])
-        .arg(&json)
-        .output()
-        .expect("run hexd");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let stdout = stdout_of(
+        hexd()
+            .args([
+                "bench",
+                "walk",
+                "--config",
+                SHIPPED,
+                "--terrain",
+                "flat",
+                "--seeds",
+                "1",
+                "--json",
+            ])
+            .arg(&json),
     );
-    assert!(String::from_utf8_lossy(&out.stdout).contains("over `flat`, 1 seeds per method"));
+    assert!(stdout.contains("over `flat`, 1 seeds per method"));
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).expect("json written")).expect("json");
     let _ = std::fs::remove_file(&json);
@@ -173,13 +169,7 @@ fn bench_walk_runs_on_a_chosen_terrain_and_seed_count() {
 #[test]
 fn serve_rejects_a_bad_can_interface_override_naming_the_key() {
     let out = hexd()
-        .args([
-            "serve",
-            "--config",
-            concat!(env!("CARGO_MANIFEST_DIR"), "/config/xrhex.toml"),
-            "--can-interface",
-            "vcan0",
-        ])
+        .args(["serve", "--config", SHIPPED, "--can-interface", "vcan0"])
         .output()
         .expect("run hexd");
     assert_eq!(out.status.code(), Some(2));

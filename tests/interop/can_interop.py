@@ -18,23 +18,14 @@ Exit status 0 on success; non-zero with a message on stderr on any failure.
 
 import argparse
 import logging
-import os
-import sys
 import time
 
 import can
 import cantools
 
-HEARTBEAT = 0x01
-ENCODER = 0x09
-IDLE = 1
-CLOSED_LOOP_CONTROL = 8
-AXES = range(6)
+from cansimple import AXES, CLOSED_LOOP_CONTROL, DBC, ENCODER, HEARTBEAT, IDLE, failer
 
-
-def fail(msg: str) -> "NoReturn":  # noqa: F821
-    print(f"can_interop: FAIL: {msg}", file=sys.stderr)
-    sys.exit(1)
+fail = failer("can_interop")
 
 
 class Watcher:
@@ -84,15 +75,11 @@ class Watcher:
 
 
 def main() -> None:
-    here = os.path.dirname(os.path.abspath(__file__))
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--host", default="127.0.0.1")
     ap.add_argument("--port", type=int, required=True)
     ap.add_argument("--channel", default="can0")
-    ap.add_argument(
-        "--dbc",
-        default=os.path.join(here, "..", "data", "odrive-cansimple-0.6.10.dbc"),
-    )
+    ap.add_argument("--dbc", default=DBC)
     ap.add_argument("--axis", type=int, default=2, help="node id to arm (0..5)")
     ap.add_argument("--timeout", type=float, default=20.0, help="overall bound, s")
     args = ap.parse_args()

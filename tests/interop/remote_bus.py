@@ -28,8 +28,6 @@ import argparse
 import json
 import logging
 import math
-import os
-import sys
 import threading
 import time
 import urllib.error
@@ -38,16 +36,9 @@ import urllib.request
 import can
 import cantools
 
-HEARTBEAT = 0x01
-SET_INPUT_POS = 0x0C
-IDLE = 1
-CLOSED_LOOP_CONTROL = 8
-AXES = range(6)
+from cansimple import AXES, CLOSED_LOOP_CONTROL, DBC, HEARTBEAT, IDLE, SET_INPUT_POS, failer
 
-
-def fail(msg: str) -> "NoReturn":  # noqa: F821
-    print(f"remote_bus: FAIL: {msg}", file=sys.stderr)
-    sys.exit(1)
+fail = failer("remote_bus")
 
 
 class Monitor(threading.Thread):
@@ -144,14 +135,11 @@ def wait_states(what: str, monitor: Monitor, want: int, deadline: float) -> None
 
 
 def main() -> None:
-    here = os.path.dirname(os.path.abspath(__file__))
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--can-port", type=int, required=True)
     ap.add_argument("--http-port", type=int, required=True)
     ap.add_argument("--rate-hz", type=float, default=200.0, help="the server's control.rate_hz")
-    ap.add_argument(
-        "--dbc", default=os.path.join(here, "..", "data", "odrive-cansimple-0.6.10.dbc")
-    )
+    ap.add_argument("--dbc", default=DBC)
     ap.add_argument("--timeout", type=float, default=60.0, help="overall bound, s")
     args = ap.parse_args()
     logging.getLogger("can.interfaces.socketcand").setLevel(logging.ERROR)
