@@ -421,3 +421,55 @@ fn lossy_bus_holds_through_gaps_without_faulting() {
         rig.snapshot().warnings
     );
 }
+
+/// A drive that reboots (brown-out, watchdog, power glitch) comes back on firmware defaults
+/// (vel_limit 2 turn/s, 10 A: too weak and slow to stand). hexd faults while it is gone, sends
+/// it its configuration again as soon as it is back, and says so; re-arming then stands again.
+#[test]
+fn a_rebooted_drive_is_configured_again_when_it_returns() {
+    use hexd::drive::codec::{Message, encode};
+    let cfg = Config::default();
+    let mut rig = standing(&cfg);
+    let configured = *rig.sim().axis(2).settings();
+    assert_eq!(configured.vel_limit_turns_s, cfg.drive.vel_limit_turns_s);
+    let port = rig.can_bus().attach();
+    port.send(encode(cfg.legs[2].node_id, &Message::Reboot { action: 0 }));
+    // Gone: offline fault.
+    assert!(
+        rig.run_until(|r| r.snapshot().state == SystemState::Fault, 1.0),
+        "no fault while the drive reboots"
+    );
+    // Back: reconfigured within a cycle or two of its first heartbeat.
+    assert!(
+        rig.run_until(|r| !r.sim().axis(2).is_rebooting(), 2.0),
+        "reboot never ended"
+    );
+    assert!(
+        rig.run_until(|r| *r.sim().axis(2).settings() == configured, 0.5),
+        "leg 2 still on {:?}",
+        rig.sim().axis(2).settings()
+    );
+    assert!(
+        rig.snapshot()
+            .events
+            .iter()
+            .any(|e| e.severity == Severity::Warning
+                && e.text
+                    .contains("leg 2 (left_rear) back on the bus after an outage")),
+        "{:?}",
+        rig.snapshot().events
+    );
+    // The operator clears the fault and stands again on six configured drives.
+    rig.command(Command::Arm(false)).expect("disarm");
+    rig.run_for(0.2);
+    rig.command(Command::Arm(true)).expect("arm again");
+    rig.command(Command::SetBehavior(Stand))
+        .expect("stand again");
+    rig.run_for(cfg.stand.duration_s + 1.0);
+    let s = rig.snapshot();
+    assert_eq!(s.state, SystemState::Active, "{:?}", s.faults);
+    assert_eq!(rig.sim().axis(2).state(), AxisState::ClosedLoopControl);
+    assert!(rig.sim().plant().state().body_up);
+    let err = (s.legs[2].angle_rad - cfg.stand.angle_rad).abs();
+    assert!(err < 0.05, "leg 2 {err} rad from the stand pose");
+}

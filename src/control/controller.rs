@@ -6,7 +6,7 @@
 //! ([`super::lockstep`]).
 //!
 //! One cycle:
-//! 1. `bus.poll(now)`: drain the drives' feedback;
+//! 1. `bus.poll(now)`: drain the drives' feedback; an axis that (re)appeared is configured again;
 //! 2. build the [`Observation`] (leg angles from motor turns with direction and gear ratio,
 //!    torques from Iq) and update telemetry (so failsafes see this cycle's temperatures);
 //! 3. start-up bookkeeping (all heartbeats in → standby);
@@ -30,6 +30,7 @@ use crate::control::supervisor::{Health, Supervisor, Switch, SwitchHow};
 use crate::drive::DriveError;
 use crate::drive::codec::{self, AxisState, Message};
 use crate::drive::motor_bus::MotorBus;
+use crate::drive::motor_bus::Returned;
 use crate::model;
 use crate::telemetry::{LegInput, Telemetry};
 
@@ -376,6 +377,7 @@ impl Controller {
         self.start_time_s.get_or_insert(now_s);
 
         self.bus.poll(now_s);
+        self.reconfigure_returned(now_s);
         self.observe(now_s, dt);
         self.startup(now_s);
 
@@ -481,6 +483,41 @@ impl Controller {
             .zip(self.telemetry.legs())
         {
             *t = leg.winding_temp_c;
+        }
+    }
+
+    /// An axis heard for the first time, or again after an outage longer than the drive
+    /// timeout, gets its configuration at once: a rebooted ODrive without saved settings runs
+    /// on firmware defaults (vel_limit 2 turn/s, 10 A), too weak and slow to stand, and an
+    /// operator re-arming after the offline fault must get the configured drive back. Said as an
+    /// event unless it is part of the start-up (which also retries the set-up).
+    fn reconfigure_returned(&mut self, now_s: f64) {
+        let starting = self.sup.state() == SystemState::Starting;
+        for (leg, how) in self.bus.take_returned().into_iter().enumerate() {
+            if how == Returned::No {
+                continue;
+            }
+            let r = match how {
+                Returned::AfterOutage => self.bus.configure_axis(leg),
+                _ => self.bus.setup_axis(leg),
+            };
+            let name = &self.cfg.legs[leg].name;
+            match (how, starting) {
+                (Returned::AfterOutage, _) => self.sup.note(
+                    now_s,
+                    Severity::Warning,
+                    format!(
+                        "leg {leg} ({name}) back on the bus after an outage: drive configuration sent again"
+                    ),
+                ),
+                (Returned::First, false) => self.sup.note(
+                    now_s,
+                    Severity::Info,
+                    format!("leg {leg} ({name}) first heard after start-up: drive configured"),
+                ),
+                _ => {}
+            }
+            self.drive_result(now_s, "set-up", r);
         }
     }
 

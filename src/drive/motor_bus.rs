@@ -114,6 +114,21 @@ pub struct MotorBus {
     drive_timeout_s: f64,
     stale_s: f64,
     counters: DriveCounters,
+    /// Axes whose heartbeat came (back) after silence longer than the drive timeout, not yet
+    /// taken by [`MotorBus::take_returned`].
+    returned: [Returned; LEG_COUNT],
+}
+
+/// How an axis came onto the bus (see [`MotorBus::take_returned`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Returned {
+    #[default]
+    No,
+    /// Its first heartbeat.
+    First,
+    /// A heartbeat after an outage longer than `can.drive_timeout_ms` (a reboot, a brown-out,
+    /// a cable): the drive may have lost the configuration hexd sent it.
+    AfterOutage,
 }
 
 impl MotorBus {
@@ -173,6 +188,7 @@ impl MotorBus {
             stale_s: cfg.safety.stale_cycles.max(1) as f64
                 * control_period_s.max(feedback_period_s),
             counters,
+            returned: [Returned::No; LEG_COUNT],
         })
     }
 
@@ -210,9 +226,30 @@ impl MotorBus {
     /// Configure every axis as the robot needs it: clear errors, POSITION control with
     /// PASSTHROUGH input, position and velocity gains, velocity and current limits.
     pub fn setup(&mut self) -> Result<(), DriveError> {
+        let mut first = Ok(());
+        for leg in 0..LEG_COUNT {
+            let r = self.setup_axis(leg);
+            if first.is_ok() {
+                first = r;
+            }
+        }
+        first
+    }
+
+    /// [`MotorBus::setup`] for one axis: clear its errors, then [`MotorBus::configure_axis`].
+    pub fn setup_axis(&mut self, leg: usize) -> Result<(), DriveError> {
+        let cleared = self.clear_errors(leg);
+        let configured = self.configure_axis(leg);
+        cleared.and(configured)
+    }
+
+    /// Controller mode, gains and limits for one axis, leaving its errors as they are — for an
+    /// axis that came back after an outage: rebooted without saved settings it runs on firmware
+    /// defaults such as vel_limit 2 turn/s, while the error it may report is for the operator to
+    /// see (disarming clears it).
+    pub fn configure_axis(&mut self, leg: usize) -> Result<(), DriveError> {
         let d = self.drive.clone();
         let msgs = [
-            Message::ClearErrors { identify: 0 },
             Message::SetControllerMode {
                 control_mode: ControlMode::Position as u32,
                 input_mode: InputMode::Passthrough as u32,
@@ -230,15 +267,18 @@ impl MotorBus {
             },
         ];
         let mut first = Ok(());
-        for leg in 0..LEG_COUNT {
-            for m in &msgs {
-                let r = self.send_to(leg, m);
-                if first.is_ok() {
-                    first = r;
-                }
+        for m in &msgs {
+            let r = self.send_to(leg, m);
+            if first.is_ok() {
+                first = r;
             }
         }
         first
+    }
+
+    /// The axes that appeared on the bus since the last call, and how (each reported once).
+    pub fn take_returned(&mut self) -> [Returned; LEG_COUNT] {
+        std::mem::take(&mut self.returned)
     }
 
     /// CLOSED_LOOP_CONTROL on every axis. Each axis first gets its own measured position as
@@ -391,6 +431,15 @@ impl MotorBus {
         if !msg.is_feedback() {
             self.counters.foreign_commands += 1;
             return;
+        }
+        if matches!(msg, Message::Heartbeat { .. }) {
+            match self.feedback[leg].heartbeat_time_s {
+                None => self.returned[leg] = Returned::First,
+                Some(last) if now_s - last > self.drive_timeout_s => {
+                    self.returned[leg] = Returned::AfterOutage
+                }
+                Some(_) => {}
+            }
         }
         let fb = &mut self.feedback[leg];
         let t = Some(now_s);
@@ -600,6 +649,58 @@ mod tests {
             );
         }
         assert_eq!(mb.counters().frames_sent, 30);
+    }
+
+    #[test]
+    fn an_axis_is_reported_once_when_it_appears_and_when_it_returns_after_an_outage() {
+        let (mut mb, drives) = rig();
+        let beat = || {
+            codec::encode(
+                1,
+                &Message::Heartbeat {
+                    axis_error: 0,
+                    axis_state: 1,
+                    procedure_result: 0,
+                    trajectory_done: false,
+                },
+            )
+        };
+        let first = |r: [Returned; LEG_COUNT]| r[1];
+        drives.send(beat());
+        mb.poll(1.0);
+        assert_eq!(first(mb.take_returned()), Returned::First);
+        assert_eq!(
+            mb.take_returned(),
+            [Returned::No; LEG_COUNT],
+            "reported once"
+        );
+        // Regular 10 Hz heartbeats: nothing to report.
+        for i in 1..=5 {
+            drives.send(beat());
+            mb.poll(1.0 + 0.1 * i as f64);
+        }
+        assert_eq!(mb.take_returned(), [Returned::No; LEG_COUNT]);
+        // Silent for longer than the drive timeout (250 ms), then back.
+        let t = 1.5 + mb.drive_timeout_s() + 0.05;
+        drives.send(beat());
+        mb.poll(t);
+        assert_eq!(first(mb.take_returned()), Returned::AfterOutage);
+        // configure_axis sends mode, gains and limits to that axis only, no Clear_Errors;
+        // setup_axis clears its errors first.
+        mb.configure_axis(1).unwrap();
+        let sent = drain(&drives);
+        assert_eq!(sent.len(), 4);
+        assert!(sent.iter().all(|(node, _)| *node == 1), "{sent:?}");
+        assert!(
+            !sent
+                .iter()
+                .any(|(_, m)| matches!(m, Message::ClearErrors { .. }))
+        );
+        mb.setup_axis(1).unwrap();
+        let sent = drain(&drives);
+        assert_eq!(sent.len(), 5);
+        assert!(matches!(sent[0].1, Message::ClearErrors { .. }), "{sent:?}");
+        assert!(matches!(mb.setup_axis(6), Err(DriveError::NoSuchLeg(6))));
     }
 
     #[test]
