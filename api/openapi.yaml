@@ -533,6 +533,7 @@ components:
       - send_errors
       - bus_load
       - connected
+      - error_frames
       properties:
         interface:
           type: string
@@ -566,7 +567,21 @@ components:
           description: Worst-case bus load of the configured traffic, fraction of the bitrate.
         connected:
           type: boolean
-          description: Transport connected (always true for sim and socketcan once open).
+          description: |-
+            Frames can flow: the socketcand link is up / the SocketCAN controller is not bus-off
+            (always true for sim).
+        error_frames:
+          type: integer
+          format: int64
+          description: |-
+            Error frames reported by the CAN controller (SocketCAN: bus errors, error-passive,
+            bus-off, restarts).
+          minimum: 0
+        last_error:
+          type:
+          - string
+          - 'null'
+          description: The most recent link problem, in words (kept after recovery).
     ErrorBody:
       type: object
       description: The body of every error response.

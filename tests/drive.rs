@@ -566,3 +566,84 @@ fn socketcand_frames_from_one_client_reach_the_others_not_itself() {
     drop((a, b));
     server.stop(&rt);
 }
+
+/// The whole controller over socketcand: the server goes away → a critical "CAN link … down"
+/// event (with the reason) and the axes go offline as silent drives; it comes back → "up again",
+/// and the returning axes are configured again (a warning event each). Real clock, bounded
+/// waits.
+#[test]
+fn controller_reports_a_lost_and_restored_socketcand_link_as_events() {
+    use hexd::control::api::{Severity, SystemState};
+    use hexd::control::controller::Controller;
+    let rt = runtime();
+    let cfg = test_cfg();
+    let mut server = Server::start(&rt, &cfg, 0);
+    let port = server.port;
+    let t = transport::open(&socketcand_iface(port, "can0"), &cfg.can, None).expect("connect");
+    let mut c = Controller::new(&cfg, MotorBus::new(&cfg, t).unwrap()).expect("controller");
+    let t0 = Instant::now();
+    let run_until =
+        |c: &mut Controller, max_s: f64, what: &str, done: &dyn Fn(&Controller) -> bool| {
+            let deadline = Instant::now() + Duration::from_secs_f64(max_s);
+            while !done(c) {
+                assert!(
+                    Instant::now() < deadline,
+                    "timed out waiting for {what}: online {:?}, events {:?}",
+                    c.snapshot()
+                        .legs
+                        .iter()
+                        .map(|l| l.online)
+                        .collect::<Vec<_>>(),
+                    c.snapshot()
+                        .events
+                        .iter()
+                        .map(|e| e.text.clone())
+                        .collect::<Vec<_>>()
+                );
+                c.cycle(t0.elapsed().as_secs_f64(), &mut || None);
+                std::thread::sleep(Duration::from_millis(5));
+            }
+        };
+    let has = |c: &Controller, sev: Severity, text: &str| {
+        c.snapshot()
+            .events
+            .iter()
+            .any(|e| e.severity == sev && e.text.contains(text))
+    };
+    run_until(&mut c, 5.0, "standby", &|c| {
+        c.snapshot().state == SystemState::Standby
+    });
+
+    server.stop(&rt);
+    run_until(&mut c, 3.0, "link-down event", &|c| {
+        has(c, Severity::Critical, "CAN link socketcand://")
+    });
+    let s = c.snapshot();
+    assert!(!s.can.connected);
+    assert!(s.can.last_error.is_some(), "{:?}", s.can);
+    let down = s
+        .events
+        .iter()
+        .find(|e| e.text.contains(" down: "))
+        .expect("down event with its reason");
+    assert!(
+        down.text.len() > "CAN link  down: ".len() + 10,
+        "{}",
+        down.text
+    );
+
+    // Long enough for every axis to time out (a robot whose gateway restarts loses its drives'
+    // feedback for as long): the axes count as gone, and come back through the re-set-up path.
+    run_until(&mut c, 3.0, "axes offline", &|c| {
+        c.snapshot().legs.iter().all(|l| !l.online)
+    });
+    let _server = Server::start(&rt, &cfg, port);
+    run_until(&mut c, 5.0, "link-up event", &|c| {
+        has(c, Severity::Info, "up again")
+    });
+    run_until(&mut c, 3.0, "axes back and configured", &|c| {
+        has(c, Severity::Warning, "back on the bus after an outage")
+            && c.snapshot().legs.iter().all(|l| l.online)
+    });
+    assert!(c.snapshot().can.connected);
+}

@@ -320,8 +320,14 @@ pub struct CanStats {
     pub send_errors: u64,
     /// Worst-case bus load of the configured traffic, fraction of the bitrate.
     pub bus_load: f64,
-    /// Transport connected (always true for sim and socketcan once open).
+    /// Frames can flow: the socketcand link is up / the SocketCAN controller is not bus-off
+    /// (always true for sim).
     pub connected: bool,
+    /// Error frames reported by the CAN controller (SocketCAN: bus errors, error-passive,
+    /// bus-off, restarts).
+    pub error_frames: u64,
+    /// The most recent link problem, in words (kept after recovery).
+    pub last_error: Option<String>,
 }
 
 /// Reactive-stand progress.

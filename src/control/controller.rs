@@ -187,6 +187,8 @@ pub struct Controller {
     last_setup_s: f64,
     setup_ok: bool,
     drive_error_latched: bool,
+    /// The CAN link could carry frames at the last cycle (for the lost/restored events).
+    can_link_up: bool,
     shutdown: Shutdown,
     params: Arc<Vec<ParamValue>>,
     max_commands_per_cycle: usize,
@@ -249,6 +251,7 @@ impl Controller {
             last_setup_s: 0.0,
             setup_ok: false,
             drive_error_latched: false,
+            can_link_up: true,
             shutdown: Shutdown::Running,
             params: Arc::new(crate::params::values(cfg)),
             max_commands_per_cycle: cfg.control.command_queue.max(1),
@@ -377,6 +380,7 @@ impl Controller {
         self.start_time_s.get_or_insert(now_s);
 
         self.bus.poll(now_s);
+        self.watch_link(now_s);
         self.reconfigure_returned(now_s);
         self.observe(now_s, dt);
         self.startup(now_s);
@@ -483,6 +487,29 @@ impl Controller {
             .zip(self.telemetry.legs())
         {
             *t = leg.winding_temp_c;
+        }
+    }
+
+    /// Say when the CAN link stops carrying frames (socketcand connection lost, SocketCAN
+    /// bus-off) and when it carries them again. The axes then time out and the supervisor faults
+    /// as for any silent drive; this event says why.
+    fn watch_link(&mut self, now_s: f64) {
+        let link = self.bus.link_status();
+        if link.connected == self.can_link_up {
+            return;
+        }
+        self.can_link_up = link.connected;
+        let name = self.bus.transport().name();
+        if link.connected {
+            self.sup
+                .note(now_s, Severity::Info, format!("CAN link {name} up again"));
+        } else {
+            let why = link.last_error.unwrap_or_else(|| "no reason given".into());
+            self.sup.note(
+                now_s,
+                Severity::Critical,
+                format!("CAN link {name} down: {why}"),
+            );
         }
     }
 
@@ -802,6 +829,8 @@ impl Controller {
                 send_errors: c.send_errors,
                 bus_load: c.bus_load,
                 connected: c.connected,
+                error_frames: c.error_frames,
+                last_error: c.last_error,
             },
             params: Arc::clone(&self.params),
             events: self.sup.events(),

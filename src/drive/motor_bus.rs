@@ -96,6 +96,8 @@ pub struct DriveCounters {
     pub connected: bool,
     pub reconnects: u64,
     pub outages: u64,
+    /// Error frames reported by the CAN controller (SocketCAN).
+    pub error_frames: u64,
     pub last_error: Option<String>,
 }
 
@@ -572,6 +574,7 @@ impl MotorBus {
         c.connected = link.connected;
         c.reconnects = link.reconnects;
         c.outages = link.outages;
+        c.error_frames = link.error_frames;
         c.malformed += link.malformed;
         if link.last_error.is_some() {
             c.last_error = link.last_error;

@@ -498,6 +498,7 @@ impl CanTransport for SocketcandTransport {
             rx_dropped: self.shared.rx_dropped.load(Ordering::SeqCst),
             malformed: self.shared.malformed.load(Ordering::SeqCst),
             last_error: self.shared.error(),
+            ..LinkStatus::default()
         }
     }
 }

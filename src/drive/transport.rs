@@ -24,6 +24,9 @@ pub struct LinkStatus {
     pub rx_dropped: u64,
     /// Received data the transport could not turn into a frame (counted, dropped).
     pub malformed: u64,
+    /// Error frames the CAN controller reported (SocketCAN): bus errors, error-passive,
+    /// bus-off, controller restarts.
+    pub error_frames: u64,
     /// The most recent problem, in words (kept after recovery, for the log and status).
     pub last_error: Option<String>,
 }
@@ -122,12 +125,40 @@ impl CanTransport for SimTransport {
 
 // ───────────────────────────── socketcan ─────────────────────────────
 
-pub use socketcan_transport::{SocketCanTransport, from_socketcan, to_socketcan};
+pub use socketcan_transport::{
+    BusState, SocketCanTransport, error_frame_report, from_socketcan, to_socketcan,
+};
 
 mod socketcan_transport {
     use super::*;
-    use socketcan::{CanSocket, EmbeddedFrame, Socket};
+    use socketcan::{CanErrorFrame, CanSocket, EmbeddedFrame, ErrorCause, Socket, SocketOptions};
     use std::io::ErrorKind;
+
+    /// What an error frame says about the bus, beyond its text.
+    #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+    pub enum BusState {
+        /// The controller left the bus (too many errors): nothing goes out or comes in until
+        /// it restarts (`ip link set can0 type can restart-ms …`).
+        Off,
+        /// The controller was restarted and is on the bus again.
+        Restarted,
+        /// An error that does not change whether frames can flow (a bus error, error
+        /// counters, arbitration lost, a missing ACK …).
+        Unchanged,
+    }
+
+    /// The words and the bus state of a SocketCAN error frame (decoded by the socketcan crate).
+    pub fn error_frame_report(f: CanErrorFrame) -> (String, BusState) {
+        let err = f.into_error();
+        let state = if err.causes().any(|c| *c == ErrorCause::BusOff) {
+            BusState::Off
+        } else if err.causes().any(|c| *c == ErrorCause::Restarted) {
+            BusState::Restarted
+        } else {
+            BusState::Unchanged
+        };
+        (format!("CAN error frame: {err}"), state)
+    }
 
     /// Our frame → the socketcan crate's standard-id data frame (`None` cannot happen for a
     /// valid `CanFrame`: 11-bit id, ≤ 8 bytes).
@@ -154,6 +185,8 @@ mod socketcan_transport {
         iface: String,
         socket: CanSocket,
         malformed: u64,
+        error_frames: u64,
+        bus_off: bool,
         last_error: Option<String>,
     }
 
@@ -165,10 +198,19 @@ mod socketcan_transport {
             };
             let socket = CanSocket::open(iface).map_err(err)?;
             socket.set_nonblocking(true).map_err(err)?;
+            // Error frames are not delivered unless asked for: without them a bus-off looks
+            // like six drives going silent at once.
+            if let Err(e) = socket.set_error_filter_accept_all() {
+                tracing::warn!(
+                    "SocketCAN {iface}: no error frames ({e}); bus-off will show only as silent drives"
+                );
+            }
             Ok(SocketCanTransport {
                 iface: iface.to_string(),
                 socket,
                 malformed: 0,
+                error_frames: 0,
+                bus_off: false,
                 last_error: None,
             })
         }
@@ -195,8 +237,23 @@ mod socketcan_transport {
             // Skip (and count) frames that are not CANSimple data frames.
             for _ in 0..1024 {
                 match self.socket.read_frame() {
+                    Ok(socketcan::CanFrame::Error(e)) => {
+                        self.error_frames += 1;
+                        let (text, state) = error_frame_report(e);
+                        match state {
+                            BusState::Off => self.bus_off = true,
+                            BusState::Restarted => self.bus_off = false,
+                            BusState::Unchanged => {}
+                        }
+                        tracing::warn!("SocketCAN {}: {text}", self.iface);
+                        self.last_error = Some(text);
+                    }
                     Ok(f) => match from_socketcan(&f) {
-                        Some(ours) => return Ok(Some(ours)),
+                        Some(ours) => {
+                            // Frames arrive again: the controller is back on the bus.
+                            self.bus_off = false;
+                            return Ok(Some(ours));
+                        }
                         None => self.malformed += 1,
                     },
                     Err(e) if e.kind() == ErrorKind::WouldBlock => return Ok(None),
@@ -214,7 +271,7 @@ mod socketcan_transport {
         }
 
         fn is_connected(&self) -> bool {
-            true
+            !self.bus_off
         }
 
         fn name(&self) -> String {
@@ -223,8 +280,9 @@ mod socketcan_transport {
 
         fn link_status(&self) -> LinkStatus {
             LinkStatus {
-                connected: true,
+                connected: !self.bus_off,
                 malformed: self.malformed,
+                error_frames: self.error_frames,
                 last_error: self.last_error.clone(),
                 ..LinkStatus::default()
             }
@@ -259,6 +317,25 @@ mod socketcan_transport {
             assert_eq!(from_socketcan(&socketcan::CanFrame::Data(ext)), None);
             let rtr = CanRemoteFrame::new_remote(StandardId::new(0x21).unwrap(), 8).unwrap();
             assert_eq!(from_socketcan(&socketcan::CanFrame::Remote(rtr)), None);
+        }
+
+        #[test]
+        fn error_frames_are_described_and_bus_off_and_restart_recognised() {
+            use socketcan::errors::{CAN_ERR_BUSERROR, CAN_ERR_BUSOFF, CAN_ERR_RESTARTED};
+            let frame = |bits: u32| CanErrorFrame::new_error(bits, &[]).unwrap();
+            let (text, state) = error_frame_report(frame(CAN_ERR_BUSOFF));
+            assert_eq!(state, BusState::Off);
+            assert!(text.contains("bus off"), "{text}");
+            assert_eq!(
+                error_frame_report(frame(CAN_ERR_RESTARTED)).1,
+                BusState::Restarted
+            );
+            let (text, state) = error_frame_report(frame(CAN_ERR_BUSERROR));
+            assert_eq!(state, BusState::Unchanged);
+            assert!(text.starts_with("CAN error frame: "), "{text}");
+            // An error frame is never taken for CANSimple traffic.
+            let e = socketcan::CanFrame::Error(frame(CAN_ERR_BUSOFF));
+            assert_eq!(from_socketcan(&e), None);
         }
 
         #[test]

@@ -304,7 +304,7 @@ pub fn render(snap: &Snapshot, http: &HttpMetrics) -> String {
     // CAN.
     let c = &snap.can;
     let iface = [("interface", c.interface.as_str())];
-    let can_counters: [(&str, &str, u64); 6] = [
+    let can_counters: [(&str, &str, u64); 7] = [
         (
             "hexd_can_frames_sent_total",
             "CAN frames sent.",
@@ -334,6 +334,11 @@ pub fn render(snap: &Snapshot, http: &HttpMetrics) -> String {
             "hexd_can_send_errors_total",
             "CAN send errors.",
             c.send_errors,
+        ),
+        (
+            "hexd_can_error_frames_total",
+            "CAN controller error frames (SocketCAN).",
+            c.error_frames,
         ),
     ];
     for (name, help, v) in can_counters {
