@@ -258,6 +258,64 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/ErrorBody'
+  /api/v1/calibrate:
+    post:
+      tags:
+      - commands
+      summary: |-
+        Leg calibration: every leg is held at `angle_rad` (a jig, or by hand); each drive's
+        encoder is set to read that (CANSimple Set_Absolute_Position). Only while disarmed with all
+        six axes online; arming is refused for 0.1 s afterwards while the drives take it.
+      operationId: calibrate
+      requestBody:
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/CalibrateRequest'
+        required: true
+      responses:
+        '200':
+          description: Accepted; the snapshot after the change
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Snapshot'
+        '400':
+          description: Malformed JSON or wrong content type
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '401':
+          description: Missing or wrong bearer token
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '409':
+          description: 'Refused: armed, starting, or an axis offline'
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '413':
+          description: Body larger than http.max_body_bytes
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '422':
+          description: Angle not finite or beyond ±π, or invalid body
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '503':
+          description: Control loop unavailable or request timed out
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
   /api/v1/telemetry:
     get:
       tags:
@@ -519,6 +577,19 @@ components:
       properties:
         behavior:
           $ref: '#/components/schemas/BehaviorKind'
+      additionalProperties: false
+    CalibrateRequest:
+      type: object
+      description: '`POST /calibrate` body.'
+      required:
+      - angle_rad
+      properties:
+        angle_rad:
+          type: number
+          format: double
+          description: The angle every leg is held at right now, rad (0 = toes straight down; positive swings the toe forward). Within ±π.
+          maximum: 3.141592653589793
+          minimum: -3.141592653589793
       additionalProperties: false
     CanStats:
       type: object

@@ -473,3 +473,54 @@ fn a_rebooted_drive_is_configured_again_when_it_returns() {
     let err = (s.legs[2].angle_rad - cfg.stand.angle_rad).abs();
     assert!(err < 0.05, "leg 2 {err} rad from the stand pose");
 }
+
+/// Leg calibration with the legs held in a known pose: the drives' encoders are re-zeroed
+/// (Set_Absolute_Position) so hexd's angles equal the true ones — the simulator's hidden homing
+/// errors (1.5° rms by default) are gone — and a stand afterwards puts the real legs where it
+/// says.
+#[test]
+fn calibration_in_a_known_pose_removes_the_homing_errors() {
+    let cfg = Config::default();
+    let mut rig = LockstepRig::standby(&cfg).expect("standby");
+    // The sitting robot's legs all rest at the same true angle: that is the known pose.
+    let pose = rig.sim().axis(0).true_angle_rad();
+    let error_deg = |rig: &LockstepRig| -> f64 {
+        (0..6)
+            .map(|k| {
+                (rig.snapshot().legs[k].angle_rad - rig.sim().axis(k).true_angle_rad())
+                    .to_degrees()
+                    .abs()
+            })
+            .fold(0.0, f64::max)
+    };
+    for k in 0..6 {
+        assert!((rig.sim().axis(k).true_angle_rad() - pose).abs() < 1e-9);
+    }
+    let before = error_deg(&rig);
+    assert!(before > 0.5, "homing errors to remove: {before}°");
+    // Refused while armed; accepted disarmed.
+    rig.command(Command::Arm(true)).expect("arm");
+    let r = rig
+        .command(Command::Calibrate { angle_rad: pose })
+        .unwrap_err();
+    assert_eq!(r.kind, RefusalKind::Denied);
+    rig.command(Command::Arm(false)).expect("disarm");
+    rig.run_for(0.5);
+    let pose = rig.sim().axis(0).true_angle_rad();
+    rig.command(Command::Calibrate { angle_rad: pose })
+        .expect("calibrate");
+    rig.run_for(0.2);
+    let after = error_deg(&rig);
+    assert!(
+        after < 0.2,
+        "after calibration the angles are off by {after}° (before {before}°)"
+    );
+    // And the stand puts the true legs at the stand angle.
+    rig.command(Command::Arm(true)).expect("arm");
+    rig.command(Command::SetBehavior(Stand)).expect("stand");
+    rig.run_for(cfg.stand.duration_s + 1.0);
+    for k in 0..6 {
+        let off = (rig.sim().axis(k).true_angle_rad() - cfg.stand.angle_rad).to_degrees();
+        assert!(off.abs() < 0.5, "leg {k} stands {off}° off");
+    }
+}

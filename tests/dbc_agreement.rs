@@ -43,6 +43,7 @@ fn dbc_name(m: &Message) -> &'static str {
         SetLimits { .. } => "Set_Limits",
         Reboot { .. } => "Reboot",
         ClearErrors { .. } => "Clear_Errors",
+        SetAbsolutePosition { .. } => "Set_Absolute_Position",
         SetPosGain { .. } => "Set_Pos_Gain",
         SetVelGains { .. } => "Set_Vel_Gains",
         Heartbeat { .. } => "Heartbeat",
@@ -106,6 +107,7 @@ fn fields(m: &Message) -> Vec<(&'static str, f64, Repr)> {
         ],
         Reboot { action } => vec![("Action", action as f64, Int)],
         ClearErrors { identify } => vec![("Identify", identify as f64, Int)],
+        SetAbsolutePosition { position_turns } => vec![("Position", f(position_turns), Float)],
         SetPosGain { pos_gain } => vec![("Pos_Gain", f(pos_gain), Float)],
         SetVelGains {
             vel_gain,
@@ -196,6 +198,9 @@ fn samples() -> Vec<Message> {
         },
         Reboot { action: 3 },
         ClearErrors { identify: 1 },
+        SetAbsolutePosition {
+            position_turns: -3.375,
+        },
         SetPosGain { pos_gain: 20.25 },
         SetVelGains {
             vel_gain: 0.015625,
@@ -427,7 +432,7 @@ fn check_message(node: u8, m: &Message) {
 fn every_message_agrees_with_the_dbc_for_axes_0_to_5() {
     let all = samples();
     // Every Message variant is sampled (and fields()/dbc_name() are exhaustive matches).
-    assert_eq!(all.len(), 18);
+    assert_eq!(all.len(), 19);
     for node in 0..=5u8 {
         for m in &all {
             check_message(node, m);

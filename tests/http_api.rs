@@ -116,6 +116,17 @@ impl FakeLoop {
                 self.cfg = next;
                 s.params = Arc::new(hexd::params::values(&self.cfg));
             }
+            Command::Calibrate { angle_rad } => {
+                if !angle_rad.is_finite() || angle_rad.abs() > std::f64::consts::PI {
+                    return Err(Refusal::invalid("calibration angle must be within ±π"));
+                }
+                if s.armed {
+                    return Err(Refusal::denied("calibrate only while disarmed"));
+                }
+                for l in &mut s.legs {
+                    l.angle_rad = *angle_rad;
+                }
+            }
             _ => {}
         }
         Ok(())
@@ -512,6 +523,48 @@ async fn invalid_values_are_422() {
         send(&app, get("/api/v1/status")).await.json()["walk_speed"],
         0.0
     );
+}
+
+#[tokio::test]
+async fn calibrate_when_disarmed_409_when_armed_422_for_a_bad_angle() {
+    let app = app();
+    let r = send(
+        &app,
+        json_req(
+            Method::POST,
+            "/api/v1/calibrate",
+            json!({"angle_rad": 0.25}),
+        ),
+    )
+    .await;
+    assert_eq!(r.status, StatusCode::OK);
+    let v = r.json();
+    let legs = v["legs"].as_array().expect("legs");
+    assert!(legs.iter().all(|l| l["angle_rad"] == 0.25), "{v}");
+    for (body, code) in [
+        (json!({"angle_rad": 4.0}), "invalid_value"),
+        (json!({"angle_rad": "down"}), "invalid_value"),
+        (json!({}), "invalid_value"),
+        (json!({"angle_rad": 0.0, "legs": [1]}), "invalid_value"),
+    ] {
+        let r = send(&app, json_req(Method::POST, "/api/v1/calibrate", body)).await;
+        r.assert_error(422, code);
+    }
+    let bad = Request::builder()
+        .method(Method::POST)
+        .uri("/api/v1/calibrate")
+        .header(header::CONTENT_TYPE, "application/json")
+        .body(Body::from("{\"angle_rad\": "))
+        .unwrap();
+    send(&app, bad).await.assert_error(400, "bad_request");
+    arm_and(&app, &[]).await;
+    let r = send(
+        &app,
+        json_req(Method::POST, "/api/v1/calibrate", json!({"angle_rad": 0.0})),
+    )
+    .await;
+    let msg = r.assert_error(409, "denied");
+    assert!(msg.contains("disarmed"), "{msg}");
 }
 
 #[tokio::test]
@@ -955,6 +1008,11 @@ fn spec_describes_every_route_error_and_the_security_scheme() {
         ),
         ("/api/v1/pause", "post", &["200", "401", "409", "503"]),
         ("/api/v1/resume", "post", &["200", "401", "409", "503"]),
+        (
+            "/api/v1/calibrate",
+            "post",
+            &["200", "400", "401", "409", "413", "422", "503"],
+        ),
         ("/api/v1/telemetry", "get", &["200", "401", "422"]),
         ("/api/v1/params", "get", &["200", "401"]),
         (

@@ -109,6 +109,7 @@ impl FakeLoop {
                 Ok(())
             }
             Command::Estop => Ok(()),
+            Command::Calibrate { .. } => Err(Refusal::denied("not over MAVLink")),
         }
     }
 }

@@ -128,6 +128,10 @@ pub enum Command {
     GcsLost,
     /// Emergency stop: all axes idle now, enter fault.
     Estop,
+    /// Leg calibration: every leg is being held at `angle_rad` (e.g. 0 = toes straight down,
+    /// in a jig); make each drive's encoder read that. Only while disarmed with every axis
+    /// online, and |angle_rad| ≤ π.
+    Calibrate { angle_rad: f64 },
 }
 
 /// Why a command was refused. Maps to HTTP 409/422/503 and MAVLink DENIED/TEMPORARILY_REJECTED/

@@ -619,6 +619,21 @@ impl Controller {
             // Applied (with derating) in `act`.
             self.applied_walk = None;
         }
+        if let Some(angle) = a.calibrate_rad {
+            let n = self.cfg.motor.gear_ratio;
+            let mut result = Ok(());
+            for k in 0..LEG_COUNT {
+                let turns = model::leg_rad_to_motor_turns(angle, self.cfg.legs[k].direction, n);
+                let r = self.bus.set_absolute_position(k, turns);
+                if result.is_ok() {
+                    result = r;
+                }
+            }
+            self.drive_result(now_s, "calibrate", result);
+            // The legs did not move; the angles the behaviors see did. Start the idle sit from
+            // the new readings so nothing jumps at the next arm.
+            self.hold = None;
+        }
     }
 
     fn set_config(&mut self, cfg: Config) {

@@ -58,6 +58,10 @@ pub const MAX_EVENTS: usize = 200;
 /// fault, s (the drives need a few heartbeats to switch state).
 pub const ARM_GRACE_S: f64 = 0.5;
 
+/// After a calibration the drives need a moment before their encoder estimates (which arming
+/// takes as the first targets) carry the new zero: arming is refused for this long, s.
+pub const CALIBRATE_SETTLE_S: f64 = 0.1;
+
 /// The over-temperature failsafe acts this far below T_max, K. The drives themselves disarm at
 /// T_max (ODrive MOTOR_OVER_TEMP) and derate their current on the way there, so hexd must reach
 /// its safe behavior while the axes still hold: at T_max itself it would race the drive's trip
@@ -161,6 +165,8 @@ pub struct Actions {
     pub config: Option<Box<Config>>,
     /// A fault was entered: hold the axes that still answer at their current positions.
     pub fault_hold: bool,
+    /// Calibrate the encoders: every leg is at this angle now, rad.
+    pub calibrate_rad: Option<f64>,
 }
 
 impl Actions {
@@ -195,6 +201,8 @@ pub struct Supervisor {
     behavior: BehaviorKind,
     armed: bool,
     armed_since_s: f64,
+    /// When the last calibration was sent (`None`: never).
+    calibrated_at_s: Option<f64>,
     paused_behavior: Option<BehaviorKind>,
     causes: Vec<FaultCause>,
     faults: Vec<String>,
@@ -232,6 +240,7 @@ impl Supervisor {
             behavior: BehaviorKind::Sit,
             armed: false,
             armed_since_s: 0.0,
+            calibrated_at_s: None,
             paused_behavior: None,
             causes: Vec::new(),
             faults: Vec::new(),
@@ -430,7 +439,50 @@ impl Supervisor {
             Command::SetBehavior(kind) => self.set_behavior(*kind, src),
             Command::Pause => self.pause(src),
             Command::Resume => self.resume(src),
+            Command::Calibrate { angle_rad } => self.calibrate(*angle_rad, src),
         }
+    }
+
+    /// Leg calibration is a bench procedure: the legs must be still and held by hand or a jig,
+    /// so only while disarmed (standby) with every axis answering.
+    fn calibrate(&mut self, angle_rad: f64, src: &str) -> CommandOutcome {
+        if !angle_rad.is_finite() || angle_rad.abs() > std::f64::consts::PI {
+            return Err(Refusal::invalid(format!(
+                "calibration angle {angle_rad} rad: must be finite and within ±π"
+            )));
+        }
+        match self.state {
+            SystemState::Starting => return Err(Self::starting_refusal()),
+            SystemState::Active | SystemState::Fault => {
+                return Err(Refusal::denied(
+                    "calibrate only while disarmed, with the legs held in the calibration pose",
+                ));
+            }
+            SystemState::Standby => {}
+        }
+        let Some(h) = self.health else {
+            return Err(Refusal::temporarily("no axis feedback yet"));
+        };
+        let offline: Vec<String> = (0..LEG_COUNT)
+            .filter(|&k| !h.online[k])
+            .map(|k| self.leg_name(k))
+            .collect();
+        if !offline.is_empty() {
+            return Err(Refusal::denied(format!(
+                "cannot calibrate: {} offline",
+                offline.join(", ")
+            )));
+        }
+        self.actions.calibrate_rad = Some(angle_rad);
+        self.calibrated_at_s = Some(self.now_s);
+        self.event(
+            Severity::Info,
+            format!(
+                "legs calibrated: encoders now read {:.1}° ({src})",
+                angle_rad.to_degrees()
+            ),
+        );
+        Ok(())
     }
 
     fn starting_refusal() -> Refusal {
@@ -521,6 +573,14 @@ impl Supervisor {
                 let Some(h) = self.health else {
                     return Err(Refusal::temporarily("no axis feedback yet"));
                 };
+                if self
+                    .calibrated_at_s
+                    .is_some_and(|t| self.now_s - t < CALIBRATE_SETTLE_S)
+                {
+                    return Err(Refusal::temporarily(
+                        "the encoders are taking the new calibration; arm again shortly",
+                    ));
+                }
                 let mut why = Vec::new();
                 for k in 0..LEG_COUNT {
                     if !h.online[k] {
@@ -1013,6 +1073,57 @@ mod tests {
             assert!(!e.reason.is_empty());
             e.kind
         })
+    }
+
+    #[test]
+    fn calibrate_only_disarmed_with_every_leg_online_and_a_sane_angle() {
+        let cal = |a: f64| Command::Calibrate { angle_rad: a };
+        // Starting: not yet.
+        let mut s = Supervisor::new(&Config::default());
+        assert_eq!(
+            kind(s.handle(0.0, &cal(0.0), SRC)),
+            Some(RefusalKind::TemporarilyRejected)
+        );
+        // Standby, all online: accepted, one action, an event.
+        let mut s = standby();
+        assert!(s.handle(1.0, &cal(0.0), SRC).is_ok());
+        assert_eq!(s.take_actions().calibrate_rad, Some(0.0));
+        assert!(
+            s.events()
+                .iter()
+                .any(|e| e.text.contains("legs calibrated"))
+        );
+        // Arming right after is refused for a moment, then allowed.
+        assert_eq!(
+            kind(s.handle(1.05, &Command::Arm(true), SRC)),
+            Some(RefusalKind::TemporarilyRejected)
+        );
+        assert!(
+            s.handle(1.0 + CALIBRATE_SETTLE_S, &Command::Arm(true), SRC)
+                .is_ok()
+        );
+        // Armed: denied (the legs are not held in a jig).
+        assert_eq!(
+            kind(s.handle(2.0, &cal(0.0), SRC)),
+            Some(RefusalKind::Denied)
+        );
+        assert!(s.take_actions().calibrate_rad.is_none());
+        // Bad angles are invalid values, whatever the state.
+        let mut s = standby();
+        for a in [f64::NAN, f64::INFINITY, 3.2, -4.0] {
+            assert_eq!(
+                kind(s.handle(1.0, &cal(a), SRC)),
+                Some(RefusalKind::InvalidValue)
+            );
+        }
+        // An offline leg: denied, naming it.
+        let mut h = healthy();
+        h.online[4] = false;
+        s.check(1.0, &h);
+        let e = s.handle(1.0, &cal(0.1), SRC).unwrap_err();
+        assert_eq!(e.kind, RefusalKind::Denied);
+        assert!(e.reason.contains("leg 4"), "{}", e.reason);
+        assert!(s.take_actions().calibrate_rad.is_none());
     }
 
     #[test]

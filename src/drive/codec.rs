@@ -25,6 +25,7 @@ pub mod cmd {
     pub const REBOOT: u8 = 0x16;
     pub const GET_BUS_VOLTAGE_CURRENT: u8 = 0x17;
     pub const CLEAR_ERRORS: u8 = 0x18;
+    pub const SET_ABSOLUTE_POSITION: u8 = 0x19;
     pub const SET_POS_GAIN: u8 = 0x1A;
     pub const SET_VEL_GAINS: u8 = 0x1B;
     pub const GET_TORQUES: u8 = 0x1C;
@@ -262,6 +263,9 @@ pub enum Message {
     Reboot { action: u8 },
     /// Clear_Errors (0x18).
     ClearErrors { identify: u8 },
+    /// Set_Absolute_Position (0x19): the encoder's position estimate becomes this, motor turns
+    /// (leg calibration: the legs are held in a known pose).
+    SetAbsolutePosition { position_turns: f32 },
     /// Set_Pos_Gain (0x1A).
     SetPosGain { pos_gain: f32 },
     /// Set_Vel_Gains (0x1B).
@@ -321,6 +325,7 @@ impl Message {
             SetLimits { .. } => cmd::SET_LIMITS,
             Reboot { .. } => cmd::REBOOT,
             ClearErrors { .. } => cmd::CLEAR_ERRORS,
+            SetAbsolutePosition { .. } => cmd::SET_ABSOLUTE_POSITION,
             SetPosGain { .. } => cmd::SET_POS_GAIN,
             SetVelGains { .. } => cmd::SET_VEL_GAINS,
             Heartbeat { .. } => cmd::HEARTBEAT,
@@ -350,6 +355,7 @@ impl Message {
             | cmd::GET_IQ
             | cmd::GET_TEMPERATURE
             | cmd::GET_BUS_VOLTAGE_CURRENT
+            | cmd::SET_ABSOLUTE_POSITION
             | cmd::SET_POS_GAIN
             | cmd::SET_VEL_GAINS
             | cmd::GET_TORQUES => 8,
@@ -440,6 +446,7 @@ pub fn encode(node_id: u8, msg: &Message) -> CanFrame {
         } => f32_pair(velocity_limit_turns_s, current_limit_a).to_vec(),
         Reboot { action } => vec![action],
         ClearErrors { identify } => vec![identify],
+        SetAbsolutePosition { position_turns } => f32_pair(position_turns, 0.0).to_vec(),
         SetPosGain { pos_gain } => f32_pair(pos_gain, 0.0).to_vec(),
         SetVelGains {
             vel_gain,
@@ -527,6 +534,9 @@ pub fn decode(frame: &CanFrame) -> Result<(u8, Message), CodecError> {
         },
         cmd::REBOOT => Reboot { action: d[0] },
         cmd::CLEAR_ERRORS => ClearErrors { identify: d[0] },
+        cmd::SET_ABSOLUTE_POSITION => SetAbsolutePosition {
+            position_turns: rd_f32(d, 0),
+        },
         cmd::SET_POS_GAIN => SetPosGain {
             pos_gain: rd_f32(d, 0),
         },
@@ -600,6 +610,9 @@ mod tests {
             },
             Reboot { action: 0 },
             ClearErrors { identify: 0 },
+            SetAbsolutePosition {
+                position_turns: 7.25,
+            },
             SetPosGain { pos_gain: 20.0 },
             SetVelGains {
                 vel_gain: 0.02,

@@ -278,6 +278,21 @@ impl MotorBus {
         first
     }
 
+    /// Make one axis's encoder read `turns` where it is now (Set_Absolute_Position).
+    pub fn set_absolute_position(&mut self, leg: usize, turns: f64) -> Result<(), DriveError> {
+        if !turns.is_finite() {
+            return Err(DriveError::Config(format!(
+                "leg {leg}: absolute position {turns} is not finite"
+            )));
+        }
+        self.send_to(
+            leg,
+            &Message::SetAbsolutePosition {
+                position_turns: turns as f32,
+            },
+        )
+    }
+
     /// The axes that appeared on the bus since the last call, and how (each reported once).
     pub fn take_returned(&mut self) -> [Returned; LEG_COUNT] {
         std::mem::take(&mut self.returned)

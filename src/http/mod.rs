@@ -142,6 +142,7 @@ pub fn router(state: HttpState) -> Router {
         .route("/api/v1/walk", put(routes::set_walk))
         .route("/api/v1/pause", post(routes::pause))
         .route("/api/v1/resume", post(routes::resume))
+        .route("/api/v1/calibrate", post(routes::calibrate))
         .route("/api/v1/telemetry", get(routes::telemetry))
         .route(
             "/api/v1/params",

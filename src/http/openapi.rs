@@ -45,6 +45,7 @@ impl Modify for BearerAuth {
         routes::set_walk,
         routes::pause,
         routes::resume,
+        routes::calibrate,
         routes::telemetry,
         routes::get_params,
         routes::patch_params,

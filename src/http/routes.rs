@@ -66,6 +66,33 @@ pub struct ArmRequest {
     pub armed: bool,
 }
 
+/// `POST /calibrate` body.
+#[derive(Debug, Clone, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct CalibrateRequest {
+    /// The angle every leg is held at right now, rad (0 = toes straight down; positive swings
+    /// the toe forward). Within ±π.
+    #[schema(schema_with = calibration_angle_schema)]
+    pub angle_rad: f64,
+}
+
+/// The schema of [`CalibrateRequest::angle_rad`]: a double within ±π (the `schema` attribute
+/// takes literals only, and π written out is not π).
+fn calibration_angle_schema() -> utoipa::openapi::Object {
+    use std::f64::consts::PI;
+    use utoipa::openapi::schema::{KnownFormat, ObjectBuilder, SchemaFormat, Type};
+    ObjectBuilder::new()
+        .schema_type(Type::Number)
+        .format(Some(SchemaFormat::KnownFormat(KnownFormat::Double)))
+        .description(Some(
+            "The angle every leg is held at right now, rad (0 = toes straight down; positive \
+             swings the toe forward). Within ±π.",
+        ))
+        .minimum(Some(-PI))
+        .maximum(Some(PI))
+        .build()
+}
+
 /// `PUT /walk` body.
 #[derive(Debug, Clone, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
@@ -280,6 +307,38 @@ pub async fn set_walk(
 )]
 pub async fn pause(State(state): State<HttpState>) -> Result<Response, ApiError> {
     let snap = run_command(&state, Command::Pause).await?;
+    Ok(json_response(StatusCode::OK, &*snap))
+}
+
+/// Leg calibration: every leg is held at `angle_rad` (a jig, or by hand); each drive's
+/// encoder is set to read that (CANSimple Set_Absolute_Position). Only while disarmed with all
+/// six axes online; arming is refused for 0.1 s afterwards while the drives take it.
+#[utoipa::path(
+    post,
+    path = "/api/v1/calibrate",
+    tag = "commands",
+    request_body = CalibrateRequest,
+    responses(
+        (status = 200, description = "Accepted; the snapshot after the change", body = Snapshot),
+        (status = 400, description = "Malformed JSON or wrong content type", body = ErrorBody),
+        (status = 401, description = "Missing or wrong bearer token", body = ErrorBody),
+        (status = 409, description = "Refused: armed, starting, or an axis offline", body = ErrorBody),
+        (status = 413, description = "Body larger than http.max_body_bytes", body = ErrorBody),
+        (status = 422, description = "Angle not finite or beyond ±π, or invalid body", body = ErrorBody),
+        (status = 503, description = "Control loop unavailable or request timed out", body = ErrorBody),
+    )
+)]
+pub async fn calibrate(
+    State(state): State<HttpState>,
+    ApiJson(req): ApiJson<CalibrateRequest>,
+) -> Result<Response, ApiError> {
+    let snap = run_command(
+        &state,
+        Command::Calibrate {
+            angle_rad: req.angle_rad,
+        },
+    )
+    .await?;
     Ok(json_response(StatusCode::OK, &*snap))
 }
 

@@ -514,6 +514,16 @@ impl SimAxis {
                 self.settings.vel_gain = vel_gain as f64;
                 self.settings.vel_integrator_gain = vel_integrator_gain as f64;
             }
+            Message::SetAbsolutePosition { position_turns } => {
+                if !finite(position_turns) {
+                    return Handled::Rejected;
+                }
+                // The encoder now reads `position_turns` where the leg really is: the hidden
+                // zero error becomes whatever makes that true (zero if the legs really are
+                // in the pose the operator calibrated at).
+                let reads_rad = position_turns as f64 * TAU / (self.direction * self.gear_ratio);
+                self.homing_error_rad = reads_rad - self.hip.angle_rad;
+            }
             Message::ClearErrors { .. } => {
                 self.active_errors = 0;
                 self.disarm_reason = 0;
@@ -959,5 +969,48 @@ mod tests {
         // Same seed, same draw; another leg, another draw.
         assert_eq!(SimAxis::new(&cfg, 3, 0.0).homing_error_rad(), e);
         assert_ne!(SimAxis::new(&cfg, 2, 0.0).homing_error_rad(), e);
+    }
+
+    #[test]
+    fn set_absolute_position_re_zeroes_the_encoder() {
+        let mut cfg = quiet_cfg();
+        cfg.sim.homing_error_deg = 1.5;
+        // Leg 3 (direction −1) truly at 0.3 rad.
+        let mut ax = SimAxis::new(&cfg, 3, 0.3);
+        assert!(ax.homing_error_rad() != 0.0);
+        // Calibrated at its true angle: the error is gone.
+        let turns = -0.3 * 28.0 / TAU;
+        assert_eq!(
+            ax.handle(
+                &Message::SetAbsolutePosition {
+                    position_turns: turns as f32
+                },
+                0.0
+            ),
+            Handled::Ok
+        );
+        assert!(
+            ax.homing_error_rad().abs() < 1e-6,
+            "{}",
+            ax.homing_error_rad()
+        );
+        assert!((ax.encoder_pos_turns() - turns).abs() < 1e-6);
+        // Calibrated at a wrong angle (0 instead of 0.3): the encoder now lies by 0.3 rad.
+        ax.handle(
+            &Message::SetAbsolutePosition {
+                position_turns: 0.0,
+            },
+            0.0,
+        );
+        assert!((ax.homing_error_rad() + 0.3).abs() < 1e-6);
+        assert_eq!(
+            ax.handle(
+                &Message::SetAbsolutePosition {
+                    position_turns: f32::NAN
+                },
+                0.0
+            ),
+            Handled::Rejected
+        );
     }
 }
