@@ -630,8 +630,8 @@ impl Controller {
                 }
             }
             self.drive_result(now_s, "calibrate", result);
-            // The legs did not move; the angles the behaviors see did. Start the idle sit from
-            // the new readings so nothing jumps at the next arm.
+            // The legs did not move but their readings did: nothing held from before stays
+            // held (arming then starts every behavior from the new readings).
             self.hold = None;
         }
     }
