@@ -316,6 +316,58 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/ErrorBody'
+  /api/v1/sim/fault:
+    post:
+      tags:
+      - simulator
+      summary: |-
+        Inject a fault into the built-in simulator (`serve --sim` only): rehearse what the robot and
+        the operator links do when a drive drops off the bus, a motor overheats, the body is pushed
+        or the toes slip. The supervisor reacts as it would on the robot; watch `/events`.
+      operationId: sim_fault
+      requestBody:
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/SimFault'
+        required: true
+      responses:
+        '200':
+          description: Injected
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/SimFaultReply'
+        '400':
+          description: Malformed JSON or wrong content type
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '401':
+          description: Missing or wrong bearer token
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '409':
+          description: Not running on the built-in simulator
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '413':
+          description: Body larger than http.max_body_bytes
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '422':
+          description: Unknown fault, out-of-range value or invalid body
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
   /api/v1/telemetry:
     get:
       tags:
@@ -1040,6 +1092,157 @@ components:
       - warning
       - critical
       - emergency
+    SimFault:
+      oneOf:
+      - type: object
+        description: |-
+          Take a leg's drive off the bus (`offline: true`: it neither sends nor hears frames, as
+          with a loose CAN wire) or put it back.
+        required:
+        - leg
+        - offline
+        - fault
+        properties:
+          leg:
+            type: integer
+            format: int32
+            maximum: 5
+            minimum: 0
+          offline:
+            type: boolean
+          fault:
+            type: string
+            enum:
+            - offline
+      - type: object
+        description: Raise ODrive axis error bits on a leg's drive (it disarms, as on a firmware fault).
+        required:
+        - leg
+        - bits
+        - fault
+        properties:
+          leg:
+            type: integer
+            format: int32
+            maximum: 5
+            minimum: 0
+          bits:
+            type: integer
+            format: int32
+            maximum: 2147483647
+            minimum: 1
+          fault:
+            type: string
+            enum:
+            - axis_error
+      - type: object
+        description: Heat a leg's motor winding at once, K.
+        required:
+        - leg
+        - delta_k
+        - fault
+        properties:
+          leg:
+            type: integer
+            format: int32
+            maximum: 5
+            minimum: 0
+          delta_k:
+            type: number
+            format: double
+            maximum: 200
+            minimum: 0
+          fault:
+            type: string
+            enum:
+            - heat
+      - type: object
+        description: Push the body with a world-frame force (x forward, y left, z up) for a while.
+        required:
+        - force_x_n
+        - force_y_n
+        - force_z_n
+        - duration_s
+        - fault
+        properties:
+          force_x_n:
+            type: number
+            format: double
+            maximum: 300
+            minimum: -300
+          force_y_n:
+            type: number
+            format: double
+            maximum: 300
+            minimum: -300
+          force_z_n:
+            type: number
+            format: double
+            maximum: 300
+            minimum: -300
+          duration_s:
+            type: number
+            format: double
+            maximum: 10
+            minimum: 0.01
+          fault:
+            type: string
+            enum:
+            - push
+      - type: object
+        description: Lose this fraction of the frames the drives send and receive.
+        required:
+        - fraction
+        - fault
+        properties:
+          fraction:
+            type: number
+            format: double
+            maximum: 1
+            minimum: 0
+          fault:
+            type: string
+            enum:
+            - drop_frames
+      - type: object
+        description: 'Change the toe/ground friction coefficient (small: the toes slip).'
+        required:
+        - mu
+        - fault
+        properties:
+          mu:
+            type: number
+            format: double
+            maximum: 2
+            minimum: 0.05
+          fault:
+            type: string
+            enum:
+            - friction
+      - type: object
+        description: Put every drive back on the bus and stop dropping frames (one-shot faults stay done).
+        required:
+        - fault
+        properties:
+          fault:
+            type: string
+            enum:
+            - clear
+      description: |-
+        `POST /sim/fault` body: one fault for the built-in simulator (`serve --sim` only), so an
+        operator can rehearse the failsafes and a researcher can script disturbances. (Unlike the
+        other bodies, fields beyond a variant's own are ignored, not refused: OpenAPI cannot say
+        "no other properties" per variant of a tagged union, and the spec must not promise less
+        than the server accepts.)
+    SimFaultReply:
+      type: object
+      description: '`POST /sim/fault` answer.'
+      required:
+      - applied
+      properties:
+        applied:
+          type: string
+          description: What was injected, in words.
     Snapshot:
       type: object
       description: Everything the links report, published once per control cycle.
@@ -1161,3 +1364,5 @@ tags:
   description: Tunable parameters (shared with MAVLink)
 - name: ops
   description: Liveness and Prometheus metrics
+- name: simulator
+  description: Fault injection into the built-in simulator (serve --sim only)

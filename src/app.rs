@@ -126,6 +126,11 @@ impl App {
         Arc::clone(&self.link.snapshots.borrow())
     }
 
+    /// A shared handle on the real-time simulator (for the HTTP fault-injection route).
+    pub fn sim_handle(&self) -> Option<Arc<RealtimeSim>> {
+        self.sim.clone()
+    }
+
     /// The real-time simulator when running with `sim` (ground truth, fault injection).
     pub fn sim(&self) -> Option<&RealtimeSim> {
         self.sim.as_deref()
@@ -179,6 +184,75 @@ mod tests {
         }
         let s = app.snapshot();
         panic!("timed out waiting for {what}: {:?} {:?}", s.state, s.faults);
+    }
+
+    /// `POST /api/v1/sim/fault` on a real `serve --sim` stack: a drive taken off the bus is seen
+    /// offline by the loop (and reported), `clear` brings it back; out-of-range values are 422.
+    #[test]
+    fn http_fault_injection_reaches_the_running_simulator() {
+        use axum::body::Body;
+        use axum::http::{Method, Request, StatusCode};
+        use tower::ServiceExt;
+        let mut cfg = Config::default();
+        cfg.sim.plant_rate_hz = cfg.control.rate_hz;
+        cfg.sim.drive_substeps = 2;
+        let app = App::start(cfg.clone(), true).unwrap();
+        wait_for(&app, "standby", Duration::from_secs(5), |s| {
+            s.state == SystemState::Standby
+        });
+        let router = crate::http::router(crate::http::HttpState::with_sim(
+            &cfg.http,
+            app.link(),
+            app.sim_handle(),
+        ));
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_time()
+            .build()
+            .unwrap();
+        let post = |body: serde_json::Value| {
+            let req = Request::builder()
+                .method(Method::POST)
+                .uri("/api/v1/sim/fault")
+                .header("content-type", "application/json")
+                .body(Body::from(body.to_string()))
+                .unwrap();
+            rt.block_on(async {
+                let resp = router.clone().oneshot(req).await.unwrap();
+                let status = resp.status();
+                let bytes = axum::body::to_bytes(resp.into_body(), 1 << 16)
+                    .await
+                    .unwrap();
+                (status, String::from_utf8_lossy(&bytes).into_owned())
+            })
+        };
+        let (st, body) = post(serde_json::json!({"fault": "offline", "leg": 2, "offline": true}));
+        assert_eq!(st, StatusCode::OK, "{body}");
+        assert!(body.contains("leg 2 offline"), "{body}");
+        wait_for(&app, "leg 2 offline", Duration::from_secs(3), |s| {
+            !s.legs[2].online
+        });
+        let (st, _) = post(serde_json::json!({"fault": "clear"}));
+        assert_eq!(st, StatusCode::OK);
+        wait_for(&app, "leg 2 back", Duration::from_secs(3), |s| {
+            s.legs[2].online
+        });
+        assert!(
+            app.snapshot()
+                .events
+                .iter()
+                .any(|e| e.text.contains("leg 2 (left_rear) back on the bus"))
+        );
+        for bad in [
+            serde_json::json!({"fault": "heat", "leg": 9, "delta_k": 10.0}),
+            serde_json::json!({"fault": "heat", "leg": 1, "delta_k": 1e9}),
+            serde_json::json!({"fault": "axis_error", "leg": 1, "bits": 0}),
+        ] {
+            let (st, body) = post(bad.clone());
+            assert_eq!(st, StatusCode::UNPROCESSABLE_ENTITY, "{bad}: {body}");
+        }
+        let (st, body) = post(serde_json::json!({"fault": "heat", "leg": 1, "delta_k": 30.0}));
+        assert_eq!(st, StatusCode::OK, "{body}");
+        assert!(app.shutdown());
     }
 
     #[test]

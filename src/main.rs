@@ -273,10 +273,11 @@ fn serve(cfg: Config) -> anyhow::Result<()> {
         let stopped = |mut rx: tokio::sync::watch::Receiver<bool>| async move {
             let _ = rx.wait_for(|s| *s).await;
         };
-        let http = tokio::spawn(hexd::http::serve(
+        let http = tokio::spawn(hexd::http::serve_with_sim(
             cfg.clone(),
             http_listener,
             app.link(),
+            app.sim_handle(),
             stopped(stop_rx.clone()),
         ));
         let mav = tokio::spawn(hexd::mavlink::run(

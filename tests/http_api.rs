@@ -568,6 +568,28 @@ async fn calibrate_when_disarmed_409_when_armed_422_for_a_bad_angle() {
 }
 
 #[tokio::test]
+async fn sim_fault_needs_the_simulator_and_checks_its_values() {
+    let app = app();
+    // Not serving on the simulator: 409 with the reason.
+    let r = send(
+        &app,
+        json_req(Method::POST, "/api/v1/sim/fault", json!({"fault": "clear"})),
+    )
+    .await;
+    let msg = r.assert_error(409, "not_simulated");
+    assert!(msg.contains("--sim"), "{msg}");
+    // Unknown or incomplete faults are 422 before anything else.
+    for body in [
+        json!({"fault": "meteor"}),
+        json!({"fault": "heat", "leg": 1}),
+        json!({"leg": 1}),
+    ] {
+        let r = send(&app, json_req(Method::POST, "/api/v1/sim/fault", body)).await;
+        r.assert_error(422, "invalid_value");
+    }
+}
+
+#[tokio::test]
 async fn malformed_bodies_are_400() {
     let app = app();
     let raw = |ct: Option<&str>, body: &'static str| {
@@ -1012,6 +1034,11 @@ fn spec_describes_every_route_error_and_the_security_scheme() {
             "/api/v1/calibrate",
             "post",
             &["200", "400", "401", "409", "413", "422", "503"],
+        ),
+        (
+            "/api/v1/sim/fault",
+            "post",
+            &["200", "400", "401", "409", "413", "422"],
         ),
         ("/api/v1/telemetry", "get", &["200", "401", "422"]),
         ("/api/v1/params", "get", &["200", "401"]),

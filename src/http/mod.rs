@@ -30,6 +30,7 @@ use tokio::sync::watch;
 
 use crate::config::{Config, HttpConfig};
 use crate::control::api::{LinkHandle, Snapshot};
+use crate::sim::realtime::RealtimeSim;
 
 pub use error::{ApiError, ErrorBody, HttpError};
 pub use metrics::HttpMetrics;
@@ -53,6 +54,8 @@ struct Inner {
     /// clients poll /status or stream /telemetry: serialization is most of a request's cost,
     /// and the CPU it takes competes with the control loop on a small machine.
     json_cache: std::sync::Mutex<Option<(Arc<Snapshot>, Bytes)>>,
+    /// The built-in simulator when serving with `--sim` (fault injection), else `None`.
+    sim: Option<Arc<RealtimeSim>>,
 }
 
 impl std::fmt::Debug for HttpState {
@@ -67,6 +70,15 @@ impl std::fmt::Debug for HttpState {
 
 impl HttpState {
     pub fn new(cfg: &HttpConfig, link: LinkHandle) -> HttpState {
+        HttpState::with_sim(cfg, link, None)
+    }
+
+    /// The same, with the built-in simulator for `POST /api/v1/sim/fault`.
+    pub fn with_sim(
+        cfg: &HttpConfig,
+        link: LinkHandle,
+        sim: Option<Arc<RealtimeSim>>,
+    ) -> HttpState {
         let (shutdown, _) = watch::channel(false);
         HttpState {
             inner: Arc::new(Inner {
@@ -77,8 +89,14 @@ impl HttpState {
                 request_timeout: Duration::from_millis(cfg.request_timeout_ms),
                 shutdown,
                 json_cache: std::sync::Mutex::new(None),
+                sim,
             }),
         }
+    }
+
+    /// The built-in simulator, when serving on it.
+    pub fn sim(&self) -> Option<&RealtimeSim> {
+        self.inner.sim.as_deref()
     }
 
     pub fn link(&self) -> &LinkHandle {
@@ -143,6 +161,7 @@ pub fn router(state: HttpState) -> Router {
         .route("/api/v1/pause", post(routes::pause))
         .route("/api/v1/resume", post(routes::resume))
         .route("/api/v1/calibrate", post(routes::calibrate))
+        .route("/api/v1/sim/fault", post(routes::sim_fault))
         .route("/api/v1/telemetry", get(routes::telemetry))
         .route(
             "/api/v1/params",
@@ -244,8 +263,19 @@ pub async fn serve(
     link: LinkHandle,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> Result<(), HttpError> {
+    serve_with_sim(cfg, listener, link, None, shutdown).await
+}
+
+/// [`serve`], with the built-in simulator for fault injection (`serve --sim`).
+pub async fn serve_with_sim(
+    cfg: Config,
+    listener: TcpListener,
+    link: LinkHandle,
+    sim: Option<Arc<RealtimeSim>>,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> Result<(), HttpError> {
     let addr = listener.local_addr()?;
-    let state = HttpState::new(&cfg.http, link);
+    let state = HttpState::with_sim(&cfg.http, link, sim);
     if exposed_without_token(&addr, state.token()) {
         tracing::warn!(
             %addr,

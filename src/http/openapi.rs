@@ -46,6 +46,7 @@ impl Modify for BearerAuth {
         routes::pause,
         routes::resume,
         routes::calibrate,
+        routes::sim_fault,
         routes::telemetry,
         routes::get_params,
         routes::patch_params,
@@ -61,6 +62,7 @@ impl Modify for BearerAuth {
         (name = "commands", description = "Operator commands, checked by the supervisor"),
         (name = "params", description = "Tunable parameters (shared with MAVLink)"),
         (name = "ops", description = "Liveness and Prometheus metrics"),
+        (name = "simulator", description = "Fault injection into the built-in simulator (serve --sim only)"),
     )
 )]
 pub struct ApiDoc;
