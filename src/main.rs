@@ -353,6 +353,15 @@ impl BenchChoice {
             seeds: seeds.unwrap_or(hexd::bench::paper::WALK_SEEDS),
         })
     }
+
+    /// The chosen terrains, or the paper's when none were given.
+    fn terrains_or(&self, paper: &[&str]) -> Vec<String> {
+        if self.terrains.is_empty() {
+            paper.iter().map(|t| t.to_string()).collect()
+        } else {
+            self.terrains.clone()
+        }
+    }
 }
 
 fn bench(
@@ -372,27 +381,16 @@ fn bench(
             both(&r, r.to_markdown())?
         }
         BenchKind::Stand => {
-            let t = if choice.terrains.is_empty() {
-                paper::bench_stand(cfg)?
-            } else {
-                paper::bench_stand_on(cfg, &choice.terrains)?
-            };
+            let t = paper::bench_stand_on(cfg, &choice.terrains_or(&paper::STAND_TERRAINS))?;
             both(&t, t.markdown())?
         }
         BenchKind::Pause => {
-            let t = if choice.terrains.is_empty() {
-                paper::bench_pause(cfg)?
-            } else {
-                paper::bench_pause_on(cfg, &choice.terrains)?
-            };
+            let t = paper::bench_pause_on(cfg, &choice.terrains_or(&paper::PAUSE_TERRAINS))?;
             both(&t, t.markdown())?
         }
         BenchKind::Walk => {
-            let terrain = choice
-                .terrains
-                .first()
-                .map_or(paper::WALK_TERRAIN, String::as_str);
-            let t = paper::bench_walk_on(cfg, terrain, choice.seeds)?;
+            let terrains = choice.terrains_or(&[paper::WALK_TERRAIN]);
+            let t = paper::bench_walk_on(cfg, &terrains[0], choice.seeds)?;
             both(&t, t.markdown())?
         }
         BenchKind::Loop => {

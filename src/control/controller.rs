@@ -494,9 +494,13 @@ impl Controller {
     /// bus-off) and when it carries them again. The axes then time out and the supervisor faults
     /// as for any silent drive; this event says why.
     fn watch_link(&mut self, now_s: f64) {
+        // Every cycle only the flag (no allocation on the loop's path); the details on a change.
+        if self.bus.transport().is_connected() == self.can_link_up {
+            return;
+        }
         let link = self.bus.link_status();
         if link.connected == self.can_link_up {
-            return;
+            return; // flipped back between the two reads
         }
         self.can_link_up = link.connected;
         let name = self.bus.transport().name();
