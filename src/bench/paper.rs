@@ -386,12 +386,7 @@ pub fn stand_row(cfg: &Config, terrain: &str) -> Result<StandRow, BenchError> {
     Ok(row)
 }
 
-/// Table II.
-pub fn bench_stand(cfg: &Config) -> Result<StandTable, BenchError> {
-    bench_stand_on(cfg, &STAND_TERRAINS)
-}
-
-/// Table II's experiment on other terrains (`hexd bench stand --terrain …`).
+/// Table II (`hexd bench stand`) on these terrains; the paper's are [`STAND_TERRAINS`].
 pub fn bench_stand_on<T: AsRef<str>>(
     cfg: &Config,
     terrains: &[T],
@@ -469,12 +464,7 @@ pub fn pause_row(cfg: &Config, terrain: &str) -> Result<StandRow, BenchError> {
     Ok(row)
 }
 
-/// Table III.
-pub fn bench_pause(cfg: &Config) -> Result<StandTable, BenchError> {
-    bench_pause_on(cfg, &PAUSE_TERRAINS)
-}
-
-/// Table III's experiment on other terrains (`hexd bench pause --terrain …`).
+/// Table III (`hexd bench pause`) on these terrains; the paper's are [`PAUSE_TERRAINS`].
 pub fn bench_pause_on<T: AsRef<str>>(
     cfg: &Config,
     terrains: &[T],
@@ -604,11 +594,6 @@ fn walk_mean(method: &str, trials: &[&WalkTrial]) -> WalkMean {
     }
 }
 
-/// Table IV with `seeds` seeds (1..=seeds) per method.
-pub fn bench_walk_seeds(cfg: &Config, seeds: u64) -> Result<WalkTable, BenchError> {
-    bench_walk_on(cfg, WALK_TERRAIN, seeds)
-}
-
 /// Table IV's experiment on another terrain and number of seeds (`hexd bench walk --terrain …
 /// --seeds …`): the same 1.3 m walk, normal vs. reactive, seeds 1..=`seeds`.
 pub fn bench_walk_on(cfg: &Config, terrain: &str, seeds: u64) -> Result<WalkTable, BenchError> {
@@ -647,11 +632,6 @@ pub fn bench_walk_on(cfg: &Config, terrain: &str, seeds: u64) -> Result<WalkTabl
         improvement_pct,
         meets_targets,
     })
-}
-
-/// Table IV (10 seeds).
-pub fn bench_walk(cfg: &Config) -> Result<WalkTable, BenchError> {
-    bench_walk_seeds(cfg, WALK_SEEDS)
 }
 
 fn opt(x: Option<f64>) -> String {
@@ -878,7 +858,7 @@ mod tests {
                     .ok()
                     .and_then(|s| s.parse().ok())
                     .unwrap_or(2);
-                let t = bench_walk_seeds(&cfg, seeds).unwrap_or_else(|e| panic!("{e}"));
+                let t = bench_walk_on(&cfg, WALK_TERRAIN, seeds).unwrap_or_else(|e| panic!("{e}"));
                 for tr in &t.trials {
                     println!("{tr:?}");
                 }
