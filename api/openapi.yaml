@@ -614,7 +614,7 @@ components:
           format: double
     BehaviorKind:
       type: string
-      description: The five behaviors. `custom_mode` numbers are the MAVLink contract (DESIGN.md §4).
+      description: The five behaviors (sit is the start state; stand is the open-loop baseline).
       enum:
       - sit
       - stand
@@ -985,7 +985,7 @@ components:
       minProperties: 1
     ParamValue:
       type: object
-      description: One tunable parameter's current value (see `crate::params`).
+      description: One tunable parameter's current value (this module's table, at its live value).
       required:
       - name
       - value
@@ -1071,6 +1071,7 @@ components:
       required:
       - converged
       - reengagements
+      - backoffs
       properties:
         converged:
           type: boolean
@@ -1084,6 +1085,13 @@ components:
           type: integer
           format: int32
           description: Number of automatic re-engagements after a disturbance.
+          minimum: 0
+        backoffs:
+          type: integer
+          format: int32
+          description: |-
+            Times the guard backed off (cost rose above its value at engagement, or a growing
+            oscillation) and halved the gains; the events say why.
           minimum: 0
     Severity:
       type: string

@@ -14,13 +14,14 @@ use tokio::sync::{mpsc, watch};
 use crate::config::{CanInterface, Config, ConfigError};
 use crate::control::api::{CommandSender, LinkHandle, Snapshot};
 use crate::control::clock::RealClock;
-use crate::control::controller::{ControlError, Controller, attitude_from_plant_rpy};
+use crate::control::controller::{ControlError, Controller};
 use crate::control::runner::Runner;
 use crate::drive::DriveError;
 use crate::drive::budget::{self, BusBudget};
+use crate::drive::loopback::LoopbackBus;
 use crate::drive::motor_bus::MotorBus;
 use crate::drive::transport;
-use crate::sim::bus::SimBus;
+use crate::rig::attitude_from_plant_rpy;
 use crate::sim::realtime::RealtimeSim;
 use crate::sim::robot::{SimError, SimRobot};
 
@@ -68,7 +69,7 @@ impl App {
         let iface = CanInterface::parse(&cfg.can.interface).map_err(AppError::Interface)?;
 
         let (sim_bus, realtime) = if iface == CanInterface::Sim {
-            let bus = SimBus::new();
+            let bus = LoopbackBus::new();
             let robot = SimRobot::new(&cfg, &bus)?;
             (Some(bus), Some(Arc::new(RealtimeSim::spawn(robot))))
         } else {
@@ -80,9 +81,10 @@ impl App {
         let mut controller = Controller::new(&cfg, motors)?;
         if let Some(rt) = &realtime {
             // Ground truth attitude: only the simulator knows it (no IMU on the robot).
-            let rt = Arc::clone(rt);
+            // Read lock-free: the control thread never waits for a plant step.
+            let truth = rt.truth();
             controller.set_attitude_source(Some(Box::new(move || {
-                Some(rt.with_robot(|r| attitude_from_plant_rpy(r.plant().state().body_rpy_rad)))
+                Some(attitude_from_plant_rpy(truth.body_rpy_rad()))
             })));
         }
 
@@ -200,11 +202,10 @@ mod tests {
         wait_for(&app, "standby", Duration::from_secs(5), |s| {
             s.state == SystemState::Standby
         });
-        let router = crate::http::router(crate::http::HttpState::with_sim(
-            &cfg.http,
-            app.link(),
+        let router = crate::http::router_with_sim(
+            crate::http::HttpState::new(&cfg.http, app.link()),
             app.sim_handle(),
-        ));
+        );
         let rt = tokio::runtime::Builder::new_current_thread()
             .enable_time()
             .build()
@@ -299,7 +300,7 @@ mod tests {
         let s = app.snapshot();
         assert!(s.armed && s.attitude.is_some());
         assert!(s.loop_stats.cycles > 100, "{:?}", s.loop_stats);
-        let sim_time = app.sim().unwrap().with_robot(|r| r.time_s());
+        let sim_time = app.sim().unwrap().truth().time_s();
         assert!(sim_time > 0.5);
         let snapshots = app.link().snapshots;
         assert!(app.shutdown());

@@ -363,7 +363,11 @@ impl Default for StandConfig {
 pub struct ReactiveStandConfig {
     /// κ_m: mean-torque gain, (rad/s)/(N·m).
     pub k_mean: f64,
-    /// κ_d: difference-torque gain, (rad/s)/(N·m).
+    /// κ_d: difference-torque gain, (rad/s)/(N·m). The defaults of κ_m and κ_d sit at no more
+    /// than half of the linearised stability limit with two cycles of delay and below the
+    /// worst corner of the randomised-plant box (`hexd bench analysis`,
+    /// `crate::model::stability`): the difference mode pushes against the stiff bending of a
+    /// pinned leg and limits κ_d; the mean mode is limited by the servo's error torque.
     pub k_diff: f64,
     /// κ_σ: per-leg rate limit, rad/s.
     pub rate_max_rad_s: f64,
@@ -377,19 +381,29 @@ pub struct ReactiveStandConfig {
     pub reengage_torque_nm: f64,
     /// Dead band on the commanded rate: below this the legs hold still, rad/s (prevents dither).
     pub deadband_rad_s: f64,
+    /// Guard: time constant of the low-pass filter on the static cost Σ τ_k², s (slower than the
+    /// torque filter, so one noisy cycle cannot trip it).
+    pub guard_filter_tau_s: f64,
+    /// Guard: back off when the filtered cost exceeds its value at engagement by this fraction …
+    pub guard_rise_fraction: f64,
+    /// … (plus the noise floor n·`converge_torque_nm`²) for this long, s.
+    pub guard_hold_s: f64,
 }
 
 impl Default for ReactiveStandConfig {
     fn default() -> Self {
         Self {
             k_mean: 0.5,
-            k_diff: 0.5,
+            k_diff: 0.25,
             rate_max_rad_s: 0.35,
             filter_tau_s: 0.05,
             converge_torque_nm: 0.15,
             converge_hold_s: 0.5,
             reengage_torque_nm: 0.4,
             deadband_rad_s: 0.0,
+            guard_filter_tau_s: 0.2,
+            guard_rise_fraction: 0.1,
+            guard_hold_s: 0.25,
         }
     }
 }
@@ -858,6 +872,27 @@ impl Config {
             );
         }
         v.non_negative("reactive_stand.deadband_rad_s", rs.deadband_rad_s);
+        v.range(
+            "reactive_stand.guard_filter_tau_s",
+            rs.guard_filter_tau_s,
+            0.001,
+            10.0,
+            "a cost filter of 1 ms – 10 s",
+        );
+        v.range(
+            "reactive_stand.guard_rise_fraction",
+            rs.guard_rise_fraction,
+            0.0,
+            10.0,
+            "a fraction of the cost at engagement, 0 – 10",
+        );
+        v.range(
+            "reactive_stand.guard_hold_s",
+            rs.guard_hold_s,
+            0.0,
+            10.0,
+            "a hold of 0 – 10 s",
+        );
 
         let w = &self.walk;
         v.positive("walk.period_s", w.period_s);

@@ -14,5 +14,6 @@ pub mod http;
 pub mod mavlink;
 pub mod model;
 pub mod params;
+pub mod rig;
 pub mod sim;
 pub mod telemetry;

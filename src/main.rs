@@ -378,7 +378,9 @@ fn bench(
     let (markdown, value) = match which {
         BenchKind::Analysis => {
             let r = hexd::model::grasp::analysis_report(cfg, 121)?;
-            both(&r, r.to_markdown())?
+            let st = hexd::model::stability::stability_report(cfg);
+            let md = format!("{}\n{}", r.to_markdown(), st.to_markdown());
+            both(&serde_json::json!({ "grasp": r, "stability": st }), md)?
         }
         BenchKind::Stand => {
             let t = paper::bench_stand_on(cfg, &choice.terrains_or(&paper::STAND_TERRAINS))?;

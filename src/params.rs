@@ -5,7 +5,18 @@
 //! snapshot and change them with `Command::SetParams`, which goes through [`apply`].
 
 use crate::config::Config;
-use crate::control::api::ParamValue;
+
+/// One tunable parameter's current value (this module's table, at its live value).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize, utoipa::ToSchema)]
+pub struct ParamValue {
+    /// MAVLink-compatible name, ≤ 16 characters, e.g. `RS_K_MEAN`.
+    pub name: String,
+    pub value: f64,
+    pub min: f64,
+    pub max: f64,
+    pub unit: String,
+    pub description: String,
+}
 
 /// One parameter: name, unit, range, description and how to read/write it in the config.
 pub struct ParamSpec {

@@ -5,8 +5,8 @@
 use hexd::behavior::BehaviorKind::{self, *};
 use hexd::config::Config;
 use hexd::control::api::{Command, CommandSource, RefusalKind, Severity, SystemState};
-use hexd::control::lockstep::LockstepRig;
 use hexd::drive::codec::AxisState;
+use hexd::rig::LockstepRig;
 
 fn standing(cfg: &Config) -> LockstepRig {
     let mut rig = LockstepRig::standby(cfg).expect("standby");

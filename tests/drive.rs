@@ -1,6 +1,6 @@
 //! The drive layer against the simulated drives.
 //!
-//! Lockstep (no threads, simulated time): `MotorBus` and `SimRobot` share one `SimBus`; each
+//! Lockstep (no threads, simulated time): `MotorBus` and `SimRobot` share one `LoopbackBus`; each
 //! control cycle steps the robot, polls the bus and sends targets. Ground truth comes from
 //! `robot.axis(i)`.
 //!
@@ -11,11 +11,11 @@
 
 use hexd::config::{CanInterface, Config, LEG_COUNT};
 use hexd::drive::codec::{self, AxisState, Message, axis_error};
+use hexd::drive::loopback::LoopbackBus;
 use hexd::drive::motor_bus::MotorBus;
 use hexd::drive::socketcand::{SocketcandConfig, SocketcandTransport};
 use hexd::drive::transport::{self, CanTransport};
 use hexd::drive::{CanFrame, DriveError};
-use hexd::sim::bus::SimBus;
 use hexd::sim::robot::SimRobot;
 use hexd::sim::socketcand_server;
 use std::f64::consts::TAU;
@@ -36,7 +36,7 @@ struct Lockstep {
 impl Lockstep {
     fn new() -> Lockstep {
         let cfg = Config::default();
-        let bus = SimBus::new();
+        let bus = LoopbackBus::new();
         let robot = SimRobot::new(&cfg, &bus).expect("robot");
         let t = transport::open(&CanInterface::Sim, &cfg.can, Some(&bus)).expect("sim transport");
         let mb = MotorBus::new(&cfg, t).expect("motor bus");

@@ -9,7 +9,6 @@
 //!   turns. At quasi-static equilibrium it balances the load torque the ground puts on the leg.
 
 use crate::config::{Config, LEG_COUNT};
-pub use crate::control::api::BehaviorKind;
 
 pub mod filter;
 pub mod reactive_stand;
@@ -22,6 +21,54 @@ pub use reactive_stand::{PauseStand, ReactiveStand};
 pub use sit::Sit;
 pub use stand::Stand;
 pub use walk::{Walk, WalkResume};
+
+/// The five behaviors. Their wire names (`name`, the serde form) are the HTTP contract; the
+/// MAVLink custom-mode numbers live with the MAVLink mapping, and the OpenAPI schema at the
+/// HTTP edge, so this pure layer knows neither link.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BehaviorKind {
+    Sit,
+    Stand,
+    ReactiveStand,
+    Walk,
+    ReactiveWalk,
+}
+
+impl BehaviorKind {
+    pub const ALL: [BehaviorKind; 5] = [
+        BehaviorKind::Sit,
+        BehaviorKind::Stand,
+        BehaviorKind::ReactiveStand,
+        BehaviorKind::Walk,
+        BehaviorKind::ReactiveWalk,
+    ];
+
+    /// The wire name (`reactive_stand`, …).
+    pub fn name(self) -> &'static str {
+        match self {
+            BehaviorKind::Sit => "sit",
+            BehaviorKind::Stand => "stand",
+            BehaviorKind::ReactiveStand => "reactive_stand",
+            BehaviorKind::Walk => "walk",
+            BehaviorKind::ReactiveWalk => "reactive_walk",
+        }
+    }
+
+    pub fn from_name(name: &str) -> Option<BehaviorKind> {
+        BehaviorKind::ALL.into_iter().find(|b| b.name() == name)
+    }
+
+    /// Walking behaviors (the ones pause applies to).
+    pub fn is_walk(self) -> bool {
+        matches!(self, BehaviorKind::Walk | BehaviorKind::ReactiveWalk)
+    }
+
+    /// Standing behaviors (the ones a walk may start from).
+    pub fn is_stand(self) -> bool {
+        matches!(self, BehaviorKind::Stand | BehaviorKind::ReactiveStand)
+    }
+}
 
 /// What a behavior sees each cycle (already converted to leg units).
 #[derive(Debug, Clone, PartialEq)]
@@ -61,6 +108,8 @@ pub struct BehaviorStatus {
     pub converged: bool,
     pub converge_time_s: Option<f64>,
     pub reengagements: u32,
+    /// The reactive stand's guard backed off (count and the last reason), if it ever did.
+    pub backoff: Option<reactive_stand::Backoff>,
 }
 
 /// A behavior. Implementations are pure: no I/O, no clocks; time comes in `obs` and `dt_s`.

@@ -50,6 +50,20 @@
 //!   torque at convergence, for a leg that converged stalled) — a slip, a push, a payload — and a
 //!   count of re-engagements.
 //!
+//! # The guard: never end above where it began
+//! A gain that is stable on one plant can be unstable on another (more inertia, a slower drive,
+//! a longer feedback delay): the legs then keep moving, the torques reverse, and the stand can
+//! end above the open-loop stand it replaced. So the stand watches its own static cost
+//! c = Σ τ̄_k² (∝ Σ Iq²R, the copper loss) through a slower filter, keeps the pose with the
+//! lowest cost it has seen in this engagement, and **backs off** when
+//! * the filtered cost stays above its value at engagement by more than `guard_rise_fraction`
+//!   (plus a noise floor n·`converge_torque_nm`²) for `guard_hold_s`, or
+//! * a leg's filtered torque oscillates with growing amplitude (three successive half-wave
+//!   peaks each ≥ 1.25× the one before, the last above `reengage_torque_nm`).
+//! Backing off returns the targets to the best pose at the rate limit, halves the gains for the
+//! rest of the engagement, and reports it in [`BehaviorStatus::backoff`]; the supervisor raises
+//! `reactive stand backed off: <reason>` on both links. A re-engagement starts at full gains.
+//!
 //! # Tuning (simulator, `hexd bench stand`)
 //! See the `ReactiveStandConfig` defaults in `crate::config` for the values and how they were
 //! picked.
@@ -60,6 +74,91 @@ use crate::config::{Config, LEG_COUNT, ReactiveStandConfig};
 
 /// A leg whose commanded rate is below this counts as "not moving" for convergence, rad/s.
 const STALL_RATE_RAD_S: f64 = 0.005;
+/// Growth between successive half-wave torque peaks that counts as a growing oscillation.
+const OSC_GROWTH: f64 = 1.25;
+/// Smallest gain scale after repeated back-offs (1/64 of the configured gains).
+const MIN_GAIN_SCALE: f64 = 1.0 / 64.0;
+/// Back at the best pose when every target is within this of it, rad.
+const RETURNED_RAD: f64 = 1e-4;
+
+/// Why the guard backed off, and what it did (see the module doc).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Backoff {
+    /// Back-offs so far in this behavior's life.
+    pub count: u32,
+    /// The last one's reason, in words (the event text after `reactive stand backed off: `).
+    pub reason: std::sync::Arc<str>,
+}
+
+/// Growing-oscillation detector of one leg's torque: the peaks of |τ| between sign changes.
+#[derive(Debug, Clone, Copy, Default)]
+struct PeakTracker {
+    sign: f64,
+    peak: f64,
+    /// The last three completed half-wave peaks, oldest first.
+    peaks: [f64; 3],
+    completed: usize,
+}
+
+impl PeakTracker {
+    /// Feed one sample; true when the last three completed half-waves grow by `OSC_GROWTH` each
+    /// and the newest exceeds `floor`.
+    fn update(&mut self, tau: f64, floor: f64) -> bool {
+        let sign = if tau > 0.0 {
+            1.0
+        } else if tau < 0.0 {
+            -1.0
+        } else {
+            self.sign
+        };
+        if sign != self.sign && self.sign != 0.0 {
+            self.peaks = [self.peaks[1], self.peaks[2], self.peak];
+            self.completed += 1;
+            self.peak = 0.0;
+        }
+        self.sign = sign;
+        self.peak = self.peak.max(tau.abs());
+        let [a, b, c] = self.peaks;
+        self.completed >= 3 && a > 0.0 && b >= OSC_GROWTH * a && c >= OSC_GROWTH * b && c > floor
+    }
+}
+
+/// The guard's state for one engagement.
+#[derive(Debug, Clone)]
+struct Guard {
+    cost: f64,
+    cost_at_engage: f64,
+    best_cost: f64,
+    best_rad: [f64; LEG_COUNT],
+    above_s: f64,
+    gain_scale: f64,
+    /// Targets are being brought back to `best_rad`; the law waits.
+    returning: bool,
+    peaks: [PeakTracker; LEG_COUNT],
+}
+
+impl Guard {
+    fn new(cost: f64, pose: [f64; LEG_COUNT]) -> Guard {
+        Guard {
+            cost,
+            cost_at_engage: cost,
+            best_cost: cost,
+            best_rad: pose,
+            above_s: 0.0,
+            gain_scale: 1.0,
+            returning: false,
+            peaks: [PeakTracker::default(); LEG_COUNT],
+        }
+    }
+}
+
+/// Σ τ_k² over the online legs (the static cost up to the factor R/(Kt·N)²).
+fn static_cost(tau: &[f64; LEG_COUNT], online: &[bool; LEG_COUNT]) -> f64 {
+    (0..LEG_COUNT)
+        .filter(|k| online[*k])
+        .map(|k| tau[k] * tau[k])
+        .sum()
+}
 
 /// The reactive stand behavior.
 #[derive(Debug, Clone)]
@@ -79,6 +178,8 @@ pub struct ReactiveStand {
     converge_time_s: Option<f64>,
     reengagements: u32,
     torque_at_converge_nm: [f64; LEG_COUNT],
+    guard: Guard,
+    backoff: Option<Backoff>,
 }
 
 impl ReactiveStand {
@@ -88,6 +189,7 @@ impl ReactiveStand {
         let mut filter = LowPass6::new(cfg.reactive_stand.filter_tau_s);
         // Seed the filter with the first torque reading: no start-up transient from zero.
         filter.update(&start.torque_nm, 0.0);
+        let guard = Guard::new(static_cost(&filter.value(), &start.online), start.angle_rad);
         ReactiveStand {
             cfg: cfg.reactive_stand.clone(),
             joint_limit_rad: cfg.robot.joint_limit_rad,
@@ -102,6 +204,101 @@ impl ReactiveStand {
             converge_time_s: None,
             reengagements: 0,
             torque_at_converge_nm: [0.0; LEG_COUNT],
+            guard,
+            backoff: None,
+        }
+    }
+
+    /// Gains in use (the configured ones times the guard's scale).
+    pub fn gain_scale(&self) -> f64 {
+        self.guard.gain_scale
+    }
+
+    /// Run the guard on this cycle's filtered torques; true while the targets are being brought
+    /// back to the best pose (the law is suspended meanwhile).
+    fn guard_step(
+        &mut self,
+        tau: &[f64; LEG_COUNT],
+        online: &[bool; LEG_COUNT],
+        dt_s: f64,
+    ) -> bool {
+        let g = &mut self.guard;
+        let c = static_cost(tau, online);
+        let a = if self.cfg.guard_filter_tau_s > 0.0 {
+            (dt_s / (self.cfg.guard_filter_tau_s + dt_s)).clamp(0.0, 1.0)
+        } else {
+            1.0
+        };
+        g.cost += a * (c - g.cost);
+        if g.returning {
+            let back = (0..LEG_COUNT)
+                .all(|k| !online[k] || (self.target_rad[k] - g.best_rad[k]).abs() <= RETURNED_RAD);
+            if back {
+                g.returning = false;
+                g.above_s = 0.0;
+                g.peaks = [PeakTracker::default(); LEG_COUNT];
+            }
+            return g.returning;
+        }
+        if g.cost < g.best_cost {
+            g.best_cost = g.cost;
+            g.best_rad = self.target_rad;
+        }
+        let n = online.iter().filter(|o| **o).count() as f64;
+        let floor = n * self.cfg.converge_torque_nm * self.cfg.converge_torque_nm;
+        let limit = g.cost_at_engage * (1.0 + self.cfg.guard_rise_fraction) + floor;
+        g.above_s = if g.cost > limit {
+            g.above_s + dt_s
+        } else {
+            0.0
+        };
+        let mut reason = None;
+        if g.above_s >= self.cfg.guard_hold_s && g.above_s > 0.0 {
+            reason = Some(format!(
+                "static cost rose to {:.2}× its value at engagement",
+                g.cost / g.cost_at_engage.max(f64::MIN_POSITIVE)
+            ));
+        }
+        for k in 0..LEG_COUNT {
+            if online[k]
+                && g.peaks[k].update(tau[k], self.cfg.reengage_torque_nm)
+                && reason.is_none()
+            {
+                reason = Some(format!(
+                    "leg {k} torque oscillates with growing amplitude ({:.2} N·m peak)",
+                    g.peaks[k].peaks[2]
+                ));
+            }
+        }
+        let Some(why) = reason else { return false };
+        g.gain_scale = (g.gain_scale * 0.5).max(MIN_GAIN_SCALE);
+        g.returning = true;
+        let count = self.backoff.as_ref().map_or(0, |b| b.count) + 1;
+        self.backoff = Some(Backoff {
+            count,
+            reason: format!(
+                "{why}; back to the best pose, gains halved to {:.3}× for this engagement",
+                g.gain_scale
+            )
+            .into(),
+        });
+        true
+    }
+
+    /// Move the targets toward the guard's best pose at the rate limit.
+    fn return_to_best(&mut self, online: &[bool; LEG_COUNT], dt_s: f64) {
+        let step = self.cfg.rate_max_rad_s * dt_s;
+        for k in 0..LEG_COUNT {
+            let before = self.target_rad[k];
+            if online[k] {
+                let d = (self.guard.best_rad[k] - before).clamp(-step, step);
+                self.target_rad[k] = before + d;
+            }
+            self.rate_rad_s[k] = if dt_s > 0.0 {
+                (self.target_rad[k] - before) / dt_s
+            } else {
+                0.0
+            };
         }
     }
 
@@ -216,11 +413,18 @@ impl Behavior for ReactiveStand {
                 self.reengagements += 1;
                 self.engaged_at_s = self.elapsed_s;
                 self.quiet_s = 0.0;
+                self.guard = Guard::new(static_cost(&tau, &online), self.target_rad);
             }
         }
 
-        if !self.converged {
-            let omega = Self::law(&self.cfg, &tau, &online);
+        if !self.converged && self.guard_step(&tau, &online, dt_s) {
+            self.return_to_best(&online, dt_s);
+            self.quiet_s = 0.0;
+        } else if !self.converged {
+            let mut gains = self.cfg.clone();
+            gains.k_mean *= self.guard.gain_scale;
+            gains.k_diff *= self.guard.gain_scale;
+            let omega = Self::law(&gains, &tau, &online);
             self.integrate(&omega, &online, dt_s);
             let low_torque = (0..LEG_COUNT)
                 .filter(|k| online[*k])
@@ -253,6 +457,7 @@ impl Behavior for ReactiveStand {
             converged: self.converged,
             converge_time_s: self.converge_time_s,
             reengagements: self.reengagements,
+            backoff: self.backoff.clone(),
         }
     }
 
@@ -375,6 +580,97 @@ mod tests {
         c.reactive_stand.rate_max_rad_s = 0.35;
         c.reactive_stand.deadband_rad_s = 0.0;
         c
+    }
+
+    /// Run the stand on a torque signal of time (the plant replaced by a script) for `secs`.
+    fn run_script(
+        c: &Config,
+        secs: f64,
+        mut tau: impl FnMut(f64) -> [f64; LEG_COUNT],
+    ) -> (ReactiveStand, Vec<[f64; LEG_COUNT]>) {
+        run_script_until(c, secs, &mut tau, |_| false)
+    }
+
+    fn run_script_until(
+        c: &Config,
+        secs: f64,
+        tau: &mut impl FnMut(f64) -> [f64; LEG_COUNT],
+        stop: impl Fn(&ReactiveStand) -> bool,
+    ) -> (ReactiveStand, Vec<[f64; LEG_COUNT]>) {
+        let dt = 0.005;
+        let mut obs = obs_at([0.2; LEG_COUNT]);
+        obs.torque_nm = tau(0.0);
+        let mut rs = ReactiveStand::new(c, &obs);
+        let mut targets = Vec::new();
+        let mut t = 0.0;
+        while t < secs {
+            t += dt;
+            obs.time_s = t;
+            obs.torque_nm = tau(t);
+            targets.push(rs.step(&obs, dt).angle_rad);
+            if stop(&rs) {
+                break;
+            }
+        }
+        (rs, targets)
+    }
+
+    #[test]
+    fn guard_backs_off_when_the_cost_rises_above_its_start() {
+        let c = cfg();
+        // The legs move (the law at work) but the torques only grow: a plant the gains destabilise.
+        let (rs, targets) = run_script(&c, 2.0, |t| [0.3 + 0.4 * t.min(1.0); LEG_COUNT]);
+        let b = rs.status().backoff.expect("backed off");
+        assert!(b.reason.starts_with("static cost rose"), "{}", b.reason);
+        assert!(rs.gain_scale() < 1.0);
+        // Back near the best pose, the start (the cost never fell below its value there); the
+        // halved gains move it a little again before the next back-off.
+        let last = targets.last().unwrap();
+        assert!(last.iter().all(|x| (x - 0.2).abs() < 0.01), "{last:?}");
+        // On its way it had left that pose.
+        assert!(targets.iter().any(|p| (p[0] - 0.2).abs() > 0.05));
+    }
+
+    #[test]
+    fn guard_backs_off_on_a_growing_oscillation() {
+        let c = cfg();
+        // A large load at engagement (so the cost rule stays silent), then leg 0 alone swings
+        // with an amplitude growing 1.5× per half-wave (period 0.4 s).
+        let first = |rs: &ReactiveStand| rs.status().backoff.is_some();
+        let (rs, _) = run_script_until(
+            &c,
+            3.0,
+            &mut |t| {
+                if t < 0.01 {
+                    return [1.0; LEG_COUNT];
+                }
+                let mut tau = [0.0; LEG_COUNT];
+                tau[0] = 0.3 * 1.5f64.powf(t / 0.2) * (std::f64::consts::TAU * t / 0.4).sin();
+                tau
+            },
+            first,
+        );
+        let b = rs.status().backoff.expect("backed off");
+        assert!(
+            b.reason.starts_with("leg 0 torque oscillates"),
+            "{}",
+            b.reason
+        );
+    }
+
+    #[test]
+    fn guard_stays_quiet_while_the_cost_falls() {
+        let c = cfg();
+        // A decaying, sign-changing response: what a stable stand does.
+        let (rs, _) = run_script(&c, 5.0, |t| {
+            let mut tau = [0.0; LEG_COUNT];
+            for (k, x) in tau.iter_mut().enumerate() {
+                *x = (0.5 + 0.1 * k as f64) * (-t / 0.5).exp() * (std::f64::consts::TAU * t).cos();
+            }
+            tau
+        });
+        assert_eq!(rs.status().backoff, None);
+        assert_eq!(rs.gain_scale(), 1.0);
     }
 
     #[test]

@@ -14,10 +14,10 @@ use serde::Serialize;
 use crate::behavior::BehaviorKind;
 use crate::config::Config;
 use crate::control::api::{Command, SystemState};
-use crate::control::controller::{ControlError, percentile};
-use crate::control::lockstep::LockstepRig;
+use crate::control::controller::percentile;
 use crate::drive::CanFrame;
 use crate::drive::budget;
+use crate::rig::{LockstepRig, RigError};
 
 /// Seconds measured per phase (after its settling time).
 pub const PHASE_S: f64 = 5.0;
@@ -62,9 +62,9 @@ pub struct LoopBench {
     pub p99_target_met: bool,
 }
 
-fn must(rig: &mut LockstepRig, what: &str, cmd: Command) -> Result<(), ControlError> {
+fn must(rig: &mut LockstepRig, what: &str, cmd: Command) -> Result<(), RigError> {
     rig.command(cmd)
-        .map_err(|r| ControlError::Config(format!("bench loop: {what} refused: {}", r.reason)))
+        .map_err(|r| RigError::Config(format!("bench loop: {what} refused: {}", r.reason)))
 }
 
 fn measure(rig: &mut LockstepRig, phase: &str, seconds: f64) -> LoopPhase {
@@ -91,7 +91,7 @@ fn measure(rig: &mut LockstepRig, phase: &str, seconds: f64) -> LoopPhase {
 }
 
 /// Run the benchmark on `cfg` (terrain as configured).
-pub fn run(cfg: &Config) -> Result<LoopBench, ControlError> {
+pub fn run(cfg: &Config) -> Result<LoopBench, RigError> {
     let mut rig = LockstepRig::standby(cfg)?;
     must(&mut rig, "arm", Command::Arm(true))?;
     must(&mut rig, "stand", Command::SetBehavior(BehaviorKind::Stand))?;
@@ -125,7 +125,7 @@ pub fn run(cfg: &Config) -> Result<LoopBench, ControlError> {
 
     let s = rig.snapshot();
     if s.state != SystemState::Active {
-        return Err(ControlError::Config(format!(
+        return Err(RigError::Config(format!(
             "bench loop: robot left active during the run: {:?}",
             s.faults
         )));

@@ -11,7 +11,7 @@ pub mod paper;
 use crate::config::Config;
 use crate::control::api::{Command, CommandOutcome, Snapshot, SystemState};
 use crate::control::controller::{ControlError, Controller};
-use crate::control::lockstep::LockstepRig;
+use crate::rig::{LockstepRig, RigError};
 use crate::sim::plant::PlantState;
 use crate::sim::robot::SimRobot;
 
@@ -20,6 +20,8 @@ use crate::sim::robot::SimRobot;
 pub enum BenchError {
     #[error("control layer: {0}")]
     Control(#[from] ControlError),
+    #[error(transparent)]
+    Rig(#[from] RigError),
     #[error("{what} was refused: {reason}")]
     Refused { what: String, reason: String },
 }

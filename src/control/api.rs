@@ -3,73 +3,12 @@
 //! Commands go in on a bounded channel and each gets exactly one answer; the latest state comes
 //! out as a [`Snapshot`] on a `watch` channel. Nothing else is shared (DESIGN.md §2).
 
+pub use crate::behavior::BehaviorKind;
+pub use crate::params::ParamValue;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 use std::time::Duration;
 use tokio::sync::{mpsc, oneshot, watch};
-
-/// The five behaviors. `custom_mode` numbers are the MAVLink contract (DESIGN.md §4).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, utoipa::ToSchema)]
-#[serde(rename_all = "snake_case")]
-pub enum BehaviorKind {
-    Sit,
-    Stand,
-    ReactiveStand,
-    Walk,
-    ReactiveWalk,
-}
-
-impl BehaviorKind {
-    pub const ALL: [BehaviorKind; 5] = [
-        BehaviorKind::Sit,
-        BehaviorKind::Stand,
-        BehaviorKind::ReactiveStand,
-        BehaviorKind::Walk,
-        BehaviorKind::ReactiveWalk,
-    ];
-
-    /// MAVLink HEARTBEAT `custom_mode`.
-    pub fn custom_mode(self) -> u32 {
-        match self {
-            BehaviorKind::Sit => 0,
-            BehaviorKind::Stand => 1,
-            BehaviorKind::ReactiveStand => 2,
-            BehaviorKind::Walk => 3,
-            BehaviorKind::ReactiveWalk => 4,
-        }
-    }
-
-    pub fn from_custom_mode(mode: u32) -> Option<BehaviorKind> {
-        BehaviorKind::ALL
-            .into_iter()
-            .find(|b| b.custom_mode() == mode)
-    }
-
-    /// The wire name (`reactive_stand`, …).
-    pub fn name(self) -> &'static str {
-        match self {
-            BehaviorKind::Sit => "sit",
-            BehaviorKind::Stand => "stand",
-            BehaviorKind::ReactiveStand => "reactive_stand",
-            BehaviorKind::Walk => "walk",
-            BehaviorKind::ReactiveWalk => "reactive_walk",
-        }
-    }
-
-    pub fn from_name(name: &str) -> Option<BehaviorKind> {
-        BehaviorKind::ALL.into_iter().find(|b| b.name() == name)
-    }
-
-    /// Walking behaviors (the ones pause applies to).
-    pub fn is_walk(self) -> bool {
-        matches!(self, BehaviorKind::Walk | BehaviorKind::ReactiveWalk)
-    }
-
-    /// Standing behaviors (the ones a walk may start from).
-    pub fn is_stand(self) -> bool {
-        matches!(self, BehaviorKind::Stand | BehaviorKind::ReactiveStand)
-    }
-}
 
 /// Supervisor top-level state.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -342,6 +281,9 @@ pub struct ReactiveStatus {
     pub converge_time_s: Option<f64>,
     /// Number of automatic re-engagements after a disturbance.
     pub reengagements: u32,
+    /// Times the guard backed off (cost rose above its value at engagement, or a growing
+    /// oscillation) and halved the gains; the events say why.
+    pub backoffs: u32,
 }
 
 /// A supervisor event (transition, fault, failsafe, convergence…). Ids increase by one.
@@ -361,18 +303,6 @@ pub enum Severity {
     Warning,
     Critical,
     Emergency,
-}
-
-/// One tunable parameter's current value (see `crate::params`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
-pub struct ParamValue {
-    /// MAVLink-compatible name, ≤ 16 characters, e.g. `RS_K_MEAN`.
-    pub name: String,
-    pub value: f64,
-    pub min: f64,
-    pub max: f64,
-    pub unit: String,
-    pub description: String,
 }
 
 /// Everything the links report, published once per control cycle.

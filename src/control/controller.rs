@@ -39,8 +39,6 @@ use crate::telemetry::{LegInput, Telemetry};
 pub enum ControlError {
     #[error("drive layer: {0}")]
     Drive(#[from] DriveError),
-    #[error("simulator: {0}")]
-    Sim(#[from] crate::sim::robot::SimError),
     #[error("configuration: {0}")]
     Config(String),
     #[error("cannot start the control thread: {0}")]
@@ -823,6 +821,7 @@ impl Controller {
                 converged: status.converged,
                 converge_time_s: status.converge_time_s,
                 reengagements: status.reengagements,
+                backoffs: status.backoff.as_ref().map_or(0, |b| b.count),
             },
             power: PowerSnapshot {
                 copper_loss_w: p.copper_loss_w,
@@ -857,17 +856,6 @@ impl Controller {
     }
 }
 
-/// Convert the plant's roll/pitch/yaw (z up, pitch > 0 nose down, yaw counter-clockwise) to the
-/// aviation attitude of the snapshot (pitch > 0 nose up, roll > 0 right side down, yaw
-/// clockwise).
-pub fn attitude_from_plant_rpy(rpy_rad: [f64; 3]) -> Attitude {
-    Attitude {
-        roll_rad: rpy_rad[0],
-        pitch_rad: -rpy_rad[1],
-        yaw_rad: -rpy_rad[2],
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -897,13 +885,5 @@ mod tests {
         t.record(1000.0);
         t.refresh();
         assert_eq!(t.p99_us, 1000.0);
-    }
-
-    #[test]
-    fn attitude_signs() {
-        let a = attitude_from_plant_rpy([0.1, 0.2, 0.3]);
-        assert_eq!(a.roll_rad, 0.1);
-        assert_eq!(a.pitch_rad, -0.2);
-        assert_eq!(a.yaw_rad, -0.3);
     }
 }

@@ -3,7 +3,6 @@
 pub mod api;
 pub mod clock;
 pub mod controller;
-pub mod lockstep;
 pub mod runner;
 pub mod safety;
 pub mod supervisor;

@@ -204,9 +204,9 @@ mod tests {
     use crate::config::{CanInterface, Config};
     use crate::control::api::{Command, CommandSource, RefusalKind, SystemState};
     use crate::control::clock::SteppedClock;
+    use crate::drive::loopback::LoopbackBus;
     use crate::drive::motor_bus::MotorBus;
     use crate::drive::transport;
-    use crate::sim::bus::SimBus;
     use tokio::sync::oneshot;
 
     fn wait(timeout: Duration, mut pred: impl FnMut() -> bool) -> bool {
@@ -224,7 +224,7 @@ mod tests {
     #[test]
     fn deadlines_do_not_drift_late_cycles_count_and_stop_is_clean() {
         let cfg = Config::default();
-        let bus = SimBus::new();
+        let bus = LoopbackBus::new();
         let t = transport::open(&CanInterface::Sim, &cfg.can, Some(&bus)).unwrap();
         let ctl = Controller::new(&cfg, MotorBus::new(&cfg, t).unwrap()).unwrap();
         let (tx, rx) = mpsc::channel(8);

@@ -391,6 +391,15 @@ impl Supervisor {
                     .unwrap_or_default();
                 self.event(Severity::Info, format!("reactive stand converged{t}"));
             }
+            let backoffs = |s: &BehaviorStatus| s.backoff.as_ref().map_or(0, |b| b.count);
+            if let Some(b) = &status.backoff
+                && backoffs(status) > backoffs(&self.reactive)
+            {
+                self.event(
+                    Severity::Warning,
+                    format!("reactive stand backed off: {}", b.reason),
+                );
+            }
             if status.reengagements > self.reactive.reengagements {
                 self.event(
                     Severity::Info,
@@ -1633,6 +1642,7 @@ mod tests {
                 converged: true,
                 converge_time_s: Some(1.25),
                 reengagements: 0,
+                backoff: None,
             },
         );
         assert_eq!(
@@ -1645,8 +1655,25 @@ mod tests {
                 converged: false,
                 converge_time_s: None,
                 reengagements: 1,
+                backoff: None,
             },
         );
         assert!(s.last_event().unwrap().text.contains("re-engaged"));
+        let backed = |count: u32| BehaviorStatus {
+            reengagements: 1,
+            backoff: Some(crate::behavior::reactive_stand::Backoff {
+                count,
+                reason: "static cost rose".into(),
+            }),
+            ..BehaviorStatus::default()
+        };
+        s.note_behavior_status(5.0, &backed(1));
+        let e = s.last_event().unwrap();
+        assert_eq!(e.text, "reactive stand backed off: static cost rose");
+        assert_eq!(e.severity, Severity::Warning);
+        let n = e.id;
+        // Reported once per back-off, not every cycle.
+        s.note_behavior_status(5.1, &backed(1));
+        assert_eq!(s.last_event().unwrap().id, n);
     }
 }

@@ -611,11 +611,11 @@ impl MotorBus {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::drive::loopback::{LoopbackBus, LoopbackPort};
     use crate::drive::transport::SimTransport;
-    use crate::sim::bus::{SimBus, SimPort};
 
-    fn rig() -> (MotorBus, SimPort) {
-        let bus = SimBus::new();
+    fn rig() -> (MotorBus, LoopbackPort) {
+        let bus = LoopbackBus::new();
         let drives = bus.attach();
         let mb = MotorBus::new(
             &Config::default(),
@@ -625,7 +625,7 @@ mod tests {
         (mb, drives)
     }
 
-    fn drain(p: &SimPort) -> Vec<(u8, Message)> {
+    fn drain(p: &LoopbackPort) -> Vec<(u8, Message)> {
         let mut v = Vec::new();
         p.drain_into(&mut v);
         v.iter().map(|f| codec::decode(f).unwrap()).collect()
@@ -841,7 +841,7 @@ mod tests {
 
     #[test]
     fn config_errors_are_errors() {
-        let bus = SimBus::new();
+        let bus = LoopbackBus::new();
         let mut cfg = Config::default();
         cfg.legs[1].node_id = 0;
         assert!(matches!(

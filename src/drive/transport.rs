@@ -9,7 +9,7 @@ use super::error::DriveError;
 use super::frame::CanFrame;
 use super::socketcand::{SocketcandConfig, SocketcandTransport};
 use crate::config::{CanConfig, CanInterface};
-use crate::sim::bus::{SimBus, SimPort};
+use crate::drive::loopback::{LoopbackBus, LoopbackPort};
 use std::time::Duration;
 
 /// Health of a transport's link, for status and the outage tests.
@@ -61,7 +61,7 @@ pub const SOCKETCAND_OPEN_TIMEOUT: Duration = Duration::from_secs(3);
 pub fn open(
     iface: &CanInterface,
     cfg: &CanConfig,
-    sim_bus: Option<&SimBus>,
+    sim_bus: Option<&LoopbackBus>,
 ) -> Result<Box<dyn CanTransport>, DriveError> {
     match iface {
         CanInterface::Sim => {
@@ -87,11 +87,11 @@ pub fn open(
 
 /// The simulator's in-process bus.
 pub struct SimTransport {
-    port: SimPort,
+    port: LoopbackPort,
 }
 
 impl SimTransport {
-    pub fn new(port: SimPort) -> SimTransport {
+    pub fn new(port: LoopbackPort) -> SimTransport {
         SimTransport { port }
     }
 }
@@ -355,7 +355,7 @@ mod tests {
 
     #[test]
     fn sim_transport_moves_frames_between_ports() {
-        let bus = SimBus::new();
+        let bus = LoopbackBus::new();
         let mut a = open(&CanInterface::Sim, &CanConfig::default(), Some(&bus)).unwrap();
         let other = bus.attach();
         let f = CanFrame::from_raw(0x21, &[1, 2]).unwrap();

@@ -11,6 +11,7 @@ pub mod error;
 pub mod metrics;
 pub mod openapi;
 pub mod routes;
+pub mod sim;
 pub mod sse;
 
 use std::any::Any;
@@ -54,8 +55,6 @@ struct Inner {
     /// clients poll /status or stream /telemetry: serialization is most of a request's cost,
     /// and the CPU it takes competes with the control loop on a small machine.
     json_cache: std::sync::Mutex<Option<(Arc<Snapshot>, Bytes)>>,
-    /// The built-in simulator when serving with `--sim` (fault injection), else `None`.
-    sim: Option<Arc<RealtimeSim>>,
 }
 
 impl std::fmt::Debug for HttpState {
@@ -70,15 +69,6 @@ impl std::fmt::Debug for HttpState {
 
 impl HttpState {
     pub fn new(cfg: &HttpConfig, link: LinkHandle) -> HttpState {
-        HttpState::with_sim(cfg, link, None)
-    }
-
-    /// The same, with the built-in simulator for `POST /api/v1/sim/fault`.
-    pub fn with_sim(
-        cfg: &HttpConfig,
-        link: LinkHandle,
-        sim: Option<Arc<RealtimeSim>>,
-    ) -> HttpState {
         let (shutdown, _) = watch::channel(false);
         HttpState {
             inner: Arc::new(Inner {
@@ -89,14 +79,8 @@ impl HttpState {
                 request_timeout: Duration::from_millis(cfg.request_timeout_ms),
                 shutdown,
                 json_cache: std::sync::Mutex::new(None),
-                sim,
             }),
         }
-    }
-
-    /// The built-in simulator, when serving on it.
-    pub fn sim(&self) -> Option<&RealtimeSim> {
-        self.inner.sim.as_deref()
     }
 
     pub fn link(&self) -> &LinkHandle {
@@ -150,8 +134,14 @@ impl HttpState {
     }
 }
 
-/// Build the router with all routes and layers (auth, limits, timeout, metrics, JSON errors).
+/// Build the router with all routes and layers (auth, limits, timeout, metrics, JSON errors),
+/// without the simulator (its route answers 409).
 pub fn router(state: HttpState) -> Router {
+    router_with_sim(state, None)
+}
+
+/// [`router`], with the simulator's routes reaching `sim` (`serve --sim`).
+pub fn router_with_sim(state: HttpState, sim: Option<Arc<RealtimeSim>>) -> Router {
     let max_body = state.inner.max_body_bytes;
     Router::new()
         .route("/api/v1/status", get(routes::status))
@@ -161,7 +151,6 @@ pub fn router(state: HttpState) -> Router {
         .route("/api/v1/pause", post(routes::pause))
         .route("/api/v1/resume", post(routes::resume))
         .route("/api/v1/calibrate", post(routes::calibrate))
-        .route("/api/v1/sim/fault", post(routes::sim_fault))
         .route("/api/v1/telemetry", get(routes::telemetry))
         .route(
             "/api/v1/params",
@@ -170,6 +159,7 @@ pub fn router(state: HttpState) -> Router {
         .route("/api/v1/events", get(routes::events))
         .route("/healthz", get(routes::healthz))
         .route("/metrics", get(routes::metrics))
+        .merge(sim::router(sim))
         .fallback(routes::not_found)
         // Innermost first: body limit, auth, timeout, counting, then the JSON safety net and
         // panic catcher outermost so they see every response.
@@ -275,7 +265,7 @@ pub async fn serve_with_sim(
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> Result<(), HttpError> {
     let addr = listener.local_addr()?;
-    let state = HttpState::with_sim(&cfg.http, link, sim);
+    let state = HttpState::new(&cfg.http, link);
     if exposed_without_token(&addr, state.token()) {
         tracing::warn!(
             %addr,
@@ -283,7 +273,7 @@ pub async fn serve_with_sim(
         );
     }
     tracing::info!(%addr, auth = state.token().is_some(), "HTTP API listening");
-    let app = router(state.clone());
+    let app = router_with_sim(state.clone(), sim);
     let signal_state = state.clone();
     axum::serve(listener, app)
         .with_graceful_shutdown(async move {

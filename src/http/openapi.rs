@@ -6,7 +6,8 @@ use utoipa::OpenApi;
 use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
 
 use super::error::ErrorBody;
-use super::routes;
+use super::{routes, sim};
+use crate::behavior::BehaviorKind;
 
 /// Adds the bearer security scheme (`http.token`).
 struct BearerAuth;
@@ -46,7 +47,7 @@ impl Modify for BearerAuth {
         routes::pause,
         routes::resume,
         routes::calibrate,
-        routes::sim_fault,
+        sim::sim_fault,
         routes::telemetry,
         routes::get_params,
         routes::patch_params,
@@ -76,3 +77,19 @@ pub fn openapi_yaml() -> String {
         .or_else(|_| doc.to_pretty_json())
         .unwrap_or_default()
 }
+
+/// The OpenAPI schema of [`BehaviorKind`], written here at the HTTP edge so the pure behavior
+/// layer carries no schema derive: a string enum of the wire names.
+impl utoipa::PartialSchema for BehaviorKind {
+    fn schema() -> utoipa::openapi::RefOr<utoipa::openapi::schema::Schema> {
+        utoipa::openapi::ObjectBuilder::new()
+            .schema_type(utoipa::openapi::schema::Type::String)
+            .description(Some(
+                "The five behaviors (sit is the start state; stand is the open-loop baseline).",
+            ))
+            .enum_values(Some(BehaviorKind::ALL.map(BehaviorKind::name)))
+            .into()
+    }
+}
+
+impl utoipa::ToSchema for BehaviorKind {}

@@ -725,7 +725,7 @@ impl Endpoint {
         // A mode, arming or status change is announced at once rather than at the next 1 Hz
         // beat, so a ground station sees e.g. the failsafe's pause-and-stand without delay.
         let beat = (
-            snap.behavior.custom_mode(),
+            mapping::custom_mode(snap.behavior),
             snap.armed,
             mapping::system_status(&snap) as u8,
         );

@@ -16,6 +16,25 @@ use ::mavlink::dialects::ardupilotmega::{
 };
 use ::mavlink::{Dialect, MavlinkVersion, MessageData, error::ParserError};
 
+/// The MAVLink HEARTBEAT `custom_mode` of a behavior (the contract of `api/mavlink.md`:
+/// 0 sit, 1 stand, 2 reactive_stand, 3 walk, 4 reactive_walk).
+pub fn custom_mode(b: BehaviorKind) -> u32 {
+    match b {
+        BehaviorKind::Sit => 0,
+        BehaviorKind::Stand => 1,
+        BehaviorKind::ReactiveStand => 2,
+        BehaviorKind::Walk => 3,
+        BehaviorKind::ReactiveWalk => 4,
+    }
+}
+
+/// The behavior of a `custom_mode` number, if it names one.
+pub fn behavior_of_custom_mode(mode: u32) -> Option<BehaviorKind> {
+    BehaviorKind::ALL
+        .into_iter()
+        .find(|b| custom_mode(*b) == mode)
+}
+
 /// Command ids the endpoint implements (everything else is UNSUPPORTED).
 pub const CMD_DO_SET_MODE: u16 = MavCmd::MAV_CMD_DO_SET_MODE as u16;
 pub const CMD_DO_PAUSE_CONTINUE: u16 = MavCmd::MAV_CMD_DO_PAUSE_CONTINUE as u16;
@@ -136,7 +155,7 @@ fn as_exact_u32(v: f32) -> Option<u32> {
 pub fn decode_command(f: &CommandFrame) -> Action {
     let p = &f.params;
     match f.command {
-        CMD_DO_SET_MODE => match as_exact_u32(p[1]).and_then(BehaviorKind::from_custom_mode) {
+        CMD_DO_SET_MODE => match as_exact_u32(p[1]).and_then(behavior_of_custom_mode) {
             Some(b) => Action::Supervisor {
                 command: Command::SetBehavior(b),
                 what: "mode change",
@@ -190,7 +209,7 @@ pub fn decode_command(f: &CommandFrame) -> Action {
 
 /// The SET_MODE message means the same as DO_SET_MODE with its custom mode.
 pub fn set_mode_action(custom_mode: u32) -> Action {
-    match BehaviorKind::from_custom_mode(custom_mode) {
+    match behavior_of_custom_mode(custom_mode) {
         Some(b) => Action::Supervisor {
             command: Command::SetBehavior(b),
             what: "mode change",
@@ -295,7 +314,7 @@ pub fn heartbeat(s: &Snapshot, mavtype: MavType) -> MavMessage {
         base_mode |= MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
     }
     MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-        custom_mode: s.behavior.custom_mode(),
+        custom_mode: custom_mode(s.behavior),
         mavtype,
         autopilot: MavAutopilot::MAV_AUTOPILOT_GENERIC,
         base_mode,
@@ -577,7 +596,7 @@ pub fn mode_name(b: BehaviorKind) -> String {
 pub fn available_mode(mode_index: u8) -> Option<MavMessage> {
     let b = *BehaviorKind::ALL.get((mode_index as usize).checked_sub(1)?)?;
     Some(MavMessage::AVAILABLE_MODES(AVAILABLE_MODES_DATA {
-        custom_mode: b.custom_mode(),
+        custom_mode: custom_mode(b),
         properties: MavModeProperty::empty(),
         number_modes: BehaviorKind::ALL.len() as u8,
         mode_index,
@@ -589,8 +608,8 @@ pub fn available_mode(mode_index: u8) -> Option<MavMessage> {
 /// CURRENT_MODE: the behavior now.
 pub fn current_mode(s: &Snapshot) -> MavMessage {
     MavMessage::CURRENT_MODE(CURRENT_MODE_DATA {
-        custom_mode: s.behavior.custom_mode(),
-        intended_custom_mode: s.behavior.custom_mode(),
+        custom_mode: custom_mode(s.behavior),
+        intended_custom_mode: custom_mode(s.behavior),
         standard_mode: MavStandardMode::MAV_STANDARD_MODE_NON_STANDARD,
     })
 }
@@ -736,7 +755,7 @@ mod tests {
         let mut p = [0.0; 7];
         p[0] = 1.0;
         for b in BehaviorKind::ALL {
-            p[1] = b.custom_mode() as f32;
+            p[1] = custom_mode(b) as f32;
             assert_eq!(
                 decode_command(&long(MavCmd::MAV_CMD_DO_SET_MODE, p)),
                 Action::Supervisor {

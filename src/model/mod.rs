@@ -5,6 +5,7 @@ use std::f64::consts::TAU;
 
 pub mod grasp;
 pub mod kinematics;
+pub mod stability;
 
 pub use crate::config::LEG_COUNT;
 

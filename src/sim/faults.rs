@@ -36,6 +36,31 @@ pub enum PendingFault {
     Friction { mu: f64 },
 }
 
+/// A fault an operator asks a running simulator for (`POST /api/v1/sim/fault`), sent over the
+/// real-time simulator's command channel and applied by the simulation thread between two plant
+/// steps. Values are checked by whoever builds the request; [`FaultInjector::apply`] still
+/// ignores out-of-range legs and non-finite numbers.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum FaultRequest {
+    /// Take a leg's axis off the bus, or put it back.
+    Offline { leg: usize, offline: bool },
+    /// Raise axis error bits on a leg's axis.
+    AxisError { leg: usize, bits: u32 },
+    /// Heat a leg's winding, K.
+    Heat { leg: usize, delta_k: f64 },
+    /// Push the body with a world-frame force for a duration.
+    Push {
+        force_world_n: Vector3<f64>,
+        duration_s: f64,
+    },
+    /// Lose this fraction of the drives' frames.
+    DropFrames { fraction: f64 },
+    /// Change the toe/ground friction.
+    Friction { mu: f64 },
+    /// Every drive back on the bus, no frames dropped.
+    Clear,
+}
+
 /// Records faults for a [`super::robot::SimRobot`]; get it with `SimRobot::faults()`.
 #[derive(Debug, Clone)]
 pub struct FaultInjector {
@@ -129,6 +154,25 @@ impl FaultInjector {
         self.pending.push(PendingFault::Friction { mu });
     }
 
+    /// Record an operator's fault request.
+    pub fn apply(&mut self, req: FaultRequest) {
+        match req {
+            FaultRequest::Offline { leg, offline } => self.set_offline(leg, offline),
+            FaultRequest::AxisError { leg, bits } => self.raise_axis_error(leg, bits),
+            FaultRequest::Heat { leg, delta_k } => self.heat_motor(leg, delta_k),
+            FaultRequest::Push {
+                force_world_n,
+                duration_s,
+            } => self.push_body(force_world_n, duration_s),
+            FaultRequest::DropFrames { fraction } => self.set_drop_fraction(fraction),
+            FaultRequest::Friction { mu } => self.set_friction(mu),
+            FaultRequest::Clear => {
+                self.offline = [false; LEG_COUNT];
+                self.set_drop_fraction(0.0);
+            }
+        }
+    }
+
     /// Take the pending one-shot faults (the robot applies them).
     pub(crate) fn take_pending(&mut self) -> Vec<PendingFault> {
         std::mem::take(&mut self.pending)
@@ -175,5 +219,31 @@ mod tests {
         assert!(f.take_pending().is_empty());
         f.set_offline(9, true); // out of range: ignored, no panic
         assert!(!f.is_offline(9));
+    }
+
+    #[test]
+    fn requests_record_and_clear() {
+        let mut f = FaultInjector::new(1);
+        f.apply(FaultRequest::Offline {
+            leg: 3,
+            offline: true,
+        });
+        f.apply(FaultRequest::DropFrames { fraction: 0.5 });
+        f.apply(FaultRequest::Heat {
+            leg: 1,
+            delta_k: 5.0,
+        });
+        assert!(f.is_offline(3));
+        assert_eq!(f.drop_fraction(), 0.5);
+        assert_eq!(
+            f.take_pending(),
+            vec![PendingFault::Heat {
+                leg: 1,
+                delta_k: 5.0
+            }]
+        );
+        f.apply(FaultRequest::Clear);
+        assert!(!f.is_offline(3));
+        assert_eq!(f.drop_fraction(), 0.0);
     }
 }

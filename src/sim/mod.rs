@@ -2,7 +2,6 @@
 //! axes on an in-process CAN bus, and the socketcand server of `hexd sim-drive`.
 
 pub mod axis;
-pub mod bus;
 pub mod faults;
 pub mod motor;
 pub mod plant;

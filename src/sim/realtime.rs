@@ -7,10 +7,11 @@
 //! wall time for that moment instead of racing through a burst of steps.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::{Arc, Mutex, MutexGuard};
+use std::sync::{Arc, mpsc};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
+use super::faults::FaultRequest;
 use super::robot::SimRobot;
 
 /// Default simulated step per wake-up.
@@ -18,51 +19,128 @@ pub const DEFAULT_STEP: Duration = Duration::from_millis(1);
 /// Largest lag behind the wall clock that is caught up by running steps back to back.
 pub const MAX_LAG: Duration = Duration::from_millis(100);
 
-/// A [`SimRobot`] running in real time. Dropping it stops and joins the thread.
+/// A question for the simulation thread: runs between two steps with the robot borrowed.
+type Query = Box<dyn FnOnce(&SimRobot) + Send>;
+
+/// What the other threads send the simulation thread.
+enum Request {
+    Fault(FaultRequest),
+    Query(Query),
+}
+
+/// The simulator's ground truth that other threads read without waiting for the simulation:
+/// written by the simulation thread after every step, read lock-free (each value is one atomic
+/// word; a reader may see roll from one step and pitch from the next, which at 1 kHz is harmless
+/// for an attitude report).
+#[derive(Debug, Default)]
+pub struct SimTruth {
+    time_s: AtomicU64,
+    rpy_rad: [AtomicU64; 3],
+}
+
+impl SimTruth {
+    fn publish(&self, robot: &SimRobot) {
+        self.time_s
+            .store(robot.time_s().to_bits(), Ordering::Relaxed);
+        for (cell, v) in self.rpy_rad.iter().zip(robot.body_rpy_rad()) {
+            cell.store(v.to_bits(), Ordering::Relaxed);
+        }
+    }
+
+    /// Simulated time of the last step, s.
+    pub fn time_s(&self) -> f64 {
+        f64::from_bits(self.time_s.load(Ordering::Relaxed))
+    }
+
+    /// Body roll, pitch, yaw of the last step, rad (the plant's convention).
+    pub fn body_rpy_rad(&self) -> [f64; 3] {
+        std::array::from_fn(|i| f64::from_bits(self.rpy_rad[i].load(Ordering::Relaxed)))
+    }
+}
+
+/// The simulation thread has stopped: the request was not delivered.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error("the simulator is not running")]
+pub struct SimStopped;
+
+/// A [`SimRobot`] running in real time on a thread that owns it. Other threads reach it only
+/// through a command channel (faults, queries) and read its truth from [`SimTruth`]; nothing
+/// locks the robot, so no caller ever waits for a plant step. Dropping it stops and joins the
+/// thread.
 pub struct RealtimeSim {
-    robot: Arc<Mutex<SimRobot>>,
+    requests: mpsc::Sender<Request>,
+    truth: Arc<SimTruth>,
     stop: Arc<AtomicBool>,
     lag_events: Arc<AtomicU64>,
     thread: Option<JoinHandle<()>>,
 }
 
-fn lock(m: &Mutex<SimRobot>) -> MutexGuard<'_, SimRobot> {
-    // A panic inside `with_robot` must not take the simulator down with it.
-    m.lock().unwrap_or_else(|p| p.into_inner())
-}
-
 impl RealtimeSim {
     /// Start running `robot` in real time with [`DEFAULT_STEP`] (or its plant step if longer).
     pub fn spawn(robot: SimRobot) -> RealtimeSim {
-        let step = Duration::from_secs_f64(robot.plant_dt_s()).max(DEFAULT_STEP);
+        let step = Duration::try_from_secs_f64(robot.plant_dt_s())
+            .unwrap_or(DEFAULT_STEP)
+            .max(DEFAULT_STEP);
         RealtimeSim::spawn_with_step(robot, step)
     }
 
     /// Start with a given simulated step per wake-up.
     pub fn spawn_with_step(robot: SimRobot, step: Duration) -> RealtimeSim {
-        let robot = Arc::new(Mutex::new(robot));
+        let (requests, rx) = mpsc::channel();
+        let truth = Arc::new(SimTruth::default());
+        truth.publish(&robot);
         let stop = Arc::new(AtomicBool::new(false));
         let lag_events = Arc::new(AtomicU64::new(0));
         let thread = {
-            let robot = Arc::clone(&robot);
+            let truth = Arc::clone(&truth);
             let stop = Arc::clone(&stop);
             let lag_events = Arc::clone(&lag_events);
-            std::thread::Builder::new()
+            let spawned = std::thread::Builder::new()
                 .name("sim-realtime".into())
-                .spawn(move || run(&robot, &stop, &lag_events, step))
-                .ok()
+                .spawn(move || run(robot, &rx, &truth, &stop, &lag_events, step));
+            match spawned {
+                Ok(t) => Some(t),
+                Err(e) => {
+                    tracing::error!("cannot start the simulation thread: {e}");
+                    None
+                }
+            }
         };
         RealtimeSim {
-            robot,
+            requests,
+            truth,
             stop,
             lag_events,
             thread,
         }
     }
 
-    /// Run `f` with the robot locked (the simulation waits meanwhile: keep it short).
-    pub fn with_robot<R>(&self, f: impl FnOnce(&mut SimRobot) -> R) -> R {
-        f(&mut lock(&self.robot))
+    /// Inject a fault; it lands before the next plant step.
+    pub fn inject(&self, fault: FaultRequest) -> Result<(), SimStopped> {
+        self.requests
+            .send(Request::Fault(fault))
+            .map_err(|_| SimStopped)
+    }
+
+    /// Ask the simulation thread a question and wait up to `timeout` for the answer (blocking:
+    /// for tests and tools, never for the control thread or an async handler).
+    pub fn query<R: Send + 'static>(
+        &self,
+        timeout: Duration,
+        f: impl FnOnce(&SimRobot) -> R + Send + 'static,
+    ) -> Result<R, SimStopped> {
+        let (tx, rx) = mpsc::sync_channel(1);
+        self.requests
+            .send(Request::Query(Box::new(move |r| {
+                let _ = tx.send(f(r));
+            })))
+            .map_err(|_| SimStopped)?;
+        rx.recv_timeout(timeout).map_err(|_| SimStopped)
+    }
+
+    /// The lock-free ground truth (attitude, time).
+    pub fn truth(&self) -> Arc<SimTruth> {
+        Arc::clone(&self.truth)
     }
 
     /// Times the thread fell more than [`MAX_LAG`] behind and restarted its deadlines.
@@ -94,7 +172,14 @@ impl Drop for RealtimeSim {
     }
 }
 
-fn run(robot: &Mutex<SimRobot>, stop: &AtomicBool, lag_events: &AtomicU64, step: Duration) {
+fn run(
+    mut robot: SimRobot,
+    requests: &mpsc::Receiver<Request>,
+    truth: &SimTruth,
+    stop: &AtomicBool,
+    lag_events: &AtomicU64,
+    step: Duration,
+) {
     let step_s = step.as_secs_f64();
     let mut next = Instant::now() + step;
     while !stop.load(Ordering::Relaxed) {
@@ -107,7 +192,14 @@ fn run(robot: &Mutex<SimRobot>, stop: &AtomicBool, lag_events: &AtomicU64, step:
             lag_events.fetch_add(1, Ordering::Relaxed);
             next = now;
         }
-        lock(robot).step(step_s);
+        while let Ok(req) = requests.try_recv() {
+            match req {
+                Request::Fault(f) => robot.faults().apply(f),
+                Request::Query(q) => q(&robot),
+            }
+        }
+        robot.step(step_s);
+        truth.publish(&robot);
         next += step;
     }
 }
@@ -117,12 +209,12 @@ mod tests {
     use super::*;
     use crate::config::Config;
     use crate::drive::codec::{self, Message};
-    use crate::sim::bus::SimBus;
+    use crate::drive::loopback::LoopbackBus;
 
     #[test]
     fn runs_in_real_time_serves_the_bus_and_stops() {
         let cfg = Config::default();
-        let bus = SimBus::new();
+        let bus = LoopbackBus::new();
         let host = bus.attach();
         let sim = RealtimeSim::spawn(SimRobot::new(&cfg, &bus).unwrap());
         assert!(sim.is_running());
@@ -144,13 +236,30 @@ mod tests {
             &Message::SetAxisState { requested_state: 8 },
         ));
         let deadline = Instant::now() + Duration::from_secs(10);
-        while sim.with_robot(|r| r.stats().rx_handled) == 0 && Instant::now() < deadline {
+        let handled = || sim.query(Duration::from_secs(5), |r| r.stats().rx_handled);
+        while handled() == Ok(0) && Instant::now() < deadline {
             std::thread::sleep(Duration::from_millis(5));
         }
-        assert_eq!(sim.with_robot(|r| r.stats().rx_handled), 1);
-        let t0 = sim.with_robot(|r| r.time_s());
-        assert!(t0 > 0.0);
+        assert_eq!(handled(), Ok(1));
+        assert!(sim.truth().time_s() > 0.0);
+        sim.inject(FaultRequest::Offline {
+            leg: 2,
+            offline: true,
+        })
+        .unwrap();
+        let offline = sim.query(Duration::from_secs(5), |r| {
+            r.axes()
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| r.is_offline(*i))
+                .count()
+        });
+        assert_eq!(offline, Ok(1));
+        let truth = sim.truth();
         sim.stop();
+        let t_stop = truth.time_s();
+        std::thread::sleep(Duration::from_millis(20));
+        assert_eq!(truth.time_s(), t_stop, "no step after stop");
         // Stopped: the robot is gone with the thread, nothing more on the bus after a drain.
         while host.try_recv().is_some() {}
         std::thread::sleep(Duration::from_millis(20));

@@ -1,4 +1,4 @@
-//! The simulated robot: six simulated ODrive axes on a [`SimBus`] driving the quasi-static
+//! The simulated robot: six simulated ODrive axes on a [`LoopbackBus`] driving the quasi-static
 //! [`Plant`] on its terrain. Lockstep: the caller advances simulated time with [`SimRobot::step`];
 //! [`super::realtime::RealtimeSim`] runs it against the wall clock.
 //!
@@ -18,7 +18,6 @@
 use std::time::Instant;
 
 use super::axis::{Handled, SimAxis};
-use super::bus::{SimBus, SimPort};
 use super::faults::{FaultInjector, PendingFault};
 use super::motor::LoadLinearisation;
 use super::plant::Plant;
@@ -26,6 +25,7 @@ use super::terrain::Terrain;
 use crate::config::{Config, LEG_COUNT, TerrainSpec};
 use crate::drive::CanFrame;
 use crate::drive::codec::{self, Message};
+use crate::drive::loopback::{LoopbackBus, LoopbackPort};
 use crate::model::leg_rad_to_motor_turns;
 
 /// Errors building a simulated robot.
@@ -85,7 +85,7 @@ struct Schedule {
 pub struct SimRobot {
     axes: Vec<SimAxis>,
     plant: Plant,
-    port: SimPort,
+    port: LoopbackPort,
     faults: FaultInjector,
     stats: SimStats,
     schedule: [Schedule; LEG_COUNT],
@@ -113,7 +113,7 @@ fn period_of(rate_hz: f64) -> f64 {
 impl SimRobot {
     /// Build the robot sitting at `sit.angle_rad` on `sim.terrain`, all axes IDLE with firmware
     /// defaults, attached to `bus`.
-    pub fn new(cfg: &Config, bus: &SimBus) -> Result<SimRobot, SimError> {
+    pub fn new(cfg: &Config, bus: &LoopbackBus) -> Result<SimRobot, SimError> {
         if cfg.legs.len() != LEG_COUNT {
             return Err(SimError::LegCount(cfg.legs.len()));
         }
@@ -233,6 +233,17 @@ impl SimRobot {
 
     pub fn faults(&mut self) -> &mut FaultInjector {
         &mut self.faults
+    }
+
+    /// Whether the offline fault holds a leg's axis off the bus.
+    pub fn is_offline(&self, leg: usize) -> bool {
+        self.faults.is_offline(leg)
+    }
+
+    /// Body roll, pitch, yaw of the last plant step, rad (the plant's convention: pitch > 0 is
+    /// nose down).
+    pub fn body_rpy_rad(&self) -> [f64; 3] {
+        self.plant.state().body_rpy_rad
     }
 
     pub fn stats(&self) -> &SimStats {
@@ -425,7 +436,7 @@ impl SimRobot {
 /// and then holding (reading and discarding the feedback), for `sim_seconds` of simulated time.
 /// Returns simulated seconds per wall-clock second, or 0 if the robot cannot be built.
 pub fn bench_sim(cfg: &Config, sim_seconds: f64) -> f64 {
-    let bus = SimBus::new();
+    let bus = LoopbackBus::new();
     let Ok(mut robot) = SimRobot::new(cfg, &bus) else {
         return 0.0;
     };
@@ -496,12 +507,12 @@ mod tests {
 
     /// A minimal host on the bus: sends commands, collects decoded feedback.
     struct Host {
-        port: SimPort,
+        port: LoopbackPort,
         log: Vec<(u8, Message)>,
     }
 
     impl Host {
-        fn new(bus: &SimBus) -> Host {
+        fn new(bus: &LoopbackBus) -> Host {
             Host {
                 port: bus.attach(),
                 log: Vec::new(),
@@ -549,8 +560,8 @@ mod tests {
         }
     }
 
-    fn setup(cfg: &Config) -> (SimBus, SimRobot, Host) {
-        let bus = SimBus::new();
+    fn setup(cfg: &Config) -> (LoopbackBus, SimRobot, Host) {
+        let bus = LoopbackBus::new();
         let robot = SimRobot::new(cfg, &bus).unwrap();
         let host = Host::new(&bus);
         (bus, robot, host)
@@ -558,7 +569,7 @@ mod tests {
 
     #[test]
     fn rejects_bad_configs() {
-        let bus = SimBus::new();
+        let bus = LoopbackBus::new();
         let mut c = Config::default();
         c.legs.pop();
         assert_eq!(SimRobot::new(&c, &bus).err(), Some(SimError::LegCount(5)));
@@ -596,7 +607,7 @@ mod tests {
         assert_eq!(robot.axis(2).state(), AxisState::ClosedLoopControl);
         // Staggered: in the first 10 ms the nodes' first heartbeats are spread out, not all in
         // one plant step.
-        let bus = SimBus::new();
+        let bus = LoopbackBus::new();
         let mut r = SimRobot::new(&cfg, &bus).unwrap();
         let mut h = Host::new(&bus);
         let mut first = Vec::new();

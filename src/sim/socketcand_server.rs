@@ -17,8 +17,8 @@
 use crate::config::Config;
 use crate::drive::CanFrame;
 use crate::drive::error::DriveError;
+use crate::drive::loopback::{LoopbackBus, LoopbackPort};
 use crate::drive::socketcand::{ClientMsg, ElementSplitter, format_frame, parse_client};
-use crate::sim::bus::{SimBus, SimPort};
 use crate::sim::realtime::RealtimeSim;
 use crate::sim::robot::SimRobot;
 use std::future::Future;
@@ -75,7 +75,7 @@ pub async fn serve(
     listener: TcpListener,
     shutdown: impl Future<Output = ()>,
 ) -> Result<(), DriveError> {
-    let bus = SimBus::new();
+    let bus = LoopbackBus::new();
     let robot = SimRobot::new(&cfg, &bus).map_err(|e| DriveError::Sim(e.to_string()))?;
     let sim = RealtimeSim::spawn(robot);
     if !sim.is_running() {
@@ -98,7 +98,7 @@ pub async fn serve(
 
 /// Serve an existing simulated bus (whoever runs the robot on it) until `shutdown`.
 pub async fn serve_bus(
-    bus: &SimBus,
+    bus: &LoopbackBus,
     listener: TcpListener,
     shutdown: impl Future<Output = ()>,
     stats: Arc<ServerStats>,
@@ -163,8 +163,8 @@ pub async fn serve_bus(
 }
 
 /// Move every frame the simulated drives put on the bus into the fan-out, stamped with the
-/// wall clock. A blocking thread: `SimPort` waits on a condvar, not on an async waker.
-fn pump_bus(port: &SimPort, fanout: &broadcast::Sender<BusFrame>, stop: &AtomicBool) {
+/// wall clock. A blocking thread: `LoopbackPort` waits on a condvar, not on an async waker.
+fn pump_bus(port: &LoopbackPort, fanout: &broadcast::Sender<BusFrame>, stop: &AtomicBool) {
     let mut batch = Vec::with_capacity(64);
     while !stop.load(Ordering::SeqCst) {
         let Some(first) = port.recv_timeout(Duration::from_millis(20)) else {
@@ -204,7 +204,7 @@ enum Mode {
 async fn client(
     stream: TcpStream,
     id: u64,
-    port: Arc<SimPort>,
+    port: Arc<LoopbackPort>,
     fanout: broadcast::Sender<BusFrame>,
     mut stop: watch::Receiver<bool>,
     stats: Arc<ServerStats>,

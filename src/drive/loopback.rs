@@ -48,22 +48,22 @@ impl Shared {
 
 /// A handle to one simulated CAN bus; cheap to clone, all clones are the same bus.
 #[derive(Debug, Clone, Default)]
-pub struct SimBus {
+pub struct LoopbackBus {
     shared: Arc<Shared>,
 }
 
-impl SimBus {
-    pub fn new() -> SimBus {
-        SimBus::default()
+impl LoopbackBus {
+    pub fn new() -> LoopbackBus {
+        LoopbackBus::default()
     }
 
     /// Attach a new node with the default receive-queue depth.
-    pub fn attach(&self) -> SimPort {
+    pub fn attach(&self) -> LoopbackPort {
         self.attach_with_capacity(DEFAULT_PORT_CAPACITY)
     }
 
     /// Attach a new node whose receive queue holds `capacity` frames (at least 1).
-    pub fn attach_with_capacity(&self, capacity: usize) -> SimPort {
+    pub fn attach_with_capacity(&self, capacity: usize) -> LoopbackPort {
         let mut g = self.shared.lock();
         let id = g.next_id;
         g.next_id += 1;
@@ -74,7 +74,7 @@ impl SimBus {
             queue: VecDeque::with_capacity(capacity.min(256)),
             overflow_drops: 0,
         });
-        SimPort {
+        LoopbackPort {
             shared: Arc::clone(&self.shared),
             id,
         }
@@ -91,14 +91,14 @@ impl SimBus {
     }
 }
 
-/// One node on a [`SimBus`]. Dropping it detaches it.
+/// One node on a [`LoopbackBus`]. Dropping it detaches it.
 #[derive(Debug)]
-pub struct SimPort {
+pub struct LoopbackPort {
     shared: Arc<Shared>,
     id: u64,
 }
 
-impl SimPort {
+impl LoopbackPort {
     /// Put a frame on the bus: every other attached port receives it.
     pub fn send(&self, f: CanFrame) {
         {
@@ -196,7 +196,7 @@ impl SimPort {
     }
 }
 
-impl Drop for SimPort {
+impl Drop for LoopbackPort {
     fn drop(&mut self) {
         let id = self.id;
         self.shared.lock().ports.retain(|p| p.id != id);
@@ -213,7 +213,7 @@ mod tests {
 
     #[test]
     fn delivers_to_every_other_port_in_order() {
-        let bus = SimBus::new();
+        let bus = LoopbackBus::new();
         let a = bus.attach();
         let b = bus.attach();
         let c = bus.attach();
@@ -233,7 +233,7 @@ mod tests {
 
     #[test]
     fn overflow_drops_oldest_and_counts() {
-        let bus = SimBus::new();
+        let bus = LoopbackBus::new();
         let a = bus.attach();
         let b = bus.attach_with_capacity(3);
         for i in 0..5u8 {
@@ -249,7 +249,7 @@ mod tests {
 
     #[test]
     fn dropped_port_detaches() {
-        let bus = SimBus::new();
+        let bus = LoopbackBus::new();
         let a = bus.attach();
         {
             let _b = bus.attach();
@@ -262,7 +262,7 @@ mod tests {
 
     #[test]
     fn recv_timeout_wakes_on_traffic_and_times_out() {
-        let bus = SimBus::new();
+        let bus = LoopbackBus::new();
         let a = bus.attach();
         let b = bus.attach();
         assert_eq!(b.recv_timeout(Duration::from_millis(10)), None);

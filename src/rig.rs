@@ -12,20 +12,48 @@ use std::sync::Arc;
 
 use tokio::sync::oneshot;
 
-use super::api::{
+use crate::config::{CanInterface, Config};
+use crate::control::api::Attitude;
+use crate::control::api::{
     Command, CommandOutcome, CommandRequest, CommandSource, Refusal, RefusalKind, Snapshot,
     SystemState,
 };
-use super::controller::{ControlError, Controller, attitude_from_plant_rpy};
-use crate::config::{CanInterface, Config};
+use crate::control::controller::{ControlError, Controller};
+use crate::drive::loopback::LoopbackBus;
 use crate::drive::motor_bus::MotorBus;
 use crate::drive::transport;
-use crate::sim::bus::SimBus;
-use crate::sim::robot::SimRobot;
+use crate::sim::robot::{SimError, SimRobot};
+
+/// Errors building a rig: the config, the simulated robot, or the controller on top of it.
+#[derive(Debug, thiserror::Error)]
+pub enum RigError {
+    #[error("configuration: {0}")]
+    Config(String),
+    #[error("simulator: {0}")]
+    Sim(#[from] SimError),
+    #[error(transparent)]
+    Control(#[from] ControlError),
+    #[error("drive layer: {0}")]
+    Drive(#[from] crate::drive::DriveError),
+    #[error("simulated drives did not reach standby: {0}")]
+    NoStandby(String),
+}
+
+/// Convert the plant's roll/pitch/yaw (z up, pitch > 0 nose down, yaw counter-clockwise) to the
+/// aviation attitude of the snapshot (pitch > 0 nose up, roll > 0 right side down, yaw
+/// clockwise). Lives here, with what wires a simulated robot to a controller: the controller
+/// never learns the plant's conventions.
+pub fn attitude_from_plant_rpy(rpy_rad: [f64; 3]) -> Attitude {
+    Attitude {
+        roll_rad: rpy_rad[0],
+        pitch_rad: -rpy_rad[1],
+        yaw_rad: -rpy_rad[2],
+    }
+}
 
 /// The simulated robot and the controller in lockstep.
 pub struct LockstepRig {
-    bus: SimBus,
+    bus: LoopbackBus,
     robot: SimRobot,
     controller: Controller,
     queue: VecDeque<CommandRequest>,
@@ -36,10 +64,10 @@ pub struct LockstepRig {
 
 impl LockstepRig {
     /// Build the rig for `cfg` (the simulator is always used, whatever `can.interface` says).
-    pub fn new(cfg: &Config) -> Result<LockstepRig, ControlError> {
+    pub fn new(cfg: &Config) -> Result<LockstepRig, RigError> {
         cfg.validate()
-            .map_err(|e| ControlError::Config(e.to_string()))?;
-        let bus = SimBus::new();
+            .map_err(|e| RigError::Config(e.to_string()))?;
+        let bus = LoopbackBus::new();
         let robot = SimRobot::new(cfg, &bus)?;
         let t = transport::open(&CanInterface::Sim, &cfg.can, Some(&bus))?;
         let motors = MotorBus::new(cfg, t)?;
@@ -57,13 +85,13 @@ impl LockstepRig {
     }
 
     /// A rig already in standby (all drives answered), or an error if they did not within 5 s.
-    pub fn standby(cfg: &Config) -> Result<LockstepRig, ControlError> {
+    pub fn standby(cfg: &Config) -> Result<LockstepRig, RigError> {
         let mut rig = LockstepRig::new(cfg)?;
         if !rig.run_until(|r| r.snapshot().state != SystemState::Starting, 5.0)
             || rig.snapshot().state != SystemState::Standby
         {
-            return Err(ControlError::Config(format!(
-                "simulated drives did not reach standby: {:?} {:?}",
+            return Err(RigError::NoStandby(format!(
+                "{:?} {:?}",
                 rig.snapshot().state,
                 rig.snapshot().faults
             )));
@@ -164,7 +192,7 @@ impl LockstepRig {
     }
 
     /// The simulated CAN bus (to attach a sniffer, for example).
-    pub fn can_bus(&self) -> &SimBus {
+    pub fn can_bus(&self) -> &LoopbackBus {
         &self.bus
     }
 
@@ -199,6 +227,14 @@ impl LockstepRig {
 mod tests {
     use super::*;
     use crate::behavior::BehaviorKind;
+
+    #[test]
+    fn attitude_signs() {
+        let a = attitude_from_plant_rpy([0.1, 0.2, 0.3]);
+        assert_eq!(a.roll_rad, 0.1);
+        assert_eq!(a.pitch_rad, -0.2);
+        assert_eq!(a.yaw_rad, -0.3);
+    }
 
     #[test]
     fn reaches_standby_arms_and_stands() {

@@ -1,0 +1,408 @@
+//! Linearised stability of the reactive stand (paper eqs. 32–34) on a plant with dynamics: how
+//! large may κ_m and κ_d be before the loop law → position servo → leg → torque → filter → law
+//! goes unstable? Pure; printed by `hexd bench analysis`, and the defaults are chosen at no more
+//! than half of the limit it finds.
+//!
+//! # Model (one modal coordinate θ per mode, leg units)
+//! * **Leg and rotor**: J·θ̈ = τ_m − b·θ̇ + k_load·(θ − θ₀), with J = J_rotor·N² + J_leg (+ the
+//!   body's share m·L²/6 for the mean mode, where the legs carry the body with them).
+//! * **Load slope k_load** (dτ_load/dθ, the ground's torque on the leg):
+//!   - *difference mode* (eq. 33; legs squeezing each other through a body that does not move):
+//!     the toes are pinned, so the leg's bending spring resists: k_load = −κ_b·L² (restoring,
+//!     ≈ −116 N·m/rad on X-RHex). This is the stiff mode, and the one that limits κ_d.
+//!   - *mean mode* (eq. 32; all legs together, the body rides up and down on them): near the
+//!     upright stance the weight share F = m·g/6 on each toe tips the leg further,
+//!     k_load = +F·L (≈ +2.5 N·m/rad, destabilising; the servo holds it).
+//! * **The drive** (ODrive cascade, leg units): ω* = K_p·(θ* − θ), τ_m = K_v·(ω* − θ̇) + I,
+//!   İ = K_i·(ω* − θ̇), integrated at the firmware rate (`sim.plant_rate_hz` ×
+//!   `sim.drive_substeps`).
+//! * **Measurement and law** at the control rate T: the measured motor torque (from Iq) reaches
+//!   the law D cycles late (CAN feedback and command latency: one to two cycles), through the
+//!   first-order filter of `reactive_stand.filter_tau_s`; the law integrates
+//!   θ*[n+1] = θ*[n] + T·g·κ·τ̄[n], with the modal factor g = +1 (mean) or −n/(n−1) (difference:
+//!   τ_k − mean of the other legs, for a zero-mean pattern).
+//!
+//! The closed loop over one control period is a linear map x[n+1] = M·x[n]; it is stable when
+//! every eigenvalue of M lies inside the unit circle. The limit is the largest κ with spectral
+//! radius < 1, found by bisection. The rate limit κ_σ is left out: it bounds an unstable loop's
+//! swing (a limit cycle) but does not stabilise it.
+
+use nalgebra::{DMatrix, DVector};
+
+use crate::config::{Config, LEG_COUNT};
+
+/// Which modal coordinate of the law.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    /// Eq. 32: all legs together.
+    Mean,
+    /// Eq. 33: one leg against the others.
+    Difference,
+}
+
+/// The plant and drive numbers the analysis uses (leg units, SI).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct LoopPlant {
+    /// Reflected rotor inertia plus the leg's own, kg·m².
+    pub inertia_kg_m2: f64,
+    /// Body mass share per leg times L², added to the mean mode's inertia, kg·m².
+    pub body_share_kg_m2: f64,
+    /// Viscous friction at the leg, N·m·s/rad.
+    pub damping_nm_s_per_rad: f64,
+    /// Bending stiffness about the hip, κ_b·L², N·m/rad.
+    pub bending_nm_per_rad: f64,
+    /// Weight share per leg times L (the mean mode's destabilising slope), N·m/rad.
+    pub weight_slope_nm_per_rad: f64,
+    /// Drive position gain, 1/s (turn/s per turn).
+    pub kp_per_s: f64,
+    /// Drive velocity gain at the leg, N·m·s/rad.
+    pub kv_nm_s_per_rad: f64,
+    /// Drive velocity-integrator gain at the leg, N·m/rad.
+    pub ki_nm_per_rad: f64,
+    /// Control period, s.
+    pub period_s: f64,
+    /// Firmware sub-steps per control period.
+    pub substeps: usize,
+    /// Torque filter time constant, s.
+    pub filter_tau_s: f64,
+}
+
+impl LoopPlant {
+    /// The numbers of `cfg`'s robot, motor and drive (motor-side gains reflected through N:
+    /// a velocity gain of K N·m/(turn/s) at the motor is K·N²/(2π) N·m·s/rad at the leg).
+    pub fn from_config(cfg: &Config) -> LoopPlant {
+        let m = &cfg.motor;
+        let r = &cfg.robot;
+        let n = m.gear_ratio;
+        let l = r.leg_length_m;
+        let per_leg_weight_n = r.mass_kg * r.gravity_m_s2 / LEG_COUNT as f64;
+        let firmware_hz = cfg.sim.plant_rate_hz * cfg.sim.drive_substeps as f64;
+        let period_s = 1.0 / cfg.control.rate_hz;
+        LoopPlant {
+            inertia_kg_m2: m.rotor_inertia_kg_m2 * n * n + r.leg_inertia_kg_m2,
+            body_share_kg_m2: r.mass_kg / LEG_COUNT as f64 * l * l,
+            damping_nm_s_per_rad: m.viscous_damping_nm_s_per_rad,
+            bending_nm_per_rad: r.leg_bending_stiffness_n_per_m * l * l,
+            weight_slope_nm_per_rad: per_leg_weight_n * l,
+            kp_per_s: cfg.drive.pos_gain,
+            kv_nm_s_per_rad: cfg.drive.vel_gain * n * n / std::f64::consts::TAU,
+            ki_nm_per_rad: cfg.drive.vel_integrator_gain * n * n / std::f64::consts::TAU,
+            period_s,
+            substeps: ((firmware_hz * period_s).round() as usize).clamp(1, 1000),
+            filter_tau_s: cfg.reactive_stand.filter_tau_s,
+        }
+    }
+
+    /// Spectral radius of the closed loop of `mode` at law gain `gain` with `delay_cycles`.
+    pub fn spectral_radius(&self, mode: Mode, gain: f64, delay_cycles: usize) -> f64 {
+        let m = self.closed_loop(mode, gain, delay_cycles);
+        m.complex_eigenvalues()
+            .iter()
+            .map(|z| z.norm())
+            .fold(0.0, f64::max)
+    }
+
+    /// The largest stable gain of `mode` with `delay_cycles` (bisection on the spectral radius
+    /// to 0.1 %); `f64::INFINITY` if even 10⁴ is stable.
+    pub fn gain_limit(&self, mode: Mode, delay_cycles: usize) -> f64 {
+        let stable = |g: f64| self.spectral_radius(mode, g, delay_cycles) < 1.0;
+        let (mut lo, mut hi) = (0.0, 1e-3);
+        while stable(hi) {
+            lo = hi;
+            hi *= 2.0;
+            if hi > 1e4 {
+                return f64::INFINITY;
+            }
+        }
+        while hi - lo > 1e-3 * hi {
+            let mid = 0.5 * (lo + hi);
+            if stable(mid) {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        lo
+    }
+
+    /// One control period of the loop as a matrix. State: [θ, θ̇, I] of the leg and drive, the
+    /// D delayed torque samples (newest first), the filter output, the target θ*.
+    fn closed_loop(&self, mode: Mode, gain: f64, delay_cycles: usize) -> DMatrix<f64> {
+        let (j, k_load, g) = match mode {
+            Mode::Mean => (
+                self.inertia_kg_m2 + self.body_share_kg_m2,
+                self.weight_slope_nm_per_rad,
+                1.0,
+            ),
+            Mode::Difference => (
+                self.inertia_kg_m2,
+                -self.bending_nm_per_rad,
+                -(LEG_COUNT as f64) / (LEG_COUNT as f64 - 1.0),
+            ),
+        };
+        let d = delay_cycles;
+        let n = 3 + d + 2;
+        let i_filter = 3 + d;
+        let i_target = 4 + d;
+        // Inner dynamics over one firmware sub-step (semi-implicit Euler, as the simulator's
+        // firmware loop), with θ* held: z' = A z + B θ*, z = [θ, θ̇, I].
+        let h = self.period_s / self.substeps as f64;
+        let (kp, kv, ki, b) = (
+            self.kp_per_s,
+            self.kv_nm_s_per_rad,
+            self.ki_nm_per_rad,
+            self.damping_nm_s_per_rad,
+        );
+        // τ_m = kv·(kp·(θ* − θ) − θ̇) + I
+        let tau_row = [-kv * kp, -kv, 1.0, kv * kp]; // coefficients of θ, θ̇, I, θ*
+        let mut step = DMatrix::<f64>::identity(4, 4); // on [θ, θ̇, I, θ*]
+        // I += h·ki·(kp·(θ* − θ) − θ̇)
+        let mut s_i = DMatrix::<f64>::identity(4, 4);
+        s_i[(2, 0)] = -h * ki * kp;
+        s_i[(2, 1)] = -h * ki;
+        s_i[(2, 3)] = h * ki * kp;
+        // θ̇ += h/J·(τ_m − b θ̇ + k_load θ)
+        let mut s_v = DMatrix::<f64>::identity(4, 4);
+        for c in 0..4 {
+            s_v[(1, c)] += h / j * tau_row[c];
+        }
+        s_v[(1, 1)] -= h / j * b;
+        s_v[(1, 0)] += h / j * k_load;
+        // θ += h·θ̇ (the new velocity)
+        let mut s_p = DMatrix::<f64>::identity(4, 4);
+        s_p[(0, 1)] = h;
+        let sub = &s_p * &s_v * &s_i;
+        for _ in 0..self.substeps {
+            step = &sub * &step;
+        }
+        // Assemble the full map on X[n] = [θ, θ̇, I at n; τ(n−1) … τ(n−D); τ̄ of n−1; θ* of
+        // n−1]: at cycle n the controller sees τ(n−D), filters it, integrates the target θ*_n,
+        // and the leg runs one period under θ*_n.
+        let unit = |i: usize| {
+            let mut r = DVector::<f64>::zeros(n);
+            r[i] = 1.0;
+            r
+        };
+        // The motor torque at n, from the state and the target acting then (θ*_{n−1}).
+        let mut tau_now = DVector::<f64>::zeros(n);
+        tau_now[0] = tau_row[0];
+        tau_now[1] = tau_row[1];
+        tau_now[2] = tau_row[2];
+        tau_now[i_target] = tau_row[3];
+        let seen = if d == 0 {
+            tau_now.clone()
+        } else {
+            unit(3 + d - 1)
+        };
+        let alpha = if self.filter_tau_s > 0.0 {
+            1.0 - (-self.period_s / self.filter_tau_s).exp()
+        } else {
+            1.0
+        };
+        let filt = unit(i_filter) * (1.0 - alpha) + seen * alpha;
+        let target = unit(i_target) + &filt * (self.period_s * g * gain);
+        let mut m = DMatrix::<f64>::zeros(n, n);
+        for r in 0..3 {
+            let mut row = DVector::<f64>::zeros(n);
+            for c in 0..3 {
+                row[c] = step[(r, c)];
+            }
+            row += &target * step[(r, 3)];
+            m.set_row(r, &row.transpose());
+        }
+        if d > 0 {
+            m.set_row(3, &tau_now.transpose());
+            for k in 1..d {
+                m[(3 + k, 3 + k - 1)] = 1.0;
+            }
+        }
+        m.set_row(i_filter, &filt.transpose());
+        m.set_row(i_target, &target.transpose());
+        m
+    }
+}
+
+/// The stability limits of both modes at one and two cycles of delay, and the margins of the
+/// configured gains.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct StabilityReport {
+    pub plant: LoopPlant,
+    /// κ_m limit at 1 and 2 cycles of delay, (rad/s)/(N·m).
+    pub k_mean_limit: [f64; 2],
+    /// κ_d limit at 1 and 2 cycles of delay, (rad/s)/(N·m).
+    pub k_diff_limit: [f64; 2],
+    pub k_mean: f64,
+    pub k_diff: f64,
+    /// Configured gain / the 2-cycle limit (≤ 0.5 is the project's rule).
+    pub k_mean_ratio: f64,
+    pub k_diff_ratio: f64,
+    /// The lowest 2-cycle limit over the corners of the randomised-plant box
+    /// ([`plant_corners`]): a gain below it is stable on every such plant.
+    pub k_mean_worst: f64,
+    pub k_diff_worst: f64,
+}
+
+impl StabilityReport {
+    /// The report as a markdown section (`hexd bench analysis`).
+    pub fn to_markdown(&self) -> String {
+        let p = &self.plant;
+        let row = |name: &str, k: f64, lim: [f64; 2], ratio: f64, worst: f64| {
+            format!(
+                "| {name} | {k:.3} | {:.3} | {:.3} | {:.2} | {} | {worst:.3} |\n",
+                lim[0],
+                lim[1],
+                ratio,
+                if ratio <= 0.5 { "yes" } else { "**no**" }
+            )
+        };
+        let mut s = String::new();
+        s.push_str("## Reactive-stand loop stability (linearised, eqs. 32–34)\n\n");
+        s.push_str(&format!(
+            "Leg + reflected rotor inertia {:.4} kg·m² (mean mode + body share {:.4}), bending \
+             stiffness {:.1} N·m/rad, weight slope {:.2} N·m/rad; drive K_p {:.1} 1/s, K_v {:.2} \
+             N·m·s/rad, K_i {:.2} N·m/rad at the leg; control period {:.1} ms, {} firmware \
+             sub-steps; torque filter {:.0} ms.\n\n",
+            p.inertia_kg_m2,
+            p.body_share_kg_m2,
+            p.bending_nm_per_rad,
+            p.weight_slope_nm_per_rad,
+            p.kp_per_s,
+            p.kv_nm_s_per_rad,
+            p.ki_nm_per_rad,
+            p.period_s * 1e3,
+            p.substeps,
+            p.filter_tau_s * 1e3,
+        ));
+        s.push_str(
+            "| gain | configured | limit, 1 cycle delay | limit, 2 cycles | configured / limit (2) | ≤ ½ | worst corner of the robust box (2 cycles) |\n|---|---|---|---|---|---|---|\n",
+        );
+        s.push_str(&row(
+            "κ_m (mean)",
+            self.k_mean,
+            self.k_mean_limit,
+            self.k_mean_ratio,
+            self.k_mean_worst,
+        ));
+        s.push_str(&row(
+            "κ_d (difference)",
+            self.k_diff,
+            self.k_diff_limit,
+            self.k_diff_ratio,
+            self.k_diff_worst,
+        ));
+        s
+    }
+}
+
+/// The corners of the randomised-plant box of `hexd bench robust` that matter to the loop:
+/// leg stiffness, rotor inertia and drive gains each ×0.5 or ×2.
+pub fn plant_corners(base: &LoopPlant) -> Vec<LoopPlant> {
+    let mut out = Vec::with_capacity(8);
+    for &ks in &[0.5, 2.0] {
+        for &ji in &[0.5, 2.0] {
+            for &dg in &[0.5, 2.0] {
+                let mut p = base.clone();
+                p.bending_nm_per_rad *= ks;
+                p.inertia_kg_m2 = base.inertia_kg_m2 * ji;
+                p.kp_per_s *= dg;
+                p.kv_nm_s_per_rad *= dg;
+                p.ki_nm_per_rad *= dg;
+                out.push(p);
+            }
+        }
+    }
+    out
+}
+
+/// Analyse `cfg`'s reactive-stand gains on its plant.
+pub fn stability_report(cfg: &Config) -> StabilityReport {
+    let plant = LoopPlant::from_config(cfg);
+    let corners = plant_corners(&plant);
+    let worst = |mode: Mode| {
+        corners
+            .iter()
+            .map(|p| p.gain_limit(mode, 2))
+            .fold(f64::INFINITY, f64::min)
+    };
+    let k_mean_worst = worst(Mode::Mean);
+    let k_diff_worst = worst(Mode::Difference);
+    let k_mean_limit = [1, 2].map(|d| plant.gain_limit(Mode::Mean, d));
+    let k_diff_limit = [1, 2].map(|d| plant.gain_limit(Mode::Difference, d));
+    let rs = &cfg.reactive_stand;
+    StabilityReport {
+        k_mean_worst,
+        k_diff_worst,
+        k_mean_ratio: rs.k_mean / k_mean_limit[1],
+        k_diff_ratio: rs.k_diff / k_diff_limit[1],
+        k_mean: rs.k_mean,
+        k_diff: rs.k_diff,
+        plant,
+        k_mean_limit,
+        k_diff_limit,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reflected_inertia_and_gains() {
+        let p = LoopPlant::from_config(&Config::default());
+        // J_rotor·N² = 1.81e-5 · 784 ≈ 0.0142, plus the leg.
+        assert!((p.inertia_kg_m2 - (1.81e-5 * 784.0 + 5e-4)).abs() < 1e-6);
+        // κ_b·L² = 4000 · 0.17²
+        assert!((p.bending_nm_per_rad - 115.6).abs() < 1e-9);
+        assert!(p.substeps >= 1);
+    }
+
+    #[test]
+    fn a_stiff_first_order_loop_has_the_textbook_limit() {
+        // No dynamics to speak of (a servo far faster than the law), no filter, one cycle of
+        // delay: θ*_n = θ*_{n−1} − T·κ·g·s·θ*_{n−2}, i.e. z² − z + a = 0 with a = T·κ·g·s,
+        // is stable for a < 1.
+        let mut p = LoopPlant::from_config(&Config::default());
+        p.filter_tau_s = 0.0;
+        p.kp_per_s = 2000.0;
+        p.kv_nm_s_per_rad = 2.0;
+        // A small integrator: with none its state is a pure, undamped constant (eigenvalue 1).
+        p.ki_nm_per_rad = 1.0;
+        p.inertia_kg_m2 = 1e-4;
+        p.substeps = 200;
+        let s = p.bending_nm_per_rad;
+        let g = 6.0 / 5.0;
+        let expected = 1.0 / (p.period_s * g * s);
+        let limit = p.gain_limit(Mode::Difference, 1);
+        assert!(
+            (limit - expected).abs() < 0.1 * expected,
+            "{limit} vs {expected}"
+        );
+    }
+
+    #[test]
+    fn more_delay_and_a_slower_filter_lower_the_limit() {
+        let p = LoopPlant::from_config(&Config::default());
+        let l1 = p.gain_limit(Mode::Difference, 1);
+        let l2 = p.gain_limit(Mode::Difference, 2);
+        assert!(l2 < l1, "{l1} {l2}");
+        let mut slow = p.clone();
+        slow.filter_tau_s *= 4.0;
+        assert!(slow.gain_limit(Mode::Difference, 2) < l2);
+        // The mean mode has a finite limit too (the servo's error torque K_v·K_p·(θ* − θ) is fed
+        // back positively by the +κ_m law until the leg catches up).
+        let lm = p.gain_limit(Mode::Mean, 2);
+        assert!(lm.is_finite() && lm > 0.0, "{lm}");
+    }
+
+    #[test]
+    fn the_default_gains_keep_half_the_limit() {
+        let r = stability_report(&Config::default());
+        assert!(r.k_diff_ratio <= 0.5, "{r:?}");
+        assert!(r.k_mean_ratio <= 0.5, "{r:?}");
+        // … and stay stable on every corner of the randomised-plant box.
+        assert!(
+            r.k_diff < r.k_diff_worst && r.k_mean < r.k_mean_worst,
+            "{r:?}"
+        );
+    }
+}
