@@ -60,6 +60,7 @@
 //!   (plus a noise floor n·`converge_torque_nm`²) for `guard_hold_s`, or
 //! * a leg's filtered torque oscillates with growing amplitude (three successive half-wave
 //!   peaks each ≥ 1.25× the one before, the last above `reengage_torque_nm`).
+//!
 //! Backing off returns the targets to the best pose at the rate limit, halves the gains for the
 //! rest of the engagement, and reports it in [`BehaviorStatus::backoff`]; the supervisor raises
 //! `reactive stand backed off: <reason>` on both links. A re-engagement starts at full gains.
