@@ -175,7 +175,8 @@ impl Actions {
     }
 }
 
-/// Why the system is in fault (latched until a disarm finds the cause gone).
+/// Why the system is in fault (latched while armed; once disarmed, each cause clears when it is
+/// gone).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum FaultCause {
     Estop,
@@ -644,16 +645,8 @@ impl Supervisor {
                 self.paused_behavior = None;
                 self.actions.disarm = true;
                 self.actions.switch = None;
-                let health = self.health;
-                self.causes.retain(|c| match (*c, health) {
-                    (FaultCause::Estop, _) => false,
-                    (_, None) => true,
-                    (FaultCause::Offline(k), Some(h)) => !h.online[k],
-                    (FaultCause::AxisError(k, _), Some(h)) => h.axis_errors[k] != 0 || !h.online[k],
-                    // Out of closed loop is expected once disarmed.
-                    (FaultCause::NotClosedLoop(k), Some(h)) => !h.online[k],
-                });
-                self.rebuild_faults();
+                self.causes.retain(|c| *c != FaultCause::Estop);
+                self.drop_gone_causes();
                 if self.causes.is_empty() {
                     self.state = SystemState::Standby;
                     self.event(
@@ -664,12 +657,30 @@ impl Supervisor {
                     let text = self.fault_text();
                     self.event(
                         Severity::Warning,
-                        format!("disarmed ({src}); the fault remains: {text}"),
+                        format!(
+                            "disarmed ({src}); the fault remains: {text} (clears by itself once its cause is gone)"
+                        ),
                     );
                 }
                 Ok(())
             }
         }
+    }
+
+    /// Forget the fault causes that are gone (disarmed: out of closed loop is expected; an
+    /// axis error counts until the drive reports it cleared, which the disarm asks for).
+    fn drop_gone_causes(&mut self) {
+        let Some(h) = self.health else {
+            self.rebuild_faults();
+            return;
+        };
+        self.causes.retain(|c| match *c {
+            FaultCause::Estop => true,
+            FaultCause::Offline(k) => !h.online[k],
+            FaultCause::AxisError(k, _) => h.axis_errors[k] != 0 || !h.online[k],
+            FaultCause::NotClosedLoop(k) => !h.online[k],
+        });
+        self.rebuild_faults();
     }
 
     fn hot_refusal(&self, to: BehaviorKind) -> Option<Refusal> {
@@ -852,6 +863,19 @@ impl Supervisor {
                         format!("fault: {text}; holding the other axes"),
                     );
                 }
+            }
+        }
+        // Disarmed in fault: the fault clears by itself once every cause is gone (e.g. the
+        // drive's axis error the disarm cleared), so one disarm is enough.
+        if self.state == SystemState::Fault && !self.armed {
+            let before = self.causes.len();
+            self.drop_gone_causes();
+            if self.causes.is_empty() {
+                self.state = SystemState::Standby;
+                self.event(Severity::Info, "fault cleared (its cause is gone): standby");
+            } else if self.causes.len() != before {
+                let text = self.fault_text();
+                self.event(Severity::Info, format!("fault partly cleared; remains: {text}"));
             }
         }
         self.rebuild_warnings(health);

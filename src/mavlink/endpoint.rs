@@ -86,6 +86,8 @@ struct Done {
 const TICK: Duration = Duration::from_millis(10);
 /// MANUAL_CONTROL older than this → speed and turn back to zero.
 const MANUAL_TIMEOUT: Duration = Duration::from_secs(1);
+/// Shortest gap between two STATUSTEXTs about one motor.
+const MOTOR_TEXT_GAP: Duration = Duration::from_secs(1);
 /// Longest wait for the snapshot that follows a PARAM_SET answer (many control cycles).
 const SNAPSHOT_WAIT: Duration = Duration::from_millis(250);
 
@@ -107,6 +109,12 @@ struct Endpoint {
     phase_charge_mah: Vec<f64>,
     esc_counter: u16,
     last_manual: Option<Instant>,
+    /// The last walk (speed, turn) this endpoint sent (MANUAL_CONTROL, RC override,
+    /// DO_CHANGE_SPEED): a channel or command that changes one of them keeps the other.
+    walk_cmd: (f64, f64),
+    /// Per motor: the ESC_INFO facts last announced by STATUSTEXT and when (`None` until the
+    /// first snapshot was seen).
+    motor_announced: Option<Vec<(mapping::MotorFacts, Option<Instant>)>>,
     /// (custom_mode, armed, system_status) of the last HEARTBEAT sent.
     last_heartbeat: Option<(u32, bool, u8)>,
     /// The failsafe fired and `Command::GcsLost` is not in the loop's queue yet.
@@ -204,6 +212,8 @@ pub async fn run(
         phase_charge_mah: vec![0.0; initial.legs.len()],
         esc_counter: 0,
         last_manual: None,
+        walk_cmd: (0.0, 0.0),
+        motor_announced: None,
         last_heartbeat: None,
         gcs_lost_pending: false,
         jobs: jobs_tx,
@@ -412,8 +422,12 @@ impl Endpoint {
         }
         let parsed = MavMessage::parse(raw.version(), raw.message_id(), raw.payload());
         let heartbeat = matches!(parsed, Ok(MavMessage::HEARTBEAT(_)));
+        let new_station = !self.stations.live(now).any(|s| s.addr == from);
         self.stations
             .seen(from, sender_sys, sender_comp, heartbeat, now);
+        if new_station {
+            self.tell_motor_state(from, now);
+        }
         match parsed {
             Ok(msg) => {
                 let for_other_system = msg
@@ -509,7 +523,18 @@ impl Endpoint {
             MavMessage::MANUAL_CONTROL(d) => {
                 self.last_manual = Some(now);
                 let walk = mapping::manual_control_walk(&d);
-                self.link.commands.try_notify(walk, CommandSource::Mavlink);
+                self.notify_walk(walk);
+            }
+            MavMessage::RC_CHANNELS_OVERRIDE(d) => {
+                if let Some(walk) = mapping::rc_override_walk(&d, self.walk_cmd) {
+                    self.last_manual = Some(now);
+                    self.notify_walk(walk);
+                }
+            }
+            MavMessage::FILE_TRANSFER_PROTOCOL(d) => {
+                if let Some(m) = mapping::ftp_reply(&d, sys, comp) {
+                    self.send_to(from, &m);
+                }
             }
             // HEARTBEAT (already in the station table) and everything else: nothing to do.
             _ => {}
@@ -601,6 +626,19 @@ impl Endpoint {
                 self.ack(from, command, MAV_RESULT_ACCEPTED, sys, comp);
                 self.send_to(from, &m);
             }
+            Action::ChangeSpeed(req) => {
+                let speed = mapping::speed_fraction(req, self.nominal_walk_speed_m_s());
+                let walk = Command::Walk {
+                    speed,
+                    turn: self.walk_cmd.1,
+                };
+                self.walk_cmd = (speed, self.walk_cmd.1);
+                let action = Action::Supervisor {
+                    command: walk,
+                    what: "change speed",
+                };
+                self.execute(action, command, from, sys, comp, now);
+            }
             Action::Invalid(reason) => {
                 self.ack(from, command, MAV_RESULT_DENIED, sys, comp);
                 self.text_to(from, warn, &reason);
@@ -681,14 +719,13 @@ impl Endpoint {
             && now.saturating_duration_since(t) >= MANUAL_TIMEOUT
         {
             self.last_manual = None;
-            self.link.commands.try_notify(
-                Command::Walk {
-                    speed: 0.0,
-                    turn: 0.0,
-                },
-                CommandSource::Mavlink,
-            );
+            self.notify_walk(Command::Walk {
+                speed: 0.0,
+                turn: 0.0,
+            });
         }
+
+        self.announce_motor_changes(&snap, now);
 
         // Ground-station failsafe and link state.
         self.stations.expire(now);
@@ -746,6 +783,79 @@ impl Endpoint {
             for m in self.build(id, &snap, now) {
                 self.broadcast(&m, now);
             }
+        }
+    }
+
+    /// A walk command from a stream (MANUAL_CONTROL, RC override, their timeout): straight into
+    /// the loop's queue, no answer.
+    fn notify_walk(&mut self, walk: Command) {
+        if let Command::Walk { speed, turn } = walk {
+            self.walk_cmd = (speed, turn);
+        }
+        self.link.commands.try_notify(walk, CommandSource::Mavlink);
+    }
+
+    /// Nominal full walking speed from the walk parameters now (DO_CHANGE_SPEED's m/s).
+    fn nominal_walk_speed_m_s(&self) -> f64 {
+        let snap = self.snapshot();
+        let w = &self.cfg.walk;
+        mapping::nominal_walk_speed_m_s(
+            self.cfg.robot.leg_length_m,
+            self.param(&snap, "WALK_SWEEP").unwrap_or(w.sweep_rad),
+            self.param(&snap, "WALK_DUTY").unwrap_or(w.duty),
+            self.param(&snap, "WALK_PERIOD").unwrap_or(w.period_s),
+        )
+    }
+
+    /// STATUSTEXT for every change of a motor's ESC_INFO facts (online, failure flags), at most
+    /// one per motor per second: a motor that flaps is announced with its latest state.
+    fn announce_motor_changes(&mut self, snap: &Snapshot, now: Instant) {
+        let facts = mapping::motor_facts(snap, &self.esc_context(snap, now));
+        let Some(announced) = self.motor_announced.as_mut() else {
+            // The first snapshot is the baseline; a station hears it when it connects.
+            self.motor_announced = Some(facts.into_iter().map(|f| (f, None)).collect());
+            return;
+        };
+        announced.resize(
+            facts.len(),
+            (
+                mapping::MotorFacts {
+                    online: true,
+                    failures: ::mavlink::dialects::ardupilotmega::EscFailureFlags::empty(),
+                },
+                None,
+            ),
+        );
+        let mut texts = Vec::new();
+        for (i, (f, (old, at))) in facts.iter().zip(announced.iter_mut()).enumerate() {
+            if f == old || at.is_some_and(|t| now.saturating_duration_since(t) < MOTOR_TEXT_GAP) {
+                continue;
+            }
+            let name = snap.legs.get(i).map(|l| l.name.as_str()).unwrap_or("?");
+            texts.extend(mapping::motor_change_texts(i, name, Some(*old), *f));
+            *old = *f;
+            *at = Some(now);
+        }
+        for (severity, text) in texts {
+            for m in mapping::statustext(severity, &text, 0) {
+                self.broadcast(&m, now);
+            }
+        }
+    }
+
+    /// A new station: tell it which motors are not nominal now (it missed the changes).
+    fn tell_motor_state(&mut self, to: SocketAddr, now: Instant) {
+        let snap = self.snapshot();
+        let texts: Vec<_> = mapping::motor_facts(&snap, &self.esc_context(&snap, now))
+            .into_iter()
+            .enumerate()
+            .flat_map(|(i, f)| {
+                let name = snap.legs.get(i).map(|l| l.name.as_str()).unwrap_or("?");
+                mapping::motor_change_texts(i, name, None, f)
+            })
+            .collect();
+        for (severity, text) in texts {
+            self.text_to(to, severity, &text);
         }
     }
 
@@ -834,8 +944,17 @@ impl Endpoint {
             capabilities: MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MAVLINK2
                 | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
                 | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_COMMAND_INT,
+            uid: 0,
             flight_sw_version: version,
-            ..AUTOPILOT_VERSION_DATA::DEFAULT
+            middleware_sw_version: 0,
+            os_sw_version: 0,
+            board_version: 0,
+            vendor_id: 0,
+            product_id: 0,
+            flight_custom_version: [0; 8],
+            middleware_custom_version: [0; 8],
+            os_custom_version: [0; 8],
+            uid2: [0; 18],
         })
     }
 }

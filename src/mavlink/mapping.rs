@@ -10,9 +10,10 @@ use ::mavlink::dialects::ardupilotmega::{
     ATTITUDE_DATA, AVAILABLE_MODES_DATA, BATTERY_STATUS_DATA, COMMAND_ACK_DATA, COMMAND_INT_DATA,
     COMMAND_LONG_DATA, CURRENT_MODE_DATA, ESC_INFO_DATA, ESC_STATUS_DATA,
     ESC_TELEMETRY_1_TO_4_DATA, ESC_TELEMETRY_5_TO_8_DATA, EscConnectionType, EscFailureFlags,
-    HEARTBEAT_DATA, MANUAL_CONTROL_DATA, MavAutopilot, MavBatteryFunction, MavBatteryType, MavCmd,
+    FILE_TRANSFER_PROTOCOL_DATA, RC_CHANNELS_OVERRIDE_DATA,
+    HEARTBEAT_DATA, MANUAL_CONTROL_DATA, MavAutopilot, MavBatteryChargeState, MavBatteryFault, MavBatteryFunction, MavBatteryMode, MavBatteryType, MavCmd,
     MavMessage, MavModeFlag, MavModeProperty, MavResult, MavSeverity, MavStandardMode, MavState,
-    MavSysStatusSensor, MavType, NAMED_VALUE_FLOAT_DATA, STATUSTEXT_DATA, SYS_STATUS_DATA,
+    MavSysStatusSensor, MavSysStatusSensorExtended, MavType, NAMED_VALUE_FLOAT_DATA, STATUSTEXT_DATA, SYS_STATUS_DATA,
 };
 use ::mavlink::{Dialect, MavlinkVersion, MessageData, error::ParserError};
 
@@ -25,6 +26,7 @@ pub const CMD_COMPONENT_ARM_DISARM: u16 = MavCmd::MAV_CMD_COMPONENT_ARM_DISARM a
 pub const CMD_GET_MESSAGE_INTERVAL: u16 = MavCmd::MAV_CMD_GET_MESSAGE_INTERVAL as u16;
 pub const CMD_SET_MESSAGE_INTERVAL: u16 = MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL as u16;
 pub const CMD_REQUEST_MESSAGE: u16 = MavCmd::MAV_CMD_REQUEST_MESSAGE as u16;
+pub const CMD_DO_CHANGE_SPEED: u16 = MavCmd::MAV_CMD_DO_CHANGE_SPEED as u16;
 
 /// A COMMAND_LONG or COMMAND_INT reduced to what the endpoint needs. The command id is kept as a
 /// plain number so ids the compiled dialect does not know can still be answered UNSUPPORTED.
@@ -122,6 +124,9 @@ pub enum Action {
     SetInterval { msg_id: u32, interval_us: f32 },
     /// GET_MESSAGE_INTERVAL.
     GetInterval(u32),
+    /// DO_CHANGE_SPEED: the new walking speed; the endpoint turns it into `Command::Walk`
+    /// with the turn it last commanded.
+    ChangeSpeed(SpeedRequest),
     /// A known command with a bad parameter: DENIED with this reason, never reaches the loop.
     Invalid(String),
     /// Not implemented: UNSUPPORTED.
@@ -130,6 +135,59 @@ pub enum Action {
 
 fn as_exact_u32(v: f32) -> Option<u32> {
     (v.is_finite() && v >= 0.0 && v.fract() == 0.0 && v <= 16_777_215.0).then_some(v as u32)
+}
+
+/// The speed a DO_CHANGE_SPEED asks for.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SpeedRequest {
+    /// param2: ground speed, m/s (≥ 0), scaled by the walk's nominal full speed.
+    MetresPerSecond(f64),
+    /// param3: throttle, % of full speed (0..=100).
+    Percent(f64),
+}
+
+/// DO_CHANGE_SPEED as ArduPilot reads it: param1 speed type (ignored: a legged robot has one
+/// ground speed), param2 speed m/s, param3 throttle %; −1 means "no change" and −2 "default"
+/// for either. param2 wins when both are given.
+fn decode_change_speed(p: &[f32; 7]) -> Action {
+    let given = |v: f32| v.is_finite() && v != -1.0 && v != -2.0;
+    if given(p[1]) {
+        return if p[1] >= 0.0 {
+            Action::ChangeSpeed(SpeedRequest::MetresPerSecond(p[1] as f64))
+        } else {
+            Action::Invalid(format!(
+                "change speed: param2 must be >= 0 m/s (or -1 for no change), got {}",
+                p[1]
+            ))
+        };
+    }
+    if given(p[2]) {
+        return if (0.0..=100.0).contains(&p[2]) {
+            Action::ChangeSpeed(SpeedRequest::Percent(p[2] as f64))
+        } else {
+            Action::Invalid(format!(
+                "change speed: param3 must be a throttle of 0..100 %, got {}",
+                p[2]
+            ))
+        };
+    }
+    Action::Invalid("change speed: give param2 (m/s) or param3 (throttle %)".into())
+}
+
+/// The walk's nominal full ground speed, m/s: each tripod's toes sweep `sweep_rad` on legs of
+/// `leg_length_m` during the stance (`duty` · `period_s`), moving the body by the chord
+/// 2·L·sin(φ_s/2). The real speed depends on the ground (the simulator's flat-ground walk
+/// reaches about 85 % of it).
+pub fn nominal_walk_speed_m_s(leg_length_m: f64, sweep_rad: f64, duty: f64, period_s: f64) -> f64 {
+    2.0 * leg_length_m * (sweep_rad / 2.0).sin() / (duty * period_s).max(1e-6)
+}
+
+/// DO_CHANGE_SPEED → the walk's speed fraction (0..=1), given the nominal full speed.
+pub fn speed_fraction(req: SpeedRequest, full_speed_m_s: f64) -> f64 {
+    match req {
+        SpeedRequest::MetresPerSecond(v) => (v / full_speed_m_s.max(1e-6)).clamp(0.0, 1.0),
+        SpeedRequest::Percent(p) => (p / 100.0).clamp(0.0, 1.0),
+    }
 }
 
 /// Decide what a command means. Pure; the endpoint executes the result.
@@ -184,6 +242,7 @@ pub fn decode_command(f: &CommandFrame) -> Action {
             Some(id) => Action::GetInterval(id),
             None => Action::Invalid(format!("bad message id {}", p[0])),
         },
+        CMD_DO_CHANGE_SPEED => decode_change_speed(p),
         _ => Action::Unsupported,
     }
 }
@@ -376,9 +435,18 @@ pub fn sys_status(s: &Snapshot, comm_errors: u64, rejected_unsigned: u64) -> Mav
             -1
         },
         battery_remaining: -1,
+        // Not measured: UDP has no radio link whose drop rate hexd could know.
+        drop_rate_comm: 0,
         errors_comm: comm_errors.min(u16::MAX as u64) as u16,
         errors_count1: rejected_unsigned.min(u16::MAX as u64) as u16,
-        ..SYS_STATUS_DATA::DEFAULT
+        errors_count2: 0,
+        errors_count3: 0,
+        errors_count4: 0,
+        // No extended sensors (the crate's DEFAULT for a flags type is its first flag, which
+        // would claim a present, healthy "recovery system").
+        onboard_control_sensors_present_extended: MavSysStatusSensorExtended::empty(),
+        onboard_control_sensors_enabled_extended: MavSysStatusSensorExtended::empty(),
+        onboard_control_sensors_health_extended: MavSysStatusSensorExtended::empty(),
     })
 }
 
@@ -403,7 +471,14 @@ pub fn battery_status(s: &Snapshot) -> MavMessage {
         battery_function: MavBatteryFunction::MAV_BATTERY_FUNCTION_ALL,
         mavtype: MavBatteryType::MAV_BATTERY_TYPE_UNKNOWN,
         battery_remaining: -1,
-        ..BATTERY_STATUS_DATA::DEFAULT
+        // 0 = not provided.
+        time_remaining: 0,
+        charge_state: MavBatteryChargeState::MAV_BATTERY_CHARGE_STATE_UNDEFINED,
+        // 0 = cells 11..14 not provided.
+        voltages_ext: [0; 4],
+        mode: MavBatteryMode::MAV_BATTERY_MODE_UNKNOWN,
+        // No fault known (the crate's DEFAULT would be DEEP_DISCHARGE).
+        fault_bitmask: MavBatteryFault::empty(),
     })
 }
 
@@ -507,8 +582,10 @@ pub fn esc_telemetry(s: &Snapshot, ctx: &EscContext, first: usize) -> MavMessage
 pub fn esc_status(s: &Snapshot, ctx: &EscContext, index: u8) -> MavMessage {
     let mut d = ESC_STATUS_DATA {
         time_usec: ctx.time_usec,
+        rpm: [0; 4],
+        voltage: [0.0; 4],
+        current: [0.0; 4],
         index,
-        ..ESC_STATUS_DATA::DEFAULT
     };
     for k in 0..4 {
         if let Some(m) = motor(s, ctx, index as usize + k) {
@@ -525,14 +602,15 @@ pub fn esc_status(s: &Snapshot, ctx: &EscContext, index: u8) -> MavMessage {
 pub fn esc_info(s: &Snapshot, ctx: &EscContext, index: u8) -> MavMessage {
     let mut d = ESC_INFO_DATA {
         time_usec: ctx.time_usec,
+        error_count: [0; 4],
         counter: ctx.counter,
+        failure_flags: [0; 4],
+        temperature: [0; 4],
         index,
         count: s.legs.len().min(u8::MAX as usize) as u8,
         connection_type: EscConnectionType::ESC_CONNECTION_TYPE_CAN,
         info: 0,
-        ..ESC_INFO_DATA::DEFAULT
     };
-    d.failure_flags = [0; 4];
     for k in 0..4 {
         if let Some(m) = motor(s, ctx, index as usize + k) {
             d.temperature[k] = sat_i16(m.temp_c * 100.0);
@@ -553,7 +631,10 @@ pub fn attitude(s: &Snapshot, time_boot_ms: u32) -> Option<MavMessage> {
             roll: a.roll_rad as f32,
             pitch: a.pitch_rad as f32,
             yaw: a.yaw_rad as f32,
-            ..ATTITUDE_DATA::DEFAULT
+            // Not measured: no gyro; the snapshot has angles only.
+            rollspeed: 0.0,
+            pitchspeed: 0.0,
+            yawspeed: 0.0,
         })
     })
 }
@@ -673,6 +754,144 @@ pub fn manual_control_walk(d: &MANUAL_CONTROL_DATA) -> Command {
         speed: scale(d.x),
         turn: -scale(d.r),
     }
+}
+
+/// RC_CHANNELS_OVERRIDE as ArduPilot Rover reads it (RCMAP defaults): channel 1 steering,
+/// channel 3 throttle, 1000..2000 µs with 1500 neutral (throttle below 1500 walks backward;
+/// steering above 1500 turns right, i.e. a negative walk turn). 0 and 65535 leave that
+/// channel as it was (`last`, the walk command the endpoint sent before). `None` when neither
+/// channel carries a value (e.g. MAVProxy's `rc clear`): nothing to send, and the override's
+/// timeout is not refreshed.
+pub fn rc_override_walk(d: &RC_CHANNELS_OVERRIDE_DATA, last: (f64, f64)) -> Option<Command> {
+    let value = |pwm: u16| {
+        (pwm != 0 && pwm != u16::MAX).then(|| ((pwm as f64 - 1500.0) / 500.0).clamp(-1.0, 1.0))
+    };
+    let throttle = value(d.chan3_raw);
+    let steering = value(d.chan1_raw);
+    if throttle.is_none() && steering.is_none() {
+        return None;
+    }
+    Some(Command::Walk {
+        speed: throttle.unwrap_or(last.0),
+        turn: steering.map(|s| -s).unwrap_or(last.1),
+    })
+}
+
+/// MAVLink FTP opcodes and NAK error codes (<https://mavlink.io/en/services/ftp.html>).
+pub mod ftp {
+    pub const OP_TERMINATE_SESSION: u8 = 1;
+    pub const OP_RESET_SESSIONS: u8 = 2;
+    pub const OP_LIST_DIRECTORY: u8 = 3;
+    pub const OP_OPEN_FILE_RO: u8 = 4;
+    pub const OP_CALC_FILE_CRC32: u8 = 14;
+    pub const OP_ACK: u8 = 128;
+    pub const OP_NAK: u8 = 129;
+    pub const ERR_FILE_NOT_FOUND: u8 = 10;
+    pub const ERR_UNKNOWN_COMMAND: u8 = 7;
+}
+
+/// hexd has no file system to serve: answer every MAVLink FTP request at once, so a ground
+/// station that tries FTP first (MAVProxy fetches `@PARAM/param.pck` before falling back to
+/// PARAM_REQUEST_LIST) gives up within one round trip instead of a ~10 s timeout. Session
+/// resets and terminations are ACKed; opening, listing or checksumming a path is NAKed with
+/// FileNotFound; anything else (reads and writes without an open file) with UnknownCommand.
+/// The reply echoes the request's session and has `seq` + 1, as the protocol requires. `None`
+/// for a payload too short to hold the 12-byte header.
+pub fn ftp_reply(
+    req: &FILE_TRANSFER_PROTOCOL_DATA,
+    to_system: u8,
+    to_component: u8,
+) -> Option<MavMessage> {
+    let p = &req.payload;
+    if p.len() < 12 {
+        return None;
+    }
+    let seq = u16::from_le_bytes([p[0], p[1]]);
+    let session = p[2];
+    let opcode = p[3];
+    let mut out = [0u8; 251];
+    out[0..2].copy_from_slice(&seq.wrapping_add(1).to_le_bytes());
+    out[2] = session;
+    out[5] = opcode; // req_opcode
+    match opcode {
+        ftp::OP_TERMINATE_SESSION | ftp::OP_RESET_SESSIONS => {
+            out[3] = ftp::OP_ACK;
+            out[4] = 0;
+        }
+        op => {
+            out[3] = ftp::OP_NAK;
+            out[4] = 1; // size: one error byte
+            out[12] = match op {
+                ftp::OP_LIST_DIRECTORY | ftp::OP_OPEN_FILE_RO | ftp::OP_CALC_FILE_CRC32 => {
+                    ftp::ERR_FILE_NOT_FOUND
+                }
+                _ => ftp::ERR_UNKNOWN_COMMAND,
+            };
+        }
+    }
+    Some(MavMessage::FILE_TRANSFER_PROTOCOL(
+        FILE_TRANSFER_PROTOCOL_DATA {
+            target_network: 0,
+            target_system: to_system,
+            target_component: to_component,
+            payload: out,
+        },
+    ))
+}
+
+/// What ESC_INFO says about one motor: online, and its failure flags.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MotorFacts {
+    pub online: bool,
+    pub failures: EscFailureFlags,
+}
+
+/// The ESC_INFO facts of every motor (index = leg).
+pub fn motor_facts(s: &Snapshot, ctx: &EscContext) -> Vec<MotorFacts> {
+    (0..s.legs.len())
+        .filter_map(|i| motor(s, ctx, i))
+        .map(|m| MotorFacts {
+            online: m.online,
+            failures: m.failures,
+        })
+        .collect()
+}
+
+/// STATUSTEXT for a change of one motor's ESC_INFO facts, so that a ground station that does
+/// not know ESC_INFO (pymavlink 2.4.50 shows it as UNKNOWN_290) learns them too: offline /
+/// online again, and each failure flag raised or cleared. `old` = `None`: the first look
+/// (nothing to say about a nominal motor).
+pub fn motor_change_texts(
+    motor: usize,
+    leg_name: &str,
+    old: Option<MotorFacts>,
+    new: MotorFacts,
+) -> Vec<(MavSeverity, String)> {
+    let nominal = MotorFacts {
+        online: true,
+        failures: EscFailureFlags::empty(),
+    };
+    let old = old.unwrap_or(nominal);
+    let mut out = Vec::new();
+    let who = format!("motor {} ({leg_name})", motor + 1);
+    if old.online != new.online {
+        out.push(if new.online {
+            (MavSeverity::MAV_SEVERITY_INFO, format!("{who} online"))
+        } else {
+            (MavSeverity::MAV_SEVERITY_CRITICAL, format!("{who} offline"))
+        });
+    }
+    for (flag, what) in [
+        (EscFailureFlags::ESC_FAILURE_OVER_TEMPERATURE, "over-temperature"),
+        (EscFailureFlags::ESC_FAILURE_GENERIC, "failure (axis error)"),
+    ] {
+        match (old.failures.contains(flag), new.failures.contains(flag)) {
+            (false, true) => out.push((MavSeverity::MAV_SEVERITY_WARNING, format!("{who} {what}"))),
+            (true, false) => out.push((MavSeverity::MAV_SEVERITY_INFO, format!("{who} {what} cleared"))),
+            _ => {}
+        }
+    }
+    out
 }
 
 #[cfg(test)]
