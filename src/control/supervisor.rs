@@ -1482,14 +1482,52 @@ mod tests {
         assert!(s.handle(2.2, &Command::Arm(false), SRC).is_ok());
         assert!(s.take_actions().disarm);
         assert_eq!(s.state(), SystemState::Fault);
-        // Leg back: disarm clears.
+        // Leg back: the fault clears by itself (no second disarm), and arming works.
         let mut back = healthy();
         back.closed_loop = [false; LEG_COUNT];
         s.check(3.0, &back);
-        s.handle(3.0, &Command::Arm(false), SRC).unwrap();
         assert_eq!(s.state(), SystemState::Standby);
         assert!(s.faults().is_empty());
+        assert!(s.last_event().unwrap().text.contains("fault cleared"));
         assert!(s.handle(3.1, &Command::Arm(true), SRC).is_ok());
+    }
+
+    #[test]
+    fn one_disarm_clears_an_axis_error_once_the_drive_cleared_it() {
+        let mut s = in_behavior(Stand);
+        let mut h = healthy();
+        h.axis_errors[1] = axis_error::MOTOR_OVER_TEMP;
+        s.check(2.0, &h);
+        assert_eq!(s.state(), SystemState::Fault);
+        // The disarm asks the drives to clear their errors; this cycle's feedback still has it.
+        s.handle(2.1, &Command::Arm(false), SRC).unwrap();
+        assert!(s.take_actions().disarm);
+        assert_eq!(s.state(), SystemState::Fault);
+        assert!(s.last_event().unwrap().text.contains("the fault remains"));
+        // Still reported: stays.
+        s.check(2.105, &h);
+        assert_eq!(s.state(), SystemState::Fault);
+        // The drive cleared it (and is idle): standby at once, arm accepted.
+        let mut idle = healthy();
+        idle.closed_loop = [false; LEG_COUNT];
+        s.check(2.11, &idle);
+        assert_eq!(s.state(), SystemState::Standby);
+        assert!(s.faults().is_empty());
+        assert!(s.handle(2.2, &Command::Arm(true), SRC).is_ok());
+        assert_eq!(s.state(), SystemState::Active);
+    }
+
+    #[test]
+    fn an_armed_fault_never_clears_by_itself() {
+        let mut s = in_behavior(Stand);
+        let mut h = healthy();
+        h.online[3] = false;
+        s.check(2.0, &h);
+        assert_eq!(s.state(), SystemState::Fault);
+        s.check(2.5, &healthy());
+        assert_eq!(s.state(), SystemState::Fault, "armed: only a disarm clears");
+        s.handle(2.6, &Command::Arm(false), SRC).unwrap();
+        assert_eq!(s.state(), SystemState::Standby);
     }
 
     #[test]

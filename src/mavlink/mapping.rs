@@ -1471,4 +1471,219 @@ mod tests {
             "r < 0 (yaw left) turns left (+)"
         );
     }
+
+    /// Every flags field of every telemetry message holds only what hexd means: built from
+    /// snapshots from idle to faulty, serialized and parsed back (what a ground station sees).
+    #[test]
+    fn no_flag_is_set_that_hexd_does_not_mean() {
+        let wire = |m: MavMessage| -> MavMessage {
+            let (id, payload) = wire_payload(&m);
+            MavMessage::parse(MavlinkVersion::V2, id, &payload).unwrap()
+        };
+        let (mut hot, ctx) = powered();
+        hot.legs[2].winding_temp_c = 120.0;
+        hot.legs[4].axis_errors = vec!["MOTOR_ERROR".into()];
+        hot.legs[5].online = false;
+        for (i, s) in [snap(), powered().0, hot].iter().enumerate() {
+            let MavMessage::SYS_STATUS(d) = wire(sys_status(s, 0, 0)) else {
+                panic!()
+            };
+            let ours = MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+                | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_BATTERY;
+            for f in [
+                d.onboard_control_sensors_present,
+                d.onboard_control_sensors_enabled,
+                d.onboard_control_sensors_health,
+            ] {
+                assert!(ours.contains(f), "case {i}: {f:?}");
+            }
+            assert!(d.onboard_control_sensors_present_extended.is_empty());
+            assert!(d.onboard_control_sensors_enabled_extended.is_empty());
+            assert!(d.onboard_control_sensors_health_extended.is_empty());
+            assert_eq!(
+                (d.drop_rate_comm, d.errors_count2, d.errors_count3, d.errors_count4),
+                (0, 0, 0, 0)
+            );
+            let MavMessage::BATTERY_STATUS(b) = wire(battery_status(s)) else {
+                panic!()
+            };
+            assert!(b.fault_bitmask.is_empty(), "case {i}: {:?}", b.fault_bitmask);
+            assert_eq!(b.mode, MavBatteryMode::MAV_BATTERY_MODE_UNKNOWN);
+            assert_eq!(
+                b.charge_state,
+                MavBatteryChargeState::MAV_BATTERY_CHARGE_STATE_UNDEFINED
+            );
+            assert_eq!((b.time_remaining, b.voltages_ext), (0, [0; 4]));
+            let MavMessage::HEARTBEAT(h) = wire(heartbeat(s, MavType::MAV_TYPE_GROUND_ROVER))
+            else {
+                panic!()
+            };
+            let mut meant = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
+            if s.armed {
+                meant |= MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
+            }
+            assert_eq!(h.base_mode, meant);
+            for first in [0u8, 4] {
+                let MavMessage::ESC_INFO(e) = wire(esc_info(s, &ctx, first)) else {
+                    panic!()
+                };
+                let known = EscFailureFlags::ESC_FAILURE_OVER_TEMPERATURE
+                    | EscFailureFlags::ESC_FAILURE_GENERIC;
+                for k in 0..4 {
+                    let leg = s.legs.get(first as usize + k);
+                    let f = EscFailureFlags::from_bits_retain(e.failure_flags[k]);
+                    assert!(known.contains(f), "case {i} motor {k}: {f:?}");
+                    let over = leg.is_some_and(|l| l.winding_temp_c >= ctx.temp_warn_c);
+                    let generic = leg.is_some_and(|l| !l.axis_errors.is_empty());
+                    assert_eq!(
+                        f.contains(EscFailureFlags::ESC_FAILURE_OVER_TEMPERATURE),
+                        over
+                    );
+                    assert_eq!(f.contains(EscFailureFlags::ESC_FAILURE_GENERIC), generic);
+                    assert_eq!(e.info & (1 << k) != 0, leg.is_some_and(|l| l.online));
+                }
+                assert_eq!(e.info & 0xf0, 0, "no bits for motors that do not exist");
+            }
+            let MavMessage::CURRENT_MODE(c) = wire(current_mode(s)) else {
+                panic!()
+            };
+            assert_eq!(
+                c.standard_mode,
+                MavStandardMode::MAV_STANDARD_MODE_NON_STANDARD
+            );
+        }
+        for i in 1..=5 {
+            let MavMessage::AVAILABLE_MODES(m) = wire(available_mode(i).unwrap()) else {
+                panic!()
+            };
+            assert!(m.properties.is_empty());
+        }
+    }
+
+    #[test]
+    fn change_speed_reads_metres_per_second_or_throttle() {
+        let cs = |p2: f32, p3: f32| {
+            decode_command(&long(
+                MavCmd::MAV_CMD_DO_CHANGE_SPEED,
+                [1.0, p2, p3, 0.0, 0.0, 0.0, 0.0],
+            ))
+        };
+        // MAVProxy's `setspeed 0.1`: param2 = 0.1, param3 = 0.
+        assert_eq!(
+            cs(0.1, 0.0),
+            Action::ChangeSpeed(SpeedRequest::MetresPerSecond(0.1f32 as f64))
+        );
+        assert_eq!(cs(-1.0, 50.0), Action::ChangeSpeed(SpeedRequest::Percent(50.0)));
+        assert!(matches!(cs(-1.0, -1.0), Action::Invalid(_)), "nothing to change");
+        assert!(matches!(cs(-3.0, 0.0), Action::Invalid(_)));
+        assert!(matches!(cs(-1.0, 150.0), Action::Invalid(_)));
+        assert!(matches!(cs(f32::NAN, f32::NAN), Action::Invalid(_)));
+        // Nominal full speed of the default walk: chord 2·0.17·sin(0.35) over 0.55 s.
+        let cfg = Config::default();
+        let v = nominal_walk_speed_m_s(
+            cfg.robot.leg_length_m,
+            cfg.walk.sweep_rad,
+            cfg.walk.duty,
+            cfg.walk.period_s,
+        );
+        assert!((v - 0.212).abs() < 0.001, "{v}");
+        assert_eq!(speed_fraction(SpeedRequest::MetresPerSecond(v / 2.0), v), 0.5);
+        assert_eq!(speed_fraction(SpeedRequest::MetresPerSecond(9.0), v), 1.0);
+        assert_eq!(speed_fraction(SpeedRequest::Percent(25.0), v), 0.25);
+    }
+
+    #[test]
+    fn rc_override_throttle_and_steering_like_rover() {
+        let rc = |c1: u16, c3: u16| RC_CHANNELS_OVERRIDE_DATA {
+            chan1_raw: c1,
+            chan3_raw: c3,
+            chan2_raw: 1234, // not ours: ignored
+            ..RC_CHANNELS_OVERRIDE_DATA::DEFAULT
+        };
+        let walk = |speed: f64, turn: f64| Some(Command::Walk { speed, turn });
+        assert_eq!(rc_override_walk(&rc(1500, 2000), (0.0, 0.0)), walk(1.0, 0.0));
+        assert_eq!(rc_override_walk(&rc(1500, 1750), (0.0, 0.0)), walk(0.5, 0.0));
+        assert_eq!(rc_override_walk(&rc(1500, 1000), (0.0, 0.0)), walk(-1.0, 0.0));
+        // Steering right (> 1500) is a negative (clockwise) walk turn.
+        assert_eq!(rc_override_walk(&rc(2000, 1500), (0.3, 0.0)), walk(0.0, -1.0));
+        // 0 and 65535: that channel keeps the last command.
+        assert_eq!(rc_override_walk(&rc(0, 1750), (0.2, 0.4)), walk(0.5, 0.4));
+        assert_eq!(rc_override_walk(&rc(1250, u16::MAX), (0.2, 0.0)), walk(0.2, 0.5));
+        assert_eq!(rc_override_walk(&rc(0, 0), (0.2, 0.4)), None);
+        assert_eq!(rc_override_walk(&rc(u16::MAX, u16::MAX), (0.2, 0.4)), None);
+        // Out of range is clamped.
+        assert_eq!(rc_override_walk(&rc(900, 2500), (0.0, 0.0)), walk(1.0, 1.0));
+    }
+
+    #[test]
+    fn ftp_requests_are_answered_at_once() {
+        let req = |seq: u16, session: u8, opcode: u8| {
+            let mut payload = [0u8; 251];
+            payload[0..2].copy_from_slice(&seq.to_le_bytes());
+            payload[2] = session;
+            payload[3] = opcode;
+            FILE_TRANSFER_PROTOCOL_DATA {
+                target_network: 0,
+                target_system: 1,
+                target_component: 1,
+                payload,
+            }
+        };
+        // MAVProxy's parameter download opens @PARAM/param.pck first.
+        let Some(MavMessage::FILE_TRANSFER_PROTOCOL(r)) =
+            ftp_reply(&req(65535, 3, ftp::OP_OPEN_FILE_RO), 255, 190)
+        else {
+            panic!()
+        };
+        assert_eq!((r.target_system, r.target_component), (255, 190));
+        let p = r.payload;
+        assert_eq!(u16::from_le_bytes([p[0], p[1]]), 0, "seq + 1 wraps");
+        assert_eq!((p[2], p[3], p[4], p[5]), (3, ftp::OP_NAK, 1, ftp::OP_OPEN_FILE_RO));
+        assert_eq!(p[12], ftp::ERR_FILE_NOT_FOUND);
+        let Some(MavMessage::FILE_TRANSFER_PROTOCOL(r)) =
+            ftp_reply(&req(7, 0, ftp::OP_TERMINATE_SESSION), 255, 0)
+        else {
+            panic!()
+        };
+        assert_eq!((r.payload[0], r.payload[3], r.payload[4]), (8, ftp::OP_ACK, 0));
+        let Some(MavMessage::FILE_TRANSFER_PROTOCOL(r)) = ftp_reply(&req(7, 0, 5), 255, 0) else {
+            panic!()
+        };
+        assert_eq!((r.payload[3], r.payload[12]), (ftp::OP_NAK, ftp::ERR_UNKNOWN_COMMAND));
+    }
+
+    #[test]
+    fn motor_facts_become_statustexts() {
+        let (mut s, ctx) = powered();
+        let before = motor_facts(&s, &ctx);
+        assert!(before.iter().all(|f| f.online && f.failures.is_empty()));
+        assert!(motor_change_texts(0, "left_front", None, before[0]).is_empty());
+        s.legs[1].online = false;
+        s.legs[2].winding_temp_c = 100.0;
+        s.legs[3].axis_errors = vec!["MOTOR_ERROR".into()];
+        let after = motor_facts(&s, &ctx);
+        let texts = |i: usize, old: MotorFacts, new: MotorFacts| -> Vec<String> {
+            motor_change_texts(i, &s.legs[i].name, Some(old), new)
+                .into_iter()
+                .map(|(_, t)| t)
+                .collect()
+        };
+        assert_eq!(texts(1, before[1], after[1]), ["motor 2 (left_middle) offline"]);
+        assert_eq!(texts(1, after[1], before[1]), ["motor 2 (left_middle) online"]);
+        assert_eq!(
+            texts(2, before[2], after[2]),
+            ["motor 3 (left_rear) over-temperature"]
+        );
+        assert_eq!(
+            texts(3, before[3], after[3]),
+            ["motor 4 (right_front) failure (axis error)"]
+        );
+        assert_eq!(
+            texts(3, after[3], before[3]),
+            ["motor 4 (right_front) failure (axis error) cleared"]
+        );
+        // A new station hears what is not nominal.
+        let (sev, _) = motor_change_texts(1, "left_middle", None, after[1])[0].clone();
+        assert_eq!(sev, MavSeverity::MAV_SEVERITY_CRITICAL);
+    }
 }
