@@ -7,7 +7,8 @@ use hexd::control::api::{
     Snapshot, SystemState,
 };
 use mavlink::dialects::ardupilotmega::{
-    COMMAND_INT_DATA, COMMAND_LONG_DATA, HEARTBEAT_DATA, MANUAL_CONTROL_DATA, MavAutopilot, MavCmd,
+    COMMAND_INT_DATA, COMMAND_LONG_DATA, FILE_TRANSFER_PROTOCOL_DATA, HEARTBEAT_DATA,
+    MANUAL_CONTROL_DATA, MavAutopilot, MavCmd, RC_CHANNELS_OVERRIDE_DATA,
     MavMessage, MavModeFlag, MavParamType, MavState, MavType, PARAM_REQUEST_LIST_DATA,
     PARAM_REQUEST_READ_DATA, PARAM_SET_DATA,
 };
@@ -964,4 +965,106 @@ async fn signing_rejects_unsigned_and_signs_output() {
         panic!("v2")
     };
     assert!(verifier.verify_signature(&raw));
+}
+
+#[tokio::test]
+async fn ftp_is_answered_at_once_so_a_gcs_falls_back_to_param_list() {
+    let h = start(test_config()).await;
+    let mut c = Client::new(h.server).await;
+    // MAVProxy's first parameter request: OpenFileRO "@PARAM/param.pck?withdefaults=1".
+    let name = b"@PARAM/param.pck?withdefaults=1";
+    let mut payload = [0u8; 251];
+    payload[0..2].copy_from_slice(&41u16.to_le_bytes());
+    payload[2] = 0; // session
+    payload[3] = 4; // OpenFileRO
+    payload[4] = name.len() as u8;
+    payload[12..12 + name.len()].copy_from_slice(name);
+    let sent = Instant::now();
+    c.send(&MavMessage::FILE_TRANSFER_PROTOCOL(FILE_TRANSFER_PROTOCOL_DATA {
+        target_network: 0,
+        target_system: 1,
+        target_component: 1,
+        payload,
+    }))
+    .await;
+    let reply = c
+        .wait(Duration::from_secs(1), |rx| match &rx.msg {
+            Some(MavMessage::FILE_TRANSFER_PROTOCOL(f)) => Some(f.clone()),
+            _ => None,
+        })
+        .await
+        .expect("an FTP reply within 1 s");
+    assert!(sent.elapsed() < Duration::from_millis(500));
+    assert_eq!((reply.target_system, reply.target_component), (255, 190));
+    let p = reply.payload;
+    assert_eq!(u16::from_le_bytes([p[0], p[1]]), 42);
+    assert_eq!((p[3], p[5], p[12]), (129, 4, 10), "NAK FileNotFound for OpenFileRO");
+}
+
+#[tokio::test]
+async fn change_speed_and_rc_override_set_the_walk() {
+    let h = start(test_config()).await;
+    let mut c = Client::new(h.server).await;
+    let walks = |h: &Harness| -> Vec<(f64, f64)> {
+        h.commands
+            .lock()
+            .unwrap()
+            .iter()
+            .filter_map(|c| match c {
+                Command::Walk { speed, turn } => Some((*speed, *turn)),
+                _ => None,
+            })
+            .collect()
+    };
+    // Throttle 50 % (param2 -1 = no m/s given).
+    c.send(&MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        param1: 1.0,
+        param2: -1.0,
+        param3: 50.0,
+        command: MavCmd::MAV_CMD_DO_CHANGE_SPEED,
+        target_system: 1,
+        target_component: 1,
+        ..COMMAND_LONG_DATA::DEFAULT
+    }))
+    .await;
+    let change_speed = MavCmd::MAV_CMD_DO_CHANGE_SPEED as u16;
+    assert_eq!(c.ack_for(change_speed).await, Some(ACCEPTED));
+    assert_eq!(walks(&h).last(), Some(&(0.5, 0.0)));
+    // MAVProxy's `setspeed 0.106` (m/s): half the nominal full speed of the default walk.
+    c.command(MavCmd::MAV_CMD_DO_CHANGE_SPEED, 0.0, 0.106).await;
+    assert_eq!(c.ack_for(change_speed).await, Some(ACCEPTED));
+    let (speed, _) = *walks(&h).last().unwrap();
+    assert!((speed - 0.5).abs() < 0.01, "{speed}");
+    // Nothing to change: DENIED with a reason.
+    c.send(&MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        param2: -1.0,
+        param3: -1.0,
+        command: MavCmd::MAV_CMD_DO_CHANGE_SPEED,
+        target_system: 1,
+        target_component: 1,
+        ..COMMAND_LONG_DATA::DEFAULT
+    }))
+    .await;
+    assert_eq!(c.ack_for(change_speed).await, Some(DENIED));
+    // RC override: steering right on channel 1, throttle (channel 3) left as it was.
+    c.send(&MavMessage::RC_CHANNELS_OVERRIDE(RC_CHANNELS_OVERRIDE_DATA {
+        chan1_raw: 1750,
+        chan3_raw: u16::MAX,
+        target_system: 1,
+        target_component: 1,
+        ..RC_CHANNELS_OVERRIDE_DATA::DEFAULT
+    }))
+    .await;
+    let deadline = Instant::now() + Duration::from_secs(3);
+    loop {
+        let w = walks(&h);
+        if let Some(i) = w.iter().position(|&(s, t)| (s - speed).abs() < 1e-9 && t == -0.5) {
+            // ... and after 1 s without an override the walk stops.
+            if w[i + 1..].contains(&(0.0, 0.0)) {
+                break;
+            }
+        }
+        assert!(Instant::now() < deadline, "override then stop: {w:?}");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
 }
