@@ -968,37 +968,57 @@ async fn signing_rejects_unsigned_and_signs_output() {
 }
 
 #[tokio::test]
-async fn ftp_is_answered_at_once_so_a_gcs_falls_back_to_param_list() {
+async fn ftp_serves_the_parameter_file_at_once() {
     let h = start(test_config()).await;
     let mut c = Client::new(h.server).await;
-    // MAVProxy's first parameter request: OpenFileRO "@PARAM/param.pck?withdefaults=1".
-    let name = b"@PARAM/param.pck?withdefaults=1";
-    let mut payload = [0u8; 251];
-    payload[0..2].copy_from_slice(&41u16.to_le_bytes());
-    payload[2] = 0; // session
-    payload[3] = 4; // OpenFileRO
-    payload[4] = name.len() as u8;
-    payload[12..12 + name.len()].copy_from_slice(name);
-    let sent = Instant::now();
-    c.send(&MavMessage::FILE_TRANSFER_PROTOCOL(FILE_TRANSFER_PROTOCOL_DATA {
-        target_network: 0,
-        target_system: 1,
-        target_component: 1,
-        payload,
-    }))
-    .await;
-    let reply = c
-        .wait(Duration::from_secs(1), |rx| match &rx.msg {
+    let ftp = |seq: u16, opcode: u8, data: &[u8]| {
+        let mut payload = [0u8; 251];
+        payload[0..2].copy_from_slice(&seq.to_le_bytes());
+        payload[2] = 1; // session
+        payload[3] = opcode;
+        payload[4] = data.len() as u8;
+        payload[12..12 + data.len()].copy_from_slice(data);
+        MavMessage::FILE_TRANSFER_PROTOCOL(FILE_TRANSFER_PROTOCOL_DATA {
+            target_network: 0,
+            target_system: 1,
+            target_component: 1,
+            payload,
+        })
+    };
+    let reply = |c: &Client| {
+        c.wait(Duration::from_secs(1), |rx| match &rx.msg {
             Some(MavMessage::FILE_TRANSFER_PROTOCOL(f)) => Some(f.clone()),
             _ => None,
         })
-        .await
-        .expect("an FTP reply within 1 s");
-    assert!(sent.elapsed() < Duration::from_millis(500));
-    assert_eq!((reply.target_system, reply.target_component), (255, 190));
-    let p = reply.payload;
+    };
+    let sent = Instant::now();
+    // MAVProxy's first parameter request.
+    c.send(&ftp(41, 4, b"@PARAM/param.pck?withdefaults=1")).await;
+    let open = reply(&c).await.expect("an OpenFileRO answer within 1 s");
+    assert_eq!((open.target_system, open.target_component), (255, 190));
+    let p = open.payload;
     assert_eq!(u16::from_le_bytes([p[0], p[1]]), 42);
-    assert_eq!((p[3], p[5], p[12]), (129, 4, 10), "NAK FileNotFound for OpenFileRO");
+    assert_eq!((p[3], p[4], p[5]), (128, 4, 4), "ACK with the file size");
+    let size = u32::from_le_bytes(p[12..16].try_into().unwrap()) as usize;
+    c.send(&ftp(42, 15, &[])).await; // BurstReadFile from 0
+    let mut file = Vec::new();
+    loop {
+        let r = reply(&c).await.expect("burst data").payload;
+        assert_eq!(r[3], 128);
+        file.extend_from_slice(&r[12..12 + r[4] as usize]);
+        if r[6] == 1 {
+            break;
+        }
+    }
+    assert!(sent.elapsed() < Duration::from_millis(500));
+    assert_eq!(file.len(), size);
+    let count = hexd::params::values(&test_config()).len();
+    assert_eq!(u16::from_le_bytes([file[0], file[1]]), 0x671b);
+    assert_eq!(u16::from_le_bytes([file[4], file[5]]) as usize, count);
+    // Any other file: NAK FileNotFound at once.
+    c.send(&ftp(50, 4, b"@SYS/uarts.txt")).await;
+    let p = reply(&c).await.expect("a NAK").payload;
+    assert_eq!((p[3], p[5], p[12]), (129, 4, 10));
 }
 
 #[tokio::test]

@@ -872,6 +872,10 @@ impl Supervisor {
             self.drop_gone_causes();
             if self.causes.is_empty() {
                 self.state = SystemState::Standby;
+                // Once more to the drives: idle and clear their latched errors (a drive that
+                // was off the bus comes back with e.g. its CAN watchdog error, which would
+                // block the next arm).
+                self.actions.disarm = true;
                 self.event(Severity::Info, "fault cleared (its cause is gone): standby");
             } else if self.causes.len() != before {
                 let text = self.fault_text();
@@ -1487,6 +1491,7 @@ mod tests {
         back.closed_loop = [false; LEG_COUNT];
         s.check(3.0, &back);
         assert_eq!(s.state(), SystemState::Standby);
+        assert!(s.take_actions().disarm, "the drives' latched errors are cleared");
         assert!(s.faults().is_empty());
         assert!(s.last_event().unwrap().text.contains("fault cleared"));
         assert!(s.handle(3.1, &Command::Arm(true), SRC).is_ok());

@@ -18,7 +18,7 @@ use crate::control::api::{
 use ::mavlink::dialects::ardupilotmega::{
     ATTITUDE_DATA, AUTOPILOT_VERSION_DATA, AVAILABLE_MODES_DATA, BATTERY_STATUS_DATA,
     CURRENT_MODE_DATA, ESC_INFO_DATA, ESC_STATUS_DATA, ESC_TELEMETRY_1_TO_4_DATA,
-    ESC_TELEMETRY_5_TO_8_DATA, HEARTBEAT_DATA, MESSAGE_INTERVAL_DATA, MavMessage,
+    ESC_TELEMETRY_5_TO_8_DATA, FILE_TRANSFER_PROTOCOL_DATA, HEARTBEAT_DATA, MESSAGE_INTERVAL_DATA, MavMessage,
     MavProtocolCapability, MavResult, MavSeverity, MavType, NAMED_VALUE_FLOAT_DATA,
     SYS_STATUS_DATA,
 };
@@ -115,6 +115,8 @@ struct Endpoint {
     /// Per motor: the ESC_INFO facts last announced by STATUSTEXT and when (`None` until the
     /// first snapshot was seen).
     motor_announced: Option<Vec<(mapping::MotorFacts, Option<Instant>)>>,
+    /// MAVLink FTP: the parameter file.
+    ftp: super::ftp::Server,
     /// (custom_mode, armed, system_status) of the last HEARTBEAT sent.
     last_heartbeat: Option<(u32, bool, u8)>,
     /// The failsafe fired and `Command::GcsLost` is not in the loop's queue yet.
@@ -214,6 +216,7 @@ pub async fn run(
         last_manual: None,
         walk_cmd: (0.0, 0.0),
         motor_announced: None,
+        ftp: super::ftp::Server::default(),
         last_heartbeat: None,
         gcs_lost_pending: false,
         jobs: jobs_tx,
@@ -426,6 +429,10 @@ impl Endpoint {
         self.stations
             .seen(from, sender_sys, sender_comp, heartbeat, now);
         if new_station {
+            // A HEARTBEAT at once, so a ground station detects the vehicle (and starts asking
+            // for modes and parameters) without waiting for the 1 Hz beat.
+            let hb = mapping::heartbeat(&self.snapshot(), self.mavtype);
+            self.send_to(from, &hb);
             self.tell_motor_state(from, now);
         }
         match parsed {
@@ -532,7 +539,14 @@ impl Endpoint {
                 }
             }
             MavMessage::FILE_TRANSFER_PROTOCOL(d) => {
-                if let Some(m) = mapping::ftp_reply(&d, sys, comp) {
+                let snap = self.snapshot();
+                for payload in self.ftp.handle(&d.payload, &snap.params) {
+                    let m = MavMessage::FILE_TRANSFER_PROTOCOL(FILE_TRANSFER_PROTOCOL_DATA {
+                        target_network: 0,
+                        target_system: sys,
+                        target_component: comp,
+                        payload,
+                    });
                     self.send_to(from, &m);
                 }
             }

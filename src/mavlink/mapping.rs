@@ -10,7 +10,7 @@ use ::mavlink::dialects::ardupilotmega::{
     ATTITUDE_DATA, AVAILABLE_MODES_DATA, BATTERY_STATUS_DATA, COMMAND_ACK_DATA, COMMAND_INT_DATA,
     COMMAND_LONG_DATA, CURRENT_MODE_DATA, ESC_INFO_DATA, ESC_STATUS_DATA,
     ESC_TELEMETRY_1_TO_4_DATA, ESC_TELEMETRY_5_TO_8_DATA, EscConnectionType, EscFailureFlags,
-    FILE_TRANSFER_PROTOCOL_DATA, RC_CHANNELS_OVERRIDE_DATA,
+    RC_CHANNELS_OVERRIDE_DATA,
     HEARTBEAT_DATA, MANUAL_CONTROL_DATA, MavAutopilot, MavBatteryChargeState, MavBatteryFault, MavBatteryFunction, MavBatteryMode, MavBatteryType, MavCmd,
     MavMessage, MavModeFlag, MavModeProperty, MavResult, MavSeverity, MavStandardMode, MavState,
     MavSysStatusSensor, MavSysStatusSensorExtended, MavType, NAMED_VALUE_FLOAT_DATA, STATUSTEXT_DATA, SYS_STATUS_DATA,
@@ -411,7 +411,9 @@ pub fn sys_status(s: &Snapshot, comm_errors: u64, rejected_unsigned: u64) -> Mav
     if online {
         enabled |= battery;
     }
-    let mut health = MavSysStatusSensor::empty();
+    // Health bit set = "no error", as ArduPilot reports it: hexd has no geofence, so none is
+    // breached (a clear bit makes MAVProxy say "fence breach" on connect).
+    let mut health = MavSysStatusSensor::MAV_SYS_STATUS_GEOFENCE;
     if !s.legs.is_empty() && s.legs.iter().all(|l| l.online) && s.faults.is_empty() {
         health |= motors;
     }
@@ -775,68 +777,6 @@ pub fn rc_override_walk(d: &RC_CHANNELS_OVERRIDE_DATA, last: (f64, f64)) -> Opti
         speed: throttle.unwrap_or(last.0),
         turn: steering.map(|s| -s).unwrap_or(last.1),
     })
-}
-
-/// MAVLink FTP opcodes and NAK error codes (<https://mavlink.io/en/services/ftp.html>).
-pub mod ftp {
-    pub const OP_TERMINATE_SESSION: u8 = 1;
-    pub const OP_RESET_SESSIONS: u8 = 2;
-    pub const OP_LIST_DIRECTORY: u8 = 3;
-    pub const OP_OPEN_FILE_RO: u8 = 4;
-    pub const OP_CALC_FILE_CRC32: u8 = 14;
-    pub const OP_ACK: u8 = 128;
-    pub const OP_NAK: u8 = 129;
-    pub const ERR_FILE_NOT_FOUND: u8 = 10;
-    pub const ERR_UNKNOWN_COMMAND: u8 = 7;
-}
-
-/// hexd has no file system to serve: answer every MAVLink FTP request at once, so a ground
-/// station that tries FTP first (MAVProxy fetches `@PARAM/param.pck` before falling back to
-/// PARAM_REQUEST_LIST) gives up within one round trip instead of a ~10 s timeout. Session
-/// resets and terminations are ACKed; opening, listing or checksumming a path is NAKed with
-/// FileNotFound; anything else (reads and writes without an open file) with UnknownCommand.
-/// The reply echoes the request's session and has `seq` + 1, as the protocol requires. `None`
-/// for a payload too short to hold the 12-byte header.
-pub fn ftp_reply(
-    req: &FILE_TRANSFER_PROTOCOL_DATA,
-    to_system: u8,
-    to_component: u8,
-) -> Option<MavMessage> {
-    let p = &req.payload;
-    if p.len() < 12 {
-        return None;
-    }
-    let seq = u16::from_le_bytes([p[0], p[1]]);
-    let session = p[2];
-    let opcode = p[3];
-    let mut out = [0u8; 251];
-    out[0..2].copy_from_slice(&seq.wrapping_add(1).to_le_bytes());
-    out[2] = session;
-    out[5] = opcode; // req_opcode
-    match opcode {
-        ftp::OP_TERMINATE_SESSION | ftp::OP_RESET_SESSIONS => {
-            out[3] = ftp::OP_ACK;
-            out[4] = 0;
-        }
-        op => {
-            out[3] = ftp::OP_NAK;
-            out[4] = 1; // size: one error byte
-            out[12] = match op {
-                ftp::OP_LIST_DIRECTORY | ftp::OP_OPEN_FILE_RO | ftp::OP_CALC_FILE_CRC32 => {
-                    ftp::ERR_FILE_NOT_FOUND
-                }
-                _ => ftp::ERR_UNKNOWN_COMMAND,
-            };
-        }
-    }
-    Some(MavMessage::FILE_TRANSFER_PROTOCOL(
-        FILE_TRANSFER_PROTOCOL_DATA {
-            target_network: 0,
-            target_system: to_system,
-            target_component: to_component,
-            payload: out,
-        },
-    ))
 }
 
 /// What ESC_INFO says about one motor: online, and its failure flags.
@@ -1493,10 +1433,15 @@ mod tests {
             for f in [
                 d.onboard_control_sensors_present,
                 d.onboard_control_sensors_enabled,
-                d.onboard_control_sensors_health,
             ] {
                 assert!(ours.contains(f), "case {i}: {f:?}");
             }
+            let fence = MavSysStatusSensor::MAV_SYS_STATUS_GEOFENCE;
+            assert!((ours | fence).contains(d.onboard_control_sensors_health));
+            assert!(
+                d.onboard_control_sensors_health.contains(fence),
+                "no fence, so never breached"
+            );
             assert!(d.onboard_control_sensors_present_extended.is_empty());
             assert!(d.onboard_control_sensors_enabled_extended.is_empty());
             assert!(d.onboard_control_sensors_health_extended.is_empty());
@@ -1613,43 +1558,6 @@ mod tests {
         assert_eq!(rc_override_walk(&rc(u16::MAX, u16::MAX), (0.2, 0.4)), None);
         // Out of range is clamped.
         assert_eq!(rc_override_walk(&rc(900, 2500), (0.0, 0.0)), walk(1.0, 1.0));
-    }
-
-    #[test]
-    fn ftp_requests_are_answered_at_once() {
-        let req = |seq: u16, session: u8, opcode: u8| {
-            let mut payload = [0u8; 251];
-            payload[0..2].copy_from_slice(&seq.to_le_bytes());
-            payload[2] = session;
-            payload[3] = opcode;
-            FILE_TRANSFER_PROTOCOL_DATA {
-                target_network: 0,
-                target_system: 1,
-                target_component: 1,
-                payload,
-            }
-        };
-        // MAVProxy's parameter download opens @PARAM/param.pck first.
-        let Some(MavMessage::FILE_TRANSFER_PROTOCOL(r)) =
-            ftp_reply(&req(65535, 3, ftp::OP_OPEN_FILE_RO), 255, 190)
-        else {
-            panic!()
-        };
-        assert_eq!((r.target_system, r.target_component), (255, 190));
-        let p = r.payload;
-        assert_eq!(u16::from_le_bytes([p[0], p[1]]), 0, "seq + 1 wraps");
-        assert_eq!((p[2], p[3], p[4], p[5]), (3, ftp::OP_NAK, 1, ftp::OP_OPEN_FILE_RO));
-        assert_eq!(p[12], ftp::ERR_FILE_NOT_FOUND);
-        let Some(MavMessage::FILE_TRANSFER_PROTOCOL(r)) =
-            ftp_reply(&req(7, 0, ftp::OP_TERMINATE_SESSION), 255, 0)
-        else {
-            panic!()
-        };
-        assert_eq!((r.payload[0], r.payload[3], r.payload[4]), (8, ftp::OP_ACK, 0));
-        let Some(MavMessage::FILE_TRANSFER_PROTOCOL(r)) = ftp_reply(&req(7, 0, 5), 255, 0) else {
-            panic!()
-        };
-        assert_eq!((r.payload[3], r.payload[12]), (ftp::OP_NAK, ftp::ERR_UNKNOWN_COMMAND));
     }
 
     #[test]

@@ -1,11 +1,12 @@
 //! MAVLink operator link (DESIGN.md §4, `api/mavlink.md`).
 //!
-//! `mapping`, `params`, `stations` and `telemetry` are pure (messages ↔ `Command`/`Snapshot`,
+//! `mapping`, `ftp`, `params`, `stations` and `telemetry` are pure (messages ↔ `Command`/`Snapshot`,
 //! station table, stream schedule); `endpoint` owns the UDP socket and runs them.
 //!
 //! Inside this crate the external `mavlink` crate is `::mavlink` (this module shadows the name).
 
 pub mod endpoint;
+pub mod ftp;
 pub mod mapping;
 pub mod params;
 pub mod stations;

@@ -4,6 +4,8 @@
 #   2. Remote bus: `hexd serve` with `can.interface = "socketcand://…"` driving `hexd sim-drive`
 #      (reactive stand on a 19° slope through two TCP hops), python-can + cantools monitoring
 #   3. MAVLink: pymavlink as a ground station against `hexd serve --sim`
+#   3b. MAVProxy (stock, with api/mavproxy/hexdmodes.py) as a ground station: modes by name,
+#      arm, speed, parameters over MAVFTP, telemetry flags, per-motor STATUSTEXT
 #   4. MAVLink signing: the same script's --signing-key mode against a serve with
 #      `mavlink.signing_key` set
 #   5. HTTP: schemathesis against a serve with `http.token` set (api/openapi.yaml)
@@ -164,6 +166,15 @@ serve "$tmp/serve.toml" mavlink
 timeout 120 "$PY" tests/interop/mavlink_interop.py --mavlink-port "$mav_port" --http-port "$http_port" || fail_with_log "$serve_log"
 serve_done
 step_done MAVLink
+
+# ---- 3b. MAVProxy: a stock ground station with api/mavproxy/hexdmodes.py ----
+step "MAVProxy: mavproxy_interop.py (MAVProxy + hexdmodes module) against hexd serve --sim"
+serve "$tmp/serve.toml" mavproxy
+mkdir -p "$tmp/mavproxy"
+timeout 120 "$PY" tests/interop/mavproxy_interop.py --mavlink-port "$mav_port" --http-port "$http_port" \
+  --workdir "$tmp/mavproxy" || fail_with_log "$serve_log"
+serve_done
+step_done MAVProxy
 
 # ---- 4. MAVLink signing: a serve with mavlink.signing_key ----
 step "MAVLink signing: mavlink_interop.py --signing-key against a serve with mavlink.signing_key"
