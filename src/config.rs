@@ -625,13 +625,13 @@ impl Config {
     pub fn from_toml_str(text: &str) -> Result<Config, ConfigError> {
         let de = toml::Deserializer::parse(text).map_err(|e| ConfigError::Parse {
             path: "<file>".into(),
-            reason: e.to_string().trim().to_string(),
+            reason: toml_reason(text, &e),
         })?;
         let cfg: Config = serde_path_to_error::deserialize(de).map_err(|e| {
             let path = e.path().to_string();
             ConfigError::Parse {
                 path: if path == "." { "<file>".into() } else { path },
-                reason: first_line(&e.into_inner().to_string()),
+                reason: toml_reason(text, &e.into_inner()),
             }
         })?;
         cfg.validate()?;
@@ -1018,8 +1018,20 @@ impl Config {
 /// MAV_TYPE names accepted for `mavlink.vehicle_type`.
 pub const MAV_TYPES: [&str; 4] = ["GROUND_ROVER", "GENERIC", "SURFACE_BOAT", "QUADROTOR"];
 
-fn first_line(s: &str) -> String {
-    s.lines().next().unwrap_or("").trim().to_string()
+/// The reason of a TOML error in one line, e.g. "unknown field `bogus_key`, expected one of
+/// `rate_hz`, … (line 109, column 1)" (its `Display` starts with the location and puts the
+/// reason after a source excerpt).
+fn toml_reason(text: &str, e: &toml::de::Error) -> String {
+    let message = e.message().split_whitespace().collect::<Vec<_>>().join(" ");
+    match e.span() {
+        Some(span) => {
+            let before = &text[..span.start.min(text.len())];
+            let line = before.matches('\n').count() + 1;
+            let column = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
+            format!("{message} (line {line}, column {column})")
+        }
+        None => message,
+    }
 }
 
 #[derive(Default)]
@@ -1229,6 +1241,21 @@ mod tests {
     fn wrong_type_is_named() {
         let got = issues_of("[control]\nrate_hz = \"fast\"\n");
         assert!(got[0].starts_with("control.rate_hz"), "{got:?}");
+        assert!(got[0].contains("invalid type: string \"fast\""), "the reason: {got:?}");
+        assert!(got[0].contains("(line 2, column 11)"), "{got:?}");
+    }
+
+    #[test]
+    fn unknown_key_gives_the_reason_and_the_keys_allowed() {
+        let got = issues_of("[control]\nrate_hz = 200.0\nbogus_key = 1\n");
+        assert_eq!(got.len(), 1, "{got:?}");
+        assert!(got[0].starts_with("control"), "{got:?}");
+        assert!(got[0].contains("unknown field `bogus_key`, expected one of"), "{got:?}");
+        assert!(got[0].contains("`rate_hz`"), "{got:?}");
+        assert!(got[0].contains("(line 3, column 1)"), "{got:?}");
+        let got = issues_of("[control\n");
+        assert!(got[0].starts_with("<file>: "), "{got:?}");
+        assert!(!got[0].contains("TOML parse error"), "{got:?}");
     }
 
     #[test]

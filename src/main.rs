@@ -22,9 +22,10 @@ enum Cmd {
     /// The motor drives are reached through `can.interface` (socketcan, socketcand or the
     /// built-in simulator). Stops cleanly on SIGINT/SIGTERM: legs to a safe pose, axes idle.
     Serve {
-        /// Configuration file (TOML).
-        #[arg(long, short, default_value = "config/xrhex.toml")]
-        config: PathBuf,
+        /// Configuration file (TOML) [default: config/xrhex.toml if it exists, else the copy of
+        /// it built into the binary].
+        #[arg(long, short)]
+        config: Option<PathBuf>,
         /// Use the built-in simulator regardless of `can.interface`.
         #[arg(long)]
         sim: bool,
@@ -44,9 +45,10 @@ enum Cmd {
     /// A second hexd (`can.interface = "socketcand://HOST:PORT/can0"`), python-can or any
     /// socketcand client can then reach the simulated robot as if it were a real CAN bus.
     SimDrive {
-        /// Configuration file (TOML).
-        #[arg(long, short, default_value = "config/xrhex.toml")]
-        config: PathBuf,
+        /// Configuration file (TOML) [default: config/xrhex.toml if it exists, else the copy of
+        /// it built into the binary].
+        #[arg(long, short)]
+        config: Option<PathBuf>,
         /// TCP address to listen on.
         #[arg(long, default_value = "127.0.0.1:29536")]
         listen: String,
@@ -61,9 +63,10 @@ enum Cmd {
         /// Which experiment.
         #[arg(value_enum)]
         which: BenchKind,
-        /// Configuration file (TOML).
-        #[arg(long, short, default_value = "config/xrhex.toml")]
-        config: PathBuf,
+        /// Configuration file (TOML) [default: config/xrhex.toml if it exists, else the copy of
+        /// it built into the binary].
+        #[arg(long, short)]
+        config: Option<PathBuf>,
         /// Also write the numbers as JSON to this file.
         #[arg(long)]
         json: Option<PathBuf>,
@@ -104,21 +107,43 @@ enum BenchKind {
     Sim,
 }
 
+/// The shipped config, compiled in: `serve`, `sim-drive` and `bench` without `--config` use it
+/// when `config/xrhex.toml` is not in the working directory (e.g. after `cargo install`).
+const BUILTIN_CONFIG: &str = include_str!("../config/xrhex.toml");
+const DEFAULT_CONFIG_PATH: &str = "config/xrhex.toml";
+
 fn load(path: &Path) -> Result<Config, ExitCode> {
-    load_with(path, |_| {})
+    load_with(Some(path), |_| {})
 }
 
-/// Load `path`, apply command-line overrides, and validate the result; every error is printed
-/// with its key path (exit code 2).
-fn load_with(path: &Path, overrides: impl FnOnce(&mut Config)) -> Result<Config, ExitCode> {
+/// Load `path` (or the default: `config/xrhex.toml`, else the built-in copy), apply
+/// command-line overrides, and validate the result; every error is printed with its key path
+/// (exit code 2).
+fn load_with(path: Option<&Path>, overrides: impl FnOnce(&mut Config)) -> Result<Config, ExitCode> {
+    let default = Path::new(DEFAULT_CONFIG_PATH);
+    let (path, builtin) = match path {
+        Some(p) => (p, false),
+        None => (default, !default.exists()),
+    };
+    let shown = if builtin {
+        format!("built-in {DEFAULT_CONFIG_PATH}")
+    } else {
+        path.display().to_string()
+    };
     let config_error = |e: hexd::config::ConfigError| {
-        eprintln!("{}: configuration error", path.display());
+        eprintln!("{shown}: configuration error");
         for issue in e.issues() {
             eprintln!("  {issue}");
         }
         ExitCode::from(2)
     };
-    let mut cfg = Config::load(path).map_err(config_error)?;
+    let mut cfg = if builtin {
+        Config::from_toml_str(BUILTIN_CONFIG)
+    } else {
+        Config::load(path)
+    }
+    .map_err(config_error)?;
+    tracing::info!(config = %shown, "configuration loaded");
     overrides(&mut cfg);
     cfg.validate().map_err(config_error)?;
     Ok(cfg)
@@ -127,7 +152,13 @@ fn load_with(path: &Path, overrides: impl FnOnce(&mut Config)) -> Result<Config,
 fn init_tracing() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
-    tracing_subscriber::fmt().with_env_filter(filter).init();
+    // Colour only on a terminal: journald, docker logs and files get plain text.
+    use std::io::IsTerminal;
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_ansi(std::io::stderr().is_terminal())
+        .with_writer(std::io::stderr)
+        .init();
 }
 
 fn main() -> ExitCode {
@@ -152,7 +183,7 @@ fn main() -> ExitCode {
             mavlink_listen,
         } => {
             init_tracing();
-            let cfg = match load_with(&config, |cfg| {
+            let cfg = match load_with(config.as_deref(), |cfg| {
                 if sim {
                     cfg.can.interface = "sim".into();
                 }
@@ -177,7 +208,7 @@ fn main() -> ExitCode {
             terrain,
         } => {
             init_tracing();
-            let cfg = match load_with(&config, |cfg| {
+            let cfg = match load_with(config.as_deref(), |cfg| {
                 if let Some(t) = terrain {
                     cfg.sim.terrain = t;
                 }
@@ -194,7 +225,7 @@ fn main() -> ExitCode {
             terrain,
             seeds,
         } => {
-            let cfg = match load(&config) {
+            let cfg = match load_with(config.as_deref(), |_| {}) {
                 Ok(c) => c,
                 Err(code) => return code,
             };

@@ -58,7 +58,22 @@ fn check_bad(name: &str, text: &str, must_name: &[&str]) {
 #[test]
 fn check_config_rejects_an_unknown_key() {
     let text = shipped().replace("mass_kg = 9.0", "mass_kg = 9.0\nmass_lbs = 20.0");
-    check_bad("unknown.toml", &text, &["robot", "mass_lbs"]);
+    check_bad(
+        "unknown.toml",
+        &text,
+        &["robot", "unknown field `mass_lbs`, expected one of", "`mass_kg`"],
+    );
+}
+
+#[test]
+fn check_config_gives_the_reason_of_a_wrong_type() {
+    let text = shipped().replace("mass_kg = 9.0", "mass_kg = \"heavy\"");
+    assert_ne!(text, shipped());
+    check_bad(
+        "type.toml",
+        &text,
+        &["robot.mass_kg", "invalid type: string \"heavy\", expected f64"],
+    );
 }
 
 #[test]
@@ -178,4 +193,63 @@ fn serve_rejects_a_bad_can_interface_override_naming_the_key() {
         err.contains("can.interface") && err.contains("vcan0"),
         "{err}"
     );
+}
+
+/// `hexd serve --sim` from a folder without `config/xrhex.toml` runs on the built-in copy; its
+/// log (stderr, not a terminal here) has no ANSI colour codes.
+#[test]
+fn serve_runs_from_any_folder_on_the_built_in_config_with_plain_logs() {
+    use std::io::{BufRead, BufReader};
+    use std::sync::mpsc;
+    let dir = std::env::temp_dir().join(format!("hexd-cli-empty-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    assert!(!dir.join("config/xrhex.toml").exists());
+    let mut child = hexd()
+        .current_dir(&dir)
+        .args([
+            "serve",
+            "--sim",
+            "--http-listen",
+            "127.0.0.1:0",
+            "--mavlink-listen",
+            "127.0.0.1:0",
+        ])
+        .env_remove("RUST_LOG")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("run hexd serve");
+    let stderr = child.stderr.take().unwrap();
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+            if tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(30);
+    let mut lines = Vec::new();
+    let mut ready = false;
+    while let Some(left) = deadline.checked_duration_since(std::time::Instant::now()) {
+        match rx.recv_timeout(left) {
+            Ok(line) => {
+                ready = line.contains("drives online");
+                lines.push(line);
+                if ready {
+                    break;
+                }
+            }
+            Err(_) => break,
+        }
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+    let log = lines.join("\n");
+    assert!(ready, "no 'drives online' within 30 s:\n{log}");
+    assert!(
+        log.contains("configuration loaded") && log.contains("built-in config/xrhex.toml"),
+        "{log}"
+    );
+    assert!(!log.contains('\u{1b}'), "ANSI escape codes in a piped log:\n{log}");
 }

@@ -163,6 +163,9 @@ enum Shutdown {
     Done,
 }
 
+/// Shortest gap between two log lines about one axis going offline / coming back, s.
+const AXIS_LOG_GAP_S: f64 = 1.0;
+
 /// The control loop's state and one-cycle logic.
 pub struct Controller {
     cfg: Config,
@@ -181,6 +184,8 @@ pub struct Controller {
     targets: LegTargets,
     hold: Option<[f64; LEG_COUNT]>,
     applied_walk: Option<(f64, f64)>,
+    /// Per leg: online as last logged, and when (the log of an axis that flaps is rate-limited).
+    axis_logged: [(bool, Option<f64>); LEG_COUNT],
     sent_current_limit_a: f64,
     last_time_s: Option<f64>,
     start_time_s: Option<f64>,
@@ -245,6 +250,7 @@ impl Controller {
             health,
             hold: None,
             applied_walk: None,
+            axis_logged: [(true, None); LEG_COUNT],
             sent_current_limit_a: cfg.drive.current_limit_a,
             last_time_s: None,
             start_time_s: None,
@@ -383,6 +389,7 @@ impl Controller {
         self.watch_link(now_s);
         self.reconfigure_returned(now_s);
         self.observe(now_s, dt);
+        self.log_axis_changes(now_s);
         self.startup(now_s);
 
         for _ in 0..self.max_commands_per_cycle {
@@ -678,6 +685,33 @@ impl Controller {
                 }
                 self.drive_error_latched = true;
             }
+        }
+    }
+
+    /// Log an axis going offline and coming back, whatever the state (the supervisor's events
+    /// cover only what changes its state), at most once per leg per second: a flapping axis is
+    /// logged with its latest state. Silent until the drives have answered once.
+    fn log_axis_changes(&mut self, now_s: f64) {
+        if self.sup.state() == SystemState::Starting {
+            return;
+        }
+        for k in 0..LEG_COUNT {
+            let online = self.health.online[k];
+            let (logged, at) = self.axis_logged[k];
+            if online == logged || at.is_some_and(|t| now_s - t < AXIS_LOG_GAP_S) {
+                continue;
+            }
+            let name = &self.cfg.legs[k].name;
+            if online {
+                tracing::info!(leg = k, "leg {k} ({name}) axis online again");
+            } else {
+                tracing::warn!(
+                    leg = k,
+                    timeout_ms = self.cfg.can.drive_timeout_ms,
+                    "leg {k} ({name}) axis offline: no heartbeat or encoder feedback"
+                );
+            }
+            self.axis_logged[k] = (online, Some(now_s));
         }
     }
 

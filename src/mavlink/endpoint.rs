@@ -141,6 +141,24 @@ fn signing_key(hex: &str) -> Result<[u8; 32], MavlinkError> {
     Ok(key)
 }
 
+/// The start-up line for an endpoint that anyone on the network can command: listening on all
+/// interfaces without signing (the default), while HTTP is on loopback. `None` when it is
+/// signed or on a specific address.
+pub fn exposure_warning(cfg: &Config, addr: Option<SocketAddr>, signed: bool) -> Option<String> {
+    let addr = addr?;
+    if signed || !addr.ip().is_unspecified() {
+        return None;
+    }
+    Some(format!(
+        "MAVLink listens on all interfaces ({addr}) unsigned, while HTTP is on {}: anyone who can \
+         reach UDP {} can arm and drive the robot. Sign it (mavlink.signing_key) or restrict it \
+         (mavlink.listen = \"127.0.0.1:{}\" or a trusted interface's address)",
+        cfg.http.listen,
+        addr.port(),
+        addr.port()
+    ))
+}
+
 /// Run the endpoint on `socket` until `shutdown` completes.
 pub async fn run(
     cfg: Config,
@@ -230,6 +248,9 @@ pub async fn run(
         signing = ep.signing.is_some(),
         "mavlink endpoint running"
     );
+    if let Some(text) = exposure_warning(&ep.cfg, socket.local_addr().ok(), ep.signing.is_some()) {
+        tracing::warn!("{text}");
+    }
 
     enum Ev {
         Shutdown,
@@ -976,6 +997,20 @@ impl Endpoint {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_open_unsigned_endpoint_is_called_out() {
+        let cfg = Config::default();
+        let any: SocketAddr = "0.0.0.0:14550".parse().unwrap();
+        let text = exposure_warning(&cfg, Some(any), false).unwrap();
+        assert!(text.contains("all interfaces (0.0.0.0:14550) unsigned"), "{text}");
+        assert!(text.contains("HTTP is on 127.0.0.1:8080"), "{text}");
+        assert!(text.contains("mavlink.signing_key"), "{text}");
+        assert!(text.contains("mavlink.listen = \"127.0.0.1:14550\""), "{text}");
+        assert_eq!(exposure_warning(&cfg, Some(any), true), None, "signed");
+        let local: SocketAddr = "127.0.0.1:14550".parse().unwrap();
+        assert_eq!(exposure_warning(&cfg, Some(local), false), None, "restricted");
+    }
 
     #[test]
     fn signing_key_parses_hex() {
