@@ -17,16 +17,20 @@ RUN touch src/main.rs src/lib.rs && cargo build --release --locked
 
 FROM debian:bookworm-slim AS run
 RUN apt-get update \
-    && apt-get install -y --no-install-recommends ca-certificates tini \
+    && apt-get install -y --no-install-recommends ca-certificates tini curl \
     && rm -rf /var/lib/apt/lists/* \
     && groupadd --system hexd \
     && useradd --system --gid hexd --home-dir /var/lib/hexd --shell /usr/sbin/nologin hexd \
     && mkdir -p /etc/hexd /var/lib/hexd && chown hexd:hexd /var/lib/hexd
 COPY --from=build /src/target/release/hexd /usr/local/bin/hexd
-# Default config: the X-RHex file with both links listening on all interfaces inside the container.
+# Default config: the X-RHex file as shipped (HTTP on loopback, MAVLink on all interfaces); the
+# CMD below makes both links listen on all interfaces inside the container.
 COPY config/xrhex.toml /etc/hexd/hexd.toml
 USER hexd
 WORKDIR /var/lib/hexd
 EXPOSE 8080/tcp 14550/udp
+# /healthz needs no token; it answers once the HTTP API is up.
+HEALTHCHECK --interval=10s --timeout=3s --start-period=10s --retries=3 \
+    CMD curl -fsS http://127.0.0.1:8080/healthz >/dev/null || exit 1
 ENTRYPOINT ["/usr/bin/tini", "--", "/usr/local/bin/hexd"]
 CMD ["serve", "--sim", "--config", "/etc/hexd/hexd.toml", "--http-listen", "0.0.0.0:8080", "--mavlink-listen", "0.0.0.0:14550"]

@@ -1241,7 +1241,10 @@ mod tests {
     fn wrong_type_is_named() {
         let got = issues_of("[control]\nrate_hz = \"fast\"\n");
         assert!(got[0].starts_with("control.rate_hz"), "{got:?}");
-        assert!(got[0].contains("invalid type: string \"fast\""), "the reason: {got:?}");
+        assert!(
+            got[0].contains("invalid type: string \"fast\""),
+            "the reason: {got:?}"
+        );
         assert!(got[0].contains("(line 2, column 11)"), "{got:?}");
     }
 
@@ -1250,7 +1253,10 @@ mod tests {
         let got = issues_of("[control]\nrate_hz = 200.0\nbogus_key = 1\n");
         assert_eq!(got.len(), 1, "{got:?}");
         assert!(got[0].starts_with("control"), "{got:?}");
-        assert!(got[0].contains("unknown field `bogus_key`, expected one of"), "{got:?}");
+        assert!(
+            got[0].contains("unknown field `bogus_key`, expected one of"),
+            "{got:?}"
+        );
         assert!(got[0].contains("`rate_hz`"), "{got:?}");
         assert!(got[0].contains("(line 3, column 1)"), "{got:?}");
         let got = issues_of("[control\n");

@@ -61,7 +61,11 @@ fn check_config_rejects_an_unknown_key() {
     check_bad(
         "unknown.toml",
         &text,
-        &["robot", "unknown field `mass_lbs`, expected one of", "`mass_kg`"],
+        &[
+            "robot",
+            "unknown field `mass_lbs`, expected one of",
+            "`mass_kg`",
+        ],
     );
 }
 
@@ -72,7 +76,10 @@ fn check_config_gives_the_reason_of_a_wrong_type() {
     check_bad(
         "type.toml",
         &text,
-        &["robot.mass_kg", "invalid type: string \"heavy\", expected f64"],
+        &[
+            "robot.mass_kg",
+            "invalid type: string \"heavy\", expected f64",
+        ],
     );
 }
 
@@ -251,5 +258,8 @@ fn serve_runs_from_any_folder_on_the_built_in_config_with_plain_logs() {
         log.contains("configuration loaded") && log.contains("built-in config/xrhex.toml"),
         "{log}"
     );
-    assert!(!log.contains('\u{1b}'), "ANSI escape codes in a piped log:\n{log}");
+    assert!(
+        !log.contains('\u{1b}'),
+        "ANSI escape codes in a piped log:\n{log}"
+    );
 }

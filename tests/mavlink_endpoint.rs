@@ -8,9 +8,9 @@ use hexd::control::api::{
 };
 use mavlink::dialects::ardupilotmega::{
     COMMAND_INT_DATA, COMMAND_LONG_DATA, FILE_TRANSFER_PROTOCOL_DATA, HEARTBEAT_DATA,
-    MANUAL_CONTROL_DATA, MavAutopilot, MavCmd, RC_CHANNELS_OVERRIDE_DATA,
-    MavMessage, MavModeFlag, MavParamType, MavState, MavType, PARAM_REQUEST_LIST_DATA,
-    PARAM_REQUEST_READ_DATA, PARAM_SET_DATA,
+    MANUAL_CONTROL_DATA, MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavParamType, MavState,
+    MavType, PARAM_REQUEST_LIST_DATA, PARAM_REQUEST_READ_DATA, PARAM_SET_DATA,
+    RC_CHANNELS_OVERRIDE_DATA,
 };
 use mavlink::{MavHeader, MavlinkReader, MavlinkVersion, Message, SigningConfig, SigningData};
 use std::net::SocketAddr;
@@ -967,6 +967,14 @@ async fn signing_rejects_unsigned_and_signs_output() {
     assert!(verifier.verify_signature(&raw));
 }
 
+async fn ftp_reply(c: &Client) -> Option<FILE_TRANSFER_PROTOCOL_DATA> {
+    c.wait(Duration::from_secs(1), |rx| match &rx.msg {
+        Some(MavMessage::FILE_TRANSFER_PROTOCOL(f)) => Some(f.clone()),
+        _ => None,
+    })
+    .await
+}
+
 #[tokio::test]
 async fn ftp_serves_the_parameter_file_at_once() {
     let h = start(test_config()).await;
@@ -985,16 +993,13 @@ async fn ftp_serves_the_parameter_file_at_once() {
             payload,
         })
     };
-    let reply = |c: &Client| {
-        c.wait(Duration::from_secs(1), |rx| match &rx.msg {
-            Some(MavMessage::FILE_TRANSFER_PROTOCOL(f)) => Some(f.clone()),
-            _ => None,
-        })
-    };
     let sent = Instant::now();
     // MAVProxy's first parameter request.
-    c.send(&ftp(41, 4, b"@PARAM/param.pck?withdefaults=1")).await;
-    let open = reply(&c).await.expect("an OpenFileRO answer within 1 s");
+    c.send(&ftp(41, 4, b"@PARAM/param.pck?withdefaults=1"))
+        .await;
+    let open = ftp_reply(&c)
+        .await
+        .expect("an OpenFileRO answer within 1 s");
     assert_eq!((open.target_system, open.target_component), (255, 190));
     let p = open.payload;
     assert_eq!(u16::from_le_bytes([p[0], p[1]]), 42);
@@ -1003,7 +1008,7 @@ async fn ftp_serves_the_parameter_file_at_once() {
     c.send(&ftp(42, 15, &[])).await; // BurstReadFile from 0
     let mut file = Vec::new();
     loop {
-        let r = reply(&c).await.expect("burst data").payload;
+        let r = ftp_reply(&c).await.expect("burst data").payload;
         assert_eq!(r[3], 128);
         file.extend_from_slice(&r[12..12 + r[4] as usize]);
         if r[6] == 1 {
@@ -1017,7 +1022,7 @@ async fn ftp_serves_the_parameter_file_at_once() {
     assert_eq!(u16::from_le_bytes([file[4], file[5]]) as usize, count);
     // Any other file: NAK FileNotFound at once.
     c.send(&ftp(50, 4, b"@SYS/uarts.txt")).await;
-    let p = reply(&c).await.expect("a NAK").payload;
+    let p = ftp_reply(&c).await.expect("a NAK").payload;
     assert_eq!((p[3], p[5], p[12]), (129, 4, 10));
 }
 
@@ -1067,18 +1072,23 @@ async fn change_speed_and_rc_override_set_the_walk() {
     .await;
     assert_eq!(c.ack_for(change_speed).await, Some(DENIED));
     // RC override: steering right on channel 1, throttle (channel 3) left as it was.
-    c.send(&MavMessage::RC_CHANNELS_OVERRIDE(RC_CHANNELS_OVERRIDE_DATA {
-        chan1_raw: 1750,
-        chan3_raw: u16::MAX,
-        target_system: 1,
-        target_component: 1,
-        ..RC_CHANNELS_OVERRIDE_DATA::DEFAULT
-    }))
+    c.send(&MavMessage::RC_CHANNELS_OVERRIDE(
+        RC_CHANNELS_OVERRIDE_DATA {
+            chan1_raw: 1750,
+            chan3_raw: u16::MAX,
+            target_system: 1,
+            target_component: 1,
+            ..RC_CHANNELS_OVERRIDE_DATA::DEFAULT
+        },
+    ))
     .await;
     let deadline = Instant::now() + Duration::from_secs(3);
     loop {
         let w = walks(&h);
-        if let Some(i) = w.iter().position(|&(s, t)| (s - speed).abs() < 1e-9 && t == -0.5) {
+        if let Some(i) = w
+            .iter()
+            .position(|&(s, t)| (s - speed).abs() < 1e-9 && t == -0.5)
+        {
             // ... and after 1 s without an override the walk stops.
             if w[i + 1..].contains(&(0.0, 0.0)) {
                 break;

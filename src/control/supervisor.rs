@@ -879,7 +879,10 @@ impl Supervisor {
                 self.event(Severity::Info, "fault cleared (its cause is gone): standby");
             } else if self.causes.len() != before {
                 let text = self.fault_text();
-                self.event(Severity::Info, format!("fault partly cleared; remains: {text}"));
+                self.event(
+                    Severity::Info,
+                    format!("fault partly cleared; remains: {text}"),
+                );
             }
         }
         self.rebuild_warnings(health);
@@ -1491,7 +1494,10 @@ mod tests {
         back.closed_loop = [false; LEG_COUNT];
         s.check(3.0, &back);
         assert_eq!(s.state(), SystemState::Standby);
-        assert!(s.take_actions().disarm, "the drives' latched errors are cleared");
+        assert!(
+            s.take_actions().disarm,
+            "the drives' latched errors are cleared"
+        );
         assert!(s.faults().is_empty());
         assert!(s.last_event().unwrap().text.contains("fault cleared"));
         assert!(s.handle(3.1, &Command::Arm(true), SRC).is_ok());

@@ -18,8 +18,8 @@ use crate::control::api::{
 use ::mavlink::dialects::ardupilotmega::{
     ATTITUDE_DATA, AUTOPILOT_VERSION_DATA, AVAILABLE_MODES_DATA, BATTERY_STATUS_DATA,
     CURRENT_MODE_DATA, ESC_INFO_DATA, ESC_STATUS_DATA, ESC_TELEMETRY_1_TO_4_DATA,
-    ESC_TELEMETRY_5_TO_8_DATA, FILE_TRANSFER_PROTOCOL_DATA, HEARTBEAT_DATA, MESSAGE_INTERVAL_DATA, MavMessage,
-    MavProtocolCapability, MavResult, MavSeverity, MavType, NAMED_VALUE_FLOAT_DATA,
+    ESC_TELEMETRY_5_TO_8_DATA, FILE_TRANSFER_PROTOCOL_DATA, HEARTBEAT_DATA, MESSAGE_INTERVAL_DATA,
+    MavMessage, MavProtocolCapability, MavResult, MavSeverity, MavType, NAMED_VALUE_FLOAT_DATA,
     SYS_STATUS_DATA,
 };
 use ::mavlink::error::ParserError;
@@ -1003,13 +1003,23 @@ mod tests {
         let cfg = Config::default();
         let any: SocketAddr = "0.0.0.0:14550".parse().unwrap();
         let text = exposure_warning(&cfg, Some(any), false).unwrap();
-        assert!(text.contains("all interfaces (0.0.0.0:14550) unsigned"), "{text}");
+        assert!(
+            text.contains("all interfaces (0.0.0.0:14550) unsigned"),
+            "{text}"
+        );
         assert!(text.contains("HTTP is on 127.0.0.1:8080"), "{text}");
         assert!(text.contains("mavlink.signing_key"), "{text}");
-        assert!(text.contains("mavlink.listen = \"127.0.0.1:14550\""), "{text}");
+        assert!(
+            text.contains("mavlink.listen = \"127.0.0.1:14550\""),
+            "{text}"
+        );
         assert_eq!(exposure_warning(&cfg, Some(any), true), None, "signed");
         let local: SocketAddr = "127.0.0.1:14550".parse().unwrap();
-        assert_eq!(exposure_warning(&cfg, Some(local), false), None, "restricted");
+        assert_eq!(
+            exposure_warning(&cfg, Some(local), false),
+            None,
+            "restricted"
+        );
     }
 
     #[test]

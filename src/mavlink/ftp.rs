@@ -94,7 +94,14 @@ pub struct Server {
     open: Option<(u8, Vec<u8>)>,
 }
 
-fn reply(req: &Request, k: u16, opcode: u8, offset: u32, data: &[u8], burst_complete: bool) -> Payload {
+fn reply(
+    req: &Request,
+    k: u16,
+    opcode: u8,
+    offset: u32,
+    data: &[u8],
+    burst_complete: bool,
+) -> Payload {
     let mut p = [0u8; 251];
     p[0..2].copy_from_slice(&req.seq.wrapping_add(1 + k).to_le_bytes());
     p[2] = req.session;
@@ -226,25 +233,44 @@ mod tests {
     fn open_burst_read_and_terminate_like_mavproxy() {
         let p = params();
         let mut s = Server::default();
-        let open = request(10, 3, OP_OPEN_FILE_RO, 0, b"@PARAM/param.pck?withdefaults=1");
+        let open = request(
+            10,
+            3,
+            OP_OPEN_FILE_RO,
+            0,
+            b"@PARAM/param.pck?withdefaults=1",
+        );
         let r = s.handle(&open, &p);
         assert_eq!(r.len(), 1);
         let file = param_file(&p);
         assert_eq!((r[0][3], r[0][4], r[0][5]), (OP_ACK, 4, OP_OPEN_FILE_RO));
-        assert_eq!(u32::from_le_bytes(r[0][12..16].try_into().unwrap()) as usize, file.len());
+        assert_eq!(
+            u32::from_le_bytes(r[0][12..16].try_into().unwrap()) as usize,
+            file.len()
+        );
         assert_eq!(u16::from_le_bytes([r[0][0], r[0][1]]), 11);
         // A burst from 0 returns the whole file, the last chunk marked complete.
         let r = s.handle(&request(11, 3, OP_BURST_READ_FILE, 0, &[]), &p);
         let mut got = Vec::new();
         for (k, c) in r.iter().enumerate() {
             assert_eq!(c[3], OP_ACK);
-            assert_eq!(u32::from_le_bytes(c[8..12].try_into().unwrap()) as usize, got.len());
-            assert_eq!(c[6] == 1, k == r.len() - 1, "burst_complete on the last only");
+            assert_eq!(
+                u32::from_le_bytes(c[8..12].try_into().unwrap()) as usize,
+                got.len()
+            );
+            assert_eq!(
+                c[6] == 1,
+                k == r.len() - 1,
+                "burst_complete on the last only"
+            );
             got.extend_from_slice(&c[HEADER_LEN..HEADER_LEN + c[4] as usize]);
         }
         assert_eq!(got, file);
         // Past the end: EOF.
-        let r = s.handle(&request(12, 3, OP_BURST_READ_FILE, file.len() as u32, &[]), &p);
+        let r = s.handle(
+            &request(12, 3, OP_BURST_READ_FILE, file.len() as u32, &[]),
+            &p,
+        );
         assert_eq!((r[0][3], r[0][12]), (OP_NAK, ERR_END_OF_FILE));
         // ReadFile of a part.
         let r = s.handle(&request(13, 3, OP_READ_FILE, 2, &[0; 4]), &p);

@@ -10,10 +10,11 @@ use ::mavlink::dialects::ardupilotmega::{
     ATTITUDE_DATA, AVAILABLE_MODES_DATA, BATTERY_STATUS_DATA, COMMAND_ACK_DATA, COMMAND_INT_DATA,
     COMMAND_LONG_DATA, CURRENT_MODE_DATA, ESC_INFO_DATA, ESC_STATUS_DATA,
     ESC_TELEMETRY_1_TO_4_DATA, ESC_TELEMETRY_5_TO_8_DATA, EscConnectionType, EscFailureFlags,
-    RC_CHANNELS_OVERRIDE_DATA,
-    HEARTBEAT_DATA, MANUAL_CONTROL_DATA, MavAutopilot, MavBatteryChargeState, MavBatteryFault, MavBatteryFunction, MavBatteryMode, MavBatteryType, MavCmd,
-    MavMessage, MavModeFlag, MavModeProperty, MavResult, MavSeverity, MavStandardMode, MavState,
-    MavSysStatusSensor, MavSysStatusSensorExtended, MavType, NAMED_VALUE_FLOAT_DATA, STATUSTEXT_DATA, SYS_STATUS_DATA,
+    HEARTBEAT_DATA, MANUAL_CONTROL_DATA, MavAutopilot, MavBatteryChargeState, MavBatteryFault,
+    MavBatteryFunction, MavBatteryMode, MavBatteryType, MavCmd, MavMessage, MavModeFlag,
+    MavModeProperty, MavResult, MavSeverity, MavStandardMode, MavState, MavSysStatusSensor,
+    MavSysStatusSensorExtended, MavType, NAMED_VALUE_FLOAT_DATA, RC_CHANNELS_OVERRIDE_DATA,
+    STATUSTEXT_DATA, SYS_STATUS_DATA,
 };
 use ::mavlink::{Dialect, MavlinkVersion, MessageData, error::ParserError};
 
@@ -822,12 +823,18 @@ pub fn motor_change_texts(
         });
     }
     for (flag, what) in [
-        (EscFailureFlags::ESC_FAILURE_OVER_TEMPERATURE, "over-temperature"),
+        (
+            EscFailureFlags::ESC_FAILURE_OVER_TEMPERATURE,
+            "over-temperature",
+        ),
         (EscFailureFlags::ESC_FAILURE_GENERIC, "failure (axis error)"),
     ] {
         match (old.failures.contains(flag), new.failures.contains(flag)) {
             (false, true) => out.push((MavSeverity::MAV_SEVERITY_WARNING, format!("{who} {what}"))),
-            (true, false) => out.push((MavSeverity::MAV_SEVERITY_INFO, format!("{who} {what} cleared"))),
+            (true, false) => out.push((
+                MavSeverity::MAV_SEVERITY_INFO,
+                format!("{who} {what} cleared"),
+            )),
             _ => {}
         }
     }
@@ -1446,13 +1453,22 @@ mod tests {
             assert!(d.onboard_control_sensors_enabled_extended.is_empty());
             assert!(d.onboard_control_sensors_health_extended.is_empty());
             assert_eq!(
-                (d.drop_rate_comm, d.errors_count2, d.errors_count3, d.errors_count4),
+                (
+                    d.drop_rate_comm,
+                    d.errors_count2,
+                    d.errors_count3,
+                    d.errors_count4
+                ),
                 (0, 0, 0, 0)
             );
             let MavMessage::BATTERY_STATUS(b) = wire(battery_status(s)) else {
                 panic!()
             };
-            assert!(b.fault_bitmask.is_empty(), "case {i}: {:?}", b.fault_bitmask);
+            assert!(
+                b.fault_bitmask.is_empty(),
+                "case {i}: {:?}",
+                b.fault_bitmask
+            );
             assert_eq!(b.mode, MavBatteryMode::MAV_BATTERY_MODE_UNKNOWN);
             assert_eq!(
                 b.charge_state,
@@ -1518,8 +1534,14 @@ mod tests {
             cs(0.1, 0.0),
             Action::ChangeSpeed(SpeedRequest::MetresPerSecond(0.1f32 as f64))
         );
-        assert_eq!(cs(-1.0, 50.0), Action::ChangeSpeed(SpeedRequest::Percent(50.0)));
-        assert!(matches!(cs(-1.0, -1.0), Action::Invalid(_)), "nothing to change");
+        assert_eq!(
+            cs(-1.0, 50.0),
+            Action::ChangeSpeed(SpeedRequest::Percent(50.0))
+        );
+        assert!(
+            matches!(cs(-1.0, -1.0), Action::Invalid(_)),
+            "nothing to change"
+        );
         assert!(matches!(cs(-3.0, 0.0), Action::Invalid(_)));
         assert!(matches!(cs(-1.0, 150.0), Action::Invalid(_)));
         assert!(matches!(cs(f32::NAN, f32::NAN), Action::Invalid(_)));
@@ -1532,7 +1554,10 @@ mod tests {
             cfg.walk.period_s,
         );
         assert!((v - 0.212).abs() < 0.001, "{v}");
-        assert_eq!(speed_fraction(SpeedRequest::MetresPerSecond(v / 2.0), v), 0.5);
+        assert_eq!(
+            speed_fraction(SpeedRequest::MetresPerSecond(v / 2.0), v),
+            0.5
+        );
         assert_eq!(speed_fraction(SpeedRequest::MetresPerSecond(9.0), v), 1.0);
         assert_eq!(speed_fraction(SpeedRequest::Percent(25.0), v), 0.25);
     }
@@ -1546,14 +1571,29 @@ mod tests {
             ..RC_CHANNELS_OVERRIDE_DATA::DEFAULT
         };
         let walk = |speed: f64, turn: f64| Some(Command::Walk { speed, turn });
-        assert_eq!(rc_override_walk(&rc(1500, 2000), (0.0, 0.0)), walk(1.0, 0.0));
-        assert_eq!(rc_override_walk(&rc(1500, 1750), (0.0, 0.0)), walk(0.5, 0.0));
-        assert_eq!(rc_override_walk(&rc(1500, 1000), (0.0, 0.0)), walk(-1.0, 0.0));
+        assert_eq!(
+            rc_override_walk(&rc(1500, 2000), (0.0, 0.0)),
+            walk(1.0, 0.0)
+        );
+        assert_eq!(
+            rc_override_walk(&rc(1500, 1750), (0.0, 0.0)),
+            walk(0.5, 0.0)
+        );
+        assert_eq!(
+            rc_override_walk(&rc(1500, 1000), (0.0, 0.0)),
+            walk(-1.0, 0.0)
+        );
         // Steering right (> 1500) is a negative (clockwise) walk turn.
-        assert_eq!(rc_override_walk(&rc(2000, 1500), (0.3, 0.0)), walk(0.0, -1.0));
+        assert_eq!(
+            rc_override_walk(&rc(2000, 1500), (0.3, 0.0)),
+            walk(0.0, -1.0)
+        );
         // 0 and 65535: that channel keeps the last command.
         assert_eq!(rc_override_walk(&rc(0, 1750), (0.2, 0.4)), walk(0.5, 0.4));
-        assert_eq!(rc_override_walk(&rc(1250, u16::MAX), (0.2, 0.0)), walk(0.2, 0.5));
+        assert_eq!(
+            rc_override_walk(&rc(1250, u16::MAX), (0.2, 0.0)),
+            walk(0.2, 0.5)
+        );
         assert_eq!(rc_override_walk(&rc(0, 0), (0.2, 0.4)), None);
         assert_eq!(rc_override_walk(&rc(u16::MAX, u16::MAX), (0.2, 0.4)), None);
         // Out of range is clamped.
@@ -1576,8 +1616,14 @@ mod tests {
                 .map(|(_, t)| t)
                 .collect()
         };
-        assert_eq!(texts(1, before[1], after[1]), ["motor 2 (left_middle) offline"]);
-        assert_eq!(texts(1, after[1], before[1]), ["motor 2 (left_middle) online"]);
+        assert_eq!(
+            texts(1, before[1], after[1]),
+            ["motor 2 (left_middle) offline"]
+        );
+        assert_eq!(
+            texts(1, after[1], before[1]),
+            ["motor 2 (left_middle) online"]
+        );
         assert_eq!(
             texts(2, before[2], after[2]),
             ["motor 3 (left_rear) over-temperature"]
