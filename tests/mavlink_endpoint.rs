@@ -7,9 +7,10 @@ use hexd::control::api::{
     Snapshot, SystemState,
 };
 use mavlink::dialects::ardupilotmega::{
-    COMMAND_INT_DATA, COMMAND_LONG_DATA, HEARTBEAT_DATA, MANUAL_CONTROL_DATA, MavAutopilot, MavCmd,
-    MavMessage, MavModeFlag, MavParamType, MavState, MavType, PARAM_REQUEST_LIST_DATA,
-    PARAM_REQUEST_READ_DATA, PARAM_SET_DATA,
+    COMMAND_INT_DATA, COMMAND_LONG_DATA, FILE_TRANSFER_PROTOCOL_DATA, HEARTBEAT_DATA,
+    MANUAL_CONTROL_DATA, MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavParamType, MavState,
+    MavType, PARAM_REQUEST_LIST_DATA, PARAM_REQUEST_READ_DATA, PARAM_SET_DATA,
+    RC_CHANNELS_OVERRIDE_DATA,
 };
 use mavlink::{MavHeader, MavlinkReader, MavlinkVersion, Message, SigningConfig, SigningData};
 use std::net::SocketAddr;
@@ -964,4 +965,136 @@ async fn signing_rejects_unsigned_and_signs_output() {
         panic!("v2")
     };
     assert!(verifier.verify_signature(&raw));
+}
+
+async fn ftp_reply(c: &Client) -> Option<FILE_TRANSFER_PROTOCOL_DATA> {
+    c.wait(Duration::from_secs(1), |rx| match &rx.msg {
+        Some(MavMessage::FILE_TRANSFER_PROTOCOL(f)) => Some(f.clone()),
+        _ => None,
+    })
+    .await
+}
+
+#[tokio::test]
+async fn ftp_serves_the_parameter_file_at_once() {
+    let h = start(test_config()).await;
+    let mut c = Client::new(h.server).await;
+    let ftp = |seq: u16, opcode: u8, data: &[u8]| {
+        let mut payload = [0u8; 251];
+        payload[0..2].copy_from_slice(&seq.to_le_bytes());
+        payload[2] = 1; // session
+        payload[3] = opcode;
+        payload[4] = data.len() as u8;
+        payload[12..12 + data.len()].copy_from_slice(data);
+        MavMessage::FILE_TRANSFER_PROTOCOL(FILE_TRANSFER_PROTOCOL_DATA {
+            target_network: 0,
+            target_system: 1,
+            target_component: 1,
+            payload,
+        })
+    };
+    let sent = Instant::now();
+    // MAVProxy's first parameter request.
+    c.send(&ftp(41, 4, b"@PARAM/param.pck?withdefaults=1"))
+        .await;
+    let open = ftp_reply(&c)
+        .await
+        .expect("an OpenFileRO answer within 1 s");
+    assert_eq!((open.target_system, open.target_component), (255, 190));
+    let p = open.payload;
+    assert_eq!(u16::from_le_bytes([p[0], p[1]]), 42);
+    assert_eq!((p[3], p[4], p[5]), (128, 4, 4), "ACK with the file size");
+    let size = u32::from_le_bytes(p[12..16].try_into().unwrap()) as usize;
+    c.send(&ftp(42, 15, &[])).await; // BurstReadFile from 0
+    let mut file = Vec::new();
+    loop {
+        let r = ftp_reply(&c).await.expect("burst data").payload;
+        assert_eq!(r[3], 128);
+        file.extend_from_slice(&r[12..12 + r[4] as usize]);
+        if r[6] == 1 {
+            break;
+        }
+    }
+    assert!(sent.elapsed() < Duration::from_millis(500));
+    assert_eq!(file.len(), size);
+    let count = hexd::params::values(&test_config()).len();
+    assert_eq!(u16::from_le_bytes([file[0], file[1]]), 0x671b);
+    assert_eq!(u16::from_le_bytes([file[4], file[5]]) as usize, count);
+    // Any other file: NAK FileNotFound at once.
+    c.send(&ftp(50, 4, b"@SYS/uarts.txt")).await;
+    let p = ftp_reply(&c).await.expect("a NAK").payload;
+    assert_eq!((p[3], p[5], p[12]), (129, 4, 10));
+}
+
+#[tokio::test]
+async fn change_speed_and_rc_override_set_the_walk() {
+    let h = start(test_config()).await;
+    let mut c = Client::new(h.server).await;
+    let walks = |h: &Harness| -> Vec<(f64, f64)> {
+        h.commands
+            .lock()
+            .unwrap()
+            .iter()
+            .filter_map(|c| match c {
+                Command::Walk { speed, turn } => Some((*speed, *turn)),
+                _ => None,
+            })
+            .collect()
+    };
+    // Throttle 50 % (param2 -1 = no m/s given).
+    c.send(&MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        param1: 1.0,
+        param2: -1.0,
+        param3: 50.0,
+        command: MavCmd::MAV_CMD_DO_CHANGE_SPEED,
+        target_system: 1,
+        target_component: 1,
+        ..COMMAND_LONG_DATA::DEFAULT
+    }))
+    .await;
+    let change_speed = MavCmd::MAV_CMD_DO_CHANGE_SPEED as u16;
+    assert_eq!(c.ack_for(change_speed).await, Some(ACCEPTED));
+    assert_eq!(walks(&h).last(), Some(&(0.5, 0.0)));
+    // MAVProxy's `setspeed 0.106` (m/s): half the nominal full speed of the default walk.
+    c.command(MavCmd::MAV_CMD_DO_CHANGE_SPEED, 0.0, 0.106).await;
+    assert_eq!(c.ack_for(change_speed).await, Some(ACCEPTED));
+    let (speed, _) = *walks(&h).last().unwrap();
+    assert!((speed - 0.5).abs() < 0.01, "{speed}");
+    // Nothing to change: DENIED with a reason.
+    c.send(&MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        param2: -1.0,
+        param3: -1.0,
+        command: MavCmd::MAV_CMD_DO_CHANGE_SPEED,
+        target_system: 1,
+        target_component: 1,
+        ..COMMAND_LONG_DATA::DEFAULT
+    }))
+    .await;
+    assert_eq!(c.ack_for(change_speed).await, Some(DENIED));
+    // RC override: steering right on channel 1, throttle (channel 3) left as it was.
+    c.send(&MavMessage::RC_CHANNELS_OVERRIDE(
+        RC_CHANNELS_OVERRIDE_DATA {
+            chan1_raw: 1750,
+            chan3_raw: u16::MAX,
+            target_system: 1,
+            target_component: 1,
+            ..RC_CHANNELS_OVERRIDE_DATA::DEFAULT
+        },
+    ))
+    .await;
+    let deadline = Instant::now() + Duration::from_secs(3);
+    loop {
+        let w = walks(&h);
+        if let Some(i) = w
+            .iter()
+            .position(|&(s, t)| (s - speed).abs() < 1e-9 && t == -0.5)
+        {
+            // ... and after 1 s without an override the walk stops.
+            if w[i + 1..].contains(&(0.0, 0.0)) {
+                break;
+            }
+        }
+        assert!(Instant::now() < deadline, "override then stop: {w:?}");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
 }

@@ -175,7 +175,8 @@ impl Actions {
     }
 }
 
-/// Why the system is in fault (latched until a disarm finds the cause gone).
+/// Why the system is in fault (latched while armed; once disarmed, each cause clears when it is
+/// gone).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum FaultCause {
     Estop,
@@ -653,16 +654,8 @@ impl Supervisor {
                 self.paused_behavior = None;
                 self.actions.disarm = true;
                 self.actions.switch = None;
-                let health = self.health;
-                self.causes.retain(|c| match (*c, health) {
-                    (FaultCause::Estop, _) => false,
-                    (_, None) => true,
-                    (FaultCause::Offline(k), Some(h)) => !h.online[k],
-                    (FaultCause::AxisError(k, _), Some(h)) => h.axis_errors[k] != 0 || !h.online[k],
-                    // Out of closed loop is expected once disarmed.
-                    (FaultCause::NotClosedLoop(k), Some(h)) => !h.online[k],
-                });
-                self.rebuild_faults();
+                self.causes.retain(|c| *c != FaultCause::Estop);
+                self.drop_gone_causes();
                 if self.causes.is_empty() {
                     self.state = SystemState::Standby;
                     self.event(
@@ -673,12 +666,30 @@ impl Supervisor {
                     let text = self.fault_text();
                     self.event(
                         Severity::Warning,
-                        format!("disarmed ({src}); the fault remains: {text}"),
+                        format!(
+                            "disarmed ({src}); the fault remains: {text} (clears by itself once its cause is gone)"
+                        ),
                     );
                 }
                 Ok(())
             }
         }
+    }
+
+    /// Forget the fault causes that are gone (disarmed: out of closed loop is expected; an
+    /// axis error counts until the drive reports it cleared, which the disarm asks for).
+    fn drop_gone_causes(&mut self) {
+        let Some(h) = self.health else {
+            self.rebuild_faults();
+            return;
+        };
+        self.causes.retain(|c| match *c {
+            FaultCause::Estop => true,
+            FaultCause::Offline(k) => !h.online[k],
+            FaultCause::AxisError(k, _) => h.axis_errors[k] != 0 || !h.online[k],
+            FaultCause::NotClosedLoop(k) => !h.online[k],
+        });
+        self.rebuild_faults();
     }
 
     fn hot_refusal(&self, to: BehaviorKind) -> Option<Refusal> {
@@ -861,6 +872,26 @@ impl Supervisor {
                         format!("fault: {text}; holding the other axes"),
                     );
                 }
+            }
+        }
+        // Disarmed in fault: the fault clears by itself once every cause is gone (e.g. the
+        // drive's axis error the disarm cleared), so one disarm is enough.
+        if self.state == SystemState::Fault && !self.armed {
+            let before = self.causes.len();
+            self.drop_gone_causes();
+            if self.causes.is_empty() {
+                self.state = SystemState::Standby;
+                // Once more to the drives: idle and clear their latched errors (a drive that
+                // was off the bus comes back with e.g. its CAN watchdog error, which would
+                // block the next arm).
+                self.actions.disarm = true;
+                self.event(Severity::Info, "fault cleared (its cause is gone): standby");
+            } else if self.causes.len() != before {
+                let text = self.fault_text();
+                self.event(
+                    Severity::Info,
+                    format!("fault partly cleared; remains: {text}"),
+                );
             }
         }
         self.rebuild_warnings(health);
@@ -1467,14 +1498,56 @@ mod tests {
         assert!(s.handle(2.2, &Command::Arm(false), SRC).is_ok());
         assert!(s.take_actions().disarm);
         assert_eq!(s.state(), SystemState::Fault);
-        // Leg back: disarm clears.
+        // Leg back: the fault clears by itself (no second disarm), and arming works.
         let mut back = healthy();
         back.closed_loop = [false; LEG_COUNT];
         s.check(3.0, &back);
-        s.handle(3.0, &Command::Arm(false), SRC).unwrap();
+        assert_eq!(s.state(), SystemState::Standby);
+        assert!(
+            s.take_actions().disarm,
+            "the drives' latched errors are cleared"
+        );
+        assert!(s.faults().is_empty());
+        assert!(s.last_event().unwrap().text.contains("fault cleared"));
+        assert!(s.handle(3.1, &Command::Arm(true), SRC).is_ok());
+    }
+
+    #[test]
+    fn one_disarm_clears_an_axis_error_once_the_drive_cleared_it() {
+        let mut s = in_behavior(Stand);
+        let mut h = healthy();
+        h.axis_errors[1] = axis_error::MOTOR_OVER_TEMP;
+        s.check(2.0, &h);
+        assert_eq!(s.state(), SystemState::Fault);
+        // The disarm asks the drives to clear their errors; this cycle's feedback still has it.
+        s.handle(2.1, &Command::Arm(false), SRC).unwrap();
+        assert!(s.take_actions().disarm);
+        assert_eq!(s.state(), SystemState::Fault);
+        assert!(s.last_event().unwrap().text.contains("the fault remains"));
+        // Still reported: stays.
+        s.check(2.105, &h);
+        assert_eq!(s.state(), SystemState::Fault);
+        // The drive cleared it (and is idle): standby at once, arm accepted.
+        let mut idle = healthy();
+        idle.closed_loop = [false; LEG_COUNT];
+        s.check(2.11, &idle);
         assert_eq!(s.state(), SystemState::Standby);
         assert!(s.faults().is_empty());
-        assert!(s.handle(3.1, &Command::Arm(true), SRC).is_ok());
+        assert!(s.handle(2.2, &Command::Arm(true), SRC).is_ok());
+        assert_eq!(s.state(), SystemState::Active);
+    }
+
+    #[test]
+    fn an_armed_fault_never_clears_by_itself() {
+        let mut s = in_behavior(Stand);
+        let mut h = healthy();
+        h.online[3] = false;
+        s.check(2.0, &h);
+        assert_eq!(s.state(), SystemState::Fault);
+        s.check(2.5, &healthy());
+        assert_eq!(s.state(), SystemState::Fault, "armed: only a disarm clears");
+        s.handle(2.6, &Command::Arm(false), SRC).unwrap();
+        assert_eq!(s.state(), SystemState::Standby);
     }
 
     #[test]

@@ -10,9 +10,11 @@ use ::mavlink::dialects::ardupilotmega::{
     ATTITUDE_DATA, AVAILABLE_MODES_DATA, BATTERY_STATUS_DATA, COMMAND_ACK_DATA, COMMAND_INT_DATA,
     COMMAND_LONG_DATA, CURRENT_MODE_DATA, ESC_INFO_DATA, ESC_STATUS_DATA,
     ESC_TELEMETRY_1_TO_4_DATA, ESC_TELEMETRY_5_TO_8_DATA, EscConnectionType, EscFailureFlags,
-    HEARTBEAT_DATA, MANUAL_CONTROL_DATA, MavAutopilot, MavBatteryFunction, MavBatteryType, MavCmd,
-    MavMessage, MavModeFlag, MavModeProperty, MavResult, MavSeverity, MavStandardMode, MavState,
-    MavSysStatusSensor, MavType, NAMED_VALUE_FLOAT_DATA, STATUSTEXT_DATA, SYS_STATUS_DATA,
+    HEARTBEAT_DATA, MANUAL_CONTROL_DATA, MavAutopilot, MavBatteryChargeState, MavBatteryFault,
+    MavBatteryFunction, MavBatteryMode, MavBatteryType, MavCmd, MavMessage, MavModeFlag,
+    MavModeProperty, MavResult, MavSeverity, MavStandardMode, MavState, MavSysStatusSensor,
+    MavSysStatusSensorExtended, MavType, NAMED_VALUE_FLOAT_DATA, RC_CHANNELS_OVERRIDE_DATA,
+    STATUSTEXT_DATA, SYS_STATUS_DATA,
 };
 use ::mavlink::{Dialect, MavlinkVersion, MessageData, error::ParserError};
 
@@ -44,6 +46,7 @@ pub const CMD_COMPONENT_ARM_DISARM: u16 = MavCmd::MAV_CMD_COMPONENT_ARM_DISARM a
 pub const CMD_GET_MESSAGE_INTERVAL: u16 = MavCmd::MAV_CMD_GET_MESSAGE_INTERVAL as u16;
 pub const CMD_SET_MESSAGE_INTERVAL: u16 = MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL as u16;
 pub const CMD_REQUEST_MESSAGE: u16 = MavCmd::MAV_CMD_REQUEST_MESSAGE as u16;
+pub const CMD_DO_CHANGE_SPEED: u16 = MavCmd::MAV_CMD_DO_CHANGE_SPEED as u16;
 
 /// A COMMAND_LONG or COMMAND_INT reduced to what the endpoint needs. The command id is kept as a
 /// plain number so ids the compiled dialect does not know can still be answered UNSUPPORTED.
@@ -141,6 +144,9 @@ pub enum Action {
     SetInterval { msg_id: u32, interval_us: f32 },
     /// GET_MESSAGE_INTERVAL.
     GetInterval(u32),
+    /// DO_CHANGE_SPEED: the new walking speed; the endpoint turns it into `Command::Walk`
+    /// with the turn it last commanded.
+    ChangeSpeed(SpeedRequest),
     /// A known command with a bad parameter: DENIED with this reason, never reaches the loop.
     Invalid(String),
     /// Not implemented: UNSUPPORTED.
@@ -149,6 +155,59 @@ pub enum Action {
 
 fn as_exact_u32(v: f32) -> Option<u32> {
     (v.is_finite() && v >= 0.0 && v.fract() == 0.0 && v <= 16_777_215.0).then_some(v as u32)
+}
+
+/// The speed a DO_CHANGE_SPEED asks for.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SpeedRequest {
+    /// param2: ground speed, m/s (≥ 0), scaled by the walk's nominal full speed.
+    MetresPerSecond(f64),
+    /// param3: throttle, % of full speed (0..=100).
+    Percent(f64),
+}
+
+/// DO_CHANGE_SPEED as ArduPilot reads it: param1 speed type (ignored: a legged robot has one
+/// ground speed), param2 speed m/s, param3 throttle %; −1 means "no change" and −2 "default"
+/// for either. param2 wins when both are given.
+fn decode_change_speed(p: &[f32; 7]) -> Action {
+    let given = |v: f32| v.is_finite() && v != -1.0 && v != -2.0;
+    if given(p[1]) {
+        return if p[1] >= 0.0 {
+            Action::ChangeSpeed(SpeedRequest::MetresPerSecond(p[1] as f64))
+        } else {
+            Action::Invalid(format!(
+                "change speed: param2 must be >= 0 m/s (or -1 for no change), got {}",
+                p[1]
+            ))
+        };
+    }
+    if given(p[2]) {
+        return if (0.0..=100.0).contains(&p[2]) {
+            Action::ChangeSpeed(SpeedRequest::Percent(p[2] as f64))
+        } else {
+            Action::Invalid(format!(
+                "change speed: param3 must be a throttle of 0..100 %, got {}",
+                p[2]
+            ))
+        };
+    }
+    Action::Invalid("change speed: give param2 (m/s) or param3 (throttle %)".into())
+}
+
+/// The walk's nominal full ground speed, m/s: each tripod's toes sweep `sweep_rad` on legs of
+/// `leg_length_m` during the stance (`duty` · `period_s`), moving the body by the chord
+/// 2·L·sin(φ_s/2). The real speed depends on the ground (the simulator's flat-ground walk
+/// reaches about 85 % of it).
+pub fn nominal_walk_speed_m_s(leg_length_m: f64, sweep_rad: f64, duty: f64, period_s: f64) -> f64 {
+    2.0 * leg_length_m * (sweep_rad / 2.0).sin() / (duty * period_s).max(1e-6)
+}
+
+/// DO_CHANGE_SPEED → the walk's speed fraction (0..=1), given the nominal full speed.
+pub fn speed_fraction(req: SpeedRequest, full_speed_m_s: f64) -> f64 {
+    match req {
+        SpeedRequest::MetresPerSecond(v) => (v / full_speed_m_s.max(1e-6)).clamp(0.0, 1.0),
+        SpeedRequest::Percent(p) => (p / 100.0).clamp(0.0, 1.0),
+    }
 }
 
 /// Decide what a command means. Pure; the endpoint executes the result.
@@ -203,6 +262,7 @@ pub fn decode_command(f: &CommandFrame) -> Action {
             Some(id) => Action::GetInterval(id),
             None => Action::Invalid(format!("bad message id {}", p[0])),
         },
+        CMD_DO_CHANGE_SPEED => decode_change_speed(p),
         _ => Action::Unsupported,
     }
 }
@@ -371,7 +431,9 @@ pub fn sys_status(s: &Snapshot, comm_errors: u64, rejected_unsigned: u64) -> Mav
     if online {
         enabled |= battery;
     }
-    let mut health = MavSysStatusSensor::empty();
+    // Health bit set = "no error", as ArduPilot reports it: hexd has no geofence, so none is
+    // breached (a clear bit makes MAVProxy say "fence breach" on connect).
+    let mut health = MavSysStatusSensor::MAV_SYS_STATUS_GEOFENCE;
     if !s.legs.is_empty() && s.legs.iter().all(|l| l.online) && s.faults.is_empty() {
         health |= motors;
     }
@@ -395,9 +457,18 @@ pub fn sys_status(s: &Snapshot, comm_errors: u64, rejected_unsigned: u64) -> Mav
             -1
         },
         battery_remaining: -1,
+        // Not measured: UDP has no radio link whose drop rate hexd could know.
+        drop_rate_comm: 0,
         errors_comm: comm_errors.min(u16::MAX as u64) as u16,
         errors_count1: rejected_unsigned.min(u16::MAX as u64) as u16,
-        ..SYS_STATUS_DATA::DEFAULT
+        errors_count2: 0,
+        errors_count3: 0,
+        errors_count4: 0,
+        // No extended sensors (the crate's DEFAULT for a flags type is its first flag, which
+        // would claim a present, healthy "recovery system").
+        onboard_control_sensors_present_extended: MavSysStatusSensorExtended::empty(),
+        onboard_control_sensors_enabled_extended: MavSysStatusSensorExtended::empty(),
+        onboard_control_sensors_health_extended: MavSysStatusSensorExtended::empty(),
     })
 }
 
@@ -422,7 +493,14 @@ pub fn battery_status(s: &Snapshot) -> MavMessage {
         battery_function: MavBatteryFunction::MAV_BATTERY_FUNCTION_ALL,
         mavtype: MavBatteryType::MAV_BATTERY_TYPE_UNKNOWN,
         battery_remaining: -1,
-        ..BATTERY_STATUS_DATA::DEFAULT
+        // 0 = not provided.
+        time_remaining: 0,
+        charge_state: MavBatteryChargeState::MAV_BATTERY_CHARGE_STATE_UNDEFINED,
+        // 0 = cells 11..14 not provided.
+        voltages_ext: [0; 4],
+        mode: MavBatteryMode::MAV_BATTERY_MODE_UNKNOWN,
+        // No fault known (the crate's DEFAULT would be DEEP_DISCHARGE).
+        fault_bitmask: MavBatteryFault::empty(),
     })
 }
 
@@ -526,8 +604,10 @@ pub fn esc_telemetry(s: &Snapshot, ctx: &EscContext, first: usize) -> MavMessage
 pub fn esc_status(s: &Snapshot, ctx: &EscContext, index: u8) -> MavMessage {
     let mut d = ESC_STATUS_DATA {
         time_usec: ctx.time_usec,
+        rpm: [0; 4],
+        voltage: [0.0; 4],
+        current: [0.0; 4],
         index,
-        ..ESC_STATUS_DATA::DEFAULT
     };
     for k in 0..4 {
         if let Some(m) = motor(s, ctx, index as usize + k) {
@@ -544,14 +624,15 @@ pub fn esc_status(s: &Snapshot, ctx: &EscContext, index: u8) -> MavMessage {
 pub fn esc_info(s: &Snapshot, ctx: &EscContext, index: u8) -> MavMessage {
     let mut d = ESC_INFO_DATA {
         time_usec: ctx.time_usec,
+        error_count: [0; 4],
         counter: ctx.counter,
+        failure_flags: [0; 4],
+        temperature: [0; 4],
         index,
         count: s.legs.len().min(u8::MAX as usize) as u8,
         connection_type: EscConnectionType::ESC_CONNECTION_TYPE_CAN,
         info: 0,
-        ..ESC_INFO_DATA::DEFAULT
     };
-    d.failure_flags = [0; 4];
     for k in 0..4 {
         if let Some(m) = motor(s, ctx, index as usize + k) {
             d.temperature[k] = sat_i16(m.temp_c * 100.0);
@@ -572,7 +653,10 @@ pub fn attitude(s: &Snapshot, time_boot_ms: u32) -> Option<MavMessage> {
             roll: a.roll_rad as f32,
             pitch: a.pitch_rad as f32,
             yaw: a.yaw_rad as f32,
-            ..ATTITUDE_DATA::DEFAULT
+            // Not measured: no gyro; the snapshot has angles only.
+            rollspeed: 0.0,
+            pitchspeed: 0.0,
+            yawspeed: 0.0,
         })
     })
 }
@@ -692,6 +776,88 @@ pub fn manual_control_walk(d: &MANUAL_CONTROL_DATA) -> Command {
         speed: scale(d.x),
         turn: -scale(d.r),
     }
+}
+
+/// RC_CHANNELS_OVERRIDE as ArduPilot Rover reads it (RCMAP defaults): channel 1 steering,
+/// channel 3 throttle, 1000..2000 µs with 1500 neutral (throttle below 1500 walks backward;
+/// steering above 1500 turns right, i.e. a negative walk turn). 0 and 65535 leave that
+/// channel as it was (`last`, the walk command the endpoint sent before). `None` when neither
+/// channel carries a value (e.g. MAVProxy's `rc clear`): nothing to send, and the override's
+/// timeout is not refreshed.
+pub fn rc_override_walk(d: &RC_CHANNELS_OVERRIDE_DATA, last: (f64, f64)) -> Option<Command> {
+    let value = |pwm: u16| {
+        (pwm != 0 && pwm != u16::MAX).then(|| ((pwm as f64 - 1500.0) / 500.0).clamp(-1.0, 1.0))
+    };
+    let throttle = value(d.chan3_raw);
+    let steering = value(d.chan1_raw);
+    if throttle.is_none() && steering.is_none() {
+        return None;
+    }
+    Some(Command::Walk {
+        speed: throttle.unwrap_or(last.0),
+        turn: steering.map(|s| -s).unwrap_or(last.1),
+    })
+}
+
+/// What ESC_INFO says about one motor: online, and its failure flags.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MotorFacts {
+    pub online: bool,
+    pub failures: EscFailureFlags,
+}
+
+/// The ESC_INFO facts of every motor (index = leg).
+pub fn motor_facts(s: &Snapshot, ctx: &EscContext) -> Vec<MotorFacts> {
+    (0..s.legs.len())
+        .filter_map(|i| motor(s, ctx, i))
+        .map(|m| MotorFacts {
+            online: m.online,
+            failures: m.failures,
+        })
+        .collect()
+}
+
+/// STATUSTEXT for a change of one motor's ESC_INFO facts, so that a ground station that does
+/// not know ESC_INFO (pymavlink 2.4.50 shows it as UNKNOWN_290) learns them too: offline /
+/// online again, and each failure flag raised or cleared. `old` = `None`: the first look
+/// (nothing to say about a nominal motor).
+pub fn motor_change_texts(
+    motor: usize,
+    leg_name: &str,
+    old: Option<MotorFacts>,
+    new: MotorFacts,
+) -> Vec<(MavSeverity, String)> {
+    let nominal = MotorFacts {
+        online: true,
+        failures: EscFailureFlags::empty(),
+    };
+    let old = old.unwrap_or(nominal);
+    let mut out = Vec::new();
+    let who = format!("motor {} ({leg_name})", motor + 1);
+    if old.online != new.online {
+        out.push(if new.online {
+            (MavSeverity::MAV_SEVERITY_INFO, format!("{who} online"))
+        } else {
+            (MavSeverity::MAV_SEVERITY_CRITICAL, format!("{who} offline"))
+        });
+    }
+    for (flag, what) in [
+        (
+            EscFailureFlags::ESC_FAILURE_OVER_TEMPERATURE,
+            "over-temperature",
+        ),
+        (EscFailureFlags::ESC_FAILURE_GENERIC, "failure (axis error)"),
+    ] {
+        match (old.failures.contains(flag), new.failures.contains(flag)) {
+            (false, true) => out.push((MavSeverity::MAV_SEVERITY_WARNING, format!("{who} {what}"))),
+            (true, false) => out.push((
+                MavSeverity::MAV_SEVERITY_INFO,
+                format!("{who} {what} cleared"),
+            )),
+            _ => {}
+        }
+    }
+    out
 }
 
 #[cfg(test)]
@@ -1270,5 +1436,227 @@ mod tests {
             },
             "r < 0 (yaw left) turns left (+)"
         );
+    }
+
+    /// Every flags field of every telemetry message holds only what hexd means: built from
+    /// snapshots from idle to faulty, serialized and parsed back (what a ground station sees).
+    #[test]
+    fn no_flag_is_set_that_hexd_does_not_mean() {
+        let wire = |m: MavMessage| -> MavMessage {
+            let (id, payload) = wire_payload(&m);
+            MavMessage::parse(MavlinkVersion::V2, id, &payload).unwrap()
+        };
+        let (mut hot, ctx) = powered();
+        hot.legs[2].winding_temp_c = 120.0;
+        hot.legs[4].axis_errors = vec!["MOTOR_ERROR".into()];
+        hot.legs[5].online = false;
+        for (i, s) in [snap(), powered().0, hot].iter().enumerate() {
+            let MavMessage::SYS_STATUS(d) = wire(sys_status(s, 0, 0)) else {
+                panic!()
+            };
+            let ours = MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+                | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_BATTERY;
+            for f in [
+                d.onboard_control_sensors_present,
+                d.onboard_control_sensors_enabled,
+            ] {
+                assert!(ours.contains(f), "case {i}: {f:?}");
+            }
+            let fence = MavSysStatusSensor::MAV_SYS_STATUS_GEOFENCE;
+            assert!((ours | fence).contains(d.onboard_control_sensors_health));
+            assert!(
+                d.onboard_control_sensors_health.contains(fence),
+                "no fence, so never breached"
+            );
+            assert!(d.onboard_control_sensors_present_extended.is_empty());
+            assert!(d.onboard_control_sensors_enabled_extended.is_empty());
+            assert!(d.onboard_control_sensors_health_extended.is_empty());
+            assert_eq!(
+                (
+                    d.drop_rate_comm,
+                    d.errors_count2,
+                    d.errors_count3,
+                    d.errors_count4
+                ),
+                (0, 0, 0, 0)
+            );
+            let MavMessage::BATTERY_STATUS(b) = wire(battery_status(s)) else {
+                panic!()
+            };
+            assert!(
+                b.fault_bitmask.is_empty(),
+                "case {i}: {:?}",
+                b.fault_bitmask
+            );
+            assert_eq!(b.mode, MavBatteryMode::MAV_BATTERY_MODE_UNKNOWN);
+            assert_eq!(
+                b.charge_state,
+                MavBatteryChargeState::MAV_BATTERY_CHARGE_STATE_UNDEFINED
+            );
+            assert_eq!((b.time_remaining, b.voltages_ext), (0, [0; 4]));
+            let MavMessage::HEARTBEAT(h) = wire(heartbeat(s, MavType::MAV_TYPE_GROUND_ROVER))
+            else {
+                panic!()
+            };
+            let mut meant = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
+            if s.armed {
+                meant |= MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
+            }
+            assert_eq!(h.base_mode, meant);
+            for first in [0u8, 4] {
+                let MavMessage::ESC_INFO(e) = wire(esc_info(s, &ctx, first)) else {
+                    panic!()
+                };
+                let known = EscFailureFlags::ESC_FAILURE_OVER_TEMPERATURE
+                    | EscFailureFlags::ESC_FAILURE_GENERIC;
+                for k in 0..4 {
+                    let leg = s.legs.get(first as usize + k);
+                    let f = EscFailureFlags::from_bits_retain(e.failure_flags[k]);
+                    assert!(known.contains(f), "case {i} motor {k}: {f:?}");
+                    let over = leg.is_some_and(|l| l.winding_temp_c >= ctx.temp_warn_c);
+                    let generic = leg.is_some_and(|l| !l.axis_errors.is_empty());
+                    assert_eq!(
+                        f.contains(EscFailureFlags::ESC_FAILURE_OVER_TEMPERATURE),
+                        over
+                    );
+                    assert_eq!(f.contains(EscFailureFlags::ESC_FAILURE_GENERIC), generic);
+                    assert_eq!(e.info & (1 << k) != 0, leg.is_some_and(|l| l.online));
+                }
+                assert_eq!(e.info & 0xf0, 0, "no bits for motors that do not exist");
+            }
+            let MavMessage::CURRENT_MODE(c) = wire(current_mode(s)) else {
+                panic!()
+            };
+            assert_eq!(
+                c.standard_mode,
+                MavStandardMode::MAV_STANDARD_MODE_NON_STANDARD
+            );
+        }
+        for i in 1..=5 {
+            let MavMessage::AVAILABLE_MODES(m) = wire(available_mode(i).unwrap()) else {
+                panic!()
+            };
+            assert!(m.properties.is_empty());
+        }
+    }
+
+    #[test]
+    fn change_speed_reads_metres_per_second_or_throttle() {
+        let cs = |p2: f32, p3: f32| {
+            decode_command(&long(
+                MavCmd::MAV_CMD_DO_CHANGE_SPEED,
+                [1.0, p2, p3, 0.0, 0.0, 0.0, 0.0],
+            ))
+        };
+        // MAVProxy's `setspeed 0.1`: param2 = 0.1, param3 = 0.
+        assert_eq!(
+            cs(0.1, 0.0),
+            Action::ChangeSpeed(SpeedRequest::MetresPerSecond(0.1f32 as f64))
+        );
+        assert_eq!(
+            cs(-1.0, 50.0),
+            Action::ChangeSpeed(SpeedRequest::Percent(50.0))
+        );
+        assert!(
+            matches!(cs(-1.0, -1.0), Action::Invalid(_)),
+            "nothing to change"
+        );
+        assert!(matches!(cs(-3.0, 0.0), Action::Invalid(_)));
+        assert!(matches!(cs(-1.0, 150.0), Action::Invalid(_)));
+        assert!(matches!(cs(f32::NAN, f32::NAN), Action::Invalid(_)));
+        // Nominal full speed of the default walk: chord 2·0.17·sin(0.35) over 0.55 s.
+        let cfg = Config::default();
+        let v = nominal_walk_speed_m_s(
+            cfg.robot.leg_length_m,
+            cfg.walk.sweep_rad,
+            cfg.walk.duty,
+            cfg.walk.period_s,
+        );
+        assert!((v - 0.212).abs() < 0.001, "{v}");
+        assert_eq!(
+            speed_fraction(SpeedRequest::MetresPerSecond(v / 2.0), v),
+            0.5
+        );
+        assert_eq!(speed_fraction(SpeedRequest::MetresPerSecond(9.0), v), 1.0);
+        assert_eq!(speed_fraction(SpeedRequest::Percent(25.0), v), 0.25);
+    }
+
+    #[test]
+    fn rc_override_throttle_and_steering_like_rover() {
+        let rc = |c1: u16, c3: u16| RC_CHANNELS_OVERRIDE_DATA {
+            chan1_raw: c1,
+            chan3_raw: c3,
+            chan2_raw: 1234, // not ours: ignored
+            ..RC_CHANNELS_OVERRIDE_DATA::DEFAULT
+        };
+        let walk = |speed: f64, turn: f64| Some(Command::Walk { speed, turn });
+        assert_eq!(
+            rc_override_walk(&rc(1500, 2000), (0.0, 0.0)),
+            walk(1.0, 0.0)
+        );
+        assert_eq!(
+            rc_override_walk(&rc(1500, 1750), (0.0, 0.0)),
+            walk(0.5, 0.0)
+        );
+        assert_eq!(
+            rc_override_walk(&rc(1500, 1000), (0.0, 0.0)),
+            walk(-1.0, 0.0)
+        );
+        // Steering right (> 1500) is a negative (clockwise) walk turn.
+        assert_eq!(
+            rc_override_walk(&rc(2000, 1500), (0.3, 0.0)),
+            walk(0.0, -1.0)
+        );
+        // 0 and 65535: that channel keeps the last command.
+        assert_eq!(rc_override_walk(&rc(0, 1750), (0.2, 0.4)), walk(0.5, 0.4));
+        assert_eq!(
+            rc_override_walk(&rc(1250, u16::MAX), (0.2, 0.0)),
+            walk(0.2, 0.5)
+        );
+        assert_eq!(rc_override_walk(&rc(0, 0), (0.2, 0.4)), None);
+        assert_eq!(rc_override_walk(&rc(u16::MAX, u16::MAX), (0.2, 0.4)), None);
+        // Out of range is clamped.
+        assert_eq!(rc_override_walk(&rc(900, 2500), (0.0, 0.0)), walk(1.0, 1.0));
+    }
+
+    #[test]
+    fn motor_facts_become_statustexts() {
+        let (mut s, ctx) = powered();
+        let before = motor_facts(&s, &ctx);
+        assert!(before.iter().all(|f| f.online && f.failures.is_empty()));
+        assert!(motor_change_texts(0, "left_front", None, before[0]).is_empty());
+        s.legs[1].online = false;
+        s.legs[2].winding_temp_c = 100.0;
+        s.legs[3].axis_errors = vec!["MOTOR_ERROR".into()];
+        let after = motor_facts(&s, &ctx);
+        let texts = |i: usize, old: MotorFacts, new: MotorFacts| -> Vec<String> {
+            motor_change_texts(i, &s.legs[i].name, Some(old), new)
+                .into_iter()
+                .map(|(_, t)| t)
+                .collect()
+        };
+        assert_eq!(
+            texts(1, before[1], after[1]),
+            ["motor 2 (left_middle) offline"]
+        );
+        assert_eq!(
+            texts(1, after[1], before[1]),
+            ["motor 2 (left_middle) online"]
+        );
+        assert_eq!(
+            texts(2, before[2], after[2]),
+            ["motor 3 (left_rear) over-temperature"]
+        );
+        assert_eq!(
+            texts(3, before[3], after[3]),
+            ["motor 4 (right_front) failure (axis error)"]
+        );
+        assert_eq!(
+            texts(3, after[3], before[3]),
+            ["motor 4 (right_front) failure (axis error) cleared"]
+        );
+        // A new station hears what is not nominal.
+        let (sev, _) = motor_change_texts(1, "left_middle", None, after[1])[0].clone();
+        assert_eq!(sev, MavSeverity::MAV_SEVERITY_CRITICAL);
     }
 }
