@@ -593,6 +593,59 @@ pub struct SimConfig {
     pub watchdog_timeout_s: f64,
     /// Height of rocks for `rocks:`/`rubble:` terrains, m (each rock 0..this).
     pub rock_height_m: f64,
+    /// How the simulated robot differs from the one hexd's config describes (robustness
+    /// studies, `hexd bench robust`); the defaults make them the same.
+    pub plant_variation: PlantVariation,
+}
+
+/// A simulated robot that is not quite the configured one: the controller keeps believing the
+/// config, the plant and the drives do not. Every factor multiplies the configured value.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlantVariation {
+    /// × `robot.mass_kg`.
+    pub mass_factor: f64,
+    /// Centre of mass offset from the hips' centre, body x and y, m (the hips are moved by the
+    /// opposite amount).
+    pub com_offset_m: [f64; 2],
+    /// × the legs' radial and bending stiffness.
+    pub stiffness_factor: f64,
+    /// × `motor.rotor_inertia_kg_m2`.
+    pub rotor_inertia_factor: f64,
+    /// × the gains the simulated drives apply, whatever hexd configured (a torque constant or
+    /// encoder scale off its data sheet).
+    pub drive_gain_factor: f64,
+    /// Extra latency of the drives' feedback frames, control cycles (0–2).
+    pub feedback_delay_cycles: u32,
+}
+
+impl Default for PlantVariation {
+    fn default() -> Self {
+        Self {
+            mass_factor: 1.0,
+            com_offset_m: [0.0, 0.0],
+            stiffness_factor: 1.0,
+            rotor_inertia_factor: 1.0,
+            drive_gain_factor: 1.0,
+            feedback_delay_cycles: 0,
+        }
+    }
+}
+
+impl PlantVariation {
+    /// The config of the robot the simulator really simulates.
+    pub fn plant_config(&self, cfg: &Config) -> Config {
+        let mut c = cfg.clone();
+        c.robot.mass_kg *= self.mass_factor;
+        c.robot.leg_stiffness_n_per_m *= self.stiffness_factor;
+        c.robot.leg_bending_stiffness_n_per_m *= self.stiffness_factor;
+        c.motor.rotor_inertia_kg_m2 *= self.rotor_inertia_factor;
+        for leg in &mut c.legs {
+            leg.hip_x_m -= self.com_offset_m[0];
+            leg.hip_y_m -= self.com_offset_m[1];
+        }
+        c
+    }
 }
 
 impl Default for SimConfig {
@@ -608,6 +661,7 @@ impl Default for SimConfig {
             encoder_noise_turns: 0.0005,
             watchdog_timeout_s: 0.5,
             rock_height_m: 0.04,
+            plant_variation: PlantVariation::default(),
         }
     }
 }
@@ -1038,6 +1092,48 @@ impl Config {
         v.non_negative("sim.iq_noise_a", sm.iq_noise_a);
         v.non_negative("sim.encoder_noise_turns", sm.encoder_noise_turns);
         v.non_negative("sim.watchdog_timeout_s", sm.watchdog_timeout_s);
+        let pv = &sm.plant_variation;
+        for (key, x, lo, hi) in [
+            ("sim.plant_variation.mass_factor", pv.mass_factor, 0.25, 4.0),
+            (
+                "sim.plant_variation.stiffness_factor",
+                pv.stiffness_factor,
+                0.1,
+                10.0,
+            ),
+            (
+                "sim.plant_variation.rotor_inertia_factor",
+                pv.rotor_inertia_factor,
+                0.1,
+                10.0,
+            ),
+            (
+                "sim.plant_variation.drive_gain_factor",
+                pv.drive_gain_factor,
+                0.1,
+                10.0,
+            ),
+            (
+                "sim.plant_variation.com_offset_m[0]",
+                pv.com_offset_m[0],
+                -0.1,
+                0.1,
+            ),
+            (
+                "sim.plant_variation.com_offset_m[1]",
+                pv.com_offset_m[1],
+                -0.1,
+                0.1,
+            ),
+        ] {
+            v.range(key, x, lo, hi, &format!("must lie within {lo}..={hi}"));
+        }
+        if pv.feedback_delay_cycles > 10 {
+            v.issue(
+                "sim.plant_variation.feedback_delay_cycles",
+                format!("must be ≤ 10, found {}", pv.feedback_delay_cycles),
+            );
+        }
         v.range(
             "sim.rock_height_m",
             sm.rock_height_m,

@@ -78,6 +78,12 @@ enum Cmd {
         /// `walk`: number of seeds per method (seeds 1..=N; default 10, as the paper's Table IV).
         #[arg(long, value_parser = clap::value_parser!(u64).range(1..=1000))]
         seeds: Option<u64>,
+        /// `robust`: number of randomised plants (default 50).
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..=10000))]
+        plants: Option<u64>,
+        /// `robust`: seed of the plant draws (default 1); the same seed draws the same plants.
+        #[arg(long)]
+        seed: Option<u64>,
     },
     /// Print the OpenAPI 3.1 spec of the HTTP API (YAML), as committed in `api/openapi.yaml`.
     Openapi,
@@ -105,6 +111,8 @@ enum BenchKind {
     Loop,
     /// Lockstep simulator speed: simulated seconds per wall-clock second.
     Sim,
+    /// The reactive stand with the default gains on randomised plants and terrains.
+    Robust,
 }
 
 /// The shipped config, compiled in: `serve`, `sim-drive` and `bench` without `--config` use it
@@ -224,12 +232,14 @@ fn main() -> ExitCode {
             json,
             terrain,
             seeds,
+            plants,
+            seed,
         } => {
             let cfg = match load_with(config.as_deref(), |_| {}) {
                 Ok(c) => c,
                 Err(code) => return code,
             };
-            let choice = match BenchChoice::new(which, terrain, seeds) {
+            let choice = match BenchChoice::new(which, terrain, seeds, plants, seed) {
                 Ok(c) => c,
                 Err(e) => {
                     eprintln!("hexd bench: {e}");
@@ -362,10 +372,21 @@ fn sim_drive(cfg: Config, listen: String) -> anyhow::Result<()> {
 struct BenchChoice {
     terrains: Vec<String>,
     seeds: u64,
+    plants: usize,
+    plant_seed: u64,
 }
 
 impl BenchChoice {
-    fn new(which: BenchKind, terrains: Vec<String>, seeds: Option<u64>) -> Result<Self, String> {
+    fn new(
+        which: BenchKind,
+        terrains: Vec<String>,
+        seeds: Option<u64>,
+        plants: Option<u64>,
+        plant_seed: Option<u64>,
+    ) -> Result<Self, String> {
+        if (plants.is_some() || plant_seed.is_some()) && !matches!(which, BenchKind::Robust) {
+            return Err("--plants and --seed apply to `bench robust` only".into());
+        }
         let takes_terrain = matches!(which, BenchKind::Stand | BenchKind::Pause | BenchKind::Walk);
         if !terrains.is_empty() && !takes_terrain {
             return Err("--terrain applies to `bench stand`, `pause` and `walk` only".into());
@@ -382,6 +403,10 @@ impl BenchChoice {
         Ok(BenchChoice {
             terrains,
             seeds: seeds.unwrap_or(hexd::bench::paper::WALK_SEEDS),
+            plants: plants
+                .map(|p| p as usize)
+                .unwrap_or(hexd::bench::robust::DEFAULT_PLANTS),
+            plant_seed: plant_seed.unwrap_or(1),
         })
     }
 
@@ -431,6 +456,38 @@ fn bench(
             both(&r, r.to_markdown())?
         }
         BenchKind::Sim => sim_speed(cfg),
+        BenchKind::Robust => {
+            use std::io::IsTerminal;
+            let tty = std::io::stderr().is_terminal();
+            let started = std::time::Instant::now();
+            let progress = |done: usize, total: usize| {
+                let width = 30;
+                let filled = done * width / total.max(1);
+                let bar = format!(
+                    "[{}{}] {done}/{total} plants, {:.0} s",
+                    "#".repeat(filled),
+                    " ".repeat(width - filled),
+                    started.elapsed().as_secs_f64()
+                );
+                if tty {
+                    eprint!("\r{bar}");
+                    if done == total {
+                        eprintln!();
+                    }
+                } else {
+                    eprintln!("{bar}");
+                }
+            };
+            let workers = std::thread::available_parallelism().map_or(1, |n| n.get());
+            let t = hexd::bench::robust::run(
+                cfg,
+                choice.plants,
+                choice.plant_seed,
+                workers,
+                &progress,
+            )?;
+            both(&t, t.markdown())?
+        }
     };
     println!("{markdown}");
     if let Some(path) = json {

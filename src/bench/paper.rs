@@ -36,8 +36,13 @@ pub const WALK_TERRAIN: &str = "step:0.092";
 
 /// Open-loop hold after the stand ramp, s (mean over the last [`MEAN_WINDOW_S`]).
 pub const STAND_HOLD_S: f64 = 5.0;
-/// Reactive stand duration, s.
-pub const REACTIVE_S: f64 = 10.0;
+/// Reactive stand duration, s (15 s: the limit-cycle check looks at the last 5 s).
+pub const REACTIVE_S: f64 = 15.0;
+/// The limit-cycle window at the end of the reactive stand, s.
+pub const LIMIT_CYCLE_WINDOW_S: f64 = 5.0;
+/// Below this rise over the minimum a cost change is noise (Iq noise, a re-engagement's dither),
+/// not a limit cycle, W: a quarter of the ≤ 0.2 W "already free" target.
+pub const LIMIT_CYCLE_FLOOR_W: f64 = 0.05;
 /// Averaging window at the end of each phase, s.
 pub const MEAN_WINDOW_S: f64 = 2.0;
 /// Walk before the pause (Table III), s.
@@ -78,6 +83,17 @@ pub struct StandRow {
     pub target_reversals: u32,
     /// Oscillation verdict (see [`oscillating`]).
     pub oscillating: bool,
+    /// Lowest copper loss (0.5 s mean) of the reactive stand, W.
+    pub min_w: f64,
+    /// Highest copper loss (0.5 s mean) over the last [`LIMIT_CYCLE_WINDOW_S`], W.
+    pub tail_max_w: f64,
+    /// A limit cycle: the tail's highest cost is more than 10 % (and [`LIMIT_CYCLE_FLOOR_W`])
+    /// above the minimum.
+    pub limit_cycle: bool,
+    /// The reactive stand ended above the open-loop stand it started from.
+    pub ended_above_start: bool,
+    /// Times the guard backed off.
+    pub backoffs: u32,
     /// The row meets the targets.
     pub meets_targets: bool,
     /// Table II only: how far the body's centre moved over the ground (horizontally) from
@@ -321,13 +337,36 @@ fn summarise(
     }
     let target_p2p_deg = p2p.to_degrees();
     let osc = oscillating(loss_std_w, reactive_w, target_p2p_deg, reversals);
+    let w5 = ((0.5 / dt).round() as usize).max(1);
+    let smooth5: Vec<f64> = samples
+        .windows(w5.min(samples.len()).max(1))
+        .map(|win| win.iter().map(|s| s.copper_loss_w).sum::<f64>() / win.len() as f64)
+        .collect();
+    let min_w = smooth5.iter().cloned().fold(f64::INFINITY, f64::min);
+    let lc_n = ((LIMIT_CYCLE_WINDOW_S / dt).round() as usize).min(smooth5.len());
+    let tail_max_w = smooth5[smooth5.len() - lc_n..]
+        .iter()
+        .cloned()
+        .fold(f64::NEG_INFINITY, f64::max);
+    let limit_cycle = tail_max_w > (1.1 * min_w).max(min_w + LIMIT_CYCLE_FLOOR_W);
+    let ended_above_start = reactive_w > stand_w;
     let change_pct = 100.0 * (reactive_w - stand_w) / stand_w;
     let saving_ok = reactive_w <= 0.1 * stand_w || reactive_w <= 0.2;
-    let meets_targets =
-        saving_ok && t90_s <= 2.0 && max_angle_deg <= 30.0 + 1e-6 && body_up && !osc;
-    let (converge_time_s, reengagements) = last
-        .map(|s| (s.reactive.converge_time_s, s.reactive.reengagements))
-        .unwrap_or((None, 0));
+    let meets_targets = saving_ok
+        && t90_s <= 2.0
+        && max_angle_deg <= 30.0 + 1e-6
+        && body_up
+        && !osc
+        && !limit_cycle;
+    let (converge_time_s, reengagements, backoffs) = last
+        .map(|s| {
+            (
+                s.reactive.converge_time_s,
+                s.reactive.reengagements,
+                s.reactive.backoffs,
+            )
+        })
+        .unwrap_or((None, 0, 0));
     StandRow {
         terrain: terrain.to_string(),
         stand_w,
@@ -342,6 +381,11 @@ fn summarise(
         target_p2p_deg,
         target_reversals: reversals,
         oscillating: osc,
+        min_w,
+        tail_max_w,
+        limit_cycle,
+        ended_above_start,
+        backoffs,
         meets_targets,
         stand_travel_m: None,
         stand_yaw_deg: None,
@@ -647,14 +691,14 @@ impl StandTable {
     pub fn markdown(&self) -> String {
         let mut s = format!("### {}\n\n", self.title);
         s.push_str(
-            "| terrain | stand W | reactive W | change | t90 s | converged s | max \\|θ\\| ° | body up | loss std W | target p-p ° | reversals | oscillation | targets met | stand-up travel m | stand-up yaw ° | failed solves |\n",
+            "| terrain | stand W | reactive W | change | t90 s | converged s | max \\|θ\\| ° | body up | loss std W | target p-p ° | reversals | oscillation | min W | last-5 s max W | limit cycle | back-offs | targets met | stand-up travel m | stand-up yaw ° | failed solves |\n",
         );
         s.push_str(
-            "|---|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|---|---|---:|---:|---:|\n",
+            "|---|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|---|---:|---:|---|---:|---|---:|---:|---:|\n",
         );
         for r in &self.rows {
             s.push_str(&format!(
-                "| {} | {:.3} | {:.3} | {:+.1} % | {:.2} | {} | {:.1} | {} | {:.4} | {:.2} | {} | {} | {} | {} | {} | {} |\n",
+                "| {} | {:.3} | {:.3} | {:+.1} % | {:.2} | {} | {:.1} | {} | {:.4} | {:.2} | {} | {} | {:.3} | {:.3} | {} | {} | {} | {} | {} | {} |\n",
                 r.terrain,
                 r.stand_w,
                 r.reactive_w,
@@ -667,6 +711,10 @@ impl StandTable {
                 r.target_p2p_deg,
                 r.target_reversals,
                 if r.oscillating { "**yes**" } else { "no" },
+                r.min_w,
+                r.tail_max_w,
+                if r.limit_cycle { "**yes**" } else { "no" },
+                r.backoffs,
                 yes(r.meets_targets),
                 r.stand_travel_m.map_or("–".into(), |v| format!("{v:.2}")),
                 r.stand_yaw_deg.map_or("–".into(), |v| format!("{v:+.1}")),

@@ -1,0 +1,257 @@
+//! `hexd bench robust --plants N`: the reactive stand with the DEFAULT gains on N randomised
+//! plants and terrains. A gain that only one simulator has seen is tuned to that simulator's
+//! flaws; this bench is the check that the defaults hold on robots that differ from the model.
+//!
+//! Each trial draws, from one seeded stream (trial i of seed s is the same on every machine):
+//! mass ×0.7–1.3, centre of mass ±3 cm in x and y, leg stiffness (radial and bending)
+//! ×0.5–2, rotor inertia ×0.5–2, drive gains ×0.5–2 (the drive really applies a different gain
+//! from the one hexd configured), toe friction 0.4–1.2, homing errors up to 3° rms, feedback
+//! delay 0–2 control cycles, current noise ×1–3; and a terrain: a slope up to 20° pitch with up
+//! to 10° roll, rocks, rubble or a step (3–9 cm under the left legs). Multiplicative factors
+//! are drawn log-uniformly (×0.5 as likely as ×2). Then the Table II trial: sit → stand
+//! (open loop, held) → reactive stand for 15 s, judged by the same targets.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+use super::BenchError;
+use super::paper::{StandRow, stand_row};
+use crate::config::Config;
+
+/// Default number of plants.
+pub const DEFAULT_PLANTS: usize = 50;
+
+/// What one trial changed about the plant.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct PlantDraw {
+    pub mass_factor: f64,
+    pub com_offset_m: [f64; 2],
+    pub stiffness_factor: f64,
+    pub rotor_inertia_factor: f64,
+    pub drive_gain_factor: f64,
+    pub friction_mu: f64,
+    pub homing_error_deg: f64,
+    pub feedback_delay_cycles: u32,
+    pub current_noise_factor: f64,
+    pub terrain: String,
+    pub seed: u64,
+}
+
+/// One trial: the draw and the Table II row it produced.
+#[derive(Debug, Clone, Serialize)]
+pub struct RobustTrial {
+    pub index: usize,
+    pub draw: PlantDraw,
+    pub row: StandRow,
+}
+
+/// The whole run.
+#[derive(Debug, Clone, Serialize)]
+pub struct RobustTable {
+    pub seed: u64,
+    pub trials: Vec<RobustTrial>,
+    /// Fraction of trials meeting every stand target.
+    pub pass_fraction: f64,
+    /// Trials whose reactive stand ended above its open-loop start.
+    pub above_start: usize,
+    /// Index of the worst trial (highest reactive / stand ratio).
+    pub worst: Option<usize>,
+}
+
+fn log_uniform(rng: &mut ChaCha8Rng, lo: f64, hi: f64) -> f64 {
+    (rng.random_range(lo.ln()..=hi.ln())).exp()
+}
+
+/// Trial `index` of run `seed`: its own stream, so trials are independent of each other and of
+/// how many run.
+pub fn draw(seed: u64, index: usize) -> PlantDraw {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(index as u64 + 1);
+    let terrain = match rng.random_range(0..4u32) {
+        0 => format!(
+            "slope:{:.1}:{:.1}",
+            rng.random_range(-20.0..=20.0),
+            rng.random_range(-10.0..=10.0)
+        ),
+        1 => format!("rocks:{}", rng.random_range(1..10_000u32)),
+        2 => format!("rubble:{}", rng.random_range(1..10_000u32)),
+        _ => format!("step:{:.3}", rng.random_range(0.03..=0.092)),
+    };
+    PlantDraw {
+        mass_factor: rng.random_range(0.7..=1.3),
+        com_offset_m: [
+            rng.random_range(-0.03..=0.03),
+            rng.random_range(-0.03..=0.03),
+        ],
+        stiffness_factor: log_uniform(&mut rng, 0.5, 2.0),
+        rotor_inertia_factor: log_uniform(&mut rng, 0.5, 2.0),
+        drive_gain_factor: log_uniform(&mut rng, 0.5, 2.0),
+        friction_mu: rng.random_range(0.4..=1.2),
+        homing_error_deg: rng.random_range(0.0..=3.0),
+        feedback_delay_cycles: rng.random_range(0..=2u32),
+        current_noise_factor: rng.random_range(1.0..=3.0),
+        terrain,
+        seed: rng.random_range(1..u32::MAX as u64),
+    }
+}
+
+/// `cfg` with the draw applied to the simulated robot (the controller's own settings — gains,
+/// the robot model it believes in — stay the defaults: only the plant changes).
+pub fn apply(cfg: &Config, d: &PlantDraw) -> Config {
+    let mut c = cfg.clone();
+    let r = &mut c.sim.plant_variation;
+    r.mass_factor = d.mass_factor;
+    r.com_offset_m = d.com_offset_m;
+    r.stiffness_factor = d.stiffness_factor;
+    r.rotor_inertia_factor = d.rotor_inertia_factor;
+    r.drive_gain_factor = d.drive_gain_factor;
+    r.feedback_delay_cycles = d.feedback_delay_cycles;
+    c.sim.friction_mu = d.friction_mu;
+    c.sim.homing_error_deg = d.homing_error_deg;
+    c.sim.iq_noise_a *= d.current_noise_factor;
+    c.sim.terrain = d.terrain.clone();
+    c.sim.seed = d.seed;
+    c
+}
+
+/// Run `plants` trials of run `seed`, on `workers` threads; `progress(done, total)` after each.
+pub fn run(
+    cfg: &Config,
+    plants: usize,
+    seed: u64,
+    workers: usize,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<RobustTable, BenchError> {
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    let results = std::sync::Mutex::new(Vec::with_capacity(plants));
+    let workers = workers.clamp(1, plants.max(1));
+    std::thread::scope(|s| {
+        for _ in 0..workers {
+            s.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    if i >= plants {
+                        break;
+                    }
+                    let d = draw(seed, i);
+                    let r = stand_row(&apply(cfg, &d), &d.terrain).map(|row| RobustTrial {
+                        index: i,
+                        draw: d,
+                        row,
+                    });
+                    results.lock().unwrap_or_else(|p| p.into_inner()).push(r);
+                    let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+                    progress(n, plants);
+                }
+            });
+        }
+    });
+    let mut trials = results
+        .into_inner()
+        .unwrap_or_else(|p| p.into_inner())
+        .into_iter()
+        .collect::<Result<Vec<_>, _>>()?;
+    trials.sort_by_key(|t| t.index);
+    let pass = trials.iter().filter(|t| t.row.meets_targets).count();
+    let ratio = |t: &RobustTrial| t.row.reactive_w / t.row.stand_w.max(1e-9);
+    let worst = trials
+        .iter()
+        .max_by(|a, b| ratio(a).total_cmp(&ratio(b)))
+        .map(|t| t.index);
+    Ok(RobustTable {
+        seed,
+        pass_fraction: if trials.is_empty() {
+            0.0
+        } else {
+            pass as f64 / trials.len() as f64
+        },
+        above_start: trials.iter().filter(|t| t.row.ended_above_start).count(),
+        worst,
+        trials,
+    })
+}
+
+impl RobustTable {
+    /// A table of every trial, a summary and the worst row again at the end.
+    pub fn markdown(&self) -> String {
+        let mut s = format!(
+            "### Reactive stand on {} randomised plants (seed {}), default gains\n\n",
+            self.trials.len(),
+            self.seed
+        );
+        s.push_str("| # | terrain | mass × | CoM cm | stiffness × | rotor J × | drive gains × | μ | homing ° | delay cycles | noise × | stand W | reactive W | change | t90 s | max \\|θ\\| ° | body up | limit cycle | back-offs | targets met |\n");
+        s.push_str("|---:|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---|---:|---|\n");
+        let line = |t: &RobustTrial| {
+            let d = &t.draw;
+            let r = &t.row;
+            format!(
+                "| {} | {} | {:.2} | {:+.1}, {:+.1} | {:.2} | {:.2} | {:.2} | {:.2} | {:.1} | {} | {:.1} | {:.3} | {:.3} | {:+.1} % | {:.2} | {:.1} | {} | {} | {} | {} |\n",
+                t.index,
+                d.terrain,
+                d.mass_factor,
+                d.com_offset_m[0] * 100.0,
+                d.com_offset_m[1] * 100.0,
+                d.stiffness_factor,
+                d.rotor_inertia_factor,
+                d.drive_gain_factor,
+                d.friction_mu,
+                d.homing_error_deg,
+                d.feedback_delay_cycles,
+                d.current_noise_factor,
+                r.stand_w,
+                r.reactive_w,
+                r.change_pct,
+                r.t90_s,
+                r.max_angle_deg,
+                if r.body_up { "yes" } else { "**no**" },
+                if r.limit_cycle { "**yes**" } else { "no" },
+                r.backoffs,
+                if r.meets_targets { "yes" } else { "**no**" },
+            )
+        };
+        for t in &self.trials {
+            s.push_str(&line(t));
+        }
+        s.push_str(&format!(
+            "\n{:.0} % of trials meet every target; {} ended above their open-loop start.\n",
+            100.0 * self.pass_fraction,
+            self.above_start
+        ));
+        if let Some(w) = self
+            .worst
+            .and_then(|i| self.trials.iter().find(|t| t.index == i))
+        {
+            s.push_str("\nWorst trial (highest reactive / stand):\n\n");
+            s.push_str("| # | terrain | mass × | CoM cm | stiffness × | rotor J × | drive gains × | μ | homing ° | delay cycles | noise × | stand W | reactive W | change | t90 s | max \\|θ\\| ° | body up | limit cycle | back-offs | targets met |\n");
+            s.push_str("|---:|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---|---:|---|\n");
+            s.push_str(&line(w));
+        }
+        s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn draws_are_seeded_in_range_and_independent_of_the_count() {
+        let a = draw(7, 3);
+        assert_eq!(a, draw(7, 3));
+        assert_ne!(a, draw(7, 4));
+        assert_ne!(a, draw(8, 3));
+        for i in 0..200 {
+            let d = draw(1, i);
+            assert!((0.7..=1.3).contains(&d.mass_factor));
+            assert!((0.5..=2.0).contains(&d.stiffness_factor));
+            assert!((0.5..=2.0).contains(&d.drive_gain_factor));
+            assert!((0.4..=1.2).contains(&d.friction_mu));
+            assert!(d.feedback_delay_cycles <= 2);
+            assert!(d.com_offset_m.iter().all(|c| c.abs() <= 0.03));
+            let c = apply(&Config::default(), &d);
+            assert!(c.validate().is_ok(), "{d:?}: {:?}", c.validate());
+        }
+    }
+}
