@@ -12,7 +12,7 @@
 use hexd::config::{CanInterface, Config, LEG_COUNT};
 use hexd::drive::codec::{self, AxisState, Message, axis_error};
 use hexd::drive::loopback::LoopbackBus;
-use hexd::drive::motor_bus::MotorBus;
+use hexd::drive::motor_bus::{Freshness, MotorBus};
 use hexd::drive::socketcand::{SocketcandConfig, SocketcandTransport};
 use hexd::drive::transport::{self, CanTransport};
 use hexd::drive::{CanFrame, DriveError};
@@ -79,7 +79,7 @@ impl Lockstep {
                 self.now() - t0 <= max_s,
                 "{what}: not within {max_s} s (states {:?}, online {:?})",
                 self.states(),
-                self.mb.online()
+                self.mb.freshness().map(|f| f.online())
             );
         }
     }
@@ -100,7 +100,7 @@ impl Lockstep {
     /// Set up and arm, holding every leg where it is.
     fn arm(&mut self) {
         self.until(0.5, "first feedback", |s| {
-            (0..LEG_COUNT).all(|i| s.mb.is_online(i, s.now()))
+            (0..LEG_COUNT).all(|i| s.mb.freshness_at(i, s.now()) == Freshness::Fresh)
         });
         self.mb.setup().unwrap();
         self.mb.arm().unwrap();
@@ -141,7 +141,7 @@ fn lockstep_setup_and_arm_bring_all_six_axes_to_closed_loop() {
         );
         assert_eq!(set.pos_gain, d.pos_gain as f32 as f64, "leg {i}");
         assert_eq!(set.vel_gain, d.vel_gain as f32 as f64, "leg {i}");
-        assert!(s.mb.is_online(i, s.now()), "leg {i}");
+        assert!(s.mb.freshness_at(i, s.now()) == Freshness::Fresh, "leg {i}");
     }
     let c = s.mb.counters();
     assert_eq!(c.malformed, 0);
@@ -202,9 +202,11 @@ fn lockstep_an_axis_taken_offline_is_reported_within_the_drive_timeout() {
     let mut s = Lockstep::new();
     s.arm();
     s.run(0.1);
-    assert!(s.mb.online().iter().all(|o| *o));
+    assert!(s.mb.freshness().map(|f| f.online()).iter().all(|o| *o));
     s.robot.faults().set_offline(3, true);
-    let took = s.until(1.0, "leg 3 offline", |s| !s.mb.online()[3]);
+    let took = s.until(1.0, "leg 3 offline", |s| {
+        !s.mb.freshness().map(|f| f.online())[3]
+    });
     let limit = s.cfg.can.drive_timeout_ms as f64 / 1000.0;
     assert!(took <= limit, "detected after {took} s > {limit} s");
     // Encoder staleness (3 control cycles) catches it long before the heartbeat timeout.
@@ -214,11 +216,16 @@ fn lockstep_an_axis_taken_offline_is_reported_within_the_drive_timeout() {
     let c = s.mb.counters();
     assert_eq!(c.timeouts, 1);
     for i in [0, 1, 2, 4, 5] {
-        assert!(s.mb.online()[i], "leg {i} should stay online");
+        assert!(
+            s.mb.freshness().map(|f| f.online())[i],
+            "leg {i} should stay online"
+        );
     }
     // Back on the bus → online again (its watchdog disarmed it meanwhile, as on a robot).
     s.robot.faults().set_offline(3, false);
-    s.until(0.5, "leg 3 back", |s| s.mb.online()[3]);
+    s.until(0.5, "leg 3 back", |s| {
+        s.mb.freshness().map(|f| f.online())[3]
+    });
     s.until(0.5, "leg 3 heartbeat", |s| {
         s.mb.feedback(3)
             .heartbeat_time_s
@@ -476,7 +483,7 @@ fn socketcand_client_recovers_from_a_server_restart_and_reports_the_outage() {
         "sending during an outage fails at once (never blocks)"
     );
     lp.until(2.0, "axes reported offline", |l| {
-        l.mb.online().iter().all(|o| !o)
+        l.mb.freshness().map(|f| f.online()).iter().all(|o| !o)
     });
 
     // Let a few reconnect attempts fail, then restart on the same port.
@@ -491,7 +498,9 @@ fn socketcand_client_recovers_from_a_server_restart_and_reports_the_outage() {
     let c = lp.mb.counters();
     assert!(c.timeouts >= 6, "every axis went offline once: {c:?}");
     assert!(c.send_errors >= 1, "{c:?}");
-    lp.until(1.0, "online again", |l| l.mb.online().iter().all(|o| *o));
+    lp.until(1.0, "online again", |l| {
+        l.mb.freshness().map(|f| f.online()).iter().all(|o| *o)
+    });
     drop(lp);
     server.stop(&rt);
 }

@@ -28,9 +28,9 @@ use crate::control::api::{
 use crate::control::safety::SafetyStage;
 use crate::control::supervisor::{Health, Supervisor, Switch, SwitchHow};
 use crate::drive::DriveError;
-use crate::drive::codec::{self, AxisState, Message};
+use crate::drive::codec::AxisState;
 use crate::drive::motor_bus::MotorBus;
-use crate::drive::motor_bus::Returned;
+use crate::drive::motor_bus::{Freshness, Returned};
 use crate::model;
 use crate::telemetry::{LegInput, Telemetry};
 
@@ -161,9 +161,6 @@ enum Shutdown {
     Done,
 }
 
-/// Shortest gap between two log lines about one axis going offline / coming back, s.
-const AXIS_LOG_GAP_S: f64 = 1.0;
-
 /// The control loop's state and one-cycle logic.
 pub struct Controller {
     cfg: Config,
@@ -182,8 +179,6 @@ pub struct Controller {
     targets: LegTargets,
     hold: Option<[f64; LEG_COUNT]>,
     applied_walk: Option<(f64, f64)>,
-    /// Per leg: online as last logged, and when (the log of an axis that flaps is rate-limited).
-    axis_logged: [(bool, Option<f64>); LEG_COUNT],
     sent_current_limit_a: f64,
     last_time_s: Option<f64>,
     start_time_s: Option<f64>,
@@ -248,7 +243,6 @@ impl Controller {
             health,
             hold: None,
             applied_walk: None,
-            axis_logged: [(true, None); LEG_COUNT],
             sent_current_limit_a: cfg.drive.current_limit_a,
             last_time_s: None,
             start_time_s: None,
@@ -387,7 +381,6 @@ impl Controller {
         self.watch_link(now_s);
         self.reconfigure_returned(now_s);
         self.observe(now_s, dt);
-        self.log_axis_changes(now_s);
         self.startup(now_s);
 
         for _ in 0..self.max_commands_per_cycle {
@@ -442,11 +435,8 @@ impl Controller {
     fn observe(&mut self, now_s: f64, dt: f64) {
         let n = self.cfg.motor.gear_ratio;
         let kt = self.cfg.motor.torque_constant_nm_per_a;
-        // Strict freshness (a few cycles): hold a leg whose feedback has a gap.
-        let fresh = self.bus.online();
-        // Lenient (drive timeout): the axis still answers; losing it is a fault.
-        let timeout_s = self.cfg.can.drive_timeout_ms as f64 / 1000.0;
-        let recent = |t: Option<f64>| t.is_some_and(|t| now_s - t <= timeout_s);
+        // One definition of freshness (the drive layer's): stale → hold the leg, lost → fault.
+        let freshness = self.bus.freshness();
         let mut inputs = [LegInput::default(); LEG_COUNT];
         for (k, input) in inputs.iter_mut().enumerate() {
             let fb = self.bus.feedback(k);
@@ -461,10 +451,11 @@ impl Controller {
                 0.0
             };
             let closed = fb.is_armed();
-            let online = recent(fb.heartbeat_time_s) && recent(fb.encoder_time_s);
-            self.obs.online[k] = fresh[k] && closed && fb.axis_error == 0;
+            let online = freshness[k].online();
+            let fresh = freshness[k] == Freshness::Fresh;
+            self.obs.online[k] = fresh && closed && fb.axis_error == 0;
             self.health.online[k] = online;
-            self.health.stale[k] = !fresh[k];
+            self.health.stale[k] = !fresh;
             self.health.axis_errors[k] = fb.axis_error | fb.active_errors;
             self.health.closed_loop[k] = closed;
             *input = LegInput {
@@ -689,30 +680,6 @@ impl Controller {
     /// Log an axis going offline and coming back, whatever the state (the supervisor's events
     /// cover only what changes its state), at most once per leg per second: a flapping axis is
     /// logged with its latest state. Silent until the drives have answered once.
-    fn log_axis_changes(&mut self, now_s: f64) {
-        if self.sup.state() == SystemState::Starting {
-            return;
-        }
-        for k in 0..LEG_COUNT {
-            let online = self.health.online[k];
-            let (logged, at) = self.axis_logged[k];
-            if online == logged || at.is_some_and(|t| now_s - t < AXIS_LOG_GAP_S) {
-                continue;
-            }
-            let name = &self.cfg.legs[k].name;
-            if online {
-                tracing::info!(leg = k, "leg {k} ({name}) axis online again");
-            } else {
-                tracing::warn!(
-                    leg = k,
-                    timeout_ms = self.cfg.can.drive_timeout_ms,
-                    "leg {k} ({name}) axis offline: no heartbeat or encoder feedback"
-                );
-            }
-            self.axis_logged[k] = (online, Some(now_s));
-        }
-    }
-
     fn act(&mut self, now_s: f64, dt: f64) {
         let fresh: [bool; LEG_COUNT] = std::array::from_fn(|k| !self.health.stale[k]);
         let derate = self.sup.derate();
@@ -765,16 +732,10 @@ impl Controller {
         let full = self.cfg.drive.current_limit_a;
         let restoring =
             out.current_limit_a >= full - 1e-9 && self.sent_current_limit_a < full - 1e-9;
-        if restoring || (out.current_limit_a - self.sent_current_limit_a).abs() > 0.05 * full {
-            let msg = Message::SetLimits {
-                velocity_limit_turns_s: self.cfg.drive.vel_limit_turns_s as f32,
-                current_limit_a: out.current_limit_a as f32,
-            };
-            let mut ok = true;
-            for node in self.bus.nodes() {
-                ok &= self.bus.send_raw(&codec::encode(node, &msg)).is_ok();
-            }
-            if ok {
+        if (restoring || (out.current_limit_a - self.sent_current_limit_a).abs() > 0.05 * full)
+            && self.bus.set_current_limit(out.current_limit_a).is_ok()
+        {
+            {
                 // An event when derating starts and when it ends; the steps between only log.
                 let was_full = self.sent_current_limit_a >= full - 1e-9;
                 let now_full = out.current_limit_a >= full - 1e-9;

@@ -101,6 +101,31 @@ pub struct DriveCounters {
     pub last_error: Option<String>,
 }
 
+/// How current an axis's feedback is: the one definition the supervisor, the snapshot and the
+/// logs all use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Freshness {
+    /// Heartbeat and encoder feedback within their limits: the leg can be servoed.
+    Fresh,
+    /// The axis still answers (heartbeat and encoder younger than `can.drive_timeout_ms`) but the
+    /// encoder stream has a gap of more than `safety.stale_cycles` cycles: hold the leg.
+    Stale,
+    /// Nothing (or nothing recent enough) from the axis: it is off the bus; a fault.
+    #[default]
+    Lost,
+}
+
+impl Freshness {
+    /// Still on the bus (fresh or stale).
+    pub fn online(self) -> bool {
+        self != Freshness::Lost
+    }
+}
+
+/// Going off the bus and coming back are logged at most this often per axis, s (a flapping
+/// cable must not flood the log).
+const FRESHNESS_LOG_GAP_S: f64 = 1.0;
+
 /// Most frames handled in one `poll`: a flooding bus cannot stall the control loop.
 pub const MAX_FRAMES_PER_POLL: usize = 4096;
 
@@ -111,7 +136,9 @@ pub struct MotorBus {
     /// node id → leg index.
     leg_of_node: [Option<usize>; 64],
     feedback: [AxisFeedback; LEG_COUNT],
-    online: [bool; LEG_COUNT],
+    freshness: [Freshness; LEG_COUNT],
+    /// Per axis: the on-the-bus state last logged and when (rate limit of the log lines).
+    logged: [(bool, Option<f64>); LEG_COUNT],
     drive: DriveConfig,
     drive_timeout_s: f64,
     stale_s: f64,
@@ -182,7 +209,8 @@ impl MotorBus {
             nodes,
             leg_of_node,
             feedback,
-            online: [false; LEG_COUNT],
+            freshness: [Freshness::Lost; LEG_COUNT],
+            logged: [(false, None); LEG_COUNT],
             drive: cfg.drive.clone(),
             drive_timeout_s: cfg.can.drive_timeout_ms as f64 / 1000.0,
             // "Three control cycles" — but never shorter than three feedback periods, or a
@@ -400,8 +428,25 @@ impl MotorBus {
         first
     }
 
-    /// Drain every received frame into the per-axis feedback, stamped `now_s`, and update the
-    /// online flags (counting online → offline transitions).
+    /// Set every axis's current limit (the configured velocity limit kept): derating for heat
+    /// and restoring it. All axes are tried; the first error is returned.
+    pub fn set_current_limit(&mut self, current_limit_a: f64) -> Result<(), DriveError> {
+        let msg = Message::SetLimits {
+            velocity_limit_turns_s: self.drive.vel_limit_turns_s as f32,
+            current_limit_a: current_limit_a as f32,
+        };
+        let mut result = Ok(());
+        for leg in 0..LEG_COUNT {
+            let r = self.send_to(leg, &msg);
+            if result.is_ok() {
+                result = r;
+            }
+        }
+        result
+    }
+
+    /// Drain every received frame into the per-axis feedback, stamped `now_s`, and update each
+    /// axis's [`Freshness`] (counting and logging on-the-bus → lost transitions and returns).
     pub fn poll(&mut self, now_s: f64) {
         for _ in 0..MAX_FRAMES_PER_POLL {
             match self.transport.recv() {
@@ -414,19 +459,40 @@ impl MotorBus {
             }
         }
         for leg in 0..LEG_COUNT {
-            let on = self.is_online(leg, now_s);
-            if self.online[leg] && !on {
+            let f = self.freshness_at(leg, now_s);
+            if self.freshness[leg].online() && !f.online() {
                 self.counters.timeouts += 1;
-                tracing::warn!(
-                    "axis {leg} (node {}) offline: no heartbeat for {:.0} ms or no encoder \
-                     feedback for {:.1} ms",
-                    self.nodes[leg],
-                    self.drive_timeout_s * 1000.0,
-                    self.stale_s * 1000.0
-                );
             }
-            self.online[leg] = on;
+            self.freshness[leg] = f;
+            self.log_freshness(leg, now_s);
         }
+    }
+
+    /// Log an axis leaving or rejoining the bus, at most once per [`FRESHNESS_LOG_GAP_S`]; the
+    /// state after a quiet gap is logged then, so the log always ends on the truth.
+    fn log_freshness(&mut self, leg: usize, now_s: f64) {
+        let on = self.freshness[leg].online();
+        let (logged, at) = self.logged[leg];
+        if on == logged || at.is_some_and(|t| now_s - t < FRESHNESS_LOG_GAP_S) {
+            return;
+        }
+        // The first heartbeat of each axis at start-up is not news.
+        if on && at.is_none() {
+            self.logged[leg] = (true, None);
+            return;
+        }
+        if on {
+            tracing::info!(leg, node = self.nodes[leg], "axis {leg} back on the bus");
+        } else {
+            tracing::warn!(
+                leg,
+                node = self.nodes[leg],
+                "axis {leg} (node {}) lost: no heartbeat or encoder feedback for {:.0} ms",
+                self.nodes[leg],
+                self.drive_timeout_s * 1000.0
+            );
+        }
+        self.logged[leg] = (on, Some(now_s));
     }
 
     /// Take one received frame (public for tests and tools that inject frames).
@@ -524,14 +590,23 @@ impl MotorBus {
         }
     }
 
-    /// Online: a heartbeat younger than `can.drive_timeout_ms` and encoder feedback younger
-    /// than `safety.stale_cycles` control cycles (at least that many feedback periods).
-    pub fn is_online(&self, leg: usize, now_s: f64) -> bool {
+    /// The freshness of one axis at `now_s`: lost unless both its heartbeat and its encoder
+    /// feedback are younger than `can.drive_timeout_ms`; stale while the encoder is older than
+    /// `safety.stale_cycles` control cycles (at least that many feedback periods).
+    pub fn freshness_at(&self, leg: usize, now_s: f64) -> Freshness {
         let Some(fb) = self.feedback.get(leg) else {
-            return false;
+            return Freshness::Lost;
         };
-        let fresh = |t: Option<f64>, max_age: f64| t.is_some_and(|t| now_s - t <= max_age);
-        fresh(fb.heartbeat_time_s, self.drive_timeout_s) && fresh(fb.encoder_time_s, self.stale_s)
+        let within = |t: Option<f64>, max_age: f64| t.is_some_and(|t| now_s - t <= max_age);
+        if !(within(fb.heartbeat_time_s, self.drive_timeout_s)
+            && within(fb.encoder_time_s, self.drive_timeout_s))
+        {
+            Freshness::Lost
+        } else if within(fb.encoder_time_s, self.stale_s) {
+            Freshness::Fresh
+        } else {
+            Freshness::Stale
+        }
     }
 
     /// Age of the last heartbeat of one leg's axis at `now_s`, s (`None`: never heard).
@@ -556,9 +631,9 @@ impl MotorBus {
         self.drive_timeout_s
     }
 
-    /// The online flags as of the last `poll`.
-    pub fn online(&self) -> [bool; LEG_COUNT] {
-        self.online
+    /// Each axis's freshness as of the last `poll`.
+    pub fn freshness(&self) -> [Freshness; LEG_COUNT] {
+        self.freshness
     }
 
     /// The latest feedback of one leg's axis. Panics only on a leg index ≥ 6 (a programming
@@ -759,18 +834,23 @@ mod tests {
             vec!["DRV_FAULT".to_string(), "MOTOR_OVER_TEMP".to_string()]
         );
         assert_eq!(fb.disarm_reason_names(), vec!["WATCHDOG_TIMER_EXPIRED"]);
-        assert!(mb.is_online(4, 10.0));
-        assert!(!mb.is_online(3, 10.0));
+        assert_eq!(mb.freshness_at(4, 10.0), Freshness::Fresh);
+        assert_eq!(mb.freshness_at(3, 10.0), Freshness::Lost);
         assert_eq!(mb.encoder_age_s(4, 10.5), Some(0.5));
         assert_eq!(mb.heartbeat_age_s(3, 10.5), None);
         assert_eq!(mb.drive_timeout_s(), 0.25);
-        // Encoder stale after 3 control cycles (15 ms), heartbeat after 250 ms.
-        assert!(mb.is_online(4, 10.014));
-        assert!(!mb.is_online(4, 10.016));
+        // Encoder stale after 3 control cycles (15 ms), lost (with the heartbeat) after 250 ms.
+        assert_eq!(mb.freshness_at(4, 10.014), Freshness::Fresh);
+        assert_eq!(mb.freshness_at(4, 10.016), Freshness::Stale);
+        assert_eq!(mb.freshness_at(4, 10.25), Freshness::Stale);
+        assert_eq!(mb.freshness_at(4, 10.26), Freshness::Lost);
         mb.poll(10.0);
         mb.poll(10.1);
+        assert_eq!(mb.counters().timeouts, 0, "stale is not lost");
+        assert_eq!(mb.freshness()[4], Freshness::Stale);
+        mb.poll(10.3);
         assert_eq!(mb.counters().timeouts, 1);
-        assert!(!mb.online()[4]);
+        assert_eq!(mb.freshness()[4], Freshness::Lost);
     }
 
     #[test]
