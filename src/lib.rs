@@ -11,6 +11,7 @@ pub mod config;
 pub mod control;
 pub mod drive;
 pub mod http;
+pub mod link_supervisor;
 pub mod mavlink;
 pub mod model;
 pub mod params;

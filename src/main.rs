@@ -268,52 +268,84 @@ fn serve(cfg: Config) -> anyhow::Result<()> {
     let app = hexd::app::App::start(cfg.clone(), false).context("cannot start hexd")?;
     tracing::info!(http = %http_addr, mavlink = %mav_addr, "hexd serving");
 
-    let result = rt.block_on(async {
+    // Each link is restarted when it fails (panic or error); only a signal ends them. The
+    // sockets stay bound across restarts: every run gets a duplicate of the same socket.
+    let http_std = http_listener.into_std()?;
+    let mav_std = mav_socket.into_std()?;
+    rt.block_on(async {
         let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
         let stopped = |mut rx: tokio::sync::watch::Receiver<bool>| async move {
             let _ = rx.wait_for(|s| *s).await;
         };
-        let http = tokio::spawn(hexd::http::serve_with_sim(
-            cfg.clone(),
-            http_listener,
-            app.link(),
-            app.sim_handle(),
-            stopped(stop_rx.clone()),
-        ));
-        let mav = tokio::spawn(hexd::mavlink::run(
-            cfg.clone(),
-            mav_socket,
-            app.link(),
-            stopped(stop_rx.clone()),
-        ));
-        let mut http = std::pin::pin!(http);
-        let mut mav = std::pin::pin!(mav);
-        // Run until a signal, or until a link ends on its own (an error).
-        let early: anyhow::Result<()> = tokio::select! {
-            _ = shutdown_signal() => Ok(()),
-            r = &mut http => Err(link_end("HTTP API", r.map(|r| r.map_err(anyhow::Error::from)))),
-            r = &mut mav => Err(link_end("MAVLink endpoint", r.map(|r| r.map_err(anyhow::Error::from)))),
+        let backoff = hexd::link_supervisor::Backoff::default();
+        let http = {
+            let (cfg, link, sim, rx) = (cfg.clone(), app.link(), app.sim_handle(), stop_rx.clone());
+            tokio::spawn(hexd::link_supervisor::supervise(
+                "HTTP API",
+                backoff,
+                stop_rx.clone(),
+                move || {
+                    let listener = http_std
+                        .try_clone()
+                        .and_then(tokio::net::TcpListener::from_std);
+                    let run = (cfg.clone(), link.clone(), sim.clone(), stopped(rx.clone()));
+                    async move {
+                        let (cfg, link, sim, stop) = run;
+                        let listener = listener.context("http.listen: cannot reuse the socket")?;
+                        hexd::http::serve_with_sim(cfg, listener, link, sim, stop).await?;
+                        anyhow::Ok(())
+                    }
+                },
+            ))
         };
+        let mav = {
+            let (cfg, link, rx) = (cfg.clone(), app.link(), stop_rx.clone());
+            tokio::spawn(hexd::link_supervisor::supervise(
+                "MAVLink endpoint",
+                backoff,
+                stop_rx.clone(),
+                move || {
+                    let socket = mav_std
+                        .try_clone()
+                        .and_then(tokio::net::UdpSocket::from_std);
+                    let run = (cfg.clone(), link.clone(), stopped(rx.clone()));
+                    async move {
+                        let (cfg, link, stop) = run;
+                        let socket = socket.context("mavlink.listen: cannot reuse the socket")?;
+                        hexd::mavlink::run(cfg, socket, link, stop).await?;
+                        anyhow::Ok(())
+                    }
+                },
+            ))
+        };
+        shutdown_signal().await;
         let _ = stop_tx.send(true);
+        // Each handle is awaited exactly once, bounded; a link that does not finish in time
+        // is aborted (the control thread's shutdown below does not depend on it).
         let bound = std::time::Duration::from_secs(5);
-        let _ = tokio::time::timeout(bound, &mut http).await;
-        let _ = tokio::time::timeout(bound, &mut mav).await;
-        early
+        for (what, handle) in [("HTTP API", http), ("MAVLink endpoint", mav)] {
+            let abort = handle.abort_handle();
+            match tokio::time::timeout(bound, handle).await {
+                Ok(Ok(exits)) if !exits.is_empty() => {
+                    tracing::warn!("{what} was restarted {} time(s)", exits.len())
+                }
+                Ok(Ok(_)) => {}
+                Ok(Err(e)) => tracing::error!("{what} supervisor ended abnormally: {e}"),
+                Err(_) => {
+                    tracing::warn!("{what} did not stop within {bound:?}; aborted");
+                    abort.abort();
+                }
+            }
+        }
     });
     // Sit down, idle the axes and join the control thread (blocking, outside the runtime).
-    if !app.shutdown() {
-        tracing::warn!("control thread did not stop in time");
-    }
-    drop(rt);
+    let result = if app.shutdown() {
+        Ok(())
+    } else {
+        Err(anyhow::anyhow!("control thread did not stop in time"))
+    };
+    rt.shutdown_timeout(std::time::Duration::from_secs(1));
     result
-}
-
-fn link_end(what: &str, r: Result<anyhow::Result<()>, tokio::task::JoinError>) -> anyhow::Error {
-    match r {
-        Ok(Ok(())) => anyhow::anyhow!("{what} stopped unexpectedly"),
-        Ok(Err(e)) => e.context(format!("{what} failed")),
-        Err(e) => anyhow::anyhow!("{what} task failed: {e}"),
-    }
 }
 
 fn sim_drive(cfg: Config, listen: String) -> anyhow::Result<()> {

@@ -179,3 +179,260 @@ fn serve_rejects_a_bad_can_interface_override_naming_the_key() {
         "{err}"
     );
 }
+
+// ---------------------------------------------------------------------------------------------
+// `hexd serve --sim` as a process
+// ---------------------------------------------------------------------------------------------
+
+/// A running `hexd serve --sim` on ephemeral loopback ports (killed when dropped).
+struct Serve {
+    child: std::process::Child,
+    http: std::net::SocketAddr,
+    mavlink: std::net::SocketAddr,
+    /// Everything the process logged so far (stdout), filled by a reader thread.
+    log: std::sync::Arc<std::sync::Mutex<String>>,
+}
+
+/// Drop ANSI colour sequences from a log line.
+fn strip_ansi(s: &str) -> String {
+    let mut out = String::with_capacity(s.len());
+    let mut chars = s.chars();
+    while let Some(c) = chars.next() {
+        if c == '\u{1b}' {
+            for c in chars.by_ref() {
+                if c.is_ascii_alphabetic() {
+                    break;
+                }
+            }
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
+fn field(line: &str, name: &str) -> Option<std::net::SocketAddr> {
+    let rest = &line[line.find(&format!("{name}="))? + name.len() + 1..];
+    rest.split_whitespace().next()?.parse().ok()
+}
+
+impl Serve {
+    fn start(config_text: &str) -> Serve {
+        use std::io::BufRead;
+        let p = temp_file(
+            &format!("serve-{}.toml", std::process::id() ^ rand_suffix()),
+            config_text,
+        );
+        let mut child = hexd()
+            .args(["serve", "--sim", "--config"])
+            .arg(&p)
+            .args([
+                "--http-listen",
+                "127.0.0.1:0",
+                "--mavlink-listen",
+                "127.0.0.1:0",
+            ])
+            .env("NO_COLOR", "1")
+            .env("RUST_LOG", "info")
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .expect("spawn hexd serve");
+        let stdout = child.stdout.take().expect("stdout");
+        let stderr = child.stderr.take().expect("stderr");
+        let log = std::sync::Arc::new(std::sync::Mutex::new(String::new()));
+        let (tx, rx) = std::sync::mpsc::channel();
+        for reader in [
+            Box::new(stdout) as Box<dyn std::io::Read + Send>,
+            Box::new(stderr),
+        ] {
+            let log = log.clone();
+            let tx = tx.clone();
+            std::thread::spawn(move || {
+                for line in std::io::BufReader::new(reader)
+                    .lines()
+                    .map_while(Result::ok)
+                {
+                    let line = strip_ansi(&line);
+                    if line.contains("hexd serving")
+                        && let (Some(h), Some(m)) = (field(&line, "http"), field(&line, "mavlink"))
+                    {
+                        let _ = tx.send((h, m));
+                    }
+                    let mut l = log.lock().unwrap_or_else(|e| e.into_inner());
+                    l.push_str(&line);
+                    l.push('\n');
+                }
+            });
+        }
+        let (http, mavlink) = match rx.recv_timeout(std::time::Duration::from_secs(30)) {
+            Ok(a) => a,
+            Err(_) => {
+                let _ = child.kill();
+                panic!(
+                    "hexd serve did not report its addresses in 30 s:\n{}",
+                    log.lock().unwrap_or_else(|e| e.into_inner())
+                );
+            }
+        };
+        Serve {
+            child,
+            http,
+            mavlink,
+            log,
+        }
+    }
+
+    fn log(&self) -> String {
+        self.log.lock().unwrap_or_else(|e| e.into_inner()).clone()
+    }
+
+    /// One HTTP/1.1 GET with `Connection: close`; (status, body). Bounded by `within`.
+    fn get(&self, path: &str, within: std::time::Duration) -> Option<(u16, String)> {
+        use std::io::{Read, Write};
+        let mut s = std::net::TcpStream::connect_timeout(&self.http, within).ok()?;
+        s.set_read_timeout(Some(within)).ok()?;
+        s.set_write_timeout(Some(within)).ok()?;
+        write!(
+            s,
+            "GET {path} HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n"
+        )
+        .ok()?;
+        let mut text = String::new();
+        s.read_to_string(&mut text).ok()?;
+        let status = text.split_whitespace().nth(1)?.parse().ok()?;
+        let body = text.split_once("\r\n\r\n").map(|(_, b)| b.to_string())?;
+        Some((status, body))
+    }
+
+    /// Wait (bounded) until `GET path` answers `status`.
+    fn wait_for_status(&self, path: &str, status: u16, within: std::time::Duration) -> bool {
+        let t0 = std::time::Instant::now();
+        while t0.elapsed() < within {
+            if self
+                .get(path, std::time::Duration::from_secs(2))
+                .is_some_and(|(s, _)| s == status)
+            {
+                return true;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        }
+        false
+    }
+
+    /// SIGTERM, then wait (bounded) for the exit status.
+    fn terminate(mut self, within: std::time::Duration) -> Option<std::process::ExitStatus> {
+        // SAFETY: signalling our own child process by its pid.
+        unsafe {
+            libc::kill(self.child.id() as i32, libc::SIGTERM);
+        }
+        let t0 = std::time::Instant::now();
+        while t0.elapsed() < within {
+            if let Ok(Some(st)) = self.child.try_wait() {
+                return Some(st);
+            }
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+        None
+    }
+}
+
+impl Drop for Serve {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn rand_suffix() -> u32 {
+    use std::sync::atomic::{AtomicU32, Ordering};
+    static N: AtomicU32 = AtomicU32::new(1);
+    N.fetch_add(1, Ordering::SeqCst) << 20
+}
+
+/// A MAVLink v2 COMMAND_LONG frame from system 255 (a ground station) to system 1.
+fn command_long(command: u16, p1: f32, p2: f32) -> Vec<u8> {
+    use mavlink::dialects::ardupilotmega::{COMMAND_LONG_DATA, MavCmd, MavMessage};
+    // GET_MESSAGE_INTERVAL is deprecated but still what ground stations send.
+    #[allow(deprecated)]
+    let cmd = match command {
+        511 => MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+        _ => MavCmd::MAV_CMD_GET_MESSAGE_INTERVAL,
+    };
+    let msg = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        param1: p1,
+        param2: p2,
+        command: cmd,
+        target_system: 1,
+        target_component: 1,
+        ..COMMAND_LONG_DATA::DEFAULT
+    });
+    let header = mavlink::MavHeader {
+        system_id: 255,
+        component_id: 190,
+        sequence: 0,
+    };
+    let mut buf = Vec::new();
+    mavlink::write_versioned_msg(&mut buf, mavlink::MavlinkVersion::V2, header, &msg)
+        .expect("encode");
+    buf
+}
+
+/// Issue 14 #1: one unauthenticated SET_MESSAGE_INTERVAL with a huge interval killed the whole
+/// server (panic in the endpoint, then "JoinHandle polled after completion" in main, exit 101).
+/// Now the interval is clamped, the endpoint keeps answering, HTTP keeps serving, and SIGTERM
+/// ends the process cleanly (exit 0).
+#[test]
+fn huge_message_interval_does_not_kill_serve() {
+    let mut cfg = hexd::config::Config::default();
+    cfg.sim.plant_rate_hz = cfg.control.rate_hz;
+    cfg.sim.drive_substeps = 2;
+    cfg.can.drive_timeout_ms = 1000;
+    let serve = Serve::start(&cfg.to_toml());
+    assert!(
+        serve.wait_for_status("/healthz", 200, std::time::Duration::from_secs(20)),
+        "{}",
+        serve.log()
+    );
+    let gcs = std::net::UdpSocket::bind("127.0.0.1:0").expect("bind");
+    gcs.set_read_timeout(Some(std::time::Duration::from_millis(200)))
+        .expect("timeout");
+    for huge in [1e30_f32, 1e25] {
+        gcs.send_to(&command_long(511, 1.0, huge), serve.mavlink)
+            .expect("send");
+    }
+    // The endpoint still answers: a GET_MESSAGE_INTERVAL gets its COMMAND_ACK (id 77).
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    let mut acked = false;
+    let t0 = std::time::Instant::now();
+    let mut buf = [0u8; 2048];
+    while !acked && t0.elapsed() < std::time::Duration::from_secs(5) {
+        gcs.send_to(&command_long(510, 1.0, 0.0), serve.mavlink)
+            .expect("send");
+        while let Ok((n, _)) = gcs.recv_from(&mut buf) {
+            let mut r = mavlink::MavlinkReader::new(&buf[..n]);
+            while let Ok(raw) =
+                r.read_any_raw_message::<mavlink::dialects::ardupilotmega::MavMessage>()
+            {
+                if raw.message_id() == 77 && raw.payload().get(..2) == Some(&[254, 1][..]) {
+                    acked = true;
+                }
+            }
+        }
+    }
+    assert!(
+        acked,
+        "no COMMAND_ACK after the huge intervals:\n{}",
+        serve.log()
+    );
+    assert_eq!(
+        serve
+            .get("/api/v1/status", std::time::Duration::from_secs(5))
+            .map(|(s, _)| s),
+        Some(200)
+    );
+    let log = serve.log();
+    assert!(!log.contains("panicked"), "{log}");
+    let status = serve.terminate(std::time::Duration::from_secs(20));
+    assert_eq!(status.and_then(|s| s.code()), Some(0), "{log}");
+}

@@ -965,3 +965,43 @@ async fn signing_rejects_unsigned_and_signs_output() {
     };
     assert!(verifier.verify_signature(&raw));
 }
+
+/// Issue 14 #1: SET_MESSAGE_INTERVAL with a huge interval (1e30 µs used to panic converting to
+/// a `Duration`, 1e25 µs was ACKed and then panicked on `Instant` overflow) is clamped; the
+/// endpoint keeps answering and streaming.
+#[tokio::test]
+async fn huge_message_interval_is_clamped_and_the_endpoint_survives() {
+    let h = start(test_config()).await;
+    let mut c = Client::new(h.server).await;
+    c.heartbeat().await;
+    let sys_status = 1.0; // SYS_STATUS
+    for huge in [1e30_f32, 1e25, f32::MAX] {
+        c.command(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, sys_status, huge)
+            .await;
+        assert_eq!(
+            c.ack_for(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL as u16).await,
+            Some(ACCEPTED),
+            "{huge}"
+        );
+    }
+    // Let the endpoint reschedule the stream a few times (the 1e25 case panicked here).
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    #[allow(deprecated)]
+    let get_interval = MavCmd::MAV_CMD_GET_MESSAGE_INTERVAL;
+    c.command(get_interval, sys_status, 0.0).await;
+    let interval = c
+        .wait(Duration::from_secs(2), |rx| match &rx.msg {
+            Some(MavMessage::MESSAGE_INTERVAL(m)) => Some(m.interval_us),
+            _ => None,
+        })
+        .await;
+    assert_eq!(
+        interval,
+        Some(hexd::mavlink::telemetry::MAX_INTERVAL.as_micros() as i32)
+    );
+    assert!(
+        c.custom_mode().await.is_some(),
+        "still streaming heartbeats"
+    );
+    assert!(!h.task.is_finished(), "the endpoint task is still running");
+}

@@ -194,7 +194,11 @@ pub async fn run(
         mavtype: mapping::mav_type(&cfg.mavlink.vehicle_type),
         peers,
         signing,
-        stations: Stations::new(Duration::from_secs_f64(cfg.mavlink.station_expiry_s)),
+        // Validated by the config's range; checked again so that no number can panic the link.
+        stations: Stations::new(
+            Duration::try_from_secs_f64(cfg.mavlink.station_expiry_s)
+                .unwrap_or(Duration::from_secs(10)),
+        ),
         streams: Streams::new(now),
         stats: EndpointStats::default(),
         sequence: 0,
@@ -696,10 +700,9 @@ impl Endpoint {
             .param(&snap, "FS_GCS_TIMEOUT")
             .unwrap_or(self.cfg.mavlink.gcs_timeout_s)
             .max(0.1);
-        if self
-            .stations
-            .check_failsafe(now, Duration::from_secs_f64(timeout_s))
-        {
+        // FS_GCS_TIMEOUT is range-checked by `params::apply`; a checked conversion anyway.
+        let timeout = Duration::try_from_secs_f64(timeout_s).unwrap_or(Duration::from_secs(5));
+        if self.stations.check_failsafe(now, timeout) {
             tracing::warn!(timeout_s, "ground-station heartbeat lost");
             self.gcs_lost_pending = true;
         }

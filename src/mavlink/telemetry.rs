@@ -11,6 +11,12 @@ use std::time::{Duration, Instant};
 /// Fastest interval a ground station may ask for (100 Hz); faster requests are clamped.
 pub const MIN_INTERVAL: Duration = Duration::from_millis(10);
 
+/// Slowest interval a ground station may ask for; slower requests are clamped. MESSAGE_INTERVAL
+/// reports the interval as i32 µs, so ~35 min is the most it can say; an hour-scale stream is
+/// as good as disabled anyway. The bound also keeps every `Instant + interval` far from
+/// overflow whatever number a peer sends (an unauthenticated 1e25 µs used to panic there).
+pub const MAX_INTERVAL: Duration = Duration::from_secs(2000);
+
 /// The streamed messages and their default rates (`api/mavlink.md` "Streams").
 pub const DEFAULT_STREAMS: &[(u32, &str, f64)] = &[
     (HEARTBEAT_DATA::ID, "HEARTBEAT", 1.0),
@@ -54,7 +60,8 @@ impl Streams {
             entries: DEFAULT_STREAMS
                 .iter()
                 .map(|&(msg_id, _, hz)| {
-                    let d = Duration::from_secs_f64(1.0 / hz);
+                    // Compile-time table of positive rates.
+                    let d = Duration::try_from_secs_f64(1.0 / hz).unwrap_or(Duration::from_secs(1));
                     Entry {
                         msg_id,
                         default: d,
@@ -79,10 +86,14 @@ impl Streams {
                 && now >= e.next_due
             {
                 out.push(e.msg_id);
-                e.next_due += iv;
-                if e.next_due <= now {
-                    e.next_due = now + iv;
-                }
+                // Intervals are bounded by MAX_INTERVAL, so these sums cannot overflow in
+                // practice; checked anyway so that no peer-chosen number can panic the link.
+                let next = e.next_due.checked_add(iv).unwrap_or(now);
+                e.next_due = if next <= now {
+                    now.checked_add(iv).unwrap_or(now)
+                } else {
+                    next
+                };
             }
         }
         out
@@ -112,7 +123,8 @@ impl Streams {
     }
 
     /// SET_MESSAGE_INTERVAL: −1 disables, 0 restores the default, > 0 is µs (clamped to
-    /// [`MIN_INTERVAL`]).
+    /// [`MIN_INTERVAL`] ..= [`MAX_INTERVAL`]). The value comes from the network: every
+    /// conversion is checked, none can panic.
     pub fn set_interval(
         &mut self,
         msg_id: u32,
@@ -129,7 +141,10 @@ impl Streams {
         } else if interval_us == 0.0 {
             Some(e.default)
         } else if interval_us.is_finite() && interval_us > 0.0 {
-            Some(Duration::from_secs_f64(interval_us as f64 * 1e-6).max(MIN_INTERVAL))
+            // `try_from` fails only above ~1.8e19 s; that is "slower than MAX_INTERVAL" too.
+            let d =
+                Duration::try_from_secs_f64(f64::from(interval_us) * 1e-6).unwrap_or(MAX_INTERVAL);
+            Some(d.clamp(MIN_INTERVAL, MAX_INTERVAL))
         } else {
             return Err(IntervalError::BadInterval(interval_us));
         };
@@ -203,6 +218,20 @@ mod tests {
         );
         assert_eq!(s.interval_us(12345), 0);
         assert!(s.next_due().is_some());
+        // Huge intervals from a peer are clamped, never a panic (Duration or Instant overflow).
+        for huge in [1e25_f32, 1e30, f32::MAX, 3.0e9] {
+            s.set_interval(SYS_STATUS_DATA::ID, huge, at(5000)).unwrap();
+            assert_eq!(
+                s.interval_us(SYS_STATUS_DATA::ID),
+                MAX_INTERVAL.as_micros() as i32
+            );
+            assert!(s.due(at(5000)).contains(&SYS_STATUS_DATA::ID));
+            assert!(!s.due(at(6000)).contains(&SYS_STATUS_DATA::ID));
+        }
+        for bad in [f32::INFINITY, f32::NAN, -2.0] {
+            assert!(s.set_interval(SYS_STATUS_DATA::ID, bad, t0).is_err());
+        }
+        s.set_interval(SYS_STATUS_DATA::ID, 0.0, at(5000)).unwrap();
         assert!(s.is_enabled(HEARTBEAT_DATA::ID));
         s.set_interval(HEARTBEAT_DATA::ID, -1.0, at(5000)).unwrap();
         assert!(!s.is_enabled(HEARTBEAT_DATA::ID));
