@@ -17,12 +17,13 @@ pub fn name_from_wire(id: &CharArray<16>) -> Option<String> {
 
 /// The value a ground station meant: REAL32 carries about 7 digits, so `0.9_f32` is
 /// 0.89999998 as f64. Taking the shortest decimal that round-trips the f32 gives back 0.9, so a
-/// range edge such as WALK_DUTY ≤ 0.9 is settable.
+/// range edge such as WALK_DUTY ≤ 0.9 is settable. ±inf and NaN stay what they are, so that the
+/// refusal names the value that was sent (±inf used to be reported as "NaN").
 pub fn value_from_wire(v: f32) -> f64 {
     if !v.is_finite() {
-        return f64::NAN;
+        return f64::from(v);
     }
-    format!("{v}").parse::<f64>().unwrap_or(f64::NAN)
+    format!("{v}").parse::<f64>().unwrap_or(f64::from(v))
 }
 
 /// Index of a parameter by name.
@@ -101,7 +102,8 @@ mod tests {
         assert_eq!(value_from_wire(0.9), 0.9);
         assert_eq!(value_from_wire(2.0), 2.0);
         assert!(value_from_wire(f32::NAN).is_nan());
-        assert!(value_from_wire(f32::INFINITY).is_nan());
+        assert_eq!(value_from_wire(f32::INFINITY), f64::INFINITY);
+        assert_eq!(value_from_wire(f32::NEG_INFINITY), f64::NEG_INFINITY);
         let Some(MavMessage::PARAM_VALUE(v)) = param_value_with(&params, fs, 2.0) else {
             panic!()
         };
