@@ -524,3 +524,44 @@ fn calibration_in_a_known_pose_removes_the_homing_errors() {
         assert!(off.abs() < 0.5, "leg {k} stands {off}° off");
     }
 }
+
+/// Issue 14 #8: the endpoint reports the link only when it changes; the heartbeat age in the
+/// snapshot (`gcs.last_heartbeat_age_s` in /status) must keep ageing between reports instead of
+/// freezing at the value of the last change.
+#[test]
+fn gcs_heartbeat_age_keeps_ageing_between_link_reports() {
+    let cfg = Config::default();
+    let mut rig = LockstepRig::standby(&cfg).expect("standby");
+    rig.queue(
+        Command::GcsLink(hexd::control::api::GcsLinkState {
+            connected: true,
+            stations: 1,
+            last_heartbeat_age_s: Some(0.25),
+            failsafe_active: false,
+        }),
+        CommandSource::Mavlink,
+    );
+    rig.step();
+    let first = rig.snapshot().gcs.last_heartbeat_age_s.expect("age");
+    assert!((first - 0.25).abs() < 1e-9, "{first}");
+    rig.run_for(2.0);
+    let later = rig.snapshot().gcs.last_heartbeat_age_s.expect("age");
+    assert!(
+        (later - 2.25).abs() < 0.02,
+        "aged by the 2 s since the report: {later}"
+    );
+    assert!(rig.snapshot().gcs.connected);
+    // A fresh report (a new heartbeat) resets it.
+    rig.queue(
+        Command::GcsLink(hexd::control::api::GcsLinkState {
+            connected: true,
+            stations: 1,
+            last_heartbeat_age_s: Some(0.0),
+            failsafe_active: false,
+        }),
+        CommandSource::Mavlink,
+    );
+    rig.step();
+    let reset = rig.snapshot().gcs.last_heartbeat_age_s.expect("age");
+    assert!(reset < 1e-9, "{reset}");
+}

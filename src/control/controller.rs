@@ -836,7 +836,7 @@ impl Controller {
             },
             legs,
             attitude: self.attitude,
-            gcs: self.sup.gcs().clone(),
+            gcs: self.sup.gcs_at(now_s),
             loop_stats: LoopStats::default(),
             can: CanStats {
                 interface: c.interface,

@@ -211,6 +211,9 @@ pub struct Supervisor {
     temp: [TempLevel; LEG_COUNT],
     derate: f64,
     gcs: GcsLinkState,
+    /// Loop time of the last `GcsLink` report: the endpoint reports only changes, so the
+    /// heartbeat age is aged here from then on ([`Supervisor::gcs_at`]).
+    gcs_reported_s: Option<f64>,
     walk: (f64, f64),
     health: Option<Health>,
     events: Vec<Event>,
@@ -249,6 +252,7 @@ impl Supervisor {
             temp: [TempLevel::Normal; LEG_COUNT],
             derate: 1.0,
             gcs: GcsLinkState::default(),
+            gcs_reported_s: None,
             walk: (0.0, 0.0),
             health: None,
             events: Vec::new(),
@@ -297,6 +301,16 @@ impl Supervisor {
     }
     pub fn gcs(&self) -> &GcsLinkState {
         &self.gcs
+    }
+    /// The link state at loop time `now_s`: as last reported, with the heartbeat age grown by
+    /// the time since the report (the endpoint tells the loop about changes only, and the age
+    /// alone is not one, so without this `/status` showed the age frozen at the last change).
+    pub fn gcs_at(&self, now_s: f64) -> GcsLinkState {
+        let mut g = self.gcs.clone();
+        if let (Some(age), Some(t)) = (g.last_heartbeat_age_s, self.gcs_reported_s) {
+            g.last_heartbeat_age_s = Some(age + (now_s - t).max(0.0));
+        }
+        g
     }
     /// The operator's walk command (speed, turn).
     pub fn walk_command(&self) -> (f64, f64) {
@@ -426,6 +440,7 @@ impl Supervisor {
             }
             Command::GcsLink(link) => {
                 self.gcs = link.clone();
+                self.gcs_reported_s = Some(now_s);
                 Ok(())
             }
             Command::GcsLost => {

@@ -27,8 +27,8 @@ pub struct Stations {
     expiry: Duration,
     last_heartbeat: Option<Instant>,
     failsafe_active: bool,
-    /// Last (connected, stations, failsafe_active) reported to the loop.
-    reported: Option<(bool, u32, bool)>,
+    /// Last (connected, stations, failsafe_active, last heartbeat) reported to the loop.
+    reported: Option<(bool, u32, bool, Option<Instant>)>,
 }
 
 impl Stations {
@@ -135,10 +135,16 @@ impl Stations {
     }
 
     /// The link state when it changed in a way worth telling the loop (connected, station count,
-    /// failsafe); the heartbeat age alone changes constantly and is not a change.
+    /// failsafe, a new ground-station heartbeat: about 1 Hz). The age itself grows constantly;
+    /// the loop ages the last report's value between reports, so it is not sent every tick.
     pub fn link_changed(&mut self, now: Instant) -> Option<GcsLinkState> {
         let st = self.link_state(now);
-        let key = (st.connected, st.stations, st.failsafe_active);
+        let key = (
+            st.connected,
+            st.stations,
+            st.failsafe_active,
+            self.last_heartbeat,
+        );
         (self.reported != Some(key)).then(|| {
             self.reported = Some(key);
             st
@@ -178,8 +184,12 @@ mod tests {
         assert!(!st.check_failsafe(s(7.0), timeout), "once");
         assert!(st.failsafe_active());
         assert!(st.link_changed(s(6.0)).unwrap().failsafe_active);
-        // A new heartbeat clears it; losing it again fires again.
+        assert!(st.link_changed(s(7.0)).is_none(), "no change, no report");
+        // A new heartbeat clears it (and is reported, with age 0); losing it again fires again.
         st.seen(addr(1), 255, 190, true, s(8.0));
+        let l = st.link_changed(s(8.0)).unwrap();
+        assert_eq!(l.last_heartbeat_age_s, Some(0.0));
+        assert!(!l.failsafe_active);
         assert!(!st.failsafe_active());
         assert!(st.check_failsafe(s(13.0), timeout));
         // Expiry removes silent stations from telemetry.
