@@ -176,6 +176,10 @@ pub fn router(state: HttpState) -> Router {
         .layer(DefaultBodyLimit::max(max_body))
         .layer(middleware::from_fn_with_state(
             state.clone(),
+            declared_length_limit,
+        ))
+        .layer(middleware::from_fn_with_state(
+            state.clone(),
             auth::require_token,
         ))
         .layer(middleware::from_fn_with_state(state.clone(), timeout))
@@ -188,6 +192,31 @@ pub fn router(state: HttpState) -> Router {
             panic_response,
         ))
         .with_state(state)
+}
+
+/// A body declared (`Content-Length`) larger than `http.max_body_bytes` is refused at once with
+/// 413. The body-limit extractor only notices the excess while reading, so a client that sent
+/// the header and then nothing kept the handler waiting for its request timeout (and got 503).
+async fn declared_length_limit(
+    State(state): State<HttpState>,
+    req: Request,
+    next: Next,
+) -> Response {
+    let max = state.inner.max_body_bytes;
+    let declared = req
+        .headers()
+        .get(header::CONTENT_LENGTH)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.trim().parse::<u64>().ok());
+    if declared.is_some_and(|n| n > max as u64) {
+        return ApiError::new(
+            StatusCode::PAYLOAD_TOO_LARGE,
+            "payload_too_large",
+            format!("request body is larger than http.max_body_bytes ({max} bytes)"),
+        )
+        .into_response();
+    }
+    next.run(req).await
 }
 
 /// Bound the time to produce a response head. The SSE handler returns its head at once, so the
