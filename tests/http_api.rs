@@ -1357,3 +1357,133 @@ async fn real_robot_stand_then_reactive_stand_lowers_copper_loss() {
         .expect("join");
     assert!(clean, "app shut down in time");
 }
+
+// ---------------------------------------------------------------------------------------------
+// Issue 14
+// ---------------------------------------------------------------------------------------------
+
+fn raw_json(method: Method, uri: &str, body: &'static str) -> Request<Body> {
+    Request::builder()
+        .method(method)
+        .uri(uri)
+        .header(header::CONTENT_TYPE, "application/json")
+        .body(Body::from(body))
+        .expect("request")
+}
+
+/// Issue 14 #7: `{"armed":false,"armed":true}` armed the robot (serde keeps the last key).
+/// Every command body with a repeated key is refused with 400 and nothing reaches the loop.
+#[tokio::test]
+async fn duplicate_json_keys_are_refused_on_every_command_body() {
+    let app = app();
+    for (method, uri, body) in [
+        (
+            Method::PUT,
+            "/api/v1/arm",
+            r#"{"armed":false,"armed":true}"#,
+        ),
+        (
+            Method::PUT,
+            "/api/v1/behavior",
+            r#"{"behavior":"sit","behavior":"stand"}"#,
+        ),
+        (
+            Method::PUT,
+            "/api/v1/walk",
+            r#"{"speed":0,"turn":0,"speed":1}"#,
+        ),
+        (
+            Method::POST,
+            "/api/v1/calibrate",
+            r#"{"angle_rad":0.0,"angle_rad":0.5}"#,
+        ),
+        (
+            Method::PATCH,
+            "/api/v1/params",
+            r#"{"RS_K_MEAN":1.0,"RS_K_MEAN":2.0}"#,
+        ),
+        (
+            Method::POST,
+            "/api/v1/sim/fault",
+            r#"{"fault":"clear","fault":"clear"}"#,
+        ),
+    ] {
+        let msg = send(&app, raw_json(method.clone(), uri, body))
+            .await
+            .assert_error(400, "bad_request");
+        assert!(msg.contains("duplicate key"), "{method} {uri}: {msg}");
+    }
+    let s = send(&app, get("/api/v1/status")).await.json();
+    assert_eq!(s["armed"], false, "the ambiguous arm had no effect");
+    let p = send(&app, get("/api/v1/params")).await.json();
+    let k_mean = p["params"]
+        .as_array()
+        .and_then(|p| p.iter().find(|p| p["name"] == "RS_K_MEAN"))
+        .map(|p| p["value"].clone());
+    assert_eq!(k_mean, Some(json!(Config::default().reactive_stand.k_mean)));
+}
+
+/// Issue 14 #7: two `Authorization` headers (one of them right) are refused, not resolved.
+#[tokio::test]
+async fn two_authorization_headers_are_refused() {
+    let app = app_with(
+        fake_loop(FakeMode::Normal, Duration::from_secs(2)),
+        Some(TOKEN),
+    );
+    for pair in [
+        [
+            format!("Bearer {TOKEN}"),
+            "Bearer wrong-token-value".to_string(),
+        ],
+        [format!("Bearer {TOKEN}"), format!("Bearer {TOKEN}")],
+    ] {
+        let mut req = json_req(Method::PUT, "/api/v1/arm", json!({"armed": true}));
+        for v in &pair {
+            req.headers_mut()
+                .append(header::AUTHORIZATION, v.parse().expect("header"));
+        }
+        let msg = send(&app, req).await.assert_error(400, "bad_request");
+        assert!(msg.contains("Authorization"), "{msg}");
+    }
+    let r = send(
+        &app,
+        with_auth(get("/api/v1/status"), &format!("Bearer {TOKEN}")),
+    )
+    .await;
+    assert_eq!(r.json()["armed"], false);
+}
+
+/// Issue 14 #6: a declared Content-Length above `http.max_body_bytes` is answered 413 at once
+/// (it used to wait for the body until the 5 s request timeout and answer 503).
+#[tokio::test]
+async fn declared_oversized_body_is_413_at_once() {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let mut cfg = Config::default();
+    cfg.http.max_body_bytes = 1024;
+    let (base, stop, task) =
+        start_server(cfg, fake_loop(FakeMode::Normal, Duration::from_secs(2))).await;
+    let addr = base.trim_start_matches("http://").to_string();
+    let mut s = tokio::net::TcpStream::connect(&addr)
+        .await
+        .expect("connect");
+    s.write_all(
+        b"PUT /api/v1/arm HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n\
+          Content-Length: 100000\r\n\r\n{\"armed\":",
+    )
+    .await
+    .expect("write");
+    let t0 = std::time::Instant::now();
+    let mut buf = vec![0u8; 4096];
+    let n = tokio::time::timeout(Duration::from_secs(2), s.read(&mut buf))
+        .await
+        .expect("answered within 2 s")
+        .expect("read");
+    let elapsed = t0.elapsed();
+    let text = String::from_utf8_lossy(&buf[..n]).to_string();
+    assert!(text.starts_with("HTTP/1.1 413"), "{text}");
+    assert!(text.contains("payload_too_large"), "{text}");
+    assert!(elapsed < Duration::from_millis(500), "{elapsed:?}");
+    eprintln!("413 after {elapsed:?}");
+    let _ = stop.send(());
+    let _ = tokio::time::timeout(Duration::from_secs(5), task).await;
+}

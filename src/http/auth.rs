@@ -42,6 +42,11 @@ pub async fn require_token(State(state): State<HttpState>, req: Request, next: N
     if OPEN_PATHS.contains(&req.uri().path()) {
         return next.run(req).await;
     }
+    // Two credentials are ambiguous (which one did a proxy add, which one is checked?): refuse
+    // rather than pick one.
+    if req.headers().get_all(header::AUTHORIZATION).iter().count() > 1 {
+        return ApiError::bad_request("more than one Authorization header").into_response();
+    }
     match bearer_token(req.headers()) {
         Some(given) if token_matches(given, expected.as_bytes()) => next.run(req).await,
         Some(_) => ApiError::unauthorized("invalid bearer token").into_response(),

@@ -159,12 +159,73 @@ fn is_json_content_type(value: Option<&HeaderValue>) -> bool {
     mime == "application/json" || (mime.starts_with("application/") && mime.ends_with("+json"))
 }
 
-/// Parse a JSON request body strictly: syntax errors and trailing data are 400; anything but a
-/// JSON object (every body of this API is one; serde would otherwise accept `[true]` for a
+/// Walks a JSON document and fails on the first object with a repeated key. serde_json (and so
+/// `serde_json::Value` and every derived struct) silently keeps the last of duplicate keys, so
+/// `{"armed":false,"armed":true}` armed the robot while a reviewer reading the first key saw a
+/// disarm: an ambiguous command must be refused instead.
+struct NoDuplicateKeys;
+
+impl<'de> Deserialize<'de> for NoDuplicateKeys {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl<'de> serde::de::Visitor<'de> for V {
+            type Value = NoDuplicateKeys;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("any JSON value")
+            }
+            fn visit_bool<E>(self, _: bool) -> Result<Self::Value, E> {
+                Ok(NoDuplicateKeys)
+            }
+            fn visit_i64<E>(self, _: i64) -> Result<Self::Value, E> {
+                Ok(NoDuplicateKeys)
+            }
+            fn visit_u64<E>(self, _: u64) -> Result<Self::Value, E> {
+                Ok(NoDuplicateKeys)
+            }
+            fn visit_f64<E>(self, _: f64) -> Result<Self::Value, E> {
+                Ok(NoDuplicateKeys)
+            }
+            fn visit_str<E>(self, _: &str) -> Result<Self::Value, E> {
+                Ok(NoDuplicateKeys)
+            }
+            fn visit_unit<E>(self) -> Result<Self::Value, E> {
+                Ok(NoDuplicateKeys)
+            }
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(
+                self,
+                mut seq: A,
+            ) -> Result<Self::Value, A::Error> {
+                while seq.next_element::<NoDuplicateKeys>()?.is_some() {}
+                Ok(NoDuplicateKeys)
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(
+                self,
+                mut map: A,
+            ) -> Result<Self::Value, A::Error> {
+                let mut seen = std::collections::HashSet::new();
+                while let Some(key) = map.next_key::<String>()? {
+                    map.next_value::<NoDuplicateKeys>()?;
+                    if !seen.insert(key.clone()) {
+                        return Err(serde::de::Error::custom(format!("duplicate key {key:?}")));
+                    }
+                }
+                Ok(NoDuplicateKeys)
+            }
+        }
+        d.deserialize_any(V)
+    }
+}
+
+/// Parse a JSON request body strictly: syntax errors, trailing data and duplicate keys (at any
+/// depth) are 400; anything but a JSON object (every body of this API is one; serde would otherwise accept `[true]` for a
 /// struct) and values that do not fit are 422, naming the offending field path.
 pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
     let value: serde_json::Value = serde_json::from_slice(bytes)
         .map_err(|e| ApiError::bad_request(format!("malformed JSON: {e}")))?;
+    // Syntax is fine (checked above); a second pass for ambiguity. Bodies are small
+    // (`http.max_body_bytes`), so reading twice costs nothing that matters.
+    serde_json::from_slice::<NoDuplicateKeys>(bytes)
+        .map_err(|e| ApiError::bad_request(format!("ambiguous JSON: {e}")))?;
     if !value.is_object() {
         return Err(ApiError::invalid_value(
             "the request body must be a JSON object",
@@ -267,6 +328,20 @@ mod tests {
         assert_eq!(e.status, StatusCode::UNPROCESSABLE_ENTITY);
         assert!(e.message.contains("armed"), "{}", e.message);
         assert!(parse_json::<Arm>(b"{\"armed\": true}").is_ok());
+    }
+
+    #[test]
+    fn duplicate_keys_are_400_at_any_depth() {
+        for body in [
+            &b"{\"armed\":false,\"armed\":true}"[..],
+            b"{\"a\":{\"x\":1,\"x\":2},\"armed\":true}",
+            b"{\"armed\":true,\"l\":[{\"k\":1,\"k\":1}]}",
+        ] {
+            let e = parse_json::<serde_json::Value>(body).unwrap_err();
+            assert_eq!(e.status, StatusCode::BAD_REQUEST, "{e}");
+            assert!(e.message.contains("duplicate key"), "{e}");
+        }
+        assert!(parse_json::<serde_json::Value>(b"{\"a\":{\"x\":1},\"b\":{\"x\":1}}").is_ok());
     }
 
     #[test]
