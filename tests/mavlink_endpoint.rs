@@ -1005,3 +1005,32 @@ async fn huge_message_interval_is_clamped_and_the_endpoint_survives() {
     );
     assert!(!h.task.is_finished(), "the endpoint task is still running");
 }
+
+/// Issue 14 #9: a PARAM_SET of ±inf is refused naming the value ("inf", "-inf"), not "NaN".
+#[tokio::test]
+async fn param_set_of_infinity_names_the_value() {
+    let h = start(test_config()).await;
+    let mut c = Client::new(h.server).await;
+    for (value, shown) in [(f32::INFINITY, "= inf "), (f32::NEG_INFINITY, "= -inf ")] {
+        c.send(&MavMessage::PARAM_SET(PARAM_SET_DATA {
+            param_value: value,
+            target_system: 1,
+            target_component: 1,
+            param_id: "RS_K_MEAN".into(),
+            param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
+        }))
+        .await;
+        // The refusal is longer than one STATUSTEXT: join the chunks.
+        let mut text = String::new();
+        c.wait(Duration::from_secs(2), |rx| {
+            if let Some(MavMessage::STATUSTEXT(t)) = &rx.msg {
+                text.push_str(t.text.to_str().unwrap_or("").trim_end_matches('\0'));
+            }
+            (text.contains("refused") && text.contains(']')).then_some(())
+        })
+        .await
+        .expect("refusal text");
+        assert!(text.contains(shown), "{text}");
+        assert!(!text.contains("NaN"), "{text}");
+    }
+}
