@@ -28,9 +28,26 @@ use crate::sim::robot::{SimError, SimRobot};
 /// within one cycle (5 ms at 200 Hz); a second means it is stuck or gone.
 pub const COMMAND_TIMEOUT: Duration = Duration::from_secs(1);
 
-/// How long [`App::shutdown`] waits for the control thread (sitting down takes
-/// `sit.duration_s`; the runner gives up on grace after a further 2 s).
-pub const SHUTDOWN_TIMEOUT: Duration = Duration::from_secs(15);
+/// How long [`App::shutdown`] waits for the control thread beyond the loop's own bound on a
+/// graceful stop (`sit.duration_s` + [`crate::control::runner::SHUTDOWN_MARGIN_S`]): a loop
+/// that is still running after that is stalled, and the axes are idled without it.
+pub const SHUTDOWN_SLACK: Duration = Duration::from_secs(1);
+
+/// Why a shutdown was not clean.
+#[derive(Debug, thiserror::Error)]
+pub enum ShutdownError {
+    /// The control loop did not finish its graceful stop in time (stalled); the axes were sent
+    /// IDLE directly on a fresh CAN handle (`idled`), or that failed too.
+    #[error(
+        "the control loop did not stop within {grace_s:.1} s (stalled); {}",
+        if *.idled { "IDLE sent to every axis directly".to_string() } else { format!("could not idle the axes: {}", .idle_error) }
+    )]
+    Stalled {
+        grace_s: f64,
+        idled: bool,
+        idle_error: String,
+    },
+}
 
 /// Errors starting the app.
 #[derive(Debug, thiserror::Error)]
@@ -54,6 +71,9 @@ pub struct App {
     budget: BusBudget,
     runner: Option<Runner>,
     sim: Option<Arc<RealtimeSim>>,
+    /// What a stalled loop's shutdown needs to reach the drives without the control thread.
+    iface: CanInterface,
+    sim_bus: Option<SimBus>,
 }
 
 impl App {
@@ -103,6 +123,8 @@ impl App {
             budget,
             runner: Some(runner),
             sim: realtime,
+            iface,
+            sim_bus,
         })
     }
 
@@ -141,28 +163,84 @@ impl App {
         self.runner.as_ref().is_some_and(Runner::is_running)
     }
 
+    /// The simulator's CAN bus when running with `sim` (to watch the frames in tests).
+    pub fn sim_bus(&self) -> Option<&SimBus> {
+        self.sim_bus.as_ref()
+    }
+
+    /// The longest [`App::shutdown`] waits for the control thread.
+    pub fn shutdown_grace(&self) -> Duration {
+        Duration::try_from_secs_f64(
+            self.cfg.sit.duration_s + crate::control::runner::SHUTDOWN_MARGIN_S,
+        )
+        .unwrap_or(Duration::from_secs(10))
+            + SHUTDOWN_SLACK
+    }
+
     /// Graceful shutdown: sit if armed, axes idle, threads joined. Blocks up to
-    /// [`SHUTDOWN_TIMEOUT`]; call it from a blocking context (e.g. `spawn_blocking`) when inside
-    /// an async runtime. Returns false if the control thread did not finish in time.
-    pub fn shutdown(mut self) -> bool {
+    /// [`App::shutdown_grace`]; call it from a blocking context (e.g. `spawn_blocking`) when
+    /// inside an async runtime. Returns false if the control thread did not finish in time.
+    pub fn shutdown(self) -> bool {
+        self.shutdown_checked().is_ok()
+    }
+
+    /// [`App::shutdown`] with the reason when it was not clean: a loop that does not finish
+    /// within the grace is left behind, and IDLE goes to every axis on a CAN handle of its own,
+    /// so a stalled loop can neither keep the motors powered nor keep the process alive.
+    pub fn shutdown_checked(mut self) -> Result<(), ShutdownError> {
         self.stop()
     }
 
-    fn stop(&mut self) -> bool {
+    fn stop(&mut self) -> Result<(), ShutdownError> {
+        let grace = self.shutdown_grace();
         let ok = match self.runner.take() {
-            Some(mut r) => r.stop(SHUTDOWN_TIMEOUT),
+            Some(mut r) => r.stop(grace),
             None => true,
         };
+        let result = if ok {
+            Ok(())
+        } else {
+            let (idled, idle_error) = match self.idle_axes_directly() {
+                Ok(()) => (true, String::new()),
+                Err(e) => (false, e.to_string()),
+            };
+            let e = ShutdownError::Stalled {
+                grace_s: grace.as_secs_f64(),
+                idled,
+                idle_error,
+            };
+            tracing::error!("{e}");
+            Err(e)
+        };
         // The control thread held the other reference (the attitude source); dropping ours
-        // stops the simulator thread.
+        // stops the simulator thread once the loop is gone (a stalled loop keeps it: joining
+        // it here could block).
         self.sim = None;
-        ok
+        result
+    }
+
+    /// IDLE to every configured node on a freshly opened transport, bypassing the controller.
+    fn idle_axes_directly(&self) -> Result<(), DriveError> {
+        use crate::drive::codec::{AxisState, Message, encode};
+        let mut t = transport::open(&self.iface, &self.cfg.can, self.sim_bus.as_ref())?;
+        let idle = Message::SetAxisState {
+            requested_state: AxisState::Idle.as_u32(),
+        };
+        let mut first = Ok(());
+        for leg in &self.cfg.legs {
+            if let Err(e) = t.send(&encode(leg.node_id, &idle))
+                && first.is_ok()
+            {
+                first = Err(e);
+            }
+        }
+        first
     }
 }
 
 impl Drop for App {
     fn drop(&mut self) {
-        self.stop();
+        let _ = self.stop();
     }
 }
 
@@ -325,6 +403,74 @@ mod tests {
             )
             .unwrap_err();
         assert_eq!(e.kind, crate::control::api::RefusalKind::Unavailable);
+    }
+
+    /// Issue 14 #5: a stalled loop ignored SIGTERM for 11 s. Now shutdown gives up after its
+    /// grace, sends IDLE to every axis itself and reports why.
+    #[test]
+    fn shutdown_of_a_stalled_loop_idles_the_axes_within_the_grace() {
+        use crate::drive::codec::{AxisState, Message, decode};
+        use std::sync::atomic::{AtomicBool, Ordering};
+        let mut cfg = Config::default();
+        cfg.sim.plant_rate_hz = cfg.control.rate_hz;
+        cfg.sim.drive_substeps = 2;
+        cfg.sit.duration_s = 0.5;
+        let app = App::start(cfg.clone(), true).unwrap();
+        wait_for(&app, "standby", Duration::from_secs(5), |s| {
+            s.state == SystemState::Standby
+        });
+        let sniffer = app.sim_bus().unwrap().attach_with_capacity(100_000);
+        // Stall: hold the simulator's lock, which the control cycle needs (attitude).
+        let release = Arc::new(AtomicBool::new(false));
+        let staller = {
+            let sim = app.sim_handle().unwrap();
+            let release = Arc::clone(&release);
+            std::thread::spawn(move || {
+                sim.with_robot(|_| {
+                    let t0 = Instant::now();
+                    while !release.load(Ordering::SeqCst) && t0.elapsed() < Duration::from_secs(60)
+                    {
+                        std::thread::sleep(Duration::from_millis(5));
+                    }
+                })
+            })
+        };
+        // Let the loop block on the lock.
+        std::thread::sleep(Duration::from_millis(100));
+        let cycles = app.snapshot().loop_stats.cycles;
+        std::thread::sleep(Duration::from_millis(100));
+        assert_eq!(
+            app.snapshot().loop_stats.cycles,
+            cycles,
+            "the loop is stalled"
+        );
+        let grace = app.shutdown_grace();
+        let t0 = Instant::now();
+        let r = app.shutdown_checked();
+        let took = t0.elapsed();
+        release.store(true, Ordering::SeqCst);
+        let _ = staller.join();
+        let e = r.expect_err("a stalled shutdown is not clean");
+        assert!(e.to_string().contains("IDLE sent to every axis"), "{e}");
+        assert!(
+            took >= grace && took < grace + Duration::from_secs(1),
+            "{took:?}"
+        );
+        let mut frames = Vec::new();
+        sniffer.drain_into(&mut frames);
+        let idled: std::collections::BTreeSet<u8> = frames
+            .iter()
+            .filter_map(|f| decode(f).ok())
+            .filter(|(_, m)| {
+                *m == Message::SetAxisState {
+                    requested_state: AxisState::Idle.as_u32(),
+                }
+            })
+            .map(|(node, _)| node)
+            .collect();
+        let nodes: std::collections::BTreeSet<u8> = cfg.legs.iter().map(|l| l.node_id).collect();
+        assert_eq!(idled, nodes);
+        eprintln!("stalled shutdown returned after {took:?} (grace {grace:?})");
     }
 
     #[test]

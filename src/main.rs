@@ -322,10 +322,11 @@ fn serve(cfg: Config) -> anyhow::Result<()> {
         let _ = stop_tx.send(true);
         // Each handle is awaited exactly once, bounded; a link that does not finish in time
         // is aborted (the control thread's shutdown below does not depend on it).
-        let bound = std::time::Duration::from_secs(5);
+        let bound = std::time::Duration::from_secs(3);
+        let deadline = tokio::time::Instant::now() + bound;
         for (what, handle) in [("HTTP API", http), ("MAVLink endpoint", mav)] {
             let abort = handle.abort_handle();
-            match tokio::time::timeout(bound, handle).await {
+            match tokio::time::timeout_at(deadline, handle).await {
                 Ok(Ok(exits)) if !exits.is_empty() => {
                     tracing::warn!("{what} was restarted {} time(s)", exits.len())
                 }
@@ -338,12 +339,12 @@ fn serve(cfg: Config) -> anyhow::Result<()> {
             }
         }
     });
-    // Sit down, idle the axes and join the control thread (blocking, outside the runtime).
-    let result = if app.shutdown() {
-        Ok(())
-    } else {
-        Err(anyhow::anyhow!("control thread did not stop in time"))
-    };
+    // Sit down, idle the axes and join the control thread (blocking, outside the runtime),
+    // bounded: a stalled loop is left behind after its grace, the axes are idled without it
+    // and the exit status says so.
+    let result = app
+        .shutdown_checked()
+        .map_err(|e| anyhow::Error::from(e).context("unclean shutdown"));
     rt.shutdown_timeout(std::time::Duration::from_secs(1));
     result
 }
