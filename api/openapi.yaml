@@ -537,17 +537,42 @@ paths:
     get:
       tags:
       - ops
-      summary: Liveness probe; never requires the token.
+      summary: |-
+        Liveness probe; never requires the token. Live means the control loop is cycling: its
+        cycle counter moved during the request (within a few control periods).
       operationId: healthz
       responses:
         '200':
-          description: The control loop is publishing
+          description: The control loop is cycling
           content:
             application/json:
               schema:
                 $ref: '#/components/schemas/HealthResponse'
         '503':
-          description: The control loop has stopped
+          description: The control loop has stopped or is stalled (the reason is in the message)
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+      security:
+      - {}
+  /readyz:
+    get:
+      tags:
+      - ops
+      summary: |-
+        Readiness probe for orchestrators; never requires the token. Ready means live (see
+        `/healthz`), past start-up and every drive online: the robot can take commands.
+      operationId: readyz
+      responses:
+        '200':
+          description: Live, started and every drive online
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ReadyResponse'
+        '503':
+          description: 'Not ready: loop stalled or stopped, still starting, or drives offline (the reason is in the message)'
           content:
             application/json:
               schema:
@@ -783,12 +808,18 @@ components:
       required:
       - status
       - state
+      - cycles
       properties:
         status:
           type: string
-          description: '`ok` while the control loop is publishing.'
+          description: '`ok`: the control loop completed a cycle during this request.'
         state:
           $ref: '#/components/schemas/SystemState'
+        cycles:
+          type: integer
+          format: int64
+          description: The loop's cycle counter as seen by this check.
+          minimum: 0
     LegSnapshot:
       type: object
       description: One leg.
@@ -1085,6 +1116,18 @@ components:
           format: int32
           description: Number of automatic re-engagements after a disturbance.
           minimum: 0
+    ReadyResponse:
+      type: object
+      description: '`GET /readyz` response.'
+      required:
+      - status
+      - state
+      properties:
+        status:
+          type: string
+          description: '`ready`: the loop is cycling, start-up is over and every drive answers.'
+        state:
+          $ref: '#/components/schemas/SystemState'
     Severity:
       type: string
       enum:
@@ -1352,7 +1395,7 @@ components:
     bearer_token:
       type: http
       scheme: bearer
-      description: 'Required on every route but /healthz when `http.token` is set (`Authorization: Bearer <token>`).'
+      description: 'Required on every route but /healthz and /readyz when `http.token` is set (`Authorization: Bearer <token>`).'
 security:
 - bearer_token: []
 tags:
@@ -1363,6 +1406,6 @@ tags:
 - name: params
   description: Tunable parameters (shared with MAVLink)
 - name: ops
-  description: Liveness and Prometheus metrics
+  description: Liveness, readiness and Prometheus metrics
 - name: simulator
   description: Fault injection into the built-in simulator (serve --sim only)

@@ -164,7 +164,20 @@ fn fake_loop(mode: FakeMode, cmd_timeout: Duration) -> LinkHandle {
     fake.publish();
     tokio::spawn(async move {
         let mut parked = Vec::new();
-        while let Some(req) = cmd_rx.recv().await {
+        // Like the real loop, publish a snapshot every cycle (5 ms), commands or not: the
+        // liveness probe watches the cycle counter move.
+        let mut cycle = tokio::time::interval(Duration::from_millis(5));
+        loop {
+            let req = tokio::select! {
+                req = cmd_rx.recv() => match req {
+                    Some(req) => req,
+                    None => break,
+                },
+                _ = cycle.tick() => {
+                    fake.publish();
+                    continue;
+                }
+            };
             match mode {
                 FakeMode::Silent => parked.push(req),
                 FakeMode::Starting => {
@@ -888,7 +901,7 @@ async fn healthz_and_metrics() {
     let text = String::from_utf8_lossy(&r.body).to_string();
     for needle in [
         "hexd_loop_rate_hz 200",
-        "hexd_loop_cycles_total 1",
+        "hexd_loop_cycles_total ",
         "hexd_loop_overruns_total 0",
         "hexd_loop_cycle_time_us{stat=\"p99\"}",
         "hexd_copper_loss_watts 0",
@@ -1049,6 +1062,7 @@ fn spec_describes_every_route_error_and_the_security_scheme() {
         ),
         ("/api/v1/events", "get", &["200", "401", "422"]),
         ("/healthz", "get", &["200", "503"]),
+        ("/readyz", "get", &["200", "503"]),
         ("/metrics", "get", &["200", "401"]),
     ];
     let paths = doc["paths"].as_object().expect("paths");
@@ -1486,4 +1500,90 @@ async fn declared_oversized_body_is_413_at_once() {
     eprintln!("413 after {elapsed:?}");
     let _ = stop.send(());
     let _ = tokio::time::timeout(Duration::from_secs(5), task).await;
+}
+
+/// Issue 14 #3: /healthz said `ok` while the loop was stalled (the snapshot channel still
+/// existed). Liveness now needs the cycle counter to move; a stall is 503 with the reason.
+#[tokio::test]
+async fn healthz_is_503_while_the_loop_is_stalled() {
+    let app = app();
+    let r = send(&app, get("/healthz")).await;
+    assert_eq!(r.status, StatusCode::OK);
+    assert_eq!(r.json()["status"], "ok");
+    // A loop that keeps its channels open but publishes nothing (stuck inside a cycle).
+    let (snap_tx, snapshots) = watch::channel(Arc::new(Snapshot::initial(&Config::default())));
+    let (cmd_tx, _cmd_rx) = mpsc::channel::<CommandRequest>(1);
+    let stalled = app_with(
+        LinkHandle {
+            commands: CommandSender::new(cmd_tx, Duration::from_millis(200)),
+            snapshots,
+        },
+        Some(TOKEN),
+    );
+    let t0 = std::time::Instant::now();
+    let msg = send(&stalled, get("/healthz"))
+        .await
+        .assert_error(503, "unavailable");
+    assert!(msg.contains("stalled"), "{msg}");
+    assert!(t0.elapsed() < Duration::from_secs(1), "{:?}", t0.elapsed());
+    let msg = send(&stalled, get("/readyz"))
+        .await
+        .assert_error(503, "unavailable");
+    assert!(msg.contains("stalled"), "{msg}");
+    drop(snap_tx);
+}
+
+/// Issue 14 #3: /readyz (open, like /healthz) is 200 only when live, started and every drive
+/// online; otherwise 503 naming what is missing.
+#[tokio::test]
+async fn readyz_needs_a_started_loop_with_every_drive_online() {
+    let app = app_with(
+        fake_loop(FakeMode::Normal, Duration::from_secs(2)),
+        Some(TOKEN),
+    );
+    let r = send(&app, get("/readyz")).await;
+    assert_eq!(
+        r.status,
+        StatusCode::OK,
+        "{}",
+        String::from_utf8_lossy(&r.body)
+    );
+    assert_eq!(r.json()["status"], "ready");
+    let starting = app_with(fake_loop(FakeMode::Starting, Duration::from_secs(2)), None);
+    let msg = send(&starting, get("/readyz"))
+        .await
+        .assert_error(503, "unavailable");
+    assert!(msg.contains("starting"), "{msg}");
+    // Live but a drive offline.
+    let (tx, snapshots) = watch::channel(Arc::new(Snapshot::initial(&Config::default())));
+    let (cmd_tx, _cmd_rx) = mpsc::channel::<CommandRequest>(1);
+    let publisher = tokio::spawn(async move {
+        let mut snap = Snapshot::initial(&Config::default());
+        snap.state = SystemState::Standby;
+        for l in &mut snap.legs {
+            l.online = true;
+        }
+        snap.legs[2].online = false;
+        loop {
+            snap.loop_stats.cycles += 1;
+            tx.send_replace(Arc::new(snap.clone()));
+            tokio::time::sleep(Duration::from_millis(5)).await;
+        }
+    });
+    let offline = app_with(
+        LinkHandle {
+            commands: CommandSender::new(cmd_tx, Duration::from_millis(200)),
+            snapshots,
+        },
+        None,
+    );
+    assert_eq!(send(&offline, get("/healthz")).await.status, StatusCode::OK);
+    let msg = send(&offline, get("/readyz"))
+        .await
+        .assert_error(503, "unavailable");
+    assert!(
+        msg.contains("offline") && msg.contains("left_rear"),
+        "{msg}"
+    );
+    publisher.abort();
 }

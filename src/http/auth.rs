@@ -1,8 +1,8 @@
 //! Bearer-token authentication (`http.token`).
 //!
 //! One shared token, not a user system: the API moves a robot, so anyone who can reach a
-//! non-loopback listener must prove they hold the operator's secret. `/healthz` stays open so a
-//! supervisor process (systemd, Docker) can probe liveness without the secret.
+//! non-loopback listener must prove they hold the operator's secret. `/healthz` and `/readyz` stay
+//! open so a supervisor process (systemd, Docker, Kubernetes) can probe them without the secret.
 
 use axum::extract::{Request, State};
 use axum::http::{HeaderMap, header};
@@ -14,7 +14,7 @@ use super::HttpState;
 use super::error::ApiError;
 
 /// Paths that never require the token.
-pub const OPEN_PATHS: &[&str] = &["/healthz"];
+pub const OPEN_PATHS: &[&str] = &["/healthz", "/readyz"];
 
 /// The token from `Authorization: Bearer <token>` (scheme case-insensitive, RFC 6750 §2.1).
 pub fn bearer_token(headers: &HeaderMap) -> Option<&[u8]> {

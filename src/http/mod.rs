@@ -169,6 +169,7 @@ pub fn router(state: HttpState) -> Router {
         )
         .route("/api/v1/events", get(routes::events))
         .route("/healthz", get(routes::healthz))
+        .route("/readyz", get(routes::readyz))
         .route("/metrics", get(routes::metrics))
         .fallback(routes::not_found)
         // Innermost first: body limit, auth, timeout, counting, then the JSON safety net and

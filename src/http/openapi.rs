@@ -20,7 +20,7 @@ impl Modify for BearerAuth {
                 HttpBuilder::new()
                     .scheme(HttpAuthScheme::Bearer)
                     .description(Some(
-                        "Required on every route but /healthz when `http.token` is set \
+                        "Required on every route but /healthz and /readyz when `http.token` is set \
                          (`Authorization: Bearer <token>`).",
                     ))
                     .build(),
@@ -52,6 +52,7 @@ impl Modify for BearerAuth {
         routes::patch_params,
         routes::events,
         routes::healthz,
+        routes::readyz,
         routes::metrics,
     ),
     components(schemas(ErrorBody)),
@@ -61,7 +62,7 @@ impl Modify for BearerAuth {
         (name = "status", description = "Robot state and live telemetry"),
         (name = "commands", description = "Operator commands, checked by the supervisor"),
         (name = "params", description = "Tunable parameters (shared with MAVLink)"),
-        (name = "ops", description = "Liveness and Prometheus metrics"),
+        (name = "ops", description = "Liveness, readiness and Prometheus metrics"),
         (name = "simulator", description = "Fault injection into the built-in simulator (serve --sim only)"),
     )
 )]

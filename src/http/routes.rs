@@ -262,9 +262,65 @@ pub struct EventsResponse {
 /// `GET /healthz` response.
 #[derive(Debug, Clone, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct HealthResponse {
-    /// `ok` while the control loop is publishing.
+    /// `ok`: the control loop completed a cycle during this request.
     pub status: String,
     pub state: SystemState,
+    /// The loop's cycle counter as seen by this check.
+    pub cycles: u64,
+}
+
+/// `GET /readyz` response.
+#[derive(Debug, Clone, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct ReadyResponse {
+    /// `ready`: the loop is cycling, start-up is over and every drive answers.
+    pub status: String,
+    pub state: SystemState,
+}
+
+/// How long a liveness check waits for the loop's cycle counter to move: a few periods (five,
+/// for scheduling jitter on a loaded machine), at least 50 ms and at most 2 s.
+fn liveness_window(rate_hz: f64) -> Duration {
+    let rate = if rate_hz.is_finite() && rate_hz > 0.0 {
+        rate_hz
+    } else {
+        200.0
+    };
+    Duration::try_from_secs_f64(5.0 / rate)
+        .unwrap_or(Duration::from_secs(2))
+        .clamp(Duration::from_millis(50), Duration::from_secs(2))
+}
+
+/// Wait (bounded by [`liveness_window`]) for a snapshot with a new cycle count: the newest
+/// snapshot if the loop is cycling, else why not. The snapshot channel existing is not enough:
+/// a loop stuck inside a cycle keeps it open but publishes nothing.
+async fn loop_alive(state: &HttpState) -> Result<Arc<Snapshot>, String> {
+    let mut rx = state.link().snapshots.clone();
+    if rx.has_changed().is_err() {
+        return Err("the control loop has stopped".into());
+    }
+    let before = rx.borrow_and_update().clone();
+    let window = liveness_window(before.loop_stats.rate_hz);
+    let moved = tokio::time::timeout(window, async {
+        loop {
+            if rx.changed().await.is_err() {
+                return None;
+            }
+            let snap = rx.borrow_and_update().clone();
+            if snap.loop_stats.cycles != before.loop_stats.cycles {
+                return Some(snap);
+            }
+        }
+    })
+    .await;
+    match moved {
+        Ok(Some(snap)) => Ok(snap),
+        Ok(None) => Err("the control loop has stopped".into()),
+        Err(_) => Err(format!(
+            "the control loop is stalled: no cycle completed in {} ms (cycle counter at {})",
+            window.as_millis(),
+            before.loop_stats.cycles
+        )),
+    }
 }
 
 /// Current status: behavior, state, power, legs, attitude, links, loop and CAN counters.
@@ -721,26 +777,66 @@ pub async fn events(
     )
 }
 
-/// Liveness probe; never requires the token.
+/// Liveness probe; never requires the token. Live means the control loop is cycling: its
+/// cycle counter moved during the request (within a few control periods).
 #[utoipa::path(
     get,
     path = "/healthz",
     tag = "ops",
     security(()),
     responses(
-        (status = 200, description = "The control loop is publishing", body = HealthResponse),
-        (status = 503, description = "The control loop has stopped", body = ErrorBody),
+        (status = 200, description = "The control loop is cycling", body = HealthResponse),
+        (status = 503, description = "The control loop has stopped or is stalled (the reason is in the message)", body = ErrorBody),
     )
 )]
 pub async fn healthz(State(state): State<HttpState>) -> Response {
-    if state.link().snapshots.has_changed().is_err() {
-        return ApiError::unavailable("the control loop has stopped").into_response();
+    match loop_alive(&state).await {
+        Ok(snap) => json_response(
+            StatusCode::OK,
+            &HealthResponse {
+                status: "ok".into(),
+                state: snap.state,
+                cycles: snap.loop_stats.cycles,
+            },
+        ),
+        Err(reason) => ApiError::unavailable(reason).into_response(),
     }
-    let snap = state.snapshot();
+}
+
+/// Readiness probe for orchestrators; never requires the token. Ready means live (see
+/// `/healthz`), past start-up and every drive online: the robot can take commands.
+#[utoipa::path(
+    get,
+    path = "/readyz",
+    tag = "ops",
+    security(()),
+    responses(
+        (status = 200, description = "Live, started and every drive online", body = ReadyResponse),
+        (status = 503, description = "Not ready: loop stalled or stopped, still starting, or drives offline (the reason is in the message)", body = ErrorBody),
+    )
+)]
+pub async fn readyz(State(state): State<HttpState>) -> Response {
+    let snap = match loop_alive(&state).await {
+        Ok(snap) => snap,
+        Err(reason) => return ApiError::unavailable(reason).into_response(),
+    };
+    if snap.state == SystemState::Starting {
+        return ApiError::unavailable("starting: the drives are being configured").into_response();
+    }
+    let offline: Vec<&str> = snap
+        .legs
+        .iter()
+        .filter(|l| !l.online)
+        .map(|l| l.name.as_str())
+        .collect();
+    if !offline.is_empty() {
+        return ApiError::unavailable(format!("drives offline: {}", offline.join(", ")))
+            .into_response();
+    }
     json_response(
         StatusCode::OK,
-        &HealthResponse {
-            status: "ok".into(),
+        &ReadyResponse {
+            status: "ready".into(),
             state: snap.state,
         },
     )
