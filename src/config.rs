@@ -1011,6 +1011,7 @@ impl Config {
             "must be in [0, 0.15] m",
         );
 
+        check_ranges(self, &mut v);
         v.finish()
     }
 }
@@ -1326,5 +1327,285 @@ mod tests {
         assert!(TerrainSpec::parse("slope:1").is_err());
         assert!(TerrainSpec::parse("rocks:x").is_err());
         assert!(TerrainSpec::parse("step:1").is_err());
+    }
+}
+
+/// One numeric key's accepted range, in one place: [`Config::validate`] refuses values outside
+/// it, `config/xrhex.toml` documents it (a test checks the comment), and a test starts the
+/// server stack on every key at both ends. The ranges are what a robot of this class could
+/// mean; beyond them lie values that crashed or hung `serve` although `check-config` took them
+/// (a 1e300 s station expiry, a 2⁶¹-slot command queue, 4e9 drive substeps per plant step).
+pub struct NumericKey {
+    pub path: &'static str,
+    pub min: f64,
+    pub max: f64,
+    pub get: fn(&Config) -> f64,
+    pub set: fn(&mut Config, f64),
+}
+
+macro_rules! key {
+    ($path:literal, $min:expr, $max:expr, $($field:ident).+) => {
+        NumericKey {
+            path: $path,
+            min: $min as f64,
+            max: $max as f64,
+            get: |c: &Config| c.$($field).+ as f64,
+            set: |c: &mut Config, v: f64| c.$($field).+ = v as _,
+        }
+    };
+}
+
+/// Every numeric key but the per-leg ones (`legs[i].*`, checked against the body and each
+/// other) and `sim.seed` (any u64 is a seed).
+pub static NUMERIC_KEYS: &[NumericKey] = &[
+    key!("robot.mass_kg", 0.5, 100.0, robot.mass_kg),
+    key!("robot.body_length_m", 0.05, 3.0, robot.body_length_m),
+    key!("robot.body_width_m", 0.05, 3.0, robot.body_width_m),
+    key!("robot.body_height_m", 0.01, 1.0, robot.body_height_m),
+    key!("robot.leg_length_m", 0.02, 1.0, robot.leg_length_m),
+    key!(
+        "robot.leg_stiffness_n_per_m",
+        10.0,
+        1e6,
+        robot.leg_stiffness_n_per_m
+    ),
+    key!(
+        "robot.leg_damping_n_s_per_m",
+        0.0,
+        1e4,
+        robot.leg_damping_n_s_per_m
+    ),
+    key!(
+        "robot.leg_bending_stiffness_n_per_m",
+        10.0,
+        1e6,
+        robot.leg_bending_stiffness_n_per_m
+    ),
+    key!("robot.leg_inertia_kg_m2", 0.0, 1.0, robot.leg_inertia_kg_m2),
+    key!(
+        "robot.joint_limit_rad",
+        1e-3,
+        0.52359878,
+        robot.joint_limit_rad
+    ),
+    key!("robot.gravity_m_s2", 1.0, 30.0, robot.gravity_m_s2),
+    key!(
+        "motor.torque_constant_nm_per_a",
+        0.001,
+        10.0,
+        motor.torque_constant_nm_per_a
+    ),
+    key!(
+        "motor.phase_resistance_ohm",
+        0.001,
+        100.0,
+        motor.phase_resistance_ohm
+    ),
+    key!("motor.gear_ratio", 1.0, 1000.0, motor.gear_ratio),
+    key!(
+        "motor.rotor_inertia_kg_m2",
+        1e-9,
+        0.01,
+        motor.rotor_inertia_kg_m2
+    ),
+    key!(
+        "motor.viscous_damping_nm_s_per_rad",
+        0.0,
+        10.0,
+        motor.viscous_damping_nm_s_per_rad
+    ),
+    key!(
+        "motor.winding_to_housing_k_per_w",
+        0.01,
+        100.0,
+        motor.winding_to_housing_k_per_w
+    ),
+    key!(
+        "motor.winding_time_constant_s",
+        0.1,
+        1e4,
+        motor.winding_time_constant_s
+    ),
+    key!(
+        "motor.housing_to_ambient_k_per_w",
+        0.01,
+        100.0,
+        motor.housing_to_ambient_k_per_w
+    ),
+    key!(
+        "motor.housing_time_constant_s",
+        1.0,
+        1e5,
+        motor.housing_time_constant_s
+    ),
+    key!("motor.max_temp_c", 40.0, 200.0, motor.max_temp_c),
+    key!("motor.ambient_temp_c", -60.0, 80.0, motor.ambient_temp_c),
+    key!("motor.bus_voltage_v", 1.0, 100.0, motor.bus_voltage_v),
+    key!("can.bitrate", 10_000, 1_000_000, can.bitrate),
+    key!("can.drive_timeout_ms", 1, 60_000, can.drive_timeout_ms),
+    key!("can.feedback_rate_hz", 0.0, 2000.0, can.feedback_rate_hz),
+    key!(
+        "can.slow_feedback_rate_hz",
+        0.5,
+        100.0,
+        can.slow_feedback_rate_hz
+    ),
+    key!("can.reconnect_min_ms", 1, 60_000, can.reconnect_min_ms),
+    key!("can.reconnect_max_ms", 1, 600_000, can.reconnect_max_ms),
+    key!("drive.pos_gain", 0.01, 1000.0, drive.pos_gain),
+    key!("drive.vel_gain", 1e-5, 10.0, drive.vel_gain),
+    key!(
+        "drive.vel_integrator_gain",
+        0.0,
+        100.0,
+        drive.vel_integrator_gain
+    ),
+    key!(
+        "drive.vel_limit_turns_s",
+        0.1,
+        1000.0,
+        drive.vel_limit_turns_s
+    ),
+    key!("drive.current_limit_a", 0.1, 60.0, drive.current_limit_a),
+    key!("control.rate_hz", 1.0, 2000.0, control.rate_hz),
+    key!("control.command_queue", 1, 4096, control.command_queue),
+    key!(
+        "control.realtime_priority",
+        0,
+        99,
+        control.realtime_priority
+    ),
+    key!("sit.angle_rad", -3.1415, 3.1415, sit.angle_rad),
+    key!("sit.duration_s", 0.05, 60.0, sit.duration_s),
+    key!("stand.angle_rad", -0.5236, 0.5236, stand.angle_rad),
+    key!("stand.duration_s", 0.05, 60.0, stand.duration_s),
+    key!("reactive_stand.k_mean", 0.0, 10.0, reactive_stand.k_mean),
+    key!("reactive_stand.k_diff", 0.0, 10.0, reactive_stand.k_diff),
+    key!(
+        "reactive_stand.rate_max_rad_s",
+        0.001,
+        10.0,
+        reactive_stand.rate_max_rad_s
+    ),
+    key!(
+        "reactive_stand.filter_tau_s",
+        0.001,
+        10.0,
+        reactive_stand.filter_tau_s
+    ),
+    key!(
+        "reactive_stand.converge_torque_nm",
+        0.001,
+        10.0,
+        reactive_stand.converge_torque_nm
+    ),
+    key!(
+        "reactive_stand.converge_hold_s",
+        0.0,
+        60.0,
+        reactive_stand.converge_hold_s
+    ),
+    key!(
+        "reactive_stand.reengage_torque_nm",
+        0.002,
+        20.0,
+        reactive_stand.reengage_torque_nm
+    ),
+    key!(
+        "reactive_stand.deadband_rad_s",
+        0.0,
+        1.0,
+        reactive_stand.deadband_rad_s
+    ),
+    key!("walk.period_s", 0.1, 10.0, walk.period_s),
+    key!("walk.duty", 0.05, 0.95, walk.duty),
+    key!("walk.sweep_rad", 0.0, 3.1415, walk.sweep_rad),
+    key!("walk.offset_rad", -0.5236, 0.5236, walk.offset_rad),
+    key!("walk.max_period_s", 0.1, 60.0, walk.max_period_s),
+    key!("walk.turn_gain", 0.0, 1.0, walk.turn_gain),
+    key!("walk.ramp_s", 0.01, 60.0, walk.ramp_s),
+    key!("walk.corner_fraction", 0.0, 0.5, walk.corner_fraction),
+    key!("reactive_walk.k_phase", 0.0, 10.0, reactive_walk.k_phase),
+    key!(
+        "reactive_walk.max_offset_rad",
+        0.0,
+        1.0,
+        reactive_walk.max_offset_rad
+    ),
+    key!(
+        "reactive_walk.contact_torque_nm",
+        0.0,
+        10.0,
+        reactive_walk.contact_torque_nm
+    ),
+    key!(
+        "reactive_walk.filter_tau_s",
+        0.001,
+        10.0,
+        reactive_walk.filter_tau_s
+    ),
+    key!(
+        "safety.temp_warn_fraction",
+        0.1,
+        0.99,
+        safety.temp_warn_fraction
+    ),
+    key!(
+        "safety.max_leg_rate_rad_s",
+        0.1,
+        100.0,
+        safety.max_leg_rate_rad_s
+    ),
+    key!("safety.stale_cycles", 1, 1000, safety.stale_cycles),
+    key!(
+        "safety.derate_min_fraction",
+        0.0,
+        1.0,
+        safety.derate_min_fraction
+    ),
+    key!("http.max_body_bytes", 64, 1_048_576, http.max_body_bytes),
+    key!(
+        "http.request_timeout_ms",
+        100,
+        600_000,
+        http.request_timeout_ms
+    ),
+    key!("mavlink.system_id", 1, 255, mavlink.system_id),
+    key!("mavlink.component_id", 1, 255, mavlink.component_id),
+    key!("mavlink.gcs_timeout_s", 0.5, 600.0, mavlink.gcs_timeout_s),
+    key!(
+        "mavlink.station_expiry_s",
+        0.5,
+        3600.0,
+        mavlink.station_expiry_s
+    ),
+    key!("sim.plant_rate_hz", 1.0, 20_000.0, sim.plant_rate_hz),
+    key!("sim.drive_substeps", 1, 64, sim.drive_substeps),
+    key!("sim.friction_mu", 0.01, 5.0, sim.friction_mu),
+    key!("sim.homing_error_deg", 0.0, 10.0, sim.homing_error_deg),
+    key!("sim.iq_noise_a", 0.0, 1.0, sim.iq_noise_a),
+    key!("sim.encoder_noise_turns", 0.0, 0.1, sim.encoder_noise_turns),
+    key!("sim.watchdog_timeout_s", 0.0, 60.0, sim.watchdog_timeout_s),
+    key!("sim.rock_height_m", 0.0, 0.15, sim.rock_height_m),
+];
+
+/// The range of one key, as the config file's comments write it.
+pub fn range_text(k: &NumericKey) -> String {
+    format!("[range {}..={}]", k.min, k.max)
+}
+
+/// Refuse every numeric key outside its [`NUMERIC_KEYS`] range, unless an earlier check already
+/// named that key (one reason per key is clearer than two).
+fn check_ranges(cfg: &Config, v: &mut Validator) {
+    for k in NUMERIC_KEYS {
+        let x = (k.get)(cfg);
+        if v.issues.iter().any(|i| i.path == k.path) {
+            continue;
+        }
+        if !x.is_finite() {
+            v.issue(k.path, "must be a finite number");
+        } else if !(k.min..=k.max).contains(&x) {
+            v.issue(k.path, format!("{x} is outside {}..={}", k.min, k.max));
+        }
     }
 }
