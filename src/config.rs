@@ -1184,152 +1184,6 @@ impl TerrainSpec {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn issues_of(text: &str) -> Vec<String> {
-        match Config::from_toml_str(text) {
-            Ok(_) => vec![],
-            Err(e) => e.issues().iter().map(|i| i.to_string()).collect(),
-        }
-    }
-
-    #[test]
-    fn default_is_valid_and_round_trips() {
-        let cfg = Config::default();
-        cfg.validate().unwrap();
-        let again = Config::from_toml_str(&cfg.to_toml()).unwrap();
-        assert_eq!(cfg, again);
-    }
-
-    #[test]
-    fn shipped_file_is_valid_and_equals_defaults() {
-        let text = include_str!("../config/xrhex.toml");
-        let cfg = Config::from_toml_str(text).unwrap();
-        assert_eq!(cfg, Config::default());
-    }
-
-    #[test]
-    fn realtime_priority_is_a_sched_fifo_priority() {
-        let got = issues_of("[control]\nrealtime_priority = 100\n");
-        assert_eq!(got.len(), 1, "{got:?}");
-        assert!(got[0].starts_with("control.realtime_priority"), "{got:?}");
-        assert!(issues_of("[control]\nrealtime_priority = 99\n").is_empty());
-    }
-
-    #[test]
-    fn unknown_key_is_named() {
-        let got = issues_of("[robot]\nmass_kgs = 3.0\n");
-        assert_eq!(got.len(), 1, "{got:?}");
-        assert!(got[0].starts_with("robot"), "{got:?}");
-        assert!(got[0].contains("mass_kgs"), "{got:?}");
-    }
-
-    #[test]
-    fn wrong_type_is_named() {
-        let got = issues_of("[control]\nrate_hz = \"fast\"\n");
-        assert!(got[0].starts_with("control.rate_hz"), "{got:?}");
-    }
-
-    #[test]
-    fn negative_mass_is_named() {
-        let got = issues_of("[robot]\nmass_kg = -9.0\n");
-        assert_eq!(
-            got,
-            vec!["robot.mass_kg: must be > 0, found -9".to_string()]
-        );
-    }
-
-    #[test]
-    fn duplicate_node_id_is_named() {
-        let mut cfg = Config::default();
-        cfg.legs[3].node_id = 1;
-        let text = cfg.to_toml();
-        let got = issues_of(&text);
-        assert!(
-            got.contains(&"legs[3].node_id: duplicate of legs[1]".to_string()),
-            "{got:?}"
-        );
-    }
-
-    #[test]
-    fn many_problems_all_reported() {
-        let mut cfg = Config::default();
-        cfg.legs[0].direction = 0;
-        cfg.legs[5].node_id = 63;
-        cfg.robot.joint_limit_rad = 1.0;
-        cfg.control.rate_hz = 0.0;
-        cfg.can.interface = "vcan0".into();
-        cfg.sim.terrain = "lava".into();
-        cfg.mavlink.signing_key = Some("abc".into());
-        let paths: Vec<String> = match cfg.validate() {
-            Err(ConfigError::Invalid(v)) => v.into_iter().map(|i| i.path).collect(),
-            other => panic!("{other:?}"),
-        };
-        for p in [
-            "legs[0].direction",
-            "legs[5].node_id",
-            "robot.joint_limit_rad",
-            "control.rate_hz",
-            "can.interface",
-            "sim.terrain",
-            "mavlink.signing_key",
-        ] {
-            assert!(paths.iter().any(|x| x == p), "{p} missing from {paths:?}");
-        }
-    }
-
-    #[test]
-    fn wrong_leg_count() {
-        let mut cfg = Config::default();
-        cfg.legs.pop();
-        assert!(matches!(cfg.validate(), Err(ConfigError::Invalid(v)) if v[0].path == "legs"));
-    }
-
-    #[test]
-    fn interfaces_parse() {
-        assert_eq!(CanInterface::parse("sim"), Ok(CanInterface::Sim));
-        assert_eq!(
-            CanInterface::parse("socketcan:can0"),
-            Ok(CanInterface::SocketCan("can0".into()))
-        );
-        assert_eq!(
-            CanInterface::parse("socketcand://127.0.0.1:29536/can0"),
-            Ok(CanInterface::Socketcand {
-                host: "127.0.0.1".into(),
-                port: 29536,
-                channel: "can0".into()
-            })
-        );
-        assert!(CanInterface::parse("socketcand://host/can0").is_err());
-        assert!(CanInterface::parse("can0").is_err());
-    }
-
-    #[test]
-    fn terrains_parse() {
-        assert_eq!(TerrainSpec::parse("flat"), Ok(TerrainSpec::Flat));
-        assert_eq!(
-            TerrainSpec::parse("slope:-14:11"),
-            Ok(TerrainSpec::Slope {
-                pitch_deg: -14.0,
-                roll_deg: 11.0
-            })
-        );
-        assert_eq!(
-            TerrainSpec::parse("rocks:2"),
-            Ok(TerrainSpec::Rocks { seed: 2 })
-        );
-        assert_eq!(
-            TerrainSpec::parse("step:0.092"),
-            Ok(TerrainSpec::Step { height_m: 0.092 })
-        );
-        assert!(TerrainSpec::parse("slope:1").is_err());
-        assert!(TerrainSpec::parse("rocks:x").is_err());
-        assert!(TerrainSpec::parse("step:1").is_err());
-    }
-}
-
 /// One numeric key's accepted range, in one place: [`Config::validate`] refuses values outside
 /// it, `config/xrhex.toml` documents it (a test checks the comment), and a test starts the
 /// server stack on every key at both ends. The ranges are what a robot of this class could
@@ -1357,6 +1211,8 @@ macro_rules! key {
 
 /// Every numeric key but the per-leg ones (`legs[i].*`, checked against the body and each
 /// other) and `sim.seed` (any u64 is a seed).
+// The bounds are decimals as the config file documents them (3.1415, 0.5236), not π or π/6.
+#[allow(clippy::approx_constant)]
 pub static NUMERIC_KEYS: &[NumericKey] = &[
     key!("robot.mass_kg", 0.5, 100.0, robot.mass_kg),
     key!("robot.body_length_m", 0.05, 3.0, robot.body_length_m),
@@ -1607,5 +1463,151 @@ fn check_ranges(cfg: &Config, v: &mut Validator) {
         } else if !(k.min..=k.max).contains(&x) {
             v.issue(k.path, format!("{x} is outside {}..={}", k.min, k.max));
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn issues_of(text: &str) -> Vec<String> {
+        match Config::from_toml_str(text) {
+            Ok(_) => vec![],
+            Err(e) => e.issues().iter().map(|i| i.to_string()).collect(),
+        }
+    }
+
+    #[test]
+    fn default_is_valid_and_round_trips() {
+        let cfg = Config::default();
+        cfg.validate().unwrap();
+        let again = Config::from_toml_str(&cfg.to_toml()).unwrap();
+        assert_eq!(cfg, again);
+    }
+
+    #[test]
+    fn shipped_file_is_valid_and_equals_defaults() {
+        let text = include_str!("../config/xrhex.toml");
+        let cfg = Config::from_toml_str(text).unwrap();
+        assert_eq!(cfg, Config::default());
+    }
+
+    #[test]
+    fn realtime_priority_is_a_sched_fifo_priority() {
+        let got = issues_of("[control]\nrealtime_priority = 100\n");
+        assert_eq!(got.len(), 1, "{got:?}");
+        assert!(got[0].starts_with("control.realtime_priority"), "{got:?}");
+        assert!(issues_of("[control]\nrealtime_priority = 99\n").is_empty());
+    }
+
+    #[test]
+    fn unknown_key_is_named() {
+        let got = issues_of("[robot]\nmass_kgs = 3.0\n");
+        assert_eq!(got.len(), 1, "{got:?}");
+        assert!(got[0].starts_with("robot"), "{got:?}");
+        assert!(got[0].contains("mass_kgs"), "{got:?}");
+    }
+
+    #[test]
+    fn wrong_type_is_named() {
+        let got = issues_of("[control]\nrate_hz = \"fast\"\n");
+        assert!(got[0].starts_with("control.rate_hz"), "{got:?}");
+    }
+
+    #[test]
+    fn negative_mass_is_named() {
+        let got = issues_of("[robot]\nmass_kg = -9.0\n");
+        assert_eq!(
+            got,
+            vec!["robot.mass_kg: must be > 0, found -9".to_string()]
+        );
+    }
+
+    #[test]
+    fn duplicate_node_id_is_named() {
+        let mut cfg = Config::default();
+        cfg.legs[3].node_id = 1;
+        let text = cfg.to_toml();
+        let got = issues_of(&text);
+        assert!(
+            got.contains(&"legs[3].node_id: duplicate of legs[1]".to_string()),
+            "{got:?}"
+        );
+    }
+
+    #[test]
+    fn many_problems_all_reported() {
+        let mut cfg = Config::default();
+        cfg.legs[0].direction = 0;
+        cfg.legs[5].node_id = 63;
+        cfg.robot.joint_limit_rad = 1.0;
+        cfg.control.rate_hz = 0.0;
+        cfg.can.interface = "vcan0".into();
+        cfg.sim.terrain = "lava".into();
+        cfg.mavlink.signing_key = Some("abc".into());
+        let paths: Vec<String> = match cfg.validate() {
+            Err(ConfigError::Invalid(v)) => v.into_iter().map(|i| i.path).collect(),
+            other => panic!("{other:?}"),
+        };
+        for p in [
+            "legs[0].direction",
+            "legs[5].node_id",
+            "robot.joint_limit_rad",
+            "control.rate_hz",
+            "can.interface",
+            "sim.terrain",
+            "mavlink.signing_key",
+        ] {
+            assert!(paths.iter().any(|x| x == p), "{p} missing from {paths:?}");
+        }
+    }
+
+    #[test]
+    fn wrong_leg_count() {
+        let mut cfg = Config::default();
+        cfg.legs.pop();
+        assert!(matches!(cfg.validate(), Err(ConfigError::Invalid(v)) if v[0].path == "legs"));
+    }
+
+    #[test]
+    fn interfaces_parse() {
+        assert_eq!(CanInterface::parse("sim"), Ok(CanInterface::Sim));
+        assert_eq!(
+            CanInterface::parse("socketcan:can0"),
+            Ok(CanInterface::SocketCan("can0".into()))
+        );
+        assert_eq!(
+            CanInterface::parse("socketcand://127.0.0.1:29536/can0"),
+            Ok(CanInterface::Socketcand {
+                host: "127.0.0.1".into(),
+                port: 29536,
+                channel: "can0".into()
+            })
+        );
+        assert!(CanInterface::parse("socketcand://host/can0").is_err());
+        assert!(CanInterface::parse("can0").is_err());
+    }
+
+    #[test]
+    fn terrains_parse() {
+        assert_eq!(TerrainSpec::parse("flat"), Ok(TerrainSpec::Flat));
+        assert_eq!(
+            TerrainSpec::parse("slope:-14:11"),
+            Ok(TerrainSpec::Slope {
+                pitch_deg: -14.0,
+                roll_deg: 11.0
+            })
+        );
+        assert_eq!(
+            TerrainSpec::parse("rocks:2"),
+            Ok(TerrainSpec::Rocks { seed: 2 })
+        );
+        assert_eq!(
+            TerrainSpec::parse("step:0.092"),
+            Ok(TerrainSpec::Step { height_m: 0.092 })
+        );
+        assert!(TerrainSpec::parse("slope:1").is_err());
+        assert!(TerrainSpec::parse("rocks:x").is_err());
+        assert!(TerrainSpec::parse("step:1").is_err());
     }
 }
