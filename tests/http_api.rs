@@ -164,7 +164,20 @@ fn fake_loop(mode: FakeMode, cmd_timeout: Duration) -> LinkHandle {
     fake.publish();
     tokio::spawn(async move {
         let mut parked = Vec::new();
-        while let Some(req) = cmd_rx.recv().await {
+        // Like the real loop, publish a snapshot every cycle (5 ms), commands or not: the
+        // liveness probe watches the cycle counter move.
+        let mut cycle = tokio::time::interval(Duration::from_millis(5));
+        loop {
+            let req = tokio::select! {
+                req = cmd_rx.recv() => match req {
+                    Some(req) => req,
+                    None => break,
+                },
+                _ = cycle.tick() => {
+                    fake.publish();
+                    continue;
+                }
+            };
             match mode {
                 FakeMode::Silent => parked.push(req),
                 FakeMode::Starting => {
@@ -888,7 +901,7 @@ async fn healthz_and_metrics() {
     let text = String::from_utf8_lossy(&r.body).to_string();
     for needle in [
         "hexd_loop_rate_hz 200",
-        "hexd_loop_cycles_total 1",
+        "hexd_loop_cycles_total ",
         "hexd_loop_overruns_total 0",
         "hexd_loop_cycle_time_us{stat=\"p99\"}",
         "hexd_copper_loss_watts 0",
@@ -1049,6 +1062,7 @@ fn spec_describes_every_route_error_and_the_security_scheme() {
         ),
         ("/api/v1/events", "get", &["200", "401", "422"]),
         ("/healthz", "get", &["200", "503"]),
+        ("/readyz", "get", &["200", "503"]),
         ("/metrics", "get", &["200", "401"]),
     ];
     let paths = doc["paths"].as_object().expect("paths");
@@ -1356,4 +1370,220 @@ async fn real_robot_stand_then_reactive_stand_lowers_copper_loss() {
         .await
         .expect("join");
     assert!(clean, "app shut down in time");
+}
+
+// ---------------------------------------------------------------------------------------------
+// Issue 14
+// ---------------------------------------------------------------------------------------------
+
+fn raw_json(method: Method, uri: &str, body: &'static str) -> Request<Body> {
+    Request::builder()
+        .method(method)
+        .uri(uri)
+        .header(header::CONTENT_TYPE, "application/json")
+        .body(Body::from(body))
+        .expect("request")
+}
+
+/// Issue 14 #7: `{"armed":false,"armed":true}` armed the robot (serde keeps the last key).
+/// Every command body with a repeated key is refused with 400 and nothing reaches the loop.
+#[tokio::test]
+async fn duplicate_json_keys_are_refused_on_every_command_body() {
+    let app = app();
+    for (method, uri, body) in [
+        (
+            Method::PUT,
+            "/api/v1/arm",
+            r#"{"armed":false,"armed":true}"#,
+        ),
+        (
+            Method::PUT,
+            "/api/v1/behavior",
+            r#"{"behavior":"sit","behavior":"stand"}"#,
+        ),
+        (
+            Method::PUT,
+            "/api/v1/walk",
+            r#"{"speed":0,"turn":0,"speed":1}"#,
+        ),
+        (
+            Method::POST,
+            "/api/v1/calibrate",
+            r#"{"angle_rad":0.0,"angle_rad":0.5}"#,
+        ),
+        (
+            Method::PATCH,
+            "/api/v1/params",
+            r#"{"RS_K_MEAN":1.0,"RS_K_MEAN":2.0}"#,
+        ),
+        (
+            Method::POST,
+            "/api/v1/sim/fault",
+            r#"{"fault":"clear","fault":"clear"}"#,
+        ),
+    ] {
+        let msg = send(&app, raw_json(method.clone(), uri, body))
+            .await
+            .assert_error(400, "bad_request");
+        assert!(msg.contains("duplicate key"), "{method} {uri}: {msg}");
+    }
+    let s = send(&app, get("/api/v1/status")).await.json();
+    assert_eq!(s["armed"], false, "the ambiguous arm had no effect");
+    let p = send(&app, get("/api/v1/params")).await.json();
+    let k_mean = p["params"]
+        .as_array()
+        .and_then(|p| p.iter().find(|p| p["name"] == "RS_K_MEAN"))
+        .map(|p| p["value"].clone());
+    assert_eq!(k_mean, Some(json!(Config::default().reactive_stand.k_mean)));
+}
+
+/// Issue 14 #7: two `Authorization` headers (one of them right) are refused, not resolved.
+#[tokio::test]
+async fn two_authorization_headers_are_refused() {
+    let app = app_with(
+        fake_loop(FakeMode::Normal, Duration::from_secs(2)),
+        Some(TOKEN),
+    );
+    for pair in [
+        [
+            format!("Bearer {TOKEN}"),
+            "Bearer wrong-token-value".to_string(),
+        ],
+        [format!("Bearer {TOKEN}"), format!("Bearer {TOKEN}")],
+    ] {
+        let mut req = json_req(Method::PUT, "/api/v1/arm", json!({"armed": true}));
+        for v in &pair {
+            req.headers_mut()
+                .append(header::AUTHORIZATION, v.parse().expect("header"));
+        }
+        let msg = send(&app, req).await.assert_error(400, "bad_request");
+        assert!(msg.contains("Authorization"), "{msg}");
+    }
+    let r = send(
+        &app,
+        with_auth(get("/api/v1/status"), &format!("Bearer {TOKEN}")),
+    )
+    .await;
+    assert_eq!(r.json()["armed"], false);
+}
+
+/// Issue 14 #6: a declared Content-Length above `http.max_body_bytes` is answered 413 at once
+/// (it used to wait for the body until the 5 s request timeout and answer 503).
+#[tokio::test]
+async fn declared_oversized_body_is_413_at_once() {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let mut cfg = Config::default();
+    cfg.http.max_body_bytes = 1024;
+    let (base, stop, task) =
+        start_server(cfg, fake_loop(FakeMode::Normal, Duration::from_secs(2))).await;
+    let addr = base.trim_start_matches("http://").to_string();
+    let mut s = tokio::net::TcpStream::connect(&addr)
+        .await
+        .expect("connect");
+    s.write_all(
+        b"PUT /api/v1/arm HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n\
+          Content-Length: 100000\r\n\r\n{\"armed\":",
+    )
+    .await
+    .expect("write");
+    let t0 = std::time::Instant::now();
+    let mut buf = vec![0u8; 4096];
+    let n = tokio::time::timeout(Duration::from_secs(2), s.read(&mut buf))
+        .await
+        .expect("answered within 2 s")
+        .expect("read");
+    let elapsed = t0.elapsed();
+    let text = String::from_utf8_lossy(&buf[..n]).to_string();
+    assert!(text.starts_with("HTTP/1.1 413"), "{text}");
+    assert!(text.contains("payload_too_large"), "{text}");
+    assert!(elapsed < Duration::from_millis(500), "{elapsed:?}");
+    eprintln!("413 after {elapsed:?}");
+    let _ = stop.send(());
+    let _ = tokio::time::timeout(Duration::from_secs(5), task).await;
+}
+
+/// Issue 14 #3: /healthz said `ok` while the loop was stalled (the snapshot channel still
+/// existed). Liveness now needs the cycle counter to move; a stall is 503 with the reason.
+#[tokio::test]
+async fn healthz_is_503_while_the_loop_is_stalled() {
+    let app = app();
+    let r = send(&app, get("/healthz")).await;
+    assert_eq!(r.status, StatusCode::OK);
+    assert_eq!(r.json()["status"], "ok");
+    // A loop that keeps its channels open but publishes nothing (stuck inside a cycle).
+    let (snap_tx, snapshots) = watch::channel(Arc::new(Snapshot::initial(&Config::default())));
+    let (cmd_tx, _cmd_rx) = mpsc::channel::<CommandRequest>(1);
+    let stalled = app_with(
+        LinkHandle {
+            commands: CommandSender::new(cmd_tx, Duration::from_millis(200)),
+            snapshots,
+        },
+        Some(TOKEN),
+    );
+    let t0 = std::time::Instant::now();
+    let msg = send(&stalled, get("/healthz"))
+        .await
+        .assert_error(503, "unavailable");
+    assert!(msg.contains("stalled"), "{msg}");
+    assert!(t0.elapsed() < Duration::from_secs(1), "{:?}", t0.elapsed());
+    let msg = send(&stalled, get("/readyz"))
+        .await
+        .assert_error(503, "unavailable");
+    assert!(msg.contains("stalled"), "{msg}");
+    drop(snap_tx);
+}
+
+/// Issue 14 #3: /readyz (open, like /healthz) is 200 only when live, started and every drive
+/// online; otherwise 503 naming what is missing.
+#[tokio::test]
+async fn readyz_needs_a_started_loop_with_every_drive_online() {
+    let app = app_with(
+        fake_loop(FakeMode::Normal, Duration::from_secs(2)),
+        Some(TOKEN),
+    );
+    let r = send(&app, get("/readyz")).await;
+    assert_eq!(
+        r.status,
+        StatusCode::OK,
+        "{}",
+        String::from_utf8_lossy(&r.body)
+    );
+    assert_eq!(r.json()["status"], "ready");
+    let starting = app_with(fake_loop(FakeMode::Starting, Duration::from_secs(2)), None);
+    let msg = send(&starting, get("/readyz"))
+        .await
+        .assert_error(503, "unavailable");
+    assert!(msg.contains("starting"), "{msg}");
+    // Live but a drive offline.
+    let (tx, snapshots) = watch::channel(Arc::new(Snapshot::initial(&Config::default())));
+    let (cmd_tx, _cmd_rx) = mpsc::channel::<CommandRequest>(1);
+    let publisher = tokio::spawn(async move {
+        let mut snap = Snapshot::initial(&Config::default());
+        snap.state = SystemState::Standby;
+        for l in &mut snap.legs {
+            l.online = true;
+        }
+        snap.legs[2].online = false;
+        loop {
+            snap.loop_stats.cycles += 1;
+            tx.send_replace(Arc::new(snap.clone()));
+            tokio::time::sleep(Duration::from_millis(5)).await;
+        }
+    });
+    let offline = app_with(
+        LinkHandle {
+            commands: CommandSender::new(cmd_tx, Duration::from_millis(200)),
+            snapshots,
+        },
+        None,
+    );
+    assert_eq!(send(&offline, get("/healthz")).await.status, StatusCode::OK);
+    let msg = send(&offline, get("/readyz"))
+        .await
+        .assert_error(503, "unavailable");
+    assert!(
+        msg.contains("offline") && msg.contains("left_rear"),
+        "{msg}"
+    );
+    publisher.abort();
 }

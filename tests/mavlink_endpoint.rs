@@ -1098,3 +1098,72 @@ async fn change_speed_and_rc_override_set_the_walk() {
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
 }
+
+/// Issue 14 #1: SET_MESSAGE_INTERVAL with a huge interval (1e30 µs used to panic converting to
+/// a `Duration`, 1e25 µs was ACKed and then panicked on `Instant` overflow) is clamped; the
+/// endpoint keeps answering and streaming.
+#[tokio::test]
+async fn huge_message_interval_is_clamped_and_the_endpoint_survives() {
+    let h = start(test_config()).await;
+    let mut c = Client::new(h.server).await;
+    c.heartbeat().await;
+    let sys_status = 1.0; // SYS_STATUS
+    for huge in [1e30_f32, 1e25, f32::MAX] {
+        c.command(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, sys_status, huge)
+            .await;
+        assert_eq!(
+            c.ack_for(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL as u16).await,
+            Some(ACCEPTED),
+            "{huge}"
+        );
+    }
+    // Let the endpoint reschedule the stream a few times (the 1e25 case panicked here).
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    #[allow(deprecated)]
+    let get_interval = MavCmd::MAV_CMD_GET_MESSAGE_INTERVAL;
+    c.command(get_interval, sys_status, 0.0).await;
+    let interval = c
+        .wait(Duration::from_secs(2), |rx| match &rx.msg {
+            Some(MavMessage::MESSAGE_INTERVAL(m)) => Some(m.interval_us),
+            _ => None,
+        })
+        .await;
+    assert_eq!(
+        interval,
+        Some(hexd::mavlink::telemetry::MAX_INTERVAL.as_micros() as i32)
+    );
+    assert!(
+        c.custom_mode().await.is_some(),
+        "still streaming heartbeats"
+    );
+    assert!(!h.task.is_finished(), "the endpoint task is still running");
+}
+
+/// Issue 14 #9: a PARAM_SET of ±inf is refused naming the value ("inf", "-inf"), not "NaN".
+#[tokio::test]
+async fn param_set_of_infinity_names_the_value() {
+    let h = start(test_config()).await;
+    let mut c = Client::new(h.server).await;
+    for (value, shown) in [(f32::INFINITY, "= inf "), (f32::NEG_INFINITY, "= -inf ")] {
+        c.send(&MavMessage::PARAM_SET(PARAM_SET_DATA {
+            param_value: value,
+            target_system: 1,
+            target_component: 1,
+            param_id: "RS_K_MEAN".into(),
+            param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
+        }))
+        .await;
+        // The refusal is longer than one STATUSTEXT: join the chunks.
+        let mut text = String::new();
+        c.wait(Duration::from_secs(2), |rx| {
+            if let Some(MavMessage::STATUSTEXT(t)) = &rx.msg {
+                text.push_str(t.text.to_str().unwrap_or("").trim_end_matches('\0'));
+            }
+            (text.contains("refused") && text.contains(']')).then_some(())
+        })
+        .await
+        .expect("refusal text");
+        assert!(text.contains(shown), "{text}");
+        assert!(!text.contains("NaN"), "{text}");
+    }
+}
