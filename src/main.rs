@@ -113,6 +113,8 @@ enum BenchKind {
     Sim,
     /// The reactive stand with the default gains on randomised plants and terrains.
     Robust,
+    /// Turning: yaw rate and forward speed at turn ±1, speed 0 and 1.
+    Turn,
 }
 
 /// The shipped config, compiled in: `serve`, `sim-drive` and `bench` without `--config` use it
@@ -420,12 +422,17 @@ impl BenchChoice {
         if (plants.is_some() || plant_seed.is_some()) && !matches!(which, BenchKind::Robust) {
             return Err("--plants and --seed apply to `bench robust` only".into());
         }
-        let takes_terrain = matches!(which, BenchKind::Stand | BenchKind::Pause | BenchKind::Walk);
+        let takes_terrain = matches!(
+            which,
+            BenchKind::Stand | BenchKind::Pause | BenchKind::Walk | BenchKind::Turn
+        );
         if !terrains.is_empty() && !takes_terrain {
-            return Err("--terrain applies to `bench stand`, `pause` and `walk` only".into());
+            return Err(
+                "--terrain applies to `bench stand`, `pause`, `walk` and `turn` only".into(),
+            );
         }
-        if matches!(which, BenchKind::Walk) && terrains.len() > 1 {
-            return Err("`bench walk` takes one --terrain".into());
+        if matches!(which, BenchKind::Walk | BenchKind::Turn) && terrains.len() > 1 {
+            return Err("`bench walk` and `bench turn` take one --terrain".into());
         }
         if seeds.is_some() && !matches!(which, BenchKind::Walk) {
             return Err("--seeds applies to `bench walk` only".into());
@@ -489,6 +496,11 @@ fn bench(
             both(&r, r.to_markdown())?
         }
         BenchKind::Sim => sim_speed(cfg),
+        BenchKind::Turn => {
+            let terrains = choice.terrains_or(&["flat"]);
+            let t = paper::bench_turn_on(cfg, &terrains[0])?;
+            both(&t, t.markdown())?
+        }
         BenchKind::Robust => {
             use std::io::IsTerminal;
             let tty = std::io::stderr().is_terminal();

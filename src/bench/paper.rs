@@ -135,6 +135,16 @@ pub struct WalkTrial {
     /// [`out_of_stance`]), J: recirculation, and a recirculating toe that meets the block early.
     pub leg_flight_copper_j: [f64; LEG_COUNT],
     pub body_up: bool,
+    /// Forward progress over the trial time, m/s.
+    pub speed_m_s: f64,
+    /// The same in body lengths per second.
+    pub body_lengths_per_s: f64,
+    /// Progress per stride (one clock period at full speed), m.
+    pub distance_per_stride_m: f64,
+    /// Heading change per metre of progress, °/m (absolute).
+    pub yaw_drift_deg_per_m: f64,
+    /// Fraction of the trial's control cycles with the belly on the ground.
+    pub belly_contact_fraction: f64,
 }
 
 /// True when the leg angle is outside the walk's stance arc φ_0 ± (φ_s/2 + the reactive walk's
@@ -160,6 +170,16 @@ pub struct WalkMean {
     pub peak_leg_counts: [usize; LEG_COUNT],
     pub reached: usize,
     pub trials: usize,
+    /// Locomotion, over every trial (reached or not): forward speed, m/s …
+    pub speed_m_s: f64,
+    /// … in body lengths per second …
+    pub body_lengths_per_s: f64,
+    /// … per stride, m …
+    pub distance_per_stride_m: f64,
+    /// … heading drift, °/m …
+    pub yaw_drift_deg_per_m: f64,
+    /// … and belly contact, fraction of the time.
+    pub belly_contact_fraction: f64,
 }
 
 /// Table IV.
@@ -548,7 +568,10 @@ pub fn walk_trial(
         },
     )?;
     let t0 = rig.time_s();
+    let yaw0 = rig.plant().body_rpy_rad[2];
     let mut body_up = true;
+    let mut belly_cycles = 0u64;
+    let mut cycles = 0u64;
     let mut reached = false;
     let trace = std::env::var("HEXD_TRACE").is_ok();
     let mut last_j: [f64; LEG_COUNT] = std::array::from_fn(|k| e0[k].1);
@@ -557,6 +580,8 @@ pub fn walk_trial(
     while rig.time_s() - t0 < WALK_TIMEOUT_S {
         rig.run_for(0.05, |snap, s| {
             body_up &= s.body_up;
+            cycles += 1;
+            belly_cycles += u64::from(!s.body_up);
             for k in 0..LEG_COUNT {
                 let d = s.leg_copper_energy_j[k] - last_j[k];
                 last_j[k] = s.leg_copper_energy_j[k];
@@ -595,6 +620,9 @@ pub fn walk_trial(
         }
     }
     let time_s = rig.time_s() - t0;
+    let progress_m = rig.plant().distance_travelled_m - x0;
+    let yaw_deg = wrap_about_turn(rig.plant().body_rpy_rad[2] - yaw0).to_degrees();
+    let speed_m_s = progress_m / time_s.max(1e-9);
     let axes = rig.robot().axes();
     let per_leg: Vec<(f64, f64)> = axes
         .iter()
@@ -617,12 +645,19 @@ pub fn walk_trial(
         leg_copper_j: std::array::from_fn(|k| per_leg[k].1),
         leg_flight_copper_j: flight_j,
         body_up,
+        speed_m_s,
+        body_lengths_per_s: speed_m_s / cfg.robot.body_length_m,
+        distance_per_stride_m: speed_m_s * cfg.walk.period_s,
+        yaw_drift_deg_per_m: yaw_deg.abs() / progress_m.abs().max(1e-3),
+        belly_contact_fraction: belly_cycles as f64 / cycles.max(1) as f64,
     })
 }
 
 fn walk_mean(method: &str, trials: &[&WalkTrial]) -> WalkMean {
     let ok: Vec<&&WalkTrial> = trials.iter().filter(|t| t.reached).collect();
     let m = |f: &dyn Fn(&WalkTrial) -> f64| mean(&ok.iter().map(|t| f(t)).collect::<Vec<_>>());
+    let all =
+        |f: &dyn Fn(&WalkTrial) -> f64| mean(&trials.iter().map(|t| f(t)).collect::<Vec<_>>());
     WalkMean {
         method: method.into(),
         time_s: m(&|t| t.time_s),
@@ -635,6 +670,11 @@ fn walk_mean(method: &str, trials: &[&WalkTrial]) -> WalkMean {
         peak_leg_counts: std::array::from_fn(|k| ok.iter().filter(|t| t.peak_leg == k).count()),
         reached: ok.len(),
         trials: trials.len(),
+        speed_m_s: all(&|t| t.speed_m_s),
+        body_lengths_per_s: all(&|t| t.body_lengths_per_s),
+        distance_per_stride_m: all(&|t| t.distance_per_stride_m),
+        yaw_drift_deg_per_m: all(&|t| t.yaw_drift_deg_per_m),
+        belly_contact_fraction: all(&|t| t.belly_contact_fraction),
     }
 }
 
@@ -676,6 +716,99 @@ pub fn bench_walk_on(cfg: &Config, terrain: &str, seeds: u64) -> Result<WalkTabl
         improvement_pct,
         meets_targets,
     })
+}
+
+/// One turning trial (`hexd bench turn`): yaw rate and forward speed at a walk command.
+#[derive(Debug, Clone, Serialize)]
+pub struct TurnRow {
+    pub speed: f64,
+    pub turn: f64,
+    /// Mean yaw rate after the ramp, °/s (counter-clockwise positive, seen from above).
+    pub yaw_rate_deg_s: f64,
+    /// Mean forward speed along the body's heading, m/s.
+    pub forward_m_s: f64,
+    pub body_up: bool,
+}
+
+/// The turning table.
+#[derive(Debug, Clone, Serialize)]
+pub struct TurnTable {
+    pub terrain: String,
+    pub rows: Vec<TurnRow>,
+}
+
+/// Seconds of walking measured per turning trial (after the ramp).
+pub const TURN_MEASURE_S: f64 = 8.0;
+
+/// Walk with `speed`, `turn` on `terrain`; measure yaw rate and progress after the ramp.
+pub fn turn_row(cfg: &Config, terrain: &str, speed: f64, turn: f64) -> Result<TurnRow, BenchError> {
+    let mut rig = rig_for(cfg, terrain, None)?;
+    open_loop_stand(&mut rig, cfg, 1.0)?;
+    rig.must("walk", Command::SetBehavior(BehaviorKind::Walk))?;
+    rig.must("walk command", Command::Walk { speed, turn })?;
+    rig.run_for(3.0 * cfg.walk.ramp_s + cfg.walk.max_period_s, |_, _| {});
+    // Heading and progress integrated in 0.1 s pieces: a fast turn goes past half a turn.
+    let mut body_up = true;
+    let mut yaw_prev = rig.plant().body_rpy_rad[2];
+    let mut pos_prev = rig.plant().body_position_m;
+    let (mut yaw_total, mut forward_m) = (0.0, 0.0);
+    let pieces = (TURN_MEASURE_S / 0.1).round() as usize;
+    for _ in 0..pieces {
+        rig.run_for(0.1, |_, s| body_up &= s.body_up);
+        let yaw = rig.plant().body_rpy_rad[2];
+        let pos = rig.plant().body_position_m;
+        let dyaw = wrap_about_turn(yaw - yaw_prev);
+        let heading = yaw_prev + 0.5 * dyaw;
+        let d = pos - pos_prev;
+        forward_m += d.x * heading.cos() + d.y * heading.sin();
+        yaw_total += dyaw;
+        yaw_prev = yaw;
+        pos_prev = pos;
+    }
+    Ok(TurnRow {
+        speed,
+        turn,
+        yaw_rate_deg_s: yaw_total.to_degrees() / TURN_MEASURE_S,
+        forward_m_s: forward_m / TURN_MEASURE_S,
+        body_up,
+    })
+}
+
+/// `hexd bench turn`: turn ±1 at speed 0 and 1.
+pub fn bench_turn_on(cfg: &Config, terrain: &str) -> Result<TurnTable, BenchError> {
+    let mut rows = Vec::new();
+    for speed in [0.0, 1.0] {
+        for turn in [1.0, -1.0] {
+            rows.push(turn_row(cfg, terrain, speed, turn)?);
+        }
+    }
+    Ok(TurnTable {
+        terrain: terrain.into(),
+        rows,
+    })
+}
+
+impl TurnTable {
+    pub fn markdown(&self) -> String {
+        let mut s = format!(
+            "### Turning on `{}` (`PUT /walk {{\"speed\": s, \"turn\": t}}`, {TURN_MEASURE_S} s after the ramp)\n\n",
+            self.terrain
+        );
+        s.push_str(
+            "| speed | turn | yaw rate °/s | forward m/s | body up |\n|---:|---:|---:|---:|---|\n",
+        );
+        for r in &self.rows {
+            s.push_str(&format!(
+                "| {:.0} | {:+.0} | {:+.1} | {:.3} | {} |\n",
+                r.speed,
+                r.turn,
+                r.yaw_rate_deg_s,
+                r.forward_m_s,
+                yes(r.body_up)
+            ));
+        }
+        s
+    }
 }
 
 fn opt(x: Option<f64>) -> String {
@@ -777,6 +910,18 @@ impl WalkTable {
             "| improvement | {:+.1} % | {:+.1} % | {:+.1} % | {:+.1} % | | | |\n",
             i[0], i[1], i[2], i[3]
         ));
+        s.push_str("\n| method | speed m/s | body lengths/s | m per stride | yaw drift °/m | belly contact |\n|---|---:|---:|---:|---:|---:|\n");
+        for m in [&self.normal, &self.reactive] {
+            s.push_str(&format!(
+                "| {} | {:.3} | {:.2} | {:.3} | {:.2} | {:.1} % |\n",
+                m.method,
+                m.speed_m_s,
+                m.body_lengths_per_s,
+                m.distance_per_stride_m,
+                m.yaw_drift_deg_per_m,
+                100.0 * m.belly_contact_fraction,
+            ));
+        }
         s.push_str(&format!(
             "\nTargets met (peak leg ≥ 30 % better, energy ≤ +6 %): {}\n",
             yes(self.meets_targets)
