@@ -138,7 +138,11 @@ fn bench_rejects_bad_terrain_and_seed_choices_before_running() {
         ),
         (
             &["walk", "--terrain", "flat", "--terrain", "rocks:1"][..],
-            "takes one --terrain",
+            "take one --terrain",
+        ),
+        (
+            &["stand", "--plants", "3"][..],
+            "--plants and --seed apply to `bench robust` only",
         ),
     ] {
         let out = hexd()

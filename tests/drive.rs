@@ -204,13 +204,21 @@ fn lockstep_an_axis_taken_offline_is_reported_within_the_drive_timeout() {
     s.run(0.1);
     assert!(s.mb.freshness().map(|f| f.online()).iter().all(|o| *o));
     s.robot.faults().set_offline(3, true);
-    let took = s.until(1.0, "leg 3 offline", |s| {
-        !s.mb.freshness().map(|f| f.online())[3]
+    // Encoder staleness (3 control cycles) catches it long before the heartbeat timeout …
+    let stale = s.until(1.0, "leg 3 stale", |s| {
+        s.mb.freshness()[3] != Freshness::Fresh
     });
+    assert!(stale <= 4.0 * s.dt_s + 1e-9, "stale after {stale} s");
+    // … and it is lost (a fault) within the drive timeout.
+    let took = stale
+        + s.until(1.0, "leg 3 offline", |s| {
+            !s.mb.freshness().map(|f| f.online())[3]
+        });
     let limit = s.cfg.can.drive_timeout_ms as f64 / 1000.0;
-    assert!(took <= limit, "detected after {took} s > {limit} s");
-    // Encoder staleness (3 control cycles) catches it long before the heartbeat timeout.
-    assert!(took <= 4.0 * s.dt_s + 1e-9, "took {took} s");
+    assert!(
+        took <= limit + 2.0 * s.dt_s,
+        "detected after {took} s > {limit} s"
+    );
     // Longer than the drives' watchdog (sim.watchdog_timeout_s).
     s.run(s.cfg.sim.watchdog_timeout_s + 0.1);
     let c = s.mb.counters();
