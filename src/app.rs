@@ -293,9 +293,9 @@ mod tests {
         wait_for(&app, "standby", Duration::from_secs(5), |s| {
             s.state == SystemState::Standby
         });
-        let router = crate::http::router_with_sim(
+        let router = crate::http::router_with(
             crate::http::HttpState::new(&cfg.http, app.link()),
-            app.sim_handle(),
+            crate::http::sim::router(app.sim_handle()),
         );
         let rt = tokio::runtime::Builder::new_current_thread()
             .enable_time()

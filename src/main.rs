@@ -335,7 +335,14 @@ fn serve(cfg: Config) -> anyhow::Result<()> {
                     async move {
                         let (cfg, link, sim, stop) = run;
                         let listener = listener.context("http.listen: cannot reuse the socket")?;
-                        hexd::http::serve_with_sim(cfg, listener, link, sim, stop).await?;
+                        hexd::http::serve_with(
+                            cfg,
+                            listener,
+                            link,
+                            hexd::http::sim::router(sim),
+                            stop,
+                        )
+                        .await?;
                         anyhow::Ok(())
                     }
                 },

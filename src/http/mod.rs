@@ -31,7 +31,6 @@ use tokio::sync::watch;
 
 use crate::config::{Config, HttpConfig};
 use crate::control::api::{LinkHandle, Snapshot};
-use crate::sim::realtime::RealtimeSim;
 
 pub use error::{ApiError, ErrorBody, HttpError};
 pub use metrics::HttpMetrics;
@@ -137,11 +136,12 @@ impl HttpState {
 /// Build the router with all routes and layers (auth, limits, timeout, metrics, JSON errors),
 /// without the simulator (its route answers 409).
 pub fn router(state: HttpState) -> Router {
-    router_with_sim(state, None)
+    router_with(state, sim::router(None))
 }
 
-/// [`router`], with the simulator's routes reaching `sim` (`serve --sim`).
-pub fn router_with_sim(state: HttpState, sim: Option<Arc<RealtimeSim>>) -> Router {
+/// [`router`], with extra routes behind the same layers: the app passes the simulator's
+/// ([`sim::router`]) when it runs one, so this module never reaches into the simulator.
+pub fn router_with(state: HttpState, extra: Router<HttpState>) -> Router {
     let max_body = state.inner.max_body_bytes;
     Router::new()
         .route("/api/v1/status", get(routes::status))
@@ -160,7 +160,7 @@ pub fn router_with_sim(state: HttpState, sim: Option<Arc<RealtimeSim>>) -> Route
         .route("/healthz", get(routes::healthz))
         .route("/readyz", get(routes::readyz))
         .route("/metrics", get(routes::metrics))
-        .merge(sim::router(sim))
+        .merge(extra)
         .fallback(routes::not_found)
         // Innermost first: body limit, auth, timeout, counting, then the JSON safety net and
         // panic catcher outermost so they see every response.
@@ -283,15 +283,15 @@ pub async fn serve(
     link: LinkHandle,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> Result<(), HttpError> {
-    serve_with_sim(cfg, listener, link, None, shutdown).await
+    serve_with(cfg, listener, link, sim::router(None), shutdown).await
 }
 
-/// [`serve`], with the built-in simulator for fault injection (`serve --sim`).
-pub async fn serve_with_sim(
+/// [`serve`], with extra routes (the simulator's, under `serve --sim`).
+pub async fn serve_with(
     cfg: Config,
     listener: TcpListener,
     link: LinkHandle,
-    sim: Option<Arc<RealtimeSim>>,
+    extra: Router<HttpState>,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> Result<(), HttpError> {
     let addr = listener.local_addr()?;
@@ -303,7 +303,7 @@ pub async fn serve_with_sim(
         );
     }
     tracing::info!(%addr, auth = state.token().is_some(), "HTTP API listening");
-    let app = router_with_sim(state.clone(), sim);
+    let app = router_with(state.clone(), extra);
     let signal_state = state.clone();
     axum::serve(listener, app)
         .with_graceful_shutdown(async move {
