@@ -555,10 +555,25 @@ impl Default for MavlinkConfig {
     }
 }
 
+/// Which body plant the built-in simulator runs (`sim.plant`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PlantKind {
+    /// Rigid-body dynamics (rapier3d multibody): the legs' angles are the physics engine's and
+    /// the drives' torques move them.
+    #[default]
+    Dynamic,
+    /// The body's static equilibrium each step, the hips' mechanics in the drives (the original
+    /// plant: cheap, and every quasi-static number in the tests and papers is from it).
+    QuasiStatic,
+}
+
 /// Built-in simulator.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SimConfig {
+    /// Body plant: `"dynamic"` (default) or `"quasi_static"`.
+    pub plant: PlantKind,
     /// `"flat"`, `"slope:PITCH_DEG:ROLL_DEG"`, `"rocks:SEED"`, `"step:HEIGHT_M"`, `"rubble:SEED"`.
     pub terrain: String,
     /// Seed of every random draw in the simulator (noise, homing errors).
@@ -584,6 +599,7 @@ pub struct SimConfig {
 impl Default for SimConfig {
     fn default() -> Self {
         Self {
+            plant: PlantKind::Dynamic,
             terrain: "flat".into(),
             seed: 1,
             plant_rate_hz: 1000.0,
@@ -1215,6 +1231,16 @@ mod tests {
         assert_eq!(got.len(), 1, "{got:?}");
         assert!(got[0].starts_with("control.realtime_priority"), "{got:?}");
         assert!(issues_of("[control]\nrealtime_priority = 99\n").is_empty());
+    }
+
+    #[test]
+    fn sim_plant_is_dynamic_or_quasi_static() {
+        assert_eq!(Config::default().sim.plant, PlantKind::Dynamic);
+        let cfg = Config::from_toml_str("[sim]\nplant = \"quasi_static\"\n").unwrap();
+        assert_eq!(cfg.sim.plant, PlantKind::QuasiStatic);
+        let got = issues_of("[sim]\nplant = \"rigid\"\n");
+        assert_eq!(got.len(), 1, "{got:?}");
+        assert!(got[0].contains("sim"), "{got:?}");
     }
 
     #[test]

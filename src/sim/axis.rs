@@ -562,20 +562,42 @@ impl SimAxis {
         }
     }
 
-    /// One cascade sub-step of `h_s` (controller, then hip mechanics) under `load`.
+    /// One cascade sub-step of `h_s` with the axis's OWN hip mechanics ([`HipDynamics`], the
+    /// quasi-static plant's coupling): [`Self::control`], then the hip integrates under `load`,
+    /// then [`Self::track`] books the step.
     pub fn substep(&mut self, load: &LoadLinearisation, h_s: f64) {
-        if self.state == AxisState::ClosedLoopControl {
-            self.control(h_s);
-        }
-        let leg_torque = self.leg_torque_nm();
+        let leg_torque = self.control(h_s);
         self.hip.substep(leg_torque, load, h_s);
+        let (angle, vel) = (self.hip.angle_rad, self.hip.velocity_rad_s);
+        self.track(angle, vel, h_s);
+    }
+
+    /// The firmware's part of one control sub-step of `h_s`: run the cascade (when armed) on the
+    /// encoder reading of the current true leg angle and velocity, and return the motor torque on
+    /// the leg for the coming `h_s`, +θ direction, N·m (Kt·Iq·N, signed by the mounting
+    /// direction; 0 when IDLE). External mechanics (the dynamic plant) apply this torque for
+    /// `h_s`, then hand the new true state back with [`Self::track`].
+    pub fn control(&mut self, h_s: f64) -> f64 {
+        if self.state == AxisState::ClosedLoopControl {
+            self.cascade(h_s);
+        }
+        self.leg_torque_nm()
+    }
+
+    /// The mechanics advanced by `h_s` under the torque [`Self::control`] returned: take the new
+    /// true leg angle and velocity (what the encoder reads next) and book the step's copper and
+    /// mechanical energy (τ·θ̇ with the new velocity, as the semi-implicit integration does).
+    pub fn track(&mut self, angle_rad: f64, velocity_rad_s: f64, h_s: f64) {
+        self.hip.angle_rad = angle_rad;
+        self.hip.velocity_rad_s = velocity_rad_s;
+        let leg_torque = self.leg_torque_nm();
         let copper = self.electrical.copper_loss_w(self.iq_a);
         self.step_copper_j += copper * h_s;
-        self.step_mech_j += leg_torque * self.hip.velocity_rad_s * h_s;
+        self.step_mech_j += leg_torque * velocity_rad_s * h_s;
         self.step_time_s += h_s;
     }
 
-    fn control(&mut self, h_s: f64) {
+    fn cascade(&mut self, h_s: f64) {
         let s = self.settings;
         let Some(cm) = ControlMode::from_u32(s.control_mode) else {
             self.disarm_with(axis_error::BAD_CONFIG);

@@ -1,8 +1,9 @@
-//! The built-in simulator: quasi-static plant on terrain, motor/thermal models, simulated ODrive
+//! The built-in simulator: a dynamic (rapier3d multibody) or quasi-static plant on terrain, motor/thermal models, simulated ODrive
 //! axes on an in-process CAN bus, and the socketcand server of `hexd sim-drive`.
 
 pub mod axis;
 pub mod bus;
+pub mod dynamic;
 pub mod faults;
 pub mod motor;
 pub mod plant;

@@ -120,7 +120,8 @@ pub struct PlantState {
 }
 
 impl PlantState {
-    fn empty() -> PlantState {
+    /// A state with nothing in contact and the body at the origin.
+    pub(crate) fn empty() -> PlantState {
         PlantState {
             hip_load_torque_nm: [0.0; LEG_COUNT],
             hip_load_stiffness_nm_per_rad: [0.0; LEG_COUNT],

@@ -19,11 +19,12 @@ use std::time::Instant;
 
 use super::axis::{Handled, SimAxis};
 use super::bus::{SimBus, SimPort};
+use super::dynamic::DynamicPlant;
 use super::faults::{FaultInjector, PendingFault};
 use super::motor::LoadLinearisation;
-use super::plant::Plant;
+use super::plant::{Plant, PlantState};
 use super::terrain::Terrain;
-use crate::config::{Config, LEG_COUNT, TerrainSpec};
+use crate::config::{Config, LEG_COUNT, PlantKind, TerrainSpec};
 use crate::drive::CanFrame;
 use crate::drive::codec::{self, Message};
 use crate::model::leg_rad_to_motor_turns;
@@ -81,10 +82,80 @@ struct Schedule {
     reported_errors: (u32, u32),
 }
 
+/// The body plant the simulated axes drive (`sim.plant`).
+pub enum SimPlant {
+    /// Static equilibrium each plant step; the axes integrate their own hips under its loads.
+    QuasiStatic(Box<Plant>),
+    /// Rigid-body dynamics; the physics integrates the hips under the axes' torques.
+    Dynamic(Box<DynamicPlant>),
+}
+
+impl SimPlant {
+    /// Build the plant `cfg.sim.plant` names, sitting on `terrain`.
+    pub fn new(cfg: &Config, terrain: Terrain) -> SimPlant {
+        match cfg.sim.plant {
+            PlantKind::QuasiStatic => SimPlant::QuasiStatic(Box::new(Plant::new(cfg, terrain))),
+            PlantKind::Dynamic => SimPlant::Dynamic(Box::new(DynamicPlant::new(cfg, terrain))),
+        }
+    }
+
+    pub fn kind(&self) -> PlantKind {
+        match self {
+            SimPlant::QuasiStatic(_) => PlantKind::QuasiStatic,
+            SimPlant::Dynamic(_) => PlantKind::Dynamic,
+        }
+    }
+
+    /// The last reported state (the same fields for both plants).
+    pub fn state(&self) -> &PlantState {
+        match self {
+            SimPlant::QuasiStatic(p) => p.state(),
+            SimPlant::Dynamic(p) => p.state(),
+        }
+    }
+
+    pub fn terrain(&self) -> &Terrain {
+        match self {
+            SimPlant::QuasiStatic(p) => p.terrain(),
+            SimPlant::Dynamic(p) => p.terrain(),
+        }
+    }
+
+    /// Fault injection: an external force on the body centre for `duration_s`.
+    pub fn push_body(&mut self, force_world_n: nalgebra::Vector3<f64>, duration_s: f64) {
+        match self {
+            SimPlant::QuasiStatic(p) => p.push_body(force_world_n, duration_s),
+            SimPlant::Dynamic(p) => p.push_body(force_world_n, duration_s),
+        }
+    }
+
+    /// Fault injection: the toe/belly–ground friction coefficient.
+    pub fn set_friction(&mut self, mu: f64) {
+        match self {
+            SimPlant::QuasiStatic(p) => p.set_friction(mu),
+            SimPlant::Dynamic(p) => p.set_friction(mu),
+        }
+    }
+
+    pub fn quasi_static(&self) -> Option<&Plant> {
+        match self {
+            SimPlant::QuasiStatic(p) => Some(p),
+            SimPlant::Dynamic(_) => None,
+        }
+    }
+
+    pub fn dynamic(&self) -> Option<&DynamicPlant> {
+        match self {
+            SimPlant::Dynamic(p) => Some(p),
+            SimPlant::QuasiStatic(_) => None,
+        }
+    }
+}
+
 /// The simulated robot. See the module doc for one step's order.
 pub struct SimRobot {
     axes: Vec<SimAxis>,
-    plant: Plant,
+    plant: SimPlant,
     port: SimPort,
     faults: FaultInjector,
     stats: SimStats,
@@ -140,10 +211,16 @@ impl SimRobot {
         }
         let spec = TerrainSpec::parse(&cfg.sim.terrain).map_err(SimError::Terrain)?;
         let terrain = Terrain::new(&spec, &cfg.sim);
-        let plant = Plant::new(cfg, terrain);
+        let plant = SimPlant::new(cfg, terrain);
         let start = cfg.sit.angle_rad;
+        // The dynamic plant settles with its hips locked at the sit angle: start the axes at the
+        // true angles it settled at.
+        let start_angles = match &plant {
+            SimPlant::Dynamic(p) => p.hip_angles_rad(),
+            SimPlant::QuasiStatic(_) => [start; LEG_COUNT],
+        };
         let axes: Vec<SimAxis> = (0..LEG_COUNT)
-            .map(|i| SimAxis::new(cfg, i, start))
+            .map(|i| SimAxis::new(cfg, i, start_angles[i]))
             .collect();
         let fast_period_s = period_of(cfg.can.effective_feedback_rate_hz(cfg.control.rate_hz));
         let slow_period_s = period_of(cfg.can.slow_feedback_rate_hz);
@@ -213,11 +290,11 @@ impl SimRobot {
         self.plant_dt_s
     }
 
-    pub fn plant(&self) -> &Plant {
+    pub fn plant(&self) -> &SimPlant {
         &self.plant
     }
 
-    pub fn plant_mut(&mut self) -> &mut Plant {
+    pub fn plant_mut(&mut self) -> &mut SimPlant {
         &mut self.plant
     }
 
@@ -332,13 +409,33 @@ impl SimRobot {
         self.apply_faults();
         self.receive();
         let h = self.plant_dt_s / self.substeps as f64;
-        for _ in 0..self.substeps {
-            for (a, load) in self.axes.iter_mut().zip(self.loads.iter()) {
-                a.substep(load, h);
+        let st = match &mut self.plant {
+            SimPlant::QuasiStatic(plant) => {
+                for _ in 0..self.substeps {
+                    for (a, load) in self.axes.iter_mut().zip(self.loads.iter()) {
+                        a.substep(load, h);
+                    }
+                }
+                let angles: [f64; LEG_COUNT] =
+                    std::array::from_fn(|i| self.axes[i].true_angle_rad());
+                plant.step(&angles, self.plant_dt_s)
             }
-        }
+            SimPlant::Dynamic(plant) => {
+                // Each drive sub-step is one physics step: the cascade reads the physics' angle,
+                // its torque acts for h, the physics hands the new angle back.
+                for _ in 0..self.substeps {
+                    let torque: [f64; LEG_COUNT] = std::array::from_fn(|i| self.axes[i].control(h));
+                    plant.step(&torque, h);
+                    let angle = plant.hip_angles_rad();
+                    let vel = plant.hip_velocities_rad_s();
+                    for (i, a) in self.axes.iter_mut().enumerate() {
+                        a.track(angle[i], vel[i], h);
+                    }
+                }
+                plant.state()
+            }
+        };
         let angles: [f64; LEG_COUNT] = std::array::from_fn(|i| self.axes[i].true_angle_rad());
-        let st = self.plant.step(&angles, self.plant_dt_s);
         if !st.converged {
             self.stats.plant_not_converged += 1;
         }

@@ -116,6 +116,11 @@ impl Terrain {
         t
     }
 
+    /// A plane (`flat`, `slope:`): no rocks and no step, so any grid samples it exactly.
+    pub fn is_planar(&self) -> bool {
+        self.rocks.is_empty() && self.block.is_none()
+    }
+
     /// Parse `sim.terrain` and build it.
     pub fn from_sim_config(sim: &SimConfig) -> Result<Terrain, String> {
         Ok(Terrain::new(&TerrainSpec::parse(&sim.terrain)?, sim))

@@ -1,0 +1,842 @@
+//! The dynamic plant: the hexapod as a rapier3d-f64 multibody on a heightfield of the
+//! [`Terrain`]. Pure (no I/O, no clocks; `bench` code alone reads a clock, elsewhere).
+//!
+//! # Model
+//! One reduced-coordinate multibody (Featherstone, rapier's `MultibodyJointSet`), so the joints
+//! are exact and the 9 kg body and 10 g toes do not fight in an iterative joint solver:
+//! - **Body** (root, free-floating): mass `robot.mass_kg` minus the six legs, a uniform box's
+//!   inertia from `body_length/width/height_m`, a belly box collider the size of the body with
+//!   Coulomb friction μ. Hips at (hip_x, hip_y, 0) in the body frame, as in the quasi-static plant.
+//! - Per leg, a chain of three one-DOF joints, all in the body's x–z plane:
+//!   1. **hip** (revolute about body −y, so the coordinate is θ: 0 = straight down, + swings the
+//!      toe forward, the quasi-static plant's convention). Continuous, no limits (legs
+//!      recirculate). The DOF carries the rotor's reflected inertia J_rotor·N² as *armature*
+//!      (rapier's per-DOF added inertia, as MuJoCo's) and the viscous friction
+//!      `motor.viscous_damping_nm_s_per_rad` as implicit joint damping. The hip link itself is a
+//!      10 g point on the hip axis (no gravity moment). The motor torque is an equal and opposite
+//!      torque pair on the hip link and the body.
+//!   2. **bending** (revolute about the same axis, hip link → leg link): an implicit joint
+//!      spring κ = k_b·L² (the bending stiffness `leg_bending_stiffness_n_per_m` at the toe as a
+//!      torsion spring about the hip, as the quasi-static plant's). The leg link is a uniform rod
+//!      hip → toe carrying the leg's inertia `leg_inertia_kg_m2` (less the toe's share).
+//!   3. **radial** (prismatic along the leg, leg link → toe): an implicit spring
+//!      `leg_stiffness_n_per_m` with damping `leg_damping_n_s_per_m` (bilateral, like the
+//!      quasi-static rod). The toe is a 10 g ball of radius [`TOE_RADIUS_M`], centred one radius
+//!      short of L so the unloaded straight leg reaches exactly L below the hip.
+//!
+//!   The leg's out-of-plane direction is rigid (the quasi-static plant's lateral spring is
+//!   "stiff", 10·k_b; a rigid joint is the limit).
+//! - **Ground**: a heightfield sampled from [`Terrain::height_m`] (rotated so its up axis is world
+//!   +z): 1 m cells for the planes (`flat`, `slope:`; exact), 2 cm cells for `rocks:`, `rubble:`
+//!   and `step:` (the smooth rocks to < 1 mm; the step's 1 cm edge becomes a 2 cm ramp) over
+//!   x ∈ [−3, 9] m, y ∈ [−3, 3] m. Coulomb friction μ (`sim.friction_mu`, changeable at run time)
+//!   on toes and belly; rapier's multibody contacts always use its Coulomb model.
+//! - Gravity −z world, `robot.gravity_m_s2`.
+//!
+//! # Reported state
+//! - Hip load torque: the bending spring's torque on the hip link, κ·(φ − θ) with φ the leg
+//!   link's angle — the quasi-static plant's τ_k; the motor holds the leg with −this at rest.
+//!   Its stiffness is reported as −κ while the toe is in contact, 0 when free (informational: the
+//!   axes of the dynamic plant do not integrate their own mechanics).
+//! - Toe and belly forces: the contact impulses of the last step over the step (normal and
+//!   friction, in rapier's deterministic tangent basis of the contact normal).
+//! - `slipping`: a toe in contact whose velocity along the ground exceeds [`SLIP_SPEED_M_S`].
+//! - `converged` is always true, `iterations` and `residual` 0: there is no equilibrium solve.
+//!
+//! Pure and deterministic: the same inputs give bit-identical states (rapier is deterministic on
+//! one thread, and nothing here reads a clock or a random source).
+
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+use rapier3d_f64::dynamics::{
+    MultibodyIndex, PrismaticJointBuilder, RevoluteJointBuilder, RigidBodyBuilder, RigidBodyHandle,
+    SpringCoefficients,
+};
+use rapier3d_f64::geometry::{
+    Array2, ColliderBuilder, ColliderHandle, Group, InteractionGroups, InteractionTestMode,
+};
+use rapier3d_f64::math::{Pose, Rotation, Vector};
+use rapier3d_f64::parry::mass_properties::MassProperties;
+use rapier3d_f64::pipeline::PhysicsWorld;
+use rapier3d_f64::utils::OrthonormalBasis;
+
+use super::plant::PlantState;
+use super::terrain::Terrain;
+use crate::config::{Config, LEG_COUNT, TerrainSpec, default_legs};
+
+/// Toe ball radius, m. Small: the leg model (as the quasi-static one) has a point toe at L, and a
+/// ball rolls, moving the ground force off the leg axis by r·sin θ (a 1 cm ball shortens the lever
+/// of a leg at 0.2 rad by 6 %).
+pub const TOE_RADIUS_M: f64 = 0.002;
+/// Toe mass, kg (a rubber foot; part of the leg's inertia about the hip).
+pub const TOE_MASS_KG: f64 = 0.01;
+/// Hip link mass, kg (a point on the hip axis: the gearbox output; it only needs to be non-zero).
+pub const HIP_LINK_MASS_KG: f64 = 0.01;
+/// A toe in contact sliding faster than this along the ground is slipping, m/s.
+pub const SLIP_SPEED_M_S: f64 = 0.01;
+/// Stiffness of the hip lock ([`DynamicPlant::lock_hips`]), N·m/rad: a stiff position servo
+/// (≈ 200× the bending stiffness, so a locked hip moves < 1 mrad under any stance load).
+pub const HIP_LOCK_STIFFNESS_NM_PER_RAD: f64 = 2.0e4;
+/// Damping of the hip lock, N·m·s/rad.
+pub const HIP_LOCK_DAMPING_NM_S_PER_RAD: f64 = 20.0;
+/// Contact penetration rapier leaves uncorrected, m.
+pub const ALLOWED_PENETRATION_M: f64 = 1e-4;
+/// Natural frequency of rapier's soft contacts, Hz, and their damping ratio (see `bare`).
+pub const CONTACT_HZ: f64 = 300.0;
+pub const CONTACT_DAMPING_RATIO: f64 = 1.0;
+/// Heightfield cell for planar terrains (exact at any size), m.
+const PLANE_CELL_M: f64 = 1.0;
+/// Half-size of the planar heightfield, m.
+const PLANE_HALF_M: f64 = 30.0;
+/// Heightfield cell for rocks, rubble and the step, m.
+const ROUGH_CELL_M: f64 = 0.02;
+/// Extent of the rough heightfield, m: x ∈ [x0, x1], y ∈ [−half_y, half_y].
+const ROUGH_X0_M: f64 = -3.0;
+const ROUGH_X1_M: f64 = 9.0;
+const ROUGH_HALF_Y_M: f64 = 3.0;
+/// Generalized coordinate index of a revolute joint's angle (its free AngX) and of a prismatic
+/// joint's displacement (its free LinX) in rapier's 6-DoF joint layout.
+const REVOLUTE_COORD: usize = 3;
+const PRISMATIC_COORD: usize = 0;
+
+const GROUND_GROUP: Group = Group::GROUP_1;
+const ROBOT_GROUP: Group = Group::GROUP_2;
+
+/// Rigid-body handles and DOF indices of one leg.
+#[derive(Debug, Clone, Copy)]
+struct Leg {
+    hip: RigidBodyHandle,
+    leg: RigidBodyHandle,
+    toe: RigidBodyHandle,
+    toe_collider: ColliderHandle,
+    /// Link ids in the multibody.
+    hip_link: usize,
+    leg_link: usize,
+    toe_link: usize,
+    /// Index of the hip DOF in the multibody's generalized coordinates.
+    hip_dof: usize,
+}
+
+/// Physical parameters the plant was built with (for tests and energy bookkeeping).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DynamicParams {
+    /// Body mass (robot less legs), kg.
+    pub body_mass_kg: f64,
+    /// Reflected rotor inertia on each hip DOF (armature), kg·m².
+    pub armature_kg_m2: f64,
+    /// Leg link (rod) mass, kg.
+    pub leg_link_mass_kg: f64,
+    /// Toe mass, kg.
+    pub toe_mass_kg: f64,
+    /// Distance hip → toe ball centre of an unloaded leg, m.
+    pub toe_centre_m: f64,
+    /// Bending torsion stiffness κ, N·m/rad.
+    pub kappa_nm_per_rad: f64,
+    /// Radial stiffness, N/m.
+    pub radial_n_per_m: f64,
+    /// Gravity, m/s².
+    pub gravity_m_s2: f64,
+    /// Viscous friction on each hip DOF, N·m·s/rad.
+    pub hip_viscous_nm_s_per_rad: f64,
+}
+
+/// The dynamic plant. See the module doc.
+pub struct DynamicPlant {
+    world: PhysicsWorld,
+    mb: MultibodyIndex,
+    body: RigidBodyHandle,
+    belly: ColliderHandle,
+    ground: ColliderHandle,
+    legs: [Leg; LEG_COUNT],
+    params: DynamicParams,
+    terrain: Terrain,
+    push_force_n: Vector3<f64>,
+    push_left_s: f64,
+    locked: Option<[f64; LEG_COUNT]>,
+    start_x_m: f64,
+    state: PlantState,
+}
+
+fn v(x: &Vector3<f64>) -> Vector {
+    Vector::new(x.x, x.y, x.z)
+}
+
+fn nv(x: Vector) -> Vector3<f64> {
+    Vector3::new(x.x, x.y, x.z)
+}
+
+fn nq(q: &Rotation) -> UnitQuaternion<f64> {
+    UnitQuaternion::from_quaternion(Quaternion::new(q.w, q.x, q.y, q.z))
+}
+
+impl DynamicPlant {
+    /// A plant that starts SITTING: legs at `cfg.sit.angle_rad`, belly resting on the ground,
+    /// settled (0.5 s with the hips locked at the sit angle), then the hips released — from here on
+    /// only the motor torques given to [`Self::step`] hold them.
+    pub fn new(cfg: &Config, terrain: Terrain) -> DynamicPlant {
+        let sit = [cfg.sit.angle_rad; LEG_COUNT];
+        let mut p = DynamicPlant::bare(cfg, terrain, &sit);
+        let (_, n) = p.terrain.height_and_normal(0.0, 0.0);
+        let rot = UnitQuaternion::rotation_between(&Vector3::z(), &n)
+            .unwrap_or_else(UnitQuaternion::identity);
+        let r = rot.to_rotation_matrix().into_inner();
+        let (hl, hw, hh) = (
+            cfg.robot.body_length_m / 2.0,
+            cfg.robot.body_width_m / 2.0,
+            cfg.robot.body_height_m / 2.0,
+        );
+        let mut z = f64::MIN;
+        for (sx, sy) in [
+            (1.0, 1.0),
+            (1.0, -1.0),
+            (-1.0, 1.0),
+            (-1.0, -1.0),
+            (0.0, 0.0),
+        ] {
+            let w = r * Vector3::new(sx * hl, sy * hw, -hh);
+            z = z.max(p.terrain.height_m(w.x, w.y) - w.z);
+        }
+        p.place(&Vector3::new(0.0, 0.0, z + 1e-4), &rot, &sit);
+        p.lock_hips(Some(&sit));
+        p.settle(0.5, 1e-3);
+        p.lock_hips(None);
+        p
+    }
+
+    /// A plant constructed STANDING with its hips LOCKED at `angle_rad` (a stiff position servo,
+    /// [`Self::lock_hips`]; for tests and experiments): body aligned with the ground under the
+    /// origin at the height where the lowest toe just reaches it, dropped and settled for 1 s.
+    pub fn new_standing(
+        cfg: &Config,
+        terrain: Terrain,
+        angle_rad: &[f64; LEG_COUNT],
+    ) -> DynamicPlant {
+        let mut p = DynamicPlant::bare(cfg, terrain, angle_rad);
+        let (_, n) = p.terrain.height_and_normal(0.0, 0.0);
+        let rot = UnitQuaternion::rotation_between(&Vector3::z(), &n)
+            .unwrap_or_else(UnitQuaternion::identity);
+        let pos = p.standing_position(cfg, &rot, angle_rad);
+        p.place(&pos, &rot, angle_rad);
+        p.lock_hips(Some(angle_rad));
+        p.settle(1.0, 1e-3);
+        p
+    }
+
+    /// Body position at which the lowest toe (ball) of legs at `angle_rad` touches the ground.
+    fn standing_position(
+        &self,
+        cfg: &Config,
+        rot: &UnitQuaternion<f64>,
+        angle_rad: &[f64; LEG_COUNT],
+    ) -> Vector3<f64> {
+        let r = rot.to_rotation_matrix().into_inner();
+        let l = cfg.robot.leg_length_m;
+        let mut z = f64::MIN;
+        for (k, &th) in angle_rad.iter().enumerate() {
+            let hip = self.hip_b(cfg, k);
+            let toe = r * (hip + l * Vector3::new(th.sin(), 0.0, -th.cos()));
+            z = z.max(self.terrain.height_m(toe.x, toe.y) - toe.z);
+        }
+        Vector3::new(0.0, 0.0, z + 1e-4)
+    }
+
+    fn hip_b(&self, cfg: &Config, k: usize) -> Vector3<f64> {
+        let defaults = default_legs();
+        let leg = cfg.legs.get(k).unwrap_or(&defaults[k]);
+        Vector3::new(leg.hip_x_m, leg.hip_y_m, 0.0)
+    }
+
+    /// Build the world: ground, body, legs (joint coordinates at `angle_rad`, body at the origin).
+    fn bare(cfg: &Config, terrain: Terrain, angle_rad: &[f64; LEG_COUNT]) -> DynamicPlant {
+        let r = &cfg.robot;
+        let m = &cfg.motor;
+        let l = r.leg_length_m;
+        let mut world = PhysicsWorld::new();
+        world.gravity = Vector::new(0.0, 0.0, -r.gravity_m_s2);
+        world.integration_parameters.dt = 1.0 / cfg.sim.plant_rate_hz;
+        // Rapier lets contacts sink this far (× length_unit = 1 m) before correcting them; its
+        // default (5 mm) is half the toe ball and a third of a leg's compression under load.
+        world.integration_parameters.normalized_allowed_linear_error = ALLOWED_PENETRATION_M;
+        // Rapier's contacts are soft: a spring of about m_eff·(2π·f)² with m_eff the contact's
+        // effective mass. For a 10 g toe on its radial spring the default 30 Hz is ≈ 2 kN/m, as
+        // soft as the leg itself; CONTACT_HZ makes the ground rigid next to the leg.
+        world.integration_parameters.contact_softness =
+            SpringCoefficients::new(CONTACT_HZ, CONTACT_DAMPING_RATIO);
+        world.integration_parameters.static_contact_softness =
+            SpringCoefficients::new(CONTACT_HZ, CONTACT_DAMPING_RATIO);
+        let mu = cfg.sim.friction_mu;
+        let robot_groups =
+            InteractionGroups::new(ROBOT_GROUP, GROUND_GROUP, InteractionTestMode::And);
+        let ground_groups =
+            InteractionGroups::new(GROUND_GROUP, ROBOT_GROUP, InteractionTestMode::And);
+
+        // Ground.
+        let ground_body = world.insert_body(RigidBodyBuilder::fixed());
+        let ground = world.colliders.insert_with_parent(
+            ground_collider(&terrain)
+                .friction(mu)
+                .collision_groups(ground_groups),
+            ground_body,
+            &mut world.bodies,
+        );
+
+        // Masses: the toe and the rod share the leg's inertia about the hip.
+        let toe_mass = TOE_MASS_KG.min(0.5 * r.leg_inertia_kg_m2 / (l * l));
+        let toe_centre = l - TOE_RADIUS_M;
+        let rod_mass =
+            (3.0 * (r.leg_inertia_kg_m2 - toe_mass * toe_centre * toe_centre) / (l * l)).max(1e-4);
+        let leg_mass = HIP_LINK_MASS_KG + rod_mass + toe_mass;
+        let body_mass = (r.mass_kg - LEG_COUNT as f64 * leg_mass).max(0.1 * r.mass_kg);
+        let (bl, bw, bh) = (r.body_length_m, r.body_width_m, r.body_height_m);
+        let body_inertia = Vector::new(
+            body_mass / 12.0 * (bw * bw + bh * bh),
+            body_mass / 12.0 * (bl * bl + bh * bh),
+            body_mass / 12.0 * (bl * bl + bw * bw),
+        );
+        let body = world.insert_body(
+            RigidBodyBuilder::dynamic()
+                .additional_mass_properties(MassProperties::new(
+                    Vector::ZERO,
+                    body_mass,
+                    body_inertia,
+                ))
+                .can_sleep(false),
+        );
+        let belly = world.colliders.insert_with_parent(
+            ColliderBuilder::cuboid(bl / 2.0, bw / 2.0, bh / 2.0)
+                .density(0.0)
+                .friction(mu)
+                .collision_groups(robot_groups),
+            body,
+            &mut world.bodies,
+        );
+
+        let kappa = r.leg_bending_stiffness_n_per_m * l * l;
+        let armature = m.rotor_inertia_kg_m2 * m.gear_ratio * m.gear_ratio;
+        let rod_ic = rod_mass * l * l / 12.0;
+        let tiny = 1e-7;
+        let defaults = default_legs();
+        let mut legs = Vec::with_capacity(LEG_COUNT);
+        for k in 0..LEG_COUNT {
+            let lc = cfg.legs.get(k).unwrap_or(&defaults[k]);
+            let hip_b = Vector::new(lc.hip_x_m, lc.hip_y_m, 0.0);
+            let hip = world.insert_body(
+                RigidBodyBuilder::dynamic()
+                    .additional_mass_properties(MassProperties::new(
+                        Vector::ZERO,
+                        HIP_LINK_MASS_KG,
+                        Vector::splat(tiny),
+                    ))
+                    .can_sleep(false),
+            );
+            let leg = world.insert_body(
+                RigidBodyBuilder::dynamic()
+                    .additional_mass_properties(MassProperties::new(
+                        Vector::new(0.0, 0.0, -l / 2.0),
+                        rod_mass,
+                        Vector::new(rod_ic, rod_ic, tiny),
+                    ))
+                    .can_sleep(false),
+            );
+            let toe = world.insert_body(
+                RigidBodyBuilder::dynamic()
+                    .additional_mass_properties(MassProperties::new(
+                        Vector::ZERO,
+                        toe_mass,
+                        Vector::splat(0.4 * toe_mass * TOE_RADIUS_M * TOE_RADIUS_M),
+                    ))
+                    .can_sleep(false),
+            );
+            let toe_collider = world.colliders.insert_with_parent(
+                ColliderBuilder::ball(TOE_RADIUS_M)
+                    .density(0.0)
+                    .friction(mu)
+                    .collision_groups(robot_groups),
+                toe,
+                &mut world.bodies,
+            );
+            let hip_joint = RevoluteJointBuilder::new(-Vector::Y)
+                .local_anchor1(hip_b)
+                .local_anchor2(Vector::ZERO)
+                .contacts_enabled(false);
+            let bend_joint = RevoluteJointBuilder::new(-Vector::Y)
+                .local_anchor1(Vector::ZERO)
+                .local_anchor2(Vector::ZERO)
+                .contacts_enabled(false);
+            let radial_joint = PrismaticJointBuilder::new(-Vector::Z)
+                .local_anchor1(Vector::new(0.0, 0.0, -toe_centre))
+                .local_anchor2(Vector::ZERO)
+                .contacts_enabled(false);
+            let mbj = &mut world.multibody_joints;
+            // Inserting a joint into an existing multibody cannot fail (no cycle, fresh child).
+            let ok = mbj.insert(body, hip, hip_joint, true).is_some()
+                && mbj.insert(hip, leg, bend_joint, true).is_some()
+                && mbj.insert(leg, toe, radial_joint, true).is_some();
+            debug_assert!(ok, "multibody leg chain");
+            legs.push((hip, leg, toe, toe_collider));
+        }
+
+        let link_of = |world: &PhysicsWorld, h: RigidBodyHandle| {
+            world
+                .multibody_joints
+                .rigid_body_link(h)
+                .copied()
+                .unwrap_or_default()
+        };
+        let mb = link_of(&world, body).multibody;
+        let legs: [Leg; LEG_COUNT] = std::array::from_fn(|k| {
+            let (hip, leg, toe, toe_collider) = legs[k];
+            Leg {
+                hip,
+                leg,
+                toe,
+                toe_collider,
+                hip_link: link_of(&world, hip).id,
+                leg_link: link_of(&world, leg).id,
+                toe_link: link_of(&world, toe).id,
+                hip_dof: 0,
+            }
+        });
+        let mut plant = DynamicPlant {
+            world,
+            mb,
+            body,
+            belly,
+            ground,
+            legs,
+            params: DynamicParams {
+                body_mass_kg: body_mass,
+                armature_kg_m2: armature,
+                leg_link_mass_kg: rod_mass,
+                toe_mass_kg: toe_mass,
+                toe_centre_m: toe_centre,
+                kappa_nm_per_rad: kappa,
+                radial_n_per_m: r.leg_stiffness_n_per_m,
+                gravity_m_s2: r.gravity_m_s2,
+                hip_viscous_nm_s_per_rad: m.viscous_damping_nm_s_per_rad,
+            },
+            terrain,
+            push_force_n: Vector3::zeros(),
+            push_left_s: 0.0,
+            locked: None,
+            start_x_m: 0.0,
+            state: PlantState::empty(),
+        };
+        // DOF indices: links are stored in insertion order; each contributes its ndofs.
+        let dofs = plant.dof_starts();
+        for k in 0..LEG_COUNT {
+            plant.legs[k].hip_dof = dofs[plant.legs[k].hip_link];
+        }
+        let (b_hip, c_r) = (m.viscous_damping_nm_s_per_rad, r.leg_damping_n_s_per_m);
+        if let Some(mbody) = plant.world.multibody_joints.get_multibody_mut(plant.mb) {
+            for leg in &plant.legs {
+                let bend_dof = dofs[leg.leg_link];
+                let radial_dof = dofs[leg.toe_link];
+                mbody.armature_mut()[leg.hip_dof] = armature;
+                mbody.damping_mut()[leg.hip_dof] = b_hip;
+                mbody.damping_mut()[bend_dof] = 0.0;
+                mbody.damping_mut()[radial_dof] = c_r;
+                if let Some(link) = mbody.link_mut(leg.leg_link) {
+                    link.joint.set_spring(REVOLUTE_COORD, kappa, 0.0);
+                }
+                if let Some(link) = mbody.link_mut(leg.toe_link) {
+                    link.joint
+                        .set_spring(PRISMATIC_COORD, r.leg_stiffness_n_per_m, 0.0);
+                }
+            }
+        }
+        plant.set_hip_coords(angle_rad);
+        plant
+    }
+
+    /// First generalized-coordinate index of every link.
+    fn dof_starts(&self) -> Vec<usize> {
+        let Some(mbody) = self.world.multibody_joints.get_multibody(self.mb) else {
+            return vec![0; 1 + 3 * LEG_COUNT];
+        };
+        let mut out = Vec::with_capacity(mbody.num_links());
+        let mut acc = 0;
+        for i in 0..mbody.num_links() {
+            out.push(acc);
+            acc += mbody.link(i).map_or(0, |l| l.joint.ndofs());
+        }
+        out
+    }
+
+    /// Set the hip joint coordinates (relative to zero) and zero the other joints' offsets.
+    fn set_hip_coords(&mut self, angle_rad: &[f64; LEG_COUNT]) {
+        if let Some(mbody) = self.world.multibody_joints.get_multibody_mut(self.mb) {
+            for (leg, &a) in self.legs.iter().zip(angle_rad) {
+                if let Some(link) = mbody.link_mut(leg.hip_link) {
+                    let now = link.joint.coords()[REVOLUTE_COORD];
+                    link.joint.apply_displacement(&[a - now]);
+                }
+            }
+        }
+    }
+
+    /// Put the body at `pos`/`rot` at rest with the hips at `angle_rad` and every leg unloaded.
+    fn place(
+        &mut self,
+        pos: &Vector3<f64>,
+        rot: &UnitQuaternion<f64>,
+        angle_rad: &[f64; LEG_COUNT],
+    ) {
+        let q = rot.quaternion();
+        let pose = Pose::from_parts(v(pos), Rotation::from_xyzw(q.i, q.j, q.k, q.w));
+        if let Some(b) = self.world.bodies.get_mut(self.body) {
+            b.set_position(pose, true);
+            b.set_linvel(Vector::ZERO, true);
+            b.set_angvel(Vector::ZERO, true);
+        }
+        self.set_hip_coords(angle_rad);
+        if let Some(mbody) = self.world.multibody_joints.get_multibody_mut(self.mb) {
+            mbody.generalized_velocity_mut().fill(0.0);
+            mbody.forward_kinematics(&self.world.bodies, true);
+            mbody.update_rigid_bodies(&mut self.world.bodies, true);
+        }
+        self.start_x_m = pos.x;
+        self.fill_state();
+    }
+
+    /// Run `seconds` of physics at `dt_s` with zero motor torque (hips as locked or free as
+    /// they are); then distance counts from here.
+    fn settle(&mut self, seconds: f64, dt_s: f64) {
+        let n = (seconds / dt_s).round() as usize;
+        for _ in 0..n {
+            self.step(&[0.0; LEG_COUNT], dt_s);
+        }
+        self.start_x_m = self.body_pose().0.x;
+        self.state.distance_travelled_m = 0.0;
+    }
+
+    /// Lock the hips at `angle_rad` with stiff implicit springs (a stiff position servo), or
+    /// release them (`None`): then only the motor torques hold the legs.
+    pub fn lock_hips(&mut self, angle_rad: Option<&[f64; LEG_COUNT]>) {
+        self.locked = angle_rad.copied();
+        let b_hip = self.hip_damping();
+        if let Some(mbody) = self.world.multibody_joints.get_multibody_mut(self.mb) {
+            for (k, leg) in self.legs.iter().enumerate() {
+                let (kk, rest, c) = match angle_rad {
+                    Some(a) => (
+                        HIP_LOCK_STIFFNESS_NM_PER_RAD,
+                        a[k],
+                        HIP_LOCK_DAMPING_NM_S_PER_RAD,
+                    ),
+                    None => (0.0, 0.0, b_hip),
+                };
+                mbody.damping_mut()[leg.hip_dof] = c;
+                if let Some(link) = mbody.link_mut(leg.hip_link) {
+                    link.joint.set_spring(REVOLUTE_COORD, kk, rest);
+                }
+            }
+        }
+    }
+
+    fn hip_damping(&self) -> f64 {
+        self.params.hip_viscous_nm_s_per_rad
+    }
+
+    // ---- run time ------------------------------------------------------------------------------
+
+    /// The terrain the plant stands on.
+    pub fn terrain(&self) -> &Terrain {
+        &self.terrain
+    }
+
+    /// The last reported state.
+    pub fn state(&self) -> &PlantState {
+        &self.state
+    }
+
+    /// The physical parameters the plant was built with.
+    pub fn params(&self) -> &DynamicParams {
+        &self.params
+    }
+
+    /// Fault injection: an external force on the body centre for `duration_s` of simulated time.
+    pub fn push_body(&mut self, force_world_n: Vector3<f64>, duration_s: f64) {
+        self.push_force_n = force_world_n;
+        self.push_left_s = duration_s.max(0.0);
+    }
+
+    /// Change the toe/ground and belly/ground friction coefficient (all colliders carry μ and
+    /// rapier averages the pair, so the pair's coefficient is exactly μ).
+    pub fn set_friction(&mut self, mu: f64) {
+        let mu = mu.max(0.0);
+        let mut handles = vec![self.ground, self.belly];
+        handles.extend(self.legs.iter().map(|l| l.toe_collider));
+        for h in handles {
+            if let Some(c) = self.world.colliders.get_mut(h) {
+                c.set_friction(mu);
+            }
+        }
+    }
+
+    /// True hip angles θ (continuous, unwrapped), rad.
+    pub fn hip_angles_rad(&self) -> [f64; LEG_COUNT] {
+        let mut out = [0.0; LEG_COUNT];
+        if let Some(mbody) = self.world.multibody_joints.get_multibody(self.mb) {
+            for (o, leg) in out.iter_mut().zip(&self.legs) {
+                *o = mbody
+                    .link(leg.hip_link)
+                    .map_or(0.0, |l| l.joint.coords()[REVOLUTE_COORD]);
+            }
+        }
+        out
+    }
+
+    /// True hip velocities θ̇ (relative to the body), rad/s.
+    pub fn hip_velocities_rad_s(&self) -> [f64; LEG_COUNT] {
+        let mut out = [0.0; LEG_COUNT];
+        if let Some(mbody) = self.world.multibody_joints.get_multibody(self.mb) {
+            let vel = mbody.generalized_velocity();
+            for (o, leg) in out.iter_mut().zip(&self.legs) {
+                *o = vel[leg.hip_dof];
+            }
+        }
+        out
+    }
+
+    /// Coordinate of joint `coord` of link `link` and its velocity (the link's first DOF).
+    fn joint_state(&self, link: usize, coord: usize) -> (f64, f64) {
+        let Some(mbody) = self.world.multibody_joints.get_multibody(self.mb) else {
+            return (0.0, 0.0);
+        };
+        let Some(l) = mbody.link(link) else {
+            return (0.0, 0.0);
+        };
+        let q = l.joint.coords()[coord];
+        let qd = mbody.joint_velocity(l).get(0).copied().unwrap_or(0.0);
+        (q, qd)
+    }
+
+    /// Body centre (world) and orientation (body → world).
+    pub fn body_pose(&self) -> (Vector3<f64>, UnitQuaternion<f64>) {
+        match self.world.bodies.get(self.body) {
+            Some(b) => (nv(b.translation()), nq(b.rotation())),
+            None => (Vector3::zeros(), UnitQuaternion::identity()),
+        }
+    }
+
+    /// Total mechanical energy, J: kinetic (links and the rotors' armature) + gravity (relative to
+    /// z = 0) + the bending, radial and (when locked) hip-lock springs.
+    pub fn mechanical_energy_j(&self) -> f64 {
+        let g = self.params.gravity_m_s2;
+        let mut e = 0.0;
+        let mut handles = vec![self.body];
+        for l in &self.legs {
+            handles.extend([l.hip, l.leg, l.toe]);
+        }
+        for h in handles {
+            if let Some(b) = self.world.bodies.get(h) {
+                e += b.kinetic_energy() + b.mass() * g * b.center_of_mass().z;
+            }
+        }
+        let qd = self.hip_velocities_rad_s();
+        let q = self.hip_angles_rad();
+        for (k, leg) in self.legs.iter().enumerate() {
+            e += 0.5 * self.params.armature_kg_m2 * qd[k] * qd[k];
+            let (qb, _) = self.joint_state(leg.leg_link, REVOLUTE_COORD);
+            let (qr, _) = self.joint_state(leg.toe_link, PRISMATIC_COORD);
+            e += 0.5 * self.params.kappa_nm_per_rad * qb * qb;
+            e += 0.5 * self.params.radial_n_per_m * qr * qr;
+            if let Some(a) = &self.locked {
+                e += 0.5 * HIP_LOCK_STIFFNESS_NM_PER_RAD * (q[k] - a[k]).powi(2);
+            }
+        }
+        e
+    }
+
+    /// One physics step of `dt_s` with the motors' torques on the legs `hip_torque_nm` (+θ
+    /// direction, N·m at the leg), held constant over the step. The reaction acts on the body.
+    pub fn step(&mut self, hip_torque_nm: &[f64; LEG_COUNT], dt_s: f64) -> &PlantState {
+        if !(dt_s > 0.0 && dt_s.is_finite()) {
+            return &self.state;
+        }
+        if (self.world.integration_parameters.dt - dt_s).abs() > 1e-15 {
+            self.world.integration_parameters.dt = dt_s;
+        }
+        let (_, rot) = self.body_pose();
+        // Hip axis −y of the body, in the world.
+        let axis = v(&(rot * -Vector3::y()));
+        let mut body_torque = Vector::ZERO;
+        for (leg, &tau) in self.legs.iter().zip(hip_torque_nm) {
+            let tau = if tau.is_finite() { tau } else { 0.0 };
+            if let Some(h) = self.world.bodies.get_mut(leg.hip) {
+                h.reset_torques(false);
+                h.add_torque(axis * tau, false);
+            }
+            body_torque -= axis * tau;
+        }
+        let pushing = self.push_left_s > 0.0;
+        if let Some(b) = self.world.bodies.get_mut(self.body) {
+            b.reset_torques(false);
+            b.reset_forces(false);
+            b.add_torque(body_torque, false);
+            if pushing {
+                b.add_force(v(&self.push_force_n), false);
+            }
+        }
+        self.world.step();
+        if pushing {
+            self.push_left_s -= dt_s;
+        }
+        self.fill_state();
+        &self.state
+    }
+
+    /// Ground → collider `c` force over the last step, world frame, N, and whether any contact
+    /// point carried load.
+    fn contact_force(&self, c: ColliderHandle) -> (Vector3<f64>, bool) {
+        let dt = self.world.integration_parameters.dt;
+        let Some(pair) = self.world.narrow_phase.contact_pair(c, self.ground) else {
+            return (Vector3::zeros(), false);
+        };
+        let Some(rigid) = pair.rigid() else {
+            return (Vector3::zeros(), false);
+        };
+        // Impulses are those applied to collider1's body along force_dir1 = −normal and rapier's
+        // tangent basis of force_dir1 (`compute_tangent_contact_directions`).
+        let sign = if pair.collider1 == c { 1.0 } else { -1.0 };
+        let mut f = Vector::ZERO;
+        let mut loaded = false;
+        for m in rigid.solver_manifolds() {
+            let d1 = -m.data.normal;
+            let t1 = d1.orthonormal_vector();
+            let t2 = d1.cross(t1);
+            for p in &m.points {
+                let imp = p.data.impulse;
+                if imp > 0.0 {
+                    loaded = true;
+                }
+                f += d1 * imp + t1 * p.data.tangent_impulse.x + t2 * p.data.tangent_impulse.y;
+            }
+        }
+        (nv(f * (sign / dt)), loaded)
+    }
+
+    fn fill_state(&mut self) {
+        let (pos, rot) = self.body_pose();
+        let kappa = self.params.kappa_nm_per_rad;
+        for k in 0..LEG_COUNT {
+            let leg = self.legs[k];
+            let (qb, _) = self.joint_state(leg.leg_link, REVOLUTE_COORD);
+            let (f, loaded) = self.contact_force(leg.toe_collider);
+            let slip = loaded
+                && self.world.bodies.get(leg.toe).is_some_and(|t| {
+                    let vt = nv(t.linvel());
+                    let p = nv(t.translation());
+                    let n = self.terrain.normal(p.x, p.y);
+                    (vt - n * vt.dot(&n)).norm() > SLIP_SPEED_M_S
+                });
+            let s = &mut self.state;
+            s.hip_load_torque_nm[k] = kappa * qb;
+            s.hip_load_stiffness_nm_per_rad[k] = if loaded { -kappa } else { 0.0 };
+            s.contact[k] = loaded;
+            s.slipping[k] = slip;
+            s.toe_force_world_n[k] = if loaded { f } else { Vector3::zeros() };
+        }
+        let (fb, belly_loaded) = self.contact_force(self.belly);
+        let (roll, pitch, yaw) = rot.euler_angles();
+        let s = &mut self.state;
+        s.body_position_m = pos;
+        s.body_rpy_rad = [roll, pitch, yaw];
+        s.belly_force_n = if belly_loaded { fb.z } else { 0.0 };
+        s.converged = true;
+        s.iterations = 0;
+        s.residual = 0.0;
+        s.body_up = !belly_loaded;
+        s.distance_travelled_m = pos.x - self.start_x_m;
+    }
+}
+
+/// The ground collider for a terrain: a heightfield of [`Terrain::height_m`] (see the module doc
+/// for the grids), rotated so the heightfield's up axis (+y) is world +z.
+fn ground_collider(terrain: &Terrain) -> ColliderBuilder {
+    let planar = terrain.is_planar();
+    let (x0, x1, half_y, cell) = if planar {
+        (-PLANE_HALF_M, PLANE_HALF_M, PLANE_HALF_M, PLANE_CELL_M)
+    } else {
+        (ROUGH_X0_M, ROUGH_X1_M, ROUGH_HALF_Y_M, ROUGH_CELL_M)
+    };
+    let ncols = ((x1 - x0) / cell).round() as usize + 1;
+    let nrows = (2.0 * half_y / cell).round() as usize + 1;
+    let (sx, sy) = ((ncols - 1) as f64 * cell, (nrows - 1) as f64 * cell);
+    let (cx, cy) = (x0 + sx / 2.0, 0.0);
+    // Local (x, y_up, z) → world (x, −z, y) under a +90° rotation about x, so row i (local
+    // z = −sy/2 + i·cell) is world y = cy + sy/2 − i·cell; column j is world x = cx − sx/2 + j·cell.
+    let mut data = Vec::with_capacity(nrows * ncols);
+    for j in 0..ncols {
+        let x = cx - sx / 2.0 + j as f64 * cell;
+        for i in 0..nrows {
+            let y = cy + sy / 2.0 - i as f64 * cell;
+            data.push(terrain.height_m(x, y));
+        }
+    }
+    let heights = Array2::new(nrows, ncols, data);
+    ColliderBuilder::heightfield(heights, Vector::new(sx, 1.0, sy)).position(Pose::from_parts(
+        Vector::new(cx, cy, 0.0),
+        Rotation::from_axis_angle(Vector::X, std::f64::consts::FRAC_PI_2),
+    ))
+}
+
+/// Build the dynamic plant for `cfg.sim.terrain` sitting (a convenience for tests and benches).
+pub fn sitting_plant(cfg: &Config) -> Result<DynamicPlant, String> {
+    let spec = TerrainSpec::parse(&cfg.sim.terrain)?;
+    Ok(DynamicPlant::new(cfg, Terrain::new(&spec, &cfg.sim)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::plant::Plant;
+
+    fn cfg_for(terrain: &str) -> Config {
+        let mut cfg = Config::default();
+        cfg.sim.terrain = terrain.into();
+        cfg
+    }
+
+    fn terrain(cfg: &Config) -> Terrain {
+        Terrain::new(&TerrainSpec::parse(&cfg.sim.terrain).unwrap(), &cfg.sim)
+    }
+
+    fn mg(cfg: &Config) -> f64 {
+        cfg.robot.mass_kg * cfg.robot.gravity_m_s2
+    }
+
+    #[test]
+    fn explore_standing() {
+        for (t, a) in [("flat", 0.0), ("flat", 0.2), ("slope:10:0", 0.0)] {
+            let cfg = cfg_for(t);
+            let p = DynamicPlant::new_standing(&cfg, terrain(&cfg), &[a; LEG_COUNT]);
+            let q = Plant::new_standing(&cfg, terrain(&cfg), &[a; LEG_COUNT]);
+            let s = p.state();
+            let fz: f64 = s.toe_force_world_n.iter().map(|f| f.z).sum();
+            println!(
+                "{t} {a}: fz {fz:.3} mg {:.3} belly {} pos {:?} rpy {:?}",
+                mg(&cfg),
+                s.belly_force_n,
+                s.body_position_m,
+                s.body_rpy_rad
+            );
+            println!("  dyn {:?}", s.hip_load_torque_nm);
+            println!("  qs  {:?}", q.state().hip_load_torque_nm);
+            println!(
+                "  qs pos {:?} rpy {:?}",
+                q.state().body_position_m,
+                q.state().body_rpy_rad
+            );
+            println!("  contact {:?} angles {:?}", s.contact, p.hip_angles_rad());
+            for leg in &p.legs {
+                let (qr, _) = p.joint_state(leg.toe_link, PRISMATIC_COORD);
+                let (qb, _) = p.joint_state(leg.leg_link, REVOLUTE_COORD);
+                let z = p.world.bodies[leg.toe].translation().z;
+                println!(
+                    "   toe z {z:.5} qr {qr:.5} qb {qb:.5} f {:?}",
+                    p.contact_force(leg.toe_collider).0
+                );
+            }
+        }
+    }
+}
