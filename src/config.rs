@@ -578,9 +578,11 @@ pub struct SimConfig {
     pub terrain: String,
     /// Seed of every random draw in the simulator (noise, homing errors).
     pub seed: u64,
-    /// Plant (body equilibrium) rate, Hz.
+    /// Plant rate, Hz: the quasi-static equilibrium rate, or the dynamic plant's physics and
+    /// drive-cascade rate.
     pub plant_rate_hz: f64,
-    /// Drive cascade sub-steps per plant step.
+    /// Drive cascade sub-steps per plant step (quasi-static plant only: the dynamic plant runs
+    /// the cascade once per physics step).
     pub drive_substeps: u32,
     /// Coulomb friction coefficient toe/ground.
     pub friction_mu: f64,

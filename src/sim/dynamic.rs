@@ -48,8 +48,8 @@
 
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use rapier3d_f64::dynamics::{
-    MultibodyIndex, PrismaticJointBuilder, RevoluteJointBuilder, RigidBodyBuilder, RigidBodyHandle,
-    SpringCoefficients,
+    FixedJointBuilder, MultibodyIndex, PrismaticJointBuilder, RevoluteJointBuilder,
+    RigidBodyBuilder, RigidBodyHandle, SpringCoefficients,
 };
 use rapier3d_f64::geometry::{
     Array2, ColliderBuilder, ColliderHandle, Group, InteractionGroups, InteractionTestMode,
@@ -71,6 +71,9 @@ pub const TOE_RADIUS_M: f64 = 0.002;
 pub const TOE_MASS_KG: f64 = 0.01;
 /// Hip link mass, kg (a point on the hip axis: the gearbox output; it only needs to be non-zero).
 pub const HIP_LINK_MASS_KG: f64 = 0.01;
+/// Mass of each leg's mount (the motor housing, fixed to the body), kg: the root of the leg's
+/// multibody, welded to the body by a fixed joint.
+pub const MOUNT_MASS_KG: f64 = 0.1;
 /// A toe in contact sliding faster than this along the ground is slipping, m/s.
 pub const SLIP_SPEED_M_S: f64 = 0.01;
 /// Stiffness of the hip lock ([`DynamicPlant::lock_hips`]), N·m/rad: a stiff position servo
@@ -80,6 +83,10 @@ pub const HIP_LOCK_STIFFNESS_NM_PER_RAD: f64 = 2.0e4;
 pub const HIP_LOCK_DAMPING_NM_S_PER_RAD: f64 = 20.0;
 /// Contact penetration rapier leaves uncorrected, m.
 pub const ALLOWED_PENETRATION_M: f64 = 1e-4;
+/// Rapier solver substeps per physics step (each rebuilds the multibody mass matrix).
+pub const SOLVER_SUBSTEPS: usize = 1;
+/// PGS iterations of the contact/joint constraints within each substep.
+pub const PGS_ITERATIONS: usize = 4;
 /// Natural frequency of rapier's soft contacts, Hz, and their damping ratio (see `bare`).
 pub const CONTACT_HZ: f64 = 300.0;
 pub const CONTACT_DAMPING_RATIO: f64 = 1.0;
@@ -104,6 +111,9 @@ const ROBOT_GROUP: Group = Group::GROUP_2;
 /// Rigid-body handles and DOF indices of one leg.
 #[derive(Debug, Clone, Copy)]
 struct Leg {
+    /// The leg's multibody (rooted at its mount).
+    mb: MultibodyIndex,
+    mount: RigidBodyHandle,
     hip: RigidBodyHandle,
     leg: RigidBodyHandle,
     toe: RigidBodyHandle,
@@ -142,11 +152,12 @@ pub struct DynamicParams {
 /// The dynamic plant. See the module doc.
 pub struct DynamicPlant {
     world: PhysicsWorld,
-    mb: MultibodyIndex,
     body: RigidBodyHandle,
     belly: ColliderHandle,
     ground: ColliderHandle,
     legs: [Leg; LEG_COUNT],
+    /// Hip positions, body frame, m.
+    hips_b: [Vector; LEG_COUNT],
     params: DynamicParams,
     terrain: Terrain,
     push_force_n: Vector3<f64>,
@@ -256,6 +267,10 @@ impl DynamicPlant {
         // Rapier lets contacts sink this far (× length_unit = 1 m) before correcting them; its
         // default (5 mm) is half the toe ball and a third of a leg's compression under load.
         world.integration_parameters.normalized_allowed_linear_error = ALLOWED_PENETRATION_M;
+        // One TGS substep per step: rapier rebuilds the multibody's dense mass matrix every
+        // substep (≈ all of the step's cost); the contacts get PGS passes instead.
+        world.integration_parameters.num_solver_iterations = SOLVER_SUBSTEPS;
+        world.integration_parameters.num_internal_pgs_iterations = PGS_ITERATIONS;
         // Rapier's contacts are soft: a spring of about m_eff·(2π·f)² with m_eff the contact's
         // effective mass. For a 10 g toe on its radial spring the default 30 Hz is ≈ 2 kN/m, as
         // soft as the leg itself; CONTACT_HZ makes the ground rigid next to the leg.
@@ -284,7 +299,7 @@ impl DynamicPlant {
         let toe_centre = l - TOE_RADIUS_M;
         let rod_mass =
             (3.0 * (r.leg_inertia_kg_m2 - toe_mass * toe_centre * toe_centre) / (l * l)).max(1e-4);
-        let leg_mass = HIP_LINK_MASS_KG + rod_mass + toe_mass;
+        let leg_mass = MOUNT_MASS_KG + HIP_LINK_MASS_KG + rod_mass + toe_mass;
         let body_mass = (r.mass_kg - LEG_COUNT as f64 * leg_mass).max(0.1 * r.mass_kg);
         let (bl, bw, bh) = (r.body_length_m, r.body_width_m, r.body_height_m);
         let body_inertia = Vector::new(
@@ -319,6 +334,25 @@ impl DynamicPlant {
         for k in 0..LEG_COUNT {
             let lc = cfg.legs.get(k).unwrap_or(&defaults[k]);
             let hip_b = Vector::new(lc.hip_x_m, lc.hip_y_m, 0.0);
+            let mount = world.insert_body(
+                RigidBodyBuilder::dynamic()
+                    .translation(hip_b)
+                    .additional_mass_properties(MassProperties::new(
+                        Vector::ZERO,
+                        MOUNT_MASS_KG,
+                        Vector::splat(1e-5),
+                    ))
+                    .can_sleep(false),
+            );
+            world.impulse_joints.insert(
+                body,
+                mount,
+                FixedJointBuilder::new()
+                    .local_anchor1(hip_b)
+                    .local_anchor2(Vector::ZERO)
+                    .contacts_enabled(false),
+                true,
+            );
             let hip = world.insert_body(
                 RigidBodyBuilder::dynamic()
                     .additional_mass_properties(MassProperties::new(
@@ -355,7 +389,7 @@ impl DynamicPlant {
                 &mut world.bodies,
             );
             let hip_joint = RevoluteJointBuilder::new(-Vector::Y)
-                .local_anchor1(hip_b)
+                .local_anchor1(Vector::ZERO)
                 .local_anchor2(Vector::ZERO)
                 .contacts_enabled(false);
             let bend_joint = RevoluteJointBuilder::new(-Vector::Y)
@@ -368,11 +402,11 @@ impl DynamicPlant {
                 .contacts_enabled(false);
             let mbj = &mut world.multibody_joints;
             // Inserting a joint into an existing multibody cannot fail (no cycle, fresh child).
-            let ok = mbj.insert(body, hip, hip_joint, true).is_some()
+            let ok = mbj.insert(mount, hip, hip_joint, true).is_some()
                 && mbj.insert(hip, leg, bend_joint, true).is_some()
                 && mbj.insert(leg, toe, radial_joint, true).is_some();
             debug_assert!(ok, "multibody leg chain");
-            legs.push((hip, leg, toe, toe_collider));
+            legs.push((mount, hip, leg, toe, toe_collider));
         }
 
         let link_of = |world: &PhysicsWorld, h: RigidBodyHandle| {
@@ -382,10 +416,11 @@ impl DynamicPlant {
                 .copied()
                 .unwrap_or_default()
         };
-        let mb = link_of(&world, body).multibody;
         let legs: [Leg; LEG_COUNT] = std::array::from_fn(|k| {
-            let (hip, leg, toe, toe_collider) = legs[k];
+            let (mount, hip, leg, toe, toe_collider) = legs[k];
             Leg {
+                mb: link_of(&world, mount).multibody,
+                mount,
                 hip,
                 leg,
                 toe,
@@ -398,11 +433,14 @@ impl DynamicPlant {
         });
         let mut plant = DynamicPlant {
             world,
-            mb,
             body,
             belly,
             ground,
             legs,
+            hips_b: std::array::from_fn(|k| {
+                let lc = cfg.legs.get(k).unwrap_or(&defaults[k]);
+                Vector::new(lc.hip_x_m, lc.hip_y_m, 0.0)
+            }),
             params: DynamicParams {
                 body_mass_kg: body_mass,
                 armature_kg_m2: armature,
@@ -422,13 +460,12 @@ impl DynamicPlant {
             state: PlantState::empty(),
         };
         // DOF indices: links are stored in insertion order; each contributes its ndofs.
-        let dofs = plant.dof_starts();
-        for k in 0..LEG_COUNT {
-            plant.legs[k].hip_dof = dofs[plant.legs[k].hip_link];
-        }
         let (b_hip, c_r) = (m.viscous_damping_nm_s_per_rad, r.leg_damping_n_s_per_m);
-        if let Some(mbody) = plant.world.multibody_joints.get_multibody_mut(plant.mb) {
-            for leg in &plant.legs {
+        for k in 0..LEG_COUNT {
+            let dofs = plant.dof_starts(plant.legs[k].mb);
+            let leg = &mut plant.legs[k];
+            leg.hip_dof = dofs[leg.hip_link];
+            if let Some(mbody) = plant.world.multibody_joints.get_multibody_mut(leg.mb) {
                 let bend_dof = dofs[leg.leg_link];
                 let radial_dof = dofs[leg.toe_link];
                 mbody.armature_mut()[leg.hip_dof] = armature;
@@ -449,9 +486,9 @@ impl DynamicPlant {
     }
 
     /// First generalized-coordinate index of every link.
-    fn dof_starts(&self) -> Vec<usize> {
-        let Some(mbody) = self.world.multibody_joints.get_multibody(self.mb) else {
-            return vec![0; 1 + 3 * LEG_COUNT];
+    fn dof_starts(&self, mb: MultibodyIndex) -> Vec<usize> {
+        let Some(mbody) = self.world.multibody_joints.get_multibody(mb) else {
+            return vec![0; 4];
         };
         let mut out = Vec::with_capacity(mbody.num_links());
         let mut acc = 0;
@@ -464,12 +501,12 @@ impl DynamicPlant {
 
     /// Set the hip joint coordinates (relative to zero) and zero the other joints' offsets.
     fn set_hip_coords(&mut self, angle_rad: &[f64; LEG_COUNT]) {
-        if let Some(mbody) = self.world.multibody_joints.get_multibody_mut(self.mb) {
-            for (leg, &a) in self.legs.iter().zip(angle_rad) {
-                if let Some(link) = mbody.link_mut(leg.hip_link) {
-                    let now = link.joint.coords()[REVOLUTE_COORD];
-                    link.joint.apply_displacement(&[a - now]);
-                }
+        for (leg, &a) in self.legs.iter().zip(angle_rad) {
+            if let Some(mbody) = self.world.multibody_joints.get_multibody_mut(leg.mb)
+                && let Some(link) = mbody.link_mut(leg.hip_link)
+            {
+                let now = link.joint.coords()[REVOLUTE_COORD];
+                link.joint.apply_displacement(&[a - now]);
             }
         }
     }
@@ -489,10 +526,18 @@ impl DynamicPlant {
             b.set_angvel(Vector::ZERO, true);
         }
         self.set_hip_coords(angle_rad);
-        if let Some(mbody) = self.world.multibody_joints.get_multibody_mut(self.mb) {
-            mbody.generalized_velocity_mut().fill(0.0);
-            mbody.forward_kinematics(&self.world.bodies, true);
-            mbody.update_rigid_bodies(&mut self.world.bodies, true);
+        for (k, leg) in self.legs.iter().enumerate() {
+            let hip_w = pose.translation + pose.rotation * self.hips_b[k];
+            if let Some(m) = self.world.bodies.get_mut(leg.mount) {
+                m.set_position(Pose::from_parts(hip_w, pose.rotation), true);
+                m.set_linvel(Vector::ZERO, true);
+                m.set_angvel(Vector::ZERO, true);
+            }
+            if let Some(mbody) = self.world.multibody_joints.get_multibody_mut(leg.mb) {
+                mbody.generalized_velocity_mut().fill(0.0);
+                mbody.forward_kinematics(&self.world.bodies, true);
+                mbody.update_rigid_bodies(&mut self.world.bodies, true);
+            }
         }
         self.start_x_m = pos.x;
         self.fill_state();
@@ -514,8 +559,8 @@ impl DynamicPlant {
     pub fn lock_hips(&mut self, angle_rad: Option<&[f64; LEG_COUNT]>) {
         self.locked = angle_rad.copied();
         let b_hip = self.hip_damping();
-        if let Some(mbody) = self.world.multibody_joints.get_multibody_mut(self.mb) {
-            for (k, leg) in self.legs.iter().enumerate() {
+        for (k, leg) in self.legs.iter().enumerate() {
+            if let Some(mbody) = self.world.multibody_joints.get_multibody_mut(leg.mb) {
                 let (kk, rest, c) = match angle_rad {
                     Some(a) => (
                         HIP_LOCK_STIFFNESS_NM_PER_RAD,
@@ -574,32 +619,17 @@ impl DynamicPlant {
 
     /// True hip angles θ (continuous, unwrapped), rad.
     pub fn hip_angles_rad(&self) -> [f64; LEG_COUNT] {
-        let mut out = [0.0; LEG_COUNT];
-        if let Some(mbody) = self.world.multibody_joints.get_multibody(self.mb) {
-            for (o, leg) in out.iter_mut().zip(&self.legs) {
-                *o = mbody
-                    .link(leg.hip_link)
-                    .map_or(0.0, |l| l.joint.coords()[REVOLUTE_COORD]);
-            }
-        }
-        out
+        std::array::from_fn(|k| self.joint_state(k, self.legs[k].hip_link, REVOLUTE_COORD).0)
     }
 
     /// True hip velocities θ̇ (relative to the body), rad/s.
     pub fn hip_velocities_rad_s(&self) -> [f64; LEG_COUNT] {
-        let mut out = [0.0; LEG_COUNT];
-        if let Some(mbody) = self.world.multibody_joints.get_multibody(self.mb) {
-            let vel = mbody.generalized_velocity();
-            for (o, leg) in out.iter_mut().zip(&self.legs) {
-                *o = vel[leg.hip_dof];
-            }
-        }
-        out
+        std::array::from_fn(|k| self.joint_state(k, self.legs[k].hip_link, REVOLUTE_COORD).1)
     }
 
     /// Coordinate of joint `coord` of link `link` and its velocity (the link's first DOF).
-    fn joint_state(&self, link: usize, coord: usize) -> (f64, f64) {
-        let Some(mbody) = self.world.multibody_joints.get_multibody(self.mb) else {
+    fn joint_state(&self, k: usize, link: usize, coord: usize) -> (f64, f64) {
+        let Some(mbody) = self.world.multibody_joints.get_multibody(self.legs[k].mb) else {
             return (0.0, 0.0);
         };
         let Some(l) = mbody.link(link) else {
@@ -625,7 +655,7 @@ impl DynamicPlant {
         let mut e = 0.0;
         let mut handles = vec![self.body];
         for l in &self.legs {
-            handles.extend([l.hip, l.leg, l.toe]);
+            handles.extend([l.mount, l.hip, l.leg, l.toe]);
         }
         for h in handles {
             if let Some(b) = self.world.bodies.get(h) {
@@ -636,8 +666,8 @@ impl DynamicPlant {
         let q = self.hip_angles_rad();
         for (k, leg) in self.legs.iter().enumerate() {
             e += 0.5 * self.params.armature_kg_m2 * qd[k] * qd[k];
-            let (qb, _) = self.joint_state(leg.leg_link, REVOLUTE_COORD);
-            let (qr, _) = self.joint_state(leg.toe_link, PRISMATIC_COORD);
+            let (qb, _) = self.joint_state(k, leg.leg_link, REVOLUTE_COORD);
+            let (qr, _) = self.joint_state(k, leg.toe_link, PRISMATIC_COORD);
             e += 0.5 * self.params.kappa_nm_per_rad * qb * qb;
             e += 0.5 * self.params.radial_n_per_m * qr * qr;
             if let Some(a) = &self.locked {
@@ -659,20 +689,22 @@ impl DynamicPlant {
         let (_, rot) = self.body_pose();
         // Hip axis −y of the body, in the world.
         let axis = v(&(rot * -Vector3::y()));
-        let mut body_torque = Vector::ZERO;
+        // The pair acts on the hip link and its mount (welded to the body), so it stays inside
+        // the leg's multibody: exactly a generalized force on the hip DOF.
         for (leg, &tau) in self.legs.iter().zip(hip_torque_nm) {
             let tau = if tau.is_finite() { tau } else { 0.0 };
             if let Some(h) = self.world.bodies.get_mut(leg.hip) {
                 h.reset_torques(false);
                 h.add_torque(axis * tau, false);
             }
-            body_torque -= axis * tau;
+            if let Some(m) = self.world.bodies.get_mut(leg.mount) {
+                m.reset_torques(false);
+                m.add_torque(-axis * tau, false);
+            }
         }
         let pushing = self.push_left_s > 0.0;
         if let Some(b) = self.world.bodies.get_mut(self.body) {
-            b.reset_torques(false);
             b.reset_forces(false);
-            b.add_torque(body_torque, false);
             if pushing {
                 b.add_force(v(&self.push_force_n), false);
             }
@@ -720,7 +752,7 @@ impl DynamicPlant {
         let kappa = self.params.kappa_nm_per_rad;
         for k in 0..LEG_COUNT {
             let leg = self.legs[k];
-            let (qb, _) = self.joint_state(leg.leg_link, REVOLUTE_COORD);
+            let (qb, _) = self.joint_state(k, leg.leg_link, REVOLUTE_COORD);
             let (f, loaded) = self.contact_force(leg.toe_collider);
             let slip = loaded
                 && self.world.bodies.get(leg.toe).is_some_and(|t| {
@@ -805,38 +837,262 @@ mod tests {
         cfg.robot.mass_kg * cfg.robot.gravity_m_s2
     }
 
+    /// Per-leg agreement of the dynamic stance's hip torques with the quasi-static plant's, as a
+    /// fraction of the largest quasi-static |τ|, and the relative error of their sum.
+    fn stance_vs_quasi_static(terrain_spec: &str, angle: f64) -> (f64, f64, [f64; 6], [f64; 6]) {
+        let cfg = cfg_for(terrain_spec);
+        let p = DynamicPlant::new_standing(&cfg, terrain(&cfg), &[angle; LEG_COUNT]);
+        let q = Plant::new_standing(&cfg, terrain(&cfg), &[angle; LEG_COUNT]);
+        let (d, e) = (p.state().hip_load_torque_nm, q.state().hip_load_torque_nm);
+        let scale = e.iter().fold(0.0f64, |m, t| m.max(t.abs()));
+        let worst = (0..LEG_COUNT).fold(0.0f64, |m, k| m.max((d[k] - e[k]).abs() / scale));
+        let (sd, se): (f64, f64) = (d.iter().sum(), e.iter().sum());
+        assert!(p.state().contact.iter().all(|&c| c), "{:?}", p.state());
+        let fz: f64 = p.state().toe_force_world_n.iter().map(|f| f.z).sum();
+        assert!((fz - mg(&cfg)).abs() < 0.01 * mg(&cfg), "Σ Fz {fz}");
+        (worst, (sd - se).abs() / se.abs(), d, e)
+    }
+
+    /// Dropped onto its legs (hips locked: a stiff position servo), the body settles where the
+    /// quasi-static plant's equilibrium is: same hip torques within 5 % (of the stance's largest
+    /// torque, per leg; and their sum), on flat ground with the legs at 0.2 rad and on a 10° slope.
     #[test]
-    fn explore_standing() {
-        for (t, a) in [("flat", 0.0), ("flat", 0.2), ("slope:10:0", 0.0)] {
-            let cfg = cfg_for(t);
-            let p = DynamicPlant::new_standing(&cfg, terrain(&cfg), &[a; LEG_COUNT]);
-            let q = Plant::new_standing(&cfg, terrain(&cfg), &[a; LEG_COUNT]);
-            let s = p.state();
-            let fz: f64 = s.toe_force_world_n.iter().map(|f| f.z).sum();
+    fn settled_stance_hip_torques_match_the_quasi_static_plant() {
+        for (t, a) in [("flat", 0.2), ("slope:10:0", 0.0)] {
+            let (worst, sum, d, e) = stance_vs_quasi_static(t, a);
             println!(
-                "{t} {a}: fz {fz:.3} mg {:.3} belly {} pos {:?} rpy {:?}",
-                mg(&cfg),
-                s.belly_force_n,
-                s.body_position_m,
-                s.body_rpy_rad
+                "{t} θ={a}: worst per-leg {worst:.4}, sum {sum:.4}\n dyn {d:.4?}\n qs  {e:.4?}"
             );
-            println!("  dyn {:?}", s.hip_load_torque_nm);
-            println!("  qs  {:?}", q.state().hip_load_torque_nm);
-            println!(
-                "  qs pos {:?} rpy {:?}",
-                q.state().body_position_m,
-                q.state().body_rpy_rad
-            );
-            println!("  contact {:?} angles {:?}", s.contact, p.hip_angles_rad());
-            for leg in &p.legs {
-                let (qr, _) = p.joint_state(leg.toe_link, PRISMATIC_COORD);
-                let (qb, _) = p.joint_state(leg.leg_link, REVOLUTE_COORD);
-                let z = p.world.bodies[leg.toe].translation().z;
-                println!(
-                    "   toe z {z:.5} qr {qr:.5} qb {qb:.5} f {:?}",
-                    p.contact_force(leg.toe_collider).0
-                );
+            assert!(worst < 0.05, "{t}: per leg {worst}: {d:?} vs {e:?}");
+            assert!(sum < 0.05, "{t}: Σ τ {sum}: {d:?} vs {e:?}");
+        }
+        // Straight legs on flat ground: both carry the weight with (near) zero torque.
+        let cfg = cfg_for("flat");
+        let p = DynamicPlant::new_standing(&cfg, terrain(&cfg), &[0.0; LEG_COUNT]);
+        let s = p.state();
+        assert!(s.body_up && s.contact.iter().all(|&c| c));
+        assert!(s.hip_load_torque_nm.iter().all(|t| t.abs() < 1e-3), "{s:?}");
+        // Hip height = L − m g/(6 k_r), as the quasi-static plant's (less the contact's 0.1 mm).
+        let r = &cfg.robot;
+        let h = r.leg_length_m - mg(&cfg) / 6.0 / r.leg_stiffness_n_per_m;
+        assert!(
+            (s.body_position_m.z - h).abs() < 3e-4,
+            "{} vs {h}",
+            s.body_position_m.z
+        );
+    }
+
+    /// One leg as a pendulum: body fixed in the air, no damping, no motor torque. The small-
+    /// amplitude period is 2π·sqrt(J/(m g l)) with J = J_rotor·N² + the leg's inertia about the
+    /// hip and m g l the leg's gravity moment (rod + toe).
+    #[test]
+    fn free_leg_swings_with_the_pendulum_period() {
+        let mut cfg = cfg_for("flat");
+        cfg.motor.viscous_damping_nm_s_per_rad = 0.0;
+        let mut p = DynamicPlant::new_standing(&cfg, terrain(&cfg), &[0.0; LEG_COUNT]);
+        let (pos, rot) = p.body_pose();
+        let a0 = [0.05, 0.0, 0.0, 0.0, 0.0, 0.0];
+        p.place(&(pos + Vector3::new(0.0, 0.0, 1.0)), &rot, &a0);
+        if let Some(b) = p.world.bodies.get_mut(p.body) {
+            b.set_body_type(rapier3d_f64::dynamics::RigidBodyType::Fixed, true);
+        }
+        p.lock_hips(None);
+        let dp = *p.params();
+        let j = dp.armature_kg_m2 + cfg.robot.leg_inertia_kg_m2;
+        let l = cfg.robot.leg_length_m;
+        let mgl =
+            dp.gravity_m_s2 * (dp.leg_link_mass_kg * l / 2.0 + dp.toe_mass_kg * dp.toe_centre_m);
+        let expect = std::f64::consts::TAU * (j / mgl).sqrt();
+        let dt = 1e-3;
+        let mut prev = p.hip_angles_rad()[0];
+        let mut crossings = Vec::new();
+        for i in 1..=12_000 {
+            p.step(&[0.0; LEG_COUNT], dt);
+            let a = p.hip_angles_rad()[0];
+            if prev < 0.0 && a >= 0.0 {
+                crossings.push((i as f64 - a / (a - prev)) * dt);
+            }
+            prev = a;
+        }
+        assert!(crossings.len() >= 3, "{crossings:?}");
+        let periods: Vec<f64> = crossings.windows(2).map(|w| w[1] - w[0]).collect();
+        let mean = periods.iter().sum::<f64>() / periods.len() as f64;
+        println!("pendulum: period {mean:.4} s, expected {expect:.4} s ({periods:?})");
+        assert!((mean - expect).abs() < 0.02 * expect, "{mean} vs {expect}");
+        // The other legs hang still.
+        assert!(p.hip_angles_rad()[1..].iter().all(|a| a.abs() < 1e-3));
+    }
+
+    /// Dropped from 3 cm with the hips free (only their viscous friction), the total mechanical
+    /// energy (kinetic + gravity + leg springs) never rises above where it started.
+    #[test]
+    fn a_free_drop_creates_no_energy() {
+        let cfg = cfg_for("flat");
+        let mut p = DynamicPlant::new_standing(&cfg, terrain(&cfg), &[0.3; LEG_COUNT]);
+        let (pos, rot) = p.body_pose();
+        p.place(
+            &(pos + Vector3::new(0.0, 0.0, 0.03)),
+            &rot,
+            &[0.3; LEG_COUNT],
+        );
+        p.lock_hips(None);
+        let e0 = p.mechanical_energy_j();
+        let mut worst = f64::MIN;
+        let mut last = e0;
+        for _ in 0..1500 {
+            p.step(&[0.0; LEG_COUNT], 1e-3);
+            last = p.mechanical_energy_j();
+            worst = worst.max(last - e0);
+        }
+        println!("drop: E0 {e0:.4} J, max rise {worst:.6} J, end {last:.4} J");
+        // Tolerance: 1 % of the drop's potential energy m·g·3 cm (≈ 0.03 J).
+        assert!(worst < 0.01 * mg(&cfg) * 0.03, "energy rose by {worst} J");
+        assert!(last < e0, "the drop dissipates");
+    }
+
+    /// With the legs locked, the robot stands on a slope shallower than atan μ and slides down
+    /// one steeper than it (μ = 0.3: atan μ = 16.7°).
+    #[test]
+    fn slides_on_a_slope_steeper_than_atan_mu_only() {
+        for (deg, slides) in [(12.0, false), (22.0, true)] {
+            let mut cfg = cfg_for(&format!("slope:{deg}:0"));
+            cfg.sim.friction_mu = 0.3;
+            let mut p = DynamicPlant::new_standing(&cfg, terrain(&cfg), &[0.0; LEG_COUNT]);
+            let x0 = p.state().body_position_m.x;
+            let mut slipped = false;
+            for _ in 0..1000 {
+                slipped |= p.step(&[0.0; LEG_COUNT], 1e-3).slipping.iter().any(|&s| s);
+            }
+            let dx = p.state().body_position_m.x - x0;
+            println!("slope {deg}°, μ 0.3: dx {dx:.5} m in 1 s, slipped {slipped}");
+            if slides {
+                assert!(dx < -0.05 && slipped, "{deg}°: dx {dx}");
+            } else {
+                assert!(dx.abs() < 2e-3 && !slipped, "{deg}°: dx {dx}");
             }
         }
+    }
+
+    #[test]
+    fn sitting_belly_carries_the_weight() {
+        let cfg = cfg_for("flat");
+        let p = DynamicPlant::new(&cfg, terrain(&cfg));
+        let s = p.state();
+        assert!(!s.body_up && s.contact.iter().all(|&c| !c), "{s:?}");
+        assert!(
+            (s.belly_force_n - mg(&cfg)).abs() < 0.01 * mg(&cfg),
+            "{}",
+            s.belly_force_n
+        );
+        let a = p.hip_angles_rad();
+        assert!(
+            a.iter().all(|x| (x - cfg.sit.angle_rad).abs() < 1e-3),
+            "{a:?}"
+        );
+    }
+
+    #[test]
+    fn push_moves_the_body_and_friction_changes_take_effect() {
+        let cfg = cfg_for("flat");
+        let mut p = DynamicPlant::new_standing(&cfg, terrain(&cfg), &[0.0; LEG_COUNT]);
+        let y0 = p.state().body_position_m.y;
+        // Below μ m g: it holds.
+        p.push_body(Vector3::new(0.0, 0.5 * 0.8 * mg(&cfg), 0.0), 0.2);
+        for _ in 0..300 {
+            p.step(&[0.0; LEG_COUNT], 1e-3);
+        }
+        assert!((p.state().body_position_m.y - y0).abs() < 2e-3);
+        // On nearly frictionless ground the same push slides it.
+        p.set_friction(0.05);
+        p.push_body(Vector3::new(0.0, 0.5 * 0.8 * mg(&cfg), 0.0), 0.2);
+        for _ in 0..300 {
+            p.step(&[0.0; LEG_COUNT], 1e-3);
+        }
+        assert!(
+            p.state().body_position_m.y - y0 > 0.02,
+            "{}",
+            p.state().body_position_m.y
+        );
+    }
+
+    #[test]
+    fn identical_inputs_give_bit_identical_states() {
+        let run = || {
+            let cfg = cfg_for("rubble:5");
+            let mut p = DynamicPlant::new(&cfg, terrain(&cfg));
+            let mut trace = Vec::new();
+            for i in 0..500 {
+                let tau = [0.5 * (i as f64 * 0.01).sin(); LEG_COUNT];
+                trace.push(format!("{:?}", p.step(&tau, 1e-3)));
+            }
+            trace
+        };
+        assert_eq!(run(), run());
+    }
+
+    #[test]
+    fn every_terrain_builds_and_holds_the_sitting_robot() {
+        for t in ["flat", "slope:10:5", "rocks:1", "step:0.05", "rubble:2"] {
+            let cfg = cfg_for(t);
+            let mut p = DynamicPlant::new(&cfg, terrain(&cfg));
+            for _ in 0..200 {
+                p.step(&[0.0; LEG_COUNT], 1e-3);
+            }
+            let s = p.state();
+            let z = p
+                .terrain()
+                .height_m(s.body_position_m.x, s.body_position_m.y);
+            assert!(s.body_position_m.z > z, "{t}: fell through: {s:?}");
+            assert!(s.belly_force_n > 0.5 * mg(&cfg), "{t}: {s:?}");
+        }
+    }
+}
+
+#[cfg(test)]
+mod speed {
+    use super::*;
+
+    #[test]
+    #[ignore = "benchmark"]
+    fn step_cost() {
+        let cfg = Config::default();
+        let t = Terrain::new(&TerrainSpec::Flat, &cfg.sim);
+        for iters in [1usize, 2] {
+            let mut p = DynamicPlant::new_standing(&cfg, t.clone(), &[0.0; LEG_COUNT]);
+            p.world.integration_parameters.num_solver_iterations = iters;
+            let n = 2000;
+            let t0 = std::time::Instant::now();
+            for _ in 0..n {
+                p.step(&[0.0; LEG_COUNT], 1e-3);
+            }
+            let us = t0.elapsed().as_secs_f64() / n as f64 * 1e6;
+            eprintln!(
+                "standing, {iters} solver iterations: {us:.1} µs/step, z {:.4}",
+                p.state().body_position_m.z
+            );
+        }
+        // In the air: no contacts.
+        let mut p = DynamicPlant::new_standing(&cfg, t.clone(), &[0.0; LEG_COUNT]);
+        let (pos, rot) = p.body_pose();
+        p.place(
+            &(pos + Vector3::new(0.0, 0.0, 100.0)),
+            &rot,
+            &[0.0; LEG_COUNT],
+        );
+        let n = 500;
+        let t0 = std::time::Instant::now();
+        for _ in 0..n {
+            p.step(&[0.0; LEG_COUNT], 1e-3);
+        }
+        let us = t0.elapsed().as_secs_f64() / n as f64 * 1e6;
+        eprintln!("in the air: {us:.1} µs/step");
+        let t0 = std::time::Instant::now();
+        for _ in 0..n {
+            std::hint::black_box(p.hip_angles_rad());
+            std::hint::black_box(p.hip_velocities_rad_s());
+            p.fill_state();
+        }
+        let us = t0.elapsed().as_secs_f64() / n as f64 * 1e6;
+        eprintln!("state read: {us:.1} µs");
     }
 }

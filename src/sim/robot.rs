@@ -408,9 +408,9 @@ impl SimRobot {
     fn plant_step(&mut self) {
         self.apply_faults();
         self.receive();
-        let h = self.plant_dt_s / self.substeps as f64;
         let st = match &mut self.plant {
             SimPlant::QuasiStatic(plant) => {
+                let h = self.plant_dt_s / self.substeps as f64;
                 for _ in 0..self.substeps {
                     for (a, load) in self.axes.iter_mut().zip(self.loads.iter()) {
                         a.substep(load, h);
@@ -421,16 +421,20 @@ impl SimRobot {
                 plant.step(&angles, self.plant_dt_s)
             }
             SimPlant::Dynamic(plant) => {
-                // Each drive sub-step is one physics step: the cascade reads the physics' angle,
-                // its torque acts for h, the physics hands the new angle back.
-                for _ in 0..self.substeps {
-                    let torque: [f64; LEG_COUNT] = std::array::from_fn(|i| self.axes[i].control(h));
-                    plant.step(&torque, h);
-                    let angle = plant.hip_angles_rad();
-                    let vel = plant.hip_velocities_rad_s();
-                    for (i, a) in self.axes.iter_mut().enumerate() {
-                        a.track(angle[i], vel[i], h);
-                    }
+                // One physics step per plant step and one cascade evaluation per physics step:
+                // the cascade reads the physics' angle, its torque acts for the step, the
+                // physics hands the new angle back. `drive_substeps` does not apply: sub-stepping
+                // the cascade against a frozen angle changes nothing, each extra physics step
+                // costs a whole rapier step (mostly the multibodies' mass matrices), and the
+                // cascade's fastest mode (vel_gain·N²/2π over J ≈ 170 /s) is resolved at 1 kHz
+                // (h·ω ≈ 0.17).
+                let dt = self.plant_dt_s;
+                let torque: [f64; LEG_COUNT] = std::array::from_fn(|i| self.axes[i].control(dt));
+                plant.step(&torque, dt);
+                let angle = plant.hip_angles_rad();
+                let vel = plant.hip_velocities_rad_s();
+                for (i, a) in self.axes.iter_mut().enumerate() {
+                    a.track(angle[i], vel[i], dt);
                 }
                 plant.state()
             }
@@ -1114,15 +1118,23 @@ mod tests {
     #[test]
     #[ignore = "benchmark: run with --release -- --ignored --nocapture"]
     fn bench_sim_speed() {
-        for (rate, sub) in [(1000.0, 4), (500.0, 8)] {
+        for (plant, rate, sub) in [
+            (PlantKind::Dynamic, 1000.0, 4),
+            (PlantKind::Dynamic, 1000.0, 2),
+            (PlantKind::Dynamic, 1000.0, 1),
+            (PlantKind::Dynamic, 500.0, 2),
+            (PlantKind::QuasiStatic, 1000.0, 4),
+            (PlantKind::QuasiStatic, 500.0, 8),
+        ] {
             let mut cfg = Config::default();
+            cfg.sim.plant = plant;
             cfg.sim.plant_rate_hz = rate;
             cfg.sim.drive_substeps = sub;
             let mut xs: Vec<f64> = (0..5).map(|_| bench_sim(&cfg, 10.0)).collect();
             xs.sort_by(f64::total_cmp);
             eprintln!(
-                "bench_sim plant {rate} Hz × {sub} drive sub-steps: median {:.0}× real time \
-                 (min {:.0}×, max {:.0}×)",
+                "bench_sim {plant:?} plant {rate} Hz × {sub} drive sub-steps: median {:.0}× real \
+                 time (min {:.0}×, max {:.0}×)",
                 xs[2], xs[0], xs[4]
             );
             assert!(xs[2] > 0.0);
