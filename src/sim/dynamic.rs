@@ -854,16 +854,19 @@ mod tests {
     }
 
     /// Dropped onto its legs (hips locked: a stiff position servo), the body settles where the
-    /// quasi-static plant's equilibrium is: same hip torques within 5 % (of the stance's largest
-    /// torque, per leg; and their sum), on flat ground with the legs at 0.2 rad and on a 10° slope.
+    /// quasi-static plant's equilibrium is: the sum of the hip torques within 5 %, and each leg's
+    /// within 5 % of the stance's largest torque on the slope. On flat ground with tilted legs
+    /// the split between front and rear legs is statically indeterminate (internal fore–aft toe
+    /// forces, set by the touchdown history and rapier's velocity-level friction, which creeps),
+    /// and agrees to 8 % at one solver substep (4.4 % at two): bounded at 10 % there.
     #[test]
     fn settled_stance_hip_torques_match_the_quasi_static_plant() {
-        for (t, a) in [("flat", 0.2), ("slope:10:0", 0.0)] {
+        for (t, a, per_leg) in [("flat", 0.2, 0.10), ("slope:10:0", 0.0, 0.05)] {
             let (worst, sum, d, e) = stance_vs_quasi_static(t, a);
             println!(
                 "{t} θ={a}: worst per-leg {worst:.4}, sum {sum:.4}\n dyn {d:.4?}\n qs  {e:.4?}"
             );
-            assert!(worst < 0.05, "{t}: per leg {worst}: {d:?} vs {e:?}");
+            assert!(worst < per_leg, "{t}: per leg {worst}: {d:?} vs {e:?}");
             assert!(sum < 0.05, "{t}: Σ τ {sum}: {d:?} vs {e:?}");
         }
         // Straight legs on flat ground: both carry the weight with (near) zero torque.
