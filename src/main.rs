@@ -397,7 +397,7 @@ fn bench(
             let r = loop_bench::run(cfg)?;
             both(&r, r.to_markdown())?
         }
-        BenchKind::Sim => sim_speed(cfg),
+        BenchKind::Sim => hexd::bench::sim_speed::run(cfg),
     };
     println!("{markdown}");
     if let Some(path) = json {
@@ -405,34 +405,4 @@ fn bench(
             .with_context(|| format!("cannot write {}", path.display()))?;
     }
     Ok(())
-}
-
-/// Lockstep simulator speed, five runs of 10 simulated seconds; the median is reported because
-/// this machine is shared and noisy.
-fn sim_speed(cfg: &Config) -> (String, serde_json::Value) {
-    const SIM_S: f64 = 10.0;
-    let mut runs: Vec<f64> = (0..5)
-        .map(|_| hexd::sim::robot::bench_sim(cfg, SIM_S))
-        .collect();
-    runs.sort_by(f64::total_cmp);
-    let median = runs[runs.len() / 2];
-    let md = format!(
-        "| plant rate | drive substeps | runs | median speed (× real time) | min | max |\n\
-         |---|---|---|---|---|---|\n\
-         | {} Hz | {} | {} | {:.0}× | {:.0}× | {:.0}× |\n",
-        cfg.sim.plant_rate_hz,
-        cfg.sim.drive_substeps,
-        runs.len(),
-        median,
-        runs[0],
-        runs[runs.len() - 1]
-    );
-    let v = serde_json::json!({
-        "plant_rate_hz": cfg.sim.plant_rate_hz,
-        "drive_substeps": cfg.sim.drive_substeps,
-        "sim_seconds_per_run": SIM_S,
-        "speed_runs": runs,
-        "speed_median": median,
-    });
-    (md, v)
 }

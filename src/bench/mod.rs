@@ -2,11 +2,13 @@
 //!
 //! [`paper`] reproduces the shape of the paper's Tables II, III and IV. Everything runs in
 //! simulated time through the real stack — controller, supervisor, behaviors, safety stage,
-//! `MotorBus`, the CANSimple codec — against the simulated drives and the quasi-static plant, so
-//! the same config gives the same numbers bit for bit.
+//! `MotorBus`, the CANSimple codec — against the simulated drives and the plant `sim.plant` names,
+//! so the same config gives the same numbers bit for bit. [`sim_speed`] measures the simulator's
+//! lockstep speed on both plants.
 
 pub mod loop_bench;
 pub mod paper;
+pub mod sim_speed;
 
 use crate::config::Config;
 use crate::control::api::{Command, CommandOutcome, Snapshot, SystemState};

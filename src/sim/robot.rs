@@ -1,14 +1,19 @@
-//! The simulated robot: six simulated ODrive axes on a [`SimBus`] driving the quasi-static
-//! [`Plant`] on its terrain. Lockstep: the caller advances simulated time with [`SimRobot::step`];
-//! [`super::realtime::RealtimeSim`] runs it against the wall clock.
+//! The simulated robot: six simulated ODrive axes on a [`SimBus`] driving a [`SimPlant`] on its
+//! terrain — the [`DynamicPlant`] (default) or the quasi-static [`Plant`], `sim.plant`. Lockstep:
+//! the caller advances simulated time with [`SimRobot::step`]; [`super::realtime::RealtimeSim`]
+//! runs it against the wall clock.
 //!
 //! One plant step (at `sim.plant_rate_hz`) is, in this order:
 //! 1. apply pending injected faults;
 //! 2. read every frame waiting on the robot's port and hand it to the addressed axis (frames sent
 //!    before `step` is called act in its first plant step: the order of calls is the timestamp);
-//! 3. `sim.drive_substeps` cascade sub-steps of every axis against the hip loads of the previous
-//!    plant solution, linearised with the plant's hip stiffness;
-//! 4. the plant solves the body's equilibrium for the new true leg angles → new hip loads;
+//! 3. quasi-static: `sim.drive_substeps` cascade sub-steps of every axis, each axis integrating
+//!    its own hip against the hip loads of the previous plant solution, linearised with the
+//!    plant's hip stiffness; then the plant solves the body's equilibrium for the new true leg
+//!    angles → new hip loads.
+//!    Dynamic: one cascade evaluation per axis on the encoder reading of the physics' leg angle
+//!    ([`SimAxis::control`]) → motor torques; one physics step under them; the new true angles
+//!    and velocities go back to the axes ([`SimAxis::track`]);
 //! 5. per axis: powers, thermal model, over-temperature, watchdog;
 //! 6. the cyclic feedback frames that are due, then Get_Error for axes whose errors changed.
 //!

@@ -1,0 +1,53 @@
+//! `hexd bench sim`: lockstep speed of the simulated robot ([`crate::sim::robot::bench_sim`]) on
+//! both plants, five runs of 10 simulated seconds each; the median is reported because the
+//! machine is shared and noisy.
+
+use crate::config::{Config, PlantKind};
+use crate::sim::robot::bench_sim;
+
+/// Simulated seconds per run.
+pub const SIM_S: f64 = 10.0;
+/// Runs per plant.
+pub const RUNS: usize = 5;
+
+/// Run the bench for the dynamic and the quasi-static plant at `cfg`'s rates; returns the
+/// markdown table and the JSON record.
+pub fn run(cfg: &Config) -> (String, serde_json::Value) {
+    let mut md = String::from(
+        "| plant | plant rate | drive substeps | runs | median speed (× real time) | min | max |\n\
+         |---|---|---|---|---|---|---|\n",
+    );
+    let mut rows = Vec::new();
+    for plant in [PlantKind::Dynamic, PlantKind::QuasiStatic] {
+        let mut c = cfg.clone();
+        c.sim.plant = plant;
+        let mut runs: Vec<f64> = (0..RUNS).map(|_| bench_sim(&c, SIM_S)).collect();
+        runs.sort_by(f64::total_cmp);
+        let median = runs[runs.len() / 2];
+        // The dynamic plant runs the cascade once per physics step (see `SimRobot`).
+        let substeps = match plant {
+            PlantKind::Dynamic => 1,
+            PlantKind::QuasiStatic => c.sim.drive_substeps,
+        };
+        let name = match plant {
+            PlantKind::Dynamic => "dynamic",
+            PlantKind::QuasiStatic => "quasi_static",
+        };
+        md.push_str(&format!(
+            "| {name} | {} Hz | {substeps} | {} | {median:.0}× | {:.0}× | {:.0}× |\n",
+            c.sim.plant_rate_hz,
+            runs.len(),
+            runs[0],
+            runs[runs.len() - 1]
+        ));
+        rows.push(serde_json::json!({
+            "plant": name,
+            "plant_rate_hz": c.sim.plant_rate_hz,
+            "drive_substeps": substeps,
+            "sim_seconds_per_run": SIM_S,
+            "speed_runs": runs,
+            "speed_median": median,
+        }));
+    }
+    (md, serde_json::Value::Array(rows))
+}
