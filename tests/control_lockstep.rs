@@ -478,9 +478,16 @@ fn a_rebooted_drive_is_configured_again_when_it_returns() {
 /// (Set_Absolute_Position) so hexd's angles equal the true ones — the simulator's hidden homing
 /// errors (1.5° rms by default) are gone — and a stand afterwards puts the real legs where it
 /// says.
+///
+/// Pinned to the quasi-static plant: the test needs the disarmed legs to stay in one known pose.
+/// On the dynamic plant an IDLE leg has no holding torque and falls under gravity from the sit
+/// angle until its toe rests on the ground, each leg on its own schedule (the arm/disarm gave
+/// them different motions), so 0.5 s after disarming they are not at a common angle (0.4° apart)
+/// and there is no known pose to calibrate to — as on a real robot, whose legs must be held.
 #[test]
 fn calibration_in_a_known_pose_removes_the_homing_errors() {
-    let cfg = Config::default();
+    let mut cfg = Config::default();
+    cfg.sim.plant = hexd::config::PlantKind::QuasiStatic;
     let mut rig = LockstepRig::standby(&cfg).expect("standby");
     // The sitting robot's legs all rest at the same true angle: that is the known pose.
     let pose = rig.sim().axis(0).true_angle_rad();
