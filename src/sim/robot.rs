@@ -1124,10 +1124,9 @@ mod tests {
     #[ignore = "benchmark: run with --release -- --ignored --nocapture"]
     fn bench_sim_speed() {
         for (plant, rate, sub) in [
-            (PlantKind::Dynamic, 1000.0, 4),
-            (PlantKind::Dynamic, 1000.0, 2),
+            // The dynamic plant ignores drive_substeps (one cascade evaluation per physics step).
             (PlantKind::Dynamic, 1000.0, 1),
-            (PlantKind::Dynamic, 500.0, 2),
+            (PlantKind::Dynamic, 500.0, 1),
             (PlantKind::QuasiStatic, 1000.0, 4),
             (PlantKind::QuasiStatic, 500.0, 8),
         ] {
