@@ -1,14 +1,19 @@
-//! The simulated robot: six simulated ODrive axes on a [`LoopbackBus`] driving the quasi-static
-//! [`Plant`] on its terrain. Lockstep: the caller advances simulated time with [`SimRobot::step`];
-//! [`super::realtime::RealtimeSim`] runs it against the wall clock.
+//! The simulated robot: six simulated ODrive axes on a [`LoopbackBus`] driving a [`SimPlant`] on its
+//! terrain — the [`DynamicPlant`] (default) or the quasi-static [`Plant`], `sim.plant`. Lockstep:
+//! the caller advances simulated time with [`SimRobot::step`]; [`super::realtime::RealtimeSim`]
+//! runs it against the wall clock.
 //!
 //! One plant step (at `sim.plant_rate_hz`) is, in this order:
 //! 1. apply pending injected faults;
 //! 2. read every frame waiting on the robot's port and hand it to the addressed axis (frames sent
 //!    before `step` is called act in its first plant step: the order of calls is the timestamp);
-//! 3. `sim.drive_substeps` cascade sub-steps of every axis against the hip loads of the previous
-//!    plant solution, linearised with the plant's hip stiffness;
-//! 4. the plant solves the body's equilibrium for the new true leg angles → new hip loads;
+//! 3. quasi-static: `sim.drive_substeps` cascade sub-steps of every axis, each axis integrating
+//!    its own hip against the hip loads of the previous plant solution, linearised with the
+//!    plant's hip stiffness; then the plant solves the body's equilibrium for the new true leg
+//!    angles → new hip loads.
+//!    Dynamic: one cascade evaluation per axis on the encoder reading of the physics' leg angle
+//!    ([`SimAxis::control`]) → motor torques; one physics step under them; the new true angles
+//!    and velocities go back to the axes ([`SimAxis::track`]);
 //! 5. per axis: powers, thermal model, over-temperature, watchdog;
 //! 6. the cyclic feedback frames that are due, then Get_Error for axes whose errors changed.
 //!
@@ -18,11 +23,12 @@
 use std::time::Instant;
 
 use super::axis::{Handled, SimAxis};
+use super::dynamic::DynamicPlant;
 use super::faults::{FaultInjector, PendingFault};
 use super::motor::LoadLinearisation;
-use super::plant::Plant;
+use super::plant::{Plant, PlantState};
 use super::terrain::Terrain;
-use crate::config::{Config, LEG_COUNT, TerrainSpec};
+use crate::config::{Config, LEG_COUNT, PlantKind, TerrainSpec};
 use crate::drive::CanFrame;
 use crate::drive::codec::{self, Message};
 use crate::drive::loopback::{LoopbackBus, LoopbackPort};
@@ -81,10 +87,80 @@ struct Schedule {
     reported_errors: (u32, u32),
 }
 
+/// The body plant the simulated axes drive (`sim.plant`).
+pub enum SimPlant {
+    /// Static equilibrium each plant step; the axes integrate their own hips under its loads.
+    QuasiStatic(Box<Plant>),
+    /// Rigid-body dynamics; the physics integrates the hips under the axes' torques.
+    Dynamic(Box<DynamicPlant>),
+}
+
+impl SimPlant {
+    /// Build the plant `cfg.sim.plant` names, sitting on `terrain`.
+    pub fn new(cfg: &Config, terrain: Terrain) -> SimPlant {
+        match cfg.sim.plant {
+            PlantKind::QuasiStatic => SimPlant::QuasiStatic(Box::new(Plant::new(cfg, terrain))),
+            PlantKind::Dynamic => SimPlant::Dynamic(Box::new(DynamicPlant::new(cfg, terrain))),
+        }
+    }
+
+    pub fn kind(&self) -> PlantKind {
+        match self {
+            SimPlant::QuasiStatic(_) => PlantKind::QuasiStatic,
+            SimPlant::Dynamic(_) => PlantKind::Dynamic,
+        }
+    }
+
+    /// The last reported state (the same fields for both plants).
+    pub fn state(&self) -> &PlantState {
+        match self {
+            SimPlant::QuasiStatic(p) => p.state(),
+            SimPlant::Dynamic(p) => p.state(),
+        }
+    }
+
+    pub fn terrain(&self) -> &Terrain {
+        match self {
+            SimPlant::QuasiStatic(p) => p.terrain(),
+            SimPlant::Dynamic(p) => p.terrain(),
+        }
+    }
+
+    /// Fault injection: an external force on the body centre for `duration_s`.
+    pub fn push_body(&mut self, force_world_n: nalgebra::Vector3<f64>, duration_s: f64) {
+        match self {
+            SimPlant::QuasiStatic(p) => p.push_body(force_world_n, duration_s),
+            SimPlant::Dynamic(p) => p.push_body(force_world_n, duration_s),
+        }
+    }
+
+    /// Fault injection: the toe/belly–ground friction coefficient.
+    pub fn set_friction(&mut self, mu: f64) {
+        match self {
+            SimPlant::QuasiStatic(p) => p.set_friction(mu),
+            SimPlant::Dynamic(p) => p.set_friction(mu),
+        }
+    }
+
+    pub fn quasi_static(&self) -> Option<&Plant> {
+        match self {
+            SimPlant::QuasiStatic(p) => Some(p),
+            SimPlant::Dynamic(_) => None,
+        }
+    }
+
+    pub fn dynamic(&self) -> Option<&DynamicPlant> {
+        match self {
+            SimPlant::Dynamic(p) => Some(p),
+            SimPlant::QuasiStatic(_) => None,
+        }
+    }
+}
+
 /// The simulated robot. See the module doc for one step's order.
 pub struct SimRobot {
     axes: Vec<SimAxis>,
-    plant: Plant,
+    plant: SimPlant,
     port: LoopbackPort,
     faults: FaultInjector,
     stats: SimStats,
@@ -140,10 +216,16 @@ impl SimRobot {
         }
         let spec = TerrainSpec::parse(&cfg.sim.terrain).map_err(SimError::Terrain)?;
         let terrain = Terrain::new(&spec, &cfg.sim);
-        let plant = Plant::new(cfg, terrain);
+        let plant = SimPlant::new(cfg, terrain);
         let start = cfg.sit.angle_rad;
+        // The dynamic plant settles with its hips locked at the sit angle: start the axes at the
+        // true angles it settled at.
+        let start_angles = match &plant {
+            SimPlant::Dynamic(p) => p.hip_angles_rad(),
+            SimPlant::QuasiStatic(_) => [start; LEG_COUNT],
+        };
         let axes: Vec<SimAxis> = (0..LEG_COUNT)
-            .map(|i| SimAxis::new(cfg, i, start))
+            .map(|i| SimAxis::new(cfg, i, start_angles[i]))
             .collect();
         let fast_period_s = period_of(cfg.can.effective_feedback_rate_hz(cfg.control.rate_hz));
         let slow_period_s = period_of(cfg.can.slow_feedback_rate_hz);
@@ -213,11 +295,11 @@ impl SimRobot {
         self.plant_dt_s
     }
 
-    pub fn plant(&self) -> &Plant {
+    pub fn plant(&self) -> &SimPlant {
         &self.plant
     }
 
-    pub fn plant_mut(&mut self) -> &mut Plant {
+    pub fn plant_mut(&mut self) -> &mut SimPlant {
         &mut self.plant
     }
 
@@ -342,14 +424,38 @@ impl SimRobot {
     fn plant_step(&mut self) {
         self.apply_faults();
         self.receive();
-        let h = self.plant_dt_s / self.substeps as f64;
-        for _ in 0..self.substeps {
-            for (a, load) in self.axes.iter_mut().zip(self.loads.iter()) {
-                a.substep(load, h);
+        let st = match &mut self.plant {
+            SimPlant::QuasiStatic(plant) => {
+                let h = self.plant_dt_s / self.substeps as f64;
+                for _ in 0..self.substeps {
+                    for (a, load) in self.axes.iter_mut().zip(self.loads.iter()) {
+                        a.substep(load, h);
+                    }
+                }
+                let angles: [f64; LEG_COUNT] =
+                    std::array::from_fn(|i| self.axes[i].true_angle_rad());
+                plant.step(&angles, self.plant_dt_s)
             }
-        }
+            SimPlant::Dynamic(plant) => {
+                // One physics step per plant step and one cascade evaluation per physics step:
+                // the cascade reads the physics' angle, its torque acts for the step, the
+                // physics hands the new angle back. `drive_substeps` does not apply: sub-stepping
+                // the cascade against a frozen angle changes nothing, each extra physics step
+                // costs a whole rapier step (mostly the multibodies' mass matrices), and the
+                // cascade's fastest mode (vel_gain·N²/2π over J ≈ 170 /s) is resolved at 1 kHz
+                // (h·ω ≈ 0.17).
+                let dt = self.plant_dt_s;
+                let torque: [f64; LEG_COUNT] = std::array::from_fn(|i| self.axes[i].control(dt));
+                plant.step(&torque, dt);
+                let angle = plant.hip_angles_rad();
+                let vel = plant.hip_velocities_rad_s();
+                for (i, a) in self.axes.iter_mut().enumerate() {
+                    a.track(angle[i], vel[i], dt);
+                }
+                plant.state()
+            }
+        };
         let angles: [f64; LEG_COUNT] = std::array::from_fn(|i| self.axes[i].true_angle_rad());
-        let st = self.plant.step(&angles, self.plant_dt_s);
         if !st.converged {
             self.stats.plant_not_converged += 1;
         }
@@ -1028,15 +1134,22 @@ mod tests {
     #[test]
     #[ignore = "benchmark: run with --release -- --ignored --nocapture"]
     fn bench_sim_speed() {
-        for (rate, sub) in [(1000.0, 4), (500.0, 8)] {
+        for (plant, rate, sub) in [
+            // The dynamic plant ignores drive_substeps (one cascade evaluation per physics step).
+            (PlantKind::Dynamic, 1000.0, 1),
+            (PlantKind::Dynamic, 500.0, 1),
+            (PlantKind::QuasiStatic, 1000.0, 4),
+            (PlantKind::QuasiStatic, 500.0, 8),
+        ] {
             let mut cfg = Config::default();
+            cfg.sim.plant = plant;
             cfg.sim.plant_rate_hz = rate;
             cfg.sim.drive_substeps = sub;
             let mut xs: Vec<f64> = (0..5).map(|_| bench_sim(&cfg, 10.0)).collect();
             xs.sort_by(f64::total_cmp);
             eprintln!(
-                "bench_sim plant {rate} Hz × {sub} drive sub-steps: median {:.0}× real time \
-                 (min {:.0}×, max {:.0}×)",
+                "bench_sim {plant:?} plant {rate} Hz × {sub} drive sub-steps: median {:.0}× real \
+                 time (min {:.0}×, max {:.0}×)",
                 xs[2], xs[0], xs[4]
             );
             assert!(xs[2] > 0.0);

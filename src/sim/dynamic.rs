@@ -1,0 +1,1101 @@
+//! The dynamic plant: the hexapod as a rapier3d-f64 multibody on a heightfield of the
+//! [`Terrain`]. Pure (no I/O, no clocks; `bench` code alone reads a clock, elsewhere).
+//!
+//! # Model
+//! One reduced-coordinate multibody (Featherstone, rapier's `MultibodyJointSet`), so the joints
+//! are exact and the 9 kg body and 10 g toes do not fight in an iterative joint solver:
+//! - **Body** (root, free-floating): mass `robot.mass_kg` minus the six legs, a uniform box's
+//!   inertia from `body_length/width/height_m`, a belly box collider the size of the body with
+//!   Coulomb friction μ. Hips at (hip_x, hip_y, 0) in the body frame, as in the quasi-static plant.
+//! - Per leg, a chain of three one-DOF joints, all in the body's x–z plane:
+//!   1. **hip** (revolute about body −y, so the coordinate is θ: 0 = straight down, + swings the
+//!      toe forward, the quasi-static plant's convention). Continuous, no limits (legs
+//!      recirculate). The DOF carries the rotor's reflected inertia J_rotor·N² as *armature*
+//!      (rapier's per-DOF added inertia, as MuJoCo's) and the viscous friction
+//!      `motor.viscous_damping_nm_s_per_rad` as implicit joint damping. The hip link itself is a
+//!      10 g point on the hip axis (no gravity moment). The motor torque is an equal and opposite
+//!      torque pair on the hip link and the body.
+//!   2. **bending** (revolute about the same axis, hip link → leg link): an implicit joint
+//!      spring κ = k_b·L² (the bending stiffness `leg_bending_stiffness_n_per_m` at the toe as a
+//!      torsion spring about the hip, as the quasi-static plant's). The leg link is a uniform rod
+//!      hip → toe carrying the leg's inertia `leg_inertia_kg_m2` (less the toe's share).
+//!   3. **radial** (prismatic along the leg, leg link → toe): an implicit spring
+//!      `leg_stiffness_n_per_m` with damping `leg_damping_n_s_per_m` (bilateral, like the
+//!      quasi-static rod). The toe is a 10 g ball of radius [`TOE_RADIUS_M`], centred one radius
+//!      short of L so the unloaded straight leg reaches exactly L below the hip.
+//!
+//!   The leg's out-of-plane direction is rigid (the quasi-static plant's lateral spring is
+//!   "stiff", 10·k_b; a rigid joint is the limit).
+//! - **Ground**: a heightfield sampled from [`Terrain::height_m`] (rotated so its up axis is world
+//!   +z): 1 m cells for the planes (`flat`, `slope:`; exact), 2 cm cells for `rocks:`, `rubble:`
+//!   and `step:` (the smooth rocks to < 1 mm; the step's 1 cm edge becomes a 2 cm ramp) over
+//!   x ∈ [−3, 9] m, y ∈ [−3, 3] m. Coulomb friction μ (`sim.friction_mu`, changeable at run time)
+//!   on toes and belly; rapier's multibody contacts always use its Coulomb model.
+//! - Gravity −z world, `robot.gravity_m_s2`.
+//!
+//! # Reported state
+//! - Hip load torque: the bending spring's torque on the hip link, κ·(φ − θ) with φ the leg
+//!   link's angle — the quasi-static plant's τ_k; the motor holds the leg with −this at rest.
+//!   Its stiffness is reported as −κ while the toe is in contact, 0 when free (informational: the
+//!   axes of the dynamic plant do not integrate their own mechanics).
+//! - Toe and belly forces: the contact impulses of the last step over the step (normal and
+//!   friction, in rapier's deterministic tangent basis of the contact normal).
+//! - `slipping`: a toe in contact whose velocity along the ground exceeds [`SLIP_SPEED_M_S`].
+//! - `converged` is always true, `iterations` and `residual` 0: there is no equilibrium solve.
+//!
+//! Pure and deterministic: the same inputs give bit-identical states (rapier is deterministic on
+//! one thread, and nothing here reads a clock or a random source).
+
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+use rapier3d_f64::dynamics::{
+    FixedJointBuilder, MultibodyIndex, PrismaticJointBuilder, RevoluteJointBuilder,
+    RigidBodyBuilder, RigidBodyHandle, SpringCoefficients,
+};
+use rapier3d_f64::geometry::{
+    Array2, ColliderBuilder, ColliderHandle, Group, InteractionGroups, InteractionTestMode,
+};
+use rapier3d_f64::math::{Pose, Rotation, Vector};
+use rapier3d_f64::parry::mass_properties::MassProperties;
+use rapier3d_f64::pipeline::PhysicsWorld;
+use rapier3d_f64::utils::OrthonormalBasis;
+
+use super::plant::PlantState;
+use super::terrain::Terrain;
+use crate::config::{Config, LEG_COUNT, TerrainSpec, default_legs};
+
+/// Toe ball radius, m. Small: the leg model (as the quasi-static one) has a point toe at L, and a
+/// ball rolls, moving the ground force off the leg axis by r·sin θ (a 1 cm ball shortens the lever
+/// of a leg at 0.2 rad by 6 %).
+pub const TOE_RADIUS_M: f64 = 0.002;
+/// Toe mass, kg (a rubber foot; part of the leg's inertia about the hip).
+pub const TOE_MASS_KG: f64 = 0.01;
+/// Hip link mass, kg (a point on the hip axis: the gearbox output; it only needs to be non-zero).
+pub const HIP_LINK_MASS_KG: f64 = 0.01;
+/// Mass of each leg's mount (the motor housing, fixed to the body), kg: the root of the leg's
+/// multibody, welded to the body by a fixed joint.
+pub const MOUNT_MASS_KG: f64 = 0.1;
+/// A toe in contact sliding faster than this along the ground is slipping, m/s.
+pub const SLIP_SPEED_M_S: f64 = 0.01;
+/// Stiffness of the hip lock ([`DynamicPlant::lock_hips`]), N·m/rad: a stiff position servo
+/// (≈ 200× the bending stiffness, so a locked hip moves < 1 mrad under any stance load).
+pub const HIP_LOCK_STIFFNESS_NM_PER_RAD: f64 = 2.0e4;
+/// Damping of the hip lock, N·m·s/rad.
+pub const HIP_LOCK_DAMPING_NM_S_PER_RAD: f64 = 20.0;
+/// Contact penetration rapier leaves uncorrected, m.
+pub const ALLOWED_PENETRATION_M: f64 = 1e-4;
+/// Rapier solver substeps per physics step (each rebuilds the multibody mass matrix).
+pub const SOLVER_SUBSTEPS: usize = 1;
+/// PGS iterations of the contact/joint constraints within each substep.
+pub const PGS_ITERATIONS: usize = 4;
+/// Natural frequency of rapier's soft contacts, Hz, and their damping ratio (see `bare`).
+pub const CONTACT_HZ: f64 = 300.0;
+pub const CONTACT_DAMPING_RATIO: f64 = 1.0;
+/// Heightfield cell for planar terrains (exact at any size), m.
+const PLANE_CELL_M: f64 = 1.0;
+/// Half-size of the planar heightfield, m.
+const PLANE_HALF_M: f64 = 30.0;
+/// Heightfield cell for rocks, rubble and the step, m.
+const ROUGH_CELL_M: f64 = 0.02;
+/// Extent of the rough heightfield, m: x ∈ [x0, x1], y ∈ [−half_y, half_y].
+const ROUGH_X0_M: f64 = -3.0;
+const ROUGH_X1_M: f64 = 9.0;
+const ROUGH_HALF_Y_M: f64 = 3.0;
+/// Generalized coordinate index of a revolute joint's angle (its free AngX) and of a prismatic
+/// joint's displacement (its free LinX) in rapier's 6-DoF joint layout.
+const REVOLUTE_COORD: usize = 3;
+const PRISMATIC_COORD: usize = 0;
+
+const GROUND_GROUP: Group = Group::GROUP_1;
+const ROBOT_GROUP: Group = Group::GROUP_2;
+
+/// Rigid-body handles and DOF indices of one leg.
+#[derive(Debug, Clone, Copy)]
+struct Leg {
+    /// The leg's multibody (rooted at its mount).
+    mb: MultibodyIndex,
+    mount: RigidBodyHandle,
+    hip: RigidBodyHandle,
+    leg: RigidBodyHandle,
+    toe: RigidBodyHandle,
+    toe_collider: ColliderHandle,
+    /// Link ids in the multibody.
+    hip_link: usize,
+    leg_link: usize,
+    toe_link: usize,
+    /// Index of the hip DOF in the multibody's generalized coordinates.
+    hip_dof: usize,
+}
+
+/// Physical parameters the plant was built with (for tests and energy bookkeeping).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DynamicParams {
+    /// Body mass (robot less legs), kg.
+    pub body_mass_kg: f64,
+    /// Reflected rotor inertia on each hip DOF (armature), kg·m².
+    pub armature_kg_m2: f64,
+    /// Leg link (rod) mass, kg.
+    pub leg_link_mass_kg: f64,
+    /// Toe mass, kg.
+    pub toe_mass_kg: f64,
+    /// Distance hip → toe ball centre of an unloaded leg, m.
+    pub toe_centre_m: f64,
+    /// Bending torsion stiffness κ, N·m/rad.
+    pub kappa_nm_per_rad: f64,
+    /// Radial stiffness, N/m.
+    pub radial_n_per_m: f64,
+    /// Gravity, m/s².
+    pub gravity_m_s2: f64,
+    /// Viscous friction on each hip DOF, N·m·s/rad.
+    pub hip_viscous_nm_s_per_rad: f64,
+}
+
+/// The dynamic plant. See the module doc.
+pub struct DynamicPlant {
+    world: PhysicsWorld,
+    body: RigidBodyHandle,
+    belly: ColliderHandle,
+    ground: ColliderHandle,
+    legs: [Leg; LEG_COUNT],
+    /// Hip positions, body frame, m.
+    hips_b: [Vector; LEG_COUNT],
+    params: DynamicParams,
+    terrain: Terrain,
+    push_force_n: Vector3<f64>,
+    push_left_s: f64,
+    locked: Option<[f64; LEG_COUNT]>,
+    start_x_m: f64,
+    state: PlantState,
+}
+
+fn v(x: &Vector3<f64>) -> Vector {
+    Vector::new(x.x, x.y, x.z)
+}
+
+fn nv(x: Vector) -> Vector3<f64> {
+    Vector3::new(x.x, x.y, x.z)
+}
+
+fn nq(q: &Rotation) -> UnitQuaternion<f64> {
+    UnitQuaternion::from_quaternion(Quaternion::new(q.w, q.x, q.y, q.z))
+}
+
+impl DynamicPlant {
+    /// A plant that starts SITTING: legs at `cfg.sit.angle_rad`, belly resting on the ground,
+    /// settled (0.5 s with the hips locked at the sit angle), then the hips released — from here on
+    /// only the motor torques given to [`Self::step`] hold them.
+    pub fn new(cfg: &Config, terrain: Terrain) -> DynamicPlant {
+        let sit = [cfg.sit.angle_rad; LEG_COUNT];
+        let mut p = DynamicPlant::bare(cfg, terrain, &sit);
+        let (_, n) = p.terrain.height_and_normal(0.0, 0.0);
+        let rot = UnitQuaternion::rotation_between(&Vector3::z(), &n)
+            .unwrap_or_else(UnitQuaternion::identity);
+        let r = rot.to_rotation_matrix().into_inner();
+        let (hl, hw, hh) = (
+            cfg.robot.body_length_m / 2.0,
+            cfg.robot.body_width_m / 2.0,
+            cfg.robot.body_height_m / 2.0,
+        );
+        let mut z = f64::MIN;
+        for (sx, sy) in [
+            (1.0, 1.0),
+            (1.0, -1.0),
+            (-1.0, 1.0),
+            (-1.0, -1.0),
+            (0.0, 0.0),
+        ] {
+            let w = r * Vector3::new(sx * hl, sy * hw, -hh);
+            z = z.max(p.terrain.height_m(w.x, w.y) - w.z);
+        }
+        p.place(&Vector3::new(0.0, 0.0, z + 1e-4), &rot, &sit);
+        p.lock_hips(Some(&sit));
+        p.settle(0.5, 1e-3);
+        p.lock_hips(None);
+        p
+    }
+
+    /// A plant constructed STANDING with its hips LOCKED at `angle_rad` (a stiff position servo,
+    /// [`Self::lock_hips`]; for tests and experiments): body aligned with the ground under the
+    /// origin at the height where the lowest toe just reaches it, dropped and settled for 1 s.
+    pub fn new_standing(
+        cfg: &Config,
+        terrain: Terrain,
+        angle_rad: &[f64; LEG_COUNT],
+    ) -> DynamicPlant {
+        let mut p = DynamicPlant::bare(cfg, terrain, angle_rad);
+        let (_, n) = p.terrain.height_and_normal(0.0, 0.0);
+        let rot = UnitQuaternion::rotation_between(&Vector3::z(), &n)
+            .unwrap_or_else(UnitQuaternion::identity);
+        let pos = p.standing_position(cfg, &rot, angle_rad);
+        p.place(&pos, &rot, angle_rad);
+        p.lock_hips(Some(angle_rad));
+        p.settle(1.0, 1e-3);
+        p
+    }
+
+    /// Body position at which the lowest toe (ball) of legs at `angle_rad` touches the ground.
+    fn standing_position(
+        &self,
+        cfg: &Config,
+        rot: &UnitQuaternion<f64>,
+        angle_rad: &[f64; LEG_COUNT],
+    ) -> Vector3<f64> {
+        let r = rot.to_rotation_matrix().into_inner();
+        let l = cfg.robot.leg_length_m;
+        let mut z = f64::MIN;
+        for (k, &th) in angle_rad.iter().enumerate() {
+            let hip = self.hip_b(cfg, k);
+            let toe = r * (hip + l * Vector3::new(th.sin(), 0.0, -th.cos()));
+            z = z.max(self.terrain.height_m(toe.x, toe.y) - toe.z);
+        }
+        Vector3::new(0.0, 0.0, z + 1e-4)
+    }
+
+    fn hip_b(&self, cfg: &Config, k: usize) -> Vector3<f64> {
+        let defaults = default_legs();
+        let leg = cfg.legs.get(k).unwrap_or(&defaults[k]);
+        Vector3::new(leg.hip_x_m, leg.hip_y_m, 0.0)
+    }
+
+    /// Build the world: ground, body, legs (joint coordinates at `angle_rad`, body at the origin).
+    fn bare(cfg: &Config, terrain: Terrain, angle_rad: &[f64; LEG_COUNT]) -> DynamicPlant {
+        let r = &cfg.robot;
+        let m = &cfg.motor;
+        let l = r.leg_length_m;
+        let mut world = PhysicsWorld::new();
+        world.gravity = Vector::new(0.0, 0.0, -r.gravity_m_s2);
+        world.integration_parameters.dt = 1.0 / cfg.sim.plant_rate_hz;
+        // Rapier lets contacts sink this far (× length_unit = 1 m) before correcting them; its
+        // default (5 mm) is half the toe ball and a third of a leg's compression under load.
+        world.integration_parameters.normalized_allowed_linear_error = ALLOWED_PENETRATION_M;
+        // One TGS substep per step: rapier rebuilds the multibody's dense mass matrix every
+        // substep (≈ all of the step's cost); the contacts get PGS passes instead.
+        world.integration_parameters.num_solver_iterations = SOLVER_SUBSTEPS;
+        world.integration_parameters.num_internal_pgs_iterations = PGS_ITERATIONS;
+        // Rapier's contacts are soft: a spring of about m_eff·(2π·f)² with m_eff the contact's
+        // effective mass. For a 10 g toe on its radial spring the default 30 Hz is ≈ 2 kN/m, as
+        // soft as the leg itself; CONTACT_HZ makes the ground rigid next to the leg.
+        world.integration_parameters.contact_softness =
+            SpringCoefficients::new(CONTACT_HZ, CONTACT_DAMPING_RATIO);
+        world.integration_parameters.static_contact_softness =
+            SpringCoefficients::new(CONTACT_HZ, CONTACT_DAMPING_RATIO);
+        let mu = cfg.sim.friction_mu;
+        let robot_groups =
+            InteractionGroups::new(ROBOT_GROUP, GROUND_GROUP, InteractionTestMode::And);
+        let ground_groups =
+            InteractionGroups::new(GROUND_GROUP, ROBOT_GROUP, InteractionTestMode::And);
+
+        // Ground.
+        let ground_body = world.insert_body(RigidBodyBuilder::fixed());
+        let ground = world.colliders.insert_with_parent(
+            ground_collider(&terrain)
+                .friction(mu)
+                .collision_groups(ground_groups),
+            ground_body,
+            &mut world.bodies,
+        );
+
+        // Masses: the toe and the rod share the leg's inertia about the hip.
+        let toe_mass = TOE_MASS_KG.min(0.5 * r.leg_inertia_kg_m2 / (l * l));
+        let toe_centre = l - TOE_RADIUS_M;
+        let rod_mass =
+            (3.0 * (r.leg_inertia_kg_m2 - toe_mass * toe_centre * toe_centre) / (l * l)).max(1e-4);
+        let leg_mass = MOUNT_MASS_KG + HIP_LINK_MASS_KG + rod_mass + toe_mass;
+        let body_mass = (r.mass_kg - LEG_COUNT as f64 * leg_mass).max(0.1 * r.mass_kg);
+        let (bl, bw, bh) = (r.body_length_m, r.body_width_m, r.body_height_m);
+        let body_inertia = Vector::new(
+            body_mass / 12.0 * (bw * bw + bh * bh),
+            body_mass / 12.0 * (bl * bl + bh * bh),
+            body_mass / 12.0 * (bl * bl + bw * bw),
+        );
+        let body = world.insert_body(
+            RigidBodyBuilder::dynamic()
+                .additional_mass_properties(MassProperties::new(
+                    Vector::ZERO,
+                    body_mass,
+                    body_inertia,
+                ))
+                .can_sleep(false),
+        );
+        let belly = world.colliders.insert_with_parent(
+            ColliderBuilder::cuboid(bl / 2.0, bw / 2.0, bh / 2.0)
+                .density(0.0)
+                .friction(mu)
+                .collision_groups(robot_groups),
+            body,
+            &mut world.bodies,
+        );
+
+        let kappa = r.leg_bending_stiffness_n_per_m * l * l;
+        let armature = m.rotor_inertia_kg_m2 * m.gear_ratio * m.gear_ratio;
+        let rod_ic = rod_mass * l * l / 12.0;
+        let tiny = 1e-7;
+        let defaults = default_legs();
+        let mut legs = Vec::with_capacity(LEG_COUNT);
+        for k in 0..LEG_COUNT {
+            let lc = cfg.legs.get(k).unwrap_or(&defaults[k]);
+            let hip_b = Vector::new(lc.hip_x_m, lc.hip_y_m, 0.0);
+            let mount = world.insert_body(
+                RigidBodyBuilder::dynamic()
+                    .translation(hip_b)
+                    .additional_mass_properties(MassProperties::new(
+                        Vector::ZERO,
+                        MOUNT_MASS_KG,
+                        Vector::splat(1e-5),
+                    ))
+                    .can_sleep(false),
+            );
+            world.impulse_joints.insert(
+                body,
+                mount,
+                FixedJointBuilder::new()
+                    .local_anchor1(hip_b)
+                    .local_anchor2(Vector::ZERO)
+                    .contacts_enabled(false),
+                true,
+            );
+            let hip = world.insert_body(
+                RigidBodyBuilder::dynamic()
+                    .additional_mass_properties(MassProperties::new(
+                        Vector::ZERO,
+                        HIP_LINK_MASS_KG,
+                        Vector::splat(tiny),
+                    ))
+                    .can_sleep(false),
+            );
+            let leg = world.insert_body(
+                RigidBodyBuilder::dynamic()
+                    .additional_mass_properties(MassProperties::new(
+                        Vector::new(0.0, 0.0, -l / 2.0),
+                        rod_mass,
+                        Vector::new(rod_ic, rod_ic, tiny),
+                    ))
+                    .can_sleep(false),
+            );
+            let toe = world.insert_body(
+                RigidBodyBuilder::dynamic()
+                    .additional_mass_properties(MassProperties::new(
+                        Vector::ZERO,
+                        toe_mass,
+                        Vector::splat(0.4 * toe_mass * TOE_RADIUS_M * TOE_RADIUS_M),
+                    ))
+                    .can_sleep(false),
+            );
+            let toe_collider = world.colliders.insert_with_parent(
+                ColliderBuilder::ball(TOE_RADIUS_M)
+                    .density(0.0)
+                    .friction(mu)
+                    .collision_groups(robot_groups),
+                toe,
+                &mut world.bodies,
+            );
+            let hip_joint = RevoluteJointBuilder::new(-Vector::Y)
+                .local_anchor1(Vector::ZERO)
+                .local_anchor2(Vector::ZERO)
+                .contacts_enabled(false);
+            let bend_joint = RevoluteJointBuilder::new(-Vector::Y)
+                .local_anchor1(Vector::ZERO)
+                .local_anchor2(Vector::ZERO)
+                .contacts_enabled(false);
+            let radial_joint = PrismaticJointBuilder::new(-Vector::Z)
+                .local_anchor1(Vector::new(0.0, 0.0, -toe_centre))
+                .local_anchor2(Vector::ZERO)
+                .contacts_enabled(false);
+            let mbj = &mut world.multibody_joints;
+            // Inserting a joint into an existing multibody cannot fail (no cycle, fresh child).
+            let ok = mbj.insert(mount, hip, hip_joint, true).is_some()
+                && mbj.insert(hip, leg, bend_joint, true).is_some()
+                && mbj.insert(leg, toe, radial_joint, true).is_some();
+            debug_assert!(ok, "multibody leg chain");
+            legs.push((mount, hip, leg, toe, toe_collider));
+        }
+
+        let link_of = |world: &PhysicsWorld, h: RigidBodyHandle| {
+            world
+                .multibody_joints
+                .rigid_body_link(h)
+                .copied()
+                .unwrap_or_default()
+        };
+        let legs: [Leg; LEG_COUNT] = std::array::from_fn(|k| {
+            let (mount, hip, leg, toe, toe_collider) = legs[k];
+            Leg {
+                mb: link_of(&world, mount).multibody,
+                mount,
+                hip,
+                leg,
+                toe,
+                toe_collider,
+                hip_link: link_of(&world, hip).id,
+                leg_link: link_of(&world, leg).id,
+                toe_link: link_of(&world, toe).id,
+                hip_dof: 0,
+            }
+        });
+        let mut plant = DynamicPlant {
+            world,
+            body,
+            belly,
+            ground,
+            legs,
+            hips_b: std::array::from_fn(|k| {
+                let lc = cfg.legs.get(k).unwrap_or(&defaults[k]);
+                Vector::new(lc.hip_x_m, lc.hip_y_m, 0.0)
+            }),
+            params: DynamicParams {
+                body_mass_kg: body_mass,
+                armature_kg_m2: armature,
+                leg_link_mass_kg: rod_mass,
+                toe_mass_kg: toe_mass,
+                toe_centre_m: toe_centre,
+                kappa_nm_per_rad: kappa,
+                radial_n_per_m: r.leg_stiffness_n_per_m,
+                gravity_m_s2: r.gravity_m_s2,
+                hip_viscous_nm_s_per_rad: m.viscous_damping_nm_s_per_rad,
+            },
+            terrain,
+            push_force_n: Vector3::zeros(),
+            push_left_s: 0.0,
+            locked: None,
+            start_x_m: 0.0,
+            state: PlantState::empty(),
+        };
+        // DOF indices: links are stored in insertion order; each contributes its ndofs.
+        let (b_hip, c_r) = (m.viscous_damping_nm_s_per_rad, r.leg_damping_n_s_per_m);
+        for k in 0..LEG_COUNT {
+            let dofs = plant.dof_starts(plant.legs[k].mb);
+            let leg = &mut plant.legs[k];
+            leg.hip_dof = dofs[leg.hip_link];
+            if let Some(mbody) = plant.world.multibody_joints.get_multibody_mut(leg.mb) {
+                let bend_dof = dofs[leg.leg_link];
+                let radial_dof = dofs[leg.toe_link];
+                mbody.armature_mut()[leg.hip_dof] = armature;
+                mbody.damping_mut()[leg.hip_dof] = b_hip;
+                mbody.damping_mut()[bend_dof] = 0.0;
+                mbody.damping_mut()[radial_dof] = c_r;
+                if let Some(link) = mbody.link_mut(leg.leg_link) {
+                    link.joint.set_spring(REVOLUTE_COORD, kappa, 0.0);
+                }
+                if let Some(link) = mbody.link_mut(leg.toe_link) {
+                    link.joint
+                        .set_spring(PRISMATIC_COORD, r.leg_stiffness_n_per_m, 0.0);
+                }
+            }
+        }
+        plant.set_hip_coords(angle_rad);
+        plant
+    }
+
+    /// First generalized-coordinate index of every link.
+    fn dof_starts(&self, mb: MultibodyIndex) -> Vec<usize> {
+        let Some(mbody) = self.world.multibody_joints.get_multibody(mb) else {
+            return vec![0; 4];
+        };
+        let mut out = Vec::with_capacity(mbody.num_links());
+        let mut acc = 0;
+        for i in 0..mbody.num_links() {
+            out.push(acc);
+            acc += mbody.link(i).map_or(0, |l| l.joint.ndofs());
+        }
+        out
+    }
+
+    /// Set the hip joint coordinates (relative to zero) and zero the other joints' offsets.
+    fn set_hip_coords(&mut self, angle_rad: &[f64; LEG_COUNT]) {
+        for (leg, &a) in self.legs.iter().zip(angle_rad) {
+            if let Some(mbody) = self.world.multibody_joints.get_multibody_mut(leg.mb)
+                && let Some(link) = mbody.link_mut(leg.hip_link)
+            {
+                let now = link.joint.coords()[REVOLUTE_COORD];
+                link.joint.apply_displacement(&[a - now]);
+            }
+        }
+    }
+
+    /// Put the body at `pos`/`rot` at rest with the hips at `angle_rad` and every leg unloaded.
+    fn place(
+        &mut self,
+        pos: &Vector3<f64>,
+        rot: &UnitQuaternion<f64>,
+        angle_rad: &[f64; LEG_COUNT],
+    ) {
+        let q = rot.quaternion();
+        let pose = Pose::from_parts(v(pos), Rotation::from_xyzw(q.i, q.j, q.k, q.w));
+        if let Some(b) = self.world.bodies.get_mut(self.body) {
+            b.set_position(pose, true);
+            b.set_linvel(Vector::ZERO, true);
+            b.set_angvel(Vector::ZERO, true);
+        }
+        self.set_hip_coords(angle_rad);
+        for (k, leg) in self.legs.iter().enumerate() {
+            let hip_w = pose.translation + pose.rotation * self.hips_b[k];
+            if let Some(m) = self.world.bodies.get_mut(leg.mount) {
+                m.set_position(Pose::from_parts(hip_w, pose.rotation), true);
+                m.set_linvel(Vector::ZERO, true);
+                m.set_angvel(Vector::ZERO, true);
+            }
+            if let Some(mbody) = self.world.multibody_joints.get_multibody_mut(leg.mb) {
+                mbody.generalized_velocity_mut().fill(0.0);
+                mbody.forward_kinematics(&self.world.bodies, true);
+                mbody.update_rigid_bodies(&mut self.world.bodies, true);
+            }
+        }
+        self.start_x_m = pos.x;
+        self.fill_state();
+    }
+
+    /// Run `seconds` of physics at `dt_s` with zero motor torque (hips as locked or free as
+    /// they are); then distance counts from here.
+    fn settle(&mut self, seconds: f64, dt_s: f64) {
+        let n = (seconds / dt_s).round() as usize;
+        for _ in 0..n {
+            self.step(&[0.0; LEG_COUNT], dt_s);
+        }
+        self.start_x_m = self.body_pose().0.x;
+        self.state.distance_travelled_m = 0.0;
+    }
+
+    /// Lock the hips at `angle_rad` with stiff implicit springs (a stiff position servo), or
+    /// release them (`None`): then only the motor torques hold the legs.
+    pub fn lock_hips(&mut self, angle_rad: Option<&[f64; LEG_COUNT]>) {
+        self.locked = angle_rad.copied();
+        let b_hip = self.hip_damping();
+        for (k, leg) in self.legs.iter().enumerate() {
+            if let Some(mbody) = self.world.multibody_joints.get_multibody_mut(leg.mb) {
+                let (kk, rest, c) = match angle_rad {
+                    Some(a) => (
+                        HIP_LOCK_STIFFNESS_NM_PER_RAD,
+                        a[k],
+                        HIP_LOCK_DAMPING_NM_S_PER_RAD,
+                    ),
+                    None => (0.0, 0.0, b_hip),
+                };
+                mbody.damping_mut()[leg.hip_dof] = c;
+                if let Some(link) = mbody.link_mut(leg.hip_link) {
+                    link.joint.set_spring(REVOLUTE_COORD, kk, rest);
+                }
+            }
+        }
+    }
+
+    fn hip_damping(&self) -> f64 {
+        self.params.hip_viscous_nm_s_per_rad
+    }
+
+    // ---- run time ------------------------------------------------------------------------------
+
+    /// The terrain the plant stands on.
+    pub fn terrain(&self) -> &Terrain {
+        &self.terrain
+    }
+
+    /// The last reported state.
+    pub fn state(&self) -> &PlantState {
+        &self.state
+    }
+
+    /// The physical parameters the plant was built with.
+    pub fn params(&self) -> &DynamicParams {
+        &self.params
+    }
+
+    /// Fault injection: an external force on the body centre for `duration_s` of simulated time.
+    pub fn push_body(&mut self, force_world_n: Vector3<f64>, duration_s: f64) {
+        self.push_force_n = force_world_n;
+        self.push_left_s = duration_s.max(0.0);
+    }
+
+    /// Change the toe/ground and belly/ground friction coefficient (all colliders carry μ and
+    /// rapier averages the pair, so the pair's coefficient is exactly μ).
+    pub fn set_friction(&mut self, mu: f64) {
+        let mu = mu.max(0.0);
+        let mut handles = vec![self.ground, self.belly];
+        handles.extend(self.legs.iter().map(|l| l.toe_collider));
+        for h in handles {
+            if let Some(c) = self.world.colliders.get_mut(h) {
+                c.set_friction(mu);
+            }
+        }
+    }
+
+    /// True hip angles θ (continuous, unwrapped), rad.
+    pub fn hip_angles_rad(&self) -> [f64; LEG_COUNT] {
+        std::array::from_fn(|k| self.joint_state(k, self.legs[k].hip_link, REVOLUTE_COORD).0)
+    }
+
+    /// True hip velocities θ̇ (relative to the body), rad/s.
+    pub fn hip_velocities_rad_s(&self) -> [f64; LEG_COUNT] {
+        std::array::from_fn(|k| self.joint_state(k, self.legs[k].hip_link, REVOLUTE_COORD).1)
+    }
+
+    /// Coordinate of joint `coord` of link `link` and its velocity (the link's first DOF).
+    fn joint_state(&self, k: usize, link: usize, coord: usize) -> (f64, f64) {
+        let Some(mbody) = self.world.multibody_joints.get_multibody(self.legs[k].mb) else {
+            return (0.0, 0.0);
+        };
+        let Some(l) = mbody.link(link) else {
+            return (0.0, 0.0);
+        };
+        let q = l.joint.coords()[coord];
+        let qd = mbody.joint_velocity(l).get(0).copied().unwrap_or(0.0);
+        (q, qd)
+    }
+
+    /// Body centre (world) and orientation (body → world).
+    pub fn body_pose(&self) -> (Vector3<f64>, UnitQuaternion<f64>) {
+        match self.world.bodies.get(self.body) {
+            Some(b) => (nv(b.translation()), nq(b.rotation())),
+            None => (Vector3::zeros(), UnitQuaternion::identity()),
+        }
+    }
+
+    /// Total mechanical energy, J: kinetic (links and the rotors' armature) + gravity (relative to
+    /// z = 0) + the bending, radial and (when locked) hip-lock springs.
+    pub fn mechanical_energy_j(&self) -> f64 {
+        let g = self.params.gravity_m_s2;
+        let mut e = 0.0;
+        let mut handles = vec![self.body];
+        for l in &self.legs {
+            handles.extend([l.mount, l.hip, l.leg, l.toe]);
+        }
+        for h in handles {
+            if let Some(b) = self.world.bodies.get(h) {
+                e += b.kinetic_energy() + b.mass() * g * b.center_of_mass().z;
+            }
+        }
+        let qd = self.hip_velocities_rad_s();
+        let q = self.hip_angles_rad();
+        for (k, leg) in self.legs.iter().enumerate() {
+            e += 0.5 * self.params.armature_kg_m2 * qd[k] * qd[k];
+            let (qb, _) = self.joint_state(k, leg.leg_link, REVOLUTE_COORD);
+            let (qr, _) = self.joint_state(k, leg.toe_link, PRISMATIC_COORD);
+            e += 0.5 * self.params.kappa_nm_per_rad * qb * qb;
+            e += 0.5 * self.params.radial_n_per_m * qr * qr;
+            if let Some(a) = &self.locked {
+                e += 0.5 * HIP_LOCK_STIFFNESS_NM_PER_RAD * (q[k] - a[k]).powi(2);
+            }
+        }
+        e
+    }
+
+    /// One physics step of `dt_s` with the motors' torques on the legs `hip_torque_nm` (+θ
+    /// direction, N·m at the leg), held constant over the step. The reaction acts on the body.
+    pub fn step(&mut self, hip_torque_nm: &[f64; LEG_COUNT], dt_s: f64) -> &PlantState {
+        if !(dt_s > 0.0 && dt_s.is_finite()) {
+            return &self.state;
+        }
+        if (self.world.integration_parameters.dt - dt_s).abs() > 1e-15 {
+            self.world.integration_parameters.dt = dt_s;
+        }
+        let (_, rot) = self.body_pose();
+        // Hip axis −y of the body, in the world.
+        let axis = v(&(rot * -Vector3::y()));
+        // The pair acts on the hip link and its mount (welded to the body), so it stays inside
+        // the leg's multibody: exactly a generalized force on the hip DOF.
+        for (leg, &tau) in self.legs.iter().zip(hip_torque_nm) {
+            let tau = if tau.is_finite() { tau } else { 0.0 };
+            if let Some(h) = self.world.bodies.get_mut(leg.hip) {
+                h.reset_torques(false);
+                h.add_torque(axis * tau, false);
+            }
+            if let Some(m) = self.world.bodies.get_mut(leg.mount) {
+                m.reset_torques(false);
+                m.add_torque(-axis * tau, false);
+            }
+        }
+        let pushing = self.push_left_s > 0.0;
+        if let Some(b) = self.world.bodies.get_mut(self.body) {
+            b.reset_forces(false);
+            if pushing {
+                b.add_force(v(&self.push_force_n), false);
+            }
+        }
+        self.world.step();
+        if pushing {
+            self.push_left_s -= dt_s;
+        }
+        self.fill_state();
+        &self.state
+    }
+
+    /// Ground → collider `c` force over the last step, world frame, N, and whether any contact
+    /// point carried load.
+    fn contact_force(&self, c: ColliderHandle) -> (Vector3<f64>, bool) {
+        let dt = self.world.integration_parameters.dt;
+        let Some(pair) = self.world.narrow_phase.contact_pair(c, self.ground) else {
+            return (Vector3::zeros(), false);
+        };
+        let Some(rigid) = pair.rigid() else {
+            return (Vector3::zeros(), false);
+        };
+        // Impulses are those applied to collider1's body along force_dir1 = −normal and rapier's
+        // tangent basis of force_dir1 (`compute_tangent_contact_directions`).
+        let sign = if pair.collider1 == c { 1.0 } else { -1.0 };
+        let mut f = Vector::ZERO;
+        let mut loaded = false;
+        for m in rigid.solver_manifolds() {
+            let d1 = -m.data.normal;
+            let t1 = d1.orthonormal_vector();
+            let t2 = d1.cross(t1);
+            for p in &m.points {
+                let imp = p.data.impulse;
+                if imp > 0.0 {
+                    loaded = true;
+                }
+                f += d1 * imp + t1 * p.data.tangent_impulse.x + t2 * p.data.tangent_impulse.y;
+            }
+        }
+        (nv(f * (sign / dt)), loaded)
+    }
+
+    fn fill_state(&mut self) {
+        let (pos, rot) = self.body_pose();
+        let kappa = self.params.kappa_nm_per_rad;
+        for k in 0..LEG_COUNT {
+            let leg = self.legs[k];
+            let (qb, _) = self.joint_state(k, leg.leg_link, REVOLUTE_COORD);
+            let (f, loaded) = self.contact_force(leg.toe_collider);
+            let slip = loaded
+                && self.world.bodies.get(leg.toe).is_some_and(|t| {
+                    let vt = nv(t.linvel());
+                    let p = nv(t.translation());
+                    let n = self.terrain.normal(p.x, p.y);
+                    (vt - n * vt.dot(&n)).norm() > SLIP_SPEED_M_S
+                });
+            let s = &mut self.state;
+            s.hip_load_torque_nm[k] = kappa * qb;
+            s.hip_load_stiffness_nm_per_rad[k] = if loaded { -kappa } else { 0.0 };
+            s.contact[k] = loaded;
+            s.slipping[k] = slip;
+            s.toe_force_world_n[k] = if loaded { f } else { Vector3::zeros() };
+        }
+        let (fb, belly_loaded) = self.contact_force(self.belly);
+        let (roll, pitch, yaw) = rot.euler_angles();
+        let s = &mut self.state;
+        s.body_position_m = pos;
+        s.body_rpy_rad = [roll, pitch, yaw];
+        s.belly_force_n = if belly_loaded { fb.z } else { 0.0 };
+        s.converged = true;
+        s.iterations = 0;
+        s.residual = 0.0;
+        s.body_up = !belly_loaded;
+        s.distance_travelled_m = pos.x - self.start_x_m;
+    }
+}
+
+/// The ground collider for a terrain: a heightfield of [`Terrain::height_m`] (see the module doc
+/// for the grids), rotated so the heightfield's up axis (+y) is world +z.
+fn ground_collider(terrain: &Terrain) -> ColliderBuilder {
+    let planar = terrain.is_planar();
+    let (x0, x1, half_y, cell) = if planar {
+        (-PLANE_HALF_M, PLANE_HALF_M, PLANE_HALF_M, PLANE_CELL_M)
+    } else {
+        (ROUGH_X0_M, ROUGH_X1_M, ROUGH_HALF_Y_M, ROUGH_CELL_M)
+    };
+    let ncols = ((x1 - x0) / cell).round() as usize + 1;
+    let nrows = (2.0 * half_y / cell).round() as usize + 1;
+    let (sx, sy) = ((ncols - 1) as f64 * cell, (nrows - 1) as f64 * cell);
+    let (cx, cy) = (x0 + sx / 2.0, 0.0);
+    // Local (x, y_up, z) → world (x, −z, y) under a +90° rotation about x, so row i (local
+    // z = −sy/2 + i·cell) is world y = cy + sy/2 − i·cell; column j is world x = cx − sx/2 + j·cell.
+    let mut data = Vec::with_capacity(nrows * ncols);
+    for j in 0..ncols {
+        let x = cx - sx / 2.0 + j as f64 * cell;
+        for i in 0..nrows {
+            let y = cy + sy / 2.0 - i as f64 * cell;
+            data.push(terrain.height_m(x, y));
+        }
+    }
+    let heights = Array2::new(nrows, ncols, data);
+    ColliderBuilder::heightfield(heights, Vector::new(sx, 1.0, sy)).position(Pose::from_parts(
+        Vector::new(cx, cy, 0.0),
+        Rotation::from_axis_angle(Vector::X, std::f64::consts::FRAC_PI_2),
+    ))
+}
+
+/// Build the dynamic plant for `cfg.sim.terrain` sitting (a convenience for tests and benches).
+pub fn sitting_plant(cfg: &Config) -> Result<DynamicPlant, String> {
+    let spec = TerrainSpec::parse(&cfg.sim.terrain)?;
+    Ok(DynamicPlant::new(cfg, Terrain::new(&spec, &cfg.sim)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::plant::Plant;
+
+    fn cfg_for(terrain: &str) -> Config {
+        let mut cfg = Config::default();
+        cfg.sim.terrain = terrain.into();
+        cfg
+    }
+
+    fn terrain(cfg: &Config) -> Terrain {
+        Terrain::new(&TerrainSpec::parse(&cfg.sim.terrain).unwrap(), &cfg.sim)
+    }
+
+    fn mg(cfg: &Config) -> f64 {
+        cfg.robot.mass_kg * cfg.robot.gravity_m_s2
+    }
+
+    /// Per-leg agreement of the dynamic stance's hip torques with the quasi-static plant's, as a
+    /// fraction of the largest quasi-static |τ|, and the relative error of their sum.
+    fn stance_vs_quasi_static(terrain_spec: &str, angle: f64) -> (f64, f64, [f64; 6], [f64; 6]) {
+        let cfg = cfg_for(terrain_spec);
+        let p = DynamicPlant::new_standing(&cfg, terrain(&cfg), &[angle; LEG_COUNT]);
+        let q = Plant::new_standing(&cfg, terrain(&cfg), &[angle; LEG_COUNT]);
+        let (d, e) = (p.state().hip_load_torque_nm, q.state().hip_load_torque_nm);
+        let scale = e.iter().fold(0.0f64, |m, t| m.max(t.abs()));
+        let worst = (0..LEG_COUNT).fold(0.0f64, |m, k| m.max((d[k] - e[k]).abs() / scale));
+        let (sd, se): (f64, f64) = (d.iter().sum(), e.iter().sum());
+        assert!(p.state().contact.iter().all(|&c| c), "{:?}", p.state());
+        let fz: f64 = p.state().toe_force_world_n.iter().map(|f| f.z).sum();
+        assert!((fz - mg(&cfg)).abs() < 0.01 * mg(&cfg), "Σ Fz {fz}");
+        (worst, (sd - se).abs() / se.abs(), d, e)
+    }
+
+    /// Dropped onto its legs (hips locked: a stiff position servo), the body settles where the
+    /// quasi-static plant's equilibrium is: the sum of the hip torques within 5 %, and each leg's
+    /// within 5 % of the stance's largest torque on the slope. On flat ground with tilted legs
+    /// the split between front and rear legs is statically indeterminate (internal fore–aft toe
+    /// forces, set by the touchdown history and rapier's velocity-level friction, which creeps),
+    /// and agrees to 8 % at one solver substep (4.4 % at two): bounded at 10 % there.
+    #[test]
+    fn settled_stance_hip_torques_match_the_quasi_static_plant() {
+        for (t, a, per_leg) in [("flat", 0.2, 0.10), ("slope:10:0", 0.0, 0.05)] {
+            let (worst, sum, d, e) = stance_vs_quasi_static(t, a);
+            println!(
+                "{t} θ={a}: worst per-leg {worst:.4}, sum {sum:.4}\n dyn {d:.4?}\n qs  {e:.4?}"
+            );
+            assert!(worst < per_leg, "{t}: per leg {worst}: {d:?} vs {e:?}");
+            assert!(sum < 0.05, "{t}: Σ τ {sum}: {d:?} vs {e:?}");
+        }
+        // Straight legs on flat ground: both carry the weight with (near) zero torque.
+        let cfg = cfg_for("flat");
+        let p = DynamicPlant::new_standing(&cfg, terrain(&cfg), &[0.0; LEG_COUNT]);
+        let s = p.state();
+        assert!(s.body_up && s.contact.iter().all(|&c| c));
+        assert!(s.hip_load_torque_nm.iter().all(|t| t.abs() < 1e-3), "{s:?}");
+        // Hip height = L − m g/(6 k_r), as the quasi-static plant's (less the contact's 0.1 mm).
+        let r = &cfg.robot;
+        let h = r.leg_length_m - mg(&cfg) / 6.0 / r.leg_stiffness_n_per_m;
+        assert!(
+            (s.body_position_m.z - h).abs() < 3e-4,
+            "{} vs {h}",
+            s.body_position_m.z
+        );
+    }
+
+    /// One leg as a pendulum: body fixed in the air, no damping, no motor torque. The small-
+    /// amplitude period is 2π·sqrt(J/(m g l)) with J = J_rotor·N² + the leg's inertia about the
+    /// hip and m g l the leg's gravity moment (rod + toe).
+    #[test]
+    fn free_leg_swings_with_the_pendulum_period() {
+        let mut cfg = cfg_for("flat");
+        cfg.motor.viscous_damping_nm_s_per_rad = 0.0;
+        let mut p = DynamicPlant::new_standing(&cfg, terrain(&cfg), &[0.0; LEG_COUNT]);
+        let (pos, rot) = p.body_pose();
+        let a0 = [0.05, 0.0, 0.0, 0.0, 0.0, 0.0];
+        p.place(&(pos + Vector3::new(0.0, 0.0, 1.0)), &rot, &a0);
+        if let Some(b) = p.world.bodies.get_mut(p.body) {
+            b.set_body_type(rapier3d_f64::dynamics::RigidBodyType::Fixed, true);
+        }
+        p.lock_hips(None);
+        let dp = *p.params();
+        let j = dp.armature_kg_m2 + cfg.robot.leg_inertia_kg_m2;
+        let l = cfg.robot.leg_length_m;
+        let mgl =
+            dp.gravity_m_s2 * (dp.leg_link_mass_kg * l / 2.0 + dp.toe_mass_kg * dp.toe_centre_m);
+        let expect = std::f64::consts::TAU * (j / mgl).sqrt();
+        let dt = 1e-3;
+        let mut prev = p.hip_angles_rad()[0];
+        let mut crossings = Vec::new();
+        for i in 1..=12_000 {
+            p.step(&[0.0; LEG_COUNT], dt);
+            let a = p.hip_angles_rad()[0];
+            if prev < 0.0 && a >= 0.0 {
+                crossings.push((i as f64 - a / (a - prev)) * dt);
+            }
+            prev = a;
+        }
+        assert!(crossings.len() >= 3, "{crossings:?}");
+        let periods: Vec<f64> = crossings.windows(2).map(|w| w[1] - w[0]).collect();
+        let mean = periods.iter().sum::<f64>() / periods.len() as f64;
+        println!("pendulum: period {mean:.4} s, expected {expect:.4} s ({periods:?})");
+        assert!((mean - expect).abs() < 0.02 * expect, "{mean} vs {expect}");
+        // The other legs hang still.
+        assert!(p.hip_angles_rad()[1..].iter().all(|a| a.abs() < 1e-3));
+    }
+
+    /// Dropped from 3 cm with the hips free (only their viscous friction), the total mechanical
+    /// energy (kinetic + gravity + leg springs) never rises above where it started.
+    #[test]
+    fn a_free_drop_creates_no_energy() {
+        let cfg = cfg_for("flat");
+        let mut p = DynamicPlant::new_standing(&cfg, terrain(&cfg), &[0.3; LEG_COUNT]);
+        let (pos, rot) = p.body_pose();
+        p.place(
+            &(pos + Vector3::new(0.0, 0.0, 0.03)),
+            &rot,
+            &[0.3; LEG_COUNT],
+        );
+        p.lock_hips(None);
+        let e0 = p.mechanical_energy_j();
+        let mut worst = f64::MIN;
+        let mut last = e0;
+        for _ in 0..1500 {
+            p.step(&[0.0; LEG_COUNT], 1e-3);
+            last = p.mechanical_energy_j();
+            worst = worst.max(last - e0);
+        }
+        println!("drop: E0 {e0:.4} J, max rise {worst:.6} J, end {last:.4} J");
+        // Tolerance: 1 % of the drop's potential energy m·g·3 cm (≈ 0.03 J).
+        assert!(worst < 0.01 * mg(&cfg) * 0.03, "energy rose by {worst} J");
+        assert!(last < e0, "the drop dissipates");
+    }
+
+    /// With the legs locked, the robot stands on a slope shallower than atan μ and slides down
+    /// one steeper than it (μ = 0.3: atan μ = 16.7°).
+    #[test]
+    fn slides_on_a_slope_steeper_than_atan_mu_only() {
+        for (deg, slides) in [(12.0, false), (22.0, true)] {
+            let mut cfg = cfg_for(&format!("slope:{deg}:0"));
+            cfg.sim.friction_mu = 0.3;
+            let mut p = DynamicPlant::new_standing(&cfg, terrain(&cfg), &[0.0; LEG_COUNT]);
+            let x0 = p.state().body_position_m.x;
+            let mut slipped = false;
+            for _ in 0..1000 {
+                slipped |= p.step(&[0.0; LEG_COUNT], 1e-3).slipping.iter().any(|&s| s);
+            }
+            let dx = p.state().body_position_m.x - x0;
+            println!("slope {deg}°, μ 0.3: dx {dx:.5} m in 1 s, slipped {slipped}");
+            if slides {
+                assert!(dx < -0.05 && slipped, "{deg}°: dx {dx}");
+            } else {
+                assert!(dx.abs() < 2e-3 && !slipped, "{deg}°: dx {dx}");
+            }
+        }
+    }
+
+    #[test]
+    fn sitting_belly_carries_the_weight() {
+        let cfg = cfg_for("flat");
+        let p = DynamicPlant::new(&cfg, terrain(&cfg));
+        let s = p.state();
+        assert!(!s.body_up && s.contact.iter().all(|&c| !c), "{s:?}");
+        assert!(
+            (s.belly_force_n - mg(&cfg)).abs() < 0.01 * mg(&cfg),
+            "{}",
+            s.belly_force_n
+        );
+        let a = p.hip_angles_rad();
+        assert!(
+            a.iter().all(|x| (x - cfg.sit.angle_rad).abs() < 1e-3),
+            "{a:?}"
+        );
+    }
+
+    #[test]
+    fn push_moves_the_body_and_friction_changes_take_effect() {
+        let cfg = cfg_for("flat");
+        let mut p = DynamicPlant::new_standing(&cfg, terrain(&cfg), &[0.0; LEG_COUNT]);
+        let y0 = p.state().body_position_m.y;
+        // Below μ m g: it holds.
+        p.push_body(Vector3::new(0.0, 0.5 * 0.8 * mg(&cfg), 0.0), 0.2);
+        for _ in 0..300 {
+            p.step(&[0.0; LEG_COUNT], 1e-3);
+        }
+        assert!((p.state().body_position_m.y - y0).abs() < 2e-3);
+        // On nearly frictionless ground the same push slides it.
+        p.set_friction(0.05);
+        p.push_body(Vector3::new(0.0, 0.5 * 0.8 * mg(&cfg), 0.0), 0.2);
+        for _ in 0..300 {
+            p.step(&[0.0; LEG_COUNT], 1e-3);
+        }
+        assert!(
+            p.state().body_position_m.y - y0 > 0.02,
+            "{}",
+            p.state().body_position_m.y
+        );
+    }
+
+    #[test]
+    fn identical_inputs_give_bit_identical_states() {
+        let run = || {
+            let cfg = cfg_for("rubble:5");
+            let mut p = DynamicPlant::new(&cfg, terrain(&cfg));
+            let mut trace = Vec::new();
+            for i in 0..500 {
+                let tau = [0.5 * (i as f64 * 0.01).sin(); LEG_COUNT];
+                trace.push(format!("{:?}", p.step(&tau, 1e-3)));
+            }
+            trace
+        };
+        assert_eq!(run(), run());
+    }
+
+    #[test]
+    fn every_terrain_builds_and_holds_the_sitting_robot() {
+        for t in ["flat", "slope:10:5", "rocks:1", "step:0.05", "rubble:2"] {
+            let cfg = cfg_for(t);
+            let mut p = DynamicPlant::new(&cfg, terrain(&cfg));
+            for _ in 0..200 {
+                p.step(&[0.0; LEG_COUNT], 1e-3);
+            }
+            let s = p.state();
+            let z = p
+                .terrain()
+                .height_m(s.body_position_m.x, s.body_position_m.y);
+            assert!(s.body_position_m.z > z, "{t}: fell through: {s:?}");
+            assert!(s.belly_force_n > 0.5 * mg(&cfg), "{t}: {s:?}");
+        }
+    }
+}
+
+#[cfg(test)]
+mod speed {
+    use super::*;
+
+    #[test]
+    #[ignore = "benchmark"]
+    fn step_cost() {
+        let cfg = Config::default();
+        let t = Terrain::new(&TerrainSpec::Flat, &cfg.sim);
+        for iters in [1usize, 2] {
+            let mut p = DynamicPlant::new_standing(&cfg, t.clone(), &[0.0; LEG_COUNT]);
+            p.world.integration_parameters.num_solver_iterations = iters;
+            let n = 2000;
+            let t0 = std::time::Instant::now();
+            for _ in 0..n {
+                p.step(&[0.0; LEG_COUNT], 1e-3);
+            }
+            let us = t0.elapsed().as_secs_f64() / n as f64 * 1e6;
+            eprintln!(
+                "standing, {iters} solver iterations: {us:.1} µs/step, z {:.4}",
+                p.state().body_position_m.z
+            );
+        }
+        // In the air: no contacts.
+        let mut p = DynamicPlant::new_standing(&cfg, t.clone(), &[0.0; LEG_COUNT]);
+        let (pos, rot) = p.body_pose();
+        p.place(
+            &(pos + Vector3::new(0.0, 0.0, 100.0)),
+            &rot,
+            &[0.0; LEG_COUNT],
+        );
+        let n = 500;
+        let t0 = std::time::Instant::now();
+        for _ in 0..n {
+            p.step(&[0.0; LEG_COUNT], 1e-3);
+        }
+        let us = t0.elapsed().as_secs_f64() / n as f64 * 1e6;
+        eprintln!("in the air: {us:.1} µs/step");
+        let t0 = std::time::Instant::now();
+        for _ in 0..n {
+            std::hint::black_box(p.hip_angles_rad());
+            std::hint::black_box(p.hip_velocities_rad_s());
+            p.fill_state();
+        }
+        let us = t0.elapsed().as_secs_f64() / n as f64 * 1e6;
+        eprintln!("state read: {us:.1} µs");
+    }
+}
