@@ -76,7 +76,14 @@ impl LoopPlant {
         let n = m.gear_ratio;
         let l = r.leg_length_m;
         let per_leg_weight_n = r.mass_kg * r.gravity_m_s2 / LEG_COUNT as f64;
-        let firmware_hz = cfg.sim.plant_rate_hz * cfg.sim.drive_substeps as f64;
+        // The drives' cascade rate in the simulator: once per physics step on the dynamic plant,
+        // `drive_substeps` times per step on the quasi-static one.
+        let firmware_hz = match cfg.sim.plant {
+            crate::config::PlantKind::Dynamic => cfg.sim.plant_rate_hz,
+            crate::config::PlantKind::QuasiStatic => {
+                cfg.sim.plant_rate_hz * cfg.sim.drive_substeps as f64
+            }
+        };
         let period_s = 1.0 / cfg.control.rate_hz;
         LoopPlant {
             inertia_kg_m2: m.rotor_inertia_kg_m2 * n * n + r.leg_inertia_kg_m2,

@@ -142,6 +142,8 @@ pub struct IqDisturbance {
 #[derive(Debug, Clone)]
 pub struct SimAxis {
     leg: usize,
+    /// × the gains it was sent (`sim.plant_variation.drive_gain_factor`).
+    gain_factor: f64,
     node_id: u8,
     direction: f64,
     gear_ratio: f64,
@@ -205,6 +207,7 @@ impl SimAxis {
         let homing_error_rad = cfg.sim.homing_error_deg.to_radians() * gaussian(&mut rng);
         SimAxis {
             leg,
+            gain_factor: cfg.sim.plant_variation.drive_gain_factor,
             node_id: lc.node_id,
             direction: if lc.direction < 0 { -1.0 } else { 1.0 },
             gear_ratio: cfg.motor.gear_ratio,
@@ -598,7 +601,11 @@ impl SimAxis {
     }
 
     fn cascade(&mut self, h_s: f64) {
-        let s = self.settings;
+        let mut s = self.settings;
+        // A drive whose real gain is not the configured one (`sim.plant_variation`).
+        s.pos_gain *= self.gain_factor;
+        s.vel_gain *= self.gain_factor;
+        s.vel_integrator_gain *= self.gain_factor;
         let Some(cm) = ControlMode::from_u32(s.control_mode) else {
             self.disarm_with(axis_error::BAD_CONFIG);
             return;

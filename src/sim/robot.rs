@@ -176,6 +176,9 @@ pub struct SimRobot {
     target_s: f64,
     rx_buf: Vec<CanFrame>,
     tx_buf: Vec<CanFrame>,
+    /// Extra feedback latency, s, and the frames waiting for it (due time, frame).
+    feedback_delay_s: f64,
+    delayed: std::collections::VecDeque<(f64, CanFrame)>,
 }
 
 fn period_of(rate_hz: f64) -> f64 {
@@ -216,6 +219,9 @@ impl SimRobot {
         }
         let spec = TerrainSpec::parse(&cfg.sim.terrain).map_err(SimError::Terrain)?;
         let terrain = Terrain::new(&spec, &cfg.sim);
+        // The robot really simulated: the configured one, varied (`sim.plant_variation`).
+        let real = cfg.sim.plant_variation.plant_config(cfg);
+        let cfg = &real;
         let plant = SimPlant::new(cfg, terrain);
         let start = cfg.sit.angle_rad;
         // The dynamic plant settles with its hips locked at the sit angle: start the axes at the
@@ -269,6 +275,9 @@ impl SimRobot {
             target_s: 0.0,
             rx_buf: Vec::with_capacity(64),
             tx_buf: Vec::with_capacity(64),
+            feedback_delay_s: cfg.sim.plant_variation.feedback_delay_cycles as f64
+                / cfg.control.rate_hz,
+            delayed: std::collections::VecDeque::new(),
         })
     }
 
@@ -532,6 +541,20 @@ impl SimRobot {
             self.stats.tx_dropped += (before - self.tx_buf.len()) as u64;
         }
         self.stats.tx_frames += self.tx_buf.len() as u64;
+        if self.feedback_delay_s > 0.0 {
+            // Latency (`sim.plant_variation.feedback_delay_cycles`): hold the frames, in order.
+            let due = now + self.feedback_delay_s;
+            self.delayed.extend(self.tx_buf.drain(..).map(|f| (due, f)));
+            while self
+                .delayed
+                .front()
+                .is_some_and(|(t, _)| *t <= now + 0.5 * self.plant_dt_s)
+            {
+                if let Some((_, f)) = self.delayed.pop_front() {
+                    self.tx_buf.push(f);
+                }
+            }
+        }
         self.port.send_all(&self.tx_buf);
     }
 }
@@ -671,6 +694,39 @@ mod tests {
         let robot = SimRobot::new(cfg, &bus).unwrap();
         let host = Host::new(&bus);
         (bus, robot, host)
+    }
+
+    /// `sim.plant_variation.feedback_delay_cycles` holds every feedback frame that long, in
+    /// order; nothing is lost.
+    #[test]
+    fn feedback_delay_holds_frames_in_order() {
+        let first_encoder_s = |delay: u32| {
+            let mut cfg = Config::default();
+            cfg.sim.plant = crate::config::PlantKind::QuasiStatic;
+            cfg.sim.plant_variation.feedback_delay_cycles = delay;
+            let bus = LoopbackBus::new();
+            let mut r = SimRobot::new(&cfg, &bus).unwrap();
+            let mut h = Host::new(&bus);
+            let mut count = 0;
+            for k in 1..=200 {
+                r.step(0.001);
+                h.collect();
+                let n = h
+                    .log
+                    .iter()
+                    .filter(|(_, m)| matches!(m, Message::EncoderEstimates { .. }))
+                    .count();
+                if n > 0 && count == 0 {
+                    count = k;
+                }
+            }
+            (count, r.stats().tx_frames)
+        };
+        let (t0, n0) = first_encoder_s(0);
+        let (t2, n2) = first_encoder_s(2);
+        // Two 5 ms control cycles later, the same number of frames sent.
+        assert_eq!(t2, t0 + 10, "{t0} ms vs {t2} ms");
+        assert_eq!(n0, n2);
     }
 
     #[test]
