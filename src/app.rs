@@ -1,4 +1,4 @@
-//! The app: wiring and lifecycle of a running hexd (DESIGN.md §1–2).
+//! The app: wiring and lifecycle of a running hexd (ARCHITECTURE.md §1–2).
 //!
 //! [`App::start`] validates the config, checks the CAN bus budget, opens the configured
 //! transport (or, with `sim`, starts the built-in simulator in real time on its own in-process

@@ -68,7 +68,7 @@ impl ConfigError {
 #[serde(deny_unknown_fields, default)]
 pub struct Config {
     pub robot: RobotConfig,
-    /// Exactly six legs in the order of DESIGN.md §3 (0 left-front … 5 right-rear).
+    /// Exactly six legs in the order of ARCHITECTURE.md §3 (0 left-front … 5 right-rear).
     pub legs: Vec<LegConfig>,
     pub motor: MotorConfig,
     pub can: CanConfig,
@@ -397,11 +397,11 @@ impl Default for ReactiveStandConfig {
             k_diff: 0.25,
             rate_max_rad_s: 0.35,
             filter_tau_s: 0.05,
-            converge_torque_nm: 0.15,
+            converge_torque_nm: 0.05,
             converge_hold_s: 0.5,
-            reengage_torque_nm: 0.4,
+            reengage_torque_nm: 0.2,
             deadband_rad_s: 0.0,
-            guard_filter_tau_s: 0.2,
+            guard_filter_tau_s: 1.0,
             guard_rise_fraction: 0.1,
             guard_hold_s: 0.25,
         }

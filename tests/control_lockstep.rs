@@ -136,6 +136,40 @@ fn reactive_stand_on_a_steep_slope_cuts_copper_loss() {
     assert!(cut >= 0.9, "stand {stand_w} W → reactive {reactive_w} W");
 }
 
+/// Issue 12: with gains 4× the defaults (past the stability limit of `hexd bench analysis`) on
+/// the dynamic plant, on a slope with roll, the guard backs off and the stand still ends at or
+/// below where it began.
+#[test]
+fn unstable_gains_back_off_and_never_end_above_the_start() {
+    let mut cfg = Config::default();
+    assert_eq!(cfg.sim.plant, hexd::config::PlantKind::Dynamic);
+    cfg.sim.terrain = "slope:12:6".into();
+    cfg.reactive_stand.k_mean *= 4.0;
+    cfg.reactive_stand.k_diff *= 4.0;
+    let mut rig = standing(&cfg);
+    rig.run_for(1.0);
+    let stand_w = mean_copper_w(&mut rig, 1.0);
+    rig.command(Command::SetBehavior(ReactiveStand)).unwrap();
+    rig.run_for(12.0);
+    let end_w = mean_copper_w(&mut rig, 2.0);
+    let s = rig.snapshot();
+    println!(
+        "4× gains on slope:12:6: stand {stand_w:.3} W → end {end_w:.3} W, {} back-offs",
+        s.reactive.backoffs
+    );
+    assert!(
+        has_event(&rig, "reactive stand backed off: "),
+        "no back-off: {:?}",
+        s.events.iter().map(|e| &e.text).collect::<Vec<_>>()
+    );
+    assert!(s.reactive.backoffs >= 1);
+    assert!(
+        end_w <= stand_w,
+        "ended at {end_w} W above the start {stand_w} W"
+    );
+    assert!(rig.sim().plant().state().body_up);
+}
+
 #[test]
 fn pause_while_walking_then_resume() {
     let cfg = Config::default();

@@ -13,7 +13,7 @@
 //! θ*_k  ←  θ*_k + ω_k·dt,   |θ*_k| ≤ robot.joint_limit_rad
 //! ```
 //!
-//! # Signs, from the physics (DESIGN.md §3 conventions)
+//! # Signs, from the physics (ARCHITECTURE.md §3 conventions)
 //! θ > 0 swings the toe forward; τ is the torque the *motor* puts on the leg in the +θ direction
 //! (τ = direction·Kt·N·Iq), which at quasi-static equilibrium balances the load the ground puts on
 //! the leg.
@@ -58,8 +58,9 @@
 //! lowest cost it has seen in this engagement, and **backs off** when
 //! * the filtered cost stays above its value at engagement by more than `guard_rise_fraction`
 //!   (plus a noise floor n·`converge_torque_nm`²) for `guard_hold_s`, or
-//! * a leg's filtered torque oscillates with growing amplitude (three successive half-wave
-//!   peaks each ≥ 1.25× the one before, the last above `reengage_torque_nm`).
+//! * a leg's filtered torque oscillates without dying out — growing, or a limit cycle held at
+//!   constant size by the rate limit (three successive half-wave peaks each ≥ 0.8× the one
+//!   before, the last above `reengage_torque_nm`).
 //!
 //! Backing off returns the targets to the best pose at the rate limit, halves the gains for the
 //! rest of the engagement, and reports it in [`BehaviorStatus::backoff`]; the supervisor raises
@@ -75,8 +76,10 @@ use crate::config::{Config, LEG_COUNT, ReactiveStandConfig};
 
 /// A leg whose commanded rate is below this counts as "not moving" for convergence, rad/s.
 const STALL_RATE_RAD_S: f64 = 0.005;
-/// Growth between successive half-wave torque peaks that counts as a growing oscillation.
-const OSC_GROWTH: f64 = 1.25;
+/// Ratio between successive half-wave torque peaks at or above which an oscillation is not
+/// dying out: a stable stand's overshoots shrink faster than this; an unstable one's grow, and a
+/// saturated one (the rate limit caps its swing) settles into a limit cycle of constant size.
+const OSC_GROWTH: f64 = 0.8;
 /// Smallest gain scale after repeated back-offs (1/64 of the configured gains).
 const MIN_GAIN_SCALE: f64 = 1.0 / 64.0;
 /// Back at the best pose when every target is within this of it, rad.
@@ -190,7 +193,10 @@ impl ReactiveStand {
         let mut filter = LowPass6::new(cfg.reactive_stand.filter_tau_s);
         // Seed the filter with the first torque reading: no start-up transient from zero.
         filter.update(&start.torque_nm, 0.0);
-        let guard = Guard::new(static_cost(&filter.value(), &start.online), start.angle_rad);
+        let guard = Guard::new(
+            static_cost(&start.torque_nm, &start.online),
+            start.angle_rad,
+        );
         ReactiveStand {
             cfg: cfg.reactive_stand.clone(),
             joint_limit_rad: cfg.robot.joint_limit_rad,
@@ -215,16 +221,22 @@ impl ReactiveStand {
         self.guard.gain_scale
     }
 
-    /// Run the guard on this cycle's filtered torques; true while the targets are being brought
-    /// back to the best pose (the law is suspended meanwhile).
+    /// Run the guard on this cycle's torques (`raw` for the cost, `tau` filtered for the
+    /// oscillation peaks); true while the targets are being brought back to the best pose (the
+    /// law is suspended meanwhile).
+    ///
+    /// The cost is the low-passed Σ τ_raw², not Σ τ̄²: copper loss is the mean of the *square*,
+    /// and an unstable loop that oscillates faster than the torque filter shows a small τ̄ while
+    /// the motors burn (seen on the dynamic plant with 4× gains: τ̄ small, 12 → 14 W).
     fn guard_step(
         &mut self,
+        raw: &[f64; LEG_COUNT],
         tau: &[f64; LEG_COUNT],
         online: &[bool; LEG_COUNT],
         dt_s: f64,
     ) -> bool {
         let g = &mut self.guard;
-        let c = static_cost(tau, online);
+        let c = static_cost(raw, online);
         let a = if self.cfg.guard_filter_tau_s > 0.0 {
             (dt_s / (self.cfg.guard_filter_tau_s + dt_s)).clamp(0.0, 1.0)
         } else {
@@ -266,7 +278,7 @@ impl ReactiveStand {
                 && reason.is_none()
             {
                 reason = Some(format!(
-                    "leg {k} torque oscillates with growing amplitude ({:.2} N·m peak)",
+                    "leg {k} torque oscillates without dying out ({:.2} N·m peak)",
                     g.peaks[k].peaks[2]
                 ));
             }
@@ -414,11 +426,13 @@ impl Behavior for ReactiveStand {
                 self.reengagements += 1;
                 self.engaged_at_s = self.elapsed_s;
                 self.quiet_s = 0.0;
+                // The filtered torques stand in for the cost at re-engagement (one raw sample
+                // would be noise); the cost filter then follows the raw squares.
                 self.guard = Guard::new(static_cost(&tau, &online), self.target_rad);
             }
         }
 
-        if !self.converged && self.guard_step(&tau, &online, dt_s) {
+        if !self.converged && self.guard_step(&obs.torque_nm, &tau, &online, dt_s) {
             self.return_to_best(&online, dt_s);
             self.quiet_s = 0.0;
         } else if !self.converged {

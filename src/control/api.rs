@@ -1,7 +1,7 @@
 //! What crosses between the control loop and the operator links (HTTP, MAVLink).
 //!
 //! Commands go in on a bounded channel and each gets exactly one answer; the latest state comes
-//! out as a [`Snapshot`] on a `watch` channel. Nothing else is shared (DESIGN.md §2).
+//! out as a [`Snapshot`] on a `watch` channel. Nothing else is shared (ARCHITECTURE.md §2).
 
 pub use crate::behavior::BehaviorKind;
 pub use crate::params::ParamValue;

@@ -62,7 +62,7 @@ impl ApiError {
         ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "unavailable", message)
     }
 
-    /// Map the supervisor's refusal to its HTTP status (DESIGN.md §4): 409 for "not in this
+    /// Map the supervisor's refusal to its HTTP status (ARCHITECTURE.md §4): 409 for "not in this
     /// state", 422 for "bad value", 503 when the loop did not answer.
     pub fn from_refusal(refusal: &Refusal) -> ApiError {
         let (status, code) = match refusal.kind {

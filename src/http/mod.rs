@@ -1,4 +1,4 @@
-//! The HTTP/JSON API (DESIGN.md §4): axum router, auth, limits, metrics, SSE, OpenAPI.
+//! The HTTP/JSON API (ARCHITECTURE.md §4): axum router, auth, limits, metrics, SSE, OpenAPI.
 //!
 //! The API talks to the control loop only through a [`LinkHandle`]: reads come from the latest
 //! snapshot (never blocking the loop), commands go through the supervisor and are answered with

@@ -278,7 +278,7 @@ pub fn set_mode_action(custom_mode: u32) -> Action {
     }
 }
 
-/// MAV_RESULT for the supervisor's answer (DESIGN.md §4; `api/mavlink.md` "ACK results").
+/// MAV_RESULT for the supervisor's answer (ARCHITECTURE.md §4; `api/mavlink.md` "ACK results").
 pub fn ack_result(outcome: &CommandOutcome) -> MavResult {
     match outcome {
         Ok(()) => MavResult::MAV_RESULT_ACCEPTED,

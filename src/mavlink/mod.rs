@@ -1,4 +1,4 @@
-//! MAVLink operator link (DESIGN.md §4, `api/mavlink.md`).
+//! MAVLink operator link (ARCHITECTURE.md §4, `api/mavlink.md`).
 //!
 //! `mapping`, `ftp`, `params`, `stations` and `telemetry` are pure (messages ↔ `Command`/`Snapshot`,
 //! station table, stream schedule); `endpoint` owns the UDP socket and runs them.

@@ -1,6 +1,6 @@
 //! Robot geometry and leg kinematics (pure, nalgebra).
 //!
-//! Frames (DESIGN.md §3):
+//! Frames (ARCHITECTURE.md §3):
 //! - **Body frame**: origin at the body centre, x forward, y left, z up. All hips lie in the
 //!   body-frame plane z = 0 (the hips sit at the box centre height).
 //! - **Hip frame** of leg k: the body frame translated to the hip (same axes). The leg rotates
@@ -191,7 +191,7 @@ pub fn angle_to_point_rad(point_in_hip_m: &Vector3<f64>) -> f64 {
 /// the analyses.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RobotGeometry {
-    /// Hip positions in the body frame, m (z = 0), in leg order (DESIGN.md §3).
+    /// Hip positions in the body frame, m (z = 0), in leg order (ARCHITECTURE.md §3).
     pub hips_m: [Point3<f64>; LEG_COUNT],
     /// Hip-to-toe length of the unloaded virtual leg, m.
     pub leg_length_m: f64,

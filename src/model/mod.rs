@@ -9,7 +9,7 @@ pub mod stability;
 
 pub use crate::config::LEG_COUNT;
 
-/// Tripods of the alternating gait (DESIGN.md §3).
+/// Tripods of the alternating gait (ARCHITECTURE.md §3).
 pub const TRIPODS: [[usize; 3]; 2] = [[0, 2, 4], [1, 3, 5]];
 
 /// True for legs 0..=2 (left side).
@@ -17,7 +17,7 @@ pub fn is_left(leg: usize) -> bool {
     leg < 3
 }
 
-/// Motor-shaft turns → leg angle, rad: θ = direction · 2π · turns / N (DESIGN.md §4).
+/// Motor-shaft turns → leg angle, rad: θ = direction · 2π · turns / N (ARCHITECTURE.md §4).
 pub fn motor_turns_to_leg_rad(turns: f64, direction: i8, gear_ratio: f64) -> f64 {
     direction as f64 * TAU * turns / gear_ratio
 }

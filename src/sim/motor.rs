@@ -91,7 +91,7 @@ impl MotorElectrical {
         }
     }
 
-    /// Copper loss Iq²·R, W (DESIGN.md §4: no three-phase factor).
+    /// Copper loss Iq²·R, W (ARCHITECTURE.md §4: no three-phase factor).
     pub fn copper_loss_w(&self, iq_a: f64) -> f64 {
         iq_a * iq_a * self.phase_resistance_ohm
     }
