@@ -436,7 +436,7 @@ pub struct WalkConfig {
 impl Default for WalkConfig {
     fn default() -> Self {
         Self {
-            period_s: 1.0,
+            period_s: 0.5,
             duty: 0.55,
             sweep_rad: 0.7,
             offset_rad: 0.0,
