@@ -2,7 +2,9 @@
 //!
 //! One shared token, not a user system: the API moves a robot, so anyone who can reach a
 //! non-loopback listener must prove they hold the operator's secret. `/healthz` stays open so a
-//! supervisor process (systemd, Docker) can probe liveness without the secret.
+//! supervisor process (systemd, Docker) can probe liveness without the secret, and so do the
+//! dashboard's page and assets ([`super::dashboard::ASSETS`], exact paths): they hold no
+//! secret, and the page sends the token on every API call it makes.
 
 use axum::extract::{Request, State};
 use axum::http::{HeaderMap, header};
@@ -39,7 +41,8 @@ pub async fn require_token(State(state): State<HttpState>, req: Request, next: N
     let Some(expected) = state.token() else {
         return next.run(req).await;
     };
-    if OPEN_PATHS.contains(&req.uri().path()) {
+    let path = req.uri().path();
+    if OPEN_PATHS.contains(&path) || super::dashboard::is_asset(path) {
         return next.run(req).await;
     }
     match bearer_token(req.headers()) {

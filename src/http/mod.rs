@@ -7,6 +7,7 @@
 //! 404/405 bodies, panics) reaches a client.
 
 pub mod auth;
+pub mod dashboard;
 pub mod error;
 pub mod metrics;
 pub mod openapi;
@@ -160,6 +161,7 @@ pub fn router_with_sim(state: HttpState, sim: Option<Arc<RealtimeSim>>) -> Route
         .route("/healthz", get(routes::healthz))
         .route("/metrics", get(routes::metrics))
         .merge(sim::router(sim))
+        .merge(dashboard::router())
         .fallback(routes::not_found)
         // Innermost first: body limit, auth, timeout, counting, then the JSON safety net and
         // panic catcher outermost so they see every response.

@@ -6,7 +6,7 @@ use utoipa::OpenApi;
 use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
 
 use super::error::ErrorBody;
-use super::{routes, sim};
+use super::{dashboard, routes, sim};
 use crate::behavior::BehaviorKind;
 
 /// Adds the bearer security scheme (`http.token`).
@@ -21,7 +21,8 @@ impl Modify for BearerAuth {
                 HttpBuilder::new()
                     .scheme(HttpAuthScheme::Bearer)
                     .description(Some(
-                        "Required on every route but /healthz when `http.token` is set \
+                        "Required on every route but /healthz and the dashboard (`/` and its \
+                         assets under `/dashboard/`) when `http.token` is set \
                          (`Authorization: Bearer <token>`).",
                     ))
                     .build(),
@@ -54,6 +55,7 @@ impl Modify for BearerAuth {
         routes::events,
         routes::healthz,
         routes::metrics,
+        dashboard::index,
     ),
     components(schemas(ErrorBody)),
     modifiers(&BearerAuth),
@@ -63,6 +65,7 @@ impl Modify for BearerAuth {
         (name = "commands", description = "Operator commands, checked by the supervisor"),
         (name = "params", description = "Tunable parameters (shared with MAVLink)"),
         (name = "ops", description = "Liveness and Prometheus metrics"),
+        (name = "dashboard", description = "The live dashboard page (open; its API calls need the token)"),
         (name = "simulator", description = "Fault injection into the built-in simulator (serve --sim only)"),
     )
 )]
