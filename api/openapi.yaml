@@ -581,6 +581,24 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/ErrorBody'
+  /:
+    get:
+      tags:
+      - dashboard
+      summary: |-
+        The live dashboard: a page plotting `/api/v1/telemetry` with buttons for the commands. Its
+        assets (`/dashboard/…`) are served with it; none of them needs the token, which the page
+        asks for and sends on every API call.
+      operationId: index
+      responses:
+        '200':
+          description: The dashboard page
+          content:
+            text/html:
+              schema:
+                type: string
+      security:
+      - {}
 components:
   schemas:
     ArmRequest:
@@ -1360,7 +1378,7 @@ components:
     bearer_token:
       type: http
       scheme: bearer
-      description: 'Required on every route but /healthz when `http.token` is set (`Authorization: Bearer <token>`).'
+      description: 'Required on every route but /healthz and the dashboard (`/` and its assets under `/dashboard/`) when `http.token` is set (`Authorization: Bearer <token>`).'
 security:
 - bearer_token: []
 tags:
@@ -1372,5 +1390,7 @@ tags:
   description: Tunable parameters (shared with MAVLink)
 - name: ops
   description: Liveness and Prometheus metrics
+- name: dashboard
+  description: The live dashboard page (open; its API calls need the token)
 - name: simulator
   description: Fault injection into the built-in simulator (serve --sim only)

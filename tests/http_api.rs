@@ -640,7 +640,10 @@ async fn unknown_route_is_json_404_and_wrong_method_json_405() {
     send(&app, get("/api/v1/nope"))
         .await
         .assert_error(404, "not_found");
-    send(&app, get("/")).await.assert_error(404, "not_found");
+    send(&app, get("/nope")).await.assert_error(404, "not_found");
+    send(&app, get("/dashboard/"))
+        .await
+        .assert_error(404, "not_found");
     let r = send(&app, post("/api/v1/status")).await;
     r.assert_error(405, "method_not_allowed");
     let allow = r
@@ -984,6 +987,95 @@ async fn token_required_everywhere_but_healthz() {
     assert_eq!(send(&app, get("/healthz")).await.status, StatusCode::OK);
 }
 
+#[tokio::test]
+async fn dashboard_is_open_with_content_types_and_its_api_calls_still_need_the_token() {
+    let app = app_with(
+        fake_loop(FakeMode::Normal, Duration::from_secs(2)),
+        Some(TOKEN),
+    );
+    let want = [
+        ("/", "text/html; charset=utf-8", "<!doctype html>"),
+        (
+            "/dashboard/dashboard.js",
+            "text/javascript; charset=utf-8",
+            "'use strict'",
+        ),
+        (
+            "/dashboard/dashboard.css",
+            "text/css; charset=utf-8",
+            ":root",
+        ),
+        (
+            "/dashboard/vendor/uPlot.iife.min.js",
+            "text/javascript; charset=utf-8",
+            "var uPlot=",
+        ),
+        (
+            "/dashboard/vendor/uPlot.min.css",
+            "text/css; charset=utf-8",
+            ".uplot",
+        ),
+        (
+            "/dashboard/vendor/uPlot.LICENSE",
+            "text/plain; charset=utf-8",
+            "MIT License",
+        ),
+    ];
+    assert_eq!(want.len(), hexd::http::dashboard::ASSETS.len());
+    for (path, ctype, start) in want {
+        let r = send(&app, get(path)).await;
+        assert_eq!(r.status, StatusCode::OK, "{path} without the token");
+        let h = |name| {
+            r.headers
+                .get(name)
+                .and_then(|v| v.to_str().ok())
+                .unwrap_or("")
+                .to_string()
+        };
+        assert_eq!(h(header::CONTENT_TYPE), ctype, "{path}");
+        assert_eq!(h(header::X_CONTENT_TYPE_OPTIONS), "nosniff", "{path}");
+        assert!(
+            h(header::CONTENT_SECURITY_POLICY).contains("script-src 'self'"),
+            "{path}"
+        );
+        let body = String::from_utf8_lossy(&r.body);
+        assert!(body.contains(start), "{path} does not contain {start:?}");
+        // With the token it is the same file.
+        let r2 = send(&app, with_auth(get(path), &format!("Bearer {TOKEN}"))).await;
+        assert_eq!((r2.status, &r2.body), (StatusCode::OK, &r.body), "{path}");
+    }
+    // HEAD works too (axum answers it from the GET route), still without the token.
+    let r = send(
+        &app,
+        Request::head("/dashboard/dashboard.js")
+            .body(Body::empty())
+            .expect("req"),
+    )
+    .await;
+    assert_eq!(r.status, StatusCode::OK);
+    // Only the exact asset paths are open: neighbours need the token like any route.
+    for uri in [
+        "/dashboard/",
+        "/dashboard/nope.js",
+        "/dashboard/dashboard.js/",
+        "/index.html",
+    ] {
+        send(&app, get(uri)).await.assert_error(401, "unauthorized");
+    }
+    // What the page calls still needs it.
+    for uri in ["/api/v1/telemetry?rate_hz=10", "/api/v1/events", "/api/v1/status"] {
+        send(&app, get(uri)).await.assert_error(401, "unauthorized");
+    }
+    send(
+        &app,
+        json_req(Method::PUT, "/api/v1/arm", json!({"armed": true})),
+    )
+    .await
+    .assert_error(401, "unauthorized");
+    // Wrong method on the page: JSON 405.
+    send(&app, post("/")).await.assert_error(405, "method_not_allowed");
+}
+
 // ---------------------------------------------------------------------------------------------
 // The spec
 // ---------------------------------------------------------------------------------------------
@@ -1050,6 +1142,7 @@ fn spec_describes_every_route_error_and_the_security_scheme() {
         ("/api/v1/events", "get", &["200", "401", "422"]),
         ("/healthz", "get", &["200", "503"]),
         ("/metrics", "get", &["200", "401"]),
+        ("/", "get", &["200"]),
     ];
     let paths = doc["paths"].as_object().expect("paths");
     let ops: usize = paths
@@ -1073,8 +1166,10 @@ fn spec_describes_every_route_error_and_the_security_scheme() {
         "bearer"
     );
     assert_eq!(doc["security"][0]["bearer_token"], json!([]));
-    // /healthz is open.
+    // /healthz and the dashboard page are open.
     assert_eq!(doc["paths"]["/healthz"]["get"]["security"], json!([{}]));
+    assert_eq!(doc["paths"]["/"]["get"]["security"], json!([{}]));
+    assert!(doc["paths"]["/"]["get"]["responses"]["200"]["content"]["text/html"].is_object());
     // Request bodies: the behavior enum, walk ranges, every parameter with its range.
     let schemas = &doc["components"]["schemas"];
     assert_eq!(
