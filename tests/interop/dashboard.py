@@ -15,12 +15,12 @@ Steps (every wait bounded; the whole run by --timeout, default 120 s):
    move (the time axis advances and the copper-loss canvas is redrawn differently);
 4. "Arm", then "Stand": the state reads active, the behavior stand, and the plotted copper loss
    settles at the open-loop standing cost (> 5 W);
-5. "Reactive stand": the behavior changes and the plotted copper loss falls below 20 % of the
+5. "Reactive stand": the behavior changes and the plotted copper loss falls below 10 % of the
    standing cost (the server's /status agrees); the event log lists the transitions; a screenshot
    is written to --screenshot;
-6. "Walk", then holding the pad's upper half walks forward (walk_speed > 0 in /status), "Pause"
-   and "Resume" pause and resume, releasing the pad stops (walk_speed back to 0), "Disarm"
-   disarms;
+6. "Walk", then holding the pad's upper half walks forward (walk_speed > 0 in /status, no
+   turn), releasing it stops (walk_speed back to 0), "Pause" and "Resume" pause and resume the
+   walk, "Disarm" disarms;
 7. no JavaScript exception and no Content-Security-Policy violation happened on the page.
 
 Exit status 0 on success; non-zero with a message on stderr on any failure.
@@ -297,13 +297,17 @@ def run(args) -> None:
         cdp.click("button[data-behavior=reactive_stand]")
         wait_for("behavior reactive_stand", lambda: cdp.text("#behavior") == "reactive_stand", 5)
         t_rs = time.monotonic()
-        p_rs = wait_for("copper loss below 20 % of standing",
-                        lambda: (p := plotted_total_loss(cdp, 0.5)) is not None and p < 0.2 * p_stand and p, 10)
+        p_rs = wait_for("plotted copper loss below 10 % of standing",
+                        lambda: (p := plotted_total_loss(cdp, 0.5)) is not None and p < 0.1 * p_stand and p, 10)
         log(f"reactive stand: plotted copper loss {p_stand:.2f} → {p_rs:.3f} W in {time.monotonic() - t_rs:.1f} s")
-        _, _, body = http(base, "/api/v1/status", token)
-        s = json.loads(body)
-        if s["behavior"] != "reactive_stand" or s["power"]["copper_loss_w_avg"] >= 0.5 * p_stand:
-            fail(f"/status disagrees: {s['behavior']}, {s['power']['copper_loss_w_avg']} W")
+
+        def status():
+            return json.loads(http(base, "/api/v1/status", token)[2])
+
+        s = wait_for("/status: reactive_stand below 10 % of standing",
+                     lambda: (s := status())["behavior"] == "reactive_stand"
+                     and s["power"]["copper_loss_w_avg"] < 0.1 * p_stand and s, 5, 0.2)
+        log(f"/status agrees: 1 s mean copper loss {s['power']['copper_loss_w_avg']:.3f} W")
         wait_for("event log entries", lambda: cdp.eval("document.querySelectorAll('#events li').length") >= 2, 5)
         time.sleep(2.0)  # a little of the low plateau in the picture
         shot = cdp.call("Page.captureScreenshot", {"format": "png", "captureBeyondViewport": True})
@@ -319,20 +323,19 @@ def run(args) -> None:
         cdp.call("Input.dispatchMouseEvent", {"type": "mousePressed", "x": x, "y": y, "button": "left",
                                               "clickCount": 1})
 
-        def status():
-            return json.loads(http(base, "/api/v1/status", token)[2])
-
         wait_for("walking forward (walk_speed > 0.3)", lambda: status()["walk_speed"] > 0.3, 8, 0.2)
-        cdp.click("#pause")
-        wait_for("paused", lambda: status()["paused"], 5)
-        cdp.click("#resume")
-        wait_for("resumed", lambda: not status()["paused"] and status()["behavior"] == "walk", 5)
+        if not (s := status())["walk_turn"] == 0.0 or not cdp.text("#walk").startswith("speed"):
+            fail(f"the pad's centre column should not turn: turn {s['walk_turn']}")
         cdp.call("Input.dispatchMouseEvent", {"type": "mouseReleased", "x": x, "y": y, "button": "left",
                                               "clickCount": 1})
         wait_for("pad released: walk_speed 0", lambda: status()["walk_speed"] == 0.0, 8, 0.2)
+        cdp.click("#pause")
+        wait_for("paused", lambda: status()["paused"] and cdp.text("#paused").startswith("yes"), 5, 0.2)
+        cdp.click("#resume")
+        wait_for("resumed", lambda: not status()["paused"] and status()["behavior"] == "walk", 5, 0.2)
         cdp.click("#disarm")
         wait_for("disarmed", lambda: cdp.text("#armed") == "no", 5)
-        log("walk with the pad, pause, resume, release, disarm: ok")
+        log("walk with the pad, release, pause, resume, disarm: ok")
 
         # 7. no exceptions or CSP violations
         cdp.pump()

@@ -9,8 +9,11 @@
 #   4. MAVLink signing: the same script's --signing-key mode against a serve with
 #      `mavlink.signing_key` set
 #   5. HTTP: schemathesis against a serve with `http.token` set (api/openapi.yaml)
-# Needs target/release/hexd (built by `cargo test --release` or `cargo build --release`) and the
-# venv from .ci/run. Every server is stopped on exit (TERM, then KILL after a bounded wait); every
+#   6. Dashboard: headless Chromium (CDP) on `GET /` of a serve with `http.token`: token field,
+#      live plots, arm/stand/reactive stand, pad, pause/resume; screenshot to
+#      target/ci-artifacts/dashboard.png
+# Needs target/release/hexd (built by `cargo test --release` or `cargo build --release`), the
+# venv from .ci/run and, for step 6, Chromium (`apt-get install chromium`; .ci/run does). Every server is stopped on exit (TERM, then KILL after a bounded wait); every
 # step and every wait is bounded.
 #   env ST_MAX_EXAMPLES   schemathesis examples per operation (default here 200)
 set -euo pipefail
@@ -204,6 +207,17 @@ HEXD_TOKEN=$token ST_MAX_EXAMPLES=${ST_MAX_EXAMPLES:-200} \
   timeout 300 tests/interop/schemathesis.sh "http://127.0.0.1:$http_port" || fail_with_log "$serve_log"
 serve_done
 step_done schemathesis
+
+# ---- 6. Dashboard: headless Chromium against GET / of a serve with http.token ----
+step "Dashboard: dashboard.py (headless Chromium over CDP) against hexd serve --sim with http.token"
+chromium=${CHROMIUM:-$(command -v chromium || true)}
+[ -n "$chromium" ] || { echo "no chromium: apt-get install -y chromium (or set CHROMIUM)" >&2; exit 1; }
+serve "$tmp/token.toml" dashboard
+mkdir -p target/ci-artifacts
+timeout 120 "$PY" tests/interop/dashboard.py --http-port "$http_port" --token "$token" \
+  --chromium "$chromium" --screenshot target/ci-artifacts/dashboard.png || fail_with_log "$serve_log"
+serve_done
+step_done Dashboard
 
 echo
 echo "interop: all passed in $((SECONDS - t_all)) s"
