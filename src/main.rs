@@ -78,6 +78,10 @@ enum Cmd {
         /// `walk`: number of seeds per method (seeds 1..=N; default 10, as the paper's Table IV).
         #[arg(long, value_parser = clap::value_parser!(u64).range(1..=1000))]
         seeds: Option<u64>,
+        /// `stand`, `pause`, `walk`: also write SVG plots into this folder, one per terrain
+        /// (`walk`: seed 1): copper loss and leg angles over time, open loop vs. reactive.
+        #[arg(long, value_name = "DIR")]
+        plot: Option<PathBuf>,
     },
     /// Print the OpenAPI 3.1 spec of the HTTP API (YAML), as committed in `api/openapi.yaml`.
     Openapi,
@@ -224,12 +228,13 @@ fn main() -> ExitCode {
             json,
             terrain,
             seeds,
+            plot,
         } => {
             let cfg = match load_with(config.as_deref(), |_| {}) {
                 Ok(c) => c,
                 Err(code) => return code,
             };
-            let choice = match BenchChoice::new(which, terrain, seeds) {
+            let choice = match BenchChoice::new(which, terrain, seeds, plot) {
                 Ok(c) => c,
                 Err(e) => {
                     eprintln!("hexd bench: {e}");
@@ -362,11 +367,20 @@ fn sim_drive(cfg: Config, listen: String) -> anyhow::Result<()> {
 struct BenchChoice {
     terrains: Vec<String>,
     seeds: u64,
+    plot: Option<PathBuf>,
 }
 
 impl BenchChoice {
-    fn new(which: BenchKind, terrains: Vec<String>, seeds: Option<u64>) -> Result<Self, String> {
+    fn new(
+        which: BenchKind,
+        terrains: Vec<String>,
+        seeds: Option<u64>,
+        plot: Option<PathBuf>,
+    ) -> Result<Self, String> {
         let takes_terrain = matches!(which, BenchKind::Stand | BenchKind::Pause | BenchKind::Walk);
+        if plot.is_some() && !takes_terrain {
+            return Err("--plot applies to `bench stand`, `pause` and `walk` only".into());
+        }
         if !terrains.is_empty() && !takes_terrain {
             return Err("--terrain applies to `bench stand`, `pause` and `walk` only".into());
         }
@@ -382,6 +396,7 @@ impl BenchChoice {
         Ok(BenchChoice {
             terrains,
             seeds: seeds.unwrap_or(hexd::bench::paper::WALK_SEEDS),
+            plot,
         })
     }
 
@@ -406,6 +421,8 @@ fn bench(
     fn both<T: serde::Serialize>(t: &T, md: String) -> anyhow::Result<(String, serde_json::Value)> {
         Ok((md, serde_json::to_value(t)?))
     }
+    let plot = choice.plot.is_some();
+    let mut figures = Vec::new();
     let (markdown, value) = match which {
         BenchKind::Analysis => {
             let r = hexd::model::grasp::analysis_report(cfg, 121)?;
@@ -414,16 +431,21 @@ fn bench(
             both(&serde_json::json!({ "grasp": r, "stability": st }), md)?
         }
         BenchKind::Stand => {
-            let t = paper::bench_stand_on(cfg, &choice.terrains_or(&paper::STAND_TERRAINS))?;
+            let (t, c) =
+                paper::bench_stand_traced(cfg, &choice.terrains_or(&paper::STAND_TERRAINS), plot)?;
+            figures = c;
             both(&t, t.markdown())?
         }
         BenchKind::Pause => {
-            let t = paper::bench_pause_on(cfg, &choice.terrains_or(&paper::PAUSE_TERRAINS))?;
+            let (t, c) =
+                paper::bench_pause_traced(cfg, &choice.terrains_or(&paper::PAUSE_TERRAINS), plot)?;
+            figures = c;
             both(&t, t.markdown())?
         }
         BenchKind::Walk => {
             let terrains = choice.terrains_or(&[paper::WALK_TERRAIN]);
-            let t = paper::bench_walk_on(cfg, &terrains[0], choice.seeds)?;
+            let (t, c) = paper::bench_walk_traced(cfg, &terrains[0], choice.seeds, plot)?;
+            figures.extend(c);
             both(&t, t.markdown())?
         }
         BenchKind::Loop => {
@@ -433,6 +455,11 @@ fn bench(
         BenchKind::Sim => sim_speed(cfg),
     };
     println!("{markdown}");
+    if let Some(dir) = &choice.plot {
+        for path in hexd::bench::plot::write_all(dir, &figures)? {
+            eprintln!("wrote {}", path.display());
+        }
+    }
     if let Some(path) = json {
         std::fs::write(&path, serde_json::to_string_pretty(&value)? + "\n")
             .with_context(|| format!("cannot write {}", path.display()))?;

@@ -140,6 +140,7 @@ fn bench_rejects_bad_terrain_and_seed_choices_before_running() {
             &["walk", "--terrain", "flat", "--terrain", "rocks:1"][..],
             "takes one --terrain",
         ),
+        (&["loop", "--plot", "x"][..], "--plot applies to"),
     ] {
         let out = hexd()
             .args(["bench", "--config", cfg])
@@ -186,6 +187,54 @@ fn bench_walk_runs_on_a_chosen_terrain_and_seed_count() {
             assert!(a > 0.0 && (0.0..=a).contains(&f), "{a} {f}");
         }
     }
+}
+
+/// The figures the README shows are what `bench --plot` draws now (regenerate them with
+/// `UPDATE_FIGURES=1 cargo test --release --test cli figures`, or the commands in the README).
+#[test]
+fn bench_plot_writes_the_readme_figures() {
+    let docs = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/img");
+    let dir = std::env::temp_dir().join(format!("hexd-cli-plot-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let runs: [(&[&str], &[&str]); 2] = [
+        (
+            &["stand", "--terrain", "slope:19:0", "--terrain", "flat"],
+            &["stand-slope_19_0.svg", "stand-flat.svg"],
+        ),
+        (&["walk", "--seeds", "1"], &["walk-step_0.092-seed1.svg"]),
+    ];
+    for (args, files) in runs {
+        let out = hexd()
+            .args(["bench", "--config", SHIPPED])
+            .args(args)
+            .arg("--plot")
+            .arg(&dir)
+            .output()
+            .expect("run hexd");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "{args:?}: {err}");
+        for f in files {
+            let path = dir.join(f);
+            assert!(err.contains(&format!("wrote {}", path.display())), "{err}");
+            let svg = std::fs::read_to_string(&path).expect("figure written");
+            assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"));
+            assert!(svg.contains("copper loss, W") && svg.contains("leg angle, °"));
+            if *f == "stand-flat.svg" {
+                continue; // drawn to check one figure per terrain; not in the README
+            }
+            let committed = docs.join(f);
+            if std::env::var_os("UPDATE_FIGURES").is_some() {
+                std::fs::write(&committed, &svg).expect("write docs/img");
+            }
+            let old = std::fs::read_to_string(&committed).unwrap_or_default();
+            assert!(
+                old == svg,
+                "docs/img/{f} is stale: regenerate with `UPDATE_FIGURES=1 cargo test --release \
+                 --test cli bench_plot`"
+            );
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]

@@ -640,7 +640,9 @@ async fn unknown_route_is_json_404_and_wrong_method_json_405() {
     send(&app, get("/api/v1/nope"))
         .await
         .assert_error(404, "not_found");
-    send(&app, get("/nope")).await.assert_error(404, "not_found");
+    send(&app, get("/nope"))
+        .await
+        .assert_error(404, "not_found");
     send(&app, get("/dashboard/"))
         .await
         .assert_error(404, "not_found");
@@ -1063,7 +1065,11 @@ async fn dashboard_is_open_with_content_types_and_its_api_calls_still_need_the_t
         send(&app, get(uri)).await.assert_error(401, "unauthorized");
     }
     // What the page calls still needs it.
-    for uri in ["/api/v1/telemetry?rate_hz=10", "/api/v1/events", "/api/v1/status"] {
+    for uri in [
+        "/api/v1/telemetry?rate_hz=10",
+        "/api/v1/events",
+        "/api/v1/status",
+    ] {
         send(&app, get(uri)).await.assert_error(401, "unauthorized");
     }
     send(
@@ -1073,7 +1079,9 @@ async fn dashboard_is_open_with_content_types_and_its_api_calls_still_need_the_t
     .await
     .assert_error(401, "unauthorized");
     // Wrong method on the page: JSON 405.
-    send(&app, post("/")).await.assert_error(405, "method_not_allowed");
+    send(&app, post("/"))
+        .await
+        .assert_error(405, "method_not_allowed");
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -7,6 +7,7 @@
 
 pub mod loop_bench;
 pub mod paper;
+pub mod plot;
 
 use crate::config::Config;
 use crate::control::api::{Command, CommandOutcome, Snapshot, SystemState};

@@ -161,6 +161,69 @@ pub struct WalkTable {
     pub meets_targets: bool,
 }
 
+/// Rate of the time series kept for `--plot`, Hz (every n-th control cycle).
+pub const TRACE_RATE_HZ: f64 = 50.0;
+
+/// One run's time series for the plots (`hexd bench … --plot DIR`), ground truth from the
+/// simulator at [`TRACE_RATE_HZ`]. Recorded only when plots are asked for.
+#[derive(Debug, Clone, Default)]
+pub struct Trace {
+    /// What ran: "open-loop stand", "reactive stand", "walk", …
+    pub label: String,
+    /// Time since the run's command, s.
+    pub time_s: Vec<f64>,
+    /// Copper loss of each leg's motor, W.
+    pub leg_copper_w: Vec<[f64; LEG_COUNT]>,
+    /// True leg angles, rad (unwrapped: a walking leg keeps turning).
+    pub angle_rad: Vec<[f64; LEG_COUNT]>,
+    every: usize,
+    seen: usize,
+}
+
+impl Trace {
+    /// An empty trace for a loop at `dt` s per cycle.
+    pub fn new(label: &str, dt: f64) -> Trace {
+        Trace {
+            label: label.into(),
+            every: ((1.0 / (TRACE_RATE_HZ * dt)).round() as usize).max(1),
+            ..Trace::default()
+        }
+    }
+
+    /// Keep every n-th sample, timed from `t0` (the command's time).
+    pub fn record(&mut self, t0: f64, s: &Sample) {
+        if self.seen.is_multiple_of(self.every) {
+            self.time_s.push(s.time_s - t0);
+            self.leg_copper_w.push(s.leg_copper_w);
+            self.angle_rad.push(s.angle_rad);
+        }
+        self.seen += 1;
+    }
+
+    /// A trace of consecutive samples, timed from one cycle before the first (the command).
+    pub fn of(label: &str, samples: &[Sample], dt: f64) -> Trace {
+        let mut t = Trace::new(label, dt);
+        let t0 = samples.first().map_or(0.0, |s| s.time_s - dt);
+        for s in samples {
+            t.record(t0, s);
+        }
+        t
+    }
+}
+
+/// Open loop against reactive on one terrain: the two runs a `--plot` figure compares.
+#[derive(Debug, Clone)]
+pub struct Comparison {
+    /// `stand`, `pause` or `walk`.
+    pub bench: String,
+    pub terrain: String,
+    /// The walk's simulator seed.
+    pub seed: Option<u64>,
+    pub leg_names: Vec<String>,
+    pub open_loop: Trace,
+    pub reactive: Trace,
+}
+
 /// Oscillation verdict over the last window: the targets keep reversing with a visible
 /// amplitude, or the copper loss keeps swinging. A limit cycle fails however low its mean.
 pub fn oscillating(loss_std_w: f64, mean_w: f64, target_p2p_deg: f64, reversals: u32) -> bool {
@@ -229,7 +292,7 @@ fn reactive_row(
     stand_w: f64,
     dt: f64,
     start: impl FnOnce(&mut Rig) -> Result<(), BenchError>,
-) -> Result<StandRow, BenchError> {
+) -> Result<(StandRow, Vec<Sample>), BenchError> {
     start(rig)?;
     let mut samples: Vec<Sample> = Vec::new();
     let mut last: Option<Snapshot> = None;
@@ -258,7 +321,8 @@ fn reactive_row(
         samples.push(*s);
         last = Some(snap.clone());
     });
-    Ok(summarise(terrain, stand_w, &samples, dt, last.as_ref()))
+    let row = summarise(terrain, stand_w, &samples, dt, last.as_ref());
+    Ok((row, samples))
 }
 
 fn summarise(
@@ -357,6 +421,20 @@ fn pose_and_failures(rig: &Rig) -> (nalgebra::Vector3<f64>, f64, u64) {
 
 /// One Table II row: sit → arm → open-loop stand (hold) → reactive stand.
 pub fn stand_row(cfg: &Config, terrain: &str) -> Result<StandRow, BenchError> {
+    stand_row_traced(cfg, terrain, false).map(|(row, _)| row)
+}
+
+fn leg_names(cfg: &Config) -> Vec<String> {
+    cfg.legs.iter().map(|l| l.name.clone()).collect()
+}
+
+/// [`stand_row`], with the open-loop stand (from its command) and the reactive stand as traces
+/// when `plot`.
+pub fn stand_row_traced(
+    cfg: &Config,
+    terrain: &str,
+    plot: bool,
+) -> Result<(StandRow, Option<Comparison>), BenchError> {
     let mut rig = rig_for(cfg, terrain, None)?;
     let dt = cfg.control_dt_s();
     let (p0, yaw0, f0) = pose_and_failures(&rig);
@@ -373,7 +451,7 @@ pub fn stand_row(cfg: &Config, terrain: &str) -> Result<StandRow, BenchError> {
             p.body_position_m
         );
     }
-    let mut row = reactive_row(&mut rig, terrain, stand_w, dt, |r| {
+    let (mut row, reactive) = reactive_row(&mut rig, terrain, stand_w, dt, |r| {
         r.must(
             "reactive stand",
             Command::SetBehavior(BehaviorKind::ReactiveStand),
@@ -383,7 +461,15 @@ pub fn stand_row(cfg: &Config, terrain: &str) -> Result<StandRow, BenchError> {
     row.stand_travel_m = Some(d.x.hypot(d.y));
     row.stand_yaw_deg = Some(wrap_about_turn(yaw1 - yaw0).to_degrees());
     row.plant_failures = pose_and_failures(&rig).2 - f0;
-    Ok(row)
+    let comparison = plot.then(|| Comparison {
+        bench: "stand".into(),
+        terrain: terrain.into(),
+        seed: None,
+        leg_names: leg_names(cfg),
+        open_loop: Trace::of("open-loop stand (from sitting)", &hold, dt),
+        reactive: Trace::of("reactive stand (after the open-loop hold)", &reactive, dt),
+    });
+    Ok((row, comparison))
 }
 
 /// Table II (`hexd bench stand`) on these terrains; the paper's are [`STAND_TERRAINS`].
@@ -391,8 +477,17 @@ pub fn bench_stand_on<T: AsRef<str>>(
     cfg: &Config,
     terrains: &[T],
 ) -> Result<StandTable, BenchError> {
+    bench_stand_traced(cfg, terrains, false).map(|(table, _)| table)
+}
+
+/// [`bench_stand_on`], with one [`Comparison`] per terrain when `plot`.
+pub fn bench_stand_traced<T: AsRef<str>>(
+    cfg: &Config,
+    terrains: &[T],
+    plot: bool,
+) -> Result<(StandTable, Vec<Comparison>), BenchError> {
     stand_table("Table II: reactive stand from sitting", terrains, |t| {
-        stand_row(cfg, t)
+        stand_row_traced(cfg, t, plot)
     })
 }
 
@@ -400,16 +495,22 @@ pub fn bench_stand_on<T: AsRef<str>>(
 fn stand_table<T: AsRef<str>>(
     title: &str,
     terrains: &[T],
-    row: impl Fn(&str) -> Result<StandRow, BenchError>,
-) -> Result<StandTable, BenchError> {
-    let rows = terrains
-        .iter()
-        .map(|t| row(t.as_ref()))
-        .collect::<Result<Vec<_>, _>>()?;
-    Ok(StandTable {
-        title: title.into(),
-        rows,
-    })
+    row: impl Fn(&str) -> Result<(StandRow, Option<Comparison>), BenchError>,
+) -> Result<(StandTable, Vec<Comparison>), BenchError> {
+    let mut rows = Vec::new();
+    let mut comparisons = Vec::new();
+    for t in terrains {
+        let (r, c) = row(t.as_ref())?;
+        rows.push(r);
+        comparisons.extend(c);
+    }
+    Ok((
+        StandTable {
+            title: title.into(),
+            rows,
+        },
+        comparisons,
+    ))
 }
 
 /// Walk `PAUSE_WALK_S` at full speed, then command speed 0 and wait until the walk stands.
@@ -430,6 +531,16 @@ fn walk_then_stop(rig: &mut Rig, cfg: &Config) -> Result<(), BenchError> {
 /// One Table III row: walk, then (a) stop and hold open loop vs (b) pause-and-stand, two
 /// identical runs up to the split.
 pub fn pause_row(cfg: &Config, terrain: &str) -> Result<StandRow, BenchError> {
+    pause_row_traced(cfg, terrain, false).map(|(row, _)| row)
+}
+
+/// [`pause_row`], with (a)'s open-loop stand and (b)'s pause-and-stand, each from its command,
+/// as traces when `plot`.
+pub fn pause_row_traced(
+    cfg: &Config,
+    terrain: &str,
+    plot: bool,
+) -> Result<(StandRow, Option<Comparison>), BenchError> {
     let dt = cfg.control_dt_s();
     // (a) open loop: stop the walk (it ends standing on six legs at φ_0), then the stand behavior.
     let mut a = rig_for(cfg, terrain, None)?;
@@ -457,11 +568,19 @@ pub fn pause_row(cfg: &Config, terrain: &str) -> Result<StandRow, BenchError> {
         },
     )?;
     b.run_for(3.0 * cfg.walk.ramp_s + 1.0, |_, _| {});
-    let mut row = reactive_row(&mut b, terrain, stand_w, dt, |r| {
+    let (mut row, reactive) = reactive_row(&mut b, terrain, stand_w, dt, |r| {
         r.must("pause", Command::Pause)
     })?;
     row.plant_failures = a.plant().failures + b.plant().failures;
-    Ok(row)
+    let comparison = plot.then(|| Comparison {
+        bench: "pause".into(),
+        terrain: terrain.into(),
+        seed: None,
+        leg_names: leg_names(cfg),
+        open_loop: Trace::of("walk stopped, then open-loop stand", &hold, dt),
+        reactive: Trace::of("walk stopped, then pause-and-stand", &reactive, dt),
+    });
+    Ok((row, comparison))
 }
 
 /// Table III (`hexd bench pause`) on these terrains; the paper's are [`PAUSE_TERRAINS`].
@@ -469,8 +588,17 @@ pub fn bench_pause_on<T: AsRef<str>>(
     cfg: &Config,
     terrains: &[T],
 ) -> Result<StandTable, BenchError> {
+    bench_pause_traced(cfg, terrains, false).map(|(table, _)| table)
+}
+
+/// [`bench_pause_on`], with one [`Comparison`] per terrain when `plot`.
+pub fn bench_pause_traced<T: AsRef<str>>(
+    cfg: &Config,
+    terrains: &[T],
+    plot: bool,
+) -> Result<(StandTable, Vec<Comparison>), BenchError> {
     stand_table("Table III: pause-and-stand after walking", terrains, |t| {
-        pause_row(cfg, t)
+        pause_row_traced(cfg, t, plot)
     })
 }
 
@@ -480,6 +608,17 @@ pub fn walk_trial(
     terrain: &str,
     seed: u64,
     reactive: bool,
+) -> Result<WalkTrial, BenchError> {
+    walk_trial_traced(cfg, terrain, seed, reactive, None)
+}
+
+/// [`walk_trial`], recording the trial (from the walk command) into `trace` when given.
+pub fn walk_trial_traced(
+    cfg: &Config,
+    terrain: &str,
+    seed: u64,
+    reactive: bool,
+    mut trace: Option<&mut Trace>,
 ) -> Result<WalkTrial, BenchError> {
     let mut rig = rig_for(cfg, terrain, Some(seed))?;
     open_loop_stand(&mut rig, cfg, 1.0)?;
@@ -506,13 +645,16 @@ pub fn walk_trial(
     let t0 = rig.time_s();
     let mut body_up = true;
     let mut reached = false;
-    let trace = std::env::var("HEXD_TRACE").is_ok();
+    let debug = std::env::var("HEXD_TRACE").is_ok();
     let mut last_j: [f64; LEG_COUNT] = std::array::from_fn(|k| e0[k].1);
     let mut leg_j = [0.0f64; LEG_COUNT];
     let mut flight_j = [0.0f64; LEG_COUNT];
     while rig.time_s() - t0 < WALK_TIMEOUT_S {
         rig.run_for(0.05, |snap, s| {
             body_up &= s.body_up;
+            if let Some(tr) = trace.as_deref_mut() {
+                tr.record(t0, s);
+            }
             for k in 0..LEG_COUNT {
                 let d = s.leg_copper_energy_j[k] - last_j[k];
                 last_j[k] = s.leg_copper_energy_j[k];
@@ -521,7 +663,7 @@ pub fn walk_trial(
                     flight_j[k] += d;
                 }
             }
-            if trace && ((s.time_s * 200.0).round() as i64) % 4 == 0 {
+            if debug && ((s.time_s * 200.0).round() as i64) % 4 == 0 {
                 let tq: Vec<String> = snap
                     .legs
                     .iter()
@@ -597,10 +739,23 @@ fn walk_mean(method: &str, trials: &[&WalkTrial]) -> WalkMean {
 /// Table IV's experiment on another terrain and number of seeds (`hexd bench walk --terrain …
 /// --seeds …`): the same 1.3 m walk, normal vs. reactive, seeds 1..=`seeds`.
 pub fn bench_walk_on(cfg: &Config, terrain: &str, seeds: u64) -> Result<WalkTable, BenchError> {
+    bench_walk_traced(cfg, terrain, seeds, false).map(|(table, _)| table)
+}
+
+/// [`bench_walk_on`], with seed 1's normal and reactive trials as a [`Comparison`] when `plot`.
+pub fn bench_walk_traced(
+    cfg: &Config,
+    terrain: &str,
+    seeds: u64,
+    plot: bool,
+) -> Result<(WalkTable, Option<Comparison>), BenchError> {
+    let dt = cfg.control_dt_s();
+    let mut traces = [Trace::new("walk", dt), Trace::new("reactive walk", dt)];
     let mut trials = Vec::new();
     for seed in 1..=seeds {
-        for reactive in [false, true] {
-            trials.push(walk_trial(cfg, terrain, seed, reactive)?);
+        for (i, reactive) in [false, true].into_iter().enumerate() {
+            let trace = (plot && seed == 1).then_some(&mut traces[i]);
+            trials.push(walk_trial_traced(cfg, terrain, seed, reactive, trace)?);
         }
     }
     let normal = walk_mean(
@@ -622,16 +777,28 @@ pub fn bench_walk_on(cfg: &Config, terrain: &str, seeds: u64) -> Result<WalkTabl
         && improvement_pct[1] >= -6.0
         && reactive.reached == reactive.trials
         && normal.reached == normal.trials;
-    Ok(WalkTable {
+    let table = WalkTable {
         terrain: terrain.into(),
-        leg_names: cfg.legs.iter().map(|l| l.name.clone()).collect(),
+        leg_names: leg_names(cfg),
         distance_m: WALK_DISTANCE_M,
         trials,
         normal,
         reactive,
         improvement_pct,
         meets_targets,
-    })
+    };
+    let comparison = plot.then(|| {
+        let [open_loop, reactive] = traces;
+        Comparison {
+            bench: "walk".into(),
+            terrain: terrain.into(),
+            seed: Some(1),
+            leg_names: leg_names(cfg),
+            open_loop,
+            reactive,
+        }
+    });
+    Ok((table, comparison))
 }
 
 fn opt(x: Option<f64>) -> String {
@@ -791,6 +958,55 @@ mod tests {
             assert!(out_of_stance(&cfg, a(0.51)));
             assert!(out_of_stance(&cfg, a(-0.31)));
             assert!(out_of_stance(&cfg, a(PI)));
+        }
+    }
+
+    /// The plotted traces are the runs the table measured: their end means are the row's
+    /// numbers (the traces are decimated, so within a few %), sampled at TRACE_RATE_HZ and
+    /// timed from each command; nothing is recorded without `plot`.
+    #[test]
+    fn traces_are_the_measured_runs() {
+        let cfg = Config::default();
+        let (row, c) = stand_row_traced(&cfg, "slope:19:0", true).expect("row");
+        let c = c.expect("comparison");
+        let close = |a: f64, b: f64| (a - b).abs() <= 0.05 * b.abs() + 1e-3;
+        let ol = super::super::plot::tail_mean_w(&c.open_loop);
+        let rs = super::super::plot::tail_mean_w(&c.reactive);
+        assert!(close(ol, row.stand_w), "{ol} vs {}", row.stand_w);
+        assert!(close(rs, row.reactive_w), "{rs} vs {}", row.reactive_w);
+        let dt = cfg.control_dt_s();
+        let rate = c.reactive.time_s.len() as f64 / REACTIVE_S;
+        assert!((rate - TRACE_RATE_HZ).abs() < 1.0, "{rate} Hz");
+        assert!((c.reactive.time_s[0] - dt).abs() < 1e-9);
+        let end = *c.open_loop.time_s.last().expect("samples");
+        assert!(
+            (end - (cfg.stand.duration_s + STAND_HOLD_S)).abs() < 0.05,
+            "{end}"
+        );
+        assert_eq!(c.leg_names.len(), LEG_COUNT);
+        assert!(
+            stand_row_traced(&cfg, "flat", false)
+                .expect("row")
+                .1
+                .is_none()
+        );
+
+        let (table, c) = bench_walk_traced(&cfg, WALK_TERRAIN, 1, true).expect("walk");
+        let c = c.expect("comparison");
+        assert_eq!((c.seed, c.bench.as_str()), (Some(1), "walk"));
+        for (trace, trial) in [
+            (&c.open_loop, &table.trials[0]),
+            (&c.reactive, &table.trials[1]),
+        ] {
+            let end = *trace.time_s.last().expect("samples");
+            assert!(
+                (end - trial.time_s).abs() < 0.1,
+                "{end} vs {}",
+                trial.time_s
+            );
+            // The walk turns the legs: some angle passes a full turn.
+            let a = trace.angle_rad.last().expect("samples");
+            assert!(a.iter().any(|x| x.abs() > TAU), "{a:?}");
         }
     }
 
