@@ -170,6 +170,8 @@ pub const TRACE_RATE_HZ: f64 = 50.0;
 pub struct Trace {
     /// What ran: "open-loop stand", "reactive stand", "walk", …
     pub label: String,
+    /// The run's numbers as the table reports them, for the figure's caption.
+    pub note: String,
     /// Time since the run's command, s.
     pub time_s: Vec<f64>,
     /// Copper loss of each leg's motor, W.
@@ -200,6 +202,12 @@ impl Trace {
         self.seen += 1;
     }
 
+    /// With this caption note.
+    pub fn noted(mut self, note: String) -> Trace {
+        self.note = note;
+        self
+    }
+
     /// A trace of consecutive samples, timed from one cycle before the first (the command).
     pub fn of(label: &str, samples: &[Sample], dt: f64) -> Trace {
         let mut t = Trace::new(label, dt);
@@ -209,6 +217,11 @@ impl Trace {
         }
         t
     }
+}
+
+/// "last 2 s: 15.628 W", the table's mean.
+fn stand_note(w: f64) -> String {
+    format!("last {MEAN_WINDOW_S:.0} s: {w:.3} W")
 }
 
 /// Open loop against reactive on one terrain: the two runs a `--plot` figure compares.
@@ -466,8 +479,10 @@ pub fn stand_row_traced(
         terrain: terrain.into(),
         seed: None,
         leg_names: leg_names(cfg),
-        open_loop: Trace::of("open-loop stand (from sitting)", &hold, dt),
-        reactive: Trace::of("reactive stand (after the open-loop hold)", &reactive, dt),
+        open_loop: Trace::of("open-loop stand (from sitting)", &hold, dt)
+            .noted(stand_note(row.stand_w)),
+        reactive: Trace::of("reactive stand (after the open-loop hold)", &reactive, dt)
+            .noted(stand_note(row.reactive_w)),
     });
     Ok((row, comparison))
 }
@@ -577,8 +592,10 @@ pub fn pause_row_traced(
         terrain: terrain.into(),
         seed: None,
         leg_names: leg_names(cfg),
-        open_loop: Trace::of("walk stopped, then open-loop stand", &hold, dt),
-        reactive: Trace::of("walk stopped, then pause-and-stand", &reactive, dt),
+        open_loop: Trace::of("walk stopped, then open-loop stand", &hold, dt)
+            .noted(stand_note(row.stand_w)),
+        reactive: Trace::of("walk stopped, then pause-and-stand", &reactive, dt)
+            .noted(stand_note(row.reactive_w)),
     });
     Ok((row, comparison))
 }
@@ -788,7 +805,20 @@ pub fn bench_walk_traced(
         meets_targets,
     };
     let comparison = plot.then(|| {
+        let note = |t: &WalkTrial| {
+            let leg = table.leg_names.get(t.peak_leg).map_or("?", String::as_str);
+            if t.reached {
+                format!(
+                    "{:.1} m in {:.2} s, copper {:.1} J, peak leg {leg} {:.1} J",
+                    table.distance_m, t.time_s, t.copper_j, t.peak_leg_copper_j
+                )
+            } else {
+                format!("did not reach {:.1} m", table.distance_m)
+            }
+        };
         let [open_loop, reactive] = traces;
+        let open_loop = open_loop.noted(note(&table.trials[0]));
+        let reactive = reactive.noted(note(&table.trials[1]));
         Comparison {
             bench: "walk".into(),
             terrain: terrain.into(),

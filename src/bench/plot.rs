@@ -27,7 +27,7 @@ const LEG_COLORS: [RGBColor; LEG_COUNT] = [
     RGBColor(0x8c, 0x56, 0x4b),
 ];
 
-/// Window for the "mean at the end" in each copper-loss caption, s (the tables' window).
+/// Window of [`tail_mean_w`], s (the tables' window).
 const TAIL_S: f64 = super::paper::MEAN_WINDOW_S;
 
 #[derive(Debug, thiserror::Error)]
@@ -194,11 +194,11 @@ where
 
     for (col, t) in traces.iter().enumerate() {
         // Copper loss.
-        let caption = format!(
-            "{}: copper loss (last {TAIL_S:.0} s: {:.3} W)",
-            t.label,
-            tail_mean_w(t)
-        );
+        let caption = if t.note.is_empty() {
+            format!("{}: copper loss", t.label)
+        } else {
+            format!("{}: copper loss ({})", t.label, t.note)
+        };
         let mut chart = ChartBuilder::on(&panels[col])
             .caption(caption, ("sans-serif", 15))
             .margin(10)
@@ -305,6 +305,7 @@ mod tests {
     fn trace(label: &str, loss: f64, turning: bool) -> Trace {
         let mut t = Trace::default();
         t.label = label.into();
+        t.note = format!("mean {:.3} W", loss * LEG_COUNT as f64);
         for i in 0..200 {
             let time = i as f64 * 0.02;
             t.time_s.push(time);
@@ -340,12 +341,13 @@ mod tests {
         let svg = svg(&c).expect("svg");
         assert!(svg.starts_with("<svg"), "{}", &svg[..40.min(svg.len())]);
         assert!(svg.trim_end().ends_with("</svg>"));
-        // Both columns' captions with their end means, the legend, the axes' names.
+        // Both columns' captions with their notes, the legend, the axes' names.
         assert!(
-            svg.contains("open loop: copper loss (last 2 s: 30.000 W)"),
+            svg.contains("open loop: copper loss (mean 30.000 W)"),
             "caption"
         );
-        assert!(svg.contains("reactive: copper loss (last 2 s: 3.000 W)"));
+        assert!(svg.contains("reactive: copper loss (mean 3.000 W)"));
+        assert!((tail_mean_w(&c.open_loop) - 30.0).abs() < 1e-9);
         for k in 0..LEG_COUNT {
             assert!(svg.contains(&format!("\nleg{k}\n")), "legend leg{k}");
         }
