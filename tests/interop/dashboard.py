@@ -80,8 +80,9 @@ def http(base: str, path: str, token: str | None = None, method: str = "GET", bo
         return e.code, e.headers.get("content-type", ""), e.read()
 
 
-def wait_for(what: str, cond, limit: float, every: float = 0.1):
-    """Poll cond() until it returns a truthy value (returned) or `limit` seconds pass (fail)."""
+def wait_for(what: str, cond, limit: float, every: float = 0.1, detail=None):
+    """Poll cond() until it returns a truthy value (returned) or `limit` seconds pass (fail,
+    adding detail() to the message when given)."""
     deadline = time.monotonic() + limit
     last = None
     while time.monotonic() < deadline:
@@ -89,7 +90,8 @@ def wait_for(what: str, cond, limit: float, every: float = 0.1):
         if last:
             return last
         time.sleep(every)
-    fail(f"{what}: not within {limit} s (last: {last!r})")
+    extra = f"; {detail()}" if detail else ""
+    fail(f"{what}: not within {limit} s (last: {last!r}){extra}")
 
 
 class Cdp:
@@ -246,6 +248,10 @@ def run(args) -> None:
         cdp.call("Emulation.setDeviceMetricsOverride",
                  {"width": 1400, "height": 1000, "deviceScaleFactor": 1, "mobile": False})
         cdp.call("Page.navigate", {"url": base + "/"})
+
+        def page_msg():
+            return f"the page says {cdp.text('#msg')!r}, state {cdp.text('#state')!r}, faults {cdp.text('#faults')!r}"
+
         wait_for("page load", lambda: cdp.eval("document.readyState") == "complete", 20)
         log(f"chromium up and page loaded in {time.monotonic() - t_browser:.1f} s")
 
@@ -283,9 +289,9 @@ def run(args) -> None:
         # 4. arm, stand
         wait_for("standby", lambda: cdp.text("#state") == "standby", 15)
         cdp.click("#arm")
-        wait_for("active", lambda: cdp.text("#state") == "active", 5)
+        wait_for("active", lambda: cdp.text("#state") == "active", 5, detail=page_msg)
         cdp.click("button[data-behavior=stand]")
-        wait_for("behavior stand", lambda: cdp.text("#behavior") == "stand", 5)
+        wait_for("behavior stand", lambda: cdp.text("#behavior") == "stand", 5, detail=page_msg)
         if cdp.eval("document.querySelector('button[data-behavior=stand]').getAttribute('aria-pressed')") != "true":
             fail("the stand button is not shown pressed")
         time.sleep(3.0)  # the stand-up ramp (1.5 s) and a settled hold
@@ -295,7 +301,7 @@ def run(args) -> None:
 
         # 5. reactive stand: the behavior changes and the copper-loss plot falls
         cdp.click("button[data-behavior=reactive_stand]")
-        wait_for("behavior reactive_stand", lambda: cdp.text("#behavior") == "reactive_stand", 5)
+        wait_for("behavior reactive_stand", lambda: cdp.text("#behavior") == "reactive_stand", 5, detail=page_msg)
         t_rs = time.monotonic()
         p_rs = wait_for("plotted copper loss below 10 % of standing",
                         lambda: (p := plotted_total_loss(cdp, 0.5)) is not None and p < 0.1 * p_stand and p, 10)
@@ -318,23 +324,26 @@ def run(args) -> None:
 
         # 6. walk with the pad, pause, resume, release, disarm
         cdp.click("button[data-behavior=walk]")
-        wait_for("behavior walk", lambda: cdp.text("#behavior") == "walk", 5)
+        wait_for("behavior walk", lambda: cdp.text("#behavior") == "walk", 5, detail=page_msg)
         x, y = cdp.centre("#pad", fy=0.15)
         cdp.call("Input.dispatchMouseEvent", {"type": "mousePressed", "x": x, "y": y, "button": "left",
                                               "clickCount": 1})
 
-        wait_for("walking forward (walk_speed > 0.3)", lambda: status()["walk_speed"] > 0.3, 8, 0.2)
+        wait_for("walking forward (walk_speed > 0.3)", lambda: status()["walk_speed"] > 0.3, 8, 0.2,
+                 detail=page_msg)
         if not (s := status())["walk_turn"] == 0.0 or not cdp.text("#walk").startswith("speed"):
             fail(f"the pad's centre column should not turn: turn {s['walk_turn']}")
         cdp.call("Input.dispatchMouseEvent", {"type": "mouseReleased", "x": x, "y": y, "button": "left",
                                               "clickCount": 1})
         wait_for("pad released: walk_speed 0", lambda: status()["walk_speed"] == 0.0, 8, 0.2)
         cdp.click("#pause")
-        wait_for("paused", lambda: status()["paused"] and cdp.text("#paused").startswith("yes"), 5, 0.2)
+        wait_for("paused", lambda: status()["paused"] and cdp.text("#paused").startswith("yes"), 5, 0.2,
+                 detail=page_msg)
         cdp.click("#resume")
-        wait_for("resumed", lambda: not status()["paused"] and status()["behavior"] == "walk", 5, 0.2)
+        wait_for("resumed", lambda: not status()["paused"] and status()["behavior"] == "walk", 5, 0.2,
+                 detail=page_msg)
         cdp.click("#disarm")
-        wait_for("disarmed", lambda: cdp.text("#armed") == "no", 5)
+        wait_for("disarmed", lambda: cdp.text("#armed") == "no", 5, detail=page_msg)
         log("walk with the pad, release, pause, resume, disarm: ok")
 
         # 7. no exceptions or CSP violations

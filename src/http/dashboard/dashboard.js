@@ -405,7 +405,6 @@
     dot.style.top = ((1 - speed) / 2) * 100 + '%';
     $('pad-value').textContent = `speed ${speed.toFixed(2)} · turn ${turn.toFixed(2)}` +
       (pad.active ? '' : ' (hold to walk, release stops)');
-    $('pad').setAttribute('aria-valuetext', `speed ${speed}, turn ${turn}`);
   }
 
   // Send the latest pad position, one request at a time, at most 10 per second.
