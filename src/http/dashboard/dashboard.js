@@ -317,6 +317,11 @@
     plots.temp.setData([data.t, ...data.temp]);
     plots.angle.setData([data.t, ...data.angle]);
     plots.power.setData([data.t, data.copper, data.elec, data.energy]);
+    // The legends show the latest values unless the cursor is over the plot.
+    const last = data.t.length - 1;
+    for (const p of Object.values(plots)) {
+      if (!(p.cursor.left >= 0)) p.setLegend({ idx: last });
+    }
   }
 
   // ---- state panel -----------------------------------------------------------------------
