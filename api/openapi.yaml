@@ -606,6 +606,24 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/ErrorBody'
+  /:
+    get:
+      tags:
+      - dashboard
+      summary: |-
+        The live dashboard: a page plotting `/api/v1/telemetry` with buttons for the commands. Its
+        assets (`/dashboard/…`) are served with it; none of them needs the token, which the page
+        asks for and sends on every API call.
+      operationId: index
+      responses:
+        '200':
+          description: The dashboard page
+          content:
+            text/html:
+              schema:
+                type: string
+      security:
+      - {}
 components:
   schemas:
     ArmRequest:
@@ -1403,7 +1421,7 @@ components:
     bearer_token:
       type: http
       scheme: bearer
-      description: 'Required on every route but /healthz and /readyz when `http.token` is set (`Authorization: Bearer <token>`).'
+      description: 'Required on every route but /healthz, /readyz and the dashboard (`/` and its assets under `/dashboard/`) when `http.token` is set (`Authorization: Bearer <token>`).'
 security:
 - bearer_token: []
 tags:
@@ -1415,5 +1433,7 @@ tags:
   description: Tunable parameters (shared with MAVLink)
 - name: ops
   description: Liveness, readiness and Prometheus metrics
+- name: dashboard
+  description: The live dashboard page (open; its API calls need the token)
 - name: simulator
   description: Fault injection into the built-in simulator (serve --sim only)

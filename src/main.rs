@@ -84,6 +84,10 @@ enum Cmd {
         /// `robust`: seed of the plant draws (default 1); the same seed draws the same plants.
         #[arg(long)]
         seed: Option<u64>,
+        /// `stand`, `pause`, `walk`: also write SVG plots into this folder, one per terrain
+        /// (`walk`: seed 1): copper loss and leg angles over time, open loop vs. reactive.
+        #[arg(long, value_name = "DIR")]
+        plot: Option<PathBuf>,
     },
     /// Print the OpenAPI 3.1 spec of the HTTP API (YAML), as committed in `api/openapi.yaml`.
     Openapi,
@@ -236,12 +240,13 @@ fn main() -> ExitCode {
             seeds,
             plants,
             seed,
+            plot,
         } => {
             let cfg = match load_with(config.as_deref(), |_| {}) {
                 Ok(c) => c,
                 Err(code) => return code,
             };
-            let choice = match BenchChoice::new(which, terrain, seeds, plants, seed) {
+            let choice = match BenchChoice::new(which, terrain, seeds, plants, seed, plot) {
                 Ok(c) => c,
                 Err(e) => {
                     eprintln!("hexd bench: {e}");
@@ -416,6 +421,7 @@ struct BenchChoice {
     seeds: u64,
     plants: usize,
     plant_seed: u64,
+    plot: Option<PathBuf>,
 }
 
 impl BenchChoice {
@@ -425,9 +431,14 @@ impl BenchChoice {
         seeds: Option<u64>,
         plants: Option<u64>,
         plant_seed: Option<u64>,
+        plot: Option<PathBuf>,
     ) -> Result<Self, String> {
         if (plants.is_some() || plant_seed.is_some()) && !matches!(which, BenchKind::Robust) {
             return Err("--plants and --seed apply to `bench robust` only".into());
+        }
+        if plot.is_some() && !matches!(which, BenchKind::Stand | BenchKind::Pause | BenchKind::Walk)
+        {
+            return Err("--plot applies to `bench stand`, `pause` and `walk` only".into());
         }
         let takes_terrain = matches!(
             which,
@@ -454,6 +465,7 @@ impl BenchChoice {
                 .map(|p| p as usize)
                 .unwrap_or(hexd::bench::robust::DEFAULT_PLANTS),
             plant_seed: plant_seed.unwrap_or(1),
+            plot,
         })
     }
 
@@ -478,6 +490,8 @@ fn bench(
     fn both<T: serde::Serialize>(t: &T, md: String) -> anyhow::Result<(String, serde_json::Value)> {
         Ok((md, serde_json::to_value(t)?))
     }
+    let plot = choice.plot.is_some();
+    let mut figures = Vec::new();
     let (markdown, value) = match which {
         BenchKind::Analysis => {
             let r = hexd::model::grasp::analysis_report(cfg, 121)?;
@@ -486,16 +500,21 @@ fn bench(
             both(&serde_json::json!({ "grasp": r, "stability": st }), md)?
         }
         BenchKind::Stand => {
-            let t = paper::bench_stand_on(cfg, &choice.terrains_or(&paper::STAND_TERRAINS))?;
+            let (t, c) =
+                paper::bench_stand_traced(cfg, &choice.terrains_or(&paper::STAND_TERRAINS), plot)?;
+            figures = c;
             both(&t, t.markdown())?
         }
         BenchKind::Pause => {
-            let t = paper::bench_pause_on(cfg, &choice.terrains_or(&paper::PAUSE_TERRAINS))?;
+            let (t, c) =
+                paper::bench_pause_traced(cfg, &choice.terrains_or(&paper::PAUSE_TERRAINS), plot)?;
+            figures = c;
             both(&t, t.markdown())?
         }
         BenchKind::Walk => {
             let terrains = choice.terrains_or(&[paper::WALK_TERRAIN]);
-            let t = paper::bench_walk_on(cfg, &terrains[0], choice.seeds)?;
+            let (t, c) = paper::bench_walk_traced(cfg, &terrains[0], choice.seeds, plot)?;
+            figures.extend(c);
             both(&t, t.markdown())?
         }
         BenchKind::Loop => {
@@ -542,6 +561,11 @@ fn bench(
         }
     };
     println!("{markdown}");
+    if let Some(dir) = &choice.plot {
+        for path in hexd::bench::plot::write_all(dir, &figures)? {
+            eprintln!("wrote {}", path.display());
+        }
+    }
     if let Some(path) = json {
         std::fs::write(&path, serde_json::to_string_pretty(&value)? + "\n")
             .with_context(|| format!("cannot write {}", path.display()))?;

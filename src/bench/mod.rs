@@ -8,6 +8,7 @@
 
 pub mod loop_bench;
 pub mod paper;
+pub mod plot;
 pub mod robust;
 pub mod sim_speed;
 

@@ -7,6 +7,7 @@
 //! 404/405 bodies, panics) reaches a client.
 
 pub mod auth;
+pub mod dashboard;
 pub mod error;
 pub mod metrics;
 pub mod openapi;
@@ -161,6 +162,7 @@ pub fn router_with(state: HttpState, extra: Router<HttpState>) -> Router {
         .route("/readyz", get(routes::readyz))
         .route("/metrics", get(routes::metrics))
         .merge(extra)
+        .merge(dashboard::router())
         .fallback(routes::not_found)
         // Innermost first: body limit, auth, timeout, counting, then the JSON safety net and
         // panic catcher outermost so they see every response.
