@@ -124,6 +124,10 @@ fn every_numeric_key_at_both_ends_starts_the_stack_or_is_refused_by_name() {
     for k in NUMERIC_KEYS {
         for v in [k.min, k.max] {
             let mut cfg = Config::default();
+            // The quasi-static plant: this walks 150+ configurations to standby, and the rigid-body
+            // plant at `sim.plant_rate_hz` = 20 kHz takes seconds each. What is checked is that
+            // every accepted value starts the stack, which does not depend on the plant.
+            cfg.sim.plant = hexd::config::PlantKind::QuasiStatic;
             (k.set)(&mut cfg, v);
             assert_eq!((k.get)(&cfg), v, "{} holds {v}", k.path);
             let t = Instant::now();

@@ -716,6 +716,12 @@ mod tests {
         assert!((speed_to_frequency_hz(&w, 7.0) - 1.0 / w.period_s).abs() < 1e-12);
     }
 
+    /// The clock's flight rate at full speed, (2π − φ_s)/((1 − d)·t_c), with a margin for the
+    /// corner blends: no target step may be faster.
+    fn max_flight_rate(cfg: &Config) -> f64 {
+        1.1 * (TAU - cfg.walk.sweep_rad) / ((1.0 - cfg.walk.duty) * cfg.walk.period_s)
+    }
+
     #[test]
     fn start_is_smooth() {
         let cfg = Config::default();
@@ -726,7 +732,7 @@ mod tests {
         for (i, pair) in out.windows(2).enumerate() {
             // The start swing is a minimum-jerk half turn (peak 1.875·π/ramp_s); afterwards the
             // flight speed grows with the clock to (2π − φ_s)/((1 − d)·t_c).
-            let bound = if i < n { 6.0 } else { 13.0 };
+            let bound = if i < n { 6.0 } else { max_flight_rate(&cfg) };
             for k in 0..LEG_COUNT {
                 assert!((pair[1].angle_rad[k] - pair[0].angle_rad[k]).abs() < bound * DT);
             }
@@ -752,7 +758,12 @@ mod tests {
                     "leg {k}"
                 );
                 let d = (pair[1].angle_rad[k] - pair[0].angle_rad[k]).abs();
-                assert!(d < 13.0 * DT, "{d} leg {k} {:?} {:?}", pair[0], pair[1]);
+                assert!(
+                    d < max_flight_rate(&cfg) * DT,
+                    "{d} leg {k} {:?} {:?}",
+                    pair[0],
+                    pair[1]
+                );
             }
         }
         let last = out[out.len() - 1];
@@ -809,7 +820,7 @@ mod tests {
             let t = p.step(&obs, DT);
             if let Some(q) = prev {
                 for k in 0..LEG_COUNT {
-                    assert!((t.angle_rad[k] - q.angle_rad[k]).abs() < 13.0 * DT);
+                    assert!((t.angle_rad[k] - q.angle_rad[k]).abs() < max_flight_rate(&cfg) * DT);
                 }
             }
             prev = Some(t);
