@@ -518,6 +518,15 @@ pub struct HttpConfig {
     pub max_body_bytes: usize,
     /// Request timeout, ms (not applied to the SSE stream).
     pub request_timeout_ms: u64,
+    /// Most connections open at once; at the limit a new connection closes the oldest one that
+    /// has not sent a request yet, or is answered 503 and closed when there is none.
+    pub max_connections: usize,
+    /// Time a client has to send a complete request head (request line and headers), from
+    /// connecting or from the end of the previous response on a kept-alive connection, ms.
+    pub header_read_timeout_ms: u64,
+    /// A connection on which no byte moved either way for this long is closed, ms (longer
+    /// than `request_timeout_ms`; an open telemetry stream writes at least once a second).
+    pub idle_timeout_ms: u64,
 }
 
 impl Default for HttpConfig {
@@ -527,6 +536,9 @@ impl Default for HttpConfig {
             token: None,
             max_body_bytes: 16 * 1024,
             request_timeout_ms: 5000,
+            max_connections: 64,
+            header_read_timeout_ms: 5000,
+            idle_timeout_ms: 60_000,
         }
     }
 }
@@ -1000,6 +1012,15 @@ impl Config {
         }
         if self.http.request_timeout_ms == 0 {
             v.issue("http.request_timeout_ms", "must be > 0");
+        }
+        if self.http.idle_timeout_ms <= self.http.request_timeout_ms {
+            v.issue(
+                "http.idle_timeout_ms",
+                format!(
+                    "must be longer than http.request_timeout_ms ({} ms): a request may take that long with no byte sent",
+                    self.http.request_timeout_ms
+                ),
+            );
         }
 
         let mv = &self.mavlink;
@@ -1533,6 +1554,19 @@ pub static NUMERIC_KEYS: &[NumericKey] = &[
         100,
         600_000,
         http.request_timeout_ms
+    ),
+    key!("http.max_connections", 1, 65_536, http.max_connections),
+    key!(
+        "http.header_read_timeout_ms",
+        100,
+        600_000,
+        http.header_read_timeout_ms
+    ),
+    key!(
+        "http.idle_timeout_ms",
+        1_000,
+        3_600_000,
+        http.idle_timeout_ms
     ),
     key!("mavlink.system_id", 1, 255, mavlink.system_id),
     key!("mavlink.component_id", 1, 255, mavlink.component_id),

@@ -11,6 +11,7 @@ pub mod error;
 pub mod metrics;
 pub mod openapi;
 pub mod routes;
+pub mod server;
 pub mod sim;
 pub mod sse;
 
@@ -305,13 +306,19 @@ pub async fn serve_with_sim(
     tracing::info!(%addr, auth = state.token().is_some(), "HTTP API listening");
     let app = router_with_sim(state.clone(), sim);
     let signal_state = state.clone();
-    axum::serve(listener, app)
-        .with_graceful_shutdown(async move {
+    // Not `axum::serve`: it bounds neither the header read, nor idle connections, nor their
+    // number (issue 14 #4); see `server`.
+    server::run(
+        listener,
+        app,
+        server::ConnLimits::from_config(&cfg.http),
+        async move {
             shutdown.await;
             tracing::info!("HTTP API shutting down");
             signal_state.begin_shutdown();
-        })
-        .await?;
+        },
+    )
+    .await;
     Ok(())
 }
 
