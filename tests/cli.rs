@@ -302,12 +302,34 @@ fn field(line: &str, name: &str) -> Option<std::net::SocketAddr> {
 
 impl Serve {
     fn start(config_text: &str) -> Serve {
+        Serve::start_limited(config_text, None)
+    }
+
+    /// [`Serve::start`] with at most `nofile` open file descriptors (`ulimit -n`) when given.
+    fn start_limited(config_text: &str, nofile: Option<u64>) -> Serve {
         use std::io::BufRead;
+        use std::os::unix::process::CommandExt;
         let p = temp_file(
             &format!("serve-{}.toml", std::process::id() ^ rand_suffix()),
             config_text,
         );
-        let mut child = hexd()
+        let mut cmd = hexd();
+        if let Some(n) = nofile {
+            // SAFETY: setrlimit is async-signal-safe; the closure touches nothing else.
+            unsafe {
+                cmd.pre_exec(move || {
+                    let lim = libc::rlimit {
+                        rlim_cur: n as libc::rlim_t,
+                        rlim_max: n as libc::rlim_t,
+                    };
+                    if libc::setrlimit(libc::RLIMIT_NOFILE, &lim) != 0 {
+                        return Err(std::io::Error::last_os_error());
+                    }
+                    Ok(())
+                });
+            }
+        }
+        let mut child = cmd
             .args(["serve", "--sim", "--config"])
             .arg(&p)
             .args([
@@ -517,6 +539,83 @@ fn huge_message_interval_does_not_kill_serve() {
     );
     let log = serve.log();
     assert!(!log.contains("panicked"), "{log}");
+    let status = serve.terminate(std::time::Duration::from_secs(20));
+    assert_eq!(status.and_then(|s| s.code()), Some(0), "{log}");
+}
+
+/// A lighter simulator for the tests that only need `serve` up.
+fn light_config() -> hexd::config::Config {
+    let mut cfg = hexd::config::Config::default();
+    cfg.sim.plant_rate_hz = cfg.control.rate_hz;
+    cfg.sim.drive_substeps = 2;
+    cfg.can.drive_timeout_ms = 1000;
+    cfg
+}
+
+/// Open `n` idle TCP connections to `addr` (connect only, nothing sent), bounded per connect.
+fn idle_sockets(addr: std::net::SocketAddr, n: usize) -> Vec<std::net::TcpStream> {
+    (0..n)
+        .map(|i| {
+            std::net::TcpStream::connect_timeout(&addr, std::time::Duration::from_secs(5))
+                .unwrap_or_else(|e| panic!("idle socket {i}: {e}"))
+        })
+        .collect()
+}
+
+/// Issue 14 #4, as reported: under `ulimit -n 128`, 200 idle sockets made `/status` time out
+/// ("Too many open files"). With the connection limit (64 by default) 300 idle sockets leave
+/// `/status` answering at once, the server never runs out of descriptors, and it exits cleanly.
+#[test]
+fn under_ulimit_128_three_hundred_idle_sockets_leave_status_answering() {
+    let serve = Serve::start_limited(&light_config().to_toml(), Some(128));
+    assert!(
+        serve.wait_for_status("/healthz", 200, std::time::Duration::from_secs(20)),
+        "{}",
+        serve.log()
+    );
+    let idle = idle_sockets(serve.http, 300);
+    let t0 = std::time::Instant::now();
+    let got = serve.get("/api/v1/status", std::time::Duration::from_secs(3));
+    assert_eq!(got.map(|(s, _)| s), Some(200), "{}", serve.log());
+    assert!(t0.elapsed() < std::time::Duration::from_secs(3));
+    for _ in 0..3 {
+        let got = serve.get("/api/v1/status", std::time::Duration::from_secs(3));
+        assert_eq!(got.map(|(s, _)| s), Some(200), "{}", serve.log());
+    }
+    drop(idle);
+    let log = serve.log();
+    assert!(!log.contains("Too many open files"), "{log}");
+    let status = serve.terminate(std::time::Duration::from_secs(20));
+    assert_eq!(status.and_then(|s| s.code()), Some(0), "{log}");
+}
+
+/// With the limit set above what the descriptors allow, accepting fails with EMFILE: the accept
+/// loop logs it, backs off and goes on, the header timeout reaps the idle sockets, and
+/// `/status` answers again (before, an accept error could end nothing but also freed nothing).
+#[test]
+fn out_of_descriptors_the_accept_loop_keeps_going() {
+    let mut cfg = light_config();
+    cfg.http.max_connections = 10_000;
+    cfg.http.header_read_timeout_ms = 500;
+    let serve = Serve::start_limited(&cfg.to_toml(), Some(128));
+    assert!(
+        serve.wait_for_status("/healthz", 200, std::time::Duration::from_secs(20)),
+        "{}",
+        serve.log()
+    );
+    let idle = idle_sockets(serve.http, 300);
+    // Bounded: ~100 descriptors free per 0.5 s header timeout, 300 sockets queued before us.
+    assert!(
+        serve.wait_for_status("/api/v1/status", 200, std::time::Duration::from_secs(15)),
+        "{}",
+        serve.log()
+    );
+    drop(idle);
+    let log = serve.log();
+    assert!(
+        log.contains("HTTP accept failed"),
+        "EMFILE never hit:\n{log}"
+    );
     let status = serve.terminate(std::time::Duration::from_secs(20));
     assert_eq!(status.and_then(|s| s.code()), Some(0), "{log}");
 }

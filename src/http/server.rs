@@ -68,6 +68,9 @@ const ACCEPT_BACKOFF: Duration = Duration::from_millis(50);
 /// gives the whole HTTP API 3 s).
 const DRAIN_GRACE: Duration = Duration::from_secs(2);
 
+/// Longest wait for an evicted connection to close before accepting the next one.
+const EVICTION_WAIT: Duration = Duration::from_millis(100);
+
 /// Where [`run`] gets its connections (a trait so tests can inject accept errors).
 pub trait Accept: Send {
     fn accept(&mut self) -> impl Future<Output = io::Result<TcpStream>> + Send;
@@ -100,6 +103,8 @@ struct ConnCtl {
     counted: AtomicBool,
     /// A request head arrived: no longer evictable.
     started: AtomicBool,
+    /// Notified (once) when the connection has closed and its descriptor is free.
+    closed: Notify,
 }
 
 #[derive(Debug, Default)]
@@ -120,8 +125,9 @@ struct ConnTable {
 /// What happened to a new connection.
 enum Admission {
     Admitted(Arc<Slot>),
-    /// Admitted in the place of the oldest connection that had sent no request.
-    AdmittedByEviction(Arc<Slot>),
+    /// Admitted in the place of the oldest connection that had sent no request (the victim,
+    /// told to close).
+    AdmittedByEviction(Arc<Slot>, Arc<ConnCtl>),
     /// At the limit with every connection busy.
     Refused,
 }
@@ -143,13 +149,13 @@ impl ConnTable {
         let mut st = self.lock();
         let evicted = if st.open < self.max {
             st.open += 1;
-            false
+            None
         } else if let Some((_, victim)) = st.fresh.pop_first() {
             // The victim's place passes to the new connection; it closes as soon as its task
             // sees the notification.
             victim.counted.store(false, Ordering::SeqCst);
             victim.kill.notify_one();
-            true
+            Some(victim)
         } else {
             return Admission::Refused;
         };
@@ -160,16 +166,16 @@ impl ConnTable {
             kill: Notify::new(),
             counted: AtomicBool::new(true),
             started: AtomicBool::new(false),
+            closed: Notify::new(),
         });
         st.fresh.insert(id, ctl.clone());
         let slot = Arc::new(Slot {
             table: self.clone(),
             ctl,
         });
-        if evicted {
-            Admission::AdmittedByEviction(slot)
-        } else {
-            Admission::Admitted(slot)
+        match evicted {
+            Some(victim) => Admission::AdmittedByEviction(slot, victim),
+            None => Admission::Admitted(slot),
         }
     }
 
@@ -201,6 +207,8 @@ impl Drop for Slot {
         if self.ctl.counted.swap(false, Ordering::SeqCst) {
             st.open -= 1;
         }
+        // A permit stays stored if the accept loop is not waiting yet.
+        self.ctl.closed.notify_one();
     }
 }
 
@@ -356,11 +364,14 @@ pub async fn run<A: Accept>(
         let _ = stream.set_nodelay(true);
         let slot = match table.admit() {
             Admission::Admitted(s) => s,
-            Admission::AdmittedByEviction(s) => {
+            Admission::AdmittedByEviction(s, victim) => {
                 tracing::debug!(
                     "HTTP connection limit ({}) reached: closed the oldest connection that had sent no request",
                     limits.max_connections
                 );
+                // Let the victim's descriptor go before accepting more: a burst of new
+                // connections must not pile up closing ones past the descriptor limit.
+                let _ = tokio::time::timeout(EVICTION_WAIT, victim.closed.notified()).await;
                 s
             }
             Admission::Refused => {
@@ -502,7 +513,7 @@ mod tests {
         assert_eq!(t.open(), 2);
         a.mark_started();
         // `a` is busy, `b` has sent nothing: the third connection takes b's place.
-        let Admission::AdmittedByEviction(c) = t.admit() else {
+        let Admission::AdmittedByEviction(c, _) = t.admit() else {
             panic!("third evicts")
         };
         assert!(!b.ctl.counted.load(Ordering::SeqCst));
