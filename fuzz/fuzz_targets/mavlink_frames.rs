@@ -45,9 +45,8 @@ fn check_action(a: &Action) {
         Action::ChangeSpeed(req) => {
             let f = mapping::speed_fraction(*req, 0.3);
             assert!((0.0..=1.0).contains(&f), "{req:?} → {f}");
-            if let SpeedRequest::MetresPerSecond(v) | SpeedRequest::Percent(v) = req {
-                let _ = v;
-            }
+            let (SpeedRequest::MetresPerSecond(v) | SpeedRequest::Percent(v)) = req;
+            assert!(v.is_finite(), "{req:?}");
         }
         _ => {}
     }
@@ -76,8 +75,12 @@ fuzz_target!(|data: &[u8]| {
     };
     let (cfg, params) = config();
     match MavMessage::parse(version, id, payload) {
-        Ok(MavMessage::COMMAND_LONG(d)) => check_action(&decode_command(&CommandFrame::from_long(&d))),
-        Ok(MavMessage::COMMAND_INT(d)) => check_action(&decode_command(&CommandFrame::from_int(&d))),
+        Ok(MavMessage::COMMAND_LONG(d)) => {
+            check_action(&decode_command(&CommandFrame::from_long(&d)))
+        }
+        Ok(MavMessage::COMMAND_INT(d)) => {
+            check_action(&decode_command(&CommandFrame::from_int(&d)))
+        }
         #[allow(deprecated)]
         Ok(MavMessage::SET_MODE(d)) => check_action(&set_mode_action(d.custom_mode)),
         Ok(MavMessage::PARAM_REQUEST_READ(d)) => {
@@ -108,7 +111,11 @@ fuzz_target!(|data: &[u8]| {
             // The request twice: the second sees the state the first left.
             for _ in 0..2 {
                 for reply in server.handle(&d.payload, params) {
-                    assert!(usize::from(reply[4]) <= reply.len() - 12, "size byte {}", reply[4]);
+                    assert!(
+                        usize::from(reply[4]) <= reply.len() - 12,
+                        "size byte {}",
+                        reply[4]
+                    );
                 }
             }
         }
