@@ -271,7 +271,7 @@ def main():
         s = api.status()
         if s["walk_speed"] != 0:
             fail("walk moved before any speed was given: %r" % s["walk_speed"])
-        mp.send("setspeed 0.106")  # m/s: half the default walk's nominal 0.212 m/s
+        mp.send("setspeed 0.212")  # m/s: half the default walk's nominal 0.424 m/s
         api.wait("setspeed walks", lambda s: 0.4 < s["walk_speed"] <= 0.5 + 1e-6, 5)
         mp.send("rc 3 1300")  # Rover's throttle channel below 1500: backward at 40 %
         api.wait("rc 3 walks backward", lambda s: -0.4 - 1e-6 <= s["walk_speed"] < -0.3, 5)
