@@ -127,7 +127,12 @@ serve_done() { # the server must still be alive after its peer finished
 # ---- 1. CAN: python-can socketcand + cantools against hexd sim-drive ----
 step "CAN: can_interop.py (python-can socketcand + cantools) against hexd sim-drive"
 port=$(free_port)
-"$HEXD" sim-drive --config config/xrhex.toml --listen "127.0.0.1:$port" >"$tmp/sim-drive.log" 2>&1 &
+# On the quasi-static plant: this step arms a drive on its FIRMWARE DEFAULT gains (vel_gain 1/6
+# N·m/(turn/s), seven times hexd's), and the dynamic plant runs the simulated cascade once per
+# 1 ms physics step, where that gain rings (h·K_v/J ≈ 1.4 at the leg) into
+# VELOCITY_LIMIT_VIOLATION. A real ODrive runs it at 8 kHz. What this step checks is the wire.
+sed 's/^plant = "dynamic"/plant = "quasi_static"/' config/xrhex.toml >"$tmp/quasi_static.toml"
+"$HEXD" sim-drive --config "$tmp/quasi_static.toml" --listen "127.0.0.1:$port" >"$tmp/sim-drive.log" 2>&1 &
 sim_pid=$!
 pids+=("$sim_pid")
 wait_tcp "$sim_pid" 127.0.0.1 "$port" 20 || fail_with_log "$tmp/sim-drive.log"
