@@ -735,30 +735,28 @@ impl Controller {
         if (restoring || (out.current_limit_a - self.sent_current_limit_a).abs() > 0.05 * full)
             && self.bus.set_current_limit(out.current_limit_a).is_ok()
         {
-            {
-                // An event when derating starts and when it ends; the steps between only log.
-                let was_full = self.sent_current_limit_a >= full - 1e-9;
-                let now_full = out.current_limit_a >= full - 1e-9;
-                if was_full && !now_full {
-                    self.sup.note(
-                        now_s,
-                        Severity::Warning,
-                        format!(
-                            "drive current limit derated to {:.1} A",
-                            out.current_limit_a
-                        ),
-                    );
-                } else if now_full && !was_full {
-                    self.sup.note(
-                        now_s,
-                        Severity::Info,
-                        format!("drive current limit restored to {full:.1} A"),
-                    );
-                } else {
-                    tracing::debug!("drive current limit {:.1} A", out.current_limit_a);
-                }
-                self.sent_current_limit_a = out.current_limit_a;
+            // An event when derating starts and when it ends; the steps between only log.
+            let was_full = self.sent_current_limit_a >= full - 1e-9;
+            let now_full = out.current_limit_a >= full - 1e-9;
+            if was_full && !now_full {
+                self.sup.note(
+                    now_s,
+                    Severity::Warning,
+                    format!(
+                        "drive current limit derated to {:.1} A",
+                        out.current_limit_a
+                    ),
+                );
+            } else if now_full && !was_full {
+                self.sup.note(
+                    now_s,
+                    Severity::Info,
+                    format!("drive current limit restored to {full:.1} A"),
+                );
+            } else {
+                tracing::debug!("drive current limit {:.1} A", out.current_limit_a);
             }
+            self.sent_current_limit_a = out.current_limit_a;
         }
     }
 
