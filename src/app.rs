@@ -18,7 +18,7 @@ use crate::control::controller::{ControlError, Controller};
 use crate::control::runner::Runner;
 use crate::drive::DriveError;
 use crate::drive::budget::{self, BusBudget};
-use crate::drive::loopback::LoopbackBus;
+use crate::drive::loopback::{LoopbackBus, LoopbackBuses};
 use crate::drive::motor_bus::MotorBus;
 use crate::drive::transport;
 use crate::rig::attitude_from_plant_rpy;
@@ -69,12 +69,12 @@ pub enum AppError {
 pub struct App {
     cfg: Config,
     link: LinkHandle,
-    budget: BusBudget,
+    budget: Vec<BusBudget>,
     runner: Option<Runner>,
     sim: Option<Arc<RealtimeSim>>,
     /// What a stalled loop's shutdown needs to reach the drives without the control thread.
     iface: CanInterface,
-    sim_bus: Option<LoopbackBus>,
+    sim_buses: Option<LoopbackBuses>,
     /// Tests only: while set, the control cycle blocks in its attitude read (a stalled loop).
     #[cfg(test)]
     stall: Arc<std::sync::atomic::AtomicBool>,
@@ -87,20 +87,23 @@ impl App {
             cfg.can.interface = "sim".into();
         }
         cfg.validate()?;
-        // Refuses above 80 %, logs the figure (a warning above 60 %).
+        // Refuses above 80 % on any bus, logs each bus's figure (a warning above 60 %).
         let budget = budget::check_budget(&cfg)?;
         let iface = CanInterface::parse(&cfg.can.interface).map_err(AppError::Interface)?;
 
-        let (sim_bus, realtime) = if iface == CanInterface::Sim {
-            let bus = LoopbackBus::new();
-            let robot = SimRobot::new(&cfg, &bus)?;
-            (Some(bus), Some(Arc::new(RealtimeSim::spawn(robot))))
+        let (sim_buses, realtime) = if iface == CanInterface::Sim {
+            // One in-process bus per bus the legs name.
+            let buses = LoopbackBuses::new(cfg.buses().into_iter().map(|b| b.name));
+            let robot = SimRobot::on_buses(&cfg, &buses)?;
+            (Some(buses), Some(Arc::new(RealtimeSim::spawn(robot))))
         } else {
             (None, None)
         };
-        let t = transport::open(&iface, &cfg.can, sim_bus.as_ref())?;
-        tracing::info!("CAN transport {} open", t.name());
-        let motors = MotorBus::new(&cfg, t)?;
+        let transports = transport::open_buses(&cfg, sim_buses.as_ref())?;
+        for (bus, t) in &transports {
+            tracing::info!("CAN bus {bus}: transport {} open", t.name());
+        }
+        let motors = MotorBus::on_buses(&cfg, transports)?;
         let mut controller = Controller::new(&cfg, motors)?;
         #[cfg(test)]
         let stall = Arc::new(std::sync::atomic::AtomicBool::new(false));
@@ -137,7 +140,7 @@ impl App {
             runner: Some(runner),
             sim: realtime,
             iface,
-            sim_bus,
+            sim_buses,
             #[cfg(test)]
             stall,
         })
@@ -153,8 +156,8 @@ impl App {
         &self.cfg
     }
 
-    /// The CAN bus budget computed at start.
-    pub fn bus_budget(&self) -> &BusBudget {
+    /// The CAN bus budget of every bus, computed at start.
+    pub fn bus_budgets(&self) -> &[BusBudget] {
         &self.budget
     }
 
@@ -178,9 +181,16 @@ impl App {
         self.runner.as_ref().is_some_and(Runner::is_running)
     }
 
-    /// The simulator's CAN bus when running with `sim` (to watch the frames in tests).
+    /// The simulator's (first) CAN bus when running with `sim` (to watch the frames in tests).
     pub fn sim_bus(&self) -> Option<&LoopbackBus> {
-        self.sim_bus.as_ref()
+        self.sim_buses
+            .as_ref()
+            .and_then(|b| b.iter().next().map(|(_, bus)| bus))
+    }
+
+    /// Every simulated bus by name when running with `sim`.
+    pub fn sim_buses(&self) -> Option<&LoopbackBuses> {
+        self.sim_buses.as_ref()
     }
 
     /// The longest [`App::shutdown`] waits for the control thread.
@@ -234,19 +244,32 @@ impl App {
         result
     }
 
-    /// IDLE to every configured node on a freshly opened transport, bypassing the controller.
+    /// IDLE to every configured node on freshly opened transports (one per bus), bypassing the
+    /// controller. Every bus is tried; the first failure is the error.
     fn idle_axes_directly(&self) -> Result<(), DriveError> {
         use crate::drive::codec::{AxisState, Message, encode};
-        let mut t = transport::open(&self.iface, &self.cfg.can, self.sim_bus.as_ref())?;
         let idle = Message::SetAxisState {
             requested_state: AxisState::Idle.as_u32(),
         };
         let mut first = Ok(());
-        for leg in &self.cfg.legs {
-            if let Err(e) = t.send(&encode(leg.node_id, &idle))
-                && first.is_ok()
-            {
-                first = Err(e);
+        for spec in self.cfg.buses() {
+            let iface = self.iface.with_channel(&spec.name);
+            let sim = self.sim_buses.as_ref().and_then(|b| b.get(&spec.name));
+            let mut t = match transport::open(&iface, &self.cfg.can, sim) {
+                Ok(t) => t,
+                Err(e) => {
+                    if first.is_ok() {
+                        first = Err(e);
+                    }
+                    continue;
+                }
+            };
+            for &k in &spec.legs {
+                if let Err(e) = t.send(&encode(self.cfg.legs[k].node_id, &idle))
+                    && first.is_ok()
+                {
+                    first = Err(e);
+                }
             }
         }
         first
@@ -334,6 +357,25 @@ mod tests {
                 .iter()
                 .any(|e| e.text.contains("leg 2 (left_rear) back on the bus"))
         );
+        // The whole bus down: the link event names the bus and its legs, every leg goes
+        // offline; `clear` brings it back.
+        let (st, body) = post(serde_json::json!({"fault": "bus_down", "bus": "can0", "down": true}));
+        assert_eq!(st, StatusCode::OK, "{body}");
+        assert!(body.contains("CAN bus can0 down"), "{body}");
+        wait_for(&app, "bus down event, legs offline", Duration::from_secs(3), |s| {
+            s.events.iter().any(|e| {
+                e.text.starts_with("CAN link sim (bus can0: legs 0 left_front") && e.text.contains(" down: ")
+            }) && s.legs.iter().all(|l| !l.online)
+                && !s.can.buses[0].connected
+        });
+        let (st, _) = post(serde_json::json!({"fault": "clear"}));
+        assert_eq!(st, StatusCode::OK);
+        wait_for(&app, "bus up, legs back", Duration::from_secs(3), |s| {
+            s.legs.iter().all(|l| l.online) && s.can.connected
+        });
+        let (st, body) = post(serde_json::json!({"fault": "bus_down", "bus": "can7", "down": true}));
+        assert_eq!(st, StatusCode::UNPROCESSABLE_ENTITY, "{body}");
+        assert!(body.contains("can0"), "{body}");
         for bad in [
             serde_json::json!({"fault": "heat", "leg": 9, "delta_k": 10.0}),
             serde_json::json!({"fault": "heat", "leg": 1, "delta_k": 1e9}),

@@ -148,6 +148,12 @@ pub struct LegConfig {
     pub node_id: u8,
     /// +1 if positive motor turns swing the toe forward, −1 if backward (mirror-mounted motors).
     pub direction: i8,
+    /// Name of the CAN bus this leg's drive is on (a channel such as `can1`: the bus is
+    /// `can.interface` with its channel replaced, see [`Config::buses`]); `None` = the bus of
+    /// `can.interface` itself. Robots with more motors or faster loops split their legs across
+    /// buses (one per side is common), each with its own transport, reconnect and budget.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bus: Option<String>,
 }
 
 /// The X-RHex leg layout: hips at x = +0.20/0/−0.20 m, y = ±0.22 m, node ids 0..5 in leg order;
@@ -169,6 +175,7 @@ pub fn default_legs() -> Vec<LegConfig> {
             hip_y_m: if i < 3 { 0.22 } else { -0.22 },
             node_id: i as u8,
             direction: if i < 3 { 1 } else { -1 },
+            bus: None,
         })
         .collect()
 }
@@ -226,15 +233,18 @@ impl Default for MotorConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CanConfig {
-    /// `"sim"`, `"socketcan:can0"` or `"socketcand://HOST:PORT/can0"`.
+    /// `"sim"`, `"socketcan:can0"` or `"socketcand://HOST:PORT/can0"`: the bus of every leg
+    /// that names none (`legs[k].bus`), and the kind and host of the buses the others name.
     pub interface: String,
     /// Bus bitrate, bit/s (for the bus-load budget; the interface itself is set up by the OS).
     pub bitrate: u32,
     /// An axis whose heartbeat is older than this is offline, ms.
     pub drive_timeout_ms: u64,
-    /// Rate of the drives' cyclic encoder/Iq/torque messages, Hz; 0 = the control rate.
+    /// Rate of the drives' cyclic Get_Encoder_Estimates and Get_Iq messages (what the loop
+    /// reads every cycle), Hz; 0 = the control rate.
     pub feedback_rate_hz: f64,
-    /// Rate of the drives' heartbeat, temperature and bus voltage messages, Hz.
+    /// Rate of the drives' Heartbeat, Get_Temperature, Get_Bus_Voltage_Current and Get_Torques
+    /// messages, Hz (`drive::budget` says which message feeds what).
     pub slow_feedback_rate_hz: f64,
     /// socketcand: first reconnect delay, ms (doubles up to `reconnect_max_ms`).
     pub reconnect_min_ms: u64,
@@ -823,6 +833,11 @@ impl Config {
                     format!("must be 1 or -1, found {}", leg.direction),
                 );
             }
+            if let Some(bus) = &leg.bus
+                && let Err(reason) = check_bus_name(bus)
+            {
+                v.issue(format!("legs[{i}].bus"), reason);
+            }
             v.finite(&format!("legs[{i}].hip_x_m"), leg.hip_x_m);
             v.finite(&format!("legs[{i}].hip_y_m"), leg.hip_y_m);
             if leg.hip_x_m.abs() > r.body_length_m / 2.0 {
@@ -1196,6 +1211,76 @@ impl Validator {
     }
 }
 
+/// The bus of the built-in simulator when `can.interface = "sim"` (and of `hexd sim-drive`'s
+/// first channel): the name a socketcand client opens, `< open can0 >`.
+pub const SIM_DEFAULT_BUS: &str = "can0";
+
+/// A bus name (`legs[k].bus`) is a CAN channel name: what SocketCAN calls the interface
+/// (at most 15 characters, Linux's IFNAMSIZ − 1) and socketcand's `< open NAME >` carries.
+pub fn check_bus_name(name: &str) -> Result<(), String> {
+    if name.is_empty() || name.len() > 15 {
+        return Err(format!("{name:?} must be 1 to 15 characters"));
+    }
+    if !name
+        .bytes()
+        .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-' || b == b'.')
+    {
+        return Err(format!(
+            "{name:?} must be a CAN channel name (letters, digits, '_', '-', '.'), e.g. \"can1\""
+        ));
+    }
+    Ok(())
+}
+
+/// One CAN bus the robot uses: a name, the interface it is reached on and the legs on it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct BusSpec {
+    /// The bus (channel) name, e.g. `can1`.
+    pub name: String,
+    /// `can.interface` with its channel replaced by `name`.
+    pub interface: CanInterface,
+    /// Indices of the legs on this bus, ascending.
+    pub legs: Vec<usize>,
+}
+
+impl Config {
+    /// The name of the bus `can.interface` names: its channel (`sim` → [`SIM_DEFAULT_BUS`]).
+    pub fn default_bus_name(&self) -> String {
+        CanInterface::parse(&self.can.interface)
+            .map(|i| i.channel().to_string())
+            .unwrap_or_else(|_| SIM_DEFAULT_BUS.to_string())
+    }
+
+    /// The bus name of leg `k` (`legs[k].bus`, else [`Config::default_bus_name`]).
+    pub fn leg_bus_name(&self, k: usize) -> String {
+        self.legs
+            .get(k)
+            .and_then(|l| l.bus.clone())
+            .unwrap_or_else(|| self.default_bus_name())
+    }
+
+    /// Every bus some leg is on, in the order of their first leg. All buses share the kind
+    /// and host of `can.interface` (`socketcan:can0` + `can1` → `socketcan:can1`,
+    /// `socketcand://H:P/can0` + `can1` → `socketcand://H:P/can1`, `sim` → one simulated bus
+    /// per name); every bus gets the same `can.bitrate` and its own budget.
+    pub fn buses(&self) -> Vec<BusSpec> {
+        let base = CanInterface::parse(&self.can.interface).unwrap_or(CanInterface::Sim);
+        let mut out: Vec<BusSpec> = Vec::new();
+        for k in 0..self.legs.len() {
+            let name = self.leg_bus_name(k);
+            match out.iter_mut().find(|b| b.name == name) {
+                Some(b) => b.legs.push(k),
+                None => out.push(BusSpec {
+                    interface: base.with_channel(&name),
+                    name,
+                    legs: vec![k],
+                }),
+            }
+        }
+        out
+    }
+}
+
 /// `can.interface`, parsed.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum CanInterface {
@@ -1245,6 +1330,44 @@ impl CanInterface {
         Err(format!(
             "{s:?} is not \"sim\", \"socketcan:IFACE\" or \"socketcand://HOST:PORT/CHANNEL\""
         ))
+    }
+
+    /// The channel (bus name) this interface reaches; `sim` → [`SIM_DEFAULT_BUS`].
+    pub fn channel(&self) -> &str {
+        match self {
+            CanInterface::Sim => SIM_DEFAULT_BUS,
+            CanInterface::SocketCan(iface) => iface,
+            CanInterface::Socketcand { channel, .. } => channel,
+        }
+    }
+
+    /// The same kind of interface (and host) on another channel. `sim` stays `sim`: the
+    /// simulator keeps one in-process bus per name itself.
+    pub fn with_channel(&self, channel: &str) -> CanInterface {
+        match self {
+            CanInterface::Sim => CanInterface::Sim,
+            CanInterface::SocketCan(_) => CanInterface::SocketCan(channel.to_string()),
+            CanInterface::Socketcand { host, port, .. } => CanInterface::Socketcand {
+                host: host.clone(),
+                port: *port,
+                channel: channel.to_string(),
+            },
+        }
+    }
+}
+
+impl fmt::Display for CanInterface {
+    /// The `can.interface` spelling (`parse` reads it back).
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            CanInterface::Sim => write!(f, "sim"),
+            CanInterface::SocketCan(iface) => write!(f, "socketcan:{iface}"),
+            CanInterface::Socketcand {
+                host,
+                port,
+                channel,
+            } => write!(f, "socketcand://{host}:{port}/{channel}"),
+        }
     }
 }
 
@@ -1673,6 +1796,53 @@ mod tests {
         cfg.validate().unwrap();
         let again = Config::from_toml_str(&cfg.to_toml()).unwrap();
         assert_eq!(cfg, again);
+    }
+
+    #[test]
+    fn legs_name_their_bus_on_the_kind_and_host_of_can_interface() {
+        let cfg = Config::default();
+        assert_eq!(cfg.default_bus_name(), SIM_DEFAULT_BUS);
+        let one = cfg.buses();
+        assert_eq!(one.len(), 1);
+        assert_eq!(one[0].legs, vec![0, 1, 2, 3, 4, 5]);
+        assert_eq!(one[0].interface, CanInterface::Sim);
+
+        let text = "[can]\ninterface = \"socketcand://10.0.0.2:29536/can0\"\n";
+        let mut cfg = Config::from_toml_str(text).unwrap();
+        for leg in &mut cfg.legs[3..] {
+            leg.bus = Some("can1".into());
+        }
+        cfg.validate().unwrap();
+        let two = cfg.buses();
+        assert_eq!(two.len(), 2);
+        assert_eq!((two[0].name.as_str(), &two[0].legs[..]), ("can0", &[0, 1, 2][..]));
+        assert_eq!((two[1].name.as_str(), &two[1].legs[..]), ("can1", &[3, 4, 5][..]));
+        assert_eq!(
+            two[1].interface.to_string(),
+            "socketcand://10.0.0.2:29536/can1"
+        );
+        assert_eq!(cfg.leg_bus_name(4), "can1");
+        // Written out and read back: the same buses.
+        let again = Config::from_toml_str(&cfg.to_toml()).unwrap();
+        assert_eq!(again, cfg);
+        let sc = CanInterface::parse("socketcan:vcan0").unwrap();
+        assert_eq!(sc.with_channel("vcan1").to_string(), "socketcan:vcan1");
+        assert_eq!(sc.channel(), "vcan0");
+        for s in ["sim", "socketcan:can0", "socketcand://h:1/can0"] {
+            assert_eq!(CanInterface::parse(s).unwrap().to_string(), s);
+        }
+    }
+
+    #[test]
+    fn a_bad_bus_name_is_refused_by_its_key() {
+        for bad in ["", "can 1", "socketcan:can1", "a_name_longer_than_15"] {
+            let mut cfg = Config::default();
+            cfg.legs[2].bus = Some(bad.into());
+            let e = cfg.validate().unwrap_err();
+            let issues = e.issues();
+            assert_eq!(issues.len(), 1, "{bad:?}: {issues:?}");
+            assert_eq!(issues[0].path, "legs[2].bus", "{bad:?}");
+        }
     }
 
     #[test]

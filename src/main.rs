@@ -184,8 +184,37 @@ fn main() -> ExitCode {
         }
         Cmd::CheckConfig { file } => match load(&file) {
             Ok(cfg) => {
-                print!("{}", cfg.to_toml());
-                ExitCode::SUCCESS
+                // The CAN budget of every bus, as `serve` checks it at start.
+                match hexd::drive::budget::check_budget(&cfg) {
+                    Ok(budgets) => {
+                        let buses = cfg.buses();
+                        for (b, spec) in budgets.iter().zip(&buses) {
+                            eprintln!(
+                                "CAN bus {} ({}, legs {:?}): worst-case load {:.1} % of {} bit/s{}",
+                                b.bus,
+                                spec.interface,
+                                spec.legs,
+                                b.load * 100.0,
+                                b.bitrate,
+                                if b.load > hexd::drive::budget::LOAD_WARN {
+                                    format!(
+                                        " (warning: above {:.0} %)",
+                                        hexd::drive::budget::LOAD_WARN * 100.0
+                                    )
+                                } else {
+                                    String::new()
+                                }
+                            );
+                        }
+                        print!("{}", cfg.to_toml());
+                        ExitCode::SUCCESS
+                    }
+                    Err(e) => {
+                        eprintln!("{}: configuration error", file.display());
+                        eprintln!("  can: {e}");
+                        ExitCode::from(2)
+                    }
+                }
             }
             Err(code) => code,
         },

@@ -12,14 +12,14 @@ use std::sync::Arc;
 
 use tokio::sync::oneshot;
 
-use crate::config::{CanInterface, Config};
+use crate::config::Config;
 use crate::control::api::Attitude;
 use crate::control::api::{
     Command, CommandOutcome, CommandRequest, CommandSource, Refusal, RefusalKind, Snapshot,
     SystemState,
 };
 use crate::control::controller::{ControlError, Controller};
-use crate::drive::loopback::LoopbackBus;
+use crate::drive::loopback::{LoopbackBus, LoopbackBuses};
 use crate::drive::motor_bus::MotorBus;
 use crate::drive::transport;
 use crate::sim::robot::{SimError, SimRobot};
@@ -53,7 +53,9 @@ pub fn attitude_from_plant_rpy(rpy_rad: [f64; 3]) -> Attitude {
 
 /// The simulated robot and the controller in lockstep.
 pub struct LockstepRig {
+    /// The first bus (the only one unless the legs are split), and all of them by name.
     bus: LoopbackBus,
+    buses: LoopbackBuses,
     robot: SimRobot,
     controller: Controller,
     queue: VecDeque<CommandRequest>,
@@ -67,14 +69,25 @@ impl LockstepRig {
     pub fn new(cfg: &Config) -> Result<LockstepRig, RigError> {
         cfg.validate()
             .map_err(|e| RigError::Config(e.to_string()))?;
-        let bus = LoopbackBus::new();
-        let robot = SimRobot::new(cfg, &bus)?;
-        let t = transport::open(&CanInterface::Sim, &cfg.can, Some(&bus))?;
-        let motors = MotorBus::new(cfg, t)?;
+        // One in-process bus per bus the legs name (`legs[k].bus`).
+        let buses = LoopbackBuses::new(cfg.buses().into_iter().map(|b| b.name));
+        let robot = SimRobot::on_buses(cfg, &buses)?;
+        let mut sim_cfg = cfg.clone();
+        sim_cfg.can.interface = "sim".into();
+        for (k, leg) in sim_cfg.legs.iter_mut().enumerate() {
+            leg.bus = Some(cfg.leg_bus_name(k));
+        }
+        let motors = MotorBus::on_buses(cfg, transport::open_buses(&sim_cfg, Some(&buses))?)?;
         let controller = Controller::new(cfg, motors)?;
         let snapshot = controller.snapshot();
+        let bus = buses
+            .iter()
+            .next()
+            .map(|(_, b)| b.clone())
+            .ok_or_else(|| RigError::Config("no legs, no CAN bus".into()))?;
         Ok(LockstepRig {
             bus,
+            buses,
             robot,
             dt_s: controller.period_s(),
             controller,
@@ -191,9 +204,14 @@ impl LockstepRig {
         &self.controller
     }
 
-    /// The simulated CAN bus (to attach a sniffer, for example).
+    /// The (first) simulated CAN bus (to attach a sniffer, for example).
     pub fn can_bus(&self) -> &LoopbackBus {
         &self.bus
+    }
+
+    /// Every simulated CAN bus by name (`legs[k].bus`), e.g. to take one down.
+    pub fn can_buses(&self) -> &LoopbackBuses {
+        &self.buses
     }
 
     /// Loop time of the last cycle, s.

@@ -664,3 +664,71 @@ fn controller_reports_a_lost_and_restored_socketcand_link_as_events() {
     });
     assert!(c.snapshot().can.connected);
 }
+
+/// Issue 16: sim-drive serves one channel per bus the legs name (`< open can0 >`, `< open can1 >`)
+/// and hexd reaches them on one socketcand connection each; every axis answers on its own bus,
+/// a channel the robot does not have is refused with the list of those it has, and the
+/// controller's snapshot reports both buses.
+#[test]
+fn socketcand_two_buses_against_sim_drive() {
+    use hexd::control::api::SystemState;
+    use hexd::control::controller::Controller;
+    let rt = runtime();
+    let mut cfg = test_cfg();
+    for leg in &mut cfg.legs[3..] {
+        leg.bus = Some("can1".into());
+    }
+    let mut server = Server::start(&rt, &cfg, 0);
+    match transport::open(&socketcand_iface(server.port, "can2"), &cfg.can, None) {
+        Err(DriveError::ServerError { message, .. }) => {
+            assert!(message.contains("can0 can1"), "{message}");
+        }
+        Err(e) => panic!("expected the server's error, got {e}"),
+        Ok(_) => panic!("can2 should be refused"),
+    }
+    cfg.can.interface = format!("socketcand://127.0.0.1:{}/can0", server.port);
+    let transports = transport::open_buses(&cfg, None).expect("connect both buses");
+    let names: Vec<String> = transports.iter().map(|(_, t)| t.name()).collect();
+    assert_eq!(
+        names,
+        vec![
+            format!("socketcand://127.0.0.1:{}/can0", server.port),
+            format!("socketcand://127.0.0.1:{}/can1", server.port)
+        ]
+    );
+    let mb = MotorBus::on_buses(&cfg, transports).expect("motor bus");
+    let mut c = Controller::new(&cfg, mb).expect("controller");
+    let t0 = Instant::now();
+    let deadline = t0 + Duration::from_secs(5);
+    while c.snapshot().state != SystemState::Standby {
+        assert!(
+            Instant::now() < deadline,
+            "no standby: {:?}",
+            c.snapshot().warnings
+        );
+        c.cycle(t0.elapsed().as_secs_f64(), &mut || None);
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    // Half a second more of polling: counters on both buses.
+    let until = Instant::now() + Duration::from_millis(500);
+    while Instant::now() < until {
+        c.cycle(t0.elapsed().as_secs_f64(), &mut || None);
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let s = c.snapshot();
+    assert!(s.legs.iter().all(|l| l.online), "{:?}", s.warnings);
+    assert_eq!(s.can.buses.len(), 2);
+    for (b, legs) in s.can.buses.iter().zip([[0usize, 1, 2], [3, 4, 5]]) {
+        assert_eq!(b.legs, legs);
+        assert!(b.connected, "{b:?}");
+        assert!(b.frames_received > 100, "{b:?}");
+        assert!(b.interface.ends_with(&b.bus), "{b:?}");
+    }
+    let per_bus = c.motor_bus().bus_counters();
+    assert!(
+        per_bus.iter().all(|b| b.counters.unknown_ids == 0),
+        "no frame from another bus: {per_bus:?}"
+    );
+    drop(c);
+    server.stop(&rt);
+}

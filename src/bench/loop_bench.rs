@@ -7,7 +7,7 @@
 //! Lockstep overruns are cycles whose compute exceeded the control period (target: 0).
 //!
 //! The bus load is the drive layer's worst-case budget of the configured traffic and the frame
-//! rate actually counted on the simulated bus while walking.
+//! rate actually counted on the simulated bus while walking, for every bus (`legs[k].bus`).
 
 use serde::Serialize;
 
@@ -35,6 +35,20 @@ pub struct LoopPhase {
     pub lockstep_step_p50_us: f64,
 }
 
+/// One bus's load.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct BusLoad {
+    pub bus: String,
+    pub axes: usize,
+    /// Worst-case load of the configured traffic, fraction of the bitrate.
+    pub worst_case_load: f64,
+    pub worst_case_bits_per_s: f64,
+    /// Frames per second counted on this simulated bus while walking (both directions).
+    pub measured_frames_per_s: f64,
+    /// The same as a worst-case load (every frame at its maximum stuffed length).
+    pub measured_load: f64,
+}
+
 /// The `bench loop` result.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct LoopBench {
@@ -45,11 +59,15 @@ pub struct LoopBench {
     pub cycles: u64,
     /// Cycles whose compute exceeded the period (lockstep; must be 0).
     pub overruns: u64,
-    /// Worst-case CAN bus load of the configured traffic, fraction of the bitrate.
+    /// Each bus.
+    pub buses: Vec<BusLoad>,
+    /// Worst-case CAN bus load of the configured traffic on the most loaded bus, fraction of
+    /// the bitrate.
     pub can_bus_load: f64,
     pub can_bits_per_s: f64,
     pub can_bitrate: u32,
-    /// Frames per second counted on the simulated bus while walking (both directions).
+    /// Frames per second counted on the most loaded simulated bus while walking (both
+    /// directions).
     pub measured_frames_per_s: f64,
     /// The same as a worst-case bus load (every frame at its maximum stuffed length).
     pub measured_bus_load: f64,
@@ -118,10 +136,29 @@ pub fn run(cfg: &Config) -> Result<LoopBench, RigError> {
         },
     )?;
     rig.run_for(2.0 * cfg.walk.ramp_s + 1.0);
-    let frames0 = rig.can_bus().frames_sent();
+    let buses = rig.can_buses().clone();
+    let frames0: Vec<u64> = buses.iter().map(|(_, b)| b.frames_sent()).collect();
     let t0 = rig.time_s();
     phases.push(measure(&mut rig, "walking", PHASE_S));
-    let frames_per_s = (rig.can_bus().frames_sent() - frames0) as f64 / (rig.time_s() - t0);
+    let elapsed = rig.time_s() - t0;
+    let frame_bits = CanFrame::worst_case_bits(8) as f64;
+    let budgets = budget::bus_budgets(cfg);
+    let per_bus: Vec<BusLoad> = buses
+        .iter()
+        .zip(&frames0)
+        .map(|((name, bus), f0)| {
+            let fps = (bus.frames_sent() - f0) as f64 / elapsed;
+            let b = budgets.iter().find(|b| b.bus == name);
+            BusLoad {
+                bus: name.to_string(),
+                axes: b.map_or(0, |b| b.axes),
+                worst_case_load: b.map_or(0.0, |b| b.load),
+                worst_case_bits_per_s: b.map_or(0.0, |b| b.bits_per_s),
+                measured_frames_per_s: fps,
+                measured_load: fps * frame_bits / cfg.can.bitrate as f64,
+            }
+        })
+        .collect();
 
     let s = rig.snapshot();
     if s.state != SystemState::Active {
@@ -131,6 +168,10 @@ pub fn run(cfg: &Config) -> Result<LoopBench, RigError> {
         )));
     }
     let b = budget::bus_budget(cfg);
+    let busiest = per_bus
+        .iter()
+        .find(|l| l.bus == b.bus)
+        .map_or(0.0, |l| l.measured_frames_per_s);
     let target = 100.0;
     let worst_p99 = phases.iter().map(|p| p.p99_us).fold(0.0, f64::max);
     Ok(LoopBench {
@@ -139,11 +180,12 @@ pub fn run(cfg: &Config) -> Result<LoopBench, RigError> {
         cycles: rig.cycles() - cycles0,
         overruns: s.loop_stats.overruns - overruns0,
         phases,
+        buses: per_bus,
         can_bus_load: b.load,
         can_bits_per_s: b.bits_per_s,
         can_bitrate: b.bitrate,
-        measured_frames_per_s: frames_per_s,
-        measured_bus_load: frames_per_s * CanFrame::worst_case_bits(8) as f64 / b.bitrate as f64,
+        measured_frames_per_s: busiest,
+        measured_bus_load: busiest * frame_bits / b.bitrate as f64,
         max_control_rate_hz: budget::max_control_rate_hz(cfg),
         can_load_limit: budget::LOAD_LIMIT,
         target_p99_us: target,
@@ -167,9 +209,10 @@ impl LoopBench {
         }
         s += &format!(
             "\nOverruns: {} of {} cycles. p99 target < {:.0} µs: {}.\n\n\
-             CAN bus load (worst case, configured traffic): {:.1} % of {} bit/s ({:.0} bit/s); \
-             measured on the simulated bus while walking: {:.0} frames/s = {:.1} %. \
-             Highest control rate within {:.0} % load: {:.1} Hz.\n",
+             CAN bus load per bus ({} bit/s each; worst case of the configured traffic, and \
+             measured on the simulated bus while walking, every frame at its worst-case length):\n\n\
+             | bus | axes | worst case % | worst case bit/s | measured frames/s | measured % |\n\
+             |---|---:|---:|---:|---:|---:|\n",
             self.overruns,
             self.cycles,
             self.target_p99_us,
@@ -178,11 +221,21 @@ impl LoopBench {
             } else {
                 "NOT met"
             },
-            self.can_bus_load * 100.0,
             self.can_bitrate,
-            self.can_bits_per_s,
-            self.measured_frames_per_s,
-            self.measured_bus_load * 100.0,
+        );
+        for b in &self.buses {
+            s += &format!(
+                "| {} | {} | {:.1} | {:.0} | {:.0} | {:.1} |\n",
+                b.bus,
+                b.axes,
+                b.worst_case_load * 100.0,
+                b.worst_case_bits_per_s,
+                b.measured_frames_per_s,
+                b.measured_load * 100.0
+            );
+        }
+        s += &format!(
+            "\nHighest control rate within {:.0} % load on every bus: {:.1} Hz.\n",
             self.can_load_limit * 100.0,
             self.max_control_rate_hz
         );
@@ -210,6 +263,24 @@ mod tests {
             }],
             cycles: 10,
             overruns: 0,
+            buses: vec![
+                BusLoad {
+                    bus: "can0".into(),
+                    axes: 3,
+                    worst_case_load: 0.5,
+                    worst_case_bits_per_s: 500_000.0,
+                    measured_frames_per_s: 3000.0,
+                    measured_load: 0.41,
+                },
+                BusLoad {
+                    bus: "can1".into(),
+                    axes: 3,
+                    worst_case_load: 0.25,
+                    worst_case_bits_per_s: 250_000.0,
+                    measured_frames_per_s: 1500.0,
+                    measured_load: 0.2,
+                },
+            ],
             can_bus_load: 0.5,
             can_bits_per_s: 500_000.0,
             can_bitrate: 1_000_000,
@@ -225,7 +296,9 @@ mod tests {
             md.contains("| standing | 10 | 12.5 | 30.2 | 40.0 |"),
             "{md}"
         );
-        assert!(md.contains("50.0 %"), "{md}");
+        assert!(md.contains("| can0 | 3 | 50.0 | 500000 | 3000 | 41.0 |"), "{md}");
+        assert!(md.contains("| can1 | 3 | 25.0 | 250000 | 1500 | 20.0 |"), "{md}");
+        assert!(md.contains("234.0 Hz"), "{md}");
         assert!(md.contains("Overruns: 0 of 10"), "{md}");
     }
 }

@@ -232,6 +232,8 @@ pub struct LegSnapshot {
     /// `"drive"` when the drive reports a motor temperature, `"model"` for the thermal estimate.
     pub temp_source: String,
     pub online: bool,
+    /// The CAN bus this leg's drive is on (`legs[k].bus`, e.g. `can0`).
+    pub bus: String,
     /// ODrive axis state name, e.g. `CLOSED_LOOP_CONTROL`.
     pub axis_state: String,
     /// Active axis error names.
@@ -251,9 +253,32 @@ pub struct LoopStats {
     pub cycle_time_us_p99: f64,
 }
 
-/// CAN counters.
+/// One CAN bus (`legs[k].bus`): its legs, link and counters.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct BusStats {
+    /// Bus name, e.g. `can1`.
+    pub bus: String,
+    /// Indices of the legs on it.
+    pub legs: Vec<usize>,
+    /// Its transport, e.g. `socketcand://127.0.0.1:29536/can1`.
+    pub interface: String,
+    /// Frames can flow on this bus now.
+    pub connected: bool,
+    /// Worst-case load of this bus's configured traffic, fraction of the bitrate.
+    pub bus_load: f64,
+    pub frames_sent: u64,
+    pub frames_received: u64,
+    /// Online → offline transitions of this bus's axes.
+    pub timeouts: u64,
+    pub send_errors: u64,
+    /// The most recent link problem of this bus, in words (kept after recovery).
+    pub last_error: Option<String>,
+}
+
+/// CAN counters: the whole robot (every bus summed) and each bus.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct CanStats {
+    /// Every bus's transport, joined by `, ` (one unless the legs are split).
     pub interface: String,
     pub frames_sent: u64,
     pub frames_received: u64,
@@ -261,9 +286,10 @@ pub struct CanStats {
     pub unknown_ids: u64,
     pub timeouts: u64,
     pub send_errors: u64,
-    /// Worst-case bus load of the configured traffic, fraction of the bitrate.
+    /// Worst-case bus load of the configured traffic on the most loaded bus, fraction of the
+    /// bitrate.
     pub bus_load: f64,
-    /// Frames can flow: the socketcand link is up / the SocketCAN controller is not bus-off
+    /// Frames can flow on every bus: the socketcand link is up / the SocketCAN controller is not bus-off
     /// (always true for sim).
     pub connected: bool,
     /// Error frames reported by the CAN controller (SocketCAN: bus errors, error-passive,
@@ -271,6 +297,8 @@ pub struct CanStats {
     pub error_frames: u64,
     /// The most recent link problem, in words (kept after recovery).
     pub last_error: Option<String>,
+    /// Each bus, in the order of the legs' first appearance.
+    pub buses: Vec<BusStats>,
 }
 
 /// Reactive-stand progress.
@@ -388,6 +416,7 @@ impl Snapshot {
                     winding_temp_c: cfg.motor.ambient_temp_c,
                     temp_source: "model".into(),
                     online: false,
+                    bus: cfg.leg_bus_name(index),
                     axis_state: "UNDEFINED".into(),
                     axis_errors: Vec::new(),
                 })
@@ -400,6 +429,16 @@ impl Snapshot {
             },
             can: CanStats {
                 interface: cfg.can.interface.clone(),
+                buses: cfg
+                    .buses()
+                    .into_iter()
+                    .map(|b| BusStats {
+                        interface: b.interface.with_channel(&b.name).to_string(),
+                        bus: b.name,
+                        legs: b.legs,
+                        ..BusStats::default()
+                    })
+                    .collect(),
                 ..CanStats::default()
             },
             params: Arc::new(crate::params::values(cfg)),

@@ -21,7 +21,7 @@ use std::time::Instant;
 use crate::behavior::{self, Behavior, BehaviorKind, LegTargets, Observation};
 use crate::config::{Config, LEG_COUNT};
 use crate::control::api::{
-    Attitude, CanStats, CommandOutcome, CommandRequest, CommandSource, LegSnapshot, LoopStats,
+    Attitude, BusStats, CanStats, CommandOutcome, CommandRequest, CommandSource, LegSnapshot, LoopStats,
     ParamValue, PowerSnapshot, ReactiveStatus, Refusal, RefusalKind, Severity, Snapshot,
     SystemState,
 };
@@ -185,8 +185,8 @@ pub struct Controller {
     last_setup_s: f64,
     setup_ok: bool,
     drive_error_latched: bool,
-    /// The CAN link could carry frames at the last cycle (for the lost/restored events).
-    can_link_up: bool,
+    /// Per bus: its CAN link could carry frames at the last cycle (the lost/restored events).
+    can_link_up: Vec<bool>,
     shutdown: Shutdown,
     params: Arc<Vec<ParamValue>>,
     max_commands_per_cycle: usize,
@@ -226,6 +226,7 @@ impl Controller {
         let mut health = Health::nominal(cfg.motor.ambient_temp_c);
         health.online = [false; LEG_COUNT];
         health.stale = [true; LEG_COUNT];
+        let can_link_up = vec![true; bus.bus_count()];
         let mut c = Controller {
             cfg: cfg.clone(),
             directions,
@@ -249,7 +250,7 @@ impl Controller {
             last_setup_s: 0.0,
             setup_ok: false,
             drive_error_latched: false,
-            can_link_up: true,
+            can_link_up,
             shutdown: Shutdown::Running,
             params: Arc::new(crate::params::values(cfg)),
             max_commands_per_cycle: cfg.control.command_queue.max(1),
@@ -437,6 +438,7 @@ impl Controller {
         let kt = self.cfg.motor.torque_constant_nm_per_a;
         // One definition of freshness (the drive layer's): stale → hold the leg, lost → fault.
         let freshness = self.bus.freshness();
+        let link_down = self.bus.link_down();
         let mut inputs = [LegInput::default(); LEG_COUNT];
         for (k, input) in inputs.iter_mut().enumerate() {
             let fb = self.bus.feedback(k);
@@ -456,6 +458,7 @@ impl Controller {
             self.obs.online[k] = fresh && closed && fb.axis_error == 0;
             self.health.online[k] = online;
             self.health.stale[k] = !fresh;
+            self.health.link_down[k] = link_down[k];
             self.health.axis_errors[k] = fb.axis_error | fb.active_errors;
             self.health.closed_loop[k] = closed;
             *input = LegInput {
@@ -486,30 +489,47 @@ impl Controller {
         }
     }
 
-    /// Say when the CAN link stops carrying frames (socketcand connection lost, SocketCAN
-    /// bus-off) and when it carries them again. The axes then time out and the supervisor faults
-    /// as for any silent drive; this event says why.
+    /// Say when a bus's CAN link stops carrying frames (socketcand connection lost, SocketCAN
+    /// bus-off) and when it carries them again, naming the bus and its legs. Those legs are then
+    /// stale at once (held) and time out like silent drives, and the supervisor faults for them
+    /// as for any axis gone; the other buses' legs carry on. This event says why.
     fn watch_link(&mut self, now_s: f64) {
-        // Every cycle only the flag (no allocation on the loop's path); the details on a change.
-        if self.bus.transport().is_connected() == self.can_link_up {
-            return;
-        }
-        let link = self.bus.link_status();
-        if link.connected == self.can_link_up {
-            return; // flipped back between the two reads
-        }
-        self.can_link_up = link.connected;
-        let name = self.bus.transport().name();
-        if link.connected {
-            self.sup
-                .note(now_s, Severity::Info, format!("CAN link {name} up again"));
-        } else {
-            let why = link.last_error.unwrap_or_else(|| "no reason given".into());
-            self.sup.note(
-                now_s,
-                Severity::Critical,
-                format!("CAN link {name} down: {why}"),
-            );
+        for i in 0..self.can_link_up.len() {
+            // Every cycle only the flag (no allocation on the loop's path); the details on a
+            // change.
+            if self.bus.bus_connected(i) == self.can_link_up[i] {
+                continue;
+            }
+            let Some(link) = self.bus.bus_link_status(i) else {
+                continue;
+            };
+            if link.connected == self.can_link_up[i] {
+                continue; // flipped back between the two reads
+            }
+            self.can_link_up[i] = link.connected;
+            let Some((bus, iface, legs)) = self.bus.bus_info(i) else {
+                continue;
+            };
+            let legs = legs
+                .iter()
+                .map(|&k| format!("{k} {}", self.cfg.legs[k].name))
+                .collect::<Vec<_>>()
+                .join(", ");
+            let (bus, iface) = (bus.to_string(), iface);
+            if link.connected {
+                self.sup.note(
+                    now_s,
+                    Severity::Info,
+                    format!("CAN link {iface} (bus {bus}: legs {legs}) up again"),
+                );
+            } else {
+                let why = link.last_error.unwrap_or_else(|| "no reason given".into());
+                self.sup.note(
+                    now_s,
+                    Severity::Critical,
+                    format!("CAN link {iface} (bus {bus}: legs {legs}) down: {why}"),
+                );
+            }
         }
     }
 
@@ -782,6 +802,7 @@ impl Controller {
                     winding_temp_c: t.winding_temp_c,
                     temp_source: t.temp_source.name().to_string(),
                     online: self.health.online[k],
+                    bus: self.bus.bus_of_leg(k).to_string(),
                     axis_state: axis_state_name(fb.axis_state).to_string(),
                     axis_errors: if fb.axis_error | fb.active_errors == 0 {
                         Vec::new()
@@ -831,6 +852,23 @@ impl Controller {
             gcs: self.sup.gcs_at(now_s),
             loop_stats: LoopStats::default(),
             can: CanStats {
+                buses: self
+                    .bus
+                    .bus_counters()
+                    .into_iter()
+                    .map(|b| BusStats {
+                        bus: b.bus,
+                        legs: b.legs,
+                        interface: b.counters.interface,
+                        connected: b.counters.connected,
+                        bus_load: b.counters.bus_load,
+                        frames_sent: b.counters.frames_sent,
+                        frames_received: b.counters.frames_received,
+                        timeouts: b.counters.timeouts,
+                        send_errors: b.counters.send_errors,
+                        last_error: b.counters.last_error,
+                    })
+                    .collect(),
                 interface: c.interface,
                 frames_sent: c.frames_sent,
                 frames_received: c.frames_received,

@@ -109,6 +109,10 @@ pub struct Health {
     /// Encoder feedback older than `safety.stale_cycles` cycles: the safety stage holds the leg
     /// (a short gap, e.g. lost frames, is not yet a fault; it becomes one at `drive_timeout_ms`).
     pub stale: [bool; LEG_COUNT],
+    /// The leg's CAN bus link is down (socketcand connection lost, bus-off): nothing it
+    /// reports can arrive. Its axis is stale at once and offline after `can.drive_timeout_ms`,
+    /// as a silent drive; warnings and faults then name the bus.
+    pub link_down: [bool; LEG_COUNT],
     /// Active axis error bits (0 = none).
     pub axis_errors: [u32; LEG_COUNT],
     /// Axis reports CLOSED_LOOP_CONTROL.
@@ -123,6 +127,7 @@ impl Health {
         Health {
             online: [true; LEG_COUNT],
             stale: [false; LEG_COUNT],
+            link_down: [false; LEG_COUNT],
             axis_errors: [0; LEG_COUNT],
             closed_loop: [false; LEG_COUNT],
             winding_temp_c: [temp_c; LEG_COUNT],
@@ -180,7 +185,8 @@ impl Actions {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum FaultCause {
     Estop,
-    Offline(usize),
+    /// The leg's axis is gone; `true` when its CAN bus's link was down (the reason to report).
+    Offline(usize, bool),
     AxisError(usize, u32),
     NotClosedLoop(usize),
 }
@@ -230,6 +236,7 @@ pub struct Supervisor {
 struct WarnKey {
     offline: [bool; LEG_COUNT],
     stale: [bool; LEG_COUNT],
+    link_down: [bool; LEG_COUNT],
     errors: [u32; LEG_COUNT],
     temp: [TempLevel; LEG_COUNT],
     standby: bool,
@@ -700,7 +707,7 @@ impl Supervisor {
         };
         self.causes.retain(|c| match *c {
             FaultCause::Estop => true,
-            FaultCause::Offline(k) => !h.online[k],
+            FaultCause::Offline(k, _) => !h.online[k],
             FaultCause::AxisError(k, _) => h.axis_errors[k] != 0 || !h.online[k],
             FaultCause::NotClosedLoop(k) => !h.online[k],
         });
@@ -855,7 +862,7 @@ impl Supervisor {
             let mut new = Vec::new();
             for k in 0..LEG_COUNT {
                 let cause = if !health.online[k] {
-                    Some(FaultCause::Offline(k))
+                    Some(FaultCause::Offline(k, health.link_down[k]))
                 } else if health.axis_errors[k] != 0 {
                     Some(FaultCause::AxisError(k, health.axis_errors[k]))
                 } else if grace_over && !health.closed_loop[k] {
@@ -1004,9 +1011,15 @@ impl Supervisor {
     fn cause_text(&self, c: &FaultCause) -> String {
         match *c {
             FaultCause::Estop => "emergency stop".into(),
-            FaultCause::Offline(k) => format!(
+            FaultCause::Offline(k, false) => format!(
                 "{} offline (no heartbeat or encoder feedback for {} ms)",
                 self.leg_name(k),
+                self.cfg.can.drive_timeout_ms
+            ),
+            FaultCause::Offline(k, true) => format!(
+                "{} offline: CAN bus {} down (no heartbeat or encoder feedback for {} ms)",
+                self.leg_name(k),
+                self.cfg.leg_bus_name(k),
                 self.cfg.can.drive_timeout_ms
             ),
             FaultCause::AxisError(k, bits) => format!(
@@ -1029,6 +1042,7 @@ impl Supervisor {
         let key = WarnKey {
             offline: std::array::from_fn(|k| !h.online[k]),
             stale: h.stale,
+            link_down: h.link_down,
             errors: h.axis_errors,
             temp: self.temp,
             standby,
@@ -1039,8 +1053,20 @@ impl Supervisor {
         self.warn_key = Some(key);
         let mut w = Vec::new();
         for k in 0..LEG_COUNT {
-            if standby && !h.online[k] {
+            if standby && !h.online[k] && h.link_down[k] {
+                w.push(format!(
+                    "{} offline: CAN bus {} down",
+                    self.leg_name(k),
+                    self.cfg.leg_bus_name(k)
+                ));
+            } else if standby && !h.online[k] {
                 w.push(format!("{} offline", self.leg_name(k)));
+            } else if h.online[k] && h.stale[k] && h.link_down[k] {
+                w.push(format!(
+                    "{} feedback stale: CAN bus {} down, holding",
+                    self.leg_name(k),
+                    self.cfg.leg_bus_name(k)
+                ));
             } else if h.online[k] && h.stale[k] {
                 w.push(format!("{} feedback stale: holding", self.leg_name(k)));
             } else if standby && h.axis_errors[k] != 0 {
@@ -1069,7 +1095,7 @@ impl Supervisor {
 fn same_leg_cause(a: &FaultCause, b: &FaultCause) -> bool {
     use FaultCause::*;
     match (a, b) {
-        (Offline(x), Offline(y)) => x == y,
+        (Offline(x, _), Offline(y, _)) => x == y,
         (AxisError(x, _), AxisError(y, _)) => x == y,
         (NotClosedLoop(x), NotClosedLoop(y)) => x == y,
         _ => false,
@@ -1479,6 +1505,51 @@ mod tests {
             Some(RefusalKind::InvalidValue)
         );
         assert_eq!(s.config().reactive_stand.k_mean, 1.5, "all or nothing");
+    }
+
+    /// Legs 3..6 on `can1`, whose link goes down: stale first (a warning naming the bus, no
+    /// fault), then offline — a fault per leg that names the bus; legs 0..3 are not faulted.
+    #[test]
+    fn a_bus_down_is_named_in_the_warnings_and_faults_of_its_legs_only() {
+        let mut cfg = Config::default();
+        for leg in &mut cfg.legs[3..] {
+            leg.bus = Some("can1".into());
+        }
+        let mut s = Supervisor::new(&cfg);
+        s.drives_ready(0.0);
+        s.check(0.0, &healthy());
+        s.handle(0.1, &Command::Arm(true), SRC).unwrap();
+        s.take_actions();
+        let mut h = healthy();
+        for k in 3..6 {
+            h.stale[k] = true;
+            h.link_down[k] = true;
+        }
+        s.check(1.0, &h);
+        assert_eq!(s.state(), SystemState::Active, "stale is not a fault");
+        for k in 3..6 {
+            assert!(
+                s.warnings()
+                    .iter()
+                    .any(|w| w.starts_with(&format!("leg {k} (")) && w.contains("CAN bus can1 down")),
+                "{:?}",
+                s.warnings()
+            );
+        }
+        for k in 3..6 {
+            h.online[k] = false;
+        }
+        s.check(1.3, &h);
+        assert_eq!(s.state(), SystemState::Fault);
+        assert_eq!(s.faults().len(), 3, "{:?}", s.faults());
+        assert!(
+            s.faults()
+                .iter()
+                .all(|f| f.contains("offline: CAN bus can1 down")),
+            "{:?}",
+            s.faults()
+        );
+        assert!(s.faults()[0].starts_with("leg 3 (right_front)"));
     }
 
     #[test]

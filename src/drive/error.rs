@@ -29,11 +29,13 @@ pub enum DriveError {
     Recv { name: String, reason: String },
     /// The configured traffic does not fit the bus.
     #[error(
-        "CAN bus load {load_pct:.1} % of {bitrate} bit/s exceeds the {limit_pct:.0} % limit \
+        "CAN bus {bus} ({axes} axes) load {load_pct:.1} % of {bitrate} bit/s exceeds the {limit_pct:.0} % limit \
          (control {control_rate_hz} Hz, cyclic feedback {feedback_rate_hz} Hz, slow feedback \
          {slow_rate_hz} Hz; highest control rate that fits: {max_control_rate_hz:.0} Hz)"
     )]
     BusOverload {
+        bus: String,
+        axes: usize,
         load_pct: f64,
         limit_pct: f64,
         bitrate: u32,

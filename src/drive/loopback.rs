@@ -30,6 +30,10 @@ struct BusInner {
     next_id: u64,
     ports: Vec<PortQueue>,
     frames_sent: u64,
+    /// The bus is down (a cut cable, a controller gone bus-off): frames sent are lost.
+    down: bool,
+    /// Frames lost because the bus was down.
+    lost_while_down: u64,
 }
 
 #[derive(Debug, Default)]
@@ -89,6 +93,77 @@ impl LoopbackBus {
     pub fn port_count(&self) -> usize {
         self.shared.lock().ports.len()
     }
+
+    /// Take the bus down (`true`: every frame sent is lost, every port reports it down, as a
+    /// host's CAN controller reports bus-off) or bring it back up. Frames already queued at a
+    /// port stay readable.
+    pub fn set_down(&self, down: bool) {
+        self.shared.lock().down = down;
+    }
+
+    /// Whether the bus is down.
+    pub fn is_down(&self) -> bool {
+        self.shared.lock().down
+    }
+
+    /// Frames lost because the bus was down.
+    pub fn lost_while_down(&self) -> u64 {
+        self.shared.lock().lost_while_down
+    }
+}
+
+/// One in-process bus per bus name: the simulator's buses when the legs are split across
+/// several (`legs[k].bus`). Cheap to clone; the clones are the same buses.
+#[derive(Debug, Clone, Default)]
+pub struct LoopbackBuses {
+    buses: Vec<(String, LoopbackBus)>,
+}
+
+impl LoopbackBuses {
+    /// A bus for every name (duplicates collapse into one).
+    pub fn new<S: AsRef<str>>(names: impl IntoIterator<Item = S>) -> LoopbackBuses {
+        let mut buses: Vec<(String, LoopbackBus)> = Vec::new();
+        for n in names {
+            let n = n.as_ref();
+            if !buses.iter().any(|(m, _)| m == n) {
+                buses.push((n.to_string(), LoopbackBus::new()));
+            }
+        }
+        LoopbackBuses { buses }
+    }
+
+    /// Existing buses under the given names (e.g. a bus someone else runs a robot on).
+    pub fn from_buses(buses: Vec<(String, LoopbackBus)>) -> LoopbackBuses {
+        LoopbackBuses { buses }
+    }
+
+    /// The bus of that name.
+    pub fn get(&self, name: &str) -> Option<&LoopbackBus> {
+        self.buses.iter().find(|(n, _)| n == name).map(|(_, b)| b)
+    }
+
+    /// Every bus with its name, in creation order.
+    pub fn iter(&self) -> impl Iterator<Item = (&str, &LoopbackBus)> {
+        self.buses.iter().map(|(n, b)| (n.as_str(), b))
+    }
+
+    /// The names, in creation order.
+    pub fn names(&self) -> Vec<String> {
+        self.buses.iter().map(|(n, _)| n.clone()).collect()
+    }
+
+    /// Frames sent on all the buses together.
+    pub fn frames_sent(&self) -> u64 {
+        self.buses.iter().map(|(_, b)| b.frames_sent()).sum()
+    }
+
+    pub fn len(&self) -> usize {
+        self.buses.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.buses.is_empty()
+    }
 }
 
 /// One node on a [`LoopbackBus`]. Dropping it detaches it.
@@ -103,6 +178,10 @@ impl LoopbackPort {
     pub fn send(&self, f: CanFrame) {
         {
             let mut g = self.shared.lock();
+            if g.down {
+                g.lost_while_down += 1;
+                return;
+            }
             g.frames_sent += 1;
             for p in g.ports.iter_mut().filter(|p| p.id != self.id) {
                 if p.queue.len() >= p.capacity {
@@ -122,6 +201,10 @@ impl LoopbackPort {
         }
         {
             let mut g = self.shared.lock();
+            if g.down {
+                g.lost_while_down += frames.len() as u64;
+                return;
+            }
             g.frames_sent += frames.len() as u64;
             for p in g.ports.iter_mut().filter(|p| p.id != self.id) {
                 for &f in frames {
@@ -184,6 +267,16 @@ impl LoopbackPort {
             .iter()
             .find(|p| p.id == self.id)
             .map_or(0, |p| p.overflow_drops)
+    }
+
+    /// Take the bus this port is on down or up (as [`LoopbackBus::set_down`]).
+    pub fn set_bus_down(&self, down: bool) {
+        self.shared.lock().down = down;
+    }
+
+    /// Whether the bus this port is on is down ([`LoopbackBus::set_down`]).
+    pub fn bus_down(&self) -> bool {
+        self.shared.lock().down
     }
 
     /// Frames waiting in this port's queue.

@@ -1,6 +1,11 @@
-//! The axis manager: six ODrive axes on one CAN transport.
+//! The axis manager: six ODrive axes on one or more CAN buses.
 //!
-//! `MotorBus` owns the transport and speaks CANSimple through the codec. It configures the
+//! `MotorBus` owns one transport per bus (`legs[k].bus`, [`Config::buses`]; one bus unless the
+//! legs are split) and speaks CANSimple through the codec. Each bus has its own counters, link
+//! status and budget; a frame is accepted only from a node on the bus it arrived on. A bus whose
+//! link is down (socketcand connection lost, SocketCAN bus-off) makes its own legs stale at once
+//! and lost after `can.drive_timeout_ms`, like drives going silent; the other buses' legs carry
+//! on. It configures the
 //! axes as on a real robot (the firmware's defaults, e.g. a 2 turns/s velocity limit, cannot
 //! stand the robot), arms and disarms them, sends position targets, and keeps the latest
 //! feedback of every axis with the time it arrived, so the control loop can tell fresh data
@@ -129,9 +134,33 @@ const FRESHNESS_LOG_GAP_S: f64 = 1.0;
 /// Most frames handled in one `poll`: a flooding bus cannot stall the control loop.
 pub const MAX_FRAMES_PER_POLL: usize = 4096;
 
-/// Six ODrive axes on one transport.
-pub struct MotorBus {
+/// One bus: its transport, the legs on it and its counters.
+struct BusLink {
+    /// Bus name (`legs[k].bus`), e.g. `can1`.
+    name: String,
     transport: Box<dyn CanTransport>,
+    legs: Vec<usize>,
+    /// Frames can flow (the transport's flag at the last poll).
+    connected: bool,
+    counters: DriveCounters,
+}
+
+/// What one bus did, for status (`/status` → `can.buses[]`) and the benches.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct BusCounters {
+    /// Bus name (`legs[k].bus`).
+    pub bus: String,
+    /// Leg indices on this bus.
+    pub legs: Vec<usize>,
+    /// Everything else as for the whole robot, for this bus alone.
+    pub counters: DriveCounters,
+}
+
+/// Six ODrive axes on one or more transports.
+pub struct MotorBus {
+    links: Vec<BusLink>,
+    /// Leg → index into `links`.
+    link_of_leg: [usize; LEG_COUNT],
     nodes: [u8; LEG_COUNT],
     /// node id → leg index.
     leg_of_node: [Option<usize>; 64],
@@ -142,7 +171,6 @@ pub struct MotorBus {
     drive: DriveConfig,
     drive_timeout_s: f64,
     stale_s: f64,
-    counters: DriveCounters,
     /// Axes whose heartbeat came (back) after silence longer than the drive timeout, not yet
     /// taken by [`MotorBus::take_returned`].
     returned: [Returned; LEG_COUNT],
@@ -161,8 +189,31 @@ pub enum Returned {
 }
 
 impl MotorBus {
-    /// An axis manager for the six legs of `cfg` (leg `i` is node `cfg.legs[i].node_id`).
+    /// An axis manager for the six legs of `cfg` on one transport (leg `i` is node
+    /// `cfg.legs[i].node_id`). A config that splits its legs across buses needs
+    /// [`MotorBus::on_buses`].
     pub fn new(cfg: &Config, transport: Box<dyn CanTransport>) -> Result<MotorBus, DriveError> {
+        let buses = cfg.buses();
+        if buses.len() > 1 {
+            return Err(DriveError::Config(format!(
+                "the legs are on {} buses ({}): one transport each is needed",
+                buses.len(),
+                buses
+                    .iter()
+                    .map(|b| b.name.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )));
+        }
+        MotorBus::on_buses(cfg, vec![(cfg.default_bus_name(), transport)])
+    }
+
+    /// An axis manager for the six legs of `cfg` with one transport per bus of
+    /// [`Config::buses`], each given with its bus name.
+    pub fn on_buses(
+        cfg: &Config,
+        mut transports: Vec<(String, Box<dyn CanTransport>)>,
+    ) -> Result<MotorBus, DriveError> {
         if cfg.legs.len() != LEG_COUNT {
             return Err(DriveError::Config(format!(
                 "{} legs configured, need {LEG_COUNT}",
@@ -188,6 +239,42 @@ impl MotorBus {
             nodes[i] = leg.node_id;
             leg_of_node[leg.node_id as usize] = Some(i);
         }
+        let budgets = budget::bus_budgets(cfg);
+        let mut links = Vec::new();
+        let mut link_of_leg = [0usize; LEG_COUNT];
+        for spec in cfg.buses() {
+            let Some(pos) = transports.iter().position(|(n, _)| *n == spec.name) else {
+                return Err(DriveError::Config(format!(
+                    "no transport for CAN bus {} (legs {:?})",
+                    spec.name, spec.legs
+                )));
+            };
+            let (_, transport) = transports.swap_remove(pos);
+            for &k in &spec.legs {
+                link_of_leg[k] = links.len();
+            }
+            let counters = DriveCounters {
+                interface: transport.name(),
+                bus_load: budgets
+                    .iter()
+                    .find(|b| b.bus == spec.name)
+                    .map_or(0.0, |b| b.load),
+                connected: transport.is_connected(),
+                ..DriveCounters::default()
+            };
+            links.push(BusLink {
+                name: spec.name,
+                connected: transport.is_connected(),
+                transport,
+                legs: spec.legs,
+                counters,
+            });
+        }
+        if let Some((extra, _)) = transports.first() {
+            return Err(DriveError::Config(format!(
+                "a transport for CAN bus {extra}, which no leg is on"
+            )));
+        }
         let mut feedback: [AxisFeedback; LEG_COUNT] = Default::default();
         for (f, n) in feedback.iter_mut().zip(nodes) {
             f.node_id = n;
@@ -198,14 +285,9 @@ impl MotorBus {
                 .can
                 .effective_feedback_rate_hz(cfg.control.rate_hz)
                 .max(1e-9);
-        let counters = DriveCounters {
-            interface: transport.name(),
-            bus_load: budget::bus_budget(cfg).load,
-            connected: transport.is_connected(),
-            ..DriveCounters::default()
-        };
         Ok(MotorBus {
-            transport,
+            links,
+            link_of_leg,
             nodes,
             leg_of_node,
             feedback,
@@ -217,7 +299,6 @@ impl MotorBus {
             // slower configured feedback rate would make every axis permanently stale.
             stale_s: cfg.safety.stale_cycles.max(1) as f64
                 * control_period_s.max(feedback_period_s),
-            counters,
             returned: [Returned::No; LEG_COUNT],
         })
     }
@@ -225,17 +306,20 @@ impl MotorBus {
     fn send_to(&mut self, leg: usize, msg: &Message) -> Result<(), DriveError> {
         let node = *self.nodes.get(leg).ok_or(DriveError::NoSuchLeg(leg))?;
         let frame = codec::encode(node, msg);
-        self.send_frame(&frame)
+        self.send_on(self.link_of_leg[leg], &frame)
     }
 
-    fn send_frame(&mut self, frame: &CanFrame) -> Result<(), DriveError> {
-        match self.transport.send(frame) {
+    fn send_on(&mut self, link: usize, frame: &CanFrame) -> Result<(), DriveError> {
+        let Some(l) = self.links.get_mut(link) else {
+            return Err(DriveError::Config(format!("no CAN bus #{link}")));
+        };
+        match l.transport.send(frame) {
             Ok(()) => {
-                self.counters.frames_sent += 1;
+                l.counters.frames_sent += 1;
                 Ok(())
             }
             Err(e) => {
-                self.counters.send_errors += 1;
+                l.counters.send_errors += 1;
                 Err(e)
             }
         }
@@ -373,9 +457,19 @@ impl MotorBus {
         self.send_to(leg, &Message::ClearErrors { identify: 0 })
     }
 
-    /// Send a raw frame (tests, tools).
+    /// Send a raw frame on the first bus (tests, tools).
     pub fn send_raw(&mut self, frame: &CanFrame) -> Result<(), DriveError> {
-        self.send_frame(frame)
+        self.send_on(0, frame)
+    }
+
+    /// Send a raw frame on the named bus (tests, tools).
+    pub fn send_raw_on(&mut self, bus: &str, frame: &CanFrame) -> Result<(), DriveError> {
+        let link = self
+            .links
+            .iter()
+            .position(|l| l.name == bus)
+            .ok_or_else(|| DriveError::Config(format!("no CAN bus {bus}")))?;
+        self.send_on(link, frame)
     }
 
     /// Position target of one leg's motor, turns, with a velocity feed-forward, turns/s.
@@ -447,21 +541,32 @@ impl MotorBus {
 
     /// Drain every received frame into the per-axis feedback, stamped `now_s`, and update each
     /// axis's [`Freshness`] (counting and logging on-the-bus → lost transitions and returns).
+    ///
+    /// Every bus is drained (at most [`MAX_FRAMES_PER_POLL`] frames each). The legs of a bus
+    /// whose link is down are at best stale: nothing they report can arrive, so the last values
+    /// are not servoed on even before the encoder gap shows it.
     pub fn poll(&mut self, now_s: f64) {
-        for _ in 0..MAX_FRAMES_PER_POLL {
-            match self.transport.recv() {
-                Ok(Some(f)) => self.handle_frame(&f, now_s),
-                Ok(None) => break,
-                Err(e) => {
-                    self.counters.last_error = Some(e.to_string());
-                    break;
+        for link in 0..self.links.len() {
+            for _ in 0..MAX_FRAMES_PER_POLL {
+                match self.links[link].transport.recv() {
+                    Ok(Some(f)) => self.handle_frame_on(link, &f, now_s),
+                    Ok(None) => break,
+                    Err(e) => {
+                        self.links[link].counters.last_error = Some(e.to_string());
+                        break;
+                    }
                 }
             }
+            let l = &mut self.links[link];
+            l.connected = l.transport.is_connected();
         }
         for leg in 0..LEG_COUNT {
-            let f = self.freshness_at(leg, now_s);
+            let mut f = self.freshness_at(leg, now_s);
+            if f == Freshness::Fresh && !self.links[self.link_of_leg[leg]].connected {
+                f = Freshness::Stale;
+            }
             if self.freshness[leg].online() && !f.online() {
-                self.counters.timeouts += 1;
+                self.links[self.link_of_leg[leg]].counters.timeouts += 1;
             }
             self.freshness[leg] = f;
             self.log_freshness(leg, now_s);
@@ -482,37 +587,60 @@ impl MotorBus {
             return;
         }
         if on {
-            tracing::info!(leg, node = self.nodes[leg], "axis {leg} back on the bus");
+            tracing::info!(
+                leg,
+                node = self.nodes[leg],
+                "axis {leg} back on CAN bus {}",
+                self.bus_of_leg(leg)
+            );
         } else {
             tracing::warn!(
                 leg,
                 node = self.nodes[leg],
-                "axis {leg} (node {}) lost: no heartbeat or encoder feedback for {:.0} ms",
+                "axis {leg} (node {} on CAN bus {}) lost: no heartbeat or encoder feedback for {:.0} ms",
                 self.nodes[leg],
+                self.bus_of_leg(leg),
                 self.drive_timeout_s * 1000.0
             );
         }
         self.logged[leg] = (on, Some(now_s));
     }
 
-    /// Take one received frame (public for tests and tools that inject frames).
+    /// Take one received frame as if it arrived on the first bus (public for tests and tools
+    /// that inject frames).
     pub fn handle_frame(&mut self, f: &CanFrame, now_s: f64) {
-        self.counters.frames_received += 1;
+        self.handle_frame_on(0, f, now_s);
+    }
+
+    /// Take one frame received on bus `link`. A frame from a node that is not on that bus is
+    /// counted as an unknown id and ignored: a leg's feedback comes only from its own bus.
+    fn handle_frame_on(&mut self, link: usize, f: &CanFrame, now_s: f64) {
+        let Some(l) = self.links.get_mut(link) else {
+            return;
+        };
+        let c = &mut l.counters;
+        c.frames_received += 1;
         let (node, _) = codec::split_id(f.raw_id());
-        let Some(leg) = self.leg_of_node.get(node as usize).copied().flatten() else {
-            self.counters.unknown_ids += 1;
+        let Some(leg) = self
+            .leg_of_node
+            .get(node as usize)
+            .copied()
+            .flatten()
+            .filter(|&k| self.link_of_leg[k] == link)
+        else {
+            c.unknown_ids += 1;
             return;
         };
         let msg = match codec::decode(f) {
             Ok((_, m)) => m,
             Err(e) => {
-                self.counters.malformed += 1;
+                c.malformed += 1;
                 tracing::trace!("dropped frame {:#05x}: {e}", f.raw_id());
                 return;
             }
         };
         if !msg.is_feedback() {
-            self.counters.foreign_commands += 1;
+            c.foreign_commands += 1;
             return;
         }
         if matches!(msg, Message::Heartbeat { .. }) {
@@ -657,10 +785,9 @@ impl MotorBus {
         self.stale_s
     }
 
-    /// The counters, with the transport's link health merged in.
-    pub fn counters(&self) -> DriveCounters {
-        let link: LinkStatus = self.transport.link_status();
-        let mut c = self.counters.clone();
+    fn link_counters(l: &BusLink) -> DriveCounters {
+        let link: LinkStatus = l.transport.link_status();
+        let mut c = l.counters.clone();
         c.connected = link.connected;
         c.reconnects = link.reconnects;
         c.outages = link.outages;
@@ -672,14 +799,96 @@ impl MotorBus {
         c
     }
 
-    /// Link health of the transport.
-    pub fn link_status(&self) -> LinkStatus {
-        self.transport.link_status()
+    /// The counters of the whole robot (every bus summed; connected only if every bus is; the
+    /// load of the most loaded bus; the interfaces joined by `, `), with the transports' link
+    /// health merged in.
+    pub fn counters(&self) -> DriveCounters {
+        let mut all = DriveCounters {
+            connected: true,
+            ..DriveCounters::default()
+        };
+        let mut names = Vec::with_capacity(self.links.len());
+        for l in &self.links {
+            let c = Self::link_counters(l);
+            names.push(c.interface);
+            all.frames_sent += c.frames_sent;
+            all.frames_received += c.frames_received;
+            all.malformed += c.malformed;
+            all.unknown_ids += c.unknown_ids;
+            all.foreign_commands += c.foreign_commands;
+            all.timeouts += c.timeouts;
+            all.send_errors += c.send_errors;
+            all.bus_load = all.bus_load.max(c.bus_load);
+            all.connected &= c.connected;
+            all.reconnects += c.reconnects;
+            all.outages += c.outages;
+            all.error_frames += c.error_frames;
+            if c.last_error.is_some() {
+                all.last_error = c.last_error;
+            }
+        }
+        all.interface = names.join(", ");
+        all
     }
 
-    /// The transport (e.g. to inspect it in tests).
+    /// The counters of each bus, in the order of [`Config::buses`].
+    pub fn bus_counters(&self) -> Vec<BusCounters> {
+        self.links
+            .iter()
+            .map(|l| BusCounters {
+                bus: l.name.clone(),
+                legs: l.legs.clone(),
+                counters: Self::link_counters(l),
+            })
+            .collect()
+    }
+
+    /// Link health of the first bus's transport (the only one on a single-bus robot).
+    pub fn link_status(&self) -> LinkStatus {
+        self.links
+            .first()
+            .map(|l| l.transport.link_status())
+            .unwrap_or_default()
+    }
+
+    /// Link health of bus `i` (in [`Config::buses`] order).
+    pub fn bus_link_status(&self, i: usize) -> Option<LinkStatus> {
+        self.links.get(i).map(|l| l.transport.link_status())
+    }
+
+    /// Number of buses.
+    pub fn bus_count(&self) -> usize {
+        self.links.len()
+    }
+
+    /// Name of bus `i`, its transport's name and its legs.
+    pub fn bus_info(&self, i: usize) -> Option<(&str, String, &[usize])> {
+        self.links
+            .get(i)
+            .map(|l| (l.name.as_str(), l.transport.name(), l.legs.as_slice()))
+    }
+
+    /// Whether bus `i`'s transport can carry frames now (no allocation: read every cycle).
+    pub fn bus_connected(&self, i: usize) -> bool {
+        self.links.get(i).is_some_and(|l| l.transport.is_connected())
+    }
+
+    /// The bus name of a leg.
+    pub fn bus_of_leg(&self, leg: usize) -> &str {
+        self.link_of_leg
+            .get(leg)
+            .and_then(|&i| self.links.get(i))
+            .map_or("", |l| l.name.as_str())
+    }
+
+    /// Per leg: its bus's link was down at the last poll.
+    pub fn link_down(&self) -> [bool; LEG_COUNT] {
+        std::array::from_fn(|k| !self.links[self.link_of_leg[k]].connected)
+    }
+
+    /// The first bus's transport (e.g. to inspect it in tests).
     pub fn transport(&self) -> &dyn CanTransport {
-        self.transport.as_ref()
+        self.links[0].transport.as_ref()
     }
 }
 
@@ -917,6 +1126,99 @@ mod tests {
             Err(DriveError::NoSuchLeg(6))
         ));
         assert!(drain(&drives).is_empty());
+    }
+
+    /// Legs 3..6 on `can1`: each transport carries only its legs' frames, a frame from a node on
+    /// the other bus is ignored, and a bus that goes down makes its legs stale at once and lost
+    /// after the drive timeout while the other bus's legs stay fresh.
+    #[test]
+    fn two_buses_keep_their_legs_apart_and_a_bus_down_touches_only_its_own() {
+        let mut cfg = Config::default();
+        for leg in &mut cfg.legs[3..] {
+            leg.bus = Some("can1".into());
+        }
+        let (b0, b1) = (LoopbackBus::new(), LoopbackBus::new());
+        let (d0, d1) = (b0.attach(), b1.attach());
+        assert!(
+            MotorBus::new(&cfg, Box::new(SimTransport::new(b0.attach()))).is_err(),
+            "two buses need two transports"
+        );
+        let mut mb = MotorBus::on_buses(
+            &cfg,
+            vec![
+                (
+                    "can1".into(),
+                    Box::new(SimTransport::named(b1.attach(), "sim:can1")) as Box<dyn CanTransport>,
+                ),
+                (
+                    "can0".into(),
+                    Box::new(SimTransport::named(b0.attach(), "sim:can0")),
+                ),
+            ],
+        )
+        .unwrap();
+        assert_eq!(mb.bus_count(), 2);
+        assert_eq!(mb.bus_of_leg(1), "can0");
+        assert_eq!(mb.bus_of_leg(5), "can1");
+        mb.send_positions(&[0.0; LEG_COUNT], &[0.0; LEG_COUNT])
+            .unwrap();
+        let nodes = |p: &LoopbackPort| drain(p).iter().map(|(n, _)| *n).collect::<Vec<_>>();
+        assert_eq!(nodes(&d0), vec![0, 1, 2]);
+        assert_eq!(nodes(&d1), vec![3, 4, 5]);
+        let beat = Message::Heartbeat {
+            axis_error: 0,
+            axis_state: 1,
+            procedure_result: 0,
+            trajectory_done: false,
+        };
+        let enc = Message::EncoderEstimates {
+            pos_turns: 0.5,
+            vel_turns_s: 0.0,
+        };
+        let feed = |t: f64, mb: &mut MotorBus| {
+            for n in 0..6u8 {
+                let port = if n < 3 { &d0 } else { &d1 };
+                port.send(codec::encode(n, &beat));
+                port.send(codec::encode(n, &enc));
+            }
+            mb.poll(t);
+        };
+        feed(1.0, &mut mb);
+        assert_eq!(mb.freshness(), [Freshness::Fresh; LEG_COUNT]);
+        // Node 4 talking on can0 is not leg 4.
+        d0.send(codec::encode(4, &beat));
+        mb.poll(1.001);
+        let per_bus = mb.bus_counters();
+        assert_eq!(per_bus[0].bus, "can0");
+        assert_eq!(per_bus[0].legs, vec![0, 1, 2]);
+        assert_eq!(per_bus[0].counters.unknown_ids, 1);
+        assert_eq!(per_bus[0].counters.frames_received, 7);
+        assert_eq!(per_bus[1].counters.frames_received, 6);
+        assert_eq!(per_bus[1].counters.interface, "sim:can1");
+        assert_eq!(mb.feedback(4).heartbeat_time_s, Some(1.0));
+        assert_eq!(mb.counters().frames_received, 13);
+        assert_eq!(mb.counters().interface, "sim:can0, sim:can1");
+
+        b1.set_down(true);
+        feed(1.002, &mut mb);
+        assert_eq!(mb.link_down(), [false, false, false, true, true, true]);
+        assert_eq!(&mb.freshness()[..3], &[Freshness::Fresh; 3]);
+        assert_eq!(&mb.freshness()[3..], &[Freshness::Stale; 3]);
+        assert!(!mb.bus_connected(1) && mb.bus_connected(0));
+        assert!(!mb.counters().connected);
+        assert!(mb.set_position(3, 0.0, 0.0).is_err(), "a down bus sends nothing");
+        assert!(mb.set_position(0, 0.0, 0.0).is_ok());
+        let status = mb.bus_link_status(1).unwrap();
+        assert_eq!(status.last_error.as_deref(), Some(super::super::transport::SIM_BUS_DOWN));
+        feed(1.3, &mut mb);
+        assert_eq!(&mb.freshness()[..3], &[Freshness::Fresh; 3]);
+        assert_eq!(&mb.freshness()[3..], &[Freshness::Lost; 3]);
+        assert_eq!(mb.bus_counters()[1].counters.timeouts, 3);
+        assert_eq!(mb.bus_counters()[0].counters.timeouts, 0);
+        b1.set_down(false);
+        feed(1.4, &mut mb);
+        assert_eq!(mb.freshness(), [Freshness::Fresh; LEG_COUNT]);
+        assert_eq!(mb.bus_link_status(1).unwrap().outages, 1);
     }
 
     #[test]

@@ -8,8 +8,8 @@
 use super::error::DriveError;
 use super::frame::CanFrame;
 use super::socketcand::{SocketcandConfig, SocketcandTransport};
-use crate::config::{CanConfig, CanInterface};
-use crate::drive::loopback::{LoopbackBus, LoopbackPort};
+use crate::config::{CanConfig, CanInterface, Config};
+use crate::drive::loopback::{LoopbackBus, LoopbackBuses, LoopbackPort};
 use std::time::Duration;
 
 /// Health of a transport's link, for status and the outage tests.
@@ -83,41 +83,115 @@ pub fn open(
     }
 }
 
-// ───────────────────────────── sim ─────────────────────────────
-
-/// The simulator's in-process bus.
-pub struct SimTransport {
-    port: LoopbackPort,
+/// Open one transport per bus of `cfg` ([`Config::buses`]), each with its bus name, for
+/// [`super::motor_bus::MotorBus::on_buses`]. `sim` buses come from `sim_buses` by name (named
+/// `sim` when there is one bus, `sim:NAME` when there are several); the others are opened as
+/// [`open`] does, the first failure being the error.
+pub fn open_buses(
+    cfg: &Config,
+    sim_buses: Option<&LoopbackBuses>,
+) -> Result<Vec<(String, Box<dyn CanTransport>)>, DriveError> {
+    let specs = cfg.buses();
+    let several = specs.len() > 1;
+    let mut out = Vec::with_capacity(specs.len());
+    for spec in specs {
+        let t: Box<dyn CanTransport> = match &spec.interface {
+            CanInterface::Sim => {
+                let bus = sim_buses
+                    .and_then(|b| b.get(&spec.name))
+                    .ok_or(DriveError::NoSimBus)?;
+                let name = if several {
+                    format!("sim:{}", spec.name)
+                } else {
+                    "sim".to_string()
+                };
+                Box::new(SimTransport::named(bus.attach(), &name))
+            }
+            other => open(other, &cfg.can, None)?,
+        };
+        out.push((spec.name, t));
+    }
+    Ok(out)
 }
 
+// ───────────────────────────── sim ─────────────────────────────
+
+/// The simulator's in-process bus. A bus taken down ([`LoopbackBus::set_down`]) looks like a
+/// SocketCAN controller gone bus-off: sends fail, nothing arrives, the link reports down.
+pub struct SimTransport {
+    port: LoopbackPort,
+    name: String,
+    /// Bus down → up transitions seen, and whether it was down at the last look.
+    outages: std::cell::Cell<(u64, bool)>,
+}
+
+/// What a simulated bus that is down reports as its reason.
+pub const SIM_BUS_DOWN: &str = "simulated bus down (fault injection)";
+
 impl SimTransport {
+    /// The default simulated bus, named `sim`.
     pub fn new(port: LoopbackPort) -> SimTransport {
-        SimTransport { port }
+        SimTransport::named(port, "sim")
+    }
+
+    /// A simulated bus with its own name (`sim:can1`) when there are several.
+    pub fn named(port: LoopbackPort, name: &str) -> SimTransport {
+        SimTransport {
+            port,
+            name: name.to_string(),
+            outages: std::cell::Cell::new((0, false)),
+        }
+    }
+
+    fn down(&self) -> bool {
+        let down = self.port.bus_down();
+        let (n, was) = self.outages.get();
+        if down && !was {
+            self.outages.set((n + 1, true));
+        } else if !down && was {
+            self.outages.set((n, false));
+        }
+        down
     }
 }
 
 impl CanTransport for SimTransport {
     fn send(&mut self, f: &CanFrame) -> Result<(), DriveError> {
+        if self.down() {
+            return Err(DriveError::Disconnected {
+                name: self.name.clone(),
+            });
+        }
         self.port.send(*f);
         Ok(())
     }
 
     fn recv(&mut self) -> Result<Option<CanFrame>, DriveError> {
+        if self.down() {
+            // A bus that is down delivers nothing, not even what was queued before.
+            while self.port.try_recv().is_some() {}
+            return Ok(None);
+        }
         Ok(self.port.try_recv())
     }
 
     fn is_connected(&self) -> bool {
-        true
+        !self.down()
     }
 
     fn name(&self) -> String {
-        "sim".into()
+        self.name.clone()
     }
 
     fn link_status(&self) -> LinkStatus {
+        let down = self.down();
+        let (outages, _) = self.outages.get();
         LinkStatus {
-            connected: true,
+            connected: !down,
+            outages,
+            reconnects: if down { outages.saturating_sub(1) } else { outages },
             rx_dropped: self.port.overflow_drops(),
+            last_error: (outages > 0).then(|| SIM_BUS_DOWN.to_string()),
             ..LinkStatus::default()
         }
     }

@@ -79,7 +79,16 @@ pub enum SimFault {
         #[schema(minimum = 0.05, maximum = 2)]
         mu: f64,
     },
-    /// Put every drive back on the bus and stop dropping frames (one-shot faults stay done).
+    /// Take a whole CAN bus down (`down: true`: a cut cable, a controller gone bus-off — every
+    /// frame on it is lost and hexd's transport reports the link down) or bring it back. `bus`
+    /// is a bus name, `legs[k].bus` (`can0` unless the legs are split).
+    BusDown {
+        #[schema(max_length = 15)]
+        bus: String,
+        down: bool,
+    },
+    /// Put every drive back on the bus, every bus up, and stop dropping frames (one-shot faults
+    /// stay done).
     Clear,
 }
 
@@ -139,7 +148,7 @@ pub async fn sim_fault(
             "fault injection needs the built-in simulator (hexd serve --sim)",
         ));
     };
-    let (fault, applied) = check(&req)?;
+    let (fault, applied) = check(&req, sim.bus_names())?;
     sim.inject(fault).map_err(|e| {
         ApiError::new(
             StatusCode::SERVICE_UNAVAILABLE,
@@ -152,7 +161,7 @@ pub async fn sim_fault(
 
 /// Check a fault's values (the schema's ranges, again: the spec is advice to a client, this is
 /// the rule) and turn it into the simulator's request, with what it does in words.
-fn check(f: &SimFault) -> Result<(FaultRequest, String), ApiError> {
+fn check(f: &SimFault, buses: &[String]) -> Result<(FaultRequest, String), ApiError> {
     let leg_ok = |leg: usize| {
         if leg < LEG_COUNT {
             Ok(leg)
@@ -170,6 +179,18 @@ fn check(f: &SimFault) -> Result<(FaultRequest, String), ApiError> {
         }
     };
     Ok(match *f {
+        SimFault::BusDown { ref bus, down } => {
+            let Some(i) = buses.iter().position(|b| b == bus) else {
+                return Err(ApiError::invalid_value(format!(
+                    "bus {bus:?}: the simulator has {}",
+                    buses.join(", ")
+                )));
+            };
+            (
+                FaultRequest::BusDown { bus: i, down },
+                format!("CAN bus {bus} {}", if down { "down" } else { "up" }),
+            )
+        }
         SimFault::Offline { leg, offline } => {
             let leg = leg_ok(leg)?;
             (
@@ -235,7 +256,7 @@ fn check(f: &SimFault) -> Result<(FaultRequest, String), ApiError> {
         }
         SimFault::Clear => (
             FaultRequest::Clear,
-            "every drive on the bus, no frames dropped".into(),
+            "every drive on the bus, every bus up, no frames dropped".into(),
         ),
     })
 }

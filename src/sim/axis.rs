@@ -188,6 +188,8 @@ pub struct SimAxis {
     electrical_energy_j: f64,
 
     pub(crate) iq_disturbance: IqDisturbance,
+    /// The last measured-Iq sample sent in Get_Iq, A (Get_Torques reports the same estimate).
+    last_measured_iq_a: f64,
 }
 
 /// Standard normal draw (Box–Muller; `rand` 0.9 has no Normal without `rand_distr`).
@@ -246,6 +248,7 @@ impl SimAxis {
             copper_energy_j: 0.0,
             electrical_energy_j: 0.0,
             iq_disturbance: IqDisturbance::default(),
+            last_measured_iq_a: 0.0,
         }
     }
 
@@ -735,21 +738,25 @@ impl SimAxis {
         iq
     }
 
-    /// Get_Iq and Get_Torques, sharing one measured-Iq sample (as the firmware reports the same
-    /// estimate in both).
-    pub fn iq_and_torques(&mut self, now_s: f64) -> (Message, Message) {
+    /// Get_Iq: one new measured-Iq sample (draws from this axis's RNG).
+    pub fn iq(&mut self, now_s: f64) -> Message {
         let measured = self.measured_iq_a(now_s);
+        self.last_measured_iq_a = measured;
         let kt = self.electrical.torque_constant_nm_per_a;
-        (
-            Message::Iq {
-                setpoint_a: (self.torque_setpoint_nm / kt) as f32,
-                measured_a: measured as f32,
-            },
-            Message::Torques {
-                target_nm: self.torque_setpoint_nm as f32,
-                estimate_nm: (kt * measured) as f32,
-            },
-        )
+        Message::Iq {
+            setpoint_a: (self.torque_setpoint_nm / kt) as f32,
+            measured_a: measured as f32,
+        }
+    }
+
+    /// Get_Torques: the torque setpoint and the estimate from the last Get_Iq sample (the
+    /// firmware reports the same estimate in both, Kt·Iq), so it draws no new noise.
+    pub fn torques(&self) -> Message {
+        let kt = self.electrical.torque_constant_nm_per_a;
+        Message::Torques {
+            target_nm: self.torque_setpoint_nm as f32,
+            estimate_nm: (kt * self.last_measured_iq_a) as f32,
+        }
     }
 
     pub fn temperature(&self) -> Message {

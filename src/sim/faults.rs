@@ -57,7 +57,11 @@ pub enum FaultRequest {
     DropFrames { fraction: f64 },
     /// Change the toe/ground friction.
     Friction { mu: f64 },
-    /// Every drive back on the bus, no frames dropped.
+    /// Take a whole CAN bus down (`down: true`: a cut cable or a controller gone bus-off; every
+    /// frame on it is lost and the host's transport reports it down) or bring it back. `bus` is
+    /// the index in `Config::buses()` order; the robot applies it, not the injector.
+    BusDown { bus: usize, down: bool },
+    /// Every drive back on the bus, every bus up, no frames dropped.
     Clear,
 }
 
@@ -166,6 +170,8 @@ impl FaultInjector {
             } => self.push_body(force_world_n, duration_s),
             FaultRequest::DropFrames { fraction } => self.set_drop_fraction(fraction),
             FaultRequest::Friction { mu } => self.set_friction(mu),
+            // A bus is the robot's, not the injector's (`SimRobot::apply_fault`).
+            FaultRequest::BusDown { .. } => {}
             FaultRequest::Clear => {
                 self.offline = [false; LEG_COUNT];
                 self.set_drop_fraction(0.0);

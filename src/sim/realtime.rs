@@ -72,6 +72,8 @@ pub struct RealtimeSim {
     truth: Arc<SimTruth>,
     stop: Arc<AtomicBool>,
     lag_events: Arc<AtomicU64>,
+    /// The robot's buses by name (`FaultRequest::BusDown` takes the index).
+    bus_names: Vec<String>,
     thread: Option<JoinHandle<()>>,
 }
 
@@ -87,6 +89,7 @@ impl RealtimeSim {
     /// Start with a given simulated step per wake-up.
     pub fn spawn_with_step(robot: SimRobot, step: Duration) -> RealtimeSim {
         let (requests, rx) = mpsc::channel();
+        let bus_names = robot.bus_names().to_vec();
         let truth = Arc::new(SimTruth::default());
         truth.publish(&robot);
         let stop = Arc::new(AtomicBool::new(false));
@@ -108,6 +111,7 @@ impl RealtimeSim {
         };
         RealtimeSim {
             requests,
+            bus_names,
             truth,
             stop,
             lag_events,
@@ -146,6 +150,11 @@ impl RealtimeSim {
     /// Times the thread fell more than [`MAX_LAG`] behind and restarted its deadlines.
     pub fn lag_events(&self) -> u64 {
         self.lag_events.load(Ordering::Relaxed)
+    }
+
+    /// The simulated buses by name, in `Config::buses()` order.
+    pub fn bus_names(&self) -> &[String] {
+        &self.bus_names
     }
 
     /// True while the simulation thread runs.
@@ -194,7 +203,7 @@ fn run(
         }
         while let Ok(req) = requests.try_recv() {
             match req {
-                Request::Fault(f) => robot.faults().apply(f),
+                Request::Fault(f) => robot.apply_fault(f),
                 Request::Query(q) => q(&robot),
             }
         }

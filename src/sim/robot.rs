@@ -1,4 +1,5 @@
-//! The simulated robot: six simulated ODrive axes on a [`LoopbackBus`] driving a [`SimPlant`] on its
+//! The simulated robot: six simulated ODrive axes on a [`LoopbackBus`] (or, with the legs split
+//! across buses, each on the [`LoopbackBuses`] bus its `legs[k].bus` names) driving a [`SimPlant`] on its
 //! terrain — the [`DynamicPlant`] (default) or the quasi-static [`Plant`], `sim.plant`. Lockstep:
 //! the caller advances simulated time with [`SimRobot::step`]; [`super::realtime::RealtimeSim`]
 //! runs it against the wall clock.
@@ -24,14 +25,14 @@ use std::time::Instant;
 
 use super::axis::{Handled, SimAxis};
 use super::dynamic::DynamicPlant;
-use super::faults::{FaultInjector, PendingFault};
+use super::faults::{FaultInjector, FaultRequest, PendingFault};
 use super::motor::LoadLinearisation;
 use super::plant::{Plant, PlantState};
 use super::terrain::Terrain;
 use crate::config::{Config, LEG_COUNT, PlantKind, TerrainSpec};
 use crate::drive::CanFrame;
 use crate::drive::codec::{self, Message};
-use crate::drive::loopback::{LoopbackBus, LoopbackPort};
+use crate::drive::loopback::{LoopbackBus, LoopbackBuses, LoopbackPort};
 use crate::model::leg_rad_to_motor_turns;
 
 /// Errors building a simulated robot.
@@ -47,6 +48,8 @@ pub enum SimError {
     NoSubsteps,
     #[error("node id {0} is used by two legs or exceeds 62")]
     BadNodeId(u8),
+    #[error("no simulated bus {0} (the legs name it)")]
+    NoBus(String),
 }
 
 /// Counters of what the simulated drives received and sent.
@@ -161,7 +164,10 @@ impl SimPlant {
 pub struct SimRobot {
     axes: Vec<SimAxis>,
     plant: SimPlant,
-    port: LoopbackPort,
+    /// One port per bus the axes are on (with the bus names), and each leg's port.
+    ports: Vec<LoopbackPort>,
+    port_names: Vec<String>,
+    port_of_leg: [usize; LEG_COUNT],
     faults: FaultInjector,
     stats: SimStats,
     schedule: [Schedule; LEG_COUNT],
@@ -175,10 +181,12 @@ pub struct SimRobot {
     ticks: u64,
     target_s: f64,
     rx_buf: Vec<CanFrame>,
-    tx_buf: Vec<CanFrame>,
-    /// Extra feedback latency, s, and the frames waiting for it (due time, frame).
+    /// Frames to send this step, with the index of the port they go out on.
+    tx_buf: Vec<(usize, CanFrame)>,
+    send_buf: Vec<CanFrame>,
+    /// Extra feedback latency, s, and the frames waiting for it (due time, port, frame).
     feedback_delay_s: f64,
-    delayed: std::collections::VecDeque<(f64, CanFrame)>,
+    delayed: std::collections::VecDeque<(f64, usize, CanFrame)>,
 }
 
 fn period_of(rate_hz: f64) -> f64 {
@@ -191,8 +199,42 @@ fn period_of(rate_hz: f64) -> f64 {
 
 impl SimRobot {
     /// Build the robot sitting at `sit.angle_rad` on `sim.terrain`, all axes IDLE with firmware
-    /// defaults, attached to `bus`.
+    /// defaults, every axis attached to `bus` (whatever `legs[k].bus` says).
     pub fn new(cfg: &Config, bus: &LoopbackBus) -> Result<SimRobot, SimError> {
+        SimRobot::build(
+            cfg,
+            vec![bus.attach()],
+            vec![cfg.default_bus_name()],
+            [0; LEG_COUNT],
+        )
+    }
+
+    /// As [`SimRobot::new`], each axis on the bus of `buses` its leg names (`legs[k].bus`).
+    pub fn on_buses(cfg: &Config, buses: &LoopbackBuses) -> Result<SimRobot, SimError> {
+        let specs = cfg.buses();
+        let mut ports = Vec::with_capacity(specs.len());
+        let mut port_of_leg = [0usize; LEG_COUNT];
+        for spec in &specs {
+            let bus = buses
+                .get(&spec.name)
+                .ok_or_else(|| SimError::NoBus(spec.name.clone()))?;
+            for &k in &spec.legs {
+                if let Some(slot) = port_of_leg.get_mut(k) {
+                    *slot = ports.len();
+                }
+            }
+            ports.push(bus.attach());
+        }
+        let names = specs.into_iter().map(|b| b.name).collect();
+        SimRobot::build(cfg, ports, names, port_of_leg)
+    }
+
+    fn build(
+        cfg: &Config,
+        ports: Vec<LoopbackPort>,
+        port_names: Vec<String>,
+        port_of_leg: [usize; LEG_COUNT],
+    ) -> Result<SimRobot, SimError> {
         if cfg.legs.len() != LEG_COUNT {
             return Err(SimError::LegCount(cfg.legs.len()));
         }
@@ -260,7 +302,9 @@ impl SimRobot {
         Ok(SimRobot {
             axes,
             plant,
-            port: bus.attach(),
+            ports,
+            port_names,
+            port_of_leg,
             faults: FaultInjector::new(cfg.sim.seed),
             stats: SimStats::default(),
             schedule,
@@ -275,6 +319,7 @@ impl SimRobot {
             target_s: 0.0,
             rx_buf: Vec::with_capacity(64),
             tx_buf: Vec::with_capacity(64),
+            send_buf: Vec::with_capacity(64),
             feedback_delay_s: cfg.sim.plant_variation.feedback_delay_cycles as f64
                 / cfg.control.rate_hz,
             delayed: std::collections::VecDeque::new(),
@@ -324,6 +369,30 @@ impl SimRobot {
 
     pub fn faults(&mut self) -> &mut FaultInjector {
         &mut self.faults
+    }
+
+    /// The buses the axes are on, by name (index = `FaultRequest::BusDown::bus`).
+    pub fn bus_names(&self) -> &[String] {
+        &self.port_names
+    }
+
+    /// Apply a fault request: a bus going down or up here, everything else through the
+    /// injector (`Clear` brings every bus up too).
+    pub fn apply_fault(&mut self, req: FaultRequest) {
+        match req {
+            FaultRequest::BusDown { bus, down } => {
+                if let Some(p) = self.ports.get(bus) {
+                    p.set_bus_down(down);
+                }
+            }
+            FaultRequest::Clear => {
+                for p in &self.ports {
+                    p.set_bus_down(false);
+                }
+                self.faults.apply(req);
+            }
+            other => self.faults.apply(other),
+        }
     }
 
     /// Whether the offline fault holds a leg's axis off the bus.
@@ -396,17 +465,26 @@ impl SimRobot {
     }
 
     fn receive(&mut self) {
+        for p in 0..self.ports.len() {
+            self.receive_on(p);
+        }
+    }
+
+    fn receive_on(&mut self, port: usize) {
         let now = self.time_s();
         self.rx_buf.clear();
-        self.port.drain_into(&mut self.rx_buf);
+        self.ports[port].drain_into(&mut self.rx_buf);
         for f in &self.rx_buf {
             self.stats.rx_frames += 1;
             let (node, _) = codec::split_id(f.raw_id());
-            let Some(leg) = self.node_to_leg[node as usize & 63] else {
+            // A node answers only on its own bus.
+            let Some(leg) = self.node_to_leg[node as usize & 63]
+                .map(usize::from)
+                .filter(|&k| self.port_of_leg[k] == port)
+            else {
                 self.stats.rx_other_node += 1;
                 continue;
             };
-            let leg = leg as usize;
             if self.faults.is_offline(leg) {
                 self.stats.rx_offline += 1;
                 continue;
@@ -514,24 +592,27 @@ impl SimRobot {
                 continue;
             }
             let node = self.axes[i].node_id();
+            let port = self.port_of_leg[i];
             let a = &mut self.axes[i];
+            let tx = &mut self.tx_buf;
             if slow {
-                self.tx_buf.push(codec::encode(node, &a.heartbeat()));
+                tx.push((port, codec::encode(node, &a.heartbeat())));
             }
+            // What the loop uses every cycle at the feedback rate: the encoder and Iq. Get_Torques
+            // repeats the Iq sample scaled by Kt and goes at the slow rate (drive::budget).
             if fast {
                 let enc = a.encoder_estimates();
-                let (iq, tq) = a.iq_and_torques(now);
-                self.tx_buf.push(codec::encode(node, &enc));
-                self.tx_buf.push(codec::encode(node, &iq));
-                self.tx_buf.push(codec::encode(node, &tq));
+                let iq = a.iq(now);
+                tx.push((port, codec::encode(node, &enc)));
+                tx.push((port, codec::encode(node, &iq)));
             }
             if slow {
-                self.tx_buf.push(codec::encode(node, &a.temperature()));
-                self.tx_buf
-                    .push(codec::encode(node, &a.bus_voltage_current()));
+                tx.push((port, codec::encode(node, &a.torques())));
+                tx.push((port, codec::encode(node, &a.temperature())));
+                tx.push((port, codec::encode(node, &a.bus_voltage_current())));
             }
             if error_changed {
-                self.tx_buf.push(codec::encode(node, &a.error_message()));
+                tx.push((port, codec::encode(node, &a.error_message())));
             }
         }
         if self.faults.drop_fraction() > 0.0 {
@@ -544,18 +625,28 @@ impl SimRobot {
         if self.feedback_delay_s > 0.0 {
             // Latency (`sim.plant_variation.feedback_delay_cycles`): hold the frames, in order.
             let due = now + self.feedback_delay_s;
-            self.delayed.extend(self.tx_buf.drain(..).map(|f| (due, f)));
+            self.delayed
+                .extend(self.tx_buf.drain(..).map(|(p, f)| (due, p, f)));
             while self
                 .delayed
                 .front()
-                .is_some_and(|(t, _)| *t <= now + 0.5 * self.plant_dt_s)
+                .is_some_and(|(t, _, _)| *t <= now + 0.5 * self.plant_dt_s)
             {
-                if let Some((_, f)) = self.delayed.pop_front() {
-                    self.tx_buf.push(f);
+                if let Some((_, p, f)) = self.delayed.pop_front() {
+                    self.tx_buf.push((p, f));
                 }
             }
         }
-        self.port.send_all(&self.tx_buf);
+        for (p, port) in self.ports.iter().enumerate() {
+            self.send_buf.clear();
+            self.send_buf.extend(
+                self.tx_buf
+                    .iter()
+                    .filter(|(q, _)| *q == p)
+                    .map(|(_, f)| *f),
+            );
+            port.send_all(&self.send_buf);
+        }
     }
 }
 

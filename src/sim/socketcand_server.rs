@@ -10,14 +10,18 @@
 //! thread that fans frames out through a broadcast channel (a slow client loses frames — counted
 //! and logged — instead of slowing the bus or the other clients).
 //!
+//! One channel per bus the legs name (`legs[k].bus`; `can0` unless the legs are split): each
+//! client opens one of them, as with a real socketcand serving several interfaces, and sees
+//! only that bus's traffic.
+//!
 //! Protocol subset (see `drive::socketcand`): `< hi >` greeting; `< open can0 >` → `< ok >`
-//! (other channel names → `< error … >`); `< rawmode >` → `< ok >`; `< send … >`; `< echo >` →
+//! (a channel the robot does not have → `< error … >`); `< rawmode >` → `< ok >`; `< send … >`; `< echo >` →
 //! `< echo >`. Other socketcand commands (BCM, control and ISO-TP modes) get `< error … >`.
 
 use crate::config::Config;
 use crate::drive::CanFrame;
 use crate::drive::error::DriveError;
-use crate::drive::loopback::{LoopbackBus, LoopbackPort};
+use crate::drive::loopback::{LoopbackBus, LoopbackBuses, LoopbackPort};
 use crate::drive::socketcand::{ClientMsg, ElementSplitter, format_frame, parse_client};
 use crate::sim::realtime::RealtimeSim;
 use crate::sim::robot::SimRobot;
@@ -30,8 +34,8 @@ use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::{broadcast, watch};
 use tokio::task::JoinSet;
 
-/// The one CAN channel the simulated robot has.
-pub const CHANNEL: &str = "can0";
+/// The CAN channel of a simulated robot whose legs name no bus.
+pub const CHANNEL: &str = crate::config::SIM_DEFAULT_BUS;
 /// Clients served at once; more are told so and closed.
 pub const MAX_CLIENTS: usize = 32;
 /// Frames buffered per client before the oldest are dropped (≈ 1 s of the default traffic).
@@ -75,44 +79,78 @@ pub async fn serve(
     listener: TcpListener,
     shutdown: impl Future<Output = ()>,
 ) -> Result<(), DriveError> {
-    let bus = LoopbackBus::new();
-    let robot = SimRobot::new(&cfg, &bus).map_err(|e| DriveError::Sim(e.to_string()))?;
+    let buses = LoopbackBuses::new(cfg.buses().into_iter().map(|b| b.name));
+    let robot = SimRobot::on_buses(&cfg, &buses).map_err(|e| DriveError::Sim(e.to_string()))?;
     let sim = RealtimeSim::spawn(robot);
     if !sim.is_running() {
         return Err(DriveError::Sim("cannot start the simulation thread".into()));
     }
     tracing::info!(
-        "sim-drive: {} on terrain {}, socketcand on {}",
+        "sim-drive: {} on terrain {}, socketcand on {} (channels {})",
         cfg.robot.name,
         cfg.sim.terrain,
         listener
             .local_addr()
             .map(|a| a.to_string())
-            .unwrap_or_default()
+            .unwrap_or_default(),
+        buses.names().join(", ")
     );
-    let result = serve_bus(&bus, listener, shutdown, Arc::new(ServerStats::default())).await;
+    let result = serve_buses(&buses, listener, shutdown, Arc::new(ServerStats::default())).await;
     // Joining the simulation thread takes at most one simulated step.
     let _ = tokio::task::spawn_blocking(move || sim.stop()).await;
     result
 }
 
-/// Serve an existing simulated bus (whoever runs the robot on it) until `shutdown`.
+/// Serve an existing simulated bus (whoever runs the robot on it) as channel [`CHANNEL`] until
+/// `shutdown`.
 pub async fn serve_bus(
     bus: &LoopbackBus,
     listener: TcpListener,
     shutdown: impl Future<Output = ()>,
     stats: Arc<ServerStats>,
 ) -> Result<(), DriveError> {
-    let port = Arc::new(bus.attach());
-    let (fanout, _) = broadcast::channel::<BusFrame>(FANOUT_CAPACITY);
+    let buses = LoopbackBuses::from_buses(vec![(CHANNEL.to_string(), bus.clone())]);
+    serve_buses(&buses, listener, shutdown, stats).await
+}
+
+/// One served channel: the server's port on that bus and the fan-out of what it carries.
+struct Channel {
+    name: String,
+    port: Arc<LoopbackPort>,
+    fanout: broadcast::Sender<BusFrame>,
+}
+
+/// Serve existing simulated buses, each as the channel of its name, until `shutdown`.
+pub async fn serve_buses(
+    buses: &LoopbackBuses,
+    listener: TcpListener,
+    shutdown: impl Future<Output = ()>,
+    stats: Arc<ServerStats>,
+) -> Result<(), DriveError> {
     let stop_pump = Arc::new(AtomicBool::new(false));
-    let pump = {
-        let (port, fanout, stop) = (port.clone(), fanout.clone(), stop_pump.clone());
-        std::thread::Builder::new()
-            .name("sim-drive-pump".into())
-            .spawn(move || pump_bus(&port, &fanout, &stop))
-            .map_err(|e| DriveError::Io(format!("cannot start the bus pump: {e}")))?
-    };
+    let mut channels = Vec::with_capacity(buses.len());
+    let mut pumps = Vec::with_capacity(buses.len());
+    for (name, bus) in buses.iter() {
+        let port = Arc::new(bus.attach());
+        let (fanout, _) = broadcast::channel::<BusFrame>(FANOUT_CAPACITY);
+        let (p, f, stop) = (port.clone(), fanout.clone(), stop_pump.clone());
+        let pump = std::thread::Builder::new()
+            .name(format!("sim-drive-pump-{name}"))
+            .spawn(move || pump_bus(&p, &f, &stop));
+        match pump {
+            Ok(t) => pumps.push(t),
+            Err(e) => {
+                stop_pump.store(true, Ordering::SeqCst);
+                return Err(DriveError::Io(format!("cannot start the bus pump: {e}")));
+            }
+        }
+        channels.push(Channel {
+            name: name.to_string(),
+            port,
+            fanout,
+        });
+    }
+    let channels = Arc::new(channels);
     let (stop_tx, stop_rx) = watch::channel(false);
     let mut clients = JoinSet::new();
     let mut next_id = 1u64;
@@ -136,8 +174,7 @@ pub async fn serve_bus(
                     clients.spawn(client(
                         stream,
                         id,
-                        port.clone(),
-                        fanout.clone(),
+                        channels.clone(),
                         stop_rx.clone(),
                         stats.clone(),
                     ));
@@ -158,7 +195,12 @@ pub async fn serve_bus(
     .await;
     clients.abort_all();
     stop_pump.store(true, Ordering::SeqCst);
-    let _ = tokio::task::spawn_blocking(move || pump.join()).await;
+    let _ = tokio::task::spawn_blocking(move || {
+        for p in pumps {
+            let _ = p.join();
+        }
+    })
+    .await;
     result
 }
 
@@ -204,11 +246,12 @@ enum Mode {
 async fn client(
     stream: TcpStream,
     id: u64,
-    port: Arc<LoopbackPort>,
-    fanout: broadcast::Sender<BusFrame>,
+    channels: Arc<Vec<Channel>>,
     mut stop: watch::Receiver<bool>,
     stats: Arc<ServerStats>,
 ) {
+    // The channel this client opened (index into `channels`).
+    let mut open: Option<usize> = None;
     let _ = stream.set_nodelay(true);
     let (mut rd, mut wr) = stream.into_split();
     if wr.write_all(b"< hi >").await.is_err() {
@@ -235,15 +278,23 @@ async fn client(
                     let msg = el.and_then(|e| parse_client(&e));
                     match (msg, mode) {
                         (Ok(ClientMsg::Echo), _) => out.push_str("< echo >"),
-                        (Ok(ClientMsg::Open(ch)), Mode::NoBus) if ch == CHANNEL => {
-                            mode = Mode::Bus;
-                            out.push_str("< ok >");
-                        }
                         (Ok(ClientMsg::Open(ch)), Mode::NoBus) => {
-                            stats.client_errors.fetch_add(1, Ordering::Relaxed);
-                            out.push_str(&format!(
-                                "< error no such CAN interface {ch}: this server has {CHANNEL} >"
-                            ));
+                            match channels.iter().position(|c| c.name == ch) {
+                                Some(i) => {
+                                    open = Some(i);
+                                    mode = Mode::Bus;
+                                    out.push_str("< ok >");
+                                }
+                                None => {
+                                    stats.client_errors.fetch_add(1, Ordering::Relaxed);
+                                    let have: Vec<&str> =
+                                        channels.iter().map(|c| c.name.as_str()).collect();
+                                    out.push_str(&format!(
+                                        "< error no such CAN interface {ch}: this server has {} >",
+                                        have.join(" ")
+                                    ));
+                                }
+                            }
                         }
                         (Ok(ClientMsg::Open(_)), _) => {
                             stats.client_errors.fetch_add(1, Ordering::Relaxed);
@@ -256,13 +307,15 @@ async fn client(
                         }
                         (Ok(ClientMsg::RawMode), Mode::Raw) => out.push_str("< ok >"),
                         (Ok(ClientMsg::Send(frame)), Mode::Bus | Mode::Raw) => {
-                            stats.frames_from_clients.fetch_add(1, Ordering::Relaxed);
-                            port.send(frame);
-                            let _ = fanout.send(BusFrame {
-                                origin: id,
-                                frame,
-                                since_epoch: now_since_epoch(),
-                            });
+                            if let Some(c) = open.and_then(|i| channels.get(i)) {
+                                stats.frames_from_clients.fetch_add(1, Ordering::Relaxed);
+                                c.port.send(frame);
+                                let _ = c.fanout.send(BusFrame {
+                                    origin: id,
+                                    frame,
+                                    since_epoch: now_since_epoch(),
+                                });
+                            }
                         }
                         (Ok(ClientMsg::RawMode | ClientMsg::Send(_)), Mode::NoBus) => {
                             stats.client_errors.fetch_add(1, Ordering::Relaxed);
@@ -282,9 +335,9 @@ async fn client(
                 if !out.is_empty() && wr.write_all(out.as_bytes()).await.is_err() {
                     break "write failed".into();
                 }
-                if enter_raw {
+                if enter_raw && let Some(c) = open.and_then(|i| channels.get(i)) {
                     tokio::time::sleep(RAWMODE_SETTLE).await;
-                    frames = Some(fanout.subscribe());
+                    frames = Some(c.fanout.subscribe());
                 }
             }
             got = recv_frame(&mut frames), if frames.is_some() => {

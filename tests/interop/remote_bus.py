@@ -21,6 +21,10 @@ Steps (all bounded by --timeout, default 60 s):
    (≥ 0.9 × control.rate_hz per node) with finite positions;
 5. disarm; all six heartbeats go back to IDLE (1).
 
+With `--channels can0,can1` (the legs split across two buses, `legs[k].bus`, e.g.
+config/xrhex-two-buses.toml) python-can opens both socketcand channels, one monitor each, and
+every node must be seen on exactly one channel — the one `/status` names as its leg's bus.
+
 Exit status 0 on success; non-zero with a message on stderr on any failure.
 """
 
@@ -44,10 +48,11 @@ fail = failer("remote_bus")
 class Monitor(threading.Thread):
     """Reads the bus on its own thread; keeps heartbeat states and Set_Input_Pos timestamps."""
 
-    def __init__(self, bus: can.BusABC, db):
+    def __init__(self, bus: can.BusABC, db, channel: str = "can0"):
         super().__init__(daemon=True)
-        self.bus, self.db = bus, db
+        self.bus, self.db, self.channel = bus, db, channel
         self.lock = threading.Lock()
+        self.nodes = set()  # every node id heard from on this channel
         self.state = {}  # node -> Axis_State
         self.input_pos = {n: [] for n in AXES}  # node -> [(server timestamp s, Input_Pos)]
         self.frames = 0
@@ -63,6 +68,7 @@ class Monitor(threading.Thread):
                 node, cmd = msg.arbitration_id >> 5, msg.arbitration_id & 0x1F
                 with self.lock:
                     self.frames += 1
+                    self.nodes.add(node)
                 if node not in AXES or cmd not in (HEARTBEAT, SET_INPUT_POS):
                     continue
                 sig = self.db.decode_message(
@@ -74,7 +80,43 @@ class Monitor(threading.Thread):
                     else:
                         self.input_pos[node].append((msg.timestamp, float(sig["Input_Pos"])))
         except Exception as e:  # reported by the main thread
-            self.error = f"bus monitor: {e!r}"
+            self.error = f"bus monitor {self.channel}: {e!r}"
+
+    def nodes_seen(self) -> set:
+        with self.lock:
+            return set(self.nodes)
+
+
+class Monitors:
+    """One Monitor per socketcand channel, read as one bus monitor."""
+
+    def __init__(self, monitors):
+        self.monitors = monitors
+
+    @property
+    def error(self):
+        return next((m.error for m in self.monitors if m.error), None)
+
+    @property
+    def frames(self) -> int:
+        return sum(m.frames for m in self.monitors)
+
+    def states(self) -> dict:
+        out = {}
+        for m in self.monitors:
+            out.update(m.states())
+        return out
+
+    def clear_input_pos(self) -> None:
+        for m in self.monitors:
+            m.clear_input_pos()
+
+    def input_pos_copy(self) -> dict:
+        out = {n: [] for n in AXES}
+        for m in self.monitors:
+            for n, v in m.input_pos_copy().items():
+                out[n].extend(v)
+        return out
 
     def states(self) -> dict:
         with self.lock:
@@ -141,17 +183,24 @@ def main() -> None:
     ap.add_argument("--rate-hz", type=float, default=200.0, help="the server's control.rate_hz")
     ap.add_argument("--dbc", default=DBC)
     ap.add_argument("--timeout", type=float, default=60.0, help="overall bound, s")
+    ap.add_argument("--channels", default="can0",
+                    help="socketcand channels to watch, comma-separated (one per bus)")
     args = ap.parse_args()
+    channels = [c for c in args.channels.split(",") if c]
     logging.getLogger("can.interfaces.socketcand").setLevel(logging.ERROR)
     deadline = time.monotonic() + args.timeout
     db = cantools.database.load_file(args.dbc)
-    try:
-        bus = can.Bus(interface="socketcand", host="127.0.0.1", port=args.can_port,
-                      channel="can0")
-    except Exception as e:
-        fail(f"python-can could not connect to socketcand on port {args.can_port}: {e}")
-    monitor = Monitor(bus, db)
-    monitor.start()
+    buses = []
+    for ch in channels:
+        try:
+            buses.append(can.Bus(interface="socketcand", host="127.0.0.1", port=args.can_port,
+                                 channel=ch))
+        except Exception as e:
+            fail(f"python-can could not open {ch} on socketcand port {args.can_port}: {e}")
+    each = [Monitor(b, db, ch) for b, ch in zip(buses, channels)]
+    for m in each:
+        m.start()
+    monitor = Monitors(each)
     api = Api(args.http_port, deadline)
     try:
         # 1. Standby over the remote bus, every leg online.
@@ -159,6 +208,7 @@ def main() -> None:
                   lambda s: s["state"] == "standby" and all(l["online"] for l in s["legs"]),
                   monitor)
         print("remote_bus: hexd serve reached standby over socketcand, six legs online")
+        leg_bus = [l.get("bus", "can0") for l in api.call("GET", "/status")["legs"]]
 
         # 2. Arm: all six heartbeats CLOSED_LOOP_CONTROL on the monitor.
         api.call("PUT", "/arm", {"armed": True})
@@ -208,14 +258,26 @@ def main() -> None:
         print(f"remote_bus: Set_Input_Pos decoded by cantools for nodes 0..5 at "
               f"{min(rates):.1f}–{max(rates):.1f} Hz ({sum(len(v) for v in pos.values())} frames)")
 
+        # 4b. Every node on exactly one channel: its leg's bus (node k drives leg k here).
+        seen = {m.channel: m.nodes_seen() & set(AXES) for m in each}
+        for n in AXES:
+            on = sorted(ch for ch, nodes in seen.items() if n in nodes)
+            if on != [leg_bus[n]]:
+                fail(f"node {n} heard on {on}, expected only on its leg's bus {leg_bus[n]}")
+        print("remote_bus: every node on its own bus: " + ", ".join(
+            f"{ch} {sorted(nodes)}" for ch, nodes in seen.items()))
+
         # 5. Disarm: all six back to IDLE.
         api.call("PUT", "/arm", {"armed": False})
         wait_states("six heartbeats IDLE (1)", monitor, IDLE, deadline)
         print(f"remote_bus: disarmed; all six axes IDLE; OK ({monitor.frames} frames seen)")
     finally:
-        monitor.stop.set()
-        monitor.join(timeout=2)
-        bus.shutdown()
+        for m in each:
+            m.stop.set()
+        for m in each:
+            m.join(timeout=2)
+        for b in buses:
+            b.shutdown()
 
 
 if __name__ == "__main__":

@@ -167,6 +167,30 @@ stop_pid "$sim_pid"
 check_log "$tmp/sim-drive-remote.log"
 step_done "Remote bus"
 
+# ---- 2b. Remote bus on two buses: the legs split by side, 400 Hz, python-can on both channels ----
+step "Remote bus, two buses: remote_bus.py --channels can0,can1 (config/xrhex-two-buses.toml, 400 Hz)"
+can_port=$(free_port)
+"$HEXD" sim-drive --config config/xrhex-two-buses.toml --listen "127.0.0.1:$can_port" --terrain slope:19:0 \
+  >"$tmp/sim-drive-two.log" 2>&1 &
+sim_pid=$!
+pids+=("$sim_pid")
+wait_tcp "$sim_pid" 127.0.0.1 "$can_port" 20 || fail_with_log "$tmp/sim-drive-two.log"
+http_port=$(free_port)
+mav_port=$(free_udp_port)
+serve_log="$tmp/remote-two-serve.log"
+"$HEXD" serve --config config/xrhex-two-buses.toml --can-interface "socketcand://127.0.0.1:$can_port/can0" \
+  --http-listen "127.0.0.1:$http_port" --mavlink-listen "127.0.0.1:$mav_port" >"$serve_log" 2>&1 &
+serve_pid=$!
+pids+=("$serve_pid")
+wait_tcp "$serve_pid" 127.0.0.1 "$http_port" 30 || fail_with_log "$serve_log"
+timeout 90 "$PY" tests/interop/remote_bus.py --can-port "$can_port" --http-port "$http_port" \
+  --rate-hz 400 --channels can0,can1 --dbc tests/data/odrive-cansimple-0.6.10.dbc || fail_with_log "$serve_log"
+serve_done
+kill -0 "$sim_pid" 2>/dev/null || fail_with_log "$tmp/sim-drive-two.log"
+stop_pid "$sim_pid"
+check_log "$tmp/sim-drive-two.log"
+step_done "Remote bus, two buses"
+
 # ---- 3. MAVLink: pymavlink ground station against hexd serve --sim ----
 step "MAVLink: mavlink_interop.py (pymavlink ground station) against hexd serve --sim"
 cp config/xrhex.toml "$tmp/serve.toml"
