@@ -673,6 +673,61 @@ components:
         behavior:
           $ref: '#/components/schemas/BehaviorKind'
       additionalProperties: false
+    BusStats:
+      type: object
+      description: 'One CAN bus (`legs[k].bus`): its legs, link and counters.'
+      required:
+      - bus
+      - legs
+      - interface
+      - connected
+      - bus_load
+      - frames_sent
+      - frames_received
+      - timeouts
+      - send_errors
+      properties:
+        bus:
+          type: string
+          description: Bus name, e.g. `can1`.
+        legs:
+          type: array
+          items:
+            type: integer
+            minimum: 0
+          description: Indices of the legs on it.
+        interface:
+          type: string
+          description: Its transport, e.g. `socketcand://127.0.0.1:29536/can1`.
+        connected:
+          type: boolean
+          description: Frames can flow on this bus now.
+        bus_load:
+          type: number
+          format: double
+          description: Worst-case load of this bus's configured traffic, fraction of the bitrate.
+        frames_sent:
+          type: integer
+          format: int64
+          minimum: 0
+        frames_received:
+          type: integer
+          format: int64
+          minimum: 0
+        timeouts:
+          type: integer
+          format: int64
+          description: Online → offline transitions of this bus's axes.
+          minimum: 0
+        send_errors:
+          type: integer
+          format: int64
+          minimum: 0
+        last_error:
+          type:
+          - string
+          - 'null'
+          description: The most recent link problem of this bus, in words (kept after recovery).
     CalibrateRequest:
       type: object
       description: '`POST /calibrate` body.'
@@ -688,7 +743,7 @@ components:
       additionalProperties: false
     CanStats:
       type: object
-      description: CAN counters.
+      description: 'CAN counters: the whole robot (every bus summed) and each bus.'
       required:
       - interface
       - frames_sent
@@ -700,9 +755,11 @@ components:
       - bus_load
       - connected
       - error_frames
+      - buses
       properties:
         interface:
           type: string
+          description: Every bus's transport, joined by `, ` (one unless the legs are split).
         frames_sent:
           type: integer
           format: int64
@@ -730,11 +787,13 @@ components:
         bus_load:
           type: number
           format: double
-          description: Worst-case bus load of the configured traffic, fraction of the bitrate.
+          description: |-
+            Worst-case bus load of the configured traffic on the most loaded bus, fraction of the
+            bitrate.
         connected:
           type: boolean
           description: |-
-            Frames can flow: the socketcand link is up / the SocketCAN controller is not bus-off
+            Frames can flow on every bus: the socketcand link is up / the SocketCAN controller is not bus-off
             (always true for sim).
         error_frames:
           type: integer
@@ -748,6 +807,11 @@ components:
           - string
           - 'null'
           description: The most recent link problem, in words (kept after recovery).
+        buses:
+          type: array
+          items:
+            $ref: '#/components/schemas/BusStats'
+          description: Each bus, in the order of the legs' first appearance.
     ErrorBody:
       type: object
       description: The body of every error response.
@@ -854,6 +918,7 @@ components:
       - winding_temp_c
       - temp_source
       - online
+      - bus
       - axis_state
       - axis_errors
       properties:
@@ -895,6 +960,9 @@ components:
           description: '`"drive"` when the drive reports a motor temperature, `"model"` for the thermal estimate.'
         online:
           type: boolean
+        bus:
+          type: string
+          description: The CAN bus this leg's drive is on (`legs[k].bus`, e.g. `can0`).
         axis_state:
           type: string
           description: ODrive axis state name, e.g. `CLOSED_LOOP_CONTROL`.
@@ -1289,7 +1357,28 @@ components:
             enum:
             - friction
       - type: object
-        description: Put every drive back on the bus and stop dropping frames (one-shot faults stay done).
+        description: |-
+          Take a whole CAN bus down (`down: true`: a cut cable, a controller gone bus-off — every
+          frame on it is lost and hexd's transport reports the link down) or bring it back. `bus`
+          is a bus name, `legs[k].bus` (`can0` unless the legs are split).
+        required:
+        - bus
+        - down
+        - fault
+        properties:
+          bus:
+            type: string
+            maxLength: 15
+          down:
+            type: boolean
+          fault:
+            type: string
+            enum:
+            - bus_down
+      - type: object
+        description: |-
+          Put every drive back on the bus, every bus up, and stop dropping frames (one-shot faults
+          stay done).
         required:
         - fault
         properties:

@@ -359,21 +359,30 @@ mod tests {
         );
         // The whole bus down: the link event names the bus and its legs, every leg goes
         // offline; `clear` brings it back.
-        let (st, body) = post(serde_json::json!({"fault": "bus_down", "bus": "can0", "down": true}));
+        let (st, body) =
+            post(serde_json::json!({"fault": "bus_down", "bus": "can0", "down": true}));
         assert_eq!(st, StatusCode::OK, "{body}");
         assert!(body.contains("CAN bus can0 down"), "{body}");
-        wait_for(&app, "bus down event, legs offline", Duration::from_secs(3), |s| {
-            s.events.iter().any(|e| {
-                e.text.starts_with("CAN link sim (bus can0: legs 0 left_front") && e.text.contains(" down: ")
-            }) && s.legs.iter().all(|l| !l.online)
-                && !s.can.buses[0].connected
-        });
+        wait_for(
+            &app,
+            "bus down event, legs offline",
+            Duration::from_secs(3),
+            |s| {
+                s.events.iter().any(|e| {
+                    e.text
+                        .starts_with("CAN link sim (bus can0: legs 0 left_front")
+                        && e.text.contains(" down: ")
+                }) && s.legs.iter().all(|l| !l.online)
+                    && !s.can.buses[0].connected
+            },
+        );
         let (st, _) = post(serde_json::json!({"fault": "clear"}));
         assert_eq!(st, StatusCode::OK);
         wait_for(&app, "bus up, legs back", Duration::from_secs(3), |s| {
             s.legs.iter().all(|l| l.online) && s.can.connected
         });
-        let (st, body) = post(serde_json::json!({"fault": "bus_down", "bus": "can7", "down": true}));
+        let (st, body) =
+            post(serde_json::json!({"fault": "bus_down", "bus": "can7", "down": true}));
         assert_eq!(st, StatusCode::UNPROCESSABLE_ENTITY, "{body}");
         assert!(body.contains("can0"), "{body}");
         for bad in [

@@ -1815,8 +1815,14 @@ mod tests {
         cfg.validate().unwrap();
         let two = cfg.buses();
         assert_eq!(two.len(), 2);
-        assert_eq!((two[0].name.as_str(), &two[0].legs[..]), ("can0", &[0, 1, 2][..]));
-        assert_eq!((two[1].name.as_str(), &two[1].legs[..]), ("can1", &[3, 4, 5][..]));
+        assert_eq!(
+            (two[0].name.as_str(), &two[0].legs[..]),
+            ("can0", &[0, 1, 2][..])
+        );
+        assert_eq!(
+            (two[1].name.as_str(), &two[1].legs[..]),
+            ("can1", &[3, 4, 5][..])
+        );
         assert_eq!(
             two[1].interface.to_string(),
             "socketcand://10.0.0.2:29536/can1"

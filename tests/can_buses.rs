@@ -91,7 +91,11 @@ fn nothing_the_loop_reads_goes_stale_with_the_slow_frames_at_the_slow_rate() {
         }
         let s = rig.snapshot();
         assert_eq!(s.state, SystemState::Active, "{:?}", s.faults);
-        assert!(s.warnings.iter().all(|w| !w.contains("stale")), "{:?}", s.warnings);
+        assert!(
+            s.warnings.iter().all(|w| !w.contains("stale")),
+            "{:?}",
+            s.warnings
+        );
     }
     assert!(rig.snapshot().legs.iter().all(|l| l.temp_source == "drive"));
     // Get_Torques really is at the slow rate now: its worst age is about a slow period, far
@@ -113,8 +117,16 @@ fn the_robot_on_two_buses_at_400_hz_keeps_each_leg_on_its_own_bus() {
         assert!(b.load <= hexd::drive::budget::LOAD_WARN, "{b:?}");
     }
     let mut rig = standing(&cfg);
-    let sniff0 = rig.can_buses().get("can0").expect("can0").attach_with_capacity(100_000);
-    let sniff1 = rig.can_buses().get("can1").expect("can1").attach_with_capacity(100_000);
+    let sniff0 = rig
+        .can_buses()
+        .get("can0")
+        .expect("can0")
+        .attach_with_capacity(100_000);
+    let sniff1 = rig
+        .can_buses()
+        .get("can1")
+        .expect("can1")
+        .attach_with_capacity(100_000);
     rig.command(Command::SetBehavior(ReactiveStand))
         .expect("reactive stand");
     let e0 = rig.snapshot().power.copper_energy_j;
@@ -140,12 +152,18 @@ fn the_robot_on_two_buses_at_400_hz_keeps_each_leg_on_its_own_bus() {
             .iter()
             .filter(|f| matches!(codec::decode(f), Ok((_, Message::SetInputPos { .. }))))
             .count();
-        assert!((1190..=1210).contains(&targets), "{bus}: {targets} targets in 1 s");
+        assert!(
+            (1190..=1210).contains(&targets),
+            "{bus}: {targets} targets in 1 s"
+        );
         let torques = frames
             .iter()
             .filter(|f| matches!(codec::decode(f), Ok((_, Message::Torques { .. }))))
             .count();
-        assert!((27..=33).contains(&torques), "{bus}: {torques} Get_Torques in 1 s");
+        assert!(
+            (27..=33).contains(&torques),
+            "{bus}: {torques} Get_Torques in 1 s"
+        );
     }
     let s = rig.snapshot();
     assert_eq!(s.state, SystemState::Active, "{:?}", s.faults);
@@ -215,9 +233,9 @@ fn a_bus_that_goes_down_takes_only_its_own_legs_offline() {
     for k in 3..6 {
         assert!(!s.legs[k].online, "leg {k}");
         assert!(
-            s.faults
-                .iter()
-                .any(|f| f.contains(&format!("leg {k}")) && f.contains("offline: CAN bus can1 down")),
+            s.faults.iter().any(
+                |f| f.contains(&format!("leg {k}")) && f.contains("offline: CAN bus can1 down")
+            ),
             "{:?}",
             s.faults
         );
@@ -249,8 +267,7 @@ fn a_bus_that_goes_down_takes_only_its_own_legs_offline() {
 /// The shipped two-bus example is the default robot split by side at 400 Hz, and fits.
 #[test]
 fn the_shipped_two_bus_config_splits_the_sides_and_fits_under_the_warning_line() {
-    let cfg = Config::from_toml_str(include_str!("../config/xrhex-two-buses.toml"))
-        .expect("valid");
+    let cfg = Config::from_toml_str(include_str!("../config/xrhex-two-buses.toml")).expect("valid");
     assert_eq!(cfg, two_buses(400.0));
     for b in hexd::drive::budget::check_budget(&cfg).expect("fits") {
         assert!((b.load - 0.51336).abs() < 1e-9, "{b:?}");

@@ -296,8 +296,14 @@ mod tests {
             md.contains("| standing | 10 | 12.5 | 30.2 | 40.0 |"),
             "{md}"
         );
-        assert!(md.contains("| can0 | 3 | 50.0 | 500000 | 3000 | 41.0 |"), "{md}");
-        assert!(md.contains("| can1 | 3 | 25.0 | 250000 | 1500 | 20.0 |"), "{md}");
+        assert!(
+            md.contains("| can0 | 3 | 50.0 | 500000 | 3000 | 41.0 |"),
+            "{md}"
+        );
+        assert!(
+            md.contains("| can1 | 3 | 25.0 | 250000 | 1500 | 20.0 |"),
+            "{md}"
+        );
         assert!(md.contains("234.0 Hz"), "{md}");
         assert!(md.contains("Overruns: 0 of 10"), "{md}");
     }

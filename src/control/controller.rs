@@ -21,8 +21,8 @@ use std::time::Instant;
 use crate::behavior::{self, Behavior, BehaviorKind, LegTargets, Observation};
 use crate::config::{Config, LEG_COUNT};
 use crate::control::api::{
-    Attitude, BusStats, CanStats, CommandOutcome, CommandRequest, CommandSource, LegSnapshot, LoopStats,
-    ParamValue, PowerSnapshot, ReactiveStatus, Refusal, RefusalKind, Severity, Snapshot,
+    Attitude, BusStats, CanStats, CommandOutcome, CommandRequest, CommandSource, LegSnapshot,
+    LoopStats, ParamValue, PowerSnapshot, ReactiveStatus, Refusal, RefusalKind, Severity, Snapshot,
     SystemState,
 };
 use crate::control::safety::SafetyStage;

@@ -1529,9 +1529,9 @@ mod tests {
         assert_eq!(s.state(), SystemState::Active, "stale is not a fault");
         for k in 3..6 {
             assert!(
-                s.warnings()
-                    .iter()
-                    .any(|w| w.starts_with(&format!("leg {k} (")) && w.contains("CAN bus can1 down")),
+                s.warnings().iter().any(
+                    |w| w.starts_with(&format!("leg {k} (")) && w.contains("CAN bus can1 down")
+                ),
                 "{:?}",
                 s.warnings()
             );

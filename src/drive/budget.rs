@@ -248,7 +248,9 @@ mod tests {
         let cfg = two_buses(400.0);
         let all = bus_budgets(&cfg);
         assert_eq!(
-            all.iter().map(|b| (b.bus.as_str(), b.axes)).collect::<Vec<_>>(),
+            all.iter()
+                .map(|b| (b.bus.as_str(), b.axes))
+                .collect::<Vec<_>>(),
             vec![("can0", 3), ("can1", 3)]
         );
         for b in &all {

@@ -870,7 +870,9 @@ impl MotorBus {
 
     /// Whether bus `i`'s transport can carry frames now (no allocation: read every cycle).
     pub fn bus_connected(&self, i: usize) -> bool {
-        self.links.get(i).is_some_and(|l| l.transport.is_connected())
+        self.links
+            .get(i)
+            .is_some_and(|l| l.transport.is_connected())
     }
 
     /// The bus name of a leg.
@@ -1206,10 +1208,16 @@ mod tests {
         assert_eq!(&mb.freshness()[3..], &[Freshness::Stale; 3]);
         assert!(!mb.bus_connected(1) && mb.bus_connected(0));
         assert!(!mb.counters().connected);
-        assert!(mb.set_position(3, 0.0, 0.0).is_err(), "a down bus sends nothing");
+        assert!(
+            mb.set_position(3, 0.0, 0.0).is_err(),
+            "a down bus sends nothing"
+        );
         assert!(mb.set_position(0, 0.0, 0.0).is_ok());
         let status = mb.bus_link_status(1).unwrap();
-        assert_eq!(status.last_error.as_deref(), Some(super::super::transport::SIM_BUS_DOWN));
+        assert_eq!(
+            status.last_error.as_deref(),
+            Some(super::super::transport::SIM_BUS_DOWN)
+        );
         feed(1.3, &mut mb);
         assert_eq!(&mb.freshness()[..3], &[Freshness::Fresh; 3]);
         assert_eq!(&mb.freshness()[3..], &[Freshness::Lost; 3]);

@@ -189,7 +189,11 @@ impl CanTransport for SimTransport {
         LinkStatus {
             connected: !down,
             outages,
-            reconnects: if down { outages.saturating_sub(1) } else { outages },
+            reconnects: if down {
+                outages.saturating_sub(1)
+            } else {
+                outages
+            },
             rx_dropped: self.port.overflow_drops(),
             last_error: (outages > 0).then(|| SIM_BUS_DOWN.to_string()),
             ..LinkStatus::default()

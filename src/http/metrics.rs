@@ -357,6 +357,43 @@ pub fn render(snap: &Snapshot, http: &HttpMetrics) -> String {
         "1 when the CAN transport is connected.",
     );
     w.sample("hexd_can_connected", &iface, b(c.connected));
+    // Each bus (`legs[k].bus`).
+    w.header(
+        "hexd_can_bus_up",
+        "gauge",
+        "1 when this CAN bus's transport is connected.",
+    );
+    for bus in &c.buses {
+        let labels = [
+            ("bus", bus.bus.as_str()),
+            ("interface", bus.interface.as_str()),
+        ];
+        w.sample("hexd_can_bus_up", &labels, b(bus.connected));
+    }
+    w.header(
+        "hexd_can_bus_worst_case_load_ratio",
+        "gauge",
+        "Worst-case load of this CAN bus's configured traffic, fraction of the bitrate.",
+    );
+    for bus in &c.buses {
+        w.sample(
+            "hexd_can_bus_worst_case_load_ratio",
+            &[("bus", bus.bus.as_str())],
+            bus.bus_load,
+        );
+    }
+    w.header(
+        "hexd_can_bus_frames_received_total",
+        "counter",
+        "CAN frames received on this bus.",
+    );
+    for bus in &c.buses {
+        w.sample(
+            "hexd_can_bus_frames_received_total",
+            &[("bus", bus.bus.as_str())],
+            bus.frames_received as f64,
+        );
+    }
 
     // GCS link.
     w.single(

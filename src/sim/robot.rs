@@ -639,12 +639,8 @@ impl SimRobot {
         }
         for (p, port) in self.ports.iter().enumerate() {
             self.send_buf.clear();
-            self.send_buf.extend(
-                self.tx_buf
-                    .iter()
-                    .filter(|(q, _)| *q == p)
-                    .map(|(_, f)| *f),
-            );
+            self.send_buf
+                .extend(self.tx_buf.iter().filter(|(q, _)| *q == p).map(|(_, f)| *f));
             port.send_all(&self.send_buf);
         }
     }
@@ -841,13 +837,14 @@ mod tests {
         robot.step(1.0);
         host.collect();
         for n in 0..6u8 {
-            // 10 Hz slow messages, 200 Hz fast ones, over one second.
+            // 10 Hz slow messages (Get_Torques among them: the loop takes torque from Iq),
+            // 200 Hz fast ones (what the loop reads every cycle), over one second.
             assert_eq!(host.count(n, cmd::HEARTBEAT), 10, "node {n}");
             assert_eq!(host.count(n, cmd::GET_TEMPERATURE), 10);
             assert_eq!(host.count(n, cmd::GET_BUS_VOLTAGE_CURRENT), 10);
+            assert_eq!(host.count(n, cmd::GET_TORQUES), 10);
             assert_eq!(host.count(n, cmd::GET_ENCODER_ESTIMATES), 200);
             assert_eq!(host.count(n, cmd::GET_IQ), 200);
-            assert_eq!(host.count(n, cmd::GET_TORQUES), 200);
             assert_eq!(host.count(n, cmd::GET_ERROR), 0);
             assert_eq!(host.last_heartbeat(n), Some((0, 1)), "starts IDLE");
         }
@@ -955,11 +952,11 @@ mod tests {
         assert_eq!(host.port.overflow_drops(), 0);
         let s = robot.stats();
         let offered = s.tx_frames + s.tx_dropped;
-        // 6 nodes × (3·200 + 3·10) frames/s × 4 s.
-        assert_eq!(offered, 6 * 630 * 4);
+        // 6 nodes × (2·200 + 4·10) frames/s × 4 s.
+        assert_eq!(offered, 6 * 440 * 4);
         let frac = s.tx_dropped as f64 / offered as f64;
-        // σ = sqrt(0.25·0.75/15120) ≈ 0.0035; allow ~5σ.
-        assert!((frac - 0.25).abs() < 0.018, "{frac}");
+        // σ = sqrt(0.25·0.75/10560) ≈ 0.0042; allow ~5σ.
+        assert!((frac - 0.25).abs() < 0.021, "{frac}");
         assert_eq!(host.log.len() as u64, s.tx_frames);
         // Incoming frames are dropped too.
         for _ in 0..1000 {
