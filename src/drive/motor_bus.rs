@@ -19,7 +19,7 @@ use super::budget;
 use super::codec::{self, AxisState, ControlMode, InputMode, Message, axis_error};
 use super::error::DriveError;
 use super::frame::CanFrame;
-use super::transport::{CanTransport, LinkStatus};
+use super::transport::{CanTransport, LinkStatus, NamedTransport};
 use crate::config::{Config, DriveConfig, LEG_COUNT};
 
 /// The latest feedback of one axis. Times are the caller's clock (`poll(now_s)`), `None`
@@ -212,7 +212,7 @@ impl MotorBus {
     /// [`Config::buses`], each given with its bus name.
     pub fn on_buses(
         cfg: &Config,
-        mut transports: Vec<(String, Box<dyn CanTransport>)>,
+        mut transports: Vec<NamedTransport>,
     ) -> Result<MotorBus, DriveError> {
         if cfg.legs.len() != LEG_COUNT {
             return Err(DriveError::Config(format!(

@@ -83,6 +83,9 @@ pub fn open(
     }
 }
 
+/// A transport with the name of the bus it reaches (`legs[k].bus`).
+pub type NamedTransport = (String, Box<dyn CanTransport>);
+
 /// Open one transport per bus of `cfg` ([`Config::buses`]), each with its bus name, for
 /// [`super::motor_bus::MotorBus::on_buses`]. `sim` buses come from `sim_buses` by name (named
 /// `sim` when there is one bus, `sim:NAME` when there are several); the others are opened as
@@ -90,7 +93,7 @@ pub fn open(
 pub fn open_buses(
     cfg: &Config,
     sim_buses: Option<&LoopbackBuses>,
-) -> Result<Vec<(String, Box<dyn CanTransport>)>, DriveError> {
+) -> Result<Vec<NamedTransport>, DriveError> {
     let specs = cfg.buses();
     let several = specs.len() > 1;
     let mut out = Vec::with_capacity(specs.len());
