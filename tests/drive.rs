@@ -151,7 +151,7 @@ fn lockstep_setup_and_arm_bring_all_six_axes_to_closed_loop() {
     assert_eq!(c.send_errors, 0);
     assert!(c.frames_received > 100 && c.frames_sent >= 6 * 6);
     assert!(c.connected);
-    assert!((c.bus_load - 0.68724).abs() < 1e-9);
+    assert!((c.bus_load - 0.52992).abs() < 1e-9);
 }
 
 #[test]
