@@ -368,6 +368,89 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/ErrorBody'
+  /api/v1/recording:
+    get:
+      tags:
+      - recording
+      summary: |-
+        The running recording's file, size, message count and drops; or the last one's, with
+        `recording: false`.
+      operationId: recording_status
+      responses:
+        '200':
+          description: Recording status
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/RecordingStatus'
+        '401':
+          description: Missing or wrong bearer token
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '409':
+          description: This server has no recorder
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+    post:
+      tags:
+      - recording
+      summary: |-
+        Start an MCAP recording (every control cycle's observation, targets and telemetry, every
+        command and event, the raw CAN frames; open it in Foxglove) or stop the running one.
+      operationId: recording_control
+      requestBody:
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/RecordingRequest'
+        required: true
+      responses:
+        '200':
+          description: Started or stopped; the recording's status
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/RecordingStatus'
+        '400':
+          description: Malformed JSON or wrong content type
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '401':
+          description: Missing or wrong bearer token
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '409':
+          description: Already recording, not recording, the file exists, no `record.dir` configured, or no recorder
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '413':
+          description: Body larger than http.max_body_bytes
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '422':
+          description: A file name that is not a plain `.mcap` name, or invalid body
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
+        '500':
+          description: The file could not be created or finished
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
   /api/v1/telemetry:
     get:
       tags:
@@ -1154,6 +1237,67 @@ components:
           description: '`ready`: the loop is cycling, start-up is over and every drive answers.'
         state:
           $ref: '#/components/schemas/SystemState'
+    RecordingAction:
+      type: string
+      description: What to do.
+      enum:
+      - start
+      - stop
+    RecordingRequest:
+      type: object
+      description: '`POST /recording` body.'
+      required:
+      - action
+      properties:
+        action:
+          $ref: '#/components/schemas/RecordingAction'
+        file:
+          type:
+          - string
+          - 'null'
+          description: |-
+            `start`: a file name inside `record.dir` (letters, digits, `.`, `_`, `-`, ending in
+            `.mcap`; never a path). Omitted: `hexd-<unix seconds>.mcap`.
+          maxLength: 128
+          pattern: ^[A-Za-z0-9_-][A-Za-z0-9._-]{0,122}\.mcap$
+      additionalProperties: false
+    RecordingStatus:
+      type: object
+      description: Final or current numbers of a recording (`GET /api/v1/recording`).
+      required:
+      - recording
+      - bytes
+      - messages
+      - dropped
+      properties:
+        recording:
+          type: boolean
+          description: A recording is running.
+        file:
+          type:
+          - string
+          - 'null'
+          description: The file being (or last) written.
+        bytes:
+          type: integer
+          format: int64
+          description: Bytes written so far.
+          minimum: 0
+        messages:
+          type: integer
+          format: int64
+          description: MCAP messages written so far.
+          minimum: 0
+        dropped:
+          type: integer
+          format: int64
+          description: Records dropped because the writer was behind (the control loop never waits for it).
+          minimum: 0
+        error:
+          type:
+          - string
+          - 'null'
+          description: Why the writer stopped early, if it did (disk full …).
     Severity:
       type: string
       enum:
@@ -1435,5 +1579,7 @@ tags:
   description: Liveness, readiness and Prometheus metrics
 - name: dashboard
   description: The live dashboard page (open; its API calls need the token)
+- name: recording
+  description: MCAP recordings for Foxglove (files only inside `record.dir`)
 - name: simulator
   description: Fault injection into the built-in simulator (serve --sim only)

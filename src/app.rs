@@ -21,6 +21,7 @@ use crate::drive::budget::{self, BusBudget};
 use crate::drive::loopback::LoopbackBus;
 use crate::drive::motor_bus::MotorBus;
 use crate::drive::transport;
+use crate::record::{Overflow, RecordError, Recorder};
 use crate::rig::attitude_from_plant_rpy;
 use crate::sim::realtime::RealtimeSim;
 use crate::sim::robot::{SimError, SimRobot};
@@ -63,6 +64,8 @@ pub enum AppError {
     Sim(#[from] SimError),
     #[error(transparent)]
     Control(#[from] ControlError),
+    #[error("recording: {0}")]
+    Record(#[from] RecordError),
 }
 
 /// A running hexd: control thread, drives (real or simulated), and the links' handle.
@@ -75,6 +78,8 @@ pub struct App {
     /// What a stalled loop's shutdown needs to reach the drives without the control thread.
     iface: CanInterface,
     sim_bus: Option<LoopbackBus>,
+    /// The recording switch the control loop follows (HTTP `/api/v1/recording`, `--record`).
+    recorder: Arc<Recorder>,
     /// Tests only: while set, the control cycle blocks in its attitude read (a stalled loop).
     #[cfg(test)]
     stall: Arc<std::sync::atomic::AtomicBool>,
@@ -82,7 +87,17 @@ pub struct App {
 
 impl App {
     /// Start everything. `sim` forces `can.interface = "sim"` (`serve --sim`).
-    pub fn start(mut cfg: Config, sim: bool) -> Result<App, AppError> {
+    pub fn start(cfg: Config, sim: bool) -> Result<App, AppError> {
+        App::start_recording(cfg, sim, None)
+    }
+
+    /// [`App::start`], recording from the first cycle to `record` (`serve --record FILE`; the
+    /// operator's own path, refused if the file exists).
+    pub fn start_recording(
+        mut cfg: Config,
+        sim: bool,
+        record: Option<&std::path::Path>,
+    ) -> Result<App, AppError> {
         if sim {
             cfg.can.interface = "sim".into();
         }
@@ -119,9 +134,17 @@ impl App {
             })));
         }
 
+        // Loop time 0 is the clock's origin: recordings carry wall-clock time from there.
+        let clock = RealClock::new();
+        let recorder = Recorder::new(&cfg.record, crate::record::unix_now_ns(), Overflow::Drop);
+        if let Some(path) = record {
+            recorder.start_path(path)?;
+        }
+        controller.set_recorder(Some(&recorder));
+
         let (cmd_tx, cmd_rx) = mpsc::channel(cfg.control.command_queue.max(1));
         let (snap_tx, snap_rx) = watch::channel(Arc::new(Snapshot::initial(&cfg)));
-        let runner = Runner::spawn(controller, cmd_rx, snap_tx, Box::new(RealClock::new()))?;
+        let runner = Runner::spawn(controller, cmd_rx, snap_tx, Box::new(clock))?;
         tracing::info!(
             "control loop running at {} Hz on {}",
             cfg.control.rate_hz,
@@ -138,6 +161,7 @@ impl App {
             sim: realtime,
             iface,
             sim_bus,
+            recorder,
             #[cfg(test)]
             stall,
         })
@@ -146,6 +170,11 @@ impl App {
     /// A handle for one operator link (HTTP, MAVLink): commands in, snapshots out.
     pub fn link(&self) -> LinkHandle {
         self.link.clone()
+    }
+
+    /// The recording switch (for the HTTP routes).
+    pub fn recorder(&self) -> Arc<Recorder> {
+        Arc::clone(&self.recorder)
     }
 
     /// The configuration the app runs with (after `--sim`).
@@ -227,6 +256,9 @@ impl App {
             tracing::error!("{e}");
             Err(e)
         };
+        // After the loop's last cycle: whatever it recorded is in the file, which gets its
+        // summary and index now.
+        let _ = self.recorder.stop();
         // The control thread held the other reference (the attitude source); dropping ours
         // stops the simulator thread once the loop is gone (a stalled loop keeps it: joining
         // it here could block).

@@ -82,6 +82,7 @@ pub struct Config {
     pub safety: SafetyConfig,
     pub http: HttpConfig,
     pub mavlink: MavlinkConfig,
+    pub record: RecordConfig,
     pub sim: SimConfig,
 }
 
@@ -581,6 +582,31 @@ impl Default for MavlinkConfig {
     }
 }
 
+/// MCAP recordings (`serve --record`, `POST /api/v1/recording`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RecordConfig {
+    /// Folder for recordings started over the HTTP API (a peer names only a file in it). Empty:
+    /// the API cannot start a recording (it may not choose where hexd writes), `serve --record
+    /// FILE` still can.
+    pub dir: String,
+    /// Records queued between the control thread and the writer; when the writer is this far
+    /// behind, further records are dropped (and counted) rather than the loop waiting.
+    pub queue: usize,
+    /// Also record every raw CAN frame (most of a recording's size).
+    pub can_frames: bool,
+}
+
+impl Default for RecordConfig {
+    fn default() -> Self {
+        Self {
+            dir: String::new(),
+            queue: 4096,
+            can_frames: true,
+        }
+    }
+}
+
 /// Which body plant the built-in simulator runs (`sim.plant`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -713,6 +739,7 @@ impl Default for Config {
             safety: SafetyConfig::default(),
             http: HttpConfig::default(),
             mavlink: MavlinkConfig::default(),
+            record: RecordConfig::default(),
             sim: SimConfig::default(),
         }
     }
@@ -1595,6 +1622,7 @@ pub static NUMERIC_KEYS: &[NumericKey] = &[
         3600.0,
         mavlink.station_expiry_s
     ),
+    key!("record.queue", 16, 1_048_576, record.queue),
     key!("sim.plant_rate_hz", 1.0, 20_000.0, sim.plant_rate_hz),
     key!("sim.drive_substeps", 1, 64, sim.drive_substeps),
     key!("sim.friction_mu", 0.01, 5.0, sim.friction_mu),

@@ -8,7 +8,7 @@
 //! | 5 | `rig` (a simulated robot wired to a controller in lockstep) | control, sim, drive, … |
 //! | 4 | `http`, `mavlink`, `link_supervisor` (operator links) | control and below; only `http/sim.rs` (the simulator's own router) reaches `sim` |
 //! | 3 | `control` (loop, supervisor, safety) · `sim` (plants, simulated drives) | behavior, telemetry, drive, params, model, config — never each other |
-//! | 2 | `behavior` · `telemetry` · `drive` (hardware interface, CANSimple, transports) | model, params, config — never each other |
+//! | 2 | `behavior` · `telemetry` · `record` (MCAP recordings: writer thread, schemas) · `drive` (hardware interface, CANSimple, transports) | model, params, config — never each other |
 //! | 1 | `model` · `params` | config |
 //! | 0 | `config` | nothing |
 //!
@@ -30,6 +30,7 @@ pub mod link_supervisor;
 pub mod mavlink;
 pub mod model;
 pub mod params;
+pub mod record;
 pub mod rig;
 pub mod sim;
 pub mod telemetry;

@@ -5,6 +5,7 @@ use clap::{Parser, Subcommand};
 use hexd::config::Config;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::sync::Arc;
 
 /// Behavior server for a RHex-class hexapod: drives six hip motors over CAN (ODrive CANSimple),
 /// runs sit / stand / reactive stand / walk / reactive walk, and speaks MAVLink and HTTP/JSON.
@@ -39,6 +40,10 @@ enum Cmd {
         /// Override `mavlink.listen` (IP:PORT, UDP).
         #[arg(long, value_name = "ADDR")]
         mavlink_listen: Option<String>,
+        /// Record everything into this MCAP file from the start (open it in Foxglove); stopped
+        /// and finished at shutdown or by `POST /api/v1/recording`. Never overwrites a file.
+        #[arg(long, value_name = "FILE.mcap")]
+        record: Option<PathBuf>,
     },
     /// Serve the simulated drives and robot over the socketcand protocol (TCP).
     ///
@@ -88,6 +93,11 @@ enum Cmd {
         /// (`walk`: seed 1): copper loss and leg angles over time, open loop vs. reactive.
         #[arg(long, value_name = "DIR")]
         plot: Option<PathBuf>,
+        /// `stand`, `pause`, `walk`, `turn`, `loop`: record every lockstep run as MCAP (the
+        /// first run to FILE, run n to FILE-n.mcap; each file's metadata names its run). Never
+        /// overwrites. `loop` measures once without and once with the recording.
+        #[arg(long, value_name = "FILE.mcap")]
+        record: Option<PathBuf>,
     },
     /// Print the OpenAPI 3.1 spec of the HTTP API (YAML), as committed in `api/openapi.yaml`.
     Openapi,
@@ -195,6 +205,7 @@ fn main() -> ExitCode {
             can_interface,
             http_listen,
             mavlink_listen,
+            record,
         } => {
             init_tracing();
             let cfg = match load_with(config.as_deref(), |cfg| {
@@ -214,7 +225,7 @@ fn main() -> ExitCode {
                 Ok(c) => c,
                 Err(code) => return code,
             };
-            report(serve(cfg))
+            report(serve(cfg, record))
         }
         Cmd::SimDrive {
             config,
@@ -241,12 +252,13 @@ fn main() -> ExitCode {
             plants,
             seed,
             plot,
+            record,
         } => {
             let cfg = match load_with(config.as_deref(), |_| {}) {
                 Ok(c) => c,
                 Err(code) => return code,
             };
-            let choice = match BenchChoice::new(which, terrain, seeds, plants, seed, plot) {
+            let choice = match BenchChoice::new(which, terrain, seeds, plants, seed, plot, record) {
                 Ok(c) => c,
                 Err(e) => {
                     eprintln!("hexd bench: {e}");
@@ -299,7 +311,7 @@ async fn shutdown_signal() {
     tracing::info!("shutdown requested");
 }
 
-fn serve(cfg: Config) -> anyhow::Result<()> {
+fn serve(cfg: Config, record: Option<PathBuf>) -> anyhow::Result<()> {
     // Bind both sockets before starting the loop so a taken port fails fast with the address.
     let rt = runtime()?;
     let (http_listener, mav_socket) = rt.block_on(async {
@@ -313,7 +325,14 @@ fn serve(cfg: Config) -> anyhow::Result<()> {
     })?;
     let http_addr = http_listener.local_addr()?;
     let mav_addr = mav_socket.local_addr()?;
-    let app = hexd::app::App::start(cfg.clone(), false).context("cannot start hexd")?;
+    let app = hexd::app::App::start_recording(cfg.clone(), false, record.as_deref())
+        .context("cannot start hexd")?;
+    if let Some(path) = &record {
+        tracing::info!(
+            "recording to {} (MCAP; open it in Foxglove)",
+            path.display()
+        );
+    }
     tracing::info!(http = %http_addr, mavlink = %mav_addr, "hexd serving");
 
     // Each link is restarted when it fails (panic or error); only a signal ends them. The
@@ -328,6 +347,7 @@ fn serve(cfg: Config) -> anyhow::Result<()> {
         let backoff = hexd::link_supervisor::Backoff::default();
         let http = {
             let (cfg, link, sim, rx) = (cfg.clone(), app.link(), app.sim_handle(), stop_rx.clone());
+            let recorder = app.recorder();
             tokio::spawn(hexd::link_supervisor::supervise(
                 "HTTP API",
                 backoff,
@@ -337,6 +357,7 @@ fn serve(cfg: Config) -> anyhow::Result<()> {
                         .try_clone()
                         .and_then(tokio::net::TcpListener::from_std);
                     let run = (cfg.clone(), link.clone(), sim.clone(), stopped(rx.clone()));
+                    let recorder = Arc::clone(&recorder);
                     async move {
                         let (cfg, link, sim, stop) = run;
                         let listener = listener.context("http.listen: cannot reuse the socket")?;
@@ -344,7 +365,8 @@ fn serve(cfg: Config) -> anyhow::Result<()> {
                             cfg,
                             listener,
                             link,
-                            hexd::http::sim::router(sim),
+                            hexd::http::sim::router(sim)
+                                .merge(hexd::http::recording::router(Some(recorder))),
                             stop,
                         )
                         .await?;
@@ -422,6 +444,7 @@ struct BenchChoice {
     plants: usize,
     plant_seed: u64,
     plot: Option<PathBuf>,
+    record: Option<PathBuf>,
 }
 
 impl BenchChoice {
@@ -432,7 +455,22 @@ impl BenchChoice {
         plants: Option<u64>,
         plant_seed: Option<u64>,
         plot: Option<PathBuf>,
+        record: Option<PathBuf>,
     ) -> Result<Self, String> {
+        if record.is_some()
+            && !matches!(
+                which,
+                BenchKind::Stand
+                    | BenchKind::Pause
+                    | BenchKind::Walk
+                    | BenchKind::Turn
+                    | BenchKind::Loop
+            )
+        {
+            return Err(
+                "--record applies to `bench stand`, `pause`, `walk`, `turn` and `loop` only".into(),
+            );
+        }
         if (plants.is_some() || plant_seed.is_some()) && !matches!(which, BenchKind::Robust) {
             return Err("--plants and --seed apply to `bench robust` only".into());
         }
@@ -466,6 +504,7 @@ impl BenchChoice {
                 .unwrap_or(hexd::bench::robust::DEFAULT_PLANTS),
             plant_seed: plant_seed.unwrap_or(1),
             plot,
+            record,
         })
     }
 
@@ -491,6 +530,9 @@ fn bench(
         Ok((md, serde_json::to_value(t)?))
     }
     let plot = choice.plot.is_some();
+    if !matches!(which, BenchKind::Loop) {
+        hexd::bench::record_runs(choice.record.clone());
+    }
     let mut figures = Vec::new();
     let (markdown, value) = match which {
         BenchKind::Analysis => {
@@ -518,7 +560,7 @@ fn bench(
             both(&t, t.markdown())?
         }
         BenchKind::Loop => {
-            let r = loop_bench::run(cfg)?;
+            let r = loop_bench::run(cfg, choice.record.as_deref())?;
             both(&r, r.to_markdown())?
         }
         BenchKind::Sim => hexd::bench::sim_speed::run(cfg),
@@ -561,6 +603,9 @@ fn bench(
         }
     };
     println!("{markdown}");
+    for path in hexd::bench::recorded_files() {
+        eprintln!("recorded {}", path.display());
+    }
     if let Some(dir) = &choice.plot {
         for path in hexd::bench::plot::write_all(dir, &figures)? {
             eprintln!("wrote {}", path.display());

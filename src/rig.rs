@@ -86,7 +86,18 @@ impl LockstepRig {
 
     /// A rig already in standby (all drives answered), or an error if they did not within 5 s.
     pub fn standby(cfg: &Config) -> Result<LockstepRig, RigError> {
+        LockstepRig::standby_recorded(cfg, None)
+    }
+
+    /// [`LockstepRig::standby`], the controller following `recorder` from its first cycle.
+    pub fn standby_recorded(
+        cfg: &Config,
+        recorder: Option<&Arc<crate::record::Recorder>>,
+    ) -> Result<LockstepRig, RigError> {
         let mut rig = LockstepRig::new(cfg)?;
+        if recorder.is_some() {
+            rig.controller.set_recorder(recorder);
+        }
         if !rig.run_until(|r| r.snapshot().state != SystemState::Starting, 5.0)
             || rig.snapshot().state != SystemState::Standby
         {

@@ -13,6 +13,7 @@ const RANKS: &[(&str, u32)] = &[
     ("params", 1),
     ("drive", 2),
     ("telemetry", 2),
+    ("record", 2),
     ("behavior", 2),
     ("sim", 3),
     ("control", 3),

@@ -8,6 +8,12 @@
 //!
 //! The bus load is the drive layer's worst-case budget of the configured traffic and the frame
 //! rate actually counted on the simulated bus while walking.
+//!
+//! The three phases run twice: without a recording, then with every cycle, command, event and
+//! CAN frame recorded to MCAP exactly as `serve` records (drop rather than wait, writer on its
+//! own thread), so the table shows what recording costs the loop.
+
+use std::path::Path;
 
 use serde::Serialize;
 
@@ -17,7 +23,9 @@ use crate::control::api::{Command, SystemState};
 use crate::control::controller::percentile;
 use crate::drive::CanFrame;
 use crate::drive::budget;
+use crate::record::Recorder;
 use crate::rig::{LockstepRig, RigError};
+use std::sync::Arc;
 
 /// Seconds measured per phase (after its settling time).
 pub const PHASE_S: f64 = 5.0;
@@ -60,6 +68,24 @@ pub struct LoopBench {
     /// p99 target, µs.
     pub target_p99_us: f64,
     pub p99_target_met: bool,
+    /// The same phases again with a recording running.
+    pub recording: Option<RecordingRun>,
+}
+
+/// The loop's timing while recording.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RecordingRun {
+    pub phases: Vec<LoopPhase>,
+    pub cycles: u64,
+    pub overruns: u64,
+    pub file: String,
+    /// Kept (`--record`) or deleted after the run.
+    pub kept: bool,
+    pub messages: u64,
+    pub bytes: u64,
+    /// Records dropped because the writer was behind.
+    pub dropped: u64,
+    pub p99_target_met: bool,
 }
 
 fn must(rig: &mut LockstepRig, what: &str, cmd: Command) -> Result<(), RigError> {
@@ -90,9 +116,51 @@ fn measure(rig: &mut LockstepRig, phase: &str, seconds: f64) -> LoopPhase {
     }
 }
 
-/// Run the benchmark on `cfg` (terrain as configured).
-pub fn run(cfg: &Config) -> Result<LoopBench, RigError> {
-    let mut rig = LockstepRig::standby(cfg)?;
+/// Run the benchmark on `cfg` (terrain as configured), then again recording to `record` (or a
+/// temporary file, deleted afterwards).
+pub fn run(cfg: &Config, record: Option<&Path>) -> Result<LoopBench, RigError> {
+    let mut bench = run_once(cfg, None)?;
+    let (path, kept) = match record {
+        Some(p) => (p.to_path_buf(), true),
+        None => (
+            std::env::temp_dir().join(format!("hexd-bench-loop-{}.mcap", std::process::id())),
+            false,
+        ),
+    };
+    if !kept {
+        let _ = std::fs::remove_file(&path);
+    }
+    let rec = Recorder::new(
+        &cfg.record,
+        crate::record::unix_now_ns(),
+        crate::record::Overflow::Drop,
+    );
+    rec.start_path(&path)
+        .map_err(|e| RigError::Config(format!("bench loop --record: {e}")))?;
+    let on = run_once(cfg, Some(&rec));
+    let status = rec.stop();
+    if !kept {
+        let _ = std::fs::remove_file(&path);
+    }
+    let on = on?;
+    let status = status.map_err(|e| RigError::Config(format!("bench loop recording: {e}")))?;
+    let worst = on.phases.iter().map(|p| p.p99_us).fold(0.0, f64::max);
+    bench.recording = Some(RecordingRun {
+        phases: on.phases,
+        cycles: on.cycles,
+        overruns: on.overruns,
+        file: path.display().to_string(),
+        kept,
+        messages: status.messages,
+        bytes: status.bytes,
+        dropped: status.dropped,
+        p99_target_met: worst < on.target_p99_us,
+    });
+    Ok(bench)
+}
+
+fn run_once(cfg: &Config, recorder: Option<&Arc<Recorder>>) -> Result<LoopBench, RigError> {
+    let mut rig = LockstepRig::standby_recorded(cfg, recorder)?;
     must(&mut rig, "arm", Command::Arm(true))?;
     must(&mut rig, "stand", Command::SetBehavior(BehaviorKind::Stand))?;
     rig.run_for(cfg.stand.duration_s + 1.0);
@@ -148,6 +216,7 @@ pub fn run(cfg: &Config) -> Result<LoopBench, RigError> {
         can_load_limit: budget::LOAD_LIMIT,
         target_p99_us: target,
         p99_target_met: worst_p99 < target,
+        recording: None,
     })
 }
 
@@ -186,6 +255,33 @@ impl LoopBench {
             self.can_load_limit * 100.0,
             self.max_control_rate_hz
         );
+        if let Some(r) = &self.recording {
+            s += &format!(
+                "\n### The same, recording to MCAP ({}{})\n\n\
+                 | phase | cycles | p50 µs | p99 µs | max µs | mean µs | p99 off µs |\n\
+                 |---|---:|---:|---:|---:|---:|---:|\n",
+                r.file,
+                if r.kept { "" } else { ", deleted after" }
+            );
+            for (p, off) in r.phases.iter().zip(&self.phases) {
+                s += &format!(
+                    "| {} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} |\n",
+                    p.phase, p.cycles, p.p50_us, p.p99_us, p.max_us, p.mean_us, off.p99_us
+                );
+            }
+            s += &format!(
+                "\nOverruns while recording: {} of {} cycles (without: {}). p99 target < {:.0} µs: {}. \
+                 Written: {} messages, {:.1} MB; dropped: {}.\n",
+                r.overruns,
+                r.cycles,
+                self.overruns,
+                self.target_p99_us,
+                if r.p99_target_met { "met" } else { "NOT met" },
+                r.messages,
+                r.bytes as f64 / 1e6,
+                r.dropped
+            );
+        }
         s
     }
 }
@@ -219,6 +315,7 @@ mod tests {
             can_load_limit: 0.8,
             target_p99_us: 100.0,
             p99_target_met: true,
+            recording: None,
         };
         let md = b.to_markdown();
         assert!(

@@ -12,9 +12,14 @@ pub mod plot;
 pub mod robust;
 pub mod sim_speed;
 
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+
 use crate::config::Config;
 use crate::control::api::{Command, CommandOutcome, Snapshot, SystemState};
 use crate::control::controller::{ControlError, Controller};
+use crate::record::{Overflow, RecordError, Recorder};
 use crate::rig::{LockstepRig, RigError};
 use crate::sim::plant::PlantState;
 use crate::sim::robot::SimRobot;
@@ -28,18 +33,99 @@ pub enum BenchError {
     Rig(#[from] RigError),
     #[error("{what} was refused: {reason}")]
     Refused { what: String, reason: String },
+    #[error("recording: {0}")]
+    Record(#[from] RecordError),
+}
+
+/// Where `bench … --record FILE` puts its runs: the first to FILE, run n to FILE-n.mcap.
+struct RecordPlan {
+    base: PathBuf,
+    runs: u32,
+    written: Vec<PathBuf>,
+}
+
+/// The `--record` choice of this process (a CLI option that reaches every rig a bench builds,
+/// however deep; `None` records nothing).
+static RECORD_PLAN: Mutex<Option<RecordPlan>> = Mutex::new(None);
+
+/// Record every rig built from now on (`bench … --record FILE`), or stop doing so (`None`).
+pub fn record_runs(base: Option<PathBuf>) {
+    *RECORD_PLAN.lock().unwrap_or_else(|p| p.into_inner()) = base.map(|base| RecordPlan {
+        base,
+        runs: 0,
+        written: Vec::new(),
+    });
+}
+
+/// The files recorded so far.
+pub fn recorded_files() -> Vec<PathBuf> {
+    RECORD_PLAN
+        .lock()
+        .unwrap_or_else(|p| p.into_inner())
+        .as_ref()
+        .map_or_else(Vec::new, |p| p.written.clone())
+}
+
+/// The file of run `n` (1-based) when recording to `base`.
+pub fn run_file(base: &Path, n: u32) -> PathBuf {
+    if n <= 1 {
+        return base.to_path_buf();
+    }
+    let stem = base
+        .file_stem()
+        .map_or_else(|| "run".into(), |s| s.to_string_lossy().into_owned());
+    base.with_file_name(format!("{stem}-{n}.mcap"))
+}
+
+/// A lockstep recorder for the next run, if `--record` was given: log time = simulated time
+/// from 0, and the writer is waited for rather than dropping (lockstep has no deadline).
+fn next_recorder(cfg: &Config) -> Result<Option<Arc<Recorder>>, BenchError> {
+    let mut g = RECORD_PLAN.lock().unwrap_or_else(|p| p.into_inner());
+    let Some(plan) = g.as_mut() else {
+        return Ok(None);
+    };
+    plan.runs += 1;
+    let path = run_file(&plan.base, plan.runs);
+    let meta = BTreeMap::from([
+        ("run".to_string(), plan.runs.to_string()),
+        ("terrain".to_string(), cfg.sim.terrain.clone()),
+        ("seed".to_string(), cfg.sim.seed.to_string()),
+        ("plant".to_string(), format!("{:?}", cfg.sim.plant)),
+        (
+            "clock".to_string(),
+            "lockstep simulated time from 0".to_string(),
+        ),
+    ]);
+    let rec = Recorder::with_metadata(&cfg.record, 0, Overflow::Block, meta);
+    rec.start_path(&path)?;
+    plan.written.push(path);
+    Ok(Some(rec))
 }
 
 /// The bench's view of [`LockstepRig`]: commands that must succeed, and per-cycle ground truth.
 pub struct Rig {
     inner: LockstepRig,
+    /// The run's recording (`--record`), finished when the rig is dropped.
+    recorder: Option<Arc<Recorder>>,
+}
+
+impl Drop for Rig {
+    fn drop(&mut self) {
+        if let Some(r) = self.recorder.take()
+            && let Err(e) = r.stop()
+        {
+            tracing::error!("bench recording: {e}");
+        }
+    }
 }
 
 impl Rig {
     /// Build the rig and wait (simulated time, bounded) until the drives are in standby.
     pub fn new(cfg: &Config) -> Result<Rig, BenchError> {
+        let recorder = next_recorder(cfg)?;
         Ok(Rig {
-            inner: LockstepRig::standby(cfg)?,
+            inner: LockstepRig::standby_recorded(cfg, recorder.as_ref())?,
+            recorder,
         })
     }
 

@@ -25,6 +25,7 @@ use crate::control::api::{
     ParamValue, PowerSnapshot, ReactiveStatus, Refusal, RefusalKind, Severity, Snapshot,
     SystemState,
 };
+use crate::control::recording::ControlRecording;
 use crate::control::safety::SafetyStage;
 use crate::control::supervisor::{Health, Supervisor, Switch, SwitchHow};
 use crate::drive::DriveError;
@@ -191,6 +192,8 @@ pub struct Controller {
     params: Arc<Vec<ParamValue>>,
     max_commands_per_cycle: usize,
     snapshot: Arc<Snapshot>,
+    /// Feeds a recording when one runs ([`Controller::set_recorder`]).
+    recording: Option<ControlRecording>,
 }
 
 impl Controller {
@@ -254,9 +257,26 @@ impl Controller {
             params: Arc::new(crate::params::values(cfg)),
             max_commands_per_cycle: cfg.control.command_queue.max(1),
             snapshot: Arc::new(Snapshot::initial(cfg)),
+            recording: None,
         };
         c.setup_ok = c.bus.setup().is_ok();
         Ok(c)
+    }
+
+    /// Follow `recorder`: while it records, every cycle, command, event and raw CAN frame goes
+    /// to its writer thread (never waiting for it). `None` stops following.
+    pub fn set_recorder(&mut self, recorder: Option<&Arc<crate::record::Recorder>>) {
+        match recorder {
+            Some(r) => {
+                let (rec, tap) = ControlRecording::new(r);
+                self.bus.set_frame_tap(Some(tap));
+                self.recording = Some(rec);
+            }
+            None => {
+                self.bus.set_frame_tap(None);
+                self.recording = None;
+            }
+        }
     }
 
     /// Give the snapshot a body attitude (simulator ground truth); `None` on hardware.
@@ -401,6 +421,15 @@ impl Controller {
         self.sup.note_behavior_status(now_s, &status);
 
         let mut snap = self.build_snapshot(now_s, &status);
+        if let Some(rec) = &mut self.recording {
+            // Inside the timed part: what recording costs the loop shows in its cycle time.
+            rec.cycle(
+                &snap,
+                &self.targets,
+                &self.bus.freshness(),
+                self.timer.last_us,
+            );
+        }
         let us = t0.elapsed().as_secs_f64() * 1e6;
         self.timer.record(us);
         snap.loop_stats = LoopStats {
@@ -426,6 +455,9 @@ impl Controller {
             self.apply_actions();
             r
         };
+        if let Some(rec) = &mut self.recording {
+            rec.command(now_s, &req.command, req.source, &outcome);
+        }
         if let Some(reply) = req.reply {
             // The requester may have given up waiting; that is its business.
             let _ = reply.send(outcome);

@@ -129,6 +129,19 @@ const FRESHNESS_LOG_GAP_S: f64 = 1.0;
 /// Most frames handled in one `poll`: a flooding bus cannot stall the control loop.
 pub const MAX_FRAMES_PER_POLL: usize = 4096;
 
+/// Which way a frame went, as a [`FrameTap`] sees it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FrameDirection {
+    /// Received from the bus.
+    Rx,
+    /// Sent to the bus (the transport took it).
+    Tx,
+}
+
+/// A hook that sees every raw frame the bus sends or receives (recordings). It runs on the
+/// control thread inside `poll` and the sends, so it must only copy the frame somewhere.
+pub type FrameTap = Box<dyn FnMut(FrameDirection, &CanFrame) + Send>;
+
 /// Six ODrive axes on one transport.
 pub struct MotorBus {
     transport: Box<dyn CanTransport>,
@@ -146,6 +159,8 @@ pub struct MotorBus {
     /// Axes whose heartbeat came (back) after silence longer than the drive timeout, not yet
     /// taken by [`MotorBus::take_returned`].
     returned: [Returned; LEG_COUNT],
+    /// Sees every frame sent and received, when set ([`MotorBus::set_frame_tap`]).
+    tap: Option<FrameTap>,
 }
 
 /// How an axis came onto the bus (see [`MotorBus::take_returned`]).
@@ -219,6 +234,7 @@ impl MotorBus {
                 * control_period_s.max(feedback_period_s),
             counters,
             returned: [Returned::No; LEG_COUNT],
+            tap: None,
         })
     }
 
@@ -232,6 +248,9 @@ impl MotorBus {
         match self.transport.send(frame) {
             Ok(()) => {
                 self.counters.frames_sent += 1;
+                if let Some(tap) = &mut self.tap {
+                    tap(FrameDirection::Tx, frame);
+                }
                 Ok(())
             }
             Err(e) => {
@@ -450,7 +469,12 @@ impl MotorBus {
     pub fn poll(&mut self, now_s: f64) {
         for _ in 0..MAX_FRAMES_PER_POLL {
             match self.transport.recv() {
-                Ok(Some(f)) => self.handle_frame(&f, now_s),
+                Ok(Some(f)) => {
+                    if let Some(tap) = &mut self.tap {
+                        tap(FrameDirection::Rx, &f);
+                    }
+                    self.handle_frame(&f, now_s)
+                }
                 Ok(None) => break,
                 Err(e) => {
                     self.counters.last_error = Some(e.to_string());
@@ -493,6 +517,11 @@ impl MotorBus {
             );
         }
         self.logged[leg] = (on, Some(now_s));
+    }
+
+    /// Let `tap` see every raw frame from now on (`None` removes it).
+    pub fn set_frame_tap(&mut self, tap: Option<FrameTap>) {
+        self.tap = tap;
     }
 
     /// Take one received frame (public for tests and tools that inject frames).

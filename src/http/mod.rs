@@ -11,6 +11,7 @@ pub mod dashboard;
 pub mod error;
 pub mod metrics;
 pub mod openapi;
+pub mod recording;
 pub mod routes;
 pub mod server;
 pub mod sim;

@@ -6,7 +6,7 @@ use utoipa::OpenApi;
 use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
 
 use super::error::ErrorBody;
-use super::{dashboard, routes, sim};
+use super::{dashboard, recording, routes, sim};
 use crate::behavior::BehaviorKind;
 
 /// Adds the bearer security scheme (`http.token`).
@@ -49,6 +49,8 @@ impl Modify for BearerAuth {
         routes::resume,
         routes::calibrate,
         sim::sim_fault,
+        recording::recording_status,
+        recording::recording_control,
         routes::telemetry,
         routes::get_params,
         routes::patch_params,
@@ -67,6 +69,7 @@ impl Modify for BearerAuth {
         (name = "params", description = "Tunable parameters (shared with MAVLink)"),
         (name = "ops", description = "Liveness, readiness and Prometheus metrics"),
         (name = "dashboard", description = "The live dashboard page (open; its API calls need the token)"),
+        (name = "recording", description = "MCAP recordings for Foxglove (files only inside `record.dir`)"),
         (name = "simulator", description = "Fault injection into the built-in simulator (serve --sim only)"),
     )
 )]

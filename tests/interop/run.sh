@@ -12,6 +12,8 @@
 #   6. Dashboard: headless Chromium (CDP) on `GET /` of a serve with `http.token`: token field,
 #      live plots, arm/stand/reactive stand, pad, pause/resume; screenshot to
 #      target/ci-artifacts/dashboard.png
+#   7. Recording: `hexd serve --sim --record FILE` driven over HTTP and MAVLink, the MCAP file
+#      read back with the Python `mcap` reader (channels, schemas, counts, times)
 # Needs target/release/hexd (built by `cargo test --release` or `cargo build --release`), the
 # venv from .ci/run and, for step 6, Chromium (`apt-get install chromium`; .ci/run does). Every server is stopped on exit (TERM, then KILL after a bounded wait); every
 # step and every wait is bounded.
@@ -223,6 +225,21 @@ timeout 120 "$PY" tests/interop/dashboard.py --http-port "$http_port" --token "$
   --chromium "$chromium" --screenshot target/ci-artifacts/dashboard.png || fail_with_log "$serve_log"
 serve_done
 step_done Dashboard
+
+# ---- 7. Recording: serve --sim --record, read back with the Python mcap reader ----
+step "Recording: recording_interop.py (Python mcap reader) on a hexd serve --sim --record"
+http_port=$(free_port)
+mav_port=$(free_udp_port)
+serve_log="$tmp/record-serve.log"
+"$HEXD" serve --sim --config config/xrhex.toml --record "$tmp/sim.mcap" \
+  --http-listen "127.0.0.1:$http_port" --mavlink-listen "127.0.0.1:$mav_port" >"$serve_log" 2>&1 &
+serve_pid=$!
+pids+=("$serve_pid")
+wait_tcp "$serve_pid" 127.0.0.1 "$http_port" 30 || fail_with_log "$serve_log"
+timeout 90 "$PY" tests/interop/recording_interop.py --http-port "$http_port" --mavlink-port "$mav_port" \
+  --file "$tmp/sim.mcap" || fail_with_log "$serve_log"
+serve_done
+step_done Recording
 
 echo
 echo "interop: all passed in $((SECONDS - t_all)) s"
