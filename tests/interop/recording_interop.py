@@ -75,9 +75,9 @@ def main():
         gcs.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
         time.sleep(0.2)
 
-    st, _ = http(port, "PUT", "/api/v1/walk", {"speed": 0.5, "turn": 0.0})
+    st, _ = http(port, "PUT", "/api/v1/behavior", {"behavior": "stand"})
     if st != 409:
-        fail(f"walk while disarmed answered {st}, expected 409")
+        fail(f"stand while disarmed answered {st}, expected 409")
     for path, body in [("/api/v1/arm", {"armed": True}), ("/api/v1/behavior", {"behavior": "stand"})]:
         st, v = http(port, "PUT", path, body)
         if st != 200:
@@ -163,9 +163,9 @@ def main():
     def find(name, source):
         return [c for c in commands if c["command"] == name and c["source"] == source]
 
-    walk = find("walk", "http")
-    if not walk or walk[0]["accepted"] or not walk[0]["reason"]:
-        fail(f"refused walk: {walk}")
+    refused = [c for c in find("set_behavior", "http") if not c["accepted"]]
+    if not refused or refused[0]["refusal"] != "denied" or not refused[0]["reason"]:
+        fail(f"refused stand: {refused}")
     if not any(c["args"] == {"armed": True} and c["accepted"] for c in find("arm", "http")):
         fail("accepted arm missing")
     behaviors = [c["args"]["behavior"] for c in find("set_behavior", "http") if c["accepted"]]
