@@ -11,7 +11,8 @@
 //!
 //! The three phases run twice: without a recording, then with every cycle, command, event and
 //! CAN frame recorded to MCAP exactly as `serve` records (drop rather than wait, writer on its
-//! own thread), so the table shows what recording costs the loop.
+//! own thread), so the table shows what recording costs the loop. Both runs are held to real
+//! time (one cycle per period of wall-clock time, see [`Pacer`]), as `serve` runs.
 
 use std::path::Path;
 
@@ -93,11 +94,49 @@ fn must(rig: &mut LockstepRig, what: &str, cmd: Command) -> Result<(), RigError>
         .map_err(|r| RigError::Config(format!("bench loop: {what} refused: {}", r.reason)))
 }
 
-fn measure(rig: &mut LockstepRig, phase: &str, seconds: f64) -> LoopPhase {
+/// Holds the lockstep run to real time (one cycle per control period of wall-clock time), so
+/// that a recording's writer thread has the load it has under `serve` (200 cycles a second)
+/// and not the lockstep's ~20 times that, which on a small machine would only measure two
+/// threads fighting for a core.
+struct Pacer {
+    start: std::time::Instant,
+    k: u32,
+    dt: std::time::Duration,
+}
+
+impl Pacer {
+    fn new(dt_s: f64) -> Pacer {
+        Pacer {
+            start: std::time::Instant::now(),
+            k: 0,
+            dt: std::time::Duration::from_secs_f64(dt_s),
+        }
+    }
+
+    fn wait(&mut self) {
+        self.k += 1;
+        let due = self.start + self.dt * self.k;
+        let now = std::time::Instant::now();
+        if due > now {
+            std::thread::sleep(due - now);
+        }
+    }
+}
+
+fn run_paced(rig: &mut LockstepRig, pacer: &mut Pacer, seconds: f64) {
+    let n = ((seconds / rig.dt_s()).round() as u64).max(1);
+    for _ in 0..n {
+        pacer.wait();
+        rig.step();
+    }
+}
+
+fn measure(rig: &mut LockstepRig, pacer: &mut Pacer, phase: &str, seconds: f64) -> LoopPhase {
     let n = (seconds / rig.dt_s()).round() as usize;
     let mut us = Vec::with_capacity(n);
     let mut step_us = Vec::with_capacity(n);
     for _ in 0..n {
+        pacer.wait();
         let t0 = std::time::Instant::now();
         let s = rig.step();
         step_us.push(t0.elapsed().as_secs_f64() * 1e6);
@@ -163,18 +202,19 @@ fn run_once(cfg: &Config, recorder: Option<&Arc<Recorder>>) -> Result<LoopBench,
     let mut rig = LockstepRig::standby_recorded(cfg, recorder)?;
     must(&mut rig, "arm", Command::Arm(true))?;
     must(&mut rig, "stand", Command::SetBehavior(BehaviorKind::Stand))?;
-    rig.run_for(cfg.stand.duration_s + 1.0);
+    let mut pacer = Pacer::new(rig.dt_s());
+    run_paced(&mut rig, &mut pacer, cfg.stand.duration_s + 1.0);
     let overruns0 = rig.snapshot().loop_stats.overruns;
     let cycles0 = rig.cycles();
-    let mut phases = vec![measure(&mut rig, "standing", PHASE_S)];
+    let mut phases = vec![measure(&mut rig, &mut pacer, "standing", PHASE_S)];
 
     must(
         &mut rig,
         "reactive stand",
         Command::SetBehavior(BehaviorKind::ReactiveStand),
     )?;
-    rig.run_for(1.0);
-    phases.push(measure(&mut rig, "reactive standing", PHASE_S));
+    run_paced(&mut rig, &mut pacer, 1.0);
+    phases.push(measure(&mut rig, &mut pacer, "reactive standing", PHASE_S));
 
     must(&mut rig, "walk", Command::SetBehavior(BehaviorKind::Walk))?;
     must(
@@ -185,10 +225,10 @@ fn run_once(cfg: &Config, recorder: Option<&Arc<Recorder>>) -> Result<LoopBench,
             turn: 0.0,
         },
     )?;
-    rig.run_for(2.0 * cfg.walk.ramp_s + 1.0);
+    run_paced(&mut rig, &mut pacer, 2.0 * cfg.walk.ramp_s + 1.0);
     let frames0 = rig.can_bus().frames_sent();
     let t0 = rig.time_s();
-    phases.push(measure(&mut rig, "walking", PHASE_S));
+    phases.push(measure(&mut rig, &mut pacer, "walking", PHASE_S));
     let frames_per_s = (rig.can_bus().frames_sent() - frames0) as f64 / (rig.time_s() - t0);
 
     let s = rig.snapshot();
