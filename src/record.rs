@@ -524,6 +524,11 @@ impl McapOut {
             .profile("")
             .library(concat!("hexd ", env!("CARGO_PKG_VERSION")))
             .compression(Some(mcap::Compression::Zstd))
+            // The crate's default is one zstd worker per core: each chunk then takes every
+            // core for a moment, the control thread's included (ms-long stalls of the loop in
+            // `bench loop`). One thread, the writer's own, at zstd's fastest level.
+            .compression_threads(0)
+            .compression_level(1)
             .create(out)?;
         let mut channels = [0u16; 6];
         for (k, (topic, name, schema)) in CHANNELS.iter().enumerate() {
@@ -655,6 +660,27 @@ fn writer_loop(
     out.finish().map_err(fail)
 }
 
+/// Run the writer thread at nice 10: when the machine is busy, the control loop (and the
+/// links) come first; the writer catches up from its queue or counts drops.
+#[cfg(target_os = "linux")]
+fn lower_priority() {
+    // SAFETY: gettid has no preconditions; setpriority on our own thread id only changes this
+    // thread's nice value.
+    let rc = unsafe {
+        let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
+        libc::setpriority(libc::PRIO_PROCESS, tid, 10)
+    };
+    if rc != 0 {
+        tracing::debug!(
+            "recording writer: cannot lower its priority: {}",
+            std::io::Error::last_os_error()
+        );
+    }
+}
+
+#[cfg(not(target_os = "linux"))]
+fn lower_priority() {}
+
 /// Final or current numbers of a recording (`GET /api/v1/recording`).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, serde::Deserialize, utoipa::ToSchema)]
 pub struct RecordingStatus {
@@ -719,7 +745,10 @@ impl Session {
         let flag = Arc::clone(&stop);
         let thread = std::thread::Builder::new()
             .name("hexd-record".into())
-            .spawn(move || writer_loop(out, rx, flag))
+            .spawn(move || {
+                lower_priority();
+                writer_loop(out, rx, flag)
+            })
             .map_err(|e| RecordError::Thread(e.to_string()))?;
         tracing::info!("recording to {shown}");
         Ok(Session {
