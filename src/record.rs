@@ -29,7 +29,7 @@ use std::fs::File;
 use std::io::{BufWriter, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TrySendError, sync_channel};
+use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, TrySendError, sync_channel};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -529,6 +529,8 @@ impl McapOut {
             // `bench loop`). One thread, the writer's own, at zstd's fastest level.
             .compression_threads(0)
             .compression_level(1)
+            // Smaller chunks: each compression is a shorter burst.
+            .chunk_size(Some(256 * 1024))
             .create(out)?;
         let mut channels = [0u16; 6];
         for (k, (topic, name, schema)) in CHANNELS.iter().enumerate() {
@@ -628,8 +630,8 @@ impl McapOut {
     }
 }
 
-/// How long the writer waits for a record before it looks at the stop flag.
-const POLL: Duration = Duration::from_millis(50);
+/// How often the writer drains the queue (and looks at the stop flag).
+const POLL: Duration = Duration::from_millis(20);
 
 fn writer_loop(
     mut out: McapOut,
@@ -643,19 +645,21 @@ fn writer_loop(
         }
         e
     };
+    // Poll rather than block in `recv`: a sender then never has to wake this thread, and the
+    // scheduler never hands it the control thread's core at the control thread's send.
     loop {
-        match rx.recv_timeout(POLL) {
-            Ok(r) => out.write(r).map_err(fail)?,
-            Err(RecvTimeoutError::Timeout) => {}
-            Err(RecvTimeoutError::Disconnected) => break,
-        }
-        if stop.load(Ordering::SeqCst) {
-            // Whatever was queued before the stop belongs to the recording.
-            while let Ok(r) = rx.try_recv() {
-                out.write(r).map_err(fail)?;
+        let stopping = stop.load(Ordering::SeqCst);
+        loop {
+            match rx.try_recv() {
+                Ok(r) => out.write(r).map_err(fail)?,
+                Err(TryRecvError::Empty) => break,
+                Err(TryRecvError::Disconnected) => return out.finish().map_err(fail),
             }
+        }
+        if stopping {
             break;
         }
+        std::thread::sleep(POLL);
     }
     out.finish().map_err(fail)
 }
