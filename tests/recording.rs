@@ -152,11 +152,11 @@ fn start_status_stop_and_refusals_over_http() {
     assert_eq!(st, StatusCode::CONFLICT, "{v}");
     assert_eq!(v["error"], "already_recording");
 
-    // An HTTP command (refused: not armed yet → walk is denied) and an accepted one.
+    // An HTTP command (refused: not armed yet → stand is denied) and an accepted one.
     let (st, _) = api.call(
         Method::PUT,
-        "/api/v1/walk",
-        Some(r#"{"speed":0.5,"turn":0}"#),
+        "/api/v1/behavior",
+        Some(r#"{"behavior":"stand"}"#),
     );
     assert_eq!(st, StatusCode::CONFLICT);
     let (st, v) = api.call(Method::PUT, "/api/v1/arm", Some(r#"{"armed":true}"#));
@@ -228,13 +228,14 @@ fn start_status_stop_and_refusals_over_http() {
     }
     assert_eq!(counts["/hexd/observation"], counts["/hexd/telemetry"]);
     assert_eq!(directions.len(), 2, "rx and tx frames");
-    let walk = commands
+    let stand = commands
         .iter()
-        .find(|c| c["command"] == "walk")
-        .expect("walk recorded");
-    assert_eq!(walk["source"], "http");
-    assert_eq!(walk["accepted"], false);
-    assert!(walk["reason"].is_string());
+        .find(|c| c["command"] == "set_behavior")
+        .expect("stand recorded");
+    assert_eq!(stand["source"], "http");
+    assert_eq!(stand["accepted"], false);
+    assert_eq!(stand["refusal"], "denied");
+    assert!(stand["reason"].is_string());
     let arm = commands
         .iter()
         .find(|c| c["command"] == "arm")
