@@ -8,6 +8,13 @@
 //!
 //! The bus load is the drive layer's worst-case budget of the configured traffic and the frame
 //! rate actually counted on the simulated bus while walking, for every bus (`legs[k].bus`).
+//!
+//! The three phases run twice: without a recording, then with every cycle, command, event and
+//! CAN frame recorded to MCAP exactly as `serve` records (drop rather than wait, writer on its
+//! own thread), so the table shows what recording costs the loop. Both runs are held to real
+//! time (one cycle per period of wall-clock time, see [`Pacer`]), as `serve` runs.
+
+use std::path::Path;
 
 use serde::Serialize;
 
@@ -17,7 +24,9 @@ use crate::control::api::{Command, SystemState};
 use crate::control::controller::percentile;
 use crate::drive::CanFrame;
 use crate::drive::budget;
+use crate::record::Recorder;
 use crate::rig::{LockstepRig, RigError};
+use std::sync::Arc;
 
 /// Seconds measured per phase (after its settling time).
 pub const PHASE_S: f64 = 5.0;
@@ -78,6 +87,24 @@ pub struct LoopBench {
     /// p99 target, µs.
     pub target_p99_us: f64,
     pub p99_target_met: bool,
+    /// The same phases again with a recording running.
+    pub recording: Option<RecordingRun>,
+}
+
+/// The loop's timing while recording.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RecordingRun {
+    pub phases: Vec<LoopPhase>,
+    pub cycles: u64,
+    pub overruns: u64,
+    pub file: String,
+    /// Kept (`--record`) or deleted after the run.
+    pub kept: bool,
+    pub messages: u64,
+    pub bytes: u64,
+    /// Records dropped because the writer was behind.
+    pub dropped: u64,
+    pub p99_target_met: bool,
 }
 
 fn must(rig: &mut LockstepRig, what: &str, cmd: Command) -> Result<(), RigError> {
@@ -85,11 +112,49 @@ fn must(rig: &mut LockstepRig, what: &str, cmd: Command) -> Result<(), RigError>
         .map_err(|r| RigError::Config(format!("bench loop: {what} refused: {}", r.reason)))
 }
 
-fn measure(rig: &mut LockstepRig, phase: &str, seconds: f64) -> LoopPhase {
+/// Holds the lockstep run to real time (one cycle per control period of wall-clock time), so
+/// that a recording's writer thread has the load it has under `serve` (200 cycles a second)
+/// and not the lockstep's ~20 times that, which on a small machine would only measure two
+/// threads fighting for a core.
+struct Pacer {
+    start: std::time::Instant,
+    k: u32,
+    dt: std::time::Duration,
+}
+
+impl Pacer {
+    fn new(dt_s: f64) -> Pacer {
+        Pacer {
+            start: std::time::Instant::now(),
+            k: 0,
+            dt: std::time::Duration::from_secs_f64(dt_s),
+        }
+    }
+
+    fn wait(&mut self) {
+        self.k += 1;
+        let due = self.start + self.dt * self.k;
+        let now = std::time::Instant::now();
+        if due > now {
+            std::thread::sleep(due - now);
+        }
+    }
+}
+
+fn run_paced(rig: &mut LockstepRig, pacer: &mut Pacer, seconds: f64) {
+    let n = ((seconds / rig.dt_s()).round() as u64).max(1);
+    for _ in 0..n {
+        pacer.wait();
+        rig.step();
+    }
+}
+
+fn measure(rig: &mut LockstepRig, pacer: &mut Pacer, phase: &str, seconds: f64) -> LoopPhase {
     let n = (seconds / rig.dt_s()).round() as usize;
     let mut us = Vec::with_capacity(n);
     let mut step_us = Vec::with_capacity(n);
     for _ in 0..n {
+        pacer.wait();
         let t0 = std::time::Instant::now();
         let s = rig.step();
         step_us.push(t0.elapsed().as_secs_f64() * 1e6);
@@ -108,23 +173,66 @@ fn measure(rig: &mut LockstepRig, phase: &str, seconds: f64) -> LoopPhase {
     }
 }
 
-/// Run the benchmark on `cfg` (terrain as configured).
-pub fn run(cfg: &Config) -> Result<LoopBench, RigError> {
-    let mut rig = LockstepRig::standby(cfg)?;
+/// Run the benchmark on `cfg` (terrain as configured), then again recording to `record` (or a
+/// temporary file, deleted afterwards).
+pub fn run(cfg: &Config, record: Option<&Path>) -> Result<LoopBench, RigError> {
+    let mut bench = run_once(cfg, None)?;
+    let (path, kept) = match record {
+        Some(p) => (p.to_path_buf(), true),
+        None => (
+            std::env::temp_dir().join(format!("hexd-bench-loop-{}.mcap", std::process::id())),
+            false,
+        ),
+    };
+    if !kept {
+        let _ = std::fs::remove_file(&path);
+    }
+    let rec = Recorder::new(
+        &cfg.record,
+        crate::record::unix_now_ns(),
+        crate::record::Overflow::Drop,
+    );
+    rec.start_path(&path)
+        .map_err(|e| RigError::Config(format!("bench loop --record: {e}")))?;
+    let on = run_once(cfg, Some(&rec));
+    let status = rec.stop();
+    if !kept {
+        let _ = std::fs::remove_file(&path);
+    }
+    let on = on?;
+    let status = status.map_err(|e| RigError::Config(format!("bench loop recording: {e}")))?;
+    let worst = on.phases.iter().map(|p| p.p99_us).fold(0.0, f64::max);
+    bench.recording = Some(RecordingRun {
+        phases: on.phases,
+        cycles: on.cycles,
+        overruns: on.overruns,
+        file: path.display().to_string(),
+        kept,
+        messages: status.messages,
+        bytes: status.bytes,
+        dropped: status.dropped,
+        p99_target_met: worst < on.target_p99_us,
+    });
+    Ok(bench)
+}
+
+fn run_once(cfg: &Config, recorder: Option<&Arc<Recorder>>) -> Result<LoopBench, RigError> {
+    let mut rig = LockstepRig::standby_recorded(cfg, recorder)?;
     must(&mut rig, "arm", Command::Arm(true))?;
     must(&mut rig, "stand", Command::SetBehavior(BehaviorKind::Stand))?;
-    rig.run_for(cfg.stand.duration_s + 1.0);
+    let mut pacer = Pacer::new(rig.dt_s());
+    run_paced(&mut rig, &mut pacer, cfg.stand.duration_s + 1.0);
     let overruns0 = rig.snapshot().loop_stats.overruns;
     let cycles0 = rig.cycles();
-    let mut phases = vec![measure(&mut rig, "standing", PHASE_S)];
+    let mut phases = vec![measure(&mut rig, &mut pacer, "standing", PHASE_S)];
 
     must(
         &mut rig,
         "reactive stand",
         Command::SetBehavior(BehaviorKind::ReactiveStand),
     )?;
-    rig.run_for(1.0);
-    phases.push(measure(&mut rig, "reactive standing", PHASE_S));
+    run_paced(&mut rig, &mut pacer, 1.0);
+    phases.push(measure(&mut rig, &mut pacer, "reactive standing", PHASE_S));
 
     must(&mut rig, "walk", Command::SetBehavior(BehaviorKind::Walk))?;
     must(
@@ -135,11 +243,11 @@ pub fn run(cfg: &Config) -> Result<LoopBench, RigError> {
             turn: 0.0,
         },
     )?;
-    rig.run_for(2.0 * cfg.walk.ramp_s + 1.0);
+    run_paced(&mut rig, &mut pacer, 2.0 * cfg.walk.ramp_s + 1.0);
     let buses = rig.can_buses().clone();
     let frames0: Vec<u64> = buses.iter().map(|(_, b)| b.frames_sent()).collect();
     let t0 = rig.time_s();
-    phases.push(measure(&mut rig, "walking", PHASE_S));
+    phases.push(measure(&mut rig, &mut pacer, "walking", PHASE_S));
     let elapsed = rig.time_s() - t0;
     let frame_bits = CanFrame::worst_case_bits(8) as f64;
     let budgets = budget::bus_budgets(cfg);
@@ -190,6 +298,7 @@ pub fn run(cfg: &Config) -> Result<LoopBench, RigError> {
         can_load_limit: budget::LOAD_LIMIT,
         target_p99_us: target,
         p99_target_met: worst_p99 < target,
+        recording: None,
     })
 }
 
@@ -239,6 +348,33 @@ impl LoopBench {
             self.can_load_limit * 100.0,
             self.max_control_rate_hz
         );
+        if let Some(r) = &self.recording {
+            s += &format!(
+                "\n### The same, recording to MCAP ({}{})\n\n\
+                 | phase | cycles | p50 µs | p99 µs | max µs | mean µs | p99 off µs |\n\
+                 |---|---:|---:|---:|---:|---:|---:|\n",
+                r.file,
+                if r.kept { "" } else { ", deleted after" }
+            );
+            for (p, off) in r.phases.iter().zip(&self.phases) {
+                s += &format!(
+                    "| {} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} |\n",
+                    p.phase, p.cycles, p.p50_us, p.p99_us, p.max_us, p.mean_us, off.p99_us
+                );
+            }
+            s += &format!(
+                "\nOverruns while recording: {} of {} cycles (without: {}). p99 target < {:.0} µs: {}. \
+                 Written: {} messages, {:.1} MB; dropped: {}.\n",
+                r.overruns,
+                r.cycles,
+                self.overruns,
+                self.target_p99_us,
+                if r.p99_target_met { "met" } else { "NOT met" },
+                r.messages,
+                r.bytes as f64 / 1e6,
+                r.dropped
+            );
+        }
         s
     }
 }
@@ -290,6 +426,7 @@ mod tests {
             can_load_limit: 0.8,
             target_p99_us: 100.0,
             p99_target_met: true,
+            recording: None,
         };
         let md = b.to_markdown();
         assert!(

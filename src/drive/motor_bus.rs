@@ -134,6 +134,19 @@ const FRESHNESS_LOG_GAP_S: f64 = 1.0;
 /// Most frames handled in one `poll`: a flooding bus cannot stall the control loop.
 pub const MAX_FRAMES_PER_POLL: usize = 4096;
 
+/// Which way a frame went, as a [`FrameTap`] sees it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FrameDirection {
+    /// Received from the bus.
+    Rx,
+    /// Sent to the bus (the transport took it).
+    Tx,
+}
+
+/// A hook that sees every raw frame the bus sends or receives (recordings). It runs on the
+/// control thread inside `poll` and the sends, so it must only copy the frame somewhere.
+pub type FrameTap = Box<dyn FnMut(FrameDirection, &CanFrame) + Send>;
+
 /// One bus: its transport, the legs on it and its counters.
 struct BusLink {
     /// Bus name (`legs[k].bus`), e.g. `can1`.
@@ -174,6 +187,8 @@ pub struct MotorBus {
     /// Axes whose heartbeat came (back) after silence longer than the drive timeout, not yet
     /// taken by [`MotorBus::take_returned`].
     returned: [Returned; LEG_COUNT],
+    /// Sees every frame sent and received, when set ([`MotorBus::set_frame_tap`]).
+    tap: Option<FrameTap>,
 }
 
 /// How an axis came onto the bus (see [`MotorBus::take_returned`]).
@@ -300,6 +315,7 @@ impl MotorBus {
             stale_s: cfg.safety.stale_cycles.max(1) as f64
                 * control_period_s.max(feedback_period_s),
             returned: [Returned::No; LEG_COUNT],
+            tap: None,
         })
     }
 
@@ -316,6 +332,9 @@ impl MotorBus {
         match l.transport.send(frame) {
             Ok(()) => {
                 l.counters.frames_sent += 1;
+                if let Some(tap) = &mut self.tap {
+                    tap(FrameDirection::Tx, frame);
+                }
                 Ok(())
             }
             Err(e) => {
@@ -549,7 +568,12 @@ impl MotorBus {
         for link in 0..self.links.len() {
             for _ in 0..MAX_FRAMES_PER_POLL {
                 match self.links[link].transport.recv() {
-                    Ok(Some(f)) => self.handle_frame_on(link, &f, now_s),
+                    Ok(Some(f)) => {
+                        if let Some(tap) = &mut self.tap {
+                            tap(FrameDirection::Rx, &f);
+                        }
+                        self.handle_frame_on(link, &f, now_s)
+                    }
                     Ok(None) => break,
                     Err(e) => {
                         self.links[link].counters.last_error = Some(e.to_string());
@@ -604,6 +628,11 @@ impl MotorBus {
             );
         }
         self.logged[leg] = (on, Some(now_s));
+    }
+
+    /// Let `tap` see every raw frame from now on (`None` removes it).
+    pub fn set_frame_tap(&mut self, tap: Option<FrameTap>) {
+        self.tap = tap;
     }
 
     /// Take one received frame as if it arrived on the first bus (public for tests and tools
