@@ -82,8 +82,15 @@ enum Cmd {
         #[arg(long, value_parser = clap::value_parser!(u64).range(1..=10000))]
         plants: Option<u64>,
         /// `robust`: seed of the plant draws (default 1); the same seed draws the same plants.
+        /// `campaign`: seed of the commands, faults and simulator (default 1).
         #[arg(long)]
         seed: Option<u64>,
+        /// `campaign`: simulated hours of operation (default 1).
+        #[arg(long)]
+        hours: Option<f64>,
+        /// `campaign`: the simulator's plant, `quasi_static` (default: fast) or `dynamic`.
+        #[arg(long, value_enum)]
+        plant: Option<CampaignPlant>,
         /// `stand`, `pause`, `walk`: also write SVG plots into this folder, one per terrain
         /// (`walk`: seed 1): copper loss and leg angles over time, open loop vs. reactive.
         #[arg(long, value_name = "DIR")]
@@ -119,6 +126,15 @@ enum BenchKind {
     Robust,
     /// Turning: yaw rate and forward speed at turn ±1, speed 0 and 1.
     Turn,
+    /// Fault campaign: simulated hours of random operator commands on both links and random
+    /// faults, invariants checked every cycle; exits non-zero on a violation.
+    Campaign,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+enum CampaignPlant {
+    QuasiStatic,
+    Dynamic,
 }
 
 /// The shipped config, compiled in: `serve`, `sim-drive` and `bench` without `--config` use it
@@ -240,12 +256,25 @@ fn main() -> ExitCode {
             seeds,
             plants,
             seed,
+            hours,
+            plant,
             plot,
         } => {
             let cfg = match load_with(config.as_deref(), |_| {}) {
                 Ok(c) => c,
                 Err(code) => return code,
             };
+            if matches!(which, BenchKind::Campaign) {
+                if !terrain.is_empty() || seeds.is_some() || plants.is_some() || plot.is_some() {
+                    eprintln!("hexd bench: `campaign` takes --hours, --seed, --plant and --json only");
+                    return ExitCode::from(2);
+                }
+                return report(campaign(&cfg, hours, seed, plant, json));
+            }
+            if hours.is_some() || plant.is_some() {
+                eprintln!("hexd bench: --hours and --plant apply to `bench campaign` only");
+                return ExitCode::from(2);
+            }
             let choice = match BenchChoice::new(which, terrain, seeds, plants, seed, plot) {
                 Ok(c) => c,
                 Err(e) => {
@@ -434,7 +463,7 @@ impl BenchChoice {
         plot: Option<PathBuf>,
     ) -> Result<Self, String> {
         if (plants.is_some() || plant_seed.is_some()) && !matches!(which, BenchKind::Robust) {
-            return Err("--plants and --seed apply to `bench robust` only".into());
+            return Err("--plants and --seed apply to `bench robust` (and --seed to `campaign`) only".into());
         }
         if plot.is_some() && !matches!(which, BenchKind::Stand | BenchKind::Pause | BenchKind::Walk)
         {
@@ -476,6 +505,32 @@ impl BenchChoice {
         } else {
             self.terrains.clone()
         }
+    }
+}
+
+/// `hexd bench campaign`: the table (and JSON); a violated invariant is a non-zero exit naming
+/// the cycle, the fault and the state.
+fn campaign(
+    cfg: &Config,
+    hours: Option<f64>,
+    seed: Option<u64>,
+    plant: Option<CampaignPlant>,
+    json: Option<PathBuf>,
+) -> anyhow::Result<()> {
+    let mut cfg = cfg.clone();
+    cfg.sim.plant = match plant.unwrap_or(CampaignPlant::QuasiStatic) {
+        CampaignPlant::QuasiStatic => hexd::config::PlantKind::QuasiStatic,
+        CampaignPlant::Dynamic => hexd::config::PlantKind::Dynamic,
+    };
+    let r = hexd::bench::campaign::run(&cfg, hours.unwrap_or(1.0), seed.unwrap_or(1))?;
+    println!("{}", r.markdown());
+    if let Some(path) = json {
+        std::fs::write(&path, serde_json::to_string_pretty(&r)? + "\n")
+            .with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    match &r.violation {
+        Some(v) => Err(anyhow::anyhow!("campaign failed: {v}")),
+        None => Ok(()),
     }
 }
 
@@ -522,6 +577,7 @@ fn bench(
             both(&r, r.to_markdown())?
         }
         BenchKind::Sim => hexd::bench::sim_speed::run(cfg),
+        BenchKind::Campaign => anyhow::bail!("`bench campaign` runs through `campaign`"),
         BenchKind::Turn => {
             let terrains = choice.terrains_or(&["flat"]);
             let t = paper::bench_turn_on(cfg, &terrains[0])?;

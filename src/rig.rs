@@ -158,6 +158,23 @@ impl LockstepRig {
         })
     }
 
+    /// Queue a command for the next cycle and return where its answer will arrive (several
+    /// commands in one cycle, as two links deliver them; `hexd bench campaign` checks each is
+    /// answered in the cycle that takes it).
+    pub fn submit(
+        &mut self,
+        command: Command,
+        source: CommandSource,
+    ) -> oneshot::Receiver<CommandOutcome> {
+        let (tx, rx) = oneshot::channel();
+        self.queue.push_back(CommandRequest {
+            command,
+            source,
+            reply: Some(tx),
+        });
+        rx
+    }
+
     /// Queue a command without waiting for its answer (e.g. `GcsLink`).
     pub fn queue(&mut self, command: Command, source: CommandSource) {
         self.queue.push_back(CommandRequest {

@@ -606,3 +606,43 @@ fn gcs_heartbeat_age_keeps_ageing_between_link_reports() {
     let reset = rig.snapshot().gcs.last_heartbeat_age_s.expect("age");
     assert!(reset < 1e-9, "{reset}");
 }
+
+/// Found by the fault campaign (`hexd bench campaign`): a disarm whose IDLE frame one drive
+/// never hears (a lossy bus) leaves that axis in closed loop without input until its watchdog
+/// trips and latches WATCHDOG_TIMER_EXPIRED. hexd is in standby by then, arming is refused for
+/// the axis error, and a disarm in standby used to do nothing: no command could clear it. Now a
+/// disarm in standby sends IDLE and Clear_Errors again to such an axis, and arming works.
+#[test]
+fn a_lost_disarm_frame_leaves_no_error_that_a_disarm_cannot_clear() {
+    let cfg = Config::default();
+    let mut rig = standing(&cfg);
+    // Leg 2 misses the disarm (off the bus for 50 ms: far less than the drive timeout).
+    rig.sim_mut().faults().set_offline(2, true);
+    rig.command(Command::Arm(false)).unwrap();
+    rig.run_for(0.05);
+    rig.sim_mut().faults().set_offline(2, false);
+    assert_eq!(rig.snapshot().state, SystemState::Standby);
+    // Its watchdog trips (sim.watchdog_timeout_s) and the error is reported while disarmed.
+    assert!(
+        rig.run_until(|r| r.snapshot().legs[2].axis_errors.iter().any(|e| e.contains("WATCHDOG")), 2.0),
+        "{:?}",
+        rig.snapshot().legs[2]
+    );
+    let e = rig.command(Command::Arm(true)).unwrap_err();
+    assert!(e.reason.contains("leg 2"), "{}", e.reason);
+    // The operator's disarm clears it; then arming and standing work again.
+    rig.command(Command::Arm(false)).unwrap();
+    assert!(has_event(&rig, "clear errors sent again"));
+    assert!(
+        rig.run_until(|r| r.snapshot().legs[2].axis_errors.is_empty(), 1.0),
+        "{:?}",
+        rig.snapshot().legs[2]
+    );
+    rig.run_for(0.1);
+    rig.command(Command::Arm(true))
+        .expect("arm after the disarm cleared the latched error");
+    rig.command(Command::SetBehavior(Stand)).unwrap();
+    rig.run_for(cfg.stand.duration_s + 1.0);
+    assert_eq!(rig.snapshot().state, SystemState::Active);
+    assert!(rig.sim().plant().state().body_up);
+}

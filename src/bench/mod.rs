@@ -6,6 +6,7 @@
 //! so the same config gives the same numbers bit for bit. [`sim_speed`] measures the simulator's
 //! lockstep speed on both plants.
 
+pub mod campaign;
 pub mod loop_bench;
 pub mod paper;
 pub mod plot;

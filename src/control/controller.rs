@@ -309,6 +309,13 @@ impl Controller {
         self.behavior.status()
     }
 
+    /// The law that produced this cycle's targets, as the safety stage classed it. It differs
+    /// from the supervisor's behavior while a paused walk stops (the supervisor already says
+    /// reactive_stand; the walk is still finishing its step, outside the standing range).
+    pub fn running_behavior(&self) -> BehaviorKind {
+        self.behavior.kind()
+    }
+
     /// Count a missed deadline (the runner knows; lockstep counts compute > period itself).
     pub fn note_overrun(&mut self) {
         self.timer.overruns += 1;

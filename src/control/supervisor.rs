@@ -641,7 +641,31 @@ impl Supervisor {
 
     fn disarm(&mut self, src: &str) -> CommandOutcome {
         match self.state {
-            SystemState::Starting | SystemState::Standby => Ok(()),
+            SystemState::Starting => Ok(()),
+            SystemState::Standby => {
+                // Idempotent, except that a disarm is how an operator clears the drives: an
+                // axis that latched an error after the last disarm (its IDLE frame was lost on
+                // a lossy bus, so it stayed in closed loop until its watchdog tripped) or that
+                // is still in closed loop gets IDLE and Clear_Errors again. Without this, arming
+                // is refused ("axis error …") and no command can clear it.
+                if let Some(h) = self.health {
+                    let stuck: Vec<String> = (0..LEG_COUNT)
+                        .filter(|&k| h.online[k] && (h.axis_errors[k] != 0 || h.closed_loop[k]))
+                        .map(|k| self.leg_name(k))
+                        .collect();
+                    if !stuck.is_empty() {
+                        self.actions.disarm = true;
+                        self.event(
+                            Severity::Info,
+                            format!(
+                                "disarmed ({src}): idle and clear errors sent again to {}",
+                                stuck.join(", ")
+                            ),
+                        );
+                    }
+                }
+                Ok(())
+            }
             SystemState::Active => {
                 let was = self.behavior;
                 self.armed = false;
@@ -1327,6 +1351,25 @@ mod tests {
         // Disarm in standby: idempotent.
         assert!(s.handle(1.0, &Command::Arm(false), SRC).is_ok());
         assert!(s.take_actions().is_empty());
+        // … unless a drive latched an error (or stayed in closed loop) after the last disarm,
+        // e.g. its IDLE frame was lost and its watchdog tripped: then the disarm is sent again,
+        // which clears the error (the fault campaign found this: arming was refused for good).
+        let mut h = healthy();
+        h.closed_loop = [false; LEG_COUNT];
+        h.axis_errors[2] = 0x800; // WATCHDOG_TIMER_EXPIRED
+        s.check(1.5, &h);
+        assert_eq!(s.state(), SystemState::Standby);
+        assert!(kind(s.handle(1.6, &Command::Arm(true), SRC)).is_some());
+        s.take_actions();
+        assert!(s.handle(1.7, &Command::Arm(false), SRC).is_ok());
+        assert!(s.take_actions().disarm);
+        assert!(s.last_event().unwrap().text.contains("left_rear"));
+        let mut h = healthy();
+        h.closed_loop = [false; LEG_COUNT];
+        h.closed_loop[4] = true;
+        s.check(1.8, &h);
+        assert!(s.handle(1.9, &Command::Arm(false), SRC).is_ok());
+        assert!(s.take_actions().disarm, "an axis still in closed loop is idled again");
 
         let mut s = in_behavior(ReactiveStand);
         assert!(s.handle(1.0, &Command::Arm(false), SRC).is_ok());

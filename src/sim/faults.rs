@@ -1,5 +1,6 @@
-//! Fault injection for the simulated robot (reliability tests): axes going offline, lost frames,
-//! axis errors, hot motors, Iq sensor bias and spikes, pushes and friction changes.
+//! Fault injection for the simulated robot (reliability tests, `hexd bench campaign`): axes going
+//! offline, lost, delayed, duplicated and reordered frames, axis errors, hot motors, Iq sensor
+//! bias and spikes, pushes and friction changes.
 //!
 //! The injector only *records* requests; [`super::robot::SimRobot`] applies them at the start of
 //! its next plant step, so a fault lands at a well-defined simulated time and runs stay
@@ -66,6 +67,12 @@ pub enum FaultRequest {
 pub struct FaultInjector {
     offline: [bool; LEG_COUNT],
     drop_fraction: f64,
+    /// Extra latency of the drives' frames, s (on top of `sim.plant_variation`'s).
+    extra_delay_s: f64,
+    /// Fraction of the drives' frames sent twice.
+    duplicate_fraction: f64,
+    /// Fraction of the drives' frames held back one plant step, so they arrive after newer ones.
+    reorder_fraction: f64,
     iq_bias_a: [f64; LEG_COUNT],
     pending: Vec<PendingFault>,
     rng: ChaCha8Rng,
@@ -78,6 +85,9 @@ impl FaultInjector {
         FaultInjector {
             offline: [false; LEG_COUNT],
             drop_fraction: 0.0,
+            extra_delay_s: 0.0,
+            duplicate_fraction: 0.0,
+            reorder_fraction: 0.0,
             iq_bias_a: [0.0; LEG_COUNT],
             pending: Vec::new(),
             rng,
@@ -107,6 +117,47 @@ impl FaultInjector {
 
     pub fn drop_fraction(&self) -> f64 {
         self.drop_fraction
+    }
+
+    /// Delay every frame the drives send by `delay_s` more (a congested bus or a slow gateway);
+    /// frames stay in order. Non-finite or negative: no extra delay; at most 10 s.
+    pub fn set_extra_delay_s(&mut self, delay_s: f64) {
+        self.extra_delay_s = if delay_s.is_finite() {
+            delay_s.clamp(0.0, 10.0)
+        } else {
+            0.0
+        };
+    }
+
+    pub fn extra_delay_s(&self) -> f64 {
+        self.extra_delay_s
+    }
+
+    /// Send this fraction (0..=1) of the drives' frames twice (a gateway that retransmits).
+    pub fn set_duplicate_fraction(&mut self, fraction: f64) {
+        self.duplicate_fraction = unit_fraction(fraction);
+    }
+
+    pub fn duplicate_fraction(&self) -> f64 {
+        self.duplicate_fraction
+    }
+
+    /// Hold back this fraction (0..=1) of the drives' frames by one plant step, so each arrives
+    /// after the next step's frames (an older encoder estimate after a newer one).
+    pub fn set_reorder_fraction(&mut self, fraction: f64) {
+        self.reorder_fraction = unit_fraction(fraction);
+    }
+
+    pub fn reorder_fraction(&self) -> f64 {
+        self.reorder_fraction
+    }
+
+    /// Every bus impairment off: no loss, delay, duplication or reordering.
+    pub fn clear_bus_impairments(&mut self) {
+        self.set_drop_fraction(0.0);
+        self.extra_delay_s = 0.0;
+        self.duplicate_fraction = 0.0;
+        self.reorder_fraction = 0.0;
     }
 
     /// Constant bias on a leg's measured Iq, A (0 removes it).
@@ -168,7 +219,7 @@ impl FaultInjector {
             FaultRequest::Friction { mu } => self.set_friction(mu),
             FaultRequest::Clear => {
                 self.offline = [false; LEG_COUNT];
-                self.set_drop_fraction(0.0);
+                self.clear_bus_impairments();
             }
         }
     }
@@ -182,6 +233,24 @@ impl FaultInjector {
     /// drops does not change the other random streams.
     pub(crate) fn drop_frame(&mut self) -> bool {
         self.drop_fraction > 0.0 && self.rng.random::<f64>() < self.drop_fraction
+    }
+
+    /// One draw: send this frame twice? (Draws only while duplication is on.)
+    pub(crate) fn duplicate_frame(&mut self) -> bool {
+        self.duplicate_fraction > 0.0 && self.rng.random::<f64>() < self.duplicate_fraction
+    }
+
+    /// One draw: hold this frame back a step? (Draws only while reordering is on.)
+    pub(crate) fn reorder_frame(&mut self) -> bool {
+        self.reorder_fraction > 0.0 && self.rng.random::<f64>() < self.reorder_fraction
+    }
+}
+
+fn unit_fraction(fraction: f64) -> f64 {
+    if fraction.is_finite() {
+        fraction.clamp(0.0, 1.0)
+    } else {
+        0.0
     }
 }
 
@@ -242,8 +311,17 @@ mod tests {
                 delta_k: 5.0
             }]
         );
+        f.set_extra_delay_s(0.02);
+        f.set_duplicate_fraction(0.1);
+        f.set_reorder_fraction(2.0);
+        assert_eq!(f.reorder_fraction(), 1.0);
         f.apply(FaultRequest::Clear);
         assert!(!f.is_offline(3));
         assert_eq!(f.drop_fraction(), 0.0);
+        assert_eq!(f.extra_delay_s(), 0.0);
+        assert_eq!(f.duplicate_fraction(), 0.0);
+        assert_eq!(f.reorder_fraction(), 0.0);
+        f.set_extra_delay_s(f64::INFINITY);
+        assert_eq!(f.extra_delay_s(), 0.0);
     }
 }

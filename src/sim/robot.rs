@@ -72,6 +72,10 @@ pub struct SimStats {
     pub tx_frames: u64,
     /// Frames lost by the frame-drop fault instead of being sent.
     pub tx_dropped: u64,
+    /// Extra copies sent by the duplication fault.
+    pub tx_duplicated: u64,
+    /// Frames held back a step by the reordering fault.
+    pub tx_reordered: u64,
     /// Plant steps run.
     pub plant_steps: u64,
     /// Plant steps whose equilibrium solve did not converge (the plant reports it; the loads of
@@ -179,6 +183,8 @@ pub struct SimRobot {
     /// Extra feedback latency, s, and the frames waiting for it (due time, frame).
     feedback_delay_s: f64,
     delayed: std::collections::VecDeque<(f64, CanFrame)>,
+    /// Frames the reordering fault held back; they go out after the next step's frames.
+    held_back: Vec<CanFrame>,
 }
 
 fn period_of(rate_hz: f64) -> f64 {
@@ -278,6 +284,7 @@ impl SimRobot {
             feedback_delay_s: cfg.sim.plant_variation.feedback_delay_cycles as f64
                 / cfg.control.rate_hz,
             delayed: std::collections::VecDeque::new(),
+            held_back: Vec::new(),
         })
     }
 
@@ -540,10 +547,38 @@ impl SimRobot {
             self.tx_buf.retain(|_| !faults.drop_frame());
             self.stats.tx_dropped += (before - self.tx_buf.len()) as u64;
         }
+        if self.faults.duplicate_fraction() > 0.0 {
+            let mut out = Vec::with_capacity(2 * self.tx_buf.len());
+            for f in self.tx_buf.drain(..) {
+                if self.faults.duplicate_frame() {
+                    out.push(f.clone());
+                    self.stats.tx_duplicated += 1;
+                }
+                out.push(f);
+            }
+            self.tx_buf = out;
+        }
+        if self.faults.reorder_fraction() > 0.0 || !self.held_back.is_empty() {
+            // Last step's held-back frames go out after this step's: older after newer.
+            let earlier = std::mem::take(&mut self.held_back);
+            let mut keep = Vec::with_capacity(self.tx_buf.len() + earlier.len());
+            for f in self.tx_buf.drain(..) {
+                if self.faults.reorder_frame() {
+                    self.held_back.push(f);
+                    self.stats.tx_reordered += 1;
+                } else {
+                    keep.push(f);
+                }
+            }
+            keep.extend(earlier);
+            self.tx_buf = keep;
+        }
         self.stats.tx_frames += self.tx_buf.len() as u64;
-        if self.feedback_delay_s > 0.0 {
-            // Latency (`sim.plant_variation.feedback_delay_cycles`): hold the frames, in order.
-            let due = now + self.feedback_delay_s;
+        let delay_s = self.feedback_delay_s + self.faults.extra_delay_s();
+        if delay_s > 0.0 || !self.delayed.is_empty() {
+            // Latency (`sim.plant_variation.feedback_delay_cycles`, the delay fault): hold the
+            // frames, in order (a frame never overtakes an earlier one when the delay shrinks).
+            let due = now + delay_s;
             self.delayed.extend(self.tx_buf.drain(..).map(|f| (due, f)));
             while self
                 .delayed
@@ -727,6 +762,41 @@ mod tests {
         // Two 5 ms control cycles later, the same number of frames sent.
         assert_eq!(t2, t0 + 10, "{t0} ms vs {t2} ms");
         assert_eq!(n0, n2);
+    }
+
+    /// The campaign's bus faults: duplication sends every chosen frame twice; reordering
+    /// delivers an encoder estimate after a newer one; the delay fault holds frames in order.
+    #[test]
+    fn duplicated_reordered_and_delayed_frames() {
+        let run = |dup: f64, reorder: f64, delay_s: f64| {
+            let mut cfg = Config::default();
+            cfg.sim.plant = crate::config::PlantKind::QuasiStatic;
+            let bus = LoopbackBus::new();
+            let mut r = SimRobot::new(&cfg, &bus).unwrap();
+            r.faults().set_duplicate_fraction(dup);
+            r.faults().set_reorder_fraction(reorder);
+            r.faults().set_extra_delay_s(delay_s);
+            let mut h = Host::new(&bus);
+            let mut first = None;
+            for k in 1..=200 {
+                r.step(0.001);
+                h.collect();
+                if first.is_none() && !h.log.is_empty() {
+                    first = Some(k);
+                }
+            }
+            (first, h.log.len(), r.stats().clone())
+        };
+        let (first0, n0, s0) = run(0.0, 0.0, 0.0);
+        let (_, n_dup, s_dup) = run(1.0, 0.0, 0.0);
+        assert_eq!(s_dup.tx_duplicated, s0.tx_frames);
+        assert_eq!(n_dup, 2 * n0);
+        let (_, n_re, s_re) = run(0.0, 0.5, 0.0);
+        assert!(s_re.tx_reordered > n0 as u64 / 4, "{}", s_re.tx_reordered);
+        // Held back, not lost: at most the last step's held frames are still in flight.
+        assert!(n_re + 40 >= n0 && n_re <= n0, "{n_re} vs {n0}");
+        let (first_d, _, _) = run(0.0, 0.0, 0.02);
+        assert_eq!(first_d.unwrap(), first0.unwrap() + 20);
     }
 
     #[test]

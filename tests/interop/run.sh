@@ -12,6 +12,9 @@
 #   6. Dashboard: headless Chromium (CDP) on `GET /` of a serve with `http.token`: token field,
 #      live plots, arm/stand/reactive stand, pad, pause/resume; screenshot to
 #      target/ci-artifacts/dashboard.png
+#   7. Load target: load_target.py opens 1,000 idle HTTP sockets and floods 20 k MAVLink
+#      datagrams at once against `hexd serve --sim` (http.max_connections = 2048, soft
+#      RLIMIT_NOFILE raised to the hard limit): /status p99 < 50 ms, overruns no worse than idle
 # Needs target/release/hexd (built by `cargo test --release` or `cargo build --release`), the
 # venv from .ci/run and, for step 6, Chromium (`apt-get install chromium`; .ci/run does). Every server is stopped on exit (TERM, then KILL after a bounded wait); every
 # step and every wait is bounded.
@@ -223,6 +226,22 @@ timeout 120 "$PY" tests/interop/dashboard.py --http-port "$http_port" --token "$
   --chromium "$chromium" --screenshot target/ci-artifacts/dashboard.png || fail_with_log "$serve_log"
 serve_done
 step_done Dashboard
+
+# ---- 7. Load target: 1,000 idle sockets + 20 k-datagram MAVLink flood at once ----
+step "Load target: load_target.py (1,000 idle HTTP sockets + 20 k MAVLink datagrams) against hexd serve --sim"
+# The server needs a descriptor per socket: raise this shell's soft limit (inherited by the
+# server) to the hard limit; load_target.py checks its own.
+ulimit -Sn "$(ulimit -Hn)" 2>/dev/null || true
+[ "$(ulimit -Sn)" = unlimited ] || [ "$(ulimit -Sn)" -ge 1200 ] \
+  || { echo "ulimit -n $(ulimit -Sn): the load target needs about 1,100 descriptors" >&2; exit 1; }
+sed 's/^max_connections = 64 /max_connections = 2048 /' config/xrhex.toml >"$tmp/load.toml"
+grep -q '^max_connections = 2048 ' "$tmp/load.toml" || { echo "no max_connections line to raise" >&2; exit 1; }
+serve "$tmp/load.toml" load
+mkdir -p target/ci-artifacts
+timeout 120 "$PY" tests/interop/load_target.py --http-port "$http_port" --mavlink-port "$mav_port" \
+  --json target/ci-artifacts/load_target.json || fail_with_log "$serve_log"
+serve_done
+step_done "Load target"
 
 echo
 echo "interop: all passed in $((SECONDS - t_all)) s"
