@@ -266,7 +266,9 @@ fn main() -> ExitCode {
             };
             if matches!(which, BenchKind::Campaign) {
                 if !terrain.is_empty() || seeds.is_some() || plants.is_some() || plot.is_some() {
-                    eprintln!("hexd bench: `campaign` takes --hours, --seed, --plant and --json only");
+                    eprintln!(
+                        "hexd bench: `campaign` takes --hours, --seed, --plant and --json only"
+                    );
                     return ExitCode::from(2);
                 }
                 return report(campaign(&cfg, hours, seed, plant, json));
@@ -463,7 +465,10 @@ impl BenchChoice {
         plot: Option<PathBuf>,
     ) -> Result<Self, String> {
         if (plants.is_some() || plant_seed.is_some()) && !matches!(which, BenchKind::Robust) {
-            return Err("--plants and --seed apply to `bench robust` (and --seed to `campaign`) only".into());
+            return Err(
+                "--plants and --seed apply to `bench robust` (and --seed to `campaign`) only"
+                    .into(),
+            );
         }
         if plot.is_some() && !matches!(which, BenchKind::Stand | BenchKind::Pause | BenchKind::Walk)
         {

@@ -624,7 +624,13 @@ fn a_lost_disarm_frame_leaves_no_error_that_a_disarm_cannot_clear() {
     assert_eq!(rig.snapshot().state, SystemState::Standby);
     // Its watchdog trips (sim.watchdog_timeout_s) and the error is reported while disarmed.
     assert!(
-        rig.run_until(|r| r.snapshot().legs[2].axis_errors.iter().any(|e| e.contains("WATCHDOG")), 2.0),
+        rig.run_until(
+            |r| r.snapshot().legs[2]
+                .axis_errors
+                .iter()
+                .any(|e| e.contains("WATCHDOG")),
+            2.0
+        ),
         "{:?}",
         rig.snapshot().legs[2]
     );

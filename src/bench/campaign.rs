@@ -35,12 +35,12 @@ use std::f64::consts::TAU;
 use std::net::SocketAddr;
 use std::time::{Duration, Instant};
 
+#[allow(deprecated)]
+use mavlink::dialects::ardupilotmega::SET_MODE_DATA;
 use mavlink::dialects::ardupilotmega::{
     COMMAND_LONG_DATA, HEARTBEAT_DATA, MANUAL_CONTROL_DATA, MavAutopilot, MavCmd, MavMessage,
     MavModeFlag, MavState, MavType,
 };
-#[allow(deprecated)]
-use mavlink::dialects::ardupilotmega::SET_MODE_DATA;
 use mavlink::{MavHeader, MavlinkReader, MavlinkVersion, Message};
 use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
@@ -622,8 +622,11 @@ impl Campaign {
             if !target.is_finite() {
                 return Err(self.violation(format!("leg {k} target {target} is not finite")));
             }
+            // Distance from the target's nearest whole turn, and the previous target's
+            // distance from that same turn.
             let off = wrap_to_turn(target).abs();
-            let prev = wrap_to_turn(self.prev_targets[k]).abs();
+            let centre = target - wrap_to_turn(target);
+            let prev = (self.prev_targets[k] - centre).abs();
             // The safety stage's rule: inside the standing range, or moving toward it.
             if active
                 && self.prev_active
@@ -862,10 +865,11 @@ impl Campaign {
             }
         };
         let parsed = match command {
-            Command::SetBehavior(_) => {
-                parse_json::<BehaviorRequest>(body.as_bytes()).map(|r| Command::SetBehavior(r.behavior))
+            Command::SetBehavior(_) => parse_json::<BehaviorRequest>(body.as_bytes())
+                .map(|r| Command::SetBehavior(r.behavior)),
+            Command::Arm(_) => {
+                parse_json::<ArmRequest>(body.as_bytes()).map(|r| Command::Arm(r.armed))
             }
-            Command::Arm(_) => parse_json::<ArmRequest>(body.as_bytes()).map(|r| Command::Arm(r.armed)),
             _ => parse_json::<WalkRequest>(body.as_bytes()).map(|r| Command::Walk {
                 speed: r.speed,
                 turn: r.turn,
@@ -1150,8 +1154,7 @@ impl Campaign {
         let stand = self.cfg.stand.angle_rad;
         let standing = s.state == SystemState::Active
             && s.behavior == BehaviorKind::Stand
-            && s
-                .legs
+            && s.legs
                 .iter()
                 .all(|l| wrap_to_turn(l.angle_rad - stand).abs() < 0.15)
             && self.rig.sim().plant().state().body_up;
@@ -1263,7 +1266,9 @@ impl Campaign {
                 self.next_gcs_beat_s = self.rig.time_s();
                 self.steps(1.2)?;
                 if self.rig.snapshot().gcs.failsafe_active {
-                    return Err(self.violation("the GCS failsafe stayed on after heartbeats resumed"));
+                    return Err(
+                        self.violation("the GCS failsafe stayed on after heartbeats resumed")
+                    );
                 }
             }
             FaultKind::BadInput => self.bad_input()?,
@@ -1483,7 +1488,10 @@ mod tests {
     fn bad_hours_are_refused() {
         let cfg = quasi_static();
         assert!(matches!(run(&cfg, 0.0, 1), Err(CampaignError::Hours(_))));
-        assert!(matches!(run(&cfg, f64::NAN, 1), Err(CampaignError::Hours(_))));
+        assert!(matches!(
+            run(&cfg, f64::NAN, 1),
+            Err(CampaignError::Hours(_))
+        ));
     }
 
     /// Every fault kind once, with the invariants checked every cycle.

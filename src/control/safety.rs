@@ -7,7 +7,8 @@
 //! 2. joint limits: standing behaviors keep |θ − 2πn| ≤ `robot.joint_limit_rad` (paper: the
 //!    standing range U, about the nearest whole leg turn n since walking recirculates the legs).
 //!    A target already outside the range (standing up from sit) may move in but not further
-//!    out. Walking's angle is unbounded; sit folds the legs beyond the standing range by design;
+//!    out: it is never farther from its own nearest whole turn than the previous target was
+//!    from that turn. Walking's angle is unbounded; sit folds the legs beyond the standing range by design;
 //! 3. rate limit: a target may move at most `safety.max_leg_rate_rad_s · derate · dt` per cycle
 //!    and the velocity feed-forward is clamped to the same speed — a behavior cannot ask for a
 //!    jump, and a hot motor moves more slowly (less acceleration current);
@@ -147,7 +148,13 @@ impl SafetyStage {
                 // Relative to the nearest whole leg turn (after walking a leg may stand at
                 // θ ≈ 2π·n), and never tighter than where the previous target already was:
                 // a leg outside the range (sit → stand) may come in but not go further out.
-                let centre = TAU * (prev[k] / TAU).round();
+                // The turn is the one nearest the *wanted* target: a leg half a turn from
+                // any (limp after a disarm mid-stride) stands toward whichever turn the stand
+                // chose from the measured angle, which may be on the other side of the ±π
+                // ridge from the previous target. Measured from the previous target's turn,
+                // the first step across the ridge looked like moving out and the clamp held
+                // the leg there for good (found by the fault campaign).
+                let centre = TAU * (th / TAU).round();
                 let bound = lim.max((prev[k] - centre).abs());
                 let rel = th - centre;
                 if rel.abs() > bound {
@@ -215,6 +222,49 @@ mod tests {
         let o = s.apply(BehaviorKind::Walk, &wanted, &start, &[true; 6], 1.0, DT);
         assert!(o.targets.angle_rad.iter().all(|&a| a > lim));
         assert!(!o.report.joint_limited[0]);
+    }
+
+    /// A leg half a turn from both neighbouring whole turns stands toward the one the stand
+    /// chose, across the ±π ridge; before, the clamp measured from the previous target's turn
+    /// held it just short of the ridge for ever (a campaign finding: a leg left pointing up).
+    #[test]
+    fn a_leg_near_half_a_turn_may_cross_to_the_other_turn() {
+        let mut s = stage();
+        let start = [-3.13; LEG_COUNT]; // nearest turn: 0
+        let mut prev = start;
+        s.apply(
+            BehaviorKind::Stand,
+            &LegTargets::hold(start),
+            &start,
+            &[true; 6],
+            1.0,
+            DT,
+        );
+        // The stand ramps from −3.15 (nearest turn: −2π) to −2π.
+        let mut th = -3.15;
+        for _ in 0..400 {
+            th = (th - 0.01f64).max(-TAU);
+            let o = s.apply(
+                BehaviorKind::Stand,
+                &LegTargets::hold([th; LEG_COUNT]),
+                &prev,
+                &[true; 6],
+                1.0,
+                DT,
+            );
+            prev = o.targets.angle_rad;
+        }
+        assert!((prev[0] + TAU).abs() < 1e-9, "stuck at {}", prev[0]);
+        // Still: a target may not move away from its own turn.
+        let o = s.apply(
+            BehaviorKind::Stand,
+            &LegTargets::hold([-TAU + 0.9; LEG_COUNT]),
+            &prev,
+            &[true; 6],
+            1.0,
+            DT,
+        );
+        assert!(o.report.joint_limited[0]);
     }
 
     #[test]

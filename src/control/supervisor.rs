@@ -1369,7 +1369,10 @@ mod tests {
         h.closed_loop[4] = true;
         s.check(1.8, &h);
         assert!(s.handle(1.9, &Command::Arm(false), SRC).is_ok());
-        assert!(s.take_actions().disarm, "an axis still in closed loop is idled again");
+        assert!(
+            s.take_actions().disarm,
+            "an axis still in closed loop is idled again"
+        );
 
         let mut s = in_behavior(ReactiveStand);
         assert!(s.handle(1.0, &Command::Arm(false), SRC).is_ok());
