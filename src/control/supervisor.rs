@@ -1348,6 +1348,11 @@ mod tests {
         assert_eq!(s.last_event().unwrap().severity, Severity::Info);
         assert!(s.take_actions().disarm);
         assert_eq!(s.state(), SystemState::Standby);
+        // The drives report idle after the disarm.
+        let mut idle = healthy();
+        idle.closed_loop = [false; LEG_COUNT];
+        s.check(1.0, &idle);
+        s.take_actions();
         // Disarm in standby: idempotent.
         assert!(s.handle(1.0, &Command::Arm(false), SRC).is_ok());
         assert!(s.take_actions().is_empty());
