@@ -1161,6 +1161,12 @@ fn spec_describes_every_route_error_and_the_security_scheme() {
             &["200", "400", "401", "409", "413", "422", "503"],
         ),
         ("/api/v1/events", "get", &["200", "401", "422"]),
+        ("/api/v1/recording", "get", &["200", "401", "409"]),
+        (
+            "/api/v1/recording",
+            "post",
+            &["200", "400", "401", "409", "413", "422", "500"],
+        ),
         ("/healthz", "get", &["200", "503"]),
         ("/readyz", "get", &["200", "503"]),
         ("/metrics", "get", &["200", "401"]),
