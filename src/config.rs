@@ -431,6 +431,44 @@ pub struct WalkConfig {
     /// whose speed steps make the servo saturate its current at every corner). Clamped at run
     /// time to min(duty, 1 − duty).
     pub corner_fraction: f64,
+    /// How a walking leg tracks its clock: `"compliant"` (default: walking gains of its own,
+    /// stall detection and yielding, heat slows the walk) or `"stiff"` (the stand's drive gains,
+    /// no stall handling: the walk as it was before, kept for comparison).
+    pub tracking: WalkTracking,
+    /// Drive position gain of a walking leg in stance / in flight, (turn/s)/turn (compliant
+    /// tracking; sent with Set_Pos_Gain at each lift-off and touch-down).
+    pub stance_pos_gain: f64,
+    pub flight_pos_gain: f64,
+    /// Drive velocity-integrator gain while walking, N·m/turn at the motor (compliant tracking).
+    /// 0 by default: the clock never holds still, so the integrator only winds up against an
+    /// obstacle and turns a blocked leg into one at its current limit.
+    pub vel_integrator_gain: f64,
+    /// A walking leg whose current stays ≥ `stall_current_fraction` of its limit while it lags
+    /// its clock by more than `stall_error_rad` for `stall_s` is stalled.
+    pub stall_s: f64,
+    pub stall_current_fraction: f64,
+    pub stall_error_rad: f64,
+    /// A stalled leg yields: its demand is bounded to this fraction of the current limit until it
+    /// is back within `stall_error_rad / 2` of its clock.
+    pub yield_current_fraction: f64,
+    /// The clock runs at this fraction of its rate while a leg is stalled (its tripod waits).
+    pub stall_clock_fraction: f64,
+    /// Heat as a walking constraint: from this fraction of `motor.max_temp_c` the walk slows,
+    /// linearly down to `heat_min_speed` of the commanded speed at the warning level
+    /// (`safety.temp_warn_fraction`), so the derating and the failsafe need not step in.
+    pub heat_slow_fraction: f64,
+    pub heat_min_speed: f64,
+}
+
+/// How a walking leg tracks its clock (`walk.tracking`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum WalkTracking {
+    /// Walking gains, stall detection and yielding, heat slows the walk.
+    #[default]
+    Compliant,
+    /// The stand's stiff gains, no stall handling.
+    Stiff,
 }
 
 impl Default for WalkConfig {
@@ -444,6 +482,17 @@ impl Default for WalkConfig {
             turn_gain: 0.5,
             ramp_s: 1.0,
             corner_fraction: 0.1,
+            tracking: WalkTracking::Compliant,
+            stance_pos_gain: 20.0,
+            flight_pos_gain: 20.0,
+            vel_integrator_gain: 0.0,
+            stall_s: 0.05,
+            stall_current_fraction: 0.9,
+            stall_error_rad: 0.1,
+            yield_current_fraction: 0.3,
+            stall_clock_fraction: 0.5,
+            heat_slow_fraction: 0.6,
+            heat_min_speed: 0.3,
         }
     }
 }
@@ -984,6 +1033,19 @@ impl Config {
             0.5,
             "must be in [0, 0.5]",
         );
+
+        if w.heat_slow_fraction >= self.safety.temp_warn_fraction {
+            v.issue(
+                "walk.heat_slow_fraction",
+                "must be below safety.temp_warn_fraction (the walk slows before the warning)",
+            );
+        }
+        if w.yield_current_fraction >= w.stall_current_fraction {
+            v.issue(
+                "walk.yield_current_fraction",
+                "must be below walk.stall_current_fraction (a yielding leg must leave the stall)",
+            );
+        }
 
         let rw = &self.reactive_walk;
         v.non_negative("reactive_walk.k_phase", rw.k_phase);
@@ -1528,6 +1590,41 @@ pub static NUMERIC_KEYS: &[NumericKey] = &[
     key!("walk.turn_gain", 0.0, 1.0, walk.turn_gain),
     key!("walk.ramp_s", 0.01, 60.0, walk.ramp_s),
     key!("walk.corner_fraction", 0.0, 0.5, walk.corner_fraction),
+    key!("walk.stance_pos_gain", 0.01, 1000.0, walk.stance_pos_gain),
+    key!("walk.flight_pos_gain", 0.01, 1000.0, walk.flight_pos_gain),
+    key!(
+        "walk.vel_integrator_gain",
+        0.0,
+        100.0,
+        walk.vel_integrator_gain
+    ),
+    key!("walk.stall_s", 0.005, 2.0, walk.stall_s),
+    key!(
+        "walk.stall_current_fraction",
+        0.3,
+        1.0,
+        walk.stall_current_fraction
+    ),
+    key!("walk.stall_error_rad", 0.01, 1.0, walk.stall_error_rad),
+    key!(
+        "walk.yield_current_fraction",
+        0.05,
+        0.95,
+        walk.yield_current_fraction
+    ),
+    key!(
+        "walk.stall_clock_fraction",
+        0.1,
+        1.0,
+        walk.stall_clock_fraction
+    ),
+    key!(
+        "walk.heat_slow_fraction",
+        0.1,
+        0.99,
+        walk.heat_slow_fraction
+    ),
+    key!("walk.heat_min_speed", 0.05, 1.0, walk.heat_min_speed),
     key!("reactive_walk.k_phase", 0.0, 10.0, reactive_walk.k_phase),
     key!(
         "reactive_walk.max_offset_rad",

@@ -70,8 +70,9 @@ enum Cmd {
         /// Also write the numbers as JSON to this file.
         #[arg(long)]
         json: Option<PathBuf>,
-        /// `stand`, `pause`, `walk`: run on this terrain instead of the paper's (repeat for
-        /// several rows; `walk` takes one). Same syntax as `sim.terrain`: flat, slope:P:R,
+        /// `stand`, `pause`, `walk`, `turn`, `thermal`: run on this terrain instead of the
+        /// default (repeat for several rows; `walk`, `turn` and `thermal` take one; on
+        /// `rocks:S`/`rubble:S` walk trial k walks field S+k−1). Same syntax as `sim.terrain`: flat, slope:P:R,
         /// rocks:SEED, step:H, rubble:SEED.
         #[arg(long)]
         terrain: Vec<String>,
@@ -88,6 +89,9 @@ enum Cmd {
         /// (`walk`: seed 1): copper loss and leg angles over time, open loop vs. reactive.
         #[arg(long, value_name = "DIR")]
         plot: Option<PathBuf>,
+        /// `thermal`: simulated minutes of walking per method (default 10; 0.05..=120).
+        #[arg(long)]
+        minutes: Option<f64>,
     },
     /// Print the OpenAPI 3.1 spec of the HTTP API (YAML), as committed in `api/openapi.yaml`.
     Openapi,
@@ -119,6 +123,8 @@ enum BenchKind {
     Robust,
     /// Turning: yaw rate and forward speed at turn ±1, speed 0 and 1.
     Turn,
+    /// Minutes of full-speed walking (stiff walk, walk, reactive walk): the windings' heat.
+    Thermal,
 }
 
 /// The shipped config, compiled in: `serve`, `sim-drive` and `bench` without `--config` use it
@@ -241,12 +247,14 @@ fn main() -> ExitCode {
             plants,
             seed,
             plot,
+            minutes,
         } => {
             let cfg = match load_with(config.as_deref(), |_| {}) {
                 Ok(c) => c,
                 Err(code) => return code,
             };
-            let choice = match BenchChoice::new(which, terrain, seeds, plants, seed, plot) {
+            let choice = match BenchChoice::new(which, terrain, seeds, plants, seed, plot, minutes)
+            {
                 Ok(c) => c,
                 Err(e) => {
                     eprintln!("hexd bench: {e}");
@@ -422,6 +430,7 @@ struct BenchChoice {
     plants: usize,
     plant_seed: u64,
     plot: Option<PathBuf>,
+    minutes: f64,
 }
 
 impl BenchChoice {
@@ -432,6 +441,7 @@ impl BenchChoice {
         plants: Option<u64>,
         plant_seed: Option<u64>,
         plot: Option<PathBuf>,
+        minutes: Option<f64>,
     ) -> Result<Self, String> {
         if (plants.is_some() || plant_seed.is_some()) && !matches!(which, BenchKind::Robust) {
             return Err("--plants and --seed apply to `bench robust` only".into());
@@ -442,15 +452,32 @@ impl BenchChoice {
         }
         let takes_terrain = matches!(
             which,
-            BenchKind::Stand | BenchKind::Pause | BenchKind::Walk | BenchKind::Turn
+            BenchKind::Stand
+                | BenchKind::Pause
+                | BenchKind::Walk
+                | BenchKind::Turn
+                | BenchKind::Thermal
         );
         if !terrains.is_empty() && !takes_terrain {
             return Err(
-                "--terrain applies to `bench stand`, `pause`, `walk` and `turn` only".into(),
+                "--terrain applies to `bench stand`, `pause`, `walk`, `turn` and `thermal` only"
+                    .into(),
             );
         }
-        if matches!(which, BenchKind::Walk | BenchKind::Turn) && terrains.len() > 1 {
-            return Err("`bench walk` and `bench turn` take one --terrain".into());
+        if matches!(
+            which,
+            BenchKind::Walk | BenchKind::Turn | BenchKind::Thermal
+        ) && terrains.len() > 1
+        {
+            return Err("`bench walk`, `turn` and `thermal` take one --terrain".into());
+        }
+        if minutes.is_some() && !matches!(which, BenchKind::Thermal) {
+            return Err("--minutes applies to `bench thermal` only".into());
+        }
+        if let Some(m) = minutes
+            && !(0.05..=120.0).contains(&m)
+        {
+            return Err(format!("--minutes {m}: must be in 0.05..=120"));
         }
         if seeds.is_some() && !matches!(which, BenchKind::Walk) {
             return Err("--seeds applies to `bench walk` only".into());
@@ -466,6 +493,7 @@ impl BenchChoice {
                 .unwrap_or(hexd::bench::robust::DEFAULT_PLANTS),
             plant_seed: plant_seed.unwrap_or(1),
             plot,
+            minutes: minutes.unwrap_or(hexd::bench::thermal::DEFAULT_MINUTES),
         })
     }
 
@@ -522,6 +550,11 @@ fn bench(
             both(&r, r.to_markdown())?
         }
         BenchKind::Sim => hexd::bench::sim_speed::run(cfg),
+        BenchKind::Thermal => {
+            let terrains = choice.terrains_or(&["rocks:1"]);
+            let t = hexd::bench::thermal::bench_thermal(cfg, &terrains[0], choice.minutes)?;
+            both(&t, t.markdown())?
+        }
         BenchKind::Turn => {
             let terrains = choice.terrains_or(&["flat"]);
             let t = paper::bench_turn_on(cfg, &terrains[0])?;

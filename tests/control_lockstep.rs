@@ -606,3 +606,154 @@ fn gcs_heartbeat_age_keeps_ageing_between_link_reports() {
     let reset = rig.snapshot().gcs.last_heartbeat_age_s.expect("age");
     assert!(reset < 1e-9, "{reset}");
 }
+
+/// The walk's compliant tracking: per-phase gains reach the drives over CAN while walking and the
+/// stand gets the stiff `[drive]` gains back.
+#[test]
+fn walking_gains_reach_the_drives_per_phase_and_the_stand_gets_the_stiff_gains_back() {
+    let mut cfg = Config::default();
+    cfg.walk.stance_pos_gain = 12.0;
+    cfg.walk.flight_pos_gain = 25.0;
+    let mut rig = walking(&cfg, Walk);
+    let (mut saw_stance, mut saw_flight) = (false, false);
+    for _ in 0..200 {
+        rig.step();
+        for a in rig.sim().axes() {
+            let s = a.settings();
+            assert_eq!(s.vel_integrator_gain, cfg.walk.vel_integrator_gain);
+            saw_stance |= s.pos_gain == 12.0;
+            saw_flight |= s.pos_gain == 25.0;
+        }
+    }
+    assert!(
+        saw_stance && saw_flight,
+        "both phases' gains seen on the drives"
+    );
+    rig.command(Command::Walk {
+        speed: 0.0,
+        turn: 0.0,
+    })
+    .expect("stop");
+    rig.run_for(3.0);
+    rig.command(Command::SetBehavior(Stand)).expect("stand");
+    rig.run_for(0.1);
+    // (CANSimple carries gains as f32.)
+    let near = |a: f64, b: f64| (a - b).abs() <= 1e-6 * b.abs().max(1.0);
+    for a in rig.sim().axes() {
+        let s = a.settings();
+        assert!(near(s.pos_gain, cfg.drive.pos_gain), "{}", s.pos_gain);
+        assert!(
+            near(s.vel_integrator_gain, cfg.drive.vel_integrator_gain),
+            "{}",
+            s.vel_integrator_gain
+        );
+    }
+}
+
+/// Longest unbroken time any drive spent at its current limit over `seconds`, s, and the distance
+/// walked, m.
+fn limit_run_and_progress(rig: &mut LockstepRig, seconds: f64) -> (f64, f64) {
+    let dt = rig.dt_s();
+    let x0 = rig.sim().plant().state().distance_travelled_m;
+    let mut last: Vec<f64> = rig
+        .sim()
+        .axes()
+        .iter()
+        .map(|a| a.limited_time_s())
+        .collect();
+    let mut run = [0.0f64; 6];
+    let mut longest = 0.0f64;
+    for _ in 0..(seconds / dt).round() as usize {
+        rig.step();
+        for (k, a) in rig.sim().axes().iter().enumerate() {
+            let l = a.limited_time_s();
+            run[k] = if l - last[k] >= 0.5 * dt {
+                run[k] + dt
+            } else {
+                0.0
+            };
+            last[k] = l;
+            longest = longest.max(run[k]);
+        }
+    }
+    (longest, rig.sim().plant().state().distance_travelled_m - x0)
+}
+
+/// A leg caught by an obstacle no torque overcomes: the stiff walk holds it at the current limit
+/// for as long as it is caught; the compliant walk detects the stall within `walk.stall_s` and a
+/// cycle or two, reports it on the event log (both links publish it) and in `/status`, yields so
+/// the drive leaves its limit, and rejoins the clock once the leg is free — the walk goes on.
+#[test]
+fn a_jammed_leg_stalls_yields_is_reported_and_rejoins_while_the_stiff_walk_sits_at_its_limit() {
+    use hexd::config::WalkTracking;
+    let run = |tracking: WalkTracking| {
+        let mut cfg = Config::default();
+        cfg.walk.tracking = tracking;
+        let mut rig = walking(&cfg, Walk);
+        let (before, _) = limit_run_and_progress(&mut rig, 1.0);
+        rig.sim_mut().set_jammed(1, true);
+        let (jammed, _) = limit_run_and_progress(&mut rig, 1.5);
+        let snap = rig.snapshot().clone();
+        rig.sim_mut().set_jammed(1, false);
+        let turns0: Vec<f64> = rig
+            .sim()
+            .axes()
+            .iter()
+            .map(|a| a.true_angle_rad())
+            .collect();
+        let (after, _) = limit_run_and_progress(&mut rig, 3.0);
+        // How far the slowest leg turned after the jam (the body's progress is not asked for:
+        // held for 1.5 s while the others walked, the robot has pivoted about the jammed leg
+        // and ends rolled, in either walk).
+        let turned = rig
+            .sim()
+            .axes()
+            .iter()
+            .zip(&turns0)
+            .map(|(a, t0)| (a.true_angle_rad() - t0).abs() / std::f64::consts::TAU)
+            .fold(f64::INFINITY, f64::min);
+        (before, jammed, after, turned, snap, rig)
+    };
+    let (_, stiff_jammed, _, _, stiff_snap, _) = run(WalkTracking::Stiff);
+    assert!(
+        stiff_jammed > 1.0,
+        "the stiff walk holds a jammed leg at its limit: {stiff_jammed:.2} s"
+    );
+    assert_eq!(stiff_snap.walking.stalls, 0);
+
+    let (before, jammed, after, progress, snap, rig) = run(WalkTracking::Compliant);
+    assert!(before < 0.2, "no stall on flat ground: {before:.3} s");
+    assert!(
+        jammed < 0.2,
+        "the compliant walk leaves the limit within 0.2 s: {jammed:.3} s at the limit"
+    );
+    assert!(snap.walking.stalls >= 1, "{:?}", snap.walking);
+    assert!(snap.walking.last_stall.is_some());
+    let jammed_leg = format!("{} stalled", cfg_leg_name(1));
+    let stalls: Vec<&str> = rig
+        .snapshot()
+        .events
+        .iter()
+        .filter(|e| e.text.contains("stalled"))
+        .map(|e| e.text.as_str())
+        .collect();
+    assert!(
+        stalls.iter().any(|t| t.contains(&jammed_leg)),
+        "the jammed leg's stall is an event: {stalls:?}"
+    );
+    assert_eq!(snap.behavior, Walk, "the walk goes on");
+    assert!(after < 0.2, "{after:.3}");
+    assert!(
+        progress > 3.0,
+        "every leg walks on after the jam clears: the slowest turned {progress:.1} times in 3 s"
+    );
+    assert!(
+        rig.snapshot().walking.yielding_legs.is_empty(),
+        "the freed leg rejoined its clock: {:?}",
+        rig.snapshot().walking
+    );
+}
+
+fn cfg_leg_name(k: usize) -> String {
+    Config::default().legs[k].name.clone()
+}

@@ -10,6 +10,7 @@
 
 use crate::config::{Config, LEG_COUNT};
 
+pub mod compliance;
 pub mod filter;
 pub mod reactive_stand;
 pub mod reactive_walk;
@@ -83,6 +84,10 @@ pub struct Observation {
     pub torque_nm: [f64; LEG_COUNT],
     /// Axis has fresh feedback and is in closed loop.
     pub online: [bool; LEG_COUNT],
+    /// Winding temperature of each motor (telemetry's estimate or the thermistor), °C.
+    pub winding_temp_c: [f64; LEG_COUNT],
+    /// The current limit the drives hold now (`drive.current_limit_a`, thermally derated), A.
+    pub current_limit_a: f64,
 }
 
 /// What a behavior asks for: position targets with velocity feed-forward.
@@ -110,6 +115,21 @@ pub struct BehaviorStatus {
     pub reengagements: u32,
     /// The reactive stand's guard backed off (count and the last reason), if it ever did.
     pub backoff: Option<reactive_stand::Backoff>,
+    /// The walks' compliant tracking: stalls, yielding legs, slowdowns.
+    pub walk: Option<WalkStatus>,
+}
+
+/// What the walks' compliant tracking ([`compliance`]) is doing.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct WalkStatus {
+    /// The latest stall (and how many so far), if any.
+    pub stall: Option<compliance::StallReport>,
+    /// Legs yielding now.
+    pub yielding: [bool; LEG_COUNT],
+    /// Speed factor the hottest winding imposes now (1 = none).
+    pub heat_speed_factor: f64,
+    /// Clock-rate factor a yielding leg imposes now (1 = none).
+    pub stall_clock_factor: f64,
 }
 
 /// A behavior. Implementations are pure: no I/O, no clocks; time comes in `obs` and `dt_s`.
@@ -120,6 +140,11 @@ pub trait Behavior: Send {
     /// Progress report for telemetry.
     fn status(&self) -> BehaviorStatus {
         BehaviorStatus::default()
+    }
+    /// Drive gains this behavior wants per axis now (the walks' compliant tracking); `None` =
+    /// the stiff `[drive]` gains, which the controller restores.
+    fn drive_gains(&self) -> Option<[compliance::DriveGains; LEG_COUNT]> {
+        None
     }
     /// Live retuning (PARAM_SET / PATCH /params): take the new gains without restarting.
     fn set_config(&mut self, _cfg: &Config) {}

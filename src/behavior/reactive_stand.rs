@@ -473,6 +473,7 @@ impl Behavior for ReactiveStand {
             converge_time_s: self.converge_time_s,
             reengagements: self.reengagements,
             backoff: self.backoff.clone(),
+            walk: None,
         }
     }
 

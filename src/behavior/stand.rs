@@ -139,6 +139,8 @@ pub(crate) mod tests {
             velocity_rad_s: [0.0; LEG_COUNT],
             torque_nm: [0.0; LEG_COUNT],
             online: [true; LEG_COUNT],
+            winding_temp_c: [25.0; LEG_COUNT],
+            current_limit_a: 10.0,
         }
     }
 

@@ -36,10 +36,11 @@
 //! gathers them into the standing pose, and walks on with the paused command (and, for the
 //! reactive walk, the paused phase offsets).
 
+use super::compliance::{self, DriveGains, StallGuard};
 use super::filter::{Ramp6, nearest_equivalent};
 use super::reactive_walk::PhaseAdapter;
-use super::{Behavior, BehaviorKind, BehaviorStatus, LegTargets, Observation};
-use crate::config::{Config, LEG_COUNT, WalkConfig};
+use super::{Behavior, BehaviorKind, BehaviorStatus, LegTargets, Observation, WalkStatus};
+use crate::config::{Config, LEG_COUNT, WalkConfig, WalkTracking};
 use crate::model::{TRIPODS, is_left};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::TAU;
@@ -173,6 +174,12 @@ pub struct Walk {
     dir: f64,
     adapter: Option<PhaseAdapter>,
     last: LegTargets,
+    /// The whole configuration (compliant tracking needs the drive, motor and safety sections).
+    root: Config,
+    /// Compliant tracking's stall guard (`walk.tracking = "compliant"`), else `None`.
+    guard: Option<StallGuard>,
+    /// Speed factor the hottest winding imposes (1 = none; compliant tracking only).
+    heat_factor: f64,
 }
 
 impl Walk {
@@ -210,7 +217,42 @@ impl Walk {
             dir: 1.0,
             adapter,
             last: LegTargets::hold(start.angle_rad),
+            root: cfg.clone(),
+            guard: (cfg.walk.tracking == WalkTracking::Compliant).then(|| StallGuard::new(cfg)),
+            heat_factor: 1.0,
         }
+    }
+
+    /// Per-leg phase flags for the gains: a leg not on a running clock stands (stance gains).
+    fn gain_phases(&self) -> [bool; LEG_COUNT] {
+        match self.mode {
+            Mode::Running | Mode::Stopping(_) => self.stance_flags(),
+            _ => [true; LEG_COUNT],
+        }
+    }
+
+    /// Compliant tracking: bound a stalled leg's demand (after the clock targets are set).
+    fn shape(&mut self, obs: &Observation, dt_s: f64) {
+        let phases = self.gain_phases();
+        let gains: [f64; LEG_COUNT] =
+            std::array::from_fn(|k| compliance::walk_gains(&self.root, phases[k]).pos_gain);
+        // The legs' motion along the clock: θ decreases while the clock runs forward.
+        let motion_sign = if self.nu_hz != 0.0 {
+            -self.nu_hz.signum()
+        } else {
+            -self.dir
+        };
+        if let Some(g) = &mut self.guard {
+            g.apply(obs, &mut self.last, &gains, motion_sign, dt_s);
+            for (w, s) in self.wrap_rad.iter_mut().zip(g.take_skips_rad()) {
+                *w += s;
+            }
+        }
+    }
+
+    /// Clock-rate factor of a stalled leg (1 without compliant tracking).
+    fn stall_factor(&self) -> f64 {
+        self.guard.as_ref().map_or(1.0, StallGuard::clock_factor)
     }
 
     /// Clock acceleration bound, cycles/s².
@@ -363,6 +405,20 @@ impl Behavior for Walk {
 
     fn step(&mut self, obs: &Observation, dt_s: f64) -> LegTargets {
         let dt_s = dt_s.max(0.0);
+        if self.guard.is_some() {
+            let hottest = obs
+                .winding_temp_c
+                .iter()
+                .copied()
+                .filter(|t| t.is_finite())
+                .fold(f64::NEG_INFINITY, f64::max);
+            self.heat_factor = compliance::heat_speed_factor(&self.root, hottest);
+        }
+        if !matches!(self.mode, Mode::Running | Mode::Stopping(_))
+            && let Some(g) = &mut self.guard
+        {
+            g.reset();
+        }
         // Mode transitions driven by the command.
         match &mut self.mode {
             Mode::Gather(r) => {
@@ -417,7 +473,8 @@ impl Behavior for Walk {
 
         self.ramp_turn(dt_s);
         let a = self.accel();
-        let target_nu = speed_to_frequency_hz(&self.cfg, self.cmd_speed);
+        let target_nu = speed_to_frequency_hz(&self.cfg, self.cmd_speed * self.heat_factor);
+        let cf = self.stall_factor();
         match self.mode {
             Mode::Running => {
                 if self.cmd_speed == 0.0 {
@@ -428,7 +485,7 @@ impl Behavior for Walk {
                 } else {
                     let dv = (target_nu - self.nu_hz).clamp(-a * dt_s, a * dt_s);
                     self.nu_hz += dv;
-                    self.clock += self.nu_hz * dt_s;
+                    self.clock += self.nu_hz * cf * dt_s;
                     if self.nu_hz != 0.0 {
                         self.dir = self.nu_hz.signum();
                     }
@@ -438,7 +495,7 @@ impl Behavior for Walk {
                 self.mode = Mode::Running;
                 let dv = (target_nu - self.nu_hz).clamp(-a * dt_s, a * dt_s);
                 self.nu_hz += dv;
-                self.clock += self.nu_hz * dt_s;
+                self.clock += self.nu_hz * cf * dt_s;
                 if self.nu_hz != 0.0 {
                     self.dir = self.nu_hz.signum();
                 }
@@ -475,15 +532,35 @@ impl Behavior for Walk {
             Some(ad) => ad.update(obs, &stance, dt_s),
             None => [0.0; LEG_COUNT],
         };
-        self.last = self.clock_targets(self.clock, self.nu_hz, &offset_rate);
+        let rate = if matches!(self.mode, Mode::Running) {
+            self.nu_hz * cf
+        } else {
+            self.nu_hz
+        };
+        self.last = self.clock_targets(self.clock, rate, &offset_rate);
+        self.shape(obs, dt_s);
         self.last
     }
 
     fn status(&self) -> BehaviorStatus {
         BehaviorStatus {
             converged: self.is_standing(),
+            walk: self.guard.as_ref().map(|g| WalkStatus {
+                stall: g.report().cloned(),
+                yielding: g.yielding(),
+                heat_speed_factor: self.heat_factor,
+                stall_clock_factor: g.clock_factor(),
+            }),
             ..BehaviorStatus::default()
         }
+    }
+
+    fn drive_gains(&self) -> Option<[DriveGains; LEG_COUNT]> {
+        self.guard.as_ref()?;
+        let phases = self.gain_phases();
+        Some(std::array::from_fn(|k| {
+            compliance::walk_gains(&self.root, phases[k])
+        }))
     }
 
     fn set_config(&mut self, cfg: &Config) {
@@ -498,6 +575,15 @@ impl Behavior for Walk {
         self.cfg = w;
         if let Some(ad) = &mut self.adapter {
             ad.set_config(&cfg.reactive_walk);
+        }
+        self.root = cfg.clone();
+        match (&mut self.guard, cfg.walk.tracking) {
+            (Some(g), WalkTracking::Compliant) => g.set_config(cfg),
+            (None, WalkTracking::Compliant) => self.guard = Some(StallGuard::new(cfg)),
+            (_, WalkTracking::Stiff) => {
+                self.guard = None;
+                self.heat_factor = 1.0;
+            }
         }
     }
 

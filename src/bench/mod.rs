@@ -11,6 +11,7 @@ pub mod paper;
 pub mod plot;
 pub mod robust;
 pub mod sim_speed;
+pub mod thermal;
 
 use crate::config::Config;
 use crate::control::api::{Command, CommandOutcome, Snapshot, SystemState};
@@ -74,6 +75,9 @@ impl Rig {
                 target_rad: self.inner.controller().targets().angle_rad,
                 body_up: plant.body_up,
                 distance_m: plant.distance_travelled_m,
+                leg_limited_time_s: std::array::from_fn(|k| axes[k].limited_time_s()),
+                winding_temp_c: std::array::from_fn(|k| axes[k].winding_temp_c()),
+                body_xy_m: [plant.body_position_m.x, plant.body_position_m.y],
             };
             each(&snap, &s);
         }
@@ -130,4 +134,10 @@ pub struct Sample {
     pub target_rad: [f64; crate::config::LEG_COUNT],
     pub body_up: bool,
     pub distance_m: f64,
+    /// Time each simulated drive's cascade spent at its current limit since the rig started, s.
+    pub leg_limited_time_s: [f64; crate::config::LEG_COUNT],
+    /// Winding temperature of each simulated motor, °C.
+    pub winding_temp_c: [f64; crate::config::LEG_COUNT],
+    /// Body position in the ground plane (world x, y), m.
+    pub body_xy_m: [f64; 2],
 }

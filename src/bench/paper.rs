@@ -13,7 +13,7 @@
 
 use super::{BenchError, Rig, Sample};
 use crate::behavior::BehaviorKind;
-use crate::config::{Config, LEG_COUNT};
+use crate::config::{Config, LEG_COUNT, TerrainSpec, WalkTracking};
 use crate::control::api::{Command, Snapshot};
 use serde::Serialize;
 use std::f64::consts::{PI, TAU};
@@ -119,6 +119,10 @@ pub struct StandTable {
 pub struct WalkTrial {
     pub seed: u64,
     pub reactive: bool,
+    /// `walk.tracking = "stiff"` (the walk before compliant tracking, the rough-ground baseline).
+    pub stiff: bool,
+    /// Stalls the compliant tracking detected (events; 0 for a stiff walk, which has none).
+    pub stalls: u32,
     /// Time to cover the distance from the walk command, s (NaN if it timed out).
     pub time_s: f64,
     pub reached: bool,
@@ -145,6 +149,16 @@ pub struct WalkTrial {
     pub yaw_drift_deg_per_m: f64,
     /// Fraction of the trial's control cycles with the belly on the ground.
     pub belly_contact_fraction: f64,
+    /// Time each leg's drive spent at its current limit over the trial, s.
+    pub leg_limit_time_s: [f64; LEG_COUNT],
+    /// Longest unbroken stretch any leg's drive spent at its current limit, s (a control cycle
+    /// counts when its drive was limited for at least half of it), and which leg.
+    pub longest_limit_run_s: f64,
+    pub longest_limit_leg: usize,
+    /// Hottest winding over the trial, °C.
+    pub hottest_winding_c: f64,
+    /// Peak leg's copper energy over the mean leg's.
+    pub peak_to_mean_leg: f64,
 }
 
 /// True when the leg angle is outside the walk's stance arc φ_0 ± (φ_s/2 + the reactive walk's
@@ -180,6 +194,17 @@ pub struct WalkMean {
     pub yaw_drift_deg_per_m: f64,
     /// … and belly contact, fraction of the time.
     pub belly_contact_fraction: f64,
+    /// Leg load, over every trial: the longest unbroken time a leg sat at its current limit, s
+    /// (worst trial) …
+    pub longest_limit_run_s: f64,
+    /// … the most-limited leg's total time at the limit, s (mean over trials) …
+    pub limit_time_s: f64,
+    /// … the hottest winding, °C (worst trial) …
+    pub hottest_winding_c: f64,
+    /// … the peak leg's copper energy over the mean leg's (mean over trials) …
+    pub peak_to_mean_leg: f64,
+    /// … and stalls detected (total over trials).
+    pub stalls: u32,
 }
 
 /// Table IV.
@@ -192,6 +217,8 @@ pub struct WalkTable {
     pub trials: Vec<WalkTrial>,
     pub normal: WalkMean,
     pub reactive: WalkMean,
+    /// The stiff walk (`walk.tracking = "stiff"`), when the config's walk is the compliant one.
+    pub stiff: Option<WalkMean>,
     /// Improvement, % (positive = reactive better): time, energy, copper, peak leg copper.
     pub improvement_pct: [f64; 4],
     pub meets_targets: bool,
@@ -733,8 +760,23 @@ pub fn walk_trial_traced(
     let mut last_j: [f64; LEG_COUNT] = std::array::from_fn(|k| e0[k].1);
     let mut leg_j = [0.0f64; LEG_COUNT];
     let mut flight_j = [0.0f64; LEG_COUNT];
+    let dt = cfg.control_dt_s();
+    let lim0: [f64; LEG_COUNT] = std::array::from_fn(|k| rig.robot().axes()[k].limited_time_s());
+    let mut last_lim = lim0;
+    let mut run_s = [0.0f64; LEG_COUNT];
+    let (mut longest_run_s, mut longest_leg) = (0.0f64, 0usize);
+    let mut hottest_c = f64::NEG_INFINITY;
     while rig.time_s() - t0 < WALK_TIMEOUT_S {
         rig.run_for(0.05, |snap, s| {
+            for k in 0..LEG_COUNT {
+                let limited = s.leg_limited_time_s[k] - last_lim[k] >= 0.5 * dt;
+                last_lim[k] = s.leg_limited_time_s[k];
+                run_s[k] = if limited { run_s[k] + dt } else { 0.0 };
+                if run_s[k] > longest_run_s {
+                    (longest_run_s, longest_leg) = (run_s[k], k);
+                }
+                hottest_c = hottest_c.max(s.winding_temp_c[k]);
+            }
             body_up &= s.body_up;
             cycles += 1;
             belly_cycles += u64::from(!s.body_up);
@@ -795,6 +837,8 @@ pub fn walk_trial_traced(
     Ok(WalkTrial {
         seed,
         reactive,
+        stiff: cfg.walk.tracking == WalkTracking::Stiff,
+        stalls: rig.snapshot().walking.stalls,
         time_s: if reached { time_s } else { f64::NAN },
         reached,
         energy_j: per_leg.iter().map(|p| p.0).sum(),
@@ -809,6 +853,16 @@ pub fn walk_trial_traced(
         distance_per_stride_m: speed_m_s * cfg.walk.period_s,
         yaw_drift_deg_per_m: yaw_deg.abs() / progress_m.abs().max(1e-3),
         belly_contact_fraction: belly_cycles as f64 / cycles.max(1) as f64,
+        leg_limit_time_s: std::array::from_fn(|k| last_lim[k] - lim0[k]),
+        longest_limit_run_s: longest_run_s,
+        longest_limit_leg: longest_leg,
+        hottest_winding_c: hottest_c,
+        peak_to_mean_leg: peak * LEG_COUNT as f64
+            / per_leg
+                .iter()
+                .map(|p| p.1)
+                .sum::<f64>()
+                .max(f64::MIN_POSITIVE),
     })
 }
 
@@ -834,6 +888,32 @@ fn walk_mean(method: &str, trials: &[&WalkTrial]) -> WalkMean {
         distance_per_stride_m: all(&|t| t.distance_per_stride_m),
         yaw_drift_deg_per_m: all(&|t| t.yaw_drift_deg_per_m),
         belly_contact_fraction: all(&|t| t.belly_contact_fraction),
+        longest_limit_run_s: trials
+            .iter()
+            .map(|t| t.longest_limit_run_s)
+            .fold(0.0, f64::max),
+        limit_time_s: all(&|t| t.leg_limit_time_s.iter().copied().fold(0.0, f64::max)),
+        hottest_winding_c: trials
+            .iter()
+            .map(|t| t.hottest_winding_c)
+            .fold(f64::NEG_INFINITY, f64::max),
+        peak_to_mean_leg: all(&|t| t.peak_to_mean_leg),
+        stalls: trials.iter().map(|t| t.stalls).sum(),
+    }
+}
+
+/// The terrain trial `seed` (1, 2, …) walks: `rocks:S` and `rubble:S` give every trial a rock
+/// field of its own (`rocks:S+seed−1`), so ten seeds are ten fields, not one field ten times;
+/// other terrains are the same for every trial (their seed only varies the noise and homing).
+pub fn trial_terrain(terrain: &str, seed: u64) -> String {
+    match TerrainSpec::parse(terrain) {
+        Ok(TerrainSpec::Rocks { seed: s }) => {
+            format!("rocks:{}", s.wrapping_add(seed.saturating_sub(1)))
+        }
+        Ok(TerrainSpec::Rubble { seed: s }) => {
+            format!("rubble:{}", s.wrapping_add(seed.saturating_sub(1)))
+        }
+        _ => terrain.to_string(),
     }
 }
 
@@ -856,17 +936,37 @@ pub fn bench_walk_traced(
     for seed in 1..=seeds {
         for (i, reactive) in [false, true].into_iter().enumerate() {
             let trace = (plot && seed == 1).then_some(&mut traces[i]);
-            trials.push(walk_trial_traced(cfg, terrain, seed, reactive, trace)?);
+            let field = trial_terrain(terrain, seed);
+            trials.push(walk_trial_traced(cfg, &field, seed, reactive, trace)?);
+        }
+    }
+    // The baseline the compliant tracking is measured against: the same walk with the stand's
+    // stiff gains and no stall handling (after the others, so trials 0 and 1 stay seed 1's).
+    let mut stiff_cfg = cfg.clone();
+    stiff_cfg.walk.tracking = WalkTracking::Stiff;
+    if cfg.walk.tracking != WalkTracking::Stiff {
+        for seed in 1..=seeds {
+            let field = trial_terrain(terrain, seed);
+            trials.push(walk_trial_traced(&stiff_cfg, &field, seed, false, None)?);
         }
     }
     let normal = walk_mean(
         "normal",
-        &trials.iter().filter(|t| !t.reactive).collect::<Vec<_>>(),
+        &trials
+            .iter()
+            .filter(|t| !t.reactive && !(t.stiff && cfg.walk.tracking != WalkTracking::Stiff))
+            .collect::<Vec<_>>(),
     );
     let reactive = walk_mean(
         "reactive",
         &trials.iter().filter(|t| t.reactive).collect::<Vec<_>>(),
     );
+    let stiff = (cfg.walk.tracking != WalkTracking::Stiff).then(|| {
+        walk_mean(
+            "stiff walk",
+            &trials.iter().filter(|t| t.stiff).collect::<Vec<_>>(),
+        )
+    });
     let imp = |n: f64, r: f64| 100.0 * (n - r) / n;
     let improvement_pct = [
         imp(normal.time_s, reactive.time_s),
@@ -885,6 +985,7 @@ pub fn bench_walk_traced(
         trials,
         normal,
         reactive,
+        stiff,
         improvement_pct,
         meets_targets,
     };
@@ -1056,6 +1157,13 @@ impl StandTable {
 }
 
 impl WalkTable {
+    /// The methods' rows: normal, reactive, and the stiff walk when it ran.
+    fn methods(&self) -> Vec<&WalkMean> {
+        let mut v = vec![&self.normal, &self.reactive];
+        v.extend(self.stiff.as_ref());
+        v
+    }
+
     /// "left_front 9, left_middle 1": which legs were the peak leg, most often first.
     fn peak_legs(&self, m: &WalkMean) -> String {
         let mut legs: Vec<(usize, usize)> = m
@@ -1108,7 +1216,7 @@ impl WalkTable {
             i[0], i[1], i[2], i[3]
         ));
         s.push_str("\n| method | speed m/s | body lengths/s | m per stride | yaw drift °/m | belly contact |\n|---|---:|---:|---:|---:|---:|\n");
-        for m in [&self.normal, &self.reactive] {
+        for m in self.methods() {
             s.push_str(&format!(
                 "| {} | {:.3} | {:.2} | {:.3} | {:.2} | {:.1} % |\n",
                 m.method,
@@ -1117,6 +1225,21 @@ impl WalkTable {
                 m.distance_per_stride_m,
                 m.yaw_drift_deg_per_m,
                 100.0 * m.belly_contact_fraction,
+            ));
+        }
+        s.push_str("\n| method | reached | peak leg copper J | longest run at current limit s | most-limited leg's time at limit s | hottest winding °C | peak / mean leg copper | stalls |\n|---|---:|---:|---:|---:|---:|---:|---:|\n");
+        for m in self.methods() {
+            s.push_str(&format!(
+                "| {} | {}/{} | {:.2} | {:.3} | {:.2} | {:.1} | {:.2} | {} |\n",
+                m.method,
+                m.reached,
+                m.trials,
+                m.peak_leg_copper_j,
+                m.longest_limit_run_s,
+                m.limit_time_s,
+                m.hottest_winding_c,
+                m.peak_to_mean_leg,
+                m.stalls,
             ));
         }
         s.push_str(&format!(
@@ -1155,6 +1278,9 @@ mod tests {
                     target_rad: [0.1; 6],
                     body_up: true,
                     distance_m: 0.0,
+                    leg_limited_time_s: [0.0; 6],
+                    winding_temp_c: [25.0; 6],
+                    body_xy_m: [0.0; 2],
                 }
             })
             .collect();

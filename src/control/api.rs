@@ -286,6 +286,33 @@ pub struct ReactiveStatus {
     pub backoffs: u32,
 }
 
+/// What the walks' compliant tracking is doing (zeros and 1s when not walking compliantly).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct WalkingStatus {
+    /// Stalls detected since the walk started (a leg near its current limit, behind its clock).
+    pub stalls: u32,
+    /// The latest stall, in words.
+    pub last_stall: Option<String>,
+    /// Indices of the legs yielding now (bounded demand until they catch up with their clock).
+    pub yielding_legs: Vec<usize>,
+    /// Speed factor the hottest winding imposes now (1 = full speed).
+    pub heat_speed_factor: f64,
+    /// Clock-rate factor a yielding leg imposes now (1 = none).
+    pub stall_clock_factor: f64,
+}
+
+impl Default for WalkingStatus {
+    fn default() -> Self {
+        WalkingStatus {
+            stalls: 0,
+            last_stall: None,
+            yielding_legs: Vec::new(),
+            heat_speed_factor: 1.0,
+            stall_clock_factor: 1.0,
+        }
+    }
+}
+
 /// A supervisor event (transition, fault, failsafe, convergence…). Ids increase by one.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct Event {
@@ -326,6 +353,8 @@ pub struct Snapshot {
     pub walk_speed: f64,
     pub walk_turn: f64,
     pub reactive: ReactiveStatus,
+    /// The walks' compliant tracking (`walk.tracking = "compliant"`).
+    pub walking: WalkingStatus,
     pub power: PowerSnapshot,
     pub legs: Vec<LegSnapshot>,
     /// Body attitude when known (the simulator knows it; a robot without an IMU does not).
@@ -369,6 +398,7 @@ impl Snapshot {
             over_temp_warning: false,
             walk_speed: 0.0,
             walk_turn: 0.0,
+            walking: WalkingStatus::default(),
             reactive: ReactiveStatus::default(),
             power: PowerSnapshot::default(),
             legs: cfg

@@ -18,12 +18,13 @@
 use std::sync::Arc;
 use std::time::Instant;
 
+use crate::behavior::compliance::DriveGains;
 use crate::behavior::{self, Behavior, BehaviorKind, LegTargets, Observation};
 use crate::config::{Config, LEG_COUNT};
 use crate::control::api::{
     Attitude, CanStats, CommandOutcome, CommandRequest, CommandSource, LegSnapshot, LoopStats,
     ParamValue, PowerSnapshot, ReactiveStatus, Refusal, RefusalKind, Severity, Snapshot,
-    SystemState,
+    SystemState, WalkingStatus,
 };
 use crate::control::safety::SafetyStage;
 use crate::control::supervisor::{Health, Supervisor, Switch, SwitchHow};
@@ -180,6 +181,8 @@ pub struct Controller {
     hold: Option<[f64; LEG_COUNT]>,
     applied_walk: Option<(f64, f64)>,
     sent_current_limit_a: f64,
+    /// The controller gains each drive holds now (the `[drive]` gains, or a walk's own).
+    sent_gains: [DriveGains; LEG_COUNT],
     last_time_s: Option<f64>,
     start_time_s: Option<f64>,
     last_setup_s: f64,
@@ -220,6 +223,8 @@ impl Controller {
             velocity_rad_s: [0.0; LEG_COUNT],
             torque_nm: [0.0; LEG_COUNT],
             online: [false; LEG_COUNT],
+            winding_temp_c: [cfg.motor.ambient_temp_c; LEG_COUNT],
+            current_limit_a: cfg.drive.current_limit_a,
         };
         let behavior = behavior::make(BehaviorKind::Sit, cfg, &obs, None);
         let window = (TIMING_WINDOW_S * cfg.control.rate_hz).ceil() as usize;
@@ -244,6 +249,7 @@ impl Controller {
             hold: None,
             applied_walk: None,
             sent_current_limit_a: cfg.drive.current_limit_a,
+            sent_gains: [DriveGains::of_drive(cfg); LEG_COUNT],
             last_time_s: None,
             start_time_s: None,
             last_setup_s: 0.0,
@@ -484,6 +490,8 @@ impl Controller {
         {
             *t = leg.winding_temp_c;
         }
+        self.obs.winding_temp_c = self.health.winding_temp_c;
+        self.obs.current_limit_a = self.sent_current_limit_a;
     }
 
     /// Say when the CAN link stops carrying frames (socketcand connection lost, SocketCAN
@@ -528,6 +536,8 @@ impl Controller {
                 Returned::AfterOutage => self.bus.configure_axis(leg),
                 _ => self.bus.setup_axis(leg),
             };
+            // Either way the axis holds the `[drive]` gains again.
+            self.sent_gains[leg] = DriveGains::of_drive(&self.cfg);
             let name = &self.cfg.legs[leg].name;
             match (how, starting) {
                 (Returned::AfterOutage, _) => self.sup.note(
@@ -683,6 +693,10 @@ impl Controller {
     fn act(&mut self, now_s: f64, dt: f64) {
         let fresh: [bool; LEG_COUNT] = std::array::from_fn(|k| !self.health.stale[k]);
         let derate = self.sup.derate();
+        let active = matches!(
+            (self.sup.state(), self.sup.armed()),
+            (SystemState::Active, true)
+        );
         let out = match (self.sup.state(), self.sup.armed()) {
             (SystemState::Active, true) => {
                 let (speed, turn) = self.sup.walk_command();
@@ -728,6 +742,25 @@ impl Controller {
         }
         let r = self.bus.send_positions(&pos, &vel);
         self.drive_result(now_s, "position targets", r);
+        // A walk's own per-phase gains while it runs; the `[drive]` gains otherwise. Sent only on
+        // a change (a few frames per stride).
+        let stiff = DriveGains::of_drive(&self.cfg);
+        let want = if active {
+            self.behavior.drive_gains().unwrap_or([stiff; LEG_COUNT])
+        } else {
+            [stiff; LEG_COUNT]
+        };
+        for (k, g) in want.iter().enumerate() {
+            if *g != self.sent_gains[k] {
+                let r = self
+                    .bus
+                    .set_gains(k, g.pos_gain, g.vel_gain, g.vel_integrator_gain);
+                if r.is_ok() {
+                    self.sent_gains[k] = *g;
+                }
+                self.drive_result(now_s, "gains", r);
+            }
+        }
         // Derated current limit: re-send only on a real change (rare frames, not per cycle).
         let full = self.cfg.drive.current_limit_a;
         let restoring =
@@ -816,6 +849,17 @@ impl Controller {
                 reengagements: status.reengagements,
                 backoffs: status.backoff.as_ref().map_or(0, |b| b.count),
             },
+            walking: status
+                .walk
+                .as_ref()
+                .map(|w| WalkingStatus {
+                    stalls: w.stall.as_ref().map_or(0, |s| s.count),
+                    last_stall: w.stall.as_ref().map(|s| s.reason.clone()),
+                    yielding_legs: (0..LEG_COUNT).filter(|k| w.yielding[*k]).collect(),
+                    heat_speed_factor: w.heat_speed_factor,
+                    stall_clock_factor: w.stall_clock_factor,
+                })
+                .unwrap_or_default(),
             power: PowerSnapshot {
                 copper_loss_w: p.copper_loss_w,
                 copper_loss_w_avg: p.copper_loss_w_avg,

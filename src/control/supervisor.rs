@@ -425,6 +425,33 @@ impl Supervisor {
                 );
             }
         }
+        if self.behavior.is_walk()
+            && let Some(w) = &status.walk
+        {
+            let before = self.reactive.walk.as_ref();
+            let count_before = before.and_then(|w| w.stall.as_ref()).map_or(0, |s| s.count);
+            let heat_before = before.map_or(1.0, |b| b.heat_speed_factor);
+            if let Some(s) = &w.stall
+                && s.count > count_before
+            {
+                self.event(Severity::Warning, format!("walk: {}", s.reason));
+            }
+            if w.heat_speed_factor < 1.0 && heat_before >= 1.0 {
+                self.event(
+                    Severity::Warning,
+                    format!(
+                        "walk slowing: the hottest winding is above {:.0} °C ({:.0} % of T_max)",
+                        self.cfg.walk.heat_slow_fraction * self.cfg.motor.max_temp_c,
+                        self.cfg.walk.heat_slow_fraction * 100.0
+                    ),
+                );
+            } else if w.heat_speed_factor >= 1.0 && heat_before < 1.0 {
+                self.event(
+                    Severity::Info,
+                    "walk back to the commanded speed: windings cooler",
+                );
+            }
+        }
         self.reactive = status.clone();
     }
 
@@ -1731,6 +1758,7 @@ mod tests {
                 converge_time_s: Some(1.25),
                 reengagements: 0,
                 backoff: None,
+                walk: None,
             },
         );
         assert_eq!(
@@ -1744,6 +1772,7 @@ mod tests {
                 converge_time_s: None,
                 reengagements: 1,
                 backoff: None,
+                walk: None,
             },
         );
         assert!(s.last_event().unwrap().text.contains("re-engaged"));

@@ -48,8 +48,8 @@ pub enum DriveError {
     /// A leg index outside 0..6.
     #[error("no leg {0} (legs are 0..6)")]
     NoSuchLeg(usize),
-    /// A non-finite target was refused rather than sent to a motor.
-    #[error("leg {leg}: refusing non-finite {what}")]
+    /// A non-finite target (or a negative gain) was refused rather than sent to a motor.
+    #[error("leg {leg}: refusing non-finite or negative {what}")]
     NonFinite { leg: usize, what: &'static str },
     /// The simulator behind `hexd sim-drive` failed.
     #[error("simulator: {0}")]

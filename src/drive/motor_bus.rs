@@ -306,6 +306,42 @@ impl MotorBus {
         first
     }
 
+    /// Change one axis's controller gains (Set_Pos_Gain and Set_Vel_Gains): the walks' own
+    /// per-phase gains, and the `[drive]` gains back when they end.
+    pub fn set_gains(
+        &mut self,
+        leg: usize,
+        pos_gain: f64,
+        vel_gain: f64,
+        vel_integrator_gain: f64,
+    ) -> Result<(), DriveError> {
+        if leg >= LEG_COUNT {
+            return Err(DriveError::NoSuchLeg(leg));
+        }
+        for (what, v) in [
+            ("position gain", pos_gain),
+            ("velocity gain", vel_gain),
+            ("velocity integrator gain", vel_integrator_gain),
+        ] {
+            if !v.is_finite() || v < 0.0 {
+                return Err(DriveError::NonFinite { leg, what });
+            }
+        }
+        self.send_to(
+            leg,
+            &Message::SetPosGain {
+                pos_gain: pos_gain as f32,
+            },
+        )?;
+        self.send_to(
+            leg,
+            &Message::SetVelGains {
+                vel_gain: vel_gain as f32,
+                vel_integrator_gain: vel_integrator_gain as f32,
+            },
+        )
+    }
+
     /// Make one axis's encoder read `turns` where it is now (Set_Absolute_Position).
     pub fn set_absolute_position(&mut self, leg: usize, turns: f64) -> Result<(), DriveError> {
         if !turns.is_finite() {

@@ -182,6 +182,9 @@ pub struct SimAxis {
     step_copper_j: f64,
     step_mech_j: f64,
     step_time_s: f64,
+    /// Time the cascade spent current-limited since the axis was built, s (monotonic; the bench
+    /// differences it per control cycle for "time at the current limit").
+    limited_time_s: f64,
     copper_loss_w: f64,
     electrical_w: f64,
     copper_energy_j: f64,
@@ -241,6 +244,7 @@ impl SimAxis {
             step_copper_j: 0.0,
             step_mech_j: 0.0,
             step_time_s: 0.0,
+            limited_time_s: 0.0,
             copper_loss_w: 0.0,
             electrical_w: 0.0,
             copper_energy_j: 0.0,
@@ -301,6 +305,14 @@ impl SimAxis {
     /// Electrical energy since start (copper + mechanical, no overhead), J.
     pub fn electrical_energy_j(&self) -> f64 {
         self.electrical_energy_j
+    }
+    /// Time the cascade has spent at its (effective) current limit since the axis was built, s.
+    pub fn limited_time_s(&self) -> f64 {
+        self.limited_time_s
+    }
+    /// The current limit the cascade clamps to now (the configured one, thermally derated), A.
+    pub fn current_limit_a(&self) -> f64 {
+        self.effective_current_limit_a()
     }
     pub fn winding_temp_c(&self) -> f64 {
         self.thermal.winding_c
@@ -648,6 +660,9 @@ impl SimAxis {
         let kt = self.electrical.torque_constant_nm_per_a;
         let t_lim = kt * self.effective_current_limit_a();
         let limited = torque.abs() > t_lim;
+        if limited {
+            self.limited_time_s += h_s;
+        }
         torque = torque.clamp(-t_lim, t_lim);
         if !vel_mode {
             self.integrator_nm = 0.0;

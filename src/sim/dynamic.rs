@@ -155,6 +155,10 @@ pub struct DynamicPlant {
     body: RigidBodyHandle,
     belly: ColliderHandle,
     ground: ColliderHandle,
+    /// The fixed body the ground heightfield hangs on, and the heightfield's offset from its
+    /// start-up window, m (a multiple of its cell: see [`DynamicPlant::follow_with_ground`]).
+    ground_body: RigidBodyHandle,
+    ground_offset_m: (f64, f64),
     legs: [Leg; LEG_COUNT],
     /// Hip positions, body frame, m.
     hips_b: [Vector; LEG_COUNT],
@@ -287,7 +291,7 @@ impl DynamicPlant {
         // Ground.
         let ground_body = world.insert_body(RigidBodyBuilder::fixed());
         let ground = world.colliders.insert_with_parent(
-            ground_collider(&terrain)
+            ground_collider(&terrain, (0.0, 0.0))
                 .friction(mu)
                 .collision_groups(ground_groups),
             ground_body,
@@ -436,6 +440,8 @@ impl DynamicPlant {
             body,
             belly,
             ground,
+            ground_body,
+            ground_offset_m: (0.0, 0.0),
             legs,
             hips_b: std::array::from_fn(|k| {
                 let lc = cfg.legs.get(k).unwrap_or(&defaults[k]);
@@ -714,7 +720,47 @@ impl DynamicPlant {
             self.push_left_s -= dt_s;
         }
         self.fill_state();
+        self.follow_with_ground();
         &self.state
+    }
+
+    /// The ground heightfield is a finite window (see the module doc); a long walk would leave
+    /// it. When the body comes within [`GROUND_MARGIN_M`] of the window's edge, the window is
+    /// rebuilt centred on the body, shifted by whole cells so its samples are the same points of
+    /// the same height function: the surface under the robot does not change, only its extent.
+    /// Contacts restart on the new collider (one step without warm-started impulses).
+    fn follow_with_ground(&mut self) {
+        let (x0, x1, half_y, cell) = ground_window(&self.terrain);
+        let p = self.state.body_position_m;
+        let (ox, oy) = self.ground_offset_m;
+        let near_x = p.x < x0 + ox + GROUND_MARGIN_M || p.x > x1 + ox - GROUND_MARGIN_M;
+        let near_y = (p.y - oy).abs() > half_y - GROUND_MARGIN_M;
+        if !(near_x || near_y) || !p.x.is_finite() || !p.y.is_finite() {
+            return;
+        }
+        // The body where it stood in the start-up window (x = y = 0), relative to the new one.
+        let new_off = ((p.x / cell).round() * cell, (p.y / cell).round() * cell);
+        let friction = self
+            .world
+            .colliders
+            .get(self.ground)
+            .map_or(0.0, |c| c.friction());
+        let groups = self
+            .world
+            .colliders
+            .get(self.ground)
+            .map(|c| c.collision_groups());
+        self.world.remove_collider(self.ground);
+        let mut builder = ground_collider(&self.terrain, new_off).friction(friction);
+        if let Some(g) = groups {
+            builder = builder.collision_groups(g);
+        }
+        self.ground = self.world.colliders.insert_with_parent(
+            builder,
+            self.ground_body,
+            &mut self.world.bodies,
+        );
+        self.ground_offset_m = new_off;
     }
 
     /// Ground → collider `c` force over the last step, world frame, N, and whether any contact
@@ -782,19 +828,27 @@ impl DynamicPlant {
     }
 }
 
-/// The ground collider for a terrain: a heightfield of [`Terrain::height_m`] (see the module doc
-/// for the grids), rotated so the heightfield's up axis (+y) is world +z.
-fn ground_collider(terrain: &Terrain) -> ColliderBuilder {
-    let planar = terrain.is_planar();
-    let (x0, x1, half_y, cell) = if planar {
+/// How close the body may come to the ground window's edge before it moves, m.
+const GROUND_MARGIN_M: f64 = 1.5;
+
+/// The ground window of a terrain at start-up: x ∈ [x0, x1], y ∈ [−half_y, half_y], and its cell, m.
+fn ground_window(terrain: &Terrain) -> (f64, f64, f64, f64) {
+    if terrain.is_planar() {
         (-PLANE_HALF_M, PLANE_HALF_M, PLANE_HALF_M, PLANE_CELL_M)
     } else {
         (ROUGH_X0_M, ROUGH_X1_M, ROUGH_HALF_Y_M, ROUGH_CELL_M)
-    };
+    }
+}
+
+/// The ground collider for a terrain: a heightfield of [`Terrain::height_m`] (see the module doc
+/// for the grids) over the start-up window shifted by `offset_m` (whole cells), rotated so the
+/// heightfield's up axis (+y) is world +z.
+fn ground_collider(terrain: &Terrain, offset_m: (f64, f64)) -> ColliderBuilder {
+    let (x0, x1, half_y, cell) = ground_window(terrain);
     let ncols = ((x1 - x0) / cell).round() as usize + 1;
     let nrows = (2.0 * half_y / cell).round() as usize + 1;
     let (sx, sy) = ((ncols - 1) as f64 * cell, (nrows - 1) as f64 * cell);
-    let (cx, cy) = (x0 + sx / 2.0, 0.0);
+    let (cx, cy) = (x0 + sx / 2.0 + offset_m.0, offset_m.1);
     // Local (x, y_up, z) → world (x, −z, y) under a +90° rotation about x, so row i (local
     // z = −sy/2 + i·cell) is world y = cy + sy/2 − i·cell; column j is world x = cx − sx/2 + j·cell.
     let mut data = Vec::with_capacity(nrows * ncols);

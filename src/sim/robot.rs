@@ -157,12 +157,21 @@ impl SimPlant {
     }
 }
 
+/// A jammed hip's obstacle: stiffness, N·m/rad (a jammed leg moves < 0.5° at the drive's
+/// 13 N·m limit), and damping, N·m·s/rad (≈ 0.7 of critical with the reflected rotor inertia;
+/// both well inside what the 1 kHz physics step integrates stably).
+const JAM_STIFFNESS_NM_PER_RAD: f64 = 2000.0;
+const JAM_DAMPING_NM_S_PER_RAD: f64 = 8.0;
+
 /// The simulated robot. See the module doc for one step's order.
 pub struct SimRobot {
     axes: Vec<SimAxis>,
     plant: SimPlant,
     port: LoopbackPort,
     faults: FaultInjector,
+    /// Jammed hips (tests and benches: a toe caught where no torque frees it): the angle each
+    /// is held at (dynamic plant only).
+    jams: [Option<f64>; LEG_COUNT],
     stats: SimStats,
     schedule: [Schedule; LEG_COUNT],
     node_to_leg: [Option<u8>; 64],
@@ -262,6 +271,7 @@ impl SimRobot {
             plant,
             port: bus.attach(),
             faults: FaultInjector::new(cfg.sim.seed),
+            jams: [None; LEG_COUNT],
             stats: SimStats::default(),
             schedule,
             node_to_leg,
@@ -354,6 +364,17 @@ impl SimRobot {
     /// Total bus current of all drives, A (Σ electrical power incl. drive overhead / V).
     pub fn bus_current_a(&self) -> f64 {
         self.axes.iter().map(SimAxis::bus_current_a).sum()
+    }
+
+    /// Jam leg `leg`'s hip where it is now (`true`), or free it: an obstacle no hip torque
+    /// overcomes, for testing what the walks do with a leg that cannot follow its clock. Dynamic
+    /// plant only (the quasi-static plant's hips have no obstacle torques); out-of-range legs are
+    /// ignored.
+    pub fn set_jammed(&mut self, leg: usize, jammed: bool) {
+        let angle = self.axes.get(leg).map(|a| a.true_angle_rad());
+        if let (Some(j), Some(a)) = (self.jams.get_mut(leg), angle) {
+            *j = jammed.then_some(a);
+        }
     }
 
     fn apply_faults(&mut self) {
@@ -454,7 +475,16 @@ impl SimRobot {
                 // cascade's fastest mode (vel_gain·N²/2π over J ≈ 170 /s) is resolved at 1 kHz
                 // (h·ω ≈ 0.17).
                 let dt = self.plant_dt_s;
-                let torque: [f64; LEG_COUNT] = std::array::from_fn(|i| self.axes[i].control(dt));
+                let mut torque: [f64; LEG_COUNT] =
+                    std::array::from_fn(|i| self.axes[i].control(dt));
+                let (angle, vel) = (plant.hip_angles_rad(), plant.hip_velocities_rad_s());
+                for (i, jam) in self.jams.iter().enumerate() {
+                    if let Some(at) = jam {
+                        // A stiff, well-damped obstacle torque that holds the hip at `at`.
+                        torque[i] -= JAM_STIFFNESS_NM_PER_RAD * (angle[i] - at)
+                            + JAM_DAMPING_NM_S_PER_RAD * vel[i];
+                    }
+                }
                 plant.step(&torque, dt);
                 let angle = plant.hip_angles_rad();
                 let vel = plant.hip_velocities_rad_s();

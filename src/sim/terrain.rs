@@ -14,6 +14,11 @@
 //!   1.00 m (≈ 0.23 m ahead of the standing front toes, 0.4 m long like a cinder block), its edges
 //!   smoothed over 1 cm so the height field stays continuous.
 //! - `rubble:SEED`: the rocks of `rocks:SEED` on a seeded plane of up to ±5° pitch and roll.
+//! - Beyond the area where they are placed, the rocks of `rocks:` and `rubble:` repeat: the
+//!   field is a tile x ∈ [−1.1, 6.1) m, y ∈ [−1.1, 1.1) m (every rock's disc lies inside it, so
+//!   the height stays continuous across the seams) repeated over the plane, so a long walk (the
+//!   bench's 10-minute thermal run) stays on rocks wherever it drifts. Inside the tile nothing
+//!   changes.
 //!
 //! Everything random is drawn once at construction from a ChaCha8 stream seeded with the terrain
 //! seed, so a terrain is identical for identical specs (bit for bit).
@@ -39,6 +44,11 @@ const CELL_M: f64 = 0.1;
 const GRID_X0_M: f64 = -1.5;
 const GRID_Y0_M: f64 = -1.5;
 const GRID_NX: usize = 80; // x ∈ [−1.5, 6.5)
+/// The repeating rock tile (see the module doc): origin and size, m.
+const TILE_X0_M: f64 = -1.1;
+const TILE_X_M: f64 = 7.2;
+const TILE_Y0_M: f64 = -1.1;
+const TILE_Y_M: f64 = 2.2;
 const GRID_NY: usize = 30; // y ∈ [−1.5, 1.5)
 
 #[derive(Debug, Clone, Copy)]
@@ -170,15 +180,20 @@ impl Terrain {
         let mut h = self.gx * x_m + self.gy * y_m;
         let mut hx = self.gx;
         let mut hy = self.gy;
-        if !self.rocks.is_empty() && in_grid(x_m, y_m) {
-            let (ix, iy) = cell_of(x_m, y_m);
+        // The rock tile repeats (identity inside it).
+        let (rx_m, ry_m) = (
+            TILE_X0_M + (x_m - TILE_X0_M).rem_euclid(TILE_X_M),
+            TILE_Y0_M + (y_m - TILE_Y0_M).rem_euclid(TILE_Y_M),
+        );
+        if !self.rocks.is_empty() && in_grid(rx_m, ry_m) {
+            let (ix, iy) = cell_of(rx_m, ry_m);
             let c = iy * GRID_NX + ix;
             let (a, b) = (self.cell_start[c] as usize, self.cell_start[c + 1] as usize);
             let (mut best, mut bx, mut by) = (0.0f64, 0.0, 0.0);
             for &ri in &self.cell_rocks[a..b] {
                 let r = &self.rocks[ri as usize];
-                let dx = x_m - r.x_m;
-                let dy = y_m - r.y_m;
+                let dx = rx_m - r.x_m;
+                let dy = ry_m - r.y_m;
                 let inv_r2 = 1.0 / (r.radius_m * r.radius_m);
                 let s = 1.0 - (dx * dx + dy * dy) * inv_r2;
                 if s > 0.0 {
@@ -323,6 +338,35 @@ mod tests {
             let fy = (a.height_m(x + 0.011, y - 0.007 + e) - a.height_m(x + 0.011, y - 0.007 - e))
                 / (2.0 * e);
             assert!((hx - fx).abs() < 1e-4 && (hy - fy).abs() < 1e-4);
+        }
+    }
+
+    #[test]
+    fn the_rock_field_repeats_beyond_its_tile_and_stays_continuous_across_the_seams() {
+        let t = terrain("rocks:3");
+        let mut rocky = 0;
+        for i in 0..2000 {
+            let (x, y) = (
+                -1.0 + 7.0 * (i as f64 / 2000.0),
+                -1.0 + 2.0 * ((i * 7919) % 2000) as f64 / 2000.0,
+            );
+            let h = t.height_m(x, y);
+            // Whole tiles away, the same ground.
+            assert_eq!(h.to_bits(), t.height_m(x + 3.0 * TILE_X_M, y).to_bits());
+            assert_eq!(
+                h.to_bits(),
+                t.height_m(x - 2.0 * TILE_X_M, y + 5.0 * TILE_Y_M).to_bits()
+            );
+            rocky += usize::from(h > 1e-4);
+        }
+        assert!(rocky > 100, "rocks far from the start too: {rocky}");
+        // Every rock lies inside the tile: nothing at its seams, so no step in the height.
+        for i in 0..400 {
+            let a = -1.1 + 2.2 * i as f64 / 400.0;
+            assert_eq!(t.height_m(TILE_X0_M, a), 0.0);
+            assert_eq!(t.height_m(TILE_X0_M + TILE_X_M - 1e-9, a), 0.0);
+            let b = -1.1 + 7.2 * i as f64 / 400.0;
+            assert_eq!(t.height_m(b, TILE_Y0_M), 0.0);
         }
     }
 

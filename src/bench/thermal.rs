@@ -1,0 +1,227 @@
+//! `hexd bench thermal`: minutes of full-speed walking, and what it does to the windings.
+//!
+//! The 1.3 m trials of Table IV last seconds; the windings' time constants are tens of seconds
+//! (winding) and minutes (housing), so heat only shows over a long walk. Each row walks the same
+//! terrain for the same simulated time from a cold start, at speed 1, with one method:
+//! - `stiff walk`: `walk.tracking = "stiff"`, the stand's drive gains, no stall handling and no
+//!   heat constraint (the walk as it was);
+//! - `walk`: the default compliant tracking (walking gains, stall handling, heat slows the walk);
+//! - `reactive walk`: the same with eq. 35's load sharing.
+//!
+//! and reports the hottest winding at the end and over the run, whether the supervisor warned
+//! (derating) or its over-temperature failsafe stopped the walk, the distance and mean speed,
+//! stalls, and the copper energy of the hottest and the mean leg. The rock field repeats and the
+//! dynamic plant's ground follows the robot, so minutes of walking stay on the terrain asked for.
+
+use super::{BenchError, Rig};
+use crate::behavior::BehaviorKind;
+use crate::config::{Config, LEG_COUNT, WalkTracking};
+use crate::control::api::{Command, SystemState};
+use serde::Serialize;
+
+/// Default length of a run, min (the "10 minutes of walking").
+pub const DEFAULT_MINUTES: f64 = 10.0;
+
+/// One thermal run.
+#[derive(Debug, Clone, Serialize)]
+pub struct ThermalRow {
+    pub method: String,
+    /// Simulated walking time, s.
+    pub duration_s: f64,
+    /// Distance walked (the body's path length in the ground plane from the walk command), m,
+    /// its mean rate, m/s, and the net heading change, ° (a walk that drifts walks in circles).
+    pub distance_m: f64,
+    pub mean_speed_m_s: f64,
+    pub heading_change_deg: f64,
+    /// Hottest winding at the end and over the whole run, °C, and which leg at the end.
+    pub hottest_end_c: f64,
+    pub hottest_max_c: f64,
+    pub hottest_leg: usize,
+    /// First time any winding reached the warning level (the supervisor derates from there), s.
+    pub warned_at_s: Option<f64>,
+    /// Time the over-temperature failsafe (or a fault) stopped the walk, s.
+    pub stopped_at_s: Option<f64>,
+    /// Stalls the compliant tracking detected (0 for the stiff walk, which has none).
+    pub stalls: u32,
+    /// Fraction of the run the heat constraint slowed the walk.
+    pub heat_slowed_fraction: f64,
+    /// Copper energy of the hottest leg and of the mean leg, J.
+    pub peak_leg_copper_j: f64,
+    pub mean_leg_copper_j: f64,
+    /// Longest unbroken time a leg spent at its current limit, s.
+    pub longest_limit_run_s: f64,
+}
+
+/// The table.
+#[derive(Debug, Clone, Serialize)]
+pub struct ThermalTable {
+    pub terrain: String,
+    pub minutes: f64,
+    /// Warning level, °C (`safety.temp_warn_fraction`·T_max).
+    pub warn_c: f64,
+    pub rows: Vec<ThermalRow>,
+}
+
+/// Walk `seconds` on `terrain` from a cold start with `tracking`, reactive or not.
+pub fn thermal_run(
+    cfg: &Config,
+    terrain: &str,
+    seconds: f64,
+    tracking: WalkTracking,
+    reactive: bool,
+) -> Result<ThermalRow, BenchError> {
+    let mut c = cfg.clone();
+    c.walk.tracking = tracking;
+    c.sim.terrain = terrain.to_string();
+    c.can.interface = "sim".into();
+    let mut rig = Rig::new(&c)?;
+    rig.must("arm", Command::Arm(true))?;
+    rig.run_for(1.0, |_, _| {});
+    rig.must("stand", Command::SetBehavior(BehaviorKind::Stand))?;
+    rig.run_for(c.stand.duration_s + 0.5, |_, _| {});
+    let kind = if reactive {
+        BehaviorKind::ReactiveWalk
+    } else {
+        BehaviorKind::Walk
+    };
+    rig.must("walk", Command::SetBehavior(kind))?;
+    rig.must(
+        "walk command",
+        Command::Walk {
+            speed: 1.0,
+            turn: 0.0,
+        },
+    )?;
+    let e0: [f64; LEG_COUNT] = std::array::from_fn(|k| rig.robot().axes()[k].copper_energy_j());
+    let lim0: [f64; LEG_COUNT] = std::array::from_fn(|k| rig.robot().axes()[k].limited_time_s());
+    let p0 = rig.plant().body_position_m;
+    let mut last_xy = [p0.x, p0.y];
+    let mut path_m = 0.0f64;
+    let yaw0 = rig.plant().body_rpy_rad[2];
+    let t0 = rig.time_s();
+    let dt = c.control_dt_s();
+    let warn_c = c.safety.temp_warn_fraction * c.motor.max_temp_c;
+    let mut hottest_max_c = f64::NEG_INFINITY;
+    let mut warned_at_s = None;
+    let mut stopped_at_s = None;
+    let mut stalls = 0u32;
+    let mut slowed_cycles = 0u64;
+    let mut cycles = 0u64;
+    let mut last_lim = lim0;
+    let mut run_s = [0.0f64; LEG_COUNT];
+    let mut longest = 0.0f64;
+    rig.run_for(seconds, |snap, s| {
+        let t = s.time_s - t0;
+        cycles += 1;
+        path_m += (s.body_xy_m[0] - last_xy[0]).hypot(s.body_xy_m[1] - last_xy[1]);
+        last_xy = s.body_xy_m;
+        for k in 0..LEG_COUNT {
+            let w = s.winding_temp_c[k];
+            hottest_max_c = hottest_max_c.max(w);
+            if w >= warn_c && warned_at_s.is_none() {
+                warned_at_s = Some(t);
+            }
+            let limited = s.leg_limited_time_s[k] - last_lim[k] >= 0.5 * dt;
+            last_lim[k] = s.leg_limited_time_s[k];
+            run_s[k] = if limited { run_s[k] + dt } else { 0.0 };
+            longest = longest.max(run_s[k]);
+        }
+        if stopped_at_s.is_none() && (snap.behavior != kind || snap.state != SystemState::Active) {
+            stopped_at_s = Some(t);
+        }
+        stalls = stalls.max(snap.walking.stalls);
+        slowed_cycles += u64::from(snap.walking.heat_speed_factor < 1.0);
+    });
+    let axes = rig.robot().axes();
+    let temps: Vec<f64> = axes.iter().map(|a| a.winding_temp_c()).collect();
+    let (hottest_leg, hottest_end_c) = temps
+        .iter()
+        .copied()
+        .enumerate()
+        .fold((0, f64::NEG_INFINITY), |a, b| if b.1 > a.1 { b } else { a });
+    let leg_j: Vec<f64> = (0..LEG_COUNT)
+        .map(|k| axes[k].copper_energy_j() - e0[k])
+        .collect();
+    let distance_m = path_m;
+    let turned = rig.plant().body_rpy_rad[2] - yaw0;
+    let heading_change_deg =
+        (turned + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+    let method = match (tracking, reactive) {
+        (WalkTracking::Stiff, false) => "stiff walk",
+        (WalkTracking::Stiff, true) => "stiff reactive walk",
+        (WalkTracking::Compliant, false) => "walk",
+        (WalkTracking::Compliant, true) => "reactive walk",
+    };
+    Ok(ThermalRow {
+        method: method.into(),
+        duration_s: seconds,
+        distance_m,
+        mean_speed_m_s: distance_m / seconds.max(1e-9),
+        heading_change_deg: heading_change_deg.to_degrees(),
+        hottest_end_c,
+        hottest_max_c,
+        hottest_leg,
+        warned_at_s,
+        stopped_at_s,
+        stalls,
+        heat_slowed_fraction: slowed_cycles as f64 / cycles.max(1) as f64,
+        peak_leg_copper_j: leg_j.iter().copied().fold(0.0, f64::max),
+        mean_leg_copper_j: leg_j.iter().sum::<f64>() / LEG_COUNT as f64,
+        longest_limit_run_s: longest,
+    })
+}
+
+/// Stiff walk, compliant walk and compliant reactive walk, `minutes` each on `terrain`.
+pub fn bench_thermal(
+    cfg: &Config,
+    terrain: &str,
+    minutes: f64,
+) -> Result<ThermalTable, BenchError> {
+    let seconds = minutes * 60.0;
+    let rows = [
+        (WalkTracking::Stiff, false),
+        (WalkTracking::Compliant, false),
+        (WalkTracking::Compliant, true),
+    ]
+    .into_iter()
+    .map(|(t, r)| thermal_run(cfg, terrain, seconds, t, r))
+    .collect::<Result<Vec<_>, _>>()?;
+    Ok(ThermalTable {
+        terrain: terrain.into(),
+        minutes,
+        warn_c: cfg.safety.temp_warn_fraction * cfg.motor.max_temp_c,
+        rows,
+    })
+}
+
+impl ThermalTable {
+    /// Markdown.
+    pub fn markdown(&self) -> String {
+        let mut s = format!(
+            "### Thermal run: {:.1} min of full-speed walking on `{}` (warning level {:.0} °C)\n\n",
+            self.minutes, self.terrain, self.warn_c
+        );
+        s.push_str("| method | distance walked m | mean speed m/s | net heading change ° | hottest winding at end °C | hottest over the run °C | warned at s | failsafe stopped the walk at s | stalls | heat-slowed | peak / mean leg copper J | longest run at current limit s |\n");
+        s.push_str("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+        let t = |x: Option<f64>| x.map_or("–".to_string(), |v| format!("{v:.0}"));
+        for r in &self.rows {
+            s.push_str(&format!(
+                "| {} | {:.1} | {:.3} | {:+.0} | {:.1} | {:.1} | {} | {} | {} | {:.0} % | {:.0} / {:.0} | {:.3} |\n",
+                r.method,
+                r.distance_m,
+                r.mean_speed_m_s,
+                r.heading_change_deg,
+                r.hottest_end_c,
+                r.hottest_max_c,
+                t(r.warned_at_s),
+                t(r.stopped_at_s),
+                r.stalls,
+                100.0 * r.heat_slowed_fraction,
+                r.peak_leg_copper_j,
+                r.mean_leg_copper_j,
+                r.longest_limit_run_s,
+            ));
+        }
+        s
+    }
+}
