@@ -164,6 +164,33 @@ pub fn render(snap: &Snapshot, http: &HttpMetrics) -> String {
         snap.time_s,
     );
 
+    // The walks' compliant tracking.
+    let wk = &snap.walking;
+    w.single(
+        "hexd_walk_stalls",
+        "gauge",
+        "Stalls detected since the walk started (a leg near its current limit, behind its clock).",
+        f64::from(wk.stalls),
+    );
+    w.single(
+        "hexd_walk_yielding_legs",
+        "gauge",
+        "Legs yielding now (bounded demand until they rejoin their clock).",
+        wk.yielding_legs.len() as f64,
+    );
+    w.single(
+        "hexd_walk_heat_speed_factor",
+        "gauge",
+        "Speed factor the hottest winding imposes on the walk (1 = none).",
+        wk.heat_speed_factor,
+    );
+    w.single(
+        "hexd_walk_stall_clock_factor",
+        "gauge",
+        "Clock-rate factor a yielding leg imposes on the walk (1 = none).",
+        wk.stall_clock_factor,
+    );
+
     // Loop timing.
     let l = &snap.loop_stats;
     w.single(
@@ -410,6 +437,8 @@ mod tests {
         let first = &cfg.legs[0].name;
         assert!(text.contains(&format!("hexd_leg_online{{leg=\"{first}\",index=\"0\"}} 0")));
         assert!(text.contains("hexd_state{state=\"starting\"} 1"));
+        assert!(text.contains("hexd_walk_stalls 0\n"), "{text}");
+        assert!(text.contains("hexd_walk_heat_speed_factor 1\n"), "{text}");
         // Every sample line is `name{labels} value` or `name value`.
         for line in text.lines().filter(|l| !l.starts_with('#')) {
             let value = line.rsplit(' ').next().unwrap_or("");
