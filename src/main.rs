@@ -75,8 +75,9 @@ enum Cmd {
         /// Also write the numbers as JSON to this file.
         #[arg(long)]
         json: Option<PathBuf>,
-        /// `stand`, `pause`, `walk`: run on this terrain instead of the paper's (repeat for
-        /// several rows; `walk` takes one). Same syntax as `sim.terrain`: flat, slope:P:R,
+        /// `stand`, `pause`, `walk`, `turn`, `thermal`: run on this terrain instead of the
+        /// default (repeat for several rows; `walk`, `turn` and `thermal` take one; on
+        /// `rocks:S`/`rubble:S` walk trial k walks field S+k−1). Same syntax as `sim.terrain`: flat, slope:P:R,
         /// rocks:SEED, step:H, rubble:SEED.
         #[arg(long)]
         terrain: Vec<String>,
@@ -105,6 +106,9 @@ enum Cmd {
         /// overwrites. `loop` measures once without and once with the recording.
         #[arg(long, value_name = "FILE.mcap")]
         record: Option<PathBuf>,
+        /// `thermal`: simulated minutes of walking per method (default 10; 0.05..=120).
+        #[arg(long)]
+        minutes: Option<f64>,
     },
     /// Print the OpenAPI 3.1 spec of the HTTP API (YAML), as committed in `api/openapi.yaml`.
     Openapi,
@@ -139,6 +143,8 @@ enum BenchKind {
     /// Fault campaign: simulated hours of random operator commands on both links and random
     /// faults, invariants checked every cycle; exits non-zero on a violation.
     Campaign,
+    /// Minutes of full-speed walking (stiff walk, walk, reactive walk): the windings' heat.
+    Thermal,
 }
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug)]
@@ -300,6 +306,7 @@ fn main() -> ExitCode {
             plant,
             plot,
             record,
+            minutes,
         } => {
             let cfg = match load_with(config.as_deref(), |_| {}) {
                 Ok(c) => c,
@@ -318,7 +325,9 @@ fn main() -> ExitCode {
                 eprintln!("hexd bench: --hours and --plant apply to `bench campaign` only");
                 return ExitCode::from(2);
             }
-            let choice = match BenchChoice::new(which, terrain, seeds, plants, seed, plot, record) {
+            let choice = match BenchChoice::new(
+                which, terrain, seeds, plants, seed, plot, record, minutes,
+            ) {
                 Ok(c) => c,
                 Err(e) => {
                     eprintln!("hexd bench: {e}");
@@ -505,6 +514,7 @@ struct BenchChoice {
     plant_seed: u64,
     plot: Option<PathBuf>,
     record: Option<PathBuf>,
+    minutes: f64,
 }
 
 impl BenchChoice {
@@ -516,6 +526,7 @@ impl BenchChoice {
         plant_seed: Option<u64>,
         plot: Option<PathBuf>,
         record: Option<PathBuf>,
+        minutes: Option<f64>,
     ) -> Result<Self, String> {
         if record.is_some()
             && !matches!(
@@ -543,15 +554,32 @@ impl BenchChoice {
         }
         let takes_terrain = matches!(
             which,
-            BenchKind::Stand | BenchKind::Pause | BenchKind::Walk | BenchKind::Turn
+            BenchKind::Stand
+                | BenchKind::Pause
+                | BenchKind::Walk
+                | BenchKind::Turn
+                | BenchKind::Thermal
         );
         if !terrains.is_empty() && !takes_terrain {
             return Err(
-                "--terrain applies to `bench stand`, `pause`, `walk` and `turn` only".into(),
+                "--terrain applies to `bench stand`, `pause`, `walk`, `turn` and `thermal` only"
+                    .into(),
             );
         }
-        if matches!(which, BenchKind::Walk | BenchKind::Turn) && terrains.len() > 1 {
-            return Err("`bench walk` and `bench turn` take one --terrain".into());
+        if matches!(
+            which,
+            BenchKind::Walk | BenchKind::Turn | BenchKind::Thermal
+        ) && terrains.len() > 1
+        {
+            return Err("`bench walk`, `turn` and `thermal` take one --terrain".into());
+        }
+        if minutes.is_some() && !matches!(which, BenchKind::Thermal) {
+            return Err("--minutes applies to `bench thermal` only".into());
+        }
+        if let Some(m) = minutes
+            && !(0.05..=120.0).contains(&m)
+        {
+            return Err(format!("--minutes {m}: must be in 0.05..=120"));
         }
         if seeds.is_some() && !matches!(which, BenchKind::Walk) {
             return Err("--seeds applies to `bench walk` only".into());
@@ -568,6 +596,7 @@ impl BenchChoice {
             plant_seed: plant_seed.unwrap_or(1),
             plot,
             record,
+            minutes: minutes.unwrap_or(hexd::bench::thermal::DEFAULT_MINUTES),
         })
     }
 
@@ -654,6 +683,11 @@ fn bench(
         }
         BenchKind::Sim => hexd::bench::sim_speed::run(cfg),
         BenchKind::Campaign => anyhow::bail!("`bench campaign` runs through `campaign`"),
+        BenchKind::Thermal => {
+            let terrains = choice.terrains_or(&["rocks:1"]);
+            let t = hexd::bench::thermal::bench_thermal(cfg, &terrains[0], choice.minutes)?;
+            both(&t, t.markdown())?
+        }
         BenchKind::Turn => {
             let terrains = choice.terrains_or(&["flat"]);
             let t = paper::bench_turn_on(cfg, &terrains[0])?;
