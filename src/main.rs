@@ -518,6 +518,8 @@ struct BenchChoice {
 }
 
 impl BenchChoice {
+    // One argument per CLI option it checks: a struct of the same options would only move them.
+    #[allow(clippy::too_many_arguments)]
     fn new(
         which: BenchKind,
         terrains: Vec<String>,

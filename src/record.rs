@@ -449,7 +449,7 @@ impl<W: Seek> Seek for Counting<W> {
 /// Log time in ns: `base_ns` + `time_s`; `None` for a time that is not a finite, non-negative
 /// number of seconds that fits.
 pub fn log_time_ns(base_ns: u64, time_s: f64) -> Option<u64> {
-    if !(time_s.is_finite() && time_s >= 0.0 && time_s < 1.0e9) {
+    if !(time_s.is_finite() && (0.0..1.0e9).contains(&time_s)) {
         return None;
     }
     base_ns.checked_add((time_s * 1e9).round() as u64)

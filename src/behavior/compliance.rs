@@ -402,11 +402,7 @@ mod tests {
         assert_eq!(g.take_skips_rad()[2], TAU);
         assert_eq!(g.take_skips_rad()[2], 0.0, "taken once");
         assert!(g.yielding()[2]);
-        assert_eq!(
-            g.clock_factor() < 1.0,
-            true,
-            "still easing back from the chase"
-        );
+        assert!(g.clock_factor() < 1.0, "still easing back from the chase");
         // The clock (now a turn later) comes round: the leg waits until it arrives.
         let mut clock = -4.0 + TAU;
         while clock > 0.0 {

@@ -521,7 +521,7 @@ impl Campaign {
             self.stations.seen(
                 self.gcs_addr,
                 u8::try_from(header.system_id).unwrap_or(u8::MAX),
-                u8::try_from(header.component_id).unwrap_or(u8::MAX),
+                header.component_id,
                 heartbeat,
                 now,
             );
@@ -560,7 +560,7 @@ impl Campaign {
         if self.rss_start_kib == 0 && self.rig.time_s() >= WARMUP_S {
             self.rss_start_kib = rss_kib();
         }
-        if self.rig.cycles() % 20_000 == 0 {
+        if self.rig.cycles().is_multiple_of(20_000) {
             self.rss_peak_kib = self.rss_peak_kib.max(rss_kib());
         }
         Ok(())
@@ -641,7 +641,7 @@ impl Campaign {
             }
             let axis = self.rig.sim().axis(k);
             let iq = axis.iq_a();
-            if !(iq.abs() <= i_max * (1.0 + 1e-9)) {
+            if iq.is_nan() || iq.abs() > i_max * (1.0 + 1e-9) {
                 return Err(self.violation(format!(
                     "leg {k} drive current {iq:.3} A beyond the {i_max} A limit"
                 )));

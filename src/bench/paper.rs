@@ -954,7 +954,7 @@ pub fn bench_walk_traced(
         "normal",
         &trials
             .iter()
-            .filter(|t| !t.reactive && !(t.stiff && cfg.walk.tracking != WalkTracking::Stiff))
+            .filter(|t| !(t.reactive || t.stiff && cfg.walk.tracking != WalkTracking::Stiff))
             .collect::<Vec<_>>(),
     );
     let reactive = walk_mean(

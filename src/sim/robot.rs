@@ -663,7 +663,7 @@ impl SimRobot {
             let mut out = Vec::with_capacity(2 * self.tx_buf.len());
             for f in self.tx_buf.drain(..) {
                 if self.faults.duplicate_frame() {
-                    out.push(f.clone());
+                    out.push(f);
                     self.stats.tx_duplicated += 1;
                 }
                 out.push(f);
