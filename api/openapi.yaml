@@ -1560,6 +1560,7 @@ components:
       - walk_speed
       - walk_turn
       - reactive
+      - walking
       - power
       - legs
       - gcs
@@ -1605,6 +1606,9 @@ components:
           format: double
         reactive:
           $ref: '#/components/schemas/ReactiveStatus'
+        walking:
+          $ref: '#/components/schemas/WalkingStatus'
+          description: The walks' compliant tracking (`walk.tracking = "compliant"`).
         power:
           $ref: '#/components/schemas/PowerSnapshot'
         legs:
@@ -1650,6 +1654,39 @@ components:
           maximum: 1
           minimum: -1
       additionalProperties: false
+    WalkingStatus:
+      type: object
+      description: What the walks' compliant tracking is doing (zeros and 1s when not walking compliantly).
+      required:
+      - stalls
+      - yielding_legs
+      - heat_speed_factor
+      - stall_clock_factor
+      properties:
+        stalls:
+          type: integer
+          format: int32
+          description: Stalls detected since the walk started (a leg near its current limit, behind its clock).
+          minimum: 0
+        last_stall:
+          type:
+          - string
+          - 'null'
+          description: The latest stall, in words.
+        yielding_legs:
+          type: array
+          items:
+            type: integer
+            minimum: 0
+          description: Indices of the legs yielding now (bounded demand until they catch up with their clock).
+        heat_speed_factor:
+          type: number
+          format: double
+          description: Speed factor the hottest winding imposes now (1 = full speed).
+        stall_clock_factor:
+          type: number
+          format: double
+          description: Clock-rate factor a yielding leg imposes now (1 = none).
   securitySchemes:
     bearer_token:
       type: http

@@ -181,7 +181,12 @@ fn bench_walk_runs_on_a_chosen_terrain_and_seed_count() {
     let _ = std::fs::remove_file(&json);
     assert_eq!(v["terrain"], "flat");
     let trials = v["trials"].as_array().expect("trials");
-    assert_eq!(trials.len(), 2, "one normal and one reactive trial");
+    assert_eq!(
+        trials.len(),
+        3,
+        "one normal, one reactive and one stiff-walk baseline trial"
+    );
+    assert_eq!(trials.iter().filter(|t| t["stiff"] == true).count(), 1);
     for t in trials {
         assert_eq!(t["reached"], true, "{t}");
         let legs = t["leg_copper_j"].as_array().expect("per leg");

@@ -351,11 +351,14 @@ mod tests {
                 -1.0 + 2.0 * ((i * 7919) % 2000) as f64 / 2000.0,
             );
             let h = t.height_m(x, y);
-            // Whole tiles away, the same ground.
-            assert_eq!(h.to_bits(), t.height_m(x + 3.0 * TILE_X_M, y).to_bits());
-            assert_eq!(
-                h.to_bits(),
-                t.height_m(x - 2.0 * TILE_X_M, y + 5.0 * TILE_Y_M).to_bits()
+            // Whole tiles away, the same ground (up to the round-off of the shifted x, y).
+            assert!(
+                (h - t.height_m(x + 3.0 * TILE_X_M, y)).abs() < 1e-9,
+                "{x} {y}"
+            );
+            assert!(
+                (h - t.height_m(x - 2.0 * TILE_X_M, y + 5.0 * TILE_Y_M)).abs() < 1e-9,
+                "{x} {y}"
             );
             rocky += usize::from(h > 1e-4);
         }
