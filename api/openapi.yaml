@@ -350,6 +350,12 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/ErrorBody'
+        '404':
+          description: A bus the simulator does not have
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/ErrorBody'
         '409':
           description: Not running on the built-in simulator
           content:
@@ -428,7 +434,7 @@ paths:
               schema:
                 $ref: '#/components/schemas/ErrorBody'
         '409':
-          description: Already recording, not recording, the file exists, no `record.dir` configured, or no recorder
+          description: Already recording, not recording, the file exists, no `record.dir` configured, no recorder, or a stop that names a file
           content:
             application/json:
               schema:

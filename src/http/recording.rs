@@ -106,7 +106,7 @@ pub async fn recording_status(
         (status = 200, description = "Started or stopped; the recording's status", body = RecordingStatus),
         (status = 400, description = "Malformed JSON or wrong content type", body = ErrorBody),
         (status = 401, description = "Missing or wrong bearer token", body = ErrorBody),
-        (status = 409, description = "Already recording, not recording, the file exists, no `record.dir` configured, or no recorder", body = ErrorBody),
+        (status = 409, description = "Already recording, not recording, the file exists, no `record.dir` configured, no recorder, or a stop that names a file", body = ErrorBody),
         (status = 413, description = "Body larger than http.max_body_bytes", body = ErrorBody),
         (status = 422, description = "A file name that is not a plain `.mcap` name, or invalid body", body = ErrorBody),
         (status = 500, description = "The file could not be created or finished", body = ErrorBody),
@@ -118,7 +118,12 @@ pub async fn recording_control(
 ) -> Result<Response, ApiError> {
     let rec = rec.ok_or_else(unavailable)?;
     if req.action == RecordingAction::Stop && req.file.is_some() {
-        return Err(ApiError::invalid_value("stop takes no file"));
+        // A stop names no file: one that does asks to stop a recording that is not this one.
+        return Err(ApiError::new(
+            StatusCode::CONFLICT,
+            ApiError::code_for_status(StatusCode::CONFLICT),
+            "stop takes no file: it stops the running recording, whatever its name",
+        ));
     }
     // File creation and the writer's final flush are blocking I/O: off the async workers.
     let r = tokio::task::spawn_blocking(move || match req.action {

@@ -132,6 +132,7 @@ pub struct SimFaultReply {
         (status = 200, description = "Injected", body = SimFaultReply),
         (status = 400, description = "Malformed JSON or wrong content type", body = ErrorBody),
         (status = 401, description = "Missing or wrong bearer token", body = ErrorBody),
+        (status = 404, description = "A bus the simulator does not have", body = ErrorBody),
         (status = 409, description = "Not running on the built-in simulator", body = ErrorBody),
         (status = 413, description = "Body larger than http.max_body_bytes", body = ErrorBody),
         (status = 422, description = "Unknown fault, out-of-range value or invalid body", body = ErrorBody),
@@ -181,7 +182,7 @@ fn check(f: &SimFault, buses: &[String]) -> Result<(FaultRequest, String), ApiEr
     Ok(match *f {
         SimFault::BusDown { ref bus, down } => {
             let Some(i) = buses.iter().position(|b| b == bus) else {
-                return Err(ApiError::invalid_value(format!(
+                return Err(ApiError::not_found(format!(
                     "bus {bus:?}: the simulator has {}",
                     buses.join(", ")
                 )));

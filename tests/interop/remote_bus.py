@@ -86,6 +86,19 @@ class Monitor(threading.Thread):
         with self.lock:
             return set(self.nodes)
 
+    def states(self) -> dict:
+        with self.lock:
+            return dict(self.state)
+
+    def clear_input_pos(self) -> None:
+        with self.lock:
+            for n in AXES:
+                self.input_pos[n] = []
+
+    def input_pos_copy(self) -> dict:
+        with self.lock:
+            return {n: list(v) for n, v in self.input_pos.items()}
+
 
 class Monitors:
     """One Monitor per socketcand channel, read as one bus monitor."""
@@ -117,19 +130,6 @@ class Monitors:
             for n, v in m.input_pos_copy().items():
                 out[n].extend(v)
         return out
-
-    def states(self) -> dict:
-        with self.lock:
-            return dict(self.state)
-
-    def clear_input_pos(self) -> None:
-        with self.lock:
-            for n in AXES:
-                self.input_pos[n] = []
-
-    def input_pos_copy(self) -> dict:
-        with self.lock:
-            return {n: list(v) for n, v in self.input_pos.items()}
 
 
 class Api:
