@@ -113,8 +113,6 @@ pub struct StallGuard {
     skips_rad: [f64; LEG_COUNT],
     /// Clock factor now (rate-limited toward its target).
     clock_factor: f64,
-    /// Time each leg has spent yielding, s.
-    yield_s: [f64; LEG_COUNT],
     report: Option<StallReport>,
 }
 
@@ -131,7 +129,6 @@ impl StallGuard {
             waiting: [false; LEG_COUNT],
             skips_rad: [0.0; LEG_COUNT],
             clock_factor: 1.0,
-            yield_s: [0.0; LEG_COUNT],
             report: None,
         }
     }
@@ -164,11 +161,6 @@ impl StallGuard {
     /// them to its own copy so the leg stays a turn behind from here on.
     pub fn take_skips_rad(&mut self) -> [f64; LEG_COUNT] {
         std::mem::take(&mut self.skips_rad)
-    }
-
-    /// Time each leg has spent yielding, s.
-    pub fn yield_time_s(&self) -> [f64; LEG_COUNT] {
-        self.yield_s
     }
 
     /// Forget the legs' stall state (the clock stopped, or the walk restarts); keeps the count.
@@ -229,7 +221,6 @@ impl StallGuard {
                 });
             }
             if self.yielding[k] {
-                self.yield_s[k] += dt_s;
                 // How far the leg is behind its clock along the direction of motion.
                 let mut behind = e * motion_sign;
                 if behind > PI {

@@ -203,6 +203,55 @@ impl Rig {
     }
 }
 
+/// Time at the current limit, per leg, from the simulated drives' limited-time counters: a
+/// control cycle counts when its drive was limited for at least half of it. Tracks each leg's
+/// unbroken run, the longest so far (and whose), and the total since the start.
+#[derive(Debug, Clone)]
+pub struct LimitRuns {
+    dt_s: f64,
+    start: [f64; crate::config::LEG_COUNT],
+    last: [f64; crate::config::LEG_COUNT],
+    run_s: [f64; crate::config::LEG_COUNT],
+    pub longest_s: f64,
+    pub longest_leg: usize,
+}
+
+impl LimitRuns {
+    /// Start counting from the rig's counters now.
+    pub fn new(rig: &Rig, dt_s: f64) -> LimitRuns {
+        let start = std::array::from_fn(|k| rig.robot().axes()[k].limited_time_s());
+        LimitRuns {
+            dt_s,
+            start,
+            last: start,
+            run_s: [0.0; crate::config::LEG_COUNT],
+            longest_s: 0.0,
+            longest_leg: 0,
+        }
+    }
+
+    /// One cycle's sample.
+    pub fn record(&mut self, s: &Sample) {
+        for k in 0..crate::config::LEG_COUNT {
+            let limited = s.leg_limited_time_s[k] - self.last[k] >= 0.5 * self.dt_s;
+            self.last[k] = s.leg_limited_time_s[k];
+            self.run_s[k] = if limited {
+                self.run_s[k] + self.dt_s
+            } else {
+                0.0
+            };
+            if self.run_s[k] > self.longest_s {
+                (self.longest_s, self.longest_leg) = (self.run_s[k], k);
+            }
+        }
+    }
+
+    /// Each leg's total time at the limit since the start, s.
+    pub fn total_s(&self) -> [f64; crate::config::LEG_COUNT] {
+        std::array::from_fn(|k| self.last[k] - self.start[k])
+    }
+}
+
 /// Ground truth of one cycle, for the bench statistics.
 #[derive(Debug, Clone, Copy)]
 pub struct Sample {

@@ -11,7 +11,7 @@
 //! final value within 2 s, |θ| ≤ 30°, body up, no oscillation; reactive walk peak per-leg copper
 //! energy ≥ 30 % below normal with total energy ≤ +6 %.
 
-use super::{BenchError, Rig, Sample};
+use super::{BenchError, LimitRuns, Rig, Sample};
 use crate::behavior::BehaviorKind;
 use crate::config::{Config, LEG_COUNT, TerrainSpec, WalkTracking};
 use crate::control::api::{Command, Snapshot};
@@ -760,23 +760,12 @@ pub fn walk_trial_traced(
     let mut last_j: [f64; LEG_COUNT] = std::array::from_fn(|k| e0[k].1);
     let mut leg_j = [0.0f64; LEG_COUNT];
     let mut flight_j = [0.0f64; LEG_COUNT];
-    let dt = cfg.control_dt_s();
-    let lim0: [f64; LEG_COUNT] = std::array::from_fn(|k| rig.robot().axes()[k].limited_time_s());
-    let mut last_lim = lim0;
-    let mut run_s = [0.0f64; LEG_COUNT];
-    let (mut longest_run_s, mut longest_leg) = (0.0f64, 0usize);
+    let mut limits = LimitRuns::new(&rig, cfg.control_dt_s());
     let mut hottest_c = f64::NEG_INFINITY;
     while rig.time_s() - t0 < WALK_TIMEOUT_S {
         rig.run_for(0.05, |snap, s| {
-            for k in 0..LEG_COUNT {
-                let limited = s.leg_limited_time_s[k] - last_lim[k] >= 0.5 * dt;
-                last_lim[k] = s.leg_limited_time_s[k];
-                run_s[k] = if limited { run_s[k] + dt } else { 0.0 };
-                if run_s[k] > longest_run_s {
-                    (longest_run_s, longest_leg) = (run_s[k], k);
-                }
-                hottest_c = hottest_c.max(s.winding_temp_c[k]);
-            }
+            limits.record(s);
+            hottest_c = s.winding_temp_c.iter().copied().fold(hottest_c, f64::max);
             body_up &= s.body_up;
             cycles += 1;
             belly_cycles += u64::from(!s.body_up);
@@ -853,9 +842,9 @@ pub fn walk_trial_traced(
         distance_per_stride_m: speed_m_s * cfg.walk.period_s,
         yaw_drift_deg_per_m: yaw_deg.abs() / progress_m.abs().max(1e-3),
         belly_contact_fraction: belly_cycles as f64 / cycles.max(1) as f64,
-        leg_limit_time_s: std::array::from_fn(|k| last_lim[k] - lim0[k]),
-        longest_limit_run_s: longest_run_s,
-        longest_limit_leg: longest_leg,
+        leg_limit_time_s: limits.total_s(),
+        longest_limit_run_s: limits.longest_s,
+        longest_limit_leg: limits.longest_leg,
         hottest_winding_c: hottest_c,
         peak_to_mean_leg: peak * LEG_COUNT as f64
             / per_leg

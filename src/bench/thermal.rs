@@ -13,7 +13,7 @@
 //! stalls, and the copper energy of the hottest and the mean leg. The rock field repeats and the
 //! dynamic plant's ground follows the robot, so minutes of walking stay on the terrain asked for.
 
-use super::{BenchError, Rig};
+use super::{BenchError, LimitRuns, Rig};
 use crate::behavior::BehaviorKind;
 use crate::config::{Config, LEG_COUNT, WalkTracking};
 use crate::control::api::{Command, SystemState};
@@ -93,13 +93,12 @@ pub fn thermal_run(
         },
     )?;
     let e0: [f64; LEG_COUNT] = std::array::from_fn(|k| rig.robot().axes()[k].copper_energy_j());
-    let lim0: [f64; LEG_COUNT] = std::array::from_fn(|k| rig.robot().axes()[k].limited_time_s());
     let p0 = rig.plant().body_position_m;
     let mut last_xy = [p0.x, p0.y];
     let mut path_m = 0.0f64;
     let yaw0 = rig.plant().body_rpy_rad[2];
     let t0 = rig.time_s();
-    let dt = c.control_dt_s();
+    let mut limits = LimitRuns::new(&rig, c.control_dt_s());
     let warn_c = c.safety.temp_warn_fraction * c.motor.max_temp_c;
     let mut hottest_max_c = f64::NEG_INFINITY;
     let mut warned_at_s = None;
@@ -107,9 +106,6 @@ pub fn thermal_run(
     let mut stalls = 0u32;
     let mut slowed_cycles = 0u64;
     let mut cycles = 0u64;
-    let mut last_lim = lim0;
-    let mut run_s = [0.0f64; LEG_COUNT];
-    let mut longest = 0.0f64;
     rig.run_for(seconds, |snap, s| {
         let t = s.time_s - t0;
         cycles += 1;
@@ -121,11 +117,8 @@ pub fn thermal_run(
             if w >= warn_c && warned_at_s.is_none() {
                 warned_at_s = Some(t);
             }
-            let limited = s.leg_limited_time_s[k] - last_lim[k] >= 0.5 * dt;
-            last_lim[k] = s.leg_limited_time_s[k];
-            run_s[k] = if limited { run_s[k] + dt } else { 0.0 };
-            longest = longest.max(run_s[k]);
         }
+        limits.record(s);
         if stopped_at_s.is_none() && (snap.behavior != kind || snap.state != SystemState::Active) {
             stopped_at_s = Some(t);
         }
@@ -167,7 +160,7 @@ pub fn thermal_run(
         heat_slowed_fraction: slowed_cycles as f64 / cycles.max(1) as f64,
         peak_leg_copper_j: leg_j.iter().copied().fold(0.0, f64::max),
         mean_leg_copper_j: leg_j.iter().sum::<f64>() / LEG_COUNT as f64,
-        longest_limit_run_s: longest,
+        longest_limit_run_s: limits.longest_s,
     })
 }
 
