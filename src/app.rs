@@ -335,7 +335,8 @@ mod tests {
     }
 
     /// `POST /api/v1/sim/fault` on a real `serve --sim` stack: a drive taken off the bus is seen
-    /// offline by the loop (and reported), `clear` brings it back; out-of-range values are 422.
+    /// offline by the loop (and reported), `clear` brings it back; an unknown bus is 404 and
+    /// out-of-range values are 422.
     #[test]
     fn http_fault_injection_reaches_the_running_simulator() {
         use axum::body::Body;
@@ -415,7 +416,7 @@ mod tests {
         });
         let (st, body) =
             post(serde_json::json!({"fault": "bus_down", "bus": "can7", "down": true}));
-        assert_eq!(st, StatusCode::UNPROCESSABLE_ENTITY, "{body}");
+        assert_eq!(st, StatusCode::NOT_FOUND, "{body}");
         assert!(body.contains("can0"), "{body}");
         for bad in [
             serde_json::json!({"fault": "heat", "leg": 9, "delta_k": 10.0}),

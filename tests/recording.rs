@@ -126,10 +126,7 @@ fn start_status_stop_and_refusals_over_http() {
             r#"{"action":"start","path":"x.mcap"}"#,
             StatusCode::UNPROCESSABLE_ENTITY,
         ),
-        (
-            r#"{"action":"stop","file":"x.mcap"}"#,
-            StatusCode::UNPROCESSABLE_ENTITY,
-        ),
+        (r#"{"action":"stop","file":"x.mcap"}"#, StatusCode::CONFLICT),
         (r#"{"action":"start""#, StatusCode::BAD_REQUEST),
         (r#"{"action":"stop"}"#, StatusCode::CONFLICT),
     ] {

@@ -346,6 +346,8 @@ struct Campaign {
     mavlink: LinkCounts,
     recoveries: u64,
     prev_targets: [f64; LEG_COUNT],
+    /// Per leg, the whole turn a standing target outside the range is heading for.
+    heading_turn: [Option<f64>; LEG_COUNT],
     prev_behavior: BehaviorKind,
     prev_running: BehaviorKind,
     prev_active: bool,
@@ -414,6 +416,7 @@ impl Campaign {
         let t_warn = cfg.safety.temp_warn_fraction * t_max;
         let mut c = Campaign {
             prev_targets: [0.0; LEG_COUNT],
+            heading_turn: [None; LEG_COUNT],
             prev_behavior: rig.snapshot().behavior,
             prev_running: rig.snapshot().behavior,
             prev_active: false,
@@ -622,22 +625,19 @@ impl Campaign {
             if !target.is_finite() {
                 return Err(self.violation(format!("leg {k} target {target} is not finite")));
             }
-            // Distance from the target's nearest whole turn, and the previous target's
-            // distance from that same turn.
-            let off = wrap_to_turn(target).abs();
-            let centre = target - wrap_to_turn(target);
-            let prev = (self.prev_targets[k] - centre).abs();
-            // The safety stage's rule: inside the standing range, or moving toward it.
-            if active
-                && self.prev_active
-                && running.is_stand()
-                && self.prev_running.is_stand()
-                && off > limit + 1e-9
-                && off > prev + 1e-9
-            {
-                return Err(self.violation(format!(
-                    "leg {k} target {target:.4} rad is {off:.4} rad from a whole turn (limit {limit:.4}) and moving out (was {prev:.4})"
-                )));
+            // The safety stage's rule: a standing target inside the range about its whole turn
+            // stays inside; outside it, it only moves toward the turn it is heading for.
+            let standing =
+                active && self.prev_active && running.is_stand() && self.prev_running.is_stand();
+            if !standing {
+                self.heading_turn[k] = None;
+            } else if let Err(why) = standing_step(
+                &mut self.heading_turn[k],
+                self.prev_targets[k],
+                target,
+                limit,
+            ) {
+                return Err(self.violation(format!("leg {k} {why} (limit {limit:.4} rad)")));
             }
             let axis = self.rig.sim().axis(k);
             let iq = axis.iq_a();
@@ -1452,6 +1452,47 @@ fn wrap_to_turn(a: f64) -> f64 {
     a - TAU * (a / TAU).round()
 }
 
+/// One cycle of a standing leg's target against the safety stage's rule: a target within
+/// `limit_rad` of its nearest whole turn stays within it; a target outside moves monotonically
+/// toward one whole turn, fixed (in `heading`) by its first step out there. That turn need not
+/// be the nearest: a stand that starts mid-stride heads for the turn nearest the *measured*
+/// angle, so a rate-limited leg can be nearer the turn behind it until it crosses the half
+/// turn (the nearest-turn check flagged exactly that, campaign seed 2 at 230 s).
+fn standing_step(
+    heading: &mut Option<f64>,
+    prev_rad: f64,
+    target_rad: f64,
+    limit_rad: f64,
+) -> Result<(), String> {
+    const EPS: f64 = 1e-9;
+    let inside = |a: f64| wrap_to_turn(a).abs() <= limit_rad + EPS;
+    if inside(target_rad) {
+        *heading = None;
+        return Ok(());
+    }
+    if inside(prev_rad) {
+        return Err(format!(
+            "target {target_rad:.4} rad left the standing range (was {prev_rad:.4} rad)"
+        ));
+    }
+    let turn = *heading.get_or_insert_with(|| {
+        let step = target_rad - prev_rad;
+        if step > 0.0 {
+            TAU * (prev_rad / TAU).ceil()
+        } else if step < 0.0 {
+            TAU * (prev_rad / TAU).floor()
+        } else {
+            TAU * (target_rad / TAU).round()
+        }
+    });
+    if (target_rad - turn).abs() > (prev_rad - turn).abs() + EPS {
+        return Err(format!(
+            "target {target_rad:.4} rad moves away from the turn {turn:.4} rad it was heading for (was {prev_rad:.4} rad)"
+        ));
+    }
+    Ok(())
+}
+
 /// A critical or emergency event at or after cycle `since` (events carry loop time).
 fn critical_event_since(s: &Snapshot, since: u64, dt_s: f64) -> bool {
     let t0 = (since as f64 - 0.5) * dt_s;
@@ -1470,6 +1511,30 @@ mod tests {
         let mut cfg = Config::default();
         cfg.sim.plant = PlantKind::QuasiStatic;
         cfg
+    }
+
+    #[test]
+    fn a_standing_target_heads_for_one_turn_and_stays_in_range() {
+        let lim = 0.5236;
+        // Seed 2 at 230 s: walk → stand, leg 0 rate-limited from mid-stride toward −8π while
+        // still nearer −10π.
+        let mut h = None;
+        assert!(standing_step(&mut h, -28.7210, -28.5960, lim).is_ok());
+        assert_eq!(h, Some(-4.0 * TAU));
+        assert!(standing_step(&mut h, -28.5960, -28.4710, lim).is_ok());
+        // Turning back toward −10π on the way is a violation.
+        assert!(standing_step(&mut h, -28.4710, -28.5000, lim).is_err());
+        // Arriving inside the range clears the heading; inside it anything within goes.
+        assert!(standing_step(&mut h, -25.7, -25.5, lim).is_ok());
+        assert_eq!(h, None);
+        assert!(standing_step(&mut h, -25.5, -25.0, lim).is_ok());
+        // Leaving the range is a violation, in either direction.
+        assert!(standing_step(&mut h, 0.5, 0.53, lim).is_err());
+        assert!(standing_step(&mut h, -0.5, -0.53, lim).is_err());
+        // A stationary target outside (a clamp holding it) is fine.
+        let mut h = None;
+        assert!(standing_step(&mut h, 1.0, 1.0, lim).is_ok());
+        assert!(standing_step(&mut h, 1.0, 0.9, lim).is_ok());
     }
 
     #[test]
