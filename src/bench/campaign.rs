@@ -1515,7 +1515,7 @@ mod tests {
 
     #[test]
     fn a_standing_target_heads_for_one_turn_and_stays_in_range() {
-        let lim = 0.5236;
+        let lim = std::f64::consts::FRAC_PI_6; // robot.joint_limit_rad
         // Seed 2 at 230 s: walk → stand, leg 0 rate-limited from mid-stride toward −8π while
         // still nearer −10π.
         let mut h = None;
