@@ -189,11 +189,23 @@ pub struct CampaignReport {
     pub mavlink: LinkCounts,
     /// Re-arm and stand after a cleared fault, done and succeeded.
     pub recoveries: u64,
+    /// Times the plant tipped the robot onto its back and the campaign, as an operator would,
+    /// set it back on its belly (simulated time, s, and the behavior running then).
+    pub tip_overs: Vec<TipOver>,
     pub overruns: u64,
     pub rss_start_kib: u64,
     pub rss_end_kib: u64,
     pub rss_peak_kib: u64,
     pub violation: Option<Violation>,
+}
+
+/// One tip-over the campaign righted.
+#[derive(Debug, Clone, Serialize)]
+pub struct TipOver {
+    pub time_s: f64,
+    pub behavior: String,
+    /// The fault episode it happened in, or "normal operation".
+    pub during: String,
 }
 
 impl CampaignReport {
@@ -248,14 +260,21 @@ impl CampaignReport {
             ));
         }
         s.push_str(&format!(
-            "\nrecoveries (disarm, re-arm, stand): {}; loop overruns: {}; RSS {} KiB after the warm-up → {} KiB at the end ({:+.1} %, peak {} KiB)\n",
+            "\nrecoveries (disarm, re-arm, stand): {}; tip-overs righted by hand: {}; loop overruns: {}; RSS {} KiB after the warm-up → {} KiB at the end ({:+.1} %, peak {} KiB)\n",
             self.recoveries,
+            self.tip_overs.len(),
             self.overruns,
             self.rss_start_kib,
             self.rss_end_kib,
             self.rss_growth() * 100.0,
             self.rss_peak_kib
         ));
+        for t in &self.tip_overs {
+            s.push_str(&format!(
+                "- tipped over at {:.3} s while in {} ({}), righted\n",
+                t.time_s, t.behavior, t.during
+            ));
+        }
         match &self.violation {
             None => s.push_str("invariants: all held\n"),
             Some(v) => s.push_str(&format!("**{v}**\n")),
@@ -345,6 +364,7 @@ struct Campaign {
     http: LinkCounts,
     mavlink: LinkCounts,
     recoveries: u64,
+    tip_overs: Vec<TipOver>,
     prev_targets: [f64; LEG_COUNT],
     /// Per leg, the whole turn a standing target outside the range is heading for.
     heading_turn: [Option<f64>; LEG_COUNT],
@@ -388,6 +408,7 @@ pub fn run(cfg: &Config, hours: f64, seed: u64) -> Result<CampaignReport, Campai
         http: c.http.clone(),
         mavlink: c.mavlink.clone(),
         recoveries: c.recoveries,
+        tip_overs: c.tip_overs.clone(),
         overruns: c.rig.snapshot().loop_stats.overruns,
         rss_start_kib: c.rss_start_kib,
         rss_end_kib: rss_end,
@@ -443,6 +464,7 @@ impl Campaign {
             http: LinkCounts::default(),
             mavlink: LinkCounts::default(),
             recoveries: 0,
+            tip_overs: Vec::new(),
             hw: Watch::default(),
             hot: Watch::default(),
             gcs: Watch::default(),
@@ -620,6 +642,23 @@ impl Campaign {
         // The joint limit binds the standing laws; a paused walk that is still stopping is a
         // walk (the supervisor reports reactive_stand already).
         let running = self.rig.controller().running_behavior();
+        // A robot on its back cannot stand whatever hexd does (no self-righting): the operator
+        // turns it over, and the campaign goes on; each one is listed in the report.
+        if self.rig.sim().plant().tipped_over() {
+            let time_s = self.rig.time_s();
+            let during = self.fault.map_or("normal operation", FaultKind::name);
+            if !self.rig.sim_mut().plant_mut().right_on_belly() {
+                return Err(self.violation(format!(
+                    "the robot tipped over (roll/pitch {:.3?} rad) and this plant cannot be righted",
+                    self.rig.sim().plant().state().body_rpy_rad
+                )));
+            }
+            self.tip_overs.push(TipOver {
+                time_s,
+                behavior: s.behavior.name().to_string(),
+                during: during.to_string(),
+            });
+        }
         for k in 0..LEG_COUNT {
             let target = s.legs[k].target_angle_rad;
             if !target.is_finite() {
@@ -1160,9 +1199,16 @@ impl Campaign {
             && self.rig.sim().plant().state().body_up;
         if !standing {
             let angles: Vec<f64> = s.legs.iter().map(|l| l.angle_rad).collect();
+            let p = self.rig.sim().plant().state();
             return Err(self.violation(format!(
-                "did not stand after re-arming: leg angles {angles:.3?}, body up {}",
-                self.rig.sim().plant().state().body_up
+                "did not stand after re-arming: leg angles {angles:.3?}, body up {}, body at {:.3?} m, roll/pitch/yaw {:.3?} rad, toe contacts {:?}, belly force {:.1} N, converged {} ({} failed solves)",
+                p.body_up,
+                p.body_position_m.as_slice(),
+                p.body_rpy_rad,
+                p.contact,
+                p.belly_force_n,
+                p.converged,
+                p.failures
             )));
         }
         self.recoveries += 1;

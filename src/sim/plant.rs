@@ -211,31 +211,7 @@ impl Plant {
         let mut p = Plant::bare(cfg, terrain);
         let sit = [cfg.sit.angle_rad; LEG_COUNT];
         p.theta = sit;
-        // Body aligned with the ground under the origin, lowest belly point on the ground.
-        let (_, n) = p.terrain.height_and_normal(0.0, 0.0);
-        p.rot = UnitQuaternion::rotation_between(&Vector3::z(), &n)
-            .unwrap_or_else(UnitQuaternion::identity);
-        let r = p.rot.to_rotation_matrix().into_inner();
-        let mut z = f64::MIN;
-        for b in &p.belly_b {
-            let w = r * b;
-            z = z.max(p.terrain.height_m(w.x, w.y) - w.z);
-        }
-        // 1 mm into the ground, and every belly point that touches anchored (with friction) from
-        // the start: otherwise the first solve would let the body slide down a slope on
-        // frictionless fresh contacts.
-        p.pos = Vector3::new(0.0, 0.0, z - 1e-3);
-        for j in 0..BELLY_POINTS {
-            let w = p.pos + r * p.belly_b[j];
-            let (h, n) = p.terrain.height_and_normal(w.x, w.y);
-            if (h - w.z) * n.z > 0.0 {
-                p.belly[j] = Contact {
-                    active: true,
-                    anchor: w,
-                    normal: n,
-                };
-            }
-        }
+        p.place_on_belly(0.0, 0.0, 0.0);
         p.settle(&sit);
         p
     }
@@ -331,6 +307,58 @@ impl Plant {
         }
         self.start_x_m = self.pos.x;
         self.state.distance_travelled_m = 0.0;
+    }
+
+    /// Body aligned with the ground under (x, y) at heading `yaw_rad`, lowest belly point 1 mm
+    /// into the ground, every belly point that touches anchored (with friction) from the start —
+    /// otherwise the first solve would let the body slide down a slope on frictionless fresh
+    /// contacts — and no toe pinned.
+    fn place_on_belly(&mut self, x_m: f64, y_m: f64, yaw_rad: f64) {
+        let (_, n) = self.terrain.height_and_normal(x_m, y_m);
+        self.rot = UnitQuaternion::rotation_between(&Vector3::z(), &n)
+            .unwrap_or_else(UnitQuaternion::identity)
+            * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw_rad);
+        let r = self.rot.to_rotation_matrix().into_inner();
+        let mut z = f64::MIN;
+        for b in &self.belly_b {
+            let w = r * b;
+            z = z.max(self.terrain.height_m(x_m + w.x, y_m + w.y) - w.z);
+        }
+        self.pos = Vector3::new(x_m, y_m, z - 1e-3);
+        self.toes = [Contact::FREE; LEG_COUNT];
+        self.released = [false; LEG_COUNT];
+        self.push_left_s = 0.0;
+        for j in 0..BELLY_POINTS {
+            let w = self.pos + r * self.belly_b[j];
+            let (h, n) = self.terrain.height_and_normal(w.x, w.y);
+            self.belly[j] = if (h - w.z) * n.z > 0.0 {
+                Contact {
+                    active: true,
+                    anchor: w,
+                    normal: n,
+                }
+            } else {
+                Contact::FREE
+            };
+        }
+        self.jac_valid = false;
+    }
+
+    /// What an operator does with a robot on its back: pick it up and set it down on its belly
+    /// where it lies, facing the way it faced, the legs where they are. The next step solves
+    /// the new equilibrium.
+    pub fn right_on_belly(&mut self) {
+        let (_, _, yaw) = self.rot.euler_angles();
+        let fwd = self.rot * Vector3::x();
+        // On its back the Euler yaw is off by π; the body's x axis in the ground plane is not.
+        let heading = if fwd.x.hypot(fwd.y) > 1e-6 {
+            fwd.y.atan2(fwd.x)
+        } else {
+            yaw
+        };
+        self.place_on_belly(self.pos.x, self.pos.y, heading);
+        let theta = self.theta;
+        self.step(&theta, 0.0);
     }
 
     /// The terrain the plant stands on.
@@ -1020,6 +1048,49 @@ mod tests {
         );
         assert!(!s.body_up);
         assert_eq!(s.failures, 0);
+    }
+
+    /// A robot on its back (found by the fault campaign: the quasi-static plant can tip a
+    /// pitched-up walking robot over) is set down on its belly where it lay, facing the way it
+    /// faced, and stands up from there.
+    #[test]
+    fn a_robot_on_its_back_is_righted_where_it_lies_and_stands() {
+        let mut p = plant("flat");
+        let yaw = 0.7;
+        p.pos = Vector3::new(1.5, -2.0, 0.05);
+        p.rot = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw)
+            * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
+        let theta = p.theta;
+        p.step(&theta, 0.005);
+        let [roll, pitch, _] = p.state().body_rpy_rad;
+        assert!(
+            roll.cos() * pitch.cos() < 0.0,
+            "on its back: {roll} {pitch}"
+        );
+        let fwd = p.rot * Vector3::x();
+        let yaw = fwd.y.atan2(fwd.x);
+        let (x, y) = (p.pos.x, p.pos.y);
+        p.right_on_belly();
+        let s = p.state().clone();
+        let [roll, pitch, yaw2] = s.body_rpy_rad;
+        assert!(roll.abs() < 1e-6 && pitch.abs() < 1e-6, "{roll} {pitch}");
+        assert!((yaw2 - yaw).abs() < 1e-6, "heading kept: {yaw2}");
+        assert!((s.body_position_m.x - x).abs() < 1e-3 && (s.body_position_m.y - y).abs() < 1e-3);
+        assert!(
+            (s.belly_force_n - mg()).abs() < 1e-2 * mg(),
+            "on its belly: {s:?}"
+        );
+        // Stand up from there: legs from sit to straight down.
+        let sit = theta[0];
+        for i in 1..=400 {
+            let a = sit * (1.0 - (i as f64 / 300.0).min(1.0));
+            p.step(&[a; LEG_COUNT], 0.005);
+        }
+        let s = p.state();
+        assert!(
+            s.converged && s.body_up && s.contact.iter().all(|&c| c),
+            "{s:?}"
+        );
     }
 
     #[test]

@@ -133,6 +133,26 @@ impl SimPlant {
         }
     }
 
+    /// The body has tipped over: its belly no longer faces down (roll or pitch past 90°).
+    /// hexd has no self-righting behavior; an operator has to turn the robot over.
+    pub fn tipped_over(&self) -> bool {
+        let [roll, pitch, _] = self.state().body_rpy_rad;
+        roll.cos() * pitch.cos() < 0.0
+    }
+
+    /// The operator's hand: set a tipped-over robot down on its belly where it lies. Only the
+    /// quasi-static plant can (a rigid-body teleport of the multibody is not modelled); returns
+    /// whether it was done.
+    pub fn right_on_belly(&mut self) -> bool {
+        match self {
+            SimPlant::QuasiStatic(p) => {
+                p.right_on_belly();
+                true
+            }
+            SimPlant::Dynamic(_) => false,
+        }
+    }
+
     /// Fault injection: an external force on the body centre for `duration_s`.
     pub fn push_body(&mut self, force_world_n: nalgebra::Vector3<f64>, duration_s: f64) {
         match self {
