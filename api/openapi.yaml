@@ -1110,27 +1110,27 @@ components:
         RS_RATE_MAX:
           type: number
           description: Reactive stand per-leg rate limit (kappa_sigma) [rad/s]
-          maximum: 2
-          minimum: 0.01
+          maximum: 10
+          minimum: 0.001
         RS_FILT_TAU:
           type: number
           description: Reactive stand torque filter time constant [s]
-          maximum: 1
+          maximum: 10
           minimum: 0.001
         RS_CONV_TQ:
           type: number
           description: Reactive stand convergence torque threshold [Nm]
-          maximum: 5
-          minimum: 0.01
+          maximum: 10
+          minimum: 0.001
         RS_REENG_TQ:
           type: number
           description: Reactive stand re-engagement torque threshold [Nm]
-          maximum: 10
-          minimum: 0.02
+          maximum: 20
+          minimum: 0.002
         RW_K_PHASE:
           type: number
           description: Reactive walk phase-offset gain (kappa_d, eq. 35) [rad/s/Nm]
-          maximum: 5
+          maximum: 10
           minimum: 0
         RW_MAX_OFS:
           type: number
@@ -1140,23 +1140,23 @@ components:
         WALK_PERIOD:
           type: number
           description: Buehler clock stride period at full speed (t_c) [s]
-          maximum: 5
-          minimum: 0.3
+          maximum: 10
+          minimum: 0.1
         WALK_DUTY:
           type: number
           description: Stance duty factor (d)
-          maximum: 0.9
-          minimum: 0.3
+          maximum: 0.95
+          minimum: 0.05
         WALK_SWEEP:
           type: number
           description: Stance sweep angle (phi_s) [rad]
-          maximum: 1.5
-          minimum: 0.1
+          maximum: 3.1415
+          minimum: 0
         WALK_OFFSET:
           type: number
           description: Stance centre offset (phi_0) [rad]
-          maximum: 0.5
-          minimum: -0.5
+          maximum: 0.5236
+          minimum: -0.5236
         WALK_TURN_GAIN:
           type: number
           description: Sweep change per unit turn command
@@ -1165,13 +1165,13 @@ components:
         STAND_ANGLE:
           type: number
           description: Open-loop stand leg angle [rad]
-          maximum: 0.5
-          minimum: -0.5
+          maximum: 0.5236
+          minimum: -0.5236
         STAND_TIME:
           type: number
           description: Open-loop stand duration [s]
-          maximum: 10
-          minimum: 0.2
+          maximum: 60
+          minimum: 0.05
         FS_GCS_TIMEOUT:
           type: number
           description: Ground-station heartbeat loss timeout while walking [s]
@@ -1185,8 +1185,8 @@ components:
         LEG_RATE_MAX:
           type: number
           description: Safety-stage limit on commanded leg speed [rad/s]
-          maximum: 60
-          minimum: 0.5
+          maximum: 100
+          minimum: 0.1
       additionalProperties: false
       minProperties: 1
     ParamValue:

@@ -1883,6 +1883,11 @@ pub static NUMERIC_KEYS: &[NumericKey] = &[
     ),
 ];
 
+/// The [`NUMERIC_KEYS`] entry of one key path (`walk.duty`), if it has one.
+pub fn numeric_key(path: &str) -> Option<&'static NumericKey> {
+    NUMERIC_KEYS.iter().find(|k| k.path == path)
+}
+
 /// The range of one key, as the config file's comments write it.
 pub fn range_text(k: &NumericKey) -> String {
     format!("[range {}..={}]", k.min, k.max)

@@ -4,7 +4,7 @@
 //! (≤ 16 characters). The control loop owns the live [`Config`]; links read values from the
 //! snapshot and change them with `Command::SetParams`, which goes through [`apply`].
 
-use crate::config::Config;
+use crate::config::{Config, NumericKey};
 
 /// One tunable parameter's current value (this module's table, at its live value).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize, utoipa::ToSchema)]
@@ -18,27 +18,63 @@ pub struct ParamValue {
     pub description: String,
 }
 
-/// One parameter: name, unit, range, description and how to read/write it in the config.
+/// One parameter: its MAVLink name, unit and description, and the config key it tunes. The
+/// range and the accessors are the key's own ([`crate::config::NUMERIC_KEYS`]): one table, so a
+/// value the config file accepts is a value PARAM_SET and `PUT /params` accept, and the reverse
+/// (before, `walk.duty` took 0.05–0.95 from the file but 0.3–0.9 live, so `GET /params` could
+/// report a value outside its own range).
 pub struct ParamSpec {
     pub name: &'static str,
     pub unit: &'static str,
-    pub min: f64,
-    pub max: f64,
     pub description: &'static str,
-    pub get: fn(&Config) -> f64,
-    pub set: fn(&mut Config, f64),
+    /// The config key path, e.g. `walk.duty`.
+    pub key: &'static str,
 }
 
+impl ParamSpec {
+    /// The config key behind the parameter. Every entry of [`PARAMS`] names one (a unit test
+    /// checks them all), so the fallback — an empty range nothing can be set to — is never taken.
+    fn numeric_key(&self) -> &'static NumericKey {
+        crate::config::numeric_key(self.key).unwrap_or(&UNKNOWN_KEY)
+    }
+
+    /// Smallest accepted value (the config key's).
+    pub fn min(&self) -> f64 {
+        self.numeric_key().min
+    }
+
+    /// Largest accepted value (the config key's).
+    pub fn max(&self) -> f64 {
+        self.numeric_key().max
+    }
+
+    /// The live value in `cfg`.
+    pub fn get(&self, cfg: &Config) -> f64 {
+        (self.numeric_key().get)(cfg)
+    }
+
+    fn set(&self, cfg: &mut Config, v: f64) {
+        (self.numeric_key().set)(cfg, v)
+    }
+}
+
+/// What a [`ParamSpec`] naming no config key would resolve to: nothing in range, nothing read
+/// or written.
+static UNKNOWN_KEY: NumericKey = NumericKey {
+    path: "",
+    min: f64::INFINITY,
+    max: f64::NEG_INFINITY,
+    get: |_| f64::NAN,
+    set: |_, _| {},
+};
+
 macro_rules! param {
-    ($name:literal, $unit:literal, $min:expr, $max:expr, $desc:literal, $($field:ident).+) => {
+    ($name:literal, $unit:literal, $desc:literal, $key:literal) => {
         ParamSpec {
             name: $name,
             unit: $unit,
-            min: $min,
-            max: $max,
             description: $desc,
-            get: |c: &Config| c.$($field).+ as f64,
-            set: |c: &mut Config, v: f64| c.$($field).+ = v as _,
+            key: $key,
         }
     };
 }
@@ -48,146 +84,105 @@ pub static PARAMS: &[ParamSpec] = &[
     param!(
         "RS_K_MEAN",
         "rad/s/Nm",
-        0.0,
-        10.0,
         "Reactive stand mean-torque gain (kappa_m)",
-        reactive_stand.k_mean
+        "reactive_stand.k_mean"
     ),
     param!(
         "RS_K_DIFF",
         "rad/s/Nm",
-        0.0,
-        10.0,
         "Reactive stand difference-torque gain (kappa_d)",
-        reactive_stand.k_diff
+        "reactive_stand.k_diff"
     ),
     param!(
         "RS_RATE_MAX",
         "rad/s",
-        0.01,
-        2.0,
         "Reactive stand per-leg rate limit (kappa_sigma)",
-        reactive_stand.rate_max_rad_s
+        "reactive_stand.rate_max_rad_s"
     ),
     param!(
         "RS_FILT_TAU",
         "s",
-        0.001,
-        1.0,
         "Reactive stand torque filter time constant",
-        reactive_stand.filter_tau_s
+        "reactive_stand.filter_tau_s"
     ),
     param!(
         "RS_CONV_TQ",
         "Nm",
-        0.01,
-        5.0,
         "Reactive stand convergence torque threshold",
-        reactive_stand.converge_torque_nm
+        "reactive_stand.converge_torque_nm"
     ),
     param!(
         "RS_REENG_TQ",
         "Nm",
-        0.02,
-        10.0,
         "Reactive stand re-engagement torque threshold",
-        reactive_stand.reengage_torque_nm
+        "reactive_stand.reengage_torque_nm"
     ),
     param!(
         "RW_K_PHASE",
         "rad/s/Nm",
-        0.0,
-        5.0,
         "Reactive walk phase-offset gain (kappa_d, eq. 35)",
-        reactive_walk.k_phase
+        "reactive_walk.k_phase"
     ),
     param!(
         "RW_MAX_OFS",
         "rad",
-        0.0,
-        1.0,
         "Reactive walk phase-offset bound",
-        reactive_walk.max_offset_rad
+        "reactive_walk.max_offset_rad"
     ),
     param!(
         "WALK_PERIOD",
         "s",
-        0.3,
-        5.0,
         "Buehler clock stride period at full speed (t_c)",
-        walk.period_s
+        "walk.period_s"
     ),
-    param!(
-        "WALK_DUTY",
-        "",
-        0.3,
-        0.9,
-        "Stance duty factor (d)",
-        walk.duty
-    ),
+    param!("WALK_DUTY", "", "Stance duty factor (d)", "walk.duty"),
     param!(
         "WALK_SWEEP",
         "rad",
-        0.1,
-        1.5,
         "Stance sweep angle (phi_s)",
-        walk.sweep_rad
+        "walk.sweep_rad"
     ),
     param!(
         "WALK_OFFSET",
         "rad",
-        -0.5,
-        0.5,
         "Stance centre offset (phi_0)",
-        walk.offset_rad
+        "walk.offset_rad"
     ),
     param!(
         "WALK_TURN_GAIN",
         "",
-        0.0,
-        1.0,
         "Sweep change per unit turn command",
-        walk.turn_gain
+        "walk.turn_gain"
     ),
     param!(
         "STAND_ANGLE",
         "rad",
-        -0.5,
-        0.5,
         "Open-loop stand leg angle",
-        stand.angle_rad
+        "stand.angle_rad"
     ),
     param!(
         "STAND_TIME",
         "s",
-        0.2,
-        10.0,
         "Open-loop stand duration",
-        stand.duration_s
+        "stand.duration_s"
     ),
     param!(
         "FS_GCS_TIMEOUT",
         "s",
-        0.5,
-        600.0,
         "Ground-station heartbeat loss timeout while walking",
-        mavlink.gcs_timeout_s
+        "mavlink.gcs_timeout_s"
     ),
     param!(
         "TEMP_WARN_FRAC",
         "",
-        0.1,
-        0.99,
         "Over-temperature warning as a fraction of T_max",
-        safety.temp_warn_fraction
+        "safety.temp_warn_fraction"
     ),
     param!(
         "LEG_RATE_MAX",
         "rad/s",
-        0.5,
-        60.0,
         "Safety-stage limit on commanded leg speed",
-        safety.max_leg_rate_rad_s
+        "safety.max_leg_rate_rad_s"
     ),
 ];
 
@@ -202,9 +197,9 @@ pub fn values(cfg: &Config) -> Vec<ParamValue> {
         .iter()
         .map(|p| ParamValue {
             name: p.name.to_string(),
-            value: (p.get)(cfg),
-            min: p.min,
-            max: p.max,
+            value: p.get(cfg),
+            min: p.min(),
+            max: p.max(),
             unit: p.unit.to_string(),
             description: p.description.to_string(),
         })
@@ -233,15 +228,15 @@ pub fn apply(cfg: &Config, changes: &[(String, f64)]) -> Result<Config, ParamErr
     let mut next = cfg.clone();
     for (name, value) in changes {
         let spec = find(name).ok_or_else(|| ParamError::Unknown(name.clone()))?;
-        if !value.is_finite() || *value < spec.min || *value > spec.max {
+        if !value.is_finite() || *value < spec.min() || *value > spec.max() {
             return Err(ParamError::OutOfRange {
                 name: name.clone(),
                 value: *value,
-                min: spec.min,
-                max: spec.max,
+                min: spec.min(),
+                max: spec.max(),
             });
         }
-        (spec.set)(&mut next, *value);
+        spec.set(&mut next, *value);
     }
     next.validate().map_err(|e| {
         ParamError::Inconsistent(
@@ -265,7 +260,48 @@ mod tests {
         for p in PARAMS {
             assert!(p.name.len() <= 16, "{}", p.name);
             assert!(seen.insert(p.name), "duplicate {}", p.name);
-            assert!(p.min < p.max);
+            assert!(p.min() < p.max());
+        }
+    }
+
+    /// Every parameter is a config key: its range is the key's (one table, so `GET /params`
+    /// never reports a value outside its own range), and setting it writes that key.
+    #[test]
+    fn every_parameter_is_a_config_key_with_its_range() {
+        let cfg = Config::default();
+        for p in PARAMS {
+            let k = crate::config::numeric_key(p.key)
+                .unwrap_or_else(|| panic!("{}: no config key {}", p.name, p.key));
+            assert_eq!((p.min(), p.max()), (k.min, k.max), "{}", p.name);
+            // The range's ends are accepted live, as they are from the file (unless another
+            // key's consistency check objects: then the reason says so).
+            for end in [k.min, k.max] {
+                match apply(&cfg, &[(p.name.to_string(), end)]) {
+                    Ok(next) => assert_eq!((k.get)(&next), end, "{} = {end}", p.name),
+                    Err(ParamError::Inconsistent(why)) => assert!(!why.is_empty()),
+                    Err(e) => panic!("{} = {end}: {e}", p.name),
+                }
+            }
+        }
+    }
+
+    /// `api/mavlink.md`'s parameter table gives each parameter's range and config key as this
+    /// table has them.
+    #[test]
+    fn the_mavlink_doc_lists_every_parameter_with_its_range() {
+        let doc = include_str!("../api/mavlink.md");
+        for p in PARAMS {
+            let row = doc
+                .lines()
+                .find(|l| l.starts_with(&format!("| `{}` |", p.name)))
+                .unwrap_or_else(|| panic!("{} is not in api/mavlink.md", p.name));
+            let cells: Vec<&str> = row.split('|').map(str::trim).collect();
+            let range: Vec<f64> = cells[3]
+                .split('…')
+                .map(|x| x.trim().replace('−', "-").parse().expect("a number"))
+                .collect();
+            assert_eq!(range, vec![p.min(), p.max()], "{row}");
+            assert!(row.contains(&format!("(`{}`)", p.key)), "{row}");
         }
     }
 

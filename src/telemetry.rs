@@ -9,6 +9,8 @@
 
 use crate::config::{Config, LEG_COUNT};
 use crate::model;
+use crate::model::filter::LowPass6;
+use crate::model::thermal::ThermalModel;
 
 /// What telemetry needs from one drive this cycle.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -70,43 +72,6 @@ pub struct PowerTotals {
     pub charge_c: f64,
 }
 
-/// Two-node thermal model of one motor: winding (fast) and housing (slow) to ambient.
-///
-/// C_w·dT_w/dt = P − (T_w − T_h)/R_wh;  C_h·dT_h/dt = (T_w − T_h)/R_wh − (T_h − T_a)/R_ha, with
-/// C = τ/R for each node (the datasheet gives thermal resistances and time constants).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ThermalModel {
-    pub winding_c: f64,
-    pub housing_c: f64,
-}
-
-impl ThermalModel {
-    pub fn new(ambient_c: f64) -> ThermalModel {
-        ThermalModel {
-            winding_c: ambient_c,
-            housing_c: ambient_c,
-        }
-    }
-
-    /// Advance by `dt_s` with `power_w` dissipated in the winding. Sub-steps keep explicit Euler
-    /// stable for any dt (the winding time constant is seconds, a control period milliseconds).
-    pub fn step(&mut self, cfg: &crate::config::MotorConfig, power_w: f64, dt_s: f64) {
-        let r_wh = cfg.winding_to_housing_k_per_w;
-        let r_ha = cfg.housing_to_ambient_k_per_w;
-        let c_w = cfg.winding_time_constant_s / r_wh;
-        let c_h = cfg.housing_time_constant_s / r_ha;
-        let max_h = 0.1 * cfg.winding_time_constant_s.min(cfg.housing_time_constant_s);
-        let n = ((dt_s / max_h).ceil() as usize).clamp(1, 10_000);
-        let h = dt_s / n as f64;
-        for _ in 0..n {
-            let q_wh = (self.winding_c - self.housing_c) / r_wh;
-            let q_ha = (self.housing_c - cfg.ambient_temp_c) / r_ha;
-            self.winding_c += h * (power_w - q_wh) / c_w;
-            self.housing_c += h * (q_wh - q_ha) / c_h;
-        }
-    }
-}
-
 /// Running telemetry state (energies, thermal models, the 1 s average window).
 #[derive(Debug, Clone)]
 pub struct Telemetry {
@@ -114,8 +79,7 @@ pub struct Telemetry {
     kt_nm_per_a: f64,
     gear_ratio: f64,
     directions: [i8; LEG_COUNT],
-    motor: crate::config::MotorConfig,
-    filter_tau_s: f64,
+    filter: LowPass6,
     thermal: [ThermalModel; LEG_COUNT],
     legs: [LegTelemetry; LEG_COUNT],
     totals: PowerTotals,
@@ -140,9 +104,8 @@ impl Telemetry {
             kt_nm_per_a: cfg.motor.torque_constant_nm_per_a,
             gear_ratio: cfg.motor.gear_ratio,
             directions,
-            motor: cfg.motor.clone(),
-            filter_tau_s: cfg.reactive_stand.filter_tau_s,
-            thermal: [ThermalModel::new(ambient); LEG_COUNT],
+            filter: LowPass6::new(cfg.reactive_stand.filter_tau_s),
+            thermal: std::array::from_fn(|_| ThermalModel::new(&cfg.motor)),
             legs: [LegTelemetry {
                 torque_nm: 0.0,
                 current_a: 0.0,
@@ -162,6 +125,12 @@ impl Telemetry {
         }
     }
 
+    /// Take a live parameter change: the torque filter's time constant follows RS_FILT_TAU
+    /// (before, retuning it reached the behaviors but never the reported torque).
+    pub fn set_config(&mut self, cfg: &Config) {
+        self.filter.set_tau(cfg.reactive_stand.filter_tau_s);
+    }
+
     /// Advance one control cycle of length `dt_s`.
     pub fn update(&mut self, inputs: &[LegInput; LEG_COUNT], dt_s: f64) {
         let dt = if dt_s.is_finite() && dt_s > 0.0 {
@@ -169,16 +138,12 @@ impl Telemetry {
         } else {
             0.0
         };
-        let alpha = if self.filter_tau_s > 0.0 {
-            1.0 - (-dt / self.filter_tau_s).exp()
-        } else {
-            1.0
-        };
         let mut copper_total = 0.0;
         let mut electrical = 0.0;
         let mut v_sum = 0.0;
         let mut v_n = 0usize;
         let mut i_sum = 0.0;
+        let mut taus = [0.0; LEG_COUNT];
         for (k, inp) in inputs.iter().enumerate() {
             // An offline axis is unpowered (or at least unknown): count no current for it.
             let iq = if inp.online && inp.iq_a.is_finite() {
@@ -193,13 +158,13 @@ impl Telemetry {
                 self.kt_nm_per_a,
                 self.gear_ratio,
             );
+            taus[k] = tau;
             let leg = &mut self.legs[k];
-            leg.torque_nm += alpha * (tau - leg.torque_nm);
             leg.current_a = iq;
             leg.copper_loss_w = loss;
             leg.copper_energy_j += loss * dt;
             leg.online = inp.online;
-            self.thermal[k].step(&self.motor, loss, dt);
+            self.thermal[k].step(loss, dt);
             leg.model_winding_temp_c = self.thermal[k].winding_c;
             match inp.motor_temp_c.filter(|t| t.is_finite() && inp.online) {
                 Some(t) => {
@@ -222,6 +187,11 @@ impl Telemetry {
                 v_n += 1;
                 i_sum += i;
             }
+        }
+        // The reported torque: the behaviors' low-pass filter at RS_FILT_TAU.
+        let filtered = self.filter.update(&taus, dt);
+        for (leg, tau) in self.legs.iter_mut().zip(filtered) {
+            leg.torque_nm = tau;
         }
         // 1 s moving average of copper loss, time-weighted.
         let cap = self.window.len();
@@ -316,6 +286,9 @@ mod tests {
         let cfg = Config::default();
         let mut t = Telemetry::new(&cfg);
         let mut inputs = [online(0.0); LEG_COUNT];
+        // The first sample starts the filter (the behaviors' filter: no transient from zero).
+        t.update(&inputs, 0.005);
+        assert_eq!(t.legs()[0].torque_nm, 0.0);
         inputs[0].iq_a = 1.0;
         inputs[3].iq_a = 1.0; // right side: direction −1
         t.update(&inputs, 0.005);
@@ -364,21 +337,22 @@ mod tests {
         assert_eq!(t.max_winding_temp_c(), 61.5);
     }
 
+    /// RS_FILT_TAU reaches the reported torque's filter: a step in current settles faster
+    /// after the time constant is cut.
     #[test]
-    fn thermal_model_reaches_steady_state() {
-        // Steady state: T_w = T_a + P·(R_wh + R_ha) = 25 + 10·8.75 = 112.5 °C.
-        let cfg = Config::default();
-        let mut m = ThermalModel::new(25.0);
-        // After one winding time constant with the housing still cold the winding has risen by
-        // about (1 − e^−1)·P·R_wh ≈ 28 K (a little more: the housing warms too).
-        m.step(&cfg.motor, 10.0, 16.6);
-        let rise = m.winding_c - 25.0;
-        assert!(rise > 27.0 && rise < 34.0, "{rise}");
-        for _ in 0..100 {
-            m.step(&cfg.motor, 10.0, 60.0);
-        }
-        assert!((m.winding_c - 112.5).abs() < 0.1, "{}", m.winding_c);
-        assert!((m.housing_c - 67.5).abs() < 0.1, "{}", m.housing_c);
+    fn a_retuned_filter_time_constant_reaches_the_reported_torque() {
+        let mut cfg = Config::default();
+        let response = |cfg: &Config| {
+            let mut t = Telemetry::new(&Config::default());
+            t.set_config(cfg);
+            t.update(&[online(0.0); LEG_COUNT], 0.005);
+            t.update(&[online(1.0); LEG_COUNT], 0.005);
+            t.legs()[0].torque_nm.abs()
+        };
+        let slow = response(&cfg);
+        cfg.reactive_stand.filter_tau_s = 0.001;
+        let fast = response(&cfg);
+        assert!(slow > 0.0 && fast > 5.0 * slow, "{slow} {fast}");
     }
 
     #[test]

@@ -1213,7 +1213,7 @@ fn spec_describes_every_route_error_and_the_security_scheme() {
     for p in hexd::params::PARAMS {
         assert_eq!(
             pc["properties"][p.name]["maximum"].as_f64(),
-            Some(p.max),
+            Some(p.max()),
             "{}",
             p.name
         );

@@ -1186,7 +1186,27 @@ impl Campaign {
             waited += 0.5;
         }
         self.steps(0.3)?;
-        self.must(Command::Arm(true))?;
+        if let Err(r) = self.command_now(Command::Arm(true))? {
+            // What the drives say, next to what the supervisor saw: a refusal here is either a
+            // drive that really kept its error or a stale view of it.
+            let truth: Vec<String> = (0..LEG_COUNT)
+                .map(|k| {
+                    let a = self.rig.sim().axis(k);
+                    format!(
+                        "leg {k}: {:?} errors {:#x} reason {:#x}{}",
+                        a.state(),
+                        a.active_errors(),
+                        a.disarm_reason(),
+                        if a.is_rebooting() { " rebooting" } else { "" }
+                    )
+                })
+                .collect();
+            return Err(self.violation(format!(
+                "Arm(true) refused after the disarm: {}; the simulated drives: {}",
+                r.reason,
+                truth.join(", ")
+            )));
+        }
         self.must(Command::SetBehavior(BehaviorKind::Stand))?;
         self.steps(self.cfg.stand.duration_s + 1.5)?;
         let s = self.rig.snapshot_arc();

@@ -708,6 +708,7 @@ impl Controller {
     fn set_config(&mut self, cfg: Config) {
         self.behavior.set_config(&cfg);
         self.safety.set_config(&cfg);
+        self.telemetry.set_config(&cfg);
         self.params = Arc::new(crate::params::values(&cfg));
         self.cfg = cfg;
         self.applied_walk = None;

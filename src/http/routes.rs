@@ -142,8 +142,8 @@ impl utoipa::PartialSchema for ParamChanges {
                 p.name,
                 ObjectBuilder::new()
                     .schema_type(Type::Number)
-                    .minimum(Some(p.min))
-                    .maximum(Some(p.max))
+                    .minimum(Some(p.min()))
+                    .maximum(Some(p.max()))
                     .description(Some(desc))
                     .build(),
             );
@@ -494,18 +494,18 @@ pub async fn patch_params(
     }
     // Check names and ranges here too, so the answer names every bad entry at once; the loop
     // re-validates (including cross-parameter consistency) against its live config.
-    let problems: Vec<String> = changes
-        .0
-        .iter()
-        .filter_map(|(name, value)| match crate::params::find(name) {
-            None => Some(format!("unknown parameter {name}")),
-            Some(p) if !value.is_finite() || *value < p.min || *value > p.max => Some(format!(
-                "{name} = {value} is outside [{}, {}]",
-                p.min, p.max
-            )),
-            Some(_) => None,
-        })
-        .collect();
+    let problems: Vec<String> =
+        changes
+            .0
+            .iter()
+            .filter_map(|(name, value)| match crate::params::find(name) {
+                None => Some(format!("unknown parameter {name}")),
+                Some(p) if !value.is_finite() || *value < p.min() || *value > p.max() => Some(
+                    format!("{name} = {value} is outside [{}, {}]", p.min(), p.max()),
+                ),
+                Some(_) => None,
+            })
+            .collect();
     if !problems.is_empty() {
         return Err(ApiError::invalid_value(problems.join("; ")));
     }

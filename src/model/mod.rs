@@ -3,9 +3,11 @@
 
 use std::f64::consts::TAU;
 
+pub mod filter;
 pub mod grasp;
 pub mod kinematics;
 pub mod stability;
+pub mod thermal;
 
 pub use crate::config::LEG_COUNT;
 

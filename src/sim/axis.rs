@@ -40,11 +40,10 @@ use std::f64::consts::TAU;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use super::motor::{
-    DRIVE_OVERHEAD_W, HipDynamics, LoadLinearisation, MotorElectrical, ThermalModel,
-};
+use super::motor::{DRIVE_OVERHEAD_W, HipDynamics, LoadLinearisation, MotorElectrical};
 use crate::config::Config;
 use crate::drive::codec::{AxisState, ControlMode, InputMode, Message, axis_error};
+use crate::model::thermal::ThermalModel;
 
 /// Firmware control-loop rate, Hz (the integrator decay constant is per firmware cycle).
 pub const FIRMWARE_LOOP_HZ: f64 = 8000.0;
