@@ -1,5 +1,5 @@
 //! The quasi-static plant: a rigid hexapod body on six compliant, recirculating legs and a belly,
-//! on a [`Terrain`]. Pure (no I/O, no clocks; `bench_plant` alone reads a clock, to measure).
+//! on a [`Terrain`]. Pure (no I/O, no clocks).
 //!
 //! # Model
 //! - Body: rigid, mass m, belly box L×W×H; the hips lie in the body's x–y plane at
@@ -898,7 +898,7 @@ fn wrap(a: f64) -> f64 {
 
 /// Angles of a simple alternating-tripod Buehler clock (duty 0.5), unwrapped: the stance sweeps
 /// from +sweep/2 to −sweep/2, the swing recirculates the leg forward over the top. Used by the
-/// walking test and by [`bench_plant`].
+/// walking test.
 pub fn tripod_clock_angles(t_s: f64, period_s: f64, sweep_rad: f64) -> [f64; LEG_COUNT] {
     std::array::from_fn(|k| {
         let shift = if crate::model::TRIPODS[0].contains(&k) {
@@ -918,93 +918,26 @@ pub fn tripod_clock_angles(t_s: f64, period_s: f64, sweep_rad: f64) -> [f64; LEG
     })
 }
 
-/// One row of [`bench_plant`].
-#[derive(Debug, Clone)]
-pub struct PlantBench {
-    pub terrain: String,
-    pub steps: usize,
-    /// Median wall time per step over batches of 100 steps, µs.
-    pub median_us_per_step: f64,
-    pub mean_iterations: f64,
-    /// Mean wrench evaluations and Jacobian refreshes per step.
-    pub mean_evals: f64,
-    pub mean_jacobians: f64,
-    /// Mean contact/slip passes (equilibrium solves) per step.
-    pub mean_passes: f64,
-    /// Contact events per step: touch-down, lift-off, toe slip, zero-load slide, belly.
-    pub events_per_step: [f64; 5],
-    /// Non-converged steps during the run.
-    pub failures: u64,
-    pub distance_travelled_m: f64,
-}
-
-/// Benchmark the plant alone at 1 kHz: on each terrain, stand up from sitting (1.5 s ramp), then
-/// walk a tripod gait, `steps` steps in all. Reads the wall clock (the only impure function here).
-pub fn bench_plant(steps: usize) -> Vec<PlantBench> {
-    let mut out = Vec::new();
-    for terrain in ["flat", "slope:10:0", "rocks:1", "step:0.092", "rubble:2"] {
-        let mut cfg = Config::default();
-        cfg.sim.terrain = terrain.into();
-        let Ok(t) = Terrain::from_sim_config(&cfg.sim) else {
-            continue;
-        };
-        let mut plant = Plant::new(&cfg, t);
-        plant.evals = 0;
-        plant.jacobians = 0;
-        plant.passes = 0;
-        plant.events = [0; 5];
-        let dt = 1e-3;
-        let mut batches = Vec::new();
-        let mut iters = 0u64;
-        let sit = cfg.sit.angle_rad;
-        let mut i = 0;
-        while i < steps {
-            let n = (steps - i).min(100);
-            let t0 = std::time::Instant::now();
-            for j in i..i + n {
-                let t = j as f64 * dt;
-                let a = bench_angles(t, sit);
-                iters += plant.step(&a, dt).iterations as u64;
-            }
-            batches.push(t0.elapsed().as_secs_f64() * 1e6 / n as f64);
-            i += n;
-        }
-        batches.sort_by(f64::total_cmp);
-        out.push(PlantBench {
-            terrain: terrain.into(),
-            steps,
-            median_us_per_step: batches.get(batches.len() / 2).copied().unwrap_or(0.0),
-            mean_iterations: iters as f64 / steps.max(1) as f64,
-            mean_evals: plant.evals as f64 / steps.max(1) as f64,
-            mean_jacobians: plant.jacobians as f64 / steps.max(1) as f64,
-            mean_passes: plant.passes as f64 / steps.max(1) as f64,
-            events_per_step: plant.events.map(|e| e as f64 / steps.max(1) as f64),
-            failures: plant.state().failures,
-            distance_travelled_m: plant.state().distance_travelled_m,
-        });
-    }
-    out
-}
-
-/// Sit → stand (1.5 s) → hold (0.5 s) → ease into the tripod start (0.5 s) → walk (1 s period).
-fn bench_angles(t: f64, sit: f64) -> [f64; LEG_COUNT] {
-    if t < 1.5 {
-        [sit * (1.0 - t / 1.5); LEG_COUNT]
-    } else if t < 2.0 {
-        [0.0; LEG_COUNT]
-    } else if t < 2.5 {
-        let a = tripod_clock_angles(0.0, 1.0, 0.7);
-        let f = (t - 2.0) / 0.5;
-        a.map(|x| x * f)
-    } else {
-        tripod_clock_angles(t - 2.5, 1.0, 0.7)
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::config::TerrainSpec;
+
+    /// Sit → stand (1.5 s) → hold (0.5 s) → ease into the tripod start (0.5 s) → walk (1 s
+    /// period).
+    fn stand_then_walk_angles(t: f64, sit: f64) -> [f64; LEG_COUNT] {
+        if t < 1.5 {
+            [sit * (1.0 - t / 1.5); LEG_COUNT]
+        } else if t < 2.0 {
+            [0.0; LEG_COUNT]
+        } else if t < 2.5 {
+            let a = tripod_clock_angles(0.0, 1.0, 0.7);
+            let f = (t - 2.0) / 0.5;
+            a.map(|x| x * f)
+        } else {
+            tripod_clock_angles(t - 2.5, 1.0, 0.7)
+        }
+    }
 
     fn cfg_for(terrain: &str) -> Config {
         let mut cfg = Config::default();
@@ -1355,7 +1288,7 @@ mod tests {
             let mut p = plant("rubble:5");
             let mut trace = Vec::new();
             for i in 0..3000 {
-                let a = bench_angles(i as f64 * 1e-3, Config::default().sit.angle_rad);
+                let a = stand_then_walk_angles(i as f64 * 1e-3, Config::default().sit.angle_rad);
                 let s = p.step(&a, 1e-3);
                 trace.push(format!("{s:?}"));
             }
@@ -1369,7 +1302,7 @@ mod tests {
         let mut p = plant("flat");
         let sit = Config::default().sit.angle_rad;
         for i in 0..6500 {
-            p.step(&bench_angles(i as f64 * 1e-3, sit), 1e-3);
+            p.step(&stand_then_walk_angles(i as f64 * 1e-3, sit), 1e-3);
         }
         let s = p.state();
         // 4 s of walking at 1 s per stride: each stance sweeps 0.7 rad, ≈ 2·L·sin(0.35) ≈ 0.12 m
@@ -1380,12 +1313,4 @@ mod tests {
         assert_eq!(s.failures, 0, "{s:?}");
     }
 
-    /// `cargo test --release --lib sim::plant::tests::bench -- --ignored --nocapture`
-    #[test]
-    #[ignore]
-    fn bench() {
-        for r in bench_plant(20_000) {
-            println!("{r:?}");
-        }
-    }
 }
