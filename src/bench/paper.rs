@@ -1347,5 +1347,4 @@ mod tests {
             assert!(a.iter().any(|x| x.abs() > TAU), "{a:?}");
         }
     }
-
 }

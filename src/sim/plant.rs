@@ -1312,5 +1312,4 @@ mod tests {
         assert!(s.body_up, "{s:?}");
         assert_eq!(s.failures, 0, "{s:?}");
     }
-
 }

@@ -1338,6 +1338,4 @@ mod tests {
         stand(&other, &mut robot, &mut host, 2.0);
         assert_ne!(robot.axis(0).true_angle_rad().to_bits(), s1[0].0);
     }
-
-
 }

@@ -51,6 +51,12 @@ use crate::control::api::{
 use crate::drive::codec::axis_error;
 use std::sync::Arc;
 
+mod thermal;
+mod transitions;
+
+pub use thermal::{TEMP_CRITICAL_MARGIN_K, TEMP_HYSTERESIS_K, TempLevel, Thresholds};
+pub use transitions::transition_rule;
+
 /// At most this many events are kept (oldest dropped first).
 pub const MAX_EVENTS: usize = 200;
 
@@ -61,44 +67,6 @@ pub const ARM_GRACE_S: f64 = 0.5;
 /// After a calibration the drives need a moment before their encoder estimates (which arming
 /// takes as the first targets) carry the new zero: arming is refused for this long, s.
 pub const CALIBRATE_SETTLE_S: f64 = 0.1;
-
-/// The over-temperature failsafe acts this far below T_max, K. The drives themselves disarm at
-/// T_max (ODrive MOTOR_OVER_TEMP) and derate their current on the way there, so hexd must reach
-/// its safe behavior while the axes still hold: at T_max itself it would race the drive's trip
-/// and lose the robot into a fault.
-pub const TEMP_CRITICAL_MARGIN_K: f64 = 5.0;
-
-/// A temperature warning clears this far below its threshold, K (hysteresis).
-pub const TEMP_HYSTERESIS_K: f64 = 2.0;
-
-/// Is `from → to` allowed while armed? `Err` carries the reason. This is THE transition table
-/// (see the module docs for it as a matrix).
-pub const fn transition_rule(from: BehaviorKind, to: BehaviorKind) -> Result<(), &'static str> {
-    use BehaviorKind::*;
-    match (from, to) {
-        // Idempotent.
-        (Sit, Sit) | (Stand, Stand) | (ReactiveStand, ReactiveStand) => Ok(()),
-        (Walk, Walk) | (ReactiveWalk, ReactiveWalk) => Ok(()),
-        // Out of sit only into the open-loop stand: it lifts the body from the belly.
-        (Sit, Stand) => Ok(()),
-        (Sit, ReactiveStand) => Err("reactive_stand starts from a standing robot: stand first"),
-        (Sit, Walk) | (Sit, ReactiveWalk) => {
-            Err("walking starts from a standing robot: stand first")
-        }
-        // Between the standing behaviors, and down to sit.
-        (Stand, Sit) | (ReactiveStand, Sit) => Ok(()),
-        (Stand, ReactiveStand) | (ReactiveStand, Stand) => Ok(()),
-        // Walks start from a standing behavior …
-        (Stand, Walk) | (Stand, ReactiveWalk) => Ok(()),
-        (ReactiveStand, Walk) | (ReactiveStand, ReactiveWalk) => Ok(()),
-        // … switch between each other, and stop into a standing behavior.
-        (Walk, ReactiveWalk) | (ReactiveWalk, Walk) => Ok(()),
-        (Walk, Stand) | (Walk, ReactiveStand) => Ok(()),
-        (ReactiveWalk, Stand) | (ReactiveWalk, ReactiveStand) => Ok(()),
-        // Sitting down mid-stride drops the body on legs at arbitrary angles.
-        (Walk, Sit) | (ReactiveWalk, Sit) => Err("stop walking first (stand or pause), then sit"),
-    }
-}
 
 /// Axis health for one cycle, from the drive layer.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -189,14 +157,6 @@ enum FaultCause {
     Offline(usize, bool),
     AxisError(usize, u32),
     NotClosedLoop(usize),
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Default)]
-enum TempLevel {
-    #[default]
-    Normal,
-    Warn,
-    Critical,
 }
 
 /// The supervisor.
@@ -971,67 +931,19 @@ impl Supervisor {
     }
 
     fn check_temperatures(&mut self, health: &Health) {
-        let t_max = self.cfg.motor.max_temp_c;
-        let t_warn = self.cfg.safety.temp_warn_fraction * t_max;
-        let t_crit = (t_max - TEMP_CRITICAL_MARGIN_K).max(t_warn);
-        let dmin = self.cfg.safety.derate_min_fraction;
-        let mut derate: f64 = 1.0;
-        let mut went_critical = None;
-        for k in 0..LEG_COUNT {
-            let t = health.winding_temp_c[k];
-            if !t.is_finite() {
-                continue;
-            }
-            let old = self.temp[k];
-            let level = if t >= t_crit
-                || (old == TempLevel::Critical && t > t_crit - TEMP_HYSTERESIS_K)
-            {
-                TempLevel::Critical
-            } else if t >= t_warn || (old >= TempLevel::Warn && t > t_warn - TEMP_HYSTERESIS_K) {
-                TempLevel::Warn
-            } else {
-                TempLevel::Normal
-            };
-            if level >= TempLevel::Warn {
-                let f = 1.0 - (t - t_warn).max(0.0) / (t_crit - t_warn).max(1e-9) * (1.0 - dmin);
-                derate = derate.min(f.clamp(dmin, 1.0));
-            }
-            if level != old {
-                self.temp[k] = level;
-                let leg = self.leg_name(k);
-                match (old, level) {
-                    (_, TempLevel::Critical) => {
-                        self.event(
-                            Severity::Critical,
-                            format!(
-                                "{leg} winding {t:.1} °C ≥ {t_crit:.0} °C (T_max {t_max:.0} °C − {TEMP_CRITICAL_MARGIN_K:.0} K)"
-                            ),
-                        );
-                        went_critical = Some(k);
-                    }
-                    (TempLevel::Normal, TempLevel::Warn) => self.event(
-                        Severity::Warning,
-                        format!(
-                            "{leg} winding {t:.1} °C ≥ {t_warn:.0} °C ({:.0} % of T_max): derating",
-                            self.cfg.safety.temp_warn_fraction * 100.0
-                        ),
-                    ),
-                    (TempLevel::Critical, TempLevel::Warn) => self.event(
-                        Severity::Info,
-                        format!(
-                            "{leg} winding {t:.1} °C back below {t_crit:.0} °C (still derating)"
-                        ),
-                    ),
-                    (_, TempLevel::Normal) => self.event(
-                        Severity::Info,
-                        format!("{leg} winding {t:.1} °C: temperature normal again"),
-                    ),
-                    _ => {}
-                }
+        let th = Thresholds::new(&self.cfg);
+        let a = thermal::assess(&self.temp, &health.winding_temp_c, &th);
+        self.temp = a.levels;
+        self.derate = a.derate;
+        let mut went_critical = false;
+        for c in &a.changes {
+            went_critical |= c.to == TempLevel::Critical;
+            let leg = self.leg_name(c.leg);
+            if let Some((severity, text)) = thermal::change_text(c, &leg, &th) {
+                self.event(severity, text);
             }
         }
-        self.derate = derate;
-        if went_critical.is_some()
+        if went_critical
             && self.state == SystemState::Active
             && matches!(
                 self.behavior,
