@@ -727,6 +727,13 @@ impl MotorBus {
                 trajectory_done,
             } => {
                 fb.axis_error = axis_error;
+                // The heartbeat's Axis_Error is active_errors | disarm_reason (the DBC's
+                // comment), so a newer heartbeat bounds what the last Get_Error said. The drive
+                // sends Get_Error only when its errors change: when the one that said "cleared"
+                // was lost on a lossy bus, the stale bits blocked every arm although the
+                // heartbeats said 0 (found by the fault campaign at 13.3 simulated hours).
+                fb.active_errors &= axis_error;
+                fb.disarm_reason &= axis_error;
                 fb.axis_state_raw = axis_state;
                 fb.axis_state = AxisState::from_u32(axis_state as u32);
                 fb.procedure_result = procedure_result;
@@ -1070,6 +1077,40 @@ mod tests {
         assert_eq!(sent.len(), 5);
         assert!(matches!(sent[0].1, Message::ClearErrors { .. }), "{sent:?}");
         assert!(matches!(mb.setup_axis(6), Err(DriveError::NoSuchLeg(6))));
+    }
+
+    /// A heartbeat newer than the last Get_Error bounds its bits (Axis_Error = active_errors |
+    /// disarm_reason): when the Get_Error that said "cleared" is lost, the next heartbeat
+    /// clears the stale bits instead of blocking every arm.
+    #[test]
+    fn a_newer_heartbeat_clears_error_bits_a_lost_get_error_left() {
+        let (mut mb, drives) = rig();
+        let beat = |err| Message::Heartbeat {
+            axis_error: err,
+            axis_state: 1,
+            procedure_result: 0,
+            trajectory_done: false,
+        };
+        let wd = axis_error::WATCHDOG_TIMER_EXPIRED;
+        drives.send(codec::encode(2, &beat(wd)));
+        drives.send(codec::encode(
+            2,
+            &Message::GetError {
+                active_errors: wd,
+                disarm_reason: wd,
+            },
+        ));
+        mb.poll(1.0);
+        // A heartbeat still carrying the error keeps it.
+        drives.send(codec::encode(2, &beat(wd)));
+        mb.poll(1.1);
+        assert_eq!(mb.feedback(2).error_names(), vec!["WATCHDOG_TIMER_EXPIRED"]);
+        // Clear_Errors on the drive; its Get_Error is lost; the heartbeat says 0.
+        drives.send(codec::encode(2, &beat(0)));
+        mb.poll(1.2);
+        let fb = mb.feedback(2);
+        assert!(fb.error_names().is_empty(), "{:?}", fb.error_names());
+        assert!(fb.disarm_reason_names().is_empty());
     }
 
     #[test]
