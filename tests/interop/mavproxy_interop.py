@@ -236,14 +236,19 @@ def main():
 
     mp = MavProxy(a.mavlink_port, a.workdir)
     try:
+        # Timed from MAVProxy's first sight of the vehicle, not from its start: a loaded machine
+        # takes seconds just to start Python. A MAVFTP timeout would cost ~10 s more.
+        t_vehicle = mp.expect("Detected vehicle 1:1", 15)
+        print("vehicle detected %.2f s after MAVProxy started" % (t_vehicle - mp.t0))
         t_modes = mp.expect("hexdmodes: vehicle 1 modes: SIT (0), STAND (1), REACTIVE_STAND (2), "
                             "WALK (3), REACTIVE_WALK (4)", 15)
-        print("modes learned %.2f s after MAVProxy started" % (t_modes - mp.t0))
+        print("modes learned %.2f s after the vehicle was detected" % (t_modes - t_vehicle))
         n_params = len(api.call("GET", "/params")["params"])
         t_params = mp.expect("Received %d parameters" % n_params, 15)
-        print("all parameters %.2f s after MAVProxy started" % (t_params - mp.t0))
-        if t_params - mp.t0 > 3.0:
-            fail("parameters took %.2f s (MAVFTP must be answered at once)" % (t_params - mp.t0))
+        print("all parameters %.2f s after the vehicle was detected" % (t_params - t_vehicle))
+        if t_params - t_vehicle > 3.0:
+            fail("parameters took %.2f s after the vehicle was detected (MAVFTP must be answered "
+                 "at once)" % (t_params - t_vehicle))
         mp.expect("Mode SIT", 10)
 
         mp.send("mode GUIDED")
