@@ -330,6 +330,9 @@ def run_test(gcs, http=None):
             seen[t] = m.voltage_battery
         return len(seen) == 3
 
+    # The windings warm while we listen: read /status before and after, and require each
+    # MAVLink temperature inside that bracket (± 1.5 K for the integer rounding and the filter).
+    st_before = http_status(http) if http is not None else None
     gcs.wait(telemetry, 5.0, "ESC_TELEMETRY_1_TO_4, ESC_TELEMETRY_5_TO_8 and SYS_STATUS voltage")
     temps = seen["ESC_TELEMETRY_1_TO_4"] + seen["ESC_TELEMETRY_5_TO_8"][:2]
     if not all(0 < t < 200 for t in temps):
@@ -342,10 +345,17 @@ def run_test(gcs, http=None):
     if http is not None:
         # The same robot over HTTP: the winding temperatures and bus voltage must agree.
         st = http_status(http)
+        before = [leg["winding_temp_c"] for leg in st_before["legs"]]
         http_temps = [leg["winding_temp_c"] for leg in st["legs"]]
         http_volts = st["power"]["bus_voltage_v"]
-        if len(http_temps) != 6 or any(b is None or abs(a - b) > 1.5 for a, b in zip(temps, http_temps)):
-            raise Failure(f"ESC_TELEMETRY temperatures {temps} disagree with /status {http_temps}")
+
+        def inside(t, a, b):
+            return a is not None and b is not None and min(a, b) - 1.5 <= t <= max(a, b) + 1.5
+
+        if len(http_temps) != 6 or len(before) != 6 or not all(
+                inside(t, a, b) for t, a, b in zip(temps, before, http_temps)):
+            raise Failure(f"ESC_TELEMETRY temperatures {temps} outside /status before {before} "
+                          f"and after {http_temps}")
         if http_volts is None or abs(volts - http_volts) > 0.2:
             raise Failure(f"SYS_STATUS voltage {volts} V disagrees with /status {http_volts} V")
         print(f"ok telemetry agrees with HTTP /status ({http_temps[0]:.1f} degC, {http_volts:.2f} V)")
