@@ -24,6 +24,9 @@ pub struct ThermalModel {
     pub ambient_c: f64,
     pub winding_c: f64,
     pub housing_c: f64,
+    /// The longest Heun step taken: a tenth of the faster time constant (fixed by the
+    /// parameters, so computed once here rather than on every step).
+    max_step_s: f64,
 }
 
 impl ThermalModel {
@@ -37,6 +40,10 @@ impl ThermalModel {
             ambient_c: motor.ambient_temp_c,
             winding_c: motor.ambient_temp_c,
             housing_c: motor.ambient_temp_c,
+            max_step_s: 0.1
+                * motor
+                    .winding_time_constant_s
+                    .min(motor.housing_time_constant_s),
         }
     }
 
@@ -54,9 +61,7 @@ impl ThermalModel {
         if dt_s.is_nan() || dt_s <= 0.0 || !power_w.is_finite() {
             return;
         }
-        let tau_min =
-            (self.r_wh_k_per_w * self.c_w_j_per_k).min(self.r_ha_k_per_w * self.c_h_j_per_k);
-        let n = (dt_s / (0.1 * tau_min)).ceil().clamp(1.0, 10_000.0) as usize;
+        let n = (dt_s / self.max_step_s).ceil().clamp(1.0, 10_000.0) as usize;
         let h = dt_s / n as f64;
         for _ in 0..n {
             let (tw, th) = (self.winding_c, self.housing_c);
