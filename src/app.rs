@@ -11,7 +11,7 @@ use std::time::Duration;
 
 use tokio::sync::{mpsc, watch};
 
-use crate::config::{CanInterface, Config, ConfigError};
+use crate::config::{CanInterface, Config, ConfigError, ValidConfig};
 use crate::control::api::{CommandSender, LinkHandle, Snapshot};
 use crate::control::clock::RealClock;
 use crate::control::controller::{ControlError, Controller};
@@ -70,7 +70,7 @@ pub enum AppError {
 
 /// A running hexd: control thread, drives (real or simulated), and the links' handle.
 pub struct App {
-    cfg: Config,
+    cfg: ValidConfig,
     link: LinkHandle,
     budget: Vec<BusBudget>,
     runner: Option<Runner>,
@@ -87,21 +87,18 @@ pub struct App {
 
 impl App {
     /// Start everything. `sim` forces `can.interface = "sim"` (`serve --sim`).
-    pub fn start(cfg: Config, sim: bool) -> Result<App, AppError> {
+    pub fn start(cfg: ValidConfig, sim: bool) -> Result<App, AppError> {
         App::start_recording(cfg, sim, None)
     }
 
     /// [`App::start`], recording from the first cycle to `record` (`serve --record FILE`; the
     /// operator's own path, refused if the file exists).
     pub fn start_recording(
-        mut cfg: Config,
+        cfg: ValidConfig,
         sim: bool,
         record: Option<&std::path::Path>,
     ) -> Result<App, AppError> {
-        if sim {
-            cfg.can.interface = "sim".into();
-        }
-        cfg.validate()?;
+        let cfg = if sim { cfg.on_sim() } else { cfg };
         // Refuses above 80 % on any bus, logs each bus's figure (a warning above 60 %).
         let budget = budget::check_budget(&cfg)?;
         let iface = CanInterface::parse(&cfg.can.interface).map_err(AppError::Interface)?;
@@ -317,6 +314,11 @@ impl Drop for App {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A test's config, validated as every constructor requires.
+    fn valid(cfg: &Config) -> ValidConfig {
+        ValidConfig::new(cfg.clone()).expect("valid test config")
+    }
     use crate::behavior::BehaviorKind;
     use crate::control::api::{Command, CommandSource, SystemState};
     use std::time::Instant;
@@ -345,7 +347,7 @@ mod tests {
         let mut cfg = Config::default();
         cfg.sim.plant_rate_hz = cfg.control.rate_hz;
         cfg.sim.drive_substeps = 2;
-        let app = App::start(cfg.clone(), true).unwrap();
+        let app = App::start(valid(&cfg), true).unwrap();
         wait_for(&app, "standby", Duration::from_secs(5), |s| {
             s.state == SystemState::Standby
         });
@@ -439,7 +441,7 @@ mod tests {
         let mut cfg = Config::default();
         cfg.sim.plant_rate_hz = cfg.control.rate_hz;
         cfg.sim.drive_substeps = 2;
-        let app = App::start(cfg, true).unwrap();
+        let app = App::start(valid(&cfg), true).unwrap();
         assert!(app.is_running());
         wait_for(&app, "standby", Duration::from_secs(5), |s| {
             s.state == SystemState::Standby
@@ -513,7 +515,7 @@ mod tests {
         cfg.sim.plant_rate_hz = cfg.control.rate_hz;
         cfg.sim.drive_substeps = 2;
         cfg.sit.duration_s = 0.5;
-        let app = App::start(cfg.clone(), true).unwrap();
+        let app = App::start(valid(&cfg), true).unwrap();
         wait_for(&app, "standby", Duration::from_secs(5), |s| {
             s.state == SystemState::Standby
         });
@@ -562,6 +564,6 @@ mod tests {
     fn bad_interface_is_an_error() {
         let mut cfg = Config::default();
         cfg.can.interface = "socketcand://127.0.0.1:1/can0".into();
-        assert!(App::start(cfg, false).is_err());
+        assert!(App::start(valid(&cfg), false).is_err());
     }
 }

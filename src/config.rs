@@ -116,6 +116,18 @@ pub struct RobotConfig {
     pub gravity_m_s2: f64,
 }
 
+impl RobotConfig {
+    /// What the range table cannot say: the legs must reach past the belly.
+    fn validate(&self, v: &mut Validator) {
+        if self.body_height_m / 2.0 >= self.leg_length_m {
+            v.issue(
+                "robot.leg_length_m",
+                "must exceed half the body height or the robot cannot stand",
+            );
+        }
+    }
+}
+
 impl Default for RobotConfig {
     fn default() -> Self {
         Self {
@@ -155,6 +167,84 @@ pub struct LegConfig {
     /// buses (one per side is common), each with its own transport, reconnect and budget.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub bus: Option<String>,
+}
+
+impl LegConfig {
+    /// One leg on its own (`legs[i]`) and against the body; the ids and names are checked
+    /// against each other in [`validate_legs`].
+    fn validate(&self, i: usize, robot: &RobotConfig, v: &mut Validator) {
+        if self.node_id > 62 {
+            v.issue(
+                format!("legs[{i}].node_id"),
+                format!(
+                    "{} is outside 0..=62 (63 is the broadcast id)",
+                    self.node_id
+                ),
+            );
+        }
+        if self.name.is_empty() {
+            v.issue(format!("legs[{i}].name"), "must not be empty");
+        }
+        if self.direction != 1 && self.direction != -1 {
+            v.issue(
+                format!("legs[{i}].direction"),
+                format!("must be 1 or -1, found {}", self.direction),
+            );
+        }
+        if let Some(bus) = &self.bus
+            && let Err(reason) = check_bus_name(bus)
+        {
+            v.issue(format!("legs[{i}].bus"), reason);
+        }
+        v.finite(&format!("legs[{i}].hip_x_m"), self.hip_x_m);
+        v.finite(&format!("legs[{i}].hip_y_m"), self.hip_y_m);
+        if self.hip_x_m.abs() > robot.body_length_m / 2.0 {
+            v.issue(
+                format!("legs[{i}].hip_x_m"),
+                "hip lies outside the body length",
+            );
+        }
+    }
+}
+
+/// The `legs` array: six of them, each valid, on the side the leg order says, with distinct
+/// node ids and names.
+fn validate_legs(legs: &[LegConfig], robot: &RobotConfig, v: &mut Validator) {
+    if legs.len() != LEG_COUNT {
+        v.issue(
+            "legs",
+            format!("exactly {LEG_COUNT} legs required, found {}", legs.len()),
+        );
+    }
+    let mut seen_ids: HashMap<u8, usize> = HashMap::new();
+    let mut seen_names: HashMap<&str, usize> = HashMap::new();
+    for (i, leg) in legs.iter().enumerate() {
+        leg.validate(i, robot, v);
+        if let Some(j) = seen_ids.insert(leg.node_id, i) {
+            v.issue(
+                format!("legs[{i}].node_id"),
+                format!("duplicate of legs[{j}]"),
+            );
+            seen_ids.insert(leg.node_id, j);
+        }
+        if !leg.name.is_empty()
+            && let Some(j) = seen_names.insert(leg.name.as_str(), i)
+        {
+            v.issue(format!("legs[{i}].name"), format!("duplicate of legs[{j}]"));
+            seen_names.insert(leg.name.as_str(), j);
+        }
+        let expect_left = i < 3;
+        if legs.len() == LEG_COUNT && (leg.hip_y_m > 0.0) != expect_left {
+            v.issue(
+                format!("legs[{i}].hip_y_m"),
+                format!(
+                    "leg {i} must be on the {} side (y {} 0) per the leg order",
+                    if expect_left { "left" } else { "right" },
+                    if expect_left { ">" } else { "<" }
+                ),
+            );
+        }
+    }
 }
 
 /// The X-RHex leg layout: hips at x = +0.20/0/−0.20 m, y = ±0.22 m, node ids 0..5 in leg order;
@@ -211,6 +301,15 @@ pub struct MotorConfig {
     pub bus_voltage_v: f64,
 }
 
+impl MotorConfig {
+    /// The winding's limit must lie above the air it sheds heat to.
+    fn validate(&self, v: &mut Validator) {
+        if self.max_temp_c <= self.ambient_temp_c {
+            v.issue("motor.max_temp_c", "must be above motor.ambient_temp_c");
+        }
+    }
+}
+
 impl Default for MotorConfig {
     fn default() -> Self {
         Self {
@@ -251,6 +350,30 @@ pub struct CanConfig {
     pub reconnect_min_ms: u64,
     /// socketcand: longest reconnect delay, ms.
     pub reconnect_max_ms: u64,
+}
+
+impl CanConfig {
+    /// The interface must parse; a drive may not be called lost between two of its heartbeats;
+    /// the reconnect back-off must grow.
+    fn validate(&self, v: &mut Validator) {
+        if let Err(reason) = CanInterface::parse(&self.interface) {
+            v.issue("can.interface", reason);
+        }
+        if self.slow_feedback_rate_hz > 0.0
+            && self.drive_timeout_ms as f64 <= 1000.0 / self.slow_feedback_rate_hz
+        {
+            v.issue(
+                "can.drive_timeout_ms",
+                "must be longer than one heartbeat period (1000 / can.slow_feedback_rate_hz)",
+            );
+        }
+        if self.reconnect_min_ms > self.reconnect_max_ms {
+            v.issue(
+                "can.reconnect_min_ms",
+                "must be > 0 and ≤ can.reconnect_max_ms",
+            );
+        }
+    }
 }
 
 impl Default for CanConfig {
@@ -401,6 +524,18 @@ pub struct ReactiveStandConfig {
     pub guard_hold_s: f64,
 }
 
+impl ReactiveStandConfig {
+    /// Re-engaging below the convergence threshold would chatter: the two need hysteresis.
+    fn validate(&self, v: &mut Validator) {
+        if self.reengage_torque_nm <= self.converge_torque_nm {
+            v.issue(
+                "reactive_stand.reengage_torque_nm",
+                "must exceed reactive_stand.converge_torque_nm (hysteresis)",
+            );
+        }
+    }
+}
+
 impl Default for ReactiveStandConfig {
     fn default() -> Self {
         Self {
@@ -480,6 +615,24 @@ pub enum WalkTracking {
     Compliant,
     /// The stand's stiff gains, no stall handling.
     Stiff,
+}
+
+impl WalkConfig {
+    /// The gait's relations; the slow-before-warning relation needs `safety`, so it is in
+    /// [`Config::validate`].
+    fn validate(&self, v: &mut Validator) {
+        if self.max_period_s < self.period_s {
+            v.issue("walk.max_period_s", "must be ≥ walk.period_s");
+        }
+        // The clock clamps the blend (`corner_fraction`) to min(duty, 1 − duty) itself, so a
+        // duty set near its edges at run time (PARAM_SET, PATCH /params) does not collide.
+        if self.yield_current_fraction >= self.stall_current_fraction {
+            v.issue(
+                "walk.yield_current_fraction",
+                "must be below walk.stall_current_fraction (a yielding leg must leave the stall)",
+            );
+        }
+    }
 }
 
 impl Default for WalkConfig {
@@ -589,6 +742,30 @@ pub struct HttpConfig {
     pub idle_timeout_ms: u64,
 }
 
+impl HttpConfig {
+    /// The listen address, a token long enough to mean something, and an idle timeout that
+    /// does not cut a slow request short.
+    fn validate(&self, v: &mut Validator) {
+        if self.listen.parse::<std::net::SocketAddr>().is_err() {
+            v.issue("http.listen", "must be an IP:PORT socket address");
+        }
+        if let Some(t) = &self.token
+            && t.len() < 8
+        {
+            v.issue("http.token", "must be at least 8 characters");
+        }
+        if self.idle_timeout_ms <= self.request_timeout_ms {
+            v.issue(
+                "http.idle_timeout_ms",
+                format!(
+                    "must be longer than http.request_timeout_ms ({} ms): a request may take that long with no byte sent",
+                    self.request_timeout_ms
+                ),
+            );
+        }
+    }
+}
+
 impl Default for HttpConfig {
     fn default() -> Self {
         Self {
@@ -624,6 +801,37 @@ pub struct MavlinkConfig {
     pub gcs_timeout_s: f64,
     /// A station not heard from for this long no longer receives telemetry, s.
     pub station_expiry_s: f64,
+}
+
+impl MavlinkConfig {
+    /// Addresses, the vehicle type and the signing key's form.
+    fn validate(&self, v: &mut Validator) {
+        if self.listen.parse::<std::net::SocketAddr>().is_err() {
+            v.issue("mavlink.listen", "must be an IP:PORT socket address");
+        }
+        for (i, p) in self.peers.iter().enumerate() {
+            if p.parse::<std::net::SocketAddr>().is_err() {
+                v.issue(
+                    format!("mavlink.peers[{i}]"),
+                    "must be an IP:PORT socket address",
+                );
+            }
+        }
+        if !MAV_TYPES.contains(&self.vehicle_type.as_str()) {
+            v.issue(
+                "mavlink.vehicle_type",
+                format!("unknown MAV_TYPE, use one of {}", MAV_TYPES.join(", ")),
+            );
+        }
+        if let Some(k) = &self.signing_key
+            && (k.len() != 64 || !k.chars().all(|c| c.is_ascii_hexdigit()))
+        {
+            v.issue(
+                "mavlink.signing_key",
+                "must be 64 hex characters (32 bytes)",
+            );
+        }
+    }
 }
 
 impl Default for MavlinkConfig {
@@ -762,6 +970,25 @@ impl PlantVariation {
     }
 }
 
+impl SimConfig {
+    /// The terrain spec and the centre-of-mass offset (a vector the range table does not
+    /// hold); the plant rate against the control rate is in [`Config::validate`].
+    fn validate(&self, v: &mut Validator) {
+        if let Err(reason) = TerrainSpec::parse(&self.terrain) {
+            v.issue("sim.terrain", reason);
+        }
+        for (i, c) in self.plant_variation.com_offset_m.iter().enumerate() {
+            v.range(
+                &format!("sim.plant_variation.com_offset_m[{i}]"),
+                *c,
+                -0.1,
+                0.1,
+                "must lie within ±0.1 m",
+            );
+        }
+    }
+}
+
 impl Default for SimConfig {
     fn default() -> Self {
         Self {
@@ -804,9 +1031,72 @@ impl Default for Config {
     }
 }
 
+/// A configuration that passed [`Config::validate`]: the constructors that rely on the checks
+/// (the controller, the drive layer, the simulator, the app) take this, so a config is
+/// validated once where it enters — a file, the command line, a parameter change — and never
+/// again below. It reads as a [`Config`] (`Deref`); changing it means going back to a
+/// [`Config`] and through [`ValidConfig::new`] again.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ValidConfig(Config);
+
+impl ValidConfig {
+    /// Validate `cfg`; every problem is named by its key path.
+    pub fn new(cfg: Config) -> Result<ValidConfig, ConfigError> {
+        cfg.validate()?;
+        Ok(ValidConfig(cfg))
+    }
+
+    /// The same configuration on the built-in simulator (`serve --sim`): `can.interface` is
+    /// the one key it changes, and `sim` is always a valid interface, so the result is valid
+    /// without a second check.
+    pub fn on_sim(mut self) -> ValidConfig {
+        self.0.can.interface = "sim".into();
+        self
+    }
+
+    /// The plain configuration, to change and validate again.
+    pub fn into_inner(self) -> Config {
+        self.0
+    }
+}
+
+impl std::ops::Deref for ValidConfig {
+    type Target = Config;
+    fn deref(&self) -> &Config {
+        &self.0
+    }
+}
+
+impl AsRef<Config> for ValidConfig {
+    fn as_ref(&self) -> &Config {
+        &self.0
+    }
+}
+
+impl PartialEq<Config> for ValidConfig {
+    fn eq(&self, other: &Config) -> bool {
+        self.0 == *other
+    }
+}
+
+impl TryFrom<Config> for ValidConfig {
+    type Error = ConfigError;
+    fn try_from(cfg: Config) -> Result<ValidConfig, ConfigError> {
+        ValidConfig::new(cfg)
+    }
+}
+
+impl Default for ValidConfig {
+    /// The defaults are valid (`default_is_valid_and_round_trips` checks it).
+    fn default() -> Self {
+        ValidConfig(Config::default())
+    }
+}
+
 impl Config {
-    /// Parse TOML text (schema errors name the key path) and validate it.
-    pub fn from_toml_str(text: &str) -> Result<Config, ConfigError> {
+    /// Parse TOML text (schema errors name the key path) without validating it: for a caller
+    /// that changes it (command-line overrides) before [`ValidConfig::new`].
+    pub fn parse_toml(text: &str) -> Result<Config, ConfigError> {
         let de = toml::Deserializer::parse(text).map_err(|e| ConfigError::Parse {
             path: "<file>".into(),
             reason: toml_reason(text, &e),
@@ -818,17 +1108,26 @@ impl Config {
                 reason: toml_reason(text, &e.into_inner()),
             }
         })?;
-        cfg.validate()?;
         Ok(cfg)
     }
 
-    /// Read, parse and validate a file.
-    pub fn load(path: &Path) -> Result<Config, ConfigError> {
+    /// Parse TOML text and validate it.
+    pub fn from_toml_str(text: &str) -> Result<ValidConfig, ConfigError> {
+        ValidConfig::new(Config::parse_toml(text)?)
+    }
+
+    /// Read and parse a file without validating it (see [`Config::parse_toml`]).
+    pub fn read(path: &Path) -> Result<Config, ConfigError> {
         let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
             path: path.display().to_string(),
             source,
         })?;
-        Self::from_toml_str(&text)
+        Config::parse_toml(&text)
+    }
+
+    /// Read, parse and validate a file.
+    pub fn load(path: &Path) -> Result<ValidConfig, ConfigError> {
+        ValidConfig::new(Config::read(path)?)
     }
 
     /// The resolved configuration as TOML (what `check-config` prints).
@@ -842,395 +1141,45 @@ impl Config {
     }
 
     /// Check ranges and consistency; every problem is reported with its key path.
+    ///
+    /// Every numeric key's range is in one table, [`NUMERIC_KEYS`] (also what `/params` and
+    /// PARAM_SET accept); each section checks what a range cannot say (relations between its
+    /// keys, addresses, names) next to its struct; the relations between sections are here.
     pub fn validate(&self) -> Result<(), ConfigError> {
         let mut v = Validator::default();
         let r = &self.robot;
-        v.positive("robot.mass_kg", r.mass_kg);
-        v.positive("robot.body_length_m", r.body_length_m);
-        v.positive("robot.body_width_m", r.body_width_m);
-        v.positive("robot.body_height_m", r.body_height_m);
-        v.positive("robot.leg_length_m", r.leg_length_m);
-        v.positive("robot.leg_stiffness_n_per_m", r.leg_stiffness_n_per_m);
-        v.non_negative("robot.leg_damping_n_s_per_m", r.leg_damping_n_s_per_m);
-        v.positive(
-            "robot.leg_bending_stiffness_n_per_m",
-            r.leg_bending_stiffness_n_per_m,
-        );
-        v.non_negative("robot.leg_inertia_kg_m2", r.leg_inertia_kg_m2);
-        v.range(
-            "robot.joint_limit_rad",
-            r.joint_limit_rad,
-            1e-3,
-            30f64.to_radians() + 1e-9,
-            "must be in (0, 30°] (0.5236 rad)",
-        );
-        v.positive("robot.gravity_m_s2", r.gravity_m_s2);
-        if r.body_height_m / 2.0 >= r.leg_length_m {
-            v.issue(
-                "robot.leg_length_m",
-                "must exceed half the body height or the robot cannot stand",
-            );
-        }
+        r.validate(&mut v);
+        validate_legs(&self.legs, r, &mut v);
+        self.motor.validate(&mut v);
+        self.can.validate(&mut v);
+        self.reactive_stand.validate(&mut v);
+        self.walk.validate(&mut v);
+        self.http.validate(&mut v);
+        self.mavlink.validate(&mut v);
+        self.sim.validate(&mut v);
 
-        if self.legs.len() != LEG_COUNT {
-            v.issue(
-                "legs",
-                format!(
-                    "exactly {LEG_COUNT} legs required, found {}",
-                    self.legs.len()
-                ),
-            );
-        }
-        let mut seen_ids: HashMap<u8, usize> = HashMap::new();
-        let mut seen_names: HashMap<&str, usize> = HashMap::new();
-        for (i, leg) in self.legs.iter().enumerate() {
-            if leg.node_id > 62 {
-                v.issue(
-                    format!("legs[{i}].node_id"),
-                    format!("{} is outside 0..=62 (63 is the broadcast id)", leg.node_id),
-                );
-            }
-            if let Some(j) = seen_ids.insert(leg.node_id, i) {
-                v.issue(
-                    format!("legs[{i}].node_id"),
-                    format!("duplicate of legs[{j}]"),
-                );
-                seen_ids.insert(leg.node_id, j);
-            }
-            if leg.name.is_empty() {
-                v.issue(format!("legs[{i}].name"), "must not be empty");
-            } else if let Some(j) = seen_names.insert(leg.name.as_str(), i) {
-                v.issue(format!("legs[{i}].name"), format!("duplicate of legs[{j}]"));
-                seen_names.insert(leg.name.as_str(), j);
-            }
-            if leg.direction != 1 && leg.direction != -1 {
-                v.issue(
-                    format!("legs[{i}].direction"),
-                    format!("must be 1 or -1, found {}", leg.direction),
-                );
-            }
-            if let Some(bus) = &leg.bus
-                && let Err(reason) = check_bus_name(bus)
-            {
-                v.issue(format!("legs[{i}].bus"), reason);
-            }
-            v.finite(&format!("legs[{i}].hip_x_m"), leg.hip_x_m);
-            v.finite(&format!("legs[{i}].hip_y_m"), leg.hip_y_m);
-            if leg.hip_x_m.abs() > r.body_length_m / 2.0 {
-                v.issue(
-                    format!("legs[{i}].hip_x_m"),
-                    "hip lies outside the body length",
-                );
-            }
-            let expect_left = i < 3;
-            if self.legs.len() == LEG_COUNT && (leg.hip_y_m > 0.0) != expect_left {
-                v.issue(
-                    format!("legs[{i}].hip_y_m"),
-                    format!(
-                        "leg {i} must be on the {} side (y {} 0) per the leg order",
-                        if expect_left { "left" } else { "right" },
-                        if expect_left { ">" } else { "<" }
-                    ),
-                );
-            }
-        }
-
-        let m = &self.motor;
-        v.positive("motor.torque_constant_nm_per_a", m.torque_constant_nm_per_a);
-        v.positive("motor.phase_resistance_ohm", m.phase_resistance_ohm);
-        v.positive("motor.gear_ratio", m.gear_ratio);
-        v.positive("motor.rotor_inertia_kg_m2", m.rotor_inertia_kg_m2);
-        v.non_negative(
-            "motor.viscous_damping_nm_s_per_rad",
-            m.viscous_damping_nm_s_per_rad,
-        );
-        v.positive(
-            "motor.winding_to_housing_k_per_w",
-            m.winding_to_housing_k_per_w,
-        );
-        v.positive("motor.winding_time_constant_s", m.winding_time_constant_s);
-        v.positive(
-            "motor.housing_to_ambient_k_per_w",
-            m.housing_to_ambient_k_per_w,
-        );
-        v.positive("motor.housing_time_constant_s", m.housing_time_constant_s);
-        v.range(
-            "motor.ambient_temp_c",
-            m.ambient_temp_c,
-            -60.0,
-            80.0,
-            "must be in [-60, 80] °C",
-        );
-        if m.max_temp_c <= m.ambient_temp_c {
-            v.issue("motor.max_temp_c", "must be above motor.ambient_temp_c");
-        }
-        v.positive("motor.bus_voltage_v", m.bus_voltage_v);
-
-        let c = &self.can;
-        if let Err(reason) = CanInterface::parse(&c.interface) {
-            v.issue("can.interface", reason);
-        }
-        if !(10_000..=1_000_000).contains(&c.bitrate) {
-            v.issue(
-                "can.bitrate",
-                format!("{} is outside 10000..=1000000 bit/s", c.bitrate),
-            );
-        }
-        if c.drive_timeout_ms == 0 {
-            v.issue("can.drive_timeout_ms", "must be > 0");
-        }
-        v.non_negative("can.feedback_rate_hz", c.feedback_rate_hz);
-        v.positive("can.slow_feedback_rate_hz", c.slow_feedback_rate_hz);
-        if c.slow_feedback_rate_hz > 0.0
-            && c.drive_timeout_ms as f64 <= 1000.0 / c.slow_feedback_rate_hz
-        {
-            v.issue(
-                "can.drive_timeout_ms",
-                "must be longer than one heartbeat period (1000 / can.slow_feedback_rate_hz)",
-            );
-        }
-        if c.reconnect_min_ms == 0 || c.reconnect_min_ms > c.reconnect_max_ms {
-            v.issue(
-                "can.reconnect_min_ms",
-                "must be > 0 and ≤ can.reconnect_max_ms",
-            );
-        }
-
-        let d = &self.drive;
-        v.positive("drive.pos_gain", d.pos_gain);
-        v.positive("drive.vel_gain", d.vel_gain);
-        v.non_negative("drive.vel_integrator_gain", d.vel_integrator_gain);
-        v.positive("drive.vel_limit_turns_s", d.vel_limit_turns_s);
-        v.range(
-            "drive.current_limit_a",
-            d.current_limit_a,
-            0.1,
-            60.0,
-            "must be in [0.1, 60] A",
-        );
-
-        v.range(
-            "control.rate_hz",
-            self.control.rate_hz,
-            1.0,
-            2000.0,
-            "must be in [1, 2000] Hz",
-        );
-        if self.control.realtime_priority > 99 {
-            v.issue(
-                "control.realtime_priority",
-                "must be 0 (normal scheduler) or a SCHED_FIFO priority 1..=99",
-            );
-        }
-        if self.control.command_queue == 0 {
-            v.issue("control.command_queue", "must be > 0");
-        }
-
-        v.finite("sit.angle_rad", self.sit.angle_rad);
-        v.positive("sit.duration_s", self.sit.duration_s);
+        // Between sections.
         if self.stand.angle_rad.abs() > r.joint_limit_rad {
             v.issue("stand.angle_rad", "must lie within ±robot.joint_limit_rad");
         }
-        v.positive("stand.duration_s", self.stand.duration_s);
-
-        let rs = &self.reactive_stand;
-        v.non_negative("reactive_stand.k_mean", rs.k_mean);
-        v.non_negative("reactive_stand.k_diff", rs.k_diff);
-        v.positive("reactive_stand.rate_max_rad_s", rs.rate_max_rad_s);
-        v.positive("reactive_stand.filter_tau_s", rs.filter_tau_s);
-        v.positive("reactive_stand.converge_torque_nm", rs.converge_torque_nm);
-        v.non_negative("reactive_stand.converge_hold_s", rs.converge_hold_s);
-        if rs.reengage_torque_nm <= rs.converge_torque_nm {
-            v.issue(
-                "reactive_stand.reengage_torque_nm",
-                "must exceed reactive_stand.converge_torque_nm (hysteresis)",
-            );
-        }
-        v.non_negative("reactive_stand.deadband_rad_s", rs.deadband_rad_s);
-
-        let w = &self.walk;
-        v.positive("walk.period_s", w.period_s);
-        if w.max_period_s < w.period_s {
-            v.issue("walk.max_period_s", "must be ≥ walk.period_s");
-        }
-        v.range("walk.duty", w.duty, 0.05, 0.95, "must be in [0.05, 0.95]");
-        v.range(
-            "walk.sweep_rad",
-            w.sweep_rad,
-            0.0,
-            std::f64::consts::PI,
-            "must be in [0, π] rad",
-        );
-        if w.offset_rad.abs() > r.joint_limit_rad {
+        if self.walk.offset_rad.abs() > r.joint_limit_rad {
             v.issue("walk.offset_rad", "must lie within ±robot.joint_limit_rad");
         }
-        v.range("walk.turn_gain", w.turn_gain, 0.0, 1.0, "must be in [0, 1]");
-        v.positive("walk.ramp_s", w.ramp_s);
-        // The clock clamps the blend to min(duty, 1 − duty) itself, so a duty set near its
-        // edges at run time (PARAM_SET, PATCH /params) does not collide with this key.
-        v.range(
-            "walk.corner_fraction",
-            w.corner_fraction,
-            0.0,
-            0.5,
-            "must be in [0, 0.5]",
-        );
-
-        if w.heat_slow_fraction >= self.safety.temp_warn_fraction {
+        if self.walk.heat_slow_fraction >= self.safety.temp_warn_fraction {
             v.issue(
                 "walk.heat_slow_fraction",
                 "must be below safety.temp_warn_fraction (the walk slows before the warning)",
             );
         }
-        if w.yield_current_fraction >= w.stall_current_fraction {
+        if self.sim.plant_rate_hz < self.control.rate_hz {
             v.issue(
-                "walk.yield_current_fraction",
-                "must be below walk.stall_current_fraction (a yielding leg must leave the stall)",
-            );
-        }
-
-        let rw = &self.reactive_walk;
-        v.non_negative("reactive_walk.k_phase", rw.k_phase);
-        v.range(
-            "reactive_walk.max_offset_rad",
-            rw.max_offset_rad,
-            0.0,
-            1.0,
-            "must be in [0, 1] rad",
-        );
-        v.non_negative("reactive_walk.contact_torque_nm", rw.contact_torque_nm);
-        v.positive("reactive_walk.filter_tau_s", rw.filter_tau_s);
-
-        let s = &self.safety;
-        v.range(
-            "safety.temp_warn_fraction",
-            s.temp_warn_fraction,
-            0.1,
-            0.99,
-            "must be in [0.1, 0.99]",
-        );
-        v.positive("safety.max_leg_rate_rad_s", s.max_leg_rate_rad_s);
-        if s.stale_cycles == 0 {
-            v.issue("safety.stale_cycles", "must be ≥ 1");
-        }
-        v.range(
-            "safety.derate_min_fraction",
-            s.derate_min_fraction,
-            0.0,
-            1.0,
-            "must be in [0, 1]",
-        );
-
-        if self.http.listen.parse::<std::net::SocketAddr>().is_err() {
-            v.issue("http.listen", "must be an IP:PORT socket address");
-        }
-        if let Some(t) = &self.http.token
-            && t.len() < 8
-        {
-            v.issue("http.token", "must be at least 8 characters");
-        }
-        if self.http.max_body_bytes == 0 {
-            v.issue("http.max_body_bytes", "must be > 0");
-        }
-        if self.http.request_timeout_ms == 0 {
-            v.issue("http.request_timeout_ms", "must be > 0");
-        }
-        if self.http.idle_timeout_ms <= self.http.request_timeout_ms {
-            v.issue(
-                "http.idle_timeout_ms",
+                "sim.plant_rate_hz",
                 format!(
-                    "must be longer than http.request_timeout_ms ({} ms): a request may take that long with no byte sent",
-                    self.http.request_timeout_ms
+                    "must be ≥ control.rate_hz ({} Hz): the plant steps at least once per cycle",
+                    self.control.rate_hz
                 ),
             );
         }
-
-        let mv = &self.mavlink;
-        if mv.listen.parse::<std::net::SocketAddr>().is_err() {
-            v.issue("mavlink.listen", "must be an IP:PORT socket address");
-        }
-        for (i, p) in mv.peers.iter().enumerate() {
-            if p.parse::<std::net::SocketAddr>().is_err() {
-                v.issue(
-                    format!("mavlink.peers[{i}]"),
-                    "must be an IP:PORT socket address",
-                );
-            }
-        }
-        if mv.system_id == 0 {
-            v.issue(
-                "mavlink.system_id",
-                "must be 1..=255 (0 is the broadcast id)",
-            );
-        }
-        if mv.component_id == 0 {
-            v.issue("mavlink.component_id", "must be 1..=255");
-        }
-        if !MAV_TYPES.contains(&mv.vehicle_type.as_str()) {
-            v.issue(
-                "mavlink.vehicle_type",
-                format!("unknown MAV_TYPE, use one of {}", MAV_TYPES.join(", ")),
-            );
-        }
-        if let Some(k) = &mv.signing_key
-            && (k.len() != 64 || !k.chars().all(|c| c.is_ascii_hexdigit()))
-        {
-            v.issue(
-                "mavlink.signing_key",
-                "must be 64 hex characters (32 bytes)",
-            );
-        }
-        v.range(
-            "mavlink.gcs_timeout_s",
-            mv.gcs_timeout_s,
-            0.5,
-            600.0,
-            "must be in [0.5, 600] s",
-        );
-        v.positive("mavlink.station_expiry_s", mv.station_expiry_s);
-
-        let sm = &self.sim;
-        if let Err(reason) = TerrainSpec::parse(&sm.terrain) {
-            v.issue("sim.terrain", reason);
-        }
-        v.range(
-            "sim.plant_rate_hz",
-            sm.plant_rate_hz,
-            self.control.rate_hz,
-            20_000.0,
-            "must be ≥ control.rate_hz and ≤ 20000 Hz",
-        );
-        if sm.drive_substeps == 0 {
-            v.issue("sim.drive_substeps", "must be ≥ 1");
-        }
-        v.positive("sim.friction_mu", sm.friction_mu);
-        v.range(
-            "sim.homing_error_deg",
-            sm.homing_error_deg,
-            0.0,
-            10.0,
-            "must be in [0, 10] degrees",
-        );
-        v.non_negative("sim.iq_noise_a", sm.iq_noise_a);
-        v.non_negative("sim.encoder_noise_turns", sm.encoder_noise_turns);
-        v.non_negative("sim.watchdog_timeout_s", sm.watchdog_timeout_s);
-        let pv = &sm.plant_variation;
-        for (i, c) in pv.com_offset_m.iter().enumerate() {
-            v.range(
-                &format!("sim.plant_variation.com_offset_m[{i}]"),
-                *c,
-                -0.1,
-                0.1,
-                "must lie within ±0.1 m",
-            );
-        }
-        v.range(
-            "sim.rock_height_m",
-            sm.rock_height_m,
-            0.0,
-            0.15,
-            "must be in [0, 0.15] m",
-        );
 
         check_ranges(self, &mut v);
         v.finish()
@@ -1274,16 +1223,6 @@ impl Validator {
         } else {
             self.issue(path, "must be a finite number");
             false
-        }
-    }
-    fn positive(&mut self, path: &str, x: f64) {
-        if self.finite(path, x) && x <= 0.0 {
-            self.issue(path, format!("must be > 0, found {x}"));
-        }
-    }
-    fn non_negative(&mut self, path: &str, x: f64) {
-        if self.finite(path, x) && x < 0.0 {
-            self.issue(path, format!("must be ≥ 0, found {x}"));
         }
     }
     fn range(&mut self, path: &str, x: f64, lo: f64, hi: f64, why: &str) {
@@ -1904,7 +1843,7 @@ fn check_ranges(cfg: &Config, v: &mut Validator) {
         if !x.is_finite() {
             v.issue(k.path, "must be a finite number");
         } else if !(k.min..=k.max).contains(&x) {
-            v.issue(k.path, format!("{x} is outside {}..={}", k.min, k.max));
+            v.issue(k.path, format!("must be in {}..={}, found {x}", k.min, k.max));
         }
     }
 }
@@ -1925,7 +1864,8 @@ mod tests {
         let cfg = Config::default();
         cfg.validate().unwrap();
         let again = Config::from_toml_str(&cfg.to_toml()).unwrap();
-        assert_eq!(cfg, again);
+        assert_eq!(cfg, *again);
+        assert_eq!(*ValidConfig::default(), cfg);
     }
 
     #[test]
@@ -1938,7 +1878,7 @@ mod tests {
         assert_eq!(one[0].interface, CanInterface::Sim);
 
         let text = "[can]\ninterface = \"socketcand://10.0.0.2:29536/can0\"\n";
-        let mut cfg = Config::from_toml_str(text).unwrap();
+        let mut cfg = Config::from_toml_str(text).unwrap().into_inner();
         for leg in &mut cfg.legs[3..] {
             leg.bus = Some("can1".into());
         }
@@ -1960,7 +1900,7 @@ mod tests {
         assert_eq!(cfg.leg_bus_name(4), "can1");
         // Written out and read back: the same buses.
         let again = Config::from_toml_str(&cfg.to_toml()).unwrap();
-        assert_eq!(again, cfg);
+        assert_eq!(*again, cfg);
         let sc = CanInterface::parse("socketcan:vcan0").unwrap();
         assert_eq!(sc.with_channel("vcan1").to_string(), "socketcan:vcan1");
         assert_eq!(sc.channel(), "vcan0");
@@ -1985,7 +1925,7 @@ mod tests {
     fn shipped_file_is_valid_and_equals_defaults() {
         let text = include_str!("../config/xrhex.toml");
         let cfg = Config::from_toml_str(text).unwrap();
-        assert_eq!(cfg, Config::default());
+        assert_eq!(*cfg, Config::default());
     }
 
     #[test]
@@ -2046,7 +1986,7 @@ mod tests {
         let got = issues_of("[robot]\nmass_kg = -9.0\n");
         assert_eq!(
             got,
-            vec!["robot.mass_kg: must be > 0, found -9".to_string()]
+            vec!["robot.mass_kg: must be in 0.5..=100, found -9".to_string()]
         );
     }
 

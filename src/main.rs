@@ -2,7 +2,7 @@
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
-use hexd::config::Config;
+use hexd::config::{Config, ValidConfig};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Arc;
@@ -158,14 +158,17 @@ enum CampaignPlant {
 const BUILTIN_CONFIG: &str = include_str!("../config/xrhex.toml");
 const DEFAULT_CONFIG_PATH: &str = "config/xrhex.toml";
 
-fn load(path: &Path) -> Result<Config, ExitCode> {
+fn load(path: &Path) -> Result<ValidConfig, ExitCode> {
     load_with(Some(path), |_| {})
 }
 
 /// Load `path` (or the default: `config/xrhex.toml`, else the built-in copy), apply
 /// command-line overrides, and validate the result; every error is printed with its key path
 /// (exit code 2).
-fn load_with(path: Option<&Path>, overrides: impl FnOnce(&mut Config)) -> Result<Config, ExitCode> {
+fn load_with(
+    path: Option<&Path>,
+    overrides: impl FnOnce(&mut Config),
+) -> Result<ValidConfig, ExitCode> {
     let default = Path::new(DEFAULT_CONFIG_PATH);
     let (path, builtin) = match path {
         Some(p) => (p, false),
@@ -184,14 +187,15 @@ fn load_with(path: Option<&Path>, overrides: impl FnOnce(&mut Config)) -> Result
         ExitCode::from(2)
     };
     let mut cfg = if builtin {
-        Config::from_toml_str(BUILTIN_CONFIG)
+        Config::parse_toml(BUILTIN_CONFIG)
     } else {
-        Config::load(path)
+        Config::read(path)
     }
     .map_err(config_error)?;
-    tracing::info!(config = %shown, "configuration loaded");
     overrides(&mut cfg);
-    cfg.validate().map_err(config_error)?;
+    // Validated once, with the overrides: the file's own problems and theirs alike.
+    let cfg = ValidConfig::new(cfg).map_err(config_error)?;
+    tracing::info!(config = %shown, "configuration loaded");
     Ok(cfg)
 }
 
@@ -380,7 +384,7 @@ async fn shutdown_signal() {
     tracing::info!("shutdown requested");
 }
 
-fn serve(cfg: Config, record: Option<PathBuf>) -> anyhow::Result<()> {
+fn serve(cfg: ValidConfig, record: Option<PathBuf>) -> anyhow::Result<()> {
     // Bind both sockets before starting the loop so a taken port fails fast with the address.
     let rt = runtime()?;
     let (http_listener, mav_socket) = rt.block_on(async {
@@ -431,7 +435,7 @@ fn serve(cfg: Config, record: Option<PathBuf>) -> anyhow::Result<()> {
                         let (cfg, link, sim, stop) = run;
                         let listener = listener.context("http.listen: cannot reuse the socket")?;
                         hexd::http::serve_with(
-                            cfg,
+                            cfg.into_inner(),
                             listener,
                             link,
                             hexd::http::sim::router(sim)
@@ -458,7 +462,7 @@ fn serve(cfg: Config, record: Option<PathBuf>) -> anyhow::Result<()> {
                     async move {
                         let (cfg, link, stop) = run;
                         let socket = socket.context("mavlink.listen: cannot reuse the socket")?;
-                        hexd::mavlink::run(cfg, socket, link, stop).await?;
+                        hexd::mavlink::run(cfg.into_inner(), socket, link, stop).await?;
                         anyhow::Ok(())
                     }
                 },
@@ -495,7 +499,7 @@ fn serve(cfg: Config, record: Option<PathBuf>) -> anyhow::Result<()> {
     result
 }
 
-fn sim_drive(cfg: Config, listen: String) -> anyhow::Result<()> {
+fn sim_drive(cfg: ValidConfig, listen: String) -> anyhow::Result<()> {
     let rt = runtime()?;
     rt.block_on(async move {
         let listener = tokio::net::TcpListener::bind(&listen)

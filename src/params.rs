@@ -4,7 +4,7 @@
 //! (≤ 16 characters). The control loop owns the live [`Config`]; links read values from the
 //! snapshot and change them with `Command::SetParams`, which goes through [`apply`].
 
-use crate::config::{Config, NumericKey};
+use crate::config::{Config, NumericKey, ValidConfig};
 
 /// One tunable parameter's current value (this module's table, at its live value).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize, utoipa::ToSchema)]
@@ -224,7 +224,7 @@ pub enum ParamError {
 
 /// Apply a set of changes to a copy of `cfg`: all or nothing. Each value must be finite and in
 /// range, and the result must still pass [`Config::validate`] (e.g. re-engage > converge).
-pub fn apply(cfg: &Config, changes: &[(String, f64)]) -> Result<Config, ParamError> {
+pub fn apply(cfg: &Config, changes: &[(String, f64)]) -> Result<ValidConfig, ParamError> {
     let mut next = cfg.clone();
     for (name, value) in changes {
         let spec = find(name).ok_or_else(|| ParamError::Unknown(name.clone()))?;
@@ -238,7 +238,7 @@ pub fn apply(cfg: &Config, changes: &[(String, f64)]) -> Result<Config, ParamErr
         }
         spec.set(&mut next, *value);
     }
-    next.validate().map_err(|e| {
+    ValidConfig::new(next).map_err(|e| {
         ParamError::Inconsistent(
             e.issues()
                 .iter()
@@ -246,8 +246,7 @@ pub fn apply(cfg: &Config, changes: &[(String, f64)]) -> Result<Config, ParamErr
                 .collect::<Vec<_>>()
                 .join("; "),
         )
-    })?;
-    Ok(next)
+    })
 }
 
 #[cfg(test)]

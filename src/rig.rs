@@ -12,7 +12,7 @@ use std::sync::Arc;
 
 use tokio::sync::oneshot;
 
-use crate::config::Config;
+use crate::config::{Config, ValidConfig};
 use crate::control::api::Attitude;
 use crate::control::api::{
     Command, CommandOutcome, CommandRequest, CommandSource, Refusal, RefusalKind, Snapshot,
@@ -66,13 +66,18 @@ pub struct LockstepRig {
 
 impl LockstepRig {
     /// Build the rig for `cfg` (the simulator is always used, whatever `can.interface` says).
+    /// The config is validated here, where it enters (see [`LockstepRig::from_valid`]).
     pub fn new(cfg: &Config) -> Result<LockstepRig, RigError> {
-        cfg.validate()
-            .map_err(|e| RigError::Config(e.to_string()))?;
+        let cfg = ValidConfig::new(cfg.clone()).map_err(|e| RigError::Config(e.to_string()))?;
+        LockstepRig::from_valid(&cfg)
+    }
+
+    /// [`LockstepRig::new`] on a configuration already validated.
+    pub fn from_valid(cfg: &ValidConfig) -> Result<LockstepRig, RigError> {
         // One in-process bus per bus the legs name (`legs[k].bus`).
         let buses = LoopbackBuses::new(cfg.buses().into_iter().map(|b| b.name));
         let robot = SimRobot::on_buses(cfg, &buses)?;
-        let mut sim_cfg = cfg.clone();
+        let mut sim_cfg = Config::clone(cfg);
         sim_cfg.can.interface = "sim".into();
         for (k, leg) in sim_cfg.legs.iter_mut().enumerate() {
             leg.bus = Some(cfg.leg_bus_name(k));

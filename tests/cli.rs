@@ -102,7 +102,7 @@ fn check_config_rejects_a_negative_mass() {
         shipped(),
         "the shipped file must contain `mass_kg = 9.0`"
     );
-    check_bad("neg.toml", &text, &["robot.mass_kg", "must be > 0"]);
+    check_bad("neg.toml", &text, &["robot.mass_kg", "must be in 0.5..=100, found -"]);
 }
 
 #[test]

@@ -9,7 +9,7 @@
 //! client recovers and reports the outage), the server's `< error … >`, and the fan-out of one
 //! client's frames to the others.
 
-use hexd::config::{CanInterface, Config, LEG_COUNT};
+use hexd::config::{CanInterface, Config, LEG_COUNT, ValidConfig};
 use hexd::drive::codec::{self, AxisState, Message, axis_error};
 use hexd::drive::loopback::LoopbackBus;
 use hexd::drive::motor_bus::{Freshness, MotorBus};
@@ -20,6 +20,11 @@ use hexd::sim::robot::SimRobot;
 use hexd::sim::socketcand_server;
 use std::f64::consts::TAU;
 use std::time::{Duration, Instant};
+
+/// A test's config, validated as every constructor requires.
+fn valid(cfg: &Config) -> ValidConfig {
+    ValidConfig::new(cfg.clone()).expect("valid test config")
+}
 
 // ───────────────────────────── lockstep ─────────────────────────────
 
@@ -37,9 +42,9 @@ impl Lockstep {
     fn new() -> Lockstep {
         let cfg = Config::default();
         let bus = LoopbackBus::new();
-        let robot = SimRobot::new(&cfg, &bus).expect("robot");
+        let robot = SimRobot::new(&valid(&cfg), &bus).expect("robot");
         let t = transport::open(&CanInterface::Sim, &cfg.can, Some(&bus)).expect("sim transport");
-        let mb = MotorBus::new(&cfg, t).expect("motor bus");
+        let mb = MotorBus::new(&valid(&cfg), t).expect("motor bus");
         Lockstep {
             dt_s: 1.0 / cfg.control.rate_hz,
             cfg,
@@ -304,7 +309,7 @@ impl Server {
             .expect("bind");
         let port = listener.local_addr().unwrap().port();
         let (tx, rx) = tokio::sync::oneshot::channel::<()>();
-        let task = rt.spawn(socketcand_server::serve(cfg.clone(), listener, async {
+        let task = rt.spawn(socketcand_server::serve(valid(cfg), listener, async {
             let _ = rx.await;
         }));
         Server {
@@ -412,7 +417,7 @@ fn socketcand_arm_move_disarm_against_sim_drive() {
         format!("socketcand://127.0.0.1:{}/can0", server.port)
     );
     let mut lp = RealLoop {
-        mb: MotorBus::new(&cfg, t).unwrap(),
+        mb: MotorBus::new(&valid(&cfg), t).unwrap(),
         t0: Instant::now(),
         period: Duration::from_secs_f64(1.0 / cfg.control.rate_hz),
         targets: [0.0; LEG_COUNT],
@@ -469,7 +474,7 @@ fn socketcand_client_recovers_from_a_server_restart_and_reports_the_outage() {
     let port = server.port;
     let t = transport::open(&socketcand_iface(port, "can0"), &cfg.can, None).expect("connect");
     let mut lp = RealLoop {
-        mb: MotorBus::new(&cfg, t).unwrap(),
+        mb: MotorBus::new(&valid(&cfg), t).unwrap(),
         t0: Instant::now(),
         period: Duration::from_millis(5),
         targets: [0.0; LEG_COUNT],
@@ -597,7 +602,8 @@ fn controller_reports_a_lost_and_restored_socketcand_link_as_events() {
     let mut server = Server::start(&rt, &cfg, 0);
     let port = server.port;
     let t = transport::open(&socketcand_iface(port, "can0"), &cfg.can, None).expect("connect");
-    let mut c = Controller::new(&cfg, MotorBus::new(&cfg, t).unwrap()).expect("controller");
+    let mut c =
+        Controller::new(&valid(&cfg), MotorBus::new(&valid(&cfg), t).unwrap()).expect("controller");
     let t0 = Instant::now();
     let run_until =
         |c: &mut Controller, max_s: f64, what: &str, done: &dyn Fn(&Controller) -> bool| {
@@ -696,8 +702,8 @@ fn socketcand_two_buses_against_sim_drive() {
             format!("socketcand://127.0.0.1:{}/can1", server.port)
         ]
     );
-    let mb = MotorBus::on_buses(&cfg, transports).expect("motor bus");
-    let mut c = Controller::new(&cfg, mb).expect("controller");
+    let mb = MotorBus::on_buses(&valid(&cfg), transports).expect("motor bus");
+    let mut c = Controller::new(&valid(&cfg), mb).expect("controller");
     let t0 = Instant::now();
     let deadline = t0 + Duration::from_secs(5);
     while c.snapshot().state != SystemState::Standby {

@@ -113,7 +113,7 @@ impl FakeLoop {
             Command::SetParams(changes) => {
                 let next = hexd::params::apply(&self.cfg, changes)
                     .map_err(|e| Refusal::invalid(e.to_string()))?;
-                self.cfg = next;
+                self.cfg = next.into_inner();
                 s.params = Arc::new(hexd::params::values(&self.cfg));
             }
             Command::Calibrate { angle_rad } => {
@@ -1370,7 +1370,11 @@ async fn real_robot_stand_then_reactive_stand_lowers_copper_loss() {
     // tests, builds) the real-time simulator thread can miss the default 250 ms feedback
     // timeout and the supervisor rightly faults. Give it slack.
     cfg.can.drive_timeout_ms = 1000;
-    let app = hexd::app::App::start(cfg.clone(), true).expect("app starts");
+    let app = hexd::app::App::start(
+        hexd::config::ValidConfig::new(cfg.clone()).expect("valid"),
+        true,
+    )
+    .expect("app starts");
     let (base, stop, task) = start_server(cfg, app.link()).await;
     let mut headers = reqwest::header::HeaderMap::new();
     headers.insert(

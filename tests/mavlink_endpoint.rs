@@ -88,7 +88,7 @@ impl FakeLoop {
             },
             Command::SetParams(changes) => match hexd::params::apply(&self.cfg, changes) {
                 Ok(next) => {
-                    self.cfg = next;
+                    self.cfg = next.into_inner();
                     self.snap.params = Arc::new(hexd::params::values(&self.cfg));
                     Ok(())
                 }

@@ -10,9 +10,14 @@ use std::time::{Duration, Instant};
 use axum::body::Body;
 use axum::http::{Method, Request, StatusCode};
 use hexd::app::App;
-use hexd::config::Config;
+use hexd::config::{Config, ValidConfig};
 use hexd::control::api::{Snapshot, SystemState};
 use tower::ServiceExt;
+
+/// A test's config, validated as every constructor requires.
+fn valid(cfg: &Config) -> ValidConfig {
+    ValidConfig::new(cfg.clone()).expect("valid test config")
+}
 
 fn wait_for(app: &App, what: &str, timeout: Duration, pred: impl Fn(&Snapshot) -> bool) {
     let t0 = Instant::now();
@@ -98,7 +103,7 @@ fn start_status_stop_and_refusals_over_http() {
     let dir = tmp_dir("api");
     let mut cfg = fast_sim();
     cfg.record.dir = dir.display().to_string();
-    let app = App::start(cfg.clone(), true).unwrap();
+    let app = App::start(valid(&cfg), true).unwrap();
     wait_for(&app, "standby", Duration::from_secs(5), |s| {
         s.state == SystemState::Standby
     });
@@ -250,7 +255,7 @@ fn without_record_dir_a_peer_cannot_start_one_but_serve_record_can() {
     std::fs::create_dir_all(&dir).unwrap();
     let cfg = fast_sim();
     let file = dir.join("cli.mcap");
-    let app = App::start_recording(cfg.clone(), true, Some(&file)).unwrap();
+    let app = App::start_recording(valid(&cfg), true, Some(&file)).unwrap();
     let api = Api::new(&cfg, &app);
     let (st, v) = api.call(Method::GET, "/api/v1/recording", None);
     assert_eq!(st, StatusCode::OK);
@@ -264,6 +269,6 @@ fn without_record_dir_a_peer_cannot_start_one_but_serve_record_can() {
     // `--record` never overwrites either.
     drop(api);
     assert!(app.shutdown());
-    assert!(App::start_recording(cfg, true, Some(&file)).is_err());
+    assert!(App::start_recording(valid(&cfg), true, Some(&file)).is_err());
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -20,7 +20,7 @@ use std::time::Instant;
 
 use crate::behavior::compliance::DriveGains;
 use crate::behavior::{self, Behavior, BehaviorKind, LegTargets, Observation};
-use crate::config::{Config, LEG_COUNT};
+use crate::config::{Config, LEG_COUNT, ValidConfig};
 use crate::control::api::{
     Attitude, BusStats, CanStats, CommandOutcome, CommandRequest, CommandSource, LegSnapshot,
     LoopStats, ParamValue, PowerSnapshot, ReactiveStatus, Refusal, RefusalKind, Severity, Snapshot,
@@ -41,8 +41,6 @@ use crate::telemetry::{LegInput, Telemetry};
 pub enum ControlError {
     #[error("drive layer: {0}")]
     Drive(#[from] DriveError),
-    #[error("configuration: {0}")]
-    Config(String),
     #[error("cannot start the control thread: {0}")]
     Thread(String),
 }
@@ -165,7 +163,7 @@ enum Shutdown {
 
 /// The control loop's state and one-cycle logic.
 pub struct Controller {
-    cfg: Config,
+    cfg: ValidConfig,
     directions: [i8; LEG_COUNT],
     period_s: f64,
     bus: MotorBus,
@@ -202,19 +200,8 @@ pub struct Controller {
 impl Controller {
     /// A controller for `cfg` on `bus`. Sends the drive set-up at once (and again every
     /// [`SETUP_RETRY_S`] while starting).
-    pub fn new(cfg: &Config, bus: MotorBus) -> Result<Controller, ControlError> {
-        if cfg.legs.len() != LEG_COUNT {
-            return Err(ControlError::Config(format!(
-                "{} legs configured, need {LEG_COUNT}",
-                cfg.legs.len()
-            )));
-        }
-        if !(cfg.control.rate_hz.is_finite() && cfg.control.rate_hz > 0.0) {
-            return Err(ControlError::Config(format!(
-                "control.rate_hz must be positive, got {}",
-                cfg.control.rate_hz
-            )));
-        }
+    /// `cfg` is valid by type: six legs, a positive control rate, and every range checked.
+    pub fn new(cfg: &ValidConfig, bus: MotorBus) -> Result<Controller, ControlError> {
         let mut directions = [1i8; LEG_COUNT];
         for (d, l) in directions.iter_mut().zip(&cfg.legs) {
             *d = l.direction;
@@ -705,7 +692,7 @@ impl Controller {
         }
     }
 
-    fn set_config(&mut self, cfg: Config) {
+    fn set_config(&mut self, cfg: ValidConfig) {
         self.behavior.set_config(&cfg);
         self.safety.set_config(&cfg);
         self.telemetry.set_config(&cfg);

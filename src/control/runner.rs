@@ -201,7 +201,12 @@ fn run(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::{CanInterface, Config};
+
+    /// A test's config, validated as every constructor requires.
+    fn valid(cfg: &Config) -> ValidConfig {
+        ValidConfig::new(cfg.clone()).expect("valid test config")
+    }
+    use crate::config::{CanInterface, Config, ValidConfig};
     use crate::control::api::{Command, CommandSource, RefusalKind, SystemState};
     use crate::control::clock::SteppedClock;
     use crate::drive::loopback::LoopbackBus;
@@ -226,7 +231,7 @@ mod tests {
         let cfg = Config::default();
         let bus = LoopbackBus::new();
         let t = transport::open(&CanInterface::Sim, &cfg.can, Some(&bus)).unwrap();
-        let ctl = Controller::new(&cfg, MotorBus::new(&cfg, t).unwrap()).unwrap();
+        let ctl = Controller::new(&valid(&cfg), MotorBus::new(&valid(&cfg), t).unwrap()).unwrap();
         let (tx, rx) = mpsc::channel(8);
         let (stx, srx) = watch::channel(Arc::new(Snapshot::initial(&cfg)));
         let clock = SteppedClock::new();

@@ -20,7 +20,7 @@ use super::codec::{self, AxisState, ControlMode, InputMode, Message, axis_error}
 use super::error::DriveError;
 use super::frame::CanFrame;
 use super::transport::{CanTransport, LinkStatus, NamedTransport};
-use crate::config::{Config, DriveConfig, LEG_COUNT};
+use crate::config::{DriveConfig, LEG_COUNT, ValidConfig};
 
 /// The latest feedback of one axis. Times are the caller's clock (`poll(now_s)`), `None`
 /// until the first such message arrived. Values are motor-side, as the drive reports them.
@@ -207,7 +207,10 @@ impl MotorBus {
     /// An axis manager for the six legs of `cfg` on one transport (leg `i` is node
     /// `cfg.legs[i].node_id`). A config that splits its legs across buses needs
     /// [`MotorBus::on_buses`].
-    pub fn new(cfg: &Config, transport: Box<dyn CanTransport>) -> Result<MotorBus, DriveError> {
+    pub fn new(
+        cfg: &ValidConfig,
+        transport: Box<dyn CanTransport>,
+    ) -> Result<MotorBus, DriveError> {
         let buses = cfg.buses();
         if buses.len() > 1 {
             return Err(DriveError::Config(format!(
@@ -226,33 +229,17 @@ impl MotorBus {
     /// An axis manager for the six legs of `cfg` with one transport per bus of
     /// [`Config::buses`], each given with its bus name.
     pub fn on_buses(
-        cfg: &Config,
+        cfg: &ValidConfig,
         mut transports: Vec<NamedTransport>,
     ) -> Result<MotorBus, DriveError> {
-        if cfg.legs.len() != LEG_COUNT {
-            return Err(DriveError::Config(format!(
-                "{} legs configured, need {LEG_COUNT}",
-                cfg.legs.len()
-            )));
-        }
+        // Six legs with distinct node ids ≤ 62: valid by type.
         let mut nodes = [0u8; LEG_COUNT];
         let mut leg_of_node = [None; 64];
         for (i, leg) in cfg.legs.iter().enumerate() {
-            if leg.node_id > codec::MAX_NODE_ID {
-                return Err(DriveError::Config(format!(
-                    "legs[{i}].node_id {} > {}",
-                    leg.node_id,
-                    codec::MAX_NODE_ID
-                )));
-            }
-            if leg_of_node[leg.node_id as usize].is_some() {
-                return Err(DriveError::Config(format!(
-                    "legs[{i}].node_id {} is used twice",
-                    leg.node_id
-                )));
-            }
             nodes[i] = leg.node_id;
-            leg_of_node[leg.node_id as usize] = Some(i);
+            if let Some(slot) = leg_of_node.get_mut(leg.node_id as usize) {
+                *slot = Some(i);
+            }
         }
         let budgets = budget::bus_budgets(cfg);
         let mut links = Vec::new();
@@ -969,6 +956,7 @@ impl MotorBus {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::Config;
     use crate::drive::loopback::{LoopbackBus, LoopbackPort};
     use crate::drive::transport::SimTransport;
 
@@ -976,7 +964,7 @@ mod tests {
         let bus = LoopbackBus::new();
         let drives = bus.attach();
         let mb = MotorBus::new(
-            &Config::default(),
+            &ValidConfig::default(),
             Box::new(SimTransport::new(bus.attach())),
         )
         .unwrap();
@@ -1245,6 +1233,7 @@ mod tests {
         for leg in &mut cfg.legs[3..] {
             leg.bus = Some("can1".into());
         }
+        let cfg = ValidConfig::new(cfg).unwrap();
         let (b0, b1) = (LoopbackBus::new(), LoopbackBus::new());
         let (d0, d1) = (b0.attach(), b1.attach());
         assert!(
@@ -1335,16 +1324,16 @@ mod tests {
         assert_eq!(mb.bus_link_status(1).unwrap().outages, 1);
     }
 
+    /// Duplicate or out-of-range node ids and a missing leg never reach the drive layer: they
+    /// are not a [`ValidConfig`].
     #[test]
-    fn config_errors_are_errors() {
-        let bus = LoopbackBus::new();
+    fn configs_the_drive_layer_cannot_address_are_not_valid() {
         let mut cfg = Config::default();
         cfg.legs[1].node_id = 0;
-        assert!(matches!(
-            MotorBus::new(&cfg, Box::new(SimTransport::new(bus.attach()))),
-            Err(DriveError::Config(_))
-        ));
+        assert!(ValidConfig::new(cfg.clone()).is_err());
+        cfg.legs[1].node_id = 63;
+        assert!(ValidConfig::new(cfg.clone()).is_err());
         cfg.legs.pop();
-        assert!(MotorBus::new(&cfg, Box::new(SimTransport::new(bus.attach()))).is_err());
+        assert!(ValidConfig::new(cfg).is_err());
     }
 }

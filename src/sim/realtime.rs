@@ -216,7 +216,12 @@ fn run(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::Config;
+
+    /// A test's config, validated as every constructor requires.
+    fn valid(cfg: &Config) -> ValidConfig {
+        ValidConfig::new(cfg.clone()).expect("valid test config")
+    }
+    use crate::config::{Config, ValidConfig};
     use crate::drive::codec::{self, Message};
     use crate::drive::loopback::LoopbackBus;
 
@@ -225,7 +230,7 @@ mod tests {
         let cfg = Config::default();
         let bus = LoopbackBus::new();
         let host = bus.attach();
-        let sim = RealtimeSim::spawn(SimRobot::new(&cfg, &bus).unwrap());
+        let sim = RealtimeSim::spawn(SimRobot::new(&valid(&cfg), &bus).unwrap());
         assert!(sim.is_running());
         // Every node's heartbeat arrives within a bounded wait (10 Hz → ≤ 0.1 s of sim time).
         let mut seen = [false; 6];

@@ -29,7 +29,7 @@ use super::faults::{FaultInjector, FaultRequest, PendingFault};
 use super::motor::LoadLinearisation;
 use super::plant::{Plant, PlantState};
 use super::terrain::Terrain;
-use crate::config::{Config, LEG_COUNT, PlantKind, TerrainSpec};
+use crate::config::{Config, LEG_COUNT, PlantKind, TerrainSpec, ValidConfig};
 use crate::drive::CanFrame;
 use crate::drive::codec::{self, Message};
 use crate::drive::loopback::{LoopbackBus, LoopbackBuses, LoopbackPort};
@@ -38,16 +38,8 @@ use crate::model::leg_rad_to_motor_turns;
 /// Errors building a simulated robot.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SimError {
-    #[error("the simulator needs exactly {LEG_COUNT} legs, the config has {0}")]
-    LegCount(usize),
     #[error("sim.terrain: {0}")]
     Terrain(String),
-    #[error("{key} must be positive and finite, got {value}")]
-    BadRate { key: &'static str, value: f64 },
-    #[error("sim.drive_substeps must be at least 1")]
-    NoSubsteps,
-    #[error("node id {0} is used by two legs or exceeds 62")]
-    BadNodeId(u8),
     #[error("no simulated bus {0} (the legs name it)")]
     NoBus(String),
 }
@@ -236,7 +228,7 @@ fn period_of(rate_hz: f64) -> f64 {
 impl SimRobot {
     /// Build the robot sitting at `sit.angle_rad` on `sim.terrain`, all axes IDLE with firmware
     /// defaults, every axis attached to `bus` (whatever `legs[k].bus` says).
-    pub fn new(cfg: &Config, bus: &LoopbackBus) -> Result<SimRobot, SimError> {
+    pub fn new(cfg: &ValidConfig, bus: &LoopbackBus) -> Result<SimRobot, SimError> {
         SimRobot::build(
             cfg,
             vec![bus.attach()],
@@ -246,7 +238,7 @@ impl SimRobot {
     }
 
     /// As [`SimRobot::new`], each axis on the bus of `buses` its leg names (`legs[k].bus`).
-    pub fn on_buses(cfg: &Config, buses: &LoopbackBuses) -> Result<SimRobot, SimError> {
+    pub fn on_buses(cfg: &ValidConfig, buses: &LoopbackBuses) -> Result<SimRobot, SimError> {
         let specs = cfg.buses();
         let mut ports = Vec::with_capacity(specs.len());
         let mut port_of_leg = [0usize; LEG_COUNT];
@@ -266,34 +258,19 @@ impl SimRobot {
     }
 
     fn build(
-        cfg: &Config,
+        cfg: &ValidConfig,
         ports: Vec<LoopbackPort>,
         port_names: Vec<String>,
         port_of_leg: [usize; LEG_COUNT],
     ) -> Result<SimRobot, SimError> {
-        if cfg.legs.len() != LEG_COUNT {
-            return Err(SimError::LegCount(cfg.legs.len()));
-        }
+        // Six legs with distinct node ids ≤ 62, a positive plant rate and ≥ 1 drive substep:
+        // valid by type.
         let rate = cfg.sim.plant_rate_hz;
-        if !(rate > 0.0 && rate.is_finite()) {
-            return Err(SimError::BadRate {
-                key: "sim.plant_rate_hz",
-                value: rate,
-            });
-        }
-        if cfg.sim.drive_substeps == 0 {
-            return Err(SimError::NoSubsteps);
-        }
         let mut node_to_leg = [None; 64];
         for (i, l) in cfg.legs.iter().enumerate() {
-            let slot = node_to_leg
-                .get_mut(l.node_id as usize)
-                .filter(|_| l.node_id <= codec::MAX_NODE_ID)
-                .ok_or(SimError::BadNodeId(l.node_id))?;
-            if slot.is_some() {
-                return Err(SimError::BadNodeId(l.node_id));
+            if let Some(slot) = node_to_leg.get_mut(l.node_id as usize) {
+                *slot = Some(i as u8);
             }
-            *slot = Some(i as u8);
         }
         let spec = TerrainSpec::parse(&cfg.sim.terrain).map_err(SimError::Terrain)?;
         let terrain = Terrain::new(&spec, &cfg.sim);
@@ -738,6 +715,10 @@ impl SimRobot {
 /// and then holding (reading and discarding the feedback), for `sim_seconds` of simulated time.
 /// Returns simulated seconds per wall-clock second, or 0 if the robot cannot be built.
 pub fn bench_sim(cfg: &Config, sim_seconds: f64) -> f64 {
+    let Ok(cfg) = ValidConfig::new(cfg.clone()) else {
+        return 0.0;
+    };
+    let cfg = &cfg;
     let bus = LoopbackBus::new();
     let Ok(mut robot) = SimRobot::new(cfg, &bus) else {
         return 0.0;
@@ -805,6 +786,11 @@ pub fn bench_sim(cfg: &Config, sim_seconds: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A test's config, validated as every constructor requires.
+    fn valid(cfg: &Config) -> ValidConfig {
+        ValidConfig::new(cfg.clone()).expect("valid test config")
+    }
     use crate::drive::codec::{AxisState, axis_error, cmd};
 
     /// A minimal host on the bus: sends commands, collects decoded feedback.
@@ -864,7 +850,7 @@ mod tests {
 
     fn setup(cfg: &Config) -> (LoopbackBus, SimRobot, Host) {
         let bus = LoopbackBus::new();
-        let robot = SimRobot::new(cfg, &bus).unwrap();
+        let robot = SimRobot::new(&valid(cfg), &bus).unwrap();
         let host = Host::new(&bus);
         (bus, robot, host)
     }
@@ -878,7 +864,7 @@ mod tests {
             cfg.sim.plant = crate::config::PlantKind::QuasiStatic;
             cfg.sim.plant_variation.feedback_delay_cycles = delay;
             let bus = LoopbackBus::new();
-            let mut r = SimRobot::new(&cfg, &bus).unwrap();
+            let mut r = SimRobot::new(&valid(&cfg), &bus).unwrap();
             let mut h = Host::new(&bus);
             let mut count = 0;
             for k in 1..=200 {
@@ -910,7 +896,7 @@ mod tests {
             let mut cfg = Config::default();
             cfg.sim.plant = crate::config::PlantKind::QuasiStatic;
             let bus = LoopbackBus::new();
-            let mut r = SimRobot::new(&cfg, &bus).unwrap();
+            let mut r = SimRobot::new(&valid(&cfg), &bus).unwrap();
             r.faults().set_duplicate_fraction(dup);
             r.faults().set_reorder_fraction(reorder);
             r.faults().set_extra_delay_s(delay_s);
@@ -937,18 +923,24 @@ mod tests {
         assert_eq!(first_d.unwrap(), first0.unwrap() + 20);
     }
 
+    /// A robot the simulator cannot build is not a [`ValidConfig`]: the checks it once made
+    /// itself are made once, where the config enters.
     #[test]
-    fn rejects_bad_configs() {
-        let bus = LoopbackBus::new();
-        let mut c = Config::default();
-        c.legs.pop();
-        assert_eq!(SimRobot::new(&c, &bus).err(), Some(SimError::LegCount(5)));
-        let mut c = Config::default();
-        c.sim.terrain = "moon".into();
-        assert!(matches!(SimRobot::new(&c, &bus), Err(SimError::Terrain(_))));
-        let mut c = Config::default();
-        c.legs[1].node_id = 0;
-        assert_eq!(SimRobot::new(&c, &bus).err(), Some(SimError::BadNodeId(0)));
+    fn configs_the_simulator_cannot_build_are_not_valid() {
+        let refused = |edit: fn(&mut Config), key: &str| {
+            let mut c = Config::default();
+            edit(&mut c);
+            let e = ValidConfig::new(c).expect_err(key);
+            assert!(
+                e.issues().iter().any(|i| i.path.starts_with(key)),
+                "{key}: {e}"
+            );
+        };
+        refused(|c| drop(c.legs.pop()), "legs");
+        refused(|c| c.sim.terrain = "moon".into(), "sim.terrain");
+        refused(|c| c.legs[1].node_id = 0, "legs[1].node_id");
+        refused(|c| c.sim.plant_rate_hz = f64::NAN, "sim.plant_rate_hz");
+        refused(|c| c.sim.drive_substeps = 0, "sim.drive_substeps");
     }
 
     #[test]
@@ -979,7 +971,7 @@ mod tests {
         // Staggered: in the first 10 ms the nodes' first heartbeats are spread out, not all in
         // one plant step.
         let bus = LoopbackBus::new();
-        let mut r = SimRobot::new(&cfg, &bus).unwrap();
+        let mut r = SimRobot::new(&valid(&cfg), &bus).unwrap();
         let mut h = Host::new(&bus);
         let mut first = Vec::new();
         for k in 0..100 {

@@ -18,7 +18,7 @@
 //! (a channel the robot does not have → `< error … >`); `< rawmode >` → `< ok >`; `< send … >`; `< echo >` →
 //! `< echo >`. Other socketcand commands (BCM, control and ISO-TP modes) get `< error … >`.
 
-use crate::config::Config;
+use crate::config::ValidConfig;
 use crate::drive::CanFrame;
 use crate::drive::error::DriveError;
 use crate::drive::loopback::{LoopbackBus, LoopbackBuses, LoopbackPort};
@@ -75,7 +75,7 @@ pub struct ServerStats {
 /// Run the simulated robot of `cfg` in real time and serve its bus on `listener` until
 /// `shutdown` completes; then close every client and stop the simulation.
 pub async fn serve(
-    cfg: Config,
+    cfg: ValidConfig,
     listener: TcpListener,
     shutdown: impl Future<Output = ()>,
 ) -> Result<(), DriveError> {

@@ -44,7 +44,7 @@
 //! - GCS lost while walking → pause-and-stand.
 
 use crate::behavior::{BehaviorKind, BehaviorStatus};
-use crate::config::{Config, LEG_COUNT};
+use crate::config::{Config, LEG_COUNT, ValidConfig};
 use crate::control::api::{
     Command, CommandOutcome, CommandSource, Event, GcsLinkState, Refusal, Severity, SystemState,
 };
@@ -135,7 +135,7 @@ pub struct Actions {
     /// New operator walk command (speed, turn).
     pub walk: Option<(f64, f64)>,
     /// New live configuration (after SetParams).
-    pub config: Option<Box<Config>>,
+    pub config: Option<Box<ValidConfig>>,
     /// A fault was entered: hold the axes that still answer at their current positions.
     pub fault_hold: bool,
     /// Calibrate the encoders: every leg is at this angle now, rad.
@@ -162,7 +162,7 @@ enum FaultCause {
 /// The supervisor.
 #[derive(Debug, Clone)]
 pub struct Supervisor {
-    cfg: Config,
+    cfg: ValidConfig,
     now_s: f64,
     state: SystemState,
     behavior: BehaviorKind,
@@ -203,7 +203,7 @@ struct WarnKey {
 }
 
 impl Supervisor {
-    pub fn new(cfg: &Config) -> Supervisor {
+    pub fn new(cfg: &ValidConfig) -> Supervisor {
         Supervisor {
             cfg: cfg.clone(),
             now_s: 0.0,
@@ -1080,7 +1080,7 @@ mod tests {
     }
 
     fn standby() -> Supervisor {
-        let mut s = Supervisor::new(&Config::default());
+        let mut s = Supervisor::new(&ValidConfig::default());
         s.drives_ready(0.0);
         s.check(0.0, &healthy());
         s.take_actions();
@@ -1123,7 +1123,7 @@ mod tests {
     fn calibrate_only_disarmed_with_every_leg_online_and_a_sane_angle() {
         let cal = |a: f64| Command::Calibrate { angle_rad: a };
         // Starting: not yet.
-        let mut s = Supervisor::new(&Config::default());
+        let mut s = Supervisor::new(&ValidConfig::default());
         assert_eq!(
             kind(s.handle(0.0, &cal(0.0), SRC)),
             Some(RefusalKind::TemporarilyRejected)
@@ -1172,7 +1172,7 @@ mod tests {
 
     #[test]
     fn starting_to_standby_and_commands_while_starting() {
-        let mut s = Supervisor::new(&Config::default());
+        let mut s = Supervisor::new(&ValidConfig::default());
         assert_eq!(s.state(), SystemState::Starting);
         for c in [
             Command::Arm(true),
@@ -1211,7 +1211,7 @@ mod tests {
 
     #[test]
     fn arm_needs_feedback_all_online_and_no_errors() {
-        let mut s = Supervisor::new(&Config::default());
+        let mut s = Supervisor::new(&ValidConfig::default());
         s.drives_ready(0.0);
         assert_eq!(
             kind(s.handle(0.0, &Command::Arm(true), SRC)),
@@ -1505,7 +1505,7 @@ mod tests {
         for leg in &mut cfg.legs[3..] {
             leg.bus = Some("can1".into());
         }
-        let mut s = Supervisor::new(&cfg);
+        let mut s = Supervisor::new(&ValidConfig::new(cfg).unwrap());
         s.drives_ready(0.0);
         s.check(0.0, &healthy());
         s.handle(0.1, &Command::Arm(true), SRC).unwrap();
