@@ -1843,7 +1843,10 @@ fn check_ranges(cfg: &Config, v: &mut Validator) {
         if !x.is_finite() {
             v.issue(k.path, "must be a finite number");
         } else if !(k.min..=k.max).contains(&x) {
-            v.issue(k.path, format!("must be in {}..={}, found {x}", k.min, k.max));
+            v.issue(
+                k.path,
+                format!("must be in {}..={}, found {x}", k.min, k.max),
+            );
         }
     }
 }

@@ -102,7 +102,11 @@ fn check_config_rejects_a_negative_mass() {
         shipped(),
         "the shipped file must contain `mass_kg = 9.0`"
     );
-    check_bad("neg.toml", &text, &["robot.mass_kg", "must be in 0.5..=100, found -"]);
+    check_bad(
+        "neg.toml",
+        &text,
+        &["robot.mass_kg", "must be in 0.5..=100, found -"],
+    );
 }
 
 #[test]

@@ -30,10 +30,8 @@ use crate::control::recording::ControlRecording;
 use crate::control::safety::SafetyStage;
 use crate::control::supervisor::{Health, Supervisor, Switch, SwitchHow};
 use crate::drive::DriveError;
-use crate::drive::codec::AxisState;
-use crate::drive::motor_bus::MotorBus;
-use crate::drive::motor_bus::{Freshness, Returned};
-use crate::model;
+use crate::drive::hardware::{Hardware, JointCommands, OdriveHardware};
+use crate::drive::motor_bus::{Freshness, MotorBus};
 use crate::telemetry::{LegInput, Telemetry};
 
 /// Errors of the control layer.
@@ -128,28 +126,6 @@ pub fn percentile(v: &mut [f64], q: f64) -> f64 {
     *x
 }
 
-/// ODrive axis-state name as in the DBC (`CLOSED_LOOP_CONTROL`).
-pub fn axis_state_name(s: Option<AxisState>) -> &'static str {
-    use AxisState::*;
-    match s {
-        None | Some(Undefined) => "UNDEFINED",
-        Some(Idle) => "IDLE",
-        Some(StartupSequence) => "STARTUP_SEQUENCE",
-        Some(FullCalibrationSequence) => "FULL_CALIBRATION_SEQUENCE",
-        Some(MotorCalibration) => "MOTOR_CALIBRATION",
-        Some(SensorlessControl) => "SENSORLESS_CONTROL",
-        Some(EncoderIndexSearch) => "ENCODER_INDEX_SEARCH",
-        Some(EncoderOffsetCalibration) => "ENCODER_OFFSET_CALIBRATION",
-        Some(ClosedLoopControl) => "CLOSED_LOOP_CONTROL",
-        Some(LockinSpin) => "LOCKIN_SPIN",
-        Some(EncoderDirFind) => "ENCODER_DIR_FIND",
-        Some(Homing) => "HOMING",
-        Some(EncoderHallPolarityCalibration) => "ENCODER_HALL_POLARITY_CALIBRATION",
-        Some(EncoderHallPhaseCalibration) => "ENCODER_HALL_PHASE_CALIBRATION",
-        Some(AnticoggingCalibration) => "ANTICOGGING_CALIBRATION",
-    }
-}
-
 /// Shutdown progress.
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Shutdown {
@@ -161,12 +137,14 @@ enum Shutdown {
     Done,
 }
 
-/// The control loop's state and one-cycle logic.
-pub struct Controller {
+/// The control loop's state and one-cycle logic, on any [`Hardware`] (the ODrive CANSimple
+/// one unless said otherwise).
+pub struct Controller<H: Hardware = OdriveHardware> {
     cfg: ValidConfig,
-    directions: [i8; LEG_COUNT],
     period_s: f64,
-    bus: MotorBus,
+    hw: H,
+    /// Each joint's freshness at the last read: the one definition, the hardware's.
+    freshness: [Freshness; LEG_COUNT],
     sup: Supervisor,
     behavior: Box<dyn Behavior>,
     safety: SafetyStage,
@@ -197,15 +175,23 @@ pub struct Controller {
     recording: Option<ControlRecording>,
 }
 
-impl Controller {
-    /// A controller for `cfg` on `bus`. Sends the drive set-up at once (and again every
-    /// [`SETUP_RETRY_S`] while starting).
-    /// `cfg` is valid by type: six legs, a positive control rate, and every range checked.
+impl Controller<OdriveHardware> {
+    /// A controller for `cfg` on the ODrive axes of `bus`.
     pub fn new(cfg: &ValidConfig, bus: MotorBus) -> Result<Controller, ControlError> {
-        let mut directions = [1i8; LEG_COUNT];
-        for (d, l) in directions.iter_mut().zip(&cfg.legs) {
-            *d = l.direction;
-        }
+        Controller::with_hardware(cfg, OdriveHardware::new(cfg, bus))
+    }
+
+    /// The axis manager behind the hardware (raw feedback and counters, for tests and benches).
+    pub fn motor_bus(&self) -> &MotorBus {
+        self.hw.motor_bus()
+    }
+}
+
+impl<H: Hardware> Controller<H> {
+    /// A controller for `cfg` on `hw`. Sends the set-up at once (and again every
+    /// [`SETUP_RETRY_S`] while starting). `cfg` is valid by type: six legs, a positive control
+    /// rate, and every range checked.
+    pub fn with_hardware(cfg: &ValidConfig, hw: H) -> Result<Controller<H>, ControlError> {
         let sit = cfg.sit.angle_rad;
         let obs = Observation {
             time_s: 0.0,
@@ -221,12 +207,12 @@ impl Controller {
         let mut health = Health::nominal(cfg.motor.ambient_temp_c);
         health.online = [false; LEG_COUNT];
         health.stale = [true; LEG_COUNT];
-        let can_link_up = vec![true; bus.bus_count()];
+        let can_link_up = vec![true; hw.link_count()];
         let mut c = Controller {
             cfg: cfg.clone(),
-            directions,
             period_s: 1.0 / cfg.control.rate_hz,
-            bus,
+            hw,
+            freshness: [Freshness::Lost; LEG_COUNT],
             sup: Supervisor::new(cfg),
             behavior,
             safety: SafetyStage::new(cfg),
@@ -253,7 +239,7 @@ impl Controller {
             snapshot: Arc::new(Snapshot::initial(cfg)),
             recording: None,
         };
-        c.setup_ok = c.bus.setup().is_ok();
+        c.setup_ok = c.hw.setup().is_ok();
         Ok(c)
     }
 
@@ -263,11 +249,11 @@ impl Controller {
         match recorder {
             Some(r) => {
                 let (rec, tap) = ControlRecording::new(r);
-                self.bus.set_frame_tap(Some(tap));
+                self.hw.set_frame_tap(Some(tap));
                 self.recording = Some(rec);
             }
             None => {
-                self.bus.set_frame_tap(None);
+                self.hw.set_frame_tap(None);
                 self.recording = None;
             }
         }
@@ -286,8 +272,9 @@ impl Controller {
     pub fn supervisor(&self) -> &Supervisor {
         &self.sup
     }
-    pub fn motor_bus(&self) -> &MotorBus {
-        &self.bus
+    /// The hardware the controller drives.
+    pub fn hardware(&self) -> &H {
+        &self.hw
     }
     pub fn observation(&self) -> &Observation {
         &self.obs
@@ -357,7 +344,7 @@ impl Controller {
 
     /// Last resort after a panic inside a cycle: idle every axis, touch nothing else.
     pub fn emergency_idle(&mut self) {
-        let _ = self.bus.disarm();
+        let _ = self.hw.disarm();
         self.shutdown = Shutdown::Done;
     }
 
@@ -374,7 +361,7 @@ impl Controller {
         );
         self.apply_actions();
         // Idle even if the supervisor thought the axes were already idle.
-        let _ = self.bus.disarm();
+        let _ = self.hw.disarm();
         self.sup.note(now_s, Severity::Info, "shut down: axes idle");
         self.shutdown = Shutdown::Done;
     }
@@ -398,10 +385,9 @@ impl Controller {
         self.last_time_s = Some(now_s);
         self.start_time_s.get_or_insert(now_s);
 
-        self.bus.poll(now_s);
+        self.observe(now_s, dt);
         self.watch_link(now_s);
         self.reconfigure_returned(now_s);
-        self.observe(now_s, dt);
         self.startup(now_s);
 
         for _ in 0..self.max_commands_per_cycle {
@@ -424,12 +410,7 @@ impl Controller {
         let mut snap = self.build_snapshot(now_s, &status);
         if let Some(rec) = &mut self.recording {
             // Inside the timed part: what recording costs the loop shows in its cycle time.
-            rec.cycle(
-                &snap,
-                &self.targets,
-                &self.bus.freshness(),
-                self.timer.last_us,
-            );
+            rec.cycle(&snap, &self.targets, &self.freshness, self.timer.last_us);
         }
         let us = t0.elapsed().as_secs_f64() * 1e6;
         self.timer.record(us);
@@ -465,47 +446,32 @@ impl Controller {
         }
     }
 
+    /// Read the hardware: the observation the behaviors see, the health the supervisor judges
+    /// and the telemetry's inputs, all from one set of joint states.
     fn observe(&mut self, now_s: f64, dt: f64) {
-        let n = self.cfg.motor.gear_ratio;
-        let kt = self.cfg.motor.torque_constant_nm_per_a;
-        // One definition of freshness (the drive layer's): stale → hold the leg, lost → fault.
-        let freshness = self.bus.freshness();
-        let link_down = self.bus.link_down();
+        let states = self.hw.read(now_s);
         let mut inputs = [LegInput::default(); LEG_COUNT];
-        for (k, input) in inputs.iter_mut().enumerate() {
-            let fb = self.bus.feedback(k);
-            let d = self.directions[k];
-            if fb.encoder_time_s.is_some() {
-                self.obs.angle_rad[k] = model::motor_turns_to_leg_rad(fb.pos_turns, d, n);
-                self.obs.velocity_rad_s[k] = model::motor_turns_to_leg_rad(fb.vel_turns_s, d, n);
+        for (k, (input, j)) in inputs.iter_mut().zip(states.iter()).enumerate() {
+            // No reading yet: the legs are taken to be where they were (at first, sitting).
+            if let Some(a) = j.angle_rad {
+                self.obs.angle_rad[k] = a;
+                self.obs.velocity_rad_s[k] = j.velocity_rad_s;
             }
-            self.obs.torque_nm[k] = if fb.iq_time_s.is_some() && fb.iq_measured_a.is_finite() {
-                model::iq_to_leg_torque_nm(fb.iq_measured_a, d, kt, n)
-            } else {
-                0.0
-            };
-            let closed = fb.is_armed();
-            let online = freshness[k].online();
-            let fresh = freshness[k] == Freshness::Fresh;
-            self.obs.online[k] = fresh && closed && fb.axis_error == 0;
+            self.obs.torque_nm[k] = j.torque_nm.unwrap_or(0.0);
+            let online = j.freshness.online();
+            let fresh = j.freshness == Freshness::Fresh;
+            self.freshness[k] = j.freshness;
+            self.obs.online[k] = fresh && j.armed && j.error_bits == 0;
             self.health.online[k] = online;
             self.health.stale[k] = !fresh;
-            self.health.link_down[k] = link_down[k];
-            self.health.axis_errors[k] = fb.axis_error | fb.active_errors;
-            self.health.closed_loop[k] = closed;
+            self.health.link_down[k] = j.link_down;
+            self.health.axis_errors[k] = j.error_bits;
+            self.health.closed_loop[k] = j.armed;
             *input = LegInput {
-                iq_a: if fb.iq_time_s.is_some() {
-                    fb.iq_measured_a
-                } else {
-                    0.0
-                },
-                // A drive without a thermistor reports NaN (ODrive) or nothing at all.
-                motor_temp_c: fb
-                    .temperature_time_s
-                    .map(|_| fb.motor_temp_c)
-                    .filter(|t| t.is_finite() && *t > -60.0),
-                bus_voltage_v: fb.bus_time_s.map(|_| fb.bus_voltage_v),
-                bus_current_a: fb.bus_time_s.map(|_| fb.bus_current_a),
+                iq_a: j.current_a.unwrap_or(0.0),
+                motor_temp_c: j.motor_temp_c,
+                bus_voltage_v: j.bus_voltage_v,
+                bus_current_a: j.bus_current_a,
                 online,
             };
         }
@@ -531,25 +497,23 @@ impl Controller {
         for i in 0..self.can_link_up.len() {
             // Every cycle only the flag (no allocation on the loop's path); the details on a
             // change.
-            if self.bus.bus_connected(i) == self.can_link_up[i] {
+            if self.hw.link_connected(i) == self.can_link_up[i] {
                 continue;
             }
-            let Some(link) = self.bus.bus_link_status(i) else {
+            let Some(info) = self.hw.link_info(i) else {
                 continue;
             };
+            let link = info.status;
             if link.connected == self.can_link_up[i] {
                 continue; // flipped back between the two reads
             }
             self.can_link_up[i] = link.connected;
-            let Some((bus, iface, legs)) = self.bus.bus_info(i) else {
-                continue;
-            };
+            let (bus, iface, legs) = (info.name, info.interface, info.legs);
             let legs = legs
                 .iter()
                 .map(|&k| format!("{k} {}", self.cfg.legs[k].name))
                 .collect::<Vec<_>>()
                 .join(", ");
-            let (bus, iface) = (bus.to_string(), iface);
             if link.connected {
                 self.sup.note(
                     now_s,
@@ -574,33 +538,27 @@ impl Controller {
     /// event unless it is part of the start-up (which also retries the set-up).
     fn reconfigure_returned(&mut self, now_s: f64) {
         let starting = self.sup.state() == SystemState::Starting;
-        for (leg, how) in self.bus.take_returned().into_iter().enumerate() {
-            if how == Returned::No {
-                continue;
-            }
-            let r = match how {
-                Returned::AfterOutage => self.bus.configure_axis(leg),
-                _ => self.bus.setup_axis(leg),
-            };
+        for (leg, rejoined) in self.hw.configure_rejoined().into_iter().enumerate() {
+            let Some(rejoined) = rejoined else { continue };
             // Either way the axis holds the `[drive]` gains again.
             self.sent_gains[leg] = DriveGains::of_drive(&self.cfg);
             let name = &self.cfg.legs[leg].name;
-            match (how, starting) {
-                (Returned::AfterOutage, _) => self.sup.note(
+            match (rejoined.after_outage, starting) {
+                (true, _) => self.sup.note(
                     now_s,
                     Severity::Warning,
                     format!(
                         "leg {leg} ({name}) back on the bus after an outage: drive configuration sent again"
                     ),
                 ),
-                (Returned::First, false) => self.sup.note(
+                (false, false) => self.sup.note(
                     now_s,
                     Severity::Info,
                     format!("leg {leg} ({name}) first heard after start-up: drive configured"),
                 ),
                 _ => {}
             }
-            self.drive_result(now_s, "set-up", r);
+            self.drive_result(now_s, "set-up", rejoined.result);
         }
     }
 
@@ -628,7 +586,7 @@ impl Controller {
             self.sup.drives_ready(now_s);
         } else if now_s - self.last_setup_s >= SETUP_RETRY_S {
             self.last_setup_s = now_s;
-            self.setup_ok = self.bus.setup().is_ok();
+            self.setup_ok = self.hw.setup().is_ok();
         }
     }
 
@@ -640,18 +598,18 @@ impl Controller {
         }
         let now_s = self.obs.time_s;
         if a.estop {
-            let r = self.bus.estop();
+            let r = self.hw.estop();
             self.drive_result(now_s, "estop", r);
             self.hold = None;
             self.behavior = behavior::make(BehaviorKind::Sit, &self.cfg, &self.obs, None);
         }
         if a.disarm {
-            let r = self.bus.disarm();
+            let r = self.hw.disarm();
             self.drive_result(now_s, "disarm", r);
             // Latched errors (ESTOP_REQUESTED, a watchdog disarm reason) would otherwise block
             // the next arm; a real fault raises its error again.
             for k in 0..LEG_COUNT {
-                let _ = self.bus.clear_errors(k);
+                let _ = self.hw.clear_errors(k);
             }
             self.hold = None;
             self.behavior = behavior::make(BehaviorKind::Sit, &self.cfg, &self.obs, None);
@@ -660,7 +618,7 @@ impl Controller {
             self.set_config(*cfg);
         }
         if a.arm {
-            let r = self.bus.arm();
+            let r = self.hw.arm();
             self.drive_result(now_s, "arm", r);
             self.safety.reset();
             self.hold = None;
@@ -676,11 +634,9 @@ impl Controller {
             self.applied_walk = None;
         }
         if let Some(angle) = a.calibrate_rad {
-            let n = self.cfg.motor.gear_ratio;
             let mut result = Ok(());
             for k in 0..LEG_COUNT {
-                let turns = model::leg_rad_to_motor_turns(angle, self.cfg.legs[k].direction, n);
-                let r = self.bus.set_absolute_position(k, turns);
+                let r = self.hw.calibrate(k, angle);
                 if result.is_ok() {
                     result = r;
                 }
@@ -779,15 +735,10 @@ impl Controller {
             return;
         };
         self.targets = out.targets;
-        let n = self.cfg.motor.gear_ratio;
-        let mut pos = [0.0; LEG_COUNT];
-        let mut vel = [0.0; LEG_COUNT];
-        for k in 0..LEG_COUNT {
-            let d = self.directions[k];
-            pos[k] = model::leg_rad_to_motor_turns(out.targets.angle_rad[k], d, n);
-            vel[k] = model::leg_rad_to_motor_turns(out.targets.velocity_rad_s[k], d, n);
-        }
-        let r = self.bus.send_positions(&pos, &vel);
+        let r = self.hw.write(&JointCommands {
+            angle_rad: out.targets.angle_rad,
+            velocity_rad_s: out.targets.velocity_rad_s,
+        });
         self.drive_result(now_s, "position targets", r);
         // A walk's own per-phase gains while it runs; the `[drive]` gains otherwise. Sent only on
         // a change (a few frames per stride).
@@ -800,7 +751,7 @@ impl Controller {
         for (k, g) in want.iter().enumerate() {
             if *g != self.sent_gains[k] {
                 let r = self
-                    .bus
+                    .hw
                     .set_gains(k, g.pos_gain, g.vel_gain, g.vel_integrator_gain);
                 if r.is_ok() {
                     self.sent_gains[k] = *g;
@@ -813,7 +764,7 @@ impl Controller {
         let restoring =
             out.current_limit_a >= full - 1e-9 && self.sent_current_limit_a < full - 1e-9;
         if (restoring || (out.current_limit_a - self.sent_current_limit_a).abs() > 0.05 * full)
-            && self.bus.set_current_limit(out.current_limit_a).is_ok()
+            && self.hw.set_current_limit(out.current_limit_a).is_ok()
         {
             // An event when derating starts and when it ends; the steps between only log.
             let was_full = self.sent_current_limit_a >= full - 1e-9;
@@ -847,7 +798,7 @@ impl Controller {
         let tel = self.telemetry.legs();
         let legs = (0..LEG_COUNT)
             .map(|k| {
-                let fb = self.bus.feedback(k);
+                let bits = self.health.axis_errors[k];
                 let t = &tel[k];
                 LegSnapshot {
                     index: k,
@@ -862,18 +813,18 @@ impl Controller {
                     winding_temp_c: t.winding_temp_c,
                     temp_source: t.temp_source.name().to_string(),
                     online: self.health.online[k],
-                    bus: self.bus.bus_of_leg(k).to_string(),
-                    axis_state: axis_state_name(fb.axis_state).to_string(),
-                    axis_errors: if fb.axis_error | fb.active_errors == 0 {
+                    bus: self.hw.link_of_leg(k).to_string(),
+                    axis_state: self.hw.state_name(k).to_string(),
+                    axis_errors: if bits == 0 {
                         Vec::new()
                     } else {
-                        fb.error_names()
+                        self.hw.error_names(bits)
                     },
                 }
             })
             .collect();
         let p = self.telemetry.totals();
-        let c = self.bus.counters();
+        let c = self.hw.counters();
         let (walk_speed, walk_turn) = if self.behavior.kind().is_walk() {
             self.behavior.walk_state()
         } else {
@@ -924,8 +875,8 @@ impl Controller {
             loop_stats: LoopStats::default(),
             can: CanStats {
                 buses: self
-                    .bus
-                    .bus_counters()
+                    .hw
+                    .link_counters()
                     .into_iter()
                     .map(|b| BusStats {
                         bus: b.bus,
