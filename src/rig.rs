@@ -199,6 +199,13 @@ impl LockstepRig {
         rx
     }
 
+    /// Queue a request exactly as an operator link sends it on the command channel: its
+    /// `reply`, if any, is answered by the cycle that takes it (the next [`LockstepRig::step`]),
+    /// as the real-time runner does. Lets a test serve the links' `LinkHandle` from a rig.
+    pub fn request(&mut self, request: CommandRequest) {
+        self.queue.push_back(request);
+    }
+
     /// Queue a command without waiting for its answer (e.g. `GcsLink`).
     pub fn queue(&mut self, command: Command, source: CommandSource) {
         self.queue.push_back(CommandRequest {

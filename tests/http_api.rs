@@ -1,218 +1,23 @@
-//! HTTP API tests: router tests (`oneshot`) against a fake control loop for every route and
-//! every error status, auth, the committed OpenAPI spec, and real-server tests on 127.0.0.1:0.
+//! HTTP API tests: router tests (`oneshot`) for every route and every error status, auth, the
+//! committed OpenAPI spec, and real-server tests on 127.0.0.1:0. The loop behind the router is
+//! the real one — supervisor, controller, drive layer and codec against the simulated drives,
+//! in lockstep (`common::SimLoop`, shared with `tests/mavlink_endpoint.rs`) — so every
+//! transition and refusal here is the supervisor's own answer.
 
-use std::sync::Arc;
+mod common;
+
 use std::time::Duration;
 
 use axum::body::Body;
 use axum::http::{Method, Request, StatusCode, header};
+use common::{Answers, Options, SimLoop};
 use futures_util::StreamExt;
 use hexd::config::Config;
-use hexd::control::api::{
-    BehaviorKind, Command, CommandRequest, CommandSender, Event, LinkHandle, Refusal, Severity,
-    Snapshot, SystemState,
-};
+use hexd::control::api::{LinkHandle, SystemState};
 use hexd::http::{HttpState, router};
+use hexd::sim::faults::FaultRequest;
 use serde_json::{Value, json};
-use tokio::sync::{mpsc, watch};
 use tower::ServiceExt;
-
-// ---------------------------------------------------------------------------------------------
-// Fake control loop: a task answering commands with a small rule set and publishing snapshots.
-// ---------------------------------------------------------------------------------------------
-
-/// How the fake loop behaves.
-#[derive(Clone, Copy, PartialEq)]
-enum FakeMode {
-    /// Answers per the rules below.
-    Normal,
-    /// Still starting: every command is temporarily rejected.
-    Starting,
-    /// Receives commands but never answers.
-    Silent,
-}
-
-struct FakeLoop {
-    cfg: Config,
-    snap: Snapshot,
-    events: Vec<Event>,
-    tx: watch::Sender<Arc<Snapshot>>,
-}
-
-impl FakeLoop {
-    fn event(&mut self, text: String) {
-        let id = self.events.last().map_or(1, |e| e.id + 1);
-        self.events.push(Event {
-            id,
-            time_s: self.snap.time_s,
-            severity: Severity::Info,
-            text,
-        });
-    }
-
-    /// The rules: arm before behaviors, walk only from a stand, walk commands only while
-    /// walking, pause only while walking, resume only while paused, params via `params::apply`.
-    fn handle(&mut self, cmd: &Command) -> Result<(), Refusal> {
-        let s = &mut self.snap;
-        match cmd {
-            Command::Arm(armed) => {
-                s.armed = *armed;
-                s.state = if *armed {
-                    SystemState::Active
-                } else {
-                    SystemState::Standby
-                };
-                if !*armed {
-                    s.behavior = BehaviorKind::Sit;
-                    s.paused = false;
-                }
-            }
-            Command::SetBehavior(b) => {
-                if !s.armed {
-                    return Err(Refusal::denied("the robot is disarmed: arm first"));
-                }
-                if b.is_walk() && !s.behavior.is_stand() {
-                    return Err(Refusal::denied(format!(
-                        "{} starts from a stand, not from {}",
-                        b.name(),
-                        s.behavior.name()
-                    )));
-                }
-                s.behavior = *b;
-                // Stand costs copper, reactive stand relieves it (what the real robot shows).
-                s.power.copper_loss_w = match b {
-                    BehaviorKind::Sit => 0.0,
-                    BehaviorKind::Stand => 40.0,
-                    BehaviorKind::ReactiveStand => 8.0,
-                    _ => 30.0,
-                };
-            }
-            Command::Walk { speed, turn } => {
-                if !s.behavior.is_walk() {
-                    return Err(Refusal::denied("not walking"));
-                }
-                s.walk_speed = *speed;
-                s.walk_turn = *turn;
-            }
-            Command::Pause => {
-                if !s.behavior.is_walk() {
-                    return Err(Refusal::denied("pause applies only while walking"));
-                }
-                s.paused = true;
-                s.paused_behavior = Some(s.behavior);
-                s.behavior = BehaviorKind::ReactiveStand;
-            }
-            Command::Resume => {
-                let Some(b) = s.paused_behavior.filter(|_| s.paused) else {
-                    return Err(Refusal::denied("nothing to resume: not paused"));
-                };
-                s.paused = false;
-                s.paused_behavior = None;
-                s.behavior = b;
-            }
-            Command::SetParams(changes) => {
-                let next = hexd::params::apply(&self.cfg, changes)
-                    .map_err(|e| Refusal::invalid(e.to_string()))?;
-                self.cfg = next;
-                s.params = Arc::new(hexd::params::values(&self.cfg));
-            }
-            Command::Calibrate { angle_rad } => {
-                if !angle_rad.is_finite() || angle_rad.abs() > std::f64::consts::PI {
-                    return Err(Refusal::invalid("calibration angle must be within ±π"));
-                }
-                if s.armed {
-                    return Err(Refusal::denied("calibrate only while disarmed"));
-                }
-                for l in &mut s.legs {
-                    l.angle_rad = *angle_rad;
-                }
-            }
-            _ => {}
-        }
-        Ok(())
-    }
-
-    fn publish(&mut self) {
-        self.snap.time_s += 0.005;
-        self.snap.loop_stats.cycles += 1;
-        self.snap.events = Arc::new(self.events.clone());
-        self.tx.send_replace(Arc::new(self.snap.clone()));
-    }
-}
-
-/// Start a fake loop; the returned sender keeps the snapshot channel open for `Silent`.
-fn fake_loop(mode: FakeMode, cmd_timeout: Duration) -> LinkHandle {
-    let cfg = Config::default();
-    let mut snap = Snapshot::initial(&cfg);
-    snap.state = if mode == FakeMode::Starting {
-        SystemState::Starting
-    } else {
-        SystemState::Standby
-    };
-    for leg in &mut snap.legs {
-        leg.online = true;
-    }
-    let (tx, snapshots) = watch::channel(Arc::new(snap.clone()));
-    let (cmd_tx, mut cmd_rx) = mpsc::channel::<CommandRequest>(16);
-    let mut fake = FakeLoop {
-        cfg,
-        snap,
-        events: Vec::new(),
-        tx,
-    };
-    fake.event("started".into());
-    fake.publish();
-    tokio::spawn(async move {
-        let mut parked = Vec::new();
-        // Like the real loop, publish a snapshot every cycle (5 ms), commands or not: the
-        // liveness probe watches the cycle counter move.
-        let mut cycle = tokio::time::interval(Duration::from_millis(5));
-        loop {
-            let req = tokio::select! {
-                req = cmd_rx.recv() => match req {
-                    Some(req) => req,
-                    None => break,
-                },
-                _ = cycle.tick() => {
-                    fake.publish();
-                    continue;
-                }
-            };
-            match mode {
-                FakeMode::Silent => parked.push(req),
-                FakeMode::Starting => {
-                    if let Some(r) = req.reply {
-                        let _ = r.send(Err(Refusal::temporarily("drives are still starting")));
-                    }
-                }
-                FakeMode::Normal => {
-                    let outcome = fake.handle(&req.command);
-                    if outcome.is_ok() {
-                        fake.event(format!("accepted {:?}", req.command));
-                    }
-                    if let Some(r) = req.reply {
-                        let _ = r.send(outcome);
-                    }
-                    fake.publish();
-                }
-            }
-        }
-    });
-    LinkHandle {
-        commands: CommandSender::new(cmd_tx, cmd_timeout),
-        snapshots,
-    }
-}
-
-/// A link whose loop has stopped: command receiver and snapshot sender both dropped.
-fn stopped_loop() -> LinkHandle {
-    let (cmd_tx, _) = mpsc::channel::<CommandRequest>(1);
-    let (_, snapshots) = watch::channel(Arc::new(Snapshot::initial(&Config::default())));
-    LinkHandle {
-        commands: CommandSender::new(cmd_tx, Duration::from_millis(200)),
-        snapshots,
-    }
-}
 
 fn app_with(link: LinkHandle, token: Option<&str>) -> axum::Router {
     let mut cfg = Config::default();
@@ -221,8 +26,28 @@ fn app_with(link: LinkHandle, token: Option<&str>) -> axum::Router {
     router(HttpState::new(&cfg.http, link))
 }
 
-fn app() -> axum::Router {
-    app_with(fake_loop(FakeMode::Normal, Duration::from_secs(2)), None)
+/// The router in front of the real loop (standby, disarmed); keep the loop alive with it.
+fn app() -> (axum::Router, SimLoop) {
+    let sim = SimLoop::standby();
+    (app_with(sim.link(), None), sim)
+}
+
+/// A loop that takes commands and never answers them (it still cycles and publishes).
+fn silent_loop(command_timeout: Duration) -> SimLoop {
+    SimLoop::standby_with(
+        &common::sim_config(),
+        Options {
+            command_timeout,
+            answers: Answers::Never,
+            ..Options::default()
+        },
+    )
+}
+
+/// The same with the bearer token required.
+fn app_with_token() -> (axum::Router, SimLoop) {
+    let sim = SimLoop::standby();
+    (app_with(sim.link(), Some(TOKEN)), sim)
 }
 
 struct Reply {
@@ -337,7 +162,7 @@ async fn arm_and(app: &axum::Router, behaviors: &[&str]) {
 
 #[tokio::test]
 async fn status_reports_the_snapshot_with_design_field_names() {
-    let app = app();
+    let (app, _sim) = app();
     let r = send(&app, get("/api/v1/status")).await;
     assert_eq!(r.status, StatusCode::OK);
     let v = r.json();
@@ -375,12 +200,24 @@ async fn status_reports_the_snapshot_with_design_field_names() {
         assert!(legs[5].get(key).is_some(), "legs[].{key}");
     }
     assert_eq!(legs[5]["index"], 5);
-    assert!(v["attitude"].is_null());
+    // The simulated robot: every drive answers, the bus is powered, the body attitude is known.
+    let cfg = Config::default();
+    for (k, l) in legs.iter().enumerate() {
+        assert_eq!(l["name"], cfg.legs[k].name.as_str(), "{l}");
+        assert_eq!(l["online"], true, "{l}");
+    }
+    assert!(
+        v["power"]["bus_voltage_v"].as_f64().expect("V") > 10.0,
+        "{v}"
+    );
+    for key in ["roll_rad", "pitch_rad", "yaw_rad"] {
+        assert!(v["attitude"][key].is_number(), "attitude.{key}: {v}");
+    }
 }
 
 #[tokio::test]
 async fn commands_return_the_new_state() {
-    let app = app();
+    let (app, sim) = app();
     let r = send(
         &app,
         json_req(Method::PUT, "/api/v1/arm", json!({"armed": true})),
@@ -423,8 +260,22 @@ async fn commands_return_the_new_state() {
     )
     .await;
     assert_eq!(r.status, StatusCode::OK);
-    assert_eq!(r.json()["walk_speed"], -0.5);
-    assert_eq!(r.json()["walk_turn"], 1.0);
+    // The snapshot reports what the walk does (its clock rate, ramped), not the command: on
+    // its way at first, then walking backward and turning fully.
+    let (speed, turn) = (
+        r.json()["walk_speed"].as_f64().expect("speed"),
+        r.json()["walk_turn"].as_f64().expect("turn"),
+    );
+    assert!((-0.5..=0.0).contains(&speed), "{speed}");
+    assert!((0.0..=1.0).contains(&turn), "{turn}");
+    sim.advance(3.0).await;
+    let v = send(&app, get("/api/v1/status")).await.json();
+    let speed = v["walk_speed"].as_f64().expect("speed");
+    assert!((-0.5..-0.1).contains(&speed), "backward: {speed}");
+    assert!(
+        (v["walk_turn"].as_f64().expect("turn") - 1.0).abs() < 1e-9,
+        "{v}"
+    );
 
     let r = send(&app, post("/api/v1/pause")).await;
     assert_eq!(r.status, StatusCode::OK);
@@ -450,7 +301,7 @@ async fn commands_return_the_new_state() {
 
 #[tokio::test]
 async fn refusals_are_409_with_the_supervisors_reason() {
-    let app = app();
+    let (app, _sim) = app();
     let r = send(
         &app,
         json_req(
@@ -464,47 +315,85 @@ async fn refusals_are_409_with_the_supervisors_reason() {
     assert!(msg.contains("disarmed"), "{msg}");
 
     arm_and(&app, &["sit"]).await;
+    // Out of sit only into the open-loop stand (README "Behaviors and transitions").
+    for b in ["walk", "reactive_walk", "reactive_stand"] {
+        let r = send(
+            &app,
+            json_req(Method::PUT, "/api/v1/behavior", json!({"behavior": b})),
+        )
+        .await;
+        let msg = r.assert_error(409, "denied");
+        assert!(msg.contains("stand first"), "{b}: {msg}");
+    }
+    // Pause and resume only apply to a walk.
+    let msg = send(&app, post("/api/v1/pause"))
+        .await
+        .assert_error(409, "denied");
+    assert!(msg.contains("only while walking"), "{msg}");
+    let msg = send(&app, post("/api/v1/resume"))
+        .await
+        .assert_error(409, "denied");
+    assert!(msg.contains("not paused"), "{msg}");
+    // A walk cannot sit down mid-stride.
+    arm_and(&app, &["stand", "walk"]).await;
     let r = send(
         &app,
-        json_req(Method::PUT, "/api/v1/behavior", json!({"behavior": "walk"})),
+        json_req(Method::PUT, "/api/v1/behavior", json!({"behavior": "sit"})),
     )
     .await;
     let msg = r.assert_error(409, "denied");
-    assert!(msg.contains("starts from a stand"), "{msg}");
+    assert!(msg.contains("stop walking first"), "{msg}");
+    let s = send(&app, get("/api/v1/status")).await.json();
+    assert_eq!(s["behavior"], "walk", "refusals change nothing");
+}
 
-    let r = send(
-        &app,
+/// The walk command (speed, turn) is the operator's setting, not a behavior: the supervisor
+/// takes it in every state — sitting, standing, even disarmed — and the walks follow it once
+/// one runs (as MANUAL_CONTROL and DO_CHANGE_SPEED on the MAVLink link).
+#[tokio::test]
+async fn walk_command_is_accepted_while_not_walking_and_used_by_the_next_walk() {
+    let (app, sim) = app();
+    let walk = |speed: f64| {
         json_req(
             Method::PUT,
             "/api/v1/walk",
-            json!({"speed": 0.2, "turn": 0.0}),
-        ),
-    )
-    .await;
-    r.assert_error(409, "denied");
-    send(&app, post("/api/v1/pause"))
-        .await
-        .assert_error(409, "denied");
-    send(&app, post("/api/v1/resume"))
-        .await
-        .assert_error(409, "denied");
+            json!({"speed": speed, "turn": 0.0}),
+        )
+    };
+    let r = send(&app, walk(0.3)).await;
+    assert_eq!(r.status, StatusCode::OK, "disarmed");
+    assert_eq!(r.json()["walk_speed"], 0.0, "not walking: nothing moves");
+    arm_and(&app, &["stand"]).await;
+    let r = send(&app, walk(0.6)).await;
+    assert_eq!(r.status, StatusCode::OK, "standing");
+    assert_eq!(r.json()["behavior"], "stand");
+    assert_eq!(r.json()["walk_speed"], 0.0);
+    // The walk starts with the speed set while standing.
+    arm_and(&app, &["walk"]).await;
+    let s = sim.advance(3.0).await;
+    assert!(s.walk_speed > 0.1, "forward: {}", s.walk_speed);
 }
 
 #[tokio::test]
 async fn starting_loop_gives_409_temporarily_rejected() {
-    let app = app_with(fake_loop(FakeMode::Starting, Duration::from_secs(2)), None);
-    let r = send(
-        &app,
+    let sim = SimLoop::starting();
+    let app = app_with(sim.link(), None);
+    for req in [
         json_req(Method::PUT, "/api/v1/arm", json!({"armed": true})),
-    )
-    .await;
-    let msg = r.assert_error(409, "temporarily_rejected");
-    assert!(msg.contains("starting"));
+        json_req(Method::PUT, "/api/v1/behavior", json!({"behavior": "sit"})),
+        post("/api/v1/pause"),
+    ] {
+        let msg = send(&app, req)
+            .await
+            .assert_error(409, "temporarily_rejected");
+        assert!(msg.contains("starting"), "{msg}");
+    }
+    assert_eq!(sim.snapshot().state, SystemState::Starting);
 }
 
 #[tokio::test]
 async fn invalid_values_are_422() {
-    let app = app();
+    let (app, _sim) = app();
     arm_and(&app, &["stand", "walk"]).await;
     let r = send(
         &app,
@@ -540,7 +429,14 @@ async fn invalid_values_are_422() {
 
 #[tokio::test]
 async fn calibrate_when_disarmed_409_when_armed_422_for_a_bad_angle() {
-    let app = app();
+    let (app, sim) = app();
+    let before = sim.snapshot();
+    assert!(
+        before
+            .legs
+            .iter()
+            .all(|l| (l.angle_rad - 0.25).abs() > 0.05)
+    );
     let r = send(
         &app,
         json_req(
@@ -551,9 +447,16 @@ async fn calibrate_when_disarmed_409_when_armed_422_for_a_bad_angle() {
     )
     .await;
     assert_eq!(r.status, StatusCode::OK);
-    let v = r.json();
+    // The drives take the new zero within a few cycles: every encoder then reads 0.25 rad
+    // (the disarmed legs on the quasi-static plant do not move).
+    sim.advance(0.2).await;
+    let v = send(&app, get("/api/v1/status")).await.json();
     let legs = v["legs"].as_array().expect("legs");
-    assert!(legs.iter().all(|l| l["angle_rad"] == 0.25), "{v}");
+    assert!(
+        legs.iter()
+            .all(|l| (l["angle_rad"].as_f64().expect("angle") - 0.25).abs() < 0.01),
+        "{v}"
+    );
     for (body, code) in [
         (json!({"angle_rad": 4.0}), "invalid_value"),
         (json!({"angle_rad": "down"}), "invalid_value"),
@@ -582,7 +485,7 @@ async fn calibrate_when_disarmed_409_when_armed_422_for_a_bad_angle() {
 
 #[tokio::test]
 async fn sim_fault_needs_the_simulator_and_checks_its_values() {
-    let app = app();
+    let (app, _sim) = app();
     // Not serving on the simulator: 409 with the reason.
     let r = send(
         &app,
@@ -604,7 +507,7 @@ async fn sim_fault_needs_the_simulator_and_checks_its_values() {
 
 #[tokio::test]
 async fn malformed_bodies_are_400() {
-    let app = app();
+    let (app, _sim) = app();
     let raw = |ct: Option<&str>, body: &'static str| {
         let mut b = Request::put("/api/v1/arm");
         if let Some(ct) = ct {
@@ -638,7 +541,7 @@ async fn malformed_bodies_are_400() {
 
 #[tokio::test]
 async fn oversized_body_is_413() {
-    let app = app();
+    let (app, _sim) = app();
     let big = format!("{{\"armed\": true, \"pad\": \"{}\"}}", "x".repeat(4096));
     let req = Request::put("/api/v1/arm")
         .header(header::CONTENT_TYPE, "application/json")
@@ -649,7 +552,7 @@ async fn oversized_body_is_413() {
 
 #[tokio::test]
 async fn unknown_route_is_json_404_and_wrong_method_json_405() {
-    let app = app();
+    let (app, _sim) = app();
     send(&app, get("/api/v1/nope"))
         .await
         .assert_error(404, "not_found");
@@ -683,10 +586,8 @@ async fn unknown_route_is_json_404_and_wrong_method_json_405() {
 #[tokio::test]
 async fn unavailable_loop_is_503() {
     // The loop takes commands but never answers: CommandSender's bounded wait gives up.
-    let app = app_with(
-        fake_loop(FakeMode::Silent, Duration::from_millis(100)),
-        None,
-    );
+    let silent = silent_loop(Duration::from_millis(100));
+    let app = app_with(silent.link(), None);
     let r = send(
         &app,
         json_req(Method::PUT, "/api/v1/arm", json!({"armed": true})),
@@ -694,9 +595,11 @@ async fn unavailable_loop_is_503() {
     .await;
     let msg = r.assert_error(503, "unavailable");
     assert!(msg.contains("in time"), "{msg}");
+    assert_eq!(silent.received().len(), 1, "the loop took the command");
 
     // The loop has stopped: commands 503, healthz 503, status still answers (last snapshot).
-    let app = app_with(stopped_loop(), None);
+    let (app, mut sim) = self::app();
+    sim.stop().await;
     let msg = send(&app, post("/api/v1/pause"))
         .await
         .assert_error(503, "unavailable");
@@ -717,8 +620,8 @@ async fn unavailable_loop_is_503() {
 async fn request_timeout_is_503_timeout() {
     let mut cfg = Config::default();
     cfg.http.request_timeout_ms = 100;
-    let link = fake_loop(FakeMode::Silent, Duration::from_secs(5));
-    let app = router(HttpState::new(&cfg.http, link));
+    let silent = silent_loop(Duration::from_secs(5));
+    let app = router(HttpState::new(&cfg.http, silent.link()));
     let started = std::time::Instant::now();
     let r = send(
         &app,
@@ -731,7 +634,7 @@ async fn request_timeout_is_503_timeout() {
 
 #[tokio::test]
 async fn params_get_and_patch_all_or_nothing() {
-    let app = app();
+    let (app, _sim) = app();
     let r = send(&app, get("/api/v1/params")).await;
     assert_eq!(r.status, StatusCode::OK);
     let params = r.json()["params"].as_array().cloned().expect("params");
@@ -812,16 +715,36 @@ async fn params_get_and_patch_all_or_nothing() {
 
 #[tokio::test]
 async fn events_since_newest_last() {
-    let app = app();
+    let (app, sim) = app();
     arm_and(&app, &["stand", "reactive_stand"]).await;
+    // Hold the loop still so that two reads see the same log.
+    sim.stall();
     let r = send(&app, get("/api/v1/events")).await;
     assert_eq!(r.status, StatusCode::OK);
     let events = r.json()["events"].as_array().cloned().expect("events");
-    assert_eq!(events.len(), 4, "started + 3 accepted: {events:?}");
+    let texts: Vec<&str> = events
+        .iter()
+        .map(|e| e["text"].as_str().expect("text"))
+        .collect();
+    // The supervisor's own events, in order: start-up, then the three accepted commands.
+    let want = [
+        "drives online: standby",
+        "armed (http)",
+        "behavior sit → stand (http)",
+        "behavior stand → reactive_stand (http)",
+    ];
+    let mut at = 0;
+    for w in want {
+        at += texts[at..]
+            .iter()
+            .position(|t| t.contains(w))
+            .unwrap_or_else(|| panic!("{w:?} after #{at} in {texts:?}"));
+    }
     let ids: Vec<u64> = events
         .iter()
         .map(|e| e["id"].as_u64().expect("id"))
         .collect();
+    assert!(ids.len() >= 4, "{texts:?}");
     assert!(ids.windows(2).all(|w| w[0] < w[1]), "newest last: {ids:?}");
     let r = send(&app, get(&format!("/api/v1/events?since={}", ids[1]))).await;
     let later: Vec<u64> = r.json()["events"]
@@ -831,7 +754,8 @@ async fn events_since_newest_last() {
         .map(|e| e["id"].as_u64().expect("id"))
         .collect();
     assert_eq!(later, ids[2..].to_vec());
-    let r = send(&app, get("/api/v1/events?since=999")).await;
+    let newest = ids[ids.len() - 1];
+    let r = send(&app, get(&format!("/api/v1/events?since={newest}"))).await;
     assert_eq!(r.json()["events"], json!([]));
     send(&app, get("/api/v1/events?since=-1"))
         .await
@@ -843,7 +767,7 @@ async fn events_since_newest_last() {
 
 #[tokio::test]
 async fn telemetry_streams_snapshots_and_validates_rate() {
-    let app = app();
+    let (app, _sim) = app();
     for q in ["rate_hz=0", "rate_hz=51", "rate_hz=abc", "rate_hz=-3"] {
         send(&app, get(&format!("/api/v1/telemetry?{q}")))
             .await
@@ -889,12 +813,16 @@ async fn telemetry_streams_snapshots_and_validates_rate() {
 
 #[tokio::test]
 async fn healthz_and_metrics() {
-    let app = app();
+    let (app, sim) = app();
     let r = send(&app, get("/healthz")).await;
     assert_eq!(r.status, StatusCode::OK);
     assert_eq!(r.json()["status"], "ok");
     send(&app, get("/api/v1/status")).await;
     send(&app, get("/api/v1/nope")).await;
+    // Hold the loop so the metrics and the snapshot are of the same cycle.
+    sim.stall();
+    tokio::time::sleep(Duration::from_millis(20)).await;
+    let snap = sim.snapshot();
     let r = send(&app, get("/metrics")).await;
     assert_eq!(r.status, StatusCode::OK);
     let ct = r
@@ -904,17 +832,24 @@ async fn healthz_and_metrics() {
         .unwrap_or("");
     assert!(ct.starts_with("text/plain; version=0.0.4"), "{ct}");
     let text = String::from_utf8_lossy(&r.body).to_string();
+    let cycles = format!("hexd_loop_cycles_total {}\n", snap.loop_stats.cycles);
+    let overruns = format!("hexd_loop_overruns_total {}\n", snap.loop_stats.overruns);
+    let frames = format!(
+        "hexd_can_frames_sent_total{{interface=\"{}\"}} {}\n",
+        snap.can.interface, snap.can.frames_sent
+    );
+    assert!(snap.loop_stats.cycles > 0 && snap.can.frames_sent > 0);
     for needle in [
         "hexd_loop_rate_hz 200",
-        "hexd_loop_cycles_total ",
-        "hexd_loop_overruns_total 0",
+        cycles.as_str(),
+        overruns.as_str(),
         "hexd_loop_cycle_time_us{stat=\"p99\"}",
-        "hexd_copper_loss_watts 0",
+        "hexd_copper_loss_watts ",
         "hexd_energy_joules_total",
         "hexd_leg_winding_temp_celsius{leg=",
         "hexd_leg_current_amperes{leg=",
-        "hexd_leg_online{leg=",
-        "hexd_can_frames_sent_total{interface=\"sim\"}",
+        "hexd_leg_online{leg=\"left_front\",index=\"0\"} 1",
+        frames.as_str(),
         "hexd_http_requests_total{route=\"/api/v1/status\",method=\"GET\",status=\"200\"} 1",
         "hexd_http_requests_total{route=\"unmatched\",method=\"GET\",status=\"404\"} 1",
         "hexd_http_requests_total{route=\"/healthz\",method=\"GET\",status=\"200\"} 1",
@@ -937,10 +872,7 @@ fn with_auth(mut req: Request<Body>, value: &str) -> Request<Body> {
 
 #[tokio::test]
 async fn token_required_everywhere_but_healthz() {
-    let app = app_with(
-        fake_loop(FakeMode::Normal, Duration::from_secs(2)),
-        Some(TOKEN),
-    );
+    let (app, _sim) = app_with_token();
     for uri in [
         "/api/v1/status",
         "/api/v1/params",
@@ -1004,10 +936,7 @@ async fn token_required_everywhere_but_healthz() {
 
 #[tokio::test]
 async fn dashboard_is_open_with_content_types_and_its_api_calls_still_need_the_token() {
-    let app = app_with(
-        fake_loop(FakeMode::Normal, Duration::from_secs(2)),
-        Some(TOKEN),
-    );
+    let (app, _sim) = app_with_token();
     let want = [
         ("/", "text/html; charset=utf-8", "<!doctype html>"),
         (
@@ -1274,11 +1203,8 @@ async fn read_sse(resp: &mut reqwest::Response, n: usize) -> Vec<Value> {
 
 #[tokio::test]
 async fn real_server_sse_and_graceful_shutdown_ends_streams() {
-    let (base, stop, task) = start_server(
-        Config::default(),
-        fake_loop(FakeMode::Normal, Duration::from_secs(2)),
-    )
-    .await;
+    let sim = SimLoop::standby();
+    let (base, stop, task) = start_server(Config::default(), sim.link()).await;
     let c = client();
     let r = c
         .get(format!("{base}/api/v1/status"))
@@ -1498,7 +1424,7 @@ fn raw_json(method: Method, uri: &str, body: &'static str) -> Request<Body> {
 /// Every command body with a repeated key is refused with 400 and nothing reaches the loop.
 #[tokio::test]
 async fn duplicate_json_keys_are_refused_on_every_command_body() {
-    let app = app();
+    let (app, _sim) = app();
     for (method, uri, body) in [
         (
             Method::PUT,
@@ -1549,10 +1475,7 @@ async fn duplicate_json_keys_are_refused_on_every_command_body() {
 /// Issue 14 #7: two `Authorization` headers (one of them right) are refused, not resolved.
 #[tokio::test]
 async fn two_authorization_headers_are_refused() {
-    let app = app_with(
-        fake_loop(FakeMode::Normal, Duration::from_secs(2)),
-        Some(TOKEN),
-    );
+    let (app, _sim) = app_with_token();
     for pair in [
         [
             format!("Bearer {TOKEN}"),
@@ -1583,8 +1506,8 @@ async fn declared_oversized_body_is_413_at_once() {
     use tokio::io::{AsyncReadExt, AsyncWriteExt};
     let mut cfg = Config::default();
     cfg.http.max_body_bytes = 1024;
-    let (base, stop, task) =
-        start_server(cfg, fake_loop(FakeMode::Normal, Duration::from_secs(2))).await;
+    let sim = SimLoop::standby();
+    let (base, stop, task) = start_server(cfg, sim.link()).await;
     let addr = base.trim_start_matches("http://").to_string();
     let mut s = tokio::net::TcpStream::connect(&addr)
         .await
@@ -1615,41 +1538,34 @@ async fn declared_oversized_body_is_413_at_once() {
 /// existed). Liveness now needs the cycle counter to move; a stall is 503 with the reason.
 #[tokio::test]
 async fn healthz_is_503_while_the_loop_is_stalled() {
-    let app = app();
+    let (app, sim) = app();
     let r = send(&app, get("/healthz")).await;
     assert_eq!(r.status, StatusCode::OK);
     assert_eq!(r.json()["status"], "ok");
-    // A loop that keeps its channels open but publishes nothing (stuck inside a cycle).
-    let (snap_tx, snapshots) = watch::channel(Arc::new(Snapshot::initial(&Config::default())));
-    let (cmd_tx, _cmd_rx) = mpsc::channel::<CommandRequest>(1);
-    let stalled = app_with(
-        LinkHandle {
-            commands: CommandSender::new(cmd_tx, Duration::from_millis(200)),
-            snapshots,
-        },
-        Some(TOKEN),
-    );
+    // The loop now keeps its channels open but completes no cycle (stuck inside one).
+    sim.stall();
     let t0 = std::time::Instant::now();
-    let msg = send(&stalled, get("/healthz"))
+    let msg = send(&app, get("/healthz"))
         .await
         .assert_error(503, "unavailable");
     assert!(msg.contains("stalled"), "{msg}");
     assert!(t0.elapsed() < Duration::from_secs(1), "{:?}", t0.elapsed());
-    let msg = send(&stalled, get("/readyz"))
+    let msg = send(&app, get("/readyz"))
         .await
         .assert_error(503, "unavailable");
     assert!(msg.contains("stalled"), "{msg}");
-    drop(snap_tx);
+    // The last snapshot is still there to report.
+    assert_eq!(
+        send(&app, get("/api/v1/status")).await.status,
+        StatusCode::OK
+    );
 }
 
 /// Issue 14 #3: /readyz (open, like /healthz) is 200 only when live, started and every drive
 /// online; otherwise 503 naming what is missing.
 #[tokio::test]
 async fn readyz_needs_a_started_loop_with_every_drive_online() {
-    let app = app_with(
-        fake_loop(FakeMode::Normal, Duration::from_secs(2)),
-        Some(TOKEN),
-    );
+    let (app, _sim) = app_with_token();
     let r = send(&app, get("/readyz")).await;
     assert_eq!(
         r.status,
@@ -1658,33 +1574,29 @@ async fn readyz_needs_a_started_loop_with_every_drive_online() {
         String::from_utf8_lossy(&r.body)
     );
     assert_eq!(r.json()["status"], "ready");
-    let starting = app_with(fake_loop(FakeMode::Starting, Duration::from_secs(2)), None);
+    let starting_loop = SimLoop::starting();
+    let starting = app_with(starting_loop.link(), None);
     let msg = send(&starting, get("/readyz"))
         .await
         .assert_error(503, "unavailable");
     assert!(msg.contains("starting"), "{msg}");
-    // Live but a drive offline.
-    let (tx, snapshots) = watch::channel(Arc::new(Snapshot::initial(&Config::default())));
-    let (cmd_tx, _cmd_rx) = mpsc::channel::<CommandRequest>(1);
-    let publisher = tokio::spawn(async move {
-        let mut snap = Snapshot::initial(&Config::default());
-        snap.state = SystemState::Standby;
-        for l in &mut snap.legs {
-            l.online = true;
-        }
-        snap.legs[2].online = false;
-        loop {
-            snap.loop_stats.cycles += 1;
-            tx.send_replace(Arc::new(snap.clone()));
-            tokio::time::sleep(Duration::from_millis(5)).await;
-        }
-    });
-    let offline = app_with(
-        LinkHandle {
-            commands: CommandSender::new(cmd_tx, Duration::from_millis(200)),
-            snapshots,
-        },
-        None,
+    // Live, started, but a drive gone: its axis falls silent on the simulated bus.
+    let (offline, sim) = self::app();
+    sim.with(|rig| {
+        rig.sim_mut().apply_fault(FaultRequest::Offline {
+            leg: 2,
+            offline: true,
+        })
+    })
+    .await;
+    assert!(
+        sim.advance_until(2.0, |s| !s.legs[2].online).await,
+        "the drive timed out"
+    );
+    assert_eq!(
+        sim.snapshot().state,
+        SystemState::Standby,
+        "disarmed: no fault"
     );
     assert_eq!(send(&offline, get("/healthz")).await.status, StatusCode::OK);
     let msg = send(&offline, get("/readyz"))
@@ -1694,5 +1606,12 @@ async fn readyz_needs_a_started_loop_with_every_drive_online() {
         msg.contains("offline") && msg.contains("left_rear"),
         "{msg}"
     );
-    publisher.abort();
+    // Back on the bus: ready again.
+    sim.with(|rig| rig.sim_mut().apply_fault(FaultRequest::Clear))
+        .await;
+    assert!(
+        sim.advance_until(2.0, |s| s.legs.iter().all(|l| l.online))
+            .await
+    );
+    assert_eq!(send(&offline, get("/readyz")).await.status, StatusCode::OK);
 }
