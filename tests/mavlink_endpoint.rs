@@ -1,11 +1,14 @@
-//! The MAVLink endpoint on 127.0.0.1:0 against a fake control loop, driven by a Rust-side
-//! MAVLink client socket. Every wait is bounded.
+//! The MAVLink endpoint on 127.0.0.1:0, driven by a Rust-side MAVLink client socket, against
+//! the real control loop: supervisor, controller, drive layer and codec on the simulated drives,
+//! in lockstep (`common::SimLoop`, shared with `tests/http_api.rs`). Every ACK result here is
+//! the supervisor's own answer; the last test walks the transition table through both links and
+//! checks they agree with each other and with the supervisor. Every wait is bounded.
 
+mod common;
+
+use common::{Answers, LinkOp, LinkState, Options, SimLoop};
 use hexd::config::Config;
-use hexd::control::api::{
-    BehaviorKind, Command, CommandRequest, CommandSender, Event, LinkHandle, Refusal, Severity,
-    Snapshot, SystemState,
-};
+use hexd::control::api::{BehaviorKind, Command, CommandOutcome, RefusalKind};
 use mavlink::dialects::ardupilotmega::{
     COMMAND_INT_DATA, COMMAND_LONG_DATA, FILE_TRANSFER_PROTOCOL_DATA, HEARTBEAT_DATA,
     MANUAL_CONTROL_DATA, MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavParamType, MavState,
@@ -14,112 +17,26 @@ use mavlink::dialects::ardupilotmega::{
 };
 use mavlink::{MavHeader, MavlinkReader, MavlinkVersion, Message, SigningConfig, SigningData};
 use std::net::SocketAddr;
-use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use tokio::net::UdpSocket;
-use tokio::sync::{mpsc, oneshot, watch};
+use tokio::sync::oneshot;
 use tokio::time::{Instant, timeout};
 
-// ------------------------------------------------------------------ fake control loop
+// ------------------------------------------------------------------ harness
 
-/// A tiny supervisor: arm/disarm always; modes only when armed; a walk only from a stand;
-/// pause/resume; parameters through `hexd::params::apply`; GcsLost pauses a walk.
-struct FakeLoop {
-    cfg: Config,
-    snap: Snapshot,
-    commands: Arc<Mutex<Vec<Command>>>,
-    next_event: u64,
-}
-
-impl FakeLoop {
-    fn event(&mut self, severity: Severity, text: &str) {
-        let mut events = (*self.snap.events).clone();
-        events.push(Event {
-            id: self.next_event,
-            time_s: self.snap.time_s,
-            severity,
-            text: text.into(),
-        });
-        self.next_event += 1;
-        self.snap.events = Arc::new(events);
-    }
-
-    fn pause(&mut self) -> Result<(), Refusal> {
-        if !self.snap.behavior.is_walk() {
-            return Err(Refusal::denied("not walking"));
-        }
-        self.snap.paused = true;
-        self.snap.paused_behavior = Some(self.snap.behavior);
-        self.snap.behavior = BehaviorKind::ReactiveStand;
-        Ok(())
-    }
-
-    fn handle(&mut self, c: &Command) -> Result<(), Refusal> {
-        match c {
-            Command::Arm(a) => {
-                self.snap.armed = *a;
-                self.snap.state = if *a {
-                    SystemState::Active
-                } else {
-                    SystemState::Standby
-                };
-                Ok(())
-            }
-            Command::SetBehavior(b) => {
-                if !self.snap.armed {
-                    return Err(Refusal::denied("not armed"));
-                }
-                if b.is_walk() && !self.snap.behavior.is_stand() {
-                    return Err(Refusal::temporarily("walk starts from a stand"));
-                }
-                self.snap.behavior = *b;
-                self.snap.paused = false;
-                self.event(Severity::Info, &format!("behavior {}", b.name()));
-                Ok(())
-            }
-            Command::Pause => self.pause(),
-            Command::Resume => match self.snap.paused_behavior.take() {
-                Some(b) if self.snap.paused => {
-                    self.snap.behavior = b;
-                    self.snap.paused = false;
-                    Ok(())
-                }
-                _ => Err(Refusal::denied("not paused")),
-            },
-            Command::SetParams(changes) => match hexd::params::apply(&self.cfg, changes) {
-                Ok(next) => {
-                    self.cfg = next;
-                    self.snap.params = Arc::new(hexd::params::values(&self.cfg));
-                    Ok(())
-                }
-                Err(e) => Err(Refusal::invalid(e.to_string())),
-            },
-            Command::GcsLost => {
-                if self.pause().is_ok() {
-                    self.event(Severity::Warning, "GCS heartbeat lost: pause-and-stand");
-                }
-                Ok(())
-            }
-            Command::GcsLink(state) => {
-                self.snap.gcs = state.clone();
-                Ok(())
-            }
-            Command::Walk { speed, turn } => {
-                self.snap.walk_speed = *speed;
-                self.snap.walk_turn = *turn;
-                Ok(())
-            }
-            Command::Estop => Ok(()),
-            Command::Calibrate { .. } => Err(Refusal::denied("not over MAVLink")),
-        }
-    }
-}
-
+/// The endpoint on 127.0.0.1:0 in front of the shared double.
 struct Harness {
     server: SocketAddr,
-    commands: Arc<Mutex<Vec<Command>>>,
+    sim: SimLoop,
     stop: Option<oneshot::Sender<()>>,
     task: tokio::task::JoinHandle<()>,
+}
+
+impl Harness {
+    /// Every command the loop received, in order.
+    fn commands(&self) -> Vec<Command> {
+        self.sim.received()
+    }
 }
 
 impl Drop for Harness {
@@ -131,63 +48,28 @@ impl Drop for Harness {
     }
 }
 
+/// The simulated robot's configuration with the endpoint on an ephemeral loopback port.
 fn test_config() -> Config {
-    let mut cfg = Config::default();
+    let mut cfg = common::sim_config();
     cfg.mavlink.listen = "127.0.0.1:0".into();
     cfg
 }
 
+/// The MAVLink link's bounded wait for the loop's answer.
+const COMMAND_TIMEOUT: Duration = Duration::from_millis(500);
+
+/// The endpoint in front of the real loop in standby (disarmed, sitting).
 async fn start(cfg: Config) -> Harness {
-    start_with(cfg, false, false).await
+    let options = Options {
+        command_timeout: COMMAND_TIMEOUT,
+        ..Options::default()
+    };
+    start_on(cfg.clone(), SimLoop::standby_with(&cfg, options)).await
 }
 
-/// `drop_replies`: the loop takes every command and never answers (a stuck loop).
-/// `publish_per_tick`: snapshots go out only on the 20 ms tick, after the replies of that
-/// "cycle", as the real loop does (otherwise after every command).
-async fn start_with(cfg: Config, drop_replies: bool, publish_per_tick: bool) -> Harness {
-    let mut snap = Snapshot::initial(&cfg);
-    snap.state = SystemState::Standby;
-    snap.power.bus_voltage_v = 24.0;
-    snap.power.bus_current_a = 1.25;
-    for (i, l) in snap.legs.iter_mut().enumerate() {
-        l.online = true;
-        l.winding_temp_c = 40.0 + i as f64;
-    }
-    let (snap_tx, snap_rx) = watch::channel(Arc::new(snap.clone()));
-    let (cmd_tx, mut cmd_rx) = mpsc::channel::<CommandRequest>(32);
-    let commands = Arc::new(Mutex::new(Vec::new()));
-    let mut fake = FakeLoop {
-        cfg: cfg.clone(),
-        snap,
-        commands: commands.clone(),
-        next_event: 1,
-    };
-    let loop_task = tokio::spawn(async move {
-        let mut tick = tokio::time::interval(Duration::from_millis(20));
-        loop {
-            tokio::select! {
-                req = cmd_rx.recv() => {
-                    let Some(req) = req else { break };
-                    fake.commands.lock().unwrap().push(req.command.clone());
-                    let outcome = fake.handle(&req.command);
-                    if let Some(r) = req.reply
-                        && !drop_replies
-                    {
-                        let _ = r.send(outcome);
-                    }
-                    if publish_per_tick {
-                        continue;
-                    }
-                }
-                _ = tick.tick() => fake.snap.time_s += 0.02,
-            }
-            let _ = snap_tx.send(Arc::new(fake.snap.clone()));
-        }
-    });
-    let link = LinkHandle {
-        commands: CommandSender::new(cmd_tx, Duration::from_millis(500)),
-        snapshots: snap_rx,
-    };
+/// The endpoint in front of `sim`.
+async fn start_on(cfg: Config, sim: SimLoop) -> Harness {
+    let link = sim.link();
     let socket = hexd::mavlink::bind(&cfg.mavlink).await.unwrap();
     let server = socket.local_addr().unwrap();
     let (stop_tx, stop_rx) = oneshot::channel::<()>();
@@ -197,11 +79,10 @@ async fn start_with(cfg: Config, drop_replies: bool, publish_per_tick: bool) -> 
         })
         .await;
         assert!(r.is_ok(), "{r:?}");
-        loop_task.abort();
     });
     Harness {
         server,
-        commands,
+        sim,
         stop: Some(stop_tx),
         task,
     }
@@ -342,11 +223,32 @@ impl Client {
         .await
     }
 
+    /// The first STATUSTEXT (its 50-byte chunks joined, MAVLink 2 `id`/`chunk_seq`) that
+    /// contains `contains`, within 2 s.
     async fn statustext(&self, contains: &str) -> Option<String> {
-        self.wait(Duration::from_secs(2), |rx| match &rx.msg {
+        self.text_where(Duration::from_secs(2), |t| t.contains(contains))
+            .await
+    }
+
+    /// The first STATUSTEXT, chunks joined, for which `pred` holds (checked as chunks arrive).
+    async fn text_where(
+        &self,
+        within: Duration,
+        mut pred: impl FnMut(&str) -> bool,
+    ) -> Option<String> {
+        let mut texts: std::collections::HashMap<u16, String> = Default::default();
+        self.wait(within, |rx| match &rx.msg {
             Some(MavMessage::STATUSTEXT(t)) => {
-                let s = t.text.to_str().unwrap_or("").to_string();
-                s.contains(contains).then_some(s)
+                let chunk = String::from_utf8_lossy(t.text.as_ref())
+                    .trim_end_matches('\0')
+                    .to_string();
+                let text = texts.entry(t.id).or_default();
+                if t.id == 0 || t.chunk_seq == 0 {
+                    text.clear();
+                }
+                text.push_str(&chunk);
+                let text = text.clone();
+                pred(&text).then_some(text)
             }
             _ => None,
         })
@@ -389,21 +291,41 @@ async fn heartbeat_modes_and_ack_results() {
             .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED)
     );
 
-    // Denied by the supervisor (not armed) → DENIED plus the reason.
+    // Denied by the supervisor (disarmed) → DENIED plus the reason.
     c.command(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 1.0).await;
     assert_eq!(c.ack_for(SET_MODE).await, Some(DENIED));
-    assert!(c.statustext("not armed").await.is_some());
+    let t = c.statustext("mode change refused").await.expect("reason");
+    assert!(t.contains("disarmed: arm before stand"), "{t}");
 
     c.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0)
         .await;
     assert_eq!(c.ack_for(ARM).await, Some(ACCEPTED));
-    // Temporarily rejected by the supervisor (walk from sit).
-    c.command(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 3.0).await;
-    assert_eq!(c.ack_for(SET_MODE).await, Some(TEMPORARILY_REJECTED));
+    // Out of sit only into the open-loop stand: walk and reactive stand are DENIED (waiting
+    // would not help; stand first), with the supervisor's reason.
+    for (mode, first) in [(3.0, "walking starts"), (2.0, "reactive_stand starts")] {
+        c.command(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, mode).await;
+        assert_eq!(c.ack_for(SET_MODE).await, Some(DENIED), "mode {mode}");
+        let t = c
+            .text_where(Duration::from_secs(2), |t| t.contains("stand first"))
+            .await
+            .expect("reason");
+        assert!(t.contains(first), "{t}");
+    }
+    c.command(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 1.0).await;
+    assert_eq!(c.ack_for(SET_MODE).await, Some(ACCEPTED));
+    // The supervisor's event arrives as a STATUSTEXT (ASCII arrows).
+    assert!(
+        c.statustext("behavior sit -> stand (mavlink)")
+            .await
+            .is_some()
+    );
     c.command(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 2.0).await;
     assert_eq!(c.ack_for(SET_MODE).await, Some(ACCEPTED));
-    // The supervisor's event arrives as a STATUSTEXT (right after the ACK).
-    assert!(c.statustext("behavior reactive_stand").await.is_some());
+    assert!(
+        c.statustext("behavior stand -> reactive_stand (mavlink)")
+            .await
+            .is_some()
+    );
     let hb = c
         .wait(Duration::from_secs(3), |rx| match &rx.msg {
             Some(MavMessage::HEARTBEAT(h)) if h.custom_mode == 2 => Some(h.clone()),
@@ -438,7 +360,7 @@ async fn heartbeat_modes_and_ack_results() {
     }))
     .await;
     assert_eq!(c.ack_for(SET_MODE).await, Some(ACCEPTED));
-    let cmds = h.commands.lock().unwrap().clone();
+    let cmds = h.commands();
     assert!(cmds.contains(&Command::Pause) && cmds.contains(&Command::Resume));
     assert!(
         !cmds.contains(&Command::SetBehavior(BehaviorKind::Sit)),
@@ -448,7 +370,16 @@ async fn heartbeat_modes_and_ack_results() {
 
 #[tokio::test]
 async fn a_loop_that_does_not_answer_gives_failed() {
-    let h = start_with(test_config(), true, false).await;
+    let cfg = test_config();
+    let silent = SimLoop::standby_with(
+        &cfg,
+        Options {
+            command_timeout: COMMAND_TIMEOUT,
+            answers: Answers::Never,
+            ..Options::default()
+        },
+    );
+    let h = start_on(cfg, silent).await;
     let mut c = Client::new(h.server).await;
     c.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0)
         .await;
@@ -547,6 +478,7 @@ async fn message_interval_changes_stream_rate() {
 #[tokio::test]
 async fn telemetry_carries_six_motors_and_power() {
     let h = start(test_config()).await;
+    let snap = heat_apart_and_hold(&h.sim).await;
     let mut c = Client::new(h.server).await;
     c.heartbeat().await;
     let (mut t14, mut t58, mut volt) = (None, None, None);
@@ -561,9 +493,45 @@ async fn telemetry_carries_six_motors_and_power() {
     })
     .await
     .expect("telemetry");
-    assert_eq!(t14, Some([40, 41, 42, 43]));
-    assert_eq!(t58, Some([44, 45, 0, 0]));
-    assert_eq!(volt, Some(24_000));
+    // °C per motor, in leg order; slots 6 and 7 do not exist.
+    let c_of = |k: usize| snap.legs[k].winding_temp_c.round() as u8;
+    assert_eq!(t14, Some([c_of(0), c_of(1), c_of(2), c_of(3)]));
+    assert_eq!(t58, Some([c_of(4), c_of(5), 0, 0]));
+    let mv = volt.expect("voltage") as f64;
+    assert!(
+        (mv - snap.power.bus_voltage_v * 1000.0).abs() <= 1.0,
+        "{mv} mV, bus {} V",
+        snap.power.bus_voltage_v
+    );
+}
+
+/// Give each winding its own temperature (leg k at about 40 + 5·k °C, so a motor in the wrong
+/// slot shows), let the drives report it, then hold the loop so the snapshot the endpoint
+/// streams from stays the one returned.
+async fn heat_apart_and_hold(sim: &SimLoop) -> std::sync::Arc<hexd::control::api::Snapshot> {
+    sim.with(|rig| {
+        for k in 0..6 {
+            let t = rig.snapshot().legs[k].winding_temp_c;
+            rig.sim_mut()
+                .faults()
+                .heat_motor(k, 40.0 + 5.0 * k as f64 - t);
+        }
+    })
+    .await;
+    sim.advance(0.5).await;
+    sim.stall();
+    tokio::time::sleep(Duration::from_millis(20)).await;
+    let snap = sim.snapshot();
+    for (k, l) in snap.legs.iter().enumerate() {
+        let want = 40.0 + 5.0 * k as f64;
+        assert!(
+            (l.winding_temp_c - want).abs() < 2.0,
+            "leg {k}: {} °C",
+            l.winding_temp_c
+        );
+        assert!(l.online);
+    }
+    snap
 }
 
 /// The common-dialect per-motor messages QGroundControl reads: ESC_STATUS (10 Hz) and ESC_INFO
@@ -571,6 +539,7 @@ async fn telemetry_carries_six_motors_and_power() {
 #[tokio::test]
 async fn esc_status_and_esc_info_cover_six_motors_in_two_messages() {
     let h = start(test_config()).await;
+    let snap = heat_apart_and_hold(&h.sim).await;
     let mut c = Client::new(h.server).await;
     c.heartbeat().await;
     let (mut status, mut info) = ([None, None], [None, None]);
@@ -591,8 +560,21 @@ async fn esc_status_and_esc_info_cover_six_motors_in_two_messages() {
     let [Some(i0), Some(i4)] = info else {
         unreachable!()
     };
-    assert_eq!(i0.temperature, [4000, 4100, 4200, 4300], "cdegC");
-    assert_eq!(i4.temperature, [4400, 4500, 0, 0]);
+    let cdeg = |k: usize| snap.legs[k].winding_temp_c * 100.0;
+    let got: Vec<i16> = i0
+        .temperature
+        .iter()
+        .chain(&i4.temperature[..2])
+        .copied()
+        .collect();
+    for (k, t) in got.iter().enumerate() {
+        assert!(
+            (*t as f64 - cdeg(k)).abs() <= 1.0,
+            "motor {k}: {t} cdegC, leg {} °C",
+            cdeg(k) / 100.0
+        );
+    }
+    assert_eq!(&i4.temperature[2..], &[0, 0], "slots 6-7 unused");
     assert_eq!((i0.count, i4.count), (6, 6));
     assert_eq!(i0.info, 0b1111, "motors 0-3 online");
     assert_eq!(i4.info, 0b0011, "motors 4-5 online, slots 6-7 unused");
@@ -600,8 +582,10 @@ async fn esc_status_and_esc_info_cover_six_motors_in_two_messages() {
     let [Some(s0), Some(s4)] = status else {
         unreachable!()
     };
-    assert_eq!(s0.voltage, [24.0; 4]);
-    assert_eq!(s4.voltage, [24.0, 24.0, 0.0, 0.0]);
+    let v = snap.power.bus_voltage_v as f32;
+    assert!(v > 10.0);
+    assert_eq!(s0.voltage, [v; 4]);
+    assert_eq!(s4.voltage, [v, v, 0.0, 0.0]);
 }
 
 #[tokio::test]
@@ -748,7 +732,7 @@ async fn parameters_list_set_and_refused_set() {
 /// with the snapshot of the cycle before.
 #[tokio::test]
 async fn refused_param_set_right_after_an_accepted_one_answers_the_new_value() {
-    let h = start_with(test_config(), false, true).await;
+    let h = start(test_config()).await;
     let mut c = Client::new(h.server).await;
     let set = |value: f32| {
         MavMessage::PARAM_SET(PARAM_SET_DATA {
@@ -793,7 +777,7 @@ async fn messages_for_other_systems_are_ignored() {
     .await;
     let got = c.wait(Duration::from_millis(600), |rx| rx.ack()).await;
     assert!(got.is_none(), "no ACK for system 7: {got:?}");
-    assert!(!h.commands.lock().unwrap().contains(&Command::Arm(true)));
+    assert!(!h.commands().contains(&Command::Arm(true)));
     // Broadcast target (0) is for us.
     c.send(&MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
         param1: 1.0,
@@ -825,12 +809,12 @@ async fn gcs_failsafe_sends_gcs_lost_after_the_timeout() {
         c.heartbeat().await;
         tokio::time::sleep(Duration::from_millis(200)).await;
     }
-    assert!(!h.commands.lock().unwrap().contains(&Command::GcsLost));
+    assert!(!h.commands().contains(&Command::GcsLost));
     c.heartbeat().await;
     let last_heartbeat = Instant::now();
     // Silence: GcsLost no earlier than the timeout and well within timeout + 1 s.
     let lost_after = loop {
-        if h.commands.lock().unwrap().contains(&Command::GcsLost) {
+        if h.commands().contains(&Command::GcsLost) {
             break last_heartbeat.elapsed();
         }
         assert!(
@@ -846,7 +830,11 @@ async fn gcs_failsafe_sends_gcs_lost_after_the_timeout() {
         match &rx.msg {
             Some(MavMessage::HEARTBEAT(hb)) if hb.custom_mode == 2 => paused = true,
             Some(MavMessage::STATUSTEXT(t)) => {
-                text |= t.text.to_str().unwrap_or("").contains("GCS heartbeat lost")
+                text |= t
+                    .text
+                    .to_str()
+                    .unwrap_or("")
+                    .contains("GCS failsafe: pause-and-stand")
             }
             _ => {}
         }
@@ -855,7 +843,7 @@ async fn gcs_failsafe_sends_gcs_lost_after_the_timeout() {
     .await;
     assert!(paused, "pause-and-stand after heartbeat loss");
     assert!(text, "STATUSTEXT for the failsafe event");
-    let cmds = h.commands.lock().unwrap().clone();
+    let cmds = h.commands();
     assert_eq!(
         cmds.iter().filter(|c| **c == Command::GcsLost).count(),
         1,
@@ -869,6 +857,10 @@ async fn gcs_failsafe_sends_gcs_lost_after_the_timeout() {
         cmds.iter()
             .any(|c| matches!(c, Command::GcsLink(s) if s.connected))
     );
+    // It is the supervisor's pause: the reactive walk is remembered for resume.
+    let s = h.sim.snapshot();
+    assert!(s.paused, "{s:?}");
+    assert_eq!(s.paused_behavior, Some(BehaviorKind::ReactiveWalk));
 }
 
 #[tokio::test]
@@ -888,7 +880,7 @@ async fn manual_control_walks_and_times_out() {
         turn: 0.0,
     };
     loop {
-        let cmds = h.commands.lock().unwrap().clone();
+        let cmds = h.commands();
         let walk = cmds.iter().position(|c| {
             *c == Command::Walk {
                 speed: 0.5,
@@ -932,7 +924,7 @@ async fn signing_rejects_unsigned_and_signs_output() {
             .is_none(),
         "badly signed command rejected"
     );
-    assert!(!h.commands.lock().unwrap().contains(&Command::Arm(true)));
+    assert!(!h.commands().contains(&Command::Arm(true)));
     c.signing = Some(SigningData::from_config(SigningConfig::new(
         key, 0, true, false,
     )));
@@ -1031,9 +1023,7 @@ async fn change_speed_and_rc_override_set_the_walk() {
     let h = start(test_config()).await;
     let mut c = Client::new(h.server).await;
     let walks = |h: &Harness| -> Vec<(f64, f64)> {
-        h.commands
-            .lock()
-            .unwrap()
+        h.commands()
             .iter()
             .filter_map(|c| match c {
                 Command::Walk { speed, turn } => Some((*speed, *turn)),
@@ -1166,4 +1156,245 @@ async fn param_set_of_infinity_names_the_value() {
         assert!(text.contains(shown), "{text}");
         assert!(!text.contains("NaN"), "{text}");
     }
+}
+
+// ------------------------------------------------------------------ both links, one supervisor
+
+/// The decided outcome of every command in every state (README.md "Behaviors and
+/// transitions"): `A` accepted, `D` denied, `T` temporarily rejected. Columns in
+/// [`LinkOp::ALL`] order: sit, stand, reactive_stand, walk, reactive_walk (the behavior
+/// commands), arm, disarm, pause, resume, walk command (speed/turn).
+const DECIDED: [(&str, &str); 10] = [
+    //                  sit  stand rstand walk rwalk  arm disarm pause resume speed
+    ("starting", "TTTTT TA TT A"),
+    ("standby", "ADDDD AA DD A"),
+    ("active/sit", "AADDD AA DD A"),
+    ("active/stand", "AAAAA AA DD A"),
+    ("active/reactive_stand", "AAAAA AA DD A"),
+    ("active/walk", "DAAAA AA AD A"),
+    ("active/reactive_walk", "DAAAA AA AD A"),
+    ("active/paused walk", "AAAAA AA AA A"),
+    ("active/hot", "ADADD AA DD A"),
+    ("fault", "DDDDD DA DD A"),
+];
+
+fn decided(state: LinkState, op: LinkOp) -> char {
+    let row = DECIDED
+        .iter()
+        .find(|(name, _)| *name == state.name())
+        .unwrap_or_else(|| panic!("no row for {}", state.name()))
+        .1;
+    let cells: Vec<char> = row.chars().filter(|c| !c.is_whitespace()).collect();
+    let col = LinkOp::ALL.iter().position(|o| *o == op).expect("op");
+    cells[col]
+}
+
+fn letter(outcome: &CommandOutcome) -> char {
+    match outcome {
+        Ok(()) => 'A',
+        Err(r) => match r.kind {
+            RefusalKind::Denied => 'D',
+            RefusalKind::TemporarilyRejected => 'T',
+            RefusalKind::InvalidValue => 'I',
+            RefusalKind::Unavailable => 'U',
+        },
+    }
+}
+
+/// The contract between the links (ARCHITECTURE.md §4, `api/mavlink.md` "ACK results"): what
+/// HTTP answers (status, error code) for a supervisor answer, and the MAVLink ACK for the same.
+fn http_and_mav_for(outcome: &CommandOutcome) -> ((u16, Option<&'static str>), u8) {
+    match letter(outcome) {
+        'A' => ((200, None), ACCEPTED),
+        'D' => ((409, Some("denied")), DENIED),
+        'T' => ((409, Some("temporarily_rejected")), TEMPORARILY_REJECTED),
+        'I' => ((422, Some("invalid_value")), DENIED),
+        _ => ((503, Some("unavailable")), FAILED),
+    }
+}
+
+/// The double for a table case: the state's rig, cycling (slowly while starting, so it stays
+/// starting).
+fn table_loop(state: LinkState) -> SimLoop {
+    let options = Options {
+        tick: if state == LinkState::Starting {
+            Duration::from_millis(20)
+        } else {
+            Duration::from_millis(5)
+        },
+        command_timeout: COMMAND_TIMEOUT,
+        ..Options::default()
+    };
+    SimLoop::from_rig(state.rig(), options)
+}
+
+/// The HTTP request for `op`.
+fn http_request(op: LinkOp) -> axum::http::Request<axum::body::Body> {
+    use axum::http::{Method, header};
+    let (method, uri, body) = match op {
+        LinkOp::Behavior(b) => (
+            Method::PUT,
+            "/api/v1/behavior",
+            Some(serde_json::json!({"behavior": b.name()})),
+        ),
+        LinkOp::Arm => (
+            Method::PUT,
+            "/api/v1/arm",
+            Some(serde_json::json!({"armed": true})),
+        ),
+        LinkOp::Disarm => (
+            Method::PUT,
+            "/api/v1/arm",
+            Some(serde_json::json!({"armed": false})),
+        ),
+        LinkOp::Pause => (Method::POST, "/api/v1/pause", None),
+        LinkOp::Resume => (Method::POST, "/api/v1/resume", None),
+        LinkOp::Walk => (
+            Method::PUT,
+            "/api/v1/walk",
+            Some(serde_json::json!({"speed": 0.5, "turn": 0.0})),
+        ),
+    };
+    let b = axum::http::Request::builder().method(method).uri(uri);
+    match body {
+        Some(v) => b
+            .header(header::CONTENT_TYPE, "application/json")
+            .body(axum::body::Body::from(v.to_string())),
+        None => b.body(axum::body::Body::empty()),
+    }
+    .expect("request")
+}
+
+/// The MAVLink command for `op` (the custom modes of ARCHITECTURE.md §4), its id, and the word
+/// the endpoint's refusal STATUSTEXT starts with.
+fn mav_command(op: LinkOp) -> (COMMAND_LONG_DATA, u16, &'static str) {
+    let cmd = |command: MavCmd, p1: f32, p2: f32, p3: f32| COMMAND_LONG_DATA {
+        param1: p1,
+        param2: p2,
+        param3: p3,
+        command,
+        target_system: 1,
+        target_component: 1,
+        ..COMMAND_LONG_DATA::DEFAULT
+    };
+    match op {
+        LinkOp::Behavior(b) => {
+            let mode = match b {
+                BehaviorKind::Sit => 0.0,
+                BehaviorKind::Stand => 1.0,
+                BehaviorKind::ReactiveStand => 2.0,
+                BehaviorKind::Walk => 3.0,
+                BehaviorKind::ReactiveWalk => 4.0,
+            };
+            (
+                cmd(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, mode, 0.0),
+                SET_MODE,
+                "mode change",
+            )
+        }
+        LinkOp::Arm => (
+            cmd(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0, 0.0),
+            ARM,
+            "arm",
+        ),
+        LinkOp::Disarm => (
+            cmd(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 0.0, 0.0, 0.0),
+            ARM,
+            "disarm",
+        ),
+        LinkOp::Pause => (
+            cmd(MavCmd::MAV_CMD_DO_PAUSE_CONTINUE, 0.0, 0.0, 0.0),
+            PAUSE,
+            "pause",
+        ),
+        LinkOp::Resume => (
+            cmd(MavCmd::MAV_CMD_DO_PAUSE_CONTINUE, 1.0, 0.0, 0.0),
+            PAUSE,
+            "continue",
+        ),
+        // Throttle 50 %, turn unchanged (0): the same Walk { 0.5, 0 } as the HTTP body.
+        LinkOp::Walk => (
+            cmd(MavCmd::MAV_CMD_DO_CHANGE_SPEED, 1.0, -1.0, 50.0),
+            MavCmd::MAV_CMD_DO_CHANGE_SPEED as u16,
+            "change speed",
+        ),
+    }
+}
+
+/// What the state looks like after a command: (state, behavior, armed, paused).
+fn summary(s: &hexd::control::api::Snapshot) -> (String, String, bool, bool) {
+    (
+        format!("{:?}", s.state).to_lowercase(),
+        s.behavior.name().to_string(),
+        s.armed,
+        s.paused,
+    )
+}
+
+/// Issue 11: every (state, command) pair through HTTP and through MAVLink, each against its own
+/// real loop built to that state, and the supervisor asked directly. The supervisor's answer is
+/// the decided one; HTTP and MAVLink both give it — the same kind (HTTP status and error code ↔
+/// COMMAND_ACK result), the same reason (HTTP `message` ↔ the refusal STATUSTEXT), and after an
+/// accepted command the same resulting state.
+#[tokio::test]
+async fn both_links_give_the_supervisors_answer_for_every_state_and_command() {
+    use tower::ServiceExt;
+    let http_cfg = Config::default().http;
+    let mut cases = 0;
+    for state in LinkState::ALL {
+        for op in LinkOp::ALL {
+            let case = format!("{} / {}", state.name(), op.name());
+            // The supervisor, directly.
+            let direct = common::supervisor_answer(state, op);
+            assert_eq!(letter(&direct), decided(state, op), "{case}: {direct:?}");
+            let ((status, code), ack) = http_and_mav_for(&direct);
+            let reason = direct.as_ref().err().map(|r| r.reason.clone());
+
+            // HTTP.
+            let sim = table_loop(state);
+            let app = hexd::http::router(hexd::http::HttpState::new(&http_cfg, sim.link()));
+            let resp = timeout(Duration::from_secs(10), app.oneshot(http_request(op)))
+                .await
+                .expect("HTTP answered")
+                .expect("infallible");
+            let http_status = resp.status().as_u16();
+            let body = timeout(
+                Duration::from_secs(10),
+                axum::body::to_bytes(resp.into_body(), 1 << 20),
+            )
+            .await
+            .expect("body")
+            .expect("body");
+            let v: serde_json::Value = serde_json::from_slice(&body).expect("JSON");
+            assert_eq!(http_status, status, "{case}: HTTP {v}");
+            if status == 200 {
+                assert!(v["behavior"].is_string(), "{case}: the snapshot: {v}");
+            } else {
+                assert_eq!(v["error"].as_str(), code, "{case}: {v}");
+                assert_eq!(v["message"].as_str(), reason.as_deref(), "{case}: {v}");
+            }
+            let http_after = summary(&*sim.advance(0.2).await);
+            drop(sim);
+
+            // MAVLink.
+            let h = start_on(test_config(), table_loop(state)).await;
+            let mut c = Client::new(h.server).await;
+            let (msg, id, what) = mav_command(op);
+            c.send(&MavMessage::COMMAND_LONG(msg)).await;
+            assert_eq!(c.ack_for(id).await, Some(ack), "{case}: ACK");
+            if let Some(reason) = &reason {
+                let want = format!("{what} refused: {}", reason.replace('→', "->"));
+                assert!(want.is_ascii(), "{want}");
+                let got = c
+                    .text_where(Duration::from_secs(2), |t| t.len() >= want.len())
+                    .await;
+                assert_eq!(got.as_deref(), Some(want.as_str()), "{case}: STATUSTEXT");
+            }
+            // Both links leave the robot in the same state.
+            let mav_after = summary(&*h.sim.advance(0.2).await);
+            assert_eq!(mav_after, http_after, "{case}: state after");
+            cases += 1;
+        }
+    }
+    assert_eq!(cases, 100);
 }
