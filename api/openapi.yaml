@@ -145,7 +145,10 @@ paths:
     put:
       tags:
       - commands
-      summary: Set walking speed and turn (each −1..1) while a walk behavior runs.
+      summary: 'Set the walk command: speed and turn, each −1..1.'
+      description: |-
+        Accepted in every state (standing, sitting, disarmed): the walk behaviors follow it from the
+        moment one runs; while none runs it moves nothing.
       operationId: set_walk
       requestBody:
         content:
@@ -168,12 +171,6 @@ paths:
                 $ref: '#/components/schemas/ErrorBody'
         '401':
           description: Missing or wrong bearer token
-          content:
-            application/json:
-              schema:
-                $ref: '#/components/schemas/ErrorBody'
-        '409':
-          description: Refused by the supervisor in the current state
           content:
             application/json:
               schema:

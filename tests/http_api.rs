@@ -1065,10 +1065,12 @@ fn spec_describes_every_route_error_and_the_security_scheme() {
             "put",
             &["200", "400", "401", "409", "413", "422", "503"],
         ),
+        // The walk command is never refused for the state (README "Behaviors and
+        // transitions"): no 409.
         (
             "/api/v1/walk",
             "put",
-            &["200", "400", "401", "409", "413", "422", "503"],
+            &["200", "400", "401", "413", "422", "503"],
         ),
         ("/api/v1/pause", "post", &["200", "401", "409", "503"]),
         ("/api/v1/resume", "post", &["200", "401", "409", "503"]),
@@ -1118,6 +1120,10 @@ fn spec_describes_every_route_error_and_the_security_scheme() {
             }
         }
     }
+    assert!(
+        doc["paths"]["/api/v1/walk"]["put"]["responses"]["409"].is_null(),
+        "PUT /walk is accepted in every state"
+    );
     assert_eq!(
         doc["components"]["securitySchemes"]["bearer_token"]["scheme"],
         "bearer"

@@ -311,7 +311,10 @@ pub async fn set_arm(
     Ok(json_response(StatusCode::OK, &*snap))
 }
 
-/// Set walking speed and turn (each −1..1) while a walk behavior runs.
+/// Set the walk command: speed and turn, each −1..1.
+///
+/// Accepted in every state (standing, sitting, disarmed): the walk behaviors follow it from the
+/// moment one runs; while none runs it moves nothing.
 #[utoipa::path(
     put,
     path = "/api/v1/walk",
@@ -321,7 +324,6 @@ pub async fn set_arm(
         (status = 200, description = "Accepted; the snapshot after the change", body = Snapshot),
         (status = 400, description = "Malformed JSON or wrong content type", body = ErrorBody),
         (status = 401, description = "Missing or wrong bearer token", body = ErrorBody),
-        (status = 409, description = "Refused by the supervisor in the current state", body = ErrorBody),
         (status = 413, description = "Body larger than http.max_body_bytes", body = ErrorBody),
         (status = 422, description = "Speed or turn outside −1..1, or invalid body", body = ErrorBody),
         (status = 503, description = "Control loop unavailable or request timed out", body = ErrorBody),

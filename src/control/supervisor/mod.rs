@@ -1427,6 +1427,28 @@ mod tests {
         );
     }
 
+    /// Decided (README "Behaviors and transitions"): the walk command is the operator's
+    /// setting, not a behavior, so no state refuses it; the walks follow it once one runs.
+    #[test]
+    fn walk_command_is_accepted_in_every_state() {
+        let walk = Command::Walk {
+            speed: 0.4,
+            turn: -0.2,
+        };
+        let mut fault = in_behavior(Stand);
+        fault.handle(1.0, &Command::Estop, SRC).unwrap();
+        let mut states = vec![Supervisor::new(&Config::default()), standby(), fault];
+        states.extend(BehaviorKind::ALL.into_iter().map(in_behavior));
+        for mut s in states {
+            let before = (s.state(), s.behavior());
+            s.take_actions();
+            assert!(s.handle(2.0, &walk, SRC).is_ok(), "{before:?}");
+            assert_eq!(s.walk_command(), (0.4, -0.2));
+            assert_eq!(s.take_actions().walk, Some((0.4, -0.2)), "{before:?}");
+            assert_eq!((s.state(), s.behavior()), before, "nothing else changes");
+        }
+    }
+
     #[test]
     fn walk_command_validation() {
         let mut s = in_behavior(Walk);
