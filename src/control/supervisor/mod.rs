@@ -1437,7 +1437,8 @@ mod tests {
         };
         let mut fault = in_behavior(Stand);
         fault.handle(1.0, &Command::Estop, SRC).unwrap();
-        let mut states = vec![Supervisor::new(&Config::default()), standby(), fault];
+        // (Starting takes it too: `starting_to_standby_and_commands_while_starting`.)
+        let mut states = vec![standby(), fault];
         states.extend(BehaviorKind::ALL.into_iter().map(in_behavior));
         for mut s in states {
             let before = (s.state(), s.behavior());
