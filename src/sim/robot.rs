@@ -736,11 +736,13 @@ impl SimRobot {
 /// trivial in-process host configures the six axes as `drive` says (limits, gains), arms them and
 /// sends Set_Input_Pos at 200 Hz, ramping the legs to `stand.angle_rad` over `stand.duration_s`
 /// and then holding (reading and discarding the feedback), for `sim_seconds` of simulated time.
-/// Returns simulated seconds per wall-clock second, or 0 if the robot cannot be built.
-pub fn bench_sim(cfg: &Config, sim_seconds: f64) -> f64 {
+/// Returns simulated seconds per wall-clock second and per CPU second of the calling thread (the
+/// second is what the machine could do unshared: on a loaded machine the wall clock also counts
+/// the time other processes had the core), or zeros if the robot cannot be built.
+pub fn bench_sim(cfg: &Config, sim_seconds: f64) -> SimSpeed {
     let bus = LoopbackBus::new();
     let Ok(mut robot) = SimRobot::new(cfg, &bus) else {
-        return 0.0;
+        return SimSpeed::default();
     };
     let host = bus.attach();
     let d = &cfg.drive;
@@ -766,6 +768,7 @@ pub fn bench_sim(cfg: &Config, sim_seconds: f64) -> f64 {
     let cycles = (sim_seconds / host_dt).ceil() as u64;
     let mut feedback = Vec::with_capacity(256);
     let started = Instant::now();
+    let cpu_started = thread_cpu_s();
     for k in 0..cycles {
         let t = k as f64 * host_dt;
         let s = if cfg.stand.duration_s > 0.0 {
@@ -795,10 +798,39 @@ pub fn bench_sim(cfg: &Config, sim_seconds: f64) -> f64 {
         std::hint::black_box(&feedback);
     }
     let wall = started.elapsed().as_secs_f64();
-    if wall > 0.0 {
-        robot.time_s() / wall
+    let cpu = thread_cpu_s() - cpu_started;
+    let per = |s: f64| {
+        if s > 0.0 {
+            robot.time_s() / s
+        } else {
+            f64::INFINITY
+        }
+    };
+    SimSpeed {
+        wall: per(wall),
+        cpu: per(cpu),
+    }
+}
+
+/// What [`bench_sim`] measured: simulated seconds per second of wall clock and of thread CPU time.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct SimSpeed {
+    pub wall: f64,
+    pub cpu: f64,
+}
+
+/// CPU time the calling thread has used, s (`CLOCK_THREAD_CPUTIME_ID`; 0 if unavailable).
+fn thread_cpu_s() -> f64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes one timespec through a valid pointer to a local.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    if rc == 0 {
+        ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
     } else {
-        f64::INFINITY
+        0.0
     }
 }
 
