@@ -877,6 +877,9 @@ mod tests {
     use super::*;
     use crate::sim::plant::Plant;
 
+    /// The physics steps the validation tests check: 1 kHz and 500 Hz, s.
+    const VALIDATED_STEPS_S: [f64; 2] = [1e-3, 2e-3];
+
     fn cfg_for(terrain: &str) -> Config {
         let mut cfg = Config::default();
         cfg.sim.terrain = terrain.into();
@@ -893,9 +896,18 @@ mod tests {
 
     /// Per-leg agreement of the dynamic stance's hip torques with the quasi-static plant's, as a
     /// fraction of the largest quasi-static |τ|, and the relative error of their sum.
-    fn stance_vs_quasi_static(terrain_spec: &str, angle: f64) -> (f64, f64, [f64; 6], [f64; 6]) {
+    /// `dt_s`: after the 1 kHz settling of [`DynamicPlant::new_standing`], one more second at this
+    /// step (the plant rate under test).
+    fn stance_vs_quasi_static(
+        terrain_spec: &str,
+        angle: f64,
+        dt_s: f64,
+    ) -> (f64, f64, [f64; 6], [f64; 6]) {
         let cfg = cfg_for(terrain_spec);
-        let p = DynamicPlant::new_standing(&cfg, terrain(&cfg), &[angle; LEG_COUNT]);
+        let mut p = DynamicPlant::new_standing(&cfg, terrain(&cfg), &[angle; LEG_COUNT]);
+        for _ in 0..(1.0 / dt_s).round() as usize {
+            p.step(&[0.0; LEG_COUNT], dt_s);
+        }
         let q = Plant::new_standing(&cfg, terrain(&cfg), &[angle; LEG_COUNT]);
         let (d, e) = (p.state().hip_load_torque_nm, q.state().hip_load_torque_nm);
         let scale = e.iter().fold(0.0f64, |m, t| m.max(t.abs()));
@@ -912,16 +924,19 @@ mod tests {
     /// within 5 % of the stance's largest torque on the slope. On flat ground with tilted legs
     /// the split between front and rear legs is statically indeterminate (internal fore–aft toe
     /// forces, set by the touchdown history and rapier's velocity-level friction, which creeps),
-    /// and agrees to 8 % at one solver substep (4.4 % at two): bounded at 10 % there.
+    /// and agrees to 8 % at one solver substep (4.4 % at two): bounded at 10 % there. Checked at
+    /// the 1 kHz and the 500 Hz physics step ([`VALIDATED_STEPS_S`]).
     #[test]
     fn settled_stance_hip_torques_match_the_quasi_static_plant() {
-        for (t, a, per_leg) in [("flat", 0.2, 0.10), ("slope:10:0", 0.0, 0.05)] {
-            let (worst, sum, d, e) = stance_vs_quasi_static(t, a);
-            println!(
-                "{t} θ={a}: worst per-leg {worst:.4}, sum {sum:.4}\n dyn {d:.4?}\n qs  {e:.4?}"
-            );
-            assert!(worst < per_leg, "{t}: per leg {worst}: {d:?} vs {e:?}");
-            assert!(sum < 0.05, "{t}: Σ τ {sum}: {d:?} vs {e:?}");
+        for dt in VALIDATED_STEPS_S {
+            for (t, a, per_leg) in [("flat", 0.2, 0.10), ("slope:10:0", 0.0, 0.05)] {
+                let (worst, sum, d, e) = stance_vs_quasi_static(t, a, dt);
+                println!(
+                    "dt {dt}: {t} θ={a}: worst per-leg {worst:.4}, sum {sum:.4}\n dyn {d:.4?}\n qs  {e:.4?}"
+                );
+                assert!(worst < per_leg, "{t}: per leg {worst}: {d:?} vs {e:?}");
+                assert!(sum < 0.05, "{t}: Σ τ {sum}: {d:?} vs {e:?}");
+            }
         }
         // Straight legs on flat ground: both carry the weight with (near) zero torque.
         let cfg = cfg_for("flat");
@@ -944,6 +959,12 @@ mod tests {
     /// hip and m g l the leg's gravity moment (rod + toe).
     #[test]
     fn free_leg_swings_with_the_pendulum_period() {
+        for dt in VALIDATED_STEPS_S {
+            pendulum_period_at(dt);
+        }
+    }
+
+    fn pendulum_period_at(dt: f64) {
         let mut cfg = cfg_for("flat");
         cfg.motor.viscous_damping_nm_s_per_rad = 0.0;
         let mut p = DynamicPlant::new_standing(&cfg, terrain(&cfg), &[0.0; LEG_COUNT]);
@@ -960,10 +981,9 @@ mod tests {
         let mgl =
             dp.gravity_m_s2 * (dp.leg_link_mass_kg * l / 2.0 + dp.toe_mass_kg * dp.toe_centre_m);
         let expect = std::f64::consts::TAU * (j / mgl).sqrt();
-        let dt = 1e-3;
         let mut prev = p.hip_angles_rad()[0];
         let mut crossings = Vec::new();
-        for i in 1..=12_000 {
+        for i in 1..=(12.0 / dt).round() as usize {
             p.step(&[0.0; LEG_COUNT], dt);
             let a = p.hip_angles_rad()[0];
             if prev < 0.0 && a >= 0.0 {
@@ -974,7 +994,7 @@ mod tests {
         assert!(crossings.len() >= 3, "{crossings:?}");
         let periods: Vec<f64> = crossings.windows(2).map(|w| w[1] - w[0]).collect();
         let mean = periods.iter().sum::<f64>() / periods.len() as f64;
-        println!("pendulum: period {mean:.4} s, expected {expect:.4} s ({periods:?})");
+        println!("dt {dt}: pendulum: period {mean:.4} s, expected {expect:.4} s ({periods:?})");
         assert!((mean - expect).abs() < 0.02 * expect, "{mean} vs {expect}");
         // The other legs hang still.
         assert!(p.hip_angles_rad()[1..].iter().all(|a| a.abs() < 1e-3));
@@ -984,6 +1004,12 @@ mod tests {
     /// energy (kinetic + gravity + leg springs) never rises above where it started.
     #[test]
     fn a_free_drop_creates_no_energy() {
+        for dt in VALIDATED_STEPS_S {
+            free_drop_at(dt);
+        }
+    }
+
+    fn free_drop_at(dt: f64) {
         let cfg = cfg_for("flat");
         let mut p = DynamicPlant::new_standing(&cfg, terrain(&cfg), &[0.3; LEG_COUNT]);
         let (pos, rot) = p.body_pose();
@@ -996,12 +1022,12 @@ mod tests {
         let e0 = p.mechanical_energy_j();
         let mut worst = f64::MIN;
         let mut last = e0;
-        for _ in 0..1500 {
-            p.step(&[0.0; LEG_COUNT], 1e-3);
+        for _ in 0..(1.5 / dt).round() as usize {
+            p.step(&[0.0; LEG_COUNT], dt);
             last = p.mechanical_energy_j();
             worst = worst.max(last - e0);
         }
-        println!("drop: E0 {e0:.4} J, max rise {worst:.6} J, end {last:.4} J");
+        println!("dt {dt}: drop: E0 {e0:.4} J, max rise {worst:.6} J, end {last:.4} J");
         // Tolerance: 1 % of the drop's potential energy m·g·3 cm (≈ 0.03 J).
         assert!(worst < 0.01 * mg(&cfg) * 0.03, "energy rose by {worst} J");
         assert!(last < e0, "the drop dissipates");
@@ -1011,17 +1037,20 @@ mod tests {
     /// one steeper than it (μ = 0.3: atan μ = 16.7°).
     #[test]
     fn slides_on_a_slope_steeper_than_atan_mu_only() {
-        for (deg, slides) in [(12.0, false), (22.0, true)] {
+        for (dt, (deg, slides)) in VALIDATED_STEPS_S
+            .into_iter()
+            .flat_map(|dt| [(dt, (12.0, false)), (dt, (22.0, true))])
+        {
             let mut cfg = cfg_for(&format!("slope:{deg}:0"));
             cfg.sim.friction_mu = 0.3;
             let mut p = DynamicPlant::new_standing(&cfg, terrain(&cfg), &[0.0; LEG_COUNT]);
             let x0 = p.state().body_position_m.x;
             let mut slipped = false;
-            for _ in 0..1000 {
-                slipped |= p.step(&[0.0; LEG_COUNT], 1e-3).slipping.iter().any(|&s| s);
+            for _ in 0..(1.0 / dt).round() as usize {
+                slipped |= p.step(&[0.0; LEG_COUNT], dt).slipping.iter().any(|&s| s);
             }
             let dx = p.state().body_position_m.x - x0;
-            println!("slope {deg}°, μ 0.3: dx {dx:.5} m in 1 s, slipped {slipped}");
+            println!("dt {dt}: slope {deg}°, μ 0.3: dx {dx:.5} m in 1 s, slipped {slipped}");
             if slides {
                 assert!(dx < -0.05 && slipped, "{deg}°: dx {dx}");
             } else {
