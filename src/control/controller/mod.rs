@@ -1,19 +1,21 @@
 //! The controller: one control cycle, read → supervise → behave → limit → write → publish.
 //!
-//! It owns the [`MotorBus`], the [`Supervisor`], the running behavior, the safety stage and the
-//! telemetry. It has no clock of its own: [`Controller::cycle`] takes the loop time, so the same
-//! code runs on the real clock ([`super::runner`]) and in lockstep with the simulator
-//! ([`super::lockstep`]).
+//! It owns the [`Hardware`] (the ODrive CANSimple axes unless a test gives it another), the
+//! [`Supervisor`], the running behavior, the safety stage and the telemetry. It has no clock of
+//! its own: [`Controller::cycle`] takes the loop time, so the same code runs on the real clock
+//! ([`super::runner`]) and in lockstep with the simulator (`crate::rig`). Building the snapshot
+//! (`snapshot.rs`) and timing the cycle (`timing.rs`) live beside it.
 //!
 //! One cycle:
-//! 1. `bus.poll(now)`: drain the drives' feedback; an axis that (re)appeared is configured again;
-//! 2. build the [`Observation`] (leg angles from motor turns with direction and gear ratio,
-//!    torques from Iq) and update telemetry (so failsafes see this cycle's temperatures);
-//! 3. start-up bookkeeping (all heartbeats in → standby);
-//! 4. queued operator commands through the supervisor, each answered at once;
-//! 5. failsafes (`Supervisor::check`);
-//! 6. behavior step → safety stage → `send_positions` (motor turns, velocity feed-forward);
-//! 7. publish a [`Snapshot`].
+//! 1. `hw.read(now)`: the joint states in leg units, each with its freshness; the
+//!    [`Observation`], the supervisor's health and the telemetry all come from them (so
+//!    failsafes see this cycle's temperatures); link changes are said as events and a joint
+//!    that (re)joined its link is configured again;
+//! 2. start-up bookkeeping (all joints heard → standby);
+//! 3. queued operator commands through the supervisor, each answered at once;
+//! 4. failsafes (`Supervisor::check`);
+//! 5. behavior step → safety stage → `hw.write` (leg angles with velocity feed-forward);
+//! 6. publish a [`Snapshot`].
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -22,9 +24,8 @@ use crate::behavior::compliance::DriveGains;
 use crate::behavior::{self, Behavior, BehaviorKind, LegTargets, Observation};
 use crate::config::{Config, LEG_COUNT, ValidConfig};
 use crate::control::api::{
-    Attitude, BusStats, CanStats, CommandOutcome, CommandRequest, CommandSource, LegSnapshot,
-    LoopStats, ParamValue, PowerSnapshot, ReactiveStatus, Refusal, RefusalKind, Severity, Snapshot,
-    SystemState, WalkingStatus,
+    Attitude, CommandOutcome, CommandRequest, CommandSource, LoopStats, ParamValue, Refusal,
+    RefusalKind, Severity, Snapshot, SystemState,
 };
 use crate::control::recording::ControlRecording;
 use crate::control::safety::SafetyStage;
@@ -33,6 +34,11 @@ use crate::drive::DriveError;
 use crate::drive::hardware::{Hardware, JointCommands, OdriveHardware};
 use crate::drive::motor_bus::{Freshness, MotorBus};
 use crate::telemetry::{LegInput, Telemetry};
+
+mod snapshot;
+mod timing;
+
+pub use timing::{CycleTimer, percentile};
 
 /// Errors of the control layer.
 #[derive(Debug, thiserror::Error)]
@@ -56,75 +62,6 @@ pub const SETUP_RETRY_S: f64 = 1.0;
 
 /// Timing statistics window, s.
 pub const TIMING_WINDOW_S: f64 = 2.0;
-
-/// Compute-time statistics of the control cycle.
-#[derive(Debug, Clone)]
-pub struct CycleTimer {
-    samples_us: Vec<f64>,
-    pos: usize,
-    len: usize,
-    scratch: Vec<f64>,
-    since_stats: usize,
-    pub last_us: f64,
-    pub p50_us: f64,
-    pub p99_us: f64,
-    pub cycles: u64,
-    pub overruns: u64,
-}
-
-impl CycleTimer {
-    pub fn new(window: usize) -> CycleTimer {
-        let window = window.max(1);
-        CycleTimer {
-            samples_us: vec![0.0; window],
-            pos: 0,
-            len: 0,
-            scratch: Vec::with_capacity(window),
-            since_stats: 0,
-            last_us: 0.0,
-            p50_us: 0.0,
-            p99_us: 0.0,
-            cycles: 0,
-            overruns: 0,
-        }
-    }
-
-    pub fn record(&mut self, us: f64) {
-        self.last_us = us;
-        self.cycles += 1;
-        let n = self.samples_us.len();
-        self.samples_us[self.pos] = us;
-        self.pos = (self.pos + 1) % n;
-        self.len = (self.len + 1).min(n);
-        self.since_stats += 1;
-        // Percentiles every 10 cycles (and on the first ones): O(window) with select_nth.
-        if self.since_stats >= 10 || self.cycles <= 10 {
-            self.since_stats = 0;
-            self.refresh();
-        }
-    }
-
-    /// Recompute the percentiles now.
-    pub fn refresh(&mut self) {
-        if self.len == 0 {
-            return;
-        }
-        self.scratch.clear();
-        self.scratch.extend_from_slice(&self.samples_us[..self.len]);
-        self.p50_us = percentile(&mut self.scratch, 0.50);
-        self.p99_us = percentile(&mut self.scratch, 0.99);
-    }
-}
-
-/// The q-quantile (nearest rank) of `v`, reordering it.
-pub fn percentile(v: &mut [f64], q: f64) -> f64 {
-    if v.is_empty() {
-        return 0.0;
-    }
-    let idx = ((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1;
-    let (_, x, _) = v.select_nth_unstable_by(idx, |a, b| a.total_cmp(b));
-    *x
-}
 
 /// Shutdown progress.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -789,154 +726,5 @@ impl<H: Hardware> Controller<H> {
             }
             self.sent_current_limit_a = out.current_limit_a;
         }
-    }
-
-    fn build_snapshot(&mut self, now_s: f64, status: &crate::behavior::BehaviorStatus) -> Snapshot {
-        if let Some(src) = &mut self.attitude_source {
-            self.attitude = src();
-        }
-        let tel = self.telemetry.legs();
-        let legs = (0..LEG_COUNT)
-            .map(|k| {
-                let bits = self.health.axis_errors[k];
-                let t = &tel[k];
-                LegSnapshot {
-                    index: k,
-                    name: self.cfg.legs[k].name.clone(),
-                    angle_rad: self.obs.angle_rad[k],
-                    target_angle_rad: self.targets.angle_rad[k],
-                    velocity_rad_s: self.obs.velocity_rad_s[k],
-                    torque_nm: t.torque_nm,
-                    current_a: t.current_a,
-                    copper_loss_w: t.copper_loss_w,
-                    copper_energy_j: t.copper_energy_j,
-                    winding_temp_c: t.winding_temp_c,
-                    temp_source: t.temp_source.name().to_string(),
-                    online: self.health.online[k],
-                    bus: self.hw.link_of_leg(k).to_string(),
-                    axis_state: self.hw.state_name(k).to_string(),
-                    axis_errors: if bits == 0 {
-                        Vec::new()
-                    } else {
-                        self.hw.error_names(bits)
-                    },
-                }
-            })
-            .collect();
-        let p = self.telemetry.totals();
-        let c = self.hw.counters();
-        let (walk_speed, walk_turn) = if self.behavior.kind().is_walk() {
-            self.behavior.walk_state()
-        } else {
-            (0.0, 0.0)
-        };
-        Snapshot {
-            time_s: now_s,
-            state: self.sup.state(),
-            behavior: self.sup.behavior(),
-            armed: self.sup.armed(),
-            paused: self.sup.paused(),
-            paused_behavior: self.sup.paused_behavior(),
-            faults: self.sup.faults().to_vec(),
-            warnings: self.sup.warnings().to_vec(),
-            over_temp_warning: self.sup.over_temp_warning(),
-            walk_speed,
-            walk_turn,
-            reactive: ReactiveStatus {
-                converged: status.converged,
-                converge_time_s: status.converge_time_s,
-                reengagements: status.reengagements,
-                backoffs: status.backoff.as_ref().map_or(0, |b| b.count),
-            },
-            walking: status
-                .walk
-                .as_ref()
-                .map(|w| WalkingStatus {
-                    stalls: w.stall.as_ref().map_or(0, |s| s.count),
-                    last_stall: w.stall.as_ref().map(|s| s.reason.clone()),
-                    yielding_legs: (0..LEG_COUNT).filter(|k| w.yielding[*k]).collect(),
-                    heat_speed_factor: w.heat_speed_factor,
-                    stall_clock_factor: w.stall_clock_factor,
-                })
-                .unwrap_or_default(),
-            power: PowerSnapshot {
-                copper_loss_w: p.copper_loss_w,
-                copper_loss_w_avg: p.copper_loss_w_avg,
-                electrical_w: p.electrical_w,
-                bus_voltage_v: p.bus_voltage_v,
-                bus_current_a: p.bus_current_a,
-                energy_j: p.energy_j,
-                copper_energy_j: p.copper_energy_j,
-                charge_c: p.charge_c,
-            },
-            legs,
-            attitude: self.attitude,
-            gcs: self.sup.gcs_at(now_s),
-            loop_stats: LoopStats::default(),
-            can: CanStats {
-                buses: self
-                    .hw
-                    .link_counters()
-                    .into_iter()
-                    .map(|b| BusStats {
-                        bus: b.bus,
-                        legs: b.legs,
-                        interface: b.counters.interface,
-                        connected: b.counters.connected,
-                        bus_load: b.counters.bus_load,
-                        frames_sent: b.counters.frames_sent,
-                        frames_received: b.counters.frames_received,
-                        timeouts: b.counters.timeouts,
-                        send_errors: b.counters.send_errors,
-                        last_error: b.counters.last_error,
-                    })
-                    .collect(),
-                interface: c.interface,
-                frames_sent: c.frames_sent,
-                frames_received: c.frames_received,
-                malformed: c.malformed,
-                unknown_ids: c.unknown_ids,
-                timeouts: c.timeouts,
-                send_errors: c.send_errors,
-                bus_load: c.bus_load,
-                connected: c.connected,
-                error_frames: c.error_frames,
-                last_error: c.last_error,
-            },
-            params: Arc::clone(&self.params),
-            events: self.sup.events(),
-        }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn percentiles_nearest_rank() {
-        let mut v: Vec<f64> = (1..=100).map(|x| x as f64).collect();
-        assert_eq!(percentile(&mut v, 0.5), 50.0);
-        assert_eq!(percentile(&mut v, 0.99), 99.0);
-        assert_eq!(percentile(&mut [7.0], 0.99), 7.0);
-        assert_eq!(percentile(&mut [], 0.5), 0.0);
-    }
-
-    #[test]
-    fn cycle_timer_window() {
-        let mut t = CycleTimer::new(100);
-        for i in 0..1000 {
-            t.record(if i % 100 == 0 { 1000.0 } else { 10.0 });
-        }
-        t.refresh();
-        assert_eq!(t.cycles, 1000);
-        assert_eq!(t.p50_us, 10.0);
-        // One slow cycle per 100 in the window: p99 is the 99th smallest, still 10.
-        assert_eq!(t.p99_us, 10.0);
-        // Two in the window: now the 99th smallest is slow.
-        t.record(1000.0);
-        t.record(1000.0);
-        t.refresh();
-        assert_eq!(t.p99_us, 1000.0);
     }
 }
