@@ -352,7 +352,10 @@ struct Campaign {
     gcs_addr: SocketAddr,
     gcs_beating: bool,
     next_gcs_beat_s: f64,
-    gcs_lost_pending: bool,
+    /// Before this cycle: walking unpaused, and the failsafe already on (its rising edge is the
+    /// supervisor firing it, which must pause a walk at once).
+    gcs_was_walking: bool,
+    gcs_was_failsafe: bool,
     mav_seq: u8,
     last_walk: (f64, f64),
     pending: Vec<Pending>,
@@ -449,7 +452,8 @@ impl Campaign {
             gcs_addr: SocketAddr::from(([127, 0, 0, 1], 14551)),
             gcs_beating: true,
             next_gcs_beat_s: 0.0,
-            gcs_lost_pending: false,
+            gcs_was_walking: false,
+            gcs_was_failsafe: false,
             mav_seq: 0,
             last_walk: (0.0, 0.0),
             pending: Vec::new(),
@@ -552,23 +556,9 @@ impl Campaign {
             );
         }
         self.stations.expire(now);
-        let timeout = Duration::try_from_secs_f64(self.cfg.mavlink.gcs_timeout_s)
-            .unwrap_or(Duration::from_secs(5));
-        if self.stations.check_failsafe(now, timeout) {
-            self.gcs_lost_pending = true;
-        }
-        if self.gcs_lost_pending {
-            self.rig.queue(Command::GcsLost, CommandSource::Mavlink);
-            self.gcs_lost_pending = false;
-            let s = self.rig.snapshot();
-            if s.state == SystemState::Active && s.behavior.is_walk() && !s.paused {
-                self.gcs = Watch {
-                    since: Some(self.rig.cycles() + 1),
-                    done: false,
-                };
-            }
-            self.mark_detected();
-        }
+        let s = self.rig.snapshot();
+        self.gcs_was_walking = s.state == SystemState::Active && s.behavior.is_walk() && !s.paused;
+        self.gcs_was_failsafe = s.gcs.failsafe_active;
         if let Some(st) = self.stations.link_changed(now) {
             self.rig.queue(Command::GcsLink(st), CommandSource::Mavlink);
         }
@@ -723,6 +713,17 @@ impl Campaign {
     fn check_reactions(&mut self) -> Check {
         let cycle = self.rig.cycles();
         let s = self.rig.snapshot_arc();
+        // The supervisor times the GCS failsafe itself (in loop time): its firing is seen here.
+        if s.gcs.failsafe_active && !self.gcs_was_failsafe {
+            self.gcs_was_failsafe = true;
+            if self.gcs_was_walking {
+                self.gcs = Watch {
+                    since: Some(cycle),
+                    done: false,
+                };
+            }
+            self.mark_detected();
+        }
         let h = *self.rig.controller().health();
         let reported_critical = matches!(
             mapping::system_status(&s),

@@ -119,8 +119,6 @@ struct Endpoint {
     ftp: super::ftp::Server,
     /// (custom_mode, armed, system_status) of the last HEARTBEAT sent.
     last_heartbeat: Option<(u32, bool, u8)>,
-    /// The failsafe fired and `Command::GcsLost` is not in the loop's queue yet.
-    gcs_lost_pending: bool,
     jobs: mpsc::Sender<Job>,
     out: Vec<(SocketAddr, Vec<u8>)>,
 }
@@ -240,7 +238,6 @@ pub async fn run(
         motor_announced: None,
         ftp: super::ftp::Server::default(),
         last_heartbeat: None,
-        gcs_lost_pending: false,
         jobs: jobs_tx,
         out: Vec::new(),
         link,
@@ -766,28 +763,9 @@ impl Endpoint {
 
         self.announce_motor_changes(&snap, now);
 
-        // Ground-station failsafe and link state.
+        // Ground-station link state: every heartbeat and every change of the station table goes
+        // to the loop, whose supervisor times the failsafe (FS_GCS_TIMEOUT) in loop time.
         self.stations.expire(now);
-        let timeout_s = self
-            .param(&snap, "FS_GCS_TIMEOUT")
-            .unwrap_or(self.cfg.mavlink.gcs_timeout_s)
-            .max(0.1);
-        // FS_GCS_TIMEOUT is range-checked by `params::apply`; a checked conversion anyway.
-        let timeout = Duration::try_from_secs_f64(timeout_s).unwrap_or(Duration::from_secs(5));
-        if self.stations.check_failsafe(now, timeout) {
-            tracing::warn!(timeout_s, "ground-station heartbeat lost");
-            self.gcs_lost_pending = true;
-        }
-        // Straight into the loop's queue, not behind a supervisor request in flight; if the
-        // queue is full, again on the next tick.
-        if self.gcs_lost_pending
-            && self
-                .link
-                .commands
-                .try_notify(Command::GcsLost, CommandSource::Mavlink)
-        {
-            self.gcs_lost_pending = false;
-        }
         if let Some(state) = self.stations.link_changed(now)
             && !self
                 .link

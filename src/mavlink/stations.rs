@@ -1,9 +1,9 @@
-//! Ground-station table and the GCS failsafe (pure; time is passed in).
+//! Ground-station table (pure; time is passed in).
 //!
 //! A station is any peer that sent us a valid frame from another system id. It receives
-//! telemetry while it was heard within `mavlink.station_expiry_s`. The failsafe follows ArduPilot
-//! Rover's FS_GCS: it arms itself on the first ground-station HEARTBEAT, fires once when no
-//! HEARTBEAT arrived for FS_GCS_TIMEOUT, and clears on the next HEARTBEAT.
+//! telemetry while it was heard within `mavlink.station_expiry_s`. Every ground-station
+//! HEARTBEAT is reported to the control loop ([`Stations::link_changed`]); the GCS failsafe
+//! itself is timed there, in loop time, by the supervisor.
 
 use crate::control::api::GcsLinkState;
 use std::net::SocketAddr;
@@ -26,9 +26,8 @@ pub struct Stations {
     stations: Vec<Station>,
     expiry: Duration,
     last_heartbeat: Option<Instant>,
-    failsafe_active: bool,
-    /// Last (connected, stations, failsafe_active, last heartbeat) reported to the loop.
-    reported: Option<(bool, u32, bool, Option<Instant>)>,
+    /// Last (connected, stations, last heartbeat) reported to the loop.
+    reported: Option<(bool, u32, Option<Instant>)>,
 }
 
 impl Stations {
@@ -37,12 +36,11 @@ impl Stations {
             stations: Vec::new(),
             expiry,
             last_heartbeat: None,
-            failsafe_active: false,
             reported: None,
         }
     }
 
-    /// Record a valid frame from a station. A HEARTBEAT also feeds the failsafe.
+    /// Record a valid frame from a station; a HEARTBEAT is also the newest heartbeat.
     pub fn seen(
         &mut self,
         addr: SocketAddr,
@@ -84,7 +82,6 @@ impl Stations {
         }
         if heartbeat {
             self.last_heartbeat = Some(now);
-            self.failsafe_active = false;
         }
     }
 
@@ -102,24 +99,9 @@ impl Stations {
             .filter(move |s| now.saturating_duration_since(s.last_seen) <= self.expiry)
     }
 
-    /// True exactly once when the ground-station heartbeat has been missing for `timeout`.
-    pub fn check_failsafe(&mut self, now: Instant, timeout: Duration) -> bool {
-        match self.last_heartbeat {
-            Some(t) if !self.failsafe_active && now.saturating_duration_since(t) >= timeout => {
-                self.failsafe_active = true;
-                true
-            }
-            _ => false,
-        }
-    }
-
     /// Forget the last report (the loop's queue was full), so the next check reports again.
     pub fn forget_reported(&mut self) {
         self.reported = None;
-    }
-
-    pub fn failsafe_active(&self) -> bool {
-        self.failsafe_active
     }
 
     pub fn link_state(&self, now: Instant) -> GcsLinkState {
@@ -130,7 +112,8 @@ impl Stations {
             last_heartbeat_age_s: self
                 .last_heartbeat
                 .map(|t| now.saturating_duration_since(t).as_secs_f64()),
-            failsafe_active: self.failsafe_active,
+            // The supervisor's to say: it times the failsafe.
+            failsafe_active: false,
         }
     }
 
@@ -139,12 +122,7 @@ impl Stations {
     /// the loop ages the last report's value between reports, so it is not sent every tick.
     pub fn link_changed(&mut self, now: Instant) -> Option<GcsLinkState> {
         let st = self.link_state(now);
-        let key = (
-            st.connected,
-            st.stations,
-            st.failsafe_active,
-            self.last_heartbeat,
-        );
+        let key = (st.connected, st.stations, self.last_heartbeat);
         (self.reported != Some(key)).then(|| {
             self.reported = Some(key);
             st
@@ -161,37 +139,26 @@ mod tests {
     }
 
     #[test]
-    fn table_expires_and_failsafe_fires_once() {
+    fn table_expires_and_every_heartbeat_is_reported() {
         let t0 = Instant::now();
         let s = |x: f64| t0 + Duration::from_secs_f64(x);
         let mut st = Stations::new(Duration::from_secs(10));
-        let timeout = Duration::from_secs(5);
-        // No station yet: no failsafe however long we wait.
-        assert!(!st.check_failsafe(s(100.0), timeout));
         let first = st.link_changed(s(0.0)).unwrap();
         assert!(!first.connected);
+        assert_eq!(first.last_heartbeat_age_s, None);
         assert!(st.link_changed(s(0.0)).is_none());
 
         st.seen(addr(1), 255, 190, false, s(0.0));
-        assert!(!st.check_failsafe(s(50.0), timeout), "no heartbeat yet");
         st.seen(addr(1), 255, 190, true, s(1.0));
         st.seen(addr(2), 254, 0, false, s(1.0));
         assert_eq!(st.live(s(1.0)).count(), 2);
         let l = st.link_changed(s(1.0)).unwrap();
         assert!(l.connected && l.stations == 2 && !l.failsafe_active);
-        assert!(!st.check_failsafe(s(5.9), timeout));
-        assert!(st.check_failsafe(s(6.0), timeout));
-        assert!(!st.check_failsafe(s(7.0), timeout), "once");
-        assert!(st.failsafe_active());
-        assert!(st.link_changed(s(6.0)).unwrap().failsafe_active);
         assert!(st.link_changed(s(7.0)).is_none(), "no change, no report");
-        // A new heartbeat clears it (and is reported, with age 0); losing it again fires again.
+        // A new heartbeat is a change (the supervisor's failsafe timer restarts from it).
         st.seen(addr(1), 255, 190, true, s(8.0));
         let l = st.link_changed(s(8.0)).unwrap();
         assert_eq!(l.last_heartbeat_age_s, Some(0.0));
-        assert!(!l.failsafe_active);
-        assert!(!st.failsafe_active());
-        assert!(st.check_failsafe(s(13.0), timeout));
         // Expiry removes silent stations from telemetry.
         st.expire(s(11.5));
         assert_eq!(st.live(s(11.5)).count(), 1);

@@ -443,7 +443,14 @@ impl Supervisor {
                 Ok(())
             }
             Command::GcsLink(link) => {
+                // The failsafe is the supervisor's: a report clears it only with a heartbeat
+                // newer than the timeout (a station leaving the table is no heartbeat).
+                let fired = self.gcs.failsafe_active
+                    && !link
+                        .last_heartbeat_age_s
+                        .is_some_and(|a| a < self.cfg.mavlink.gcs_timeout_s);
                 self.gcs = link.clone();
+                self.gcs.failsafe_active = fired;
                 self.gcs_reported_s = Some(now_s);
                 Ok(())
             }
@@ -531,6 +538,22 @@ impl Supervisor {
             Severity::Emergency,
             format!("emergency stop ({src}): all axes idle; disarm to clear"),
         );
+    }
+
+    /// The ground-station failsafe (ArduPilot Rover's FS_GCS), timed here in loop time: it arms
+    /// itself with the first ground-station heartbeat the MAVLink endpoint reports, fires once
+    /// when none came for `FS_GCS_TIMEOUT` (`mavlink.gcs_timeout_s`), and clears with the next.
+    /// The age grows in loop time since the last report, so a MAVLink task that died (and is
+    /// being restarted) counts as a lost station too.
+    fn check_gcs(&mut self, now_s: f64) {
+        if self.gcs.failsafe_active {
+            return;
+        }
+        if let Some(age) = self.gcs_at(now_s).last_heartbeat_age_s
+            && age >= self.cfg.mavlink.gcs_timeout_s
+        {
+            self.gcs_lost();
+        }
     }
 
     fn gcs_lost(&mut self) {
@@ -868,6 +891,7 @@ impl Supervisor {
         self.now_s = now_s;
         self.health = Some(*health);
         self.check_temperatures(health);
+        self.check_gcs(now_s);
         if matches!(self.state, SystemState::Active | SystemState::Fault) && self.armed {
             let grace_over = now_s - self.armed_since_s >= ARM_GRACE_S;
             let mut new = Vec::new();
@@ -1748,6 +1772,82 @@ mod tests {
         s.check(1.0, &h);
         assert_eq!(s.behavior(), Sit);
         assert!(s.take_actions().switch.is_none());
+    }
+
+    /// The failsafe is timed here, in loop time, from the heartbeats the endpoint reports: once
+    /// FS_GCS_TIMEOUT after the last one, not before, once only; a report without a new
+    /// heartbeat (a station leaving the table) does not clear it, the next heartbeat does.
+    #[test]
+    fn the_gcs_failsafe_is_timed_in_loop_time_from_reported_heartbeats() {
+        let heard = |age_s: f64, stations: u32| GcsLinkState {
+            connected: stations > 0,
+            stations,
+            last_heartbeat_age_s: Some(age_s),
+            failsafe_active: false,
+        };
+        let mut s = in_behavior(Walk);
+        // No ground station ever: no failsafe however long.
+        s.check(100.0, &healthy());
+        assert!(!s.gcs().failsafe_active && !s.paused());
+        s.handle(
+            100.0,
+            &Command::GcsLink(heard(0.0, 1)),
+            CommandSource::Mavlink,
+        )
+        .unwrap();
+        s.check(104.99, &healthy());
+        assert!(
+            !s.gcs().failsafe_active && !s.paused(),
+            "before the timeout"
+        );
+        s.check(105.0, &healthy());
+        assert!(s.gcs().failsafe_active);
+        assert!(s.paused(), "a walk pauses the cycle the failsafe fires");
+        assert_eq!(
+            s.last_event().unwrap().text,
+            "GCS failsafe: pause-and-stand"
+        );
+        let events = s.events().len();
+        s.check(106.0, &healthy());
+        assert_eq!(s.events().len(), events, "fires once");
+        // The station leaves the table: a report, but no heartbeat.
+        s.handle(
+            110.0,
+            &Command::GcsLink(heard(10.0, 0)),
+            CommandSource::Mavlink,
+        )
+        .unwrap();
+        s.check(110.0, &healthy());
+        assert!(s.gcs().failsafe_active, "no heartbeat, no clearing");
+        assert_eq!(s.events().len(), events);
+        // A new heartbeat clears it; losing it again fires again.
+        s.handle(
+            111.0,
+            &Command::GcsLink(heard(0.0, 1)),
+            CommandSource::Mavlink,
+        )
+        .unwrap();
+        s.check(111.0, &healthy());
+        assert!(!s.gcs().failsafe_active);
+        s.check(116.0, &healthy());
+        assert!(s.gcs().failsafe_active);
+        // FS_GCS_TIMEOUT is a live parameter: a longer one holds off the next firing.
+        s.handle(
+            117.0,
+            &Command::GcsLink(heard(0.0, 1)),
+            CommandSource::Mavlink,
+        )
+        .unwrap();
+        s.handle(
+            117.0,
+            &Command::SetParams(vec![("FS_GCS_TIMEOUT".into(), 20.0)]),
+            CommandSource::Mavlink,
+        )
+        .unwrap();
+        s.check(130.0, &healthy());
+        assert!(!s.gcs().failsafe_active);
+        s.check(137.0, &healthy());
+        assert!(s.gcs().failsafe_active);
     }
 
     #[test]
