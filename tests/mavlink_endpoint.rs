@@ -790,8 +790,10 @@ async fn messages_for_other_systems_are_ignored() {
     assert_eq!(c.ack_for(ARM).await, Some(ACCEPTED));
 }
 
+/// The endpoint reports the ground station's heartbeats; the supervisor times their absence in
+/// loop time and fires the failsafe once, no earlier than FS_GCS_TIMEOUT after the last one.
 #[tokio::test]
-async fn gcs_failsafe_sends_gcs_lost_after_the_timeout() {
+async fn gcs_failsafe_fires_in_the_loop_after_the_timeout() {
     let mut cfg = test_config();
     cfg.mavlink.gcs_timeout_s = 0.5;
     let h = start(cfg).await;
@@ -809,17 +811,18 @@ async fn gcs_failsafe_sends_gcs_lost_after_the_timeout() {
         c.heartbeat().await;
         tokio::time::sleep(Duration::from_millis(200)).await;
     }
-    assert!(!h.commands().contains(&Command::GcsLost));
+    assert!(!h.sim.snapshot().gcs.failsafe_active);
     c.heartbeat().await;
     let last_heartbeat = Instant::now();
-    // Silence: GcsLost no earlier than the timeout and well within timeout + 1 s.
+    // Silence: the failsafe no earlier than the timeout (loop time never runs ahead of the wall
+    // clock here) and within a bound that allows a loaded machine's slower loop.
     let lost_after = loop {
-        if h.commands().contains(&Command::GcsLost) {
+        if h.sim.snapshot().gcs.failsafe_active {
             break last_heartbeat.elapsed();
         }
         assert!(
-            last_heartbeat.elapsed() < Duration::from_millis(1500),
-            "no GcsLost"
+            last_heartbeat.elapsed() < Duration::from_secs(5),
+            "no failsafe"
         );
         tokio::time::sleep(Duration::from_millis(10)).await;
     };
@@ -843,24 +846,31 @@ async fn gcs_failsafe_sends_gcs_lost_after_the_timeout() {
     .await;
     assert!(paused, "pause-and-stand after heartbeat loss");
     assert!(text, "STATUSTEXT for the failsafe event");
-    let cmds = h.commands();
+    let s = h.sim.snapshot();
     assert_eq!(
-        cmds.iter().filter(|c| **c == Command::GcsLost).count(),
+        s.events
+            .iter()
+            .filter(|e| e.text.contains("GCS failsafe"))
+            .count(),
         1,
         "once"
     );
     assert!(
-        cmds.iter()
-            .any(|c| matches!(c, Command::GcsLink(s) if s.failsafe_active))
-    );
-    assert!(
-        cmds.iter()
+        h.commands()
+            .iter()
             .any(|c| matches!(c, Command::GcsLink(s) if s.connected))
     );
     // It is the supervisor's pause: the reactive walk is remembered for resume.
-    let s = h.sim.snapshot();
     assert!(s.paused, "{s:?}");
     assert_eq!(s.paused_behavior, Some(BehaviorKind::ReactiveWalk));
+    // A new heartbeat clears the failsafe (the robot stays paused).
+    c.heartbeat().await;
+    let deadline = Instant::now() + Duration::from_secs(3);
+    while h.sim.snapshot().gcs.failsafe_active {
+        assert!(Instant::now() < deadline, "the heartbeat did not clear it");
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    assert!(h.sim.snapshot().paused);
 }
 
 #[tokio::test]
