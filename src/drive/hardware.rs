@@ -111,8 +111,11 @@ pub trait Hardware: Send {
 
     /// The drive's name of one joint's state (`CLOSED_LOOP_CONTROL`).
     fn state_name(&self, leg: usize) -> &'static str;
-    /// The names of error bits as [`JointState::error_bits`] carries them.
-    fn error_names(&self, bits: u32) -> Vec<String>;
+    /// The names of error bits as [`JointState::error_bits`] carries them (a plain function:
+    /// the supervisor holds it to name faults).
+    fn error_names(bits: u32) -> Vec<String>
+    where
+        Self: Sized;
     /// The link one joint is on.
     fn link_of_leg(&self, leg: usize) -> &str;
     /// How many links there are.
@@ -267,7 +270,7 @@ impl Hardware for OdriveHardware {
         axis_state_name(self.bus.feedback(leg).axis_state)
     }
 
-    fn error_names(&self, bits: u32) -> Vec<String> {
+    fn error_names(bits: u32) -> Vec<String> {
         super::codec::axis_error::names(bits)
     }
 

@@ -176,6 +176,7 @@ impl<H: Hardware> Controller<H> {
             snapshot: Arc::new(Snapshot::initial(cfg)),
             recording: None,
         };
+        c.sup.set_error_names(H::error_names);
         c.setup_ok = c.hw.setup().is_ok();
         Ok(c)
     }

@@ -46,7 +46,7 @@ impl<H: Hardware> Controller<H> {
                     axis_errors: if bits == 0 {
                         Vec::new()
                     } else {
-                        self.hw.error_names(bits)
+                        H::error_names(bits)
                     },
                 }
             })

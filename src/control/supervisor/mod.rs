@@ -48,7 +48,6 @@ use crate::config::{Config, LEG_COUNT, ValidConfig};
 use crate::control::api::{
     Command, CommandOutcome, CommandSource, Event, GcsLinkState, Refusal, Severity, SystemState,
 };
-use crate::drive::codec::axis_error;
 use std::sync::Arc;
 
 mod thermal;
@@ -163,6 +162,9 @@ enum FaultCause {
 #[derive(Debug, Clone)]
 pub struct Supervisor {
     cfg: ValidConfig,
+    /// Names the hardware's error bits in faults and warnings (the hardware's vocabulary, not
+    /// the supervisor's: [`Supervisor::set_error_names`]).
+    error_names: fn(u32) -> Vec<String>,
     now_s: f64,
     state: SystemState,
     behavior: BehaviorKind,
@@ -206,6 +208,7 @@ impl Supervisor {
     pub fn new(cfg: &ValidConfig) -> Supervisor {
         Supervisor {
             cfg: cfg.clone(),
+            error_names: hex_error_bits,
             now_s: 0.0,
             state: SystemState::Starting,
             behavior: BehaviorKind::Sit,
@@ -263,6 +266,11 @@ impl Supervisor {
     pub fn over_temp_critical(&self) -> bool {
         self.temp.contains(&TempLevel::Critical)
     }
+    /// How the hardware names its error bits (the controller passes its hardware's names).
+    pub fn set_error_names(&mut self, names: fn(u32) -> Vec<String>) {
+        self.error_names = names;
+    }
+
     /// Speed/current derating factor in (0, 1].
     pub fn derate(&self) -> f64 {
         self.derate
@@ -631,7 +639,7 @@ impl Supervisor {
                         why.push(format!(
                             "{} axis error {}",
                             self.leg_name(k),
-                            axis_error::names(h.axis_errors[k]).join("|")
+                            (self.error_names)(h.axis_errors[k]).join("|")
                         ));
                     }
                 }
@@ -1012,7 +1020,7 @@ impl Supervisor {
             FaultCause::AxisError(k, bits) => format!(
                 "{} axis error {}",
                 self.leg_name(k),
-                axis_error::names(bits).join("|")
+                (self.error_names)(bits).join("|")
             ),
             FaultCause::NotClosedLoop(k) => {
                 format!("{} dropped out of closed-loop control", self.leg_name(k))
@@ -1060,7 +1068,7 @@ impl Supervisor {
                 w.push(format!(
                     "{} axis error {}",
                     self.leg_name(k),
-                    axis_error::names(h.axis_errors[k]).join("|")
+                    (self.error_names)(h.axis_errors[k]).join("|")
                 ));
             }
             match self.temp[k] {
@@ -1089,10 +1097,23 @@ fn same_leg_cause(a: &FaultCause, b: &FaultCause) -> bool {
     }
 }
 
+/// Error bits as a hexadecimal word, for hardware that gives no names.
+fn hex_error_bits(bits: u32) -> Vec<String> {
+    vec![format!("0x{bits:08X}")]
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::control::api::RefusalKind;
+    use crate::drive::codec::axis_error;
+
+    /// A supervisor that names errors as the ODrive hardware does.
+    fn sup(cfg: &ValidConfig) -> Supervisor {
+        let mut s = Supervisor::new(cfg);
+        s.set_error_names(axis_error::names);
+        s
+    }
     use BehaviorKind::*;
 
     const SRC: CommandSource = CommandSource::Http;
@@ -1104,7 +1125,7 @@ mod tests {
     }
 
     fn standby() -> Supervisor {
-        let mut s = Supervisor::new(&ValidConfig::default());
+        let mut s = sup(&ValidConfig::default());
         s.drives_ready(0.0);
         s.check(0.0, &healthy());
         s.take_actions();
@@ -1147,7 +1168,7 @@ mod tests {
     fn calibrate_only_disarmed_with_every_leg_online_and_a_sane_angle() {
         let cal = |a: f64| Command::Calibrate { angle_rad: a };
         // Starting: not yet.
-        let mut s = Supervisor::new(&ValidConfig::default());
+        let mut s = sup(&ValidConfig::default());
         assert_eq!(
             kind(s.handle(0.0, &cal(0.0), SRC)),
             Some(RefusalKind::TemporarilyRejected)
@@ -1196,7 +1217,7 @@ mod tests {
 
     #[test]
     fn starting_to_standby_and_commands_while_starting() {
-        let mut s = Supervisor::new(&ValidConfig::default());
+        let mut s = sup(&ValidConfig::default());
         assert_eq!(s.state(), SystemState::Starting);
         for c in [
             Command::Arm(true),
@@ -1235,7 +1256,7 @@ mod tests {
 
     #[test]
     fn arm_needs_feedback_all_online_and_no_errors() {
-        let mut s = Supervisor::new(&ValidConfig::default());
+        let mut s = sup(&ValidConfig::default());
         s.drives_ready(0.0);
         assert_eq!(
             kind(s.handle(0.0, &Command::Arm(true), SRC)),
@@ -1552,7 +1573,7 @@ mod tests {
         for leg in &mut cfg.legs[3..] {
             leg.bus = Some("can1".into());
         }
-        let mut s = Supervisor::new(&ValidConfig::new(cfg).unwrap());
+        let mut s = sup(&ValidConfig::new(cfg).unwrap());
         s.drives_ready(0.0);
         s.check(0.0, &healthy());
         s.handle(0.1, &Command::Arm(true), SRC).unwrap();
