@@ -1067,22 +1067,9 @@ impl std::ops::Deref for ValidConfig {
     }
 }
 
-impl AsRef<Config> for ValidConfig {
-    fn as_ref(&self) -> &Config {
-        &self.0
-    }
-}
-
 impl PartialEq<Config> for ValidConfig {
     fn eq(&self, other: &Config) -> bool {
         self.0 == *other
-    }
-}
-
-impl TryFrom<Config> for ValidConfig {
-    type Error = ConfigError;
-    fn try_from(cfg: Config) -> Result<ValidConfig, ConfigError> {
-        ValidConfig::new(cfg)
     }
 }
 
