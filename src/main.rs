@@ -87,6 +87,10 @@ enum Cmd {
         /// `robust`: number of randomised plants (default 50).
         #[arg(long, value_parser = clap::value_parser!(u64).range(1..=10000))]
         plants: Option<u64>,
+        /// `robust`: run only trial N (0-based, as numbered in the table; repeat for several):
+        /// the same plant as in the full run of the same --seed.
+        #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(0..10000))]
+        trial: Vec<u64>,
         /// `robust`: seed of the plant draws (default 1); the same seed draws the same plants.
         /// `campaign`: seed of the commands, faults and simulator (default 1).
         #[arg(long)]
@@ -305,6 +309,7 @@ fn main() -> ExitCode {
             terrain,
             seeds,
             plants,
+            trial,
             seed,
             hours,
             plant,
@@ -317,7 +322,12 @@ fn main() -> ExitCode {
                 Err(code) => return code,
             };
             if matches!(which, BenchKind::Campaign) {
-                if !terrain.is_empty() || seeds.is_some() || plants.is_some() || plot.is_some() {
+                if !terrain.is_empty()
+                    || seeds.is_some()
+                    || plants.is_some()
+                    || !trial.is_empty()
+                    || plot.is_some()
+                {
                     eprintln!(
                         "hexd bench: `campaign` takes --hours, --seed, --plant and --json only"
                     );
@@ -330,7 +340,7 @@ fn main() -> ExitCode {
                 return ExitCode::from(2);
             }
             let choice = match BenchChoice::new(
-                which, terrain, seeds, plants, seed, plot, record, minutes,
+                which, terrain, seeds, plants, trial, seed, plot, record, minutes,
             ) {
                 Ok(c) => c,
                 Err(e) => {
@@ -515,6 +525,8 @@ struct BenchChoice {
     terrains: Vec<String>,
     seeds: u64,
     plants: usize,
+    /// `robust --trial`: only these trials (empty: 0..plants).
+    trials: Vec<usize>,
     plant_seed: u64,
     plot: Option<PathBuf>,
     record: Option<PathBuf>,
@@ -529,6 +541,7 @@ impl BenchChoice {
         terrains: Vec<String>,
         seeds: Option<u64>,
         plants: Option<u64>,
+        trials: Vec<u64>,
         plant_seed: Option<u64>,
         plot: Option<PathBuf>,
         record: Option<PathBuf>,
@@ -548,11 +561,16 @@ impl BenchChoice {
                 "--record applies to `bench stand`, `pause`, `walk`, `turn` and `loop` only".into(),
             );
         }
-        if (plants.is_some() || plant_seed.is_some()) && !matches!(which, BenchKind::Robust) {
+        if (plants.is_some() || plant_seed.is_some() || !trials.is_empty())
+            && !matches!(which, BenchKind::Robust)
+        {
             return Err(
-                "--plants and --seed apply to `bench robust` (and --seed to `campaign`) only"
+                "--plants, --trial and --seed apply to `bench robust` (and --seed to `campaign`) only"
                     .into(),
             );
+        }
+        if plants.is_some() && !trials.is_empty() {
+            return Err("--trial picks its trials: give it or --plants, not both".into());
         }
         if plot.is_some() && !matches!(which, BenchKind::Stand | BenchKind::Pause | BenchKind::Walk)
         {
@@ -599,6 +617,12 @@ impl BenchChoice {
             plants: plants
                 .map(|p| p as usize)
                 .unwrap_or(hexd::bench::robust::DEFAULT_PLANTS),
+            trials: {
+                let mut t: Vec<usize> = trials.into_iter().map(|t| t as usize).collect();
+                t.sort_unstable();
+                t.dedup();
+                t
+            },
             plant_seed: plant_seed.unwrap_or(1),
             plot,
             record,
@@ -722,13 +746,14 @@ fn bench(
                 }
             };
             let workers = std::thread::available_parallelism().map_or(1, |n| n.get());
-            let t = hexd::bench::robust::run(
-                cfg,
-                choice.plants,
-                choice.plant_seed,
-                workers,
-                &progress,
-            )?;
+            let all: Vec<usize> = (0..choice.plants).collect();
+            let only = if choice.trials.is_empty() {
+                &all
+            } else {
+                &choice.trials
+            };
+            let t =
+                hexd::bench::robust::run_trials(cfg, only, choice.plant_seed, workers, &progress)?;
             both(&t, t.markdown())?
         }
     };

@@ -123,6 +123,20 @@ pub fn run(
     workers: usize,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<RobustTable, BenchError> {
+    let all: Vec<usize> = (0..plants).collect();
+    run_trials(cfg, &all, seed, workers, progress)
+}
+
+/// Run only the trials `indices` of run `seed` (trial i is the same plant as in a full run of
+/// any size), on `workers` threads; `progress(done, total)` after each.
+pub fn run_trials(
+    cfg: &Config,
+    indices: &[usize],
+    seed: u64,
+    workers: usize,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<RobustTable, BenchError> {
+    let plants = indices.len();
     let next = std::sync::atomic::AtomicUsize::new(0);
     let done = std::sync::atomic::AtomicUsize::new(0);
     let results = std::sync::Mutex::new(Vec::with_capacity(plants));
@@ -131,10 +145,11 @@ pub fn run(
         for _ in 0..workers {
             s.spawn(|| {
                 loop {
-                    let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                    if i >= plants {
+                    let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    if k >= plants {
                         break;
                     }
+                    let i = indices[k];
                     let d = draw(seed, i);
                     let r = stand_row(&apply(cfg, &d), &d.terrain).map(|row| RobustTrial {
                         index: i,
