@@ -170,6 +170,34 @@ fn unstable_gains_back_off_and_never_end_above_the_start() {
     assert!(rig.sim().plant().state().body_up);
 }
 
+/// Plants 32 (rocks) and 36 (step) of `hexd bench robust` (seed 1): soft legs (×0.6), heavy
+/// rotors (×1.9). Their open-loop stand used to leave the body on the ground with every drive
+/// at its 10 A limit (2 kW of copper) until the windings derated at 115 °C, then 119 W for good:
+/// the belly box had caught on the ground height field's internal edges (kN of side contact
+/// forces no torque could overcome). Both stand, and hold it with tens of watts at most (the 2 s mean of Table II settles to 8–15 W).
+#[test]
+fn soft_legged_heavy_rotor_plants_stand_open_loop() {
+    for i in [32, 36] {
+        let d = hexd::bench::robust::draw(1, i);
+        let cfg = hexd::bench::robust::apply(&Config::default(), &d);
+        let mut rig = standing(&cfg);
+        let w = mean_copper_w(&mut rig, 1.0);
+        let hottest = rig
+            .sim()
+            .axes()
+            .iter()
+            .map(|a| a.winding_temp_c())
+            .fold(f64::MIN, f64::max);
+        println!(
+            "plant {i} ({}): holds the stand with {w:.1} W, hottest winding {hottest:.1} °C",
+            d.terrain
+        );
+        assert!(rig.sim().plant().state().body_up, "plant {i}");
+        assert!(w < 60.0, "plant {i}: {w:.1} W to hold the stand");
+        assert!(hottest < 80.0, "plant {i}: winding at {hottest:.1} °C");
+    }
+}
+
 #[test]
 fn pause_while_walking_then_resume() {
     let cfg = Config::default();

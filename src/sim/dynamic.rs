@@ -5,8 +5,13 @@
 //! One reduced-coordinate multibody (Featherstone, rapier's `MultibodyJointSet`), so the joints
 //! are exact and the 9 kg body and 10 g toes do not fight in an iterative joint solver:
 //! - **Body** (root, free-floating): mass `robot.mass_kg` minus the six legs, a uniform box's
-//!   inertia from `body_length/width/height_m`, a belly box collider the size of the body with
-//!   Coulomb friction μ. Hips at (hip_x, hip_y, 0) in the body frame, as in the quasi-static plant.
+//!   inertia from `body_length/width/height_m`, a belly box collider the size of the body, its
+//!   edges rounded by [`BELLY_ROUNDING_M`], with Coulomb friction μ. (A sharp box also collides
+//!   with the height field's internal triangle edges through its vertical sides: tens of newtons
+//!   of side force at rest, and a belly that can wedge between kilonewton side contacts that no
+//!   hip torque overcomes; no terrain here has a wall. parry's `FIX_INTERNAL_EDGES` flag removes
+//!   them too, but makes the sitting belly chatter on `step:` and `rubble:`.) Hips at
+//!   (hip_x, hip_y, 0) in the body frame, as in the quasi-static plant.
 //! - Per leg, a chain of three one-DOF joints, all in the body's x–z plane:
 //!   1. **hip** (revolute about body −y, so the coordinate is θ: 0 = straight down, + swings the
 //!      toe forward, the quasi-static plant's convention). Continuous, no limits (legs
@@ -67,6 +72,12 @@ use crate::config::{Config, LEG_COUNT, TerrainSpec, default_legs};
 /// ball rolls, moving the ground force off the leg axis by r·sin θ (a 1 cm ball shortens the lever
 /// of a leg at 0.2 rad by 6 %).
 pub const TOE_RADIUS_M: f64 = 0.002;
+/// Radius of the belly box's rounded edges and corners, m (its outer size stays the body's). A
+/// sharp box resting a fraction of a millimetre into the 2 cm height field also collides with
+/// the triangles' internal edges through its vertical side faces; rounded, the ground only
+/// meets its bottom and the rounded rim (test
+/// `the_belly_does_not_catch_on_the_height_fields_internal_edges`).
+pub const BELLY_ROUNDING_M: f64 = 0.005;
 /// Toe mass, kg (a rubber foot; part of the leg's inertia about the hip).
 pub const TOE_MASS_KG: f64 = 0.01;
 /// Hip link mass, kg (a point on the hip axis: the gearbox output; it only needs to be non-zero).
@@ -321,10 +332,15 @@ impl DynamicPlant {
                 .can_sleep(false),
         );
         let belly = world.colliders.insert_with_parent(
-            ColliderBuilder::cuboid(bl / 2.0, bw / 2.0, bh / 2.0)
-                .density(0.0)
-                .friction(mu)
-                .collision_groups(robot_groups),
+            ColliderBuilder::round_cuboid(
+                bl / 2.0 - BELLY_ROUNDING_M,
+                bw / 2.0 - BELLY_ROUNDING_M,
+                bh / 2.0 - BELLY_ROUNDING_M,
+                BELLY_ROUNDING_M,
+            )
+            .density(0.0)
+            .friction(mu)
+            .collision_groups(robot_groups),
             body,
             &mut world.bodies,
         );
@@ -1121,6 +1137,81 @@ mod tests {
                 .height_m(s.body_position_m.x, s.body_position_m.y);
             assert!(s.body_position_m.z > z, "{t}: fell through: {s:?}");
             assert!(s.belly_force_n > 0.5 * mg(&cfg), "{t}: {s:?}");
+        }
+    }
+
+    /// Σ of the belly's contact forces whose normal is more than 45° off the ground's: the
+    /// belly box is flat, so on a height field these are the triangles' internal edges hitting
+    /// its side faces (no terrain here has a wall), N.
+    fn belly_side_force_n(p: &DynamicPlant) -> f64 {
+        let dt = p.world.integration_parameters.dt;
+        let Some(rigid) = p
+            .world
+            .narrow_phase
+            .contact_pair(p.belly, p.ground)
+            .and_then(|pair| pair.rigid())
+        else {
+            return 0.0;
+        };
+        let (pos, _) = p.body_pose();
+        let up = v(&p.terrain.normal(pos.x, pos.y));
+        rigid
+            .solver_manifolds()
+            .iter()
+            .filter(|m| m.data.normal.dot(up).abs() < std::f64::consts::FRAC_1_SQRT_2)
+            .flat_map(|m| m.points.iter().map(|pt| pt.data.impulse.max(0.0)))
+            .sum::<f64>()
+            / dt
+    }
+
+    /// A robot standing up from sitting, its hips on a stiff PD servo along the stand's
+    /// minimum-jerk ramp (sit → 0 in 1.5 s, 13.3 N·m limit). Returns the largest side force on
+    /// the belly (`belly_side_force_n`), N, and whether the body ended up off the ground.
+    fn stand_up(cfg: &Config) -> (f64, bool) {
+        let mut p = DynamicPlant::new(cfg, terrain(cfg));
+        let th0 = p.hip_angles_rad();
+        let (kp, kd) = (80.0, 4.0);
+        let mut side: f64 = belly_side_force_n(&p);
+        for i in 0..2500 {
+            let u = (i as f64 * 1e-3 / 1.5).min(1.0);
+            let s = u * u * u * (10.0 - 15.0 * u + 6.0 * u * u);
+            let (th, w) = (p.hip_angles_rad(), p.hip_velocities_rad_s());
+            let tau: [f64; LEG_COUNT] = std::array::from_fn(|k| {
+                (-kp * (th[k] - th0[k] * (1.0 - s)) - kd * w[k]).clamp(-13.3, 13.3)
+            });
+            p.step(&tau, 1e-3);
+            side = side.max(belly_side_force_n(&p));
+        }
+        (side, p.state().body_up)
+    }
+
+    #[test]
+    fn the_belly_does_not_catch_on_the_height_fields_internal_edges() {
+        // Plant 36 of `hexd bench robust` (seed 1): with a sharp belly box (no rounding) its
+        // belly rested against the height field's internal edges with 40–65 N of side force
+        // and, in the bench, wedged between side contacts of 1.9–3.8 kN from three directions
+        // when the toes landed; the drives then pushed 13.3 N·m per leg for 0.7 s and the body
+        // never moved.
+        let mut plant36 = Config::default();
+        plant36.sim.terrain = "step:0.088".into();
+        let v = &mut plant36.sim.plant_variation;
+        (v.mass_factor, v.com_offset_m) = (0.74, [-0.014, 0.015]);
+        (v.stiffness_factor, v.rotor_inertia_factor) = (0.60, 1.87);
+        plant36.sim.friction_mu = 0.63;
+        let plant36 = plant36.sim.plant_variation.plant_config(&plant36);
+        for (name, cfg) in [
+            ("plant 36", plant36),
+            ("rocks:1663", cfg_for("rocks:1663")),
+            ("rubble:2", cfg_for("rubble:2")),
+            ("step:0.05", cfg_for("step:0.05")),
+        ] {
+            let (side, up) = stand_up(&cfg);
+            println!("{name}: largest belly side force {side:.1} N, body up {up}");
+            assert!(
+                side < 0.01 * mg(&cfg),
+                "{name}: {side:.1} N on the belly's sides"
+            );
+            assert!(up, "{name}: did not stand up");
         }
     }
 }
