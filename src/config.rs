@@ -499,7 +499,7 @@ pub struct ReactiveStandConfig {
     pub k_mean: f64,
     /// κ_d: difference-torque gain, (rad/s)/(N·m). The defaults of κ_m and κ_d sit at no more
     /// than half of the linearised stability limit with two cycles of delay and below the
-    /// worst corner of the randomised-plant box (`hexd bench analysis`,
+    /// worst corner of the randomised-plant box at three cycles (`hexd bench analysis`,
     /// `crate::model::stability`): the difference mode pushes against the stiff bending of a
     /// pinned leg and limits κ_d; the mean mode is limited by the servo's error torque.
     pub k_diff: f64,

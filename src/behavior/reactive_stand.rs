@@ -44,8 +44,14 @@
 //! # Beyond the paper
 //! The paper runs for a fixed time; hexd runs until told otherwise and reports:
 //! * `converged` once every filtered |τ_k| < `converge_torque_nm` (or every leg has stopped moving,
-//!   e.g. stalled on its joint limit) for `converge_hold_s`, with the time it took since the last
-//!   (re-)engagement. While converged the targets are held still (no dither from noise).
+//!   e.g. stalled on its joint limit) **and the drives have settled on their targets** for
+//!   `converge_hold_s`, with the time it took since the last (re-)engagement. While converged the
+//!   targets are held still (no dither from noise). "Settled": every filtered tracking error
+//!   θ*_k − θ_k, times the bending stiffness κ_b·L², is below `converge_torque_nm` — the torque a
+//!   pinned leg's drive would still add as its velocity integrator winds the error out. A soft
+//!   drive (the randomised plants' ×0.6 gains) shows only ≈ 16 % of a target change as torque at
+//!   once and the rest over ≈ 1 s; without this the stand declared convergence on the early
+//!   torque and then crept, targets frozen, to ±0.1–0.2 N·m (`bench robust` trials 30 and 46).
 //! * automatic re-engagement when a filtered |τ_k| rises above `reengage_torque_nm` (above its
 //!   torque at convergence, for a leg that converged stalled) — a slip, a push, a payload — and a
 //!   count of re-engagements.
@@ -164,6 +170,34 @@ fn static_cost(tau: &[f64; LEG_COUNT], online: &[bool; LEG_COUNT]) -> f64 {
         .sum()
 }
 
+/// The velocity feed-forward sent with the targets: the rates' zero-mean (difference) part only,
+/// over the online legs.
+///
+/// The drive's velocity loop turns a feed-forward ω_ff into K_v·ω_ff of motor torque at once,
+/// before the leg moves. In the difference mode (eq. 33, −κ_d) that torque opposes the torque
+/// the law acts on, so feeding it forward damps the stiff squeeze loop (its linearised limit
+/// doubles, `hexd bench analysis`). In the mean mode (eq. 32, +κ_m) it is positive feedback of
+/// gain K_v·κ_m (> 1 with the defaults) until the heavy mean mode catches up: with it the mean
+/// loop's limit falls from 1.27 to 0.79 (rad/s)/(N·m), and plants with a slow drive or three
+/// cycles of delay held a 3 Hz oscillation of ±0.07 N·m that never converged (`bench robust`
+/// trials 10 and 45). The mean part therefore reaches the drive through the position target
+/// alone.
+fn feedforward_rad_s(
+    rate_rad_s: &[f64; LEG_COUNT],
+    online: &[bool; LEG_COUNT],
+) -> [f64; LEG_COUNT] {
+    let n = online.iter().filter(|o| **o).count();
+    if n == 0 {
+        return [0.0; LEG_COUNT];
+    }
+    let mean = (0..LEG_COUNT)
+        .filter(|k| online[*k])
+        .map(|k| rate_rad_s[k])
+        .sum::<f64>()
+        / n as f64;
+    std::array::from_fn(|k| if online[k] { rate_rad_s[k] - mean } else { 0.0 })
+}
+
 /// The reactive stand behavior.
 #[derive(Debug, Clone)]
 pub struct ReactiveStand {
@@ -175,6 +209,11 @@ pub struct ReactiveStand {
     target_rad: [f64; LEG_COUNT],
     rate_rad_s: [f64; LEG_COUNT],
     filter: LowPass6,
+    /// Low-pass of the tracking errors θ*_k − θ_k (same time constant as the torques).
+    error_filter: LowPass6,
+    /// Bending stiffness about the hip from the config, κ_b·L², N·m/rad: the torque a pinned
+    /// leg's drive will still add, per radian of tracking error, once its integrator settles.
+    pinned_stiffness_nm_per_rad: f64,
     elapsed_s: f64,
     engaged_at_s: f64,
     quiet_s: f64,
@@ -204,6 +243,10 @@ impl ReactiveStand {
             target_rad: start.angle_rad,
             rate_rad_s: [0.0; LEG_COUNT],
             filter,
+            error_filter: LowPass6::new(cfg.reactive_stand.filter_tau_s),
+            pinned_stiffness_nm_per_rad: cfg.robot.leg_bending_stiffness_n_per_m
+                * cfg.robot.leg_length_m
+                * cfg.robot.leg_length_m,
             elapsed_s: 0.0,
             engaged_at_s: 0.0,
             quiet_s: 0.0,
@@ -408,6 +451,9 @@ impl Behavior for ReactiveStand {
         self.elapsed_s += dt_s;
         let tau = self.filter.update(&obs.torque_nm, dt_s);
         let online = obs.online;
+        let error: [f64; LEG_COUNT] =
+            std::array::from_fn(|k| self.target_rad[k] - obs.angle_rad[k]);
+        let error = self.error_filter.update(&error, dt_s);
 
         if self.converged {
             // Hold still; watch for a disturbance.
@@ -445,10 +491,13 @@ impl Behavior for ReactiveStand {
                 .filter(|k| online[*k])
                 .all(|k| tau[k].abs() < self.cfg.converge_torque_nm);
             let stalled = self.rate_rad_s.iter().all(|w| w.abs() < STALL_RATE_RAD_S);
+            let settled = (0..LEG_COUNT).filter(|k| online[*k]).all(|k| {
+                (self.pinned_stiffness_nm_per_rad * error[k]).abs() < self.cfg.converge_torque_nm
+            });
             let inside = (0..LEG_COUNT).all(|k| {
                 (self.target_rad[k] - self.centre_rad[k]).abs() <= self.joint_limit_rad + 1e-9
             });
-            if inside && (low_torque || stalled) {
+            if inside && settled && (low_torque || stalled) {
                 self.quiet_s += dt_s;
             } else {
                 self.quiet_s = 0.0;
@@ -463,7 +512,7 @@ impl Behavior for ReactiveStand {
 
         LegTargets {
             angle_rad: self.target_rad,
-            velocity_rad_s: self.rate_rad_s,
+            velocity_rad_s: feedforward_rad_s(&self.rate_rad_s, &online),
         }
     }
 
@@ -481,6 +530,10 @@ impl Behavior for ReactiveStand {
         self.cfg = cfg.reactive_stand.clone();
         self.joint_limit_rad = cfg.robot.joint_limit_rad;
         self.filter.set_tau(cfg.reactive_stand.filter_tau_s);
+        self.error_filter.set_tau(cfg.reactive_stand.filter_tau_s);
+        self.pinned_stiffness_nm_per_rad = cfg.robot.leg_bending_stiffness_n_per_m
+            * cfg.robot.leg_length_m
+            * cfg.robot.leg_length_m;
     }
 }
 
@@ -623,7 +676,10 @@ mod tests {
             t += dt;
             obs.time_s = t;
             obs.torque_nm = tau(t);
-            targets.push(rs.step(&obs, dt).angle_rad);
+            let out = rs.step(&obs, dt).angle_rad;
+            // A perfect servo, one cycle late: the drives are always settled.
+            obs.angle_rad = out;
+            targets.push(out);
             if stop(&rs) {
                 break;
             }
@@ -798,6 +854,49 @@ mod tests {
     }
 
     #[test]
+    fn does_not_converge_before_the_drives_have_settled_on_their_targets() {
+        // Torques already below the threshold, but leg 2 still 2 mrad short of its target: a
+        // soft drive whose integrator will add ≈ κ_b·L²·2 mrad ≈ 0.23 N·m as it winds that out.
+        let c = cfg();
+        let mut obs = obs_at([0.0; LEG_COUNT]);
+        obs.torque_nm = [0.01; LEG_COUNT];
+        let mut rs = ReactiveStand::new(&c, &obs);
+        let dt = 0.005;
+        let lag = [0.0, 0.0, 0.002, 0.0, 0.0, 0.0];
+        for i in 0..400 {
+            obs.time_s = i as f64 * dt;
+            let t = rs.step(&obs, dt).angle_rad;
+            obs.angle_rad = std::array::from_fn(|k| t[k] - lag[k]);
+        }
+        assert!(!rs.status().converged, "converged on the early torque");
+        // Once the leg reaches its target, the stand converges after the hold.
+        for i in 400..600 {
+            obs.time_s = i as f64 * dt;
+            obs.angle_rad = rs.step(&obs, dt).angle_rad;
+        }
+        assert!(rs.status().converged);
+    }
+
+    #[test]
+    fn only_the_difference_part_of_the_rates_is_fed_forward() {
+        let online = [true, true, true, true, false, true];
+        let rates = [0.3, 0.1, 0.2, 0.2, 0.9, 0.2];
+        let ff = feedforward_rad_s(&rates, &online);
+        // Mean of the online rates is 0.2: removed; the offline leg gets none.
+        let want = [0.1, -0.1, 0.0, 0.0, 0.0, 0.0];
+        for k in 0..6 {
+            assert!((ff[k] - want[k]).abs() < 1e-12, "{ff:?}");
+        }
+        // A pure mean motion (all legs together) is sent as positions only.
+        assert!(
+            feedforward_rad_s(&[0.3; 6], &[true; 6])
+                .iter()
+                .all(|v| v.abs() < 1e-12)
+        );
+        assert_eq!(feedforward_rad_s(&rates, &[false; 6]), [0.0; 6]);
+    }
+
+    #[test]
     fn wrong_signs_diverge_on_the_toy_plant() {
         // The toy plant is only a useful check if it rejects the flipped signs.
         let start = [0.0, 0.02, -0.03, 0.01, 0.0, 0.04];
@@ -874,7 +973,7 @@ mod tests {
         obs.torque_nm = [0.01; 6];
         let mut b = ReactiveStand::new(&c, &obs);
         for _ in 0..400 {
-            b.step(&obs, dt);
+            obs.angle_rad = b.step(&obs, dt).angle_rad;
         }
         assert!(b.status().converged);
         let held = b.targets();
@@ -888,15 +987,15 @@ mod tests {
         // A push: leg 1 now carries 1 N·m.
         obs.torque_nm = [0.0, 1.0, 0.0, 0.0, 0.0, 0.0];
         for _ in 0..40 {
-            b.step(&obs, dt);
+            obs.angle_rad = b.step(&obs, dt).angle_rad;
         }
         let s = b.status();
         assert!(!s.converged && s.reengagements == 1, "{s:?}");
         assert!(b.targets()[1] != held[1]);
-        // Disturbance gone → converges again.
+        // Disturbance gone (and the servo on its targets) → converges again.
         obs.torque_nm = [0.0; 6];
         for _ in 0..400 {
-            b.step(&obs, dt);
+            obs.angle_rad = b.step(&obs, dt).angle_rad;
         }
         let s = b.status();
         assert!(s.converged && s.reengagements == 1, "{s:?}");

@@ -65,6 +65,12 @@ pub struct LoopPlant {
     pub substeps: usize,
     /// Torque filter time constant, s.
     pub filter_tau_s: f64,
+    /// Whether the law's rate in each mode ([mean, difference]) goes to the drive as velocity
+    /// feed-forward with the target (Set_Input_Pos's vel_ff). It feeds the filtered torque to
+    /// the drive's velocity loop directly: K_v·g·κ·τ̄ appears in the motor torque at once,
+    /// before the leg moves — positive feedback in the mean mode, damping in the difference
+    /// mode. The reactive stand sends only the difference part (`from_config` says so).
+    pub velocity_feedforward: [bool; 2],
 }
 
 impl LoopPlant {
@@ -97,6 +103,7 @@ impl LoopPlant {
             period_s,
             substeps: ((firmware_hz * period_s).round() as usize).clamp(1, 1000),
             filter_tau_s: cfg.reactive_stand.filter_tau_s,
+            velocity_feedforward: [false, true],
         }
     }
 
@@ -133,7 +140,8 @@ impl LoopPlant {
     }
 
     /// One control period of the loop as a matrix. State: [θ, θ̇, I] of the leg and drive, the
-    /// D delayed torque samples (newest first), the filter output, the target θ*.
+    /// D delayed torque samples (newest first), the filter output, the target θ* and the
+    /// velocity feed-forward sent with it.
     fn closed_loop(&self, mode: Mode, gain: f64, delay_cycles: usize) -> DMatrix<f64> {
         let (j, k_load, g) = match mode {
             Mode::Mean => (
@@ -148,11 +156,17 @@ impl LoopPlant {
             ),
         };
         let d = delay_cycles;
-        let n = 3 + d + 2;
+        let n = 6 + d;
         let i_filter = 3 + d;
         let i_target = 4 + d;
+        let i_ff = 5 + d;
+        let fed = match mode {
+            Mode::Mean => self.velocity_feedforward[0],
+            Mode::Difference => self.velocity_feedforward[1],
+        };
+        let ff_on = if fed { 1.0 } else { 0.0 };
         // Inner dynamics over one firmware sub-step (semi-implicit Euler, as the simulator's
-        // firmware loop), with θ* held: z' = A z + B θ*, z = [θ, θ̇, I].
+        // firmware loop), with the set-points held: z' = S z, z = [θ, θ̇, I, θ*, ω_ff].
         let h = self.period_s / self.substeps as f64;
         let (kp, kv, ki, b) = (
             self.kp_per_s,
@@ -160,42 +174,44 @@ impl LoopPlant {
             self.ki_nm_per_rad,
             self.damping_nm_s_per_rad,
         );
-        // τ_m = kv·(kp·(θ* − θ) − θ̇) + I
-        let tau_row = [-kv * kp, -kv, 1.0, kv * kp]; // coefficients of θ, θ̇, I, θ*
-        let mut step = DMatrix::<f64>::identity(4, 4); // on [θ, θ̇, I, θ*]
-        // I += h·ki·(kp·(θ* − θ) − θ̇)
-        let mut s_i = DMatrix::<f64>::identity(4, 4);
+        // τ_m = kv·(kp·(θ* − θ) + ω_ff − θ̇) + I
+        let tau_row = [-kv * kp, -kv, 1.0, kv * kp, kv * ff_on]; // on θ, θ̇, I, θ*, ω_ff
+        let mut step = DMatrix::<f64>::identity(5, 5);
+        // I += h·ki·(kp·(θ* − θ) + ω_ff − θ̇)
+        let mut s_i = DMatrix::<f64>::identity(5, 5);
         s_i[(2, 0)] = -h * ki * kp;
         s_i[(2, 1)] = -h * ki;
         s_i[(2, 3)] = h * ki * kp;
+        s_i[(2, 4)] = h * ki * ff_on;
         // θ̇ += h/J·(τ_m − b θ̇ + k_load θ)
-        let mut s_v = DMatrix::<f64>::identity(4, 4);
-        for c in 0..4 {
-            s_v[(1, c)] += h / j * tau_row[c];
+        let mut s_v = DMatrix::<f64>::identity(5, 5);
+        for (c, t) in tau_row.iter().enumerate() {
+            s_v[(1, c)] += h / j * t;
         }
         s_v[(1, 1)] -= h / j * b;
         s_v[(1, 0)] += h / j * k_load;
         // θ += h·θ̇ (the new velocity)
-        let mut s_p = DMatrix::<f64>::identity(4, 4);
+        let mut s_p = DMatrix::<f64>::identity(5, 5);
         s_p[(0, 1)] = h;
         let sub = &s_p * &s_v * &s_i;
         for _ in 0..self.substeps {
             step = &sub * &step;
         }
-        // Assemble the full map on X[n] = [θ, θ̇, I at n; τ(n−1) … τ(n−D); τ̄ of n−1; θ* of
-        // n−1]: at cycle n the controller sees τ(n−D), filters it, integrates the target θ*_n,
-        // and the leg runs one period under θ*_n.
+        // Assemble the full map on X[n] = [θ, θ̇, I at n; τ(n−1) … τ(n−D); τ̄ of n−1; θ* and
+        // ω_ff of n−1]: at cycle n the controller sees τ(n−D), filters it, integrates the target
+        // θ*_n, sends ω_ff,n = g·κ·τ̄_n with it, and the leg runs one period under both.
         let unit = |i: usize| {
             let mut r = DVector::<f64>::zeros(n);
             r[i] = 1.0;
             r
         };
-        // The motor torque at n, from the state and the target acting then (θ*_{n−1}).
+        // The motor torque at n, from the state and the set-points acting then (those of n−1).
         let mut tau_now = DVector::<f64>::zeros(n);
         tau_now[0] = tau_row[0];
         tau_now[1] = tau_row[1];
         tau_now[2] = tau_row[2];
         tau_now[i_target] = tau_row[3];
+        tau_now[i_ff] = tau_row[4];
         let seen = if d == 0 {
             tau_now.clone()
         } else {
@@ -208,6 +224,7 @@ impl LoopPlant {
         };
         let filt = unit(i_filter) * (1.0 - alpha) + seen * alpha;
         let target = unit(i_target) + &filt * (self.period_s * g * gain);
+        let ff = &filt * (g * gain * ff_on);
         let mut m = DMatrix::<f64>::zeros(n, n);
         for r in 0..3 {
             let mut row = DVector::<f64>::zeros(n);
@@ -215,6 +232,7 @@ impl LoopPlant {
                 row[c] = step[(r, c)];
             }
             row += &target * step[(r, 3)];
+            row += &ff * step[(r, 4)];
             m.set_row(r, &row.transpose());
         }
         if d > 0 {
@@ -225,6 +243,7 @@ impl LoopPlant {
         }
         m.set_row(i_filter, &filt.transpose());
         m.set_row(i_target, &target.transpose());
+        m.set_row(i_ff, &ff.transpose());
         m
     }
 }
@@ -234,17 +253,17 @@ impl LoopPlant {
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct StabilityReport {
     pub plant: LoopPlant,
-    /// κ_m limit at 1 and 2 cycles of delay, (rad/s)/(N·m).
-    pub k_mean_limit: [f64; 2],
-    /// κ_d limit at 1 and 2 cycles of delay, (rad/s)/(N·m).
-    pub k_diff_limit: [f64; 2],
+    /// κ_m limit at 1, 2 and 3 cycles of delay, (rad/s)/(N·m).
+    pub k_mean_limit: [f64; 3],
+    /// κ_d limit at 1, 2 and 3 cycles of delay, (rad/s)/(N·m).
+    pub k_diff_limit: [f64; 3],
     pub k_mean: f64,
     pub k_diff: f64,
     /// Configured gain / the 2-cycle limit (≤ 0.5 is the project's rule).
     pub k_mean_ratio: f64,
     pub k_diff_ratio: f64,
-    /// The lowest 2-cycle limit over the corners of the randomised-plant box
-    /// ([`plant_corners`]): a gain below it is stable on every such plant.
+    /// The lowest limit over the corners of the randomised-plant box ([`plant_corners`]) at
+    /// [`WORST_DELAY_CYCLES`]: a gain below it is stable on every such plant.
     pub k_mean_worst: f64,
     pub k_diff_worst: f64,
 }
@@ -253,13 +272,16 @@ impl StabilityReport {
     /// The report as a markdown section (`hexd bench analysis`).
     pub fn to_markdown(&self) -> String {
         let p = &self.plant;
-        let row = |name: &str, k: f64, lim: [f64; 2], ratio: f64, worst: f64| {
+        let row = |name: &str, k: f64, lim: [f64; 3], ratio: f64, worst: f64, fed: bool| {
             format!(
-                "| {name} | {k:.3} | {:.3} | {:.3} | {:.2} | {} | {worst:.3} |\n",
+                "| {name} | {} | {k:.3} | {:.3} | {:.3} | {:.3} | {:.2} | {} | {worst:.3} | {:.2} |\n",
+                if fed { "yes" } else { "no" },
                 lim[0],
                 lim[1],
+                lim[2],
                 ratio,
-                if ratio <= 0.5 { "yes" } else { "**no**" }
+                if ratio <= 0.5 { "yes" } else { "**no**" },
+                k / worst
             )
         };
         let mut s = String::new();
@@ -281,7 +303,7 @@ impl StabilityReport {
             p.filter_tau_s * 1e3,
         ));
         s.push_str(
-            "| gain | configured | limit, 1 cycle delay | limit, 2 cycles | configured / limit (2) | ≤ ½ | worst corner of the robust box (2 cycles) |\n|---|---|---|---|---|---|---|\n",
+            "| gain | rate fed forward | configured | limit, 1 cycle delay | 2 cycles | 3 cycles | configured / limit (2) | ≤ ½ | worst corner of the robust box (3 cycles) | configured / worst |\n|---|---|---|---|---|---|---|---|---|---|\n",
         );
         s.push_str(&row(
             "κ_m (mean)",
@@ -289,6 +311,7 @@ impl StabilityReport {
             self.k_mean_limit,
             self.k_mean_ratio,
             self.k_mean_worst,
+            p.velocity_feedforward[0],
         ));
         s.push_str(&row(
             "κ_d (difference)",
@@ -296,10 +319,15 @@ impl StabilityReport {
             self.k_diff_limit,
             self.k_diff_ratio,
             self.k_diff_worst,
+            p.velocity_feedforward[1],
         ));
         s
     }
 }
+
+/// Feedback delay at which the randomised-plant corners are judged, control cycles: the bench's
+/// injected 0–2 cycles on top of the loop's own.
+pub const WORST_DELAY_CYCLES: usize = 3;
 
 /// The corners of the randomised-plant box of `hexd bench robust` that matter to the loop:
 /// leg stiffness, rotor inertia and drive gains each ×0.5 or ×2.
@@ -328,13 +356,13 @@ pub fn stability_report(cfg: &Config) -> StabilityReport {
     let worst = |mode: Mode| {
         corners
             .iter()
-            .map(|p| p.gain_limit(mode, 2))
+            .map(|p| p.gain_limit(mode, WORST_DELAY_CYCLES))
             .fold(f64::INFINITY, f64::min)
     };
     let k_mean_worst = worst(Mode::Mean);
     let k_diff_worst = worst(Mode::Difference);
-    let k_mean_limit = [1, 2].map(|d| plant.gain_limit(Mode::Mean, d));
-    let k_diff_limit = [1, 2].map(|d| plant.gain_limit(Mode::Difference, d));
+    let k_mean_limit = [1, 2, 3].map(|d| plant.gain_limit(Mode::Mean, d));
+    let k_diff_limit = [1, 2, 3].map(|d| plant.gain_limit(Mode::Difference, d));
     let rs = &cfg.reactive_stand;
     StabilityReport {
         k_mean_worst,
@@ -388,7 +416,11 @@ mod tests {
 
     #[test]
     fn more_delay_and_a_slower_filter_lower_the_limit() {
-        let p = LoopPlant::from_config(&Config::default());
+        // Through the position target alone (no feed-forward: with it, the filtered torque also
+        // reaches the drive's velocity loop directly, and in the difference mode that path
+        // damps, so a slower filter there does not simply cost margin).
+        let mut p = LoopPlant::from_config(&Config::default());
+        p.velocity_feedforward = [false, false];
         let l1 = p.gain_limit(Mode::Difference, 1);
         let l2 = p.gain_limit(Mode::Difference, 2);
         assert!(l2 < l1, "{l1} {l2}");
@@ -399,6 +431,30 @@ mod tests {
         // back positively by the +κ_m law until the leg catches up).
         let lm = p.gain_limit(Mode::Mean, 2);
         assert!(lm.is_finite() && lm > 0.0, "{lm}");
+    }
+
+    #[test]
+    fn feeding_the_rate_forward_hurts_the_mean_mode_and_helps_the_difference_mode() {
+        // The mean law is +κ_m: K_v·ω_ff puts +K_v·κ_m·τ̄ into the motor torque before the leg
+        // moves (positive feedback); the difference law is −κ_d, so there it damps.
+        let sent = LoopPlant::from_config(&Config::default());
+        assert_eq!(
+            sent.velocity_feedforward,
+            [false, true],
+            "as the reactive stand sends it"
+        );
+        let mut all = sent.clone();
+        all.velocity_feedforward = [true, true];
+        let mut none = sent.clone();
+        none.velocity_feedforward = [false, false];
+        let mean_fed = all.gain_limit(Mode::Mean, 2);
+        let mean_not = sent.gain_limit(Mode::Mean, 2);
+        assert!(mean_fed < 0.8 * mean_not, "{mean_fed} vs {mean_not}");
+        let diff_fed = sent.gain_limit(Mode::Difference, 2);
+        let diff_not = none.gain_limit(Mode::Difference, 2);
+        assert!(diff_fed > 1.5 * diff_not, "{diff_fed} vs {diff_not}");
+        // With the mean rate fed forward the default κ_m would break the half-limit rule.
+        assert!(Config::default().reactive_stand.k_mean > 0.5 * mean_fed);
     }
 
     #[test]
