@@ -887,12 +887,28 @@ pub enum PlantKind {
     QuasiStatic,
 }
 
+/// How the dynamic plant models the legs (`sim.leg_model`; the quasi-static plant's legs are
+/// always massless force elements).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LegModel {
+    /// Per leg a rapier multibody (mount welded to the body, hip, bending and radial joints,
+    /// a 10 g toe ball colliding with the ground): the original dynamic plant, ≈ 5–10× real time.
+    Multibody,
+    /// Massless compliant legs whose springs and toe contacts are force elements on the rapier
+    /// body, and a 1-DOF hip rotor each, integrated by the plant (`src/sim/dynamic.rs`).
+    #[default]
+    Massless,
+}
+
 /// Built-in simulator.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SimConfig {
     /// Body plant: `"dynamic"` (default) or `"quasi_static"`.
     pub plant: PlantKind,
+    /// The dynamic plant's legs: `"massless"` (default) or `"multibody"`.
+    pub leg_model: LegModel,
     /// `"flat"`, `"slope:PITCH_DEG:ROLL_DEG"`, `"rocks:SEED"`, `"step:HEIGHT_M"`, `"rubble:SEED"`.
     pub terrain: String,
     /// Seed of every random draw in the simulator (noise, homing errors).
@@ -993,6 +1009,7 @@ impl Default for SimConfig {
     fn default() -> Self {
         Self {
             plant: PlantKind::Dynamic,
+            leg_model: LegModel::default(),
             terrain: "flat".into(),
             seed: 1,
             plant_rate_hz: 1000.0,
@@ -1932,6 +1949,21 @@ mod tests {
         let cfg = Config::from_toml_str("[sim]\nplant = \"quasi_static\"\n").unwrap();
         assert_eq!(cfg.sim.plant, PlantKind::QuasiStatic);
         let got = issues_of("[sim]\nplant = \"rigid\"\n");
+        assert_eq!(got.len(), 1, "{got:?}");
+        assert!(got[0].contains("sim"), "{got:?}");
+    }
+
+    #[test]
+    fn sim_leg_model_is_massless_or_multibody() {
+        assert_eq!(Config::default().sim.leg_model, LegModel::default());
+        for (name, model) in [
+            ("massless", LegModel::Massless),
+            ("multibody", LegModel::Multibody),
+        ] {
+            let cfg = Config::from_toml_str(&format!("[sim]\nleg_model = \"{name}\"\n")).unwrap();
+            assert_eq!(cfg.sim.leg_model, model);
+        }
+        let got = issues_of("[sim]\nleg_model = \"rigid\"\n");
         assert_eq!(got.len(), 1, "{got:?}");
         assert!(got[0].contains("sim"), "{got:?}");
     }

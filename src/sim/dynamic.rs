@@ -1,9 +1,23 @@
-//! The dynamic plant: the hexapod as a rapier3d-f64 multibody on a heightfield of the
-//! [`Terrain`]. Pure (no I/O, no clocks; `bench` code alone reads a clock, elsewhere).
+//! The dynamic plant: the hexapod's body as a rapier3d-f64 rigid body on a heightfield of the
+//! [`Terrain`], with one of two leg models (`sim.leg_model`). Pure (no I/O, no clocks; `bench`
+//! code alone reads a clock, elsewhere).
 //!
-//! # Model
-//! One reduced-coordinate multibody (Featherstone, rapier's `MultibodyJointSet`), so the joints
-//! are exact and the 9 kg body and 10 g toes do not fight in an iterative joint solver:
+//! # Leg models
+//! - **`massless`** (default; `src/sim/legs.rs`, whose module doc has the equations): the body is
+//!   the only rapier body (mass `robot.mass_kg` less the six legs' rod and toe, the belly below);
+//!   each leg is a 1-DOF hip rotor (J = J_rotor·N² + `leg_inertia_kg_m2`, viscous friction, the
+//!   leg's gravity moment) integrated semi-implicitly by the plant, on the quasi-static plant's
+//!   massless compliant leg (radial spring + damper, bending torsion spring, stiff out-of-plane
+//!   spring) whose toe is a stick/slip Coulomb anchor on the terrain's height and normal. The
+//!   legs' forces act on the body at their toes, less the bending moment the rotor takes; the
+//!   motor, friction and lock torques react on the body. No toe colliders, no joints: a physics
+//!   step is one rigid body against the heightfield (≈ 10× faster than `multibody`).
+//! - **`multibody`** (the original model, below): per leg a reduced-coordinate rapier multibody.
+//!
+//! # Model (`multibody`)
+//! Per leg one reduced-coordinate multibody (Featherstone, rapier's `MultibodyJointSet`) rooted at
+//! a mount welded to the body, so the joints are exact and the 9 kg body and 10 g toes do not
+//! fight in an iterative joint solver:
 //! - **Body** (root, free-floating): mass `robot.mass_kg` minus the six legs, a uniform box's
 //!   inertia from `body_length/width/height_m`, a belly box collider the size of the body, its
 //!   edges rounded by [`BELLY_ROUNDING_M`], with Coulomb friction μ. (A sharp box also collides
@@ -39,6 +53,9 @@
 //! - Gravity −z world, `robot.gravity_m_s2`.
 //!
 //! # Reported state
+//! With `massless` legs: the bending spring's torque κ·(φ − θ) on the rotor, the legs' force
+//! elements' ground forces on the toes, `slipping` when an anchor slid faster than
+//! [`SLIP_SPEED_M_S`] this step; the belly's force as below. With `multibody` legs:
 //! - Hip load torque: the bending spring's torque on the hip link, κ·(φ − θ) with φ the leg
 //!   link's angle — the quasi-static plant's τ_k; the motor holds the leg with −this at rest.
 //!   Its stiffness is reported as −κ while the toe is in contact, 0 when free (informational: the
@@ -64,9 +81,10 @@ use rapier3d_f64::parry::mass_properties::MassProperties;
 use rapier3d_f64::pipeline::PhysicsWorld;
 use rapier3d_f64::utils::OrthonormalBasis;
 
+use super::legs::{BodyMotion, MasslessLegs};
 use super::plant::PlantState;
 use super::terrain::Terrain;
-use crate::config::{Config, LEG_COUNT, TerrainSpec, default_legs};
+use crate::config::{Config, LEG_COUNT, LegModel, TerrainSpec, default_legs};
 
 /// Toe ball radius, m. Small: the leg model (as the quasi-static one) has a point toe at L, and a
 /// ball rolls, moving the ground force off the leg axis by r·sin θ (a 1 cm ball shortens the lever
@@ -137,6 +155,14 @@ struct Leg {
     hip_dof: usize,
 }
 
+/// The legs of the plant (`sim.leg_model`).
+enum Legs {
+    /// Rapier multibody legs (handles and DOF indices per leg).
+    Multibody([Leg; LEG_COUNT]),
+    /// Massless force-element legs on 1-DOF hip rotors (`src/sim/legs.rs`).
+    Massless(Box<MasslessLegs>),
+}
+
 /// Physical parameters the plant was built with (for tests and energy bookkeeping).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DynamicParams {
@@ -170,7 +196,7 @@ pub struct DynamicPlant {
     /// start-up window, m (a multiple of its cell: see [`DynamicPlant::follow_with_ground`]).
     ground_body: RigidBodyHandle,
     ground_offset_m: (f64, f64),
-    legs: [Leg; LEG_COUNT],
+    legs: Legs,
     /// Hip positions, body frame, m.
     hips_b: [Vector; LEG_COUNT],
     params: DynamicParams,
@@ -309,12 +335,19 @@ impl DynamicPlant {
             &mut world.bodies,
         );
 
-        // Masses: the toe and the rod share the leg's inertia about the hip.
+        // Masses: the toe and the rod share the leg's inertia about the hip. The massless legs
+        // keep the same rod and toe for their weight (a point toe at L); the mount and hip link
+        // are the body's.
+        let massless = cfg.sim.leg_model == LegModel::Massless;
         let toe_mass = TOE_MASS_KG.min(0.5 * r.leg_inertia_kg_m2 / (l * l));
-        let toe_centre = l - TOE_RADIUS_M;
+        let toe_centre = if massless { l } else { l - TOE_RADIUS_M };
         let rod_mass =
             (3.0 * (r.leg_inertia_kg_m2 - toe_mass * toe_centre * toe_centre) / (l * l)).max(1e-4);
-        let leg_mass = MOUNT_MASS_KG + HIP_LINK_MASS_KG + rod_mass + toe_mass;
+        let leg_mass = if massless {
+            rod_mass + toe_mass
+        } else {
+            MOUNT_MASS_KG + HIP_LINK_MASS_KG + rod_mass + toe_mass
+        };
         let body_mass = (r.mass_kg - LEG_COUNT as f64 * leg_mass).max(0.1 * r.mass_kg);
         let (bl, bw, bh) = (r.body_length_m, r.body_width_m, r.body_height_m);
         let body_inertia = Vector::new(
@@ -350,6 +383,48 @@ impl DynamicPlant {
         let rod_ic = rod_mass * l * l / 12.0;
         let tiny = 1e-7;
         let defaults = default_legs();
+        let hips_b: [Vector; LEG_COUNT] = std::array::from_fn(|k| {
+            let lc = cfg.legs.get(k).unwrap_or(&defaults[k]);
+            Vector::new(lc.hip_x_m, lc.hip_y_m, 0.0)
+        });
+        let params = DynamicParams {
+            body_mass_kg: body_mass,
+            armature_kg_m2: armature,
+            leg_link_mass_kg: rod_mass,
+            toe_mass_kg: toe_mass,
+            toe_centre_m: toe_centre,
+            kappa_nm_per_rad: kappa,
+            radial_n_per_m: r.leg_stiffness_n_per_m,
+            gravity_m_s2: r.gravity_m_s2,
+            hip_viscous_nm_s_per_rad: m.viscous_damping_nm_s_per_rad,
+        };
+        if massless {
+            let leg_com = (rod_mass * l / 2.0 + toe_mass * toe_centre) / (rod_mass + toe_mass);
+            let legs = MasslessLegs::new(
+                cfg,
+                std::array::from_fn(|k| nv(hips_b[k])),
+                (armature, rod_mass + toe_mass, leg_com),
+            );
+            let mut plant = DynamicPlant {
+                world,
+                body,
+                belly,
+                ground,
+                ground_body,
+                ground_offset_m: (0.0, 0.0),
+                legs: Legs::Massless(Box::new(legs)),
+                hips_b,
+                params,
+                terrain,
+                push_force_n: Vector3::zeros(),
+                push_left_s: 0.0,
+                locked: None,
+                start_x_m: 0.0,
+                state: PlantState::empty(),
+            };
+            plant.set_hip_coords(angle_rad);
+            return plant;
+        }
         let mut legs = Vec::with_capacity(LEG_COUNT);
         for k in 0..LEG_COUNT {
             let lc = cfg.legs.get(k).unwrap_or(&defaults[k]);
@@ -458,22 +533,9 @@ impl DynamicPlant {
             ground,
             ground_body,
             ground_offset_m: (0.0, 0.0),
-            legs,
-            hips_b: std::array::from_fn(|k| {
-                let lc = cfg.legs.get(k).unwrap_or(&defaults[k]);
-                Vector::new(lc.hip_x_m, lc.hip_y_m, 0.0)
-            }),
-            params: DynamicParams {
-                body_mass_kg: body_mass,
-                armature_kg_m2: armature,
-                leg_link_mass_kg: rod_mass,
-                toe_mass_kg: toe_mass,
-                toe_centre_m: toe_centre,
-                kappa_nm_per_rad: kappa,
-                radial_n_per_m: r.leg_stiffness_n_per_m,
-                gravity_m_s2: r.gravity_m_s2,
-                hip_viscous_nm_s_per_rad: m.viscous_damping_nm_s_per_rad,
-            },
+            legs: Legs::Multibody(legs),
+            hips_b,
+            params,
             terrain,
             push_force_n: Vector3::zeros(),
             push_left_s: 0.0,
@@ -484,8 +546,14 @@ impl DynamicPlant {
         // DOF indices: links are stored in insertion order; each contributes its ndofs.
         let (b_hip, c_r) = (m.viscous_damping_nm_s_per_rad, r.leg_damping_n_s_per_m);
         for k in 0..LEG_COUNT {
-            let dofs = plant.dof_starts(plant.legs[k].mb);
-            let leg = &mut plant.legs[k];
+            let Legs::Multibody(legs) = &plant.legs else {
+                break;
+            };
+            let dofs = plant.dof_starts(legs[k].mb);
+            let Legs::Multibody(legs) = &mut plant.legs else {
+                break;
+            };
+            let leg = &mut legs[k];
             leg.hip_dof = dofs[leg.hip_link];
             if let Some(mbody) = plant.world.multibody_joints.get_multibody_mut(leg.mb) {
                 let bend_dof = dofs[leg.leg_link];
@@ -523,7 +591,14 @@ impl DynamicPlant {
 
     /// Set the hip joint coordinates (relative to zero) and zero the other joints' offsets.
     fn set_hip_coords(&mut self, angle_rad: &[f64; LEG_COUNT]) {
-        for (leg, &a) in self.legs.iter().zip(angle_rad) {
+        let legs = match &mut self.legs {
+            Legs::Multibody(legs) => legs,
+            Legs::Massless(legs) => {
+                legs.place(angle_rad);
+                return;
+            }
+        };
+        for (leg, &a) in legs.iter().zip(angle_rad) {
             if let Some(mbody) = self.world.multibody_joints.get_multibody_mut(leg.mb)
                 && let Some(link) = mbody.link_mut(leg.hip_link)
             {
@@ -548,7 +623,11 @@ impl DynamicPlant {
             b.set_angvel(Vector::ZERO, true);
         }
         self.set_hip_coords(angle_rad);
-        for (k, leg) in self.legs.iter().enumerate() {
+        let legs: &[Leg] = match &self.legs {
+            Legs::Multibody(legs) => &legs[..],
+            Legs::Massless(_) => &[],
+        };
+        for (k, leg) in legs.iter().enumerate() {
             let hip_w = pose.translation + pose.rotation * self.hips_b[k];
             if let Some(m) = self.world.bodies.get_mut(leg.mount) {
                 m.set_position(Pose::from_parts(hip_w, pose.rotation), true);
@@ -581,7 +660,20 @@ impl DynamicPlant {
     pub fn lock_hips(&mut self, angle_rad: Option<&[f64; LEG_COUNT]>) {
         self.locked = angle_rad.copied();
         let b_hip = self.hip_damping();
-        for (k, leg) in self.legs.iter().enumerate() {
+        let legs = match &mut self.legs {
+            Legs::Multibody(legs) => legs,
+            Legs::Massless(legs) => {
+                legs.lock(angle_rad.map(|a| {
+                    (
+                        HIP_LOCK_STIFFNESS_NM_PER_RAD,
+                        HIP_LOCK_DAMPING_NM_S_PER_RAD,
+                        *a,
+                    )
+                }));
+                return;
+            }
+        };
+        for (k, leg) in legs.iter().enumerate() {
             if let Some(mbody) = self.world.multibody_joints.get_multibody_mut(leg.mb) {
                 let (kk, rest, c) = match angle_rad {
                     Some(a) => (
@@ -631,7 +723,10 @@ impl DynamicPlant {
     pub fn set_friction(&mut self, mu: f64) {
         let mu = mu.max(0.0);
         let mut handles = vec![self.ground, self.belly];
-        handles.extend(self.legs.iter().map(|l| l.toe_collider));
+        match &mut self.legs {
+            Legs::Multibody(legs) => handles.extend(legs.iter().map(|l| l.toe_collider)),
+            Legs::Massless(legs) => legs.set_friction(mu),
+        }
         for h in handles {
             if let Some(c) = self.world.colliders.get_mut(h) {
                 c.set_friction(mu);
@@ -641,17 +736,30 @@ impl DynamicPlant {
 
     /// True hip angles θ (continuous, unwrapped), rad.
     pub fn hip_angles_rad(&self) -> [f64; LEG_COUNT] {
-        std::array::from_fn(|k| self.joint_state(k, self.legs[k].hip_link, REVOLUTE_COORD).0)
+        match &self.legs {
+            Legs::Multibody(legs) => {
+                std::array::from_fn(|k| self.joint_state(k, legs[k].hip_link, REVOLUTE_COORD).0)
+            }
+            Legs::Massless(legs) => legs.angles_rad(),
+        }
     }
 
     /// True hip velocities θ̇ (relative to the body), rad/s.
     pub fn hip_velocities_rad_s(&self) -> [f64; LEG_COUNT] {
-        std::array::from_fn(|k| self.joint_state(k, self.legs[k].hip_link, REVOLUTE_COORD).1)
+        match &self.legs {
+            Legs::Multibody(legs) => {
+                std::array::from_fn(|k| self.joint_state(k, legs[k].hip_link, REVOLUTE_COORD).1)
+            }
+            Legs::Massless(legs) => legs.velocities_rad_s(),
+        }
     }
 
     /// Coordinate of joint `coord` of link `link` and its velocity (the link's first DOF).
     fn joint_state(&self, k: usize, link: usize, coord: usize) -> (f64, f64) {
-        let Some(mbody) = self.world.multibody_joints.get_multibody(self.legs[k].mb) else {
+        let Legs::Multibody(legs) = &self.legs else {
+            return (0.0, 0.0);
+        };
+        let Some(mbody) = self.world.multibody_joints.get_multibody(legs[k].mb) else {
             return (0.0, 0.0);
         };
         let Some(l) = mbody.link(link) else {
@@ -676,7 +784,16 @@ impl DynamicPlant {
         let g = self.params.gravity_m_s2;
         let mut e = 0.0;
         let mut handles = vec![self.body];
-        for l in &self.legs {
+        let legs = match &self.legs {
+            Legs::Multibody(legs) => legs,
+            Legs::Massless(legs) => {
+                if let Some(b) = self.world.bodies.get(self.body) {
+                    e += b.kinetic_energy() + b.mass() * g * b.center_of_mass().z;
+                }
+                return e + legs.energy_j(&self.body_motion());
+            }
+        };
+        for l in legs {
             handles.extend([l.mount, l.hip, l.leg, l.toe]);
         }
         for h in handles {
@@ -686,7 +803,7 @@ impl DynamicPlant {
         }
         let qd = self.hip_velocities_rad_s();
         let q = self.hip_angles_rad();
-        for (k, leg) in self.legs.iter().enumerate() {
+        for (k, leg) in legs.iter().enumerate() {
             e += 0.5 * self.params.armature_kg_m2 * qd[k] * qd[k];
             let (qb, _) = self.joint_state(k, leg.leg_link, REVOLUTE_COORD);
             let (qr, _) = self.joint_state(k, leg.toe_link, PRISMATIC_COORD);
@@ -708,12 +825,38 @@ impl DynamicPlant {
         if (self.world.integration_parameters.dt - dt_s).abs() > 1e-15 {
             self.world.integration_parameters.dt = dt_s;
         }
+        let pushing = self.push_left_s > 0.0;
         let (_, rot) = self.body_pose();
+        let legs = match &mut self.legs {
+            Legs::Multibody(legs) => legs,
+            Legs::Massless(legs) => {
+                // The legs' wrench for this step from the start-of-step motion, then the body.
+                let motion = body_motion(&self.world, self.body);
+                let w = legs.step(&self.terrain, &motion, hip_torque_nm, dt_s);
+                let mut f = w.force_n;
+                if pushing {
+                    f += self.push_force_n;
+                }
+                if let Some(b) = self.world.bodies.get_mut(self.body) {
+                    b.reset_forces(false);
+                    b.reset_torques(false);
+                    b.add_force(v(&f), false);
+                    b.add_torque(v(&w.torque_nm), false);
+                }
+                self.world.step();
+                if pushing {
+                    self.push_left_s -= dt_s;
+                }
+                self.fill_state();
+                self.follow_with_ground();
+                return &self.state;
+            }
+        };
         // Hip axis −y of the body, in the world.
         let axis = v(&(rot * -Vector3::y()));
         // The pair acts on the hip link and its mount (welded to the body), so it stays inside
         // the leg's multibody: exactly a generalized force on the hip DOF.
-        for (leg, &tau) in self.legs.iter().zip(hip_torque_nm) {
+        for (leg, &tau) in legs.iter().zip(hip_torque_nm) {
             let tau = if tau.is_finite() { tau } else { 0.0 };
             if let Some(h) = self.world.bodies.get_mut(leg.hip) {
                 h.reset_torques(false);
@@ -724,7 +867,6 @@ impl DynamicPlant {
                 m.add_torque(-axis * tau, false);
             }
         }
-        let pushing = self.push_left_s > 0.0;
         if let Some(b) = self.world.bodies.get_mut(self.body) {
             b.reset_forces(false);
             if pushing {
@@ -809,11 +951,31 @@ impl DynamicPlant {
         (nv(f * (sign / dt)), loaded)
     }
 
+    /// The body's kinematics for the massless legs.
+    fn body_motion(&self) -> BodyMotion {
+        body_motion(&self.world, self.body)
+    }
+
     fn fill_state(&mut self) {
         let (pos, rot) = self.body_pose();
         let kappa = self.params.kappa_nm_per_rad;
-        for k in 0..LEG_COUNT {
-            let leg = self.legs[k];
+        if let Legs::Massless(legs) = &self.legs {
+            let report = legs.report(&body_motion(&self.world, self.body));
+            let slipping = legs.slipping();
+            let s = &mut self.state;
+            for (k, r) in report.iter().enumerate() {
+                s.hip_load_torque_nm[k] = r.load_torque_nm;
+                s.hip_load_stiffness_nm_per_rad[k] = if r.contact { -kappa } else { 0.0 };
+                s.contact[k] = r.contact;
+                s.slipping[k] = slipping[k] && r.contact;
+                s.toe_force_world_n[k] = r.toe_force_world_n;
+            }
+        }
+        let mb_legs: &[Leg] = match &self.legs {
+            Legs::Multibody(legs) => &legs[..],
+            Legs::Massless(_) => &[],
+        };
+        for (k, &leg) in mb_legs.iter().enumerate() {
             let (qb, _) = self.joint_state(k, leg.leg_link, REVOLUTE_COORD);
             let (f, loaded) = self.contact_force(leg.toe_collider);
             let slip = loaded
@@ -841,6 +1003,24 @@ impl DynamicPlant {
         s.residual = 0.0;
         s.body_up = !belly_loaded;
         s.distance_travelled_m = pos.x - self.start_x_m;
+    }
+}
+
+/// Body kinematics (world frame) of rigid body `h` of `world`, at rest if it is missing.
+fn body_motion(world: &PhysicsWorld, h: RigidBodyHandle) -> BodyMotion {
+    match world.bodies.get(h) {
+        Some(b) => BodyMotion {
+            position_m: nv(b.translation()),
+            rotation: nq(b.rotation()),
+            linvel_m_s: nv(b.linvel()),
+            angvel_rad_s: nv(b.angvel()),
+        },
+        None => BodyMotion {
+            position_m: Vector3::zeros(),
+            rotation: UnitQuaternion::identity(),
+            linvel_m_s: Vector3::zeros(),
+            angvel_rad_s: Vector3::zeros(),
+        },
     }
 }
 
@@ -897,9 +1077,26 @@ mod tests {
     /// stance test settles at 1 kHz only; see it for 500 Hz).
     const VALIDATED_STEPS_S: [f64; 2] = [1e-3, 2e-3];
 
-    fn cfg_for(terrain: &str) -> Config {
+    /// Every validation test runs on both leg models (`both_leg_models!`).
+    macro_rules! both_leg_models {
+        ($name:ident) => {
+            mod $name {
+                #[test]
+                fn massless() {
+                    super::$name(super::LegModel::Massless)
+                }
+                #[test]
+                fn multibody() {
+                    super::$name(super::LegModel::Multibody)
+                }
+            }
+        };
+    }
+
+    fn cfg_for(terrain: &str, model: LegModel) -> Config {
         let mut cfg = Config::default();
         cfg.sim.terrain = terrain.into();
+        cfg.sim.leg_model = model;
         cfg
     }
 
@@ -913,8 +1110,12 @@ mod tests {
 
     /// Per-leg agreement of the dynamic stance's hip torques with the quasi-static plant's, as a
     /// fraction of the largest quasi-static |τ|, and the relative error of their sum.
-    fn stance_vs_quasi_static(terrain_spec: &str, angle: f64) -> (f64, f64, [f64; 6], [f64; 6]) {
-        let cfg = cfg_for(terrain_spec);
+    fn stance_vs_quasi_static(
+        terrain_spec: &str,
+        angle: f64,
+        model: LegModel,
+    ) -> (f64, f64, [f64; 6], [f64; 6]) {
+        let cfg = cfg_for(terrain_spec, model);
         let p = DynamicPlant::new_standing(&cfg, terrain(&cfg), &[angle; LEG_COUNT]);
         let q = Plant::new_standing(&cfg, terrain(&cfg), &[angle; LEG_COUNT]);
         let (d, e) = (p.state().hip_load_torque_nm, q.state().hip_load_torque_nm);
@@ -935,10 +1136,9 @@ mod tests {
     /// and agrees to 8 % at one solver substep (4.4 % at two): bounded at 10 % there. Settled at
     /// 1 kHz only: one more second at a 2 ms step moves the flat split to 12 % (sum 2.7 %), so
     /// the 500 Hz plant fails this bound (README "Simulator speed").
-    #[test]
-    fn settled_stance_hip_torques_match_the_quasi_static_plant() {
+    fn settled_stance_hip_torques_match_the_quasi_static_plant(model: LegModel) {
         for (t, a, per_leg) in [("flat", 0.2, 0.10), ("slope:10:0", 0.0, 0.05)] {
-            let (worst, sum, d, e) = stance_vs_quasi_static(t, a);
+            let (worst, sum, d, e) = stance_vs_quasi_static(t, a, model);
             println!(
                 "{t} θ={a}: worst per-leg {worst:.4}, sum {sum:.4}\n dyn {d:.4?}\n qs  {e:.4?}"
             );
@@ -946,7 +1146,7 @@ mod tests {
             assert!(sum < 0.05, "{t}: Σ τ {sum}: {d:?} vs {e:?}");
         }
         // Straight legs on flat ground: both carry the weight with (near) zero torque.
-        let cfg = cfg_for("flat");
+        let cfg = cfg_for("flat", model);
         let p = DynamicPlant::new_standing(&cfg, terrain(&cfg), &[0.0; LEG_COUNT]);
         let s = p.state();
         assert!(s.body_up && s.contact.iter().all(|&c| c));
@@ -964,15 +1164,14 @@ mod tests {
     /// One leg as a pendulum: body fixed in the air, no damping, no motor torque. The small-
     /// amplitude period is 2π·sqrt(J/(m g l)) with J = J_rotor·N² + the leg's inertia about the
     /// hip and m g l the leg's gravity moment (rod + toe).
-    #[test]
-    fn free_leg_swings_with_the_pendulum_period() {
+    fn free_leg_swings_with_the_pendulum_period(model: LegModel) {
         for dt in VALIDATED_STEPS_S {
-            pendulum_period_at(dt);
+            pendulum_period_at(dt, model);
         }
     }
 
-    fn pendulum_period_at(dt: f64) {
-        let mut cfg = cfg_for("flat");
+    fn pendulum_period_at(dt: f64, model: LegModel) {
+        let mut cfg = cfg_for("flat", model);
         cfg.motor.viscous_damping_nm_s_per_rad = 0.0;
         let mut p = DynamicPlant::new_standing(&cfg, terrain(&cfg), &[0.0; LEG_COUNT]);
         let (pos, rot) = p.body_pose();
@@ -1009,15 +1208,14 @@ mod tests {
 
     /// Dropped from 3 cm with the hips free (only their viscous friction), the total mechanical
     /// energy (kinetic + gravity + leg springs) never rises above where it started.
-    #[test]
-    fn a_free_drop_creates_no_energy() {
+    fn a_free_drop_creates_no_energy(model: LegModel) {
         for dt in VALIDATED_STEPS_S {
-            free_drop_at(dt);
+            free_drop_at(dt, model);
         }
     }
 
-    fn free_drop_at(dt: f64) {
-        let cfg = cfg_for("flat");
+    fn free_drop_at(dt: f64, model: LegModel) {
+        let cfg = cfg_for("flat", model);
         let mut p = DynamicPlant::new_standing(&cfg, terrain(&cfg), &[0.3; LEG_COUNT]);
         let (pos, rot) = p.body_pose();
         p.place(
@@ -1042,13 +1240,12 @@ mod tests {
 
     /// With the legs locked, the robot stands on a slope shallower than atan μ and slides down
     /// one steeper than it (μ = 0.3: atan μ = 16.7°).
-    #[test]
-    fn slides_on_a_slope_steeper_than_atan_mu_only() {
+    fn slides_on_a_slope_steeper_than_atan_mu_only(model: LegModel) {
         for (dt, (deg, slides)) in VALIDATED_STEPS_S
             .into_iter()
             .flat_map(|dt| [(dt, (12.0, false)), (dt, (22.0, true))])
         {
-            let mut cfg = cfg_for(&format!("slope:{deg}:0"));
+            let mut cfg = cfg_for(&format!("slope:{deg}:0"), model);
             cfg.sim.friction_mu = 0.3;
             let mut p = DynamicPlant::new_standing(&cfg, terrain(&cfg), &[0.0; LEG_COUNT]);
             let x0 = p.state().body_position_m.x;
@@ -1066,9 +1263,8 @@ mod tests {
         }
     }
 
-    #[test]
-    fn sitting_belly_carries_the_weight() {
-        let cfg = cfg_for("flat");
+    fn sitting_belly_carries_the_weight(model: LegModel) {
+        let cfg = cfg_for("flat", model);
         let p = DynamicPlant::new(&cfg, terrain(&cfg));
         let s = p.state();
         assert!(!s.body_up && s.contact.iter().all(|&c| !c), "{s:?}");
@@ -1084,9 +1280,8 @@ mod tests {
         );
     }
 
-    #[test]
-    fn push_moves_the_body_and_friction_changes_take_effect() {
-        let cfg = cfg_for("flat");
+    fn push_moves_the_body_and_friction_changes_take_effect(model: LegModel) {
+        let cfg = cfg_for("flat", model);
         let mut p = DynamicPlant::new_standing(&cfg, terrain(&cfg), &[0.0; LEG_COUNT]);
         let y0 = p.state().body_position_m.y;
         // Below μ m g: it holds.
@@ -1108,10 +1303,9 @@ mod tests {
         );
     }
 
-    #[test]
-    fn identical_inputs_give_bit_identical_states() {
+    fn identical_inputs_give_bit_identical_states(model: LegModel) {
         let run = || {
-            let cfg = cfg_for("rubble:5");
+            let cfg = cfg_for("rubble:5", model);
             let mut p = DynamicPlant::new(&cfg, terrain(&cfg));
             let mut trace = Vec::new();
             for i in 0..500 {
@@ -1123,10 +1317,9 @@ mod tests {
         assert_eq!(run(), run());
     }
 
-    #[test]
-    fn every_terrain_builds_and_holds_the_sitting_robot() {
+    fn every_terrain_builds_and_holds_the_sitting_robot(model: LegModel) {
         for t in ["flat", "slope:10:5", "rocks:1", "step:0.05", "rubble:2"] {
-            let cfg = cfg_for(t);
+            let cfg = cfg_for(t, model);
             let mut p = DynamicPlant::new(&cfg, terrain(&cfg));
             for _ in 0..200 {
                 p.step(&[0.0; LEG_COUNT], 1e-3);
@@ -1185,14 +1378,14 @@ mod tests {
         (side, p.state().body_up)
     }
 
-    #[test]
-    fn the_belly_does_not_catch_on_the_height_fields_internal_edges() {
+    fn the_belly_does_not_catch_on_the_height_fields_internal_edges(model: LegModel) {
         // Plant 36 of `hexd bench robust` (seed 1): with a sharp belly box (no rounding) its
         // belly rested against the height field's internal edges with 40–65 N of side force
         // and, in the bench, wedged between side contacts of 1.9–3.8 kN from three directions
         // when the toes landed; the drives then pushed 13.3 N·m per leg for 0.7 s and the body
         // never moved.
         let mut plant36 = Config::default();
+        plant36.sim.leg_model = model;
         plant36.sim.terrain = "step:0.088".into();
         let v = &mut plant36.sim.plant_variation;
         (v.mass_factor, v.com_offset_m) = (0.74, [-0.014, 0.015]);
@@ -1201,9 +1394,9 @@ mod tests {
         let plant36 = plant36.sim.plant_variation.plant_config(&plant36);
         for (name, cfg) in [
             ("plant 36", plant36),
-            ("rocks:1663", cfg_for("rocks:1663")),
-            ("rubble:2", cfg_for("rubble:2")),
-            ("step:0.05", cfg_for("step:0.05")),
+            ("rocks:1663", cfg_for("rocks:1663", model)),
+            ("rubble:2", cfg_for("rubble:2", model)),
+            ("step:0.05", cfg_for("step:0.05", model)),
         ] {
             let (side, up) = stand_up(&cfg);
             println!("{name}: largest belly side force {side:.1} N, body up {up}");
@@ -1214,4 +1407,14 @@ mod tests {
             assert!(up, "{name}: did not stand up");
         }
     }
+
+    both_leg_models!(settled_stance_hip_torques_match_the_quasi_static_plant);
+    both_leg_models!(free_leg_swings_with_the_pendulum_period);
+    both_leg_models!(a_free_drop_creates_no_energy);
+    both_leg_models!(slides_on_a_slope_steeper_than_atan_mu_only);
+    both_leg_models!(sitting_belly_carries_the_weight);
+    both_leg_models!(push_moves_the_body_and_friction_changes_take_effect);
+    both_leg_models!(identical_inputs_give_bit_identical_states);
+    both_leg_models!(every_terrain_builds_and_holds_the_sitting_robot);
+    both_leg_models!(the_belly_does_not_catch_on_the_height_fields_internal_edges);
 }

@@ -4,6 +4,7 @@
 pub mod axis;
 pub mod dynamic;
 pub mod faults;
+pub mod legs;
 pub mod motor;
 pub mod plant;
 pub mod realtime;

@@ -158,12 +158,116 @@ impl Contact {
 
 /// Energy, ground force (body frame) and load torque of one pinned leg.
 #[derive(Debug, Clone, Copy)]
-struct LegTerms {
-    energy: f64,
+pub(crate) struct LegTerms {
+    pub(crate) energy: f64,
     /// ∂E/∂r in the body frame = ground force on the toe, body frame.
-    grad_b: Vector3<f64>,
-    tau_nm: f64,
-    rho_m: f64,
+    pub(crate) grad_b: Vector3<f64>,
+    pub(crate) tau_nm: f64,
+    pub(crate) rho_m: f64,
+}
+
+/// The compliant massless leg both plants share (the module doc's E): radial spring k_r about
+/// the rest length L, bending torsion spring κ = k_b·L² about the hip and a stiff out-of-plane
+/// spring k_y = [`LATERAL_FACTOR`]·k_b. One definition, so the dynamic plant's massless legs
+/// (`sim.leg_model = "massless"`) are the quasi-static plant's legs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct LegSpring {
+    pub(crate) length_m: f64,
+    pub(crate) k_radial_n_per_m: f64,
+    pub(crate) kappa_nm_per_rad: f64,
+    pub(crate) k_lateral_n_per_m: f64,
+}
+
+impl LegSpring {
+    pub(crate) fn from_config(cfg: &Config) -> LegSpring {
+        let r = &cfg.robot;
+        LegSpring {
+            length_m: r.leg_length_m,
+            k_radial_n_per_m: r.leg_stiffness_n_per_m,
+            kappa_nm_per_rad: r.leg_bending_stiffness_n_per_m * r.leg_length_m * r.leg_length_m,
+            k_lateral_n_per_m: LATERAL_FACTOR * r.leg_bending_stiffness_n_per_m,
+        }
+    }
+
+    /// Energy, ground force on the toe (body frame) and hip load torque of a pinned leg whose
+    /// toe is at `r_b` from its hip (body frame) with the hip at `theta`.
+    pub(crate) fn terms(&self, r_b: &Vector3<f64>, theta: f64) -> LegTerms {
+        let (rx, ry, rz) = (r_b.x, r_b.y, r_b.z);
+        let rho2 = (rx * rx + rz * rz).max(1e-12);
+        let rho = rho2.sqrt();
+        let phi = rx.atan2(-rz);
+        let dphi = wrap(phi - theta);
+        // Radial spring, bilateral (the leg is a rod: it resists stretching as well as
+        // compression); lift-off is decided by the toe's normal force, not by tension.
+        let c = self.length_m - rho;
+        let (e_r, f_r) = (
+            0.5 * self.k_radial_n_per_m * c * c,
+            self.k_radial_n_per_m * c,
+        );
+        let tau = self.kappa_nm_per_rad * dphi;
+        // ∂E/∂r: radial −f_r·∂ρ/∂r + κΔ·∂φ/∂r + lateral.
+        let fr = -f_r / rho;
+        let fb = tau / rho2;
+        let grad_b = Vector3::new(
+            fr * rx - fb * rz,
+            self.k_lateral_n_per_m * ry,
+            fr * rz + fb * rx,
+        );
+        LegTerms {
+            energy: e_r + 0.5 * tau * dphi + 0.5 * self.k_lateral_n_per_m * ry * ry,
+            grad_b,
+            tau_nm: tau,
+            rho_m: rho,
+        }
+    }
+
+    /// Stiffness matrix of a pinned leg (∂F/∂r, body frame) at `r_b`, |in-plane r| = `rho`:
+    /// radial, bending and out-of-plane springs (the quadratic form of
+    /// [`Self::directional_stiffness`]).
+    pub(crate) fn stiffness_matrix(&self, r_b: &Vector3<f64>, rho: f64) -> Matrix3<f64> {
+        let er = Vector3::new(r_b.x / rho, 0.0, r_b.z / rho);
+        let ep = Vector3::new(-r_b.z / rho, 0.0, r_b.x / rho);
+        let ey = Vector3::y();
+        er * er.transpose() * self.k_radial_n_per_m
+            + ep * ep.transpose() * (self.kappa_nm_per_rad / (rho * rho))
+            + ey * ey.transpose() * self.k_lateral_n_per_m
+    }
+
+    /// Stiffness of a pinned leg against a toe displacement along unit `t_b` (body frame).
+    pub(crate) fn directional_stiffness(
+        &self,
+        t_b: &Vector3<f64>,
+        r_b: &Vector3<f64>,
+        rho: f64,
+    ) -> f64 {
+        let er = Vector3::new(r_b.x / rho, 0.0, r_b.z / rho);
+        let ep = Vector3::new(-r_b.z / rho, 0.0, r_b.x / rho);
+        let kr = self.k_radial_n_per_m;
+        let a = t_b.dot(&er);
+        let b = t_b.dot(&ep);
+        (kr * a * a
+            + self.kappa_nm_per_rad / (rho * rho) * b * b
+            + self.k_lateral_n_per_m * t_b.y * t_b.y)
+            .max(1.0)
+    }
+}
+
+/// The ground point nearest to `p` (a point at or below the ground, terrain height `h` and
+/// normal `n` under it): `p` moved out along the normal by its normal penetration, then onto
+/// the surface (exact on a plane), and the normal there. A toe whose rest point has sunk into
+/// the ground is pinned here, not straight above it: for a leg pointing into the ground
+/// (d·n < 0) this only shortens the leg (radial change pen·(d·n) < 0), whereas the vertical lift
+/// has the radial component pen·(d·ẑ)/n_z, which on a slope steeper than the leg's angle to the
+/// normal is positive — the freshly pinned leg would be in tension and lift off at once.
+pub(crate) fn ground_along_normal(
+    terrain: &Terrain,
+    p: &Vector3<f64>,
+    h: f64,
+    n: &Vector3<f64>,
+) -> (Vector3<f64>, Vector3<f64>) {
+    let a = p + n * ((h - p.z) * n.z);
+    let (h2, n2) = terrain.height_and_normal(a.x, a.y);
+    (Vector3::new(a.x, a.y, h2), n2)
 }
 
 /// The simulated robot body on its legs and belly.
@@ -174,7 +278,7 @@ pub struct Plant {
     leg_length_m: f64,
     k_radial: f64,
     kappa: f64,
-    k_lateral: f64,
+    spring: LegSpring,
     k_belly: f64,
     mu: f64,
     hips_b: [Vector3<f64>; LEG_COUNT],
@@ -274,7 +378,7 @@ impl Plant {
             leg_length_m: r.leg_length_m,
             k_radial: r.leg_stiffness_n_per_m,
             kappa,
-            k_lateral: LATERAL_FACTOR * r.leg_bending_stiffness_n_per_m,
+            spring: LegSpring::from_config(cfg),
             k_belly: BELLY_STIFFNESS_N_PER_M,
             mu: cfg.sim.friction_mu,
             hips_b,
@@ -415,26 +519,7 @@ impl Plant {
     // ---- model ---------------------------------------------------------------------------------
 
     fn leg_terms(&self, r_b: &Vector3<f64>, theta: f64) -> LegTerms {
-        let (rx, ry, rz) = (r_b.x, r_b.y, r_b.z);
-        let rho2 = (rx * rx + rz * rz).max(1e-12);
-        let rho = rho2.sqrt();
-        let phi = rx.atan2(-rz);
-        let dphi = wrap(phi - theta);
-        // Radial spring, bilateral (the leg is a rod: it resists stretching as well as
-        // compression); lift-off is decided by the toe's normal force, not by tension.
-        let c = self.leg_length_m - rho;
-        let (e_r, f_r) = (0.5 * self.k_radial * c * c, self.k_radial * c);
-        let tau = self.kappa * dphi;
-        // ∂E/∂r: radial −f_r·∂ρ/∂r + κΔ·∂φ/∂r + lateral.
-        let fr = -f_r / rho;
-        let fb = tau / rho2;
-        let grad_b = Vector3::new(fr * rx - fb * rz, self.k_lateral * ry, fr * rz + fb * rx);
-        LegTerms {
-            energy: e_r + 0.5 * tau * dphi + 0.5 * self.k_lateral * ry * ry,
-            grad_b,
-            tau_nm: tau,
-            rho_m: rho,
-        }
+        self.spring.terms(r_b, theta)
     }
 
     /// Wrench on the body (force, moment about the body centre; world frame) and total energy.
@@ -762,32 +847,19 @@ impl Plant {
         changed
     }
 
-    /// The ground point nearest to `p` (a point at or below the ground, terrain height `h` and
-    /// normal `n` under it): `p` moved out along the normal by its normal penetration, then onto
-    /// the surface (exact on a plane). A toe whose rest point has sunk into the ground is pinned
-    /// here, not straight above it: for a leg pointing into the ground (d·n < 0) this only
-    /// shortens the leg (radial change pen·(d·n) < 0), whereas the vertical lift has the radial
-    /// component pen·(d·ẑ)/n_z, which on a slope steeper than the leg's angle to the normal is
-    /// positive — the freshly pinned leg would be in tension and lift off at once.
+    /// [`ground_along_normal`] on this plant's terrain.
     fn ground_along_normal(
         &self,
         p: &Vector3<f64>,
         h: f64,
         n: &Vector3<f64>,
     ) -> (Vector3<f64>, Vector3<f64>) {
-        let a = p + n * ((h - p.z) * n.z);
-        let (h2, n2) = self.terrain.height_and_normal(a.x, a.y);
-        (Vector3::new(a.x, a.y, h2), n2)
+        ground_along_normal(&self.terrain, p, h, n)
     }
 
     /// Stiffness of a pinned leg against a toe displacement along unit `t_b` (body frame).
     fn leg_directional_stiffness(&self, t_b: &Vector3<f64>, r_b: &Vector3<f64>, rho: f64) -> f64 {
-        let er = Vector3::new(r_b.x / rho, 0.0, r_b.z / rho);
-        let ep = Vector3::new(-r_b.z / rho, 0.0, r_b.x / rho);
-        let kr = self.k_radial;
-        let a = t_b.dot(&er);
-        let b = t_b.dot(&ep);
-        (kr * a * a + self.kappa / (rho * rho) * b * b + self.k_lateral * t_b.y * t_b.y).max(1.0)
+        self.spring.directional_stiffness(t_b, r_b, rho)
     }
 
     fn fill_state(
@@ -882,13 +954,13 @@ fn unilateral(k: f64, c: f64) -> (f64, f64) {
 }
 
 /// Commanded toe direction of a leg at angle θ, body frame.
-fn leg_dir_b(theta: f64) -> Vector3<f64> {
+pub(crate) fn leg_dir_b(theta: f64) -> Vector3<f64> {
     let (s, c) = theta.sin_cos();
     Vector3::new(s, 0.0, -c)
 }
 
 /// Angle wrapped to (−π, π].
-fn wrap(a: f64) -> f64 {
+pub(crate) fn wrap(a: f64) -> f64 {
     if (-PI..=PI).contains(&a) {
         a
     } else {
