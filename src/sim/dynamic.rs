@@ -158,7 +158,7 @@ struct Leg {
 /// The legs of the plant (`sim.leg_model`).
 enum Legs {
     /// Rapier multibody legs (handles and DOF indices per leg).
-    Multibody([Leg; LEG_COUNT]),
+    Multibody(Box<[Leg; LEG_COUNT]>),
     /// Massless force-element legs on 1-DOF hip rotors (`src/sim/legs.rs`).
     Massless(Box<MasslessLegs>),
 }
@@ -533,7 +533,7 @@ impl DynamicPlant {
             ground,
             ground_body,
             ground_offset_m: (0.0, 0.0),
-            legs: Legs::Multibody(legs),
+            legs: Legs::Multibody(Box::new(legs)),
             hips_b,
             params,
             terrain,
@@ -793,7 +793,7 @@ impl DynamicPlant {
                 return e + legs.energy_j(&self.body_motion());
             }
         };
-        for l in legs {
+        for l in legs.iter() {
             handles.extend([l.mount, l.hip, l.leg, l.toe]);
         }
         for h in handles {
