@@ -146,7 +146,7 @@ fn bench_rejects_bad_terrain_and_seed_choices_before_running() {
         ),
         (
             &["stand", "--plants", "3"][..],
-            "--plants and --seed apply to `bench robust`",
+            "--plants, --trial and --seed apply to `bench robust`",
         ),
         (&["loop", "--plot", "x"][..], "--plot applies to"),
     ] {
