@@ -184,6 +184,10 @@ pub struct DynamicParams {
     pub gravity_m_s2: f64,
     /// Viscous friction on each hip DOF, N·m·s/rad.
     pub hip_viscous_nm_s_per_rad: f64,
+    /// Half the belly box's length, width and height, m (body frame x, y, z).
+    pub belly_half_m: [f64; 3],
+    /// Leg length hip → toe, m.
+    pub leg_length_m: f64,
 }
 
 /// The dynamic plant. See the module doc.
@@ -230,23 +234,7 @@ impl DynamicPlant {
         let (_, n) = p.terrain.height_and_normal(0.0, 0.0);
         let rot = UnitQuaternion::rotation_between(&Vector3::z(), &n)
             .unwrap_or_else(UnitQuaternion::identity);
-        let r = rot.to_rotation_matrix().into_inner();
-        let (hl, hw, hh) = (
-            cfg.robot.body_length_m / 2.0,
-            cfg.robot.body_width_m / 2.0,
-            cfg.robot.body_height_m / 2.0,
-        );
-        let mut z = f64::MIN;
-        for (sx, sy) in [
-            (1.0, 1.0),
-            (1.0, -1.0),
-            (-1.0, 1.0),
-            (-1.0, -1.0),
-            (0.0, 0.0),
-        ] {
-            let w = r * Vector3::new(sx * hl, sy * hw, -hh);
-            z = z.max(p.terrain.height_m(w.x, w.y) - w.z);
-        }
+        let z = p.belly_rest_height_m(0.0, 0.0, &rot);
         p.place(&Vector3::new(0.0, 0.0, z + 1e-4), &rot, &sit);
         p.lock_hips(Some(&sit));
         p.settle(0.5, 1e-3);
@@ -271,6 +259,59 @@ impl DynamicPlant {
         p.lock_hips(Some(angle_rad));
         p.settle(1.0, 1e-3);
         p
+    }
+
+    /// Body height at which the belly box, centred over (x, y) with attitude `rot`, rests on
+    /// the ground (its lowest bottom corner or centre touches), m.
+    fn belly_rest_height_m(&self, x: f64, y: f64, rot: &UnitQuaternion<f64>) -> f64 {
+        let r = rot.to_rotation_matrix().into_inner();
+        let [hl, hw, hh] = self.params.belly_half_m;
+        let mut z = f64::MIN;
+        for (sx, sy) in [
+            (1.0, 1.0),
+            (1.0, -1.0),
+            (-1.0, 1.0),
+            (-1.0, -1.0),
+            (0.0, 0.0),
+        ] {
+            let w = r * Vector3::new(sx * hl, sy * hw, -hh);
+            z = z.max(self.terrain.height_m(x + w.x, y + w.y) - w.z);
+        }
+        z
+    }
+
+    /// What an operator does with a robot on its back: pick it up and set it down where it
+    /// lies, facing the way it faced, belly down and aligned with the ground there, the legs
+    /// where they are (hips keep their angles; a leg pointing below the belly then carries the
+    /// body on its toe instead), at rest. The quasi-static plant's `right_on_belly` on this
+    /// plant; the campaign uses it to go on after a tip-over.
+    pub fn right_on_belly(&mut self) {
+        let (pos, rot) = self.body_pose();
+        let fwd = rot * Vector3::x();
+        // On its back the Euler yaw is off by π; the body's x axis in the ground plane is not.
+        let heading = if fwd.x.hypot(fwd.y) > 1e-6 {
+            fwd.y.atan2(fwd.x)
+        } else {
+            rot.euler_angles().2
+        };
+        let (_, n) = self.terrain.height_and_normal(pos.x, pos.y);
+        let tilt = UnitQuaternion::rotation_between(&Vector3::z(), &n)
+            .unwrap_or_else(UnitQuaternion::identity);
+        let up = tilt * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), heading);
+        let angles = self.hip_angles_rad();
+        let r = up.to_rotation_matrix().into_inner();
+        let l = self.params.leg_length_m;
+        let mut z = self.belly_rest_height_m(pos.x, pos.y, &up);
+        for (k, &th) in angles.iter().enumerate() {
+            let toe = r * (nv(self.hips_b[k]) + l * Vector3::new(th.sin(), 0.0, -th.cos()));
+            z = z.max(self.terrain.height_m(pos.x + toe.x, pos.y + toe.y) - toe.z);
+        }
+        let start_x_m = self.start_x_m;
+        let travelled_m = self.state.distance_travelled_m;
+        self.place(&Vector3::new(pos.x, pos.y, z + 1e-4), &up, &angles);
+        // The odometry counts on from where it was (placing restarts it).
+        self.start_x_m = start_x_m;
+        self.state.distance_travelled_m = travelled_m;
     }
 
     /// Body position at which the lowest toe (ball) of legs at `angle_rad` touches the ground.
@@ -397,6 +438,12 @@ impl DynamicPlant {
             radial_n_per_m: r.leg_stiffness_n_per_m,
             gravity_m_s2: r.gravity_m_s2,
             hip_viscous_nm_s_per_rad: m.viscous_damping_nm_s_per_rad,
+            belly_half_m: [
+                cfg.robot.body_length_m / 2.0,
+                cfg.robot.body_width_m / 2.0,
+                cfg.robot.body_height_m / 2.0,
+            ],
+            leg_length_m: cfg.robot.leg_length_m,
         };
         if massless {
             let leg_com = (rod_mass * l / 2.0 + toe_mass * toe_centre) / (rod_mass + toe_mass);
@@ -1413,6 +1460,58 @@ mod tests {
     both_leg_models!(a_free_drop_creates_no_energy);
     both_leg_models!(slides_on_a_slope_steeper_than_atan_mu_only);
     both_leg_models!(sitting_belly_carries_the_weight);
+
+    /// On its back, the operator sets it down belly first where it lies, facing the same way,
+    /// and it rests there; after that it stands up as from sitting.
+    fn a_robot_on_its_back_is_righted_where_it_lies(model: LegModel) {
+        for spec in ["flat", "rocks:1"] {
+            let cfg = cfg_for(spec, model);
+            let mut p = DynamicPlant::new(&cfg, terrain(&cfg));
+            let sit = [cfg.sit.angle_rad; LEG_COUNT];
+            // Roll it onto its back, yawed 30°, 20 cm up, half a metre away; let it land.
+            let on_back = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.5)
+                * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
+            p.place(&Vector3::new(0.5, 0.2, 0.2), &on_back, &sit);
+            for _ in 0..1000 {
+                p.step(&[0.0; LEG_COUNT], 1e-3);
+            }
+            let [roll, pitch, _] = p.state().body_rpy_rad;
+            assert!(roll.cos() * pitch.cos() < 0.0, "{spec}: not on its back");
+            let (before, rot_before) = p.body_pose();
+            p.right_on_belly();
+            for _ in 0..1000 {
+                p.step(&[0.0; LEG_COUNT], 1e-3);
+            }
+            let (after, rot_after) = p.body_pose();
+            let up = rot_after * Vector3::z();
+            assert!(up.z > 0.95, "{spec}: belly not down: up {up:?}");
+            let moved = (after - before).xy().norm();
+            assert!(moved < 0.05, "{spec}: moved {moved} m");
+            let fwd = |r: &UnitQuaternion<f64>| {
+                let f = r * Vector3::x();
+                f.y.atan2(f.x)
+            };
+            let turn = (fwd(&rot_after) - fwd(&rot_before)).sin().abs();
+            assert!(turn < 0.05, "{spec}: heading changed by {turn}");
+            // At rest on its belly (on the rocks the reported belly force also counts the
+            // rocks' opposing side pushes, so only on flat ground is it exactly the weight).
+            let s = p.state();
+            let belly_ok = if spec == "flat" {
+                (s.belly_force_n - mg(&cfg)).abs() < 0.05 * mg(&cfg)
+            } else {
+                s.belly_force_n > 0.5 * mg(&cfg)
+            };
+            assert!(belly_ok, "{spec}: belly carries {} N", s.belly_force_n);
+            let (later, _) = {
+                for _ in 0..100 {
+                    p.step(&[0.0; LEG_COUNT], 1e-3);
+                }
+                p.body_pose()
+            };
+            assert!((later - after).norm() < 1e-3, "{spec}: still moving");
+        }
+    }
+    both_leg_models!(a_robot_on_its_back_is_righted_where_it_lies);
     both_leg_models!(push_moves_the_body_and_friction_changes_take_effect);
     both_leg_models!(identical_inputs_give_bit_identical_states);
     both_leg_models!(every_terrain_builds_and_holds_the_sitting_robot);

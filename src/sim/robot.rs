@@ -132,16 +132,12 @@ impl SimPlant {
         roll.cos() * pitch.cos() < 0.0
     }
 
-    /// The operator's hand: set a tipped-over robot down on its belly where it lies. Only the
-    /// quasi-static plant can (a rigid-body teleport of the multibody is not modelled); returns
-    /// whether it was done.
-    pub fn right_on_belly(&mut self) -> bool {
+    /// The operator's hand: set a tipped-over robot down on its belly where it lies (both
+    /// plants).
+    pub fn right_on_belly(&mut self) {
         match self {
-            SimPlant::QuasiStatic(p) => {
-                p.right_on_belly();
-                true
-            }
-            SimPlant::Dynamic(_) => false,
+            SimPlant::QuasiStatic(p) => p.right_on_belly(),
+            SimPlant::Dynamic(p) => p.right_on_belly(),
         }
     }
 
