@@ -1603,10 +1603,16 @@ components:
         walk_speed:
           type: number
           format: double
-          description: Current walk command (after ramping).
+          description: |-
+            Current walk command after ramping, in the command's units (−1..1): the speed command
+            whose clock rate the walk runs at now (it ramps up from 0 at start, brakes to 0 on stop,
+            and reads lower while heat slows the walk). 0 while turning in place.
         walk_turn:
           type: number
           format: double
+          description: |-
+            Current turn command after ramping (−1..1). Turning in place, the ramped turn whose clock
+            rate the sides run at.
         reactive:
           $ref: '#/components/schemas/ReactiveStatus'
         walking:
@@ -1653,7 +1659,10 @@ components:
         turn:
           type: number
           format: double
-          description: Turn rate as a fraction of the maximum; positive turns left.
+          description: |-
+            Turn rate as a fraction of the maximum; positive turns left. With speed 0 the robot
+            turns in place (the two sides' legs run in opposite directions, at the clock rate |turn|
+            would give as a speed).
           maximum: 1
           minimum: -1
       additionalProperties: false

@@ -570,6 +570,9 @@ pub struct WalkConfig {
     pub max_period_s: f64,
     /// Sweep change per unit turn command, as a fraction of φ_s (left/right differential).
     pub turn_gain: f64,
+    /// Stance sweep while turning in place (speed 0, turn ≠ 0), rad. Narrower than the walk's:
+    /// with the walk's 1.1 rad the two sides pushing opposite ways set the belly down.
+    pub turn_in_place_sweep_rad: f64,
     /// Ramp time of speed and turn (smooth start and stop), s.
     pub ramp_s: f64,
     /// Fraction of the period over which the leg speed blends linearly between the stance and
@@ -585,6 +588,12 @@ pub struct WalkConfig {
     /// tracking; sent with Set_Pos_Gain at each lift-off and touch-down).
     pub stance_pos_gain: f64,
     pub flight_pos_gain: f64,
+    /// The last `landing_fraction` of each flight is the landing (0 = none): the leg gets
+    /// `landing_pos_gain` and `landing_vel_gain_fraction` × `drive.vel_gain`, so a toe that meets
+    /// the ground before the clock's touch-down is not driven into it at the current limit.
+    pub landing_fraction: f64,
+    pub landing_pos_gain: f64,
+    pub landing_vel_gain_fraction: f64,
     /// Drive velocity-integrator gain while walking, N·m/turn at the motor (compliant tracking).
     /// 0 by default: the clock never holds still, so the integrator only winds up against an
     /// obstacle and turns a blocked leg into one at its current limit.
@@ -640,15 +649,24 @@ impl Default for WalkConfig {
         Self {
             period_s: 0.5,
             duty: 0.55,
-            sweep_rad: 0.7,
+            // 1.1 rad, not 0.7: under tripod load the hips ride ~0.146 m up on 0.17 m legs, so
+            // every toe meets flat ground within ±0.55 rad of vertical. With a 0.7 rad sweep the
+            // last 0.2 rad of each fast recirculation ran into the ground at the current limit
+            // (on the dynamic plant 40–60 % of the peak leg's copper energy over the step, in
+            // the touch-down sector); 1.1 rad matches the contact arc (`hexd bench walk`, README).
+            sweep_rad: 1.1,
             offset_rad: 0.0,
             max_period_s: 3.0,
             turn_gain: 0.5,
+            turn_in_place_sweep_rad: 0.7,
             ramp_s: 1.0,
             corner_fraction: 0.1,
             tracking: WalkTracking::Compliant,
             stance_pos_gain: 20.0,
             flight_pos_gain: 20.0,
+            landing_fraction: 0.0,
+            landing_pos_gain: 20.0,
+            landing_vel_gain_fraction: 1.0,
             vel_integrator_gain: 0.0,
             stall_s: 0.05,
             stall_current_fraction: 0.9,
@@ -663,12 +681,17 @@ impl Default for WalkConfig {
 
 /// Reactive walk (paper eq. 35).
 ///
-/// Tuned in the simulator with `hexd bench walk`'s trial (1.3 m over `step:0.092`), sweeping
-/// κ_d ∈ {0.03 … 0.8} × bound ∈ {0.03 … 0.3} rad over seeds 1–30 (the `bench::paper` probe):
-/// κ_d = 0.4 with a 0.05 rad bound gave the lowest peak-leg copper energy (−17.8 % over 30
-/// seeds; 0.2 / 0.05 gave −17.4 %). Bounds of 0.15 rad and more shift footfalls enough that a
-/// recirculating toe catches the block more often, and those catches (current-limited, tens of
-/// watts for a few hundred ms) dominate the peak leg's thermal cost.
+/// On the dynamic plant (`hexd bench walk`, 1.3 m over `step:0.092`, 10 seeds, with the 1.1 rad
+/// sweep): κ_d = 0.4 with a 0.2 rad bound cut the peak leg's copper energy by 19 % against the
+/// open-loop walk (0.05 rad: 16 %). κ_d = 1.6 made it 8 % *worse* than the open-loop walk (total
+/// copper +14 %: the offsets chase each stride's torque transients), so 1.6 is taken as the
+/// measured limit and κ_d = 0.4 is a quarter of it. A simple estimate agrees: stance stiffness
+/// K ≈ pos_gain·vel_gain ≈ 50 N·m/rad at the leg, the 0.05 s torque filter and ~10 ms of loop
+/// delay lose their phase margin at κ_d·K ≈ 100 rad/s, κ_d ≈ 2. With the old 0.7 rad sweep
+/// (the quasi-static tuning, 0.05 rad bound) eq. 35 did not help here at all: most of the peak
+/// leg's copper was spent landing, before its stance, where eq. 35 does not act. With the
+/// narrow sweep a 0.2 rad bound was much worse (on the quasi-static plant, and on the dynamic
+/// one with wide corners: +92 %): the shifted footfalls meet the block in flight.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ReactiveWalkConfig {
@@ -686,7 +709,7 @@ impl Default for ReactiveWalkConfig {
     fn default() -> Self {
         Self {
             k_phase: 0.4,
-            max_offset_rad: 0.05,
+            max_offset_rad: 0.2,
             contact_torque_nm: 0.2,
             filter_tau_s: 0.05,
         }
@@ -1664,10 +1687,24 @@ pub static NUMERIC_KEYS: &[NumericKey] = &[
     key!("walk.offset_rad", -0.5236, 0.5236, walk.offset_rad),
     key!("walk.max_period_s", 0.1, 60.0, walk.max_period_s),
     key!("walk.turn_gain", 0.0, 1.0, walk.turn_gain),
+    key!(
+        "walk.turn_in_place_sweep_rad",
+        0.0,
+        3.1415,
+        walk.turn_in_place_sweep_rad
+    ),
     key!("walk.ramp_s", 0.01, 60.0, walk.ramp_s),
     key!("walk.corner_fraction", 0.0, 0.5, walk.corner_fraction),
     key!("walk.stance_pos_gain", 0.01, 1000.0, walk.stance_pos_gain),
     key!("walk.flight_pos_gain", 0.01, 1000.0, walk.flight_pos_gain),
+    key!("walk.landing_fraction", 0.0, 0.9, walk.landing_fraction),
+    key!("walk.landing_pos_gain", 0.01, 1000.0, walk.landing_pos_gain),
+    key!(
+        "walk.landing_vel_gain_fraction",
+        0.01,
+        1.0,
+        walk.landing_vel_gain_fraction
+    ),
     key!(
         "walk.vel_integrator_gain",
         0.0,

@@ -142,6 +142,9 @@ enum BenchKind {
     Sim,
     /// The reactive stand with the default gains on randomised plants and terrains.
     Robust,
+    /// The walk and the reactive walk with the default gains on randomised plants, over Table
+    /// IV's step (the plants of `robust`; --plants, --trial, --seed as there; default 5 plants).
+    RobustWalk,
     /// Turning: yaw rate and forward speed at turn ±1, speed 0 and 1.
     Turn,
     /// Fault campaign: simulated hours of random operator commands on both links and random
@@ -562,7 +565,7 @@ impl BenchChoice {
             );
         }
         if (plants.is_some() || plant_seed.is_some() || !trials.is_empty())
-            && !matches!(which, BenchKind::Robust)
+            && !matches!(which, BenchKind::Robust | BenchKind::RobustWalk)
         {
             return Err(
                 "--plants, --trial and --seed apply to `bench robust` (and --seed to `campaign`) only"
@@ -614,9 +617,10 @@ impl BenchChoice {
         Ok(BenchChoice {
             terrains,
             seeds: seeds.unwrap_or(hexd::bench::paper::WALK_SEEDS),
-            plants: plants
-                .map(|p| p as usize)
-                .unwrap_or(hexd::bench::robust::DEFAULT_PLANTS),
+            plants: plants.map(|p| p as usize).unwrap_or(match which {
+                BenchKind::RobustWalk => hexd::bench::robust::DEFAULT_WALK_PLANTS,
+                _ => hexd::bench::robust::DEFAULT_PLANTS,
+            }),
             trials: {
                 let mut t: Vec<usize> = trials.into_iter().map(|t| t as usize).collect();
                 t.sort_unstable();
@@ -723,7 +727,7 @@ fn bench(
             let t = paper::bench_turn_on(cfg, &terrains[0])?;
             both(&t, t.markdown())?
         }
-        BenchKind::Robust => {
+        BenchKind::Robust | BenchKind::RobustWalk => {
             use std::io::IsTerminal;
             let tty = std::io::stderr().is_terminal();
             let started = std::time::Instant::now();
@@ -752,9 +756,25 @@ fn bench(
             } else {
                 &choice.trials
             };
-            let t =
-                hexd::bench::robust::run_trials(cfg, only, choice.plant_seed, workers, &progress)?;
-            both(&t, t.markdown())?
+            if matches!(which, BenchKind::RobustWalk) {
+                let t = hexd::bench::robust::walk_trials(
+                    cfg,
+                    only,
+                    choice.plant_seed,
+                    workers,
+                    &progress,
+                )?;
+                both(&t, t.markdown())?
+            } else {
+                let t = hexd::bench::robust::run_trials(
+                    cfg,
+                    only,
+                    choice.plant_seed,
+                    workers,
+                    &progress,
+                )?;
+                both(&t, t.markdown())?
+            }
         }
     };
     println!("{markdown}");

@@ -127,7 +127,7 @@ const SCHEMA_TARGETS: &str = r#"{
     "behavior": {"type": "string"},
     "armed": {"type": "boolean"},
     "paused": {"type": "boolean"},
-    "walk_speed": {"type": "number", "description": "walk command after ramping, -1..1"},
+    "walk_speed": {"type": "number", "description": "walk speed command after ramping (the command the walk clock runs at now), -1..1"},
     "walk_turn": {"type": "number", "description": "turn command after ramping, -1..1"},
     "legs": {"type": "array", "minItems": 6, "maxItems": 6, "items": {
       "type": "object",

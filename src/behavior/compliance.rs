@@ -56,15 +56,30 @@ impl DriveGains {
     }
 }
 
-/// The walking gains of a leg in stance (`true`) or flight.
-pub fn walk_gains(cfg: &Config, stance: bool) -> DriveGains {
+/// Where on its clock a walking leg is, for its gains.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GaitPhase {
+    Stance,
+    Flight,
+    /// The last `walk.landing_fraction` of the flight: the toe may meet the ground before the
+    /// clock's touch-down (the loaded robot sits lower than the clock assumes, a block is higher),
+    /// and a stiff servo then drives the fast recirculation into the ground at its current limit.
+    Landing,
+}
+
+/// The walking gains of a leg in `phase`.
+pub fn walk_gains(cfg: &Config, phase: GaitPhase) -> DriveGains {
+    let (pos_gain, vel_gain) = match phase {
+        GaitPhase::Stance => (cfg.walk.stance_pos_gain, cfg.drive.vel_gain),
+        GaitPhase::Flight => (cfg.walk.flight_pos_gain, cfg.drive.vel_gain),
+        GaitPhase::Landing => (
+            cfg.walk.landing_pos_gain,
+            cfg.drive.vel_gain * cfg.walk.landing_vel_gain_fraction,
+        ),
+    };
     DriveGains {
-        pos_gain: if stance {
-            cfg.walk.stance_pos_gain
-        } else {
-            cfg.walk.flight_pos_gain
-        },
-        vel_gain: cfg.drive.vel_gain,
+        pos_gain,
+        vel_gain,
         vel_integrator_gain: cfg.walk.vel_integrator_gain,
     }
 }
@@ -173,17 +188,18 @@ impl StallGuard {
 
     /// One cycle: detect stalls from the measured current and tracking error, bound the demand of
     /// a yielding leg in `targets` (its clock targets on entry), and update the clock factor.
-    /// `pos_gain` is each drive's position gain now ((turn/s)/turn).
+    /// `pos_gain` is each drive's position gain now ((turn/s)/turn); `motion_sign` is the sign
+    /// of each leg's motion along its clock (per leg: turning in place runs the two sides in
+    /// opposite directions).
     pub fn apply(
         &mut self,
         obs: &Observation,
         targets: &mut LegTargets,
         pos_gain: &[f64; LEG_COUNT],
-        motion_sign: f64,
+        motion_sign: &[f64; LEG_COUNT],
         dt_s: f64,
     ) {
         let dt_s = dt_s.max(0.0);
-        let motion_sign = if motion_sign < 0.0 { -1.0 } else { 1.0 };
         let limit_a = obs.current_limit_a.max(0.0);
         let limit_nm = self.torque_per_a_nm * limit_a;
         for k in 0..LEG_COUNT {
@@ -222,6 +238,7 @@ impl StallGuard {
             }
             if self.yielding[k] {
                 // How far the leg is behind its clock along the direction of motion.
+                let motion_sign = if motion_sign[k] < 0.0 { -1.0 } else { 1.0 };
                 let mut behind = e * motion_sign;
                 if behind > PI {
                     // More than half a turn behind: skip the turn. The leg's clock copy moves
@@ -305,7 +322,7 @@ mod tests {
         for i in 0..n + 1 {
             let (obs, mut t) = blocked(&cfg);
             let wanted = t;
-            g.apply(&obs, &mut t, &gains, -1.0, DT);
+            g.apply(&obs, &mut t, &gains, &[-1.0; LEG_COUNT], DT);
             if i + 1 < n {
                 assert!(!g.yielding()[2], "cycle {i}: too early");
                 assert_eq!(t, wanted, "no yielding before the stall");
@@ -321,7 +338,7 @@ mod tests {
         );
         // The bounded demand, through the drive's cascade, is the yield fraction of the limit.
         let (obs, mut t) = blocked(&cfg);
-        g.apply(&obs, &mut t, &gains, -1.0, DT);
+        g.apply(&obs, &mut t, &gains, &[-1.0; LEG_COUNT], DT);
         let k = g.k_vel_nm_per_rad_s;
         let e = t.angle_rad[2] - obs.angle_rad[2];
         let tau = k * (gains[2] * e + t.velocity_rad_s[2] - obs.velocity_rad_s[2]);
@@ -335,7 +352,7 @@ mod tests {
         assert!(g.clock_factor() < 1.0 && g.clock_factor() >= cfg.walk.stall_clock_fraction);
         for _ in 0..100 {
             let (obs, mut t) = blocked(&cfg);
-            g.apply(&obs, &mut t, &gains, -1.0, DT);
+            g.apply(&obs, &mut t, &gains, &[-1.0; LEG_COUNT], DT);
         }
         assert!((g.clock_factor() - cfg.walk.stall_clock_fraction).abs() < 1e-9);
     }
@@ -347,7 +364,7 @@ mod tests {
         let gains = [20.0; LEG_COUNT];
         for _ in 0..40 {
             let (obs, mut t) = blocked(&cfg);
-            g.apply(&obs, &mut t, &gains, -1.0, DT);
+            g.apply(&obs, &mut t, &gains, &[-1.0; LEG_COUNT], DT);
         }
         assert!(g.yielding()[2]);
         // Free again: the leg is close to its target, at a modest current.
@@ -357,11 +374,11 @@ mod tests {
         let mut t = LegTargets::hold([0.0; LEG_COUNT]);
         t.angle_rad[2] = -0.02;
         let wanted = t;
-        g.apply(&obs, &mut t, &gains, -1.0, DT);
+        g.apply(&obs, &mut t, &gains, &[-1.0; LEG_COUNT], DT);
         assert!(!g.yielding()[2]);
         assert_eq!(t, wanted, "a rejoined leg follows its clock");
         for _ in 0..40 {
-            g.apply(&obs, &mut t, &gains, -1.0, DT);
+            g.apply(&obs, &mut t, &gains, &[-1.0; LEG_COUNT], DT);
         }
         assert_eq!(g.clock_factor(), 1.0);
         assert_eq!(
@@ -378,7 +395,7 @@ mod tests {
         let gains = [20.0; LEG_COUNT];
         for _ in 0..40 {
             let (obs, mut t) = blocked(&cfg);
-            g.apply(&obs, &mut t, &gains, -1.0, DT);
+            g.apply(&obs, &mut t, &gains, &[-1.0; LEG_COUNT], DT);
         }
         assert!(g.yielding()[2]);
         // The clock ran on: the leg (at 0) is now 4 rad behind its target, and free.
@@ -387,7 +404,7 @@ mod tests {
         let mut t = LegTargets::hold([0.0; LEG_COUNT]);
         t.angle_rad[2] = -4.0;
         t.velocity_rad_s[2] = -2.0;
-        g.apply(&obs, &mut t, &gains, -1.0, DT);
+        g.apply(&obs, &mut t, &gains, &[-1.0; LEG_COUNT], DT);
         // One turn skipped: held where it is, no demand, the turn handed to the walk.
         assert_eq!((t.angle_rad[2], t.velocity_rad_s[2]), (0.0, 0.0));
         assert_eq!(g.take_skips_rad()[2], TAU);
@@ -400,7 +417,7 @@ mod tests {
             let mut t = LegTargets::hold([0.0; LEG_COUNT]);
             t.angle_rad[2] = clock;
             t.velocity_rad_s[2] = -2.0;
-            g.apply(&obs, &mut t, &gains, -1.0, DT);
+            g.apply(&obs, &mut t, &gains, &[-1.0; LEG_COUNT], DT);
             assert!(g.yielding()[2]);
             assert_eq!(t.angle_rad[2], 0.0, "waiting at {clock}");
             clock -= 2.0 * DT;
@@ -408,7 +425,7 @@ mod tests {
         let mut t = LegTargets::hold([0.0; LEG_COUNT]);
         t.angle_rad[2] = clock;
         let wanted = t;
-        g.apply(&obs, &mut t, &gains, -1.0, DT);
+        g.apply(&obs, &mut t, &gains, &[-1.0; LEG_COUNT], DT);
         assert!(!g.yielding()[2], "rejoined as its clock reached it");
         assert_eq!(t, wanted);
     }
@@ -431,7 +448,7 @@ mod tests {
         t.angle_rad[5] = 0.5;
         for _ in 0..200 {
             let mut tt = t;
-            g.apply(&obs, &mut tt, &gains, -1.0, DT);
+            g.apply(&obs, &mut tt, &gains, &[-1.0; LEG_COUNT], DT);
             assert_eq!(tt, t);
         }
         assert!(g.report().is_none());
@@ -457,9 +474,20 @@ mod tests {
         let mut cfg = Config::default();
         cfg.walk.stance_pos_gain = 8.0;
         cfg.walk.flight_pos_gain = 25.0;
-        assert_eq!(walk_gains(&cfg, true).pos_gain, 8.0);
-        assert_eq!(walk_gains(&cfg, false).pos_gain, 25.0);
-        assert_eq!(walk_gains(&cfg, true).vel_integrator_gain, 0.0);
+        cfg.walk.landing_pos_gain = 5.0;
+        cfg.walk.landing_vel_gain_fraction = 0.25;
+        assert_eq!(walk_gains(&cfg, GaitPhase::Stance).pos_gain, 8.0);
+        assert_eq!(walk_gains(&cfg, GaitPhase::Flight).pos_gain, 25.0);
+        assert_eq!(walk_gains(&cfg, GaitPhase::Landing).pos_gain, 5.0);
+        assert_eq!(
+            walk_gains(&cfg, GaitPhase::Landing).vel_gain,
+            0.25 * cfg.drive.vel_gain
+        );
+        assert_eq!(
+            walk_gains(&cfg, GaitPhase::Flight).vel_gain,
+            cfg.drive.vel_gain
+        );
+        assert_eq!(walk_gains(&cfg, GaitPhase::Stance).vel_integrator_gain, 0.0);
         assert_eq!(
             DriveGains::of_drive(&cfg).vel_integrator_gain,
             cfg.drive.vel_integrator_gain

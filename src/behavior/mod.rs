@@ -159,7 +159,9 @@ pub trait Behavior: Send {
     fn is_settled(&self) -> bool {
         true
     }
-    /// Ramped walk state for telemetry: (speed as a fraction of the full clock rate, turn).
+    /// Ramped walk state for telemetry: (speed in the command's units −1..1, i.e. the command
+    /// whose clock rate the walk runs at now, after its acceleration bound and heat slowing;
+    /// turn).
     fn walk_state(&self) -> (f64, f64) {
         (0.0, 0.0)
     }

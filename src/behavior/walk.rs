@@ -23,6 +23,15 @@
 //! from above, +z of the body frame): the right legs' sweep grows and the left legs' shrinks by
 //! `turn_gain·turn·φ_s`.
 //!
+//! **Turning in place** (`speed` 0, `turn` ≠ 0): the two sides run their clocks in opposite
+//! directions, as RHex-class robots turn on the spot. The left legs' phase is mirrored,
+//! P_k = d − P + Δ_k, so each left leg is in stance exactly when its right tripod-mates are (the
+//! tripods still alternate) but sweeps the other way; the clock runs at the frequency `|turn|`
+//! would give as a speed, forward for `turn` > 0 (right side forward, left side backward: a turn
+//! to the left), with the stance sweep `walk.turn_in_place_sweep_rad` on every leg. The mirrored and the plain phases agree at every stop point (one tripod in
+//! mid-stance), so switching between walking and turning in place goes through the standing
+//! pose: the walk stops, then starts in the other gait.
+//!
 //! # Smooth start and stop
 //! * The clock frequency changes at most at (1/period_s)/ramp_s per second, from 0 at start.
 //! * From standing, tripod {1, 3, 5} first swings (minimum-jerk, `ramp_s`, in the recirculation
@@ -36,7 +45,7 @@
 //! gathers them into the standing pose, and walks on with the paused command (and, for the
 //! reactive walk, the paused phase offsets).
 
-use super::compliance::{self, DriveGains, StallGuard};
+use super::compliance::{self, DriveGains, GaitPhase, StallGuard};
 use super::filter::{Ramp6, nearest_equivalent};
 use super::reactive_walk::PhaseAdapter;
 use super::{Behavior, BehaviorKind, BehaviorStatus, LegTargets, Observation, WalkStatus};
@@ -126,6 +135,23 @@ pub fn in_stance(p: f64, duty: f64) -> bool {
     p - p.floor() < duty
 }
 
+/// The operator speed whose clock frequency is `nu_hz` (the inverse of
+/// [`speed_to_frequency_hz`]): what the ramped clock corresponds to in the command's units.
+/// Below the slowest rate a nonzero command runs (1 / `walk.max_period_s`, reached only while
+/// the clock starts or brakes) it is 0.
+pub fn frequency_to_speed(cfg: &WalkConfig, nu_hz: f64) -> f64 {
+    if nu_hz == 0.0 || !nu_hz.is_finite() {
+        return 0.0;
+    }
+    let span_s = cfg.max_period_s - cfg.period_s;
+    let s = if span_s <= 1e-9 {
+        (nu_hz.abs() * cfg.period_s).min(1.0)
+    } else {
+        ((cfg.max_period_s - 1.0 / nu_hz.abs()) / span_s).clamp(0.0, 1.0)
+    };
+    s * nu_hz.signum()
+}
+
 /// Clock frequency for an operator speed, cycles/s (signed; 0 for 0).
 pub fn speed_to_frequency_hz(cfg: &WalkConfig, speed: f64) -> f64 {
     let s = speed.clamp(-1.0, 1.0);
@@ -167,6 +193,8 @@ pub struct Walk {
     pose_rad: [f64; LEG_COUNT],
     cmd_speed: f64,
     cmd_turn: f64,
+    /// The running gait turns in place (the left legs' clocks mirrored; see the module doc).
+    spin: bool,
     turn: f64,
     /// Rate of the ramped turn, 1/s (for the sweep-change feed-forward).
     turn_rate: f64,
@@ -212,6 +240,7 @@ impl Walk {
             pose_rad: pose,
             cmd_speed,
             cmd_turn,
+            spin: false,
             turn: 0.0,
             turn_rate: 0.0,
             dir: 1.0,
@@ -223,11 +252,30 @@ impl Walk {
         }
     }
 
-    /// Per-leg phase flags for the gains: a leg not on a running clock stands (stance gains).
-    fn gain_phases(&self) -> [bool; LEG_COUNT] {
+    /// Per-leg phases for the gains: a leg not on a running clock stands (stance gains); a leg
+    /// in the last `walk.landing_fraction` of its flight lands.
+    fn gain_phases(&self) -> [GaitPhase; LEG_COUNT] {
         match self.mode {
-            Mode::Running | Mode::Stopping(_) => self.stance_flags(),
-            _ => [true; LEG_COUNT],
+            Mode::Running | Mode::Stopping(_) => std::array::from_fn(|k| {
+                let p = self.leg_phase(k, self.clock);
+                let f = p - p.floor();
+                let d = self.cfg.duty;
+                // Flight progress 0 → 1 in the leg's own direction of motion along its clock.
+                let g = (f - d) / (1.0 - d);
+                let g = if self.dir * self.leg_dir(k) < 0.0 {
+                    1.0 - g
+                } else {
+                    g
+                };
+                if f < d {
+                    GaitPhase::Stance
+                } else if g >= 1.0 - self.cfg.landing_fraction {
+                    GaitPhase::Landing
+                } else {
+                    GaitPhase::Flight
+                }
+            }),
+            _ => [GaitPhase::Stance; LEG_COUNT],
         }
     }
 
@@ -237,13 +285,14 @@ impl Walk {
         let gains: [f64; LEG_COUNT] =
             std::array::from_fn(|k| compliance::walk_gains(&self.root, phases[k]).pos_gain);
         // The legs' motion along the clock: θ decreases while the clock runs forward.
-        let motion_sign = if self.nu_hz != 0.0 {
+        let clock_sign = if self.nu_hz != 0.0 {
             -self.nu_hz.signum()
         } else {
             -self.dir
         };
+        let motion_sign: [f64; LEG_COUNT] = std::array::from_fn(|k| clock_sign * self.leg_dir(k));
         if let Some(g) = &mut self.guard {
-            g.apply(obs, &mut self.last, &gains, motion_sign, dt_s);
+            g.apply(obs, &mut self.last, &gains, &motion_sign, dt_s);
             for (w, s) in self.wrap_rad.iter_mut().zip(g.take_skips_rad()) {
                 *w += s;
             }
@@ -260,7 +309,53 @@ impl Walk {
         (1.0 / self.cfg.period_s) / self.cfg.ramp_s
     }
 
+    /// The gait the command asks for: `Some(false)` walk, `Some(true)` turn in place, `None`
+    /// stand still.
+    fn wanted_gait(&self) -> Option<bool> {
+        if self.cmd_speed != 0.0 {
+            Some(false)
+        } else if self.cmd_turn != 0.0 {
+            Some(true)
+        } else {
+            None
+        }
+    }
+
+    /// The command that sets the clock's rate in the running gait: speed, or turn in place.
+    fn clock_command(&self) -> f64 {
+        if self.spin {
+            self.cmd_turn
+        } else {
+            self.cmd_speed
+        }
+    }
+
+    /// Leg k's clock runs backward (the left legs while turning in place).
+    fn mirrored(&self, leg: usize) -> bool {
+        self.spin && is_left(leg)
+    }
+
+    /// Sign of leg k's phase rate relative to the clock's.
+    fn leg_dir(&self, leg: usize) -> f64 {
+        if self.mirrored(leg) { -1.0 } else { 1.0 }
+    }
+
+    /// Leg k's phase at clock phase `clock`, cycles.
+    fn leg_phase(&self, leg: usize, clock: f64) -> f64 {
+        if self.mirrored(leg) {
+            self.cfg.duty - clock + tripod_phase(leg)
+        } else {
+            clock + tripod_phase(leg)
+        }
+    }
+
     fn sweep_of(&self, leg: usize) -> f64 {
+        if self.spin {
+            return self
+                .cfg
+                .turn_in_place_sweep_rad
+                .clamp(0.0, std::f64::consts::PI);
+        }
         let g = self.cfg.turn_gain * self.turn;
         let s = if is_left(leg) { 1.0 - g } else { 1.0 + g };
         (self.cfg.sweep_rad * s).clamp(0.0, std::f64::consts::PI)
@@ -277,11 +372,15 @@ impl Walk {
     /// velocities for clock rate `nu_hz`.
     fn clock_targets(&self, clock: f64, nu_hz: f64, offset_rate: &[f64; LEG_COUNT]) -> LegTargets {
         let offs = self.offsets();
-        let turn_rate = self.cfg.sweep_rad * self.cfg.turn_gain * self.turn_rate;
+        let turn_rate = if self.spin {
+            0.0
+        } else {
+            self.cfg.sweep_rad * self.cfg.turn_gain * self.turn_rate
+        };
         let mut out = LegTargets::hold([0.0; LEG_COUNT]);
         for k in 0..LEG_COUNT {
             let (a, d_dp, d_ds) = clock_angle_smooth(
-                clock + tripod_phase(k),
+                self.leg_phase(k, clock),
                 self.cfg.duty,
                 self.sweep_of(k),
                 self.cfg.offset_rad + offs[k],
@@ -289,7 +388,8 @@ impl Walk {
             );
             out.angle_rad[k] = a + self.wrap_rad[k];
             let side = if is_left(k) { -1.0 } else { 1.0 };
-            out.velocity_rad_s[k] = d_dp * nu_hz + d_ds * side * turn_rate + offset_rate[k];
+            out.velocity_rad_s[k] =
+                d_dp * nu_hz * self.leg_dir(k) + d_ds * side * turn_rate + offset_rate[k];
         }
         out
     }
@@ -312,7 +412,7 @@ impl Walk {
         for k in 0..LEG_COUNT {
             let from = self.pose_rad[k];
             let a = raw.angle_rad[k];
-            let m = if dir > 0.0 {
+            let m = if dir * self.leg_dir(k) > 0.0 {
                 // a + 2πm ∈ (from − 2π + margin, from + margin]
                 ((from + margin - a) / TAU).floor()
             } else {
@@ -344,10 +444,10 @@ impl Walk {
         let offs = self.offsets();
         let mut end = now.angle_rad;
         for (k, e) in end.iter_mut().enumerate() {
-            let pk = self.clock + tripod_phase(k);
+            let pk = self.leg_phase(k, self.clock);
             if !in_stance(pk, self.cfg.duty) {
                 // Continue along the clock to this leg's next mid-stance.
-                let target_p = pk + 0.5 * dir;
+                let target_p = pk + 0.5 * dir * self.leg_dir(k);
                 let (a, _, _) = clock_angle_smooth(
                     target_p,
                     self.cfg.duty,
@@ -365,7 +465,7 @@ impl Walk {
     fn stance_flags(&self) -> [bool; LEG_COUNT] {
         match self.mode {
             Mode::Running | Mode::Stopping(_) => {
-                std::array::from_fn(|k| in_stance(self.clock + tripod_phase(k), self.cfg.duty))
+                std::array::from_fn(|k| in_stance(self.leg_phase(k, self.clock), self.cfg.duty))
             }
             _ => [false; LEG_COUNT],
         }
@@ -435,8 +535,9 @@ impl Behavior for Walk {
                 return self.last;
             }
             Mode::Standing => {
-                if self.cmd_speed != 0.0 {
-                    self.begin_start(self.cmd_speed.signum());
+                if let Some(spin) = self.wanted_gait() {
+                    self.spin = spin;
+                    self.begin_start(self.clock_command().signum());
                 } else {
                     self.last = LegTargets::hold(self.pose_rad);
                     return self.last;
@@ -473,11 +574,13 @@ impl Behavior for Walk {
 
         self.ramp_turn(dt_s);
         let a = self.accel();
-        let target_nu = speed_to_frequency_hz(&self.cfg, self.cmd_speed * self.heat_factor);
+        let target_nu = speed_to_frequency_hz(&self.cfg, self.clock_command() * self.heat_factor);
+        // The gait the command asks for runs now; another one (or none) stops the clock first.
+        let gait_on = self.wanted_gait() == Some(self.spin);
         let cf = self.stall_factor();
         match self.mode {
             Mode::Running => {
-                if self.cmd_speed == 0.0 {
+                if !gait_on {
                     let dir = self.dir;
                     let brake = self.nu_hz * self.nu_hz / (2.0 * a);
                     let stop = self.stop_point(self.clock + dir * brake, dir);
@@ -491,7 +594,7 @@ impl Behavior for Walk {
                     }
                 }
             }
-            Mode::Stopping(_) if self.cmd_speed != 0.0 => {
+            Mode::Stopping(_) if gait_on => {
                 self.mode = Mode::Running;
                 let dv = (target_nu - self.nu_hz).clamp(-a * dt_s, a * dt_s);
                 self.nu_hz += dv;
@@ -614,7 +717,15 @@ impl Behavior for Walk {
     }
 
     fn walk_state(&self) -> (f64, f64) {
-        (self.nu_hz * self.cfg.period_s, self.turn)
+        // The ramped command in the command's units (a command of 0.5 reads 0.5 once the clock
+        // has ramped up, not the clock's 0.29 of the full-speed rate).
+        // Turning in place: the clock's rate is the ramped turn command.
+        let clock = frequency_to_speed(&self.cfg, self.nu_hz);
+        if self.spin && !self.is_standing() {
+            (0.0, clock)
+        } else {
+            (clock, self.turn)
+        }
     }
 }
 
@@ -876,6 +987,77 @@ mod tests {
         assert!((w.sweep_of(0) - cfg.walk.sweep_rad * (1.0 - g)).abs() < 1e-9);
         assert!((w.sweep_of(4) - cfg.walk.sweep_rad * (1.0 + g)).abs() < 1e-9);
         assert_eq!(w.walk_state().1, 1.0);
+    }
+
+    #[test]
+    fn the_reported_walk_speed_is_the_ramped_command_not_the_clock_rate() {
+        let cfg = Config::default();
+        for speed in [0.5, 1.0, 0.1] {
+            let (w, _) = walk_forward(&cfg, speed, 6.0);
+            let (reported, _) = w.walk_state();
+            assert!((reported - speed).abs() < 1e-9, "{speed}: {reported}");
+        }
+        // Backward, and the map's two ends.
+        let (w, _) = walk_forward(&cfg, -0.5, 6.0);
+        assert!((w.walk_state().0 + 0.5).abs() < 1e-9);
+        let wc = &cfg.walk;
+        assert_eq!(frequency_to_speed(wc, 0.0), 0.0);
+        assert_eq!(frequency_to_speed(wc, 0.1 / wc.max_period_s), 0.0);
+        assert!((frequency_to_speed(wc, 1.0 / wc.period_s) - 1.0).abs() < 1e-12);
+        for s in [-1.0, -0.3, 0.2, 0.7] {
+            let f = speed_to_frequency_hz(wc, s);
+            assert!((frequency_to_speed(wc, f) - s).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn turning_in_place_runs_the_sides_in_opposite_directions_with_the_tripods_alternating() {
+        let cfg = Config::default();
+        let obs = obs_at([0.0; 6]);
+        let mut w = Walk::new(&cfg, &obs, None);
+        run(&mut w, &obs, cfg.walk.ramp_s + 0.1);
+        w.set_walk_command(0.0, 1.0);
+        run(&mut w, &obs, 4.0);
+        assert!(
+            !w.is_standing() && w.clock().1 > 0.0,
+            "the clock runs at speed 0"
+        );
+        let (speed, turn) = w.walk_state();
+        assert_eq!(speed, 0.0);
+        assert!((turn - 1.0).abs() < 1e-9, "{turn}");
+        let before = w.last.angle_rad;
+        let stance = w.stance_flags();
+        run(&mut w, &obs, 2.0);
+        for k in 0..LEG_COUNT {
+            let moved = w.last.angle_rad[k] - before[k];
+            // turn > 0 turns left: the right side walks forward (θ falls), the left backward.
+            if is_left(k) {
+                assert!(moved > 1.0, "leg {k}: {moved}");
+            } else {
+                assert!(moved < -1.0, "leg {k}: {moved}");
+            }
+        }
+        // The left legs are in stance exactly with their right tripod-mates.
+        for _ in 0..100 {
+            run(&mut w, &obs, 0.013);
+            let st = w.stance_flags();
+            assert_eq!(st[0], st[4]);
+            assert_eq!(st[2], st[4]);
+            assert_eq!(st[1], st[3]);
+            assert_eq!(st[1], st[5]);
+        }
+        assert!(stance.iter().any(|s| *s));
+        // A walking command stops the spin (through the standing pose), then walks forward.
+        w.set_walk_command(1.0, 0.0);
+        let mut stood = false;
+        for _ in 0..(6.0 / DT) as usize {
+            w.step(&obs, DT);
+            stood |= w.is_standing();
+        }
+        assert!(stood, "the gait changes through the standing pose");
+        let before = w.last.angle_rad;
+        run(&mut w, &obs, 1.0);
+        assert!((0..LEG_COUNT).all(|k| w.last.angle_rad[k] < before[k] - 1.0));
     }
 
     #[test]

@@ -138,6 +138,13 @@ pub struct WalkTrial {
     /// The part of `leg_copper_j` spent while the leg was out of its stance arc (see
     /// [`out_of_stance`]), J: recirculation, and a recirculating toe that meets the block early.
     pub leg_flight_copper_j: [f64; LEG_COUNT],
+    /// Each leg's copper energy split by where on its turn the leg was ([`leg_sector`], in the
+    /// order of [`SECTORS`]), J.
+    pub leg_sector_copper_j: [[f64; SECTORS.len()]; LEG_COUNT],
+    /// Each leg's copper energy had its motor only accelerated the reflected rotor inertia along
+    /// the leg's true motion, Σ (J_r·N²·α / (K_t·N))²·R·dt, J (α from the true angles at the
+    /// control rate). Over the leg's copper energy it says how much of the cost is inertial.
+    pub leg_inertial_copper_j: [f64; LEG_COUNT],
     pub body_up: bool,
     /// Forward progress over the trial time, m/s.
     pub speed_m_s: f64,
@@ -170,6 +177,30 @@ pub fn out_of_stance(cfg: &Config, angle_rad: f64) -> bool {
     from_offset.abs() > half_arc
 }
 
+/// The sectors of a leg's turn the bench splits copper energy by: the stance arc of
+/// [`out_of_stance`], the [`CORNER_SECTOR_RAD`] after it (lift-off: the leg accelerates into its
+/// recirculation), the [`CORNER_SECTOR_RAD`] before it (touch-down: the leg brakes, and a loaded
+/// robot's toe meets the ground early), and the rest of the recirculation (flight).
+pub const SECTORS: [&str; 4] = ["stance", "lift-off", "flight", "touch-down"];
+
+/// Width of the lift-off and touch-down sectors beyond the stance arc, rad.
+pub const CORNER_SECTOR_RAD: f64 = 0.8;
+
+/// Which of [`SECTORS`] a leg angle is in, for a walk running forward (θ decreasing in stance).
+pub fn leg_sector(cfg: &Config, angle_rad: f64) -> usize {
+    let half_arc = cfg.walk.sweep_rad / 2.0 + cfg.reactive_walk.max_offset_rad;
+    let a = (angle_rad - cfg.walk.offset_rad + PI).rem_euclid(TAU) - PI;
+    if a.abs() <= half_arc {
+        0
+    } else if a < -half_arc && a >= -half_arc - CORNER_SECTOR_RAD {
+        1
+    } else if a > half_arc && a <= half_arc + CORNER_SECTOR_RAD {
+        3
+    } else {
+        2
+    }
+}
+
 /// Averages of one method.
 #[derive(Debug, Clone, Serialize)]
 pub struct WalkMean {
@@ -180,6 +211,13 @@ pub struct WalkMean {
     pub peak_leg_copper_j: f64,
     /// Mean share of the peak leg's copper energy spent out of stance, %.
     pub peak_leg_out_of_stance_pct: f64,
+    /// The peak leg's copper energy by [`SECTORS`], J (mean over reached trials) …
+    pub peak_leg_sector_j: [f64; SECTORS.len()],
+    /// … and the mean leg's, J.
+    pub mean_leg_sector_j: [f64; SECTORS.len()],
+    /// The peak leg's rotor-inertia copper estimate over its copper energy, % (mean over reached
+    /// trials; see [`WalkTrial::leg_inertial_copper_j`]).
+    pub peak_leg_inertial_pct: f64,
     /// How often each leg was the peak leg.
     pub peak_leg_counts: [usize; LEG_COUNT],
     pub reached: usize,
@@ -760,6 +798,13 @@ pub fn walk_trial_traced(
     let mut last_j: [f64; LEG_COUNT] = std::array::from_fn(|k| e0[k].1);
     let mut leg_j = [0.0f64; LEG_COUNT];
     let mut flight_j = [0.0f64; LEG_COUNT];
+    let mut sector_j = [[0.0f64; SECTORS.len()]; LEG_COUNT];
+    let mut inertial_j = [0.0f64; LEG_COUNT];
+    let dt = cfg.control_dt_s();
+    let n = cfg.motor.gear_ratio;
+    // Leg-side torque of the reflected rotor inertia per rad/s², over the torque per ampere.
+    let j_per_a = cfg.motor.rotor_inertia_kg_m2 * n * n / (cfg.motor.torque_constant_nm_per_a * n);
+    let mut prev_angles: Option<([f64; LEG_COUNT], [f64; LEG_COUNT])> = None;
     let mut limits = LimitRuns::new(&rig, cfg.control_dt_s());
     let mut hottest_c = f64::NEG_INFINITY;
     while rig.time_s() - t0 < WALK_TIMEOUT_S {
@@ -779,7 +824,16 @@ pub fn walk_trial_traced(
                 if out_of_stance(cfg, s.angle_rad[k]) {
                     flight_j[k] += d;
                 }
+                sector_j[k][leg_sector(cfg, s.angle_rad[k])] += d;
             }
+            if let Some((a1, a2)) = prev_angles {
+                for k in 0..LEG_COUNT {
+                    let alpha = (s.angle_rad[k] - 2.0 * a1[k] + a2[k]) / (dt * dt);
+                    let i_a = j_per_a * alpha;
+                    inertial_j[k] += i_a * i_a * cfg.motor.phase_resistance_ohm * dt;
+                }
+            }
+            prev_angles = Some((s.angle_rad, prev_angles.map_or(s.angle_rad, |p| p.0)));
             if debug && ((s.time_s * 200.0).round() as i64) % 4 == 0 {
                 let tq: Vec<String> = snap
                     .legs
@@ -836,6 +890,8 @@ pub fn walk_trial_traced(
         peak_leg,
         leg_copper_j: std::array::from_fn(|k| per_leg[k].1),
         leg_flight_copper_j: flight_j,
+        leg_sector_copper_j: sector_j,
+        leg_inertial_copper_j: inertial_j,
         body_up,
         speed_m_s,
         body_lengths_per_s: speed_m_s / cfg.robot.body_length_m,
@@ -868,6 +924,13 @@ fn walk_mean(method: &str, trials: &[&WalkTrial]) -> WalkMean {
         peak_leg_copper_j: m(&|t| t.peak_leg_copper_j),
         peak_leg_out_of_stance_pct: m(&|t| {
             100.0 * t.leg_flight_copper_j[t.peak_leg] / t.peak_leg_copper_j.max(f64::MIN_POSITIVE)
+        }),
+        peak_leg_sector_j: std::array::from_fn(|i| m(&|t| t.leg_sector_copper_j[t.peak_leg][i])),
+        mean_leg_sector_j: std::array::from_fn(|i| {
+            m(&|t| t.leg_sector_copper_j.iter().map(|l| l[i]).sum::<f64>() / LEG_COUNT as f64)
+        }),
+        peak_leg_inertial_pct: m(&|t| {
+            100.0 * t.leg_inertial_copper_j[t.peak_leg] / t.peak_leg_copper_j.max(f64::MIN_POSITIVE)
         }),
         peak_leg_counts: std::array::from_fn(|k| ok.iter().filter(|t| t.peak_leg == k).count()),
         reached: ok.len(),
@@ -1061,13 +1124,14 @@ pub fn turn_row(cfg: &Config, terrain: &str, speed: f64, turn: f64) -> Result<Tu
     })
 }
 
-/// `hexd bench turn`: turn ±1 at speed 0 and 1.
+/// `hexd bench turn`: turn ±1 at speed 0 and 1, and the straight walk at speed 1 measured the
+/// same way (after the ramp), the reference the turning rows' forward speed is read against.
+/// (`bench walk`'s speed is over the whole trial from the walk command, start-up included, so
+/// it is lower than this steady-state figure and not comparable with it.)
 pub fn bench_turn_on(cfg: &Config, terrain: &str) -> Result<TurnTable, BenchError> {
     let mut rows = Vec::new();
-    for speed in [0.0, 1.0] {
-        for turn in [1.0, -1.0] {
-            rows.push(turn_row(cfg, terrain, speed, turn)?);
-        }
+    for (speed, turn) in [(0.0, 1.0), (0.0, -1.0), (1.0, 0.0), (1.0, 1.0), (1.0, -1.0)] {
+        rows.push(turn_row(cfg, terrain, speed, turn)?);
     }
     Ok(TurnTable {
         terrain: terrain.into(),
@@ -1232,6 +1296,25 @@ impl WalkTable {
             ));
         }
         s.push_str(&format!(
+            "\nWhere the copper energy goes (reached trials; sectors of the turn: the stance arc φ_0 ± (φ_s/2 + offset bound), lift-off and touch-down {CORNER_SECTOR_RAD} rad beyond it, flight the rest):\n\n"
+        ));
+        s.push_str("| method | leg | stance J | lift-off J | flight J | touch-down J | rotor inertia (Jα)² share |\n|---|---|---:|---:|---:|---:|---:|\n");
+        for m in self.methods() {
+            for (leg, j, inertial) in [
+                (
+                    "peak",
+                    m.peak_leg_sector_j,
+                    format!("{:.0} %", m.peak_leg_inertial_pct),
+                ),
+                ("mean", m.mean_leg_sector_j, String::new()),
+            ] {
+                s.push_str(&format!(
+                    "| {} | {leg} | {:.2} | {:.2} | {:.2} | {:.2} | {inertial} |\n",
+                    m.method, j[0], j[1], j[2], j[3]
+                ));
+            }
+        }
+        s.push_str(&format!(
             "\nTargets met (peak leg ≥ 30 % better, energy ≤ +6 %): {}\n",
             yes(self.meets_targets)
         ));
@@ -1302,6 +1385,20 @@ mod tests {
     /// The plotted traces are the runs the table measured: their end means are the row's
     /// numbers (the traces are decimated, so within a few %), sampled at TRACE_RATE_HZ and
     /// timed from each command; nothing is recorded without `plot`.
+    #[test]
+    fn the_sectors_follow_the_turn_of_a_forward_walk() {
+        let cfg = Config::default();
+        let half = cfg.walk.sweep_rad / 2.0 + cfg.reactive_walk.max_offset_rad;
+        assert_eq!(leg_sector(&cfg, 0.0), 0);
+        assert_eq!(leg_sector(&cfg, -half - 0.1), 1);
+        assert_eq!(leg_sector(&cfg, PI), 2);
+        assert_eq!(leg_sector(&cfg, half + 0.1), 3);
+        assert_eq!(leg_sector(&cfg, half + 0.1 + TAU), 3);
+        for a in [-3.0, -1.0, -0.2, 0.5, 1.7, 3.0] {
+            assert_eq!(leg_sector(&cfg, a) != 0, out_of_stance(&cfg, a), "{a}");
+        }
+    }
+
     #[test]
     fn traces_are_the_measured_runs() {
         let cfg = Config::default();

@@ -16,11 +16,14 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
 use super::BenchError;
-use super::paper::{StandRow, stand_row};
+use super::paper::{StandRow, WALK_TERRAIN, WalkTrial, stand_row, walk_trial};
 use crate::config::Config;
 
 /// Default number of plants.
 pub const DEFAULT_PLANTS: usize = 50;
+
+/// Default number of plants of `bench robust-walk` (two Table IV trials each).
+pub const DEFAULT_WALK_PLANTS: usize = 5;
 
 /// What one trial changed about the plant.
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -186,6 +189,144 @@ pub fn run_trials(
         worst,
         trials,
     })
+}
+
+/// One plant of `hexd bench robust-walk`: the draw, and the Table IV trial of each walk on it.
+#[derive(Debug, Clone, Serialize)]
+pub struct RobustWalkTrial {
+    pub index: usize,
+    pub draw: PlantDraw,
+    pub walk: WalkTrial,
+    pub reactive: WalkTrial,
+}
+
+/// `hexd bench robust-walk`: both walks with the DEFAULT gains on randomised plants.
+#[derive(Debug, Clone, Serialize)]
+pub struct RobustWalkTable {
+    pub seed: u64,
+    pub terrain: String,
+    pub trials: Vec<RobustWalkTrial>,
+}
+
+/// The walk and the reactive walk on the plants `indices` of run `seed` (the same plants as
+/// `bench robust`), each over Table IV's step (the draw's terrain is not used: the question is
+/// whether the walks' gains hold on robots that differ from the model, on the trial they were
+/// tuned on), on `workers` threads.
+pub fn walk_trials(
+    cfg: &Config,
+    indices: &[usize],
+    seed: u64,
+    workers: usize,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<RobustWalkTable, BenchError> {
+    let terrain = WALK_TERRAIN;
+    let plants = indices.len();
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    let results = std::sync::Mutex::new(Vec::with_capacity(plants));
+    let workers = workers.clamp(1, plants.max(1));
+    std::thread::scope(|s| {
+        for _ in 0..workers {
+            s.spawn(|| {
+                loop {
+                    let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    if k >= plants {
+                        break;
+                    }
+                    let i = indices[k];
+                    let d = draw(seed, i);
+                    let c = apply(cfg, &d);
+                    let r = walk_trial(&c, terrain, 1, false).and_then(|walk| {
+                        walk_trial(&c, terrain, 1, true).map(|reactive| RobustWalkTrial {
+                            index: i,
+                            draw: d,
+                            walk,
+                            reactive,
+                        })
+                    });
+                    results.lock().unwrap_or_else(|p| p.into_inner()).push(r);
+                    let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+                    progress(n, plants);
+                }
+            });
+        }
+    });
+    let mut trials = results
+        .into_inner()
+        .unwrap_or_else(|p| p.into_inner())
+        .into_iter()
+        .collect::<Result<Vec<_>, _>>()?;
+    trials.sort_by_key(|t| t.index);
+    Ok(RobustWalkTable {
+        seed,
+        terrain: terrain.into(),
+        trials,
+    })
+}
+
+impl RobustWalkTable {
+    pub fn markdown(&self) -> String {
+        let mut s = format!(
+            "### Walk and reactive walk over `{}` on {} randomised plants (seed {}), default gains\n\n",
+            self.terrain,
+            self.trials.len(),
+            self.seed
+        );
+        s.push_str("| # | mass × | stiffness × | rotor J × | drive gains × | μ | delay cycles | walk s | reactive s | walk peak leg J | reactive peak leg J | change | walk copper J | reactive copper J | change | reactive hottest °C |\n");
+        s.push_str(
+            "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n",
+        );
+        let time = |t: &WalkTrial| {
+            if t.reached {
+                format!("{:.2}", t.time_s)
+            } else {
+                "**not reached**".into()
+            }
+        };
+        let pct = |a: f64, b: f64| 100.0 * (b - a) / a.max(f64::MIN_POSITIVE);
+        let (mut peak_changes, mut copper_changes) = (Vec::new(), Vec::new());
+        for t in &self.trials {
+            let (w, r, d) = (&t.walk, &t.reactive, &t.draw);
+            let (pc, cc) = (
+                pct(w.peak_leg_copper_j, r.peak_leg_copper_j),
+                pct(w.copper_j, r.copper_j),
+            );
+            peak_changes.push(pc);
+            copper_changes.push(cc);
+            s.push_str(&format!(
+                "| {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {} | {} | {} | {:.2} | {:.2} | {:+.1} % | {:.1} | {:.1} | {:+.1} % | {:.1} |\n",
+                t.index,
+                d.mass_factor,
+                d.stiffness_factor,
+                d.rotor_inertia_factor,
+                d.drive_gain_factor,
+                d.friction_mu,
+                d.feedback_delay_cycles,
+                time(w),
+                time(r),
+                w.peak_leg_copper_j,
+                r.peak_leg_copper_j,
+                pc,
+                w.copper_j,
+                r.copper_j,
+                cc,
+                r.hottest_winding_c,
+            ));
+        }
+        let n = self.trials.len().max(1) as f64;
+        let reached =
+            |f: &dyn Fn(&RobustWalkTrial) -> bool| self.trials.iter().filter(|t| f(t)).count();
+        s.push_str(&format!(
+            "\nReached: walk {}/{}, reactive walk {}/{}. Mean change, reactive vs walk: peak leg {:+.1} %, copper {:+.1} %.\n",
+            reached(&|t| t.walk.reached),
+            self.trials.len(),
+            reached(&|t| t.reactive.reached),
+            self.trials.len(),
+            peak_changes.iter().sum::<f64>() / n,
+            copper_changes.iter().sum::<f64>() / n,
+        ));
+        s
+    }
 }
 
 impl RobustTable {

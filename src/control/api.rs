@@ -377,8 +377,12 @@ pub struct Snapshot {
     pub warnings: Vec<String>,
     /// A motor is above the warning temperature.
     pub over_temp_warning: bool,
-    /// Current walk command (after ramping).
+    /// Current walk command after ramping, in the command's units (−1..1): the speed command
+    /// whose clock rate the walk runs at now (it ramps up from 0 at start, brakes to 0 on stop,
+    /// and reads lower while heat slows the walk). 0 while turning in place.
     pub walk_speed: f64,
+    /// Current turn command after ramping (−1..1). Turning in place, the ramped turn whose clock
+    /// rate the sides run at.
     pub walk_turn: f64,
     pub reactive: ReactiveStatus,
     /// The walks' compliant tracking (`walk.tracking = "compliant"`).

@@ -100,7 +100,9 @@ pub struct WalkRequest {
     /// Forward speed as a fraction of full speed; negative walks backward.
     #[schema(minimum = -1.0, maximum = 1.0)]
     pub speed: f64,
-    /// Turn rate as a fraction of the maximum; positive turns left.
+    /// Turn rate as a fraction of the maximum; positive turns left. With speed 0 the robot
+    /// turns in place (the two sides' legs run in opposite directions, at the clock rate |turn|
+    /// would give as a speed).
     #[schema(minimum = -1.0, maximum = 1.0)]
     pub turn: f64,
 }
