@@ -682,8 +682,9 @@ impl Default for WalkConfig {
 /// Reactive walk (paper eq. 35).
 ///
 /// On the dynamic plant (`hexd bench walk`, 1.3 m over `step:0.092`, 10 seeds, with the 1.1 rad
-/// sweep): κ_d = 0.4 with a 0.2 rad bound cut the peak leg's copper energy by 19 % against the
-/// open-loop walk (0.05 rad: 16 %). κ_d = 1.6 made it 8 % *worse* than the open-loop walk (total
+/// sweep): κ_d = 0.4 with the 0.05 rad bound cut the peak leg's copper energy by 16 % against
+/// the open-loop walk; a 0.2 rad bound by 19 %, but in the ten-minute thermal run over the step
+/// the reactive walk with it hung on the block (486 stalls, 117 °C), so the bound stays 0.05. κ_d = 1.6 made it 8 % *worse* than the open-loop walk (total
 /// copper +14 %: the offsets chase each stride's torque transients), so 1.6 is taken as the
 /// measured limit and κ_d = 0.4 is a quarter of it. A simple estimate agrees: stance stiffness
 /// K ≈ pos_gain·vel_gain ≈ 50 N·m/rad at the leg, the 0.05 s torque filter and ~10 ms of loop
@@ -709,7 +710,7 @@ impl Default for ReactiveWalkConfig {
     fn default() -> Self {
         Self {
             k_phase: 0.4,
-            max_offset_rad: 0.2,
+            max_offset_rad: 0.05,
             contact_torque_nm: 0.2,
             filter_tau_s: 0.05,
         }
