@@ -848,13 +848,17 @@ pub fn walk_trial_traced(
                     .collect();
                 let lj: Vec<String> = leg_j.iter().map(|j| format!("{j:.1}")).collect();
                 eprintln!(
-                    "t={:.2} x={:.2} tq=[{}] err=[{}] th=[{}] J=[{}]",
+                    "t={:.2} x={:.2} tq=[{}] err=[{}] th=[{}] J=[{}] {:?} {:?} speed={:.2} faults={:?}",
                     s.time_s,
                     s.distance_m,
                     tq.join(" "),
                     er.join(" "),
                     th.join(" "),
-                    lj.join(" ")
+                    lj.join(" "),
+                    snap.state,
+                    snap.behavior,
+                    snap.walk_speed,
+                    snap.faults
                 );
             }
         });
