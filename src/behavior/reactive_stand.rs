@@ -198,6 +198,11 @@ fn feedforward_rad_s(
     std::array::from_fn(|k| if online[k] { rate_rad_s[k] - mean } else { 0.0 })
 }
 
+/// The bending stiffness about the hip from the config, κ_b·L², N·m/rad.
+fn pinned_stiffness_nm_per_rad(cfg: &Config) -> f64 {
+    cfg.robot.leg_bending_stiffness_n_per_m * cfg.robot.leg_length_m * cfg.robot.leg_length_m
+}
+
 /// The reactive stand behavior.
 #[derive(Debug, Clone)]
 pub struct ReactiveStand {
@@ -244,9 +249,7 @@ impl ReactiveStand {
             rate_rad_s: [0.0; LEG_COUNT],
             filter,
             error_filter: LowPass6::new(cfg.reactive_stand.filter_tau_s),
-            pinned_stiffness_nm_per_rad: cfg.robot.leg_bending_stiffness_n_per_m
-                * cfg.robot.leg_length_m
-                * cfg.robot.leg_length_m,
+            pinned_stiffness_nm_per_rad: pinned_stiffness_nm_per_rad(cfg),
             elapsed_s: 0.0,
             engaged_at_s: 0.0,
             quiet_s: 0.0,
@@ -531,9 +534,7 @@ impl Behavior for ReactiveStand {
         self.joint_limit_rad = cfg.robot.joint_limit_rad;
         self.filter.set_tau(cfg.reactive_stand.filter_tau_s);
         self.error_filter.set_tau(cfg.reactive_stand.filter_tau_s);
-        self.pinned_stiffness_nm_per_rad = cfg.robot.leg_bending_stiffness_n_per_m
-            * cfg.robot.leg_length_m
-            * cfg.robot.leg_length_m;
+        self.pinned_stiffness_nm_per_rad = pinned_stiffness_nm_per_rad(cfg);
     }
 }
 

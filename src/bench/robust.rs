@@ -130,6 +130,47 @@ pub fn run(
     run_trials(cfg, &all, seed, workers, progress)
 }
 
+/// Run `trial(i, draw(seed, i))` for every i of `indices` on `workers` threads (each takes the
+/// next index as it finishes one), calling `progress(done, total)` after each; the results in
+/// the order of the trial indices, or the first error.
+fn on_plants<T: Send>(
+    indices: &[usize],
+    seed: u64,
+    workers: usize,
+    progress: &(dyn Fn(usize, usize) + Sync),
+    trial: impl Fn(usize, PlantDraw) -> Result<T, BenchError> + Sync,
+) -> Result<Vec<T>, BenchError> {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    let plants = indices.len();
+    let next = AtomicUsize::new(0);
+    let done = AtomicUsize::new(0);
+    let results = std::sync::Mutex::new(Vec::with_capacity(plants));
+    let workers = workers.clamp(1, plants.max(1));
+    std::thread::scope(|s| {
+        for _ in 0..workers {
+            s.spawn(|| {
+                loop {
+                    let k = next.fetch_add(1, Ordering::Relaxed);
+                    if k >= plants {
+                        break;
+                    }
+                    let i = indices[k];
+                    let r = trial(i, draw(seed, i)).map(|t| (i, t));
+                    results.lock().unwrap_or_else(|p| p.into_inner()).push(r);
+                    progress(done.fetch_add(1, Ordering::Relaxed) + 1, plants);
+                }
+            });
+        }
+    });
+    let mut out = results
+        .into_inner()
+        .unwrap_or_else(|p| p.into_inner())
+        .into_iter()
+        .collect::<Result<Vec<_>, _>>()?;
+    out.sort_by_key(|(i, _)| *i);
+    Ok(out.into_iter().map(|(_, t)| t).collect())
+}
+
 /// Run only the trials `indices` of run `seed` (trial i is the same plant as in a full run of
 /// any size), on `workers` threads; `progress(done, total)` after each.
 pub fn run_trials(
@@ -139,39 +180,13 @@ pub fn run_trials(
     workers: usize,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<RobustTable, BenchError> {
-    let plants = indices.len();
-    let next = std::sync::atomic::AtomicUsize::new(0);
-    let done = std::sync::atomic::AtomicUsize::new(0);
-    let results = std::sync::Mutex::new(Vec::with_capacity(plants));
-    let workers = workers.clamp(1, plants.max(1));
-    std::thread::scope(|s| {
-        for _ in 0..workers {
-            s.spawn(|| {
-                loop {
-                    let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                    if k >= plants {
-                        break;
-                    }
-                    let i = indices[k];
-                    let d = draw(seed, i);
-                    let r = stand_row(&apply(cfg, &d), &d.terrain).map(|row| RobustTrial {
-                        index: i,
-                        draw: d,
-                        row,
-                    });
-                    results.lock().unwrap_or_else(|p| p.into_inner()).push(r);
-                    let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
-                    progress(n, plants);
-                }
-            });
-        }
-    });
-    let mut trials = results
-        .into_inner()
-        .unwrap_or_else(|p| p.into_inner())
-        .into_iter()
-        .collect::<Result<Vec<_>, _>>()?;
-    trials.sort_by_key(|t| t.index);
+    let trials = on_plants(indices, seed, workers, progress, |i, d| {
+        stand_row(&apply(cfg, &d), &d.terrain).map(|row| RobustTrial {
+            index: i,
+            draw: d,
+            row,
+        })
+    })?;
     let pass = trials.iter().filter(|t| t.row.meets_targets).count();
     let ratio = |t: &RobustTrial| t.row.reactive_w / t.row.stand_w.max(1e-9);
     let worst = trials
@@ -220,43 +235,17 @@ pub fn walk_trials(
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<RobustWalkTable, BenchError> {
     let terrain = WALK_TERRAIN;
-    let plants = indices.len();
-    let next = std::sync::atomic::AtomicUsize::new(0);
-    let done = std::sync::atomic::AtomicUsize::new(0);
-    let results = std::sync::Mutex::new(Vec::with_capacity(plants));
-    let workers = workers.clamp(1, plants.max(1));
-    std::thread::scope(|s| {
-        for _ in 0..workers {
-            s.spawn(|| {
-                loop {
-                    let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                    if k >= plants {
-                        break;
-                    }
-                    let i = indices[k];
-                    let d = draw(seed, i);
-                    let c = apply(cfg, &d);
-                    let r = walk_trial(&c, terrain, 1, false).and_then(|walk| {
-                        walk_trial(&c, terrain, 1, true).map(|reactive| RobustWalkTrial {
-                            index: i,
-                            draw: d,
-                            walk,
-                            reactive,
-                        })
-                    });
-                    results.lock().unwrap_or_else(|p| p.into_inner()).push(r);
-                    let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
-                    progress(n, plants);
-                }
-            });
-        }
-    });
-    let mut trials = results
-        .into_inner()
-        .unwrap_or_else(|p| p.into_inner())
-        .into_iter()
-        .collect::<Result<Vec<_>, _>>()?;
-    trials.sort_by_key(|t| t.index);
+    let trials = on_plants(indices, seed, workers, progress, |i, d| {
+        let c = apply(cfg, &d);
+        walk_trial(&c, terrain, 1, false).and_then(|walk| {
+            walk_trial(&c, terrain, 1, true).map(|reactive| RobustWalkTrial {
+                index: i,
+                draw: d,
+                walk,
+                reactive,
+            })
+        })
+    })?;
     Ok(RobustWalkTable {
         seed,
         terrain: terrain.into(),

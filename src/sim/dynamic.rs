@@ -254,7 +254,11 @@ impl DynamicPlant {
         let (_, n) = p.terrain.height_and_normal(0.0, 0.0);
         let rot = UnitQuaternion::rotation_between(&Vector3::z(), &n)
             .unwrap_or_else(UnitQuaternion::identity);
-        let pos = p.standing_position(cfg, &rot, angle_rad);
+        let pos = Vector3::new(
+            0.0,
+            0.0,
+            p.toe_rest_height_m(0.0, 0.0, &rot, angle_rad) + 1e-4,
+        );
         p.place(&pos, &rot, angle_rad);
         p.lock_hips(Some(angle_rad));
         p.settle(1.0, 1e-3);
@@ -299,13 +303,9 @@ impl DynamicPlant {
             .unwrap_or_else(UnitQuaternion::identity);
         let up = tilt * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), heading);
         let angles = self.hip_angles_rad();
-        let r = up.to_rotation_matrix().into_inner();
-        let l = self.params.leg_length_m;
-        let mut z = self.belly_rest_height_m(pos.x, pos.y, &up);
-        for (k, &th) in angles.iter().enumerate() {
-            let toe = r * (nv(self.hips_b[k]) + l * Vector3::new(th.sin(), 0.0, -th.cos()));
-            z = z.max(self.terrain.height_m(pos.x + toe.x, pos.y + toe.y) - toe.z);
-        }
+        let z = self
+            .belly_rest_height_m(pos.x, pos.y, &up)
+            .max(self.toe_rest_height_m(pos.x, pos.y, &up, &angles));
         let start_x_m = self.start_x_m;
         let travelled_m = self.state.distance_travelled_m;
         self.place(&Vector3::new(pos.x, pos.y, z + 1e-4), &up, &angles);
@@ -314,28 +314,23 @@ impl DynamicPlant {
         self.state.distance_travelled_m = travelled_m;
     }
 
-    /// Body position at which the lowest toe (ball) of legs at `angle_rad` touches the ground.
-    fn standing_position(
+    /// Body height at which the lowest toe of legs at `angle_rad`, the body centred over (x, y)
+    /// with attitude `rot`, just reaches the ground, m.
+    fn toe_rest_height_m(
         &self,
-        cfg: &Config,
+        x: f64,
+        y: f64,
         rot: &UnitQuaternion<f64>,
         angle_rad: &[f64; LEG_COUNT],
-    ) -> Vector3<f64> {
+    ) -> f64 {
         let r = rot.to_rotation_matrix().into_inner();
-        let l = cfg.robot.leg_length_m;
+        let l = self.params.leg_length_m;
         let mut z = f64::MIN;
         for (k, &th) in angle_rad.iter().enumerate() {
-            let hip = self.hip_b(cfg, k);
-            let toe = r * (hip + l * Vector3::new(th.sin(), 0.0, -th.cos()));
-            z = z.max(self.terrain.height_m(toe.x, toe.y) - toe.z);
+            let toe = r * (nv(self.hips_b[k]) + l * Vector3::new(th.sin(), 0.0, -th.cos()));
+            z = z.max(self.terrain.height_m(x + toe.x, y + toe.y) - toe.z);
         }
-        Vector3::new(0.0, 0.0, z + 1e-4)
-    }
-
-    fn hip_b(&self, cfg: &Config, k: usize) -> Vector3<f64> {
-        let defaults = default_legs();
-        let leg = cfg.legs.get(k).unwrap_or(&defaults[k]);
-        Vector3::new(leg.hip_x_m, leg.hip_y_m, 0.0)
+        z
     }
 
     /// Build the world: ground, body, legs (joint coordinates at `angle_rad`, body at the origin).
@@ -445,134 +440,118 @@ impl DynamicPlant {
             ],
             leg_length_m: cfg.robot.leg_length_m,
         };
-        if massless {
+        let legs = if massless {
             let leg_com = (rod_mass * l / 2.0 + toe_mass * toe_centre) / (rod_mass + toe_mass);
-            let legs = MasslessLegs::new(
+            Legs::Massless(Box::new(MasslessLegs::new(
                 cfg,
                 std::array::from_fn(|k| nv(hips_b[k])),
                 (armature, rod_mass + toe_mass, leg_com),
-            );
-            let mut plant = DynamicPlant {
-                world,
-                body,
-                belly,
-                ground,
-                ground_body,
-                ground_offset_m: (0.0, 0.0),
-                legs: Legs::Massless(Box::new(legs)),
-                hips_b,
-                params,
-                terrain,
-                push_force_n: Vector3::zeros(),
-                push_left_s: 0.0,
-                locked: None,
-                start_x_m: 0.0,
-                state: PlantState::empty(),
-            };
-            plant.set_hip_coords(angle_rad);
-            return plant;
-        }
-        let mut legs = Vec::with_capacity(LEG_COUNT);
-        for k in 0..LEG_COUNT {
-            let lc = cfg.legs.get(k).unwrap_or(&defaults[k]);
-            let hip_b = Vector::new(lc.hip_x_m, lc.hip_y_m, 0.0);
-            let mount = world.insert_body(
-                RigidBodyBuilder::dynamic()
-                    .translation(hip_b)
-                    .additional_mass_properties(MassProperties::new(
-                        Vector::ZERO,
-                        MOUNT_MASS_KG,
-                        Vector::splat(1e-5),
-                    ))
-                    .can_sleep(false),
-            );
-            world.impulse_joints.insert(
-                body,
-                mount,
-                FixedJointBuilder::new()
-                    .local_anchor1(hip_b)
-                    .local_anchor2(Vector::ZERO)
-                    .contacts_enabled(false),
-                true,
-            );
-            let hip = world.insert_body(
-                RigidBodyBuilder::dynamic()
-                    .additional_mass_properties(MassProperties::new(
-                        Vector::ZERO,
-                        HIP_LINK_MASS_KG,
-                        Vector::splat(tiny),
-                    ))
-                    .can_sleep(false),
-            );
-            let leg = world.insert_body(
-                RigidBodyBuilder::dynamic()
-                    .additional_mass_properties(MassProperties::new(
-                        Vector::new(0.0, 0.0, -l / 2.0),
-                        rod_mass,
-                        Vector::new(rod_ic, rod_ic, tiny),
-                    ))
-                    .can_sleep(false),
-            );
-            let toe = world.insert_body(
-                RigidBodyBuilder::dynamic()
-                    .additional_mass_properties(MassProperties::new(
-                        Vector::ZERO,
-                        toe_mass,
-                        Vector::splat(0.4 * toe_mass * TOE_RADIUS_M * TOE_RADIUS_M),
-                    ))
-                    .can_sleep(false),
-            );
-            let toe_collider = world.colliders.insert_with_parent(
-                ColliderBuilder::ball(TOE_RADIUS_M)
-                    .density(0.0)
-                    .friction(mu)
-                    .collision_groups(robot_groups),
-                toe,
-                &mut world.bodies,
-            );
-            let hip_joint = RevoluteJointBuilder::new(-Vector::Y)
-                .local_anchor1(Vector::ZERO)
-                .local_anchor2(Vector::ZERO)
-                .contacts_enabled(false);
-            let bend_joint = RevoluteJointBuilder::new(-Vector::Y)
-                .local_anchor1(Vector::ZERO)
-                .local_anchor2(Vector::ZERO)
-                .contacts_enabled(false);
-            let radial_joint = PrismaticJointBuilder::new(-Vector::Z)
-                .local_anchor1(Vector::new(0.0, 0.0, -toe_centre))
-                .local_anchor2(Vector::ZERO)
-                .contacts_enabled(false);
-            let mbj = &mut world.multibody_joints;
-            // Inserting a joint into an existing multibody cannot fail (no cycle, fresh child).
-            let ok = mbj.insert(mount, hip, hip_joint, true).is_some()
-                && mbj.insert(hip, leg, bend_joint, true).is_some()
-                && mbj.insert(leg, toe, radial_joint, true).is_some();
-            debug_assert!(ok, "multibody leg chain");
-            legs.push((mount, hip, leg, toe, toe_collider));
-        }
+            )))
+        } else {
+            let mut legs = Vec::with_capacity(LEG_COUNT);
 
-        let link_of = |world: &PhysicsWorld, h: RigidBodyHandle| {
-            world
-                .multibody_joints
-                .rigid_body_link(h)
-                .copied()
-                .unwrap_or_default()
-        };
-        let legs: [Leg; LEG_COUNT] = std::array::from_fn(|k| {
-            let (mount, hip, leg, toe, toe_collider) = legs[k];
-            Leg {
-                mb: link_of(&world, mount).multibody,
-                mount,
-                hip,
-                leg,
-                toe,
-                toe_collider,
-                hip_link: link_of(&world, hip).id,
-                leg_link: link_of(&world, leg).id,
-                toe_link: link_of(&world, toe).id,
-                hip_dof: 0,
+            for k in 0..LEG_COUNT {
+                let lc = cfg.legs.get(k).unwrap_or(&defaults[k]);
+                let hip_b = Vector::new(lc.hip_x_m, lc.hip_y_m, 0.0);
+                let mount = world.insert_body(
+                    RigidBodyBuilder::dynamic()
+                        .translation(hip_b)
+                        .additional_mass_properties(MassProperties::new(
+                            Vector::ZERO,
+                            MOUNT_MASS_KG,
+                            Vector::splat(1e-5),
+                        ))
+                        .can_sleep(false),
+                );
+                world.impulse_joints.insert(
+                    body,
+                    mount,
+                    FixedJointBuilder::new()
+                        .local_anchor1(hip_b)
+                        .local_anchor2(Vector::ZERO)
+                        .contacts_enabled(false),
+                    true,
+                );
+                let hip = world.insert_body(
+                    RigidBodyBuilder::dynamic()
+                        .additional_mass_properties(MassProperties::new(
+                            Vector::ZERO,
+                            HIP_LINK_MASS_KG,
+                            Vector::splat(tiny),
+                        ))
+                        .can_sleep(false),
+                );
+                let leg = world.insert_body(
+                    RigidBodyBuilder::dynamic()
+                        .additional_mass_properties(MassProperties::new(
+                            Vector::new(0.0, 0.0, -l / 2.0),
+                            rod_mass,
+                            Vector::new(rod_ic, rod_ic, tiny),
+                        ))
+                        .can_sleep(false),
+                );
+                let toe = world.insert_body(
+                    RigidBodyBuilder::dynamic()
+                        .additional_mass_properties(MassProperties::new(
+                            Vector::ZERO,
+                            toe_mass,
+                            Vector::splat(0.4 * toe_mass * TOE_RADIUS_M * TOE_RADIUS_M),
+                        ))
+                        .can_sleep(false),
+                );
+                let toe_collider = world.colliders.insert_with_parent(
+                    ColliderBuilder::ball(TOE_RADIUS_M)
+                        .density(0.0)
+                        .friction(mu)
+                        .collision_groups(robot_groups),
+                    toe,
+                    &mut world.bodies,
+                );
+                let hip_joint = RevoluteJointBuilder::new(-Vector::Y)
+                    .local_anchor1(Vector::ZERO)
+                    .local_anchor2(Vector::ZERO)
+                    .contacts_enabled(false);
+                let bend_joint = RevoluteJointBuilder::new(-Vector::Y)
+                    .local_anchor1(Vector::ZERO)
+                    .local_anchor2(Vector::ZERO)
+                    .contacts_enabled(false);
+                let radial_joint = PrismaticJointBuilder::new(-Vector::Z)
+                    .local_anchor1(Vector::new(0.0, 0.0, -toe_centre))
+                    .local_anchor2(Vector::ZERO)
+                    .contacts_enabled(false);
+                let mbj = &mut world.multibody_joints;
+                // Inserting a joint into an existing multibody cannot fail (no cycle, fresh child).
+                let ok = mbj.insert(mount, hip, hip_joint, true).is_some()
+                    && mbj.insert(hip, leg, bend_joint, true).is_some()
+                    && mbj.insert(leg, toe, radial_joint, true).is_some();
+                debug_assert!(ok, "multibody leg chain");
+                legs.push((mount, hip, leg, toe, toe_collider));
             }
-        });
+
+            let link_of = |world: &PhysicsWorld, h: RigidBodyHandle| {
+                world
+                    .multibody_joints
+                    .rigid_body_link(h)
+                    .copied()
+                    .unwrap_or_default()
+            };
+            let legs: [Leg; LEG_COUNT] = std::array::from_fn(|k| {
+                let (mount, hip, leg, toe, toe_collider) = legs[k];
+                Leg {
+                    mb: link_of(&world, mount).multibody,
+                    mount,
+                    hip,
+                    leg,
+                    toe,
+                    toe_collider,
+                    hip_link: link_of(&world, hip).id,
+                    leg_link: link_of(&world, leg).id,
+                    toe_link: link_of(&world, toe).id,
+                    hip_dof: 0,
+                }
+            });
+            Legs::Multibody(Box::new(legs))
+        };
         let mut plant = DynamicPlant {
             world,
             body,
@@ -580,7 +559,7 @@ impl DynamicPlant {
             ground,
             ground_body,
             ground_offset_m: (0.0, 0.0),
-            legs: Legs::Multibody(Box::new(legs)),
+            legs,
             hips_b,
             params,
             terrain,
@@ -590,7 +569,8 @@ impl DynamicPlant {
             start_x_m: 0.0,
             state: PlantState::empty(),
         };
-        // DOF indices: links are stored in insertion order; each contributes its ndofs.
+        // Multibody legs: the DOF indices (links are stored in insertion order; each contributes
+        // its ndofs), the rotor armature, damping and the leg springs.
         let (b_hip, c_r) = (m.viscous_damping_nm_s_per_rad, r.leg_damping_n_s_per_m);
         for k in 0..LEG_COUNT {
             let Legs::Multibody(legs) = &plant.legs else {
