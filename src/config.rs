@@ -1444,6 +1444,11 @@ pub enum TerrainSpec {
     Step {
         height_m: f64,
     },
+    /// Table IV's block repeated along the walk, one per [`crate::sim::terrain::STEPS_PERIOD_M`] (the long thermal
+    /// run "over the step": every 1.3 m of it meets the block once, like every Table IV trial).
+    Steps {
+        height_m: f64,
+    },
     /// Rocks plus a slope.
     Rubble {
         seed: u64,
@@ -1485,8 +1490,15 @@ impl TerrainSpec {
                 }
                 Ok(TerrainSpec::Step { height_m })
             }
+            ["steps", h] => {
+                let height_m = num(h, "height")?;
+                if !(0.0..=0.15).contains(&height_m) {
+                    return Err(format!("steps {s:?}: height must be in [0, 0.15] m"));
+                }
+                Ok(TerrainSpec::Steps { height_m })
+            }
             _ => Err(format!(
-                "unknown terrain {s:?}: use flat, slope:PITCH_DEG:ROLL_DEG, rocks:SEED, step:HEIGHT_M or rubble:SEED"
+                "unknown terrain {s:?}: use flat, slope:PITCH_DEG:ROLL_DEG, rocks:SEED, step:HEIGHT_M, steps:HEIGHT_M or rubble:SEED"
             )),
         }
     }
@@ -2133,6 +2145,11 @@ mod tests {
             TerrainSpec::parse("step:0.092"),
             Ok(TerrainSpec::Step { height_m: 0.092 })
         );
+        assert_eq!(
+            TerrainSpec::parse("steps:0.092"),
+            Ok(TerrainSpec::Steps { height_m: 0.092 })
+        );
+        assert!(TerrainSpec::parse("steps:0.5").is_err());
         assert!(TerrainSpec::parse("slope:1").is_err());
         assert!(TerrainSpec::parse("rocks:x").is_err());
         assert!(TerrainSpec::parse("step:1").is_err());

@@ -1318,6 +1318,22 @@ impl WalkTable {
                 ));
             }
         }
+        // How far load sharing could take the open-loop walk's peak leg: the bench's evidence
+        // for what the −30 % target asks. Sharing moves stance load between legs; it does not
+        // remove the lift-off, flight and touch-down sectors, which the clock sets.
+        let n = &self.normal;
+        if n.peak_leg_copper_j > 0.0 {
+            let even_j = n.copper_j / LEG_COUNT as f64;
+            let stance_j = n.peak_leg_copper_j - (n.peak_leg_sector_j[0] - n.mean_leg_sector_j[0]);
+            let pct = |j: f64| 100.0 * (j / n.peak_leg_copper_j - 1.0);
+            s.push_str(&format!(
+                "\nHow far sharing could go from the {} walk's peak leg ({:.2} J): every leg at the mean leg's copper energy (the same total), {even_j:.2} J ({:+.1} %); only the peak leg's stance sector brought to the mean leg's, the other sectors as they are, {stance_j:.2} J ({:+.1} %). The target is −30 %.\n",
+                n.method,
+                n.peak_leg_copper_j,
+                pct(even_j),
+                pct(stance_j),
+            ));
+        }
         s.push_str(&format!(
             "\nTargets met (peak leg ≥ 30 % better, energy ≤ +6 %): {}\n",
             yes(self.meets_targets)

@@ -13,6 +13,9 @@
 //! - `step:HEIGHT`: a block of that height under the left legs only (y > 0), from x = 0.60 m to
 //!   1.00 m (≈ 0.23 m ahead of the standing front toes, 0.4 m long like a cinder block), its edges
 //!   smoothed over 1 cm so the height field stays continuous.
+//! - `steps:HEIGHT`: that block repeated along the walk, one every [`STEPS_PERIOD_M`] (1.3 m,
+//!   Table IV's trial length) from x = 0.60 m on: a long walk meets the block as often per metre
+//!   as the Table IV trials do, for the thermal run "over the step".
 //! - `rubble:SEED`: the rocks of `rocks:SEED` on a seeded plane of up to ±5° pitch and roll.
 //! - Beyond the area where they are placed, the rocks of `rocks:` and `rubble:` repeat: the
 //!   field is a tile x ∈ [−1.1, 6.1) m, y ∈ [−1.1, 1.1) m (every rock's disc lies inside it, so
@@ -66,6 +69,26 @@ struct Block {
     y0_m: f64,
     height_m: f64,
     edge_m: f64,
+    /// The block repeats every this many metres along +x (0: one block).
+    period_m: f64,
+}
+
+/// Spacing of the blocks of `steps:`, m: Table IV's 1.3 m trial meets its block once, so a walk
+/// over `steps:` meets one per 1.3 m.
+pub const STEPS_PERIOD_M: f64 = 1.3;
+
+impl Block {
+    /// `x_m` folded into the first block's period. The fold is centred on the block's gap, so
+    /// the height is continuous across it (the block is well inside its period).
+    fn local_x(&self, x_m: f64) -> f64 {
+        if self.period_m <= 0.0 {
+            return x_m;
+        }
+        let gap = self.period_m - (self.x1_m - self.x0_m);
+        let start = self.x0_m - gap / 2.0;
+        let n = ((x_m - start) / self.period_m).floor().max(0.0);
+        x_m - n * self.period_m
+    }
 }
 
 /// The ground under the simulated robot.
@@ -113,13 +136,15 @@ impl Terrain {
                 t.gx = pitch.to_radians().tan();
                 t.gy = roll.to_radians().tan();
             }
-            TerrainSpec::Step { height_m } => {
+            TerrainSpec::Step { height_m } | TerrainSpec::Steps { height_m } => {
+                let repeats = matches!(spec, TerrainSpec::Steps { .. });
                 t.block = Some(Block {
                     x0_m: 0.60,
                     x1_m: 1.00,
                     y0_m: 0.0,
                     height_m,
                     edge_m: 0.01,
+                    period_m: if repeats { STEPS_PERIOD_M } else { 0.0 },
                 });
             }
         }
@@ -212,6 +237,7 @@ impl Terrain {
             hy += by;
         }
         if let Some(b) = &self.block {
+            let x_m = b.local_x(x_m);
             let fx = edge(x_m - b.x0_m, b.edge_m) * edge(b.x1_m - x_m, b.edge_m);
             let fy = edge(y_m - b.y0_m, b.edge_m);
             let dfx = d_edge(x_m - b.x0_m, b.edge_m) * edge(b.x1_m - x_m, b.edge_m)
@@ -382,6 +408,33 @@ mod tests {
         assert_eq!(t.height_m(1.2, 0.22), 0.0);
         // Continuous across the front edge.
         assert!((t.height_m(0.605, 0.22) - 0.046).abs() < 1e-9);
+    }
+
+    #[test]
+    fn steps_repeat_the_block_every_period_and_only_ahead() {
+        let one = terrain("step:0.092");
+        let t = terrain("steps:0.092");
+        // The first period is Table IV's block exactly, and behind the start there is none.
+        for i in 0..=300 {
+            let x = -1.0 + 2.45 * i as f64 / 300.0;
+            assert_eq!(t.height_m(x, 0.22), one.height_m(x, 0.22), "x = {x}");
+        }
+        for n in 1..=100 {
+            let dx = n as f64 * STEPS_PERIOD_M;
+            assert!(
+                (t.height_m(0.8 + dx, 0.22) - 0.092).abs() < 1e-9,
+                "block {n}"
+            );
+            assert!(t.height_m(1.2 + dx, 0.22).abs() < 1e-12, "gap {n}");
+            assert_eq!(t.height_m(0.8 + dx, -0.22), 0.0, "right side {n}");
+            // The fold sits mid-gap: the ground is continuous (flat) across it.
+            let seam = 0.6 - 0.45 + dx;
+            assert!(t.height_m(seam - 1e-9, 0.22).abs() < 1e-12);
+            assert!(t.height_m(seam + 1e-9, 0.22).abs() < 1e-12);
+            let g = t.normal(0.605 + dx, 0.22);
+            let g1 = one.normal(0.605, 0.22);
+            assert!((g - g1).norm() < 1e-6, "edge normal {n}: {g} vs {g1}");
+        }
     }
 
     #[test]
