@@ -394,6 +394,129 @@ fn overheating_motor_warns_derates_then_reactive_stand() {
     assert_eq!(derates, 2, "one derate event and one restore event");
 }
 
+/// Issue 17: the fault hold had no thermal relief. Leg 2 trips an axis error while standing, the
+/// others hold the body up; then leg 4's winding reaches the critical level (T_max − 5 K): within
+/// two cycles the healthy legs leave the hold and sit (the body is lowered onto its belly, their
+/// torques fall), reported as a critical event, a warning and behavior `sit`; the state stays
+/// `fault`, the faulted axis stays idle, and a disarm clears it as before.
+#[test]
+fn over_temperature_in_the_fault_hold_lowers_the_body() {
+    let cfg = Config::default();
+    let mut rig = standing(&cfg);
+    let bits = hexd::drive::codec::axis_error::VELOCITY_LIMIT_VIOLATION;
+    rig.sim_mut().faults().raise_axis_error(2, bits);
+    assert!(rig.run_until(|r| r.snapshot().state == SystemState::Fault, 0.1));
+    assert!(has_event(&rig, "holding the other axes"));
+    rig.run_for(1.0);
+    let healthy = [0, 1, 3, 4, 5];
+    let held: Vec<f64> = rig.snapshot().legs.iter().map(|l| l.angle_rad).collect();
+    let held_torque_nm: f64 = healthy
+        .iter()
+        .map(|&k| rig.snapshot().legs[k].torque_nm.abs())
+        .sum();
+    assert!(rig.sim().plant().state().body_up, "held up on five legs");
+    assert!(!rig.controller().supervisor().lowering_in_fault());
+    let faulted_target = rig.snapshot().legs[2].target_angle_rad;
+
+    // Heat leg 4 to the critical level (120 °C with the default T_max of 125 °C).
+    let t_crit = cfg.motor.max_temp_c - hexd::control::supervisor::TEMP_CRITICAL_MARGIN_K;
+    let t0 = rig.snapshot().legs[4].winding_temp_c;
+    rig.sim_mut().faults().heat_motor(4, t_crit + 0.5 - t0);
+    let mut seen = None;
+    let mut lowered = None;
+    for cycle in 0..400u32 {
+        rig.step();
+        if seen.is_none() && rig.controller().health().winding_temp_c[4] >= t_crit {
+            seen = Some(cycle);
+        }
+        if has_event(&rig, "over-temperature in fault hold") {
+            lowered = Some(cycle);
+            break;
+        }
+    }
+    let (seen, lowered) = (seen.expect("critical seen"), lowered.expect("lowered"));
+    assert!(
+        lowered - seen <= 2,
+        "critical at cycle {seen}, lowering at {lowered}"
+    );
+    let s = rig.snapshot();
+    let e = s
+        .events
+        .iter()
+        .find(|e| e.text.contains("over-temperature in fault hold"))
+        .unwrap();
+    assert_eq!(e.severity, Severity::Critical);
+    assert!(
+        e.text.contains("leg 4 (right_middle) at") && e.text.contains("lowering the body"),
+        "{}",
+        e.text
+    );
+    assert_eq!(s.state, SystemState::Fault, "the fault is not cleared");
+    assert_eq!(s.behavior, Sit);
+    assert!(
+        s.warnings.iter().any(|w| w.contains("fault hold")),
+        "{:?}",
+        s.warnings
+    );
+    assert!(
+        s.faults.iter().any(|f| f.contains("leg 2")),
+        "{:?}",
+        s.faults
+    );
+
+    // The sit runs to the end (derated: the rate limit may stretch it), bounded in time.
+    rig.run_for(cfg.sit.duration_s + 2.0);
+    let s = rig.snapshot();
+    for &k in &healthy {
+        let a = s.legs[k].angle_rad;
+        let sit = cfg.sit.angle_rad
+            + std::f64::consts::TAU * ((a - cfg.sit.angle_rad) / std::f64::consts::TAU).round();
+        assert!(
+            (a - sit).abs() < 0.1,
+            "leg {k} at {a:.3} rad, sit {sit:.3} rad (held at {:.3})",
+            held[k]
+        );
+        assert!((held[k] - sit).abs() > 0.5, "leg {k} moved from its hold");
+    }
+    assert!(
+        !rig.sim().plant().state().body_up,
+        "the body rests on the ground"
+    );
+    let sitting_torque_nm: f64 = healthy.iter().map(|&k| s.legs[k].torque_nm.abs()).sum();
+    assert!(
+        sitting_torque_nm < 0.3 * held_torque_nm,
+        "hip torques {held_torque_nm:.2} → {sitting_torque_nm:.2} N·m"
+    );
+    // The faulted axis: idle, its target unchanged.
+    assert_eq!(rig.sim().axis(2).state(), AxisState::Idle);
+    assert_eq!(s.legs[2].target_angle_rad, faulted_target);
+    for &k in &healthy {
+        assert_eq!(
+            rig.sim().axis(k).state(),
+            AxisState::ClosedLoopControl,
+            "leg {k}"
+        );
+    }
+    assert_eq!(s.state, SystemState::Fault);
+    assert_eq!(
+        s.events
+            .iter()
+            .filter(|e| e.text.contains("over-temperature in fault hold"))
+            .count(),
+        1
+    );
+    // Disarm clears the fault as before (the drive's error goes with the disarm).
+    rig.command(Command::Arm(false)).unwrap();
+    assert!(rig.run_until(|r| r.snapshot().state == SystemState::Standby, 1.0));
+    assert!(!rig.controller().supervisor().lowering_in_fault());
+    assert!(
+        !rig.snapshot()
+            .warnings
+            .iter()
+            .any(|w| w.contains("fault hold"))
+    );
+}
+
 #[test]
 fn estop_idles_every_axis_and_latches_until_disarm() {
     let cfg = Config::default();

@@ -22,6 +22,9 @@
 //!   CRITICAL/EMERGENCY system status and event (MAVLink HEARTBEAT, STATUSTEXT);
 //! - a winding at the critical temperature while standing or walking switches to the reactive
 //!   stand within [`MAX_REACTION_CYCLES`], with the warning and a critical event;
+//! - a winding at the critical temperature in the armed fault hold lowers the body (the healthy
+//!   axes sit: behavior `sit` while the state stays `fault`) within [`MAX_REACTION_CYCLES`],
+//!   with the warning and the critical event, and the healthy legs' targets reach the sit pose;
 //! - a ground-station failsafe while walking pauses (reactive stand) within
 //!   [`MAX_REACTION_CYCLES`], reported in the link state and the events;
 //! - standing behaviors' targets stay within `robot.joint_limit_rad` of a whole leg turn (or
@@ -78,6 +81,8 @@ pub enum FaultKind {
     DriveOffline,
     AxisError,
     OverTemperature,
+    /// An axis error, then a held leg's winding at the critical level (issue 17).
+    HotFaultHold,
     Push,
     SlipperyGround,
     FrameLoss,
@@ -90,10 +95,11 @@ pub enum FaultKind {
 }
 
 impl FaultKind {
-    pub const ALL: [FaultKind; 12] = [
+    pub const ALL: [FaultKind; 13] = [
         FaultKind::DriveOffline,
         FaultKind::AxisError,
         FaultKind::OverTemperature,
+        FaultKind::HotFaultHold,
         FaultKind::Push,
         FaultKind::SlipperyGround,
         FaultKind::FrameLoss,
@@ -110,6 +116,7 @@ impl FaultKind {
             FaultKind::DriveOffline => "drive offline",
             FaultKind::AxisError => "axis error",
             FaultKind::OverTemperature => "over-temperature",
+            FaultKind::HotFaultHold => "over-temperature in fault hold",
             FaultKind::Push => "push",
             FaultKind::SlipperyGround => "slippery ground",
             FaultKind::FrameLoss => "bus frame loss",
@@ -376,6 +383,8 @@ struct Campaign {
     prev_active: bool,
     hw: Watch,
     hot: Watch,
+    /// A critical winding in the armed fault hold (→ lower the body).
+    hot_hold: Watch,
     gcs: Watch,
     t_crit_c: f64,
     rss_start_kib: u64,
@@ -471,6 +480,7 @@ impl Campaign {
             tip_overs: Vec::new(),
             hw: Watch::default(),
             hot: Watch::default(),
+            hot_hold: Watch::default(),
             gcs: Watch::default(),
             t_crit_c: (t_max - TEMP_CRITICAL_MARGIN_K).max(t_warn),
             rss_start_kib: 0,
@@ -797,6 +807,39 @@ impl Campaign {
             } else if cycle - t0 >= MAX_REACTION_CYCLES {
                 return Err(self.violation(format!(
                     "a winding at {:.1} °C (critical {:.1} °C) did not switch to the reactive stand within {MAX_REACTION_CYCLES} cycles",
+                    h.winding_temp_c.iter().cloned().fold(f64::MIN, f64::max),
+                    self.t_crit_c
+                )));
+            }
+        }
+
+        // A critical winding in the armed fault hold → the healthy axes sit (the body is
+        // lowered; the state stays fault), with the warning and the critical event.
+        if !(s.state == SystemState::Fault && s.armed) {
+            self.hot_hold = Watch::default();
+        } else if hot && self.hot_hold.since.is_none() {
+            self.hot_hold = Watch {
+                since: Some(cycle),
+                done: false,
+            };
+            self.mark_detected();
+        }
+        if let Watch {
+            since: Some(t0),
+            done: false,
+        } = self.hot_hold
+        {
+            let lowering = s.behavior == BehaviorKind::Sit
+                && s.warnings.iter().any(|w| w.contains(FAULT_HOLD_HEAT))
+                && s.events.iter().any(|e| {
+                    e.severity == Severity::Critical && e.text.starts_with(FAULT_HOLD_HEAT)
+                });
+            if lowering {
+                self.hot_hold.done = true;
+                self.note_reaction(cycle - t0);
+            } else if cycle - t0 >= MAX_REACTION_CYCLES {
+                return Err(self.violation(format!(
+                    "a winding at {:.1} °C (critical {:.1} °C) in the fault hold did not lower the body within {MAX_REACTION_CYCLES} cycles",
                     h.winding_temp_c.iter().cloned().fold(f64::MIN, f64::max),
                     self.t_crit_c
                 )));
@@ -1267,6 +1310,27 @@ impl Campaign {
                     .heat_motor(leg, (target - now).max(0.0));
                 self.operate(hold_s)?;
             }
+            FaultKind::HotFaultHold => {
+                // The trial of issue 17: a leg trips its drive (the others hold the body up),
+                // then a held leg's winding reaches the critical level. No operator commands
+                // until the sit is over (in fault they would only be the disarm that ends it).
+                let bits = codec::axis_error::VELOCITY_LIMIT_VIOLATION;
+                self.rig.sim_mut().faults().raise_axis_error(leg, bits);
+                let held_s = self.rng.random_range(0.2..1.0);
+                self.steps(held_s)?;
+                let other = (leg + self.rng.random_range(1..LEG_COUNT)) % LEG_COUNT;
+                let now = self.rig.sim().axis(other).winding_temp_c();
+                let target = self
+                    .rng
+                    .random_range(self.t_crit_c + 0.5..self.cfg.motor.max_temp_c - 1.0);
+                self.rig
+                    .sim_mut()
+                    .faults()
+                    .heat_motor(other, (target - now).max(0.0));
+                self.steps(self.cfg.sit.duration_s + 2.0)?;
+                self.check_sat_in_fault()?;
+                self.operate(hold_s)?;
+            }
             FaultKind::Push => {
                 let f = self.rng.random_range(10.0..60.0);
                 let a = self.rng.random_range(0.0..TAU);
@@ -1343,6 +1407,28 @@ impl Campaign {
         self.recover()?;
         self.rows.entry(kind).or_default().survived += 1;
         self.fault = None;
+        Ok(())
+    }
+
+    /// After the fault hold's lowering had time to finish: still in fault, and the healthy
+    /// legs' targets at the sit pose (the copy of `sit.angle_rad` nearest each).
+    fn check_sat_in_fault(&mut self) -> Check {
+        let s = self.rig.snapshot_arc();
+        if s.state != SystemState::Fault || !s.armed {
+            return Err(self.violation("the fault hold's lowering left the armed fault"));
+        }
+        let faulted = self.rig.controller().supervisor().faulted_legs();
+        let sit = self.cfg.sit.angle_rad;
+        for k in (0..LEG_COUNT).filter(|&k| !faulted[k]) {
+            let target = s.legs[k].target_angle_rad;
+            let pose = sit + TAU * ((target - sit) / TAU).round();
+            if (target - pose).abs() > 1e-3 {
+                return Err(self.violation(format!(
+                    "leg {k} target {target:.4} rad did not reach the sit pose {pose:.4} rad within {:.1} s of the lowering",
+                    self.cfg.sit.duration_s + 2.0
+                )));
+            }
+        }
         Ok(())
     }
 
@@ -1556,6 +1642,9 @@ fn standing_step(
 }
 
 /// A critical or emergency event at or after cycle `since` (events carry loop time).
+/// How the supervisor's event and warning for the fault hold's lowering begin.
+const FAULT_HOLD_HEAT: &str = "over-temperature in fault hold";
+
 fn critical_event_since(s: &Snapshot, since: u64, dt_s: f64) -> bool {
     let t0 = (since as f64 - 0.5) * dt_s;
     s.events
@@ -1640,6 +1729,7 @@ mod tests {
             FaultKind::DriveOffline,
             FaultKind::AxisError,
             FaultKind::OverTemperature,
+            FaultKind::HotFaultHold,
             FaultKind::GcsLoss,
         ] {
             let row = &c.rows[&kind];

@@ -567,6 +567,13 @@ impl<H: Hardware> Controller<H> {
         if a.fault_hold {
             self.hold = Some(self.obs.angle_rad);
         }
+        // After the hold (both may come in one cycle): a winding went critical in the fault
+        // hold, so the healthy axes sit from where the legs are; `act` keeps the faulted axes'
+        // targets.
+        if a.fault_lower {
+            self.behavior = behavior::make(BehaviorKind::Sit, &self.cfg, &self.obs, None);
+            self.applied_walk = None;
+        }
         if a.walk.is_some() {
             // Applied (with derating) in `act`.
             self.applied_walk = None;
@@ -654,11 +661,28 @@ impl<H: Hardware> Controller<H> {
                 )
             }
             (SystemState::Fault, true) => {
-                let hold = self.hold.unwrap_or(self.obs.angle_rad);
-                // Sit: no joint-limit clamp, hold exactly where the legs are.
+                let wanted = if self.sup.lowering_in_fault() {
+                    // Over-temperature in the fault hold: the sit (started in `apply_actions`)
+                    // lowers the body on the healthy axes. A faulted axis keeps the target it
+                    // was last sent (its hold, or where the sit had brought it when it faulted),
+                    // exactly as the hold treats it: idle or unreachable, it follows nothing,
+                    // and nothing new is sent that it could act on if it came back.
+                    let mut t = self.behavior.step(&self.obs, dt);
+                    let faulted = self.sup.faulted_legs();
+                    for k in (0..LEG_COUNT).filter(|&k| faulted[k]) {
+                        t.angle_rad[k] = self.targets.angle_rad[k];
+                        t.velocity_rad_s[k] = 0.0;
+                    }
+                    t
+                } else {
+                    LegTargets::hold(self.hold.unwrap_or(self.obs.angle_rad))
+                };
+                // Sit: no joint-limit clamp (the hold is exactly where the legs are; the sit
+                // folds beyond the standing range by design); rate limit, derating and stale →
+                // hold apply as to every behavior.
                 Some(self.safety.apply(
                     BehaviorKind::Sit,
-                    &LegTargets::hold(hold),
+                    &wanted,
                     &self.obs.angle_rad,
                     &fresh,
                     derate,

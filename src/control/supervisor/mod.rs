@@ -9,7 +9,7 @@
 //! `starting` (drives being set up; only informational commands, walk presets, params and estop
 //! are accepted) → `standby` (disarmed, axes idle, behavior is always `sit`) → `active` (armed,
 //! behaviors run) → `fault` (a failsafe tripped or estop; the axes that still answer hold where
-//! they are). A fault clears by disarming once its cause is gone (estop is cleared by the disarm
+//! they are, or sit once a winding is critical). A fault clears by disarming once its cause is gone (estop is cleared by the disarm
 //! itself, an axis fault when that axis is online and error-free again).
 //!
 //! # Behavior transitions (when active) — see [`transition_rule`]
@@ -41,6 +41,11 @@
 //!   critical level); at the critical level, T_max − [`TEMP_CRITICAL_MARGIN_K`] (the drives trip
 //!   at T_max itself), a standing or walking robot switches to reactive stand (the stance with
 //!   the least copper loss) and only sit / reactive stand are accepted until it cools;
+//! - a critical winding while in `fault` with the axes held ([`Supervisor::lowering_in_fault`])
+//!   → the healthy axes leave the hold and sit (the body is lowered onto its belly, where the
+//!   hip torques are near zero), once per fault; the state stays `fault` and the faulted axes
+//!   stay as they are. Holding a loaded stance has no thermal relief: without this the held
+//!   legs heat on to the drives' own T_max trip and the robot drops uncontrolled;
 //! - GCS lost while walking → pause-and-stand.
 
 use crate::behavior::{BehaviorKind, BehaviorStatus};
@@ -137,6 +142,12 @@ pub struct Actions {
     pub config: Option<Box<ValidConfig>>,
     /// A fault was entered: hold the axes that still answer at their current positions.
     pub fault_hold: bool,
+    /// In the fault hold a winding reached the critical level: the healthy axes leave the hold
+    /// and run the sit from the measured pose (lowering the body to the ground); the faulted
+    /// axes keep their targets. Issued once per fault (see [`Supervisor::lowering_in_fault`]);
+    /// when given together with `fault_hold` (the fault and the heat in the same cycle), the
+    /// controller carries out the hold first and this after it.
+    pub fault_lower: bool,
     /// Calibrate the encoders: every leg is at this angle now, rad.
     pub calibrate_rad: Option<f64>,
 }
@@ -190,6 +201,9 @@ pub struct Supervisor {
     events_dirty: bool,
     next_event_id: u64,
     reactive: BehaviorStatus,
+    /// In fault, armed: the body is being lowered (or is down) because a winding went critical
+    /// in the fault hold. Cleared whenever the state is not an armed fault (disarm, estop).
+    fault_lowering: bool,
     actions: Actions,
 }
 
@@ -202,6 +216,7 @@ struct WarnKey {
     errors: [u32; LEG_COUNT],
     temp: [TempLevel; LEG_COUNT],
     standby: bool,
+    fault_lowering: bool,
 }
 
 impl Supervisor {
@@ -231,6 +246,7 @@ impl Supervisor {
             events_dirty: false,
             next_event_id: 1,
             reactive: BehaviorStatus::default(),
+            fault_lowering: false,
             actions: Actions::default(),
         }
     }
@@ -265,6 +281,30 @@ impl Supervisor {
     /// A motor is at or above T_max.
     pub fn over_temp_critical(&self) -> bool {
         self.temp.contains(&TempLevel::Critical)
+    }
+    /// In fault (armed), a winding reached the critical level while the axes were held, so the
+    /// healthy axes sit instead of holding the loaded stance. The state stays `fault` (only a
+    /// disarm clears it); this is false again once the state is not an armed fault.
+    pub fn lowering_in_fault(&self) -> bool {
+        self.fault_lowering
+    }
+    /// The legs a fault cause names (offline, axis error, out of closed loop): the controller
+    /// leaves their targets as they are. Estop names no leg (every axis is idle then).
+    pub fn faulted_legs(&self) -> [bool; LEG_COUNT] {
+        let mut legs = [false; LEG_COUNT];
+        for c in &self.causes {
+            match *c {
+                FaultCause::Offline(k, _)
+                | FaultCause::AxisError(k, _)
+                | FaultCause::NotClosedLoop(k) => {
+                    if let Some(l) = legs.get_mut(k) {
+                        *l = true;
+                    }
+                }
+                FaultCause::Estop => {}
+            }
+        }
+        legs
     }
     /// How the hardware names its error bits (the controller passes its hardware's names).
     pub fn set_error_names(&mut self, names: fn(u32) -> Vec<String>) {
@@ -534,6 +574,8 @@ impl Supervisor {
     fn estop(&mut self, src: &str) {
         self.actions.estop = true;
         self.actions.switch = None;
+        self.actions.fault_lower = false;
+        self.fault_lowering = false;
         self.armed = false;
         self.behavior = BehaviorKind::Sit;
         self.paused_behavior = None;
@@ -718,6 +760,8 @@ impl Supervisor {
                 self.paused_behavior = None;
                 self.actions.disarm = true;
                 self.actions.switch = None;
+                self.actions.fault_lower = false;
+                self.fault_lowering = false;
                 self.causes.retain(|c| *c != FaultCause::Estop);
                 self.drop_gone_causes();
                 if self.causes.is_empty() {
@@ -932,13 +976,16 @@ impl Supervisor {
                 }
                 for c in new {
                     let text = self.cause_text(&c);
-                    self.event(
-                        Severity::Critical,
-                        format!("fault: {text}; holding the other axes"),
-                    );
+                    let others = if self.fault_lowering {
+                        "the other axes go on lowering the body"
+                    } else {
+                        "holding the other axes"
+                    };
+                    self.event(Severity::Critical, format!("fault: {text}; {others}"));
                 }
             }
         }
+        self.check_fault_heat(health);
         // Disarmed in fault: the fault clears by itself once every cause is gone (e.g. the
         // drive's axis error the disarm cleared), so one disarm is enough.
         if self.state == SystemState::Fault && !self.armed {
@@ -1003,6 +1050,46 @@ impl Supervisor {
         }
     }
 
+    /// Over-temperature in the fault hold: the over-temperature failsafe of an active robot
+    /// (reactive stand) cannot run in fault, and holding the loaded stance only heats the held
+    /// windings further, up to the drives' own trip at T_max and an uncontrolled drop. So once a
+    /// winding is critical while the axes are held (armed, in fault), the healthy axes sit: the
+    /// body is lowered onto its belly, where the hip torques are near zero. Level-triggered
+    /// (a winding already critical when the fault came counts too) and once per fault: a
+    /// second critical winding does not restart the sit. Runs after the fault detection, so a
+    /// fault and the heat in the same cycle give both actions in one go.
+    fn check_fault_heat(&mut self, health: &Health) {
+        if self.state != SystemState::Fault || !self.armed {
+            self.fault_lowering = false;
+            return;
+        }
+        if self.fault_lowering || !self.over_temp_critical() {
+            return;
+        }
+        self.fault_lowering = true;
+        self.actions.fault_lower = true;
+        // What the links report as the behavior (HTTP `/status` `behavior`, MAVLink
+        // HEARTBEAT/CURRENT_MODE `custom_mode`) is what the healthy axes now run.
+        self.behavior = BehaviorKind::Sit;
+        self.paused_behavior = None;
+        let hot = (0..LEG_COUNT)
+            .filter(|&k| self.temp[k] == TempLevel::Critical)
+            .map(|k| {
+                let t = health.winding_temp_c[k];
+                if t.is_finite() {
+                    format!("{} at {t:.1} °C", self.leg_name(k))
+                } else {
+                    format!("{} (no reading now)", self.leg_name(k))
+                }
+            })
+            .collect::<Vec<_>>()
+            .join(", ");
+        self.event(
+            Severity::Critical,
+            format!("over-temperature in fault hold: {hot}; lowering the body to the ground"),
+        );
+    }
+
     fn cause_text(&self, c: &FaultCause) -> String {
         match *c {
             FaultCause::Estop => "emergency stop".into(),
@@ -1041,6 +1128,7 @@ impl Supervisor {
             errors: h.axis_errors,
             temp: self.temp,
             standby,
+            fault_lowering: self.fault_lowering,
         };
         if self.warn_key == Some(key) {
             return;
@@ -1082,6 +1170,12 @@ impl Supervisor {
                 )),
                 TempLevel::Normal => {}
             }
+        }
+        if self.fault_lowering {
+            w.push(
+                "over-temperature in fault hold: the healthy axes lower the body to the ground; disarm to clear the fault"
+                    .into(),
+            );
         }
         self.warnings = w;
     }
@@ -1793,6 +1887,172 @@ mod tests {
         s.check(1.0, &h);
         assert_eq!(s.behavior(), Sit);
         assert!(s.take_actions().switch.is_none());
+    }
+
+    /// A standing robot whose leg 2 trips an axis error holds the others; when a held winding
+    /// reaches the critical level the healthy axes sit (once, with a critical event, a warning,
+    /// behavior `sit` on the links), the state stays `fault`, a second critical winding does not
+    /// restart it, and a disarm clears it as it clears the hold.
+    #[test]
+    fn over_temperature_in_the_fault_hold_lowers_the_body_once() {
+        let mut s = in_behavior(Stand);
+        let mut h = healthy();
+        h.axis_errors[2] = axis_error::VELOCITY_LIMIT_VIOLATION;
+        s.check(2.0, &h);
+        assert_eq!(s.state(), SystemState::Fault);
+        let a = s.take_actions();
+        assert!(a.fault_hold && !a.fault_lower);
+        assert_eq!(s.faulted_legs(), [false, false, true, false, false, false]);
+        // Warm but below the critical level (120 °C): still holding.
+        h.winding_temp_c[4] = 119.9;
+        s.check(2.1, &h);
+        assert!(!s.take_actions().fault_lower);
+        assert!(!s.lowering_in_fault());
+        // Critical: lower the body, in this cycle.
+        h.winding_temp_c[4] = 120.4;
+        s.check(2.2, &h);
+        let a = s.take_actions();
+        assert!(a.fault_lower, "{a:?}");
+        assert!(!a.fault_hold && a.switch.is_none() && !a.disarm);
+        assert!(s.lowering_in_fault());
+        assert_eq!(s.state(), SystemState::Fault, "the fault is not cleared");
+        assert!(s.armed());
+        assert_eq!(
+            s.behavior(),
+            Sit,
+            "the links report what the healthy axes run"
+        );
+        let e = s.last_event().unwrap();
+        assert_eq!(e.severity, Severity::Critical);
+        assert_eq!(
+            e.text,
+            "over-temperature in fault hold: leg 4 (right_middle) at 120.4 °C; lowering the body to the ground"
+        );
+        assert!(
+            s.warnings()
+                .iter()
+                .any(|w| w.contains("over-temperature in fault hold")),
+            "{:?}",
+            s.warnings()
+        );
+        assert!(s.faults()[0].contains("leg 2"), "the fault stays listed");
+        // Not repeated: the next cycles, and a second critical winding.
+        let n = s.last_event().unwrap().id;
+        s.check(2.205, &h);
+        assert!(s.take_actions().is_empty());
+        assert_eq!(s.last_event().unwrap().id, n);
+        h.winding_temp_c[0] = 121.0;
+        s.check(2.21, &h);
+        assert!(
+            !s.take_actions().fault_lower,
+            "a second winding: no restart"
+        );
+        let lowering_events = s
+            .events()
+            .iter()
+            .filter(|e| e.text.contains("fault hold"))
+            .count();
+        assert_eq!(lowering_events, 1);
+        assert!(
+            s.last_event().unwrap().text.contains("leg 0"),
+            "its level change is still said"
+        );
+        // Cooling below the hysteresis and heating again: still no restart.
+        h.winding_temp_c = [60.0; LEG_COUNT];
+        s.check(2.3, &h);
+        h.winding_temp_c[4] = 121.0;
+        s.check(2.4, &h);
+        assert!(!s.take_actions().fault_lower);
+        assert!(s.lowering_in_fault());
+        // A further fault while lowering: named, no new hold or lowering.
+        h.online[5] = false;
+        s.check(2.5, &h);
+        let a = s.take_actions();
+        assert!(!a.fault_hold && !a.fault_lower);
+        assert!(
+            s.last_event()
+                .unwrap()
+                .text
+                .contains("the other axes go on lowering the body")
+        );
+        assert_eq!(s.faulted_legs(), [false, false, true, false, false, true]);
+        // Commands in fault are refused as before.
+        for c in [Command::SetBehavior(Stand), Command::Arm(true)] {
+            assert_eq!(kind(s.handle(2.6, &c, SRC)), Some(RefusalKind::Denied));
+        }
+        // Disarm: clears as before (the causes are still there: the fault stays), and nothing of
+        // the lowering lingers, however hot.
+        s.handle(2.7, &Command::Arm(false), SRC).unwrap();
+        assert!(s.take_actions().disarm);
+        assert!(!s.lowering_in_fault());
+        s.check(2.8, &h);
+        assert_eq!(s.state(), SystemState::Fault);
+        assert!(!s.take_actions().fault_lower, "disarmed: nothing to lower");
+        assert!(
+            !s.warnings().iter().any(|w| w.contains("fault hold")),
+            "{:?}",
+            s.warnings()
+        );
+        // Causes gone and cool: standby, then arm again.
+        let mut ok = healthy();
+        ok.closed_loop = [false; LEG_COUNT];
+        s.check(3.0, &ok);
+        assert_eq!(s.state(), SystemState::Standby);
+        assert!(s.handle(3.1, &Command::Arm(true), SRC).is_ok());
+    }
+
+    /// The lowering is for the armed fault hold only: an active robot gets the reactive stand,
+    /// a disarmed one nothing, an estop (every axis idle) nothing; a winding already critical
+    /// when the fault comes lowers the body in that same cycle, after the hold.
+    #[test]
+    fn the_fault_hold_lowering_needs_an_armed_fault() {
+        let hot = |mut h: Health| {
+            h.winding_temp_c[1] = 122.0;
+            h
+        };
+        // Active, standing: the over-temperature failsafe, not the lowering.
+        let mut s = in_behavior(Stand);
+        s.check(2.0, &hot(healthy()));
+        let a = s.take_actions();
+        assert!(!a.fault_lower);
+        assert_eq!(a.switch.map(|x| x.kind), Some(ReactiveStand));
+        // ... then the fault: hold and lower at once.
+        let mut h = hot(healthy());
+        h.online[3] = false;
+        s.check(2.1, &h);
+        let a = s.take_actions();
+        assert!(a.fault_hold && a.fault_lower, "{a:?}");
+        assert!(a.switch.is_none());
+        assert_eq!(s.state(), SystemState::Fault);
+        assert!(
+            s.last_event()
+                .unwrap()
+                .text
+                .starts_with("over-temperature in fault hold: leg 1 (left_middle) at 122.0 °C")
+        );
+        // Standby: nothing.
+        let mut s = standby();
+        s.check(1.0, &hot(Health::nominal(25.0)));
+        assert!(!s.take_actions().fault_lower);
+        assert!(!s.lowering_in_fault());
+        // Estop: a fault, but disarmed.
+        let mut s = in_behavior(Stand);
+        s.handle(1.0, &Command::Estop, SRC).unwrap();
+        s.take_actions();
+        s.check(1.1, &hot(healthy()));
+        assert!(!s.take_actions().fault_lower);
+        assert!(!s.lowering_in_fault());
+        assert_eq!(s.faulted_legs(), [false; LEG_COUNT]);
+        // Estop while lowering: idle, and the lowering is over.
+        let mut s = in_behavior(Walk);
+        let mut h = hot(healthy());
+        h.axis_errors[0] = axis_error::VELOCITY_LIMIT_VIOLATION;
+        s.check(2.0, &h);
+        assert!(s.take_actions().fault_lower);
+        s.handle(2.1, &Command::Estop, SRC).unwrap();
+        let a = s.take_actions();
+        assert!(a.estop && !a.fault_lower);
+        assert!(!s.lowering_in_fault());
     }
 
     /// The failsafe is timed here, in loop time, from the heartbeats the endpoint reports: once
