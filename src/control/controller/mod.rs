@@ -567,7 +567,7 @@ impl<H: Hardware> Controller<H> {
         if a.fault_hold {
             self.hold = Some(self.obs.angle_rad);
         }
-        // After the hold (both may come in one cycle): a winding went critical in the fault
+        // After the hold (both may come in one cycle): a winding reached the warning level in the fault
         // hold, so the healthy axes sit from where the legs are; `act` keeps the faulted axes'
         // targets.
         if a.fault_lower {

@@ -142,7 +142,7 @@ pub struct Actions {
     pub config: Option<Box<ValidConfig>>,
     /// A fault was entered: hold the axes that still answer at their current positions.
     pub fault_hold: bool,
-    /// In the fault hold a winding reached the critical level: the healthy axes leave the hold
+    /// In the fault hold a winding reached the warning level: the healthy axes leave the hold
     /// and run the sit from the measured pose (lowering the body to the ground); the faulted
     /// axes keep their targets. Issued once per fault (see [`Supervisor::lowering_in_fault`]);
     /// when given together with `fault_hold` (the fault and the heat in the same cycle), the
@@ -201,11 +201,22 @@ pub struct Supervisor {
     events_dirty: bool,
     next_event_id: u64,
     reactive: BehaviorStatus,
-    /// In fault, armed: the body is being lowered (or is down) because a winding went critical
+    /// In fault, armed: the body is being lowered (or is down) because a winding reached the warning level
     /// in the fault hold. Cleared whenever the state is not an armed fault (disarm, estop).
     fault_lowering: bool,
+    /// Since when (s) a winding has been critical while the robot stood in the reactive stand
+    /// (see [`HOT_STAND_SIT_S`]); `None` when not.
+    hot_stand_since_s: Option<f64>,
     actions: Actions,
 }
+
+/// A winding still critical after this long in the reactive stand, s, sits the robot. The
+/// over-temperature failsafe's reactive stand converges in well under 2 s on every bench plant
+/// (t90 ≤ 0.7 s), and then draws a few watts: a winding that stays critical for this long is
+/// not cooling in it (a leg loaded on an edge, the current derated to its floor and the leg at
+/// that limit), and only the sit — the body on its belly, hip torques near zero — unloads it
+/// before the drive's own trip at T_max.
+pub const HOT_STAND_SIT_S: f64 = 10.0;
 
 /// What the warning texts depend on; they are rebuilt only when this changes.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -247,6 +258,7 @@ impl Supervisor {
             next_event_id: 1,
             reactive: BehaviorStatus::default(),
             fault_lowering: false,
+            hot_stand_since_s: None,
             actions: Actions::default(),
         }
     }
@@ -282,7 +294,7 @@ impl Supervisor {
     pub fn over_temp_critical(&self) -> bool {
         self.temp.contains(&TempLevel::Critical)
     }
-    /// In fault (armed), a winding reached the critical level while the axes were held, so the
+    /// In fault (armed), a winding reached the warning level while the axes were held, so the
     /// healthy axes sit instead of holding the loaded stance. The state stays `fault` (only a
     /// disarm clears it); this is false again once the state is not an armed fault.
     pub fn lowering_in_fault(&self) -> bool {
@@ -1048,22 +1060,62 @@ impl Supervisor {
                 ),
             );
         }
+        // After the failsafe, so its reactive stand's clock starts in the cycle it begins.
+        self.check_hot_stand();
+    }
+
+    /// A winding still critical [`HOT_STAND_SIT_S`] into the reactive stand (the failsafe's, or
+    /// one the operator chose) is not cooling there: sit. Only an active, armed robot standing
+    /// reactively; the clock restarts whenever no winding is critical or the behavior changes.
+    fn check_hot_stand(&mut self) {
+        let standing = self.state == SystemState::Active
+            && self.armed
+            && self.behavior == BehaviorKind::ReactiveStand;
+        if !(standing && self.over_temp_critical()) {
+            self.hot_stand_since_s = None;
+            return;
+        }
+        let since = *self.hot_stand_since_s.get_or_insert(self.now_s);
+        if self.now_s - since < HOT_STAND_SIT_S {
+            return;
+        }
+        self.hot_stand_since_s = None;
+        let hot = (0..LEG_COUNT)
+            .filter(|&k| self.temp[k] == TempLevel::Critical)
+            .map(|k| self.leg_name(k))
+            .collect::<Vec<_>>()
+            .join(", ");
+        self.paused_behavior = None;
+        self.behavior = BehaviorKind::Sit;
+        self.actions.switch = Some(Switch {
+            kind: BehaviorKind::Sit,
+            how: SwitchHow::Start,
+        });
+        self.event(
+            Severity::Critical,
+            format!(
+                "over-temperature: {hot} still critical after {HOT_STAND_SIT_S:.0} s of reactive stand; sitting (the body on its belly, hip torques near zero)"
+            ),
+        );
     }
 
     /// Over-temperature in the fault hold: the over-temperature failsafe of an active robot
     /// (reactive stand) cannot run in fault, and holding the loaded stance only heats the held
-    /// windings further, up to the drives' own trip at T_max and an uncontrolled drop. So once a
-    /// winding is critical while the axes are held (armed, in fault), the healthy axes sit: the
-    /// body is lowered onto its belly, where the hip torques are near zero. Level-triggered
-    /// (a winding already critical when the fault came counts too) and once per fault: a
-    /// second critical winding does not restart the sit. Runs after the fault detection, so a
-    /// fault and the heat in the same cycle give both actions in one go.
+    /// windings further, toward the drives' own trip at T_max and an uncontrolled drop. So once
+    /// a winding reaches the warning level while the axes are held (armed, in fault), the
+    /// healthy axes sit: the body is lowered onto its belly, where the hip torques are near
+    /// zero. The warning level, not the critical one: the derating that starts there can
+    /// balance a held leg's heat just below critical for as long as the hold lasts (issue 17's
+    /// trial: 115.9 °C for 50 s, 9 K under the drive's trip), and the hold does no work worth
+    /// that. Level-triggered (a winding already warm when the fault came counts too) and once
+    /// per fault: a second hot winding does not restart the sit. Runs after the fault
+    /// detection, so a fault and the heat in the same cycle give both actions in one go.
     fn check_fault_heat(&mut self, health: &Health) {
         if self.state != SystemState::Fault || !self.armed {
             self.fault_lowering = false;
             return;
         }
-        if self.fault_lowering || !self.over_temp_critical() {
+        if self.fault_lowering || !self.over_temp_warning() {
             return;
         }
         self.fault_lowering = true;
@@ -1073,7 +1125,7 @@ impl Supervisor {
         self.behavior = BehaviorKind::Sit;
         self.paused_behavior = None;
         let hot = (0..LEG_COUNT)
-            .filter(|&k| self.temp[k] == TempLevel::Critical)
+            .filter(|&k| self.temp[k] >= TempLevel::Warn)
             .map(|k| {
                 let t = health.winding_temp_c[k];
                 if t.is_finite() {
@@ -1894,6 +1946,57 @@ mod tests {
     /// behavior `sit` on the links), the state stays `fault`, a second critical winding does not
     /// restart it, and a disarm clears it as it clears the hold.
     #[test]
+    fn a_winding_still_critical_in_the_reactive_stand_sits_the_robot() {
+        // The over-temperature failsafe's reactive stand, from a walk.
+        let mut s = in_behavior(Walk);
+        let mut h = healthy();
+        h.winding_temp_c[1] = 121.0;
+        s.check(1.0, &h);
+        assert_eq!(s.take_actions().switch.map(|w| w.kind), Some(ReactiveStand));
+        assert_eq!(s.behavior(), ReactiveStand);
+        // Still critical, but not yet for HOT_STAND_SIT_S: the stand stays.
+        s.check(1.0 + HOT_STAND_SIT_S - 0.01, &h);
+        assert!(s.take_actions().switch.is_none());
+        assert_eq!(s.behavior(), ReactiveStand);
+        s.check(1.0 + HOT_STAND_SIT_S, &h);
+        let a = s.take_actions();
+        assert_eq!(
+            a.switch.map(|w| (w.kind, w.how)),
+            Some((Sit, SwitchHow::Start))
+        );
+        assert_eq!(s.behavior(), Sit);
+        let e = s.last_event().unwrap();
+        assert_eq!(e.severity, Severity::Critical);
+        assert!(
+            e.text
+                .starts_with("over-temperature: leg 1 (left_middle) still critical after 10 s"),
+            "{}",
+            e.text
+        );
+        // Sitting, nothing more happens.
+        s.check(1.0 + 3.0 * HOT_STAND_SIT_S, &h);
+        assert!(s.take_actions().is_empty());
+        // A winding that cools below critical in the stand restarts the clock.
+        let mut s = in_behavior(ReactiveStand);
+        let _ = s.take_actions();
+        s.check(0.0, &h);
+        h.winding_temp_c[1] = 110.0;
+        s.check(HOT_STAND_SIT_S * 0.9, &h);
+        h.winding_temp_c[1] = 121.0;
+        s.check(HOT_STAND_SIT_S * 1.1, &h);
+        assert!(s.take_actions().switch.is_none(), "the clock restarted");
+        s.check(HOT_STAND_SIT_S * 2.1, &h);
+        assert_eq!(s.take_actions().switch.map(|w| w.kind), Some(Sit));
+        // Only the reactive stand: a plain stand goes through the failsafe first, and a
+        // disarmed robot does nothing.
+        let mut s = in_behavior(Sit);
+        let _ = s.take_actions();
+        s.check(0.0, &h);
+        s.check(2.0 * HOT_STAND_SIT_S, &h);
+        assert!(s.take_actions().switch.is_none());
+    }
+
+    #[test]
     fn over_temperature_in_the_fault_hold_lowers_the_body_once() {
         let mut s = in_behavior(Stand);
         let mut h = healthy();
@@ -1903,13 +2006,14 @@ mod tests {
         let a = s.take_actions();
         assert!(a.fault_hold && !a.fault_lower);
         assert_eq!(s.faulted_legs(), [false, false, true, false, false, false]);
-        // Warm but below the critical level (120 °C): still holding.
-        h.winding_temp_c[4] = 119.9;
+        // Warm but below the warning level (100 °C): still holding.
+        h.winding_temp_c[4] = 99.9;
         s.check(2.1, &h);
         assert!(!s.take_actions().fault_lower);
         assert!(!s.lowering_in_fault());
-        // Critical: lower the body, in this cycle.
-        h.winding_temp_c[4] = 120.4;
+        // At the warning level (where the derating starts, which could balance the held leg's
+        // heat just below critical): lower the body, in this cycle.
+        h.winding_temp_c[4] = 100.4;
         s.check(2.2, &h);
         let a = s.take_actions();
         assert!(a.fault_lower, "{a:?}");
@@ -1926,7 +2030,7 @@ mod tests {
         assert_eq!(e.severity, Severity::Critical);
         assert_eq!(
             e.text,
-            "over-temperature in fault hold: leg 4 (right_middle) at 120.4 °C; lowering the body to the ground"
+            "over-temperature in fault hold: leg 4 (right_middle) at 100.4 °C; lowering the body to the ground"
         );
         assert!(
             s.warnings()
