@@ -933,7 +933,7 @@ pub struct SimConfig {
     pub plant: PlantKind,
     /// The dynamic plant's legs: `"massless"` (default) or `"multibody"`.
     pub leg_model: LegModel,
-    /// `"flat"`, `"slope:PITCH_DEG:ROLL_DEG"`, `"rocks:SEED"`, `"step:HEIGHT_M"`, `"rubble:SEED"`.
+    /// `"flat"`, `"slope:PITCH_DEG:ROLL_DEG"`, `"rocks:SEED"`, `"step:HEIGHT_M"`, `"steps:HEIGHT_M"`, `"rubble:SEED"`.
     pub terrain: String,
     /// Seed of every random draw in the simulator (noise, homing errors).
     pub seed: u64,

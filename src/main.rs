@@ -113,6 +113,9 @@ enum Cmd {
         /// `thermal`: simulated minutes of walking per method (default 10; 0.05..=120).
         #[arg(long)]
         minutes: Option<f64>,
+        /// `thermal`: the commanded walking speed, a fraction of full speed (default 1; 0.1..=1).
+        #[arg(long)]
+        speed: Option<f64>,
     },
     /// Print the OpenAPI 3.1 spec of the HTTP API (YAML), as committed in `api/openapi.yaml`.
     Openapi,
@@ -319,6 +322,7 @@ fn main() -> ExitCode {
             plot,
             record,
             minutes,
+            speed,
         } => {
             let cfg = match load_with(config.as_deref(), |_| {}) {
                 Ok(c) => c,
@@ -343,7 +347,7 @@ fn main() -> ExitCode {
                 return ExitCode::from(2);
             }
             let choice = match BenchChoice::new(
-                which, terrain, seeds, plants, trial, seed, plot, record, minutes,
+                which, terrain, seeds, plants, trial, seed, plot, record, minutes, speed,
             ) {
                 Ok(c) => c,
                 Err(e) => {
@@ -534,6 +538,7 @@ struct BenchChoice {
     plot: Option<PathBuf>,
     record: Option<PathBuf>,
     minutes: f64,
+    speed: f64,
 }
 
 impl BenchChoice {
@@ -549,6 +554,7 @@ impl BenchChoice {
         plot: Option<PathBuf>,
         record: Option<PathBuf>,
         minutes: Option<f64>,
+        speed: Option<f64>,
     ) -> Result<Self, String> {
         if record.is_some()
             && !matches!(
@@ -608,6 +614,14 @@ impl BenchChoice {
         {
             return Err(format!("--minutes {m}: must be in 0.05..=120"));
         }
+        if speed.is_some() && !matches!(which, BenchKind::Thermal) {
+            return Err("--speed applies to `bench thermal` only".into());
+        }
+        if let Some(v) = speed
+            && !(0.1..=1.0).contains(&v)
+        {
+            return Err(format!("--speed {v}: must be in 0.1..=1"));
+        }
         if seeds.is_some() && !matches!(which, BenchKind::Walk) {
             return Err("--seeds applies to `bench walk` only".into());
         }
@@ -631,6 +645,7 @@ impl BenchChoice {
             plot,
             record,
             minutes: minutes.unwrap_or(hexd::bench::thermal::DEFAULT_MINUTES),
+            speed: speed.unwrap_or(1.0),
         })
     }
 
@@ -719,7 +734,12 @@ fn bench(
         BenchKind::Campaign => anyhow::bail!("`bench campaign` runs through `campaign`"),
         BenchKind::Thermal => {
             let terrains = choice.terrains_or(&["rocks:1"]);
-            let t = hexd::bench::thermal::bench_thermal(cfg, &terrains[0], choice.minutes)?;
+            let t = hexd::bench::thermal::bench_thermal(
+                cfg,
+                &terrains[0],
+                choice.minutes,
+                choice.speed,
+            )?;
             both(&t, t.markdown())?
         }
         BenchKind::Turn => {

@@ -1,8 +1,9 @@
-//! `hexd bench thermal`: minutes of full-speed walking, and what it does to the windings.
+//! `hexd bench thermal`: minutes of walking (full speed unless told), and what it does to the windings.
 //!
 //! The 1.3 m trials of Table IV last seconds; the windings' time constants are tens of seconds
 //! (winding) and minutes (housing), so heat only shows over a long walk. Each row walks the same
-//! terrain for the same simulated time from a cold start, at speed 1, with one method:
+//! terrain for the same simulated time from a cold start, at one commanded speed (`--speed`,
+//! default 1), with one method:
 //! - `stiff walk`: `walk.tracking = "stiff"`, the stand's drive gains, no stall handling and no
 //!   heat constraint (the walk as it was);
 //! - `walk`: the default compliant tracking (walking gains, stall handling, heat slows the walk);
@@ -48,6 +49,9 @@ pub struct ThermalRow {
     /// Hottest winding at the end and over the whole run, °C, and which leg at the end.
     pub hottest_end_c: f64,
     pub hottest_max_c: f64,
+    /// The hottest winding averaged over the run's last minute (or its last half when shorter),
+    /// °C: the end temperature without the instant's luck (a block under a leg or not).
+    pub hottest_last_minute_c: f64,
     pub hottest_leg: usize,
     /// First time any winding reached the warning level (the supervisor derates from there), s.
     pub warned_at_s: Option<f64>,
@@ -69,6 +73,8 @@ pub struct ThermalRow {
 pub struct ThermalTable {
     pub terrain: String,
     pub minutes: f64,
+    /// Commanded walking speed, fraction of full speed.
+    pub speed: f64,
     /// Warning level, °C (`safety.temp_warn_fraction`·T_max).
     pub warn_c: f64,
     pub rows: Vec<ThermalRow>,
@@ -108,6 +114,7 @@ pub fn thermal_run(
     tracking: WalkTracking,
     reactive: bool,
     heat_constraint: bool,
+    speed: f64,
 ) -> Result<ThermalRow, BenchError> {
     let mut c = cfg.clone();
     c.walk.tracking = tracking;
@@ -127,13 +134,7 @@ pub fn thermal_run(
         BehaviorKind::Walk
     };
     rig.must("walk", Command::SetBehavior(kind))?;
-    rig.must(
-        "walk command",
-        Command::Walk {
-            speed: 1.0,
-            turn: 0.0,
-        },
-    )?;
+    rig.must("walk command", Command::Walk { speed, turn: 0.0 })?;
     let e0: [f64; LEG_COUNT] = std::array::from_fn(|k| rig.robot().axes()[k].copper_energy_j());
     let p0 = rig.plant().body_position_m;
     let mut last_xy = [p0.x, p0.y];
@@ -149,6 +150,8 @@ pub fn thermal_run(
     let mut slowed_cycles = 0u64;
     let mut cycles = 0u64;
     let mut max_cross_track_m = 0.0f64;
+    let tail_from_s = seconds - (seconds / 2.0).min(60.0);
+    let (mut tail_sum_c, mut tail_n) = (0.0f64, 0u64);
     let chunks = (seconds / STEER_PERIOD_S).round().max(1.0) as u64;
     let dt_s = c.control_dt_s();
     let trace = std::env::var("HEXD_TRACE").is_ok();
@@ -181,7 +184,7 @@ pub fn thermal_run(
         if stopped_at_s.is_none() {
             // The walk's answer does not matter to the run: once the failsafe has stopped it,
             // the command is refused and the robot stands, which the row reports.
-            let _ = rig.command(Command::Walk { speed: 1.0, turn });
+            let _ = rig.command(Command::Walk { speed, turn });
             period_s -= dt_s;
         }
         rig.run_for(period_s, |snap, s| {
@@ -190,6 +193,10 @@ pub fn thermal_run(
             path_m += (s.body_xy_m[0] - last_xy[0]).hypot(s.body_xy_m[1] - last_xy[1]);
             last_xy = s.body_xy_m;
             max_cross_track_m = max_cross_track_m.max((s.body_xy_m[1] - p0.y).abs());
+            if t >= tail_from_s {
+                tail_sum_c += s.winding_temp_c.iter().copied().fold(f64::MIN, f64::max);
+                tail_n += 1;
+            }
             for k in 0..LEG_COUNT {
                 let w = s.winding_temp_c[k];
                 hottest_max_c = hottest_max_c.max(w);
@@ -243,6 +250,7 @@ pub fn thermal_run(
         max_cross_track_m,
         hottest_end_c,
         hottest_max_c,
+        hottest_last_minute_c: tail_sum_c / tail_n.max(1) as f64,
         hottest_leg,
         warned_at_s,
         stopped_at_s,
@@ -260,6 +268,7 @@ pub fn bench_thermal(
     cfg: &Config,
     terrain: &str,
     minutes: f64,
+    speed: f64,
 ) -> Result<ThermalTable, BenchError> {
     let seconds = minutes * 60.0;
     let rows = [
@@ -270,11 +279,12 @@ pub fn bench_thermal(
         (WalkTracking::Compliant, true, false),
     ]
     .into_iter()
-    .map(|(t, r, h)| thermal_run(cfg, terrain, seconds, t, r, h))
+    .map(|(t, r, h)| thermal_run(cfg, terrain, seconds, t, r, h, speed))
     .collect::<Result<Vec<_>, _>>()?;
     Ok(ThermalTable {
         terrain: terrain.into(),
         minutes,
+        speed,
         warn_c: cfg.safety.temp_warn_fraction * cfg.motor.max_temp_c,
         rows,
     })
@@ -284,21 +294,22 @@ impl ThermalTable {
     /// Markdown.
     pub fn markdown(&self) -> String {
         let mut s = format!(
-            "### Thermal run: {:.1} min of full-speed walking on `{}` (warning level {:.0} °C)\n\n",
-            self.minutes, self.terrain, self.warn_c
+            "### Thermal run: {:.1} min of walking at speed {} on `{}` (warning level {:.0} °C)\n\n",
+            self.minutes, self.speed, self.terrain, self.warn_c
         );
-        s.push_str("| method | distance walked m | mean speed m/s | net heading change ° | farthest off the line m | hottest winding at end °C | hottest over the run °C | warned at s | failsafe stopped the walk at s | stalls | heat-slowed | peak / mean leg copper J | longest run at current limit s |\n");
-        s.push_str("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+        s.push_str("| method | distance walked m | mean speed m/s | net heading change ° | farthest off the line m | hottest winding at end °C | hottest, last minute's mean °C | hottest over the run °C | warned at s | failsafe stopped the walk at s | stalls | heat-slowed | peak / mean leg copper J | longest run at current limit s |\n");
+        s.push_str("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
         let t = |x: Option<f64>| x.map_or("–".to_string(), |v| format!("{v:.0}"));
         for r in &self.rows {
             s.push_str(&format!(
-                "| {} | {:.1} | {:.3} | {:+.0} | {:.2} | {:.1} | {:.1} | {} | {} | {} | {:.0} % | {:.0} / {:.0} | {:.3} |\n",
+                "| {} | {:.1} | {:.3} | {:+.0} | {:.2} | {:.1} | {:.1} | {:.1} | {} | {} | {} | {:.0} % | {:.0} / {:.0} | {:.3} |\n",
                 r.method,
                 r.distance_m,
                 r.mean_speed_m_s,
                 r.heading_change_deg,
                 r.max_cross_track_m,
                 r.hottest_end_c,
+                r.hottest_last_minute_c,
                 r.hottest_max_c,
                 t(r.warned_at_s),
                 t(r.stopped_at_s),

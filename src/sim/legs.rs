@@ -110,6 +110,10 @@ pub struct MasslessLegs {
     theta_rad: [f64; LEG_COUNT],
     omega_rad_s: [f64; LEG_COUNT],
     toes: [Option<Anchor>; LEG_COUNT],
+    /// Each toe's rest point (where the unloaded leg puts it) at the previous contact update,
+    /// world frame: the start of the path a toe meeting the ground is swept along
+    /// ([`swept_touchdown`]).
+    prev_rest: [Option<Vector3<f64>>; LEG_COUNT],
     slipping: [bool; LEG_COUNT],
     /// Test hip lock: stiffness, damping and the angles (implicit in the rotor update).
     lock: Option<(f64, f64, [f64; LEG_COUNT])>,
@@ -143,6 +147,7 @@ impl MasslessLegs {
             theta_rad: [0.0; LEG_COUNT],
             omega_rad_s: [0.0; LEG_COUNT],
             toes: [None; LEG_COUNT],
+            prev_rest: [None; LEG_COUNT],
             slipping: [false; LEG_COUNT],
             lock: None,
         }
@@ -173,6 +178,7 @@ impl MasslessLegs {
         self.theta_rad = *angle_rad;
         self.omega_rad_s = [0.0; LEG_COUNT];
         self.toes = [None; LEG_COUNT];
+        self.prev_rest = [None; LEG_COUNT];
         self.slipping = [false; LEG_COUNT];
     }
 
@@ -242,10 +248,30 @@ impl MasslessLegs {
             let dir_w = body.rotation * leg_dir_b(self.theta_rad[k]);
             let rest = hip_w + dir_w * l;
             let (h_rest, n_rest) = terrain.height_and_normal(rest.x, rest.y);
+            let prev_rest = self.prev_rest[k].replace(rest);
+            // Where a toe that has just come into the ground meets it: along its path when
+            // that path started above the ground (a toe swinging into a block's face meets the
+            // face, not the top above where it ended up), else along the normal.
+            let meet = || {
+                prev_rest
+                    .and_then(|p| swept_touchdown(terrain, &p, &rest))
+                    .unwrap_or_else(|| ground_along_normal(terrain, &rest, h_rest, &n_rest))
+            };
             let Some(anchor) = self.toes[k] else {
                 if dir_w.dot(&n_rest) < 0.0 && rest.z <= h_rest {
-                    let (point, normal) = ground_along_normal(terrain, &rest, h_rest, &n_rest);
-                    self.toes[k] = Some(Anchor { point, normal });
+                    // A free toe meets the ground where its path entered it. One whose rest
+                    // point was already in the ground (it let go there: rotated away from its
+                    // anchor) waits until the leg brings it out: projecting it would load the
+                    // spring by the whole depth at once, up to a block's height (issue 17's
+                    // overspeed trips, each a 500 N toe force from nothing). Only a toe with no
+                    // path yet (just placed) is projected.
+                    let touch = match prev_rest {
+                        None => Some(ground_along_normal(terrain, &rest, h_rest, &n_rest)),
+                        Some(p) => swept_touchdown(terrain, &p, &rest),
+                    };
+                    if let Some((point, normal)) = touch {
+                        self.toes[k] = Some(Anchor { point, normal });
+                    }
                 }
                 continue;
             };
@@ -259,8 +285,18 @@ impl MasslessLegs {
             if fn_spring <= 0.0 {
                 if !rotated_away && t.rho_m <= l && dir_w.dot(&n_rest) < 0.0 && rest.z < h_rest {
                     // The bending spring lifts the toe but its rest point is still in the
-                    // ground: the unloaded toe slides to where the leg puts it.
-                    let (point, normal) = ground_along_normal(terrain, &rest, h_rest, &n_rest);
+                    // ground: the unloaded toe slides to where the leg puts it — unless that
+                    // crosses a face (steeper than 45°, see the slip below): into one, the
+                    // face holds the toe where it is; off an edge, the toe lets go.
+                    let (point, normal) = meet();
+                    let moved_m = (point - anchor.point).xy().norm();
+                    let rise_m = point.z - anchor.point.z;
+                    if rise_m.abs() > moved_m.max(1e-6) {
+                        if rise_m < 0.0 {
+                            self.toes[k] = None;
+                        }
+                        continue;
+                    }
                     self.slipping[k] = (point - anchor.point).norm() > SLIP_SPEED_M_S * dt_s;
                     self.toes[k] = Some(Anchor { point, normal });
                 } else {
@@ -306,6 +342,20 @@ impl MasslessLegs {
                 let dist = delta.norm();
                 let a = anchor.point - delta;
                 let (h, normal) = terrain.height_and_normal(a.x, a.y);
+                // The slide is along the tangent plane at the anchor, so on ground that curves
+                // gently the surface stays within a fraction of the slide of its end. More
+                // than the slide itself means it crossed something steeper than 45° to that
+                // plane (a block's face): sliding into a face stops at it (the face holds the
+                // toe: the anchor stays), sliding off an edge drops the toe (it lets go).
+                // Re-projecting either onto the height field would move the anchor by up to
+                // the block's height in one update, with the spring's force to match.
+                let off_m = h - a.z;
+                if off_m.abs() > dist {
+                    if off_m < 0.0 {
+                        self.toes[k] = None;
+                    }
+                    continue;
+                }
                 self.toes[k] = Some(Anchor {
                     point: Vector3::new(a.x, a.y, h),
                     normal,
@@ -423,3 +473,97 @@ impl MasslessLegs {
 /// A toe in contact sliding faster than this along the ground is slipping, m/s (the same bound
 /// as the multibody toe's).
 pub const SLIP_SPEED_M_S: f64 = super::dynamic::SLIP_SPEED_M_S;
+
+/// Longest rest-point path, m, that [`swept_touchdown`] sweeps: one contact update moves a
+/// toe a few millimetres; a longer "path" is a teleport (the body placed or righted), for which
+/// the path means nothing.
+const MAX_SWEEP_M: f64 = 0.05;
+
+/// Where the straight path from `from` (above the ground) to `to` (in it) first meets the
+/// ground, with the normal there; `None` when `from` is not above the ground or the path is
+/// longer than [`MAX_SWEEP_M`].
+///
+/// Why: projecting a toe's rest point onto the ground along the normal is right when it came
+/// down onto the surface, but a toe swinging sideways into a steep face (the block's 1 cm edge,
+/// 83° steep) ends its update inside the block, up to the block's height below its top. The
+/// projection then puts the anchor on the top, the leg spring compressed by centimetres at
+/// once: a 485 N toe force out of nothing, which flung a leg back at 44 rad/s (the drive's
+/// overspeed trip) with 20× the kinetic energy it came in with. Along the path the anchor is
+/// where the toe really met the face, the spring barely loaded, and the impact builds up
+/// through the spring and its dampers over the next updates.
+fn swept_touchdown(
+    terrain: &Terrain,
+    from: &Vector3<f64>,
+    to: &Vector3<f64>,
+) -> Option<(Vector3<f64>, Vector3<f64>)> {
+    let gap = |p: &Vector3<f64>| p.z - terrain.height_m(p.x, p.y);
+    if (to - from).norm() > MAX_SWEEP_M || gap(from) <= 0.0 {
+        return None;
+    }
+    // Bisection on the gap along the path: above at s = lo, not above at s = hi.
+    let (mut lo, mut hi) = (0.0f64, 1.0f64);
+    for _ in 0..30 {
+        let mid = 0.5 * (lo + hi);
+        if gap(&(from + (to - from) * mid)) > 0.0 {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    let p = from + (to - from) * hi;
+    let (h, n) = terrain.height_and_normal(p.x, p.y);
+    Some((Vector3::new(p.x, p.y, h), n))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::TerrainSpec;
+
+    fn step_terrain() -> Terrain {
+        Terrain::new(
+            &TerrainSpec::Step { height_m: 0.092 },
+            &Config::default().sim,
+        )
+    }
+
+    #[test]
+    fn a_toe_swung_into_a_face_meets_the_face_not_the_top() {
+        let t = step_terrain();
+        // Swinging back (−x) at 5 cm into the block's far face (x = 1.00, its edge over 1 cm).
+        let from = Vector3::new(0.996, 0.22, 0.05);
+        let to = Vector3::new(0.985, 0.22, 0.05);
+        assert!(from.z > t.height_m(from.x, from.y) && to.z < t.height_m(to.x, to.y));
+        let (p, n) = swept_touchdown(&t, &from, &to).unwrap_or_else(|| panic!("no touchdown"));
+        assert!(
+            (p.z - 0.05).abs() < 1e-3,
+            "on the face at the toe's height: {p}"
+        );
+        assert!(p.x > to.x && p.x < from.x, "{p}");
+        assert!(n.x > 0.5, "the face's normal points back along +x: {n}");
+        // What projecting the end along the normal there would have done: most of the way to
+        // the top, the spring compressed by centimetres at once.
+        let (h, nr) = t.height_and_normal(to.x, to.y);
+        let (q, _) = ground_along_normal(&t, &to, h, &nr);
+        assert!((q - to).norm() > 0.04, "{q}");
+        // Coming down onto flat ground it is where the toe crossed the surface.
+        let (p, n) = swept_touchdown(
+            &t,
+            &Vector3::new(0.3, -0.2, 0.002),
+            &Vector3::new(0.301, -0.2, -0.002),
+        )
+        .unwrap_or_else(|| panic!("no touchdown"));
+        assert!(p.z.abs() < 1e-9 && (p.x - 0.3005).abs() < 1e-6, "{p}");
+        assert!((n - Vector3::z()).norm() < 1e-12);
+        // No path: from inside the ground, or a jump longer than one update could move a toe.
+        assert!(swept_touchdown(&t, &to, &Vector3::new(0.98, 0.22, 0.04)).is_none());
+        assert!(
+            swept_touchdown(
+                &t,
+                &Vector3::new(0.3, -0.2, 0.2),
+                &Vector3::new(0.3, -0.2, -0.01)
+            )
+            .is_none()
+        );
+    }
+}
