@@ -259,19 +259,12 @@ impl MasslessLegs {
             };
             let Some(anchor) = self.toes[k] else {
                 if dir_w.dot(&n_rest) < 0.0 && rest.z <= h_rest {
-                    // A free toe meets the ground where its path entered it. One whose rest
-                    // point was already in the ground (it let go there: rotated away from its
-                    // anchor) waits until the leg brings it out: projecting it would load the
-                    // spring by the whole depth at once, up to a block's height (issue 17's
-                    // overspeed trips, each a 500 N toe force from nothing). Only a toe with no
-                    // path yet (just placed) is projected.
-                    let touch = match prev_rest {
-                        None => Some(ground_along_normal(terrain, &rest, h_rest, &n_rest)),
-                        Some(p) => swept_touchdown(terrain, &p, &rest),
-                    };
-                    if let Some((point, normal)) = touch {
-                        self.toes[k] = Some(Anchor { point, normal });
-                    }
+                    // A free toe meets the ground where its path entered it (see
+                    // [`swept_touchdown`]); one with no such path (just placed, or it let go
+                    // with its rest point in the ground, which can still load the spring by that
+                    // depth at once: a known gap, see the README) along the normal.
+                    let (point, normal) = meet();
+                    self.toes[k] = Some(Anchor { point, normal });
                 }
                 continue;
             };
