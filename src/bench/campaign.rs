@@ -1292,9 +1292,16 @@ impl Campaign {
                 self.rig.sim_mut().faults().set_offline(leg, false);
             }
             FaultKind::AxisError => {
-                // ODrive error bits that disarm an axis: MOTOR_FAILED, ENCODER_FAILED,
-                // CONTROLLER_FAILED, WATCHDOG_TIMER_EXPIRED, MOTOR_OVER_TEMP…
-                const BITS: [u32; 5] = [0x40, 0x100, 0x1000, 0x800, 0x2_0000];
+                // ODrive 0.6 error bits that disarm an axis (the names the links report; the
+                // list had raw values that were not these errors, one of them no error at all).
+                use codec::axis_error as e;
+                const BITS: [u32; 5] = [
+                    e::DRV_FAULT,
+                    e::DC_BUS_OVER_VOLTAGE,
+                    e::CURRENT_LIMIT_VIOLATION,
+                    e::WATCHDOG_TIMER_EXPIRED,
+                    e::MOTOR_OVER_TEMP,
+                ];
                 let bits = BITS[self.rng.random_range(0..BITS.len())];
                 self.rig.sim_mut().faults().raise_axis_error(leg, bits);
                 self.operate(hold_s)?;

@@ -1517,7 +1517,7 @@ mod tests {
         // which clears the error (the fault campaign found this: arming was refused for good).
         let mut h = healthy();
         h.closed_loop = [false; LEG_COUNT];
-        h.axis_errors[2] = 0x800; // WATCHDOG_TIMER_EXPIRED
+        h.axis_errors[2] = 0x800; // DC_BUS_OVER_REGEN_CURRENT
         s.check(1.5, &h);
         assert_eq!(s.state(), SystemState::Standby);
         assert!(kind(s.handle(1.6, &Command::Arm(true), SRC)).is_some());
