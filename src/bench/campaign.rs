@@ -349,6 +349,44 @@ struct Watch {
     done: bool,
 }
 
+/// What one cycle of an open [`Watch`] found.
+enum Reaction {
+    /// Not yet, and still within [`MAX_REACTION_CYCLES`].
+    Pending,
+    /// The safe behavior was reached this cycle, this many cycles after the cause.
+    Reached(u64),
+    /// [`MAX_REACTION_CYCLES`] passed without it: an invariant violation.
+    Overdue,
+}
+
+impl Watch {
+    /// A watch of a cause first seen at `cycle`.
+    fn started_at(cycle: u64) -> Watch {
+        Watch {
+            since: Some(cycle),
+            done: false,
+        }
+    }
+
+    /// Watching at `cycle`: a cause was seen and its safe behavior not yet reached.
+    fn open(&self, cycle: u64) -> bool {
+        matches!(*self, Watch { since: Some(t0), done: false } if cycle >= t0)
+    }
+
+    /// One cycle of an open watch whose safe behavior is `safe` now.
+    fn step(&mut self, cycle: u64, safe: bool) -> Reaction {
+        let t0 = self.since.unwrap_or(cycle);
+        if safe {
+            self.done = true;
+            Reaction::Reached(cycle - t0)
+        } else if cycle - t0 >= MAX_REACTION_CYCLES {
+            Reaction::Overdue
+        } else {
+            Reaction::Pending
+        }
+    }
+}
+
 /// The campaign's state.
 struct Campaign {
     rig: LockstepRig,
@@ -722,10 +760,7 @@ impl Campaign {
         if s.gcs.failsafe_active && !self.gcs_was_failsafe {
             self.gcs_was_failsafe = true;
             if self.gcs_was_walking {
-                self.gcs = Watch {
-                    since: Some(cycle),
-                    done: false,
-                };
+                self.gcs = Watch::started_at(cycle);
             }
             self.mark_detected();
         }
@@ -739,20 +774,16 @@ impl Campaign {
         let hw_cause = s.armed && (0..LEG_COUNT).any(|k| !h.online[k] || h.axis_errors[k] != 0);
         if hw_cause {
             if self.hw.since.is_none() {
-                self.hw = Watch {
-                    since: Some(cycle),
-                    done: false,
-                };
+                self.hw = Watch::started_at(cycle);
                 self.mark_detected();
             }
         } else if s.state != SystemState::Fault {
             self.hw = Watch::default();
         }
-        if let Watch {
-            since: Some(t0),
-            done: false,
-        } = self.hw
-        {
+        let t_crit_c = self.t_crit_c;
+        let hottest_c = || h.winding_temp_c.iter().cloned().fold(f64::MIN, f64::max);
+        if self.hw.open(cycle) {
+            let t0 = self.hw.since.unwrap_or(cycle);
             let legs_named = (0..LEG_COUNT)
                 .filter(|&k| !h.online[k] || h.axis_errors[k] != 0)
                 .all(|k| s.faults.iter().any(|f| f.contains(&format!("leg {k}"))));
@@ -760,15 +791,11 @@ impl Campaign {
                 && legs_named
                 && reported_critical
                 && critical_event_since(&s, t0, self.rig.dt_s());
-            if safe {
-                self.hw.done = true;
-                self.note_reaction(cycle - t0);
-            } else if cycle - t0 >= MAX_REACTION_CYCLES {
-                return Err(self.violation(format!(
-                    "a drive offline or in error (online {:?}, errors {:?}) was not a reported fault within {MAX_REACTION_CYCLES} cycles",
-                    h.online, h.axis_errors
-                )));
-            }
+            let r = self.hw.step(cycle, safe);
+            self.settle(r, || format!(
+                "a drive offline or in error (online {:?}, errors {:?}) was not a reported fault within {MAX_REACTION_CYCLES} cycles",
+                h.online, h.axis_errors
+            ))?;
         }
 
         // A critical winding while standing or walking → reactive stand (or a fault).
@@ -792,25 +819,17 @@ impl Campaign {
         } else if cooled {
             self.hot = Watch::default();
         }
-        if let Watch {
-            since: Some(t0),
-            done: false,
-        } = self.hot
-        {
+        if self.hot.open(cycle) {
+            let t0 = self.hot.since.unwrap_or(cycle);
             let warned = s.over_temp_warning && !s.warnings.is_empty();
             let safe = (s.behavior == BehaviorKind::ReactiveStand || s.state == SystemState::Fault)
                 && warned
                 && critical_event_since(&s, t0, self.rig.dt_s());
-            if safe {
-                self.hot.done = true;
-                self.note_reaction(cycle - t0);
-            } else if cycle - t0 >= MAX_REACTION_CYCLES {
-                return Err(self.violation(format!(
-                    "a winding at {:.1} °C (critical {:.1} °C) did not switch to the reactive stand within {MAX_REACTION_CYCLES} cycles",
-                    h.winding_temp_c.iter().cloned().fold(f64::MIN, f64::max),
-                    self.t_crit_c
-                )));
-            }
+            let r = self.hot.step(cycle, safe);
+            self.settle(r, || format!(
+                "a winding at {:.1} °C (critical {t_crit_c:.1} °C) did not switch to the reactive stand within {MAX_REACTION_CYCLES} cycles",
+                hottest_c()
+            ))?;
         }
 
         // A critical winding in the armed fault hold → the healthy axes sit (the body is
@@ -818,55 +837,49 @@ impl Campaign {
         if !(s.state == SystemState::Fault && s.armed) {
             self.hot_hold = Watch::default();
         } else if hot && self.hot_hold.since.is_none() {
-            self.hot_hold = Watch {
-                since: Some(cycle),
-                done: false,
-            };
+            self.hot_hold = Watch::started_at(cycle);
             self.mark_detected();
         }
-        if let Watch {
-            since: Some(t0),
-            done: false,
-        } = self.hot_hold
-        {
+        if self.hot_hold.open(cycle) {
             let lowering = s.behavior == BehaviorKind::Sit
                 && s.warnings.iter().any(|w| w.contains(FAULT_HOLD_HEAT))
                 && s.events.iter().any(|e| {
                     e.severity == Severity::Critical && e.text.starts_with(FAULT_HOLD_HEAT)
                 });
-            if lowering {
-                self.hot_hold.done = true;
-                self.note_reaction(cycle - t0);
-            } else if cycle - t0 >= MAX_REACTION_CYCLES {
-                return Err(self.violation(format!(
-                    "a winding at {:.1} °C (critical {:.1} °C) in the fault hold did not lower the body within {MAX_REACTION_CYCLES} cycles",
-                    h.winding_temp_c.iter().cloned().fold(f64::MIN, f64::max),
-                    self.t_crit_c
-                )));
-            }
+            let r = self.hot_hold.step(cycle, lowering);
+            self.settle(r, || format!(
+                "a winding at {:.1} °C (critical {t_crit_c:.1} °C) in the fault hold did not lower the body within {MAX_REACTION_CYCLES} cycles",
+                hottest_c()
+            ))?;
         }
 
         // GCS failsafe while walking → pause-and-stand.
-        if let Watch {
-            since: Some(t0),
-            done: false,
-        } = self.gcs
-            && cycle >= t0
-        {
+        if self.gcs.open(cycle) {
             let safe = ((s.paused && s.behavior == BehaviorKind::ReactiveStand)
                 || s.state == SystemState::Fault)
                 && s.gcs.failsafe_active
                 && s.events.iter().any(|e| e.text.contains("GCS failsafe"));
-            if safe {
-                self.gcs.done = true;
-                self.note_reaction(cycle - t0);
-            } else if cycle - t0 >= MAX_REACTION_CYCLES {
-                return Err(self.violation(format!(
+            let r = self.gcs.step(cycle, safe);
+            self.settle(r, || {
+                format!(
                     "the GCS failsafe did not pause the walk within {MAX_REACTION_CYCLES} cycles"
-                )));
-            }
+                )
+            })?;
         }
         Ok(())
+    }
+
+    /// Book one cycle of a reaction watch: a reached safe behavior as a reaction, an overdue
+    /// one as the violation `what` describes.
+    fn settle(&mut self, r: Reaction, what: impl FnOnce() -> String) -> Check {
+        match r {
+            Reaction::Pending => Ok(()),
+            Reaction::Reached(cycles) => {
+                self.note_reaction(cycles);
+                Ok(())
+            }
+            Reaction::Overdue => Err(self.violation(what())),
+        }
     }
 
     // ---- the links -----------------------------------------------------------------------
