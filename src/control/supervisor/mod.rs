@@ -812,15 +812,20 @@ impl Supervisor {
         self.rebuild_faults();
     }
 
+    /// The legs whose winding is at the critical level, named, comma-separated.
+    fn critical_leg_names(&self) -> String {
+        (0..LEG_COUNT)
+            .filter(|&k| self.temp[k] == TempLevel::Critical)
+            .map(|k| self.leg_name(k))
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+
     fn hot_refusal(&self, to: BehaviorKind) -> Option<Refusal> {
         if self.over_temp_critical()
             && !matches!(to, BehaviorKind::Sit | BehaviorKind::ReactiveStand)
         {
-            let legs = (0..LEG_COUNT)
-                .filter(|&k| self.temp[k] == TempLevel::Critical)
-                .map(|k| self.leg_name(k))
-                .collect::<Vec<_>>()
-                .join(", ");
+            let legs = self.critical_leg_names();
             Some(Refusal::denied(format!(
                 "{legs} at maximum winding temperature: only sit or reactive_stand until it cools"
             )))
@@ -1080,11 +1085,7 @@ impl Supervisor {
             return;
         }
         self.hot_stand_since_s = None;
-        let hot = (0..LEG_COUNT)
-            .filter(|&k| self.temp[k] == TempLevel::Critical)
-            .map(|k| self.leg_name(k))
-            .collect::<Vec<_>>()
-            .join(", ");
+        let hot = self.critical_leg_names();
         self.paused_behavior = None;
         self.behavior = BehaviorKind::Sit;
         self.actions.switch = Some(Switch {
