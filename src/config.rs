@@ -647,7 +647,7 @@ impl WalkConfig {
 impl Default for WalkConfig {
     fn default() -> Self {
         Self {
-            period_s: 0.5,
+            period_s: 0.7,
             duty: 0.55,
             // 1.1 rad, not 0.7: under tripod load the hips ride ~0.146 m up on 0.17 m legs, so
             // every toe meets flat ground within ±0.55 rad of vertical. With a 0.7 rad sweep the
@@ -979,6 +979,10 @@ pub struct PlantVariation {
     pub drive_gain_factor: f64,
     /// Extra latency of the drives' feedback frames, control cycles (0–2).
     pub feedback_delay_cycles: u32,
+    /// × `motor.bus_voltage_v`: the battery the robot really has (a charged pack is above
+    /// nominal, a nearly flat one well below). The bus voltage bounds the motors' speed and
+    /// their current at stall.
+    pub bus_voltage_factor: f64,
 }
 
 impl Default for PlantVariation {
@@ -990,6 +994,7 @@ impl Default for PlantVariation {
             rotor_inertia_factor: 1.0,
             drive_gain_factor: 1.0,
             feedback_delay_cycles: 0,
+            bus_voltage_factor: 1.0,
         }
     }
 }
@@ -1002,6 +1007,7 @@ impl PlantVariation {
         c.robot.leg_stiffness_n_per_m *= self.stiffness_factor;
         c.robot.leg_bending_stiffness_n_per_m *= self.stiffness_factor;
         c.motor.rotor_inertia_kg_m2 *= self.rotor_inertia_factor;
+        c.motor.bus_voltage_v *= self.bus_voltage_factor;
         for leg in &mut c.legs {
             leg.hip_x_m -= self.com_offset_m[0];
             leg.hip_y_m -= self.com_offset_m[1];
@@ -1867,6 +1873,12 @@ pub static NUMERIC_KEYS: &[NumericKey] = &[
         0.1,
         10.0,
         sim.plant_variation.drive_gain_factor
+    ),
+    key!(
+        "sim.plant_variation.bus_voltage_factor",
+        0.5,
+        1.5,
+        sim.plant_variation.bus_voltage_factor
     ),
     key!(
         "sim.plant_variation.feedback_delay_cycles",

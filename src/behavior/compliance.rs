@@ -1,8 +1,9 @@
 //! Compliant leg tracking for the walks (`walk.tracking = "compliant"`, the default).
 //!
 //! A stiff position servo that follows the Buehler clock through an obstacle drives its leg to
-//! the current limit and keeps it there: the winding heats at I²R of the limit (≈ 340 W here)
-//! while the leg makes no progress. RHex-class controllers avoid that with soft, torque-bounded
+//! the most current it can take and keeps it there: the winding heats at I²R of that (≈ 110 W
+//! here: 5.7 A, what the 24 V bus drives through a stalled winding, below the 10 A limit) while
+//! the leg makes no progress. RHex-class controllers avoid that with soft, torque-bounded
 //! leg tracking: a leg that meets something it cannot move yields and rejoins its clock when it
 //! is free. Three mechanisms, each measurable on its own in `hexd bench walk`:
 //!

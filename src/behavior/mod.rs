@@ -86,7 +86,10 @@ pub struct Observation {
     pub online: [bool; LEG_COUNT],
     /// Winding temperature of each motor (telemetry's estimate or the thermistor), °C.
     pub winding_temp_c: [f64; LEG_COUNT],
-    /// The current limit the drives hold now (`drive.current_limit_a`, thermally derated), A.
+    /// The most current a drive can push through a blocked leg's motor now, A: the current
+    /// limit the drives hold (`drive.current_limit_a`, thermally derated) or what the measured
+    /// bus voltage drives through the stalled winding (`model::motor::stall_current_a`: 5.7 A
+    /// at 24 V for the defaults), whichever is lower.
     pub current_limit_a: f64,
 }
 

@@ -6,7 +6,8 @@
 //! mass ×0.7–1.3, centre of mass ±3 cm in x and y, leg stiffness (radial and bending)
 //! ×0.5–2, rotor inertia ×0.5–2, drive gains ×0.5–2 (the drive really applies a different gain
 //! from the one hexd configured), toe friction 0.4–1.2, homing errors up to 3° rms, feedback
-//! delay 0–2 control cycles, current noise ×1–3; and a terrain: a slope up to 20° pitch with up
+//! delay 0–2 control cycles, current noise ×1–3, a battery at ×0.85–1.05 of the nominal bus
+//! voltage (drawn last, so the other draws are those of the runs before it existed); and a terrain: a slope up to 20° pitch with up
 //! to 10° roll, rocks, rubble or a step (3–9 cm under the left legs). Multiplicative factors
 //! are drawn log-uniformly (×0.5 as likely as ×2). Then the Table II trial: sit → stand
 //! (open loop, held) → reactive stand for 15 s, judged by the same targets.
@@ -39,6 +40,8 @@ pub struct PlantDraw {
     pub current_noise_factor: f64,
     pub terrain: String,
     pub seed: u64,
+    /// × the nominal bus voltage (a charged 6S pack is ×1.05 of 24 V, a nearly flat one ×0.85).
+    pub bus_voltage_factor: f64,
 }
 
 /// One trial: the draw and the Table II row it produced.
@@ -96,6 +99,8 @@ pub fn draw(seed: u64, index: usize) -> PlantDraw {
         current_noise_factor: rng.random_range(1.0..=3.0),
         terrain,
         seed: rng.random_range(1..u32::MAX as u64),
+        // Last: a field added later must not change the draws before it.
+        bus_voltage_factor: rng.random_range(0.85..=1.05),
     }
 }
 
@@ -110,6 +115,7 @@ pub fn apply(cfg: &Config, d: &PlantDraw) -> Config {
     r.rotor_inertia_factor = d.rotor_inertia_factor;
     r.drive_gain_factor = d.drive_gain_factor;
     r.feedback_delay_cycles = d.feedback_delay_cycles;
+    r.bus_voltage_factor = d.bus_voltage_factor;
     c.sim.friction_mu = d.friction_mu;
     c.sim.homing_error_deg = d.homing_error_deg;
     c.sim.iq_noise_a *= d.current_noise_factor;
@@ -261,9 +267,9 @@ impl RobustWalkTable {
             self.trials.len(),
             self.seed
         );
-        s.push_str("| # | mass × | stiffness × | rotor J × | drive gains × | μ | delay cycles | walk s | reactive s | walk peak leg J | reactive peak leg J | change | walk copper J | reactive copper J | change | reactive hottest °C |\n");
+        s.push_str("| # | mass × | stiffness × | rotor J × | drive gains × | bus × | μ | delay cycles | walk s | reactive s | walk peak leg J | reactive peak leg J | change | walk copper J | reactive copper J | change | reactive hottest °C |\n");
         s.push_str(
-            "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n",
+            "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n",
         );
         let time = |t: &WalkTrial| {
             if t.reached {
@@ -283,12 +289,13 @@ impl RobustWalkTable {
             peak_changes.push(pc);
             copper_changes.push(cc);
             s.push_str(&format!(
-                "| {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {} | {} | {} | {:.2} | {:.2} | {:+.1} % | {:.1} | {:.1} | {:+.1} % | {:.1} |\n",
+                "| {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {} | {} | {} | {:.2} | {:.2} | {:+.1} % | {:.1} | {:.1} | {:+.1} % | {:.1} |\n",
                 t.index,
                 d.mass_factor,
                 d.stiffness_factor,
                 d.rotor_inertia_factor,
                 d.drive_gain_factor,
+                d.bus_voltage_factor,
                 d.friction_mu,
                 d.feedback_delay_cycles,
                 time(w),
@@ -326,13 +333,13 @@ impl RobustTable {
             self.trials.len(),
             self.seed
         );
-        s.push_str("| # | terrain | mass × | CoM cm | stiffness × | rotor J × | drive gains × | μ | homing ° | delay cycles | noise × | stand W | reactive W | change | t90 s | max \\|θ\\| ° | body up | limit cycle | back-offs | targets met |\n");
-        s.push_str("|---:|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---|---:|---|\n");
+        s.push_str("| # | terrain | mass × | CoM cm | stiffness × | rotor J × | drive gains × | bus × | μ | homing ° | delay cycles | noise × | stand W | reactive W | change | t90 s | max \\|θ\\| ° | body up | limit cycle | back-offs | targets met |\n");
+        s.push_str("|---:|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---|---:|---|\n");
         let line = |t: &RobustTrial| {
             let d = &t.draw;
             let r = &t.row;
             format!(
-                "| {} | {} | {:.2} | {:+.1}, {:+.1} | {:.2} | {:.2} | {:.2} | {:.2} | {:.1} | {} | {:.1} | {:.3} | {:.3} | {:+.1} % | {:.2} | {:.1} | {} | {} | {} | {} |\n",
+                "| {} | {} | {:.2} | {:+.1}, {:+.1} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.1} | {} | {:.1} | {:.3} | {:.3} | {:+.1} % | {:.2} | {:.1} | {} | {} | {} | {} |\n",
                 t.index,
                 d.terrain,
                 d.mass_factor,
@@ -341,6 +348,7 @@ impl RobustTable {
                 d.stiffness_factor,
                 d.rotor_inertia_factor,
                 d.drive_gain_factor,
+                d.bus_voltage_factor,
                 d.friction_mu,
                 d.homing_error_deg,
                 d.feedback_delay_cycles,
@@ -369,8 +377,8 @@ impl RobustTable {
             .and_then(|i| self.trials.iter().find(|t| t.index == i))
         {
             s.push_str("\nWorst trial (highest reactive / stand):\n\n");
-            s.push_str("| # | terrain | mass × | CoM cm | stiffness × | rotor J × | drive gains × | μ | homing ° | delay cycles | noise × | stand W | reactive W | change | t90 s | max \\|θ\\| ° | body up | limit cycle | back-offs | targets met |\n");
-            s.push_str("|---:|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---|---:|---|\n");
+            s.push_str("| # | terrain | mass × | CoM cm | stiffness × | rotor J × | drive gains × | bus × | μ | homing ° | delay cycles | noise × | stand W | reactive W | change | t90 s | max \\|θ\\| ° | body up | limit cycle | back-offs | targets met |\n");
+            s.push_str("|---:|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---|---:|---|\n");
             s.push_str(&line(w));
         }
         s
@@ -392,6 +400,7 @@ mod tests {
             assert!((0.7..=1.3).contains(&d.mass_factor));
             assert!((0.5..=2.0).contains(&d.stiffness_factor));
             assert!((0.5..=2.0).contains(&d.drive_gain_factor));
+            assert!((0.85..=1.05).contains(&d.bus_voltage_factor));
             assert!((0.4..=1.2).contains(&d.friction_mu));
             assert!(d.feedback_delay_cycles <= 2);
             assert!(d.com_offset_m.iter().all(|c| c.abs() <= 0.03));

@@ -6,6 +6,7 @@ use std::f64::consts::TAU;
 pub mod filter;
 pub mod grasp;
 pub mod kinematics;
+pub mod motor;
 pub mod stability;
 pub mod thermal;
 

@@ -14,7 +14,8 @@
 //! pos) clamped to ±vel_limit; torque = torque_ff + vel_gain·(vel_des − vel) + integrator; torque
 //! clamped to Kt·I_lim; the integrator accumulates vel_integrator_gain·v_err·dt unless the output
 //! is limited, in which case it decays by 0.99 per firmware cycle (8 kHz) — the firmware's
-//! anti-windup. The current loop is ideal (Iq = Iq_setpoint).
+//! anti-windup. The current loop is ideal (Iq = Iq_setpoint) within the voltage the bus can drive
+//! against the back-EMF (`MotorElectrical::voltage_limited_iq_a`): beyond it Iq saturates.
 //!
 //! Simplifications, documented rather than hidden:
 //! - The controller uses the true encoder position (including the hidden homing error) and true
@@ -49,6 +50,9 @@ use crate::model::thermal::ThermalModel;
 pub const FIRMWARE_LOOP_HZ: f64 = 8000.0;
 /// Integrator decay per firmware cycle while the output is current-limited.
 pub const INTEGRATOR_DECAY_PER_CYCLE: f64 = 0.99;
+/// "At its limit" for [`SimAxis::limited_time_s`]: this fraction of the most current the winding
+/// can carry at stall (a blocked leg creeps, so its back-EMF keeps it just under V_max/R).
+pub const AT_LIMIT_FRACTION: f64 = 0.95;
 /// How long a rebooting axis is silent (no frames out, none handled), s.
 pub const REBOOT_SILENCE_S: f64 = 0.5;
 /// Temperature span below `max_temp_c` over which the current limit is derated, K.
@@ -308,7 +312,10 @@ impl SimAxis {
     pub fn electrical_energy_j(&self) -> f64 {
         self.electrical_energy_j
     }
-    /// Time the cascade has spent at its (effective) current limit since the axis was built, s.
+    /// Time the winding has carried at least [`AT_LIMIT_FRACTION`] of the most current it can
+    /// take at stall (the derated current limit or V_max/R, whichever is lower) since the axis
+    /// was built, s. Counted on the real current, not the cascade's setpoint: a leg swinging
+    /// near its no-load speed has its setpoint at the limit but little current, and no heat.
     pub fn limited_time_s(&self) -> f64 {
         self.limited_time_s
     }
@@ -662,9 +669,6 @@ impl SimAxis {
         let kt = self.electrical.torque_constant_nm_per_a;
         let t_lim = kt * self.effective_current_limit_a();
         let limited = torque.abs() > t_lim;
-        if limited {
-            self.limited_time_s += h_s;
-        }
         torque = torque.clamp(-t_lim, t_lim);
         if !vel_mode {
             self.integrator_nm = 0.0;
@@ -674,7 +678,27 @@ impl SimAxis {
             self.integrator_nm += s.vel_integrator_gain * h_s * v_err;
         }
         self.torque_setpoint_nm = torque;
-        self.iq_a = torque / kt;
+        // The firmware's setpoint is within its current limit; what the winding carries is also
+        // within what the bus voltage can drive against the back-EMF (the integrator above does
+        // not see this saturation, as on the drive: its current loop saturates, not the cascade).
+        let motor_rad_s = self.direction * self.hip.velocity_rad_s * self.gear_ratio;
+        self.iq_a =
+            self.electrical
+                .voltage_limited_iq_a(torque / kt, motor_rad_s, self.bus_voltage_v);
+        if self.iq_a.abs() >= AT_LIMIT_FRACTION * self.most_current_a() {
+            self.limited_time_s += h_s;
+        }
+    }
+
+    /// The most current the winding can carry when the leg does not move, A: the (derated)
+    /// current limit, or what the bus voltage drives through the stalled winding (V_max/R),
+    /// whichever is lower. A leg held there heats at its highest rate while it makes no way.
+    fn most_current_a(&self) -> f64 {
+        self.effective_current_limit_a()
+            .min(crate::model::motor::stall_current_a_of(
+                self.electrical.phase_resistance_ohm,
+                self.bus_voltage_v,
+            ))
     }
 
     /// End of a plant step at time `now_s` (after the sub-steps): average the powers, update the
@@ -874,6 +898,77 @@ mod tests {
         let fast = time_to_settle(Some((120.0, 10.0)));
         assert!(slow >= 0.5, "default limits: {slow} s");
         assert!(fast < 0.3, "after Set_Limits: {fast} s");
+    }
+
+    /// Arm with the fast limits hexd sends (120 turns/s, 10 A) and ask for a position far ahead.
+    fn armed_chasing(cfg: &Config, turns_ahead: f64) -> (SimAxis, f64) {
+        let mut ax = SimAxis::new(cfg, 0, 0.0);
+        let t = 0.0;
+        ax.handle(
+            &Message::SetLimits {
+                velocity_limit_turns_s: 120.0,
+                current_limit_a: 10.0,
+            },
+            t,
+        );
+        ax.handle(&Message::SetAxisState { requested_state: 8 }, t);
+        let target = ax.encoder_pos_turns() + turns_ahead;
+        ax.handle(
+            &Message::SetInputPos {
+                input_pos_turns: target as f32,
+                vel_ff_turns_s: 0.0,
+                torque_ff_nm: 0.0,
+            },
+            t,
+        );
+        (ax, t)
+    }
+
+    #[test]
+    fn a_free_leg_cannot_outrun_its_motor() {
+        let cfg = quiet_cfg();
+        let (mut ax, mut t) = armed_chasing(&cfg, 1000.0);
+        run(&mut ax, &mut t, 0.2, &LoadLinearisation::default());
+        assert_eq!(ax.state(), AxisState::ClosedLoopControl);
+        // The cascade asks for 120 turns/s and the full 10 A, but the 24 V bus turns this motor at
+        // most at V_max/Kt: the leg settles where the motor's torque, falling along its
+        // speed–torque line, meets the viscous friction, just under the no-load rate.
+        let no_load = crate::model::motor::no_load_leg_rate_rad_s(&cfg.motor, 24.0);
+        let v = ax.hip.velocity_rad_s;
+        assert!(
+            v <= no_load && v > 0.9 * no_load,
+            "{v} rad/s, no-load {no_load}"
+        );
+        assert!((ax.torque_setpoint_nm / 0.0475 - 10.0).abs() < 1e-9);
+        assert!(ax.iq_a() < 1.0, "{} A", ax.iq_a());
+        // A setpoint at the limit with little current is not heat: not "at the limit".
+        let before = ax.limited_time_s();
+        run(&mut ax, &mut t, 0.1, &LoadLinearisation::default());
+        assert_eq!(ax.limited_time_s(), before);
+    }
+
+    #[test]
+    fn a_blocked_leg_takes_what_the_bus_drives_through_its_winding() {
+        let cfg = quiet_cfg();
+        let (mut ax, mut t) = armed_chasing(&cfg, 1.0);
+        // A wall: a very stiff restoring load at the start angle.
+        let wall = LoadLinearisation {
+            torque_nm: 0.0,
+            slope_nm_per_rad: -1.0e5,
+            angle_rad: 0.0,
+        };
+        run(&mut ax, &mut t, 0.2, &wall);
+        let stall = crate::model::motor::stall_current_a(&cfg.motor, 24.0);
+        assert!((stall - 19.2 / 3.38).abs() < 1e-9);
+        let iq = ax.iq_a();
+        assert!(
+            iq <= stall + 1e-9 && iq > 0.99 * stall,
+            "{iq} A, stall {stall} A"
+        );
+        assert!((ax.copper_loss_w() - iq * iq * 3.38).abs() < 1e-6);
+        let before = ax.limited_time_s();
+        run(&mut ax, &mut t, 0.1, &wall);
+        assert!((ax.limited_time_s() - before - 0.1).abs() < 1e-6);
     }
 
     #[test]

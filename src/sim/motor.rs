@@ -4,6 +4,7 @@
 //! Units are SI at the *leg* (output) side unless a name says `motor`.
 
 use crate::config::{MotorConfig, RobotConfig};
+use crate::model::motor::current_range_a;
 
 /// One hip's mechanics at the leg: J θ̈ = τ_motor + τ_load(θ) − b θ̇.
 ///
@@ -99,6 +100,27 @@ impl MotorElectrical {
     /// Motor shaft torque Kt·Iq, N·m.
     pub fn motor_torque_nm(&self, iq_a: f64) -> f64 {
         self.torque_constant_nm_per_a * iq_a
+    }
+
+    /// The current the winding really carries when the drive asks for `iq_a` while the motor
+    /// turns at `motor_velocity_rad_s`, A: within what the bus voltage can drive against the
+    /// back-EMF ([`crate::model::motor::current_range_a`]). At the no-load speed the torque in
+    /// the direction of motion is gone, and at stall the current is at most V_max/R (5.7 A for
+    /// the defaults, below a 10 A limit): an ideal current loop without this bound would let a
+    /// leg swing faster than its motor can turn.
+    pub fn voltage_limited_iq_a(
+        &self,
+        iq_a: f64,
+        motor_velocity_rad_s: f64,
+        bus_voltage_v: f64,
+    ) -> f64 {
+        let (lo, hi) = current_range_a(
+            self.torque_constant_nm_per_a,
+            self.phase_resistance_ohm,
+            motor_velocity_rad_s,
+            bus_voltage_v,
+        );
+        iq_a.clamp(lo, hi)
     }
 
     /// Electrical power the drive takes from the bus for this motor, W: copper loss plus

@@ -424,7 +424,16 @@ impl<H: Hardware> Controller<H> {
             *t = leg.winding_temp_c;
         }
         self.obs.winding_temp_c = self.health.winding_temp_c;
-        self.obs.current_limit_a = self.sent_current_limit_a;
+        // The drives' mean bus reading (telemetry's), or the nominal bus before the first one.
+        let bus_v = self.telemetry.totals().bus_voltage_v;
+        let bus_v = if bus_v.is_finite() && bus_v > 0.0 {
+            bus_v
+        } else {
+            self.cfg.motor.bus_voltage_v
+        };
+        self.obs.current_limit_a = self
+            .sent_current_limit_a
+            .min(crate::model::motor::stall_current_a(&self.cfg.motor, bus_v));
     }
 
     /// Say when a bus's CAN link stops carrying frames (socketcand connection lost, SocketCAN
