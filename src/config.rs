@@ -480,6 +480,10 @@ pub struct StandConfig {
     pub angle_rad: f64,
     /// Time to reach it from the current pose, s.
     pub duration_s: f64,
+    /// The ramp slows while a leg lags its target by more than this and stops at twice it, rad
+    /// (0: never wait). A leg short of torque (a steep slope, a low battery) then lifts its
+    /// corner with the others instead of leaving it behind while they tip the body over it.
+    pub wait_lag_rad: f64,
 }
 
 impl Default for StandConfig {
@@ -487,6 +491,7 @@ impl Default for StandConfig {
         Self {
             angle_rad: 0.0,
             duration_s: 1.5,
+            wait_lag_rad: 0.15,
         }
     }
 }
@@ -671,8 +676,8 @@ impl Default for WalkConfig {
             stall_s: 0.05,
             stall_current_fraction: 0.9,
             stall_error_rad: 0.1,
-            yield_current_fraction: 0.3,
-            stall_clock_fraction: 0.5,
+            yield_current_fraction: 0.5,
+            stall_clock_fraction: 0.25,
             heat_slow_fraction: 0.6,
             heat_min_speed: 0.3,
         }
@@ -1661,6 +1666,7 @@ pub static NUMERIC_KEYS: &[NumericKey] = &[
     key!("sit.duration_s", 0.05, 60.0, sit.duration_s),
     key!("stand.angle_rad", -0.5236, 0.5236, stand.angle_rad),
     key!("stand.duration_s", 0.05, 60.0, stand.duration_s),
+    key!("stand.wait_lag_rad", 0.0, 1.0, stand.wait_lag_rad),
     key!("reactive_stand.k_mean", 0.0, 10.0, reactive_stand.k_mean),
     key!("reactive_stand.k_diff", 0.0, 10.0, reactive_stand.k_diff),
     key!(

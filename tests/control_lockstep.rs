@@ -902,13 +902,16 @@ fn a_jammed_leg_stalls_yields_is_reported_and_rejoins_while_the_stiff_walk_sits_
         // How far the slowest leg turned after the jam (the body's progress is not asked for:
         // held for 1.5 s while the others walked, the robot has pivoted about the jammed leg
         // and ends rolled, in either walk).
-        let turned = rig
+        let turns: Vec<f64> = rig
             .sim()
             .axes()
             .iter()
             .zip(&turns0)
             .map(|(a, t0)| (a.true_angle_rad() - t0).abs() / std::f64::consts::TAU)
-            .fold(f64::INFINITY, f64::min);
+            .collect();
+        let slowest = turns.iter().copied().fold(f64::INFINITY, f64::min);
+        let fastest = turns.iter().copied().fold(0.0, f64::max);
+        let turned = (slowest, fastest);
         (before, jammed, after, turned, snap, rig)
     };
     let (_, stiff_jammed, _, _, stiff_snap, _) = run(WalkTracking::Stiff);
@@ -940,9 +943,13 @@ fn a_jammed_leg_stalls_yields_is_reported_and_rejoins_while_the_stiff_walk_sits_
     );
     assert_eq!(snap.behavior, Walk, "the walk goes on");
     assert!(after < 0.2, "{after:.3}");
+    // The clock makes 3 s / walk.period_s turns at full speed (4.3); the freed leg may skip one
+    // to rejoin in phase, and the clock runs slower while it chases.
+    let (slowest, fastest) = progress;
+    let full = 3.0 / Config::default().walk.period_s;
     assert!(
-        progress > 3.0,
-        "every leg walks on after the jam clears: the slowest turned {progress:.1} times in 3 s"
+        fastest > 0.45 * full && slowest >= fastest - 1.0 - 1e-6,
+        "every leg walks on after the jam clears: in 3 s the legs turned {slowest:.2}–{fastest:.2} times (the clock at full speed {full:.2})"
     );
     assert!(
         rig.snapshot().walking.yielding_legs.is_empty(),

@@ -1055,8 +1055,9 @@ async fn change_speed_and_rc_override_set_the_walk() {
     let change_speed = MavCmd::MAV_CMD_DO_CHANGE_SPEED as u16;
     assert_eq!(c.ack_for(change_speed).await, Some(ACCEPTED));
     assert_eq!(walks(&h).last(), Some(&(0.5, 0.0)));
-    // MAVProxy's `setspeed 0.323` (m/s): half the nominal full speed of the default walk.
-    c.command(MavCmd::MAV_CMD_DO_CHANGE_SPEED, 0.0, 0.323).await;
+    // MAVProxy's `setspeed 0.231` (m/s): half the nominal full speed of the default walk
+    // (0.461 m/s, api/mavlink.md).
+    c.command(MavCmd::MAV_CMD_DO_CHANGE_SPEED, 0.0, 0.231).await;
     assert_eq!(c.ack_for(change_speed).await, Some(ACCEPTED));
     let (speed, _) = *walks(&h).last().unwrap();
     assert!((speed - 0.5).abs() < 0.01, "{speed}");

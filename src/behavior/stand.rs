@@ -1,7 +1,11 @@
 //! Open-loop stand: the paper's "normal" stand and the baseline every result is compared against.
 //!
 //! Every leg goes from where it is to `stand.angle_rad` along a minimum-jerk ramp lasting
-//! `stand.duration_s`, then holds that angle forever. Nothing is measured: whatever the terrain
+//! `stand.duration_s`, then holds that angle forever. The ramp waits for its slowest leg
+//! (`stand.wait_lag_rad`): a leg whose motor cannot lift its corner as fast as the ramp (on a
+//! steep slope the downhill legs carry most of the weight, and a motor at stall gives what the
+//! bus voltage drives through it) would otherwise be left behind while the others raise their
+//! end of the body, and the body tips over the lagging corner. Nothing is measured: whatever the terrain
 //! does to the leg torques, the position servos fight it — which is exactly the cost the reactive
 //! stand removes.
 
@@ -68,7 +72,17 @@ impl PoseRamp {
 pub struct PoseBehavior {
     kind: BehaviorKind,
     ramp: PoseRamp,
+    /// `stand.wait_lag_rad` for the stand; 0 for the sit, which must always finish (it is the
+    /// safe fallback, and a jammed leg must not keep the body up).
+    wait_lag_rad: f64,
+    /// Ramp time lost to waiting so far, s (at most [`WAIT_BUDGET_FRACTION`] of the duration).
+    waited_s: f64,
 }
+
+/// The stand waits for a lagging leg for at most this fraction of `stand.duration_s` in all: a
+/// leg that cannot reach its target at all (blocked under the body, jammed) must not hold the
+/// stand forever at its stall current; past the budget the stand goes on open loop.
+pub const WAIT_BUDGET_FRACTION: f64 = 0.5;
 
 /// The open-loop stand: every leg to `stand.angle_rad` over `stand.duration_s`, then hold.
 pub type Stand = PoseBehavior;
@@ -89,7 +103,35 @@ impl PoseBehavior {
         PoseBehavior {
             kind,
             ramp: PoseRamp::new(angle_rad, duration_s, &start.angle_rad),
+            wait_lag_rad: Self::wait_of(kind, cfg),
+            waited_s: 0.0,
         }
+    }
+
+    fn wait_of(kind: BehaviorKind, cfg: &Config) -> f64 {
+        match kind {
+            BehaviorKind::Sit => 0.0,
+            _ => cfg.stand.wait_lag_rad,
+        }
+    }
+
+    /// How fast the ramp runs this cycle, 0..=1: 1 while every online leg is within
+    /// `wait_lag_rad` of its target, falling to 0 at twice that lag.
+    fn pace(&self, obs: &Observation) -> f64 {
+        let lag0 = self.wait_lag_rad;
+        if lag0.is_nan()
+            || lag0 <= 0.0
+            || self.ramp.done()
+            || self.waited_s >= WAIT_BUDGET_FRACTION * self.ramp.duration_s
+        {
+            return 1.0;
+        }
+        let (target, _) = self.ramp.ramp.sample();
+        let lag = (0..LEG_COUNT)
+            .filter(|&k| obs.online[k] && obs.angle_rad[k].is_finite())
+            .map(|k| (target[k] - obs.angle_rad[k]).abs())
+            .fold(0.0, f64::max);
+        ((2.0 * lag0 - lag) / lag0).clamp(0.0, 1.0)
     }
 
     fn pose_of(kind: BehaviorKind, cfg: &Config) -> (f64, f64) {
@@ -110,8 +152,14 @@ impl Behavior for PoseBehavior {
         self.kind
     }
 
-    fn step(&mut self, _obs: &Observation, dt_s: f64) -> LegTargets {
-        self.ramp.advance(dt_s)
+    fn step(&mut self, obs: &Observation, dt_s: f64) -> LegTargets {
+        let pace = self.pace(obs);
+        self.waited_s += dt_s.max(0.0) * (1.0 - pace);
+        let mut t = self.ramp.advance(dt_s * pace);
+        for v in &mut t.velocity_rad_s {
+            *v *= pace;
+        }
+        t
     }
 
     fn status(&self) -> BehaviorStatus {
@@ -122,6 +170,7 @@ impl Behavior for PoseBehavior {
     }
 
     fn set_config(&mut self, cfg: &Config) {
+        self.wait_lag_rad = Self::wait_of(self.kind, cfg);
         let (angle_rad, duration_s) = Self::pose_of(self.kind, cfg);
         self.ramp.retarget(angle_rad, duration_s);
     }
@@ -156,7 +205,8 @@ pub(crate) mod tests {
         let mut prev = start;
         let mut t = 0.0;
         while t < 1.5 - 1e-9 {
-            let out = b.step(&obs, dt);
+            // Legs that follow their targets: the ramp never waits.
+            let out = b.step(&obs_at(prev), dt);
             t += dt;
             for k in 0..LEG_COUNT {
                 // Monotone toward the pose, never past it.
@@ -178,6 +228,69 @@ pub(crate) mod tests {
     }
 
     #[test]
+    fn the_stand_waits_for_a_leg_that_lags_and_the_sit_does_not() {
+        let cfg = Config::default();
+        assert_eq!(cfg.stand.wait_lag_rad, 0.15);
+        let start = [1.6; 6];
+        let dt = 0.005;
+        // Leg 2 is stuck at its start; the others follow their targets.
+        let run = |b: &mut PoseBehavior, steps: usize| {
+            let mut out = LegTargets::hold(start);
+            for _ in 0..steps {
+                let mut seen = out.angle_rad;
+                seen[2] = 1.6;
+                out = b.step(&obs_at(seen), dt);
+            }
+            out
+        };
+        let mut stand = Stand::stand(&cfg, &obs_at(start));
+        // 1 s: unhindered, the ramp would be 1.26 rad down; it slowed as leg 2 fell behind and
+        // all but stopped short of twice the wait lag, the others waiting there.
+        let held = run(&mut stand, 200);
+        assert!(!stand.status().converged);
+        let lag = 1.6 - held.angle_rad[0];
+        assert!((0.2..=0.3 + 1e-9).contains(&lag), "lag {lag}");
+        // Once leg 2 moves again the ramp goes on and finishes.
+        let mut out = held;
+        for _ in 0..1000 {
+            out = stand.step(&obs_at(out.angle_rad), dt);
+        }
+        assert!(stand.status().converged);
+        assert_eq!(out.angle_rad, [0.0; 6]);
+        // A leg that never moves holds the stand for at most half its duration in all.
+        let mut stand = Stand::stand(&cfg, &obs_at(start));
+        run(&mut stand, 400); // 2.0 s
+        assert!(!stand.status().converged);
+        run(&mut stand, 60); // 2.3 s > 1.5 s · (1 + WAIT_BUDGET_FRACTION)
+        assert!(stand.status().converged);
+        // An offline leg is not waited for.
+        let mut stand = Stand::stand(&cfg, &obs_at(start));
+        let mut out = LegTargets::hold(start);
+        for _ in 0..400 {
+            let mut o = obs_at(out.angle_rad);
+            o.angle_rad[2] = 1.6;
+            o.online[2] = false;
+            out = stand.step(&o, dt);
+        }
+        assert!(stand.status().converged);
+        // The sit is the safe fallback: it finishes whatever a leg does.
+        let mut sit = PoseBehavior::sit(&cfg, &obs_at([0.0; 6]));
+        let mut out = LegTargets::hold([0.0; 6]);
+        for _ in 0..400 {
+            let mut seen = out.angle_rad;
+            seen[2] = 0.0;
+            out = sit.step(&obs_at(seen), dt);
+        }
+        assert!(sit.status().converged);
+        // Off (0): the stand does not wait either.
+        let mut c = cfg.clone();
+        c.stand.wait_lag_rad = 0.0;
+        let mut stand = Stand::stand(&c, &obs_at(start));
+        run(&mut stand, 400);
+        assert!(stand.status().converged);
+    }
+
+    #[test]
     fn stand_is_smooth_no_jump_at_start() {
         let cfg = Config::default();
         let start = [1.6; 6];
@@ -196,7 +309,7 @@ pub(crate) mod tests {
         let mut b = Stand::stand(&cfg, &obs_at(start));
         let mut out = b.step(&obs_at(start), 0.005);
         for _ in 0..400 {
-            out = b.step(&obs_at(start), 0.005);
+            out = b.step(&obs_at(out.angle_rad), 0.005);
         }
         for k in 0..LEG_COUNT {
             let r = out.angle_rad[k] / TAU;
@@ -215,11 +328,11 @@ pub(crate) mod tests {
         }
         cfg.stand.angle_rad = 0.2;
         b.set_config(&cfg);
-        let first = b.step(&obs, 0.005);
-        assert!(first.angle_rad[0] < 0.01);
+        let mut out = b.step(&obs, 0.005);
+        assert!(out.angle_rad[0] < 0.01);
         for _ in 0..400 {
-            b.step(&obs, 0.005);
+            out = b.step(&obs_at(out.angle_rad), 0.005);
         }
-        assert!((b.step(&obs, 0.005).angle_rad[0] - 0.2).abs() < 1e-9);
+        assert!((b.step(&obs_at(out.angle_rad), 0.005).angle_rad[0] - 0.2).abs() < 1e-9);
     }
 }

@@ -864,9 +864,11 @@ mod tests {
             assert!((last.angle_rad[k] - last.angle_rad[1]).abs() < 1e-9);
         }
         let (p, _) = w.clock();
-        let a0 = clock_angle(p, cfg.walk.duty, cfg.walk.sweep_rad, 0.0).0;
-        let a1 = clock_angle(p + 0.5, cfg.walk.duty, cfg.walk.sweep_rad, 0.0).0;
-        assert!(((last.angle_rad[0] - last.angle_rad[1]) - (a0 - a1)).abs() % TAU < 1e-6);
+        let c = cfg.walk.corner_fraction;
+        let a0 = clock_angle_smooth(p, cfg.walk.duty, cfg.walk.sweep_rad, 0.0, c).0;
+        let a1 = clock_angle_smooth(p + 0.5, cfg.walk.duty, cfg.walk.sweep_rad, 0.0, c).0;
+        let d = ((last.angle_rad[0] - last.angle_rad[1]) - (a0 - a1)).rem_euclid(TAU);
+        assert!(d < 1e-6 || TAU - d < 1e-6, "{d}");
         // Several turns done.
         assert!(last.angle_rad[0] < -3.0 * TAU);
     }

@@ -395,7 +395,26 @@ fn open_loop_stand(rig: &mut Rig, cfg: &Config, hold_s: f64) -> Result<Vec<Sampl
     rig.run_for(1.0, |_, _| {});
     rig.must("stand", Command::SetBehavior(BehaviorKind::Stand))?;
     let mut v = Vec::new();
-    rig.run_for(cfg.stand.duration_s + hold_s, |_, s| v.push(*s));
+    let trace = std::env::var("HEXD_TRACE").is_ok();
+    rig.run_for(cfg.stand.duration_s + hold_s, |snap, s| {
+        if trace && v.len().is_multiple_of(20) {
+            let tq: Vec<String> = snap
+                .legs
+                .iter()
+                .map(|l| format!("{:+.2}", l.torque_nm))
+                .collect();
+            let ang: Vec<String> = s.angle_rad.iter().map(|a| format!("{:+.2}", a)).collect();
+            eprintln!(
+                "stand-up t={:.2} {:?} P={:.1} tq=[{}] true=[{}]",
+                s.time_s,
+                snap.state,
+                s.copper_loss_w,
+                tq.join(" "),
+                ang.join(" ")
+            );
+        }
+        v.push(*s)
+    });
     Ok(v)
 }
 

@@ -1565,7 +1565,7 @@ mod tests {
         assert!(matches!(cs(-1.0, 150.0), Action::Invalid(_)));
         assert!(matches!(cs(f32::NAN, f32::NAN), Action::Invalid(_)));
         // Nominal full speed of the default walk: chord 2·0.17·sin(0.55) over the stance time
-        // d·t_c = 0.55·0.5 s.
+        // d·t_c = 0.55·0.7 s.
         let cfg = Config::default();
         let v = nominal_walk_speed_m_s(
             cfg.robot.leg_length_m,
@@ -1573,7 +1573,7 @@ mod tests {
             cfg.walk.duty,
             cfg.walk.period_s,
         );
-        assert!((v - 0.646).abs() < 0.001, "{v}");
+        assert!((v - 0.4614).abs() < 0.001, "{v}");
         assert_eq!(
             speed_fraction(SpeedRequest::MetresPerSecond(v / 2.0), v),
             0.5

@@ -276,9 +276,8 @@ def main():
         s = api.status()
         if s["walk_speed"] != 0:
             fail("walk moved before any speed was given: %r" % s["walk_speed"])
-        mp.send("setspeed 0.212")  # m/s: half the default walk's nominal 0.424 m/s
-        # /status reports the walk clock's speed (its frequency over full speed's), which for a command
-        # of 0.5 is t_c/(t_max − (t_max − t_c)·0.5) = 0.5/1.75 = 0.29 by default: forward, ≤ 0.5.
+        mp.send("setspeed 0.231")  # m/s: half the default walk's nominal 0.461 m/s
+        # /status reports the ramped speed command (0.5 here; lower while heat slows the walk).
         api.wait("setspeed walks", lambda s: 0.2 < s["walk_speed"] <= 0.5 + 1e-6, 15)
         mp.send("rc 3 1300")  # Rover's throttle channel below 1500: backward at 40 %
         api.wait("rc 3 walks backward", lambda s: -0.4 - 1e-6 <= s["walk_speed"] < -0.15, 15)
