@@ -105,6 +105,9 @@ pub struct StandRow {
     pub stand_yaw_deg: Option<f64>,
     /// Quasi-static solves that did not converge during the row (plant steps).
     pub plant_failures: u64,
+    /// The fault the robot was in when the reactive stand was due, if any (a drive tripped
+    /// during the stand-up): the row then measures the fault hold and fails its targets.
+    pub fault: Option<String>,
 }
 
 /// Table II or III.
@@ -571,6 +574,16 @@ fn summarise(
         stand_travel_m: None,
         stand_yaw_deg: None,
         plant_failures: 0,
+        fault: None,
+    }
+}
+
+/// A row's "targets met" cell: yes, **no**, or **no** with the fault that ended it.
+pub fn met(r: &StandRow) -> String {
+    match &r.fault {
+        Some(f) => format!("**no** (fault: {f})"),
+        None if r.meets_targets => "yes".into(),
+        None => "**no**".into(),
     }
 }
 
@@ -612,12 +625,30 @@ pub fn stand_row_traced(
             p.body_position_m
         );
     }
+    // A drive that tripped during the stand-up leaves the robot in its fault hold, where the
+    // reactive stand is refused: a failed row (what a randomised plant must be able to show),
+    // not the end of the bench.
+    let fault = (rig.snapshot().state == crate::control::api::SystemState::Fault).then(|| {
+        rig.snapshot()
+            .faults
+            .iter()
+            .map(|f| f.to_string())
+            .collect::<Vec<_>>()
+            .join("; ")
+    });
     let (mut row, reactive) = reactive_row(&mut rig, terrain, stand_w, dt, |r| {
+        if fault.is_some() {
+            return Ok(());
+        }
         r.must(
             "reactive stand",
             Command::SetBehavior(BehaviorKind::ReactiveStand),
         )
     })?;
+    if fault.is_some() {
+        row.meets_targets = false;
+        row.fault = fault;
+    }
     let d = p1 - p0;
     row.stand_travel_m = Some(d.x.hypot(d.y));
     row.stand_yaw_deg = Some(wrap_about_turn(yaw1 - yaw0).to_degrees());
@@ -1222,7 +1253,7 @@ impl StandTable {
                 r.tail_max_w,
                 if r.limit_cycle { "**yes**" } else { "no" },
                 r.backoffs,
-                yes(r.meets_targets),
+                met(r),
                 r.stand_travel_m.map_or("–".into(), |v| format!("{v:.2}")),
                 r.stand_yaw_deg.map_or("–".into(), |v| format!("{v:+.1}")),
                 r.plant_failures,

@@ -361,7 +361,7 @@ impl RobustTable {
                 if r.body_up { "yes" } else { "**no**" },
                 if r.limit_cycle { "**yes**" } else { "no" },
                 r.backoffs,
-                if r.meets_targets { "yes" } else { "**no**" },
+                super::paper::met(r),
             )
         };
         for t in &self.trials {
