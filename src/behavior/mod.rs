@@ -12,6 +12,7 @@ use crate::config::{Config, LEG_COUNT};
 
 pub mod compliance;
 pub mod filter;
+pub mod inversion;
 pub mod reactive_stand;
 pub mod reactive_walk;
 pub mod sit;
@@ -133,6 +134,10 @@ pub struct WalkStatus {
     pub heat_speed_factor: f64,
     /// Clock-rate factor a yielding leg imposes now (1 = none).
     pub stall_clock_factor: f64,
+    /// Set once the leg torques say the robot is upside down (its legs loaded in flight;
+    /// [`inversion::FootingWatch`]): the reason.
+    #[serde(default)]
+    pub off_feet: Option<String>,
 }
 
 /// A behavior. Implementations are pure: no I/O, no clocks; time comes in `obs` and `dt_s`.

@@ -208,6 +208,8 @@ pub struct Walk {
     guard: Option<StallGuard>,
     /// Speed factor the hottest winding imposes (1 = none; compliant tracking only).
     heat_factor: f64,
+    /// Is the robot on its feet (compliant tracking only, like the stall guard)?
+    footing: super::inversion::FootingWatch,
 }
 
 impl Walk {
@@ -249,6 +251,7 @@ impl Walk {
             root: cfg.clone(),
             guard: (cfg.walk.tracking == WalkTracking::Compliant).then(|| StallGuard::new(cfg)),
             heat_factor: 1.0,
+            footing: Default::default(),
         }
     }
 
@@ -519,6 +522,9 @@ impl Behavior for Walk {
         {
             g.reset();
         }
+        if !matches!(self.mode, Mode::Running) {
+            self.footing.reset();
+        }
         // Mode transitions driven by the command.
         match &mut self.mode {
             Mode::Gather(r) => {
@@ -631,6 +637,10 @@ impl Behavior for Walk {
 
         // Reactive adaptation of the per-leg offsets (stance legs only).
         let stance = self.stance_flags();
+        if matches!(self.mode, Mode::Running) && self.guard.is_some() {
+            self.footing
+                .update(self.clock, &stance, &obs.torque_nm, &obs.online);
+        }
         let offset_rate = match &mut self.adapter {
             Some(ad) => ad.update(obs, &stance, dt_s),
             None => [0.0; LEG_COUNT],
@@ -653,6 +663,7 @@ impl Behavior for Walk {
                 yielding: g.yielding(),
                 heat_speed_factor: self.heat_factor,
                 stall_clock_factor: g.clock_factor(),
+                off_feet: self.footing.verdict().cloned(),
             }),
             ..BehaviorStatus::default()
         }

@@ -458,10 +458,28 @@ impl Supervisor {
             let before = self.reactive.walk.as_ref();
             let count_before = before.and_then(|w| w.stall.as_ref()).map_or(0, |s| s.count);
             let heat_before = before.map_or(1.0, |b| b.heat_speed_factor);
+            let off_before = before.is_some_and(|b| b.off_feet.is_some());
             if let Some(s) = &w.stall
                 && s.count > count_before
             {
                 self.event(Severity::Warning, format!("walk: {}", s.reason));
+            }
+            if let Some(why) = &w.off_feet
+                && !off_before
+                && self.state == SystemState::Active
+            {
+                // Legs that keep walking a robot on its back only strike the ground and heat:
+                // stop into the stand, which holds them still whichever way up the robot is.
+                self.paused_behavior = None;
+                self.behavior = BehaviorKind::Stand;
+                self.actions.switch = Some(Switch {
+                    kind: BehaviorKind::Stand,
+                    how: SwitchHow::Start,
+                });
+                self.event(
+                    Severity::Critical,
+                    format!("walk stopped: {why}; standing (right the robot, then walk again)"),
+                );
             }
             if w.heat_speed_factor < 1.0 && heat_before >= 1.0 {
                 self.event(
@@ -2286,6 +2304,45 @@ mod tests {
             .unwrap();
         }
         assert_eq!(s.events().len(), MAX_EVENTS);
+    }
+
+    #[test]
+    fn a_walk_that_finds_the_robot_upside_down_stops_into_the_stand_once() {
+        use crate::behavior::WalkStatus;
+        let walk = |off_feet: Option<&str>| BehaviorStatus {
+            walk: Some(WalkStatus {
+                stall: None,
+                yielding: [false; LEG_COUNT],
+                heat_speed_factor: 1.0,
+                stall_clock_factor: 1.0,
+                off_feet: off_feet.map(String::from),
+            }),
+            ..BehaviorStatus::default()
+        };
+        for kind in [Walk, ReactiveWalk] {
+            let mut s = in_behavior(kind);
+            s.note_behavior_status(2.0, &walk(None));
+            assert_eq!(s.behavior(), kind);
+            assert!(s.take_actions().switch.is_none());
+            s.note_behavior_status(3.0, &walk(Some("the robot looks upside down: …")));
+            assert_eq!(s.behavior(), Stand);
+            assert_eq!(s.state(), SystemState::Active);
+            let sw = s.take_actions().switch.expect("a switch");
+            assert_eq!(sw.kind, Stand);
+            let e = s.last_event().unwrap();
+            assert_eq!(e.severity, Severity::Critical);
+            assert!(
+                e.text
+                    .starts_with("walk stopped: the robot looks upside down"),
+                "{}",
+                e.text
+            );
+            // Once: the walk is over, nothing more is switched or reported.
+            let n = e.id;
+            s.note_behavior_status(3.1, &walk(Some("the robot looks upside down: …")));
+            assert!(s.take_actions().switch.is_none());
+            assert_eq!(s.last_event().unwrap().id, n);
+        }
     }
 
     #[test]

@@ -1,0 +1,159 @@
+//! Is the walking robot on its feet? A pure check on the leg torques the walk already reads.
+//!
+//! hexd has no attitude sensor on the robot, so a robot that has flipped over (on the simulator,
+//! backwards off a 9.2 cm block after climbing it at −47° pitch) walks on: its legs still meet
+//! the ground, but the wrong way round. Upright, a leg carries the body in stance (the clock's
+//! arc below the hip) and swings nearly free in flight. Upside down, stance points the legs at
+//! the sky and flight sweeps them through the ground: the load moves from stance to flight.
+//! Over every two strides of the clock this compares the mean |τ| of the legs in flight with
+//! that of the legs in stance; flight carrying clearly more is "not on its feet", and the walk
+//! reports it (the supervisor then stops it into the stand, which holds the legs still whichever
+//! way up the robot is).
+//!
+//! Measured on the dynamic plant over Table IV's blocks (`HEXD_TRACE` thermal run): upright,
+//! flight/stance 0.3–0.45 (stance 1.7–2.2 N·m, flight 0.6–0.9 N·m); after the flip 1.6–4
+//! (stance 0.7–1.6 N·m, flight 2.4–2.8 N·m).
+
+use crate::config::LEG_COUNT;
+
+/// Strides of the clock per verdict.
+pub const WINDOW_STRIDES: f64 = 2.0;
+/// "Flight carries clearly more": the flight legs' mean |τ| above this multiple of the stance
+/// legs' (upright at most 0.45 on the blocks) …
+pub const FLIGHT_OVER_STANCE: f64 = 1.2;
+/// … and above this, N·m, so a robot whose legs carry almost nothing either way (standing by
+/// hand, in the air) is not judged.
+pub const FLIGHT_LOADED_NM: f64 = 1.0;
+
+/// Accumulates stance and flight |τ| per clock window and keeps the latest verdict.
+#[derive(Debug, Clone, Default)]
+pub struct FootingWatch {
+    start_clock: Option<f64>,
+    stance_sum_nm: f64,
+    stance_n: u64,
+    flight_sum_nm: f64,
+    flight_n: u64,
+    /// The reason, once a window said the robot is not on its feet (kept until [`Self::reset`]).
+    verdict: Option<String>,
+}
+
+impl FootingWatch {
+    /// Forget everything (the walk stopped, or started again).
+    pub fn reset(&mut self) {
+        *self = FootingWatch::default();
+    }
+
+    /// One cycle of a running clock at `clock` (turns), with the legs' stance flags, measured
+    /// torques and which legs are online.
+    pub fn update(
+        &mut self,
+        clock: f64,
+        stance: &[bool; LEG_COUNT],
+        torque_nm: &[f64; LEG_COUNT],
+        online: &[bool; LEG_COUNT],
+    ) {
+        if !clock.is_finite() {
+            return;
+        }
+        let start = *self.start_clock.get_or_insert(clock);
+        for k in 0..LEG_COUNT {
+            let t = torque_nm[k];
+            if !online[k] || !t.is_finite() {
+                continue;
+            }
+            if stance[k] {
+                self.stance_sum_nm += t.abs();
+                self.stance_n += 1;
+            } else {
+                self.flight_sum_nm += t.abs();
+                self.flight_n += 1;
+            }
+        }
+        if (clock - start).abs() < WINDOW_STRIDES {
+            return;
+        }
+        if self.verdict.is_none() && self.stance_n > 0 && self.flight_n > 0 {
+            let stance = self.stance_sum_nm / self.stance_n as f64;
+            let flight = self.flight_sum_nm / self.flight_n as f64;
+            if flight > FLIGHT_OVER_STANCE * stance && flight > FLIGHT_LOADED_NM {
+                self.verdict = Some(format!(
+                    "the robot looks upside down: over the last {WINDOW_STRIDES:.0} strides its legs carried {flight:.2} N·m on average in flight and {stance:.2} N·m in stance"
+                ));
+            }
+        }
+        let verdict = self.verdict.take();
+        self.reset();
+        self.verdict = verdict;
+    }
+
+    /// The verdict, if a window found the robot off its feet.
+    pub fn verdict(&self) -> Option<&String> {
+        self.verdict.as_ref()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Run `strides` strides of a tripod clock, 200 cycles per stride, with the torque each leg
+    /// shows in stance and in flight.
+    fn walk(w: &mut FootingWatch, clock0: &mut f64, strides: f64, stance_nm: f64, flight_nm: f64) {
+        let n = (strides * 200.0) as usize;
+        for i in 0..n {
+            let clock = *clock0 + i as f64 / 200.0;
+            let f = clock.fract();
+            let a = f < 0.55;
+            let b = (f + 0.5).fract() < 0.55;
+            let stance = [a, b, a, b, a, b];
+            let tau = stance.map(|s| if s { -stance_nm } else { flight_nm });
+            w.update(clock, &stance, &tau, &[true; LEG_COUNT]);
+        }
+        *clock0 += n as f64 / 200.0;
+    }
+
+    #[test]
+    fn upright_walking_is_on_its_feet() {
+        let mut w = FootingWatch::default();
+        let mut c = 0.0;
+        walk(&mut w, &mut c, 10.0, 1.8, 0.5);
+        assert!(w.verdict().is_none());
+        // Rough ground: stance light at times, flight busy, still far from the line.
+        walk(&mut w, &mut c, 10.0, 1.7, 0.9);
+        assert!(w.verdict().is_none());
+        // Almost nothing loaded either way (held up by hand): not judged.
+        walk(&mut w, &mut c, 10.0, 0.1, 0.5);
+        assert!(w.verdict().is_none());
+    }
+
+    #[test]
+    fn load_moved_from_stance_to_flight_is_upside_down() {
+        let mut w = FootingWatch::default();
+        let mut c = 0.0;
+        walk(&mut w, &mut c, 1.5, 1.2, 2.5);
+        assert!(w.verdict().is_none(), "not before two strides");
+        walk(&mut w, &mut c, 0.6, 1.2, 2.5);
+        let v = w.verdict().expect("verdict");
+        assert!(v.contains("upside down"), "{v}");
+        // Kept until the walk resets it.
+        walk(&mut w, &mut c, 4.0, 1.8, 0.5);
+        assert!(w.verdict().is_some());
+        w.reset();
+        assert!(w.verdict().is_none());
+        // One window that flips the other way round from the start of a fresh walk.
+        walk(&mut w, &mut c, 2.1, 1.2, 2.5);
+        assert!(w.verdict().is_some());
+    }
+
+    #[test]
+    fn offline_legs_and_bad_numbers_are_ignored() {
+        let mut w = FootingWatch::default();
+        for i in 0..1000 {
+            let clock = i as f64 / 200.0;
+            w.update(clock, &[true; 6], &[f64::NAN; 6], &[true; 6]);
+            w.update(clock, &[false; 6], &[5.0; 6], &[false; 6]);
+            w.update(f64::NAN, &[true; 6], &[0.0; 6], &[true; 6]);
+        }
+        assert!(w.verdict().is_none());
+    }
+}
