@@ -10,16 +10,22 @@
 //! reports it (the supervisor then stops it into the stand, which holds the legs still whichever
 //! way up the robot is).
 //!
-//! Measured on the dynamic plant over Table IV's blocks (`HEXD_TRACE` thermal run): upright,
-//! flight/stance 0.3–0.45 (stance 1.7–2.2 N·m, flight 0.6–0.9 N·m); after the flip 1.6–4
-//! (stance 0.7–1.6 N·m, flight 2.4–2.8 N·m).
+//! Why the top sector and not all of flight: a robot hung up on a block's edge on its belly has
+//! its stance legs in the air and its flight legs striking the block as they come round to land,
+//! which looks like an inverted robot if all of flight counts (a randomised plant of `bench
+//! robust-walk` was stopped so, on the block, and cooked a leg). Measured on the dynamic plant
+//! over Table IV's blocks (all of flight: upright flight/stance 0.3–0.45, stance 1.7–2.2 N·m;
+//! after the flip 1.6–4, flight 2.4–2.8 N·m).
 
 use crate::config::LEG_COUNT;
 
+/// Half-width of the sector about θ = π (the leg pointing straight out of the body's top) whose
+/// load counts, rad.
+pub const UP_SECTOR_RAD: f64 = 1.0;
 /// Strides of the clock per verdict.
 pub const WINDOW_STRIDES: f64 = 2.0;
-/// "Flight carries clearly more": the flight legs' mean |τ| above this multiple of the stance
-/// legs' (upright at most 0.45 on the blocks) …
+/// "The top sector carries clearly more": its legs' mean |τ| above this multiple of the stance
+/// legs' …
 pub const FLIGHT_OVER_STANCE: f64 = 1.2;
 /// … and above this, N·m, so a robot whose legs carry almost nothing either way (standing by
 /// hand, in the air) is not judged.
@@ -44,11 +50,12 @@ impl FootingWatch {
     }
 
     /// One cycle of a running clock at `clock` (turns), with the legs' stance flags, measured
-    /// torques and which legs are online.
+    /// angles and torques, and which legs are online.
     pub fn update(
         &mut self,
         clock: f64,
         stance: &[bool; LEG_COUNT],
+        angle_rad: &[f64; LEG_COUNT],
         torque_nm: &[f64; LEG_COUNT],
         online: &[bool; LEG_COUNT],
     ) {
@@ -58,13 +65,15 @@ impl FootingWatch {
         let start = *self.start_clock.get_or_insert(clock);
         for k in 0..LEG_COUNT {
             let t = torque_nm[k];
-            if !online[k] || !t.is_finite() {
+            let a = angle_rad[k];
+            if !online[k] || !t.is_finite() || !a.is_finite() {
                 continue;
             }
+            let from_top = (a.rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI).abs();
             if stance[k] {
                 self.stance_sum_nm += t.abs();
                 self.stance_n += 1;
-            } else {
+            } else if from_top <= UP_SECTOR_RAD {
                 self.flight_sum_nm += t.abs();
                 self.flight_n += 1;
             }
@@ -77,7 +86,7 @@ impl FootingWatch {
             let flight = self.flight_sum_nm / self.flight_n as f64;
             if flight > FLIGHT_OVER_STANCE * stance && flight > FLIGHT_LOADED_NM {
                 self.verdict = Some(format!(
-                    "the robot looks upside down: over the last {WINDOW_STRIDES:.0} strides its legs carried {flight:.2} N·m on average in flight and {stance:.2} N·m in stance"
+                    "the robot looks upside down: over the last {WINDOW_STRIDES:.0} strides its legs carried {flight:.2} N·m on average pointing out of the body's top and {stance:.2} N·m in stance"
                 ));
             }
         }
@@ -107,7 +116,8 @@ mod tests {
             let b = (f + 0.5).fract() < 0.55;
             let stance = [a, b, a, b, a, b];
             let tau = stance.map(|s| if s { -stance_nm } else { flight_nm });
-            w.update(clock, &stance, &tau, &[true; LEG_COUNT]);
+            let angle = stance.map(|s| if s { 0.0 } else { -3.0 });
+            w.update(clock, &stance, &angle, &tau, &[true; LEG_COUNT]);
         }
         *clock0 += n as f64 / 200.0;
     }
@@ -146,13 +156,49 @@ mod tests {
     }
 
     #[test]
+    fn a_robot_hung_up_on_its_belly_is_not_upside_down() {
+        // Stance legs in the air, flight legs striking a block as they come round to land
+        // (θ ≈ +1.2 rad, far from the top), swinging free through the top.
+        let mut w = FootingWatch::default();
+        for i in 0..2000 {
+            let clock = i as f64 / 200.0;
+            let f = clock.fract();
+            let a = f < 0.55;
+            let b = (f + 0.5).fract() < 0.55;
+            let stance = [a, b, a, b, a, b];
+            let landing = i % 2 == 0;
+            let angle = stance.map(|s| {
+                if s {
+                    0.0
+                } else if landing {
+                    1.2
+                } else {
+                    3.1
+                }
+            });
+            let tau = stance.map(|s| {
+                if s {
+                    0.2
+                } else if landing {
+                    4.0
+                } else {
+                    0.5
+                }
+            });
+            w.update(clock, &stance, &angle, &tau, &[true; LEG_COUNT]);
+        }
+        assert!(w.verdict().is_none(), "{:?}", w.verdict());
+    }
+
+    #[test]
     fn offline_legs_and_bad_numbers_are_ignored() {
         let mut w = FootingWatch::default();
         for i in 0..1000 {
             let clock = i as f64 / 200.0;
-            w.update(clock, &[true; 6], &[f64::NAN; 6], &[true; 6]);
-            w.update(clock, &[false; 6], &[5.0; 6], &[false; 6]);
-            w.update(f64::NAN, &[true; 6], &[0.0; 6], &[true; 6]);
+            w.update(clock, &[true; 6], &[0.0; 6], &[f64::NAN; 6], &[true; 6]);
+            w.update(clock, &[false; 6], &[3.1; 6], &[5.0; 6], &[false; 6]);
+            w.update(clock, &[false; 6], &[f64::NAN; 6], &[5.0; 6], &[true; 6]);
+            w.update(f64::NAN, &[true; 6], &[0.0; 6], &[0.0; 6], &[true; 6]);
         }
         assert!(w.verdict().is_none());
     }

@@ -638,8 +638,13 @@ impl Behavior for Walk {
         // Reactive adaptation of the per-leg offsets (stance legs only).
         let stance = self.stance_flags();
         if matches!(self.mode, Mode::Running) && self.guard.is_some() {
-            self.footing
-                .update(self.clock, &stance, &obs.torque_nm, &obs.online);
+            self.footing.update(
+                self.clock,
+                &stance,
+                &obs.angle_rad,
+                &obs.torque_nm,
+                &obs.online,
+            );
         }
         let offset_rate = match &mut self.adapter {
             Some(ad) => ad.update(obs, &stance, dt_s),
