@@ -105,9 +105,14 @@ impl FootingWatch {
 mod tests {
     use super::*;
 
-    /// Run `strides` strides of a tripod clock, 200 cycles per stride, with the torque each leg
-    /// shows in stance and in flight.
-    fn walk(w: &mut FootingWatch, clock0: &mut f64, strides: f64, stance_nm: f64, flight_nm: f64) {
+    /// Run `strides` strides of a tripod clock from `*clock0`, 200 cycles per stride; `leg(i,
+    /// in_stance)` gives a leg's (angle, torque) on cycle i.
+    fn walk_with(
+        w: &mut FootingWatch,
+        clock0: &mut f64,
+        strides: f64,
+        leg: impl Fn(usize, bool) -> (f64, f64),
+    ) {
         let n = (strides * 200.0) as usize;
         for i in 0..n {
             let clock = *clock0 + i as f64 / 200.0;
@@ -115,11 +120,22 @@ mod tests {
             let a = f < 0.55;
             let b = (f + 0.5).fract() < 0.55;
             let stance = [a, b, a, b, a, b];
-            let tau = stance.map(|s| if s { -stance_nm } else { flight_nm });
-            let angle = stance.map(|s| if s { 0.0 } else { -3.0 });
+            let angle = stance.map(|s| leg(i, s).0);
+            let tau = stance.map(|s| leg(i, s).1);
             w.update(clock, &stance, &angle, &tau, &[true; LEG_COUNT]);
         }
         *clock0 += n as f64 / 200.0;
+    }
+
+    /// [`walk_with`] with stance legs straight down and flight legs pointing out of the top.
+    fn walk(w: &mut FootingWatch, clock0: &mut f64, strides: f64, stance_nm: f64, flight_nm: f64) {
+        walk_with(w, clock0, strides, |_, s| {
+            if s {
+                (0.0, -stance_nm)
+            } else {
+                (-3.0, flight_nm)
+            }
+        });
     }
 
     #[test]
@@ -160,33 +176,11 @@ mod tests {
         // Stance legs in the air, flight legs striking a block as they come round to land
         // (θ ≈ +1.2 rad, far from the top), swinging free through the top.
         let mut w = FootingWatch::default();
-        for i in 0..2000 {
-            let clock = i as f64 / 200.0;
-            let f = clock.fract();
-            let a = f < 0.55;
-            let b = (f + 0.5).fract() < 0.55;
-            let stance = [a, b, a, b, a, b];
-            let landing = i % 2 == 0;
-            let angle = stance.map(|s| {
-                if s {
-                    0.0
-                } else if landing {
-                    1.2
-                } else {
-                    3.1
-                }
-            });
-            let tau = stance.map(|s| {
-                if s {
-                    0.2
-                } else if landing {
-                    4.0
-                } else {
-                    0.5
-                }
-            });
-            w.update(clock, &stance, &angle, &tau, &[true; LEG_COUNT]);
-        }
+        walk_with(&mut w, &mut 0.0, 10.0, |i, s| match (s, i % 2 == 0) {
+            (true, _) => (0.0, 0.2),
+            (false, true) => (1.2, 4.0),
+            (false, false) => (3.1, 0.5),
+        });
         assert!(w.verdict().is_none(), "{:?}", w.verdict());
     }
 

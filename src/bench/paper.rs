@@ -401,24 +401,27 @@ fn open_loop_stand(rig: &mut Rig, cfg: &Config, hold_s: f64) -> Result<Vec<Sampl
     let trace = std::env::var("HEXD_TRACE").is_ok();
     rig.run_for(cfg.stand.duration_s + hold_s, |snap, s| {
         if trace && v.len().is_multiple_of(20) {
-            let tq: Vec<String> = snap
-                .legs
-                .iter()
-                .map(|l| format!("{:+.2}", l.torque_nm))
-                .collect();
-            let ang: Vec<String> = s.angle_rad.iter().map(|a| format!("{:+.2}", a)).collect();
             eprintln!(
                 "stand-up t={:.2} {:?} P={:.1} tq=[{}] true=[{}]",
                 s.time_s,
                 snap.state,
                 s.copper_loss_w,
-                tq.join(" "),
-                ang.join(" ")
+                trace_legs(snap.legs.iter().map(|l| l.torque_nm), 2),
+                trace_legs(s.angle_rad, 2)
             );
         }
         v.push(*s)
     });
     Ok(v)
+}
+
+/// Six per-leg values for a `HEXD_TRACE` line: signed, `decimals` places, space-separated.
+fn trace_legs(values: impl IntoIterator<Item = f64>, decimals: usize) -> String {
+    values
+        .into_iter()
+        .map(|v| format!("{v:+.decimals$}"))
+        .collect::<Vec<_>>()
+        .join(" ")
 }
 
 /// Run the reactive phase and reduce it to a row.
@@ -436,21 +439,14 @@ fn reactive_row(
     let mut i = 0usize;
     rig.run_for(REACTIVE_S, |snap, s| {
         if trace && i.is_multiple_of(10) {
-            let tq: Vec<String> = snap
-                .legs
-                .iter()
-                .map(|l| format!("{:+.3}", l.torque_nm))
-                .collect();
-            let th: Vec<String> = s.target_rad.iter().map(|a| format!("{:+.3}", a)).collect();
-            let ang: Vec<String> = s.angle_rad.iter().map(|a| format!("{:+.3}", a)).collect();
             eprintln!(
                 "t={:.2} P={:.3} conv={} tq=[{}] tgt=[{}] true=[{}]",
                 i as f64 * dt,
                 s.copper_loss_w,
                 snap.reactive.converged,
-                tq.join(" "),
-                th.join(" "),
-                ang.join(" ")
+                trace_legs(snap.legs.iter().map(|l| l.torque_nm), 3),
+                trace_legs(s.target_rad, 3),
+                trace_legs(s.angle_rad, 3)
             );
         }
         i += 1;
@@ -628,14 +624,8 @@ pub fn stand_row_traced(
     // A drive that tripped during the stand-up leaves the robot in its fault hold, where the
     // reactive stand is refused: a failed row (what a randomised plant must be able to show),
     // not the end of the bench.
-    let fault = (rig.snapshot().state == crate::control::api::SystemState::Fault).then(|| {
-        rig.snapshot()
-            .faults
-            .iter()
-            .map(|f| f.to_string())
-            .collect::<Vec<_>>()
-            .join("; ")
-    });
+    let fault = (rig.snapshot().state == crate::control::api::SystemState::Fault)
+        .then(|| rig.snapshot().faults.join("; "));
     let (mut row, reactive) = reactive_row(&mut rig, terrain, stand_w, dt, |r| {
         if fault.is_some() {
             return Ok(());

@@ -470,12 +470,7 @@ impl Supervisor {
             {
                 // Legs that keep walking a robot on its back only strike the ground and heat:
                 // stop into the stand, which holds them still whichever way up the robot is.
-                self.paused_behavior = None;
-                self.behavior = BehaviorKind::Stand;
-                self.actions.switch = Some(Switch {
-                    kind: BehaviorKind::Stand,
-                    how: SwitchHow::Start,
-                });
+                self.switch_to(BehaviorKind::Stand, SwitchHow::Start, None);
                 self.event(
                     Severity::Critical,
                     format!("walk stopped: {why}; standing (right the robot, then walk again)"),
@@ -890,16 +885,12 @@ impl Supervisor {
                 if let Some(r) = self.hot_refusal(to) {
                     return Err(r);
                 }
-                self.paused_behavior = None;
-                self.behavior = to;
-                self.actions.switch = Some(Switch {
-                    kind: to,
-                    how: if from.is_walk() && to == BehaviorKind::ReactiveStand {
-                        SwitchHow::Pause
-                    } else {
-                        SwitchHow::Start
-                    },
-                });
+                let how = if from.is_walk() && to == BehaviorKind::ReactiveStand {
+                    SwitchHow::Pause
+                } else {
+                    SwitchHow::Start
+                };
+                self.switch_to(to, how, None);
                 self.event(
                     Severity::Info,
                     format!("behavior {} → {} ({src})", from.name(), to.name()),
@@ -909,13 +900,16 @@ impl Supervisor {
         }
     }
 
+    /// Run `kind` from now (`how`), remembering `paused` as the walk a pause keeps: the one
+    /// place the supervisor's behavior, its paused walk and the controller's switch change.
+    fn switch_to(&mut self, kind: BehaviorKind, how: SwitchHow, paused: Option<BehaviorKind>) {
+        self.paused_behavior = paused;
+        self.behavior = kind;
+        self.actions.switch = Some(Switch { kind, how });
+    }
+
     fn enter_pause(&mut self, walk: BehaviorKind) {
-        self.paused_behavior = Some(walk);
-        self.behavior = BehaviorKind::ReactiveStand;
-        self.actions.switch = Some(Switch {
-            kind: BehaviorKind::ReactiveStand,
-            how: SwitchHow::Pause,
-        });
+        self.switch_to(BehaviorKind::ReactiveStand, SwitchHow::Pause, Some(walk));
     }
 
     fn pause(&mut self, src: &str) -> CommandOutcome {
@@ -958,12 +952,7 @@ impl Supervisor {
         if let Some(r) = self.hot_refusal(walk) {
             return Err(r);
         }
-        self.paused_behavior = None;
-        self.behavior = walk;
-        self.actions.switch = Some(Switch {
-            kind: walk,
-            how: SwitchHow::Resume,
-        });
+        self.switch_to(walk, SwitchHow::Resume, None);
         if self.gcs.failsafe_active && self.gcs.connected {
             self.gcs.failsafe_active = false;
         }
@@ -1065,16 +1054,12 @@ impl Supervisor {
             )
         {
             let from = self.behavior;
-            self.paused_behavior = None;
-            self.behavior = BehaviorKind::ReactiveStand;
-            self.actions.switch = Some(Switch {
-                kind: BehaviorKind::ReactiveStand,
-                how: if from.is_walk() {
-                    SwitchHow::Pause
-                } else {
-                    SwitchHow::Start
-                },
-            });
+            let how = if from.is_walk() {
+                SwitchHow::Pause
+            } else {
+                SwitchHow::Start
+            };
+            self.switch_to(BehaviorKind::ReactiveStand, how, None);
             self.event(
                 Severity::Critical,
                 format!(
@@ -1104,12 +1089,7 @@ impl Supervisor {
         }
         self.hot_stand_since_s = None;
         let hot = self.critical_leg_names();
-        self.paused_behavior = None;
-        self.behavior = BehaviorKind::Sit;
-        self.actions.switch = Some(Switch {
-            kind: BehaviorKind::Sit,
-            how: SwitchHow::Start,
-        });
+        self.switch_to(BehaviorKind::Sit, SwitchHow::Start, None);
         self.event(
             Severity::Critical,
             format!(
