@@ -52,6 +52,10 @@ pub const PAUSE_WALK_S: f64 = 5.0;
 pub const WALK_DISTANCE_M: f64 = 1.3;
 /// Give up a walk trial after this long, s.
 pub const WALK_TIMEOUT_S: f64 = 60.0;
+
+/// The walk runs "at full speed" once its ramped command (`Snapshot::walk_speed`, in the
+/// command's units) reaches this fraction of the bench's command of 1.
+pub const FULL_SPEED_FRACTION: f64 = 0.99;
 /// Table IV seeds.
 pub const WALK_SEEDS: u64 = 10;
 
@@ -149,16 +153,28 @@ pub struct WalkTrial {
     /// control rate). Over the leg's copper energy it says how much of the cost is inertial.
     pub leg_inertial_copper_j: [f64; LEG_COUNT],
     pub body_up: bool,
-    /// Forward progress over the trial time, m/s.
+    /// Forward progress over the trial time, m/s (from the walk command: the start, standing
+    /// still while the legs gather and one tripod swings into its clock position, and the clock's
+    /// ramp are in it).
     pub speed_m_s: f64,
-    /// The same in body lengths per second.
+    /// Time from the walk command until the walk runs at full speed (its ramped command reaches
+    /// the command), s; NaN if it never did. The walking window runs from here to the trial's end.
+    pub start_s: f64,
+    /// Forward progress over the walking window's time, m/s: the speed at full speed (NaN
+    /// without a window of at least one stride).
+    pub walking_speed_m_s: f64,
+    /// The walking speed in body lengths per second.
     pub body_lengths_per_s: f64,
-    /// Progress per stride (one clock period at full speed), m.
+    /// Progress per stride at full speed (walking speed × one clock period), m.
     pub distance_per_stride_m: f64,
-    /// Heading change per metre of progress, °/m (absolute).
+    /// Heading change per metre of progress, °/m (absolute, over the whole trial).
     pub yaw_drift_deg_per_m: f64,
-    /// Fraction of the trial's control cycles with the belly on the ground.
+    /// Fraction of the walking window's control cycles with the belly on the ground (the start
+    /// stands on its legs, so counting it would dilute the fraction).
     pub belly_contact_fraction: f64,
+    /// Each leg's copper energy over the walking window, J: the gait's cost without the start,
+    /// which both methods spend the same way (the reactive walk adapts only once walking).
+    pub walking_leg_copper_j: [f64; LEG_COUNT],
     /// Time each leg's drive spent at its current limit over the trial, s.
     pub leg_limit_time_s: [f64; LEG_COUNT],
     /// Longest unbroken stretch any leg's drive spent at its current limit, s (a control cycle
@@ -225,8 +241,12 @@ pub struct WalkMean {
     pub peak_leg_counts: [usize; LEG_COUNT],
     pub reached: usize,
     pub trials: usize,
-    /// Locomotion, over every trial (reached or not): forward speed, m/s …
+    /// Locomotion, over every trial (reached or not): forward speed over the trial, m/s …
     pub speed_m_s: f64,
+    /// … the time from the walk command to full speed, s …
+    pub start_s: f64,
+    /// … the walking speed (at full speed, [`WalkTrial::walking_speed_m_s`]), m/s …
+    pub walking_speed_m_s: f64,
     /// … in body lengths per second …
     pub body_lengths_per_s: f64,
     /// … per stride, m …
@@ -246,6 +266,11 @@ pub struct WalkMean {
     pub peak_to_mean_leg: f64,
     /// … and stalls detected (total over trials).
     pub stalls: u32,
+    /// The walking window (from full speed to the end; reached trials): copper energy of the
+    /// six legs, J …
+    pub walking_copper_j: f64,
+    /// … and of the leg that used the most in it, J.
+    pub walking_peak_leg_copper_j: f64,
 }
 
 /// Table IV.
@@ -834,6 +859,8 @@ pub fn walk_trial_traced(
     let mut belly_cycles = 0u64;
     let mut cycles = 0u64;
     let mut reached = false;
+    // The walking window: (time, progress, each leg's copper energy) at full speed.
+    let mut full: Option<(f64, f64, [f64; LEG_COUNT])> = None;
     let debug = std::env::var("HEXD_TRACE").is_ok();
     let mut last_j: [f64; LEG_COUNT] = std::array::from_fn(|k| e0[k].1);
     let mut leg_j = [0.0f64; LEG_COUNT];
@@ -852,8 +879,13 @@ pub fn walk_trial_traced(
             limits.record(s);
             hottest_c = s.winding_temp_c.iter().copied().fold(hottest_c, f64::max);
             body_up &= s.body_up;
-            cycles += 1;
-            belly_cycles += u64::from(!s.body_up);
+            if full.is_none() && snap.walk_speed >= FULL_SPEED_FRACTION {
+                full = Some((s.time_s, s.distance_m, s.leg_copper_energy_j));
+            }
+            if full.is_some() {
+                cycles += 1;
+                belly_cycles += u64::from(!s.body_up);
+            }
             if let Some(tr) = trace.as_deref_mut() {
                 tr.record(t0, s);
             }
@@ -911,6 +943,23 @@ pub fn walk_trial_traced(
     let progress_m = rig.plant().distance_travelled_m - x0;
     let yaw_deg = wrap_about_turn(rig.plant().body_rpy_rad[2] - yaw0).to_degrees();
     let speed_m_s = progress_m / time_s.max(1e-9);
+    let (start_s, walking_speed_m_s, walking_leg_copper_j) = match full {
+        Some((t, x, j)) => {
+            let window_s = rig.time_s() - t;
+            let speed = if window_s >= cfg.walk.period_s {
+                (rig.plant().distance_travelled_m - x) / window_s
+            } else {
+                f64::NAN
+            };
+            let axes = rig.robot().axes();
+            (
+                t - t0,
+                speed,
+                std::array::from_fn(|k| axes[k].copper_energy_j() - j[k]),
+            )
+        }
+        None => (f64::NAN, f64::NAN, [f64::NAN; LEG_COUNT]),
+    };
     let axes = rig.robot().axes();
     let per_leg: Vec<(f64, f64)> = axes
         .iter()
@@ -938,8 +987,11 @@ pub fn walk_trial_traced(
         leg_inertial_copper_j: inertial_j,
         body_up,
         speed_m_s,
-        body_lengths_per_s: speed_m_s / cfg.robot.body_length_m,
-        distance_per_stride_m: speed_m_s * cfg.walk.period_s,
+        start_s,
+        walking_speed_m_s,
+        body_lengths_per_s: walking_speed_m_s / cfg.robot.body_length_m,
+        distance_per_stride_m: walking_speed_m_s * cfg.walk.period_s,
+        walking_leg_copper_j,
         yaw_drift_deg_per_m: yaw_deg.abs() / progress_m.abs().max(1e-3),
         belly_contact_fraction: belly_cycles as f64 / cycles.max(1) as f64,
         leg_limit_time_s: limits.total_s(),
@@ -960,6 +1012,16 @@ fn walk_mean(method: &str, trials: &[&WalkTrial]) -> WalkMean {
     let m = |f: &dyn Fn(&WalkTrial) -> f64| mean(&ok.iter().map(|t| f(t)).collect::<Vec<_>>());
     let all =
         |f: &dyn Fn(&WalkTrial) -> f64| mean(&trials.iter().map(|t| f(t)).collect::<Vec<_>>());
+    // Over the trials that have the value (a trial that never reached full speed has none).
+    let finite = |f: &dyn Fn(&WalkTrial) -> f64| {
+        mean(
+            &trials
+                .iter()
+                .map(|t| f(t))
+                .filter(|v| v.is_finite())
+                .collect::<Vec<_>>(),
+        )
+    };
     WalkMean {
         method: method.into(),
         time_s: m(&|t| t.time_s),
@@ -980,8 +1042,10 @@ fn walk_mean(method: &str, trials: &[&WalkTrial]) -> WalkMean {
         reached: ok.len(),
         trials: trials.len(),
         speed_m_s: all(&|t| t.speed_m_s),
-        body_lengths_per_s: all(&|t| t.body_lengths_per_s),
-        distance_per_stride_m: all(&|t| t.distance_per_stride_m),
+        start_s: finite(&|t| t.start_s),
+        walking_speed_m_s: finite(&|t| t.walking_speed_m_s),
+        body_lengths_per_s: finite(&|t| t.body_lengths_per_s),
+        distance_per_stride_m: finite(&|t| t.distance_per_stride_m),
         yaw_drift_deg_per_m: all(&|t| t.yaw_drift_deg_per_m),
         belly_contact_fraction: all(&|t| t.belly_contact_fraction),
         longest_limit_run_s: trials
@@ -995,6 +1059,13 @@ fn walk_mean(method: &str, trials: &[&WalkTrial]) -> WalkMean {
             .fold(f64::NEG_INFINITY, f64::max),
         peak_to_mean_leg: all(&|t| t.peak_to_mean_leg),
         stalls: trials.iter().map(|t| t.stalls).sum(),
+        walking_copper_j: m(&|t| t.walking_leg_copper_j.iter().sum()),
+        walking_peak_leg_copper_j: m(&|t| {
+            t.walking_leg_copper_j
+                .iter()
+                .copied()
+                .fold(f64::NEG_INFINITY, f64::max)
+        }),
     }
 }
 
@@ -1312,12 +1383,26 @@ impl WalkTable {
             "| improvement | {:+.1} % | {:+.1} % | {:+.1} % | {:+.1} % | | | |\n",
             i[0], i[1], i[2], i[3]
         ));
-        s.push_str("\n| method | speed m/s | body lengths/s | m per stride | yaw drift °/m | belly contact |\n|---|---:|---:|---:|---:|---:|\n");
+        let (n, r) = (&self.normal, &self.reactive);
+        s.push_str(&format!(
+            "\nWalking window (from full speed, {:.1} s after the walk command, to the end; the start, which both methods spend the same way, left out): copper energy {:.2} J normal, {:.2} J reactive ({:+.1} %); peak leg {:.2} J normal, {:.2} J reactive ({:+.1} %).\n",
+            n.start_s,
+            n.walking_copper_j,
+            r.walking_copper_j,
+            100.0 * (n.walking_copper_j - r.walking_copper_j) / n.walking_copper_j,
+            n.walking_peak_leg_copper_j,
+            r.walking_peak_leg_copper_j,
+            100.0 * (n.walking_peak_leg_copper_j - r.walking_peak_leg_copper_j)
+                / n.walking_peak_leg_copper_j,
+        ));
+        s.push_str("\n| method | trial speed m/s | start s | walking speed m/s | body lengths/s | m per stride | yaw drift °/m | belly contact |\n|---|---:|---:|---:|---:|---:|---:|---:|\n");
         for m in self.methods() {
             s.push_str(&format!(
-                "| {} | {:.3} | {:.2} | {:.3} | {:.2} | {:.1} % |\n",
+                "| {} | {:.3} | {:.2} | {:.3} | {:.2} | {:.3} | {:.2} | {:.1} % |\n",
                 m.method,
                 m.speed_m_s,
+                m.start_s,
+                m.walking_speed_m_s,
                 m.body_lengths_per_s,
                 m.distance_per_stride_m,
                 m.yaw_drift_deg_per_m,
@@ -1503,5 +1588,43 @@ mod tests {
             let a = trace.angle_rad.last().expect("samples");
             assert!(a.iter().any(|x| x.abs() > TAU), "{a:?}");
         }
+    }
+
+    /// The walking window starts once the walk runs at full speed, so it leaves out the start
+    /// (the legs gathering, one tripod swinging into its clock position, the clock's ramp):
+    /// faster than the trial's mean speed, and less copper than the whole trial.
+    #[test]
+    fn the_walking_window_leaves_out_the_start() {
+        let cfg = Config::default();
+        let t = walk_trial(&cfg, "flat", 1, false).expect("trial");
+        assert!(t.reached);
+        // Gather and start (ramp_s each) come before the clock's ramp (ramp_s at most).
+        let ramp = cfg.walk.ramp_s;
+        assert!(
+            t.start_s > 2.0 * ramp && t.start_s < 3.0 * ramp + 0.5,
+            "start {} s",
+            t.start_s
+        );
+        assert!(
+            t.walking_speed_m_s > 1.5 * t.speed_m_s,
+            "walking {} vs trial {} m/s",
+            t.walking_speed_m_s,
+            t.speed_m_s
+        );
+        let window_s = t.time_s - t.start_s;
+        let walked_m = t.walking_speed_m_s * window_s;
+        assert!(walked_m > 0.5 && walked_m < WALK_DISTANCE_M, "{walked_m} m");
+        assert!(
+            (t.body_lengths_per_s - t.walking_speed_m_s / cfg.robot.body_length_m).abs() < 1e-12
+        );
+        for k in 0..LEG_COUNT {
+            assert!(
+                t.walking_leg_copper_j[k] > 0.0 && t.walking_leg_copper_j[k] < t.leg_copper_j[k],
+                "leg {k}: {} of {} J",
+                t.walking_leg_copper_j[k],
+                t.leg_copper_j[k]
+            );
+        }
+        assert!((0.0..=1.0).contains(&t.belly_contact_fraction));
     }
 }
