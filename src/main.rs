@@ -113,7 +113,8 @@ enum Cmd {
         /// `thermal`: simulated minutes of walking per method (default 10; 0.05..=120).
         #[arg(long)]
         minutes: Option<f64>,
-        /// `thermal`: the commanded walking speed, a fraction of full speed (default 1; 0.1..=1).
+        /// `thermal`, `walk`: the commanded walking speed, a fraction of full speed (default 1;
+        /// 0.1..=1).
         #[arg(long)]
         speed: Option<f64>,
     },
@@ -614,8 +615,8 @@ impl BenchChoice {
         {
             return Err(format!("--minutes {m}: must be in 0.05..=120"));
         }
-        if speed.is_some() && !matches!(which, BenchKind::Thermal) {
-            return Err("--speed applies to `bench thermal` only".into());
+        if speed.is_some() && !matches!(which, BenchKind::Thermal | BenchKind::Walk) {
+            return Err("--speed applies to `bench thermal` and `walk` only".into());
         }
         if let Some(v) = speed
             && !(0.1..=1.0).contains(&v)
@@ -722,7 +723,8 @@ fn bench(
         }
         BenchKind::Walk => {
             let terrains = choice.terrains_or(&[paper::WALK_TERRAIN]);
-            let (t, c) = paper::bench_walk_traced(cfg, &terrains[0], choice.seeds, plot)?;
+            let (t, c) =
+                paper::bench_walk_traced(cfg, &terrains[0], choice.seeds, choice.speed, plot)?;
             figures.extend(c);
             both(&t, t.markdown())?
         }

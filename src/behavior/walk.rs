@@ -208,7 +208,7 @@ pub struct Walk {
     guard: Option<StallGuard>,
     /// Speed factor the hottest winding imposes (1 = none; compliant tracking only).
     heat_factor: f64,
-    /// Is the robot on its feet (compliant tracking only, like the stall guard)?
+    /// Is the robot on its feet (every walk, stiff or compliant)?
     footing: super::inversion::FootingWatch,
 }
 
@@ -637,7 +637,8 @@ impl Behavior for Walk {
 
         // Reactive adaptation of the per-leg offsets (stance legs only).
         let stance = self.stance_flags();
-        if matches!(self.mode, Mode::Running) && self.guard.is_some() {
+        // Every walk, stiff or compliant: a robot on its back is as upside down either way.
+        if matches!(self.mode, Mode::Running) {
             self.footing.update(
                 self.clock,
                 &stance,
@@ -663,11 +664,16 @@ impl Behavior for Walk {
     fn status(&self) -> BehaviorStatus {
         BehaviorStatus {
             converged: self.is_standing(),
-            walk: self.guard.as_ref().map(|g| WalkStatus {
-                stall: g.report().cloned(),
-                yielding: g.yielding(),
+            // The stiff walk has no stall handling and no heat constraint: no stalls, nobody
+            // yielding, factors of 1; its footing watch reports as the compliant walk's does.
+            walk: Some(WalkStatus {
+                stall: self.guard.as_ref().and_then(|g| g.report().cloned()),
+                yielding: self
+                    .guard
+                    .as_ref()
+                    .map_or([false; LEG_COUNT], |g| g.yielding()),
                 heat_speed_factor: self.heat_factor,
-                stall_clock_factor: g.clock_factor(),
+                stall_clock_factor: self.guard.as_ref().map_or(1.0, |g| g.clock_factor()),
                 off_feet: self.footing.verdict().cloned(),
             }),
             ..BehaviorStatus::default()
@@ -749,6 +755,7 @@ impl Behavior for Walk {
 mod tests {
     use super::*;
     use crate::behavior::stand::tests::obs_at;
+    use std::f64::consts::PI;
 
     const DT: f64 = 0.005;
 
@@ -1123,5 +1130,35 @@ mod tests {
             again.step(&obs, DT);
         }
         assert!(again.walk_state().0 > 0.5);
+    }
+
+    /// The stiff walk, too, stops being "on its feet" when its legs are loaded where an upright
+    /// robot's never are (pointing out of the body's top), and reports it like the compliant one.
+    #[test]
+    fn the_stiff_walk_watches_its_footing_too() {
+        for tracking in [WalkTracking::Stiff, WalkTracking::Compliant] {
+            let mut cfg = Config::default();
+            cfg.walk.tracking = tracking;
+            let verdict = |top_nm: f64| {
+                let mut obs = obs_at([cfg.walk.offset_rad; 6]);
+                let mut w = Walk::new(&cfg, &obs, None);
+                w.set_walk_command(1.0, 0.0);
+                for _ in 0..(8.0 / DT) as usize {
+                    let t = w.step(&obs, DT);
+                    obs.angle_rad = t.angle_rad;
+                    // Legs pointing out of the top (within 1 rad of θ = π) carry `top_nm`, the
+                    // others a stance share.
+                    obs.torque_nm = t.angle_rad.map(|a| {
+                        let from_top = a.rem_euclid(TAU) - PI;
+                        if from_top.abs() < 1.0 { top_nm } else { 1.0 }
+                    });
+                }
+                let status = w.status();
+                let walk = status.walk.expect("every walk reports its walking status");
+                walk.off_feet
+            };
+            assert!(verdict(0.0).is_none(), "{tracking:?}");
+            assert!(verdict(3.0).is_some(), "{tracking:?}");
+        }
     }
 }

@@ -53,8 +53,9 @@ pub const WALK_DISTANCE_M: f64 = 1.3;
 /// Give up a walk trial after this long, s.
 pub const WALK_TIMEOUT_S: f64 = 60.0;
 
-/// The walk runs "at full speed" once its ramped command (`Snapshot::walk_speed`, in the
-/// command's units) reaches this fraction of the bench's command of 1.
+/// The walk runs at its commanded speed ("full speed" for the bench's default command of 1) once
+/// its ramped command (`Snapshot::walk_speed`, in the command's units) reaches this fraction of
+/// the command.
 pub const FULL_SPEED_FRACTION: f64 = 0.99;
 /// Table IV seeds.
 pub const WALK_SEEDS: u64 = 10;
@@ -280,6 +281,8 @@ pub struct WalkTable {
     /// Leg names in leg order (for the peak-leg column).
     pub leg_names: Vec<String>,
     pub distance_m: f64,
+    /// The walk command, a fraction of full speed.
+    pub speed: f64,
     pub trials: Vec<WalkTrial>,
     pub normal: WalkMean,
     pub reactive: WalkMean,
@@ -820,15 +823,17 @@ pub fn walk_trial(
     seed: u64,
     reactive: bool,
 ) -> Result<WalkTrial, BenchError> {
-    walk_trial_traced(cfg, terrain, seed, reactive, None)
+    walk_trial_traced(cfg, terrain, seed, reactive, 1.0, None)
 }
 
-/// [`walk_trial`], recording the trial (from the walk command) into `trace` when given.
+/// [`walk_trial`] at `speed` (the walk command, a fraction of full speed), recording the trial
+/// (from the walk command) into `trace` when given.
 pub fn walk_trial_traced(
     cfg: &Config,
     terrain: &str,
     seed: u64,
     reactive: bool,
+    speed: f64,
     mut trace: Option<&mut Trace>,
 ) -> Result<WalkTrial, BenchError> {
     let mut rig = rig_for(cfg, terrain, Some(seed))?;
@@ -846,13 +851,7 @@ pub fn walk_trial_traced(
         .map(|a| (a.electrical_energy_j(), a.copper_energy_j()))
         .collect();
     let x0 = rig.plant().distance_travelled_m;
-    rig.must(
-        "walk command",
-        Command::Walk {
-            speed: 1.0,
-            turn: 0.0,
-        },
-    )?;
+    rig.must("walk command", Command::Walk { speed, turn: 0.0 })?;
     let t0 = rig.time_s();
     let yaw0 = rig.plant().body_rpy_rad[2];
     let mut body_up = true;
@@ -879,7 +878,7 @@ pub fn walk_trial_traced(
             limits.record(s);
             hottest_c = s.winding_temp_c.iter().copied().fold(hottest_c, f64::max);
             body_up &= s.body_up;
-            if full.is_none() && snap.walk_speed >= FULL_SPEED_FRACTION {
+            if full.is_none() && snap.walk_speed >= FULL_SPEED_FRACTION * speed {
                 full = Some((s.time_s, s.distance_m, s.leg_copper_energy_j));
             }
             if full.is_some() {
@@ -1087,7 +1086,7 @@ pub fn trial_terrain(terrain: &str, seed: u64) -> String {
 /// Table IV's experiment on another terrain and number of seeds (`hexd bench walk --terrain …
 /// --seeds …`): the same 1.3 m walk, normal vs. reactive, seeds 1..=`seeds`.
 pub fn bench_walk_on(cfg: &Config, terrain: &str, seeds: u64) -> Result<WalkTable, BenchError> {
-    bench_walk_traced(cfg, terrain, seeds, false).map(|(table, _)| table)
+    bench_walk_traced(cfg, terrain, seeds, 1.0, false).map(|(table, _)| table)
 }
 
 /// [`bench_walk_on`], with seed 1's normal and reactive trials as a [`Comparison`] when `plot`.
@@ -1095,6 +1094,7 @@ pub fn bench_walk_traced(
     cfg: &Config,
     terrain: &str,
     seeds: u64,
+    speed: f64,
     plot: bool,
 ) -> Result<(WalkTable, Option<Comparison>), BenchError> {
     let dt = cfg.control_dt_s();
@@ -1104,7 +1104,9 @@ pub fn bench_walk_traced(
         for (i, reactive) in [false, true].into_iter().enumerate() {
             let trace = (plot && seed == 1).then_some(&mut traces[i]);
             let field = trial_terrain(terrain, seed);
-            trials.push(walk_trial_traced(cfg, &field, seed, reactive, trace)?);
+            trials.push(walk_trial_traced(
+                cfg, &field, seed, reactive, speed, trace,
+            )?);
         }
     }
     // The baseline the compliant tracking is measured against: the same walk with the stand's
@@ -1114,7 +1116,9 @@ pub fn bench_walk_traced(
     if cfg.walk.tracking != WalkTracking::Stiff {
         for seed in 1..=seeds {
             let field = trial_terrain(terrain, seed);
-            trials.push(walk_trial_traced(&stiff_cfg, &field, seed, false, None)?);
+            trials.push(walk_trial_traced(
+                &stiff_cfg, &field, seed, false, speed, None,
+            )?);
         }
     }
     let normal = walk_mean(
@@ -1149,6 +1153,7 @@ pub fn bench_walk_traced(
         terrain: terrain.into(),
         leg_names: leg_names(cfg),
         distance_m: WALK_DISTANCE_M,
+        speed,
         trials,
         normal,
         reactive,
@@ -1358,8 +1363,13 @@ impl WalkTable {
         } else {
             ""
         };
+        let at = if self.speed < 1.0 {
+            format!(" at speed {}", self.speed)
+        } else {
+            String::new()
+        };
         let mut s = format!(
-            "### Table IV: walk {:.1} m over `{}`{side}, {} seeds per method\n\n",
+            "### Table IV: walk {:.1} m over `{}`{side}{at}, {} seeds per method\n\n",
             self.distance_m, self.terrain, self.normal.trials
         );
         s.push_str("| method | trial time s | total energy J | copper energy J | peak leg copper J | reached | peak leg out of stance | peak leg (trials) |\n");
@@ -1385,7 +1395,7 @@ impl WalkTable {
         ));
         let (n, r) = (&self.normal, &self.reactive);
         s.push_str(&format!(
-            "\nWalking window (from full speed, {:.1} s after the walk command, to the end; the start, which both methods spend the same way, left out): copper energy {:.2} J normal, {:.2} J reactive ({:+.1} %); peak leg {:.2} J normal, {:.2} J reactive ({:+.1} %).\n",
+            "\nWalking window (from the commanded speed, {:.1} s after the walk command, to the end; the start, which both methods spend the same way, left out): copper energy {:.2} J normal, {:.2} J reactive ({:+.1} %); peak leg {:.2} J normal, {:.2} J reactive ({:+.1} %).\n",
             n.start_s,
             n.walking_copper_j,
             r.walking_copper_j,
@@ -1571,7 +1581,7 @@ mod tests {
                 .is_none()
         );
 
-        let (table, c) = bench_walk_traced(&cfg, WALK_TERRAIN, 1, true).expect("walk");
+        let (table, c) = bench_walk_traced(&cfg, WALK_TERRAIN, 1, 1.0, true).expect("walk");
         let c = c.expect("comparison");
         assert_eq!((c.seed, c.bench.as_str()), (Some(1), "walk"));
         for (trace, trial) in [
