@@ -53,6 +53,9 @@ pub struct ThermalRow {
     /// °C: the end temperature without the instant's luck (a block under a leg or not).
     pub hottest_last_minute_c: f64,
     pub hottest_leg: usize,
+    /// Mean of the six windings at the end, °C: where the hottest would be if the walk shared
+    /// its heat perfectly (the same total), so the most any load sharing could take off it.
+    pub mean_winding_end_c: f64,
     /// First time any winding reached the warning level (the supervisor derates from there), s.
     pub warned_at_s: Option<f64>,
     /// Time the over-temperature failsafe (or a fault) stopped the walk, s.
@@ -222,6 +225,7 @@ pub fn thermal_run(
         .copied()
         .enumerate()
         .fold((0, f64::NEG_INFINITY), |a, b| if b.1 > a.1 { b } else { a });
+    let mean_winding_end_c = temps.iter().sum::<f64>() / temps.len().max(1) as f64;
     let leg_j: Vec<f64> = (0..LEG_COUNT)
         .map(|k| axes[k].copper_energy_j() - e0[k])
         .collect();
@@ -252,6 +256,7 @@ pub fn thermal_run(
         hottest_max_c,
         hottest_last_minute_c: tail_sum_c / tail_n.max(1) as f64,
         hottest_leg,
+        mean_winding_end_c,
         warned_at_s,
         stopped_at_s,
         stalls,
@@ -297,18 +302,19 @@ impl ThermalTable {
             "### Thermal run: {:.1} min of walking at speed {} on `{}` (warning level {:.0} °C)\n\n",
             self.minutes, self.speed, self.terrain, self.warn_c
         );
-        s.push_str("| method | distance walked m | mean speed m/s | net heading change ° | farthest off the line m | hottest winding at end °C | hottest, last minute's mean °C | hottest over the run °C | warned at s | failsafe stopped the walk at s | stalls | heat-slowed | peak / mean leg copper J | longest run at current limit s |\n");
-        s.push_str("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+        s.push_str("| method | distance walked m | mean speed m/s | net heading change ° | farthest off the line m | hottest winding at end °C | mean winding at end °C | hottest, last minute's mean °C | hottest over the run °C | warned at s | failsafe stopped the walk at s | stalls | heat-slowed | peak / mean leg copper J | longest run at current limit s |\n");
+        s.push_str("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
         let t = |x: Option<f64>| x.map_or("–".to_string(), |v| format!("{v:.0}"));
         for r in &self.rows {
             s.push_str(&format!(
-                "| {} | {:.1} | {:.3} | {:+.0} | {:.2} | {:.1} | {:.1} | {:.1} | {} | {} | {} | {:.0} % | {:.0} / {:.0} | {:.3} |\n",
+                "| {} | {:.1} | {:.3} | {:+.0} | {:.2} | {:.1} | {:.1} | {:.1} | {:.1} | {} | {} | {} | {:.0} % | {:.0} / {:.0} | {:.3} |\n",
                 r.method,
                 r.distance_m,
                 r.mean_speed_m_s,
                 r.heading_change_deg,
                 r.max_cross_track_m,
                 r.hottest_end_c,
+                r.mean_winding_end_c,
                 r.hottest_last_minute_c,
                 r.hottest_max_c,
                 t(r.warned_at_s),
@@ -352,5 +358,21 @@ mod tests {
             let t = steer(y, yaw);
             assert!(t.abs() <= STEER_MAX_TURN && t.is_finite(), "{y} {yaw}: {t}");
         }
+    }
+
+    /// The mean winding bounds what sharing could do: it lies between the coolest and the
+    /// hottest winding, and a short walk warms the windings it works.
+    #[test]
+    fn the_mean_winding_is_the_sharing_bound() {
+        let cfg = Config::default();
+        let r =
+            thermal_run(&cfg, "flat", 8.0, WalkTracking::Compliant, true, true, 1.0).expect("run");
+        assert!(r.distance_m > 1.0, "{} m", r.distance_m);
+        assert!(
+            r.mean_winding_end_c < r.hottest_end_c && r.mean_winding_end_c > 20.0,
+            "mean {} hottest {}",
+            r.mean_winding_end_c,
+            r.hottest_end_c
+        );
     }
 }
