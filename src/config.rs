@@ -611,7 +611,8 @@ pub struct WalkConfig {
     /// A stalled leg yields: its demand is bounded to this fraction of the current limit until it
     /// is back within `stall_error_rad / 2` of its clock.
     pub yield_current_fraction: f64,
-    /// The clock runs at this fraction of its rate while a leg is stalled (its tripod waits).
+    /// The clock runs at this fraction of its rate while a stalled leg chases it through its
+    /// recirculation (its tripod waits); not while the leg's clock is in stance.
     pub stall_clock_fraction: f64,
     /// Heat as a walking constraint: from this fraction of `motor.max_temp_c` the walk slows,
     /// linearly down to `heat_min_speed` of the commanded speed at the warning level

@@ -20,8 +20,10 @@
 //!    lag) and from then on its demand is bounded to `walk.yield_current_fraction` of the limit —
 //!    the target is drawn back toward where the leg is, using the drive's own cascade
 //!    (τ = vel_gain·(pos_gain·e + v_ff − v), integrator off) — until it is back within half that
-//!    lag of its clock. While a leg chases its clock so, the clock runs at
-//!    `walk.stall_clock_fraction` of its rate (rate-limited). A leg more than half a turn behind
+//!    lag of its clock. While a leg chases its clock so through its recirculation, the clock
+//!    runs at `walk.stall_clock_fraction` of its rate (rate-limited); not while the chasing
+//!    leg's clock is in stance, where a stall means the body is stuck and the other tripod,
+//!    coming round, is what frees it ([`StallGuard::set_stance`]). A leg more than half a turn behind
 //!    skips the turn: it holds still (no demand) until its clock comes round to it and rejoins
 //!    there, in phase with its tripod a stride later, instead of sprinting a whole turn.
 //! 3. **Heat as a walking constraint** ([`heat_speed_factor`]): from `walk.heat_slow_fraction`
@@ -129,6 +131,8 @@ pub struct StallGuard {
     skips_rad: [f64; LEG_COUNT],
     /// Clock factor now (rate-limited toward its target).
     clock_factor: f64,
+    /// Legs whose clock is in stance this cycle ([`StallGuard::set_stance`]; none until told).
+    in_stance: [bool; LEG_COUNT],
     report: Option<StallReport>,
 }
 
@@ -145,6 +149,7 @@ impl StallGuard {
             waiting: [false; LEG_COUNT],
             skips_rad: [0.0; LEG_COUNT],
             clock_factor: 1.0,
+            in_stance: [false; LEG_COUNT],
             report: None,
         }
     }
@@ -156,6 +161,14 @@ impl StallGuard {
         self.names = fresh.names;
         self.torque_per_a_nm = fresh.torque_per_a_nm;
         self.k_vel_nm_per_rad_s = fresh.k_vel_nm_per_rad_s;
+    }
+
+    /// Which legs' clocks are in stance this cycle. The clock slows for a leg that chases it
+    /// through its recirculation, not for a stance leg that stalls: a stance leg stalls when the
+    /// body is stuck (hung on a block's edge), and a slowed clock keeps it stuck, holding the
+    /// other tripod, which would lift the body off, in the air.
+    pub fn set_stance(&mut self, in_stance: [bool; LEG_COUNT]) {
+        self.in_stance = in_stance;
     }
 
     /// Legs yielding now.
@@ -280,8 +293,10 @@ impl StallGuard {
                 }
             }
         }
-        // The clock waits for a leg that chases it, not for one that waits for it.
-        let chasing = (0..LEG_COUNT).any(|k| self.yielding[k] && !self.waiting[k]);
+        // The clock waits for a leg that chases it through the air, not for one that waits for
+        // it, and not for a stance leg (see `set_stance`).
+        let chasing =
+            (0..LEG_COUNT).any(|k| self.yielding[k] && !self.waiting[k] && !self.in_stance[k]);
         let want = if chasing {
             self.cfg.stall_clock_fraction
         } else {
@@ -493,5 +508,30 @@ mod tests {
             DriveGains::of_drive(&cfg).vel_integrator_gain,
             cfg.drive.vel_integrator_gain
         );
+    }
+
+    /// A stance leg that stalls yields like any other, but the clock does not wait for it: the
+    /// body is stuck (hung on a block's edge), and the other tripod, coming round at the clock's
+    /// rate, is what lifts it off. Once the stalled leg's clock is in flight, the clock waits.
+    #[test]
+    fn the_clock_waits_for_a_leg_chasing_in_flight_not_for_a_stalled_stance_leg() {
+        let cfg = Config::default();
+        let mut g = StallGuard::new(&cfg);
+        let gains = [cfg.walk.stance_pos_gain; LEG_COUNT];
+        let mut stance = [false; LEG_COUNT];
+        stance[2] = true;
+        g.set_stance(stance);
+        for _ in 0..100 {
+            let (obs, mut t) = blocked(&cfg);
+            g.apply(&obs, &mut t, &gains, &[-1.0; LEG_COUNT], DT);
+        }
+        assert!(g.yielding()[2], "the stance leg yields");
+        assert_eq!(g.clock_factor(), 1.0, "the clock runs on");
+        g.set_stance([false; LEG_COUNT]);
+        for _ in 0..100 {
+            let (obs, mut t) = blocked(&cfg);
+            g.apply(&obs, &mut t, &gains, &[-1.0; LEG_COUNT], DT);
+        }
+        assert!((g.clock_factor() - cfg.walk.stall_clock_fraction).abs() < 1e-9);
     }
 }

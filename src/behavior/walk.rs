@@ -295,6 +295,7 @@ impl Walk {
         };
         let motion_sign: [f64; LEG_COUNT] = std::array::from_fn(|k| clock_sign * self.leg_dir(k));
         if let Some(g) = &mut self.guard {
+            g.set_stance(phases.map(|p| p == GaitPhase::Stance));
             g.apply(obs, &mut self.last, &gains, &motion_sign, dt_s);
             for (w, s) in self.wrap_rad.iter_mut().zip(g.take_skips_rad()) {
                 *w += s;
