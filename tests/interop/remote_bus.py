@@ -44,6 +44,9 @@ from cansimple import AXES, CLOSED_LOOP_CONTROL, DBC, HEARTBEAT, IDLE, SET_INPUT
 
 fail = failer("remote_bus")
 
+# Fraction of the control rate the targets must reach on the wire (see step 4).
+RATE_FRACTION = 0.75
+
 
 class Monitor(threading.Thread):
     """Reads the bus on its own thread; keeps heartbeat states and Set_Input_Pos timestamps."""
@@ -247,9 +250,13 @@ def main() -> None:
                 fail(f"node {n}: {len(frames)} Set_Input_Pos frames in {window_s:.1f} s")
             span = frames[-1][0] - frames[0][0]
             rate = (len(frames) - 1) / span if span > 0 else 0.0
-            if rate < 0.9 * args.rate_hz:
+            # One frame per control cycle. A loop that skipped every other cycle's send would
+            # show half the rate; 75 % separates that from a shared machine's scheduling noise
+            # (a busy 2-core CI runner has been measured at 83 % through the two TCP hops).
+            # The loop's own timing is `hexd bench loop`'s to measure, not this test's.
+            if rate < RATE_FRACTION * args.rate_hz:
                 fail(f"node {n}: Set_Input_Pos at {rate:.1f} Hz by the bus timestamps, "
-                     f"expected ≥ {0.9 * args.rate_hz:.0f} Hz")
+                     f"expected ≥ {RATE_FRACTION * args.rate_hz:.0f} Hz")
             if not all(math.isfinite(p) for _, p in frames):
                 fail(f"node {n}: a non-finite Input_Pos")
         rates = [
