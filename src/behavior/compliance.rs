@@ -23,7 +23,7 @@
 //!    lag of its clock. While a leg chases its clock so through its recirculation, the clock
 //!    runs at `walk.stall_clock_fraction` of its rate (rate-limited); not while the chasing
 //!    leg's clock is in stance, where a stall means the body is stuck and the other tripod,
-//!    coming round, is what frees it ([`StallGuard::set_stance`]). A leg more than half a turn behind
+//!    coming round, is what frees it ([`StallGuard::apply`]). A leg more than half a turn behind
 //!    skips the turn: it holds still (no demand) until its clock comes round to it and rejoins
 //!    there, in phase with its tripod a stride later, instead of sprinting a whole turn.
 //! 3. **Heat as a walking constraint** ([`heat_speed_factor`]): from `walk.heat_slow_fraction`
@@ -131,8 +131,6 @@ pub struct StallGuard {
     skips_rad: [f64; LEG_COUNT],
     /// Clock factor now (rate-limited toward its target).
     clock_factor: f64,
-    /// Legs whose clock is in stance this cycle ([`StallGuard::set_stance`]; none until told).
-    in_stance: [bool; LEG_COUNT],
     report: Option<StallReport>,
 }
 
@@ -149,7 +147,6 @@ impl StallGuard {
             waiting: [false; LEG_COUNT],
             skips_rad: [0.0; LEG_COUNT],
             clock_factor: 1.0,
-            in_stance: [false; LEG_COUNT],
             report: None,
         }
     }
@@ -161,14 +158,6 @@ impl StallGuard {
         self.names = fresh.names;
         self.torque_per_a_nm = fresh.torque_per_a_nm;
         self.k_vel_nm_per_rad_s = fresh.k_vel_nm_per_rad_s;
-    }
-
-    /// Which legs' clocks are in stance this cycle. The clock slows for a leg that chases it
-    /// through its recirculation, not for a stance leg that stalls: a stance leg stalls when the
-    /// body is stuck (hung on a block's edge), and a slowed clock keeps it stuck, holding the
-    /// other tripod, which would lift the body off, in the air.
-    pub fn set_stance(&mut self, in_stance: [bool; LEG_COUNT]) {
-        self.in_stance = in_stance;
     }
 
     /// Legs yielding now.
@@ -204,13 +193,17 @@ impl StallGuard {
     /// a yielding leg in `targets` (its clock targets on entry), and update the clock factor.
     /// `pos_gain` is each drive's position gain now ((turn/s)/turn); `motion_sign` is the sign
     /// of each leg's motion along its clock (per leg: turning in place runs the two sides in
-    /// opposite directions).
+    /// opposite directions). `in_stance` says which legs' clocks are in stance: the clock slows
+    /// for a leg that chases it through its recirculation, not for a stance leg that stalls — a
+    /// stance leg stalls when the body is stuck (hung on a block's edge), and a slowed clock
+    /// keeps it stuck, holding the other tripod, which would lift the body off, in the air.
     pub fn apply(
         &mut self,
         obs: &Observation,
         targets: &mut LegTargets,
         pos_gain: &[f64; LEG_COUNT],
         motion_sign: &[f64; LEG_COUNT],
+        in_stance: &[bool; LEG_COUNT],
         dt_s: f64,
     ) {
         let dt_s = dt_s.max(0.0);
@@ -294,9 +287,8 @@ impl StallGuard {
             }
         }
         // The clock waits for a leg that chases it through the air, not for one that waits for
-        // it, and not for a stance leg (see `set_stance`).
-        let chasing =
-            (0..LEG_COUNT).any(|k| self.yielding[k] && !self.waiting[k] && !self.in_stance[k]);
+        // it, and not for a stance leg (see `in_stance` above).
+        let chasing = (0..LEG_COUNT).any(|k| self.yielding[k] && !self.waiting[k] && !in_stance[k]);
         let want = if chasing {
             self.cfg.stall_clock_fraction
         } else {
@@ -313,6 +305,9 @@ mod tests {
     use crate::behavior::stand::tests::obs_at;
 
     const DT: f64 = 0.005;
+    /// Every leg moving forward along its clock (θ decreasing), none of them in stance.
+    const FWD: [f64; LEG_COUNT] = [-1.0; LEG_COUNT];
+    const NO_STANCE: [bool; LEG_COUNT] = [false; LEG_COUNT];
 
     fn limit_nm(cfg: &Config) -> f64 {
         cfg.motor.torque_constant_nm_per_a * cfg.motor.gear_ratio * cfg.drive.current_limit_a
@@ -338,7 +333,7 @@ mod tests {
         for i in 0..n + 1 {
             let (obs, mut t) = blocked(&cfg);
             let wanted = t;
-            g.apply(&obs, &mut t, &gains, &[-1.0; LEG_COUNT], DT);
+            g.apply(&obs, &mut t, &gains, &FWD, &NO_STANCE, DT);
             if i + 1 < n {
                 assert!(!g.yielding()[2], "cycle {i}: too early");
                 assert_eq!(t, wanted, "no yielding before the stall");
@@ -354,7 +349,7 @@ mod tests {
         );
         // The bounded demand, through the drive's cascade, is the yield fraction of the limit.
         let (obs, mut t) = blocked(&cfg);
-        g.apply(&obs, &mut t, &gains, &[-1.0; LEG_COUNT], DT);
+        g.apply(&obs, &mut t, &gains, &FWD, &NO_STANCE, DT);
         let k = g.k_vel_nm_per_rad_s;
         let e = t.angle_rad[2] - obs.angle_rad[2];
         let tau = k * (gains[2] * e + t.velocity_rad_s[2] - obs.velocity_rad_s[2]);
@@ -368,7 +363,7 @@ mod tests {
         assert!(g.clock_factor() < 1.0 && g.clock_factor() >= cfg.walk.stall_clock_fraction);
         for _ in 0..100 {
             let (obs, mut t) = blocked(&cfg);
-            g.apply(&obs, &mut t, &gains, &[-1.0; LEG_COUNT], DT);
+            g.apply(&obs, &mut t, &gains, &FWD, &NO_STANCE, DT);
         }
         assert!((g.clock_factor() - cfg.walk.stall_clock_fraction).abs() < 1e-9);
     }
@@ -380,7 +375,7 @@ mod tests {
         let gains = [20.0; LEG_COUNT];
         for _ in 0..40 {
             let (obs, mut t) = blocked(&cfg);
-            g.apply(&obs, &mut t, &gains, &[-1.0; LEG_COUNT], DT);
+            g.apply(&obs, &mut t, &gains, &FWD, &NO_STANCE, DT);
         }
         assert!(g.yielding()[2]);
         // Free again: the leg is close to its target, at a modest current.
@@ -390,11 +385,11 @@ mod tests {
         let mut t = LegTargets::hold([0.0; LEG_COUNT]);
         t.angle_rad[2] = -0.02;
         let wanted = t;
-        g.apply(&obs, &mut t, &gains, &[-1.0; LEG_COUNT], DT);
+        g.apply(&obs, &mut t, &gains, &FWD, &NO_STANCE, DT);
         assert!(!g.yielding()[2]);
         assert_eq!(t, wanted, "a rejoined leg follows its clock");
         for _ in 0..40 {
-            g.apply(&obs, &mut t, &gains, &[-1.0; LEG_COUNT], DT);
+            g.apply(&obs, &mut t, &gains, &FWD, &NO_STANCE, DT);
         }
         assert_eq!(g.clock_factor(), 1.0);
         assert_eq!(
@@ -411,7 +406,7 @@ mod tests {
         let gains = [20.0; LEG_COUNT];
         for _ in 0..40 {
             let (obs, mut t) = blocked(&cfg);
-            g.apply(&obs, &mut t, &gains, &[-1.0; LEG_COUNT], DT);
+            g.apply(&obs, &mut t, &gains, &FWD, &NO_STANCE, DT);
         }
         assert!(g.yielding()[2]);
         // The clock ran on: the leg (at 0) is now 4 rad behind its target, and free.
@@ -420,7 +415,7 @@ mod tests {
         let mut t = LegTargets::hold([0.0; LEG_COUNT]);
         t.angle_rad[2] = -4.0;
         t.velocity_rad_s[2] = -2.0;
-        g.apply(&obs, &mut t, &gains, &[-1.0; LEG_COUNT], DT);
+        g.apply(&obs, &mut t, &gains, &FWD, &NO_STANCE, DT);
         // One turn skipped: held where it is, no demand, the turn handed to the walk.
         assert_eq!((t.angle_rad[2], t.velocity_rad_s[2]), (0.0, 0.0));
         assert_eq!(g.take_skips_rad()[2], TAU);
@@ -433,7 +428,7 @@ mod tests {
             let mut t = LegTargets::hold([0.0; LEG_COUNT]);
             t.angle_rad[2] = clock;
             t.velocity_rad_s[2] = -2.0;
-            g.apply(&obs, &mut t, &gains, &[-1.0; LEG_COUNT], DT);
+            g.apply(&obs, &mut t, &gains, &FWD, &NO_STANCE, DT);
             assert!(g.yielding()[2]);
             assert_eq!(t.angle_rad[2], 0.0, "waiting at {clock}");
             clock -= 2.0 * DT;
@@ -441,7 +436,7 @@ mod tests {
         let mut t = LegTargets::hold([0.0; LEG_COUNT]);
         t.angle_rad[2] = clock;
         let wanted = t;
-        g.apply(&obs, &mut t, &gains, &[-1.0; LEG_COUNT], DT);
+        g.apply(&obs, &mut t, &gains, &FWD, &NO_STANCE, DT);
         assert!(!g.yielding()[2], "rejoined as its clock reached it");
         assert_eq!(t, wanted);
     }
@@ -464,7 +459,7 @@ mod tests {
         t.angle_rad[5] = 0.5;
         for _ in 0..200 {
             let mut tt = t;
-            g.apply(&obs, &mut tt, &gains, &[-1.0; LEG_COUNT], DT);
+            g.apply(&obs, &mut tt, &gains, &FWD, &NO_STANCE, DT);
             assert_eq!(tt, t);
         }
         assert!(g.report().is_none());
@@ -520,17 +515,15 @@ mod tests {
         let gains = [cfg.walk.stance_pos_gain; LEG_COUNT];
         let mut stance = [false; LEG_COUNT];
         stance[2] = true;
-        g.set_stance(stance);
         for _ in 0..100 {
             let (obs, mut t) = blocked(&cfg);
-            g.apply(&obs, &mut t, &gains, &[-1.0; LEG_COUNT], DT);
+            g.apply(&obs, &mut t, &gains, &FWD, &stance, DT);
         }
         assert!(g.yielding()[2], "the stance leg yields");
         assert_eq!(g.clock_factor(), 1.0, "the clock runs on");
-        g.set_stance([false; LEG_COUNT]);
         for _ in 0..100 {
             let (obs, mut t) = blocked(&cfg);
-            g.apply(&obs, &mut t, &gains, &[-1.0; LEG_COUNT], DT);
+            g.apply(&obs, &mut t, &gains, &FWD, &NO_STANCE, DT);
         }
         assert!((g.clock_factor() - cfg.walk.stall_clock_fraction).abs() < 1e-9);
     }

@@ -295,8 +295,8 @@ impl Walk {
         };
         let motion_sign: [f64; LEG_COUNT] = std::array::from_fn(|k| clock_sign * self.leg_dir(k));
         if let Some(g) = &mut self.guard {
-            g.set_stance(phases.map(|p| p == GaitPhase::Stance));
-            g.apply(obs, &mut self.last, &gains, &motion_sign, dt_s);
+            let in_stance = phases.map(|p| p == GaitPhase::Stance);
+            g.apply(obs, &mut self.last, &gains, &motion_sign, &in_stance, dt_s);
             for (w, s) in self.wrap_rad.iter_mut().zip(g.take_skips_rad()) {
                 *w += s;
             }
@@ -663,18 +663,16 @@ impl Behavior for Walk {
     }
 
     fn status(&self) -> BehaviorStatus {
+        let guard = self.guard.as_ref();
         BehaviorStatus {
             converged: self.is_standing(),
             // The stiff walk has no stall handling and no heat constraint: no stalls, nobody
             // yielding, factors of 1; its footing watch reports as the compliant walk's does.
             walk: Some(WalkStatus {
-                stall: self.guard.as_ref().and_then(|g| g.report().cloned()),
-                yielding: self
-                    .guard
-                    .as_ref()
-                    .map_or([false; LEG_COUNT], |g| g.yielding()),
+                stall: guard.and_then(|g| g.report().cloned()),
+                yielding: guard.map_or([false; LEG_COUNT], StallGuard::yielding),
                 heat_speed_factor: self.heat_factor,
-                stall_clock_factor: self.guard.as_ref().map_or(1.0, |g| g.clock_factor()),
+                stall_clock_factor: guard.map_or(1.0, StallGuard::clock_factor),
                 off_feet: self.footing.verdict().cloned(),
             }),
             ..BehaviorStatus::default()

@@ -906,25 +906,14 @@ pub fn walk_trial_traced(
             }
             prev_angles = Some((s.angle_rad, prev_angles.map_or(s.angle_rad, |p| p.0)));
             if debug && ((s.time_s * 200.0).round() as i64) % 4 == 0 {
-                let tq: Vec<String> = snap
-                    .legs
-                    .iter()
-                    .map(|l| format!("{:+.2}", l.torque_nm))
-                    .collect();
-                let er: Vec<String> = (0..6)
-                    .map(|k| format!("{:+.2}", (s.target_rad[k] - s.angle_rad[k])))
-                    .collect();
-                let th: Vec<String> = (0..6)
-                    .map(|k| format!("{:+.2}", s.angle_rad[k].rem_euclid(TAU)))
-                    .collect();
                 let lj: Vec<String> = leg_j.iter().map(|j| format!("{j:.1}")).collect();
                 eprintln!(
                     "t={:.2} x={:.2} tq=[{}] err=[{}] th=[{}] J=[{}] {:?} {:?} speed={:.2} faults={:?}",
                     s.time_s,
                     s.distance_m,
-                    tq.join(" "),
-                    er.join(" "),
-                    th.join(" "),
+                    trace_legs(snap.legs.iter().map(|l| l.torque_nm), 2),
+                    trace_legs((0..LEG_COUNT).map(|k| s.target_rad[k] - s.angle_rad[k]), 2),
+                    trace_legs(s.angle_rad.map(|a| a.rem_euclid(TAU)), 2),
                     lj.join(" "),
                     snap.state,
                     snap.behavior,
@@ -1083,6 +1072,12 @@ pub fn trial_terrain(terrain: &str, seed: u64) -> String {
     }
 }
 
+/// How much lower the reactive walk's `r` is than the open-loop walk's `n`, % (positive =
+/// reactive better).
+fn improvement_pct_of(n: f64, r: f64) -> f64 {
+    100.0 * (n - r) / n
+}
+
 /// Table IV's experiment on another terrain and number of seeds (`hexd bench walk --terrain …
 /// --seeds …`): the same 1.3 m walk, normal vs. reactive, seeds 1..=`seeds`.
 pub fn bench_walk_on(cfg: &Config, terrain: &str, seeds: u64) -> Result<WalkTable, BenchError> {
@@ -1138,7 +1133,7 @@ pub fn bench_walk_traced(
             &trials.iter().filter(|t| t.stiff).collect::<Vec<_>>(),
         )
     });
-    let imp = |n: f64, r: f64| 100.0 * (n - r) / n;
+    let imp = improvement_pct_of;
     let improvement_pct = [
         imp(normal.time_s, reactive.time_s),
         imp(normal.energy_j, reactive.energy_j),
@@ -1399,11 +1394,10 @@ impl WalkTable {
             n.start_s,
             n.walking_copper_j,
             r.walking_copper_j,
-            100.0 * (n.walking_copper_j - r.walking_copper_j) / n.walking_copper_j,
+            improvement_pct_of(n.walking_copper_j, r.walking_copper_j),
             n.walking_peak_leg_copper_j,
             r.walking_peak_leg_copper_j,
-            100.0 * (n.walking_peak_leg_copper_j - r.walking_peak_leg_copper_j)
-                / n.walking_peak_leg_copper_j,
+            improvement_pct_of(n.walking_peak_leg_copper_j, r.walking_peak_leg_copper_j),
         ));
         s.push_str("\n| method | trial speed m/s | start s | walking speed m/s | body lengths/s | m per stride | yaw drift °/m | belly contact |\n|---|---:|---:|---:|---:|---:|---:|---:|\n");
         for m in self.methods() {
