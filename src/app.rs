@@ -16,11 +16,11 @@ use crate::control::api::{CommandSender, LinkHandle, Snapshot};
 use crate::control::clock::RealClock;
 use crate::control::controller::{ControlError, Controller};
 use crate::control::runner::Runner;
+use crate::drive;
 use crate::drive::DriveError;
 use crate::drive::budget::{self, BusBudget};
 use crate::drive::loopback::{LoopbackBus, LoopbackBuses};
 use crate::drive::motor_bus::MotorBus;
-use crate::drive::transport;
 use crate::record::{Overflow, RecordError, Recorder};
 use crate::rig::attitude_from_plant_rpy;
 use crate::sim::realtime::RealtimeSim;
@@ -111,7 +111,7 @@ impl App {
         } else {
             (None, None)
         };
-        let transports = transport::open_buses(&cfg, sim_buses.as_ref())?;
+        let transports = drive::open_buses(&cfg, sim_buses.as_ref())?;
         for (bus, t) in &transports {
             tracing::info!("CAN bus {bus}: transport {} open", t.name());
         }
@@ -284,7 +284,7 @@ impl App {
         for spec in self.cfg.buses() {
             let iface = self.iface.with_channel(&spec.name);
             let sim = self.sim_buses.as_ref().and_then(|b| b.get(&spec.name));
-            let mut t = match transport::open(&iface, &self.cfg.can, sim) {
+            let mut t = match drive::open(&iface, &self.cfg.can, sim) {
                 Ok(t) => t,
                 Err(e) => {
                     if first.is_ok() {

@@ -19,9 +19,9 @@ use crate::control::api::{
     SystemState,
 };
 use crate::control::controller::{ControlError, Controller};
+use crate::drive;
 use crate::drive::loopback::{LoopbackBus, LoopbackBuses};
 use crate::drive::motor_bus::MotorBus;
-use crate::drive::transport;
 use crate::sim::robot::{SimError, SimRobot};
 
 /// Errors building a rig: the config, the simulated robot, or the controller on top of it.
@@ -82,7 +82,7 @@ impl LockstepRig {
         for (k, leg) in sim_cfg.legs.iter_mut().enumerate() {
             leg.bus = Some(cfg.leg_bus_name(k));
         }
-        let motors = MotorBus::on_buses(cfg, transport::open_buses(&sim_cfg, Some(&buses))?)?;
+        let motors = MotorBus::on_buses(cfg, drive::open_buses(&sim_cfg, Some(&buses))?)?;
         let controller = Controller::new(cfg, motors)?;
         let snapshot = controller.snapshot();
         let bus = buses

@@ -14,8 +14,8 @@ use hexd::drive::codec::{self, AxisState, Message, axis_error};
 use hexd::drive::loopback::LoopbackBus;
 use hexd::drive::motor_bus::{Freshness, MotorBus};
 use hexd::drive::socketcand::{SocketcandConfig, SocketcandTransport};
-use hexd::drive::transport::{self, CanTransport};
-use hexd::drive::{CanFrame, DriveError};
+use hexd::drive::transport::CanTransport;
+use hexd::drive::{self, CanFrame, DriveError};
 use hexd::sim::robot::SimRobot;
 use hexd::sim::socketcand_server;
 use std::f64::consts::TAU;
@@ -43,7 +43,7 @@ impl Lockstep {
         let cfg = Config::default();
         let bus = LoopbackBus::new();
         let robot = SimRobot::new(&valid(&cfg), &bus).expect("robot");
-        let t = transport::open(&CanInterface::Sim, &cfg.can, Some(&bus)).expect("sim transport");
+        let t = drive::open(&CanInterface::Sim, &cfg.can, Some(&bus)).expect("sim transport");
         let mb = MotorBus::new(&valid(&cfg), t).expect("motor bus");
         Lockstep {
             dt_s: 1.0 / cfg.control.rate_hz,
@@ -409,7 +409,7 @@ fn socketcand_arm_move_disarm_against_sim_drive() {
     let rt = runtime();
     let cfg = test_cfg();
     let mut server = Server::start(&rt, &cfg, 0);
-    let t = transport::open(&socketcand_iface(server.port, "can0"), &cfg.can, None)
+    let t = drive::open(&socketcand_iface(server.port, "can0"), &cfg.can, None)
         .expect("connect to sim-drive");
     assert!(t.is_connected());
     assert_eq!(
@@ -472,7 +472,7 @@ fn socketcand_client_recovers_from_a_server_restart_and_reports_the_outage() {
     let cfg = test_cfg();
     let mut server = Server::start(&rt, &cfg, 0);
     let port = server.port;
-    let t = transport::open(&socketcand_iface(port, "can0"), &cfg.can, None).expect("connect");
+    let t = drive::open(&socketcand_iface(port, "can0"), &cfg.can, None).expect("connect");
     let mut lp = RealLoop {
         mb: MotorBus::new(&valid(&cfg), t).unwrap(),
         t0: Instant::now(),
@@ -523,7 +523,7 @@ fn socketcand_server_error_is_reported_clearly() {
     let rt = runtime();
     let cfg = test_cfg();
     let mut server = Server::start(&rt, &cfg, 0);
-    match transport::open(&socketcand_iface(server.port, "can9"), &cfg.can, None) {
+    match drive::open(&socketcand_iface(server.port, "can9"), &cfg.can, None) {
         Err(DriveError::ServerError { message, .. }) => {
             assert!(message.contains("can9"), "{message}");
             assert!(message.contains("< error"), "{message}");
@@ -534,7 +534,7 @@ fn socketcand_server_error_is_reported_clearly() {
     server.stop(&rt);
     // Nobody listening: a clear connect error, quickly.
     let started = Instant::now();
-    match transport::open(&socketcand_iface(server.port, "can0"), &cfg.can, None) {
+    match drive::open(&socketcand_iface(server.port, "can0"), &cfg.can, None) {
         Err(DriveError::Socketcand { reason, .. }) => {
             assert!(reason.contains("cannot connect"), "{reason}")
         }
@@ -601,7 +601,7 @@ fn controller_reports_a_lost_and_restored_socketcand_link_as_events() {
     let cfg = test_cfg();
     let mut server = Server::start(&rt, &cfg, 0);
     let port = server.port;
-    let t = transport::open(&socketcand_iface(port, "can0"), &cfg.can, None).expect("connect");
+    let t = drive::open(&socketcand_iface(port, "can0"), &cfg.can, None).expect("connect");
     let mut c =
         Controller::new(&valid(&cfg), MotorBus::new(&valid(&cfg), t).unwrap()).expect("controller");
     let t0 = Instant::now();
@@ -685,7 +685,7 @@ fn socketcand_two_buses_against_sim_drive() {
         leg.bus = Some("can1".into());
     }
     let mut server = Server::start(&rt, &cfg, 0);
-    match transport::open(&socketcand_iface(server.port, "can2"), &cfg.can, None) {
+    match drive::open(&socketcand_iface(server.port, "can2"), &cfg.can, None) {
         Err(DriveError::ServerError { message, .. }) => {
             assert!(message.contains("can0 can1"), "{message}");
         }
@@ -693,7 +693,7 @@ fn socketcand_two_buses_against_sim_drive() {
         Ok(_) => panic!("can2 should be refused"),
     }
     cfg.can.interface = format!("socketcand://127.0.0.1:{}/can0", server.port);
-    let transports = transport::open_buses(&cfg, None).expect("connect both buses");
+    let transports = drive::open_buses(&cfg, None).expect("connect both buses");
     let names: Vec<String> = transports.iter().map(|(_, t)| t.name()).collect();
     assert_eq!(
         names,

@@ -13,6 +13,7 @@ use crate::config::{Config, LEG_COUNT};
 pub mod compliance;
 pub mod filter;
 pub mod inversion;
+pub mod phase_adapter;
 pub mod reactive_stand;
 pub mod reactive_walk;
 pub mod sit;

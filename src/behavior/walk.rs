@@ -47,7 +47,7 @@
 
 use super::compliance::{self, DriveGains, GaitPhase, StallGuard};
 use super::filter::{Ramp6, nearest_equivalent};
-use super::reactive_walk::PhaseAdapter;
+use super::phase_adapter::PhaseAdapter;
 use super::{Behavior, BehaviorKind, BehaviorStatus, LegTargets, Observation, WalkStatus};
 use crate::config::{Config, LEG_COUNT, WalkConfig, WalkTracking};
 use crate::model::{TRIPODS, is_left};

@@ -209,9 +209,9 @@ mod tests {
     use crate::config::{CanInterface, Config, ValidConfig};
     use crate::control::api::{Command, CommandSource, RefusalKind, SystemState};
     use crate::control::clock::SteppedClock;
+    use crate::drive;
     use crate::drive::loopback::LoopbackBus;
     use crate::drive::motor_bus::MotorBus;
-    use crate::drive::transport;
     use tokio::sync::oneshot;
 
     fn wait(timeout: Duration, mut pred: impl FnMut() -> bool) -> bool {
@@ -230,7 +230,7 @@ mod tests {
     fn deadlines_do_not_drift_late_cycles_count_and_stop_is_clean() {
         let cfg = Config::default();
         let bus = LoopbackBus::new();
-        let t = transport::open(&CanInterface::Sim, &cfg.can, Some(&bus)).unwrap();
+        let t = drive::open(&CanInterface::Sim, &cfg.can, Some(&bus)).unwrap();
         let ctl = Controller::new(&valid(&cfg), MotorBus::new(&valid(&cfg), t).unwrap()).unwrap();
         let (tx, rx) = mpsc::channel(8);
         let (stx, srx) = watch::channel(Arc::new(Snapshot::initial(&cfg)));

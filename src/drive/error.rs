@@ -3,7 +3,7 @@
 /// Everything that can go wrong between hexd and its motor drives.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum DriveError {
-    /// `can.interface` is `sim` but no simulator bus was handed to [`super::transport::open`].
+    /// `can.interface` is `sim` but no simulator bus was handed to [`super::open()`].
     #[error("can.interface = \"sim\" needs the built-in simulator's bus (use `serve --sim`)")]
     NoSimBus,
     /// A SocketCAN interface could not be opened or configured.

@@ -1,16 +1,14 @@
 //! CAN transports behind one non-blocking trait, chosen by `can.interface` alone:
 //! `sim` (the simulator's in-process bus), `socketcan:IFACE` (Linux SocketCAN) and
-//! `socketcand://HOST:PORT/CHANNEL` (TCP, see [`super::socketcand`]).
+//! `socketcand://HOST:PORT/CHANNEL` (TCP, see [`super::socketcand`]). [`super::open()`] opens
+//! the one a config names.
 //!
 //! Every call returns at once: the control loop polls `recv` until it yields `None` and never
 //! waits on a socket.
 
 use super::error::DriveError;
 use super::frame::CanFrame;
-use super::socketcand::{SocketcandConfig, SocketcandTransport};
-use crate::config::{CanConfig, CanInterface, Config};
-use crate::drive::loopback::{LoopbackBus, LoopbackBuses, LoopbackPort};
-use std::time::Duration;
+use crate::drive::loopback::LoopbackPort;
 
 /// Health of a transport's link, for status and the outage tests.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
@@ -50,76 +48,13 @@ pub trait CanTransport: Send {
     }
 }
 
-/// How long [`open`] waits for a socketcand server's handshake before giving up.
-pub const SOCKETCAND_OPEN_TIMEOUT: Duration = Duration::from_secs(3);
-
-/// Open the transport `iface` names. `sim` needs the simulator's bus.
-///
-/// A socketcand server must answer the first handshake within [`SOCKETCAND_OPEN_TIMEOUT`]
-/// (a clear start-up error beats a robot that silently never arms); after that, outages are
-/// survived by reconnecting.
-pub fn open(
-    iface: &CanInterface,
-    cfg: &CanConfig,
-    sim_bus: Option<&LoopbackBus>,
-) -> Result<Box<dyn CanTransport>, DriveError> {
-    match iface {
-        CanInterface::Sim => {
-            let bus = sim_bus.ok_or(DriveError::NoSimBus)?;
-            Ok(Box::new(SimTransport::new(bus.attach())))
-        }
-        CanInterface::SocketCan(name) => Ok(Box::new(
-            socketcan_transport::SocketCanTransport::open(name)?,
-        )),
-        CanInterface::Socketcand {
-            host,
-            port,
-            channel,
-        } => {
-            let t = SocketcandTransport::start(SocketcandConfig::new(host, *port, channel, cfg))?;
-            t.wait_connected(SOCKETCAND_OPEN_TIMEOUT)?;
-            Ok(Box::new(t))
-        }
-    }
-}
-
 /// A transport with the name of the bus it reaches (`legs[k].bus`).
 pub type NamedTransport = (String, Box<dyn CanTransport>);
 
-/// Open one transport per bus of `cfg` ([`Config::buses`]), each with its bus name, for
-/// [`super::motor_bus::MotorBus::on_buses`]. `sim` buses come from `sim_buses` by name (named
-/// `sim` when there is one bus, `sim:NAME` when there are several); the others are opened as
-/// [`open`] does, the first failure being the error.
-pub fn open_buses(
-    cfg: &Config,
-    sim_buses: Option<&LoopbackBuses>,
-) -> Result<Vec<NamedTransport>, DriveError> {
-    let specs = cfg.buses();
-    let several = specs.len() > 1;
-    let mut out = Vec::with_capacity(specs.len());
-    for spec in specs {
-        let t: Box<dyn CanTransport> = match &spec.interface {
-            CanInterface::Sim => {
-                let bus = sim_buses
-                    .and_then(|b| b.get(&spec.name))
-                    .ok_or(DriveError::NoSimBus)?;
-                let name = if several {
-                    format!("sim:{}", spec.name)
-                } else {
-                    "sim".to_string()
-                };
-                Box::new(SimTransport::named(bus.attach(), &name))
-            }
-            other => open(other, &cfg.can, None)?,
-        };
-        out.push((spec.name, t));
-    }
-    Ok(out)
-}
-
 // ───────────────────────────── sim ─────────────────────────────
 
-/// The simulator's in-process bus. A bus taken down ([`LoopbackBus::set_down`]) looks like a
+/// The simulator's in-process bus. A bus taken down
+/// ([`LoopbackBus::set_down`](crate::drive::loopback::LoopbackBus::set_down)) looks like a
 /// SocketCAN controller gone bus-off: sends fail, nothing arrives, the link reports down.
 pub struct SimTransport {
     port: LoopbackPort,
@@ -427,33 +362,5 @@ mod socketcan_transport {
                 Ok(_) => panic!("nocan7 exists?"),
             }
         }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn sim_transport_moves_frames_between_ports() {
-        let bus = LoopbackBus::new();
-        let mut a = open(&CanInterface::Sim, &CanConfig::default(), Some(&bus)).unwrap();
-        let other = bus.attach();
-        let f = CanFrame::from_raw(0x21, &[1, 2]).unwrap();
-        a.send(&f).unwrap();
-        assert_eq!(other.try_recv(), Some(f));
-        assert_eq!(a.recv().unwrap(), None, "a port does not hear itself");
-        other.send(f);
-        assert_eq!(a.recv().unwrap(), Some(f));
-        assert!(a.is_connected());
-        assert_eq!(a.name(), "sim");
-    }
-
-    #[test]
-    fn sim_without_a_bus_is_a_clear_error() {
-        assert!(matches!(
-            open(&CanInterface::Sim, &CanConfig::default(), None),
-            Err(DriveError::NoSimBus)
-        ));
     }
 }

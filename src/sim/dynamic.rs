@@ -81,7 +81,7 @@ use rapier3d_f64::parry::mass_properties::MassProperties;
 use rapier3d_f64::pipeline::PhysicsWorld;
 use rapier3d_f64::utils::OrthonormalBasis;
 
-use super::legs::{BodyMotion, MasslessLegs};
+use super::legs::{BodyMotion, MasslessLegs, SLIP_SPEED_M_S};
 use super::plant::PlantState;
 use super::terrain::Terrain;
 use crate::config::{Config, LEG_COUNT, LegModel, TerrainSpec, default_legs};
@@ -103,8 +103,6 @@ pub const HIP_LINK_MASS_KG: f64 = 0.01;
 /// Mass of each leg's mount (the motor housing, fixed to the body), kg: the root of the leg's
 /// multibody, welded to the body by a fixed joint.
 pub const MOUNT_MASS_KG: f64 = 0.1;
-/// A toe in contact sliding faster than this along the ground is slipping, m/s.
-pub const SLIP_SPEED_M_S: f64 = 0.01;
 /// Stiffness of the hip lock ([`DynamicPlant::lock_hips`]), N·m/rad: a stiff position servo
 /// (≈ 200× the bending stiffness, so a locked hip moves < 1 mrad under any stance load).
 pub const HIP_LOCK_STIFFNESS_NM_PER_RAD: f64 = 2.0e4;

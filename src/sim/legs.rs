@@ -464,8 +464,8 @@ impl MasslessLegs {
 }
 
 /// A toe in contact sliding faster than this along the ground is slipping, m/s (the same bound
-/// as the multibody toe's).
-pub const SLIP_SPEED_M_S: f64 = super::dynamic::SLIP_SPEED_M_S;
+/// for the dynamic plant's multibody toe).
+pub const SLIP_SPEED_M_S: f64 = 0.01;
 
 /// Longest rest-point path, m, that [`swept_touchdown`] sweeps: one contact update moves a
 /// toe a few millimetres; a longer "path" is a teleport (the body placed or righted), for which
