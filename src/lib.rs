@@ -1,36 +1,28 @@
 //! hexd: behavior server for a RHex-class hexapod (see `ARCHITECTURE.md` in the repository).
 //!
-//! # Layers (imports flow downward only)
+//! This package is the `hexd` binary (`main.rs`, the CLI) and `app` (wiring, lifecycle). The
+//! layers below are the workspace's crates (`crates/`); Cargo enforces that each uses only the
+//! crates it lists, so imports flow downward only:
 //!
-//! | rank | modules | may use |
+//! | rank | crate: modules | uses |
 //! |---|---|---|
-//! | 6 | `app`, `bench` | everything below (`main.rs`, the CLI, sits on top) |
-//! | 5 | `rig` (a simulated robot wired to a controller in lockstep) | control, sim, drive, … |
-//! | 4 | `http`, `mavlink`, `link_supervisor` (operator links) | control and below; only `http/sim.rs` (the simulator's own router) reaches `sim` |
-//! | 3 | `control` (loop, supervisor, safety) · `sim` (plants, simulated drives) | behavior, telemetry, drive, params, model, config — never each other |
-//! | 2 | `behavior` · `telemetry` · `record` (MCAP recordings: writer thread, schemas) · `drive` (hardware interface, CANSimple, transports) | model, params, config — never each other |
-//! | 1 | `model` · `params` | config |
-//! | 0 | `config` | nothing |
+//! | 6 | `hexd` (this package): `app`, `main.rs` · `hexd-bench`: `bench` | everything below |
+//! | 5 | `hexd-rig`: `rig` (a simulated robot wired to a controller in lockstep) | control, sim, record, drive, core |
+//! | 4 | `hexd-links`: `http`, `mavlink`, `link_supervisor` | control, record, drive, core; only `http/sim.rs` reaches sim |
+//! | 3 | `hexd-control`: `control` (loop, runner, clock, channels) · `hexd-sim`: `sim` | drive, core (control also record) — never each other |
+//! | 2 | `hexd-drive`: `drive` · `hexd-record`: `record` | core — never each other |
+//! | 0–3 | `hexd-core`: `config`, `model`, `params`, `behavior`, `telemetry`, `control::{supervisor, safety, api}` (pure) | nothing of hexd |
 //!
-//! `cargo test --test layering` checks it: it reads every file under `src/` and fails on a
-//! `crate::` path that runs upward or sideways (test modules at the end of a file are exempt).
-
-// Six legs are six parallel fixed-size arrays (angles, targets, torques, phases): indexing them
-// by leg number reads like the paper's equations, which iterator zips of four arrays do not.
-#![allow(clippy::needless_range_loop)]
+//! Every layer module is re-exported here under its old name, so `hexd::config::Config`,
+//! `hexd::control::api::Command`, `hexd::drive::codec` … are the same paths as before the split.
 
 pub mod app;
-pub mod behavior;
-pub mod bench;
-pub mod config;
-pub mod control;
-pub mod drive;
-pub mod http;
-pub mod link_supervisor;
-pub mod mavlink;
-pub mod model;
-pub mod params;
-pub mod record;
-pub mod rig;
-pub mod sim;
-pub mod telemetry;
+
+pub use hexd_bench::bench;
+pub use hexd_control::control;
+pub use hexd_core::{behavior, config, model, params, telemetry};
+pub use hexd_drive::drive;
+pub use hexd_links::{http, link_supervisor, mavlink};
+pub use hexd_record::record;
+pub use hexd_rig::rig;
+pub use hexd_sim::sim;

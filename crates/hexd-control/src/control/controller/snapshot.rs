@@ -1,0 +1,138 @@
+//! Building the [`Snapshot`] the links publish, from one cycle's state: the supervisor's view,
+//! the telemetry, the joint states and the hardware's counters. It allocates (leg names, the
+//! hardware's state and error names, the fault and warning lists) once per cycle; the event log
+//! and the parameter list are shared `Arc`s, new only when they changed.
+
+use std::sync::Arc;
+
+use super::Controller;
+use crate::control::api::{
+    BusStats, CanStats, LegSnapshot, LoopStats, PowerSnapshot, ReactiveStatus, Snapshot,
+    WalkingStatus,
+};
+use hexd_core::config::LEG_COUNT;
+use hexd_drive::drive::hardware::Hardware;
+
+impl<H: Hardware> Controller<H> {
+    /// This cycle's snapshot; `loop_stats` is filled in by the caller once the cycle is timed.
+    pub(super) fn build_snapshot(
+        &mut self,
+        now_s: f64,
+        status: &hexd_core::behavior::BehaviorStatus,
+    ) -> Snapshot {
+        if let Some(src) = &mut self.attitude_source {
+            self.attitude = src();
+        }
+        let tel = self.telemetry.legs();
+        let legs = (0..LEG_COUNT)
+            .map(|k| {
+                let bits = self.health.axis_errors[k];
+                let t = &tel[k];
+                LegSnapshot {
+                    index: k,
+                    name: self.cfg.legs[k].name.clone(),
+                    angle_rad: self.obs.angle_rad[k],
+                    target_angle_rad: self.targets.angle_rad[k],
+                    velocity_rad_s: self.obs.velocity_rad_s[k],
+                    torque_nm: t.torque_nm,
+                    current_a: t.current_a,
+                    copper_loss_w: t.copper_loss_w,
+                    copper_energy_j: t.copper_energy_j,
+                    winding_temp_c: t.winding_temp_c,
+                    temp_source: t.temp_source.name().to_string(),
+                    online: self.health.online[k],
+                    bus: self.hw.link_of_leg(k).to_string(),
+                    axis_state: self.hw.state_name(k).to_string(),
+                    axis_errors: if bits == 0 {
+                        Vec::new()
+                    } else {
+                        H::error_names(bits)
+                    },
+                }
+            })
+            .collect();
+        let p = self.telemetry.totals();
+        let c = self.hw.counters();
+        let (walk_speed, walk_turn) = if self.behavior.kind().is_walk() {
+            self.behavior.walk_state()
+        } else {
+            (0.0, 0.0)
+        };
+        Snapshot {
+            time_s: now_s,
+            state: self.sup.state(),
+            behavior: self.sup.behavior(),
+            armed: self.sup.armed(),
+            paused: self.sup.paused(),
+            paused_behavior: self.sup.paused_behavior(),
+            faults: self.sup.faults().to_vec(),
+            warnings: self.sup.warnings().to_vec(),
+            over_temp_warning: self.sup.over_temp_warning(),
+            walk_speed,
+            walk_turn,
+            reactive: ReactiveStatus {
+                converged: status.converged,
+                converge_time_s: status.converge_time_s,
+                reengagements: status.reengagements,
+                backoffs: status.backoff.as_ref().map_or(0, |b| b.count),
+            },
+            walking: status
+                .walk
+                .as_ref()
+                .map(|w| WalkingStatus {
+                    stalls: w.stall.as_ref().map_or(0, |s| s.count),
+                    last_stall: w.stall.as_ref().map(|s| s.reason.clone()),
+                    yielding_legs: (0..LEG_COUNT).filter(|k| w.yielding[*k]).collect(),
+                    heat_speed_factor: w.heat_speed_factor,
+                    stall_clock_factor: w.stall_clock_factor,
+                })
+                .unwrap_or_default(),
+            power: PowerSnapshot {
+                copper_loss_w: p.copper_loss_w,
+                copper_loss_w_avg: p.copper_loss_w_avg,
+                electrical_w: p.electrical_w,
+                bus_voltage_v: p.bus_voltage_v,
+                bus_current_a: p.bus_current_a,
+                energy_j: p.energy_j,
+                copper_energy_j: p.copper_energy_j,
+                charge_c: p.charge_c,
+            },
+            legs,
+            attitude: self.attitude,
+            gcs: self.sup.gcs_at(now_s),
+            loop_stats: LoopStats::default(),
+            can: CanStats {
+                buses: self
+                    .hw
+                    .link_counters()
+                    .into_iter()
+                    .map(|b| BusStats {
+                        bus: b.bus,
+                        legs: b.legs,
+                        interface: b.counters.interface,
+                        connected: b.counters.connected,
+                        bus_load: b.counters.bus_load,
+                        frames_sent: b.counters.frames_sent,
+                        frames_received: b.counters.frames_received,
+                        timeouts: b.counters.timeouts,
+                        send_errors: b.counters.send_errors,
+                        last_error: b.counters.last_error,
+                    })
+                    .collect(),
+                interface: c.interface,
+                frames_sent: c.frames_sent,
+                frames_received: c.frames_received,
+                malformed: c.malformed,
+                unknown_ids: c.unknown_ids,
+                timeouts: c.timeouts,
+                send_errors: c.send_errors,
+                bus_load: c.bus_load,
+                connected: c.connected,
+                error_frames: c.error_frames,
+                last_error: c.last_error,
+            },
+            params: Arc::clone(&self.params),
+            events: self.sup.events(),
+        }
+    }
+}

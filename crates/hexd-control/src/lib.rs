@@ -1,0 +1,11 @@
+//! hexd's control loop (`ARCHITECTURE.md` §1-2): the fixed-rate cycle (read → supervise →
+//! behave → limit → write → publish), its runner thread, the clock, the channels to the operator
+//! links and what the loop records. Uses hexd-core (behaviors, telemetry, the supervisor and the
+//! safety stage, re-exported here as `control::supervisor` and `control::safety`),
+//! hexd-drive (the `Hardware` it drives) and hexd-record; never the simulator or the links.
+
+// Six legs are six parallel fixed-size arrays (angles, targets, torques, phases): indexing them
+// by leg number reads like the paper's equations, which iterator zips of four arrays do not.
+#![allow(clippy::needless_range_loop)]
+
+pub mod control;

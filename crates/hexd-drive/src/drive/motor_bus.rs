@@ -1,0 +1,1339 @@
+//! The axis manager: six ODrive axes on one or more CAN buses.
+//!
+//! `MotorBus` owns one transport per bus (`legs[k].bus`, [`Config::buses`]; one bus unless the
+//! legs are split) and speaks CANSimple through the codec. Each bus has its own counters, link
+//! status and budget; a frame is accepted only from a node on the bus it arrived on. A bus whose
+//! link is down (socketcand connection lost, SocketCAN bus-off) makes its own legs stale at once
+//! and lost after `can.drive_timeout_ms`, like drives going silent; the other buses' legs carry
+//! on. It configures the
+//! axes as on a real robot (the firmware's defaults, e.g. a 2 turns/s velocity limit, cannot
+//! stand the robot), arms and disarms them, sends position targets, and keeps the latest
+//! feedback of every axis with the time it arrived, so the control loop can tell fresh data
+//! from stale.
+//!
+//! Bus input is never trusted: undecodable frames are counted and dropped, frames from nodes
+//! that are not in the config are counted and ignored, and commands from other hosts on the
+//! same bus are ignored. Nothing here panics on a frame.
+
+use super::budget;
+use super::codec::{self, AxisState, ControlMode, InputMode, Message, axis_error};
+use super::error::DriveError;
+use super::frame::CanFrame;
+use super::transport::{CanTransport, LinkStatus, NamedTransport};
+use hexd_core::config::{DriveConfig, LEG_COUNT, ValidConfig};
+
+/// The latest feedback of one axis. Times are the caller's clock (`poll(now_s)`), `None`
+/// until the first such message arrived. Values are motor-side, as the drive reports them.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct AxisFeedback {
+    pub node_id: u8,
+    // Get_Encoder_Estimates
+    pub pos_turns: f64,
+    pub vel_turns_s: f64,
+    pub encoder_time_s: Option<f64>,
+    // Get_Iq
+    pub iq_setpoint_a: f64,
+    pub iq_measured_a: f64,
+    pub iq_time_s: Option<f64>,
+    // Get_Torques
+    pub torque_target_nm: f64,
+    pub torque_estimate_nm: f64,
+    pub torque_time_s: Option<f64>,
+    // Get_Temperature
+    pub motor_temp_c: f64,
+    pub fet_temp_c: f64,
+    pub temperature_time_s: Option<f64>,
+    // Get_Bus_Voltage_Current
+    pub bus_voltage_v: f64,
+    pub bus_current_a: f64,
+    pub bus_time_s: Option<f64>,
+    // Heartbeat
+    /// The axis state; `None` before the first heartbeat or for a value outside the DBC.
+    pub axis_state: Option<AxisState>,
+    /// The raw state byte as received.
+    pub axis_state_raw: u8,
+    /// Heartbeat `Axis_Error` (active errors | disarm reason).
+    pub axis_error: u32,
+    pub procedure_result: u8,
+    pub trajectory_done: bool,
+    pub heartbeat_time_s: Option<f64>,
+    // Get_Error
+    pub active_errors: u32,
+    pub disarm_reason: u32,
+    pub error_time_s: Option<f64>,
+}
+
+impl AxisFeedback {
+    /// Names of every error bit the axis reports (heartbeat and Get_Error), DBC spelling.
+    pub fn error_names(&self) -> Vec<String> {
+        axis_error::names(self.axis_error | self.active_errors)
+    }
+
+    /// Names of the bits of the last disarm reason.
+    pub fn disarm_reason_names(&self) -> Vec<String> {
+        axis_error::names(self.disarm_reason)
+    }
+
+    /// Whether the last heartbeat said CLOSED_LOOP_CONTROL.
+    pub fn is_armed(&self) -> bool {
+        self.axis_state == Some(AxisState::ClosedLoopControl)
+    }
+}
+
+/// Counters of the drive layer (the numbers of `control::api::CanStats`).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct DriveCounters {
+    pub interface: String,
+    pub frames_sent: u64,
+    pub frames_received: u64,
+    /// Frames that did not decode (unknown command, wrong length), plus what the transport
+    /// itself could not parse.
+    pub malformed: u64,
+    /// Frames from node ids that are not in the config (ignored).
+    pub unknown_ids: u64,
+    /// Host commands from another host on the bus (ignored).
+    pub foreign_commands: u64,
+    /// Online → offline transitions of any axis.
+    pub timeouts: u64,
+    pub send_errors: u64,
+    /// Worst-case bus load of the configured traffic, fraction of the bitrate.
+    pub bus_load: f64,
+    pub connected: bool,
+    pub reconnects: u64,
+    pub outages: u64,
+    /// Error frames reported by the CAN controller (SocketCAN).
+    pub error_frames: u64,
+    pub last_error: Option<String>,
+}
+
+/// How current an axis's feedback is: the one definition the supervisor, the snapshot and the
+/// logs all use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Freshness {
+    /// Heartbeat and encoder feedback within their limits: the leg can be servoed.
+    Fresh,
+    /// The axis still answers (heartbeat and encoder younger than `can.drive_timeout_ms`) but the
+    /// encoder stream has a gap of more than `safety.stale_cycles` cycles: hold the leg.
+    Stale,
+    /// Nothing (or nothing recent enough) from the axis: it is off the bus; a fault.
+    #[default]
+    Lost,
+}
+
+impl Freshness {
+    /// Still on the bus (fresh or stale).
+    pub fn online(self) -> bool {
+        self != Freshness::Lost
+    }
+}
+
+/// Going off the bus and coming back are logged at most this often per axis, s (a flapping
+/// cable must not flood the log).
+const FRESHNESS_LOG_GAP_S: f64 = 1.0;
+
+/// Most frames handled in one `poll`: a flooding bus cannot stall the control loop.
+pub const MAX_FRAMES_PER_POLL: usize = 4096;
+
+/// Which way a frame went, as a [`FrameTap`] sees it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FrameDirection {
+    /// Received from the bus.
+    Rx,
+    /// Sent to the bus (the transport took it).
+    Tx,
+}
+
+/// A hook that sees every raw frame the bus sends or receives (recordings). It runs on the
+/// control thread inside `poll` and the sends, so it must only copy the frame somewhere.
+pub type FrameTap = Box<dyn FnMut(FrameDirection, &CanFrame) + Send>;
+
+/// One bus: its transport, the legs on it and its counters.
+struct BusLink {
+    /// Bus name (`legs[k].bus`), e.g. `can1`.
+    name: String,
+    transport: Box<dyn CanTransport>,
+    legs: Vec<usize>,
+    /// Frames can flow (the transport's flag at the last poll).
+    connected: bool,
+    counters: DriveCounters,
+}
+
+/// What one bus did, for status (`/status` → `can.buses[]`) and the benches.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct BusCounters {
+    /// Bus name (`legs[k].bus`).
+    pub bus: String,
+    /// Leg indices on this bus.
+    pub legs: Vec<usize>,
+    /// Everything else as for the whole robot, for this bus alone.
+    pub counters: DriveCounters,
+}
+
+/// Six ODrive axes on one or more transports.
+pub struct MotorBus {
+    links: Vec<BusLink>,
+    /// Leg → index into `links`.
+    link_of_leg: [usize; LEG_COUNT],
+    nodes: [u8; LEG_COUNT],
+    /// node id → leg index.
+    leg_of_node: [Option<usize>; 64],
+    feedback: [AxisFeedback; LEG_COUNT],
+    freshness: [Freshness; LEG_COUNT],
+    /// Per axis: the on-the-bus state last logged and when (rate limit of the log lines).
+    logged: [(bool, Option<f64>); LEG_COUNT],
+    drive: DriveConfig,
+    drive_timeout_s: f64,
+    stale_s: f64,
+    /// Axes whose heartbeat came (back) after silence longer than the drive timeout, not yet
+    /// taken by [`MotorBus::take_returned`].
+    returned: [Returned; LEG_COUNT],
+    /// Sees every frame sent and received, when set ([`MotorBus::set_frame_tap`]).
+    tap: Option<FrameTap>,
+}
+
+/// How an axis came onto the bus (see [`MotorBus::take_returned`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Returned {
+    #[default]
+    No,
+    /// Its first heartbeat.
+    First,
+    /// A heartbeat after an outage longer than `can.drive_timeout_ms` (a reboot, a brown-out,
+    /// a cable): the drive may have lost the configuration hexd sent it.
+    AfterOutage,
+}
+
+impl MotorBus {
+    /// An axis manager for the six legs of `cfg` on one transport (leg `i` is node
+    /// `cfg.legs[i].node_id`). A config that splits its legs across buses needs
+    /// [`MotorBus::on_buses`].
+    pub fn new(
+        cfg: &ValidConfig,
+        transport: Box<dyn CanTransport>,
+    ) -> Result<MotorBus, DriveError> {
+        let buses = cfg.buses();
+        if buses.len() > 1 {
+            return Err(DriveError::Config(format!(
+                "the legs are on {} buses ({}): one transport each is needed",
+                buses.len(),
+                buses
+                    .iter()
+                    .map(|b| b.name.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )));
+        }
+        MotorBus::on_buses(cfg, vec![(cfg.default_bus_name(), transport)])
+    }
+
+    /// An axis manager for the six legs of `cfg` with one transport per bus of
+    /// [`Config::buses`], each given with its bus name.
+    pub fn on_buses(
+        cfg: &ValidConfig,
+        mut transports: Vec<NamedTransport>,
+    ) -> Result<MotorBus, DriveError> {
+        // Six legs with distinct node ids ≤ 62: valid by type.
+        let mut nodes = [0u8; LEG_COUNT];
+        let mut leg_of_node = [None; 64];
+        for (i, leg) in cfg.legs.iter().enumerate() {
+            nodes[i] = leg.node_id;
+            if let Some(slot) = leg_of_node.get_mut(leg.node_id as usize) {
+                *slot = Some(i);
+            }
+        }
+        let budgets = budget::bus_budgets(cfg);
+        let mut links = Vec::new();
+        let mut link_of_leg = [0usize; LEG_COUNT];
+        for spec in cfg.buses() {
+            let Some(pos) = transports.iter().position(|(n, _)| *n == spec.name) else {
+                return Err(DriveError::Config(format!(
+                    "no transport for CAN bus {} (legs {:?})",
+                    spec.name, spec.legs
+                )));
+            };
+            let (_, transport) = transports.swap_remove(pos);
+            for &k in &spec.legs {
+                link_of_leg[k] = links.len();
+            }
+            let counters = DriveCounters {
+                interface: transport.name(),
+                bus_load: budgets
+                    .iter()
+                    .find(|b| b.bus == spec.name)
+                    .map_or(0.0, |b| b.load),
+                connected: transport.is_connected(),
+                ..DriveCounters::default()
+            };
+            links.push(BusLink {
+                name: spec.name,
+                connected: transport.is_connected(),
+                transport,
+                legs: spec.legs,
+                counters,
+            });
+        }
+        if let Some((extra, _)) = transports.first() {
+            return Err(DriveError::Config(format!(
+                "a transport for CAN bus {extra}, which no leg is on"
+            )));
+        }
+        let mut feedback: [AxisFeedback; LEG_COUNT] = Default::default();
+        for (f, n) in feedback.iter_mut().zip(nodes) {
+            f.node_id = n;
+        }
+        let control_period_s = 1.0 / cfg.control.rate_hz.max(1e-9);
+        let feedback_period_s = 1.0
+            / cfg
+                .can
+                .effective_feedback_rate_hz(cfg.control.rate_hz)
+                .max(1e-9);
+        Ok(MotorBus {
+            links,
+            link_of_leg,
+            nodes,
+            leg_of_node,
+            feedback,
+            freshness: [Freshness::Lost; LEG_COUNT],
+            logged: [(false, None); LEG_COUNT],
+            drive: cfg.drive.clone(),
+            drive_timeout_s: cfg.can.drive_timeout_ms as f64 / 1000.0,
+            // "Three control cycles" — but never shorter than three feedback periods, or a
+            // slower configured feedback rate would make every axis permanently stale.
+            stale_s: cfg.safety.stale_cycles.max(1) as f64
+                * control_period_s.max(feedback_period_s),
+            returned: [Returned::No; LEG_COUNT],
+            tap: None,
+        })
+    }
+
+    fn send_to(&mut self, leg: usize, msg: &Message) -> Result<(), DriveError> {
+        let node = *self.nodes.get(leg).ok_or(DriveError::NoSuchLeg(leg))?;
+        let frame = codec::encode(node, msg);
+        self.send_on(self.link_of_leg[leg], &frame)
+    }
+
+    fn send_on(&mut self, link: usize, frame: &CanFrame) -> Result<(), DriveError> {
+        let Some(l) = self.links.get_mut(link) else {
+            return Err(DriveError::Config(format!("no CAN bus #{link}")));
+        };
+        match l.transport.send(frame) {
+            Ok(()) => {
+                l.counters.frames_sent += 1;
+                if let Some(tap) = &mut self.tap {
+                    tap(FrameDirection::Tx, frame);
+                }
+                Ok(())
+            }
+            Err(e) => {
+                l.counters.send_errors += 1;
+                Err(e)
+            }
+        }
+    }
+
+    /// Send `msg` to every axis; every axis is tried, the first error is returned.
+    fn send_all(&mut self, msg: &Message) -> Result<(), DriveError> {
+        let mut first = Ok(());
+        for leg in 0..LEG_COUNT {
+            let r = self.send_to(leg, msg);
+            if first.is_ok() {
+                first = r;
+            }
+        }
+        first
+    }
+
+    /// Configure every axis as the robot needs it: clear errors, POSITION control with
+    /// PASSTHROUGH input, position and velocity gains, velocity and current limits.
+    pub fn setup(&mut self) -> Result<(), DriveError> {
+        let mut first = Ok(());
+        for leg in 0..LEG_COUNT {
+            let r = self.setup_axis(leg);
+            if first.is_ok() {
+                first = r;
+            }
+        }
+        first
+    }
+
+    /// [`MotorBus::setup`] for one axis: clear its errors, then [`MotorBus::configure_axis`].
+    pub fn setup_axis(&mut self, leg: usize) -> Result<(), DriveError> {
+        let cleared = self.clear_errors(leg);
+        let configured = self.configure_axis(leg);
+        cleared.and(configured)
+    }
+
+    /// Controller mode, gains and limits for one axis, leaving its errors as they are — for an
+    /// axis that came back after an outage: rebooted without saved settings it runs on firmware
+    /// defaults such as vel_limit 2 turn/s, while the error it may report is for the operator to
+    /// see (disarming clears it).
+    pub fn configure_axis(&mut self, leg: usize) -> Result<(), DriveError> {
+        let d = self.drive.clone();
+        let msgs = [
+            Message::SetControllerMode {
+                control_mode: ControlMode::Position as u32,
+                input_mode: InputMode::Passthrough as u32,
+            },
+            Message::SetPosGain {
+                pos_gain: d.pos_gain as f32,
+            },
+            Message::SetVelGains {
+                vel_gain: d.vel_gain as f32,
+                vel_integrator_gain: d.vel_integrator_gain as f32,
+            },
+            Message::SetLimits {
+                velocity_limit_turns_s: d.vel_limit_turns_s as f32,
+                current_limit_a: d.current_limit_a as f32,
+            },
+        ];
+        let mut first = Ok(());
+        for m in &msgs {
+            let r = self.send_to(leg, m);
+            if first.is_ok() {
+                first = r;
+            }
+        }
+        first
+    }
+
+    /// Change one axis's controller gains (Set_Pos_Gain and Set_Vel_Gains): the walks' own
+    /// per-phase gains, and the `[drive]` gains back when they end.
+    pub fn set_gains(
+        &mut self,
+        leg: usize,
+        pos_gain: f64,
+        vel_gain: f64,
+        vel_integrator_gain: f64,
+    ) -> Result<(), DriveError> {
+        if leg >= LEG_COUNT {
+            return Err(DriveError::NoSuchLeg(leg));
+        }
+        for (what, v) in [
+            ("position gain", pos_gain),
+            ("velocity gain", vel_gain),
+            ("velocity integrator gain", vel_integrator_gain),
+        ] {
+            if !v.is_finite() || v < 0.0 {
+                return Err(DriveError::NonFinite { leg, what });
+            }
+        }
+        self.send_to(
+            leg,
+            &Message::SetPosGain {
+                pos_gain: pos_gain as f32,
+            },
+        )?;
+        self.send_to(
+            leg,
+            &Message::SetVelGains {
+                vel_gain: vel_gain as f32,
+                vel_integrator_gain: vel_integrator_gain as f32,
+            },
+        )
+    }
+
+    /// Make one axis's encoder read `turns` where it is now (Set_Absolute_Position).
+    pub fn set_absolute_position(&mut self, leg: usize, turns: f64) -> Result<(), DriveError> {
+        if !turns.is_finite() {
+            return Err(DriveError::Config(format!(
+                "leg {leg}: absolute position {turns} is not finite"
+            )));
+        }
+        self.send_to(
+            leg,
+            &Message::SetAbsolutePosition {
+                position_turns: turns as f32,
+            },
+        )
+    }
+
+    /// The axes that appeared on the bus since the last call, and how (each reported once).
+    pub fn take_returned(&mut self) -> [Returned; LEG_COUNT] {
+        std::mem::take(&mut self.returned)
+    }
+
+    /// CLOSED_LOOP_CONTROL on every axis. Each axis first gets its own measured position as
+    /// the target (when known), so arming never makes a leg jump to a stale target.
+    pub fn arm(&mut self) -> Result<(), DriveError> {
+        let mut first = Ok(());
+        for leg in 0..LEG_COUNT {
+            if self.feedback[leg].encoder_time_s.is_some() {
+                let p = self.feedback[leg].pos_turns;
+                let r = self.set_position(leg, p, 0.0);
+                if first.is_ok() {
+                    first = r;
+                }
+            }
+            let r = self.set_axis_state(leg, AxisState::ClosedLoopControl);
+            if first.is_ok() {
+                first = r;
+            }
+        }
+        first
+    }
+
+    /// IDLE on every axis (motors unpowered).
+    pub fn disarm(&mut self) -> Result<(), DriveError> {
+        self.send_all(&Message::SetAxisState {
+            requested_state: AxisState::Idle.as_u32(),
+        })
+    }
+
+    /// Estop every axis (the drives latch ESTOP_REQUESTED until errors are cleared).
+    pub fn estop(&mut self) -> Result<(), DriveError> {
+        self.send_all(&Message::Estop)
+    }
+
+    /// Request an axis state on one leg.
+    pub fn set_axis_state(&mut self, leg: usize, state: AxisState) -> Result<(), DriveError> {
+        self.send_to(
+            leg,
+            &Message::SetAxisState {
+                requested_state: state.as_u32(),
+            },
+        )
+    }
+
+    /// Clear the errors of one leg's axis.
+    pub fn clear_errors(&mut self, leg: usize) -> Result<(), DriveError> {
+        self.send_to(leg, &Message::ClearErrors { identify: 0 })
+    }
+
+    /// Send a raw frame on the first bus (tests, tools).
+    pub fn send_raw(&mut self, frame: &CanFrame) -> Result<(), DriveError> {
+        self.send_on(0, frame)
+    }
+
+    /// Send a raw frame on the named bus (tests, tools).
+    pub fn send_raw_on(&mut self, bus: &str, frame: &CanFrame) -> Result<(), DriveError> {
+        let link = self
+            .links
+            .iter()
+            .position(|l| l.name == bus)
+            .ok_or_else(|| DriveError::Config(format!("no CAN bus {bus}")))?;
+        self.send_on(link, frame)
+    }
+
+    /// Position target of one leg's motor, turns, with a velocity feed-forward, turns/s.
+    /// Non-finite values are refused, never sent.
+    pub fn set_position(
+        &mut self,
+        leg: usize,
+        pos_turns: f64,
+        vel_ff_turns_s: f64,
+    ) -> Result<(), DriveError> {
+        if leg >= LEG_COUNT {
+            return Err(DriveError::NoSuchLeg(leg));
+        }
+        if !pos_turns.is_finite() {
+            return Err(DriveError::NonFinite {
+                leg,
+                what: "position",
+            });
+        }
+        if !vel_ff_turns_s.is_finite() {
+            return Err(DriveError::NonFinite {
+                leg,
+                what: "velocity feed-forward",
+            });
+        }
+        self.send_to(
+            leg,
+            &Message::SetInputPos {
+                input_pos_turns: pos_turns as f32,
+                vel_ff_turns_s: vel_ff_turns_s as f32,
+                torque_ff_nm: 0.0,
+            },
+        )
+    }
+
+    /// Position targets of all six legs (motor turns) with velocity feed-forwards (turns/s).
+    /// Every leg is tried; the first error is returned.
+    pub fn send_positions(
+        &mut self,
+        pos_turns: &[f64; LEG_COUNT],
+        vel_ff_turns_s: &[f64; LEG_COUNT],
+    ) -> Result<(), DriveError> {
+        let mut first = Ok(());
+        for leg in 0..LEG_COUNT {
+            let r = self.set_position(leg, pos_turns[leg], vel_ff_turns_s[leg]);
+            if first.is_ok() {
+                first = r;
+            }
+        }
+        first
+    }
+
+    /// Set every axis's current limit (the configured velocity limit kept): derating for heat
+    /// and restoring it. All axes are tried; the first error is returned.
+    pub fn set_current_limit(&mut self, current_limit_a: f64) -> Result<(), DriveError> {
+        let msg = Message::SetLimits {
+            velocity_limit_turns_s: self.drive.vel_limit_turns_s as f32,
+            current_limit_a: current_limit_a as f32,
+        };
+        let mut result = Ok(());
+        for leg in 0..LEG_COUNT {
+            let r = self.send_to(leg, &msg);
+            if result.is_ok() {
+                result = r;
+            }
+        }
+        result
+    }
+
+    /// Drain every received frame into the per-axis feedback, stamped `now_s`, and update each
+    /// axis's [`Freshness`] (counting and logging on-the-bus → lost transitions and returns).
+    ///
+    /// Every bus is drained (at most [`MAX_FRAMES_PER_POLL`] frames each). The legs of a bus
+    /// whose link is down are at best stale: nothing they report can arrive, so the last values
+    /// are not servoed on even before the encoder gap shows it.
+    pub fn poll(&mut self, now_s: f64) {
+        for link in 0..self.links.len() {
+            for _ in 0..MAX_FRAMES_PER_POLL {
+                match self.links[link].transport.recv() {
+                    Ok(Some(f)) => {
+                        if let Some(tap) = &mut self.tap {
+                            tap(FrameDirection::Rx, &f);
+                        }
+                        self.handle_frame_on(link, &f, now_s)
+                    }
+                    Ok(None) => break,
+                    Err(e) => {
+                        self.links[link].counters.last_error = Some(e.to_string());
+                        break;
+                    }
+                }
+            }
+            let l = &mut self.links[link];
+            l.connected = l.transport.is_connected();
+        }
+        for leg in 0..LEG_COUNT {
+            let mut f = self.freshness_at(leg, now_s);
+            if f == Freshness::Fresh && !self.links[self.link_of_leg[leg]].connected {
+                f = Freshness::Stale;
+            }
+            if self.freshness[leg].online() && !f.online() {
+                self.links[self.link_of_leg[leg]].counters.timeouts += 1;
+            }
+            self.freshness[leg] = f;
+            self.log_freshness(leg, now_s);
+        }
+    }
+
+    /// Log an axis leaving or rejoining the bus, at most once per [`FRESHNESS_LOG_GAP_S`]; the
+    /// state after a quiet gap is logged then, so the log always ends on the truth.
+    fn log_freshness(&mut self, leg: usize, now_s: f64) {
+        let on = self.freshness[leg].online();
+        let (logged, at) = self.logged[leg];
+        if on == logged || at.is_some_and(|t| now_s - t < FRESHNESS_LOG_GAP_S) {
+            return;
+        }
+        // The first heartbeat of each axis at start-up is not news.
+        if on && at.is_none() {
+            self.logged[leg] = (true, None);
+            return;
+        }
+        if on {
+            tracing::info!(
+                leg,
+                node = self.nodes[leg],
+                "axis {leg} back on CAN bus {}",
+                self.bus_of_leg(leg)
+            );
+        } else {
+            tracing::warn!(
+                leg,
+                node = self.nodes[leg],
+                "axis {leg} (node {} on CAN bus {}) lost: no heartbeat or encoder feedback for {:.0} ms",
+                self.nodes[leg],
+                self.bus_of_leg(leg),
+                self.drive_timeout_s * 1000.0
+            );
+        }
+        self.logged[leg] = (on, Some(now_s));
+    }
+
+    /// Let `tap` see every raw frame from now on (`None` removes it).
+    pub fn set_frame_tap(&mut self, tap: Option<FrameTap>) {
+        self.tap = tap;
+    }
+
+    /// Take one received frame as if it arrived on the first bus (public for tests and tools
+    /// that inject frames).
+    pub fn handle_frame(&mut self, f: &CanFrame, now_s: f64) {
+        self.handle_frame_on(0, f, now_s);
+    }
+
+    /// Take one frame received on bus `link`. A frame from a node that is not on that bus is
+    /// counted as an unknown id and ignored: a leg's feedback comes only from its own bus.
+    fn handle_frame_on(&mut self, link: usize, f: &CanFrame, now_s: f64) {
+        let Some(l) = self.links.get_mut(link) else {
+            return;
+        };
+        let c = &mut l.counters;
+        c.frames_received += 1;
+        let (node, _) = codec::split_id(f.raw_id());
+        let Some(leg) = self
+            .leg_of_node
+            .get(node as usize)
+            .copied()
+            .flatten()
+            .filter(|&k| self.link_of_leg[k] == link)
+        else {
+            c.unknown_ids += 1;
+            return;
+        };
+        let msg = match codec::decode(f) {
+            Ok((_, m)) => m,
+            Err(e) => {
+                c.malformed += 1;
+                tracing::trace!("dropped frame {:#05x}: {e}", f.raw_id());
+                return;
+            }
+        };
+        if !msg.is_feedback() {
+            c.foreign_commands += 1;
+            return;
+        }
+        if matches!(msg, Message::Heartbeat { .. }) {
+            match self.feedback[leg].heartbeat_time_s {
+                None => self.returned[leg] = Returned::First,
+                Some(last) if now_s - last > self.drive_timeout_s => {
+                    self.returned[leg] = Returned::AfterOutage
+                }
+                Some(_) => {}
+            }
+        }
+        let fb = &mut self.feedback[leg];
+        let t = Some(now_s);
+        match msg {
+            Message::Heartbeat {
+                axis_error,
+                axis_state,
+                procedure_result,
+                trajectory_done,
+            } => {
+                fb.axis_error = axis_error;
+                // The heartbeat's Axis_Error is active_errors | disarm_reason (the DBC's
+                // comment), so a newer heartbeat bounds what the last Get_Error said. The drive
+                // sends Get_Error only when its errors change: when the one that said "cleared"
+                // was lost on a lossy bus, the stale bits blocked every arm although the
+                // heartbeats said 0 (found by the fault campaign at 13.3 simulated hours).
+                fb.active_errors &= axis_error;
+                fb.disarm_reason &= axis_error;
+                fb.axis_state_raw = axis_state;
+                fb.axis_state = AxisState::from_u32(axis_state as u32);
+                fb.procedure_result = procedure_result;
+                fb.trajectory_done = trajectory_done;
+                fb.heartbeat_time_s = t;
+            }
+            Message::GetError {
+                active_errors,
+                disarm_reason,
+            } => {
+                fb.active_errors = active_errors;
+                fb.disarm_reason = disarm_reason;
+                fb.error_time_s = t;
+            }
+            Message::EncoderEstimates {
+                pos_turns,
+                vel_turns_s,
+            } => {
+                fb.pos_turns = pos_turns as f64;
+                fb.vel_turns_s = vel_turns_s as f64;
+                fb.encoder_time_s = t;
+            }
+            Message::Iq {
+                setpoint_a,
+                measured_a,
+            } => {
+                fb.iq_setpoint_a = setpoint_a as f64;
+                fb.iq_measured_a = measured_a as f64;
+                fb.iq_time_s = t;
+            }
+            Message::Temperature { fet_c, motor_c } => {
+                fb.fet_temp_c = fet_c as f64;
+                fb.motor_temp_c = motor_c as f64;
+                fb.temperature_time_s = t;
+            }
+            Message::BusVoltageCurrent {
+                voltage_v,
+                current_a,
+            } => {
+                fb.bus_voltage_v = voltage_v as f64;
+                fb.bus_current_a = current_a as f64;
+                fb.bus_time_s = t;
+            }
+            Message::Torques {
+                target_nm,
+                estimate_nm,
+            } => {
+                fb.torque_target_nm = target_nm as f64;
+                fb.torque_estimate_nm = estimate_nm as f64;
+                fb.torque_time_s = t;
+            }
+            // Host commands were filtered out above.
+            _ => {}
+        }
+    }
+
+    /// The freshness of one axis at `now_s`: lost unless both its heartbeat and its encoder
+    /// feedback are younger than `can.drive_timeout_ms`; stale while the encoder is older than
+    /// `safety.stale_cycles` control cycles (at least that many feedback periods).
+    pub fn freshness_at(&self, leg: usize, now_s: f64) -> Freshness {
+        let Some(fb) = self.feedback.get(leg) else {
+            return Freshness::Lost;
+        };
+        let within = |t: Option<f64>, max_age: f64| t.is_some_and(|t| now_s - t <= max_age);
+        if !(within(fb.heartbeat_time_s, self.drive_timeout_s)
+            && within(fb.encoder_time_s, self.drive_timeout_s))
+        {
+            Freshness::Lost
+        } else if within(fb.encoder_time_s, self.stale_s) {
+            Freshness::Fresh
+        } else {
+            Freshness::Stale
+        }
+    }
+
+    /// Age of the last heartbeat of one leg's axis at `now_s`, s (`None`: never heard).
+    pub fn heartbeat_age_s(&self, leg: usize, now_s: f64) -> Option<f64> {
+        self.feedback
+            .get(leg)
+            .and_then(|f| f.heartbeat_time_s)
+            .map(|t| now_s - t)
+    }
+
+    /// Age of the last encoder estimate of one leg's axis at `now_s`, s (`None`: never heard).
+    /// Lets a supervisor tell "stale for a few cycles" (hold) from "gone" (fault).
+    pub fn encoder_age_s(&self, leg: usize, now_s: f64) -> Option<f64> {
+        self.feedback
+            .get(leg)
+            .and_then(|f| f.encoder_time_s)
+            .map(|t| now_s - t)
+    }
+
+    /// Heartbeats older than this make an axis offline, s (`can.drive_timeout_ms`).
+    pub fn drive_timeout_s(&self) -> f64 {
+        self.drive_timeout_s
+    }
+
+    /// Each axis's freshness as of the last `poll`.
+    pub fn freshness(&self) -> [Freshness; LEG_COUNT] {
+        self.freshness
+    }
+
+    /// The latest feedback of one leg's axis. Panics only on a leg index ≥ 6 (a programming
+    /// error, not bus input).
+    pub fn feedback(&self, leg: usize) -> &AxisFeedback {
+        &self.feedback[leg]
+    }
+
+    /// All six.
+    pub fn all_feedback(&self) -> &[AxisFeedback; LEG_COUNT] {
+        &self.feedback
+    }
+
+    /// Node id of each leg.
+    pub fn nodes(&self) -> [u8; LEG_COUNT] {
+        self.nodes
+    }
+
+    /// Encoder feedback older than this is stale, s.
+    pub fn stale_after_s(&self) -> f64 {
+        self.stale_s
+    }
+
+    fn link_counters(l: &BusLink) -> DriveCounters {
+        let link: LinkStatus = l.transport.link_status();
+        let mut c = l.counters.clone();
+        c.connected = link.connected;
+        c.reconnects = link.reconnects;
+        c.outages = link.outages;
+        c.error_frames = link.error_frames;
+        c.malformed += link.malformed;
+        if link.last_error.is_some() {
+            c.last_error = link.last_error;
+        }
+        c
+    }
+
+    /// The counters of the whole robot (every bus summed; connected only if every bus is; the
+    /// load of the most loaded bus; the interfaces joined by `, `), with the transports' link
+    /// health merged in.
+    pub fn counters(&self) -> DriveCounters {
+        let mut all = DriveCounters {
+            connected: true,
+            ..DriveCounters::default()
+        };
+        let mut names = Vec::with_capacity(self.links.len());
+        for l in &self.links {
+            let c = Self::link_counters(l);
+            names.push(c.interface);
+            all.frames_sent += c.frames_sent;
+            all.frames_received += c.frames_received;
+            all.malformed += c.malformed;
+            all.unknown_ids += c.unknown_ids;
+            all.foreign_commands += c.foreign_commands;
+            all.timeouts += c.timeouts;
+            all.send_errors += c.send_errors;
+            all.bus_load = all.bus_load.max(c.bus_load);
+            all.connected &= c.connected;
+            all.reconnects += c.reconnects;
+            all.outages += c.outages;
+            all.error_frames += c.error_frames;
+            if c.last_error.is_some() {
+                all.last_error = c.last_error;
+            }
+        }
+        all.interface = names.join(", ");
+        all
+    }
+
+    /// The counters of each bus, in the order of [`Config::buses`].
+    pub fn bus_counters(&self) -> Vec<BusCounters> {
+        self.links
+            .iter()
+            .map(|l| BusCounters {
+                bus: l.name.clone(),
+                legs: l.legs.clone(),
+                counters: Self::link_counters(l),
+            })
+            .collect()
+    }
+
+    /// Link health of the first bus's transport (the only one on a single-bus robot).
+    pub fn link_status(&self) -> LinkStatus {
+        self.links
+            .first()
+            .map(|l| l.transport.link_status())
+            .unwrap_or_default()
+    }
+
+    /// Link health of bus `i` (in [`Config::buses`] order).
+    pub fn bus_link_status(&self, i: usize) -> Option<LinkStatus> {
+        self.links.get(i).map(|l| l.transport.link_status())
+    }
+
+    /// Number of buses.
+    pub fn bus_count(&self) -> usize {
+        self.links.len()
+    }
+
+    /// Name of bus `i`, its transport's name and its legs.
+    pub fn bus_info(&self, i: usize) -> Option<(&str, String, &[usize])> {
+        self.links
+            .get(i)
+            .map(|l| (l.name.as_str(), l.transport.name(), l.legs.as_slice()))
+    }
+
+    /// Whether bus `i`'s transport can carry frames now (no allocation: read every cycle).
+    pub fn bus_connected(&self, i: usize) -> bool {
+        self.links
+            .get(i)
+            .is_some_and(|l| l.transport.is_connected())
+    }
+
+    /// The bus name of a leg.
+    pub fn bus_of_leg(&self, leg: usize) -> &str {
+        self.link_of_leg
+            .get(leg)
+            .and_then(|&i| self.links.get(i))
+            .map_or("", |l| l.name.as_str())
+    }
+
+    /// Per leg: its bus's link was down at the last poll.
+    pub fn link_down(&self) -> [bool; LEG_COUNT] {
+        std::array::from_fn(|k| !self.links[self.link_of_leg[k]].connected)
+    }
+
+    /// The first bus's transport (e.g. to inspect it in tests).
+    pub fn transport(&self) -> &dyn CanTransport {
+        self.links[0].transport.as_ref()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::drive::loopback::{LoopbackBus, LoopbackPort};
+    use crate::drive::transport::SimTransport;
+    use hexd_core::config::Config;
+
+    fn rig() -> (MotorBus, LoopbackPort) {
+        let bus = LoopbackBus::new();
+        let drives = bus.attach();
+        let mb = MotorBus::new(
+            &ValidConfig::default(),
+            Box::new(SimTransport::new(bus.attach())),
+        )
+        .unwrap();
+        (mb, drives)
+    }
+
+    fn drain(p: &LoopbackPort) -> Vec<(u8, Message)> {
+        let mut v = Vec::new();
+        p.drain_into(&mut v);
+        v.iter().map(|f| codec::decode(f).unwrap()).collect()
+    }
+
+    #[test]
+    fn setup_sends_the_configuration_to_every_axis() {
+        let (mut mb, drives) = rig();
+        mb.setup().unwrap();
+        let got = drain(&drives);
+        assert_eq!(got.len(), 6 * 5);
+        let d = DriveConfig::default();
+        for node in 0..6u8 {
+            let mine: Vec<Message> = got
+                .iter()
+                .filter(|(n, _)| *n == node)
+                .map(|(_, m)| *m)
+                .collect();
+            assert_eq!(
+                mine,
+                vec![
+                    Message::ClearErrors { identify: 0 },
+                    Message::SetControllerMode {
+                        control_mode: 3,
+                        input_mode: 1
+                    },
+                    Message::SetPosGain {
+                        pos_gain: d.pos_gain as f32
+                    },
+                    Message::SetVelGains {
+                        vel_gain: d.vel_gain as f32,
+                        vel_integrator_gain: d.vel_integrator_gain as f32
+                    },
+                    Message::SetLimits {
+                        velocity_limit_turns_s: d.vel_limit_turns_s as f32,
+                        current_limit_a: d.current_limit_a as f32
+                    },
+                ]
+            );
+        }
+        assert_eq!(mb.counters().frames_sent, 30);
+    }
+
+    #[test]
+    fn an_axis_is_reported_once_when_it_appears_and_when_it_returns_after_an_outage() {
+        let (mut mb, drives) = rig();
+        let beat = || {
+            codec::encode(
+                1,
+                &Message::Heartbeat {
+                    axis_error: 0,
+                    axis_state: 1,
+                    procedure_result: 0,
+                    trajectory_done: false,
+                },
+            )
+        };
+        let first = |r: [Returned; LEG_COUNT]| r[1];
+        drives.send(beat());
+        mb.poll(1.0);
+        assert_eq!(first(mb.take_returned()), Returned::First);
+        assert_eq!(
+            mb.take_returned(),
+            [Returned::No; LEG_COUNT],
+            "reported once"
+        );
+        // Regular 10 Hz heartbeats: nothing to report.
+        for i in 1..=5 {
+            drives.send(beat());
+            mb.poll(1.0 + 0.1 * i as f64);
+        }
+        assert_eq!(mb.take_returned(), [Returned::No; LEG_COUNT]);
+        // Silent for longer than the drive timeout (250 ms), then back.
+        let t = 1.5 + mb.drive_timeout_s() + 0.05;
+        drives.send(beat());
+        mb.poll(t);
+        assert_eq!(first(mb.take_returned()), Returned::AfterOutage);
+        // configure_axis sends mode, gains and limits to that axis only, no Clear_Errors;
+        // setup_axis clears its errors first.
+        mb.configure_axis(1).unwrap();
+        let sent = drain(&drives);
+        assert_eq!(sent.len(), 4);
+        assert!(sent.iter().all(|(node, _)| *node == 1), "{sent:?}");
+        assert!(
+            !sent
+                .iter()
+                .any(|(_, m)| matches!(m, Message::ClearErrors { .. }))
+        );
+        mb.setup_axis(1).unwrap();
+        let sent = drain(&drives);
+        assert_eq!(sent.len(), 5);
+        assert!(matches!(sent[0].1, Message::ClearErrors { .. }), "{sent:?}");
+        assert!(matches!(mb.setup_axis(6), Err(DriveError::NoSuchLeg(6))));
+    }
+
+    /// A heartbeat newer than the last Get_Error bounds its bits (Axis_Error = active_errors |
+    /// disarm_reason): when the Get_Error that said "cleared" is lost, the next heartbeat
+    /// clears the stale bits instead of blocking every arm.
+    #[test]
+    fn a_newer_heartbeat_clears_error_bits_a_lost_get_error_left() {
+        let (mut mb, drives) = rig();
+        let beat = |err| Message::Heartbeat {
+            axis_error: err,
+            axis_state: 1,
+            procedure_result: 0,
+            trajectory_done: false,
+        };
+        let wd = axis_error::WATCHDOG_TIMER_EXPIRED;
+        drives.send(codec::encode(2, &beat(wd)));
+        drives.send(codec::encode(
+            2,
+            &Message::GetError {
+                active_errors: wd,
+                disarm_reason: wd,
+            },
+        ));
+        mb.poll(1.0);
+        // A heartbeat still carrying the error keeps it.
+        drives.send(codec::encode(2, &beat(wd)));
+        mb.poll(1.1);
+        assert_eq!(mb.feedback(2).error_names(), vec!["WATCHDOG_TIMER_EXPIRED"]);
+        // Clear_Errors on the drive; its Get_Error is lost; the heartbeat says 0.
+        drives.send(codec::encode(2, &beat(0)));
+        mb.poll(1.2);
+        let fb = mb.feedback(2);
+        assert!(fb.error_names().is_empty(), "{:?}", fb.error_names());
+        assert!(fb.disarm_reason_names().is_empty());
+    }
+
+    #[test]
+    fn feedback_is_decoded_with_its_time_and_errors_named() {
+        let (mut mb, drives) = rig();
+        drives.send(codec::encode(
+            4,
+            &Message::Heartbeat {
+                axis_error: axis_error::MOTOR_OVER_TEMP,
+                axis_state: 8,
+                procedure_result: 0,
+                trajectory_done: false,
+            },
+        ));
+        drives.send(codec::encode(
+            4,
+            &Message::EncoderEstimates {
+                pos_turns: 1.5,
+                vel_turns_s: -2.0,
+            },
+        ));
+        drives.send(codec::encode(
+            4,
+            &Message::GetError {
+                active_errors: axis_error::DRV_FAULT,
+                disarm_reason: axis_error::WATCHDOG_TIMER_EXPIRED,
+            },
+        ));
+        mb.poll(10.0);
+        let fb = mb.feedback(4);
+        assert_eq!(fb.axis_state, Some(AxisState::ClosedLoopControl));
+        assert!(fb.is_armed());
+        assert_eq!(fb.pos_turns, 1.5);
+        assert_eq!(fb.vel_turns_s, -2.0);
+        assert_eq!(fb.heartbeat_time_s, Some(10.0));
+        assert_eq!(
+            fb.error_names(),
+            vec!["DRV_FAULT".to_string(), "MOTOR_OVER_TEMP".to_string()]
+        );
+        assert_eq!(fb.disarm_reason_names(), vec!["WATCHDOG_TIMER_EXPIRED"]);
+        assert_eq!(mb.freshness_at(4, 10.0), Freshness::Fresh);
+        assert_eq!(mb.freshness_at(3, 10.0), Freshness::Lost);
+        assert_eq!(mb.encoder_age_s(4, 10.5), Some(0.5));
+        assert_eq!(mb.heartbeat_age_s(3, 10.5), None);
+        assert_eq!(mb.drive_timeout_s(), 0.25);
+        // Encoder stale after 3 control cycles (15 ms), lost (with the heartbeat) after 250 ms.
+        assert_eq!(mb.freshness_at(4, 10.014), Freshness::Fresh);
+        assert_eq!(mb.freshness_at(4, 10.016), Freshness::Stale);
+        assert_eq!(mb.freshness_at(4, 10.25), Freshness::Stale);
+        assert_eq!(mb.freshness_at(4, 10.26), Freshness::Lost);
+        mb.poll(10.0);
+        mb.poll(10.1);
+        assert_eq!(mb.counters().timeouts, 0, "stale is not lost");
+        assert_eq!(mb.freshness()[4], Freshness::Stale);
+        mb.poll(10.3);
+        assert_eq!(mb.counters().timeouts, 1);
+        assert_eq!(mb.freshness()[4], Freshness::Lost);
+    }
+
+    #[test]
+    fn bad_unknown_and_foreign_frames_are_counted_and_dropped() {
+        let (mut mb, drives) = rig();
+        // Node 9 is not a leg.
+        drives.send(codec::encode(
+            9,
+            &Message::EncoderEstimates {
+                pos_turns: 1.0,
+                vel_turns_s: 0.0,
+            },
+        ));
+        // Wrong length and unknown command from a known node.
+        drives.send(CanFrame::from_raw(codec::can_id(1, codec::cmd::HEARTBEAT), &[1, 2]).unwrap());
+        drives.send(CanFrame::from_raw(codec::can_id(1, 0x1F), &[]).unwrap());
+        // Another host commanding node 2.
+        drives.send(codec::encode(
+            2,
+            &Message::SetAxisState { requested_state: 8 },
+        ));
+        mb.poll(1.0);
+        let c = mb.counters();
+        assert_eq!(c.frames_received, 4);
+        assert_eq!(c.unknown_ids, 1);
+        assert_eq!(c.malformed, 2);
+        assert_eq!(c.foreign_commands, 1);
+        assert_eq!(mb.feedback(1).heartbeat_time_s, None);
+        assert_eq!(mb.feedback(2).axis_state, None);
+    }
+
+    #[test]
+    fn arm_holds_the_measured_position_and_refuses_nan() {
+        let (mut mb, drives) = rig();
+        drives.send(codec::encode(
+            0,
+            &Message::EncoderEstimates {
+                pos_turns: 3.25,
+                vel_turns_s: 0.0,
+            },
+        ));
+        mb.poll(0.0);
+        mb.arm().unwrap();
+        let got = drain(&drives);
+        assert_eq!(
+            got[0],
+            (
+                0,
+                Message::SetInputPos {
+                    input_pos_turns: 3.25,
+                    vel_ff_turns_s: 0.0,
+                    torque_ff_nm: 0.0
+                }
+            )
+        );
+        assert_eq!(got[1], (0, Message::SetAxisState { requested_state: 8 }));
+        assert_eq!(got.len(), 1 + 6);
+        assert!(matches!(
+            mb.set_position(2, f64::NAN, 0.0),
+            Err(DriveError::NonFinite { leg: 2, .. })
+        ));
+        assert!(matches!(
+            mb.set_position(6, 0.0, 0.0),
+            Err(DriveError::NoSuchLeg(6))
+        ));
+        assert!(drain(&drives).is_empty());
+    }
+
+    /// Legs 3..6 on `can1`: each transport carries only its legs' frames, a frame from a node on
+    /// the other bus is ignored, and a bus that goes down makes its legs stale at once and lost
+    /// after the drive timeout while the other bus's legs stay fresh.
+    #[test]
+    fn two_buses_keep_their_legs_apart_and_a_bus_down_touches_only_its_own() {
+        let mut cfg = Config::default();
+        for leg in &mut cfg.legs[3..] {
+            leg.bus = Some("can1".into());
+        }
+        let cfg = ValidConfig::new(cfg).unwrap();
+        let (b0, b1) = (LoopbackBus::new(), LoopbackBus::new());
+        let (d0, d1) = (b0.attach(), b1.attach());
+        assert!(
+            MotorBus::new(&cfg, Box::new(SimTransport::new(b0.attach()))).is_err(),
+            "two buses need two transports"
+        );
+        let mut mb = MotorBus::on_buses(
+            &cfg,
+            vec![
+                (
+                    "can1".into(),
+                    Box::new(SimTransport::named(b1.attach(), "sim:can1")) as Box<dyn CanTransport>,
+                ),
+                (
+                    "can0".into(),
+                    Box::new(SimTransport::named(b0.attach(), "sim:can0")),
+                ),
+            ],
+        )
+        .unwrap();
+        assert_eq!(mb.bus_count(), 2);
+        assert_eq!(mb.bus_of_leg(1), "can0");
+        assert_eq!(mb.bus_of_leg(5), "can1");
+        mb.send_positions(&[0.0; LEG_COUNT], &[0.0; LEG_COUNT])
+            .unwrap();
+        let nodes = |p: &LoopbackPort| drain(p).iter().map(|(n, _)| *n).collect::<Vec<_>>();
+        assert_eq!(nodes(&d0), vec![0, 1, 2]);
+        assert_eq!(nodes(&d1), vec![3, 4, 5]);
+        let beat = Message::Heartbeat {
+            axis_error: 0,
+            axis_state: 1,
+            procedure_result: 0,
+            trajectory_done: false,
+        };
+        let enc = Message::EncoderEstimates {
+            pos_turns: 0.5,
+            vel_turns_s: 0.0,
+        };
+        let feed = |t: f64, mb: &mut MotorBus| {
+            for n in 0..6u8 {
+                let port = if n < 3 { &d0 } else { &d1 };
+                port.send(codec::encode(n, &beat));
+                port.send(codec::encode(n, &enc));
+            }
+            mb.poll(t);
+        };
+        feed(1.0, &mut mb);
+        assert_eq!(mb.freshness(), [Freshness::Fresh; LEG_COUNT]);
+        // Node 4 talking on can0 is not leg 4.
+        d0.send(codec::encode(4, &beat));
+        mb.poll(1.001);
+        let per_bus = mb.bus_counters();
+        assert_eq!(per_bus[0].bus, "can0");
+        assert_eq!(per_bus[0].legs, vec![0, 1, 2]);
+        assert_eq!(per_bus[0].counters.unknown_ids, 1);
+        assert_eq!(per_bus[0].counters.frames_received, 7);
+        assert_eq!(per_bus[1].counters.frames_received, 6);
+        assert_eq!(per_bus[1].counters.interface, "sim:can1");
+        assert_eq!(mb.feedback(4).heartbeat_time_s, Some(1.0));
+        assert_eq!(mb.counters().frames_received, 13);
+        assert_eq!(mb.counters().interface, "sim:can0, sim:can1");
+
+        b1.set_down(true);
+        feed(1.002, &mut mb);
+        assert_eq!(mb.link_down(), [false, false, false, true, true, true]);
+        assert_eq!(&mb.freshness()[..3], &[Freshness::Fresh; 3]);
+        assert_eq!(&mb.freshness()[3..], &[Freshness::Stale; 3]);
+        assert!(!mb.bus_connected(1) && mb.bus_connected(0));
+        assert!(!mb.counters().connected);
+        assert!(
+            mb.set_position(3, 0.0, 0.0).is_err(),
+            "a down bus sends nothing"
+        );
+        assert!(mb.set_position(0, 0.0, 0.0).is_ok());
+        let status = mb.bus_link_status(1).unwrap();
+        assert_eq!(
+            status.last_error.as_deref(),
+            Some(super::super::transport::SIM_BUS_DOWN)
+        );
+        feed(1.3, &mut mb);
+        assert_eq!(&mb.freshness()[..3], &[Freshness::Fresh; 3]);
+        assert_eq!(&mb.freshness()[3..], &[Freshness::Lost; 3]);
+        assert_eq!(mb.bus_counters()[1].counters.timeouts, 3);
+        assert_eq!(mb.bus_counters()[0].counters.timeouts, 0);
+        b1.set_down(false);
+        feed(1.4, &mut mb);
+        assert_eq!(mb.freshness(), [Freshness::Fresh; LEG_COUNT]);
+        assert_eq!(mb.bus_link_status(1).unwrap().outages, 1);
+    }
+
+    /// Duplicate or out-of-range node ids and a missing leg never reach the drive layer: they
+    /// are not a [`ValidConfig`].
+    #[test]
+    fn configs_the_drive_layer_cannot_address_are_not_valid() {
+        let mut cfg = Config::default();
+        cfg.legs[1].node_id = 0;
+        assert!(ValidConfig::new(cfg.clone()).is_err());
+        cfg.legs[1].node_id = 63;
+        assert!(ValidConfig::new(cfg.clone()).is_err());
+        cfg.legs.pop();
+        assert!(ValidConfig::new(cfg).is_err());
+    }
+}

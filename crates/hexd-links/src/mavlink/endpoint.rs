@@ -1,0 +1,1014 @@
+//! The MAVLink endpoint: owns the UDP socket, keeps the station table, streams telemetry, turns
+//! commands into `Command`s for the supervisor and answers each one.
+//!
+//! One task owns the socket and all state. Supervisor requests run one at a time, in arrival
+//! order, on a worker task so that a slow answer (bounded by `CommandSender`'s timeout) never
+//! stops heartbeats, telemetry or the failsafe; their answers come back to the owner, which
+//! sends the COMMAND_ACK / PARAM_VALUE.
+
+use super::MavlinkError;
+use super::mapping::{self, Action, CommandAck, CommandFrame, EscContext};
+use super::params as wire_params;
+use super::stations::Stations;
+use super::telemetry::Streams;
+use ::mavlink::dialects::ardupilotmega::{
+    ATTITUDE_DATA, AUTOPILOT_VERSION_DATA, AVAILABLE_MODES_DATA, BATTERY_STATUS_DATA,
+    CURRENT_MODE_DATA, ESC_INFO_DATA, ESC_STATUS_DATA, ESC_TELEMETRY_1_TO_4_DATA,
+    ESC_TELEMETRY_5_TO_8_DATA, FILE_TRANSFER_PROTOCOL_DATA, HEARTBEAT_DATA, MESSAGE_INTERVAL_DATA,
+    MavMessage, MavProtocolCapability, MavResult, MavSeverity, MavType, NAMED_VALUE_FLOAT_DATA,
+    SYS_STATUS_DATA,
+};
+use ::mavlink::error::ParserError;
+use ::mavlink::{
+    MAVLinkMessageRaw, MavHeader, MavlinkReader, MavlinkVersion, Message, MessageData,
+    SigningConfig, SigningData,
+};
+use hexd_control::control::api::{
+    BehaviorKind, Command, CommandOutcome, CommandSource, LinkHandle, Snapshot,
+};
+use hexd_core::config::Config;
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use tokio::net::UdpSocket;
+use tokio::sync::mpsc;
+
+/// Counters of what the endpoint dropped (`malformed` is SYS_STATUS `errors_comm`,
+/// `rejected_unsigned` is `errors_count1`; all are logged when the endpoint stops).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct EndpointStats {
+    pub datagrams: u64,
+    pub frames: u64,
+    /// Datagrams without one valid frame (garbage, bad CRC) plus frames that failed to parse.
+    pub malformed: u64,
+    /// Unsigned or badly signed frames while signing is on.
+    pub rejected_unsigned: u64,
+    /// Messages addressed to another system or component.
+    pub ignored_other_target: u64,
+    pub recv_errors: u64,
+    pub send_errors: u64,
+}
+
+/// Where an answer goes once the supervisor replied.
+#[derive(Debug)]
+enum Reply {
+    Ack {
+        to: SocketAddr,
+        command: u16,
+        target_system: u8,
+        target_component: u8,
+        what: &'static str,
+    },
+    Param {
+        to: SocketAddr,
+        index: usize,
+        value: f64,
+    },
+}
+
+#[derive(Debug)]
+struct Job {
+    command: Command,
+    reply: Reply,
+}
+
+#[derive(Debug)]
+struct Done {
+    reply: Reply,
+    outcome: CommandOutcome,
+    /// For PARAM_SET: the first snapshot published after the loop answered, so that a refused
+    /// set is answered with the value the loop really holds (the snapshot at the time of the
+    /// answer can still predate an earlier, accepted set handled in the same cycle).
+    snapshot: Option<Arc<Snapshot>>,
+}
+
+/// Fixed interval of the housekeeping tick (failsafe, events, manual-control timeout).
+const TICK: Duration = Duration::from_millis(10);
+/// MANUAL_CONTROL older than this → speed and turn back to zero.
+const MANUAL_TIMEOUT: Duration = Duration::from_secs(1);
+/// Shortest gap between two STATUSTEXTs about one motor.
+const MOTOR_TEXT_GAP: Duration = Duration::from_secs(1);
+/// Longest wait for the snapshot that follows a PARAM_SET answer (many control cycles).
+const SNAPSHOT_WAIT: Duration = Duration::from_millis(250);
+
+struct Endpoint {
+    cfg: Config,
+    system_id: u8,
+    component_id: u8,
+    mavtype: MavType,
+    peers: Vec<SocketAddr>,
+    link: LinkHandle,
+    signing: Option<SigningData>,
+    stations: Stations,
+    streams: Streams,
+    stats: EndpointStats,
+    sequence: u8,
+    started: Instant,
+    last_event_id: Option<u64>,
+    last_snapshot_time_s: Option<f64>,
+    phase_charge_mah: Vec<f64>,
+    esc_counter: u16,
+    last_manual: Option<Instant>,
+    /// The last walk (speed, turn) this endpoint sent (MANUAL_CONTROL, RC override,
+    /// DO_CHANGE_SPEED): a channel or command that changes one of them keeps the other.
+    walk_cmd: (f64, f64),
+    /// Per motor: the ESC_INFO facts last announced by STATUSTEXT and when (`None` until the
+    /// first snapshot was seen).
+    motor_announced: Option<Vec<(mapping::MotorFacts, Option<Instant>)>>,
+    /// MAVLink FTP: the parameter file.
+    ftp: super::ftp::Server,
+    /// (custom_mode, armed, system_status) of the last HEARTBEAT sent.
+    last_heartbeat: Option<(u32, bool, u8)>,
+    jobs: mpsc::Sender<Job>,
+    out: Vec<(SocketAddr, Vec<u8>)>,
+}
+
+/// Parse the 64-hex-character key (validated by `Config::validate`, checked again here).
+fn signing_key(hex: &str) -> Result<[u8; 32], MavlinkError> {
+    let bad = || MavlinkError::Config {
+        field: "mavlink.signing_key".into(),
+        reason: "must be 64 hex characters".into(),
+    };
+    if hex.len() != 64 || !hex.is_ascii() {
+        return Err(bad());
+    }
+    let mut key = [0u8; 32];
+    for (i, k) in key.iter_mut().enumerate() {
+        *k = u8::from_str_radix(&hex[2 * i..2 * i + 2], 16).map_err(|_| bad())?;
+    }
+    Ok(key)
+}
+
+/// The start-up line for an endpoint that anyone on the network can command: listening on all
+/// interfaces without signing (the default), while HTTP is on loopback. `None` when it is
+/// signed or on a specific address.
+pub fn exposure_warning(cfg: &Config, addr: Option<SocketAddr>, signed: bool) -> Option<String> {
+    let addr = addr?;
+    if signed || !addr.ip().is_unspecified() {
+        return None;
+    }
+    Some(format!(
+        "MAVLink listens on all interfaces ({addr}) unsigned, while HTTP is on {}: anyone who can \
+         reach UDP {} can arm and drive the robot. Sign it (mavlink.signing_key) or restrict it \
+         (mavlink.listen = \"127.0.0.1:{}\" or a trusted interface's address)",
+        cfg.http.listen,
+        addr.port(),
+        addr.port()
+    ))
+}
+
+/// Run the endpoint on `socket` until `shutdown` completes.
+pub async fn run(
+    cfg: Config,
+    socket: UdpSocket,
+    link: LinkHandle,
+    shutdown: impl std::future::Future<Output = ()> + Send,
+) -> Result<(), MavlinkError> {
+    let peers = cfg
+        .mavlink
+        .peers
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            p.parse::<SocketAddr>().map_err(|e| MavlinkError::Config {
+                field: format!("mavlink.peers[{i}]"),
+                reason: e.to_string(),
+            })
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let signing = match &cfg.mavlink.signing_key {
+        Some(k) => Some(SigningData::from_config(SigningConfig::new(
+            signing_key(k)?,
+            0,
+            true,
+            false,
+        ))),
+        None => None,
+    };
+    let (jobs_tx, mut jobs_rx) = mpsc::channel::<Job>(64);
+    let (done_tx, mut done_rx) = mpsc::channel::<Done>(64);
+    let commands = link.commands.clone();
+    let mut snapshots = link.snapshots.clone();
+    let worker = tokio::spawn(async move {
+        while let Some(job) = jobs_rx.recv().await {
+            let outcome = commands.request(job.command, CommandSource::Mavlink).await;
+            // The loop answers during a cycle and publishes that cycle's snapshot after it:
+            // the next snapshot from now on shows the parameters after this request.
+            let snapshot = if matches!(job.reply, Reply::Param { .. }) {
+                snapshots.mark_unchanged();
+                let _ = tokio::time::timeout(SNAPSHOT_WAIT, snapshots.changed()).await;
+                Some(snapshots.borrow().clone())
+            } else {
+                None
+            };
+            let done = Done {
+                reply: job.reply,
+                outcome,
+                snapshot,
+            };
+            if done_tx.send(done).await.is_err() {
+                break;
+            }
+        }
+    });
+
+    let now = Instant::now();
+    let initial = link.snapshots.borrow().clone();
+    let mut ep = Endpoint {
+        system_id: cfg.mavlink.system_id,
+        component_id: cfg.mavlink.component_id,
+        mavtype: mapping::mav_type(&cfg.mavlink.vehicle_type),
+        peers,
+        signing,
+        // Validated by the config's range; checked again so that no number can panic the link.
+        stations: Stations::new(
+            Duration::try_from_secs_f64(cfg.mavlink.station_expiry_s)
+                .unwrap_or(Duration::from_secs(10)),
+        ),
+        streams: Streams::new(now),
+        stats: EndpointStats::default(),
+        sequence: 0,
+        started: now,
+        last_event_id: initial.events.last().map(|e| e.id),
+        last_snapshot_time_s: None,
+        phase_charge_mah: vec![0.0; initial.legs.len()],
+        esc_counter: 0,
+        last_manual: None,
+        walk_cmd: (0.0, 0.0),
+        motor_announced: None,
+        ftp: super::ftp::Server::default(),
+        last_heartbeat: None,
+        jobs: jobs_tx,
+        out: Vec::new(),
+        link,
+        cfg,
+    };
+    tracing::info!(
+        addr = ?socket.local_addr().ok(),
+        system_id = ep.system_id,
+        signing = ep.signing.is_some(),
+        "mavlink endpoint running"
+    );
+    if let Some(text) = exposure_warning(&ep.cfg, socket.local_addr().ok(), ep.signing.is_some()) {
+        tracing::warn!("{text}");
+    }
+
+    enum Ev {
+        Shutdown,
+        Datagram(usize, SocketAddr),
+        RecvError(std::io::Error),
+        Done(Done),
+        Tick,
+    }
+    let mut buf = vec![0u8; 65_536];
+    let mut tick = tokio::time::interval(TICK);
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut shutdown = std::pin::pin!(shutdown);
+    loop {
+        let ev = tokio::select! {
+            _ = &mut shutdown => Ev::Shutdown,
+            r = socket.recv_from(&mut buf) => match r {
+                Ok((n, addr)) => Ev::Datagram(n, addr),
+                Err(e) => Ev::RecvError(e),
+            },
+            Some(done) = done_rx.recv() => Ev::Done(done),
+            _ = tick.tick() => Ev::Tick,
+        };
+        let now = Instant::now();
+        match ev {
+            Ev::Shutdown => break,
+            Ev::Datagram(n, addr) => ep.on_datagram(&buf[..n], addr, now),
+            // On Linux an ICMP "port unreachable" for an earlier send shows up here; the socket
+            // is still fine, so count it and go on.
+            Ev::RecvError(e) => {
+                ep.stats.recv_errors += 1;
+                tracing::debug!(error = %e, "mavlink recv error");
+                // Never spin on a socket that keeps failing.
+                tokio::time::sleep(Duration::from_millis(1)).await;
+            }
+            Ev::Done(done) => ep.on_done(done, now),
+            Ev::Tick => ep.on_tick(now),
+        }
+        for (to, bytes) in ep.out.drain(..) {
+            if let Err(e) = socket.send_to(&bytes, to).await {
+                ep.stats.send_errors += 1;
+                tracing::debug!(%to, error = %e, "mavlink send error");
+            }
+        }
+    }
+    worker.abort();
+    tracing::info!(stats = ?ep.stats, "mavlink endpoint stopped");
+    Ok(())
+}
+
+impl Endpoint {
+    fn snapshot(&self) -> Arc<Snapshot> {
+        self.link.snapshots.borrow().clone()
+    }
+
+    fn param(&self, snap: &Snapshot, name: &str) -> Option<f64> {
+        snap.params.iter().find(|p| p.name == name).map(|p| p.value)
+    }
+
+    fn time_boot_ms(&self, now: Instant) -> u32 {
+        now.saturating_duration_since(self.started).as_millis() as u32
+    }
+
+    // ---------------------------------------------------------------- output
+
+    fn header(&mut self) -> MavHeader {
+        let h = MavHeader {
+            system_id: self.system_id as u32,
+            component_id: self.component_id,
+            sequence: self.sequence,
+        };
+        self.sequence = self.sequence.wrapping_add(1);
+        h
+    }
+
+    fn encode(&mut self, msg: &MavMessage) -> Option<Vec<u8>> {
+        let header = self.header();
+        let mut bytes = Vec::with_capacity(64);
+        match ::mavlink::write_versioned_msg_signed(
+            &mut bytes,
+            MavlinkVersion::V2,
+            header,
+            msg,
+            self.signing.as_ref(),
+        ) {
+            Ok(_) => Some(bytes),
+            Err(e) => {
+                tracing::warn!(error = %e, msg = msg.message_name(), "cannot encode");
+                None
+            }
+        }
+    }
+
+    /// Every live station plus the static peers, without duplicates.
+    fn targets(&self, now: Instant) -> Vec<SocketAddr> {
+        let mut t: Vec<SocketAddr> = self.stations.live(now).map(|s| s.addr).collect();
+        for p in &self.peers {
+            if !t.contains(p) {
+                t.push(*p);
+            }
+        }
+        t
+    }
+
+    fn send_to(&mut self, to: SocketAddr, msg: &MavMessage) {
+        if let Some(b) = self.encode(msg) {
+            self.out.push((to, b));
+        }
+    }
+
+    fn broadcast(&mut self, msg: &MavMessage, now: Instant) {
+        let targets = self.targets(now);
+        if targets.is_empty() {
+            return;
+        }
+        if let Some(b) = self.encode(msg) {
+            for t in targets {
+                self.out.push((t, b.clone()));
+            }
+        }
+    }
+
+    fn text_to(&mut self, to: SocketAddr, severity: MavSeverity, text: &str) {
+        for m in mapping::statustext(severity, text, 0) {
+            self.send_to(to, &m);
+        }
+    }
+
+    fn ack(
+        &mut self,
+        to: SocketAddr,
+        command: u16,
+        result: MavResult,
+        target_system: u8,
+        target_component: u8,
+    ) {
+        let ack = CommandAck {
+            command,
+            result,
+            target_system,
+            target_component,
+        };
+        let header = self.header();
+        let mut bytes = Vec::with_capacity(32);
+        match ::mavlink::write_versioned_msg_with_dialect_signed(
+            &mut bytes,
+            MavlinkVersion::V2,
+            header,
+            &mapping::AckDialect,
+            &ack,
+            self.signing.as_ref(),
+        ) {
+            Ok(_) => self.out.push((to, bytes)),
+            Err(e) => tracing::warn!(error = %e, "cannot encode COMMAND_ACK"),
+        }
+    }
+
+    // ---------------------------------------------------------------- input
+
+    fn on_datagram(&mut self, data: &[u8], from: SocketAddr, now: Instant) {
+        self.stats.datagrams += 1;
+        let mut reader = MavlinkReader::new(data);
+        let mut frames = 0u32;
+        // The reader skips bytes that are not a CRC-valid frame and ends with EOF.
+        while let Ok(raw) = reader.read_any_raw_message::<MavMessage>() {
+            frames += 1;
+            self.on_frame(&raw, from, now);
+        }
+        if frames == 0 {
+            self.stats.malformed += 1;
+        }
+    }
+
+    fn on_frame(&mut self, raw: &MAVLinkMessageRaw, from: SocketAddr, now: Instant) {
+        self.stats.frames += 1;
+        if let Some(signing) = &self.signing {
+            let ok = match raw {
+                MAVLinkMessageRaw::V1(_) => false,
+                MAVLinkMessageRaw::V2(m) => signing.verify_signature(m),
+            };
+            if !ok {
+                self.stats.rejected_unsigned += 1;
+                return;
+            }
+        }
+        let Ok(sender_sys) = u8::try_from(raw.system_id()) else {
+            self.stats.ignored_other_target += 1;
+            return;
+        };
+        let sender_comp = raw.component_id();
+        if sender_sys == self.system_id {
+            // Our own frames looped back, or a misconfigured peer with our id.
+            return;
+        }
+        let parsed = MavMessage::parse(raw.version(), raw.message_id(), raw.payload());
+        let heartbeat = matches!(parsed, Ok(MavMessage::HEARTBEAT(_)));
+        let new_station = !self.stations.live(now).any(|s| s.addr == from);
+        self.stations
+            .seen(from, sender_sys, sender_comp, heartbeat, now);
+        if new_station {
+            // A HEARTBEAT at once, so a ground station detects the vehicle (and starts asking
+            // for modes and parameters) without waiting for the 1 Hz beat.
+            let hb = mapping::heartbeat(&self.snapshot(), self.mavtype);
+            self.send_to(from, &hb);
+            self.tell_motor_state(from, now);
+        }
+        match parsed {
+            Ok(msg) => {
+                let for_other_system = msg
+                    .target_system_id()
+                    .is_some_and(|t| t != 0 && t != self.system_id);
+                let for_other_component = msg
+                    .target_component_id()
+                    .is_some_and(|t| t != 0 && t != self.component_id);
+                if for_other_system || for_other_component {
+                    self.stats.ignored_other_target += 1;
+                    return;
+                }
+                self.on_message(msg, from, sender_sys, sender_comp, now);
+            }
+            // A command id (or frame) the compiled dialect does not know: read it by hand so the
+            // sender still gets its COMMAND_ACK.
+            Err(ParserError::InvalidEnum { .. }) if matches!(raw.message_id(), 75 | 76) => {
+                match CommandFrame::from_raw(raw.message_id(), raw.payload()) {
+                    Some(f) => self.on_command(f, from, sender_sys, sender_comp, now),
+                    None => self.stats.malformed += 1,
+                }
+            }
+            Err(e) => {
+                self.stats.malformed += 1;
+                tracing::debug!(error = %e, id = raw.message_id(), "unparsable mavlink frame");
+            }
+        }
+    }
+
+    fn on_message(&mut self, msg: MavMessage, from: SocketAddr, sys: u8, comp: u8, now: Instant) {
+        match msg {
+            MavMessage::COMMAND_LONG(d) => {
+                self.on_command(CommandFrame::from_long(&d), from, sys, comp, now)
+            }
+            MavMessage::COMMAND_INT(d) => {
+                self.on_command(CommandFrame::from_int(&d), from, sys, comp, now)
+            }
+            // Deprecated in favour of DO_SET_MODE, but older ground stations still send it.
+            #[allow(deprecated)]
+            MavMessage::SET_MODE(d) => {
+                let action = mapping::set_mode_action(d.custom_mode);
+                self.execute(action, mapping::CMD_DO_SET_MODE, from, sys, comp, now);
+            }
+            MavMessage::PARAM_REQUEST_LIST(_) => {
+                let snap = self.snapshot();
+                for i in 0..snap.params.len() {
+                    if let Some(m) = wire_params::param_value(&snap.params, i) {
+                        self.send_to(from, &m);
+                    }
+                }
+            }
+            MavMessage::PARAM_REQUEST_READ(d) => {
+                let snap = self.snapshot();
+                let name = wire_params::name_from_wire(&d.param_id).unwrap_or_default();
+                match wire_params::lookup(&snap.params, d.param_index, &name)
+                    .and_then(|i| wire_params::param_value(&snap.params, i))
+                {
+                    Some(m) => self.send_to(from, &m),
+                    None => self.text_to(
+                        from,
+                        MavSeverity::MAV_SEVERITY_WARNING,
+                        &format!("unknown parameter {name} (index {})", d.param_index),
+                    ),
+                }
+            }
+            MavMessage::PARAM_SET(d) => {
+                let snap = self.snapshot();
+                let name = wire_params::name_from_wire(&d.param_id).unwrap_or_default();
+                let Some(index) = wire_params::index_of(&snap.params, &name) else {
+                    self.text_to(
+                        from,
+                        MavSeverity::MAV_SEVERITY_WARNING,
+                        &format!("unknown parameter {name}"),
+                    );
+                    return;
+                };
+                let value = wire_params::value_from_wire(d.param_value);
+                let job = Job {
+                    command: Command::SetParams(vec![(name, value)]),
+                    reply: Reply::Param {
+                        to: from,
+                        index,
+                        value,
+                    },
+                };
+                if self.jobs.try_send(job).is_err() {
+                    // Busy: answer with the unchanged value, as for any refused set.
+                    if let Some(m) = wire_params::param_value(&snap.params, index) {
+                        self.send_to(from, &m);
+                    }
+                }
+            }
+            MavMessage::MANUAL_CONTROL(d) => {
+                self.last_manual = Some(now);
+                let walk = mapping::manual_control_walk(&d);
+                self.notify_walk(walk);
+            }
+            MavMessage::RC_CHANNELS_OVERRIDE(d) => {
+                if let Some(walk) = mapping::rc_override_walk(&d, self.walk_cmd) {
+                    self.last_manual = Some(now);
+                    self.notify_walk(walk);
+                }
+            }
+            MavMessage::FILE_TRANSFER_PROTOCOL(d) => {
+                let snap = self.snapshot();
+                for payload in self.ftp.handle(&d.payload, &snap.params) {
+                    let m = MavMessage::FILE_TRANSFER_PROTOCOL(FILE_TRANSFER_PROTOCOL_DATA {
+                        target_network: 0,
+                        target_system: sys,
+                        target_component: comp,
+                        payload,
+                    });
+                    self.send_to(from, &m);
+                }
+            }
+            // HEARTBEAT (already in the station table) and everything else: nothing to do.
+            _ => {}
+        }
+    }
+
+    fn on_command(&mut self, f: CommandFrame, from: SocketAddr, sys: u8, comp: u8, now: Instant) {
+        if (f.target_system != 0 && f.target_system != self.system_id)
+            || (f.target_component != 0 && f.target_component != self.component_id)
+        {
+            self.stats.ignored_other_target += 1;
+            return;
+        }
+        let action = mapping::decode_command(&f);
+        self.execute(action, f.command, from, sys, comp, now);
+    }
+
+    fn execute(
+        &mut self,
+        action: Action,
+        command: u16,
+        from: SocketAddr,
+        sys: u8,
+        comp: u8,
+        now: Instant,
+    ) {
+        use MavResult::{
+            MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_TEMPORARILY_REJECTED,
+            MAV_RESULT_UNSUPPORTED,
+        };
+        let warn = MavSeverity::MAV_SEVERITY_WARNING;
+        match action {
+            Action::Supervisor { command: c, what } => {
+                let job = Job {
+                    command: c,
+                    reply: Reply::Ack {
+                        to: from,
+                        command,
+                        target_system: sys,
+                        target_component: comp,
+                        what,
+                    },
+                };
+                if self.jobs.try_send(job).is_err() {
+                    self.ack(from, command, MAV_RESULT_TEMPORARILY_REJECTED, sys, comp);
+                    self.text_to(from, warn, &format!("{what} refused: endpoint busy"));
+                }
+            }
+            Action::RequestMessage { msg_id, param2 } => {
+                let snap = self.snapshot();
+                let msgs = if msg_id == AVAILABLE_MODES_DATA::ID {
+                    match param2 {
+                        0.0 => (1..=BehaviorKind::ALL.len() as u8)
+                            .filter_map(mapping::available_mode)
+                            .collect(),
+                        i if i.fract() == 0.0 && (1.0..=255.0).contains(&i) => {
+                            mapping::available_mode(i as u8).into_iter().collect()
+                        }
+                        _ => Vec::new(),
+                    }
+                } else {
+                    self.build(msg_id, &snap, now)
+                };
+                if msgs.is_empty() {
+                    self.ack(from, command, MAV_RESULT_DENIED, sys, comp);
+                    self.text_to(from, warn, &format!("message {msg_id} not available"));
+                } else {
+                    self.ack(from, command, MAV_RESULT_ACCEPTED, sys, comp);
+                    for m in &msgs {
+                        self.send_to(from, m);
+                    }
+                }
+            }
+            Action::SetInterval {
+                msg_id,
+                interval_us,
+            } => match self.streams.set_interval(msg_id, interval_us, now) {
+                Ok(()) => self.ack(from, command, MAV_RESULT_ACCEPTED, sys, comp),
+                Err(e) => {
+                    self.ack(from, command, MAV_RESULT_DENIED, sys, comp);
+                    self.text_to(from, warn, &format!("set interval refused: {e}"));
+                }
+            },
+            Action::GetInterval(msg_id) => {
+                let m = MavMessage::MESSAGE_INTERVAL(MESSAGE_INTERVAL_DATA {
+                    interval_us: self.streams.interval_us(msg_id),
+                    message_id: msg_id.min(u16::MAX as u32) as u16,
+                });
+                self.ack(from, command, MAV_RESULT_ACCEPTED, sys, comp);
+                self.send_to(from, &m);
+            }
+            Action::ChangeSpeed(req) => {
+                let speed = mapping::speed_fraction(req, self.nominal_walk_speed_m_s());
+                let walk = Command::Walk {
+                    speed,
+                    turn: self.walk_cmd.1,
+                };
+                self.walk_cmd = (speed, self.walk_cmd.1);
+                let action = Action::Supervisor {
+                    command: walk,
+                    what: "change speed",
+                };
+                self.execute(action, command, from, sys, comp, now);
+            }
+            Action::Invalid(reason) => {
+                self.ack(from, command, MAV_RESULT_DENIED, sys, comp);
+                self.text_to(from, warn, &reason);
+            }
+            Action::Unsupported => self.ack(from, command, MAV_RESULT_UNSUPPORTED, sys, comp),
+        }
+    }
+
+    fn on_done(&mut self, done: Done, now: Instant) {
+        match done.reply {
+            Reply::Ack {
+                to,
+                command,
+                target_system,
+                target_component,
+                what,
+            } => {
+                let result = mapping::ack_result(&done.outcome);
+                self.ack(to, command, result, target_system, target_component);
+                if let Err(r) = &done.outcome {
+                    self.text_to(
+                        to,
+                        MavSeverity::MAV_SEVERITY_WARNING,
+                        &mapping::refusal_text(what, r),
+                    );
+                }
+            }
+            Reply::Param { to, index, value } => {
+                let snap = done.snapshot.unwrap_or_else(|| self.snapshot());
+                match &done.outcome {
+                    // Every station learns the new value, as ArduPilot does.
+                    Ok(()) => {
+                        if let Some(m) = wire_params::param_value_with(&snap.params, index, value) {
+                            self.broadcast(&m, now);
+                            if !self.targets(now).contains(&to) {
+                                self.send_to(to, &m);
+                            }
+                        }
+                    }
+                    Err(r) => {
+                        if let Some(m) = wire_params::param_value(&snap.params, index) {
+                            self.send_to(to, &m);
+                        }
+                        self.text_to(
+                            to,
+                            MavSeverity::MAV_SEVERITY_WARNING,
+                            &mapping::refusal_text("param set", r),
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    // ---------------------------------------------------------------- periodic
+
+    fn on_tick(&mut self, now: Instant) {
+        let snap = self.snapshot();
+        self.integrate_phase_charge(&snap);
+
+        // Supervisor events → STATUSTEXT, oldest first.
+        let new_events: Vec<_> = snap
+            .events
+            .iter()
+            .filter(|e| self.last_event_id.is_none_or(|last| e.id > last))
+            .cloned()
+            .collect();
+        for e in new_events {
+            self.last_event_id = Some(e.id);
+            for m in mapping::statustext(mapping::event_severity(e.severity), &e.text, e.id as u16)
+            {
+                self.broadcast(&m, now);
+            }
+        }
+
+        // Manual control went quiet: stop.
+        if let Some(t) = self.last_manual
+            && now.saturating_duration_since(t) >= MANUAL_TIMEOUT
+        {
+            self.last_manual = None;
+            self.notify_walk(Command::Walk {
+                speed: 0.0,
+                turn: 0.0,
+            });
+        }
+
+        self.announce_motor_changes(&snap, now);
+
+        // Ground-station link state: every heartbeat and every change of the station table goes
+        // to the loop, whose supervisor times the failsafe (FS_GCS_TIMEOUT) in loop time.
+        self.stations.expire(now);
+        if let Some(state) = self.stations.link_changed(now)
+            && !self
+                .link
+                .commands
+                .try_notify(Command::GcsLink(state), CommandSource::Mavlink)
+        {
+            self.stations.forget_reported();
+        }
+
+        // A mode, arming or status change is announced at once rather than at the next 1 Hz
+        // beat, so a ground station sees e.g. the failsafe's pause-and-stand without delay.
+        let beat = (
+            mapping::custom_mode(snap.behavior),
+            snap.armed,
+            mapping::system_status(&snap) as u8,
+        );
+        if self.last_heartbeat.is_some_and(|b| b != beat)
+            && self.streams.is_enabled(HEARTBEAT_DATA::ID)
+        {
+            self.streams.reset(HEARTBEAT_DATA::ID, now);
+        }
+
+        // Streams.
+        for id in self.streams.due(now) {
+            if id == HEARTBEAT_DATA::ID {
+                self.last_heartbeat = Some(beat);
+            }
+            if id == ESC_TELEMETRY_1_TO_4_DATA::ID || id == ESC_INFO_DATA::ID {
+                self.esc_counter = self.esc_counter.wrapping_add(1);
+            }
+            for m in self.build(id, &snap, now) {
+                self.broadcast(&m, now);
+            }
+        }
+    }
+
+    /// A walk command from a stream (MANUAL_CONTROL, RC override, their timeout): straight into
+    /// the loop's queue, no answer.
+    fn notify_walk(&mut self, walk: Command) {
+        if let Command::Walk { speed, turn } = walk {
+            self.walk_cmd = (speed, turn);
+        }
+        self.link.commands.try_notify(walk, CommandSource::Mavlink);
+    }
+
+    /// Nominal full walking speed from the walk parameters now (DO_CHANGE_SPEED's m/s).
+    fn nominal_walk_speed_m_s(&self) -> f64 {
+        let snap = self.snapshot();
+        let w = &self.cfg.walk;
+        mapping::nominal_walk_speed_m_s(
+            self.cfg.robot.leg_length_m,
+            self.param(&snap, "WALK_SWEEP").unwrap_or(w.sweep_rad),
+            self.param(&snap, "WALK_DUTY").unwrap_or(w.duty),
+            self.param(&snap, "WALK_PERIOD").unwrap_or(w.period_s),
+        )
+    }
+
+    /// STATUSTEXT for every change of a motor's ESC_INFO facts (online, failure flags), at most
+    /// one per motor per second: a motor that flaps is announced with its latest state.
+    fn announce_motor_changes(&mut self, snap: &Snapshot, now: Instant) {
+        let facts = mapping::motor_facts(snap, &self.esc_context(snap, now));
+        let Some(announced) = self.motor_announced.as_mut() else {
+            // The first snapshot is the baseline; a station hears it when it connects.
+            self.motor_announced = Some(facts.into_iter().map(|f| (f, None)).collect());
+            return;
+        };
+        announced.resize(
+            facts.len(),
+            (
+                mapping::MotorFacts {
+                    online: true,
+                    failures: ::mavlink::dialects::ardupilotmega::EscFailureFlags::empty(),
+                },
+                None,
+            ),
+        );
+        let mut texts = Vec::new();
+        for (i, (f, (old, at))) in facts.iter().zip(announced.iter_mut()).enumerate() {
+            if f == old || at.is_some_and(|t| now.saturating_duration_since(t) < MOTOR_TEXT_GAP) {
+                continue;
+            }
+            let name = snap.legs.get(i).map(|l| l.name.as_str()).unwrap_or("?");
+            texts.extend(mapping::motor_change_texts(i, name, Some(*old), *f));
+            *old = *f;
+            *at = Some(now);
+        }
+        for (severity, text) in texts {
+            for m in mapping::statustext(severity, &text, 0) {
+                self.broadcast(&m, now);
+            }
+        }
+    }
+
+    /// A new station: tell it which motors are not nominal now (it missed the changes).
+    fn tell_motor_state(&mut self, to: SocketAddr, now: Instant) {
+        let snap = self.snapshot();
+        let texts: Vec<_> = mapping::motor_facts(&snap, &self.esc_context(&snap, now))
+            .into_iter()
+            .enumerate()
+            .flat_map(|(i, f)| {
+                let name = snap.legs.get(i).map(|l| l.name.as_str()).unwrap_or("?");
+                mapping::motor_change_texts(i, name, None, f)
+            })
+            .collect();
+        for (severity, text) in texts {
+            self.text_to(to, severity, &text);
+        }
+    }
+
+    /// Per-motor phase charge (|Iq| dt) over snapshot time; see [`EscContext`].
+    fn integrate_phase_charge(&mut self, snap: &Snapshot) {
+        if let Some(t0) = self.last_snapshot_time_s {
+            let dt = snap.time_s - t0;
+            if dt > 0.0 && dt < 1.0 {
+                for (q, leg) in self.phase_charge_mah.iter_mut().zip(&snap.legs) {
+                    if leg.online && leg.current_a.is_finite() {
+                        *q += leg.current_a.abs() * dt / 3.6;
+                    }
+                }
+            }
+        }
+        self.last_snapshot_time_s = Some(snap.time_s);
+    }
+
+    fn esc_context(&self, snap: &Snapshot, now: Instant) -> EscContext {
+        let frac = self.param(snap, "TEMP_WARN_FRAC").unwrap_or(0.8);
+        EscContext {
+            gear_ratio: self.cfg.motor.gear_ratio,
+            temp_warn_c: frac * self.cfg.motor.max_temp_c,
+            phase_charge_mah: self.phase_charge_mah.clone(),
+            time_usec: now.saturating_duration_since(self.started).as_micros() as u64,
+            counter: self.esc_counter,
+        }
+    }
+
+    /// The message(s) for a message id (streams and REQUEST_MESSAGE); empty if not available.
+    fn build(&self, id: u32, snap: &Snapshot, now: Instant) -> Vec<MavMessage> {
+        let ms = self.time_boot_ms(now);
+        let six = snap.legs.len() > 4;
+        match id {
+            HEARTBEAT_DATA::ID => vec![mapping::heartbeat(snap, self.mavtype)],
+            SYS_STATUS_DATA::ID => vec![mapping::sys_status(
+                snap,
+                self.stats.malformed,
+                self.stats.rejected_unsigned,
+            )],
+            BATTERY_STATUS_DATA::ID => vec![mapping::battery_status(snap)],
+            ESC_TELEMETRY_1_TO_4_DATA::ID => {
+                vec![mapping::esc_telemetry(
+                    snap,
+                    &self.esc_context(snap, now),
+                    0,
+                )]
+            }
+            ESC_TELEMETRY_5_TO_8_DATA::ID if six => {
+                vec![mapping::esc_telemetry(
+                    snap,
+                    &self.esc_context(snap, now),
+                    4,
+                )]
+            }
+            ESC_STATUS_DATA::ID => {
+                let ctx = self.esc_context(snap, now);
+                let mut v = vec![mapping::esc_status(snap, &ctx, 0)];
+                if six {
+                    v.push(mapping::esc_status(snap, &ctx, 4));
+                }
+                v
+            }
+            ESC_INFO_DATA::ID => {
+                let ctx = self.esc_context(snap, now);
+                let mut v = vec![mapping::esc_info(snap, &ctx, 0)];
+                if six {
+                    v.push(mapping::esc_info(snap, &ctx, 4));
+                }
+                v
+            }
+            ATTITUDE_DATA::ID => mapping::attitude(snap, ms).into_iter().collect(),
+            NAMED_VALUE_FLOAT_DATA::ID => vec![mapping::cu_loss(snap, ms)],
+            AUTOPILOT_VERSION_DATA::ID => vec![self.autopilot_version()],
+            CURRENT_MODE_DATA::ID => vec![mapping::current_mode(snap)],
+            _ => Vec::new(),
+        }
+    }
+
+    fn autopilot_version(&self) -> MavMessage {
+        let v = |s: &str| s.parse::<u32>().unwrap_or(0).min(255);
+        let version = (v(env!("CARGO_PKG_VERSION_MAJOR")) << 24)
+            | (v(env!("CARGO_PKG_VERSION_MINOR")) << 16)
+            | (v(env!("CARGO_PKG_VERSION_PATCH")) << 8);
+        MavMessage::AUTOPILOT_VERSION(AUTOPILOT_VERSION_DATA {
+            capabilities: MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MAVLINK2
+                | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
+                | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_COMMAND_INT,
+            uid: 0,
+            flight_sw_version: version,
+            middleware_sw_version: 0,
+            os_sw_version: 0,
+            board_version: 0,
+            vendor_id: 0,
+            product_id: 0,
+            flight_custom_version: [0; 8],
+            middleware_custom_version: [0; 8],
+            os_custom_version: [0; 8],
+            uid2: [0; 18],
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_open_unsigned_endpoint_is_called_out() {
+        let cfg = Config::default();
+        let any: SocketAddr = "0.0.0.0:14550".parse().unwrap();
+        let text = exposure_warning(&cfg, Some(any), false).unwrap();
+        assert!(
+            text.contains("all interfaces (0.0.0.0:14550) unsigned"),
+            "{text}"
+        );
+        assert!(text.contains("HTTP is on 127.0.0.1:8080"), "{text}");
+        assert!(text.contains("mavlink.signing_key"), "{text}");
+        assert!(
+            text.contains("mavlink.listen = \"127.0.0.1:14550\""),
+            "{text}"
+        );
+        assert_eq!(exposure_warning(&cfg, Some(any), true), None, "signed");
+        let local: SocketAddr = "127.0.0.1:14550".parse().unwrap();
+        assert_eq!(
+            exposure_warning(&cfg, Some(local), false),
+            None,
+            "restricted"
+        );
+    }
+
+    #[test]
+    fn signing_key_parses_hex() {
+        let k = signing_key(&"0f".repeat(32)).unwrap();
+        assert_eq!(k, [0x0f; 32]);
+        assert!(signing_key("00").is_err());
+        assert!(signing_key(&"zz".repeat(32)).is_err());
+        assert!(signing_key(&"é".repeat(32)).is_err());
+    }
+}
