@@ -5,15 +5,26 @@
 
 FROM rust:1.95-bookworm AS build
 WORKDIR /src
-# Cache dependencies: build against the manifest first, then the real sources.
+# Cache dependencies: build against the manifests first (the root's and every crate's, with
+# empty sources), then the real sources.
 COPY Cargo.toml Cargo.lock ./
+COPY crates/hexd-core/Cargo.toml crates/hexd-core/
+COPY crates/hexd-drive/Cargo.toml crates/hexd-drive/
+COPY crates/hexd-record/Cargo.toml crates/hexd-record/
+COPY crates/hexd-control/Cargo.toml crates/hexd-control/
+COPY crates/hexd-sim/Cargo.toml crates/hexd-sim/
+COPY crates/hexd-links/Cargo.toml crates/hexd-links/
+COPY crates/hexd-rig/Cargo.toml crates/hexd-rig/
+COPY crates/hexd-bench/Cargo.toml crates/hexd-bench/
 RUN mkdir src && echo 'fn main() {}' > src/main.rs && touch src/lib.rs \
+    && for c in crates/*/; do mkdir "$c/src" && touch "$c/src/lib.rs"; done \
     && cargo build --release --locked \
-    && rm -rf src
+    && rm -rf src crates/*/src
 COPY src ./src
+COPY crates ./crates
 COPY api ./api
 COPY config ./config
-RUN touch src/main.rs src/lib.rs && cargo build --release --locked
+RUN touch src/main.rs src/lib.rs crates/*/src/lib.rs && cargo build --release --locked
 
 FROM debian:bookworm-slim AS run
 RUN apt-get update \

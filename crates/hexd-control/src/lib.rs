@@ -4,8 +4,4 @@
 //! safety stage, re-exported here as `control::supervisor` and `control::safety`),
 //! hexd-drive (the `Hardware` it drives) and hexd-record; never the simulator or the links.
 
-// Six legs are six parallel fixed-size arrays (angles, targets, torques, phases): indexing them
-// by leg number reads like the paper's equations, which iterator zips of four arrays do not.
-#![allow(clippy::needless_range_loop)]
-
 pub mod control;

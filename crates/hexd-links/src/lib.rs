@@ -3,10 +3,6 @@
 //! through hexd-control's channels only; `http/sim.rs` (the simulator's own router, for
 //! `serve --sim`) is the one module that uses hexd-sim.
 
-// Six legs are six parallel fixed-size arrays (angles, targets, torques, phases): indexing them
-// by leg number reads like the paper's equations, which iterator zips of four arrays do not.
-#![allow(clippy::needless_range_loop)]
-
 pub mod http;
 pub mod link_supervisor;
 pub mod mavlink;

@@ -3,7 +3,7 @@
 pub mod api;
 pub mod clock;
 pub mod controller;
-pub mod recording;
+pub(crate) mod recording;
 pub mod runner;
 
 // The pure parts live in hexd-core (no tokio there); here under their old paths.

@@ -11,13 +11,13 @@
 use crate::config::{Config, LEG_COUNT};
 
 pub mod compliance;
-pub mod filter;
-pub mod inversion;
-pub mod phase_adapter;
-pub mod reactive_stand;
+pub(crate) mod filter;
+pub(crate) mod inversion;
+pub(crate) mod phase_adapter;
+pub(crate) mod reactive_stand;
 pub mod reactive_walk;
-pub mod sit;
-pub mod stand;
+pub(crate) mod sit;
+pub(crate) mod stand;
 pub mod walk;
 
 pub use reactive_stand::{PauseStand, ReactiveStand};

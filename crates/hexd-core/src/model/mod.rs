@@ -3,7 +3,7 @@
 
 use std::f64::consts::TAU;
 
-pub mod filter;
+pub(crate) mod filter;
 pub mod grasp;
 pub mod kinematics;
 pub mod motor;

@@ -3,7 +3,7 @@
 pub mod budget;
 pub mod codec;
 pub mod error;
-pub mod frame;
+pub(crate) mod frame;
 pub mod hardware;
 pub mod loopback;
 pub mod motor_bus;

@@ -6,16 +6,16 @@
 //! [`error::ErrorBody`] — the layers below make sure nothing else (plain-text rejections, empty
 //! 404/405 bodies, panics) reaches a client.
 
-pub mod auth;
+pub(crate) mod auth;
 pub mod dashboard;
 pub mod error;
-pub mod metrics;
+pub(crate) mod metrics;
 pub mod openapi;
 pub mod recording;
 pub mod routes;
-pub mod server;
+pub(crate) mod server;
 pub mod sim;
-pub mod sse;
+pub(crate) mod sse;
 
 use std::any::Any;
 use std::future::Future;

@@ -5,7 +5,7 @@
 //!
 //! Inside this crate the external `mavlink` crate is `::mavlink` (this module shadows the name).
 
-pub mod endpoint;
+pub(crate) mod endpoint;
 pub mod ftp;
 pub mod mapping;
 pub mod params;

@@ -1,7 +1,7 @@
 //! The built-in simulator: a dynamic (rapier3d multibody) or quasi-static plant on terrain, motor/thermal models, simulated ODrive
 //! axes on an in-process CAN bus, and the socketcand server of `hexd sim-drive`.
 
-pub mod axis;
+pub(crate) mod axis;
 pub mod dynamic;
 pub mod faults;
 pub mod legs;
