@@ -368,6 +368,10 @@ pub struct Snapshot {
     pub state: SystemState,
     pub behavior: BehaviorKind,
     pub armed: bool,
+    /// An arm command would be accepted now (armed included): the supervisor's own pre-arm
+    /// check (drives online without axis errors, no winding at T_max, not starting, not in
+    /// fault, no calibration settling). MAVLink reports it as SYS_STATUS PREARM_CHECK.
+    pub armable: bool,
     pub paused: bool,
     /// The walk behavior a pause will resume.
     pub paused_behavior: Option<BehaviorKind>,
@@ -423,6 +427,7 @@ impl Snapshot {
             state: SystemState::Starting,
             behavior: BehaviorKind::Sit,
             armed: false,
+            armable: false,
             paused: false,
             paused_behavior: None,
             faults: Vec::new(),

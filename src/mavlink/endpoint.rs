@@ -88,6 +88,8 @@ const TICK: Duration = Duration::from_millis(10);
 const MANUAL_TIMEOUT: Duration = Duration::from_secs(1);
 /// Shortest gap between two STATUSTEXTs about one motor.
 const MOTOR_TEXT_GAP: Duration = Duration::from_secs(1);
+/// Shortest gap between two STATUSTEXTs saying a position target is ignored (they stream).
+const TARGET_TEXT_GAP: Duration = Duration::from_secs(5);
 /// Longest wait for the snapshot that follows a PARAM_SET answer (many control cycles).
 const SNAPSHOT_WAIT: Duration = Duration::from_millis(250);
 
@@ -117,6 +119,8 @@ struct Endpoint {
     motor_announced: Option<Vec<(mapping::MotorFacts, Option<Instant>)>>,
     /// MAVLink FTP: the parameter file.
     ftp: super::ftp::Server,
+    /// When a sender was last told that position targets are ignored.
+    last_target_text: Option<Instant>,
     /// (custom_mode, armed, system_status) of the last HEARTBEAT sent.
     last_heartbeat: Option<(u32, bool, u8)>,
     jobs: mpsc::Sender<Job>,
@@ -237,6 +241,7 @@ pub async fn run(
         walk_cmd: (0.0, 0.0),
         motor_announced: None,
         ftp: super::ftp::Server::default(),
+        last_target_text: None,
         last_heartbeat: None,
         jobs: jobs_tx,
         out: Vec::new(),
@@ -572,6 +577,23 @@ impl Endpoint {
                     self.send_to(from, &m);
                 }
             }
+            // Offboard / guided setpoints (MAVSDK's offboard plugin, QGroundControl's altitude
+            // change): hexd cannot follow a position or velocity target. They are streams with
+            // no answer, so the sender is told why at most every TARGET_TEXT_GAP.
+            MavMessage::SET_POSITION_TARGET_LOCAL_NED(_)
+            | MavMessage::SET_POSITION_TARGET_GLOBAL_INT(_) => {
+                if self
+                    .last_target_text
+                    .is_none_or(|t| now.saturating_duration_since(t) >= TARGET_TEXT_GAP)
+                {
+                    self.last_target_text = Some(now);
+                    self.text_to(
+                        from,
+                        MavSeverity::MAV_SEVERITY_WARNING,
+                        "position target ignored: hexd cannot navigate (no position estimate)",
+                    );
+                }
+            }
             // HEARTBEAT (already in the station table) and everything else: nothing to do.
             _ => {}
         }
@@ -677,6 +699,10 @@ impl Endpoint {
             }
             Action::Invalid(reason) => {
                 self.ack(from, command, MAV_RESULT_DENIED, sys, comp);
+                self.text_to(from, warn, &reason);
+            }
+            Action::Refuse { result, reason } => {
+                self.ack(from, command, result, sys, comp);
                 self.text_to(from, warn, &reason);
             }
             Action::Unsupported => self.ack(from, command, MAV_RESULT_UNSUPPORTED, sys, comp),

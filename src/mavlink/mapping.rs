@@ -7,7 +7,7 @@ use crate::control::api::{
     BehaviorKind, Command, CommandOutcome, Refusal, RefusalKind, Severity, Snapshot, SystemState,
 };
 use ::mavlink::dialects::ardupilotmega::{
-    ATTITUDE_DATA, AVAILABLE_MODES_DATA, BATTERY_STATUS_DATA, COMMAND_ACK_DATA, COMMAND_INT_DATA,
+    ATTITUDE_DATA, AUTOPILOT_VERSION_DATA, AVAILABLE_MODES_DATA, BATTERY_STATUS_DATA, COMMAND_ACK_DATA, COMMAND_INT_DATA,
     COMMAND_LONG_DATA, CURRENT_MODE_DATA, ESC_INFO_DATA, ESC_STATUS_DATA,
     ESC_TELEMETRY_1_TO_4_DATA, ESC_TELEMETRY_5_TO_8_DATA, EscConnectionType, EscFailureFlags,
     HEARTBEAT_DATA, MANUAL_CONTROL_DATA, MavAutopilot, MavBatteryChargeState, MavBatteryFault,
@@ -18,15 +18,23 @@ use ::mavlink::dialects::ardupilotmega::{
 };
 use ::mavlink::{Dialect, MavlinkVersion, MessageData, error::ParserError};
 
-/// The MAVLink HEARTBEAT `custom_mode` of a behavior (the contract of `api/mavlink.md`:
-/// 0 sit, 1 stand, 2 reactive_stand, 3 walk, 4 reactive_walk).
+/// The MAVLink HEARTBEAT `custom_mode` of a behavior: 0 sit, 1 stand, 4 reactive_stand,
+/// 100 walk, 101 reactive_walk (`api/mavlink.md` "Modes").
+///
+/// hexd says it is an ArduPilot Rover (HEARTBEAT autopilot ARDUPILOTMEGA, type GROUND_ROVER), so
+/// every stock ground station reads these numbers with Rover's mode table and sends Rover's
+/// numbers to hexd. The numbering is chosen against that table: Rover's HOLD (4, what MAVSDK's
+/// `hold()`, QGroundControl's Pause and MAVProxy's `mode HOLD` send) is the reactive stand, the
+/// stand-still modes MANUAL (0) and ACRO (1) are sit and stand, and the walks sit on numbers no
+/// ArduPilot vehicle uses (its tables end at 29, 30 is reserved), so that no number a stock
+/// client sends to stop can start a walk.
 pub fn custom_mode(b: BehaviorKind) -> u32 {
     match b {
         BehaviorKind::Sit => 0,
         BehaviorKind::Stand => 1,
-        BehaviorKind::ReactiveStand => 2,
-        BehaviorKind::Walk => 3,
-        BehaviorKind::ReactiveWalk => 4,
+        BehaviorKind::ReactiveStand => 4,
+        BehaviorKind::Walk => 100,
+        BehaviorKind::ReactiveWalk => 101,
     }
 }
 
@@ -35,6 +43,79 @@ pub fn behavior_of_custom_mode(mode: u32) -> Option<BehaviorKind> {
     BehaviorKind::ALL
         .into_iter()
         .find(|b| custom_mode(*b) == mode)
+}
+
+/// ArduPilot Rover's name of a custom mode number (Rover/mode.h `Mode::Number`, plus the retired
+/// LEARNING that pymavlink and QGroundControl still list), for the reason a refused mode change
+/// gives.
+pub fn rover_mode_name(mode: u32) -> Option<&'static str> {
+    Some(match mode {
+        0 => "MANUAL",
+        1 => "ACRO",
+        2 => "LEARNING",
+        3 => "STEERING",
+        4 => "HOLD",
+        5 => "LOITER",
+        6 => "FOLLOW",
+        7 => "SIMPLE",
+        8 => "DOCK",
+        9 => "CIRCLE",
+        10 => "AUTO",
+        11 => "RTL",
+        12 => "SMART_RTL",
+        15 => "GUIDED",
+        16 => "INITIALISING",
+        _ => return None,
+    })
+}
+
+/// PX4's custom main mode AUTO and its sub mode LOITER: what MAVSDK sends as DO_SET_MODE
+/// param2/param3 for `hold()` when it takes a vehicle for PX4 or for a generic autopilot.
+const PX4_MAIN_AUTO: f32 = 4.0;
+const PX4_SUB_AUTO_LOITER: f32 = 3.0;
+
+/// A mode change to a behavior.
+fn mode_change(b: BehaviorKind) -> Action {
+    Action::Supervisor {
+        command: Command::SetBehavior(b),
+        what: "mode change",
+    }
+}
+
+/// The reason a custom mode that is not hexd's is refused, naming Rover's mode of that number.
+fn unknown_mode(mode: impl std::fmt::Display, rover: Option<&str>) -> Action {
+    let theirs = rover
+        .map(|n| format!(" (ArduPilot Rover {n})"))
+        .unwrap_or_default();
+    Action::Invalid(format!(
+        "custom mode {mode}{theirs} is not a hexd mode: SIT 0, STAND 1, REACTIVE_STAND 4, \
+         WALK 100, REACTIVE_WALK 101"
+    ))
+}
+
+/// DO_SET_MODE (param2 custom mode, param3 custom sub mode) and the SET_MODE message (no sub
+/// mode). hexd's modes have no sub modes, so a sub mode other than 0 (or NaN, "not given") comes
+/// from a client that took hexd for PX4: PX4's AUTO.LOITER (MAVSDK's `hold()`) is hexd's hold,
+/// every other PX4 mode (AUTO.RTL, AUTO.MISSION, …) is refused rather than read as Rover's
+/// number.
+pub fn decode_set_mode(custom: f32, sub: f32) -> Action {
+    if sub.is_finite() && sub != 0.0 {
+        return if custom == PX4_MAIN_AUTO && sub == PX4_SUB_AUTO_LOITER {
+            mode_change(BehaviorKind::ReactiveStand)
+        } else {
+            Action::Invalid(format!(
+                "custom mode {custom} with sub mode {sub} (a PX4 mode) is not a hexd mode: \
+                 hexd's modes have no sub modes"
+            ))
+        };
+    }
+    match as_exact_u32(custom) {
+        Some(m) => match behavior_of_custom_mode(m) {
+            Some(b) => mode_change(b),
+            None => unknown_mode(m, rover_mode_name(m)),
+        },
+        None => unknown_mode(custom, None),
+    }
 }
 
 /// Command ids the endpoint implements (everything else is UNSUPPORTED).
@@ -46,7 +127,27 @@ pub const CMD_COMPONENT_ARM_DISARM: u16 = MavCmd::MAV_CMD_COMPONENT_ARM_DISARM a
 pub const CMD_GET_MESSAGE_INTERVAL: u16 = MavCmd::MAV_CMD_GET_MESSAGE_INTERVAL as u16;
 pub const CMD_SET_MESSAGE_INTERVAL: u16 = MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL as u16;
 pub const CMD_REQUEST_MESSAGE: u16 = MavCmd::MAV_CMD_REQUEST_MESSAGE as u16;
+// Superseded by REQUEST_MESSAGE(AUTOPILOT_VERSION); MAVSDK and QGroundControl still send it.
+#[allow(deprecated)]
+pub const CMD_REQUEST_AUTOPILOT_CAPABILITIES: u16 =
+    MavCmd::MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES as u16;
 pub const CMD_DO_CHANGE_SPEED: u16 = MavCmd::MAV_CMD_DO_CHANGE_SPEED as u16;
+pub const CMD_NAV_LAND: u16 = MavCmd::MAV_CMD_NAV_LAND as u16;
+pub const CMD_DO_FLIGHTTERMINATION: u16 = MavCmd::MAV_CMD_DO_FLIGHTTERMINATION as u16;
+pub const CMD_DO_SET_STANDARD_MODE: u16 = MavCmd::MAV_CMD_DO_SET_STANDARD_MODE as u16;
+/// Navigation commands stock clients send (MAVSDK's `return_to_launch`/`takeoff`/`goto_location`
+/// /`do_orbit`, QGroundControl's RTL, takeoff, "go to location" and start mission): hexd has no
+/// position estimate and cannot navigate, so each is refused with the reason.
+pub const NAVIGATION_COMMANDS: [(u16, &str); 6] = [
+    (MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH as u16, "return to launch"),
+    (MavCmd::MAV_CMD_NAV_TAKEOFF as u16, "takeoff"),
+    (MavCmd::MAV_CMD_DO_REPOSITION as u16, "go to location"),
+    (MavCmd::MAV_CMD_MISSION_START as u16, "mission start"),
+    (MavCmd::MAV_CMD_DO_ORBIT as u16, "orbit"),
+    (MavCmd::MAV_CMD_NAV_WAYPOINT as u16, "waypoint"),
+];
+/// ARM_DISARM param2: disarm even in flight (MAVSDK's `kill()`, QGroundControl's emergency stop).
+const FORCE_MAGIC: f32 = 21196.0;
 
 /// A COMMAND_LONG or COMMAND_INT reduced to what the endpoint needs. The command id is kept as a
 /// plain number so ids the compiled dialect does not know can still be answered UNSUPPORTED.
@@ -149,6 +250,9 @@ pub enum Action {
     ChangeSpeed(SpeedRequest),
     /// A known command with a bad parameter: DENIED with this reason, never reaches the loop.
     Invalid(String),
+    /// A command hexd knows and will not carry out (navigation, a flight termination with
+    /// param1 ≤ 0.5): this result with this reason, never reaches the loop.
+    Refuse { result: MavResult, reason: String },
     /// Not implemented: UNSUPPORTED.
     Unsupported,
 }
@@ -214,24 +318,46 @@ pub fn speed_fraction(req: SpeedRequest, full_speed_m_s: f64) -> f64 {
 pub fn decode_command(f: &CommandFrame) -> Action {
     let p = &f.params;
     match f.command {
-        CMD_DO_SET_MODE => match as_exact_u32(p[1]).and_then(behavior_of_custom_mode) {
-            Some(b) => Action::Supervisor {
-                command: Command::SetBehavior(b),
-                what: "mode change",
-            },
-            None => Action::Invalid(format!("unknown custom mode {}", p[1])),
-        },
-        CMD_COMPONENT_ARM_DISARM => match p[0] {
-            1.0 => Action::Supervisor {
+        CMD_DO_SET_MODE => decode_set_mode(p[1], p[2]),
+        CMD_COMPONENT_ARM_DISARM => match (p[0], p[1]) {
+            (1.0, _) => Action::Supervisor {
                 command: Command::Arm(true),
                 what: "arm",
             },
-            0.0 => Action::Supervisor {
+            // Disarm is immediate in every state anyway (the axes idle), so the force flag of a
+            // kill changes nothing but the name the reason gives.
+            (0.0, FORCE_MAGIC) => Action::Supervisor {
+                command: Command::Arm(false),
+                what: "kill",
+            },
+            (0.0, _) => Action::Supervisor {
                 command: Command::Arm(false),
                 what: "disarm",
             },
-            v => Action::Invalid(format!("arm param1 must be 0 or 1, got {v}")),
+            (v, _) => Action::Invalid(format!("arm param1 must be 0 or 1, got {v}")),
         },
+        // MAVLink: "terminate flight immediately … ignore RC or other input until power-cycled".
+        // hexd's emergency stop idles every axis at once and holds the robot in fault until a
+        // disarm; param1 ≤ 0.5 means "not activated", answered FAILED as the spec asks.
+        CMD_DO_FLIGHTTERMINATION => {
+            if p[0] > 0.5 {
+                Action::Supervisor {
+                    command: Command::Estop,
+                    what: "flight termination",
+                }
+            } else {
+                Action::Refuse {
+                    result: MavResult::MAV_RESULT_FAILED,
+                    reason: format!("flight termination not activated: param1 {} <= 0.5", p[0]),
+                }
+            }
+        }
+        // Landing a legged robot is sitting down (refused from a walk like any sit: stop first).
+        CMD_NAV_LAND => Action::Supervisor {
+            command: Command::SetBehavior(BehaviorKind::Sit),
+            what: "land",
+        },
+        CMD_DO_SET_STANDARD_MODE => decode_standard_mode(p[0]),
         CMD_DO_PAUSE_CONTINUE => match p[0] {
             0.0 => Action::Supervisor {
                 command: Command::Pause,
@@ -250,6 +376,10 @@ pub fn decode_command(f: &CommandFrame) -> Action {
             },
             None => Action::Invalid(format!("bad message id {}", p[0])),
         },
+        CMD_REQUEST_AUTOPILOT_CAPABILITIES => Action::RequestMessage {
+            msg_id: AUTOPILOT_VERSION_DATA::ID,
+            param2: 0.0,
+        },
         CMD_SET_MESSAGE_INTERVAL => match as_exact_u32(p[0]) {
             Some(id) if p[1].is_finite() && (p[1] >= 0.0 || p[1] == -1.0) => Action::SetInterval {
                 msg_id: id,
@@ -263,18 +393,51 @@ pub fn decode_command(f: &CommandFrame) -> Action {
             None => Action::Invalid(format!("bad message id {}", p[0])),
         },
         CMD_DO_CHANGE_SPEED => decode_change_speed(p),
-        _ => Action::Unsupported,
+        id => match NAVIGATION_COMMANDS.iter().find(|(c, _)| *c == id) {
+            Some((_, what)) => Action::Refuse {
+                result: MavResult::MAV_RESULT_UNSUPPORTED,
+                reason: format!(
+                    "{what} refused: hexd cannot navigate (no position estimate); \
+                     stop with HOLD (custom mode 4)"
+                ),
+            },
+            None => Action::Unsupported,
+        },
     }
 }
 
-/// The SET_MODE message means the same as DO_SET_MODE with its custom mode.
+/// MAV_CMD_DO_SET_STANDARD_MODE. hexd announces no standard mode (AVAILABLE_MODES say
+/// NON_STANDARD: the spec keeps POSITION_HOLD for vehicles that hold a position in the air), but
+/// a client that asks for position hold means "stop here" and one that asks to land means "get
+/// down": those two are hold and sit. Every other standard mode is FAILED, as the spec asks for
+/// a mode the vehicle does not support.
+fn decode_standard_mode(mode: f32) -> Action {
+    const POSITION_HOLD: f32 = MavStandardMode::MAV_STANDARD_MODE_POSITION_HOLD as u32 as f32;
+    const LAND: f32 = MavStandardMode::MAV_STANDARD_MODE_LAND as u32 as f32;
+    match mode {
+        POSITION_HOLD => Action::Supervisor {
+            command: Command::SetBehavior(BehaviorKind::ReactiveStand),
+            what: "standard mode position hold",
+        },
+        LAND => Action::Supervisor {
+            command: Command::SetBehavior(BehaviorKind::Sit),
+            what: "standard mode land",
+        },
+        m => Action::Refuse {
+            result: MavResult::MAV_RESULT_FAILED,
+            reason: format!(
+                "standard mode {m} refused: hexd offers only position hold (1, its reactive \
+                 stand) and land (7, sit)"
+            ),
+        },
+    }
+}
+
+/// The SET_MODE message means the same as DO_SET_MODE with its custom mode (and no sub mode).
 pub fn set_mode_action(custom_mode: u32) -> Action {
     match behavior_of_custom_mode(custom_mode) {
-        Some(b) => Action::Supervisor {
-            command: Command::SetBehavior(b),
-            what: "mode change",
-        },
-        None => Action::Invalid(format!("unknown custom mode {custom_mode}")),
+        Some(b) => mode_change(b),
+        None => unknown_mode(custom_mode, rover_mode_name(custom_mode)),
     }
 }
 
@@ -368,6 +531,11 @@ pub fn system_status(s: &Snapshot) -> MavState {
     }
 }
 
+/// HEARTBEAT. The autopilot is ARDUPILOTMEGA because hexd speaks ArduPilot Rover's dialect of
+/// the protocol (its mode numbers, RC override channels, DO_CHANGE_SPEED, FS_GCS failsafe,
+/// parameter file): told so, MAVSDK, QGroundControl and MAVProxy all read and send custom modes
+/// with Rover's one table, which [`custom_mode`] is safe against. Told GENERIC, MAVSDK took hexd
+/// for PX4 (main/sub modes: its `hold()` sent main mode 4) while MAVProxy used Rover's numbers.
 pub fn heartbeat(s: &Snapshot, mavtype: MavType) -> MavMessage {
     let mut base_mode = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
     if s.armed {
@@ -376,7 +544,7 @@ pub fn heartbeat(s: &Snapshot, mavtype: MavType) -> MavMessage {
     MavMessage::HEARTBEAT(HEARTBEAT_DATA {
         custom_mode: custom_mode(s.behavior),
         mavtype,
-        autopilot: MavAutopilot::MAV_AUTOPILOT_GENERIC,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
         base_mode,
         system_status: system_status(s),
         mavlink_version: 3,
@@ -413,8 +581,9 @@ fn any_leg_online(s: &Snapshot) -> bool {
 
 /// SYS_STATUS: battery from the drives' bus readings (mV, cA; "unknown" values while no drive
 /// reports), motor-output bits (present with legs, enabled when armed, healthy when every leg is
-/// online and there is no fault), control-loop load in per mille, `errors_comm` = malformed
-/// datagrams/frames, `errors_count1` = frames rejected by signing.
+/// online and there is no fault), the pre-arm check bit (healthy when an arm would be accepted),
+/// control-loop load in per mille, `errors_comm` = malformed datagrams/frames, `errors_count1` =
+/// frames rejected by signing.
 pub fn sys_status(s: &Snapshot, comm_errors: u64, rejected_unsigned: u64) -> MavMessage {
     let motors = MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS;
     let battery = MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_BATTERY;
@@ -436,6 +605,15 @@ pub fn sys_status(s: &Snapshot, comm_errors: u64, rejected_unsigned: u64) -> Mav
     let mut health = MavSysStatusSensor::MAV_SYS_STATUS_GEOFENCE;
     if !s.legs.is_empty() && s.legs.iter().all(|l| l.online) && s.faults.is_empty() {
         health |= motors;
+    }
+    // Pre-arm check: present and enabled always (hexd always checks before arming), healthy
+    // when the supervisor would accept an arm now ("always healthy when armed"). MAVSDK's
+    // `health.is_armable` and QGroundControl's "ready to arm" read this bit.
+    let prearm = MavSysStatusSensor::MAV_SYS_STATUS_PREARM_CHECK;
+    let present = present | prearm;
+    enabled |= prearm;
+    if s.armable {
+        health |= prearm;
     }
     if online {
         health |= battery;
@@ -1010,23 +1188,242 @@ mod tests {
             Action::Invalid(_)
         ));
         assert_eq!(
-            decode_command(&long(MavCmd::MAV_CMD_NAV_WAYPOINT, [0.0; 7])),
+            decode_command(&long(MavCmd::MAV_CMD_DO_SET_SERVO, [0.0; 7])),
             Action::Unsupported
         );
         assert_eq!(
-            set_mode_action(2),
+            set_mode_action(4),
             Action::Supervisor {
                 command: Command::SetBehavior(BehaviorKind::ReactiveStand),
                 what: "mode change"
             }
         );
         assert!(matches!(set_mode_action(99), Action::Invalid(_)));
+        assert!(matches!(set_mode_action(2), Action::Invalid(_)));
+    }
+
+    /// What a mode number lands on: `Some(behavior)` when accepted, `None` when refused.
+    fn lands_on(a: &Action) -> Option<BehaviorKind> {
+        match a {
+            Action::Supervisor {
+                command: Command::SetBehavior(b),
+                ..
+            } => Some(*b),
+            Action::Invalid(_) => None,
+            other => panic!("a mode change became {other:?}"),
+        }
+    }
+
+    /// Every number a stock ArduPilot-Rover client sends (ArduPilot Rover's Mode::Number, as
+    /// MAVSDK's ardupilot_custom_mode.hpp, QGroundControl's ArduRoverFirmwarePlugin and
+    /// pymavlink's mode_mapping_rover list them), through DO_SET_MODE and SET_MODE.
+    #[test]
+    fn no_rover_mode_number_starts_a_walk() {
+        use BehaviorKind::*;
+        let expect: [(u32, &str, Option<BehaviorKind>); 15] = [
+            (0, "MANUAL", Some(Sit)),
+            (1, "ACRO", Some(Stand)),
+            (2, "LEARNING", None),
+            (3, "STEERING", None),
+            (4, "HOLD", Some(ReactiveStand)),
+            (5, "LOITER", None),
+            (6, "FOLLOW", None),
+            (7, "SIMPLE", None),
+            (8, "DOCK", None),
+            (9, "CIRCLE", None),
+            (10, "AUTO", None),
+            (11, "RTL", None),
+            (12, "SMART_RTL", None),
+            (15, "GUIDED", None),
+            (16, "INITIALISING", None),
+        ];
+        for (n, name, want) in expect {
+            assert_eq!(rover_mode_name(n), Some(name));
+            let long_ = decode_command(&long(
+                MavCmd::MAV_CMD_DO_SET_MODE,
+                [1.0, n as f32, 0.0, 0.0, 0.0, 0.0, 0.0],
+            ));
+            assert_eq!(lands_on(&long_), want, "DO_SET_MODE {n} ({name})");
+            assert_eq!(lands_on(&set_mode_action(n)), want, "SET_MODE {n} ({name})");
+            if want.is_none() {
+                let Action::Invalid(why) = long_ else {
+                    unreachable!()
+                };
+                assert!(why.contains(&format!("ArduPilot Rover {name}")), "{why}");
+            }
+        }
+        // Nothing below the walks' numbers is a walk, whatever table a client uses (every
+        // ArduPilot vehicle's modes are 0..=29, 30 is reserved for external control).
+        for n in 0..100 {
+            assert!(
+                !lands_on(&set_mode_action(n)).is_some_and(BehaviorKind::is_walk),
+                "custom mode {n}"
+            );
+        }
+        assert!(custom_mode(Walk) > 30 && custom_mode(ReactiveWalk) > 30);
+        assert_eq!(lands_on(&set_mode_action(100)), Some(Walk));
+        assert_eq!(lands_on(&set_mode_action(101)), Some(ReactiveWalk));
+        assert_eq!(rover_mode_name(100), None);
+    }
+
+    /// MAVSDK takes a vehicle that is not ArduPilot for PX4 and sends PX4's main/sub modes
+    /// (DO_SET_MODE param2 main, param3 sub): its hold is AUTO.LOITER (4, 3), its return to
+    /// launch AUTO.RTL (4, 5). None of them may walk; hold is hexd's hold.
+    #[test]
+    fn px4_main_and_sub_modes_never_walk() {
+        let set = |main: f32, sub: f32| {
+            decode_command(&long(
+                MavCmd::MAV_CMD_DO_SET_MODE,
+                [129.0, main, sub, f32::NAN, f32::NAN, f32::NAN, f32::NAN],
+            ))
+        };
+        assert_eq!(lands_on(&set(4.0, 3.0)), Some(BehaviorKind::ReactiveStand));
+        for sub in [1.0, 2.0, 4.0, 5.0, 6.0, 8.0] {
+            assert_eq!(lands_on(&set(4.0, sub)), None, "AUTO sub mode {sub}");
+        }
+        for main in 0..=8 {
+            for sub in 0..=10 {
+                assert!(
+                    !lands_on(&set(main as f32, sub as f32)).is_some_and(BehaviorKind::is_walk),
+                    "PX4 main {main} sub {sub}"
+                );
+            }
+        }
+        // "Not given" sub modes read the number alone.
+        assert_eq!(lands_on(&set(4.0, f32::NAN)), Some(BehaviorKind::ReactiveStand));
+        assert_eq!(lands_on(&set(100.0, 0.0)), Some(BehaviorKind::Walk));
+    }
+
+    /// One row per stock client action of `api/mavlink.md` "What stock clients send".
+    #[test]
+    fn stock_client_actions_do_the_expected_thing_or_are_refused() {
+        let cmd = |c: MavCmd, p: [f32; 7]| decode_command(&long(c, p));
+        let nan = f32::NAN;
+        let sup = |command: Command, what: &'static str| Action::Supervisor { command, what };
+        // arm / disarm / kill (MAVSDK kill() and arm_force() both send param1 0 with 21196;
+        // QGroundControl's emergency stop too).
+        let arm = |p1: f32, p2: f32| {
+            cmd(
+                MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+                [p1, p2, nan, nan, nan, nan, nan],
+            )
+        };
+        assert_eq!(arm(1.0, nan), sup(Command::Arm(true), "arm"));
+        assert_eq!(arm(1.0, 21196.0), sup(Command::Arm(true), "arm"));
+        assert_eq!(arm(0.0, nan), sup(Command::Arm(false), "disarm"));
+        assert_eq!(arm(0.0, 21196.0), sup(Command::Arm(false), "kill"));
+        // Flight termination: the emergency stop; "not activated" is FAILED.
+        let term = |p1: f32| {
+            cmd(
+                MavCmd::MAV_CMD_DO_FLIGHTTERMINATION,
+                [p1, nan, nan, nan, nan, nan, nan],
+            )
+        };
+        assert_eq!(term(1.0), sup(Command::Estop, "flight termination"));
+        assert!(matches!(
+            term(0.0),
+            Action::Refuse {
+                result: MavResult::MAV_RESULT_FAILED,
+                ..
+            }
+        ));
+        // Land: sit.
+        assert_eq!(
+            cmd(MavCmd::MAV_CMD_NAV_LAND, [nan, nan, nan, nan, nan, nan, nan]),
+            sup(Command::SetBehavior(BehaviorKind::Sit), "land")
+        );
+        // Hold: MAVSDK hold() for an ArduPilot Rover, QGroundControl's Pause, MAVProxy's
+        // `mode HOLD`: Rover's HOLD.
+        assert_eq!(
+            cmd(MavCmd::MAV_CMD_DO_SET_MODE, [129.0, 4.0, 0.0, 0.0, 0.0, 0.0, 0.0]),
+            sup(Command::SetBehavior(BehaviorKind::ReactiveStand), "mode change")
+        );
+        // Navigation: refused with the reason, never a behavior.
+        for c in [
+            MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH,
+            MavCmd::MAV_CMD_NAV_TAKEOFF,
+            MavCmd::MAV_CMD_DO_REPOSITION,
+            MavCmd::MAV_CMD_MISSION_START,
+            MavCmd::MAV_CMD_DO_ORBIT,
+            MavCmd::MAV_CMD_NAV_WAYPOINT,
+        ] {
+            let Action::Refuse { result, reason } = cmd(c, [0.0, 1.0, 0.0, 0.0, 47.0, 8.0, 2.0])
+            else {
+                panic!("{c:?} not refused")
+            };
+            assert_eq!(result, MavResult::MAV_RESULT_UNSUPPORTED, "{c:?}");
+            assert!(reason.contains("cannot navigate"), "{reason}");
+        }
+        // MAVSDK set_current_speed(0.3): a speed, never a behavior.
+        assert_eq!(
+            cmd(MavCmd::MAV_CMD_DO_CHANGE_SPEED, [1.0, 0.3, -1.0, 0.0, nan, nan, nan]),
+            Action::ChangeSpeed(SpeedRequest::MetresPerSecond(0.3f32 as f64))
+        );
+        // Standard modes: position hold is hold, land is sit, the rest FAILED.
+        let std_mode = |m: f32| {
+            cmd(
+                MavCmd::MAV_CMD_DO_SET_STANDARD_MODE,
+                [m, 0.0, 0.0, 0.0, 0.0, 0.0, nan],
+            )
+        };
+        assert_eq!(
+            lands_on_std(&std_mode(1.0)),
+            Some(BehaviorKind::ReactiveStand)
+        );
+        assert_eq!(lands_on_std(&std_mode(7.0)), Some(BehaviorKind::Sit));
+        for m in [0.0, 2.0, 3.0, 4.0, 5.0, 6.0, 8.0, 9.0] {
+            assert!(
+                matches!(
+                    std_mode(m),
+                    Action::Refuse {
+                        result: MavResult::MAV_RESULT_FAILED,
+                        ..
+                    }
+                ),
+                "standard mode {m}"
+            );
+        }
+        // MAVSDK asks for AUTOPILOT_VERSION with the old command.
+        #[allow(deprecated)]
+        let caps = MavCmd::MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES;
+        assert_eq!(
+            cmd(caps, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]),
+            Action::RequestMessage {
+                msg_id: AUTOPILOT_VERSION_DATA::ID,
+                param2: 0.0
+            }
+        );
+    }
+
+    fn lands_on_std(a: &Action) -> Option<BehaviorKind> {
+        match a {
+            Action::Supervisor {
+                command: Command::SetBehavior(b),
+                ..
+            } => Some(*b),
+            _ => None,
+        }
+    }
+
+    #[test]
+    fn prearm_check_bit_follows_armable() {
+        let (mut s, _) = powered();
+        let prearm = MavSysStatusSensor::MAV_SYS_STATUS_PREARM_CHECK;
+        for armable in [true, false] {
+            s.armable = armable;
+            let MavMessage::SYS_STATUS(d) = sys_status(&s, 0, 0) else {
+                panic!()
+            };
+            assert!(d.onboard_control_sensors_present.contains(prearm));
+            assert!(d.onboard_control_sensors_enabled.contains(prearm));
+            assert_eq!(d.onboard_control_sensors_health.contains(prearm), armable);
+        }
     }
 
     #[test]
     fn command_int_maps_like_command_long() {
         let d = COMMAND_INT_DATA {
-            param2: 3.0,
+            param2: 100.0,
             command: MavCmd::MAV_CMD_DO_SET_MODE,
             target_system: 1,
             ..COMMAND_INT_DATA::DEFAULT
@@ -1167,7 +1564,7 @@ mod tests {
             panic!()
         };
         assert_eq!(h.custom_mode, 0);
-        assert_eq!(h.autopilot, MavAutopilot::MAV_AUTOPILOT_GENERIC);
+        assert_eq!(h.autopilot, MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA);
         assert_eq!(h.base_mode, MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED);
         assert_eq!(h.system_status, MavState::MAV_STATE_BOOT);
         s.state = SystemState::Standby;
@@ -1178,7 +1575,7 @@ mod tests {
         let MavMessage::HEARTBEAT(h) = heartbeat(&s, mav_type("GENERIC")) else {
             panic!()
         };
-        assert_eq!(h.custom_mode, 4);
+        assert_eq!(h.custom_mode, 101);
         assert_eq!(h.mavtype, MavType::MAV_TYPE_GENERIC);
         assert!(
             h.base_mode
@@ -1394,7 +1791,7 @@ mod tests {
         let MavMessage::CURRENT_MODE(c) = current_mode(&s) else {
             panic!()
         };
-        assert_eq!(c.custom_mode, 3);
+        assert_eq!(c.custom_mode, 100);
     }
 
     proptest::proptest! {
@@ -1455,7 +1852,8 @@ mod tests {
                 panic!()
             };
             let ours = MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
-                | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_BATTERY;
+                | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_BATTERY
+                | MavSysStatusSensor::MAV_SYS_STATUS_PREARM_CHECK;
             for f in [
                 d.onboard_control_sensors_present,
                 d.onboard_control_sensors_enabled,

@@ -63,6 +63,7 @@ impl<H: Hardware> Controller<H> {
             state: self.sup.state(),
             behavior: self.sup.behavior(),
             armed: self.sup.armed(),
+            armable: self.sup.armable(),
             paused: self.sup.paused(),
             paused_behavior: self.sup.paused_behavior(),
             faults: self.sup.faults().to_vec(),

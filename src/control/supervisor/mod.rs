@@ -678,23 +678,28 @@ impl Supervisor {
         Ok(())
     }
 
-    fn arm(&mut self, src: &str) -> CommandOutcome {
+    /// Why an arm command would be refused now, `None` when it would be accepted (armed
+    /// included: arming again is accepted and changes nothing). The one pre-arm check: `arm`
+    /// applies it and the snapshot's `armable` reports it, so that MAVLink's SYS_STATUS
+    /// PREARM_CHECK bit (what MAVSDK's `health.is_armable` reads) and HTTP `/status` say exactly
+    /// what the next arm command will meet.
+    pub fn arm_refusal(&self) -> Option<Refusal> {
         match self.state {
-            SystemState::Starting => Err(Self::starting_refusal()),
-            SystemState::Active => Ok(()),
-            SystemState::Fault => Err(Refusal::denied(format!(
+            SystemState::Starting => Some(Self::starting_refusal()),
+            SystemState::Active => None,
+            SystemState::Fault => Some(Refusal::denied(format!(
                 "cannot arm in fault ({}): disarm to clear it first",
                 self.fault_text()
             ))),
             SystemState::Standby => {
                 let Some(h) = self.health else {
-                    return Err(Refusal::temporarily("no axis feedback yet"));
+                    return Some(Refusal::temporarily("no axis feedback yet"));
                 };
                 if self
                     .calibrated_at_s
                     .is_some_and(|t| self.now_s - t < CALIBRATE_SETTLE_S)
                 {
-                    return Err(Refusal::temporarily(
+                    return Some(Refusal::temporarily(
                         "the encoders are taking the new calibration; arm again shortly",
                     ));
                 }
@@ -713,22 +718,38 @@ impl Supervisor {
                 if self.over_temp_critical() {
                     why.push("a motor is at its maximum temperature".into());
                 }
-                if !why.is_empty() {
-                    return Err(Refusal::denied(format!("cannot arm: {}", why.join("; "))));
+                if why.is_empty() {
+                    None
+                } else {
+                    Some(Refusal::denied(format!("cannot arm: {}", why.join("; "))))
                 }
-                self.armed = true;
-                self.armed_since_s = self.now_s;
-                self.state = SystemState::Active;
-                self.behavior = BehaviorKind::Sit;
-                self.actions.arm = true;
-                self.actions.switch = Some(Switch {
-                    kind: BehaviorKind::Sit,
-                    how: SwitchHow::Start,
-                });
-                self.event(Severity::Info, format!("armed ({src})"));
-                Ok(())
             }
         }
+    }
+
+    /// An arm command would be accepted now (see [`Supervisor::arm_refusal`]).
+    pub fn armable(&self) -> bool {
+        self.arm_refusal().is_none()
+    }
+
+    fn arm(&mut self, src: &str) -> CommandOutcome {
+        if let Some(r) = self.arm_refusal() {
+            return Err(r);
+        }
+        if self.state == SystemState::Active {
+            return Ok(());
+        }
+        self.armed = true;
+        self.armed_since_s = self.now_s;
+        self.state = SystemState::Active;
+        self.behavior = BehaviorKind::Sit;
+        self.actions.arm = true;
+        self.actions.switch = Some(Switch {
+            kind: BehaviorKind::Sit,
+            how: SwitchHow::Start,
+        });
+        self.event(Severity::Info, format!("armed ({src})"));
+        Ok(())
     }
 
     fn disarm(&mut self, src: &str) -> CommandOutcome {
