@@ -12,8 +12,8 @@ use hexd::control::api::{BehaviorKind, Command, CommandOutcome, RefusalKind};
 use mavlink::dialects::ardupilotmega::{
     COMMAND_INT_DATA, COMMAND_LONG_DATA, FILE_TRANSFER_PROTOCOL_DATA, HEARTBEAT_DATA,
     MANUAL_CONTROL_DATA, MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavParamType, MavState,
-    MavType, PARAM_REQUEST_LIST_DATA, PARAM_REQUEST_READ_DATA, PARAM_SET_DATA,
-    RC_CHANNELS_OVERRIDE_DATA,
+    MavSysStatusSensor, MavType, PARAM_REQUEST_LIST_DATA, PARAM_REQUEST_READ_DATA, PARAM_SET_DATA,
+    RC_CHANNELS_OVERRIDE_DATA, SET_POSITION_TARGET_LOCAL_NED_DATA,
 };
 use mavlink::{MavHeader, MavlinkReader, MavlinkVersion, Message, SigningConfig, SigningData};
 use std::net::SocketAddr;
@@ -180,6 +180,36 @@ impl Client {
         .await
     }
 
+    /// COMMAND_LONG with all seven parameters (stock clients send NaN for "not given").
+    async fn command7(&mut self, command: MavCmd, p: [f32; 7]) {
+        self.send(&MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            param1: p[0],
+            param2: p[1],
+            param3: p[2],
+            param4: p[3],
+            param5: p[4],
+            param6: p[5],
+            param7: p[6],
+            command,
+            target_system: 1,
+            target_component: 1,
+            confirmation: 0,
+        }))
+        .await
+    }
+
+    /// The PREARM_CHECK health bit of the next SYS_STATUS.
+    async fn prearm_healthy(&self) -> Option<bool> {
+        self.wait(Duration::from_secs(3), |rx| match &rx.msg {
+            Some(MavMessage::SYS_STATUS(d)) => Some(
+                d.onboard_control_sensors_health
+                    .contains(MavSysStatusSensor::MAV_SYS_STATUS_PREARM_CHECK),
+            ),
+            _ => None,
+        })
+        .await
+    }
+
     /// Receive until `pred` matches or `within` passes.
     async fn wait<T>(&self, within: Duration, mut pred: impl FnMut(&Rx) -> Option<T>) -> Option<T> {
         let deadline = Instant::now() + within;
@@ -283,7 +313,7 @@ async fn heartbeat_modes_and_ack_results() {
         .await
         .expect("heartbeat");
     assert_eq!(hb.custom_mode, 0);
-    assert_eq!(hb.autopilot, MavAutopilot::MAV_AUTOPILOT_GENERIC);
+    assert_eq!(hb.autopilot, MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA);
     assert_eq!(hb.mavtype, MavType::MAV_TYPE_GROUND_ROVER);
     assert_eq!(hb.system_status, MavState::MAV_STATE_STANDBY);
     assert!(
@@ -302,7 +332,7 @@ async fn heartbeat_modes_and_ack_results() {
     assert_eq!(c.ack_for(ARM).await, Some(ACCEPTED));
     // Out of sit only into the open-loop stand: walk and reactive stand are DENIED (waiting
     // would not help; stand first), with the supervisor's reason.
-    for (mode, first) in [(3.0, "walking starts"), (2.0, "reactive_stand starts")] {
+    for (mode, first) in [(100.0, "walking starts"), (4.0, "reactive_stand starts")] {
         c.command(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, mode).await;
         assert_eq!(c.ack_for(SET_MODE).await, Some(DENIED), "mode {mode}");
         let t = c
@@ -319,7 +349,7 @@ async fn heartbeat_modes_and_ack_results() {
             .await
             .is_some()
     );
-    c.command(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 2.0).await;
+    c.command(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 4.0).await;
     assert_eq!(c.ack_for(SET_MODE).await, Some(ACCEPTED));
     assert!(
         c.statustext("behavior stand -> reactive_stand (mavlink)")
@@ -328,7 +358,7 @@ async fn heartbeat_modes_and_ack_results() {
     );
     let hb = c
         .wait(Duration::from_secs(3), |rx| match &rx.msg {
-            Some(MavMessage::HEARTBEAT(h)) if h.custom_mode == 2 => Some(h.clone()),
+            Some(MavMessage::HEARTBEAT(h)) if h.custom_mode == 4 => Some(h.clone()),
             _ => None,
         })
         .await
@@ -342,14 +372,14 @@ async fn heartbeat_modes_and_ack_results() {
     c.command(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 9.0).await;
     assert_eq!(c.ack_for(SET_MODE).await, Some(DENIED));
     // Walk, pause (→ reactive stand), continue (→ walk again).
-    c.command(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 3.0).await;
+    c.command(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 100.0).await;
     assert_eq!(c.ack_for(SET_MODE).await, Some(ACCEPTED));
     c.command(MavCmd::MAV_CMD_DO_PAUSE_CONTINUE, 0.0, 0.0).await;
     assert_eq!(c.ack_for(PAUSE).await, Some(ACCEPTED));
-    assert_eq!(c.custom_mode().await, Some(2));
+    assert_eq!(c.custom_mode().await, Some(4));
     c.command(MavCmd::MAV_CMD_DO_PAUSE_CONTINUE, 1.0, 0.0).await;
     assert_eq!(c.ack_for(PAUSE).await, Some(ACCEPTED));
-    assert_eq!(c.custom_mode().await, Some(3));
+    assert_eq!(c.custom_mode().await, Some(100));
     // COMMAND_INT works the same.
     c.send(&MavMessage::COMMAND_INT(COMMAND_INT_DATA {
         param2: 1.0,
@@ -365,6 +395,144 @@ async fn heartbeat_modes_and_ack_results() {
     assert!(
         !cmds.contains(&Command::SetBehavior(BehaviorKind::Sit)),
         "custom mode 9 must not reach the loop as anything"
+    );
+}
+
+/// What MAVSDK 4.1.0 and QGroundControl send for their stock actions (as captured from MAVSDK on
+/// the wire: NaN for parameters it does not set), against the real loop: hold stands, land sits,
+/// kill disarms, termination is the emergency stop, navigation is refused with a reason, the
+/// PREARM_CHECK bit says whether an arm would be accepted, and every command gets its ACK.
+#[tokio::test]
+async fn stock_client_actions_against_the_loop() {
+    let h = start(test_config()).await;
+    let mut c = Client::new(h.server).await;
+    c.heartbeat().await;
+    let nan = f32::NAN;
+    // Standby with every drive answering: armable.
+    assert_eq!(c.prearm_healthy().await, Some(true));
+    c.command7(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, nan, nan, nan, nan, nan, nan])
+        .await;
+    assert_eq!(c.ack_for(ARM).await, Some(ACCEPTED));
+    c.command(MavCmd::MAV_CMD_DO_SET_MODE, 129.0, 1.0).await;
+    assert_eq!(c.ack_for(SET_MODE).await, Some(ACCEPTED));
+    // A speed from a stand: accepted, and it starts nothing.
+    c.command7(MavCmd::MAV_CMD_DO_CHANGE_SPEED, [1.0, 0.3, -1.0, 0.0, nan, nan, nan])
+        .await;
+    assert_eq!(
+        c.ack_for(MavCmd::MAV_CMD_DO_CHANGE_SPEED as u16).await,
+        Some(ACCEPTED)
+    );
+    assert_eq!(h.sim.advance(0.5).await.behavior, BehaviorKind::Stand);
+    // Navigation: UNSUPPORTED with the reason, the behavior unchanged.
+    for cmd in [
+        MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH,
+        MavCmd::MAV_CMD_NAV_TAKEOFF,
+        MavCmd::MAV_CMD_DO_REPOSITION,
+        MavCmd::MAV_CMD_MISSION_START,
+    ] {
+        c.command7(cmd, [nan, 1.0, nan, 0.0, 47.0, 8.0, 2.0]).await;
+        assert_eq!(c.ack_for(cmd as u16).await, Some(UNSUPPORTED), "{cmd:?}");
+        assert!(c.statustext("cannot navigate").await.is_some(), "{cmd:?}");
+    }
+    // Rover's RTL and GUIDED as modes: DENIED, naming Rover's mode.
+    for (mode, name) in [(11.0, "RTL"), (15.0, "GUIDED"), (10.0, "AUTO")] {
+        c.command(MavCmd::MAV_CMD_DO_SET_MODE, 129.0, mode).await;
+        assert_eq!(c.ack_for(SET_MODE).await, Some(DENIED), "{name}");
+        let want = format!("(ArduPilot Rover {name}) is not a hexd mode");
+        assert!(c.statustext(&want).await.is_some(), "{name}");
+    }
+    assert_eq!(h.sim.advance(0.1).await.behavior, BehaviorKind::Stand);
+    // A position target: ignored, and the sender is told why.
+    c.send(&MavMessage::SET_POSITION_TARGET_LOCAL_NED(
+        SET_POSITION_TARGET_LOCAL_NED_DATA {
+            vx: 0.5,
+            target_system: 1,
+            target_component: 1,
+            ..SET_POSITION_TARGET_LOCAL_NED_DATA::DEFAULT
+        },
+    ))
+    .await;
+    assert!(
+        c.statustext("position target ignored").await.is_some(),
+        "told"
+    );
+    // A message hexd never sends (MAVSDK's HOME_POSITION): UNSUPPORTED.
+    c.command(MavCmd::MAV_CMD_REQUEST_MESSAGE, 242.0, 0.0).await;
+    assert_eq!(
+        c.ack_for(MavCmd::MAV_CMD_REQUEST_MESSAGE as u16).await,
+        Some(UNSUPPORTED)
+    );
+    // Hold (MAVSDK's PX4-style AUTO.LOITER too): the reactive stand.
+    c.command7(MavCmd::MAV_CMD_DO_SET_MODE, [129.0, 4.0, 3.0, nan, nan, nan, nan])
+        .await;
+    assert_eq!(c.ack_for(SET_MODE).await, Some(ACCEPTED));
+    assert_eq!(c.custom_mode().await, Some(4));
+    assert_eq!(h.sim.advance(0.1).await.behavior, BehaviorKind::ReactiveStand);
+    // Land: sit.
+    c.command7(MavCmd::MAV_CMD_NAV_LAND, [nan; 7]).await;
+    assert_eq!(
+        c.ack_for(MavCmd::MAV_CMD_NAV_LAND as u16).await,
+        Some(ACCEPTED)
+    );
+    assert_eq!(h.sim.advance(0.1).await.behavior, BehaviorKind::Sit);
+    // Kill: disarmed at once.
+    c.command7(
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [0.0, 21196.0, nan, nan, nan, nan, nan],
+    )
+    .await;
+    assert_eq!(c.ack_for(ARM).await, Some(ACCEPTED));
+    assert!(!h.sim.advance(0.1).await.armed);
+    // Flight termination: "not activated" FAILED; activated: the emergency stop, which
+    // holds until a disarm, and arming is not possible meanwhile.
+    let term = MavCmd::MAV_CMD_DO_FLIGHTTERMINATION;
+    c.command7(term, [0.0, nan, nan, nan, nan, nan, nan]).await;
+    assert_eq!(c.ack_for(term as u16).await, Some(FAILED));
+    c.command7(term, [1.0, nan, nan, nan, nan, nan, nan]).await;
+    assert_eq!(c.ack_for(term as u16).await, Some(ACCEPTED));
+    let s = h.sim.advance(0.1).await;
+    assert_eq!(
+        (s.state, s.armed, s.armable),
+        (hexd::control::api::SystemState::Fault, false, false)
+    );
+    assert!(c.statustext("emergency stop (mavlink)").await.is_some());
+    let unhealthy = c
+        .wait(Duration::from_secs(3), |rx| match &rx.msg {
+            Some(MavMessage::SYS_STATUS(d))
+                if !d
+                    .onboard_control_sensors_health
+                    .contains(MavSysStatusSensor::MAV_SYS_STATUS_PREARM_CHECK) =>
+            {
+                Some(())
+            }
+            _ => None,
+        })
+        .await;
+    assert!(unhealthy.is_some(), "PREARM_CHECK unhealthy in fault");
+    c.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0)
+        .await;
+    assert_eq!(c.ack_for(ARM).await, Some(DENIED));
+    c.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 0.0, 0.0)
+        .await;
+    assert_eq!(c.ack_for(ARM).await, Some(ACCEPTED));
+    assert!(
+        h.sim.advance_until(3.0, |s| s.armable).await,
+        "armable once the disarm cleared the emergency stop"
+    );
+    // Standard modes: position hold is hold (from sit: the supervisor's answer, stand first),
+    // anything hexd does not offer FAILED.
+    c.command(MavCmd::MAV_CMD_DO_SET_STANDARD_MODE, 5.0, 0.0)
+        .await;
+    assert_eq!(
+        c.ack_for(MavCmd::MAV_CMD_DO_SET_STANDARD_MODE as u16).await,
+        Some(FAILED)
+    );
+    let cmds = h.commands();
+    assert!(
+        !cmds
+            .iter()
+            .any(|c| matches!(c, Command::SetBehavior(b) if b.is_walk())),
+        "no walk was ever asked for: {cmds:?}"
     );
 }
 
@@ -431,7 +599,7 @@ async fn unknown_and_unsupported_commands() {
     })
     .await
     .expect("AVAILABLE_MODES");
-    assert_eq!(names[&2], "REACTIVE_STAND");
+    assert_eq!(names[&4], "REACTIVE_STAND");
     c.command(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, 148.0, 1000.0)
         .await;
     assert_eq!(
@@ -804,7 +972,7 @@ async fn gcs_failsafe_fires_in_the_loop_after_the_timeout() {
     assert_eq!(c.ack_for(ARM).await, Some(ACCEPTED));
     c.command(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 1.0).await;
     assert_eq!(c.ack_for(SET_MODE).await, Some(ACCEPTED));
-    c.command(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 4.0).await;
+    c.command(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 101.0).await;
     assert_eq!(c.ack_for(SET_MODE).await, Some(ACCEPTED));
     // Keep the link alive for a while: no failsafe.
     for _ in 0..4 {
@@ -831,7 +999,7 @@ async fn gcs_failsafe_fires_in_the_loop_after_the_timeout() {
     let (mut paused, mut text) = (false, false);
     c.wait(Duration::from_millis(1500), |rx| {
         match &rx.msg {
-            Some(MavMessage::HEARTBEAT(hb)) if hb.custom_mode == 2 => paused = true,
+            Some(MavMessage::HEARTBEAT(hb)) if hb.custom_mode == 4 => paused = true,
             Some(MavMessage::STATUSTEXT(t)) => {
                 text |= t
                     .text
@@ -1293,9 +1461,9 @@ fn mav_command(op: LinkOp) -> (COMMAND_LONG_DATA, u16, &'static str) {
             let mode = match b {
                 BehaviorKind::Sit => 0.0,
                 BehaviorKind::Stand => 1.0,
-                BehaviorKind::ReactiveStand => 2.0,
-                BehaviorKind::Walk => 3.0,
-                BehaviorKind::ReactiveWalk => 4.0,
+                BehaviorKind::ReactiveStand => 4.0,
+                BehaviorKind::Walk => 100.0,
+                BehaviorKind::ReactiveWalk => 101.0,
             };
             (
                 cmd(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, mode, 0.0),

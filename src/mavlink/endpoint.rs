@@ -656,7 +656,11 @@ impl Endpoint {
                 } else {
                     self.build(msg_id, &snap, now)
                 };
-                if msgs.is_empty() {
+                if msgs.is_empty() && !Self::ever_built(msg_id) {
+                    // A message hexd never sends (MAVSDK asks for HOME_POSITION every 2 s until
+                    // it has one): UNSUPPORTED, without a STATUSTEXT each time.
+                    self.ack(from, command, MAV_RESULT_UNSUPPORTED, sys, comp);
+                } else if msgs.is_empty() {
                     self.ack(from, command, MAV_RESULT_DENIED, sys, comp);
                     self.text_to(from, warn, &format!("message {msg_id} not available"));
                 } else {
@@ -925,6 +929,26 @@ impl Endpoint {
             time_usec: now.saturating_duration_since(self.started).as_micros() as u64,
             counter: self.esc_counter,
         }
+    }
+
+    /// The messages [`Endpoint::build`] (or REQUEST_MESSAGE's AVAILABLE_MODES) can produce,
+    /// when their data is there.
+    fn ever_built(id: u32) -> bool {
+        matches!(
+            id,
+            HEARTBEAT_DATA::ID
+                | SYS_STATUS_DATA::ID
+                | BATTERY_STATUS_DATA::ID
+                | ESC_TELEMETRY_1_TO_4_DATA::ID
+                | ESC_TELEMETRY_5_TO_8_DATA::ID
+                | ESC_STATUS_DATA::ID
+                | ESC_INFO_DATA::ID
+                | ATTITUDE_DATA::ID
+                | NAMED_VALUE_FLOAT_DATA::ID
+                | AUTOPILOT_VERSION_DATA::ID
+                | CURRENT_MODE_DATA::ID
+                | AVAILABLE_MODES_DATA::ID
+        )
     }
 
     /// The message(s) for a message id (streams and REQUEST_MESSAGE); empty if not available.
