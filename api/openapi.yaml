@@ -1556,6 +1556,7 @@ components:
       - state
       - behavior
       - armed
+      - armable
       - paused
       - faults
       - warnings
@@ -1580,6 +1581,12 @@ components:
           $ref: '#/components/schemas/BehaviorKind'
         armed:
           type: boolean
+        armable:
+          type: boolean
+          description: |-
+            An arm command would be accepted now (armed included): the supervisor's own pre-arm
+            check (drives online without axis errors, no winding at T_max, not starting, not in
+            fault, no calibration settling). MAVLink reports it as SYS_STATUS PREARM_CHECK.
         paused:
           type: boolean
         paused_behavior:

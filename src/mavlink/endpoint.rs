@@ -119,6 +119,8 @@ struct Endpoint {
     motor_announced: Option<Vec<(mapping::MotorFacts, Option<Instant>)>>,
     /// MAVLink FTP: the parameter file.
     ftp: super::ftp::Server,
+    /// The id of the last STATUSTEXT that could have chunks ([`Endpoint::next_text_id`]).
+    text_id: u16,
     /// When a sender was last told that position targets are ignored.
     last_target_text: Option<Instant>,
     /// (custom_mode, armed, system_status) of the last HEARTBEAT sent.
@@ -241,6 +243,7 @@ pub async fn run(
         walk_cmd: (0.0, 0.0),
         motor_announced: None,
         ftp: super::ftp::Server::default(),
+        text_id: 0,
         last_target_text: None,
         last_heartbeat: None,
         jobs: jobs_tx,
@@ -378,8 +381,16 @@ impl Endpoint {
         }
     }
 
+    /// A fresh STATUSTEXT id (never 0) for a text that may need chunks: receivers join chunks
+    /// by id, so two long texts in a row must not share one.
+    fn next_text_id(&mut self) -> u16 {
+        self.text_id = self.text_id.wrapping_add(1).max(1);
+        self.text_id
+    }
+
     fn text_to(&mut self, to: SocketAddr, severity: MavSeverity, text: &str) {
-        for m in mapping::statustext(severity, text, 0) {
+        let id = self.next_text_id();
+        for m in mapping::statustext(severity, text, id) {
             self.send_to(to, &m);
         }
     }
@@ -774,8 +785,8 @@ impl Endpoint {
             .collect();
         for e in new_events {
             self.last_event_id = Some(e.id);
-            for m in mapping::statustext(mapping::event_severity(e.severity), &e.text, e.id as u16)
-            {
+            let id = self.next_text_id();
+            for m in mapping::statustext(mapping::event_severity(e.severity), &e.text, id) {
                 self.broadcast(&m, now);
             }
         }
@@ -883,7 +894,8 @@ impl Endpoint {
             *at = Some(now);
         }
         for (severity, text) in texts {
-            for m in mapping::statustext(severity, &text, 0) {
+            let id = self.next_text_id();
+            for m in mapping::statustext(severity, &text, id) {
                 self.broadcast(&m, now);
             }
         }

@@ -913,7 +913,10 @@ pub fn ascii(text: &str) -> String {
 }
 
 /// STATUSTEXT, split into 50-byte chunks (MAVLink 2 `id`/`chunk_seq`) when longer. `id` must be
-/// non-zero for a multi-chunk text; a single chunk uses id 0 like ArduPilot.
+/// non-zero for a multi-chunk text and differ from the previous long text's: receivers join
+/// chunks by id until one ends with a NUL (MAVSDK's mavlink_statustext_handler.cpp appends to
+/// the text it has while the id stays the same). A text whose length is a multiple of 50 gets
+/// an empty last chunk, its terminator. A single chunk uses id 0 like ArduPilot.
 pub fn statustext(severity: MavSeverity, text: &str, id: u16) -> Vec<MavMessage> {
     let text = ascii(text);
     let text = text.as_str();
@@ -927,8 +930,11 @@ pub fn statustext(severity: MavSeverity, text: &str, id: u16) -> Vec<MavMessage>
         })];
     }
     let id = id.max(1);
+    let terminator: &[u8] = &[];
+    let terminated = (bytes.len() % 50 == 0).then_some(terminator);
     bytes
         .chunks(50)
+        .chain(terminated)
         .take(256)
         .enumerate()
         .map(|(seq, chunk)| {
@@ -1750,6 +1756,14 @@ mod tests {
         };
         assert_eq!((last.id, last.chunk_seq), (1, 2));
         assert_eq!(last.text.to_str().unwrap().len(), 20);
+        // A multiple of 50: an empty chunk ends it (receivers wait for a chunk with a NUL).
+        let m = statustext(MavSeverity::MAV_SEVERITY_INFO, &"y".repeat(100), 9);
+        assert_eq!(m.len(), 3);
+        let MavMessage::STATUSTEXT(last) = &m[2] else {
+            panic!()
+        };
+        assert_eq!((last.id, last.chunk_seq), (9, 2));
+        assert_eq!(last.text.to_str().unwrap(), "");
         // Non-ASCII is spelled out, so every chunk is valid text.
         let m = statustext(
             MavSeverity::MAV_SEVERITY_INFO,

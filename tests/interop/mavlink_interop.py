@@ -6,7 +6,10 @@ Usage:
     mavlink_interop.py --mavlink-port PORT --bench 500              # command -> ACK latency
     mavlink_interop.py --mavlink-port PORT --signing-key HEX        # server has that signing_key
 
-The test: wait for the heartbeat; arm; stand -> reactive stand via DO_SET_MODE (ACK ACCEPTED,
+The test: wait for the heartbeat (autopilot ARDUPILOTMEGA); (with --http-port) every ArduPilot
+Rover mode by pymavlink's stock name (what a stock MAVProxy's `mode HOLD` sends), from a stand
+and from a walk: accepted ones never walk, refused ones change nothing; then with hexd's names
+(api/custom_mode_map.json): arm; stand -> reactive stand via DO_SET_MODE (ACK ACCEPTED,
 heartbeat custom_mode following); ESC_TELEMETRY_1_TO_4/5_TO_8 carry six motor temperatures and
 SYS_STATUS a voltage (with --http-port: equal to HTTP /status); walk, DO_PAUSE_CONTINUE(0) ->
 reactive stand, (1) -> walking again; (with --http-port) MANUAL_CONTROL steers the walk and its
@@ -40,7 +43,7 @@ mavlink = mavutil.mavlink
 HERE = os.path.dirname(os.path.abspath(__file__))
 MODE_MAP_FILE = os.path.join(HERE, "..", "..", "api", "custom_mode_map.json")
 
-SIT, STAND, REACTIVE_STAND, WALK, REACTIVE_WALK = 0, 1, 2, 3, 4
+SIT, STAND, REACTIVE_STAND, WALK, REACTIVE_WALK = 0, 1, 4, 100, 101
 RESULT_NAMES = {
     v: k
     for k, v in vars(mavlink).items()
@@ -291,14 +294,61 @@ def manual_control(gcs, http):
     print("ok MANUAL_CONTROL silence: speed and turn back to 0")
 
 
+def stock_rover_modes(gcs):
+    """A stock pymavlink names hexd's modes with ArduPilot Rover's table (hexd says it is an
+    ArduPilot rover), and a stock MAVProxy's `mode NAME` is this set_mode. Every Rover mode by
+    that name, from a stand and from a walk: an accepted one never lands on a walk, a refused
+    one leaves the behavior as it was."""
+    table = gcs.m.mode_mapping()
+    if table is None or table.get("HOLD") != 4 or table.get("MANUAL") != 0:
+        raise Failure(f"expected pymavlink's stock Rover table, got {table}")
+
+    def current():
+        return gcs.last_heartbeat.custom_mode
+
+    def put(start):
+        if current() == start:
+            return
+        if start == WALK and current() != STAND:
+            put(STAND)
+        gcs.set_mode(start, f"set up {start}")
+        if start == STAND:
+            time.sleep(1.0)  # the open-loop stand-up lifts the body first
+
+    for start in (STAND, WALK):
+        for name, number in sorted(table.items(), key=lambda kv: kv[1]):
+            put(start)
+            r = gcs.send_until(lambda: gcs.m.set_mode(name), mavlink.MAV_CMD_DO_SET_MODE)
+            if r == mavlink.MAV_RESULT_ACCEPTED:
+                gcs.wait_mode(number, 3.0)
+                if number in (WALK, REACTIVE_WALK):
+                    raise Failure(f"stock `mode {name}` ({number}) from {start} walks")
+                print(f"ok stock mode {name} ({number}) from {start}: accepted, not a walk")
+            elif r == mavlink.MAV_RESULT_DENIED:
+                changed = gcs.poll(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode != start, 0.3)
+                if changed is not None:
+                    raise Failure(f"stock `mode {name}` refused but the mode became {changed.custom_mode}")
+                print(f"ok stock mode {name} ({number}) from {start}: refused, still {start}")
+            else:
+                raise Failure(f"stock `mode {name}` from {start}: {result_name(r)}")
+    put(STAND)
+    gcs.set_mode(SIT, "sit after the stock modes")
+
+
 def run_test(gcs, http=None):
     t_start = time.monotonic()
     gcs.send_heartbeat()
     hb = gcs.wait(lambda m: m.get_type() == "HEARTBEAT", 20.0, "the first HEARTBEAT")
-    if hb.autopilot != mavlink.MAV_AUTOPILOT_GENERIC:
-        raise Failure(f"autopilot {hb.autopilot}, expected GENERIC")
+    if hb.autopilot != mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA:
+        raise Failure(f"autopilot {hb.autopilot}, expected ARDUPILOTMEGA")
     if not hb.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
         raise Failure("base_mode lacks CUSTOM_MODE_ENABLED")
+    if http is not None:
+        # Before hexd's names are installed: what a stock pymavlink / MAVProxy sends.
+        gcs.arm("arm")
+        stock_rover_modes(gcs)
+        r = gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+        gcs.expect(r, mavlink.MAV_RESULT_ACCEPTED, "disarm after the stock modes")
     mode_map = install_mode_map(hb.type)
     name = mode_map.get(hb.custom_mode, "?")
     print(f"ok heartbeat: type {hb.type}, custom_mode {hb.custom_mode} ({name})")
@@ -380,6 +430,8 @@ def run_test(gcs, http=None):
     gcs.expect(r, mavlink.MAV_RESULT_UNSUPPORTED, "unknown command id 31999")
     r = gcs.command(mavlink.MAV_CMD_NAV_TAKEOFF)
     gcs.expect(r, mavlink.MAV_RESULT_UNSUPPORTED, "NAV_TAKEOFF")
+    if not gcs.saw_text("cannot navigate", 2.0):
+        raise Failure(f"no 'cannot navigate' STATUSTEXT for NAV_TAKEOFF; got {gcs.texts[-3:]}")
 
     # Parameters.
     params = gcs.param_list()

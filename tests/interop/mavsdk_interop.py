@@ -159,33 +159,57 @@ class Test:
                     h.is_armable, s["armable"], s["state"]))
             await asyncio.sleep(0.1)
 
+    async def latest(self, what, read, ok, limit=5.0):
+        """MAVSDK's latest `what` once `ok` holds for it (it has none before the first message
+        arrived: NaN), bounded."""
+        deadline = time.monotonic() + limit
+        while True:
+            v = await read()
+            if ok(v):
+                return v
+            if time.monotonic() > deadline:
+                raise Failure("MAVSDK %s still %r after %.0f s" % (what, v, limit))
+            await asyncio.sleep(0.1)
+
     async def check_telemetry(self):
         """Battery, attitude, flight mode and health against /status."""
         s = await asyncio.to_thread(self.api.status)
         await self.flight_mode_is(FLIGHT_MODE[s["behavior"]])
-        b = await self.tel.battery()
+        b = await self.latest("battery", self.tel.battery, lambda b: math.isfinite(b.voltage_v))
         v = s["power"]["bus_voltage_v"]
         if not (math.isfinite(b.voltage_v) and abs(b.voltage_v - v) <= TOL * v):
             raise Failure("MAVSDK battery %.3f V, /status %.3f V" % (b.voltage_v, v))
         if b.remaining_percent != -1:
             raise Failure("battery remaining %r: hexd reports -1 (unknown)" % b.remaining_percent)
-        att = s["attitude"]
-        if att is None:
+        if s["attitude"] is None:
             raise Failure("/status has no attitude on the simulator")
-        e = await self.tel.attitude_euler()
-        for name, deg, rad in (("roll", e.roll_deg, att["roll_rad"]),
-                               ("pitch", e.pitch_deg, att["pitch_rad"]),
-                               ("yaw", e.yaw_deg, att["yaw_rad"])):
-            want = math.degrees(rad)
-            diff = abs((deg - want + 180.0) % 360.0 - 180.0)
-            # 5 % of the angle, and at least half a degree: the two reads are a few cycles
-            # apart and a standing body's angles are near zero.
-            if not (math.isfinite(deg) and diff <= max(TOL * abs(want), 0.5)):
-                raise Failure("MAVSDK %s %.2f deg, /status %.2f deg" % (name, deg, want))
+        await self.latest("attitude", self.tel.attitude_euler,
+                          lambda e: math.isfinite(e.roll_deg) and math.isfinite(e.yaw_deg))
+        # A walking body pitches and rolls with every stride, and the two reads are never at
+        # the same instant (ATTITUDE comes at 10 Hz): compare the means of 1.5 s of both.
+        ours, theirs = [], []
+        for _ in range(30):
+            e = await self.tel.attitude_euler()
+            a = (await asyncio.to_thread(self.api.status))["attitude"]
+            theirs.append((e.roll_deg, e.pitch_deg, e.yaw_deg))
+            ours.append(tuple(math.degrees(a[k]) for k in ("roll_rad", "pitch_rad", "yaw_rad")))
+            await asyncio.sleep(0.05)
+        means = []
+        for i, name in enumerate(("roll", "pitch", "yaw")):
+            if not all(math.isfinite(t[i]) for t in theirs):
+                raise Failure("MAVSDK %s not finite: %r" % (name, [t[i] for t in theirs]))
+            deg = sum(t[i] for t in theirs) / len(theirs)
+            want = sum(o[i] for o in ours) / len(ours)
+            # 5 % of the angle, and at least half a degree: a standing body's angles are near
+            # zero, and a tenth of a second of stride is in the means' difference.
+            if abs(deg - want) > max(TOL * abs(want), 0.5):
+                raise Failure("MAVSDK mean %s %.2f deg, /status %.2f deg" % (name, deg, want))
+            means.append(deg)
+        e_roll, e_pitch, e_yaw = means
         armable = await self.armable_agrees()
         print("ok    telemetry in %-14s %.2f V (status %.2f V), roll %.2f pitch %.2f yaw %.1f "
               "deg, flight mode %s, is_armable %s" % (
-                  s["behavior"], b.voltage_v, v, e.roll_deg, e.pitch_deg, e.yaw_deg,
+                  s["behavior"], b.voltage_v, v, e_roll, e_pitch, e_yaw,
                   FLIGHT_MODE[s["behavior"]].name, armable), flush=True)
 
     # ---------------------------------------------------------------- states
@@ -236,7 +260,7 @@ class Test:
         """Navigation: refused, never a behavior change (MAVSDK's ArduPilot path switches to
         GUIDED before takeoff and goto, and to AUTO to start a mission: hexd refuses those modes,
         so MAVSDK never sends the navigation command itself)."""
-        denied = ("COMMAND_DENIED",)
+        denied = ("COMMAND_DENIED", "DENIED")  # ActionResult / MissionResult names
         await self.unchanged(start, "return_to_launch", self.action.return_to_launch(), denied)
         await self.unchanged(start, "takeoff", self.action.takeoff(), denied)
         await self.unchanged(start, "goto_location",
@@ -341,6 +365,8 @@ class Test:
             got = await self.call("arm", self.action.arm())
             self.row("fault", "arm", got, ("COMMAND_DENIED",), "still in fault")
             await self.disarmed()
+            # The drives clear the latched emergency stop on the disarm's Clear_Errors.
+            await api.wait("armable after the disarm", lambda s: s["armable"])
             if not await self.armable_agrees():
                 raise Failure("not is_armable after the disarm that clears the termination")
 

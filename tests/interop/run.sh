@@ -6,6 +6,9 @@
 #   3. MAVLink: pymavlink as a ground station against `hexd serve --sim`
 #   3b. MAVProxy (stock, with api/mavproxy/hexdmodes.py) as a ground station: modes by name,
 #      arm, speed, parameters over MAVFTP, telemetry flags, per-motor STATUSTEXT
+#   3c. MAVSDK (pip `mavsdk`, the native binding) as a ground station: every stock action
+#      (arm, disarm, hold, kill, terminate, land, return to launch, takeoff, goto, mission,
+#      offboard, set speed) from a stand and from a walk, telemetry against /status
 #   4. MAVLink signing: the same script's --signing-key mode against a serve with
 #      `mavlink.signing_key` set
 #   5. HTTP: schemathesis against a serve with `http.token` set (api/openapi.yaml)
@@ -21,6 +24,8 @@
 # venv from .ci/run and, for step 6, Chromium (`apt-get install chromium`; .ci/run does). Every server is stopped on exit (TERM, then KILL after a bounded wait); every
 # step and every wait is bounded.
 #   env ST_MAX_EXAMPLES   schemathesis examples per operation (default here 200)
+#   env HEXD_INTEROP_ONLY  run only these steps: their numbers, space or comma separated
+#                          (e.g. "3 3b 3c"); unset runs every step
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 PY=.venv/bin/python
@@ -77,6 +82,8 @@ sys.exit(f"nothing listening on {host}:{port} after {limit}s")
 PYEOF
 }
 
+# wanted N: the step numbered N is selected by HEXD_INTEROP_ONLY (every step when unset).
+wanted() { [ -z "${HEXD_INTEROP_ONLY:-}" ] || [[ " ${HEXD_INTEROP_ONLY//,/ } " == *" $1 "* ]]; }
 step() { echo; echo "== $1"; t_step=$SECONDS; }
 step_done() { echo "-- $1 passed in $((SECONDS - t_step)) s"; }
 
@@ -130,6 +137,7 @@ serve_done() { # the server must still be alive after its peer finished
 }
 
 # ---- 1. CAN: python-can socketcand + cantools against hexd sim-drive ----
+if wanted 1; then
 step "CAN: can_interop.py (python-can socketcand + cantools) against hexd sim-drive"
 port=$(free_port)
 # On the quasi-static plant: this step arms a drive on its FIRMWARE DEFAULT gains (vel_gain 1/6
@@ -147,8 +155,10 @@ kill -0 "$sim_pid" 2>/dev/null || fail_with_log "$tmp/sim-drive.log"
 stop_pid "$sim_pid"
 check_log "$tmp/sim-drive.log"
 step_done CAN
+fi
 
 # ---- 2. Remote bus: hexd serve -> socketcand -> hexd sim-drive, python-can watching ----
+if wanted 2; then
 step "Remote bus: remote_bus.py (hexd serve over socketcand to hexd sim-drive, python-can monitor)"
 can_port=$(free_port)
 "$HEXD" sim-drive --config config/xrhex.toml --listen "127.0.0.1:$can_port" --terrain slope:19:0 \
@@ -171,8 +181,10 @@ kill -0 "$sim_pid" 2>/dev/null || fail_with_log "$tmp/sim-drive-remote.log"
 stop_pid "$sim_pid"
 check_log "$tmp/sim-drive-remote.log"
 step_done "Remote bus"
+fi
 
 # ---- 2b. Remote bus on two buses: the legs split by side, 400 Hz, python-can on both channels ----
+if wanted 2b; then
 step "Remote bus, two buses: remote_bus.py --channels can0,can1 (config/xrhex-two-buses.toml, 400 Hz)"
 can_port=$(free_port)
 "$HEXD" sim-drive --config config/xrhex-two-buses.toml --listen "127.0.0.1:$can_port" --terrain slope:19:0 \
@@ -195,25 +207,43 @@ kill -0 "$sim_pid" 2>/dev/null || fail_with_log "$tmp/sim-drive-two.log"
 stop_pid "$sim_pid"
 check_log "$tmp/sim-drive-two.log"
 step_done "Remote bus, two buses"
+fi
 
 # ---- 3. MAVLink: pymavlink ground station against hexd serve --sim ----
+if wanted 3; then
 step "MAVLink: mavlink_interop.py (pymavlink ground station) against hexd serve --sim"
 cp config/xrhex.toml "$tmp/serve.toml"
 serve "$tmp/serve.toml" mavlink
 timeout 120 "$PY" tests/interop/mavlink_interop.py --mavlink-port "$mav_port" --http-port "$http_port" || fail_with_log "$serve_log"
 serve_done
 step_done MAVLink
+fi
 
 # ---- 3b. MAVProxy: a stock ground station with api/mavproxy/hexdmodes.py ----
+if wanted 3b; then
 step "MAVProxy: mavproxy_interop.py (MAVProxy + hexdmodes module) against hexd serve --sim"
+cp config/xrhex.toml "$tmp/serve.toml"
 serve "$tmp/serve.toml" mavproxy
 mkdir -p "$tmp/mavproxy"
 timeout 120 "$PY" tests/interop/mavproxy_interop.py --mavlink-port "$mav_port" --http-port "$http_port" \
   --workdir "$tmp/mavproxy" || fail_with_log "$serve_log"
 serve_done
 step_done MAVProxy
+fi
+
+# ---- 3c. MAVSDK: the native binding's stock actions and telemetry ----
+if wanted 3c; then
+step "MAVSDK: mavsdk_interop.py (MAVSDK ground station, every stock action) against hexd serve --sim"
+cp config/xrhex.toml "$tmp/serve.toml"
+serve "$tmp/serve.toml" mavsdk
+timeout 300 "$PY" tests/interop/mavsdk_interop.py --mavlink-port "$mav_port" --http-port "$http_port" \
+  || fail_with_log "$serve_log"
+serve_done
+step_done MAVSDK
+fi
 
 # ---- 4. MAVLink signing: a serve with mavlink.signing_key ----
+if wanted 4; then
 step "MAVLink signing: mavlink_interop.py --signing-key against a serve with mavlink.signing_key"
 key=$("$PY" -c 'import secrets; print(secrets.token_hex(32))')
 config_with "$tmp/signing.toml" mavlink signing_key "\"$key\""
@@ -222,8 +252,10 @@ timeout 60 "$PY" tests/interop/mavlink_interop.py --mavlink-port "$mav_port" --s
   || fail_with_log "$serve_log"
 serve_done
 step_done "MAVLink signing"
+fi
 
 # ---- 5. HTTP: schemathesis against api/openapi.yaml, bearer token set ----
+if wanted 5; then
 step "HTTP: schemathesis against api/openapi.yaml (serve with http.token)"
 token=$("$PY" -c 'import secrets; print(secrets.token_hex(16))')
 config_with "$tmp/token.toml" http token "\"$token\""
@@ -241,19 +273,27 @@ HEXD_TOKEN=$token ST_MAX_EXAMPLES=${ST_MAX_EXAMPLES:-200} \
   timeout 300 tests/interop/schemathesis.sh "http://127.0.0.1:$http_port" || fail_with_log "$serve_log"
 serve_done
 step_done schemathesis
+fi
 
 # ---- 6. Dashboard: headless Chromium against GET / of a serve with http.token ----
+if wanted 6; then
 step "Dashboard: dashboard.py (headless Chromium over CDP) against hexd serve --sim with http.token"
 chromium=${CHROMIUM:-$(command -v chromium || true)}
 [ -n "$chromium" ] || { echo "no chromium: apt-get install -y chromium (or set CHROMIUM)" >&2; exit 1; }
+if [ ! -f "$tmp/token.toml" ]; then  # step 5 did not run
+  token=$("$PY" -c 'import secrets; print(secrets.token_hex(16))')
+  config_with "$tmp/token.toml" http token "\"$token\""
+fi
 serve "$tmp/token.toml" dashboard
 mkdir -p target/ci-artifacts
 timeout 120 "$PY" tests/interop/dashboard.py --http-port "$http_port" --token "$token" \
   --chromium "$chromium" --screenshot target/ci-artifacts/dashboard.png || fail_with_log "$serve_log"
 serve_done
 step_done Dashboard
+fi
 
 # ---- 7. Recording: serve --sim --record, read back with the Python mcap reader ----
+if wanted 7; then
 step "Recording: recording_interop.py (Python mcap reader) on a hexd serve --sim --record"
 http_port=$(free_port)
 mav_port=$(free_udp_port)
@@ -267,8 +307,10 @@ timeout 90 "$PY" tests/interop/recording_interop.py --http-port "$http_port" --m
   --file "$tmp/sim.mcap" || fail_with_log "$serve_log"
 serve_done
 step_done Recording
+fi
 
 # ---- 8. Load target: 1,000 idle sockets + 20 k-datagram MAVLink flood at once ----
+if wanted 8; then
 step "Load target: load_target.py (1,000 idle HTTP sockets + 20 k MAVLink datagrams) against hexd serve --sim"
 # The server needs a descriptor per socket: raise this shell's soft limit (inherited by the
 # server) to the hard limit; load_target.py checks its own.
@@ -283,6 +325,7 @@ timeout 120 "$PY" tests/interop/load_target.py --http-port "$http_port" --mavlin
   --json target/ci-artifacts/load_target.json || fail_with_log "$serve_log"
 serve_done
 step_done "Load target"
+fi
 
 echo
 echo "interop: all passed in $((SECONDS - t_all)) s"
