@@ -19,7 +19,10 @@ Checks:
     BATTERY_STATUS, HEARTBEAT, ESC_INFO and CURRENT_MODE and finds no flag hexd does not mean;
   * a drive dropping off the bus (simulator fault) reaches MAVProxy as STATUSTEXT
     "motor 3 (left_rear) offline" and "... online"; one `disarm` then clears the fault once the
-    drive is back, and `arm throttle` works again.
+    drive is back, and `arm throttle` works again;
+  * a second, stock MAVProxy (no hexdmodes: ArduPilot Rover's names) shows sit as MANUAL and
+    stand as ACRO; while walking its `mode RTL` and `mode MANUAL` are refused with the reason
+    and change nothing, and `mode HOLD` stops the walk (reactive stand).
 """
 
 import argparse
@@ -73,7 +76,7 @@ class Api:
 class MavProxy:
     """MAVProxy with a piped console."""
 
-    def __init__(self, mav_port, workdir):
+    def __init__(self, mav_port, workdir, hexdmodes=True):
         env = dict(os.environ)
         env["PYTHONPATH"] = os.path.join(ROOT, "api", "mavproxy") + os.pathsep + env.get("PYTHONPATH", "")
         env["HOME"] = workdir  # no ~/.mavproxy startup scripts of the machine
@@ -81,8 +84,8 @@ class MavProxy:
         exe = os.path.join(os.path.dirname(sys.executable), "mavproxy.py")
         self.t0 = time.monotonic()
         self.p = subprocess.Popen(
-            [sys.executable, exe, "--master=udpout:127.0.0.1:%d" % mav_port,
-             "--load-module=hexdmodes", "--no-state", "--source-system=255"],
+            [sys.executable, exe, "--master=udpout:127.0.0.1:%d" % mav_port, "--no-state",
+             "--source-system=255"] + (["--load-module=hexdmodes"] if hexdmodes else []),
             cwd=workdir, env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT, text=True, bufsize=1)
         self.lines = []
@@ -181,7 +184,8 @@ def check_flags(mav_port, seconds=3.0):
         missing = [t for t in need if t not in seen]
         if missing:
             fail("flags station did not receive %s (got %s)" % (missing, sorted(seen)))
-        ours = ml.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | ml.MAV_SYS_STATUS_SENSOR_BATTERY
+        prearm = ml.MAV_SYS_STATUS_PREARM_CHECK  # health: an arm would be accepted now
+        ours = ml.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | ml.MAV_SYS_STATUS_SENSOR_BATTERY | prearm
         fence = ml.MAV_SYS_STATUS_GEOFENCE  # health "no breach": there is no fence
         for s in seen["SYS_STATUS"]:
             for f, meant in (("onboard_control_sensors_present", ours),
@@ -191,6 +195,8 @@ def check_flags(mav_port, seconds=3.0):
                     fail("SYS_STATUS.%s = %#x has bits hexd does not mean" % (f, getattr(s, f)))
             if not s.onboard_control_sensors_health & fence:
                 fail("SYS_STATUS health without GEOFENCE: a GCS shows a fence breach")
+            if not s.onboard_control_sensors_health & prearm:
+                fail("SYS_STATUS PREARM_CHECK unhealthy in standby with every drive online")
             for f in ("onboard_control_sensors_present_extended",
                       "onboard_control_sensors_enabled_extended",
                       "onboard_control_sensors_health_extended",
@@ -240,8 +246,8 @@ def main():
         # takes seconds just to start Python. A MAVFTP timeout would cost ~10 s more.
         t_vehicle = mp.expect("Detected vehicle 1:1", 15)
         print("vehicle detected %.2f s after MAVProxy started" % (t_vehicle - mp.t0))
-        t_modes = mp.expect("hexdmodes: vehicle 1 modes: SIT (0), STAND (1), REACTIVE_STAND (2), "
-                            "WALK (3), REACTIVE_WALK (4)", 15)
+        t_modes = mp.expect("hexdmodes: vehicle 1 modes: SIT (0), STAND (1), REACTIVE_STAND (4), "
+                            "WALK (100), REACTIVE_WALK (101)", 15)
         print("modes learned %.2f s after the vehicle was detected" % (t_modes - t_vehicle))
         n_params = len(api.call("GET", "/params")["params"])
         t_params = mp.expect("Received %d parameters" % n_params, 15)
@@ -304,9 +310,46 @@ def main():
             hits = [ln for ln in mp.lines if bad.lower() in ln.lower()]
             if hits:
                 fail("MAVProxy printed %r: %s" % (bad, hits[:3]))
-        print("mavproxy_interop: all passed")
     except SystemExit:
         print("---- MAVProxy console, last lines:\n  " + "\n  ".join(mp.lines[-30:]))
+        raise
+    finally:
+        mp.stop()
+    stock_mode_hold(a, api)
+    print("mavproxy_interop: all passed")
+
+
+def stock_mode_hold(a, api):
+    """A stock MAVProxy, without hexdmodes, names hexd's modes with ArduPilot Rover's table
+    (hexd says it is an ArduPilot rover): its `mode HOLD` must stop a walk, and Rover modes
+    hexd does not have (RTL) must be refused without a change."""
+    mp = MavProxy(a.mavlink_port, a.workdir, hexdmodes=False)
+    try:
+        mp.expect("Detected vehicle 1:1", 15)
+        mp.expect("Mode MANUAL", 10)  # sit is Rover's MANUAL (0)
+        mp.send("arm throttle")
+        api.wait("armed by a stock MAVProxy", lambda s: s["armed"], 5)
+        api.call("PUT", "/behavior", {"behavior": "stand"})
+        mp.expect("Mode ACRO", 5)  # stand is Rover's ACRO (1)
+        time.sleep(1.0)
+        api.call("PUT", "/behavior", {"behavior": "walk"})
+        api.wait("walk", lambda s: s["behavior"] == "walk", 5)
+        mp.send("mode RTL")
+        mp.expect("(ArduPilot Rover RTL) is not a hexd mode", 5)
+        mp.send("mode MANUAL")  # sit: refused from a walk (stop first)
+        mp.expect("stop walking first", 5)
+        time.sleep(0.5)
+        if api.status()["behavior"] != "walk":
+            fail("a refused stock mode changed the walk: %s" % api.status()["behavior"])
+        mp.send("mode HOLD")
+        api.wait("stock `mode HOLD` stops the walk", lambda s: s["behavior"] == "reactive_stand", 5)
+        mp.expect("Mode HOLD", 5)
+        mp.send("disarm")
+        api.wait("disarmed", lambda s: not s["armed"], 5)
+        print("stock MAVProxy: mode HOLD stops the walk (reactive stand), mode RTL and MANUAL "
+              "refused while walking")
+    except SystemExit:
+        print("---- stock MAVProxy console, last lines:\n  " + "\n  ".join(mp.lines[-30:]))
         raise
     finally:
         mp.stop()
