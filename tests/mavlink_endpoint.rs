@@ -11,9 +11,10 @@ use hexd::config::Config;
 use hexd::control::api::{BehaviorKind, Command, CommandOutcome, RefusalKind};
 use mavlink::dialects::ardupilotmega::{
     COMMAND_INT_DATA, COMMAND_LONG_DATA, FILE_TRANSFER_PROTOCOL_DATA, HEARTBEAT_DATA,
-    MANUAL_CONTROL_DATA, MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavParamType, MavState,
-    MavSysStatusSensor, MavType, PARAM_REQUEST_LIST_DATA, PARAM_REQUEST_READ_DATA, PARAM_SET_DATA,
-    RC_CHANNELS_OVERRIDE_DATA, SET_POSITION_TARGET_LOCAL_NED_DATA,
+    MANUAL_CONTROL_DATA, MISSION_COUNT_DATA, MISSION_ITEM_INT_DATA, MISSION_REQUEST_LIST_DATA,
+    MavAutopilot, MavCmd, MavMessage, MavMissionResult, MavMissionType, MavModeFlag, MavParamType,
+    MavState, MavSysStatusSensor, MavType, PARAM_REQUEST_LIST_DATA, PARAM_REQUEST_READ_DATA,
+    PARAM_SET_DATA, RC_CHANNELS_OVERRIDE_DATA, SET_POSITION_TARGET_LOCAL_NED_DATA,
 };
 use mavlink::{MavHeader, MavlinkReader, MavlinkVersion, Message, SigningConfig, SigningData};
 use std::net::SocketAddr;
@@ -195,6 +196,15 @@ impl Client {
             target_component: 1,
             confirmation: 0,
         }))
+        .await
+    }
+
+    /// The result of the next MISSION_ACK.
+    async fn mission_ack(&self) -> Option<MavMissionResult> {
+        self.wait(Duration::from_secs(2), |rx| match &rx.msg {
+            Some(MavMessage::MISSION_ACK(d)) => Some(d.mavtype),
+            _ => None,
+        })
         .await
     }
 
@@ -410,14 +420,20 @@ async fn stock_client_actions_against_the_loop() {
     let nan = f32::NAN;
     // Standby with every drive answering: armable.
     assert_eq!(c.prearm_healthy().await, Some(true));
-    c.command7(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, nan, nan, nan, nan, nan, nan])
-        .await;
+    c.command7(
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [1.0, nan, nan, nan, nan, nan, nan],
+    )
+    .await;
     assert_eq!(c.ack_for(ARM).await, Some(ACCEPTED));
     c.command(MavCmd::MAV_CMD_DO_SET_MODE, 129.0, 1.0).await;
     assert_eq!(c.ack_for(SET_MODE).await, Some(ACCEPTED));
     // A speed from a stand: accepted, and it starts nothing.
-    c.command7(MavCmd::MAV_CMD_DO_CHANGE_SPEED, [1.0, 0.3, -1.0, 0.0, nan, nan, nan])
-        .await;
+    c.command7(
+        MavCmd::MAV_CMD_DO_CHANGE_SPEED,
+        [1.0, 0.3, -1.0, 0.0, nan, nan, nan],
+    )
+    .await;
     assert_eq!(
         c.ack_for(MavCmd::MAV_CMD_DO_CHANGE_SPEED as u16).await,
         Some(ACCEPTED)
@@ -456,6 +472,55 @@ async fn stock_client_actions_against_the_loop() {
         c.statustext("position target ignored").await.is_some(),
         "told"
     );
+    // Missions: every list is empty, an upload and a guided goto (MISSION_ITEM_INT with
+    // current = 2) are refused at once.
+    c.send(&MavMessage::MISSION_REQUEST_LIST(
+        MISSION_REQUEST_LIST_DATA {
+            target_system: 1,
+            target_component: 1,
+            mission_type: MavMissionType::MAV_MISSION_TYPE_FENCE,
+        },
+    ))
+    .await;
+    let count = c
+        .wait(Duration::from_secs(2), |rx| match &rx.msg {
+            Some(MavMessage::MISSION_COUNT(d)) => Some(d.clone()),
+            _ => None,
+        })
+        .await
+        .expect("MISSION_COUNT");
+    assert_eq!(
+        (count.count, count.mission_type, count.target_system),
+        (0, MavMissionType::MAV_MISSION_TYPE_FENCE, 255)
+    );
+    c.send(&MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+        count: 3,
+        target_system: 1,
+        target_component: 1,
+        mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+        opaque_id: 0,
+    }))
+    .await;
+    assert_eq!(
+        c.mission_ack().await,
+        Some(MavMissionResult::MAV_MISSION_UNSUPPORTED)
+    );
+    c.send(&MavMessage::MISSION_ITEM_INT(MISSION_ITEM_INT_DATA {
+        x: 473_977_420,
+        y: 85_455_940,
+        seq: 0,
+        command: MavCmd::MAV_CMD_NAV_WAYPOINT,
+        current: 2,
+        target_system: 1,
+        target_component: 1,
+        mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+        ..MISSION_ITEM_INT_DATA::DEFAULT
+    }))
+    .await;
+    assert_eq!(
+        c.mission_ack().await,
+        Some(MavMissionResult::MAV_MISSION_UNSUPPORTED)
+    );
     // A message hexd never sends (MAVSDK's HOME_POSITION): UNSUPPORTED.
     c.command(MavCmd::MAV_CMD_REQUEST_MESSAGE, 242.0, 0.0).await;
     assert_eq!(
@@ -463,11 +528,17 @@ async fn stock_client_actions_against_the_loop() {
         Some(UNSUPPORTED)
     );
     // Hold (MAVSDK's PX4-style AUTO.LOITER too): the reactive stand.
-    c.command7(MavCmd::MAV_CMD_DO_SET_MODE, [129.0, 4.0, 3.0, nan, nan, nan, nan])
-        .await;
+    c.command7(
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [129.0, 4.0, 3.0, nan, nan, nan, nan],
+    )
+    .await;
     assert_eq!(c.ack_for(SET_MODE).await, Some(ACCEPTED));
     assert_eq!(c.custom_mode().await, Some(4));
-    assert_eq!(h.sim.advance(0.1).await.behavior, BehaviorKind::ReactiveStand);
+    assert_eq!(
+        h.sim.advance(0.1).await.behavior,
+        BehaviorKind::ReactiveStand
+    );
     // Land: sit.
     c.command7(MavCmd::MAV_CMD_NAV_LAND, [nan; 7]).await;
     assert_eq!(

@@ -19,8 +19,8 @@ use ::mavlink::dialects::ardupilotmega::{
     ATTITUDE_DATA, AUTOPILOT_VERSION_DATA, AVAILABLE_MODES_DATA, BATTERY_STATUS_DATA,
     CURRENT_MODE_DATA, ESC_INFO_DATA, ESC_STATUS_DATA, ESC_TELEMETRY_1_TO_4_DATA,
     ESC_TELEMETRY_5_TO_8_DATA, FILE_TRANSFER_PROTOCOL_DATA, HEARTBEAT_DATA, MESSAGE_INTERVAL_DATA,
-    MavMessage, MavProtocolCapability, MavResult, MavSeverity, MavType, NAMED_VALUE_FLOAT_DATA,
-    SYS_STATUS_DATA,
+    MavMessage, MavMissionResult, MavMissionType, MavProtocolCapability, MavResult, MavSeverity,
+    MavType, NAMED_VALUE_FLOAT_DATA, SYS_STATUS_DATA,
 };
 use ::mavlink::error::ParserError;
 use ::mavlink::{
@@ -88,8 +88,9 @@ const TICK: Duration = Duration::from_millis(10);
 const MANUAL_TIMEOUT: Duration = Duration::from_secs(1);
 /// Shortest gap between two STATUSTEXTs about one motor.
 const MOTOR_TEXT_GAP: Duration = Duration::from_secs(1);
-/// Shortest gap between two STATUSTEXTs saying a position target is ignored (they stream).
-const TARGET_TEXT_GAP: Duration = Duration::from_secs(5);
+/// Shortest gap between two STATUSTEXTs saying hexd cannot navigate (position targets stream,
+/// mission items repeat).
+const NAV_TEXT_GAP: Duration = Duration::from_secs(5);
 /// Longest wait for the snapshot that follows a PARAM_SET answer (many control cycles).
 const SNAPSHOT_WAIT: Duration = Duration::from_millis(250);
 
@@ -121,8 +122,8 @@ struct Endpoint {
     ftp: super::ftp::Server,
     /// The id of the last STATUSTEXT that could have chunks ([`Endpoint::next_text_id`]).
     text_id: u16,
-    /// When a sender was last told that position targets are ignored.
-    last_target_text: Option<Instant>,
+    /// When a sender was last told that hexd cannot navigate ([`Endpoint::nav_text`]).
+    last_nav_text: Option<Instant>,
     /// (custom_mode, armed, system_status) of the last HEARTBEAT sent.
     last_heartbeat: Option<(u32, bool, u8)>,
     jobs: mpsc::Sender<Job>,
@@ -244,7 +245,7 @@ pub async fn run(
         motor_announced: None,
         ftp: super::ftp::Server::default(),
         text_id: 0,
-        last_target_text: None,
+        last_nav_text: None,
         last_heartbeat: None,
         jobs: jobs_tx,
         out: Vec::new(),
@@ -590,24 +591,81 @@ impl Endpoint {
             }
             // Offboard / guided setpoints (MAVSDK's offboard plugin, QGroundControl's altitude
             // change): hexd cannot follow a position or velocity target. They are streams with
-            // no answer, so the sender is told why at most every TARGET_TEXT_GAP.
+            // no answer, so the sender is told why at most every NAV_TEXT_GAP.
             MavMessage::SET_POSITION_TARGET_LOCAL_NED(_)
-            | MavMessage::SET_POSITION_TARGET_GLOBAL_INT(_) => {
-                if self
-                    .last_target_text
-                    .is_none_or(|t| now.saturating_duration_since(t) >= TARGET_TEXT_GAP)
-                {
-                    self.last_target_text = Some(now);
+            | MavMessage::SET_POSITION_TARGET_GLOBAL_INT(_) => self.nav_text(
+                from,
+                "position target ignored: hexd cannot navigate (no position estimate)",
+                now,
+            ),
+            // The mission protocol: hexd holds no mission, fence or rally point. Downloads are
+            // empty; uploads and guided gotos (a MISSION_ITEM with current = 2) are refused at
+            // once rather than left to time out; a clear has nothing to clear.
+            MavMessage::MISSION_REQUEST_LIST(d) => {
+                let m = mapping::empty_mission_count(sys, comp, d.mission_type);
+                self.send_to(from, &m);
+            }
+            MavMessage::MISSION_COUNT(d) => {
+                let result = if d.count == 0 {
+                    MavMissionResult::MAV_MISSION_ACCEPTED
+                } else {
+                    MavMissionResult::MAV_MISSION_UNSUPPORTED
+                };
+                let m = mapping::mission_ack(sys, comp, d.mission_type, result);
+                self.send_to(from, &m);
+                if d.count != 0 {
                     self.text_to(
                         from,
                         MavSeverity::MAV_SEVERITY_WARNING,
-                        "position target ignored: hexd cannot navigate (no position estimate)",
+                        "mission upload refused: hexd cannot navigate (no position estimate)",
                     );
                 }
+            }
+            MavMessage::MISSION_CLEAR_ALL(d) => {
+                let ok = MavMissionResult::MAV_MISSION_ACCEPTED;
+                let m = mapping::mission_ack(sys, comp, d.mission_type, ok);
+                self.send_to(from, &m);
+            }
+            MavMessage::MISSION_ITEM_INT(d) => {
+                self.refuse_mission_item(from, sys, comp, d.mission_type, now)
+            }
+            #[allow(deprecated)]
+            MavMessage::MISSION_ITEM(d) => {
+                self.refuse_mission_item(from, sys, comp, d.mission_type, now)
             }
             // HEARTBEAT (already in the station table) and everything else: nothing to do.
             _ => {}
         }
+    }
+
+    /// A STATUSTEXT saying hexd cannot navigate, at most every NAV_TEXT_GAP (what it answers
+    /// streams and repeated requests with).
+    fn nav_text(&mut self, to: SocketAddr, text: &str, now: Instant) {
+        if self
+            .last_nav_text
+            .is_none_or(|t| now.saturating_duration_since(t) >= NAV_TEXT_GAP)
+        {
+            self.last_nav_text = Some(now);
+            self.text_to(to, MavSeverity::MAV_SEVERITY_WARNING, text);
+        }
+    }
+
+    fn refuse_mission_item(
+        &mut self,
+        from: SocketAddr,
+        sys: u8,
+        comp: u8,
+        mission_type: MavMissionType,
+        now: Instant,
+    ) {
+        let no = MavMissionResult::MAV_MISSION_UNSUPPORTED;
+        let m = mapping::mission_ack(sys, comp, mission_type, no);
+        self.send_to(from, &m);
+        self.nav_text(
+            from,
+            "mission item refused: hexd cannot navigate (no position estimate)",
+            now,
+        );
     }
 
     fn on_command(&mut self, f: CommandFrame, from: SocketAddr, sys: u8, comp: u8, now: Instant) {

@@ -7,11 +7,12 @@ use crate::control::api::{
     BehaviorKind, Command, CommandOutcome, Refusal, RefusalKind, Severity, Snapshot, SystemState,
 };
 use ::mavlink::dialects::ardupilotmega::{
-    ATTITUDE_DATA, AUTOPILOT_VERSION_DATA, AVAILABLE_MODES_DATA, BATTERY_STATUS_DATA, COMMAND_ACK_DATA, COMMAND_INT_DATA,
-    COMMAND_LONG_DATA, CURRENT_MODE_DATA, ESC_INFO_DATA, ESC_STATUS_DATA,
-    ESC_TELEMETRY_1_TO_4_DATA, ESC_TELEMETRY_5_TO_8_DATA, EscConnectionType, EscFailureFlags,
-    HEARTBEAT_DATA, MANUAL_CONTROL_DATA, MavAutopilot, MavBatteryChargeState, MavBatteryFault,
-    MavBatteryFunction, MavBatteryMode, MavBatteryType, MavCmd, MavMessage, MavModeFlag,
+    ATTITUDE_DATA, AUTOPILOT_VERSION_DATA, AVAILABLE_MODES_DATA, BATTERY_STATUS_DATA,
+    COMMAND_ACK_DATA, COMMAND_INT_DATA, COMMAND_LONG_DATA, CURRENT_MODE_DATA, ESC_INFO_DATA,
+    ESC_STATUS_DATA, ESC_TELEMETRY_1_TO_4_DATA, ESC_TELEMETRY_5_TO_8_DATA, EscConnectionType,
+    EscFailureFlags, HEARTBEAT_DATA, MANUAL_CONTROL_DATA, MISSION_ACK_DATA, MISSION_COUNT_DATA,
+    MavAutopilot, MavBatteryChargeState, MavBatteryFault, MavBatteryFunction, MavBatteryMode,
+    MavBatteryType, MavCmd, MavMessage, MavMissionResult, MavMissionType, MavModeFlag,
     MavModeProperty, MavResult, MavSeverity, MavStandardMode, MavState, MavSysStatusSensor,
     MavSysStatusSensorExtended, MavType, NAMED_VALUE_FLOAT_DATA, RC_CHANNELS_OVERRIDE_DATA,
     STATUSTEXT_DATA, SYS_STATUS_DATA,
@@ -139,7 +140,10 @@ pub const CMD_DO_SET_STANDARD_MODE: u16 = MavCmd::MAV_CMD_DO_SET_STANDARD_MODE a
 /// /`do_orbit`, QGroundControl's RTL, takeoff, "go to location" and start mission): hexd has no
 /// position estimate and cannot navigate, so each is refused with the reason.
 pub const NAVIGATION_COMMANDS: [(u16, &str); 6] = [
-    (MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH as u16, "return to launch"),
+    (
+        MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH as u16,
+        "return to launch",
+    ),
     (MavCmd::MAV_CMD_NAV_TAKEOFF as u16, "takeoff"),
     (MavCmd::MAV_CMD_DO_REPOSITION as u16, "go to location"),
     (MavCmd::MAV_CMD_MISSION_START as u16, "mission start"),
@@ -439,6 +443,40 @@ pub fn set_mode_action(custom_mode: u32) -> Action {
         Some(b) => mode_change(b),
         None => unknown_mode(custom_mode, rover_mode_name(custom_mode)),
     }
+}
+
+/// MISSION_COUNT for a download (MISSION_REQUEST_LIST): hexd holds no mission, fence or rally
+/// point, so every list is empty. Answered at once, a ground station's connect-time downloads
+/// (QGroundControl asks for all three) finish instead of timing out.
+pub fn empty_mission_count(
+    to_system: u8,
+    to_component: u8,
+    mission_type: MavMissionType,
+) -> MavMessage {
+    MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+        count: 0,
+        target_system: to_system,
+        target_component: to_component,
+        mission_type,
+        opaque_id: 0,
+    })
+}
+
+/// MISSION_ACK with `result` to the sender of an upload (MISSION_COUNT), a guided goto
+/// (MISSION_ITEM with current = 2: QGroundControl's fallback, MAVProxy's `guided`) or a clear.
+pub fn mission_ack(
+    to_system: u8,
+    to_component: u8,
+    mission_type: MavMissionType,
+    result: MavMissionResult,
+) -> MavMessage {
+    MavMessage::MISSION_ACK(MISSION_ACK_DATA {
+        target_system: to_system,
+        target_component: to_component,
+        mavtype: result,
+        mission_type,
+        opaque_id: 0,
+    })
 }
 
 /// MAV_RESULT for the supervisor's answer (ARCHITECTURE.md §4; `api/mavlink.md` "ACK results").
@@ -1296,7 +1334,10 @@ mod tests {
             }
         }
         // "Not given" sub modes read the number alone.
-        assert_eq!(lands_on(&set(4.0, f32::NAN)), Some(BehaviorKind::ReactiveStand));
+        assert_eq!(
+            lands_on(&set(4.0, f32::NAN)),
+            Some(BehaviorKind::ReactiveStand)
+        );
         assert_eq!(lands_on(&set(100.0, 0.0)), Some(BehaviorKind::Walk));
     }
 
@@ -1335,14 +1376,23 @@ mod tests {
         ));
         // Land: sit.
         assert_eq!(
-            cmd(MavCmd::MAV_CMD_NAV_LAND, [nan, nan, nan, nan, nan, nan, nan]),
+            cmd(
+                MavCmd::MAV_CMD_NAV_LAND,
+                [nan, nan, nan, nan, nan, nan, nan]
+            ),
             sup(Command::SetBehavior(BehaviorKind::Sit), "land")
         );
         // Hold: MAVSDK hold() for an ArduPilot Rover, QGroundControl's Pause, MAVProxy's
         // `mode HOLD`: Rover's HOLD.
         assert_eq!(
-            cmd(MavCmd::MAV_CMD_DO_SET_MODE, [129.0, 4.0, 0.0, 0.0, 0.0, 0.0, 0.0]),
-            sup(Command::SetBehavior(BehaviorKind::ReactiveStand), "mode change")
+            cmd(
+                MavCmd::MAV_CMD_DO_SET_MODE,
+                [129.0, 4.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+            ),
+            sup(
+                Command::SetBehavior(BehaviorKind::ReactiveStand),
+                "mode change"
+            )
         );
         // Navigation: refused with the reason, never a behavior.
         for c in [
@@ -1362,7 +1412,10 @@ mod tests {
         }
         // MAVSDK set_current_speed(0.3): a speed, never a behavior.
         assert_eq!(
-            cmd(MavCmd::MAV_CMD_DO_CHANGE_SPEED, [1.0, 0.3, -1.0, 0.0, nan, nan, nan]),
+            cmd(
+                MavCmd::MAV_CMD_DO_CHANGE_SPEED,
+                [1.0, 0.3, -1.0, 0.0, nan, nan, nan]
+            ),
             Action::ChangeSpeed(SpeedRequest::MetresPerSecond(0.3f32 as f64))
         );
         // Standard modes: position hold is hold, land is sit, the rest FAILED.
