@@ -969,7 +969,7 @@ pub fn statustext(severity: MavSeverity, text: &str, id: u16) -> Vec<MavMessage>
     }
     let id = id.max(1);
     let terminator: &[u8] = &[];
-    let terminated = (bytes.len() % 50 == 0).then_some(terminator);
+    let terminated = bytes.len().is_multiple_of(50).then_some(terminator);
     bytes
         .chunks(50)
         .chain(terminated)
