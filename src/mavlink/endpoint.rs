@@ -1002,7 +1002,8 @@ impl Endpoint {
     }
 
     /// The messages [`Endpoint::build`] (or REQUEST_MESSAGE's AVAILABLE_MODES) can produce,
-    /// when their data is there.
+    /// when their data is there: the ids of `build`'s match, kept beside it. A REQUEST_MESSAGE
+    /// for any other id is UNSUPPORTED rather than "not available now".
     fn ever_built(id: u32) -> bool {
         matches!(
             id,

@@ -1305,6 +1305,32 @@ mod tests {
         s
     }
 
+    /// `armable` (the snapshot's, SYS_STATUS PREARM_CHECK) is exactly whether an arm command
+    /// would be accepted, in every state it can be asked in.
+    #[test]
+    fn armable_is_what_an_arm_command_meets() {
+        let agrees = |s: &Supervisor, what: &str| {
+            let outcome = s.clone().handle(s.now_s, &Command::Arm(true), SRC);
+            assert_eq!(s.armable(), outcome.is_ok(), "{what}: {outcome:?}");
+            s.armable()
+        };
+        let starting = sup(&ValidConfig::default());
+        assert!(!agrees(&starting, "starting"));
+        let mut s = standby();
+        assert!(agrees(&s, "standby"));
+        let mut h = healthy();
+        h.online[4] = false;
+        s.check(0.1, &h);
+        assert!(!agrees(&s, "standby, a drive offline"));
+        s.check(0.2, &healthy());
+        assert!(agrees(&s, "standby, the drive back"));
+        s.handle(0.3, &Command::Estop, SRC).unwrap();
+        assert!(!agrees(&s, "fault"));
+        s.handle(0.4, &Command::Arm(false), SRC).unwrap();
+        assert!(agrees(&s, "the fault cleared by a disarm"));
+        assert!(agrees(&in_behavior(Walk), "armed and walking"));
+    }
+
     /// An armed supervisor in `kind`, reached through allowed transitions.
     fn in_behavior(kind: BehaviorKind) -> Supervisor {
         let mut s = armed();
