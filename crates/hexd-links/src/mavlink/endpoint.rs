@@ -15,8 +15,8 @@ use ::mavlink::dialects::ardupilotmega::{
     ATTITUDE_DATA, AUTOPILOT_VERSION_DATA, AVAILABLE_MODES_DATA, BATTERY_STATUS_DATA,
     CURRENT_MODE_DATA, ESC_INFO_DATA, ESC_STATUS_DATA, ESC_TELEMETRY_1_TO_4_DATA,
     ESC_TELEMETRY_5_TO_8_DATA, FILE_TRANSFER_PROTOCOL_DATA, HEARTBEAT_DATA, MESSAGE_INTERVAL_DATA,
-    MavMessage, MavProtocolCapability, MavResult, MavSeverity, MavType, NAMED_VALUE_FLOAT_DATA,
-    SYS_STATUS_DATA,
+    MavMessage, MavMissionResult, MavMissionType, MavProtocolCapability, MavResult, MavSeverity,
+    MavType, NAMED_VALUE_FLOAT_DATA, SYS_STATUS_DATA,
 };
 use ::mavlink::error::ParserError;
 use ::mavlink::{
@@ -88,6 +88,9 @@ const TICK: Duration = Duration::from_millis(10);
 const MANUAL_TIMEOUT: Duration = Duration::from_secs(1);
 /// Shortest gap between two STATUSTEXTs about one motor.
 const MOTOR_TEXT_GAP: Duration = Duration::from_secs(1);
+/// Shortest gap between two STATUSTEXTs saying hexd cannot navigate (position targets stream,
+/// mission items repeat).
+const NAV_TEXT_GAP: Duration = Duration::from_secs(5);
 /// Longest wait for the snapshot that follows a PARAM_SET answer (many control cycles).
 const SNAPSHOT_WAIT: Duration = Duration::from_millis(250);
 
@@ -117,6 +120,10 @@ struct Endpoint {
     motor_announced: Option<Vec<(mapping::MotorFacts, Option<Instant>)>>,
     /// MAVLink FTP: the parameter file.
     ftp: super::ftp::Server,
+    /// The id of the last STATUSTEXT that could have chunks ([`Endpoint::next_text_id`]).
+    text_id: u16,
+    /// When a sender was last told that hexd cannot navigate ([`Endpoint::nav_text`]).
+    last_nav_text: Option<Instant>,
     /// (custom_mode, armed, system_status) of the last HEARTBEAT sent.
     last_heartbeat: Option<(u32, bool, u8)>,
     jobs: mpsc::Sender<Job>,
@@ -237,6 +244,8 @@ pub async fn run(
         walk_cmd: (0.0, 0.0),
         motor_announced: None,
         ftp: super::ftp::Server::default(),
+        text_id: 0,
+        last_nav_text: None,
         last_heartbeat: None,
         jobs: jobs_tx,
         out: Vec::new(),
@@ -373,8 +382,16 @@ impl Endpoint {
         }
     }
 
+    /// A fresh STATUSTEXT id (never 0) for a text that may need chunks: receivers join chunks
+    /// by id, so two long texts in a row must not share one.
+    fn next_text_id(&mut self) -> u16 {
+        self.text_id = self.text_id.wrapping_add(1).max(1);
+        self.text_id
+    }
+
     fn text_to(&mut self, to: SocketAddr, severity: MavSeverity, text: &str) {
-        for m in mapping::statustext(severity, text, 0) {
+        let id = self.next_text_id();
+        for m in mapping::statustext(severity, text, id) {
             self.send_to(to, &m);
         }
     }
@@ -572,9 +589,83 @@ impl Endpoint {
                     self.send_to(from, &m);
                 }
             }
+            // Offboard / guided setpoints (MAVSDK's offboard plugin, QGroundControl's altitude
+            // change): hexd cannot follow a position or velocity target. They are streams with
+            // no answer, so the sender is told why at most every NAV_TEXT_GAP.
+            MavMessage::SET_POSITION_TARGET_LOCAL_NED(_)
+            | MavMessage::SET_POSITION_TARGET_GLOBAL_INT(_) => self.nav_text(
+                from,
+                "position target ignored: hexd cannot navigate (no position estimate)",
+                now,
+            ),
+            // The mission protocol: hexd holds no mission, fence or rally point. Downloads are
+            // empty; uploads and guided gotos (a MISSION_ITEM with current = 2) are refused at
+            // once rather than left to time out; a clear has nothing to clear.
+            MavMessage::MISSION_REQUEST_LIST(d) => {
+                let m = mapping::empty_mission_count(sys, comp, d.mission_type);
+                self.send_to(from, &m);
+            }
+            MavMessage::MISSION_COUNT(d) => {
+                let result = if d.count == 0 {
+                    MavMissionResult::MAV_MISSION_ACCEPTED
+                } else {
+                    MavMissionResult::MAV_MISSION_UNSUPPORTED
+                };
+                let m = mapping::mission_ack(sys, comp, d.mission_type, result);
+                self.send_to(from, &m);
+                if d.count != 0 {
+                    self.text_to(
+                        from,
+                        MavSeverity::MAV_SEVERITY_WARNING,
+                        "mission upload refused: hexd cannot navigate (no position estimate)",
+                    );
+                }
+            }
+            MavMessage::MISSION_CLEAR_ALL(d) => {
+                let ok = MavMissionResult::MAV_MISSION_ACCEPTED;
+                let m = mapping::mission_ack(sys, comp, d.mission_type, ok);
+                self.send_to(from, &m);
+            }
+            MavMessage::MISSION_ITEM_INT(d) => {
+                self.refuse_mission_item(from, sys, comp, d.mission_type, now)
+            }
+            #[allow(deprecated)]
+            MavMessage::MISSION_ITEM(d) => {
+                self.refuse_mission_item(from, sys, comp, d.mission_type, now)
+            }
             // HEARTBEAT (already in the station table) and everything else: nothing to do.
             _ => {}
         }
+    }
+
+    /// A STATUSTEXT saying hexd cannot navigate, at most every NAV_TEXT_GAP (what it answers
+    /// streams and repeated requests with).
+    fn nav_text(&mut self, to: SocketAddr, text: &str, now: Instant) {
+        if self
+            .last_nav_text
+            .is_none_or(|t| now.saturating_duration_since(t) >= NAV_TEXT_GAP)
+        {
+            self.last_nav_text = Some(now);
+            self.text_to(to, MavSeverity::MAV_SEVERITY_WARNING, text);
+        }
+    }
+
+    fn refuse_mission_item(
+        &mut self,
+        from: SocketAddr,
+        sys: u8,
+        comp: u8,
+        mission_type: MavMissionType,
+        now: Instant,
+    ) {
+        let no = MavMissionResult::MAV_MISSION_UNSUPPORTED;
+        let m = mapping::mission_ack(sys, comp, mission_type, no);
+        self.send_to(from, &m);
+        self.nav_text(
+            from,
+            "mission item refused: hexd cannot navigate (no position estimate)",
+            now,
+        );
     }
 
     fn on_command(&mut self, f: CommandFrame, from: SocketAddr, sys: u8, comp: u8, now: Instant) {
@@ -634,7 +725,11 @@ impl Endpoint {
                 } else {
                     self.build(msg_id, &snap, now)
                 };
-                if msgs.is_empty() {
+                if msgs.is_empty() && !Self::ever_built(msg_id) {
+                    // A message hexd never sends (MAVSDK asks for HOME_POSITION every 2 s until
+                    // it has one): UNSUPPORTED, without a STATUSTEXT each time.
+                    self.ack(from, command, MAV_RESULT_UNSUPPORTED, sys, comp);
+                } else if msgs.is_empty() {
                     self.ack(from, command, MAV_RESULT_DENIED, sys, comp);
                     self.text_to(from, warn, &format!("message {msg_id} not available"));
                 } else {
@@ -677,6 +772,10 @@ impl Endpoint {
             }
             Action::Invalid(reason) => {
                 self.ack(from, command, MAV_RESULT_DENIED, sys, comp);
+                self.text_to(from, warn, &reason);
+            }
+            Action::Refuse { result, reason } => {
+                self.ack(from, command, result, sys, comp);
                 self.text_to(from, warn, &reason);
             }
             Action::Unsupported => self.ack(from, command, MAV_RESULT_UNSUPPORTED, sys, comp),
@@ -744,8 +843,8 @@ impl Endpoint {
             .collect();
         for e in new_events {
             self.last_event_id = Some(e.id);
-            for m in mapping::statustext(mapping::event_severity(e.severity), &e.text, e.id as u16)
-            {
+            let id = self.next_text_id();
+            for m in mapping::statustext(mapping::event_severity(e.severity), &e.text, id) {
                 self.broadcast(&m, now);
             }
         }
@@ -853,7 +952,8 @@ impl Endpoint {
             *at = Some(now);
         }
         for (severity, text) in texts {
-            for m in mapping::statustext(severity, &text, 0) {
+            let id = self.next_text_id();
+            for m in mapping::statustext(severity, &text, id) {
                 self.broadcast(&m, now);
             }
         }
@@ -899,6 +999,27 @@ impl Endpoint {
             time_usec: now.saturating_duration_since(self.started).as_micros() as u64,
             counter: self.esc_counter,
         }
+    }
+
+    /// The messages [`Endpoint::build`] (or REQUEST_MESSAGE's AVAILABLE_MODES) can produce,
+    /// when their data is there: the ids of `build`'s match, kept beside it. A REQUEST_MESSAGE
+    /// for any other id is UNSUPPORTED rather than "not available now".
+    fn ever_built(id: u32) -> bool {
+        matches!(
+            id,
+            HEARTBEAT_DATA::ID
+                | SYS_STATUS_DATA::ID
+                | BATTERY_STATUS_DATA::ID
+                | ESC_TELEMETRY_1_TO_4_DATA::ID
+                | ESC_TELEMETRY_5_TO_8_DATA::ID
+                | ESC_STATUS_DATA::ID
+                | ESC_INFO_DATA::ID
+                | ATTITUDE_DATA::ID
+                | NAMED_VALUE_FLOAT_DATA::ID
+                | AUTOPILOT_VERSION_DATA::ID
+                | CURRENT_MODE_DATA::ID
+                | AVAILABLE_MODES_DATA::ID
+        )
     }
 
     /// The message(s) for a message id (streams and REQUEST_MESSAGE); empty if not available.
