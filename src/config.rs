@@ -735,6 +735,15 @@ pub struct SafetyConfig {
     pub stale_cycles: u32,
     /// Current limit multiplier at T_max when derating (linear from 1 at the warning level).
     pub derate_min_fraction: f64,
+    /// The thermal current budget's horizon, s: each axis may carry the current that, held
+    /// this long, keeps its winding at or below the warning level (`control::current_guard`).
+    pub thermal_horizon_s: f64,
+    /// A leg at its current limit that does not move for this long lets go, s.
+    pub stall_release_s: f64,
+    /// … for this long, s, before it tries again.
+    pub stall_backoff_s: f64,
+    /// … its target this far back from where it stalled, against its push, rad.
+    pub stall_backoff_rad: f64,
 }
 
 impl Default for SafetyConfig {
@@ -744,6 +753,10 @@ impl Default for SafetyConfig {
             max_leg_rate_rad_s: 25.0,
             stale_cycles: 3,
             derate_min_fraction: 0.3,
+            thermal_horizon_s: 2.0,
+            stall_release_s: 0.15,
+            stall_backoff_s: 0.25,
+            stall_backoff_rad: 0.05,
         }
     }
 }
@@ -1818,6 +1831,20 @@ pub static NUMERIC_KEYS: &[NumericKey] = &[
         0.0,
         1.0,
         safety.derate_min_fraction
+    ),
+    key!(
+        "safety.thermal_horizon_s",
+        0.1,
+        60.0,
+        safety.thermal_horizon_s
+    ),
+    key!("safety.stall_release_s", 0.01, 2.0, safety.stall_release_s),
+    key!("safety.stall_backoff_s", 0.01, 5.0, safety.stall_backoff_s),
+    key!(
+        "safety.stall_backoff_rad",
+        0.0,
+        1.0,
+        safety.stall_backoff_rad
     ),
     key!("http.max_body_bytes", 64, 1_048_576, http.max_body_bytes),
     key!(

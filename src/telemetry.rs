@@ -230,6 +230,11 @@ impl Telemetry {
         &self.totals
     }
 
+    /// The thermal estimate of each winding (the current guard's budget starts from it).
+    pub fn thermal_models(&self) -> &[ThermalModel; LEG_COUNT] {
+        &self.thermal
+    }
+
     /// Hottest winding now, °C (what the over-temperature failsafe looks at).
     pub fn max_winding_temp_c(&self) -> f64 {
         self.legs

@@ -207,9 +207,8 @@ impl StallGuard {
         dt_s: f64,
     ) {
         let dt_s = dt_s.max(0.0);
-        let limit_a = obs.current_limit_a.max(0.0);
-        let limit_nm = self.torque_per_a_nm * limit_a;
         for k in 0..LEG_COUNT {
+            let limit_nm = self.torque_per_a_nm * obs.current_limit_a[k].max(0.0);
             if !obs.online[k] {
                 self.high_s[k] = 0.0;
                 self.yielding[k] = false;
@@ -236,7 +235,7 @@ impl StallGuard {
                         "{name} stalled: {:.1} A (≥ {:.0} % of {:.1} A) for {:.2} s, {:.0}° behind its clock; yielding at {:.0} % until it catches up",
                         tau.abs() / self.torque_per_a_nm,
                         self.cfg.stall_current_fraction * 100.0,
-                        limit_a,
+                        obs.current_limit_a[k],
                         self.high_s[k],
                         e.abs().to_degrees(),
                         self.cfg.yield_current_fraction * 100.0,
@@ -316,7 +315,7 @@ mod tests {
     /// A leg at the limit, 0.3 rad behind a target moving away at 20 rad/s.
     fn blocked(cfg: &Config) -> (Observation, LegTargets) {
         let mut obs = obs_at([0.0; LEG_COUNT]);
-        obs.current_limit_a = cfg.drive.current_limit_a;
+        obs.current_limit_a = [cfg.drive.current_limit_a; LEG_COUNT];
         obs.torque_nm[2] = -limit_nm(cfg);
         let mut t = LegTargets::hold([0.0; LEG_COUNT]);
         t.angle_rad[2] = -0.3;
@@ -380,7 +379,7 @@ mod tests {
         assert!(g.yielding()[2]);
         // Free again: the leg is close to its target, at a modest current.
         let mut obs = obs_at([0.0; LEG_COUNT]);
-        obs.current_limit_a = cfg.drive.current_limit_a;
+        obs.current_limit_a = [cfg.drive.current_limit_a; LEG_COUNT];
         obs.torque_nm[2] = -2.0;
         let mut t = LegTargets::hold([0.0; LEG_COUNT]);
         t.angle_rad[2] = -0.02;
@@ -411,7 +410,7 @@ mod tests {
         assert!(g.yielding()[2]);
         // The clock ran on: the leg (at 0) is now 4 rad behind its target, and free.
         let mut obs = obs_at([0.0; LEG_COUNT]);
-        obs.current_limit_a = cfg.drive.current_limit_a;
+        obs.current_limit_a = [cfg.drive.current_limit_a; LEG_COUNT];
         let mut t = LegTargets::hold([0.0; LEG_COUNT]);
         t.angle_rad[2] = -4.0;
         t.velocity_rad_s[2] = -2.0;
@@ -448,7 +447,7 @@ mod tests {
         let gains = [20.0; LEG_COUNT];
         // At the limit but on target (a stance leg carrying a heavy load): not a stall.
         let mut obs = obs_at([0.0; LEG_COUNT]);
-        obs.current_limit_a = cfg.drive.current_limit_a;
+        obs.current_limit_a = [cfg.drive.current_limit_a; LEG_COUNT];
         obs.torque_nm = [limit_nm(&cfg); LEG_COUNT];
         let mut t = LegTargets::hold([0.02; LEG_COUNT]);
         // Far behind but at a low current (a leg catching up in flight): not a stall.

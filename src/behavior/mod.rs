@@ -91,7 +91,7 @@ pub struct Observation {
     /// limit the drives hold (`drive.current_limit_a`, thermally derated) or what the measured
     /// bus voltage drives through the stalled winding (`model::motor::stall_current_a`: 5.7 A
     /// at 24 V for the defaults), whichever is lower.
-    pub current_limit_a: f64,
+    pub current_limit_a: [f64; LEG_COUNT],
 }
 
 /// What a behavior asks for: position targets with velocity feed-forward.

@@ -189,7 +189,7 @@ pub(crate) mod tests {
             torque_nm: [0.0; LEG_COUNT],
             online: [true; LEG_COUNT],
             winding_temp_c: [25.0; LEG_COUNT],
-            current_limit_a: 10.0,
+            current_limit_a: [10.0; LEG_COUNT],
         }
     }
 

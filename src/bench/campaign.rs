@@ -29,6 +29,11 @@
 //!   [`MAX_REACTION_CYCLES`], reported in the link state and the events;
 //! - standing behaviors' targets stay within `robot.joint_limit_rad` of a whole leg turn (or
 //!   move toward it), and no drive's current exceeds `drive.current_limit_a`;
+//! - no winding is ever above T_max (the simulated truth), and a winding the controller has
+//!   seen at the critical level for [`MAX_REACTION_CYCLES`] carries no current (its drive's
+//!   limit is 0: limp) whatever the state;
+//! - no leg stays at the most current it can take without moving for longer than twice
+//!   `safety.stall_release_s` (the current guard lets it go);
 //! - malformed input is refused (HTTP 400/422, MAVLink DENIED) and changes nothing;
 //! - after every fault is cleared the robot disarms, re-arms and stands;
 //! - the resident set does not grow by more than [`MAX_RSS_GROWTH`] after the warm-up.
@@ -92,10 +97,14 @@ pub enum FaultKind {
     LinkLoss,
     GcsLoss,
     BadInput,
+    /// The body wedged and several legs blocked where they are (rocks under the belly, legs
+    /// against faces): every behavior then pushes into obstacles no hip torque moves. Dynamic
+    /// plant only (the quasi-static plant's hips have no obstacle torques).
+    Wedged,
 }
 
 impl FaultKind {
-    pub const ALL: [FaultKind; 13] = [
+    pub const ALL: [FaultKind; 14] = [
         FaultKind::DriveOffline,
         FaultKind::AxisError,
         FaultKind::OverTemperature,
@@ -109,6 +118,7 @@ impl FaultKind {
         FaultKind::LinkLoss,
         FaultKind::GcsLoss,
         FaultKind::BadInput,
+        FaultKind::Wedged,
     ];
 
     pub fn name(self) -> &'static str {
@@ -126,6 +136,7 @@ impl FaultKind {
             FaultKind::LinkLoss => "CAN link loss (all drives silent)",
             FaultKind::GcsLoss => "GCS loss",
             FaultKind::BadInput => "burst of bad input",
+            FaultKind::Wedged => "body wedged, legs blocked",
         }
     }
 }
@@ -425,6 +436,11 @@ struct Campaign {
     hot_hold: Watch,
     gcs: Watch,
     t_crit_c: f64,
+    /// Per leg: how long it has been at its current limit without moving, s (the current
+    /// guard lets go within `safety.stall_release_s`).
+    limit_run_s: [f64; LEG_COUNT],
+    /// Per leg: cycles its reported winding has been at the critical level while armed.
+    critical_cycles: [u64; LEG_COUNT],
     rss_start_kib: u64,
     rss_peak_kib: u64,
 }
@@ -521,6 +537,8 @@ impl Campaign {
             hot_hold: Watch::default(),
             gcs: Watch::default(),
             t_crit_c: (t_max - TEMP_CRITICAL_MARGIN_K).max(t_warn),
+            limit_run_s: [0.0; LEG_COUNT],
+            critical_cycles: [0; LEG_COUNT],
             rss_start_kib: 0,
             rss_peak_kib: 0,
         };
@@ -532,7 +550,10 @@ impl Campaign {
         while self.rig.time_s() < end_s {
             let operate_s = self.rng.random_range(5.0..40.0);
             self.operate(operate_s)?;
-            let kind = FaultKind::ALL[self.rng.random_range(0..FaultKind::ALL.len())];
+            let mut kind = FaultKind::ALL[self.rng.random_range(0..FaultKind::ALL.len())];
+            if kind == FaultKind::Wedged && self.cfg.sim.plant != PlantKind::Dynamic {
+                kind = FaultKind::OverTemperature;
+            }
             self.episode(kind)?;
         }
         Ok(())
@@ -716,6 +737,48 @@ impl Campaign {
             if iq.is_nan() || iq.abs() > i_max * (1.0 + 1e-9) {
                 return Err(self.violation(format!(
                     "leg {k} drive current {iq:.3} A beyond the {i_max} A limit"
+                )));
+            }
+            // Heat is a hard limit: no winding above T_max, ever (the truth, not the report),
+            // and a winding the controller has seen at the critical level for two cycles gets
+            // no current (its drive's limit is 0: limp) in every armed state.
+            let t_max = self.cfg.motor.max_temp_c;
+            let winding = axis.winding_temp_c();
+            if !(winding <= t_max) {
+                return Err(self.violation(format!(
+                    "leg {k} winding {winding:.2} °C above T_max {t_max} °C"
+                )));
+            }
+            if s.armed && s.legs[k].winding_temp_c >= self.t_crit_c {
+                self.critical_cycles[k] += 1;
+            } else {
+                self.critical_cycles[k] = 0;
+            }
+            if self.critical_cycles[k] > MAX_REACTION_CYCLES
+                && axis.settings().current_limit_a > 0.0
+            {
+                return Err(self.violation(format!(
+                    "leg {k} winding {:.1} °C critical for {} cycles, its drive still allows {:.2} A",
+                    s.legs[k].winding_temp_c,
+                    self.critical_cycles[k],
+                    axis.settings().current_limit_a
+                )));
+            }
+            // A leg at the most current it can take that does not move lets go within
+            // `safety.stall_release_s`; the campaign allows twice that (its test of "at the
+            // limit" is on the truth, the guard's on the CAN feedback).
+            let can_take = axis.most_current_a();
+            let at_limit = can_take > 0.0 && iq.abs() >= 0.95 * can_take;
+            if s.armed && at_limit && s.legs[k].velocity_rad_s.abs() < 0.4 {
+                self.limit_run_s[k] += self.rig.dt_s();
+            } else {
+                self.limit_run_s[k] = 0.0;
+            }
+            let allowed_s = 2.0 * self.cfg.safety.stall_release_s + 0.05;
+            if self.limit_run_s[k] > allowed_s {
+                return Err(self.violation(format!(
+                    "leg {k} at its current limit ({iq:.2} A of {can_take:.2} A) without moving for {:.2} s (allowed {allowed_s:.2} s)",
+                    self.limit_run_s[k]
                 )));
             }
             if axis.settings().current_limit_a > i_max * (1.0 + 1e-9) {
@@ -1418,6 +1481,21 @@ impl Campaign {
                 }
             }
             FaultKind::BadInput => self.bad_input()?,
+            FaultKind::Wedged => {
+                // Three to six legs blocked where they are, for up to 12 s of random commands:
+                // the current guard must let each go, and no winding may pass T_max.
+                let n = self.rng.random_range(3..=LEG_COUNT);
+                let first = self.rng.random_range(0..LEG_COUNT);
+                let blocked: Vec<usize> = (0..n).map(|i| (first + i) % LEG_COUNT).collect();
+                for &k in &blocked {
+                    self.rig.sim_mut().set_jammed(k, true);
+                }
+                self.operate(hold_s * 2.0)?;
+                for &k in &blocked {
+                    self.rig.sim_mut().set_jammed(k, false);
+                }
+                self.operate(hold_s)?;
+            }
         }
         self.rig.sim_mut().faults().clear_bus_impairments();
         self.gcs = Watch::default();
@@ -1439,7 +1517,8 @@ impl Campaign {
         }
         let faulted = self.rig.controller().supervisor().faulted_legs();
         let sit = self.cfg.sit.angle_rad;
-        for k in (0..LEG_COUNT).filter(|&k| !faulted[k]) {
+        // A limp leg (its winding at its thermal limit) carries no current and follows nothing.
+        for k in (0..LEG_COUNT).filter(|&k| !faulted[k] && !s.legs[k].limp) {
             let target = s.legs[k].target_angle_rad;
             let pose = sit + TAU * ((target - sit) / TAU).round();
             if (target - pose).abs() > 1e-3 {

@@ -231,6 +231,12 @@ pub struct LegSnapshot {
     pub winding_temp_c: f64,
     /// `"drive"` when the drive reports a motor temperature, `"model"` for the thermal estimate.
     pub temp_source: String,
+    /// The current limit this axis holds now, A: the thermal budget (what, held for
+    /// `safety.thermal_horizon_s`, keeps the winding below the warning level), the derated
+    /// drive limit, or 0 while limp.
+    pub current_limit_a: f64,
+    /// The winding is at its thermal limit: the axis carries no current until it cools.
+    pub limp: bool,
     pub online: bool,
     /// The CAN bus this leg's drive is on (`legs[k].bus`, e.g. `can0`).
     pub bus: String,
@@ -387,6 +393,9 @@ pub struct Snapshot {
     pub reactive: ReactiveStatus,
     /// The walks' compliant tracking (`walk.tracking = "compliant"`).
     pub walking: WalkingStatus,
+    /// Times a leg stalled at its current limit and let go (every behavior; the current
+    /// guard's count since start).
+    pub stall_releases: u32,
     pub power: PowerSnapshot,
     pub legs: Vec<LegSnapshot>,
     /// Body attitude when known (the simulator knows it; a robot without an IMU does not).
@@ -431,6 +440,7 @@ impl Snapshot {
             walk_speed: 0.0,
             walk_turn: 0.0,
             walking: WalkingStatus::default(),
+            stall_releases: 0,
             reactive: ReactiveStatus::default(),
             power: PowerSnapshot::default(),
             legs: cfg
@@ -449,6 +459,8 @@ impl Snapshot {
                     copper_energy_j: 0.0,
                     winding_temp_c: cfg.motor.ambient_temp_c,
                     temp_source: "model".into(),
+                    current_limit_a: cfg.drive.current_limit_a,
+                    limp: false,
                     online: false,
                     bus: cfg.leg_bus_name(index),
                     axis_state: "UNDEFINED".into(),

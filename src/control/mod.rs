@@ -3,6 +3,7 @@
 pub mod api;
 pub mod clock;
 pub mod controller;
+pub mod current_guard;
 pub mod recording;
 pub mod runner;
 pub mod safety;

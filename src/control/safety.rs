@@ -103,6 +103,20 @@ impl SafetyStage {
         self.last.as_ref()
     }
 
+    /// The drives' current limit at this derating factor, A (`drive.current_limit_a`·derate,
+    /// the factor floored at `safety.derate_min_fraction`, as [`SafetyStage::apply`] uses it).
+    pub fn current_limit_a(&self, derate: f64) -> f64 {
+        self.limits.current_limit_a * self.clamp_derate(derate)
+    }
+
+    fn clamp_derate(&self, derate: f64) -> f64 {
+        if derate.is_finite() {
+            derate.clamp(self.limits.derate_min_fraction.max(1e-3), 1.0)
+        } else {
+            self.limits.derate_min_fraction.max(1e-3)
+        }
+    }
+
     /// Filter one cycle's targets.
     ///
     /// `measured_rad` seeds the rate limiter after a reset; `fresh[k]` is false for a leg whose
@@ -116,11 +130,7 @@ impl SafetyStage {
         derate: f64,
         dt_s: f64,
     ) -> SafetyOutput {
-        let derate = if derate.is_finite() {
-            derate.clamp(self.limits.derate_min_fraction.max(1e-3), 1.0)
-        } else {
-            self.limits.derate_min_fraction.max(1e-3)
-        };
+        let derate = self.clamp_derate(derate);
         let prev = *self.last.get_or_insert(*measured_rad);
         let max_rate = self.limits.max_rate_rad_s * derate;
         let max_step = max_rate * dt_s.max(0.0);

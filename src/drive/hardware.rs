@@ -106,8 +106,8 @@ pub trait Hardware: Send {
         vel_gain: f64,
         vel_integrator_gain: f64,
     ) -> Result<(), DriveError>;
-    /// Motor current limit of every joint, A (derating).
-    fn set_current_limit(&mut self, current_limit_a: f64) -> Result<(), DriveError>;
+    /// Motor current limit of one joint, A (the thermal budget, derating, limp at 0).
+    fn set_current_limit(&mut self, leg: usize, current_limit_a: f64) -> Result<(), DriveError>;
 
     /// The drive's name of one joint's state (`CLOSED_LOOP_CONTROL`).
     fn state_name(&self, leg: usize) -> &'static str;
@@ -262,8 +262,8 @@ impl Hardware for OdriveHardware {
             .set_gains(leg, pos_gain, vel_gain, vel_integrator_gain)
     }
 
-    fn set_current_limit(&mut self, current_limit_a: f64) -> Result<(), DriveError> {
-        self.bus.set_current_limit(current_limit_a)
+    fn set_current_limit(&mut self, leg: usize, current_limit_a: f64) -> Result<(), DriveError> {
+        self.bus.set_current_limit(leg, current_limit_a)
     }
 
     fn state_name(&self, leg: usize) -> &'static str {

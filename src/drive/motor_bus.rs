@@ -564,21 +564,18 @@ impl MotorBus {
         first
     }
 
-    /// Set every axis's current limit (the configured velocity limit kept): derating for heat
-    /// and restoring it. All axes are tried; the first error is returned.
-    pub fn set_current_limit(&mut self, current_limit_a: f64) -> Result<(), DriveError> {
+    /// Set one axis's current limit (the configured velocity limit kept): the thermal budget,
+    /// derating for heat, limp (0 A) and restoring it.
+    pub fn set_current_limit(
+        &mut self,
+        leg: usize,
+        current_limit_a: f64,
+    ) -> Result<(), DriveError> {
         let msg = Message::SetLimits {
             velocity_limit_turns_s: self.drive.vel_limit_turns_s as f32,
             current_limit_a: current_limit_a as f32,
         };
-        let mut result = Ok(());
-        for leg in 0..LEG_COUNT {
-            let r = self.send_to(leg, &msg);
-            if result.is_ok() {
-                result = r;
-            }
-        }
-        result
+        self.send_to(leg, &msg)
     }
 
     /// Drain every received frame into the per-axis feedback, stamped `now_s`, and update each

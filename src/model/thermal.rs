@@ -2,6 +2,9 @@
 
 use crate::config::MotorConfig;
 
+/// Steps of the budget's look-ahead ([`ThermalModel::power_budget_w`]).
+const BUDGET_STEPS: usize = 20;
+
 /// Two-node (winding, housing) thermal model of a motor, as Maxon datasheets give it:
 ///
 /// C_w dT_w/dt = P − (T_w − T_h)/R_wh,
@@ -76,11 +79,107 @@ impl ThermalModel {
     pub fn steady_winding_c(&self, power_w: f64) -> f64 {
         self.ambient_c + power_w * (self.r_wh_k_per_w + self.r_ha_k_per_w)
     }
+
+    /// The largest constant copper loss that keeps the winding at or below `limit_c` at the end
+    /// of the next `horizon_s`, starting from this state, W (0 when even no loss gets it there:
+    /// a winding above the limit that cannot cool to it in time).
+    ///
+    /// The model is linear with a constant input, and so is its Heun integrator: the winding
+    /// at the horizon is T_w(H; P) = T_w(H; 0) + P·S, with S the rise per watt. Two runs of
+    /// [`ThermalModel::step`] give both terms, and P* = (limit − T_w(H; 0))/S exactly (for the
+    /// integrator that also tracks the estimate, not an approximation of it). Over a horizon
+    /// shorter than the housing's time constant the winding under constant P rises or falls
+    /// monotonically toward its quasi-steady value, so the end of the horizon is its extreme:
+    /// holding P* for the whole horizon never passes the limit on the way.
+    pub fn power_budget_w(&self, limit_c: f64, horizon_s: f64) -> f64 {
+        if !limit_c.is_finite() || horizon_s.is_nan() || horizon_s <= 0.0 {
+            return 0.0;
+        }
+        // Twenty steps over the horizon: the continuous winding, not the estimate's coarse
+        // steps (which are a tenth of τ_w, 1.7 s here, and land 0.05 K off over 2 s).
+        let (mut idle, mut one_watt) = (self.clone(), self.clone());
+        for _ in 0..BUDGET_STEPS {
+            idle.step(0.0, horizon_s / BUDGET_STEPS as f64);
+            one_watt.step(1.0, horizon_s / BUDGET_STEPS as f64);
+        }
+        let rise_per_w = one_watt.winding_c - idle.winding_c;
+        if !(rise_per_w > 0.0) {
+            return 0.0;
+        }
+        ((limit_c - idle.winding_c) / rise_per_w).max(0.0)
+    }
+
+    /// This model started from a measured winding temperature: the winding at `winding_c` (the
+    /// hotter of the reading and the estimate, so a sensor that reads low never loosens a
+    /// budget), the housing as estimated but never above the winding.
+    pub fn with_winding_c(&self, winding_c: f64) -> ThermalModel {
+        let mut m = self.clone();
+        if winding_c.is_finite() && winding_c > m.winding_c {
+            m.winding_c = winding_c;
+        }
+        m.housing_c = m.housing_c.min(m.winding_c);
+        m
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_power_budget_lands_the_winding_exactly_on_the_limit() {
+        let motor = crate::config::Config::default().motor;
+        for (tw, th) in [(25.0, 25.0), (60.0, 35.0), (95.0, 60.0)] {
+            let mut m = ThermalModel::new(&motor);
+            m.winding_c = tw;
+            m.housing_c = th;
+            let p = m.power_budget_w(100.0, 2.0);
+            assert!(p > 0.0, "{tw} °C: {p} W");
+            // Held for the horizon, the budget ends on the limit, and never passes it before.
+            let mut run = m.clone();
+            let mut peak = run.winding_c;
+            for _ in 0..200 {
+                run.step(p, 0.01);
+                peak = peak.max(run.winding_c);
+            }
+            assert!(
+                (run.winding_c - 100.0).abs() < 2e-3,
+                "{tw}: {}",
+                run.winding_c
+            );
+            assert!(peak <= 100.0 + 2e-3, "{tw}: peak {peak}");
+            // 10 % more passes it.
+            let mut over = m.clone();
+            over.step(1.1 * p, 2.0);
+            assert!(over.winding_c > 100.0);
+        }
+    }
+
+    #[test]
+    fn the_power_budget_is_zero_above_the_limit_and_grows_with_cooling() {
+        let motor = crate::config::Config::default().motor;
+        let mut m = ThermalModel::new(&motor);
+        m.winding_c = 120.0;
+        m.housing_c = 90.0;
+        assert_eq!(
+            m.power_budget_w(100.0, 0.5),
+            0.0,
+            "cannot cool 20 K in 0.5 s"
+        );
+        assert_eq!(m.power_budget_w(f64::NAN, 2.0), 0.0);
+        assert_eq!(m.power_budget_w(100.0, 0.0), 0.0);
+        let cold = ThermalModel::new(&motor).power_budget_w(100.0, 2.0);
+        let warm = m.with_winding_c(80.0);
+        assert!(warm.housing_c <= warm.winding_c);
+        assert!(
+            cold > ThermalModel::new(&motor)
+                .with_winding_c(80.0)
+                .power_budget_w(100.0, 2.0)
+        );
+        // A reading below the estimate does not loosen it.
+        let est = ThermalModel::new(&motor).with_winding_c(70.0);
+        assert_eq!(est.with_winding_c(40.0).winding_c, 70.0);
+    }
 
     /// Analytic step response of the two-node model from ambient, by eigen-decomposition of the
     /// 2×2 system x' = A x + b P (x = temperatures above ambient).

@@ -693,7 +693,7 @@ impl SimAxis {
     /// The most current the winding can carry when the leg does not move, A: the (derated)
     /// current limit, or what the bus voltage drives through the stalled winding (V_max/R),
     /// whichever is lower. A leg held there heats at its highest rate while it makes no way.
-    fn most_current_a(&self) -> f64 {
+    pub fn most_current_a(&self) -> f64 {
         self.effective_current_limit_a()
             .min(crate::model::motor::stall_current_a_of(
                 self.electrical.phase_resistance_ohm,

@@ -27,6 +27,7 @@ use crate::control::api::{
     Attitude, CommandOutcome, CommandRequest, CommandSource, LoopStats, ParamValue, Refusal,
     RefusalKind, Severity, Snapshot, SystemState,
 };
+use crate::control::current_guard::{CurrentGuard, GuardInput};
 use crate::control::recording::ControlRecording;
 use crate::control::safety::SafetyStage;
 use crate::control::supervisor::{Health, Supervisor, Switch, SwitchHow};
@@ -94,7 +95,16 @@ pub struct Controller<H: Hardware = OdriveHardware> {
     targets: LegTargets,
     hold: Option<[f64; LEG_COUNT]>,
     applied_walk: Option<(f64, f64)>,
-    sent_current_limit_a: f64,
+    /// Each axis's thermal budget, stall release and limp state.
+    guard: CurrentGuard,
+    /// Each axis's measured current at the last read, A.
+    current_a: [f64; LEG_COUNT],
+    /// The current limit each axis holds (as last sent), A.
+    sent_current_limit_a: [f64; LEG_COUNT],
+    /// This cycle's limits from the guard (taken when they are sent).
+    guard_limits: Option<[f64; LEG_COUNT]>,
+    /// The derating event was given (and its end not yet).
+    derate_announced: bool,
     /// The controller gains each drive holds now (the `[drive]` gains, or a walk's own).
     sent_gains: [DriveGains; LEG_COUNT],
     last_time_s: Option<f64>,
@@ -137,7 +147,7 @@ impl<H: Hardware> Controller<H> {
             torque_nm: [0.0; LEG_COUNT],
             online: [false; LEG_COUNT],
             winding_temp_c: [cfg.motor.ambient_temp_c; LEG_COUNT],
-            current_limit_a: cfg.drive.current_limit_a,
+            current_limit_a: [cfg.drive.current_limit_a; LEG_COUNT],
         };
         let behavior = behavior::make(BehaviorKind::Sit, cfg, &obs, None);
         let window = (TIMING_WINDOW_S * cfg.control.rate_hz).ceil() as usize;
@@ -162,7 +172,11 @@ impl<H: Hardware> Controller<H> {
             health,
             hold: None,
             applied_walk: None,
-            sent_current_limit_a: cfg.drive.current_limit_a,
+            guard: CurrentGuard::new(cfg),
+            current_a: [0.0; LEG_COUNT],
+            sent_current_limit_a: [cfg.drive.current_limit_a; LEG_COUNT],
+            guard_limits: None,
+            derate_announced: false,
             sent_gains: [DriveGains::of_drive(cfg); LEG_COUNT],
             last_time_s: None,
             start_time_s: None,
@@ -405,6 +419,7 @@ impl<H: Hardware> Controller<H> {
             self.health.link_down[k] = j.link_down;
             self.health.axis_errors[k] = j.error_bits;
             self.health.closed_loop[k] = j.armed;
+            self.current_a[k] = j.current_a.unwrap_or(0.0);
             *input = LegInput {
                 iq_a: j.current_a.unwrap_or(0.0),
                 motor_temp_c: j.motor_temp_c,
@@ -431,9 +446,10 @@ impl<H: Hardware> Controller<H> {
         } else {
             self.cfg.motor.bus_voltage_v
         };
-        self.obs.current_limit_a = self
-            .sent_current_limit_a
-            .min(crate::model::motor::stall_current_a(&self.cfg.motor, bus_v));
+        let stall_a = crate::model::motor::stall_current_a(&self.cfg.motor, bus_v);
+        for k in 0..LEG_COUNT {
+            self.obs.current_limit_a[k] = self.sent_current_limit_a[k].min(stall_a);
+        }
     }
 
     /// Say when a bus's CAN link stops carrying frames (socketcand connection lost, SocketCAN
@@ -605,6 +621,7 @@ impl<H: Hardware> Controller<H> {
     fn set_config(&mut self, cfg: ValidConfig) {
         self.behavior.set_config(&cfg);
         self.safety.set_config(&cfg);
+        self.guard.set_config(&cfg);
         self.telemetry.set_config(&cfg);
         self.params = Arc::new(crate::params::values(&cfg));
         self.cfg = cfg;
@@ -663,7 +680,8 @@ impl<H: Hardware> Controller<H> {
                     self.applied_walk = Some(want);
                 }
                 let kind = self.behavior.kind();
-                let wanted = self.behavior.step(&self.obs, dt);
+                let mut wanted = self.behavior.step(&self.obs, dt);
+                self.guard_step(&mut wanted, &fresh, derate, dt);
                 Some(
                     self.safety
                         .apply(kind, &wanted, &self.obs.angle_rad, &fresh, derate, dt),
@@ -686,6 +704,9 @@ impl<H: Hardware> Controller<H> {
                 } else {
                     LegTargets::hold(self.hold.unwrap_or(self.obs.angle_rad))
                 };
+                // The fault hold and its lowering carry current too: the guard bounds it.
+                let mut wanted = wanted;
+                self.guard_step(&mut wanted, &fresh, derate, dt);
                 // Sit: no joint-limit clamp (the hold is exactly where the legs are; the sit
                 // folds beyond the standing range by design); rate limit, derating and stale →
                 // hold apply as to every behavior.
@@ -703,6 +724,8 @@ impl<H: Hardware> Controller<H> {
         let Some(out) = out else {
             self.targets = LegTargets::hold(self.obs.angle_rad);
             self.safety.reset();
+            self.guard.reset();
+            self.send_current_limits(now_s, derate);
             return;
         };
         self.targets = out.targets;
@@ -730,35 +753,106 @@ impl<H: Hardware> Controller<H> {
                 self.drive_result(now_s, "gains", r);
             }
         }
-        // Derated current limit: re-send only on a real change (rare frames, not per cycle).
-        let full = self.cfg.drive.current_limit_a;
-        let restoring =
-            out.current_limit_a >= full - 1e-9 && self.sent_current_limit_a < full - 1e-9;
-        if (restoring || (out.current_limit_a - self.sent_current_limit_a).abs() > 0.05 * full)
-            && self.hw.set_current_limit(out.current_limit_a).is_ok()
-        {
-            // An event when derating starts and when it ends; the steps between only log.
-            let was_full = self.sent_current_limit_a >= full - 1e-9;
-            let now_full = out.current_limit_a >= full - 1e-9;
-            if was_full && !now_full {
+        self.send_current_limits(now_s, derate);
+    }
+
+    /// One cycle of the current guard on the targets about to pass the safety stage: limp legs
+    /// and legs backing off a stall get their targets replaced; each axis's limit is kept for
+    /// [`Controller::send_current_limits`]; a leg going limp is a critical event on both links.
+    fn guard_step(
+        &mut self,
+        wanted: &mut LegTargets,
+        fresh: &[bool; LEG_COUNT],
+        derate: f64,
+        dt: f64,
+    ) {
+        let bus_v = self.telemetry.totals().bus_voltage_v;
+        let bus_v = if bus_v.is_finite() && bus_v > 0.0 {
+            bus_v
+        } else {
+            self.cfg.motor.bus_voltage_v
+        };
+        let winding_temp_c = self.health.winding_temp_c;
+        let input = GuardInput {
+            thermal: self.telemetry.thermal_models(),
+            winding_temp_c: &winding_temp_c,
+            current_a: &self.current_a,
+            angle_rad: &self.obs.angle_rad,
+            velocity_rad_s: &self.obs.velocity_rad_s,
+            fresh,
+            drive_limit_a: self.safety.current_limit_a(derate),
+            stall_current_a: crate::model::motor::stall_current_a(&self.cfg.motor, bus_v),
+        };
+        let was_limp = self.guard.limp();
+        let out = self.guard.step(&input, wanted, dt);
+        self.guard_limits = Some(out.current_limit_a);
+        let now_s = self.obs.time_s;
+        for k in 0..LEG_COUNT {
+            let name = &self.cfg.legs[k].name;
+            if out.went_limp[k] {
                 self.sup.note(
                     now_s,
-                    Severity::Warning,
+                    Severity::Critical,
                     format!(
-                        "drive current limit derated to {:.1} A",
-                        out.current_limit_a
+                        "{name} limp: winding {:.0} °C at its thermal limit; the axis carries no current until it cools",
+                        winding_temp_c[k]
                     ),
                 );
-            } else if now_full && !was_full {
+            } else if was_limp[k] && !out.limp[k] {
                 self.sup.note(
                     now_s,
                     Severity::Info,
-                    format!("drive current limit restored to {full:.1} A"),
+                    format!(
+                        "{name} cooled to {:.0} °C: the axis carries current again",
+                        winding_temp_c[k]
+                    ),
                 );
-            } else {
-                tracing::debug!("drive current limit {:.1} A", out.current_limit_a);
             }
-            self.sent_current_limit_a = out.current_limit_a;
         }
+        self.sup.set_limp(out.limp);
+    }
+
+    /// Send each axis the current limit the guard gave it this cycle (the derated drive limit
+    /// when it did not run). A lower limit goes out at once when it falls by more than 2 % of
+    /// the drives' limit (and at once to 0 for a limp axis), a higher one when it rises by 5 %:
+    /// a budget moves with the winding's temperature, so this is a few frames a second at
+    /// most, not one per cycle. An event when the derating starts and when it ends; the
+    /// budget's own steps only log.
+    fn send_current_limits(&mut self, now_s: f64, derate: f64) {
+        let full = self.cfg.drive.current_limit_a;
+        let derated = self.safety.current_limit_a(derate);
+        // Disarmed (no guard this cycle): a limp axis stays at 0 so that arming cannot put
+        // current into it before the guard's first cycle.
+        let limp = self.guard.limp();
+        let want = self
+            .guard_limits
+            .take()
+            .unwrap_or_else(|| std::array::from_fn(|k| if limp[k] { 0.0 } else { derated }));
+        let was_derated = self.derate_announced;
+        let now_derated = derated < full - 1e-9;
+        for k in 0..LEG_COUNT {
+            let (w, sent) = (want[k], self.sent_current_limit_a[k]);
+            let restoring = w >= full - 1e-9 && sent < full - 1e-9;
+            let to_zero = w <= 0.0 && sent > 0.0;
+            let change = w < sent - 0.02 * full || w > sent + 0.05 * full;
+            if (restoring || to_zero || change) && self.hw.set_current_limit(k, w).is_ok() {
+                tracing::debug!("{} current limit {w:.2} A", self.cfg.legs[k].name);
+                self.sent_current_limit_a[k] = w;
+            }
+        }
+        if now_derated && !was_derated {
+            self.sup.note(
+                now_s,
+                Severity::Warning,
+                format!("drive current limit derated to {derated:.1} A"),
+            );
+        } else if !now_derated && was_derated {
+            self.sup.note(
+                now_s,
+                Severity::Info,
+                format!("drive current limit restored to {full:.1} A"),
+            );
+        }
+        self.derate_announced = now_derated;
     }
 }

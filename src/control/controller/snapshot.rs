@@ -40,6 +40,8 @@ impl<H: Hardware> Controller<H> {
                     copper_energy_j: t.copper_energy_j,
                     winding_temp_c: t.winding_temp_c,
                     temp_source: t.temp_source.name().to_string(),
+                    current_limit_a: self.sent_current_limit_a[k],
+                    limp: self.guard.limp()[k],
                     online: self.health.online[k],
                     bus: self.hw.link_of_leg(k).to_string(),
                     axis_state: self.hw.state_name(k).to_string(),
@@ -87,6 +89,7 @@ impl<H: Hardware> Controller<H> {
                     stall_clock_factor: w.stall_clock_factor,
                 })
                 .unwrap_or_default(),
+            stall_releases: self.guard.stalls(),
             power: PowerSnapshot {
                 copper_loss_w: p.copper_loss_w,
                 copper_loss_w_avg: p.copper_loss_w_avg,

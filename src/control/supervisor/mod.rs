@@ -189,6 +189,8 @@ pub struct Supervisor {
     warnings: Vec<String>,
     warn_key: Option<WarnKey>,
     temp: [TempLevel; LEG_COUNT],
+    /// Axes the current guard holds limp (no current: their winding is at its thermal limit).
+    limp: [bool; LEG_COUNT],
     derate: f64,
     gcs: GcsLinkState,
     /// Loop time of the last `GcsLink` report: the endpoint reports only changes, so the
@@ -226,6 +228,7 @@ struct WarnKey {
     link_down: [bool; LEG_COUNT],
     errors: [u32; LEG_COUNT],
     temp: [TempLevel; LEG_COUNT],
+    limp: [bool; LEG_COUNT],
     standby: bool,
     fault_lowering: bool,
 }
@@ -247,6 +250,7 @@ impl Supervisor {
             warnings: Vec::new(),
             warn_key: None,
             temp: [TempLevel::Normal; LEG_COUNT],
+            limp: [false; LEG_COUNT],
             derate: 1.0,
             gcs: GcsLinkState::default(),
             gcs_reported_s: None,
@@ -287,6 +291,15 @@ impl Supervisor {
         &self.warnings
     }
     /// A motor is at or above the warning temperature.
+    /// The axes the current guard holds limp now (shown in the warnings).
+    pub fn set_limp(&mut self, limp: [bool; LEG_COUNT]) {
+        self.limp = limp;
+    }
+
+    pub fn limp(&self) -> [bool; LEG_COUNT] {
+        self.limp
+    }
+
     pub fn over_temp_warning(&self) -> bool {
         self.temp.iter().any(|&t| t >= TempLevel::Warn)
     }
@@ -1178,6 +1191,7 @@ impl Supervisor {
             link_down: h.link_down,
             errors: h.axis_errors,
             temp: self.temp,
+            limp: self.limp,
             standby,
             fault_lowering: self.fault_lowering,
         };
@@ -1210,16 +1224,20 @@ impl Supervisor {
                     (self.error_names)(h.axis_errors[k]).join("|")
                 ));
             }
-            match self.temp[k] {
-                TempLevel::Warn => w.push(format!(
+            match (self.limp[k], self.temp[k]) {
+                (true, _) => w.push(format!(
+                    "{} limp: winding at its thermal limit, no current until it cools",
+                    self.leg_name(k)
+                )),
+                (false, TempLevel::Warn) => w.push(format!(
                     "{} over-temperature warning: derating",
                     self.leg_name(k)
                 )),
-                TempLevel::Critical => w.push(format!(
-                    "{} at maximum winding temperature",
+                (false, TempLevel::Critical) => w.push(format!(
+                    "{} winding near its maximum temperature: current cut to what keeps it below",
                     self.leg_name(k)
                 )),
-                TempLevel::Normal => {}
+                (false, TempLevel::Normal) => {}
             }
         }
         if self.fault_lowering {

@@ -1,0 +1,433 @@
+//! The current guard, pure: what each winding may carry, decided before the heat, not after it.
+//!
+//! A jammed leg at its drive's limit burns I²R of the most current its motor takes (≈ 110 W
+//! here, 5.7 A through 3.38 Ω; 340 W at a 10 A limit on a stiffer bus): the winding, whose own
+//! heat capacity is C_w = τ_w/R_wh ≈ 3.7 J/K, gains 30–90 K a second. A derate that follows
+//! the temperature acts after the heat; by then the winding is past its warning level and the
+//! robot is stuck where it is. Three stages, every cycle and in every armed state (the
+//! behaviors, the over-temperature failsafe's reactive stand and sit, the fault hold and its
+//! lowering alike):
+//!
+//! 1. **Thermal current budget.** Each axis's current limit is the largest current that, held
+//!    for the next `safety.thermal_horizon_s`, keeps its winding at or below the warning level
+//!    (`safety.temp_warn_fraction`·T_max), by the two-node thermal model started from the
+//!    hotter of the drive's reading and the estimate
+//!    ([`ThermalModel::power_budget_w`]): I_k = √(P*_k/R). Re-evaluated every cycle, the
+//!    budget shrinks as the winding warms and reaches the steady-state current
+//!    √((T_warn − T_amb)/((R_wh + R_ha)·R)) ≈ 1.6 A for the defaults; a cold winding is not
+//!    limited (its budget over 2 s is ≈ 147 W, above the 110 W a stall takes). So a winding
+//!    cannot pass the warning level unless the model is wrong; the two stages below are for
+//!    when it is.
+//! 2. **Stalled legs let go.** A leg whose measured current stays at or above
+//!    [`STALL_CURRENT_FRACTION`] of what it can take now (its budget, the drives' derated limit
+//!    or the bus voltage's V/R, whichever is lowest) while it does not move
+//!    (|θ̇| < [`STALL_SPEED_RAD_S`]) for `safety.stall_release_s` is stalled: for
+//!    `safety.stall_backoff_s` its target is where the leg is, backed off by
+//!    `safety.stall_backoff_rad` against the way it pushed, with no feed-forward — the drive's
+//!    current falls to what the leg's load needs — and then the behavior's target is let
+//!    through again (rate-limited by the safety stage) for the next try. RHex's recirculation
+//!    is the walks' own way round (their stall guard yields first, at half the stall current,
+//!    so this one is the backstop every behavior has).
+//! 3. **Limp.** A winding at the critical level (T_max − 5 K) whatever the budget says, or
+//!    whose budget has fallen below [`LIMP_BUDGET_FRACTION`] of the drives' limit (it cannot
+//!    carry a leg without passing the warning level), goes limp: current limit 0 and its target
+//!    where the leg is, so no current flows into it. It takes current again once it has cooled
+//!    below the warning level by the hysteresis. This is the last stage and it is absolute: no
+//!    state commands current into a winding at or above T_max.
+//!
+//! The guard decides; the controller sends the limits (CANSimple Set_Limits per axis, on a
+//! change only) and the supervisor reports limp legs on both links.
+
+use crate::behavior::LegTargets;
+use crate::config::{Config, LEG_COUNT};
+use crate::model::thermal::ThermalModel;
+
+use super::supervisor::{TEMP_CRITICAL_MARGIN_K, TEMP_HYSTERESIS_K};
+
+/// A leg is at its limit when its measured current is at least this fraction of what it can
+/// take now.
+pub const STALL_CURRENT_FRACTION: f64 = 0.9;
+/// … and not moving when slower than this, rad/s.
+pub const STALL_SPEED_RAD_S: f64 = 0.5;
+/// Below this fraction of the drives' current limit a budget carries no leg: the axis goes
+/// limp rather than sag on a trickle of current.
+pub const LIMP_BUDGET_FRACTION: f64 = 0.05;
+
+/// What the guard needs of one cycle (measurements, not commands).
+#[derive(Debug, Clone, Copy)]
+pub struct GuardInput<'a> {
+    /// The thermal estimate of each winding (telemetry's two-node models).
+    pub thermal: &'a [ThermalModel; LEG_COUNT],
+    /// Each winding's temperature as reported (the drive's thermistor, else the estimate), °C.
+    pub winding_temp_c: &'a [f64; LEG_COUNT],
+    /// Measured motor current (Iq) of each axis, A.
+    pub current_a: &'a [f64; LEG_COUNT],
+    pub angle_rad: &'a [f64; LEG_COUNT],
+    pub velocity_rad_s: &'a [f64; LEG_COUNT],
+    /// Fresh feedback (the safety stage holds a stale leg; the guard does not judge it).
+    pub fresh: &'a [bool; LEG_COUNT],
+    /// The drives' current limit now, thermally derated (`drive.current_limit_a`·derate), A.
+    pub drive_limit_a: f64,
+    /// What the bus voltage drives through a stalled winding, A.
+    pub stall_current_a: f64,
+}
+
+/// One cycle's decisions.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GuardOutput {
+    /// The current limit each axis should hold now, A (0 for a limp axis).
+    pub current_limit_a: [f64; LEG_COUNT],
+    /// The thermal budget alone, A (before the drives' limit), for status.
+    pub budget_a: [f64; LEG_COUNT],
+    pub limp: [bool; LEG_COUNT],
+    /// Legs backing off after a stall now.
+    pub releasing: [bool; LEG_COUNT],
+    /// Legs that went limp this cycle, and that stalled this cycle (for events).
+    pub went_limp: [bool; LEG_COUNT],
+    pub stalled: [bool; LEG_COUNT],
+}
+
+/// The guard's own settings (from `[safety]` and `[motor]`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct GuardSettings {
+    horizon_s: f64,
+    warn_c: f64,
+    critical_c: f64,
+    resistance_ohm: f64,
+    full_limit_a: f64,
+    release_s: f64,
+    backoff_s: f64,
+    backoff_rad: f64,
+}
+
+impl GuardSettings {
+    fn new(cfg: &Config) -> GuardSettings {
+        let max_c = cfg.motor.max_temp_c;
+        let warn_c = cfg.safety.temp_warn_fraction * max_c;
+        GuardSettings {
+            horizon_s: cfg.safety.thermal_horizon_s,
+            warn_c,
+            critical_c: (max_c - TEMP_CRITICAL_MARGIN_K).max(warn_c),
+            resistance_ohm: cfg.motor.phase_resistance_ohm,
+            full_limit_a: cfg.drive.current_limit_a,
+            release_s: cfg.safety.stall_release_s,
+            backoff_s: cfg.safety.stall_backoff_s,
+            backoff_rad: cfg.safety.stall_backoff_rad,
+        }
+    }
+}
+
+/// The guard's state: per leg, how long it has been stalled, its back-off, limp or not.
+#[derive(Debug, Clone)]
+pub struct CurrentGuard {
+    settings: GuardSettings,
+    stalled_s: [f64; LEG_COUNT],
+    /// Time left in each leg's back-off, s (0: not backing off).
+    backoff_left_s: [f64; LEG_COUNT],
+    backoff_target_rad: [f64; LEG_COUNT],
+    limp: [bool; LEG_COUNT],
+    stalls: u32,
+}
+
+impl CurrentGuard {
+    pub fn new(cfg: &Config) -> CurrentGuard {
+        CurrentGuard {
+            settings: GuardSettings::new(cfg),
+            stalled_s: [0.0; LEG_COUNT],
+            backoff_left_s: [0.0; LEG_COUNT],
+            backoff_target_rad: [0.0; LEG_COUNT],
+            limp: [false; LEG_COUNT],
+            stalls: 0,
+        }
+    }
+
+    /// Live retuning: the legs' state stays.
+    pub fn set_config(&mut self, cfg: &Config) {
+        self.settings = GuardSettings::new(cfg);
+    }
+
+    /// Forget the stall state (disarmed: no current flows, nothing is stalled). Limp stays:
+    /// it belongs to the winding's heat, not to the arming.
+    pub fn reset(&mut self) {
+        self.stalled_s = [0.0; LEG_COUNT];
+        self.backoff_left_s = [0.0; LEG_COUNT];
+    }
+
+    /// Stalls let go so far.
+    pub fn stalls(&self) -> u32 {
+        self.stalls
+    }
+
+    pub fn limp(&self) -> [bool; LEG_COUNT] {
+        self.limp
+    }
+
+    /// The current each axis may carry for the next horizon, A, from its thermal state.
+    pub fn budget_a(&self, thermal: &ThermalModel, winding_temp_c: f64) -> f64 {
+        let s = &self.settings;
+        let p = thermal
+            .with_winding_c(winding_temp_c)
+            .power_budget_w(s.warn_c, s.horizon_s);
+        (p / s.resistance_ohm).sqrt()
+    }
+
+    /// One cycle: the limits for the drives and, in `targets` (the behavior's, before the
+    /// safety stage), the targets of limp and backing-off legs replaced.
+    pub fn step(&mut self, inp: &GuardInput, targets: &mut LegTargets, dt_s: f64) -> GuardOutput {
+        let s = self.settings;
+        let dt = if dt_s.is_finite() { dt_s.max(0.0) } else { 0.0 };
+        let mut out = GuardOutput {
+            current_limit_a: [0.0; LEG_COUNT],
+            budget_a: [0.0; LEG_COUNT],
+            limp: [false; LEG_COUNT],
+            releasing: [false; LEG_COUNT],
+            went_limp: [false; LEG_COUNT],
+            stalled: [false; LEG_COUNT],
+        };
+        let drive_limit = if inp.drive_limit_a.is_finite() {
+            inp.drive_limit_a.clamp(0.0, s.full_limit_a)
+        } else {
+            0.0
+        };
+        for k in 0..LEG_COUNT {
+            // A reading that is not a number is the hottest case, not the coolest.
+            let t = inp.winding_temp_c[k];
+            let t = if t.is_finite() { t } else { f64::INFINITY };
+            let budget = if t.is_finite() {
+                self.budget_a(&inp.thermal[k], t)
+            } else {
+                0.0
+            };
+            out.budget_a[k] = budget;
+            let was = self.limp[k];
+            let limp_now = t >= s.critical_c
+                || budget < LIMP_BUDGET_FRACTION * s.full_limit_a
+                || (was && t > s.warn_c - TEMP_HYSTERESIS_K);
+            self.limp[k] = limp_now;
+            out.went_limp[k] = limp_now && !was;
+            if limp_now {
+                out.limp[k] = true;
+                self.stalled_s[k] = 0.0;
+                self.backoff_left_s[k] = 0.0;
+                targets.angle_rad[k] = inp.angle_rad[k];
+                targets.velocity_rad_s[k] = 0.0;
+                continue;
+            }
+            let limit = budget.min(drive_limit);
+            out.current_limit_a[k] = limit;
+            if !inp.fresh[k] {
+                self.stalled_s[k] = 0.0;
+                continue;
+            }
+            if self.backoff_left_s[k] > 0.0 {
+                self.backoff_left_s[k] -= dt;
+                out.releasing[k] = true;
+                targets.angle_rad[k] = self.backoff_target_rad[k];
+                targets.velocity_rad_s[k] = 0.0;
+                continue;
+            }
+            let can_take = limit.min(inp.stall_current_a.max(0.0));
+            let i = inp.current_a[k];
+            let at_limit = i.is_finite() && i.abs() >= STALL_CURRENT_FRACTION * can_take;
+            let still = inp.velocity_rad_s[k].abs() < STALL_SPEED_RAD_S;
+            if at_limit && still && can_take > 0.0 {
+                self.stalled_s[k] += dt;
+            } else {
+                self.stalled_s[k] = 0.0;
+            }
+            if self.stalled_s[k] >= s.release_s {
+                // Back off against the current's push (a positive current drives θ forward).
+                self.stalled_s[k] = 0.0;
+                self.backoff_left_s[k] = s.backoff_s;
+                self.backoff_target_rad[k] = inp.angle_rad[k] - s.backoff_rad.copysign(i);
+                self.stalls = self.stalls.saturating_add(1);
+                out.stalled[k] = true;
+                out.releasing[k] = true;
+                targets.angle_rad[k] = self.backoff_target_rad[k];
+                targets.velocity_rad_s[k] = 0.0;
+            }
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const DT: f64 = 0.005;
+
+    struct Legs {
+        thermal: [ThermalModel; LEG_COUNT],
+        temp: [f64; LEG_COUNT],
+        current: [f64; LEG_COUNT],
+        angle: [f64; LEG_COUNT],
+        vel: [f64; LEG_COUNT],
+        fresh: [bool; LEG_COUNT],
+    }
+
+    impl Legs {
+        fn cold(cfg: &Config) -> Legs {
+            Legs {
+                thermal: std::array::from_fn(|_| ThermalModel::new(&cfg.motor)),
+                temp: [cfg.motor.ambient_temp_c; LEG_COUNT],
+                current: [0.0; LEG_COUNT],
+                angle: [0.3; LEG_COUNT],
+                vel: [0.0; LEG_COUNT],
+                fresh: [true; LEG_COUNT],
+            }
+        }
+
+        fn input(&self) -> GuardInput<'_> {
+            GuardInput {
+                thermal: &self.thermal,
+                winding_temp_c: &self.temp,
+                current_a: &self.current,
+                angle_rad: &self.angle,
+                velocity_rad_s: &self.vel,
+                fresh: &self.fresh,
+                drive_limit_a: 10.0,
+                stall_current_a: 5.7,
+            }
+        }
+    }
+
+    #[test]
+    fn a_cold_winding_keeps_the_drives_limit_and_a_warm_one_gets_less() {
+        let cfg = Config::default();
+        let mut g = CurrentGuard::new(&cfg);
+        let mut legs = Legs::cold(&cfg);
+        legs.thermal[2].winding_c = 85.0;
+        legs.thermal[2].housing_c = 50.0;
+        legs.temp[2] = 85.0;
+        let mut t = LegTargets::hold([0.5; LEG_COUNT]);
+        let o = g.step(&legs.input(), &mut t, DT);
+        assert!(o.current_limit_a[0] > 5.7, "cold: {:?}", o.current_limit_a);
+        assert!(
+            o.current_limit_a[2] < 4.0 && o.current_limit_a[2] > 0.5,
+            "{o:?}"
+        );
+        assert_eq!(o.limp, [false; LEG_COUNT]);
+        assert_eq!(t.angle_rad, [0.5; LEG_COUNT], "nothing replaced");
+    }
+
+    /// A stalled winding fed its budget from the guard every cycle never passes the warning
+    /// level, on the model the budget comes from.
+    #[test]
+    fn a_winding_held_at_its_budget_never_passes_the_warning_level() {
+        let cfg = Config::default();
+        let mut g = CurrentGuard::new(&cfg);
+        let mut legs = Legs::cold(&cfg);
+        let warn = cfg.safety.temp_warn_fraction * cfg.motor.max_temp_c;
+        let r = cfg.motor.phase_resistance_ohm;
+        let mut hottest: f64 = 0.0;
+        for _ in 0..(600.0 / DT) as usize {
+            let mut t = LegTargets::hold([0.5; LEG_COUNT]);
+            let o = g.step(&legs.input(), &mut t, DT);
+            for k in 0..LEG_COUNT {
+                // The worst case: the motor takes all it may (stall at the limit).
+                let i = o.current_limit_a[k].min(5.7);
+                legs.thermal[k].step(i * i * r, DT);
+                legs.temp[k] = legs.thermal[k].winding_c;
+                legs.current[k] = 0.0;
+            }
+            hottest = hottest.max(legs.temp[0]);
+        }
+        assert!(hottest <= warn + 1e-6, "hottest {hottest} °C, warn {warn}");
+        assert!(
+            hottest > warn - 1.0,
+            "the budget uses the headroom: {hottest}"
+        );
+        assert_eq!(g.limp(), [false; LEG_COUNT]);
+    }
+
+    #[test]
+    fn a_stalled_leg_backs_off_within_the_release_time_then_tries_again() {
+        let cfg = Config::default();
+        let mut g = CurrentGuard::new(&cfg);
+        let mut legs = Legs::cold(&cfg);
+        legs.current[1] = 5.6; // at the 5.7 A stall current, not moving
+        let mut released_at = None;
+        for n in 0..200 {
+            let mut t = LegTargets::hold([1.0; LEG_COUNT]);
+            let o = g.step(&legs.input(), &mut t, DT);
+            if o.stalled[1] {
+                released_at = Some(n as f64 * DT);
+                assert!((t.angle_rad[1] - (0.3 - cfg.safety.stall_backoff_rad)).abs() < 1e-12);
+                assert_eq!(t.angle_rad[0], 1.0, "other legs untouched");
+                break;
+            }
+        }
+        let at = released_at.expect("released");
+        assert!(at <= cfg.safety.stall_release_s + DT && at <= 0.2, "{at}");
+        // Backing off: held back for the back-off time, then the behavior's target again.
+        legs.current[1] = 0.5;
+        let n_back = (cfg.safety.stall_backoff_s / DT).ceil() as usize;
+        for _ in 0..n_back - 1 {
+            let mut t = LegTargets::hold([1.0; LEG_COUNT]);
+            assert!(g.step(&legs.input(), &mut t, DT).releasing[1]);
+            assert!(t.angle_rad[1] < 0.3);
+        }
+        let mut t = LegTargets::hold([1.0; LEG_COUNT]);
+        g.step(&legs.input(), &mut t, DT);
+        let mut t = LegTargets::hold([1.0; LEG_COUNT]);
+        let o = g.step(&legs.input(), &mut t, DT);
+        assert!(!o.releasing[1]);
+        assert_eq!(t.angle_rad[1], 1.0);
+        assert_eq!(g.stalls(), 1);
+    }
+
+    #[test]
+    fn a_moving_leg_or_one_below_its_limit_is_not_stalled() {
+        let cfg = Config::default();
+        let mut g = CurrentGuard::new(&cfg);
+        let mut legs = Legs::cold(&cfg);
+        legs.current[0] = 5.6;
+        legs.vel[0] = 2.0; // at the limit but moving: accelerating, not stuck
+        legs.current[1] = 4.0; // carrying load below the limit
+        for _ in 0..400 {
+            let mut t = LegTargets::hold([1.0; LEG_COUNT]);
+            let o = g.step(&legs.input(), &mut t, DT);
+            assert_eq!(o.releasing, [false; LEG_COUNT]);
+        }
+    }
+
+    #[test]
+    fn a_critical_winding_goes_limp_in_every_case_and_recovers_only_when_cool() {
+        let cfg = Config::default();
+        let mut g = CurrentGuard::new(&cfg);
+        let mut legs = Legs::cold(&cfg);
+        let crit = cfg.motor.max_temp_c - TEMP_CRITICAL_MARGIN_K;
+        // The drive reads the winding critical although the estimate is cool (a model that is
+        // wrong): the reading wins.
+        legs.temp[4] = crit + 0.1;
+        legs.current[4] = 3.0;
+        let mut t = LegTargets::hold([1.0; LEG_COUNT]);
+        let o = g.step(&legs.input(), &mut t, DT);
+        assert!(o.limp[4] && o.went_limp[4]);
+        assert_eq!(o.current_limit_a[4], 0.0);
+        assert_eq!(t.angle_rad[4], legs.angle[4], "target where the leg is");
+        assert_eq!(t.velocity_rad_s[4], 0.0);
+        // A reading that is not a number is limp too.
+        legs.temp[5] = f64::NAN;
+        let o = g.step(&legs.input(), &mut t, DT);
+        assert!(o.limp[5] && o.current_limit_a[5] == 0.0);
+        legs.temp[5] = 25.0;
+        // Cooling below critical is not enough: below the warning level less the hysteresis.
+        let warn = cfg.safety.temp_warn_fraction * cfg.motor.max_temp_c;
+        legs.temp[4] = warn;
+        legs.thermal[4].winding_c = warn - 10.0;
+        legs.thermal[4].housing_c = 40.0;
+        let o = g.step(&legs.input(), &mut t, DT);
+        assert!(o.limp[4] && !o.went_limp[4]);
+        legs.temp[4] = warn - TEMP_HYSTERESIS_K - 5.0;
+        let o = g.step(&legs.input(), &mut t, DT);
+        assert!(!o.limp[4], "{o:?}");
+        assert!(o.current_limit_a[4] > 0.0);
+        // Disarming keeps the limp state of a hot winding.
+        legs.temp[3] = crit + 1.0;
+        g.step(&legs.input(), &mut t, DT);
+        g.reset();
+        assert!(g.limp()[3]);
+    }
+}
