@@ -23,9 +23,10 @@
 //!    or the bus voltage's V/R, whichever is lowest) while it does not move
 //!    (|θ̇| < [`STALL_SPEED_RAD_S`]) for `safety.stall_release_s` is stalled: for
 //!    `safety.stall_backoff_s` its target is where the leg is, backed off by
-//!    `safety.stall_backoff_rad` against the way it pushed, with no feed-forward — the drive's
-//!    current falls to what the leg's load needs — and then the behavior's target is let
-//!    through again (rate-limited by the safety stage) for the next try. RHex's recirculation
+//!    `safety.stall_backoff_rad` against the way it pushed, with no feed-forward, and its drive
+//!    may take [`BACKOFF_CURRENT_FRACTION`] of that current — the leg yields to its load — and
+//!    then the behavior's target and the full budget are let through again (the target
+//!    rate-limited by the safety stage) for the next try. RHex's recirculation
 //!    is the walks' own way round (their stall guard yields first, at half the stall current,
 //!    so this one is the backstop every behavior has).
 //! 3. **Limp.** A winding at the critical level (T_max − 5 K) whatever the budget says, or
@@ -49,6 +50,11 @@ use super::supervisor::{TEMP_CRITICAL_MARGIN_K, TEMP_HYSTERESIS_K};
 pub const STALL_CURRENT_FRACTION: f64 = 0.9;
 /// … and not moving when slower than this, rad/s.
 pub const STALL_SPEED_RAD_S: f64 = 0.5;
+/// A leg backing off a stall may take this fraction of what it could take when it stalled:
+/// its drive's limit, not only its target, says so, because a target drawn back does not undo
+/// a velocity integrator wound up against the obstacle, and a leg that carries the body sinks
+/// onto its neighbours for the back-off rather than holding it at the stall current.
+pub const BACKOFF_CURRENT_FRACTION: f64 = 0.5;
 /// Below this fraction of the drives' current limit a budget carries no leg: the axis goes
 /// limp rather than sag on a trickle of current.
 pub const LIMP_BUDGET_FRACTION: f64 = 0.05;
@@ -125,6 +131,8 @@ pub struct CurrentGuard {
     /// Time left in each leg's back-off, s (0: not backing off).
     backoff_left_s: [f64; LEG_COUNT],
     backoff_target_rad: [f64; LEG_COUNT],
+    /// The current limit of each leg's back-off, A.
+    backoff_limit_a: [f64; LEG_COUNT],
     limp: [bool; LEG_COUNT],
     stalls: u32,
 }
@@ -136,6 +144,7 @@ impl CurrentGuard {
             stalled_s: [0.0; LEG_COUNT],
             backoff_left_s: [0.0; LEG_COUNT],
             backoff_target_rad: [0.0; LEG_COUNT],
+            backoff_limit_a: [0.0; LEG_COUNT],
             limp: [false; LEG_COUNT],
             stalls: 0,
         }
@@ -222,6 +231,7 @@ impl CurrentGuard {
             if self.backoff_left_s[k] > 0.0 {
                 self.backoff_left_s[k] -= dt;
                 out.releasing[k] = true;
+                out.current_limit_a[k] = limit.min(self.backoff_limit_a[k]);
                 targets.angle_rad[k] = self.backoff_target_rad[k];
                 targets.velocity_rad_s[k] = 0.0;
                 continue;
@@ -240,9 +250,11 @@ impl CurrentGuard {
                 self.stalled_s[k] = 0.0;
                 self.backoff_left_s[k] = s.backoff_s;
                 self.backoff_target_rad[k] = inp.angle_rad[k] - s.backoff_rad.copysign(i);
+                self.backoff_limit_a[k] = BACKOFF_CURRENT_FRACTION * can_take;
                 self.stalls = self.stalls.saturating_add(1);
                 out.stalled[k] = true;
                 out.releasing[k] = true;
+                out.current_limit_a[k] = self.backoff_limit_a[k];
                 targets.angle_rad[k] = self.backoff_target_rad[k];
                 targets.velocity_rad_s[k] = 0.0;
             }
@@ -365,8 +377,11 @@ mod tests {
         let n_back = (cfg.safety.stall_backoff_s / DT).ceil() as usize;
         for _ in 0..n_back - 1 {
             let mut t = LegTargets::hold([1.0; LEG_COUNT]);
-            assert!(g.step(&legs.input(), &mut t, DT).releasing[1]);
+            let o = g.step(&legs.input(), &mut t, DT);
+            assert!(o.releasing[1]);
             assert!(t.angle_rad[1] < 0.3);
+            assert!((o.current_limit_a[1] - BACKOFF_CURRENT_FRACTION * 5.7).abs() < 1e-9);
+            assert!(o.current_limit_a[0] > 5.7);
         }
         let mut t = LegTargets::hold([1.0; LEG_COUNT]);
         g.step(&legs.input(), &mut t, DT);
