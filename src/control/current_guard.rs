@@ -76,6 +76,9 @@ pub struct GuardInput<'a> {
     pub drive_limit_a: f64,
     /// What the bus voltage drives through a stalled winding, A.
     pub stall_current_a: f64,
+    /// The limit each drive holds now (last sent), A: what "at its limit" is measured against
+    /// (a budget that rose by less than the re-send step is not yet the drive's).
+    pub held_limit_a: &'a [f64; LEG_COUNT],
 }
 
 /// One cycle's decisions.
@@ -236,7 +239,9 @@ impl CurrentGuard {
                 targets.velocity_rad_s[k] = 0.0;
                 continue;
             }
-            let can_take = limit.min(inp.stall_current_a.max(0.0));
+            let held = inp.held_limit_a[k];
+            let held = if held.is_finite() { held } else { limit };
+            let can_take = held.min(limit).min(inp.stall_current_a.max(0.0));
             let i = inp.current_a[k];
             let at_limit = i.is_finite() && i.abs() >= STALL_CURRENT_FRACTION * can_take;
             let still = inp.velocity_rad_s[k].abs() < STALL_SPEED_RAD_S;
@@ -300,6 +305,7 @@ mod tests {
                 fresh: &self.fresh,
                 drive_limit_a: 10.0,
                 stall_current_a: 5.7,
+                held_limit_a: &[10.0; LEG_COUNT],
             }
         }
     }

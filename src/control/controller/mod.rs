@@ -782,6 +782,7 @@ impl<H: Hardware> Controller<H> {
             fresh,
             drive_limit_a: self.safety.current_limit_a(derate),
             stall_current_a: crate::model::motor::stall_current_a(&self.cfg.motor, bus_v),
+            held_limit_a: &self.sent_current_limit_a,
         };
         let was_limp = self.guard.limp();
         let out = self.guard.step(&input, wanted, dt);
