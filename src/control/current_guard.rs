@@ -68,6 +68,9 @@ pub struct GuardInput<'a> {
     pub winding_temp_c: &'a [f64; LEG_COUNT],
     /// Measured motor current (Iq) of each axis, A.
     pub current_a: &'a [f64; LEG_COUNT],
+    /// The motor torque on each leg in its +θ direction, N·m: its sign is the way the leg
+    /// pushes (Iq's sign is the motor's, which a mirrored leg turns round).
+    pub torque_nm: &'a [f64; LEG_COUNT],
     pub angle_rad: &'a [f64; LEG_COUNT],
     pub velocity_rad_s: &'a [f64; LEG_COUNT],
     /// Fresh feedback (the safety stage holds a stale leg; the guard does not judge it).
@@ -251,10 +254,16 @@ impl CurrentGuard {
                 self.stalled_s[k] = 0.0;
             }
             if self.stalled_s[k] >= s.release_s {
-                // Back off against the current's push (a positive current drives θ forward).
+                // Back off against the leg's push (its torque's sign in θ, not Iq's).
+                let push = inp.torque_nm[k];
+                let push = if push.is_finite() && push != 0.0 {
+                    push
+                } else {
+                    i
+                };
                 self.stalled_s[k] = 0.0;
                 self.backoff_left_s[k] = s.backoff_s;
-                self.backoff_target_rad[k] = inp.angle_rad[k] - s.backoff_rad.copysign(i);
+                self.backoff_target_rad[k] = inp.angle_rad[k] - s.backoff_rad.copysign(push);
                 self.backoff_limit_a[k] = BACKOFF_CURRENT_FRACTION * can_take;
                 self.stalls = self.stalls.saturating_add(1);
                 out.stalled[k] = true;
@@ -278,6 +287,7 @@ mod tests {
         thermal: [ThermalModel; LEG_COUNT],
         temp: [f64; LEG_COUNT],
         current: [f64; LEG_COUNT],
+        torque: [f64; LEG_COUNT],
         angle: [f64; LEG_COUNT],
         vel: [f64; LEG_COUNT],
         fresh: [bool; LEG_COUNT],
@@ -289,6 +299,7 @@ mod tests {
                 thermal: std::array::from_fn(|_| ThermalModel::new(&cfg.motor)),
                 temp: [cfg.motor.ambient_temp_c; LEG_COUNT],
                 current: [0.0; LEG_COUNT],
+                torque: [0.0; LEG_COUNT],
                 angle: [0.3; LEG_COUNT],
                 vel: [0.0; LEG_COUNT],
                 fresh: [true; LEG_COUNT],
@@ -300,6 +311,7 @@ mod tests {
                 thermal: &self.thermal,
                 winding_temp_c: &self.temp,
                 current_a: &self.current,
+                torque_nm: &self.torque,
                 angle_rad: &self.angle,
                 velocity_rad_s: &self.vel,
                 fresh: &self.fresh,
@@ -365,6 +377,10 @@ mod tests {
         let mut g = CurrentGuard::new(&cfg);
         let mut legs = Legs::cold(&cfg);
         legs.current[1] = 5.6; // at the 5.7 A stall current, not moving
+        legs.torque[1] = 7.4; // pushing forward
+        // A mirrored leg: its motor's current positive while it pushes backward.
+        legs.current[4] = 5.6;
+        legs.torque[4] = -7.4;
         let mut released_at = None;
         for n in 0..200 {
             let mut t = LegTargets::hold([1.0; LEG_COUNT]);
@@ -372,6 +388,8 @@ mod tests {
             if o.stalled[1] {
                 released_at = Some(n as f64 * DT);
                 assert!((t.angle_rad[1] - (0.3 - cfg.safety.stall_backoff_rad)).abs() < 1e-12);
+                assert!(o.stalled[4], "the mirrored leg stalls in the same cycle");
+                assert!((t.angle_rad[4] - (0.3 + cfg.safety.stall_backoff_rad)).abs() < 1e-12);
                 assert_eq!(t.angle_rad[0], 1.0, "other legs untouched");
                 break;
             }
@@ -380,6 +398,7 @@ mod tests {
         assert!(at <= cfg.safety.stall_release_s + DT && at <= 0.2, "{at}");
         // Backing off: held back for the back-off time, then the behavior's target again.
         legs.current[1] = 0.5;
+        legs.current[4] = 0.5;
         let n_back = (cfg.safety.stall_backoff_s / DT).ceil() as usize;
         for _ in 0..n_back - 1 {
             let mut t = LegTargets::hold([1.0; LEG_COUNT]);
@@ -395,7 +414,7 @@ mod tests {
         let o = g.step(&legs.input(), &mut t, DT);
         assert!(!o.releasing[1]);
         assert_eq!(t.angle_rad[1], 1.0);
-        assert_eq!(g.stalls(), 1);
+        assert_eq!(g.stalls(), 2, "leg 1 and the mirrored leg 4");
     }
 
     #[test]

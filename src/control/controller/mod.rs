@@ -777,6 +777,7 @@ impl<H: Hardware> Controller<H> {
             thermal: self.telemetry.thermal_models(),
             winding_temp_c: &winding_temp_c,
             current_a: &self.current_a,
+            torque_nm: &self.obs.torque_nm,
             angle_rad: &self.obs.angle_rad,
             velocity_rad_s: &self.obs.velocity_rad_s,
             fresh,
