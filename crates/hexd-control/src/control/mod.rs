@@ -7,4 +7,4 @@ pub(crate) mod recording;
 pub mod runner;
 
 // The pure parts live in hexd-core (no tokio there); here under their old paths.
-pub use hexd_core::control::{safety, supervisor};
+pub use hexd_core::control::{current_guard, safety, supervisor};

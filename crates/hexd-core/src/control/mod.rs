@@ -3,5 +3,6 @@
 //! the links' channels) is `hexd_control::control`, which re-exports these under the same names.
 
 pub mod api;
+pub mod current_guard;
 pub mod safety;
 pub mod supervisor;
