@@ -939,7 +939,7 @@ pub struct SimConfig {
     pub plant: PlantKind,
     /// The dynamic plant's legs: `"massless"` (default) or `"multibody"`.
     pub leg_model: LegModel,
-    /// `"flat"`, `"slope:PITCH_DEG:ROLL_DEG"`, `"rocks:SEED"`, `"step:HEIGHT_M"`, `"steps:HEIGHT_M"`, `"rubble:SEED"`.
+    /// `"flat"`, `"slope:PITCH_DEG:ROLL_DEG"`, `"rocks:SEED"`, `"step:HEIGHT_M"`, `"steps:HEIGHT_M"`, `"rubble:SEED"`, `"boulders:SEED"`.
     pub terrain: String,
     /// Seed of every random draw in the simulator (noise, homing errors).
     pub seed: u64,
@@ -959,7 +959,7 @@ pub struct SimConfig {
     pub encoder_noise_turns: f64,
     /// Drive watchdog: an armed axis without new input for this long goes IDLE, s (0 = off).
     pub watchdog_timeout_s: f64,
-    /// Height of rocks for `rocks:`/`rubble:` terrains, m (each rock 0..this).
+    /// Height of rocks for `rocks:`/`rubble:`/`boulders:` terrains, m (each rock 0..this).
     pub rock_height_m: f64,
     /// How the simulated robot differs from the one hexd's config describes (robustness
     /// studies, `hexd bench robust`); the defaults make them the same.
@@ -1465,6 +1465,11 @@ pub enum TerrainSpec {
     Rubble {
         seed: u64,
     },
+    /// Sharp rocks (tilted boxes, partly buried balls) on flat ground, colliding with the
+    /// belly, the toes and the legs' shafts.
+    Boulders {
+        seed: u64,
+    },
 }
 
 impl TerrainSpec {
@@ -1495,6 +1500,7 @@ impl TerrainSpec {
             }
             ["rocks", n] => Ok(TerrainSpec::Rocks { seed: seed(n)? }),
             ["rubble", n] => Ok(TerrainSpec::Rubble { seed: seed(n)? }),
+            ["boulders", n] => Ok(TerrainSpec::Boulders { seed: seed(n)? }),
             ["step", h] => {
                 let height_m = num(h, "height")?;
                 if !(0.0..=0.15).contains(&height_m) {
@@ -1510,7 +1516,7 @@ impl TerrainSpec {
                 Ok(TerrainSpec::Steps { height_m })
             }
             _ => Err(format!(
-                "unknown terrain {s:?}: use flat, slope:PITCH_DEG:ROLL_DEG, rocks:SEED, step:HEIGHT_M, steps:HEIGHT_M or rubble:SEED"
+                "unknown terrain {s:?}: use flat, slope:PITCH_DEG:ROLL_DEG, rocks:SEED, step:HEIGHT_M, steps:HEIGHT_M, rubble:SEED or boulders:SEED"
             )),
         }
     }
@@ -2171,6 +2177,13 @@ mod tests {
         assert!(TerrainSpec::parse("steps:0.5").is_err());
         assert!(TerrainSpec::parse("slope:1").is_err());
         assert!(TerrainSpec::parse("rocks:x").is_err());
+        assert_eq!(
+            TerrainSpec::parse("boulders:3"),
+            Ok(TerrainSpec::Boulders { seed: 3 })
+        );
+        assert!(TerrainSpec::parse("boulders:-1").is_err());
+        assert!(TerrainSpec::parse("boulders").is_err());
+        assert!(TerrainSpec::parse("boulder:1").is_err_and(|e| e.contains("boulders:SEED")));
         assert!(TerrainSpec::parse("step:1").is_err());
     }
 }

@@ -57,7 +57,7 @@ enum Cmd {
         /// TCP address to listen on.
         #[arg(long, default_value = "127.0.0.1:29536")]
         listen: String,
-        /// Terrain, overriding `sim.terrain` (flat, slope:P:R, rocks:SEED, step:H, rubble:SEED).
+        /// Terrain, overriding `sim.terrain` (flat, slope:P:R, rocks:SEED, step:H, rubble:SEED, boulders:SEED).
         #[arg(long)]
         terrain: Option<String>,
     },
@@ -78,7 +78,7 @@ enum Cmd {
         /// `stand`, `pause`, `walk`, `turn`, `thermal`: run on this terrain instead of the
         /// default (repeat for several rows; `walk`, `turn` and `thermal` take one; on
         /// `rocks:S`/`rubble:S` walk trial k walks field S+k−1). Same syntax as `sim.terrain`: flat, slope:P:R,
-        /// rocks:SEED, step:H, rubble:SEED.
+        /// rocks:SEED, step:H, rubble:SEED, boulders:SEED.
         #[arg(long)]
         terrain: Vec<String>,
         /// `walk`: number of seeds per method (seeds 1..=N; default 10, as the paper's Table IV).

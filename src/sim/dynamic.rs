@@ -74,13 +74,15 @@ use rapier3d_f64::dynamics::{
     RigidBodyBuilder, RigidBodyHandle, SpringCoefficients,
 };
 use rapier3d_f64::geometry::{
-    Array2, ColliderBuilder, ColliderHandle, Group, InteractionGroups, InteractionTestMode,
+    Array2, ColliderBuilder, ColliderHandle, ContactPair, Group, InteractionGroups,
+    InteractionTestMode,
 };
 use rapier3d_f64::math::{Pose, Rotation, Vector};
 use rapier3d_f64::parry::mass_properties::MassProperties;
 use rapier3d_f64::pipeline::PhysicsWorld;
 use rapier3d_f64::utils::OrthonormalBasis;
 
+use super::boulders::{Boulders, LEG_RADIUS_M, SHAFT_TOE_GAP_M};
 use super::legs::{BodyMotion, MasslessLegs};
 use super::plant::PlantState;
 use super::terrain::Terrain;
@@ -136,6 +138,11 @@ const PRISMATIC_COORD: usize = 0;
 
 const GROUND_GROUP: Group = Group::GROUP_1;
 const ROBOT_GROUP: Group = Group::GROUP_2;
+/// Boulders are ground (they collide with the belly and the toes) and also this group, the
+/// only one the multibody legs' shafts collide with.
+const BOULDER_GROUP: Group = Group::GROUP_3;
+/// Boulder colliders are kept for the tile copies within this distance of the body, m.
+const BOULDER_REACH_M: f64 = 1.0;
 
 /// Rigid-body handles and DOF indices of one leg.
 #[derive(Debug, Clone, Copy)]
@@ -210,6 +217,10 @@ pub struct DynamicPlant {
     locked: Option<[f64; LEG_COUNT]>,
     start_x_m: f64,
     state: PlantState,
+    /// `boulders:` only: the boulders' colliders, per tile copy in the world now (see
+    /// [`DynamicPlant::follow_with_boulders`]), and the multibody legs' shaft colliders.
+    boulder_tiles: Vec<((i32, i32), Vec<ColliderHandle>)>,
+    shaft_colliders: Vec<ColliderHandle>,
 }
 
 fn v(x: &Vector3<f64>) -> Vector {
@@ -280,6 +291,20 @@ impl DynamicPlant {
         ] {
             let w = r * Vector3::new(sx * hl, sy * hw, -hh);
             z = z.max(self.terrain.height_m(x + w.x, y + w.y) - w.z);
+        }
+        if self.terrain.boulders().is_some() {
+            // Boulders are not smooth: the highest under the whole bottom, on a 1 cm grid.
+            let (nx, ny) = (
+                (2.0 * hl / 0.01).ceil() as i32,
+                (2.0 * hw / 0.01).ceil() as i32,
+            );
+            for i in 0..=nx {
+                for j in 0..=ny {
+                    let (u, v) = (i as f64 / nx as f64, j as f64 / ny as f64);
+                    let w = r * Vector3::new((2.0 * u - 1.0) * hl, (2.0 * v - 1.0) * hw, -hh);
+                    z = z.max(self.terrain.height_m(x + w.x, y + w.y) - w.z);
+                }
+            }
         }
         z
     }
@@ -360,6 +385,10 @@ impl DynamicPlant {
             InteractionGroups::new(ROBOT_GROUP, GROUND_GROUP, InteractionTestMode::And);
         let ground_groups =
             InteractionGroups::new(GROUND_GROUP, ROBOT_GROUP, InteractionTestMode::And);
+        let shaft_groups =
+            InteractionGroups::new(ROBOT_GROUP, BOULDER_GROUP, InteractionTestMode::And);
+        let has_boulders = terrain.boulders().is_some();
+        let mut shaft_colliders = Vec::new();
 
         // Ground.
         let ground_body = world.insert_body(RigidBodyBuilder::fixed());
@@ -507,6 +536,24 @@ impl DynamicPlant {
                     toe,
                     &mut world.bodies,
                 );
+                if has_boulders {
+                    // The shaft: a capsule from the hip to SHAFT_TOE_GAP_M short of the toe,
+                    // against the boulders only (as the massless legs' shafts).
+                    shaft_colliders.push(
+                        world.colliders.insert_with_parent(
+                            ColliderBuilder::capsule_from_endpoints(
+                                Vector::ZERO,
+                                Vector::new(0.0, 0.0, -(l - SHAFT_TOE_GAP_M)),
+                                LEG_RADIUS_M,
+                            )
+                            .density(0.0)
+                            .friction(mu)
+                            .collision_groups(shaft_groups),
+                            leg,
+                            &mut world.bodies,
+                        ),
+                    );
+                }
                 let hip_joint = RevoluteJointBuilder::new(-Vector::Y)
                     .local_anchor1(Vector::ZERO)
                     .local_anchor2(Vector::ZERO)
@@ -568,7 +615,10 @@ impl DynamicPlant {
             locked: None,
             start_x_m: 0.0,
             state: PlantState::empty(),
+            boulder_tiles: Vec::new(),
+            shaft_colliders,
         };
+        plant.follow_with_boulders();
         // Multibody legs: the DOF indices (links are stored in insertion order; each contributes
         // its ndofs), the rotor armature, damping and the leg springs.
         let (b_hip, c_r) = (m.viscous_damping_nm_s_per_rad, r.leg_damping_n_s_per_m);
@@ -750,6 +800,10 @@ impl DynamicPlant {
     pub fn set_friction(&mut self, mu: f64) {
         let mu = mu.max(0.0);
         let mut handles = vec![self.ground, self.belly];
+        handles.extend(self.shaft_colliders.iter().copied());
+        for (_, tile) in &self.boulder_tiles {
+            handles.extend(tile.iter().copied());
+        }
         match &mut self.legs {
             Legs::Multibody(legs) => handles.extend(legs.iter().map(|l| l.toe_collider)),
             Legs::Massless(legs) => legs.set_friction(mu),
@@ -817,7 +871,8 @@ impl DynamicPlant {
                 if let Some(b) = self.world.bodies.get(self.body) {
                     e += b.kinetic_energy() + b.mass() * g * b.center_of_mass().z;
                 }
-                return e + legs.energy_j(&self.body_motion());
+                let motion = self.body_motion();
+                return e + legs.energy_j(&motion) + legs.shaft_energy_j(&self.terrain, &motion);
             }
         };
         for l in legs.iter() {
@@ -852,6 +907,7 @@ impl DynamicPlant {
         if (self.world.integration_parameters.dt - dt_s).abs() > 1e-15 {
             self.world.integration_parameters.dt = dt_s;
         }
+        self.follow_with_boulders();
         let pushing = self.push_left_s > 0.0;
         let (_, rot) = self.body_pose();
         let legs = match &mut self.legs {
@@ -948,13 +1004,117 @@ impl DynamicPlant {
         self.ground_offset_m = new_off;
     }
 
+    /// `boulders:` keeps the boulders' colliders of the tile copies within [`BOULDER_REACH_M`]
+    /// of the body in the world (the field repeats, see `src/sim/boulders.rs`): a copy that
+    /// comes within reach is added, one out of reach removed; the others keep their colliders
+    /// (and their contacts' warm start).
+    fn follow_with_boulders(&mut self) {
+        let Some(b) = self.terrain.boulders() else {
+            return;
+        };
+        let (p, _) = self.body_pose();
+        if !p.x.is_finite() || !p.y.is_finite() {
+            return;
+        }
+        let r = BOULDER_REACH_M;
+        let want = Boulders::tiles_over(p.x - r, p.x + r, p.y - r, p.y + r);
+        if want.len() == self.boulder_tiles.len()
+            && self.boulder_tiles.iter().all(|(t, _)| want.contains(t))
+        {
+            return;
+        }
+        let friction = self
+            .world
+            .colliders
+            .get(self.ground)
+            .map_or(0.0, |c| c.friction());
+        let groups = InteractionGroups::new(
+            GROUND_GROUP | BOULDER_GROUP,
+            ROBOT_GROUP,
+            InteractionTestMode::And,
+        );
+        let (keep, gone): (Vec<_>, Vec<_>) = std::mem::take(&mut self.boulder_tiles)
+            .into_iter()
+            .partition(|(t, _)| want.contains(t));
+        for (_, handles) in gone {
+            for h in handles {
+                self.world.remove_collider(h);
+            }
+        }
+        self.boulder_tiles = keep;
+        for tile in want {
+            if self.boulder_tiles.iter().any(|(t, _)| *t == tile) {
+                continue;
+            }
+            let shift = Boulders::tile_shift(tile);
+            let mut handles = Vec::with_capacity(b.items().len());
+            for bd in b.items() {
+                let builder = match &bd.shape {
+                    super::boulders::BoulderShape::Box(c) => ColliderBuilder::cuboid(
+                        c.half_extents.x,
+                        c.half_extents.y,
+                        c.half_extents.z,
+                    ),
+                    super::boulders::BoulderShape::Ball(ball) => ColliderBuilder::ball(ball.radius),
+                };
+                handles.push(
+                    self.world.colliders.insert_with_parent(
+                        builder
+                            .position(bd.pose_at(shift))
+                            .friction(friction)
+                            .collision_groups(groups),
+                        self.ground_body,
+                        &mut self.world.bodies,
+                    ),
+                );
+            }
+            self.boulder_tiles.push((tile, handles));
+        }
+    }
+
+    /// Ground and boulders → collider `c` force over the last step, world frame, N, and whether
+    /// any contact point carried load: [`Self::contact_force`] summed over every contact pair
+    /// of `c` (on `boulders:` a toe, the belly or a shaft may touch several).
+    fn contact_force_all(&self, c: ColliderHandle) -> (Vector3<f64>, bool) {
+        let mut f = Vector3::zeros();
+        let mut loaded = false;
+        for pair in self.world.narrow_phase.contact_pairs_with(c) {
+            let (fp, lp) = self.pair_force(pair, c);
+            f += fp;
+            loaded |= lp;
+        }
+        (f, loaded)
+    }
+
+    /// The boulders' force on each leg's shaft over the last step, world frame, N (zero off
+    /// `boulders:`).
+    pub fn shaft_forces_n(&self) -> [Vector3<f64>; LEG_COUNT] {
+        match &self.legs {
+            Legs::Massless(legs) => {
+                let report = legs.report(&self.body_motion());
+                std::array::from_fn(|k| report[k].shaft_force_world_n)
+            }
+            Legs::Multibody(_) => std::array::from_fn(|k| {
+                self.shaft_colliders
+                    .get(k)
+                    .map_or(Vector3::zeros(), |&c| self.contact_force_all(c).0)
+            }),
+        }
+    }
+
     /// Ground → collider `c` force over the last step, world frame, N, and whether any contact
     /// point carried load.
     fn contact_force(&self, c: ColliderHandle) -> (Vector3<f64>, bool) {
-        let dt = self.world.integration_parameters.dt;
         let Some(pair) = self.world.narrow_phase.contact_pair(c, self.ground) else {
             return (Vector3::zeros(), false);
         };
+        self.pair_force(pair, c)
+    }
+
+    /// The force of contact pair `pair` on its collider `c` over the last step, world frame,
+    /// N, and whether any contact point carried load.
+    fn pair_force(&self, pair: &ContactPair, c: ColliderHandle) -> (Vector3<f64>, bool) {
+        let dt = self.world.integration_parameters.dt;
         let Some(rigid) = pair.rigid() else {
             return (Vector3::zeros(), false);
         };
@@ -996,15 +1156,34 @@ impl DynamicPlant {
                 s.contact[k] = r.contact;
                 s.slipping[k] = slipping[k] && r.contact;
                 s.toe_force_world_n[k] = r.toe_force_world_n;
+                if r.shaft_contact {
+                    // A shaft on a boulder: its load is the leg's too.
+                    s.hip_load_torque_nm[k] += r.shaft_torque_nm;
+                    s.hip_load_stiffness_nm_per_rad[k] += legs.shaft_stiffness_nm_per_rad()[k];
+                    s.toe_force_world_n[k] += r.shaft_force_world_n;
+                    s.contact[k] = true;
+                }
             }
         }
         let mb_legs: &[Leg] = match &self.legs {
             Legs::Multibody(legs) => &legs[..],
             Legs::Massless(_) => &[],
         };
+        let boulders = self.terrain.boulders().is_some();
         for (k, &leg) in mb_legs.iter().enumerate() {
             let (qb, _) = self.joint_state(k, leg.leg_link, REVOLUTE_COORD);
-            let (f, loaded) = self.contact_force(leg.toe_collider);
+            let (f, loaded) = if boulders {
+                // The toe on the ground or a boulder, and the shaft on boulders (its moment
+                // about the hip is already in the bending spring's).
+                let (ft, lt) = self.contact_force_all(leg.toe_collider);
+                let (fs, ls) = self
+                    .shaft_colliders
+                    .get(k)
+                    .map_or((Vector3::zeros(), false), |&c| self.contact_force_all(c));
+                (ft + fs, lt || ls)
+            } else {
+                self.contact_force(leg.toe_collider)
+            };
             let slip = loaded
                 && self.world.bodies.get(leg.toe).is_some_and(|t| {
                     let vt = nv(t.linvel());
@@ -1019,7 +1198,11 @@ impl DynamicPlant {
             s.slipping[k] = slip;
             s.toe_force_world_n[k] = if loaded { f } else { Vector3::zeros() };
         }
-        let (fb, belly_loaded) = self.contact_force(self.belly);
+        let (fb, belly_loaded) = if self.terrain.boulders().is_some() {
+            self.contact_force_all(self.belly)
+        } else {
+            self.contact_force(self.belly)
+        };
         let (roll, pitch, yaw) = rot.euler_angles();
         let s = &mut self.state;
         s.body_position_m = pos;
@@ -1079,7 +1262,7 @@ fn ground_collider(terrain: &Terrain, offset_m: (f64, f64)) -> ColliderBuilder {
         let x = cx - sx / 2.0 + j as f64 * cell;
         for i in 0..nrows {
             let y = cy + sy / 2.0 - i as f64 * cell;
-            data.push(terrain.height_m(x, y));
+            data.push(terrain.ground_height_m(x, y));
         }
     }
     let heights = Array2::new(nrows, ncols, data);
@@ -1345,8 +1528,20 @@ mod tests {
     }
 
     fn every_terrain_builds_and_holds_the_sitting_robot(model: LegModel) {
-        for t in ["flat", "slope:10:5", "rocks:1", "step:0.05", "rubble:2"] {
-            let cfg = cfg_for(t, model);
+        let boulders = (1..=3).flat_map(|s| {
+            [
+                (format!("boulders:{s}"), 0.04),
+                (format!("boulders:{s}"), 0.09),
+            ]
+        });
+        for (t, rock_h) in ["flat", "slope:10:5", "rocks:1", "step:0.05", "rubble:2"]
+            .into_iter()
+            .map(|t| (t.to_string(), 0.04))
+            .chain(boulders)
+        {
+            let t = t.as_str();
+            let mut cfg = cfg_for(t, model);
+            cfg.sim.rock_height_m = rock_h;
             let mut p = DynamicPlant::new(&cfg, terrain(&cfg));
             for _ in 0..200 {
                 p.step(&[0.0; LEG_COUNT], 1e-3);
@@ -1355,8 +1550,11 @@ mod tests {
             let z = p
                 .terrain()
                 .height_m(s.body_position_m.x, s.body_position_m.y);
-            assert!(s.body_position_m.z > z, "{t}: fell through: {s:?}");
-            assert!(s.belly_force_n > 0.5 * mg(&cfg), "{t}: {s:?}");
+            assert!(
+                s.body_position_m.z > z,
+                "{t} ({rock_h} m): fell through: {s:?}"
+            );
+            assert!(s.belly_force_n > 0.5 * mg(&cfg), "{t} ({rock_h} m): {s:?}");
         }
     }
 
@@ -1496,4 +1694,194 @@ mod tests {
     both_leg_models!(identical_inputs_give_bit_identical_states);
     both_leg_models!(every_terrain_builds_and_holds_the_sitting_robot);
     both_leg_models!(the_belly_does_not_catch_on_the_height_fields_internal_edges);
+
+    // ---- boulders ------------------------------------------------------------------------------
+
+    /// A plant on `terrain` with its body held fixed at `pos` (no rotation), hips free at 0.
+    fn held_in_the_air(model: LegModel, terrain: Terrain, pos: Vector3<f64>) -> DynamicPlant {
+        let cfg = cfg_for("flat", model);
+        let mut p = DynamicPlant::bare(&cfg, terrain, &[0.0; LEG_COUNT]);
+        p.place(&pos, &UnitQuaternion::identity(), &[0.0; LEG_COUNT]);
+        if let Some(b) = p.world.bodies.get_mut(p.body) {
+            b.set_body_type(rapier3d_f64::dynamics::RigidBodyType::Fixed, true);
+        }
+        p
+    }
+
+    /// The body held 21 cm up, leg 0 driven forward by a constant 1.5 N·m (free, it would spin
+    /// round and round), into (a) the near face of a 12 cm box on the ground, which its toe
+    /// meets, and (b) the bottom edge of a bar hanging above the ground, which its shaft meets
+    /// while the toe passes under it. Either way the leg stops there, the load torque
+    /// opposing the motor, and the other legs hang still.
+    fn a_leg_swung_into_a_box_face_stops_at_it(model: LegModel) {
+        let cfg = cfg_for("flat", model);
+        let hip = Vector3::new(cfg.legs[0].hip_x_m, cfg.legs[0].hip_y_m, 0.21);
+        let l = cfg.robot.leg_length_m;
+        let tau = 1.5;
+        // (face's x from the hip, box's z range, the leg angle at which the leg meets it)
+        let toe_case = (0.08, (0.0, 0.12), (0.08 / l).asin());
+        let edge = Vector3::new(0.06f64, 0.0, -0.10);
+        let shaft_case = (
+            edge.x,
+            (hip.z - 0.10, hip.z - 0.05),
+            edge.x.atan2(-edge.z) - (LEG_RADIUS_M / edge.norm()).asin(),
+        );
+        for (name, (face_x, (z0, z1), meet_rad)) in [("toe", toe_case), ("shaft", shaft_case)] {
+            let centre = Vector3::new(hip.x + face_x + 0.05, hip.y, 0.5 * (z0 + z1));
+            let terrain = Terrain::with_boulders(vec![super::super::boulders::Boulder::cuboid(
+                centre,
+                Vector3::new(0.05, 0.03, 0.5 * (z1 - z0)),
+                UnitQuaternion::identity(),
+            )]);
+            let mut p = held_in_the_air(model, terrain, Vector3::new(0.0, 0.0, hip.z));
+            let mut torque = [0.0; LEG_COUNT];
+            torque[0] = tau;
+            let mut worst = f64::MIN;
+            for _ in 0..1500 {
+                p.step(&torque, 1e-3);
+                worst = worst.max(p.hip_angles_rad()[0]);
+            }
+            let s = p.state().clone();
+            let a = p.hip_angles_rad();
+            println!(
+                "{name}: meets at {meet_rad:.4} rad, largest angle {worst:.4}, now {:.4}, load {:.3} N·m, shaft {:?}",
+                a[0],
+                s.hip_load_torque_nm[0],
+                p.shaft_forces_n()[0]
+            );
+            // Behind the face: at most the bending spring's give (τ/κ) and a few mm past where
+            // it met it.
+            let kappa = p.params().kappa_nm_per_rad;
+            assert!(
+                worst < meet_rad + tau / kappa + 0.03,
+                "{name}: swung through to {worst} (meets at {meet_rad})"
+            );
+            assert!(a[0] > meet_rad - 0.05, "{name}: stopped short at {}", a[0]);
+            assert!(
+                (s.hip_load_torque_nm[0] + tau).abs() < 0.2 * tau,
+                "{name}: load {} against the motor's {tau}",
+                s.hip_load_torque_nm[0]
+            );
+            assert!(s.contact[0], "{name}: {s:?}");
+            assert!(a[1..].iter().all(|x| x.abs() < 1e-3), "{name}: {a:?}");
+            if name == "shaft" {
+                let f = p.shaft_forces_n()[0];
+                assert!(f.x < -0.5 * tau / l, "{name}: shaft force {f}");
+            }
+        }
+    }
+
+    /// Hips locked at 1 rad (toes forward and 3 cm above the ground), each leg's shaft resting
+    /// on the front top edge of a 6 cm box under it: the shafts carry the whole robot, each a
+    /// share, the toes and the belly nothing.
+    fn a_shaft_on_an_edge_carries_the_body(model: LegModel) {
+        let cfg = cfg_for("flat", model);
+        let th = 1.0f64;
+        let (s_edge, z_edge) = (0.10, 0.06);
+        let hip_z = z_edge + s_edge * th.cos() + LEG_RADIUS_M / th.sin() + 2e-4;
+        let boxes = cfg
+            .legs
+            .iter()
+            .map(|lc| {
+                let x_edge = lc.hip_x_m + s_edge * th.sin();
+                super::super::boulders::Boulder::cuboid(
+                    Vector3::new(x_edge - 0.03, lc.hip_y_m, z_edge / 2.0),
+                    Vector3::new(0.03, 0.02, z_edge / 2.0),
+                    UnitQuaternion::identity(),
+                )
+            })
+            .collect();
+        let mut p = DynamicPlant::bare(&cfg, Terrain::with_boulders(boxes), &[th; LEG_COUNT]);
+        p.place(
+            &Vector3::new(0.0, 0.0, hip_z),
+            &UnitQuaternion::identity(),
+            &[th; LEG_COUNT],
+        );
+        p.lock_hips(Some(&[th; LEG_COUNT]));
+        for _ in 0..1500 {
+            p.step(&[0.0; LEG_COUNT], 1e-3);
+        }
+        let s = p.state().clone();
+        let shafts = p.shaft_forces_n();
+        let fz: f64 = shafts.iter().map(|f| f.z).sum();
+        let w = mg(&cfg);
+        println!(
+            "shafts Fz {:?}, Σ {fz:.2} N of {w:.2}; body z {:.4} (placed {hip_z:.4}); load {:?}",
+            shafts.map(|f| (f.z * 100.0).round() / 100.0),
+            s.body_position_m.z,
+            s.hip_load_torque_nm
+        );
+        assert!(s.body_up, "the belly touches: {s:?}");
+        assert!((fz - w).abs() < 0.03 * w, "Σ shaft Fz {fz} vs weight {w}");
+        for k in 0..LEG_COUNT {
+            assert!(shafts[k].z > 0.05 * w, "leg {k}: shaft {}", shafts[k]);
+            // What the leg reports is the shaft's (the toe is in the air).
+            assert!(
+                (s.toe_force_world_n[k] - shafts[k]).norm() < 0.01 * w,
+                "leg {k}: {} vs {}",
+                s.toe_force_world_n[k],
+                shafts[k]
+            );
+            // The shaft's load holds the leg up against the lock: it pushes the leg back (−θ).
+            assert!(s.hip_load_torque_nm[k] < -0.1, "leg {k}: {s:?}");
+        }
+        assert!((s.body_position_m.z - hip_z).abs() < 0.01, "{s:?}");
+    }
+
+    /// Dropped from 3 cm onto boulders with the hips free, the mechanical energy (including
+    /// the shafts' contact springs) never rises above where it started.
+    fn a_free_drop_onto_boulders_creates_no_energy(model: LegModel) {
+        for dt in VALIDATED_STEPS_S {
+            for (t, h) in [("boulders:1", 0.04), ("boulders:2", 0.09)] {
+                let mut cfg = cfg_for(t, model);
+                cfg.sim.rock_height_m = h;
+                let mut p = DynamicPlant::new_standing(&cfg, terrain(&cfg), &[0.3; LEG_COUNT]);
+                let (pos, rot) = p.body_pose();
+                p.place(
+                    &(pos + Vector3::new(0.0, 0.0, 0.03)),
+                    &rot,
+                    &[0.3; LEG_COUNT],
+                );
+                p.lock_hips(None);
+                let e0 = p.mechanical_energy_j();
+                let mut worst = f64::MIN;
+                let mut last = e0;
+                for _ in 0..(1.5 / dt).round() as usize {
+                    p.step(&[0.0; LEG_COUNT], dt);
+                    last = p.mechanical_energy_j();
+                    worst = worst.max(last - e0);
+                }
+                println!(
+                    "dt {dt} {t} ({h} m): E0 {e0:.4} J, max rise {worst:.6} J, end {last:.4} J"
+                );
+                assert!(
+                    worst < 0.01 * mg(&cfg) * 0.03,
+                    "{t}: energy rose by {worst} J"
+                );
+                assert!(last < e0, "{t}: the drop dissipates");
+            }
+        }
+    }
+
+    /// `boulders:1`, sitting, the legs driven round by a swinging torque through the boulders:
+    /// two runs give bit-identical states.
+    fn boulders_give_bit_identical_states(model: LegModel) {
+        let run = || {
+            let cfg = cfg_for("boulders:1", model);
+            let mut p = DynamicPlant::new(&cfg, terrain(&cfg));
+            let mut trace = Vec::new();
+            for i in 0..1500 {
+                let tau = [3.0 * (i as f64 * 0.004).sin(); LEG_COUNT];
+                let st = format!("{:?}", p.step(&tau, 1e-3));
+                trace.push(format!("{st} {:?}", p.shaft_forces_n()));
+            }
+            trace
+        };
+        assert_eq!(run(), run());
+    }
+
+    both_leg_models!(a_leg_swung_into_a_box_face_stops_at_it);
+    both_leg_models!(a_shaft_on_an_edge_carries_the_body);
+    both_leg_models!(a_free_drop_onto_boulders_creates_no_energy);
+    both_leg_models!(boulders_give_bit_identical_states);
 }

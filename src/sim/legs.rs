@@ -41,6 +41,7 @@
 
 use nalgebra::{Matrix2, UnitQuaternion, Vector2, Vector3};
 
+use super::boulders::{Boulders, LEG_RADIUS_M, SHAFT_TOE_GAP_M};
 use super::plant::{LegSpring, ground_along_normal, leg_dir_b};
 use super::terrain::Terrain;
 use crate::config::{Config, LEG_COUNT};
@@ -77,6 +78,36 @@ pub struct LegReport {
     pub contact: bool,
     /// Toe position, world frame, m.
     pub toe_world_m: Vector3<f64>,
+    /// The boulders' force on the leg's shaft over the last step, world frame, N, its moment
+    /// about the hip axis on the rotor (+θ, N·m), and whether the shaft touches a boulder.
+    pub shaft_force_world_n: Vector3<f64>,
+    pub shaft_torque_nm: f64,
+    pub shaft_contact: bool,
+}
+
+/// Normal stiffness of a shaft's contact with a boulder, N/m (and of its tangential bristle).
+pub const SHAFT_STIFFNESS_N_PER_M: f64 = 5.0e4;
+/// Damping of a shaft's contact, normal and tangential, N·s/m.
+pub const SHAFT_DAMPING_N_S_PER_M: f64 = 100.0;
+
+/// A shaft's contact with one boulder, carried from step to step: the boulder and the
+/// tangential bristle (the stick displacement of the friction spring), world frame, m.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct ShaftContact {
+    key: (i32, i32, u16),
+    bristle_m: Vector3<f64>,
+}
+
+/// What a leg's shaft contacts put on it over a step.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+struct ShaftLoad {
+    /// Σ force, world, N; its moment about the body centre, N·m; its moment about the hip
+    /// axis (the rotor's share), N·m; stiffness of that moment against θ, N·m/rad.
+    force_n: Vector3<f64>,
+    moment_nm: Vector3<f64>,
+    tau_nm: f64,
+    stiffness_nm_per_rad: f64,
+    active: bool,
 }
 
 /// A pinned toe: the anchor on the ground and the ground normal there.
@@ -117,6 +148,9 @@ pub struct MasslessLegs {
     slipping: [bool; LEG_COUNT],
     /// Test hip lock: stiffness, damping and the angles (implicit in the rotor update).
     lock: Option<(f64, f64, [f64; LEG_COUNT])>,
+    /// Boulders only: each shaft's contacts of the last step, and what they put on the leg.
+    shafts: [Vec<ShaftContact>; LEG_COUNT],
+    shaft_load: [ShaftLoad; LEG_COUNT],
 }
 
 impl MasslessLegs {
@@ -150,6 +184,8 @@ impl MasslessLegs {
             prev_rest: [None; LEG_COUNT],
             slipping: [false; LEG_COUNT],
             lock: None,
+            shafts: Default::default(),
+            shaft_load: [ShaftLoad::default(); LEG_COUNT],
         }
     }
 
@@ -180,6 +216,8 @@ impl MasslessLegs {
         self.toes = [None; LEG_COUNT];
         self.prev_rest = [None; LEG_COUNT];
         self.slipping = [false; LEG_COUNT];
+        self.shafts = Default::default();
+        self.shaft_load = [ShaftLoad::default(); LEG_COUNT];
     }
 
     /// Lock the hips with an implicit spring-damper (stiffness, damping, angles), or release.
@@ -247,18 +285,23 @@ impl MasslessLegs {
             let (hip_w, _) = self.hip_and_axis(body, k);
             let dir_w = body.rotation * leg_dir_b(self.theta_rad[k]);
             let rest = hip_w + dir_w * l;
-            let (h_rest, n_rest) = terrain.height_and_normal(rest.x, rest.y);
+            // Whether the rest point is in the ground (on boulders: in the ground solid, with the
+            // normal of the surface nearest to it).
+            let (h_rest, n_rest, sunk, sunk_strictly) = probe(terrain, &rest);
             let prev_rest = self.prev_rest[k].replace(rest);
             // Where a toe that has just come into the ground meets it: along its path when
             // that path started above the ground (a toe swinging into a block's face meets the
             // face, not the top above where it ended up), else along the normal.
             let meet = || {
+                if let Some(b) = terrain.boulders() {
+                    return boulder_touchdown(b, prev_rest.as_ref(), &rest);
+                }
                 prev_rest
                     .and_then(|p| swept_touchdown(terrain, &p, &rest))
                     .unwrap_or_else(|| ground_along_normal(terrain, &rest, h_rest, &n_rest))
             };
             let Some(anchor) = self.toes[k] else {
-                if dir_w.dot(&n_rest) < 0.0 && rest.z <= h_rest {
+                if dir_w.dot(&n_rest) < 0.0 && sunk {
                     // A free toe meets the ground where its path entered it (see
                     // [`swept_touchdown`]); one with no such path (just placed, or it let go
                     // with its rest point in the ground, which can still load the spring by that
@@ -276,15 +319,14 @@ impl MasslessLegs {
             let fn_spring = f_spring.dot(&anchor.normal);
             let rotated_away = (t.tau_nm / kappa).abs() > MAX_BEND_RAD;
             if fn_spring <= 0.0 {
-                if !rotated_away && t.rho_m <= l && dir_w.dot(&n_rest) < 0.0 && rest.z < h_rest {
+                if !rotated_away && t.rho_m <= l && dir_w.dot(&n_rest) < 0.0 && sunk_strictly {
                     // The bending spring lifts the toe but its rest point is still in the
                     // ground: the unloaded toe slides to where the leg puts it — unless that
                     // crosses a face (steeper than 45°, see the slip below): into one, the
                     // face holds the toe where it is; off an edge, the toe lets go.
                     let (point, normal) = meet();
-                    let moved_m = (point - anchor.point).xy().norm();
-                    let rise_m = point.z - anchor.point.z;
-                    if rise_m.abs() > moved_m.max(1e-6) {
+                    let (crosses, rise_m) = crosses_a_face(terrain, &anchor, &point, &normal);
+                    if crosses {
                         if rise_m < 0.0 {
                             self.toes[k] = None;
                         }
@@ -334,6 +376,24 @@ impl MasslessLegs {
                 let delta = body.rotation * (t1 * d.x + t2 * d.y);
                 let dist = delta.norm();
                 let a = anchor.point - delta;
+                if let Some(b) = terrain.boulders() {
+                    // The same on boulders, with the shapes: the slid anchor goes to the
+                    // nearest surface point unless that turns more than 45° from the surface
+                    // it left or lies farther than the slide (a face or an edge crossed): then
+                    // into a solid the toe is held, into the air it lets go.
+                    let (q, normal) = b.nearest_surface(&a);
+                    if normal.dot(&anchor.normal) < std::f64::consts::FRAC_1_SQRT_2
+                        || (q - a).norm() > dist
+                    {
+                        if !b.contains(&a) {
+                            self.toes[k] = None;
+                        }
+                        continue;
+                    }
+                    self.toes[k] = Some(Anchor { point: q, normal });
+                    self.slipping[k] = dist > SLIP_SPEED_M_S * dt_s;
+                    continue;
+                }
                 let (h, normal) = terrain.height_and_normal(a.x, a.y);
                 // The slide is along the tangent plane at the anchor, so on ground that curves
                 // gently the surface stays within a fraction of the slide of its end. More
@@ -368,6 +428,10 @@ impl MasslessLegs {
         dt_s: f64,
     ) -> BodyWrench {
         self.update_contacts(terrain, body, dt_s);
+        let boulders = terrain.boulders();
+        if let Some(b) = boulders {
+            self.update_shafts(b, body, dt_s);
+        }
         let p = self.params;
         let g_w = Vector3::new(0.0, 0.0, -p.gravity_m_s2);
         let mut force = Vector3::zeros();
@@ -380,6 +444,14 @@ impl MasslessLegs {
                 force += f;
                 torque += (anchor.point - body.position_m).cross(&f) - axis * tau;
                 tau_load = tau;
+            }
+            let shaft = self.shaft_load[k];
+            if shaft.active {
+                // The shaft is the rotor's: the moment about the hip axis on the rotor, the
+                // force and the rest of its moment on the body.
+                force += shaft.force_n;
+                torque += shaft.moment_nm - axis * shaft.tau_nm;
+                tau_load += shaft.tau_nm;
             }
             // The leg's weight: its moment about the hip axis on the rotor, the rest on the body.
             let com_w = hip_w + body.rotation * leg_dir_b(self.theta_rad[k]) * p.leg_com_m;
@@ -415,6 +487,7 @@ impl MasslessLegs {
     pub fn report(&self, body: &BodyMotion) -> [LegReport; LEG_COUNT] {
         std::array::from_fn(|k| {
             let (hip_w, _) = self.hip_and_axis(body, k);
+            let shaft = &self.shaft_load[k];
             match self.toes[k] {
                 Some(anchor) => {
                     let (f, tau, _) = self.pinned_force(body, k, &anchor, true);
@@ -423,6 +496,9 @@ impl MasslessLegs {
                         load_torque_nm: tau,
                         contact: true,
                         toe_world_m: anchor.point,
+                        shaft_force_world_n: shaft.force_n,
+                        shaft_torque_nm: shaft.tau_nm,
+                        shaft_contact: shaft.active,
                     }
                 }
                 None => LegReport {
@@ -433,6 +509,9 @@ impl MasslessLegs {
                         + body.rotation
                             * leg_dir_b(self.theta_rad[k])
                             * self.params.spring.length_m,
+                    shaft_force_world_n: shaft.force_n,
+                    shaft_torque_nm: shaft.tau_nm,
+                    shaft_contact: shaft.active,
                 },
             }
         })
@@ -460,6 +539,165 @@ impl MasslessLegs {
             }
         }
         e
+    }
+}
+
+/// Whether an unloaded toe moving from `anchor` to `point` (normal `normal`) crosses a face, and
+/// how far the new point rises out of the old surface (> 0: a face in the way, < 0: off an
+/// edge). Off boulders: a rise steeper than 45° over the move; on boulders: the surface turns by
+/// more than 45°, the rise measured along the old surface's normal.
+fn crosses_a_face(
+    terrain: &Terrain,
+    anchor: &Anchor,
+    point: &Vector3<f64>,
+    normal: &Vector3<f64>,
+) -> (bool, f64) {
+    if terrain.boulders().is_some() {
+        let rise_m = (point - anchor.point).dot(&anchor.normal);
+        return (
+            normal.dot(&anchor.normal) < std::f64::consts::FRAC_1_SQRT_2,
+            rise_m,
+        );
+    }
+    let moved_m = (point - anchor.point).xy().norm();
+    let rise_m = point.z - anchor.point.z;
+    (rise_m.abs() > moved_m.max(1e-6), rise_m)
+}
+
+/// The ground at a toe's rest point `p`: height and normal under it, and whether it is in the
+/// ground (`≤` and `<` the height). On boulders: in the ground solid (both), the normal of the
+/// nearest surface point (z when outside), and no height (0).
+fn probe(terrain: &Terrain, p: &Vector3<f64>) -> (f64, Vector3<f64>, bool, bool) {
+    if let Some(b) = terrain.boulders() {
+        if b.contains(p) {
+            return (0.0, b.nearest_surface(p).1, true, true);
+        }
+        return (0.0, Vector3::z(), false, false);
+    }
+    let (h, n) = terrain.height_and_normal(p.x, p.y);
+    (h, n, p.z <= h, p.z < h)
+}
+
+/// [`swept_touchdown`] with the boulders' shapes: where the path `from` → `to` entered the
+/// ground solid (bisection on parry's `contains_point`), projected onto its surface (the face
+/// it came through, with that face's normal); with no path (from inside, or a teleport), the
+/// surface point nearest to `to`.
+fn boulder_touchdown(
+    b: &Boulders,
+    from: Option<&Vector3<f64>>,
+    to: &Vector3<f64>,
+) -> (Vector3<f64>, Vector3<f64>) {
+    let Some(from) = from.filter(|f| (to - *f).norm() <= MAX_SWEEP_M && !b.contains(f)) else {
+        return b.nearest_surface(to);
+    };
+    let (mut lo, mut hi) = (0.0f64, 1.0f64);
+    for _ in 0..30 {
+        let mid = 0.5 * (lo + hi);
+        if b.contains(&(from + (to - from) * mid)) {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+    }
+    b.nearest_surface(&(from + (to - from) * hi))
+}
+
+impl MasslessLegs {
+    /// The shafts' contacts with the boulders at the start-of-step motion `body` (see the
+    /// module doc, "Shaft"): a penalty spring-damper along the boulder's normal and a Coulomb
+    /// bristle across it, per boulder the shaft penetrates.
+    fn update_shafts(&mut self, b: &Boulders, body: &BodyMotion, dt_s: f64) {
+        let (k_s, c_s) = (SHAFT_STIFFNESS_N_PER_M, SHAFT_DAMPING_N_S_PER_M);
+        let l = self.params.spring.length_m;
+        let mu = self.mu;
+        for k in 0..LEG_COUNT {
+            let (hip_w, axis) = self.hip_and_axis(body, k);
+            let toe = match self.toes[k] {
+                Some(a) => a.point,
+                None => hip_w + body.rotation * leg_dir_b(self.theta_rad[k]) * l,
+            };
+            let r = toe - hip_w;
+            let len = r.norm();
+            let old = std::mem::take(&mut self.shafts[k]);
+            let mut new = Vec::new();
+            let mut load = ShaftLoad::default();
+            if len > SHAFT_TOE_GAP_M {
+                let end = hip_w + r * ((len - SHAFT_TOE_GAP_M) / len);
+                let v_hip = body.linvel_m_s + body.angvel_rad_s.cross(&(hip_w - body.position_m));
+                let w_leg = body.angvel_rad_s + axis * self.omega_rad_s[k];
+                b.capsule_contacts(&hip_w, &end, LEG_RADIUS_M, |c| {
+                    let arm = c.point_m - hip_w;
+                    let v = v_hip + w_leg.cross(&arm);
+                    let n = c.normal;
+                    let vn = v.dot(&n);
+                    let fn_ = (k_s * c.depth_m - c_s * vn).max(0.0);
+                    let vt = v - n * vn;
+                    let limit = mu * fn_;
+                    let mut z = old
+                        .iter()
+                        .find(|o| o.key == c.key)
+                        .map_or(Vector3::zeros(), |o| o.bristle_m);
+                    z -= n * z.dot(&n);
+                    if k_s * z.norm() > limit {
+                        // Sliding: the bristle gives way to the cone.
+                        z *= limit / (k_s * z.norm());
+                    }
+                    let mut ft = z * -k_s - vt * c_s;
+                    if ft.norm() > limit {
+                        ft *= limit / ft.norm();
+                    }
+                    let f = n * fn_ + ft;
+                    load.force_n += f;
+                    load.moment_nm += (c.point_m - body.position_m).cross(&f);
+                    load.tau_nm += arm.cross(&f).dot(&axis);
+                    // d(τ)/dθ of the normal spring: −k_s·((a × arm)·n)².
+                    load.stiffness_nm_per_rad -= k_s * axis.cross(&arm).dot(&n).powi(2);
+                    load.active = true;
+                    new.push(ShaftContact {
+                        key: c.key,
+                        bristle_m: z + vt * dt_s,
+                    });
+                });
+            }
+            self.shafts[k] = new;
+            self.shaft_load[k] = load;
+        }
+    }
+
+    /// Energy stored in the shafts' contact springs at the body motion `body`, J: the normal
+    /// springs at the penetrations there, the bristles as they are.
+    pub fn shaft_energy_j(&self, terrain: &Terrain, body: &BodyMotion) -> f64 {
+        let Some(b) = terrain.boulders() else {
+            return 0.0;
+        };
+        let k_s = SHAFT_STIFFNESS_N_PER_M;
+        let l = self.params.spring.length_m;
+        let mut e = 0.0;
+        for k in 0..LEG_COUNT {
+            let (hip_w, _) = self.hip_and_axis(body, k);
+            let toe = match self.toes[k] {
+                Some(a) => a.point,
+                None => hip_w + body.rotation * leg_dir_b(self.theta_rad[k]) * l,
+            };
+            let r = toe - hip_w;
+            let len = r.norm();
+            if len > SHAFT_TOE_GAP_M {
+                let end = hip_w + r * ((len - SHAFT_TOE_GAP_M) / len);
+                b.capsule_contacts(&hip_w, &end, LEG_RADIUS_M, |c| {
+                    e += 0.5 * k_s * c.depth_m * c.depth_m;
+                });
+            }
+            for c in &self.shafts[k] {
+                e += 0.5 * k_s * c.bristle_m.norm_squared();
+            }
+        }
+        e
+    }
+
+    /// Stiffness of each leg's shaft contacts' moment against its hip angle, N·m/rad (≤ 0;
+    /// 0 without a shaft contact).
+    pub fn shaft_stiffness_nm_per_rad(&self) -> [f64; LEG_COUNT] {
+        std::array::from_fn(|k| self.shaft_load[k].stiffness_nm_per_rad)
     }
 }
 

@@ -2,6 +2,7 @@
 //! axes on an in-process CAN bus, and the socketcand server of `hexd sim-drive`.
 
 pub mod axis;
+pub mod boulders;
 pub mod dynamic;
 pub mod faults;
 pub mod legs;

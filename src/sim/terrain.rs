@@ -22,17 +22,26 @@
 //!   the height stays continuous across the seams) repeated over the plane, so a long walk (the
 //!   bench's 10-minute thermal run) stays on rocks wherever it drifts. Inside the tile nothing
 //!   changes.
+//! - `boulders:SEED`: sharp rocks on flat ground, tilted boxes and partly buried balls with
+//!   faces up to vertical (and a tilted box's overhang), tops up to `sim.rock_height_m`, placed
+//!   as the rocks are and repeating with the same tile (`src/sim/boulders.rs` has the details).
+//!   They are shapes, not a height field: the dynamic plant collides with them (the belly, the
+//!   toes, the legs' shafts). The height and normal here are the top surface seen from above
+//!   (the highest boulder surface over (x, y), else the ground), discontinuous at the faces,
+//!   for code that needs a height (placing the robot, the quasi-static plant);
+//!   [`Terrain::ground_height_m`] is the plane under them.
 //!
 //! Everything random is drawn once at construction from a ChaCha8 stream seeded with the terrain
 //! seed, so a terrain is identical for identical specs (bit for bit).
 
+use super::boulders::Boulders;
 use crate::config::{SimConfig, TerrainSpec};
 use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 /// Standing toe prints of the default leg layout (hip x, hip y) — used only to place rocks.
-const TOE_PRINTS: [(f64, f64); 6] = [
+pub(super) const TOE_PRINTS: [(f64, f64); 6] = [
     (0.20, 0.22),
     (0.0, 0.22),
     (-0.20, 0.22),
@@ -48,10 +57,10 @@ const GRID_X0_M: f64 = -1.5;
 const GRID_Y0_M: f64 = -1.5;
 const GRID_NX: usize = 80; // x ∈ [−1.5, 6.5)
 /// The repeating rock tile (see the module doc): origin and size, m.
-const TILE_X0_M: f64 = -1.1;
-const TILE_X_M: f64 = 7.2;
-const TILE_Y0_M: f64 = -1.1;
-const TILE_Y_M: f64 = 2.2;
+pub(super) const TILE_X0_M: f64 = -1.1;
+pub(super) const TILE_X_M: f64 = 7.2;
+pub(super) const TILE_Y0_M: f64 = -1.1;
+pub(super) const TILE_Y_M: f64 = 2.2;
 const GRID_NY: usize = 30; // y ∈ [−1.5, 1.5)
 
 #[derive(Debug, Clone, Copy)]
@@ -102,6 +111,8 @@ pub struct Terrain {
     cell_start: Vec<u32>,
     cell_rocks: Vec<u16>,
     block: Option<Block>,
+    /// `boulders:` (on flat ground: no plane, rocks or block with them).
+    boulders: Option<Box<Boulders>>,
 }
 
 impl Terrain {
@@ -114,6 +125,7 @@ impl Terrain {
             cell_start: Vec::new(),
             cell_rocks: Vec::new(),
             block: None,
+            boulders: None,
         };
         match *spec {
             TerrainSpec::Flat => {}
@@ -147,8 +159,34 @@ impl Terrain {
                     period_m: if repeats { STEPS_PERIOD_M } else { 0.0 },
                 });
             }
+            TerrainSpec::Boulders { seed } => {
+                let mut rng = ChaCha8Rng::seed_from_u64(seed);
+                t.boulders = Some(Box::new(Boulders::random(&mut rng, sim.rock_height_m)));
+            }
         }
         t
+    }
+
+    /// Flat ground with these boulders (tile coordinates; tests place known shapes).
+    #[cfg(test)]
+    pub(crate) fn with_boulders(boulders: Vec<super::boulders::Boulder>) -> Terrain {
+        let mut t = Terrain::new(&TerrainSpec::Flat, &SimConfig::default());
+        t.boulders = Some(Box::new(Boulders::new(boulders)));
+        t
+    }
+
+    /// The boulders of `boulders:` (shapes the contacts use), if any.
+    pub fn boulders(&self) -> Option<&Boulders> {
+        self.boulders.as_deref()
+    }
+
+    /// World z of the ground under the boulders at (x, y): the height field without them (the
+    /// same as [`Terrain::height_m`] on every other terrain).
+    pub fn ground_height_m(&self, x_m: f64, y_m: f64) -> f64 {
+        if self.boulders.is_some() {
+            return 0.0;
+        }
+        self.height_m(x_m, y_m)
     }
 
     /// A plane (`flat`, `slope:`): no rocks and no step, so any grid samples it exactly.
@@ -200,8 +238,18 @@ impl Terrain {
         self.cell_start.push(self.cell_rocks.len() as u32);
     }
 
-    /// Height and gradient (∂h/∂x, ∂h/∂y) at (x, y).
+    /// Height and gradient (∂h/∂x, ∂h/∂y) at (x, y). On boulders the top surface's (a face
+    /// steeper than 89.9° reads as 89.9°).
     pub fn height_and_gradient(&self, x_m: f64, y_m: f64) -> (f64, f64, f64) {
+        if let Some(b) = &self.boulders {
+            return match b.top(x_m, y_m) {
+                Some((h, n)) => {
+                    let nz = n.z.max(1e-3);
+                    (h, -n.x / nz, -n.y / nz)
+                }
+                None => (0.0, 0.0, 0.0),
+            };
+        }
         let mut h = self.gx * x_m + self.gy * y_m;
         let mut hx = self.gx;
         let mut hy = self.gy;
@@ -257,12 +305,18 @@ impl Terrain {
 
     /// Unit ground normal at (x, y), pointing up (z > 0).
     pub fn normal(&self, x_m: f64, y_m: f64) -> Vector3<f64> {
+        if self.boulders.is_some() {
+            return self.height_and_normal(x_m, y_m).1;
+        }
         let (_, hx, hy) = self.height_and_gradient(x_m, y_m);
         normal_from_gradient(hx, hy)
     }
 
     /// Height and unit normal in one query (what the plant's contact code uses).
     pub fn height_and_normal(&self, x_m: f64, y_m: f64) -> (f64, Vector3<f64>) {
+        if let Some(b) = &self.boulders {
+            return b.top(x_m, y_m).unwrap_or((0.0, Vector3::z()));
+        }
         let (h, hx, hy) = self.height_and_gradient(x_m, y_m);
         (h, normal_from_gradient(hx, hy))
     }
@@ -434,6 +488,83 @@ mod tests {
             let g = t.normal(0.605 + dx, 0.22);
             let g1 = one.normal(0.605, 0.22);
             assert!((g - g1).norm() < 1e-6, "edge normal {n}: {g} vs {g1}");
+        }
+    }
+
+    #[test]
+    fn boulders_are_deterministic_bounded_near_the_toe_prints_and_steep() {
+        for max_h in [0.04, 0.09] {
+            let sim = SimConfig {
+                rock_height_m: max_h,
+                ..SimConfig::default()
+            };
+            let make = |s: &str| Terrain::new(&TerrainSpec::parse(s).unwrap(), &sim);
+            let (a, b, c) = (make("boulders:7"), make("boulders:7"), make("boulders:8"));
+            let mut differ = false;
+            let mut covered = 0;
+            for i in 0..4000 {
+                let (x, y) = (
+                    -1.0 + 7.0 * (i as f64 / 4000.0),
+                    -1.0 + 2.0 * ((i * 7919) % 4000) as f64 / 4000.0,
+                );
+                let (h, n) = a.height_and_normal(x, y);
+                let (h2, n2) = b.height_and_normal(x, y);
+                assert_eq!(h.to_bits(), h2.to_bits());
+                assert!(n == n2);
+                differ |= h != c.height_m(x, y);
+                assert!((0.0..=max_h + 1e-12).contains(&h), "{x} {y}: {h}");
+                assert!(n.z > 0.0 && (n.norm() - 1.0).abs() < 1e-9);
+                assert_eq!(a.ground_height_m(x, y), 0.0);
+                covered += usize::from(h > 0.0);
+                // Whole tiles away, the same boulders.
+                let far = a.height_m(x + 2.0 * TILE_X_M, y - 3.0 * TILE_Y_M);
+                assert!((far - h).abs() < 1e-9, "{x} {y}: {far} vs {h}");
+            }
+            assert!(differ, "different seeds give different boulders");
+            assert!(covered > 200, "boulders over the walk: {covered} of 4000");
+            // Near every standing toe print, and one leg length ahead, a boulder.
+            let near = |x0: f64, y0: f64| {
+                (0..=20).any(|i| {
+                    (0..=20).any(|j| {
+                        let (x, y) = (x0 - 0.05 + 0.005 * i as f64, y0 - 0.05 + 0.005 * j as f64);
+                        a.height_m(x, y) > 0.0
+                    })
+                })
+            };
+            for &(x, y) in TOE_PRINTS.iter() {
+                assert!(near(x, y), "none at the toe print {x} {y}");
+                assert!(near(x + 0.16, y), "none ahead of {x} {y}");
+            }
+            // Steep: some box face above the ground within 10° of vertical (its normal within
+            // 10° of horizontal), and the contact queries see it.
+            let bs = a.boulders().unwrap_or_else(|| panic!("no boulders"));
+            let mut steep = 0;
+            for bd in bs.items() {
+                let super::super::boulders::BoulderShape::Box(cub) = &bd.shape else {
+                    continue;
+                };
+                for i in 0..3 {
+                    for sign in [-1.0, 1.0] {
+                        let mut nl = rapier3d_f64::math::Vector::ZERO;
+                        nl[i] = sign;
+                        let n = bd.pose.rotation * nl;
+                        let c = bd.pose.translation + n * cub.half_extents[i];
+                        if n.z.abs() < 10f64.to_radians().sin() && c.z > 0.005 {
+                            // Just inside that face's centre: the nearest surface is the face.
+                            let p =
+                                Vector3::new(c.x - n.x * 1e-3, c.y - n.y * 1e-3, c.z - n.z * 1e-3);
+                            if bs.contains(&p) {
+                                let (q, qn) = bs.nearest_surface(&p);
+                                if (q - Vector3::new(c.x, c.y, c.z)).norm() < 1e-6 {
+                                    assert!((qn - Vector3::new(n.x, n.y, n.z)).norm() < 1e-6);
+                                    steep += 1;
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+            assert!(steep > 5, "steep faces: {steep}");
         }
     }
 
