@@ -1736,10 +1736,13 @@ mod tests {
             let mut p = held_in_the_air(model, terrain, Vector3::new(0.0, 0.0, hip.z));
             let mut torque = [0.0; LEG_COUNT];
             torque[0] = tau;
+            // The leg's angle: the hip's plus the bending spring's give, φ = θ + τ_load/κ (the
+            // rotor itself overshoots the leg on the bending spring when the leg stops).
+            let kappa = p.params().kappa_nm_per_rad;
             let mut worst = f64::MIN;
             for _ in 0..1500 {
                 p.step(&torque, 1e-3);
-                worst = worst.max(p.hip_angles_rad()[0]);
+                worst = worst.max(p.hip_angles_rad()[0] + p.state().hip_load_torque_nm[0] / kappa);
             }
             let s = p.state().clone();
             let a = p.hip_angles_rad();
@@ -1749,12 +1752,16 @@ mod tests {
                 s.hip_load_torque_nm[0],
                 p.shaft_forces_n()[0]
             );
-            // Behind the face: at most the bending spring's give (τ/κ) and a few mm past where
-            // it met it.
-            let kappa = p.params().kappa_nm_per_rad;
+            // The leg behind the face (but for the contact's give and the shaft's share of the
+            // bend, τ/κ), the hip at most the bend further.
             assert!(
-                worst < meet_rad + tau / kappa + 0.03,
+                worst < meet_rad + tau / kappa + 0.02,
                 "{name}: swung through to {worst} (meets at {meet_rad})"
+            );
+            assert!(
+                a[0] < meet_rad + 2.0 * tau / kappa + 0.02,
+                "{name}: the hip at {}",
+                a[0]
             );
             assert!(a[0] > meet_rad - 0.05, "{name}: stopped short at {}", a[0]);
             assert!(
@@ -1822,8 +1829,8 @@ mod tests {
                 s.toe_force_world_n[k],
                 shafts[k]
             );
-            // The shaft's load holds the leg up against the lock: it pushes the leg back (−θ).
-            assert!(s.hip_load_torque_nm[k] < -0.1, "leg {k}: {s:?}");
+            // The shaft's load on the forward-leaning leg turns it up, +θ, against the lock.
+            assert!(s.hip_load_torque_nm[k] > 0.1, "leg {k}: {s:?}");
         }
         assert!((s.body_position_m.z - hip_z).abs() < 0.01, "{s:?}");
     }

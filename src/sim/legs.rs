@@ -96,7 +96,16 @@ pub const SHAFT_DAMPING_N_S_PER_M: f64 = 100.0;
 struct ShaftContact {
     key: (i32, i32, u16),
     bristle_m: Vector3<f64>,
+    /// Penetration the spring does not see yet, m: a contact that appears already deep (a
+    /// leg placed in a rock) is pushed out at [`SHAFT_PUSH_OUT_M_S`], not at once.
+    slack_m: f64,
 }
+
+/// A shaft contact's first step sees at most this penetration, m (more than one step of a fast
+/// swing, 2 m/s × 1 ms); the rest is slack.
+pub const SHAFT_NEW_DEPTH_M: f64 = 0.002;
+/// The slack goes at this rate, m/s.
+pub const SHAFT_PUSH_OUT_M_S: f64 = 0.05;
 
 /// What a leg's shaft contacts put on it over a step.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -385,10 +394,16 @@ impl MasslessLegs {
                     if normal.dot(&anchor.normal) < std::f64::consts::FRAC_1_SQRT_2
                         || (q - a).norm() > dist
                     {
-                        if !b.contains(&a) {
-                            self.toes[k] = None;
+                        if b.contains(&a) {
+                            continue;
                         }
-                        continue;
+                        if !sunk_strictly {
+                            self.toes[k] = None;
+                            continue;
+                        }
+                        // Off an edge with the leg's rest point still in the rock: the toe,
+                        // pressed on, follows the edge round (letting go there would put the
+                        // free leg inside the rock).
                     }
                     self.toes[k] = Some(Anchor { point: q, normal });
                     self.slipping[k] = dist > SLIP_SPEED_M_S * dt_s;
@@ -544,8 +559,9 @@ impl MasslessLegs {
 
 /// Whether an unloaded toe moving from `anchor` to `point` (normal `normal`) crosses a face, and
 /// how far the new point rises out of the old surface (> 0: a face in the way, < 0: off an
-/// edge). Off boulders: a rise steeper than 45° over the move; on boulders: the surface turns by
-/// more than 45°, the rise measured along the old surface's normal.
+/// edge). Off boulders: a rise steeper than 45° over the move; on boulders: a face in the way
+/// only, where the surface turns by more than 45° and the rise along the old surface's normal
+/// is positive.
 fn crosses_a_face(
     terrain: &Terrain,
     anchor: &Anchor,
@@ -553,9 +569,11 @@ fn crosses_a_face(
     normal: &Vector3<f64>,
 ) -> (bool, f64) {
     if terrain.boulders().is_some() {
+        // Only a face in the way holds the toe: off an edge (the rest point is in the rock
+        // here) it follows the rock round rather than let go inside it.
         let rise_m = (point - anchor.point).dot(&anchor.normal);
         return (
-            normal.dot(&anchor.normal) < std::f64::consts::FRAC_1_SQRT_2,
+            rise_m > 0.0 && normal.dot(&anchor.normal) < std::f64::consts::FRAC_1_SQRT_2,
             rise_m,
         );
     }
@@ -630,13 +648,15 @@ impl MasslessLegs {
                     let v = v_hip + w_leg.cross(&arm);
                     let n = c.normal;
                     let vn = v.dot(&n);
-                    let fn_ = (k_s * c.depth_m - c_s * vn).max(0.0);
+                    let prev = old.iter().find(|o| o.key == c.key);
+                    let slack = match prev {
+                        Some(o) => o.slack_m.min(c.depth_m),
+                        None => (c.depth_m - SHAFT_NEW_DEPTH_M).max(0.0),
+                    };
+                    let fn_ = (k_s * (c.depth_m - slack) - c_s * vn).max(0.0);
                     let vt = v - n * vn;
                     let limit = mu * fn_;
-                    let mut z = old
-                        .iter()
-                        .find(|o| o.key == c.key)
-                        .map_or(Vector3::zeros(), |o| o.bristle_m);
+                    let mut z = prev.map_or(Vector3::zeros(), |o| o.bristle_m);
                     z -= n * z.dot(&n);
                     if k_s * z.norm() > limit {
                         // Sliding: the bristle gives way to the cone.
@@ -656,6 +676,7 @@ impl MasslessLegs {
                     new.push(ShaftContact {
                         key: c.key,
                         bristle_m: z + vt * dt_s,
+                        slack_m: (slack - SHAFT_PUSH_OUT_M_S * dt_s).max(0.0),
                     });
                 });
             }
@@ -684,7 +705,11 @@ impl MasslessLegs {
             if len > SHAFT_TOE_GAP_M {
                 let end = hip_w + r * ((len - SHAFT_TOE_GAP_M) / len);
                 b.capsule_contacts(&hip_w, &end, LEG_RADIUS_M, |c| {
-                    e += 0.5 * k_s * c.depth_m * c.depth_m;
+                    let slack = self.shafts[k]
+                        .iter()
+                        .find(|o| o.key == c.key)
+                        .map_or(0.0, |o| o.slack_m.min(c.depth_m));
+                    e += 0.5 * k_s * (c.depth_m - slack).powi(2);
                 });
             }
             for c in &self.shafts[k] {

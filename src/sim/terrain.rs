@@ -543,14 +543,23 @@ mod tests {
                 let super::super::boulders::BoulderShape::Box(cub) = &bd.shape else {
                     continue;
                 };
+                let m = bd.pose.rotation;
                 for i in 0..3 {
                     for sign in [-1.0, 1.0] {
+                        // The face's highest point, 2 mm in from its edges.
+                        let mut pl = rapier3d_f64::math::Vector::ZERO;
+                        pl[i] = sign * cub.half_extents[i];
+                        for j in (0..3).filter(|&j| j != i) {
+                            let mut ej = rapier3d_f64::math::Vector::ZERO;
+                            ej[j] = 1.0;
+                            pl[j] = (m * ej).z.signum() * (cub.half_extents[j] - 0.002);
+                        }
                         let mut nl = rapier3d_f64::math::Vector::ZERO;
                         nl[i] = sign;
-                        let n = bd.pose.rotation * nl;
-                        let c = bd.pose.translation + n * cub.half_extents[i];
-                        if n.z.abs() < 10f64.to_radians().sin() && c.z > 0.005 {
-                            // Just inside that face's centre: the nearest surface is the face.
+                        let n = m * nl;
+                        let c = bd.pose.transform_point(pl);
+                        if n.z.abs() < 10f64.to_radians().sin() && c.z > 0.003 {
+                            // Just inside it: the nearest surface is that face.
                             let p =
                                 Vector3::new(c.x - n.x * 1e-3, c.y - n.y * 1e-3, c.z - n.z * 1e-3);
                             if bs.contains(&p) {
