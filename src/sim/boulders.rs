@@ -188,6 +188,9 @@ pub struct CapsuleContact {
 #[derive(Debug, Clone)]
 pub struct Boulders {
     items: Vec<Boulder>,
+    /// Each boulder's bounding sphere (centre, radius), tile frame.
+    spheres: Vec<(Vector, f64)>,
+    max_top_m: f64,
     cell_start: Vec<u32>,
     cell_items: Vec<u16>,
 }
@@ -298,8 +301,18 @@ impl Boulders {
             cell_items.extend_from_slice(l);
         }
         cell_start.push(cell_items.len() as u32);
+        let spheres = items
+            .iter()
+            .map(|b| match &b.shape {
+                BoulderShape::Box(c) => (b.pose.translation, c.half_extents.length()),
+                BoulderShape::Ball(ball) => (b.pose.translation, ball.radius),
+            })
+            .collect();
+        let max_top_m = items.iter().fold(0.0f64, |m, b| m.max(b.maxs.z));
         Boulders {
             items,
+            spheres,
+            max_top_m,
             cell_start,
             cell_items,
         }
@@ -310,19 +323,20 @@ impl Boulders {
         &self.items
     }
 
-    /// Tile copies (i, j) whose area meets the world rectangle [x0, x1] × [y0, y1].
-    pub fn tiles_over(x0: f64, x1: f64, y0: f64, y1: f64) -> Vec<(i32, i32)> {
-        let i0 = ((x0 - TILE_X0_M) / TILE_X_M).floor() as i32;
-        let i1 = ((x1 - TILE_X0_M) / TILE_X_M).floor() as i32;
-        let j0 = ((y0 - TILE_Y0_M) / TILE_Y_M).floor() as i32;
-        let j1 = ((y1 - TILE_Y0_M) / TILE_Y_M).floor() as i32;
-        let mut out = Vec::new();
-        for i in i0..=i1 {
-            for j in j0..=j1 {
-                out.push((i, j));
-            }
-        }
-        out
+    /// The range of tile copies (i0..=i1, j0..=j1) whose area meets the world rectangle
+    /// [x0, x1] × [y0, y1].
+    pub fn tile_range(x0: f64, x1: f64, y0: f64, y1: f64) -> [i32; 4] {
+        [
+            ((x0 - TILE_X0_M) / TILE_X_M).floor() as i32,
+            ((x1 - TILE_X0_M) / TILE_X_M).floor() as i32,
+            ((y0 - TILE_Y0_M) / TILE_Y_M).floor() as i32,
+            ((y1 - TILE_Y0_M) / TILE_Y_M).floor() as i32,
+        ]
+    }
+
+    /// The tile copies (i, j) of a [`Boulders::tile_range`].
+    pub fn tiles_in(range: [i32; 4]) -> impl Iterator<Item = (i32, i32)> {
+        (range[0]..=range[1]).flat_map(move |i| (range[2]..=range[3]).map(move |j| (i, j)))
     }
 
     /// World shift of tile copy (i, j), m.
@@ -397,6 +411,9 @@ impl Boulders {
         if p.z <= 0.0 {
             return true;
         }
+        if p.z > self.max_top_m {
+            return false;
+        }
         let (pl, _, cands) = self.near_point(p, 0.0);
         cands.as_slice().iter().any(|&i| {
             let b = &self.items[i as usize];
@@ -460,17 +477,27 @@ impl Boulders {
     ) {
         let lo = a.inf(b).add_scalar(-radius_m);
         let hi = a.sup(b).add_scalar(radius_m);
-        if lo.z > self.max_top_m() {
+        if lo.z > self.max_top_m {
             return;
         }
         let capsule = Capsule::new(gv(a), gv(b), radius_m);
-        for tile in Boulders::tiles_over(lo.x, hi.x, lo.y, hi.y) {
+        let (ga, gb) = (gv(a), gv(b));
+        let ab = gb - ga;
+        let ab2 = ab.length_squared().max(1e-18);
+        for tile in Boulders::tiles_in(Boulders::tile_range(lo.x, hi.x, lo.y, hi.y)) {
             let (sx, sy) = Boulders::tile_shift(tile);
             let mut cands = Candidates::new();
             self.gather(lo.x - sx, hi.x - sx, lo.y - sy, hi.y - sy, &mut cands);
             for &i in cands.as_slice() {
                 let bd = &self.items[i as usize];
                 if bd.mins.z > hi.z || bd.maxs.z < lo.z {
+                    continue;
+                }
+                // Bounding sphere against the segment before the exact query.
+                let (c, r) = self.spheres[i as usize];
+                let c = c + Vector::new(sx, sy, 0.0);
+                let u = ((c - ga).dot(ab) / ab2).clamp(0.0, 1.0);
+                if (ga + ab * u - c).length_squared() > (r + radius_m) * (r + radius_m) {
                     continue;
                 }
                 let pose = bd.pose_at((sx, sy));
@@ -491,7 +518,7 @@ impl Boulders {
 
     /// Highest boulder top, m.
     pub fn max_top_m(&self) -> f64 {
-        self.items.iter().fold(0.0f64, |m, b| m.max(b.maxs.z))
+        self.max_top_m
     }
 }
 

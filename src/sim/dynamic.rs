@@ -50,6 +50,19 @@
 //!   and `step:` (the smooth rocks to < 1 mm; the step's 1 cm edge becomes a 2 cm ramp) over
 //!   x ∈ [−3, 9] m, y ∈ [−3, 3] m. Coulomb friction μ (`sim.friction_mu`, changeable at run time)
 //!   on toes and belly; rapier's multibody contacts always use its Coulomb model.
+//! - **Boulders** (`boulders:`): the heightfield is the flat ground under them (1 m cells), and
+//!   every boulder is a fixed rapier collider (cuboid or ball) on the ground's body, in the
+//!   ground group (the belly and the toes collide with them: a body can be wedged on
+//!   boulders) and in a boulder group. The field repeats (see `src/sim/boulders.rs`); the plant
+//!   keeps the colliders of the tile copies within 1 m of the body, adding and removing whole
+//!   copies as the body moves. Each multibody leg link carries a capsule of radius
+//!   `LEG_RADIUS_M` from the hip to `SHAFT_TOE_GAP_M` short of the toe, colliding with the
+//!   boulder group only (not the flat ground, nor the robot; the toe ball stays), so a leg
+//!   swung into a face stops there and a shaft on an edge carries load; its contact moment
+//!   about the hip reaches the hip link through the bending spring, so the reported load
+//!   torque includes it. The massless legs' shafts are penalty contacts (`src/sim/legs.rs`,
+//!   "Boulders"). Reported toe force and contact count the shaft's too on both models; the
+//!   belly's force counts the boulders'.
 //! - Gravity −z world, `robot.gravity_m_s2`.
 //!
 //! # Reported state
@@ -220,6 +233,7 @@ pub struct DynamicPlant {
     /// `boulders:` only: the boulders' colliders, per tile copy in the world now (see
     /// [`DynamicPlant::follow_with_boulders`]), and the multibody legs' shaft colliders.
     boulder_tiles: Vec<((i32, i32), Vec<ColliderHandle>)>,
+    boulder_range: [i32; 4],
     shaft_colliders: Vec<ColliderHandle>,
 }
 
@@ -616,6 +630,7 @@ impl DynamicPlant {
             start_x_m: 0.0,
             state: PlantState::empty(),
             boulder_tiles: Vec::new(),
+            boulder_range: [0, -1, 0, -1],
             shaft_colliders,
         };
         plant.follow_with_boulders();
@@ -1017,12 +1032,12 @@ impl DynamicPlant {
             return;
         }
         let r = BOULDER_REACH_M;
-        let want = Boulders::tiles_over(p.x - r, p.x + r, p.y - r, p.y + r);
-        if want.len() == self.boulder_tiles.len()
-            && self.boulder_tiles.iter().all(|(t, _)| want.contains(t))
-        {
+        let range = Boulders::tile_range(p.x - r, p.x + r, p.y - r, p.y + r);
+        if range == self.boulder_range {
             return;
         }
+        self.boulder_range = range;
+        let want: Vec<(i32, i32)> = Boulders::tiles_in(range).collect();
         let friction = self
             .world
             .colliders

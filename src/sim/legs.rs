@@ -38,6 +38,49 @@
 //! rotors, and returns the wrench for the rigid-body step (semi-implicit Euler overall; every
 //! mode is resolved at 1 kHz: rotor on the bending spring ≈ 90 rad/s, body on six legs' lateral
 //! springs ≈ 160 rad/s, the test hip lock is implicit).
+//!
+//! # Boulders (`boulders:`, `src/sim/boulders.rs`)
+//! - **Toe**: the same anchor, on the boulders' shapes instead of a height: a rest point is in
+//!   the ground when it is in the ground solid (below the plane or inside a boulder, parry's
+//!   `contains_point`); a toe that comes in is pinned where its path entered the solid
+//!   (bisection), projected onto the surface there (parry's `project_point`: the face it came
+//!   through, that face's outward normal), else at the surface point nearest its rest point. A
+//!   slipping anchor slides in its tangent plane and is re-projected onto the nearest surface;
+//!   where that turns more than 45° from the surface it left (or lies farther than the slide),
+//!   it crossed a face or an edge: into the rock the face holds the toe, into the air past an
+//!   edge it lets go, unless the leg's rest point is still in the rock (the leg presses on),
+//!   when the toe follows the edge round (letting go there would leave the free leg inside the
+//!   rock). An unloaded toe whose rest point is in the rock slides to its nearest surface
+//!   point unless a face turned > 45° stands in the way.
+//! - **Shaft**: the leg from the hip to [`SHAFT_TOE_GAP_M`] short of the toe (the anchor when
+//!   pinned, the rest point when free) is a capsule of radius [`LEG_RADIUS_M`], tested against
+//!   the boulders near it (the boulders' spatial hash and bounding boxes, then parry's
+//!   `query::contact`; only on `boulders:`, so every other terrain is untouched). Per boulder it
+//!   penetrates by δ along the boulder's outward normal n, at the point p midway between the
+//!   two deepest points, with v the shaft's velocity there (the body's motion plus the rotor's
+//!   θ̇ about the hip axis a):
+//!   - normal: F_n = max(0, k_s·(δ − s) − c_s·(v·n)), with the slack s = 0 for a contact that
+//!     grew from nothing; one that appears deeper than [`SHAFT_NEW_DEPTH_M`] (a leg placed in a
+//!     rock) keeps the excess as slack, let go at [`SHAFT_PUSH_OUT_M_S`], so it is pushed out
+//!     over a few tens of milliseconds instead of with k_s·δ at once;
+//!   - friction: an elastic-plastic bristle z in the tangent plane (carried from step to step
+//!     while the same boulder is touched, z ← z + v_t·h), F_t = −k_s·z − c_s·v_t, the bristle
+//!     shortened to |k_s·z| ≤ μ·F_n and F_t clamped to the cone |F_t| ≤ μ·F_n: the shaft sticks
+//!     on an edge, and slides along a face at Coulomb's force.
+//!
+//!   The shaft is rigid on the rotor: F acts on the body at p, its moment about the hip axis
+//!   τ = ((p − hip) × F)·a on the rotor as load torque (reported with the toe's), the rest of
+//!   its moment on the body. So a leg swung into a face stops there, a shaft on an edge carries
+//!   its share of the body, and the drives see that load.
+//! - **Stiffness**: k_s = [`SHAFT_STIFFNESS_N_PER_M`] = 5·10⁴ N/m, c_s =
+//!   [`SHAFT_DAMPING_N_S_PER_M`] = 100 N·s/m: about the multibody toe's contact (10 g at
+//!   300 Hz ≈ 3.5·10⁴ N/m) and 12× the leg's bending stiffness, so the motor's stall torque
+//!   (13.3 N·m) at 0.1 m sinks the shaft 2.7 mm, well inside its 1 cm radius. Explicit at the
+//!   step start (like the toe's forces), it is stable at the plant's steps: at the shaft's far
+//!   end (0.15 m) it is a torsion spring k_s·s² = 1125 N·m/rad on the rotor's
+//!   J = J_rotor·N² + J_leg = 0.0147 kg·m², ω = 277 rad/s, h·ω = 0.28 at 1 kHz and 0.55 at
+//!   500 Hz (semi-implicit Euler is stable below 2), damping ratio 0.28 and h·c_s·s²/J = 0.15;
+//!   the 9 kg body on six shafts ≈ 190 rad/s.
 
 use nalgebra::{Matrix2, UnitQuaternion, Vector2, Vector3};
 
@@ -296,7 +339,12 @@ impl MasslessLegs {
             let rest = hip_w + dir_w * l;
             // Whether the rest point is in the ground (on boulders: in the ground solid, with the
             // normal of the surface nearest to it).
-            let (h_rest, n_rest, sunk, sunk_strictly) = probe(terrain, &rest);
+            let (h_rest, n_under, sunk, sunk_strictly) = probe(terrain, &rest);
+            // The normal there, computed only where it is needed (on boulders a projection).
+            let n_rest = || match terrain.boulders() {
+                Some(b) if sunk => b.nearest_surface(&rest).1,
+                _ => n_under,
+            };
             let prev_rest = self.prev_rest[k].replace(rest);
             // Where a toe that has just come into the ground meets it: along its path when
             // that path started above the ground (a toe swinging into a block's face meets the
@@ -307,10 +355,10 @@ impl MasslessLegs {
                 }
                 prev_rest
                     .and_then(|p| swept_touchdown(terrain, &p, &rest))
-                    .unwrap_or_else(|| ground_along_normal(terrain, &rest, h_rest, &n_rest))
+                    .unwrap_or_else(|| ground_along_normal(terrain, &rest, h_rest, &n_rest()))
             };
             let Some(anchor) = self.toes[k] else {
-                if dir_w.dot(&n_rest) < 0.0 && sunk {
+                if sunk && dir_w.dot(&n_rest()) < 0.0 {
                     // A free toe meets the ground where its path entered it (see
                     // [`swept_touchdown`]); one with no such path (just placed, or it let go
                     // with its rest point in the ground, which can still load the spring by that
@@ -328,7 +376,7 @@ impl MasslessLegs {
             let fn_spring = f_spring.dot(&anchor.normal);
             let rotated_away = (t.tau_nm / kappa).abs() > MAX_BEND_RAD;
             if fn_spring <= 0.0 {
-                if !rotated_away && t.rho_m <= l && dir_w.dot(&n_rest) < 0.0 && sunk_strictly {
+                if !rotated_away && t.rho_m <= l && sunk_strictly && dir_w.dot(&n_rest()) < 0.0 {
                     // The bending spring lifts the toe but its rest point is still in the
                     // ground: the unloaded toe slides to where the leg puts it — unless that
                     // crosses a face (steeper than 45°, see the slip below): into one, the
@@ -583,14 +631,12 @@ fn crosses_a_face(
 }
 
 /// The ground at a toe's rest point `p`: height and normal under it, and whether it is in the
-/// ground (`≤` and `<` the height). On boulders: in the ground solid (both), the normal of the
-/// nearest surface point (z when outside), and no height (0).
+/// ground (`≤` and `<` the height). On boulders: in the ground solid (both), no height (0) and
+/// no normal (z; the caller projects onto the nearest surface where it needs one).
 fn probe(terrain: &Terrain, p: &Vector3<f64>) -> (f64, Vector3<f64>, bool, bool) {
     if let Some(b) = terrain.boulders() {
-        if b.contains(p) {
-            return (0.0, b.nearest_surface(p).1, true, true);
-        }
-        return (0.0, Vector3::z(), false, false);
+        let inside = b.contains(p);
+        return (0.0, Vector3::z(), inside, inside);
     }
     let (h, n) = terrain.height_and_normal(p.x, p.y);
     (h, n, p.z <= h, p.z < h)
