@@ -337,8 +337,7 @@ impl MasslessLegs {
             let (hip_w, _) = self.hip_and_axis(body, k);
             let dir_w = body.rotation * leg_dir_b(self.theta_rad[k]);
             let rest = hip_w + dir_w * l;
-            // Whether the rest point is in the ground (on boulders: in the ground solid, with the
-            // normal of the surface nearest to it).
+            // Whether the rest point is in the ground (on boulders: in the ground solid).
             let (h_rest, n_under, sunk, sunk_strictly) = probe(terrain, &rest);
             // The normal there, computed only where it is needed (on boulders a projection).
             let n_rest = || match terrain.boulders() {
@@ -437,7 +436,8 @@ impl MasslessLegs {
                     // The same on boulders, with the shapes: the slid anchor goes to the
                     // nearest surface point unless that turns more than 45° from the surface
                     // it left or lies farther than the slide (a face or an edge crossed): then
-                    // into a solid the toe is held, into the air it lets go.
+                    // into a solid the toe is held, into the air it lets go (or, the leg
+                    // still pressing, follows the edge).
                     let (q, normal) = b.nearest_surface(&a);
                     if normal.dot(&anchor.normal) < std::f64::consts::FRAC_1_SQRT_2
                         || (q - a).norm() > dist
