@@ -1003,6 +1003,8 @@ components:
       - copper_energy_j
       - winding_temp_c
       - temp_source
+      - current_limit_a
+      - limp
       - online
       - bus
       - axis_state
@@ -1044,6 +1046,16 @@ components:
         temp_source:
           type: string
           description: '`"drive"` when the drive reports a motor temperature, `"model"` for the thermal estimate.'
+        current_limit_a:
+          type: number
+          format: double
+          description: |-
+            The current limit this axis holds now, A: the thermal budget (what, held for
+            `safety.thermal_horizon_s`, keeps the winding below the warning level), the derated
+            drive limit, or 0 while limp.
+        limp:
+          type: boolean
+          description: 'The winding is at its thermal limit: the axis carries no current until it cools.'
         online:
           type: boolean
         bus:
@@ -1565,6 +1577,7 @@ components:
       - walk_turn
       - reactive
       - walking
+      - stall_releases
       - power
       - legs
       - gcs
@@ -1625,6 +1638,13 @@ components:
         walking:
           $ref: '#/components/schemas/WalkingStatus'
           description: The walks' compliant tracking (`walk.tracking = "compliant"`).
+        stall_releases:
+          type: integer
+          format: int32
+          description: |-
+            Times a leg stalled at its current limit and let go (every behavior; the current
+            guard's count since start).
+          minimum: 0
         power:
           $ref: '#/components/schemas/PowerSnapshot'
         legs:

@@ -202,8 +202,8 @@ fn bench_walk_runs_on_a_chosen_terrain_and_seed_count() {
     }
 }
 
-/// The figures the README shows are what `bench --plot` draws now (regenerate them with
-/// `UPDATE_FIGURES=1 cargo test --release --test cli figures`, or the commands in the README).
+/// The figures docs/results.md shows are what `bench --plot` draws now (regenerate them with
+/// `UPDATE_FIGURES=1 cargo test --release --test cli figures`, or the commands in docs/results.md).
 #[test]
 fn bench_plot_writes_the_readme_figures() {
     let docs = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/img");
@@ -233,7 +233,7 @@ fn bench_plot_writes_the_readme_figures() {
             assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"));
             assert!(svg.contains("copper loss, W") && svg.contains("leg angle, °"));
             if *f == "stand-flat.svg" {
-                continue; // drawn to check one figure per terrain; not in the README
+                continue; // drawn to check one figure per terrain; not in docs/results.md
             }
             let committed = docs.join(f);
             if std::env::var_os("UPDATE_FIGURES").is_some() {

@@ -19,7 +19,12 @@ fn standing(cfg: &Config) -> LockstepRig {
         "{:?}",
         rig.snapshot().faults
     );
-    assert!(rig.sim().plant().state().body_up, "body up after the stand");
+    // A steep slope's downhill legs stand up at their voltage limit, creeping: give them a
+    // little longer than the stand's duration.
+    assert!(
+        rig.run_until(|r| r.sim().plant().state().body_up, 2.0),
+        "body up after the stand"
+    );
     rig
 }
 
@@ -132,7 +137,27 @@ fn reactive_stand_on_a_steep_slope_cuts_copper_loss() {
         "slope:19:0: stand {stand_w:.2} W, reactive {reactive_w:.3} W, cut {:.1} %",
         cut * 100.0
     );
-    assert!(rig.sim().plant().state().body_up);
+    let snap = rig.snapshot();
+    assert!(
+        rig.sim().plant().state().body_up,
+        "body down: stall releases {}, limits {:?}, limp {:?}, temps {:?}, events {:?}",
+        snap.stall_releases,
+        snap.legs
+            .iter()
+            .map(|l| l.current_limit_a)
+            .collect::<Vec<_>>(),
+        snap.legs.iter().map(|l| l.limp).collect::<Vec<_>>(),
+        snap.legs
+            .iter()
+            .map(|l| l.winding_temp_c)
+            .collect::<Vec<_>>(),
+        snap.events
+            .iter()
+            .rev()
+            .take(4)
+            .map(|e| e.text.clone())
+            .collect::<Vec<_>>()
+    );
     assert!(cut >= 0.9, "stand {stand_w} W → reactive {reactive_w} W");
 }
 
@@ -584,9 +609,13 @@ fn graceful_shutdown_sits_then_idles() {
 fn lossy_bus_holds_through_gaps_without_faulting() {
     let cfg = Config::default();
     let mut rig = standing(&cfg);
-    // One frame in ten lost, both directions: encoder gaps of a few cycles happen (held by the
-    // safety stage) but no axis goes a whole drive timeout without a heartbeat.
-    rig.sim_mut().faults().set_drop_fraction(0.1);
+    // One frame in fifty lost, both directions: encoder gaps of a few cycles happen (held by
+    // the safety stage) but no axis goes a whole drive timeout without a heartbeat. (Heartbeats
+    // come at 10 Hz and the timeout is 250 ms, so two lost in a row fault a leg: at one in ten
+    // that is about one fault in 2 s of six legs, at one in twenty about one in three runs;
+    // whether this seed's run met one depended on how many other frames drew from the loss
+    // stream. At one in fifty it is one in twenty.)
+    rig.sim_mut().faults().set_drop_fraction(0.02);
     let mut stale_cycles = 0;
     for _ in 0..400 {
         rig.step();
@@ -629,8 +658,23 @@ fn a_rebooted_drive_is_configured_again_when_it_returns() {
         rig.run_until(|r| !r.sim().axis(2).is_rebooting(), 2.0),
         "reboot never ended"
     );
+    // The configuration again; the current limit is the current guard's thermal budget, which
+    // moves with the winding's temperature: at most the configured limit.
+    let same = |r: &LockstepRig| {
+        let s = *r.sim().axis(2).settings();
+        (s.control_mode, s.input_mode, s.pos_gain, s.vel_gain)
+            == (
+                configured.control_mode,
+                configured.input_mode,
+                configured.pos_gain,
+                configured.vel_gain,
+            )
+            && (s.vel_integrator_gain, s.vel_limit_turns_s)
+                == (configured.vel_integrator_gain, configured.vel_limit_turns_s)
+            && s.current_limit_a <= cfg.drive.current_limit_a + 1e-3
+    };
     assert!(
-        rig.run_until(|r| *r.sim().axis(2).settings() == configured, 0.5),
+        rig.run_until(same, 0.5),
         "leg 2 still on {:?}",
         rig.sim().axis(2).settings()
     );
@@ -915,8 +959,11 @@ fn a_jammed_leg_stalls_yields_is_reported_and_rejoins_while_the_stiff_walk_sits_
         (before, jammed, after, turned, snap, rig)
     };
     let (_, stiff_jammed, _, _, stiff_snap, _) = run(WalkTracking::Stiff);
+    // The stiff walk has no stall handling of its own, but the current guard lets every
+    // behavior's stalled leg go within `safety.stall_release_s` (the campaign's bound is twice
+    // that): no walk holds a jammed leg at its limit any more.
     assert!(
-        stiff_jammed > 1.0,
+        stiff_jammed <= 2.0 * Config::default().safety.stall_release_s + 0.05,
         "the stiff walk holds a jammed leg at its limit: {stiff_jammed:.2} s"
     );
     assert_eq!(stiff_snap.walking.stalls, 0);

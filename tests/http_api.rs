@@ -315,7 +315,7 @@ async fn refusals_are_409_with_the_supervisors_reason() {
     assert!(msg.contains("disarmed"), "{msg}");
 
     arm_and(&app, &["sit"]).await;
-    // Out of sit only into the open-loop stand (README "Behaviors and transitions").
+    // Out of sit only into the open-loop stand (docs/behaviors.md).
     for b in ["walk", "reactive_walk", "reactive_stand"] {
         let r = send(
             &app,
@@ -1065,7 +1065,7 @@ fn spec_describes_every_route_error_and_the_security_scheme() {
             "put",
             &["200", "400", "401", "409", "413", "422", "503"],
         ),
-        // The walk command is never refused for the state (README "Behaviors and
+        // The walk command is never refused for the state (docs/behaviors.md "Behaviors and
         // transitions"): no 409.
         (
             "/api/v1/walk",

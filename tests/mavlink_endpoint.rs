@@ -1410,7 +1410,7 @@ async fn param_set_of_infinity_names_the_value() {
 
 // ------------------------------------------------------------------ both links, one supervisor
 
-/// The decided outcome of every command in every state (README.md "Behaviors and
+/// The decided outcome of every command in every state (docs/behaviors.md "Behaviors and
 /// transitions"): `A` accepted, `D` denied, `T` temporarily rejected. Columns in
 /// [`LinkOp::ALL`] order: sit, stand, reactive_stand, walk, reactive_walk (the behavior
 /// commands), arm, disarm, pause, resume, walk command (speed/turn).

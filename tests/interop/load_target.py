@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""The load target of issue 14: 1,000 idle HTTP sockets and a 20 k-datagram MAVLink flood at
+"""The load target: 1,000 idle HTTP sockets and a 20 k-datagram MAVLink flood at
 once against `hexd serve --sim`, measured against an equally long idle window.
 
 What is measured, both windows:

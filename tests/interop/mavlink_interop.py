@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""pymavlink as a ground station against a running `hexd serve --sim` (issue 6).
+"""pymavlink as a ground station against a running `hexd serve --sim`.
 
 Usage:
     mavlink_interop.py --mavlink-port PORT [--host 127.0.0.1] [--http-port P]  # the interop test

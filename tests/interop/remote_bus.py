@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Remote bus, end to end: `hexd serve` drives `hexd sim-drive` over socketcand, python-can listens.
 
-The deployment DESIGN.md describes for a robot whose CAN bus is reached over the network: one
+The deployment docs/can.md describes for a robot whose CAN bus is reached over the network: one
 process owns the (simulated) drives and serves them over socketcand, a second process — the
 behavior server, `can.interface = "socketcand://HOST:PORT/can0"` — runs the control loop against
 them. A third peer, python-can's socketcand interface with cantools and the vendor DBC, watches

@@ -659,7 +659,7 @@ impl Default for WalkConfig {
             // every toe meets flat ground within ±0.55 rad of vertical. With a 0.7 rad sweep the
             // last 0.2 rad of each fast recirculation ran into the ground at the current limit
             // (on the dynamic plant 40–60 % of the peak leg's copper energy over the step, in
-            // the touch-down sector); 1.1 rad matches the contact arc (`hexd bench walk`, README).
+            // the touch-down sector); 1.1 rad matches the contact arc (`hexd bench walk`, docs/results.md).
             sweep_rad: 1.1,
             offset_rad: 0.0,
             max_period_s: 3.0,
@@ -753,7 +753,7 @@ impl Default for SafetyConfig {
             max_leg_rate_rad_s: 25.0,
             stale_cycles: 3,
             derate_min_fraction: 0.3,
-            thermal_horizon_s: 2.0,
+            thermal_horizon_s: 1.0,
             stall_release_s: 0.15,
             stall_backoff_s: 0.25,
             stall_backoff_rad: 0.05,

@@ -1,4 +1,4 @@
-//! `hexd bench campaign`: the fault campaign (issue 14, "Prove it, continuously").
+//! `hexd bench campaign`: the fault campaign.
 //!
 //! Simulated hours of operation in lockstep ([`LockstepRig`]: the real controller, supervisor,
 //! safety stage, `MotorBus` and CANSimple codec against the simulated drives and plant), with
@@ -86,7 +86,7 @@ pub enum FaultKind {
     DriveOffline,
     AxisError,
     OverTemperature,
-    /// An axis error, then a held leg's winding at the critical level (issue 17).
+    /// An axis error, then a held leg's winding at the critical level.
     HotFaultHold,
     Push,
     SlipperyGround,
@@ -744,7 +744,7 @@ impl Campaign {
             // no current (its drive's limit is 0: limp) in every armed state.
             let t_max = self.cfg.motor.max_temp_c;
             let winding = axis.winding_temp_c();
-            if !(winding <= t_max) {
+            if winding.is_nan() || winding > t_max {
                 return Err(self.violation(format!(
                     "leg {k} winding {winding:.2} °C above T_max {t_max} °C"
                 )));
@@ -767,9 +767,20 @@ impl Campaign {
             // A leg at the most current it can take that does not move lets go within
             // `safety.stall_release_s`; the campaign allows twice that (its test of "at the
             // limit" is on the truth, the guard's on the CAN feedback).
+            // A leg backing off holds a limit it was given for that (half its stall current):
+            // not the limit it stalled at.
             let can_take = axis.most_current_a();
             let at_limit = can_take > 0.0 && iq.abs() >= 0.95 * can_take;
-            if s.armed && at_limit && s.legs[k].velocity_rad_s.abs() < 0.4 {
+            let backing_off = self.rig.controller().current_guard().releasing()[k];
+            // "Not moving" below the guard's own threshold, so every stretch counted here is
+            // one the guard counts too.
+            let still = s.legs[k].velocity_rad_s.abs()
+                < 0.8 * hexd_core::control::current_guard::STALL_SPEED_RAD_S;
+            // … and pushing toward a target it cannot reach (the guard's test, on the target
+            // after the safety stage, which lags the behavior's: a little wider).
+            let error = s.legs[k].target_angle_rad - s.legs[k].angle_rad;
+            let blocked = error.abs() > 1.2 * hexd_core::control::current_guard::STALL_ERROR_RAD;
+            if s.armed && at_limit && !backing_off && still && blocked {
                 self.limit_run_s[k] += self.rig.dt_s();
             } else {
                 self.limit_run_s[k] = 0.0;
@@ -1394,7 +1405,7 @@ impl Campaign {
                 self.operate(hold_s)?;
             }
             FaultKind::HotFaultHold => {
-                // The trial of issue 17: a leg trips its drive (the others hold the body up),
+                // The fault-hold trial: a leg trips its drive (the others hold the body up),
                 // then a held leg's winding reaches the critical level. No operator commands
                 // until the sit is over (in fault they would only be the disarm that ends it).
                 let bits = codec::axis_error::VELOCITY_LIMIT_VIOLATION;

@@ -6,7 +6,7 @@
 //! ground truth from the simulator: copper loss Σ Iq²·R (the paper's static "thermal" cost),
 //! electrical energy, true leg angles, and whether the belly stayed off the ground.
 //!
-//! Targets (issue 5; reported, not asserted): reactive stand copper loss ≥ 90 % below the
+//! Targets (reported, not asserted): reactive stand copper loss ≥ 90 % below the
 //! open-loop stand or ≤ 0.2 W where the open loop is already nearly free, 90 % of the way to the
 //! final value within 2 s, |θ| ≤ 30°, body up, no oscillation; reactive walk peak per-leg copper
 //! energy ≥ 30 % below normal with total energy ≤ +6 %.
@@ -104,12 +104,18 @@ pub struct StandRow {
     /// Table II only: how far the body's centre moved over the ground (horizontally) from
     /// sitting to the end of the open-loop hold, m. Standing up on flat ground moves it ~0.17 m
     /// forward (the legs roll the body over the toes); much more, or a yaw change, means the
-    /// plant's belly → toes hand-over failed to solve and the body jumped (see the README).
+    /// plant's belly → toes hand-over failed to solve and the body jumped (see docs/results.md).
     pub stand_travel_m: Option<f64>,
     /// Table II only: body yaw change over the same interval, deg.
     pub stand_yaw_deg: Option<f64>,
     /// Quasi-static solves that did not converge during the row (plant steps).
     pub plant_failures: u64,
+    /// Hottest winding over the whole row (stand-up, hold and reactive stand), °C.
+    pub hottest_winding_c: f64,
+    /// Longest unbroken stretch any leg's drive spent at its current limit over the row, s.
+    pub longest_limit_run_s: f64,
+    /// Stalls over the row: legs the current guard let go, plus the walks' own stalls.
+    pub stalls: u32,
     /// The fault the robot was in when the reactive stand was due, if any (a drive tripped
     /// during the stand-up): the row then measures the fault hold and fails its targets.
     pub fault: Option<String>,
@@ -452,6 +458,38 @@ fn trace_legs(values: impl IntoIterator<Item = f64>, decimals: usize) -> String 
         .join(" ")
 }
 
+/// Heat and current-limit figures of a row from its samples, in order: the hottest winding,
+/// °C, and the longest unbroken run of any leg at its current limit, s (a control cycle counts
+/// when its drive was limited for at least half of it, as [`super::LimitRuns`]).
+fn heat_and_limits(parts: &[&[Sample]], dt: f64) -> (f64, f64) {
+    let mut hottest = f64::NEG_INFINITY;
+    let mut longest: f64 = 0.0;
+    let mut run = [0.0; LEG_COUNT];
+    let mut last: Option<[f64; LEG_COUNT]> = None;
+    for s in parts.iter().flat_map(|p| p.iter()) {
+        for k in 0..LEG_COUNT {
+            hottest = hottest.max(s.winding_temp_c[k]);
+            let limited = last.is_some_and(|l| s.leg_limited_time_s[k] - l[k] >= 0.5 * dt);
+            run[k] = if limited { run[k] + dt } else { 0.0 };
+            longest = longest.max(run[k]);
+        }
+        last = Some(s.leg_limited_time_s);
+    }
+    (hottest, longest)
+}
+
+/// Fill a row's heat, limit and stall figures, and hold it to the heat target: a row whose
+/// hottest winding reached the warning level does not meet its targets.
+fn note_heat(row: &mut StandRow, cfg: &Config, parts: &[&[Sample]], dt: f64, snap: &Snapshot) {
+    let (hottest, longest) = heat_and_limits(parts, dt);
+    row.hottest_winding_c = hottest;
+    row.longest_limit_run_s = longest;
+    row.stalls = snap.stall_releases.saturating_add(snap.walking.stalls);
+    if hottest.is_nan() || hottest >= cfg.safety.temp_warn_fraction * cfg.motor.max_temp_c {
+        row.meets_targets = false;
+    }
+}
+
 /// Run the reactive phase and reduce it to a row.
 fn reactive_row(
     rig: &mut Rig,
@@ -598,6 +636,9 @@ fn summarise(
         stand_travel_m: None,
         stand_yaw_deg: None,
         plant_failures: 0,
+        hottest_winding_c: f64::NAN,
+        longest_limit_run_s: f64::NAN,
+        stalls: 0,
         fault: None,
     }
 }
@@ -671,6 +712,7 @@ pub fn stand_row_traced(
     row.stand_travel_m = Some(d.x.hypot(d.y));
     row.stand_yaw_deg = Some(wrap_about_turn(yaw1 - yaw0).to_degrees());
     row.plant_failures = pose_and_failures(&rig).2 - f0;
+    note_heat(&mut row, cfg, &[&hold, &reactive], dt, rig.snapshot());
     let comparison = plot.then(|| Comparison {
         bench: "stand".into(),
         terrain: terrain.into(),
@@ -784,6 +826,7 @@ pub fn pause_row_traced(
         r.must("pause", Command::Pause)
     })?;
     row.plant_failures = a.plant().failures + b.plant().failures;
+    note_heat(&mut row, cfg, &[&hold, &reactive], dt, b.snapshot());
     let comparison = plot.then(|| Comparison {
         bench: "pause".into(),
         terrain: terrain.into(),
@@ -1057,7 +1100,7 @@ fn walk_mean(method: &str, trials: &[&WalkTrial]) -> WalkMean {
     }
 }
 
-/// The terrain trial `seed` (1, 2, …) walks: `rocks:S` and `rubble:S` give every trial a rock
+/// The terrain trial `seed` (1, 2, …) walks: `rocks:S`, `rubble:S` and `boulders:S` give every trial a
 /// field of its own (`rocks:S+seed−1`), so ten seeds are ten fields, not one field ten times;
 /// other terrains are the same for every trial (their seed only varies the noise and homing).
 pub fn trial_terrain(terrain: &str, seed: u64) -> String {
@@ -1067,6 +1110,9 @@ pub fn trial_terrain(terrain: &str, seed: u64) -> String {
         }
         Ok(TerrainSpec::Rubble { seed: s }) => {
             format!("rubble:{}", s.wrapping_add(seed.saturating_sub(1)))
+        }
+        Ok(TerrainSpec::Boulders { seed: s }) => {
+            format!("boulders:{}", s.wrapping_add(seed.saturating_sub(1)))
         }
         _ => terrain.to_string(),
     }
@@ -1290,14 +1336,14 @@ impl StandTable {
     pub fn markdown(&self) -> String {
         let mut s = format!("### {}\n\n", self.title);
         s.push_str(
-            "| terrain | stand W | reactive W | change | t90 s | converged s | max \\|θ\\| ° | body up | loss std W | target p-p ° | reversals | oscillation | min W | last-5 s max W | limit cycle | back-offs | targets met | stand-up travel m | stand-up yaw ° | failed solves |\n",
+            "| terrain | stand W | reactive W | change | t90 s | converged s | max \\|θ\\| ° | body up | loss std W | target p-p ° | reversals | oscillation | min W | last-5 s max W | limit cycle | back-offs | targets met | stand-up travel m | stand-up yaw ° | failed solves | hottest winding °C | longest run at current limit s | stalls |\n",
         );
         s.push_str(
-            "|---|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|---|---:|---:|---|---:|---|---:|---:|---:|\n",
+            "|---|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|---|---:|---:|---|---:|---|---:|---:|---:|---:|---:|---:|\n",
         );
         for r in &self.rows {
             s.push_str(&format!(
-                "| {} | {:.3} | {:.3} | {:+.1} % | {:.2} | {} | {:.1} | {} | {:.4} | {:.2} | {} | {} | {:.3} | {:.3} | {} | {} | {} | {} | {} | {} |\n",
+                "| {} | {:.3} | {:.3} | {:+.1} % | {:.2} | {} | {:.1} | {} | {:.4} | {:.2} | {} | {} | {:.3} | {:.3} | {} | {} | {} | {} | {} | {} | {:.1} | {:.3} | {} |\n",
                 r.terrain,
                 r.stand_w,
                 r.reactive_w,
@@ -1318,6 +1364,9 @@ impl StandTable {
                 r.stand_travel_m.map_or("–".into(), |v| format!("{v:.2}")),
                 r.stand_yaw_deg.map_or("–".into(), |v| format!("{v:+.1}")),
                 r.plant_failures,
+                r.hottest_winding_c,
+                r.longest_limit_run_s,
+                r.stalls,
             ));
         }
         s

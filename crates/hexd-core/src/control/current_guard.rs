@@ -14,14 +14,16 @@
 //!    hotter of the drive's reading and the estimate
 //!    ([`ThermalModel::power_budget_w`]): I_k = √(P*_k/R). Re-evaluated every cycle, the
 //!    budget shrinks as the winding warms and reaches the steady-state current
-//!    √((T_warn − T_amb)/((R_wh + R_ha)·R)) ≈ 1.6 A for the defaults; a cold winding is not
-//!    limited (its budget over 2 s is ≈ 147 W, above the 110 W a stall takes). So a winding
+//!    √((T_warn − T_amb)/((R_wh + R_ha)·R)) ≈ 1.6 A for the defaults; a cold winding is
+//!    hardly limited (its budget over the default 1 s is ≈ 285 W, 9.2 A, above the 110 W a
+//!    stall takes at 24 V; over 2 s it would be 6.6 A, which cut the transient currents a leg
+//!    standing a 19° slope up needs, and the body sat down). So a winding
 //!    cannot pass the warning level unless the model is wrong; the two stages below are for
 //!    when it is.
 //! 2. **Stalled legs let go.** A leg whose measured current stays at or above
 //!    [`STALL_CURRENT_FRACTION`] of what it can take now (its budget, the drives' derated limit
 //!    or the bus voltage's V/R, whichever is lowest) while it does not move
-//!    (|θ̇| < [`STALL_SPEED_RAD_S`]) for `safety.stall_release_s` is stalled: for
+//!    (|θ̇| < [`STALL_SPEED_RAD_S`], 0.1 rad/s) short of a target more than [`STALL_ERROR_RAD`] ahead of it for `safety.stall_release_s` is stalled: for
 //!    `safety.stall_backoff_s` its target is where the leg is, backed off by
 //!    `safety.stall_backoff_rad` against the way it pushed, with no feed-forward, and its drive
 //!    may take [`BACKOFF_CURRENT_FRACTION`] of that current — the leg yields to its load — and
@@ -48,13 +50,16 @@ use super::supervisor::{TEMP_CRITICAL_MARGIN_K, TEMP_HYSTERESIS_K};
 /// A leg is at its limit when its measured current is at least this fraction of what it can
 /// take now.
 pub const STALL_CURRENT_FRACTION: f64 = 0.9;
-/// … and not moving when slower than this, rad/s.
-pub const STALL_SPEED_RAD_S: f64 = 0.5;
+/// … and not moving when slower than this, rad/s. Low: a leg standing the body up a steep
+/// slope at its voltage limit creeps at a few tenths of a rad/s and must be let creep.
+pub const STALL_SPEED_RAD_S: f64 = 0.1;
 /// A leg backing off a stall may take this fraction of what it could take when it stalled:
 /// its drive's limit, not only its target, says so, because a target drawn back does not undo
 /// a velocity integrator wound up against the obstacle, and a leg that carries the body sinks
 /// onto its neighbours for the back-off rather than holding it at the stall current.
 pub const BACKOFF_CURRENT_FRACTION: f64 = 0.5;
+/// … and blocked when its target is more than this far ahead of it, in the way it pushes, rad.
+pub const STALL_ERROR_RAD: f64 = 0.1;
 /// Below this fraction of the drives' current limit a budget carries no leg: the axis goes
 /// limp rather than sag on a trickle of current.
 pub const LIMP_BUDGET_FRACTION: f64 = 0.05;
@@ -177,6 +182,11 @@ impl CurrentGuard {
         self.limp
     }
 
+    /// Legs backing off a stall now (at [`BACKOFF_CURRENT_FRACTION`] of their current).
+    pub fn releasing(&self) -> [bool; LEG_COUNT] {
+        std::array::from_fn(|k| self.backoff_left_s[k] > 0.0)
+    }
+
     /// The current each axis may carry for the next horizon, A, from its thermal state.
     pub fn budget_a(&self, thermal: &ThermalModel, winding_temp_c: f64) -> f64 {
         let s = &self.settings;
@@ -248,7 +258,12 @@ impl CurrentGuard {
             let i = inp.current_a[k];
             let at_limit = i.is_finite() && i.abs() >= STALL_CURRENT_FRACTION * can_take;
             let still = inp.velocity_rad_s[k].abs() < STALL_SPEED_RAD_S;
-            if at_limit && still && can_take > 0.0 {
+            // Stalled means pushing toward a target it cannot reach; a leg holding the body at
+            // its limit within a few degrees of its target is holding, and its heat is the
+            // budget's business.
+            let error = targets.angle_rad[k] - inp.angle_rad[k];
+            let blocked = error.abs() > STALL_ERROR_RAD && error * inp.torque_nm[k] > 0.0;
+            if at_limit && still && blocked && can_take > 0.0 {
                 self.stalled_s[k] += dt;
             } else {
                 self.stalled_s[k] = 0.0;
@@ -377,10 +392,10 @@ mod tests {
         let mut g = CurrentGuard::new(&cfg);
         let mut legs = Legs::cold(&cfg);
         legs.current[1] = 5.6; // at the 5.7 A stall current, not moving
-        legs.torque[1] = 7.4; // pushing forward
-        // A mirrored leg: its motor's current positive while it pushes backward.
-        legs.current[4] = 5.6;
-        legs.torque[4] = -7.4;
+        legs.torque[1] = 7.4; // pushing forward, toward its target 1.0 rad ahead
+        // A mirrored leg: its motor's current negative while it pushes forward.
+        legs.current[4] = -5.6;
+        legs.torque[4] = 7.4;
         let mut released_at = None;
         for n in 0..200 {
             let mut t = LegTargets::hold([1.0; LEG_COUNT]);
@@ -389,7 +404,7 @@ mod tests {
                 released_at = Some(n as f64 * DT);
                 assert!((t.angle_rad[1] - (0.3 - cfg.safety.stall_backoff_rad)).abs() < 1e-12);
                 assert!(o.stalled[4], "the mirrored leg stalls in the same cycle");
-                assert!((t.angle_rad[4] - (0.3 + cfg.safety.stall_backoff_rad)).abs() < 1e-12);
+                assert!((t.angle_rad[4] - (0.3 - cfg.safety.stall_backoff_rad)).abs() < 1e-12);
                 assert_eq!(t.angle_rad[0], 1.0, "other legs untouched");
                 break;
             }
@@ -423,8 +438,13 @@ mod tests {
         let mut g = CurrentGuard::new(&cfg);
         let mut legs = Legs::cold(&cfg);
         legs.current[0] = 5.6;
-        legs.vel[0] = 2.0; // at the limit but moving: accelerating, not stuck
+        legs.torque[0] = 7.4;
+        legs.vel[0] = 0.3; // at the limit but creeping (a stand-up on a steep slope)
         legs.current[1] = 4.0; // carrying load below the limit
+        legs.torque[1] = 5.3;
+        legs.current[2] = 5.6; // at the limit holding, 0.05 rad short of its target
+        legs.torque[2] = 7.4;
+        legs.angle[2] = 0.95;
         for _ in 0..400 {
             let mut t = LegTargets::hold([1.0; LEG_COUNT]);
             let o = g.step(&legs.input(), &mut t, DT);

@@ -103,7 +103,7 @@ impl ThermalModel {
             one_watt.step(1.0, horizon_s / BUDGET_STEPS as f64);
         }
         let rise_per_w = one_watt.winding_c - idle.winding_c;
-        if !(rise_per_w > 0.0) {
+        if rise_per_w.is_nan() || rise_per_w <= 0.0 {
             return 0.0;
         }
         ((limit_c - idle.winding_c) / rise_per_w).max(0.0)

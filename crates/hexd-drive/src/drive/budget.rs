@@ -214,7 +214,7 @@ mod tests {
         // temperature, bus voltage, torques) = 640 frames/s; × 6 axes × 138 bits = 529 920 bit/s.
         assert_eq!(b.bits_per_s, 529_920.0);
         assert!((b.load - 0.52992).abs() < 1e-12);
-        // Below the warning level (issue 16: ≤ 60 %, no start-up warning).
+        // Below the warning level (≤ 60 %, no start-up warning).
         assert!(b.load <= LOAD_WARN);
         assert!(check_budget(&cfg).is_ok());
     }

@@ -310,7 +310,7 @@ pub async fn serve_with(
     let app = router_with(state.clone(), extra);
     let signal_state = state.clone();
     // Not `axum::serve`: it bounds neither the header read, nor idle connections, nor their
-    // number (issue 14 #4); see `server`.
+    // number; see `server`.
     server::run(
         listener,
         app,

@@ -1,4 +1,4 @@
-//! The HTTP accept loop and connection lifecycle (issue 14 #4).
+//! The HTTP accept loop and connection lifecycle.
 //!
 //! `axum::serve` sets no header-read timeout, no idle timeout and no connection limit: idle
 //! sockets, half request lines and one-header-per-second clients stayed open forever, before the

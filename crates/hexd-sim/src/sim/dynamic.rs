@@ -1358,7 +1358,7 @@ mod tests {
     /// forces, set by the touchdown history and rapier's velocity-level friction, which creeps),
     /// and agrees to 8 % at one solver substep (4.4 % at two): bounded at 10 % there. Settled at
     /// 1 kHz only: one more second at a 2 ms step moves the flat split to 12 % (sum 2.7 %), so
-    /// the 500 Hz plant fails this bound (README "Simulator speed").
+    /// the 500 Hz plant fails this bound (docs/results.md, simulator speed).
     fn settled_stance_hip_torques_match_the_quasi_static_plant(model: LegModel) {
         for (t, a, per_leg) in [("flat", 0.2, 0.10), ("slope:10:0", 0.0, 0.05)] {
             let (worst, sum, d, e) = stance_vs_quasi_static(t, a, model);

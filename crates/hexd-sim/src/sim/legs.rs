@@ -361,7 +361,7 @@ impl MasslessLegs {
                     // A free toe meets the ground where its path entered it (see
                     // [`swept_touchdown`]); one with no such path (just placed, or it let go
                     // with its rest point in the ground, which can still load the spring by that
-                    // depth at once: a known gap, see the README) along the normal.
+                    // depth at once: a known gap, see docs/results.md) along the normal.
                     let (point, normal) = meet();
                     self.toes[k] = Some(Anchor { point, normal });
                 }

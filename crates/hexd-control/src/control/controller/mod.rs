@@ -24,13 +24,13 @@ use crate::control::api::{
     Attitude, CommandOutcome, CommandRequest, CommandSource, LoopStats, ParamValue, Refusal,
     RefusalKind, Severity, Snapshot, SystemState,
 };
-use hexd_core::control::current_guard::{CurrentGuard, GuardInput};
 use crate::control::recording::ControlRecording;
 use crate::control::safety::SafetyStage;
 use crate::control::supervisor::{Health, Supervisor, Switch, SwitchHow};
 use hexd_core::behavior::compliance::DriveGains;
 use hexd_core::behavior::{self, Behavior, BehaviorKind, LegTargets, Observation};
 use hexd_core::config::{Config, LEG_COUNT, ValidConfig};
+use hexd_core::control::current_guard::{CurrentGuard, GuardInput};
 use hexd_core::telemetry::{LegInput, Telemetry};
 use hexd_drive::drive::DriveError;
 use hexd_drive::drive::hardware::{Hardware, JointCommands, OdriveHardware};
@@ -227,6 +227,10 @@ impl<H: Hardware> Controller<H> {
     /// The hardware the controller drives.
     pub fn hardware(&self) -> &H {
         &self.hw
+    }
+    /// The current guard (thermal budgets, stall release, limp).
+    pub fn current_guard(&self) -> &CurrentGuard {
+        &self.guard
     }
     pub fn observation(&self) -> &Observation {
         &self.obs
@@ -503,8 +507,10 @@ impl<H: Hardware> Controller<H> {
         let starting = self.sup.state() == SystemState::Starting;
         for (leg, rejoined) in self.hw.configure_rejoined().into_iter().enumerate() {
             let Some(rejoined) = rejoined else { continue };
-            // Either way the axis holds the `[drive]` gains again.
+            // Either way the axis holds the `[drive]` gains and current limit again (the
+            // set-up sent them): the guard's limit goes out anew on the next cycle.
             self.sent_gains[leg] = DriveGains::of_drive(&self.cfg);
+            self.sent_current_limit_a[leg] = self.cfg.drive.current_limit_a;
             let name = &self.cfg.legs[leg].name;
             match (rejoined.after_outage, starting) {
                 (true, _) => self.sup.note(
@@ -832,8 +838,8 @@ impl<H: Hardware> Controller<H> {
             .unwrap_or_else(|| std::array::from_fn(|k| if limp[k] { 0.0 } else { derated }));
         let was_derated = self.derate_announced;
         let now_derated = derated < full - 1e-9;
-        for k in 0..LEG_COUNT {
-            let (w, sent) = (want[k], self.sent_current_limit_a[k]);
+        for (k, &w) in want.iter().enumerate() {
+            let sent = self.sent_current_limit_a[k];
             let restoring = w >= full - 1e-9 && sent < full - 1e-9;
             let to_zero = w <= 0.0 && sent > 0.0;
             let change = w < sent - 0.02 * full || w > sent + 0.05 * full;

@@ -1138,7 +1138,7 @@ impl Supervisor {
     /// a winding reaches the warning level while the axes are held (armed, in fault), the
     /// healthy axes sit: the body is lowered onto its belly, where the hip torques are near
     /// zero. The warning level, not the critical one: the derating that starts there can
-    /// balance a held leg's heat just below critical for as long as the hold lasts (issue 17's
+    /// balance a held leg's heat just below critical for as long as the hold lasts (the fault-hold trial's
     /// trial: 115.9 °C for 50 s, 9 K under the drive's trip), and the hold does no work worth
     /// that. Level-triggered (a winding already warm when the fault came counts too) and once
     /// per fault: a second hot winding does not restart the sit. Runs after the fault
@@ -1682,7 +1682,7 @@ mod tests {
         );
     }
 
-    /// Decided (README "Behaviors and transitions"): the walk command is the operator's
+    /// Decided (docs/behaviors.md): the walk command is the operator's
     /// setting, not a behavior, so no state refuses it; the walks follow it once one runs.
     #[test]
     fn walk_command_is_accepted_in_every_state() {
