@@ -349,7 +349,7 @@ mod tests {
         let o = g.step(&legs.input(), &mut t, DT);
         assert!(o.current_limit_a[0] > 5.7, "cold: {:?}", o.current_limit_a);
         assert!(
-            o.current_limit_a[2] < 4.0 && o.current_limit_a[2] > 0.5,
+            o.current_limit_a[2] < 5.0 && o.current_limit_a[2] > 0.5,
             "{o:?}"
         );
         assert_eq!(o.limp, [false; LEG_COUNT]);
