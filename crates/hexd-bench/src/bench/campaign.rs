@@ -1783,17 +1783,6 @@ mod tests {
         assert!(v.to_string().contains("cycle"), "{v}");
     }
 
-    #[test]
-    fn a_short_campaign_is_deterministic_and_clean() {
-        let cfg = quasi_static();
-        let a = run(&cfg, 0.05, 11).unwrap();
-        assert!(a.violation.is_none(), "{}", a.markdown());
-        let b = run(&cfg, 0.05, 11).unwrap();
-        assert_eq!(a.cycles, b.cycles);
-        assert_eq!(a.http.sent, b.http.sent);
-        assert_eq!(a.mavlink.accepted, b.mavlink.accepted);
-        let injected: u64 = a.faults.values().map(|r| r.injected).sum();
-        assert!(injected > 0);
-        assert!(a.markdown().contains("| **all** |"));
-    }
+    // `a_short_campaign_is_deterministic_and_clean` is in `tests/campaign.rs`: its RSS invariant
+    // reads the whole process, so it runs in a test binary of its own.
 }
