@@ -505,7 +505,7 @@ mod tests {
         assert_eq!(e.kind, crate::control::api::RefusalKind::Unavailable);
     }
 
-    /// Issue 14 #5: a stalled loop ignored SIGTERM for 11 s. Now shutdown gives up after its
+    /// Robustness finding: a stalled loop ignored SIGTERM for 11 s. Now shutdown gives up after its
     /// grace, sends IDLE to every axis itself and reports why.
     #[test]
     fn shutdown_of_a_stalled_loop_idles_the_axes_within_the_grace() {

@@ -1,4 +1,4 @@
-//! Issue 16, CAN headroom, in lockstep through the real MotorBus, codec and controller:
+//! CAN headroom, in lockstep through the real MotorBus, codec and controller:
 //! - what the loop reads stays fresh with Get_Torques (and heartbeat, temperature, bus voltage)
 //!   at the slow rate;
 //! - the robot on two buses (legs 3..6 on `can1`) at 400 Hz: each bus within the 60 % line,

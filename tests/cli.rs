@@ -546,7 +546,7 @@ fn command_long(command: u16, p1: f32, p2: f32) -> Vec<u8> {
     buf
 }
 
-/// Issue 14 #1: one unauthenticated SET_MESSAGE_INTERVAL with a huge interval killed the whole
+/// Robustness finding: one unauthenticated SET_MESSAGE_INTERVAL with a huge interval killed the whole
 /// server (panic in the endpoint, then "JoinHandle polled after completion" in main, exit 101).
 /// Now the interval is clamped, the endpoint keeps answering, HTTP keeps serving, and SIGTERM
 /// ends the process cleanly (exit 0).
@@ -624,7 +624,7 @@ fn idle_sockets(addr: std::net::SocketAddr, n: usize) -> Vec<std::net::TcpStream
         .collect()
 }
 
-/// Issue 14 #4, as reported: under `ulimit -n 128`, 200 idle sockets made `/status` time out
+/// As reported by a robustness review: under `ulimit -n 128`, 200 idle sockets made `/status` time out
 /// ("Too many open files"). With the connection limit (64 by default) 300 idle sockets leave
 /// `/status` answering at once, the server never runs out of descriptors, and it exits cleanly.
 #[test]

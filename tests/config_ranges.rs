@@ -1,4 +1,4 @@
-//! Issue 14 #2: every numeric config key, at the minimum and the maximum `check-config`
+//! Robustness finding: every numeric config key, at the minimum and the maximum `check-config`
 //! accepts, starts the server stack (the real controller, drive layer and simulated drives in
 //! lockstep, plus the MAVLink endpoint and the HTTP API on 127.0.0.1:0) to standby, or is
 //! refused with a message naming the key. Before, 1e300 s station expiry panicked at start, a

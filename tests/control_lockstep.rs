@@ -161,7 +161,7 @@ fn reactive_stand_on_a_steep_slope_cuts_copper_loss() {
     assert!(cut >= 0.9, "stand {stand_w} W → reactive {reactive_w} W");
 }
 
-/// Issue 12: with gains 4× the defaults (past the stability limit of `hexd bench analysis`) on
+/// Unstable gains: with gains 4× the defaults (past the stability limit of `hexd bench analysis`) on
 /// the dynamic plant, on a slope with roll, the guard backs off and the stand still ends at or
 /// below where it began.
 #[test]
@@ -419,7 +419,7 @@ fn overheating_motor_warns_derates_then_reactive_stand() {
     assert_eq!(derates, 2, "one derate event and one restore event");
 }
 
-/// Issue 17: the fault hold had no thermal relief. Leg 2 trips an axis error while standing, the
+/// The fault-hold heat: the fault hold had no thermal relief. Leg 2 trips an axis error while standing, the
 /// others hold the body up; then leg 4's winding reaches the critical level (T_max − 5 K): within
 /// two cycles the healthy legs leave the hold and sit (the body is lowered onto its belly, their
 /// torques fall), reported as a critical event, a warning and behavior `sit`; the state stays
@@ -761,7 +761,7 @@ fn calibration_in_a_known_pose_removes_the_homing_errors() {
     }
 }
 
-/// Issue 14 #8: the endpoint reports the link only when it changes; the heartbeat age in the
+/// Robustness finding: the endpoint reports the link only when it changes; the heartbeat age in the
 /// snapshot (`gcs.last_heartbeat_age_s` in /status) must keep ageing between reports instead of
 /// freezing at the value of the last change.
 #[test]

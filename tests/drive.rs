@@ -671,7 +671,7 @@ fn controller_reports_a_lost_and_restored_socketcand_link_as_events() {
     assert!(c.snapshot().can.connected);
 }
 
-/// Issue 16: sim-drive serves one channel per bus the legs name (`< open can0 >`, `< open can1 >`)
+/// CAN headroom: sim-drive serves one channel per bus the legs name (`< open can0 >`, `< open can1 >`)
 /// and hexd reaches them on one socketcand connection each; every axis answers on its own bus,
 /// a channel the robot does not have is refused with the list of those it has, and the
 /// controller's snapshot reports both buses.

@@ -1418,7 +1418,7 @@ async fn real_robot_stand_then_reactive_stand_lowers_copper_loss() {
 }
 
 // ---------------------------------------------------------------------------------------------
-// Issue 14
+// Robustness findings
 // ---------------------------------------------------------------------------------------------
 
 fn raw_json(method: Method, uri: &str, body: &'static str) -> Request<Body> {
@@ -1430,7 +1430,7 @@ fn raw_json(method: Method, uri: &str, body: &'static str) -> Request<Body> {
         .expect("request")
 }
 
-/// Issue 14 #7: `{"armed":false,"armed":true}` armed the robot (serde keeps the last key).
+/// Robustness finding: `{"armed":false,"armed":true}` armed the robot (serde keeps the last key).
 /// Every command body with a repeated key is refused with 400 and nothing reaches the loop.
 #[tokio::test]
 async fn duplicate_json_keys_are_refused_on_every_command_body() {
@@ -1482,7 +1482,7 @@ async fn duplicate_json_keys_are_refused_on_every_command_body() {
     assert_eq!(k_mean, Some(json!(Config::default().reactive_stand.k_mean)));
 }
 
-/// Issue 14 #7: two `Authorization` headers (one of them right) are refused, not resolved.
+/// Robustness finding: two `Authorization` headers (one of them right) are refused, not resolved.
 #[tokio::test]
 async fn two_authorization_headers_are_refused() {
     let (app, _sim) = app_with_token();
@@ -1509,7 +1509,7 @@ async fn two_authorization_headers_are_refused() {
     assert_eq!(r.json()["armed"], false);
 }
 
-/// Issue 14 #6: a declared Content-Length above `http.max_body_bytes` is answered 413 at once
+/// Robustness finding: a declared Content-Length above `http.max_body_bytes` is answered 413 at once
 /// (it used to wait for the body until the 5 s request timeout and answer 503).
 #[tokio::test]
 async fn declared_oversized_body_is_413_at_once() {
@@ -1544,7 +1544,7 @@ async fn declared_oversized_body_is_413_at_once() {
     let _ = tokio::time::timeout(Duration::from_secs(5), task).await;
 }
 
-/// Issue 14 #3: /healthz said `ok` while the loop was stalled (the snapshot channel still
+/// Robustness finding: /healthz said `ok` while the loop was stalled (the snapshot channel still
 /// existed). Liveness now needs the cycle counter to move; a stall is 503 with the reason.
 #[tokio::test]
 async fn healthz_is_503_while_the_loop_is_stalled() {
@@ -1571,7 +1571,7 @@ async fn healthz_is_503_while_the_loop_is_stalled() {
     );
 }
 
-/// Issue 14 #3: /readyz (open, like /healthz) is 200 only when live, started and every drive
+/// Robustness finding: /readyz (open, like /healthz) is 200 only when live, started and every drive
 /// online; otherwise 503 naming what is missing.
 #[tokio::test]
 async fn readyz_needs_a_started_loop_with_every_drive_online() {

@@ -1,4 +1,4 @@
-//! Issue 14 #4: the HTTP server bounds connections. Idle sockets, half request lines and
+//! Robustness finding: the HTTP server bounds connections. Idle sockets, half request lines and
 //! one-header-per-second clients stayed open indefinitely (before the token was checked), and
 //! under `ulimit -n 128` 200 idle sockets made `/status` time out. Real server on 127.0.0.1:0,
 //! raw TCP clients, every wait bounded. (The `ulimit -n 128` run of the whole binary is in

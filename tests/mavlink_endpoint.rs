@@ -1339,7 +1339,7 @@ async fn change_speed_and_rc_override_set_the_walk() {
     }
 }
 
-/// Issue 14 #1: SET_MESSAGE_INTERVAL with a huge interval (1e30 µs used to panic converting to
+/// Robustness finding: SET_MESSAGE_INTERVAL with a huge interval (1e30 µs used to panic converting to
 /// a `Duration`, 1e25 µs was ACKed and then panicked on `Instant` overflow) is clamped; the
 /// endpoint keeps answering and streaming.
 #[tokio::test]
@@ -1379,7 +1379,7 @@ async fn huge_message_interval_is_clamped_and_the_endpoint_survives() {
     assert!(!h.task.is_finished(), "the endpoint task is still running");
 }
 
-/// Issue 14 #9: a PARAM_SET of ±inf is refused naming the value ("inf", "-inf"), not "NaN".
+/// Robustness finding: a PARAM_SET of ±inf is refused naming the value ("inf", "-inf"), not "NaN".
 #[tokio::test]
 async fn param_set_of_infinity_names_the_value() {
     let h = start(test_config()).await;
@@ -1581,7 +1581,7 @@ fn summary(s: &hexd::control::api::Snapshot) -> (String, String, bool, bool) {
     )
 }
 
-/// Issue 11: every (state, command) pair through HTTP and through MAVLink, each against its own
+/// The transition table: every (state, command) pair through HTTP and through MAVLink, each against its own
 /// real loop built to that state, and the supervisor asked directly. The supervisor's answer is
 /// the decided one; HTTP and MAVLink both give it — the same kind (HTTP status and error code ↔
 /// COMMAND_ACK result), the same reason (HTTP `message` ↔ the refusal STATUSTEXT), and after an

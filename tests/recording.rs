@@ -1,4 +1,4 @@
-//! Issue 15 §3: `POST|GET /api/v1/recording` on a real `serve --sim` stack (control thread, real
+//! Recordings: `POST|GET /api/v1/recording` on a real `serve --sim` stack (control thread, real
 //! time, simulated drives): start, status, stop, the refusals (bad name, already recording, not
 //! recording, existing file, no `record.dir`), and the file read back with the `mcap` crate —
 //! channels, schemas, the HTTP command with its answer, events, CAN frames in both directions.

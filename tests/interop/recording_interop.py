@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Issue 15 §3: a recording of `hexd serve --sim --record FILE` read back with the Python `mcap`
+"""Recordings: a recording of `hexd serve --sim --record FILE` read back with the Python `mcap`
 reader (the reader Foxglove's own tools are built on).
 
 Drives the robot over HTTP (arm, stand, reactive stand, one refused command) and sends a
