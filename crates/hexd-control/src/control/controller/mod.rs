@@ -99,6 +99,8 @@ pub struct Controller<H: Hardware = OdriveHardware> {
     guard: CurrentGuard,
     /// Each axis's measured current at the last read, A.
     current_a: [f64; LEG_COUNT],
+    /// What the measured bus voltage drives through a stalled winding, A (from the last read).
+    stall_current_a: f64,
     /// The current limit each axis holds (as last sent), A.
     sent_current_limit_a: [f64; LEG_COUNT],
     /// This cycle's limits from the guard (taken when they are sent).
@@ -174,6 +176,10 @@ impl<H: Hardware> Controller<H> {
             applied_walk: None,
             guard: CurrentGuard::new(cfg),
             current_a: [0.0; LEG_COUNT],
+            stall_current_a: hexd_core::model::motor::stall_current_a(
+                &cfg.motor,
+                cfg.motor.bus_voltage_v,
+            ),
             sent_current_limit_a: [cfg.drive.current_limit_a; LEG_COUNT],
             guard_limits: None,
             derate_announced: false,
@@ -450,9 +456,9 @@ impl<H: Hardware> Controller<H> {
         } else {
             self.cfg.motor.bus_voltage_v
         };
-        let stall_a = hexd_core::model::motor::stall_current_a(&self.cfg.motor, bus_v);
+        self.stall_current_a = hexd_core::model::motor::stall_current_a(&self.cfg.motor, bus_v);
         for k in 0..LEG_COUNT {
-            self.obs.current_limit_a[k] = self.sent_current_limit_a[k].min(stall_a);
+            self.obs.current_limit_a[k] = self.sent_current_limit_a[k].min(self.stall_current_a);
         }
     }
 
@@ -772,12 +778,6 @@ impl<H: Hardware> Controller<H> {
         derate: f64,
         dt: f64,
     ) {
-        let bus_v = self.telemetry.totals().bus_voltage_v;
-        let bus_v = if bus_v.is_finite() && bus_v > 0.0 {
-            bus_v
-        } else {
-            self.cfg.motor.bus_voltage_v
-        };
         let winding_temp_c = self.health.winding_temp_c;
         let input = GuardInput {
             thermal: self.telemetry.thermal_models(),
@@ -788,7 +788,7 @@ impl<H: Hardware> Controller<H> {
             velocity_rad_s: &self.obs.velocity_rad_s,
             fresh,
             drive_limit_a: self.safety.current_limit_a(derate),
-            stall_current_a: hexd_core::model::motor::stall_current_a(&self.cfg.motor, bus_v),
+            stall_current_a: self.stall_current_a,
             held_limit_a: &self.sent_current_limit_a,
         };
         let was_limp = self.guard.limp();
