@@ -518,8 +518,13 @@ impl Behavior for Walk {
                 .fold(f64::NEG_INFINITY, f64::max);
             self.heat_factor = compliance::heat_speed_factor(&self.root, hottest);
         }
-        if !matches!(self.mode, Mode::Running | Mode::Stopping(_))
-            && let Some(g) = &mut self.guard
+        // The start swing is guarded as the clock is: a tripod-B leg whose swing out of the
+        // standing pose is blocked (a rock face behind its toe or shaft) yields, and rejoins its
+        // clock when the body has moved on, instead of pushing at its limit into the face.
+        if !matches!(
+            self.mode,
+            Mode::Running | Mode::Stopping(_) | Mode::Starting(_)
+        ) && let Some(g) = &mut self.guard
         {
             g.reset();
         }
@@ -576,6 +581,7 @@ impl Behavior for Walk {
                 self.mode = Mode::Running;
                 self.nu_hz = 0.0;
             }
+            self.shape(obs, dt_s);
             return self.last;
         }
 
@@ -962,6 +968,49 @@ mod tests {
         let at = out[n - 1];
         assert!((at.angle_rad[0] - cfg.walk.offset_rad).abs() < 1e-9);
         assert!((at.angle_rad[1] - (cfg.walk.offset_rad - std::f64::consts::PI)).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_start_swing_blocked_behind_its_toe_yields_instead_of_pushing_at_the_limit() {
+        let cfg = Config::default();
+        let mut obs = obs_at([cfg.walk.offset_rad; 6]);
+        let mut w = Walk::new(&cfg, &obs, None);
+        run(&mut w, &obs, cfg.walk.ramp_s + 0.1);
+        assert!(w.is_standing());
+        w.set_walk_command(1.0, 0.0);
+        // Leg 5 (tripod B) cannot swing out of the standing pose: a face behind it holds it at
+        // its limit, pushing backward (θ decreasing) toward its receding start target.
+        let limit_nm =
+            cfg.motor.torque_constant_nm_per_a * cfg.motor.gear_ratio * cfg.drive.current_limit_a;
+        obs.current_limit_a = [cfg.drive.current_limit_a; LEG_COUNT];
+        obs.torque_nm[5] = -limit_nm;
+        let n = (0.5 * cfg.walk.ramp_s / DT).round() as usize;
+        let mut yielded_at = None;
+        let mut lagging_from = None;
+        for i in 0..n {
+            let t = w.step(&obs, DT);
+            if yielded_at.is_none()
+                && (t.angle_rad[5] - obs.angle_rad[5]).abs() > cfg.walk.stall_error_rad
+            {
+                lagging_from.get_or_insert(i as f64 * DT);
+            }
+            if w.status().walk.is_some_and(|s| s.yielding[5]) {
+                yielded_at.get_or_insert(i as f64 * DT);
+                // The demand the drive's cascade sees is bounded: the target is drawn back to
+                // within the yield fraction's reach of where the leg is.
+                let k_vel = cfg.drive.vel_gain * cfg.motor.gear_ratio.powi(2) / TAU;
+                let pg = compliance::walk_gains(&cfg, GaitPhase::Stance).pos_gain;
+                let e = t.angle_rad[5] - obs.angle_rad[5];
+                let tau = k_vel * (pg * e + t.velocity_rad_s[5] - obs.velocity_rad_s[5]);
+                assert!(
+                    tau.abs() <= cfg.walk.yield_current_fraction * limit_nm * (1.0 + 1e-9),
+                    "{tau} N·m"
+                );
+            }
+        }
+        let at = yielded_at.expect("the blocked start swing yields");
+        let from = lagging_from.expect("the swing got ahead of the leg");
+        assert!(at - from <= cfg.walk.stall_s + 2.0 * DT, "{from} → {at}");
     }
 
     #[test]

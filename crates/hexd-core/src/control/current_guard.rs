@@ -23,7 +23,8 @@
 //! 2. **Stalled legs let go.** A leg whose measured current stays at or above
 //!    [`STALL_CURRENT_FRACTION`] of what it can take now (its budget, the drives' derated limit
 //!    or the bus voltage's V/R, whichever is lowest) while it does not move
-//!    (|θ̇| < [`STALL_SPEED_RAD_S`], 0.1 rad/s) short of a target more than [`STALL_ERROR_RAD`] ahead of it for `safety.stall_release_s` is stalled: for
+//!    toward its target (θ̇ in the target's direction < [`STALL_SPEED_RAD_S`], 0.1 rad/s; a leg the
+//!    load drives backward is stuck too) short of a target more than [`STALL_ERROR_RAD`] ahead of it for `safety.stall_release_s` is stalled: for
 //!    `safety.stall_backoff_s` its target is where the leg is, backed off by
 //!    `safety.stall_backoff_rad` against the way it pushed, with no feed-forward, and its drive
 //!    may take [`BACKOFF_CURRENT_FRACTION`] of that current — the leg yields to its load — and
@@ -257,11 +258,14 @@ impl CurrentGuard {
             let can_take = held.min(limit).min(inp.stall_current_a.max(0.0));
             let i = inp.current_a[k];
             let at_limit = i.is_finite() && i.abs() >= STALL_CURRENT_FRACTION * can_take;
-            let still = inp.velocity_rad_s[k].abs() < STALL_SPEED_RAD_S;
             // Stalled means pushing toward a target it cannot reach; a leg holding the body at
             // its limit within a few degrees of its target is holding, and its heat is the
             // budget's business.
             let error = targets.angle_rad[k] - inp.angle_rad[k];
+            // "Not moving" is not making way toward the target: a leg at its limit that the
+            // load drives backward (a toe against a face the body leans on) is as stuck as one
+            // that stands still, and heats as fast.
+            let still = inp.velocity_rad_s[k] * error.signum() < STALL_SPEED_RAD_S;
             let blocked = error.abs() > STALL_ERROR_RAD && error * inp.torque_nm[k] > 0.0;
             if at_limit && still && blocked && can_take > 0.0 {
                 self.stalled_s[k] += dt;
@@ -450,6 +454,38 @@ mod tests {
             let o = g.step(&legs.input(), &mut t, DT);
             assert_eq!(o.releasing, [false; LEG_COUNT]);
         }
+    }
+
+    #[test]
+    fn a_leg_at_its_limit_driven_backward_by_its_load_is_stalled() {
+        let cfg = Config::default();
+        let mut g = CurrentGuard::new(&cfg);
+        let mut legs = Legs::cold(&cfg);
+        // Pushing forward at the stall current toward a target 0.7 rad ahead while the load
+        // drives it backward at 0.4 rad/s: fast, but no way made.
+        legs.current[3] = 5.6;
+        legs.torque[3] = 7.4;
+        legs.vel[3] = -0.4;
+        // The same speed toward its target is a leg that moves (a stand-up creeping up a slope).
+        legs.current[0] = 5.6;
+        legs.torque[0] = 7.4;
+        legs.vel[0] = 0.4;
+        let mut released_at = None;
+        for n in 0..200 {
+            let mut t = LegTargets::hold([1.0; LEG_COUNT]);
+            let o = g.step(&legs.input(), &mut t, DT);
+            assert!(!o.releasing[0], "a leg making way is not stalled");
+            if o.stalled[3] {
+                released_at = Some(n as f64 * DT);
+                assert!(
+                    t.angle_rad[3] < legs.angle[3],
+                    "backed off against its push"
+                );
+                break;
+            }
+        }
+        let at = released_at.expect("released");
+        assert!(at <= cfg.safety.stall_release_s + DT, "{at}");
     }
 
     #[test]
