@@ -75,10 +75,11 @@ enum Cmd {
         /// Also write the numbers as JSON to this file.
         #[arg(long)]
         json: Option<PathBuf>,
-        /// `stand`, `pause`, `walk`, `turn`, `thermal`: run on this terrain instead of the
-        /// default (repeat for several rows; `walk`, `turn` and `thermal` take one; on
-        /// `rocks:S`/`rubble:S` walk trial k walks field S+k−1). Same syntax as `sim.terrain`: flat, slope:P:R,
-        /// rocks:SEED, step:H, rubble:SEED, boulders:SEED.
+        /// `stand`, `pause`, `walk`, `turn`, `thermal`, `robust-walk`: run on this terrain
+        /// instead of the default (repeat for several rows; `walk`, `turn`, `thermal` and
+        /// `robust-walk` take one; on `rocks:S`/`rubble:S`/`boulders:S` walk trial k walks field
+        /// S+k−1, and robust-walk plant i field S+i). Same syntax as `sim.terrain`: flat,
+        /// slope:P:R, rocks:SEED, step:H, rubble:SEED, boulders:SEED.
         #[arg(long)]
         terrain: Vec<String>,
         /// `walk`: number of seeds per method (seeds 1..=N; default 10, as the paper's Table IV).
@@ -593,19 +594,22 @@ impl BenchChoice {
                 | BenchKind::Walk
                 | BenchKind::Turn
                 | BenchKind::Thermal
+                | BenchKind::RobustWalk
         );
         if !terrains.is_empty() && !takes_terrain {
             return Err(
-                "--terrain applies to `bench stand`, `pause`, `walk`, `turn` and `thermal` only"
+                "--terrain applies to `bench stand`, `pause`, `walk`, `turn`, `thermal` and `robust-walk` only"
                     .into(),
             );
         }
         if matches!(
             which,
-            BenchKind::Walk | BenchKind::Turn | BenchKind::Thermal
+            BenchKind::Walk | BenchKind::Turn | BenchKind::Thermal | BenchKind::RobustWalk
         ) && terrains.len() > 1
         {
-            return Err("`bench walk`, `turn` and `thermal` take one --terrain".into());
+            return Err(
+                "`bench walk`, `turn`, `thermal` and `robust-walk` take one --terrain".into(),
+            );
         }
         if minutes.is_some() && !matches!(which, BenchKind::Thermal) {
             return Err("--minutes applies to `bench thermal` only".into());
@@ -781,6 +785,7 @@ fn bench(
             if matches!(which, BenchKind::RobustWalk) {
                 let t = hexd::bench::robust::walk_trials(
                     cfg,
+                    choice.terrains.first().map(String::as_str),
                     only,
                     choice.plant_seed,
                     workers,

@@ -17,7 +17,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
 use super::BenchError;
-use super::paper::{StandRow, WALK_TERRAIN, WalkTrial, stand_row, walk_trial};
+use super::paper::{StandRow, WALK_TERRAIN, WalkTrial, stand_row, trial_terrain, walk_trial};
 use hexd_core::config::Config;
 
 /// Default number of plants.
@@ -230,21 +230,25 @@ pub struct RobustWalkTable {
 }
 
 /// The walk and the reactive walk on the plants `indices` of run `seed` (the same plants as
-/// `bench robust`), each over Table IV's step (the draw's terrain is not used: the question is
-/// whether the walks' gains hold on robots that differ from the model, on the trial they were
-/// tuned on), on `workers` threads.
+/// `bench robust`), each over `terrain` (the draw's terrain is not used: the question is
+/// whether the walks' gains hold on robots that differ from the model), on `workers` threads.
+/// Table IV's step by default; a seeded field (`boulders:S`, `rocks:S`, `rubble:S`) is a
+/// different field for each plant (plant i walks field S+i), so the plants and the ground are
+/// drawn together.
 pub fn walk_trials(
     cfg: &Config,
+    terrain: Option<&str>,
     indices: &[usize],
     seed: u64,
     workers: usize,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<RobustWalkTable, BenchError> {
-    let terrain = WALK_TERRAIN;
+    let terrain = terrain.unwrap_or(WALK_TERRAIN);
     let trials = on_plants(indices, seed, workers, progress, |i, d| {
         let c = apply(cfg, &d);
-        walk_trial(&c, terrain, 1, false).and_then(|walk| {
-            walk_trial(&c, terrain, 1, true).map(|reactive| RobustWalkTrial {
+        let field = trial_terrain(terrain, i as u64 + 1);
+        walk_trial(&c, &field, 1, false).and_then(|walk| {
+            walk_trial(&c, &field, 1, true).map(|reactive| RobustWalkTrial {
                 index: i,
                 draw: d,
                 walk,
@@ -320,6 +324,22 @@ impl RobustWalkTable {
             self.trials.len(),
             peak_changes.iter().sum::<f64>() / n,
             copper_changes.iter().sum::<f64>() / n,
+        ));
+        let worst = |f: &dyn Fn(&WalkTrial) -> f64| {
+            self.trials
+                .iter()
+                .flat_map(|t| [f(&t.walk), f(&t.reactive)])
+                .filter(|x| x.is_finite())
+                .fold(f64::NAN, f64::max)
+        };
+        s.push_str(&format!(
+            "Over every trial of both walks: hottest winding {:.1} °C, longest run at the current limit {:.3} s, {} stalls.\n",
+            worst(&|w| w.hottest_winding_c),
+            worst(&|w| w.longest_limit_run_s),
+            self.trials
+                .iter()
+                .map(|t| t.walk.stalls + t.reactive.stalls)
+                .sum::<u32>(),
         ));
         s
     }
