@@ -118,6 +118,9 @@ enum Cmd {
         /// 0.1..=1).
         #[arg(long)]
         speed: Option<f64>,
+        /// `report`: do not write; run the benches and fail if `docs/results.md` differs.
+        #[arg(long)]
+        check: bool,
     },
     /// Print the OpenAPI 3.1 spec of the HTTP API (YAML), as committed in `api/openapi.yaml`.
     Openapi,
@@ -157,6 +160,9 @@ enum BenchKind {
     Campaign,
     /// Minutes of full-speed walking (stiff walk, walk, reactive walk): the windings' heat.
     Thermal,
+    /// Write `docs/results.md` and its figures from the quick deterministic benches (run from
+    /// the checkout); with --check, fail if the committed page differs.
+    Report,
 }
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug)]
@@ -325,11 +331,35 @@ fn main() -> ExitCode {
             record,
             minutes,
             speed,
+            check,
         } => {
             let cfg = match load_with(config.as_deref(), |_| {}) {
                 Ok(c) => c,
                 Err(code) => return code,
             };
+            if matches!(which, BenchKind::Report) {
+                if !terrain.is_empty()
+                    || seeds.is_some()
+                    || plants.is_some()
+                    || !trial.is_empty()
+                    || seed.is_some()
+                    || hours.is_some()
+                    || plant.is_some()
+                    || plot.is_some()
+                    || record.is_some()
+                    || minutes.is_some()
+                    || speed.is_some()
+                    || json.is_some()
+                {
+                    eprintln!("hexd bench: `report` takes --config and --check only");
+                    return ExitCode::from(2);
+                }
+                return report(bench_report(&cfg, config.as_deref(), check));
+            }
+            if check {
+                eprintln!("hexd bench: --check applies to `bench report` only");
+                return ExitCode::from(2);
+            }
             if matches!(which, BenchKind::Campaign) {
                 if !terrain.is_empty()
                     || seeds.is_some()
@@ -690,6 +720,64 @@ fn campaign(
     }
 }
 
+/// `hexd bench report [--check]`: `docs/results.md` and `docs/img/` of the current directory.
+fn bench_report(cfg: &Config, config: Option<&Path>, check: bool) -> anyhow::Result<()> {
+    use hexd::bench::report;
+    let docs = Path::new("docs");
+    anyhow::ensure!(
+        docs.is_dir(),
+        "no docs/ here: run `hexd bench report` from the root of the checkout"
+    );
+    let default = Path::new(DEFAULT_CONFIG_PATH);
+    let text = match config {
+        Some(p) => {
+            std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))?
+        }
+        None if default.exists() => std::fs::read_to_string(default)
+            .with_context(|| format!("cannot read {}", default.display()))?,
+        None => BUILTIN_CONFIG.to_string(),
+    };
+    // The commit the numbers are of; a tree with changes says so.
+    let commit = std::process::Command::new("git")
+        .args(["describe", "--always", "--dirty"])
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .and_then(|o| String::from_utf8(o.stdout).ok())
+        .map_or_else(|| "unknown".to_string(), |s| s.trim().to_string());
+    let workers = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let started = std::time::Instant::now();
+    let r = report::generate(cfg, &text, &commit, workers)?;
+    let page = docs.join("results.md");
+    if check {
+        let committed = std::fs::read_to_string(&page)
+            .with_context(|| format!("cannot read {}", page.display()))?;
+        if let Some((line, was, now)) = report::first_difference(&r.markdown, &committed) {
+            anyhow::bail!(
+                "{} is stale from line {line}:\n  committed: {was}\n  now:       {now}\nrun `cargo run --release -- bench report` and commit the result",
+                page.display()
+            );
+        }
+        eprintln!(
+            "{} matches the benches ({:.0} s)",
+            page.display(),
+            started.elapsed().as_secs_f64()
+        );
+        return Ok(());
+    }
+    std::fs::write(&page, &r.markdown)
+        .with_context(|| format!("cannot write {}", page.display()))?;
+    for path in hexd::bench::plot::write_all(&docs.join("img"), &r.figures)? {
+        eprintln!("wrote {}", path.display());
+    }
+    eprintln!(
+        "wrote {} ({:.0} s)",
+        page.display(),
+        started.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
 fn bench(
     which: BenchKind,
     cfg: &Config,
@@ -738,6 +826,7 @@ fn bench(
         }
         BenchKind::Sim => hexd::bench::sim_speed::run(cfg),
         BenchKind::Campaign => anyhow::bail!("`bench campaign` runs through `campaign`"),
+        BenchKind::Report => anyhow::bail!("`bench report` runs through `bench_report`"),
         BenchKind::Thermal => {
             let terrains = choice.terrains_or(&["rocks:1"]);
             let t = hexd::bench::thermal::bench_thermal(

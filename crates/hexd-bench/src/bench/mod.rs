@@ -10,6 +10,7 @@ pub mod campaign;
 pub mod loop_bench;
 pub mod paper;
 pub mod plot;
+pub mod report;
 pub mod robust;
 pub mod sim_speed;
 pub mod thermal;
@@ -37,6 +38,8 @@ pub enum BenchError {
     Refused { what: String, reason: String },
     #[error("recording: {0}")]
     Record(#[from] RecordError),
+    #[error("model: {0}")]
+    Model(#[from] hexd_core::model::kinematics::ModelError),
 }
 
 /// Where `bench … --record FILE` puts its runs: the first to FILE, run n to FILE-n.mcap.

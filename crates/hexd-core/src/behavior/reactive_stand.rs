@@ -140,6 +140,11 @@ struct Guard {
     cost_at_engage: f64,
     best_cost: f64,
     best_rad: [f64; LEG_COUNT],
+    /// The targets through the cost's own filter: the pose the filtered cost belongs to. The
+    /// filtered cost lags the pose by about its time constant, so the raw targets at the
+    /// cost's minimum are up to a second of motion past the pose that had it; averaged with the
+    /// same kernel, pose and cost are of the same moment.
+    pose_rad: [f64; LEG_COUNT],
     above_s: f64,
     gain_scale: f64,
     /// Targets are being brought back to `best_rad`; the law waits.
@@ -154,6 +159,7 @@ impl Guard {
             cost_at_engage: cost,
             best_cost: cost,
             best_rad: pose,
+            pose_rad: pose,
             above_s: 0.0,
             gain_scale: 1.0,
             returning: false,
@@ -289,6 +295,9 @@ impl ReactiveStand {
             1.0
         };
         g.cost += a * (c - g.cost);
+        for k in 0..LEG_COUNT {
+            g.pose_rad[k] += a * (self.target_rad[k] - g.pose_rad[k]);
+        }
         if g.returning {
             let back = (0..LEG_COUNT)
                 .all(|k| !online[k] || (self.target_rad[k] - g.best_rad[k]).abs() <= RETURNED_RAD);
@@ -301,7 +310,7 @@ impl ReactiveStand {
         }
         if g.cost < g.best_cost {
             g.best_cost = g.cost;
-            g.best_rad = self.target_rad;
+            g.best_rad = g.pose_rad;
         }
         let n = online.iter().filter(|o| **o).count() as f64;
         let floor = n * self.cfg.converge_torque_nm * self.cfg.converge_torque_nm;
@@ -702,6 +711,49 @@ mod tests {
         assert!(last.iter().all(|x| (x - 0.2).abs() < 0.01), "{last:?}");
         // On its way it had left that pose.
         assert!(targets.iter().any(|p| (p[0] - 0.2).abs() > 0.05));
+    }
+
+    #[test]
+    fn guard_returns_to_the_pose_that_had_the_lowest_cost_not_one_a_filter_lag_later() {
+        let c = cfg();
+        // Which way a positive torque moves the legs.
+        let (_, probe) = run_script(&c, 0.1, |_| [0.3; LEG_COUNT]);
+        let dir = (probe.last().unwrap()[0] - 0.2).signum();
+        // A plant whose torque keeps its sign (the law keeps moving the legs the same way)
+        // and is smallest at θ_m, 0.1 rad along the way: the cost falls, passes its minimum
+        // and rises past its value at engagement (before the joint limit), and the guard
+        // backs off.
+        let theta_m = 0.2 + dir * 0.1;
+        let angle = std::cell::Cell::new(0.2f64);
+        let dt = 0.005;
+        let mut obs = obs_at([0.2; LEG_COUNT]);
+        let tau = |th: f64| 0.05 + 20.0 * (th - theta_m).powi(2);
+        obs.torque_nm = [tau(0.2); LEG_COUNT];
+        let mut rs = ReactiveStand::new(&c, &obs);
+        let mut t = 0.0;
+        while t < 6.0 && rs.status().backoff.is_none() {
+            t += dt;
+            obs.time_s = t;
+            obs.torque_nm = [tau(angle.get()); LEG_COUNT];
+            let out = rs.step(&obs, dt).angle_rad;
+            obs.angle_rad = out;
+            angle.set(out[0]);
+        }
+        assert!(
+            rs.status().backoff.is_some(),
+            "the cost rose past its start: θ {} at {t:.2} s, dir {dir}",
+            angle.get()
+        );
+        assert!(
+            (angle.get() - theta_m) * dir > 0.05,
+            "the legs went well past the minimum: {}",
+            angle.get()
+        );
+        let best = rs.guard.best_rad[0];
+        assert!(
+            (best - theta_m).abs() < 0.04,
+            "best pose {best:.3} rad, the cost's minimum at {theta_m:.3}"
+        );
     }
 
     #[test]
