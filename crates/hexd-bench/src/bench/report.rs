@@ -72,8 +72,15 @@ fn section(out: &mut String, heading: &str, command: &str, body: &str) {
             .trim_start(),
         None => body,
     };
-    out.push_str(body);
-    out.push_str("\n\n");
+    // Headings inside a bench's report sit below the section's.
+    for line in body.lines() {
+        if line.starts_with('#') {
+            out.push_str("##");
+        }
+        out.push_str(line);
+        out.push('\n');
+    }
+    out.push('\n');
 }
 
 /// Runs the quick benches on `cfg` (whose text is `config_text`) and writes the page;
@@ -310,5 +317,8 @@ mod tests {
         let mut s = String::new();
         section(&mut s, "T", "hexd bench x", "### Old title\n\n| a |\n");
         assert_eq!(s, "## T\n\n`hexd bench x`\n\n| a |\n\n");
+        let mut s = String::new();
+        section(&mut s, "T", "c", "# Own\n## Sub\n| a |");
+        assert_eq!(s, "## T\n\n`c`\n\n### Own\n#### Sub\n| a |\n\n");
     }
 }
