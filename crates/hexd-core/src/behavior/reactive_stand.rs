@@ -61,7 +61,9 @@
 //! a longer feedback delay): the legs then keep moving, the torques reverse, and the stand can
 //! end above the open-loop stand it replaced. So the stand watches its own static cost
 //! c = Σ τ̄_k² (∝ Σ Iq²R, the copper loss) through a slower filter, keeps the pose with the
-//! lowest cost it has seen in this engagement, and **backs off** when
+//! lowest cost it has seen in this engagement (the targets through the same filter, so that pose
+//! and cost are of the same moment: the raw targets at the filtered cost's minimum are a filter
+//! lag past it), and **backs off** when
 //! * the filtered cost stays above its value at engagement by more than `guard_rise_fraction`
 //!   (plus a noise floor n·`converge_torque_nm`²) for `guard_hold_s`, or
 //! * a leg's filtered torque oscillates without dying out — growing, or a limit cycle held at
