@@ -120,6 +120,11 @@ enum Cmd {
     },
     /// Print the OpenAPI 3.1 spec of the HTTP API (YAML), as committed in `api/openapi.yaml`.
     Openapi,
+    /// Recordings (MCAP files).
+    Record {
+        #[command(subcommand)]
+        action: RecordCmd,
+    },
     /// Validate a configuration file: print the resolved config, or every error (exit 2).
     ///
     /// Unknown keys, wrong types, out-of-range values and inconsistencies (e.g. duplicate node
@@ -127,6 +132,21 @@ enum Cmd {
     CheckConfig {
         /// Configuration file (TOML).
         file: PathBuf,
+    },
+}
+
+#[derive(Subcommand, Debug)]
+enum RecordCmd {
+    /// Copy what a recording that did not finish (crash, SIGKILL, power cut, full disk) holds
+    /// into a new, finished MCAP file that every MCAP reader opens. Never overwrites OUT.
+    ///
+    /// A recording closes and syncs a chunk every second, so at most about the last second is
+    /// lost; a finished file is copied whole.
+    Recover {
+        /// The unfinished recording.
+        input: PathBuf,
+        /// The new file.
+        output: PathBuf,
     },
 }
 
@@ -229,6 +249,30 @@ fn main() -> ExitCode {
             print!("{}", hexd::http::openapi_yaml());
             ExitCode::SUCCESS
         }
+        Cmd::Record {
+            action: RecordCmd::Recover { input, output },
+        } => match hexd::record::recover(&input, &output) {
+            Ok(r) => {
+                eprintln!(
+                    "{}: {} messages, {} metadata record(s) copied into {}{}",
+                    input.display(),
+                    r.messages,
+                    r.metadata,
+                    output.display(),
+                    match (&r.stopped_at, r.input_complete) {
+                        (_, true) => " (the input was complete)".to_string(),
+                        (Some(why), false) =>
+                            format!(" (the input ends in an unfinished record: {why})"),
+                        (None, false) => " (the input had no summary)".to_string(),
+                    }
+                );
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("record recover: {e}");
+                ExitCode::FAILURE
+            }
+        },
         Cmd::CheckConfig { file } => match load(&file) {
             Ok(cfg) => {
                 // The CAN budget of every bus, as `serve` checks it at start.

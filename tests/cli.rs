@@ -369,6 +369,19 @@ impl Serve {
 
     /// [`Serve::start`] with at most `nofile` open file descriptors (`ulimit -n`) when given.
     fn start_limited(config_text: &str, nofile: Option<u64>) -> Serve {
+        let limits: Vec<_> = nofile
+            .map(|n| (libc::RLIMIT_NOFILE, n))
+            .into_iter()
+            .collect();
+        Serve::start_with(config_text, &limits, &[])
+    }
+
+    /// [`Serve::start`] under resource limits (`setrlimit` in the child) with extra arguments.
+    fn start_with(
+        config_text: &str,
+        limits: &[(libc::__rlimit_resource_t, u64)],
+        extra_args: &[&std::ffi::OsStr],
+    ) -> Serve {
         use std::io::BufRead;
         use std::os::unix::process::CommandExt;
         let p = temp_file(
@@ -376,16 +389,19 @@ impl Serve {
             config_text,
         );
         let mut cmd = hexd();
-        if let Some(n) = nofile {
+        let limits = limits.to_vec();
+        if !limits.is_empty() {
             // SAFETY: setrlimit is async-signal-safe; the closure touches nothing else.
             unsafe {
                 cmd.pre_exec(move || {
-                    let lim = libc::rlimit {
-                        rlim_cur: n as libc::rlim_t,
-                        rlim_max: n as libc::rlim_t,
-                    };
-                    if libc::setrlimit(libc::RLIMIT_NOFILE, &lim) != 0 {
-                        return Err(std::io::Error::last_os_error());
+                    for &(resource, n) in &limits {
+                        let lim = libc::rlimit {
+                            rlim_cur: n as libc::rlim_t,
+                            rlim_max: n as libc::rlim_t,
+                        };
+                        if libc::setrlimit(resource, &lim) != 0 {
+                            return Err(std::io::Error::last_os_error());
+                        }
                     }
                     Ok(())
                 });
@@ -400,6 +416,7 @@ impl Serve {
                 "--mavlink-listen",
                 "127.0.0.1:0",
             ])
+            .args(extra_args)
             .env("NO_COLOR", "1")
             .env("RUST_LOG", "info")
             .stdout(std::process::Stdio::piped())
@@ -471,6 +488,51 @@ impl Serve {
         let status = text.split_whitespace().nth(1)?.parse().ok()?;
         let body = text.split_once("\r\n\r\n").map(|(_, b)| b.to_string())?;
         Some((status, body))
+    }
+
+    /// One HTTP/1.1 request with a JSON body and `Connection: close`; (status, body).
+    fn send_json(
+        &self,
+        method: &str,
+        path: &str,
+        body: &str,
+        within: std::time::Duration,
+    ) -> Option<(u16, String)> {
+        use std::io::{Read, Write};
+        let mut s = std::net::TcpStream::connect_timeout(&self.http, within).ok()?;
+        s.set_read_timeout(Some(within)).ok()?;
+        s.set_write_timeout(Some(within)).ok()?;
+        write!(
+            s,
+            "{method} {path} HTTP/1.1\r\nHost: x\r\nConnection: close\r\ncontent-type: application/json\r\ncontent-length: {}\r\n\r\n{body}",
+            body.len()
+        )
+        .ok()?;
+        let mut text = String::new();
+        s.read_to_string(&mut text).ok()?;
+        let status = text.split_whitespace().nth(1)?.parse().ok()?;
+        let body = text.split_once("\r\n\r\n").map(|(_, b)| b.to_string())?;
+        Some((status, body))
+    }
+
+    /// Wait until the drives are up, then arm and stand (bounded).
+    fn arm_and_stand(&self) {
+        let t = std::time::Duration::from_secs(5);
+        let t0 = std::time::Instant::now();
+        loop {
+            let got = self.send_json("PUT", "/api/v1/arm", r#"{"armed":true}"#, t);
+            if got.as_ref().is_some_and(|(s, _)| *s == 200) {
+                break;
+            }
+            assert!(
+                t0.elapsed() < std::time::Duration::from_secs(20),
+                "cannot arm: {got:?}\n{}",
+                self.log()
+            );
+            std::thread::sleep(std::time::Duration::from_millis(100));
+        }
+        let got = self.send_json("PUT", "/api/v1/behavior", r#"{"behavior":"stand"}"#, t);
+        assert_eq!(got.as_ref().map(|g| g.0), Some(200), "{got:?}");
     }
 
     /// Wait (bounded) until `GET path` answers `status`.
@@ -680,4 +742,226 @@ fn out_of_descriptors_the_accept_loop_keeps_going() {
     );
     let status = serve.terminate(std::time::Duration::from_secs(20));
     assert_eq!(status.and_then(|s| s.code()), Some(0), "{log}");
+}
+
+// ---------------------------------------------------------------------------------------------
+// recordings of a process that dies or hits its limits
+// ---------------------------------------------------------------------------------------------
+
+/// A fresh, empty temporary folder.
+fn fresh_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!(
+        "hexd-cli-{}-{}-{name}",
+        std::process::id(),
+        rand_suffix()
+    ));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("temp dir");
+    d
+}
+
+fn unix_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .expect("after 1970")
+        .as_nanos() as u64
+}
+
+/// Every message of a finished MCAP file through the `mcap` crate's indexed summary and its
+/// stream reader: (message count, newest log time).
+fn read_finished_mcap(path: &std::path::Path) -> (u64, u64) {
+    let bytes = std::fs::read(path).expect("read");
+    let summary = mcap::Summary::read(&bytes)
+        .expect("summary readable")
+        .expect("has a summary");
+    let stats = summary.stats.expect("statistics");
+    let mut n = 0u64;
+    let mut newest = 0u64;
+    for m in mcap::MessageStream::new(&bytes).expect("stream") {
+        let m = m.expect("every message reads");
+        n += 1;
+        newest = newest.max(m.log_time);
+    }
+    assert_eq!(n, stats.message_count);
+    assert_eq!(newest, stats.message_end_time);
+    (n, newest)
+}
+
+/// As reported by a robustness review: SIGKILL 5 s into a recorded stand left a file the standard
+/// readers refused (no summary, a torn chunk). Now `hexd record recover` turns what the killed
+/// process left into a finished file, and it holds everything but about the last second.
+#[test]
+fn a_recording_killed_with_sigkill_recovers_losing_at_most_about_a_second() {
+    let d = fresh_dir("sigkill");
+    let path = d.join("crash.mcap");
+    let mut serve = Serve::start_with(
+        &light_config().to_toml(),
+        &[],
+        &["--record".as_ref(), path.as_os_str()],
+    );
+    serve.arm_and_stand();
+    std::thread::sleep(std::time::Duration::from_secs(4));
+    let killed_ns = unix_ns();
+    serve.child.kill().expect("SIGKILL");
+    let _ = serve.child.wait();
+    let out = d.join("recovered.mcap");
+    let st = hexd()
+        .args(["record", "recover"])
+        .arg(&path)
+        .arg(&out)
+        .output()
+        .expect("run recover");
+    let said = String::from_utf8_lossy(&st.stderr);
+    assert!(st.status.success(), "{said}");
+    assert!(said.contains("messages"), "{said}");
+    let (n, newest_ns) = read_finished_mcap(&out);
+    // Three messages a cycle at 500 Hz for 4 s and more: thousands.
+    assert!(n > 3000, "{n} messages");
+    let lost_s = killed_ns.saturating_sub(newest_ns) as f64 * 1e-9;
+    assert!(lost_s < 1.6, "lost the last {lost_s:.2} s");
+    // The recovered file keeps the command that armed the robot.
+    let bytes = std::fs::read(&out).expect("read");
+    let armed = mcap::MessageStream::new(&bytes)
+        .expect("stream")
+        .filter_map(Result::ok)
+        .any(|m| m.channel.topic == "/hexd/command" && m.data.windows(5).any(|w| w == b"\"arm\""));
+    assert!(armed, "the arm command is in the recovery");
+    let _ = std::fs::remove_dir_all(d);
+}
+
+/// A MAVLink v2 HEARTBEAT from the ground station (system 255, MAV_TYPE_GCS).
+fn gcs_heartbeat() -> Vec<u8> {
+    use mavlink::dialects::ardupilotmega::{HEARTBEAT_DATA, MavMessage, MavType};
+    let msg = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        mavtype: MavType::MAV_TYPE_GCS,
+        ..HEARTBEAT_DATA::DEFAULT
+    });
+    let header = mavlink::MavHeader {
+        system_id: 255,
+        component_id: 190,
+        sequence: 0,
+    };
+    let mut buf = Vec::new();
+    mavlink::write_versioned_msg(&mut buf, mavlink::MavlinkVersion::V2, header, &msg)
+        .expect("encode");
+    buf
+}
+
+/// A ground station on its own thread: heartbeats every 200 ms, and every STATUSTEXT's text
+/// collected, until `stop`.
+fn listening_gcs(
+    mavlink: std::net::SocketAddr,
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+) -> std::thread::JoinHandle<Vec<String>> {
+    std::thread::spawn(move || {
+        let gcs = std::net::UdpSocket::bind("127.0.0.1:0").expect("bind");
+        gcs.set_read_timeout(Some(std::time::Duration::from_millis(50)))
+            .expect("timeout");
+        let mut texts = Vec::new();
+        let mut last_hb = std::time::Instant::now() - std::time::Duration::from_secs(1);
+        let mut buf = [0u8; 4096];
+        while !stop.load(std::sync::atomic::Ordering::SeqCst) {
+            if last_hb.elapsed() >= std::time::Duration::from_millis(200) {
+                let _ = gcs.send_to(&gcs_heartbeat(), mavlink);
+                last_hb = std::time::Instant::now();
+            }
+            while let Ok((n, _)) = gcs.recv_from(&mut buf) {
+                let mut r = mavlink::MavlinkReader::new(&buf[..n]);
+                while let Ok(raw) =
+                    r.read_any_raw_message::<mavlink::dialects::ardupilotmega::MavMessage>()
+                {
+                    if raw.message_id() == 253 {
+                        let text = raw.payload().get(1..).unwrap_or_default();
+                        let end = text.iter().position(|&b| b == 0).unwrap_or(text.len());
+                        texts.push(String::from_utf8_lossy(&text[..end]).into_owned());
+                    }
+                }
+            }
+        }
+        texts
+    })
+}
+
+/// Wait (bounded) until `GET /api/v1/recording` shows the writer's error; the error.
+fn wait_for_recording_error(serve: &Serve, within: std::time::Duration) -> String {
+    let t0 = std::time::Instant::now();
+    while t0.elapsed() < within {
+        if let Some((200, body)) = serve.get("/api/v1/recording", std::time::Duration::from_secs(2))
+        {
+            let v: serde_json::Value = serde_json::from_str(&body).expect("JSON");
+            if let Some(e) = v["error"].as_str() {
+                return e.to_string();
+            }
+        }
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    panic!("the recording never failed:\n{}", serve.log());
+}
+
+/// As reported by a robustness review: under `RLIMIT_FSIZE` 512 KiB a recorded, armed stand was
+/// killed by SIGXFSZ after about 4 s. Now the signal is ignored: the write fails with EFBIG, the
+/// recording stops, the robot keeps standing armed, the log says so, a warning event reaches
+/// both links (STATUSTEXT and `/events`), and what was written recovers to a readable file.
+#[test]
+fn a_file_size_limit_stops_the_recording_not_the_robot() {
+    let d = fresh_dir("fsize");
+    let path = d.join("limited.mcap");
+    let serve = Serve::start_with(
+        &light_config().to_toml(),
+        &[(libc::RLIMIT_FSIZE, 256 * 1024)],
+        &["--record".as_ref(), path.as_os_str()],
+    );
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let gcs = listening_gcs(serve.mavlink, stop.clone());
+    serve.arm_and_stand();
+    let err = wait_for_recording_error(&serve, std::time::Duration::from_secs(30));
+    assert!(err.contains("File too large"), "{err}");
+    // Alive, armed, standing, and still answering a second later.
+    std::thread::sleep(std::time::Duration::from_secs(1));
+    assert!(
+        serve.child.try_wait().expect("wait").is_none(),
+        "the process died"
+    );
+    let (code, status) = serve
+        .get("/api/v1/status", std::time::Duration::from_secs(3))
+        .expect("status");
+    assert_eq!(code, 200);
+    assert!(status.contains(r#""armed":true"#), "{status}");
+    assert!(status.contains(r#""behavior":"stand""#), "{status}");
+    let (_, events) = serve
+        .get("/api/v1/events", std::time::Duration::from_secs(3))
+        .expect("events");
+    let v: serde_json::Value = serde_json::from_str(&events).expect("JSON");
+    let warned = v["events"].as_array().expect("events").iter().any(|e| {
+        e["severity"] == "warning"
+            && e["text"]
+                .as_str()
+                .is_some_and(|t| t.starts_with("recording stopped") && t.contains("File too large"))
+    });
+    assert!(warned, "{events}");
+    stop.store(true, std::sync::atomic::Ordering::SeqCst);
+    let texts = gcs.join().expect("gcs thread");
+    assert!(
+        texts.iter().any(|t| t.starts_with("recording stopped")),
+        "STATUSTEXTs: {texts:?}"
+    );
+    let log = serve.log();
+    assert!(log.contains("recording stopped"), "{log}");
+    let status = serve.terminate(std::time::Duration::from_secs(20));
+    assert_eq!(status.and_then(|s| s.code()), Some(0), "{log}");
+    let out = d.join("recovered.mcap");
+    let rec = hexd()
+        .args(["record", "recover"])
+        .arg(&path)
+        .arg(&out)
+        .output()
+        .expect("recover");
+    assert!(
+        rec.status.success(),
+        "{}",
+        String::from_utf8_lossy(&rec.stderr)
+    );
+    let (n, _) = read_finished_mcap(&out);
+    assert!(n > 100, "{n}");
+    let _ = std::fs::remove_dir_all(d);
 }

@@ -774,9 +774,14 @@ pub struct HttpConfig {
     pub max_body_bytes: usize,
     /// Request timeout, ms (not applied to the SSE stream).
     pub request_timeout_ms: u64,
-    /// Most connections open at once; at the limit a new connection closes the oldest one that
-    /// has not sent a request yet, or is answered 503 and closed when there is none.
+    /// Most connections open at once; at the limit a new connection closes an idle one (one that
+    /// has not sent a request yet first, then the longest-idle keep-alive connection, anonymous
+    /// before authorised), or is answered 503 and closed when every one is busy. With a token,
+    /// a few places beyond this are kept for requests that present it.
     pub max_connections: usize,
+    /// Most connections open at once from one IP address; at the cap a new one from it closes
+    /// one of its own idle connections, or is answered 503: one client cannot take every place.
+    pub max_connections_per_client: usize,
     /// Time a client has to send a complete request head (request line and headers), from
     /// connecting or from the end of the previous response on a kept-alive connection, ms.
     pub header_read_timeout_ms: u64,
@@ -792,10 +797,18 @@ impl HttpConfig {
         if self.listen.parse::<std::net::SocketAddr>().is_err() {
             v.issue("http.listen", "must be an IP:PORT socket address");
         }
-        if let Some(t) = &self.token
-            && t.len() < 8
-        {
-            v.issue("http.token", "must be at least 8 characters");
+        if let Some(t) = &self.token {
+            if t.len() < 8 {
+                v.issue("http.token", "must be at least 8 characters");
+            }
+            // The header's token is trimmed (RFC 6750 §2.1 allows no spaces in it): a token
+            // with white space at an end, or of nothing else, could never be presented.
+            if t.trim() != t || t.chars().any(char::is_control) {
+                v.issue(
+                    "http.token",
+                    "must not start or end with white space nor hold control characters (the Authorization header's token is trimmed, so nobody could log in)",
+                );
+            }
         }
         if self.idle_timeout_ms <= self.request_timeout_ms {
             v.issue(
@@ -817,6 +830,7 @@ impl Default for HttpConfig {
             max_body_bytes: 16 * 1024,
             request_timeout_ms: 5000,
             max_connections: 64,
+            max_connections_per_client: 32,
             header_read_timeout_ms: 5000,
             idle_timeout_ms: 60_000,
         }
@@ -849,8 +863,25 @@ pub struct MavlinkConfig {
 impl MavlinkConfig {
     /// Addresses, the vehicle type and the signing key's form.
     fn validate(&self, v: &mut Validator) {
-        if self.listen.parse::<std::net::SocketAddr>().is_err() {
-            v.issue("mavlink.listen", "must be an IP:PORT socket address");
+        match self.listen.parse::<std::net::SocketAddr>() {
+            Err(_) => v.issue("mavlink.listen", "must be an IP:PORT socket address"),
+            Ok(a) if a.ip().is_multicast() => v.issue(
+                "mavlink.listen",
+                "must be a unicast address (or 0.0.0.0 / ::), not a multicast group: hexd answers from the address it listens on",
+            ),
+            Ok(std::net::SocketAddr::V4(a)) if a.ip().is_broadcast() => v.issue(
+                "mavlink.listen",
+                "must be a unicast address (or 0.0.0.0), not the broadcast address",
+            ),
+            Ok(_) => {}
+        }
+        if self.system_id == GCS_SYSTEM_ID {
+            v.issue(
+                "mavlink.system_id",
+                format!(
+                    "must differ from the ground station's system id ({GCS_SYSTEM_ID}): hexd would take the GCS's messages for its own"
+                ),
+            );
         }
         for (i, p) in self.peers.iter().enumerate() {
             if p.parse::<std::net::SocketAddr>().is_err() {
@@ -872,6 +903,13 @@ impl MavlinkConfig {
             v.issue(
                 "mavlink.signing_key",
                 "must be 64 hex characters (32 bytes)",
+            );
+        } else if let Some(k) = &self.signing_key
+            && k.chars().all(|c| c == '0')
+        {
+            v.issue(
+                "mavlink.signing_key",
+                "must not be all zeros (a key anyone can guess signs nothing)",
             );
         }
     }
@@ -1224,6 +1262,30 @@ impl Config {
                 "must be below safety.temp_warn_fraction (the walk slows before the warning)",
             );
         }
+        if self.sim.watchdog_timeout_s > 0.0
+            && 2.0 / self.control.rate_hz > self.sim.watchdog_timeout_s
+        {
+            v.issue(
+                "control.rate_hz",
+                format!(
+                    "must be at least {} Hz: two control cycles must fit in the drive watchdog (sim.watchdog_timeout_s = {} s), else the axes trip WATCHDOG_TIMER_EXPIRED between two inputs",
+                    2.0 / self.sim.watchdog_timeout_s,
+                    self.sim.watchdog_timeout_s
+                ),
+            );
+        }
+        if self.can.feedback_rate_hz > 0.0
+            && 2000.0 / self.can.feedback_rate_hz > self.can.drive_timeout_ms as f64
+        {
+            v.issue(
+                "can.feedback_rate_hz",
+                format!(
+                    "must be 0 (the control rate) or at least {} Hz: two encoder messages must fit in can.drive_timeout_ms ({} ms), else every axis reads as lost (no feedback)",
+                    2000.0 / self.can.drive_timeout_ms as f64,
+                    self.can.drive_timeout_ms
+                ),
+            );
+        }
         if self.sim.plant_rate_hz < self.control.rate_hz {
             v.issue(
                 "sim.plant_rate_hz",
@@ -1238,6 +1300,9 @@ impl Config {
         v.finish()
     }
 }
+
+/// The ground station's MAVLink system id (QGroundControl's and MAVProxy's default).
+pub const GCS_SYSTEM_ID: u8 = 255;
 
 /// MAV_TYPE names accepted for `mavlink.vehicle_type`.
 pub const MAV_TYPES: [&str; 4] = ["GROUND_ROVER", "GENERIC", "SURFACE_BOAT", "QUADROTOR"];
@@ -1280,7 +1345,7 @@ impl Validator {
     }
     fn range(&mut self, path: &str, x: f64, lo: f64, hi: f64, why: &str) {
         if self.finite(path, x) && !(lo..=hi).contains(&x) {
-            self.issue(path, format!("{why}, found {x}"));
+            self.issue(path, format!("{why}, found {}", fmt_f64(x)));
         }
     }
     fn finish(self) -> Result<(), ConfigError> {
@@ -1546,6 +1611,47 @@ pub struct NumericKey {
     pub max: f64,
     pub get: fn(&Config) -> f64,
     pub set: fn(&mut Config, f64),
+    /// The value as its field's type prints it (an integer never goes through `f64`).
+    pub show: fn(&Config) -> String,
+}
+
+/// A number for a message: integral values up to 2⁵³ without a fraction, others in `{}` form
+/// unless very large or very small, which take `{:e}` (`1e300`, not 301 digits).
+pub fn fmt_f64(x: f64) -> String {
+    let a = x.abs();
+    if x.is_finite() && a != 0.0 && !(1e-4..1e16).contains(&a) {
+        format!("{x:e}")
+    } else {
+        format!("{x}")
+    }
+}
+
+/// How a config field's number is shown in a message, as typed.
+pub trait ShowNumber {
+    fn show(&self) -> String;
+}
+
+macro_rules! show_integer {
+    ($($t:ty),*) => {$(
+        impl ShowNumber for $t {
+            fn show(&self) -> String {
+                self.to_string()
+            }
+        }
+    )*};
+}
+show_integer!(u8, u16, u32, u64, usize, i8, i16, i32, i64);
+
+impl ShowNumber for f64 {
+    fn show(&self) -> String {
+        fmt_f64(*self)
+    }
+}
+
+impl ShowNumber for f32 {
+    fn show(&self) -> String {
+        fmt_f64(f64::from(*self))
+    }
 }
 
 macro_rules! key {
@@ -1556,6 +1662,7 @@ macro_rules! key {
             max: $max as f64,
             get: |c: &Config| c.$($field).+ as f64,
             set: |c: &mut Config, v: f64| c.$($field).+ = v as _,
+            show: |c: &Config| ShowNumber::show(&c.$($field).+),
         }
     };
 }
@@ -1861,6 +1968,12 @@ pub static NUMERIC_KEYS: &[NumericKey] = &[
     ),
     key!("http.max_connections", 1, 65_536, http.max_connections),
     key!(
+        "http.max_connections_per_client",
+        1,
+        65_536,
+        http.max_connections_per_client
+    ),
+    key!(
         "http.header_read_timeout_ms",
         100,
         600_000,
@@ -1951,7 +2064,12 @@ fn check_ranges(cfg: &Config, v: &mut Validator) {
         } else if !(k.min..=k.max).contains(&x) {
             v.issue(
                 k.path,
-                format!("must be in {}..={}, found {x}", k.min, k.max),
+                format!(
+                    "must be in {}..={}, found {}",
+                    fmt_f64(k.min),
+                    fmt_f64(k.max),
+                    (k.show)(cfg)
+                ),
             );
         }
     }

@@ -4,7 +4,7 @@
 //! (≤ 16 characters). The control loop owns the live [`Config`]; links read values from the
 //! snapshot and change them with `Command::SetParams`, which goes through [`apply`].
 
-use crate::config::{Config, NumericKey, ValidConfig};
+use crate::config::{Config, NumericKey, ValidConfig, fmt_f64};
 
 /// One tunable parameter's current value (this module's table, at its live value).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize, utoipa::ToSchema)]
@@ -66,6 +66,7 @@ static UNKNOWN_KEY: NumericKey = NumericKey {
     max: f64::NEG_INFINITY,
     get: |_| f64::NAN,
     set: |_, _| {},
+    show: |_| String::new(),
 };
 
 macro_rules! param {
@@ -211,7 +212,7 @@ pub fn values(cfg: &Config) -> Vec<ParamValue> {
 pub enum ParamError {
     #[error("unknown parameter {0}")]
     Unknown(String),
-    #[error("{name} = {value} is outside [{min}, {max}]")]
+    #[error("{name} = {} is outside [{}, {}]", fmt_f64(*value), fmt_f64(*min), fmt_f64(*max))]
     OutOfRange {
         name: String,
         value: f64,

@@ -28,7 +28,7 @@ use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::{BufWriter, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicI32, AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, TrySendError, sync_channel};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
@@ -67,7 +67,12 @@ pub enum RecordError {
 
 impl From<mcap::McapError> for RecordError {
     fn from(e: mcap::McapError) -> Self {
-        RecordError::Mcap(e.to_string())
+        match e {
+            // The crate's message hides the OS error ("No space left on device", "File too
+            // large"), which is the part the operator needs.
+            mcap::McapError::Io(io) => RecordError::Mcap(format!("write error: {io}")),
+            e => RecordError::Mcap(e.to_string()),
+        }
     }
 }
 
@@ -385,6 +390,12 @@ pub struct Stats {
     pub dropped: AtomicU64,
     /// The writer stopped on an error (disk full …): the reason.
     pub error: Mutex<Option<String>>,
+    /// Set with `error`; taken once by [`RecordTap::take_failure`], so the control loop raises
+    /// one warning event per failed recording.
+    failure_unreported: AtomicBool,
+    /// Fault injection ([`Recorder::inject_write_error`]): the OS error number every further
+    /// write fails with, 0 for none.
+    inject_os_error: AtomicI32,
 }
 
 /// The sending half the control loop holds. Cheap to clone.
@@ -412,20 +423,46 @@ impl RecordTap {
             },
         }
     }
+
+    /// The writer's error, once: `Some` the first time it is asked after the writer stopped on
+    /// a write error (disk full, file-size limit …), `None` before and after. Never waits: the
+    /// writer has let go of the error's lock before it raises the flag.
+    pub fn take_failure(&self) -> Option<String> {
+        if !self.stats.failure_unreported.swap(false, Ordering::SeqCst) {
+            return None;
+        }
+        let why = match self.stats.error.try_lock() {
+            Ok(g) => g.clone(),
+            Err(_) => None,
+        };
+        Some(why.unwrap_or_else(|| "write error".into()))
+    }
 }
 
 // ---- the writer ---------------------------------------------------------------------------------
 
-/// A `Write + Seek` that keeps the file's length in [`Stats::bytes`].
-struct Counting<W> {
-    inner: W,
+/// The file under the MCAP writer: keeps the file's length in [`Stats::bytes`], makes every
+/// flush durable (`fdatasync`: the writer flushes a finished chunk once a second, so a power cut
+/// loses at most that second) and fails on demand ([`Recorder::inject_write_error`]).
+struct Counting {
+    inner: BufWriter<File>,
     pos: u64,
     len: u64,
     stats: Arc<Stats>,
 }
 
-impl<W: Write> Write for Counting<W> {
+impl Counting {
+    fn injected(&self) -> std::io::Result<()> {
+        match self.stats.inject_os_error.load(Ordering::Relaxed) {
+            0 => Ok(()),
+            code => Err(std::io::Error::from_raw_os_error(code)),
+        }
+    }
+}
+
+impl Write for Counting {
     fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.injected()?;
         let n = self.inner.write(buf)?;
         self.pos += n as u64;
         if self.pos > self.len {
@@ -435,11 +472,13 @@ impl<W: Write> Write for Counting<W> {
         Ok(n)
     }
     fn flush(&mut self) -> std::io::Result<()> {
-        self.inner.flush()
+        self.injected()?;
+        self.inner.flush()?;
+        self.inner.get_ref().sync_data()
     }
 }
 
-impl<W: Seek> Seek for Counting<W> {
+impl Seek for Counting {
     fn seek(&mut self, to: SeekFrom) -> std::io::Result<u64> {
         self.pos = self.inner.seek(to)?;
         Ok(self.pos)
@@ -494,7 +533,7 @@ struct CanMessage<'a> {
 }
 
 struct McapOut {
-    w: mcap::Writer<Counting<BufWriter<File>>>,
+    w: mcap::Writer<Counting>,
     channels: [u16; 6],
     sequence: [u32; 6],
     base_ns: u64,
@@ -504,8 +543,11 @@ struct McapOut {
     last_flush: Instant,
 }
 
-/// Flush a chunk to the disk this often, so a crash loses at most this much.
-const FLUSH_EVERY: Duration = Duration::from_secs(1);
+/// Close the open chunk and sync it to the disk this often, so a crash loses at most this much.
+pub const FLUSH_EVERY: Duration = Duration::from_secs(1);
+
+/// Largest uncompressed chunk: a chunk is closed at this size or after [`FLUSH_EVERY`].
+pub const CHUNK_BYTES: u64 = 256 * 1024;
 
 impl McapOut {
     fn create(
@@ -529,8 +571,9 @@ impl McapOut {
             // `bench loop`). One thread, the writer's own, at zstd's fastest level.
             .compression_threads(0)
             .compression_level(1)
-            // Smaller chunks: each compression is a shorter burst.
-            .chunk_size(Some(256 * 1024))
+            // Smaller chunks: each compression is a shorter burst, and what a crash can take
+            // with it is bounded (also in time: `FLUSH_EVERY` closes a chunk once a second).
+            .chunk_size(Some(CHUNK_BYTES))
             .create(out)?;
         let mut channels = [0u16; 6];
         for (k, (topic, name, schema)) in CHANNELS.iter().enumerate() {
@@ -640,9 +683,13 @@ fn writer_loop(
 ) -> Result<(), RecordError> {
     let stats = Arc::clone(&out.stats);
     let fail = |e: RecordError| {
+        tracing::error!(
+            "recording stopped: {e}; the robot keeps running (what was written up to the last second is kept)"
+        );
         if let Ok(mut g) = stats.error.lock() {
             *g = Some(e.to_string());
         }
+        stats.failure_unreported.store(true, Ordering::SeqCst);
         e
     };
     // Poll rather than block in `recv`: a sender then never has to wake this thread, and the
@@ -721,6 +768,7 @@ impl Session {
         base_ns: u64,
         metadata: &BTreeMap<String, String>,
     ) -> Result<Session, RecordError> {
+        ignore_file_size_signal();
         let shown = path.display().to_string();
         let file = File::options()
             .write(true)
@@ -772,6 +820,17 @@ impl Session {
     /// The tap to hand to the control loop.
     pub fn tap(&self) -> RecordTap {
         self.tap.clone()
+    }
+
+    /// Fault injection: every further write of this recording fails with OS error `os_error`
+    /// (`libc::ENOSPC`, `libc::EFBIG` …), as a full disk or a file-size limit would make it.
+    pub fn inject_write_error(&self, os_error: i32) {
+        self.stats.inject_os_error.store(os_error, Ordering::SeqCst);
+    }
+
+    /// The writer stopped (on an error, since only `finish` stops it otherwise).
+    fn writer_stopped(&self) -> bool {
+        self.thread.as_ref().is_none_or(|t| t.is_finished())
     }
 
     pub fn status(&self) -> RecordingStatus {
@@ -909,6 +968,7 @@ impl Recorder {
     /// Start recording to `path`, chosen by the local operator (`serve --record`): any path.
     pub fn start_path(&self, path: &Path) -> Result<RecordingStatus, RecordError> {
         let mut g = self.lock_session();
+        self.retire_failed(&mut g);
         if let Some(s) = g.as_ref() {
             return Err(RecordError::AlreadyRecording(s.path.display().to_string()));
         }
@@ -930,8 +990,12 @@ impl Recorder {
     /// the wall-clock time when `name` is `None`.
     pub fn start_named(&self, name: Option<&str>) -> Result<RecordingStatus, RecordError> {
         let dir = self.dir().ok_or(RecordError::NoDirectory)?.to_path_buf();
-        if let Some(s) = self.lock_session().as_ref() {
-            return Err(RecordError::AlreadyRecording(s.path.display().to_string()));
+        {
+            let mut g = self.lock_session();
+            self.retire_failed(&mut g);
+            if let Some(s) = g.as_ref() {
+                return Err(RecordError::AlreadyRecording(s.path.display().to_string()));
+            }
         }
         let name = match name {
             Some(n) => {
@@ -945,6 +1009,32 @@ impl Recorder {
             source: e,
         })?;
         self.start_path(&dir.join(name))
+    }
+
+    /// A session whose writer stopped on an error is over: its numbers (with the error) become
+    /// the last recording's, so a new recording can start (after the disk was cleared).
+    fn retire_failed(&self, g: &mut Option<Session>) {
+        if g.as_ref().is_some_and(Session::writer_stopped)
+            && let Some(s) = g.take()
+        {
+            self.publish(None);
+            let mut st = s.status();
+            let _ = s.finish();
+            st.recording = false;
+            *self.last.lock().unwrap_or_else(|p| p.into_inner()) = Some(st);
+        }
+    }
+
+    /// Fault injection (the fault campaign, tests): the running recording's further writes fail
+    /// with OS error `os_error`. False when nothing is recording.
+    pub fn inject_write_error(&self, os_error: i32) -> bool {
+        match self.lock_session().as_ref() {
+            Some(s) => {
+                s.inject_write_error(os_error);
+                true
+            }
+            None => false,
+        }
     }
 
     /// Stop and finish the file; its final numbers.
@@ -996,6 +1086,122 @@ impl Drop for Recorder {
         }
     }
 }
+
+/// What [`recover`] kept.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct Recovered {
+    /// Messages copied into the new file.
+    pub messages: u64,
+    /// Metadata records copied.
+    pub metadata: u64,
+    /// The input was a finished MCAP file already (nothing was lost).
+    pub input_complete: bool,
+    /// Why reading the input stopped early (a torn last chunk, a truncated record …), if it did.
+    pub stopped_at: Option<String>,
+}
+
+/// `hexd record recover IN OUT`: copy every message of a recording that did not finish (a crash,
+/// SIGKILL, power cut, full disk) into a new, finished MCAP file at `output` (never
+/// overwriting), which every MCAP reader opens, summary and index included.
+///
+/// The recording writer closes a chunk at [`CHUNK_BYTES`] or [`FLUSH_EVERY`] and syncs it, so an
+/// unfinished file is a valid MCAP prefix: header, schemas, channels, metadata and whole chunks,
+/// then at most one torn chunk. Reading stops at the first record that is cut short or whose
+/// chunk CRC does not match; everything before it is kept.
+pub fn recover(input: &Path, output: &Path) -> Result<Recovered, RecordError> {
+    let io = |path: &Path| {
+        let shown = path.display().to_string();
+        move |e: std::io::Error| RecordError::Io {
+            path: shown,
+            source: e,
+        }
+    };
+    let bytes = std::fs::read(input).map_err(io(input))?;
+    let input_complete = mcap::Summary::read(&bytes).is_ok_and(|s| s.is_some());
+    let lenient = mcap::read::Options::IgnoreEndMagic | mcap::read::Options::ValidateChunkCrcs;
+    let file = File::options()
+        .write(true)
+        .create_new(true)
+        .open(output)
+        .map_err(|e| {
+            if e.kind() == std::io::ErrorKind::AlreadyExists {
+                RecordError::Exists(output.display().to_string())
+            } else {
+                io(output)(e)
+            }
+        })?;
+    let result = (|| {
+        let mut w = mcap::WriteOptions::new()
+            .profile("")
+            .library(concat!("hexd ", env!("CARGO_PKG_VERSION"), " (recovered)"))
+            .compression(Some(mcap::Compression::Zstd))
+            .compression_threads(0)
+            .chunk_size(Some(CHUNK_BYTES))
+            .create(BufWriter::new(file))?;
+        let mut metadata = 0u64;
+        for r in mcap::read::LinearReader::new_with_options(&bytes, lenient)? {
+            match r {
+                Ok(mcap::records::Record::Metadata(m)) => {
+                    w.write_metadata(&m)?;
+                    metadata += 1;
+                }
+                Ok(_) => {}
+                Err(_) => break,
+            }
+        }
+        let mut messages = 0u64;
+        let mut stopped_at = None;
+        for m in mcap::MessageStream::new_with_options(&bytes, lenient)? {
+            match m {
+                Ok(m) => {
+                    w.write(&m)?;
+                    messages += 1;
+                }
+                Err(e) => {
+                    stopped_at = Some(e.to_string());
+                    break;
+                }
+            }
+        }
+        w.finish()?;
+        let mut out = w.into_inner();
+        out.flush().map_err(io(output))?;
+        out.get_ref().sync_all().map_err(io(output))?;
+        Ok(Recovered {
+            messages,
+            metadata,
+            input_complete,
+            stopped_at,
+        })
+    })();
+    if result.is_err() {
+        let _ = std::fs::remove_file(output);
+    }
+    result
+}
+
+/// Ignore SIGXFSZ for the whole process. Its default action kills the process (the robot armed
+/// and standing) when a write crosses `RLIMIT_FSIZE`; ignored, that write fails with EFBIG
+/// instead, and the recording stops as on a full disk while the robot keeps running. Nothing in
+/// hexd relies on the signal.
+#[cfg(unix)]
+pub fn ignore_file_size_signal() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        // SAFETY: setting a signal's disposition to SIG_IGN installs no handler code; it is
+        // async-signal-safe and has no precondition.
+        let prev = unsafe { libc::signal(libc::SIGXFSZ, libc::SIG_IGN) };
+        if prev == libc::SIG_ERR {
+            tracing::warn!(
+                "cannot ignore SIGXFSZ: {}; a file-size limit would end the process",
+                std::io::Error::last_os_error()
+            );
+        }
+    });
+}
+
+#[cfg(not(unix))]
+pub fn ignore_file_size_signal() {}
 
 /// `hexd-<unix seconds>.mcap`.
 fn default_name() -> String {
@@ -1281,6 +1487,103 @@ mod tests {
             r2.start_named(None),
             Err(RecordError::NoDirectory)
         ));
+        let _ = std::fs::remove_dir_all(d);
+    }
+
+    /// The file as a crash leaves it: the writer closes and syncs a chunk every second, so a
+    /// copy taken while it runs (plus a torn tail, as a power cut mid-write leaves) is a valid
+    /// prefix; `recover` turns it into a finished file the readers open, summary included.
+    #[test]
+    fn an_unfinished_recording_is_recovered_up_to_its_last_chunk() {
+        let d = tmp("recover");
+        let path = d.join("live.mcap");
+        let meta = BTreeMap::from([("run".to_string(), "crash".to_string())]);
+        let s = Session::create(&path, 4096, Overflow::Block, false, 0, &meta).unwrap();
+        let tap = s.tap();
+        let mut k = 0u64;
+        let t0 = Instant::now();
+        // More than one flush period of cycles, the writer keeping up.
+        while t0.elapsed() < FLUSH_EVERY + Duration::from_millis(300) {
+            assert!(tap.send(cycle(k as f64 * 0.002)));
+            k += 1;
+            std::thread::sleep(Duration::from_micros(500));
+        }
+        std::thread::sleep(POLL * 3);
+        let mut crashed = std::fs::read(&path).unwrap();
+        assert!(
+            mcap::Summary::read(&crashed).is_err()
+                || mcap::Summary::read(&crashed).unwrap().is_none(),
+            "an open recording has no summary yet"
+        );
+        // A torn last record: a few bytes of a chunk header.
+        crashed.extend_from_slice(&[0x06, 0xff, 0xff, 0x00]);
+        let torn = d.join("torn.mcap");
+        std::fs::write(&torn, &crashed).unwrap();
+        drop(s);
+
+        let out = d.join("recovered.mcap");
+        let r = recover(&torn, &out).unwrap();
+        assert!(!r.input_complete);
+        assert!(r.stopped_at.is_some(), "{r:?}");
+        assert_eq!(r.metadata, 1);
+        assert!(r.messages > 0, "{r:?}");
+        let bytes = std::fs::read(&out).unwrap();
+        let summary = mcap::Summary::read(&bytes).unwrap().expect("a summary");
+        assert_eq!(summary.stats.unwrap().message_count, r.messages);
+        let msgs: Vec<_> = mcap::MessageStream::new(&bytes)
+            .unwrap()
+            .collect::<Result<_, _>>()
+            .unwrap();
+        assert_eq!(msgs.len() as u64, r.messages);
+        // Everything but the last second or so: the writer flushed at least once after 1 s.
+        let last_s = msgs.iter().map(|m| m.log_time).max().unwrap() as f64 * 1e-9;
+        let sent_s = (k - 1) as f64 * 0.002;
+        assert!(
+            last_s > 0.0 && sent_s - last_s < 2.0,
+            "{last_s} of {sent_s}"
+        );
+        // Never overwrites; a finished file comes through whole.
+        assert!(matches!(recover(&torn, &out), Err(RecordError::Exists(_))));
+        let again = recover(&out, &d.join("again.mcap")).unwrap();
+        assert!(again.input_complete);
+        assert_eq!(again.messages, r.messages);
+        let _ = std::fs::remove_dir_all(d);
+    }
+
+    /// A write error (here an injected ENOSPC) stops the writer: the error is kept in the status,
+    /// reported once through the tap, the sender never waits, and the file keeps its chunks.
+    #[test]
+    fn a_write_error_stops_the_writer_and_is_reported_once() {
+        let d = tmp("enospc");
+        let cfg = RecordConfig {
+            dir: d.display().to_string(),
+            ..RecordConfig::default()
+        };
+        let r = Recorder::new(&cfg, 0, Overflow::Drop);
+        let mut f = r.follower();
+        r.start_named(Some("full.mcap")).unwrap();
+        let tap = f.tap().unwrap().clone();
+        assert!(tap.take_failure().is_none());
+        assert!(r.inject_write_error(libc::ENOSPC));
+        let t0 = Instant::now();
+        let mut why = None;
+        let mut k = 0;
+        while why.is_none() && t0.elapsed() < Duration::from_secs(10) {
+            tap.send(cycle(k as f64 * 0.002));
+            k += 1;
+            why = tap.take_failure();
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        let why = why.expect("the failure is reported");
+        assert!(why.contains("No space left on device"), "{why}");
+        assert!(tap.take_failure().is_none(), "once");
+        let st = r.status();
+        assert!(!st.recording);
+        assert!(st.error.unwrap().contains("No space left"));
+        // The failed session is retired by the next start, which works again.
+        r.start_named(Some("next.mcap")).unwrap();
+        assert!(r.status().recording);
+        r.stop().unwrap();
         let _ = std::fs::remove_dir_all(d);
     }
 

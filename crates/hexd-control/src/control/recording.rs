@@ -72,6 +72,13 @@ impl ControlRecording {
         )
     }
 
+    /// The recording's writer stopped on a write error (disk full, file-size limit …) since the
+    /// last call: the reason, once per recording. The loop raises a warning event with it, so
+    /// both links hear of it (STATUSTEXT, `/events`); the robot keeps running.
+    pub fn take_failure(&mut self) -> Option<String> {
+        self.follower.tap()?.take_failure()
+    }
+
     /// A command and its answer.
     pub fn command(
         &mut self,

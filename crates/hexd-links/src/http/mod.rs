@@ -9,6 +9,7 @@
 pub(crate) mod auth;
 pub mod dashboard;
 pub mod error;
+pub(crate) mod head_guard;
 pub(crate) mod metrics;
 pub mod openapi;
 pub mod recording;

@@ -1,6 +1,7 @@
 //! The handlers, each annotated with its OpenAPI description (collected in
 //! [`super::openapi::ApiDoc`]), so the spec is generated from the code that serves it.
 
+use hexd_core::config::fmt_f64;
 use std::collections::BTreeMap;
 use std::sync::Arc;
 use std::time::Duration;
@@ -498,18 +499,20 @@ pub async fn patch_params(
     }
     // Check names and ranges here too, so the answer names every bad entry at once; the loop
     // re-validates (including cross-parameter consistency) against its live config.
-    let problems: Vec<String> =
-        changes
-            .0
-            .iter()
-            .filter_map(|(name, value)| match hexd_core::params::find(name) {
-                None => Some(format!("unknown parameter {name}")),
-                Some(p) if !value.is_finite() || *value < p.min() || *value > p.max() => Some(
-                    format!("{name} = {value} is outside [{}, {}]", p.min(), p.max()),
-                ),
-                Some(_) => None,
-            })
-            .collect();
+    let problems: Vec<String> = changes
+        .0
+        .iter()
+        .filter_map(|(name, value)| match hexd_core::params::find(name) {
+            None => Some(format!("unknown parameter {name}")),
+            Some(p) if !value.is_finite() || *value < p.min() || *value > p.max() => Some(format!(
+                "{name} = {} is outside [{}, {}]",
+                fmt_f64(*value),
+                fmt_f64(p.min()),
+                fmt_f64(p.max())
+            )),
+            Some(_) => None,
+        })
+        .collect();
     if !problems.is_empty() {
         return Err(ApiError::invalid_value(problems.join("; ")));
     }

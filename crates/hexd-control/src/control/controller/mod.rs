@@ -351,6 +351,17 @@ impl<H: Hardware> Controller<H> {
         self.watch_link(now_s);
         self.reconfigure_returned(now_s);
         self.startup(now_s);
+        if let Some(why) = self
+            .recording
+            .as_mut()
+            .and_then(ControlRecording::take_failure)
+        {
+            self.sup.note(
+                now_s,
+                Severity::Warning,
+                format!("recording stopped: {why}; the robot keeps running"),
+            );
+        }
 
         for _ in 0..self.max_commands_per_cycle {
             let Some(req) = next_command() else { break };
