@@ -88,6 +88,57 @@ impl Server {
             .map_err(|_| format!("no answer within {within:?}"))?
     }
 
+    /// One request on a new connection (`Connection: close`), with a bearer token and a JSON
+    /// body when given: (status, body), or why not. Bounded by `within`.
+    async fn get_with(
+        &self,
+        method: &str,
+        path: &str,
+        token: Option<&str>,
+        body: Option<&str>,
+        within: Duration,
+    ) -> Result<(u16, String), String> {
+        let exchange = async {
+            let mut s = TcpStream::connect(self.addr)
+                .await
+                .map_err(|e| format!("connect: {e}"))?;
+            let mut req = format!("{method} {path} HTTP/1.1\r\nHost: x\r\nConnection: close\r\n");
+            if let Some(t) = token {
+                req.push_str(&format!("Authorization: Bearer {t}\r\n"));
+            }
+            let body = body.unwrap_or_default();
+            if !body.is_empty() {
+                req.push_str(&format!(
+                    "Content-Type: application/json\r\nContent-Length: {}\r\n",
+                    body.len()
+                ));
+            }
+            req.push_str("\r\n");
+            req.push_str(body);
+            s.write_all(req.as_bytes())
+                .await
+                .map_err(|e| format!("write: {e}"))?;
+            let mut text = Vec::new();
+            s.read_to_end(&mut text)
+                .await
+                .map_err(|e| format!("read: {e}"))?;
+            let text = String::from_utf8_lossy(&text).to_string();
+            let status = text
+                .split_whitespace()
+                .nth(1)
+                .and_then(|s| s.parse().ok())
+                .ok_or_else(|| format!("no status in {text:?}"))?;
+            let body = text
+                .split_once("\r\n\r\n")
+                .map(|(_, b)| b.to_string())
+                .unwrap_or_default();
+            Ok((status, body))
+        };
+        tokio::time::timeout(within, exchange)
+            .await
+            .map_err(|_| format!("no answer within {within:?}"))?
+    }
+
     async fn stop(mut self) {
         if let Some(s) = self.stop.take() {
             let _ = s.send(());
@@ -346,4 +397,255 @@ async fn shutdown_does_not_wait_for_idle_connections() {
     let t0 = Instant::now();
     server.stop().await;
     assert!(t0.elapsed() < Duration::from_secs(5));
+}
+
+/// Send `raw` on a new connection and read the answer until the server closes: (status, body).
+async fn raw_exchange(addr: std::net::SocketAddr, raw: &[u8]) -> (u16, String) {
+    let mut s = TcpStream::connect(addr).await.expect("connect");
+    let _ = s.write_all(raw).await;
+    let (_, text) = closed_within(&mut s, Duration::from_secs(5))
+        .await
+        .expect("answered and closed within 5 s");
+    let status = text
+        .split_whitespace()
+        .nth(1)
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| panic!("no status in {text:?}"));
+    let body = text
+        .split_once("\r\n\r\n")
+        .map(|(_, b)| b.to_string())
+        .unwrap_or_default();
+    (status, body)
+}
+
+/// As reported by a robustness review: hyper's own answers to requests it cannot parse had empty
+/// bodies (400 for an invalid UTF-8 path, a Content-Length of 2^64 or two of them; 414; 431),
+/// and a request with both Content-Length and Transfer-Encoding was accepted. Each is now
+/// refused with the API's JSON error over a real socket, and the 413 is JSON too.
+#[tokio::test]
+async fn every_malformed_request_gets_a_json_error() {
+    let server = Server::start(Config::default()).await;
+    let long_uri = format!("GET /{} HTTP/1.1\r\nHost: x\r\n\r\n", "a".repeat(20_000));
+    let big_head = format!(
+        "GET / HTTP/1.1\r\nHost: x\r\nX-Big: {}\r\n\r\n",
+        "b".repeat(40_000)
+    );
+    let cases: Vec<(&str, Vec<u8>, u16, &str)> = vec![
+        (
+            "invalid UTF-8 path",
+            b"GET /api/v1/\xff\xfe HTTP/1.1\r\nHost: x\r\n\r\n".to_vec(),
+            400,
+            "bad_request",
+        ),
+        (
+            "Content-Length 2^64",
+            b"PUT /api/v1/arm HTTP/1.1\r\nHost: x\r\nContent-Length: 18446744073709551616\r\n\r\n"
+                .to_vec(),
+            400,
+            "bad_request",
+        ),
+        (
+            "duplicate Content-Length",
+            b"PUT /api/v1/arm HTTP/1.1\r\nHost: x\r\nContent-Length: 2\r\nContent-Length: 3\r\n\r\n{}"
+                .to_vec(),
+            400,
+            "bad_request",
+        ),
+        (
+            "Content-Length and Transfer-Encoding",
+            b"PUT /api/v1/arm HTTP/1.1\r\nHost: x\r\nContent-Length: 5\r\nTransfer-Encoding: chunked\r\n\r\n0\r\n\r\n"
+                .to_vec(),
+            400,
+            "bad_request",
+        ),
+        ("URI too long", long_uri.into_bytes(), 414, "uri_too_long"),
+        (
+            "head too large",
+            big_head.into_bytes(),
+            431,
+            "header_fields_too_large",
+        ),
+        (
+            "body too large",
+            b"PUT /api/v1/arm HTTP/1.1\r\nHost: x\r\nConnection: close\r\nContent-Type: application/json\r\nContent-Length: 1000000\r\n\r\n"
+                .to_vec(),
+            413,
+            "payload_too_large",
+        ),
+    ];
+    for (what, raw, status, code) in cases {
+        let (got, body) = raw_exchange(server.addr, &raw).await;
+        assert_eq!(got, status, "{what}: {body}");
+        let v: serde_json::Value =
+            serde_json::from_str(&body).unwrap_or_else(|e| panic!("{what}: {e}: {body:?}"));
+        assert_eq!(v["error"], code, "{what}: {body}");
+        assert!(
+            v["message"].as_str().is_some_and(|m| !m.is_empty()),
+            "{what}"
+        );
+    }
+    // The connection-level checks leave good keep-alive traffic alone: two requests, one with a
+    // chunked body, on one connection.
+    let mut s = TcpStream::connect(server.addr).await.expect("connect");
+    s.write_all(
+        b"GET /api/v1/status HTTP/1.1\r\nHost: x\r\n\r\n\
+PUT /api/v1/nothing HTTP/1.1\r\nHost: x\r\nTransfer-Encoding: chunked\r\n\r\n2\r\n{}\r\n0\r\n\r\n\
+GET /api/v1/status HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n",
+    )
+    .await
+    .expect("write");
+    let (_, text) = closed_within(&mut s, Duration::from_secs(5))
+        .await
+        .expect("closed");
+    assert_eq!(text.matches("HTTP/1.1 200").count(), 2, "{text}");
+    assert_eq!(text.matches("HTTP/1.1 404").count(), 1, "{text}");
+    server.stop().await;
+}
+
+/// One keep-alive exchange on `s`: send `req`, read one response whose body is `Content-Length`
+/// long; its status.
+async fn keep_alive_request(s: &mut TcpStream, req: &str) -> Option<u16> {
+    s.write_all(req.as_bytes()).await.ok()?;
+    let mut got = Vec::new();
+    let mut buf = [0u8; 4096];
+    loop {
+        let n = tokio::time::timeout(Duration::from_secs(3), s.read(&mut buf))
+            .await
+            .ok()?
+            .ok()?;
+        if n == 0 {
+            return None;
+        }
+        got.extend_from_slice(&buf[..n]);
+        let text = String::from_utf8_lossy(&got).to_string();
+        if let Some((head, body)) = text.split_once("\r\n\r\n") {
+            let len: usize = head
+                .lines()
+                .find_map(|l| {
+                    l.to_ascii_lowercase()
+                        .strip_prefix("content-length: ")
+                        .map(str::to_string)
+                })
+                .and_then(|v| v.trim().parse().ok())
+                .unwrap_or(0);
+            if body.len() >= len {
+                return head.split_whitespace().nth(1)?.parse().ok();
+            }
+        }
+    }
+}
+
+/// As reported by a robustness review: 64 keep-alive connections polling `/healthz` (no token
+/// needed) held every place, and `/status` and the operator's authorised `PUT /arm` got 503.
+/// Now an idle keep-alive connection is evicted for a new one: with 64 pollers open (and still
+/// polling), the operator's requests all get through.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sixty_four_keep_alive_pollers_never_lock_out_the_operator() {
+    let token = "operator-secret-token";
+    let server = Server::start(cfg_with(|h| h.token = Some(token.into()))).await;
+    let mut pollers = Vec::new();
+    for _ in 0..64 {
+        let mut s = TcpStream::connect(server.addr).await.expect("connect");
+        // Answered (this test's link has no running loop, so `/healthz` says 503 "stalled";
+        // what matters is that each poller got its answer and stays open).
+        let st = keep_alive_request(&mut s, "GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n").await;
+        assert!(st.is_some());
+        pollers.push(s);
+    }
+    for round in 0..4 {
+        let (status, body) = server
+            .get_with(
+                "GET",
+                "/api/v1/status",
+                Some(token),
+                None,
+                Duration::from_secs(3),
+            )
+            .await
+            .expect("an answer");
+        assert_eq!(status, 200, "round {round}: {body}");
+        // The robot's link answers nothing here (no control loop): a real command is still
+        // admitted, authorised and forwarded, and only then times out at the loop.
+        let (status, body) = server
+            .get_with(
+                "PUT",
+                "/api/v1/arm",
+                Some(token),
+                Some(r#"{"armed":false}"#),
+                Duration::from_secs(5),
+            )
+            .await
+            .expect("an answer");
+        assert_ne!(status, 401, "round {round}: {body}");
+        let v: serde_json::Value = serde_json::from_str(&body).expect("JSON");
+        assert_ne!(
+            v["message"].as_str().unwrap_or_default(),
+            "too many connections (http.max_connections)",
+            "round {round}"
+        );
+        // The pollers keep polling; those that were evicted reconnect, as a client does.
+        for p in pollers.iter_mut().take(8) {
+            if keep_alive_request(p, "GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n")
+                .await
+                .is_none()
+            {
+                *p = TcpStream::connect(server.addr).await.expect("reconnect");
+            }
+        }
+    }
+    drop(pollers);
+    server.stop().await;
+}
+
+/// With every place held by a busy connection, the token headroom still serves a request that
+/// presents the token, and answers an anonymous one 503 (JSON) rather than taking the place.
+#[tokio::test]
+async fn the_token_headroom_serves_the_operator_when_every_place_is_busy() {
+    let token = "operator-secret-token";
+    let server = Server::start(cfg_with(|h| {
+        h.token = Some(token.into());
+        h.max_connections = 2;
+    }))
+    .await;
+    let mut streams = Vec::new();
+    for _ in 0..2 {
+        let mut s = TcpStream::connect(server.addr).await.expect("connect");
+        s.write_all(
+            format!(
+                "GET /api/v1/telemetry?rate_hz=10 HTTP/1.1\r\nHost: x\r\nAuthorization: Bearer {token}\r\n\r\n"
+            )
+            .as_bytes(),
+        )
+        .await
+        .expect("write");
+        let mut buf = [0u8; 64];
+        let n = tokio::time::timeout(Duration::from_secs(3), s.read(&mut buf))
+            .await
+            .expect("stream head within 3 s")
+            .expect("read");
+        assert!(buf[..n].starts_with(b"HTTP/1.1 200"));
+        streams.push(s);
+    }
+    let (status, body) = server
+        .get("/healthz", Duration::from_secs(3))
+        .await
+        .expect("an answer");
+    assert_eq!(status, 503, "{body}");
+    let v: serde_json::Value = serde_json::from_str(&body).expect("JSON");
+    assert_eq!(v["error"], "unavailable");
+    for _ in 0..3 {
+        let (status, body) = server
+            .get_with(
+                "GET",
+                "/api/v1/status",
+                Some(token),
+                None,
+                Duration::from_secs(3),
+            )
+            .await
+            .expect("an answer");
+        assert_eq!(status, 200, "{body}");
+    }
+    drop(streams);
+    server.stop().await;
 }
