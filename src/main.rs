@@ -297,6 +297,12 @@ fn main() -> ExitCode {
                                 }
                             );
                         }
+                        // What `serve` checks beyond the config itself.
+                        if let Err(why) = hexd::record::check_dir(&cfg.record.dir) {
+                            eprintln!("{}: configuration error", file.display());
+                            eprintln!("  record.dir: {why}");
+                            return ExitCode::from(2);
+                        }
                         print!("{}", cfg.to_toml());
                         ExitCode::SUCCESS
                     }
@@ -447,6 +453,9 @@ async fn shutdown_signal() {
 }
 
 fn serve(cfg: ValidConfig, record: Option<PathBuf>) -> anyhow::Result<()> {
+    // As `check-config` checks it: a folder recordings cannot be written to fails now, not when
+    // an operator starts one.
+    hexd::record::check_dir(&cfg.record.dir).map_err(|why| anyhow::anyhow!("record.dir: {why}"))?;
     // Bind both sockets before starting the loop so a taken port fails fast with the address.
     let rt = runtime()?;
     let (http_listener, mav_socket) = rt.block_on(async {

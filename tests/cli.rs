@@ -94,6 +94,106 @@ fn check_config_rejects_a_duplicate_node_id() {
     );
 }
 
+/// As reported by a robustness review: `check-config` accepted configs `serve` could not use.
+/// Each is now refused (exit 2) with its key and reason.
+#[test]
+fn check_config_refuses_what_serve_cannot_use() {
+    let base = hexd::config::Config::default();
+    let cases: Vec<(&str, hexd::config::Config, &[&str])> = vec![
+        (
+            "rate-below-watchdog",
+            {
+                let mut c = base.clone();
+                c.control.rate_hz = 1.0;
+                c.sim.plant_rate_hz = 1.0;
+                c
+            },
+            &["control.rate_hz", "watchdog"],
+        ),
+        (
+            "no-feedback",
+            {
+                let mut c = base.clone();
+                c.can.feedback_rate_hz = 0.001;
+                c
+            },
+            &["can.feedback_rate_hz", "lost"],
+        ),
+        (
+            "blank-token",
+            {
+                let mut c = base.clone();
+                c.http.token = Some("          ".into());
+                c
+            },
+            &["http.token", "trimmed"],
+        ),
+        (
+            "zero-key",
+            {
+                let mut c = base.clone();
+                c.mavlink.signing_key = Some("0".repeat(64));
+                c
+            },
+            &["mavlink.signing_key", "all zeros"],
+        ),
+        (
+            "gcs-id",
+            {
+                let mut c = base.clone();
+                c.mavlink.system_id = 255;
+                c
+            },
+            &["mavlink.system_id", "ground station"],
+        ),
+        (
+            "multicast",
+            {
+                let mut c = base.clone();
+                c.mavlink.listen = "239.1.2.3:14550".into();
+                c
+            },
+            &["mavlink.listen", "multicast"],
+        ),
+        (
+            "broadcast",
+            {
+                let mut c = base.clone();
+                c.mavlink.listen = "255.255.255.255:14550".into();
+                c
+            },
+            &["mavlink.listen", "broadcast"],
+        ),
+        (
+            "proc",
+            {
+                let mut c = base.clone();
+                c.record.dir = "/proc".into();
+                c
+            },
+            &["record.dir", "cannot create files in /proc"],
+        ),
+    ];
+    for (name, cfg, must) in cases {
+        check_bad(&format!("{name}.toml"), &cfg.to_toml(), must);
+    }
+}
+
+/// Numbers in messages print as typed: a u64 as the integer it is, a huge float in `{:e}` form.
+#[test]
+fn check_config_prints_numbers_as_typed() {
+    check_bad(
+        "big-u64.toml",
+        "[can]\ndrive_timeout_ms = 2305843009213693952\n",
+        &["found 2305843009213693952"],
+    );
+    check_bad(
+        "big-float.toml",
+        "[robot]\nmass_kg = 1e300\n",
+        &["found 1e300"],
+    );
+}
+
 #[test]
 fn check_config_rejects_a_negative_mass() {
     let text = shipped().replace("mass_kg = 9.0", "mass_kg = -9.0");
@@ -906,7 +1006,7 @@ fn wait_for_recording_error(serve: &Serve, within: std::time::Duration) -> Strin
 fn a_file_size_limit_stops_the_recording_not_the_robot() {
     let d = fresh_dir("fsize");
     let path = d.join("limited.mcap");
-    let serve = Serve::start_with(
+    let mut serve = Serve::start_with(
         &light_config().to_toml(),
         &[(libc::RLIMIT_FSIZE, 256 * 1024)],
         &["--record".as_ref(), path.as_os_str()],

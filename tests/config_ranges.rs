@@ -214,3 +214,76 @@ fn the_shipped_file_documents_every_range() {
         );
     }
 }
+
+/// Accepted ⇒ serve runs: a configuration `check-config` accepts (validation and the CAN
+/// budget, as `serve` checks them) arms, stands and walks in the lockstep simulator. Each case
+/// moves up to three numeric keys to random values inside their ranges (the config fuzz target's
+/// property on the inputs it reaches; `fuzz/fuzz_targets/config_toml.rs` checks the loader
+/// itself).
+mod accepted_configs_run {
+    use super::*;
+    use hexd::behavior::BehaviorKind;
+    use hexd::config::PlantKind;
+    use hexd::control::api::Command;
+    use proptest::prelude::*;
+
+    fn arm_stand_walk(cfg: &Config) -> Result<(), String> {
+        let mut rig = LockstepRig::new(cfg).map_err(|e| format!("rig: {e}"))?;
+        if !rig.run_until(|r| r.snapshot().state == SystemState::Standby, 5.0) {
+            return Err(format!("no standby: {:?}", rig.snapshot().faults));
+        }
+        rig.command(Command::Arm(true))
+            .map_err(|e| format!("arm refused: {}", e.reason))?;
+        rig.command(Command::SetBehavior(BehaviorKind::Stand))
+            .map_err(|e| format!("stand refused: {}", e.reason))?;
+        rig.run_for(cfg.stand.duration_s + 1.0);
+        let s = rig.snapshot_arc();
+        if s.state != SystemState::Active || s.behavior != BehaviorKind::Stand {
+            return Err(format!(
+                "not standing: {:?} {:?} {:?}",
+                s.state, s.behavior, s.faults
+            ));
+        }
+        rig.command(Command::SetBehavior(BehaviorKind::Walk))
+            .map_err(|e| format!("walk refused: {}", e.reason))?;
+        rig.command(Command::Walk {
+            speed: 0.3,
+            turn: 0.0,
+        })
+        .map_err(|e| format!("walk speed refused: {}", e.reason))?;
+        rig.run_for(2.0);
+        let s = rig.snapshot_arc();
+        if s.state != SystemState::Active || s.behavior != BehaviorKind::Walk {
+            return Err(format!(
+                "not walking: {:?} {:?} {:?}",
+                s.state, s.behavior, s.faults
+            ));
+        }
+        Ok(())
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(24))]
+        #[test]
+        fn a_config_check_config_accepts_arms_stands_and_walks(
+            picks in proptest::collection::vec((0..NUMERIC_KEYS.len(), 0.0f64..=1.0), 1..=3)
+        ) {
+            let mut cfg = Config::default();
+            cfg.sim.plant = PlantKind::QuasiStatic;
+            for (i, f) in &picks {
+                let k = &NUMERIC_KEYS[*i];
+                (k.set)(&mut cfg, k.min + f * (k.max - k.min));
+            }
+            let accepted = cfg.validate().is_ok() && hexd::drive::budget::check_budget(&cfg).is_ok();
+            if accepted {
+                let changed: Vec<String> = picks
+                    .iter()
+                    .map(|(i, _)| format!("{} = {}", NUMERIC_KEYS[*i].path, (NUMERIC_KEYS[*i].show)(&cfg)))
+                    .collect();
+                if let Err(e) = arm_stand_walk(&cfg) {
+                    prop_assert!(false, "accepted ({}) but: {e}", changed.join(", "));
+                }
+            }
+        }
+    }
+}

@@ -306,6 +306,9 @@ wait_tcp "$serve_pid" 127.0.0.1 "$http_port" 30 || fail_with_log "$serve_log"
 timeout 90 "$PY" tests/interop/recording_interop.py --http-port "$http_port" --mavlink-port "$mav_port" \
   --file "$tmp/sim.mcap" || fail_with_log "$serve_log"
 serve_done
+# A recording cut short by SIGKILL, recovered and read back (the script runs its own serve).
+timeout 120 "$PY" tests/interop/recording_crash_interop.py --hexd "$HEXD" --config config/xrhex.toml \
+  --dir "$tmp" || { cat "$tmp/crash-serve.log" >&2; exit 1; }
 step_done Recording
 fi
 
@@ -317,7 +320,7 @@ step "Load target: load_target.py (1,000 idle HTTP sockets + 20 k MAVLink datagr
 ulimit -Sn "$(ulimit -Hn)" 2>/dev/null || true
 [ "$(ulimit -Sn)" = unlimited ] || [ "$(ulimit -Sn)" -ge 1200 ] \
   || { echo "ulimit -n $(ulimit -Sn): the load target needs about 1,100 descriptors" >&2; exit 1; }
-sed 's/^max_connections = 64 /max_connections = 2048 /' config/xrhex.toml >"$tmp/load.toml"
+sed -e 's/^max_connections = 64 /max_connections = 2048 /' -e 's/^max_connections_per_client = 32 /max_connections_per_client = 2048 /' config/xrhex.toml >"$tmp/load.toml"
 grep -q '^max_connections = 2048 ' "$tmp/load.toml" || { echo "no max_connections line to raise" >&2; exit 1; }
 serve "$tmp/load.toml" load
 mkdir -p target/ci-artifacts

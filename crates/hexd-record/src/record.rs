@@ -619,6 +619,17 @@ impl McapOut {
     }
 
     fn write(&mut self, r: Record) -> Result<(), RecordError> {
+        // An injected error fails the next record, not only the next chunk written out, so a
+        // lockstep run sees it at a known cycle.
+        match self.stats.inject_os_error.load(Ordering::Relaxed) {
+            0 => {}
+            code => {
+                return Err(RecordError::Mcap(format!(
+                    "write error: {}",
+                    std::io::Error::from_raw_os_error(code)
+                )));
+            }
+        }
         match r {
             Record::Cycle(c) => {
                 self.put(0, c.observation.time_s, &c.observation)?;
@@ -1180,6 +1191,39 @@ pub fn recover(input: &Path, output: &Path) -> Result<Recovered, RecordError> {
     result
 }
 
+/// Check `record.dir` as a recording would use it: empty (the API cannot start recordings), or
+/// a folder hexd can create files in, or a path whose nearest existing ancestor is one (it is
+/// created on the first recording). A probe file is created and removed at once. `serve` and
+/// `check-config` both run this, so a `record.dir` such as `/proc` fails before the robot runs.
+pub fn check_dir(dir: &str) -> Result<(), String> {
+    if dir.is_empty() {
+        return Ok(());
+    }
+    let mut at = Path::new(dir);
+    while !at.exists() {
+        match at.parent() {
+            Some(p) if !p.as_os_str().is_empty() => at = p,
+            _ => {
+                at = Path::new(".");
+                break;
+            }
+        }
+    }
+    let meta = std::fs::metadata(at).map_err(|e| format!("{}: {e}", at.display()))?;
+    if !meta.is_dir() {
+        return Err(format!("{} is not a folder", at.display()));
+    }
+    let probe = at.join(format!(".hexd-write-probe-{}", std::process::id()));
+    match File::options().write(true).create_new(true).open(&probe) {
+        Ok(f) => {
+            drop(f);
+            let _ = std::fs::remove_file(&probe);
+            Ok(())
+        }
+        Err(e) => Err(format!("cannot create files in {}: {e}", at.display())),
+    }
+}
+
 /// Ignore SIGXFSZ for the whole process. Its default action kills the process (the robot armed
 /// and standing) when a write crosses `RLIMIT_FSIZE`; ignored, that write fails with EFBIG
 /// instead, and the recording stops as on a full disk while the robot keeps running. Nothing in
@@ -1584,6 +1628,24 @@ mod tests {
         r.start_named(Some("next.mcap")).unwrap();
         assert!(r.status().recording);
         r.stop().unwrap();
+        let _ = std::fs::remove_dir_all(d);
+    }
+
+    #[test]
+    fn record_dir_must_take_files() {
+        let d = tmp("dircheck");
+        assert_eq!(check_dir(""), Ok(()));
+        assert_eq!(check_dir(&d.display().to_string()), Ok(()));
+        assert_eq!(check_dir(&d.join("not/yet").display().to_string()), Ok(()));
+        let file = d.join("f");
+        std::fs::write(&file, b"x").unwrap();
+        assert!(
+            check_dir(&file.display().to_string())
+                .unwrap_err()
+                .contains("not a folder")
+        );
+        let e = check_dir("/proc").unwrap_err();
+        assert!(e.contains("cannot create files in /proc"), "{e}");
         let _ = std::fs::remove_dir_all(d);
     }
 

@@ -41,6 +41,7 @@
 use std::collections::BTreeMap;
 use std::f64::consts::TAU;
 use std::net::SocketAddr;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 #[allow(deprecated)]
@@ -61,6 +62,7 @@ use hexd_control::control::api::{
 };
 use hexd_control::control::supervisor::{TEMP_CRITICAL_MARGIN_K, TEMP_HYSTERESIS_K};
 use hexd_core::behavior::BehaviorKind;
+use hexd_core::config::RecordConfig;
 use hexd_core::config::{Config, LEG_COUNT, PlantKind};
 use hexd_drive::drive::CanFrame;
 use hexd_drive::drive::codec;
@@ -69,6 +71,7 @@ use hexd_links::http::error::parse_json;
 use hexd_links::http::routes::{ArmRequest, BehaviorRequest, WalkRequest};
 use hexd_links::mavlink::mapping::{self, Action};
 use hexd_links::mavlink::stations::Stations;
+use hexd_record::record::{Overflow, Recorder};
 use hexd_rig::rig::{LockstepRig, RigError};
 
 /// A fault must reach its safe behavior within this many control cycles of the controller
@@ -101,10 +104,14 @@ pub enum FaultKind {
     /// against faces): every behavior then pushes into obstacles no hip torque moves. Dynamic
     /// plant only (the quasi-static plant's hips have no obstacle torques).
     Wedged,
+    /// A recording whose disk fills (ENOSPC on the writer).
+    DiskFull,
+    /// A recording that crosses the file-size limit (EFBIG: SIGXFSZ is ignored).
+    FileSizeLimit,
 }
 
 impl FaultKind {
-    pub const ALL: [FaultKind; 14] = [
+    pub const ALL: [FaultKind; 16] = [
         FaultKind::DriveOffline,
         FaultKind::AxisError,
         FaultKind::OverTemperature,
@@ -119,6 +126,8 @@ impl FaultKind {
         FaultKind::GcsLoss,
         FaultKind::BadInput,
         FaultKind::Wedged,
+        FaultKind::DiskFull,
+        FaultKind::FileSizeLimit,
     ];
 
     pub fn name(self) -> &'static str {
@@ -137,6 +146,8 @@ impl FaultKind {
             FaultKind::GcsLoss => "GCS loss",
             FaultKind::BadInput => "burst of bad input",
             FaultKind::Wedged => "body wedged, legs blocked",
+            FaultKind::DiskFull => "full disk while recording",
+            FaultKind::FileSizeLimit => "SIGXFSZ (file-size limit) while recording",
         }
     }
 }
@@ -401,6 +412,8 @@ impl Watch {
 /// The campaign's state.
 struct Campaign {
     rig: LockstepRig,
+    /// The controller follows it from the start; the recording faults start a recording on it.
+    recorder: Arc<Recorder>,
     cfg: Config,
     rng: ChaCha8Rng,
     stations: Stations,
@@ -495,7 +508,8 @@ pub fn run(cfg: &Config, hours: f64, seed: u64) -> Result<CampaignReport, Campai
 
 impl Campaign {
     fn new(cfg: &Config, seed: u64) -> Result<Campaign, CampaignError> {
-        let rig = LockstepRig::standby(cfg)?;
+        let recorder = Recorder::new(&RecordConfig::default(), 0, Overflow::Drop);
+        let rig = LockstepRig::standby_recorded(cfg, Some(&recorder))?;
         let bad_port = rig.can_bus().attach_with_capacity(1);
         let expiry = Duration::try_from_secs_f64(cfg.mavlink.station_expiry_s)
             .unwrap_or(Duration::from_secs(10));
@@ -508,6 +522,7 @@ impl Campaign {
             prev_running: rig.snapshot().behavior,
             prev_active: false,
             rig,
+            recorder,
             cfg: cfg.clone(),
             rng: ChaCha8Rng::seed_from_u64(seed),
             stations: Stations::new(expiry),
@@ -1364,7 +1379,10 @@ impl Campaign {
     // ---- fault episodes ------------------------------------------------------------------
 
     fn episode(&mut self, kind: FaultKind) -> Check {
-        let hardware = !matches!(kind, FaultKind::BadInput);
+        let hardware = !matches!(
+            kind,
+            FaultKind::BadInput | FaultKind::DiskFull | FaultKind::FileSizeLimit
+        );
         self.prepare(kind == FaultKind::GcsLoss)?;
         self.fault = Some(kind);
         self.injected_cycle = self.rig.cycles();
@@ -1492,6 +1510,8 @@ impl Campaign {
                 }
             }
             FaultKind::BadInput => self.bad_input()?,
+            FaultKind::DiskFull => self.recording_write_error(libc::ENOSPC, hold_s)?,
+            FaultKind::FileSizeLimit => self.recording_write_error(libc::EFBIG, hold_s)?,
             FaultKind::Wedged => {
                 // Three to six legs blocked where they are, for up to 12 s of random commands:
                 // the current guard must let each go, and no winding may pass T_max.
@@ -1517,6 +1537,72 @@ impl Campaign {
         self.rows.entry(kind).or_default().survived += 1;
         self.fault = None;
         Ok(())
+    }
+
+    /// A recording fails on a write error (`os_error`, as a full disk or the file-size limit
+    /// makes it; injected on the writer): the robot goes on exactly as it was (state, arming,
+    /// behavior), a warning event says so within two cycles of the writer stopping, and the
+    /// episode's random operation goes on. The writer is a thread of its own: the campaign waits
+    /// for it (wall clock, bounded) without stepping, so runs stay deterministic.
+    fn recording_write_error(&mut self, os_error: i32, hold_s: f64) -> Check {
+        let path = std::env::temp_dir().join(format!(
+            "hexd-campaign-{}-{}.mcap",
+            std::process::id(),
+            self.rig.cycles()
+        ));
+        let _ = std::fs::remove_file(&path);
+        if let Err(e) = self.recorder.start_path(&path) {
+            return Err(self.violation(format!("cannot start the recording: {e}")));
+        }
+        self.steps(0.2)?;
+        let before = self.rig.snapshot_arc();
+        let newest = before.events.last().map_or(0, |e| e.id);
+        self.recorder.inject_write_error(os_error);
+        // One cycle hands the writer a record, which fails; then wait for the writer to stop.
+        self.step()?;
+        let t0 = Instant::now();
+        while self.recorder.status().recording {
+            if t0.elapsed() > Duration::from_secs(10) {
+                let _ = std::fs::remove_file(&path);
+                return Err(self.violation("the recording writer did not stop on a write error"));
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        let mut warned = false;
+        for _ in 0..MAX_REACTION_CYCLES {
+            self.step()?;
+            let s = self.rig.snapshot_arc();
+            warned |= s.events.iter().any(|e| {
+                e.id > newest
+                    && e.severity == Severity::Warning
+                    && e.text.starts_with("recording stopped")
+            });
+            if warned {
+                break;
+            }
+        }
+        let after = self.rig.snapshot_arc();
+        let _ = self.recorder.stop();
+        let _ = std::fs::remove_file(&path);
+        if !warned {
+            return Err(self.violation(format!(
+                "no warning event within {MAX_REACTION_CYCLES} cycles of the recording's write error"
+            )));
+        }
+        if (after.state, after.armed, after.behavior)
+            != (before.state, before.armed, before.behavior)
+        {
+            return Err(self.violation(format!(
+                "the recording's write error changed the robot: {:?}/{}/{:?} → {:?}/{}/{:?}",
+                before.state,
+                before.armed,
+                before.behavior,
+                after.state,
+                after.armed,
+                after.behavior
+            )));
+        }
+        self.operate(hold_s)
     }
 
     /// After the fault hold's lowering had time to finish: still in fault, and the healthy
