@@ -67,8 +67,13 @@ class Gcs:
             source_component=190,
             dialect="ardupilotmega",
         )
+        self.host, self.port = host, port
         self.target_system = 1
         self.target_component = 1
+        # Another node (a rover's system id and type) heartbeating at 5 Hz from pump() while
+        # set: it must never hold the ground-station failsafe off.
+        self.masker = None
+        self.last_mask_sent = 0.0
         self.heartbeats_on = True
         self.last_hb_sent = 0.0
         self.last_heartbeat = None  # the robot's last HEARTBEAT
@@ -88,6 +93,12 @@ class Gcs:
         """Receive one message (or None), keeping our 1 Hz heartbeat going."""
         if self.heartbeats_on and time.monotonic() - self.last_hb_sent >= 1.0:
             self.send_heartbeat()
+        if self.masker is not None and time.monotonic() - self.last_mask_sent >= 0.2:
+            self.masker.mav.heartbeat_send(
+                mavlink.MAV_TYPE_GROUND_ROVER, mavlink.MAV_AUTOPILOT_GENERIC, 0, 0,
+                mavlink.MAV_STATE_ACTIVE,
+            )
+            self.last_mask_sent = time.monotonic()
         if self.manual is not None and time.monotonic() - self.last_manual_sent >= 0.1:
             x, r = self.manual
             self.m.mav.manual_control_send(self.target_system, x, 0, 500, r, 0)
@@ -462,8 +473,13 @@ def run_test(gcs, http=None):
     gcs.send_heartbeat()
     gcs.heartbeats_on = False
     silent_since = gcs.last_hb_sent
-    # Keep steering the walk meanwhile: only HEARTBEATs count for the failsafe.
+    # Keep steering the walk meanwhile: only HEARTBEATs count for the failsafe. And another
+    # node (system id 2, a rover) heartbeats all along: only the ground station's count.
     gcs.manual = (300, 0)
+    gcs.masker = mavutil.mavlink_connection(
+        f"udpout:{gcs.host}:{gcs.port}", source_system=2, source_component=1,
+        dialect="ardupilotmega",
+    )
     gcs.wait_mode(REACTIVE_STAND, fs + 1.0 + 0.5)
     took = time.monotonic() - silent_since
     gcs.manual = None
@@ -480,7 +496,15 @@ def run_test(gcs, http=None):
                 f"/status after the failsafe: paused {st['paused']}, paused_behavior "
                 f"{st['paused_behavior']}, gcs {st['gcs']}; expected a paused walk, failsafe active"
             )
-    print(f"ok GCS failsafe: pause-and-stand {took:.2f} s after the last heartbeat")
+        if st["gcs"]["connected"] or st["gcs"]["stations"] < 2:
+            raise Failure(
+                f"/status gcs {st['gcs']} while only the rover heartbeats: expected not "
+                "connected, the rover listed"
+            )
+    gcs.masker.close()
+    gcs.masker = None
+    print(f"ok GCS failsafe: pause-and-stand {took:.2f} s after the last heartbeat, "
+          "a rover heartbeating all along")
     gcs.heartbeats_on = True
     gcs.send_heartbeat()
     gcs.param_set("FS_GCS_TIMEOUT", params["FS_GCS_TIMEOUT"])

@@ -234,7 +234,10 @@ fi
 # ---- 3c. MAVSDK: the native binding's stock actions and telemetry ----
 if wanted 3c; then
 step "MAVSDK: mavsdk_interop.py (MAVSDK ground station, every stock action) against hexd serve --sim"
-cp config/xrhex.toml "$tmp/serve.toml"
+# MAVSDK's ground station is system 245: a second ground station, allowed the documented way
+# (docs/mavlink-operators.md), so its heartbeats count and its telemetry is not credit-limited.
+sed 's/^extra_gcs_system_ids = \[\]/extra_gcs_system_ids = [245]/' config/xrhex.toml > "$tmp/serve.toml"
+grep -q '^extra_gcs_system_ids = \[245\]' "$tmp/serve.toml"
 serve "$tmp/serve.toml" mavsdk
 timeout 300 "$PY" tests/interop/mavsdk_interop.py --mavlink-port "$mav_port" --http-port "$http_port" \
   || fail_with_log "$serve_log"

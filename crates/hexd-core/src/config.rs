@@ -842,6 +842,14 @@ pub struct MavlinkConfig {
     pub signing_key: Option<String>,
     /// FS_GCS_TIMEOUT: ground-station heartbeat loss while walking → pause-and-stand, s.
     pub gcs_timeout_s: f64,
+    /// System id of the ground station (ArduPilot's SYSID_MYGCS): only its MAV_TYPE_GCS
+    /// HEARTBEATs keep the ground-station failsafe from firing, and its disarm, emergency stop,
+    /// pause and sit go ahead of every other peer's commands. Other nodes are listed, nothing
+    /// more.
+    pub gcs_system_id: u8,
+    /// Further ground stations with the same rights as `gcs_system_id` (a second operator's
+    /// station, a backup laptop), each a system id 1..=255 other than `system_id`.
+    pub extra_gcs_system_ids: Vec<u8>,
     /// A station not heard from for this long no longer receives telemetry, s.
     pub station_expiry_s: f64,
 }
@@ -866,6 +874,26 @@ impl MavlinkConfig {
                 format!("unknown MAV_TYPE, use one of {}", MAV_TYPES.join(", ")),
             );
         }
+        if self.gcs_system_id == self.system_id {
+            v.issue(
+                "mavlink.gcs_system_id",
+                format!(
+                    "is hexd's own mavlink.system_id ({}): the ground station needs an id of its own",
+                    self.system_id
+                ),
+            );
+        }
+        for (i, id) in self.extra_gcs_system_ids.iter().enumerate() {
+            if *id == 0 || *id == self.system_id {
+                v.issue(
+                    format!("mavlink.extra_gcs_system_ids[{i}]"),
+                    format!(
+                        "{id} is not a ground station's id (0 is broadcast, {} is hexd's own)",
+                        self.system_id
+                    ),
+                );
+            }
+        }
         if let Some(k) = &self.signing_key
             && (k.len() != 64 || !k.chars().all(|c| c.is_ascii_hexdigit()))
         {
@@ -887,6 +915,8 @@ impl Default for MavlinkConfig {
             vehicle_type: "GROUND_ROVER".into(),
             signing_key: None,
             gcs_timeout_s: 5.0,
+            gcs_system_id: 255,
+            extra_gcs_system_ids: Vec::new(),
             station_expiry_s: 10.0,
         }
     }
@@ -1875,6 +1905,7 @@ pub static NUMERIC_KEYS: &[NumericKey] = &[
     key!("mavlink.system_id", 1, 255, mavlink.system_id),
     key!("mavlink.component_id", 1, 255, mavlink.component_id),
     key!("mavlink.gcs_timeout_s", 0.5, 600.0, mavlink.gcs_timeout_s),
+    key!("mavlink.gcs_system_id", 1, 255, mavlink.gcs_system_id),
     key!(
         "mavlink.station_expiry_s",
         0.5,

@@ -26,7 +26,14 @@
 //!   axes sit: behavior `sit` while the state stays `fault`) within [`MAX_REACTION_CYCLES`],
 //!   with the warning and the critical event, and the healthy legs' targets reach the sit pose;
 //! - a ground-station failsafe while walking pauses (reactive stand) within
-//!   [`MAX_REACTION_CYCLES`], reported in the link state and the events;
+//!   [`MAX_REACTION_CYCLES`], reported in the link state and the events; it fires within
+//!   `mavlink.gcs_timeout_s` of the ground station's last heartbeat also while another node
+//!   (a rover's system id and MAV_TYPE) keeps heartbeating (the masking peer);
+//! - while another peer floods the endpoint's request queue ([`hexd_links::mavlink::queue`],
+//!   [`FLOOD_RATE_HZ`] DO_SET_MODE), the ground station's disarm, emergency stop, pause or sit
+//!   is never refused as busy, starts in the cycle it arrives and is answered by the
+//!   supervisor within [`MAX_REACTION_CYCLES`] (a disarm or emergency stop accepted, the robot
+//!   disarmed or in fault at once: the flooding peer);
 //! - standing behaviors' targets stay within `robot.joint_limit_rad` of a whole leg turn (or
 //!   move toward it), and no drive's current exceeds `drive.current_limit_a`;
 //! - no winding is ever above T_max (the simulated truth), and a winding the controller has
@@ -68,7 +75,8 @@ use hexd_drive::drive::loopback::LoopbackPort;
 use hexd_links::http::error::parse_json;
 use hexd_links::http::routes::{ArmRequest, BehaviorRequest, WalkRequest};
 use hexd_links::mavlink::mapping::{self, Action};
-use hexd_links::mavlink::stations::Stations;
+use hexd_links::mavlink::queue::{self as mav_queue, Queue, Worker};
+use hexd_links::mavlink::stations::{GcsIdentity, Heard, Stations};
 use hexd_rig::rig::{LockstepRig, RigError};
 
 /// A fault must reach its safe behavior within this many control cycles of the controller
@@ -78,6 +86,11 @@ pub const MAX_REACTION_CYCLES: u64 = 2;
 pub const MAX_RSS_GROWTH: f64 = 0.05;
 /// Simulated time before the first RSS sample (allocations settle: event ring, histories).
 const WARMUP_S: f64 = 120.0;
+/// The flooding peer's DO_SET_MODE rate (the rate that got the ground station's disarm
+/// TEMPORARILY_REJECTED before it had a lane of its own).
+pub const FLOOD_RATE_HZ: f64 = 20_000.0;
+/// The masking peer's and the flooding peer's system id (not a ground station's).
+const OTHER_SYSTEM_ID: u32 = 2;
 
 /// The faults the campaign injects.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize)]
@@ -101,10 +114,16 @@ pub enum FaultKind {
     /// against faces): every behavior then pushes into obstacles no hip torque moves. Dynamic
     /// plant only (the quasi-static plant's hips have no obstacle torques).
     Wedged,
+    /// The ground station falls silent while another node (system id 2, MAV_TYPE_GROUND_ROVER)
+    /// keeps heartbeating at 1 Hz: the failsafe must fire all the same.
+    MaskingPeer,
+    /// Another peer floods DO_SET_MODE at [`FLOOD_RATE_HZ`] while the ground station sends a
+    /// disarm, emergency stop, pause or sit: it must land at once.
+    FloodingPeer,
 }
 
 impl FaultKind {
-    pub const ALL: [FaultKind; 14] = [
+    pub const ALL: [FaultKind; 16] = [
         FaultKind::DriveOffline,
         FaultKind::AxisError,
         FaultKind::OverTemperature,
@@ -119,6 +138,8 @@ impl FaultKind {
         FaultKind::GcsLoss,
         FaultKind::BadInput,
         FaultKind::Wedged,
+        FaultKind::MaskingPeer,
+        FaultKind::FloodingPeer,
     ];
 
     pub fn name(self) -> &'static str {
@@ -137,6 +158,8 @@ impl FaultKind {
             FaultKind::GcsLoss => "GCS loss",
             FaultKind::BadInput => "burst of bad input",
             FaultKind::Wedged => "body wedged, legs blocked",
+            FaultKind::MaskingPeer => "GCS loss masked by another node's heartbeats",
+            FaultKind::FloodingPeer => "another peer flooding while the GCS makes the robot safe",
         }
     }
 }
@@ -404,10 +427,14 @@ struct Campaign {
     cfg: Config,
     rng: ChaCha8Rng,
     stations: Stations,
+    identity: GcsIdentity,
     t0: Instant,
     gcs_addr: SocketAddr,
     gcs_beating: bool,
     next_gcs_beat_s: f64,
+    /// The masking peer heartbeats (another node's system id and MAV_TYPE).
+    masker_beating: bool,
+    next_masker_beat_s: f64,
     /// Before this cycle: walking unpaused, and the failsafe already on (its rising edge is the
     /// supervisor firing it, which must pause a walk at once).
     gcs_was_walking: bool,
@@ -511,10 +538,13 @@ impl Campaign {
             cfg: cfg.clone(),
             rng: ChaCha8Rng::seed_from_u64(seed),
             stations: Stations::new(expiry),
+            identity: GcsIdentity::from_config(&cfg.mavlink),
             t0: Instant::now(),
             gcs_addr: SocketAddr::from(([127, 0, 0, 1], 14551)),
             gcs_beating: true,
             next_gcs_beat_s: 0.0,
+            masker_beating: false,
+            next_masker_beat_s: 0.0,
             gcs_was_walking: false,
             gcs_was_failsafe: false,
             mav_seq: 0,
@@ -598,31 +628,58 @@ impl Campaign {
         }
     }
 
+    /// One HEARTBEAT of MAV_TYPE `mavtype` from system `system_id` at `addr`, encoded and
+    /// parsed, into the endpoint's station table as the endpoint classifies it.
+    fn heartbeat_from(
+        &mut self,
+        addr: SocketAddr,
+        system_id: u32,
+        mavtype: MavType,
+        now: Instant,
+    ) -> Check {
+        let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode: 0,
+            mavtype,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+            base_mode: MavModeFlag::empty(),
+            system_status: MavState::MAV_STATE_ACTIVE,
+            mavlink_version: 3,
+        });
+        let mut header = self.mav_header();
+        header.system_id = system_id;
+        let (header, msg) = self.mav_roundtrip_as(header, &hb)?;
+        let sys = u8::try_from(header.system_id).unwrap_or(u8::MAX);
+        let heard = match msg {
+            MavMessage::HEARTBEAT(h)
+                if self
+                    .identity
+                    .counts(sys, h.mavtype == MavType::MAV_TYPE_GCS) =>
+            {
+                Heard::GcsHeartbeat
+            }
+            MavMessage::HEARTBEAT(_) => Heard::NodeHeartbeat,
+            _ => Heard::Frame,
+        };
+        self.stations
+            .seen(addr, sys, header.component_id, heard, now);
+        Ok(())
+    }
+
     /// The ground station's side of the MAVLink endpoint, on simulated time: 1 Hz HEARTBEAT
     /// frames (encoded and parsed) into the endpoint's station table, its failsafe check, and
-    /// the link state it tells the loop.
+    /// the link state it tells the loop; the masking peer's heartbeats go in the same way.
     fn gcs_tick(&mut self) -> Check {
         let t = self.rig.time_s();
         let now = self.now_instant();
         if self.gcs_beating && t >= self.next_gcs_beat_s {
             self.next_gcs_beat_s = t + 1.0;
-            let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-                custom_mode: 0,
-                mavtype: MavType::MAV_TYPE_GCS,
-                autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
-                base_mode: MavModeFlag::empty(),
-                system_status: MavState::MAV_STATE_ACTIVE,
-                mavlink_version: 3,
-            });
-            let (header, msg) = self.mav_roundtrip(&hb)?;
-            let heartbeat = matches!(msg, MavMessage::HEARTBEAT(_));
-            self.stations.seen(
-                self.gcs_addr,
-                u8::try_from(header.system_id).unwrap_or(u8::MAX),
-                header.component_id,
-                heartbeat,
-                now,
-            );
+            let sys = u32::from(self.cfg.mavlink.gcs_system_id);
+            self.heartbeat_from(self.gcs_addr, sys, MavType::MAV_TYPE_GCS, now)?;
+        }
+        if self.masker_beating && t >= self.next_masker_beat_s {
+            self.next_masker_beat_s = t + 1.0;
+            let addr = SocketAddr::from(([127, 0, 0, 1], 14552));
+            self.heartbeat_from(addr, OTHER_SYSTEM_ID, MavType::MAV_TYPE_GROUND_ROVER, now)?;
         }
         self.stations.expire(now);
         let s = self.rig.snapshot();
@@ -971,6 +1028,15 @@ impl Campaign {
     /// frame reader and dialect parser.
     fn mav_roundtrip(&mut self, msg: &MavMessage) -> Result<(MavHeader, MavMessage), Violation> {
         let header = self.mav_header();
+        self.mav_roundtrip_as(header, msg)
+    }
+
+    /// [`Campaign::mav_roundtrip`] with a given header (another peer's system id).
+    fn mav_roundtrip_as(
+        &mut self,
+        header: MavHeader,
+        msg: &MavMessage,
+    ) -> Result<(MavHeader, MavMessage), Violation> {
         let mut buf = Vec::with_capacity(64);
         if let Err(e) = mavlink::write_v2_msg(&mut buf, header, msg) {
             return Err(self.violation(format!("cannot encode {}: {e}", msg.message_name())));
@@ -1365,7 +1431,10 @@ impl Campaign {
 
     fn episode(&mut self, kind: FaultKind) -> Check {
         let hardware = !matches!(kind, FaultKind::BadInput);
-        self.prepare(kind == FaultKind::GcsLoss)?;
+        self.prepare(matches!(
+            kind,
+            FaultKind::GcsLoss | FaultKind::MaskingPeer | FaultKind::FloodingPeer
+        ))?;
         self.fault = Some(kind);
         self.injected_cycle = self.rig.cycles();
         self.detected = false;
@@ -1472,7 +1541,9 @@ impl Campaign {
                 }
                 self.operate(hold_s)?;
             }
-            FaultKind::GcsLoss => {
+            FaultKind::GcsLoss | FaultKind::MaskingPeer => {
+                self.masker_beating = kind == FaultKind::MaskingPeer;
+                self.next_masker_beat_s = self.rig.time_s();
                 self.gcs_beating = false;
                 let timeout = self.cfg.mavlink.gcs_timeout_s;
                 let extra_s = self.rng.random_range(0.5..3.0);
@@ -1482,15 +1553,20 @@ impl Campaign {
                         "the GCS failsafe did not fire within {timeout} s of the last heartbeat"
                     )));
                 }
+                if self.rig.snapshot().gcs.connected {
+                    return Err(self.violation("gcs.connected while only another node heartbeats"));
+                }
                 self.gcs_beating = true;
                 self.next_gcs_beat_s = self.rig.time_s();
                 self.steps(1.2)?;
+                self.masker_beating = false;
                 if self.rig.snapshot().gcs.failsafe_active {
                     return Err(
                         self.violation("the GCS failsafe stayed on after heartbeats resumed")
                     );
                 }
             }
+            FaultKind::FloodingPeer => self.flood(hold_s)?,
             FaultKind::BadInput => self.bad_input()?,
             FaultKind::Wedged => {
                 // Three to six legs blocked where they are, for up to 12 s of random commands:
@@ -1516,6 +1592,142 @@ impl Campaign {
         self.recover()?;
         self.rows.entry(kind).or_default().survived += 1;
         self.fault = None;
+        Ok(())
+    }
+
+    /// The flooding peer: another station's DO_SET_MODE at [`FLOOD_RATE_HZ`] through the
+    /// endpoint's own request queue for `hold_s`, and, at a random moment, the ground
+    /// station's disarm, emergency stop, pause or sit. What the queue starts goes to the loop
+    /// as the endpoint's workers send it; each is answered in the cycle that takes it.
+    fn flood(&mut self, hold_s: f64) -> Check {
+        let flooder = SocketAddr::from(([127, 0, 0, 1], 14553));
+        let dt = self.rig.dt_s();
+        let per_cycle = (FLOOD_RATE_HZ * dt).ceil().max(1.0) as usize;
+        let cycles = (hold_s / dt).round().max(2.0) as u64;
+        let safe_at = self.rng.random_range(0..cycles / 2);
+        let safe = [
+            Command::Arm(false),
+            Command::Estop,
+            Command::Pause,
+            Command::SetBehavior(BehaviorKind::Sit),
+        ][self.rng.random_range(0..4)]
+        .clone();
+        let modes = [
+            BehaviorKind::Stand,
+            BehaviorKind::ReactiveStand,
+            BehaviorKind::Walk,
+            BehaviorKind::ReactiveWalk,
+        ];
+        // (gcs, command) queued; (worker, gcs, answer) in flight.
+        let mut q: Queue<(bool, Command)> = Queue::default();
+        let mut flight: Vec<(Worker, bool, oneshot::Receiver<CommandOutcome>)> = Vec::new();
+        let mut gcs_sent: Option<u64> = None;
+        let mut gcs_done = false;
+        let mut refused = 0u64;
+        for k in 0..cycles {
+            // The flood: one frame through the reader and the mapping, the rest its copies.
+            let mode = modes[self.rng.random_range(0..modes.len())];
+            let msg = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+                param1: 1.0,
+                param2: mapping::custom_mode(mode) as f32,
+                command: MavCmd::MAV_CMD_DO_SET_MODE,
+                target_system: 1,
+                target_component: 1,
+                ..COMMAND_LONG_DATA::DEFAULT
+            });
+            let mut header = self.mav_header();
+            header.system_id = OTHER_SYSTEM_ID;
+            let (_, parsed) = self.mav_roundtrip_as(header, &msg)?;
+            let Some(command) = (match &parsed {
+                MavMessage::COMMAND_LONG(d) => {
+                    match mapping::decode_command(&mapping::CommandFrame::from_long(d)) {
+                        Action::Supervisor { command, .. } => Some(command),
+                        _ => None,
+                    }
+                }
+                _ => None,
+            }) else {
+                return Err(self.violation(format!("{parsed:?} did not map to a command")));
+            };
+            for _ in 0..per_cycle {
+                let safety = mav_queue::is_safety(&command);
+                if q.push(flooder, false, safety, (false, command.clone()))
+                    .is_err()
+                {
+                    refused += 1;
+                }
+            }
+            if k == safe_at {
+                let gcs = self.gcs_addr;
+                if q.push(gcs, true, true, (true, safe.clone())).is_err() {
+                    return Err(self.violation(format!(
+                        "the ground station's {safe:?} was refused during a flood"
+                    )));
+                }
+                gcs_sent = Some(self.rig.cycles());
+            }
+            for (w, _, (gcs, command)) in q.dispatch() {
+                if gcs && gcs_sent != Some(self.rig.cycles()) {
+                    return Err(self.violation(format!(
+                        "the ground station's {safe:?} waited behind the flood"
+                    )));
+                }
+                let rx = self.rig.submit(command, CommandSource::Mavlink);
+                self.mavlink.sent += 1;
+                flight.push((w, gcs, rx));
+            }
+            self.step()?;
+            for (w, gcs, mut rx) in std::mem::take(&mut flight) {
+                let outcome = match rx.try_recv() {
+                    Ok(o) => o,
+                    Err(_) => {
+                        return Err(
+                            self.violation("a flooded request was not answered in its cycle")
+                        );
+                    }
+                };
+                q.finished(w);
+                self.mavlink.answered += 1;
+                if outcome.is_ok() {
+                    self.mavlink.accepted += 1;
+                } else {
+                    self.mavlink.refused += 1;
+                }
+                if !gcs {
+                    continue;
+                }
+                gcs_done = true;
+                let waited = self.rig.cycles() - gcs_sent.unwrap_or(0);
+                let s = self.rig.snapshot_arc();
+                let landed = match (&safe, &outcome) {
+                    (Command::Arm(false), Ok(())) => !s.armed,
+                    (Command::Estop, Ok(())) => s.state == SystemState::Fault,
+                    (Command::Arm(false) | Command::Estop, Err(_)) => false,
+                    // Pause and sit: the supervisor's own answer (the flood may have changed
+                    // the behavior first); never "busy" or "unavailable".
+                    (_, Err(r)) => !matches!(
+                        r.kind,
+                        RefusalKind::Unavailable | RefusalKind::TemporarilyRejected
+                    ),
+                    (_, Ok(())) => true,
+                };
+                if !landed || waited > MAX_REACTION_CYCLES {
+                    return Err(self.violation(format!(
+                        "the ground station's {safe:?} during a flood: {outcome:?} after {waited} cycles"
+                    )));
+                }
+                self.note_reaction(waited);
+                self.mark_detected();
+            }
+        }
+        if !gcs_done {
+            return Err(self.violation(format!(
+                "the ground station's {safe:?} was not answered during the flood"
+            )));
+        }
+        if refused == 0 {
+            return Err(self.violation("the flood was never refused: no flood"));
+        }
         Ok(())
     }
 
@@ -1841,6 +2053,8 @@ mod tests {
             FaultKind::OverTemperature,
             FaultKind::HotFaultHold,
             FaultKind::GcsLoss,
+            FaultKind::MaskingPeer,
+            FaultKind::FloodingPeer,
         ] {
             let row = &c.rows[&kind];
             assert!(row.reactions >= 1, "{kind:?}: {row:?}");

@@ -1,16 +1,26 @@
 //! The MAVLink endpoint: owns the UDP socket, keeps the station table, streams telemetry, turns
 //! commands into `Command`s for the supervisor and answers each one.
 //!
-//! One task owns the socket and all state. Supervisor requests run one at a time, in arrival
-//! order, on a worker task so that a slow answer (bounded by `CommandSender`'s timeout) never
-//! stops heartbeats, telemetry or the failsafe; their answers come back to the owner, which
-//! sends the COMMAND_ACK / PARAM_VALUE.
+//! One task owns the socket and all state. Supervisor requests run on two worker tasks, one
+//! request each at a time, so that a slow answer (bounded by `CommandSender`'s timeout) never
+//! stops heartbeats, telemetry or the failsafe; which request runs next is [`super::queue`]'s
+//! (the ground station's never wait for another peer's); their answers come back to the owner,
+//! which sends the COMMAND_ACK / PARAM_VALUE.
+//!
+//! Per peer (source address) the endpoint keeps its own telemetry schedule (SET_MESSAGE_INTERVAL
+//! changes only the asking station's streams), its own MAVFTP session, a command rate limit
+//! and, for an unsigned peer that is not a configured ground station or static peer, a reply
+//! credit: every datagram it sends lets hexd send it at most [`REPLY_CREDIT_PER_DATAGRAM`]
+//! (at most [`REPLY_CREDIT_MAX`] banked), so a spoofed 17-byte HEARTBEAT or PARAM_REQUEST_LIST
+//! cannot turn hexd into an amplifier.
 
 use super::MavlinkError;
 use super::mapping::{self, Action, CommandAck, CommandFrame, EscContext};
 use super::params as wire_params;
-use super::stations::Stations;
-use super::telemetry::Streams;
+use super::queue::{self, Queue, TokenBucket, Worker};
+use super::signing::{self, Verifier};
+use super::stations::{GcsIdentity, Heard, Stations};
+use super::telemetry::{DEFAULT_STREAMS, Streams};
 use ::mavlink::dialects::ardupilotmega::{
     ATTITUDE_DATA, AUTOPILOT_VERSION_DATA, AVAILABLE_MODES_DATA, BATTERY_STATUS_DATA,
     CURRENT_MODE_DATA, ESC_INFO_DATA, ESC_STATUS_DATA, ESC_TELEMETRY_1_TO_4_DATA,
@@ -27,6 +37,7 @@ use hexd_control::control::api::{
     BehaviorKind, Command, CommandOutcome, CommandSource, LinkHandle, Snapshot,
 };
 use hexd_core::config::Config;
+use std::collections::HashMap;
 use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -47,6 +58,13 @@ pub struct EndpointStats {
     pub ignored_other_target: u64,
     pub recv_errors: u64,
     pub send_errors: u64,
+    /// Frames from newcomers not listed: the station table was full of ground stations still
+    /// heartbeating.
+    pub refused_stations: u64,
+    /// Datagrams not sent because an unknown unsigned peer's reply credit was spent.
+    pub reply_credit_dropped: u64,
+    /// Requests refused by a peer's command rate limit or its share of the queue.
+    pub rate_limited: u64,
 }
 
 /// Where an answer goes once the supervisor replied.
@@ -74,6 +92,7 @@ struct Job {
 
 #[derive(Debug)]
 struct Done {
+    worker: Worker,
     reply: Reply,
     outcome: CommandOutcome,
     /// For PARAM_SET: the first snapshot published after the loop answered, so that a refused
@@ -93,17 +112,53 @@ const MOTOR_TEXT_GAP: Duration = Duration::from_secs(1);
 const NAV_TEXT_GAP: Duration = Duration::from_secs(5);
 /// Longest wait for the snapshot that follows a PARAM_SET answer (many control cycles).
 const SNAPSHOT_WAIT: Duration = Duration::from_millis(250);
+/// Datagrams hexd may send an unknown unsigned peer per datagram it received from it.
+pub const REPLY_CREDIT_PER_DATAGRAM: u32 = 16;
+/// Most reply credit an unknown unsigned peer can bank.
+pub const REPLY_CREDIT_MAX: u32 = 64;
+/// Shortest gap between two walk commands from streams (MANUAL_CONTROL, RC override) into the
+/// loop's queue; a faster stream's latest value goes at the next tick.
+const WALK_NOTIFY_GAP: Duration = Duration::from_millis(20);
+
+/// What the endpoint keeps per peer (source address): bounded by the station table plus the
+/// static peers.
+#[derive(Debug)]
+struct Peer {
+    streams: Streams,
+    ftp: super::ftp::Server,
+    commands: TokenBucket,
+    /// Datagrams hexd may still send (unknown unsigned peers only).
+    credit: u32,
+}
+
+impl Peer {
+    fn new(now: Instant) -> Peer {
+        Peer {
+            streams: Streams::new(now),
+            ftp: super::ftp::Server::default(),
+            commands: TokenBucket::new(queue::PEER_COMMAND_RATE_HZ, queue::PEER_COMMAND_BURST),
+            credit: 0,
+        }
+    }
+}
 
 struct Endpoint {
     cfg: Config,
     system_id: u8,
     component_id: u8,
     mavtype: MavType,
-    peers: Vec<SocketAddr>,
+    /// `mavlink.peers`: always sent telemetry, never credit-limited.
+    static_peers: Vec<SocketAddr>,
     link: LinkHandle,
+    /// Signs outgoing frames only (it never verifies, so nothing a peer sends moves its clock).
     signing: Option<SigningData>,
+    /// Checks incoming signatures and timestamps against hexd's clock.
+    verifier: Option<Verifier>,
+    identity: GcsIdentity,
     stations: Stations,
-    streams: Streams,
+    peers: HashMap<SocketAddr, Peer>,
+    /// Whether the current datagram already earned its sender reply credit.
+    credited: bool,
     stats: EndpointStats,
     sequence: u8,
     started: Instant,
@@ -118,16 +173,61 @@ struct Endpoint {
     /// Per motor: the ESC_INFO facts last announced by STATUSTEXT and when (`None` until the
     /// first snapshot was seen).
     motor_announced: Option<Vec<(mapping::MotorFacts, Option<Instant>)>>,
-    /// MAVLink FTP: the parameter file.
-    ftp: super::ftp::Server,
     /// The id of the last STATUSTEXT that could have chunks ([`Endpoint::next_text_id`]).
     text_id: u16,
     /// When a sender was last told that hexd cannot navigate ([`Endpoint::nav_text`]).
     last_nav_text: Option<Instant>,
     /// (custom_mode, armed, system_status) of the last HEARTBEAT sent.
     last_heartbeat: Option<(u32, bool, u8)>,
-    jobs: mpsc::Sender<Job>,
+    queue: Queue<Job>,
+    /// The priority and the normal worker's inboxes (one request each at a time).
+    workers: [mpsc::Sender<Job>; 2],
+    /// A walk from a stream waiting for WALK_NOTIFY_GAP, and when the last one went.
+    pending_walk: Option<Command>,
+    last_walk_notify: Option<Instant>,
     out: Vec<(SocketAddr, Vec<u8>)>,
+}
+
+fn worker_slot(w: Worker) -> usize {
+    match w {
+        Worker::Priority => 0,
+        Worker::Normal => 1,
+    }
+}
+
+/// One worker: runs its requests one at a time and sends each answer back.
+fn spawn_worker(
+    worker: Worker,
+    link: &LinkHandle,
+    done_tx: mpsc::Sender<Done>,
+) -> (mpsc::Sender<Job>, tokio::task::JoinHandle<()>) {
+    let (tx, mut rx) = mpsc::channel::<Job>(1);
+    let commands = link.commands.clone();
+    let mut snapshots = link.snapshots.clone();
+    let task = tokio::spawn(async move {
+        while let Some(job) = rx.recv().await {
+            let outcome = commands.request(job.command, CommandSource::Mavlink).await;
+            // The loop answers during a cycle and publishes that cycle's snapshot after it:
+            // the next snapshot from now on shows the parameters after this request.
+            let snapshot = if matches!(job.reply, Reply::Param { .. }) {
+                snapshots.mark_unchanged();
+                let _ = tokio::time::timeout(SNAPSHOT_WAIT, snapshots.changed()).await;
+                Some(snapshots.borrow().clone())
+            } else {
+                None
+            };
+            let done = Done {
+                worker,
+                reply: job.reply,
+                outcome,
+                snapshot,
+            };
+            if done_tx.send(done).await.is_err() {
+                break;
+            }
+        }
+    });
+    (tx, task)
 }
 
 /// Parse the 64-hex-character key (validated by `Config::validate`, checked again here).
@@ -183,41 +283,15 @@ pub async fn run(
             })
         })
         .collect::<Result<Vec<_>, _>>()?;
-    let signing = match &cfg.mavlink.signing_key {
-        Some(k) => Some(SigningData::from_config(SigningConfig::new(
-            signing_key(k)?,
-            0,
-            true,
-            false,
-        ))),
+    let key = match &cfg.mavlink.signing_key {
+        Some(k) => Some(signing_key(k)?),
         None => None,
     };
-    let (jobs_tx, mut jobs_rx) = mpsc::channel::<Job>(64);
-    let (done_tx, mut done_rx) = mpsc::channel::<Done>(64);
-    let commands = link.commands.clone();
-    let mut snapshots = link.snapshots.clone();
-    let worker = tokio::spawn(async move {
-        while let Some(job) = jobs_rx.recv().await {
-            let outcome = commands.request(job.command, CommandSource::Mavlink).await;
-            // The loop answers during a cycle and publishes that cycle's snapshot after it:
-            // the next snapshot from now on shows the parameters after this request.
-            let snapshot = if matches!(job.reply, Reply::Param { .. }) {
-                snapshots.mark_unchanged();
-                let _ = tokio::time::timeout(SNAPSHOT_WAIT, snapshots.changed()).await;
-                Some(snapshots.borrow().clone())
-            } else {
-                None
-            };
-            let done = Done {
-                reply: job.reply,
-                outcome,
-                snapshot,
-            };
-            if done_tx.send(done).await.is_err() {
-                break;
-            }
-        }
-    });
+    let signing = key.map(|k| SigningData::from_config(SigningConfig::new(k, 0, true, false)));
+    let verifier = key.map(Verifier::new);
+    let (done_tx, mut done_rx) = mpsc::channel::<Done>(4);
+    let (priority_tx, priority_task) = spawn_worker(Worker::Priority, &link, done_tx.clone());
+    let (normal_tx, normal_task) = spawn_worker(Worker::Normal, &link, done_tx);
 
     let now = Instant::now();
     let initial = link.snapshots.borrow().clone();
@@ -225,14 +299,17 @@ pub async fn run(
         system_id: cfg.mavlink.system_id,
         component_id: cfg.mavlink.component_id,
         mavtype: mapping::mav_type(&cfg.mavlink.vehicle_type),
-        peers,
+        peers: peers.iter().map(|p| (*p, Peer::new(now))).collect(),
+        static_peers: peers,
         signing,
+        verifier,
+        identity: GcsIdentity::from_config(&cfg.mavlink),
+        credited: false,
         // Validated by the config's range; checked again so that no number can panic the link.
         stations: Stations::new(
             Duration::try_from_secs_f64(cfg.mavlink.station_expiry_s)
                 .unwrap_or(Duration::from_secs(10)),
         ),
-        streams: Streams::new(now),
         stats: EndpointStats::default(),
         sequence: 0,
         started: now,
@@ -243,11 +320,13 @@ pub async fn run(
         last_manual: None,
         walk_cmd: (0.0, 0.0),
         motor_announced: None,
-        ftp: super::ftp::Server::default(),
         text_id: 0,
         last_nav_text: None,
         last_heartbeat: None,
-        jobs: jobs_tx,
+        queue: Queue::default(),
+        workers: [priority_tx, normal_tx],
+        pending_walk: None,
+        last_walk_notify: None,
         out: Vec::new(),
         link,
         cfg,
@@ -305,7 +384,8 @@ pub async fn run(
             }
         }
     }
-    worker.abort();
+    priority_task.abort();
+    normal_task.abort();
     tracing::info!(stats = ?ep.stats, "mavlink endpoint stopped");
     Ok(())
 }
@@ -356,7 +436,7 @@ impl Endpoint {
     /// Every live station plus the static peers, without duplicates.
     fn targets(&self, now: Instant) -> Vec<SocketAddr> {
         let mut t: Vec<SocketAddr> = self.stations.live(now).map(|s| s.addr).collect();
-        for p in &self.peers {
+        for p in &self.static_peers {
             if !t.contains(p) {
                 t.push(*p);
             }
@@ -364,9 +444,34 @@ impl Endpoint {
         t
     }
 
+    /// An unsigned peer that is neither a configured ground station nor a static peer: what
+    /// hexd sends it is bounded by the datagrams it sends ([`Peer::credit`]).
+    fn credit_limited(&self, to: SocketAddr) -> bool {
+        self.verifier.is_none()
+            && !self.static_peers.contains(&to)
+            && !self
+                .stations
+                .get(to)
+                .is_some_and(|s| self.identity.is_gcs_id(s.system_id))
+    }
+
+    /// Queue one datagram for `to`, within its reply credit.
+    fn emit(&mut self, to: SocketAddr, bytes: Vec<u8>) {
+        if self.credit_limited(to) {
+            match self.peers.get_mut(&to) {
+                Some(p) if p.credit > 0 => p.credit -= 1,
+                _ => {
+                    self.stats.reply_credit_dropped += 1;
+                    return;
+                }
+            }
+        }
+        self.out.push((to, bytes));
+    }
+
     fn send_to(&mut self, to: SocketAddr, msg: &MavMessage) {
         if let Some(b) = self.encode(msg) {
-            self.out.push((to, b));
+            self.emit(to, b);
         }
     }
 
@@ -377,7 +482,7 @@ impl Endpoint {
         }
         if let Some(b) = self.encode(msg) {
             for t in targets {
-                self.out.push((t, b.clone()));
+                self.emit(t, b.clone());
             }
         }
     }
@@ -420,7 +525,7 @@ impl Endpoint {
             &ack,
             self.signing.as_ref(),
         ) {
-            Ok(_) => self.out.push((to, bytes)),
+            Ok(_) => self.emit(to, bytes),
             Err(e) => tracing::warn!(error = %e, "cannot encode COMMAND_ACK"),
         }
     }
@@ -429,6 +534,7 @@ impl Endpoint {
 
     fn on_datagram(&mut self, data: &[u8], from: SocketAddr, now: Instant) {
         self.stats.datagrams += 1;
+        self.credited = false;
         let mut reader = MavlinkReader::new(data);
         let mut frames = 0u32;
         // The reader skips bytes that are not a CRC-valid frame and ends with EOF.
@@ -443,10 +549,10 @@ impl Endpoint {
 
     fn on_frame(&mut self, raw: &MAVLinkMessageRaw, from: SocketAddr, now: Instant) {
         self.stats.frames += 1;
-        if let Some(signing) = &self.signing {
+        if let Some(verifier) = &mut self.verifier {
             let ok = match raw {
                 MAVLinkMessageRaw::V1(_) => false,
-                MAVLinkMessageRaw::V2(m) => signing.verify_signature(m),
+                MAVLinkMessageRaw::V2(m) => verifier.verify(m, signing::timestamp_now()).is_ok(),
             };
             if !ok {
                 self.stats.rejected_unsigned += 1;
@@ -463,10 +569,43 @@ impl Endpoint {
             return;
         }
         let parsed = MavMessage::parse(raw.version(), raw.message_id(), raw.payload());
-        let heartbeat = matches!(parsed, Ok(MavMessage::HEARTBEAT(_)));
+        let heard = match &parsed {
+            Ok(MavMessage::HEARTBEAT(h)) => {
+                if self
+                    .identity
+                    .counts(sender_sys, h.mavtype == MavType::MAV_TYPE_GCS)
+                {
+                    Heard::GcsHeartbeat
+                } else {
+                    Heard::NodeHeartbeat
+                }
+            }
+            _ => Heard::Frame,
+        };
         let new_station = !self.stations.live(now).any(|s| s.addr == from);
-        self.stations
-            .seen(from, sender_sys, sender_comp, heartbeat, now);
+        if !self
+            .stations
+            .seen(from, sender_sys, sender_comp, heard, now)
+        {
+            self.stats.refused_stations += 1;
+            return;
+        }
+        if !self.peers.contains_key(&from) {
+            // Bounded by the table: drop what belongs to addresses no longer in it.
+            if self.peers.len() > super::stations::MAX_STATIONS + self.static_peers.len() {
+                let stations = &self.stations;
+                let statics = &self.static_peers;
+                self.peers
+                    .retain(|a, _| stations.get(*a).is_some() || statics.contains(a));
+            }
+            self.peers.insert(from, Peer::new(now));
+        }
+        if !self.credited {
+            self.credited = true;
+            if let Some(p) = self.peers.get_mut(&from) {
+                p.credit = (p.credit + REPLY_CREDIT_PER_DATAGRAM).min(REPLY_CREDIT_MAX);
+            }
+        }
         if new_station {
             // A HEARTBEAT at once, so a ground station detects the vehicle (and starts asking
             // for modes and parameters) without waiting for the 1 Hz beat.
@@ -559,7 +698,7 @@ impl Endpoint {
                         value,
                     },
                 };
-                if self.jobs.try_send(job).is_err() {
+                if self.submit(job, from, sys, now).is_err() {
                     // Busy: answer with the unchanged value, as for any refused set.
                     if let Some(m) = wire_params::param_value(&snap.params, index) {
                         self.send_to(from, &m);
@@ -569,17 +708,23 @@ impl Endpoint {
             MavMessage::MANUAL_CONTROL(d) => {
                 self.last_manual = Some(now);
                 let walk = mapping::manual_control_walk(&d);
-                self.notify_walk(walk);
+                self.notify_walk(walk, now);
             }
             MavMessage::RC_CHANNELS_OVERRIDE(d) => {
                 if let Some(walk) = mapping::rc_override_walk(&d, self.walk_cmd) {
                     self.last_manual = Some(now);
-                    self.notify_walk(walk);
+                    self.notify_walk(walk, now);
                 }
             }
             MavMessage::FILE_TRANSFER_PROTOCOL(d) => {
                 let snap = self.snapshot();
-                for payload in self.ftp.handle(&d.payload, &snap.params) {
+                let replies = self
+                    .peers
+                    .entry(from)
+                    .or_insert_with(|| Peer::new(now))
+                    .ftp
+                    .handle(&d.payload, &snap.params);
+                for payload in replies {
                     let m = MavMessage::FILE_TRANSFER_PROTOCOL(FILE_TRANSFER_PROTOCOL_DATA {
                         target_network: 0,
                         target_system: sys,
@@ -705,9 +850,9 @@ impl Endpoint {
                         what,
                     },
                 };
-                if self.jobs.try_send(job).is_err() {
+                if let Err(why) = self.submit(job, from, sys, now) {
                     self.ack(from, command, MAV_RESULT_TEMPORARILY_REJECTED, sys, comp);
-                    self.text_to(from, warn, &format!("{what} refused: endpoint busy"));
+                    self.text_to(from, warn, &format!("{what} refused: {why}"));
                 }
             }
             Action::RequestMessage { msg_id, param2 } => {
@@ -742,7 +887,13 @@ impl Endpoint {
             Action::SetInterval {
                 msg_id,
                 interval_us,
-            } => match self.streams.set_interval(msg_id, interval_us, now) {
+            } => match self
+                .peers
+                .entry(from)
+                .or_insert_with(|| Peer::new(now))
+                .streams
+                .set_interval(msg_id, interval_us, now)
+            {
                 Ok(()) => self.ack(from, command, MAV_RESULT_ACCEPTED, sys, comp),
                 Err(e) => {
                     self.ack(from, command, MAV_RESULT_DENIED, sys, comp);
@@ -751,7 +902,11 @@ impl Endpoint {
             },
             Action::GetInterval(msg_id) => {
                 let m = MavMessage::MESSAGE_INTERVAL(MESSAGE_INTERVAL_DATA {
-                    interval_us: self.streams.interval_us(msg_id),
+                    interval_us: self
+                        .peers
+                        .get(&from)
+                        .map(|p| p.streams.interval_us(msg_id))
+                        .unwrap_or_else(|| Streams::new(now).interval_us(msg_id)),
                     message_id: msg_id.min(u16::MAX as u32) as u16,
                 });
                 self.ack(from, command, MAV_RESULT_ACCEPTED, sys, comp);
@@ -782,7 +937,48 @@ impl Endpoint {
         }
     }
 
+    /// Queue a supervisor request from `from` (system `sys`) and start what can start. The
+    /// ground station's requests have their own lane; another peer's are rate-limited.
+    fn submit(
+        &mut self,
+        job: Job,
+        from: SocketAddr,
+        sys: u8,
+        now: Instant,
+    ) -> Result<(), queue::Refused> {
+        let gcs = self.identity.is_gcs_id(sys)
+            || (self.verifier.is_some() && self.stations.get(from).is_some_and(|s| s.is_gcs()));
+        let safety = queue::is_safety(&job.command);
+        if !gcs
+            && let Some(p) = self.peers.get_mut(&from)
+            && !p.commands.allow(now)
+        {
+            self.stats.rate_limited += 1;
+            return Err(queue::Refused::PeerFull);
+        }
+        if let Err((_, why)) = self.queue.push(from, gcs, safety, job) {
+            self.stats.rate_limited += 1;
+            return Err(why);
+        }
+        self.dispatch();
+        Ok(())
+    }
+
+    /// Hand every request that can start to its worker.
+    fn dispatch(&mut self) {
+        for (w, _, job) in self.queue.dispatch() {
+            // Capacity 1 and one request per worker at a time: this fails only if the worker
+            // is gone (it ends with the endpoint).
+            if let Err(e) = self.workers[worker_slot(w)].try_send(job) {
+                tracing::warn!(error = %e, "mavlink worker gone");
+                self.queue.finished(w);
+            }
+        }
+    }
+
     fn on_done(&mut self, done: Done, now: Instant) {
+        self.queue.finished(done.worker);
+        self.dispatch();
         match done.reply {
             Reply::Ack {
                 to,
@@ -854,10 +1050,16 @@ impl Endpoint {
             && now.saturating_duration_since(t) >= MANUAL_TIMEOUT
         {
             self.last_manual = None;
-            self.notify_walk(Command::Walk {
-                speed: 0.0,
-                turn: 0.0,
-            });
+            self.notify_walk(
+                Command::Walk {
+                    speed: 0.0,
+                    turn: 0.0,
+                },
+                now,
+            );
+        }
+        if let Some(walk) = self.pending_walk.take() {
+            self.notify_walk(walk, now);
         }
 
         self.announce_motor_changes(&snap, now);
@@ -881,32 +1083,71 @@ impl Endpoint {
             snap.armed,
             mapping::system_status(&snap) as u8,
         );
-        if self.last_heartbeat.is_some_and(|b| b != beat)
-            && self.streams.is_enabled(HEARTBEAT_DATA::ID)
-        {
-            self.streams.reset(HEARTBEAT_DATA::ID, now);
-        }
+        let changed = self.last_heartbeat.is_some_and(|b| b != beat);
 
-        // Streams.
-        for id in self.streams.due(now) {
+        // Streams, each target on its own schedule; each message is built and encoded once.
+        let targets = self.targets(now);
+        {
+            let stations = &self.stations;
+            let statics = &self.static_peers;
+            self.peers
+                .retain(|a, _| stations.get(*a).is_some() || statics.contains(a));
+        }
+        let mut due: Vec<(SocketAddr, Vec<u32>)> = Vec::new();
+        for t in &targets {
+            let p = self.peers.entry(*t).or_insert_with(|| Peer::new(now));
+            if changed && p.streams.is_enabled(HEARTBEAT_DATA::ID) {
+                p.streams.reset(HEARTBEAT_DATA::ID, now);
+            }
+            let ids = p.streams.due(now);
+            if !ids.is_empty() {
+                due.push((*t, ids));
+            }
+        }
+        let mut encoded: HashMap<u32, Vec<Vec<u8>>> = HashMap::new();
+        for &(id, _, _) in DEFAULT_STREAMS {
+            if !due.iter().any(|(_, ids)| ids.contains(&id)) {
+                continue;
+            }
             if id == HEARTBEAT_DATA::ID {
                 self.last_heartbeat = Some(beat);
             }
             if id == ESC_TELEMETRY_1_TO_4_DATA::ID || id == ESC_INFO_DATA::ID {
                 self.esc_counter = self.esc_counter.wrapping_add(1);
             }
-            for m in self.build(id, &snap, now) {
-                self.broadcast(&m, now);
+            let frames = self
+                .build(id, &snap, now)
+                .iter()
+                .filter_map(|m| self.encode(m))
+                .collect();
+            encoded.insert(id, frames);
+        }
+        for (t, ids) in due {
+            for id in ids {
+                for b in encoded.get(&id).into_iter().flatten() {
+                    self.emit(t, b.clone());
+                }
             }
         }
     }
 
     /// A walk command from a stream (MANUAL_CONTROL, RC override, their timeout): straight into
     /// the loop's queue, no answer.
-    fn notify_walk(&mut self, walk: Command) {
+    fn notify_walk(&mut self, walk: Command, now: Instant) {
         if let Command::Walk { speed, turn } = walk {
             self.walk_cmd = (speed, turn);
         }
+        // A stream as fast as a flood never fills the loop's queue: at most one walk per
+        // WALK_NOTIFY_GAP goes in, the latest value, the rest at the next tick.
+        if self
+            .last_walk_notify
+            .is_some_and(|t| now.saturating_duration_since(t) < WALK_NOTIFY_GAP)
+        {
+            self.pending_walk = Some(walk);
+            return;
+        }
+        self.last_walk_notify = Some(now);
+        self.pending_walk = None;
         self.link.commands.try_notify(walk, CommandSource::Mavlink);
     }
 

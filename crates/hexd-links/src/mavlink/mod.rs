@@ -1,7 +1,7 @@
 //! MAVLink operator link (ARCHITECTURE.md §4, `api/mavlink.md`).
 //!
-//! `mapping`, `ftp`, `params`, `stations` and `telemetry` are pure (messages ↔ `Command`/`Snapshot`,
-//! station table, stream schedule); `endpoint` owns the UDP socket and runs them.
+//! `mapping`, `ftp`, `params`, `queue`, `signing`, `stations` and `telemetry` are pure (messages ↔
+//! `Command`/`Snapshot`, request lanes, signature checks, station table, stream schedule); `endpoint` owns the UDP socket and runs them.
 //!
 //! Inside this crate the external `mavlink` crate is `::mavlink` (this module shadows the name).
 
@@ -9,10 +9,12 @@ pub(crate) mod endpoint;
 pub mod ftp;
 pub mod mapping;
 pub mod params;
+pub mod queue;
+pub mod signing;
 pub mod stations;
 pub mod telemetry;
 
-pub use endpoint::{EndpointStats, run};
+pub use endpoint::{EndpointStats, REPLY_CREDIT_MAX, REPLY_CREDIT_PER_DATAGRAM, run};
 
 /// Errors of the MAVLink link.
 #[derive(Debug, thiserror::Error)]

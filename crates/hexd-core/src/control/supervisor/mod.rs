@@ -537,6 +537,8 @@ impl Supervisor {
                         .is_some_and(|a| a < self.cfg.mavlink.gcs_timeout_s);
                 self.gcs = link.clone();
                 self.gcs.failsafe_active = fired;
+                // A station still listed but silent past the timeout is not connected.
+                self.gcs.connected = link.connected && !fired;
                 self.gcs_reported_s = Some(now_s);
                 Ok(())
             }
