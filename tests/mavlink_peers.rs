@@ -16,7 +16,8 @@ use mavlink::dialects::ardupilotmega::{
     MavMessage, MavModeFlag, MavState, MavType, PARAM_REQUEST_LIST_DATA,
 };
 use mavlink::{
-    MAVLinkMessageRaw, MavHeader, MavlinkReader, MavlinkVersion, SigningConfig, SigningData,
+    MAVLinkMessageRaw, MavHeader, MavlinkReader, MavlinkVersion, Message, SigningConfig,
+    SigningData,
 };
 use std::net::SocketAddr;
 use std::sync::Arc;

@@ -36,11 +36,13 @@ pub enum CommandSource {
 /// Ground-station link state as the MAVLink endpoint sees it.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct GcsLinkState {
-    /// A station has been heard within `mavlink.station_expiry_s`.
+    /// The ground station (`mavlink.gcs_system_id`, `mavlink.extra_gcs_system_ids`, MAV_TYPE_GCS)
+    /// is in the table and the failsafe has not fired since its last heartbeat.
     pub connected: bool,
-    /// Stations currently in the table.
+    /// Stations currently in the table: every node heard, ground station or not.
     pub stations: u32,
-    /// Age of the newest ground-station heartbeat, s; `None` if none was ever seen.
+    /// Age of the newest ground-station heartbeat, s (other nodes' heartbeats do not count);
+    /// `None` if none was ever seen.
     pub last_heartbeat_age_s: Option<f64>,
     /// The failsafe fired and has not been cleared by a new heartbeat.
     pub failsafe_active: bool,

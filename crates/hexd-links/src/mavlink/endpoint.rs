@@ -455,23 +455,36 @@ impl Endpoint {
                 .is_some_and(|s| self.identity.is_gcs_id(s.system_id))
     }
 
-    /// Queue one datagram for `to`, within its reply credit.
-    fn emit(&mut self, to: SocketAddr, bytes: Vec<u8>) {
-        if self.credit_limited(to) {
-            match self.peers.get_mut(&to) {
-                Some(p) if p.credit > 0 => p.credit -= 1,
-                _ => {
-                    self.stats.reply_credit_dropped += 1;
-                    return;
-                }
+    /// Take one datagram of `to`'s reply credit: false (counted) if it has none left.
+    fn reserve(&mut self, to: SocketAddr) -> bool {
+        if !self.credit_limited(to) {
+            return true;
+        }
+        match self.peers.get_mut(&to) {
+            Some(p) if p.credit > 0 => {
+                p.credit -= 1;
+                true
+            }
+            _ => {
+                self.stats.reply_credit_dropped += 1;
+                false
             }
         }
-        self.out.push((to, bytes));
+    }
+
+    /// Queue one datagram for `to`, within its reply credit.
+    fn emit(&mut self, to: SocketAddr, bytes: Vec<u8>) {
+        if self.reserve(to) {
+            self.out.push((to, bytes));
+        }
     }
 
     fn send_to(&mut self, to: SocketAddr, msg: &MavMessage) {
-        if let Some(b) = self.encode(msg) {
-            self.emit(to, b);
+        // Credit first: a flood's answers that cannot go are not even encoded.
+        if self.reserve(to)
+            && let Some(b) = self.encode(msg)
+        {
+            self.out.push((to, b));
         }
     }
 
@@ -515,6 +528,9 @@ impl Endpoint {
             target_system,
             target_component,
         };
+        if !self.reserve(to) {
+            return;
+        }
         let header = self.header();
         let mut bytes = Vec::with_capacity(32);
         match ::mavlink::write_versioned_msg_with_dialect_signed(
@@ -525,7 +541,7 @@ impl Endpoint {
             &ack,
             self.signing.as_ref(),
         ) {
-            Ok(_) => self.emit(to, bytes),
+            Ok(_) => self.out.push((to, bytes)),
             Err(e) => tracing::warn!(error = %e, "cannot encode COMMAND_ACK"),
         }
     }
