@@ -955,18 +955,22 @@ components:
       properties:
         connected:
           type: boolean
-          description: A station has been heard within `mavlink.station_expiry_s`.
+          description: |-
+            The ground station (`mavlink.gcs_system_id`, `mavlink.extra_gcs_system_ids`, MAV_TYPE_GCS)
+            is in the table and the failsafe has not fired since its last heartbeat.
         stations:
           type: integer
           format: int32
-          description: Stations currently in the table.
+          description: 'Stations currently in the table: every node heard, ground station or not.'
           minimum: 0
         last_heartbeat_age_s:
           type:
           - number
           - 'null'
           format: double
-          description: Age of the newest ground-station heartbeat, s; `None` if none was ever seen.
+          description: |-
+            Age of the newest ground-station heartbeat, s (other nodes' heartbeats do not count);
+            `None` if none was ever seen.
         failsafe_active:
           type: boolean
           description: The failsafe fired and has not been cleared by a new heartbeat.
