@@ -2061,6 +2061,27 @@ mod tests {
         }
     }
 
+    /// The ground station's ids: never hexd's own id (its own looped-back frames would be the
+    /// ground station) nor 0 (broadcast).
+    #[test]
+    fn ground_station_ids_are_not_hexds_own() {
+        let got = issues_of("[mavlink]\nsystem_id = 255\n");
+        assert_eq!(got.len(), 1, "{got:?}");
+        assert!(got[0].starts_with("mavlink.gcs_system_id"), "{got:?}");
+        let got = issues_of("[mavlink]\nextra_gcs_system_ids = [245, 0, 1]\n");
+        assert_eq!(got.len(), 2, "{got:?}");
+        assert!(
+            got[0].starts_with("mavlink.extra_gcs_system_ids[1]"),
+            "{got:?}"
+        );
+        assert!(
+            got[1].starts_with("mavlink.extra_gcs_system_ids[2]"),
+            "{got:?}"
+        );
+        assert!(issues_of("[mavlink]\nsystem_id = 255\ngcs_system_id = 254\n").is_empty());
+        assert!(issues_of("[mavlink]\nextra_gcs_system_ids = [245]\n").is_empty());
+    }
+
     #[test]
     fn shipped_file_is_valid_and_equals_defaults() {
         let text = include_str!("../../../config/xrhex.toml");

@@ -75,7 +75,7 @@ use hexd_drive::drive::loopback::LoopbackPort;
 use hexd_links::http::error::parse_json;
 use hexd_links::http::routes::{ArmRequest, BehaviorRequest, WalkRequest};
 use hexd_links::mavlink::mapping::{self, Action};
-use hexd_links::mavlink::queue::{self as mav_queue, Queue, Worker};
+use hexd_links::mavlink::queue::{self as mav_queue, Queue, TokenBucket, Worker};
 use hexd_links::mavlink::stations::{GcsIdentity, Heard, Stations};
 use hexd_rig::rig::{LockstepRig, RigError};
 
@@ -1612,12 +1612,11 @@ impl Campaign {
             Command::SetBehavior(BehaviorKind::Sit),
         ][self.rng.random_range(0..4)]
         .clone();
-        let modes = [
-            BehaviorKind::Stand,
-            BehaviorKind::ReactiveStand,
-            BehaviorKind::Walk,
-            BehaviorKind::ReactiveWalk,
-        ];
+        // The endpoint's per-peer rate limit on the flooder, on simulated time.
+        let mut bucket = TokenBucket::new(
+            mav_queue::PEER_COMMAND_RATE_HZ,
+            mav_queue::PEER_COMMAND_BURST,
+        );
         // (gcs, command) queued; (worker, gcs, answer) in flight.
         let mut q: Queue<(bool, Command)> = Queue::default();
         let mut flight: Vec<(Worker, bool, oneshot::Receiver<CommandOutcome>)> = Vec::new();
@@ -1625,8 +1624,10 @@ impl Campaign {
         let mut gcs_done = false;
         let mut refused = 0u64;
         for k in 0..cycles {
-            // The flood: one frame through the reader and the mapping, the rest its copies.
-            let mode = modes[self.rng.random_range(0..modes.len())];
+            // The flood: one frame through the reader and the mapping, the rest its copies. It
+            // asks for the mode the robot is in: what is measured is the queue, not how the
+            // behaviors take a mode change every 50 ms (the most the rate limit lets through).
+            let mode = self.rig.snapshot().behavior;
             let msg = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
                 param1: 1.0,
                 param2: mapping::custom_mode(mode) as f32,
@@ -1649,10 +1650,12 @@ impl Campaign {
             }) else {
                 return Err(self.violation(format!("{parsed:?} did not map to a command")));
             };
+            let now = self.now_instant();
             for _ in 0..per_cycle {
                 let safety = mav_queue::is_safety(&command);
-                if q.push(flooder, false, safety, (false, command.clone()))
-                    .is_err()
+                if !bucket.allow(now)
+                    || q.push(flooder, false, safety, (false, command.clone()))
+                        .is_err()
                 {
                     refused += 1;
                 }
