@@ -706,8 +706,17 @@ fn bench(
         BenchKind::Analysis => {
             let r = hexd::model::grasp::analysis_report(cfg, 121)?;
             let st = hexd::model::stability::stability_report(cfg);
-            let md = format!("{}\n{}", r.to_markdown(), st.to_markdown());
-            both(&serde_json::json!({ "grasp": r, "stability": st }), md)?
+            let ws = hexd::model::stability::walk_stability_report(cfg);
+            let md = format!(
+                "{}\n{}\n{}",
+                r.to_markdown(),
+                st.to_markdown(),
+                ws.to_markdown()
+            );
+            both(
+                &serde_json::json!({ "grasp": r, "stability": st, "walk_stability": ws }),
+                md,
+            )?
         }
         BenchKind::Stand => {
             let (t, c) =

@@ -710,6 +710,39 @@ pub struct ReactiveWalkConfig {
     pub contact_torque_nm: f64,
     /// Time constant of the torque low-pass filter, s.
     pub filter_tau_s: f64,
+    /// Which law adapts the walk: `paper` (eq. 35 alone, exactly as the paper writes it) or
+    /// `share` (eq. 35 plus the heat-balancing phase term and the per-leg stance extension that
+    /// lets a side-mate of the other tripod share a lone leg's side; see
+    /// `behavior::reactive_walk`).
+    pub law: ReactiveWalkLaw,
+    /// `share`: κ_h, the phase-offset rate per unit of a stance leg's heat excess h_k (its
+    /// share of the legs' recent copper loss over the mean, plus its winding's excess over the
+    /// mean winding in `heat_temp_scale_k`), rad/s.
+    pub k_heat: f64,
+    /// `share`: κ_s, the stance-extension rate per unit of heat difference between the other
+    /// tripod's legs on a leg's side and the leg, cycles of extension per stride.
+    pub k_duty: f64,
+    /// `share`: bound on each leg's stance extension (added to `walk.duty`, half at each end of
+    /// the stance, the sweep widened with it so the stance speed is unchanged), cycles.
+    pub max_duty_extension: f64,
+    /// `share`: time constant of the low-pass of τ_k² (the copper-loss estimate the heat excess
+    /// is computed from), s.
+    pub heat_tau_s: f64,
+    /// `share`: the winding-temperature excess over the mean winding that counts as much as a
+    /// copper-loss share one mean leg above the mean, K.
+    pub heat_temp_scale_k: f64,
+}
+
+/// The law of the reactive walk (`reactive_walk.law`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ReactiveWalkLaw {
+    /// Eq. 35: per-leg phase offsets balancing the torques within and between the sides.
+    Paper,
+    /// Eq. 35, plus heat balancing and per-leg stance extension (load shared between the
+    /// tripods as well as within them).
+    #[default]
+    Share,
 }
 
 impl Default for ReactiveWalkConfig {
@@ -719,6 +752,12 @@ impl Default for ReactiveWalkConfig {
             max_offset_rad: 0.05,
             contact_torque_nm: 0.2,
             filter_tau_s: 0.05,
+            law: ReactiveWalkLaw::Share,
+            k_heat: 0.0,
+            k_duty: 0.25,
+            max_duty_extension: 0.12,
+            heat_tau_s: 1.0,
+            heat_temp_scale_k: 10.0,
         }
     }
 }
@@ -1217,6 +1256,13 @@ impl Config {
         }
         if self.walk.offset_rad.abs() > r.joint_limit_rad {
             v.issue("walk.offset_rad", "must lie within ±robot.joint_limit_rad");
+        }
+        if self.walk.duty + self.reactive_walk.max_duty_extension > 0.9 {
+            v.issue(
+                "reactive_walk.max_duty_extension",
+                "walk.duty + reactive_walk.max_duty_extension must be ≤ 0.9 (a leg needs a tenth \
+                 of the stride to recirculate)",
+            );
         }
         if self.walk.heat_slow_fraction >= self.safety.temp_warn_fraction {
             v.issue(
@@ -1818,6 +1864,26 @@ pub static NUMERIC_KEYS: &[NumericKey] = &[
         0.001,
         10.0,
         reactive_walk.filter_tau_s
+    ),
+    key!("reactive_walk.k_heat", 0.0, 10.0, reactive_walk.k_heat),
+    key!("reactive_walk.k_duty", 0.0, 10.0, reactive_walk.k_duty),
+    key!(
+        "reactive_walk.max_duty_extension",
+        0.0,
+        0.3,
+        reactive_walk.max_duty_extension
+    ),
+    key!(
+        "reactive_walk.heat_tau_s",
+        0.05,
+        600.0,
+        reactive_walk.heat_tau_s
+    ),
+    key!(
+        "reactive_walk.heat_temp_scale_k",
+        0.1,
+        200.0,
+        reactive_walk.heat_temp_scale_k
     ),
     key!(
         "safety.temp_warn_fraction",

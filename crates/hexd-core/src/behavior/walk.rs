@@ -130,6 +130,19 @@ pub fn clock_angle_smooth(
     (theta - TAU * n, d_dp, d_dsweep)
 }
 
+/// A leg's clock with its stance extended by `extension` cycles: (phase, duty, sweep) to give
+/// [`clock_angle_smooth`]. The duty grows to d + e, the phase moves e/2 on so the stance (now
+/// e/2 longer at each end) stays centred on φ_0, and the sweep grows to φ_s·(d + e)/d (at most
+/// π), so the stance speed φ_s/d and the angle at every point of the nominal stance are those
+/// of the plain clock. e ≤ 0 is the plain clock.
+pub fn extended_clock(phase: f64, duty: f64, sweep_rad: f64, extension: f64) -> (f64, f64, f64) {
+    if extension <= 0.0 || !extension.is_finite() {
+        return (phase, duty, sweep_rad);
+    }
+    let sweep = (sweep_rad * (duty + extension) / duty).min(std::f64::consts::PI);
+    (phase + extension / 2.0, duty + extension, sweep)
+}
+
 /// True when the fractional phase is in stance.
 pub fn in_stance(p: f64, duty: f64) -> bool {
     p - p.floor() < duty
@@ -260,9 +273,8 @@ impl Walk {
     fn gain_phases(&self) -> [GaitPhase; LEG_COUNT] {
         match self.mode {
             Mode::Running | Mode::Stopping(_) => std::array::from_fn(|k| {
-                let p = self.leg_phase(k, self.clock);
+                let (p, d, _) = self.leg_clock(k, self.clock);
                 let f = p - p.floor();
-                let d = self.cfg.duty;
                 // Flight progress 0 → 1 in the leg's own direction of motion along its clock.
                 let g = (f - d) / (1.0 - d);
                 let g = if self.dir * self.leg_dir(k) < 0.0 {
@@ -353,6 +365,40 @@ impl Walk {
         }
     }
 
+    /// Leg k's stance extension, cycles: the reactive walk's `share` law lengthens a leg's
+    /// stance by this (half before, half after the nominal stance); 0 while turning in place
+    /// and for the plain walk.
+    fn extension_of(&self, leg: usize) -> f64 {
+        if self.spin {
+            return 0.0;
+        }
+        self.adapter.as_ref().map_or(0.0, |a| a.extensions()[leg])
+    }
+
+    /// Leg k's clock at clock phase `clock`: its phase, duty and sweep with its stance
+    /// extension e (duty d + e, the phase shifted by e/2 so the stance stays centred on φ_0, the
+    /// sweep widened by (d + e)/d so the stance speed φ_s/d, and with it the angle at every
+    /// point of the nominal stance, is unchanged).
+    fn leg_clock(&self, leg: usize, clock: f64) -> (f64, f64, f64) {
+        extended_clock(
+            self.leg_phase(leg, clock),
+            self.cfg.duty,
+            self.sweep_of(leg),
+            self.extension_of(leg),
+        )
+    }
+
+    /// Per-leg stance flags of the running clock (all false when it does not run).
+    pub fn stance(&self) -> [bool; LEG_COUNT] {
+        self.stance_flags()
+    }
+
+    /// The reactive walk's per-leg stance extensions, cycles (zeros for the plain walk, for
+    /// the `paper` law and while turning in place).
+    pub fn stance_extensions(&self) -> [f64; LEG_COUNT] {
+        std::array::from_fn(|k| self.extension_of(k))
+    }
+
     fn sweep_of(&self, leg: usize) -> f64 {
         if self.spin {
             return self
@@ -383,10 +429,11 @@ impl Walk {
         };
         let mut out = LegTargets::hold([0.0; LEG_COUNT]);
         for k in 0..LEG_COUNT {
+            let (p, duty, sweep) = self.leg_clock(k, clock);
             let (a, d_dp, d_ds) = clock_angle_smooth(
-                self.leg_phase(k, clock),
-                self.cfg.duty,
-                self.sweep_of(k),
+                p,
+                duty,
+                sweep,
                 self.cfg.offset_rad + offs[k],
                 self.cfg.corner_fraction,
             );
@@ -448,14 +495,14 @@ impl Walk {
         let offs = self.offsets();
         let mut end = now.angle_rad;
         for (k, e) in end.iter_mut().enumerate() {
-            let pk = self.leg_phase(k, self.clock);
-            if !in_stance(pk, self.cfg.duty) {
+            let (pk, duty, sweep) = self.leg_clock(k, self.clock);
+            if !in_stance(pk, duty) {
                 // Continue along the clock to this leg's next mid-stance.
                 let target_p = pk + 0.5 * dir * self.leg_dir(k);
                 let (a, _, _) = clock_angle_smooth(
                     target_p,
-                    self.cfg.duty,
-                    self.sweep_of(k),
+                    duty,
+                    sweep,
                     self.cfg.offset_rad + offs[k],
                     self.cfg.corner_fraction,
                 );
@@ -468,9 +515,10 @@ impl Walk {
     /// Per-leg stance flags for the current clock (false when not running).
     fn stance_flags(&self) -> [bool; LEG_COUNT] {
         match self.mode {
-            Mode::Running | Mode::Stopping(_) => {
-                std::array::from_fn(|k| in_stance(self.leg_phase(k, self.clock), self.cfg.duty))
-            }
+            Mode::Running | Mode::Stopping(_) => std::array::from_fn(|k| {
+                let (p, duty, _) = self.leg_clock(k, self.clock);
+                in_stance(p, duty)
+            }),
             _ => [false; LEG_COUNT],
         }
     }
@@ -649,7 +697,7 @@ impl Behavior for Walk {
             );
         }
         let offset_rate = match &mut self.adapter {
-            Some(ad) => ad.update(obs, &stance, dt_s),
+            Some(ad) => ad.update(obs, &stance, self.nu_hz, dt_s),
             None => [0.0; LEG_COUNT],
         };
         let rate = if matches!(self.mode, Mode::Running) {
@@ -1159,5 +1207,41 @@ mod tests {
             assert!(verdict(0.0).is_none(), "{tracking:?}");
             assert!(verdict(3.0).is_some(), "{tracking:?}");
         }
+    }
+
+    #[test]
+    fn an_extended_clock_keeps_the_nominal_stance_and_lengthens_it_at_both_ends() {
+        let (d, sw, o, e) = (0.55, 1.1, 0.1, 0.12);
+        for i in 0..=100 {
+            // Every point of the nominal stance: the same angle.
+            let p = 3.0 + d * i as f64 / 100.0 * 0.999;
+            let (pe, de, se) = extended_clock(p, d, sw, e);
+            let a = clock_angle(p, d, sw, o).0;
+            let ae = clock_angle(pe, de, se, o).0;
+            assert!((a - ae).abs() < 1e-9, "{p}: {a} {ae}");
+            assert!(in_stance(pe, de));
+        }
+        // e/2 before and after it the leg is in stance too, and beyond that in flight.
+        for (p, st) in [
+            (3.0 - 0.05, true),
+            (3.0 - 0.07, false),
+            (3.0 + d + 0.05, true),
+            (3.0 + d + 0.07, false),
+        ] {
+            let (pe, de, _) = extended_clock(p, d, sw, e);
+            assert_eq!(in_stance(pe, de), st, "{p}");
+        }
+        // The angle stays continuous and one-way over a whole turn.
+        let (p0, d0, s0) = extended_clock(2.0, d, sw, e);
+        let mut prev = clock_angle_smooth(p0, d0, s0, o, 0.1).0;
+        for i in 1..=2000 {
+            let p = 2.0 + i as f64 / 1000.0;
+            let (pe, de, se) = extended_clock(p, d, sw, e);
+            let a = clock_angle_smooth(pe, de, se, o, 0.1).0;
+            assert!(a <= prev + 1e-12 && prev - a < 0.1, "{p}");
+            prev = a;
+        }
+        // No extension: the plain clock.
+        assert_eq!(extended_clock(1.3, d, sw, 0.0), (1.3, d, sw));
     }
 }

@@ -38,6 +38,11 @@ pub enum Mode {
     Mean,
     /// Eq. 33: one leg against the others.
     Difference,
+    /// The reactive walk's phase offset of a stance leg (eq. 35, and the `share` law's heat
+    /// term, which closes the same loop through a slower filter): the toes pinned as in the
+    /// difference mode, the modal factor −1 (eq. 35's rate on leg k is −κ·(τ_k − Σ_j τ_j/(2n_s));
+    /// for a zero-sum pattern within the tripod it is −κ·τ_k).
+    WalkPhase,
 }
 
 /// The plant and drive numbers the analysis uses (leg units, SI).
@@ -154,6 +159,7 @@ impl LoopPlant {
                 -self.bending_nm_per_rad,
                 -(LEG_COUNT as f64) / (LEG_COUNT as f64 - 1.0),
             ),
+            Mode::WalkPhase => (self.inertia_kg_m2, -self.bending_nm_per_rad, -1.0),
         };
         let d = delay_cycles;
         let n = 6 + d;
@@ -162,7 +168,7 @@ impl LoopPlant {
         let i_ff = 5 + d;
         let fed = match mode {
             Mode::Mean => self.velocity_feedforward[0],
-            Mode::Difference => self.velocity_feedforward[1],
+            Mode::Difference | Mode::WalkPhase => self.velocity_feedforward[1],
         };
         let ff_on = if fed { 1.0 } else { 0.0 };
         // Inner dynamics over one firmware sub-step (semi-implicit Euler, as the simulator's
@@ -244,7 +250,26 @@ impl LoopPlant {
         m.set_row(i_filter, &filt.transpose());
         m.set_row(i_target, &target.transpose());
         m.set_row(i_ff, &ff.transpose());
+        if ki == 0.0 {
+            // Without an integrator its state is a constant bias that nothing feeds: an
+            // eigenvalue of exactly 1 that says nothing about the loop. Linearise about I = 0.
+            m = m.remove_row(2).remove_column(2);
+        }
         m
+    }
+
+    /// The reactive walk's stance leg: the walk's stance drive gains (`walk.stance_pos_gain`,
+    /// `drive.vel_gain`, `walk.vel_integrator_gain`) and the walk's torque filter; the offset
+    /// rate goes to the drive as velocity feed-forward with the target (as the walk sends it).
+    pub fn walk_from_config(cfg: &Config) -> LoopPlant {
+        let n = cfg.motor.gear_ratio;
+        let mut p = LoopPlant::from_config(cfg);
+        p.kp_per_s = cfg.walk.stance_pos_gain;
+        p.kv_nm_s_per_rad = cfg.drive.vel_gain * n * n / std::f64::consts::TAU;
+        p.ki_nm_per_rad = cfg.walk.vel_integrator_gain * n * n / std::f64::consts::TAU;
+        p.filter_tau_s = cfg.reactive_walk.filter_tau_s;
+        p.velocity_feedforward = [false, true];
+        p
     }
 }
 
@@ -377,6 +402,170 @@ pub fn stability_report(cfg: &Config) -> StabilityReport {
     }
 }
 
+/// The sensitivity of the stance-extension loop, |∂(h̄_k − h_k)/∂e|, per cycle of extension,
+/// from the static load split of the alternating tripod (derived in
+/// `behavior::reactive_walk`): a lone leg carries half the weight alone on its side and a
+/// sixth once both side-mates of the other tripod are down, so each cycle of overlap takes
+/// 8/36 of its single-support loss rate off it; with single support 0.45 of the stride and the
+/// lone leg at 1.5× the mean loss that is 2.9, plus 0.4 for the side-mates it loads. Rounded up.
+pub const DUTY_SENSITIVITY_PER_CYCLE: f64 = 4.0;
+
+/// The largest stable gain K of the loop K·e^{−sT}/(s·(1 + sτ)) (an integrator acting through a
+/// first-order lag τ and a dead time T): the gain at the frequency where its phase reaches −π,
+/// ω·√(1 + (ωτ)²) with atan(ωτ) + ωT = π/2. Infinite with neither lag nor delay.
+pub fn integrator_lag_delay_limit(lag_s: f64, delay_s: f64) -> f64 {
+    let lag_s = lag_s.max(0.0);
+    let delay_s = delay_s.max(0.0);
+    if lag_s == 0.0 && delay_s == 0.0 {
+        return f64::INFINITY;
+    }
+    let phase = |w: f64| (w * lag_s).atan() + w * delay_s - std::f64::consts::FRAC_PI_2;
+    // The phase rises monotonically from −π/2 at ω = 0; bracket its zero and bisect.
+    let (mut lo, mut hi) = (0.0, 1.0);
+    while phase(hi) < 0.0 {
+        lo = hi;
+        hi *= 2.0;
+        if hi > 1e9 {
+            return f64::INFINITY;
+        }
+    }
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if phase(mid) < 0.0 {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    let w = 0.5 * (lo + hi);
+    w * (1.0 + (w * lag_s).powi(2)).sqrt()
+}
+
+/// One gain's margin in the walk report.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct GainMargin {
+    pub name: String,
+    pub configured: f64,
+    /// The limit at 1, 2 and 3 cycles of delay (the extension loop: one value, its dead time
+    /// being half a stride).
+    pub limit: [f64; 3],
+    /// Configured / the nominal limit (2 cycles; the extension: full speed).
+    pub ratio: f64,
+    /// The lowest limit over the robust box (3 cycles; the extension: twice the sensitivity).
+    pub worst: f64,
+}
+
+/// The reactive walk's gains against their stability limits (`hexd bench analysis`).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct WalkStabilityReport {
+    pub plant: LoopPlant,
+    /// The torque scale of the heat excess linearisation, N·m: δh_k ≈ (5/3)·δ|τ_k|/τ_ref.
+    pub heat_torque_scale_nm: f64,
+    pub gains: Vec<GainMargin>,
+}
+
+/// Analyse `cfg`'s reactive-walk gains.
+///
+/// * κ_d (`k_phase`): [`Mode::WalkPhase`] on the walk's stance servo, torque filter
+///   `filter_tau_s`.
+/// * κ_h (`k_heat`): the same loop through the heat filter (`heat_tau_s`): h_k = q_k/q̄ − 1 with
+///   q = τ², so δh_k = 2·τ_k·δτ_k·(1 − 1/6)/q̄ ≈ (5/3)·δ|τ_k|/τ_ref, τ_ref = m·g·L/12 (the
+///   weight share per leg times the leg, halved for the stride's flight, where the leg carries
+///   nothing); the limit on κ_h is the loop's limit times τ_ref·3/5.
+/// * κ_s (`k_duty`, per stride): [`integrator_lag_delay_limit`] in strides, with the heat
+///   filter as lag (`heat_tau_s` over the full-speed stride, where it is longest) and half a
+///   stride as dead time, divided by [`DUTY_SENSITIVITY_PER_CYCLE`] (the box: twice that).
+pub fn walk_stability_report(cfg: &Config) -> WalkStabilityReport {
+    let rw = &cfg.reactive_walk;
+    let plant = LoopPlant::walk_from_config(cfg);
+    let limits = |p: &LoopPlant| [1, 2, 3].map(|d| p.gain_limit(Mode::WalkPhase, d));
+    let worst = |p: &LoopPlant| {
+        plant_corners(p)
+            .iter()
+            .map(|c| c.gain_limit(Mode::WalkPhase, WORST_DELAY_CYCLES))
+            .fold(f64::INFINITY, f64::min)
+    };
+    let phase_lim = limits(&plant);
+    let mut heat_plant = plant.clone();
+    heat_plant.filter_tau_s = rw.heat_tau_s;
+    let tau_ref = cfg.robot.mass_kg * cfg.robot.gravity_m_s2 * cfg.robot.leg_length_m / 12.0;
+    let heat_scale = tau_ref * 3.0 / 5.0;
+    let heat_lim = limits(&heat_plant).map(|l| l * heat_scale);
+    // Per stride: the heat filter's lag in strides is longest at full speed.
+    let lag_strides = rw.heat_tau_s / cfg.walk.period_s;
+    let duty_nominal = integrator_lag_delay_limit(lag_strides, 0.5) / DUTY_SENSITIVITY_PER_CYCLE;
+    let duty_worst =
+        integrator_lag_delay_limit(lag_strides, 0.5) / (2.0 * DUTY_SENSITIVITY_PER_CYCLE);
+    let gains = vec![
+        GainMargin {
+            name: "κ_d (k_phase)".into(),
+            configured: rw.k_phase,
+            limit: phase_lim,
+            ratio: rw.k_phase / phase_lim[1],
+            worst: worst(&plant),
+        },
+        GainMargin {
+            name: "κ_h (k_heat)".into(),
+            configured: rw.k_heat,
+            limit: heat_lim,
+            ratio: rw.k_heat / heat_lim[1],
+            worst: worst(&heat_plant) * heat_scale,
+        },
+        GainMargin {
+            name: "κ_s (k_duty)".into(),
+            configured: rw.k_duty,
+            limit: [duty_nominal; 3],
+            ratio: rw.k_duty / duty_nominal,
+            worst: duty_worst,
+        },
+    ];
+    WalkStabilityReport {
+        plant,
+        heat_torque_scale_nm: tau_ref,
+        gains,
+    }
+}
+
+impl WalkStabilityReport {
+    /// The report as a markdown section (`hexd bench analysis`).
+    pub fn to_markdown(&self) -> String {
+        let p = &self.plant;
+        let mut s = String::from("## Reactive-walk loop stability (linearised)\n\n");
+        s.push_str(&format!(
+            "Stance servo K_p {:.1} 1/s, K_v {:.2} N·m·s/rad, K_i {:.2} N·m/rad at the leg; \
+             bending stiffness {:.1} N·m/rad; torque filter {:.0} ms; heat torque scale {:.2} \
+             N·m. κ_d and κ_h: spectral radius of one control period (1–3 cycles of delay; worst \
+             corner of the robust box at 3). κ_s (per stride): integrator through the heat filter \
+             and half a stride of dead time at full speed, sensitivity \
+             {DUTY_SENSITIVITY_PER_CYCLE} per cycle (worst: twice the sensitivity).\n\n",
+            p.kp_per_s,
+            p.kv_nm_s_per_rad,
+            p.ki_nm_per_rad,
+            p.bending_nm_per_rad,
+            p.filter_tau_s * 1e3,
+            self.heat_torque_scale_nm,
+        ));
+        s.push_str(
+            "| gain | configured | limit, 1 cycle delay | 2 cycles | 3 cycles | configured / limit | ≤ ½ | worst corner | configured / worst |\n|---|---|---|---|---|---|---|---|---|\n",
+        );
+        for g in &self.gains {
+            s.push_str(&format!(
+                "| {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.2} | {} | {:.3} | {:.2} |\n",
+                g.name,
+                g.configured,
+                g.limit[0],
+                g.limit[1],
+                g.limit[2],
+                g.ratio,
+                if g.ratio <= 0.5 { "yes" } else { "**no**" },
+                g.worst,
+                g.configured / g.worst
+            ));
+        }
+        s
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -467,5 +656,58 @@ mod tests {
             r.k_diff < r.k_diff_worst && r.k_mean < r.k_mean_worst,
             "{r:?}"
         );
+    }
+
+    #[test]
+    fn the_integrator_lag_delay_limit_has_its_textbook_ends() {
+        // A pure delay: ω = π/(2T), K = π/(2T).
+        let k = integrator_lag_delay_limit(0.0, 0.5);
+        assert!((k - std::f64::consts::PI).abs() < 1e-6, "{k}");
+        // No lag and no delay: unconditionally stable.
+        assert!(integrator_lag_delay_limit(0.0, 0.0).is_infinite());
+        // More lag or more delay lowers the limit.
+        let base = integrator_lag_delay_limit(1.0, 0.35);
+        assert!(integrator_lag_delay_limit(2.0, 0.35) < base);
+        assert!(integrator_lag_delay_limit(1.0, 0.7) < base);
+        // At the limit the loop's phase is −π and its gain 1.
+        let (tau, t): (f64, f64) = (1.0, 0.35);
+        let w = {
+            let mut lo: f64 = 0.0;
+            let mut hi: f64 = 100.0;
+            for _ in 0..200 {
+                let m = 0.5 * (lo + hi);
+                if (m * tau).atan() + m * t < std::f64::consts::FRAC_PI_2 {
+                    lo = m;
+                } else {
+                    hi = m;
+                }
+            }
+            lo
+        };
+        let gain = base / (w * (1.0 + (w * tau).powi(2)).sqrt());
+        assert!((gain - 1.0).abs() < 1e-6, "{gain}");
+    }
+
+    #[test]
+    fn the_walk_plant_without_an_integrator_has_a_finite_phase_limit() {
+        let cfg = Config::default();
+        assert_eq!(cfg.walk.vel_integrator_gain, 0.0);
+        let p = LoopPlant::walk_from_config(&cfg);
+        let l = p.gain_limit(Mode::WalkPhase, 2);
+        assert!(l.is_finite() && l > 0.0, "{l}");
+        // A slower filter (the heat term's) leaves a different, still finite limit.
+        let mut slow = p.clone();
+        slow.filter_tau_s = 1.0;
+        assert!(slow.gain_limit(Mode::WalkPhase, 2).is_finite());
+    }
+
+    #[test]
+    fn the_default_walk_gains_keep_half_the_limit() {
+        let r = walk_stability_report(&Config::default());
+        assert_eq!(r.gains.len(), 3);
+        for g in &r.gains {
+            assert!(g.ratio <= 0.5, "{g:?}");
+            assert!(g.configured < g.worst, "{g:?}");
+        }
     }
 }
