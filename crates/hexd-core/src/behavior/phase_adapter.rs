@@ -120,9 +120,9 @@ impl PhaseAdapter {
     /// heat excesses `h`.
     ///
     /// Offset: +κ_h·h_k for a leg in contact (a hotter leg relaxes forward, as eq. 35 relaxes a
-    /// leg pushing more than its share). Extension: κ_s·(h̄_k − h_k), with h̄_k the mean heat
-    /// excess of the *other* tripod's legs on k's side: a leg cooler than the legs it would
-    /// share a side with lengthens its stance into theirs.
+    /// leg pushing more than its share). Extension: κ_s·min(h̄_k − h_k, −h_k), with h̄_k the
+    /// mean heat excess of the *other* tripod's legs on k's side: a leg cooler than the legs it
+    /// would share a side with, and than the mean leg, lengthens its stance into theirs.
     pub fn share_law(
         cfg: &ReactiveWalkConfig,
         h: &[f64; LEG_COUNT],
@@ -138,7 +138,10 @@ impl PhaseAdapter {
                 return 0.0;
             }
             let other = mates.iter().sum::<f64>() / mates.len() as f64;
-            cfg.k_duty * (other - h[k])
+            // Only a leg with heat to spare takes load: it extends while it is cooler than the
+            // legs it would relieve *and* than the mean leg, and gives the extension back as
+            // soon as it is warmer than either.
+            cfg.k_duty * (other - h[k]).min(-h[k])
         });
         (offset, extension)
     }

@@ -45,7 +45,7 @@
 //! q_k   = low-pass(τ_k², heat_tau_s)                          (copper-loss estimate, I ∝ τ)
 //! h_k   = q_k / q̄ − 1 + (T_k − T̄) / heat_temp_scale_k           (heat excess, zero mean)
 //! φ̇_0,k = eq. 35 + κ_h · h_k             (stance legs in contact; |φ_0,k| ≤ max_offset_rad)
-//! de_k/dP = κ_s · (h̄_k − h_k)            (per stride P; every leg; 0 ≤ e_k ≤ max_duty_extension)
+//! de_k/dP = κ_s · min(h̄_k − h_k, −h_k)   (per stride P; every leg; 0 ≤ e_k ≤ max_duty_extension)
 //! ```
 //!
 //! h̄_k is the mean heat excess of the other tripod's legs on k's side (for LF and LR: LM; for
@@ -55,10 +55,13 @@
 //! (`Walk::leg_clock`); the leg lands e_k/2 of a stride earlier, lifts off e_k/2 later and
 //! recirculates faster. A front or rear leg cooler than the other tripod's middle leg on its
 //! side lengthens its stance into the middle leg's, so for e_k of every stride two or three legs
-//! share that side. The middle legs, hotter than their side-mates, keep e = 0.
+//! share that side. The middle legs, hotter than their side-mates, keep e = 0. The min(…, −h_k)
+//! lets only a leg with heat to spare take load: a leg warmer than the mean gives its extension
+//! back even beside a hotter one (measured: without it, a warm rear leg extended toward the
+//! middle leg beside it without relieving it, and became the hottest leg on flat ground).
 //!
-//! **Equilibrium.** de_k/dP = 0 inside the bound means h_k = h̄_k: a side-mate extends until it is
-//! as warm as the leg it relieves (or the bound stops it). The heat term's equilibrium is h_k = 0
+//! **Equilibrium.** de_k/dP = 0 inside the bound means h_k = min(h̄_k, 0): a side-mate extends
+//! until it is as warm as the leg it relieves or as the mean leg (or the bound stops it). The heat term's equilibrium is h_k = 0
 //! for every stance leg, which the bounded offsets can only approach; it acts on the leg's own
 //! phase, so it relieves a hot leg within its tripod (where eq. 35 looks at torques, this looks
 //! at what the torques have cost, and at the windings: a motor that is already hot is relieved
@@ -244,10 +247,16 @@ mod tests {
         let contact = [true, false, true, false, true, false];
         let (offset, ext) = PhaseAdapter::share_law(&share(), &h, &contact);
         // Right front and right rear share the right side with it: they extend.
-        assert!((ext[3] - 0.5 * (0.9 - -0.3)).abs() < 1e-12, "{ext:?}");
+        // (Cooler than the right middle by 1.2, than the mean by 0.3: the smaller counts.)
+        assert!((ext[3] - 0.5 * 0.3).abs() < 1e-12, "{ext:?}");
         assert!((ext[5] - ext[3]).abs() < 1e-12);
         // The right middle's own side-mates in the other tripod are cooler: it shortens (to 0).
         assert!((ext[4] - 0.5 * (-0.3 - 0.9)).abs() < 1e-12);
+        // A leg warmer than the mean never takes load, however hot the leg beside it.
+        let warm = [0.1, -0.1, -0.1, 0.2, 0.9, -1.0];
+        let (_, e) = PhaseAdapter::share_law(&share(), &warm, &contact);
+        assert!(e[3] < 0.0, "{e:?}");
+        assert!(e[5] > 0.0, "{e:?}");
         // Left front and rear extend toward the warmer left middle.
         assert!(ext[0] > 0.0 && ext[2] > 0.0 && ext[1] < 0.0, "{ext:?}");
         // The heat term: stance legs in contact only, the hotter relaxes forward (+).
