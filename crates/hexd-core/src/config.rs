@@ -699,6 +699,12 @@ impl Default for WalkConfig {
 /// leg's copper was spent landing, before its stance, where eq. 35 does not act. With the
 /// narrow sweep a 0.2 rad bound was much worse (on the quasi-static plant, and on the dynamic
 /// one with wide corners: +92 %): the shifted footfalls meet the block in flight.
+///
+/// The `share` law (same bench, 10 seeds, this round's plant): κ_s = 0.25 per stride with the
+/// 0.12 cycle bound cut the peak leg 11.3 % against eq. 35's 14.5 % over the step (−2.2 %
+/// against −0.4 % on flat ground), so `paper` stays the default. κ_s is below half its limit
+/// (0.53 per stride, `hexd bench analysis`) and below the box's worst corner (0.26); κ_h
+/// measured worse at 0.1 and is 0 by default (its limit is two orders of magnitude higher).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ReactiveWalkConfig {
@@ -738,10 +744,10 @@ pub struct ReactiveWalkConfig {
 #[serde(rename_all = "snake_case")]
 pub enum ReactiveWalkLaw {
     /// Eq. 35: per-leg phase offsets balancing the torques within and between the sides.
+    #[default]
     Paper,
     /// Eq. 35, plus heat balancing and per-leg stance extension (load shared between the
     /// tripods as well as within them).
-    #[default]
     Share,
 }
 
@@ -752,7 +758,7 @@ impl Default for ReactiveWalkConfig {
             max_offset_rad: 0.05,
             contact_torque_nm: 0.2,
             filter_tau_s: 0.05,
-            law: ReactiveWalkLaw::Share,
+            law: ReactiveWalkLaw::Paper,
             k_heat: 0.0,
             k_duty: 0.25,
             max_duty_extension: 0.12,
