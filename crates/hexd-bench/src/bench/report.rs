@@ -14,7 +14,7 @@
 use super::BenchError;
 use super::paper::{self, Comparison, PAUSE_TERRAINS, STAND_TERRAINS, WALK_TERRAIN};
 use super::robust;
-use hexd_core::config::{Config, LegModel, PlantKind};
+use hexd_core::config::{Config, LegModel, PlantKind, ReactiveWalkLaw};
 use sha2::{Digest, Sha256};
 
 /// The line that carries the commit; `--check` ignores it (every commit changes it).
@@ -183,6 +183,16 @@ pub fn generate(
         "![Copper loss and leg angles, normal vs. reactive walk over step:0.092, seed \
          1](img/walk-step_0.092-seed1.svg)\n\n",
     );
+    let mut share = cfg.clone();
+    share.reactive_walk.law = ReactiveWalkLaw::Share;
+    let (walk_share, _) = paper::bench_walk_traced(&share, WALK_TERRAIN, WALK_SEEDS, 1.0, false)?;
+    section(
+        &mut md,
+        "Table IV with the share law",
+        "hexd bench walk  # reactive_walk.law = \"share\"",
+        &walk_share.markdown(),
+    );
+    md.push_str(&table_iv_side_by_side(&walk, &walk_share));
     let (walk_flat, _) = paper::bench_walk_traced(cfg, "flat", BOULDER_WALK_SEEDS, 1.0, false)?;
     section(
         &mut md,
@@ -259,6 +269,41 @@ pub fn generate(
         markdown: md,
         figures,
     })
+}
+
+/// Table IV's peak-leg row side by side: the paper's X-RHex, the open-loop walk, eq. 35 and the
+/// share law, and the bound on sharing (every leg at the mean leg's copper energy).
+fn table_iv_side_by_side(paper_law: &paper::WalkTable, share: &paper::WalkTable) -> String {
+    let pct = |n: f64, r: f64| 100.0 * (n - r) / n;
+    let (n, p, s) = (
+        paper_law.normal.peak_leg_copper_j,
+        paper_law.reactive.peak_leg_copper_j,
+        share.reactive.peak_leg_copper_j,
+    );
+    let bound = paper_law.normal.copper_j / hexd_core::config::LEG_COUNT as f64;
+    let mut out = String::from(
+        "### Table IV side by side\n\n| walk | peak leg copper J | cut vs open loop | total energy J |\n|---|---:|---:|---:|\n",
+    );
+    out.push_str("| X-RHex in the paper, reactive vs open loop | | 30–37 % | |\n");
+    out.push_str(&format!(
+        "| open loop | {n:.2} | | {:.2} |\n",
+        paper_law.normal.energy_j
+    ));
+    out.push_str(&format!(
+        "| eq. 35 (`law = \"paper\"`, the default) | {p:.2} | {:+.1} % | {:.2} |\n",
+        pct(n, p),
+        paper_law.reactive.energy_j
+    ));
+    out.push_str(&format!(
+        "| share (`law = \"share\"`) | {s:.2} | {:+.1} % | {:.2} |\n",
+        pct(n, s),
+        share.reactive.energy_j
+    ));
+    out.push_str(&format!(
+        "| the sharing bound (every leg at the mean leg) | {bound:.2} | {:+.1} % | |\n\n",
+        pct(n, bound)
+    ));
+    out
 }
 
 /// The first line where `generated` and `committed` differ (the commit line aside), as
