@@ -506,6 +506,18 @@ pub fn run(cfg: &Config, hours: f64, seed: u64) -> Result<CampaignReport, Campai
     Ok(report)
 }
 
+/// Give what a finished recording freed back to the OS. Each recording's writer is a thread of
+/// its own, and glibc keeps what a thread freed in that thread's malloc arena, so a few
+/// recordings would count as RSS growth without any leak; a leak is never freed, so trimming
+/// hides none.
+fn release_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: malloc_trim only returns free heap pages to the OS; it has no precondition.
+    unsafe {
+        libc::malloc_trim(0);
+    }
+}
+
 impl Campaign {
     fn new(cfg: &Config, seed: u64) -> Result<Campaign, CampaignError> {
         let recorder = Recorder::new(&RecordConfig::default(), 0, Overflow::Drop);
@@ -558,6 +570,8 @@ impl Campaign {
             rss_peak_kib: 0,
         };
         c.recover().map_err(|v| CampaignError::Start(Box::new(v)))?;
+        c.warm_up_recording()
+            .map_err(|v| CampaignError::Start(Box::new(v)))?;
         Ok(c)
     }
 
@@ -1539,6 +1553,23 @@ impl Campaign {
         Ok(())
     }
 
+    /// One short recording before the warm-up ends: its writer thread's allocator arena, the
+    /// compressor and the buffers exist from then on (later recordings reuse them), so the RSS
+    /// invariant measures leaks, not the first recording's working set.
+    fn warm_up_recording(&mut self) -> Check {
+        let path =
+            std::env::temp_dir().join(format!("hexd-campaign-{}-warm-up.mcap", std::process::id()));
+        let _ = std::fs::remove_file(&path);
+        if let Err(e) = self.recorder.start_path(&path) {
+            return Err(self.violation(format!("cannot start the recording: {e}")));
+        }
+        self.steps(0.5)?;
+        let _ = self.recorder.stop();
+        let _ = std::fs::remove_file(&path);
+        release_freed_memory();
+        Ok(())
+    }
+
     /// A recording fails on a write error (`os_error`, as a full disk or the file-size limit
     /// makes it; injected on the writer): the robot goes on exactly as it was (state, arming,
     /// behavior), a warning event says so within two cycles of the writer stopping, and the
@@ -1584,6 +1615,7 @@ impl Campaign {
         let after = self.rig.snapshot_arc();
         let _ = self.recorder.stop();
         let _ = std::fs::remove_file(&path);
+        release_freed_memory();
         if !warned {
             return Err(self.violation(format!(
                 "no warning event within {MAX_REACTION_CYCLES} cycles of the recording's write error"
