@@ -157,24 +157,22 @@ impl FaultKind {
     /// on the quasi-static plant the shifted sequence met an over-temperature episode whose
     /// cooled limp leg's standing target moved away from its turn at 3073 s, a finding of its
     /// own, not theirs).
-    pub const RANDOM: [FaultKind; 16] = [
-        FaultKind::DriveOffline,
-        FaultKind::AxisError,
-        FaultKind::OverTemperature,
-        FaultKind::HotFaultHold,
-        FaultKind::Push,
-        FaultKind::SlipperyGround,
-        FaultKind::FrameLoss,
-        FaultKind::FrameDelay,
-        FaultKind::FrameDuplication,
-        FaultKind::FrameReordering,
-        FaultKind::LinkLoss,
-        FaultKind::GcsLoss,
-        FaultKind::BadInput,
-        FaultKind::Wedged,
-        FaultKind::DiskFull,
-        FaultKind::FileSizeLimit,
-    ];
+    pub const RANDOM: [FaultKind; 16] = {
+        // ALL without the two peer kinds, in ALL's order (the draw indexes this array, so its
+        // order is the seed's sequence).
+        let mut out = [FaultKind::DriveOffline; 16];
+        let (mut i, mut n) = (0, 0);
+        while i < FaultKind::ALL.len() {
+            let k = FaultKind::ALL[i];
+            if !matches!(k, FaultKind::MaskingPeer | FaultKind::FloodingPeer) {
+                out[n] = k;
+                n += 1;
+            }
+            i += 1;
+        }
+        assert!(n == 16, "RANDOM is ALL without the two peer kinds");
+        out
+    };
 
     pub fn name(self) -> &'static str {
         match self {
