@@ -988,6 +988,52 @@ components:
           format: int64
           description: The loop's cycle counter as seen by this check.
           minimum: 0
+    ImuFreshness:
+      type: string
+      description: How current the attitude is (`imu.stale_s`, `imu.lost_s`).
+      enum:
+      - fresh
+      - stale
+      - lost
+    ImuStatus:
+      type: object
+      description: The IMU as the snapshot reports it.
+      required:
+      - source
+      - freshness
+      - roll_rate_rad_s
+      - pitch_rate_rad_s
+      - tilt_clock_factor
+      properties:
+        source:
+          type: string
+          description: '`imu.source` as configured (`none`, `sim`, `mavlink:…`).'
+        freshness:
+          $ref: '#/components/schemas/ImuFreshness'
+          description: fresh, stale or lost (always lost with `imu.source = "none"`).
+        age_s:
+          type:
+          - number
+          - 'null'
+          format: double
+          description: Age of the latest sample, s; `None` before the first.
+        roll_rate_rad_s:
+          type: number
+          format: double
+          description: Body roll and pitch rates of the latest sample, rad/s (0 when the source sends none).
+        pitch_rate_rad_s:
+          type: number
+          format: double
+        tilt_rad:
+          type:
+          - number
+          - 'null'
+          format: double
+          description: Body tilt from upright (the angle between the body's up axis and the vertical), rad.
+        tilt_clock_factor:
+          type: number
+          format: double
+          description: 'The walks'' tilt guard: clock factor now (1 = not slowing).'
     LegSnapshot:
       type: object
       description: One leg.
@@ -1580,6 +1626,7 @@ components:
       - stall_releases
       - power
       - legs
+      - imu
       - gcs
       - loop
       - can
@@ -1654,8 +1701,13 @@ components:
         attitude:
           oneOf:
           - $ref: '#/components/schemas/Attitude'
-            description: Body attitude when known (the simulator knows it; a robot without an IMU does not).
+            description: |-
+              Body attitude from the IMU (`imu.source`) while it is fresh or stale; `None` without an
+              IMU or when it is lost.
           - type: 'null'
+        imu:
+          $ref: '#/components/schemas/ImuStatus'
+          description: The attitude source and how current it is.
         gcs:
           $ref: '#/components/schemas/GcsLinkState'
         loop:

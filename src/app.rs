@@ -21,8 +21,10 @@ use crate::drive::DriveError;
 use crate::drive::budget::{self, BusBudget};
 use crate::drive::loopback::{LoopbackBus, LoopbackBuses};
 use crate::drive::motor_bus::MotorBus;
+use crate::mavlink::imu::{ImuLinkError, ImuStream, MavlinkImu};
+use crate::model::attitude::ImuSourceSpec;
 use crate::record::{Overflow, RecordError, Recorder};
-use crate::rig::attitude_from_plant_rpy;
+use crate::sim::imu::SimImu;
 use crate::sim::realtime::RealtimeSim;
 use crate::sim::robot::{SimError, SimRobot};
 
@@ -66,6 +68,10 @@ pub enum AppError {
     Control(#[from] ControlError),
     #[error("recording: {0}")]
     Record(#[from] RecordError),
+    #[error(transparent)]
+    Imu(#[from] ImuLinkError),
+    #[error("{0}")]
+    ImuSource(String),
 }
 
 /// A running hexd: control thread, drives (real or simulated), and the links' handle.
@@ -80,6 +86,8 @@ pub struct App {
     sim_buses: Option<LoopbackBuses>,
     /// The recording switch the control loop follows (HTTP `/api/v1/recording`, `--record`).
     recorder: Arc<Recorder>,
+    /// The simulator's IMU stream (`serve --sim --imu-stream`), while it runs.
+    imu_stream: Option<ImuStream>,
     /// Tests only: while set, the control cycle blocks in its attitude read (a stalled loop).
     #[cfg(test)]
     stall: Arc<std::sync::atomic::AtomicBool>,
@@ -119,19 +127,36 @@ impl App {
         let mut controller = Controller::new(&cfg, motors)?;
         #[cfg(test)]
         let stall = Arc::new(std::sync::atomic::AtomicBool::new(false));
-        if let Some(rt) = &realtime {
-            // Ground truth attitude: only the simulator knows it (no IMU on the robot).
-            // Read lock-free: the control thread never waits for a plant step.
-            let truth = rt.truth();
-            #[cfg(test)]
-            let stall = Arc::clone(&stall);
-            controller.set_attitude_source(Some(Box::new(move || {
+        match cfg.imu.spec() {
+            ImuSourceSpec::None => {}
+            ImuSourceSpec::Sim => {
+                let Some(rt) = &realtime else {
+                    return Err(AppError::ImuSource(
+                        "imu.source = \"sim\" is the simulator's plant truth: it needs \
+                         can.interface = \"sim\" (or serve --sim); on a robot set \
+                         imu.source = \"none\" or \"mavlink:…\""
+                            .into(),
+                    ));
+                };
+                // The plant's truth through the simulated board (noise, bias, latency). Read
+                // lock-free: the control thread never waits for a plant step.
+                let truth = rt.truth();
+                let mut imu = SimImu::new(&cfg);
                 #[cfg(test)]
-                while stall.load(std::sync::atomic::Ordering::SeqCst) {
-                    std::thread::sleep(Duration::from_millis(1));
-                }
-                Some(attitude_from_plant_rpy(truth.body_rpy_rad()))
-            })));
+                let stall = Arc::clone(&stall);
+                controller.set_attitude_source(Some(Box::new(move |now_s: f64| {
+                    #[cfg(test)]
+                    while stall.load(std::sync::atomic::Ordering::SeqCst) {
+                        std::thread::sleep(Duration::from_millis(1));
+                    }
+                    imu.observe(now_s, truth.body_rpy_rad());
+                    imu.read(now_s)
+                })));
+            }
+            ImuSourceSpec::Mavlink(link) => {
+                let imu = MavlinkImu::start(&link)?;
+                controller.set_attitude_source(Some(Box::new(imu)));
+            }
         }
 
         // Loop time 0 is the clock's origin: recordings carry wall-clock time from there.
@@ -162,9 +187,35 @@ impl App {
             iface,
             sim_buses,
             recorder,
+            imu_stream: None,
             #[cfg(test)]
             stall,
         })
+    }
+
+    /// Serve the simulator's IMU as a MAVLink stream (ATTITUDE_QUATERNION and ATTITUDE at
+    /// `imu.stream_rate_hz`) to `to` (HOST:PORT, UDP): what an IMU board on the robot sends, so
+    /// `imu.source = "mavlink:udp:…"` can be run against the simulator. Needs the simulator.
+    pub fn start_imu_stream(&mut self, to: &str) -> Result<(), AppError> {
+        let Some(rt) = &self.sim else {
+            return Err(AppError::ImuSource(
+                "--imu-stream serves the simulator's IMU: it needs serve --sim".into(),
+            ));
+        };
+        let truth = rt.truth();
+        let mut imu = SimImu::new(&self.cfg);
+        let t0 = std::time::Instant::now();
+        let stream = ImuStream::start(to, self.cfg.imu.stream_rate_hz, move || {
+            let t = t0.elapsed().as_secs_f64();
+            imu.observe(t, truth.body_rpy_rad());
+            imu.read(t).map(|(_, s)| s)
+        })?;
+        tracing::info!(
+            "IMU stream: the simulator's attitude to udp:{to} at {} Hz",
+            self.cfg.imu.stream_rate_hz
+        );
+        self.imu_stream = Some(stream);
+        Ok(())
     }
 
     /// A handle for one operator link (HTTP, MAVLink): commands in, snapshots out.

@@ -44,6 +44,15 @@ enum Cmd {
         /// and finished at shutdown or by `POST /api/v1/recording`. Never overwrites a file.
         #[arg(long, value_name = "FILE.mcap")]
         record: Option<PathBuf>,
+        /// With --sim: also send the simulator's IMU as a MAVLink stream (ATTITUDE_QUATERNION
+        /// and ATTITUDE at `imu.stream_rate_hz`) to this UDP address, `udp:HOST:PORT`: what an
+        /// IMU board sends, for `imu.source = "mavlink:udp:…"`.
+        #[arg(long, value_name = "udp:HOST:PORT")]
+        imu_stream: Option<String>,
+        /// Override `imu.source` (`none`, `sim`, `mavlink:udp:HOST:PORT`,
+        /// `mavlink:serial:PORT:BAUD`).
+        #[arg(long, value_name = "SOURCE")]
+        imu_source: Option<String>,
     },
     /// Serve the simulated drives and robot over the socketcand protocol (TCP).
     ///
@@ -93,6 +102,7 @@ enum Cmd {
         trial: Vec<u64>,
         /// `robust`: seed of the plant draws (default 1); the same seed draws the same plants.
         /// `campaign`: seed of the commands, faults and simulator (default 1).
+        /// `thermal`: `sim.seed` (the simulator's noise and homing errors, the IMU's draws).
         #[arg(long)]
         seed: Option<u64>,
         /// `campaign`: simulated hours of operation (default 1).
@@ -113,6 +123,10 @@ enum Cmd {
         /// `thermal`: simulated minutes of walking per method (default 10; 0.05..=120).
         #[arg(long)]
         minutes: Option<f64>,
+        /// Override `imu.source` for the run: `sim` (the default config: the walks' tilt guard
+        /// and gravity's upside-down check on) or `none` (no IMU: neither).
+        #[arg(long, value_name = "SOURCE")]
+        imu_source: Option<String>,
         /// `thermal`, `walk`: the commanded walking speed, a fraction of full speed (default 1;
         /// 0.1..=1).
         #[arg(long)]
@@ -272,6 +286,8 @@ fn main() -> ExitCode {
             http_listen,
             mavlink_listen,
             record,
+            imu_stream,
+            imu_source,
         } => {
             init_tracing();
             let cfg = match load_with(config.as_deref(), |cfg| {
@@ -287,11 +303,26 @@ fn main() -> ExitCode {
                 if let Some(a) = mavlink_listen {
                     cfg.mavlink.listen = a;
                 }
+                if let Some(s) = imu_source {
+                    cfg.imu.source = s;
+                }
             }) {
                 Ok(c) => c,
                 Err(code) => return code,
             };
-            report(serve(cfg, record))
+            let imu_stream = match imu_stream.map(|s| {
+                s.strip_prefix("udp:")
+                    .map(str::to_string)
+                    .ok_or_else(|| format!("--imu-stream {s:?}: must be udp:HOST:PORT"))
+            }) {
+                None => None,
+                Some(Ok(a)) => Some(a),
+                Some(Err(e)) => {
+                    eprintln!("hexd serve: {e}");
+                    return ExitCode::from(2);
+                }
+            };
+            report(serve(cfg, record, imu_stream))
         }
         Cmd::SimDrive {
             config,
@@ -324,8 +355,19 @@ fn main() -> ExitCode {
             record,
             minutes,
             speed,
+            imu_source,
         } => {
-            let cfg = match load_with(config.as_deref(), |_| {}) {
+            // `thermal --seed S`: the simulator's seed (noise, homing errors, the IMU's draws).
+            let thermal_seed = seed.filter(|_| matches!(which, BenchKind::Thermal));
+            let seed = if thermal_seed.is_some() { None } else { seed };
+            let cfg = match load_with(config.as_deref(), |cfg| {
+                if let Some(s) = imu_source {
+                    cfg.imu.source = s;
+                }
+                if let Some(s) = thermal_seed {
+                    cfg.sim.seed = s;
+                }
+            }) {
                 Ok(c) => c,
                 Err(code) => return code,
             };
@@ -402,7 +444,11 @@ async fn shutdown_signal() {
     tracing::info!("shutdown requested");
 }
 
-fn serve(cfg: ValidConfig, record: Option<PathBuf>) -> anyhow::Result<()> {
+fn serve(
+    cfg: ValidConfig,
+    record: Option<PathBuf>,
+    imu_stream: Option<String>,
+) -> anyhow::Result<()> {
     // Bind both sockets before starting the loop so a taken port fails fast with the address.
     let rt = runtime()?;
     let (http_listener, mav_socket) = rt.block_on(async {
@@ -416,8 +462,11 @@ fn serve(cfg: ValidConfig, record: Option<PathBuf>) -> anyhow::Result<()> {
     })?;
     let http_addr = http_listener.local_addr()?;
     let mav_addr = mav_socket.local_addr()?;
-    let app = hexd::app::App::start_recording(cfg.clone(), false, record.as_deref())
+    let mut app = hexd::app::App::start_recording(cfg.clone(), false, record.as_deref())
         .context("cannot start hexd")?;
+    if let Some(to) = &imu_stream {
+        app.start_imu_stream(to).context("--imu-stream")?;
+    }
     if let Some(path) = &record {
         tracing::info!(
             "recording to {} (MCAP; open it in Foxglove)",

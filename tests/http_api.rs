@@ -281,6 +281,19 @@ async fn commands_return_the_new_state() {
     assert_eq!(r.status, StatusCode::OK);
     assert_eq!(r.json()["paused"], true);
     assert_eq!(r.json()["behavior"], "reactive_stand");
+    // Re-sending the behavior the paused robot is in keeps the pause (as on MAVLink).
+    let r = send(
+        &app,
+        json_req(
+            Method::PUT,
+            "/api/v1/behavior",
+            json!({"behavior": "reactive_stand"}),
+        ),
+    )
+    .await;
+    assert_eq!(r.status, StatusCode::OK);
+    assert_eq!(r.json()["paused"], true);
+    assert_eq!(r.json()["paused_behavior"], "reactive_walk");
 
     let r = send(&app, post("/api/v1/resume")).await;
     assert_eq!(r.status, StatusCode::OK);

@@ -387,6 +387,13 @@ async fn heartbeat_modes_and_ack_results() {
     c.command(MavCmd::MAV_CMD_DO_PAUSE_CONTINUE, 0.0, 0.0).await;
     assert_eq!(c.ack_for(PAUSE).await, Some(ACCEPTED));
     assert_eq!(c.custom_mode().await, Some(4));
+    // A station that repeats the mode its HEARTBEAT shows (HOLD, 4) keeps the pause.
+    for _ in 0..2 {
+        c.command(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 4.0).await;
+        assert_eq!(c.ack_for(SET_MODE).await, Some(ACCEPTED));
+    }
+    assert!(h.sim.snapshot().paused, "a repeated HOLD must not un-pause");
+    assert_eq!(c.custom_mode().await, Some(4));
     c.command(MavCmd::MAV_CMD_DO_PAUSE_CONTINUE, 1.0, 0.0).await;
     assert_eq!(c.ack_for(PAUSE).await, Some(ACCEPTED));
     assert_eq!(c.custom_mode().await, Some(100));

@@ -225,10 +225,15 @@ fn start_status_stop_and_refusals_over_http() {
         "/hexd/telemetry",
         "/hexd/can",
         "/hexd/events",
+        "/hexd/imu",
     ] {
         assert!(counts.get(t).copied().unwrap_or(0) > 0, "{t}: {counts:?}");
     }
     assert_eq!(counts["/hexd/observation"], counts["/hexd/telemetry"]);
+    assert_eq!(
+        counts["/hexd/observation"], counts["/hexd/imu"],
+        "one IMU record per cycle"
+    );
     assert_eq!(directions.len(), 2, "rx and tx frames");
     let stand = commands
         .iter()

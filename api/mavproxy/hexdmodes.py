@@ -15,6 +15,11 @@ again. A vehicle that does not answer keeps MAVProxy's built-in names (the modul
 ``retries`` times, ``interval_s`` apart, then stays quiet). An AVAILABLE_MODES_MONITOR with a
 new ``seq`` makes it ask again.
 
+It also adds ``pause`` and ``resume``: MAV_CMD_DO_PAUSE_CONTINUE with param1 0 (stop the walk
+in place and stand, the walk remembered) and 1 (walk on), the same as stock MAVProxy's ``long
+DO_PAUSE_CONTINUE 0`` / ``1``. The vehicle's COMMAND_ACK (and its STATUSTEXT reason on a refusal)
+shows at the prompt as usual.
+
 Caveat: pymavlink keys the table by vehicle type, so two vehicles of the same type that
 answer differently share the last answer.
 """
@@ -49,6 +54,23 @@ class HexdModesModule(mp_module.MPModule):
         self.vehicles = {}
         self.add_command("hexdmodes", self.cmd_hexdmodes, "modes learned from AVAILABLE_MODES",
                          ["refresh"])
+        self.add_command("pause", self.cmd_pause, "pause-and-stand (DO_PAUSE_CONTINUE 0)")
+        self.add_command("resume", self.cmd_resume, "resume the paused walk (DO_PAUSE_CONTINUE 1)")
+
+    def _pause_continue(self, param1):
+        if self.master is None:
+            print("hexdmodes: no vehicle link")
+            return
+        self.master.mav.command_long_send(
+            self.target_system, self.target_component,
+            mavutil.mavlink.MAV_CMD_DO_PAUSE_CONTINUE, 0,
+            param1, 0, 0, 0, 0, 0, 0)
+
+    def cmd_pause(self, args):
+        self._pause_continue(0)
+
+    def cmd_resume(self, args):
+        self._pause_continue(1)
 
     def cmd_hexdmodes(self, args):
         if args and args[0] == "refresh":

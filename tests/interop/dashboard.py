@@ -16,8 +16,9 @@ Steps (every wait bounded; the whole run by --timeout, default 120 s):
 4. "Arm", then "Stand": the state reads active, the behavior stand, and the plotted copper loss
    settles at the open-loop standing cost (> 5 W);
 5. "Reactive stand": the behavior changes and the plotted copper loss falls below 10 % of the
-   standing cost (the server's /status agrees); the event log lists the transitions; a screenshot
-   is written to --screenshot;
+   standing cost (the server's /status agrees); the event log lists the transitions; the
+   attitude readout (roll, pitch, IMU fresh) agrees with /status within 1° and the artificial
+   horizon is drawn; a screenshot is written to --screenshot;
 6. "Walk", then holding the pad's upper half walks forward (walk_speed > 0 in /status, no
    turn), releasing it stops (walk_speed back to 0), "Pause" and "Resume" pause and resume the
    walk, "Disarm" disarms;
@@ -29,7 +30,9 @@ Exit status 0 on success; non-zero with a message on stderr on any failure.
 import argparse
 import base64
 import json
+import math
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -315,6 +318,19 @@ def run(args) -> None:
                      and s["power"]["copper_loss_w_avg"] < 0.1 * p_stand and s, 5, 0.2)
         log(f"/status agrees: 1 s mean copper loss {s['power']['copper_loss_w_avg']:.3f} W")
         wait_for("event log entries", lambda: cdp.eval("document.querySelectorAll('#events li').length") >= 2, 5)
+        # The attitude: the page's roll/pitch readout agrees with /status within 1°, and the
+        # horizon is drawn from it.
+        def page_attitude():
+            m = re.match(r"roll ([+-][0-9.]+)°, pitch ([+-][0-9.]+)° \(IMU (\S+), fresh", cdp.text("#attitude"))
+            return m and (float(m.group(1)), float(m.group(2)), m.group(3))
+        att = wait_for("attitude shown (IMU fresh)", page_attitude, 5)
+        truth = status()["attitude"]
+        for got, want, name in ((att[0], truth["roll_rad"], "roll"), (att[1], truth["pitch_rad"], "pitch")):
+            if abs(got - math.degrees(want)) > 1.0:
+                fail(f"dashboard {name} {got}° against /status {math.degrees(want):.2f}°")
+        if "rotate(" not in (cdp.eval("document.getElementById('horizon-ground').getAttribute('transform')") or ""):
+            fail("the artificial horizon is not drawn")
+        log(f"attitude on the page: roll {att[0]:+.1f}°, pitch {att[1]:+.1f}° (IMU {att[2]})")
         time.sleep(2.0)  # a little of the low plateau in the picture
         shot = cdp.call("Page.captureScreenshot", {"format": "png", "captureBeyondViewport": True})
         os.makedirs(os.path.dirname(os.path.abspath(args.screenshot)), exist_ok=True)

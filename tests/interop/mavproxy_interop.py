@@ -22,7 +22,9 @@ Checks:
     drive is back, and `arm throttle` works again;
   * a second, stock MAVProxy (no hexdmodes: ArduPilot Rover's names) shows sit as MANUAL and
     stand as ACRO; while walking its `mode RTL` and `mode MANUAL` are refused with the reason
-    and change nothing, and `mode HOLD` stops the walk (reactive stand).
+    and change nothing, and `mode HOLD` stops the walk (reactive stand);
+  * pause-and-stand: the module's `pause` / `resume`, a repeated `mode REACTIVE_STAND` while
+    paused keeps the pause, and stock `long DO_PAUSE_CONTINUE 0` / `1`.
 """
 
 import argparse
@@ -102,6 +104,14 @@ class MavProxy:
         print(">>> " + cmd, flush=True)
         self.p.stdin.write(cmd + "\n")
         self.p.stdin.flush()
+
+    def drain(self):
+        """Forget the console lines not yet read, so the next expect sees only newer ones."""
+        while True:
+            try:
+                self.q.get_nowait()
+            except queue.Empty:
+                return
 
     def expect(self, text, limit):
         """Wait for a console line containing `text`; return the time it arrived."""
@@ -287,6 +297,17 @@ def main():
         api.wait("setspeed walks", lambda s: 0.2 < s["walk_speed"] <= 0.5 + 1e-6, 15)
         mp.send("rc 3 1300")  # Rover's throttle channel below 1500: backward at 40 %
         api.wait("rc 3 walks backward", lambda s: -0.4 - 1e-6 <= s["walk_speed"] < -0.15, 15)
+        # Pause-and-stand with the module's commands; a repeated HOLD keeps the pause.
+        mp.send("pause")
+        api.wait("pause", lambda s: s["paused"] and s["behavior"] == "reactive_stand", 5)
+        mp.drain()
+        mp.send("mode REACTIVE_STAND")
+        mp.expect("Got COMMAND_ACK: DO_SET_MODE: ACCEPTED", 5)
+        time.sleep(0.5)
+        if not api.status()["paused"]:
+            fail("a repeated REACTIVE_STAND (HOLD) un-paused the robot")
+        mp.send("resume")
+        api.wait("resume", lambda s: not s["paused"] and s["behavior"] == "walk", 5)
         mp.send("rc 3 0")  # released: MAVProxy stops sending, hexd stops after 1 s
         api.wait("rc released stops", lambda s: s["walk_speed"] == 0, 15)
         mp.send("mode STAND")
@@ -341,6 +362,11 @@ def stock_mode_hold(a, api):
         time.sleep(0.5)
         if api.status()["behavior"] != "walk":
             fail("a refused stock mode changed the walk: %s" % api.status()["behavior"])
+        # Pause-and-stand as the README gives it for a stock MAVProxy.
+        mp.send("long DO_PAUSE_CONTINUE 0")
+        api.wait("stock pause", lambda s: s["paused"] and s["behavior"] == "reactive_stand", 5)
+        mp.send("long DO_PAUSE_CONTINUE 1")
+        api.wait("stock resume", lambda s: not s["paused"] and s["behavior"] == "walk", 5)
         mp.send("mode HOLD")
         api.wait("stock `mode HOLD` stops the walk", lambda s: s["behavior"] == "reactive_stand", 5)
         mp.expect("Mode HOLD", 5)

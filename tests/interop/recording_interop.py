@@ -26,6 +26,7 @@ EXPECTED = {
     "/hexd/command": "hexd.Command",
     "/hexd/events": "foxglove.Log",
     "/hexd/can": "hexd.CanFrame",
+    "/hexd/imu": "hexd.Imu",
 }
 
 

@@ -9,6 +9,8 @@
 #   3c. MAVSDK (pip `mavsdk`, the native binding) as a ground station: every stock action
 #      (arm, disarm, hold, kill, terminate, land, return to launch, takeoff, goto, mission,
 #      offboard, set speed) from a stand and from a walk, telemetry against /status
+#   3d. IMU: `serve --sim --imu-stream` relayed into `imu.source = "mavlink:udp:…"`: ATTITUDE at
+#      >= 10 Hz within 2° of the simulator's IMU, the lost-IMU warning within 0.5 s of its stop
 #   4. MAVLink signing: the same script's --signing-key mode against a serve with
 #      `mavlink.signing_key` set
 #   5. HTTP: schemathesis against a serve with `http.token` set (api/openapi.yaml)
@@ -240,6 +242,28 @@ timeout 300 "$PY" tests/interop/mavsdk_interop.py --mavlink-port "$mav_port" --h
   || fail_with_log "$serve_log"
 serve_done
 step_done MAVSDK
+fi
+
+# ---- 3d. IMU: the simulator's IMU stream into imu.source = "mavlink:udp:…" ----
+if wanted 3d; then
+step "IMU: imu_interop.py (serve --sim --imu-stream into imu.source = mavlink:udp, pymavlink GCS)"
+sed 's/^terrain = "flat"/terrain = "slope:10:0"/' config/xrhex.toml >"$tmp/imu.toml"
+grep -q '^terrain = "slope:10:0"' "$tmp/imu.toml" || { echo "no sim.terrain line in config/xrhex.toml" >&2; exit 1; }
+http_port=$(free_port)
+mav_port=$(free_udp_port)
+relay_port=$(free_udp_port)
+imu_port=$(free_udp_port)
+serve_log="$tmp/imu.log"
+"$HEXD" serve --sim --config "$tmp/imu.toml" \
+  --http-listen "127.0.0.1:$http_port" --mavlink-listen "127.0.0.1:$mav_port" \
+  --imu-source "mavlink:udp:127.0.0.1:$imu_port" --imu-stream "udp:127.0.0.1:$relay_port" >"$serve_log" 2>&1 &
+serve_pid=$!
+pids+=("$serve_pid")
+wait_tcp "$serve_pid" 127.0.0.1 "$http_port" 30 || fail_with_log "$serve_log"
+timeout 60 "$PY" tests/interop/imu_interop.py --mavlink-port "$mav_port" --http-port "$http_port" \
+  --relay-port "$relay_port" --imu-port "$imu_port" || fail_with_log "$serve_log"
+serve_done
+step_done IMU
 fi
 
 # ---- 4. MAVLink signing: a serve with mavlink.signing_key ----

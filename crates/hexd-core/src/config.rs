@@ -84,6 +84,7 @@ pub struct Config {
     pub mavlink: MavlinkConfig,
     pub record: RecordConfig,
     pub sim: SimConfig,
+    pub imu: ImuConfig,
 }
 
 /// Rigid-body and leg geometry (X-RHex-like defaults).
@@ -619,6 +620,21 @@ pub struct WalkConfig {
     /// (`safety.temp_warn_fraction`), so the derating and the failsafe need not step in.
     pub heat_slow_fraction: f64,
     pub heat_min_speed: f64,
+    /// The tilt guard (needs a fresh IMU, `imu.source`): body pitch and roll, each extrapolated
+    /// `tilt_horizon_s` ahead with its rate, are compared with these limits, rad. From
+    /// `tilt_slow_fraction` of a limit the walk's clock slows, linearly down to
+    /// `tilt_min_clock` of its rate at the limit; at the limit the walk stops into the reactive
+    /// stand (a pause: resume walks on). Above what a walk over flat ground or Table IV's
+    /// 9.2 cm step ever pitches, below where a body tips over backwards off a block.
+    /// The tilt guard is off by default: with the limits below it slowed a full-speed walk on
+    /// flat ground 11–37 % of the time and changed Table IV (`hexd bench walk`), so it waits
+    /// for limits tuned against both (docs/behaviors.md).
+    pub tilt_guard: bool,
+    pub tilt_pitch_limit_rad: f64,
+    pub tilt_roll_limit_rad: f64,
+    pub tilt_slow_fraction: f64,
+    pub tilt_horizon_s: f64,
+    pub tilt_min_clock: f64,
 }
 
 /// How a walking leg tracks its clock (`walk.tracking`).
@@ -681,6 +697,12 @@ impl Default for WalkConfig {
             stall_clock_fraction: 0.25,
             heat_slow_fraction: 0.6,
             heat_min_speed: 0.3,
+            tilt_guard: false,
+            tilt_pitch_limit_rad: 0.7,
+            tilt_roll_limit_rad: 0.6,
+            tilt_slow_fraction: 0.6,
+            tilt_horizon_s: 0.25,
+            tilt_min_clock: 0.2,
         }
     }
 }
@@ -1093,6 +1115,69 @@ impl Default for Config {
             mavlink: MavlinkConfig::default(),
             record: RecordConfig::default(),
             sim: SimConfig::default(),
+            imu: ImuConfig::default(),
+        }
+    }
+}
+
+/// The attitude source (`imu.source`) and how its freshness is judged.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ImuConfig {
+    /// `"none"` (no attitude sensor: the tilt guard is off and upside down comes from the legs'
+    /// load), `"sim"` (the simulator's plant truth with the noise, bias and latency below; needs
+    /// `can.interface = "sim"`), or a MAVLink stream from an IMU or autopilot board:
+    /// `"mavlink:udp:HOST:PORT"` (listen there) or `"mavlink:serial:/dev/ttyACM0:921600"`,
+    /// with ATTITUDE_QUATERNION, ATTITUDE or HIGHRES_IMU.
+    pub source: String,
+    /// A sample older than this is stale (shown, not acted on), s.
+    pub stale_s: f64,
+    /// A sample older than this (or none) is lost: a warning on both links, and the walks slow
+    /// to `lost_speed`, s.
+    pub lost_s: f64,
+    /// The most a walk is commanded while the IMU is lost (a configured source that stopped
+    /// answering), a fraction of full speed: slow enough that the legs' load check catches a
+    /// flip before it repeats.
+    pub lost_speed: f64,
+    /// `sim` only: white noise on roll and pitch (standard deviation), rad; a constant bias
+    /// added to both, rad; and the age of each sample, s. Seeded by `sim.seed`.
+    pub noise_rad: f64,
+    pub bias_rad: f64,
+    pub latency_s: f64,
+    /// The rate the simulator's IMU stream (`serve --sim --imu-stream ADDR`) sends
+    /// ATTITUDE_QUATERNION and ATTITUDE at, Hz.
+    pub stream_rate_hz: f64,
+}
+
+impl Default for ImuConfig {
+    fn default() -> Self {
+        Self {
+            source: "sim".into(),
+            stale_s: 0.1,
+            lost_s: 0.3,
+            lost_speed: 0.3,
+            noise_rad: 0.002,
+            bias_rad: 0.0,
+            latency_s: 0.01,
+            stream_rate_hz: 50.0,
+        }
+    }
+}
+
+impl ImuConfig {
+    /// The parsed source (validation has checked it).
+    pub fn spec(&self) -> crate::model::attitude::ImuSourceSpec {
+        crate::model::attitude::ImuSourceSpec::parse(&self.source)
+            .unwrap_or(crate::model::attitude::ImuSourceSpec::None)
+    }
+
+    fn validate(&self, v: &mut Validator) {
+        if let Err(e) = crate::model::attitude::ImuSourceSpec::parse(&self.source) {
+            v.issue("imu.source", e);
+        }
+        if self.lost_s <= self.stale_s {
+            v.issue("imu.lost_s", "must be above imu.stale_s");
+            v.issue("imu.stale_s", "must be below imu.lost_s");
         }
     }
 }
@@ -1210,6 +1295,7 @@ impl Config {
         self.http.validate(&mut v);
         self.mavlink.validate(&mut v);
         self.sim.validate(&mut v);
+        self.imu.validate(&mut v);
 
         // Between sections.
         if self.stand.angle_rad.abs() > r.joint_limit_rad {
@@ -1800,6 +1886,28 @@ pub static NUMERIC_KEYS: &[NumericKey] = &[
         walk.heat_slow_fraction
     ),
     key!("walk.heat_min_speed", 0.05, 1.0, walk.heat_min_speed),
+    key!(
+        "walk.tilt_pitch_limit_rad",
+        0.05,
+        1.5,
+        walk.tilt_pitch_limit_rad
+    ),
+    key!(
+        "walk.tilt_roll_limit_rad",
+        0.05,
+        1.5,
+        walk.tilt_roll_limit_rad
+    ),
+    key!("walk.tilt_slow_fraction", 0.1, 1.0, walk.tilt_slow_fraction),
+    key!("walk.tilt_horizon_s", 0.0, 2.0, walk.tilt_horizon_s),
+    key!("walk.tilt_min_clock", 0.0, 1.0, walk.tilt_min_clock),
+    key!("imu.stale_s", 0.001, 10.0, imu.stale_s),
+    key!("imu.lost_s", 0.002, 10.0, imu.lost_s),
+    key!("imu.lost_speed", 0.0, 1.0, imu.lost_speed),
+    key!("imu.noise_rad", 0.0, 0.5, imu.noise_rad),
+    key!("imu.bias_rad", -0.5, 0.5, imu.bias_rad),
+    key!("imu.latency_s", 0.0, 1.0, imu.latency_s),
+    key!("imu.stream_rate_hz", 1.0, 1000.0, imu.stream_rate_hz),
     key!("reactive_walk.k_phase", 0.0, 10.0, reactive_walk.k_phase),
     key!(
         "reactive_walk.max_offset_rad",
@@ -1966,6 +2074,20 @@ mod tests {
             Ok(_) => vec![],
             Err(e) => e.issues().iter().map(|i| i.to_string()).collect(),
         }
+    }
+
+    #[test]
+    fn imu_keys_name_themselves() {
+        let i = issues_of("[imu]\nsource = \"mavlink:udp:nowhere\"\n");
+        assert!(
+            i.iter()
+                .any(|t| t.contains("imu.source") && t.contains("HOST:PORT")),
+            "{i:?}"
+        );
+        let i = issues_of("[imu]\nstale_s = 0.5\nlost_s = 0.3\n");
+        assert!(i.iter().any(|t| t.contains("imu.lost_s")), "{i:?}");
+        assert!(i.iter().any(|t| t.contains("imu.stale_s")), "{i:?}");
+        assert!(issues_of("[imu]\nsource = \"mavlink:serial:/dev/ttyACM0:921600\"\n").is_empty());
     }
 
     #[test]

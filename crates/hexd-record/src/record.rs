@@ -20,6 +20,7 @@
 //! | `/hexd/command` | `hexd.Command` | operator command (HTTP or MAVLink) with its answer |
 //! | `/hexd/events` | `foxglove.Log` | supervisor event (Foxglove's Log panel shows them) |
 //! | `/hexd/can` | `hexd.CanFrame` | raw CAN frame, either direction |
+//! | `/hexd/imu` | `hexd.Imu` | control cycle: the IMU's attitude and rates, its source and freshness |
 //!
 //! [`Recorder`] is the shared start/stop switch (HTTP `POST /api/v1/recording`, `serve
 //! --record`); the control loop follows it through a [`TapFollower`] that never waits for a lock.
@@ -79,16 +80,38 @@ pub const TOPIC_TELEMETRY: &str = "/hexd/telemetry";
 pub const TOPIC_COMMAND: &str = "/hexd/command";
 pub const TOPIC_EVENTS: &str = "/hexd/events";
 pub const TOPIC_CAN: &str = "/hexd/can";
+pub const TOPIC_IMU: &str = "/hexd/imu";
 
 /// (topic, schema name, JSON schema) of every channel, in channel-id order.
-pub const CHANNELS: [(&str, &str, &str); 6] = [
+pub const CHANNELS: [(&str, &str, &str); 7] = [
     (TOPIC_OBSERVATION, "hexd.Observation", SCHEMA_OBSERVATION),
     (TOPIC_TARGETS, "hexd.Targets", SCHEMA_TARGETS),
     (TOPIC_TELEMETRY, "hexd.Telemetry", SCHEMA_TELEMETRY),
     (TOPIC_COMMAND, "hexd.Command", SCHEMA_COMMAND),
     (TOPIC_EVENTS, "foxglove.Log", SCHEMA_LOG),
     (TOPIC_CAN, "hexd.CanFrame", SCHEMA_CAN),
+    (TOPIC_IMU, "hexd.Imu", SCHEMA_IMU),
 ];
+
+const SCHEMA_IMU: &str = r#"{
+  "$schema": "https://json-schema.org/draft/2020-12/schema",
+  "title": "hexd.Imu",
+  "description": "The body attitude the control cycle had (imu.source), aviation convention: roll + right side down, pitch + nose up, yaw clockwise from above.",
+  "type": "object",
+  "properties": {
+    "time_s": {"type": "number", "description": "control-loop time, s"},
+    "source": {"type": "string", "description": "imu.source: none, sim or mavlink:…"},
+    "freshness": {"type": "string", "enum": ["fresh", "stale", "lost"]},
+    "age_s": {"type": ["number", "null"], "description": "age of the latest sample, s"},
+    "roll_rad": {"type": ["number", "null"]},
+    "pitch_rad": {"type": ["number", "null"]},
+    "yaw_rad": {"type": ["number", "null"]},
+    "roll_rate_rad_s": {"type": "number"},
+    "pitch_rate_rad_s": {"type": "number"},
+    "tilt_clock_factor": {"type": "number", "description": "the walks' tilt guard: clock factor (1 = not slowing)"}
+  },
+  "required": ["time_s", "source", "freshness", "roll_rate_rad_s", "pitch_rate_rad_s", "tilt_clock_factor"]
+}"#;
 
 const SCHEMA_OBSERVATION: &str = r#"{
   "$schema": "https://json-schema.org/draft/2020-12/schema",
@@ -295,12 +318,30 @@ pub struct Telemetry {
     pub legs: [LegPower; LEG_COUNT],
 }
 
-/// One control cycle: the three per-cycle topics.
+/// `hexd.Imu`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ImuRecord {
+    pub time_s: f64,
+    pub source: String,
+    /// `fresh`, `stale` or `lost`.
+    pub freshness: &'static str,
+    pub age_s: Option<f64>,
+    pub roll_rad: Option<f64>,
+    pub pitch_rad: Option<f64>,
+    pub yaw_rad: Option<f64>,
+    pub roll_rate_rad_s: f64,
+    pub pitch_rate_rad_s: f64,
+    pub tilt_clock_factor: f64,
+}
+
+/// One control cycle: the per-cycle topics.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Cycle {
     pub observation: Observation,
     pub targets: Targets,
     pub telemetry: Telemetry,
+    /// `None`: no IMU configured (`imu.source = "none"`), nothing written.
+    pub imu: Option<ImuRecord>,
 }
 
 /// `hexd.Command`.
@@ -495,8 +536,8 @@ struct CanMessage<'a> {
 
 struct McapOut {
     w: mcap::Writer<Counting<BufWriter<File>>>,
-    channels: [u16; 6],
-    sequence: [u32; 6],
+    channels: [u16; 7],
+    sequence: [u32; 7],
     base_ns: u64,
     stats: Arc<Stats>,
     buf: Vec<u8>,
@@ -532,7 +573,7 @@ impl McapOut {
             // Smaller chunks: each compression is a shorter burst.
             .chunk_size(Some(256 * 1024))
             .create(out)?;
-        let mut channels = [0u16; 6];
+        let mut channels = [0u16; 7];
         for (k, (topic, name, schema)) in CHANNELS.iter().enumerate() {
             let sid = w.add_schema(name, "jsonschema", schema.as_bytes())?;
             channels[k] = w.add_channel(sid, topic, "json", &BTreeMap::new())?;
@@ -546,7 +587,7 @@ impl McapOut {
         Ok(McapOut {
             w,
             channels,
-            sequence: [0; 6],
+            sequence: [0; 7],
             base_ns,
             stats,
             buf: Vec::with_capacity(4096),
@@ -581,6 +622,9 @@ impl McapOut {
                 self.put(0, c.observation.time_s, &c.observation)?;
                 self.put(1, c.targets.time_s, &c.targets)?;
                 self.put(2, c.telemetry.time_s, &c.telemetry)?;
+                if let Some(imu) = &c.imu {
+                    self.put(6, imu.time_s, imu)?;
+                }
             }
             Record::Command(c) => self.put(3, c.time_s, &*c)?,
             Record::Event(e) => {
@@ -1093,6 +1137,18 @@ mod tests {
                     ..Default::default()
                 }),
             },
+            imu: Some(ImuRecord {
+                time_s: t,
+                source: "sim".into(),
+                freshness: "fresh",
+                age_s: Some(0.01),
+                roll_rad: Some(0.02),
+                pitch_rad: Some(-0.1),
+                yaw_rad: Some(0.0),
+                roll_rate_rad_s: 0.0,
+                pitch_rate_rad_s: 0.5,
+                tilt_clock_factor: 1.0,
+            }),
         }))
     }
 
@@ -1132,7 +1188,7 @@ mod tests {
             text: "over temperature".into(),
         }))));
         let st = s.finish().unwrap();
-        assert_eq!(st.messages, 10 * 3 + 20 + 2);
+        assert_eq!(st.messages, 10 * 4 + 20 + 2, "four per cycle with the IMU");
         assert_eq!(st.dropped, 0);
         let bytes = std::fs::read(&path).unwrap();
         assert_eq!(st.bytes, bytes.len() as u64);
@@ -1156,6 +1212,9 @@ mod tests {
         assert_eq!(per_topic[TOPIC_TARGETS].len(), 10);
         assert_eq!(per_topic[TOPIC_TELEMETRY].len(), 10);
         assert_eq!(per_topic[TOPIC_CAN].len(), 20);
+        assert_eq!(per_topic[TOPIC_IMU].len(), 10);
+        assert_eq!(per_topic[TOPIC_IMU][0].1["pitch_rad"], -0.1);
+        assert_eq!(per_topic[TOPIC_IMU][0].1["freshness"], "fresh");
         let obs = &per_topic[TOPIC_OBSERVATION];
         for w in obs.windows(2) {
             assert!(w[1].0 > w[0].0, "times increase");
@@ -1188,7 +1247,7 @@ mod tests {
         let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
         let stats = summary.stats.unwrap();
         assert_eq!(stats.message_count, st.messages);
-        assert_eq!(stats.channel_count, 6);
+        assert_eq!(stats.channel_count, 7);
         let _ = std::fs::remove_dir_all(d);
     }
 
@@ -1210,7 +1269,7 @@ mod tests {
         let st = s.finish().unwrap();
         assert!(st.dropped > 0);
         assert_eq!(st.dropped + sent, 5000);
-        assert_eq!(st.messages, 3 * sent);
+        assert_eq!(st.messages, 4 * sent);
         let _ = std::fs::remove_dir_all(d);
     }
 
@@ -1267,7 +1326,7 @@ mod tests {
         assert!(tap.send(cycle(0.0)));
         let done = r.stop().unwrap();
         assert!(!done.recording);
-        assert_eq!(done.messages, 3);
+        assert_eq!(done.messages, 4);
         assert!(f.tap().is_none(), "follower sees the stop");
         assert_eq!(r.status(), done);
         // Never overwrites.

@@ -19,9 +19,11 @@ use hexd_control::control::api::{
 };
 use hexd_control::control::controller::{ControlError, Controller};
 use hexd_core::config::{Config, ValidConfig};
+use hexd_core::model::attitude::ImuSourceSpec;
 use hexd_drive::drive;
 use hexd_drive::drive::loopback::{LoopbackBus, LoopbackBuses};
 use hexd_drive::drive::motor_bus::MotorBus;
+use hexd_sim::sim::imu::SimImu;
 use hexd_sim::sim::robot::{SimError, SimRobot};
 
 /// Errors building a rig: the config, the simulated robot, or the controller on top of it.
@@ -62,6 +64,8 @@ pub struct LockstepRig {
     dt_s: f64,
     k: u64,
     snapshot: Arc<Snapshot>,
+    /// The simulated IMU (`imu.source = "sim"`), fed from the plant after every step.
+    imu: Option<SimImu>,
 }
 
 impl LockstepRig {
@@ -99,6 +103,7 @@ impl LockstepRig {
             queue: VecDeque::new(),
             k: 0,
             snapshot,
+            imu: (cfg.imu.spec() == ImuSourceSpec::Sim).then(|| SimImu::new(cfg)),
         })
     }
 
@@ -133,8 +138,12 @@ impl LockstepRig {
         self.robot.step(self.dt_s);
         self.k += 1;
         let now = self.k as f64 * self.dt_s;
-        let att = attitude_from_plant_rpy(self.robot.plant().state().body_rpy_rad);
-        self.controller.set_attitude(Some(att));
+        if let Some(imu) = &mut self.imu {
+            imu.observe(now, self.robot.plant().state().body_rpy_rad);
+            if let Some((at_s, sample)) = imu.read(now) {
+                self.controller.feed_imu(at_s, sample);
+            }
+        }
         let queue = &mut self.queue;
         let snap = self.controller.cycle(now, &mut || queue.pop_front());
         if snap.loop_stats.cycle_time_us > self.dt_s * 1e6 {

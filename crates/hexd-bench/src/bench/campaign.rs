@@ -36,7 +36,11 @@
 //!   `safety.stall_release_s` (the current guard lets it go);
 //! - malformed input is refused (HTTP 400/422, MAVLink DENIED) and changes nothing;
 //! - after every fault is cleared the robot disarms, re-arms and stands;
-//! - the resident set does not grow by more than [`MAX_RSS_GROWTH`] after the warm-up.
+//! - the resident set does not grow by more than [`MAX_RSS_GROWTH`] after the warm-up;
+//! - with `walk.tilt_guard` on, never upside down while walking with a fresh IMU (the guard
+//!   stops the walk first),
+//!   unless an injected push threw it over; such a tip-over, and one without a fresh IMU, is
+//!   listed and the robot righted, as an operator would.
 
 use std::collections::BTreeMap;
 use std::f64::consts::TAU;
@@ -704,6 +708,18 @@ impl Campaign {
         // A robot on its back cannot stand whatever hexd does (no self-righting): the operator
         // turns it over, and the campaign goes on; each one is listed in the report.
         if self.rig.sim().plant().tipped_over() {
+            // With a fresh IMU the tilt guard stops a walk before the body passes its limit:
+            // a walk that went over anyway is a violation, not an operator's incident.
+            if self.cfg.walk.tilt_guard
+                && s.imu.freshness == hexd_core::model::attitude::ImuFreshness::Fresh
+                && running.is_walk()
+                && self.fault != Some(FaultKind::Push)
+            {
+                return Err(self.violation(format!(
+                    "upside down while walking ({}) with a fresh IMU",
+                    running.name()
+                )));
+            }
             let time_s = self.rig.time_s();
             let during = self.fault.map_or("normal operation", FaultKind::name);
             self.rig.sim_mut().plant_mut().right_on_belly();

@@ -165,6 +165,7 @@ impl Rig {
                 leg_limited_time_s: std::array::from_fn(|k| axes[k].limited_time_s()),
                 winding_temp_c: std::array::from_fn(|k| axes[k].winding_temp_c()),
                 body_xy_m: [plant.body_position_m.x, plant.body_position_m.y],
+                body_rpy_rad: plant.body_rpy_rad,
             };
             each(&snap, &s);
         }
@@ -276,4 +277,6 @@ pub struct Sample {
     pub winding_temp_c: [f64; hexd_core::config::LEG_COUNT],
     /// Body position in the ground plane (world x, y), m.
     pub body_xy_m: [f64; 2],
+    /// Body roll, pitch, yaw (plant convention: pitch > 0 nose down), rad.
+    pub body_rpy_rad: [f64; 3],
 }

@@ -1551,6 +1551,7 @@ mod tests {
                     leg_limited_time_s: [0.0; 6],
                     winding_temp_c: [25.0; 6],
                     body_xy_m: [0.0; 2],
+                    body_rpy_rad: [0.0; 3],
                 }
             })
             .collect();

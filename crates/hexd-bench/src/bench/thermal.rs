@@ -69,12 +69,29 @@ pub struct ThermalRow {
     pub mean_leg_copper_j: f64,
     /// Longest unbroken time a leg spent at its current limit, s.
     pub longest_limit_run_s: f64,
+    /// The body ended up on its back at some time of the run (the plant's truth), and when, s.
+    pub flipped: bool,
+    pub flipped_at_s: Option<f64>,
+    /// Largest body pitch and roll over the run (plant truth), °.
+    pub max_pitch_deg: f64,
+    pub max_roll_deg: f64,
+    /// Fraction of the run the tilt guard slowed the clock, and the times it paused the walk
+    /// (each one resumed by the bench after [`TILT_RESUME_S`], as an operator would).
+    pub tilt_slowed_fraction: f64,
+    pub tilt_pauses: u32,
 }
+
+/// The bench resumes a walk the tilt guard paused after this long standing, s (an operator who
+/// watched the robot settle).
+pub const TILT_RESUME_S: f64 = 2.0;
 
 /// The table.
 #[derive(Debug, Clone, Serialize)]
 pub struct ThermalTable {
     pub terrain: String,
+    /// `sim.seed` and `imu.source` of the run (`none`: no tilt guard).
+    pub seed: u64,
+    pub imu_source: String,
     pub minutes: f64,
     /// Commanded walking speed, fraction of full speed.
     pub speed: f64,
@@ -158,7 +175,29 @@ pub fn thermal_run(
     let chunks = (seconds / STEER_PERIOD_S).round().max(1.0) as u64;
     let dt_s = c.control_dt_s();
     let trace = std::env::var("HEXD_TRACE").is_ok();
+    let mut flipped_at_s: Option<f64> = None;
+    let (mut max_pitch, mut max_roll) = (0.0f64, 0.0f64);
+    let mut tilt_cycles = 0u64;
+    let mut tilt_pauses = 0u32;
+    let mut paused_since: Option<f64> = None;
     for i in 0..chunks {
+        // A walk the tilt guard paused: resumed after TILT_RESUME_S, as an operator would.
+        {
+            let snap = rig.snapshot();
+            if stopped_at_s.is_none() && snap.paused && snap.paused_behavior == Some(kind) {
+                let now = rig.time_s();
+                let since = *paused_since.get_or_insert_with(|| {
+                    tilt_pauses += 1;
+                    now
+                });
+                if now - since >= TILT_RESUME_S {
+                    let _ = rig.command(Command::Resume);
+                    paused_since = None;
+                }
+            } else {
+                paused_since = None;
+            }
+        }
         let pose = rig.plant();
         let y_m = pose.body_position_m.y - p0.y;
         let turn = steer(y_m, pose.body_rpy_rad[2] - yaw0);
@@ -208,7 +247,17 @@ pub fn thermal_run(
                 }
             }
             limits.record(s);
+            let [r, p, _] = s.body_rpy_rad;
+            if r.cos() * p.cos() < 0.0 && flipped_at_s.is_none() {
+                flipped_at_s = Some(t);
+            }
+            max_roll = max_roll.max(s.body_rpy_rad[0].abs());
+            max_pitch = max_pitch.max(s.body_rpy_rad[1].abs());
+            tilt_cycles += u64::from(snap.imu.tilt_clock_factor < 1.0);
+            // A pause by the tilt guard is not a stop: the bench resumes it.
+            let tilt_paused = snap.paused && snap.paused_behavior == Some(kind);
             if stopped_at_s.is_none()
+                && !tilt_paused
                 && (snap.behavior != kind || snap.state != SystemState::Active)
             {
                 stopped_at_s = Some(t);
@@ -264,6 +313,12 @@ pub fn thermal_run(
         peak_leg_copper_j: leg_j.iter().copied().fold(0.0, f64::max),
         mean_leg_copper_j: leg_j.iter().sum::<f64>() / LEG_COUNT as f64,
         longest_limit_run_s: limits.longest_s,
+        flipped: flipped_at_s.is_some(),
+        flipped_at_s,
+        max_pitch_deg: max_pitch.to_degrees(),
+        max_roll_deg: max_roll.to_degrees(),
+        tilt_slowed_fraction: tilt_cycles as f64 / cycles.max(1) as f64,
+        tilt_pauses,
     })
 }
 
@@ -288,6 +343,8 @@ pub fn bench_thermal(
     .collect::<Result<Vec<_>, _>>()?;
     Ok(ThermalTable {
         terrain: terrain.into(),
+        seed: cfg.sim.seed,
+        imu_source: cfg.imu.source.clone(),
         minutes,
         speed,
         warn_c: cfg.safety.temp_warn_fraction * cfg.motor.max_temp_c,
@@ -299,15 +356,15 @@ impl ThermalTable {
     /// Markdown.
     pub fn markdown(&self) -> String {
         let mut s = format!(
-            "### Thermal run: {:.1} min of walking at speed {} on `{}` (warning level {:.0} °C)\n\n",
-            self.minutes, self.speed, self.terrain, self.warn_c
+            "### Thermal run: {:.1} min of walking at speed {} on `{}` (warning level {:.0} °C; seed {}, IMU {})\n\n",
+            self.minutes, self.speed, self.terrain, self.warn_c, self.seed, self.imu_source
         );
-        s.push_str("| method | distance walked m | mean speed m/s | net heading change ° | farthest off the line m | hottest winding at end °C | mean winding at end °C | hottest, last minute's mean °C | hottest over the run °C | warned at s | failsafe stopped the walk at s | stalls | heat-slowed | peak / mean leg copper J | longest run at current limit s |\n");
-        s.push_str("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+        s.push_str("| method | distance walked m | mean speed m/s | net heading change ° | farthest off the line m | hottest winding at end °C | mean winding at end °C | hottest, last minute's mean °C | hottest over the run °C | warned at s | failsafe stopped the walk at s | stalls | heat-slowed | peak / mean leg copper J | longest run at current limit s | flipped at s | max pitch / roll ° | tilt-slowed | tilt pauses |\n");
+        s.push_str("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
         let t = |x: Option<f64>| x.map_or("–".to_string(), |v| format!("{v:.0}"));
         for r in &self.rows {
             s.push_str(&format!(
-                "| {} | {:.1} | {:.3} | {:+.0} | {:.2} | {:.1} | {:.1} | {:.1} | {:.1} | {} | {} | {} | {:.0} % | {:.0} / {:.0} | {:.3} |\n",
+                "| {} | {:.1} | {:.3} | {:+.0} | {:.2} | {:.1} | {:.1} | {:.1} | {:.1} | {} | {} | {} | {:.0} % | {:.0} / {:.0} | {:.3} | {} | {:.0} / {:.0} | {:.0} % | {} |\n",
                 r.method,
                 r.distance_m,
                 r.mean_speed_m_s,
@@ -324,6 +381,11 @@ impl ThermalTable {
                 r.peak_leg_copper_j,
                 r.mean_leg_copper_j,
                 r.longest_limit_run_s,
+                t(r.flipped_at_s),
+                r.max_pitch_deg,
+                r.max_roll_deg,
+                100.0 * r.tilt_slowed_fraction,
+                r.tilt_pauses,
             ));
         }
         s

@@ -3,6 +3,7 @@
 pub mod api;
 pub mod clock;
 pub mod controller;
+pub mod imu;
 pub(crate) mod recording;
 pub mod runner;
 

@@ -18,8 +18,8 @@ use hexd_core::behavior::LegTargets;
 use hexd_core::config::LEG_COUNT;
 use hexd_drive::drive::motor_bus::{FrameDirection, FrameTap, Freshness};
 use hexd_record::record::{
-    CommandRecord, Cycle, EventRecord, LegObservation, LegPower, LegTarget, Observation, RawFrame,
-    Record, Recorder, TapFollower, Targets, Telemetry,
+    CommandRecord, Cycle, EventRecord, ImuRecord, LegObservation, LegPower, LegTarget, Observation,
+    RawFrame, Record, Recorder, TapFollower, Targets, Telemetry,
 };
 
 /// Frames buffered per cycle before the tap stops copying (a flooded bus; counted as a drop by
@@ -170,10 +170,23 @@ impl ControlRecording {
                 copper_energy_j: leg(k).map_or(0.0, |l| l.copper_energy_j),
             }),
         };
+        let imu = (snap.imu.source != "none").then(|| ImuRecord {
+            time_s: t,
+            source: snap.imu.source.clone(),
+            freshness: snap.imu.freshness.name(),
+            age_s: snap.imu.age_s,
+            roll_rad: snap.attitude.map(|a| a.roll_rad),
+            pitch_rad: snap.attitude.map(|a| a.pitch_rad),
+            yaw_rad: snap.attitude.map(|a| a.yaw_rad),
+            roll_rate_rad_s: snap.imu.roll_rate_rad_s,
+            pitch_rate_rad_s: snap.imu.pitch_rate_rad_s,
+            tilt_clock_factor: snap.imu.tilt_clock_factor,
+        });
         tap.send(Record::Cycle(Box::new(Cycle {
             observation,
             targets,
             telemetry,
+            imu,
         })));
 
         // Events: those added since the last cycle (a new recording starts with the events of

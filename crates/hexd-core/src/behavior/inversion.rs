@@ -1,6 +1,7 @@
-//! Is the walking robot on its feet? A pure check on the leg torques the walk already reads.
+//! Is the walking robot on its feet? From gravity while an IMU is fresh ([`FootingWatch::gravity`]),
+//! otherwise a pure check on the leg torques the walk already reads.
 //!
-//! hexd has no attitude sensor on the robot, so a robot that has flipped over (on the simulator,
+//! Without an attitude sensor (`imu.source = "none"`, or an IMU that went quiet) a robot that has flipped over (on the simulator,
 //! backwards off a 9.2 cm block after climbing it at −47° pitch) walks on: its legs still meet
 //! the ground, but the wrong way round. Upright, a leg carries the body in stance (the clock's
 //! arc below the hip) and swings nearly free in flight. Upside down, stance points the legs at
@@ -95,6 +96,21 @@ impl FootingWatch {
         self.verdict = verdict;
     }
 
+    /// Gravity's verdict, when the IMU is fresh: a body whose up axis points below the horizon
+    /// is upside down at once (the load check needs two strides, and on a robot with an IMU
+    /// it is only the fallback). Kept until [`Self::reset`], as the load verdict.
+    pub fn gravity(&mut self, body: &crate::model::attitude::ImuSample) {
+        if self.verdict.is_none() && body.upside_down() {
+            self.verdict = Some(format!(
+                "the IMU says the robot is upside down: body tilt {:.0}° from upright (roll \
+                 {:+.0}°, pitch {:+.0}°)",
+                body.tilt_rad().to_degrees(),
+                body.roll_rad.to_degrees(),
+                body.pitch_rad.to_degrees()
+            ));
+        }
+    }
+
     /// The verdict, if a window found the robot off its feet.
     pub fn verdict(&self) -> Option<&String> {
         self.verdict.as_ref()
@@ -149,6 +165,19 @@ mod tests {
         assert!(w.verdict().is_none());
         // Almost nothing loaded either way (held up by hand): not judged.
         walk(&mut w, &mut c, 10.0, 0.1, 0.5);
+        assert!(w.verdict().is_none());
+    }
+
+    #[test]
+    fn gravity_says_upside_down_at_once() {
+        use crate::model::attitude::ImuSample;
+        let mut w = FootingWatch::default();
+        w.gravity(&ImuSample::from_euler([0.4, -0.6, 0.0], [0.0; 3]));
+        assert!(w.verdict().is_none(), "tilted, not upside down");
+        w.gravity(&ImuSample::from_euler([0.0, -2.0, 0.0], [0.0; 3]));
+        let v = w.verdict().expect("on its back").clone();
+        assert!(v.contains("IMU says the robot is upside down"), "{v}");
+        w.reset();
         assert!(w.verdict().is_none());
     }
 

@@ -18,6 +18,7 @@ pub(crate) mod reactive_stand;
 pub mod reactive_walk;
 pub(crate) mod sit;
 pub(crate) mod stand;
+pub mod tilt_guard;
 pub mod walk;
 
 pub use reactive_stand::{PauseStand, ReactiveStand};
@@ -93,6 +94,9 @@ pub struct Observation {
     /// bus voltage drives through the stalled winding (`model::motor::stall_current_a`: 5.7 A
     /// at 24 V for the defaults), whichever is lower.
     pub current_limit_a: [f64; LEG_COUNT],
+    /// The body's attitude while the IMU is fresh (`imu.stale_s`), else `None`: the walks'
+    /// tilt guard and their upside-down check read it; nothing acts on a stale attitude.
+    pub body: Option<crate::model::attitude::ImuSample>,
 }
 
 /// What a behavior asks for: position targets with velocity feed-forward.
@@ -122,6 +126,31 @@ pub struct BehaviorStatus {
     pub backoff: Option<reactive_stand::Backoff>,
     /// The walks' compliant tracking: stalls, yielding legs, slowdowns.
     pub walk: Option<WalkStatus>,
+    /// The reactive stand: the body's attitude (a fresh IMU's) when it started and now, so its
+    /// "lean up" on a slope shows.
+    pub body_tilt: Option<BodyTilt>,
+}
+
+/// Body roll and pitch at a behavior's start and now, rad (aviation convention).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BodyTilt {
+    pub start_roll_rad: f64,
+    pub start_pitch_rad: f64,
+    pub roll_rad: f64,
+    pub pitch_rad: f64,
+}
+
+impl BodyTilt {
+    /// "body pitch +9.8° → +4.1°, roll +0.2° → +0.1°".
+    pub fn describe(&self) -> String {
+        format!(
+            "body pitch {:+.1}° → {:+.1}°, roll {:+.1}° → {:+.1}°",
+            self.start_pitch_rad.to_degrees(),
+            self.pitch_rad.to_degrees(),
+            self.start_roll_rad.to_degrees(),
+            self.roll_rad.to_degrees()
+        )
+    }
 }
 
 /// What the walks' compliant tracking ([`compliance`]) is doing.
@@ -139,6 +168,17 @@ pub struct WalkStatus {
     /// [`inversion::FootingWatch`]): the reason.
     #[serde(default)]
     pub off_feet: Option<String>,
+    /// Clock-rate factor the tilt guard imposes now (1 = none; [`tilt_guard`]).
+    #[serde(default = "one")]
+    pub tilt_clock_factor: f64,
+    /// Set once the tilt guard found the body at its pitch or roll limit: the reason (the
+    /// supervisor then pauses the walk into the reactive stand).
+    #[serde(default)]
+    pub tilt_stop: Option<String>,
+}
+
+fn one() -> f64 {
+    1.0
 }
 
 /// A behavior. Implementations are pure: no I/O, no clocks; time comes in `obs` and `dt_s`.

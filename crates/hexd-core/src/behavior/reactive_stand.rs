@@ -228,6 +228,9 @@ pub struct ReactiveStand {
     torque_at_converge_nm: [f64; LEG_COUNT],
     guard: Guard,
     backoff: Option<Backoff>,
+    /// The body's attitude (fresh IMU) at the start and now.
+    body_start: Option<crate::model::attitude::ImuSample>,
+    body_now: Option<crate::model::attitude::ImuSample>,
 }
 
 impl ReactiveStand {
@@ -259,6 +262,8 @@ impl ReactiveStand {
             torque_at_converge_nm: [0.0; LEG_COUNT],
             guard,
             backoff: None,
+            body_start: start.body,
+            body_now: start.body,
         }
     }
 
@@ -452,6 +457,10 @@ impl Behavior for ReactiveStand {
     fn step(&mut self, obs: &Observation, dt_s: f64) -> LegTargets {
         let dt_s = dt_s.max(0.0);
         self.elapsed_s += dt_s;
+        if let Some(b) = obs.body {
+            self.body_start.get_or_insert(b);
+            self.body_now = Some(b);
+        }
         let tau = self.filter.update(&obs.torque_nm, dt_s);
         let online = obs.online;
         let error: [f64; LEG_COUNT] =
@@ -526,6 +535,15 @@ impl Behavior for ReactiveStand {
             reengagements: self.reengagements,
             backoff: self.backoff.clone(),
             walk: None,
+            body_tilt: match (self.body_start, self.body_now) {
+                (Some(a), Some(b)) => Some(super::BodyTilt {
+                    start_roll_rad: a.roll_rad,
+                    start_pitch_rad: a.pitch_rad,
+                    roll_rad: b.roll_rad,
+                    pitch_rad: b.pitch_rad,
+                }),
+                _ => None,
+            },
         }
     }
 

@@ -190,6 +190,7 @@ pub(crate) mod tests {
             online: [true; LEG_COUNT],
             winding_temp_c: [25.0; LEG_COUNT],
             current_limit_a: [10.0; LEG_COUNT],
+            body: None,
         }
     }
 

@@ -210,6 +210,10 @@ pub struct Walk {
     heat_factor: f64,
     /// Is the robot on its feet (every walk, stiff or compliant)?
     footing: super::inversion::FootingWatch,
+    /// The tilt guard's clock factor now, and its stop reason once it asked to stop.
+    tilt_factor: f64,
+    tilt_stop: Option<String>,
+    tilt_rates: super::tilt_guard::RateFilter,
 }
 
 impl Walk {
@@ -252,6 +256,9 @@ impl Walk {
             guard: (cfg.walk.tracking == WalkTracking::Compliant).then(|| StallGuard::new(cfg)),
             heat_factor: 1.0,
             footing: Default::default(),
+            tilt_factor: 1.0,
+            tilt_stop: None,
+            tilt_rates: Default::default(),
         }
     }
 
@@ -526,6 +533,24 @@ impl Behavior for Walk {
         if !matches!(self.mode, Mode::Running) {
             self.footing.reset();
         }
+        // The tilt guard acts on a running clock with a fresh attitude only.
+        let body = obs.body.map(|b| self.tilt_rates.update(&b, dt_s));
+        if body.is_none() {
+            self.tilt_rates.reset();
+        }
+        let verdict = match (&self.mode, &body) {
+            (Mode::Running | Mode::Stopping(_), Some(b)) if self.cfg.tilt_guard => {
+                super::tilt_guard::judge(&self.cfg, b)
+            }
+            _ => super::tilt_guard::TiltVerdict::NONE,
+        };
+        self.tilt_factor = verdict.clock_factor;
+        if verdict.stop
+            && self.tilt_stop.is_none()
+            && let Some(b) = &body
+        {
+            self.tilt_stop = Some(super::tilt_guard::stop_reason(&self.cfg, b));
+        }
         // Mode transitions driven by the command.
         match &mut self.mode {
             Mode::Gather(r) => {
@@ -584,7 +609,7 @@ impl Behavior for Walk {
         let target_nu = speed_to_frequency_hz(&self.cfg, self.clock_command() * self.heat_factor);
         // The gait the command asks for runs now; another one (or none) stops the clock first.
         let gait_on = self.wanted_gait() == Some(self.spin);
-        let cf = self.stall_factor();
+        let cf = self.stall_factor() * self.tilt_factor;
         match self.mode {
             Mode::Running => {
                 if !gait_on {
@@ -640,6 +665,9 @@ impl Behavior for Walk {
         let stance = self.stance_flags();
         // Every walk, stiff or compliant: a robot on its back is as upside down either way.
         if matches!(self.mode, Mode::Running) {
+            if let Some(b) = &obs.body {
+                self.footing.gravity(b);
+            }
             self.footing.update(
                 self.clock,
                 &stance,
@@ -674,6 +702,8 @@ impl Behavior for Walk {
                 heat_speed_factor: self.heat_factor,
                 stall_clock_factor: guard.map_or(1.0, StallGuard::clock_factor),
                 off_feet: self.footing.verdict().cloned(),
+                tilt_clock_factor: self.tilt_factor,
+                tilt_stop: self.tilt_stop.clone(),
             }),
             ..BehaviorStatus::default()
         }

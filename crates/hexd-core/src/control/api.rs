@@ -135,6 +135,24 @@ pub struct Attitude {
     pub yaw_rad: f64,
 }
 
+/// The IMU as the snapshot reports it.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct ImuStatus {
+    /// `imu.source` as configured (`none`, `sim`, `mavlink:…`).
+    pub source: String,
+    /// fresh, stale or lost (always lost with `imu.source = "none"`).
+    pub freshness: crate::model::attitude::ImuFreshness,
+    /// Age of the latest sample, s; `None` before the first.
+    pub age_s: Option<f64>,
+    /// Body roll and pitch rates of the latest sample, rad/s (0 when the source sends none).
+    pub roll_rate_rad_s: f64,
+    pub pitch_rate_rad_s: f64,
+    /// Body tilt from upright (the angle between the body's up axis and the vertical), rad.
+    pub tilt_rad: Option<f64>,
+    /// The walks' tilt guard: clock factor now (1 = not slowing).
+    pub tilt_clock_factor: f64,
+}
+
 /// Whole-robot power and energy.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct PowerSnapshot {
@@ -346,8 +364,11 @@ pub struct Snapshot {
     pub stall_releases: u32,
     pub power: PowerSnapshot,
     pub legs: Vec<LegSnapshot>,
-    /// Body attitude when known (the simulator knows it; a robot without an IMU does not).
+    /// Body attitude from the IMU (`imu.source`) while it is fresh or stale; `None` without an
+    /// IMU or when it is lost.
     pub attitude: Option<Attitude>,
+    /// The attitude source and how current it is.
+    pub imu: ImuStatus,
     pub gcs: GcsLinkState,
     #[serde(rename = "loop")]
     pub loop_stats: LoopStats,
@@ -407,6 +428,10 @@ impl Snapshot {
                 })
                 .collect(),
             attitude: None,
+            imu: ImuStatus {
+                source: cfg.imu.source.clone(),
+                ..ImuStatus::default()
+            },
             gcs: GcsLinkState::default(),
             loop_stats: LoopStats {
                 rate_hz: cfg.control.rate_hz,

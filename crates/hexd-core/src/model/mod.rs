@@ -3,6 +3,7 @@
 
 use std::f64::consts::TAU;
 
+pub mod attitude;
 pub(crate) mod filter;
 pub mod grasp;
 pub mod kinematics;

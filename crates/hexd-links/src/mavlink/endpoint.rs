@@ -12,11 +12,12 @@ use super::params as wire_params;
 use super::stations::Stations;
 use super::telemetry::Streams;
 use ::mavlink::dialects::ardupilotmega::{
-    ATTITUDE_DATA, AUTOPILOT_VERSION_DATA, AVAILABLE_MODES_DATA, BATTERY_STATUS_DATA,
-    CURRENT_MODE_DATA, ESC_INFO_DATA, ESC_STATUS_DATA, ESC_TELEMETRY_1_TO_4_DATA,
-    ESC_TELEMETRY_5_TO_8_DATA, FILE_TRANSFER_PROTOCOL_DATA, HEARTBEAT_DATA, MESSAGE_INTERVAL_DATA,
-    MavMessage, MavMissionResult, MavMissionType, MavProtocolCapability, MavResult, MavSeverity,
-    MavType, NAMED_VALUE_FLOAT_DATA, SYS_STATUS_DATA,
+    ATTITUDE_DATA, ATTITUDE_QUATERNION_DATA, AUTOPILOT_VERSION_DATA, AVAILABLE_MODES_DATA,
+    BATTERY_STATUS_DATA, CURRENT_MODE_DATA, ESC_INFO_DATA, ESC_STATUS_DATA,
+    ESC_TELEMETRY_1_TO_4_DATA, ESC_TELEMETRY_5_TO_8_DATA, FILE_TRANSFER_PROTOCOL_DATA,
+    HEARTBEAT_DATA, MESSAGE_INTERVAL_DATA, MavMessage, MavMissionResult, MavMissionType,
+    MavProtocolCapability, MavResult, MavSeverity, MavType, NAMED_VALUE_FLOAT_DATA,
+    SYS_STATUS_DATA,
 };
 use ::mavlink::error::ParserError;
 use ::mavlink::{
@@ -1015,6 +1016,7 @@ impl Endpoint {
                 | ESC_STATUS_DATA::ID
                 | ESC_INFO_DATA::ID
                 | ATTITUDE_DATA::ID
+                | ATTITUDE_QUATERNION_DATA::ID
                 | NAMED_VALUE_FLOAT_DATA::ID
                 | AUTOPILOT_VERSION_DATA::ID
                 | CURRENT_MODE_DATA::ID
@@ -1065,6 +1067,9 @@ impl Endpoint {
                 v
             }
             ATTITUDE_DATA::ID => mapping::attitude(snap, ms).into_iter().collect(),
+            ATTITUDE_QUATERNION_DATA::ID => {
+                mapping::attitude_quaternion(snap, ms).into_iter().collect()
+            }
             NAMED_VALUE_FLOAT_DATA::ID => vec![mapping::cu_loss(snap, ms)],
             AUTOPILOT_VERSION_DATA::ID => vec![self.autopilot_version()],
             CURRENT_MODE_DATA::ID => vec![mapping::current_mode(snap)],

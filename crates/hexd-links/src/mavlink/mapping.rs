@@ -4,15 +4,14 @@
 //! counters) so the whole wire contract of `api/mavlink.md` is unit-testable.
 
 use ::mavlink::dialects::ardupilotmega::{
-    ATTITUDE_DATA, AUTOPILOT_VERSION_DATA, AVAILABLE_MODES_DATA, BATTERY_STATUS_DATA,
-    COMMAND_ACK_DATA, COMMAND_INT_DATA, COMMAND_LONG_DATA, CURRENT_MODE_DATA, ESC_INFO_DATA,
-    ESC_STATUS_DATA, ESC_TELEMETRY_1_TO_4_DATA, ESC_TELEMETRY_5_TO_8_DATA, EscConnectionType,
-    EscFailureFlags, HEARTBEAT_DATA, MANUAL_CONTROL_DATA, MISSION_ACK_DATA, MISSION_COUNT_DATA,
-    MavAutopilot, MavBatteryChargeState, MavBatteryFault, MavBatteryFunction, MavBatteryMode,
-    MavBatteryType, MavCmd, MavMessage, MavMissionResult, MavMissionType, MavModeFlag,
-    MavModeProperty, MavResult, MavSeverity, MavStandardMode, MavState, MavSysStatusSensor,
-    MavSysStatusSensorExtended, MavType, NAMED_VALUE_FLOAT_DATA, RC_CHANNELS_OVERRIDE_DATA,
-    STATUSTEXT_DATA, SYS_STATUS_DATA,
+    AUTOPILOT_VERSION_DATA, AVAILABLE_MODES_DATA, BATTERY_STATUS_DATA, COMMAND_ACK_DATA,
+    COMMAND_INT_DATA, COMMAND_LONG_DATA, CURRENT_MODE_DATA, ESC_INFO_DATA, ESC_STATUS_DATA,
+    ESC_TELEMETRY_1_TO_4_DATA, ESC_TELEMETRY_5_TO_8_DATA, EscConnectionType, EscFailureFlags,
+    HEARTBEAT_DATA, MANUAL_CONTROL_DATA, MISSION_ACK_DATA, MISSION_COUNT_DATA, MavAutopilot,
+    MavBatteryChargeState, MavBatteryFault, MavBatteryFunction, MavBatteryMode, MavBatteryType,
+    MavCmd, MavMessage, MavMissionResult, MavMissionType, MavModeFlag, MavModeProperty, MavResult,
+    MavSeverity, MavStandardMode, MavState, MavSysStatusSensor, MavSysStatusSensorExtended,
+    MavType, NAMED_VALUE_FLOAT_DATA, RC_CHANNELS_OVERRIDE_DATA, STATUSTEXT_DATA, SYS_STATUS_DATA,
 };
 use ::mavlink::{Dialect, MavlinkVersion, MessageData, error::ParserError};
 use hexd_control::control::api::{
@@ -862,19 +861,26 @@ pub fn esc_info(s: &Snapshot, ctx: &EscContext, index: u8) -> MavMessage {
     MavMessage::ESC_INFO(d)
 }
 
-pub fn attitude(s: &Snapshot, time_boot_ms: u32) -> Option<MavMessage> {
+/// The snapshot's attitude (the IMU's, while fresh or stale) as one sample with its rates.
+fn imu_sample(s: &Snapshot) -> Option<hexd_core::model::attitude::ImuSample> {
     s.attitude.map(|a| {
-        MavMessage::ATTITUDE(ATTITUDE_DATA {
-            time_boot_ms,
-            roll: a.roll_rad as f32,
-            pitch: a.pitch_rad as f32,
-            yaw: a.yaw_rad as f32,
-            // Not measured: no gyro; the snapshot has angles only.
-            rollspeed: 0.0,
-            pitchspeed: 0.0,
-            yawspeed: 0.0,
-        })
+        hexd_core::model::attitude::ImuSample::from_euler(
+            [a.roll_rad, a.pitch_rad, a.yaw_rad],
+            [s.imu.roll_rate_rad_s, s.imu.pitch_rate_rad_s, 0.0],
+        )
     })
+}
+
+/// ATTITUDE from the IMU; none while no attitude is known (no IMU, or it is lost).
+pub fn attitude(s: &Snapshot, time_boot_ms: u32) -> Option<MavMessage> {
+    let [m, _] = super::imu::attitude_messages(&imu_sample(s)?, time_boot_ms);
+    Some(m)
+}
+
+/// ATTITUDE_QUATERNION from the IMU, as [`attitude`].
+pub fn attitude_quaternion(s: &Snapshot, time_boot_ms: u32) -> Option<MavMessage> {
+    let [_, q] = super::imu::attitude_messages(&imu_sample(s)?, time_boot_ms);
+    Some(q)
 }
 
 /// NAMED_VALUE_FLOAT `cu_loss_w`: total copper loss now, W.
@@ -1772,6 +1778,16 @@ mod tests {
             panic!()
         };
         assert_eq!((a.roll, a.pitch, a.time_boot_ms), (0.1, -0.2, 9));
+        assert!(attitude_quaternion(&snap(), 0).is_none());
+        let Some(MavMessage::ATTITUDE_QUATERNION(q)) = attitude_quaternion(&s, 9) else {
+            panic!()
+        };
+        let back = hexd_core::model::attitude::ImuSample::from_quaternion(
+            [q.q1, q.q2, q.q3, q.q4].map(f64::from),
+            [0.0; 3],
+        )
+        .unwrap();
+        assert!((back.roll_rad - 0.1).abs() < 1e-6 && (back.pitch_rad + 0.2).abs() < 1e-6);
     }
 
     #[test]

@@ -7,6 +7,7 @@
 
 pub(crate) mod endpoint;
 pub mod ftp;
+pub mod imu;
 pub mod mapping;
 pub mod params;
 pub mod stations;

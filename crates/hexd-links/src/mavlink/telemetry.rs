@@ -3,8 +3,9 @@
 
 use ::mavlink::MessageData;
 use ::mavlink::dialects::ardupilotmega::{
-    ATTITUDE_DATA, BATTERY_STATUS_DATA, ESC_INFO_DATA, ESC_STATUS_DATA, ESC_TELEMETRY_1_TO_4_DATA,
-    ESC_TELEMETRY_5_TO_8_DATA, HEARTBEAT_DATA, NAMED_VALUE_FLOAT_DATA, SYS_STATUS_DATA,
+    ATTITUDE_DATA, ATTITUDE_QUATERNION_DATA, BATTERY_STATUS_DATA, ESC_INFO_DATA, ESC_STATUS_DATA,
+    ESC_TELEMETRY_1_TO_4_DATA, ESC_TELEMETRY_5_TO_8_DATA, HEARTBEAT_DATA, NAMED_VALUE_FLOAT_DATA,
+    SYS_STATUS_DATA,
 };
 use std::time::{Duration, Instant};
 
@@ -27,6 +28,7 @@ pub const DEFAULT_STREAMS: &[(u32, &str, f64)] = &[
     (ESC_STATUS_DATA::ID, "ESC_STATUS", 10.0),
     (ESC_INFO_DATA::ID, "ESC_INFO", 1.0),
     (ATTITUDE_DATA::ID, "ATTITUDE", 10.0),
+    (ATTITUDE_QUATERNION_DATA::ID, "ATTITUDE_QUATERNION", 10.0),
     (NAMED_VALUE_FLOAT_DATA::ID, "NAMED_VALUE_FLOAT", 2.0),
 ];
 
@@ -175,7 +177,14 @@ mod tests {
         let mut s = Streams::new(t0);
         assert_eq!(s.due(t0).len(), DEFAULT_STREAMS.len(), "all at start");
         assert!(s.due(at(50)).is_empty());
-        assert_eq!(s.due(at(100)), vec![ESC_STATUS_DATA::ID, ATTITUDE_DATA::ID]);
+        assert_eq!(
+            s.due(at(100)),
+            vec![
+                ESC_STATUS_DATA::ID,
+                ATTITUDE_DATA::ID,
+                ATTITUDE_QUATERNION_DATA::ID
+            ]
+        );
         let mut heartbeats = 0;
         for ms in (110..=3000).step_by(10) {
             heartbeats += s

@@ -5,6 +5,7 @@ pub(crate) mod axis;
 pub(crate) mod boulders;
 pub mod dynamic;
 pub mod faults;
+pub mod imu;
 pub mod legs;
 pub mod motor;
 pub mod plant;

@@ -24,6 +24,7 @@ use crate::control::api::{
     Attitude, CommandOutcome, CommandRequest, CommandSource, LoopStats, ParamValue, Refusal,
     RefusalKind, Severity, Snapshot, SystemState,
 };
+use crate::control::imu::ImuSource;
 use crate::control::recording::ControlRecording;
 use crate::control::safety::SafetyStage;
 use crate::control::supervisor::{Health, Supervisor, Switch, SwitchHow};
@@ -31,6 +32,7 @@ use hexd_core::behavior::compliance::DriveGains;
 use hexd_core::behavior::{self, Behavior, BehaviorKind, LegTargets, Observation};
 use hexd_core::config::{Config, LEG_COUNT, ValidConfig};
 use hexd_core::control::current_guard::{CurrentGuard, GuardInput};
+use hexd_core::model::attitude::{ImuFreshness, ImuSample, ImuSourceSpec, ImuWatch};
 use hexd_core::telemetry::{LegInput, Telemetry};
 use hexd_drive::drive::DriveError;
 use hexd_drive::drive::hardware::{Hardware, JointCommands, OdriveHardware};
@@ -50,9 +52,9 @@ pub enum ControlError {
     Thread(String),
 }
 
-/// Where the snapshot's body attitude comes from. A real robot without an IMU has none; in
-/// simulation the app passes the plant's ground truth.
-pub type AttitudeSource = Box<dyn FnMut() -> Option<Attitude> + Send>;
+/// Where the body attitude comes from (`imu.source`): none, the simulator's plant truth or a
+/// MAVLink IMU; the controller judges its freshness.
+pub type AttitudeSource = Box<dyn ImuSource>;
 
 /// If not every axis has answered after this long, go to standby anyway: the warnings then name
 /// the missing legs and arming is refused, which tells an operator more than "starting" forever.
@@ -89,6 +91,12 @@ pub struct Controller<H: Hardware = OdriveHardware> {
     telemetry: Telemetry,
     attitude_source: Option<AttitudeSource>,
     attitude: Option<Attitude>,
+    /// The latest IMU sample and its freshness.
+    imu: ImuWatch,
+    /// `imu.source` names a sensor (not `none`): its loss is a warning and slows the walks.
+    imu_configured: bool,
+    /// The lost-IMU warning was given (and the IMU has not been fresh since).
+    imu_lost_warned: bool,
     timer: CycleTimer,
     obs: Observation,
     health: Health,
@@ -150,6 +158,7 @@ impl<H: Hardware> Controller<H> {
             online: [false; LEG_COUNT],
             winding_temp_c: [cfg.motor.ambient_temp_c; LEG_COUNT],
             current_limit_a: [cfg.drive.current_limit_a; LEG_COUNT],
+            body: None,
         };
         let behavior = behavior::make(BehaviorKind::Sit, cfg, &obs, None);
         let window = (TIMING_WINDOW_S * cfg.control.rate_hz).ceil() as usize;
@@ -168,6 +177,9 @@ impl<H: Hardware> Controller<H> {
             telemetry: Telemetry::new(cfg),
             attitude_source: None,
             attitude: None,
+            imu: ImuWatch::default(),
+            imu_configured: cfg.imu.spec() != ImuSourceSpec::None,
+            imu_lost_warned: false,
             timer: CycleTimer::new(window),
             targets: LegTargets::hold(obs.angle_rad),
             obs,
@@ -217,14 +229,20 @@ impl<H: Hardware> Controller<H> {
         }
     }
 
-    /// Give the snapshot a body attitude (simulator ground truth); `None` on hardware.
+    /// The attitude source the controller reads every cycle (`imu.source`); `None`: none.
     pub fn set_attitude_source(&mut self, source: Option<AttitudeSource>) {
         self.attitude_source = source;
     }
 
-    /// Set this cycle's attitude directly (lockstep: the rig reads the plant itself).
-    pub fn set_attitude(&mut self, attitude: Option<Attitude>) {
-        self.attitude = attitude;
+    /// Hand over one IMU sample measured at loop time `at_s` (lockstep: the rig reads the
+    /// plant itself between cycles).
+    pub fn feed_imu(&mut self, at_s: f64, sample: ImuSample) {
+        self.imu.sample(at_s, sample);
+    }
+
+    /// The IMU's freshness at the last cycle.
+    pub fn imu_freshness(&self) -> ImuFreshness {
+        self.imu.freshness()
     }
 
     pub fn supervisor(&self) -> &Supervisor {
@@ -411,6 +429,7 @@ impl<H: Hardware> Controller<H> {
     /// Read the hardware: the observation the behaviors see, the health the supervisor judges
     /// and the telemetry's inputs, all from one set of joint states.
     fn observe(&mut self, now_s: f64, dt: f64) {
+        self.observe_imu(now_s);
         let states = self.hw.read(now_s);
         let mut inputs = [LegInput::default(); LEG_COUNT];
         for (k, (input, j)) in inputs.iter_mut().zip(states.iter()).enumerate() {
@@ -459,6 +478,64 @@ impl<H: Hardware> Controller<H> {
         self.stall_current_a = hexd_core::model::motor::stall_current_a(&self.cfg.motor, bus_v);
         for k in 0..LEG_COUNT {
             self.obs.current_limit_a[k] = self.sent_current_limit_a[k].min(self.stall_current_a);
+        }
+    }
+
+    /// Read the attitude source, judge its freshness and say when it changes: a configured IMU
+    /// that goes quiet (or never answers within [`STARTUP_TIMEOUT_S`]) is a warning on both
+    /// links, and the walks slow to `imu.lost_speed` while it lasts.
+    fn observe_imu(&mut self, now_s: f64) {
+        if let Some(src) = &mut self.attitude_source
+            && let Some((at_s, sample)) = src.read(now_s)
+        {
+            self.imu.sample(at_s.min(now_s), sample);
+        }
+        let (stale_s, lost_s) = (self.cfg.imu.stale_s, self.cfg.imu.lost_s);
+        let changed = self.imu.judge(now_s, stale_s, lost_s);
+        self.obs.body = self.imu.fresh();
+        self.attitude = self.imu.shown().map(|s| Attitude {
+            roll_rad: s.roll_rad,
+            pitch_rad: s.pitch_rad,
+            yaw_rad: s.yaw_rad,
+        });
+        if !self.imu_configured {
+            return;
+        }
+        let lost = self.imu.freshness() == ImuFreshness::Lost;
+        let started = self
+            .start_time_s
+            .is_some_and(|t| now_s - t >= STARTUP_TIMEOUT_S);
+        if lost && !self.imu_lost_warned && (self.imu.heard() || started) {
+            self.imu_lost_warned = true;
+            let why = match self.imu.age_s(now_s) {
+                Some(a) => format!("no attitude for {a:.2} s"),
+                None => "no attitude heard since start".into(),
+            };
+            self.sup.note(
+                now_s,
+                Severity::Warning,
+                format!(
+                    "IMU lost ({}): {why}; walks slowed to {:.0} % and the tilt guard is off                      (upside down from the legs' load)",
+                    self.cfg.imu.source,
+                    self.cfg.imu.lost_speed * 100.0
+                ),
+            );
+        } else if changed == Some(ImuFreshness::Fresh) && self.imu_lost_warned {
+            self.imu_lost_warned = false;
+            self.sup.note(
+                now_s,
+                Severity::Info,
+                format!("IMU fresh again ({})", self.cfg.imu.source),
+            );
+        }
+    }
+
+    /// The most a walk may be commanded now: `imu.lost_speed` while a configured IMU is lost.
+    fn imu_speed_cap(&self) -> f64 {
+        if self.imu_configured && self.imu.freshness() == ImuFreshness::Lost {
+            self.cfg.imu.lost_speed
+        } else {
+            1.0
         }
     }
 
@@ -686,7 +763,8 @@ impl<H: Hardware> Controller<H> {
         let out = match (self.sup.state(), self.sup.armed()) {
             (SystemState::Active, true) => {
                 let (speed, turn) = self.sup.walk_command();
-                let want = (speed * derate, turn);
+                let cap = self.imu_speed_cap();
+                let want = ((speed * derate).clamp(-cap, cap), turn);
                 if self.applied_walk != Some(want) {
                     self.behavior.set_walk_command(want.0, want.1);
                     self.applied_walk = Some(want);

@@ -7,7 +7,7 @@ use std::sync::Arc;
 
 use super::Controller;
 use crate::control::api::{
-    BusStats, CanStats, LegSnapshot, LoopStats, PowerSnapshot, ReactiveStatus, Snapshot,
+    BusStats, CanStats, ImuStatus, LegSnapshot, LoopStats, PowerSnapshot, ReactiveStatus, Snapshot,
     WalkingStatus,
 };
 use hexd_core::config::LEG_COUNT;
@@ -20,9 +20,6 @@ impl<H: Hardware> Controller<H> {
         now_s: f64,
         status: &hexd_core::behavior::BehaviorStatus,
     ) -> Snapshot {
-        if let Some(src) = &mut self.attitude_source {
-            self.attitude = src();
-        }
         let tel = self.telemetry.legs();
         let legs = (0..LEG_COUNT)
             .map(|k| {
@@ -69,7 +66,17 @@ impl<H: Hardware> Controller<H> {
             paused: self.sup.paused(),
             paused_behavior: self.sup.paused_behavior(),
             faults: self.sup.faults().to_vec(),
-            warnings: self.sup.warnings().to_vec(),
+            warnings: {
+                let mut w = self.sup.warnings().to_vec();
+                if self.imu_lost_warned {
+                    w.push(format!(
+                        "IMU lost ({}): walks slowed to {:.0} %",
+                        self.cfg.imu.source,
+                        self.cfg.imu.lost_speed * 100.0
+                    ));
+                }
+                w
+            },
             over_temp_warning: self.sup.over_temp_warning(),
             walk_speed,
             walk_turn,
@@ -103,6 +110,18 @@ impl<H: Hardware> Controller<H> {
             },
             legs,
             attitude: self.attitude,
+            imu: {
+                let shown = self.imu.shown();
+                ImuStatus {
+                    source: self.cfg.imu.source.clone(),
+                    freshness: self.imu.freshness(),
+                    age_s: self.imu.age_s(now_s),
+                    roll_rate_rad_s: shown.map_or(0.0, |s| s.roll_rate_rad_s),
+                    pitch_rate_rad_s: shown.map_or(0.0, |s| s.pitch_rate_rad_s),
+                    tilt_rad: shown.map(|s| s.tilt_rad()),
+                    tilt_clock_factor: status.walk.as_ref().map_or(1.0, |w| w.tilt_clock_factor),
+                }
+            },
             gcs: self.sup.gcs_at(now_s),
             loop_stats: LoopStats::default(),
             can: CanStats {

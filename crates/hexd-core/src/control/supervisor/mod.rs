@@ -444,7 +444,11 @@ impl Supervisor {
                     .converge_time_s
                     .map(|t| format!(" in {t:.2} s"))
                     .unwrap_or_default();
-                self.event(Severity::Info, format!("reactive stand converged{t}"));
+                let tilt = status
+                    .body_tilt
+                    .map(|b| format!(": {}", b.describe()))
+                    .unwrap_or_default();
+                self.event(Severity::Info, format!("reactive stand converged{t}{tilt}"));
             }
             let backoffs = |s: &BehaviorStatus| s.backoff.as_ref().map_or(0, |b| b.count);
             if let Some(b) = &status.backoff
@@ -472,6 +476,7 @@ impl Supervisor {
             let count_before = before.and_then(|w| w.stall.as_ref()).map_or(0, |s| s.count);
             let heat_before = before.map_or(1.0, |b| b.heat_speed_factor);
             let off_before = before.is_some_and(|b| b.off_feet.is_some());
+            let tilt_before = before.is_some_and(|b| b.tilt_stop.is_some());
             if let Some(s) = &w.stall
                 && s.count > count_before
             {
@@ -487,6 +492,24 @@ impl Supervisor {
                 self.event(
                     Severity::Critical,
                     format!("walk stopped: {why}; standing (right the robot, then walk again)"),
+                );
+            }
+
+            if let Some(why) = &w.tilt_stop
+                && !tilt_before
+                && w.off_feet.is_none()
+                && self.state == SystemState::Active
+                && !self.paused()
+            {
+                // Before the body passes its limit: pause-and-stand (the reactive stand holds
+                // the body where it is; resume walks on once the operator has looked).
+                let walk = self.behavior;
+                self.enter_pause(walk);
+                self.event(
+                    Severity::Warning,
+                    format!(
+                        "walk paused by the tilt guard: {why}; reactive stand (resume to walk on)"
+                    ),
                 );
             }
             if w.heat_speed_factor < 1.0 && heat_before >= 1.0 {
@@ -900,17 +923,19 @@ impl Supervisor {
             }
             SystemState::Active => {
                 let from = self.behavior;
-                if to == from {
-                    if let Some(walk) = self.paused_behavior.take() {
-                        self.event(
-                            Severity::Info,
-                            format!(
-                                "pause of {} cancelled ({src}): staying in {}",
-                                walk.name(),
-                                to.name()
-                            ),
-                        );
+                // While paused, the mode a ground station repeats (the reactive stand its
+                // HEARTBEAT shows, Rover's HOLD) keeps the pause: some stations re-send their
+                // mode, and that must not end a pause. The paused walk's own mode continues it
+                // as a resume does; any other mode ends the pause by switching to that mode.
+                if let Some(walk) = self.paused_behavior {
+                    if to == from {
+                        return Ok(());
                     }
+                    if to == walk {
+                        return self.resume(src);
+                    }
+                }
+                if to == from {
                     return Ok(());
                 }
                 transition_rule(from, to).map_err(|why| {
@@ -1666,20 +1691,54 @@ mod tests {
         s.handle(1.0, &Command::Pause, SRC).unwrap();
         s.handle(1.0, &Command::SetBehavior(Stand), SRC).unwrap();
         assert!(!s.paused());
+        assert_eq!(s.behavior(), Stand);
         assert_eq!(
             kind(s.handle(1.0, &Command::Resume, SRC)),
             Some(RefusalKind::Denied)
         );
+        // The other walk is a different mode too: it starts afresh and the pause is gone.
         let mut s = in_behavior(Walk);
         s.handle(1.0, &Command::Pause, SRC).unwrap();
         s.take_actions();
-        s.handle(1.0, &Command::SetBehavior(ReactiveStand), SRC)
+        s.handle(1.0, &Command::SetBehavior(ReactiveWalk), SRC)
             .unwrap();
         assert!(!s.paused());
-        assert!(
-            s.take_actions().switch.is_none(),
-            "already in reactive stand"
+        assert_eq!(
+            s.take_actions().switch,
+            Some(Switch {
+                kind: ReactiveWalk,
+                how: SwitchHow::Start
+            })
         );
+    }
+
+    /// A ground station that re-sends the mode its HEARTBEAT shows (reactive stand, Rover's
+    /// HOLD) while paused must not un-pause the robot; the paused walk's own mode resumes it.
+    #[test]
+    fn repeated_mode_while_paused_keeps_the_pause() {
+        for walk in [Walk, ReactiveWalk] {
+            let mut s = in_behavior(walk);
+            s.handle(1.0, &Command::Pause, SRC).unwrap();
+            s.take_actions();
+            for t in [1.1, 1.2, 1.3] {
+                s.handle(t, &Command::SetBehavior(ReactiveStand), SRC)
+                    .unwrap();
+            }
+            assert!(s.paused(), "{walk:?}");
+            assert_eq!(s.paused_behavior(), Some(walk));
+            assert!(s.take_actions().is_empty(), "nothing switches");
+            s.handle(2.0, &Command::SetBehavior(walk), SRC).unwrap();
+            assert!(!s.paused());
+            assert_eq!(s.behavior(), walk);
+            assert_eq!(
+                s.take_actions().switch,
+                Some(Switch {
+                    kind: walk,
+                    how: SwitchHow::Resume
+                })
+            );
+            assert!(s.last_event().unwrap().text.starts_with("resumed"));
+        }
     }
 
     /// Decided (docs/behaviors.md): the walk command is the operator's
@@ -2352,6 +2411,47 @@ mod tests {
     }
 
     #[test]
+    fn the_tilt_guard_pauses_the_walk_once() {
+        for kind in [Walk, ReactiveWalk] {
+            let mut s = in_behavior(kind);
+            let status = |why: Option<&str>| BehaviorStatus {
+                walk: Some(crate::behavior::WalkStatus {
+                    stall: None,
+                    yielding: [false; LEG_COUNT],
+                    heat_speed_factor: 1.0,
+                    stall_clock_factor: 1.0,
+                    off_feet: None,
+                    tilt_clock_factor: 0.2,
+                    tilt_stop: why.map(String::from),
+                }),
+                ..BehaviorStatus::default()
+            };
+            s.note_behavior_status(2.0, &status(None));
+            assert!(s.take_actions().is_empty());
+            s.note_behavior_status(3.0, &status(Some("body pitch +41°")));
+            assert!(s.paused(), "{kind:?}");
+            assert_eq!(s.paused_behavior(), Some(kind));
+            assert_eq!(
+                s.take_actions().switch,
+                Some(Switch {
+                    kind: ReactiveStand,
+                    how: SwitchHow::Pause
+                })
+            );
+            let ev = s.last_event().unwrap();
+            assert_eq!(ev.severity, Severity::Warning);
+            assert!(
+                ev.text.starts_with("walk paused by the tilt guard"),
+                "{}",
+                ev.text
+            );
+            // Resume walks on.
+            s.handle(4.0, &Command::Resume, SRC).unwrap();
+            assert_eq!(s.behavior(), kind);
+        }
+    }
+
+    #[test]
     fn a_walk_that_finds_the_robot_upside_down_stops_into_the_stand_once() {
         use crate::behavior::WalkStatus;
         let walk = |off_feet: Option<&str>| BehaviorStatus {
@@ -2361,6 +2461,8 @@ mod tests {
                 heat_speed_factor: 1.0,
                 stall_clock_factor: 1.0,
                 off_feet: off_feet.map(String::from),
+                tilt_clock_factor: 1.0,
+                tilt_stop: None,
             }),
             ..BehaviorStatus::default()
         };
@@ -2404,11 +2506,17 @@ mod tests {
                 reengagements: 0,
                 backoff: None,
                 walk: None,
+                body_tilt: Some(crate::behavior::BodyTilt {
+                    start_roll_rad: 0.0,
+                    start_pitch_rad: 10f64.to_radians(),
+                    roll_rad: 0.5f64.to_radians(),
+                    pitch_rad: 4f64.to_radians(),
+                }),
             },
         );
         assert_eq!(
             s.last_event().unwrap().text,
-            "reactive stand converged in 1.25 s"
+            "reactive stand converged in 1.25 s: body pitch +10.0° → +4.0°, roll +0.0° → +0.5°"
         );
         s.note_behavior_status(
             4.0,
@@ -2418,6 +2526,7 @@ mod tests {
                 reengagements: 1,
                 backoff: None,
                 walk: None,
+                body_tilt: None,
             },
         );
         assert!(s.last_event().unwrap().text.contains("re-engaged"));

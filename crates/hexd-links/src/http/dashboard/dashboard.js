@@ -241,15 +241,18 @@
       }, [[], ...series.map(() => [])], el);
     };
     const zeroUp = (u, min, max) => [0, Math.max(max * 1.1, 0.01)];
+    // asinh: linear below 1 W, logarithmic above, so 0 W is on the axis (a log scale has no 0).
+    const logW = $('power-log') ? $('power-log').checked : true;
+    const wScale = (extra) => Object.assign(logW ? { distr: 4, asinh: 1 } : {}, extra);
     plots = {
-      loss: mk('plot-loss', legSeries('W', 3), { y: { range: zeroUp } }, [axis('W')]),
+      loss: mk('plot-loss', legSeries('W', 3), { y: wScale(logW ? { range: (u, min, max) => [0, Math.max(max * 1.5, 0.01)] } : { range: zeroUp }) }, [axis('W')]),
       temp: mk('plot-temp', legSeries('°C', 1), {}, [axis('°C')]),
       angle: mk('plot-angle', legSeries('°', 1), { y: { range: [-180, 180] } }, [axis('°')]),
       power: mk('plot-power', [
         { label: 'copper loss', stroke: '#d62728', width: 1.5, scale: 'W', value: (u, v) => (v == null ? '–' : v.toFixed(2) + ' W') },
         { label: 'electrical', stroke: '#1f77b4', width: 1.5, scale: 'W', value: (u, v) => (v == null ? '–' : v.toFixed(2) + ' W') },
         { label: 'energy', stroke: '#2ca02c', width: 1.5, scale: 'J', value: (u, v) => (v == null ? '–' : v.toFixed(1) + ' J') },
-      ], { W: { auto: true }, J: { auto: true } }, [
+      ], { W: wScale({ auto: true }), J: { auto: true } }, [
         Object.assign(axis('W'), { scale: 'W' }),
         Object.assign(axis('J'), { scale: 'J', side: 1, grid: { show: false } }),
       ]),
@@ -345,6 +348,22 @@
     setText('electrical', `${s.power.electrical_w.toFixed(2)} W at ${s.power.bus_voltage_v.toFixed(1)} V`);
     setText('energy', `${s.power.energy_j.toFixed(1)} J (copper ${s.power.copper_energy_j.toFixed(1)} J)`);
     setText('walk', `speed ${s.walk_speed.toFixed(2)}, turn ${s.walk_turn.toFixed(2)}`);
+    const att = s.attitude;
+    const imu = s.imu || { source: 'none', freshness: 'lost' };
+    const deg = (r) => ((r * 180) / Math.PI);
+    const sgn = (v) => (v >= 0 ? '+' : '') + v.toFixed(1) + '°';
+    setText('attitude', att
+      ? `roll ${sgn(deg(att.roll_rad))}, pitch ${sgn(deg(att.pitch_rad))} (IMU ${imu.source}, ${imu.freshness}` +
+        (imu.tilt_clock_factor < 1 ? `, tilt guard ×${imu.tilt_clock_factor.toFixed(2)}` : '') + ')'
+      : `unknown (IMU ${imu.source}, ${imu.freshness})`, att && imu.freshness === 'fresh' ? '' : 'state-fault');
+    const ground = $('horizon-ground');
+    if (ground) {
+      // The horizon tilts against the body's roll and moves down as the nose goes up.
+      const r = att ? -deg(att.roll_rad) : 0;
+      const y = att ? Math.max(-50, Math.min(50, deg(att.pitch_rad) * 1.2)) : 0;
+      ground.setAttribute('transform', `rotate(${r.toFixed(1)}) translate(0 ${y.toFixed(1)})`);
+      $('horizon-text').textContent = att ? `${sgn(deg(att.roll_rad))} / ${sgn(deg(att.pitch_rad))}` : 'no attitude';
+    }
     setText('gcs', s.gcs.connected ? `connected (${s.gcs.stations})` : 'none' +
       (s.gcs.failsafe_active ? ', failsafe' : ''));
     setText('loop', `${s.loop.rate_hz.toFixed(0)} Hz, p99 ${s.loop.cycle_time_us_p99.toFixed(0)} µs, ${s.loop.overruns} overruns`);
@@ -463,6 +482,11 @@
         command(b.textContent.toLowerCase(), 'PUT', '/behavior', { behavior: b.dataset.behavior }));
     }
     $('pause').addEventListener('click', () => command('pause', 'POST', '/pause'));
+    $('power-log').addEventListener('change', () => {
+      if (!legNames) return;
+      if (plots) for (const p of Object.values(plots)) p.destroy();
+      makePlots();
+    });
     $('resume').addEventListener('click', () => command('resume', 'POST', '/resume'));
     $('stop').addEventListener('click', () => {
       pad.want = { speed: 0, turn: 0 };
