@@ -820,6 +820,8 @@ fn under_ulimit_128_three_hundred_idle_sockets_leave_status_answering() {
 fn out_of_descriptors_the_accept_loop_keeps_going() {
     let mut cfg = light_config();
     cfg.http.max_connections = 10_000;
+    // Every socket comes from this one client: its cap must not be what stops them first.
+    cfg.http.max_connections_per_client = 10_000;
     cfg.http.header_read_timeout_ms = 500;
     let serve = Serve::start_limited(&cfg.to_toml(), Some(128));
     assert!(

@@ -950,14 +950,6 @@ impl MavlinkConfig {
             ),
             Ok(_) => {}
         }
-        if self.system_id == GCS_SYSTEM_ID {
-            v.issue(
-                "mavlink.system_id",
-                format!(
-                    "must differ from the ground station's system id ({GCS_SYSTEM_ID}): hexd would take the GCS's messages for its own"
-                ),
-            );
-        }
         for (i, p) in self.peers.iter().enumerate() {
             if p.parse::<std::net::SocketAddr>().is_err() {
                 v.issue(
@@ -1417,7 +1409,10 @@ impl Config {
         if self.walk.offset_rad.abs() > r.joint_limit_rad {
             v.issue("walk.offset_rad", "must lie within ±robot.joint_limit_rad");
         }
-        if self.walk.duty + self.reactive_walk.max_duty_extension > 0.9 {
+        // Only the share law extends a stance; eq. 35 leaves the whole duty range usable.
+        if self.reactive_walk.law == ReactiveWalkLaw::Share
+            && self.walk.duty + self.reactive_walk.max_duty_extension > 0.9
+        {
             v.issue(
                 "reactive_walk.max_duty_extension",
                 "walk.duty + reactive_walk.max_duty_extension must be ≤ 0.9 (a leg needs a tenth \
@@ -1468,9 +1463,6 @@ impl Config {
         v.finish()
     }
 }
-
-/// The ground station's MAVLink system id (QGroundControl's and MAVProxy's default).
-pub const GCS_SYSTEM_ID: u8 = 255;
 
 /// MAV_TYPE names accepted for `mavlink.vehicle_type`.
 pub const MAV_TYPES: [&str; 4] = ["GROUND_ROVER", "GENERIC", "SURFACE_BOAT", "QUADROTOR"];
