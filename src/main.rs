@@ -350,6 +350,10 @@ fn main() -> ExitCode {
             let cfg = match load_with(config.as_deref(), |cfg| {
                 if sim {
                     cfg.can.interface = "sim".into();
+                    // The simulator's IMU too, unless the config names a real source.
+                    if cfg.imu.source == "none" {
+                        cfg.imu.source = "sim".into();
+                    }
                 }
                 if let Some(i) = can_interface {
                     cfg.can.interface = i;

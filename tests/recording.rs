@@ -95,6 +95,8 @@ fn fast_sim() -> Config {
     let mut cfg = Config::default();
     cfg.sim.plant_rate_hz = cfg.control.rate_hz;
     cfg.sim.drive_substeps = 2;
+    // The simulator's IMU, as `serve --sim` has it: the recording carries `/hexd/imu`.
+    cfg.imu.source = "sim".into();
     cfg
 }
 

@@ -38,6 +38,8 @@ use tokio::task::JoinHandle;
 pub fn sim_config() -> Config {
     let mut cfg = Config::default();
     cfg.sim.plant = PlantKind::QuasiStatic;
+    // The simulator's IMU, as `serve --sim` has it.
+    cfg.imu.source = "sim".into();
     cfg
 }
 

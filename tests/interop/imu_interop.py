@@ -100,7 +100,7 @@ def main():
     if not s["imu"]["source"].startswith("mavlink:udp:"):
         fail(f"imu.source is {s['imu']['source']}")
 
-    gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{a.mavlink_port}", source_system=250,
+    gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{a.mavlink_port}", source_system=255,
                                      dialect="ardupilotmega")
     gcs.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
     # A HUD asks for its attitude faster than the 10 Hz default, as a ground station does.

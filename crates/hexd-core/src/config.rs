@@ -1257,7 +1257,7 @@ pub struct ImuConfig {
 impl Default for ImuConfig {
     fn default() -> Self {
         Self {
-            source: "sim".into(),
+            source: "none".into(),
             stale_s: 0.1,
             lost_s: 0.3,
             lost_speed: 0.3,
