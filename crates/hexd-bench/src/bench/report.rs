@@ -124,7 +124,10 @@ pub fn generate(
          [history.md](history.md).\n\n",
     );
 
-    let grasp = hexd_core::model::grasp::analysis_report(cfg, 121)?;
+    let mut grasp = hexd_core::model::grasp::analysis_report(cfg, 121)?;
+    // Wall-clock timing is the machine's: not on a page that must reproduce.
+    grasp.grid_elapsed_ms = f64::NAN;
+    grasp.ns_per_point = f64::NAN;
     let stability = hexd_core::model::stability::stability_report(cfg);
     section(
         &mut md,

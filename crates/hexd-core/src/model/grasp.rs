@@ -714,11 +714,21 @@ impl AnalysisReport {
         ] {
             let _ = writeln!(s, "| {name} | {v:.3e} |");
         }
-        let _ = writeln!(
-            s,
-            "\n{} points ({} singular) in {:.2} ms, {:.0} ns/point.",
-            self.points, self.singular_points, self.grid_elapsed_ms, self.ns_per_point
-        );
+        // The timing is the machine's, not the model's: a report that must reproduce byte for
+        // byte (`hexd bench report`) clears it to NaN and the line says only the counts.
+        if self.grid_elapsed_ms.is_finite() {
+            let _ = writeln!(
+                s,
+                "\n{} points ({} singular) in {:.2} ms, {:.0} ns/point.",
+                self.points, self.singular_points, self.grid_elapsed_ms, self.ns_per_point
+            );
+        } else {
+            let _ = writeln!(
+                s,
+                "\n{} points ({} singular).",
+                self.points, self.singular_points
+            );
+        }
         s
     }
 }
