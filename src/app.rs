@@ -396,6 +396,8 @@ mod tests {
         use axum::http::{Method, Request, StatusCode};
         use tower::ServiceExt;
         let mut cfg = Config::default();
+        // The simulator's IMU, as `serve --sim` has it.
+        cfg.imu.source = "sim".into();
         cfg.sim.plant_rate_hz = cfg.control.rate_hz;
         cfg.sim.drive_substeps = 2;
         let app = App::start(valid(&cfg), true).unwrap();
@@ -490,6 +492,8 @@ mod tests {
         // lifecycle in real time, and a debug-build plant at 1 kHz on a loaded 2-core machine
         // can fall behind real time (its drives then look offline, correctly, to the loop).
         let mut cfg = Config::default();
+        // The simulator's IMU, as `serve --sim` has it.
+        cfg.imu.source = "sim".into();
         cfg.sim.plant_rate_hz = cfg.control.rate_hz;
         cfg.sim.drive_substeps = 2;
         let app = App::start(valid(&cfg), true).unwrap();
@@ -563,6 +567,8 @@ mod tests {
         use crate::drive::codec::{AxisState, Message, decode};
         use std::sync::atomic::Ordering;
         let mut cfg = Config::default();
+        // The simulator's IMU, as `serve --sim` has it.
+        cfg.imu.source = "sim".into();
         cfg.sim.plant_rate_hz = cfg.control.rate_hz;
         cfg.sim.drive_substeps = 2;
         cfg.sit.duration_s = 0.5;
@@ -614,6 +620,8 @@ mod tests {
     #[test]
     fn bad_interface_is_an_error() {
         let mut cfg = Config::default();
+        // The simulator's IMU, as `serve --sim` has it.
+        cfg.imu.source = "sim".into();
         cfg.can.interface = "socketcand://127.0.0.1:1/can0".into();
         assert!(App::start(valid(&cfg), false).is_err());
     }

@@ -305,7 +305,9 @@ mod tests {
 
     #[test]
     fn reaches_standby_arms_and_stands() {
-        let cfg = Config::default();
+        let mut cfg = Config::default();
+        // The simulator's IMU (the shipped config has none): the attitude is known.
+        cfg.imu.source = "sim".into();
         let mut rig = LockstepRig::standby(&cfg).unwrap();
         assert!(rig.time_s() < 1.0, "standby after {} s", rig.time_s());
         rig.command(Command::Arm(true)).unwrap();

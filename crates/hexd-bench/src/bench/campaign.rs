@@ -920,8 +920,11 @@ impl Campaign {
             let allowed_s = 2.0 * self.cfg.safety.stall_release_s + 0.05;
             if self.limit_run_s[k] > allowed_s {
                 return Err(self.violation(format!(
-                    "leg {k} at its current limit ({iq:.2} A of {can_take:.2} A) without moving for {:.2} s (allowed {allowed_s:.2} s)",
-                    self.limit_run_s[k]
+                    "leg {k} at its current limit ({iq:.2} A of {can_take:.2} A) without moving for {:.2} s (allowed {allowed_s:.2} s): error {error:+.3} rad, torque {:+.2} N·m, {:+.3} rad/s, guard limit {:.2} A",
+                    self.limit_run_s[k],
+                    s.legs[k].torque_nm,
+                    s.legs[k].velocity_rad_s,
+                    s.legs[k].current_limit_a
                 )));
             }
             if axis.settings().current_limit_a > i_max * (1.0 + 1e-9) {

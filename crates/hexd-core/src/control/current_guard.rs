@@ -111,6 +111,7 @@ struct GuardSettings {
     horizon_s: f64,
     warn_c: f64,
     critical_c: f64,
+    max_c: f64,
     resistance_ohm: f64,
     full_limit_a: f64,
     release_s: f64,
@@ -126,6 +127,7 @@ impl GuardSettings {
             horizon_s: cfg.safety.thermal_horizon_s,
             warn_c,
             critical_c: (max_c - TEMP_CRITICAL_MARGIN_K).max(warn_c),
+            max_c,
             resistance_ohm: cfg.motor.phase_resistance_ohm,
             full_limit_a: cfg.drive.current_limit_a,
             release_s: cfg.safety.stall_release_s,
@@ -255,7 +257,13 @@ impl CurrentGuard {
             }
             let held = inp.held_limit_a[k];
             let held = if held.is_finite() { held } else { limit };
-            let can_take = held.min(limit).min(inp.stall_current_a.max(0.0));
+            // The drive's firmware derates a hot winding on its own (its thermistor limits), below
+            // what it was sent: a leg held there is at its limit all the same.
+            let firmware = crate::model::motor::firmware_derated_limit_a(held, t, s.max_c);
+            let can_take = held
+                .min(firmware)
+                .min(limit)
+                .min(inp.stall_current_a.max(0.0));
             let i = inp.current_a[k];
             let at_limit = i.is_finite() && i.abs() >= STALL_CURRENT_FRACTION * can_take;
             // Stalled means pushing toward a target it cannot reach; a leg holding the body at

@@ -55,8 +55,6 @@ pub const INTEGRATOR_DECAY_PER_CYCLE: f64 = 0.99;
 pub const AT_LIMIT_FRACTION: f64 = 0.95;
 /// How long a rebooting axis is silent (no frames out, none handled), s.
 pub const REBOOT_SILENCE_S: f64 = 0.5;
-/// Temperature span below `max_temp_c` over which the current limit is derated, K.
-pub const THERMAL_DERATE_SPAN_K: f64 = 20.0;
 /// FET temperature rise per watt the drive handles (copper loss + overhead), K/W: a crude
 /// stand-in so Get_Temperature carries a plausible, load-dependent FET value.
 pub const FET_K_PER_W: f64 = 0.5;
@@ -576,14 +574,11 @@ impl SimAxis {
 
     /// Effective current limit with the thermistor derating, A.
     fn effective_current_limit_a(&self) -> f64 {
-        let lower = self.max_temp_c - THERMAL_DERATE_SPAN_K;
-        let frac =
-            ((self.max_temp_c - self.thermal.winding_c) / THERMAL_DERATE_SPAN_K).clamp(0.0, 1.0);
-        if self.thermal.winding_c <= lower {
-            self.settings.current_limit_a
-        } else {
-            self.settings.current_limit_a * frac
-        }
+        hexd_core::model::motor::firmware_derated_limit_a(
+            self.settings.current_limit_a,
+            self.thermal.winding_c,
+            self.max_temp_c,
+        )
     }
 
     /// One cascade sub-step of `h_s` with the axis's OWN hip mechanics ([`HipDynamics`], the
