@@ -95,6 +95,8 @@ fn fast_sim() -> Config {
     let mut cfg = Config::default();
     cfg.sim.plant_rate_hz = cfg.control.rate_hz;
     cfg.sim.drive_substeps = 2;
+    // The simulator's IMU, as `serve --sim` has it: the recording carries `/hexd/imu`.
+    cfg.imu.source = "sim".into();
     cfg
 }
 
@@ -225,10 +227,15 @@ fn start_status_stop_and_refusals_over_http() {
         "/hexd/telemetry",
         "/hexd/can",
         "/hexd/events",
+        "/hexd/imu",
     ] {
         assert!(counts.get(t).copied().unwrap_or(0) > 0, "{t}: {counts:?}");
     }
     assert_eq!(counts["/hexd/observation"], counts["/hexd/telemetry"]);
+    assert_eq!(
+        counts["/hexd/observation"], counts["/hexd/imu"],
+        "one IMU record per cycle"
+    );
     assert_eq!(directions.len(), 2, "rx and tx frames");
     let stand = commands
         .iter()

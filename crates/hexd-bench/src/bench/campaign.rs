@@ -43,7 +43,11 @@
 //!   `safety.stall_release_s` (the current guard lets it go);
 //! - malformed input is refused (HTTP 400/422, MAVLink DENIED) and changes nothing;
 //! - after every fault is cleared the robot disarms, re-arms and stands;
-//! - the resident set does not grow by more than [`MAX_RSS_GROWTH`] after the warm-up.
+//! - the resident set does not grow by more than [`MAX_RSS_GROWTH`] after the warm-up;
+//! - with `walk.tilt_guard` on, never upside down while walking with a fresh IMU (the guard
+//!   stops the walk first),
+//!   unless an injected push threw it over; such a tip-over, and one without a fresh IMU, is
+//!   listed and the robot righted, as an operator would.
 
 use std::collections::BTreeMap;
 use std::f64::consts::TAU;
@@ -818,6 +822,18 @@ impl Campaign {
         // A robot on its back cannot stand whatever hexd does (no self-righting): the operator
         // turns it over, and the campaign goes on; each one is listed in the report.
         if self.rig.sim().plant().tipped_over() {
+            // With a fresh IMU the tilt guard stops a walk before the body passes its limit:
+            // a walk that went over anyway is a violation, not an operator's incident.
+            if self.cfg.walk.tilt_guard
+                && s.imu.freshness == hexd_core::model::attitude::ImuFreshness::Fresh
+                && running.is_walk()
+                && self.fault != Some(FaultKind::Push)
+            {
+                return Err(self.violation(format!(
+                    "upside down while walking ({}) with a fresh IMU",
+                    running.name()
+                )));
+            }
             let time_s = self.rig.time_s();
             let during = self.fault.map_or("normal operation", FaultKind::name);
             self.rig.sim_mut().plant_mut().right_on_belly();
@@ -902,8 +918,11 @@ impl Campaign {
             let allowed_s = 2.0 * self.cfg.safety.stall_release_s + 0.05;
             if self.limit_run_s[k] > allowed_s {
                 return Err(self.violation(format!(
-                    "leg {k} at its current limit ({iq:.2} A of {can_take:.2} A) without moving for {:.2} s (allowed {allowed_s:.2} s)",
-                    self.limit_run_s[k]
+                    "leg {k} at its current limit ({iq:.2} A of {can_take:.2} A) without moving for {:.2} s (allowed {allowed_s:.2} s): error {error:+.3} rad, torque {:+.2} N·m, {:+.3} rad/s, guard limit {:.2} A",
+                    self.limit_run_s[k],
+                    s.legs[k].torque_nm,
+                    s.legs[k].velocity_rad_s,
+                    s.legs[k].current_limit_a
                 )));
             }
             if axis.settings().current_limit_a > i_max * (1.0 + 1e-9) {
