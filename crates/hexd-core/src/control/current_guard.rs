@@ -24,7 +24,8 @@
 //!    [`STALL_CURRENT_FRACTION`] of what it can take now (its budget, the drives' derated limit
 //!    or the bus voltage's V/R, whichever is lowest) while it does not move
 //!    toward its target (θ̇ in the target's direction < [`STALL_SPEED_RAD_S`], 0.1 rad/s; a leg the
-//!    load drives backward is stuck too) short of a target more than [`STALL_ERROR_RAD`] ahead of it for `safety.stall_release_s` is stalled: for
+//!    load drives backward is stuck too) short of a target (the behavior's, or the one its drive holds now: the safety stage's
+//!    rate limit and joint clamp can keep the two apart) more than [`STALL_ERROR_RAD`] ahead of it for `safety.stall_release_s` is stalled: for
 //!    `safety.stall_backoff_s` its target is where the leg is, backed off by
 //!    `safety.stall_backoff_rad` against the way it pushed, with no feed-forward, and its drive
 //!    may take [`BACKOFF_CURRENT_FRACTION`] of that current — the leg yields to its load — and
@@ -88,6 +89,11 @@ pub struct GuardInput<'a> {
     /// The limit each drive holds now (last sent), A: what "at its limit" is measured against
     /// (a budget that rose by less than the re-send step is not yet the drive's).
     pub held_limit_a: &'a [f64; LEG_COUNT],
+    /// The target each drive holds now (the safety stage's last output), rad: what its current
+    /// pushes toward. It can differ from the behavior's for long (the safety stage's rate limit
+    /// and joint clamp), and a leg held short of it at the limit is as stalled as one short of
+    /// the behavior's target.
+    pub sent_target_rad: &'a [f64; LEG_COUNT],
 }
 
 /// One cycle's decisions.
@@ -269,13 +275,18 @@ impl CurrentGuard {
             // Stalled means pushing toward a target it cannot reach; a leg holding the body at
             // its limit within a few degrees of its target is holding, and its heat is the
             // budget's business.
-            let error = targets.angle_rad[k] - inp.angle_rad[k];
             // "Not moving" is not making way toward the target: a leg at its limit that the
             // load drives backward (a toe against a face the body leans on) is as stuck as one
-            // that stands still, and heats as fast.
-            let still = inp.velocity_rad_s[k] * error.signum() < STALL_SPEED_RAD_S;
-            let blocked = error.abs() > STALL_ERROR_RAD && error * inp.torque_nm[k] > 0.0;
-            if at_limit && still && blocked && can_take > 0.0 {
+            // that stands still, and heats as fast. Judged against the behavior's target and
+            // against the one the drive holds now: either may be the one it cannot reach.
+            let stuck_short_of = |target: f64| {
+                let error = target - inp.angle_rad[k];
+                let still = inp.velocity_rad_s[k] * error.signum() < STALL_SPEED_RAD_S;
+                still && error.abs() > STALL_ERROR_RAD && error * inp.torque_nm[k] > 0.0
+            };
+            let blocked =
+                stuck_short_of(targets.angle_rad[k]) || stuck_short_of(inp.sent_target_rad[k]);
+            if at_limit && blocked && can_take > 0.0 {
                 self.stalled_s[k] += dt;
             } else {
                 self.stalled_s[k] = 0.0;
@@ -318,6 +329,8 @@ mod tests {
         angle: [f64; LEG_COUNT],
         vel: [f64; LEG_COUNT],
         fresh: [bool; LEG_COUNT],
+        /// The drives' own targets (NaN: none apart from the behavior's).
+        sent: [f64; LEG_COUNT],
     }
 
     impl Legs {
@@ -330,6 +343,7 @@ mod tests {
                 angle: [0.3; LEG_COUNT],
                 vel: [0.0; LEG_COUNT],
                 fresh: [true; LEG_COUNT],
+                sent: [f64::NAN; LEG_COUNT],
             }
         }
 
@@ -345,6 +359,7 @@ mod tests {
                 drive_limit_a: 10.0,
                 stall_current_a: 5.7,
                 held_limit_a: &[10.0; LEG_COUNT],
+                sent_target_rad: &self.sent,
             }
         }
     }
@@ -491,6 +506,33 @@ mod tests {
                 );
                 break;
             }
+        }
+        let at = released_at.expect("released");
+        assert!(at <= cfg.safety.stall_release_s + DT, "{at}");
+    }
+
+    #[test]
+    fn a_leg_held_short_of_the_drives_target_is_stalled_though_the_behaviors_is_on_it() {
+        let cfg = Config::default();
+        let mut g = CurrentGuard::new(&cfg);
+        let mut legs = Legs::cold(&cfg);
+        // The reactive stand wants leg 3 where it is (1.89 rad); the drive still holds the
+        // safety stage's 1.6 and pushes the blocked leg back at the stall current.
+        legs.angle[3] = 1.89;
+        legs.sent = legs.angle;
+        legs.sent[3] = 1.6;
+        legs.current[3] = -5.6;
+        legs.torque[3] = -7.4;
+        let mut released_at = None;
+        for n in 0..200 {
+            let mut t = LegTargets::hold(legs.angle);
+            let o = g.step(&legs.input(), &mut t, DT);
+            if o.stalled[3] {
+                released_at = Some(n as f64 * DT);
+                assert!(o.current_limit_a[3] <= BACKOFF_CURRENT_FRACTION * 5.7 + 1e-9);
+                break;
+            }
+            assert_eq!(o.stalled, [false; LEG_COUNT]);
         }
         let at = released_at.expect("released");
         assert!(at <= cfg.safety.stall_release_s + DT, "{at}");

@@ -868,6 +868,7 @@ impl<H: Hardware> Controller<H> {
         dt: f64,
     ) {
         let winding_temp_c = self.health.winding_temp_c;
+        let sent_target_rad = self.targets.angle_rad;
         let input = GuardInput {
             thermal: self.telemetry.thermal_models(),
             winding_temp_c: &winding_temp_c,
@@ -879,6 +880,7 @@ impl<H: Hardware> Controller<H> {
             drive_limit_a: self.safety.current_limit_a(derate),
             stall_current_a: self.stall_current_a,
             held_limit_a: &self.sent_current_limit_a,
+            sent_target_rad: &sent_target_rad,
         };
         let was_limp = self.guard.limp();
         let out = self.guard.step(&input, wanted, dt);
