@@ -124,8 +124,9 @@ enum Cmd {
         /// `thermal`: simulated minutes of walking per method (default 10; 0.05..=120).
         #[arg(long)]
         minutes: Option<f64>,
-        /// Override `imu.source` for the run: `sim` (the default config: the walks' tilt guard
-        /// and gravity's upside-down check on) or `none` (no IMU: neither).
+        /// Override `imu.source` for the run: `sim` (the plant's attitude with the configured
+        /// noise: gravity's upside-down check, and the walks' tilt guard where `walk.tilt_guard`
+        /// is on) or `none` (no IMU: neither; the shipped config has none).
         #[arg(long, value_name = "SOURCE")]
         imu_source: Option<String>,
         /// `thermal`, `walk`: the commanded walking speed, a fraction of full speed (default 1;
