@@ -164,7 +164,18 @@ impl SafetyStage {
                 // ridge from the previous target. Measured from the previous target's turn,
                 // the first step across the ridge looked like moving out and the clamp held
                 // the leg there for good (found by the fault campaign).
-                let centre = TAU * (th / TAU).round();
+                // A previous target inside the range of its own turn stays inside it, whatever
+                // turn the wanted target is nearest: the current guard's back-off puts a leg's
+                // target on the leg, and a leg that a stalled walk left half a turn behind its
+                // target (then paused into the stand) is nearer the next turn, so measured from
+                // the wanted target's turn the stage let the target walk out of the range
+                // toward it (found by a 24-hour fault campaign).
+                let prev_centre = TAU * (prev[k] / TAU).round();
+                let centre = if (prev[k] - prev_centre).abs() <= lim {
+                    prev_centre
+                } else {
+                    TAU * (th / TAU).round()
+                };
                 let bound = lim.max((prev[k] - centre).abs());
                 let rel = th - centre;
                 if rel.abs() > bound {
@@ -327,6 +338,30 @@ mod tests {
             DT,
         );
         assert!((o.current_limit_a - 3.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_target_inside_the_range_stays_inside_though_the_wanted_one_is_nearer_another_turn() {
+        // The target stands in range of turn 0; the wanted target (a back-off onto a leg left
+        // half a turn behind) is nearest the turn at −2π. The target stays within the range
+        // of its own turn.
+        let lim = 30f64.to_radians();
+        let mut s = stage();
+        let start = [-0.43; LEG_COUNT];
+        let mut last = 0.0;
+        for _ in 0..400 {
+            let o = s.apply(
+                BehaviorKind::ReactiveStand,
+                &LegTargets::hold([-3.4; 6]),
+                &start,
+                &[true; 6],
+                1.0,
+                DT,
+            );
+            last = o.targets.angle_rad[0];
+            assert!(last.abs() <= lim + 1e-12, "{last}");
+        }
+        assert!((last + lim).abs() < 1e-12, "{last}");
     }
 
     #[test]
