@@ -482,13 +482,23 @@ impl Serve {
         limits: &[(libc::__rlimit_resource_t, u64)],
         extra_args: &[&std::ffi::OsStr],
     ) -> Serve {
+        Serve::start_command(hexd(), config_text, limits, extra_args)
+    }
+
+    /// [`Serve::start_with`] where `cmd` runs the binary (itself, or a wrapper that ends by
+    /// running it with the arguments that follow).
+    fn start_command(
+        mut cmd: Command,
+        config_text: &str,
+        limits: &[(libc::__rlimit_resource_t, u64)],
+        extra_args: &[&std::ffi::OsStr],
+    ) -> Serve {
         use std::io::BufRead;
         use std::os::unix::process::CommandExt;
         let p = temp_file(
             &format!("serve-{}.toml", std::process::id() ^ rand_suffix()),
             config_text,
         );
-        let mut cmd = hexd();
         let limits = limits.to_vec();
         if !limits.is_empty() {
             // SAFETY: setrlimit is async-signal-safe; the closure touches nothing else.
@@ -1065,5 +1075,86 @@ fn a_file_size_limit_stops_the_recording_not_the_robot() {
     );
     let (n, _) = read_finished_mcap(&out);
     assert!(n > 100, "{n}");
+    let _ = std::fs::remove_dir_all(d);
+}
+
+/// Whether this machine lets a process mount a tmpfs of its own (`unshare`: a user and a mount
+/// namespace, no privilege on the host needed where unprivileged user namespaces are allowed).
+fn can_mount_private_tmpfs(dir: &std::path::Path) -> Result<(), String> {
+    let out = Command::new("unshare")
+        .args(["--user", "--map-root-user", "--mount", "--", "mount"])
+        .args(["-t", "tmpfs", "-o", "size=65536", "hexd-probe"])
+        .arg(dir)
+        .output()
+        .map_err(|e| format!("unshare: {e}"))?;
+    if out.status.success() {
+        Ok(())
+    } else {
+        Err(String::from_utf8_lossy(&out.stderr).into_owned())
+    }
+}
+
+/// As reported by a robustness review: recording onto a full 1 MiB tmpfs, the loop was fine and
+/// `GET /recording` showed the I/O error, but nothing else said so: no log line, no event, no
+/// STATUSTEXT. Now a real ENOSPC (the process's own 1 MiB tmpfs, mounted in a private mount
+/// namespace so the host sees nothing) stops the recording with a log line, a warning event on
+/// `/events` and a STATUSTEXT to the ground station, while the robot keeps standing armed.
+#[test]
+fn a_full_disk_stops_the_recording_with_a_warning_on_both_links() {
+    let d = fresh_dir("enospc");
+    if let Err(why) = can_mount_private_tmpfs(&d) {
+        // A container without user namespaces: the campaign's injected ENOSPC and the unit test
+        // in hexd-record cover the same path there.
+        eprintln!("skipped: this machine cannot mount a private tmpfs: {why}");
+        let _ = std::fs::remove_dir_all(d);
+        return;
+    }
+    // unshare … sh -c 'mount a 1 MiB tmpfs on $1; exec hexd <serve arguments>'.
+    let mut cmd = Command::new("unshare");
+    cmd.args(["--user", "--map-root-user", "--mount", "--", "sh", "-ec"])
+        .arg(r#"mount -t tmpfs -o size=1048576 hexd-full "$1"; shift; exec "$@""#)
+        .arg("sh")
+        .arg(&d)
+        .arg(env!("CARGO_BIN_EXE_hexd"));
+    let path = d.join("full.mcap");
+    let serve = Serve::start_command(
+        cmd,
+        &light_config().to_toml(),
+        &[],
+        &["--record".as_ref(), path.as_os_str()],
+    );
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let gcs = listening_gcs(serve.mavlink, stop.clone());
+    serve.arm_and_stand();
+    let err = wait_for_recording_error(&serve, std::time::Duration::from_secs(30));
+    assert!(err.contains("No space left on device"), "{err}");
+    std::thread::sleep(std::time::Duration::from_secs(1));
+    let (code, status) = serve
+        .get("/api/v1/status", std::time::Duration::from_secs(3))
+        .expect("status");
+    assert_eq!(code, 200);
+    assert!(status.contains(r#""armed":true"#), "{status}");
+    assert!(status.contains(r#""behavior":"stand""#), "{status}");
+    let (_, events) = serve
+        .get("/api/v1/events", std::time::Duration::from_secs(3))
+        .expect("events");
+    let v: serde_json::Value = serde_json::from_str(&events).expect("JSON");
+    let warned = v["events"].as_array().expect("events").iter().any(|e| {
+        e["severity"] == "warning"
+            && e["text"].as_str().is_some_and(|t| {
+                t.starts_with("recording stopped") && t.contains("No space left on device")
+            })
+    });
+    assert!(warned, "no warning event: {events}");
+    stop.store(true, std::sync::atomic::Ordering::SeqCst);
+    let texts = gcs.join().expect("gcs thread");
+    assert!(
+        texts.iter().any(|t| t.starts_with("recording stopped")),
+        "STATUSTEXTs: {texts:?}"
+    );
+    let log = serve.log();
+    assert!(log.contains("recording stopped"), "no log line:\n{log}");
+    let status = serve.terminate(std::time::Duration::from_secs(20));
+    assert_eq!(status.and_then(|s| s.code()), Some(0), "{log}");
     let _ = std::fs::remove_dir_all(d);
 }

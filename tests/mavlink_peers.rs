@@ -365,38 +365,68 @@ async fn the_ground_stations_disarm_never_waits_behind_a_flood() {
     );
     let stop = Arc::new(AtomicBool::new(false));
     let sent = Arc::new(AtomicU64::new(0));
+    // The flood runs on an OS thread of its own with a blocking socket, so it keeps its rate
+    // whatever the runtime that serves the endpoint is doing (on the runtime's own thread the
+    // endpoint's work throttled it to a few thousand a second).
     let flooder = {
         let (stop, sent, server) = (Arc::clone(&stop), Arc::clone(&sent), h.server);
-        tokio::spawn(async move {
-            // 200 datagrams every 10 ms: 20 k/s.
+        let sock = other.sock.into_std().unwrap();
+        sock.set_nonblocking(false).unwrap();
+        std::thread::spawn(move || {
+            // 10 k/s, paced by the clock (a late wake-up catches up), so a busy machine does
+            // not thin the flood out. Not the finding's 20 k/s: on a loaded 2-core machine the
+            // endpoint drains about 10 k/s, and beyond what it drains the kernel drops every
+            // sender's datagrams alike, the ground station's too, before hexd sees them.
+            let t0 = std::time::Instant::now();
+            let mut n = 0u64;
             while !stop.load(Ordering::Relaxed) {
-                for _ in 0..200 {
-                    let _ = other.sock.send_to(&frame, server).await;
+                let due = (t0.elapsed().as_secs_f64() * 10_000.0) as u64;
+                while n < due {
+                    let _ = sock.send_to(&frame, server);
+                    n += 1;
                 }
-                sent.fetch_add(200, Ordering::Relaxed);
-                tokio::time::sleep(Duration::from_millis(10)).await;
+                sent.store(n, Ordering::Relaxed);
+                std::thread::sleep(Duration::from_millis(1));
             }
         })
     };
     tokio::time::sleep(Duration::from_millis(500)).await;
     // A datagram can be lost in a flood (the socket's buffer): a ground station resends after
-    // a short wait, as QGroundControl does. What it must never get is "busy".
-    let t0 = Instant::now();
-    let mut answer = None;
-    for _ in 0..5 {
-        gcs.send(&command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 0.0, 0.0))
-            .await;
-        answer = gcs.ack_for(ARM, Duration::from_millis(300)).await;
-        if answer.is_some() {
+    // a short wait, as QGroundControl does. What it must never get is "busy". One attempt can
+    // find the old shared queue with room by chance, so the ground station disarms and re-arms
+    // six times and ends disarmed: every one of the eleven commands must be accepted.
+    let mut answers = Vec::new();
+    let mut slowest = Duration::ZERO;
+    for k in 0..11 {
+        let arm = if k % 2 == 0 { 0.0 } else { 1.0 };
+        let t0 = Instant::now();
+        let mut answer = None;
+        for _ in 0..8 {
+            gcs.send(&command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, arm, 0.0))
+                .await;
+            answer = gcs.ack_for(ARM, Duration::from_millis(300)).await;
+            if answer.is_some() {
+                break;
+            }
+        }
+        slowest = slowest.max(t0.elapsed());
+        answers.push(answer);
+        if answer != Some(ACCEPTED) {
             break;
         }
     }
-    let took = t0.elapsed();
     stop.store(true, Ordering::Relaxed);
-    let _ = timeout(Duration::from_secs(2), flooder).await;
+    flooder.join().unwrap();
+    assert!(
+        !answers.contains(&Some(TEMPORARILY_REJECTED)),
+        "refused as busy: {answers:?}"
+    );
     assert!(sent.load(Ordering::Relaxed) > 5_000, "the flood ran");
-    assert_ne!(answer, Some(TEMPORARILY_REJECTED), "disarm refused as busy");
-    assert_eq!(answer, Some(ACCEPTED), "disarm answered within {took:?}");
+    assert_eq!(
+        answers,
+        vec![Some(ACCEPTED); 11],
+        "each answered within {slowest:?}"
+    );
     assert!(!h.sim.snapshot().armed);
     assert_ne!(h.sim.snapshot().state, SystemState::Active);
 }
