@@ -2,8 +2,8 @@
 //! to a frame that decodes to the same node and command.
 #![no_main]
 
-use hexd::drive::CanFrame;
-use hexd::drive::codec::{Message, decode, encode};
+use hexd_drive::drive::CanFrame;
+use hexd_drive::drive::codec::{Message, decode, encode};
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {

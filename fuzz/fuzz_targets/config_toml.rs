@@ -2,7 +2,7 @@
 //! back (`to_toml`, what `check-config` prints) as text it accepts again, unchanged.
 #![no_main]
 
-use hexd::config::Config;
+use hexd_core::config::Config;
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {

@@ -3,11 +3,11 @@
 //! a message; an accepted body, written back as JSON, is accepted again.
 #![no_main]
 
-use hexd::http::error::parse_json;
-use hexd::http::routes::{
+use hexd_links::http::error::parse_json;
+use hexd_links::http::routes::{
     ArmRequest, BehaviorRequest, CalibrateRequest, ParamChanges, WalkRequest,
 };
-use hexd::http::sim::SimFault;
+use hexd_links::http::sim::SimFault;
 use libfuzzer_sys::fuzz_target;
 use serde::Serialize;
 use serde::de::DeserializeOwned;

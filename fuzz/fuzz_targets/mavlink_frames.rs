@@ -8,13 +8,13 @@
 
 use std::sync::OnceLock;
 
-use hexd::config::Config;
-use hexd::control::api::Command;
-use hexd::mavlink::mapping::{
+use hexd_core::config::Config;
+use hexd_core::control::api::Command;
+use hexd_links::mavlink::mapping::{
     self, Action, CommandFrame, SpeedRequest, decode_command, set_mode_action,
 };
-use hexd::mavlink::{ftp, params as wire};
-use hexd::params::ParamValue;
+use hexd_links::mavlink::{ftp, params as wire};
+use hexd_core::params::ParamValue;
 use libfuzzer_sys::fuzz_target;
 use mavlink::dialects::ardupilotmega::MavMessage;
 use mavlink::error::ParserError;
@@ -27,7 +27,7 @@ fn config() -> &'static (Config, Vec<ParamValue>) {
     static CFG: OnceLock<(Config, Vec<ParamValue>)> = OnceLock::new();
     CFG.get_or_init(|| {
         let cfg = Config::default();
-        let params = hexd::params::values(&cfg);
+        let params = hexd_core::params::values(&cfg);
         (cfg, params)
     })
 }
@@ -93,7 +93,7 @@ fuzz_target!(|data: &[u8]| {
             let name = wire::name_from_wire(&d.param_id).unwrap_or_default();
             if wire::index_of(params, &name).is_some() {
                 let value = wire::value_from_wire(d.param_value);
-                if let Ok(next) = hexd::params::apply(cfg, &[(name.clone(), value)]) {
+                if let Ok(next) = hexd_core::params::apply(cfg, &[(name.clone(), value)]) {
                     if let Err(e) = next.validate() {
                         panic!("PARAM_SET {name} = {value} accepted into an invalid config: {e}");
                     }

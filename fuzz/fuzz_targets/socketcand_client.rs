@@ -5,7 +5,7 @@
 
 use std::time::Duration;
 
-use hexd::drive::socketcand::{
+use hexd_drive::drive::socketcand::{
     ElementSplitter, MAX_ELEMENT_LEN, ServerMsg, format_frame, parse_server,
 };
 use libfuzzer_sys::fuzz_target;

@@ -3,7 +3,7 @@
 //! buffer bounded, and a parsed `send` formatted as a client writes it parses back the same.
 #![no_main]
 
-use hexd::drive::socketcand::{
+use hexd_drive::drive::socketcand::{
     ClientMsg, ElementSplitter, MAX_ELEMENT_LEN, format_send, parse_client,
 };
 use libfuzzer_sys::fuzz_target;
