@@ -52,6 +52,17 @@ pub fn no_load_leg_rate_rad_s(motor: &MotorConfig, bus_voltage_v: f64) -> f64 {
     max_winding_voltage_v(bus_voltage_v) / (motor.torque_constant_nm_per_a * motor.gear_ratio)
 }
 
+/// The span below T_max over which a drive's firmware derates its current limit on its motor
+/// thermistor (ODrive's `motor_thermistor` lower/upper limits), K: full limit up to
+/// T_max − span, then linearly down to 0 at T_max.
+pub const FIRMWARE_DERATE_SPAN_K: f64 = 20.0;
+
+/// What a drive's firmware lets a winding at `winding_c` carry of `limit_a`, A.
+pub fn firmware_derated_limit_a(limit_a: f64, winding_c: f64, max_temp_c: f64) -> f64 {
+    let frac = ((max_temp_c - winding_c) / FIRMWARE_DERATE_SPAN_K).clamp(0.0, 1.0);
+    limit_a * frac
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -82,15 +93,4 @@ mod tests {
         assert_eq!(stall_current_a(&m, f64::NAN), 0.0);
         assert_eq!(stall_current_a(&m, -5.0), 0.0);
     }
-}
-
-/// The span below T_max over which a drive's firmware derates its current limit on its motor
-/// thermistor (ODrive's `motor_thermistor` lower/upper limits), K: full limit up to
-/// T_max − span, then linearly down to 0 at T_max.
-pub const FIRMWARE_DERATE_SPAN_K: f64 = 20.0;
-
-/// What a drive's firmware lets a winding at `winding_c` carry of `limit_a`, A.
-pub fn firmware_derated_limit_a(limit_a: f64, winding_c: f64, max_temp_c: f64) -> f64 {
-    let frac = ((max_temp_c - winding_c) / FIRMWARE_DERATE_SPAN_K).clamp(0.0, 1.0);
-    limit_a * frac
 }
