@@ -1158,92 +1158,92 @@ components:
       properties:
         RS_K_MEAN:
           type: number
-          description: Reactive stand mean-torque gain (kappa_m) [rad/s/Nm]
+          description: 'κ_m: the reactive stand''s mean-torque gain (reactive_stand.k_mean) [(rad/s)/(N·m)]'
           maximum: 10
           minimum: 0
         RS_K_DIFF:
           type: number
-          description: Reactive stand difference-torque gain (kappa_d) [rad/s/Nm]
+          description: 'κ_d: the reactive stand''s difference-torque gain (reactive_stand.k_diff) [(rad/s)/(N·m)]'
           maximum: 10
           minimum: 0
         RS_RATE_MAX:
           type: number
-          description: Reactive stand per-leg rate limit (kappa_sigma) [rad/s]
+          description: 'κ_σ: the reactive stand''s per-leg rate limit (reactive_stand.rate_max_rad_s) [rad/s]'
           maximum: 10
           minimum: 0.001
         RS_FILT_TAU:
           type: number
-          description: Reactive stand torque filter time constant [s]
+          description: Time constant of the reactive stand's low-pass filter on the measured torques (reactive_stand.filter_tau_s) [s]
           maximum: 10
           minimum: 0.001
         RS_CONV_TQ:
           type: number
-          description: Reactive stand convergence torque threshold [Nm]
+          description: 'Convergence threshold: the reactive stand has converged when every filtered |τ_k| (at the leg) is below this … (reactive_stand.converge_torque_nm) [N·m]'
           maximum: 10
           minimum: 0.001
         RS_REENG_TQ:
           type: number
-          description: Reactive stand re-engagement torque threshold [Nm]
+          description: 'Re-engagement threshold: after convergence, the reactive stand re-engages when any filtered |τ_k| exceeds this (reactive_stand.reengage_torque_nm) [N·m]'
           maximum: 20
           minimum: 0.002
         RW_K_PHASE:
           type: number
-          description: Reactive walk phase-offset gain (kappa_d, eq. 35) [rad/s/Nm]
+          description: κ_d of eq (reactive_walk.k_phase) [(rad/s)/(N·m)]
           maximum: 10
           minimum: 0
         RW_MAX_OFS:
           type: number
-          description: Reactive walk phase-offset bound [rad]
+          description: Bound on each leg's phase-offset adaptation (reactive_walk.max_offset_rad) [rad]
           maximum: 1
           minimum: 0
         WALK_PERIOD:
           type: number
-          description: Buehler clock stride period at full speed (t_c) [s]
+          description: 't_c: the Buehler clock''s stride period at full speed (walk.period_s) [s]'
           maximum: 10
           minimum: 0.1
         WALK_DUTY:
           type: number
-          description: Stance duty factor (d)
+          description: 'd: the fraction of the period a leg is in stance (walk.duty)'
           maximum: 0.95
           minimum: 0.05
         WALK_SWEEP:
           type: number
-          description: Stance sweep angle (phi_s) [rad]
+          description: 'φ_s: the stance sweep angle (walk.sweep_rad) [rad]'
           maximum: 3.1415
           minimum: 0
         WALK_OFFSET:
           type: number
-          description: Stance centre offset (phi_0) [rad]
+          description: 'φ_0: the stance centre (offset) (walk.offset_rad) [rad]'
           maximum: 0.5236
           minimum: -0.5236
         WALK_TURN_GAIN:
           type: number
-          description: Sweep change per unit turn command
+          description: Sweep change per unit turn command, as a fraction of φ_s (left/right differential) (walk.turn_gain)
           maximum: 1
           minimum: 0
         STAND_ANGLE:
           type: number
-          description: Open-loop stand leg angle [rad]
+          description: The open-loop stand's target leg angle, for every leg (stand.angle_rad) [rad]
           maximum: 0.5236
           minimum: -0.5236
         STAND_TIME:
           type: number
-          description: Open-loop stand duration [s]
+          description: The open-loop stand's time to reach it from the current pose (stand.duration_s) [s]
           maximum: 60
           minimum: 0.05
         FS_GCS_TIMEOUT:
           type: number
-          description: Ground-station heartbeat loss timeout while walking [s]
+          description: 'FS_GCS_TIMEOUT: ground-station heartbeat loss while walking → pause-and-stand (mavlink.gcs_timeout_s) [s]'
           maximum: 600
           minimum: 0.5
         TEMP_WARN_FRAC:
           type: number
-          description: Over-temperature warning as a fraction of T_max
+          description: Warn (and start derating) at this fraction of `motor.max_temp_c` (safety.temp_warn_fraction)
           maximum: 0.99
           minimum: 0.1
         LEG_RATE_MAX:
           type: number
-          description: Safety-stage limit on commanded leg speed [rad/s]
+          description: Fastest commanded leg motion (the safety stage's rate limit on targets) (safety.max_leg_rate_rad_s) [rad/s]
           maximum: 100
           minimum: 0.1
       additionalProperties: false

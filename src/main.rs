@@ -1,4 +1,4 @@
-//! hexd command line: `serve`, `sim-drive`, `bench`, `check-config`.
+//! hexd command line: `serve`, `sim-drive`, `bench`, `check-config`, `config`.
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
@@ -151,6 +151,18 @@ enum Cmd {
         /// Configuration file (TOML).
         file: PathBuf,
     },
+    /// Print what the config key declarations generate: the default configuration or the key
+    /// table of docs/configuration.md.
+    #[command(group(clap::ArgGroup::new("what").required(true)))]
+    Config {
+        /// Print the default configuration with every key's doc, unit and range: the committed
+        /// `config/xrhex.toml`, byte for byte.
+        #[arg(long, group = "what")]
+        print_default: bool,
+        /// Print the key table of docs/configuration.md (markdown, its markers included).
+        #[arg(long, group = "what")]
+        print_table: bool,
+    },
 }
 
 #[derive(Subcommand, Debug)]
@@ -294,6 +306,18 @@ fn main() -> ExitCode {
                 ExitCode::FAILURE
             }
         },
+        Cmd::Config {
+            print_default,
+            print_table,
+        } => {
+            if print_default {
+                print!("{}", hexd::config::default_toml());
+            }
+            if print_table {
+                print!("{}", hexd::config::key_table_markdown());
+            }
+            ExitCode::SUCCESS
+        }
         Cmd::CheckConfig { file } => match load(&file) {
             Ok(cfg) => {
                 // The CAN budget of every bus, as `serve` checks it at start.

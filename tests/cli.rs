@@ -1067,3 +1067,19 @@ fn a_file_size_limit_stops_the_recording_not_the_robot() {
     assert!(n > 100, "{n}");
     let _ = std::fs::remove_dir_all(d);
 }
+
+/// `hexd config --print-default` is the shipped file byte for byte (it is generated from the
+/// key declarations), and `hexd config` without a flag says what it needs.
+#[test]
+fn config_print_default_is_the_shipped_file() {
+    let printed = stdout_of(hexd().args(["config", "--print-default"]));
+    assert!(
+        printed == shipped(),
+        "hexd config --print-default differs from config/xrhex.toml"
+    );
+    let table = stdout_of(hexd().args(["config", "--print-table"]));
+    assert!(table.contains("| `k_mean` |"), "{table}");
+    let out = hexd().arg("config").output().expect("run hexd");
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--print-default"));
+}

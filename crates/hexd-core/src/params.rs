@@ -4,7 +4,7 @@
 //! (≤ 16 characters). The control loop owns the live [`Config`]; links read values from the
 //! snapshot and change them with `Command::SetParams`, which goes through [`apply`].
 
-use crate::config::{Config, NumericKey, ValidConfig, fmt_f64};
+use crate::config::{Config, KeyDoc, LiveKey, NumericKey, ValidConfig, fmt_f64};
 
 /// One tunable parameter's current value (this module's table, at its live value).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize, utoipa::ToSchema)]
@@ -18,24 +18,29 @@ pub struct ParamValue {
     pub description: String,
 }
 
-/// One parameter: its MAVLink name, unit and description, and the config key it tunes. The
-/// range and the accessors are the key's own ([`crate::config::NUMERIC_KEYS`]): one table, so a
-/// value the config file accepts is a value PARAM_SET and `PUT /params` accept, and the reverse
-/// (before, `walk.duty` took 0.05–0.95 from the file but 0.3–0.9 live, so `GET /params` could
-/// report a value outside its own range).
-pub struct ParamSpec {
-    pub name: &'static str,
-    pub unit: &'static str,
-    pub description: &'static str,
-    /// The config key path, e.g. `walk.duty`.
-    pub key: &'static str,
-}
+/// One parameter: a config key declared live (`live [index, "NAME"]` in
+/// `crate::config::keys`). Its range, accessors, unit and description are the key's own: one
+/// declaration, so a value the config file accepts is a value PARAM_SET and `PUT /params`
+/// accept, and the reverse (before, `walk.duty` took 0.05–0.95 from the file but 0.3–0.9 live,
+/// so `GET /params` could report a value outside its own range).
+pub type ParamSpec = LiveKey;
 
-impl ParamSpec {
-    /// The config key behind the parameter. Every entry of [`PARAMS`] names one (a unit test
+impl LiveKey {
+    /// The config key behind the parameter. Every live key is a numeric key (a unit test
     /// checks them all), so the fallback — an empty range nothing can be set to — is never taken.
     fn numeric_key(&self) -> &'static NumericKey {
-        crate::config::numeric_key(self.key).unwrap_or(&UNKNOWN_KEY)
+        crate::config::numeric_key(self.key).unwrap_or(&NumericKey::NONE)
+    }
+
+    /// The key's declaration (doc and unit).
+    fn key_doc(&self) -> Option<&'static KeyDoc> {
+        let (section, name) = self.key.rsplit_once('.')?;
+        crate::config::SECTIONS
+            .iter()
+            .find(|s| s.path == section)?
+            .keys
+            .iter()
+            .find(|k| k.name == name)
     }
 
     /// Smallest accepted value (the config key's).
@@ -56,136 +61,24 @@ impl ParamSpec {
     fn set(&self, cfg: &mut Config, v: f64) {
         (self.numeric_key().set)(cfg, v)
     }
+
+    /// The key's unit (empty for a plain number or a fraction).
+    pub fn unit(&self) -> &'static str {
+        self.key_doc().map_or("", |k| k.unit)
+    }
+
+    /// The first sentence of the key's doc, and the key: `… (reactive_stand.k_mean)`.
+    pub fn description(&self) -> String {
+        let first = self
+            .key_doc()
+            .map(KeyDoc::first_sentence)
+            .unwrap_or_default();
+        format!("{first} ({})", self.key)
+    }
 }
 
-/// What a [`ParamSpec`] naming no config key would resolve to: nothing in range, nothing read
-/// or written.
-static UNKNOWN_KEY: NumericKey = NumericKey {
-    path: "",
-    min: f64::INFINITY,
-    max: f64::NEG_INFINITY,
-    get: |_| f64::NAN,
-    set: |_, _| {},
-    show: |_| String::new(),
-};
-
-macro_rules! param {
-    ($name:literal, $unit:literal, $desc:literal, $key:literal) => {
-        ParamSpec {
-            name: $name,
-            unit: $unit,
-            description: $desc,
-            key: $key,
-        }
-    };
-}
-
-/// The parameter table, in the order PARAM_REQUEST_LIST sends it.
-pub static PARAMS: &[ParamSpec] = &[
-    param!(
-        "RS_K_MEAN",
-        "rad/s/Nm",
-        "Reactive stand mean-torque gain (kappa_m)",
-        "reactive_stand.k_mean"
-    ),
-    param!(
-        "RS_K_DIFF",
-        "rad/s/Nm",
-        "Reactive stand difference-torque gain (kappa_d)",
-        "reactive_stand.k_diff"
-    ),
-    param!(
-        "RS_RATE_MAX",
-        "rad/s",
-        "Reactive stand per-leg rate limit (kappa_sigma)",
-        "reactive_stand.rate_max_rad_s"
-    ),
-    param!(
-        "RS_FILT_TAU",
-        "s",
-        "Reactive stand torque filter time constant",
-        "reactive_stand.filter_tau_s"
-    ),
-    param!(
-        "RS_CONV_TQ",
-        "Nm",
-        "Reactive stand convergence torque threshold",
-        "reactive_stand.converge_torque_nm"
-    ),
-    param!(
-        "RS_REENG_TQ",
-        "Nm",
-        "Reactive stand re-engagement torque threshold",
-        "reactive_stand.reengage_torque_nm"
-    ),
-    param!(
-        "RW_K_PHASE",
-        "rad/s/Nm",
-        "Reactive walk phase-offset gain (kappa_d, eq. 35)",
-        "reactive_walk.k_phase"
-    ),
-    param!(
-        "RW_MAX_OFS",
-        "rad",
-        "Reactive walk phase-offset bound",
-        "reactive_walk.max_offset_rad"
-    ),
-    param!(
-        "WALK_PERIOD",
-        "s",
-        "Buehler clock stride period at full speed (t_c)",
-        "walk.period_s"
-    ),
-    param!("WALK_DUTY", "", "Stance duty factor (d)", "walk.duty"),
-    param!(
-        "WALK_SWEEP",
-        "rad",
-        "Stance sweep angle (phi_s)",
-        "walk.sweep_rad"
-    ),
-    param!(
-        "WALK_OFFSET",
-        "rad",
-        "Stance centre offset (phi_0)",
-        "walk.offset_rad"
-    ),
-    param!(
-        "WALK_TURN_GAIN",
-        "",
-        "Sweep change per unit turn command",
-        "walk.turn_gain"
-    ),
-    param!(
-        "STAND_ANGLE",
-        "rad",
-        "Open-loop stand leg angle",
-        "stand.angle_rad"
-    ),
-    param!(
-        "STAND_TIME",
-        "s",
-        "Open-loop stand duration",
-        "stand.duration_s"
-    ),
-    param!(
-        "FS_GCS_TIMEOUT",
-        "s",
-        "Ground-station heartbeat loss timeout while walking",
-        "mavlink.gcs_timeout_s"
-    ),
-    param!(
-        "TEMP_WARN_FRAC",
-        "",
-        "Over-temperature warning as a fraction of T_max",
-        "safety.temp_warn_fraction"
-    ),
-    param!(
-        "LEG_RATE_MAX",
-        "rad/s",
-        "Safety-stage limit on commanded leg speed",
-        "safety.max_leg_rate_rad_s"
-    ),
-];
+/// The parameter table, in the order PARAM_REQUEST_LIST sends it (each key's declared index).
+pub static PARAMS: &[ParamSpec] = crate::config::LIVE_KEYS;
 
 /// Look a parameter up by name (exact, case-sensitive as MAVLink is).
 pub fn find(name: &str) -> Option<&'static ParamSpec> {
@@ -201,8 +94,8 @@ pub fn values(cfg: &Config) -> Vec<ParamValue> {
             value: p.get(cfg),
             min: p.min(),
             max: p.max(),
-            unit: p.unit.to_string(),
-            description: p.description.to_string(),
+            unit: p.unit().to_string(),
+            description: p.description(),
         })
         .collect()
 }

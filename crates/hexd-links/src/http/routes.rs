@@ -137,9 +137,9 @@ impl utoipa::PartialSchema for ParamChanges {
             // An empty change is a malformed request (422), not a no-op.
             .min_properties(Some(1));
         for p in hexd_core::params::PARAMS {
-            let mut desc = p.description.to_string();
-            if !p.unit.is_empty() {
-                desc.push_str(&format!(" [{}]", p.unit));
+            let mut desc = p.description();
+            if !p.unit().is_empty() {
+                desc.push_str(&format!(" [{}]", p.unit()));
             }
             obj = obj.property(
                 p.name,
