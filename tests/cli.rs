@@ -1158,3 +1158,19 @@ fn a_full_disk_stops_the_recording_with_a_warning_on_both_links() {
     assert_eq!(status.and_then(|s| s.code()), Some(0), "{log}");
     let _ = std::fs::remove_dir_all(d);
 }
+
+/// `hexd config --print-default` is the shipped file byte for byte (it is generated from the
+/// key declarations), and `hexd config` without a flag says what it needs.
+#[test]
+fn config_print_default_is_the_shipped_file() {
+    let printed = stdout_of(hexd().args(["config", "--print-default"]));
+    assert!(
+        printed == shipped(),
+        "hexd config --print-default differs from config/xrhex.toml"
+    );
+    let table = stdout_of(hexd().args(["config", "--print-table"]));
+    assert!(table.contains("| `k_mean` |"), "{table}");
+    let out = hexd().arg("config").output().expect("run hexd");
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--print-default"));
+}
