@@ -177,7 +177,7 @@ mod tests {
         let lim = c.tilt_pitch_limit_rad;
         // Into the slow band now, at a rate that passes the limit within the horizon.
         let rate = 0.6 * lim / c.tilt_horizon_s;
-        let up = judge(&c, &body(0.0, 0.65 * lim, 0.0, rate));
+        let up = judge(&c, &body(0.0, (c.tilt_slow_fraction + 0.05) * lim, 0.0, rate));
         assert!(up.stop, "{up:?}");
         // Half the limit and heading there: slowed, not stopped (not in the slow band yet).
         let early = judge(&c, &body(0.0, 0.5 * lim, 0.0, rate));
@@ -192,7 +192,9 @@ mod tests {
     #[test]
     fn a_rate_spike_on_level_ground_slows_but_never_stops() {
         let c = WalkConfig::default();
-        let v = judge(&c, &body(0.02, -0.09, 1.0, -3.7));
+        // A spike that, extrapolated, passes the limit twice over.
+        let spike = -2.0 * c.tilt_pitch_limit_rad / c.tilt_horizon_s;
+        let v = judge(&c, &body(0.02, -0.09, 1.0, spike));
         assert!(!v.stop, "{v:?}");
         assert!(v.clock_factor < 1.0);
         // Filtered, a 5 ms spike hardly moves the rate.

@@ -71,6 +71,10 @@ pub struct SafetyStage {
     last: Option<[f64; LEG_COUNT]>,
 }
 
+/// How far past the joint limit a target may sit and still count as on its edge, rad: the
+/// clamp's own `centre + limit` read back after many whole turns rounds a few ulps out.
+const EDGE_TOLERANCE_RAD: f64 = 1e-9;
+
 /// Does this behavior live inside the standing joint range?
 pub fn joint_limited(kind: BehaviorKind) -> bool {
     kind.is_stand()
@@ -171,7 +175,8 @@ impl SafetyStage {
                 // the wanted target's turn the stage let the target walk out of the range
                 // toward it (found by a 24-hour fault campaign).
                 let prev_centre = TAU * (prev[k] / TAU).round();
-                let centre = if (prev[k] - prev_centre).abs() <= lim {
+                // (A target the clamp put on the edge is inside: its rounding is not a step out.)
+                let centre = if (prev[k] - prev_centre).abs() <= lim + EDGE_TOLERANCE_RAD {
                     prev_centre
                 } else {
                     TAU * (th / TAU).round()
@@ -338,6 +343,28 @@ mod tests {
             DT,
         );
         assert!((o.current_limit_a - 3.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_target_on_the_edge_of_the_range_after_many_turns_stays_on_it() {
+        // As the campaign found it: 82 turns back, the clamp puts the target on the edge, and
+        // the rounding of the next cycle's check must not read that as outside.
+        let lim = 30f64.to_radians();
+        let centre = -82.0 * TAU;
+        let mut s = stage();
+        let start = [centre - lim + 0.01; LEG_COUNT];
+        for _ in 0..400 {
+            let o = s.apply(
+                BehaviorKind::ReactiveStand,
+                &LegTargets::hold([centre - 3.4; 6]),
+                &start,
+                &[true; 6],
+                1.0,
+                DT,
+            );
+            let rel = o.targets.angle_rad[0] - centre;
+            assert!(rel.abs() <= lim + 1e-9, "{rel}");
+        }
     }
 
     #[test]
