@@ -69,6 +69,9 @@ impl SafetyLimits {
 pub struct SafetyStage {
     limits: SafetyLimits,
     last: Option<[f64; LEG_COUNT]>,
+    /// Per leg, the whole turn a standing target outside the range heads for, rad: fixed by
+    /// its first step out there, so it only ever comes in toward that one turn.
+    heading_turn_rad: [Option<f64>; LEG_COUNT],
 }
 
 /// How far past the joint limit a target may sit and still count as on its edge, rad: the
@@ -85,6 +88,7 @@ impl SafetyStage {
         SafetyStage {
             limits: SafetyLimits::from_config(cfg),
             last: None,
+            heading_turn_rad: [None; LEG_COUNT],
         }
     }
 
@@ -100,6 +104,7 @@ impl SafetyStage {
     /// a fault hold or any time the drives were not following our targets).
     pub fn reset(&mut self) {
         self.last = None;
+        self.heading_turn_rad = [None; LEG_COUNT];
     }
 
     /// The targets last let through, if any.
@@ -176,10 +181,16 @@ impl SafetyStage {
                 // toward it (found by a 24-hour fault campaign).
                 let prev_centre = TAU * (prev[k] / TAU).round();
                 // (A target the clamp put on the edge is inside: its rounding is not a step out.)
-                let centre = if (prev[k] - prev_centre).abs() <= lim + EDGE_TOLERANCE_RAD {
+                // Outside, the turn is the wanted target's at the first step out there, and it
+                // stays that turn until the target is in: a wanted target that changes its turn
+                // on the way (a back-off onto a leg left far behind, and back) turned the target
+                // round mid-way (found by 12-hour fault campaigns).
+                let outside = (prev[k] - prev_centre).abs() > lim + EDGE_TOLERANCE_RAD;
+                let centre = if !outside {
+                    self.heading_turn_rad[k] = None;
                     prev_centre
                 } else {
-                    TAU * (th / TAU).round()
+                    self.heading_turn_rad[k].unwrap_or(TAU * (th / TAU).round())
                 };
                 let bound = lim.max((prev[k] - centre).abs());
                 let rel = th - centre;
@@ -187,6 +198,19 @@ impl SafetyStage {
                     report.joint_limited[k] = true;
                     th = centre + rel.clamp(-bound, bound);
                 }
+                // The first step out there fixes the turn: the next one in its direction.
+                if outside && self.heading_turn_rad[k].is_none() && th != prev[k] {
+                    let turns = prev[k] / TAU;
+                    let turn = if th > prev[k] {
+                        turns.ceil()
+                    } else {
+                        turns.floor()
+                    };
+                    self.heading_turn_rad[k] = Some(TAU * turn);
+                }
+            }
+            if !joint_limited(kind) {
+                self.heading_turn_rad[k] = None;
             }
             let step = th - prev[k];
             if step.abs() > max_step {
@@ -343,6 +367,47 @@ mod tests {
             DT,
         );
         assert!((o.current_limit_a - 3.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_target_outside_the_range_keeps_heading_for_its_first_turn() {
+        // Out at −0.94 rad from turn 0 and heading in; then the wanted target changes to the
+        // turn at −2π (nearer it from there). The target does not turn round.
+        let mut s = stage();
+        let start = [-0.94; LEG_COUNT];
+        let o = s.apply(
+            BehaviorKind::ReactiveStand,
+            &LegTargets::hold([-0.5; 6]),
+            &start,
+            &[true; 6],
+            1.0,
+            DT,
+        );
+        let mut last = o.targets.angle_rad[0];
+        assert!(last > -0.94);
+        for _ in 0..400 {
+            let o = s.apply(
+                BehaviorKind::ReactiveStand,
+                &LegTargets::hold([-4.0; 6]),
+                &start,
+                &[true; 6],
+                1.0,
+                DT,
+            );
+            let t = o.targets.angle_rad[0];
+            assert!(t.abs() <= last.abs() + 1e-12, "{t} after {last}");
+            last = t;
+        }
+        // A walk in between forgets the heading.
+        let _ = s.apply(
+            BehaviorKind::Walk,
+            &LegTargets::hold([-4.0; 6]),
+            &start,
+            &[true; 6],
+            1.0,
+            DT,
+        );
+        assert_eq!(s.heading_turn_rad, [None; LEG_COUNT]);
     }
 
     #[test]
