@@ -390,7 +390,17 @@ async fn the_ground_stations_disarm_never_waits_behind_a_flood() {
             }
         })
     };
-    tokio::time::sleep(Duration::from_millis(500)).await;
+    // The commands start once the flood is under way (5,000 datagrams, half a second at its
+    // pace; longer on a loaded machine, where the flooder's thread gets less of a core).
+    let flood_wait = Instant::now();
+    while sent.load(Ordering::Relaxed) < 5_000 {
+        assert!(
+            flood_wait.elapsed() < Duration::from_secs(20),
+            "the flood never got going: {} datagrams",
+            sent.load(Ordering::Relaxed)
+        );
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
     // A datagram can be lost in a flood (the socket's buffer): a ground station resends after
     // a short wait, as QGroundControl does. What it must never get is "busy". One attempt can
     // find the old shared queue with room by chance, so the ground station disarms and re-arms

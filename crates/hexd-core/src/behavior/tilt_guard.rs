@@ -177,7 +177,10 @@ mod tests {
         let lim = c.tilt_pitch_limit_rad;
         // Into the slow band now, at a rate that passes the limit within the horizon.
         let rate = 0.6 * lim / c.tilt_horizon_s;
-        let up = judge(&c, &body(0.0, (c.tilt_slow_fraction + 0.05) * lim, 0.0, rate));
+        let up = judge(
+            &c,
+            &body(0.0, (c.tilt_slow_fraction + 0.05) * lim, 0.0, rate),
+        );
         assert!(up.stop, "{up:?}");
         // Half the limit and heading there: slowed, not stopped (not in the slow band yet).
         let early = judge(&c, &body(0.0, 0.5 * lim, 0.0, rate));
