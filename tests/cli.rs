@@ -1034,23 +1034,7 @@ fn a_file_size_limit_stops_the_recording_not_the_robot() {
         serve.child.try_wait().expect("wait").is_none(),
         "the process died"
     );
-    let (code, status) = serve
-        .get("/api/v1/status", std::time::Duration::from_secs(3))
-        .expect("status");
-    assert_eq!(code, 200);
-    assert!(status.contains(r#""armed":true"#), "{status}");
-    assert!(status.contains(r#""behavior":"stand""#), "{status}");
-    let (_, events) = serve
-        .get("/api/v1/events", std::time::Duration::from_secs(3))
-        .expect("events");
-    let v: serde_json::Value = serde_json::from_str(&events).expect("JSON");
-    let warned = v["events"].as_array().expect("events").iter().any(|e| {
-        e["severity"] == "warning"
-            && e["text"]
-                .as_str()
-                .is_some_and(|t| t.starts_with("recording stopped") && t.contains("File too large"))
-    });
-    assert!(warned, "{events}");
+    assert_standing_with_recording_warning(&serve, "File too large");
     stop.store(true, std::sync::atomic::Ordering::SeqCst);
     let texts = gcs.join().expect("gcs thread");
     assert!(
@@ -1076,6 +1060,28 @@ fn a_file_size_limit_stops_the_recording_not_the_robot() {
     let (n, _) = read_finished_mcap(&out);
     assert!(n > 100, "{n}");
     let _ = std::fs::remove_dir_all(d);
+}
+
+/// The robot still armed and standing after its recording stopped on `os_error`, with a
+/// warning event on `/events` that names it.
+fn assert_standing_with_recording_warning(serve: &Serve, os_error: &str) {
+    let (code, status) = serve
+        .get("/api/v1/status", std::time::Duration::from_secs(3))
+        .expect("status");
+    assert_eq!(code, 200);
+    assert!(status.contains(r#""armed":true"#), "{status}");
+    assert!(status.contains(r#""behavior":"stand""#), "{status}");
+    let (_, events) = serve
+        .get("/api/v1/events", std::time::Duration::from_secs(3))
+        .expect("events");
+    let v: serde_json::Value = serde_json::from_str(&events).expect("JSON");
+    let warned = v["events"].as_array().expect("events").iter().any(|e| {
+        e["severity"] == "warning"
+            && e["text"]
+                .as_str()
+                .is_some_and(|t| t.starts_with("recording stopped") && t.contains(os_error))
+    });
+    assert!(warned, "no warning event naming {os_error}: {events}");
 }
 
 /// Whether this machine lets a process mount a tmpfs of its own (`unshare`: a user and a mount
@@ -1129,23 +1135,7 @@ fn a_full_disk_stops_the_recording_with_a_warning_on_both_links() {
     let err = wait_for_recording_error(&serve, std::time::Duration::from_secs(30));
     assert!(err.contains("No space left on device"), "{err}");
     std::thread::sleep(std::time::Duration::from_secs(1));
-    let (code, status) = serve
-        .get("/api/v1/status", std::time::Duration::from_secs(3))
-        .expect("status");
-    assert_eq!(code, 200);
-    assert!(status.contains(r#""armed":true"#), "{status}");
-    assert!(status.contains(r#""behavior":"stand""#), "{status}");
-    let (_, events) = serve
-        .get("/api/v1/events", std::time::Duration::from_secs(3))
-        .expect("events");
-    let v: serde_json::Value = serde_json::from_str(&events).expect("JSON");
-    let warned = v["events"].as_array().expect("events").iter().any(|e| {
-        e["severity"] == "warning"
-            && e["text"].as_str().is_some_and(|t| {
-                t.starts_with("recording stopped") && t.contains("No space left on device")
-            })
-    });
-    assert!(warned, "no warning event: {events}");
+    assert_standing_with_recording_warning(&serve, "No space left on device");
     stop.store(true, std::sync::atomic::Ordering::SeqCst);
     let texts = gcs.join().expect("gcs thread");
     assert!(
