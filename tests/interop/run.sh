@@ -28,6 +28,7 @@
 #   env ST_MAX_EXAMPLES   schemathesis examples per operation (default here 200)
 #   env HEXD_INTEROP_ONLY  run only these steps: their numbers, space or comma separated
 #                          (e.g. "3 3b 3c"); unset runs every step
+#   env HEXD_INTEROP_SKIP  leave these steps out (the same form)
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 PY=.venv/bin/python
@@ -84,8 +85,14 @@ sys.exit(f"nothing listening on {host}:{port} after {limit}s")
 PYEOF
 }
 
-# wanted N: the step numbered N is selected by HEXD_INTEROP_ONLY (every step when unset).
-wanted() { [ -z "${HEXD_INTEROP_ONLY:-}" ] || [[ " ${HEXD_INTEROP_ONLY//,/ } " == *" $1 "* ]]; }
+# wanted N: the step numbered N is selected by HEXD_INTEROP_ONLY (every step when unset) and not
+# left out by HEXD_INTEROP_SKIP.
+wanted() {
+  if [ -n "${HEXD_INTEROP_SKIP:-}" ] && [[ " ${HEXD_INTEROP_SKIP//,/ } " == *" $1 "* ]]; then
+    return 1
+  fi
+  [ -z "${HEXD_INTEROP_ONLY:-}" ] || [[ " ${HEXD_INTEROP_ONLY//,/ } " == *" $1 "* ]]
+}
 step() { echo; echo "== $1"; t_step=$SECONDS; }
 step_done() { echo "-- $1 passed in $((SECONDS - t_step)) s"; }
 
