@@ -24,7 +24,9 @@ use hexd_core::config::ValidConfig;
 use hexd_drive::drive::CanFrame;
 use hexd_drive::drive::error::DriveError;
 use hexd_drive::drive::loopback::{LoopbackBus, LoopbackBuses, LoopbackPort};
-use hexd_drive::drive::socketcand::{ClientMsg, ElementSplitter, format_frame, parse_client};
+use hexd_drive::drive::socketcand::{
+    ClientMsg, ElementSplitter, ProtocolError, format_frame, parse_client,
+};
 use std::future::Future;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -250,14 +252,16 @@ async fn client(
     mut stop: watch::Receiver<bool>,
     stats: Arc<ServerStats>,
 ) {
-    // The channel this client opened (index into `channels`).
-    let mut open: Option<usize> = None;
+    let mut session = Session {
+        id,
+        open: None,
+        mode: Mode::NoBus,
+    };
     let _ = stream.set_nodelay(true);
     let (mut rd, mut wr) = stream.into_split();
     if wr.write_all(b"< hi >").await.is_err() {
         return;
     }
-    let mut mode = Mode::NoBus;
     let mut splitter = ElementSplitter::new();
     let mut frames: Option<broadcast::Receiver<BusFrame>> = None;
     let mut buf = [0u8; 4096];
@@ -276,100 +280,19 @@ async fn client(
                 let mut enter_raw = false;
                 while let Some(el) = splitter.next_element() {
                     let msg = el.and_then(|e| parse_client(&e));
-                    match (msg, mode) {
-                        (Ok(ClientMsg::Echo), _) => out.push_str("< echo >"),
-                        (Ok(ClientMsg::Open(ch)), Mode::NoBus) => {
-                            match channels.iter().position(|c| c.name == ch) {
-                                Some(i) => {
-                                    open = Some(i);
-                                    mode = Mode::Bus;
-                                    out.push_str("< ok >");
-                                }
-                                None => {
-                                    stats.client_errors.fetch_add(1, Ordering::Relaxed);
-                                    let have: Vec<&str> =
-                                        channels.iter().map(|c| c.name.as_str()).collect();
-                                    out.push_str(&format!(
-                                        "< error no such CAN interface {ch}: this server has {} >",
-                                        have.join(" ")
-                                    ));
-                                }
-                            }
-                        }
-                        (Ok(ClientMsg::Open(_)), _) => {
-                            stats.client_errors.fetch_add(1, Ordering::Relaxed);
-                            out.push_str("< error a bus is already open >");
-                        }
-                        (Ok(ClientMsg::RawMode), Mode::Bus) => {
-                            mode = Mode::Raw;
-                            enter_raw = true;
-                            out.push_str("< ok >");
-                        }
-                        (Ok(ClientMsg::RawMode), Mode::Raw) => out.push_str("< ok >"),
-                        (Ok(ClientMsg::Send(frame)), Mode::Bus | Mode::Raw) => {
-                            if let Some(c) = open.and_then(|i| channels.get(i)) {
-                                stats.frames_from_clients.fetch_add(1, Ordering::Relaxed);
-                                c.port.send(frame);
-                                let _ = c.fanout.send(BusFrame {
-                                    origin: id,
-                                    frame,
-                                    since_epoch: now_since_epoch(),
-                                });
-                            }
-                        }
-                        (Ok(ClientMsg::RawMode | ClientMsg::Send(_)), Mode::NoBus) => {
-                            stats.client_errors.fetch_add(1, Ordering::Relaxed);
-                            out.push_str("< error open a bus first >");
-                        }
-                        (Ok(ClientMsg::Unsupported(cmd)), _) => {
-                            stats.client_errors.fetch_add(1, Ordering::Relaxed);
-                            out.push_str(&format!("< error {cmd} is not supported by hexd sim-drive >"));
-                        }
-                        (Err(e), _) => {
-                            stats.client_errors.fetch_add(1, Ordering::Relaxed);
-                            tracing::debug!("sim-drive: client {id}: {e}");
-                            out.push_str("< error could not parse command >");
-                        }
-                    }
+                    enter_raw |= session.answer(msg, &channels, &stats, &mut out);
                 }
                 if !out.is_empty() && wr.write_all(out.as_bytes()).await.is_err() {
                     break "write failed".into();
                 }
-                if enter_raw && let Some(c) = open.and_then(|i| channels.get(i)) {
+                if enter_raw && let Some(c) = session.open.and_then(|i| channels.get(i)) {
                     tokio::time::sleep(RAWMODE_SETTLE).await;
                     frames = Some(c.fanout.subscribe());
                 }
             }
             got = recv_frame(&mut frames), if frames.is_some() => {
                 out.clear();
-                let mut pending = Some(got);
-                while let Some(got) = pending.take() {
-                    match got {
-                        Ok(bf) => {
-                            if bf.origin != id {
-                                out.push_str(&format_frame(&bf.frame, bf.since_epoch));
-                                stats.frames_to_clients.fetch_add(1, Ordering::Relaxed);
-                            }
-                        }
-                        Err(broadcast::error::RecvError::Lagged(n)) => {
-                            stats.lagged_frames.fetch_add(n, Ordering::Relaxed);
-                            tracing::warn!("sim-drive: client {id} too slow, {n} frames dropped");
-                        }
-                        Err(broadcast::error::RecvError::Closed) => break,
-                    }
-                    // Batch whatever else is already waiting into the same write.
-                    if out.len() < 16 * 1024
-                        && let Some(rx) = frames.as_mut()
-                    {
-                        match rx.try_recv() {
-                            Ok(bf) => pending = Some(Ok(bf)),
-                            Err(broadcast::error::TryRecvError::Lagged(n)) => {
-                                pending = Some(Err(broadcast::error::RecvError::Lagged(n)))
-                            }
-                            Err(_) => {}
-                        }
-                    }
-                }
+                forward_frames(got, &mut frames, id, &stats, &mut out);
                 if !out.is_empty() && wr.write_all(out.as_bytes()).await.is_err() {
                     break "write failed".into();
                 }
@@ -378,6 +301,125 @@ async fn client(
     };
     let _ = wr.shutdown().await;
     tracing::info!("sim-drive: client {id} gone ({reason})");
+}
+
+/// One client's place in the protocol: the channel it opened (index into `channels`) and its
+/// mode.
+struct Session {
+    id: u64,
+    open: Option<usize>,
+    mode: Mode,
+}
+
+impl Session {
+    /// Carries out one element the client sent, its answer appended to `out`; true when it
+    /// entered raw mode (then the caller subscribes it to the bus's frames).
+    fn answer(
+        &mut self,
+        msg: Result<ClientMsg, ProtocolError>,
+        channels: &[Channel],
+        stats: &ServerStats,
+        out: &mut String,
+    ) -> bool {
+        let id = self.id;
+        let mut enter_raw = false;
+        match (msg, self.mode) {
+            (Ok(ClientMsg::Echo), _) => out.push_str("< echo >"),
+            (Ok(ClientMsg::Open(ch)), Mode::NoBus) => {
+                match channels.iter().position(|c| c.name == ch) {
+                    Some(i) => {
+                        self.open = Some(i);
+                        self.mode = Mode::Bus;
+                        out.push_str("< ok >");
+                    }
+                    None => {
+                        stats.client_errors.fetch_add(1, Ordering::Relaxed);
+                        let have: Vec<&str> = channels.iter().map(|c| c.name.as_str()).collect();
+                        out.push_str(&format!(
+                            "< error no such CAN interface {ch}: this server has {} >",
+                            have.join(" ")
+                        ));
+                    }
+                }
+            }
+            (Ok(ClientMsg::Open(_)), _) => {
+                stats.client_errors.fetch_add(1, Ordering::Relaxed);
+                out.push_str("< error a bus is already open >");
+            }
+            (Ok(ClientMsg::RawMode), Mode::Bus) => {
+                self.mode = Mode::Raw;
+                enter_raw = true;
+                out.push_str("< ok >");
+            }
+            (Ok(ClientMsg::RawMode), Mode::Raw) => out.push_str("< ok >"),
+            (Ok(ClientMsg::Send(frame)), Mode::Bus | Mode::Raw) => {
+                if let Some(c) = self.open.and_then(|i| channels.get(i)) {
+                    stats.frames_from_clients.fetch_add(1, Ordering::Relaxed);
+                    c.port.send(frame);
+                    let _ = c.fanout.send(BusFrame {
+                        origin: id,
+                        frame,
+                        since_epoch: now_since_epoch(),
+                    });
+                }
+            }
+            (Ok(ClientMsg::RawMode | ClientMsg::Send(_)), Mode::NoBus) => {
+                stats.client_errors.fetch_add(1, Ordering::Relaxed);
+                out.push_str("< error open a bus first >");
+            }
+            (Ok(ClientMsg::Unsupported(cmd)), _) => {
+                stats.client_errors.fetch_add(1, Ordering::Relaxed);
+                out.push_str(&format!(
+                    "< error {cmd} is not supported by hexd sim-drive >"
+                ));
+            }
+            (Err(e), _) => {
+                stats.client_errors.fetch_add(1, Ordering::Relaxed);
+                tracing::debug!("sim-drive: client {id}: {e}");
+                out.push_str("< error could not parse command >");
+            }
+        }
+        enter_raw
+    }
+}
+
+/// Writes the bus frame `got` and whatever else is already waiting on `frames` (the other
+/// nodes' frames only) into `out`, counting lagged ones.
+fn forward_frames(
+    got: Result<BusFrame, broadcast::error::RecvError>,
+    frames: &mut Option<broadcast::Receiver<BusFrame>>,
+    id: u64,
+    stats: &ServerStats,
+    out: &mut String,
+) {
+    let mut pending = Some(got);
+    while let Some(got) = pending.take() {
+        match got {
+            Ok(bf) => {
+                if bf.origin != id {
+                    out.push_str(&format_frame(&bf.frame, bf.since_epoch));
+                    stats.frames_to_clients.fetch_add(1, Ordering::Relaxed);
+                }
+            }
+            Err(broadcast::error::RecvError::Lagged(n)) => {
+                stats.lagged_frames.fetch_add(n, Ordering::Relaxed);
+                tracing::warn!("sim-drive: client {id} too slow, {n} frames dropped");
+            }
+            Err(broadcast::error::RecvError::Closed) => break,
+        }
+        // Batch whatever else is already waiting into the same write.
+        if out.len() < 16 * 1024
+            && let Some(rx) = frames.as_mut()
+        {
+            match rx.try_recv() {
+                Ok(bf) => pending = Some(Ok(bf)),
+                Err(broadcast::error::TryRecvError::Lagged(n)) => {
+                    pending = Some(Err(broadcast::error::RecvError::Lagged(n)))
+                }
+                Err(_) => {}
+            }
+        }
+    }
 }
 
 async fn recv_frame(
