@@ -12,6 +12,7 @@ use crate::control::api::{
 };
 use hexd_core::config::LEG_COUNT;
 use hexd_drive::drive::hardware::Hardware;
+use hexd_drive::drive::motor_bus::DriveCounters;
 
 impl<H: Hardware> Controller<H> {
     /// This cycle's snapshot; `loop_stats` is filled in by the caller once the cycle is timed.
@@ -20,36 +21,7 @@ impl<H: Hardware> Controller<H> {
         now_s: f64,
         status: &hexd_core::behavior::BehaviorStatus,
     ) -> Snapshot {
-        let tel = self.telemetry.legs();
-        let legs = (0..LEG_COUNT)
-            .map(|k| {
-                let bits = self.health.axis_errors[k];
-                let t = &tel[k];
-                LegSnapshot {
-                    index: k,
-                    name: self.cfg.legs[k].name.clone(),
-                    angle_rad: self.obs.angle_rad[k],
-                    target_angle_rad: self.targets.angle_rad[k],
-                    velocity_rad_s: self.obs.velocity_rad_s[k],
-                    torque_nm: t.torque_nm,
-                    current_a: t.current_a,
-                    copper_loss_w: t.copper_loss_w,
-                    copper_energy_j: t.copper_energy_j,
-                    winding_temp_c: t.winding_temp_c,
-                    temp_source: t.temp_source.name().to_string(),
-                    current_limit_a: self.sent_current_limit_a[k],
-                    limp: self.guard.limp()[k],
-                    online: self.health.online[k],
-                    bus: self.hw.link_of_leg(k).to_string(),
-                    axis_state: self.hw.state_name(k).to_string(),
-                    axis_errors: if bits == 0 {
-                        Vec::new()
-                    } else {
-                        H::error_names(bits)
-                    },
-                }
-            })
-            .collect();
+        let legs = self.leg_snapshots();
         let p = self.telemetry.totals();
         let c = self.hw.counters();
         let (walk_speed, walk_turn) = if self.behavior.kind().is_walk() {
@@ -110,52 +82,93 @@ impl<H: Hardware> Controller<H> {
             },
             legs,
             attitude: self.attitude,
-            imu: {
-                let shown = self.imu.shown();
-                ImuStatus {
-                    source: self.cfg.imu.source.clone(),
-                    freshness: self.imu.freshness(),
-                    age_s: self.imu.age_s(now_s),
-                    roll_rate_rad_s: shown.map_or(0.0, |s| s.roll_rate_rad_s),
-                    pitch_rate_rad_s: shown.map_or(0.0, |s| s.pitch_rate_rad_s),
-                    tilt_rad: shown.map(|s| s.tilt_rad()),
-                    tilt_clock_factor: status.walk.as_ref().map_or(1.0, |w| w.tilt_clock_factor),
-                }
-            },
+            imu: self.imu_status(now_s, status),
             gcs: self.sup.gcs_at(now_s),
             loop_stats: LoopStats::default(),
-            can: CanStats {
-                buses: self
-                    .hw
-                    .link_counters()
-                    .into_iter()
-                    .map(|b| BusStats {
-                        bus: b.bus,
-                        legs: b.legs,
-                        interface: b.counters.interface,
-                        connected: b.counters.connected,
-                        bus_load: b.counters.bus_load,
-                        frames_sent: b.counters.frames_sent,
-                        frames_received: b.counters.frames_received,
-                        timeouts: b.counters.timeouts,
-                        send_errors: b.counters.send_errors,
-                        last_error: b.counters.last_error,
-                    })
-                    .collect(),
-                interface: c.interface,
-                frames_sent: c.frames_sent,
-                frames_received: c.frames_received,
-                malformed: c.malformed,
-                unknown_ids: c.unknown_ids,
-                timeouts: c.timeouts,
-                send_errors: c.send_errors,
-                bus_load: c.bus_load,
-                connected: c.connected,
-                error_frames: c.error_frames,
-                last_error: c.last_error,
-            },
+            can: self.can_stats(c),
             params: Arc::clone(&self.params),
             events: self.sup.events(),
+        }
+    }
+    /// Each leg's part of the snapshot.
+    fn leg_snapshots(&self) -> Vec<LegSnapshot> {
+        let tel = self.telemetry.legs();
+        (0..LEG_COUNT)
+            .map(|k| {
+                let bits = self.health.axis_errors[k];
+                let t = &tel[k];
+                LegSnapshot {
+                    index: k,
+                    name: self.cfg.legs[k].name.clone(),
+                    angle_rad: self.obs.angle_rad[k],
+                    target_angle_rad: self.targets.angle_rad[k],
+                    velocity_rad_s: self.obs.velocity_rad_s[k],
+                    torque_nm: t.torque_nm,
+                    current_a: t.current_a,
+                    copper_loss_w: t.copper_loss_w,
+                    copper_energy_j: t.copper_energy_j,
+                    winding_temp_c: t.winding_temp_c,
+                    temp_source: t.temp_source.name().to_string(),
+                    current_limit_a: self.sent_current_limit_a[k],
+                    limp: self.guard.limp()[k],
+                    online: self.health.online[k],
+                    bus: self.hw.link_of_leg(k).to_string(),
+                    axis_state: self.hw.state_name(k).to_string(),
+                    axis_errors: if bits == 0 {
+                        Vec::new()
+                    } else {
+                        H::error_names(bits)
+                    },
+                }
+            })
+            .collect()
+    }
+
+    /// The attitude source's part of the snapshot.
+    fn imu_status(&self, now_s: f64, status: &hexd_core::behavior::BehaviorStatus) -> ImuStatus {
+        let shown = self.imu.shown();
+        ImuStatus {
+            source: self.cfg.imu.source.clone(),
+            freshness: self.imu.freshness(),
+            age_s: self.imu.age_s(now_s),
+            roll_rate_rad_s: shown.map_or(0.0, |s| s.roll_rate_rad_s),
+            pitch_rate_rad_s: shown.map_or(0.0, |s| s.pitch_rate_rad_s),
+            tilt_rad: shown.map(|s| s.tilt_rad()),
+            tilt_clock_factor: status.walk.as_ref().map_or(1.0, |w| w.tilt_clock_factor),
+        }
+    }
+
+    /// The CAN counters' part of the snapshot: per bus, and the hardware's totals `c`.
+    fn can_stats(&self, c: DriveCounters) -> CanStats {
+        CanStats {
+            buses: self
+                .hw
+                .link_counters()
+                .into_iter()
+                .map(|b| BusStats {
+                    bus: b.bus,
+                    legs: b.legs,
+                    interface: b.counters.interface,
+                    connected: b.counters.connected,
+                    bus_load: b.counters.bus_load,
+                    frames_sent: b.counters.frames_sent,
+                    frames_received: b.counters.frames_received,
+                    timeouts: b.counters.timeouts,
+                    send_errors: b.counters.send_errors,
+                    last_error: b.counters.last_error,
+                })
+                .collect(),
+            interface: c.interface,
+            frames_sent: c.frames_sent,
+            frames_received: c.frames_received,
+            malformed: c.malformed,
+            unknown_ids: c.unknown_ids,
+            timeouts: c.timeouts,
+            send_errors: c.send_errors,
+            bus_load: c.bus_load,
+            connected: c.connected,
+            error_frames: c.error_frames,
+            last_error: c.last_error,
         }
     }
 }
