@@ -19,7 +19,7 @@ use hexd_core::config::LEG_COUNT;
 use hexd_drive::drive::motor_bus::{FrameDirection, FrameTap, Freshness};
 use hexd_record::record::{
     CommandRecord, Cycle, EventRecord, ImuRecord, LegObservation, LegPower, LegTarget, Observation,
-    RawFrame, Record, Recorder, TapFollower, Targets, Telemetry,
+    RawFrame, Record, RecordTap, Recorder, TapFollower, Targets, Telemetry,
 };
 
 /// Frames buffered per cycle before the tap stops copying (a flooded bus; counted as a drop by
@@ -122,82 +122,27 @@ impl ControlRecording {
         let new = self.follower.take_new_session();
         self.buffer.on.store(tap.can_frames, Ordering::Relaxed);
         let t = snap.time_s;
-        let legs = &snap.legs;
-        let leg = |k: usize| legs.get(k);
-        let observation = Observation {
-            time_s: t,
-            legs: std::array::from_fn(|k| match leg(k) {
-                Some(l) => LegObservation {
-                    index: k,
-                    angle_rad: l.angle_rad,
-                    velocity_rad_s: l.velocity_rad_s,
-                    torque_nm: l.torque_nm,
-                    current_a: l.current_a,
-                    winding_temp_c: l.winding_temp_c,
-                    temp_source: temp_source_name(&l.temp_source),
-                    online: l.online,
-                    freshness: freshness_name(freshness[k]),
-                },
-                None => LegObservation {
-                    index: k,
-                    freshness: "lost",
-                    temp_source: "none",
-                    ..LegObservation::default()
-                },
-            }),
-        };
-        let targets = Targets {
-            time_s: t,
-            state: state_name(snap.state),
-            behavior: snap.behavior.name(),
-            armed: snap.armed,
-            paused: snap.paused,
-            walk_speed: snap.walk_speed,
-            walk_turn: snap.walk_turn,
-            legs: std::array::from_fn(|k| LegTarget {
-                index: k,
-                angle_rad: targets.angle_rad[k],
-                velocity_rad_s: targets.velocity_rad_s[k],
-            }),
-        };
-        let p = &snap.power;
-        let telemetry = Telemetry {
-            time_s: t,
-            copper_loss_w: p.copper_loss_w,
-            copper_loss_w_avg: p.copper_loss_w_avg,
-            electrical_w: p.electrical_w,
-            bus_voltage_v: p.bus_voltage_v,
-            bus_current_a: p.bus_current_a,
-            energy_j: p.energy_j,
-            copper_energy_j: p.copper_energy_j,
-            cycle_time_us,
-            legs: std::array::from_fn(|k| LegPower {
-                index: k,
-                copper_loss_w: leg(k).map_or(0.0, |l| l.copper_loss_w),
-                copper_energy_j: leg(k).map_or(0.0, |l| l.copper_energy_j),
-            }),
-        };
-        let imu = (snap.imu.source != "none").then(|| ImuRecord {
-            time_s: t,
-            source: snap.imu.source.clone(),
-            freshness: snap.imu.freshness.name(),
-            age_s: snap.imu.age_s,
-            roll_rad: snap.attitude.map(|a| a.roll_rad),
-            pitch_rad: snap.attitude.map(|a| a.pitch_rad),
-            yaw_rad: snap.attitude.map(|a| a.yaw_rad),
-            roll_rate_rad_s: snap.imu.roll_rate_rad_s,
-            pitch_rate_rad_s: snap.imu.pitch_rate_rad_s,
-            tilt_clock_factor: snap.imu.tilt_clock_factor,
-        });
-        tap.send(Record::Cycle(Box::new(Cycle {
-            observation,
+        tap.send(Record::Cycle(Box::new(cycle_record(
+            snap,
             targets,
-            telemetry,
-            imu,
-        })));
+            freshness,
+            cycle_time_us,
+        ))));
+        self.send_new_events(&tap, snap, new);
+        let frames = match self.buffer.frames.lock() {
+            Ok(mut v) if !v.is_empty() => {
+                let n = v.len();
+                std::mem::replace(&mut *v, Vec::with_capacity(n))
+            }
+            _ => return,
+        };
+        tap.send(Record::CanFrames { time_s: t, frames });
+    }
 
-        // Events: those added since the last cycle (a new recording starts with the events of
-        // its first cycle, not the whole history).
+    /// The events added since the last cycle (a new recording starts with the events of its
+    /// first cycle, not the whole history).
+    fn send_new_events(&mut self, tap: &RecordTap, snap: &Snapshot, new: bool) {
+        let t = snap.time_s;
         let newest = snap.events.last().map(|e| e.id);
         if new {
             self.last_event_id = snap
@@ -221,15 +166,90 @@ impl ControlRecording {
         if newest.is_some() {
             self.last_event_id = newest;
         }
+    }
+}
 
-        let frames = match self.buffer.frames.lock() {
-            Ok(mut v) if !v.is_empty() => {
-                let n = v.len();
-                std::mem::replace(&mut *v, Vec::with_capacity(n))
-            }
-            _ => return,
-        };
-        tap.send(Record::CanFrames { time_s: t, frames });
+/// One cycle's record from its snapshot: the observation, the targets, the telemetry and the
+/// IMU (when one is configured).
+fn cycle_record(
+    snap: &Snapshot,
+    targets: &LegTargets,
+    freshness: &[Freshness; LEG_COUNT],
+    cycle_time_us: f64,
+) -> Cycle {
+    let t = snap.time_s;
+    let legs = &snap.legs;
+    let leg = |k: usize| legs.get(k);
+    let observation = Observation {
+        time_s: t,
+        legs: std::array::from_fn(|k| match leg(k) {
+            Some(l) => LegObservation {
+                index: k,
+                angle_rad: l.angle_rad,
+                velocity_rad_s: l.velocity_rad_s,
+                torque_nm: l.torque_nm,
+                current_a: l.current_a,
+                winding_temp_c: l.winding_temp_c,
+                temp_source: temp_source_name(&l.temp_source),
+                online: l.online,
+                freshness: freshness_name(freshness[k]),
+            },
+            None => LegObservation {
+                index: k,
+                freshness: "lost",
+                temp_source: "none",
+                ..LegObservation::default()
+            },
+        }),
+    };
+    let targets = Targets {
+        time_s: t,
+        state: state_name(snap.state),
+        behavior: snap.behavior.name(),
+        armed: snap.armed,
+        paused: snap.paused,
+        walk_speed: snap.walk_speed,
+        walk_turn: snap.walk_turn,
+        legs: std::array::from_fn(|k| LegTarget {
+            index: k,
+            angle_rad: targets.angle_rad[k],
+            velocity_rad_s: targets.velocity_rad_s[k],
+        }),
+    };
+    let p = &snap.power;
+    let telemetry = Telemetry {
+        time_s: t,
+        copper_loss_w: p.copper_loss_w,
+        copper_loss_w_avg: p.copper_loss_w_avg,
+        electrical_w: p.electrical_w,
+        bus_voltage_v: p.bus_voltage_v,
+        bus_current_a: p.bus_current_a,
+        energy_j: p.energy_j,
+        copper_energy_j: p.copper_energy_j,
+        cycle_time_us,
+        legs: std::array::from_fn(|k| LegPower {
+            index: k,
+            copper_loss_w: leg(k).map_or(0.0, |l| l.copper_loss_w),
+            copper_energy_j: leg(k).map_or(0.0, |l| l.copper_energy_j),
+        }),
+    };
+    let imu = (snap.imu.source != "none").then(|| ImuRecord {
+        time_s: t,
+        source: snap.imu.source.clone(),
+        freshness: snap.imu.freshness.name(),
+        age_s: snap.imu.age_s,
+        roll_rad: snap.attitude.map(|a| a.roll_rad),
+        pitch_rad: snap.attitude.map(|a| a.pitch_rad),
+        yaw_rad: snap.attitude.map(|a| a.yaw_rad),
+        roll_rate_rad_s: snap.imu.roll_rate_rad_s,
+        pitch_rate_rad_s: snap.imu.pitch_rate_rad_s,
+        tilt_clock_factor: snap.imu.tilt_clock_factor,
+    });
+    Cycle {
+        observation,
+        targets,
+        telemetry,
+        imu,
     }
 }
 
