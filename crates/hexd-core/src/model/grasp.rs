@@ -608,7 +608,6 @@ impl AnalysisReport {
         use std::fmt::Write;
         let mut s = String::new();
         let p = &self.params;
-        let r = &self.max_residuals;
         let _ = writeln!(s, "# Planar grasp analysis (paper §II, Appendix)\n");
         let _ = writeln!(
             s,
@@ -625,6 +624,31 @@ impl AnalysisReport {
             self.grid_n,
             self.pitch_grid_n
         );
+        self.write_gamma_ratios(&mut s);
+        self.write_gamma_bounds(&mut s);
+        self.write_residuals(&mut s);
+        // The timing is the machine's, not the model's: a report that must reproduce byte for
+        // byte (`hexd bench report`) clears it to NaN and the line says only the counts.
+        if self.grid_elapsed_ms.is_finite() {
+            let _ = writeln!(
+                s,
+                "\n{} points ({} singular) in {:.2} ms, {:.0} ns/point.",
+                self.points, self.singular_points, self.grid_elapsed_ms, self.ns_per_point
+            );
+        } else {
+            let _ = writeln!(
+                s,
+                "\n{} points ({} singular).",
+                self.points, self.singular_points
+            );
+        }
+        s
+    }
+
+    /// The γ₁/γ₂ section: its bounds per reading of the paper's geometry, against the paper's.
+    fn write_gamma_ratios(&self, s: &mut String) {
+        use std::fmt::Write;
+        let p = &self.params;
         let _ = writeln!(s, "## γ₁/γ₂ over U²\n");
         let _ = writeln!(
             s,
@@ -671,6 +695,11 @@ impl AnalysisReport {
                 let _ = writeln!(s, "No ℓ/ρ in [0.5, 6] reproduces them even by truncation.");
             }
         }
+    }
+
+    /// The γ_k section: each minimum against its eq. 12 bound.
+    fn write_gamma_bounds(&self, s: &mut String) {
+        use std::fmt::Write;
         let _ = writeln!(s, "\n## γ_k vs eq. 12\n");
         for k in 0..2 {
             let _ = writeln!(
@@ -688,6 +717,12 @@ impl AnalysisReport {
             "- γ_k > 0 and ≥ bound over the grid: {}",
             self.gamma_bound_holds
         );
+    }
+
+    /// The residuals section: the largest residual of each identity over the grid.
+    fn write_residuals(&self, s: &mut String) {
+        use std::fmt::Write;
+        let r = &self.max_residuals;
         let _ = writeln!(s, "\n## Max residuals over the grid\n");
         let _ = writeln!(s, "| identity | max residual |");
         let _ = writeln!(s, "|---|---|");
@@ -714,22 +749,6 @@ impl AnalysisReport {
         ] {
             let _ = writeln!(s, "| {name} | {v:.3e} |");
         }
-        // The timing is the machine's, not the model's: a report that must reproduce byte for
-        // byte (`hexd bench report`) clears it to NaN and the line says only the counts.
-        if self.grid_elapsed_ms.is_finite() {
-            let _ = writeln!(
-                s,
-                "\n{} points ({} singular) in {:.2} ms, {:.0} ns/point.",
-                self.points, self.singular_points, self.grid_elapsed_ms, self.ns_per_point
-            );
-        } else {
-            let _ = writeln!(
-                s,
-                "\n{} points ({} singular).",
-                self.points, self.singular_points
-            );
-        }
-        s
     }
 }
 
