@@ -75,8 +75,10 @@ pub struct SafetyStage {
 }
 
 /// How far past the joint limit a target may sit and still count as on its edge, rad: the
-/// clamp's own `centre + limit` read back after many whole turns rounds a few ulps out.
-const EDGE_TOLERANCE_RAD: f64 = 1e-9;
+/// clamp's own `centre + limit` read back after many whole turns rounds a few ulps out. Public:
+/// whoever checks the stage's output against the range (the fault campaign's standing check)
+/// must allow the same tolerance.
+pub const EDGE_TOLERANCE_RAD: f64 = 1e-9;
 
 /// Does this behavior live inside the standing joint range?
 pub fn joint_limited(kind: BehaviorKind) -> bool {
