@@ -292,5 +292,21 @@ pub fn markdown() -> String {
     for r in &FAILSAFES {
         s.push_str(&format!("| {} | {} |\n", r.name, r.event));
     }
+    s.push_str(OUTSIDE_THE_TABLE);
     s
 }
+
+/// The page's last section: the one failsafe-like reaction that is no row, and why.
+const OUTSIDE_THE_TABLE: &str = "\n## Outside the table\n\n\
+    **IMU lost**: while a configured attitude source (`imu.source`) is lost (no sample for \
+    `imu.lost_s`, or none since start), the walks are commanded at most `imu.lost_speed` and \
+    the tilt guard, which needs a fresh IMU, is off. A warning `IMU lost (<source>): <why>; walks \
+    slowed to <%> and the tilt guard is off (upside down from the legs' load)` says so (once \
+    the IMU was heard, or `STARTUP_TIMEOUT_S` after start), and `IMU fresh again (<source>)` \
+    when a fresh sample arrives. It lives in the controller \
+    (`crates/hexd-control/src/control/controller/observe.rs`, `observe_imu` and \
+    `imu_speed_cap`), not in this table: the supervisor never sees the attitude source (its rows \
+    judge the drives' health and the walk's status), the IMU's freshness is judged where its \
+    samples arrive, and the reaction is none of the table's actions (a cap on the walk's \
+    commanded speed, applied where the controller hands the walk its command; the derate \
+    lowers the current as well, and no behavior is switched).\n";
