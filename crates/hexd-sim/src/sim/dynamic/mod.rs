@@ -78,6 +78,8 @@
 //! - `slipping`: a toe in contact whose velocity along the ground exceeds [`SLIP_SPEED_M_S`].
 //! - `converged` is always true, `iterations` and `residual` 0: there is no equilibrium solve.
 //!
+//! Pure and deterministic: the same inputs give bit-identical states (rapier is deterministic on
+//! one thread, and nothing here reads a clock or a random source).
 //!
 //! # Files
 //! This file holds the plant's types, its constructors and its read-out; the rest is split by
@@ -85,9 +87,6 @@
 //! it, `ground.rs` keeps the terrain's colliders (the heightfield window, the boulders' tile
 //! copies) around the body, `step.rs` steps the physics (motor torques, pushes, the hip lock),
 //! and `report.rs` turns contact impulses and joint coordinates into the [`PlantState`].
-//!
-//! Pure and deterministic: the same inputs give bit-identical states (rapier is deterministic on
-//! one thread, and nothing here reads a clock or a random source).
 
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use rapier3d_f64::dynamics::{

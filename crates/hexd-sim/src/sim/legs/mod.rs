@@ -80,12 +80,12 @@
 //!   end (0.15 m) it is a torsion spring k_s·s² = 1125 N·m/rad on the rotor's
 //!   J = J_rotor·N² + J_leg = 0.0147 kg·m², ω = 277 rad/s, h·ω = 0.28 at 1 kHz and 0.55 at
 //!   500 Hz (semi-implicit Euler is stable below 2), damping ratio 0.28 and h·c_s·s²/J = 0.15;
+//!   the 9 kg body on six shafts ≈ 190 rad/s.
 //!
 //! # Files
 //! This file holds the legs' types, their rotors' step, their report and energy; `contacts.rs`
 //! the toes' touch-down, lift-off and Coulomb slip (the anchors), `shafts.rs` the shafts'
 //! penalty contacts with boulders.
-//!   the 9 kg body on six shafts ≈ 190 rad/s.
 
 use nalgebra::{Matrix2, UnitQuaternion, Vector2, Vector3};
 

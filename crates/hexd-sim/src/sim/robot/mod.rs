@@ -19,13 +19,13 @@
 //! 6. the cyclic feedback frames that are due, then Get_Error for axes whose errors changed.
 //!
 //! Everything is a function of the config, the seed and the frames received, processed in a fixed
+//! order, so two robots fed the same frames produce the same frames bit for bit.
 //!
 //! # Files
 //! This file holds the robot (its construction, its step loop's entry, its accessors and the
 //! fault and jam controls); `cycle.rs` one plant step's stages (faults, frames in, the plant,
 //! frames out), `sim_plant.rs` the [`SimPlant`] that wraps either plant, `bench.rs` the
 //! simulator's speed bench.
-//! order, so two robots fed the same frames produce the same frames bit for bit.
 
 use std::time::Instant;
 
