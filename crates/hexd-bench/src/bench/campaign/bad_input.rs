@@ -21,7 +21,32 @@ impl Campaign {
     /// CAN frames. Each is refused and changes nothing.
     pub(super) fn bad_input(&mut self) -> Check {
         let before = self.rig.snapshot_arc();
-        // Random bytes into the MAVLink frame reader.
+        self.random_mavlink_bytes();
+        self.bad_mavlink_commands()?;
+        self.bad_http_bodies()?;
+        self.invalid_commands();
+        self.garbage_can_frames();
+        self.step()?;
+        let after = self.rig.snapshot_arc();
+        if after.state != before.state
+            || after.armed != before.armed
+            || after.behavior != before.behavior
+            || after.paused != before.paused
+        {
+            return Err(self.violation(format!(
+                "bad input changed the robot: {:?}/{} → {:?}/{}",
+                before.state,
+                before.behavior.name(),
+                after.state,
+                after.behavior.name()
+            )));
+        }
+        let settle_s = self.rng.random_range(0.5..3.0);
+        self.operate(settle_s)
+    }
+
+    /// Random bytes into the MAVLink frame reader: whatever passes the CRC is parsed and dropped.
+    fn random_mavlink_bytes(&mut self) {
         for _ in 0..self.rng.random_range(10..60) {
             let len = self.rng.random_range(1..300);
             let mut bytes = vec![0u8; len];
@@ -41,7 +66,10 @@ impl Campaign {
                 }
             }
         }
-        // Well-framed MAVLink commands with bad parameters: DENIED by the mapping.
+    }
+
+    /// Well-framed MAVLink commands with bad parameters: each DENIED by the mapping.
+    fn bad_mavlink_commands(&mut self) -> Check {
         let bad_long = [
             (MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 0.5, 0.0),
             (MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, f32::NAN, 0.0),
@@ -81,7 +109,11 @@ impl Campaign {
                 }
             }
         }
-        // Malformed and ambiguous HTTP bodies: 400/422 from the handlers' parser.
+        Ok(())
+    }
+
+    /// Malformed and ambiguous HTTP bodies: each 400/422 from the handlers' parser.
+    fn bad_http_bodies(&mut self) -> Check {
         let bodies: [&[u8]; 10] = [
             b"{\"armed\":false,\"armed\":true}",
             b"{\"armed\":\"yes\"}",
@@ -122,7 +154,12 @@ impl Campaign {
                 }
             }
         }
-        // Well-formed commands with invalid values, over both links' command API.
+        Ok(())
+    }
+
+    /// Well-formed commands with invalid values over both links (their answers are checked as
+    /// they come: refused as invalid).
+    fn invalid_commands(&mut self) {
         let invalid = [
             Command::Walk {
                 speed: f64::NAN,
@@ -145,7 +182,10 @@ impl Campaign {
             let link = self.random_link();
             self.submit(link, c, true);
         }
-        // Garbage CAN frames: lengths and ids the codec cannot decode, to the drives' nodes.
+    }
+
+    /// Garbage CAN frames to the drives' nodes: lengths and ids the codec cannot decode.
+    fn garbage_can_frames(&mut self) {
         for _ in 0..self.rng.random_range(5..40) {
             let node = self.cfg.legs[self.rng.random_range(0..LEG_COUNT)].node_id;
             let cmd: u16 = self.rng.random_range(0..32);
@@ -159,22 +199,5 @@ impl Campaign {
                 self.bad_port.send(f);
             }
         }
-        self.step()?;
-        let after = self.rig.snapshot_arc();
-        if after.state != before.state
-            || after.armed != before.armed
-            || after.behavior != before.behavior
-            || after.paused != before.paused
-        {
-            return Err(self.violation(format!(
-                "bad input changed the robot: {:?}/{} → {:?}/{}",
-                before.state,
-                before.behavior.name(),
-                after.state,
-                after.behavior.name()
-            )));
-        }
-        let settle_s = self.rng.random_range(0.5..3.0);
-        self.operate(settle_s)
     }
 }

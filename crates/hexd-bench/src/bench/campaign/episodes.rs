@@ -160,53 +160,9 @@ impl Campaign {
                 self.operate(hold_s)?;
                 self.rig.sim_mut().faults().set_offline(leg, false);
             }
-            FaultKind::AxisError => {
-                // ODrive 0.6 error bits that disarm an axis (the names the links report; the
-                // list had raw values that were not these errors, one of them no error at all).
-                use codec::axis_error as e;
-                const BITS: [u32; 5] = [
-                    e::DRV_FAULT,
-                    e::DC_BUS_OVER_VOLTAGE,
-                    e::CURRENT_LIMIT_VIOLATION,
-                    e::WATCHDOG_TIMER_EXPIRED,
-                    e::MOTOR_OVER_TEMP,
-                ];
-                let bits = BITS[self.rng.random_range(0..BITS.len())];
-                self.rig.sim_mut().faults().raise_axis_error(leg, bits);
-                self.operate(hold_s)?;
-            }
-            FaultKind::OverTemperature => {
-                let now = self.rig.sim().axis(leg).winding_temp_c();
-                let target = self
-                    .rng
-                    .random_range(self.t_crit_c + 0.5..self.cfg.motor.max_temp_c - 1.0);
-                self.rig
-                    .sim_mut()
-                    .faults()
-                    .heat_motor(leg, (target - now).max(0.0));
-                self.operate(hold_s)?;
-            }
-            FaultKind::HotFaultHold => {
-                // The fault-hold trial: a leg trips its drive (the others hold the body up),
-                // then a held leg's winding reaches the critical level. No operator commands
-                // until the sit is over (in fault they would only be the disarm that ends it).
-                let bits = codec::axis_error::VELOCITY_LIMIT_VIOLATION;
-                self.rig.sim_mut().faults().raise_axis_error(leg, bits);
-                let held_s = self.rng.random_range(0.2..1.0);
-                self.steps(held_s)?;
-                let other = (leg + self.rng.random_range(1..LEG_COUNT)) % LEG_COUNT;
-                let now = self.rig.sim().axis(other).winding_temp_c();
-                let target = self
-                    .rng
-                    .random_range(self.t_crit_c + 0.5..self.cfg.motor.max_temp_c - 1.0);
-                self.rig
-                    .sim_mut()
-                    .faults()
-                    .heat_motor(other, (target - now).max(0.0));
-                self.steps(self.cfg.sit.duration_s + 2.0)?;
-                self.check_sat_in_fault()?;
-                self.operate(hold_s)?;
-            }
+            FaultKind::AxisError => self.axis_error(leg, hold_s)?,
+            FaultKind::OverTemperature => self.over_temperature(leg, hold_s)?,
+            FaultKind::HotFaultHold => self.hot_fault_hold(leg, hold_s)?,
             FaultKind::Push => {
                 let f = self.rng.random_range(10.0..60.0);
                 let a = self.rng.random_range(0.0..TAU);
@@ -242,62 +198,13 @@ impl Campaign {
                 self.rig.sim_mut().faults().set_reorder_fraction(f);
                 self.operate(hold_s)?;
             }
-            FaultKind::LinkLoss => {
-                // Shorter than the drive timeout (the legs are held) or longer (a fault).
-                let d = self.rng.random_range(0.02..1.5);
-                for k in 0..LEG_COUNT {
-                    self.rig.sim_mut().faults().set_offline(k, true);
-                }
-                self.operate(d)?;
-                for k in 0..LEG_COUNT {
-                    self.rig.sim_mut().faults().set_offline(k, false);
-                }
-                self.operate(hold_s)?;
-            }
-            FaultKind::GcsLoss | FaultKind::MaskingPeer => {
-                self.masker_beating = kind == FaultKind::MaskingPeer;
-                self.next_masker_beat_s = self.rig.time_s();
-                self.gcs_beating = false;
-                let timeout = self.cfg.mavlink.gcs_timeout_s;
-                let extra_s = self.rng.random_range(0.5..3.0);
-                self.steps(timeout + extra_s)?;
-                if !self.detected {
-                    return Err(self.violation(format!(
-                        "the GCS failsafe did not fire within {timeout} s of the last heartbeat"
-                    )));
-                }
-                if self.rig.snapshot().gcs.connected {
-                    return Err(self.violation("gcs.connected while only another node heartbeats"));
-                }
-                self.gcs_beating = true;
-                self.next_gcs_beat_s = self.rig.time_s();
-                self.steps(1.2)?;
-                self.masker_beating = false;
-                if self.rig.snapshot().gcs.failsafe_active {
-                    return Err(
-                        self.violation("the GCS failsafe stayed on after heartbeats resumed")
-                    );
-                }
-            }
+            FaultKind::LinkLoss => self.link_loss(hold_s)?,
+            FaultKind::GcsLoss | FaultKind::MaskingPeer => self.gcs_loss(kind)?,
             FaultKind::FloodingPeer => self.flood(hold_s)?,
             FaultKind::BadInput => self.bad_input()?,
             FaultKind::DiskFull => self.recording_write_error(libc::ENOSPC, hold_s)?,
             FaultKind::FileSizeLimit => self.recording_write_error(libc::EFBIG, hold_s)?,
-            FaultKind::Wedged => {
-                // Three to six legs blocked where they are, for up to 12 s of random commands:
-                // the current guard must let each go, and no winding may pass T_max.
-                let n = self.rng.random_range(3..=LEG_COUNT);
-                let first = self.rng.random_range(0..LEG_COUNT);
-                let blocked: Vec<usize> = (0..n).map(|i| (first + i) % LEG_COUNT).collect();
-                for &k in &blocked {
-                    self.rig.sim_mut().set_jammed(k, true);
-                }
-                self.operate(hold_s * 2.0)?;
-                for &k in &blocked {
-                    self.rig.sim_mut().set_jammed(k, false);
-                }
-                self.operate(hold_s)?;
-            }
+            FaultKind::Wedged => self.wedged(hold_s)?,
         }
         self.rig.sim_mut().faults().clear_bus_impairments();
         self.gcs = Watch::default();
@@ -307,6 +214,124 @@ impl Campaign {
         self.recover()?;
         self.rows.entry(kind).or_default().survived += 1;
         self.fault = None;
+        Ok(())
+    }
+
+    /// An axis error that disarms `leg`'s drive (a random one of the bits that do), held for
+    /// `hold_s` of operation.
+    fn axis_error(&mut self, leg: usize, hold_s: f64) -> Check {
+        // ODrive 0.6 error bits that disarm an axis (the names the links report; the
+        // list had raw values that were not these errors, one of them no error at all).
+        use codec::axis_error as e;
+        const BITS: [u32; 5] = [
+            e::DRV_FAULT,
+            e::DC_BUS_OVER_VOLTAGE,
+            e::CURRENT_LIMIT_VIOLATION,
+            e::WATCHDOG_TIMER_EXPIRED,
+            e::MOTOR_OVER_TEMP,
+        ];
+        let bits = BITS[self.rng.random_range(0..BITS.len())];
+        self.rig.sim_mut().faults().raise_axis_error(leg, bits);
+        self.operate(hold_s)?;
+        Ok(())
+    }
+
+    /// `leg`'s winding heated to a random temperature between the critical level and T_max.
+    fn over_temperature(&mut self, leg: usize, hold_s: f64) -> Check {
+        let now = self.rig.sim().axis(leg).winding_temp_c();
+        let target = self
+            .rng
+            .random_range(self.t_crit_c + 0.5..self.cfg.motor.max_temp_c - 1.0);
+        self.rig
+            .sim_mut()
+            .faults()
+            .heat_motor(leg, (target - now).max(0.0));
+        self.operate(hold_s)?;
+        Ok(())
+    }
+
+    /// The fault-hold trial: `leg` trips its drive, then another (held) leg's winding reaches the
+    /// critical level; the body must be lowered.
+    fn hot_fault_hold(&mut self, leg: usize, hold_s: f64) -> Check {
+        // The fault-hold trial: a leg trips its drive (the others hold the body up),
+        // then a held leg's winding reaches the critical level. No operator commands
+        // until the sit is over (in fault they would only be the disarm that ends it).
+        let bits = codec::axis_error::VELOCITY_LIMIT_VIOLATION;
+        self.rig.sim_mut().faults().raise_axis_error(leg, bits);
+        let held_s = self.rng.random_range(0.2..1.0);
+        self.steps(held_s)?;
+        let other = (leg + self.rng.random_range(1..LEG_COUNT)) % LEG_COUNT;
+        let now = self.rig.sim().axis(other).winding_temp_c();
+        let target = self
+            .rng
+            .random_range(self.t_crit_c + 0.5..self.cfg.motor.max_temp_c - 1.0);
+        self.rig
+            .sim_mut()
+            .faults()
+            .heat_motor(other, (target - now).max(0.0));
+        self.steps(self.cfg.sit.duration_s + 2.0)?;
+        self.check_sat_in_fault()?;
+        self.operate(hold_s)?;
+        Ok(())
+    }
+
+    /// All six drives silent at once (the lockstep stand-in for a lost socketcand link).
+    fn link_loss(&mut self, hold_s: f64) -> Check {
+        // Shorter than the drive timeout (the legs are held) or longer (a fault).
+        let d = self.rng.random_range(0.02..1.5);
+        for k in 0..LEG_COUNT {
+            self.rig.sim_mut().faults().set_offline(k, true);
+        }
+        self.operate(d)?;
+        for k in 0..LEG_COUNT {
+            self.rig.sim_mut().faults().set_offline(k, false);
+        }
+        self.operate(hold_s)?;
+        Ok(())
+    }
+
+    /// The ground station falls silent (with the masking peer heartbeating for `MaskingPeer`):
+    /// the failsafe fires within `mavlink.gcs_timeout_s`, and clears once heartbeats resume.
+    fn gcs_loss(&mut self, kind: FaultKind) -> Check {
+        self.masker_beating = kind == FaultKind::MaskingPeer;
+        self.next_masker_beat_s = self.rig.time_s();
+        self.gcs_beating = false;
+        let timeout = self.cfg.mavlink.gcs_timeout_s;
+        let extra_s = self.rng.random_range(0.5..3.0);
+        self.steps(timeout + extra_s)?;
+        if !self.detected {
+            return Err(self.violation(format!(
+                "the GCS failsafe did not fire within {timeout} s of the last heartbeat"
+            )));
+        }
+        if self.rig.snapshot().gcs.connected {
+            return Err(self.violation("gcs.connected while only another node heartbeats"));
+        }
+        self.gcs_beating = true;
+        self.next_gcs_beat_s = self.rig.time_s();
+        self.steps(1.2)?;
+        self.masker_beating = false;
+        if self.rig.snapshot().gcs.failsafe_active {
+            return Err(self.violation("the GCS failsafe stayed on after heartbeats resumed"));
+        }
+        Ok(())
+    }
+
+    /// Several legs blocked where they are while random commands go on.
+    fn wedged(&mut self, hold_s: f64) -> Check {
+        // Three to six legs blocked where they are, for up to 12 s of random commands:
+        // the current guard must let each go, and no winding may pass T_max.
+        let n = self.rng.random_range(3..=LEG_COUNT);
+        let first = self.rng.random_range(0..LEG_COUNT);
+        let blocked: Vec<usize> = (0..n).map(|i| (first + i) % LEG_COUNT).collect();
+        for &k in &blocked {
+            self.rig.sim_mut().set_jammed(k, true);
+        }
+        self.operate(hold_s * 2.0)?;
+        for &k in &blocked {
+            self.rig.sim_mut().set_jammed(k, false);
+        }
+        self.operate(hold_s)?;
         Ok(())
     }
 

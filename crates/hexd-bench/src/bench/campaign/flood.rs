@@ -14,7 +14,7 @@ use hexd_core::behavior::BehaviorKind;
 use hexd_links::mavlink::mapping::{self, Action};
 use hexd_links::mavlink::queue::{self as mav_queue, Queue, TokenBucket, Worker};
 
-use super::{Campaign, Check, FLOOD_RATE_HZ, MAX_REACTION_CYCLES, OTHER_SYSTEM_ID};
+use super::{Campaign, Check, FLOOD_RATE_HZ, MAX_REACTION_CYCLES, OTHER_SYSTEM_ID, Violation};
 
 impl Campaign {
     /// The flooding peer: another station's DO_SET_MODE at [`FLOOD_RATE_HZ`] through the
@@ -46,32 +46,8 @@ impl Campaign {
         let mut gcs_done = false;
         let mut refused = 0u64;
         for k in 0..cycles {
-            // The flood: one frame through the reader and the mapping, the rest its copies. It
-            // asks for the mode the robot is in: what is measured is the queue, not how the
-            // behaviors take a mode change every 50 ms (the most the rate limit lets through).
-            let mode = self.rig.snapshot().behavior;
-            let msg = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-                param1: 1.0,
-                param2: mapping::custom_mode(mode) as f32,
-                command: MavCmd::MAV_CMD_DO_SET_MODE,
-                target_system: 1,
-                target_component: 1,
-                ..COMMAND_LONG_DATA::DEFAULT
-            });
-            let mut header = self.mav_header();
-            header.system_id = OTHER_SYSTEM_ID;
-            let (_, parsed) = self.mav_roundtrip_as(header, &msg)?;
-            let Some(command) = (match &parsed {
-                MavMessage::COMMAND_LONG(d) => {
-                    match mapping::decode_command(&mapping::CommandFrame::from_long(d)) {
-                        Action::Supervisor { command, .. } => Some(command),
-                        _ => None,
-                    }
-                }
-                _ => None,
-            }) else {
-                return Err(self.violation(format!("{parsed:?} did not map to a command")));
-            };
+            // The flood: one frame through the reader and the mapping, the rest its copies.
+            let command = self.flood_command()?;
             let now = self.now_instant();
             for _ in 0..per_cycle {
                 let safety = mav_queue::is_safety(&command);
@@ -154,5 +130,35 @@ impl Campaign {
             return Err(self.violation("the flood was never refused: no flood"));
         }
         Ok(())
+    }
+
+    /// The flooding peer's DO_SET_MODE, one frame through the reader and the mapping. It asks for
+    /// the mode the robot is in: what is measured is the queue, not how the behaviors take a mode
+    /// change every 50 ms (the most the rate limit lets through).
+    fn flood_command(&mut self) -> Result<Command, Violation> {
+        let mode = self.rig.snapshot().behavior;
+        let msg = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            param1: 1.0,
+            param2: mapping::custom_mode(mode) as f32,
+            command: MavCmd::MAV_CMD_DO_SET_MODE,
+            target_system: 1,
+            target_component: 1,
+            ..COMMAND_LONG_DATA::DEFAULT
+        });
+        let mut header = self.mav_header();
+        header.system_id = OTHER_SYSTEM_ID;
+        let (_, parsed) = self.mav_roundtrip_as(header, &msg)?;
+        let Some(command) = (match &parsed {
+            MavMessage::COMMAND_LONG(d) => {
+                match mapping::decode_command(&mapping::CommandFrame::from_long(d)) {
+                    Action::Supervisor { command, .. } => Some(command),
+                    _ => None,
+                }
+            }
+            _ => None,
+        }) else {
+            return Err(self.violation(format!("{parsed:?} did not map to a command")));
+        };
+        Ok(command)
     }
 }

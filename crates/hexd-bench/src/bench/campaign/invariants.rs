@@ -16,7 +16,7 @@ use hexd_control::control::api::{
 use hexd_control::control::supervisor::TEMP_HYSTERESIS_K;
 use hexd_core::behavior::BehaviorKind;
 use hexd_core::config::LEG_COUNT;
-use hexd_links::mavlink::mapping::{self};
+use hexd_links::mavlink::mapping;
 use hexd_links::mavlink::stations::Heard;
 
 use super::{
@@ -192,30 +192,7 @@ impl Campaign {
         // The joint limit binds the standing laws; a paused walk that is still stopping is a
         // walk (the supervisor reports reactive_stand already).
         let running = self.rig.controller().running_behavior();
-        // A robot on its back cannot stand whatever hexd does (no self-righting): the operator
-        // turns it over, and the campaign goes on; each one is listed in the report.
-        if self.rig.sim().plant().tipped_over() {
-            // With a fresh IMU the tilt guard stops a walk before the body passes its limit:
-            // a walk that went over anyway is a violation, not an operator's incident.
-            if self.cfg.walk.tilt_guard
-                && s.imu.freshness == hexd_core::model::attitude::ImuFreshness::Fresh
-                && running.is_walk()
-                && self.fault != Some(FaultKind::Push)
-            {
-                return Err(self.violation(format!(
-                    "upside down while walking ({}) with a fresh IMU",
-                    running.name()
-                )));
-            }
-            let time_s = self.rig.time_s();
-            let during = self.fault.map_or("normal operation", FaultKind::name);
-            self.rig.sim_mut().plant_mut().right_on_belly();
-            self.tip_overs.push(TipOver {
-                time_s,
-                behavior: s.behavior.name().to_string(),
-                during: during.to_string(),
-            });
-        }
+        self.check_tip_over(&s, running)?;
         for k in 0..LEG_COUNT {
             let target = s.legs[k].target_angle_rad;
             if !target.is_finite() {
@@ -242,62 +219,9 @@ impl Campaign {
                     "leg {k} drive current {iq:.3} A beyond the {i_max} A limit"
                 )));
             }
-            // Heat is a hard limit: no winding above T_max, ever (the truth, not the report),
-            // and a winding the controller has seen at the critical level for two cycles gets
-            // no current (its drive's limit is 0: limp) in every armed state.
-            let t_max = self.cfg.motor.max_temp_c;
-            let winding = axis.winding_temp_c();
-            if winding.is_nan() || winding > t_max {
-                return Err(self.violation(format!(
-                    "leg {k} winding {winding:.2} °C above T_max {t_max} °C"
-                )));
-            }
-            if s.armed && s.legs[k].winding_temp_c >= self.t_crit_c {
-                self.critical_cycles[k] += 1;
-            } else {
-                self.critical_cycles[k] = 0;
-            }
-            if self.critical_cycles[k] > MAX_REACTION_CYCLES
-                && axis.settings().current_limit_a > 0.0
-            {
-                return Err(self.violation(format!(
-                    "leg {k} winding {:.1} °C critical for {} cycles, its drive still allows {:.2} A",
-                    s.legs[k].winding_temp_c,
-                    self.critical_cycles[k],
-                    axis.settings().current_limit_a
-                )));
-            }
-            // A leg at the most current it can take that does not move lets go within
-            // `safety.stall_release_s`; the campaign allows twice that (its test of "at the
-            // limit" is on the truth, the guard's on the CAN feedback).
-            // A leg backing off holds a limit it was given for that (half its stall current):
-            // not the limit it stalled at.
-            let can_take = axis.most_current_a();
-            let at_limit = can_take > 0.0 && iq.abs() >= 0.95 * can_take;
-            let backing_off = self.rig.controller().current_guard().releasing()[k];
-            // "Not moving" below the guard's own threshold, so every stretch counted here is
-            // one the guard counts too.
-            let still = s.legs[k].velocity_rad_s.abs()
-                < 0.8 * hexd_core::control::current_guard::STALL_SPEED_RAD_S;
-            // … and pushing toward a target it cannot reach (the guard's test, on the target
-            // after the safety stage, which lags the behavior's: a little wider).
-            let error = s.legs[k].target_angle_rad - s.legs[k].angle_rad;
-            let blocked = error.abs() > 1.2 * hexd_core::control::current_guard::STALL_ERROR_RAD;
-            if s.armed && at_limit && !backing_off && still && blocked {
-                self.limit_run_s[k] += self.rig.dt_s();
-            } else {
-                self.limit_run_s[k] = 0.0;
-            }
-            let allowed_s = 2.0 * self.cfg.safety.stall_release_s + 0.05;
-            if self.limit_run_s[k] > allowed_s {
-                return Err(self.violation(format!(
-                    "leg {k} at its current limit ({iq:.2} A of {can_take:.2} A) without moving for {:.2} s (allowed {allowed_s:.2} s): error {error:+.3} rad, torque {:+.2} N·m, {:+.3} rad/s, guard limit {:.2} A",
-                    self.limit_run_s[k],
-                    s.legs[k].torque_nm,
-                    s.legs[k].velocity_rad_s,
-                    s.legs[k].current_limit_a
-                )));
-            }
+            self.check_leg_heat(k, &s)?;
+            self.check_leg_stall(k, &s, iq)?;
+            let axis = self.rig.sim().axis(k);
             if axis.settings().current_limit_a > i_max * (1.0 + 1e-9) {
                 return Err(self.violation(format!(
                     "leg {k} drive current limit set to {} A, above {i_max} A",
@@ -309,6 +233,104 @@ impl Campaign {
         self.prev_behavior = s.behavior;
         self.prev_running = running;
         self.prev_active = active;
+        Ok(())
+    }
+
+    /// A robot on its back: a violation when the tilt guard should have stopped the walk,
+    /// else listed and set back on its belly, as an operator would.
+    fn check_tip_over(&mut self, s: &Snapshot, running: BehaviorKind) -> Check {
+        // A robot on its back cannot stand whatever hexd does (no self-righting): the operator
+        // turns it over, and the campaign goes on; each one is listed in the report.
+        if self.rig.sim().plant().tipped_over() {
+            // With a fresh IMU the tilt guard stops a walk before the body passes its limit:
+            // a walk that went over anyway is a violation, not an operator's incident.
+            if self.cfg.walk.tilt_guard
+                && s.imu.freshness == hexd_core::model::attitude::ImuFreshness::Fresh
+                && running.is_walk()
+                && self.fault != Some(FaultKind::Push)
+            {
+                return Err(self.violation(format!(
+                    "upside down while walking ({}) with a fresh IMU",
+                    running.name()
+                )));
+            }
+            let time_s = self.rig.time_s();
+            let during = self.fault.map_or("normal operation", FaultKind::name);
+            self.rig.sim_mut().plant_mut().right_on_belly();
+            self.tip_overs.push(TipOver {
+                time_s,
+                behavior: s.behavior.name().to_string(),
+                during: during.to_string(),
+            });
+        }
+        Ok(())
+    }
+
+    /// Leg `k`'s winding: never above T_max (the simulated truth), and no current once the
+    /// controller has seen it critical for [`MAX_REACTION_CYCLES`].
+    fn check_leg_heat(&mut self, k: usize, s: &Snapshot) -> Check {
+        let axis = self.rig.sim().axis(k);
+        // Heat is a hard limit: no winding above T_max, ever (the truth, not the report),
+        // and a winding the controller has seen at the critical level for two cycles gets
+        // no current (its drive's limit is 0: limp) in every armed state.
+        let t_max = self.cfg.motor.max_temp_c;
+        let winding = axis.winding_temp_c();
+        if winding.is_nan() || winding > t_max {
+            return Err(self.violation(format!(
+                "leg {k} winding {winding:.2} °C above T_max {t_max} °C"
+            )));
+        }
+        if s.armed && s.legs[k].winding_temp_c >= self.t_crit_c {
+            self.critical_cycles[k] += 1;
+        } else {
+            self.critical_cycles[k] = 0;
+        }
+        if self.critical_cycles[k] > MAX_REACTION_CYCLES && axis.settings().current_limit_a > 0.0 {
+            return Err(self.violation(format!(
+                "leg {k} winding {:.1} °C critical for {} cycles, its drive still allows {:.2} A",
+                s.legs[k].winding_temp_c,
+                self.critical_cycles[k],
+                axis.settings().current_limit_a
+            )));
+        }
+        Ok(())
+    }
+
+    /// Leg `k` at the most current it can take without moving: let go within twice
+    /// `safety.stall_release_s`. `iq` is its drive's current this cycle, A.
+    fn check_leg_stall(&mut self, k: usize, s: &Snapshot, iq: f64) -> Check {
+        let axis = self.rig.sim().axis(k);
+        // A leg at the most current it can take that does not move lets go within
+        // `safety.stall_release_s`; the campaign allows twice that (its test of "at the
+        // limit" is on the truth, the guard's on the CAN feedback).
+        // A leg backing off holds a limit it was given for that (half its stall current):
+        // not the limit it stalled at.
+        let can_take = axis.most_current_a();
+        let at_limit = can_take > 0.0 && iq.abs() >= 0.95 * can_take;
+        let backing_off = self.rig.controller().current_guard().releasing()[k];
+        // "Not moving" below the guard's own threshold, so every stretch counted here is
+        // one the guard counts too.
+        let still = s.legs[k].velocity_rad_s.abs()
+            < 0.8 * hexd_core::control::current_guard::STALL_SPEED_RAD_S;
+        // … and pushing toward a target it cannot reach (the guard's test, on the target
+        // after the safety stage, which lags the behavior's: a little wider).
+        let error = s.legs[k].target_angle_rad - s.legs[k].angle_rad;
+        let blocked = error.abs() > 1.2 * hexd_core::control::current_guard::STALL_ERROR_RAD;
+        if s.armed && at_limit && !backing_off && still && blocked {
+            self.limit_run_s[k] += self.rig.dt_s();
+        } else {
+            self.limit_run_s[k] = 0.0;
+        }
+        let allowed_s = 2.0 * self.cfg.safety.stall_release_s + 0.05;
+        if self.limit_run_s[k] > allowed_s {
+            return Err(self.violation(format!(
+                "leg {k} at its current limit ({iq:.2} A of {can_take:.2} A) without moving for {:.2} s (allowed {allowed_s:.2} s): error {error:+.3} rad, torque {:+.2} N·m, {:+.3} rad/s, guard limit {:.2} A",
+                self.limit_run_s[k],
+                s.legs[k].torque_nm,
+                s.legs[k].velocity_rad_s,
+                s.legs[k].current_limit_a
+            )));
+        }
         Ok(())
     }
 
