@@ -1,5 +1,8 @@
 //! What comes in: datagrams, frames (signing, the station table, the peers' credit) and each
 //! message, up to a command frame for [`super::commands`].
+//!
+//! `on_message` is long on purpose: it is the table of every message the endpoint answers, one
+//! arm each, read side by side with `api/mavlink.md`.
 
 use crate::mavlink::mapping::{self, CommandFrame};
 use crate::mavlink::params as wire_params;
