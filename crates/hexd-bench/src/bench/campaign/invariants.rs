@@ -16,6 +16,7 @@ use hexd_control::control::api::{
 use hexd_control::control::supervisor::TEMP_HYSTERESIS_K;
 use hexd_core::behavior::BehaviorKind;
 use hexd_core::config::LEG_COUNT;
+use hexd_core::control::safety::EDGE_TOLERANCE_RAD;
 use hexd_links::mavlink::mapping;
 use hexd_links::mavlink::stations::Heard;
 
@@ -502,7 +503,8 @@ pub(super) fn standing_step(
     target_rad: f64,
     limit_rad: f64,
 ) -> Result<(), String> {
-    const EPS: f64 = 1e-9;
+    // The stage's own tolerance: a target it put on the edge counts as inside.
+    const EPS: f64 = EDGE_TOLERANCE_RAD;
     let inside = |a: f64| wrap_to_turn(a).abs() <= limit_rad + EPS;
     if inside(target_rad) {
         *heading = None;
@@ -513,14 +515,19 @@ pub(super) fn standing_step(
             "target {target_rad:.4} rad left the standing range (was {prev_rad:.4} rad)"
         ));
     }
+    let step = target_rad - prev_rad;
+    if heading.is_none() && step == 0.0 {
+        // Not a step: the turn is fixed by the first one, as the safety stage fixes it. (Fixed
+        // here at the nearest turn, it disagreed with the stage when a limp leg, its target
+        // held by the clamp, was pushed across the half turn: the target then followed it to
+        // the next turn, campaign seed 2 on the dynamic plant at 23 493 s.)
+        return Ok(());
+    }
     let turn = *heading.get_or_insert_with(|| {
-        let step = target_rad - prev_rad;
         if step > 0.0 {
             TAU * (prev_rad / TAU).ceil()
-        } else if step < 0.0 {
-            TAU * (prev_rad / TAU).floor()
         } else {
-            TAU * (target_rad / TAU).round()
+            TAU * (prev_rad / TAU).floor()
         }
     });
     if (target_rad - turn).abs() > (prev_rad - turn).abs() + EPS {

@@ -403,6 +403,15 @@ mod tests {
         let mut h = None;
         assert!(standing_step(&mut h, 1.0, 1.0, lim).is_ok());
         assert!(standing_step(&mut h, 1.0, 0.9, lim).is_ok());
+        // Held still, it fixes no turn: its first step does. Seed 2 on the dynamic plant at
+        // 23 493 s: a limp leg's target held 0.74 rad past −376π while the leg was pushed
+        // across the half turn, then followed it toward −374π at the rate limit.
+        let mut h = None;
+        assert!(standing_step(&mut h, -1180.4991, -1180.4991, lim).is_ok());
+        assert_eq!(h, None);
+        assert!(standing_step(&mut h, -1180.4991, -1180.4174, lim).is_ok());
+        assert_eq!(h, Some(-187.0 * TAU));
+        assert!(standing_step(&mut h, -1180.4174, -1180.4500, lim).is_err());
     }
 
     #[test]
