@@ -23,6 +23,10 @@
 //! (derating) or its over-temperature failsafe stopped the walk, the distance and mean speed,
 //! stalls, and the copper energy of the hottest and the mean leg. The rock field repeats and the
 //! dynamic plant's ground follows the robot, so minutes of walking stay on the terrain asked for.
+//!
+//! [`thermal_run`] is one function on purpose: every figure of its row is a running extreme, a
+//! sum or a first time kept by the one per-cycle closure of the run, over the run's own locals;
+//! split, those twenty figures would travel as one struct between the halves of the same loop.
 
 use super::{BenchError, LimitRuns, Rig};
 use hexd_control::control::api::{Command, SystemState};

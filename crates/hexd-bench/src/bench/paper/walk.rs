@@ -1,5 +1,8 @@
 //! Table IV: one walking trial (normal or reactive, one seed), its per-leg and per-sector
 //! copper energy, the methods' means, and the table's markdown.
+//!
+//! [`walk_trial_traced`] is one function on purpose, as `thermal_run` is: the trial's figures
+//! are kept by its one per-cycle closure over the trial's locals, read beside the row they fill.
 
 use crate::bench::{BenchError, LimitRuns};
 use hexd_control::control::api::Command;
