@@ -265,7 +265,8 @@ impl Behavior for Walk {
         }
         // Mode transitions driven by the command.
         match &mut self.mode {
-            Mode::Gather(r) => {
+            // Gathering into the pose and finishing a stop both ramp into the standing pose.
+            Mode::Gather(r) | Mode::Finishing(r) => {
                 let (a, v) = r.advance(dt_s);
                 let done = r.done();
                 self.last = LegTargets {
@@ -286,19 +287,6 @@ impl Behavior for Walk {
                     self.last = LegTargets::hold(self.pose_rad);
                     return self.last;
                 }
-            }
-            Mode::Finishing(r) => {
-                let (a, v) = r.advance(dt_s);
-                let done = r.done();
-                self.last = LegTargets {
-                    angle_rad: a,
-                    velocity_rad_s: v,
-                };
-                if done {
-                    self.pose_rad = a;
-                    self.mode = Mode::Standing;
-                }
-                return self.last;
             }
             _ => {}
         }

@@ -139,9 +139,10 @@ fn a_free_drop_creates_no_energy(model: LegModel) {
     }
 }
 
-fn free_drop_at(dt: f64, model: LegModel) {
-    let cfg = cfg_for("flat", model);
-    let mut p = DynamicPlant::new_standing(&cfg, terrain(&cfg), &[0.3; LEG_COUNT]);
+/// A 3 cm free drop with the hips locked, for 1.5 s: the mechanical energy at the start, its
+/// largest rise above that, and at the end, J.
+fn drop_energy_j(cfg: &Config, dt: f64) -> (f64, f64, f64) {
+    let mut p = DynamicPlant::new_standing(cfg, terrain(cfg), &[0.3; LEG_COUNT]);
     let (pos, rot) = p.body_pose();
     p.place(
         &(pos + Vector3::new(0.0, 0.0, 0.03)),
@@ -157,6 +158,12 @@ fn free_drop_at(dt: f64, model: LegModel) {
         last = p.mechanical_energy_j();
         worst = worst.max(last - e0);
     }
+    (e0, worst, last)
+}
+
+fn free_drop_at(dt: f64, model: LegModel) {
+    let cfg = cfg_for("flat", model);
+    let (e0, worst, last) = drop_energy_j(&cfg, dt);
     println!("dt {dt}: drop: E0 {e0:.4} J, max rise {worst:.6} J, end {last:.4} J");
     // Tolerance: 1 % of the drop's potential energy m·g·3 cm (≈ 0.03 J).
     assert!(worst < 0.01 * mg(&cfg) * 0.03, "energy rose by {worst} J");
@@ -557,22 +564,7 @@ fn a_free_drop_onto_boulders_creates_no_energy(model: LegModel) {
         for (t, h) in [("boulders:1", 0.04), ("boulders:2", 0.09)] {
             let mut cfg = cfg_for(t, model);
             cfg.sim.rock_height_m = h;
-            let mut p = DynamicPlant::new_standing(&cfg, terrain(&cfg), &[0.3; LEG_COUNT]);
-            let (pos, rot) = p.body_pose();
-            p.place(
-                &(pos + Vector3::new(0.0, 0.0, 0.03)),
-                &rot,
-                &[0.3; LEG_COUNT],
-            );
-            p.lock_hips(None);
-            let e0 = p.mechanical_energy_j();
-            let mut worst = f64::MIN;
-            let mut last = e0;
-            for _ in 0..(1.5 / dt).round() as usize {
-                p.step(&[0.0; LEG_COUNT], dt);
-                last = p.mechanical_energy_j();
-                worst = worst.max(last - e0);
-            }
+            let (e0, worst, last) = drop_energy_j(&cfg, dt);
             println!("dt {dt} {t} ({h} m): E0 {e0:.4} J, max rise {worst:.6} J, end {last:.4} J");
             assert!(
                 worst < 0.01 * mg(&cfg) * 0.03,
