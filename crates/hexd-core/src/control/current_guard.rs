@@ -60,8 +60,13 @@ pub const STALL_SPEED_RAD_S: f64 = 0.1;
 /// a velocity integrator wound up against the obstacle, and a leg that carries the body sinks
 /// onto its neighbours for the back-off rather than holding it at the stall current.
 pub const BACKOFF_CURRENT_FRACTION: f64 = 0.5;
-/// … and blocked when its target is more than this far ahead of it, in the way it pushes, rad.
-pub const STALL_ERROR_RAD: f64 = 0.1;
+/// … and blocked when its target is more than this far ahead of it, in the way it pushes, rad
+/// (2.9°). A stiff drive saturates at a small error: on a randomised plant with the drive gains
+/// ×1.91 a leg gathering into the walk's standing pose over a boulder sat at its current limit,
+/// still, 0.07–0.08 rad short of its target for 0.96 s (`bench robust-walk --terrain
+/// boulders:1`, trial 2), under the 0.1 rad this was. Within it a leg at its limit is holding
+/// (its heat is the budget's business); beyond it the leg is pushing at something.
+pub const STALL_ERROR_RAD: f64 = 0.05;
 /// Below this fraction of the drives' current limit a budget carries no leg: the axis goes
 /// limp rather than sag on a trickle of current.
 pub const LIMP_BUDGET_FRACTION: f64 = 0.05;
@@ -469,14 +474,39 @@ mod tests {
         legs.vel[0] = 0.3; // at the limit but creeping (a stand-up on a steep slope)
         legs.current[1] = 4.0; // carrying load below the limit
         legs.torque[1] = 5.3;
-        legs.current[2] = 5.6; // at the limit holding, 0.05 rad short of its target
+        legs.current[2] = 5.6; // at the limit holding, 0.03 rad short of its target
         legs.torque[2] = 7.4;
-        legs.angle[2] = 0.95;
+        legs.angle[2] = 0.97;
         for _ in 0..400 {
             let mut t = LegTargets::hold([1.0; LEG_COUNT]);
             let o = g.step(&legs.input(), &mut t, DT);
             assert_eq!(o.releasing, [false; LEG_COUNT]);
         }
+    }
+
+    #[test]
+    fn a_stiff_drive_at_its_limit_a_few_degrees_short_is_stalled() {
+        // A stiff drive reaches its limit 0.075 rad (4.3°) short of its target: still and
+        // pushing there, the leg is blocked, not holding.
+        let cfg = Config::default();
+        let mut g = CurrentGuard::new(&cfg);
+        let mut legs = Legs::cold(&cfg);
+        legs.current[1] = 5.6;
+        legs.torque[1] = -7.4;
+        legs.angle[1] = 1.075;
+        let mut released_at = None;
+        for n in 0..200 {
+            let mut t = LegTargets::hold([1.0; LEG_COUNT]);
+            let o = g.step(&legs.input(), &mut t, DT);
+            if o.stalled[1] {
+                released_at = Some(n as f64 * DT);
+                // Backed off against its push (negative torque): forward of where it is.
+                assert!((t.angle_rad[1] - (1.075 + cfg.safety.stall_backoff_rad)).abs() < 1e-12);
+                break;
+            }
+        }
+        let at = released_at.expect("released");
+        assert!(at <= cfg.safety.stall_release_s + DT, "{at}");
     }
 
     #[test]
