@@ -24,8 +24,11 @@
 //!    [`STALL_CURRENT_FRACTION`] of what it can take now (its budget, the drives' derated limit
 //!    or the bus voltage's V/R, whichever is lowest) while it does not move
 //!    toward its target (θ̇ in the target's direction < [`STALL_SPEED_RAD_S`], 0.1 rad/s; a leg the
-//!    load drives backward is stuck too) short of a target (the behavior's, or the one its drive holds now: the safety stage's
-//!    rate limit and joint clamp can keep the two apart) more than [`STALL_ERROR_RAD`] ahead of it for `safety.stall_release_s` is stalled: for
+//!    load drives backward is stuck too, but not one it drives along its target's own motion:
+//!    that leg makes way along its path) short of a target (the behavior's, or the one its drive holds now: the safety stage's
+//!    rate limit and joint clamp can keep the two apart) more than [`STALL_ERROR_RAD`] ahead of it for `safety.stall_release_s`
+//!    (once counting, the count goes on while the current and the lead stay above
+//!    [`STALL_HOLD_FRACTION`] of their thresholds) is stalled: for
 //!    `safety.stall_backoff_s` its target is where the leg is, backed off by
 //!    `safety.stall_backoff_rad` against the way it pushed, with no feed-forward, and its drive
 //!    may take [`BACKOFF_CURRENT_FRACTION`] of that current — the leg yields to its load — and
@@ -67,6 +70,12 @@ pub const BACKOFF_CURRENT_FRACTION: f64 = 0.5;
 /// boulders:1`, trial 2), under the 0.1 rad this was. Within it a leg at its limit is holding
 /// (its heat is the budget's business); beyond it the leg is pushing at something.
 pub const STALL_ERROR_RAD: f64 = 0.05;
+/// Once a leg's stall time is running, it keeps running while the leg stays at
+/// [`STALL_HOLD_FRACTION`] of these thresholds (its current of [`STALL_CURRENT_FRACTION`], its
+/// lead of [`STALL_ERROR_RAD`]): a blocked leg whose error or current reading dithers about the
+/// threshold (current noise, a stiff drive settling a few degrees short) would otherwise restart
+/// its count every few cycles and sit at its limit for twice the release time.
+pub const STALL_HOLD_FRACTION: f64 = 0.8;
 /// Below this fraction of the drives' current limit a budget carries no leg: the axis goes
 /// limp rather than sag on a trickle of current.
 pub const LIMP_BUDGET_FRACTION: f64 = 0.05;
@@ -276,7 +285,12 @@ impl CurrentGuard {
                 .min(limit)
                 .min(inp.stall_current_a.max(0.0));
             let i = inp.current_a[k];
-            let at_limit = i.is_finite() && i.abs() >= STALL_CURRENT_FRACTION * can_take;
+            let hold = if self.stalled_s[k] > 0.0 {
+                STALL_HOLD_FRACTION
+            } else {
+                1.0
+            };
+            let at_limit = i.is_finite() && i.abs() >= hold * STALL_CURRENT_FRACTION * can_take;
             // Stalled means pushing toward a target it cannot reach; a leg holding the body at
             // its limit within a few degrees of its target is holding, and its heat is the
             // budget's business.
@@ -284,10 +298,18 @@ impl CurrentGuard {
             // load drives backward (a toe against a face the body leans on) is as stuck as one
             // that stands still, and heats as fast. Judged against the behavior's target and
             // against the one the drive holds now: either may be the one it cannot reach.
+            // A leg that moves with its target's own motion is making way along its path even
+            // when its load drives it ahead of the target (braking at its limit while the body
+            // it lowers comes down faster than the sit's ramp): it is not stuck, and backing it
+            // off would only let the load drop faster.
+            let v = inp.velocity_rad_s[k];
+            let path_v = targets.velocity_rad_s[k];
+            let riding =
+                path_v.is_finite() && path_v != 0.0 && v * path_v.signum() >= STALL_SPEED_RAD_S;
             let stuck_short_of = |target: f64| {
                 let error = target - inp.angle_rad[k];
-                let still = inp.velocity_rad_s[k] * error.signum() < STALL_SPEED_RAD_S;
-                still && error.abs() > STALL_ERROR_RAD && error * inp.torque_nm[k] > 0.0
+                let still = v * error.signum() < STALL_SPEED_RAD_S && !riding;
+                still && error.abs() > hold * STALL_ERROR_RAD && error * inp.torque_nm[k] > 0.0
             };
             let blocked =
                 stuck_short_of(targets.angle_rad[k]) || stuck_short_of(inp.sent_target_rad[k]);
@@ -539,6 +561,33 @@ mod tests {
         }
         let at = released_at.expect("released");
         assert!(at <= cfg.safety.stall_release_s + DT, "{at}");
+    }
+
+    #[test]
+    fn a_leg_its_load_drives_along_its_targets_motion_is_not_stalled() {
+        // The sit lowering the body: the ramp moves forward at 1 rad/s, the body's weight drives
+        // leg 5 forward faster, 0.1 rad ahead of its target, and the leg brakes at its limit. It
+        // makes way along its path: not stuck, and no back-off (which would drop the body).
+        let cfg = Config::default();
+        let mut g = CurrentGuard::new(&cfg);
+        let mut legs = Legs::cold(&cfg);
+        legs.angle[5] = 1.1;
+        legs.vel[5] = 1.5;
+        legs.current[5] = -5.6;
+        legs.torque[5] = -7.4;
+        // The same leg held still at that point (a hold, no motion of its target) is stalled.
+        legs.angle[4] = 1.1;
+        legs.current[4] = -5.6;
+        legs.torque[4] = -7.4;
+        let mut stalled4 = false;
+        for _ in 0..200 {
+            let mut t = LegTargets::hold([1.0; LEG_COUNT]);
+            t.velocity_rad_s[5] = 1.0;
+            let o = g.step(&legs.input(), &mut t, DT);
+            assert!(!o.releasing[5], "a leg riding its path is not stalled");
+            stalled4 |= o.stalled[4];
+        }
+        assert!(stalled4, "the still leg is");
     }
 
     #[test]
