@@ -20,7 +20,9 @@
 //!    lag) and from then on its demand is bounded to `walk.yield_current_fraction` of the limit —
 //!    the target is drawn back toward where the leg is, using the drive's own cascade
 //!    (τ = vel_gain·(pos_gain·e + v_ff − v), integrator off) — until it is back within half that
-//!    lag of its clock. While a leg chases its clock so through its recirculation, the clock
+//!    lag of its clock. A yielding leg still at its stall current after another `walk.stall_s`
+//!    (its drive stiffer than the gains the bound assumes) has the bound tightened until it is
+//!    not. While a leg chases its clock so through its recirculation, the clock
 //!    runs at `walk.stall_clock_fraction` of its rate (rate-limited); not while the chasing
 //!    leg's clock is in stance, where a stall means the body is stuck and the other tripod,
 //!    coming round, is what frees it ([`StallGuard::apply`]). A leg more than half a turn behind
@@ -112,6 +114,14 @@ pub struct StallReport {
 /// is a step in every leg's velocity feed-forward.
 const CLOCK_FACTOR_RATE_PER_S: f64 = 5.0;
 
+/// A yielding leg still at its stall current shrinks its demand bound at this rate, 1/s: the
+/// bound is computed from the drive gains hexd configured, and a drive whose real gains are
+/// stiffer (×1.91 on a randomised plant) turns the bounded demand into the full stall current
+/// all the same, so the bound closes the loop on the measured torque.
+const YIELD_SCALE_RATE_PER_S: f64 = 20.0;
+/// … down to this fraction of the configured bound.
+const YIELD_SCALE_MIN: f64 = 0.1;
+
 /// Stall detection and yielding for the six legs (pure: measurements in, shaped targets out).
 #[derive(Debug, Clone)]
 pub struct StallGuard {
@@ -131,6 +141,13 @@ pub struct StallGuard {
     skips_rad: [f64; LEG_COUNT],
     /// Clock factor now (rate-limited toward its target).
     clock_factor: f64,
+    /// Each yielding leg's demand bound, a fraction of the configured one (1 until the leg is
+    /// still at its stall current while yielding).
+    yield_scale: [f64; LEG_COUNT],
+    /// How long each yielding leg has been at its stall current since it began to yield, s
+    /// (the bound tightens only after `walk.stall_s` of it: the drive's current answers the
+    /// bounded target a few cycles late).
+    yield_high_s: [f64; LEG_COUNT],
     report: Option<StallReport>,
 }
 
@@ -147,6 +164,8 @@ impl StallGuard {
             waiting: [false; LEG_COUNT],
             skips_rad: [0.0; LEG_COUNT],
             clock_factor: 1.0,
+            yield_scale: [1.0; LEG_COUNT],
+            yield_high_s: [0.0; LEG_COUNT],
             report: None,
         }
     }
@@ -187,6 +206,8 @@ impl StallGuard {
         self.yielding = [false; LEG_COUNT];
         self.waiting = [false; LEG_COUNT];
         self.clock_factor = 1.0;
+        self.yield_scale = [1.0; LEG_COUNT];
+        self.yield_high_s = [0.0; LEG_COUNT];
     }
 
     /// One cycle: detect stalls from the measured current and tracking error, bound the demand of
@@ -266,7 +287,19 @@ impl StallGuard {
                     self.yielding[k] = false;
                     self.waiting[k] = false;
                     self.high_s[k] = 0.0;
+                    self.yield_scale[k] = 1.0;
+                    self.yield_high_s[k] = 0.0;
                 } else {
+                    // Still at the stall current although yielding: the real drive is stiffer
+                    // than the gains the bound assumes; tighten the bound until it is not.
+                    if near_limit && pushing_toward {
+                        self.yield_high_s[k] += dt_s;
+                        if self.yield_high_s[k] > self.cfg.stall_s + 1e-9 {
+                            self.yield_scale[k] = (self.yield_scale[k]
+                                * (-YIELD_SCALE_RATE_PER_S * dt_s).exp())
+                            .max(YIELD_SCALE_MIN);
+                        }
+                    }
                     // Chase the clock with a bounded demand. The drive's demand, in leg velocity
                     // units: u = pos_gain·e + v_ff − v (pos_gain is the same number in rad/s per
                     // rad as in turn/s per turn).
@@ -275,7 +308,7 @@ impl StallGuard {
                     let v = obs.velocity_rad_s[k];
                     let vff = targets.velocity_rad_s[k];
                     let u = pg * e + vff - v;
-                    let u_max = self.cfg.yield_current_fraction * limit_nm
+                    let u_max = self.yield_scale[k] * self.cfg.yield_current_fraction * limit_nm
                         / self.k_vel_nm_per_rad_s.max(1e-12);
                     if u.abs() > u_max {
                         let s = u_max / u.abs();
@@ -365,6 +398,35 @@ mod tests {
             g.apply(&obs, &mut t, &gains, &FWD, &NO_STANCE, DT);
         }
         assert!((g.clock_factor() - cfg.walk.stall_clock_fraction).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_yielding_leg_still_at_its_stall_current_tightens_its_bound_until_it_is_not() {
+        // A drive stiffer than configured: the bounded demand still drives the leg to its limit.
+        let cfg = Config::default();
+        let mut g = StallGuard::new(&cfg);
+        let gains = [cfg.walk.flight_pos_gain; LEG_COUNT];
+        let bound = |g: &mut StallGuard, obs: &Observation| {
+            let (_, mut t) = blocked(&cfg);
+            g.apply(obs, &mut t, &gains, &FWD, &NO_STANCE, DT);
+            let e = t.angle_rad[2] - obs.angle_rad[2];
+            g.k_vel_nm_per_rad_s * (gains[2] * e + t.velocity_rad_s[2] - obs.velocity_rad_s[2])
+        };
+        let (obs, _) = blocked(&cfg);
+        let n = (cfg.walk.stall_s / DT).round() as usize;
+        for _ in 0..2 * n {
+            bound(&mut g, &obs);
+        }
+        assert!(g.yielding()[2]);
+        let want = -cfg.walk.yield_current_fraction * limit_nm(&cfg);
+        let tau = bound(&mut g, &obs);
+        assert!(tau.abs() < 0.95 * want.abs(), "tightened: {tau} vs {want}");
+        assert!(tau.abs() > YIELD_SCALE_MIN * want.abs() - 1e-9);
+        // Below its stall current (the bound took), the bound holds where it is.
+        let mut eased = obs.clone();
+        eased.torque_nm[2] = 0.3 * want;
+        let held = bound(&mut g, &eased);
+        assert!((bound(&mut g, &eased) - held).abs() < 1e-9 * limit_nm(&cfg));
     }
 
     #[test]
