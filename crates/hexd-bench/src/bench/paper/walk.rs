@@ -279,9 +279,11 @@ pub fn walk_trial_traced(
             if debug && ((s.time_s * 200.0).round() as i64) % 4 == 0 {
                 let lj: Vec<String> = leg_j.iter().map(|j| format!("{j:.1}")).collect();
                 eprintln!(
-                    "t={:.2} x={:.2} tq=[{}] err=[{}] th=[{}] J=[{}] {:?} {:?} speed={:.2} faults={:?}",
+                    "t={:.2} x={:.2} I=[{}] lim=[{}] tq=[{}] err=[{}] th=[{}] J=[{}] {:?} {:?} speed={:.2} faults={:?}",
                     s.time_s,
                     s.distance_m,
+                    trace_legs(snap.legs.iter().map(|l| l.current_a), 1),
+                    trace_legs(snap.legs.iter().map(|l| l.current_limit_a), 1),
                     trace_legs(snap.legs.iter().map(|l| l.torque_nm), 2),
                     trace_legs((0..LEG_COUNT).map(|k| s.target_rad[k] - s.angle_rad[k]), 2),
                     trace_legs(s.angle_rad.map(|a| a.rem_euclid(TAU)), 2),
