@@ -169,6 +169,25 @@ pub(crate) struct BenchArgs {
     /// `report`: do not write; run the benches and fail if `docs/results.md` differs.
     #[arg(long)]
     pub(crate) check: bool,
+    /// `thermal`: run only this walk (repeat for several; default: every walk, in the table's
+    /// order).
+    #[arg(long, value_enum)]
+    pub(crate) method: Vec<ThermalMethodArg>,
+}
+
+/// `bench thermal --method`.
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+pub(crate) enum ThermalMethodArg {
+    /// The stiff walk (the stand's gains, no stall handling, no heat constraint).
+    Stiff,
+    /// The default compliant walk.
+    Walk,
+    /// The compliant reactive walk.
+    Reactive,
+    /// The compliant walk without its heat constraint.
+    WalkNoHeat,
+    /// The compliant reactive walk without its heat constraint.
+    ReactiveNoHeat,
 }
 
 #[derive(Subcommand, Debug)]

@@ -6,7 +6,7 @@ use hexd::config::Config;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use super::args::{BenchArgs, BenchKind, CampaignPlant};
+use super::args::{BenchArgs, BenchKind, CampaignPlant, ThermalMethodArg};
 use super::config::{BUILTIN_CONFIG, DEFAULT_CONFIG_PATH, load_with};
 use super::report;
 
@@ -30,6 +30,7 @@ pub(crate) fn bench_command(args: BenchArgs) -> ExitCode {
         speed,
         check,
         imu_source,
+        method,
     } = args;
     // `thermal --seed S`: the simulator's seed (noise, homing errors, the IMU's draws).
     let thermal_seed = seed.filter(|_| matches!(which, BenchKind::Thermal));
@@ -58,6 +59,7 @@ pub(crate) fn bench_command(args: BenchArgs) -> ExitCode {
             || minutes.is_some()
             || speed.is_some()
             || json.is_some()
+            || !method.is_empty()
         {
             eprintln!("hexd bench: `report` takes --config and --check only");
             return ExitCode::from(2);
@@ -74,6 +76,7 @@ pub(crate) fn bench_command(args: BenchArgs) -> ExitCode {
             || plants.is_some()
             || !trial.is_empty()
             || plot.is_some()
+            || !method.is_empty()
         {
             eprintln!("hexd bench: `campaign` takes --hours, --seed, --plant and --json only");
             return ExitCode::from(2);
@@ -85,7 +88,7 @@ pub(crate) fn bench_command(args: BenchArgs) -> ExitCode {
         return ExitCode::from(2);
     }
     let choice = match BenchChoice::new(
-        which, terrain, seeds, plants, trial, seed, plot, record, minutes, speed,
+        which, terrain, seeds, plants, trial, seed, plot, record, minutes, speed, method,
     ) {
         Ok(c) => c,
         Err(e) => {
@@ -108,6 +111,8 @@ pub(crate) struct BenchChoice {
     record: Option<PathBuf>,
     minutes: f64,
     speed: f64,
+    /// `thermal --method`: these rows only (empty: all).
+    methods: Vec<hexd::bench::thermal::ThermalMethod>,
 }
 
 impl BenchChoice {
@@ -124,7 +129,11 @@ impl BenchChoice {
         record: Option<PathBuf>,
         minutes: Option<f64>,
         speed: Option<f64>,
+        methods: Vec<ThermalMethodArg>,
     ) -> Result<Self, String> {
+        if !methods.is_empty() && !matches!(which, BenchKind::Thermal) {
+            return Err("--method applies to `bench thermal` only".into());
+        }
         if record.is_some()
             && !matches!(
                 which,
@@ -218,6 +227,23 @@ impl BenchChoice {
             record,
             minutes: minutes.unwrap_or(hexd::bench::thermal::DEFAULT_MINUTES),
             speed: speed.unwrap_or(1.0),
+            methods: {
+                use hexd::bench::thermal::ThermalMethod as M;
+                let mut m: Vec<M> = Vec::new();
+                for a in methods {
+                    let v = match a {
+                        ThermalMethodArg::Stiff => M::Stiff,
+                        ThermalMethodArg::Walk => M::Walk,
+                        ThermalMethodArg::Reactive => M::Reactive,
+                        ThermalMethodArg::WalkNoHeat => M::WalkNoHeat,
+                        ThermalMethodArg::ReactiveNoHeat => M::ReactiveNoHeat,
+                    };
+                    if !m.contains(&v) {
+                        m.push(v);
+                    }
+                }
+                m
+            },
         })
     }
 
@@ -381,6 +407,7 @@ fn bench(
                 &terrains[0],
                 choice.minutes,
                 choice.speed,
+                &choice.methods,
             )?;
             both(&t, t.markdown())?
         }

@@ -178,7 +178,9 @@ pub fn thermal_run(
     let (mut tail_sum_c, mut tail_n) = (0.0f64, 0u64);
     let chunks = (seconds / STEER_PERIOD_S).round().max(1.0) as u64;
     let dt_s = c.control_dt_s();
-    let trace = std::env::var("HEXD_TRACE").is_ok();
+    let trace = std::env::var("HEXD_TRACE").ok();
+    let fine = trace.as_deref() == Some("fine");
+    let trace = trace.is_some();
     let mut flipped_at_s: Option<f64> = None;
     let (mut max_pitch, mut max_roll) = (0.0f64, 0.0f64);
     let mut tilt_cycles = 0u64;
@@ -205,7 +207,27 @@ pub fn thermal_run(
         let pose = rig.plant();
         let y_m = pose.body_position_m.y - p0.y;
         let turn = steer(y_m, pose.body_rpy_rad[2] - yaw0);
-        if trace && i.is_multiple_of(10) {
+        if fine {
+            let snap = rig.snapshot();
+            eprintln!(
+                "t={:.1} x={:.2} rpy={:?} rate p={:+.0} r={:+.0} tilt_cf={:.2} turn={turn:+.2} legs={:?} paused={}",
+                rig.time_s() - t0,
+                pose.body_position_m.x - p0.x,
+                pose.body_rpy_rad.map(|a| a.to_degrees().round()),
+                snap.imu.pitch_rate_rad_s.to_degrees(),
+                snap.imu.roll_rate_rad_s.to_degrees(),
+                snap.imu.tilt_clock_factor,
+                snap.legs
+                    .iter()
+                    .map(|l| l
+                        .angle_rad
+                        .rem_euclid(std::f64::consts::TAU)
+                        .to_degrees()
+                        .round())
+                    .collect::<Vec<_>>(),
+                snap.paused,
+            );
+        } else if trace && i.is_multiple_of(10) {
             let snap = rig.snapshot();
             eprintln!(
                 "t={:.1} x={:.2} y={:.2} yaw={:+.0}° turn={turn:+.2} rpy={:?} {:?} {:?} temps={:?} faults={:?}",
@@ -326,25 +348,66 @@ pub fn thermal_run(
     })
 }
 
+/// One row of the table: a walk and whether its heat constraint is on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ThermalMethod {
+    /// `walk.tracking = "stiff"`, no stall handling, no heat constraint.
+    Stiff,
+    /// The default compliant walk.
+    Walk,
+    /// The compliant walk with eq. 35's load sharing.
+    Reactive,
+    /// The compliant walk, `walk.heat_min_speed = 1`.
+    WalkNoHeat,
+    /// The reactive walk, `walk.heat_min_speed = 1`.
+    ReactiveNoHeat,
+}
+
+impl ThermalMethod {
+    /// Every row, in the table's order.
+    pub const ALL: [ThermalMethod; 5] = [
+        ThermalMethod::Stiff,
+        ThermalMethod::Walk,
+        ThermalMethod::Reactive,
+        ThermalMethod::WalkNoHeat,
+        ThermalMethod::ReactiveNoHeat,
+    ];
+
+    /// Tracking, reactive, heat constraint.
+    fn setup(self) -> (WalkTracking, bool, bool) {
+        match self {
+            ThermalMethod::Stiff => (WalkTracking::Stiff, false, true),
+            ThermalMethod::Walk => (WalkTracking::Compliant, false, true),
+            ThermalMethod::Reactive => (WalkTracking::Compliant, true, true),
+            ThermalMethod::WalkNoHeat => (WalkTracking::Compliant, false, false),
+            ThermalMethod::ReactiveNoHeat => (WalkTracking::Compliant, true, false),
+        }
+    }
+}
+
 /// Stiff walk, compliant walk and compliant reactive walk (with and without the heat
-/// constraint), `minutes` each on `terrain`.
+/// constraint), `minutes` each on `terrain`; `methods` picks the rows (empty: all of them, in
+/// [`ThermalMethod::ALL`]'s order).
 pub fn bench_thermal(
     cfg: &Config,
     terrain: &str,
     minutes: f64,
     speed: f64,
+    methods: &[ThermalMethod],
 ) -> Result<ThermalTable, BenchError> {
     let seconds = minutes * 60.0;
-    let rows = [
-        (WalkTracking::Stiff, false, true),
-        (WalkTracking::Compliant, false, true),
-        (WalkTracking::Compliant, true, true),
-        (WalkTracking::Compliant, false, false),
-        (WalkTracking::Compliant, true, false),
-    ]
-    .into_iter()
-    .map(|(t, r, h)| thermal_run(cfg, terrain, seconds, t, r, h, speed))
-    .collect::<Result<Vec<_>, _>>()?;
+    let methods = if methods.is_empty() {
+        &ThermalMethod::ALL[..]
+    } else {
+        methods
+    };
+    let rows = methods
+        .iter()
+        .map(|m| {
+            let (t, r, h) = m.setup();
+            thermal_run(cfg, terrain, seconds, t, r, h, speed)
+        })
+        .collect::<Result<Vec<_>, _>>()?;
     Ok(ThermalTable {
         terrain: terrain.into(),
         seed: cfg.sim.seed,
