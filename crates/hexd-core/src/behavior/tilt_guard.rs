@@ -1,5 +1,5 @@
-//! The walks' tilt guard, pure: slow the clock, and stop the walk, before the body pitches or
-//! rolls past its limit.
+//! The walks' tilt guard, pure: slow the clock, then hold it, before the body pitches or rolls
+//! past its limit, and stop the walk if the body gets there anyway.
 //!
 //! Over repeated blocks a full-speed walk climbs a block nose up, and a stride that lifts the
 //! front further tips the body over backwards onto its back. What decides it is the body's
@@ -8,9 +8,15 @@
 //! `walk.tilt_horizon_s` ahead with its rate (a body rotating towards the limit is caught
 //! before it gets there; one rotating back is not held up), and the worse of the two, as a
 //! fraction of its limit, sets the clock: 1 up to `walk.tilt_slow_fraction`, then linearly down
-//! to `walk.tilt_min_clock` at the limit. A slower clock pushes the body up the block with less
-//! momentum, and the legs in stance keep their grip. At the limit itself the walk asks to stop:
-//! the supervisor pauses it into the reactive stand.
+//! to `walk.tilt_min_clock` at the limit (0 by default: the clock holds, both tripods keep the
+//! angles they have, and nothing lifts off). The same factor scales the turn: a body the guard
+//! slows is not also steered, since a differential stride on a block's edge loads one side.
+//!
+//! Only the body itself at a limit (not its extrapolation) asks the walk to stop: the
+//! supervisor then pauses it into the reactive stand. Traced tip-overs of the stiff walk over
+//! 9.2 cm blocks showed why not earlier: a pause at 55–62° nose up sent the swinging tripod
+//! to the stand's pose while the body stood on its rear legs, and the body went over during
+//! the pause; a held clock leaves the legs where they hold the body.
 
 use crate::config::WalkConfig;
 use crate::model::attitude::ImuSample;
@@ -22,7 +28,7 @@ pub struct TiltVerdict {
     pub clock_factor: f64,
     /// The worse of pitch and roll (extrapolated) as a fraction of its limit.
     pub fraction: f64,
-    /// At (or past) a limit: the walk should stop.
+    /// The body itself at (or past) a limit: the walk should stop.
     pub stop: bool,
 }
 
@@ -66,8 +72,8 @@ pub fn judge(cfg: &WalkConfig, body: &ImuSample) -> TiltVerdict {
         cfg.tilt_roll_limit_rad,
     );
     let fraction = pitch.max(roll);
-    // Where the body is now, without the rates: a stop needs the body itself well into the
-    // slow band, so a rate spike on level ground (a toe striking) slows but never stops.
+    // Where the body is now, without the rates: only the body itself at a limit stops the walk
+    // (a rate spike on level ground, a toe striking, slows at most).
     let now = (body.pitch_rad.abs() / cfg.tilt_pitch_limit_rad.max(1e-6))
         .max(body.roll_rad.abs() / cfg.tilt_roll_limit_rad.max(1e-6));
     let slow = cfg.tilt_slow_fraction.clamp(0.0, 0.999);
@@ -82,7 +88,7 @@ pub fn judge(cfg: &WalkConfig, body: &ImuSample) -> TiltVerdict {
     TiltVerdict {
         clock_factor,
         fraction,
-        stop: fraction >= 1.0 && now >= slow,
+        stop: now >= 1.0,
     }
 }
 
@@ -125,7 +131,7 @@ impl RateFilter {
 /// The reason a walk stopped for its tilt, for the event.
 pub fn stop_reason(cfg: &WalkConfig, body: &ImuSample) -> String {
     format!(
-        "body pitch {:+.0}° ({:+.0}°/s), roll {:+.0}° ({:+.0}°/s) would pass the tilt limit \
+        "body pitch {:+.0}° ({:+.0}°/s), roll {:+.0}° ({:+.0}°/s) at the tilt limit \
          (pitch ±{:.0}°, roll ±{:.0}°)",
         body.pitch_rad.to_degrees(),
         body.pitch_rate_rad_s.to_degrees(),
@@ -172,24 +178,24 @@ mod tests {
     }
 
     #[test]
-    fn a_body_rotating_towards_the_limit_is_caught_early_and_one_coming_back_is_not() {
+    fn a_body_rotating_towards_the_limit_is_held_early_and_one_coming_back_is_not() {
         let c = WalkConfig::default();
         let lim = c.tilt_pitch_limit_rad;
-        // Into the slow band now, at a rate that passes the limit within the horizon.
+        // Into the slow band now, at a rate that passes the limit within the horizon: the
+        // clock is at its minimum (held), the walk not stopped (the body is not there).
         let rate = 0.6 * lim / c.tilt_horizon_s;
         let up = judge(
             &c,
             &body(0.0, (c.tilt_slow_fraction + 0.05) * lim, 0.0, rate),
         );
-        assert!(up.stop, "{up:?}");
-        // Half the limit and heading there: slowed, not stopped (not in the slow band yet).
-        let early = judge(&c, &body(0.0, 0.5 * lim, 0.0, rate));
-        assert!(
-            !early.stop && early.clock_factor == c.tilt_min_clock,
-            "{early:?}"
-        );
-        let back = judge(&c, &body(0.0, 0.5 * lim, 0.0, -rate));
+        assert!(!up.stop && up.clock_factor == c.tilt_min_clock, "{up:?}");
+        // Below the slow band now and heading there: slowed already.
+        let early = judge(&c, &body(0.0, 0.4 * lim, 0.0, rate));
+        assert!(!early.stop && early.clock_factor < 1.0, "{early:?}");
+        let back = judge(&c, &body(0.0, 0.4 * lim, 0.0, -rate));
         assert_eq!(back.clock_factor, 1.0, "{back:?}");
+        // The body itself at the limit, whichever way it rotates: stop.
+        assert!(judge(&c, &body(0.0, lim, 0.0, -rate)).stop);
     }
 
     #[test]
@@ -221,5 +227,6 @@ mod tests {
         let c = WalkConfig::default();
         assert_eq!(judge(&c, &body(f64::NAN, 0.0, 0.0, 0.0)), TiltVerdict::NONE);
         assert!(stop_reason(&c, &body(0.1, 0.7, 0.0, 1.0)).contains("pitch +40°"));
+        assert!(stop_reason(&c, &body(0.1, 0.7, 0.0, 1.0)).contains("at the tilt limit"));
     }
 }

@@ -275,26 +275,24 @@ config_keys! {
         heat_min_speed: f64 = 0.3, range [0.05, 1.0];
         /// The tilt guard (needs a fresh IMU, `imu.source`): body pitch and roll, each extrapolated
         /// `tilt_horizon_s` ahead with its rate, are compared with these limits, rad. From
-        /// `tilt_slow_fraction` of a limit the walk's clock slows, linearly down to
-        /// `tilt_min_clock` of its rate at the limit; at the limit the walk stops into the reactive
-        /// stand (a pause: resume walks on). Above what a walk over flat ground or Table IV's
-        /// 9.2 cm step ever pitches, below where a body tips over backwards off a block.
-        /// Off by default: with these limits it never slowed a walk on flat ground and left
-        /// Table IV as it is, but over repeated 9.2 cm blocks it did not stop the stiff walk
-        /// tipping over when it turned on them (the body went over within a second, faster
-        /// than a pause stops it), and the two default walks did not tip over with it or
-        /// without it (docs/behaviors.md).
+        /// `tilt_slow_fraction` of a limit the walk's clock and its turn slow, linearly down to
+        /// `tilt_min_clock` at the limit (0: the clock holds, both tripods keep their angles);
+        /// the body itself at a limit stops the walk into the reactive stand (a pause: resume
+        /// walks on). Over repeated 9.2 cm blocks it kept the stiff walk from tipping over in
+        /// five two-minute runs (one of five tipped over without it). Off by default: on flat
+        /// ground it slows the stiff walk (7 % of a minute), though never the compliant walks
+        /// (docs/behaviors.md).
         tilt_guard: bool = false;
         /// Tilt guard: the body pitch limit, rad.
         tilt_pitch_limit_rad: f64 = 1.2, unit "rad", range [0.05, 1.5];
         /// Tilt guard: the body roll limit, rad.
         tilt_roll_limit_rad: f64 = 0.9, unit "rad", range [0.05, 1.5];
         /// Tilt guard: the clock slows from this fraction of a limit …
-        tilt_slow_fraction: f64 = 0.7, range [0.1, 1.0];
+        tilt_slow_fraction: f64 = 0.5, range [0.1, 1.0];
         /// Tilt guard: how far ahead pitch and roll are extrapolated with their rates, s.
         tilt_horizon_s: f64 = 0.15, unit "s", range [0.0, 2.0];
         /// Tilt guard: … linearly down to this fraction of its rate at the limit.
-        tilt_min_clock: f64 = 0.2, range [0.0, 1.0];
+        tilt_min_clock: f64 = 0.0, range [0.0, 1.0];
     }
 
     /// Reactive walk (paper eq. 35).

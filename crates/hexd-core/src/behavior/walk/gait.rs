@@ -254,9 +254,13 @@ impl Walk {
         }
     }
 
+    /// The turn ramps towards the command, scaled by the tilt guard's factor: a body the guard
+    /// slows for its pitch or roll is not also steered (a differential stride on a block's
+    /// edge loads one side's legs and rolls the body off them).
     pub(super) fn ramp_turn(&mut self, dt_s: f64) {
         let step = dt_s / self.cfg.ramp_s;
-        let d = (self.cmd_turn - self.turn).clamp(-step, step);
+        let want = self.cmd_turn * self.tilt_factor.clamp(0.0, 1.0);
+        let d = (want - self.turn).clamp(-step, step);
         self.turn += d;
         self.turn_rate = if dt_s > 0.0 { d / dt_s } else { 0.0 };
     }

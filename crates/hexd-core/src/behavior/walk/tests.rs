@@ -485,3 +485,52 @@ fn an_extended_clock_keeps_the_nominal_stance_and_lengthens_it_at_both_ends() {
     // No extension: the plain clock.
     assert_eq!(extended_clock(1.3, d, sw, 0.0), (1.3, d, sw));
 }
+
+#[test]
+fn the_tilt_guard_holds_the_clock_and_the_turn_of_a_body_heading_for_its_pitch_limit() {
+    use crate::model::attitude::ImuSample;
+    let mut cfg = Config::default();
+    cfg.walk.tilt_guard = true;
+    let lim = cfg.walk.tilt_pitch_limit_rad;
+    let mut obs = obs_at([0.0; 6]);
+    let mut w = Walk::new(&cfg, &obs, None);
+    run(&mut w, &obs, cfg.walk.ramp_s + 0.1);
+    w.set_walk_command(1.0, 1.0);
+    obs.body = Some(ImuSample::from_euler([0.0; 3], [0.0; 3]));
+    run(&mut w, &obs, 3.0);
+    let (c0, _) = w.clock();
+    let sweep0 = w.sweep_of(0);
+    assert!(w.status().walk.is_some_and(|s| s.tilt_clock_factor == 1.0));
+    // Nose up past the slow band and still rising: within the horizon it would pass the
+    // limit, so the clock holds and the turn ramps out; the body is not at the limit, so the
+    // walk does not ask to stop.
+    let rate = lim / cfg.walk.tilt_horizon_s;
+    obs.body = Some(ImuSample::from_euler(
+        [0.0, 0.6 * lim, 0.0],
+        [0.0, rate, 0.0],
+    ));
+    run(&mut w, &obs, 0.5);
+    let (c1, _) = w.clock();
+    run(&mut w, &obs, 1.5);
+    let (c2, _) = w.clock();
+    assert!(c2 - c1 < 1e-9, "the clock moved {} cycles", c2 - c1);
+    assert!(c1 > c0, "it ran before the guard");
+    let g = cfg.walk.turn_gain;
+    assert!(
+        (w.sweep_of(0) - cfg.walk.sweep_rad).abs() < 1e-9,
+        "turning: sweep {} (was {sweep0}, gain {g})",
+        w.sweep_of(0)
+    );
+    let status = w.status().walk.expect("walk status");
+    assert_eq!(status.tilt_clock_factor, cfg.walk.tilt_min_clock);
+    assert!(status.tilt_stop.is_none());
+    // Back to level: walking and turning again.
+    obs.body = Some(ImuSample::from_euler([0.0; 3], [0.0; 3]));
+    run(&mut w, &obs, 2.0);
+    assert!(w.clock().0 > c2 + 0.5);
+    assert!((w.sweep_of(0) - cfg.walk.sweep_rad * (1.0 - g)).abs() < 1e-9);
+    // The body itself at the limit: the walk asks to stop.
+    obs.body = Some(ImuSample::from_euler([0.0, lim, 0.0], [0.0; 3]));
+    run(&mut w, &obs, 0.1);
+    assert!(w.status().walk.is_some_and(|s| s.tilt_stop.is_some()));
+}
