@@ -16,7 +16,7 @@ pub struct PhaseAdapter {
     offsets_rad: [f64; LEG_COUNT],
     /// `share`: the low-pass of τ_k², N²·m² (the copper-loss estimate; I ∝ τ).
     heat: LowPass6,
-    /// `share`: each leg's stance extension, cycles (0 under `paper`).
+    /// `share`: each leg's stance extension, cycles (negative: shortened; 0 under `paper`).
     extension: [f64; LEG_COUNT],
 }
 
@@ -68,8 +68,40 @@ impl PhaseAdapter {
             filter: LowPass6::new(cfg.filter_tau_s),
             offsets_rad: offsets_rad.map(|o| if o.is_finite() { o.clamp(-m, m) } else { 0.0 }),
             heat: LowPass6::new(cfg.heat_tau_s),
-            extension: [0.0; LEG_COUNT],
+            extension: Self::prior_extension(cfg),
         }
+    }
+
+    /// Leg k is alone on its side of its tripod (the middle legs of the alternating tripod).
+    pub fn is_lone(leg: usize) -> bool {
+        TRIPODS[tripod_of(leg)]
+            .iter()
+            .filter(|j| is_left(**j) == is_left(leg))
+            .count()
+            == 1
+    }
+
+    /// The extensions the `share` law starts from (`extension_prior`): the static load
+    /// split's equilibrium, scaled. A lone leg carries its side's half of the weight alone, so
+    /// it is the hottest on its side: it starts shortened, and the other tripod's legs on its
+    /// side start extended into its stance.
+    pub fn prior_extension(cfg: &ReactiveWalkConfig) -> [f64; LEG_COUNT] {
+        if cfg.law != ReactiveWalkLaw::Share {
+            return [0.0; LEG_COUNT];
+        }
+        let f = cfg.extension_prior.clamp(0.0, 1.0);
+        std::array::from_fn(|k| {
+            let beside_a_lone_leg = (0..LEG_COUNT).any(|i| {
+                Self::is_lone(i) && tripod_of(i) != tripod_of(k) && is_left(i) == is_left(k)
+            });
+            if Self::is_lone(k) {
+                -f * cfg.max_duty_shortening
+            } else if beside_a_lone_leg {
+                f * cfg.max_duty_extension
+            } else {
+                0.0
+            }
+        })
     }
 
     pub fn offsets(&self) -> [f64; LEG_COUNT] {
@@ -87,9 +119,14 @@ impl PhaseAdapter {
     pub fn set_config(&mut self, cfg: &ReactiveWalkConfig) {
         self.cfg = cfg.clone();
         self.filter.set_tau(cfg.filter_tau_s);
+        self.heat.set_tau(cfg.heat_tau_s);
         let m = cfg.max_offset_rad;
         for o in &mut self.offsets_rad {
             *o = o.clamp(-m, m);
+        }
+        let (lo, hi) = (-cfg.max_duty_shortening, cfg.max_duty_extension);
+        for e in &mut self.extension {
+            *e = e.clamp(lo, hi);
         }
     }
 
@@ -171,11 +208,11 @@ impl PhaseAdapter {
             let q = self.heat.update(&sq, dt_s);
             let h = heat_excess(&q, &obs.winding_temp_c, self.cfg.heat_temp_scale_k);
             let (heat_rate, ext_rate) = Self::share_law(&self.cfg, &h, &contact);
-            let e = self.cfg.max_duty_extension;
+            let (lo, hi) = (-self.cfg.max_duty_shortening, self.cfg.max_duty_extension);
             for k in 0..LEG_COUNT {
                 rate[k] += heat_rate[k];
                 let strides = stride_rate_hz.abs() * dt_s;
-                self.extension[k] = (self.extension[k] + ext_rate[k] * strides).clamp(0.0, e);
+                self.extension[k] = (self.extension[k] + ext_rate[k] * strides).clamp(lo, hi);
             }
         }
         let m = self.cfg.max_offset_rad;

@@ -45,7 +45,10 @@
 //! q_k   = low-pass(τ_k², heat_tau_s)                          (copper-loss estimate, I ∝ τ)
 //! h_k   = q_k / q̄ − 1 + (T_k − T̄) / heat_temp_scale_k           (heat excess, zero mean)
 //! φ̇_0,k = eq. 35 + κ_h · h_k             (stance legs in contact; |φ_0,k| ≤ max_offset_rad)
-//! de_k/dP = κ_s · min(h̄_k − h_k, −h_k)   (per stride P; every leg; 0 ≤ e_k ≤ max_duty_extension)
+//! de_k/dP = κ_s · min(h̄_k − h_k, −h_k)   (per stride P; every leg;
+//!                                          −max_duty_shortening ≤ e_k ≤ max_duty_extension)
+//! e_k(0) = extension_prior · (−max_duty_shortening for a lone leg,
+//!                             +max_duty_extension for the other tripod's legs on its side)
 //! ```
 //!
 //! h̄_k is the mean heat excess of the other tripod's legs on k's side (for LF and LR: LM; for
@@ -59,6 +62,26 @@
 //! lets only a leg with heat to spare take load: a leg warmer than the mean gives its extension
 //! back even beside a hotter one (measured: without it, a warm rear leg extended toward the
 //! middle leg beside it without relieving it, and became the hottest leg on flat ground).
+//!
+//! **Shortening.** A negative e_k shortens the stance the same way (e_k/2 at each end, the
+//! sweep narrowed with it, the stance speed unchanged): the hot lone leg lands later and
+//! lifts off earlier. The ends of a stance are its costliest part — the toe is furthest from
+//! under the hip, so a vertical load F costs a torque F·L·sin θ — and they are exactly the
+//! stride's double support, when the other tripod's legs on that side are on the ground: the
+//! shortened lone leg hands those ends to its two side-mates, whose shares cost
+//! 2·(W/4)² = W²/8 where the lone leg alone cost (W/2)² = W²/4. The bound,
+//! `max_duty_shortening` ≤ 2d − 1 (validated), keeps every side with a leg on the ground:
+//! the lone leg lifts off no earlier than its side-mates land.
+//!
+//! **The prior.** The static split above says which legs are hot before any torque is measured:
+//! the lone legs. The heat loop's equilibrium on the nominal plant is therefore the bounds —
+//! lone legs shortened, their side-mates extended — and an integrator at κ_s, inside its
+//! margin, needs several strides to get there (at 0.25 per stride and h ≈ 0.5, about six). A
+//! walk of a few strides would spend most of its heat before the law acts, so the extensions
+//! start at `extension_prior` of that equilibrium and the loop moves them from there: on a
+//! plant where a front or rear leg is the hot one, the same law gives the extension back (a
+//! leg warmer than the mean always shortens or stops extending). The prior is a constant of the
+//! law, not a state read from anywhere: the law stays a function of the observation.
 //!
 //! **Equilibrium.** de_k/dP = 0 inside the bound means h_k = min(h̄_k, 0): a side-mate extends
 //! until it is as warm as the leg it relieves or as the mean leg (or the bound stops it). The heat term's equilibrium is h_k = 0
@@ -83,7 +106,9 @@
 //! **Stability** (`hexd bench analysis`, `model::stability::walk_stability_report`): κ_d and κ_h
 //! close the loop offset → stance servo → pinned toe → torque → filter → offset (κ_h through the
 //! heat filter, linearised: δh_k ≈ (5/3)·δ|τ_k|/τ_ref); κ_s closes an integrator through the
-//! heat filter and half a stride of dead time (a new extension acts at the next overlap); per
+//! heat filter and half a stride of dead time (a new extension acts at the next overlap; a
+//! shortening removes at most the lone leg's stance loss at its ends, (1 + h)/d ≈ 2.7 per
+//! cycle, inside the same sensitivity bound); per
 //! stride, so the dead time is half a stride at any speed and the heat filter's lag, counted in
 //! strides, is longest at full speed, which sets the limit. The
 //! defaults sit at most at half of each nominal limit and below every corner of the robust box.
@@ -217,6 +242,8 @@ mod tests {
             k_heat: 0.2,
             k_duty: 0.5,
             max_duty_extension: 0.1,
+            max_duty_shortening: 0.0,
+            extension_prior: 0.0,
             heat_temp_scale_k: 10.0,
             ..rw()
         }
@@ -337,5 +364,82 @@ mod tests {
             (overlap - (2.0 * (d - 0.5) + 0.1)).abs() < 0.02,
             "{overlap}"
         );
+    }
+
+    #[test]
+    fn the_prior_starts_the_lone_legs_short_and_their_side_mates_long() {
+        let rw = ReactiveWalkConfig {
+            max_duty_shortening: 0.1,
+            max_duty_extension: 0.12,
+            extension_prior: 0.5,
+            ..share()
+        };
+        // The middle legs (1, 4) are alone on their sides of their tripods.
+        let lone: Vec<usize> = (0..6).filter(|k| PhaseAdapter::is_lone(*k)).collect();
+        assert_eq!(lone, vec![1, 4]);
+        let e = PhaseAdapter::prior_extension(&rw);
+        for k in [1, 4] {
+            assert!((e[k] + 0.05).abs() < 1e-12, "{e:?}");
+        }
+        for k in [0, 2, 3, 5] {
+            assert!((e[k] - 0.06).abs() < 1e-12, "{e:?}");
+        }
+        let a = PhaseAdapter::new(&rw, [0.0; 6]);
+        assert_eq!(a.extensions(), e);
+        // No prior, or the paper law: the nominal duty.
+        let none = ReactiveWalkConfig {
+            extension_prior: 0.0,
+            ..rw.clone()
+        };
+        assert_eq!(PhaseAdapter::prior_extension(&none), [0.0; 6]);
+        let paper = ReactiveWalkConfig {
+            law: ReactiveWalkLaw::Paper,
+            ..rw
+        };
+        assert_eq!(PhaseAdapter::prior_extension(&paper), [0.0; 6]);
+        assert_eq!(PhaseAdapter::new(&paper, [0.0; 6]).extensions(), [0.0; 6]);
+    }
+
+    #[test]
+    fn a_hot_lone_leg_shortens_its_stance_down_to_the_bound() {
+        let mut cfg = Config {
+            reactive_walk: ReactiveWalkConfig {
+                max_duty_shortening: 0.1,
+                ..share()
+            },
+            ..Config::default()
+        };
+        let w = walk_with_a_heavy_right_middle(&cfg);
+        let e = w.stance_extensions();
+        assert!((e[4] + 0.1).abs() < 1e-12, "{e:?}");
+        assert!(
+            (e[3] - 0.1).abs() < 1e-12 && (e[5] - 0.1).abs() < 1e-12,
+            "{e:?}"
+        );
+        for x in e {
+            assert!((-0.1 - 1e-12..=0.1 + 1e-12).contains(&x), "{e:?}");
+        }
+        // Over a stride the right middle is in stance d − 0.1 of it, and the right side always
+        // has a leg on the ground.
+        let mut w = w;
+        let obs = obs_at([0.0; 6]);
+        let (mut n, mut rm, mut gap) = (0usize, 0usize, 0usize);
+        for _ in 0..((cfg.walk.period_s / 0.005).round() as usize) {
+            w.step(&obs, 0.005);
+            let st = w.stance();
+            n += 1;
+            rm += usize::from(st[4]);
+            gap += usize::from(!(st[3] || st[4] || st[5]));
+        }
+        let duty = rm as f64 / n as f64;
+        assert!((duty - (cfg.walk.duty - 0.1)).abs() < 0.02, "{duty}");
+        assert_eq!(gap, 0);
+        // Tightening the bound live pulls the extensions in.
+        cfg.reactive_walk.max_duty_shortening = 0.05;
+        cfg.reactive_walk.max_duty_extension = 0.05;
+        w.set_config(&cfg);
+        for x in w.stance_extensions() {
+            assert!(x.abs() <= 0.05 + 1e-12);
+        }
     }
 }

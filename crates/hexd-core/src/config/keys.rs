@@ -312,9 +312,18 @@ config_keys! {
     /// narrow sweep a 0.2 rad bound was much worse (on the quasi-static plant, and on the dynamic
     /// one with wide corners: +92 %): the shifted footfalls meet the block in flight.
     ///
-    /// The `share` law (same bench, 10 seeds, this round's plant): κ_s = 0.25 per stride with the
-    /// 0.12 cycle bound cut the peak leg 11.3 % against eq. 35's 14.5 % over the step (−2.2 %
-    /// against −0.4 % on flat ground), so `paper` stays the default. κ_s is below half its limit
+    /// The `share` law (same bench, 10 seeds, an earlier plant): κ_s = 0.25 per stride with the
+    /// 0.12 cycle extension bound (no shortening) cut the peak leg 11.3 % against eq. 35's 14.5 %
+    /// over the step. Extending the front and rear legs into the lone legs' stance raised the
+    /// total and moved the peak to the rear legs (3 seeds: −12.8 % with the extension starting at
+    /// its bound, −1.6 % with the lone legs also shortened); shortening the lone legs instead,
+    /// from the static split's prior (`extension_prior` 1, `max_duty_shortening` 0.1, no
+    /// extension), measured −17.2 % over 10 seeds (eq. 35 −14.5 %) with 9.3 % less energy than
+    /// open loop, −8.2 % on multibody legs (eq. 35 −8.0 %), and on `robust-walk --plants 20` a
+    /// median −15.9 % with 4 of 20 plants worse than open loop (eq. 35: +0.1 %, 10 of 20). Flat
+    /// ground's yaw drift is worse (1.52 against eq. 35's 1.11 °/m), so `paper` stays the
+    /// default. The heat term κ_h = 0.1 made one low-friction plant stall
+    /// against its current limit and not arrive: 0 by default. κ_s is below half its limit
     /// (0.53 per stride, `hexd bench analysis`) and below the box's worst corner (0.26); κ_h
     /// measured worse at 0.1 and is 0 by default (its limit is two orders of magnitude higher).
     table [reactive_walk] ReactiveWalkConfig {
@@ -340,7 +349,20 @@ config_keys! {
         k_duty: f64 = 0.25, unit "cycles/stride", range [0.0, 10.0];
         /// `share`: bound on each leg's stance extension (added to `walk.duty`, half at each end of
         /// the stance, the sweep widened with it so the stance speed is unchanged), cycles.
-        max_duty_extension: f64 = 0.12, unit "cycles", range [0.0, 0.3];
+        max_duty_extension: f64 = 0.0, unit "cycles", range [0.0, 0.3];
+        /// `share`: bound on each leg's stance shortening (a leg hotter than the other tripod's
+        /// legs on its side and than the mean leg lands later and lifts off earlier, half at each
+        /// end, its sweep narrowed with it), cycles; at most 2·`walk.duty` − 1, the stride's
+        /// double support, so a leg alone on its side of its tripod never leaves the side without
+        /// a leg on the ground.
+        max_duty_shortening: f64 = 0.1, unit "cycles", range [0.0, 0.3];
+        /// `share`: where the stance extensions start, as a fraction of their bounds: the static
+        /// load split's equilibrium (a leg alone on its side of its tripod carries that side's
+        /// half of the weight alone, so it is the hot one: it starts shortened by this fraction
+        /// of `max_duty_shortening`, the other tripod's legs on its side extended by this fraction
+        /// of `max_duty_extension`); the heat loop moves them from there. 0: every leg starts at
+        /// the nominal duty.
+        extension_prior: f64 = 1.0, range [0.0, 1.0];
         /// `share`: time constant of the low-pass of τ_k² (the copper-loss estimate the heat excess
         /// is computed from), s.
         heat_tau_s: f64 = 1.0, unit "s", range [0.05, 600.0];

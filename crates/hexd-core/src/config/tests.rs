@@ -388,3 +388,22 @@ fn live_keys_are_numeric_keys_at_their_index() {
         );
     }
 }
+
+/// The share law may shorten a stance by at most the stride's double support (2·duty − 1), so
+/// a lone leg's side always has a leg on the ground; the paper law never shortens, so the bound
+/// is not checked for it.
+#[test]
+fn a_stance_shortening_beyond_the_double_support_is_refused() {
+    let mut cfg = Config::default();
+    cfg.reactive_walk.law = ReactiveWalkLaw::Share;
+    cfg.walk.duty = 0.55;
+    cfg.reactive_walk.max_duty_shortening = 0.1;
+    cfg.validate().unwrap();
+    cfg.reactive_walk.max_duty_shortening = 0.15;
+    let e = cfg.validate().unwrap_err();
+    let issues = e.issues();
+    assert_eq!(issues.len(), 1, "{issues:?}");
+    assert_eq!(issues[0].path, "reactive_walk.max_duty_shortening");
+    cfg.reactive_walk.law = ReactiveWalkLaw::Paper;
+    cfg.validate().unwrap();
+}

@@ -75,6 +75,17 @@ impl Config {
                  of the stride to recirculate)",
             );
         }
+        // A shorter stance than the double support allows would leave a lone leg's side with
+        // no leg on the ground at its ends.
+        if self.reactive_walk.law == ReactiveWalkLaw::Share
+            && self.reactive_walk.max_duty_shortening > 2.0 * self.walk.duty - 1.0 + 1e-9
+        {
+            v.issue(
+                "reactive_walk.max_duty_shortening",
+                "must be ≤ 2·walk.duty − 1 (the stride's double support: a shorter stance leaves \
+                 a leg alone on its side of its tripod without a side-mate on the ground)",
+            );
+        }
         if self.walk.heat_slow_fraction >= self.safety.temp_warn_fraction {
             v.issue(
                 "walk.heat_slow_fraction",

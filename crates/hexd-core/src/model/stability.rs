@@ -407,7 +407,8 @@ pub fn stability_report(cfg: &Config) -> StabilityReport {
 /// `behavior::reactive_walk`): a lone leg carries half the weight alone on its side and a
 /// sixth once both side-mates of the other tripod are down, so each cycle of overlap takes
 /// 8/36 of its single-support loss rate off it; with single support 0.45 of the stride and the
-/// lone leg at 1.5× the mean loss that is 2.9, plus 0.4 for the side-mates it loads. Rounded up.
+/// lone leg at 1.5× the mean loss that is 2.9, plus 0.4 for the side-mates it loads. A cycle of
+/// shortening removes at most the lone leg's own stance loss over it, (1 + h)/d ≈ 2.7. Rounded up.
 pub const DUTY_SENSITIVITY_PER_CYCLE: f64 = 4.0;
 
 /// The largest stable gain K of the loop K·e^{−sT}/(s·(1 + sτ)) (an integrator acting through a

@@ -68,16 +68,19 @@ pub fn clock_angle_smooth(
 }
 
 /// A leg's clock with its stance extended by `extension` cycles: (phase, duty, sweep) to give
-/// [`clock_angle_smooth`]. The duty grows to d + e, the phase moves e/2 on so the stance (now
-/// e/2 longer at each end) stays centred on φ_0, and the sweep grows to φ_s·(d + e)/d (at most
-/// π), so the stance speed φ_s/d and the angle at every point of the nominal stance are those
-/// of the plain clock. e ≤ 0 is the plain clock.
+/// [`clock_angle_smooth`]. The duty becomes d + e, the phase moves e/2 on so the stance (now
+/// e/2 longer at each end) stays centred on φ_0, and the sweep becomes φ_s·(d + e)/d (at most
+/// π), so the stance speed φ_s/d and the angle at every point of the stance both clocks share
+/// are those of the plain clock. A negative e shortens the stance the same way, e/2 at each
+/// end (the leg lands later and lifts off earlier at the same stance speed), down to a duty of
+/// a tenth of the stride. e = 0 is the plain clock.
 pub fn extended_clock(phase: f64, duty: f64, sweep_rad: f64, extension: f64) -> (f64, f64, f64) {
-    if extension <= 0.0 || !extension.is_finite() {
+    if extension == 0.0 || !extension.is_finite() || duty <= 0.0 {
         return (phase, duty, sweep_rad);
     }
-    let sweep = (sweep_rad * (duty + extension) / duty).min(std::f64::consts::PI);
-    (phase + extension / 2.0, duty + extension, sweep)
+    let e = extension.max(0.1_f64.min(duty) - duty);
+    let sweep = (sweep_rad * (duty + e) / duty).min(std::f64::consts::PI);
+    (phase + e / 2.0, duty + e, sweep)
 }
 
 /// True when the fractional phase is in stance.

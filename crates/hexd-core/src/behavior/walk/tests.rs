@@ -485,3 +485,44 @@ fn an_extended_clock_keeps_the_nominal_stance_and_lengthens_it_at_both_ends() {
     // No extension: the plain clock.
     assert_eq!(extended_clock(1.3, d, sw, 0.0), (1.3, d, sw));
 }
+
+#[test]
+fn a_shortened_clock_keeps_the_inner_stance_and_cuts_both_ends() {
+    let (d, sw, o, e) = (0.55, 1.1, 0.1, -0.1);
+    let (_, de, se) = extended_clock(3.0, d, sw, e);
+    assert!(
+        (de - 0.45).abs() < 1e-12 && (se - 0.9).abs() < 1e-12,
+        "{de} {se}"
+    );
+    // Every point of the shortened stance: the plain clock's angle (same stance speed).
+    for i in 0..=100 {
+        let p = 3.05 + 0.45 * i as f64 / 100.0 * 0.999;
+        let (pe, de, se) = extended_clock(p, d, sw, e);
+        let a = clock_angle(p, d, sw, o).0;
+        let ae = clock_angle(pe, de, se, o).0;
+        assert!((a - ae).abs() < 1e-9, "{p}: {a} {ae}");
+        assert!(in_stance(pe, de));
+    }
+    // The nominal stance's first and last e/2 are flight now.
+    for (p, st) in [
+        (3.04, false),
+        (3.06, true),
+        (3.0 + d - 0.06, true),
+        (3.0 + d - 0.04, false),
+    ] {
+        let (pe, de, _) = extended_clock(p, d, sw, e);
+        assert_eq!(in_stance(pe, de), st, "{p}");
+    }
+    // Continuous and one-way over a whole turn.
+    let (p0, d0, s0) = extended_clock(2.0, d, sw, e);
+    let mut prev = clock_angle_smooth(p0, d0, s0, o, 0.1).0;
+    for i in 1..=2000 {
+        let p = 2.0 + i as f64 / 1000.0;
+        let (pe, de, se) = extended_clock(p, d, sw, e);
+        let a = clock_angle_smooth(pe, de, se, o, 0.1).0;
+        assert!(a <= prev + 1e-12 && prev - a < 0.1, "{p}");
+        prev = a;
+    }
+    // Never below a tenth of the stride.
+    assert!((extended_clock(1.3, d, sw, -0.9).1 - 0.1).abs() < 1e-12);
+}
