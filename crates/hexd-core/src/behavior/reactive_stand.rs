@@ -56,6 +56,23 @@
 //!   torque at convergence, for a leg that converged stalled) — a slip, a push, a payload — and a
 //!   count of re-engagements.
 //!
+//! # Legs the law cannot move, and legs that climb
+//! The paper's derivation assumes every leg stands on the ground and can follow its target.
+//! On ground as rough as the body's clearance neither holds, and the stand adds two rules:
+//! * **Pinned legs are left out.** A leg whose target sits on an end of the joint range with
+//!   the law pushing it further out holds still whatever the law says, so it is left out of
+//!   eqs. 32–33 like an offline leg (its torque sets neither the mean nor the "others").
+//! * **A leg that climbs is turned round.** Eq. 33's sign rests on the difference direction
+//!   being locked (eq. 27): moving a target toward the leg relaxes the squeeze. A leg whose
+//!   toe or shaft rests on a rock face is not locked: its target moves it, and its load can
+//!   grow as it goes (the paper's gradient argument, eqs. 29–31, then runs uphill). So each
+//!   leg's own filtered |τ_k| is compared over every `UPHILL_STEP_RAD` of one-way motion of
+//!   its target: if it grew by more than `reengage_torque_nm − converge_torque_nm`, the law's
+//!   rate for that leg is reversed for the rest of the engagement (a second such climb
+//!   reverses it back). The check judges only once the descent has won at least half the
+//!   cost (`GIVE_BACK`): before that every torque moves with the body's settling, and
+//!   judging then reversed legs that were descending (`bench stand` on `slope:-14:11`).
+//!
 //! # The guard: never end above where it began
 //! A gain that is stable on one plant can be unstable on another (more inertia, a slower drive,
 //! a longer feedback delay): the legs then keep moving, the torques reverse, and the stand can
@@ -66,13 +83,21 @@
 //! lag past it), and **backs off** when
 //! * the filtered cost stays above its value at engagement by more than `guard_rise_fraction`
 //!   (plus a noise floor n·`converge_torque_nm`²) for `guard_hold_s`, or
+//! * the filtered cost climbs back more than `GIVE_BACK` (half) of what the descent has won
+//!   since engagement (engagement cost − best cost) for `guard_hold_s`: a cost that climbs
+//!   back is no longer being descended, and waiting for it to pass its start let a leg yield
+//!   to its load for seconds, or
 //! * a leg's filtered torque oscillates without dying out — growing, or a limit cycle held at
 //!   constant size by the rate limit (three successive half-wave peaks each ≥ 0.8× the one
-//!   before, the last above `reengage_torque_nm`).
+//!   before, the last above `reengage_torque_nm`, none longer than `OSC_HALF_WAVE_MAX_S`).
 //!
 //! Backing off returns the targets to the best pose at the rate limit, halves the gains for the
 //! rest of the engagement, and reports it in [`BehaviorStatus::backoff`]; the supervisor raises
-//! `reactive stand backed off: <reason>` on both links. A re-engagement starts at full gains.
+//! `reactive stand backed off: <reason>` on both links. Once back, the guard re-engages from
+//! there: its engagement and best cost become the cost measured at that pose. Judged against
+//! the old best cost, a pose that is no longer cheap (the body has shifted on its rocks since)
+//! backed off again every `guard_hold_s`, 28 times in 15 s at 50–80 W (multibody legs,
+//! `boulders:2` at 9 cm). A re-engagement starts at full gains.
 //!
 //! # Tuning (simulator, `hexd bench stand`)
 //! See the `ReactiveStandConfig` defaults in `crate::config` for the values and how they were
@@ -88,6 +113,27 @@ const STALL_RATE_RAD_S: f64 = 0.005;
 /// dying out: a stable stand's overshoots shrink faster than this; an unstable one's grow, and a
 /// saturated one (the rate limit caps its swing) settles into a limit cycle of constant size.
 const OSC_GROWTH: f64 = 0.8;
+/// Longest half-wave that counts toward an oscillation, s. The loops this detector guards
+/// against ring at a few hertz (the filter, the drive and one to three cycles of delay: half-waves
+/// of 0.1–0.3 s); a torque that keeps its sign for longer than the cost guard's own time
+/// constant is a slow drift, which that guard judges. Without this bound a torque resting near
+/// zero (a leg barely loaded) that dips across it twice, then rises for two seconds while the
+/// body settles on a boulder, read as three "growing half-waves" and backed a converging stand
+/// off (`bench stand --terrain boulders:2` at 9 cm: the loss had fallen from 9 W to 0.1 W).
+const OSC_HALF_WAVE_MAX_S: f64 = 1.0;
+/// Share of the cost the stand has won since engagement (engagement cost − best cost) that it
+/// may give back before the guard backs off. The law descends the static cost; a cost that
+/// climbs back more than half-way from its best is no longer being descended: a leg is
+/// yielding to its load (its target chases the leg, the torque stays) or has met a rock face.
+/// Judged only against the engagement cost, the guard waited until the cost was back above
+/// its start: on a 9 cm boulder field (multibody legs, `boulders:2`) the cost fell from 8.5 to
+/// 0.2 N·m², then a loaded leg followed its target forward and another back to the ends of
+/// the range for four seconds, and the body had slid off its rocks before the guard spoke.
+const GIVE_BACK: f64 = 0.5;
+/// How far a leg's target must move one way before the stand judges whether that motion lowers
+/// the leg's own torque, rad (≈ 6°: well above the dither of a converging stand, well below
+/// the range).
+const UPHILL_STEP_RAD: f64 = 0.1;
 /// Smallest gain scale after repeated back-offs (1/64 of the configured gains).
 const MIN_GAIN_SCALE: f64 = 1.0 / 64.0;
 /// Back at the best pose when every target is within this of it, rad.
@@ -107,15 +153,20 @@ pub struct Backoff {
 struct PeakTracker {
     sign: f64,
     peak: f64,
+    /// How long the current half-wave has lasted, s.
+    len_s: f64,
     /// The last three completed half-wave peaks, oldest first.
     peaks: [f64; 3],
+    /// Their durations, s.
+    lens_s: [f64; 3],
     completed: usize,
 }
 
 impl PeakTracker {
-    /// Feed one sample; true when the last three completed half-waves grow by `OSC_GROWTH` each
-    /// and the newest exceeds `floor`.
-    fn update(&mut self, tau: f64, floor: f64) -> bool {
+    /// Feed one sample `dt_s` after the last; true when the last three completed half-waves
+    /// grow by `OSC_GROWTH` each, the newest exceeds `floor`, and none lasted longer than
+    /// `OSC_HALF_WAVE_MAX_S`.
+    fn update(&mut self, tau: f64, floor: f64, dt_s: f64) -> bool {
         let sign = if tau > 0.0 {
             1.0
         } else if tau < 0.0 {
@@ -125,13 +176,73 @@ impl PeakTracker {
         };
         if sign != self.sign && self.sign != 0.0 {
             self.peaks = [self.peaks[1], self.peaks[2], self.peak];
+            self.lens_s = [self.lens_s[1], self.lens_s[2], self.len_s];
             self.completed += 1;
             self.peak = 0.0;
+            self.len_s = 0.0;
         }
         self.sign = sign;
         self.peak = self.peak.max(tau.abs());
+        self.len_s += dt_s;
         let [a, b, c] = self.peaks;
-        self.completed >= 3 && a > 0.0 && b >= OSC_GROWTH * a && c >= OSC_GROWTH * b && c > floor
+        let brief = self.lens_s.iter().all(|l| *l <= OSC_HALF_WAVE_MAX_S);
+        self.completed >= 3
+            && brief
+            && a > 0.0
+            && b >= OSC_GROWTH * a
+            && c >= OSC_GROWTH * b
+            && c > floor
+    }
+}
+
+/// One leg's check that the law's motion descends its own torque (see "A leg that climbs" in
+/// the module doc).
+#[derive(Debug, Clone, Copy, Default)]
+struct Excursion {
+    /// Target where the current one-way motion began, rad.
+    from_rad: f64,
+    /// |τ̄| there, N·m.
+    from_tau_nm: f64,
+    /// The target at the last update, rad.
+    last_rad: f64,
+    /// Sign of the current motion (0 before the first move).
+    dir: f64,
+    /// The law's rate for this leg is reversed: moving it the law's way raised its torque.
+    flipped: bool,
+}
+
+impl Excursion {
+    /// Start watching from `target_rad` (no motion yet), keeping the learnt direction.
+    fn restart(&mut self, target_rad: f64) {
+        self.from_rad = target_rad;
+        self.last_rad = target_rad;
+        self.dir = 0.0;
+    }
+
+    /// Feed the leg's target after this cycle's step and its filtered torque. After each
+    /// [`UPHILL_STEP_RAD`] of one-way motion: if |τ̄| grew by more than `margin` on the way,
+    /// the law's direction for this leg is reversed (a second such climb reverses it back).
+    fn update(&mut self, target_rad: f64, tau_nm: f64, margin: f64, judge: bool) {
+        let step = target_rad - self.last_rad;
+        self.last_rad = target_rad;
+        if step == 0.0 {
+            return;
+        }
+        let dir = step.signum();
+        if dir != self.dir {
+            // First motion, or the leg turned round: a new one-way motion starts here.
+            self.dir = dir;
+            self.from_rad = target_rad - step;
+            self.from_tau_nm = tau_nm.abs();
+            return;
+        }
+        if (target_rad - self.from_rad).abs() >= UPHILL_STEP_RAD {
+            if judge && tau_nm.abs() > self.from_tau_nm + margin {
+                self.flipped = !self.flipped;
+            }
+            self.from_rad = target_rad;
+            self.from_tau_nm = tau_nm.abs();
+        }
     }
 }
 
@@ -152,6 +263,8 @@ struct Guard {
     /// Targets are being brought back to `best_rad`; the law waits.
     returning: bool,
     peaks: [PeakTracker; LEG_COUNT],
+    /// Each leg's check that the law's motion lowers its torque.
+    climb: [Excursion; LEG_COUNT],
 }
 
 impl Guard {
@@ -166,6 +279,11 @@ impl Guard {
             gain_scale: 1.0,
             returning: false,
             peaks: [PeakTracker::default(); LEG_COUNT],
+            climb: std::array::from_fn(|k| {
+                let mut e = Excursion::default();
+                e.restart(pose[k]);
+                e
+            }),
         }
     }
 }
@@ -236,6 +354,9 @@ pub struct ReactiveStand {
     torque_at_converge_nm: [f64; LEG_COUNT],
     guard: Guard,
     backoff: Option<Backoff>,
+    /// The per-leg climb check is on (the guard's own tests switch it off to see the guard
+    /// alone: their scripted plants make every motion climb).
+    climb_check: bool,
     /// The body's attitude (fresh IMU) at the start and now.
     body_start: Option<crate::model::attitude::ImuSample>,
     body_now: Option<crate::model::attitude::ImuSample>,
@@ -270,6 +391,7 @@ impl ReactiveStand {
             torque_at_converge_nm: [0.0; LEG_COUNT],
             guard,
             backoff: None,
+            climb_check: true,
             body_start: start.body,
             body_now: start.body,
         }
@@ -312,6 +434,17 @@ impl ReactiveStand {
                 g.returning = false;
                 g.above_s = 0.0;
                 g.peaks = [PeakTracker::default(); LEG_COUNT];
+                // Re-engage from here, as after a disturbance: the cost the guard now judges
+                // against is the one measured at this pose (from the fast-filtered torques;
+                // the slow filter restarts there), not the best pose's of seconds ago.
+                g.cost = static_cost(tau, online);
+                g.cost_at_engage = g.cost;
+                g.best_cost = g.cost;
+                g.best_rad = self.target_rad;
+                g.pose_rad = self.target_rad;
+                for (e, t) in g.climb.iter_mut().zip(self.target_rad) {
+                    e.restart(t);
+                }
             }
             return g.returning;
         }
@@ -321,7 +454,10 @@ impl ReactiveStand {
         }
         let n = online.iter().filter(|o| **o).count() as f64;
         let floor = n * self.cfg.converge_torque_nm * self.cfg.converge_torque_nm;
-        let limit = g.cost_at_engage * (1.0 + self.cfg.guard_rise_fraction) + floor;
+        // Never above where it began; and, once the descent has won something, never giving
+        // more than `GIVE_BACK` of the win back (at the start the two limits are one).
+        let limit = g.cost_at_engage * (1.0 + self.cfg.guard_rise_fraction) + floor
+            - (1.0 - GIVE_BACK) * (g.cost_at_engage - g.best_cost).max(0.0);
         g.above_s = if g.cost > limit {
             g.above_s + dt_s
         } else {
@@ -336,7 +472,7 @@ impl ReactiveStand {
         }
         for k in 0..LEG_COUNT {
             if online[k]
-                && g.peaks[k].update(tau[k], self.cfg.reengage_torque_nm)
+                && g.peaks[k].update(tau[k], self.cfg.reengage_torque_nm, dt_s)
                 && reason.is_none()
             {
                 reason = Some(format!(
@@ -426,6 +562,37 @@ impl ReactiveStand {
         out
     }
 
+    /// The online legs that can follow the law's rates `omega`: not those whose target sits on
+    /// an end of the joint range with the law pushing it further out.
+    ///
+    /// A pinned leg holds still whatever the law says, so it is left out of the law like an
+    /// offline leg: its torque no longer sets the mean the others move by, nor the "others"
+    /// each of them is compared with. Where the legs that reach the limit are the ones in the
+    /// air (torque ≈ 0) the robot stands on the rest, and averaging in the idle legs' zeros
+    /// turned the difference term against the loaded legs: on a 9 cm boulder field (multibody
+    /// legs, `boulders:2`) three legs at +30° in the air held the mean down while a loaded leg,
+    /// its torque above that mean, was driven back 38° with its load rising until the body
+    /// slid off its rocks.
+    fn free_legs(&self, omega: &[f64; LEG_COUNT], online: &[bool; LEG_COUNT]) -> [bool; LEG_COUNT] {
+        std::array::from_fn(|k| {
+            let off = self.target_rad[k] - self.centre_rad[k];
+            let at_hi = off >= self.joint_limit_rad - 1e-9 && omega[k] > 0.0;
+            let at_lo = off <= -self.joint_limit_rad + 1e-9 && omega[k] < 0.0;
+            online[k] && !at_hi && !at_lo
+        })
+    }
+
+    /// The law's rates with the direction reversed for each leg whose own torque grew as the
+    /// law moved it (see "A leg that climbs" in the module doc).
+    fn downhill(&self, mut omega: [f64; LEG_COUNT]) -> [f64; LEG_COUNT] {
+        for (w, e) in omega.iter_mut().zip(&self.guard.climb) {
+            if e.flipped && self.climb_check {
+                *w = -*w;
+            }
+        }
+        omega
+    }
+
     fn integrate(&mut self, omega: &[f64; LEG_COUNT], online: &[bool; LEG_COUNT], dt_s: f64) {
         for k in 0..LEG_COUNT {
             let before = self.target_rad[k];
@@ -508,8 +675,21 @@ impl Behavior for ReactiveStand {
             let mut gains = self.cfg.clone();
             gains.k_mean *= self.guard.gain_scale;
             gains.k_diff *= self.guard.gain_scale;
-            let omega = Self::law(&gains, &tau, &online);
+            let omega = self.downhill(Self::law(&gains, &tau, &online));
+            let free = self.free_legs(&omega, &online);
+            let omega = if free == online {
+                omega
+            } else {
+                self.downhill(Self::law(&gains, &tau, &free))
+            };
             self.integrate(&omega, &online, dt_s);
+            let margin = self.cfg.reengage_torque_nm - self.cfg.converge_torque_nm;
+            let g = &mut self.guard;
+            // Judged once the descent has won at least half the cost (see the module doc).
+            let judge = g.best_cost <= GIVE_BACK * g.cost_at_engage;
+            for k in (0..LEG_COUNT).filter(|k| online[*k]) {
+                g.climb[k].update(self.target_rad[k], tau[k], margin.max(0.0), judge);
+            }
             let low_torque = (0..LEG_COUNT)
                 .filter(|k| online[*k])
                 .all(|k| tau[k].abs() < self.cfg.converge_torque_nm);
@@ -700,6 +880,9 @@ mod tests {
         let mut obs = obs_at([0.2; LEG_COUNT]);
         obs.torque_nm = tau(0.0);
         let mut rs = ReactiveStand::new(c, &obs);
+        // A scripted torque does not answer the legs' motion: the climb check would read
+        // every load change as a climb. These runs see the guard alone.
+        rs.climb_check = false;
         let mut targets = Vec::new();
         let mut t = 0.0;
         while t < secs {
@@ -725,12 +908,18 @@ mod tests {
         let b = rs.status().backoff.expect("backed off");
         assert!(b.reason.starts_with("static cost rose"), "{}", b.reason);
         assert!(rs.gain_scale() < 1.0);
-        // Back near the best pose, the start (the cost never fell below its value there); the
-        // halved gains move it a little again before the next back-off.
-        let last = targets.last().unwrap();
-        assert!(last.iter().all(|x| (x - 0.2).abs() < 0.01), "{last:?}");
-        // On its way it had left that pose.
-        assert!(targets.iter().any(|p| (p[0] - 0.2).abs() > 0.05));
+        // On its way it had left the best pose, the start (the cost never fell below its
+        // value there), and it came back to it; from there the halved gains move it again.
+        let far = targets
+            .iter()
+            .position(|p| (p[0] - 0.2).abs() > 0.05)
+            .expect("left the start");
+        assert!(
+            targets[far..]
+                .iter()
+                .any(|p| p.iter().all(|x| (x - 0.2).abs() < 0.01)),
+            "never back at the start"
+        );
     }
 
     #[test]
@@ -750,6 +939,9 @@ mod tests {
         let tau = |th: f64| 0.05 + 20.0 * (th - theta_m).powi(2);
         obs.torque_nm = [tau(0.2); LEG_COUNT];
         let mut rs = ReactiveStand::new(&c, &obs);
+        // The guard alone: with the climb check the legs turn round at the minimum and the
+        // cost never rises (see the climb test).
+        rs.climb_check = false;
         let mut t = 0.0;
         while t < 6.0 && rs.status().backoff.is_none() {
             t += dt;
@@ -816,6 +1008,62 @@ mod tests {
         });
         assert_eq!(rs.status().backoff, None);
         assert_eq!(rs.gain_scale(), 1.0);
+    }
+
+    #[test]
+    fn a_leg_whose_torque_grows_as_the_law_moves_it_is_turned_round() {
+        let c = cfg();
+        // The other legs' loads go away at 0.1 s (the descent wins most of the cost); leg 1
+        // carries a load that grows as its target moves +θ, while the law (its torque below
+        // the others') drives it +θ: followed blindly, the law runs it to the joint limit with
+        // its load rising. Its torque is zero at θ = 0.14 rad.
+        let zero_at = 0.14;
+        let tau1 = |th: f64| -2.0 * (th - zero_at);
+        let dt = 0.005;
+        let mut obs = obs_at([0.2; LEG_COUNT]);
+        obs.torque_nm = [1.0; LEG_COUNT];
+        obs.torque_nm[1] = tau1(0.2);
+        let mut rs = ReactiveStand::new(&c, &obs);
+        let mut highest: f64 = 0.0;
+        for i in 0..2000 {
+            obs.time_s = i as f64 * dt;
+            obs.torque_nm = [if obs.time_s < 0.1 { 1.0 } else { 0.0 }; LEG_COUNT];
+            obs.torque_nm[1] = tau1(obs.angle_rad[1]);
+            obs.angle_rad = rs.step(&obs, dt).angle_rad;
+            highest = highest.max(obs.angle_rad[1]);
+        }
+        let th = rs.targets()[1];
+        assert!(
+            (th - zero_at).abs() < 0.02,
+            "leg 1 ends at {th:.3} rad, its load vanishes at {zero_at}: {:?}",
+            rs.status()
+        );
+        // Turned round before the end of the range.
+        assert!(
+            highest < c.robot.joint_limit_rad - 0.01,
+            "leg 1 went up to {highest:.3} rad"
+        );
+        assert!(rs.status().converged, "{:?}", rs.status());
+    }
+
+    #[test]
+    fn after_a_back_off_the_guard_judges_from_the_pose_it_returned_to() {
+        let c = cfg();
+        // The cost falls from its start, then the load jumps (the body shifted on the ground)
+        // and stays, whatever the legs do: the best pose is no longer cheap. One back-off is
+        // right; backing off again and again toward that stale pose is not.
+        let (rs, _) = run_script(&c, 6.0, |t| {
+            if t < 0.5 {
+                [1.0; LEG_COUNT]
+            } else if t < 2.0 {
+                // Low, but above the convergence threshold: the engagement goes on.
+                [0.15; LEG_COUNT]
+            } else {
+                [0.9; LEG_COUNT]
+            }
+        });
+        let b = rs.status().backoff.expect("the jump backs off once");
+        assert!(b.count <= 2, "{} back-offs: {}", b.count, b.reason);
     }
 
     #[test]
