@@ -189,9 +189,10 @@ config_keys! {
         deadband_rad_s: f64 = 0.0, unit "rad/s", range [0.0, 1.0];
         /// The guard: the reactive stand never ends above where it began. It keeps the lowest-cost
         /// pose it has seen; when the filtered static cost Σ τ² rises above its value at
-        /// engagement, or a leg's torque oscillates with growing amplitude, it returns to that
-        /// pose, halves its gains for the rest of the engagement and raises "reactive stand
-        /// backed off: …" on both links.
+        /// engagement, or climbs back more than half of what the stand has won since, or a leg's
+        /// torque oscillates with growing amplitude, it returns to that pose, halves its gains for
+        /// the rest of the engagement and raises "reactive stand backed off: …" on both links;
+        /// once back there it judges from the cost of that pose.
         ///
         /// Guard: time constant of the low-pass filter on the static cost Σ τ_k², s (slower than the
         /// torque filter, so one noisy cycle cannot trip it).
