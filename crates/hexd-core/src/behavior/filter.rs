@@ -2,6 +2,7 @@
 //! leg torques (from [`crate::model::filter`], which the telemetry uses as well), minimum-jerk
 //! ramps, and angle wrapping helpers for unwrapped leg angles.
 
+use super::LegTargets;
 use crate::config::LEG_COUNT;
 pub use crate::model::filter::LowPass6;
 use std::f64::consts::TAU;
@@ -49,6 +50,15 @@ impl Ramp6 {
     pub fn advance(&mut self, dt_s: f64) -> ([f64; LEG_COUNT], [f64; LEG_COUNT]) {
         self.elapsed_s += dt_s.max(0.0);
         self.sample()
+    }
+
+    /// [`Ramp6::advance`] as the targets a behavior sends.
+    pub fn advance_targets(&mut self, dt_s: f64) -> LegTargets {
+        let (angle_rad, velocity_rad_s) = self.advance(dt_s);
+        LegTargets {
+            angle_rad,
+            velocity_rad_s,
+        }
     }
 
     /// Angles and velocities at the current elapsed time.

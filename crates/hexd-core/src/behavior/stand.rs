@@ -58,11 +58,7 @@ impl PoseRamp {
 
     /// Advance by one cycle and return the targets.
     pub fn advance(&mut self, dt_s: f64) -> LegTargets {
-        let (angle_rad, velocity_rad_s) = self.ramp.advance(dt_s);
-        LegTargets {
-            angle_rad,
-            velocity_rad_s,
-        }
+        self.ramp.advance_targets(dt_s)
     }
 }
 

@@ -267,14 +267,9 @@ impl Behavior for Walk {
         match &mut self.mode {
             // Gathering into the pose and finishing a stop both ramp into the standing pose.
             Mode::Gather(r) | Mode::Finishing(r) => {
-                let (a, v) = r.advance(dt_s);
-                let done = r.done();
-                self.last = LegTargets {
-                    angle_rad: a,
-                    velocity_rad_s: v,
-                };
-                if done {
-                    self.pose_rad = a;
+                self.last = r.advance_targets(dt_s);
+                if r.done() {
+                    self.pose_rad = self.last.angle_rad;
                     self.mode = Mode::Standing;
                 }
                 return self.last;
@@ -291,13 +286,8 @@ impl Behavior for Walk {
             _ => {}
         }
         if let Mode::Starting(r) = &mut self.mode {
-            let (a, v) = r.advance(dt_s);
-            let done = r.done();
-            self.last = LegTargets {
-                angle_rad: a,
-                velocity_rad_s: v,
-            };
-            if done {
+            self.last = r.advance_targets(dt_s);
+            if r.done() {
                 self.mode = Mode::Running;
                 self.nu_hz = 0.0;
             }

@@ -473,15 +473,7 @@ fn an_extended_clock_keeps_the_nominal_stance_and_lengthens_it_at_both_ends() {
         assert_eq!(in_stance(pe, de), st, "{p}");
     }
     // The angle stays continuous and one-way over a whole turn.
-    let (p0, d0, s0) = extended_clock(2.0, d, sw, e);
-    let mut prev = clock_angle_smooth(p0, d0, s0, o, 0.1).0;
-    for i in 1..=2000 {
-        let p = 2.0 + i as f64 / 1000.0;
-        let (pe, de, se) = extended_clock(p, d, sw, e);
-        let a = clock_angle_smooth(pe, de, se, o, 0.1).0;
-        assert!(a <= prev + 1e-12 && prev - a < 0.1, "{p}");
-        prev = a;
-    }
+    assert_one_way_over_a_turn(d, sw, o, e);
     // No extension: the plain clock.
     assert_eq!(extended_clock(1.3, d, sw, 0.0), (1.3, d, sw));
 }
@@ -563,6 +555,14 @@ fn a_shortened_clock_keeps_the_inner_stance_and_cuts_both_ends() {
         assert_eq!(in_stance(pe, de), st, "{p}");
     }
     // Continuous and one-way over a whole turn.
+    assert_one_way_over_a_turn(d, sw, o, e);
+    // Never below a tenth of the stride.
+    assert!((extended_clock(1.3, d, sw, -0.9).1 - 0.1).abs() < 1e-12);
+}
+
+/// The extended (or shortened, `e` < 0) clock's smoothed angle over phases 2.0 to 4.0:
+/// continuous (no step of 0.1 rad or more) and one-way (never forward).
+fn assert_one_way_over_a_turn(d: f64, sw: f64, o: f64, e: f64) {
     let (p0, d0, s0) = extended_clock(2.0, d, sw, e);
     let mut prev = clock_angle_smooth(p0, d0, s0, o, 0.1).0;
     for i in 1..=2000 {
@@ -572,6 +572,4 @@ fn a_shortened_clock_keeps_the_inner_stance_and_cuts_both_ends() {
         assert!(a <= prev + 1e-12 && prev - a < 0.1, "{p}");
         prev = a;
     }
-    // Never below a tenth of the stride.
-    assert!((extended_clock(1.3, d, sw, -0.9).1 - 0.1).abs() < 1e-12);
 }
