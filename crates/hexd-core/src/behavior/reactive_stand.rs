@@ -58,10 +58,24 @@
 //!
 //! # Legs the law cannot move, and legs that climb
 //! The paper's derivation assumes every leg stands on the ground and can follow its target.
-//! On ground as rough as the body's clearance neither holds, and the stand adds two rules:
+//! On ground as rough as the body's clearance neither holds, and the stand adds three rules:
 //! * **Pinned legs are left out.** A leg whose target sits on an end of the joint range with
 //!   the law pushing it further out holds still whatever the law says, so it is left out of
 //!   eqs. 32–33 like an offline leg (its torque sets neither the mean nor the "others").
+//! * **Legs out of the grasp are left out.** A leg in the air carries nothing, and its zero
+//!   torque is not a "difference" (eq. 33 compares legs that push on one body). Averaged in
+//!   as zeros, such legs cancel eq. 32 with eq. 33 on the legs that carry the body: with the
+//!   default gains ω_k = 0.8·mean − 0.3·τ_k over six legs, so two loaded legs of six move at
+//!   −0.03·τ_k, and on a 9 cm boulder field (multibody legs, `boulders:3`) two legs held
+//!   1.2 N·m for 12 s (5.6 W). A zero torque alone does not tell a leg in the air from a
+//!   leg plumb under its load, so the stand asks the leg: one whose |τ̄| stays below
+//!   `converge_torque_nm` over `UPHILL_STEP_RAD` of one-way motion of its own target carries
+//!   nothing (a loaded leg's torque moves by the weight slope, about 2.5 N·m/rad, 0.25 N·m
+//!   over that step), and it holds still, out of eqs. 32–33, until its |τ̄| reaches
+//!   `converge_torque_nm` again (the body has come down on it). Leaving out every leg below
+//!   0.05 N·m instead, plumb loaded legs with them, made `boulders:2` and `slope:-14:11`
+//!   worse. When the set of legs in the law changes, each leg's learnt reversal (below) is
+//!   dropped: it was learnt under another law.
 //! * **A leg that climbs is turned round.** Eq. 33's sign rests on the difference direction
 //!   being locked (eq. 27): moving a target toward the leg relaxes the squeeze. A leg whose
 //!   toe or shaft rests on a rock face is not locked: its target moves it, and its load can
@@ -209,6 +223,11 @@ struct Excursion {
     dir: f64,
     /// The law's rate for this leg is reversed: moving it the law's way raised its torque.
     flipped: bool,
+    /// Largest |τ̄| over the current one-way motion, N·m.
+    peak_tau_nm: f64,
+    /// The leg carries nothing: its target moved `UPHILL_STEP_RAD` one way and its |τ̄| never
+    /// reached the convergence threshold on the way (see "Legs out of the grasp").
+    unloaded: bool,
 }
 
 impl Excursion {
@@ -217,12 +236,26 @@ impl Excursion {
         self.from_rad = target_rad;
         self.last_rad = target_rad;
         self.dir = 0.0;
+        self.peak_tau_nm = 0.0;
+    }
+
+    /// Feed this cycle's filtered torque for the load check: a leg whose |τ̄| reaches `floor`
+    /// carries load again and rejoins the law at once.
+    fn note_load(&mut self, tau_nm: f64, floor: f64) {
+        self.peak_tau_nm = self.peak_tau_nm.max(tau_nm.abs());
+        if tau_nm.abs() >= floor {
+            self.unloaded = false;
+        }
     }
 
     /// Feed the leg's target after this cycle's step and its filtered torque. After each
     /// [`UPHILL_STEP_RAD`] of one-way motion: if |τ̄| grew by more than `margin` on the way,
     /// the law's direction for this leg is reversed (a second such climb reverses it back).
-    fn update(&mut self, target_rad: f64, tau_nm: f64, margin: f64, judge: bool) {
+    ///
+    /// Over the same motion it runs the load check: a leg whose |τ̄| stayed below `floor` the
+    /// whole way is marked unloaded (see "Legs out of the grasp" in the module doc).
+    fn update(&mut self, target_rad: f64, tau_nm: f64, margin: f64, floor: f64, judge: bool) {
+        self.note_load(tau_nm, floor);
         let step = target_rad - self.last_rad;
         self.last_rad = target_rad;
         if step == 0.0 {
@@ -234,14 +267,19 @@ impl Excursion {
             self.dir = dir;
             self.from_rad = target_rad - step;
             self.from_tau_nm = tau_nm.abs();
+            self.peak_tau_nm = tau_nm.abs();
             return;
         }
         if (target_rad - self.from_rad).abs() >= UPHILL_STEP_RAD {
             if judge && tau_nm.abs() > self.from_tau_nm + margin {
                 self.flipped = !self.flipped;
             }
+            if self.peak_tau_nm < floor {
+                self.unloaded = true;
+            }
             self.from_rad = target_rad;
             self.from_tau_nm = tau_nm.abs();
+            self.peak_tau_nm = tau_nm.abs();
         }
     }
 }
@@ -265,6 +303,8 @@ struct Guard {
     peaks: [PeakTracker; LEG_COUNT],
     /// Each leg's check that the law's motion lowers its torque.
     climb: [Excursion; LEG_COUNT],
+    /// The legs the law ran on last cycle (online, not unloaded).
+    grasp: Option<[bool; LEG_COUNT]>,
 }
 
 impl Guard {
@@ -284,6 +324,7 @@ impl Guard {
                 e.restart(pose[k]);
                 e
             }),
+            grasp: None,
         }
     }
 }
@@ -354,8 +395,10 @@ pub struct ReactiveStand {
     torque_at_converge_nm: [f64; LEG_COUNT],
     guard: Guard,
     backoff: Option<Backoff>,
-    /// The per-leg climb check is on (the guard's own tests switch it off to see the guard
-    /// alone: their scripted plants make every motion climb).
+    /// The per-leg checks that read a torque's answer to the leg's own motion (the climb
+    /// check and the load check) are on. The guard's own tests switch them off to see the
+    /// guard alone: their scripted torques do not answer the legs, so every motion would read
+    /// as a climb, and every leg whose scripted torque is small as one in the air.
     climb_check: bool,
     /// The body's attitude (fresh IMU) at the start and now.
     body_start: Option<crate::model::attitude::ImuSample>,
@@ -582,6 +625,12 @@ impl ReactiveStand {
         })
     }
 
+    /// The online legs in the grasp: not those the load check found carrying nothing (see
+    /// "Legs out of the grasp" in the module doc).
+    fn grasp_legs(&self, online: &[bool; LEG_COUNT]) -> [bool; LEG_COUNT] {
+        std::array::from_fn(|k| online[k] && !(self.climb_check && self.guard.climb[k].unloaded))
+    }
+
     /// The law's rates with the direction reversed for each leg whose own torque grew as the
     /// law moved it (see "A leg that climbs" in the module doc).
     fn downhill(&self, mut omega: [f64; LEG_COUNT]) -> [f64; LEG_COUNT] {
@@ -675,20 +724,31 @@ impl Behavior for ReactiveStand {
             let mut gains = self.cfg.clone();
             gains.k_mean *= self.guard.gain_scale;
             gains.k_diff *= self.guard.gain_scale;
-            let omega = self.downhill(Self::law(&gains, &tau, &online));
-            let free = self.free_legs(&omega, &online);
-            let omega = if free == online {
+            let grasp = self.grasp_legs(&online);
+            if self.guard.grasp.is_some_and(|g| g != grasp) {
+                // Another law: which way it moves each leg, and so each learnt reversal, was
+                // the old one's (see "Legs out of the grasp" in the module doc).
+                for (e, t) in self.guard.climb.iter_mut().zip(self.target_rad) {
+                    e.flipped = false;
+                    e.restart(t);
+                }
+            }
+            self.guard.grasp = Some(grasp);
+            let omega = self.downhill(Self::law(&gains, &tau, &grasp));
+            let free = self.free_legs(&omega, &grasp);
+            let omega = if free == grasp {
                 omega
             } else {
                 self.downhill(Self::law(&gains, &tau, &free))
             };
             self.integrate(&omega, &online, dt_s);
             let margin = self.cfg.reengage_torque_nm - self.cfg.converge_torque_nm;
+            let floor = self.cfg.converge_torque_nm;
             let g = &mut self.guard;
             // Judged once the descent has won at least half the cost (see the module doc).
             let judge = g.best_cost <= GIVE_BACK * g.cost_at_engage;
             for k in (0..LEG_COUNT).filter(|k| online[*k]) {
-                g.climb[k].update(self.target_rad[k], tau[k], margin.max(0.0), judge);
+                g.climb[k].update(self.target_rad[k], tau[k], margin.max(0.0), floor, judge);
             }
             let low_torque = (0..LEG_COUNT)
                 .filter(|k| online[*k])
@@ -715,7 +775,7 @@ impl Behavior for ReactiveStand {
 
         LegTargets {
             angle_rad: self.target_rad,
-            velocity_rad_s: feedforward_rad_s(&self.rate_rad_s, &online),
+            velocity_rad_s: feedforward_rad_s(&self.rate_rad_s, &self.grasp_legs(&online)),
         }
     }
 
@@ -1044,6 +1104,48 @@ mod tests {
             "leg 1 went up to {highest:.3} rad"
         );
         assert!(rs.status().converged, "{:?}", rs.status());
+    }
+
+    #[test]
+    fn legs_in_the_air_are_left_out_so_the_loaded_legs_are_not_held_by_their_zeros() {
+        // The body stands on legs 0–2 (the toy plant of `toy_torque` among them: their mean
+        // climbs against the weight, their differences are locked); legs 3–5 hang in the air
+        // and read zero whatever they do. Averaged in, their zeros nearly cancel eq. 32 with
+        // eq. 33 on the loaded legs (with the default gains ω_k = 0.8·mean − 0.3·τ_k, and
+        // mean = τ/2 here: 0.1·τ) and the stand crawls; left out, the three descend at the
+        // mean mode's own rate.
+        let c = Config::default();
+        let (g, kd, eq) = (3.0, 40.0, 0.3);
+        let loads = |th: &[f64; LEG_COUNT]| -> [f64; LEG_COUNT] {
+            let mean = (th[0] + th[1] + th[2]) / 3.0;
+            std::array::from_fn(|k| {
+                if k < 3 {
+                    g * (eq - mean) + kd * (th[k] - mean)
+                } else {
+                    0.0
+                }
+            })
+        };
+        let dt = 0.005;
+        let mut obs = obs_at([0.2; LEG_COUNT]);
+        obs.torque_nm = loads(&obs.angle_rad);
+        let mut rs = ReactiveStand::new(&c, &obs);
+        for i in 0..(4.0 / dt) as usize {
+            obs.time_s = i as f64 * dt;
+            obs.torque_nm = loads(&obs.angle_rad);
+            obs.angle_rad = rs.step(&obs, dt).angle_rad;
+        }
+        let tau = loads(&obs.angle_rad);
+        assert!(
+            tau.iter()
+                .all(|t| t.abs() < c.reactive_stand.converge_torque_nm),
+            "torques {tau:?}, targets {:?}, {:?}",
+            rs.targets(),
+            rs.status()
+        );
+        assert!(rs.status().converged, "{:?}", rs.status());
+        let unloaded: Vec<bool> = rs.guard.climb.iter().map(|e| e.unloaded).collect();
+        assert_eq!(unloaded, [false, false, false, true, true, true]);
     }
 
     #[test]
