@@ -2,7 +2,7 @@
 //! meets the ground, lift-off, and Coulomb slip by return mapping, on the height field and on
 //! boulders.
 
-use super::shafts::boulder_touchdown;
+use super::shafts::{boulder_entry, boulder_touchdown};
 use super::*;
 
 impl MasslessLegs {
@@ -85,12 +85,27 @@ impl MasslessLegs {
                 .unwrap_or_else(|| ground_along_normal(terrain, &rest, h_rest, &n_rest()))
         };
         let Some(anchor) = self.toes[k] else {
-            if sunk && dir_w.dot(&n_rest()) < 0.0 {
+            if !sunk {
+                return;
+            }
+            if dir_w.dot(&n_rest()) < 0.0 {
                 // A free toe meets the ground where its path entered it (see
                 // [`swept_touchdown`]); one with no such path (just placed, or it let go
                 // with its rest point in the ground, which can still load the spring by that
-                // depth at once: a known gap, see docs/results.md) along the normal.
+                // depth at once) along the normal.
                 let (point, normal) = meet();
+                self.toes[k] = Some(Anchor { point, normal });
+            } else if let Some((point, normal)) = match terrain.boulders() {
+                Some(b) => boulder_entry(b, prev_rest.as_ref(), &rest),
+                None => prev_rest.and_then(|p| swept_touchdown(terrain, &p, &rest)),
+            } {
+                // A toe that came down through the surface this update meets it there even
+                // with the leg pointing out of the ground (a toe swept down onto the far flank
+                // of a rock the shaft reaches over). Left free, its rest point would sink on
+                // into the rock unseen, and once the leg turned into the ground the toe would
+                // be pinned on the surface with the spring compressed by that whole depth at
+                // once: centimetres, hundreds of newtons out of nothing, a leg flung past the
+                // drive's overspeed limit.
                 self.toes[k] = Some(Anchor { point, normal });
             }
             return;

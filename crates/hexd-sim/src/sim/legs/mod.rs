@@ -23,7 +23,9 @@
 //! - **Toe contact** with the [`Terrain`] (height and normal, no collider): a free toe sits at
 //!   its rest point hip + L·d(θ); when that point reaches the ground with the leg pointing into
 //!   it (d·n < 0) the toe is pinned at the nearest ground point
-//!   ([`ground_along_normal`], as the quasi-static plant). A pinned toe is a stick/slip Coulomb
+//!   ([`ground_along_normal`], as the quasi-static plant), and when its path came down through
+//!   the surface in the last update it is pinned where it entered, whichever way the leg points
+//!   (a toe on the far flank of a rock the shaft reaches over). A pinned toe is a stick/slip Coulomb
 //!   anchor: the ground force on it is F = ∂E/∂r + damping (r = anchor − hip); it lifts off when
 //!   the spring's normal force F·n ≤ 0 (or the leg has rotated > [`MAX_BEND_RAD`] from its toe);
 //!   when |F_t| > μ·F_n the anchor slides so that F_t returns along itself to 0.99·μ·F_n at
@@ -432,6 +434,86 @@ mod tests {
             &TerrainSpec::Step { height_m: 0.092 },
             &Config::default().sim,
         )
+    }
+
+    /// A toe that comes down onto ground sloping away along the leg (the far flank of a rock the
+    /// shaft reaches over: the leg points out of the ground there, d·n > 0) is on the ground from
+    /// the update its rest point crossed the surface, and its force builds up with the leg's own
+    /// motion. It used to be left free while its rest point sank into the rock, then pinned on
+    /// the surface with the spring compressed by that whole depth at once once the leg turned
+    /// into the ground: hundreds of newtons in one update, a leg flung past the drive's
+    /// overspeed limit (`bench robust`, a stiff plant on `rocks:`).
+    #[test]
+    fn a_toe_on_ground_sloping_away_is_pinned_where_it_enters_and_loads_gradually() {
+        let cfg = Config::default();
+        let t = Terrain::new(
+            &TerrainSpec::Slope {
+                pitch_deg: 60.0,
+                roll_deg: 0.0,
+            },
+            &cfg.sim,
+        );
+        let n = t.normal(0.0, 0.0);
+        let theta0 = [-1.4, 1.4]
+            .into_iter()
+            .find(|th| leg_dir_b(*th).dot(&n) > 0.3)
+            .unwrap_or_else(|| panic!("no leg angle pointing out of the slope"));
+        let mut legs = MasslessLegs::new(&cfg, [Vector3::zeros(); LEG_COUNT], (0.014, 0.05, 0.08));
+        let l = legs.params().spring.length_m;
+        legs.place(&[theta0; LEG_COUNT]);
+        let rest0 = leg_dir_b(theta0) * l;
+        // The body (hip) so that the toe's rest point starts 0.5 mm above the slope.
+        let z0 = t.height_m(rest0.x, rest0.y) + 0.0005 - rest0.z;
+        let body_at = |z: f64| BodyMotion {
+            position_m: Vector3::new(0.0, 0.0, z),
+            rotation: UnitQuaternion::identity(),
+            linvel_m_s: Vector3::zeros(),
+            angvel_rad_s: Vector3::zeros(),
+        };
+        let (dt, steps) = (0.001, 400u32);
+        let mut last_force = 0.0;
+        let mut travel = 0.0;
+        let mut max_jump: f64 = 0.0;
+        for i in 0..steps {
+            // The body comes down 2 cm over the first 200 updates, then the leg turns 1 rad
+            // into the ground over the next 200 (held by a stiff hip lock).
+            let z = z0 - 0.0001 * f64::from(i.min(200));
+            let th = theta0 - theta0.signum() * 0.005 * f64::from(i.saturating_sub(200));
+            legs.lock(Some((1.0e4, 10.0, [th; LEG_COUNT])));
+            let body = body_at(z);
+            legs.step(&t, &body, &[0.0; LEG_COUNT], dt);
+            let rep = legs.report(&body)[0];
+            let rest = body.position_m + leg_dir_b(legs.angles_rad()[0]) * l;
+            if rest.z < t.height_m(rest.x, rest.y) - 1e-4 {
+                assert!(
+                    rep.contact,
+                    "update {i}: the rest point is in the ground, the toe free"
+                );
+            }
+            if i > 0 {
+                travel += 0.0001 + 0.005 * l;
+            }
+            // The anchor is never farther from the rest point than the rest point has moved
+            // since the toe met the ground (and the spring never loads from nothing).
+            if rep.contact {
+                assert!(
+                    (rep.toe_world_m - rest).norm() <= travel + 1e-3,
+                    "update {i}: anchor {} from the rest point after {travel} m of travel",
+                    (rep.toe_world_m - rest).norm()
+                );
+            }
+            let f = rep.toe_force_world_n.norm();
+            max_jump = max_jump.max((f - last_force).abs());
+            last_force = f;
+        }
+        assert!(
+            last_force > 10.0,
+            "the leg turned into the slope carries load: {last_force} N"
+        );
+        assert!(
+            max_jump < 20.0,
+            "the toe force jumps by {max_jump} N in one update"
+        );
     }
 
     #[test]

@@ -14,9 +14,18 @@ pub(super) fn boulder_touchdown(
     from: Option<&Vector3<f64>>,
     to: &Vector3<f64>,
 ) -> (Vector3<f64>, Vector3<f64>) {
-    let Some(from) = from.filter(|f| (to - *f).norm() <= MAX_SWEEP_M && !b.contains(f)) else {
-        return b.nearest_surface(to);
-    };
+    boulder_entry(b, from, to).unwrap_or_else(|| b.nearest_surface(to))
+}
+
+/// Where the path `from` → `to` entered the ground solid, projected onto its surface (see
+/// [`boulder_touchdown`]); `None` when there is no such path (no `from`, `from` inside, or a
+/// teleport longer than [`MAX_SWEEP_M`]).
+pub(super) fn boulder_entry(
+    b: &Boulders,
+    from: Option<&Vector3<f64>>,
+    to: &Vector3<f64>,
+) -> Option<(Vector3<f64>, Vector3<f64>)> {
+    let from = from.filter(|f| (to - *f).norm() <= MAX_SWEEP_M && !b.contains(f))?;
     let (mut lo, mut hi) = (0.0f64, 1.0f64);
     for _ in 0..30 {
         let mid = 0.5 * (lo + hi);
@@ -26,7 +35,7 @@ pub(super) fn boulder_touchdown(
             lo = mid;
         }
     }
-    b.nearest_surface(&(from + (to - from) * hi))
+    Some(b.nearest_surface(&(from + (to - from) * hi)))
 }
 
 impl MasslessLegs {
