@@ -34,6 +34,10 @@ struct BusInner {
     down: bool,
     /// Frames lost because the bus was down.
     lost_while_down: u64,
+    /// Threads blocked in [`LoopbackPort::recv_timeout`]. A sender wakes the condition variable
+    /// only when one waits: std's `notify_all` is a futex system call every time, waiter or not,
+    /// and the lockstep simulator sends a dozen frames per control cycle with nobody waiting.
+    waiters: usize,
 }
 
 #[derive(Debug, Default)]
@@ -176,7 +180,7 @@ pub struct LoopbackPort {
 impl LoopbackPort {
     /// Put a frame on the bus: every other attached port receives it.
     pub fn send(&self, f: CanFrame) {
-        {
+        let wake = {
             let mut g = self.shared.lock();
             if g.down {
                 g.lost_while_down += 1;
@@ -190,8 +194,11 @@ impl LoopbackPort {
                 }
                 p.queue.push_back(f);
             }
+            g.waiters > 0
+        };
+        if wake {
+            self.shared.traffic.notify_all();
         }
-        self.shared.traffic.notify_all();
     }
 
     /// Send several frames as one burst (one lock, one wake-up), in order.
@@ -199,7 +206,7 @@ impl LoopbackPort {
         if frames.is_empty() {
             return;
         }
-        {
+        let wake = {
             let mut g = self.shared.lock();
             if g.down {
                 g.lost_while_down += frames.len() as u64;
@@ -215,8 +222,11 @@ impl LoopbackPort {
                     p.queue.push_back(f);
                 }
             }
+            g.waiters > 0
+        };
+        if wake {
+            self.shared.traffic.notify_all();
         }
-        self.shared.traffic.notify_all();
     }
 
     /// The oldest frame received and not yet read, if any.
@@ -253,10 +263,14 @@ impl LoopbackPort {
             if now >= deadline {
                 return None;
             }
+            // Counted under the lock before waiting (the wait releases it atomically), so a
+            // sender that takes the lock after sees the waiter and wakes it.
+            g.waiters += 1;
             g = match self.shared.traffic.wait_timeout(g, deadline - now) {
                 Ok((g, _)) => g,
                 Err(p) => p.into_inner().0,
             };
+            g.waiters -= 1;
         }
     }
 
@@ -364,7 +378,14 @@ mod tests {
             a.send(frame(7, 7));
             a
         });
-        assert_eq!(b.recv_timeout(Duration::from_secs(5)), Some(frame(7, 7)));
+        // Woken by the send, not by the timeout (the frame would be there after it, too).
+        let waited = Instant::now();
+        assert_eq!(b.recv_timeout(Duration::from_secs(10)), Some(frame(7, 7)));
+        assert!(
+            waited.elapsed() < Duration::from_secs(5),
+            "{:?}",
+            waited.elapsed()
+        );
         drop(t.join().unwrap());
     }
 }
