@@ -218,6 +218,8 @@ pub struct LimitRuns {
     run_s: [f64; hexd_core::config::LEG_COUNT],
     pub longest_s: f64,
     pub longest_leg: usize,
+    /// When the longest run ended (its last cycle), s of the rig's clock.
+    pub longest_end_s: f64,
 }
 
 impl LimitRuns {
@@ -231,6 +233,7 @@ impl LimitRuns {
             run_s: [0.0; hexd_core::config::LEG_COUNT],
             longest_s: 0.0,
             longest_leg: 0,
+            longest_end_s: f64::NAN,
         }
     }
 
@@ -246,6 +249,7 @@ impl LimitRuns {
             };
             if self.run_s[k] > self.longest_s {
                 (self.longest_s, self.longest_leg) = (self.run_s[k], k);
+                self.longest_end_s = s.time_s;
             }
         }
     }

@@ -332,8 +332,23 @@ impl RobustWalkTable {
                 .filter(|x| x.is_finite())
                 .fold(f64::NAN, f64::max)
         };
+        // Whose is the longest run at the limit, and when: what a trace (`--trial N`,
+        // `HEXD_TRACE=1`) needs to find it.
+        let longest = self
+            .trials
+            .iter()
+            .flat_map(|t| [(t, "walk", &t.walk), (t, "reactive walk", &t.reactive)])
+            .filter(|(_, _, w)| w.longest_limit_run_s.is_finite())
+            .max_by(|a, b| a.2.longest_limit_run_s.total_cmp(&b.2.longest_limit_run_s))
+            .map(|(t, which, w)| {
+                format!(
+                    " (trial {}, {which}, leg {}, ending {:.2} s after the walk command)",
+                    t.index, w.longest_limit_leg, w.longest_limit_end_s
+                )
+            })
+            .unwrap_or_default();
         s.push_str(&format!(
-            "Over every trial of both walks: hottest winding {:.1} °C, longest run at the current limit {:.3} s, {} stalls.\n",
+            "Over every trial of both walks: hottest winding {:.1} °C, longest run at the current limit {:.3} s{longest}, {} stalls.\n",
             worst(&|w| w.hottest_winding_c),
             worst(&|w| w.longest_limit_run_s),
             self.trials

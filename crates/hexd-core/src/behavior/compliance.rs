@@ -17,7 +17,9 @@
 //! 2. **Stall detection and yielding** ([`StallGuard`]): a leg whose measured current stays at
 //!    ≥ `walk.stall_current_fraction` of the limit, pushing toward a clock target it lags by more
 //!    than `walk.stall_error_rad`, for `walk.stall_s`, is stalled: reported (count, leg, current,
-//!    lag) and from then on its demand is bounded to `walk.yield_current_fraction` of the limit —
+//!    lag; once its count runs, it goes on at 0.8 of both thresholds, so a reading that dithers
+//!    about them does not restart it) and from then on its demand is bounded to
+//!    `walk.yield_current_fraction` of the limit —
 //!    the target is drawn back toward where the leg is, using the drive's own cascade
 //!    (τ = vel_gain·(pos_gain·e + v_ff − v), integrator off) — until it is back within half that
 //!    lag of its clock. A yielding leg still at its stall current after another `walk.stall_s`
@@ -27,7 +29,10 @@
 //!    leg's clock is in stance, where a stall means the body is stuck and the other tripod,
 //!    coming round, is what frees it ([`StallGuard::apply`]). A leg more than half a turn behind
 //!    skips the turn: it holds still (no demand) until its clock comes round to it and rejoins
-//!    there, in phase with its tripod a stride later, instead of sprinting a whole turn.
+//!    there, in phase with its tripod a stride later, instead of sprinting a whole turn. A leg
+//!    that yields on and on, stall after stall, is a wedged walk: the walk backs its clock up and
+//!    tries again (`walk/backoff.rs`), and [`StallGuard::turn_round`] keeps the waiting legs
+//!    waiting through the turn.
 //! 3. **Heat as a walking constraint** ([`heat_speed_factor`]): from `walk.heat_slow_fraction`
 //!    of T_max the walk's speed scales down linearly to `walk.heat_min_speed` at the warning
 //!    level. The clock's inertial copper loss falls steeply with the stride rate, so a small
@@ -122,6 +127,14 @@ const YIELD_SCALE_RATE_PER_S: f64 = 20.0;
 /// … down to this fraction of the configured bound.
 const YIELD_SCALE_MIN: f64 = 0.1;
 
+/// Once a leg's stall time is running, it keeps running while the leg stays at this fraction of
+/// the stall's thresholds (`walk.stall_current_fraction` of its limit, `walk.stall_error_rad`
+/// of lag). A hot leg on a slowed clock, at a thermal budget of 3 A, lagged its clock by
+/// 0.05–0.13 rad with its current a few per cent either side of the threshold: each dip
+/// restarted the count, and it sat at its limit for 0.98 s (`bench robust-walk --terrain
+/// boulders:1`, multibody legs, trial 6) without ever counting as stalled.
+const STALL_HOLD_FRACTION: f64 = 0.8;
+
 /// Stall detection and yielding for the six legs (pure: measurements in, shaped targets out).
 #[derive(Debug, Clone)]
 pub struct StallGuard {
@@ -200,6 +213,22 @@ impl StallGuard {
         std::mem::take(&mut self.skips_rad)
     }
 
+    /// The clock turns round (the walk's back-off): each leg's motion along it, `old_motion_sign`
+    /// before the turn, reverses. A yielding leg that chased its clock is now ahead of it and
+    /// waits for it, as after a skip; a leg that waited after a skip would now be behind by
+    /// less than half a turn, and rejoin at once a sprint away, so its clock copy moves a turn
+    /// the new way and it goes on waiting. Returns the turns (rad) to add to each leg's clock copy.
+    pub fn turn_round(&mut self, old_motion_sign: &[f64; LEG_COUNT]) -> [f64; LEG_COUNT] {
+        std::array::from_fn(|k| {
+            if self.yielding[k] && self.waiting[k] {
+                let s = if old_motion_sign[k] < 0.0 { -1.0 } else { 1.0 };
+                s * TAU
+            } else {
+                0.0
+            }
+        })
+    }
+
     /// Forget the legs' stall state (the clock stopped, or the walk restarts); keeps the count.
     pub fn reset(&mut self) {
         self.high_s = [0.0; LEG_COUNT];
@@ -240,7 +269,14 @@ impl StallGuard {
             let tau = obs.torque_nm[k];
             let pushing_toward = tau * e > 0.0;
             let near_limit = tau.abs() >= self.cfg.stall_current_fraction * limit_nm;
-            if near_limit && pushing_toward && e.abs() > self.cfg.stall_error_rad {
+            // Hysteresis: a count that runs goes on at STALL_HOLD_FRACTION of the thresholds.
+            let hold = if self.high_s[k] > 0.0 {
+                STALL_HOLD_FRACTION
+            } else {
+                1.0
+            };
+            let held_near = tau.abs() >= hold * self.cfg.stall_current_fraction * limit_nm;
+            if held_near && pushing_toward && e.abs() > hold * self.cfg.stall_error_rad {
                 self.high_s[k] += dt_s;
             } else {
                 self.high_s[k] = 0.0;
@@ -500,6 +536,104 @@ mod tests {
         g.apply(&obs, &mut t, &gains, &FWD, &NO_STANCE, DT);
         assert!(!g.yielding()[2], "rejoined as its clock reached it");
         assert_eq!(t, wanted);
+    }
+
+    /// The walk's back-off turns the clock round: a leg that waited for its clock after a
+    /// skip goes on waiting (its clock copy moves a turn the new way) instead of rejoining a
+    /// clock now behind it in the new direction and sprinting to it; a leg that chased its clock
+    /// finds it ahead and waits for it.
+    #[test]
+    fn when_the_clock_turns_round_a_waiting_leg_keeps_waiting_and_a_chasing_leg_waits() {
+        let cfg = Config::default();
+        let mut g = StallGuard::new(&cfg);
+        let gains = [20.0; LEG_COUNT];
+        for _ in 0..40 {
+            let (mut obs, mut t) = blocked(&cfg);
+            obs.torque_nm[3] = -limit_nm(&cfg);
+            t.angle_rad[3] = -0.3;
+            t.velocity_rad_s[3] = -20.0;
+            g.apply(&obs, &mut t, &gains, &FWD, &NO_STANCE, DT);
+        }
+        assert!(g.yielding()[2] && g.yielding()[3]);
+        // Leg 2 falls more than half a turn behind and skips (it waits); leg 3 chases.
+        let mut obs = obs_at([0.0; LEG_COUNT]);
+        obs.current_limit_a = [cfg.drive.current_limit_a; LEG_COUNT];
+        let mut t = LegTargets::hold([0.0; LEG_COUNT]);
+        t.angle_rad[2] = -4.0;
+        t.angle_rad[3] = -0.3;
+        obs.torque_nm[3] = -limit_nm(&cfg);
+        g.apply(&obs, &mut t, &gains, &FWD, &NO_STANCE, DT);
+        let skip = g.take_skips_rad()[2];
+        assert_eq!(skip, TAU);
+        // The clock turns round: every leg's motion along it reverses.
+        let shifts = g.turn_round(&FWD);
+        assert_eq!(
+            shifts[2], -TAU,
+            "the waiting leg's copy moves a turn the new way"
+        );
+        assert_eq!(shifts[3], 0.0);
+        assert_eq!(shifts[0], 0.0);
+        let back = [1.0; LEG_COUNT];
+        // The reversed clock, a little later: leg 2's copy (−4 + 2π − 2π, now moving up) and
+        // leg 3's (−0.3, now moving up toward the leg). Both hold where they are.
+        let mut t = LegTargets::hold([0.0; LEG_COUNT]);
+        t.angle_rad[2] = -4.0 + skip + shifts[2] + 0.01;
+        t.angle_rad[3] = -0.29;
+        t.velocity_rad_s[2] = 2.0;
+        t.velocity_rad_s[3] = 2.0;
+        g.apply(&obs, &mut t, &gains, &back, &NO_STANCE, DT);
+        assert_eq!(
+            (t.angle_rad[2], t.velocity_rad_s[2]),
+            (0.0, 0.0),
+            "leg 2 waits"
+        );
+        assert_eq!(
+            (t.angle_rad[3], t.velocity_rad_s[3]),
+            (0.0, 0.0),
+            "leg 3 waits"
+        );
+        assert!(g.yielding()[2] && g.yielding()[3]);
+        // Without the shift leg 2 would rejoin at once, its target more than 2 rad away.
+        let mut g2 = g.clone();
+        let mut t = LegTargets::hold([0.0; LEG_COUNT]);
+        t.angle_rad[2] = -4.0 + skip + 0.01;
+        g2.apply(&obs, &mut t, &gains, &back, &NO_STANCE, DT);
+        assert!(!g2.yielding()[2] && t.angle_rad[2] > 2.0, "{t:?}");
+    }
+
+    /// A leg whose current and lag dither about the stall's thresholds (a hot leg at a low
+    /// budget on a slowed clock) stalls all the same: once counting, the count holds at
+    /// STALL_HOLD_FRACTION of them. Without the hysteresis every dip restarts it.
+    #[test]
+    fn a_leg_dithering_about_the_stall_thresholds_still_stalls() {
+        let cfg = Config::default();
+        let mut g = StallGuard::new(&cfg);
+        let gains = [20.0; LEG_COUNT];
+        let n = (2.0 * cfg.walk.stall_s / DT).round() as usize;
+        for i in 0..n {
+            let (mut obs, mut t) = blocked(&cfg);
+            // Every other cycle just under the thresholds (current 0.85, lag 0.09 rad), the
+            // others just over them.
+            let (f, lag) = if i % 2 == 0 {
+                (0.85, 0.9 * cfg.walk.stall_error_rad)
+            } else {
+                (0.95, 1.3 * cfg.walk.stall_error_rad)
+            };
+            obs.torque_nm[2] = -f * limit_nm(&cfg);
+            t.angle_rad[2] = -lag;
+            g.apply(&obs, &mut t, &gains, &FWD, &NO_STANCE, DT);
+        }
+        assert!(g.yielding()[2], "a dithering leg stalls within 2 stall_s");
+        // Well below the thresholds the count does stop.
+        let mut g = StallGuard::new(&cfg);
+        for i in 0..n {
+            let (mut obs, mut t) = blocked(&cfg);
+            let f = if i % 2 == 0 { 0.5 } else { 0.95 };
+            obs.torque_nm[2] = -f * limit_nm(&cfg);
+            t.angle_rad[2] = -0.3;
+            g.apply(&obs, &mut t, &gains, &FWD, &NO_STANCE, DT);
+        }
+        assert!(!g.yielding()[2]);
     }
 
     #[test]

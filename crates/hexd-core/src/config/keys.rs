@@ -267,6 +267,12 @@ config_keys! {
         /// The clock runs at this fraction of its rate while a stalled leg chases it through its
         /// recirculation (its tripod waits); not while the leg's clock is in stance.
         stall_clock_fraction: f64 = 0.25, range [0.1, 1.0];
+        /// A wedged walk backs off (compliant tracking): once one leg has yielded for this long,
+        /// counted over stalls that follow each other within a stride, the clock runs backward
+        /// `backoff_cycles` and then forward again (0 = never back off).
+        backoff_after_s: f64 = 1.5, unit "s", range [0.0, 60.0];
+        /// How far a wedged walk backs off, clock cycles (1 = a whole stride).
+        backoff_cycles: f64 = 0.5, range [0.05, 2.0];
         /// Heat as a walking constraint: from this fraction of `motor.max_temp_c` the walk slows,
         /// linearly down to `heat_min_speed` of the commanded speed at the warning level
         /// (`safety.temp_warn_fraction`), so the derating and the failsafe need not step in.

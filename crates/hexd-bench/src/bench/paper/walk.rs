@@ -76,6 +76,8 @@ pub struct WalkTrial {
     /// counts when its drive was limited for at least half of it), and which leg.
     pub longest_limit_run_s: f64,
     pub longest_limit_leg: usize,
+    /// When the longest run at the current limit ended, s after the walk command.
+    pub longest_limit_end_s: f64,
     /// Hottest winding over the trial, °C.
     pub hottest_winding_c: f64,
     /// Peak leg's copper energy over the mean leg's.
@@ -279,9 +281,12 @@ pub fn walk_trial_traced(
             if debug && ((s.time_s * 200.0).round() as i64) % 4 == 0 {
                 let lj: Vec<String> = leg_j.iter().map(|j| format!("{j:.1}")).collect();
                 eprintln!(
-                    "t={:.2} x={:.2} I=[{}] lim=[{}] tq=[{}] err=[{}] th=[{}] J=[{}] {:?} {:?} speed={:.2} faults={:?}",
+                    "t={:.2} x={:.2} up={} rp=[{:+.2} {:+.2}] I=[{}] lim=[{}] tq=[{}] err=[{}] th=[{}] J=[{}] {:?} {:?} speed={:.2} faults={:?}",
                     s.time_s,
                     s.distance_m,
+                    s.body_up,
+                    s.body_rpy_rad[0],
+                    s.body_rpy_rad[1],
                     trace_legs(snap.legs.iter().map(|l| l.current_a), 1),
                     trace_legs(snap.legs.iter().map(|l| l.current_limit_a), 1),
                     trace_legs(snap.legs.iter().map(|l| l.torque_nm), 2),
@@ -358,6 +363,7 @@ pub fn walk_trial_traced(
         leg_limit_time_s: limits.total_s(),
         longest_limit_run_s: limits.longest_s,
         longest_limit_leg: limits.longest_leg,
+        longest_limit_end_s: limits.longest_end_s - t0,
         hottest_winding_c: hottest_c,
         peak_to_mean_leg: peak * LEG_COUNT as f64
             / per_leg

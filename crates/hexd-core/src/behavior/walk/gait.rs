@@ -14,7 +14,7 @@ impl Walk {
                 let f = p - p.floor();
                 // Flight progress 0 → 1 in the leg's own direction of motion along its clock.
                 let g = (f - d) / (1.0 - d);
-                let g = if self.dir * self.leg_dir(k) < 0.0 {
+                let g = if self.dir * self.backoff_sign() * self.leg_dir(k) < 0.0 {
                     1.0 - g
                 } else {
                     g
@@ -36,17 +36,57 @@ impl Walk {
         let phases = self.gain_phases();
         let gains: [f64; LEG_COUNT] =
             std::array::from_fn(|k| compliance::walk_gains(&self.root, phases[k]).pos_gain);
-        // The legs' motion along the clock: θ decreases while the clock runs forward.
+        let motion_sign = self.motion_signs();
+        if let Some(g) = &mut self.guard {
+            let in_stance = phases.map(|p| p == GaitPhase::Stance);
+            g.apply(obs, &mut self.last, &gains, &motion_sign, &in_stance, dt_s);
+            for (w, s) in self.wrap_rad.iter_mut().zip(g.take_skips_rad()) {
+                *w += s;
+            }
+        }
+    }
+
+    /// The legs' motion along their clocks: θ decreases while the clock runs forward (and
+    /// increases while the back-off runs it backward).
+    fn motion_signs(&self) -> [f64; LEG_COUNT] {
         let clock_sign = if self.nu_hz != 0.0 {
             -self.nu_hz.signum()
         } else {
             -self.dir
         };
-        let motion_sign: [f64; LEG_COUNT] = std::array::from_fn(|k| clock_sign * self.leg_dir(k));
-        if let Some(g) = &mut self.guard {
-            let in_stance = phases.map(|p| p == GaitPhase::Stance);
-            g.apply(obs, &mut self.last, &gains, &motion_sign, &in_stance, dt_s);
-            for (w, s) in self.wrap_rad.iter_mut().zip(g.take_skips_rad()) {
+        let b = self.backoff_sign();
+        std::array::from_fn(|k| clock_sign * b * self.leg_dir(k))
+    }
+
+    /// −1 while the back-off runs the clock backward, else 1.
+    fn backoff_sign(&self) -> f64 {
+        if self.backoff.factor() < 0.0 {
+            -1.0
+        } else {
+            1.0
+        }
+    }
+
+    /// The back-off's clock factor for this cycle (`running`: the clock runs in the commanded
+    /// gait; else it walks forward and forgets). Where the factor changes sign the legs' motion
+    /// along their clocks turns round, and the stall guard moves the clock copies of the legs
+    /// that wait ([`StallGuard::turn_round`]). The stiff walk has no back-off.
+    pub(super) fn set_backoff(&mut self, running: bool, dt_s: f64) {
+        let old_sign = self.motion_signs();
+        let before = self.backoff_sign();
+        let Some(g) = &mut self.guard else {
+            return;
+        };
+        if running {
+            let rate_hz = self.nu_hz * g.clock_factor() * self.tilt_factor;
+            let yielding = g.yielding();
+            self.backoff.update(&self.cfg, &yielding, rate_hz, dt_s);
+        } else {
+            self.backoff.reset();
+        }
+        if (self.backoff.factor() < 0.0) != (before < 0.0) {
+            let shifts = g.turn_round(&old_sign);
+            for (w, s) in self.wrap_rad.iter_mut().zip(shifts) {
                 *w += s;
             }
         }

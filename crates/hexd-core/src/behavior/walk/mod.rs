@@ -41,13 +41,22 @@
 //!   tripod is exactly in mid-stance; then the other tripod completes its recirculation
 //!   (minimum-jerk, `ramp_s`) to mid-stance: the robot ends standing on six legs at φ_0.
 //!
+//! # Backing off a wedge
+//! Compliant tracking only. A leg that has yielded for `walk.backoff_after_s` (counted over
+//! stalls that follow each other within a stride) means the walk is wedged: the same legs
+//! rejoin their clocks at the same place stride after stride and stall again. The clock then
+//! turns round (its factor ramps from 1 to −1 in 0.2 s), runs backward `walk.backoff_cycles`,
+//! and turns round again to walk on; the next attempt meets the obstacle at another phase of
+//! the stride (`backoff.rs`). The stiff walk and a stopping clock never back off.
+//!
 //! A walk created with a [`WalkResume`] (after pause-and-stand) starts from wherever the legs are,
 //! gathers them into the standing pose, and walks on with the paused command (and, for the
 //! reactive walk, the paused phase offsets).
 //!
 //! # Files
 //! This file holds the walk's state and its [`Behavior`] (one step: command, clock, targets);
-//! `clock.rs` the Buehler clock's formulas above, `gait.rs` the walk's own bookkeeping (the
+//! `clock.rs` the Buehler clock's formulas above, `backoff.rs` the wedged walk's back-off,
+//! `gait.rs` the walk's own bookkeeping (the
 //! gait phases and gains, the clock's command and acceleration, each leg's phase and sweep, the
 //! start and stop manoeuvres). [`Behavior::step`] stays one long function: it is one cycle in
 //! the order it runs (the guards, the tilt verdict, the command's mode transitions, the clock,
@@ -63,6 +72,7 @@ use crate::model::{TRIPODS, is_left};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::TAU;
 
+mod backoff;
 mod clock;
 mod gait;
 #[cfg(test)]
@@ -137,6 +147,8 @@ pub struct Walk {
     tilt_factor: f64,
     tilt_stop: Option<String>,
     tilt_rates: super::tilt_guard::RateFilter,
+    /// The wedged walk's back-off (compliant tracking; `backoff.rs`).
+    backoff: backoff::BackOff,
 }
 
 impl Walk {
@@ -182,6 +194,7 @@ impl Walk {
             tilt_factor: 1.0,
             tilt_stop: None,
             tilt_rates: Default::default(),
+            backoff: Default::default(),
         }
     }
 
@@ -244,6 +257,7 @@ impl Behavior for Walk {
         }
         if !matches!(self.mode, Mode::Running) {
             self.footing.reset();
+            self.set_backoff(false, dt_s);
         }
         // The tilt guard acts on a running clock with a fresh attitude only.
         let body = obs.body.map(|b| self.tilt_rates.update(&b, dt_s));
@@ -300,7 +314,10 @@ impl Behavior for Walk {
         let target_nu = speed_to_frequency_hz(&self.cfg, self.clock_command() * self.heat_factor);
         // The gait the command asks for runs now; another one (or none) stops the clock first.
         let gait_on = self.wanted_gait() == Some(self.spin);
-        let cf = self.stall_factor() * self.tilt_factor;
+        if matches!(self.mode, Mode::Running) && gait_on {
+            self.set_backoff(true, dt_s);
+        }
+        let cf = self.stall_factor() * self.tilt_factor * self.backoff.factor();
         match self.mode {
             Mode::Running => {
                 if !gait_on {
@@ -388,7 +405,14 @@ impl Behavior for Walk {
             // The stiff walk has no stall handling and no heat constraint: no stalls, nobody
             // yielding, factors of 1; its footing watch reports as the compliant walk's does.
             walk: Some(WalkStatus {
-                stall: guard.and_then(|g| g.report().cloned()),
+                // A wedged walk that backed off says so with its latest stall.
+                stall: guard.and_then(|g| g.report().cloned()).map(|mut r| {
+                    let n = self.backoff.count();
+                    if n > 0 {
+                        r.reason.push_str(&format!("; wedged, backed off {n}×"));
+                    }
+                    r
+                }),
                 yielding: guard.map_or([false; LEG_COUNT], StallGuard::yielding),
                 heat_speed_factor: self.heat_factor,
                 stall_clock_factor: guard.map_or(1.0, StallGuard::clock_factor),

@@ -573,3 +573,60 @@ fn assert_one_way_over_a_turn(d: f64, sw: f64, o: f64, e: f64) {
         prev = a;
     }
 }
+
+/// A wedged walk backs up and tries again: one leg held at its limit, pushing along its clock
+/// and getting nowhere (its angle never changes), makes the clock run backward by about
+/// `walk.backoff_cycles` once it has yielded for `walk.backoff_after_s`, and then forward again;
+/// the free legs' feed-forward turns round with it. With the back-off off the clock only runs
+/// forward, and the stuck leg yields for good.
+#[test]
+fn a_wedged_walk_backs_its_clock_up_and_walks_on() {
+    let limit_nm = |cfg: &Config| {
+        cfg.motor.torque_constant_nm_per_a * cfg.motor.gear_ratio * cfg.drive.current_limit_a
+    };
+    let wedged = |cfg: &Config| -> (Vec<f64>, Vec<LegTargets>, Walk) {
+        let mut obs = obs_at([cfg.walk.offset_rad; 6]);
+        let mut w = Walk::new(cfg, &obs, None);
+        run(&mut w, &obs, cfg.walk.ramp_s + 0.1);
+        w.set_walk_command(1.0, 0.0);
+        obs.current_limit_a = [cfg.drive.current_limit_a; LEG_COUNT];
+        obs.torque_nm[0] = -limit_nm(cfg);
+        let mut clocks = Vec::new();
+        let mut out = Vec::new();
+        for _ in 0..(6.0 / DT) as usize {
+            out.push(w.step(&obs, DT));
+            clocks.push(w.clock().0);
+        }
+        (clocks, out, w)
+    };
+    let cfg = Config::default();
+    let (clocks, out, w) = wedged(&cfg);
+    let back: f64 = clocks
+        .windows(2)
+        .map(|c| (c[0] - c[1]).max(0.0))
+        .sum::<f64>();
+    assert!(
+        back >= 0.8 * cfg.walk.backoff_cycles,
+        "backed up {back} cycles"
+    );
+    let first_back = clocks
+        .windows(2)
+        .position(|c| c[1] < c[0])
+        .expect("backs up");
+    assert!(
+        first_back as f64 * DT >= cfg.walk.backoff_after_s,
+        "not before the leg is stuck"
+    );
+    // While backing up, a free leg's feed-forward runs the other way (θ increasing).
+    let i = first_back + (0.15 / DT) as usize;
+    assert!(out[i].velocity_rad_s[3] > 0.0, "{:?}", out[i]);
+    // … and it walks on: the clock ends ahead of where it turned round.
+    assert!(clocks.last().copied().unwrap_or(0.0) > clocks[first_back] + 0.5);
+    assert!(w.backoff.count() >= 1);
+    // Without the back-off the clock never runs backward.
+    let mut off = cfg.clone();
+    off.walk.backoff_after_s = 0.0;
+    let (clocks, _, w) = wedged(&off);
+    assert!(clocks.windows(2).all(|c| c[1] >= c[0]));
+    assert_eq!(w.backoff.count(), 0);
+}
