@@ -17,9 +17,7 @@
 //! 2. **Stall detection and yielding** ([`StallGuard`]): a leg whose measured current stays at
 //!    ≥ `walk.stall_current_fraction` of the limit, pushing toward a clock target it lags by more
 //!    than `walk.stall_error_rad`, for `walk.stall_s`, is stalled: reported (count, leg, current,
-//!    lag; once its count runs, it goes on at 0.8 of both thresholds, so a reading that dithers
-//!    about them does not restart it) and from then on its demand is bounded to
-//!    `walk.yield_current_fraction` of the limit —
+//!    lag) and from then on its demand is bounded to `walk.yield_current_fraction` of the limit —
 //!    the target is drawn back toward where the leg is, using the drive's own cascade
 //!    (τ = vel_gain·(pos_gain·e + v_ff − v), integrator off) — until it is back within half that
 //!    lag of its clock. A yielding leg still at its stall current after another `walk.stall_s`
@@ -126,14 +124,6 @@ const CLOCK_FACTOR_RATE_PER_S: f64 = 5.0;
 const YIELD_SCALE_RATE_PER_S: f64 = 20.0;
 /// … down to this fraction of the configured bound.
 const YIELD_SCALE_MIN: f64 = 0.1;
-
-/// Once a leg's stall time is running, it keeps running while the leg stays at this fraction of
-/// the stall's thresholds (`walk.stall_current_fraction` of its limit, `walk.stall_error_rad`
-/// of lag). A hot leg on a slowed clock, at a thermal budget of 3 A, lagged its clock by
-/// 0.05–0.13 rad with its current a few per cent either side of the threshold: each dip
-/// restarted the count, and it sat at its limit for 0.98 s (`bench robust-walk --terrain
-/// boulders:1`, multibody legs, trial 6) without ever counting as stalled.
-const STALL_HOLD_FRACTION: f64 = 0.8;
 
 /// Stall detection and yielding for the six legs (pure: measurements in, shaped targets out).
 #[derive(Debug, Clone)]
@@ -269,14 +259,7 @@ impl StallGuard {
             let tau = obs.torque_nm[k];
             let pushing_toward = tau * e > 0.0;
             let near_limit = tau.abs() >= self.cfg.stall_current_fraction * limit_nm;
-            // Hysteresis: a count that runs goes on at STALL_HOLD_FRACTION of the thresholds.
-            let hold = if self.high_s[k] > 0.0 {
-                STALL_HOLD_FRACTION
-            } else {
-                1.0
-            };
-            let held_near = tau.abs() >= hold * self.cfg.stall_current_fraction * limit_nm;
-            if held_near && pushing_toward && e.abs() > hold * self.cfg.stall_error_rad {
+            if near_limit && pushing_toward && e.abs() > self.cfg.stall_error_rad {
                 self.high_s[k] += dt_s;
             } else {
                 self.high_s[k] = 0.0;
@@ -599,41 +582,6 @@ mod tests {
         t.angle_rad[2] = -4.0 + skip + 0.01;
         g2.apply(&obs, &mut t, &gains, &back, &NO_STANCE, DT);
         assert!(!g2.yielding()[2] && t.angle_rad[2] > 2.0, "{t:?}");
-    }
-
-    /// A leg whose current and lag dither about the stall's thresholds (a hot leg at a low
-    /// budget on a slowed clock) stalls all the same: once counting, the count holds at
-    /// STALL_HOLD_FRACTION of them. Without the hysteresis every dip restarts it.
-    #[test]
-    fn a_leg_dithering_about_the_stall_thresholds_still_stalls() {
-        let cfg = Config::default();
-        let mut g = StallGuard::new(&cfg);
-        let gains = [20.0; LEG_COUNT];
-        let n = (2.0 * cfg.walk.stall_s / DT).round() as usize;
-        for i in 0..n {
-            let (mut obs, mut t) = blocked(&cfg);
-            // Every other cycle just under the thresholds (current 0.85, lag 0.09 rad), the
-            // others just over them.
-            let (f, lag) = if i % 2 == 0 {
-                (0.85, 0.9 * cfg.walk.stall_error_rad)
-            } else {
-                (0.95, 1.3 * cfg.walk.stall_error_rad)
-            };
-            obs.torque_nm[2] = -f * limit_nm(&cfg);
-            t.angle_rad[2] = -lag;
-            g.apply(&obs, &mut t, &gains, &FWD, &NO_STANCE, DT);
-        }
-        assert!(g.yielding()[2], "a dithering leg stalls within 2 stall_s");
-        // Well below the thresholds the count does stop.
-        let mut g = StallGuard::new(&cfg);
-        for i in 0..n {
-            let (mut obs, mut t) = blocked(&cfg);
-            let f = if i % 2 == 0 { 0.5 } else { 0.95 };
-            obs.torque_nm[2] = -f * limit_nm(&cfg);
-            t.angle_rad[2] = -0.3;
-            g.apply(&obs, &mut t, &gains, &FWD, &NO_STANCE, DT);
-        }
-        assert!(!g.yielding()[2]);
     }
 
     #[test]
