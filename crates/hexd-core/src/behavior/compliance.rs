@@ -27,7 +27,10 @@
 //!    leg's clock is in stance, where a stall means the body is stuck and the other tripod,
 //!    coming round, is what frees it ([`StallGuard::apply`]). A leg more than half a turn behind
 //!    skips the turn: it holds still (no demand) until its clock comes round to it and rejoins
-//!    there, in phase with its tripod a stride later, instead of sprinting a whole turn.
+//!    there, in phase with its tripod a stride later, instead of sprinting a whole turn. A leg
+//!    that yields on and on, stall after stall, is a wedged walk: the walk backs its clock up and
+//!    tries again (`walk/backoff.rs`), and [`StallGuard::turn_round`] keeps the waiting legs
+//!    waiting through the turn.
 //! 3. **Heat as a walking constraint** ([`heat_speed_factor`]): from `walk.heat_slow_fraction`
 //!    of T_max the walk's speed scales down linearly to `walk.heat_min_speed` at the warning
 //!    level. The clock's inertial copper loss falls steeply with the stride rate, so a small
@@ -198,6 +201,22 @@ impl StallGuard {
     /// them to its own copy so the leg stays a turn behind from here on.
     pub fn take_skips_rad(&mut self) -> [f64; LEG_COUNT] {
         std::mem::take(&mut self.skips_rad)
+    }
+
+    /// The clock turns round (the walk's back-off): each leg's motion along it, `old_motion_sign`
+    /// before the turn, reverses. A yielding leg that chased its clock is now ahead of it and
+    /// waits for it, as after a skip; a leg that waited after a skip would now be behind by
+    /// less than half a turn, and rejoin at once a sprint away, so its clock copy moves a turn
+    /// the new way and it goes on waiting. Returns the turns (rad) to add to each leg's clock copy.
+    pub fn turn_round(&mut self, old_motion_sign: &[f64; LEG_COUNT]) -> [f64; LEG_COUNT] {
+        std::array::from_fn(|k| {
+            if self.yielding[k] && self.waiting[k] {
+                let s = if old_motion_sign[k] < 0.0 { -1.0 } else { 1.0 };
+                s * TAU
+            } else {
+                0.0
+            }
+        })
     }
 
     /// Forget the legs' stall state (the clock stopped, or the walk restarts); keeps the count.
@@ -500,6 +519,69 @@ mod tests {
         g.apply(&obs, &mut t, &gains, &FWD, &NO_STANCE, DT);
         assert!(!g.yielding()[2], "rejoined as its clock reached it");
         assert_eq!(t, wanted);
+    }
+
+    /// The walk's back-off turns the clock round: a leg that waited for its clock after a
+    /// skip goes on waiting (its clock copy moves a turn the new way) instead of rejoining a
+    /// clock now behind it in the new direction and sprinting to it; a leg that chased its clock
+    /// finds it ahead and waits for it.
+    #[test]
+    fn when_the_clock_turns_round_a_waiting_leg_keeps_waiting_and_a_chasing_leg_waits() {
+        let cfg = Config::default();
+        let mut g = StallGuard::new(&cfg);
+        let gains = [20.0; LEG_COUNT];
+        for _ in 0..40 {
+            let (mut obs, mut t) = blocked(&cfg);
+            obs.torque_nm[3] = -limit_nm(&cfg);
+            t.angle_rad[3] = -0.3;
+            t.velocity_rad_s[3] = -20.0;
+            g.apply(&obs, &mut t, &gains, &FWD, &NO_STANCE, DT);
+        }
+        assert!(g.yielding()[2] && g.yielding()[3]);
+        // Leg 2 falls more than half a turn behind and skips (it waits); leg 3 chases.
+        let mut obs = obs_at([0.0; LEG_COUNT]);
+        obs.current_limit_a = [cfg.drive.current_limit_a; LEG_COUNT];
+        let mut t = LegTargets::hold([0.0; LEG_COUNT]);
+        t.angle_rad[2] = -4.0;
+        t.angle_rad[3] = -0.3;
+        obs.torque_nm[3] = -limit_nm(&cfg);
+        g.apply(&obs, &mut t, &gains, &FWD, &NO_STANCE, DT);
+        let skip = g.take_skips_rad()[2];
+        assert_eq!(skip, TAU);
+        // The clock turns round: every leg's motion along it reverses.
+        let shifts = g.turn_round(&FWD);
+        assert_eq!(
+            shifts[2], -TAU,
+            "the waiting leg's copy moves a turn the new way"
+        );
+        assert_eq!(shifts[3], 0.0);
+        assert_eq!(shifts[0], 0.0);
+        let back = [1.0; LEG_COUNT];
+        // The reversed clock, a little later: leg 2's copy (−4 + 2π − 2π, now moving up) and
+        // leg 3's (−0.3, now moving up toward the leg). Both hold where they are.
+        let mut t = LegTargets::hold([0.0; LEG_COUNT]);
+        t.angle_rad[2] = -4.0 + skip + shifts[2] + 0.01;
+        t.angle_rad[3] = -0.29;
+        t.velocity_rad_s[2] = 2.0;
+        t.velocity_rad_s[3] = 2.0;
+        g.apply(&obs, &mut t, &gains, &back, &NO_STANCE, DT);
+        assert_eq!(
+            (t.angle_rad[2], t.velocity_rad_s[2]),
+            (0.0, 0.0),
+            "leg 2 waits"
+        );
+        assert_eq!(
+            (t.angle_rad[3], t.velocity_rad_s[3]),
+            (0.0, 0.0),
+            "leg 3 waits"
+        );
+        assert!(g.yielding()[2] && g.yielding()[3]);
+        // Without the shift leg 2 would rejoin at once, its target more than 2 rad away.
+        let mut g2 = g.clone();
+        let mut t = LegTargets::hold([0.0; LEG_COUNT]);
+        t.angle_rad[2] = -4.0 + skip + 0.01;
+        g2.apply(&obs, &mut t, &gains, &back, &NO_STANCE, DT);
+        assert!(!g2.yielding()[2] && t.angle_rad[2] > 2.0, "{t:?}");
     }
 
     #[test]
