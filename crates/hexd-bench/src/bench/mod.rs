@@ -14,6 +14,7 @@ pub mod report;
 pub mod robust;
 pub mod sim_speed;
 pub mod thermal;
+pub mod tilt_probe;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

@@ -28,6 +28,7 @@
 //! sum or a first time kept by the one per-cycle closure of the run, over the run's own locals;
 //! split, those twenty figures would travel as one struct between the halves of the same loop.
 
+use super::tilt_probe::{TiltPeaks, TiltProbe};
 use super::{BenchError, LimitRuns, Rig};
 use hexd_control::control::api::{Command, SystemState};
 use hexd_core::behavior::BehaviorKind;
@@ -83,6 +84,8 @@ pub struct ThermalRow {
     /// (each one resumed by the bench after [`TILT_RESUME_S`], as an operator would).
     pub tilt_slowed_fraction: f64,
     pub tilt_pauses: u32,
+    /// What the tilt guard sees over the run, whether it is on or not ([`TiltProbe`]).
+    pub tilt: TiltPeaks,
 }
 
 /// The bench resumes a walk the tilt guard paused after this long standing, s (an operator who
@@ -186,6 +189,7 @@ pub fn thermal_run(
     let mut tilt_cycles = 0u64;
     let mut tilt_pauses = 0u32;
     let mut paused_since: Option<f64> = None;
+    let mut probe = TiltProbe::new(&c.walk);
     for i in 0..chunks {
         // A walk the tilt guard paused: resumed after TILT_RESUME_S, as an operator would.
         {
@@ -274,8 +278,12 @@ pub fn thermal_run(
             }
             limits.record(s);
             let [r, p, _] = s.body_rpy_rad;
+            probe.record(snap, t, dt_s);
             if r.cos() * p.cos() < 0.0 && flipped_at_s.is_none() {
                 flipped_at_s = Some(t);
+                if trace {
+                    eprintln!("flipped at {t:.2} s; last rose through the guard's fraction (fraction, s before): {:?}", probe.lead_s(t));
+                }
             }
             max_roll = max_roll.max(s.body_rpy_rad[0].abs());
             max_pitch = max_pitch.max(s.body_rpy_rad[1].abs());
@@ -345,6 +353,7 @@ pub fn thermal_run(
         max_roll_deg: max_roll.to_degrees(),
         tilt_slowed_fraction: tilt_cycles as f64 / cycles.max(1) as f64,
         tilt_pauses,
+        tilt: probe.peaks(),
     })
 }
 
@@ -426,12 +435,12 @@ impl ThermalTable {
             "### Thermal run: {:.1} min of walking at speed {} on `{}` (warning level {:.0} °C; seed {}, IMU {})\n\n",
             self.minutes, self.speed, self.terrain, self.warn_c, self.seed, self.imu_source
         );
-        s.push_str("| method | distance walked m | mean speed m/s | net heading change ° | farthest off the line m | hottest winding at end °C | mean winding at end °C | hottest, last minute's mean °C | hottest over the run °C | warned at s | failsafe stopped the walk at s | stalls | heat-slowed | peak / mean leg copper J | longest run at current limit s | flipped at s | max pitch / roll ° | tilt-slowed | tilt pauses |\n");
-        s.push_str("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+        s.push_str("| method | distance walked m | mean speed m/s | net heading change ° | farthest off the line m | hottest winding at end °C | mean winding at end °C | hottest, last minute's mean °C | hottest over the run °C | warned at s | failsafe stopped the walk at s | stalls | heat-slowed | peak / mean leg copper J | longest run at current limit s | flipped at s | max pitch / roll ° | tilt-slowed | tilt pauses | guard's peak fraction (p99.9) |\n");
+        s.push_str("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
         let t = |x: Option<f64>| x.map_or("–".to_string(), |v| format!("{v:.0}"));
         for r in &self.rows {
             s.push_str(&format!(
-                "| {} | {:.1} | {:.3} | {:+.0} | {:.2} | {:.1} | {:.1} | {:.1} | {:.1} | {} | {} | {} | {:.0} % | {:.0} / {:.0} | {:.3} | {} | {:.0} / {:.0} | {:.0} % | {} |\n",
+                "| {} | {:.1} | {:.3} | {:+.0} | {:.2} | {:.1} | {:.1} | {:.1} | {:.1} | {} | {} | {} | {:.0} % | {:.0} / {:.0} | {:.3} | {} | {:.0} / {:.0} | {:.0} % | {} | {:.2} ({:.2}) |\n",
                 r.method,
                 r.distance_m,
                 r.mean_speed_m_s,
@@ -453,6 +462,8 @@ impl ThermalTable {
                 r.max_roll_deg,
                 100.0 * r.tilt_slowed_fraction,
                 r.tilt_pauses,
+                r.tilt.max_fraction,
+                r.tilt.p999_fraction,
             ));
         }
         s

@@ -4,6 +4,7 @@
 //! [`walk_trial_traced`] is one function on purpose, as `thermal_run` is: the trial's figures
 //! are kept by its one per-cycle closure over the trial's locals, read beside the row they fill.
 
+use crate::bench::tilt_probe::{TiltPeaks, TiltProbe};
 use crate::bench::{BenchError, LimitRuns};
 use hexd_control::control::api::Command;
 use hexd_core::behavior::BehaviorKind;
@@ -78,6 +79,9 @@ pub struct WalkTrial {
     pub longest_limit_leg: usize,
     /// Hottest winding over the trial, °C.
     pub hottest_winding_c: f64,
+    /// What the walks' tilt guard saw over the walking window, whether it is on or not
+    /// (all zero without a fresh IMU, `imu.source`).
+    pub tilt: TiltPeaks,
     /// Peak leg's copper energy over the mean leg's.
     pub peak_to_mean_leg: f64,
 }
@@ -244,6 +248,7 @@ pub fn walk_trial_traced(
     let mut prev_angles: Option<([f64; LEG_COUNT], [f64; LEG_COUNT])> = None;
     let mut limits = LimitRuns::new(&rig, cfg.control_dt_s());
     let mut hottest_c = f64::NEG_INFINITY;
+    let mut probe = TiltProbe::new(&cfg.walk);
     while rig.time_s() - t0 < WALK_TIMEOUT_S {
         rig.run_for(0.05, |snap, s| {
             limits.record(s);
@@ -253,6 +258,7 @@ pub fn walk_trial_traced(
                 full = Some((s.time_s, s.distance_m, s.leg_copper_energy_j));
             }
             if full.is_some() {
+                probe.record(snap, s.time_s, dt);
                 cycles += 1;
                 belly_cycles += u64::from(!s.body_up);
             }
@@ -359,6 +365,7 @@ pub fn walk_trial_traced(
         longest_limit_run_s: limits.longest_s,
         longest_limit_leg: limits.longest_leg,
         hottest_winding_c: hottest_c,
+        tilt: probe.peaks(),
         peak_to_mean_leg: peak * LEG_COUNT as f64
             / per_leg
                 .iter()
