@@ -269,8 +269,10 @@ config_keys! {
         stall_clock_fraction: f64 = 0.25, range [0.1, 1.0];
         /// A wedged walk backs off (compliant tracking): once one leg has yielded for this long,
         /// counted over stalls that follow each other within a stride, the clock runs backward
-        /// `backoff_cycles` and then forward again (0 = never back off).
-        backoff_after_s: f64 = 1.5, unit "s", range [0.0, 60.0];
+        /// `backoff_cycles` and then forward again (0 = never back off, the default: over
+        /// randomised plants it wins as many trials as it loses, and on Table IV's step it turns
+        /// a hard climb into repeated retreats; 1.5 s is the setting measured).
+        backoff_after_s: f64 = 0.0, unit "s", range [0.0, 60.0];
         /// How far a wedged walk backs off, clock cycles (1 = a whole stride).
         backoff_cycles: f64 = 0.5, range [0.05, 2.0];
         /// Heat as a walking constraint: from this fraction of `motor.max_temp_c` the walk slows,

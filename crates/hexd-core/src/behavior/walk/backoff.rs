@@ -155,6 +155,13 @@ mod tests {
 
     const DT: f64 = 0.005;
 
+    /// The walk's config with the back-off on, at the setting measured (it is off by default).
+    fn on() -> WalkConfig {
+        let mut cfg = Config::default().walk;
+        cfg.backoff_after_s = 1.5;
+        cfg
+    }
+
     fn run(
         b: &mut BackOff,
         cfg: &WalkConfig,
@@ -169,7 +176,7 @@ mod tests {
 
     #[test]
     fn a_leg_yielding_for_backoff_after_s_backs_the_clock_up_backoff_cycles_then_walks_on() {
-        let cfg = Config::default().walk;
+        let cfg = on();
         let rate = 1.0 / cfg.period_s;
         let mut b = BackOff::default();
         let mut stuck = [false; LEG_COUNT];
@@ -209,7 +216,7 @@ mod tests {
 
     #[test]
     fn stalls_a_stride_apart_start_afresh_and_stalls_close_together_add_up() {
-        let cfg = Config::default().walk;
+        let cfg = on();
         let rate = 1.0 / cfg.period_s;
         let mut stuck = [false; LEG_COUNT];
         stuck[4] = true;
@@ -238,7 +245,7 @@ mod tests {
 
     #[test]
     fn a_walk_still_wedged_after_backing_off_backs_off_again() {
-        let cfg = Config::default().walk;
+        let cfg = on();
         let rate = 1.0 / cfg.period_s;
         let mut b = BackOff::default();
         let mut stuck = [false; LEG_COUNT];

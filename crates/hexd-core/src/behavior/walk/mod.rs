@@ -47,7 +47,8 @@
 //! rejoin their clocks at the same place stride after stride and stall again. The clock then
 //! turns round (its factor ramps from 1 to −1 in 0.2 s), runs backward `walk.backoff_cycles`,
 //! and turns round again to walk on; the next attempt meets the obstacle at another phase of
-//! the stride (`backoff.rs`). The stiff walk and a stopping clock never back off.
+//! the stride (`backoff.rs`). The stiff walk and a stopping clock never back off. Off by default
+//! (`backoff_after_s = 0`): over randomised plants it has won as many trials as it has lost.
 //!
 //! A walk created with a [`WalkResume`] (after pause-and-stand) starts from wherever the legs are,
 //! gathers them into the standing pose, and walks on with the paused command (and, for the

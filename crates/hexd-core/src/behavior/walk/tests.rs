@@ -599,7 +599,8 @@ fn a_wedged_walk_backs_its_clock_up_and_walks_on() {
         }
         (clocks, out, w)
     };
-    let cfg = Config::default();
+    let mut cfg = Config::default();
+    cfg.walk.backoff_after_s = 1.5;
     let (clocks, out, w) = wedged(&cfg);
     let back: f64 = clocks
         .windows(2)
