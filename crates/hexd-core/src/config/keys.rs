@@ -287,17 +287,17 @@ config_keys! {
         /// `tilt_slow_fraction` of a limit the walk's clock and its turn slow, linearly down to
         /// `tilt_min_clock` at the limit (0: the clock holds, both tripods keep their angles);
         /// the body itself at a limit stops the walk into the reactive stand (a pause: resume
-        /// walks on). Over repeated 9.2 cm blocks it kept the stiff walk from tipping over in
-        /// five two-minute runs (one of five tipped over without it). Off by default: on flat
-        /// ground it slows the stiff walk (7 % of a minute), though never the compliant walks
-        /// (docs/behaviors.md).
-        tilt_guard: bool = false;
+        /// walks on). Over repeated 9.2 cm blocks, slowing from 70 %, it kept the stiff walk from
+        /// tipping over in five two-minute runs (one of five tipped over without it); Table IV
+        /// and the flat walks are unchanged with it, and the flat stiff walk's minute moves by
+        /// under 1 % (docs/behaviors.md). Without an IMU (`imu.source = "none"`) it does nothing.
+        tilt_guard: bool = true;
         /// Tilt guard: the body pitch limit, rad.
         tilt_pitch_limit_rad: f64 = 1.2, unit "rad", range [0.05, 1.5];
         /// Tilt guard: the body roll limit, rad.
         tilt_roll_limit_rad: f64 = 0.9, unit "rad", range [0.05, 1.5];
         /// Tilt guard: the clock slows from this fraction of a limit …
-        tilt_slow_fraction: f64 = 0.5, range [0.1, 1.0];
+        tilt_slow_fraction: f64 = 0.7, range [0.1, 1.0];
         /// Tilt guard: how far ahead pitch and roll are extrapolated with their rates, s.
         tilt_horizon_s: f64 = 0.15, unit "s", range [0.0, 2.0];
         /// Tilt guard: … linearly down to this fraction of its rate at the limit.
