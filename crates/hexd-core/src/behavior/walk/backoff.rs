@@ -155,11 +155,15 @@ mod tests {
 
     const DT: f64 = 0.005;
 
-    /// The walk's config with the back-off on, at the setting measured (it is off by default).
-    fn on() -> WalkConfig {
+    /// The walk's config with the back-off on, at the setting measured (it is off by default),
+    /// its clock rate, a fresh back-off and leg `k` alone yielding.
+    fn on(k: usize) -> (WalkConfig, f64, BackOff, [bool; LEG_COUNT]) {
         let mut cfg = Config::default().walk;
         cfg.backoff_after_s = 1.5;
-        cfg
+        let rate = 1.0 / cfg.period_s;
+        let mut stuck = [false; LEG_COUNT];
+        stuck[k] = true;
+        (cfg, rate, BackOff::default(), stuck)
     }
 
     fn run(
@@ -176,11 +180,7 @@ mod tests {
 
     #[test]
     fn a_leg_yielding_for_backoff_after_s_backs_the_clock_up_backoff_cycles_then_walks_on() {
-        let cfg = on();
-        let rate = 1.0 / cfg.period_s;
-        let mut b = BackOff::default();
-        let mut stuck = [false; LEG_COUNT];
-        stuck[2] = true;
+        let (cfg, rate, mut b, stuck) = on(2);
         let before = run(&mut b, &cfg, stuck, rate, cfg.backoff_after_s - 0.05);
         assert!(
             before.iter().all(|&f| f == 1.0),
@@ -216,10 +216,7 @@ mod tests {
 
     #[test]
     fn stalls_a_stride_apart_start_afresh_and_stalls_close_together_add_up() {
-        let cfg = on();
-        let rate = 1.0 / cfg.period_s;
-        let mut stuck = [false; LEG_COUNT];
-        stuck[4] = true;
+        let (cfg, rate, _, stuck) = on(4);
         let free = [false; LEG_COUNT];
         // Short stalls, each followed by a whole stride free: never a back-off.
         let mut b = BackOff::default();
@@ -245,11 +242,7 @@ mod tests {
 
     #[test]
     fn a_walk_still_wedged_after_backing_off_backs_off_again() {
-        let cfg = on();
-        let rate = 1.0 / cfg.period_s;
-        let mut b = BackOff::default();
-        let mut stuck = [false; LEG_COUNT];
-        stuck[0] = true;
+        let (cfg, rate, mut b, stuck) = on(0);
         run(&mut b, &cfg, stuck, rate, 4.0 * cfg.backoff_after_s + 2.0);
         assert!(b.count() >= 2, "{}", b.count());
         // A stopped clock forgets the legs' counts but keeps the count.

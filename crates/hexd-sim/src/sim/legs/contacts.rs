@@ -2,7 +2,7 @@
 //! meets the ground, lift-off, and Coulomb slip by return mapping, on the height field and on
 //! boulders.
 
-use super::shafts::{boulder_entry, boulder_touchdown};
+use super::shafts::boulder_entry;
 use super::*;
 
 impl MasslessLegs {
@@ -76,13 +76,15 @@ impl MasslessLegs {
         // Where a toe that has just come into the ground meets it: along its path when
         // that path started above the ground (a toe swinging into a block's face meets the
         // face, not the top above where it ended up), else along the normal.
+        let entry = || match terrain.boulders() {
+            Some(b) => boulder_entry(b, prev_rest.as_ref(), &rest),
+            None => prev_rest.and_then(|p| swept_touchdown(terrain, &p, &rest)),
+        };
         let meet = || {
-            if let Some(b) = terrain.boulders() {
-                return boulder_touchdown(b, prev_rest.as_ref(), &rest);
-            }
-            prev_rest
-                .and_then(|p| swept_touchdown(terrain, &p, &rest))
-                .unwrap_or_else(|| ground_along_normal(terrain, &rest, h_rest, &n_rest()))
+            entry().unwrap_or_else(|| match terrain.boulders() {
+                Some(b) => b.nearest_surface(&rest),
+                None => ground_along_normal(terrain, &rest, h_rest, &n_rest()),
+            })
         };
         let Some(anchor) = self.toes[k] else {
             if !sunk {
@@ -95,10 +97,7 @@ impl MasslessLegs {
                 // depth at once) along the normal.
                 let (point, normal) = meet();
                 self.toes[k] = Some(Anchor { point, normal });
-            } else if let Some((point, normal)) = match terrain.boulders() {
-                Some(b) => boulder_entry(b, prev_rest.as_ref(), &rest),
-                None => prev_rest.and_then(|p| swept_touchdown(terrain, &p, &rest)),
-            } {
+            } else if let Some((point, normal)) = entry() {
                 // A toe that came down through the surface this update meets it there even
                 // with the leg pointing out of the ground (a toe swept down onto the far flank
                 // of a rock the shaft reaches over). Left free, its rest point would sink on

@@ -7,19 +7,9 @@ use super::*;
 
 /// [`swept_touchdown`] with the boulders' shapes: where the path `from` → `to` entered the
 /// ground solid (bisection on parry's `contains_point`), projected onto its surface (the face
-/// it came through, with that face's normal); with no path (from inside, or a teleport), the
+/// it came through, with that face's normal); `None` when there is no such path (no `from`,
+/// `from` inside, or a teleport longer than [`MAX_SWEEP_M`]), where the caller takes the
 /// surface point nearest to `to`.
-pub(super) fn boulder_touchdown(
-    b: &Boulders,
-    from: Option<&Vector3<f64>>,
-    to: &Vector3<f64>,
-) -> (Vector3<f64>, Vector3<f64>) {
-    boulder_entry(b, from, to).unwrap_or_else(|| b.nearest_surface(to))
-}
-
-/// Where the path `from` → `to` entered the ground solid, projected onto its surface (see
-/// [`boulder_touchdown`]); `None` when there is no such path (no `from`, `from` inside, or a
-/// teleport longer than [`MAX_SWEEP_M`]).
 pub(super) fn boulder_entry(
     b: &Boulders,
     from: Option<&Vector3<f64>>,
